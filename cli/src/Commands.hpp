@@ -1,0 +1,18 @@
+// Each subcommand registers its options on the CLI11 app and returns the function that runs it.
+#pragma once
+
+#include <CLI/CLI.hpp>
+#include <functional>
+
+namespace granflow::cli {
+
+// Exit codes of every subcommand (README "Exit codes").
+enum Exit : int { kOk = 0, kFailure = 1, kUsage = 2, kInvalidInput = 3 };
+
+using Runner = std::function<int()>;
+
+Runner add_info(CLI::App& app);
+Runner add_validate(CLI::App& app);
+Runner add_convert(CLI::App& app);
+
+}  // namespace granflow::cli

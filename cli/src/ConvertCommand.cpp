@@ -1,0 +1,226 @@
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+
+#include "Commands.hpp"
+#include "granflow/schema/Error.hpp"
+#include "granflow/schema/Export.hpp"
+#include "granflow/schema/LammpsDump.hpp"
+#include "granflow/schema/TrajectoryReader.hpp"
+#include "granflow/schema/TrajectoryWriter.hpp"
+#include "granflow/tracking/Calibration.hpp"
+#include "granflow/tracking/TrackedCsv.hpp"
+
+namespace granflow::cli {
+
+namespace {
+
+struct Opts {
+  std::vector<std::string> inputs;
+  std::string output, from = "auto";
+  bool xdmf = false;
+  // LAMMPS
+  double dt = 0, length_per_d = 1, time_per_tau = 1;
+  // units of the output (simulation: tau = sqrt(d/g))
+  double d_metres = 1e-3, tau_seconds = 0, g = 9.81;
+  // tracked CSV
+  double px_per_d = 20, frames_per_tau = 0, fps = 0, rho_fluid = 0, rho_grain = 0;
+  std::string sheet_plane = "xz";
+  double sheet_position = NAN, sheet_thickness = 0.1;
+  std::vector<double> origin_px{0, 0}, origin_d{0, 0};
+  bool rows_upward = false, columns_reversed = false;
+  // XYZ
+  std::size_t stride = 1;
+};
+
+std::string ext_of(const std::string& p) {
+  std::string e = std::filesystem::path(p).extension().string();
+  for (auto& c : e) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return e;
+}
+
+std::string detect(const Opts& o) {
+  if (o.from != "auto") return o.from;
+  const std::string e = ext_of(o.inputs.front());
+  if (e == ".h5" || e == ".hdf5") return "h5";
+  if (e == ".csv") return "csv";
+  std::ifstream in(o.inputs.front());
+  if (!in) throw InputError(o.inputs.front(), "(file)", "cannot be opened", "a readable input file");
+  std::string line;
+  while (std::getline(in, line) && line.empty()) {
+  }
+  if (line.rfind("ITEM:", 0) == 0) return "lammps";
+  throw InputError(o.inputs.front(), "(format)", "not recognised (not .h5, not .csv, no 'ITEM:' dump header)",
+                   "a LAMMPS text dump, a trackpy CSV or a granflow .h5; or say --from lammps|csv|h5");
+}
+
+std::string output_kind(const std::string& out) {
+  const std::string e = ext_of(out);
+  if (e == ".h5" || e == ".hdf5") return "h5";
+  if (e == ".xdmf" || e == ".xmf") return "xdmf";
+  if (e == ".xyz" || e == ".extxyz") return "xyz";
+  throw CLI::ValidationError("--output", "'" + out + "': the extension must be .h5, .xdmf or .xyz");
+}
+
+void write_h5(const Opts& o, const schema::Metadata& m, const std::vector<schema::Frame>& frames) {
+  schema::write_trajectories(o.output, m, frames);
+  std::size_t rows = 0;
+  for (const auto& f : frames) rows += f.size();
+  std::cout << fmt::format("wrote {} ({} frames, {} rows)\n", o.output, frames.size(), rows);
+  if (o.xdmf) {
+    std::string x = std::filesystem::path(o.output).replace_extension(".xdmf").string();
+    schema::write_xdmf(schema::TrajectoryReader(o.output), x);
+    std::cout << "wrote " << x << " (open it in ParaView)\n";
+  }
+}
+
+int from_lammps(const Opts& o) {
+  schema::LammpsDumpOptions lo;
+  if (o.dt > 0) lo.dt_tau = o.dt;
+  lo.length_per_d = o.length_per_d;
+  lo.time_per_tau = o.time_per_tau;
+  schema::Fields fields;
+  schema::LammpsDumpColumns cols;
+  auto frames = schema::read_lammps_dumps(o.inputs, lo, fields, cols);
+  schema::Metadata m;
+  m.source = schema::Source::Simulation;
+  m.axes = schema::Axes::XYZ;
+  m.fields = fields;
+  m.d_metres = o.d_metres;
+  m.tau_seconds = o.tau_seconds > 0 ? o.tau_seconds : tracking::tau_seconds(o.d_metres, o.g, 0, 1);
+  m.producer = "granflow convert (LAMMPS text dump)";
+  m.inputs = o.inputs;
+  m.configuration = fmt::format(
+      "lammps_dump:\n  dt_tau: {}\n  length_per_d: {}\n  time_per_tau: {}\n  positions: \"{}\"\n"
+      "  imported: [id, position{}{}{}]\n  ignored: [{}]\n  d_metres: {}\n  tau_seconds: {}\n",
+      lo.dt_tau ? fmt::format("{}", *lo.dt_tau) : std::string("null  # ITEM: TIME"), lo.length_per_d,
+      lo.time_per_tau, cols.position_kind, fields.velocity ? ", velocity" : "",
+      fields.angular_velocity ? ", angular_velocity" : "", fields.diameter ? ", diameter" : "",
+      fmt::join(cols.ignored, ", "), m.d_metres, m.tau_seconds);
+  if (!cols.ignored.empty()) spdlog::info("columns not imported: {}", fmt::join(cols.ignored, " "));
+  write_h5(o, m, frames);
+  return kOk;
+}
+
+int from_csv(const Opts& o) {
+  if (std::isnan(o.sheet_position))
+    throw CLI::RequiredError("--sheet-position (the laser sheet's coordinate along the unmeasured axis, in d)");
+  tracking::Calibration c;
+  c.px_per_d = o.px_per_d;
+  c.plane = *schema::axes_from_string(o.sheet_plane);
+  c.sheet = {o.sheet_position, o.sheet_thickness};
+  c.origin_row = o.origin_px[0];
+  c.origin_col = o.origin_px[1];
+  c.x_at_origin = o.origin_d[0];
+  c.h_at_origin = o.origin_d[1];
+  c.rows_downward = !o.rows_upward;
+  c.columns_reversed = o.columns_reversed;
+  c.d_metres = o.d_metres;
+  if (o.frames_per_tau > 0 && o.fps > 0)
+    throw CLI::ValidationError("--frames-per-tau/--fps", "give one of them, not both");
+  if (o.frames_per_tau > 0) {
+    c.frame_interval_tau = 1.0 / o.frames_per_tau;
+    c.tau_seconds = o.tau_seconds > 0 ? o.tau_seconds
+                                      : tracking::tau_seconds(o.d_metres, o.g, o.rho_fluid, o.rho_grain > 0 ? o.rho_grain : 1);
+  } else if (o.fps > 0) {
+    if (!(o.rho_grain > 0))
+      throw CLI::RequiredError("--rho-grain (with --fps: grain density, kg/m^3, for g_eff = g(1 - rho_fluid/rho_grain))");
+    c.tau_seconds = o.tau_seconds > 0 ? o.tau_seconds : tracking::tau_seconds(o.d_metres, o.g, o.rho_fluid, o.rho_grain);
+    c.frame_interval_tau = tracking::Calibration::interval_from_fps(o.fps, c.tau_seconds);
+  } else {
+    throw CLI::RequiredError("--frames-per-tau or --fps (how camera frames map to time)");
+  }
+  auto t = tracking::read_tracked_csv(o.inputs.front(), c);
+  if (!t.ignored_columns.empty()) spdlog::info("columns not imported: {}", fmt::join(t.ignored_columns, " "));
+  write_h5(o, t.metadata, t.frames);
+  return kOk;
+}
+
+int from_h5(const Opts& o, const std::string& kind) {
+  if (o.inputs.size() != 1) throw CLI::ValidationError("INPUT", "give exactly one .h5 file to export");
+  schema::TrajectoryReader r(o.inputs.front());
+  if (kind == "xdmf") {
+    schema::write_xdmf(r, o.output);
+    std::cout << fmt::format("wrote {} ({} frames; open it in ParaView)\n", o.output, r.frame_count());
+  } else if (kind == "xyz") {
+    schema::XyzOptions xo;
+    xo.frame_stride = o.stride;
+    schema::write_extended_xyz(r, o.output, xo);
+    std::cout << fmt::format("wrote {} ({} frames; open it in OVITO)\n", o.output,
+                             (r.frame_count() + o.stride - 1) / o.stride);
+  } else {
+    throw CLI::ValidationError("--output", "a .h5 input converts to .xdmf or .xyz");
+  }
+  return kOk;
+}
+
+}  // namespace
+
+Runner add_convert(CLI::App& app) {
+  auto o = std::make_shared<Opts>();
+  app.add_option("INPUT", o->inputs, "input files: LAMMPS text dumps (in time order), one trackpy CSV, or one .h5")
+      ->required();
+  app.add_option("-o,--output", o->output, "output: .h5 (trajectories), .xdmf (ParaView) or .xyz (OVITO)")->required();
+  app.add_option("--from", o->from, "input format (default: from extension / content)")
+      ->check(CLI::IsMember({"auto", "lammps", "csv", "h5"}));
+  app.add_flag("--xdmf", o->xdmf, "with a .h5 output, also write its XDMF sidecar");
+  auto* lmp = "LAMMPS dumps";
+  app.add_option("--dt", o->dt, "tau per LAMMPS timestep (needed unless the dump has ITEM: TIME)")->group(lmp)
+      ->check(CLI::PositiveNumber);
+  app.add_option("--length-per-d", o->length_per_d, "LAMMPS length units per particle diameter d")->group(lmp)
+      ->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--time-per-tau", o->time_per_tau, "LAMMPS time units per tau = sqrt(d/g)")->group(lmp)
+      ->capture_default_str()->check(CLI::PositiveNumber);
+  auto* units = "Units recorded in the output";
+  app.add_option("--d-metres", o->d_metres, "particle diameter d in metres")->group(units)->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--tau-seconds", o->tau_seconds,
+                 "tau in seconds (default sqrt(d/g_eff), g_eff = g(1 - rho_fluid/rho_grain))")
+      ->group(units)->check(CLI::PositiveNumber);
+  app.add_option("--g", o->g, "gravitational acceleration, m/s^2")->group(units)->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  auto* csv = "Tracked CSV (trackpy columns frame, particle, x, y [, ep, mass])";
+  app.add_option("--px-per-d", o->px_per_d, "pixels per particle diameter")->group(csv)->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--frames-per-tau", o->frames_per_tau, "camera frames per tau")->group(csv)->check(CLI::PositiveNumber);
+  app.add_option("--fps", o->fps, "camera frame rate in Hz (with --rho-grain [--rho-fluid]: tau from g_eff)")
+      ->group(csv)->check(CLI::PositiveNumber);
+  app.add_option("--rho-fluid", o->rho_fluid, "interstitial fluid density, kg/m^3")->group(csv)
+      ->check(CLI::NonNegativeNumber);
+  app.add_option("--rho-grain", o->rho_grain, "grain density, kg/m^3")->group(csv)->check(CLI::PositiveNumber);
+  app.add_option("--sheet-plane", o->sheet_plane, "xz (sheet at y = y_s; columns = z) or xy (sheet at z = z_s)")
+      ->group(csv)->capture_default_str()->check(CLI::IsMember({"xz", "xy"}));
+  app.add_option("--sheet-position", o->sheet_position, "sheet coordinate along the unmeasured axis, in d")->group(csv);
+  app.add_option("--sheet-thickness", o->sheet_thickness, "sheet thickness in d")->group(csv)->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--origin-px", o->origin_px, "reference pixel ROW COL")->group(csv)->expected(2)->capture_default_str();
+  app.add_option("--origin-d", o->origin_d, "its physical coordinates X H (H = z or y), in d")->group(csv)->expected(2)
+      ->capture_default_str();
+  app.add_flag("--rows-upward", o->rows_upward, "image rows grow upwards (along +x)")->group(csv);
+  app.add_flag("--columns-reversed", o->columns_reversed, "image columns grow against the horizontal axis")->group(csv);
+  app.add_option("--stride", o->stride, "extended XYZ: write every n-th frame")->capture_default_str()
+      ->check(CLI::PositiveNumber);
+
+  return [o] {
+    auto t0 = std::chrono::steady_clock::now();
+    const std::string from = detect(*o);
+    const std::string to = output_kind(o->output);
+    int rc;
+    if (from == "h5") {
+      rc = from_h5(*o, to);
+    } else {
+      if (to != "h5") throw CLI::ValidationError("--output", "LAMMPS dumps and CSV convert to a .h5 file first");
+      if (from == "csv" && o->inputs.size() != 1) throw CLI::ValidationError("INPUT", "give one CSV file");
+      rc = from == "lammps" ? from_lammps(*o) : from_csv(*o);
+    }
+    spdlog::info("convert took {:.3f} s", std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    return rc;
+  };
+}
+
+}  // namespace granflow::cli

@@ -1,0 +1,102 @@
+// In-memory form of the trajectory schema v1 (data-schemas/trajectories.md). Plain data, no HDF5.
+// Units: positions in d, velocities in d/tau, angular velocities in rad/tau, times in tau (DESIGN.md).
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace granflow::schema {
+
+inline constexpr const char* kSchemaName = "granflow.trajectories";
+inline constexpr int kSchemaVersion = 1;
+
+enum class Source { Experiment, Simulation, Rendered };
+const char* to_string(Source s);
+// Returns std::nullopt for an unknown name.
+std::optional<Source> source_from_string(const std::string& s);
+
+// The physical axes a file measures, in this order in every per-row vector dataset. A simulation measures
+// x, y, z; a laser sheet in the xz plane (at y = y_s) measures x, z; one in the xy plane (at z = z_s) x, y.
+enum class Axes { XYZ, XZ, XY };
+const char* to_string(Axes a);  // "xyz", "xz", "xy"
+std::optional<Axes> axes_from_string(const std::string& s);
+int axis_count(Axes a);  // 3 or 2
+// Index of physical axis 'x','y','z' (0,1,2) stored in column c of a per-row vector.
+int physical_axis(Axes a, int c);
+// The axis a 2-axis file does not measure ('y' for XZ, 'z' for XY); 0 for XYZ.
+char unmeasured_axis(Axes a);
+
+// Where a laser sheet sits: required when the file measures two axes, absent for three.
+struct Sheet {
+  double position = 0;   // coordinate of the sheet's mid-plane along the unmeasured axis, in d
+  double thickness = 0;  // full thickness, in d (> 0)
+};
+
+// Flag bits of /rows/flags.
+enum RowFlag : std::uint8_t {
+  kFrozen = 1u << 0,   // particle held fixed (rough wall)
+  kRemoved = 1u << 1,  // particle removed in this frame (its last row; e.g. fell below the removal plane)
+};
+inline constexpr std::uint8_t kKnownFlags = kFrozen | kRemoved;
+
+// Which optional per-row fields a file carries. Fixed for the whole file.
+struct Fields {
+  bool velocity = false;          // [R, A] d/tau
+  bool angular_velocity = false;  // [R, 3] rad/tau; only with Axes::XYZ
+  bool diameter = false;          // [R] d
+  bool flags = false;             // [R] RowFlag bits
+  bool uncertainty = false;       // [R, A] d, one standard deviation per measured axis
+  bool quality = false;           // [R] dimensionless, >= 0, larger is better (producer's definition)
+  bool operator==(const Fields&) const = default;
+};
+
+// File-level attributes.
+struct Metadata {
+  Source source = Source::Simulation;
+  Axes axes = Axes::XYZ;
+  std::optional<Sheet> sheet;  // required iff axis_count(axes) == 2
+  Fields fields;
+  double d_metres = 1e-3;         // the length unit d in metres
+  double tau_seconds = 0;         // the time unit tau in seconds
+  std::string producer;           // e.g. "granflow simulate", "granflow convert (LAMMPS dump)"
+  std::string configuration;      // complete scene / tracking / conversion configuration that made the file
+  std::string configuration_format = "yaml";  // "yaml", "json" or "text"
+  std::vector<std::string> inputs;  // provenance: input files this was made from (may be empty)
+  std::string quality_definition;  // what /rows/quality means (required when fields.quality)
+  // Set by the writer, read back by the reader:
+  std::string software_version;
+  std::string created_utc;  // ISO 8601
+};
+
+// One frame: a time and the rows observed at it. Vector fields are row-major, A (or 3) values per row.
+// Vectors of optional fields not in Metadata::fields stay empty.
+struct Frame {
+  double time = 0;          // tau
+  std::int64_t index = 0;   // producer's own counter: simulation step, camera frame number, dump timestep
+  std::vector<std::int64_t> id;
+  std::vector<double> position;
+  std::vector<double> velocity;
+  std::vector<double> angular_velocity;
+  std::vector<double> diameter;
+  std::vector<std::uint8_t> flags;
+  std::vector<float> uncertainty;
+  std::vector<float> quality;
+
+  std::size_t size() const { return id.size(); }
+  void clear();
+  // Append row r of `other` (same axes and fields) to this frame.
+  void push_row(const Frame& other, std::size_t r, int axis_count);
+};
+
+// All rows of one particle across the frames it appears in, ordered by frame.
+struct Track {
+  std::int64_t id = 0;
+  std::vector<std::uint64_t> frame;  // frame numbers (indices into the file's frame list)
+  std::vector<double> time;
+  Frame rows;  // rows.time/index unused; one row per entry of `frame`
+};
+
+}  // namespace granflow::schema

@@ -1,0 +1,57 @@
+// Streams frames into a trajectory file (schema v1), serially or from several MPI ranks with collective
+// parallel-HDF5 writes. The file is written under "<path>.partial" and renamed to <path> only by finish():
+// a crash never leaves a file at <path> that looks finished.
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include <mpi.h>
+
+#include "granflow/schema/Trajectory.hpp"
+
+namespace granflow::schema {
+
+struct WriterOptions {
+  // MPI_COMM_NULL: serial writer (no MPI needed). Otherwise every rank of `comm` constructs the writer,
+  // calls append_frame() for every frame with its own rows (possibly none) and finish(); all collectively.
+  MPI_Comm comm = MPI_COMM_NULL;
+  int deflate_level = 1;           // 0 = no compression; 1..9 gzip (with byte shuffle)
+  std::size_t row_chunk = 1 << 15;  // rows per HDF5 chunk of the per-row datasets
+  bool overwrite = true;           // replace an existing <path> on finish()
+};
+
+class TrajectoryWriter {
+ public:
+  TrajectoryWriter(std::string path, Metadata metadata, WriterOptions options = {});
+  ~TrajectoryWriter();  // without finish(): closes and deletes the .partial file
+  TrajectoryWriter(const TrajectoryWriter&) = delete;
+  TrajectoryWriter& operator=(const TrajectoryWriter&) = delete;
+
+  // Appends one frame. Throws InputError if the frame is inconsistent with the metadata (field sizes,
+  // NaN/inf values, duplicate ids, time not after the previous frame). In parallel every rank passes the
+  // same time and index and its own rows; ids must be unique across ranks.
+  void append_frame(const Frame& frame);
+
+  // Makes every appended frame durable on disk and records how many are committed (a reader of a crashed
+  // producer's .partial file can trust that many). Collective in parallel.
+  void flush();
+
+  // Writes the per-particle index, marks the file complete and renames it to its final path. Collective.
+  void finish();
+
+  const std::string& path() const;
+  const std::string& partial_path() const;
+  std::size_t frame_count() const;
+  std::size_t row_count() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+// Convenience: write all frames at once (serial).
+void write_trajectories(const std::string& path, const Metadata& metadata, const std::vector<Frame>& frames,
+                        WriterOptions options = {});
+
+}  // namespace granflow::schema

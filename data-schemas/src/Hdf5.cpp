@@ -1,0 +1,187 @@
+#include "Hdf5.hpp"
+
+#include <mutex>
+
+#include "granflow/schema/Error.hpp"
+
+namespace granflow::schema::h5 {
+
+void silence_errors() {
+  static std::once_flag once;
+  std::call_once(once, [] { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); });
+}
+
+namespace {
+herr_t collect(unsigned n, const H5E_error2_t* err, void* data) {
+  auto* out = static_cast<std::string*>(data);
+  char maj[160] = "", min[160] = "";
+  H5Eget_msg(err->maj_num, nullptr, maj, sizeof maj);
+  H5Eget_msg(err->min_num, nullptr, min, sizeof min);
+  if (!out->empty()) *out += "; ";
+  *out += err->desc ? err->desc : "";
+  *out += " (";
+  *out += min;
+  *out += ")";
+  (void)n;
+  (void)maj;
+  return 0;
+}
+}  // namespace
+
+std::string error_stack() {
+  std::string out;
+  H5Ewalk2(H5E_DEFAULT, H5E_WALK_DOWNWARD, collect, &out);
+  H5Eclear2(H5E_DEFAULT);
+  return out.empty() ? std::string("no HDF5 error detail") : out;
+}
+
+hid_t check(hid_t status, const std::string& what) {
+  if (status < 0) throw RuntimeFailure(what + ": " + error_stack());
+  return status;
+}
+
+bool has_attribute(hid_t obj, const char* name) { return H5Aexists(obj, name) > 0; }
+
+namespace {
+Handle scalar_space() { return dataspace(check(H5Screate(H5S_SCALAR), "H5Screate")); }
+
+Handle utf8_string_type() {
+  Handle t = datatype(check(H5Tcopy(H5T_C_S1), "H5Tcopy"));
+  check(H5Tset_size(t.get(), H5T_VARIABLE), "H5Tset_size");
+  check(H5Tset_cset(t.get(), H5T_CSET_UTF8), "H5Tset_cset");
+  return t;
+}
+
+Handle recreate(hid_t obj, const char* name, hid_t type, hid_t space) {
+  if (has_attribute(obj, name)) check(H5Adelete(obj, name), std::string("deleting attribute ") + name);
+  return attribute(check(H5Acreate2(obj, name, type, space, H5P_DEFAULT, H5P_DEFAULT),
+                         std::string("creating attribute ") + name));
+}
+
+template <class T>
+void write_number(hid_t obj, const char* name, T value) {
+  Handle space = scalar_space();
+  Handle a = recreate(obj, name, native<T>(), space.get());
+  check(H5Awrite(a.get(), native<T>(), &value), std::string("writing attribute ") + name);
+}
+
+template <class T>
+bool read_number(hid_t obj, const char* name, T& value, H5T_class_t want) {
+  if (!has_attribute(obj, name)) return false;
+  Handle a = attribute(check(H5Aopen(obj, name, H5P_DEFAULT), std::string("opening attribute ") + name));
+  Handle t = datatype(check(H5Aget_type(a.get()), "H5Aget_type"));
+  Handle s = dataspace(check(H5Aget_space(a.get()), "H5Aget_space"));
+  if (H5Tget_class(t.get()) != want || H5Sget_simple_extent_npoints(s.get()) != 1)
+    throw RuntimeFailure(std::string("attribute ") + name + " is not a scalar " +
+                         (want == H5T_FLOAT ? "floating-point number" : "integer"));
+  check(H5Aread(a.get(), native<T>(), &value), std::string("reading attribute ") + name);
+  return true;
+}
+}  // namespace
+
+void write_attribute(hid_t obj, const char* name, const std::string& value) {
+  Handle t = utf8_string_type();
+  Handle space = scalar_space();
+  Handle a = recreate(obj, name, t.get(), space.get());
+  const char* p = value.c_str();
+  check(H5Awrite(a.get(), t.get(), &p), std::string("writing attribute ") + name);
+}
+
+void write_attribute(hid_t obj, const char* name, const std::vector<std::string>& values) {
+  Handle t = utf8_string_type();
+  hsize_t n = values.size();
+  Handle space = dataspace(check(H5Screate_simple(1, &n, nullptr), "H5Screate_simple"));
+  Handle a = recreate(obj, name, t.get(), space.get());
+  std::vector<const char*> ptrs;
+  for (const auto& v : values) ptrs.push_back(v.c_str());
+  if (!ptrs.empty()) check(H5Awrite(a.get(), t.get(), ptrs.data()), std::string("writing attribute ") + name);
+}
+
+void write_attribute(hid_t obj, const char* name, double value) { write_number(obj, name, value); }
+void write_attribute(hid_t obj, const char* name, std::int64_t value) { write_number(obj, name, value); }
+
+bool read_attribute(hid_t obj, const char* name, double& value) {
+  return read_number(obj, name, value, H5T_FLOAT);
+}
+bool read_attribute(hid_t obj, const char* name, std::int64_t& value) {
+  return read_number(obj, name, value, H5T_INTEGER);
+}
+
+namespace {
+std::vector<std::string> read_strings(hid_t obj, const char* name, bool scalar_only) {
+  Handle a = attribute(check(H5Aopen(obj, name, H5P_DEFAULT), std::string("opening attribute ") + name));
+  Handle ft = datatype(check(H5Aget_type(a.get()), "H5Aget_type"));
+  Handle s = dataspace(check(H5Aget_space(a.get()), "H5Aget_space"));
+  if (H5Tget_class(ft.get()) != H5T_STRING) throw RuntimeFailure(std::string("attribute ") + name + " is not a string");
+  hssize_t n = H5Sget_simple_extent_npoints(s.get());
+  if (n < 0 || (scalar_only && n != 1))
+    throw RuntimeFailure(std::string("attribute ") + name + " is not a single string");
+  std::vector<std::string> out;
+  if (H5Tis_variable_str(ft.get()) > 0) {
+    Handle t = utf8_string_type();
+    std::vector<char*> ptrs(static_cast<std::size_t>(n), nullptr);
+    check(H5Aread(a.get(), t.get(), ptrs.data()), std::string("reading attribute ") + name);
+    for (char* p : ptrs) out.emplace_back(p ? p : "");
+    Handle space = dataspace(check(H5Aget_space(a.get()), "H5Aget_space"));
+    H5Dvlen_reclaim(t.get(), space.get(), H5P_DEFAULT, ptrs.data());
+  } else {  // fixed-length strings (h5py np.bytes_, other writers)
+    std::size_t len = H5Tget_size(ft.get());
+    if (len == 0 || len > (1u << 24)) throw RuntimeFailure(std::string("attribute ") + name + " has a bad string size");
+    Handle t = datatype(check(H5Tcopy(H5T_C_S1), "H5Tcopy"));
+    check(H5Tset_size(t.get(), len), "H5Tset_size");
+    std::vector<char> buf(len * static_cast<std::size_t>(n) + 1, '\0');
+    check(H5Aread(a.get(), t.get(), buf.data()), std::string("reading attribute ") + name);
+    for (hssize_t i = 0; i < n; ++i) {
+      const char* p = buf.data() + static_cast<std::size_t>(i) * len;
+      std::size_t l = 0;
+      while (l < len && p[l] != '\0') ++l;
+      out.emplace_back(p, l);
+    }
+  }
+  return out;
+}
+}  // namespace
+
+bool read_attribute(hid_t obj, const char* name, std::string& value) {
+  if (!has_attribute(obj, name)) return false;
+  value = read_strings(obj, name, true).front();
+  return true;
+}
+
+bool read_attribute(hid_t obj, const char* name, std::vector<std::string>& values) {
+  if (!has_attribute(obj, name)) return false;
+  values = read_strings(obj, name, false);
+  return true;
+}
+
+bool has_link(hid_t loc, const char* path) {
+  // Check each component so that a missing group is not an error.
+  std::string p(path), partial;
+  std::size_t start = (p.size() && p[0] == '/') ? 1 : 0;
+  if (start) partial = "/";
+  while (start <= p.size()) {
+    std::size_t end = p.find('/', start);
+    if (end == std::string::npos) end = p.size();
+    partial += p.substr(start, end - start);
+    if (H5Lexists(loc, partial.c_str(), H5P_DEFAULT) <= 0) return false;
+    partial += "/";
+    start = end + 1;
+  }
+  return true;
+}
+
+std::vector<hsize_t> shape(hid_t dset) {
+  Handle s = dataspace(check(H5Dget_space(dset), "H5Dget_space"));
+  int rank = H5Sget_simple_extent_ndims(s.get());
+  if (rank < 0) throw RuntimeFailure("dataspace has no rank: " + error_stack());
+  std::vector<hsize_t> dims(static_cast<std::size_t>(rank));
+  if (rank > 0) H5Sget_simple_extent_dims(s.get(), dims.data(), nullptr);
+  return dims;
+}
+
+H5T_class_t type_class(hid_t dset) {
+  Handle t = datatype(check(H5Dget_type(dset), "H5Dget_type"));
+  return H5Tget_class(t.get());
+}
+
+}  // namespace granflow::schema::h5

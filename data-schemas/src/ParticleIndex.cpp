@@ -1,0 +1,69 @@
+#include "ParticleIndex.hpp"
+
+#include <algorithm>
+#include <fmt/format.h>
+
+#include "Hdf5.hpp"
+#include "Layout.hpp"
+#include "granflow/schema/Error.hpp"
+
+namespace granflow::schema::detail {
+
+namespace L = layout;
+using h5::check;
+using h5::Handle;
+
+namespace {
+template <class T>
+void write_1d(hid_t file, const char* path, hid_t file_type, const std::vector<T>& v, int deflate, std::size_t chunk) {
+  hsize_t n = v.size();
+  Handle space = h5::dataspace(check(H5Screate_simple(1, &n, nullptr), "H5Screate_simple"));
+  Handle dcpl = h5::plist(check(H5Pcreate(H5P_DATASET_CREATE), "H5Pcreate"));
+  if (n > 0) {
+    hsize_t c = std::min<hsize_t>(n, chunk);
+    check(H5Pset_chunk(dcpl.get(), 1, &c), "H5Pset_chunk");
+    if (deflate > 0) {
+      check(H5Pset_shuffle(dcpl.get()), "H5Pset_shuffle");
+      check(H5Pset_deflate(dcpl.get(), static_cast<unsigned>(deflate)), "H5Pset_deflate");
+    }
+  }
+  Handle lcpl = h5::plist(check(H5Pcreate(H5P_LINK_CREATE), "H5Pcreate"));
+  check(H5Pset_create_intermediate_group(lcpl.get(), 1), "H5Pset_create_intermediate_group");
+  Handle d = h5::dataset(check(H5Dcreate2(file, path, file_type, space.get(), lcpl.get(), dcpl.get(), H5P_DEFAULT),
+                               std::string("creating ") + path));
+  if (n > 0) check(H5Dwrite(d.get(), h5::native<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()), std::string("writing ") + path);
+  h5::write_attribute(d.get(), L::kAttrUnit, std::string("1"));
+}
+}  // namespace
+
+void write_particle_index(hid_t file, const std::vector<std::uint64_t>& frame_offsets, int deflate,
+                          std::size_t chunk) {
+  const std::uint64_t R = frame_offsets.back();
+  std::vector<std::int64_t> ids(R);
+  if (R > 0) {
+    Handle d = h5::dataset(check(H5Dopen2(file, L::kId, H5P_DEFAULT), "opening /rows/id"));
+    check(H5Dread(d.get(), H5T_NATIVE_INT64, H5S_ALL, H5S_ALL, H5P_DEFAULT, ids.data()), "reading /rows/id");
+  }
+  std::vector<std::int64_t> unique(ids);
+  std::sort(unique.begin(), unique.end());
+  unique.erase(std::unique(unique.begin(), unique.end()), unique.end());
+  // Counting sort of rows by particle: rows are visited in file order, so each particle's rows end up in
+  // frame order.
+  std::vector<std::uint64_t> offset(unique.size() + 1, 0);
+  std::vector<std::uint32_t> slot(R);
+  for (std::uint64_t r = 0; r < R; ++r) {
+    auto p = static_cast<std::uint32_t>(std::lower_bound(unique.begin(), unique.end(), ids[r]) - unique.begin());
+    slot[r] = p;
+    ++offset[p + 1];
+  }
+  for (std::size_t p = 0; p < unique.size(); ++p) offset[p + 1] += offset[p];
+  std::vector<std::uint64_t> rows(R), fill(offset.begin(), offset.end() - 1);
+  for (std::uint64_t r = 0; r < R; ++r) rows[fill[slot[r]]++] = r;
+  ids.clear();
+  ids.shrink_to_fit();
+  write_1d(file, L::kParticleId, H5T_STD_I64LE, unique, deflate, chunk);
+  write_1d(file, L::kParticleRowOffset, H5T_STD_U64LE, offset, deflate, chunk);
+  write_1d(file, L::kParticleRow, H5T_STD_U64LE, rows, deflate, chunk);
+}
+
+}  // namespace granflow::schema::detail

@@ -1,0 +1,85 @@
+#include "granflow/schema/Trajectory.hpp"
+
+#include "granflow/schema/Error.hpp"
+
+namespace granflow::schema {
+
+const char* to_string(Source s) {
+  switch (s) {
+    case Source::Experiment: return "experiment";
+    case Source::Simulation: return "simulation";
+    case Source::Rendered: return "rendered";
+  }
+  return "?";
+}
+
+std::optional<Source> source_from_string(const std::string& s) {
+  if (s == "experiment") return Source::Experiment;
+  if (s == "simulation") return Source::Simulation;
+  if (s == "rendered") return Source::Rendered;
+  return std::nullopt;
+}
+
+const char* to_string(Axes a) {
+  switch (a) {
+    case Axes::XYZ: return "xyz";
+    case Axes::XZ: return "xz";
+    case Axes::XY: return "xy";
+  }
+  return "?";
+}
+
+std::optional<Axes> axes_from_string(const std::string& s) {
+  if (s == "xyz") return Axes::XYZ;
+  if (s == "xz") return Axes::XZ;
+  if (s == "xy") return Axes::XY;
+  return std::nullopt;
+}
+
+int axis_count(Axes a) { return a == Axes::XYZ ? 3 : 2; }
+
+int physical_axis(Axes a, int c) {
+  switch (a) {
+    case Axes::XYZ: return c;
+    case Axes::XZ: return c == 0 ? 0 : 2;
+    case Axes::XY: return c;
+  }
+  return c;
+}
+
+char unmeasured_axis(Axes a) {
+  switch (a) {
+    case Axes::XZ: return 'y';
+    case Axes::XY: return 'z';
+    default: return 0;
+  }
+}
+
+void Frame::clear() {
+  id.clear();
+  position.clear();
+  velocity.clear();
+  angular_velocity.clear();
+  diameter.clear();
+  flags.clear();
+  uncertainty.clear();
+  quality.clear();
+}
+
+void Frame::push_row(const Frame& o, std::size_t r, int a) {
+  const auto A = static_cast<std::size_t>(a);
+  id.push_back(o.id[r]);
+  position.insert(position.end(), o.position.begin() + r * A, o.position.begin() + (r + 1) * A);
+  if (!o.velocity.empty())
+    velocity.insert(velocity.end(), o.velocity.begin() + r * A, o.velocity.begin() + (r + 1) * A);
+  if (!o.angular_velocity.empty())
+    angular_velocity.insert(angular_velocity.end(), o.angular_velocity.begin() + r * 3,
+                            o.angular_velocity.begin() + (r + 1) * 3);
+  if (!o.diameter.empty()) diameter.push_back(o.diameter[r]);
+  if (!o.flags.empty()) flags.push_back(o.flags[r]);
+  if (!o.uncertainty.empty())
+    uncertainty.insert(uncertainty.end(), o.uncertainty.begin() + r * A, o.uncertainty.begin() + (r + 1) * A);
+  if (!o.quality.empty()) quality.push_back(o.quality[r]);
+}
+
+}  // namespace granflow::schema

@@ -1,0 +1,103 @@
+// validate_trajectories(): every invariant of schema v1, as listed in data-schemas/trajectories.md.
+#include <fmt/format.h>
+
+#include <unordered_map>
+
+#include "FrameCheck.hpp"
+#include "Hdf5.hpp"
+#include "Layout.hpp"
+#include "granflow/schema/Error.hpp"
+#include "granflow/schema/TrajectoryReader.hpp"
+
+namespace granflow::schema {
+
+namespace L = layout;
+
+namespace {
+
+void check_unit(hid_t file, const std::string& name, const char* path, const char* unit, const char* axes) {
+  if (!h5::has_link(file, path)) return;
+  h5::Handle d = h5::dataset(H5Dopen2(file, path, H5P_DEFAULT));
+  std::string have;
+  bool ok = false;
+  try {
+    ok = h5::read_attribute(d.get(), L::kAttrUnit, have);
+  } catch (const RuntimeFailure&) {
+  }
+  if (!ok || have != unit)
+    throw InputError(name, std::string(path) + "@unit", ok ? "'" + have + "'" : "missing", std::string("'") + unit + "'");
+  if (!axes) return;
+  ok = false;
+  try {
+    ok = h5::read_attribute(d.get(), L::kAttrAxesOfColumns, have);
+  } catch (const RuntimeFailure&) {
+  }
+  if (!ok || have != axes)
+    throw InputError(name, std::string(path) + "@axes", ok ? "'" + have + "'" : "missing", std::string("'") + axes + "'");
+}
+
+}  // namespace
+
+void validate_trajectories(const std::string& path) {
+  TrajectoryReader r(path);  // header, structure, lengths, times, offsets, index shape
+  const Metadata& m = r.metadata();
+  h5::Handle file = h5::file(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT));
+  if (!file) throw InputError(path, "(file)", "cannot be reopened: " + h5::error_stack(), "a readable file");
+  const hid_t F = file.get();
+
+  const char* ax = m.axes == Axes::XYZ ? "x,y,z" : m.axes == Axes::XZ ? "x,z" : "x,y";
+  check_unit(F, path, L::kTime, "tau", nullptr);
+  check_unit(F, path, L::kPosition, "d", ax);
+  check_unit(F, path, L::kVelocity, "d/tau", ax);
+  check_unit(F, path, L::kAngularVelocity, "rad/tau", "x,y,z");
+  check_unit(F, path, L::kDiameter, "d", nullptr);
+  check_unit(F, path, L::kUncertainty, "d", ax);
+
+  // Per frame: values, unique ids, nothing after removal.
+  const auto& offsets = r.row_offsets();
+  std::unordered_map<std::int64_t, std::size_t> removed_at;
+  for (std::size_t i = 0; i < r.frame_count(); ++i) {
+    Frame f = r.read_frame(i);
+    detail::check_frame_values(f, m, path, offsets[i], i);
+    for (std::size_t k = 0; k < f.size(); ++k) {
+      auto it = removed_at.find(f.id[k]);
+      if (it != removed_at.end())
+        throw InputError(path, L::kId,
+                         fmt::format("particle id {} appears in frame {} after its removal in frame {}", f.id[k], i,
+                                     it->second),
+                         "no rows for a particle after the row flagged removed");
+    }
+    if (m.fields.flags)
+      for (std::size_t k = 0; k < f.size(); ++k)
+        if (f.flags[k] & kRemoved) removed_at.emplace(f.id[k], i);
+  }
+
+  // Particle index: a permutation of the rows, grouped by id, each group in row (= frame) order.
+  std::vector<std::int64_t> pid, row_id;
+  std::vector<std::uint64_t> poff, prow;
+  if (!h5::read_all(F, L::kParticleId, pid) || !h5::read_all(F, L::kParticleRowOffset, poff) ||
+      !h5::read_all(F, L::kParticleRow, prow) || !h5::read_all(F, L::kId, row_id))
+    throw InputError(path, L::kParticles, "cannot be read: " + h5::error_stack(), "a readable particle index");
+  const std::uint64_t R = r.row_count();
+  std::vector<bool> seen(R, false);
+  for (std::size_t p = 0; p < pid.size(); ++p) {
+    if (poff[p + 1] == poff[p])
+      throw InputError(path, L::kParticleRowOffset, fmt::format("particle id {} has no rows", pid[p]),
+                       "only ids that occur in /rows/id");
+    for (std::uint64_t k = poff[p]; k < poff[p + 1]; ++k) {
+      const std::uint64_t row = prow[k];
+      if (row >= R) throw InputError(path, L::kParticleRow, fmt::format("row {} at entry {}", row, k), fmt::format("< {}", R));
+      if (seen[row]) throw InputError(path, L::kParticleRow, fmt::format("row {} listed twice", row), "each row once");
+      seen[row] = true;
+      if (row_id[row] != pid[p])
+        throw InputError(path, L::kParticleRow,
+                         fmt::format("row {} listed for particle id {} holds id {}", row, pid[p], row_id[row]),
+                         "rows of that particle only");
+      if (k > poff[p] && !(row > prow[k - 1]))
+        throw InputError(path, L::kParticleRow, fmt::format("rows of particle id {} out of order at entry {}", pid[p], k),
+                         "each particle's rows in increasing order");
+    }
+  }
+}
+
+}  // namespace granflow::schema

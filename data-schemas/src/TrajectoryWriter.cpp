@@ -1,0 +1,314 @@
+#include "granflow/schema/TrajectoryWriter.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <ctime>
+#include <filesystem>
+#include <fmt/format.h>
+#include <unistd.h>
+
+#include "FrameCheck.hpp"
+#include "Hdf5.hpp"
+#include "Layout.hpp"
+#include "ParticleIndex.hpp"
+#include "granflow/schema/Error.hpp"
+#include "granflow/schema/Version.hpp"
+
+namespace granflow::schema {
+
+namespace L = layout;
+using h5::check;
+using h5::Handle;
+
+namespace {
+
+std::string utc_now() {
+  std::time_t t = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
+  std::tm tm{};
+  gmtime_r(&t, &tm);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", &tm);
+  return buf;
+}
+
+// One extendible per-row (or per-frame) dataset.
+struct Column {
+  Handle dset;
+  hid_t mem_type = H5I_INVALID_HID;
+  hsize_t cols = 0;  // 0: 1-D dataset
+};
+
+Handle create_column(hid_t file, const char* path, hid_t file_type, hid_t mem_type, hsize_t cols, hsize_t chunk_rows,
+                     int deflate, const char* unit, const char* axes_attr, Column& out) {
+  const int rank = cols ? 2 : 1;
+  hsize_t dims[2] = {0, cols}, maxdims[2] = {H5S_UNLIMITED, cols}, chunk[2] = {chunk_rows, cols ? cols : 1};
+  Handle space = h5::dataspace(check(H5Screate_simple(rank, dims, maxdims), "H5Screate_simple"));
+  Handle dcpl = h5::plist(check(H5Pcreate(H5P_DATASET_CREATE), "H5Pcreate"));
+  check(H5Pset_chunk(dcpl.get(), rank, chunk), std::string("chunking ") + path);
+  if (deflate > 0) {
+    check(H5Pset_shuffle(dcpl.get()), "H5Pset_shuffle");
+    check(H5Pset_deflate(dcpl.get(), static_cast<unsigned>(deflate)), "H5Pset_deflate");
+  }
+  Handle lcpl = h5::plist(check(H5Pcreate(H5P_LINK_CREATE), "H5Pcreate"));
+  check(H5Pset_create_intermediate_group(lcpl.get(), 1), "H5Pset_create_intermediate_group");
+  out.dset = h5::dataset(check(H5Dcreate2(file, path, file_type, space.get(), lcpl.get(), dcpl.get(), H5P_DEFAULT),
+                               std::string("creating dataset ") + path));
+  out.mem_type = mem_type;
+  out.cols = cols;
+  if (unit) h5::write_attribute(out.dset.get(), L::kAttrUnit, std::string(unit));
+  if (axes_attr) h5::write_attribute(out.dset.get(), L::kAttrAxesOfColumns, std::string(axes_attr));
+  return {};
+}
+
+std::string axes_list(Axes a) {
+  switch (a) {
+    case Axes::XYZ: return "x,y,z";
+    case Axes::XZ: return "x,z";
+    case Axes::XY: return "x,y";
+  }
+  return "";
+}
+
+}  // namespace
+
+struct TrajectoryWriter::Impl {
+  std::string path, partial;
+  Metadata meta;
+  WriterOptions opt;
+  int rank = 0, size = 1;
+  bool parallel = false;
+  Handle file, dxpl;
+  Column time, index, offset, id, position, velocity, angvel, diameter, flags, uncertainty, quality;
+  std::vector<std::uint64_t> offsets{0};
+  double last_time = 0;
+  std::size_t frames = 0;
+  bool finished = false;
+
+  void write_rows(Column& c, const void* data, hsize_t first, hsize_t n_local, hsize_t total_after) {
+    const int r = c.cols ? 2 : 1;
+    hsize_t new_dims[2] = {total_after, c.cols};
+    check(H5Dset_extent(c.dset.get(), new_dims), "extending a dataset");
+    Handle fspace = h5::dataspace(check(H5Dget_space(c.dset.get()), "H5Dget_space"));
+    hsize_t start[2] = {first, 0}, count[2] = {n_local, c.cols};
+    hsize_t mdims[2] = {std::max<hsize_t>(n_local, 1), c.cols};
+    Handle mspace = h5::dataspace(check(H5Screate_simple(r, mdims, nullptr), "H5Screate_simple"));
+    if (n_local > 0) {
+      check(H5Sselect_hyperslab(fspace.get(), H5S_SELECT_SET, start, nullptr, count, nullptr), "selecting rows");
+    } else {
+      H5Sselect_none(fspace.get());
+      H5Sselect_none(mspace.get());
+    }
+    static const double dummy[3] = {0, 0, 0};
+    check(H5Dwrite(c.dset.get(), c.mem_type, mspace.get(), fspace.get(), dxpl.get(), n_local ? data : dummy),
+          fmt::format("writing {} rows to {}", n_local, partial));
+  }
+};
+
+TrajectoryWriter::TrajectoryWriter(std::string path, Metadata metadata, WriterOptions options)
+    : impl_(std::make_unique<Impl>()) {
+  h5::silence_errors();
+  auto& I = *impl_;
+  I.path = std::move(path);
+  I.partial = I.path + ".partial";
+  I.meta = std::move(metadata);
+  I.opt = options;
+  detail::check_metadata(I.meta, I.path);
+  if (I.opt.deflate_level < 0 || I.opt.deflate_level > 9)
+    throw InputError(I.path, "deflate_level", std::to_string(I.opt.deflate_level), "0 (off) to 9");
+  if (I.opt.row_chunk == 0) throw InputError(I.path, "row_chunk", "0", "at least 1 row per chunk");
+  if (!I.opt.overwrite && std::filesystem::exists(I.path))
+    throw InputError(I.path, "(output)", "exists already", "a path that does not exist (or allow overwriting)");
+  I.meta.software_version = version();
+  I.meta.created_utc = utc_now();
+
+  Handle fapl = h5::plist(check(H5Pcreate(H5P_FILE_ACCESS), "H5Pcreate"));
+  I.dxpl = h5::plist(check(H5Pcreate(H5P_DATASET_XFER), "H5Pcreate"));
+  if (I.opt.comm != MPI_COMM_NULL) {
+    MPI_Comm_rank(I.opt.comm, &I.rank);
+    MPI_Comm_size(I.opt.comm, &I.size);
+    I.parallel = true;
+    check(H5Pset_fapl_mpio(fapl.get(), I.opt.comm, MPI_INFO_NULL), "H5Pset_fapl_mpio");
+    check(H5Pset_dxpl_mpio(I.dxpl.get(), H5FD_MPIO_COLLECTIVE), "H5Pset_dxpl_mpio");
+  }
+  hid_t f = H5Fcreate(I.partial.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.get());
+  if (f < 0) throw InputError(I.partial, "(output)", "cannot be created: " + h5::error_stack(),
+                              "a writable path in an existing directory");
+  I.file = h5::file(f);
+  const hid_t F = I.file.get();
+  const auto& m = I.meta;
+  h5::write_attribute(F, L::kAttrSchema, std::string(kSchemaName));
+  h5::write_attribute(F, L::kAttrVersion, std::int64_t{kSchemaVersion});
+  h5::write_attribute(F, L::kAttrComplete, std::int64_t{0});
+  h5::write_attribute(F, L::kAttrFramesCommitted, std::int64_t{0});
+  h5::write_attribute(F, L::kAttrSource, std::string(to_string(m.source)));
+  h5::write_attribute(F, L::kAttrAxes, std::string(to_string(m.axes)));
+  if (m.sheet) {
+    h5::write_attribute(F, L::kAttrSheetAxis, std::string(1, unmeasured_axis(m.axes)));
+    h5::write_attribute(F, L::kAttrSheetPosition, m.sheet->position);
+    h5::write_attribute(F, L::kAttrSheetThickness, m.sheet->thickness);
+  }
+  h5::write_attribute(F, L::kAttrLengthUnit, std::string("d"));
+  h5::write_attribute(F, L::kAttrTimeUnit, std::string("tau"));
+  h5::write_attribute(F, L::kAttrDMetres, m.d_metres);
+  h5::write_attribute(F, L::kAttrTauSeconds, m.tau_seconds);
+  h5::write_attribute(F, L::kAttrProducer, m.producer);
+  h5::write_attribute(F, L::kAttrConfiguration, m.configuration);
+  h5::write_attribute(F, L::kAttrConfigurationFormat, m.configuration_format);
+  h5::write_attribute(F, L::kAttrInputs, m.inputs);
+  h5::write_attribute(F, L::kAttrSoftwareVersion, m.software_version);
+  h5::write_attribute(F, L::kAttrCreated, m.created_utc);
+
+  const hsize_t A = static_cast<hsize_t>(axis_count(m.axes));
+  const hsize_t rc = I.opt.row_chunk, fc = 1024;
+  const int z = I.opt.deflate_level;
+  const std::string ax = axes_list(m.axes);
+  create_column(F, L::kTime, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, fc, z, "tau", nullptr, I.time);
+  create_column(F, L::kIndex, H5T_STD_I64LE, H5T_NATIVE_INT64, 0, fc, z, "1", nullptr, I.index);
+  create_column(F, L::kRowOffset, H5T_STD_U64LE, H5T_NATIVE_UINT64, 0, fc, z, "1", nullptr, I.offset);
+  create_column(F, L::kId, H5T_STD_I64LE, H5T_NATIVE_INT64, 0, rc, z, "1", nullptr, I.id);
+  create_column(F, L::kPosition, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, A, rc, z, "d", ax.c_str(), I.position);
+  if (m.fields.velocity)
+    create_column(F, L::kVelocity, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, A, rc, z, "d/tau", ax.c_str(), I.velocity);
+  if (m.fields.angular_velocity)
+    create_column(F, L::kAngularVelocity, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 3, rc, z, "rad/tau", "x,y,z", I.angvel);
+  if (m.fields.diameter)
+    create_column(F, L::kDiameter, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, rc, z, "d", nullptr, I.diameter);
+  if (m.fields.flags) create_column(F, L::kFlags, H5T_STD_U8LE, H5T_NATIVE_UINT8, 0, rc, z, "1", nullptr, I.flags);
+  if (m.fields.uncertainty)
+    create_column(F, L::kUncertainty, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, A, rc, z, "d", ax.c_str(), I.uncertainty);
+  if (m.fields.quality) {
+    create_column(F, L::kQuality, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, 0, rc, z, "1", nullptr, I.quality);
+    h5::write_attribute(I.quality.dset.get(), L::kAttrQualityDefinition, m.quality_definition);
+  }
+  // row_offset starts with its leading 0.
+  std::uint64_t zero = 0;
+  I.write_rows(I.offset, &zero, 0, I.rank == 0 ? 1 : 0, 1);
+}
+
+TrajectoryWriter::~TrajectoryWriter() {
+  if (!impl_ || impl_->finished) return;
+  try {
+    impl_->dxpl.reset();
+    // Close every dataset before the file.
+    for (auto* c : {&impl_->time, &impl_->index, &impl_->offset, &impl_->id, &impl_->position, &impl_->velocity,
+                    &impl_->angvel, &impl_->diameter, &impl_->flags, &impl_->uncertainty, &impl_->quality})
+      c->dset.reset();
+    impl_->file.reset();
+    if (impl_->rank == 0) {
+      std::error_code ec;
+      std::filesystem::remove(impl_->partial, ec);
+    }
+  } catch (...) {
+  }
+}
+
+void TrajectoryWriter::append_frame(const Frame& f) {
+  auto& I = *impl_;
+  if (I.finished) throw RuntimeFailure(I.path + ": append_frame after finish()");
+  const std::uint64_t frame_no = I.frames;
+  detail::check_frame_shape(f, I.meta, I.path);
+  detail::check_frame_values(f, I.meta, I.path, I.offsets.back(), frame_no);
+  if (!std::isfinite(f.time))
+    throw InputError(I.path, L::kTime, fmt::format("{} at frame {}", f.time, frame_no), "finite times (tau)");
+  if (I.frames > 0 && !(f.time > I.last_time))
+    throw InputError(I.path, L::kTime, fmt::format("{} at frame {} after {}", f.time, frame_no, I.last_time),
+                     "strictly increasing frame times");
+
+  std::uint64_t n = f.size(), first = 0, total = n;
+  if (I.parallel) {
+    std::vector<std::uint64_t> counts(static_cast<std::size_t>(I.size));
+    MPI_Allgather(&n, 1, MPI_UINT64_T, counts.data(), 1, MPI_UINT64_T, I.opt.comm);
+    total = 0;
+    for (int r = 0; r < I.size; ++r) {
+      if (r == I.rank) first = total;
+      total += counts[static_cast<std::size_t>(r)];
+    }
+    double t[2] = {f.time, static_cast<double>(f.index)}, tmin[2], tmax[2];
+    MPI_Allreduce(t, tmin, 2, MPI_DOUBLE, MPI_MIN, I.opt.comm);
+    MPI_Allreduce(t, tmax, 2, MPI_DOUBLE, MPI_MAX, I.opt.comm);
+    if (tmin[0] != tmax[0] || tmin[1] != tmax[1])
+      throw InputError(I.path, L::kTime, fmt::format("ranks disagree on frame {}'s time/index", frame_no),
+                       "the same time and index on every rank");
+  }
+  const hsize_t base = I.offsets.back();
+  const hsize_t row0 = base + first, end = base + total;
+  I.write_rows(I.id, f.id.data(), row0, n, end);
+  I.write_rows(I.position, f.position.data(), row0, n, end);
+  if (I.meta.fields.velocity) I.write_rows(I.velocity, f.velocity.data(), row0, n, end);
+  if (I.meta.fields.angular_velocity) I.write_rows(I.angvel, f.angular_velocity.data(), row0, n, end);
+  if (I.meta.fields.diameter) I.write_rows(I.diameter, f.diameter.data(), row0, n, end);
+  if (I.meta.fields.flags) I.write_rows(I.flags, f.flags.data(), row0, n, end);
+  if (I.meta.fields.uncertainty) I.write_rows(I.uncertainty, f.uncertainty.data(), row0, n, end);
+  if (I.meta.fields.quality) I.write_rows(I.quality, f.quality.data(), row0, n, end);
+
+  const hsize_t fr = I.frames;
+  const hsize_t mine = I.rank == 0 ? 1 : 0;
+  std::uint64_t next_offset = end;
+  I.write_rows(I.time, &f.time, fr, mine, fr + 1);
+  I.write_rows(I.index, &f.index, fr, mine, fr + 1);
+  I.write_rows(I.offset, &next_offset, fr + 1, mine, fr + 2);
+  I.offsets.push_back(end);
+  I.last_time = f.time;
+  ++I.frames;
+}
+
+void TrajectoryWriter::flush() {
+  auto& I = *impl_;
+  h5::write_attribute(I.file.get(), L::kAttrFramesCommitted, static_cast<std::int64_t>(I.frames));
+  check(H5Fflush(I.file.get(), H5F_SCOPE_GLOBAL), "flushing " + I.partial);
+}
+
+void TrajectoryWriter::finish() {
+  auto& I = *impl_;
+  if (I.finished) return;
+  h5::write_attribute(I.file.get(), L::kAttrFramesCommitted, static_cast<std::int64_t>(I.frames));
+  // Close the (possibly parallel) file, then index it from one process.
+  I.dxpl.reset();
+  for (auto* c : {&I.time, &I.index, &I.offset, &I.id, &I.position, &I.velocity, &I.angvel, &I.diameter, &I.flags,
+                  &I.uncertainty, &I.quality})
+    c->dset.reset();
+  check(H5Fclose(I.file.release()), "closing " + I.partial);
+  std::string error;
+  if (I.rank == 0) {
+    try {
+      Handle f = h5::file(H5Fopen(I.partial.c_str(), H5F_ACC_RDWR, H5P_DEFAULT));
+      if (!f) throw RuntimeFailure("reopening " + I.partial + ": " + h5::error_stack());
+      detail::write_particle_index(f.get(), I.offsets, I.opt.deflate_level, I.opt.row_chunk);
+      h5::write_attribute(f.get(), L::kAttrComplete, std::int64_t{1});
+      check(H5Fflush(f.get(), H5F_SCOPE_GLOBAL), "flushing " + I.partial);
+      f.reset();
+      std::filesystem::rename(I.partial, I.path);
+    } catch (const std::exception& e) {
+      error = e.what();
+    }
+  }
+  if (I.parallel) {
+    int len = static_cast<int>(error.size());
+    MPI_Bcast(&len, 1, MPI_INT, 0, I.opt.comm);
+    error.resize(static_cast<std::size_t>(len));
+    MPI_Bcast(error.data(), len, MPI_CHAR, 0, I.opt.comm);
+  }
+  I.finished = true;
+  if (!error.empty()) {
+    if (I.rank == 0) {
+      std::error_code ec;
+      std::filesystem::remove(I.partial, ec);
+    }
+    throw RuntimeFailure(I.path + ": finishing the trajectory file failed: " + error);
+  }
+}
+
+const std::string& TrajectoryWriter::path() const { return impl_->path; }
+const std::string& TrajectoryWriter::partial_path() const { return impl_->partial; }
+std::size_t TrajectoryWriter::frame_count() const { return impl_->frames; }
+std::size_t TrajectoryWriter::row_count() const { return impl_->offsets.back(); }
+
+void write_trajectories(const std::string& path, const Metadata& metadata, const std::vector<Frame>& frames,
+                        WriterOptions options) {
+  TrajectoryWriter w(path, metadata, options);
+  for (const auto& f : frames) w.append_frame(f);
+  w.finish();
+}
+
+}  // namespace granflow::schema
