@@ -1,1 +1,45 @@
-# placeholder replaced below
+# Tests: GoogleTest executables registered with ctest, labelled by tier (unit, validation, regression, mpi).
+find_package(GTest REQUIRED)
+include(GoogleTest)
+find_program(GRANFLOW_LMP lmp REQUIRED)        # Debian `lammps`: reference engine for validation tests
+find_program(GRANFLOW_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH REQUIRED)  # Debian python3 with h5py
+
+set(GRANFLOW_TEST_ENV "")
+if(GRANFLOW_SANITIZE)
+  # Open MPI and HDF5 keep global allocations until exit: leak reports there are not ours.
+  set(GRANFLOW_TEST_ENV "ASAN_OPTIONS=detect_leaks=0:abort_on_error=1")
+endif()
+
+function(granflow_gtest name label)
+  add_executable(${name} ${ARGN})
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
+  target_link_libraries(${name} PRIVATE granflow::schema granflow::tracking GTest::gtest_main)
+  gtest_discover_tests(${name} PROPERTIES LABELS ${label} ENVIRONMENT "${GRANFLOW_TEST_ENV}" DISCOVERY_TIMEOUT 60)
+endfunction()
+
+granflow_gtest(test_trajectory_roundtrip unit unit/test_trajectory_roundtrip.cpp)
+granflow_gtest(test_trajectory_corruption unit unit/test_trajectory_corruption.cpp)
+granflow_gtest(test_lammps_dump unit unit/test_lammps_dump.cpp)
+granflow_gtest(test_tracked_csv unit unit/test_tracked_csv.cpp)
+granflow_gtest(test_lammps_import validation validation/test_lammps_import.cpp)
+target_compile_definitions(test_lammps_import PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
+
+# The command line, end to end.
+add_test(NAME cli.exit_codes_and_round_trip COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_cli.sh $<TARGET_FILE:granflow>)
+set_tests_properties(cli.exit_codes_and_round_trip PROPERTIES LABELS unit ENVIRONMENT "${GRANFLOW_TEST_ENV}")
+
+# The file layout as an independent reader (h5py) sees it, against data-schemas/trajectories.md.
+add_test(NAME regression.schema_layout_h5py
+         COMMAND ${GRANFLOW_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/regression/check_layout.py $<TARGET_FILE:granflow>
+                 ${CMAKE_CURRENT_BINARY_DIR}/layout-scratch)
+set_tests_properties(regression.schema_layout_h5py PROPERTIES LABELS regression ENVIRONMENT "${GRANFLOW_TEST_ENV}")
+
+# MPI: 2 ranks. Open MPI refuses to run as root unless told; CI and Debian containers run as root.
+add_executable(test_parallel_write mpi/test_parallel_write.cpp)
+target_include_directories(test_parallel_write PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
+target_link_libraries(test_parallel_write PRIVATE granflow::schema GTest::gtest)
+add_test(NAME mpi.parallel_write_2_ranks
+         COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} 2 --oversubscribe ${MPIEXEC_PREFLAGS}
+                 $<TARGET_FILE:test_parallel_write> ${MPIEXEC_POSTFLAGS})
+set_tests_properties(mpi.parallel_write_2_ranks PROPERTIES LABELS mpi TIMEOUT 120 ENVIRONMENT
+  "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")

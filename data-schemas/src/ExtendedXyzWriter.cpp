@@ -20,7 +20,7 @@ void write_extended_xyz(const TrajectoryReader& r, const std::string& xyz_path, 
   if (m.fields.quality) props += ":quality:R:1";
   std::string extra;
   if (m.sheet)
-    extra = fmt::format(" measured_axes={} unmeasured_axis={} sheet_position={:.17g} sheet_thickness={:.17g}",
+    extra = fmt::format(" measured_axes={} unmeasured_axis={} sheet_position={} sheet_thickness={}",
                         to_string(m.axes), unmeasured_axis(m.axes), m.sheet->position, m.sheet->thickness);
 
   const std::string tmp = xyz_path + ".partial";
@@ -31,7 +31,7 @@ void write_extended_xyz(const TrajectoryReader& r, const std::string& xyz_path, 
     for (std::size_t i = 0; i < r.frame_count(); i += options.frame_stride) {
       Frame f = r.read_frame(i);
       o << f.size() << '\n';
-      o << fmt::format("Properties={} Time={:.17g} frame={} source={} units=d,tau{}\n", props, f.time, f.index,
+      o << fmt::format("Properties={} Time={} frame={} source={} units=d,tau{}\n", props, f.time, f.index,
                        to_string(m.source), extra);
       for (std::size_t k = 0; k < f.size(); ++k) {
         line.clear();

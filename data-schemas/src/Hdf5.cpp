@@ -117,6 +117,7 @@ std::vector<std::string> read_strings(hid_t obj, const char* name, bool scalar_o
   if (n < 0 || (scalar_only && n != 1))
     throw RuntimeFailure(std::string("attribute ") + name + " is not a single string");
   std::vector<std::string> out;
+  if (n == 0) return out;
   if (H5Tis_variable_str(ft.get()) > 0) {
     Handle t = utf8_string_type();
     std::vector<char*> ptrs(static_cast<std::size_t>(n), nullptr);

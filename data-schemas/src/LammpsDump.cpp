@@ -121,7 +121,8 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
         if (tok.size() == 3) lr.fail("a triclinic box", "orthogonal boxes only (granflow's silo is orthogonal)");
       }
       lr.expect_item("ATOMS");
-      auto names_sv = split(lr.line.substr(std::string("ITEM: ATOMS").size()));
+      const std::string atoms_header = lr.line.substr(std::string("ITEM: ATOMS").size());
+      auto names_sv = split(atoms_header);
       std::vector<std::string> names(names_sv.begin(), names_sv.end());
       if (!have_layout) {
         header = names;

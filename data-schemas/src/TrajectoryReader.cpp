@@ -129,8 +129,9 @@ struct TrajectoryReader::Impl {
       bad(d.path, "selected rows cannot be read: " + h5::error_stack(), "readable data (file truncated or damaged?)");
   }
 
-  template <class Reader>
-  Frame load(Reader&& read_one) const {
+  // Reads every declared field with read_one(dataset, vector); row_of(i) is the global row of entry i.
+  template <class Reader, class RowOf>
+  Frame load(Reader&& read_one, RowOf&& row_of) const {
     Frame f;
     read_one(id, f.id);
     read_one(position, f.position);
@@ -143,13 +144,15 @@ struct TrajectoryReader::Impl {
     const auto A = static_cast<std::size_t>(axis_count(meta.axes));
     for (std::size_t i = 0; i < f.position.size(); ++i)
       if (!std::isfinite(f.position[i]))
-        bad(L::kPosition, fmt::format("{} for particle id {}, component {}", f.position[i], f.id[i / A], i % A),
+        bad(L::kPosition,
+            fmt::format("{} at row {} (particle id {}), component {}", f.position[i], row_of(i / A), f.id[i / A], i % A),
             "finite positions (d)");
     return f;
   }
 
   Frame rows_range(std::uint64_t first, std::uint64_t count) const {
-    return load([&](const OpenDataset& d, auto& v) { read(d, first, count, v); });
+    return load([&](const OpenDataset& d, auto& v) { read(d, first, count, v); },
+                [first](std::size_t i) { return first + i; });
   }
 };
 
@@ -413,7 +416,8 @@ Track TrajectoryReader::read_particle(std::int64_t id) const {
   }
   Track t;
   t.id = id;
-  t.rows = I.load([&](const OpenDataset& d, auto& v) { I.read_points(d, rows, v); });
+  t.rows = I.load([&](const OpenDataset& d, auto& v) { I.read_points(d, rows, v); },
+                  [&rows](std::size_t i) { return rows[i]; });
   for (std::size_t k = 0; k < rows.size(); ++k) {
     if (t.rows.id[k] != id)
       I.bad(L::kParticleRow, fmt::format("row {} listed for particle {} holds id {}", rows[k], id, t.rows.id[k]),

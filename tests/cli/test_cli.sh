@@ -1,0 +1,101 @@
+#!/usr/bin/env bash
+# End-to-end tests of the `granflow` command line: exit codes (0 ok, 1 failure, 2 usage, 3 invalid input),
+# messages that name the file and field, and the convert/info/validate round trip.
+# Usage: test_cli.sh GRANFLOW_BINARY
+set -u
+G="$1"
+T=$(mktemp -d)
+trap 'rm -rf "$T"' EXIT
+pass=0
+fail=0
+
+# expect CODE PATTERN -- command...: runs it, checks the exit code and that stdout+stderr match PATTERN.
+expect() {
+  local code="$1" pattern="$2"
+  shift 3
+  local out rc
+  out=$("$@" 2>&1)
+  rc=$?
+  if [ "$rc" -eq "$code" ] && grep -Eq -- "$pattern" <<<"$out"; then
+    pass=$((pass + 1))
+  else
+    fail=$((fail + 1))
+    printf 'FAIL: %s\n  wanted exit %s and /%s/, got exit %s:\n%s\n' "$*" "$code" "$pattern" "$rc" "$out"
+  fi
+}
+
+# A LAMMPS-style dump (hand-written; the validation tests use one LAMMPS wrote itself).
+cat >"$T/dump.txt" <<'D'
+ITEM: TIMESTEP
+0
+ITEM: NUMBER OF ATOMS
+2
+ITEM: BOX BOUNDS ff ff ff
+0 10
+0 5
+0 5
+ITEM: ATOMS id type x y z vx vy vz radius
+1 1 1.5 0.5 2.5 0 0 -0.1 0.5
+2 1 2.5 1.5 2.5 0 0 -0.1 0.5
+ITEM: TIMESTEP
+1000
+ITEM: NUMBER OF ATOMS
+2
+ITEM: BOX BOUNDS ff ff ff
+0 10
+0 5
+0 5
+ITEM: ATOMS id type x y z vx vy vz radius
+1 1 1.4 0.5 2.5 0 0 -0.1 0.5
+2 1 2.4 1.5 2.5 0 0 -0.1 0.5
+D
+cat >"$T/tracks.csv" <<'D'
+frame,particle,x,y,ep
+0,1,40,100,0.05
+0,2,80,120,0.05
+1,1,40,101,0.05
+1,2,80,121,0.05
+D
+
+expect 2 "subcommand" -- "$G"
+expect 0 "info" -- "$G" --help
+expect 0 "--json" -- "$G" info --help
+expect 0 "invariant" -- "$G" validate --help
+expect 0 "LAMMPS" -- "$G" convert --help
+expect 0 "granflow 0\." -- "$G" --version
+expect 2 "FILE is required" -- "$G" info
+expect 2 "subcommand is required|frobnicate" -- "$G" frobnicate
+expect 2 "--no-such-flag" -- "$G" info --no-such-flag x.h5
+
+expect 0 "wrote .*sim.h5 \(2 frames, 4 rows\)" -- "$G" convert "$T/dump.txt" -o "$T/sim.h5" --dt 1e-4 --xdmf
+expect 0 "sim.h5: valid" -- "$G" validate "$T/sim.h5"
+expect 0 "frames +2" -- "$G" info "$T/sim.h5"
+expect 0 "time +0 \.\. 0\.1 tau" -- "$G" info "$T/sim.h5"
+expect 0 '"measured_axes": "xyz"' -- "$G" info --json "$T/sim.h5"
+expect 0 '"sheet": null' -- "$G" info --json "$T/sim.h5"
+expect 0 "dt_tau: 0.0001" -- "$G" info --json "$T/sim.h5"
+expect 0 "wrote .*sim.xyz" -- "$G" convert "$T/sim.h5" -o "$T/sim.xyz"
+expect 0 "Properties=id:I:1:pos:R:3:velo:R:3:radius:R:1 Time=0.1" -- cat "$T/sim.xyz"
+expect 0 "sim.h5:/rows/position" -- cat "$T/sim.xdmf"
+
+expect 0 "wrote .*exp.h5 \(2 frames, 4 rows\)" -- "$G" convert "$T/tracks.csv" -o "$T/exp.h5" \
+  --px-per-d 20 --fps 60 --rho-fluid 1000 --rho-grain 2500 --sheet-position 1.41 --sheet-thickness 0.1
+expect 0 "laser sheet +y = 1.41 d" -- "$G" info "$T/exp.h5"
+expect 0 "time +0 \.\. 1\.2786" -- "$G" info "$T/exp.h5"
+expect 0 "measured axes +x, z" -- "$G" info "$T/exp.h5"
+expect 0 "exp.h5: valid" -- "$G" validate "$T/exp.h5"
+expect 0 "unmeasured_axis=y sheet_position=1.41" -- sh -c "'$G' convert '$T/exp.h5' -o '$T/exp.xyz' && head -2 '$T/exp.xyz'"
+
+# Usage errors (exit 2) and invalid input (exit 3) name what is wrong.
+expect 2 "--sheet-position" -- "$G" convert "$T/tracks.csv" -o "$T/x.h5" --frames-per-tau 2
+expect 2 "extension must be .h5, .xdmf or .xyz" -- "$G" convert "$T/dump.txt" -o "$T/x.txt" --dt 1e-4
+expect 3 "dump.txt: line [0-9]+: no ITEM: TIME.*--dt" -- "$G" convert "$T/dump.txt" -o "$T/x.h5"
+expect 3 "missing.h5: \(file\): does not exist" -- "$G" info "$T/missing.h5"
+expect 3 "not an HDF5 file" -- "$G" validate "$T/tracks.csv"
+head -c 2000 "$T/sim.h5" >"$T/cut.h5"
+expect 3 "cut.h5.*truncated" -- "$G" validate "$T/cut.h5"
+test ! -e "$T/x.h5" && pass=$((pass + 1)) || { fail=$((fail + 1)); echo "FAIL: a failed convert left $T/x.h5"; }
+ls "$T"/*.partial >/dev/null 2>&1 && { fail=$((fail + 1)); echo "FAIL: .partial files left behind"; } || pass=$((pass + 1))
+
+echo "cli: $pass passed, $fail failed"
+[ "$fail" -eq 0 ]

@@ -1,0 +1,258 @@
+// Every corruption the reader and validator must refuse, each with a message naming the file, the field and
+// what is allowed. The tests damage files through the HDF5 C API (test code may know the layout; library code
+// outside data-schemas/src may not).
+#include <gtest/gtest.h>
+#include <hdf5.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+
+#include "TestSupport.hpp"
+#include "granflow/schema/TrajectoryReader.hpp"
+#include "granflow/schema/TrajectoryWriter.hpp"
+
+using namespace granflow;
+using namespace granflow::schema;
+using granflow::test::expect_input_error;
+using granflow::test::ScratchDir;
+
+namespace {
+
+class Corruption : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
+    path = dir.file("c.h5");
+    Metadata m = test::simulation_metadata();
+    write_trajectories(path, m, test::sample_frames(m, 6, 10));
+    validate_trajectories(path);  // intact to begin with
+  }
+  // Opens the file read-write for damage.
+  template <class Fn>
+  void damage(Fn&& fn) {
+    hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+    ASSERT_GE(f, 0);
+    fn(f);
+    H5Fclose(f);
+  }
+  void set_string_attr(hid_t f, const char* name, const char* value) {
+    H5Adelete(f, name);
+    hid_t t = H5Tcopy(H5T_C_S1);
+    H5Tset_size(t, H5T_VARIABLE);
+    hid_t s = H5Screate(H5S_SCALAR);
+    hid_t a = H5Acreate2(f, name, t, s, H5P_DEFAULT, H5P_DEFAULT);
+    H5Awrite(a, t, &value);
+    H5Aclose(a), H5Sclose(s), H5Tclose(t);
+  }
+  void set_int_attr(hid_t f, const char* name, std::int64_t v) {
+    hid_t a = H5Aopen(f, name, H5P_DEFAULT);
+    H5Awrite(a, H5T_NATIVE_INT64, &v);
+    H5Aclose(a);
+  }
+  template <class T>
+  void write_element(hid_t f, const char* dset, hsize_t row, hsize_t col, T value, hid_t type) {
+    hid_t d = H5Dopen2(f, dset, H5P_DEFAULT);
+    hid_t s = H5Dget_space(d);
+    int rank = H5Sget_simple_extent_ndims(s);
+    hsize_t coord[2] = {row, col};
+    H5Sselect_elements(s, H5S_SELECT_SET, 1, coord);
+    hsize_t one = 1;
+    hid_t ms = H5Screate_simple(1, &one, nullptr);
+    (void)rank;
+    ASSERT_GE(H5Dwrite(d, type, ms, s, H5P_DEFAULT, &value), 0);
+    H5Sclose(ms), H5Sclose(s), H5Dclose(d);
+  }
+  ScratchDir dir;
+  std::string path;
+};
+
+}  // namespace
+
+TEST_F(Corruption, MissingFileAndDirectory) {
+  expect_input_error([&] { TrajectoryReader r(dir.file("nope.h5")); }, {"nope.h5", "does not exist"});
+  expect_input_error([&] { TrajectoryReader r(dir.path().string()); }, {"is a directory"});
+}
+
+TEST_F(Corruption, NotHdf5) {
+  std::ofstream(dir.file("text.h5")) << "frame,particle,x,y\n0,1,2,3\n";
+  expect_input_error([&] { TrajectoryReader r(dir.file("text.h5")); }, {"text.h5", "not an HDF5 file", "allowed"});
+  std::ofstream(dir.file("empty.h5")).close();
+  expect_input_error([&] { TrajectoryReader r(dir.file("empty.h5")); }, {"empty.h5", "not an HDF5 file"});
+}
+
+TEST_F(Corruption, Truncated) {
+  const auto size = std::filesystem::file_size(path);
+  for (double fraction : {0.9, 0.5}) {
+    const auto cut = dir.file("cut.h5");
+    std::filesystem::copy_file(path, cut, std::filesystem::copy_options::overwrite_existing);
+    std::filesystem::resize_file(cut, static_cast<std::uintmax_t>(fraction * static_cast<double>(size)));
+    expect_input_error([&] { validate_trajectories(cut); }, {"cut.h5", "truncated"});
+  }
+}
+
+TEST_F(Corruption, AnotherSchema) {
+  damage([&](hid_t f) { set_string_attr(f, "schema", "someone.elses.format"); });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"attribute schema", "someone.elses.format", "granflow.trajectories"});
+}
+
+TEST_F(Corruption, NoSchemaAttribute) {
+  damage([&](hid_t f) { H5Adelete(f, "schema"); });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"attribute schema", "missing"});
+}
+
+TEST_F(Corruption, NewerVersion) {
+  damage([&](hid_t f) { set_int_attr(f, "schema_version", 2); });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"schema_version", "2", "newer granflow"});
+}
+
+TEST_F(Corruption, UnfinishedFile) {
+  damage([&](hid_t f) { set_int_attr(f, "complete", 0); });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"complete", "did not finish"});
+}
+
+TEST_F(Corruption, MissingDataset) {
+  damage([&](hid_t f) { H5Ldelete(f, "/rows/position", H5P_DEFAULT); });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"/rows/position", "missing"});
+}
+
+TEST_F(Corruption, MissingParticleIndex) {
+  damage([&](hid_t f) { H5Ldelete(f, "/particles/row", H5P_DEFAULT); });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"/particles/row", "missing"});
+}
+
+TEST_F(Corruption, InconsistentLengths) {
+  damage([&](hid_t f) {
+    hid_t d = H5Dopen2(f, "/rows/velocity", H5P_DEFAULT);
+    hsize_t dims[2] = {7, 3};
+    H5Dset_extent(d, dims);
+    H5Dclose(d);
+  });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"/rows/velocity", "7 rows", "the same number of rows"});
+}
+
+TEST_F(Corruption, WrongColumnCount) {
+  damage([&](hid_t f) {
+    H5Ldelete(f, "/rows/position", H5P_DEFAULT);
+    hsize_t dims[2] = {10, 2};
+    hid_t s = H5Screate_simple(2, dims, nullptr);
+    hid_t d = H5Dcreate2(f, "/rows/position", H5T_IEEE_F64LE, s, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    H5Dclose(d), H5Sclose(s);
+  });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"/rows/position", "2 columns", "3 columns"});
+}
+
+TEST_F(Corruption, WrongType) {
+  damage([&](hid_t f) {
+    H5Ldelete(f, "/frames/time", H5P_DEFAULT);
+    hsize_t n = 6;
+    hid_t s = H5Screate_simple(1, &n, nullptr);
+    hid_t d = H5Dcreate2(f, "/frames/time", H5T_STD_I32LE, s, H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT);
+    H5Dclose(d), H5Sclose(s);
+  });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"/frames/time", "integer type", "floating point"});
+}
+
+TEST_F(Corruption, NonMonotonicTimes) {
+  damage([&](hid_t f) { write_element(f, "/frames/time", 3, 0, 0.6, H5T_NATIVE_DOUBLE); });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"/frames/time", "frame 3", "strictly increasing"});
+}
+
+TEST_F(Corruption, NaNTime) {
+  damage([&](hid_t f) { write_element(f, "/frames/time", 0, 0, std::nan(""), H5T_NATIVE_DOUBLE); });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"/frames/time", "nan", "finite"});
+}
+
+TEST_F(Corruption, DecreasingOffsets) {
+  damage([&](hid_t f) { write_element(f, "/frames/row_offset", 2, 0, std::uint64_t{1}, H5T_NATIVE_UINT64); });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"/frames/row_offset", "decreases"});
+}
+
+TEST_F(Corruption, NaNPosition) {
+  damage([&](hid_t f) { write_element(f, "/rows/position", 12, 1, std::nan(""), H5T_NATIVE_DOUBLE); });
+  TrajectoryReader r(path);  // structure is fine; the row is refused when read
+  expect_input_error([&] { r.read_frame(1); }, {"/rows/position", "nan", "finite positions"});
+  expect_input_error([&] { validate_trajectories(path); }, {"/rows/position", "nan", "row 12"});
+}
+
+TEST_F(Corruption, DuplicateIdInFrame) {
+  damage([&](hid_t f) { write_element(f, "/rows/id", 1, 0, std::int64_t{1000}, H5T_NATIVE_INT64); });
+  expect_input_error([&] { validate_trajectories(path); }, {"/rows/id", "1000", "twice in frame 0"});
+}
+
+TEST_F(Corruption, UnknownFlagBits) {
+  damage([&](hid_t f) { write_element(f, "/rows/flags", 5, 0, std::uint8_t{0x80}, H5T_NATIVE_UINT8); });
+  expect_input_error([&] { validate_trajectories(path); }, {"/rows/flags", "0x80", "bit 0 (frozen)"});
+}
+
+TEST_F(Corruption, NonPositiveDiameter) {
+  damage([&](hid_t f) { write_element(f, "/rows/diameter", 4, 0, -1.0, H5T_NATIVE_DOUBLE); });
+  expect_input_error([&] { validate_trajectories(path); }, {"/rows/diameter", "-1", "> 0"});
+}
+
+TEST_F(Corruption, ParticleAfterRemoval) {
+  // Row 0 of frame 0 is particle 1000, present in every frame: flag it removed in frame 0.
+  damage([&](hid_t f) { write_element(f, "/rows/flags", 0, 0, std::uint8_t{kRemoved}, H5T_NATIVE_UINT8); });
+  expect_input_error([&] { validate_trajectories(path); }, {"particle id 1000", "after its removal in frame 0"});
+}
+
+TEST_F(Corruption, ParticleIndexInconsistent) {
+  damage([&](hid_t f) { write_element(f, "/particles/row", 0, 0, std::uint64_t{1}, H5T_NATIVE_UINT64); });
+  expect_input_error([&] { validate_trajectories(path); }, {"/particles/row"});
+}
+
+TEST_F(Corruption, SheetMissingOnTwoAxisFile) {
+  damage([&](hid_t f) { set_string_attr(f, "measured_axes", "xz"); });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"sheet_axis", "missing"});
+}
+
+TEST_F(Corruption, UnknownSourceAndUnits) {
+  damage([&](hid_t f) { set_string_attr(f, "source", "guesswork"); });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"attribute source", "guesswork", "experiment, simulation or rendered"});
+}
+
+TEST_F(Corruption, WrongUnitAttribute) {
+  damage([&](hid_t f) {
+    hid_t d = H5Dopen2(f, "/rows/position", H5P_DEFAULT);
+    set_string_attr(d, "unit", "px");
+    H5Dclose(d);
+  });
+  expect_input_error([&] { validate_trajectories(path); }, {"/rows/position@unit", "'px'", "'d'"});
+}
+
+TEST(WriterRefuses, BadFramesAndMetadata) {
+  ScratchDir dir;
+  Metadata m = test::simulation_metadata();
+  auto frames = test::sample_frames(m, 3, 4);
+  {
+    TrajectoryWriter w(dir.file("w.h5"), m);
+    Frame bad = frames[0];
+    bad.position[4] = std::nan("");
+    expect_input_error([&] { w.append_frame(bad); }, {"/rows/position", "nan", "finite"});
+    bad = frames[0];
+    bad.velocity.pop_back();
+    expect_input_error([&] { w.append_frame(bad); }, {"/rows/velocity", "values"});
+    bad = frames[0];
+    bad.id[1] = bad.id[0];
+    expect_input_error([&] { w.append_frame(bad); }, {"appears twice"});
+    bad = frames[0];
+    bad.uncertainty = {0.1f};
+    expect_input_error([&] { w.append_frame(bad); }, {"/rows/uncertainty", "does not declare"});
+    w.append_frame(frames[1]);
+    expect_input_error([&] { w.append_frame(frames[0]); }, {"/frames/time", "strictly increasing"});
+    w.append_frame(frames[2]);
+    w.finish();
+  }
+  EXPECT_EQ(TrajectoryReader(dir.file("w.h5")).frame_count(), 2u);
+  Metadata two = test::experiment_metadata();
+  two.sheet.reset();
+  expect_input_error([&] { TrajectoryWriter w(dir.file("x.h5"), two); }, {"sheet", "missing"});
+  two = test::experiment_metadata();
+  two.sheet->thickness = 0;
+  expect_input_error([&] { TrajectoryWriter w(dir.file("x.h5"), two); }, {"sheet_thickness", "> 0"});
+  two = test::experiment_metadata();
+  two.fields.angular_velocity = true;
+  expect_input_error([&] { TrajectoryWriter w(dir.file("x.h5"), two); }, {"angular", "xyz"});
+  expect_input_error([&] { TrajectoryWriter w(dir.file("no/such/dir/x.h5"), m); }, {"cannot be created"});
+  EXPECT_FALSE(std::filesystem::exists(dir.file("x.h5")));
+}
