@@ -1,5 +1,6 @@
 #include "Hdf5.hpp"
 
+#include <algorithm>
 #include <mutex>
 
 #include "granflow/schema/Error.hpp"
@@ -32,7 +33,11 @@ std::string error_stack() {
   std::string out;
   H5Ewalk2(H5E_DEFAULT, H5E_WALK_DOWNWARD, collect, &out);
   H5Eclear2(H5E_DEFAULT);
-  return out.empty() ? std::string("no HDF5 error detail") : out;
+  if (out.empty()) return "no HDF5 error detail";
+  // Keep the outermost and the innermost entries: what failed, and the detail that explains it.
+  const auto first = out.find("; "), last = out.rfind("; ");
+  if (first != std::string::npos && first != last) out = out.substr(0, first) + "; ...; " + out.substr(last + 2);
+  return out;
 }
 
 hid_t check(hid_t status, const std::string& what) {
@@ -45,9 +50,13 @@ bool has_attribute(hid_t obj, const char* name) { return H5Aexists(obj, name) > 
 namespace {
 Handle scalar_space() { return dataspace(check(H5Screate(H5S_SCALAR), "H5Screate")); }
 
-Handle utf8_string_type() {
+// Fixed-length, null-padded UTF-8 strings of `size` bytes. Schema v1 stores no variable-length data: variable-
+// length strings live in HDF5's global heap, whose reader in HDF5 1.10 overflows buffers on damaged files
+// (found by tests/fuzz); fixed-length strings are read with plain bounds-checked copies.
+Handle utf8_string_type(std::size_t size) {
   Handle t = datatype(check(H5Tcopy(H5T_C_S1), "H5Tcopy"));
-  check(H5Tset_size(t.get(), H5T_VARIABLE), "H5Tset_size");
+  check(H5Tset_size(t.get(), std::max<std::size_t>(size, 1)), "H5Tset_size");
+  check(H5Tset_strpad(t.get(), H5T_STR_NULLPAD), "H5Tset_strpad");
   check(H5Tset_cset(t.get(), H5T_CSET_UTF8), "H5Tset_cset");
   return t;
 }
@@ -80,21 +89,23 @@ bool read_number(hid_t obj, const char* name, T& value, H5T_class_t want) {
 }  // namespace
 
 void write_attribute(hid_t obj, const char* name, const std::string& value) {
-  Handle t = utf8_string_type();
+  Handle t = utf8_string_type(value.size());
   Handle space = scalar_space();
   Handle a = recreate(obj, name, t.get(), space.get());
-  const char* p = value.c_str();
-  check(H5Awrite(a.get(), t.get(), &p), std::string("writing attribute ") + name);
+  std::string buf = value.empty() ? std::string(1, '\0') : value;
+  check(H5Awrite(a.get(), t.get(), buf.data()), std::string("writing attribute ") + name);
 }
 
 void write_attribute(hid_t obj, const char* name, const std::vector<std::string>& values) {
-  Handle t = utf8_string_type();
+  std::size_t len = 1;
+  for (const auto& v : values) len = std::max(len, v.size());
+  Handle t = utf8_string_type(len);
   hsize_t n = values.size();
   Handle space = dataspace(check(H5Screate_simple(1, &n, nullptr), "H5Screate_simple"));
   Handle a = recreate(obj, name, t.get(), space.get());
-  std::vector<const char*> ptrs;
-  for (const auto& v : values) ptrs.push_back(v.c_str());
-  if (!ptrs.empty()) check(H5Awrite(a.get(), t.get(), ptrs.data()), std::string("writing attribute ") + name);
+  std::string buf(len * values.size(), '\0');
+  for (std::size_t i = 0; i < values.size(); ++i) buf.replace(i * len, values[i].size(), values[i]);
+  if (!values.empty()) check(H5Awrite(a.get(), t.get(), buf.data()), std::string("writing attribute ") + name);
 }
 
 void write_attribute(hid_t obj, const char* name, double value) { write_number(obj, name, value); }
@@ -118,26 +129,21 @@ std::vector<std::string> read_strings(hid_t obj, const char* name, bool scalar_o
     throw RuntimeFailure(std::string("attribute ") + name + " is not a single string");
   std::vector<std::string> out;
   if (n == 0) return out;
-  if (H5Tis_variable_str(ft.get()) > 0) {
-    Handle t = utf8_string_type();
-    std::vector<char*> ptrs(static_cast<std::size_t>(n), nullptr);
-    check(H5Aread(a.get(), t.get(), ptrs.data()), std::string("reading attribute ") + name);
-    for (char* p : ptrs) out.emplace_back(p ? p : "");
-    Handle space = dataspace(check(H5Aget_space(a.get()), "H5Aget_space"));
-    H5Dvlen_reclaim(t.get(), space.get(), H5P_DEFAULT, ptrs.data());
-  } else {  // fixed-length strings (h5py np.bytes_, other writers)
-    std::size_t len = H5Tget_size(ft.get());
-    if (len == 0 || len > (1u << 24)) throw RuntimeFailure(std::string("attribute ") + name + " has a bad string size");
-    Handle t = datatype(check(H5Tcopy(H5T_C_S1), "H5Tcopy"));
-    check(H5Tset_size(t.get(), len), "H5Tset_size");
-    std::vector<char> buf(len * static_cast<std::size_t>(n) + 1, '\0');
-    check(H5Aread(a.get(), t.get(), buf.data()), std::string("reading attribute ") + name);
-    for (hssize_t i = 0; i < n; ++i) {
-      const char* p = buf.data() + static_cast<std::size_t>(i) * len;
-      std::size_t l = 0;
-      while (l < len && p[l] != '\0') ++l;
-      out.emplace_back(p, l);
-    }
+  if (H5Tis_variable_str(ft.get()) != 0)
+    throw RuntimeFailure(std::string("attribute ") + name +
+                         " is a variable-length string (schema v1 stores fixed-length strings only)");
+  const std::size_t len = H5Tget_size(ft.get());
+  if (len == 0 || len > (std::size_t{1} << 26) || static_cast<std::size_t>(n) > (std::size_t{1} << 26) / len)
+    throw RuntimeFailure(std::string("attribute ") + name + " has an implausible string size");
+  Handle t = utf8_string_type(len);
+  check(H5Tset_cset(t.get(), H5Tget_cset(ft.get())), "H5Tset_cset");  // ASCII or UTF-8, as stored
+  std::vector<char> buf(len * static_cast<std::size_t>(n), '\0');
+  check(H5Aread(a.get(), t.get(), buf.data()), std::string("reading attribute ") + name);
+  for (hssize_t i = 0; i < n; ++i) {
+    const char* p = buf.data() + static_cast<std::size_t>(i) * len;
+    std::size_t l = 0;
+    while (l < len && p[l] != '\0') ++l;
+    out.emplace_back(p, l);
   }
   return out;
 }

@@ -123,6 +123,8 @@ TrajectoryWriter::TrajectoryWriter(std::string path, Metadata metadata, WriterOp
   I.meta.created_utc = utc_now();
 
   Handle fapl = h5::plist(check(H5Pcreate(H5P_FILE_ACCESS), "H5Pcreate"));
+  // HDF5 1.8 format or later: attributes larger than 64 KiB (a long scene configuration) are allowed.
+  check(H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V18, H5F_LIBVER_LATEST), "H5Pset_libver_bounds");
   I.dxpl = h5::plist(check(H5Pcreate(H5P_DATASET_XFER), "H5Pcreate"));
   if (I.opt.comm != MPI_COMM_NULL) {
     MPI_Comm_rank(I.opt.comm, &I.rank);

@@ -22,12 +22,27 @@ out = os.path.join(scratch, "layout.h5")
 subprocess.run([granflow, "-q", "convert", dump, "-o", out, "--dt", "2e-4"], check=True)
 
 failures = []
+
+
 def check(cond, what):
     if not cond:
         failures.append(what)
 
+
+def text(v):
+    """Schema v1 strings are fixed-length UTF-8: h5py returns them as bytes."""
+    if isinstance(v, (bytes, np.bytes_)):
+        return v.decode("utf-8")
+    if isinstance(v, np.ndarray):
+        return [text(x) for x in v]
+    return v
+
 with h5py.File(out, "r") as h:
-    a = h.attrs
+    raw = h.attrs
+    a = {k: text(raw[k]) for k in raw}
+    for k in raw:
+        if raw[k].dtype.kind in "SUO":
+            check(h5py.check_string_dtype(raw[k].dtype).length is not None, f"attribute {k} fixed-length")
     check(a["schema"] == "granflow.trajectories", "schema attribute")
     check(int(a["schema_version"]) == 1, "schema_version")
     check(int(a["complete"]) == 1, "complete")
@@ -59,9 +74,9 @@ with h5py.File(out, "r") as h:
         d = h[path]
         check(d.dtype == dtype, f"{path} dtype {d.dtype}")
         check(d.shape == shape, f"{path} shape {d.shape}")
-        check(d.attrs.get("unit") == unit, f"{path} unit {d.attrs.get('unit')}")
+        check(text(d.attrs.get("unit")) == unit, f"{path} unit {d.attrs.get('unit')}")
     for path in ("rows/position", "rows/velocity"):
-        check(h[path].attrs.get("axes") == "x,y,z", f"{path} axes")
+        check(text(h[path].attrs.get("axes")) == "x,y,z", f"{path} axes")
         check(h[path].chunks is not None and h[path].compression == "gzip", f"{path} chunked+gzip")
         check(h[path].maxshape[0] is None, f"{path} extendible")
     check(list(h["frames/row_offset"][:]) == [0, 3, 5], "CSR offsets")

@@ -5,6 +5,7 @@
 #include <hdf5.h>
 
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 
@@ -39,10 +40,10 @@ class Corruption : public ::testing::Test {
   void set_string_attr(hid_t f, const char* name, const char* value) {
     H5Adelete(f, name);
     hid_t t = H5Tcopy(H5T_C_S1);
-    H5Tset_size(t, H5T_VARIABLE);
+    H5Tset_size(t, std::strlen(value));
     hid_t s = H5Screate(H5S_SCALAR);
     hid_t a = H5Acreate2(f, name, t, s, H5P_DEFAULT, H5P_DEFAULT);
-    H5Awrite(a, t, &value);
+    H5Awrite(a, t, value);
     H5Aclose(a), H5Sclose(s), H5Tclose(t);
   }
   void set_int_attr(hid_t f, const char* name, std::int64_t v) {
@@ -204,6 +205,20 @@ TEST_F(Corruption, ParticleIndexInconsistent) {
 TEST_F(Corruption, SheetMissingOnTwoAxisFile) {
   damage([&](hid_t f) { set_string_attr(f, "measured_axes", "xz"); });
   expect_input_error([&] { TrajectoryReader r(path); }, {"sheet_axis", "missing"});
+}
+
+TEST_F(Corruption, VariableLengthStringRefused) {
+  damage([&](hid_t f) {
+    H5Adelete(f, "producer");
+    hid_t t = H5Tcopy(H5T_C_S1);
+    H5Tset_size(t, H5T_VARIABLE);
+    hid_t s = H5Screate(H5S_SCALAR);
+    hid_t a = H5Acreate2(f, "producer", t, s, H5P_DEFAULT, H5P_DEFAULT);
+    const char* v = "someone";
+    H5Awrite(a, t, &v);
+    H5Aclose(a), H5Sclose(s), H5Tclose(t);
+  });
+  expect_input_error([&] { TrajectoryReader r(path); }, {"attribute producer", "variable-length string"});
 }
 
 TEST_F(Corruption, UnknownSourceAndUnits) {
