@@ -109,7 +109,8 @@ int from_lammps(const Opts& o) {
 
 int from_csv(const Opts& o) {
   if (std::isnan(o.sheet_position))
-    throw CLI::RequiredError("--sheet-position (the laser sheet's coordinate along the unmeasured axis, in d)");
+    throw CLI::RequiredError(
+        "--sheet-position (the laser sheet's coordinate along the unmeasured axis, in d)");
   tracking::Calibration c;
   c.px_per_d = o.px_per_d;
   c.plane = *schema::axes_from_string(o.sheet_plane);
@@ -126,11 +127,14 @@ int from_csv(const Opts& o) {
   if (o.frames_per_tau > 0) {
     c.frame_interval_tau = 1.0 / o.frames_per_tau;
     c.tau_seconds = o.tau_seconds > 0 ? o.tau_seconds
-                                      : tracking::tau_seconds(o.d_metres, o.g, o.rho_fluid, o.rho_grain > 0 ? o.rho_grain : 1);
+                                      : tracking::tau_seconds(o.d_metres, o.g, o.rho_fluid,
+                                                              o.rho_grain > 0 ? o.rho_grain : 1);
   } else if (o.fps > 0) {
     if (!(o.rho_grain > 0))
-      throw CLI::RequiredError("--rho-grain (with --fps: grain density, kg/m^3, for g_eff = g(1 - rho_fluid/rho_grain))");
-    c.tau_seconds = o.tau_seconds > 0 ? o.tau_seconds : tracking::tau_seconds(o.d_metres, o.g, o.rho_fluid, o.rho_grain);
+      throw CLI::RequiredError(
+          "--rho-grain (with --fps: grain density, kg/m^3, for g_eff = g(1 - rho_fluid/rho_grain))");
+    c.tau_seconds =
+        o.tau_seconds > 0 ? o.tau_seconds : tracking::tau_seconds(o.d_metres, o.g, o.rho_fluid, o.rho_grain);
     c.frame_interval_tau = tracking::Calibration::interval_from_fps(o.fps, c.tau_seconds);
   } else {
     throw CLI::RequiredError("--frames-per-tau or --fps (how camera frames map to time)");
@@ -163,47 +167,80 @@ int from_h5(const Opts& o, const std::string& kind) {
 
 Runner add_convert(CLI::App& app) {
   auto o = std::make_shared<Opts>();
-  app.add_option("INPUT", o->inputs, "input files: LAMMPS text dumps (in time order), one trackpy CSV, or one .h5")
+  app.add_option("INPUT", o->inputs,
+                 "input files: LAMMPS text dumps (in time order), one trackpy CSV, or one .h5")
       ->required();
-  app.add_option("-o,--output", o->output, "output: .h5 (trajectories), .xdmf (ParaView) or .xyz (OVITO)")->required();
+  app.add_option("-o,--output", o->output, "output: .h5 (trajectories), .xdmf (ParaView) or .xyz (OVITO)")
+      ->required();
   app.add_option("--from", o->from, "input format (default: from extension / content)")
       ->check(CLI::IsMember({"auto", "lammps", "csv", "h5"}));
   app.add_flag("--xdmf", o->xdmf, "with a .h5 output, also write its XDMF sidecar");
   auto* lmp = "LAMMPS dumps";
-  app.add_option("--dt", o->dt, "tau per LAMMPS timestep (needed unless the dump has ITEM: TIME)")->group(lmp)
+  app.add_option("--dt", o->dt, "tau per LAMMPS timestep (needed unless the dump has ITEM: TIME)")
+      ->group(lmp)
       ->check(CLI::PositiveNumber);
-  app.add_option("--length-per-d", o->length_per_d, "LAMMPS length units per particle diameter d")->group(lmp)
-      ->capture_default_str()->check(CLI::PositiveNumber);
-  app.add_option("--time-per-tau", o->time_per_tau, "LAMMPS time units per tau = sqrt(d/g)")->group(lmp)
-      ->capture_default_str()->check(CLI::PositiveNumber);
+  app.add_option("--length-per-d", o->length_per_d, "LAMMPS length units per particle diameter d")
+      ->group(lmp)
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--time-per-tau", o->time_per_tau, "LAMMPS time units per tau = sqrt(d/g)")
+      ->group(lmp)
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   auto* units = "Units recorded in the output";
-  app.add_option("--d-metres", o->d_metres, "particle diameter d in metres")->group(units)->capture_default_str()
+  app.add_option("--d-metres", o->d_metres, "particle diameter d in metres")
+      ->group(units)
+      ->capture_default_str()
       ->check(CLI::PositiveNumber);
   app.add_option("--tau-seconds", o->tau_seconds,
                  "tau in seconds (default sqrt(d/g_eff), g_eff = g(1 - rho_fluid/rho_grain))")
-      ->group(units)->check(CLI::PositiveNumber);
-  app.add_option("--g", o->g, "gravitational acceleration, m/s^2")->group(units)->capture_default_str()
+      ->group(units)
+      ->check(CLI::PositiveNumber);
+  app.add_option("--g", o->g, "gravitational acceleration, m/s^2")
+      ->group(units)
+      ->capture_default_str()
       ->check(CLI::PositiveNumber);
   auto* csv = "Tracked CSV (trackpy columns frame, particle, x, y [, ep, mass])";
-  app.add_option("--px-per-d", o->px_per_d, "pixels per particle diameter")->group(csv)->capture_default_str()
+  app.add_option("--px-per-d", o->px_per_d, "pixels per particle diameter")
+      ->group(csv)
+      ->capture_default_str()
       ->check(CLI::PositiveNumber);
-  app.add_option("--frames-per-tau", o->frames_per_tau, "camera frames per tau")->group(csv)->check(CLI::PositiveNumber);
+  app.add_option("--frames-per-tau", o->frames_per_tau, "camera frames per tau")
+      ->group(csv)
+      ->check(CLI::PositiveNumber);
   app.add_option("--fps", o->fps, "camera frame rate in Hz (with --rho-grain [--rho-fluid]: tau from g_eff)")
-      ->group(csv)->check(CLI::PositiveNumber);
-  app.add_option("--rho-fluid", o->rho_fluid, "interstitial fluid density, kg/m^3")->group(csv)
-      ->check(CLI::NonNegativeNumber);
-  app.add_option("--rho-grain", o->rho_grain, "grain density, kg/m^3")->group(csv)->check(CLI::PositiveNumber);
-  app.add_option("--sheet-plane", o->sheet_plane, "xz (sheet at y = y_s; columns = z) or xy (sheet at z = z_s)")
-      ->group(csv)->capture_default_str()->check(CLI::IsMember({"xz", "xy"}));
-  app.add_option("--sheet-position", o->sheet_position, "sheet coordinate along the unmeasured axis, in d")->group(csv);
-  app.add_option("--sheet-thickness", o->sheet_thickness, "sheet thickness in d")->group(csv)->capture_default_str()
+      ->group(csv)
       ->check(CLI::PositiveNumber);
-  app.add_option("--origin-px", o->origin_px, "reference pixel ROW COL")->group(csv)->expected(2)->capture_default_str();
-  app.add_option("--origin-d", o->origin_d, "its physical coordinates X H (H = z or y), in d")->group(csv)->expected(2)
+  app.add_option("--rho-fluid", o->rho_fluid, "interstitial fluid density, kg/m^3")
+      ->group(csv)
+      ->check(CLI::NonNegativeNumber);
+  app.add_option("--rho-grain", o->rho_grain, "grain density, kg/m^3")
+      ->group(csv)
+      ->check(CLI::PositiveNumber);
+  app.add_option("--sheet-plane", o->sheet_plane,
+                 "xz (sheet at y = y_s; columns = z) or xy (sheet at z = z_s)")
+      ->group(csv)
+      ->capture_default_str()
+      ->check(CLI::IsMember({"xz", "xy"}));
+  app.add_option("--sheet-position", o->sheet_position, "sheet coordinate along the unmeasured axis, in d")
+      ->group(csv);
+  app.add_option("--sheet-thickness", o->sheet_thickness, "sheet thickness in d")
+      ->group(csv)
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--origin-px", o->origin_px, "reference pixel ROW COL")
+      ->group(csv)
+      ->expected(2)
+      ->capture_default_str();
+  app.add_option("--origin-d", o->origin_d, "its physical coordinates X H (H = z or y), in d")
+      ->group(csv)
+      ->expected(2)
       ->capture_default_str();
   app.add_flag("--rows-upward", o->rows_upward, "image rows grow upwards (along +x)")->group(csv);
-  app.add_flag("--columns-reversed", o->columns_reversed, "image columns grow against the horizontal axis")->group(csv);
-  app.add_option("--stride", o->stride, "extended XYZ: write every n-th frame")->capture_default_str()
+  app.add_flag("--columns-reversed", o->columns_reversed, "image columns grow against the horizontal axis")
+      ->group(csv);
+  app.add_option("--stride", o->stride, "extended XYZ: write every n-th frame")
+      ->capture_default_str()
       ->check(CLI::PositiveNumber);
 
   return [o] {
@@ -214,11 +251,13 @@ Runner add_convert(CLI::App& app) {
     if (from == "h5") {
       rc = from_h5(*o, to);
     } else {
-      if (to != "h5") throw CLI::ValidationError("--output", "LAMMPS dumps and CSV convert to a .h5 file first");
+      if (to != "h5")
+        throw CLI::ValidationError("--output", "LAMMPS dumps and CSV convert to a .h5 file first");
       if (from == "csv" && o->inputs.size() != 1) throw CLI::ValidationError("INPUT", "give one CSV file");
       rc = from == "lammps" ? from_lammps(*o) : from_csv(*o);
     }
-    spdlog::info("convert took {:.3f} s", std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    spdlog::info("convert took {:.3f} s",
+                 std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
     return rc;
   };
 }

@@ -14,7 +14,8 @@ Runner add_info(CLI::App& app) {
   auto o = std::make_shared<Opts>();
   app.add_option("FILE", o->file, "trajectory file (.h5)")->required();
   app.add_flag("--json", o->json, "print one JSON object (includes the full configuration)");
-  app.add_flag("--partial", o->partial, "also open an unfinished file (a running or crashed producer's .partial)");
+  app.add_flag("--partial", o->partial,
+               "also open an unfinished file (a running or crashed producer's .partial)");
   return [o] {
     schema::ReaderOptions ro;
     ro.allow_partial = o->partial;

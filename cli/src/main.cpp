@@ -15,8 +15,9 @@ int main(int argc, char** argv) {
   spdlog::set_default_logger(log);
   spdlog::set_pattern("granflow: %^%l%$: %v");
 
-  CLI::App app{"granflow: granular-flow experiments and DEM simulations side by side.\n"
-               "Trajectories of both live in one HDF5 schema (data-schemas/trajectories.md)."};
+  CLI::App app{
+      "granflow: granular-flow experiments and DEM simulations side by side.\n"
+      "Trajectories of both live in one HDF5 schema (data-schemas/trajectories.md)."};
   app.set_version_flag("--version", std::string("granflow ") + granflow::version());
   app.require_subcommand(1);
   bool quiet = false;
@@ -26,7 +27,8 @@ int main(int argc, char** argv) {
     CLI::App* sub = app.add_subcommand(name, help);
     runners[sub] = add(*sub);
   };
-  reg("info", "Summarise a trajectory file: schema, source, frames, particles, time range, units, axes, provenance",
+  reg("info",
+      "Summarise a trajectory file: schema, source, frames, particles, time range, units, axes, provenance",
       add_info);
   reg("validate", "Check every invariant of the trajectory schema; exit 0 or 3 naming the first violation",
       add_validate);

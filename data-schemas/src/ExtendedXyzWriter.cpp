@@ -1,5 +1,5 @@
-#include <filesystem>
 #include <fmt/format.h>
+#include <filesystem>
 #include <fstream>
 
 #include "granflow/schema/Error.hpp"
@@ -41,11 +41,14 @@ void write_extended_xyz(const TrajectoryReader& r, const std::string& xyz_path, 
         } else {  // put measured axes in place and the sheet position in the unmeasured one
           p[0] = f.position[2 * k];
           const double second = f.position[2 * k + 1];
-          if (m.axes == Axes::XZ) p[1] = m.sheet->position, p[2] = second;
-          else p[1] = second, p[2] = m.sheet->position;
+          if (m.axes == Axes::XZ)
+            p[1] = m.sheet->position, p[2] = second;
+          else
+            p[1] = second, p[2] = m.sheet->position;
         }
         fmt::format_to(std::back_inserter(line), "{} {:.10g} {:.10g} {:.10g}", f.id[k], p[0], p[1], p[2]);
-        for (int c = 0; c < (m.fields.velocity ? A : 0); ++c) fmt::format_to(std::back_inserter(line), " {:.10g}", f.velocity[A * k + c]);
+        for (int c = 0; c < (m.fields.velocity ? A : 0); ++c)
+          fmt::format_to(std::back_inserter(line), " {:.10g}", f.velocity[A * k + c]);
         for (int c = 0; c < (m.fields.angular_velocity ? 3 : 0); ++c)
           fmt::format_to(std::back_inserter(line), " {:.10g}", f.angular_velocity[3 * k + c]);
         if (m.fields.diameter) fmt::format_to(std::back_inserter(line), " {:.10g}", 0.5 * f.diameter[k]);

@@ -1,8 +1,8 @@
 #include "FrameCheck.hpp"
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <cmath>
-#include <fmt/format.h>
 #include <vector>
 
 #include "Layout.hpp"
@@ -11,10 +11,12 @@
 namespace granflow::schema::detail {
 
 namespace {
-void expect_size(const std::string& file, const char* field, std::size_t have, std::size_t want, bool declared) {
+void expect_size(const std::string& file, const char* field, std::size_t have, std::size_t want,
+                 bool declared) {
   if (have == want) return;
   if (!declared)
-    throw InputError(file, field, fmt::format("{} values given but the file does not declare this field", have),
+    throw InputError(file, field,
+                     fmt::format("{} values given but the file does not declare this field", have),
                      "no values (declare the field in Metadata::fields)");
   throw InputError(file, field, fmt::format("{} values", have), fmt::format("{} (rows x components)", want));
 }
@@ -30,10 +32,12 @@ void check_metadata(const Metadata& m, const std::string& file) {
     throw InputError(file, "sheet", "missing for a two-axis (laser-sheet) file",
                      fmt::format("sheet position and thickness along {}", unmeasured_axis(m.axes)));
   if (A == 3 && m.sheet)
-    throw InputError(file, "sheet", "given for a file that measures x, y and z", "no sheet for measured_axes xyz");
+    throw InputError(file, "sheet", "given for a file that measures x, y and z",
+                     "no sheet for measured_axes xyz");
   if (m.sheet) {
     if (!std::isfinite(m.sheet->position))
-      throw InputError(file, layout::kAttrSheetPosition, fmt::format("{}", m.sheet->position), "a finite number (d)");
+      throw InputError(file, layout::kAttrSheetPosition, fmt::format("{}", m.sheet->position),
+                       "a finite number (d)");
     if (!(m.sheet->thickness > 0) || !std::isfinite(m.sheet->thickness))
       throw InputError(file, layout::kAttrSheetThickness, fmt::format("{}", m.sheet->thickness),
                        "a finite thickness > 0 (d)");
@@ -44,9 +48,12 @@ void check_metadata(const Metadata& m, const std::string& file) {
   if (!(m.d_metres > 0) || !std::isfinite(m.d_metres))
     throw InputError(file, layout::kAttrDMetres, fmt::format("{}", m.d_metres), "a finite length > 0 (m)");
   if (!(m.tau_seconds > 0) || !std::isfinite(m.tau_seconds))
-    throw InputError(file, layout::kAttrTauSeconds, fmt::format("{}", m.tau_seconds), "a finite time > 0 (s)");
-  if (m.producer.empty()) throw InputError(file, layout::kAttrProducer, "empty", "the name of the producing program");
-  if (m.configuration_format != "yaml" && m.configuration_format != "json" && m.configuration_format != "text")
+    throw InputError(file, layout::kAttrTauSeconds, fmt::format("{}", m.tau_seconds),
+                     "a finite time > 0 (s)");
+  if (m.producer.empty())
+    throw InputError(file, layout::kAttrProducer, "empty", "the name of the producing program");
+  if (m.configuration_format != "yaml" && m.configuration_format != "json" &&
+      m.configuration_format != "text")
     throw InputError(file, layout::kAttrConfigurationFormat, m.configuration_format, "yaml, json or text");
   if (m.fields.quality && m.quality_definition.empty())
     throw InputError(file, std::string(layout::kQuality) + "@" + layout::kAttrQualityDefinition, "empty",
@@ -58,8 +65,8 @@ void check_frame_shape(const Frame& f, const Metadata& m, const std::string& fil
   const auto A = static_cast<std::size_t>(axis_count(m.axes));
   expect_size(file, layout::kPosition, f.position.size(), n * A, true);
   expect_size(file, layout::kVelocity, f.velocity.size(), m.fields.velocity ? n * A : 0, m.fields.velocity);
-  expect_size(file, layout::kAngularVelocity, f.angular_velocity.size(), m.fields.angular_velocity ? n * 3 : 0,
-              m.fields.angular_velocity);
+  expect_size(file, layout::kAngularVelocity, f.angular_velocity.size(),
+              m.fields.angular_velocity ? n * 3 : 0, m.fields.angular_velocity);
   expect_size(file, layout::kDiameter, f.diameter.size(), m.fields.diameter ? n : 0, m.fields.diameter);
   expect_size(file, layout::kFlags, f.flags.size(), m.fields.flags ? n : 0, m.fields.flags);
   expect_size(file, layout::kUncertainty, f.uncertainty.size(), m.fields.uncertainty ? n * A : 0,
@@ -86,27 +93,32 @@ void check_frame_values(const Frame& f, const Metadata& m, const std::string& fi
   finite_rows(f.angular_velocity, 3, layout::kAngularVelocity, "rad/tau");
   for (std::size_t r = 0; r < f.diameter.size(); ++r)
     if (!(f.diameter[r] > 0) || !std::isfinite(f.diameter[r]))
-      throw InputError(file, layout::kDiameter, fmt::format("{} at {}", f.diameter[r], where(frame_no, first_row + r, f.id[r])),
+      throw InputError(file, layout::kDiameter,
+                       fmt::format("{} at {}", f.diameter[r], where(frame_no, first_row + r, f.id[r])),
                        "finite diameters > 0 (d)");
   for (std::size_t r = 0; r < f.flags.size(); ++r)
     if (f.flags[r] & ~kKnownFlags)
-      throw InputError(file, layout::kFlags, fmt::format("{:#04x} at {}", f.flags[r], where(frame_no, first_row + r, f.id[r])),
+      throw InputError(file, layout::kFlags,
+                       fmt::format("{:#04x} at {}", f.flags[r], where(frame_no, first_row + r, f.id[r])),
                        "bit 0 (frozen) and bit 1 (removed) only");
   for (std::size_t i = 0; i < f.uncertainty.size(); ++i)
     if (!(f.uncertainty[i] >= 0) || !std::isfinite(f.uncertainty[i]))
-      throw InputError(file, layout::kUncertainty,
-                       fmt::format("{} at {}", f.uncertainty[i], where(frame_no, first_row + i / A, f.id[i / A])),
-                       "finite standard deviations >= 0 (d)");
+      throw InputError(
+          file, layout::kUncertainty,
+          fmt::format("{} at {}", f.uncertainty[i], where(frame_no, first_row + i / A, f.id[i / A])),
+          "finite standard deviations >= 0 (d)");
   for (std::size_t r = 0; r < f.quality.size(); ++r)
     if (!(f.quality[r] >= 0) || !std::isfinite(f.quality[r]))
-      throw InputError(file, layout::kQuality, fmt::format("{} at {}", f.quality[r], where(frame_no, first_row + r, f.id[r])),
+      throw InputError(file, layout::kQuality,
+                       fmt::format("{} at {}", f.quality[r], where(frame_no, first_row + r, f.id[r])),
                        "finite scores >= 0");
   if (n > 1) {
     std::vector<std::int64_t> ids(f.id);
     std::sort(ids.begin(), ids.end());
     auto dup = std::adjacent_find(ids.begin(), ids.end());
     if (dup != ids.end())
-      throw InputError(file, layout::kId, fmt::format("particle id {} appears twice in frame {}", *dup, frame_no),
+      throw InputError(file, layout::kId,
+                       fmt::format("particle id {} appears twice in frame {}", *dup, frame_no),
                        "each id at most once per frame");
   }
 }

@@ -36,7 +36,8 @@ std::string error_stack() {
   if (out.empty()) return "no HDF5 error detail";
   // Keep the outermost and the innermost entries: what failed, and the detail that explains it.
   const auto first = out.find("; "), last = out.rfind("; ");
-  if (first != std::string::npos && first != last) out = out.substr(0, first) + "; ...; " + out.substr(last + 2);
+  if (first != std::string::npos && first != last)
+    out = out.substr(0, first) + "; ...; " + out.substr(last + 2);
   return out;
 }
 
@@ -45,14 +46,18 @@ hid_t check(hid_t status, const std::string& what) {
   return status;
 }
 
-bool has_attribute(hid_t obj, const char* name) { return H5Aexists(obj, name) > 0; }
+bool has_attribute(hid_t obj, const char* name) {
+  return H5Aexists(obj, name) > 0;
+}
 
 namespace {
-Handle scalar_space() { return dataspace(check(H5Screate(H5S_SCALAR), "H5Screate")); }
+Handle scalar_space() {
+  return dataspace(check(H5Screate(H5S_SCALAR), "H5Screate"));
+}
 
-// Fixed-length, null-padded UTF-8 strings of `size` bytes. Schema v1 stores no variable-length data: variable-
-// length strings live in HDF5's global heap, whose reader in HDF5 1.10 overflows buffers on damaged files
-// (found by tests/fuzz); fixed-length strings are read with plain bounds-checked copies.
+// Fixed-length, null-padded UTF-8 strings of `size` bytes. Schema v1 stores no variable-length data:
+// variable- length strings live in HDF5's global heap, whose reader in HDF5 1.10 overflows buffers on damaged
+// files (found by tests/fuzz); fixed-length strings are read with plain bounds-checked copies.
 Handle utf8_string_type(std::size_t size) {
   Handle t = datatype(check(H5Tcopy(H5T_C_S1), "H5Tcopy"));
   check(H5Tset_size(t.get(), std::max<std::size_t>(size, 1)), "H5Tset_size");
@@ -105,11 +110,16 @@ void write_attribute(hid_t obj, const char* name, const std::vector<std::string>
   Handle a = recreate(obj, name, t.get(), space.get());
   std::string buf(len * values.size(), '\0');
   for (std::size_t i = 0; i < values.size(); ++i) buf.replace(i * len, values[i].size(), values[i]);
-  if (!values.empty()) check(H5Awrite(a.get(), t.get(), buf.data()), std::string("writing attribute ") + name);
+  if (!values.empty())
+    check(H5Awrite(a.get(), t.get(), buf.data()), std::string("writing attribute ") + name);
 }
 
-void write_attribute(hid_t obj, const char* name, double value) { write_number(obj, name, value); }
-void write_attribute(hid_t obj, const char* name, std::int64_t value) { write_number(obj, name, value); }
+void write_attribute(hid_t obj, const char* name, double value) {
+  write_number(obj, name, value);
+}
+void write_attribute(hid_t obj, const char* name, std::int64_t value) {
+  write_number(obj, name, value);
+}
 
 bool read_attribute(hid_t obj, const char* name, double& value) {
   return read_number(obj, name, value, H5T_FLOAT);
@@ -123,7 +133,8 @@ std::vector<std::string> read_strings(hid_t obj, const char* name, bool scalar_o
   Handle a = attribute(check(H5Aopen(obj, name, H5P_DEFAULT), std::string("opening attribute ") + name));
   Handle ft = datatype(check(H5Aget_type(a.get()), "H5Aget_type"));
   Handle s = dataspace(check(H5Aget_space(a.get()), "H5Aget_space"));
-  if (H5Tget_class(ft.get()) != H5T_STRING) throw RuntimeFailure(std::string("attribute ") + name + " is not a string");
+  if (H5Tget_class(ft.get()) != H5T_STRING)
+    throw RuntimeFailure(std::string("attribute ") + name + " is not a string");
   hssize_t n = H5Sget_simple_extent_npoints(s.get());
   if (n < 0 || (scalar_only && n != 1))
     throw RuntimeFailure(std::string("attribute ") + name + " is not a single string");

@@ -47,13 +47,27 @@ class Handle {
   herr_t (*close_)(hid_t) = nullptr;
 };
 
-inline Handle file(hid_t id) { return {id, H5Fclose}; }
-inline Handle group(hid_t id) { return {id, H5Gclose}; }
-inline Handle dataset(hid_t id) { return {id, H5Dclose}; }
-inline Handle dataspace(hid_t id) { return {id, H5Sclose}; }
-inline Handle plist(hid_t id) { return {id, H5Pclose}; }
-inline Handle attribute(hid_t id) { return {id, H5Aclose}; }
-inline Handle datatype(hid_t id) { return {id, H5Tclose}; }
+inline Handle file(hid_t id) {
+  return {id, H5Fclose};
+}
+inline Handle group(hid_t id) {
+  return {id, H5Gclose};
+}
+inline Handle dataset(hid_t id) {
+  return {id, H5Dclose};
+}
+inline Handle dataspace(hid_t id) {
+  return {id, H5Sclose};
+}
+inline Handle plist(hid_t id) {
+  return {id, H5Pclose};
+}
+inline Handle attribute(hid_t id) {
+  return {id, H5Aclose};
+}
+inline Handle datatype(hid_t id) {
+  return {id, H5Tclose};
+}
 
 // Throws RuntimeFailure("<what>: <HDF5 error stack>") when status < 0; returns status.
 hid_t check(hid_t status, const std::string& what);
@@ -62,17 +76,29 @@ hid_t check(hid_t status, const std::string& what);
 template <class T>
 hid_t native();
 template <>
-inline hid_t native<double>() { return H5T_NATIVE_DOUBLE; }
+inline hid_t native<double>() {
+  return H5T_NATIVE_DOUBLE;
+}
 template <>
-inline hid_t native<float>() { return H5T_NATIVE_FLOAT; }
+inline hid_t native<float>() {
+  return H5T_NATIVE_FLOAT;
+}
 template <>
-inline hid_t native<std::int64_t>() { return H5T_NATIVE_INT64; }
+inline hid_t native<std::int64_t>() {
+  return H5T_NATIVE_INT64;
+}
 template <>
-inline hid_t native<std::uint64_t>() { return H5T_NATIVE_UINT64; }
+inline hid_t native<std::uint64_t>() {
+  return H5T_NATIVE_UINT64;
+}
 template <>
-inline hid_t native<std::uint8_t>() { return H5T_NATIVE_UINT8; }
+inline hid_t native<std::uint8_t>() {
+  return H5T_NATIVE_UINT8;
+}
 template <>
-inline hid_t native<int>() { return H5T_NATIVE_INT; }
+inline hid_t native<int>() {
+  return H5T_NATIVE_INT;
+}
 
 // Attributes on any object (file root, group, dataset).
 bool has_attribute(hid_t obj, const char* name);

@@ -1,9 +1,9 @@
 #include "granflow/schema/LammpsDump.hpp"
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <charconv>
 #include <cmath>
-#include <fmt/format.h>
 #include <fstream>
 #include <numeric>
 #include <sstream>
@@ -28,9 +28,12 @@ struct LineReader {
     throw InputError(file, fmt::format("line {}", number), value, allowed);
   }
   void expect_item(const char* item) {
-    if (!next()) fail(fmt::format("file ends where 'ITEM: {}' was expected (truncated dump?)", item), "a complete dump frame");
+    if (!next())
+      fail(fmt::format("file ends where 'ITEM: {}' was expected (truncated dump?)", item),
+           "a complete dump frame");
     if (line.rfind(std::string("ITEM: ") + item, 0) != 0)
-      fail(fmt::format("'{}' where 'ITEM: {}' was expected", line.substr(0, 60), item), "the LAMMPS text dump layout");
+      fail(fmt::format("'{}' where 'ITEM: {}' was expected", line.substr(0, 60), item),
+           "the LAMMPS text dump layout");
   }
 };
 
@@ -91,12 +94,14 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
         if (!lr.next()) lr.fail("file ends after ITEM: TIME", "a number");
         double t;
         auto tok = split(lr.line);
-        if (tok.size() != 1 || !parse(tok[0], t)) lr.fail("'" + lr.line + "'", "the simulation time as one number");
+        if (tok.size() != 1 || !parse(tok[0], t))
+          lr.fail("'" + lr.line + "'", "the simulation time as one number");
         time = t;
         lr.expect_item("TIMESTEP");
       } else if (lr.line.rfind("ITEM: TIMESTEP", 0) != 0) {
-        lr.fail("'" + lr.line.substr(0, 60) + "'", "'ITEM: TIMESTEP' (is this a LAMMPS text dump? binary and "
-                                                    "compressed dumps are not read)");
+        lr.fail("'" + lr.line.substr(0, 60) + "'",
+                "'ITEM: TIMESTEP' (is this a LAMMPS text dump? binary and "
+                "compressed dumps are not read)");
       }
       if (!lr.next()) lr.fail("file ends after ITEM: TIMESTEP", "the timestep number");
       std::int64_t step;
@@ -118,7 +123,8 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
         auto tok = split(lr.line);
         if (tok.size() < 2 || tok.size() > 3 || !parse(tok[0], lo[a]) || !parse(tok[1], hi[a]))
           lr.fail("'" + lr.line + "'", "'lo hi' or 'lo hi tilt' numbers");
-        if (tok.size() == 3) lr.fail("a triclinic box", "orthogonal boxes only (granflow's silo is orthogonal)");
+        if (tok.size() == 3)
+          lr.fail("a triclinic box", "orthogonal boxes only (granflow's silo is orthogonal)");
       }
       lr.expect_item("ATOMS");
       const std::string atoms_header = lr.line.substr(std::string("ITEM: ATOMS").size());
@@ -132,7 +138,8 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
         };
         c_id = col("id");
         if (c_id < 0) lr.fail("no 'id' column", "dumps with an id column (dump custom ... id x y z)");
-        const char* kinds[][3] = {{"x", "y", "z"}, {"xu", "yu", "zu"}, {"xs", "ys", "zs"}, {"xsu", "ysu", "zsu"}};
+        const char* kinds[][3] = {
+            {"x", "y", "z"}, {"xu", "yu", "zu"}, {"xs", "ys", "zs"}, {"xsu", "ysu", "zsu"}};
         for (auto& k : kinds) {
           int a = col(k[0]), b = col(k[1]), c = col(k[2]);
           if (a >= 0 && b >= 0 && c >= 0) {
@@ -155,10 +162,13 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
         std::vector<int> used{c_id, c_pos[0], c_pos[1], c_pos[2]};
         if (columns.velocity) used.insert(used.end(), {c_vel[0], c_vel[1], c_vel[2]});
         if (columns.angular_velocity) used.insert(used.end(), {c_omega[0], c_omega[1], c_omega[2]});
-        if (columns.radius) used.push_back(c_radius);
-        else if (columns.diameter) used.push_back(c_diameter);
+        if (columns.radius)
+          used.push_back(c_radius);
+        else if (columns.diameter)
+          used.push_back(c_diameter);
         for (int i = 0; i < static_cast<int>(names.size()); ++i)
-          if (std::find(used.begin(), used.end(), i) == used.end()) columns.ignored.push_back(names[static_cast<std::size_t>(i)]);
+          if (std::find(used.begin(), used.end(), i) == used.end())
+            columns.ignored.push_back(names[static_cast<std::size_t>(i)]);
         fields = Fields{};
         fields.velocity = columns.velocity;
         fields.angular_velocity = columns.angular_velocity;
@@ -182,19 +192,21 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
       }
       const auto N = static_cast<std::size_t>(n);
       std::vector<std::int64_t> ids(N);
-      std::vector<double> pos(3 * N), vel(fields.velocity ? 3 * N : 0), om(fields.angular_velocity ? 3 * N : 0),
-          dia(fields.diameter ? N : 0);
+      std::vector<double> pos(3 * N), vel(fields.velocity ? 3 * N : 0),
+          om(fields.angular_velocity ? 3 * N : 0), dia(fields.diameter ? N : 0);
       for (std::size_t i = 0; i < N; ++i) {
         if (!lr.next())
           lr.fail(fmt::format("file ends after {} of {} atoms of timestep {} (truncated dump?)", i, N, step),
                   "as many atom lines as ITEM: NUMBER OF ATOMS says");
         auto tok = split(lr.line);
         if (tok.size() != names.size())
-          lr.fail(fmt::format("{} values on an atom line", tok.size()), fmt::format("{} ({})", names.size(), fmt::join(names, " ")));
+          lr.fail(fmt::format("{} values on an atom line", tok.size()),
+                  fmt::format("{} ({})", names.size(), fmt::join(names, " ")));
         auto num = [&](int c) {
           double v;
           if (!parse(tok[static_cast<std::size_t>(c)], v) || !std::isfinite(v))
-            lr.fail(fmt::format("'{}' in column {}", tok[static_cast<std::size_t>(c)], names[static_cast<std::size_t>(c)]),
+            lr.fail(fmt::format("'{}' in column {}", tok[static_cast<std::size_t>(c)],
+                                names[static_cast<std::size_t>(c)]),
                     "a finite number");
           return v;
         };
@@ -219,13 +231,15 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
           lr.fail(fmt::format("atom id {} twice in timestep {}", ids[k], step), "unique atom ids");
         f.id.push_back(ids[k]);
         f.position.insert(f.position.end(), pos.begin() + 3 * k, pos.begin() + 3 * k + 3);
-        if (fields.velocity) f.velocity.insert(f.velocity.end(), vel.begin() + 3 * k, vel.begin() + 3 * k + 3);
-        if (fields.angular_velocity) f.angular_velocity.insert(f.angular_velocity.end(), om.begin() + 3 * k, om.begin() + 3 * k + 3);
+        if (fields.velocity)
+          f.velocity.insert(f.velocity.end(), vel.begin() + 3 * k, vel.begin() + 3 * k + 3);
+        if (fields.angular_velocity)
+          f.angular_velocity.insert(f.angular_velocity.end(), om.begin() + 3 * k, om.begin() + 3 * k + 3);
         if (fields.diameter) f.diameter.push_back(dia[k]);
       }
       if (!frames.empty() && !(f.time > frames.back().time))
-        lr.fail(fmt::format("timestep {} (t = {} tau) does not come after timestep {} (t = {} tau)", step, f.time,
-                            frames.back().index, frames.back().time),
+        lr.fail(fmt::format("timestep {} (t = {} tau) does not come after timestep {} (t = {} tau)", step,
+                            f.time, frames.back().index, frames.back().time),
                 "increasing timesteps across frames and files (list the files in time order)");
       frames.push_back(std::move(f));
     }

@@ -1,7 +1,7 @@
 #include "ParticleIndex.hpp"
 
-#include <algorithm>
 #include <fmt/format.h>
+#include <algorithm>
 
 #include "Hdf5.hpp"
 #include "Layout.hpp"
@@ -15,7 +15,8 @@ using h5::Handle;
 
 namespace {
 template <class T>
-void write_1d(hid_t file, const char* path, hid_t file_type, const std::vector<T>& v, int deflate, std::size_t chunk) {
+void write_1d(hid_t file, const char* path, hid_t file_type, const std::vector<T>& v, int deflate,
+              std::size_t chunk) {
   hsize_t n = v.size();
   Handle space = h5::dataspace(check(H5Screate_simple(1, &n, nullptr), "H5Screate_simple"));
   Handle dcpl = h5::plist(check(H5Pcreate(H5P_DATASET_CREATE), "H5Pcreate"));
@@ -29,9 +30,12 @@ void write_1d(hid_t file, const char* path, hid_t file_type, const std::vector<T
   }
   Handle lcpl = h5::plist(check(H5Pcreate(H5P_LINK_CREATE), "H5Pcreate"));
   check(H5Pset_create_intermediate_group(lcpl.get(), 1), "H5Pset_create_intermediate_group");
-  Handle d = h5::dataset(check(H5Dcreate2(file, path, file_type, space.get(), lcpl.get(), dcpl.get(), H5P_DEFAULT),
-                               std::string("creating ") + path));
-  if (n > 0) check(H5Dwrite(d.get(), h5::native<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()), std::string("writing ") + path);
+  Handle d =
+      h5::dataset(check(H5Dcreate2(file, path, file_type, space.get(), lcpl.get(), dcpl.get(), H5P_DEFAULT),
+                        std::string("creating ") + path));
+  if (n > 0)
+    check(H5Dwrite(d.get(), h5::native<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()),
+          std::string("writing ") + path);
   h5::write_attribute(d.get(), L::kAttrUnit, std::string("1"));
 }
 }  // namespace
@@ -52,7 +56,8 @@ void write_particle_index(hid_t file, const std::vector<std::uint64_t>& frame_of
   std::vector<std::uint64_t> offset(unique.size() + 1, 0);
   std::vector<std::uint32_t> slot(R);
   for (std::uint64_t r = 0; r < R; ++r) {
-    auto p = static_cast<std::uint32_t>(std::lower_bound(unique.begin(), unique.end(), ids[r]) - unique.begin());
+    auto p =
+        static_cast<std::uint32_t>(std::lower_bound(unique.begin(), unique.end(), ids[r]) - unique.begin());
     slot[r] = p;
     ++offset[p + 1];
   }

@@ -20,9 +20,12 @@ std::vector<std::string> field_names(const Fields& f) {
 
 std::string axes_names(Axes a) {
   switch (a) {
-    case Axes::XYZ: return "x, y, z";
-    case Axes::XZ: return "x, z";
-    case Axes::XY: return "x, y";
+    case Axes::XYZ:
+      return "x, y, z";
+    case Axes::XZ:
+      return "x, z";
+    case Axes::XY:
+      return "x, y";
   }
   return "";
 }
@@ -46,7 +49,8 @@ std::string summary_json(const TrajectoryReader& r) {
     j["time_range"] = nullptr;
     j["frame_index_range"] = nullptr;
   }
-  j["units"] = {{"length", "d"}, {"time", "tau"}, {"d_in_metres", m.d_metres}, {"tau_in_seconds", m.tau_seconds}};
+  j["units"] = {
+      {"length", "d"}, {"time", "tau"}, {"d_in_metres", m.d_metres}, {"tau_in_seconds", m.tau_seconds}};
   j["measured_axes"] = to_string(m.axes);
   if (m.sheet)
     j["sheet"] = {{"axis", std::string(1, unmeasured_axis(m.axes))},
@@ -75,8 +79,9 @@ std::string summary_text(const TrajectoryReader& r) {
   s += fmt::format("frames          {}\n", r.frame_count());
   s += fmt::format("particles       {}\n", r.particle_count());
   s += fmt::format("rows            {}{}\n", r.row_count(),
-                   r.frame_count() ? fmt::format("  ({:.1f} per frame)", double(r.row_count()) / double(r.frame_count()))
-                                   : std::string());
+                   r.frame_count()
+                       ? fmt::format("  ({:.1f} per frame)", double(r.row_count()) / double(r.frame_count()))
+                       : std::string());
   if (r.frame_count())
     s += fmt::format("time            {:.6g} .. {:.6g} tau  (frame index {} .. {})\n", r.times().front(),
                      r.times().back(), r.frame_indices().front(), r.frame_indices().back());
@@ -85,8 +90,8 @@ std::string summary_text(const TrajectoryReader& r) {
   s += fmt::format("units           length d = {:g} m, time tau = {:g} s\n", m.d_metres, m.tau_seconds);
   s += fmt::format("measured axes   {}\n", axes_names(m.axes));
   if (m.sheet)
-    s += fmt::format("laser sheet     {} = {:g} d, thickness {:g} d ({} not measured)\n", unmeasured_axis(m.axes),
-                     m.sheet->position, m.sheet->thickness, unmeasured_axis(m.axes));
+    s += fmt::format("laser sheet     {} = {:g} d, thickness {:g} d ({} not measured)\n",
+                     unmeasured_axis(m.axes), m.sheet->position, m.sheet->thickness, unmeasured_axis(m.axes));
   auto names = field_names(m.fields);
   s += fmt::format("fields          {}\n", fmt::join(names, ", "));
   if (m.fields.quality) s += fmt::format("quality         {}\n", m.quality_definition);
@@ -96,8 +101,8 @@ std::string summary_text(const TrajectoryReader& r) {
   for (const auto& in : m.inputs) s += fmt::format("input           {}\n", in);
   std::size_t lines = 0;
   for (char c : m.configuration) lines += c == '\n';
-  s += fmt::format("configuration   {} ({} bytes, {} lines; `granflow info --json` prints it)\n", m.configuration_format,
-                   m.configuration.size(), lines + (m.configuration.empty() ? 0 : 1));
+  s += fmt::format("configuration   {} ({} bytes, {} lines; `granflow info --json` prints it)\n",
+                   m.configuration_format, m.configuration.size(), lines + (m.configuration.empty() ? 0 : 1));
   return s;
 }
 

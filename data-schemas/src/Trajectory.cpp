@@ -6,9 +6,12 @@ namespace granflow::schema {
 
 const char* to_string(Source s) {
   switch (s) {
-    case Source::Experiment: return "experiment";
-    case Source::Simulation: return "simulation";
-    case Source::Rendered: return "rendered";
+    case Source::Experiment:
+      return "experiment";
+    case Source::Simulation:
+      return "simulation";
+    case Source::Rendered:
+      return "rendered";
   }
   return "?";
 }
@@ -22,9 +25,12 @@ std::optional<Source> source_from_string(const std::string& s) {
 
 const char* to_string(Axes a) {
   switch (a) {
-    case Axes::XYZ: return "xyz";
-    case Axes::XZ: return "xz";
-    case Axes::XY: return "xy";
+    case Axes::XYZ:
+      return "xyz";
+    case Axes::XZ:
+      return "xz";
+    case Axes::XY:
+      return "xy";
   }
   return "?";
 }
@@ -36,22 +42,30 @@ std::optional<Axes> axes_from_string(const std::string& s) {
   return std::nullopt;
 }
 
-int axis_count(Axes a) { return a == Axes::XYZ ? 3 : 2; }
+int axis_count(Axes a) {
+  return a == Axes::XYZ ? 3 : 2;
+}
 
 int physical_axis(Axes a, int c) {
   switch (a) {
-    case Axes::XYZ: return c;
-    case Axes::XZ: return c == 0 ? 0 : 2;
-    case Axes::XY: return c;
+    case Axes::XYZ:
+      return c;
+    case Axes::XZ:
+      return c == 0 ? 0 : 2;
+    case Axes::XY:
+      return c;
   }
   return c;
 }
 
 char unmeasured_axis(Axes a) {
   switch (a) {
-    case Axes::XZ: return 'y';
-    case Axes::XY: return 'z';
-    default: return 0;
+    case Axes::XZ:
+      return 'y';
+    case Axes::XY:
+      return 'z';
+    default:
+      return 0;
   }
 }
 

@@ -1,14 +1,14 @@
 #include "granflow/schema/TrajectoryReader.hpp"
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
-#include <fmt/format.h>
 #include <fstream>
 
+#include "FrameCheck.hpp"
 #include "Hdf5.hpp"
 #include "Layout.hpp"
-#include "FrameCheck.hpp"
 #include "ReaderDetail.hpp"
 #include "granflow/schema/Error.hpp"
 
@@ -23,20 +23,25 @@ namespace detail {
 namespace {
 const char* class_name(H5T_class_t c) {
   switch (c) {
-    case H5T_INTEGER: return "integer";
-    case H5T_FLOAT: return "floating point";
-    case H5T_STRING: return "string";
-    default: return "another type class";
+    case H5T_INTEGER:
+      return "integer";
+    case H5T_FLOAT:
+      return "floating point";
+    case H5T_STRING:
+      return "string";
+    default:
+      return "another type class";
   }
 }
 }  // namespace
 
-void OpenDataset::open(hid_t file, const std::string& path_in_file, const std::string& file_name, H5T_class_t want,
-                       int want_rank, hsize_t want_cols) {
+void OpenDataset::open(hid_t file, const std::string& path_in_file, const std::string& file_name,
+                       H5T_class_t want, int want_rank, hsize_t want_cols) {
   path = path_in_file;
   hid_t d = H5Dopen2(file, path.c_str(), H5P_DEFAULT);
   if (d < 0)
-    throw InputError(file_name, path, "cannot be opened: " + h5::error_stack(), "a readable dataset (file damaged?)");
+    throw InputError(file_name, path, "cannot be opened: " + h5::error_stack(),
+                     "a readable dataset (file damaged?)");
   dset = h5::dataset(d);
   std::vector<hsize_t> dims;
   try {
@@ -46,9 +51,11 @@ void OpenDataset::open(hid_t file, const std::string& path_in_file, const std::s
   }
   H5T_class_t cls = h5::type_class(d);
   if (cls != want)
-    throw InputError(file_name, path, fmt::format("has {} type", class_name(cls)), fmt::format("{} values", class_name(want)));
+    throw InputError(file_name, path, fmt::format("has {} type", class_name(cls)),
+                     fmt::format("{} values", class_name(want)));
   if (static_cast<int>(dims.size()) != want_rank)
-    throw InputError(file_name, path, fmt::format("has rank {}", dims.size()), fmt::format("rank {}", want_rank));
+    throw InputError(file_name, path, fmt::format("has rank {}", dims.size()),
+                     fmt::format("rank {}", want_rank));
   if (want_rank == 2 && dims[1] != want_cols)
     throw InputError(file_name, path, fmt::format("has {} columns", dims[1]),
                      fmt::format("{} columns (one per measured axis or component)", want_cols));
@@ -77,7 +84,8 @@ struct TrajectoryReader::Impl {
   std::vector<std::int64_t> particle_ids;
   std::vector<std::uint64_t> particle_offsets;
 
-  [[noreturn]] void bad(const std::string& field, const std::string& value, const std::string& allowed) const {
+  [[noreturn]] void bad(const std::string& field, const std::string& value,
+                        const std::string& allowed) const {
     throw InputError(path, field, value, allowed);
   }
 
@@ -122,11 +130,13 @@ struct TrajectoryReader::Impl {
         if (two_d) coords.push_back(c);
       }
     Handle fspace = h5::dataspace(check(H5Dget_space(d.dset.get()), "H5Dget_space"));
-    check(H5Sselect_elements(fspace.get(), H5S_SELECT_SET, which.size() * d.cols, coords.data()), "selecting rows");
+    check(H5Sselect_elements(fspace.get(), H5S_SELECT_SET, which.size() * d.cols, coords.data()),
+          "selecting rows");
     hsize_t n = which.size() * d.cols;
     Handle mspace = h5::dataspace(check(H5Screate_simple(1, &n, nullptr), "H5Screate_simple"));
     if (H5Dread(d.dset.get(), h5::native<T>(), mspace.get(), fspace.get(), H5P_DEFAULT, out.data()) < 0)
-      bad(d.path, "selected rows cannot be read: " + h5::error_stack(), "readable data (file truncated or damaged?)");
+      bad(d.path, "selected rows cannot be read: " + h5::error_stack(),
+          "readable data (file truncated or damaged?)");
   }
 
   // Reads every declared field with read_one(dataset, vector); row_of(i) is the global row of entry i.
@@ -145,7 +155,8 @@ struct TrajectoryReader::Impl {
     for (std::size_t i = 0; i < f.position.size(); ++i)
       if (!std::isfinite(f.position[i]))
         bad(L::kPosition,
-            fmt::format("{} at row {} (particle id {}), component {}", f.position[i], row_of(i / A), f.id[i / A], i % A),
+            fmt::format("{} at row {} (particle id {}), component {}", f.position[i], row_of(i / A),
+                        f.id[i / A], i % A),
             "finite positions (d)");
     return f;
   }
@@ -156,13 +167,15 @@ struct TrajectoryReader::Impl {
   }
 };
 
-TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions options) : impl_(std::make_unique<Impl>()) {
+TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions options)
+    : impl_(std::make_unique<Impl>()) {
   h5::silence_errors();
   auto& I = *impl_;
   I.path = path;
   {
     std::error_code ec;
-    if (!std::filesystem::exists(path, ec)) I.bad("(file)", "does not exist", "an existing trajectory file (.h5)");
+    if (!std::filesystem::exists(path, ec))
+      I.bad("(file)", "does not exist", "an existing trajectory file (.h5)");
     if (std::filesystem::is_directory(path, ec)) I.bad("(file)", "is a directory", "a trajectory file (.h5)");
     std::ifstream probe(path, std::ios::binary);
     if (!probe) I.bad("(file)", "cannot be read (permissions?)", "a readable file");
@@ -177,26 +190,32 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
   if (f < 0) {
     std::string stack = h5::error_stack();
     if (stack.find("truncated") != std::string::npos)
-      I.bad("(file)", "is truncated: " + stack, "a complete HDF5 file (copy it again, or rerun its producer)");
+      I.bad("(file)", "is truncated: " + stack,
+            "a complete HDF5 file (copy it again, or rerun its producer)");
     I.bad("(file)", "cannot be opened as HDF5: " + stack, "an intact HDF5 file");
   }
   I.file = h5::file(f);
   const hid_t F = I.file.get();
 
   // Header: schema, version, completeness.
-  auto schema = I.attr<std::string>(L::kAttrSchema, "granflow.trajectories (is this a granflow trajectory file?)");
+  auto schema =
+      I.attr<std::string>(L::kAttrSchema, "granflow.trajectories (is this a granflow trajectory file?)");
   if (schema != kSchemaName)
-    I.bad("attribute schema", "'" + schema + "'", std::string(kSchemaName) + " (this is another kind of file)");
+    I.bad("attribute schema", "'" + schema + "'",
+          std::string(kSchemaName) + " (this is another kind of file)");
   I.version = I.attr<std::int64_t>(L::kAttrVersion, "an integer schema version");
   if (I.version > kSchemaVersion)
     I.bad("attribute schema_version", std::to_string(I.version),
-          fmt::format("up to {}: the file was written by a newer granflow; upgrade granflow to read it", kSchemaVersion));
+          fmt::format("up to {}: the file was written by a newer granflow; upgrade granflow to read it",
+                      kSchemaVersion));
   if (I.version < 1) I.bad("attribute schema_version", std::to_string(I.version), "1");
   I.complete = I.attr<std::int64_t>(L::kAttrComplete, "0 or 1") == 1;
-  std::int64_t committed = I.attr<std::int64_t>(L::kAttrFramesCommitted, "the number of committed frames (>= 0)");
+  std::int64_t committed =
+      I.attr<std::int64_t>(L::kAttrFramesCommitted, "the number of committed frames (>= 0)");
   if (committed < 0) I.bad("attribute frames_committed", std::to_string(committed), ">= 0");
   if (!I.complete && !options.allow_partial)
-    I.bad("attribute complete", fmt::format("0: the producer did not finish this file ({} frames committed)", committed),
+    I.bad("attribute complete",
+          fmt::format("0: the producer did not finish this file ({} frames committed)", committed),
           "a finished file (or read it as partial: the frames committed so far)");
 
   // Metadata.
@@ -212,8 +231,8 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
   if (axis_count(m.axes) == 2) {
     auto sheet_axis = I.attr<std::string>(L::kAttrSheetAxis, "the axis normal to the sheet");
     if (sheet_axis != std::string(1, unmeasured_axis(m.axes)))
-      I.bad("attribute sheet_axis", "'" + sheet_axis + "'", std::string(1, unmeasured_axis(m.axes)) +
-                                                                " (the axis measured_axes leaves out)");
+      I.bad("attribute sheet_axis", "'" + sheet_axis + "'",
+            std::string(1, unmeasured_axis(m.axes)) + " (the axis measured_axes leaves out)");
     Sheet s;
     s.position = I.attr<double>(L::kAttrSheetPosition, "the sheet's position in d");
     s.thickness = I.attr<double>(L::kAttrSheetThickness, "the sheet's thickness in d");
@@ -274,9 +293,11 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
     I.bad(L::kRowOffset, fmt::format("{} values for {} frames", I.offset.length, stored_frames),
           "frame count + 1 values (CSR offsets)");
   if (I.complete && static_cast<std::uint64_t>(committed) != stored_frames)
-    I.bad("attribute frames_committed", fmt::format("{} in a complete file of {} frames", committed, stored_frames),
+    I.bad("attribute frames_committed",
+          fmt::format("{} in a complete file of {} frames", committed, stored_frames),
           "equal to the number of frames");
-  I.frames = static_cast<std::size_t>(std::min<std::uint64_t>(stored_frames, static_cast<std::uint64_t>(committed)));
+  I.frames =
+      static_cast<std::size_t>(std::min<std::uint64_t>(stored_frames, static_cast<std::uint64_t>(committed)));
   if (!I.complete && static_cast<std::uint64_t>(committed) > stored_frames)
     I.bad("attribute frames_committed", fmt::format("{} but only {} frames stored", committed, stored_frames),
           "at most the number of stored frames");
@@ -286,17 +307,19 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
   if (I.offsets[0] != 0) I.bad(L::kRowOffset, fmt::format("starts at {}", I.offsets[0]), "0 as first offset");
   for (std::size_t i = 0; i < I.frames; ++i) {
     if (I.offsets[i + 1] < I.offsets[i])
-      I.bad(L::kRowOffset, fmt::format("decreases at frame {} ({} after {})", i, I.offsets[i + 1], I.offsets[i]),
+      I.bad(L::kRowOffset,
+            fmt::format("decreases at frame {} ({} after {})", i, I.offsets[i + 1], I.offsets[i]),
             "non-decreasing offsets");
     if (!std::isfinite(I.times[i]))
       I.bad(L::kTime, fmt::format("{} at frame {}", I.times[i], i), "finite times (tau)");
     if (i > 0 && !(I.times[i] > I.times[i - 1]))
-      I.bad(L::kTime, fmt::format("{} at frame {} after {} at frame {}", I.times[i], i, I.times[i - 1], i - 1),
+      I.bad(L::kTime,
+            fmt::format("{} at frame {} after {} at frame {}", I.times[i], i, I.times[i - 1], i - 1),
             "strictly increasing times");
   }
   I.rows = I.offsets[I.frames];
-  for (OpenDataset* d : {&I.id, &I.position, &I.velocity, &I.angvel, &I.diameter, &I.flags, &I.uncertainty,
-                         &I.quality}) {
+  for (OpenDataset* d :
+       {&I.id, &I.position, &I.velocity, &I.angvel, &I.diameter, &I.flags, &I.uncertainty, &I.quality}) {
     if (!d->dset) continue;
     const bool ok = I.complete ? d->length == I.rows : d->length >= I.rows;
     if (!ok)
@@ -314,19 +337,22 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
       I.bad(L::kParticleRowOffset, fmt::format("{} values for {} particles", I.poffset.length, I.pid.length),
             "particle count + 1 values");
     if (I.prow.length != I.rows)
-      I.bad(L::kParticleRow, fmt::format("{} values for {} rows", I.prow.length, I.rows), "one value per row");
+      I.bad(L::kParticleRow, fmt::format("{} values for {} rows", I.prow.length, I.rows),
+            "one value per row");
     I.read(I.pid, 0, I.pid.length, I.particle_ids);
     I.read(I.poffset, 0, I.poffset.length, I.particle_offsets);
     if (I.particle_offsets.front() != 0 || I.particle_offsets.back() != I.rows)
-      I.bad(L::kParticleRowOffset, fmt::format("runs from {} to {}", I.particle_offsets.front(), I.particle_offsets.back()),
+      I.bad(L::kParticleRowOffset,
+            fmt::format("runs from {} to {}", I.particle_offsets.front(), I.particle_offsets.back()),
             fmt::format("0 to the row count {}", I.rows));
     for (std::size_t p = 0; p + 1 < I.particle_offsets.size(); ++p)
       if (I.particle_offsets[p + 1] < I.particle_offsets[p])
         I.bad(L::kParticleRowOffset, fmt::format("decreases at particle {}", p), "non-decreasing offsets");
     for (std::size_t p = 1; p < I.particle_ids.size(); ++p)
       if (I.particle_ids[p] <= I.particle_ids[p - 1])
-        I.bad(L::kParticleId, fmt::format("not increasing at entry {} ({} after {})", p, I.particle_ids[p],
-                                          I.particle_ids[p - 1]),
+        I.bad(L::kParticleId,
+              fmt::format("not increasing at entry {} ({} after {})", p, I.particle_ids[p],
+                          I.particle_ids[p - 1]),
               "strictly increasing ids");
   }
 }
@@ -335,15 +361,33 @@ TrajectoryReader::~TrajectoryReader() = default;
 TrajectoryReader::TrajectoryReader(TrajectoryReader&&) noexcept = default;
 TrajectoryReader& TrajectoryReader::operator=(TrajectoryReader&&) noexcept = default;
 
-const std::string& TrajectoryReader::path() const { return impl_->path; }
-const Metadata& TrajectoryReader::metadata() const { return impl_->meta; }
-int TrajectoryReader::schema_version() const { return static_cast<int>(impl_->version); }
-bool TrajectoryReader::complete() const { return impl_->complete; }
-std::size_t TrajectoryReader::frame_count() const { return impl_->frames; }
-std::uint64_t TrajectoryReader::row_count() const { return impl_->rows; }
-const std::vector<double>& TrajectoryReader::times() const { return impl_->times; }
-const std::vector<std::int64_t>& TrajectoryReader::frame_indices() const { return impl_->indices; }
-const std::vector<std::uint64_t>& TrajectoryReader::row_offsets() const { return impl_->offsets; }
+const std::string& TrajectoryReader::path() const {
+  return impl_->path;
+}
+const Metadata& TrajectoryReader::metadata() const {
+  return impl_->meta;
+}
+int TrajectoryReader::schema_version() const {
+  return static_cast<int>(impl_->version);
+}
+bool TrajectoryReader::complete() const {
+  return impl_->complete;
+}
+std::size_t TrajectoryReader::frame_count() const {
+  return impl_->frames;
+}
+std::uint64_t TrajectoryReader::row_count() const {
+  return impl_->rows;
+}
+const std::vector<double>& TrajectoryReader::times() const {
+  return impl_->times;
+}
+const std::vector<std::int64_t>& TrajectoryReader::frame_indices() const {
+  return impl_->indices;
+}
+const std::vector<std::uint64_t>& TrajectoryReader::row_offsets() const {
+  return impl_->offsets;
+}
 
 std::size_t TrajectoryReader::particle_count() const {
   if (impl_->complete) return impl_->particle_ids.size();
@@ -369,7 +413,8 @@ Frame TrajectoryReader::read_rows(std::uint64_t first, std::uint64_t count) cons
 Frame TrajectoryReader::read_frame(std::size_t i) const {
   auto& I = *impl_;
   if (i >= I.frames)
-    throw InputError(I.path, "frame", std::to_string(i), fmt::format("0..{}", I.frames == 0 ? 0 : I.frames - 1));
+    throw InputError(I.path, "frame", std::to_string(i),
+                     fmt::format("0..{}", I.frames == 0 ? 0 : I.frames - 1));
   Frame f = I.rows_range(I.offsets[i], I.offsets[i + 1] - I.offsets[i]);
   f.time = I.times[i];
   f.index = I.indices[i];
@@ -401,18 +446,21 @@ Track TrajectoryReader::read_particle(std::int64_t id) const {
   if (I.complete) {
     auto it = std::lower_bound(I.particle_ids.begin(), I.particle_ids.end(), id);
     if (it == I.particle_ids.end() || *it != id)
-      throw InputError(I.path, "particle id", std::to_string(id), "an id present in the file (see granflow info)");
+      throw InputError(I.path, "particle id", std::to_string(id),
+                       "an id present in the file (see granflow info)");
     auto p = static_cast<std::size_t>(it - I.particle_ids.begin());
     I.read(I.prow, I.particle_offsets[p], I.particle_offsets[p + 1] - I.particle_offsets[p], rows);
     for (std::uint64_t r : rows)
-      if (r >= I.rows) I.bad(L::kParticleRow, fmt::format("row {} out of range", r), fmt::format("< {}", I.rows));
+      if (r >= I.rows)
+        I.bad(L::kParticleRow, fmt::format("row {} out of range", r), fmt::format("< {}", I.rows));
   } else {  // partial file: no index yet, scan the ids
     std::vector<std::int64_t> ids;
     I.read(I.id, 0, I.rows, ids);
     for (std::uint64_t r = 0; r < I.rows; ++r)
       if (ids[r] == id) rows.push_back(r);
     if (rows.empty())
-      throw InputError(I.path, "particle id", std::to_string(id), "an id present in the file (see granflow info)");
+      throw InputError(I.path, "particle id", std::to_string(id),
+                       "an id present in the file (see granflow info)");
   }
   Track t;
   t.id = id;
@@ -420,7 +468,8 @@ Track TrajectoryReader::read_particle(std::int64_t id) const {
                   [&rows](std::size_t i) { return rows[i]; });
   for (std::size_t k = 0; k < rows.size(); ++k) {
     if (t.rows.id[k] != id)
-      I.bad(L::kParticleRow, fmt::format("row {} listed for particle {} holds id {}", rows[k], id, t.rows.id[k]),
+      I.bad(L::kParticleRow,
+            fmt::format("row {} listed for particle {} holds id {}", rows[k], id, t.rows.id[k]),
             "an index consistent with /rows/id");
     auto fr = static_cast<std::uint64_t>(std::upper_bound(I.offsets.begin(), I.offsets.end(), rows[k]) -
                                          I.offsets.begin() - 1);

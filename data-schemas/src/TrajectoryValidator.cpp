@@ -25,7 +25,8 @@ void check_unit(hid_t file, const std::string& name, const char* path, const cha
   } catch (const RuntimeFailure&) {
   }
   if (!ok || have != unit)
-    throw InputError(name, std::string(path) + "@unit", ok ? "'" + have + "'" : "missing", std::string("'") + unit + "'");
+    throw InputError(name, std::string(path) + "@unit", ok ? "'" + have + "'" : "missing",
+                     std::string("'") + unit + "'");
   if (!axes) return;
   ok = false;
   try {
@@ -33,7 +34,8 @@ void check_unit(hid_t file, const std::string& name, const char* path, const cha
   } catch (const RuntimeFailure&) {
   }
   if (!ok || have != axes)
-    throw InputError(name, std::string(path) + "@axes", ok ? "'" + have + "'" : "missing", std::string("'") + axes + "'");
+    throw InputError(name, std::string(path) + "@axes", ok ? "'" + have + "'" : "missing",
+                     std::string("'") + axes + "'");
 }
 
 }  // namespace
@@ -63,8 +65,8 @@ void validate_trajectories(const std::string& path) {
       auto it = removed_at.find(f.id[k]);
       if (it != removed_at.end())
         throw InputError(path, L::kId,
-                         fmt::format("particle id {} appears in frame {} after its removal in frame {}", f.id[k], i,
-                                     it->second),
+                         fmt::format("particle id {} appears in frame {} after its removal in frame {}",
+                                     f.id[k], i, it->second),
                          "no rows for a particle after the row flagged removed");
     }
     if (m.fields.flags)
@@ -77,7 +79,8 @@ void validate_trajectories(const std::string& path) {
   std::vector<std::uint64_t> poff, prow;
   if (!h5::read_all(F, L::kParticleId, pid) || !h5::read_all(F, L::kParticleRowOffset, poff) ||
       !h5::read_all(F, L::kParticleRow, prow) || !h5::read_all(F, L::kId, row_id))
-    throw InputError(path, L::kParticles, "cannot be read: " + h5::error_stack(), "a readable particle index");
+    throw InputError(path, L::kParticles, "cannot be read: " + h5::error_stack(),
+                     "a readable particle index");
   const std::uint64_t R = r.row_count();
   std::vector<bool> seen(R, false);
   for (std::size_t p = 0; p < pid.size(); ++p) {
@@ -86,15 +89,20 @@ void validate_trajectories(const std::string& path) {
                        "only ids that occur in /rows/id");
     for (std::uint64_t k = poff[p]; k < poff[p + 1]; ++k) {
       const std::uint64_t row = prow[k];
-      if (row >= R) throw InputError(path, L::kParticleRow, fmt::format("row {} at entry {}", row, k), fmt::format("< {}", R));
-      if (seen[row]) throw InputError(path, L::kParticleRow, fmt::format("row {} listed twice", row), "each row once");
+      if (row >= R)
+        throw InputError(path, L::kParticleRow, fmt::format("row {} at entry {}", row, k),
+                         fmt::format("< {}", R));
+      if (seen[row])
+        throw InputError(path, L::kParticleRow, fmt::format("row {} listed twice", row), "each row once");
       seen[row] = true;
       if (row_id[row] != pid[p])
-        throw InputError(path, L::kParticleRow,
-                         fmt::format("row {} listed for particle id {} holds id {}", row, pid[p], row_id[row]),
-                         "rows of that particle only");
+        throw InputError(
+            path, L::kParticleRow,
+            fmt::format("row {} listed for particle id {} holds id {}", row, pid[p], row_id[row]),
+            "rows of that particle only");
       if (k > poff[p] && !(row > prow[k - 1]))
-        throw InputError(path, L::kParticleRow, fmt::format("rows of particle id {} out of order at entry {}", pid[p], k),
+        throw InputError(path, L::kParticleRow,
+                         fmt::format("rows of particle id {} out of order at entry {}", pid[p], k),
                          "each particle's rows in increasing order");
     }
   }

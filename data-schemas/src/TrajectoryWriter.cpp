@@ -1,12 +1,12 @@
 #include "granflow/schema/TrajectoryWriter.hpp"
 
+#include <fmt/format.h>
+#include <unistd.h>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <ctime>
 #include <filesystem>
-#include <fmt/format.h>
-#include <unistd.h>
 
 #include "FrameCheck.hpp"
 #include "Hdf5.hpp"
@@ -39,8 +39,8 @@ struct Column {
   hsize_t cols = 0;  // 0: 1-D dataset
 };
 
-Handle create_column(hid_t file, const char* path, hid_t file_type, hid_t mem_type, hsize_t cols, hsize_t chunk_rows,
-                     int deflate, const char* unit, const char* axes_attr, Column& out) {
+Handle create_column(hid_t file, const char* path, hid_t file_type, hid_t mem_type, hsize_t cols,
+                     hsize_t chunk_rows, int deflate, const char* unit, const char* axes_attr, Column& out) {
   const int rank = cols ? 2 : 1;
   hsize_t dims[2] = {0, cols}, maxdims[2] = {H5S_UNLIMITED, cols}, chunk[2] = {chunk_rows, cols ? cols : 1};
   Handle space = h5::dataspace(check(H5Screate_simple(rank, dims, maxdims), "H5Screate_simple"));
@@ -52,8 +52,9 @@ Handle create_column(hid_t file, const char* path, hid_t file_type, hid_t mem_ty
   }
   Handle lcpl = h5::plist(check(H5Pcreate(H5P_LINK_CREATE), "H5Pcreate"));
   check(H5Pset_create_intermediate_group(lcpl.get(), 1), "H5Pset_create_intermediate_group");
-  out.dset = h5::dataset(check(H5Dcreate2(file, path, file_type, space.get(), lcpl.get(), dcpl.get(), H5P_DEFAULT),
-                               std::string("creating dataset ") + path));
+  out.dset =
+      h5::dataset(check(H5Dcreate2(file, path, file_type, space.get(), lcpl.get(), dcpl.get(), H5P_DEFAULT),
+                        std::string("creating dataset ") + path));
   out.mem_type = mem_type;
   out.cols = cols;
   if (unit) h5::write_attribute(out.dset.get(), L::kAttrUnit, std::string(unit));
@@ -63,9 +64,12 @@ Handle create_column(hid_t file, const char* path, hid_t file_type, hid_t mem_ty
 
 std::string axes_list(Axes a) {
   switch (a) {
-    case Axes::XYZ: return "x,y,z";
-    case Axes::XZ: return "x,z";
-    case Axes::XY: return "x,y";
+    case Axes::XYZ:
+      return "x,y,z";
+    case Axes::XZ:
+      return "x,z";
+    case Axes::XY:
+      return "x,y";
   }
   return "";
 }
@@ -94,7 +98,8 @@ struct TrajectoryWriter::Impl {
     hsize_t mdims[2] = {std::max<hsize_t>(n_local, 1), c.cols};
     Handle mspace = h5::dataspace(check(H5Screate_simple(r, mdims, nullptr), "H5Screate_simple"));
     if (n_local > 0) {
-      check(H5Sselect_hyperslab(fspace.get(), H5S_SELECT_SET, start, nullptr, count, nullptr), "selecting rows");
+      check(H5Sselect_hyperslab(fspace.get(), H5S_SELECT_SET, start, nullptr, count, nullptr),
+            "selecting rows");
     } else {
       H5Sselect_none(fspace.get());
       H5Sselect_none(mspace.get());
@@ -118,7 +123,8 @@ TrajectoryWriter::TrajectoryWriter(std::string path, Metadata metadata, WriterOp
     throw InputError(I.path, "deflate_level", std::to_string(I.opt.deflate_level), "0 (off) to 9");
   if (I.opt.row_chunk == 0) throw InputError(I.path, "row_chunk", "0", "at least 1 row per chunk");
   if (!I.opt.overwrite && std::filesystem::exists(I.path))
-    throw InputError(I.path, "(output)", "exists already", "a path that does not exist (or allow overwriting)");
+    throw InputError(I.path, "(output)", "exists already",
+                     "a path that does not exist (or allow overwriting)");
   I.meta.software_version = version();
   I.meta.created_utc = utc_now();
 
@@ -134,8 +140,9 @@ TrajectoryWriter::TrajectoryWriter(std::string path, Metadata metadata, WriterOp
     check(H5Pset_dxpl_mpio(I.dxpl.get(), H5FD_MPIO_COLLECTIVE), "H5Pset_dxpl_mpio");
   }
   hid_t f = H5Fcreate(I.partial.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.get());
-  if (f < 0) throw InputError(I.partial, "(output)", "cannot be created: " + h5::error_stack(),
-                              "a writable path in an existing directory");
+  if (f < 0)
+    throw InputError(I.partial, "(output)", "cannot be created: " + h5::error_stack(),
+                     "a writable path in an existing directory");
   I.file = h5::file(f);
   const hid_t F = I.file.get();
   const auto& m = I.meta;
@@ -171,14 +178,18 @@ TrajectoryWriter::TrajectoryWriter(std::string path, Metadata metadata, WriterOp
   create_column(F, L::kId, H5T_STD_I64LE, H5T_NATIVE_INT64, 0, rc, z, "1", nullptr, I.id);
   create_column(F, L::kPosition, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, A, rc, z, "d", ax.c_str(), I.position);
   if (m.fields.velocity)
-    create_column(F, L::kVelocity, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, A, rc, z, "d/tau", ax.c_str(), I.velocity);
+    create_column(F, L::kVelocity, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, A, rc, z, "d/tau", ax.c_str(),
+                  I.velocity);
   if (m.fields.angular_velocity)
-    create_column(F, L::kAngularVelocity, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 3, rc, z, "rad/tau", "x,y,z", I.angvel);
+    create_column(F, L::kAngularVelocity, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 3, rc, z, "rad/tau", "x,y,z",
+                  I.angvel);
   if (m.fields.diameter)
     create_column(F, L::kDiameter, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, rc, z, "d", nullptr, I.diameter);
-  if (m.fields.flags) create_column(F, L::kFlags, H5T_STD_U8LE, H5T_NATIVE_UINT8, 0, rc, z, "1", nullptr, I.flags);
+  if (m.fields.flags)
+    create_column(F, L::kFlags, H5T_STD_U8LE, H5T_NATIVE_UINT8, 0, rc, z, "1", nullptr, I.flags);
   if (m.fields.uncertainty)
-    create_column(F, L::kUncertainty, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, A, rc, z, "d", ax.c_str(), I.uncertainty);
+    create_column(F, L::kUncertainty, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, A, rc, z, "d", ax.c_str(),
+                  I.uncertainty);
   if (m.fields.quality) {
     create_column(F, L::kQuality, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, 0, rc, z, "1", nullptr, I.quality);
     h5::write_attribute(I.quality.dset.get(), L::kAttrQualityDefinition, m.quality_definition);
@@ -193,8 +204,9 @@ TrajectoryWriter::~TrajectoryWriter() {
   try {
     impl_->dxpl.reset();
     // Close every dataset before the file.
-    for (auto* c : {&impl_->time, &impl_->index, &impl_->offset, &impl_->id, &impl_->position, &impl_->velocity,
-                    &impl_->angvel, &impl_->diameter, &impl_->flags, &impl_->uncertainty, &impl_->quality})
+    for (auto* c :
+         {&impl_->time, &impl_->index, &impl_->offset, &impl_->id, &impl_->position, &impl_->velocity,
+          &impl_->angvel, &impl_->diameter, &impl_->flags, &impl_->uncertainty, &impl_->quality})
       c->dset.reset();
     impl_->file.reset();
     if (impl_->rank == 0) {
@@ -267,8 +279,8 @@ void TrajectoryWriter::finish() {
   h5::write_attribute(I.file.get(), L::kAttrFramesCommitted, static_cast<std::int64_t>(I.frames));
   // Close the (possibly parallel) file, then index it from one process.
   I.dxpl.reset();
-  for (auto* c : {&I.time, &I.index, &I.offset, &I.id, &I.position, &I.velocity, &I.angvel, &I.diameter, &I.flags,
-                  &I.uncertainty, &I.quality})
+  for (auto* c : {&I.time, &I.index, &I.offset, &I.id, &I.position, &I.velocity, &I.angvel, &I.diameter,
+                  &I.flags, &I.uncertainty, &I.quality})
     c->dset.reset();
   check(H5Fclose(I.file.release()), "closing " + I.partial);
   std::string error;
@@ -301,10 +313,18 @@ void TrajectoryWriter::finish() {
   }
 }
 
-const std::string& TrajectoryWriter::path() const { return impl_->path; }
-const std::string& TrajectoryWriter::partial_path() const { return impl_->partial; }
-std::size_t TrajectoryWriter::frame_count() const { return impl_->frames; }
-std::size_t TrajectoryWriter::row_count() const { return impl_->offsets.back(); }
+const std::string& TrajectoryWriter::path() const {
+  return impl_->path;
+}
+const std::string& TrajectoryWriter::partial_path() const {
+  return impl_->partial;
+}
+std::size_t TrajectoryWriter::frame_count() const {
+  return impl_->frames;
+}
+std::size_t TrajectoryWriter::row_count() const {
+  return impl_->offsets.back();
+}
 
 void write_trajectories(const std::string& path, const Metadata& metadata, const std::vector<Frame>& frames,
                         WriterOptions options) {

@@ -5,5 +5,7 @@
 #endif
 
 namespace granflow {
-const char* version() { return GRANFLOW_VERSION_STRING; }
+const char* version() {
+  return GRANFLOW_VERSION_STRING;
+}
 }  // namespace granflow

@@ -1,5 +1,5 @@
-#include <filesystem>
 #include <fmt/format.h>
+#include <filesystem>
 #include <fstream>
 
 #include "Layout.hpp"
@@ -19,32 +19,45 @@ struct Item {
 };
 
 // A hyperslab DataItem selecting rows [first, first+n) of dataset `it` in `h5`.
-std::string slab(const std::string& h5, const Item& it, std::uint64_t first, std::uint64_t n, std::uint64_t total) {
+std::string slab(const std::string& h5, const Item& it, std::uint64_t first, std::uint64_t n,
+                 std::uint64_t total) {
   if (it.cols == 0)
     return fmt::format(
         "<DataItem ItemType=\"HyperSlab\" Dimensions=\"{n}\" Type=\"HyperSlab\">"
         "<DataItem Dimensions=\"3 1\" Format=\"XML\">{first} 1 {n}</DataItem>"
-        "<DataItem Dimensions=\"{total}\" NumberType=\"{nt}\" Precision=\"{p}\" Format=\"HDF\">{h5}:{path}</DataItem>"
+        "<DataItem Dimensions=\"{total}\" NumberType=\"{nt}\" Precision=\"{p}\" "
+        "Format=\"HDF\">{h5}:{path}</DataItem>"
         "</DataItem>",
         fmt::arg("n", n), fmt::arg("first", first), fmt::arg("total", total), fmt::arg("nt", it.number_type),
         fmt::arg("p", it.precision), fmt::arg("h5", h5), fmt::arg("path", it.path));
   return fmt::format(
       "<DataItem ItemType=\"HyperSlab\" Dimensions=\"{n} {c}\" Type=\"HyperSlab\">"
       "<DataItem Dimensions=\"3 2\" Format=\"XML\">{first} 0 1 1 {n} {c}</DataItem>"
-      "<DataItem Dimensions=\"{total} {c}\" NumberType=\"{nt}\" Precision=\"{p}\" Format=\"HDF\">{h5}:{path}</DataItem>"
+      "<DataItem Dimensions=\"{total} {c}\" NumberType=\"{nt}\" Precision=\"{p}\" "
+      "Format=\"HDF\">{h5}:{path}</DataItem>"
       "</DataItem>",
       fmt::arg("n", n), fmt::arg("c", it.cols), fmt::arg("first", first), fmt::arg("total", total),
-      fmt::arg("nt", it.number_type), fmt::arg("p", it.precision), fmt::arg("h5", h5), fmt::arg("path", it.path));
+      fmt::arg("nt", it.number_type), fmt::arg("p", it.precision), fmt::arg("h5", h5),
+      fmt::arg("path", it.path));
 }
 
 std::string xml_escape(const std::string& s) {
   std::string o;
   for (char c : s) switch (c) {
-      case '&': o += "&amp;"; break;
-      case '<': o += "&lt;"; break;
-      case '>': o += "&gt;"; break;
-      case '"': o += "&quot;"; break;
-      default: o += c;
+      case '&':
+        o += "&amp;";
+        break;
+      case '<':
+        o += "&lt;";
+        break;
+      case '>':
+        o += "&gt;";
+        break;
+      case '"':
+        o += "&quot;";
+        break;
+      default:
+        o += c;
     }
   return o;
 }
@@ -72,14 +85,16 @@ void write_xdmf(const TrajectoryReader& r, const std::string& xdmf_path) {
   {
     std::ofstream o(tmp);
     if (!o) throw InputError(xdmf_path, "(output)", "cannot be created", "a writable path");
-    o << "<?xml version=\"1.0\" ?>\n<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n<Xdmf Version=\"2.0\">\n <Domain>\n";
+    o << "<?xml version=\"1.0\" ?>\n<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n<Xdmf Version=\"2.0\">\n "
+         "<Domain>\n";
     o << "  <Grid Name=\"trajectories\" GridType=\"Collection\" CollectionType=\"Temporal\">\n";
     o << fmt::format("   <Information Name=\"source\" Value=\"{}\"/>\n", to_string(m.source));
-    o << fmt::format("   <Information Name=\"units\" Value=\"length d = {} m, time tau = {} s\"/>\n", m.d_metres,
-                     m.tau_seconds);
+    o << fmt::format("   <Information Name=\"units\" Value=\"length d = {} m, time tau = {} s\"/>\n",
+                     m.d_metres, m.tau_seconds);
     if (m.sheet)
       o << fmt::format(
-          "   <Information Name=\"sheet\" Value=\"laser sheet at {} = {} d, thickness {} d; geometry X = x, Y = {}\"/>\n",
+          "   <Information Name=\"sheet\" Value=\"laser sheet at {} = {} d, thickness {} d; geometry X = x, "
+          "Y = {}\"/>\n",
           unmeasured_axis(m.axes), m.sheet->position, m.sheet->thickness, m.axes == Axes::XZ ? 'z' : 'y');
     const auto& off = r.row_offsets();
     for (std::size_t i = 0; i < r.frame_count(); ++i) {
@@ -87,12 +102,13 @@ void write_xdmf(const TrajectoryReader& r, const std::string& xdmf_path) {
       if (n == 0) continue;  // XDMF readers do not accept empty grids
       o << fmt::format("   <Grid Name=\"frame_{}\" GridType=\"Uniform\">\n    <Time Value=\"{:.17g}\"/>\n", i,
                        r.times()[i]);
-      o << fmt::format("    <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"{}\" NodesPerElement=\"1\"/>\n", n);
+      o << fmt::format(
+          "    <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"{}\" NodesPerElement=\"1\"/>\n", n);
       o << fmt::format("    <Geometry GeometryType=\"{}\">{}</Geometry>\n", A == 3 ? "XYZ" : "XY",
                        slab(h5, pos, first, n, R));
       for (const auto& [name, it] : attrs)
-        o << fmt::format("    <Attribute Name=\"{}\" AttributeType=\"{}\" Center=\"Node\">{}</Attribute>\n", name,
-                         it.cols == 0 ? "Scalar" : "Vector", slab(h5, it, first, n, R));
+        o << fmt::format("    <Attribute Name=\"{}\" AttributeType=\"{}\" Center=\"Node\">{}</Attribute>\n",
+                         name, it.cols == 0 ? "Scalar" : "Vector", slab(h5, it, first, n, R));
       o << "   </Grid>\n";
     }
     o << "  </Grid>\n </Domain>\n</Xdmf>\n";

@@ -90,6 +90,24 @@ with h5py.File(out, "r") as h:
     check(np.allclose(h["rows/position"][2], [1, 2, 3]), "position of id 10")
     check("rows/flags" not in h and "rows/uncertainty" not in h and "rows/quality" not in h, "no undeclared fields")
 
+# The XDMF sidecar: every grid's hyperslab must select exactly that frame's rows.
+import xml.etree.ElementTree as ET
+xdmf = os.path.join(scratch, "layout.xdmf")
+subprocess.run([granflow, "-q", "convert", out, "-o", xdmf], check=True)
+grids = ET.parse(xdmf).getroot().findall("./Domain/Grid/Grid")
+check(len(grids) == 2, "one XDMF grid per non-empty frame")
+with h5py.File(out, "r") as h:
+    offsets = h["frames/row_offset"][:]
+    for k, g in enumerate(grids):
+        check(float(g.find("Time").get("Value")) == h["frames/time"][k], f"grid {k} time")
+        slab = g.find("Geometry/DataItem")
+        start, stride, count = (np.array(slab[0].text.split(), dtype=int).reshape(3, -1)[:, 0])
+        ref = slab[1].text.split(":")
+        check(ref[0] == "layout.h5" and ref[1] == "/rows/position", f"grid {k} references layout.h5:/rows/position")
+        check(start == offsets[k] and stride == 1 and count == offsets[k + 1] - offsets[k], f"grid {k} rows")
+        names = [a.get("Name") for a in g.findall("Attribute")]
+        check(names == ["id", "velocity", "angular_velocity", "diameter"], f"grid {k} attributes {names}")
+
 if failures:
     print("layout: 0 passed, %d failed" % len(failures))
     for f in failures:

@@ -20,7 +20,8 @@ class ScratchDir {
  public:
   ScratchDir() {
     std::random_device rd;
-    path_ = std::filesystem::temp_directory_path() / ("granflow-test-" + std::to_string(rd()) + std::to_string(rd()));
+    path_ = std::filesystem::temp_directory_path() /
+            ("granflow-test-" + std::to_string(rd()) + std::to_string(rd()));
     std::filesystem::create_directories(path_);
   }
   ~ScratchDir() {
@@ -104,7 +105,8 @@ void expect_input_error(Fn&& fn, std::initializer_list<std::string> parts) {
     ADD_FAILURE() << "expected granflow::InputError, nothing was thrown";
   } catch (const granflow::InputError& e) {
     const std::string what = e.what();
-    for (const auto& p : parts) EXPECT_NE(what.find(p), std::string::npos) << "message: " << what << "\nmissing: " << p;
+    for (const auto& p : parts)
+      EXPECT_NE(what.find(p), std::string::npos) << "message: " << what << "\nmissing: " << p;
   } catch (const std::exception& e) {
     ADD_FAILURE() << "expected granflow::InputError, got: " << e.what();
   }

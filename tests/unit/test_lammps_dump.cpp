@@ -61,7 +61,8 @@ TEST(LammpsDump, TimeItemAndUnitsItem) {
   ScratchDir d;
   auto f = write(d, "t.txt",
                  "ITEM: UNITS\nlj\nITEM: TIME\n0.25\nITEM: TIMESTEP\n2500\nITEM: NUMBER OF ATOMS\n1\n"
-                 "ITEM: BOX BOUNDS pp pp pp\n0 1\n0 1\n0 1\nITEM: ATOMS id x y z omegax omegay omegaz\n1 0.5 0.5 0.5 1 2 3\n");
+                 "ITEM: BOX BOUNDS pp pp pp\n0 1\n0 1\n0 1\nITEM: ATOMS id x y z omegax omegay omegaz\n1 0.5 "
+                 "0.5 0.5 1 2 3\n");
   Fields fields;
   LammpsDumpColumns cols;
   auto frames = read_lammps_dumps({f}, {}, fields, cols);  // no dt needed: ITEM: TIME
@@ -89,12 +90,18 @@ TEST(LammpsDump, MalformedInputNamesFileAndLine) {
                      "ITEM: ATOMS type x y z\n");
   expect_input_error([&] { read_lammps_dumps({no_id}, o, fields, cols); }, {"noid.txt", "no 'id' column"});
   auto not_dump = write(d, "x.txt", "hello\n");
-  expect_input_error([&] { read_lammps_dumps({not_dump}, o, fields, cols); }, {"x.txt", "line 1", "ITEM: TIMESTEP"});
+  expect_input_error([&] { read_lammps_dumps({not_dump}, o, fields, cols); },
+                     {"x.txt", "line 1", "ITEM: TIMESTEP"});
   auto empty = write(d, "empty.txt", "");
   expect_input_error([&] { read_lammps_dumps({empty}, o, fields, cols); }, {"empty.txt", "is empty"});
   auto good = write(d, "good.txt", kTwoFrames);
   expect_input_error([&] { read_lammps_dumps({good}, {}, fields, cols); }, {"no ITEM: TIME", "--dt"});
   // The same file twice: timesteps do not increase.
-  expect_input_error([&] { read_lammps_dumps({good, good}, o, fields, cols); }, {"timestep 100", "increasing timesteps"});
-  expect_input_error([&] { read_lammps_dumps({d.file("missing.txt")}, o, fields, cols); }, {"missing.txt", "cannot be opened"});
+  expect_input_error(
+      [&] {
+        read_lammps_dumps({good, good}, o, fields, cols);
+      },
+      {"timestep 100", "increasing timesteps"});
+  expect_input_error([&] { read_lammps_dumps({d.file("missing.txt")}, o, fields, cols); },
+                     {"missing.txt", "cannot be opened"});
 }

@@ -72,7 +72,8 @@ TEST(TrackedCsv, ImportsTrackpyColumns) {
   EXPECT_DOUBLE_EQ(t.frames[0].position[1], 32.0);  // column 80 -> 2 d along z
   EXPECT_FLOAT_EQ(t.frames[0].uncertainty[0], 0.10f / 20);
   EXPECT_FLOAT_EQ(t.frames[0].quality[1], 500.0f);
-  EXPECT_NE(std::find(t.ignored_columns.begin(), t.ignored_columns.end(), "(unnamed index)"), t.ignored_columns.end());
+  EXPECT_NE(std::find(t.ignored_columns.begin(), t.ignored_columns.end(), "(unnamed index)"),
+            t.ignored_columns.end());
 }
 
 TEST(TrackedCsv, RefusesMalformedRows) {
@@ -84,7 +85,8 @@ TEST(TrackedCsv, RefusesMalformedRows) {
   std::ofstream(d.file("a.csv")) << "frame,particle,x\n0,1,2\n";
   expect_input_error([&] { read_tracked_csv(d.file("a.csv"), c); }, {"a.csv", "line 1", "no 'y' column"});
   std::ofstream(d.file("b.csv")) << "frame,particle,x,y\n0,1,2,3\n0,1,nan,3\n";
-  expect_input_error([&] { read_tracked_csv(d.file("b.csv"), c); }, {"b.csv", "line 3", "column x", "finite"});
+  expect_input_error([&] { read_tracked_csv(d.file("b.csv"), c); },
+                     {"b.csv", "line 3", "column x", "finite"});
   std::ofstream(d.file("c.csv")) << "frame,particle,x,y\n0,1,2,3\n0,1,4,3\n";
   expect_input_error([&] { read_tracked_csv(d.file("c.csv"), c); }, {"c.csv", "particle 1 twice in frame 0"});
   std::ofstream(d.file("e.csv")) << "frame,particle,x,y\n1.5,1,2,3\n";

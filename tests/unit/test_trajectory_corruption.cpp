@@ -77,7 +77,8 @@ TEST_F(Corruption, MissingFileAndDirectory) {
 
 TEST_F(Corruption, NotHdf5) {
   std::ofstream(dir.file("text.h5")) << "frame,particle,x,y\n0,1,2,3\n";
-  expect_input_error([&] { TrajectoryReader r(dir.file("text.h5")); }, {"text.h5", "not an HDF5 file", "allowed"});
+  expect_input_error([&] { TrajectoryReader r(dir.file("text.h5")); },
+                     {"text.h5", "not an HDF5 file", "allowed"});
   std::ofstream(dir.file("empty.h5")).close();
   expect_input_error([&] { TrajectoryReader r(dir.file("empty.h5")); }, {"empty.h5", "not an HDF5 file"});
 }
@@ -94,7 +95,8 @@ TEST_F(Corruption, Truncated) {
 
 TEST_F(Corruption, AnotherSchema) {
   damage([&](hid_t f) { set_string_attr(f, "schema", "someone.elses.format"); });
-  expect_input_error([&] { TrajectoryReader r(path); }, {"attribute schema", "someone.elses.format", "granflow.trajectories"});
+  expect_input_error([&] { TrajectoryReader r(path); },
+                     {"attribute schema", "someone.elses.format", "granflow.trajectories"});
 }
 
 TEST_F(Corruption, NoSchemaAttribute) {
@@ -129,7 +131,8 @@ TEST_F(Corruption, InconsistentLengths) {
     H5Dset_extent(d, dims);
     H5Dclose(d);
   });
-  expect_input_error([&] { TrajectoryReader r(path); }, {"/rows/velocity", "7 rows", "the same number of rows"});
+  expect_input_error([&] { TrajectoryReader r(path); },
+                     {"/rows/velocity", "7 rows", "the same number of rows"});
 }
 
 TEST_F(Corruption, WrongColumnCount) {
@@ -194,7 +197,8 @@ TEST_F(Corruption, NonPositiveDiameter) {
 TEST_F(Corruption, ParticleAfterRemoval) {
   // Row 0 of frame 0 is particle 1000, present in every frame: flag it removed in frame 0.
   damage([&](hid_t f) { write_element(f, "/rows/flags", 0, 0, std::uint8_t{kRemoved}, H5T_NATIVE_UINT8); });
-  expect_input_error([&] { validate_trajectories(path); }, {"particle id 1000", "after its removal in frame 0"});
+  expect_input_error([&] { validate_trajectories(path); },
+                     {"particle id 1000", "after its removal in frame 0"});
 }
 
 TEST_F(Corruption, ParticleIndexInconsistent) {
@@ -223,7 +227,8 @@ TEST_F(Corruption, VariableLengthStringRefused) {
 
 TEST_F(Corruption, UnknownSourceAndUnits) {
   damage([&](hid_t f) { set_string_attr(f, "source", "guesswork"); });
-  expect_input_error([&] { TrajectoryReader r(path); }, {"attribute source", "guesswork", "experiment, simulation or rendered"});
+  expect_input_error([&] { TrajectoryReader r(path); },
+                     {"attribute source", "guesswork", "experiment, simulation or rendered"});
 }
 
 TEST_F(Corruption, WrongUnitAttribute) {

@@ -71,7 +71,9 @@ void roundtrip(const Metadata& m, int nframes, int nparticles, std::size_t chunk
 
 }  // namespace
 
-TEST(TrajectoryRoundTrip, SimulationEveryField) { roundtrip(test::simulation_metadata(), 7, 23, 16); }
+TEST(TrajectoryRoundTrip, SimulationEveryField) {
+  roundtrip(test::simulation_metadata(), 7, 23, 16);
+}
 
 TEST(TrajectoryRoundTrip, ExperimentSheetWithUncertaintyAndQuality) {
   roundtrip(test::experiment_metadata(), 5, 11, 1 << 15);
@@ -154,11 +156,12 @@ TEST(TrajectoryStreaming, AppendFlushAndReadPartial) {
     TrajectoryWriter w(path, m);
     for (int k = 0; k < 3; ++k) w.append_frame(frames[static_cast<std::size_t>(k)]);
     w.flush();
-    w.append_frame(frames[3]);  // appended but not flushed
+    w.append_frame(frames[3]);                    // appended but not flushed
     EXPECT_FALSE(std::filesystem::exists(path));  // nothing at the final name yet
     ASSERT_TRUE(std::filesystem::exists(w.partial_path()));
     // A reader refuses the unfinished file by default ...
-    test::expect_input_error([&] { TrajectoryReader r(w.partial_path()); }, {"complete", "did not finish", "3 frames"});
+    test::expect_input_error([&] { TrajectoryReader r(w.partial_path()); },
+                             {"complete", "did not finish", "3 frames"});
     // ... and with allow_partial sees exactly the committed frames.
     ReaderOptions ro;
     ro.allow_partial = true;

@@ -62,8 +62,8 @@ variable vz5 equal vz[5]
 variable ke equal c_k
 print "$(v_x1:%.17g) $(v_y1:%.17g) $(v_z1:%.17g) $(v_x5:%.17g) $(v_vz5:%.17g) $(v_ke:%.17g) $(atoms)" file state.txt
 )LMP";
-  const std::string cmd = std::string("cd '") + dir.path().string() + "' && '" GRANFLOW_LMP
-                          "' -in in.test -log none -screen none";
+  const std::string cmd = std::string("cd '") + dir.path().string() +
+                          "' && '" GRANFLOW_LMP "' -in in.test -log none -screen none";
   ASSERT_EQ(std::system(cmd.c_str()), 0) << "LAMMPS failed: " << cmd;
 
   double x1, y1, z1, x5, vz5, ke;

@@ -1,7 +1,7 @@
 #include "granflow/tracking/Calibration.hpp"
 
-#include <cmath>
 #include <fmt/format.h>
+#include <cmath>
 
 #include "granflow/schema/Error.hpp"
 
@@ -9,7 +9,8 @@ namespace granflow::tracking {
 
 double tau_seconds(double d_metres, double g, double rho_fluid, double rho_grain) {
   if (!(d_metres > 0) || !std::isfinite(d_metres))
-    throw InputError("calibration", "d_metres", fmt::format("{}", d_metres), "a particle diameter > 0 in metres");
+    throw InputError("calibration", "d_metres", fmt::format("{}", d_metres),
+                     "a particle diameter > 0 in metres");
   if (!(g > 0) || !std::isfinite(g)) throw InputError("calibration", "g", fmt::format("{}", g), "> 0 m/s^2");
   if (!(rho_grain > 0) || !(rho_fluid >= 0) || !(rho_fluid < rho_grain))
     throw InputError("calibration", "rho_fluid, rho_grain", fmt::format("{}, {}", rho_fluid, rho_grain),
@@ -19,14 +20,16 @@ double tau_seconds(double d_metres, double g, double rho_fluid, double rho_grain
 }
 
 double Calibration::interval_from_fps(double fps, double tau_s) {
-  if (!(fps > 0) || !std::isfinite(fps)) throw InputError("calibration", "fps", fmt::format("{}", fps), "> 0 Hz");
+  if (!(fps > 0) || !std::isfinite(fps))
+    throw InputError("calibration", "fps", fmt::format("{}", fps), "> 0 Hz");
   if (!(tau_s > 0)) throw InputError("calibration", "tau_seconds", fmt::format("{}", tau_s), "> 0 s");
   return 1.0 / (fps * tau_s);
 }
 
 void Calibration::check(const std::string& source) const {
   auto positive = [&](double v, const char* name, const char* unit) {
-    if (!(v > 0) || !std::isfinite(v)) throw InputError(source, name, fmt::format("{}", v), fmt::format("a finite value > 0 ({})", unit));
+    if (!(v > 0) || !std::isfinite(v))
+      throw InputError(source, name, fmt::format("{}", v), fmt::format("a finite value > 0 ({})", unit));
   };
   positive(px_per_d, "px_per_d", "pixels per particle diameter");
   positive(frame_interval_tau, "frame interval", "tau per frame");
@@ -36,7 +39,8 @@ void Calibration::check(const std::string& source) const {
   if (plane == schema::Axes::XYZ)
     throw InputError(source, "sheet plane", "xyz", "xz (sheet at y = y_s) or xy (sheet at z = z_s)");
   for (double v : {sheet.position, origin_row, origin_col, x_at_origin, h_at_origin})
-    if (!std::isfinite(v)) throw InputError(source, "calibration origin/sheet position", fmt::format("{}", v), "finite numbers");
+    if (!std::isfinite(v))
+      throw InputError(source, "calibration origin/sheet position", fmt::format("{}", v), "finite numbers");
 }
 
 std::array<double, 2> Calibration::to_physical(double row, double col) const {

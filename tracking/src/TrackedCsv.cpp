@@ -1,9 +1,9 @@
 #include "granflow/tracking/TrackedCsv.hpp"
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <charconv>
 #include <cmath>
-#include <fmt/format.h>
 #include <fstream>
 #include <map>
 
@@ -18,9 +18,12 @@ std::vector<std::string> split_csv(const std::string& line) {
   std::string cur;
   bool quoted = false;
   for (char c : line) {
-    if (c == '"') quoted = !quoted;
-    else if (c == ',' && !quoted) out.push_back(std::move(cur)), cur.clear();
-    else cur += c;
+    if (c == '"')
+      quoted = !quoted;
+    else if (c == ',' && !quoted)
+      out.push_back(std::move(cur)), cur.clear();
+    else
+      cur += c;
   }
   out.push_back(std::move(cur));
   for (auto& s : out) {
@@ -55,8 +58,8 @@ TrackedCsv read_tracked_csv(const std::string& path, const Calibration& cal) {
     auto it = std::find(header.begin(), header.end(), name);
     return it == header.end() ? -1 : static_cast<int>(it - header.begin());
   };
-  const int c_frame = col("frame"), c_particle = col("particle"), c_x = col("x"), c_y = col("y"), c_ep = col("ep"),
-            c_mass = col("mass");
+  const int c_frame = col("frame"), c_particle = col("particle"), c_x = col("x"), c_y = col("y"),
+            c_ep = col("ep"), c_mass = col("mass");
   for (auto [c, name] : {std::pair{c_frame, "frame"}, {c_particle, "particle"}, {c_x, "x"}, {c_y, "y"}})
     if (c < 0)
       fail("header", fmt::format("no '{}' column (columns: {})", name, fmt::join(header, ",")),
@@ -78,7 +81,8 @@ TrackedCsv read_tracked_csv(const std::string& path, const Calibration& cal) {
     if (line.empty() || line == "\r") continue;
     auto v = split_csv(line);
     if (v.size() != header.size())
-      fail("row", fmt::format("{} values", v.size()), fmt::format("{} (one per header column)", header.size()));
+      fail("row", fmt::format("{} values", v.size()),
+           fmt::format("{} (one per header column)", header.size()));
     auto num = [&](int c) {
       double d;
       if (!parse_double(v[static_cast<std::size_t>(c)], d) || !std::isfinite(d))
@@ -89,7 +93,8 @@ TrackedCsv read_tracked_csv(const std::string& path, const Calibration& cal) {
     auto integer = [&](int c) {
       double d = num(c);
       if (d != std::floor(d) || std::fabs(d) > 9e15)
-        fail("column " + header[static_cast<std::size_t>(c)], "'" + v[static_cast<std::size_t>(c)] + "'", "an integer");
+        fail("column " + header[static_cast<std::size_t>(c)], "'" + v[static_cast<std::size_t>(c)] + "'",
+             "an integer");
       return static_cast<std::int64_t>(d);
     };
     const std::int64_t frame = integer(c_frame), particle = integer(c_particle);
@@ -100,7 +105,8 @@ TrackedCsv read_tracked_csv(const std::string& path, const Calibration& cal) {
     if (c_mass >= 0 && mass < 0) fail("column mass", fmt::format("{}", mass), "integrated brightness >= 0");
     by_frame[frame].push_back({particle, p[0], p[1], ep, mass});
   }
-  if (by_frame.empty()) throw InputError(path, "(file)", "has a header but no rows", "at least one detection");
+  if (by_frame.empty())
+    throw InputError(path, "(file)", "has a header but no rows", "at least one detection");
 
   auto& m = out.metadata;
   m.source = schema::Source::Experiment;
@@ -122,7 +128,8 @@ TrackedCsv read_tracked_csv(const std::string& path, const Calibration& cal) {
     f.time = cal.time_of_frame(static_cast<double>(frame));
     for (std::size_t i = 0; i < rows.size(); ++i) {
       if (i > 0 && rows[i].particle == rows[i - 1].particle)
-        throw InputError(path, "particle", fmt::format("particle {} twice in frame {}", rows[i].particle, frame),
+        throw InputError(path, "particle",
+                         fmt::format("particle {} twice in frame {}", rows[i].particle, frame),
                          "one row per particle and frame");
       f.id.push_back(rows[i].particle);
       f.position.push_back(rows[i].x);

@@ -1,6 +1,6 @@
-// Reads LAMMPS text dump files (`dump ID group custom N file id x y z ...`) into schema frames, so LAMMPS users
-// can run granflow's statistics on their runs. Axes are taken as granflow's: x vertical (gravity along -x),
-// y across from the rough wall, z along it (DESIGN.md); remap in LAMMPS if your run differs.
+// Reads LAMMPS text dump files (`dump ID group custom N file id x y z ...`) into schema frames, so LAMMPS
+// users can run granflow's statistics on their runs. Axes are taken as granflow's: x vertical (gravity along
+// -x), y across from the rough wall, z along it (DESIGN.md); remap in LAMMPS if your run differs.
 #pragma once
 
 #include <optional>
@@ -14,8 +14,8 @@ namespace granflow::schema {
 struct LammpsDumpOptions {
   // Time per LAMMPS timestep in tau. Needed unless every frame carries "ITEM: TIME" (dump_modify time yes).
   std::optional<double> dt_tau;
-  double length_per_d = 1.0;    // LAMMPS length units per particle diameter d (lj units with d = 1: 1)
-  double time_per_tau = 1.0;    // LAMMPS time units per tau = sqrt(d/g) (lj units, g = 1, d = 1: 1)
+  double length_per_d = 1.0;  // LAMMPS length units per particle diameter d (lj units with d = 1: 1)
+  double time_per_tau = 1.0;  // LAMMPS time units per tau = sqrt(d/g) (lj units, g = 1, d = 1: 1)
 };
 
 // What a dump holds, decided from its first frame's ITEM: ATOMS header.

@@ -59,13 +59,13 @@ struct Metadata {
   Axes axes = Axes::XYZ;
   std::optional<Sheet> sheet;  // required iff axis_count(axes) == 2
   Fields fields;
-  double d_metres = 1e-3;         // the length unit d in metres
-  double tau_seconds = 0;         // the time unit tau in seconds
-  std::string producer;           // e.g. "granflow simulate", "granflow convert (LAMMPS dump)"
-  std::string configuration;      // complete scene / tracking / conversion configuration that made the file
+  double d_metres = 1e-3;     // the length unit d in metres
+  double tau_seconds = 0;     // the time unit tau in seconds
+  std::string producer;       // e.g. "granflow simulate", "granflow convert (LAMMPS dump)"
+  std::string configuration;  // complete scene / tracking / conversion configuration that made the file
   std::string configuration_format = "yaml";  // "yaml", "json" or "text"
-  std::vector<std::string> inputs;  // provenance: input files this was made from (may be empty)
-  std::string quality_definition;  // what /rows/quality means (required when fields.quality)
+  std::vector<std::string> inputs;            // provenance: input files this was made from (may be empty)
+  std::string quality_definition;             // what /rows/quality means (required when fields.quality)
   // Set by the writer, read back by the reader:
   std::string software_version;
   std::string created_utc;  // ISO 8601
@@ -74,8 +74,8 @@ struct Metadata {
 // One frame: a time and the rows observed at it. Vector fields are row-major, A (or 3) values per row.
 // Vectors of optional fields not in Metadata::fields stay empty.
 struct Frame {
-  double time = 0;          // tau
-  std::int64_t index = 0;   // producer's own counter: simulation step, camera frame number, dump timestep
+  double time = 0;         // tau
+  std::int64_t index = 0;  // producer's own counter: simulation step, camera frame number, dump timestep
   std::vector<std::int64_t> id;
   std::vector<double> position;
   std::vector<double> velocity;

@@ -35,7 +35,7 @@ class TrajectoryReader {
   std::uint64_t row_count() const;
   std::size_t particle_count() const;  // distinct ids (from the particle index)
 
-  const std::vector<double>& times() const;          // [frame_count] tau
+  const std::vector<double>& times() const;  // [frame_count] tau
   const std::vector<std::int64_t>& frame_indices() const;
   const std::vector<std::uint64_t>& row_offsets() const;  // [frame_count + 1]
 

@@ -23,16 +23,16 @@ namespace granflow::tracking {
 double tau_seconds(double d_metres, double g, double rho_fluid, double rho_grain);
 
 struct Calibration {
-  double px_per_d = 20;            // paper: 20 px per d
-  double frame_interval_tau = 0;   // tau between consecutive frame numbers (> 0)
-  schema::Axes plane = schema::Axes::XZ;  // XZ (sheet at y = sheet.position) or XY (sheet at z = ...)
-  schema::Sheet sheet{};           // position and thickness along the unmeasured axis, in d
-  double origin_row = 0, origin_col = 0;  // a reference pixel (row, column) ...
+  double px_per_d = 20;                     // paper: 20 px per d
+  double frame_interval_tau = 0;            // tau between consecutive frame numbers (> 0)
+  schema::Axes plane = schema::Axes::XZ;    // XZ (sheet at y = sheet.position) or XY (sheet at z = ...)
+  schema::Sheet sheet{};                    // position and thickness along the unmeasured axis, in d
+  double origin_row = 0, origin_col = 0;    // a reference pixel (row, column) ...
   double x_at_origin = 0, h_at_origin = 0;  // ... and its physical coordinates (x, in-sheet horizontal) in d
-  bool rows_downward = true;       // image row number grows downwards (against x)
-  bool columns_reversed = false;   // column number grows against the in-sheet horizontal axis
+  bool rows_downward = true;                // image row number grows downwards (against x)
+  bool columns_reversed = false;            // column number grows against the in-sheet horizontal axis
   double d_metres = 1e-3;
-  double tau_seconds = 0;          // > 0
+  double tau_seconds = 0;  // > 0
 
   // From a frame rate in Hz: frame_interval_tau = 1 / (fps * tau_seconds).
   static double interval_from_fps(double fps, double tau_s);
