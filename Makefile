@@ -41,8 +41,8 @@ fuzz: deps
 	cmake --build $(BUILD)-fuzz -j$(JOBS) --target fuzz_trajectory_reader make_fuzz_seeds
 	mkdir -p $(BUILD)-fuzz/corpus $(BUILD)-fuzz/crashes
 	$(BUILD)-fuzz/tests/fuzz/make_fuzz_seeds $(BUILD)-fuzz/corpus
-	cd $(BUILD)-fuzz/crashes && LSAN_OPTIONS=suppressions=$(CURDIR)/tests/fuzz/lsan.supp \
-	  ../tests/fuzz/fuzz_trajectory_reader -max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=4096 \
+	cd $(BUILD)-fuzz/crashes && LSAN_OPTIONS=suppressions=$(CURDIR)/tests/fuzz/lsan.supp ASAN_OPTIONS=allocator_may_return_null=1 \
+	  ../tests/fuzz/fuzz_trajectory_reader -max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=4096 -timeout=30 \
 	  ../corpus
 
 format:

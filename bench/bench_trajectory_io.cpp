@@ -48,6 +48,7 @@ std::string scratch(const char* name) {
 void BM_WriteFrames(benchmark::State& st) {
   const auto n = static_cast<std::size_t>(st.range(0));
   const int deflate = static_cast<int>(st.range(1));
+  const auto chunk = static_cast<std::size_t>(st.range(2));
   const int frames = 20;
   std::vector<Frame> fs;
   for (int k = 0; k < frames; ++k) fs.push_back(frame(n, k));
@@ -56,6 +57,7 @@ void BM_WriteFrames(benchmark::State& st) {
   for (auto _ : st) {
     WriterOptions o;
     o.deflate_level = deflate;
+    o.row_chunk = chunk;
     TrajectoryWriter w(path, meta(), o);
     for (const auto& f : fs) w.append_frame(f);
     w.finish();
@@ -68,14 +70,15 @@ void BM_WriteFrames(benchmark::State& st) {
   std::filesystem::remove(path);
 }
 BENCHMARK(BM_WriteFrames)
-    ->ArgsProduct({{17000, 147000}, {0, 1, 4}})
+    ->ArgsProduct({{17000, 147000}, {0, 1, 4}, {4096, 32768}})
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
 struct ReadFixture {
   std::string path = scratch("bench-read-");
-  ReadFixture(std::size_t n, int frames) {
+  ReadFixture(std::size_t n, int frames, std::size_t chunk) {
     WriterOptions o;
+    o.row_chunk = chunk;
     TrajectoryWriter w(path, meta(), o);
     for (int k = 0; k < frames; ++k) w.append_frame(frame(n, k));
     w.finish();
@@ -85,23 +88,23 @@ struct ReadFixture {
 
 void BM_ReadFrame(benchmark::State& st) {
   const auto n = static_cast<std::size_t>(st.range(0));
-  ReadFixture fx(n, 20);
+  ReadFixture fx(n, 20, static_cast<std::size_t>(st.range(1)));
   TrajectoryReader r(fx.path);
   std::size_t k = 0;
   for (auto _ : st) benchmark::DoNotOptimize(r.read_frame(k++ % 20));
   st.SetItemsProcessed(st.iterations() * static_cast<std::int64_t>(n));
 }
-BENCHMARK(BM_ReadFrame)->Arg(17000)->Arg(147000)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_ReadFrame)->ArgsProduct({{17000, 147000}, {4096, 32768}})->Unit(benchmark::kMillisecond)->UseRealTime();
 
 void BM_ReadParticle(benchmark::State& st) {
   const int frames = static_cast<int>(st.range(0));
-  ReadFixture fx(17000, frames);
+  ReadFixture fx(17000, frames, static_cast<std::size_t>(st.range(1)));
   TrajectoryReader r(fx.path);
   std::int64_t id = 0;
   for (auto _ : st) benchmark::DoNotOptimize(r.read_particle(id++ % 17000));
   st.SetItemsProcessed(st.iterations() * frames);
 }
-BENCHMARK(BM_ReadParticle)->Arg(20)->Arg(200)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_ReadParticle)->ArgsProduct({{20, 200}, {4096, 32768}})->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 

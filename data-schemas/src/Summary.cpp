@@ -18,16 +18,10 @@ std::vector<std::string> field_names(const Fields& f) {
   return v;
 }
 
-std::string axes_names(Axes a) {
-  switch (a) {
-    case Axes::XYZ:
-      return "x, y, z";
-    case Axes::XZ:
-      return "x, z";
-    case Axes::XY:
-      return "x, y";
-  }
-  return "";
+std::string axes_names(Axes a) {  // "x, y, z"
+  std::string s;
+  for (const char* c = axes_columns(a); *c; ++c) s += *c == ',' ? std::string(", ") : std::string(1, *c);
+  return s;
 }
 }  // namespace
 

@@ -42,6 +42,18 @@ std::optional<Axes> axes_from_string(const std::string& s) {
   return std::nullopt;
 }
 
+const char* axes_columns(Axes a) {
+  switch (a) {
+    case Axes::XYZ:
+      return "x,y,z";
+    case Axes::XZ:
+      return "x,z";
+    case Axes::XY:
+      return "x,y";
+  }
+  return "";
+}
+
 int axis_count(Axes a) {
   return a == Axes::XYZ ? 3 : 2;
 }

@@ -47,7 +47,7 @@ void validate_trajectories(const std::string& path) {
   if (!file) throw InputError(path, "(file)", "cannot be reopened: " + h5::error_stack(), "a readable file");
   const hid_t F = file.get();
 
-  const char* ax = m.axes == Axes::XYZ ? "x,y,z" : m.axes == Axes::XZ ? "x,z" : "x,y";
+  const char* ax = axes_columns(m.axes);
   check_unit(F, path, L::kTime, "tau", nullptr);
   check_unit(F, path, L::kPosition, "d", ax);
   check_unit(F, path, L::kVelocity, "d/tau", ax);

@@ -62,17 +62,6 @@ Handle create_column(hid_t file, const char* path, hid_t file_type, hid_t mem_ty
   return {};
 }
 
-std::string axes_list(Axes a) {
-  switch (a) {
-    case Axes::XYZ:
-      return "x,y,z";
-    case Axes::XZ:
-      return "x,z";
-    case Axes::XY:
-      return "x,y";
-  }
-  return "";
-}
 
 }  // namespace
 
@@ -171,7 +160,7 @@ TrajectoryWriter::TrajectoryWriter(std::string path, Metadata metadata, WriterOp
   const hsize_t A = static_cast<hsize_t>(axis_count(m.axes));
   const hsize_t rc = I.opt.row_chunk, fc = 1024;
   const int z = I.opt.deflate_level;
-  const std::string ax = axes_list(m.axes);
+  const std::string ax = axes_columns(m.axes);
   create_column(F, L::kTime, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, fc, z, "tau", nullptr, I.time);
   create_column(F, L::kIndex, H5T_STD_I64LE, H5T_NATIVE_INT64, 0, fc, z, "1", nullptr, I.index);
   create_column(F, L::kRowOffset, H5T_STD_U64LE, H5T_NATIVE_UINT64, 0, fc, z, "1", nullptr, I.offset);

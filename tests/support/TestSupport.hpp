@@ -97,6 +97,18 @@ inline std::vector<schema::Frame> sample_frames(const schema::Metadata& m, int n
   return frames;
 }
 
+// Every field of two frames' rows is equal (float64 and float32 values stored exactly: bit-equal).
+inline void expect_same_rows(const schema::Frame& a, const schema::Frame& b) {
+  EXPECT_EQ(a.id, b.id);
+  EXPECT_EQ(a.position, b.position);
+  EXPECT_EQ(a.velocity, b.velocity);
+  EXPECT_EQ(a.angular_velocity, b.angular_velocity);
+  EXPECT_EQ(a.diameter, b.diameter);
+  EXPECT_EQ(a.flags, b.flags);
+  EXPECT_EQ(a.uncertainty, b.uncertainty);
+  EXPECT_EQ(a.quality, b.quality);
+}
+
 // Asserts that `fn` throws granflow::InputError whose message contains every one of `parts`.
 template <class Fn>
 void expect_input_error(Fn&& fn, std::initializer_list<std::string> parts) {

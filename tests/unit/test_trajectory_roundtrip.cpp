@@ -14,16 +14,7 @@ using granflow::test::ScratchDir;
 
 namespace {
 
-void expect_same_rows(const Frame& a, const Frame& b) {
-  EXPECT_EQ(a.id, b.id);
-  EXPECT_EQ(a.position, b.position);  // float64 stored: bit-exact
-  EXPECT_EQ(a.velocity, b.velocity);
-  EXPECT_EQ(a.angular_velocity, b.angular_velocity);
-  EXPECT_EQ(a.diameter, b.diameter);
-  EXPECT_EQ(a.flags, b.flags);
-  EXPECT_EQ(a.uncertainty, b.uncertainty);  // float32 stored from float: exact
-  EXPECT_EQ(a.quality, b.quality);
-}
+using granflow::test::expect_same_rows;
 
 void roundtrip(const Metadata& m, int nframes, int nparticles, std::size_t chunk) {
   ScratchDir dir;
@@ -76,7 +67,7 @@ TEST(TrajectoryRoundTrip, SimulationEveryField) {
 }
 
 TEST(TrajectoryRoundTrip, ExperimentSheetWithUncertaintyAndQuality) {
-  roundtrip(test::experiment_metadata(), 5, 11, 1 << 15);
+  roundtrip(test::experiment_metadata(), 5, 11, 4096);
 }
 
 TEST(TrajectoryRoundTrip, XyPlaneSheetAndMinimalFields) {

@@ -26,6 +26,8 @@ std::optional<Axes> axes_from_string(const std::string& s);
 int axis_count(Axes a);  // 3 or 2
 // Index of physical axis 'x','y','z' (0,1,2) stored in column c of a per-row vector.
 int physical_axis(Axes a, int c);
+// The measured axes as the column list stored in the `axes` attribute: "x,y,z", "x,z" or "x,y".
+const char* axes_columns(Axes a);
 // The axis a 2-axis file does not measure ('y' for XZ, 'z' for XY); 0 for XYZ.
 char unmeasured_axis(Axes a);
 
