@@ -55,6 +55,7 @@ target_compile_definitions(granflow_hdf5 INTERFACE ${HDF5_DEFINITIONS})
 
 add_subdirectory(data-schemas)
 add_subdirectory(tracking)
+add_subdirectory(simulation)
 add_subdirectory(cli)
 add_subdirectory(bench)
 

@@ -13,7 +13,7 @@ endif()
 function(granflow_gtest name label)
   add_executable(${name} ${ARGN})
   target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
-  target_link_libraries(${name} PRIVATE granflow::schema granflow::tracking GTest::gtest_main)
+  target_link_libraries(${name} PRIVATE granflow::schema granflow::tracking granflow::simulation GTest::gtest_main)
   gtest_discover_tests(${name} PROPERTIES LABELS ${label} ENVIRONMENT "${GRANFLOW_TEST_ENV}" DISCOVERY_TIMEOUT 60)
 endfunction()
 
@@ -22,6 +22,7 @@ granflow_gtest(test_trajectory_corruption unit unit/test_trajectory_corruption.c
 granflow_gtest(test_lammps_dump unit unit/test_lammps_dump.cpp)
 granflow_gtest(test_tracked_csv unit unit/test_tracked_csv.cpp)
 granflow_gtest(test_lammps_import validation validation/test_lammps_import.cpp)
+granflow_gtest(test_contact_analytic validation validation/test_contact_analytic.cpp)
 target_compile_definitions(test_lammps_import PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 
 # The command line, end to end.

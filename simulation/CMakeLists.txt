@@ -1,0 +1,9 @@
+# granflow::simulation — the DEM engine. Depends on data-schemas only.
+add_library(granflow_simulation
+  src/Particles.cpp
+  src/Engine.cpp
+  src/Stability.cpp
+)
+add_library(granflow::simulation ALIAS granflow_simulation)
+target_include_directories(granflow_simulation PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(granflow_simulation PUBLIC granflow::schema PRIVATE fmt::fmt)

@@ -1,0 +1,62 @@
+// The DEM engine on one rank: velocity-Verlet time stepping of spheres (as LAMMPS fix nve/sphere), gravity
+// along -x, pair contacts through a Verlet neighbour list with skin, smooth planar walls, frozen particles.
+// The contact law is chosen once (Hooke / Hertz, with or without friction history) and compiled into the
+// force loop: no virtual call and no history storage when mu = 0 or k_t = 0.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <vector>
+
+#include "granflow/simulation/ContactLaw.hpp"
+#include "granflow/simulation/Particles.hpp"
+#include "granflow/simulation/Walls.hpp"
+
+namespace granflow::simulation {
+
+enum class NormalLaw { Hooke, Hertz };
+
+struct EngineConfig {
+  NormalLaw law = NormalLaw::Hooke;
+  ContactParameters contact;
+  double dt = 1e-4;      // tau
+  double gravity = 1.0;  // g, along -x (0: none)
+  std::vector<PlaneWall> walls;
+  double skin = 0.2;     // d: neighbour-list skin; list rebuilt when a particle moved more than skin / 2
+};
+
+// Energies in m g d.
+struct Energies {
+  double translational = 0, rotational = 0, gravitational = 0, elastic = 0;
+  double total() const { return translational + rotational + gravitational + elastic; }
+};
+
+class Engine {
+ public:
+  // Throws InputError for an impossible configuration (negative stiffness, mu < 0, dt <= 0, ...).
+  Engine(Particles particles, EngineConfig config);
+  ~Engine();
+  Engine(Engine&&) noexcept;
+  Engine& operator=(Engine&&) noexcept;
+
+  // Advances n steps. The first call computes the initial forces without updating contact histories (as
+  // LAMMPS's set-up). Throws RuntimeFailure if a particle crosses more than half the skin in one step (contacts
+  // could be missed) or a position becomes non-finite, naming the particle and what to change.
+  void run(std::int64_t n);
+
+  const Particles& particles() const;
+  Particles& mutable_particles();  // for tests and scene set-up; call invalidate() after changing positions
+  void invalidate();               // forces a neighbour rebuild before the next step
+  const EngineConfig& config() const;
+  double time() const;
+  std::int64_t step() const;
+  std::size_t contact_count() const;   // touching pairs + wall contacts
+  std::size_t neighbor_rebuilds() const;
+  Energies energies() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace granflow::simulation

@@ -1,0 +1,357 @@
+#include "granflow/simulation/Engine.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <fmt/format.h>
+
+#include "granflow/schema/Error.hpp"
+
+namespace granflow::simulation {
+
+struct Engine::Impl {
+  Particles p;
+  EngineConfig c;
+  bool friction = false;
+  double t = 0;
+  std::int64_t steps = 0;
+  bool set_up = false, dirty = true;
+  std::size_t rebuilds = 0, contacts = 0;
+
+  // Half neighbour list (j > i), CSR, with the partner's id so histories survive rebuilds.
+  std::vector<std::uint32_t> nl_offset, nl_j;
+  std::vector<std::int64_t> nl_jid;
+  std::vector<double> nl_shear;  // 3 per entry, only with friction
+  std::vector<std::uint8_t> nl_touch;
+  std::vector<double> x0, y0, z0;  // positions at the last build
+  // Wall contact histories, per wall: 3 doubles and a touch flag per particle (only with friction).
+  std::vector<std::vector<double>> wall_shear;
+
+  // Cell binning scratch.
+  std::vector<std::uint32_t> cell_start, cell_items, cell_of;
+
+  void build_neighbors();
+  template <class Normal, bool kFriction>
+  void forces(bool update_history);
+  void compute_forces(bool update_history) {
+    if (c.law == NormalLaw::Hooke) {
+      friction ? forces<HookeNormal, true>(update_history) : forces<HookeNormal, false>(update_history);
+    } else {
+      friction ? forces<HertzNormal, true>(update_history) : forces<HertzNormal, false>(update_history);
+    }
+  }
+  void initial_integrate();
+  void final_integrate();
+  bool needs_rebuild() const;
+};
+
+namespace {
+void require(bool ok, const char* field, double value, const char* allowed) {
+  if (!ok) throw InputError("engine configuration", field, fmt::format("{}", value), allowed);
+}
+}  // namespace
+
+Engine::Engine(Particles particles, EngineConfig config) : impl_(std::make_unique<Impl>()) {
+  auto& I = *impl_;
+  I.p = std::move(particles);
+  I.c = std::move(config);
+  const auto& k = I.c.contact;
+  require(std::isfinite(k.kn) && k.kn > 0, "contact.kn", k.kn, "> 0 (m g / d)");
+  require(std::isfinite(k.kt) && k.kt >= 0, "contact.kt", k.kt, ">= 0 (m g / d)");
+  require(std::isfinite(k.gamma_n) && k.gamma_n >= 0, "contact.gamma_n", k.gamma_n, ">= 0 (1/tau)");
+  require(std::isfinite(k.gamma_t) && k.gamma_t >= 0, "contact.gamma_t", k.gamma_t, ">= 0 (1/tau)");
+  require(std::isfinite(k.mu) && k.mu >= 0, "contact.mu", k.mu, ">= 0");
+  require(std::isfinite(I.c.dt) && I.c.dt > 0, "dt", I.c.dt, "> 0 (tau)");
+  require(std::isfinite(I.c.gravity), "gravity", I.c.gravity, "a finite number (g)");
+  require(std::isfinite(I.c.skin) && I.c.skin > 0, "neighbor.skin", I.c.skin, "> 0 (d)");
+  for (const auto& w : I.c.walls) require(w.axis >= 0 && w.axis < 3, "wall.axis", w.axis, "x, y or z");
+  for (std::size_t i = 0; i < I.p.size(); ++i) {
+    require(I.p.radius[i] > 0 && std::isfinite(I.p.radius[i]), "particle diameter", 2 * I.p.radius[i], "> 0 (d)");
+    for (double v : {I.p.x[i], I.p.y[i], I.p.z[i], I.p.vx[i], I.p.vy[i], I.p.vz[i], I.p.wx[i], I.p.wy[i], I.p.wz[i]})
+      require(std::isfinite(v), "particle state", v, "finite positions and velocities");
+  }
+  I.friction = k.mu > 0 && k.kt > 0;
+  if (I.friction && k.gamma_t > 0 && k.kt <= 0)
+    throw InputError("engine configuration", "contact.kt", "0 with gamma_t > 0", "kt > 0 when gamma_t > 0");
+  if (I.friction) I.wall_shear.assign(I.c.walls.size(), std::vector<double>(3 * I.p.size(), 0.0));
+}
+
+Engine::~Engine() = default;
+Engine::Engine(Engine&&) noexcept = default;
+Engine& Engine::operator=(Engine&&) noexcept = default;
+
+const Particles& Engine::particles() const { return impl_->p; }
+Particles& Engine::mutable_particles() { return impl_->p; }
+void Engine::invalidate() { impl_->dirty = true; }
+const EngineConfig& Engine::config() const { return impl_->c; }
+double Engine::time() const { return impl_->t; }
+std::int64_t Engine::step() const { return impl_->steps; }
+std::size_t Engine::contact_count() const { return impl_->contacts; }
+std::size_t Engine::neighbor_rebuilds() const { return impl_->rebuilds; }
+
+void Engine::Impl::build_neighbors() {
+  const std::size_t n = p.size();
+  ++rebuilds;
+  dirty = false;
+  x0 = p.x, y0 = p.y, z0 = p.z;
+  // Old list, to carry contact histories over.
+  std::vector<std::uint32_t> old_offset;
+  std::vector<std::int64_t> old_jid;
+  std::vector<double> old_shear;
+  std::vector<std::uint8_t> old_touch;
+  old_offset.swap(nl_offset), old_jid.swap(nl_jid), old_shear.swap(nl_shear), old_touch.swap(nl_touch);
+  nl_j.clear();
+  nl_offset.assign(n + 1, 0);
+  if (n == 0) return;
+
+  double lo[3] = {p.x[0], p.y[0], p.z[0]}, hi[3] = {p.x[0], p.y[0], p.z[0]}, rmax = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    lo[0] = std::min(lo[0], p.x[i]), hi[0] = std::max(hi[0], p.x[i]);
+    lo[1] = std::min(lo[1], p.y[i]), hi[1] = std::max(hi[1], p.y[i]);
+    lo[2] = std::min(lo[2], p.z[i]), hi[2] = std::max(hi[2], p.z[i]);
+    rmax = std::max(rmax, p.radius[i]);
+  }
+  // Cells at least as large as the largest cutoff (2 r_max + skin), and not more cells than ~2 per particle.
+  double cell = 2 * rmax + c.skin;
+  auto dims = [&](double h, int a) { return std::max<std::int64_t>(1, static_cast<std::int64_t>((hi[a] - lo[a]) / h) + 1); };
+  while (static_cast<double>(dims(cell, 0)) * static_cast<double>(dims(cell, 1)) * static_cast<double>(dims(cell, 2)) >
+         2.0 * static_cast<double>(n) + 27)
+    cell *= 1.26;
+  const std::int64_t nx = dims(cell, 0), ny = dims(cell, 1), nz = dims(cell, 2);
+  const auto ncell = static_cast<std::size_t>(nx * ny * nz);
+  auto cidx = [&](std::int64_t a, std::int64_t b, std::int64_t d) { return static_cast<std::size_t>((a * ny + b) * nz + d); };
+  auto coord = [&](double v, int a, std::int64_t m) {
+    return std::clamp<std::int64_t>(static_cast<std::int64_t>((v - lo[a]) / cell), 0, m - 1);
+  };
+  cell_of.resize(n);
+  cell_start.assign(ncell + 1, 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    cell_of[i] = static_cast<std::uint32_t>(cidx(coord(p.x[i], 0, nx), coord(p.y[i], 1, ny), coord(p.z[i], 2, nz)));
+    ++cell_start[cell_of[i] + 1];
+  }
+  for (std::size_t k = 0; k < ncell; ++k) cell_start[k + 1] += cell_start[k];
+  cell_items.resize(n);
+  {
+    std::vector<std::uint32_t> fill(cell_start.begin(), cell_start.end() - 1);
+    for (std::size_t i = 0; i < n; ++i) cell_items[fill[cell_of[i]]++] = static_cast<std::uint32_t>(i);
+  }
+
+  for (std::size_t i = 0; i < n; ++i) {
+    const std::int64_t a = coord(p.x[i], 0, nx), b = coord(p.y[i], 1, ny), d = coord(p.z[i], 2, nz);
+    for (std::int64_t da = std::max<std::int64_t>(a - 1, 0); da <= std::min(a + 1, nx - 1); ++da)
+      for (std::int64_t db = std::max<std::int64_t>(b - 1, 0); db <= std::min(b + 1, ny - 1); ++db)
+        for (std::int64_t dd = std::max<std::int64_t>(d - 1, 0); dd <= std::min(d + 1, nz - 1); ++dd) {
+          const std::size_t cc = cidx(da, db, dd);
+          for (std::uint32_t k = cell_start[cc]; k < cell_start[cc + 1]; ++k) {
+            const std::uint32_t j = cell_items[k];
+            if (j <= i || (p.frozen[i] && p.frozen[j])) continue;
+            const double dx = p.x[i] - p.x[j], dy = p.y[i] - p.y[j], dz = p.z[i] - p.z[j];
+            const double cut = p.radius[i] + p.radius[j] + c.skin;
+            if (dx * dx + dy * dy + dz * dz < cut * cut) nl_j.push_back(j);
+          }
+        }
+    // Deterministic order within a particle's list (independent of cell traversal).
+    std::sort(nl_j.begin() + nl_offset[i], nl_j.end());
+    nl_offset[i + 1] = static_cast<std::uint32_t>(nl_j.size());
+  }
+  const std::size_t m = nl_j.size();
+  nl_jid.resize(m);
+  for (std::size_t k = 0; k < m; ++k) nl_jid[k] = p.id[nl_j[k]];
+  nl_touch.assign(m, 0);
+  if (friction) nl_shear.assign(3 * m, 0.0);
+  // Carry histories of pairs that were in contact (particle indices do not change between builds).
+  if (!old_offset.empty()) {
+    for (std::size_t i = 0; i < n; ++i)
+      for (std::uint32_t k = nl_offset[i]; k < nl_offset[i + 1]; ++k)
+        for (std::uint32_t o = old_offset[i]; o < old_offset[i + 1]; ++o)
+          if (old_jid[o] == nl_jid[k]) {
+            nl_touch[k] = old_touch[o];
+            if (friction)
+              for (int cpt = 0; cpt < 3; ++cpt) nl_shear[3 * k + cpt] = old_shear[3 * o + cpt];
+            break;
+          }
+  }
+}
+
+bool Engine::Impl::needs_rebuild() const {
+  const double lim = 0.25 * c.skin * c.skin;
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    const double dx = p.x[i] - x0[i], dy = p.y[i] - y0[i], dz = p.z[i] - z0[i];
+    if (dx * dx + dy * dy + dz * dz > lim) return true;
+  }
+  return false;
+}
+
+template <class Normal, bool kFriction>
+void Engine::Impl::forces(bool update_history) {
+  const std::size_t n = p.size();
+  std::fill(p.fx.begin(), p.fx.end(), 0.0), std::fill(p.fy.begin(), p.fy.end(), 0.0);
+  std::fill(p.fz.begin(), p.fz.end(), 0.0), std::fill(p.tx.begin(), p.tx.end(), 0.0);
+  std::fill(p.ty.begin(), p.ty.end(), 0.0), std::fill(p.tz.begin(), p.tz.end(), 0.0);
+  std::size_t touching = 0;
+  const ContactParameters& k = c.contact;
+  ContactInput in{};
+  ContactOutput out{};
+  in.dt = c.dt;
+  in.update_history = update_history;
+  double dummy[3] = {0, 0, 0};
+
+  for (std::size_t i = 0; i < n; ++i) {
+    const double ri = p.radius[i], mi = p.mass[i];
+    for (std::uint32_t e = nl_offset[i]; e < nl_offset[i + 1]; ++e) {
+      const std::uint32_t j = nl_j[e];
+      in.del[0] = p.x[i] - p.x[j], in.del[1] = p.y[i] - p.y[j], in.del[2] = p.z[i] - p.z[j];
+      in.rsq = in.del[0] * in.del[0] + in.del[1] * in.del[1] + in.del[2] * in.del[2];
+      in.radsum = ri + p.radius[j];
+      if (in.rsq >= in.radsum * in.radsum) {
+        nl_touch[e] = 0;
+        if constexpr (kFriction) nl_shear[3 * e] = nl_shear[3 * e + 1] = nl_shear[3 * e + 2] = 0.0;
+        continue;
+      }
+      nl_touch[e] = 1;
+      ++touching;
+      const double mj = p.mass[j];
+      in.meff = p.frozen[i] ? mj : p.frozen[j] ? mi : mi * mj / (mi + mj);
+      in.vr[0] = p.vx[i] - p.vx[j], in.vr[1] = p.vy[i] - p.vy[j], in.vr[2] = p.vz[i] - p.vz[j];
+      const double rinv = 1.0 / std::sqrt(std::max(in.rsq, 1e-300));
+      const double rj = p.radius[j];
+      in.wr[0] = (ri * p.wx[i] + rj * p.wx[j]) * rinv;
+      in.wr[1] = (ri * p.wy[i] + rj * p.wy[j]) * rinv;
+      in.wr[2] = (ri * p.wz[i] + rj * p.wz[j]) * rinv;
+      evaluate_contact<Normal, kFriction>(k, in, kFriction ? &nl_shear[3 * e] : dummy, out);
+      p.fx[i] += out.force[0], p.fy[i] += out.force[1], p.fz[i] += out.force[2];
+      p.fx[j] -= out.force[0], p.fy[j] -= out.force[1], p.fz[j] -= out.force[2];
+      if constexpr (kFriction) {
+        p.tx[i] -= ri * out.tor[0], p.ty[i] -= ri * out.tor[1], p.tz[i] -= ri * out.tor[2];
+        p.tx[j] -= rj * out.tor[0], p.ty[j] -= rj * out.tor[1], p.tz[j] -= rj * out.tor[2];
+      }
+    }
+  }
+
+  // Walls: the pair law with the wall at rest, m_eff = m_i, radsum = r_i (LAMMPS fix wall/gran).
+  for (std::size_t w = 0; w < c.walls.size(); ++w) {
+    const PlaneWall& wall = c.walls[w];
+    const std::vector<double>& coord = wall.axis == 0 ? p.x : wall.axis == 1 ? p.y : p.z;
+    for (std::size_t i = 0; i < n; ++i) {
+      if (p.frozen[i]) continue;
+      const double dist = wall.particles_above ? coord[i] - wall.position : wall.position - coord[i];
+      double* shear = kFriction ? &wall_shear[w][3 * i] : dummy;
+      const double ri = p.radius[i];
+      if (dist > ri) {
+        if constexpr (kFriction) shear[0] = shear[1] = shear[2] = 0.0;
+        continue;
+      }
+      ++touching;
+      in.del[0] = in.del[1] = in.del[2] = 0.0;
+      in.del[wall.axis] = wall.particles_above ? dist : -dist;
+      in.rsq = dist * dist;
+      in.radsum = ri;
+      in.meff = p.mass[i];
+      in.vr[0] = p.vx[i], in.vr[1] = p.vy[i], in.vr[2] = p.vz[i];
+      const double rinv = 1.0 / std::max(std::fabs(dist), 1e-300);
+      in.wr[0] = ri * p.wx[i] * rinv, in.wr[1] = ri * p.wy[i] * rinv, in.wr[2] = ri * p.wz[i] * rinv;
+      evaluate_contact<Normal, kFriction>(k, in, shear, out);
+      p.fx[i] += out.force[0], p.fy[i] += out.force[1], p.fz[i] += out.force[2];
+      if constexpr (kFriction) p.tx[i] -= ri * out.tor[0], p.ty[i] -= ri * out.tor[1], p.tz[i] -= ri * out.tor[2];
+    }
+  }
+
+  // Gravity along -x: F = -m g.
+  if (c.gravity != 0.0)
+    for (std::size_t i = 0; i < n; ++i) p.fx[i] -= p.mass[i] * c.gravity;
+  contacts = touching;
+}
+
+void Engine::Impl::initial_integrate() {
+  const double dt = c.dt, half = 0.5 * dt;
+  double worst = 0;
+  std::size_t worst_i = 0;
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    if (p.frozen[i]) {
+      p.vx[i] = p.vy[i] = p.vz[i] = p.wx[i] = p.wy[i] = p.wz[i] = 0.0;
+      continue;
+    }
+    const double dtfm = half / p.mass[i];
+    p.vx[i] += dtfm * p.fx[i], p.vy[i] += dtfm * p.fy[i], p.vz[i] += dtfm * p.fz[i];
+    const double sx = dt * p.vx[i], sy = dt * p.vy[i], sz = dt * p.vz[i];
+    p.x[i] += sx, p.y[i] += sy, p.z[i] += sz;
+    const double dtir = half / p.inertia(i);
+    p.wx[i] += dtir * p.tx[i], p.wy[i] += dtir * p.ty[i], p.wz[i] += dtir * p.tz[i];
+    const double s2 = sx * sx + sy * sy + sz * sz;
+    if (!(s2 <= worst)) worst = s2, worst_i = i;  // NaN-safe: a NaN step becomes the worst
+  }
+  if (!(worst <= 0.25 * c.skin * c.skin)) {
+    const double s = std::sqrt(worst);
+    throw RuntimeFailure(fmt::format(
+        "step {}: particle id {} moved {} d in one step (speed {} d/tau), more than half the neighbour skin "
+        "({} d): contacts could be missed. Reduce dt, increase neighbor.skin, or check for an instability{}",
+        steps + 1, p.id[worst_i], s, s / dt, 0.5 * c.skin, std::isfinite(s) ? "" : " (the position is not finite)"));
+  }
+}
+
+void Engine::Impl::final_integrate() {
+  const double half = 0.5 * c.dt;
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    if (p.frozen[i]) continue;
+    const double dtfm = half / p.mass[i];
+    p.vx[i] += dtfm * p.fx[i], p.vy[i] += dtfm * p.fy[i], p.vz[i] += dtfm * p.fz[i];
+    const double dtir = half / p.inertia(i);
+    p.wx[i] += dtir * p.tx[i], p.wy[i] += dtir * p.ty[i], p.wz[i] += dtir * p.tz[i];
+  }
+}
+
+void Engine::run(std::int64_t n) {
+  auto& I = *impl_;
+  if (!I.set_up) {
+    I.build_neighbors();
+    I.compute_forces(false);
+    I.set_up = true;
+  }
+  for (std::int64_t s = 0; s < n; ++s) {
+    I.initial_integrate();
+    if (I.dirty || I.needs_rebuild()) I.build_neighbors();
+    I.compute_forces(true);
+    I.final_integrate();
+    ++I.steps;
+    I.t = static_cast<double>(I.steps) * I.c.dt;
+  }
+}
+
+Energies Engine::energies() const {
+  const auto& I = *impl_;
+  const auto& p = I.p;
+  Energies e;
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    e.translational += 0.5 * p.mass[i] * (p.vx[i] * p.vx[i] + p.vy[i] * p.vy[i] + p.vz[i] * p.vz[i]);
+    e.rotational += 0.5 * p.inertia(i) * (p.wx[i] * p.wx[i] + p.wy[i] * p.wy[i] + p.wz[i] * p.wz[i]);
+    e.gravitational += p.mass[i] * I.c.gravity * p.x[i];
+  }
+  // Elastic energy of the normal springs: Hooke k d^2 / 2, Hertz (2/5) k d^(5/2) (d = 1), and of the
+  // tangential springs k_t f |s|^2 / 2.
+  const double kn = I.c.contact.kn, kt = I.c.contact.kt;
+  auto add = [&](double delta, const double* shear) {
+    if (delta <= 0) return;
+    const bool hertz = I.c.law == NormalLaw::Hertz;
+    e.elastic += hertz ? 0.4 * kn * std::pow(delta, 2.5) : 0.5 * kn * delta * delta;
+    if (shear) e.elastic += 0.5 * kt * (hertz ? std::sqrt(delta) : 1.0) *
+                            (shear[0] * shear[0] + shear[1] * shear[1] + shear[2] * shear[2]);
+  };
+  if (!I.nl_offset.empty())
+    for (std::size_t i = 0; i < p.size(); ++i)
+      for (std::uint32_t k = I.nl_offset[i]; k < I.nl_offset[i + 1]; ++k) {
+        const std::uint32_t j = I.nl_j[k];
+        const double dx = p.x[i] - p.x[j], dy = p.y[i] - p.y[j], dz = p.z[i] - p.z[j];
+        add(p.radius[i] + p.radius[j] - std::sqrt(dx * dx + dy * dy + dz * dz), I.friction ? &I.nl_shear[3 * k] : nullptr);
+      }
+  for (std::size_t w = 0; w < I.c.walls.size(); ++w) {
+    const PlaneWall& wall = I.c.walls[w];
+    const std::vector<double>& coord = wall.axis == 0 ? p.x : wall.axis == 1 ? p.y : p.z;
+    for (std::size_t i = 0; i < p.size(); ++i) {
+      if (p.frozen[i]) continue;
+      const double dist = wall.particles_above ? coord[i] - wall.position : wall.position - coord[i];
+      add(p.radius[i] - dist, I.friction ? &I.wall_shear[w][3 * i] : nullptr);
+    }
+  }
+  return e;
+}
+
+}  // namespace granflow::simulation
