@@ -3,6 +3,7 @@ add_library(granflow_simulation
   src/Particles.cpp
   src/Engine.cpp
   src/Stability.cpp
+  src/ReferenceEngine.cpp
 )
 add_library(granflow::simulation ALIAS granflow_simulation)
 target_include_directories(granflow_simulation PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

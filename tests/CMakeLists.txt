@@ -23,6 +23,7 @@ granflow_gtest(test_lammps_dump unit unit/test_lammps_dump.cpp)
 granflow_gtest(test_tracked_csv unit unit/test_tracked_csv.cpp)
 granflow_gtest(test_lammps_import validation validation/test_lammps_import.cpp)
 granflow_gtest(test_contact_analytic validation validation/test_contact_analytic.cpp)
+granflow_gtest(test_dem_conservation validation validation/test_dem_conservation.cpp)
 target_compile_definitions(test_lammps_import PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 
 # The command line, end to end.

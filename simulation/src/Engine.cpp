@@ -70,9 +70,8 @@ Engine::Engine(Particles particles, EngineConfig config) : impl_(std::make_uniqu
       require(std::isfinite(v), "particle state", v, "finite positions and velocities");
   }
   I.friction = k.mu > 0 && k.kt > 0;
-  if (I.friction && k.gamma_t > 0 && k.kt <= 0)
-    throw InputError("engine configuration", "contact.kt", "0 with gamma_t > 0", "kt > 0 when gamma_t > 0");
   if (I.friction) I.wall_shear.assign(I.c.walls.size(), std::vector<double>(3 * I.p.size(), 0.0));
+  I.build_neighbors();  // so that energies() sees the initial contacts
 }
 
 Engine::~Engine() = default;
@@ -302,7 +301,7 @@ void Engine::Impl::final_integrate() {
 void Engine::run(std::int64_t n) {
   auto& I = *impl_;
   if (!I.set_up) {
-    I.build_neighbors();
+    if (I.dirty) I.build_neighbors();
     I.compute_forces(false);
     I.set_up = true;
   }

@@ -74,3 +74,38 @@ inline simulation::Engine sphere_on_wall(simulation::EngineConfig cfg, double v0
 }
 
 }  // namespace granflow::test
+
+#include <random>
+
+namespace granflow::test {
+
+// A jittered simple-cubic block of spheres, the first centre at dmax/2 + jitter + 0.01 on each axis (clear of
+// walls at 0) and the next ones `spacing` apart,
+// diameters uniform in [dmin, dmax], random velocities of rms `vrms` per component. Deterministic by seed.
+inline simulation::Particles lattice_block(int nx, int ny, int nz, double spacing, double dmin, double dmax,
+                                           double vrms, unsigned seed, double jitter = 0.02) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-1, 1), diam(dmin, dmax);
+  std::normal_distribution<double> g(0, vrms);
+  simulation::Particles p;
+  std::int64_t id = 1;
+  for (int a = 0; a < nx; ++a)
+    for (int b = 0; b < ny; ++b)
+      for (int c = 0; c < nz; ++c) {
+        const double o = 0.5 * dmax + jitter + 0.01;
+        p.add(id++, o + a * spacing + jitter * u(rng), o + b * spacing + jitter * u(rng),
+              o + c * spacing + jitter * u(rng), dmin == dmax ? dmin : diam(rng));
+        const std::size_t i = p.size() - 1;
+        p.vx[i] = g(rng), p.vy[i] = g(rng), p.vz[i] = g(rng);
+      }
+  return p;
+}
+
+// Box walls enclosing [0, Lx] x [0, Ly] x [0, Lz].
+inline std::vector<simulation::PlaneWall> box_walls(double lx, double ly, double lz) {
+  using simulation::PlaneWall;
+  return {PlaneWall{0, 0, true}, PlaneWall{0, lx, false}, PlaneWall{1, 0, true},
+          PlaneWall{1, ly, false}, PlaneWall{2, 0, true}, PlaneWall{2, lz, false}};
+}
+
+}  // namespace granflow::test

@@ -1,0 +1,31 @@
+// A slow, obviously correct reference of the DEM step (DESIGN.md): every pair tested every step (O(N^2)), contact
+// histories in a map keyed by the pair of ids, the same contact law (ContactLaw.hpp), walls and integrator
+// sequence as Engine but none of its machinery (no neighbour list, no skin, no cells). Tests hold Engine against it.
+#pragma once
+
+#include <array>
+#include <map>
+#include <utility>
+
+#include "granflow/simulation/Engine.hpp"
+
+namespace granflow::simulation {
+
+class ReferenceEngine {
+ public:
+  ReferenceEngine(Particles particles, EngineConfig config);
+  void run(std::int64_t n);
+  const Particles& particles() const { return p_; }
+  double time() const { return static_cast<double>(steps_) * c_.dt; }
+
+ private:
+  void forces(bool update_history);
+  Particles p_;
+  EngineConfig c_;
+  std::int64_t steps_ = 0;
+  bool set_up_ = false;
+  std::map<std::pair<std::int64_t, std::int64_t>, std::array<double, 3>> pair_shear_;
+  std::map<std::pair<std::size_t, std::int64_t>, std::array<double, 3>> wall_shear_;  // (wall, particle id)
+};
+
+}  // namespace granflow::simulation

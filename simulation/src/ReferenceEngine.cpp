@@ -1,0 +1,112 @@
+#include "granflow/simulation/ReferenceEngine.hpp"
+
+#include <array>
+#include <cmath>
+
+namespace granflow::simulation {
+
+ReferenceEngine::ReferenceEngine(Particles particles, EngineConfig config)
+    : p_(std::move(particles)), c_(std::move(config)) {}
+
+void ReferenceEngine::forces(bool update_history) {
+  const std::size_t n = p_.size();
+  const bool friction = c_.contact.mu > 0 && c_.contact.kt > 0;
+  for (std::size_t i = 0; i < n; ++i) p_.fx[i] = p_.fy[i] = p_.fz[i] = p_.tx[i] = p_.ty[i] = p_.tz[i] = 0.0;
+  auto eval = [&](const ContactInput& in, double* shear, ContactOutput& out) {
+    if (c_.law == NormalLaw::Hooke)
+      friction ? evaluate_contact<HookeNormal, true>(c_.contact, in, shear, out)
+               : evaluate_contact<HookeNormal, false>(c_.contact, in, shear, out);
+    else
+      friction ? evaluate_contact<HertzNormal, true>(c_.contact, in, shear, out)
+               : evaluate_contact<HertzNormal, false>(c_.contact, in, shear, out);
+  };
+  for (std::size_t i = 0; i < n; ++i)
+    for (std::size_t j = i + 1; j < n; ++j) {
+      if (p_.frozen[i] && p_.frozen[j]) continue;
+      const auto key = std::make_pair(p_.id[i], p_.id[j]);
+      ContactInput in{};
+      in.del[0] = p_.x[i] - p_.x[j], in.del[1] = p_.y[i] - p_.y[j], in.del[2] = p_.z[i] - p_.z[j];
+      in.rsq = in.del[0] * in.del[0] + in.del[1] * in.del[1] + in.del[2] * in.del[2];
+      in.radsum = p_.radius[i] + p_.radius[j];
+      if (in.rsq >= in.radsum * in.radsum) {
+        pair_shear_.erase(key);  // the history lives exactly as long as the contact
+        continue;
+      }
+      const double mi = p_.mass[i], mj = p_.mass[j], r = std::sqrt(in.rsq);
+      in.meff = p_.frozen[i] ? mj : p_.frozen[j] ? mi : mi * mj / (mi + mj);
+      in.vr[0] = p_.vx[i] - p_.vx[j], in.vr[1] = p_.vy[i] - p_.vy[j], in.vr[2] = p_.vz[i] - p_.vz[j];
+      const double rinv = 1.0 / r;  // written as the fast loop does, so both round identically
+      in.wr[0] = (p_.radius[i] * p_.wx[i] + p_.radius[j] * p_.wx[j]) * rinv;
+      in.wr[1] = (p_.radius[i] * p_.wy[i] + p_.radius[j] * p_.wy[j]) * rinv;
+      in.wr[2] = (p_.radius[i] * p_.wz[i] + p_.radius[j] * p_.wz[j]) * rinv;
+      in.dt = c_.dt;
+      in.update_history = update_history;
+      auto& shear = pair_shear_[key];  // zero-initialised when the contact is new
+      ContactOutput out{};
+      eval(in, shear.data(), out);
+      p_.fx[i] += out.force[0], p_.fy[i] += out.force[1], p_.fz[i] += out.force[2];
+      p_.fx[j] -= out.force[0], p_.fy[j] -= out.force[1], p_.fz[j] -= out.force[2];
+      p_.tx[i] -= p_.radius[i] * out.tor[0], p_.ty[i] -= p_.radius[i] * out.tor[1], p_.tz[i] -= p_.radius[i] * out.tor[2];
+      p_.tx[j] -= p_.radius[j] * out.tor[0], p_.ty[j] -= p_.radius[j] * out.tor[1], p_.tz[j] -= p_.radius[j] * out.tor[2];
+    }
+  for (std::size_t w = 0; w < c_.walls.size(); ++w) {
+    const PlaneWall& wall = c_.walls[w];
+    for (std::size_t i = 0; i < n; ++i) {
+      if (p_.frozen[i]) continue;
+      const double q = wall.axis == 0 ? p_.x[i] : wall.axis == 1 ? p_.y[i] : p_.z[i];
+      const double dist = wall.particles_above ? q - wall.position : wall.position - q;
+      const auto key = std::make_pair(w, p_.id[i]);
+      if (dist > p_.radius[i]) {
+        wall_shear_.erase(key);
+        continue;
+      }
+      ContactInput in{};
+      in.del[wall.axis] = wall.particles_above ? dist : -dist;
+      in.rsq = dist * dist;
+      in.radsum = p_.radius[i];
+      in.meff = p_.mass[i];
+      in.vr[0] = p_.vx[i], in.vr[1] = p_.vy[i], in.vr[2] = p_.vz[i];
+      const double rinv = 1.0 / dist;
+      in.wr[0] = p_.radius[i] * p_.wx[i] * rinv, in.wr[1] = p_.radius[i] * p_.wy[i] * rinv;
+      in.wr[2] = p_.radius[i] * p_.wz[i] * rinv;
+      in.dt = c_.dt;
+      in.update_history = update_history;
+      auto& shear = wall_shear_[key];
+      ContactOutput out{};
+      eval(in, shear.data(), out);
+      p_.fx[i] += out.force[0], p_.fy[i] += out.force[1], p_.fz[i] += out.force[2];
+      p_.tx[i] -= p_.radius[i] * out.tor[0], p_.ty[i] -= p_.radius[i] * out.tor[1], p_.tz[i] -= p_.radius[i] * out.tor[2];
+    }
+  }
+  for (std::size_t i = 0; i < n; ++i) p_.fx[i] -= p_.mass[i] * c_.gravity;
+}
+
+void ReferenceEngine::run(std::int64_t n) {
+  if (!set_up_) {
+    forces(false);
+    set_up_ = true;
+  }
+  const double dt = c_.dt;
+  for (std::int64_t s = 0; s < n; ++s) {
+    for (std::size_t i = 0; i < p_.size(); ++i) {
+      if (p_.frozen[i]) {
+        p_.vx[i] = p_.vy[i] = p_.vz[i] = p_.wx[i] = p_.wy[i] = p_.wz[i] = 0.0;
+        continue;
+      }
+      const double a = 0.5 * dt / p_.mass[i], b = 0.5 * dt / p_.inertia(i);
+      p_.vx[i] += a * p_.fx[i], p_.vy[i] += a * p_.fy[i], p_.vz[i] += a * p_.fz[i];
+      p_.x[i] += dt * p_.vx[i], p_.y[i] += dt * p_.vy[i], p_.z[i] += dt * p_.vz[i];
+      p_.wx[i] += b * p_.tx[i], p_.wy[i] += b * p_.ty[i], p_.wz[i] += b * p_.tz[i];
+    }
+    forces(true);
+    for (std::size_t i = 0; i < p_.size(); ++i) {
+      if (p_.frozen[i]) continue;
+      const double a = 0.5 * dt / p_.mass[i], b = 0.5 * dt / p_.inertia(i);
+      p_.vx[i] += a * p_.fx[i], p_.vy[i] += a * p_.fy[i], p_.vz[i] += a * p_.fz[i];
+      p_.wx[i] += b * p_.tx[i], p_.wy[i] += b * p_.ty[i], p_.wz[i] += b * p_.tz[i];
+    }
+    ++steps_;
+  }
+}
+
+}  // namespace granflow::simulation
