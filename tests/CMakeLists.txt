@@ -26,6 +26,11 @@ granflow_gtest(test_contact_analytic validation validation/test_contact_analytic
 granflow_gtest(test_dem_conservation validation validation/test_dem_conservation.cpp)
 target_compile_definitions(test_lammps_import PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 
+if(NOT GRANFLOW_SANITIZE)  # one case overflows inside HDF5 1.10.8 itself (see the test's comment)
+  granflow_gtest(test_fuzz_cases regression regression/test_fuzz_cases.cpp)
+  target_compile_definitions(test_fuzz_cases PRIVATE GRANFLOW_FUZZ_CASES="${CMAKE_CURRENT_SOURCE_DIR}/regression/fuzz-cases")
+endif()
+
 # The command line, end to end.
 add_test(NAME cli.exit_codes_and_round_trip COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_cli.sh $<TARGET_FILE:granflow>)
 set_tests_properties(cli.exit_codes_and_round_trip PROPERTIES LABELS unit ENVIRONMENT "${GRANFLOW_TEST_ENV}")
