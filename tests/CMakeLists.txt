@@ -24,6 +24,8 @@ granflow_gtest(test_tracked_csv unit unit/test_tracked_csv.cpp)
 granflow_gtest(test_lammps_import validation validation/test_lammps_import.cpp)
 granflow_gtest(test_contact_analytic validation validation/test_contact_analytic.cpp)
 granflow_gtest(test_dem_conservation validation validation/test_dem_conservation.cpp)
+granflow_gtest(test_dem_vs_lammps validation validation/test_dem_vs_lammps.cpp)
+target_compile_definitions(test_dem_vs_lammps PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 target_compile_definitions(test_lammps_import PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 
 if(NOT GRANFLOW_SANITIZE)  # one case overflows inside HDF5 1.10.8 itself (see the test's comment)
