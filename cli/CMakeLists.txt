@@ -4,6 +4,7 @@ add_executable(granflow
   src/InfoCommand.cpp
   src/ValidateCommand.cpp
   src/ConvertCommand.cpp
+  src/SimulateCommand.cpp
 )
 target_include_directories(granflow PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
-target_link_libraries(granflow PRIVATE granflow::schema granflow::tracking CLI11::CLI11 spdlog::spdlog fmt::fmt)
+target_link_libraries(granflow PRIVATE granflow::schema granflow::tracking granflow::simulation CLI11::CLI11 spdlog::spdlog fmt::fmt)

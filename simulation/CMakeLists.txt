@@ -4,7 +4,9 @@ add_library(granflow_simulation
   src/Engine.cpp
   src/Stability.cpp
   src/ReferenceEngine.cpp
+  src/Scene.cpp
+  src/SceneRun.cpp
 )
 add_library(granflow::simulation ALIAS granflow_simulation)
 target_include_directories(granflow_simulation PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(granflow_simulation PUBLIC granflow::schema PRIVATE fmt::fmt)
+target_link_libraries(granflow_simulation PUBLIC granflow::schema PRIVATE fmt::fmt yaml-cpp)

@@ -14,5 +14,6 @@ using Runner = std::function<int()>;
 Runner add_info(CLI::App& app);
 Runner add_validate(CLI::App& app);
 Runner add_convert(CLI::App& app);
+Runner add_simulate(CLI::App& app);
 
 }  // namespace granflow::cli

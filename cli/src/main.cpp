@@ -27,6 +27,7 @@ int main(int argc, char** argv) {
     CLI::App* sub = app.add_subcommand(name, help);
     runners[sub] = add(*sub);
   };
+  reg("simulate", "Run a DEM scene (YAML) and write its snapshots as trajectories (.h5)", add_simulate);
   reg("info",
       "Summarise a trajectory file: schema, source, frames, particles, time range, units, axes, provenance",
       add_info);
@@ -38,7 +39,7 @@ int main(int argc, char** argv) {
       add_convert);
   app.footer(
       "Exit codes: 0 success, 1 other failure, 2 usage error, 3 invalid input.\n"
-      "More subcommands (simulate, render, track, compare, plot) arrive as their stages land.");
+      "More subcommands (render, track, compare, plot) arrive as their stages land.");
 
   try {
     app.parse(argc, argv);

@@ -1,0 +1,52 @@
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <iostream>
+
+#include "Commands.hpp"
+#include "granflow/simulation/Scene.hpp"
+#include "granflow/simulation/SceneRun.hpp"
+
+namespace granflow::cli {
+
+Runner add_simulate(CLI::App& app) {
+  struct Opts {
+    std::string scene, output;
+    double dt = 0;
+    std::int64_t steps = -1;
+    double progress = 5;
+  };
+  auto o = std::make_shared<Opts>();
+  app.add_option("SCENE", o->scene, "scene file (.yaml); see scenes/README.md")->required()->check(CLI::ExistingFile);
+  app.add_option("-o,--output", o->output, "trajectory file to write (.h5)")->required();
+  app.add_option("--dt", o->dt, "override the scene's timestep (tau)")->check(CLI::PositiveNumber);
+  app.add_option("--steps", o->steps, "override the scene's number of steps")->check(CLI::NonNegativeNumber);
+  app.add_option("--progress", o->progress, "seconds between progress lines")->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  return [o] {
+    const simulation::Scene scene = simulation::load_scene(o->scene);
+    simulation::RunOptions ro;
+    if (o->dt > 0) ro.dt = o->dt;
+    if (o->steps >= 0) ro.steps = o->steps;
+    ro.progress_interval_seconds = o->progress;
+    ro.warn = [](const std::string& w) { spdlog::warn("{}", w); };
+    ro.progress = [](const simulation::Progress& p) {
+      spdlog::info("t = {:.4g} tau  step {}/{}  {:.3g} steps/s  {:.3g} particle-steps/s  ETA {:.0f} s  {} particles  "
+                   "{} contacts",
+                   p.time, p.step, p.total_steps, p.steps_per_second, p.particle_steps_per_second, p.eta_seconds,
+                   p.particles, p.contacts);
+    };
+    spdlog::info("scene '{}': {} particles, {} steps", scene.name, scene.particles.size(),
+                 ro.steps ? *ro.steps : scene.steps);
+    const auto sum = simulation::run_scene(scene, o->output, ro);
+    spdlog::info("{}", sum.advice.summary);
+    std::cout << fmt::format(
+        "wrote {} ({} frames). {} steps of {} particles in {:.2f} s: {:.3g} steps/s, {:.3g} particle-steps/s; "
+        "{} neighbour rebuilds\n",
+        o->output, sum.frames, sum.last.step, sum.last.particles, sum.last.wall_seconds, sum.last.steps_per_second,
+        sum.last.particle_steps_per_second, sum.neighbor_rebuilds);
+    return int{kOk};
+  };
+}
+
+}  // namespace granflow::cli

@@ -1,0 +1,44 @@
+// Scenes: YAML files that declare the components a run uses and nothing else (scenes/README.md documents every
+// key). Loading refuses unknown keys, missing keys, wrong types and impossible values with the file, the line,
+// the key, the value and what is allowed.
+#pragma once
+
+#include <array>
+#include <optional>
+#include <string>
+
+#include "granflow/schema/Trajectory.hpp"
+#include "granflow/simulation/Engine.hpp"
+
+namespace granflow::simulation {
+
+struct Box {
+  std::array<double, 3> lo{}, hi{};
+  bool contains(double x, double y, double z) const {
+    return x >= lo[0] && x <= hi[0] && y >= lo[1] && y <= hi[1] && z >= lo[2] && z <= hi[2];
+  }
+};
+
+struct OutputSpec {
+  std::int64_t every = 0;        // steps between snapshots (0: only the first and last state)
+  schema::Fields fields;         // optional fields to write (position and id always)
+  int compression = 1;           // gzip level 0-9
+  std::optional<Box> region;     // write only particles inside (keeps a long run small)
+};
+
+struct Scene {
+  std::string path;              // file it came from
+  std::string text;              // the YAML as read (stored in the output's configuration attribute)
+  std::string name;
+  std::uint64_t seed = 1;
+  double d_metres = 1e-3;
+  EngineConfig engine;
+  Particles particles;
+  std::int64_t steps = 0;
+  OutputSpec output;
+};
+
+Scene load_scene(const std::string& path);
+Scene parse_scene(const std::string& yaml_text, const std::string& source_name);
+
+}  // namespace granflow::simulation

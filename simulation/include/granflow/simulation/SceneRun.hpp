@@ -1,0 +1,42 @@
+// Runs a scene: checks the timestep against the stiffest contact, steps the engine, streams snapshots into a
+// trajectory file (schema v1) and reports progress and throughput.
+#pragma once
+
+#include <functional>
+#include <optional>
+#include <string>
+
+#include "granflow/simulation/Scene.hpp"
+#include "granflow/simulation/Stability.hpp"
+
+namespace granflow::simulation {
+
+struct Progress {
+  std::int64_t step = 0, total_steps = 0;
+  double time = 0;                 // tau
+  double wall_seconds = 0;
+  double steps_per_second = 0, particle_steps_per_second = 0;
+  double eta_seconds = 0;
+  std::size_t particles = 0, contacts = 0;
+};
+
+struct RunOptions {
+  std::optional<double> dt;               // override the scene's timestep
+  std::optional<std::int64_t> steps;      // override the scene's length
+  double progress_interval_seconds = 5;   // how often `progress` is called
+  std::function<void(const Progress&)> progress;
+  std::function<void(const std::string&)> warn;  // inaccurate timestep and similar
+};
+
+struct RunSummary {
+  TimestepAdvice advice;
+  Progress last;
+  std::size_t frames = 0;
+  std::size_t neighbor_rebuilds = 0;
+};
+
+// Throws InputError (unstable timestep: the message says which dt to use) or RuntimeFailure (instability during
+// the run). The output appears at `output_path` only when the run completed.
+RunSummary run_scene(const Scene& scene, const std::string& output_path, const RunOptions& options = {});
+
+}  // namespace granflow::simulation

@@ -1,0 +1,323 @@
+#include "granflow/simulation/Scene.hpp"
+
+#include <yaml-cpp/yaml.h>
+
+#include <cmath>
+#include <fmt/format.h>
+#include <fstream>
+#include <random>
+#include <set>
+#include <sstream>
+
+#include "granflow/schema/Error.hpp"
+
+namespace granflow::simulation {
+
+namespace {
+
+// Reads one YAML mapping, remembering which keys were used, so unknown keys can be refused by name and line.
+class Map {
+ public:
+  Map(const YAML::Node& node, std::string path, const std::string& file) : node_(node), path_(std::move(path)), file_(file) {
+    if (!node_.IsMap()) fail(path_.empty() ? "(top level)" : path_, node_, "is not a mapping", "key: value pairs");
+  }
+
+  bool has(const char* key) const { return node_[key].IsDefined() && !node_[key].IsNull(); }
+
+  YAML::Node get(const char* key) {
+    used_.insert(key);
+    return node_[key];
+  }
+
+  template <class T>
+  T required(const char* key, const char* allowed) {
+    if (!has(key)) fail(full(key), node_, "is missing", allowed);
+    return as<T>(key, allowed);
+  }
+
+  template <class T>
+  T optional(const char* key, T fallback, const char* allowed) {
+    if (!has(key)) {
+      used_.insert(key);
+      return fallback;
+    }
+    return as<T>(key, allowed);
+  }
+
+  Map child(const char* key) {
+    YAML::Node n = get(key);
+    return Map(n, full(key), file_);
+  }
+
+  std::string full(const char* key) const { return path_.empty() ? key : path_ + "." + key; }
+
+  // Refuses every key not read.
+  void finish() const {
+    for (auto it = node_.begin(); it != node_.end(); ++it) {
+      const std::string k = it->first.as<std::string>();
+      if (!used_.count(k)) fail(full(k.c_str()), it->first, "is not a known key", known());
+    }
+  }
+
+  [[noreturn]] void fail(const std::string& key, const YAML::Node& at, const std::string& value,
+                         const std::string& allowed) const {
+    const int line = at.Mark().line >= 0 ? at.Mark().line + 1 : 0;
+    throw InputError(file_, fmt::format("line {}, {}", line, key), value, allowed);
+  }
+
+  const YAML::Node& node() const { return node_; }
+
+ private:
+  template <class T>
+  T as(const char* key, const char* allowed) {
+    YAML::Node n = get(key);
+    try {
+      return n.as<T>();
+    } catch (const YAML::Exception&) {
+      fail(full(key), n, fmt::format("'{}' has the wrong type", YAML::Dump(n)), allowed);
+    }
+  }
+  std::string known() const {
+    std::string s;
+    for (const auto& k : used_) s += (s.empty() ? "" : ", ") + k;
+    return s.empty() ? "no keys here" : s;
+  }
+
+  YAML::Node node_;
+  std::string path_;
+  const std::string& file_;
+  std::set<std::string> used_;
+};
+
+void check(bool ok, Map& m, const char* key, double value, const char* allowed) {
+  if (!ok) m.fail(m.full(key), m.node()[key].IsDefined() ? m.node()[key] : m.node(), fmt::format("{}", value), allowed);
+}
+
+Box read_box(Map m, const std::string& file) {
+  Box b;
+  const char* names[3] = {"x", "y", "z"};
+  for (int a = 0; a < 3; ++a) {
+    auto v = m.required<std::vector<double>>(names[a], "[low, high] in d");
+    if (v.size() != 2 || !(v[0] < v[1]) || !std::isfinite(v[0]) || !std::isfinite(v[1]))
+      m.fail(m.full(names[a]), m.node()[names[a]], fmt::format("{} values", v.size()), "[low, high] with low < high (d)");
+    b.lo[static_cast<std::size_t>(a)] = v[0], b.hi[static_cast<std::size_t>(a)] = v[1];
+  }
+  m.finish();
+  (void)file;
+  return b;
+}
+
+int axis_index(Map& m, const char* key) {
+  const auto s = m.required<std::string>(key, "x, y or z");
+  if (s == "x") return 0;
+  if (s == "y") return 1;
+  if (s == "z") return 2;
+  m.fail(m.full(key), m.node()[key], "'" + s + "'", "x, y or z");
+}
+
+}  // namespace
+
+Scene parse_scene(const std::string& text, const std::string& file) {
+  YAML::Node root;
+  try {
+    root = YAML::Load(text);
+  } catch (const YAML::ParserException& e) {
+    throw InputError(file, fmt::format("line {}", e.mark.line + 1), "is not valid YAML: " + e.msg, "a YAML scene");
+  }
+  if (!root.IsDefined() || root.IsNull()) throw InputError(file, "(file)", "is empty", "a YAML scene (scenes/README.md)");
+  Scene s;
+  s.path = file;
+  s.text = text;
+  Map top(root, "", file);
+  s.name = top.required<std::string>("scene", "a name for the scene");
+  s.seed = top.optional<std::uint64_t>("seed", 1, "an integer >= 0");
+  if (top.has("units")) {
+    Map u = top.child("units");
+    s.d_metres = u.required<double>("d_metres", "the particle diameter in metres");
+    check(s.d_metres > 0 && std::isfinite(s.d_metres), u, "d_metres", s.d_metres, "> 0 (m)");
+    u.finish();
+  } else {
+    top.get("units");
+  }
+  auto& e = s.engine;
+  e.gravity = top.optional<double>("gravity", 1.0, "g along -x (1 = full gravity, 0 = none)");
+  check(std::isfinite(e.gravity), top, "gravity", e.gravity, "a finite number (g)");
+  e.dt = top.required<double>("timestep", "the timestep in tau (the paper: 1e-4)");
+  check(e.dt > 0 && std::isfinite(e.dt), top, "timestep", e.dt, "> 0 (tau)");
+  const bool has_steps = top.has("steps"), has_duration = top.has("duration");
+  if (has_steps == has_duration)
+    top.fail(has_steps ? "steps" : "duration", root, has_steps ? "and duration both given" : "neither steps nor duration given",
+             "one of steps (count) or duration (tau)");
+  if (has_steps) {
+    s.steps = top.required<std::int64_t>("steps", "an integer number of steps >= 0");
+    check(s.steps >= 0, top, "steps", static_cast<double>(s.steps), ">= 0");
+    top.get("duration");
+  } else {
+    const double dur = top.required<double>("duration", "simulated time in tau");
+    check(dur >= 0 && std::isfinite(dur), top, "duration", dur, ">= 0 (tau)");
+    s.steps = static_cast<std::int64_t>(std::llround(dur / e.dt));
+    top.get("steps");
+  }
+
+  {  // contact law
+    Map c = top.child("contact");
+    const auto law = c.required<std::string>("law", "hooke or hertz");
+    if (law == "hooke") e.law = NormalLaw::Hooke;
+    else if (law == "hertz") e.law = NormalLaw::Hertz;
+    else c.fail(c.full("law"), c.node()["law"], "'" + law + "'", "hooke or hertz");
+    auto& k = e.contact;
+    k.kn = c.required<double>("kn", "normal stiffness in m g / d (the paper: 2e5; model D 2e6)");
+    check(k.kn > 0 && std::isfinite(k.kn), c, "kn", k.kn, "> 0 (m g / d)");
+    k.kt = c.optional<double>("kt", 2.0 / 7.0 * k.kn, "tangential stiffness in m g / d (default 2/7 kn)");
+    check(k.kt >= 0 && std::isfinite(k.kt), c, "kt", k.kt, ">= 0 (m g / d)");
+    k.gamma_n = c.optional<double>("gamma_n", 50.0, "normal damping in 1/tau (default 50)");
+    check(k.gamma_n >= 0 && std::isfinite(k.gamma_n), c, "gamma_n", k.gamma_n, ">= 0 (1/tau)");
+    k.gamma_t = c.optional<double>("gamma_t", e.law == NormalLaw::Hertz ? k.gamma_n : 0.0,
+                                   "tangential damping in 1/tau (default 0 for hooke, gamma_n for hertz)");
+    check(k.gamma_t >= 0 && std::isfinite(k.gamma_t), c, "gamma_t", k.gamma_t, ">= 0 (1/tau)");
+    k.mu = c.required<double>("mu", "Coulomb friction coefficient >= 0 (the paper: 0.2, 0.3, 0.4)");
+    check(k.mu >= 0 && std::isfinite(k.mu), c, "mu", k.mu, ">= 0");
+    c.finish();
+  }
+
+  {  // particles
+    Map p = top.child("particles");
+    const bool lattice = p.has("lattice"), list = p.has("list");
+    if (lattice == list) p.fail("particles", p.node(), lattice ? "has both lattice and list" : "has neither lattice nor list",
+                                "one of lattice or list");
+    if (lattice) {
+      Map l = p.child("lattice");
+      Box region = read_box(l.child("region"), file);
+      const double spacing = l.required<double>("spacing", "lattice spacing in d (>= the largest diameter)");
+      double dmin = 1, dmax = 1;
+      YAML::Node dn = l.get("diameter");
+      if (!dn.IsDefined() || dn.IsNull()) {
+      } else if (dn.IsScalar()) {
+        dmin = dmax = l.optional<double>("diameter", 1.0, "a diameter in d or {uniform: [min, max]}");
+      } else {
+        Map dm(dn, l.full("diameter"), file);
+        auto r = dm.required<std::vector<double>>("uniform", "[min, max] in d");
+        if (r.size() != 2 || !(r[0] > 0) || !(r[0] <= r[1]))
+          dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", r.size()), "[min, max] with 0 < min <= max (d)");
+        dmin = r[0], dmax = r[1];
+        dm.finish();
+      }
+      check(dmin > 0, l, "diameter", dmin, "> 0 (d)");
+      check(spacing >= dmax && std::isfinite(spacing), l, "spacing", spacing, ">= the largest diameter (no initial overlaps)");
+      const double vrms = l.optional<double>("velocity_rms", 0.0, "random velocity per component, d/tau");
+      check(vrms >= 0 && std::isfinite(vrms), l, "velocity_rms", vrms, ">= 0 (d/tau)");
+      const double jitter = l.optional<double>("jitter", 0.0, "random displacement of lattice sites, d");
+      check(jitter >= 0 && 2 * jitter <= spacing - dmax + 1e-12, l, "jitter", jitter,
+            ">= 0 and at most (spacing - largest diameter) / 2");
+      l.finish();
+      std::mt19937_64 rng(s.seed);
+      std::uniform_real_distribution<double> u(-1, 1), du(dmin, dmax);
+      std::normal_distribution<double> g(0, vrms > 0 ? vrms : 1);
+      const double o = 0.5 * dmax + jitter;
+      std::int64_t id = 1;
+      for (double x = region.lo[0] + o; x <= region.hi[0] - o + 1e-12; x += spacing)
+        for (double y = region.lo[1] + o; y <= region.hi[1] - o + 1e-12; y += spacing)
+          for (double z = region.lo[2] + o; z <= region.hi[2] - o + 1e-12; z += spacing) {
+            const double jx = jitter * u(rng), jy = jitter * u(rng), jz = jitter * u(rng);
+            const double dia = dmin == dmax ? dmin : du(rng);
+            s.particles.add(id++, x + jx, y + jy, z + jz, dia);
+            const std::size_t i = s.particles.size() - 1;
+            if (vrms > 0) s.particles.vx[i] = g(rng), s.particles.vy[i] = g(rng), s.particles.vz[i] = g(rng);
+          }
+      if (s.particles.size() == 0)
+        l.fail(l.full("region"), l.node(), "holds no lattice site", "a region larger than one spacing");
+      p.get("list");
+    } else {
+      YAML::Node items = p.get("list");
+      if (!items.IsSequence()) p.fail(p.full("list"), items, "is not a list", "a list of particles");
+      std::set<std::int64_t> ids;
+      for (std::size_t k = 0; k < items.size(); ++k) {
+        Map it(items[k], fmt::format("particles.list[{}]", k), file);
+        const auto id = it.required<std::int64_t>("id", "an integer id, unique");
+        if (!ids.insert(id).second) it.fail(it.full("id"), items[k]["id"], std::to_string(id), "unique ids");
+        auto vec = [&](const char* key, bool req) {
+          std::vector<double> v = req ? it.required<std::vector<double>>(key, "[x, y, z]")
+                                      : it.optional<std::vector<double>>(key, {0, 0, 0}, "[x, y, z]");
+          if (v.size() != 3 || !std::isfinite(v[0]) || !std::isfinite(v[1]) || !std::isfinite(v[2]))
+            it.fail(it.full(key), items[k][key], fmt::format("{} values", v.size()), "[x, y, z], finite");
+          return v;
+        };
+        auto pos = vec("position", true), vel = vec("velocity", false), om = vec("angular_velocity", false);
+        const double dia = it.optional<double>("diameter", 1.0, "diameter in d");
+        check(dia > 0 && std::isfinite(dia), it, "diameter", dia, "> 0 (d)");
+        const bool frozen = it.optional<bool>("frozen", false, "true or false");
+        it.finish();
+        s.particles.add(id, pos[0], pos[1], pos[2], dia);
+        const std::size_t i = s.particles.size() - 1;
+        s.particles.vx[i] = vel[0], s.particles.vy[i] = vel[1], s.particles.vz[i] = vel[2];
+        s.particles.wx[i] = om[0], s.particles.wy[i] = om[1], s.particles.wz[i] = om[2];
+        s.particles.frozen[i] = frozen ? 1 : 0;
+      }
+      p.get("lattice");
+    }
+    p.finish();
+  }
+
+  {  // walls (optional: no wall loop without walls)
+    YAML::Node walls = top.get("walls");
+    if (walls.IsDefined() && !walls.IsNull()) {
+      if (!walls.IsSequence()) top.fail("walls", walls, "is not a list", "a list of {axis, position, side}");
+      for (std::size_t k = 0; k < walls.size(); ++k) {
+        Map w(walls[k], fmt::format("walls[{}]", k), file);
+        PlaneWall pw;
+        pw.axis = axis_index(w, "axis");
+        pw.position = w.required<double>("position", "the plane's coordinate in d");
+        check(std::isfinite(pw.position), w, "position", pw.position, "a finite coordinate (d)");
+        const auto side = w.required<std::string>("side", "above or below (where the particles are)");
+        if (side != "above" && side != "below") w.fail(w.full("side"), walls[k]["side"], "'" + side + "'", "above or below");
+        pw.particles_above = side == "above";
+        w.finish();
+        for (const auto& o : e.walls)
+          if (o.axis == pw.axis && o.particles_above != pw.particles_above &&
+              (pw.particles_above ? pw.position >= o.position : pw.position <= o.position))
+            w.fail(w.full("position"), walls[k]["position"], fmt::format("{} overlaps the opposite wall at {}", pw.position, o.position),
+                   "a lower wall below the upper wall on the same axis");
+        e.walls.push_back(pw);
+      }
+    }
+  }
+  if (top.has("neighbor")) {
+    Map n = top.child("neighbor");
+    e.skin = n.optional<double>("skin", 0.2, "neighbour skin in d (default 0.2)");
+    check(e.skin > 0 && std::isfinite(e.skin), n, "skin", e.skin, "> 0 (d)");
+    n.finish();
+  } else {
+    top.get("neighbor");
+  }
+  {  // output
+    if (!top.has("output")) top.fail("output", root, "is missing", "output: {every: steps, fields: [...]}");
+    Map o = top.child("output");
+    s.output.every = o.required<std::int64_t>("every", "steps between snapshots (> 0)");
+    check(s.output.every > 0, o, "every", static_cast<double>(s.output.every), "> 0 steps");
+    auto fields = o.optional<std::vector<std::string>>("fields", {}, "a list of velocity, angular_velocity, diameter, flags");
+    for (const auto& f : fields) {
+      if (f == "velocity") s.output.fields.velocity = true;
+      else if (f == "angular_velocity") s.output.fields.angular_velocity = true;
+      else if (f == "diameter") s.output.fields.diameter = true;
+      else if (f == "flags") s.output.fields.flags = true;
+      else o.fail(o.full("fields"), o.node()["fields"], "'" + f + "'", "velocity, angular_velocity, diameter, flags");
+    }
+    s.output.compression = o.optional<int>("compression", 1, "gzip level 0 (off) to 9");
+    check(s.output.compression >= 0 && s.output.compression <= 9, o, "compression", s.output.compression, "0 to 9");
+    if (o.has("region")) s.output.region = read_box(o.child("region"), file);
+    else o.get("region");
+    o.finish();
+  }
+  top.finish();
+  return s;
+}
+
+Scene load_scene(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw InputError(path, "(file)", "cannot be opened", "a readable YAML scene");
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return parse_scene(ss.str(), path);
+}
+
+}  // namespace granflow::simulation

@@ -1,0 +1,99 @@
+#include "granflow/simulation/SceneRun.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <fmt/format.h>
+
+#include "granflow/schema/Error.hpp"
+#include "granflow/schema/TrajectoryWriter.hpp"
+
+namespace granflow::simulation {
+
+namespace {
+
+schema::Frame snapshot(const Engine& e, const OutputSpec& out) {
+  const Particles& p = e.particles();
+  schema::Frame f;
+  f.time = e.time();
+  f.index = e.step();
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    if (out.region && !out.region->contains(p.x[i], p.y[i], p.z[i])) continue;
+    f.id.push_back(p.id[i]);
+    f.position.insert(f.position.end(), {p.x[i], p.y[i], p.z[i]});
+    if (out.fields.velocity) f.velocity.insert(f.velocity.end(), {p.vx[i], p.vy[i], p.vz[i]});
+    if (out.fields.angular_velocity) f.angular_velocity.insert(f.angular_velocity.end(), {p.wx[i], p.wy[i], p.wz[i]});
+    if (out.fields.diameter) f.diameter.push_back(2 * p.radius[i]);
+    if (out.fields.flags) f.flags.push_back(p.frozen[i] ? schema::kFrozen : 0);
+  }
+  return f;
+}
+
+}  // namespace
+
+RunSummary run_scene(const Scene& scene, const std::string& output_path, const RunOptions& opt) {
+  EngineConfig cfg = scene.engine;
+  if (opt.dt) cfg.dt = *opt.dt;
+  const std::int64_t total = opt.steps ? *opt.steps : scene.steps;
+  RunSummary summary;
+  summary.advice = advise_timestep(cfg, scene.particles);
+  if (!summary.advice.stable)
+    throw InputError(scene.path, "timestep", fmt::format("{} tau is unstable (omega dt = {:.3g})", cfg.dt, summary.advice.omega_dt),
+                     fmt::format("dt well below t_c/pi = {:.3g} tau for this contact law; recommended {:.3g} tau",
+                                 summary.advice.contact_time / 3.14159, summary.advice.recommended_dt));
+  if (!summary.advice.accurate && opt.warn)
+    opt.warn(fmt::format("timestep {} tau > t_c/30 = {:.3g} tau: contacts are resolved by fewer than 30 steps; "
+                         "recommended {:.3g} tau",
+                         cfg.dt, summary.advice.contact_time / 30, summary.advice.recommended_dt));
+
+  Engine engine(scene.particles, cfg);
+  schema::Metadata m;
+  m.source = schema::Source::Simulation;
+  m.axes = schema::Axes::XYZ;
+  m.fields = scene.output.fields;
+  m.d_metres = scene.d_metres;
+  m.tau_seconds = std::sqrt(scene.d_metres / 9.81);  // tau = sqrt(d/g)
+  m.producer = "granflow simulate";
+  m.configuration = scene.text;
+  m.configuration_format = "yaml";
+  m.inputs = {scene.path};
+  schema::WriterOptions wo;
+  wo.deflate_level = scene.output.compression;
+  schema::TrajectoryWriter writer(output_path, m, wo);
+
+  using clock = std::chrono::steady_clock;
+  const auto t0 = clock::now();
+  auto last_report = t0;
+  auto progress = [&] {
+    Progress p;
+    p.step = engine.step();
+    p.total_steps = total;
+    p.time = engine.time();
+    p.wall_seconds = std::chrono::duration<double>(clock::now() - t0).count();
+    p.steps_per_second = p.wall_seconds > 0 ? static_cast<double>(p.step) / p.wall_seconds : 0;
+    p.particles = engine.particles().size();
+    p.particle_steps_per_second = p.steps_per_second * static_cast<double>(p.particles);
+    p.eta_seconds = p.steps_per_second > 0 ? static_cast<double>(total - p.step) / p.steps_per_second : 0;
+    p.contacts = engine.contact_count();
+    return p;
+  };
+  writer.append_frame(snapshot(engine, scene.output));
+  const std::int64_t every = scene.output.every;
+  while (engine.step() < total) {
+    // Up to the next snapshot, the end, or 1000 steps (so progress is reported during long intervals).
+    const std::int64_t chunk = std::min({every - engine.step() % every, total - engine.step(), std::int64_t{1000}});
+    engine.run(chunk);
+    if (engine.step() % every == 0 || engine.step() == total) writer.append_frame(snapshot(engine, scene.output));
+    if (opt.progress && std::chrono::duration<double>(clock::now() - last_report).count() >= opt.progress_interval_seconds) {
+      last_report = clock::now();
+      opt.progress(progress());
+    }
+  }
+  writer.finish();
+  summary.last = progress();
+  summary.frames = writer.frame_count();
+  summary.neighbor_rebuilds = engine.neighbor_rebuilds();
+  return summary;
+}
+
+}  // namespace granflow::simulation
