@@ -21,10 +21,12 @@ granflow_gtest(test_trajectory_roundtrip unit unit/test_trajectory_roundtrip.cpp
 granflow_gtest(test_trajectory_corruption unit unit/test_trajectory_corruption.cpp)
 granflow_gtest(test_lammps_dump unit unit/test_lammps_dump.cpp)
 granflow_gtest(test_tracked_csv unit unit/test_tracked_csv.cpp)
+granflow_gtest(test_scene unit unit/test_scene.cpp)
 granflow_gtest(test_lammps_import validation validation/test_lammps_import.cpp)
 granflow_gtest(test_contact_analytic validation validation/test_contact_analytic.cpp)
 granflow_gtest(test_dem_conservation validation validation/test_dem_conservation.cpp)
 granflow_gtest(test_dem_vs_lammps validation validation/test_dem_vs_lammps.cpp)
+granflow_gtest(test_packing_layers validation validation/test_packing_layers.cpp)
 target_compile_definitions(test_dem_vs_lammps PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 target_compile_definitions(test_lammps_import PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 

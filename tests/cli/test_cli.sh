@@ -86,6 +86,29 @@ expect 0 "measured axes +x, z" -- "$G" info "$T/exp.h5"
 expect 0 "exp.h5: valid" -- "$G" validate "$T/exp.h5"
 expect 0 "unmeasured_axis=y sheet_position=1.41" -- sh -c "'$G' convert '$T/exp.h5' -o '$T/exp.xyz' && head -2 '$T/exp.xyz'"
 
+# simulate: a tiny scene end to end; an unstable timestep is refused with the dt to use.
+cat >"$T/drop.yaml" <<'D'
+scene: drop
+timestep: 1.0e-4
+steps: 300
+contact: {law: hooke, kn: 2.0e5, mu: 0.3}
+particles:
+  list:
+    - {id: 1, position: [0.52, 1, 1], velocity: [-1, 0, 0]}
+    - {id: 2, position: [1.6, 1, 1]}
+walls:
+  - {axis: x, position: 0, side: above}
+output: {every: 100, fields: [velocity, diameter]}
+D
+expect 0 "wrote .*drop.h5 \(4 frames\).*particle-steps/s" -- "$G" simulate "$T/drop.yaml" -o "$T/drop.h5"
+expect 0 "drop.h5: valid" -- "$G" validate "$T/drop.h5"
+expect 0 "producer +granflow simulate" -- "$G" info "$T/drop.h5"
+expect 0 "scene: drop" -- "$G" info --json "$T/drop.h5"
+expect 3 "drop.yaml: timestep: 0.01 tau is unstable.*recommended 7.19e-05 tau" -- "$G" simulate "$T/drop.yaml" -o "$T/x.h5" --dt 0.01
+sed 's/mu: 0.3/mu: -1/' "$T/drop.yaml" >"$T/bad.yaml"
+expect 3 "bad.yaml: line 4, contact.mu: -1 \(allowed: >= 0\)" -- "$G" simulate "$T/bad.yaml" -o "$T/x.h5"
+expect 2 "SCENE" -- "$G" simulate -o "$T/x.h5"
+
 # Usage errors (exit 2) and invalid input (exit 3) name what is wrong.
 expect 2 "--sheet-position" -- "$G" convert "$T/tracks.csv" -o "$T/x.h5" --frames-per-tau 2
 expect 2 "extension must be .h5, .xdmf or .xyz" -- "$G" convert "$T/dump.txt" -o "$T/x.txt" --dt 1e-4

@@ -1,0 +1,22 @@
+// Initial packings: random sequential insertion (RSI) of non-overlapping spheres into a box, and settling a
+// packing under gravity until it is at rest.
+#pragma once
+
+#include <cstdint>
+
+#include "granflow/simulation/Engine.hpp"
+#include "granflow/simulation/Scene.hpp"
+
+namespace granflow::simulation {
+
+// Places `count` spheres with diameters uniform in [dmin, dmax] at uniformly random, non-overlapping positions
+// inside `box` (centres at least a radius from its faces), ids 1..count, at rest. Cell grid for the overlap
+// test: O(count) expected. Throws InputError if the box cannot take them (RSI jams near a packing fraction of
+// ~0.38; ask for at most ~0.3).
+Particles random_packing(const Box& box, std::size_t count, double dmin, double dmax, std::uint64_t seed);
+
+// Runs `engine` until the kinetic energy per particle (translational + rotational, m g d) falls below
+// `ke_per_particle` or `max_time` tau have passed; returns the final kinetic energy per particle.
+double settle(Engine& engine, double ke_per_particle, double max_time);
+
+}  // namespace granflow::simulation

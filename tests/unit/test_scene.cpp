@@ -1,0 +1,109 @@
+// Scene loading: a complete scene parses to the engine configuration it states; every kind of bad input is
+// refused naming the file, the line, the key, the value and what is allowed.
+#include <gtest/gtest.h>
+
+#include "TestSupport.hpp"
+#include "granflow/simulation/Scene.hpp"
+#include "granflow/simulation/SceneRun.hpp"
+
+using namespace granflow;
+using namespace granflow::simulation;
+using granflow::test::expect_input_error;
+
+namespace {
+const char* kScene = R"(scene: t
+seed: 3
+timestep: 1.0e-4
+steps: 200
+contact: {law: hertz, kn: 2.0e5, mu: 0.3}
+particles:
+  list:
+    - {id: 5, position: [0.6, 1, 1], velocity: [-1, 0, 0]}
+    - {id: 9, position: [2.0, 1, 1], diameter: 0.9, frozen: true}
+walls:
+  - {axis: x, position: 0, side: above}
+output: {every: 50, fields: [velocity, flags]}
+)";
+
+std::string with(const std::string& from, const std::string& to) {
+  std::string s = kScene;
+  auto k = s.find(from);
+  EXPECT_NE(k, std::string::npos) << from;
+  return s.replace(k, from.size(), to);
+}
+}  // namespace
+
+TEST(Scene, ParsesEverythingItStates) {
+  Scene s = parse_scene(kScene, "t.yaml");
+  EXPECT_EQ(s.name, "t");
+  EXPECT_EQ(s.steps, 200);
+  EXPECT_EQ(s.engine.law, NormalLaw::Hertz);
+  EXPECT_DOUBLE_EQ(s.engine.contact.kt, 2.0 / 7.0 * 2e5);  // default 2/7 kn
+  EXPECT_DOUBLE_EQ(s.engine.contact.gamma_n, 50);
+  EXPECT_DOUBLE_EQ(s.engine.contact.gamma_t, 50);  // Hertz default: gamma_t = gamma_n
+  ASSERT_EQ(s.particles.size(), 2u);
+  EXPECT_EQ(s.particles.id[1], 9);
+  EXPECT_EQ(s.particles.frozen[1], 1);
+  EXPECT_DOUBLE_EQ(s.particles.radius[1], 0.45);
+  EXPECT_DOUBLE_EQ(s.particles.vx[0], -1);
+  ASSERT_EQ(s.engine.walls.size(), 1u);
+  EXPECT_TRUE(s.output.fields.velocity && s.output.fields.flags && !s.output.fields.diameter);
+  Scene h = parse_scene(with("law: hertz", "law: hooke"), "t.yaml");
+  EXPECT_DOUBLE_EQ(h.engine.contact.gamma_t, 0);  // Hooke default
+}
+
+TEST(Scene, LatticeFillIsDeterministicBySeed) {
+  const char* lat = R"(scene: l
+timestep: 1.0e-4
+duration: 0.01
+contact: {law: hooke, kn: 2.0e5, mu: 0.0}
+particles:
+  lattice: {region: {x: [0, 5], y: [0, 4], z: [0, 3]}, spacing: 1.0, diameter: {uniform: [0.9, 1.0]}, velocity_rms: 0.1}
+output: {every: 10}
+)";
+  Scene a = parse_scene(lat, "l.yaml"), b = parse_scene(lat, "l.yaml");
+  EXPECT_EQ(a.particles.size(), 5u * 4u * 3u);
+  EXPECT_EQ(a.steps, 100);
+  EXPECT_EQ(a.particles.x, b.particles.x);
+  EXPECT_EQ(a.particles.radius, b.particles.radius);
+  for (double r : a.particles.radius) EXPECT_TRUE(r >= 0.45 && r <= 0.5);
+}
+
+TEST(Scene, RefusesBadInputWithKeyAndLine) {
+  expect_input_error([] { parse_scene(with("seed: 3", "seed: 3\ncolour: blue"), "s.yaml"); },
+                     {"s.yaml", "line 3, colour", "not a known key", "allowed"});
+  expect_input_error([] { parse_scene(with("kn: 2.0e5", "kn: -5"), "s.yaml"); }, {"line 5, contact.kn", "-5", "> 0"});
+  expect_input_error([] { parse_scene(with("mu: 0.3", "mu: -0.1"), "s.yaml"); }, {"contact.mu", "-0.1", ">= 0"});
+  expect_input_error([] { parse_scene(with("mu: 0.3", "mu: lots"), "s.yaml"); }, {"contact.mu", "wrong type"});
+  expect_input_error([] { parse_scene(with("contact: {law: hertz, kn: 2.0e5, mu: 0.3}\n", ""), "s.yaml"); },
+                     {"contact", "not a mapping"});
+  expect_input_error([] { parse_scene(with("law: hertz", "law: springy"), "s.yaml"); }, {"contact.law", "springy", "hooke or hertz"});
+  expect_input_error([] { parse_scene(with("timestep: 1.0e-4", "timestep: 0"), "s.yaml"); }, {"timestep", "> 0"});
+  expect_input_error([] { parse_scene(with("steps: 200", "steps: 200\nduration: 1"), "s.yaml"); }, {"both given"});
+  expect_input_error([] { parse_scene(with("axis: x", "axis: w"), "s.yaml"); }, {"line 11, walls[0].axis", "'w'", "x, y or z"});
+  expect_input_error(
+      [] { parse_scene(with("  - {axis: x, position: 0, side: above}", "  - {axis: x, position: 0, side: above}\n  - {axis: x, position: -1, side: below}"), "s.yaml"); },
+      {"walls[1].position", "overlaps the opposite wall"});
+  expect_input_error([] { parse_scene(with("id: 9", "id: 5"), "s.yaml"); }, {"particles.list[1].id", "5", "unique"});
+  expect_input_error([] { parse_scene(with("position: [2.0, 1, 1]", "position: [2.0, 1]"), "s.yaml"); },
+                     {"particles.list[1].position", "2 values", "[x, y, z]"});
+  expect_input_error([] { parse_scene(with("fields: [velocity, flags]", "fields: [temperature]"), "s.yaml"); },
+                     {"output.fields", "temperature"});
+  expect_input_error([] { parse_scene("scene: [unclosed", "y.yaml"); }, {"y.yaml", "not valid YAML"});
+  expect_input_error([] { parse_scene("", "e.yaml"); }, {"e.yaml", "is empty"});
+  expect_input_error([] { load_scene("/no/such/scene.yaml"); }, {"/no/such/scene.yaml", "cannot be opened"});
+}
+
+TEST(Scene, UnstableTimestepRefusedWithRecommendation) {
+  Scene s = parse_scene(with("timestep: 1.0e-4", "timestep: 5.0e-3"), "u.yaml");
+  test::ScratchDir dir;
+  expect_input_error([&] { run_scene(s, dir.file("u.h5")); }, {"u.yaml", "timestep", "unstable", "recommended"});
+  EXPECT_FALSE(std::filesystem::exists(dir.file("u.h5")));
+  std::string warned;
+  RunOptions o;
+  o.warn = [&](const std::string& w) { warned = w; };
+  Scene inaccurate = parse_scene(with("timestep: 1.0e-4", "timestep: 3.0e-4"), "i.yaml");
+  auto sum = run_scene(inaccurate, dir.file("i.h5"), o);
+  EXPECT_NE(warned.find("t_c/30"), std::string::npos) << warned;
+  EXPECT_EQ(sum.frames, 5u);  // steps 0, 50, 100, 150, 200
+}
