@@ -27,6 +27,7 @@ granflow_gtest(test_contact_analytic validation validation/test_contact_analytic
 granflow_gtest(test_dem_conservation validation validation/test_dem_conservation.cpp)
 granflow_gtest(test_dem_vs_lammps validation validation/test_dem_vs_lammps.cpp)
 granflow_gtest(test_packing_layers validation validation/test_packing_layers.cpp)
+granflow_gtest(test_dem_extremes validation validation/test_dem_extremes.cpp)
 target_compile_definitions(test_dem_vs_lammps PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 target_compile_definitions(test_lammps_import PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 
