@@ -23,6 +23,8 @@ struct Engine::Impl {
   std::vector<double> nl_shear;  // 3 per entry, only with friction
   std::vector<std::uint8_t> nl_touch;
   std::vector<double> x0, y0, z0;  // positions at the last build
+  // Old index of each particle since the last build, when particles were removed (empty: unchanged).
+  std::vector<std::uint32_t> remap;
   // Wall contact histories, per wall: 3 doubles and a touch flag per particle (only with friction).
   std::vector<std::vector<double>> wall_shear;
 
@@ -157,18 +159,22 @@ void Engine::Impl::build_neighbors() {
   for (std::size_t k = 0; k < m; ++k) nl_jid[k] = p.id[nl_j[k]];
   nl_touch.assign(m, 0);
   if (friction) nl_shear.assign(3 * m, 0.0);
-  // Carry histories of pairs that were in contact (particle indices do not change between builds).
+  // Carry histories of pairs that were in contact. A pair (i, j), i < j, was in the list of the old index of i
+  // (removals keep the order of the others, so old(i) < old(j)).
   if (!old_offset.empty()) {
-    for (std::size_t i = 0; i < n; ++i)
+    for (std::size_t i = 0; i < n; ++i) {
+      const std::size_t oi = remap.empty() ? i : remap[i];
       for (std::uint32_t k = nl_offset[i]; k < nl_offset[i + 1]; ++k)
-        for (std::uint32_t o = old_offset[i]; o < old_offset[i + 1]; ++o)
+        for (std::uint32_t o = old_offset[oi]; o < old_offset[oi + 1]; ++o)
           if (old_jid[o] == nl_jid[k]) {
             nl_touch[k] = old_touch[o];
             if (friction)
               for (int cpt = 0; cpt < 3; ++cpt) nl_shear[3 * k + cpt] = old_shear[3 * o + cpt];
             break;
           }
+    }
   }
+  remap.clear();
 }
 
 bool Engine::Impl::needs_rebuild() const {
@@ -313,6 +319,36 @@ void Engine::run(std::int64_t n) {
     ++I.steps;
     I.t = static_cast<double>(I.steps) * I.c.dt;
   }
+}
+
+Particles Engine::remove_below_x(double plane) {
+  auto& I = *impl_;
+  auto& p = I.p;
+  Particles gone;
+  std::vector<std::uint32_t> keep;
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    if (p.x[i] < plane) {
+      gone.add(p.id[i], p.x[i], p.y[i], p.z[i], 2 * p.radius[i]);
+      const std::size_t g = gone.size() - 1;
+      gone.vx[g] = p.vx[i], gone.vy[g] = p.vy[i], gone.vz[g] = p.vz[i];
+      gone.wx[g] = p.wx[i], gone.wy[g] = p.wy[i], gone.wz[g] = p.wz[i];
+      gone.frozen[g] = p.frozen[i];
+    } else {
+      keep.push_back(static_cast<std::uint32_t>(i));
+    }
+  }
+  if (gone.size() == 0) return gone;
+  std::vector<std::uint32_t> old(keep);  // old index of each kept particle
+  p.permute(keep);
+  for (auto& ws : I.wall_shear) {
+    std::vector<double> t(3 * keep.size());
+    for (std::size_t k = 0; k < keep.size(); ++k)
+      for (int c = 0; c < 3; ++c) t[3 * k + c] = ws[3 * keep[k] + c];
+    ws.swap(t);
+  }
+  I.remap = std::move(old);
+  I.build_neighbors();  // indices changed: rebuild now, carrying the histories over through remap
+  return gone;
 }
 
 Energies Engine::energies() const {

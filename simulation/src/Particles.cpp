@@ -5,7 +5,7 @@ namespace granflow::simulation {
 namespace {
 template <class T>
 void apply(std::vector<T>& v, const std::vector<std::uint32_t>& order, std::vector<T>& tmp) {
-  tmp.resize(v.size());
+  tmp.resize(order.size());
   for (std::size_t k = 0; k < order.size(); ++k) tmp[k] = v[order[k]];
   v.swap(tmp);
 }

@@ -10,6 +10,8 @@
 #include <sstream>
 
 #include "granflow/schema/Error.hpp"
+#include "granflow/schema/TrajectoryReader.hpp"
+#include "granflow/simulation/Packing.hpp"
 
 namespace granflow::simulation {
 
@@ -115,6 +117,27 @@ int axis_index(Map& m, const char* key) {
   m.fail(m.full(key), m.node()[key], "'" + s + "'", "x, y or z");
 }
 
+// The last frame of a trajectory file as the initial state (a scene that starts from another run's end).
+Particles particles_from_trajectory(const std::string& path, const std::string& scene_file) {
+  schema::TrajectoryReader r(path);
+  const auto& m = r.metadata();
+  if (m.axes != schema::Axes::XYZ || !m.fields.velocity || !m.fields.angular_velocity || !m.fields.diameter)
+    throw InputError(scene_file, "particles.from", path + " lacks x, y, z positions, velocity, angular_velocity or diameter",
+                     "a simulation output written with fields [velocity, angular_velocity, diameter]");
+  if (r.frame_count() == 0) throw InputError(scene_file, "particles.from", path + " has no frames", "a file with frames");
+  schema::Frame f = r.read_frame(r.frame_count() - 1);
+  Particles p;
+  for (std::size_t i = 0; i < f.size(); ++i) {
+    if (m.fields.flags && (f.flags[i] & schema::kRemoved)) continue;
+    p.add(f.id[i], f.position[3 * i], f.position[3 * i + 1], f.position[3 * i + 2], f.diameter[i]);
+    const std::size_t k = p.size() - 1;
+    p.vx[k] = f.velocity[3 * i], p.vy[k] = f.velocity[3 * i + 1], p.vz[k] = f.velocity[3 * i + 2];
+    p.wx[k] = f.angular_velocity[3 * i], p.wy[k] = f.angular_velocity[3 * i + 1], p.wz[k] = f.angular_velocity[3 * i + 2];
+    p.frozen[k] = m.fields.flags && (f.flags[i] & schema::kFrozen) ? 1 : 0;
+  }
+  return p;
+}
+
 }  // namespace
 
 Scene parse_scene(const std::string& text, const std::string& file) {
@@ -182,10 +205,37 @@ Scene parse_scene(const std::string& text, const std::string& file) {
 
   {  // particles
     Map p = top.child("particles");
-    const bool lattice = p.has("lattice"), list = p.has("list");
-    if (lattice == list) p.fail("particles", p.node(), lattice ? "has both lattice and list" : "has neither lattice nor list",
-                                "one of lattice or list");
-    if (lattice) {
+    const int sources = int(p.has("lattice")) + int(p.has("list")) + int(p.has("random")) + int(p.has("from"));
+    if (sources != 1)
+      p.fail("particles", p.node(), sources ? "has more than one source" : "has no source",
+             "exactly one of lattice, list, random or from");
+    const bool lattice = p.has("lattice");
+    if (p.has("random")) {
+      Map r = p.child("random");
+      Box region = read_box(r.child("region"), file);
+      const auto count = r.required<std::int64_t>("count", "number of spheres (> 0)");
+      check(count > 0, r, "count", static_cast<double>(count), "> 0");
+      double dmin = 1, dmax = 1;
+      YAML::Node dn = r.get("diameter");
+      if (dn.IsDefined() && dn.IsScalar()) {
+        dmin = dmax = r.optional<double>("diameter", 1.0, "a diameter in d or {uniform: [min, max]}");
+      } else if (dn.IsDefined() && !dn.IsNull()) {
+        Map dm(dn, r.full("diameter"), file);
+        auto v = dm.required<std::vector<double>>("uniform", "[min, max] in d");
+        if (v.size() != 2 || !(v[0] > 0) || !(v[0] <= v[1]))
+          dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", v.size()), "[min, max] with 0 < min <= max (d)");
+        dmin = v[0], dmax = v[1];
+        dm.finish();
+      }
+      check(dmin > 0, r, "diameter", dmin, "> 0 (d)");
+      r.finish();
+      s.particles = random_packing(region, static_cast<std::size_t>(count), dmin, dmax, s.seed);
+      p.get("lattice"), p.get("list"), p.get("from");
+    } else if (p.has("from")) {
+      const auto src = p.required<std::string>("from", "a trajectory file (.h5) whose last frame is the start");
+      s.particles = particles_from_trajectory(src, file);
+      p.get("lattice"), p.get("list"), p.get("random");
+    } else if (lattice) {
       Map l = p.child("lattice");
       Box region = read_box(l.child("region"), file);
       const double spacing = l.required<double>("spacing", "lattice spacing in d (>= the largest diameter)");
@@ -226,7 +276,7 @@ Scene parse_scene(const std::string& text, const std::string& file) {
           }
       if (s.particles.size() == 0)
         l.fail(l.full("region"), l.node(), "holds no lattice site", "a region larger than one spacing");
-      p.get("list");
+      p.get("list"), p.get("random"), p.get("from");
     } else {
       YAML::Node items = p.get("list");
       if (!items.IsSequence()) p.fail(p.full("list"), items, "is not a list", "a list of particles");
@@ -253,9 +303,32 @@ Scene parse_scene(const std::string& text, const std::string& file) {
         s.particles.wx[i] = om[0], s.particles.wy[i] = om[1], s.particles.wz[i] = om[2];
         s.particles.frozen[i] = frozen ? 1 : 0;
       }
-      p.get("lattice");
+      p.get("lattice"), p.get("random"), p.get("from");
     }
     p.finish();
+  }
+
+  if (top.has("freeze")) {  // the rough wall: particles in the region are held fixed from the start
+    Map f = top.child("freeze");
+    Box region = read_box(f.child("region"), file);
+    f.finish();
+    for (std::size_t i = 0; i < s.particles.size(); ++i)
+      if (region.contains(s.particles.x[i], s.particles.y[i], s.particles.z[i])) {
+        s.particles.frozen[i] = 1;
+        s.particles.vx[i] = s.particles.vy[i] = s.particles.vz[i] = 0;
+        s.particles.wx[i] = s.particles.wy[i] = s.particles.wz[i] = 0;
+      }
+  } else {
+    top.get("freeze");
+  }
+  if (top.has("removal")) {
+    Map r = top.child("removal");
+    const double below = r.required<double>("below_x", "the removal plane's x in d (the paper: -10)");
+    check(std::isfinite(below), r, "below_x", below, "a finite coordinate (d)");
+    s.removal_below_x = below;
+    r.finish();
+  } else {
+    top.get("removal");
   }
 
   {  // walls (optional: no wall loop without walls)
@@ -309,6 +382,7 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     o.finish();
   }
   top.finish();
+  if (s.removal_below_x) s.output.fields.flags = true;  // removed particles are recorded with their flag
   return s;
 }
 

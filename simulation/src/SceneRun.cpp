@@ -29,6 +29,19 @@ schema::Frame snapshot(const Engine& e, const OutputSpec& out) {
   return f;
 }
 
+// Rows for particles removed since the last snapshot: their last state with the removed flag (always recorded,
+// whatever the output region, so a reader sees where every particle left).
+void append_removed(schema::Frame& f, const Particles& gone, const OutputSpec& out) {
+  for (std::size_t i = 0; i < gone.size(); ++i) {
+    f.id.push_back(gone.id[i]);
+    f.position.insert(f.position.end(), {gone.x[i], gone.y[i], gone.z[i]});
+    if (out.fields.velocity) f.velocity.insert(f.velocity.end(), {gone.vx[i], gone.vy[i], gone.vz[i]});
+    if (out.fields.angular_velocity) f.angular_velocity.insert(f.angular_velocity.end(), {gone.wx[i], gone.wy[i], gone.wz[i]});
+    if (out.fields.diameter) f.diameter.push_back(2 * gone.radius[i]);
+    if (out.fields.flags) f.flags.push_back(schema::kRemoved);
+  }
+}
+
 }  // namespace
 
 RunSummary run_scene(const Scene& scene, const std::string& output_path, const RunOptions& opt) {
@@ -78,12 +91,28 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     return p;
   };
   writer.append_frame(snapshot(engine, scene.output));
+  Particles removed;  // since the last snapshot
   const std::int64_t every = scene.output.every;
   while (engine.step() < total) {
     // Up to the next snapshot, the end, or 1000 steps (so progress is reported during long intervals).
     const std::int64_t chunk = std::min({every - engine.step() % every, total - engine.step(), std::int64_t{1000}});
     engine.run(chunk);
-    if (engine.step() % every == 0 || engine.step() == total) writer.append_frame(snapshot(engine, scene.output));
+    if (scene.removal_below_x) {
+      Particles gone = engine.remove_below_x(*scene.removal_below_x);
+      for (std::size_t i = 0; i < gone.size(); ++i) {
+        removed.add(gone.id[i], gone.x[i], gone.y[i], gone.z[i], 2 * gone.radius[i]);
+        const std::size_t k = removed.size() - 1;
+        removed.vx[k] = gone.vx[i], removed.vy[k] = gone.vy[i], removed.vz[k] = gone.vz[i];
+        removed.wx[k] = gone.wx[i], removed.wy[k] = gone.wy[i], removed.wz[k] = gone.wz[i];
+      }
+      summary.removed += gone.size();
+    }
+    if (engine.step() % every == 0 || engine.step() == total) {
+      schema::Frame f = snapshot(engine, scene.output);
+      append_removed(f, removed, scene.output);  // their last state, flagged removed
+      removed = Particles();
+      writer.append_frame(f);
+    }
     if (opt.progress && std::chrono::duration<double>(clock::now() - last_report).count() >= opt.progress_interval_seconds) {
       last_report = clock::now();
       opt.progress(progress());

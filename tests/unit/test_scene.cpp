@@ -4,6 +4,7 @@
 
 #include "TestSupport.hpp"
 #include "granflow/simulation/Scene.hpp"
+#include "granflow/schema/TrajectoryReader.hpp"
 #include "granflow/simulation/SceneRun.hpp"
 
 using namespace granflow;
@@ -106,4 +107,47 @@ TEST(Scene, UnstableTimestepRefusedWithRecommendation) {
   auto sum = run_scene(inaccurate, dir.file("i.h5"), o);
   EXPECT_NE(warned.find("t_c/30"), std::string::npos) << warned;
   EXPECT_EQ(sum.frames, 5u);  // steps 0, 50, 100, 150, 200
+}
+
+TEST(Scene, RemovalFreezeAndRestartFromAnotherRun) {
+  test::ScratchDir dir;
+  const std::string first = R"(scene: fall
+timestep: 1.0e-4
+duration: 2.0
+contact: {law: hooke, kn: 2.0e5, mu: 0.3}
+particles:
+  list:
+    - {id: 1, position: [0, 0, 0]}
+    - {id: 2, position: [5, 0, 0]}
+    - {id: 3, position: [10, 0.2, 0]}
+freeze: {region: {x: [9, 11], y: [0, 1], z: [-1, 1]}}
+removal: {below_x: -1}
+output: {every: 5000, fields: [velocity, angular_velocity, diameter]}
+)";
+  Scene s = parse_scene(first, "fall.yaml");
+  EXPECT_EQ(s.particles.frozen, (std::vector<std::uint8_t>{0, 0, 1}));
+  EXPECT_TRUE(s.output.fields.flags);  // switched on by removal
+  auto sum = run_scene(s, dir.file("fall.h5"));
+  EXPECT_EQ(sum.removed, 1u);  // particle 1 falls 1 d in sqrt(2) tau; particle 2 needs sqrt(12) tau
+  schema::validate_trajectories(dir.file("fall.h5"));
+  schema::TrajectoryReader r(dir.file("fall.h5"));
+  schema::Track t1 = r.read_particle(1);
+  ASSERT_EQ(t1.frame.size(), 4u);  // t = 0, 0.5, 1.0; crosses x = -1 at 1.41 tau: recorded removed at 1.5
+  EXPECT_EQ(t1.rows.flags.back(), schema::kRemoved);
+  EXPECT_EQ(t1.time.back(), 1.5);
+  EXPECT_LT(t1.rows.position[3 * 3], -1.0);
+  EXPECT_GT(t1.rows.position[3 * 3], -1.2);  // removed within 0.1 tau of crossing (checked every 1000 steps)
+  schema::Track t3 = r.read_particle(3);
+  EXPECT_EQ(t3.rows.flags.back(), schema::kFrozen);
+  EXPECT_EQ(t3.rows.position[3 * (t3.frame.size() - 1)], 10.0);  // frozen: never moved
+  EXPECT_EQ(r.read_particle(2).frame.size(), 5u);
+
+  // A second scene starts from the first one's last frame.
+  const std::string second = "scene: more\ntimestep: 1.0e-4\nsteps: 10\ncontact: {law: hooke, kn: 2.0e5, mu: 0.3}\n"
+                             "particles: {from: " + dir.file("fall.h5") + "}\noutput: {every: 10}\n";
+  Scene s2 = parse_scene(second, "more.yaml");
+  ASSERT_EQ(s2.particles.size(), 2u);  // the removed particle is not carried over
+  EXPECT_EQ(s2.particles.id[0], 2);
+  EXPECT_NEAR(s2.particles.vx[0], -2.0, 1e-9);  // v = -g t after 2 tau of free fall
+  EXPECT_EQ(s2.particles.frozen[1], 1);
 }

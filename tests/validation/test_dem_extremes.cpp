@@ -113,3 +113,34 @@ TEST(DemExtremes, VeryLargeFrictionRollsAtOnce) {
   EXPECT_NEAR(vz, 5.0 / 7.0, 0.01);
   EXPECT_TRUE(std::isfinite(e.particles().wy[0]));
 }
+
+TEST(DemRemoval, RemovingParticlesKeepsTheOthersContactHistories) {
+  // A frictional cluster colliding in free fall, with stray particles interleaved in index order that start
+  // below the removal plane. Removing the strays shifts every index; the cluster must evolve exactly as it does
+  // when the strays never existed (same contacts, same histories, same summation order).
+  EngineConfig cfg;
+  cfg.contact.mu = 0.5;
+  auto cluster = test::lattice_block(4, 4, 4, 1.105, 0.9, 1.1, 1.5, 3);
+  Particles with;
+  std::int64_t stray_id = 1000;
+  for (std::size_t i = 0; i < cluster.size(); ++i) {
+    with.add(cluster.id[i], cluster.x[i], cluster.y[i], cluster.z[i], 2 * cluster.radius[i]);
+    const std::size_t k = with.size() - 1;
+    with.vx[k] = cluster.vx[i], with.vy[k] = cluster.vy[i], with.vz[k] = cluster.vz[i];
+    if (i % 7 == 3) with.add(stray_id++, -20.0 - static_cast<double>(i), 2, 2, 1.0);  // far below
+  }
+  Engine a(cluster, cfg), b(with, cfg);
+  a.run(400);
+  b.run(200);
+  Particles gone = b.remove_below_x(-10);
+  EXPECT_EQ(gone.size(), static_cast<std::size_t>(stray_id - 1000));
+  EXPECT_EQ(gone.id[0], 1000);
+  b.run(200);
+  ASSERT_EQ(a.particles().size(), b.particles().size());
+  for (std::size_t i = 0; i < a.particles().size(); ++i) {
+    ASSERT_EQ(a.particles().id[i], b.particles().id[i]);
+    EXPECT_EQ(a.particles().x[i], b.particles().x[i]) << "id " << a.particles().id[i];
+    EXPECT_EQ(a.particles().wz[i], b.particles().wz[i]) << "id " << a.particles().id[i];
+  }
+  EXPECT_GT(a.contact_count(), 0u);
+}

@@ -44,6 +44,10 @@ class Engine {
   // could be missed) or a position becomes non-finite, naming the particle and what to change.
   void run(std::int64_t n);
 
+  // Removes every particle whose centre is below x = plane (the paper removes those below -10 d) and returns
+  // their last state. Contact histories of the others are kept.
+  Particles remove_below_x(double plane);
+
   const Particles& particles() const;
   Particles& mutable_particles();  // for tests and scene set-up; call invalidate() after changing positions
   void invalidate();               // forces a neighbour rebuild before the next step

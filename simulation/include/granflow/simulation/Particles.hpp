@@ -34,7 +34,7 @@ struct Particles {
   // Moment of inertia of a solid sphere: 2/5 m r^2.
   double inertia(std::size_t i) const { return 0.4 * mass[i] * radius[i] * radius[i]; }
 
-  // Applies a permutation: new index k holds old particle order[k].
+  // Reorders (or, with fewer entries, selects): new index k holds old particle order[k].
   void permute(const std::vector<std::uint32_t>& order);
 };
 

@@ -35,6 +35,7 @@ struct Scene {
   EngineConfig engine;
   Particles particles;
   std::int64_t steps = 0;
+  std::optional<double> removal_below_x;  // particles below this plane are removed and recorded (paper: -10 d)
   OutputSpec output;
 };
 

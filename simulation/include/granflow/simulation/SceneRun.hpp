@@ -33,6 +33,7 @@ struct RunSummary {
   Progress last;
   std::size_t frames = 0;
   std::size_t neighbor_rebuilds = 0;
+  std::size_t removed = 0;  // particles removed below the removal plane
 };
 
 // Throws InputError (unstable timestep: the message says which dt to use) or RuntimeFailure (instability during
