@@ -27,6 +27,7 @@ struct Engine::Impl {
   std::vector<std::uint32_t> remap;
   // Wall contact histories, per wall: 3 doubles and a touch flag per particle (only with friction).
   std::vector<std::vector<double>> wall_shear;
+  std::vector<std::vector<double>> block_shear;  // the same for blocks
 
   // Cell binning scratch.
   std::vector<std::uint32_t> cell_start, cell_items, cell_of;
@@ -72,7 +73,12 @@ Engine::Engine(Particles particles, EngineConfig config) : impl_(std::make_uniqu
       require(std::isfinite(v), "particle state", v, "finite positions and velocities");
   }
   I.friction = k.mu > 0 && k.kt > 0;
-  if (I.friction) I.wall_shear.assign(I.c.walls.size(), std::vector<double>(3 * I.p.size(), 0.0));
+  for (const auto& b : I.c.blocks)
+    for (int a = 0; a < 3; ++a) require(b.lo[a] < b.hi[a], "block extent", b.hi[a] - b.lo[a], "> 0 on every axis");
+  if (I.friction) {
+    I.wall_shear.assign(I.c.walls.size(), std::vector<double>(3 * I.p.size(), 0.0));
+    I.block_shear.assign(I.c.blocks.size(), std::vector<double>(3 * I.p.size(), 0.0));
+  }
   I.build_neighbors();  // so that energies() sees the initial contacts
 }
 
@@ -260,6 +266,53 @@ void Engine::Impl::forces(bool update_history) {
     }
   }
 
+  // Blocks: contact with the nearest point of the block (faces, edges, corners alike).
+  for (std::size_t b = 0; b < c.blocks.size(); ++b) {
+    const Block& blk = c.blocks[b];
+    for (std::size_t i = 0; i < n; ++i) {
+      if (p.frozen[i]) continue;
+      const double ri = p.radius[i];
+      const double pos[3] = {p.x[i], p.y[i], p.z[i]};
+      double d[3];
+      bool inside = true;
+      for (int a = 0; a < 3; ++a) {
+        const double q = std::clamp(pos[a], blk.lo[a], blk.hi[a]);
+        d[a] = pos[a] - q;
+        inside = inside && d[a] == 0.0;
+      }
+      double* shear = kFriction ? &block_shear[b][3 * i] : dummy;
+      if (inside) {  // centre inside the body: push out through the nearest face
+        int best = 0;
+        double depth = 1e300, sign = 1;
+        for (int a = 0; a < 3; ++a) {
+          if (pos[a] - blk.lo[a] < depth) depth = pos[a] - blk.lo[a], best = a, sign = -1;
+          if (blk.hi[a] - pos[a] < depth) depth = blk.hi[a] - pos[a], best = a, sign = 1;
+        }
+        // Treat as a face contact with the centre at distance 0+: full overlap ri + depth along the face normal.
+        d[0] = d[1] = d[2] = 0;
+        d[best] = sign * 1e-9;
+        in.radsum = ri + depth;
+      } else {
+        in.radsum = ri;
+      }
+      const double rsq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+      if (rsq > ri * ri && !inside) {
+        if constexpr (kFriction) shear[0] = shear[1] = shear[2] = 0.0;
+        continue;
+      }
+      ++touching;
+      in.del[0] = d[0], in.del[1] = d[1], in.del[2] = d[2];
+      in.rsq = rsq;
+      in.meff = p.mass[i];
+      in.vr[0] = p.vx[i], in.vr[1] = p.vy[i], in.vr[2] = p.vz[i];
+      const double rinv = 1.0 / std::sqrt(std::max(rsq, 1e-300));
+      in.wr[0] = ri * p.wx[i] * rinv, in.wr[1] = ri * p.wy[i] * rinv, in.wr[2] = ri * p.wz[i] * rinv;
+      evaluate_contact<Normal, kFriction>(k, in, shear, out);
+      p.fx[i] += out.force[0], p.fy[i] += out.force[1], p.fz[i] += out.force[2];
+      if constexpr (kFriction) p.tx[i] -= ri * out.tor[0], p.ty[i] -= ri * out.tor[1], p.tz[i] -= ri * out.tor[2];
+    }
+  }
+
   // Gravity along -x: F = -m g.
   if (c.gravity != 0.0)
     for (std::size_t i = 0; i < n; ++i) p.fx[i] -= p.mass[i] * c.gravity;
@@ -302,6 +355,13 @@ void Engine::Impl::final_integrate() {
     const double dtir = half / p.inertia(i);
     p.wx[i] += dtir * p.tx[i], p.wy[i] += dtir * p.ty[i], p.wz[i] += dtir * p.tz[i];
   }
+  if (c.restriction) {  // enforced velocity in the restriction region (paper: -5 d < x < -d, v = (-0.2, 0, 0))
+    const auto& r = *c.restriction;
+    for (std::size_t i = 0; i < p.size(); ++i)
+      if (!p.frozen[i] && p.x[i] > r[0][0] && p.x[i] < r[0][1] && p.y[i] > r[1][0] && p.y[i] < r[1][1] &&
+          p.z[i] > r[2][0] && p.z[i] < r[2][1])
+        p.vx[i] = c.restriction_velocity[0], p.vy[i] = c.restriction_velocity[1], p.vz[i] = c.restriction_velocity[2];
+  }
 }
 
 void Engine::run(std::int64_t n) {
@@ -340,12 +400,13 @@ Particles Engine::remove_below_x(double plane) {
   if (gone.size() == 0) return gone;
   std::vector<std::uint32_t> old(keep);  // old index of each kept particle
   p.permute(keep);
-  for (auto& ws : I.wall_shear) {
-    std::vector<double> t(3 * keep.size());
-    for (std::size_t k = 0; k < keep.size(); ++k)
-      for (int c = 0; c < 3; ++c) t[3 * k + c] = ws[3 * keep[k] + c];
-    ws.swap(t);
-  }
+  for (auto* set : {&I.wall_shear, &I.block_shear})
+    for (auto& ws : *set) {
+      std::vector<double> t(3 * keep.size());
+      for (std::size_t k = 0; k < keep.size(); ++k)
+        for (int c = 0; c < 3; ++c) t[3 * k + c] = ws[3 * keep[k] + c];
+      ws.swap(t);
+    }
   I.remap = std::move(old);
   I.build_neighbors();  // indices changed: rebuild now, carrying the histories over through remap
   return gone;
@@ -384,6 +445,19 @@ Energies Engine::energies() const {
       if (p.frozen[i]) continue;
       const double dist = wall.particles_above ? coord[i] - wall.position : wall.position - coord[i];
       add(p.radius[i] - dist, I.friction ? &I.wall_shear[w][3 * i] : nullptr);
+    }
+  }
+  for (std::size_t b = 0; b < I.c.blocks.size(); ++b) {
+    const Block& blk = I.c.blocks[b];
+    for (std::size_t i = 0; i < p.size(); ++i) {
+      if (p.frozen[i]) continue;
+      const double pos[3] = {p.x[i], p.y[i], p.z[i]};
+      double r2 = 0;
+      for (int a = 0; a < 3; ++a) {
+        const double d = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]);
+        r2 += d * d;
+      }
+      add(p.radius[i] - std::sqrt(r2), I.friction ? &I.block_shear[b][3 * i] : nullptr);
     }
   }
   return e;

@@ -354,6 +354,54 @@ Scene parse_scene(const std::string& text, const std::string& file) {
       }
     }
   }
+  {  // solid blocks, and the slit orifice as two of them
+    YAML::Node blocks = top.get("blocks");
+    if (blocks.IsDefined() && !blocks.IsNull()) {
+      if (!blocks.IsSequence()) top.fail("blocks", blocks, "is not a list", "a list of {x: [lo, hi], y: [..], z: [..]}");
+      for (std::size_t k = 0; k < blocks.size(); ++k) {
+        Box b = read_box(Map(blocks[k], fmt::format("blocks[{}]", k), file), file);
+        Block blk;
+        for (int a = 0; a < 3; ++a) blk.lo[a] = b.lo[static_cast<std::size_t>(a)], blk.hi[a] = b.hi[static_cast<std::size_t>(a)];
+        e.blocks.push_back(blk);
+      }
+    }
+    if (top.has("orifice")) {
+      Map o = top.child("orifice");
+      auto range = [&](const char* key, const char* allowed) {
+        auto v = o.required<std::vector<double>>(key, allowed);
+        if (v.size() != 2 || !(v[0] < v[1])) o.fail(o.full(key), o.node()[key], fmt::format("{} values", v.size()), allowed);
+        return v;
+      };
+      auto x = range("x", "[bottom, top] of the base in d (the paper: [-5, 0])");
+      auto y = range("y", "[low, high] across the cell in d");
+      auto z = range("z", "[low, high] of the container along z in d (the paper: [0, 60])");
+      const double centre = o.required<double>("slit_center", "z of the slit's centre in d (the paper: 30)");
+      const double width = o.required<double>("slit_width", "the slit's width in d (the paper: 6)");
+      check(width > 0 && centre - width / 2 > z[0] && centre + width / 2 < z[1], o, "slit_width", width,
+            "> 0 with the slit inside the container's z range");
+      o.finish();
+      Block left, right;
+      left.lo[0] = right.lo[0] = x[0], left.hi[0] = right.hi[0] = x[1];
+      left.lo[1] = right.lo[1] = y[0], left.hi[1] = right.hi[1] = y[1];
+      left.lo[2] = z[0], left.hi[2] = centre - width / 2;
+      right.lo[2] = centre + width / 2, right.hi[2] = z[1];
+      e.blocks.push_back(left);
+      e.blocks.push_back(right);
+    } else {
+      top.get("orifice");
+    }
+  }
+  if (top.has("restriction")) {
+    Map r = top.child("restriction");
+    Box b = read_box(r.child("region"), file);
+    auto v = r.required<std::vector<double>>("velocity", "[vx, vy, vz] in d/tau (the paper: [-0.2, 0, 0])");
+    if (v.size() != 3) r.fail(r.full("velocity"), r.node()["velocity"], fmt::format("{} values", v.size()), "[vx, vy, vz]");
+    r.finish();
+    e.restriction = std::array<std::array<double, 2>, 3>{{{b.lo[0], b.hi[0]}, {b.lo[1], b.hi[1]}, {b.lo[2], b.hi[2]}}};
+    e.restriction_velocity = {v[0], v[1], v[2]};
+  } else {
+    top.get("restriction");
+  }
   if (top.has("neighbor")) {
     Map n = top.child("neighbor");
     e.skin = n.optional<double>("skin", 0.2, "neighbour skin in d (default 0.2)");

@@ -5,7 +5,9 @@
 #pragma once
 
 #include <cstdint>
+#include <array>
 #include <memory>
+#include <optional>
 #include <vector>
 
 #include "granflow/simulation/ContactLaw.hpp"
@@ -22,6 +24,11 @@ struct EngineConfig {
   double dt = 1e-4;      // tau
   double gravity = 1.0;  // g, along -x (0: none)
   std::vector<PlaneWall> walls;
+  std::vector<Block> blocks;  // solid bodies: the slit orifice
+  // Restricted outflow (the paper's slower-drainage run): particles whose centre is inside `restriction` have
+  // their velocity set to `restriction_velocity` after every step.
+  std::optional<std::array<std::array<double, 2>, 3>> restriction;
+  std::array<double, 3> restriction_velocity{0, 0, 0};
   double skin = 0.2;     // d: neighbour-list skin; list rebuilt when a particle moved more than skin / 2
 };
 
