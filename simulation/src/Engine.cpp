@@ -170,6 +170,7 @@ void Engine::Impl::build_neighbors() {
   if (!old_offset.empty()) {
     for (std::size_t i = 0; i < n; ++i) {
       const std::size_t oi = remap.empty() ? i : remap[i];
+      if (oi + 1 >= old_offset.size()) continue;  // a particle added since the last build: no history
       for (std::uint32_t k = nl_offset[i]; k < nl_offset[i + 1]; ++k)
         for (std::uint32_t o = old_offset[oi]; o < old_offset[oi + 1]; ++o)
           if (old_jid[o] == nl_jid[k]) {
@@ -410,6 +411,29 @@ Particles Engine::remove_below_x(double plane) {
   I.remap = std::move(old);
   I.build_neighbors();  // indices changed: rebuild now, carrying the histories over through remap
   return gone;
+}
+
+void Engine::add_particles(const Particles& more) {
+  auto& I = *impl_;
+  if (more.size() == 0) return;
+  auto& p = I.p;
+  const std::size_t n0 = p.size();
+  for (std::size_t k = 0; k < more.size(); ++k) {
+    for (double v : {more.x[k], more.y[k], more.z[k], more.vx[k], more.vy[k], more.vz[k]})
+      require(std::isfinite(v), "added particle state", v, "finite positions and velocities");
+    p.add(more.id[k], more.x[k], more.y[k], more.z[k], 2 * more.radius[k]);
+    const std::size_t i = p.size() - 1;
+    p.vx[i] = more.vx[k], p.vy[i] = more.vy[k], p.vz[i] = more.vz[k];
+    p.wx[i] = more.wx[k], p.wy[i] = more.wy[k], p.wz[i] = more.wz[k];
+    p.frozen[i] = more.frozen[k];
+  }
+  for (auto* set : {&I.wall_shear, &I.block_shear})
+    for (auto& ws : *set) ws.resize(3 * p.size(), 0.0);
+  // New particles are appended: old indices are unchanged and new ones have no old list (offset past the end).
+  I.remap.resize(p.size());
+  for (std::size_t i = 0; i < p.size(); ++i) I.remap[i] = static_cast<std::uint32_t>(i < n0 ? i : n0);
+  I.build_neighbors();
+  if (I.set_up) I.compute_forces(false);  // forces on the new particles before the next half kick
 }
 
 Energies Engine::energies() const {

@@ -203,7 +203,9 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     c.finish();
   }
 
-  {  // particles
+  if (!top.has("particles") && top.has("pour")) {  // an empty container filled by pouring
+    top.get("particles");
+  } else {  // particles
     Map p = top.child("particles");
     const int sources = int(p.has("lattice")) + int(p.has("list")) + int(p.has("random")) + int(p.has("from"));
     if (sources != 1)
@@ -320,6 +322,36 @@ Scene parse_scene(const std::string& text, const std::string& file) {
       }
   } else {
     top.get("freeze");
+  }
+  if (top.has("pour")) {
+    Map pm = top.child("pour");
+    PourSpec ps;
+    ps.region = read_box(pm.child("region"), file);
+    ps.rate = pm.required<double>("rate", "particles per tau (> 0; the paper: 201)");
+    check(ps.rate > 0 && std::isfinite(ps.rate), pm, "rate", ps.rate, "> 0 per tau");
+    ps.count = pm.required<std::int64_t>("count", "total number of particles to pour (> 0)");
+    check(ps.count > 0, pm, "count", static_cast<double>(ps.count), "> 0");
+    YAML::Node dn = pm.get("diameter");
+    if (dn.IsDefined() && dn.IsScalar()) {
+      ps.dmin = ps.dmax = pm.optional<double>("diameter", 1.0, "a diameter in d or {uniform: [min, max]}");
+    } else if (dn.IsDefined() && !dn.IsNull()) {
+      Map dm(dn, pm.full("diameter"), file);
+      auto v = dm.required<std::vector<double>>("uniform", "[min, max] in d");
+      if (v.size() != 2 || !(v[0] > 0) || !(v[0] <= v[1]))
+        dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", v.size()), "[min, max] with 0 < min <= max (d)");
+      ps.dmin = v[0], ps.dmax = v[1];
+      dm.finish();
+    }
+    check(ps.dmin > 0, pm, "diameter", ps.dmin, "> 0 (d)");
+    auto v = pm.optional<std::vector<double>>("velocity", {0, 0, 0}, "[vx, vy, vz] in d/tau");
+    if (v.size() != 3) pm.fail(pm.full("velocity"), pm.node()["velocity"], fmt::format("{} values", v.size()), "[vx, vy, vz]");
+    ps.velocity = {v[0], v[1], v[2]};
+    ps.interval = pm.optional<double>("interval", 0.1, "tau between insertion batches (default 0.1)");
+    check(ps.interval > 0 && std::isfinite(ps.interval), pm, "interval", ps.interval, "> 0 (tau)");
+    pm.finish();
+    s.pour = ps;
+  } else {
+    top.get("pour");
   }
   if (top.has("removal")) {
     Map r = top.child("removal");

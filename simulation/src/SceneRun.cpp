@@ -3,10 +3,12 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <random>
 #include <fmt/format.h>
 
 #include "granflow/schema/Error.hpp"
 #include "granflow/schema/TrajectoryWriter.hpp"
+#include "granflow/simulation/Packing.hpp"
 
 namespace granflow::simulation {
 
@@ -49,7 +51,11 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
   if (opt.dt) cfg.dt = *opt.dt;
   const std::int64_t total = opt.steps ? *opt.steps : scene.steps;
   RunSummary summary;
-  summary.advice = advise_timestep(cfg, scene.particles);
+  {  // the stiffest contact includes the smallest particle still to be poured
+    Particles all = scene.particles;
+    if (scene.pour) all.add(0, 0, 0, 0, scene.pour->dmin);
+    summary.advice = advise_timestep(cfg, all);
+  }
   if (!summary.advice.stable)
     throw InputError(scene.path, "timestep", fmt::format("{} tau is unstable (omega dt = {:.3g})", cfg.dt, summary.advice.omega_dt),
                      fmt::format("dt well below t_c/pi = {:.3g} tau for this contact law; recommended {:.3g} tau",
@@ -93,10 +99,30 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
   writer.append_frame(snapshot(engine, scene.output));
   Particles removed;  // since the last snapshot
   const std::int64_t every = scene.output.every;
+  // Pouring state.
+  std::mt19937_64 pour_rng(scene.seed + 0x9e3779b97f4a7c15ULL);
+  std::int64_t poured = 0, next_id = 1;
+  for (std::int64_t id : scene.particles.id) next_id = std::max(next_id, id + 1);
+  const std::int64_t pour_every =
+      scene.pour ? std::max<std::int64_t>(1, std::llround(scene.pour->interval / cfg.dt)) : total + 1;
+  auto pour = [&] {
+    const auto& ps = *scene.pour;
+    const auto target = std::min<std::int64_t>(ps.count, static_cast<std::int64_t>(std::floor(ps.rate * engine.time() + 1e-9)));
+    if (target <= poured) return;
+    Particles batch = random_insert(ps.region, static_cast<std::size_t>(target - poured), ps.dmin, ps.dmax, pour_rng,
+                                    engine.particles(), next_id);
+    for (std::size_t i = 0; i < batch.size(); ++i)
+      batch.vx[i] = ps.velocity[0], batch.vy[i] = ps.velocity[1], batch.vz[i] = ps.velocity[2];
+    engine.add_particles(batch);
+    poured += static_cast<std::int64_t>(batch.size());
+    next_id += static_cast<std::int64_t>(batch.size());
+  };
   while (engine.step() < total) {
-    // Up to the next snapshot, the end, or 1000 steps (so progress is reported during long intervals).
-    const std::int64_t chunk = std::min({every - engine.step() % every, total - engine.step(), std::int64_t{1000}});
+    // Up to the next snapshot, pour batch, the end, or 1000 steps (progress during long intervals).
+    std::int64_t chunk = std::min({every - engine.step() % every, total - engine.step(), std::int64_t{1000}});
+    if (scene.pour && poured < scene.pour->count) chunk = std::min(chunk, pour_every - engine.step() % pour_every);
     engine.run(chunk);
+    if (scene.pour && poured < scene.pour->count && engine.step() % pour_every == 0) pour();
     if (scene.removal_below_x) {
       Particles gone = engine.remove_below_x(*scene.removal_below_x);
       for (std::size_t i = 0; i < gone.size(); ++i) {
@@ -122,6 +148,7 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
   summary.last = progress();
   summary.frames = writer.frame_count();
   summary.neighbor_rebuilds = engine.neighbor_rebuilds();
+  summary.poured = static_cast<std::size_t>(poured);
   return summary;
 }
 

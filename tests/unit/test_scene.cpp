@@ -151,3 +151,49 @@ output: {every: 5000, fields: [velocity, angular_velocity, diameter]}
   EXPECT_NEAR(s2.particles.vx[0], -2.0, 1e-9);  // v = -g t after 2 tau of free fall
   EXPECT_EQ(s2.particles.frozen[1], 1);
 }
+
+TEST(Scene, PouringInsertsAtTheRateWithoutOverlaps) {
+  test::ScratchDir dir;
+  const char* text = R"(scene: pour
+timestep: 1.0e-4
+duration: 2.5
+contact: {law: hooke, kn: 2.0e5, mu: 0.3}
+pour:
+  region: {x: [6, 20], y: [0, 6], z: [0, 6]}
+  rate: 200
+  count: 300
+  diameter: {uniform: [0.9, 1.1]}
+  velocity: [-2, 0, 0]
+walls:
+  - {axis: x, position: 0, side: above}
+  - {axis: y, position: 0, side: above}
+  - {axis: y, position: 6, side: below}
+  - {axis: z, position: 0, side: above}
+  - {axis: z, position: 6, side: below}
+output: {every: 2500, fields: [velocity, diameter]}
+)";
+  Scene s = parse_scene(text, "pour.yaml");
+  EXPECT_EQ(s.particles.size(), 0u);
+  auto sum = run_scene(s, dir.file("pour.h5"));
+  EXPECT_EQ(sum.poured, 300u);
+  schema::validate_trajectories(dir.file("pour.h5"));
+  schema::TrajectoryReader r(dir.file("pour.h5"));
+  // 200 per tau in batches every 0.1 tau: 50 by t = 0.25, 100 by t = 0.5, ... all 300 by 1.5 tau.
+  const auto& off = r.row_offsets();
+  EXPECT_EQ(off[1] - off[0], 0u);
+  EXPECT_EQ(off[2] - off[1], 40u);   // t = 0.25: batches at 0.1 and 0.2
+  EXPECT_EQ(off[3] - off[2], 100u);  // t = 0.5
+  EXPECT_EQ(r.read_frame(r.frame_count() - 1).size(), 300u);
+  // No insertion overlapped: overlaps stay those of resting contacts.
+  for (std::size_t f = 0; f < r.frame_count(); ++f) {
+    schema::Frame fr = r.read_frame(f);
+    double worst = 0;
+    for (std::size_t i = 0; i < fr.size(); ++i)
+      for (std::size_t j = i + 1; j < fr.size(); ++j) {
+        const double dx = fr.position[3 * i] - fr.position[3 * j], dy = fr.position[3 * i + 1] - fr.position[3 * j + 1],
+                     dz = fr.position[3 * i + 2] - fr.position[3 * j + 2];
+        worst = std::max(worst, 0.5 * (fr.diameter[i] + fr.diameter[j]) - std::sqrt(dx * dx + dy * dy + dz * dz));
+      }
+    EXPECT_LT(worst, 0.02) << "frame " << f;
+  }
+}

@@ -55,6 +55,9 @@ class Engine {
   // their last state. Contact histories of the others are kept.
   Particles remove_below_x(double plane);
 
+  // Adds particles (pouring). Their ids must be new; contact histories of the others are kept.
+  void add_particles(const Particles& more);
+
   const Particles& particles() const;
   Particles& mutable_particles();  // for tests and scene set-up; call invalidate() after changing positions
   void invalidate();               // forces a neighbour rebuild before the next step

@@ -26,6 +26,18 @@ struct OutputSpec {
   std::optional<Box> region;     // write only particles inside (keeps a long run small)
 };
 
+// Pouring (the paper: ~147,000 particles at 201 per tau from x = 205 d): batches inserted every `interval` tau
+// at random non-overlapping positions in `region`, so that rate * t particles have been inserted by time t, up to
+// `count`. A batch that does not fit is carried over to the next one.
+struct PourSpec {
+  Box region;
+  double rate = 0;          // particles per tau
+  std::int64_t count = 0;   // total
+  double dmin = 1, dmax = 1;
+  std::array<double, 3> velocity{0, 0, 0};
+  double interval = 0.1;    // tau
+};
+
 struct Scene {
   std::string path;              // file it came from
   std::string text;              // the YAML as read (stored in the output's configuration attribute)
@@ -35,7 +47,8 @@ struct Scene {
   EngineConfig engine;
   Particles particles;
   std::int64_t steps = 0;
-  std::optional<double> removal_below_x;  // particles below this plane are removed and recorded (paper: -10 d)
+  std::optional<double> removal_below_x;
+  std::optional<PourSpec> pour;  // particles below this plane are removed and recorded (paper: -10 d)
   OutputSpec output;
 };
 
