@@ -7,6 +7,7 @@ add_library(granflow_simulation
   src/Scene.cpp
   src/SceneRun.cpp
   src/Packing.cpp
+  src/Convergence.cpp
 )
 add_library(granflow::simulation ALIAS granflow_simulation)
 target_include_directories(granflow_simulation PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -4,6 +4,10 @@
 #include <iostream>
 
 #include "Commands.hpp"
+#include <filesystem>
+#include <unistd.h>
+
+#include "granflow/simulation/Convergence.hpp"
 #include "granflow/simulation/Scene.hpp"
 #include "granflow/simulation/SceneRun.hpp"
 
@@ -15,16 +19,39 @@ Runner add_simulate(CLI::App& app) {
     double dt = 0;
     std::int64_t steps = -1;
     double progress = 5;
+    std::vector<double> convergence;
   };
   auto o = std::make_shared<Opts>();
   app.add_option("SCENE", o->scene, "scene file (.yaml); see scenes/README.md")->required()->check(CLI::ExistingFile);
-  app.add_option("-o,--output", o->output, "trajectory file to write (.h5)")->required();
+  auto* out = app.add_option("-o,--output", o->output, "trajectory file to write (.h5)");
+  app.add_option("--convergence", o->convergence,
+                 "instead of one run: rerun the scene at these timesteps (tau, comma-separated) over the same "
+                 "simulated time and print error against the finest dt versus wall-clock time")
+      ->delimiter(',')
+      ->excludes(out);
   app.add_option("--dt", o->dt, "override the scene's timestep (tau)")->check(CLI::PositiveNumber);
   app.add_option("--steps", o->steps, "override the scene's number of steps")->check(CLI::NonNegativeNumber);
   app.add_option("--progress", o->progress, "seconds between progress lines")->capture_default_str()
       ->check(CLI::PositiveNumber);
   return [o] {
     const simulation::Scene scene = simulation::load_scene(o->scene);
+    if (!o->convergence.empty()) {
+      const auto dir = std::filesystem::temp_directory_path() / ("granflow-convergence-" + std::to_string(::getpid()));
+      std::filesystem::create_directories(dir);
+      spdlog::info("convergence study of '{}': {} timesteps over {} tau", scene.name, o->convergence.size(),
+                   static_cast<double>(scene.steps) * scene.engine.dt);
+      std::vector<simulation::ConvergenceRow> rows;
+      try {
+        rows = simulation::convergence_study(scene, o->convergence, dir.string());
+      } catch (...) {
+        std::filesystem::remove_all(dir);
+        throw;
+      }
+      std::filesystem::remove_all(dir);
+      std::cout << simulation::convergence_table(rows);
+      return int{kOk};
+    }
+    if (o->output.empty()) throw CLI::RequiredError("--output (or --convergence)");
     simulation::RunOptions ro;
     if (o->dt > 0) ro.dt = o->dt;
     if (o->steps >= 0) ro.steps = o->steps;

@@ -108,6 +108,8 @@ expect 3 "drop.yaml: timestep: 0.01 tau is unstable.*recommended 7.19e-05 tau" -
 sed 's/mu: 0.3/mu: -1/' "$T/drop.yaml" >"$T/bad.yaml"
 expect 3 "bad.yaml: line 4, contact.mu: -1 \(allowed: >= 0\)" -- "$G" simulate "$T/bad.yaml" -o "$T/x.h5"
 expect 2 "SCENE" -- "$G" simulate -o "$T/x.h5"
+expect 0 "0.0001 +300 " -- "$G" simulate "$T/drop.yaml" --convergence 1e-4,5e-5,2.5e-5
+expect 2 "--output" -- "$G" simulate "$T/drop.yaml"
 
 # Usage errors (exit 2) and invalid input (exit 3) name what is wrong.
 expect 2 "--sheet-position" -- "$G" convert "$T/tracks.csv" -o "$T/x.h5" --frames-per-tau 2
