@@ -15,7 +15,7 @@ struct Engine::Impl {
   double t = 0;
   std::int64_t steps = 0;
   bool set_up = false, dirty = true;
-  std::size_t rebuilds = 0, contacts = 0;
+  std::size_t rebuilds = 0, contacts = 0, reorders = 0;
 
   // Half neighbour list (j > i), CSR, with the partner's id so histories survive rebuilds.
   std::vector<std::uint32_t> nl_offset, nl_j;
@@ -33,6 +33,7 @@ struct Engine::Impl {
   std::vector<std::uint32_t> cell_start, cell_items, cell_of;
 
   void build_neighbors();
+  void reorder_by_cell(double cell, const double* lo, std::int64_t ny, std::int64_t nz);
   template <class Normal, bool kFriction>
   void forces(bool update_history);
   void compute_forces(bool update_history) {
@@ -94,12 +95,40 @@ double Engine::time() const { return impl_->t; }
 std::int64_t Engine::step() const { return impl_->steps; }
 std::size_t Engine::contact_count() const { return impl_->contacts; }
 std::size_t Engine::neighbor_rebuilds() const { return impl_->rebuilds; }
+std::size_t Engine::reorders() const { return impl_->reorders; }
+
+// Sorts particles by the cell they are in (x-major), carrying the per-particle wall/block histories and
+// composing `remap` so the neighbour-list histories can still be found.
+void Engine::Impl::reorder_by_cell(double cell, const double* lo, std::int64_t ny, std::int64_t nz) {
+  const std::size_t n = p.size();
+  std::vector<std::uint64_t> key(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto a = static_cast<std::uint64_t>(std::max(0.0, (p.x[i] - lo[0]) / cell));
+    const auto b = static_cast<std::uint64_t>(std::max(0.0, (p.y[i] - lo[1]) / cell));
+    const auto d = static_cast<std::uint64_t>(std::max(0.0, (p.z[i] - lo[2]) / cell));
+    key[i] = (a * static_cast<std::uint64_t>(ny) + b) * static_cast<std::uint64_t>(nz) + d;
+  }
+  std::vector<std::uint32_t> order(n);
+  for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<std::uint32_t>(i);
+  std::stable_sort(order.begin(), order.end(), [&](std::uint32_t u, std::uint32_t v) { return key[u] < key[v]; });
+  p.permute(order);
+  for (auto* set : {&wall_shear, &block_shear})
+    for (auto& ws : *set) {
+      std::vector<double> t(3 * n);
+      for (std::size_t k = 0; k < n; ++k)
+        for (int c = 0; c < 3; ++c) t[3 * k + c] = ws[3 * order[k] + c];
+      ws.swap(t);
+    }
+  std::vector<std::uint32_t> composed(n);
+  for (std::size_t k = 0; k < n; ++k) composed[k] = remap.empty() ? order[k] : remap[order[k]];
+  remap.swap(composed);
+  ++reorders;
+}
 
 void Engine::Impl::build_neighbors() {
   const std::size_t n = p.size();
   ++rebuilds;
   dirty = false;
-  x0 = p.x, y0 = p.y, z0 = p.z;
   // Old list, to carry contact histories over.
   std::vector<std::uint32_t> old_offset;
   std::vector<std::int64_t> old_jid;
@@ -124,6 +153,8 @@ void Engine::Impl::build_neighbors() {
          2.0 * static_cast<double>(n) + 27)
     cell *= 1.26;
   const std::int64_t nx = dims(cell, 0), ny = dims(cell, 1), nz = dims(cell, 2);
+  if (c.reorder_every > 0 && rebuilds % static_cast<std::size_t>(c.reorder_every) == 1 && rebuilds > 1)
+    reorder_by_cell(cell, lo, ny, nz);
   const auto ncell = static_cast<std::size_t>(nx * ny * nz);
   auto cidx = [&](std::int64_t a, std::int64_t b, std::int64_t d) { return static_cast<std::size_t>((a * ny + b) * nz + d); };
   auto coord = [&](double v, int a, std::int64_t m) {
@@ -171,17 +202,33 @@ void Engine::Impl::build_neighbors() {
     for (std::size_t i = 0; i < n; ++i) {
       const std::size_t oi = remap.empty() ? i : remap[i];
       if (oi + 1 >= old_offset.size()) continue;  // a particle added since the last build: no history
-      for (std::uint32_t k = nl_offset[i]; k < nl_offset[i + 1]; ++k)
-        for (std::uint32_t o = old_offset[oi]; o < old_offset[oi + 1]; ++o)
+      for (std::uint32_t k = nl_offset[i]; k < nl_offset[i + 1]; ++k) {
+        bool found = false;
+        for (std::uint32_t o = old_offset[oi]; o < old_offset[oi + 1] && !found; ++o)
           if (old_jid[o] == nl_jid[k]) {
             nl_touch[k] = old_touch[o];
             if (friction)
               for (int cpt = 0; cpt < 3; ++cpt) nl_shear[3 * k + cpt] = old_shear[3 * o + cpt];
+            found = true;
+          }
+        if (found) continue;
+        // After a reorder the pair may have been stored the other way round, on the partner's list, with the
+        // spring seen from the other side (del = x_j - x_i): negate it.
+        const std::size_t j = nl_j[k];
+        const std::size_t oj = remap.empty() ? j : remap[j];
+        if (oj + 1 >= old_offset.size()) continue;
+        for (std::uint32_t o = old_offset[oj]; o < old_offset[oj + 1]; ++o)
+          if (old_jid[o] == p.id[i]) {
+            nl_touch[k] = old_touch[o];
+            if (friction)
+              for (int cpt = 0; cpt < 3; ++cpt) nl_shear[3 * k + cpt] = -old_shear[3 * o + cpt];
             break;
           }
+      }
     }
   }
   remap.clear();
+  x0 = p.x, y0 = p.y, z0 = p.z;  // displacements for the next rebuild are measured from here
 }
 
 bool Engine::Impl::needs_rebuild() const {

@@ -60,6 +60,7 @@ inline simulation::Engine two_spheres(simulation::EngineConfig cfg, double v0, d
   p.add(2, 0, 0, 0, d1);
   p.vx[0] = -v0;
   cfg.gravity = 0;
+  cfg.reorder_every = 0;  // measurements refer to particles 0 and 1 by index
   return simulation::Engine(std::move(p), cfg);
 }
 

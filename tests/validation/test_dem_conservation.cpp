@@ -5,6 +5,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <map>
 
 #include "DemSupport.hpp"
 #include "granflow/simulation/ReferenceEngine.hpp"
@@ -13,16 +14,25 @@ using namespace granflow;
 using namespace granflow::simulation;
 
 namespace {
-double max_abs_diff(const std::vector<double>& a, const std::vector<double>& b) {
+// Largest difference of a per-particle quantity between two states, matched by particle id (the fast engine
+// reorders particles for locality).
+double max_abs_diff(const Particles& pa, const std::vector<double>& a, const Particles& pb, const std::vector<double>& b) {
+  std::map<std::int64_t, std::size_t> where;
+  for (std::size_t i = 0; i < pb.size(); ++i) where[pb.id[i]] = i;
   double m = 0;
-  for (std::size_t i = 0; i < a.size(); ++i) m = std::max(m, std::fabs(a[i] - b[i]));
+  for (std::size_t i = 0; i < pa.size(); ++i) m = std::max(m, std::fabs(a[i] - b[where.at(pa.id[i])]));
   return m;
 }
 }  // namespace
 
 TEST(DemReference, FastEngineMatchesAllPairsReference) {
+  // Without reordering the fast engine sums forces in the reference's order: agreement to round-off. With
+  // reordering (the default) the summation order changes, so round-off differences grow chaotically (~1e-10 d
+  // after 2000 steps here); a history lost or mis-signed in the reorder would show up as >1e-6 d at once.
+  for (int reorder : {0, 5})
   for (auto law : {NormalLaw::Hooke, NormalLaw::Hertz}) {
     EngineConfig cfg;
+    cfg.reorder_every = reorder;
     cfg.law = law;
     cfg.contact.gamma_t = law == NormalLaw::Hertz ? 50 : 0;
     cfg.walls = test::box_walls(100, 5.2, 5.2);
@@ -39,14 +49,19 @@ TEST(DemReference, FastEngineMatchesAllPairsReference) {
       }
       ref.run(500);
       const auto &a = fast.particles(), &b = ref.particles();
-      const double dx = std::max({max_abs_diff(a.x, b.x), max_abs_diff(a.y, b.y), max_abs_diff(a.z, b.z)});
-      const double dw = std::max({max_abs_diff(a.wx, b.wx), max_abs_diff(a.wy, b.wy), max_abs_diff(a.wz, b.wz)});
-      // Same arithmetic in the same order: the trajectories agree to round-off (chaotic growth included).
-      EXPECT_LT(dx, 1e-12) << "step " << fast.step() << (law == NormalLaw::Hertz ? " Hertz" : " Hooke");
-      EXPECT_LT(dw, 1e-10) << "step " << fast.step();
+      const double dx = std::max({max_abs_diff(a, a.x, b, b.x), max_abs_diff(a, a.y, b, b.y), max_abs_diff(a, a.z, b, b.z)});
+      const double dw =
+          std::max({max_abs_diff(a, a.wx, b, b.wx), max_abs_diff(a, a.wy, b, b.wy), max_abs_diff(a, a.wz, b, b.wz)});
+      std::printf("step %lld: max |dx| %.3g, max |dw| %.3g (%zu reorders)\n", static_cast<long long>(fast.step()), dx, dw,
+                  fast.reorders());
+      EXPECT_LT(dx, reorder ? 1e-8 : 1e-12) << "step " << fast.step() << (law == NormalLaw::Hertz ? " Hertz" : " Hooke");
+      EXPECT_LT(dw, reorder ? 1e-6 : 1e-10) << "step " << fast.step();
     }
     EXPECT_GT(most_contacts, 20u);  // many contacts at once
     EXPECT_GT(fast.neighbor_rebuilds(), 1u);
+    if (reorder) {
+      EXPECT_GT(fast.reorders(), 3u);
+    }
   }
 }
 

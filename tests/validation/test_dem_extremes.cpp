@@ -43,7 +43,7 @@ TEST(DemExtremes, LargeOverlapResolvesWithoutNaN) {
   const double e0 = e.energies().total();
   e.run(5000);
   const auto& q = e.particles();
-  EXPECT_GT(q.x[1] - q.x[0], 1.0);
+  EXPECT_GT(std::fabs(q.x[1] - q.x[0]), 1.0);
   EXPECT_LT(e.energies().total(), e0);  // damped: energy only lost
   EXPECT_TRUE(std::isfinite(q.vx[0]));
 }
@@ -80,6 +80,7 @@ TEST(DemExtremes, NonFiniteInputRefused) {
 
 TEST(DemExtremes, WidePolydispersityMatchesReference) {
   EngineConfig cfg;
+  cfg.reorder_every = 0;  // compared index by index
   cfg.walls = test::box_walls(50, 7.6, 7.6);
   auto p = test::lattice_block(5, 5, 5, 1.52, 0.5, 1.5, 1.0, 17);  // diameters 0.5-1.5 d
   Engine fast(p, cfg);
@@ -120,6 +121,7 @@ TEST(DemRemoval, RemovingParticlesKeepsTheOthersContactHistories) {
   // when the strays never existed (same contacts, same histories, same summation order).
   EngineConfig cfg;
   cfg.contact.mu = 0.5;
+  cfg.reorder_every = 0;  // compared index by index
   auto cluster = test::lattice_block(4, 4, 4, 1.105, 0.9, 1.1, 1.5, 3);
   Particles with;
   std::int64_t stray_id = 1000;

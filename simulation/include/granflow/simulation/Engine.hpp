@@ -30,6 +30,9 @@ struct EngineConfig {
   std::optional<std::array<std::array<double, 2>, 3>> restriction;
   std::array<double, 3> restriction_velocity{0, 0, 0};
   double skin = 0.2;     // d: neighbour-list skin; list rebuilt when a particle moved more than skin / 2
+  // Particles are reordered by cell every `reorder_every` neighbour rebuilds, so neighbours sit close in memory
+  // (0: never). Reordering changes the order forces are summed in, hence round-off, not the physics.
+  int reorder_every = 20;
 };
 
 // Energies in m g d.
@@ -66,6 +69,7 @@ class Engine {
   std::int64_t step() const;
   std::size_t contact_count() const;   // touching pairs + wall contacts
   std::size_t neighbor_rebuilds() const;
+  std::size_t reorders() const;
   Energies energies() const;
 
  private:
