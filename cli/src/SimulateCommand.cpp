@@ -67,6 +67,8 @@ Runner add_simulate(CLI::App& app) {
                  ro.steps ? *ro.steps : scene.steps);
     const auto sum = simulation::run_scene(scene, o->output, ro);
     spdlog::info("{}", sum.advice.summary);
+    if (sum.stopped_at_rest) spdlog::info("stopped at rest at t = {:.4g} tau (stop_when)", sum.last.time);
+    if (sum.poured || sum.removed) spdlog::info("poured {} particles, removed {}", sum.poured, sum.removed);
     std::cout << fmt::format(
         "wrote {} ({} frames). {} steps of {} particles in {:.2f} s: {:.3g} steps/s, {:.3g} particle-steps/s; "
         "{} neighbour rebuilds\n",

@@ -353,6 +353,15 @@ Scene parse_scene(const std::string& text, const std::string& file) {
   } else {
     top.get("pour");
   }
+  if (top.has("stop_when")) {
+    Map st = top.child("stop_when");
+    const double ke = st.required<double>("kinetic_energy_per_particle", "m g d per particle (e.g. 1e-6: at rest)");
+    check(ke > 0 && std::isfinite(ke), st, "kinetic_energy_per_particle", ke, "> 0 (m g d)");
+    st.finish();
+    s.stop_below_ke = ke;
+  } else {
+    top.get("stop_when");
+  }
   if (top.has("removal")) {
     Map r = top.child("removal");
     const double below = r.required<double>("below_x", "the removal plane's x in d (the paper: -10)");

@@ -133,11 +133,21 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
       }
       summary.removed += gone.size();
     }
-    if (engine.step() % every == 0 || engine.step() == total) {
+    bool at_rest = false;
+    if (scene.stop_below_ke && engine.step() % 1000 == 0 && !(scene.pour && poured < scene.pour->count)) {
+      const auto en = engine.energies();
+      const double n = static_cast<double>(std::max<std::size_t>(engine.particles().size(), 1));
+      at_rest = (en.translational + en.rotational) / n < *scene.stop_below_ke;
+    }
+    if (engine.step() % every == 0 || engine.step() == total || at_rest) {
       schema::Frame f = snapshot(engine, scene.output);
       append_removed(f, removed, scene.output);  // their last state, flagged removed
       removed = Particles();
       writer.append_frame(f);
+    }
+    if (at_rest) {
+      summary.stopped_at_rest = true;
+      break;
     }
     if (opt.progress && std::chrono::duration<double>(clock::now() - last_report).count() >= opt.progress_interval_seconds) {
       last_report = clock::now();

@@ -197,3 +197,27 @@ output: {every: 2500, fields: [velocity, diameter]}
     EXPECT_LT(worst, 0.02) << "frame " << f;
   }
 }
+
+TEST(Scene, StopsWhenAtRest) {
+  test::ScratchDir dir;
+  const char* text = R"(scene: rest
+timestep: 1.0e-4
+duration: 50
+contact: {law: hooke, kn: 2.0e5, mu: 0.3}
+particles:
+  list:
+    - {id: 1, position: [0.6, 1, 1], velocity: [-0.5, 0, 0]}
+walls:
+  - {axis: x, position: 0, side: above}
+stop_when: {kinetic_energy_per_particle: 1.0e-8}
+output: {every: 100000}
+)";
+  auto sum = run_scene(parse_scene(text, "rest.yaml"), dir.file("rest.h5"));
+  EXPECT_TRUE(sum.stopped_at_rest);
+  // Bounces with e = 0.88 last sum 2 v_n / g = 2 v0 / (g (1 - e)) ~ 8 tau: at rest after ~10 tau, not 50.
+  EXPECT_GT(sum.last.time, 7.0);
+  EXPECT_LT(sum.last.time, 15.0);
+  schema::TrajectoryReader r(dir.file("rest.h5"));
+  EXPECT_DOUBLE_EQ(r.times().back(), sum.last.time);  // the state at rest is the last frame
+  EXPECT_NEAR(r.read_frame(r.frame_count() - 1).position[0], 0.5, 1e-4);
+}

@@ -48,7 +48,10 @@ struct Scene {
   Particles particles;
   std::int64_t steps = 0;
   std::optional<double> removal_below_x;
-  std::optional<PourSpec> pour;  // particles below this plane are removed and recorded (paper: -10 d)
+  std::optional<PourSpec> pour;
+  // Settle-until-rest: end the run early once the kinetic energy per particle (translational + rotational,
+  // m g d) is below this, checked every 1000 steps (and never while pouring).
+  std::optional<double> stop_below_ke;  // particles below this plane are removed and recorded (paper: -10 d)
   OutputSpec output;
 };
 

@@ -35,6 +35,7 @@ struct RunSummary {
   std::size_t neighbor_rebuilds = 0;
   std::size_t removed = 0;  // particles removed below the removal plane
   std::size_t poured = 0;   // particles inserted by pouring
+  bool stopped_at_rest = false;  // ended early by stop_when
 };
 
 // Throws InputError (unstable timestep: the message says which dt to use) or RuntimeFailure (instability during
