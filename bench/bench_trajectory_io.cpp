@@ -94,7 +94,10 @@ void BM_ReadFrame(benchmark::State& st) {
   for (auto _ : st) benchmark::DoNotOptimize(r.read_frame(k++ % 20));
   st.SetItemsProcessed(st.iterations() * static_cast<std::int64_t>(n));
 }
-BENCHMARK(BM_ReadFrame)->ArgsProduct({{17000, 147000}, {4096, 32768}})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_ReadFrame)
+    ->ArgsProduct({{17000, 147000}, {4096, 32768}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 void BM_ReadParticle(benchmark::State& st) {
   const int frames = static_cast<int>(st.range(0));
@@ -104,7 +107,10 @@ void BM_ReadParticle(benchmark::State& st) {
   for (auto _ : st) benchmark::DoNotOptimize(r.read_particle(id++ % 17000));
   st.SetItemsProcessed(st.iterations() * frames);
 }
-BENCHMARK(BM_ReadParticle)->ArgsProduct({{20, 200}, {4096, 32768}})->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_ReadParticle)
+    ->ArgsProduct({{20, 200}, {4096, 32768}})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 }  // namespace
 

@@ -3,9 +3,9 @@
 
 #include <iostream>
 
-#include "Commands.hpp"
-#include <filesystem>
 #include <unistd.h>
+#include <filesystem>
+#include "Commands.hpp"
 
 #include "granflow/simulation/Convergence.hpp"
 #include "granflow/simulation/Scene.hpp"
@@ -22,21 +22,26 @@ Runner add_simulate(CLI::App& app) {
     std::vector<double> convergence;
   };
   auto o = std::make_shared<Opts>();
-  app.add_option("SCENE", o->scene, "scene file (.yaml); see scenes/README.md")->required()->check(CLI::ExistingFile);
+  app.add_option("SCENE", o->scene, "scene file (.yaml); see scenes/README.md")
+      ->required()
+      ->check(CLI::ExistingFile);
   auto* out = app.add_option("-o,--output", o->output, "trajectory file to write (.h5)");
-  app.add_option("--convergence", o->convergence,
-                 "instead of one run: rerun the scene at these timesteps (tau, comma-separated) over the same "
-                 "simulated time and print error against the finest dt versus wall-clock time")
+  app.add_option(
+         "--convergence", o->convergence,
+         "instead of one run: rerun the scene at these timesteps (tau, comma-separated) over the same "
+         "simulated time and print error against the finest dt versus wall-clock time")
       ->delimiter(',')
       ->excludes(out);
   app.add_option("--dt", o->dt, "override the scene's timestep (tau)")->check(CLI::PositiveNumber);
   app.add_option("--steps", o->steps, "override the scene's number of steps")->check(CLI::NonNegativeNumber);
-  app.add_option("--progress", o->progress, "seconds between progress lines")->capture_default_str()
+  app.add_option("--progress", o->progress, "seconds between progress lines")
+      ->capture_default_str()
       ->check(CLI::PositiveNumber);
   return [o] {
     const simulation::Scene scene = simulation::load_scene(o->scene);
     if (!o->convergence.empty()) {
-      const auto dir = std::filesystem::temp_directory_path() / ("granflow-convergence-" + std::to_string(::getpid()));
+      const auto dir =
+          std::filesystem::temp_directory_path() / ("granflow-convergence-" + std::to_string(::getpid()));
       std::filesystem::create_directories(dir);
       spdlog::info("convergence study of '{}': {} timesteps over {} tau", scene.name, o->convergence.size(),
                    static_cast<double>(scene.steps) * scene.engine.dt);
@@ -58,10 +63,11 @@ Runner add_simulate(CLI::App& app) {
     ro.progress_interval_seconds = o->progress;
     ro.warn = [](const std::string& w) { spdlog::warn("{}", w); };
     ro.progress = [](const simulation::Progress& p) {
-      spdlog::info("t = {:.4g} tau  step {}/{}  {:.3g} steps/s  {:.3g} particle-steps/s  ETA {:.0f} s  {} particles  "
-                   "{} contacts",
-                   p.time, p.step, p.total_steps, p.steps_per_second, p.particle_steps_per_second, p.eta_seconds,
-                   p.particles, p.contacts);
+      spdlog::info(
+          "t = {:.4g} tau  step {}/{}  {:.3g} steps/s  {:.3g} particle-steps/s  ETA {:.0f} s  {} particles  "
+          "{} contacts",
+          p.time, p.step, p.total_steps, p.steps_per_second, p.particle_steps_per_second, p.eta_seconds,
+          p.particles, p.contacts);
     };
     spdlog::info("scene '{}': {} particles, {} steps", scene.name, scene.particles.size(),
                  ro.steps ? *ro.steps : scene.steps);
@@ -70,10 +76,11 @@ Runner add_simulate(CLI::App& app) {
     if (sum.stopped_at_rest) spdlog::info("stopped at rest at t = {:.4g} tau (stop_when)", sum.last.time);
     if (sum.poured || sum.removed) spdlog::info("poured {} particles, removed {}", sum.poured, sum.removed);
     std::cout << fmt::format(
-        "wrote {} ({} frames). {} steps of {} particles in {:.2f} s: {:.3g} steps/s, {:.3g} particle-steps/s; "
+        "wrote {} ({} frames). {} steps of {} particles in {:.2f} s: {:.3g} steps/s, {:.3g} "
+        "particle-steps/s; "
         "{} neighbour rebuilds\n",
-        o->output, sum.frames, sum.last.step, sum.last.particles, sum.last.wall_seconds, sum.last.steps_per_second,
-        sum.last.particle_steps_per_second, sum.neighbor_rebuilds);
+        o->output, sum.frames, sum.last.step, sum.last.particles, sum.last.wall_seconds,
+        sum.last.steps_per_second, sum.last.particle_steps_per_second, sum.neighbor_rebuilds);
     return int{kOk};
   };
 }

@@ -62,7 +62,6 @@ Handle create_column(hid_t file, const char* path, hid_t file_type, hid_t mem_ty
   return {};
 }
 
-
 }  // namespace
 
 struct TrajectoryWriter::Impl {

@@ -1,8 +1,8 @@
 #include "granflow/simulation/Engine.hpp"
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <cmath>
-#include <fmt/format.h>
 
 #include "granflow/schema/Error.hpp"
 
@@ -69,13 +69,16 @@ Engine::Engine(Particles particles, EngineConfig config) : impl_(std::make_uniqu
   require(std::isfinite(I.c.skin) && I.c.skin > 0, "neighbor.skin", I.c.skin, "> 0 (d)");
   for (const auto& w : I.c.walls) require(w.axis >= 0 && w.axis < 3, "wall.axis", w.axis, "x, y or z");
   for (std::size_t i = 0; i < I.p.size(); ++i) {
-    require(I.p.radius[i] > 0 && std::isfinite(I.p.radius[i]), "particle diameter", 2 * I.p.radius[i], "> 0 (d)");
-    for (double v : {I.p.x[i], I.p.y[i], I.p.z[i], I.p.vx[i], I.p.vy[i], I.p.vz[i], I.p.wx[i], I.p.wy[i], I.p.wz[i]})
+    require(I.p.radius[i] > 0 && std::isfinite(I.p.radius[i]), "particle diameter", 2 * I.p.radius[i],
+            "> 0 (d)");
+    for (double v :
+         {I.p.x[i], I.p.y[i], I.p.z[i], I.p.vx[i], I.p.vy[i], I.p.vz[i], I.p.wx[i], I.p.wy[i], I.p.wz[i]})
       require(std::isfinite(v), "particle state", v, "finite positions and velocities");
   }
   I.friction = k.mu > 0 && k.kt > 0;
   for (const auto& b : I.c.blocks)
-    for (int a = 0; a < 3; ++a) require(b.lo[a] < b.hi[a], "block extent", b.hi[a] - b.lo[a], "> 0 on every axis");
+    for (int a = 0; a < 3; ++a)
+      require(b.lo[a] < b.hi[a], "block extent", b.hi[a] - b.lo[a], "> 0 on every axis");
   if (I.friction) {
     I.wall_shear.assign(I.c.walls.size(), std::vector<double>(3 * I.p.size(), 0.0));
     I.block_shear.assign(I.c.blocks.size(), std::vector<double>(3 * I.p.size(), 0.0));
@@ -87,15 +90,33 @@ Engine::~Engine() = default;
 Engine::Engine(Engine&&) noexcept = default;
 Engine& Engine::operator=(Engine&&) noexcept = default;
 
-const Particles& Engine::particles() const { return impl_->p; }
-Particles& Engine::mutable_particles() { return impl_->p; }
-void Engine::invalidate() { impl_->dirty = true; }
-const EngineConfig& Engine::config() const { return impl_->c; }
-double Engine::time() const { return impl_->t; }
-std::int64_t Engine::step() const { return impl_->steps; }
-std::size_t Engine::contact_count() const { return impl_->contacts; }
-std::size_t Engine::neighbor_rebuilds() const { return impl_->rebuilds; }
-std::size_t Engine::reorders() const { return impl_->reorders; }
+const Particles& Engine::particles() const {
+  return impl_->p;
+}
+Particles& Engine::mutable_particles() {
+  return impl_->p;
+}
+void Engine::invalidate() {
+  impl_->dirty = true;
+}
+const EngineConfig& Engine::config() const {
+  return impl_->c;
+}
+double Engine::time() const {
+  return impl_->t;
+}
+std::int64_t Engine::step() const {
+  return impl_->steps;
+}
+std::size_t Engine::contact_count() const {
+  return impl_->contacts;
+}
+std::size_t Engine::neighbor_rebuilds() const {
+  return impl_->rebuilds;
+}
+std::size_t Engine::reorders() const {
+  return impl_->reorders;
+}
 
 // Sorts particles by the cell they are in (x-major), carrying the per-particle wall/block histories and
 // composing `remap` so the neighbour-list histories can still be found.
@@ -110,7 +131,8 @@ void Engine::Impl::reorder_by_cell(double cell, const double* lo, std::int64_t n
   }
   std::vector<std::uint32_t> order(n);
   for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<std::uint32_t>(i);
-  std::stable_sort(order.begin(), order.end(), [&](std::uint32_t u, std::uint32_t v) { return key[u] < key[v]; });
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::uint32_t u, std::uint32_t v) { return key[u] < key[v]; });
   p.permute(order);
   for (auto* set : {&wall_shear, &block_shear})
     for (auto& ws : *set) {
@@ -148,22 +170,28 @@ void Engine::Impl::build_neighbors() {
   }
   // Cells at least as large as the largest cutoff (2 r_max + skin), and not more cells than ~2 per particle.
   double cell = 2 * rmax + c.skin;
-  auto dims = [&](double h, int a) { return std::max<std::int64_t>(1, static_cast<std::int64_t>((hi[a] - lo[a]) / h) + 1); };
-  while (static_cast<double>(dims(cell, 0)) * static_cast<double>(dims(cell, 1)) * static_cast<double>(dims(cell, 2)) >
+  auto dims = [&](double h, int a) {
+    return std::max<std::int64_t>(1, static_cast<std::int64_t>((hi[a] - lo[a]) / h) + 1);
+  };
+  while (static_cast<double>(dims(cell, 0)) * static_cast<double>(dims(cell, 1)) *
+             static_cast<double>(dims(cell, 2)) >
          2.0 * static_cast<double>(n) + 27)
     cell *= 1.26;
   const std::int64_t nx = dims(cell, 0), ny = dims(cell, 1), nz = dims(cell, 2);
   if (c.reorder_every > 0 && rebuilds % static_cast<std::size_t>(c.reorder_every) == 1 && rebuilds > 1)
     reorder_by_cell(cell, lo, ny, nz);
   const auto ncell = static_cast<std::size_t>(nx * ny * nz);
-  auto cidx = [&](std::int64_t a, std::int64_t b, std::int64_t d) { return static_cast<std::size_t>((a * ny + b) * nz + d); };
+  auto cidx = [&](std::int64_t a, std::int64_t b, std::int64_t d) {
+    return static_cast<std::size_t>((a * ny + b) * nz + d);
+  };
   auto coord = [&](double v, int a, std::int64_t m) {
     return std::clamp<std::int64_t>(static_cast<std::int64_t>((v - lo[a]) / cell), 0, m - 1);
   };
   cell_of.resize(n);
   cell_start.assign(ncell + 1, 0);
   for (std::size_t i = 0; i < n; ++i) {
-    cell_of[i] = static_cast<std::uint32_t>(cidx(coord(p.x[i], 0, nx), coord(p.y[i], 1, ny), coord(p.z[i], 2, nz)));
+    cell_of[i] =
+        static_cast<std::uint32_t>(cidx(coord(p.x[i], 0, nx), coord(p.y[i], 1, ny), coord(p.z[i], 2, nz)));
     ++cell_start[cell_of[i] + 1];
   }
   for (std::size_t k = 0; k < ncell; ++k) cell_start[k + 1] += cell_start[k];
@@ -196,8 +224,8 @@ void Engine::Impl::build_neighbors() {
   for (std::size_t k = 0; k < m; ++k) nl_jid[k] = p.id[nl_j[k]];
   nl_touch.assign(m, 0);
   if (friction) nl_shear.assign(3 * m, 0.0);
-  // Carry histories of pairs that were in contact. A pair (i, j), i < j, was in the list of the old index of i
-  // (removals keep the order of the others, so old(i) < old(j)).
+  // Carry histories of pairs that were in contact. A pair (i, j), i < j, was in the list of the old index of
+  // i (removals keep the order of the others, so old(i) < old(j)).
   if (!old_offset.empty()) {
     for (std::size_t i = 0; i < n; ++i) {
       const std::size_t oi = remap.empty() ? i : remap[i];
@@ -310,7 +338,8 @@ void Engine::Impl::forces(bool update_history) {
       in.wr[0] = ri * p.wx[i] * rinv, in.wr[1] = ri * p.wy[i] * rinv, in.wr[2] = ri * p.wz[i] * rinv;
       evaluate_contact<Normal, kFriction>(k, in, shear, out);
       p.fx[i] += out.force[0], p.fy[i] += out.force[1], p.fz[i] += out.force[2];
-      if constexpr (kFriction) p.tx[i] -= ri * out.tor[0], p.ty[i] -= ri * out.tor[1], p.tz[i] -= ri * out.tor[2];
+      if constexpr (kFriction)
+        p.tx[i] -= ri * out.tor[0], p.ty[i] -= ri * out.tor[1], p.tz[i] -= ri * out.tor[2];
     }
   }
 
@@ -336,7 +365,8 @@ void Engine::Impl::forces(bool update_history) {
           if (pos[a] - blk.lo[a] < depth) depth = pos[a] - blk.lo[a], best = a, sign = -1;
           if (blk.hi[a] - pos[a] < depth) depth = blk.hi[a] - pos[a], best = a, sign = 1;
         }
-        // Treat as a face contact with the centre at distance 0+: full overlap ri + depth along the face normal.
+        // Treat as a face contact with the centre at distance 0+: full overlap ri + depth along the face
+        // normal.
         d[0] = d[1] = d[2] = 0;
         d[best] = sign * 1e-9;
         in.radsum = ri + depth;
@@ -357,7 +387,8 @@ void Engine::Impl::forces(bool update_history) {
       in.wr[0] = ri * p.wx[i] * rinv, in.wr[1] = ri * p.wy[i] * rinv, in.wr[2] = ri * p.wz[i] * rinv;
       evaluate_contact<Normal, kFriction>(k, in, shear, out);
       p.fx[i] += out.force[0], p.fy[i] += out.force[1], p.fz[i] += out.force[2];
-      if constexpr (kFriction) p.tx[i] -= ri * out.tor[0], p.ty[i] -= ri * out.tor[1], p.tz[i] -= ri * out.tor[2];
+      if constexpr (kFriction)
+        p.tx[i] -= ri * out.tor[0], p.ty[i] -= ri * out.tor[1], p.tz[i] -= ri * out.tor[2];
     }
   }
 
@@ -390,7 +421,8 @@ void Engine::Impl::initial_integrate() {
     throw RuntimeFailure(fmt::format(
         "step {}: particle id {} moved {} d in one step (speed {} d/tau), more than half the neighbour skin "
         "({} d): contacts could be missed. Reduce dt, increase neighbor.skin, or check for an instability{}",
-        steps + 1, p.id[worst_i], s, s / dt, 0.5 * c.skin, std::isfinite(s) ? "" : " (the position is not finite)"));
+        steps + 1, p.id[worst_i], s, s / dt, 0.5 * c.skin,
+        std::isfinite(s) ? "" : " (the position is not finite)"));
   }
 }
 
@@ -403,12 +435,14 @@ void Engine::Impl::final_integrate() {
     const double dtir = half / p.inertia(i);
     p.wx[i] += dtir * p.tx[i], p.wy[i] += dtir * p.ty[i], p.wz[i] += dtir * p.tz[i];
   }
-  if (c.restriction) {  // enforced velocity in the restriction region (paper: -5 d < x < -d, v = (-0.2, 0, 0))
+  if (c.restriction) {  // enforced velocity in the restriction region (paper: -5 d < x < -d, v = (-0.2, 0,
+                        // 0))
     const auto& r = *c.restriction;
     for (std::size_t i = 0; i < p.size(); ++i)
       if (!p.frozen[i] && p.x[i] > r[0][0] && p.x[i] < r[0][1] && p.y[i] > r[1][0] && p.y[i] < r[1][1] &&
           p.z[i] > r[2][0] && p.z[i] < r[2][1])
-        p.vx[i] = c.restriction_velocity[0], p.vy[i] = c.restriction_velocity[1], p.vz[i] = c.restriction_velocity[2];
+        p.vx[i] = c.restriction_velocity[0], p.vy[i] = c.restriction_velocity[1],
+        p.vz[i] = c.restriction_velocity[2];
   }
 }
 
@@ -476,7 +510,8 @@ void Engine::add_particles(const Particles& more) {
   }
   for (auto* set : {&I.wall_shear, &I.block_shear})
     for (auto& ws : *set) ws.resize(3 * p.size(), 0.0);
-  // New particles are appended: old indices are unchanged and new ones have no old list (offset past the end).
+  // New particles are appended: old indices are unchanged and new ones have no old list (offset past the
+  // end).
   I.remap.resize(p.size());
   for (std::size_t i = 0; i < p.size(); ++i) I.remap[i] = static_cast<std::uint32_t>(i < n0 ? i : n0);
   I.build_neighbors();
@@ -499,15 +534,17 @@ Energies Engine::energies() const {
     if (delta <= 0) return;
     const bool hertz = I.c.law == NormalLaw::Hertz;
     e.elastic += hertz ? 0.4 * kn * std::pow(delta, 2.5) : 0.5 * kn * delta * delta;
-    if (shear) e.elastic += 0.5 * kt * (hertz ? std::sqrt(delta) : 1.0) *
-                            (shear[0] * shear[0] + shear[1] * shear[1] + shear[2] * shear[2]);
+    if (shear)
+      e.elastic += 0.5 * kt * (hertz ? std::sqrt(delta) : 1.0) *
+                   (shear[0] * shear[0] + shear[1] * shear[1] + shear[2] * shear[2]);
   };
   if (!I.nl_offset.empty())
     for (std::size_t i = 0; i < p.size(); ++i)
       for (std::uint32_t k = I.nl_offset[i]; k < I.nl_offset[i + 1]; ++k) {
         const std::uint32_t j = I.nl_j[k];
         const double dx = p.x[i] - p.x[j], dy = p.y[i] - p.y[j], dz = p.z[i] - p.z[j];
-        add(p.radius[i] + p.radius[j] - std::sqrt(dx * dx + dy * dy + dz * dz), I.friction ? &I.nl_shear[3 * k] : nullptr);
+        add(p.radius[i] + p.radius[j] - std::sqrt(dx * dx + dy * dy + dz * dz),
+            I.friction ? &I.nl_shear[3 * k] : nullptr);
       }
   for (std::size_t w = 0; w < I.c.walls.size(); ++w) {
     const PlaneWall& wall = I.c.walls[w];

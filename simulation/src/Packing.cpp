@@ -1,8 +1,8 @@
 #include "granflow/simulation/Packing.hpp"
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <cmath>
-#include <fmt/format.h>
 #include <numbers>
 #include <random>
 #include <vector>
@@ -23,11 +23,13 @@ struct InsertionGrid {
 
   InsertionGrid(const Box& b, double dmax) : box(b), cell(dmax) {
     for (int a = 0; a < 3; ++a)
-      n[a] = std::max(1, static_cast<int>((b.hi[static_cast<std::size_t>(a)] - b.lo[static_cast<std::size_t>(a)]) / cell));
+      n[a] = std::max(1, static_cast<int>(
+                             (b.hi[static_cast<std::size_t>(a)] - b.lo[static_cast<std::size_t>(a)]) / cell));
     cells.resize(static_cast<std::size_t>(n[0]) * n[1] * n[2]);
   }
   int index(double v, int a) const {
-    return std::clamp(static_cast<int>(std::floor((v - box.lo[static_cast<std::size_t>(a)]) / cell)), 0, n[a] - 1);
+    return std::clamp(static_cast<int>(std::floor((v - box.lo[static_cast<std::size_t>(a)]) / cell)), 0,
+                      n[a] - 1);
   }
   std::size_t at(int a, int b, int c) const { return (static_cast<std::size_t>(a) * n[1] + b) * n[2] + c; }
   // Spheres up to `reach` outside the box still count (they may overlap spheres inside).
@@ -68,10 +70,13 @@ void random_centre(const Box& box, double d, std::mt19937_64& rng, double c[3]) 
 Particles random_packing(const Box& box, std::size_t count, double dmin, double dmax, std::uint64_t seed) {
   check_diameters(dmin, dmax);
   double volume = 1;
-  for (int a = 0; a < 3; ++a) volume *= box.hi[static_cast<std::size_t>(a)] - box.lo[static_cast<std::size_t>(a)] - dmax;
-  const double fraction = static_cast<double>(count) * std::numbers::pi / 6 * dmax * dmax * dmax / std::max(volume, 1e-300);
+  for (int a = 0; a < 3; ++a)
+    volume *= box.hi[static_cast<std::size_t>(a)] - box.lo[static_cast<std::size_t>(a)] - dmax;
+  const double fraction =
+      static_cast<double>(count) * std::numbers::pi / 6 * dmax * dmax * dmax / std::max(volume, 1e-300);
   if (!(volume > 0) || fraction > 0.35)
-    throw InputError("random packing", "count", fmt::format("{} spheres in the region (packing fraction {:.2f})", count, fraction),
+    throw InputError("random packing", "count",
+                     fmt::format("{} spheres in the region (packing fraction {:.2f})", count, fraction),
                      "at most a packing fraction of 0.35 for random insertion: enlarge the region");
   std::mt19937_64 rng(seed);
   Particles none;
@@ -92,8 +97,8 @@ Particles random_insert(const Box& box, std::size_t count, double dmin, double d
   const double reach = rmax_existing;
   for (std::size_t i = 0; i < existing.size(); ++i) {
     const double px = existing.x[i], py = existing.y[i], pz = existing.z[i];
-    if (px < box.lo[0] - reach || px > box.hi[0] + reach || py < box.lo[1] - reach || py > box.hi[1] + reach ||
-        pz < box.lo[2] - reach || pz > box.hi[2] + reach)
+    if (px < box.lo[0] - reach || px > box.hi[0] + reach || py < box.lo[1] - reach ||
+        py > box.hi[1] + reach || pz < box.lo[2] - reach || pz > box.hi[2] + reach)
       continue;
     grid.add(px, py, pz, existing.radius[i]);
   }
@@ -120,7 +125,8 @@ double settle(Engine& engine, double ke_per_particle, double max_time) {
   do {
     engine.run(1000);
     const auto e = engine.energies();
-    ke = (e.translational + e.rotational) / static_cast<double>(std::max<std::size_t>(engine.particles().size(), 1));
+    ke = (e.translational + e.rotational) /
+         static_cast<double>(std::max<std::size_t>(engine.particles().size(), 1));
   } while (ke > ke_per_particle && engine.time() < t_end);
   return ke;
 }

@@ -46,8 +46,10 @@ void ReferenceEngine::forces(bool update_history) {
       eval(in, shear.data(), out);
       p_.fx[i] += out.force[0], p_.fy[i] += out.force[1], p_.fz[i] += out.force[2];
       p_.fx[j] -= out.force[0], p_.fy[j] -= out.force[1], p_.fz[j] -= out.force[2];
-      p_.tx[i] -= p_.radius[i] * out.tor[0], p_.ty[i] -= p_.radius[i] * out.tor[1], p_.tz[i] -= p_.radius[i] * out.tor[2];
-      p_.tx[j] -= p_.radius[j] * out.tor[0], p_.ty[j] -= p_.radius[j] * out.tor[1], p_.tz[j] -= p_.radius[j] * out.tor[2];
+      p_.tx[i] -= p_.radius[i] * out.tor[0], p_.ty[i] -= p_.radius[i] * out.tor[1],
+          p_.tz[i] -= p_.radius[i] * out.tor[2];
+      p_.tx[j] -= p_.radius[j] * out.tor[0], p_.ty[j] -= p_.radius[j] * out.tor[1],
+          p_.tz[j] -= p_.radius[j] * out.tor[2];
     }
   for (std::size_t w = 0; w < c_.walls.size(); ++w) {
     const PlaneWall& wall = c_.walls[w];
@@ -75,7 +77,8 @@ void ReferenceEngine::forces(bool update_history) {
       ContactOutput out{};
       eval(in, shear.data(), out);
       p_.fx[i] += out.force[0], p_.fy[i] += out.force[1], p_.fz[i] += out.force[2];
-      p_.tx[i] -= p_.radius[i] * out.tor[0], p_.ty[i] -= p_.radius[i] * out.tor[1], p_.tz[i] -= p_.radius[i] * out.tor[2];
+      p_.tx[i] -= p_.radius[i] * out.tor[0], p_.ty[i] -= p_.radius[i] * out.tor[1],
+          p_.tz[i] -= p_.radius[i] * out.tor[2];
     }
   }
   for (std::size_t i = 0; i < n; ++i) p_.fx[i] -= p_.mass[i] * c_.gravity;

@@ -2,8 +2,8 @@
 
 #include <yaml-cpp/yaml.h>
 
-#include <cmath>
 #include <fmt/format.h>
+#include <cmath>
 #include <fstream>
 #include <random>
 #include <set>
@@ -20,8 +20,10 @@ namespace {
 // Reads one YAML mapping, remembering which keys were used, so unknown keys can be refused by name and line.
 class Map {
  public:
-  Map(const YAML::Node& node, std::string path, const std::string& file) : node_(node), path_(std::move(path)), file_(file) {
-    if (!node_.IsMap()) fail(path_.empty() ? "(top level)" : path_, node_, "is not a mapping", "key: value pairs");
+  Map(const YAML::Node& node, std::string path, const std::string& file)
+      : node_(node), path_(std::move(path)), file_(file) {
+    if (!node_.IsMap())
+      fail(path_.empty() ? "(top level)" : path_, node_, "is not a mapping", "key: value pairs");
   }
 
   bool has(const char* key) const { return node_[key].IsDefined() && !node_[key].IsNull(); }
@@ -92,7 +94,9 @@ class Map {
 };
 
 void check(bool ok, Map& m, const char* key, double value, const char* allowed) {
-  if (!ok) m.fail(m.full(key), m.node()[key].IsDefined() ? m.node()[key] : m.node(), fmt::format("{}", value), allowed);
+  if (!ok)
+    m.fail(m.full(key), m.node()[key].IsDefined() ? m.node()[key] : m.node(), fmt::format("{}", value),
+           allowed);
 }
 
 Box read_box(Map m, const std::string& file) {
@@ -101,7 +105,8 @@ Box read_box(Map m, const std::string& file) {
   for (int a = 0; a < 3; ++a) {
     auto v = m.required<std::vector<double>>(names[a], "[low, high] in d");
     if (v.size() != 2 || !(v[0] < v[1]) || !std::isfinite(v[0]) || !std::isfinite(v[1]))
-      m.fail(m.full(names[a]), m.node()[names[a]], fmt::format("{} values", v.size()), "[low, high] with low < high (d)");
+      m.fail(m.full(names[a]), m.node()[names[a]], fmt::format("{} values", v.size()),
+             "[low, high] with low < high (d)");
     b.lo[static_cast<std::size_t>(a)] = v[0], b.hi[static_cast<std::size_t>(a)] = v[1];
   }
   m.finish();
@@ -122,9 +127,11 @@ Particles particles_from_trajectory(const std::string& path, const std::string& 
   schema::TrajectoryReader r(path);
   const auto& m = r.metadata();
   if (m.axes != schema::Axes::XYZ || !m.fields.velocity || !m.fields.angular_velocity || !m.fields.diameter)
-    throw InputError(scene_file, "particles.from", path + " lacks x, y, z positions, velocity, angular_velocity or diameter",
+    throw InputError(scene_file, "particles.from",
+                     path + " lacks x, y, z positions, velocity, angular_velocity or diameter",
                      "a simulation output written with fields [velocity, angular_velocity, diameter]");
-  if (r.frame_count() == 0) throw InputError(scene_file, "particles.from", path + " has no frames", "a file with frames");
+  if (r.frame_count() == 0)
+    throw InputError(scene_file, "particles.from", path + " has no frames", "a file with frames");
   schema::Frame f = r.read_frame(r.frame_count() - 1);
   Particles p;
   for (std::size_t i = 0; i < f.size(); ++i) {
@@ -132,7 +139,8 @@ Particles particles_from_trajectory(const std::string& path, const std::string& 
     p.add(f.id[i], f.position[3 * i], f.position[3 * i + 1], f.position[3 * i + 2], f.diameter[i]);
     const std::size_t k = p.size() - 1;
     p.vx[k] = f.velocity[3 * i], p.vy[k] = f.velocity[3 * i + 1], p.vz[k] = f.velocity[3 * i + 2];
-    p.wx[k] = f.angular_velocity[3 * i], p.wy[k] = f.angular_velocity[3 * i + 1], p.wz[k] = f.angular_velocity[3 * i + 2];
+    p.wx[k] = f.angular_velocity[3 * i], p.wy[k] = f.angular_velocity[3 * i + 1],
+    p.wz[k] = f.angular_velocity[3 * i + 2];
     p.frozen[k] = m.fields.flags && (f.flags[i] & schema::kFrozen) ? 1 : 0;
   }
   return p;
@@ -145,9 +153,11 @@ Scene parse_scene(const std::string& text, const std::string& file) {
   try {
     root = YAML::Load(text);
   } catch (const YAML::ParserException& e) {
-    throw InputError(file, fmt::format("line {}", e.mark.line + 1), "is not valid YAML: " + e.msg, "a YAML scene");
+    throw InputError(file, fmt::format("line {}", e.mark.line + 1), "is not valid YAML: " + e.msg,
+                     "a YAML scene");
   }
-  if (!root.IsDefined() || root.IsNull()) throw InputError(file, "(file)", "is empty", "a YAML scene (scenes/README.md)");
+  if (!root.IsDefined() || root.IsNull())
+    throw InputError(file, "(file)", "is empty", "a YAML scene (scenes/README.md)");
   Scene s;
   s.path = file;
   s.text = text;
@@ -169,7 +179,8 @@ Scene parse_scene(const std::string& text, const std::string& file) {
   check(e.dt > 0 && std::isfinite(e.dt), top, "timestep", e.dt, "> 0 (tau)");
   const bool has_steps = top.has("steps"), has_duration = top.has("duration");
   if (has_steps == has_duration)
-    top.fail(has_steps ? "steps" : "duration", root, has_steps ? "and duration both given" : "neither steps nor duration given",
+    top.fail(has_steps ? "steps" : "duration", root,
+             has_steps ? "and duration both given" : "neither steps nor duration given",
              "one of steps (count) or duration (tau)");
   if (has_steps) {
     s.steps = top.required<std::int64_t>("steps", "an integer number of steps >= 0");
@@ -185,9 +196,12 @@ Scene parse_scene(const std::string& text, const std::string& file) {
   {  // contact law
     Map c = top.child("contact");
     const auto law = c.required<std::string>("law", "hooke or hertz");
-    if (law == "hooke") e.law = NormalLaw::Hooke;
-    else if (law == "hertz") e.law = NormalLaw::Hertz;
-    else c.fail(c.full("law"), c.node()["law"], "'" + law + "'", "hooke or hertz");
+    if (law == "hooke")
+      e.law = NormalLaw::Hooke;
+    else if (law == "hertz")
+      e.law = NormalLaw::Hertz;
+    else
+      c.fail(c.full("law"), c.node()["law"], "'" + law + "'", "hooke or hertz");
     auto& k = e.contact;
     k.kn = c.required<double>("kn", "normal stiffness in m g / d (the paper: 2e5; model D 2e6)");
     check(k.kn > 0 && std::isfinite(k.kn), c, "kn", k.kn, "> 0 (m g / d)");
@@ -207,7 +221,8 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     top.get("particles");
   } else {  // particles
     Map p = top.child("particles");
-    const int sources = int(p.has("lattice")) + int(p.has("list")) + int(p.has("random")) + int(p.has("from"));
+    const int sources =
+        int(p.has("lattice")) + int(p.has("list")) + int(p.has("random")) + int(p.has("from"));
     if (sources != 1)
       p.fail("particles", p.node(), sources ? "has more than one source" : "has no source",
              "exactly one of lattice, list, random or from");
@@ -225,7 +240,8 @@ Scene parse_scene(const std::string& text, const std::string& file) {
         Map dm(dn, r.full("diameter"), file);
         auto v = dm.required<std::vector<double>>("uniform", "[min, max] in d");
         if (v.size() != 2 || !(v[0] > 0) || !(v[0] <= v[1]))
-          dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", v.size()), "[min, max] with 0 < min <= max (d)");
+          dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", v.size()),
+                  "[min, max] with 0 < min <= max (d)");
         dmin = v[0], dmax = v[1];
         dm.finish();
       }
@@ -234,7 +250,8 @@ Scene parse_scene(const std::string& text, const std::string& file) {
       s.particles = random_packing(region, static_cast<std::size_t>(count), dmin, dmax, s.seed);
       p.get("lattice"), p.get("list"), p.get("from");
     } else if (p.has("from")) {
-      const auto src = p.required<std::string>("from", "a trajectory file (.h5) whose last frame is the start");
+      const auto src =
+          p.required<std::string>("from", "a trajectory file (.h5) whose last frame is the start");
       s.particles = particles_from_trajectory(src, file);
       p.get("lattice"), p.get("list"), p.get("random");
     } else if (lattice) {
@@ -250,12 +267,14 @@ Scene parse_scene(const std::string& text, const std::string& file) {
         Map dm(dn, l.full("diameter"), file);
         auto r = dm.required<std::vector<double>>("uniform", "[min, max] in d");
         if (r.size() != 2 || !(r[0] > 0) || !(r[0] <= r[1]))
-          dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", r.size()), "[min, max] with 0 < min <= max (d)");
+          dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", r.size()),
+                  "[min, max] with 0 < min <= max (d)");
         dmin = r[0], dmax = r[1];
         dm.finish();
       }
       check(dmin > 0, l, "diameter", dmin, "> 0 (d)");
-      check(spacing >= dmax && std::isfinite(spacing), l, "spacing", spacing, ">= the largest diameter (no initial overlaps)");
+      check(spacing >= dmax && std::isfinite(spacing), l, "spacing", spacing,
+            ">= the largest diameter (no initial overlaps)");
       const double vrms = l.optional<double>("velocity_rms", 0.0, "random velocity per component, d/tau");
       check(vrms >= 0 && std::isfinite(vrms), l, "velocity_rms", vrms, ">= 0 (d/tau)");
       const double jitter = l.optional<double>("jitter", 0.0, "random displacement of lattice sites, d");
@@ -338,13 +357,15 @@ Scene parse_scene(const std::string& text, const std::string& file) {
       Map dm(dn, pm.full("diameter"), file);
       auto v = dm.required<std::vector<double>>("uniform", "[min, max] in d");
       if (v.size() != 2 || !(v[0] > 0) || !(v[0] <= v[1]))
-        dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", v.size()), "[min, max] with 0 < min <= max (d)");
+        dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", v.size()),
+                "[min, max] with 0 < min <= max (d)");
       ps.dmin = v[0], ps.dmax = v[1];
       dm.finish();
     }
     check(ps.dmin > 0, pm, "diameter", ps.dmin, "> 0 (d)");
     auto v = pm.optional<std::vector<double>>("velocity", {0, 0, 0}, "[vx, vy, vz] in d/tau");
-    if (v.size() != 3) pm.fail(pm.full("velocity"), pm.node()["velocity"], fmt::format("{} values", v.size()), "[vx, vy, vz]");
+    if (v.size() != 3)
+      pm.fail(pm.full("velocity"), pm.node()["velocity"], fmt::format("{} values", v.size()), "[vx, vy, vz]");
     ps.velocity = {v[0], v[1], v[2]};
     ps.interval = pm.optional<double>("interval", 0.1, "tau between insertion batches (default 0.1)");
     check(ps.interval > 0 && std::isfinite(ps.interval), pm, "interval", ps.interval, "> 0 (tau)");
@@ -355,7 +376,8 @@ Scene parse_scene(const std::string& text, const std::string& file) {
   }
   if (top.has("stop_when")) {
     Map st = top.child("stop_when");
-    const double ke = st.required<double>("kinetic_energy_per_particle", "m g d per particle (e.g. 1e-6: at rest)");
+    const double ke =
+        st.required<double>("kinetic_energy_per_particle", "m g d per particle (e.g. 1e-6: at rest)");
     check(ke > 0 && std::isfinite(ke), st, "kinetic_energy_per_particle", ke, "> 0 (m g d)");
     st.finish();
     s.stop_below_ke = ke;
@@ -383,13 +405,15 @@ Scene parse_scene(const std::string& text, const std::string& file) {
         pw.position = w.required<double>("position", "the plane's coordinate in d");
         check(std::isfinite(pw.position), w, "position", pw.position, "a finite coordinate (d)");
         const auto side = w.required<std::string>("side", "above or below (where the particles are)");
-        if (side != "above" && side != "below") w.fail(w.full("side"), walls[k]["side"], "'" + side + "'", "above or below");
+        if (side != "above" && side != "below")
+          w.fail(w.full("side"), walls[k]["side"], "'" + side + "'", "above or below");
         pw.particles_above = side == "above";
         w.finish();
         for (const auto& o : e.walls)
           if (o.axis == pw.axis && o.particles_above != pw.particles_above &&
               (pw.particles_above ? pw.position >= o.position : pw.position <= o.position))
-            w.fail(w.full("position"), walls[k]["position"], fmt::format("{} overlaps the opposite wall at {}", pw.position, o.position),
+            w.fail(w.full("position"), walls[k]["position"],
+                   fmt::format("{} overlaps the opposite wall at {}", pw.position, o.position),
                    "a lower wall below the upper wall on the same axis");
         e.walls.push_back(pw);
       }
@@ -398,11 +422,13 @@ Scene parse_scene(const std::string& text, const std::string& file) {
   {  // solid blocks, and the slit orifice as two of them
     YAML::Node blocks = top.get("blocks");
     if (blocks.IsDefined() && !blocks.IsNull()) {
-      if (!blocks.IsSequence()) top.fail("blocks", blocks, "is not a list", "a list of {x: [lo, hi], y: [..], z: [..]}");
+      if (!blocks.IsSequence())
+        top.fail("blocks", blocks, "is not a list", "a list of {x: [lo, hi], y: [..], z: [..]}");
       for (std::size_t k = 0; k < blocks.size(); ++k) {
         Box b = read_box(Map(blocks[k], fmt::format("blocks[{}]", k), file), file);
         Block blk;
-        for (int a = 0; a < 3; ++a) blk.lo[a] = b.lo[static_cast<std::size_t>(a)], blk.hi[a] = b.hi[static_cast<std::size_t>(a)];
+        for (int a = 0; a < 3; ++a)
+          blk.lo[a] = b.lo[static_cast<std::size_t>(a)], blk.hi[a] = b.hi[static_cast<std::size_t>(a)];
         e.blocks.push_back(blk);
       }
     }
@@ -410,7 +436,8 @@ Scene parse_scene(const std::string& text, const std::string& file) {
       Map o = top.child("orifice");
       auto range = [&](const char* key, const char* allowed) {
         auto v = o.required<std::vector<double>>(key, allowed);
-        if (v.size() != 2 || !(v[0] < v[1])) o.fail(o.full(key), o.node()[key], fmt::format("{} values", v.size()), allowed);
+        if (v.size() != 2 || !(v[0] < v[1]))
+          o.fail(o.full(key), o.node()[key], fmt::format("{} values", v.size()), allowed);
         return v;
       };
       auto x = range("x", "[bottom, top] of the base in d (the paper: [-5, 0])");
@@ -436,9 +463,11 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     Map r = top.child("restriction");
     Box b = read_box(r.child("region"), file);
     auto v = r.required<std::vector<double>>("velocity", "[vx, vy, vz] in d/tau (the paper: [-0.2, 0, 0])");
-    if (v.size() != 3) r.fail(r.full("velocity"), r.node()["velocity"], fmt::format("{} values", v.size()), "[vx, vy, vz]");
+    if (v.size() != 3)
+      r.fail(r.full("velocity"), r.node()["velocity"], fmt::format("{} values", v.size()), "[vx, vy, vz]");
     r.finish();
-    e.restriction = std::array<std::array<double, 2>, 3>{{{b.lo[0], b.hi[0]}, {b.lo[1], b.hi[1]}, {b.lo[2], b.hi[2]}}};
+    e.restriction =
+        std::array<std::array<double, 2>, 3>{{{b.lo[0], b.hi[0]}, {b.lo[1], b.hi[1]}, {b.lo[2], b.hi[2]}}};
     e.restriction_velocity = {v[0], v[1], v[2]};
   } else {
     top.get("restriction");
@@ -456,18 +485,28 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     Map o = top.child("output");
     s.output.every = o.required<std::int64_t>("every", "steps between snapshots (> 0)");
     check(s.output.every > 0, o, "every", static_cast<double>(s.output.every), "> 0 steps");
-    auto fields = o.optional<std::vector<std::string>>("fields", {}, "a list of velocity, angular_velocity, diameter, flags");
+    auto fields = o.optional<std::vector<std::string>>(
+        "fields", {}, "a list of velocity, angular_velocity, diameter, flags");
     for (const auto& f : fields) {
-      if (f == "velocity") s.output.fields.velocity = true;
-      else if (f == "angular_velocity") s.output.fields.angular_velocity = true;
-      else if (f == "diameter") s.output.fields.diameter = true;
-      else if (f == "flags") s.output.fields.flags = true;
-      else o.fail(o.full("fields"), o.node()["fields"], "'" + f + "'", "velocity, angular_velocity, diameter, flags");
+      if (f == "velocity")
+        s.output.fields.velocity = true;
+      else if (f == "angular_velocity")
+        s.output.fields.angular_velocity = true;
+      else if (f == "diameter")
+        s.output.fields.diameter = true;
+      else if (f == "flags")
+        s.output.fields.flags = true;
+      else
+        o.fail(o.full("fields"), o.node()["fields"], "'" + f + "'",
+               "velocity, angular_velocity, diameter, flags");
     }
     s.output.compression = o.optional<int>("compression", 1, "gzip level 0 (off) to 9");
-    check(s.output.compression >= 0 && s.output.compression <= 9, o, "compression", s.output.compression, "0 to 9");
-    if (o.has("region")) s.output.region = read_box(o.child("region"), file);
-    else o.get("region");
+    check(s.output.compression >= 0 && s.output.compression <= 9, o, "compression", s.output.compression,
+          "0 to 9");
+    if (o.has("region"))
+      s.output.region = read_box(o.child("region"), file);
+    else
+      o.get("region");
     o.finish();
   }
   top.finish();

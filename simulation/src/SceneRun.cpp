@@ -1,10 +1,10 @@
 #include "granflow/simulation/SceneRun.hpp"
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <random>
-#include <fmt/format.h>
 
 #include "granflow/schema/Error.hpp"
 #include "granflow/schema/TrajectoryWriter.hpp"
@@ -24,21 +24,23 @@ schema::Frame snapshot(const Engine& e, const OutputSpec& out) {
     f.id.push_back(p.id[i]);
     f.position.insert(f.position.end(), {p.x[i], p.y[i], p.z[i]});
     if (out.fields.velocity) f.velocity.insert(f.velocity.end(), {p.vx[i], p.vy[i], p.vz[i]});
-    if (out.fields.angular_velocity) f.angular_velocity.insert(f.angular_velocity.end(), {p.wx[i], p.wy[i], p.wz[i]});
+    if (out.fields.angular_velocity)
+      f.angular_velocity.insert(f.angular_velocity.end(), {p.wx[i], p.wy[i], p.wz[i]});
     if (out.fields.diameter) f.diameter.push_back(2 * p.radius[i]);
     if (out.fields.flags) f.flags.push_back(p.frozen[i] ? schema::kFrozen : 0);
   }
   return f;
 }
 
-// Rows for particles removed since the last snapshot: their last state with the removed flag (always recorded,
-// whatever the output region, so a reader sees where every particle left).
+// Rows for particles removed since the last snapshot: their last state with the removed flag (always
+// recorded, whatever the output region, so a reader sees where every particle left).
 void append_removed(schema::Frame& f, const Particles& gone, const OutputSpec& out) {
   for (std::size_t i = 0; i < gone.size(); ++i) {
     f.id.push_back(gone.id[i]);
     f.position.insert(f.position.end(), {gone.x[i], gone.y[i], gone.z[i]});
     if (out.fields.velocity) f.velocity.insert(f.velocity.end(), {gone.vx[i], gone.vy[i], gone.vz[i]});
-    if (out.fields.angular_velocity) f.angular_velocity.insert(f.angular_velocity.end(), {gone.wx[i], gone.wy[i], gone.wz[i]});
+    if (out.fields.angular_velocity)
+      f.angular_velocity.insert(f.angular_velocity.end(), {gone.wx[i], gone.wy[i], gone.wz[i]});
     if (out.fields.diameter) f.diameter.push_back(2 * gone.radius[i]);
     if (out.fields.flags) f.flags.push_back(schema::kRemoved);
   }
@@ -57,13 +59,16 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     summary.advice = advise_timestep(cfg, all);
   }
   if (!summary.advice.stable)
-    throw InputError(scene.path, "timestep", fmt::format("{} tau is unstable (omega dt = {:.3g})", cfg.dt, summary.advice.omega_dt),
-                     fmt::format("dt well below t_c/pi = {:.3g} tau for this contact law; recommended {:.3g} tau",
-                                 summary.advice.contact_time / 3.14159, summary.advice.recommended_dt));
+    throw InputError(
+        scene.path, "timestep",
+        fmt::format("{} tau is unstable (omega dt = {:.3g})", cfg.dt, summary.advice.omega_dt),
+        fmt::format("dt well below t_c/pi = {:.3g} tau for this contact law; recommended {:.3g} tau",
+                    summary.advice.contact_time / 3.14159, summary.advice.recommended_dt));
   if (!summary.advice.accurate && opt.warn)
-    opt.warn(fmt::format("timestep {} tau > t_c/30 = {:.3g} tau: contacts are resolved by fewer than 30 steps; "
-                         "recommended {:.3g} tau",
-                         cfg.dt, summary.advice.contact_time / 30, summary.advice.recommended_dt));
+    opt.warn(
+        fmt::format("timestep {} tau > t_c/30 = {:.3g} tau: contacts are resolved by fewer than 30 steps; "
+                    "recommended {:.3g} tau",
+                    cfg.dt, summary.advice.contact_time / 30, summary.advice.recommended_dt));
 
   Engine engine(scene.particles, cfg);
   schema::Metadata m;
@@ -107,10 +112,11 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
       scene.pour ? std::max<std::int64_t>(1, std::llround(scene.pour->interval / cfg.dt)) : total + 1;
   auto pour = [&] {
     const auto& ps = *scene.pour;
-    const auto target = std::min<std::int64_t>(ps.count, static_cast<std::int64_t>(std::floor(ps.rate * engine.time() + 1e-9)));
+    const auto target = std::min<std::int64_t>(
+        ps.count, static_cast<std::int64_t>(std::floor(ps.rate * engine.time() + 1e-9)));
     if (target <= poured) return;
-    Particles batch = random_insert(ps.region, static_cast<std::size_t>(target - poured), ps.dmin, ps.dmax, pour_rng,
-                                    engine.particles(), next_id);
+    Particles batch = random_insert(ps.region, static_cast<std::size_t>(target - poured), ps.dmin, ps.dmax,
+                                    pour_rng, engine.particles(), next_id);
     for (std::size_t i = 0; i < batch.size(); ++i)
       batch.vx[i] = ps.velocity[0], batch.vy[i] = ps.velocity[1], batch.vz[i] = ps.velocity[2];
     engine.add_particles(batch);
@@ -120,7 +126,8 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
   while (engine.step() < total) {
     // Up to the next snapshot, pour batch, the end, or 1000 steps (progress during long intervals).
     std::int64_t chunk = std::min({every - engine.step() % every, total - engine.step(), std::int64_t{1000}});
-    if (scene.pour && poured < scene.pour->count) chunk = std::min(chunk, pour_every - engine.step() % pour_every);
+    if (scene.pour && poured < scene.pour->count)
+      chunk = std::min(chunk, pour_every - engine.step() % pour_every);
     engine.run(chunk);
     if (scene.pour && poured < scene.pour->count && engine.step() % pour_every == 0) pour();
     if (scene.removal_below_x) {
@@ -149,7 +156,8 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
       summary.stopped_at_rest = true;
       break;
     }
-    if (opt.progress && std::chrono::duration<double>(clock::now() - last_report).count() >= opt.progress_interval_seconds) {
+    if (opt.progress &&
+        std::chrono::duration<double>(clock::now() - last_report).count() >= opt.progress_interval_seconds) {
       last_report = clock::now();
       opt.progress(progress());
     }

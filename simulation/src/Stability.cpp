@@ -1,8 +1,8 @@
 #include "granflow/simulation/Stability.hpp"
 
+#include <fmt/format.h>
 #include <algorithm>
 #include <cmath>
-#include <fmt/format.h>
 #include <limits>
 #include <numbers>
 
@@ -40,7 +40,8 @@ TimestepAdvice advise_timestep(const EngineConfig& config, const Particles& part
   if (!std::isfinite(mmin)) mmin = std::numbers::pi / 6;  // no particles yet: unit sphere
   // Pair of the two lightest particles: m_eff = m/2 (stiffer than a wall contact, m_eff = m).
   const double meff = 0.5 * mmin;
-  const double k = config.law == NormalLaw::Hooke ? config.contact.kn : 1.5 * config.contact.kn * std::sqrt(0.05);
+  const double k =
+      config.law == NormalLaw::Hooke ? config.contact.kn : 1.5 * config.contact.kn * std::sqrt(0.05);
   const LinearContact lc = linear_contact(k, config.contact.gamma_n, meff);
   a.omega = lc.omega0;
   a.contact_time = lc.overdamped ? std::numbers::pi / lc.omega0 : lc.contact_time;
@@ -52,7 +53,10 @@ TimestepAdvice advise_timestep(const EngineConfig& config, const Particles& part
       "stiffest contact ({}, m_eff = {:.4g} m): t_c = {:.4g} tau, omega dt = {:.3g}; dt = {:.3g} tau is {}; "
       "recommended dt = t_c/50 = {:.3g} tau",
       config.law == NormalLaw::Hooke ? "Hooke" : "Hertz at 5 % overlap", meff, a.contact_time, a.omega_dt,
-      config.dt, !a.stable ? "UNSTABLE" : !a.accurate ? "stable but inaccurate (> t_c/30)" : "fine",
+      config.dt,
+      !a.stable     ? "UNSTABLE"
+      : !a.accurate ? "stable but inaccurate (> t_c/30)"
+                    : "fine",
       a.recommended_dt);
   return a;
 }

@@ -75,7 +75,7 @@ TEST(ParallelWrite, TwoRanksEqualSerial) {
     for (std::size_t k = 0; k < frames.size(); ++k) {
       Frame got = by_id(r.read_frame(k), 3), want = by_id(frames[k], 3);
       EXPECT_EQ(r.times()[k], frames[k].time);
-test::expect_same_rows(got, want);
+      test::expect_same_rows(got, want);
     }
     Track t = r.read_particle(1003);
     EXPECT_EQ(t.frame.size(), 5u);  // (1 + k) % 5 == 4 drops k = 3

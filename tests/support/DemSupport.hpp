@@ -53,8 +53,8 @@ inline Collision measure_collision(simulation::Engine& e, bool two_bodies, std::
 
 // Two spheres approaching along x at relative speed v0 (no gravity, no walls), `gap` apart. With gap = 0 the
 // contact starts exactly at t = 0 for every dt, so timestep errors are smooth in dt (convergence studies).
-inline simulation::Engine two_spheres(simulation::EngineConfig cfg, double v0, double gap = 0.01, double d0 = 1.0,
-                                      double d1 = 1.0) {
+inline simulation::Engine two_spheres(simulation::EngineConfig cfg, double v0, double gap = 0.01,
+                                      double d0 = 1.0, double d1 = 1.0) {
   simulation::Particles p;
   p.add(1, 0.5 * (d0 + d1) + gap, 0, 0, d0);
   p.add(2, 0, 0, 0, d1);
@@ -105,8 +105,8 @@ inline simulation::Particles lattice_block(int nx, int ny, int nz, double spacin
 // Box walls enclosing [0, Lx] x [0, Ly] x [0, Lz].
 inline std::vector<simulation::PlaneWall> box_walls(double lx, double ly, double lz) {
   using simulation::PlaneWall;
-  return {PlaneWall{0, 0, true}, PlaneWall{0, lx, false}, PlaneWall{1, 0, true},
-          PlaneWall{1, ly, false}, PlaneWall{2, 0, true}, PlaneWall{2, lz, false}};
+  return {PlaneWall{0, 0, true},   PlaneWall{0, lx, false}, PlaneWall{1, 0, true},
+          PlaneWall{1, ly, false}, PlaneWall{2, 0, true},   PlaneWall{2, lz, false}};
 }
 
 }  // namespace granflow::test

@@ -3,8 +3,8 @@
 #include <gtest/gtest.h>
 
 #include "TestSupport.hpp"
-#include "granflow/simulation/Scene.hpp"
 #include "granflow/schema/TrajectoryReader.hpp"
+#include "granflow/simulation/Scene.hpp"
 #include "granflow/simulation/SceneRun.hpp"
 
 using namespace granflow;
@@ -73,23 +73,36 @@ output: {every: 10}
 TEST(Scene, RefusesBadInputWithKeyAndLine) {
   expect_input_error([] { parse_scene(with("seed: 3", "seed: 3\ncolour: blue"), "s.yaml"); },
                      {"s.yaml", "line 3, colour", "not a known key", "allowed"});
-  expect_input_error([] { parse_scene(with("kn: 2.0e5", "kn: -5"), "s.yaml"); }, {"line 5, contact.kn", "-5", "> 0"});
-  expect_input_error([] { parse_scene(with("mu: 0.3", "mu: -0.1"), "s.yaml"); }, {"contact.mu", "-0.1", ">= 0"});
-  expect_input_error([] { parse_scene(with("mu: 0.3", "mu: lots"), "s.yaml"); }, {"contact.mu", "wrong type"});
+  expect_input_error([] { parse_scene(with("kn: 2.0e5", "kn: -5"), "s.yaml"); },
+                     {"line 5, contact.kn", "-5", "> 0"});
+  expect_input_error([] { parse_scene(with("mu: 0.3", "mu: -0.1"), "s.yaml"); },
+                     {"contact.mu", "-0.1", ">= 0"});
+  expect_input_error([] { parse_scene(with("mu: 0.3", "mu: lots"), "s.yaml"); },
+                     {"contact.mu", "wrong type"});
   expect_input_error([] { parse_scene(with("contact: {law: hertz, kn: 2.0e5, mu: 0.3}\n", ""), "s.yaml"); },
                      {"contact", "not a mapping"});
-  expect_input_error([] { parse_scene(with("law: hertz", "law: springy"), "s.yaml"); }, {"contact.law", "springy", "hooke or hertz"});
-  expect_input_error([] { parse_scene(with("timestep: 1.0e-4", "timestep: 0"), "s.yaml"); }, {"timestep", "> 0"});
-  expect_input_error([] { parse_scene(with("steps: 200", "steps: 200\nduration: 1"), "s.yaml"); }, {"both given"});
-  expect_input_error([] { parse_scene(with("axis: x", "axis: w"), "s.yaml"); }, {"line 11, walls[0].axis", "'w'", "x, y or z"});
+  expect_input_error([] { parse_scene(with("law: hertz", "law: springy"), "s.yaml"); },
+                     {"contact.law", "springy", "hooke or hertz"});
+  expect_input_error([] { parse_scene(with("timestep: 1.0e-4", "timestep: 0"), "s.yaml"); },
+                     {"timestep", "> 0"});
+  expect_input_error([] { parse_scene(with("steps: 200", "steps: 200\nduration: 1"), "s.yaml"); },
+                     {"both given"});
+  expect_input_error([] { parse_scene(with("axis: x", "axis: w"), "s.yaml"); },
+                     {"line 11, walls[0].axis", "'w'", "x, y or z"});
   expect_input_error(
-      [] { parse_scene(with("  - {axis: x, position: 0, side: above}", "  - {axis: x, position: 0, side: above}\n  - {axis: x, position: -1, side: below}"), "s.yaml"); },
+      [] {
+        parse_scene(with("  - {axis: x, position: 0, side: above}",
+                         "  - {axis: x, position: 0, side: above}\n  - {axis: x, position: -1, side: below}"),
+                    "s.yaml");
+      },
       {"walls[1].position", "overlaps the opposite wall"});
-  expect_input_error([] { parse_scene(with("id: 9", "id: 5"), "s.yaml"); }, {"particles.list[1].id", "5", "unique"});
+  expect_input_error([] { parse_scene(with("id: 9", "id: 5"), "s.yaml"); },
+                     {"particles.list[1].id", "5", "unique"});
   expect_input_error([] { parse_scene(with("position: [2.0, 1, 1]", "position: [2.0, 1]"), "s.yaml"); },
                      {"particles.list[1].position", "2 values", "[x, y, z]"});
-  expect_input_error([] { parse_scene(with("fields: [velocity, flags]", "fields: [temperature]"), "s.yaml"); },
-                     {"output.fields", "temperature"});
+  expect_input_error(
+      [] { parse_scene(with("fields: [velocity, flags]", "fields: [temperature]"), "s.yaml"); },
+      {"output.fields", "temperature"});
   expect_input_error([] { parse_scene("scene: [unclosed", "y.yaml"); }, {"y.yaml", "not valid YAML"});
   expect_input_error([] { parse_scene("", "e.yaml"); }, {"e.yaml", "is empty"});
   expect_input_error([] { load_scene("/no/such/scene.yaml"); }, {"/no/such/scene.yaml", "cannot be opened"});
@@ -98,7 +111,8 @@ TEST(Scene, RefusesBadInputWithKeyAndLine) {
 TEST(Scene, UnstableTimestepRefusedWithRecommendation) {
   Scene s = parse_scene(with("timestep: 1.0e-4", "timestep: 5.0e-3"), "u.yaml");
   test::ScratchDir dir;
-  expect_input_error([&] { run_scene(s, dir.file("u.h5")); }, {"u.yaml", "timestep", "unstable", "recommended"});
+  expect_input_error([&] { run_scene(s, dir.file("u.h5")); },
+                     {"u.yaml", "timestep", "unstable", "recommended"});
   EXPECT_FALSE(std::filesystem::exists(dir.file("u.h5")));
   std::string warned;
   RunOptions o;
@@ -143,8 +157,10 @@ output: {every: 5000, fields: [velocity, angular_velocity, diameter]}
   EXPECT_EQ(r.read_particle(2).frame.size(), 5u);
 
   // A second scene starts from the first one's last frame.
-  const std::string second = "scene: more\ntimestep: 1.0e-4\nsteps: 10\ncontact: {law: hooke, kn: 2.0e5, mu: 0.3}\n"
-                             "particles: {from: " + dir.file("fall.h5") + "}\noutput: {every: 10}\n";
+  const std::string second =
+      "scene: more\ntimestep: 1.0e-4\nsteps: 10\ncontact: {law: hooke, kn: 2.0e5, mu: 0.3}\n"
+      "particles: {from: " +
+      dir.file("fall.h5") + "}\noutput: {every: 10}\n";
   Scene s2 = parse_scene(second, "more.yaml");
   ASSERT_EQ(s2.particles.size(), 2u);  // the removed particle is not carried over
   EXPECT_EQ(s2.particles.id[0], 2);
@@ -190,9 +206,11 @@ output: {every: 2500, fields: [velocity, diameter]}
     double worst = 0;
     for (std::size_t i = 0; i < fr.size(); ++i)
       for (std::size_t j = i + 1; j < fr.size(); ++j) {
-        const double dx = fr.position[3 * i] - fr.position[3 * j], dy = fr.position[3 * i + 1] - fr.position[3 * j + 1],
+        const double dx = fr.position[3 * i] - fr.position[3 * j],
+                     dy = fr.position[3 * i + 1] - fr.position[3 * j + 1],
                      dz = fr.position[3 * i + 2] - fr.position[3 * j + 2];
-        worst = std::max(worst, 0.5 * (fr.diameter[i] + fr.diameter[j]) - std::sqrt(dx * dx + dy * dy + dz * dz));
+        worst =
+            std::max(worst, 0.5 * (fr.diameter[i] + fr.diameter[j]) - std::sqrt(dx * dx + dy * dy + dz * dz));
       }
     EXPECT_LT(worst, 0.02) << "frame " << f;
   }

@@ -1,6 +1,7 @@
-// Single contacts against their analytic solutions (DESIGN.md "Analytic checks"): contact time and restitution
-// of the linear spring-dashpot for sphere-sphere and sphere-wall impacts, their first-order convergence in dt,
-// the Hertz contact time, overdamped contacts, and a sliding sphere that reaches rolling at 5/7 v0.
+// Single contacts against their analytic solutions (DESIGN.md "Analytic checks"): contact time and
+// restitution of the linear spring-dashpot for sphere-sphere and sphere-wall impacts, their first-order
+// convergence in dt, the Hertz contact time, overdamped contacts, and a sliding sphere that reaches rolling
+// at 5/7 v0.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -42,14 +43,17 @@ std::vector<Measured> sweep(bool pair, double kn, double dt0) {
     auto c = measure_collision(e, pair, 1000000);
     EXPECT_TRUE(c.separated);
     out.push_back({dt, c.contact_time, c.restitution});
-    std::printf("%s k_n=%g dt=%g: t_c=%.6f e=%.6f\n", pair ? "pair" : "wall", kn, dt, c.contact_time, c.restitution);
+    std::printf("%s k_n=%g dt=%g: t_c=%.6f e=%.6f\n", pair ? "pair" : "wall", kn, dt, c.contact_time,
+                c.restitution);
   }
   return out;
 }
 
 // Observed order of convergence from errors at dt, dt/2, dt/4: log2(err(dt)/err(dt/2)) and the next pair.
-void expect_first_order(const std::vector<Measured>& m, double exact, double Measured::*field, const char* what) {
-  const double e0 = std::fabs(m[0].*field - exact), e1 = std::fabs(m[1].*field - exact), e2 = std::fabs(m[2].*field - exact);
+void expect_first_order(const std::vector<Measured>& m, double exact, double Measured::*field,
+                        const char* what) {
+  const double e0 = std::fabs(m[0].*field - exact), e1 = std::fabs(m[1].*field - exact),
+               e2 = std::fabs(m[2].*field - exact);
   const double p01 = std::log2(e0 / e1), p12 = std::log2(e1 / e2);
   SCOPED_TRACE(what);
   EXPECT_GT(p01, 0.8) << "errors " << e0 << " " << e1 << " " << e2;
@@ -98,7 +102,8 @@ TEST(AnalyticContact, StiffModelDAtRecommendedDt) {
     const auto exact = linear_contact(2e6, 50, pair ? kPairMeff : kWallMeff);
     EngineConfig cfg = frictionless(2e6, 50, 1e-4);
     const double dt = advise_timestep(cfg, test::two_spheres(cfg, 1.0).particles()).recommended_dt;
-    auto e = pair ? test::two_spheres(frictionless(2e6, 50, dt), 1.0) : test::sphere_on_wall(frictionless(2e6, 50, dt), 1.0);
+    auto e = pair ? test::two_spheres(frictionless(2e6, 50, dt), 1.0)
+                  : test::sphere_on_wall(frictionless(2e6, 50, dt), 1.0);
     auto c = measure_collision(e, pair, 1000000);
     EXPECT_NEAR(c.contact_time, exact.contact_time, 0.02 * exact.contact_time) << (pair ? "pair" : "wall");
     EXPECT_NEAR(c.restitution, exact.restitution, 0.005) << (pair ? "pair" : "wall");
@@ -162,7 +167,8 @@ TEST(AnalyticContact, SlidingSphereReachesRollingAtFiveSevenths) {
     p.add(1, 0.5 - rest, 0, 0, 1.0);
     p.vz[0] = 1.0;  // sliding along z, no spin
     Engine e(std::move(p), cfg);
-    e.run(static_cast<std::int64_t>(std::ceil(2.0 / (7.0 * mu) / 1e-4)) + 5000);  // sliding lasts 2 v0 / (7 mu g)
+    e.run(static_cast<std::int64_t>(std::ceil(2.0 / (7.0 * mu) / 1e-4)) +
+          5000);  // sliding lasts 2 v0 / (7 mu g)
     double vz = 0, wy = 0;
     const int avg = 2000;
     for (int s = 0; s < avg; ++s) {

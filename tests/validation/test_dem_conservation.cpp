@@ -1,6 +1,7 @@
-// Conservation laws and the slow reference: the fast engine against ReferenceEngine (all pairs, map histories)
-// in a dense polydisperse packing with walls, gravity and friction; Newton's third law (momentum), angular
-// momentum without walls; total energy without damping and friction (1000-sphere gas; single collisions).
+// Conservation laws and the slow reference: the fast engine against ReferenceEngine (all pairs, map
+// histories) in a dense polydisperse packing with walls, gravity and friction; Newton's third law (momentum),
+// angular momentum without walls; total energy without damping and friction (1000-sphere gas; single
+// collisions).
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -8,6 +9,7 @@
 #include <map>
 
 #include "DemSupport.hpp"
+#include "granflow/simulation/Packing.hpp"
 #include "granflow/simulation/ReferenceEngine.hpp"
 
 using namespace granflow;
@@ -16,7 +18,8 @@ using namespace granflow::simulation;
 namespace {
 // Largest difference of a per-particle quantity between two states, matched by particle id (the fast engine
 // reorders particles for locality).
-double max_abs_diff(const Particles& pa, const std::vector<double>& a, const Particles& pb, const std::vector<double>& b) {
+double max_abs_diff(const Particles& pa, const std::vector<double>& a, const Particles& pb,
+                    const std::vector<double>& b) {
   std::map<std::int64_t, std::size_t> where;
   for (std::size_t i = 0; i < pb.size(); ++i) where[pb.id[i]] = i;
   double m = 0;
@@ -30,39 +33,41 @@ TEST(DemReference, FastEngineMatchesAllPairsReference) {
   // reordering (the default) the summation order changes, so round-off differences grow chaotically (~1e-10 d
   // after 2000 steps here); a history lost or mis-signed in the reorder would show up as >1e-6 d at once.
   for (int reorder : {0, 5})
-  for (auto law : {NormalLaw::Hooke, NormalLaw::Hertz}) {
-    EngineConfig cfg;
-    cfg.reorder_every = reorder;
-    cfg.law = law;
-    cfg.contact.gamma_t = law == NormalLaw::Hertz ? 50 : 0;
-    cfg.walls = test::box_walls(100, 5.2, 5.2);
-    // 5 x 5 x 5 block of 0.9-1.1 d spheres, 1.12 d apart, colliding at random velocities and settling.
-    auto p = test::lattice_block(5, 5, 5, 1.12, 0.9, 1.1, 0.5, 11);
-    std::size_t most_contacts = 0;
-    p.frozen[0] = p.frozen[1] = 1;  // frozen particles take part (rough-wall rule m_eff = m_moving)
-    Engine fast(p, cfg);
-    ReferenceEngine ref(p, cfg);
-    for (int chunk = 0; chunk < 4; ++chunk) {
-      for (int s = 0; s < 50; ++s) {
-        fast.run(10);
-        most_contacts = std::max(most_contacts, fast.contact_count());
+    for (auto law : {NormalLaw::Hooke, NormalLaw::Hertz}) {
+      EngineConfig cfg;
+      cfg.reorder_every = reorder;
+      cfg.law = law;
+      cfg.contact.gamma_t = law == NormalLaw::Hertz ? 50 : 0;
+      cfg.walls = test::box_walls(100, 5.2, 5.2);
+      // 5 x 5 x 5 block of 0.9-1.1 d spheres, 1.12 d apart, colliding at random velocities and settling.
+      auto p = test::lattice_block(5, 5, 5, 1.12, 0.9, 1.1, 0.5, 11);
+      std::size_t most_contacts = 0;
+      p.frozen[0] = p.frozen[1] = 1;  // frozen particles take part (rough-wall rule m_eff = m_moving)
+      Engine fast(p, cfg);
+      ReferenceEngine ref(p, cfg);
+      for (int chunk = 0; chunk < 4; ++chunk) {
+        for (int s = 0; s < 50; ++s) {
+          fast.run(10);
+          most_contacts = std::max(most_contacts, fast.contact_count());
+        }
+        ref.run(500);
+        const auto &a = fast.particles(), &b = ref.particles();
+        const double dx = std::max(
+            {max_abs_diff(a, a.x, b, b.x), max_abs_diff(a, a.y, b, b.y), max_abs_diff(a, a.z, b, b.z)});
+        const double dw = std::max(
+            {max_abs_diff(a, a.wx, b, b.wx), max_abs_diff(a, a.wy, b, b.wy), max_abs_diff(a, a.wz, b, b.wz)});
+        std::printf("step %lld: max |dx| %.3g, max |dw| %.3g (%zu reorders)\n",
+                    static_cast<long long>(fast.step()), dx, dw, fast.reorders());
+        EXPECT_LT(dx, reorder ? 1e-8 : 1e-12)
+            << "step " << fast.step() << (law == NormalLaw::Hertz ? " Hertz" : " Hooke");
+        EXPECT_LT(dw, reorder ? 1e-6 : 1e-10) << "step " << fast.step();
       }
-      ref.run(500);
-      const auto &a = fast.particles(), &b = ref.particles();
-      const double dx = std::max({max_abs_diff(a, a.x, b, b.x), max_abs_diff(a, a.y, b, b.y), max_abs_diff(a, a.z, b, b.z)});
-      const double dw =
-          std::max({max_abs_diff(a, a.wx, b, b.wx), max_abs_diff(a, a.wy, b, b.wy), max_abs_diff(a, a.wz, b, b.wz)});
-      std::printf("step %lld: max |dx| %.3g, max |dw| %.3g (%zu reorders)\n", static_cast<long long>(fast.step()), dx, dw,
-                  fast.reorders());
-      EXPECT_LT(dx, reorder ? 1e-8 : 1e-12) << "step " << fast.step() << (law == NormalLaw::Hertz ? " Hertz" : " Hooke");
-      EXPECT_LT(dw, reorder ? 1e-6 : 1e-10) << "step " << fast.step();
+      EXPECT_GT(most_contacts, 20u);  // many contacts at once
+      EXPECT_GT(fast.neighbor_rebuilds(), 1u);
+      if (reorder) {
+        EXPECT_GT(fast.reorders(), 3u);
+      }
     }
-    EXPECT_GT(most_contacts, 20u);  // many contacts at once
-    EXPECT_GT(fast.neighbor_rebuilds(), 1u);
-    if (reorder) {
-      EXPECT_GT(fast.reorders(), 3u);
-    }
-  }
 }
 
 TEST(DemConservation, MomentumAndAngularMomentumWithoutWalls) {
@@ -94,13 +99,14 @@ TEST(DemConservation, MomentumAndAngularMomentumWithoutWalls) {
     }
     totals(P1, L1);
     EXPECT_GT(most_contacts, 5u);
-    std::printf("mu %g: |dP| %.3g |dL| %.3g %.3g %.3g (scale %.3g)\n", mu, std::fabs(P1[0] - P0[0]), L1[0] - L0[0],
-                L1[1] - L0[1], L1[2] - L0[2], scale);
+    std::printf("mu %g: |dP| %.3g |dL| %.3g %.3g %.3g (scale %.3g)\n", mu, std::fabs(P1[0] - P0[0]),
+                L1[0] - L0[0], L1[1] - L0[1], L1[2] - L0[2], scale);
     for (int c = 0; c < 3; ++c) EXPECT_NEAR(P1[c], P0[c], 1e-12 * scale) << "momentum, mu " << mu;
     // Central forces conserve L exactly. With friction, LAMMPS's torque arms (r_i and r_j, which add up to
     // |x_i - x_j| + delta) leave an O(delta) torque per contact: L drifts by a small, bounded amount.
     const double lscale = scale * 6.0;  // |r| ~ system size
-    for (int c = 0; c < 3; ++c) EXPECT_NEAR(L1[c], L0[c], (mu == 0 ? 1e-11 : 2e-5) * lscale) << "angular momentum, mu " << mu;
+    for (int c = 0; c < 3; ++c)
+      EXPECT_NEAR(L1[c], L0[c], (mu == 0 ? 1e-11 : 2e-5) * lscale) << "angular momentum, mu " << mu;
   }
 }
 
@@ -137,10 +143,10 @@ EnergyRun energy_run(double dt, std::int64_t steps) {
 }  // namespace
 
 TEST(DemConservation, ElasticGasEnergyError) {
-  // 1000 elastic spheres, 1e5 steps at dt = 5e-5 (5 tau; omega dt = 0.044 for pair contacts at k_n = 2e5), and
-  // the same 5 tau at dt = 1e-4. The error is a random walk of per-collision errors (see the single-collision
-  // test below); at dt = 1e-4 it also drifts upwards by ~1.2e-5 of the energy per tau (LAMMPS integrates the same
-  // way and behaves the same).
+  // 1000 elastic spheres, 1e5 steps at dt = 5e-5 (5 tau; omega dt = 0.044 for pair contacts at k_n = 2e5),
+  // and the same 5 tau at dt = 1e-4. The error is a random walk of per-collision errors (see the
+  // single-collision test below); at dt = 1e-4 it also drifts upwards by ~1.2e-5 of the energy per tau
+  // (LAMMPS integrates the same way and behaves the same).
   const auto fine = energy_run(5e-5, 100000);
   const auto coarse = energy_run(1e-4, 50000);
   std::printf("gas energy: dt=5e-5 max rel error %.3g (drift %.3g); dt=1e-4 max %.3g (drift %.3g)\n",
@@ -153,7 +159,8 @@ TEST(DemConservation, ElasticGasEnergyError) {
 TEST(DemConservation, SingleCollisionEnergyErrorConverges) {
   // Worst case over the phase at which the contact starts between two steps: the force has a kink at
   // delta = 0, so velocity Verlet's energy error per collision is not the smooth O(dt^2) of a smooth force.
-  // Measured order ~1.3 at omega dt ~ 0.1, approaching 2 as omega dt -> 0; the mean over phases is ~0 (no bias).
+  // Measured order ~1.3 at omega dt ~ 0.1, approaching 2 as omega dt -> 0; the mean over phases is ~0 (no
+  // bias).
   std::vector<double> worst;
   for (double dt : {1e-4, 5e-5, 2.5e-5, 1.25e-5}) {
     double w = 0, mean = 0;
@@ -177,4 +184,37 @@ TEST(DemConservation, SingleCollisionEnergyErrorConverges) {
   EXPECT_LT(worst[0], 3e-4);  // at the paper's dt
   for (std::size_t k = 0; k + 1 < worst.size(); ++k) EXPECT_GT(std::log2(worst[k] / worst[k + 1]), 1.1);
   EXPECT_GT(std::log2(worst[2] / worst[3]), 1.4);
+}
+
+TEST(DemConservation, NewtonsThirdLawInADenseRandomPacking) {
+  // A random (RSI) packing of 0.9-1.1 d spheres squeezed towards its centre by a factor 0.62, so every sphere
+  // overlaps several neighbours, with spins, friction, and no walls or gravity: the contact forces must sum
+  // to zero at every step (each pair adds +F and -F).
+  Particles p = random_packing(Box{{0, 0, 0}, {9, 9, 9}}, 200, 0.9, 1.1, 8);
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    p.x[i] = 4.5 + 0.62 * (p.x[i] - 4.5), p.y[i] = 4.5 + 0.62 * (p.y[i] - 4.5),
+    p.z[i] = 4.5 + 0.62 * (p.z[i] - 4.5);
+    p.wx[i] = 0.3 * static_cast<double>(i % 7) - 1.0, p.wz[i] = 0.1 * static_cast<double>(i % 5);
+  }
+  EngineConfig cfg;
+  cfg.gravity = 0;
+  cfg.contact.mu = 0.4;
+  Engine e(std::move(p), cfg);
+  std::size_t most = 0;
+  double worst_force = 0, scale = 0;
+  for (int s = 0; s < 200; ++s) {
+    e.run(1);
+    const auto& q = e.particles();
+    double F[3] = {0, 0, 0};
+    for (std::size_t i = 0; i < q.size(); ++i) {
+      F[0] += q.fx[i], F[1] += q.fy[i], F[2] += q.fz[i];
+      scale = std::max(scale, std::fabs(q.fx[i]));
+    }
+    worst_force = std::max({worst_force, std::fabs(F[0]), std::fabs(F[1]), std::fabs(F[2])});
+    most = std::max(most, e.contact_count());
+  }
+  std::printf("dense packing: up to %zu contacts, |sum F| <= %.3g (largest single force %.3g)\n", most,
+              worst_force, scale);
+  EXPECT_GT(most, 400u);  // ~4+ contacts per sphere: dense
+  EXPECT_LT(worst_force, 1e-12 * scale * 200);
 }

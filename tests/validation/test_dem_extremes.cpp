@@ -117,8 +117,8 @@ TEST(DemExtremes, VeryLargeFrictionRollsAtOnce) {
 
 TEST(DemRemoval, RemovingParticlesKeepsTheOthersContactHistories) {
   // A frictional cluster colliding in free fall, with stray particles interleaved in index order that start
-  // below the removal plane. Removing the strays shifts every index; the cluster must evolve exactly as it does
-  // when the strays never existed (same contacts, same histories, same summation order).
+  // below the removal plane. Removing the strays shifts every index; the cluster must evolve exactly as it
+  // does when the strays never existed (same contacts, same histories, same summation order).
   EngineConfig cfg;
   cfg.contact.mu = 0.5;
   cfg.reorder_every = 0;  // compared index by index

@@ -1,6 +1,6 @@
-// The slit orifice as a solid body (two blocks): its faces act as walls, its edges give line contacts with the
-// normal from the edge to the centre, particles drain through the slit, and the restriction region enforces
-// its velocity.
+// The slit orifice as a solid body (two blocks): its faces act as walls, its edges give line contacts with
+// the normal from the edge to the centre, particles drain through the slit, and the restriction region
+// enforces its velocity.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -8,8 +8,8 @@
 
 #include "DemSupport.hpp"
 #include "TestSupport.hpp"
-#include "granflow/simulation/Scene.hpp"
 #include "granflow/schema/TrajectoryReader.hpp"
+#include "granflow/simulation/Scene.hpp"
 #include "granflow/simulation/SceneRun.hpp"
 #include "granflow/simulation/Stability.hpp"
 
@@ -44,9 +44,9 @@ TEST(Orifice, BlockFaceActsExactlyAsAPlaneWall) {
 TEST(Orifice, EdgeContactReflectsAlongTheEdgeNormal) {
   // Edge of the left slab at x = 0, z = 27 (slab z < 27). A sphere falling straight down with its centre at
   // z = 27 + r sin 45 meets the edge with normal n = (cos 45, 0, sin 45). Elastic, frictionless: the normal
-  // velocity component reverses: (-1, 0, 0) -> (0, 0, 1). With damping it is scaled by e (sphere-on-body law).
-  // The normal turns while the sphere slides past the edge during the contact, by ~ v_t t_c / r: a stiff
-  // contact (k_n = 2e7, t_c = 5e-4 tau) keeps that below 1e-3.
+  // velocity component reverses: (-1, 0, 0) -> (0, 0, 1). With damping it is scaled by e (sphere-on-body
+  // law). The normal turns while the sphere slides past the edge during the contact, by ~ v_t t_c / r: a
+  // stiff contact (k_n = 2e7, t_c = 5e-4 tau) keeps that below 1e-3.
   for (double gamma : {0.0, 50.0}) {
     EngineConfig cfg;
     cfg.gravity = 0;

@@ -1,6 +1,7 @@
 // A settled random packing next to a flat wall is layered: the number density of centres n(y) peaks at
-// y = 0.5 d (spheres touching the wall), dips, and peaks again near y ~ 1.4 d (paper Fig. 4: layers of centres
-// next to a boundary). The packing is made by random sequential insertion, so no layering is put in by hand.
+// y = 0.5 d (spheres touching the wall), dips, and peaks again near y ~ 1.4 d (paper Fig. 4: layers of
+// centres next to a boundary). The packing is made by random sequential insertion, so no layering is put in
+// by hand.
 #include <gtest/gtest.h>
 
 #include <cstdio>
@@ -41,11 +42,13 @@ TEST(PackingLayers, DensityPeaksAtHalfADiameterFromTheWall) {
   const auto dip = static_cast<std::size_t>(std::min_element(n.begin() + 12, n.begin() + 22) - n.begin());
   const auto peak2 = static_cast<std::size_t>(std::max_element(n.begin() + 22, n.begin() + 36) - n.begin());
   const double mean = std::accumulate(n.begin() + 10, n.begin() + 40, 0.0) / 30;
-  std::printf("n(y): first peak %.3f d (%.0f), dip %.3f d (%.0f), second peak %.3f d (%.0f), mean beyond 0.5 d %.1f\n", y1,
-              n[peak1], (dip + 0.5) * bin, n[dip], (peak2 + 0.5) * bin, n[peak2], mean);
+  std::printf(
+      "n(y): first peak %.3f d (%.0f), dip %.3f d (%.0f), second peak %.3f d (%.0f), mean beyond 0.5 d "
+      "%.1f\n",
+      y1, n[peak1], (dip + 0.5) * bin, n[dip], (peak2 + 0.5) * bin, n[peak2], mean);
   EXPECT_NEAR(y1, 0.5, 0.05);
-  EXPECT_GT(n[peak1], 3 * mean);         // a sharp wall layer
-  EXPECT_LT(n[dip], 0.5 * n[peak2]);     // a depleted gap, then a second layer
+  EXPECT_GT(n[peak1], 3 * mean);      // a sharp wall layer
+  EXPECT_LT(n[dip], 0.5 * n[peak2]);  // a depleted gap, then a second layer
   EXPECT_GT((peak2 + 0.5) * bin, 1.2);
   EXPECT_LT((peak2 + 0.5) * bin, 1.6);
 }

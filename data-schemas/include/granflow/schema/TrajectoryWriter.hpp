@@ -16,9 +16,9 @@ struct WriterOptions {
   // MPI_COMM_NULL: serial writer (no MPI needed). Otherwise every rank of `comm` constructs the writer,
   // calls append_frame() for every frame with its own rows (possibly none) and finish(); all collectively.
   MPI_Comm comm = MPI_COMM_NULL;
-  int deflate_level = 1;            // 0 = no compression; 1..9 gzip (with byte shuffle)
+  int deflate_level = 1;         // 0 = no compression; 1..9 gzip (with byte shuffle)
   std::size_t row_chunk = 4096;  // rows per HDF5 chunk of the per-row datasets (bench/README.md)
-  bool overwrite = true;            // replace an existing <path> on finish()
+  bool overwrite = true;         // replace an existing <path> on finish()
 };
 
 class TrajectoryWriter {

@@ -1,18 +1,18 @@
 // Cundall–Strack contact laws of the paper (Rycroft, Orpe & Kudrolli 2009, eqs. 1–2) in LAMMPS's convention
-// (pair gran/hooke/history, gran/hertz/history), which is what the paper ran. Header-only evaluators, composed
-// at compile time; the scene picks one instantiation per run (see ContactKernel below).
+// (pair gran/hooke/history, gran/hertz/history), which is what the paper ran. Header-only evaluators,
+// composed at compile time; the scene picks one instantiation per run (see ContactKernel below).
 //
-// Units: lengths in d, masses in m (particle mass m_p = pi/6 m for d = 1, unit density), time in tau = sqrt(d/g);
-// so k in m g / d, gamma in 1/tau, forces in m g.
+// Units: lengths in d, masses in m (particle mass m_p = pi/6 m for d = 1, unit density), time in tau =
+// sqrt(d/g); so k in m g / d, gamma in 1/tau, forces in m g.
 //
 //   F_n = f(delta) ( k_n delta n - m_eff gamma_n v_n )                       (1)
 //   F_t = f(delta) (-k_t s      - m_eff gamma_t v_t ),   |F_t| <= mu |F_n|   (2)
 //
 // delta = r_i + r_j - |x_i - x_j| the overlap, n the unit normal from j to i, v_n and v_t the normal and
-// tangential parts of the relative velocity at the contact point, s the tangential spring: the integral of v_t
-// over the contact's life, kept in the tangent plane. When |F_t| > mu |F_n| the force is rescaled to the cap
-// and s is reset so that (2) holds with the capped force (LAMMPS's rule). m_eff = m_i m_j / (m_i + m_j); for a
-// frozen partner or a wall, m_eff = the moving particle's mass.
+// tangential parts of the relative velocity at the contact point, s the tangential spring: the integral of
+// v_t over the contact's life, kept in the tangent plane. When |F_t| > mu |F_n| the force is rescaled to the
+// cap and s is reset so that (2) holds with the capped force (LAMMPS's rule). m_eff = m_i m_j / (m_i + m_j);
+// for a frozen partner or a wall, m_eff = the moving particle's mass.
 //
 // f(delta) = 1 (Hooke) or sqrt(delta / d) (Hertz as the paper writes it, d = 1 the unit diameter). Current
 // LAMMPS gran/hertz/history uses f = sqrt(delta R_eff) with R_eff = r_i r_j / (r_i + r_j) (= d/4 for two unit
@@ -41,10 +41,10 @@ struct HertzNormal {
 
 // Contact parameters shared by every pair and wall contact of a run.
 struct ContactParameters {
-  double kn = 2e5;       // m g / d
+  double kn = 2e5;  // m g / d
   double kt = 2e5 * 2.0 / 7.0;
-  double gamma_n = 50;   // 1/tau
-  double gamma_t = 0;    // 1/tau
+  double gamma_n = 50;  // 1/tau
+  double gamma_t = 0;   // 1/tau
   double mu = 0.3;
 };
 
@@ -118,7 +118,8 @@ inline void evaluate_contact(const ContactParameters& p, const ContactInput& in,
     const double fncap = p.mu * std::fabs(ccel * r);
     if (fsmag > fncap) {
       if (shrmag != 0.0) {
-        // rescale the spring so that (2) holds with the capped force: s = (cap/|F_t|)(s + m gt vt/kt) - m gt vt/kt
+        // rescale the spring so that (2) holds with the capped force: s = (cap/|F_t|)(s + m gt vt/kt) - m gt
+        // vt/kt
         const double ratio = fncap / fsmag;
         const double g = mgt / p.kt;
         for (int c = 0; c < 3; ++c) {

@@ -4,8 +4,8 @@
 // force loop: no virtual call and no history storage when mu = 0 or k_t = 0.
 #pragma once
 
-#include <cstdint>
 #include <array>
+#include <cstdint>
 #include <memory>
 #include <optional>
 #include <vector>
@@ -29,9 +29,9 @@ struct EngineConfig {
   // their velocity set to `restriction_velocity` after every step.
   std::optional<std::array<std::array<double, 2>, 3>> restriction;
   std::array<double, 3> restriction_velocity{0, 0, 0};
-  double skin = 0.2;     // d: neighbour-list skin; list rebuilt when a particle moved more than skin / 2
-  // Particles are reordered by cell every `reorder_every` neighbour rebuilds, so neighbours sit close in memory
-  // (0: never). Reordering changes the order forces are summed in, hence round-off, not the physics.
+  double skin = 0.2;  // d: neighbour-list skin; list rebuilt when a particle moved more than skin / 2
+  // Particles are reordered by cell every `reorder_every` neighbour rebuilds, so neighbours sit close in
+  // memory (0: never). Reordering changes the order forces are summed in, hence round-off, not the physics.
   int reorder_every = 20;
 };
 
@@ -50,8 +50,8 @@ class Engine {
   Engine& operator=(Engine&&) noexcept;
 
   // Advances n steps. The first call computes the initial forces without updating contact histories (as
-  // LAMMPS's set-up). Throws RuntimeFailure if a particle crosses more than half the skin in one step (contacts
-  // could be missed) or a position becomes non-finite, naming the particle and what to change.
+  // LAMMPS's set-up). Throws RuntimeFailure if a particle crosses more than half the skin in one step
+  // (contacts could be missed) or a position becomes non-finite, naming the particle and what to change.
   void run(std::int64_t n);
 
   // Removes every particle whose centre is below x = plane (the paper removes those below -10 d) and returns
@@ -67,7 +67,7 @@ class Engine {
   const EngineConfig& config() const;
   double time() const;
   std::int64_t step() const;
-  std::size_t contact_count() const;   // touching pairs + wall contacts
+  std::size_t contact_count() const;  // touching pairs + wall contacts
   std::size_t neighbor_rebuilds() const;
   std::size_t reorders() const;
   Energies energies() const;

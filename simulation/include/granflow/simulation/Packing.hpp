@@ -10,15 +10,15 @@
 
 namespace granflow::simulation {
 
-// Places `count` spheres with diameters uniform in [dmin, dmax] at uniformly random, non-overlapping positions
-// inside `box` (centres at least a radius from its faces), ids 1..count, at rest. Cell grid for the overlap
-// test: O(count) expected. Throws InputError if the box cannot take them (RSI jams near a packing fraction of
-// ~0.38; ask for at most ~0.3).
+// Places `count` spheres with diameters uniform in [dmin, dmax] at uniformly random, non-overlapping
+// positions inside `box` (centres at least a radius from its faces), ids 1..count, at rest. Cell grid for the
+// overlap test: O(count) expected. Throws InputError if the box cannot take them (RSI jams near a packing
+// fraction of ~0.38; ask for at most ~0.3).
 Particles random_packing(const Box& box, std::size_t count, double dmin, double dmax, std::uint64_t seed);
 
-// Inserts up to `count` new spheres into `box`, avoiding each other and every particle of `existing` (pouring).
-// Ids start at `first_id`. Gives up on a sphere after `tries_per_sphere` failed placements and returns what
-// fitted, so a full insertion region delays insertion instead of overlapping.
+// Inserts up to `count` new spheres into `box`, avoiding each other and every particle of `existing`
+// (pouring). Ids start at `first_id`. Gives up on a sphere after `tries_per_sphere` failed placements and
+// returns what fitted, so a full insertion region delays insertion instead of overlapping.
 Particles random_insert(const Box& box, std::size_t count, double dmin, double dmax, std::mt19937_64& rng,
                         const Particles& existing, std::int64_t first_id, std::size_t tries_per_sphere = 200);
 

@@ -1,5 +1,5 @@
-// Particle state, structure of arrays (DESIGN.md): one contiguous vector per component, so loops vectorise and
-// the same layout can later move to a GPU or be partitioned across MPI ranks. Units: d, m, tau.
+// Particle state, structure of arrays (DESIGN.md): one contiguous vector per component, so loops vectorise
+// and the same layout can later move to a GPU or be partitioned across MPI ranks. Units: d, m, tau.
 #pragma once
 
 #include <cstdint>
@@ -10,13 +10,13 @@ namespace granflow::simulation {
 
 struct Particles {
   std::vector<std::int64_t> id;
-  std::vector<double> x, y, z;     // position, d
-  std::vector<double> vx, vy, vz;  // velocity, d/tau
-  std::vector<double> wx, wy, wz;  // angular velocity, rad/tau
-  std::vector<double> fx, fy, fz;  // force, m g
-  std::vector<double> tx, ty, tz;  // torque, m g d
-  std::vector<double> radius;      // d
-  std::vector<double> mass;        // m: rho pi (2r)^3 / 6 with rho = 1
+  std::vector<double> x, y, z;       // position, d
+  std::vector<double> vx, vy, vz;    // velocity, d/tau
+  std::vector<double> wx, wy, wz;    // angular velocity, rad/tau
+  std::vector<double> fx, fy, fz;    // force, m g
+  std::vector<double> tx, ty, tz;    // torque, m g d
+  std::vector<double> radius;        // d
+  std::vector<double> mass;          // m: rho pi (2r)^3 / 6 with rho = 1
   std::vector<std::uint8_t> frozen;  // held fixed (rough wall): v = w = 0, not integrated
 
   std::size_t size() const { return id.size(); }

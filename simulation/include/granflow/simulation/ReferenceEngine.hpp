@@ -1,6 +1,7 @@
-// A slow, obviously correct reference of the DEM step (DESIGN.md): every pair tested every step (O(N^2)), contact
-// histories in a map keyed by the pair of ids, the same contact law (ContactLaw.hpp), walls and integrator
-// sequence as Engine but none of its machinery (no neighbour list, no skin, no cells). Tests hold Engine against it.
+// A slow, obviously correct reference of the DEM step (DESIGN.md): every pair tested every step (O(N^2)),
+// contact histories in a map keyed by the pair of ids, the same contact law (ContactLaw.hpp), walls and
+// integrator sequence as Engine but none of its machinery (no neighbour list, no skin, no cells). Tests hold
+// Engine against it.
 #pragma once
 
 #include <array>

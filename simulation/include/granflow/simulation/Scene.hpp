@@ -1,6 +1,6 @@
-// Scenes: YAML files that declare the components a run uses and nothing else (scenes/README.md documents every
-// key). Loading refuses unknown keys, missing keys, wrong types and impossible values with the file, the line,
-// the key, the value and what is allowed.
+// Scenes: YAML files that declare the components a run uses and nothing else (scenes/README.md documents
+// every key). Loading refuses unknown keys, missing keys, wrong types and impossible values with the file,
+// the line, the key, the value and what is allowed.
 #pragma once
 
 #include <array>
@@ -20,27 +20,27 @@ struct Box {
 };
 
 struct OutputSpec {
-  std::int64_t every = 0;        // steps between snapshots (0: only the first and last state)
-  schema::Fields fields;         // optional fields to write (position and id always)
-  int compression = 1;           // gzip level 0-9
-  std::optional<Box> region;     // write only particles inside (keeps a long run small)
+  std::int64_t every = 0;     // steps between snapshots (0: only the first and last state)
+  schema::Fields fields;      // optional fields to write (position and id always)
+  int compression = 1;        // gzip level 0-9
+  std::optional<Box> region;  // write only particles inside (keeps a long run small)
 };
 
-// Pouring (the paper: ~147,000 particles at 201 per tau from x = 205 d): batches inserted every `interval` tau
-// at random non-overlapping positions in `region`, so that rate * t particles have been inserted by time t, up to
-// `count`. A batch that does not fit is carried over to the next one.
+// Pouring (the paper: ~147,000 particles at 201 per tau from x = 205 d): batches inserted every `interval`
+// tau at random non-overlapping positions in `region`, so that rate * t particles have been inserted by time
+// t, up to `count`. A batch that does not fit is carried over to the next one.
 struct PourSpec {
   Box region;
-  double rate = 0;          // particles per tau
-  std::int64_t count = 0;   // total
+  double rate = 0;         // particles per tau
+  std::int64_t count = 0;  // total
   double dmin = 1, dmax = 1;
   std::array<double, 3> velocity{0, 0, 0};
-  double interval = 0.1;    // tau
+  double interval = 0.1;  // tau
 };
 
 struct Scene {
-  std::string path;              // file it came from
-  std::string text;              // the YAML as read (stored in the output's configuration attribute)
+  std::string path;  // file it came from
+  std::string text;  // the YAML as read (stored in the output's configuration attribute)
   std::string name;
   std::uint64_t seed = 1;
   double d_metres = 1e-3;

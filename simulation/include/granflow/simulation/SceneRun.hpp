@@ -13,7 +13,7 @@ namespace granflow::simulation {
 
 struct Progress {
   std::int64_t step = 0, total_steps = 0;
-  double time = 0;                 // tau
+  double time = 0;  // tau
   double wall_seconds = 0;
   double steps_per_second = 0, particle_steps_per_second = 0;
   double eta_seconds = 0;
@@ -21,9 +21,9 @@ struct Progress {
 };
 
 struct RunOptions {
-  std::optional<double> dt;               // override the scene's timestep
-  std::optional<std::int64_t> steps;      // override the scene's length
-  double progress_interval_seconds = 5;   // how often `progress` is called
+  std::optional<double> dt;              // override the scene's timestep
+  std::optional<std::int64_t> steps;     // override the scene's length
+  double progress_interval_seconds = 5;  // how often `progress` is called
   std::function<void(const Progress&)> progress;
   std::function<void(const std::string&)> warn;  // inaccurate timestep and similar
 };
@@ -33,13 +33,13 @@ struct RunSummary {
   Progress last;
   std::size_t frames = 0;
   std::size_t neighbor_rebuilds = 0;
-  std::size_t removed = 0;  // particles removed below the removal plane
-  std::size_t poured = 0;   // particles inserted by pouring
+  std::size_t removed = 0;       // particles removed below the removal plane
+  std::size_t poured = 0;        // particles inserted by pouring
   bool stopped_at_rest = false;  // ended early by stop_when
 };
 
-// Throws InputError (unstable timestep: the message says which dt to use) or RuntimeFailure (instability during
-// the run). The output appears at `output_path` only when the run completed.
+// Throws InputError (unstable timestep: the message says which dt to use) or RuntimeFailure (instability
+// during the run). The output appears at `output_path` only when the run completed.
 RunSummary run_scene(const Scene& scene, const std::string& output_path, const RunOptions& options = {});
 
 }  // namespace granflow::simulation

@@ -10,8 +10,8 @@
 namespace granflow::simulation {
 
 struct PlaneWall {
-  int axis = 0;          // 0 = x, 1 = y, 2 = z
-  double position = 0;   // d
+  int axis = 0;                 // 0 = x, 1 = y, 2 = z
+  double position = 0;          // d
   bool particles_above = true;  // particles live at coordinate > position
 };
 
