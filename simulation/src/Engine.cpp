@@ -290,8 +290,10 @@ void Engine::Impl::forces(bool update_history) {
       in.rsq = in.del[0] * in.del[0] + in.del[1] * in.del[1] + in.del[2] * in.del[2];
       in.radsum = ri + p.radius[j];
       if (in.rsq >= in.radsum * in.radsum) {
-        nl_touch[e] = 0;
-        if constexpr (kFriction) nl_shear[3 * e] = nl_shear[3 * e + 1] = nl_shear[3 * e + 2] = 0.0;
+        if (nl_touch[e]) {  // the contact just ended: its history ends with it (no write for pairs apart)
+          nl_touch[e] = 0;
+          if constexpr (kFriction) nl_shear[3 * e] = nl_shear[3 * e + 1] = nl_shear[3 * e + 2] = 0.0;
+        }
         continue;
       }
       nl_touch[e] = 1;
