@@ -2,3 +2,5 @@
 find_package(benchmark REQUIRED)
 add_executable(bench_trajectory_io bench_trajectory_io.cpp)
 target_link_libraries(bench_trajectory_io PRIVATE granflow::schema benchmark::benchmark)
+add_executable(bench_dem_kernels bench_dem_kernels.cpp)
+target_link_libraries(bench_dem_kernels PRIVATE granflow::simulation benchmark::benchmark)

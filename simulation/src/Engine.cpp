@@ -118,6 +118,21 @@ std::size_t Engine::reorders() const {
   return impl_->reorders;
 }
 
+std::size_t Engine::memory_bytes() const {
+  const auto& I = *impl_;
+  auto bytes = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
+  const auto& p = I.p;
+  std::size_t b = bytes(p.id) + bytes(p.frozen) + bytes(p.radius) + bytes(p.mass);
+  for (const auto* v : {&p.x, &p.y, &p.z, &p.vx, &p.vy, &p.vz, &p.wx, &p.wy, &p.wz, &p.fx, &p.fy, &p.fz, &p.tx, &p.ty, &p.tz})
+    b += bytes(*v);
+  b += bytes(I.nl_offset) + bytes(I.nl_j) + bytes(I.nl_jid) + bytes(I.nl_shear) + bytes(I.nl_touch);
+  b += bytes(I.x0) + bytes(I.y0) + bytes(I.z0) + bytes(I.remap);
+  for (const auto& w : I.wall_shear) b += bytes(w);
+  for (const auto& w : I.block_shear) b += bytes(w);
+  b += bytes(I.cell_start) + bytes(I.cell_items) + bytes(I.cell_of);
+  return b;
+}
+
 // Sorts particles by the cell they are in (x-major), carrying the per-particle wall/block histories and
 // composing `remap` so the neighbour-list histories can still be found.
 void Engine::Impl::reorder_by_cell(double cell, const double* lo, std::int64_t ny, std::int64_t nz) {

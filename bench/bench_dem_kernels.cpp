@@ -1,0 +1,63 @@
+// DEM kernels on dense packings (Google Benchmark): one full step (contacts, walls, gravity, integration,
+// rebuild when due), the neighbour-list build, and a size sweep from 1k to 100k particles showing whether the
+// cost per particle-step stays flat (no hidden O(N^2)). Memory per particle is reported from the engine's own
+// arrays (state, neighbour list, histories).
+// Run: build/bench/bench_dem_kernels [--benchmark_filter=...]
+#include <benchmark/benchmark.h>
+
+#include <cmath>
+
+#include "granflow/simulation/Engine.hpp"
+
+using namespace granflow::simulation;
+
+namespace {
+
+// A dense packing: face-centred cubic, (100) layers stacked along x (square layers of unit spheres 1 d apart,
+// alternate layers shifted by half a diameter, 0.707 d apart), touching exactly, then loaded by gravity: each
+// sphere rests on the four below it (~4 contacts per particle, packing fraction 0.74 as in a crystallised
+// region of a settled packing). 14 d x 10 d cross-section with floor and side walls, paper model B contact law
+// with friction and history. Height grows with n.
+Engine dense_packing(std::size_t n) {
+  Particles p;
+  std::int64_t id = 1;
+  for (int k = 0; p.size() < n; ++k) {
+    const double off = 0.5 * (k % 2), x = 0.5 + std::sqrt(0.5) * k;
+    for (double y = 0.5 + off; y <= 13.5 + 1e-9 && p.size() < n; y += 1.0)
+      for (double z = 0.5 + off; z <= 9.5 + 1e-9 && p.size() < n; z += 1.0) p.add(id++, x, y, z, 1.0);
+  }
+  EngineConfig cfg;
+  cfg.walls = {PlaneWall{0, 0, true}, PlaneWall{1, 0, true}, PlaneWall{1, 14, false}, PlaneWall{2, 0, true},
+               PlaneWall{2, 10, false}};
+  Engine e(std::move(p), cfg);
+  e.run(2000);  // gravity loads the contacts
+  return e;
+}
+
+void BM_Step(benchmark::State& st) {
+  const auto n = static_cast<std::size_t>(st.range(0));
+  Engine e = dense_packing(n);
+  for (auto _ : st) e.run(10);
+  st.SetItemsProcessed(st.iterations() * 10 * static_cast<std::int64_t>(n));  // particle-steps
+  st.counters["contacts_per_particle"] = static_cast<double>(e.contact_count()) / static_cast<double>(n);
+  st.counters["bytes_per_particle"] = static_cast<double>(e.memory_bytes()) / static_cast<double>(n);
+  st.counters["ns_per_particle_step"] =
+      benchmark::Counter(static_cast<double>(st.iterations()) * 10 * static_cast<double>(n),
+                         benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+}
+BENCHMARK(BM_Step)->RangeMultiplier(4)->Range(1024, 131072)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_NeighborBuild(benchmark::State& st) {
+  const auto n = static_cast<std::size_t>(st.range(0));
+  Engine e = dense_packing(n);
+  for (auto _ : st) {
+    e.invalidate();
+    e.run(1);  // one step with a forced rebuild; the step itself is measured by BM_Step
+  }
+  st.SetItemsProcessed(st.iterations() * static_cast<std::int64_t>(n));
+}
+BENCHMARK(BM_NeighborBuild)->Arg(16384)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+}  // namespace
+
+BENCHMARK_MAIN();
