@@ -114,6 +114,24 @@ Box read_box(Map m, const std::string& file) {
   return b;
 }
 
+// `diameter: 1.0` or `diameter: {uniform: [min, max]}` (default 1 d) under `m`.
+void read_diameters(Map& m, const std::string& file, double& dmin, double& dmax) {
+  dmin = dmax = 1.0;
+  YAML::Node dn = m.get("diameter");
+  if (!dn.IsDefined() || dn.IsNull()) return;
+  if (dn.IsScalar()) {
+    dmin = dmax = m.optional<double>("diameter", 1.0, "a diameter in d or {uniform: [min, max]}");
+  } else {
+    Map dm(dn, m.full("diameter"), file);
+    auto v = dm.required<std::vector<double>>("uniform", "[min, max] in d");
+    if (v.size() != 2 || !(v[0] > 0) || !(v[0] <= v[1]))
+      dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", v.size()), "[min, max] with 0 < min <= max (d)");
+    dmin = v[0], dmax = v[1];
+    dm.finish();
+  }
+  check(dmin > 0 && std::isfinite(dmax), m, "diameter", dmin, "> 0 (d)");
+}
+
 int axis_index(Map& m, const char* key) {
   const auto s = m.required<std::string>(key, "x, y or z");
   if (s == "x") return 0;
@@ -233,19 +251,7 @@ Scene parse_scene(const std::string& text, const std::string& file) {
       const auto count = r.required<std::int64_t>("count", "number of spheres (> 0)");
       check(count > 0, r, "count", static_cast<double>(count), "> 0");
       double dmin = 1, dmax = 1;
-      YAML::Node dn = r.get("diameter");
-      if (dn.IsDefined() && dn.IsScalar()) {
-        dmin = dmax = r.optional<double>("diameter", 1.0, "a diameter in d or {uniform: [min, max]}");
-      } else if (dn.IsDefined() && !dn.IsNull()) {
-        Map dm(dn, r.full("diameter"), file);
-        auto v = dm.required<std::vector<double>>("uniform", "[min, max] in d");
-        if (v.size() != 2 || !(v[0] > 0) || !(v[0] <= v[1]))
-          dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", v.size()),
-                  "[min, max] with 0 < min <= max (d)");
-        dmin = v[0], dmax = v[1];
-        dm.finish();
-      }
-      check(dmin > 0, r, "diameter", dmin, "> 0 (d)");
+      read_diameters(r, file, dmin, dmax);
       r.finish();
       s.particles = random_packing(region, static_cast<std::size_t>(count), dmin, dmax, s.seed);
       p.get("lattice"), p.get("list"), p.get("from");
@@ -259,20 +265,7 @@ Scene parse_scene(const std::string& text, const std::string& file) {
       Box region = read_box(l.child("region"), file);
       const double spacing = l.required<double>("spacing", "lattice spacing in d (>= the largest diameter)");
       double dmin = 1, dmax = 1;
-      YAML::Node dn = l.get("diameter");
-      if (!dn.IsDefined() || dn.IsNull()) {
-      } else if (dn.IsScalar()) {
-        dmin = dmax = l.optional<double>("diameter", 1.0, "a diameter in d or {uniform: [min, max]}");
-      } else {
-        Map dm(dn, l.full("diameter"), file);
-        auto r = dm.required<std::vector<double>>("uniform", "[min, max] in d");
-        if (r.size() != 2 || !(r[0] > 0) || !(r[0] <= r[1]))
-          dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", r.size()),
-                  "[min, max] with 0 < min <= max (d)");
-        dmin = r[0], dmax = r[1];
-        dm.finish();
-      }
-      check(dmin > 0, l, "diameter", dmin, "> 0 (d)");
+      read_diameters(l, file, dmin, dmax);
       check(spacing >= dmax && std::isfinite(spacing), l, "spacing", spacing,
             ">= the largest diameter (no initial overlaps)");
       const double vrms = l.optional<double>("velocity_rms", 0.0, "random velocity per component, d/tau");
@@ -350,19 +343,7 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     check(ps.rate > 0 && std::isfinite(ps.rate), pm, "rate", ps.rate, "> 0 per tau");
     ps.count = pm.required<std::int64_t>("count", "total number of particles to pour (> 0)");
     check(ps.count > 0, pm, "count", static_cast<double>(ps.count), "> 0");
-    YAML::Node dn = pm.get("diameter");
-    if (dn.IsDefined() && dn.IsScalar()) {
-      ps.dmin = ps.dmax = pm.optional<double>("diameter", 1.0, "a diameter in d or {uniform: [min, max]}");
-    } else if (dn.IsDefined() && !dn.IsNull()) {
-      Map dm(dn, pm.full("diameter"), file);
-      auto v = dm.required<std::vector<double>>("uniform", "[min, max] in d");
-      if (v.size() != 2 || !(v[0] > 0) || !(v[0] <= v[1]))
-        dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", v.size()),
-                "[min, max] with 0 < min <= max (d)");
-      ps.dmin = v[0], ps.dmax = v[1];
-      dm.finish();
-    }
-    check(ps.dmin > 0, pm, "diameter", ps.dmin, "> 0 (d)");
+    read_diameters(pm, file, ps.dmin, ps.dmax);
     auto v = pm.optional<std::vector<double>>("velocity", {0, 0, 0}, "[vx, vy, vz] in d/tau");
     if (v.size() != 3)
       pm.fail(pm.full("velocity"), pm.node()["velocity"], fmt::format("{} values", v.size()), "[vx, vy, vz]");

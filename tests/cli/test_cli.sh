@@ -107,6 +107,10 @@ expect 0 "scene: drop" -- "$G" info --json "$T/drop.h5"
 expect 3 "drop.yaml: timestep: 0.01 tau is unstable.*recommended 7.19e-05 tau" -- "$G" simulate "$T/drop.yaml" -o "$T/x.h5" --dt 0.01
 sed 's/mu: 0.3/mu: -1/' "$T/drop.yaml" >"$T/bad.yaml"
 expect 3 "bad.yaml: line 4, contact.mu: -1 \(allowed: >= 0\)" -- "$G" simulate "$T/bad.yaml" -o "$T/x.h5"
+sed 's/velocity: \[-1, 0, 0\]/velocity: [-5000, 0, 0]/' "$T/drop.yaml" >"$T/fast.yaml"
+expect 1 "particle id 1 moved .* half the neighbour skin" -- "$G" simulate "$T/fast.yaml" -o "$T/fast.h5"
+test ! -e "$T/fast.h5" && test ! -e "$T/fast.h5.partial" && pass=$((pass + 1)) ||
+  { fail=$((fail + 1)); echo "FAIL: a failed simulation left an output file"; }
 expect 2 "SCENE" -- "$G" simulate -o "$T/x.h5"
 expect 0 "0.0001 +300 " -- "$G" simulate "$T/drop.yaml" --convergence 1e-4,5e-5,2.5e-5
 expect 2 "--output" -- "$G" simulate "$T/drop.yaml"
