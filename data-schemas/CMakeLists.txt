@@ -13,6 +13,7 @@ add_library(granflow_schema
   src/XdmfWriter.cpp
   src/ExtendedXyzWriter.cpp
   src/LammpsDump.cpp
+  src/Checkpoint.cpp
 )
 add_library(granflow::schema ALIAS granflow_schema)
 target_include_directories(granflow_schema PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

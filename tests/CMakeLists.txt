@@ -29,6 +29,7 @@ granflow_gtest(test_dem_vs_lammps validation validation/test_dem_vs_lammps.cpp)
 granflow_gtest(test_packing_layers validation validation/test_packing_layers.cpp)
 granflow_gtest(test_dem_extremes validation validation/test_dem_extremes.cpp)
 granflow_gtest(test_orifice validation validation/test_orifice.cpp)
+granflow_gtest(test_checkpoint validation validation/test_checkpoint.cpp)
 target_compile_definitions(test_dem_vs_lammps PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 target_compile_definitions(test_lammps_import PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 

@@ -96,6 +96,10 @@ inline hid_t native<std::uint8_t>() {
   return H5T_NATIVE_UINT8;
 }
 template <>
+inline hid_t native<std::uint32_t>() {
+  return H5T_NATIVE_UINT32;
+}
+template <>
 inline hid_t native<int>() {
   return H5T_NATIVE_INT;
 }

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "granflow/schema/Checkpoint.hpp"
 #include "granflow/schema/Error.hpp"
 
 namespace granflow::simulation {
@@ -585,6 +586,118 @@ Energies Engine::energies() const {
       add(p.radius[i] - std::sqrt(r2), I.friction ? &I.block_shear[b][3 * i] : nullptr);
     }
   }
+  return e;
+}
+
+}  // namespace granflow::simulation
+
+namespace granflow::simulation {
+
+namespace {
+// What must match between the run that wrote a checkpoint and the one that resumes it.
+std::string fingerprint(const EngineConfig& c) {
+  std::string s = fmt::format("law={} kn={} kt={} gamma_n={} gamma_t={} mu={} dt={} gravity={} skin={} reorder_every={}",
+                              c.law == NormalLaw::Hooke ? "hooke" : "hertz", c.contact.kn, c.contact.kt, c.contact.gamma_n,
+                              c.contact.gamma_t, c.contact.mu, c.dt, c.gravity, c.skin, c.reorder_every);
+  for (const auto& w : c.walls) s += fmt::format(" wall({},{},{})", w.axis, w.position, w.particles_above);
+  for (const auto& b : c.blocks)
+    s += fmt::format(" block({},{},{},{},{},{})", b.lo[0], b.hi[0], b.lo[1], b.hi[1], b.lo[2], b.hi[2]);
+  if (c.restriction) {
+    const auto& r = *c.restriction;
+    s += fmt::format(" restriction({},{},{},{},{},{};{},{},{})", r[0][0], r[0][1], r[1][0], r[1][1], r[2][0], r[2][1],
+                     c.restriction_velocity[0], c.restriction_velocity[1], c.restriction_velocity[2]);
+  }
+  return s;
+}
+
+template <class T>
+void put_flat(schema::CheckpointWriter& out, const std::string& name, const std::vector<std::vector<T>>& sets) {
+  std::vector<T> flat;
+  for (const auto& v : sets) flat.insert(flat.end(), v.begin(), v.end());
+  out.put(name, flat);
+}
+}  // namespace
+
+void Engine::save(schema::CheckpointWriter& out) const {
+  const auto& I = *impl_;
+  const auto& p = I.p;
+  out.text("engine_config", fingerprint(I.c));
+  out.scalar("steps", I.steps);
+  out.scalar("time", I.t);
+  out.scalar("set_up", std::int64_t{I.set_up});
+  out.scalar("dirty", std::int64_t{I.dirty});
+  out.scalar("rebuilds", static_cast<std::int64_t>(I.rebuilds));
+  out.scalar("reorders", static_cast<std::int64_t>(I.reorders));
+  out.scalar("contacts", static_cast<std::int64_t>(I.contacts));
+  out.put("id", p.id);
+  out.put("frozen", p.frozen);
+  out.put("radius", p.radius);
+  out.put("mass", p.mass);
+  const std::pair<const char*, const std::vector<double>*> arrays[] = {
+      {"x", &p.x},   {"y", &p.y},   {"z", &p.z},   {"vx", &p.vx}, {"vy", &p.vy}, {"vz", &p.vz},
+      {"wx", &p.wx}, {"wy", &p.wy}, {"wz", &p.wz}, {"fx", &p.fx}, {"fy", &p.fy}, {"fz", &p.fz},
+      {"tx", &p.tx}, {"ty", &p.ty}, {"tz", &p.tz}, {"x0", &I.x0}, {"y0", &I.y0}, {"z0", &I.z0}};
+  for (const auto& [name, v] : arrays) out.put(name, *v);
+  out.put("nl_offset", I.nl_offset);
+  out.put("nl_j", I.nl_j);
+  out.put("nl_jid", I.nl_jid);
+  out.put("nl_shear", I.nl_shear);
+  out.put("nl_touch", I.nl_touch);
+  out.put("remap", I.remap);
+  put_flat(out, "wall_shear", I.wall_shear);
+  put_flat(out, "block_shear", I.block_shear);
+}
+
+Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) {
+  const std::string want = fingerprint(config), have = in.text("engine_config");
+  if (want != have)
+    throw InputError(in.path(), "engine configuration", "the checkpoint was written with '" + have + "'",
+                     "the same configuration as the resumed scene: '" + want + "'");
+  Particles p;
+  p.id = in.int64s("id");
+  p.frozen = in.uint8s("frozen");
+  p.radius = in.doubles("radius");
+  p.mass = in.doubles("mass");
+  std::vector<double>* arrays[] = {&p.x, &p.y, &p.z, &p.vx, &p.vy, &p.vz, &p.wx, &p.wy, &p.wz,
+                                   &p.fx, &p.fy, &p.fz, &p.tx, &p.ty, &p.tz};
+  const char* names[] = {"x", "y", "z", "vx", "vy", "vz", "wx", "wy", "wz", "fx", "fy", "fz", "tx", "ty", "tz"};
+  for (int k = 0; k < 15; ++k) *arrays[k] = in.doubles(names[k]);
+  const std::size_t n = p.id.size();
+  for (int k = 0; k < 15; ++k)
+    if (arrays[k]->size() != n) throw InputError(in.path(), std::string("/arrays/") + names[k], "has the wrong length", std::to_string(n));
+  if (p.frozen.size() != n || p.radius.size() != n || p.mass.size() != n)
+    throw InputError(in.path(), "/arrays/frozen, radius, mass", "have the wrong length", std::to_string(n));
+  Engine e(std::move(p), std::move(config));  // validates the state; builds a list we replace below
+  auto& I = *e.impl_;
+  I.x0 = in.doubles("x0"), I.y0 = in.doubles("y0"), I.z0 = in.doubles("z0");
+  I.nl_offset = in.uint32s("nl_offset");
+  I.nl_j = in.uint32s("nl_j");
+  I.nl_jid = in.int64s("nl_jid");
+  I.nl_shear = in.doubles("nl_shear");
+  I.nl_touch = in.uint8s("nl_touch");
+  I.remap = in.uint32s("remap");
+  const std::size_t m = I.nl_j.size();
+  if (I.nl_offset.size() != n + 1 || I.nl_offset.back() != m || I.nl_jid.size() != m || I.nl_touch.size() != m ||
+      (I.friction ? I.nl_shear.size() != 3 * m : !I.nl_shear.empty()) || I.x0.size() != n)
+    throw InputError(in.path(), "/arrays/nl_*", "inconsistent neighbour list", "a complete checkpoint");
+  for (std::uint32_t j : I.nl_j)
+    if (j >= n) throw InputError(in.path(), "/arrays/nl_j", fmt::format("index {}", j), fmt::format("< {}", n));
+  auto unflat = [&](const char* name, std::vector<std::vector<double>>& sets) {
+    const std::vector<double> flat = in.doubles(name);
+    if (flat.size() != 3 * n * sets.size())
+      throw InputError(in.path(), std::string("/arrays/") + name, fmt::format("{} values", flat.size()),
+                       fmt::format("{}", 3 * n * sets.size()));
+    for (std::size_t k = 0; k < sets.size(); ++k) sets[k].assign(flat.begin() + 3 * n * k, flat.begin() + 3 * n * (k + 1));
+  };
+  unflat("wall_shear", I.wall_shear);
+  unflat("block_shear", I.block_shear);
+  I.steps = in.scalar_int("steps");
+  I.t = in.scalar_double("time");
+  I.set_up = in.scalar_int("set_up") != 0;
+  I.dirty = in.scalar_int("dirty") != 0;
+  I.rebuilds = static_cast<std::size_t>(in.scalar_int("rebuilds"));
+  I.reorders = static_cast<std::size_t>(in.scalar_int("reorders"));
+  I.contacts = static_cast<std::size_t>(in.scalar_int("contacts"));
   return e;
 }
 

@@ -14,6 +14,11 @@
 #include "granflow/simulation/Particles.hpp"
 #include "granflow/simulation/Walls.hpp"
 
+namespace granflow::schema {
+class CheckpointWriter;
+class CheckpointReader;
+}  // namespace granflow::schema
+
 namespace granflow::simulation {
 
 enum class NormalLaw { Hooke, Hertz };
@@ -60,6 +65,13 @@ class Engine {
 
   // Adds particles (pouring). Their ids must be new; contact histories of the others are kept.
   void add_particles(const Particles& more);
+
+  // Exact state: every array the next step depends on (positions, velocities, spins, forces and torques,
+  // neighbour list with contact histories, wall and block histories, counters). An engine restored from a
+  // checkpoint continues bit for bit as the one that wrote it. restore() refuses a checkpoint written with
+  // another configuration (contact law, dt, walls, ...), naming the difference.
+  void save(schema::CheckpointWriter& out) const;
+  static Engine restore(const schema::CheckpointReader& in, EngineConfig config);
 
   const Particles& particles() const;
   Particles& mutable_particles();  // for tests and scene set-up; call invalidate() after changing positions

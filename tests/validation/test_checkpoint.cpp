@@ -1,0 +1,89 @@
+// Exact restart: 2N steps in one go equal N steps, a checkpoint written to disk, a restored engine and N more
+// steps, bit for bit (positions, velocities, spins, histories through reorders, walls and blocks). Checkpoints are
+// written atomically and refused when damaged or written for another configuration.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "DemSupport.hpp"
+#include "TestSupport.hpp"
+#include "granflow/schema/Checkpoint.hpp"
+
+using namespace granflow;
+using namespace granflow::simulation;
+
+namespace {
+EngineConfig config() {
+  EngineConfig cfg;
+  cfg.contact.mu = 0.4;
+  cfg.reorder_every = 2;  // reorder often, so histories cross several reorders
+  // A closed box (the block is the z ceiling): the colliding gas stays dense.
+  cfg.walls = {PlaneWall{0, 0, true}, PlaneWall{0, 7.2, false}, PlaneWall{1, 0, true}, PlaneWall{1, 7, false},
+               PlaneWall{2, 0, true}};
+  Block b;
+  b.lo[0] = -5, b.hi[0] = 30, b.lo[1] = -1, b.hi[1] = 8, b.lo[2] = 7.2, b.hi[2] = 9;
+  cfg.blocks = {b};
+  return cfg;
+}
+}  // namespace
+
+TEST(Checkpoint, ResumeIsBitForBit) {
+  test::ScratchDir dir;
+  auto p = test::lattice_block(6, 6, 6, 1.105, 0.9, 1.1, 1.5, 13);
+  Engine a(p, config()), b(p, config());
+  std::size_t most = 0;
+  for (int s = 0; s < 40; ++s) {
+    a.run(100);
+    most = std::max(most, a.contact_count());
+  }
+  b.run(2000);
+  {
+    schema::CheckpointWriter w(dir.file("c.h5"), "test");
+    b.save(w);
+    w.commit();
+  }
+  EXPECT_FALSE(std::filesystem::exists(dir.file("c.h5.partial")));
+  Engine c = Engine::restore(schema::CheckpointReader(dir.file("c.h5")), config());
+  EXPECT_EQ(c.step(), 2000);
+  c.run(2000);
+  EXPECT_EQ(c.step(), a.step());
+  EXPECT_EQ(c.neighbor_rebuilds(), a.neighbor_rebuilds());
+  EXPECT_EQ(c.reorders(), a.reorders());
+  EXPECT_GT(a.reorders(), 3u);
+  const auto &pa = a.particles(), &pc = c.particles();
+  ASSERT_EQ(pa.id, pc.id);
+  EXPECT_EQ(pa.x, pc.x);
+  EXPECT_EQ(pa.y, pc.y);
+  EXPECT_EQ(pa.z, pc.z);
+  EXPECT_EQ(pa.vx, pc.vx);
+  EXPECT_EQ(pa.wy, pc.wy);
+  EXPECT_EQ(pa.wz, pc.wz);
+  EXPECT_GT(most, 10u);  // a colliding, frictional packing with live histories at the checkpoint
+}
+
+TEST(Checkpoint, RefusesAnotherConfigurationOrADamagedFile) {
+  test::ScratchDir dir;
+  Engine e(test::lattice_block(3, 3, 3, 1.2, 1.0, 1.0, 0.5, 2), config());
+  e.run(10);
+  {
+    schema::CheckpointWriter w(dir.file("c.h5"), "test");
+    e.save(w);
+    w.commit();
+  }
+  EngineConfig other = config();
+  other.contact.mu = 0.2;
+  test::expect_input_error([&] { Engine::restore(schema::CheckpointReader(dir.file("c.h5")), other); },
+                           {"c.h5", "engine configuration", "mu=0.4", "mu=0.2"});
+  std::filesystem::copy_file(dir.file("c.h5"), dir.file("cut.h5"));
+  std::filesystem::resize_file(dir.file("cut.h5"), std::filesystem::file_size(dir.file("c.h5")) / 2);
+  test::expect_input_error([&] { schema::CheckpointReader r(dir.file("cut.h5")); }, {"cut.h5"});
+  std::ofstream(dir.file("text.h5")) << "not a checkpoint";
+  test::expect_input_error([&] { schema::CheckpointReader r(dir.file("text.h5")); }, {"text.h5", "not an HDF5 file"});
+  {  // an abandoned checkpoint leaves the previous one intact and no .partial
+    schema::CheckpointWriter w(dir.file("c.h5"), "test");
+    w.put("x", std::vector<double>{1, 2, 3});
+  }
+  EXPECT_FALSE(std::filesystem::exists(dir.file("c.h5.partial")));
+  EXPECT_EQ(Engine::restore(schema::CheckpointReader(dir.file("c.h5")), config()).step(), 10);
+}
