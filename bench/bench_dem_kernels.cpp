@@ -16,8 +16,8 @@ namespace {
 // A dense packing: face-centred cubic, (100) layers stacked along x (square layers of unit spheres 1 d apart,
 // alternate layers shifted by half a diameter, 0.707 d apart), touching exactly, then loaded by gravity: each
 // sphere rests on the four below it (~4 contacts per particle, packing fraction 0.74 as in a crystallised
-// region of a settled packing). 14 d x 10 d cross-section with floor and side walls, paper model B contact law
-// with friction and history. Height grows with n.
+// region of a settled packing). 14 d x 10 d cross-section with floor and side walls, paper model B contact
+// law with friction and history. Height grows with n.
 Engine dense_packing(std::size_t n) {
   Particles p;
   std::int64_t id = 1;

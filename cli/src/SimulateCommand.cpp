@@ -1,6 +1,7 @@
 #include <fmt/format.h>
 #include <spdlog/spdlog.h>
 
+#include <csignal>
 #include <iostream>
 
 #include <unistd.h>
@@ -13,6 +14,13 @@
 
 namespace granflow::cli {
 
+namespace {
+volatile std::sig_atomic_t stop_requested = 0;
+extern "C" void on_signal(int) {
+  stop_requested = 1;
+}
+}  // namespace
+
 Runner add_simulate(CLI::App& app) {
   struct Opts {
     std::string scene, output;
@@ -20,6 +28,9 @@ Runner add_simulate(CLI::App& app) {
     std::int64_t steps = -1;
     double progress = 5;
     std::vector<double> convergence;
+    std::string checkpoint, resume;
+    std::int64_t checkpoint_every = 0;
+    double checkpoint_minutes = 0;
   };
   auto o = std::make_shared<Opts>();
   app.add_option("SCENE", o->scene, "scene file (.yaml); see scenes/README.md")
@@ -32,6 +43,18 @@ Runner add_simulate(CLI::App& app) {
          "simulated time and print error against the finest dt versus wall-clock time")
       ->delimiter(',')
       ->excludes(out);
+  app.add_option(
+      "--checkpoint", o->checkpoint,
+      "checkpoint file (default OUTPUT.checkpoint); written atomically at the intervals below and on "
+      "SIGINT/SIGTERM, which end the run cleanly");
+  app.add_option("--checkpoint-every", o->checkpoint_every, "steps between checkpoints (0: only on a signal)")
+      ->check(CLI::NonNegativeNumber);
+  app.add_option("--checkpoint-minutes", o->checkpoint_minutes, "wall-clock minutes between checkpoints")
+      ->check(CLI::NonNegativeNumber);
+  app.add_option("--resume", o->resume,
+                 "continue the run that wrote this checkpoint (same SCENE and OUTPUT): bit for bit the "
+                 "uninterrupted run")
+      ->check(CLI::ExistingFile);
   app.add_option("--dt", o->dt, "override the scene's timestep (tau)")->check(CLI::PositiveNumber);
   app.add_option("--steps", o->steps, "override the scene's number of steps")->check(CLI::NonNegativeNumber);
   app.add_option("--progress", o->progress, "seconds between progress lines")
@@ -57,11 +80,20 @@ Runner add_simulate(CLI::App& app) {
       return int{kOk};
     }
     if (o->output.empty()) throw CLI::RequiredError("--output (or --convergence)");
+
     simulation::RunOptions ro;
     if (o->dt > 0) ro.dt = o->dt;
     if (o->steps >= 0) ro.steps = o->steps;
     ro.progress_interval_seconds = o->progress;
     ro.warn = [](const std::string& w) { spdlog::warn("{}", w); };
+    ro.checkpoint_path = o->checkpoint.empty() ? o->output + ".checkpoint" : o->checkpoint;
+    ro.checkpoint_every = o->checkpoint_every;
+    ro.checkpoint_seconds = 60 * o->checkpoint_minutes;
+    ro.resume_from = o->resume;
+    stop_requested = 0;
+    std::signal(SIGINT, on_signal);
+    std::signal(SIGTERM, on_signal);
+    ro.interrupt = [](std::int64_t) { return stop_requested != 0; };
     ro.progress = [](const simulation::Progress& p) {
       spdlog::info(
           "t = {:.4g} tau  step {}/{}  {:.3g} steps/s  {:.3g} particle-steps/s  ETA {:.0f} s  {} particles  "
@@ -72,6 +104,16 @@ Runner add_simulate(CLI::App& app) {
     spdlog::info("scene '{}': {} particles, {} steps", scene.name, scene.particles.size(),
                  ro.steps ? *ro.steps : scene.steps);
     const auto sum = simulation::run_scene(scene, o->output, ro);
+    std::signal(SIGINT, SIG_DFL);
+    std::signal(SIGTERM, SIG_DFL);
+    if (sum.interrupted) {
+      spdlog::warn(
+          "interrupted at step {} (t = {:.4g} tau): checkpoint {} written, {} kept; continue with "
+          "granflow simulate {} -o {} --resume {}",
+          sum.last.step, sum.last.time, ro.checkpoint_path, o->output + ".partial", o->scene, o->output,
+          ro.checkpoint_path);
+      return int{kFailure};
+    }
     spdlog::info("{}", sum.advice.summary);
     if (sum.stopped_at_rest) spdlog::info("stopped at rest at t = {:.4g} tau (stop_when)", sum.last.time);
     if (sum.poured || sum.removed) spdlog::info("poured {} particles, removed {}", sum.poured, sum.removed);

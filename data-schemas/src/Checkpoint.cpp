@@ -1,9 +1,9 @@
 #include "granflow/schema/Checkpoint.hpp"
 
+#include <fmt/format.h>
 #include <chrono>
 #include <ctime>
 #include <filesystem>
-#include <fmt/format.h>
 
 #include "Hdf5.hpp"
 #include "granflow/schema/Error.hpp"
@@ -34,9 +34,12 @@ void write_array(hid_t file, const std::string& name, const std::vector<T>& v, h
   Handle lcpl = h5::plist(check(H5Pcreate(H5P_LINK_CREATE), "H5Pcreate"));
   check(H5Pset_create_intermediate_group(lcpl.get(), 1), "H5Pset_create_intermediate_group");
   const std::string path = "/arrays/" + name;
-  Handle d = h5::dataset(check(H5Dcreate2(file, path.c_str(), file_type, space.get(), lcpl.get(), H5P_DEFAULT, H5P_DEFAULT),
-                               "creating checkpoint array " + name));
-  if (n) check(H5Dwrite(d.get(), h5::native<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()), "writing checkpoint array " + name);
+  Handle d = h5::dataset(
+      check(H5Dcreate2(file, path.c_str(), file_type, space.get(), lcpl.get(), H5P_DEFAULT, H5P_DEFAULT),
+            "creating checkpoint array " + name));
+  if (n)
+    check(H5Dwrite(d.get(), h5::native<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()),
+          "writing checkpoint array " + name);
 }
 }  // namespace
 
@@ -51,7 +54,9 @@ CheckpointWriter::CheckpointWriter(std::string path, std::string producer) : imp
   impl_->path = std::move(path);
   impl_->partial = impl_->path + ".partial";
   hid_t f = H5Fcreate(impl_->partial.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
-  if (f < 0) throw InputError(impl_->partial, "(checkpoint)", "cannot be created: " + h5::error_stack(), "a writable path");
+  if (f < 0)
+    throw InputError(impl_->partial, "(checkpoint)", "cannot be created: " + h5::error_stack(),
+                     "a writable path");
   impl_->file = h5::file(f);
   h5::write_attribute(f, "schema", std::string(kName));
   h5::write_attribute(f, "schema_version", kVersion);
@@ -68,14 +73,30 @@ CheckpointWriter::~CheckpointWriter() {
   std::filesystem::remove(impl_->partial, ec);
 }
 
-void CheckpointWriter::put(const std::string& n, const std::vector<double>& v) { write_array(impl_->file.get(), n, v, H5T_IEEE_F64LE); }
-void CheckpointWriter::put(const std::string& n, const std::vector<std::int64_t>& v) { write_array(impl_->file.get(), n, v, H5T_STD_I64LE); }
-void CheckpointWriter::put(const std::string& n, const std::vector<std::uint64_t>& v) { write_array(impl_->file.get(), n, v, H5T_STD_U64LE); }
-void CheckpointWriter::put(const std::string& n, const std::vector<std::uint32_t>& v) { write_array(impl_->file.get(), n, v, H5T_STD_U32LE); }
-void CheckpointWriter::put(const std::string& n, const std::vector<std::uint8_t>& v) { write_array(impl_->file.get(), n, v, H5T_STD_U8LE); }
-void CheckpointWriter::scalar(const std::string& n, double v) { h5::write_attribute(impl_->file.get(), ("v_" + n).c_str(), v); }
-void CheckpointWriter::scalar(const std::string& n, std::int64_t v) { h5::write_attribute(impl_->file.get(), ("v_" + n).c_str(), v); }
-void CheckpointWriter::text(const std::string& n, const std::string& v) { h5::write_attribute(impl_->file.get(), ("v_" + n).c_str(), v); }
+void CheckpointWriter::put(const std::string& n, const std::vector<double>& v) {
+  write_array(impl_->file.get(), n, v, H5T_IEEE_F64LE);
+}
+void CheckpointWriter::put(const std::string& n, const std::vector<std::int64_t>& v) {
+  write_array(impl_->file.get(), n, v, H5T_STD_I64LE);
+}
+void CheckpointWriter::put(const std::string& n, const std::vector<std::uint64_t>& v) {
+  write_array(impl_->file.get(), n, v, H5T_STD_U64LE);
+}
+void CheckpointWriter::put(const std::string& n, const std::vector<std::uint32_t>& v) {
+  write_array(impl_->file.get(), n, v, H5T_STD_U32LE);
+}
+void CheckpointWriter::put(const std::string& n, const std::vector<std::uint8_t>& v) {
+  write_array(impl_->file.get(), n, v, H5T_STD_U8LE);
+}
+void CheckpointWriter::scalar(const std::string& n, double v) {
+  h5::write_attribute(impl_->file.get(), ("v_" + n).c_str(), v);
+}
+void CheckpointWriter::scalar(const std::string& n, std::int64_t v) {
+  h5::write_attribute(impl_->file.get(), ("v_" + n).c_str(), v);
+}
+void CheckpointWriter::text(const std::string& n, const std::string& v) {
+  h5::write_attribute(impl_->file.get(), ("v_" + n).c_str(), v);
+}
 
 void CheckpointWriter::commit() {
   auto& I = *impl_;
@@ -89,7 +110,8 @@ void CheckpointWriter::commit() {
 struct CheckpointReader::Impl {
   std::string path;
   Handle file;
-  [[noreturn]] void bad(const std::string& field, const std::string& value, const std::string& allowed) const {
+  [[noreturn]] void bad(const std::string& field, const std::string& value,
+                        const std::string& allowed) const {
     throw InputError(path, field, value, allowed);
   }
   template <class T>
@@ -145,14 +167,32 @@ CheckpointReader::CheckpointReader(const std::string& path) : impl_(std::make_un
 }
 
 CheckpointReader::~CheckpointReader() = default;
-const std::string& CheckpointReader::path() const { return impl_->path; }
-std::vector<double> CheckpointReader::doubles(const std::string& n) const { return impl_->array<double>(n, H5T_FLOAT, 8); }
-std::vector<std::int64_t> CheckpointReader::int64s(const std::string& n) const { return impl_->array<std::int64_t>(n, H5T_INTEGER, 8); }
-std::vector<std::uint64_t> CheckpointReader::uint64s(const std::string& n) const { return impl_->array<std::uint64_t>(n, H5T_INTEGER, 8); }
-std::vector<std::uint32_t> CheckpointReader::uint32s(const std::string& n) const { return impl_->array<std::uint32_t>(n, H5T_INTEGER, 4); }
-std::vector<std::uint8_t> CheckpointReader::uint8s(const std::string& n) const { return impl_->array<std::uint8_t>(n, H5T_INTEGER, 1); }
-double CheckpointReader::scalar_double(const std::string& n) const { return impl_->attr<double>(n); }
-std::int64_t CheckpointReader::scalar_int(const std::string& n) const { return impl_->attr<std::int64_t>(n); }
-std::string CheckpointReader::text(const std::string& n) const { return impl_->attr<std::string>(n); }
+const std::string& CheckpointReader::path() const {
+  return impl_->path;
+}
+std::vector<double> CheckpointReader::doubles(const std::string& n) const {
+  return impl_->array<double>(n, H5T_FLOAT, 8);
+}
+std::vector<std::int64_t> CheckpointReader::int64s(const std::string& n) const {
+  return impl_->array<std::int64_t>(n, H5T_INTEGER, 8);
+}
+std::vector<std::uint64_t> CheckpointReader::uint64s(const std::string& n) const {
+  return impl_->array<std::uint64_t>(n, H5T_INTEGER, 8);
+}
+std::vector<std::uint32_t> CheckpointReader::uint32s(const std::string& n) const {
+  return impl_->array<std::uint32_t>(n, H5T_INTEGER, 4);
+}
+std::vector<std::uint8_t> CheckpointReader::uint8s(const std::string& n) const {
+  return impl_->array<std::uint8_t>(n, H5T_INTEGER, 1);
+}
+double CheckpointReader::scalar_double(const std::string& n) const {
+  return impl_->attr<double>(n);
+}
+std::int64_t CheckpointReader::scalar_int(const std::string& n) const {
+  return impl_->attr<std::int64_t>(n);
+}
+std::string CheckpointReader::text(const std::string& n) const {
+  return impl_->attr<std::string>(n);
+}
 
 }  // namespace granflow::schema

@@ -13,6 +13,7 @@
 #include "Layout.hpp"
 #include "ParticleIndex.hpp"
 #include "granflow/schema/Error.hpp"
+#include "granflow/schema/TrajectoryReader.hpp"
 #include "granflow/schema/Version.hpp"
 
 namespace granflow::schema {
@@ -76,6 +77,14 @@ struct TrajectoryWriter::Impl {
   double last_time = 0;
   std::size_t frames = 0;
   bool finished = false;
+
+  void close_all() {
+    dxpl.reset();
+    for (auto* c : {&time, &index, &offset, &id, &position, &velocity, &angvel, &diameter, &flags,
+                    &uncertainty, &quality})
+      c->dset.reset();
+    file.reset();
+  }
 
   void write_rows(Column& c, const void* data, hsize_t first, hsize_t n_local, hsize_t total_after) {
     const int r = c.cols ? 2 : 1;
@@ -299,6 +308,87 @@ void TrajectoryWriter::finish() {
     }
     throw RuntimeFailure(I.path + ": finishing the trajectory file failed: " + error);
   }
+}
+
+TrajectoryWriter::TrajectoryWriter(TrajectoryWriter&&) noexcept = default;
+
+void TrajectoryWriter::close_keep_partial() {
+  auto& I = *impl_;
+  if (I.finished) return;
+  h5::write_attribute(I.file.get(), L::kAttrFramesCommitted, static_cast<std::int64_t>(I.frames));
+  check(H5Fflush(I.file.get(), H5F_SCOPE_GLOBAL), "flushing " + I.partial);
+  I.close_all();
+  I.finished = true;  // nothing more to do; the destructor keeps the file
+}
+
+TrajectoryWriter TrajectoryWriter::resume(std::string path, std::size_t frames, WriterOptions options) {
+  h5::silence_errors();
+  if (options.comm != MPI_COMM_NULL)
+    throw RuntimeFailure(path + ": resuming a parallel trajectory writer is not supported yet");
+  const std::string partial = path + ".partial";
+  Metadata meta;
+  std::vector<std::uint64_t> offsets;
+  double last_time = 0;
+  {
+    ReaderOptions ro;
+    ro.allow_partial = true;
+    TrajectoryReader r(partial, ro);
+    if (r.complete())
+      throw InputError(partial, "attribute complete", "1", "an unfinished (.partial) trajectory file");
+    if (frames > r.frame_count())
+      throw InputError(partial, "attribute frames_committed", std::to_string(r.frame_count()),
+                       fmt::format("at least {} committed frames (the checkpoint's)", frames));
+    meta = r.metadata();
+    offsets.assign(r.row_offsets().begin(),
+                   r.row_offsets().begin() + static_cast<std::ptrdiff_t>(frames) + 1);
+    if (frames > 0) last_time = r.times()[frames - 1];
+  }
+  TrajectoryWriter w;
+  w.impl_ = std::make_unique<Impl>();
+  auto& I = *w.impl_;
+  I.path = std::move(path);
+  I.partial = partial;
+  I.meta = meta;
+  I.opt = options;
+  I.dxpl = h5::plist(check(H5Pcreate(H5P_DATASET_XFER), "H5Pcreate"));
+  hid_t f = H5Fopen(partial.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+  if (f < 0)
+    throw InputError(partial, "(file)", "cannot be opened for writing: " + h5::error_stack(),
+                     "a writable file");
+  I.file = h5::file(f);
+  const hsize_t A = static_cast<hsize_t>(axis_count(meta.axes));
+  auto open = [&](Column& c, const char* p, hid_t mem, hsize_t cols) {
+    c.dset = h5::dataset(check(H5Dopen2(f, p, H5P_DEFAULT), std::string("opening ") + p));
+    c.mem_type = mem;
+    c.cols = cols;
+  };
+  open(I.time, L::kTime, H5T_NATIVE_DOUBLE, 0);
+  open(I.index, L::kIndex, H5T_NATIVE_INT64, 0);
+  open(I.offset, L::kRowOffset, H5T_NATIVE_UINT64, 0);
+  open(I.id, L::kId, H5T_NATIVE_INT64, 0);
+  open(I.position, L::kPosition, H5T_NATIVE_DOUBLE, A);
+  if (meta.fields.velocity) open(I.velocity, L::kVelocity, H5T_NATIVE_DOUBLE, A);
+  if (meta.fields.angular_velocity) open(I.angvel, L::kAngularVelocity, H5T_NATIVE_DOUBLE, 3);
+  if (meta.fields.diameter) open(I.diameter, L::kDiameter, H5T_NATIVE_DOUBLE, 0);
+  if (meta.fields.flags) open(I.flags, L::kFlags, H5T_NATIVE_UINT8, 0);
+  if (meta.fields.uncertainty) open(I.uncertainty, L::kUncertainty, H5T_NATIVE_FLOAT, A);
+  if (meta.fields.quality) open(I.quality, L::kQuality, H5T_NATIVE_FLOAT, 0);
+  // Discard what came after the checkpoint.
+  const hsize_t F = frames, R = offsets.back();
+  auto shrink = [&](Column& c, hsize_t n) {
+    if (!c.dset) return;
+    hsize_t dims[2] = {n, c.cols};
+    check(H5Dset_extent(c.dset.get(), dims), "truncating a dataset to the checkpoint");
+  };
+  shrink(I.time, F), shrink(I.index, F), shrink(I.offset, F + 1);
+  for (Column* c :
+       {&I.id, &I.position, &I.velocity, &I.angvel, &I.diameter, &I.flags, &I.uncertainty, &I.quality})
+    shrink(*c, R);
+  h5::write_attribute(f, L::kAttrFramesCommitted, static_cast<std::int64_t>(F));
+  I.offsets = std::move(offsets);
+  I.frames = frames;
+  I.last_time = last_time;
+  return w;
 }
 
 const std::string& TrajectoryWriter::path() const {

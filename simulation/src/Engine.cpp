@@ -124,7 +124,8 @@ std::size_t Engine::memory_bytes() const {
   auto bytes = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
   const auto& p = I.p;
   std::size_t b = bytes(p.id) + bytes(p.frozen) + bytes(p.radius) + bytes(p.mass);
-  for (const auto* v : {&p.x, &p.y, &p.z, &p.vx, &p.vy, &p.vz, &p.wx, &p.wy, &p.wz, &p.fx, &p.fy, &p.fz, &p.tx, &p.ty, &p.tz})
+  for (const auto* v :
+       {&p.x, &p.y, &p.z, &p.vx, &p.vy, &p.vz, &p.wx, &p.wy, &p.wz, &p.fx, &p.fy, &p.fz, &p.tx, &p.ty, &p.tz})
     b += bytes(*v);
   b += bytes(I.nl_offset) + bytes(I.nl_j) + bytes(I.nl_jid) + bytes(I.nl_shear) + bytes(I.nl_touch);
   b += bytes(I.x0) + bytes(I.y0) + bytes(I.z0) + bytes(I.remap);
@@ -596,22 +597,25 @@ namespace granflow::simulation {
 namespace {
 // What must match between the run that wrote a checkpoint and the one that resumes it.
 std::string fingerprint(const EngineConfig& c) {
-  std::string s = fmt::format("law={} kn={} kt={} gamma_n={} gamma_t={} mu={} dt={} gravity={} skin={} reorder_every={}",
-                              c.law == NormalLaw::Hooke ? "hooke" : "hertz", c.contact.kn, c.contact.kt, c.contact.gamma_n,
-                              c.contact.gamma_t, c.contact.mu, c.dt, c.gravity, c.skin, c.reorder_every);
+  std::string s = fmt::format(
+      "law={} kn={} kt={} gamma_n={} gamma_t={} mu={} dt={} gravity={} skin={} reorder_every={}",
+      c.law == NormalLaw::Hooke ? "hooke" : "hertz", c.contact.kn, c.contact.kt, c.contact.gamma_n,
+      c.contact.gamma_t, c.contact.mu, c.dt, c.gravity, c.skin, c.reorder_every);
   for (const auto& w : c.walls) s += fmt::format(" wall({},{},{})", w.axis, w.position, w.particles_above);
   for (const auto& b : c.blocks)
     s += fmt::format(" block({},{},{},{},{},{})", b.lo[0], b.hi[0], b.lo[1], b.hi[1], b.lo[2], b.hi[2]);
   if (c.restriction) {
     const auto& r = *c.restriction;
-    s += fmt::format(" restriction({},{},{},{},{},{};{},{},{})", r[0][0], r[0][1], r[1][0], r[1][1], r[2][0], r[2][1],
-                     c.restriction_velocity[0], c.restriction_velocity[1], c.restriction_velocity[2]);
+    s +=
+        fmt::format(" restriction({},{},{},{},{},{};{},{},{})", r[0][0], r[0][1], r[1][0], r[1][1], r[2][0],
+                    r[2][1], c.restriction_velocity[0], c.restriction_velocity[1], c.restriction_velocity[2]);
   }
   return s;
 }
 
 template <class T>
-void put_flat(schema::CheckpointWriter& out, const std::string& name, const std::vector<std::vector<T>>& sets) {
+void put_flat(schema::CheckpointWriter& out, const std::string& name,
+              const std::vector<std::vector<T>>& sets) {
   std::vector<T> flat;
   for (const auto& v : sets) flat.insert(flat.end(), v.begin(), v.end());
   out.put(name, flat);
@@ -658,13 +662,16 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
   p.frozen = in.uint8s("frozen");
   p.radius = in.doubles("radius");
   p.mass = in.doubles("mass");
-  std::vector<double>* arrays[] = {&p.x, &p.y, &p.z, &p.vx, &p.vy, &p.vz, &p.wx, &p.wy, &p.wz,
-                                   &p.fx, &p.fy, &p.fz, &p.tx, &p.ty, &p.tz};
-  const char* names[] = {"x", "y", "z", "vx", "vy", "vz", "wx", "wy", "wz", "fx", "fy", "fz", "tx", "ty", "tz"};
+  std::vector<double>* arrays[] = {&p.x,  &p.y,  &p.z,  &p.vx, &p.vy, &p.vz, &p.wx, &p.wy,
+                                   &p.wz, &p.fx, &p.fy, &p.fz, &p.tx, &p.ty, &p.tz};
+  const char* names[] = {"x",  "y",  "z",  "vx", "vy", "vz", "wx", "wy",
+                         "wz", "fx", "fy", "fz", "tx", "ty", "tz"};
   for (int k = 0; k < 15; ++k) *arrays[k] = in.doubles(names[k]);
   const std::size_t n = p.id.size();
   for (int k = 0; k < 15; ++k)
-    if (arrays[k]->size() != n) throw InputError(in.path(), std::string("/arrays/") + names[k], "has the wrong length", std::to_string(n));
+    if (arrays[k]->size() != n)
+      throw InputError(in.path(), std::string("/arrays/") + names[k], "has the wrong length",
+                       std::to_string(n));
   if (p.frozen.size() != n || p.radius.size() != n || p.mass.size() != n)
     throw InputError(in.path(), "/arrays/frozen, radius, mass", "have the wrong length", std::to_string(n));
   Engine e(std::move(p), std::move(config));  // validates the state; builds a list we replace below
@@ -677,17 +684,20 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
   I.nl_touch = in.uint8s("nl_touch");
   I.remap = in.uint32s("remap");
   const std::size_t m = I.nl_j.size();
-  if (I.nl_offset.size() != n + 1 || I.nl_offset.back() != m || I.nl_jid.size() != m || I.nl_touch.size() != m ||
-      (I.friction ? I.nl_shear.size() != 3 * m : !I.nl_shear.empty()) || I.x0.size() != n)
+  if (I.nl_offset.size() != n + 1 || I.nl_offset.back() != m || I.nl_jid.size() != m ||
+      I.nl_touch.size() != m || (I.friction ? I.nl_shear.size() != 3 * m : !I.nl_shear.empty()) ||
+      I.x0.size() != n)
     throw InputError(in.path(), "/arrays/nl_*", "inconsistent neighbour list", "a complete checkpoint");
   for (std::uint32_t j : I.nl_j)
-    if (j >= n) throw InputError(in.path(), "/arrays/nl_j", fmt::format("index {}", j), fmt::format("< {}", n));
+    if (j >= n)
+      throw InputError(in.path(), "/arrays/nl_j", fmt::format("index {}", j), fmt::format("< {}", n));
   auto unflat = [&](const char* name, std::vector<std::vector<double>>& sets) {
     const std::vector<double> flat = in.doubles(name);
     if (flat.size() != 3 * n * sets.size())
       throw InputError(in.path(), std::string("/arrays/") + name, fmt::format("{} values", flat.size()),
                        fmt::format("{}", 3 * n * sets.size()));
-    for (std::size_t k = 0; k < sets.size(); ++k) sets[k].assign(flat.begin() + 3 * n * k, flat.begin() + 3 * n * (k + 1));
+    for (std::size_t k = 0; k < sets.size(); ++k)
+      sets[k].assign(flat.begin() + 3 * n * k, flat.begin() + 3 * n * (k + 1));
   };
   unflat("wall_shear", I.wall_shear);
   unflat("block_shear", I.block_shear);

@@ -125,7 +125,8 @@ void read_diameters(Map& m, const std::string& file, double& dmin, double& dmax)
     Map dm(dn, m.full("diameter"), file);
     auto v = dm.required<std::vector<double>>("uniform", "[min, max] in d");
     if (v.size() != 2 || !(v[0] > 0) || !(v[0] <= v[1]))
-      dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", v.size()), "[min, max] with 0 < min <= max (d)");
+      dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", v.size()),
+              "[min, max] with 0 < min <= max (d)");
     dmin = v[0], dmax = v[1];
     dm.finish();
   }

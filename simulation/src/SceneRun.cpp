@@ -4,8 +4,11 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <optional>
 #include <random>
+#include <sstream>
 
+#include "granflow/schema/Checkpoint.hpp"
 #include "granflow/schema/Error.hpp"
 #include "granflow/schema/TrajectoryWriter.hpp"
 #include "granflow/simulation/Packing.hpp"
@@ -70,7 +73,14 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
                     "recommended {:.3g} tau",
                     cfg.dt, summary.advice.contact_time / 30, summary.advice.recommended_dt));
 
-  Engine engine(scene.particles, cfg);
+  std::optional<schema::CheckpointReader> resume;
+  if (!opt.resume_from.empty()) {
+    resume.emplace(opt.resume_from);
+    if (resume->text("run_scene") != scene.text)
+      throw InputError(opt.resume_from, "scene", "the checkpoint was written by another scene text",
+                       "the scene file the checkpointed run used, unchanged");
+  }
+  Engine engine = resume ? Engine::restore(*resume, cfg) : Engine(scene.particles, cfg);
   schema::Metadata m;
   m.source = schema::Source::Simulation;
   m.axes = schema::Axes::XYZ;
@@ -83,7 +93,10 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
   m.inputs = {scene.path};
   schema::WriterOptions wo;
   wo.deflate_level = scene.output.compression;
-  schema::TrajectoryWriter writer(output_path, m, wo);
+  schema::TrajectoryWriter writer =
+      resume ? schema::TrajectoryWriter::resume(
+                   output_path, static_cast<std::size_t>(resume->scalar_int("run_frames")), wo)
+             : schema::TrajectoryWriter(output_path, m, wo);
 
   using clock = std::chrono::steady_clock;
   const auto t0 = clock::now();
@@ -101,7 +114,7 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     p.contacts = engine.contact_count();
     return p;
   };
-  writer.append_frame(snapshot(engine, scene.output));
+  if (!resume) writer.append_frame(snapshot(engine, scene.output));
   Particles removed;  // since the last snapshot
   const std::int64_t every = scene.output.every;
   // Pouring state.
@@ -110,6 +123,45 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
   for (std::int64_t id : scene.particles.id) next_id = std::max(next_id, id + 1);
   const std::int64_t pour_every =
       scene.pour ? std::max<std::int64_t>(1, std::llround(scene.pour->interval / cfg.dt)) : total + 1;
+  if (resume) {  // the run state besides the engine's
+    poured = resume->scalar_int("run_poured");
+    next_id = resume->scalar_int("run_next_id");
+    std::istringstream(resume->text("run_pour_rng")) >> pour_rng;
+    removed.id = resume->int64s("run_removed_id");
+    removed.x = resume->doubles("run_removed_x"), removed.y = resume->doubles("run_removed_y");
+    removed.z = resume->doubles("run_removed_z");
+    removed.vx = resume->doubles("run_removed_vx"), removed.vy = resume->doubles("run_removed_vy");
+    removed.vz = resume->doubles("run_removed_vz");
+    removed.wx = resume->doubles("run_removed_wx"), removed.wy = resume->doubles("run_removed_wy");
+    removed.wz = resume->doubles("run_removed_wz");
+    removed.radius = resume->doubles("run_removed_radius");
+    summary.removed = static_cast<std::size_t>(resume->scalar_int("run_removed_total"));
+  }
+  auto save_checkpoint = [&] {
+    writer.flush();
+    schema::CheckpointWriter ck(opt.checkpoint_path, "granflow simulate");
+    engine.save(ck);
+    ck.text("run_scene", scene.text);
+    ck.scalar("run_frames", static_cast<std::int64_t>(writer.frame_count()));
+    ck.scalar("run_poured", poured);
+    ck.scalar("run_next_id", next_id);
+    std::ostringstream rng;
+    rng << pour_rng;
+    ck.text("run_pour_rng", rng.str());
+    ck.put("run_removed_id", removed.id);
+    ck.put("run_removed_x", removed.x), ck.put("run_removed_y", removed.y),
+        ck.put("run_removed_z", removed.z);
+    ck.put("run_removed_vx", removed.vx), ck.put("run_removed_vy", removed.vy),
+        ck.put("run_removed_vz", removed.vz);
+    ck.put("run_removed_wx", removed.wx), ck.put("run_removed_wy", removed.wy),
+        ck.put("run_removed_wz", removed.wz);
+    ck.put("run_removed_radius", removed.radius);
+    ck.scalar("run_removed_total", static_cast<std::int64_t>(summary.removed));
+    ck.commit();
+    ++summary.checkpoints;
+  };
+  const bool checkpointing = !opt.checkpoint_path.empty();
+  auto last_checkpoint = clock::now();
   auto pour = [&] {
     const auto& ps = *scene.pour;
     const auto target = std::min<std::int64_t>(
@@ -128,6 +180,8 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     std::int64_t chunk = std::min({every - engine.step() % every, total - engine.step(), std::int64_t{1000}});
     if (scene.pour && poured < scene.pour->count)
       chunk = std::min(chunk, pour_every - engine.step() % pour_every);
+    if (checkpointing && opt.checkpoint_every > 0)
+      chunk = std::min(chunk, opt.checkpoint_every - engine.step() % opt.checkpoint_every);
     engine.run(chunk);
     if (scene.pour && poured < scene.pour->count && engine.step() % pour_every == 0) pour();
     if (scene.removal_below_x) {
@@ -155,6 +209,24 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     if (at_rest) {
       summary.stopped_at_rest = true;
       break;
+    }
+    if (checkpointing && engine.step() < total &&
+        ((opt.checkpoint_every > 0 && engine.step() % opt.checkpoint_every == 0) ||
+         (opt.checkpoint_seconds > 0 &&
+          std::chrono::duration<double>(clock::now() - last_checkpoint).count() >= opt.checkpoint_seconds))) {
+      save_checkpoint();
+      last_checkpoint = clock::now();
+    }
+    if (opt.interrupt && engine.step() < total && opt.interrupt(engine.step())) {
+      if (checkpointing && !(opt.checkpoint_every > 0 && engine.step() % opt.checkpoint_every == 0))
+        save_checkpoint();
+      writer.close_keep_partial();
+      summary.interrupted = true;
+      summary.last = progress();
+      summary.frames = writer.frame_count();
+      summary.neighbor_rebuilds = engine.neighbor_rebuilds();
+      summary.poured = static_cast<std::size_t>(poured);
+      return summary;
     }
     if (opt.progress &&
         std::chrono::duration<double>(clock::now() - last_report).count() >= opt.progress_interval_seconds) {

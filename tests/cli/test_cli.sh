@@ -111,6 +111,40 @@ sed 's/velocity: \[-1, 0, 0\]/velocity: [-5000, 0, 0]/' "$T/drop.yaml" >"$T/fast
 expect 1 "particle id 1 moved .* half the neighbour skin" -- "$G" simulate "$T/fast.yaml" -o "$T/fast.h5"
 test ! -e "$T/fast.h5" && test ! -e "$T/fast.h5.partial" && pass=$((pass + 1)) ||
   { fail=$((fail + 1)); echo "FAIL: a failed simulation left an output file"; }
+# SIGTERM mid-run: a checkpoint, the .partial kept, exit 1 with the resume command; the resumed run's file equals
+# an uninterrupted run's, dataset by dataset (h5diff, exact).
+cat >"$T/long.yaml" <<'D'
+scene: long
+timestep: 1.0e-4
+steps: 400000
+contact: {law: hooke, kn: 2.0e5, mu: 0.3}
+particles:
+  lattice: {region: {x: [0, 12], y: [0, 6], z: [0, 6]}, spacing: 1.1, jitter: 0.03, velocity_rms: 0.3}
+walls:
+  - {axis: x, position: 0, side: above}
+  - {axis: y, position: 0, side: above}
+  - {axis: y, position: 6, side: below}
+  - {axis: z, position: 0, side: above}
+  - {axis: z, position: 6, side: below}
+output: {every: 20000, fields: [velocity, angular_velocity]}
+D
+"$G" -q simulate "$T/long.yaml" -o "$T/long-a.h5" >/dev/null
+"$G" simulate "$T/long.yaml" -o "$T/long-c.h5" >"$T/term.log" 2>&1 &
+sim=$!
+sleep 1
+kill -TERM "$sim"
+wait "$sim"
+rc=$?
+if [ "$rc" -eq 1 ] && grep -q "interrupted at step .*--resume" "$T/term.log" && test -e "$T/long-c.h5.checkpoint" &&
+  test -e "$T/long-c.h5.partial" && test ! -e "$T/long-c.h5"; then pass=$((pass + 1)); else
+  fail=$((fail + 1)); echo "FAIL: SIGTERM handling (exit $rc):"; cat "$T/term.log"; fi
+expect 0 "wrote .*long-c.h5 \(21 frames\)" -- "$G" simulate "$T/long.yaml" -o "$T/long-c.h5" --resume "$T/long-c.h5.checkpoint"
+for d in /frames/time /frames/row_offset /rows/id /rows/position /rows/velocity /rows/angular_velocity; do
+  expect 0 "" -- h5diff -d 0 "$T/long-a.h5" "$T/long-c.h5" "$d"
+done
+sed 's/mu: 0.3/mu: 0.25/' "$T/long.yaml" >"$T/other.yaml"
+expect 3 "long-c.h5.checkpoint: scene: the checkpoint was written by another scene" -- \
+  "$G" simulate "$T/other.yaml" -o "$T/x.h5" --resume "$T/long-c.h5.checkpoint"
 expect 2 "SCENE" -- "$G" simulate -o "$T/x.h5"
 expect 0 "0.0001 +300 " -- "$G" simulate "$T/drop.yaml" --convergence 1e-4,5e-5,2.5e-5
 expect 2 "--output" -- "$G" simulate "$T/drop.yaml"

@@ -1,6 +1,6 @@
 // Exact restart: 2N steps in one go equal N steps, a checkpoint written to disk, a restored engine and N more
-// steps, bit for bit (positions, velocities, spins, histories through reorders, walls and blocks). Checkpoints are
-// written atomically and refused when damaged or written for another configuration.
+// steps, bit for bit (positions, velocities, spins, histories through reorders, walls and blocks).
+// Checkpoints are written atomically and refused when damaged or written for another configuration.
 #include <gtest/gtest.h>
 
 #include <filesystem>
@@ -9,6 +9,9 @@
 #include "DemSupport.hpp"
 #include "TestSupport.hpp"
 #include "granflow/schema/Checkpoint.hpp"
+#include "granflow/schema/TrajectoryReader.hpp"
+#include "granflow/simulation/Scene.hpp"
+#include "granflow/simulation/SceneRun.hpp"
 
 using namespace granflow;
 using namespace granflow::simulation;
@@ -79,11 +82,60 @@ TEST(Checkpoint, RefusesAnotherConfigurationOrADamagedFile) {
   std::filesystem::resize_file(dir.file("cut.h5"), std::filesystem::file_size(dir.file("c.h5")) / 2);
   test::expect_input_error([&] { schema::CheckpointReader r(dir.file("cut.h5")); }, {"cut.h5"});
   std::ofstream(dir.file("text.h5")) << "not a checkpoint";
-  test::expect_input_error([&] { schema::CheckpointReader r(dir.file("text.h5")); }, {"text.h5", "not an HDF5 file"});
+  test::expect_input_error([&] { schema::CheckpointReader r(dir.file("text.h5")); },
+                           {"text.h5", "not an HDF5 file"});
   {  // an abandoned checkpoint leaves the previous one intact and no .partial
     schema::CheckpointWriter w(dir.file("c.h5"), "test");
     w.put("x", std::vector<double>{1, 2, 3});
   }
   EXPECT_FALSE(std::filesystem::exists(dir.file("c.h5.partial")));
   EXPECT_EQ(Engine::restore(schema::CheckpointReader(dir.file("c.h5")), config()).step(), 10);
+}
+
+TEST(Checkpoint, InterruptedSceneResumesToTheSameTrajectoryFile) {
+  // A small silo being poured into and draining through its slit (pour, removal, orifice, friction): run it
+  // straight through, and again interrupted after step 9500 (a checkpoint every 4000 steps and one at the
+  // interruption) then resumed. The two trajectory files must be identical frame by frame.
+  const char* text = R"(scene: resume
+seed: 4
+timestep: 1.0e-4
+steps: 20000
+contact: {law: hooke, kn: 2.0e5, mu: 0.3}
+particles:
+  lattice: {region: {x: [0.2, 4], y: [0, 4], z: [0, 8]}, spacing: 1.1, jitter: 0.03, velocity_rms: 0.3}
+pour: {region: {x: [6, 9], y: [0, 4], z: [0, 8]}, rate: 100, count: 30, velocity: [-1, 0, 0]}
+walls:
+  - {axis: y, position: 0, side: above}
+  - {axis: y, position: 4, side: below}
+  - {axis: z, position: 0, side: above}
+  - {axis: z, position: 8, side: below}
+orifice: {x: [-5, 0], y: [0, 4], z: [0, 8], slit_center: 4, slit_width: 3}
+removal: {below_x: -1}
+output: {every: 1000, fields: [velocity, angular_velocity, diameter]}
+)";
+  test::ScratchDir dir;
+  const Scene scene = parse_scene(text, "resume.yaml");
+  const auto straight = run_scene(scene, dir.file("a.h5"));
+  RunOptions first;
+  first.checkpoint_path = dir.file("run.ckpt");
+  first.checkpoint_every = 4000;
+  first.interrupt = [](std::int64_t step) { return step >= 9500; };
+  const auto part = run_scene(scene, dir.file("c.h5"), first);
+  EXPECT_TRUE(part.interrupted);
+  EXPECT_EQ(part.last.step, 10000);  // polled between chunks (snapshots every 1000 steps)
+  EXPECT_EQ(part.checkpoints, 3u);   // at 4000, 8000 and at the interruption
+  EXPECT_FALSE(std::filesystem::exists(dir.file("c.h5")));
+  EXPECT_TRUE(std::filesystem::exists(dir.file("c.h5.partial")));
+  RunOptions second;
+  second.resume_from = dir.file("run.ckpt");
+  const auto rest = run_scene(scene, dir.file("c.h5"), second);
+  EXPECT_EQ(rest.last.step, 20000);
+  EXPECT_EQ(rest.removed, straight.removed);
+  EXPECT_GT(straight.removed, 0u);
+  EXPECT_EQ(straight.poured, 30u);
+  schema::validate_trajectories(dir.file("c.h5"));
+  schema::TrajectoryReader a(dir.file("a.h5")), c(dir.file("c.h5"));
+  ASSERT_EQ(a.frame_count(), c.frame_count());
+  EXPECT_EQ(a.times(), c.times());
+  for (std::size_t k = 0; k < a.frame_count(); ++k) test::expect_same_rows(a.read_frame(k), c.read_frame(k));
 }

@@ -1,7 +1,9 @@
-// Checkpoint files (schema `granflow.checkpoint` v1): a flat set of named 1-D arrays and scalar attributes that
-// a producer (the DEM engine) fills with its complete state, written under "<path>.partial" and renamed when
-// complete, so a crash mid-write leaves the previous checkpoint intact. Only this code knows the HDF5 layout:
-//   /                      attributes: schema, schema_version, complete, producer, created_utc, software_version,
+// Checkpoint files (schema `granflow.checkpoint` v1): a flat set of named 1-D arrays and scalar attributes
+// that a producer (the DEM engine) fills with its complete state, written under "<path>.partial" and renamed
+// when complete, so a crash mid-write leaves the previous checkpoint intact. Only this code knows the HDF5
+// layout:
+//   /                      attributes: schema, schema_version, complete, producer, created_utc,
+//   software_version,
 //                          and the producer's scalars
 //   /arrays/<name>         1-D datasets: float64, int64, uint64, uint32 or uint8
 #pragma once

@@ -27,6 +27,14 @@ class TrajectoryWriter {
   ~TrajectoryWriter();  // without finish(): closes and deletes the .partial file
   TrajectoryWriter(const TrajectoryWriter&) = delete;
   TrajectoryWriter& operator=(const TrajectoryWriter&) = delete;
+  TrajectoryWriter(TrajectoryWriter&&) noexcept;
+
+  // Continues an interrupted run's "<path>.partial" after its first `frames` frames (at most the frames it
+  // had committed): later frames are discarded, appending resumes there. Serial writers only (for now).
+  static TrajectoryWriter resume(std::string path, std::size_t frames, WriterOptions options = {});
+
+  // Closes the file but keeps "<path>.partial" (an interrupted run that will be resumed from a checkpoint).
+  void close_keep_partial();
 
   // Appends one frame. Throws InputError if the frame is inconsistent with the metadata (field sizes,
   // NaN/inf values, duplicate ids, time not after the previous frame). In parallel every rank passes the
@@ -46,6 +54,7 @@ class TrajectoryWriter {
   std::size_t row_count() const;
 
  private:
+  TrajectoryWriter() = default;
   struct Impl;
   std::unique_ptr<Impl> impl_;
 };

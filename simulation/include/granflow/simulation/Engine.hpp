@@ -82,7 +82,8 @@ class Engine {
   std::size_t contact_count() const;  // touching pairs + wall contacts
   std::size_t neighbor_rebuilds() const;
   std::size_t reorders() const;
-  // Bytes held by the engine's arrays (state, neighbour list, histories, cells), for memory-per-particle reports.
+  // Bytes held by the engine's arrays (state, neighbour list, histories, cells), for memory-per-particle
+  // reports.
   std::size_t memory_bytes() const;
   Energies energies() const;
 

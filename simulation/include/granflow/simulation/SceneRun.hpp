@@ -26,6 +26,15 @@ struct RunOptions {
   double progress_interval_seconds = 5;  // how often `progress` is called
   std::function<void(const Progress&)> progress;
   std::function<void(const std::string&)> warn;  // inaccurate timestep and similar
+  // Checkpoints: the complete run state is written to `checkpoint_path` (atomically) every `checkpoint_every`
+  // steps and when `interrupt` returns true (polled between chunks of at most 1000 steps; e.g. after
+  // SIGTERM); an interrupted run keeps its "<output>.partial" trajectory file for the resume.
+  std::string checkpoint_path;
+  std::int64_t checkpoint_every = 0;
+  double checkpoint_seconds = 0;  // also every this much wall-clock time (0: off)
+  std::function<bool(std::int64_t step)> interrupt;
+  // Continue from a checkpoint of this scene instead of starting: bit for bit the run that wrote it.
+  std::string resume_from;
 };
 
 struct RunSummary {
@@ -36,6 +45,8 @@ struct RunSummary {
   std::size_t removed = 0;       // particles removed below the removal plane
   std::size_t poured = 0;        // particles inserted by pouring
   bool stopped_at_rest = false;  // ended early by stop_when
+  bool interrupted = false;      // stopped by `interrupt` after writing a checkpoint
+  std::size_t checkpoints = 0;
 };
 
 // Throws InputError (unstable timestep: the message says which dt to use) or RuntimeFailure (instability
