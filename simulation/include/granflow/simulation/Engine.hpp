@@ -1,8 +1,19 @@
-// The DEM engine on one rank: velocity-Verlet time stepping of spheres (as LAMMPS fix nve/sphere), gravity
-// along -x, pair contacts through a Verlet neighbour list with skin, smooth planar walls, frozen particles.
+// The DEM engine: velocity-Verlet time stepping of spheres (as LAMMPS fix nve/sphere), gravity along -x, pair
+// contacts through a Verlet neighbour list with skin, smooth planar walls, solid blocks, frozen particles.
 // The contact law is chosen once (Hooke / Hertz, with or without friction history) and compiled into the
 // force loop: no virtual call and no history storage when mu = 0 or k_t = 0.
+//
+// On several MPI ranks the space is cut into a grid of boxes (slabs along x by default, the silo being tall);
+// each rank owns the particles whose centres are in its box and holds ghost copies (position, velocity, spin)
+// of the other ranks' particles within reach. Pairs with a ghost are evaluated on both ranks, each keeping
+// the force on its own particle (LAMMPS's "newton off"): no reverse communication, and both copies of the
+// pair's history evolve identically. Ghosts are refreshed every step; particles migrate to their new owner
+// with their contact histories (keyed by partner id) at neighbour rebuilds, when the cuts also move to
+// balance the particle count (empty ranks allowed). Every member function is collective then: all ranks call
+// it in the same order.
 #pragma once
+
+#include <mpi.h>
 
 #include <array>
 #include <cstdint>
@@ -23,6 +34,18 @@ namespace granflow::simulation {
 
 enum class NormalLaw { Hooke, Hertz };
 
+// How the engine spreads over MPI ranks.
+struct DomainConfig {
+  MPI_Comm comm = MPI_COMM_NULL;     // MPI_COMM_NULL (or a communicator of one rank): serial
+  std::array<int, 3> grid{0, 1, 1};  // ranks along x, y, z; a 0 takes the ranks the others leave
+  // Load balance: every `balance_every` neighbour rebuilds the largest particle count on a rank is compared
+  // with the mean; above `balance_threshold` times the mean the cuts move to the quantiles of the particle
+  // distribution along each decomposed axis (0: never). Particle counts, not timings, so that a run is
+  // reproducible.
+  int balance_every = 10;
+  double balance_threshold = 1.05;
+};
+
 struct EngineConfig {
   NormalLaw law = NormalLaw::Hooke;
   ContactParameters contact;
@@ -38,6 +61,7 @@ struct EngineConfig {
   // Particles are reordered by cell every `reorder_every` neighbour rebuilds, so neighbours sit close in
   // memory (0: never). Reordering changes the order forces are summed in, hence round-off, not the physics.
   int reorder_every = 20;
+  DomainConfig domain;  // not part of a checkpoint's identity: a run may resume on another rank count
 };
 
 // Energies in m g d.
@@ -48,7 +72,8 @@ struct Energies {
 
 class Engine {
  public:
-  // Throws InputError for an impossible configuration (negative stiffness, mu < 0, dt <= 0, ...).
+  // Throws InputError for an impossible configuration (negative stiffness, mu < 0, dt <= 0, ...). On several
+  // ranks every rank passes the same particles; each keeps those in its box.
   Engine(Particles particles, EngineConfig config);
   ~Engine();
   Engine(Engine&&) noexcept;
@@ -56,36 +81,55 @@ class Engine {
 
   // Advances n steps. The first call computes the initial forces without updating contact histories (as
   // LAMMPS's set-up). Throws RuntimeFailure if a particle crosses more than half the skin in one step
-  // (contacts could be missed) or a position becomes non-finite, naming the particle and what to change.
+  // (contacts could be missed) or a position becomes non-finite, naming the particle and what to change; on
+  // several ranks every rank throws the same message.
   void run(std::int64_t n);
 
   // Removes every particle whose centre is below x = plane (the paper removes those below -10 d) and returns
-  // their last state. Contact histories of the others are kept.
+  // their last state (on several ranks: those this rank owned). Contact histories of the others are kept.
   Particles remove_below_x(double plane);
 
-  // Adds particles (pouring). Their ids must be new; contact histories of the others are kept.
+  // Adds particles (pouring). Their ids must be new; contact histories of the others are kept. On several
+  // ranks every rank passes the same particles.
   void add_particles(const Particles& more);
+
+  // Every particle (of every rank) whose centre is inside [lo, hi], in rank order: what a
+  // pour needs to avoid overlaps.
+  Particles gather_in_box(const std::array<double, 3>& lo, const std::array<double, 3>& hi) const;
 
   // Exact state: every array the next step depends on (positions, velocities, spins, forces and torques,
   // neighbour list with contact histories, wall and block histories, counters). An engine restored from a
   // checkpoint continues bit for bit as the one that wrote it. restore() refuses a checkpoint written with
   // another configuration (contact law, dt, walls, ...), naming the difference.
+  // The checkpoint does not depend on the rank count: a run resumes on another one (correctly, not bit for
+  // bit; on the same rank count bit for bit). In parallel save() gathers the state on rank 0, which writes
+  // `out` (the other ranks pass nullptr).
   void save(schema::CheckpointWriter& out) const;
+  void save(schema::CheckpointWriter* out) const;
   static Engine restore(const schema::CheckpointReader& in, EngineConfig config);
 
+  // This rank's particles: the first local_count() entries; on several ranks ghost copies of other ranks'
+  // particles follow them.
   const Particles& particles() const;
-  Particles& mutable_particles();  // for tests and scene set-up; call invalidate() after changing positions
-  void invalidate();               // forces a neighbour rebuild before the next step
+  std::size_t local_count() const;
+  std::size_t global_count() const;  // all ranks
+  Particles& mutable_particles();    // serial only, for tests and scene set-up; call invalidate() afterwards
+  void invalidate();                 // forces a neighbour rebuild before the next step
   const EngineConfig& config() const;
   double time() const;
   std::int64_t step() const;
-  std::size_t contact_count() const;  // touching pairs + wall contacts
+  std::size_t contact_count() const;  // touching pairs + wall contacts, all ranks
   std::size_t neighbor_rebuilds() const;
   std::size_t reorders() const;
+  int rank() const;
+  int ranks() const;
+  std::size_t rebalances() const;
+  // The cut positions along each axis (ranks along the axis + 1 values, the outer ones +-infinity).
+  std::array<std::vector<double>, 3> cuts() const;
   // Bytes held by the engine's arrays (state, neighbour list, histories, cells), for memory-per-particle
   // reports.
   std::size_t memory_bytes() const;
-  Energies energies() const;
+  Energies energies() const;  // all ranks
 
  private:
   struct Impl;
