@@ -57,3 +57,13 @@ add_test(NAME mpi.parallel_write_2_ranks
                  $<TARGET_FILE:test_parallel_write> ${MPIEXEC_POSTFLAGS})
 set_tests_properties(mpi.parallel_write_2_ranks PROPERTIES LABELS mpi TIMEOUT 120 ENVIRONMENT
   "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")
+
+# The DEM engine on 2 ranks against 1 (trajectories to round-off, statistics, balancing, checkpoints).
+add_executable(test_parallel_engine mpi/test_parallel_engine.cpp)
+target_include_directories(test_parallel_engine PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
+target_link_libraries(test_parallel_engine PRIVATE granflow::simulation GTest::gtest fmt::fmt)
+add_test(NAME mpi.parallel_engine_2_ranks
+         COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} 2 --oversubscribe ${MPIEXEC_PREFLAGS}
+                 $<TARGET_FILE:test_parallel_engine> ${MPIEXEC_POSTFLAGS})
+set_tests_properties(mpi.parallel_engine_2_ranks PROPERTIES LABELS mpi TIMEOUT 300 ENVIRONMENT
+  "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")

@@ -11,6 +11,14 @@ enum Exit : int { kOk = 0, kFailure = 1, kUsage = 2, kInvalidInput = 3 };
 
 using Runner = std::function<int()>;
 
+// The MPI job this process belongs to: active when started by mpirun/mpiexec with more than one rank (Open
+// MPI's OMPI_COMM_WORLD_SIZE); otherwise granflow runs serially and never initialises MPI.
+struct MpiJob {
+  bool active = false;
+  int rank = 0, size = 1;
+};
+const MpiJob& mpi_job();
+
 Runner add_info(CLI::App& app);
 Runner add_validate(CLI::App& app);
 Runner add_convert(CLI::App& app);

@@ -31,6 +31,7 @@ Runner add_simulate(CLI::App& app) {
     std::string checkpoint, resume;
     std::int64_t checkpoint_every = 0;
     double checkpoint_minutes = 0;
+    std::vector<int> grid;
   };
   auto o = std::make_shared<Opts>();
   app.add_option("SCENE", o->scene, "scene file (.yaml); see scenes/README.md")
@@ -55,6 +56,11 @@ Runner add_simulate(CLI::App& app) {
                  "continue the run that wrote this checkpoint (same SCENE and OUTPUT): bit for bit the "
                  "uninterrupted run")
       ->check(CLI::ExistingFile);
+  app.add_option("--grid", o->grid,
+                 "MPI ranks along x,y,z (e.g. 2,2,1; 0 = the rest; default: slabs along x). Run under "
+                 "mpirun -n N granflow simulate ...")
+      ->delimiter(',')
+      ->expected(3);
   app.add_option("--dt", o->dt, "override the scene's timestep (tau)")->check(CLI::PositiveNumber);
   app.add_option("--steps", o->steps, "override the scene's number of steps")->check(CLI::NonNegativeNumber);
   app.add_option("--progress", o->progress, "seconds between progress lines")
@@ -63,6 +69,8 @@ Runner add_simulate(CLI::App& app) {
   return [o] {
     const simulation::Scene scene = simulation::load_scene(o->scene);
     if (!o->convergence.empty()) {
+      if (mpi_job().active)
+        throw CLI::ValidationError("--convergence", "runs serially: start it without mpirun");
       const auto dir =
           std::filesystem::temp_directory_path() / ("granflow-convergence-" + std::to_string(::getpid()));
       std::filesystem::create_directories(dir);
@@ -90,6 +98,9 @@ Runner add_simulate(CLI::App& app) {
     ro.checkpoint_every = o->checkpoint_every;
     ro.checkpoint_seconds = 60 * o->checkpoint_minutes;
     ro.resume_from = o->resume;
+    const MpiJob& job = mpi_job();
+    if (job.active) ro.comm = MPI_COMM_WORLD;
+    if (!o->grid.empty()) ro.grid = {o->grid[0], o->grid[1], o->grid[2]};
     stop_requested = 0;
     std::signal(SIGINT, on_signal);
     std::signal(SIGTERM, on_signal);
@@ -101,8 +112,9 @@ Runner add_simulate(CLI::App& app) {
           p.time, p.step, p.total_steps, p.steps_per_second, p.particle_steps_per_second, p.eta_seconds,
           p.particles, p.contacts);
     };
-    spdlog::info("scene '{}': {} particles, {} steps", scene.name, scene.particles.size(),
-                 ro.steps ? *ro.steps : scene.steps);
+    spdlog::info("scene '{}': {} particles, {} steps{}", scene.name, scene.particles.size(),
+                 ro.steps ? *ro.steps : scene.steps,
+                 job.active ? fmt::format(" on {} MPI ranks", job.size) : std::string());
     const auto sum = simulation::run_scene(scene, o->output, ro);
     std::signal(SIGINT, SIG_DFL);
     std::signal(SIGTERM, SIG_DFL);
@@ -117,12 +129,14 @@ Runner add_simulate(CLI::App& app) {
     spdlog::info("{}", sum.advice.summary);
     if (sum.stopped_at_rest) spdlog::info("stopped at rest at t = {:.4g} tau (stop_when)", sum.last.time);
     if (sum.poured || sum.removed) spdlog::info("poured {} particles, removed {}", sum.poured, sum.removed);
-    std::cout << fmt::format(
-        "wrote {} ({} frames). {} steps of {} particles in {:.2f} s: {:.3g} steps/s, {:.3g} "
-        "particle-steps/s; "
-        "{} neighbour rebuilds\n",
-        o->output, sum.frames, sum.last.step, sum.last.particles, sum.last.wall_seconds,
-        sum.last.steps_per_second, sum.last.particle_steps_per_second, sum.neighbor_rebuilds);
+    if (sum.ranks > 1) spdlog::info("{} ranks, {} rebalances", sum.ranks, sum.rebalances);
+    if (job.rank == 0)
+      std::cout << fmt::format(
+          "wrote {} ({} frames). {} steps of {} particles in {:.2f} s: {:.3g} steps/s, {:.3g} "
+          "particle-steps/s; "
+          "{} neighbour rebuilds\n",
+          o->output, sum.frames, sum.last.step, sum.last.particles, sum.last.wall_seconds,
+          sum.last.steps_per_second, sum.last.particle_steps_per_second, sum.neighbor_rebuilds);
     return int{kOk};
   };
 }

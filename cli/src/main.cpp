@@ -2,18 +2,70 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <chrono>
+#include <cstdlib>
 #include <iostream>
 #include <map>
+#include <thread>
+
+#include <mpi.h>
 
 #include "Commands.hpp"
 #include "granflow/schema/Error.hpp"
 #include "granflow/schema/Version.hpp"
+
+namespace granflow::cli {
+namespace {
+MpiJob job;
+}
+const MpiJob& mpi_job() {
+  return job;
+}
+}  // namespace granflow::cli
+
+namespace {
+// A failure on some rank. If every rank failed (the engine and scene loading fail collectively, with the
+// same message), they meet in a barrier, rank 0 reports and all exit with the code. If only some did, the
+// others are inside a collective that will never complete: report from here and abort the whole job
+// (mpirun then stops every rank; checkpoints are written atomically, so the last one stays intact).
+int finish_failure(int code, const std::string& message) {
+  using granflow::cli::mpi_job;
+  if (!mpi_job().active) {
+    spdlog::error("{}", message);
+    return code;
+  }
+  MPI_Request req;
+  MPI_Ibarrier(MPI_COMM_WORLD, &req);
+  int done = 0;
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(5);
+  while (!done && std::chrono::steady_clock::now() < until) {
+    MPI_Test(&req, &done, MPI_STATUS_IGNORE);
+    if (!done) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  if (done) {
+    if (mpi_job().rank == 0) spdlog::error("{}", message);
+    MPI_Finalize();
+    return code;
+  }
+  spdlog::error("rank {} of {} failed alone, aborting the MPI job: {}", mpi_job().rank, mpi_job().size,
+                message);
+  MPI_Abort(MPI_COMM_WORLD, code);
+  return code;
+}
+}  // namespace
 
 int main(int argc, char** argv) {
   using namespace granflow::cli;
   auto log = spdlog::stderr_color_mt("granflow");
   spdlog::set_default_logger(log);
   spdlog::set_pattern("granflow: %^%l%$: %v");
+  if (const char* n = std::getenv("OMPI_COMM_WORLD_SIZE"); n && std::atoi(n) > 1) {
+    MPI_Init(&argc, &argv);
+    auto& j = const_cast<MpiJob&>(mpi_job());
+    j.active = true;
+    MPI_Comm_rank(MPI_COMM_WORLD, &j.rank);
+    MPI_Comm_size(MPI_COMM_WORLD, &j.size);
+  }
 
   CLI::App app{
       "granflow: granular-flow experiments and DEM simulations side by side.\n"
@@ -54,18 +106,18 @@ int main(int argc, char** argv) {
     return kUsage;
   }
   if (quiet) spdlog::set_level(spdlog::level::warn);
+  if (mpi_job().active && mpi_job().rank != 0) spdlog::set_level(spdlog::level::err);  // rank 0 reports
   try {
+    int code = kUsage;
     for (auto& [sub, run] : runners)
-      if (sub->parsed()) return run();
-    return kUsage;
+      if (sub->parsed()) code = run();
+    if (mpi_job().active) MPI_Finalize();
+    return code;
   } catch (const granflow::InputError& e) {
-    spdlog::error("invalid input: {}", e.what());
-    return kInvalidInput;
+    return finish_failure(kInvalidInput, std::string("invalid input: ") + e.what());
   } catch (const CLI::ParseError& e) {  // option combinations checked after parsing
-    spdlog::error("usage: {}", e.what());
-    return kUsage;
+    return finish_failure(kUsage, std::string("usage: ") + e.what());
   } catch (const std::exception& e) {
-    spdlog::error("{}", e.what());
-    return kFailure;
+    return finish_failure(kFailure, e.what());
   }
 }

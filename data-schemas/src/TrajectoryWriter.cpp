@@ -323,8 +323,6 @@ void TrajectoryWriter::close_keep_partial() {
 
 TrajectoryWriter TrajectoryWriter::resume(std::string path, std::size_t frames, WriterOptions options) {
   h5::silence_errors();
-  if (options.comm != MPI_COMM_NULL)
-    throw RuntimeFailure(path + ": resuming a parallel trajectory writer is not supported yet");
   const std::string partial = path + ".partial";
   Metadata meta;
   std::vector<std::uint64_t> offsets;
@@ -351,7 +349,16 @@ TrajectoryWriter TrajectoryWriter::resume(std::string path, std::size_t frames, 
   I.meta = meta;
   I.opt = options;
   I.dxpl = h5::plist(check(H5Pcreate(H5P_DATASET_XFER), "H5Pcreate"));
-  hid_t f = H5Fopen(partial.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+  Handle fapl = h5::plist(check(H5Pcreate(H5P_FILE_ACCESS), "H5Pcreate"));
+  if (I.opt.comm != MPI_COMM_NULL) {  // every rank has read the file above; now open it together
+    MPI_Comm_rank(I.opt.comm, &I.rank);
+    MPI_Comm_size(I.opt.comm, &I.size);
+    I.parallel = true;
+    MPI_Barrier(I.opt.comm);
+    check(H5Pset_fapl_mpio(fapl.get(), I.opt.comm, MPI_INFO_NULL), "H5Pset_fapl_mpio");
+    check(H5Pset_dxpl_mpio(I.dxpl.get(), H5FD_MPIO_COLLECTIVE), "H5Pset_dxpl_mpio");
+  }
+  hid_t f = H5Fopen(partial.c_str(), H5F_ACC_RDWR, fapl.get());
   if (f < 0)
     throw InputError(partial, "(file)", "cannot be opened for writing: " + h5::error_stack(),
                      "a writable file");

@@ -126,7 +126,7 @@ double settle(Engine& engine, double ke_per_particle, double max_time) {
     engine.run(1000);
     const auto e = engine.energies();
     ke = (e.translational + e.rotational) /
-         static_cast<double>(std::max<std::size_t>(engine.particles().size(), 1));
+         static_cast<double>(std::max<std::size_t>(engine.global_count(), 1));
   } while (ke > ke_per_particle && engine.time() < t_end);
   return ke;
 }

@@ -22,7 +22,7 @@ schema::Frame snapshot(const Engine& e, const OutputSpec& out) {
   schema::Frame f;
   f.time = e.time();
   f.index = e.step();
-  for (std::size_t i = 0; i < p.size(); ++i) {
+  for (std::size_t i = 0; i < e.local_count(); ++i) {  // this rank's particles (ghosts follow them)
     if (out.region && !out.region->contains(p.x[i], p.y[i], p.z[i])) continue;
     f.id.push_back(p.id[i]);
     f.position.insert(f.position.end(), {p.x[i], p.y[i], p.z[i]});
@@ -54,6 +54,12 @@ void append_removed(schema::Frame& f, const Particles& gone, const OutputSpec& o
 RunSummary run_scene(const Scene& scene, const std::string& output_path, const RunOptions& opt) {
   EngineConfig cfg = scene.engine;
   if (opt.dt) cfg.dt = *opt.dt;
+  cfg.domain.comm = opt.comm;
+  cfg.domain.grid = opt.grid;
+  int rank = 0, ranks = 1;
+  if (opt.comm != MPI_COMM_NULL) MPI_Comm_rank(opt.comm, &rank), MPI_Comm_size(opt.comm, &ranks);
+  const bool parallel = ranks > 1;
+  const MPI_Comm comm = parallel ? opt.comm : MPI_COMM_NULL;
   const std::int64_t total = opt.steps ? *opt.steps : scene.steps;
   RunSummary summary;
   {  // the stiffest contact includes the smallest particle still to be poured
@@ -67,7 +73,7 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
         fmt::format("{} tau is unstable (omega dt = {:.3g})", cfg.dt, summary.advice.omega_dt),
         fmt::format("dt well below t_c/pi = {:.3g} tau for this contact law; recommended {:.3g} tau",
                     summary.advice.contact_time / 3.14159, summary.advice.recommended_dt));
-  if (!summary.advice.accurate && opt.warn)
+  if (!summary.advice.accurate && opt.warn && rank == 0)
     opt.warn(
         fmt::format("timestep {} tau > t_c/30 = {:.3g} tau: contacts are resolved by fewer than 30 steps; "
                     "recommended {:.3g} tau",
@@ -93,6 +99,7 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
   m.inputs = {scene.path};
   schema::WriterOptions wo;
   wo.deflate_level = scene.output.compression;
+  wo.comm = comm;
   schema::TrajectoryWriter writer =
       resume ? schema::TrajectoryWriter::resume(
                    output_path, static_cast<std::size_t>(resume->scalar_int("run_frames")), wo)
@@ -108,7 +115,7 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     p.time = engine.time();
     p.wall_seconds = std::chrono::duration<double>(clock::now() - t0).count();
     p.steps_per_second = p.wall_seconds > 0 ? static_cast<double>(p.step) / p.wall_seconds : 0;
-    p.particles = engine.particles().size();
+    p.particles = engine.global_count();
     p.particle_steps_per_second = p.steps_per_second * static_cast<double>(p.particles);
     p.eta_seconds = p.steps_per_second > 0 ? static_cast<double>(total - p.step) / p.steps_per_second : 0;
     p.contacts = engine.contact_count();
@@ -127,39 +134,99 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     poured = resume->scalar_int("run_poured");
     next_id = resume->scalar_int("run_next_id");
     std::istringstream(resume->text("run_pour_rng")) >> pour_rng;
-    removed.id = resume->int64s("run_removed_id");
-    removed.x = resume->doubles("run_removed_x"), removed.y = resume->doubles("run_removed_y");
-    removed.z = resume->doubles("run_removed_z");
-    removed.vx = resume->doubles("run_removed_vx"), removed.vy = resume->doubles("run_removed_vy");
-    removed.vz = resume->doubles("run_removed_vz");
-    removed.wx = resume->doubles("run_removed_wx"), removed.wy = resume->doubles("run_removed_wy");
-    removed.wz = resume->doubles("run_removed_wz");
-    removed.radius = resume->doubles("run_removed_radius");
+    Particles all;
+    all.id = resume->int64s("run_removed_id");
+    all.x = resume->doubles("run_removed_x"), all.y = resume->doubles("run_removed_y");
+    all.z = resume->doubles("run_removed_z");
+    all.vx = resume->doubles("run_removed_vx"), all.vy = resume->doubles("run_removed_vy");
+    all.vz = resume->doubles("run_removed_vz");
+    all.wx = resume->doubles("run_removed_wx"), all.wy = resume->doubles("run_removed_wy");
+    all.wz = resume->doubles("run_removed_wz");
+    all.radius = resume->doubles("run_removed_radius");
+    // Removed particles not yet written go back to the rank that removed them (same rank count), else to
+    // rank 0: they only fill the next snapshot's removed rows.
+    const std::vector<std::int64_t> counts = resume->int64s("run_removed_rank_counts");
+    std::size_t first = 0, count = rank == 0 ? all.id.size() : 0;
+    if (static_cast<int>(counts.size()) == ranks) {
+      first = 0;
+      for (int r = 0; r < rank; ++r) first += static_cast<std::size_t>(counts[static_cast<std::size_t>(r)]);
+      count = static_cast<std::size_t>(counts[static_cast<std::size_t>(rank)]);
+    }
+    for (std::size_t k = first; k < first + count && k < all.id.size(); ++k) {
+      removed.add(all.id[k], all.x[k], all.y[k], all.z[k], 2 * all.radius[k]);
+      const std::size_t i = removed.size() - 1;
+      removed.vx[i] = all.vx[k], removed.vy[i] = all.vy[k], removed.vz[i] = all.vz[k];
+      removed.wx[i] = all.wx[k], removed.wy[i] = all.wy[k], removed.wz[i] = all.wz[k];
+    }
     summary.removed = static_cast<std::size_t>(resume->scalar_int("run_removed_total"));
   }
+  const std::size_t removed_at_start = summary.removed;
+  std::uint64_t removed_local = 0;  // removed on this rank since the start (or resume)
+  // Concatenation of every rank's vector on rank 0.
+  auto gather = [&](const std::vector<double>& v) {
+    if (!parallel) return v;
+    int n = static_cast<int>(v.size());
+    std::vector<int> c(static_cast<std::size_t>(ranks)), d(static_cast<std::size_t>(ranks));
+    MPI_Gather(&n, 1, MPI_INT, c.data(), 1, MPI_INT, 0, comm);
+    int total = 0;
+    for (int r = 0; r < ranks; ++r)
+      d[static_cast<std::size_t>(r)] = total, total += c[static_cast<std::size_t>(r)];
+    std::vector<double> all(rank == 0 ? static_cast<std::size_t>(total) : 0);
+    MPI_Gatherv(v.data(), n, MPI_DOUBLE, all.data(), c.data(), d.data(), MPI_DOUBLE, 0, comm);
+    return all;
+  };
+  auto gather_ids = [&](const std::vector<std::int64_t>& v) {
+    std::vector<double> b(v.size());
+    for (std::size_t k = 0; k < v.size(); ++k) b[k] = static_cast<double>(v[k]);  // ids < 2^53
+    std::vector<double> all = gather(b);
+    return std::vector<std::int64_t>(all.begin(), all.end());
+  };
+  // Rank 0's decision, for everyone (wall-clock based choices must agree).
+  auto agree = [&](bool mine, MPI_Op op) {
+    int v = mine ? 1 : 0;
+    if (parallel) MPI_Allreduce(MPI_IN_PLACE, &v, 1, MPI_INT, op, comm);
+    return v != 0;
+  };
+  auto removed_total = [&] {  // collective
+    std::uint64_t r = removed_local;
+    if (parallel) MPI_Allreduce(MPI_IN_PLACE, &r, 1, MPI_UINT64_T, MPI_SUM, comm);
+    return removed_at_start + r;
+  };
   auto save_checkpoint = [&] {
     writer.flush();
-    schema::CheckpointWriter ck(opt.checkpoint_path, "granflow simulate");
-    engine.save(ck);
-    ck.text("run_scene", scene.text);
-    ck.scalar("run_frames", static_cast<std::int64_t>(writer.frame_count()));
-    ck.scalar("run_poured", poured);
-    ck.scalar("run_next_id", next_id);
+    // Collective gathers first; then rank 0 writes (the file is renamed into place when complete).
+    const std::vector<std::int64_t> removed_id = gather_ids(removed.id);
+    const std::vector<std::int64_t> removed_counts =
+        gather_ids(std::vector<std::int64_t>{static_cast<std::int64_t>(removed.size())});
+    std::vector<std::vector<double>> rv;
+    for (const auto* v : {&removed.x, &removed.y, &removed.z, &removed.vx, &removed.vy, &removed.vz,
+                          &removed.wx, &removed.wy, &removed.wz, &removed.radius})
+      rv.push_back(gather(*v));
+    const std::uint64_t removed_sum = removed_total();
+    std::optional<schema::CheckpointWriter> ck;
+    if (rank == 0) ck.emplace(opt.checkpoint_path, "granflow simulate");
+    engine.save(ck ? &*ck : nullptr);
+    if (rank != 0) {
+      ++summary.checkpoints;
+      return;
+    }
+    ck->text("run_scene", scene.text);
+    ck->scalar("run_frames", static_cast<std::int64_t>(writer.frame_count()));
+    ck->scalar("run_poured", poured);
+    ck->scalar("run_next_id", next_id);
     std::ostringstream rng;
     rng << pour_rng;
-    ck.text("run_pour_rng", rng.str());
-    ck.put("run_removed_id", removed.id);
-    ck.put("run_removed_x", removed.x), ck.put("run_removed_y", removed.y),
-        ck.put("run_removed_z", removed.z);
-    ck.put("run_removed_vx", removed.vx), ck.put("run_removed_vy", removed.vy),
-        ck.put("run_removed_vz", removed.vz);
-    ck.put("run_removed_wx", removed.wx), ck.put("run_removed_wy", removed.wy),
-        ck.put("run_removed_wz", removed.wz);
-    ck.put("run_removed_radius", removed.radius);
-    ck.scalar("run_removed_total", static_cast<std::int64_t>(summary.removed));
-    ck.commit();
+    ck->text("run_pour_rng", rng.str());
+    ck->put("run_removed_id", removed_id);
+    ck->put("run_removed_rank_counts", removed_counts);
+    const char* names[] = {"x", "y", "z", "vx", "vy", "vz", "wx", "wy", "wz", "radius"};
+    for (std::size_t k = 0; k < rv.size(); ++k) ck->put(std::string("run_removed_") + names[k], rv[k]);
+    ck->scalar("run_removed_total", static_cast<std::int64_t>(removed_sum));
+    ck->commit();
     ++summary.checkpoints;
   };
+  double reach = scene.pour ? scene.pour->dmax : 0;  // the largest radius that can reach into the pour region
+  for (double r : scene.particles.radius) reach = std::max(reach, r);
   const bool checkpointing = !opt.checkpoint_path.empty();
   auto last_checkpoint = clock::now();
   auto pour = [&] {
@@ -167,8 +234,14 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     const auto target = std::min<std::int64_t>(
         ps.count, static_cast<std::int64_t>(std::floor(ps.rate * engine.time() + 1e-9)));
     if (target <= poured) return;
+    // Only particles reaching into the region can overlap a new one: gathered from every rank, so that every
+    // rank draws the same batch (and keeps the part in its own box).
+    std::array<double, 3> lo = ps.region.lo, hi = ps.region.hi;
+    for (int a = 0; a < 3; ++a)
+      lo[static_cast<std::size_t>(a)] -= reach, hi[static_cast<std::size_t>(a)] += reach;
+    const Particles near = engine.gather_in_box(lo, hi);
     Particles batch = random_insert(ps.region, static_cast<std::size_t>(target - poured), ps.dmin, ps.dmax,
-                                    pour_rng, engine.particles(), next_id);
+                                    pour_rng, near, next_id);
     for (std::size_t i = 0; i < batch.size(); ++i)
       batch.vx[i] = ps.velocity[0], batch.vy[i] = ps.velocity[1], batch.vz[i] = ps.velocity[2];
     engine.add_particles(batch);
@@ -192,12 +265,12 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
         removed.vx[k] = gone.vx[i], removed.vy[k] = gone.vy[i], removed.vz[k] = gone.vz[i];
         removed.wx[k] = gone.wx[i], removed.wy[k] = gone.wy[i], removed.wz[k] = gone.wz[i];
       }
-      summary.removed += gone.size();
+      removed_local += gone.size();
     }
     bool at_rest = false;
     if (scene.stop_below_ke && engine.step() % 1000 == 0 && !(scene.pour && poured < scene.pour->count)) {
       const auto en = engine.energies();
-      const double n = static_cast<double>(std::max<std::size_t>(engine.particles().size(), 1));
+      const double n = static_cast<double>(std::max<std::size_t>(engine.global_count(), 1));
       at_rest = (en.translational + en.rotational) / n < *scene.stop_below_ke;
     }
     if (engine.step() % every == 0 || engine.step() == total || at_rest) {
@@ -210,31 +283,43 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
       summary.stopped_at_rest = true;
       break;
     }
+    const bool clock_due = agree(
+        rank == 0 && opt.checkpoint_seconds > 0 &&
+            std::chrono::duration<double>(clock::now() - last_checkpoint).count() >= opt.checkpoint_seconds,
+        MPI_MAX);
     if (checkpointing && engine.step() < total &&
-        ((opt.checkpoint_every > 0 && engine.step() % opt.checkpoint_every == 0) ||
-         (opt.checkpoint_seconds > 0 &&
-          std::chrono::duration<double>(clock::now() - last_checkpoint).count() >= opt.checkpoint_seconds))) {
+        ((opt.checkpoint_every > 0 && engine.step() % opt.checkpoint_every == 0) || clock_due)) {
       save_checkpoint();
       last_checkpoint = clock::now();
     }
-    if (opt.interrupt && engine.step() < total && opt.interrupt(engine.step())) {
+    const bool stop = agree(opt.interrupt && engine.step() < total && opt.interrupt(engine.step()), MPI_MAX);
+    if (stop) {
       if (checkpointing && !(opt.checkpoint_every > 0 && engine.step() % opt.checkpoint_every == 0))
         save_checkpoint();
       writer.close_keep_partial();
       summary.interrupted = true;
+      summary.removed = removed_total();
+      summary.ranks = ranks;
+      summary.rebalances = engine.rebalances();
       summary.last = progress();
       summary.frames = writer.frame_count();
       summary.neighbor_rebuilds = engine.neighbor_rebuilds();
       summary.poured = static_cast<std::size_t>(poured);
       return summary;
     }
-    if (opt.progress &&
-        std::chrono::duration<double>(clock::now() - last_report).count() >= opt.progress_interval_seconds) {
+    if (agree(rank == 0 && opt.progress &&
+                  std::chrono::duration<double>(clock::now() - last_report).count() >=
+                      opt.progress_interval_seconds,
+              MPI_MAX)) {
       last_report = clock::now();
-      opt.progress(progress());
+      const Progress pr = progress();  // collective
+      if (rank == 0 && opt.progress) opt.progress(pr);
     }
   }
   writer.finish();
+  summary.removed = removed_total();
+  summary.ranks = ranks;
+  summary.rebalances = engine.rebalances();
   summary.last = progress();
   summary.frames = writer.frame_count();
   summary.neighbor_rebuilds = engine.neighbor_rebuilds();

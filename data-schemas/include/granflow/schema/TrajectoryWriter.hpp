@@ -30,7 +30,8 @@ class TrajectoryWriter {
   TrajectoryWriter(TrajectoryWriter&&) noexcept;
 
   // Continues an interrupted run's "<path>.partial" after its first `frames` frames (at most the frames it
-  // had committed): later frames are discarded, appending resumes there. Serial writers only (for now).
+  // had committed): later frames are discarded, appending resumes there. In parallel every rank of
+  // options.comm calls it (collective), whatever the rank count of the run that wrote the frames.
   static TrajectoryWriter resume(std::string path, std::size_t frames, WriterOptions options = {});
 
   // Closes the file but keeps "<path>.partial" (an interrupted run that will be resumed from a checkpoint).

@@ -2,6 +2,7 @@
 // trajectory file (schema v1) and reports progress and throughput.
 #pragma once
 
+#include <array>
 #include <functional>
 #include <optional>
 #include <string>
@@ -33,8 +34,15 @@ struct RunOptions {
   std::int64_t checkpoint_every = 0;
   double checkpoint_seconds = 0;  // also every this much wall-clock time (0: off)
   std::function<bool(std::int64_t step)> interrupt;
-  // Continue from a checkpoint of this scene instead of starting: bit for bit the run that wrote it.
+  // Continue from a checkpoint of this scene instead of starting: bit for bit the run that wrote it (on the
+  // same rank count; on another one the same physics, not the same round-off).
   std::string resume_from;
+  // MPI: every rank of `comm` calls run_scene with the same scene and options (collective); the engine cuts
+  // the space over the ranks (EngineConfig::domain) and every rank writes its own rows of each snapshot into
+  // the one trajectory file. Only rank 0 calls `progress` and `warn`; `interrupt` is polled on every rank
+  // and acted on when any rank asks.
+  MPI_Comm comm = MPI_COMM_NULL;
+  std::array<int, 3> grid{0, 1, 1};  // ranks along x, y, z (0: the rest)
 };
 
 struct RunSummary {
@@ -47,6 +55,8 @@ struct RunSummary {
   bool stopped_at_rest = false;  // ended early by stop_when
   bool interrupted = false;      // stopped by `interrupt` after writing a checkpoint
   std::size_t checkpoints = 0;
+  int ranks = 1;
+  std::size_t rebalances = 0;
 };
 
 // Throws InputError (unstable timestep: the message says which dt to use) or RuntimeFailure (instability
