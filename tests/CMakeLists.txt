@@ -67,3 +67,10 @@ add_test(NAME mpi.parallel_engine_2_ranks
                  $<TARGET_FILE:test_parallel_engine> ${MPIEXEC_POSTFLAGS})
 set_tests_properties(mpi.parallel_engine_2_ranks PROPERTIES LABELS mpi TIMEOUT 300 ENVIRONMENT
   "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")
+
+# granflow simulate under mpirun: 1 vs 2 ranks, SIGTERM/SIGKILL and resume on 2 and 1 ranks, a failing rank.
+add_test(NAME mpi.cli_simulate_2_ranks
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/mpi/test_cli_mpi.sh $<TARGET_FILE:granflow> ${MPIEXEC_EXECUTABLE}
+                 ${GRANFLOW_PYTHON})
+set_tests_properties(mpi.cli_simulate_2_ranks PROPERTIES LABELS mpi TIMEOUT 600 ENVIRONMENT
+  "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")

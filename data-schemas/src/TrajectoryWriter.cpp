@@ -65,6 +65,20 @@ Handle create_column(hid_t file, const char* path, hid_t file_type, hid_t mem_ty
 
 }  // namespace
 
+namespace {
+// Metadata stays in the cache until an explicit flush (no evictions, so no half-updated index on disk).
+void crash_safe_access(hid_t fapl) {
+  H5AC_cache_config_t mdc;
+  mdc.version = H5AC__CURR_CACHE_CONFIG_VERSION;
+  check(H5Pget_mdc_config(fapl, &mdc), "H5Pget_mdc_config");
+  mdc.incr_mode = H5C_incr__off;
+  mdc.flash_incr_mode = H5C_flash_incr__off;
+  mdc.decr_mode = H5C_decr__off;
+  mdc.evictions_enabled = false;
+  check(H5Pset_mdc_config(fapl, &mdc), "H5Pset_mdc_config");
+}
+}  // namespace
+
 struct TrajectoryWriter::Impl {
   std::string path, partial;
   Metadata meta;
@@ -128,6 +142,14 @@ TrajectoryWriter::TrajectoryWriter(std::string path, Metadata metadata, WriterOp
   Handle fapl = h5::plist(check(H5Pcreate(H5P_FILE_ACCESS), "H5Pcreate"));
   // HDF5 1.8 format or later: attributes larger than 64 KiB (a long scene configuration) are allowed.
   check(H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V18, H5F_LIBVER_LATEST), "H5Pset_libver_bounds");
+  Handle fcpl = h5::plist(check(H5Pcreate(H5P_FILE_CREATE), "H5Pcreate"));
+  if (I.opt.crash_safe) {
+    I.opt.deflate_level = 0;
+    crash_safe_access(fapl.get());
+    // Aggregators only, no free-space manager: space freed in a session is never handed out again.
+    check(H5Pset_file_space_strategy(fcpl.get(), H5F_FSPACE_STRATEGY_AGGR, 0, 1),
+          "H5Pset_file_space_strategy");
+  }
   I.dxpl = h5::plist(check(H5Pcreate(H5P_DATASET_XFER), "H5Pcreate"));
   if (I.opt.comm != MPI_COMM_NULL) {
     MPI_Comm_rank(I.opt.comm, &I.rank);
@@ -136,7 +158,7 @@ TrajectoryWriter::TrajectoryWriter(std::string path, Metadata metadata, WriterOp
     check(H5Pset_fapl_mpio(fapl.get(), I.opt.comm, MPI_INFO_NULL), "H5Pset_fapl_mpio");
     check(H5Pset_dxpl_mpio(I.dxpl.get(), H5FD_MPIO_COLLECTIVE), "H5Pset_dxpl_mpio");
   }
-  hid_t f = H5Fcreate(I.partial.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.get());
+  hid_t f = H5Fcreate(I.partial.c_str(), H5F_ACC_TRUNC, fcpl.get(), fapl.get());
   if (f < 0)
     throw InputError(I.partial, "(output)", "cannot be created: " + h5::error_stack(),
                      "a writable path in an existing directory");
@@ -350,6 +372,10 @@ TrajectoryWriter TrajectoryWriter::resume(std::string path, std::size_t frames, 
   I.opt = options;
   I.dxpl = h5::plist(check(H5Pcreate(H5P_DATASET_XFER), "H5Pcreate"));
   Handle fapl = h5::plist(check(H5Pcreate(H5P_FILE_ACCESS), "H5Pcreate"));
+  if (I.opt.crash_safe) {  // the file keeps the space strategy it was created with
+    I.opt.deflate_level = 0;
+    crash_safe_access(fapl.get());
+  }
   if (I.opt.comm != MPI_COMM_NULL) {  // every rank has read the file above; now open it together
     MPI_Comm_rank(I.opt.comm, &I.rank);
     MPI_Comm_size(I.opt.comm, &I.size);

@@ -100,6 +100,13 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
   schema::WriterOptions wo;
   wo.deflate_level = scene.output.compression;
   wo.comm = comm;
+  // Periodic checkpoints promise that a killed run resumes: the trajectory file must survive a kill between
+  // checkpoints (WriterOptions::crash_safe, which writes uncompressed).
+  wo.crash_safe = !opt.checkpoint_path.empty() && (opt.checkpoint_every > 0 || opt.checkpoint_seconds > 0);
+  if (wo.crash_safe && scene.output.compression > 0 && opt.warn && rank == 0 && !resume)
+    opt.warn(
+        "periodic checkpoints: snapshots are written uncompressed so that a killed run's file stays "
+        "valid (output.compression ignored; compress the finished file with h5repack if needed)");
   schema::TrajectoryWriter writer =
       resume ? schema::TrajectoryWriter::resume(
                    output_path, static_cast<std::size_t>(resume->scalar_int("run_frames")), wo)
