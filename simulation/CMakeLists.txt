@@ -12,3 +12,4 @@ add_library(granflow_simulation
 add_library(granflow::simulation ALIAS granflow_simulation)
 target_include_directories(granflow_simulation PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(granflow_simulation PUBLIC granflow::schema PRIVATE fmt::fmt yaml-cpp)
+target_compile_options(granflow_simulation PRIVATE -fno-math-errno)  # sqrt without errno: one sqrtsd, no library call

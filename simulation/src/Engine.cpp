@@ -812,37 +812,63 @@ void Engine::Impl::forces(bool update_history) {
   double dummy[3] = {0, 0, 0};
 
   // Pairs. A partner j >= n is a ghost: its force is computed here for our particle only (its owner computes
-  // the mirrored pair for its own), so what is added to ghost slots is never used.
-  for (std::size_t i = 0; i < n; ++i) {
-    const double ri = p.radius[i], mi = p.mass[i];
-    for (std::uint32_t e = nl_offset[i]; e < nl_offset[i + 1]; ++e) {
-      const std::uint32_t j = nl_j[e];
-      in.del[0] = p.x[i] - p.x[j], in.del[1] = p.y[i] - p.y[j], in.del[2] = p.z[i] - p.z[j];
-      in.rsq = in.del[0] * in.del[0] + in.del[1] * in.del[1] + in.del[2] * in.del[2];
-      in.radsum = ri + p.radius[j];
-      if (in.rsq >= in.radsum * in.radsum) {
-        if (nl_touch[e]) {  // the contact just ended: its history ends with it (no write for pairs apart)
-          nl_touch[e] = 0;
-          if constexpr (kFriction) nl_shear[3 * e] = nl_shear[3 * e + 1] = nl_shear[3 * e + 2] = 0.0;
+  // the mirrored pair for its own), so what is added to ghost slots is never used. Raw pointers, declared
+  // non-aliasing, so the compiler keeps them in registers across the history stores.
+  {
+    const double* __restrict X = p.x.data();
+    const double* __restrict Y = p.y.data();
+    const double* __restrict Z = p.z.data();
+    const double* __restrict VX = p.vx.data();
+    const double* __restrict VY = p.vy.data();
+    const double* __restrict VZ = p.vz.data();
+    const double* __restrict WX = p.wx.data();
+    const double* __restrict WY = p.wy.data();
+    const double* __restrict WZ = p.wz.data();
+    const double* __restrict R = p.radius.data();
+    const double* __restrict M = p.mass.data();
+    const std::uint8_t* __restrict FROZEN = p.frozen.data();
+    double* __restrict FX = p.fx.data();
+    double* __restrict FY = p.fy.data();
+    double* __restrict FZ = p.fz.data();
+    double* __restrict TX = p.tx.data();
+    double* __restrict TY = p.ty.data();
+    double* __restrict TZ = p.tz.data();
+    const std::uint32_t* __restrict OFF = nl_offset.data();
+    const std::uint32_t* __restrict J = nl_j.data();
+    std::uint8_t* __restrict TOUCH = nl_touch.data();
+    double* __restrict SHEAR = kFriction ? nl_shear.data() : nullptr;
+    for (std::size_t i = 0; i < n; ++i) {
+      const double xi = X[i], yi = Y[i], zi = Z[i], ri = R[i], mi = M[i];
+      const bool frozen_i = FROZEN[i] != 0;
+      for (std::uint32_t e = OFF[i]; e < OFF[i + 1]; ++e) {
+        const std::uint32_t j = J[e];
+        in.del[0] = xi - X[j], in.del[1] = yi - Y[j], in.del[2] = zi - Z[j];
+        in.rsq = in.del[0] * in.del[0] + in.del[1] * in.del[1] + in.del[2] * in.del[2];
+        in.radsum = ri + R[j];
+        if (in.rsq >= in.radsum * in.radsum) {
+          if (TOUCH[e]) {  // the contact just ended: its history ends with it (no write for pairs apart)
+            TOUCH[e] = 0;
+            if constexpr (kFriction) SHEAR[3 * e] = SHEAR[3 * e + 1] = SHEAR[3 * e + 2] = 0.0;
+          }
+          continue;
         }
-        continue;
-      }
-      nl_touch[e] = 1;
-      touching2 += j < n ? 2 : 1;
-      const double mj = p.mass[j];
-      in.meff = p.frozen[i] ? mj : p.frozen[j] ? mi : mi * mj / (mi + mj);
-      in.vr[0] = p.vx[i] - p.vx[j], in.vr[1] = p.vy[i] - p.vy[j], in.vr[2] = p.vz[i] - p.vz[j];
-      const double rinv = 1.0 / std::sqrt(std::max(in.rsq, 1e-300));
-      const double rj = p.radius[j];
-      in.wr[0] = (ri * p.wx[i] + rj * p.wx[j]) * rinv;
-      in.wr[1] = (ri * p.wy[i] + rj * p.wy[j]) * rinv;
-      in.wr[2] = (ri * p.wz[i] + rj * p.wz[j]) * rinv;
-      evaluate_contact<Normal, kFriction>(k, in, kFriction ? &nl_shear[3 * e] : dummy, out);
-      p.fx[i] += out.force[0], p.fy[i] += out.force[1], p.fz[i] += out.force[2];
-      p.fx[j] -= out.force[0], p.fy[j] -= out.force[1], p.fz[j] -= out.force[2];
-      if constexpr (kFriction) {
-        p.tx[i] -= ri * out.tor[0], p.ty[i] -= ri * out.tor[1], p.tz[i] -= ri * out.tor[2];
-        p.tx[j] -= rj * out.tor[0], p.ty[j] -= rj * out.tor[1], p.tz[j] -= rj * out.tor[2];
+        TOUCH[e] = 1;
+        touching2 += j < n ? 2 : 1;
+        const double mj = M[j];
+        in.meff = frozen_i ? mj : FROZEN[j] ? mi : mi * mj / (mi + mj);
+        in.vr[0] = VX[i] - VX[j], in.vr[1] = VY[i] - VY[j], in.vr[2] = VZ[i] - VZ[j];
+        const double rj = R[j];
+        in.wsum[0] = ri * WX[i] + rj * WX[j];
+        in.wsum[1] = ri * WY[i] + rj * WY[j];
+        in.wsum[2] = ri * WZ[i] + rj * WZ[j];
+        evaluate_contact<Normal, kFriction>(k, in, kFriction ? &SHEAR[3 * e] : dummy, out);
+        // Summed straight into memory in list order, as LAMMPS and the reference engine do.
+        FX[i] += out.force[0], FY[i] += out.force[1], FZ[i] += out.force[2];
+        FX[j] -= out.force[0], FY[j] -= out.force[1], FZ[j] -= out.force[2];
+        if constexpr (kFriction) {
+          TX[i] -= ri * out.tor[0], TY[i] -= ri * out.tor[1], TZ[i] -= ri * out.tor[2];
+          TX[j] -= rj * out.tor[0], TY[j] -= rj * out.tor[1], TZ[j] -= rj * out.tor[2];
+        }
       }
     }
   }
@@ -867,8 +893,7 @@ void Engine::Impl::forces(bool update_history) {
       in.radsum = ri;
       in.meff = p.mass[i];
       in.vr[0] = p.vx[i], in.vr[1] = p.vy[i], in.vr[2] = p.vz[i];
-      const double rinv = 1.0 / std::max(std::fabs(dist), 1e-300);
-      in.wr[0] = ri * p.wx[i] * rinv, in.wr[1] = ri * p.wy[i] * rinv, in.wr[2] = ri * p.wz[i] * rinv;
+      in.wsum[0] = ri * p.wx[i], in.wsum[1] = ri * p.wy[i], in.wsum[2] = ri * p.wz[i];
       evaluate_contact<Normal, kFriction>(k, in, shear, out);
       p.fx[i] += out.force[0], p.fy[i] += out.force[1], p.fz[i] += out.force[2];
       if constexpr (kFriction)
@@ -916,8 +941,7 @@ void Engine::Impl::forces(bool update_history) {
       in.rsq = rsq;
       in.meff = p.mass[i];
       in.vr[0] = p.vx[i], in.vr[1] = p.vy[i], in.vr[2] = p.vz[i];
-      const double rinv = 1.0 / std::sqrt(std::max(rsq, 1e-300));
-      in.wr[0] = ri * p.wx[i] * rinv, in.wr[1] = ri * p.wy[i] * rinv, in.wr[2] = ri * p.wz[i] * rinv;
+      in.wsum[0] = ri * p.wx[i], in.wsum[1] = ri * p.wy[i], in.wsum[2] = ri * p.wz[i];
       evaluate_contact<Normal, kFriction>(k, in, shear, out);
       p.fx[i] += out.force[0], p.fy[i] += out.force[1], p.fz[i] += out.force[2];
       if constexpr (kFriction)

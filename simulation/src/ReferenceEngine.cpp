@@ -32,13 +32,12 @@ void ReferenceEngine::forces(bool update_history) {
         pair_shear_.erase(key);  // the history lives exactly as long as the contact
         continue;
       }
-      const double mi = p_.mass[i], mj = p_.mass[j], r = std::sqrt(in.rsq);
+      const double mi = p_.mass[i], mj = p_.mass[j];
       in.meff = p_.frozen[i] ? mj : p_.frozen[j] ? mi : mi * mj / (mi + mj);
       in.vr[0] = p_.vx[i] - p_.vx[j], in.vr[1] = p_.vy[i] - p_.vy[j], in.vr[2] = p_.vz[i] - p_.vz[j];
-      const double rinv = 1.0 / r;  // written as the fast loop does, so both round identically
-      in.wr[0] = (p_.radius[i] * p_.wx[i] + p_.radius[j] * p_.wx[j]) * rinv;
-      in.wr[1] = (p_.radius[i] * p_.wy[i] + p_.radius[j] * p_.wy[j]) * rinv;
-      in.wr[2] = (p_.radius[i] * p_.wz[i] + p_.radius[j] * p_.wz[j]) * rinv;
+      in.wsum[0] = p_.radius[i] * p_.wx[i] + p_.radius[j] * p_.wx[j];
+      in.wsum[1] = p_.radius[i] * p_.wy[i] + p_.radius[j] * p_.wy[j];
+      in.wsum[2] = p_.radius[i] * p_.wz[i] + p_.radius[j] * p_.wz[j];
       in.dt = c_.dt;
       in.update_history = update_history;
       auto& shear = pair_shear_[key];  // zero-initialised when the contact is new
@@ -68,9 +67,8 @@ void ReferenceEngine::forces(bool update_history) {
       in.radsum = p_.radius[i];
       in.meff = p_.mass[i];
       in.vr[0] = p_.vx[i], in.vr[1] = p_.vy[i], in.vr[2] = p_.vz[i];
-      const double rinv = 1.0 / dist;
-      in.wr[0] = p_.radius[i] * p_.wx[i] * rinv, in.wr[1] = p_.radius[i] * p_.wy[i] * rinv;
-      in.wr[2] = p_.radius[i] * p_.wz[i] * rinv;
+      in.wsum[0] = p_.radius[i] * p_.wx[i], in.wsum[1] = p_.radius[i] * p_.wy[i];
+      in.wsum[2] = p_.radius[i] * p_.wz[i];
       in.dt = c_.dt;
       in.update_history = update_history;
       auto& shear = wall_shear_[key];

@@ -49,14 +49,14 @@ struct ContactParameters {
 };
 
 // What one contact evaluation needs and gives. del = x_i - x_j (or particle minus its projection on a wall),
-// vr = v_i - v_j, wr = (r_i w_i + r_j w_j) / |del| (the rotational part of the contact-point velocity, before
-// the cross product), radsum = r_i + r_j (or r_i for a wall).
+// vr = v_i - v_j, wsum = r_i w_i + r_j w_j (r_i w_i for a wall; divided by |del| inside, as LAMMPS's wr: the
+// rotational part of the contact-point velocity before the cross product), radsum = r_i + r_j (or r_i).
 struct ContactInput {
   double del[3];
   double rsq;
   double radsum;
   double vr[3];
-  double wr[3];
+  double wsum[3];
   double meff;
   double dt;
   bool update_history;  // false on the set-up force evaluation (as LAMMPS's setupflag)
@@ -99,13 +99,15 @@ inline void evaluate_contact(const ContactParameters& p, const ContactInput& in,
   } else {
     // tangential relative velocity at the contact point: vt - (del x wr)
     const double vt[3] = {in.vr[0] - vn[0], in.vr[1] - vn[1], in.vr[2] - vn[2]};
-    const double vtr[3] = {vt[0] - (in.del[2] * in.wr[1] - in.del[1] * in.wr[2]),
-                           vt[1] - (in.del[0] * in.wr[2] - in.del[2] * in.wr[0]),
-                           vt[2] - (in.del[1] * in.wr[0] - in.del[0] * in.wr[1])};
+    const double wr[3] = {in.wsum[0] * rinv, in.wsum[1] * rinv, in.wsum[2] * rinv};
+    const double vtr[3] = {vt[0] - (in.del[2] * wr[1] - in.del[1] * wr[2]),
+                           vt[1] - (in.del[0] * wr[2] - in.del[2] * wr[0]),
+                           vt[2] - (in.del[1] * wr[0] - in.del[0] * wr[1])};
     if (in.update_history) {
       shear[0] += vtr[0] * in.dt, shear[1] += vtr[1] * in.dt, shear[2] += vtr[2] * in.dt;
     }
-    const double shrmag = std::sqrt(shear[0] * shear[0] + shear[1] * shear[1] + shear[2] * shear[2]);
+    // LAMMPS tests |s| != 0 below; |s|^2 != 0 is the same test without the square root.
+    const double shrmag2 = shear[0] * shear[0] + shear[1] * shear[1] + shear[2] * shear[2];
     // keep the spring in the tangent plane (rotate with the contact)
     if (in.update_history) {
       const double rsht = (shear[0] * in.del[0] + shear[1] * in.del[1] + shear[2] * in.del[2]) * rsqinv;
@@ -117,7 +119,7 @@ inline void evaluate_contact(const ContactParameters& p, const ContactInput& in,
     const double fsmag = std::sqrt(fs[0] * fs[0] + fs[1] * fs[1] + fs[2] * fs[2]);
     const double fncap = p.mu * std::fabs(ccel * r);
     if (fsmag > fncap) {
-      if (shrmag != 0.0) {
+      if (shrmag2 != 0.0) {
         // rescale the spring so that (2) holds with the capped force: s = (cap/|F_t|)(s + m gt vt/kt) - m gt
         // vt/kt
         const double ratio = fncap / fsmag;
