@@ -130,6 +130,14 @@ Runner add_simulate(CLI::App& app) {
     if (sum.stopped_at_rest) spdlog::info("stopped at rest at t = {:.4g} tau (stop_when)", sum.last.time);
     if (sum.poured || sum.removed) spdlog::info("poured {} particles, removed {}", sum.poured, sum.removed);
     if (sum.ranks > 1) spdlog::info("{} ranks, {} rebalances", sum.ranks, sum.rebalances);
+    const auto& tm = sum.timings;
+    spdlog::info("time{}: forces {:.2f} s, neighbour lists{} {:.2f} s, integration {:.2f} s{}",
+                 sum.ranks > 1 ? " on rank 0" : "", tm.forces, sum.ranks > 1 ? " (with migration)" : "",
+                 tm.neighbor, tm.integrate,
+                 sum.ranks > 1
+                     ? fmt::format(", communication and waiting {:.2f} s; slowest rank's forces {:.2f} s",
+                                   tm.communicate, sum.slowest_rank_forces)
+                     : std::string());
     if (job.rank == 0)
       std::cout << fmt::format(
           "wrote {} ({} frames). {} steps of {} particles in {:.2f} s: {:.3g} steps/s, {:.3g} "

@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <algorithm>
 #include <bit>
+#include <chrono>
 #include <cmath>
 #include <limits>
 
@@ -89,6 +90,7 @@ struct Engine::Impl {
   std::int64_t steps = 0;
   bool set_up = false, dirty = true;
   std::size_t rebuilds = 0, reorders = 0, rebalances = 0;
+  EngineTimings timings;
   std::size_t contacts2 = 0;  // twice the touching contacts this rank sees (pairs with ghosts count once)
 
   // Half neighbour list over local particles, CSR: partners j > i among local particles, every ghost partner,
@@ -764,6 +766,9 @@ int Engine::rank() const {
 int Engine::ranks() const {
   return impl_->size;
 }
+const EngineTimings& Engine::timings() const {
+  return impl_->timings;
+}
 std::size_t Engine::rebalances() const {
   return impl_->rebalances;
 }
@@ -1011,17 +1016,33 @@ void Engine::run(std::int64_t n) {
     I.compute_forces(false);
     I.set_up = true;
   }
+  using clock = std::chrono::steady_clock;
+  auto since = [](clock::time_point& t0) {
+    const auto t1 = clock::now();
+    const double s = std::chrono::duration<double>(t1 - t0).count();
+    t0 = t1;
+    return s;
+  };
+  auto& T = I.timings;
   for (std::int64_t s = 0; s < n; ++s) {
+    auto t = clock::now();
     const std::string error = I.initial_integrate();
     int flags = (error.empty() ? 0 : 2) | ((I.dirty || I.needs_rebuild()) ? 1 : 0);
+    T.integrate += since(t);
     if (I.parallel()) MPI_Allreduce(MPI_IN_PLACE, &flags, 1, MPI_INT, MPI_BOR, I.comm);
     if (flags & 2) I.fail_collectively(error);
-    if (flags & 1)
-      I.rebuild();
-    else if (I.parallel())
+    if (flags & 1) {
+      T.communicate += since(t);
+      I.rebuild();  // migration and ghost exchange included
+      T.neighbor += since(t);
+    } else if (I.parallel()) {
       I.forward_ghosts();
+      T.communicate += since(t);
+    }
     I.compute_forces(true);
+    T.forces += since(t);
     I.final_integrate();
+    T.integrate += since(t);
     ++I.steps;
     I.t = static_cast<double>(I.steps) * I.c.dt;
   }

@@ -327,6 +327,9 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
   summary.removed = removed_total();
   summary.ranks = ranks;
   summary.rebalances = engine.rebalances();
+  summary.timings = engine.timings();
+  summary.slowest_rank_forces = summary.timings.forces;
+  if (parallel) MPI_Allreduce(MPI_IN_PLACE, &summary.slowest_rank_forces, 1, MPI_DOUBLE, MPI_MAX, comm);
   summary.last = progress();
   summary.frames = writer.frame_count();
   summary.neighbor_rebuilds = engine.neighbor_rebuilds();

@@ -70,6 +70,13 @@ struct Energies {
   double total() const { return translational + rotational + gravitational + elastic; }
 };
 
+// Wall-clock seconds this rank spent in each phase of run(), for profiles ("where does the time go").
+// communication includes waiting for slower ranks (load imbalance shows up there).
+struct EngineTimings {
+  double forces = 0, neighbor = 0, integrate = 0, communicate = 0;
+  double total() const { return forces + neighbor + integrate + communicate; }
+};
+
 class Engine {
  public:
   // Throws InputError for an impossible configuration (negative stiffness, mu < 0, dt <= 0, ...). On several
@@ -129,7 +136,8 @@ class Engine {
   // Bytes held by the engine's arrays (state, neighbour list, histories, cells), for memory-per-particle
   // reports.
   std::size_t memory_bytes() const;
-  Energies energies() const;  // all ranks
+  Energies energies() const;             // all ranks
+  const EngineTimings& timings() const;  // this rank
 
  private:
   struct Impl;

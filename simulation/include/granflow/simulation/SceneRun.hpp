@@ -57,6 +57,8 @@ struct RunSummary {
   std::size_t checkpoints = 0;
   int ranks = 1;
   std::size_t rebalances = 0;
+  EngineTimings timings;           // rank 0's
+  double slowest_rank_forces = 0;  // the largest force time over the ranks (load balance)
 };
 
 // Throws InputError (unstable timestep: the message says which dt to use) or RuntimeFailure (instability
