@@ -34,11 +34,19 @@ Engine dense_packing(std::size_t n) {
   return e;
 }
 
+// One full step; the counters split it into the contact loop (pairs, walls, gravity), the integration and the
+// neighbour rebuilds (EngineTimings), per particle-step.
 void BM_Step(benchmark::State& st) {
   const auto n = static_cast<std::size_t>(st.range(0));
   Engine e = dense_packing(n);
+  const EngineTimings before = e.timings();
   for (auto _ : st) e.run(10);
   st.SetItemsProcessed(st.iterations() * 10 * static_cast<std::int64_t>(n));  // particle-steps
+  const double ps = static_cast<double>(st.iterations()) * 10 * static_cast<double>(n);
+  const EngineTimings& after = e.timings();
+  st.counters["ns_contacts"] = 1e9 * (after.forces - before.forces) / ps;
+  st.counters["ns_integrate"] = 1e9 * (after.integrate - before.integrate) / ps;
+  st.counters["ns_neighbor"] = 1e9 * (after.neighbor - before.neighbor) / ps;
   st.counters["contacts_per_particle"] = static_cast<double>(e.contact_count()) / static_cast<double>(n);
   st.counters["bytes_per_particle"] = static_cast<double>(e.memory_bytes()) / static_cast<double>(n);
   st.counters["ns_per_particle_step"] =
@@ -50,11 +58,15 @@ BENCHMARK(BM_Step)->RangeMultiplier(4)->Range(1024, 131072)->Unit(benchmark::kMi
 void BM_NeighborBuild(benchmark::State& st) {
   const auto n = static_cast<std::size_t>(st.range(0));
   Engine e = dense_packing(n);
+  const double t0 = e.timings().neighbor;
   for (auto _ : st) {
     e.invalidate();
     e.run(1);  // one step with a forced rebuild; the step itself is measured by BM_Step
   }
   st.SetItemsProcessed(st.iterations() * static_cast<std::int64_t>(n));
+  // The build alone (binning, list, histories carried over), per particle.
+  st.counters["ns_build_per_particle"] =
+      1e9 * (e.timings().neighbor - t0) / (static_cast<double>(st.iterations()) * static_cast<double>(n));
 }
 BENCHMARK(BM_NeighborBuild)->Arg(16384)->Unit(benchmark::kMillisecond)->UseRealTime();
 
