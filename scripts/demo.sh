@@ -32,7 +32,7 @@ step "4/5 MPI: the same silo on 2 ranks, one file written collectively; compared
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1
 mpirun -n 2 --oversubscribe "$G" simulate "$SCENES/demo/small-silo.yaml" -o "$OUT/silo-2ranks.h5" --progress 5
 /usr/bin/python3 "$HERE/../tests/mpi/compare_runs.py" "$OUT/silo.h5" "$OUT/silo-2ranks.h5" 1e-6 ||
-  echo "(the runs depart by more than 1e-6 d: round-off grown by the flow; compare statistics, as tests/mpi does)"
+  echo "(the runs depart beyond 1e-6 after a few tau: round-off grown by the flow; compare statistics, as tests/mpi does)"
 
 step "5/5 interop: a LAMMPS run (2,592 spheres settling, 2 tau) converted into the same schema"
 t0=$(date +%s%N)

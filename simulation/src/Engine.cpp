@@ -1010,6 +1010,10 @@ void Engine::Impl::final_integrate() {
 }
 
 void Engine::run(std::int64_t n) {
+  run(n, {});
+}
+
+void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
   auto& I = *impl_;
   if (!I.set_up) {
     if (I.dirty) I.rebuild();
@@ -1027,7 +1031,7 @@ void Engine::run(std::int64_t n) {
   for (std::int64_t s = 0; s < n; ++s) {
     auto t = clock::now();
     const std::string error = I.initial_integrate();
-    int flags = (error.empty() ? 0 : 2) | ((I.dirty || I.needs_rebuild()) ? 1 : 0);
+    int flags = (error.empty() ? 0 : 2) | ((I.dirty || I.needs_rebuild()) ? 1 : 0) | (stop && stop() ? 4 : 0);
     T.integrate += since(t);
     if (I.parallel()) MPI_Allreduce(MPI_IN_PLACE, &flags, 1, MPI_INT, MPI_BOR, I.comm);
     if (flags & 2) I.fail_collectively(error);
@@ -1045,6 +1049,7 @@ void Engine::run(std::int64_t n) {
     T.integrate += since(t);
     ++I.steps;
     I.t = static_cast<double>(I.steps) * I.c.dt;
+    if (flags & 4) break;
   }
 }
 

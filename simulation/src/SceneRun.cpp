@@ -256,15 +256,26 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     next_id += static_cast<std::int64_t>(batch.size());
   };
   while (engine.step() < total) {
-    // Up to the next snapshot, pour batch, the end, or 1000 steps (progress during long intervals).
-    std::int64_t chunk = std::min({every - engine.step() % every, total - engine.step(), std::int64_t{1000}});
-    if (scene.pour && poured < scene.pour->count)
-      chunk = std::min(chunk, pour_every - engine.step() % pour_every);
+    // Up to the next snapshot, pour batch, checkpoint, the end, or multiple of 1000 steps (progress during
+    // long intervals). Boundaries are absolute step numbers, so a resumed run meets the same ones.
+    const std::int64_t s0 = engine.step();
+    std::int64_t chunk = std::min({every - s0 % every, total - s0, 1000 - s0 % 1000});
+    if (scene.pour && poured < scene.pour->count) chunk = std::min(chunk, pour_every - s0 % pour_every);
     if (checkpointing && opt.checkpoint_every > 0)
-      chunk = std::min(chunk, opt.checkpoint_every - engine.step() % opt.checkpoint_every);
-    engine.run(chunk);
-    if (scene.pour && poured < scene.pour->count && engine.step() % pour_every == 0) pour();
-    if (scene.removal_below_x) {
+      chunk = std::min(chunk, opt.checkpoint_every - s0 % opt.checkpoint_every);
+    // SIGINT/SIGTERM are acted on within a step: the run stops between steps and checkpoints there.
+    if (opt.interrupt)
+      engine.run(chunk, [&] { return opt.interrupt(engine.step()); });
+    else
+      engine.run(chunk);
+    const std::int64_t s = engine.step();
+    const bool cut_short = s < s0 + chunk;  // interrupted inside the chunk: no scene action at this step
+    // Scene actions at scene-defined steps only (not at checkpoints), so a run's physics does not depend on
+    // how it was checkpointed or interrupted.
+    const bool pour_step = !cut_short && scene.pour && poured < scene.pour->count && s % pour_every == 0;
+    const bool scene_step = !cut_short && (s % every == 0 || s % 1000 == 0 || s == total || pour_step);
+    if (pour_step) pour();
+    if (scene.removal_below_x && scene_step) {
       Particles gone = engine.remove_below_x(*scene.removal_below_x);
       for (std::size_t i = 0; i < gone.size(); ++i) {
         removed.add(gone.id[i], gone.x[i], gone.y[i], gone.z[i], 2 * gone.radius[i]);
@@ -275,12 +286,13 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
       removed_local += gone.size();
     }
     bool at_rest = false;
-    if (scene.stop_below_ke && engine.step() % 1000 == 0 && !(scene.pour && poured < scene.pour->count)) {
+    if (scene.stop_below_ke && !cut_short && engine.step() % 1000 == 0 &&
+        !(scene.pour && poured < scene.pour->count)) {
       const auto en = engine.energies();
       const double n = static_cast<double>(std::max<std::size_t>(engine.global_count(), 1));
       at_rest = (en.translational + en.rotational) / n < *scene.stop_below_ke;
     }
-    if (engine.step() % every == 0 || engine.step() == total || at_rest) {
+    if (!cut_short && (engine.step() % every == 0 || engine.step() == total || at_rest)) {
       schema::Frame f = snapshot(engine, scene.output);
       append_removed(f, removed, scene.output);  // their last state, flagged removed
       removed = Particles();

@@ -17,6 +17,7 @@
 
 #include <array>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <vector>
@@ -91,6 +92,10 @@ class Engine {
   // (contacts could be missed) or a position becomes non-finite, naming the particle and what to change; on
   // several ranks every rank throws the same message.
   void run(std::int64_t n);
+  // The same, ending early (after a whole step) once `stop` returns true on any rank; every rank ends after
+  // the same step (the request travels with the per-step reduction). Polled every step: a SIGTERM is acted
+  // on within one step however large the system.
+  void run(std::int64_t n, const std::function<bool()>& stop);
 
   // Removes every particle whose centre is below x = plane (the paper removes those below -10 d) and returns
   // their last state (on several ranks: those this rank owned). Contact histories of the others are kept.

@@ -28,8 +28,9 @@ struct RunOptions {
   std::function<void(const Progress&)> progress;
   std::function<void(const std::string&)> warn;  // inaccurate timestep and similar
   // Checkpoints: the complete run state is written to `checkpoint_path` (atomically) every `checkpoint_every`
-  // steps and when `interrupt` returns true (polled between chunks of at most 1000 steps; e.g. after
-  // SIGTERM); an interrupted run keeps its "<output>.partial" trajectory file for the resume.
+  // steps and when `interrupt` returns true (polled every step; e.g. after SIGTERM): the run stops after
+  // that step and checkpoints; an interrupted run keeps its "<output>.partial" trajectory file for the
+  // resume.
   std::string checkpoint_path;
   std::int64_t checkpoint_every = 0;
   double checkpoint_seconds = 0;  // also every this much wall-clock time (0: off)
