@@ -129,6 +129,7 @@ struct Engine::Impl {
   double global_rmax() const;
   Histories collect_histories() const;
   void strip_ghosts() { resize_particles(p, nlocal); }
+  void select_locals(const std::vector<std::uint32_t>& order, Histories& h);
   void resize_body_histories();
   void migrate(Histories& h);
   void reorder_by_cell(Histories& h);
@@ -309,6 +310,21 @@ Histories Engine::Impl::collect_histories() const {
   return h;
 }
 
+// Keeps (and reorders to) the local particles `order` (old index of each new one), with their wall, block and
+// pair histories. Ghosts must have been stripped.
+void Engine::Impl::select_locals(const std::vector<std::uint32_t>& order, Histories& h) {
+  p.permute(order);
+  for (auto* set : {&wall_shear, &block_shear})
+    for (auto& ws : *set) {
+      std::vector<double> tmp(3 * order.size());
+      for (std::size_t k = 0; k < order.size(); ++k)
+        for (int q = 0; q < 3; ++q) tmp[3 * k + q] = ws[3 * order[k] + q];
+      ws.swap(tmp);
+    }
+  h = h.select(order, friction);
+  nlocal = order.size();
+}
+
 void Engine::Impl::resize_body_histories() {
   if (!friction) return;
   wall_shear.resize(c.walls.size());
@@ -362,16 +378,7 @@ void Engine::Impl::migrate(Histories& h) {
 
   // Keep ours (in order), then append arrivals in rank order.
   if (keep.size() != nlocal) {
-    p.permute(keep);
-    for (auto* set : {&wall_shear, &block_shear})
-      for (auto& ws : *set) {
-        std::vector<double> tmp(3 * keep.size());
-        for (std::size_t k = 0; k < keep.size(); ++k)
-          for (int q = 0; q < 3; ++q) tmp[3 * k + q] = ws[3 * keep[k] + q];
-        ws.swap(tmp);
-      }
-    h = h.select(keep, friction);
-    nlocal = keep.size();
+    select_locals(keep, h);
   }
   std::size_t pos = 0;
   const auto R = rbuf.size();
@@ -420,15 +427,7 @@ void Engine::Impl::reorder_by_cell(Histories& h) {
   for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<std::uint32_t>(i);
   std::stable_sort(order.begin(), order.end(),
                    [&](std::uint32_t u, std::uint32_t v) { return key[u] < key[v]; });
-  p.permute(order);
-  for (auto* set : {&wall_shear, &block_shear})
-    for (auto& ws : *set) {
-      std::vector<double> tmp(3 * n);
-      for (std::size_t k = 0; k < n; ++k)
-        for (int q = 0; q < 3; ++q) tmp[3 * k + q] = ws[3 * order[k] + q];
-      ws.swap(tmp);
-    }
-  h = h.select(order, friction);
+  select_locals(order, h);
   ++reorders;
 }
 
@@ -1070,16 +1069,7 @@ Particles Engine::remove_below_x(double plane) {
   Histories h = I.collect_histories();
   I.strip_ghosts();
   if (keep.size() != I.nlocal) {
-    p.permute(keep);
-    for (auto* set : {&I.wall_shear, &I.block_shear})
-      for (auto& ws : *set) {
-        std::vector<double> t(3 * keep.size());
-        for (std::size_t k = 0; k < keep.size(); ++k)
-          for (int c = 0; c < 3; ++c) t[3 * k + c] = ws[3 * keep[k] + c];
-        ws.swap(t);
-      }
-    h = h.select(keep, I.friction);
-    I.nlocal = keep.size();
+    I.select_locals(keep, h);
   }
   I.rebuild_with(std::move(h));  // indices changed: rebuild now, carrying the histories over by id
   return gone;
@@ -1361,8 +1351,9 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
   if (hp.size() != hoff[N] || hs.size() != (friction ? 3 * hoff[N] : 0))
     throw bad("/arrays/history_*", "inconsistent contact histories", "a complete checkpoint");
   std::int64_t sum = 0;
-  for (std::int64_t v : counts) sum += v < 0 ? -static_cast<std::int64_t>(N) - 1 : v;
-  if (sum != static_cast<std::int64_t>(N))
+  bool negative = false;
+  for (std::int64_t v : counts) sum += v, negative = negative || v < 0;
+  if (negative || sum != static_cast<std::int64_t>(N))
     throw bad("/arrays/rank_counts", "do not add up to the particles", std::to_string(N));
 
   Engine e(Particles{}, config);  // validates the configuration and sets up the domain
