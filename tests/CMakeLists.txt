@@ -74,3 +74,8 @@ add_test(NAME mpi.cli_simulate_2_ranks
                  ${GRANFLOW_PYTHON})
 set_tests_properties(mpi.cli_simulate_2_ranks PROPERTIES LABELS mpi TIMEOUT 600 ENVIRONMENT
   "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")
+
+# SIGKILL at random moments, 10 trials (slow: `make test-slow`).
+add_test(NAME slow.sigkill_stress
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/mpi/sigkill_stress.sh $<TARGET_FILE:granflow> ${GRANFLOW_PYTHON} 10)
+set_tests_properties(slow.sigkill_stress PROPERTIES LABELS slow TIMEOUT 1200 ENVIRONMENT "${GRANFLOW_TEST_ENV}")
