@@ -5,6 +5,8 @@ add_executable(granflow
   src/ValidateCommand.cpp
   src/ConvertCommand.cpp
   src/SimulateCommand.cpp
+  src/RenderCommand.cpp
+  src/TrackCommand.cpp
 )
 target_include_directories(granflow PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(granflow PRIVATE granflow::schema granflow::tracking granflow::simulation CLI11::CLI11 spdlog::spdlog fmt::fmt)

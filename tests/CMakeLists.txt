@@ -22,6 +22,8 @@ granflow_gtest(test_trajectory_corruption unit unit/test_trajectory_corruption.c
 granflow_gtest(test_lammps_dump unit unit/test_lammps_dump.cpp)
 granflow_gtest(test_tracked_csv unit unit/test_tracked_csv.cpp)
 granflow_gtest(test_scene unit unit/test_scene.cpp)
+granflow_gtest(test_linker unit unit/test_linker.cpp)
+granflow_gtest(test_image_sequence unit unit/test_image_sequence.cpp)
 granflow_gtest(test_lammps_import validation validation/test_lammps_import.cpp)
 granflow_gtest(test_contact_analytic validation validation/test_contact_analytic.cpp)
 granflow_gtest(test_dem_conservation validation validation/test_dem_conservation.cpp)

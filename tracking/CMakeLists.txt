@@ -1,9 +1,21 @@
-# granflow::tracking — laser-sheet images to trajectories. So far: calibration (pixels/frames -> d/tau, the only
-# place that conversion happens) and import of other trackers' CSV trajectories.
+# granflow::tracking — laser-sheet images to trajectories (OpenCV for images, Eigen for fits): image sequences,
+# background correction, template peak finding, sub-pixel refinement, calibration (pixels/frames -> d/tau, the
+# only place that conversion happens), linking, the virtual laser sheet, and import of other trackers' CSV.
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio)
+find_package(Eigen3 REQUIRED NO_MODULE)
 add_library(granflow_tracking
+  src/Background.cpp
   src/Calibration.cpp
+  src/ImageSequence.cpp
+  src/Linker.cpp
+  src/PeakFinder.cpp
+  src/Refiner.cpp
   src/TrackedCsv.cpp
+  src/Tracker.cpp
+  src/TruthScore.cpp
+  src/VirtualSheet.cpp
 )
 add_library(granflow::tracking ALIAS granflow_tracking)
 target_include_directories(granflow_tracking PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(granflow_tracking PUBLIC granflow::schema PRIVATE fmt::fmt)
+target_include_directories(granflow_tracking SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(granflow_tracking PUBLIC granflow::schema ${OpenCV_LIBS} PRIVATE Eigen3::Eigen fmt::fmt yaml-cpp)

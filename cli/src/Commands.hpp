@@ -23,5 +23,7 @@ Runner add_info(CLI::App& app);
 Runner add_validate(CLI::App& app);
 Runner add_convert(CLI::App& app);
 Runner add_simulate(CLI::App& app);
+Runner add_render(CLI::App& app);
+Runner add_track(CLI::App& app);
 
 }  // namespace granflow::cli

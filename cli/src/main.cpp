@@ -80,6 +80,11 @@ int main(int argc, char** argv) {
     runners[sub] = add(*sub);
   };
   reg("simulate", "Run a DEM scene (YAML) and write its snapshots as trajectories (.h5)", add_simulate);
+  reg("render",
+      "The virtual laser sheet: images of a simulation through a laser sheet, with their ground truth "
+      "(truth.h5)",
+      add_render);
+  reg("track", "Track laser-sheet images (a sequence or a video) into trajectories (.h5)", add_track);
   reg("info",
       "Summarise a trajectory file: schema, source, frames, particles, time range, units, axes, provenance",
       add_info);
@@ -91,7 +96,7 @@ int main(int argc, char** argv) {
       add_convert);
   app.footer(
       "Exit codes: 0 success, 1 other failure, 2 usage error, 3 invalid input.\n"
-      "More subcommands (render, track, compare, plot) arrive as their stages land.");
+      "More subcommands (compare, plot) arrive as their stages land.");
 
   try {
     app.parse(argc, argv);

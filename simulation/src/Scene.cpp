@@ -11,87 +11,14 @@
 
 #include "granflow/schema/Error.hpp"
 #include "granflow/schema/TrajectoryReader.hpp"
+#include "granflow/schema/YamlMap.hpp"
 #include "granflow/simulation/Packing.hpp"
 
 namespace granflow::simulation {
 
 namespace {
 
-// Reads one YAML mapping, remembering which keys were used, so unknown keys can be refused by name and line.
-class Map {
- public:
-  Map(const YAML::Node& node, std::string path, const std::string& file)
-      : node_(node), path_(std::move(path)), file_(file) {
-    if (!node_.IsMap())
-      fail(path_.empty() ? "(top level)" : path_, node_, "is not a mapping", "key: value pairs");
-  }
-
-  bool has(const char* key) const { return node_[key].IsDefined() && !node_[key].IsNull(); }
-
-  YAML::Node get(const char* key) {
-    used_.insert(key);
-    return node_[key];
-  }
-
-  template <class T>
-  T required(const char* key, const char* allowed) {
-    if (!has(key)) fail(full(key), node_, "is missing", allowed);
-    return as<T>(key, allowed);
-  }
-
-  template <class T>
-  T optional(const char* key, T fallback, const char* allowed) {
-    if (!has(key)) {
-      used_.insert(key);
-      return fallback;
-    }
-    return as<T>(key, allowed);
-  }
-
-  Map child(const char* key) {
-    YAML::Node n = get(key);
-    return Map(n, full(key), file_);
-  }
-
-  std::string full(const char* key) const { return path_.empty() ? key : path_ + "." + key; }
-
-  // Refuses every key not read.
-  void finish() const {
-    for (auto it = node_.begin(); it != node_.end(); ++it) {
-      const std::string k = it->first.as<std::string>();
-      if (!used_.count(k)) fail(full(k.c_str()), it->first, "is not a known key", known());
-    }
-  }
-
-  [[noreturn]] void fail(const std::string& key, const YAML::Node& at, const std::string& value,
-                         const std::string& allowed) const {
-    const int line = at.Mark().line >= 0 ? at.Mark().line + 1 : 0;
-    throw InputError(file_, fmt::format("line {}, {}", line, key), value, allowed);
-  }
-
-  const YAML::Node& node() const { return node_; }
-
- private:
-  template <class T>
-  T as(const char* key, const char* allowed) {
-    YAML::Node n = get(key);
-    try {
-      return n.as<T>();
-    } catch (const YAML::Exception&) {
-      fail(full(key), n, fmt::format("'{}' has the wrong type", YAML::Dump(n)), allowed);
-    }
-  }
-  std::string known() const {
-    std::string s;
-    for (const auto& k : used_) s += (s.empty() ? "" : ", ") + k;
-    return s.empty() ? "no keys here" : s;
-  }
-
-  YAML::Node node_;
-  std::string path_;
-  const std::string& file_;
-  std::set<std::string> used_;
-};
+using Map = schema::YamlMap;
 
 void check(bool ok, Map& m, const char* key, double value, const char* allowed) {
   if (!ok)

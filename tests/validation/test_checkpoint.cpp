@@ -125,7 +125,7 @@ output: {every: 1000, fields: [velocity, angular_velocity, diameter]}
   // Polled every step: the run ends after the step during which the request came, inside a snapshot
   // interval, and the resumed run must still meet the same snapshot, removal and pour steps.
   EXPECT_EQ(part.last.step, 9501);
-  EXPECT_EQ(part.checkpoints, 3u);   // at 4000, 8000 and at the interruption
+  EXPECT_EQ(part.checkpoints, 3u);  // at 4000, 8000 and at the interruption
   EXPECT_FALSE(std::filesystem::exists(dir.file("c.h5")));
   EXPECT_TRUE(std::filesystem::exists(dir.file("c.h5.partial")));
   RunOptions second;

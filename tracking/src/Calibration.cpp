@@ -38,7 +38,7 @@ void Calibration::check(const std::string& source) const {
   positive(tau_seconds, "tau_seconds", "s");
   if (plane == schema::Axes::XYZ)
     throw InputError(source, "sheet plane", "xyz", "xz (sheet at y = y_s) or xy (sheet at z = z_s)");
-  for (double v : {sheet.position, origin_row, origin_col, x_at_origin, h_at_origin})
+  for (double v : {time_origin, sheet.position, origin_row, origin_col, x_at_origin, h_at_origin})
     if (!std::isfinite(v))
       throw InputError(source, "calibration origin/sheet position", fmt::format("{}", v), "finite numbers");
 }
@@ -48,6 +48,12 @@ std::array<double, 2> Calibration::to_physical(double row, double col) const {
   return {x_at_origin + (rows_downward ? -dr : dr), h_at_origin + (columns_reversed ? -dc : dc)};
 }
 
+std::array<double, 2> Calibration::to_image(double x, double h) const {
+  const double dr = (rows_downward ? -(x - x_at_origin) : (x - x_at_origin)) * px_per_d;
+  const double dc = (columns_reversed ? -(h - h_at_origin) : (h - h_at_origin)) * px_per_d;
+  return {origin_row + dr, origin_col + dc};
+}
+
 std::string Calibration::describe() const {
   const char h = plane == schema::Axes::XZ ? 'z' : 'y';
   const char n = plane == schema::Axes::XZ ? 'y' : 'z';
@@ -55,6 +61,7 @@ std::string Calibration::describe() const {
       "calibration:\n"
       "  px_per_d: {}\n"
       "  frame_interval_tau: {}\n"
+      "  time_origin: {}\n"
       "  sheet_plane: {}\n"
       "  sheet_{}: {}\n"
       "  sheet_thickness: {}\n"
@@ -64,8 +71,9 @@ std::string Calibration::describe() const {
       "  columns_reversed: {}\n"
       "  d_metres: {}\n"
       "  tau_seconds: {}\n",
-      px_per_d, frame_interval_tau, schema::to_string(plane), n, sheet.position, sheet.thickness, origin_row,
-      origin_col, x_at_origin, h_at_origin, h, rows_downward, columns_reversed, d_metres, tau_seconds);
+      px_per_d, frame_interval_tau, time_origin, schema::to_string(plane), n, sheet.position, sheet.thickness,
+      origin_row, origin_col, x_at_origin, h_at_origin, h, rows_downward, columns_reversed, d_metres,
+      tau_seconds);
 }
 
 }  // namespace granflow::tracking

@@ -21,10 +21,11 @@ struct WriterOptions {
   bool overwrite = true;         // replace an existing <path> on finish()
   // Crash safety between flush() calls (a run with periodic checkpoints): a process killed at any moment
   // outside flush() itself leaves the .partial file readable with at least its flushed frames intact. HDF5
-  // 1.10 (no SWMR with MPI) is not crash-consistent by itself, so the writer then (1) keeps metadata in memory
-  // until flush() (no cache evictions), (2) never reuses freed file space, and (3) writes without compression
-  // (deflate_level is ignored): a compressed chunk that grows moves in the file, and its old copy, which the
-  // flushed metadata still points to, could be overwritten. Compress afterwards if needed (h5repack).
+  // 1.10 (no SWMR with MPI) is not crash-consistent by itself, so the writer then (1) keeps metadata in
+  // memory until flush() (no cache evictions), (2) never reuses freed file space, and (3) writes without
+  // compression (deflate_level is ignored): a compressed chunk that grows moves in the file, and its old
+  // copy, which the flushed metadata still points to, could be overwritten. Compress afterwards if needed
+  // (h5repack).
   bool crash_safe = false;
 };
 

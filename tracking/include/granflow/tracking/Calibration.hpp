@@ -25,6 +25,7 @@ double tau_seconds(double d_metres, double g, double rho_fluid, double rho_grain
 struct Calibration {
   double px_per_d = 20;                     // paper: 20 px per d
   double frame_interval_tau = 0;            // tau between consecutive frame numbers (> 0)
+  double time_origin = 0;                   // tau at frame number 0
   schema::Axes plane = schema::Axes::XZ;    // XZ (sheet at y = sheet.position) or XY (sheet at z = ...)
   schema::Sheet sheet{};                    // position and thickness along the unmeasured axis, in d
   double origin_row = 0, origin_col = 0;    // a reference pixel (row, column) ...
@@ -42,8 +43,10 @@ struct Calibration {
 
   // (row, column) in pixels -> (x, h) in d, h the in-sheet horizontal axis (z or y).
   std::array<double, 2> to_physical(double row, double col) const;
+  // (x, h) in d -> (row, column) in pixels: the inverse of to_physical.
+  std::array<double, 2> to_image(double x, double h) const;
   double px_to_d(double px) const { return px / px_per_d; }
-  double time_of_frame(double frame) const { return frame * frame_interval_tau; }
+  double time_of_frame(double frame) const { return time_origin + frame * frame_interval_tau; }
 
   // YAML text recorded in the output file's configuration attribute.
   std::string describe() const;

@@ -1,0 +1,168 @@
+// granflow track: laser-sheet images -> trajectories (tracking/Tracker.hpp).
+#include <fmt/format.h>
+#include <spdlog/spdlog.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <memory>
+#include <unordered_map>
+
+#include "Commands.hpp"
+#include "granflow/schema/Error.hpp"
+#include "granflow/schema/TrajectoryReader.hpp"
+#include "granflow/tracking/Tracker.hpp"
+#include "granflow/tracking/TruthScore.hpp"
+
+namespace granflow::cli {
+
+namespace {
+
+struct Opts {
+  std::string images, config, output, refine, background, frame_log, truth;
+  double search_range = NAN;
+  int memory = -1;
+};
+
+}  // namespace
+
+Runner add_track(CLI::App& app) {
+  auto o = std::make_shared<Opts>();
+  app.add_option(
+         "IMAGES", o->images,
+         "image sequence: a folder of numbered images, a printf pattern (img_%05d.png) or a video file")
+      ->required();
+  app.add_option("-c,--config", o->config,
+                 "tracking configuration (YAML; a render.yaml from granflow render works as is); see "
+                 "tracking/README.md")
+      ->required();
+  app.add_option("-o,--output", o->output, "trajectory file to write (.h5)")->required();
+  app.add_option("--refine", o->refine, "override refine.method: centroid or least_squares");
+  app.add_option("--background", o->background,
+                 "override background.method: temporal, spatial, file or none");
+  app.add_option("--search-range", o->search_range, "override link.search_range, px");
+  app.add_option("--memory", o->memory, "override link.memory, frames");
+  app.add_option(
+      "--frame-log", o->frame_log,
+      "per-frame table (TSV: frame, detections, linked, median SNR, median uncertainty px); default "
+      "OUTPUT with .frames.tsv; 'none' for no table");
+  app.add_option(
+      "--truth", o->truth,
+      "ground truth of rendered images (truth.h5 from granflow render): report the tracking errors "
+      "against it (position rms and bias, pixel locking, recall, precision, correct links)");
+  return [o]() {
+    tracking::TrackingConfig c = tracking::load_tracking_config(o->config);
+    if (!o->refine.empty()) {
+      if (o->refine == "centroid")
+        c.refine.method = tracking::Refinement::Centroid;
+      else if (o->refine == "least_squares")
+        c.refine.method = tracking::Refinement::LeastSquares;
+      else
+        throw CLI::ValidationError("--refine", "centroid or least_squares, not '" + o->refine + "'");
+    }
+    if (!o->background.empty()) {
+      const std::string& b = o->background;
+      if (b == "temporal")
+        c.background.method = tracking::BackgroundMethod::Temporal;
+      else if (b == "spatial")
+        c.background.method = tracking::BackgroundMethod::Spatial;
+      else if (b == "file")
+        c.background.method = tracking::BackgroundMethod::File;
+      else if (b == "none")
+        c.background.method = tracking::BackgroundMethod::None;
+      else
+        throw CLI::ValidationError("--background", "temporal, spatial, file or none, not '" + b + "'");
+    }
+    if (!std::isnan(o->search_range)) c.link.search_range = o->search_range;
+    if (o->memory >= 0) c.link.memory = o->memory;
+    c.check(o->config);
+
+    std::string log_path = o->frame_log;
+    if (log_path.empty())
+      log_path = std::filesystem::path(o->output).replace_extension(".frames.tsv").string();
+    std::string table = "frame\tdetections\tlinked\tmedian_snr\tmedian_uncertainty_px\n";
+    std::int64_t seen = 0;
+    // Ground truth, by frame number, in pixels of this calibration.
+    std::unordered_map<std::int64_t, std::vector<tracking::SheetTruth>> truth;
+    std::unique_ptr<tracking::TruthScorer> scorer;
+    if (!o->truth.empty()) {
+      schema::TrajectoryReader rd(o->truth);
+      const auto& m = rd.metadata();
+      if (m.source != schema::Source::Rendered || !m.fields.quality || m.axes != c.calibration.plane)
+        throw InputError(o->truth, "source / measured_axes / quality",
+                         fmt::format("{} / {} / {}", schema::to_string(m.source), schema::to_string(m.axes),
+                                     m.fields.quality ? "present" : "absent"),
+                         fmt::format("a truth.h5 written by granflow render for a {} sheet",
+                                     schema::to_string(c.calibration.plane)));
+      for (std::size_t k = 0; k < rd.frame_count(); ++k) {
+        const schema::Frame f = rd.read_frame(k);
+        auto& v = truth[f.index];
+        for (std::size_t i = 0; i < f.size(); ++i) {
+          const auto rc = c.calibration.to_image(f.position[2 * i], f.position[2 * i + 1]);
+          v.push_back({f.id[i], rc[0], rc[1], f.quality[i], f.diameter.empty() ? 0.5 : 0.5 * f.diameter[i]});
+        }
+      }
+    }
+    auto report = [&](const tracking::FrameReport& r) {
+      if (!o->truth.empty()) {
+        if (!scorer) scorer = std::make_unique<tracking::TruthScorer>(c.calibration.px_per_d, r.rows, r.cols);
+        auto it = truth.find(r.frame_number);
+        if (it == truth.end())
+          throw InputError(o->truth, "/frames/index", fmt::format("no frame {}", r.frame_number),
+                           "the truth of every tracked image (the same render)");
+        scorer->add(r.frame_number, it->second, r.found, r.ids);
+      }
+      table += fmt::format("{}\t{}\t{}\t{:.2f}\t{:.4f}\n", r.frame_number, r.detections, r.linked,
+                           r.median_snr, r.median_sigma_px);
+      if (seen++ % 100 == 0)
+        spdlog::info("frame {}: {} detections, {} linked, median SNR {:.1f}, median uncertainty {:.3f} px",
+                     r.frame_number, r.detections, r.linked, r.median_snr, r.median_sigma_px);
+    };
+    spdlog::info("tracking {} ({}, {} refinement, {} background, search range {} px, memory {})", o->images,
+                 tracking::to_string(c.polarity), tracking::to_string(c.refine.method),
+                 tracking::to_string(c.background.method), c.link.search_range, c.link.memory);
+    const auto s = tracking::track_sequence(o->images, c, o->output, report);
+    if (log_path != "none") {
+      const std::string tmp = log_path + ".partial";
+      std::ofstream out(tmp, std::ios::binary);
+      out << table;
+      out.close();
+      if (!out) throw RuntimeFailure("cannot write the frame log " + log_path);
+      std::filesystem::rename(tmp, log_path);
+    }
+    const double processing = s.seconds_feature + s.seconds_detect + s.seconds_refine + s.seconds_link;
+    spdlog::info(
+        "{} frames ({} missing), {} detections ({:.1f} per frame), {} trajectories, {} links ({} across "
+        "gaps)",
+        s.frames, s.missing_frames, s.detections, s.frames ? double(s.detections) / s.frames : 0.0,
+        s.trajectories, s.link.links, s.link.links_after_gap);
+    if (c.refine.method == tracking::Refinement::LeastSquares)
+      spdlog::info("edge width {:.3f} px (fitted on the first frame)", s.edge_width_px);
+    spdlog::info(
+        "time: {:.2f} s total; per frame {:.3f} ms reading, {:.3f} ms background, {:.3f} ms detection, "
+        "{:.3f} ms refinement, {:.3f} ms linking, {:.3f} ms writing ({:.0f} frames/s without I/O)",
+        s.seconds_total, 1e3 * s.seconds_read / std::max<std::int64_t>(1, s.frames),
+        1e3 * s.seconds_feature / std::max<std::int64_t>(1, s.frames),
+        1e3 * s.seconds_detect / std::max<std::int64_t>(1, s.frames),
+        1e3 * s.seconds_refine / std::max<std::int64_t>(1, s.frames),
+        1e3 * s.seconds_link / std::max<std::int64_t>(1, s.frames),
+        1e3 * s.seconds_write / std::max<std::int64_t>(1, s.frames),
+        processing > 0 ? s.frames / processing : 0.0);
+    if (scorer) {
+      const auto sc = scorer->score();
+      spdlog::info("against the ground truth {} (well-cut: cross-section radius >= 0.4 d, inside the image):",
+                   o->truth);
+      std::string text = sc.describe();
+      std::size_t a = 0;
+      while (a < text.size()) {
+        const std::size_t b = std::min(text.find('\n', a), text.size());
+        spdlog::info("  {}", text.substr(a, b - a));
+        a = b + 1;
+      }
+    }
+    spdlog::info("wrote {}{}", s.output, log_path != "none" ? " and " + log_path : "");
+    return kOk;
+  };
+}
+
+}  // namespace granflow::cli

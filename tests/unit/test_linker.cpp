@@ -1,0 +1,631 @@
+// Frame-to-frame linking against known truth: synthetic particles with known identities, detected with noise;
+// every link is scored (the id of the same true particle in the previous frame, or a fresh id for a particle
+// new in view), so each test can fail.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <functional>
+#include <limits>
+#include <map>
+#include <random>
+#include <set>
+#include <vector>
+
+#include "TestSupport.hpp"
+#include "granflow/tracking/Linker.hpp"
+
+using namespace granflow;
+using namespace granflow::tracking;
+using granflow::test::expect_input_error;
+
+namespace {
+
+using Pos = std::array<double, 2>;
+
+struct Frame {
+  std::int64_t number = 0;
+  Detections det;
+  std::vector<int> truth;  // true particle of each detection
+};
+
+struct Score {
+  std::int64_t correct = 0, total = 0;
+  double fraction() const { return total > 0 ? static_cast<double>(correct) / total : 0.0; }
+};
+
+// Pushes the frames; scores every detection after the first frame: correct when it carries the id its true
+// particle had in the previous frame, or, for a particle not detected in the previous frame, an id never
+// returned before. `ids_of` (optional) collects the ids given to each true particle.
+Score link_and_score(Linker& linker, const std::vector<Frame>& frames,
+                     std::map<int, std::set<std::int64_t>>* ids_of = nullptr) {
+  std::map<int, std::int64_t> prev;
+  std::set<std::int64_t> used;
+  Score s;
+  for (std::size_t k = 0; k < frames.size(); ++k) {
+    const auto ids = linker.push(frames[k].number, frames[k].det);
+    EXPECT_EQ(ids.size(), frames[k].det.size());
+    std::map<int, std::int64_t> cur;
+    for (std::size_t j = 0; j < ids.size(); ++j) {
+      const int p = frames[k].truth[j];
+      if (k > 0) {
+        ++s.total;
+        auto it = prev.find(p);
+        const bool ok = it != prev.end() ? ids[j] == it->second : used.count(ids[j]) == 0;
+        s.correct += ok ? 1 : 0;
+      }
+      cur[p] = ids[j];
+      if (ids_of) (*ids_of)[p].insert(ids[j]);
+    }
+    for (const auto& [p, id] : cur) used.insert(id);
+    prev = std::move(cur);
+  }
+  return s;
+}
+
+// A lattice of nr x nc points, spacing `a`, each displaced by a uniform jitter in [-j, j] per axis.
+std::vector<Pos> jittered_lattice(int nr, int nc, double a, double j, Pos origin, std::mt19937_64& rng) {
+  std::uniform_real_distribution<double> u(-j, j);
+  std::vector<Pos> p;
+  for (int r = 0; r < nr; ++r)
+    for (int c = 0; c < nc; ++c) p.push_back({origin[0] + r * a + u(rng), origin[1] + c * a + u(rng)});
+  return p;
+}
+
+// Particle p at frame t is at start[p] + velocity(start[p]) * t, detected with Gaussian noise of `noise` px
+// when inside the window [lo, hi); detections are shuffled within each frame.
+std::vector<Frame> stream(const std::vector<Pos>& start, const std::function<Pos(const Pos&)>& velocity,
+                          const std::vector<std::int64_t>& frame_numbers, Pos lo, Pos hi, double noise,
+                          std::mt19937_64& rng) {
+  std::normal_distribution<double> n(0, noise);
+  std::vector<Frame> frames;
+  for (std::int64_t t : frame_numbers) {
+    Frame f;
+    f.number = t;
+    std::vector<int> order(start.size());
+    for (std::size_t p = 0; p < start.size(); ++p) order[p] = static_cast<int>(p);
+    std::shuffle(order.begin(), order.end(), rng);
+    for (int p : order) {
+      const Pos v = velocity(start[p]);
+      const Pos x{start[p][0] + v[0] * t, start[p][1] + v[1] * t};
+      if (x[0] < lo[0] || x[0] >= hi[0] || x[1] < lo[1] || x[1] >= hi[1]) continue;
+      Detection d;
+      d.row = x[0] + (noise > 0 ? n(rng) : 0.0);
+      d.col = x[1] + (noise > 0 ? n(rng) : 0.0);
+      f.det.push_back(d);
+      f.truth.push_back(p);
+    }
+    frames.push_back(std::move(f));
+  }
+  return frames;
+}
+
+std::vector<std::int64_t> range(std::int64_t n) {
+  std::vector<std::int64_t> r(static_cast<std::size_t>(n));
+  for (std::int64_t k = 0; k < n; ++k) r[k] = k;
+  return r;
+}
+
+Detection at(double row, double col) {
+  Detection d;
+  d.row = row, d.col = col;
+  return d;
+}
+
+// Cost of the assignment the linker made between two frames (sum of squared link distances, search_range^2
+// per unmatched trajectory and per unmatched detection); frame 0's ids are 0..n0-1.
+double assignment_cost(const Detections& f0, const Detections& f1, const std::vector<std::int64_t>& ids1,
+                       double R) {
+  double cost = 0;
+  int links = 0;
+  for (std::size_t j = 0; j < f1.size(); ++j) {
+    if (ids1[j] >= static_cast<std::int64_t>(f0.size())) continue;
+    const Detection& a = f0[static_cast<std::size_t>(ids1[j])];
+    const double d2 = std::pow(a.row - f1[j].row, 2) + std::pow(a.col - f1[j].col, 2);
+    EXPECT_LE(d2, R * R * (1 + 1e-12));
+    cost += d2, ++links;
+  }
+  return cost + R * R * static_cast<double>(f0.size() + f1.size() - 2 * links);
+}
+
+// Exhaustive minimum of the same cost.
+double brute_force_cost(const Detections& f0, const Detections& f1, double R) {
+  std::vector<bool> used(f1.size(), false);
+  double best = std::numeric_limits<double>::infinity();
+  std::function<void(std::size_t, double, int)> rec = [&](std::size_t i, double acc, int links) {
+    if (i == f0.size()) {
+      best = std::min(best, acc + R * R * static_cast<double>(f0.size() + f1.size() - 2 * links));
+      return;
+    }
+    rec(i + 1, acc, links);
+    for (std::size_t j = 0; j < f1.size(); ++j) {
+      const double d2 = std::pow(f0[i].row - f1[j].row, 2) + std::pow(f0[i].col - f1[j].col, 2);
+      if (used[j] || d2 > R * R) continue;
+      used[j] = true;
+      rec(i + 1, acc + d2, links + 1);
+      used[j] = false;
+    }
+  };
+  rec(0, 0.0, 0);
+  return best;
+}
+
+// Dense O(n^3) Hungarian method (rows <= columns) as an independent reference: rows = trajectories, columns =
+// detections then one "lost" column per trajectory.
+double dense_reference_cost(const Detections& f0, const Detections& f1, double R) {
+  const int n = static_cast<int>(f0.size()), m = static_cast<int>(f1.size()) + n;
+  const double big = 1e9, R2 = R * R;
+  auto cost = [&](int i, int j) {  // 1-based
+    if (j <= static_cast<int>(f1.size())) {
+      const double d2 =
+          std::pow(f0[i - 1].row - f1[j - 1].row, 2) + std::pow(f0[i - 1].col - f1[j - 1].col, 2);
+      return d2 <= R2 ? d2 - 2 * R2 : big;
+    }
+    return j - static_cast<int>(f1.size()) == i ? 0.0 : big;
+  };
+  std::vector<double> u(n + 1, 0), v(m + 1, 0), minv(m + 1);
+  std::vector<int> p(m + 1, 0), way(m + 1, 0);
+  std::vector<bool> usedc(m + 1);
+  for (int i = 1; i <= n; ++i) {
+    p[0] = i;
+    int j0 = 0;
+    std::fill(minv.begin(), minv.end(), std::numeric_limits<double>::infinity());
+    std::fill(usedc.begin(), usedc.end(), false);
+    do {
+      usedc[j0] = true;
+      const int i0 = p[j0];
+      double delta = std::numeric_limits<double>::infinity();
+      int j1 = 0;
+      for (int j = 1; j <= m; ++j)
+        if (!usedc[j]) {
+          const double cur = cost(i0, j) - u[i0] - v[j];
+          if (cur < minv[j]) minv[j] = cur, way[j] = j0;
+          if (minv[j] < delta) delta = minv[j], j1 = j;
+        }
+      for (int j = 0; j <= m; ++j)
+        if (usedc[j])
+          u[p[j]] += delta, v[j] -= delta;
+        else
+          minv[j] -= delta;
+      j0 = j1;
+    } while (p[j0] != 0);
+    do {
+      const int j1 = way[j0];
+      p[j0] = p[j1];
+      j0 = j1;
+    } while (j0);
+  }
+  double total = 0;
+  for (int j = 1; j <= m; ++j)
+    if (p[j] != 0) total += cost(p[j], j);
+  return total + R2 * (n + static_cast<double>(f1.size()));
+}
+
+}  // namespace
+
+TEST(Linker, SlowUniformDriftAllLinksCorrect) {
+  std::mt19937_64 rng(1);
+  const auto start = jittered_lattice(24, 25, 20, 3, {10, 10}, rng);  // 600 particles
+  const auto frames = stream(
+      start,
+      [](const Pos&) {
+        return Pos{0.2, 0.1};
+      },
+      range(100), {0, 0}, {1e9, 1e9}, 0.2, rng);
+  Linker linker(LinkerOptions{});
+  std::map<int, std::set<std::int64_t>> ids_of;
+  const Score s = link_and_score(linker, frames, &ids_of);
+  EXPECT_EQ(s.total, 600 * 99);
+  EXPECT_EQ(s.correct, s.total);
+  ASSERT_EQ(ids_of.size(), 600u);
+  std::set<std::int64_t> all;
+  for (const auto& [p, ids] : ids_of) {
+    EXPECT_EQ(ids.size(), 1u) << "particle " << p;
+    all.insert(*ids.begin());
+  }
+  EXPECT_EQ(all.size(), 600u);
+  EXPECT_EQ(*all.rbegin(), 599);  // ids from 0, in creation order, none wasted
+  EXPECT_EQ(linker.stats().frames, 100);
+  EXPECT_EQ(linker.stats().detections, 60000);
+  EXPECT_EQ(linker.stats().links, 600 * 99);
+  EXPECT_EQ(linker.stats().links_after_gap, 0);
+  EXPECT_EQ(linker.stats().new_trajectories, 600);
+}
+
+TEST(Linker, FirstFrameIdsFollowDetectionOrder) {
+  Linker linker(LinkerOptions{});
+  const Detections f0{at(0, 0), at(100, 0), at(0, 100)};
+  EXPECT_EQ(linker.push(7, f0), (std::vector<std::int64_t>{0, 1, 2}));
+  // One continues (listed last), two new detections far away get 3 and 4 in the order given.
+  const Detections f1{at(500, 500), at(300, 300), at(0.5, 100)};
+  EXPECT_EQ(linker.push(8, f1), (std::vector<std::int64_t>{3, 4, 2}));
+}
+
+TEST(Linker, FastDriftLargerThanHalfTheSpacingFoundByTheVote) {
+  // 8 px/frame at a spacing of 20 px, search range 25 px: every prediction has several candidates and the
+  // whole view is one ambiguous group; the first links rely on the drift vote. All 600 particles stay in
+  // view (births and deaths are the next case).
+  std::mt19937_64 rng(2);
+  const auto start = jittered_lattice(24, 25, 20, 3, {0, 0}, rng);
+  const auto frames = stream(
+      start,
+      [](const Pos&) {
+        return Pos{6.4, -4.8};
+      },
+      range(100), {-1e9, -1e9}, {1e9, 1e9}, 0.1, rng);
+  LinkerOptions o;
+  o.search_range = 25;
+  ASSERT_TRUE(o.estimate_initial_drift);
+  Linker linker(o);
+  const Score s = link_and_score(linker, frames);
+  EXPECT_EQ(s.total, 600 * 99);
+  EXPECT_GE(s.fraction(), 0.999) << s.correct << " of " << s.total;
+  EXPECT_GE(linker.stats().largest_group, 1100);
+  EXPECT_EQ(linker.stats().new_trajectories, 600);
+
+  // 12 px/frame along the rows, more than half the spacing: without the vote (initial velocity 0) the optimal
+  // first links go to the neighbours 8 px away and the wrong velocities persist; with it, every link is
+  // right.
+  const auto frames12 = stream(
+      start,
+      [](const Pos&) {
+        return Pos{12, 0};
+      },
+      range(30), {-1e9, -1e9}, {1e9, 1e9}, 0.1, rng);
+  Linker voted(o);
+  EXPECT_GE(link_and_score(voted, frames12).fraction(), 0.999);
+  o.estimate_initial_drift = false;
+  Linker blind(o);
+  EXPECT_LT(link_and_score(blind, frames12).fraction(), 0.5);
+}
+
+TEST(Linker, FastDriftThroughAWindow) {
+  // The same 8 px/frame drift seen through a fixed window: ~14 particles enter and ~14 leave per frame and
+  // new trajectories are predicted from the flow field. (With search range 25 px at this spacing, a birth
+  // and a death two or three spacings apart, as at the window's corners, are dearer than shifting the links
+  // between them by one spacing, 2 * 25^2 > 3 * 20^2: the optimum of the documented cost, not of the truth.
+  // A range below spacing / sqrt(2) has no such cheaper shifts.)
+  std::mt19937_64 rng(12);
+  const auto start = jittered_lattice(67, 50, 20, 3, {-830, 0}, rng);
+  const auto frames = stream(
+      start,
+      [](const Pos&) {
+        return Pos{6.4, -4.8};
+      },
+      range(100), {0, 0}, {490, 500}, 0.1, rng);
+  LinkerOptions o;
+  o.search_range = 12;
+  Linker linker(o);
+  const Score s = link_and_score(linker, frames);
+  EXPECT_GT(s.total, 55000);
+  EXPECT_GE(s.fraction(), 0.999) << s.correct << " of " << s.total;
+  EXPECT_GT(linker.stats().new_trajectories, 600 + 90 * 10);  // entries through the top and right edges
+}
+
+TEST(Linker, FastDriftThroughAWindowWithALargeSearchRange) {
+  // The fast-flow case the tracker must handle: a search range larger than the spacing (25 px at 20 px) and
+  // particles entering and leaving. With the classic rule (unmatched cost = search_range^2) the shifted
+  // chains described above win; with unlinked_penalty below half the spacing they cannot, and >= 99.9 % of
+  // the links are right whatever the memory.
+  std::mt19937_64 rng(12);
+  const auto start = jittered_lattice(67, 50, 20, 3, {-830, 0}, rng);
+  const auto frames = stream(
+      start,
+      [](const Pos&) {
+        return Pos{6.4, -4.8};
+      },
+      range(100), {0, 0}, {490, 500}, 0.1, rng);
+  for (int memory : {0, 3}) {
+    LinkerOptions o;
+    o.search_range = 25;
+    o.memory = memory;
+    Linker classic(o);
+    const double f_classic = link_and_score(classic, frames).fraction();
+    o.unlinked_penalty = 7;
+    Linker linker(o);
+    const Score s = link_and_score(linker, frames);
+    EXPECT_GE(s.fraction(), 0.999) << "memory " << memory << ": " << s.correct << " of " << s.total;
+    EXPECT_LT(f_classic, s.fraction()) << "memory " << memory;
+  }
+}
+
+TEST(Linker, SpatiallyVaryingFlowNeedsThePredictor) {
+  // Columns 20 px apart move down at 1 ... 8 px/frame; particles 14 px apart along the flow (+-1 px), so
+  // in the fast columns the particle behind is nearer to the old position than the particle itself.
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(-1, 1);
+  std::vector<Pos> start;
+  for (int k = 0; k < 25; ++k)
+    for (int q = 0; q < 95; ++q) start.push_back({-820 + 14.0 * q + u(rng), 10 + 20.0 * k + u(rng)});
+  auto velocity = [](const Pos& p) { return Pos{1 + 7 * (p[1] - 10) / 480, 0}; };
+  const auto frames = stream(start, velocity, range(60), {0, 0}, {500, 520}, 0.1, rng);
+  LinkerOptions o;
+  o.search_range = 10;
+  Linker predicted(o);
+  const Score good = link_and_score(predicted, frames);
+  EXPECT_GT(good.total, 40000);
+  EXPECT_GE(good.fraction(), 0.999) << good.correct << " of " << good.total;
+
+  o.predict = false;
+  Linker nearest(o);
+  const Score bad = link_and_score(nearest, frames);
+  EXPECT_LT(bad.fraction(), 0.97) << bad.correct << " of " << bad.total;
+}
+
+TEST(Linker, FlowFieldPredictsNewTrajectoriesLocally) {
+  // Two streams in opposite directions (down at column 100, up at column 300, 8 px/frame, 40 px apart): the
+  // global mean velocity is ~0, so only the local field predicts a newcomer's second position. Newcomers A
+  // and B appear at frame 10 beside the streams; at frame 11 another particle appears exactly where each was.
+  std::vector<Pos> start;
+  for (int q = 0; q < 14; ++q)
+    start.push_back({-120 + 40.0 * q, 100}), start.push_back({-120 + 40.0 * q, 300});
+  auto stream_at = [&](std::int64_t t, Detections& d) {
+    for (std::size_t p = 0; p < start.size(); ++p) {
+      const double r = start[p][0] + (start[p][1] < 200 ? 8.0 : -8.0) * static_cast<double>(t);
+      if (r >= 0 && r < 400) d.push_back(at(r, start[p][1]));
+    }
+  };
+  for (bool predict : {true, false}) {
+    LinkerOptions o;
+    o.predict = predict;
+    o.estimate_initial_drift = false;
+    o.flow_cell = 40;
+    Linker linker(o);
+    std::int64_t a_id = -1, b_id = -1;
+    int a_kept = 0, b_kept = 0;
+    for (std::int64_t t = 0; t < 16; ++t) {
+      Detections d;
+      stream_at(t, d);
+      const std::size_t a = d.size();
+      if (t >= 10) d.push_back(at(200 + 8.0 * (t - 10), 112)), d.push_back(at(200 - 8.0 * (t - 10), 312));
+      if (t == 11) d.push_back(at(200, 112)), d.push_back(at(200, 312));
+      const auto ids = linker.push(t, d);
+      if (t == 10) a_id = ids[a], b_id = ids[a + 1];
+      if (t > 10) a_kept += ids[a] == a_id, b_kept += ids[a + 1] == b_id;
+    }
+    if (predict) {
+      EXPECT_EQ(a_kept, 5);
+      EXPECT_EQ(b_kept, 5);
+    } else {
+      EXPECT_EQ(a_kept, 0);  // nearest neighbour takes the particle that appeared in place
+      EXPECT_EQ(b_kept, 0);
+    }
+  }
+}
+
+TEST(Linker, CrossingPathsKeepTheirIds) {
+  std::vector<Frame> frames;
+  for (std::int64_t t = 0; t <= 20; ++t) {
+    Frame f;
+    f.number = t;
+    const double s = static_cast<double>(t);
+    f.det = {at(100 + 2 * s, 100 + 2 * s), at(100 + 2 * s, 140.5 - 2 * s)};  // meet at t = 10
+    f.truth = {0, 1};
+    if (t % 2) std::swap(f.det[0], f.det[1]), std::swap(f.truth[0], f.truth[1]);
+    frames.push_back(f);
+  }
+  for (bool predict : {true, false}) {
+    LinkerOptions o;
+    o.predict = predict;
+    Linker linker(o);
+    std::map<int, std::set<std::int64_t>> ids_of;
+    const Score s = link_and_score(linker, frames, &ids_of);
+    if (predict) {
+      EXPECT_EQ(s.correct, s.total);
+      EXPECT_EQ(ids_of[0], (std::set<std::int64_t>{0}));
+      EXPECT_EQ(ids_of[1], (std::set<std::int64_t>{1}));
+    } else {
+      EXPECT_LT(s.correct, s.total);  // nearest neighbour swaps them where they meet
+    }
+  }
+}
+
+TEST(Linker, OptimalAssignmentWhereGreedyNearestFails) {
+  // Greedy nearest-first would link the closest pair (B, P: 1 px) and leave A and Q unlinked (11 px apart,
+  // beyond the 10 px range): cost 1 + 2 * 100. The optimum links A-P and B-Q at 5 px each: cost 50.
+  LinkerOptions o;
+  o.predict = false;
+  Linker linker(o);
+  EXPECT_EQ(linker.push(0, Detections{at(50, 50), at(50, 56)}), (std::vector<std::int64_t>{0, 1}));
+  EXPECT_EQ(linker.push(1, Detections{at(50, 61), at(50, 55)}), (std::vector<std::int64_t>{1, 0}));
+  EXPECT_EQ(linker.stats().links, 2);
+  EXPECT_EQ(linker.stats().new_trajectories, 2);
+  EXPECT_EQ(linker.stats().groups, 1);
+  EXPECT_EQ(linker.stats().largest_group, 4);
+}
+
+TEST(Linker, AssignmentIsExactAgainstReferences) {
+  std::mt19937_64 rng(5);
+  const double R = 10;
+  LinkerOptions o;
+  o.predict = false;
+  o.search_range = R;
+  // Small crowded groups against exhaustive enumeration.
+  for (int trial = 0; trial < 400; ++trial) {
+    std::uniform_int_distribution<int> count(1, 6);
+    std::uniform_real_distribution<double> u(0, 16);
+    Detections f0(static_cast<std::size_t>(count(rng))), f1(static_cast<std::size_t>(count(rng)));
+    for (auto& d : f0) d = at(u(rng), u(rng));
+    for (auto& d : f1) d = at(u(rng), u(rng));
+    Linker linker(o);
+    linker.push(0, f0);
+    const auto ids = linker.push(1, f1);
+    ASSERT_NEAR(assignment_cost(f0, f1, ids, R), brute_force_cost(f0, f1, R), 1e-9) << "trial " << trial;
+  }
+  // Dense groups with long augmenting paths against a dense Hungarian solver.
+  for (int trial = 0; trial < 20; ++trial) {
+    std::uniform_real_distribution<double> u(0, 45);
+    Detections f0(70 + trial), f1(60 + 2 * trial);
+    for (auto& d : f0) d = at(u(rng), u(rng));
+    for (auto& d : f1) d = at(u(rng), u(rng));
+    Linker linker(o);
+    linker.push(0, f0);
+    const auto ids = linker.push(1, f1);
+    ASSERT_NEAR(assignment_cost(f0, f1, ids, R), dense_reference_cost(f0, f1, R), 1e-6) << "trial " << trial;
+    EXPECT_GT(linker.stats().largest_group, static_cast<std::int64_t>(f0.size() + f1.size()) / 2);
+  }
+}
+
+TEST(Linker, MemoryBridgesMissedFrames) {
+  // A particle moving 3 px/frame is missed in frames 4 and 5; a static one is always found.
+  auto frames_with_gap = [](int missed) {
+    std::vector<Detections> f;
+    for (int t = 0; t < 10; ++t) {
+      Detections d{at(500, 500)};
+      if (t < 4 || t >= 4 + missed) d.push_back(at(100 + 3.0 * t, 100));
+      f.push_back(d);
+    }
+    return f;
+  };
+  struct Case {
+    int memory, missed;
+    bool relinked;
+  };
+  for (const Case c : {Case{2, 2, true}, Case{1, 2, false}, Case{0, 1, false}, Case{1, 1, true}}) {
+    LinkerOptions o;
+    o.memory = c.memory;
+    Linker linker(o);
+    const auto frames = frames_with_gap(c.missed);
+    std::int64_t before = -1, after = -1;
+    for (int t = 0; t < 10; ++t) {
+      const auto ids = linker.push(t, frames[t]);
+      EXPECT_EQ(ids[0], 0);
+      if (t == 3) before = ids[1];
+      if (t == 4 + c.missed) after = ids[1];
+    }
+    EXPECT_EQ(before, 1);
+    EXPECT_EQ(after == before, c.relinked) << "memory " << c.memory << ", missed " << c.missed;
+    EXPECT_EQ(linker.stats().links_after_gap, c.relinked ? 1 : 0);
+    EXPECT_EQ(linker.stats().new_trajectories, c.relinked ? 2 : 3);
+  }
+}
+
+TEST(Linker, FrameNumberGapsScaleThePrediction) {
+  // 4 px/frame, search range 5 px: images 3 and 4 are missing. Predicting one frame ahead from frame 2 would
+  // be 8 px short; three frames ahead is exact.
+  LinkerOptions o;
+  o.search_range = 5;
+  o.memory = 2;
+  Linker linker(o);
+  std::vector<std::int64_t> got;
+  for (std::int64_t t : {0, 1, 2, 5, 6, 7}) {
+    const auto ids = linker.push(t, Detections{at(50 + 4.0 * t, 80), at(300 + 4.0 * t, 300)});
+    got.push_back(ids[0]), got.push_back(ids[1]);
+  }
+  EXPECT_EQ(got, (std::vector<std::int64_t>{0, 1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1}));
+  EXPECT_EQ(linker.stats().links_after_gap, 2);
+  EXPECT_EQ(linker.stats().new_trajectories, 2);
+  // A gap longer than the memory (frames 8, 9, 10 missing) ends both trajectories.
+  const auto ids = linker.push(11, Detections{at(50 + 4.0 * 11, 80), at(300 + 4.0 * 11, 300)});
+  EXPECT_EQ(ids, (std::vector<std::int64_t>{2, 3}));
+}
+
+TEST(Linker, DisappearanceAndFarAppearance) {
+  LinkerOptions o;
+  o.memory = 2;
+  Linker linker(o);
+  for (std::int64_t t = 0; t < 5; ++t)
+    EXPECT_EQ(linker.push(t, Detections{at(100 + t, 100), at(200, 200 + t)}),
+              (std::vector<std::int64_t>{0, 1}));
+  // Particle 0 vanishes; a new one appears 300 px away: new id, particle 1 unaffected.
+  EXPECT_EQ(linker.push(5, Detections{at(200, 205), at(400, 400)}), (std::vector<std::int64_t>{1, 2}));
+  EXPECT_EQ(linker.push(6, Detections{at(200, 206), at(400, 401)}), (std::vector<std::int64_t>{1, 2}));
+  // Particle 0 back where it would be after 3 missed frames (memory 2): too late, new id.
+  EXPECT_EQ(linker.push(8, Detections{at(108, 100), at(200, 208), at(400, 403)}),
+            (std::vector<std::int64_t>{3, 1, 2}));
+  EXPECT_EQ(linker.stats().new_trajectories, 4);
+}
+
+TEST(Linker, HugeComponentSolvedExactlyAndFast) {
+  // 3000 particles, spacing 20 px, search range 45 px: each prediction has ~16 candidates and the whole
+  // view is one ambiguous group of ~6000 nodes. No limit, no abort, every link right, in well under seconds.
+  std::mt19937_64 rng(9);
+  const auto start = jittered_lattice(60, 50, 20, 2, {0, 0}, rng);
+  const auto frames = stream(
+      start,
+      [](const Pos&) {
+        return Pos{2.5, -1.5};
+      },
+      range(6), {-1e9, -1e9}, {1e9, 1e9}, 0.15, rng);
+  for (bool predict : {true, false}) {
+    LinkerOptions o;
+    o.search_range = 45;
+    o.predict = predict;
+    Linker linker(o);
+    const auto t0 = std::chrono::steady_clock::now();
+    const Score s = link_and_score(linker, frames);
+    const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    EXPECT_EQ(s.total, 3000 * 5);
+    EXPECT_EQ(s.correct, s.total) << "predict " << predict;
+    EXPECT_GE(linker.stats().largest_group, 5900);
+    EXPECT_LT(seconds, 5.0);
+  }
+  // Random positions (no lattice) with random 6 px steps: many conflicts for the nearest choice; checked
+  // against the cost of the true links (the optimum can only be cheaper) and timed.
+  std::uniform_real_distribution<double> u(0, 1100), step(-6, 6);
+  Detections f0(3000), f1(3000);
+  for (std::size_t p = 0; p < f0.size(); ++p)
+    f0[p] = at(u(rng), u(rng)), f1[p] = at(f0[p].row + step(rng), f0[p].col + step(rng));
+  LinkerOptions o;
+  o.search_range = 45;
+  o.predict = false;
+  Linker linker(o);
+  linker.push(0, f0);
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto ids = linker.push(1, f1);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  std::vector<std::int64_t> truth(f1.size());
+  for (std::size_t p = 0; p < truth.size(); ++p) truth[p] = static_cast<std::int64_t>(p);
+  EXPECT_LE(assignment_cost(f0, f1, ids, 45), assignment_cost(f0, f1, truth, 45) + 1e-6);
+  EXPECT_GE(linker.stats().largest_group, 5000);
+  EXPECT_LT(seconds, 5.0);
+}
+
+TEST(Linker, BadOptionsAndInputThrow) {
+  auto with = [](auto change) {
+    LinkerOptions o;
+    change(o);
+    return o;
+  };
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  expect_input_error([&] { Linker l(with([](LinkerOptions& o) { o.search_range = 0; })); },
+                     {"linker", "search_range"});
+  expect_input_error([&] { Linker l(with([](LinkerOptions& o) { o.search_range = -3; })); },
+                     {"search_range", "-3"});
+  expect_input_error([&] { Linker l(with([&](LinkerOptions& o) { o.search_range = nan; })); },
+                     {"search_range"});
+  expect_input_error([&] { Linker l(with([](LinkerOptions& o) { o.memory = -1; })); }, {"memory", ">= 0"});
+  expect_input_error([&] { Linker l(with([](LinkerOptions& o) { o.flow_cell = 0; })); }, {"flow_cell"});
+  expect_input_error(
+      [&] {
+        Linker l(with([](LinkerOptions& o) {
+          o.initial_velocity = {0, std::numeric_limits<double>::infinity()};
+        }));
+      },
+      {"initial_velocity"});
+
+  Linker linker(LinkerOptions{});
+  linker.push(5, Detections{at(10, 10)});
+  expect_input_error([&] { linker.push(5, Detections{at(10, 10)}); },
+                     {"frame number", "5", "greater than the previous frame's 5"});
+  expect_input_error([&] { linker.push(2, Detections{}); }, {"frame number", "2"});
+  expect_input_error([&] { linker.push(6, Detections{at(10, 11), at(nan, 3)}); }, {"detection 1", "nan"});
+  expect_input_error([&] { linker.push(6, Detections{at(10, std::numeric_limits<double>::infinity())}); },
+                     {"detection 0"});
+  // A refused frame changes nothing: frame 6 is still accepted and links.
+  EXPECT_EQ(linker.push(6, Detections{at(10, 11)}), (std::vector<std::int64_t>{0}));
+  EXPECT_EQ(linker.stats().frames, 2);
+  EXPECT_EQ(linker.options().search_range, 10);
+}
+
+TEST(Linker, EmptyFramesAndMove) {
+  Linker linker(LinkerOptions{});
+  EXPECT_TRUE(linker.push(0, Detections{}).empty());
+  EXPECT_EQ(linker.push(1, Detections{at(1, 1)}), (std::vector<std::int64_t>{0}));
+  EXPECT_TRUE(linker.push(2, Detections{}).empty());
+  Linker moved(std::move(linker));
+  EXPECT_EQ(moved.push(3, Detections{at(1.5, 1)}), (std::vector<std::int64_t>{0}));
+  EXPECT_EQ(moved.stats().links_after_gap, 1);
+}

@@ -1,0 +1,83 @@
+// Frame-to-frame linking of detections into trajectories (Crocker & Grier 1996, J. Colloid Interface Sci.
+// 179, 298, section 4, with a motion predictor and optimal assignment).
+//
+// Each frame's detections are matched to the trajectories alive in the previous frames by minimising the sum
+// of squared distances between a trajectory's *predicted* position and the detection, over all one-to-one
+// assignments in which no matched pair is farther apart than `search_range` (unmatched trajectories and
+// detections cost search_range^2 each, so a link is made only when it is cheaper than leaving both alone).
+// Candidate pairs form a bipartite graph; each connected component ("ambiguous group") is solved exactly by
+// a min-cost assignment on its sparse edges. There is no group-size limit: a search range larger than the
+// particle spacing makes big groups, which cost time, never an abort.
+//
+// (unlinked_penalty can make leaving things unmatched cheaper; see it.)
+// Prediction: a trajectory with at least two points moves with its own last velocity (px/frame); a new one
+// with the mean velocity of recently linked trajectories near it (a field on square cells of `flow_cell` px,
+// updated every frame); before any link exists, with `initial_velocity`, or, if `estimate_initial_drift`,
+// with the most common displacement between the first two frames' detections (a vote over all pairs closer
+// than search_range), which finds a mean flow of several px per frame without help.
+//
+// Memory: a trajectory not matched in a frame stays alive, predicted forward, for `memory` frames; frame
+// numbers may skip (missing images): the prediction scales with the number of frames elapsed, and a skipped
+// frame counts towards the memory.
+// Ids are assigned in order of creation, from 0, and never reused.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "granflow/tracking/Detection.hpp"
+
+namespace granflow::tracking {
+
+struct LinkerOptions {
+  double search_range = 10;                      // px, > 0
+  int memory = 3;                                // frames, >= 0
+  double flow_cell = 40;                         // px, > 0
+  std::array<double, 2> initial_velocity{0, 0};  // px/frame (row, col)
+  bool estimate_initial_drift = true;
+  bool predict = true;  // false: plain nearest-neighbour linking (no predictor)
+  // A trajectory or a detection left unmatched costs L^2 with L = unlinked_penalty (px; 0: search_range,
+  // Crocker & Grier's rule), at most search_range. With L = search_range and a search range larger than
+  // ~0.7 particle spacings (fast flows, where the search must reach far to find the first displacement), a
+  // chain of links each shifted by one spacing can cost less than leaving a particle that leaves the image
+  // and one that enters unmatched (three shifted links ~ 3 x 400 px^2 < 2 x 625 px^2 at 20 px spacing, R = 25
+  // px): set L below half the spacing there. Links longer than sqrt(2) L (after prediction) are then never
+  // made; search_range still bounds the initial drift vote.
+  double unlinked_penalty = 0;
+};
+
+struct LinkStats {
+  std::int64_t frames = 0;
+  std::int64_t detections = 0;
+  std::int64_t links = 0;            // detections continued from an existing trajectory
+  std::int64_t links_after_gap = 0;  // ... of which across one or more frames without a detection
+  std::int64_t new_trajectories = 0;
+  std::int64_t groups = 0;         // connected components with more than one candidate edge
+  std::int64_t largest_group = 0;  // detections + trajectories in the largest component
+};
+
+class Linker {
+ public:
+  // Throws InputError("linker", field, value, allowed) for impossible options.
+  explicit Linker(LinkerOptions options);
+
+  // Links one frame. frame_number must increase from call to call (gaps allowed). Returns one trajectory id
+  // per detection, in the order given.
+  std::vector<std::int64_t> push(std::int64_t frame_number, std::span<const Detection> detections);
+
+  ~Linker();
+  Linker(Linker&&) noexcept;
+  Linker& operator=(Linker&&) noexcept;
+
+  const LinkStats& stats() const;
+  const LinkerOptions& options() const;
+
+ private:
+  struct State;  // Linker.cpp
+  std::unique_ptr<State> state_;
+};
+
+}  // namespace granflow::tracking

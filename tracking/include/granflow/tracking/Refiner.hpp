@@ -1,0 +1,71 @@
+// Sub-pixel refinement of detected particles, on the feature image (particles bright on ~0).
+//
+// Centroid (Crocker & Grier 1996, J. Colloid Interface Sci. 179, 298, section 3): the brightness-weighted
+// mean position inside a circular mask, the mask re-centred on the result until it moves less than
+// `tolerance`. The mask's edge is anti-aliased (a pixel's weight is the fraction of it inside the mask), so
+// the mask moves continuously with the sub-pixel centre and does not lock the result to the pixel grid. After
+// convergence the mask radius is set to the particle's own disc radius (from the second moment: <rho^2> = R^2
+// / 2 for a flat disc) plus `mask_margin`, and the centroid converges again. Uncertainty: the pixel noise
+// propagated through the centroid formula, sigma_r^2 = sigma^2 sum w^2 (r - r_c)^2 / (sum w f)^2.
+//   In a dense packing the mask, which must contain the disc's rim to see where the disc is, also contains
+//   the rims of touching neighbours: the centroid is pulled towards them by a fraction of a pixel, a
+//   systematic error that more signal does not reduce.
+//
+// Least squares (this project; the model of the virtual sheet, VirtualSheet.hpp): every particle is a flat
+// disc, f(p) = B + A E((R - |p - c|) / s) with E the logistic step 1 / (1 + exp(-1.702 u)) (a Gaussian CDF to
+// 1 %), s the edge width (blur and pixel integration; one value per sequence, fitted on the first frame
+// unless given). Each particle's centre c, radius R, contrast A and local background B are fitted by
+// Levenberg–Marquardt to the pixels of an annulus around its rim, with the discs of its neighbours (at their
+// current estimates) in the model: the neighbours' rims are explained instead of pulling the centre, which
+// removes the dense-packing bias. Sweeps over all particles (Gauss–Seidel: later particles see the updated
+// earlier ones) repeat `sweeps` times. Uncertainty: sqrt of the diagonal of s_res^2 (J^T J)^-1 with s_res^2
+// the particle's residual variance (which also counts any misfit of the model). A fit that fails (moves by
+// more than 0.3 d, a radius outside 0.05 to 0.6 d, a non-positive contrast) keeps the centroid.
+#pragma once
+
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "granflow/tracking/Detection.hpp"
+#include "granflow/tracking/PeakFinder.hpp"
+
+namespace granflow::tracking {
+
+enum class Refinement { Centroid, LeastSquares };
+const char* to_string(Refinement r);
+
+struct RefineOptions {
+  Refinement method = Refinement::LeastSquares;
+  double diameter_px = 20;       // particle diameter, px
+  int centroid_iterations = 10;  // at most, per mask radius
+  double tolerance = 0.005;      // px: centroid converged when the mask moves less
+  double mask_margin = 1.5;      // px beyond the disc radius
+  int sweeps = 2;                // least squares: passes over all particles
+  int iterations = 4;            // least squares: Levenberg–Marquardt steps per particle per sweep
+  double edge_width = 0;         // px; 0: fitted on the first frame refined
+};
+
+class Refiner {
+ public:
+  struct Fit;  // Refiner.cpp
+  // Throws InputError for impossible options.
+  explicit Refiner(RefineOptions options);
+
+  // Refines the peaks of one feature image; pixel_noise is its noise (PeakFinder::pixel_noise()).
+  Detections refine(const cv::Mat& feature, const std::vector<Peak>& peaks, double pixel_noise);
+
+  double edge_width() const { return edge_width_; }  // px, after the first least-squares frame
+  const RefineOptions& options() const { return options_; }
+
+ private:
+  void paint(const Detections& d, int rows, int cols);
+  void centroid_step(const cv::Mat& f, int i, double noise, Detection& d) const;
+  void least_squares(const cv::Mat& f, Detections& d, std::vector<double>& contrast,
+                     std::vector<double>& background, double s, int sweeps, double* rss_out) const;
+  RefineOptions options_;
+  double edge_width_ = 0;
+  cv::Mat labels_, power_;  // pixel owners (power diagram of the current estimates)
+};
+
+}  // namespace granflow::tracking

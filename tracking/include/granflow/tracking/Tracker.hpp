@@ -1,0 +1,107 @@
+// The tracking pipeline: image sequence -> background correction -> template peaks -> sub-pixel refinement ->
+// linking -> calibration -> trajectory file (schema v1, source = experiment, axes = the sheet plane).
+//
+// Configuration (YAML; every key optional except the calibration's px_per_d, frame interval and sheet;
+// pixel-valued options are in px of the image):
+//   calibration: {px_per_d, frame_interval_tau | fps (+ tau_seconds, or g, rho_fluid, rho_grain),
+//   time_origin,
+//                 sheet_plane: xz|xy, sheet_y|sheet_z, sheet_thickness, origin_px: [row, col],
+//                 origin_d: [x, h], rows_downward, columns_reversed, d_metres, tau_seconds}
+//   polarity: dark_on_bright | bright_on_dark
+//   background: {method: temporal|spatial|file|none, percentile, samples, radius_px, file}
+//   detect: {min_snr, min_fraction, min_separation, scale}
+//   refine: {method: centroid|least_squares, centroid_iterations, tolerance, mask_margin, sweeps, iterations,
+//            edge_width}
+//   link: {search_range, unlinked_penalty, memory, flow_cell, initial_velocity: [row, col],
+//   estimate_initial_drift, predict}
+// The `render.yaml` that `granflow render` writes is a valid configuration (its calibration block; its other
+// blocks are ignored), so rendered images are tracked with exactly the camera that made them.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <span>
+#include <string>
+
+#include <opencv2/core.hpp>
+
+#include "granflow/tracking/Background.hpp"
+#include "granflow/tracking/Calibration.hpp"
+#include "granflow/tracking/Detection.hpp"
+#include "granflow/tracking/Linker.hpp"
+#include "granflow/tracking/PeakFinder.hpp"
+#include "granflow/tracking/Refiner.hpp"
+
+namespace granflow::tracking {
+
+struct TrackingConfig {
+  Calibration calibration;
+  Polarity polarity = Polarity::DarkOnBright;
+  BackgroundOptions background;
+  PeakOptions detect;    // diameter_px is set from the calibration
+  RefineOptions refine;  // diameter_px is set from the calibration
+  LinkerOptions link;    // defaults: search_range 0.5 d, unlinked_penalty 0.35 d
+  std::string text;      // the configuration as read (YAML), for provenance
+
+  // Throws InputError naming the source for impossible values.
+  void check(const std::string& source) const;
+  // The effective configuration, complete, as YAML (what the output file records).
+  std::string describe() const;
+};
+
+// Parses a tracking configuration (see above). Unknown keys, wrong types and impossible values are refused
+// with the file, line and key. Blocks `imaging`, `timing` and `source` (a render.yaml) are ignored.
+TrackingConfig parse_tracking_config(const std::string& text, const std::string& file);
+TrackingConfig load_tracking_config(const std::string& path);
+
+// Detection and refinement of single frames (no linking).
+class FrameTracker {
+ public:
+  explicit FrameTracker(const TrackingConfig& config);
+  Background& background() { return background_; }
+  // Detections of one raw frame (CV_32F in [0, 1]).
+  Detections process(const cv::Mat& frame);
+  const PeakFinder& peaks() const { return peaks_; }
+  const Refiner& refiner() const { return refiner_; }
+  // Seconds spent in each stage so far.
+  double seconds_feature = 0, seconds_detect = 0, seconds_refine = 0;
+
+ private:
+  Background background_;
+  PeakFinder peaks_;
+  Refiner refiner_;
+  cv::Mat feature_;
+};
+
+struct FrameReport {
+  std::int64_t frame_number = 0;
+  std::size_t detections = 0;
+  std::size_t linked = 0;  // detections continuing a trajectory
+  double median_snr = 0;
+  double median_sigma_px = 0;         // median positional uncertainty (mean of row and col), px
+  int rows = 0, cols = 0;             // image size, px
+  std::span<const Detection> found;   // this frame's detections (valid during the callback)
+  std::span<const std::int64_t> ids;  // their trajectory ids
+};
+
+struct TrackSummary {
+  std::int64_t frames = 0;
+  std::int64_t missing_frames = 0;
+  std::int64_t detections = 0;
+  std::int64_t trajectories = 0;
+  LinkStats link;
+  double edge_width_px = 0;
+  double seconds_total = 0;
+  double seconds_read = 0;        // decoding images
+  double seconds_background = 0;  // estimating the background before the first frame
+  double seconds_feature = 0, seconds_detect = 0, seconds_refine = 0, seconds_link = 0, seconds_write = 0;
+  std::string output;
+};
+
+// Tracks a whole sequence (ImageSequence spec) into `output` (written atomically). `on_frame` (optional) is
+// called after each frame.
+TrackSummary track_sequence(const std::string& images, const TrackingConfig& config,
+                            const std::string& output,
+                            const std::function<void(const FrameReport&)>& on_frame = {});
+
+}  // namespace granflow::tracking

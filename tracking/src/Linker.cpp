@@ -1,0 +1,502 @@
+// Frame-to-frame linking (see Linker.hpp for the model). One push():
+//   1. drop trajectories not seen for more than memory + 1 frame numbers;
+//   2. predict every alive trajectory (own velocity, else the flow field, else the initial drift);
+//   3. candidate edges (trajectory, detection) closer than search_range, from a cell list of the detections;
+//   4. the exact min-cost assignment over all candidate edges (each connected component is independent, and
+//      the solver only ever explores the component of the row it is placing);
+//   5. update trajectories, the flow field and the statistics; unmatched detections start trajectories.
+//
+// Assignment. Minimising  sum_links d^2 + R^2 (unmatched trajectories + unmatched detections)  over partial
+// matchings equals, up to the constant R^2 (T + D), minimising  sum_links (d^2 - 2 R^2): every link is worth
+// 2 R^2 - d^2 >= R^2 > 0. As an assignment problem: one row per trajectory; one column per detection (cost
+// d^2 - 2 R^2 on candidate edges) plus one private "lost" column per trajectory (cost 0). Every row must be
+// assigned, a column at most once. Solved by successive shortest augmenting paths (the incremental
+// Hungarian method in Jonker-Volgenant form): rows are added one at a time; Dijkstra on the sparse graph with
+// column potentials v (reduced costs c - v, matched edges tight) finds the cheapest way to place the new row,
+// stopping at the first free column it reaches (the row's own lost column is always free, so a search never
+// leaves the row's neighbourhood by more than its cost allows); finalised columns' potentials are updated,
+// and the path is augmented. A row whose cheapest column is free is placed at once (the zero-length path:
+// the usual case when predictions are good). Exact for every component size; time ~ sum over rows of the
+// explored neighbourhood, O(E log E) per row in the worst case, near O(E) for well-predicted frames.
+#include "granflow/tracking/Linker.hpp"
+
+#include <fmt/format.h>
+#include <algorithm>
+#include <cmath>
+#include <functional>
+#include <numeric>
+#include <unordered_map>
+#include <utility>
+
+#include "granflow/schema/Error.hpp"
+
+namespace granflow::tracking {
+
+namespace {
+
+constexpr double kMaxCoordinate = 1e12;  // px: larger detections are rejected (squared distances stay finite)
+constexpr double kFieldMinWeight = 0.5;  // flow-field weight (links, halved each frame) that counts as data
+
+struct Track {
+  std::int64_t id = 0;
+  std::int64_t last_frame = 0;
+  double r = 0, c = 0;    // last position, px
+  double vr = 0, vc = 0;  // last link velocity, px/frame (valid when points >= 2)
+  std::int64_t points = 0;
+};
+
+// Exponential moving average of link velocities: sums and weight halve every frame number.
+struct FlowCell {
+  double sr = 0, sc = 0, w = 0;
+  std::int64_t frame = 0;
+
+  void decay_to(std::int64_t f) {
+    if (f > frame && w > 0) {
+      const std::int64_t n = f - frame;
+      const double k = n > 1100 ? 0.0 : std::ldexp(1.0, -static_cast<int>(n));
+      sr *= k, sc *= k, w *= k;
+    }
+    frame = std::max(frame, f);
+  }
+  double weight_at(std::int64_t f) const {
+    if (w <= 0) return 0;
+    const std::int64_t n = f - frame;
+    if (n <= 0) return w;
+    return n > 1100 ? 0.0 : std::ldexp(w, -static_cast<int>(n));
+  }
+  void add(double vr, double vc, std::int64_t f) {
+    decay_to(f);
+    sr += vr, sc += vc, w += 1;
+  }
+};
+
+}  // namespace
+
+struct Linker::State {
+  LinkerOptions opt;
+  LinkStats stats;
+  std::int64_t next_id = 0;
+  bool have_frame = false;
+  std::int64_t last_frame = 0;
+  std::vector<Track> tracks;
+
+  // Flow field: cells of opt.flow_cell px keyed by (cell row, cell col); the global mean beside it.
+  std::unordered_map<std::int64_t, FlowCell> field;
+  FlowCell global;
+
+  // Scratch, reused from frame to frame.
+  std::vector<double> pr, pc;  // predicted positions, per track
+  // Cell list of the current detections (CSR by cell).
+  double g_r0 = 0, g_c0 = 0, g_s = 1;
+  int g_nr = 0, g_nc = 0;
+  std::vector<int> g_start, g_items;
+  // Candidate edges, CSR by track: detection index and raw squared distance.
+  std::vector<int> e_start, e_det;
+  std::vector<double> e_d2;
+  // Assignment.
+  std::vector<int> row_col, col_row, pred, label, done, done_list;
+  std::vector<double> row_cost, v, dist, pred_cost;
+  std::vector<std::pair<double, int>> heap;
+  // Components (statistics).
+  std::vector<int> parent, comp_nodes, comp_edges;
+  // Drift estimate.
+  std::vector<int> hist;
+  std::vector<std::array<double, 2>> votes;
+
+  void build_grid(std::span<const Detection> det);
+  template <class Fn>
+  void for_each_near(double r, double c, std::span<const Detection> det, Fn&& fn) const;
+  void find_edges(std::span<const Detection> det);
+  std::array<double, 2> field_velocity(double r, double c) const;
+  std::array<double, 2> estimate_drift(std::int64_t frame, std::span<const Detection> det);
+  void assign(int D);
+  void component_stats(int D);
+  std::int64_t cell_key(double r, double c) const;
+};
+
+// ---------------------------------------------------------------------------------------------------------
+// Cell list: cells of side s >= search_range over the detections' bounding box, about 4 M cells at most.
+
+void Linker::State::build_grid(std::span<const Detection> det) {
+  const int M = static_cast<int>(det.size());
+  g_nr = g_nc = 0;
+  if (M == 0) return;
+  double rmin = det[0].row, rmax = rmin, cmin = det[0].col, cmax = cmin;
+  for (const auto& d : det) {
+    rmin = std::min(rmin, d.row), rmax = std::max(rmax, d.row);
+    cmin = std::min(cmin, d.col), cmax = std::max(cmax, d.col);
+  }
+  const double K = std::ceil(2.0 * std::sqrt(static_cast<double>(M))) + 6;  // cells per side, at most
+  g_s = std::max(opt.search_range, std::max(rmax - rmin, cmax - cmin) / K);
+  g_r0 = rmin, g_c0 = cmin;
+  g_nr = static_cast<int>((rmax - rmin) / g_s) + 1;
+  g_nc = static_cast<int>((cmax - cmin) / g_s) + 1;
+  const int ncell = g_nr * g_nc;
+  g_start.assign(static_cast<std::size_t>(ncell) + 1, 0);
+  g_items.resize(static_cast<std::size_t>(M));
+  auto cell_of = [&](const Detection& d) {
+    const int a = std::min(g_nr - 1, static_cast<int>((d.row - g_r0) / g_s));
+    const int b = std::min(g_nc - 1, static_cast<int>((d.col - g_c0) / g_s));
+    return a * g_nc + b;
+  };
+  for (const auto& d : det) ++g_start[static_cast<std::size_t>(cell_of(d)) + 1];
+  for (int k = 0; k < ncell; ++k) g_start[k + 1] += g_start[k];
+  // Fill by decrementing from the cell's end, walking detections backwards: each cell lists ascending
+  // indices.
+  for (int j = M - 1; j >= 0; --j) g_items[--g_start[cell_of(det[j]) + 1]] = j;
+  // g_start[k + 1] now holds cell k's start; shift back so that cell k is [g_start[k], g_start[k + 1]).
+  for (int k = 0; k < ncell; ++k) g_start[k] = g_start[k + 1];
+  g_start[ncell] = M;
+}
+
+// A trajectory or detection left unmatched costs L^2 (see LinkerOptions::unlinked_penalty).
+static double unlinked_distance(const LinkerOptions& o) {
+  return o.unlinked_penalty > 0 ? std::min(o.unlinked_penalty, o.search_range) : o.search_range;
+}
+
+template <class Fn>
+void Linker::State::for_each_near(double r, double c, std::span<const Detection> det, Fn&& fn) const {
+  if (g_nr == 0 || !std::isfinite(r) || !std::isfinite(c)) return;
+  const double R = opt.search_range;
+  const double lo_r = (r - R - g_r0) / g_s, hi_r = (r + R - g_r0) / g_s;
+  const double lo_c = (c - R - g_c0) / g_s, hi_c = (c + R - g_c0) / g_s;
+  if (hi_r < 0 || hi_c < 0 || lo_r >= g_nr || lo_c >= g_nc) return;
+  const int a0 = static_cast<int>(std::max(0.0, lo_r)), a1 = static_cast<int>(std::min(g_nr - 1.0, hi_r));
+  const int b0 = static_cast<int>(std::max(0.0, lo_c)), b1 = static_cast<int>(std::min(g_nc - 1.0, hi_c));
+  const double R2 = R * R;
+  for (int a = a0; a <= a1; ++a)
+    for (int b = b0; b <= b1; ++b) {
+      const int k = a * g_nc + b;
+      for (int q = g_start[k]; q < g_start[k + 1]; ++q) {
+        const int j = g_items[q];
+        const double dr = det[j].row - r, dc = det[j].col - c;
+        const double d2 = dr * dr + dc * dc;
+        if (d2 <= R2) fn(j, d2);
+      }
+    }
+}
+
+void Linker::State::find_edges(std::span<const Detection> det) {
+  const int T = static_cast<int>(tracks.size());
+  const double L = unlinked_distance(opt), twoL2 = 2 * L * L;
+  e_start.resize(static_cast<std::size_t>(T) + 1);
+  e_det.clear();
+  e_d2.clear();
+  for (int i = 0; i < T; ++i) {
+    e_start[i] = static_cast<int>(e_det.size());
+    for_each_near(pr[i], pc[i], det, [&](int j, double d2) {
+      if (d2 >= twoL2) return;  // never cheaper than leaving both unmatched
+      e_det.push_back(j);
+      e_d2.push_back(d2);
+    });
+  }
+  e_start[T] = static_cast<int>(e_det.size());
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// Flow field.
+
+std::int64_t Linker::State::cell_key(double r, double c) const {
+  auto idx = [&](double x) {
+    const double k = std::floor(x / opt.flow_cell);
+    return static_cast<std::int64_t>(std::clamp(k, -1e9, 1e9));
+  };
+  return idx(r) * 4000000001LL + idx(c);
+}
+
+std::array<double, 2> Linker::State::field_velocity(double r, double c) const {
+  // Weights as of the last frame that updated the field, so that a gap in frame numbers ages all cells alike.
+  const std::int64_t f = last_frame;
+  auto centre = field.find(cell_key(r, c));
+  if (centre != field.end() && centre->second.weight_at(f) >= kFieldMinWeight)
+    return {centre->second.sr / centre->second.w, centre->second.sc / centre->second.w};
+  double sr = 0, sc = 0, w = 0;
+  for (int a = -1; a <= 1; ++a)
+    for (int b = -1; b <= 1; ++b) {
+      auto it = field.find(cell_key(r + a * opt.flow_cell, c + b * opt.flow_cell));
+      if (it == field.end() || it->second.w <= 0) continue;
+      const double we = it->second.weight_at(f), k = we / it->second.w;  // sums scaled to weight `we`
+      sr += it->second.sr * k, sc += it->second.sc * k, w += we;
+    }
+  if (w >= kFieldMinWeight) return {sr / w, sc / w};
+  return {global.sr / global.w, global.sc / global.w};  // caller checks global.w > 0
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// Initial drift: vote over the displacements (per frame elapsed) of all (trajectory, detection) pairs within
+// search_range of the initial_velocity prediction; bins of ~1 px/frame; the peak of 3x3-bin sums, refined
+// by the mean of the votes near it.
+
+std::array<double, 2> Linker::State::estimate_drift(std::int64_t frame, std::span<const Detection> det) {
+  const auto v0 = opt.initial_velocity;
+  const int T = static_cast<int>(tracks.size());
+  for (int i = 0; i < T; ++i) {
+    const double dt = static_cast<double>(frame - tracks[i].last_frame);
+    pr[i] = tracks[i].r + v0[0] * dt, pc[i] = tracks[i].c + v0[1] * dt;
+  }
+  find_edges(det);
+  if (e_det.empty()) return v0;
+  const double R = opt.search_range;
+  const double bin = std::max(1.0, R / 128);
+  const int half = static_cast<int>(std::ceil(R / bin)) + 2, nb = 2 * half + 1;
+  hist.assign(static_cast<std::size_t>(nb) * nb, 0);
+  votes.clear();
+  auto bin_of = [&](double x) {
+    return std::clamp(static_cast<int>(std::lround(x / bin)) + half, 0, nb - 1);
+  };
+  for (int i = 0; i < T; ++i) {
+    const double dt = static_cast<double>(frame - tracks[i].last_frame);
+    for (int e = e_start[i]; e < e_start[i + 1]; ++e) {
+      const Detection& d = det[e_det[e]];
+      const std::array<double, 2> u{(d.row - tracks[i].r) / dt - v0[0], (d.col - tracks[i].c) / dt - v0[1]};
+      votes.push_back(u);
+      ++hist[static_cast<std::size_t>(bin_of(u[0])) * nb + bin_of(u[1])];
+    }
+  }
+  int best = -1, ba = 0, bb = 0;
+  for (int a = 1; a + 1 < nb; ++a)
+    for (int b = 1; b + 1 < nb; ++b) {
+      int s = 0;
+      for (int x = -1; x <= 1; ++x)
+        for (int y = -1; y <= 1; ++y) s += hist[static_cast<std::size_t>(a + x) * nb + (b + y)];
+      if (s > best) best = s, ba = a, bb = b;
+    }
+  // Mean of the votes in the winning 3x3 block, then mean-shift steps with a radius of 1.5 bins.
+  std::array<double, 2> m{(ba - half) * bin, (bb - half) * bin};
+  double radius = 1.5 * bin;
+  for (int iter = 0; iter < 4; ++iter) {
+    double sr = 0, sc = 0;
+    int n = 0;
+    for (const auto& u : votes)
+      if (std::abs(u[0] - m[0]) <= radius && std::abs(u[1] - m[1]) <= radius) sr += u[0], sc += u[1], ++n;
+    if (n == 0) break;
+    m = {sr / n, sc / n};
+    radius = 1.0 * bin;
+  }
+  return {v0[0] + m[0], v0[1] + m[1]};
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// Assignment (see the file comment). Columns 0..D-1 are detections, D + i is track i's lost column.
+
+void Linker::State::assign(int D) {
+  const int T = static_cast<int>(tracks.size());
+  const int ncol = D + T;
+  const double L = unlinked_distance(opt), twoR2 = 2 * L * L;
+  row_col.assign(static_cast<std::size_t>(T), -1);
+  row_cost.assign(static_cast<std::size_t>(T), 0.0);
+  col_row.assign(static_cast<std::size_t>(ncol), -1);
+  v.assign(static_cast<std::size_t>(ncol), 0.0);
+  dist.resize(static_cast<std::size_t>(ncol));
+  pred.resize(static_cast<std::size_t>(ncol));
+  pred_cost.resize(static_cast<std::size_t>(ncol));
+  label.assign(static_cast<std::size_t>(ncol), 0);
+  done.assign(static_cast<std::size_t>(ncol), 0);
+  int stamp = 0;
+  const auto heap_cmp = std::greater<std::pair<double, int>>();
+
+  for (int i0 = 0; i0 < T; ++i0) {
+    // Cheapest column of the new row in reduced cost; if it is free, that is the shortest path.
+    int bc = D + i0;
+    double bd = -v[bc], bcost = 0;
+    for (int e = e_start[i0]; e < e_start[i0 + 1]; ++e) {
+      const double cost = e_d2[e] - twoR2, dj = cost - v[e_det[e]];
+      if (dj < bd) bd = dj, bc = e_det[e], bcost = cost;
+    }
+    if (col_row[bc] < 0) {
+      col_row[bc] = i0, row_col[i0] = bc, row_cost[i0] = bcost;
+      continue;
+    }
+    // Dijkstra from row i0 over columns.
+    ++stamp;
+    heap.clear();
+    done_list.clear();
+    auto relax = [&](int col, double d, int row, double cost) {
+      if (done[col] == stamp) return;
+      if (label[col] != stamp || d < dist[col]) {
+        label[col] = stamp, dist[col] = d, pred[col] = row, pred_cost[col] = cost;
+        heap.emplace_back(d, col);
+        std::push_heap(heap.begin(), heap.end(), heap_cmp);
+      }
+    };
+    relax(D + i0, -v[D + i0], i0, 0.0);
+    for (int e = e_start[i0]; e < e_start[i0 + 1]; ++e) {
+      const double cost = e_d2[e] - twoR2;
+      relax(e_det[e], cost - v[e_det[e]], i0, cost);
+    }
+    int end = -1;
+    while (!heap.empty()) {
+      std::pop_heap(heap.begin(), heap.end(), heap_cmp);
+      const auto [d, j] = heap.back();
+      heap.pop_back();
+      if (done[j] == stamp || d > dist[j]) continue;
+      done[j] = stamp;
+      done_list.push_back(j);
+      const int r = col_row[j];
+      if (r < 0) {
+        end = j;
+        break;
+      }
+      const double u = row_cost[r] - v[j];  // row r's dual: its matched edge is tight
+      const int lost = D + r;
+      relax(lost, std::max(d, d - v[lost] - u), r, 0.0);
+      for (int e = e_start[r]; e < e_start[r + 1]; ++e) {
+        const int k = e_det[e];
+        const double cost = e_d2[e] - twoR2;
+        relax(k, std::max(d, d + cost - v[k] - u), r, cost);
+      }
+    }
+    // `end` always exists: row i0's own lost column is free and reachable.
+    const double dend = dist[end];
+    for (int j : done_list) v[j] += dist[j] - dend;
+    for (int j = end;;) {
+      const int r = pred[j];
+      const int prev = row_col[r];
+      col_row[j] = r, row_col[r] = j, row_cost[r] = pred_cost[j];
+      if (r == i0) break;
+      j = prev;
+    }
+  }
+}
+
+// Connected components of the candidate graph, for LinkStats.
+void Linker::State::component_stats(int D) {
+  const int T = static_cast<int>(tracks.size()), n = T + D;
+  parent.resize(static_cast<std::size_t>(n));
+  std::iota(parent.begin(), parent.end(), 0);
+  auto find = [&](int x) {
+    while (parent[x] != x) x = parent[x] = parent[parent[x]];
+    return x;
+  };
+  for (int i = 0; i < T; ++i)
+    for (int e = e_start[i]; e < e_start[i + 1]; ++e) {
+      const int a = find(i), b = find(T + e_det[e]);
+      if (a != b) parent[std::max(a, b)] = std::min(a, b);
+    }
+  comp_nodes.assign(static_cast<std::size_t>(n), 0);
+  comp_edges.assign(static_cast<std::size_t>(n), 0);
+  for (int x = 0; x < n; ++x) ++comp_nodes[find(x)];
+  for (int i = 0; i < T; ++i) comp_edges[find(i)] += e_start[i + 1] - e_start[i];
+  for (int x = 0; x < n; ++x) {
+    if (parent[x] != x || comp_edges[x] == 0) continue;
+    if (comp_edges[x] > 1) ++stats.groups;
+    stats.largest_group = std::max<std::int64_t>(stats.largest_group, comp_nodes[x]);
+  }
+}
+
+// ---------------------------------------------------------------------------------------------------------
+
+Linker::Linker(LinkerOptions options) : state_(std::make_unique<State>()) {
+  auto positive = [](double x, const char* field, const char* allowed) {
+    if (!(x > 0) || !std::isfinite(x)) throw InputError("linker", field, fmt::format("{}", x), allowed);
+  };
+  positive(options.search_range, "search_range", "> 0 px (finite)");
+  if (options.memory < 0)
+    throw InputError("linker", "memory", fmt::format("{}", options.memory), ">= 0 frames");
+  positive(options.flow_cell, "flow_cell", "> 0 px (finite)");
+  if (!(options.unlinked_penalty >= 0) || !std::isfinite(options.unlinked_penalty))
+    throw InputError("linker", "unlinked_penalty", fmt::format("{}", options.unlinked_penalty),
+                     ">= 0 px (0: search_range)");
+  if (!std::isfinite(options.initial_velocity[0]) || !std::isfinite(options.initial_velocity[1]))
+    throw InputError("linker", "initial_velocity",
+                     fmt::format("({}, {})", options.initial_velocity[0], options.initial_velocity[1]),
+                     "finite px/frame (row, col)");
+  state_->opt = options;
+}
+
+Linker::~Linker() = default;
+Linker::Linker(Linker&&) noexcept = default;
+Linker& Linker::operator=(Linker&&) noexcept = default;
+
+const LinkStats& Linker::stats() const {
+  return state_->stats;
+}
+const LinkerOptions& Linker::options() const {
+  return state_->opt;
+}
+
+std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<const Detection> detections) {
+  State& s = *state_;
+  const LinkerOptions& o = s.opt;
+  if (s.have_frame && frame_number <= s.last_frame)
+    throw InputError("linker", "frame number", fmt::format("{}", frame_number),
+                     fmt::format("greater than the previous frame's {}", s.last_frame));
+  for (std::size_t k = 0; k < detections.size(); ++k) {
+    const Detection& d = detections[k];
+    if (!std::isfinite(d.row) || !std::isfinite(d.col) || std::abs(d.row) > kMaxCoordinate ||
+        std::abs(d.col) > kMaxCoordinate)
+      throw InputError("linker", fmt::format("frame {}, detection {} (row, col)", frame_number, k),
+                       fmt::format("({}, {})", d.row, d.col), "finite coordinates within +-1e12 px");
+  }
+  const int D = static_cast<int>(detections.size());
+
+  // 1. Forget trajectories missed in more than `memory` consecutive frame numbers.
+  std::erase_if(s.tracks, [&](const Track& t) { return frame_number - t.last_frame > o.memory + 1; });
+  const int T = static_cast<int>(s.tracks.size());
+
+  // 2. Predictions.
+  s.build_grid(detections);
+  s.pr.resize(static_cast<std::size_t>(T));
+  s.pc.resize(static_cast<std::size_t>(T));
+  std::array<double, 2> drift = o.initial_velocity;
+  if (!o.predict)
+    drift = {0, 0};
+  else if (o.estimate_initial_drift && !(s.global.w > 0) && T > 0 && D > 0)
+    drift = s.estimate_drift(frame_number, detections);
+  for (int i = 0; i < T; ++i) {
+    const Track& t = s.tracks[i];
+    std::array<double, 2> vel{0, 0};
+    if (o.predict) {
+      if (t.points >= 2)
+        vel = {t.vr, t.vc};
+      else if (s.global.w > 0)
+        vel = s.field_velocity(t.r, t.c);
+      else
+        vel = drift;
+    }
+    const double dt = static_cast<double>(frame_number - t.last_frame);
+    s.pr[i] = t.r + vel[0] * dt, s.pc[i] = t.c + vel[1] * dt;
+  }
+
+  // 3.-4. Candidates and the assignment.
+  s.find_edges(detections);
+  s.component_stats(D);
+  s.assign(D);
+
+  // 5. Update.
+  std::vector<std::int64_t> ids(static_cast<std::size_t>(D), -1);
+  for (int i = 0; i < T; ++i) {
+    const int j = s.row_col[i];
+    if (j >= D) continue;  // lost this frame
+    Track& t = s.tracks[i];
+    const Detection& d = detections[j];
+    const std::int64_t gap = frame_number - t.last_frame;
+    const double vr = (d.row - t.r) / static_cast<double>(gap), vc = (d.col - t.c) / static_cast<double>(gap);
+    t.vr = vr, t.vc = vc, t.r = d.row, t.c = d.col, t.last_frame = frame_number, ++t.points;
+    ids[j] = t.id;
+    ++s.stats.links;
+    if (gap > 1) ++s.stats.links_after_gap;
+    if (o.predict) {
+      s.field[s.cell_key(d.row, d.col)].add(vr, vc, frame_number);
+      s.global.add(vr, vc, frame_number);
+    }
+  }
+  for (int j = 0; j < D; ++j) {
+    if (ids[j] >= 0) continue;
+    Track t;
+    t.id = s.next_id++;
+    t.last_frame = frame_number;
+    t.r = detections[j].row, t.c = detections[j].col;
+    t.points = 1;
+    s.tracks.push_back(t);
+    ids[j] = t.id;
+    ++s.stats.new_trajectories;
+  }
+  s.stats.frames += 1;
+  s.stats.detections += D;
+  s.have_frame = true;
+  s.last_frame = frame_number;
+  return ids;
+}
+
+}  // namespace granflow::tracking

@@ -1,0 +1,151 @@
+#include "granflow/tracking/PeakFinder.hpp"
+
+#include <fmt/format.h>
+#include <algorithm>
+#include <cmath>
+
+#include <opencv2/imgproc.hpp>
+
+#include "granflow/schema/Error.hpp"
+
+namespace granflow::tracking {
+
+namespace {
+
+// Area of the pixel [x-1/2, x+1/2] x [y-1/2, y+1/2] inside a disc of radius R centred at 0, by supersampling.
+double pixel_in_disc(double x, double y, double R) {
+  constexpr int n = 16;
+  int in = 0;
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) {
+      const double a = x - 0.5 + (i + 0.5) / n, b = y - 0.5 + (j + 0.5) / n;
+      in += a * a + b * b <= R * R;
+    }
+  return static_cast<double>(in) / (n * n);
+}
+
+}  // namespace
+
+double robust_pixel_noise(const cv::Mat& image) {
+  CV_Assert(image.type() == CV_32F);
+  std::vector<float> d;
+  const int step = std::max(1, image.rows / 64);
+  d.reserve(static_cast<std::size_t>(image.rows / step + 1) * image.cols);
+  for (int r = 0; r < image.rows; r += step) {
+    const float* p = image.ptr<float>(r);
+    for (int c = 0; c + 1 < image.cols; ++c) d.push_back(std::abs(p[c + 1] - p[c]));
+  }
+  if (d.empty()) return 0;
+  auto mid = d.begin() + static_cast<std::ptrdiff_t>(d.size() / 2);
+  std::nth_element(d.begin(), mid, d.end());
+  return 1.4826 * static_cast<double>(*mid) / std::sqrt(2.0);
+}
+
+PeakFinder::PeakFinder(PeakOptions o) : options_(o) {
+  auto bad = [](const char* f, double v, const char* a) {
+    throw InputError("tracking configuration", f, fmt::format("{}", v), a);
+  };
+  if (!(o.diameter_px >= 4 && o.diameter_px <= 1000)) bad("px_per_d", o.diameter_px, "4 to 1000 px per d");
+  if (!(o.min_separation >= 0)) bad("detect.min_separation", o.min_separation, ">= 0 px (0: 0.6 d)");
+  if (!(o.min_snr >= 0)) bad("detect.min_snr", o.min_snr, ">= 0");
+  if (!(o.min_fraction >= 0 && o.min_fraction < 1)) bad("detect.min_fraction", o.min_fraction, "0 <= f < 1");
+  if (o.scale < 0 || o.scale > 16) bad("detect.scale", o.scale, "0 (automatic) to 16");
+  if (options_.min_separation == 0) options_.min_separation = 0.6 * o.diameter_px;
+  const double r_in_full = 0.4 * o.diameter_px, r_out_full = 0.55 * o.diameter_px;
+  scale_ = o.scale > 0 ? o.scale : std::max(1, static_cast<int>(std::floor(r_in_full / 2.5)));
+  const double r_in = r_in_full / scale_, r_out = r_out_full / scale_;
+  const int h = static_cast<int>(std::ceil(r_out + 0.5));
+  cv::Mat core(2 * h + 1, 2 * h + 1, CV_32F), ring(2 * h + 1, 2 * h + 1, CV_32F);
+  double core_sum = 0, ring_sum = 0;
+  for (int i = -h; i <= h; ++i)
+    for (int j = -h; j <= h; ++j) {
+      const double a = pixel_in_disc(i, j, r_in), b = pixel_in_disc(i, j, r_out) - a;
+      core.at<float>(i + h, j + h) = static_cast<float>(a);
+      ring.at<float>(i + h, j + h) = static_cast<float>(b);
+      core_sum += a, ring_sum += b;
+    }
+  kernel_ = core - ring * (core_sum / ring_sum);  // zero mean
+  kernel_norm_ = std::sqrt(kernel_.dot(kernel_));
+  kernel_positive_ = core_sum;
+}
+
+std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
+  CV_Assert(feature.type() == CV_32F);
+  pixel_noise_ = robust_pixel_noise(feature);
+  if (scale_ > 1) {
+    // Whole blocks only, so that reduced pixel r covers full-resolution rows [r s, r s + s).
+    const cv::Mat whole =
+        feature(cv::Rect(0, 0, feature.cols / scale_ * scale_, feature.rows / scale_ * scale_));
+    cv::resize(whole, small_, cv::Size(whole.cols / scale_, whole.rows / scale_), 0, 0, cv::INTER_AREA);
+  } else
+    small_ = feature;
+  cv::filter2D(small_, response_, CV_32F, kernel_, cv::Point(-1, -1), 0, cv::BORDER_REFLECT);
+  // Particle level: a high quantile of the reduced image (particles cover a large part of a dense image).
+  {
+    std::vector<float> v;
+    v.reserve(small_.total() / 4 + 1);
+    for (int r = 0; r < small_.rows; r += 2) {
+      const float* p = small_.ptr<float>(r);
+      for (int c = 0; c < small_.cols; c += 2) v.push_back(p[c]);
+    }
+    auto q = v.begin() + static_cast<std::ptrdiff_t>(0.9 * (v.size() - 1));
+    std::nth_element(v.begin(), q, v.end());
+    contrast_ = std::max(0.0f, *q);
+  }
+  // Noise of the response: pixel noise averaged over scale^2 pixels, through the template.
+  const double sigma = pixel_noise_ / scale_ * kernel_norm_;
+  const double threshold =
+      std::max(options_.min_snr * sigma, options_.min_fraction * contrast_ * kernel_positive_);
+  const int m = std::max(1, static_cast<int>(std::floor(options_.min_separation / scale_ / 2)));
+  cv::dilate(response_, dilated_, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * m + 1, 2 * m + 1)));
+  std::vector<Peak> peaks;
+  const double off = 0.5 * (scale_ - 1);  // centre of a reduced pixel in full-resolution coordinates
+  for (int r = 0; r < response_.rows; ++r) {
+    const float* p = response_.ptr<float>(r);
+    const float* d = dilated_.ptr<float>(r);
+    for (int c = 0; c < response_.cols; ++c) {
+      if (p[c] < d[c] || p[c] <= threshold) continue;
+      // Quadratic interpolation of the peak within the reduced pixel.
+      double dr = 0, dc = 0;
+      if (r > 0 && r + 1 < response_.rows) {
+        const double a = response_.at<float>(r - 1, c), b = response_.at<float>(r + 1, c),
+                     den = a - 2 * p[c] + b;
+        if (den < 0) dr = std::clamp(0.5 * (a - b) / den, -0.5, 0.5);
+      }
+      if (c > 0 && c + 1 < response_.cols) {
+        const double a = p[c - 1], b = p[c + 1], den = a - 2 * p[c] + b;
+        if (den < 0) dc = std::clamp(0.5 * (a - b) / den, -0.5, 0.5);
+      }
+      peaks.push_back(
+          {(r + dr) * scale_ + off, (c + dc) * scale_ + off, p[c], sigma > 0 ? p[c] / sigma : 1e30});
+    }
+  }
+  std::sort(peaks.begin(), peaks.end(), [](const Peak& a, const Peak& b) { return a.response > b.response; });
+  // Minimum separation (plateaus and the square dilation can leave close pairs): keep the stronger, with a
+  // grid of cells of min_separation so this stays linear.
+  const double sep = options_.min_separation, sep2 = sep * sep;
+  const int gr = static_cast<int>(feature.rows / sep) + 1, gc = static_cast<int>(feature.cols / sep) + 1;
+  std::vector<std::vector<int>> grid(static_cast<std::size_t>(gr) * gc);
+  std::vector<Peak> kept;
+  kept.reserve(peaks.size());
+  for (const Peak& pk : peaks) {
+    const int ir = std::clamp(static_cast<int>(pk.row / sep), 0, gr - 1);
+    const int ic = std::clamp(static_cast<int>(pk.col / sep), 0, gc - 1);
+    bool close = false;
+    for (int a = std::max(0, ir - 1); a <= std::min(gr - 1, ir + 1) && !close; ++a)
+      for (int b = std::max(0, ic - 1); b <= std::min(gc - 1, ic + 1) && !close; ++b)
+        for (int k : grid[static_cast<std::size_t>(a) * gc + b]) {
+          const double dr = kept[k].row - pk.row, dc = kept[k].col - pk.col;
+          if (dr * dr + dc * dc < sep2) {
+            close = true;
+            break;
+          }
+        }
+    if (close) continue;
+    grid[static_cast<std::size_t>(ir) * gc + ic].push_back(static_cast<int>(kept.size()));
+    kept.push_back(pk);
+  }
+  return kept;
+}
+
+}  // namespace granflow::tracking
