@@ -24,6 +24,7 @@ granflow_gtest(test_tracked_csv unit unit/test_tracked_csv.cpp)
 granflow_gtest(test_scene unit unit/test_scene.cpp)
 granflow_gtest(test_linker unit unit/test_linker.cpp)
 granflow_gtest(test_image_sequence unit unit/test_image_sequence.cpp)
+granflow_gtest(test_tracking_stages unit unit/test_tracking_stages.cpp)
 granflow_gtest(test_lammps_import validation validation/test_lammps_import.cpp)
 granflow_gtest(test_contact_analytic validation validation/test_contact_analytic.cpp)
 granflow_gtest(test_dem_conservation validation validation/test_dem_conservation.cpp)
@@ -32,6 +33,7 @@ granflow_gtest(test_packing_layers validation validation/test_packing_layers.cpp
 granflow_gtest(test_dem_extremes validation validation/test_dem_extremes.cpp)
 granflow_gtest(test_orifice validation validation/test_orifice.cpp)
 granflow_gtest(test_checkpoint validation validation/test_checkpoint.cpp)
+granflow_gtest(test_tracking_truth validation validation/test_tracking_truth.cpp)
 target_compile_definitions(test_dem_vs_lammps PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 target_compile_definitions(test_lammps_import PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 
@@ -43,6 +45,11 @@ endif()
 # The command line, end to end.
 add_test(NAME cli.exit_codes_and_round_trip COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_cli.sh $<TARGET_FILE:granflow>)
 set_tests_properties(cli.exit_codes_and_round_trip PROPERTIES LABELS unit ENVIRONMENT "${GRANFLOW_TEST_ENV}")
+
+# granflow render and granflow track, end to end, with the bad inputs a user meets.
+add_test(NAME cli.render_and_track COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_track_cli.sh $<TARGET_FILE:granflow>
+                                           ${GRANFLOW_PYTHON})
+set_tests_properties(cli.render_and_track PROPERTIES LABELS unit TIMEOUT 300 ENVIRONMENT "${GRANFLOW_TEST_ENV}")
 
 # The file layout as an independent reader (h5py) sees it, against data-schemas/trajectories.md.
 add_test(NAME regression.schema_layout_h5py

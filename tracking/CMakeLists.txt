@@ -19,3 +19,6 @@ add_library(granflow::tracking ALIAS granflow_tracking)
 target_include_directories(granflow_tracking PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_include_directories(granflow_tracking SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_link_libraries(granflow_tracking PUBLIC granflow::schema ${OpenCV_LIBS} PRIVATE Eigen3::Eigen fmt::fmt yaml-cpp)
+# The refinement's pixel loops vectorise only without errno from sqrt and without trapping-math semantics
+# (granflow reads neither errno nor floating-point exception flags).
+set_source_files_properties(src/Refiner.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")

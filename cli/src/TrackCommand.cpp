@@ -80,6 +80,14 @@ Runner add_track(CLI::App& app) {
     std::string log_path = o->frame_log;
     if (log_path.empty())
       log_path = std::filesystem::path(o->output).replace_extension(".frames.tsv").string();
+    if (!o->frame_log.empty() && log_path != "none") {
+      // Refuse an unwritable table before tracking, not after the output is in place. (The default table sits
+      // beside the output, whose folder the trajectory writer checks first.)
+      const std::filesystem::path dir = std::filesystem::absolute(log_path).parent_path();
+      if (!std::filesystem::is_directory(dir))
+        throw InputError(log_path, "--frame-log", "its folder does not exist",
+                         "a path in an existing folder, or none");
+    }
     std::string table = "frame\tdetections\tlinked\tmedian_snr\tmedian_uncertainty_px\n";
     std::int64_t seen = 0;
     // Ground truth, by frame number, in pixels of this calibration.

@@ -18,36 +18,17 @@ const char* to_string(Refinement r) {
 
 namespace {
 
-// Logistic step E(x) = 1 / (1 + exp(-1.702 x)) and its derivative, tabulated on x in [-8, 8] (linear
-// interpolation, error < 2e-5): the least-squares loop evaluates it ~10^6 times per frame.
-struct Step {
-  static constexpr double kLo = -8, kHi = 8;
-  static constexpr int kN = 1024;
-  std::array<float, kN + 2> e{}, de{};
-  Step() {
-    for (int i = 0; i <= kN + 1; ++i) {
-      const double x = kLo + (kHi - kLo) * i / kN, v = 1.0 / (1.0 + std::exp(-1.702 * x));
-      e[i] = static_cast<float>(v);
-      de[i] = static_cast<float>(1.702 * v * (1 - v));
-    }
-  }
-  void operator()(double x, double& v, double& dv) const {
-    if (x <= kLo) {
-      v = 0, dv = 0;
-      return;
-    }
-    if (x >= kHi) {
-      v = 1, dv = 0;
-      return;
-    }
-    const double t = (x - kLo) * (kN / (kHi - kLo));
-    const int i = static_cast<int>(t);
-    const double w = t - i;
-    v = e[i] + w * (e[i + 1] - e[i]);
-    dv = de[i] + w * (de[i + 1] - de[i]);
-  }
-};
-const Step kStep;
+// The edge profile E(x) = 1 / (1 + exp(-1.702 x)) = (1 + tanh(0.851 x)) / 2 and dE/dx, x = (R - rho) / s,
+// with tanh by its [7/6] Pade approximant on |y| <= 4.97 (clamped beyond; error < 1e-4): branch-free, so the
+// pixel loops below vectorise. The least-squares loop evaluates it ~10^6 times per frame.
+constexpr float kEdgeLo = -5.84f;  // x beyond which E = 0 to within 1e-4 (|0.851 x| > 4.97)
+inline void edge(float x, float& e, float& de) {
+  const float y = std::min(4.97f, std::max(-4.97f, 0.851f * x)), y2 = y * y;
+  const float t = y * (135135.f + y2 * (17325.f + y2 * (378.f + y2))) /
+                  (135135.f + y2 * (62370.f + y2 * (3150.f + 28.f * y2)));
+  e = 0.5f * (1.f + t);
+  de = 0.4255f * (1.f - t * t);
+}
 
 }  // namespace
 
@@ -78,20 +59,23 @@ void Refiner::paint(const Detections& det, int rows, int cols) {
   for (int i = 0; i < static_cast<int>(det.size()); ++i) {
     const Detection& d = det[i];
     const double R = d.radius, rm = R + options_.mask_margin + 0.5;
-    const int r0 = std::max(0, static_cast<int>(std::floor(d.row - rm))),
-              r1 = std::min(rows - 1, static_cast<int>(std::ceil(d.row + rm)));
-    const int c0 = std::max(0, static_cast<int>(std::floor(d.col - rm))),
-              c1 = std::min(cols - 1, static_cast<int>(std::ceil(d.col + rm)));
-    const double rm2 = rm * rm;
+    const int r0 = std::max(0, static_cast<int>(std::ceil(d.row - rm)));
+    const int r1 = std::min(rows - 1, static_cast<int>(std::floor(d.row + rm)));
+    const float R2 = static_cast<float>(R * R), fc = static_cast<float>(d.col);
     for (int r = r0; r <= r1; ++r) {
-      int* lab = labels_.ptr<int>(r);
-      float* pw = power_.ptr<float>(r);
-      const double dr = r - d.row;
+      const double dr = r - d.row, half2 = rm * rm - dr * dr;
+      if (half2 < 0) continue;
+      const double half = std::sqrt(half2);
+      const int c0 = std::max(0, static_cast<int>(std::ceil(d.col - half)));
+      const int c1 = std::min(cols - 1, static_cast<int>(std::floor(d.col + half)));
+      int* __restrict lab = labels_.ptr<int>(r);
+      float* __restrict pw = power_.ptr<float>(r);
+      const float dr2 = static_cast<float>(dr * dr) - R2;
       for (int c = c0; c <= c1; ++c) {
-        const double dc = c - d.col, rho2 = dr * dr + dc * dc;
-        if (rho2 > rm2) continue;
-        const float pd = static_cast<float>(rho2 - R * R);
-        if (pd < pw[c]) pw[c] = pd, lab[c] = i;
+        const float dc = static_cast<float>(c) - fc, pd = dr2 + dc * dc;
+        const bool mine = pd < pw[c];
+        pw[c] = mine ? pd : pw[c];
+        lab[c] = mine ? i : lab[c];
       }
     }
   }
@@ -101,25 +85,31 @@ void Refiner::paint(const Detections& det, int rows, int cols) {
 // anti-aliased edge. Updates position, radius (R^2 = 2 <rho^2> for a flat disc) and uncertainty.
 void Refiner::centroid_step(const cv::Mat& f, int i, double noise, Detection& d) const {
   const double rm = d.radius + options_.mask_margin;
-  const int r0 = std::max(0, static_cast<int>(std::floor(d.row - rm - 1)));
-  const int r1 = std::min(f.rows - 1, static_cast<int>(std::ceil(d.row + rm + 1)));
-  const int c0 = std::max(0, static_cast<int>(std::floor(d.col - rm - 1)));
-  const int c1 = std::min(f.cols - 1, static_cast<int>(std::ceil(d.col + rm + 1)));
-  const double in2 = (rm - 0.5) * (rm - 0.5), out2 = (rm + 0.5) * (rm + 0.5);
-  double S0 = 0, Sr = 0, Sc = 0, S2 = 0, Wrr = 0, Wcc = 0;
+  const double out = rm + 0.5;
+  const int r0 = std::max(0, static_cast<int>(std::ceil(d.row - out)));
+  const int r1 = std::min(f.rows - 1, static_cast<int>(std::floor(d.row + out)));
+  const float in2 = static_cast<float>((rm - 0.5) * (rm - 0.5)), out2 = static_cast<float>(out * out);
+  const float frm = static_cast<float>(rm + 0.5), fc = static_cast<float>(d.col);
+  float S0 = 0, Sr = 0, Sc = 0, S2 = 0, Wrr = 0, Wcc = 0;
   for (int r = r0; r <= r1; ++r) {
-    const float* row = f.ptr<float>(r);
-    const int* lab = labels_.ptr<int>(r);
-    const double dr = r - d.row;
+    const double dr = r - d.row, half2 = out * out - dr * dr;
+    if (half2 < 0) continue;
+    const double half = std::sqrt(half2);
+    const int c0 = std::max(0, static_cast<int>(std::ceil(d.col - half)));
+    const int c1 = std::min(f.cols - 1, static_cast<int>(std::floor(d.col + half)));
+    const float* __restrict row = f.ptr<float>(r);
+    const int* __restrict lab = labels_.ptr<int>(r);
+    const float fdr = static_cast<float>(dr), dr2 = fdr * fdr;
+    float s0 = 0, sc = 0, s2 = 0, wcc = 0, ww = 0;
     for (int c = c0; c <= c1; ++c) {
-      if (lab[c] != i) continue;
-      const double dc = c - d.col, rho2 = dr * dr + dc * dc;
-      if (rho2 >= out2) continue;
-      const double w = rho2 <= in2 ? 1.0 : rm + 0.5 - std::sqrt(rho2);
-      const double wf = w * row[c];
-      S0 += wf, Sr += wf * dr, Sc += wf * dc, S2 += wf * rho2;
-      Wrr += w * w * dr * dr, Wcc += w * w * dc * dc;
+      const float dc = static_cast<float>(c) - fc, rho2 = dr2 + dc * dc;
+      // Weight: 1 inside, the pixel's fraction inside the mask on the rim, 0 outside or owned by another.
+      float w = rho2 <= in2 ? 1.f : frm - std::sqrt(rho2);
+      w = (rho2 < out2 && lab[c] == i) ? std::max(0.f, std::min(1.f, w)) : 0.f;
+      const float wf = w * row[c];
+      s0 += wf, sc += wf * dc, s2 += wf * rho2, wcc += w * w * dc * dc, ww += w * w;
     }
+    S0 += s0, Sr += s0 * fdr, Sc += sc, S2 += s2, Wrr += ww * dr2, Wcc += wcc;
   }
   if (!(S0 > 0)) return;  // nothing bright under the mask: keep the peak position
   const double mr = Sr / S0, mc = Sc / S0;
@@ -131,7 +121,6 @@ void Refiner::centroid_step(const cv::Mat& f, int i, double noise, Detection& d)
   d.sigma_col = noise * std::sqrt(Wcc) / S0;
 }
 
-// Normal equations of the disc model at one parameter point, over a particle's pixel list.
 struct Refiner::Fit {
   double p[5];       // centre row, centre col, radius R, contrast A, background B
   double H[5][5]{};  // J^T J (lower triangle used)
@@ -141,33 +130,63 @@ struct Refiner::Fit {
 
 namespace {
 
-struct Pixel {
-  float r, c, y;  // position (px) and target: the feature value minus the neighbours' model there
+// A particle's fitted pixels, structure of arrays: position relative to the window origin (px) and target
+// (the feature value minus the neighbours' model there).
+struct Pixels {
+  double r0 = 0, c0 = 0;  // window origin, px (coordinates are stored relative to it: float precision)
+  std::vector<float> r, c, y, w;  // w: 1, or 0 for the padding up to a multiple of 8
+  void clear() { r.clear(), c.clear(), y.clear(), w.clear(); }
+  std::size_t size() const { return r.size(); }
 };
 
-void accumulate(const std::vector<Pixel>& px, double inv_s, Refiner::Fit& q) {
-  double H[15]{}, g[5]{}, rss = 0;
-  const double cr = q.p[0], cc = q.p[1], R = q.p[2], A = q.p[3], B = q.p[4];
-  for (const Pixel& x : px) {
-    const double dr = x.r - cr, dc = x.c - cc, rho = std::sqrt(dr * dr + dc * dc);
-    double e, de;
-    kStep((R - rho) * inv_s, e, de);
-    const double res = x.y - (B + A * e);
-    rss += res * res;
-    const double gs = A * de * inv_s, ir = rho > 1e-9 ? gs / rho : 0.0;
-    const double J[5] = {ir * dr, ir * dc, gs, e, 1.0};
-    int k = 0;
-    for (int u = 0; u < 5; ++u) {
-      g[u] += J[u] * res;
-      for (int v = 0; v <= u; ++v) H[k++] += J[u] * J[v];
+// J^T J, J^T r and the squared residual of the disc model at q.p over the pixels. Lanes of 8 pixels with
+// per-lane sums (a fixed summation order, so results do not depend on the compiler's vectorisation).
+void accumulate(const Pixels& px, double inv_s, Refiner::Fit& q) {
+  constexpr int L = 8;
+  alignas(32) float acc[21][L] = {};
+  const float cr = static_cast<float>(q.p[0] - px.r0), cc = static_cast<float>(q.p[1] - px.c0);
+  const float R = static_cast<float>(q.p[2]);
+  const float A = static_cast<float>(q.p[3]), B = static_cast<float>(q.p[4]), is = static_cast<float>(inv_s);
+  const std::size_t m = px.size();  // a multiple of L (padded with weight-0 pixels)
+  const float* __restrict pr = px.r.data();
+  const float* __restrict pc = px.c.data();
+  const float* __restrict py = px.y.data();
+  const float* __restrict pw = px.w.data();
+  // Straight-line lane loops (no inner loops or calls), which the compiler vectorises.
+  for (std::size_t k0 = 0; k0 < m; k0 += L) {
+    alignas(32) float J0[L], J1[L], J2[L], J3[L], J4[L], rs[L];
+    for (int l = 0; l < L; ++l) {
+      const std::size_t k = k0 + static_cast<std::size_t>(l);
+      const float dr = pr[k] - cr, dc = pc[k] - cc, rho = std::sqrt(dr * dr + dc * dc);
+      const float y = std::min(4.97f, std::max(-4.97f, 0.851f * (R - rho) * is)), y2 = y * y;
+      const float t = y * (135135.f + y2 * (17325.f + y2 * (378.f + y2))) /
+                      (135135.f + y2 * (62370.f + y2 * (3150.f + 28.f * y2)));
+      const float e = 0.5f * (1.f + t), de = 0.4255f * (1.f - t * t);
+      const float gs = A * de * is * pw[k], ir = gs / std::max(rho, 1e-6f);
+      J0[l] = ir * dr, J1[l] = ir * dc, J2[l] = gs, J3[l] = e * pw[k], J4[l] = pw[k];
+      rs[l] = (py[k] - (B + A * e)) * pw[k];
+    }
+    for (int l = 0; l < L; ++l) {
+      const float j0 = J0[l], j1 = J1[l], j2 = J2[l], j3 = J3[l], j4 = J4[l], r = rs[l];
+      acc[0][l] += j0 * j0, acc[1][l] += j1 * j0, acc[2][l] += j1 * j1, acc[3][l] += j2 * j0;
+      acc[4][l] += j2 * j1, acc[5][l] += j2 * j2, acc[6][l] += j3 * j0, acc[7][l] += j3 * j1;
+      acc[8][l] += j3 * j2, acc[9][l] += j3 * j3, acc[10][l] += j4 * j0, acc[11][l] += j4 * j1;
+      acc[12][l] += j4 * j2, acc[13][l] += j4 * j3, acc[14][l] += j4 * j4;
+      acc[15][l] += j0 * r, acc[16][l] += j1 * r, acc[17][l] += j2 * r, acc[18][l] += j3 * r;
+      acc[19][l] += j4 * r, acc[20][l] += r * r;
     }
   }
-  int k = 0;
-  for (int u = 0; u < 5; ++u) {
-    q.g[u] = g[u];
-    for (int v = 0; v <= u; ++v) q.H[u][v] = q.H[v][u] = H[k++];
+  double sum[21];
+  for (int a = 0; a < 21; ++a) {
+    sum[a] = 0;
+    for (int l = 0; l < L; ++l) sum[a] += acc[a][l];
   }
-  q.rss = rss;
+  int n = 0;
+  for (int u = 0; u < 5; ++u) {
+    q.g[u] = sum[15 + u];
+    for (int v = 0; v <= u; ++v) q.H[u][v] = q.H[v][u] = sum[n++];
+  }
+  q.rss = sum[20];
 }
 
 }  // namespace
@@ -176,9 +195,12 @@ void accumulate(const std::vector<Pixel>& px, double inv_s, Refiner::Fit& q) {
 // the A and B of each particle; all are updated. rss_out (optional) receives the summed squared residual of
 // the last sweep.
 void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<double>& contrast,
-                            std::vector<double>& background, double s, int sweeps, double* rss_out) const {
+                            std::vector<double>& background, double s, int sweeps, double* rss_out,
+                            double band_px) const {
   const double D = options_.diameter_px, inv_s = 1.0 / s;
-  const double band = 2.5 * s + 1.0;  // half-width of the fitted annulus around the rim, px
+  // Half-width of the fitted annulus around the rim, px (fixed by the caller when comparing edge widths, so
+  // that every width is judged on the same pixels).
+  const double band = band_px > 0 ? band_px : 2.5 * s + 1.0;
   const int n = static_cast<int>(det.size());
   // Neighbours: a grid of cells of one diameter.
   const double cell = D;
@@ -194,7 +216,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
     grid[static_cast<std::size_t>(a) * gc + b].push_back(i);
   }
   std::vector<int> nb;
-  std::vector<Pixel> px;
+  Pixels px;
   double rss_total = 0;
   for (int sweep = 0; sweep < sweeps; ++sweep) {
     rss_total = 0;
@@ -217,6 +239,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
           }
       // The annulus pixels, with the neighbours' discs subtracted from the data.
       px.clear();
+      px.r0 = std::floor(cur.p[0]), px.c0 = std::floor(cur.p[1]);
       const int r0 = std::max(0, static_cast<int>(std::floor(cur.p[0] - reach)));
       const int r1 = std::min(f.rows - 1, static_cast<int>(std::ceil(cur.p[0] + reach)));
       const double lo = std::max(0.0, cur.p[2] - band - 0.5), lo2 = lo * lo, hi2 = reach * reach;
@@ -230,19 +253,32 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
         for (int c = c0; c <= c1; ++c) {
           const double dc = c - cur.p[1];
           if (dr * dr + dc * dc < lo2) continue;
-          double o = 0;
-          for (int j : nb) {
-            const double er = r - det[j].row, ec = c - det[j].col;
-            const double u = (det[j].radius - std::sqrt(er * er + ec * ec)) * inv_s;
-            if (u <= Step::kLo) continue;
-            double e, de;
-            kStep(u, e, de);
-            o += contrast[j] * e;
-          }
-          px.push_back({static_cast<float>(r), static_cast<float>(c), static_cast<float>(row[c] - o)});
+          px.r.push_back(static_cast<float>(r - px.r0));
+          px.c.push_back(static_cast<float>(c - px.c0));
+          px.y.push_back(row[c]);
+          px.w.push_back(1.f);
         }
       }
-      const int m = static_cast<int>(px.size());
+      const int m_real = static_cast<int>(px.size());
+      while (px.size() % 8)
+        px.r.push_back(0.f), px.c.push_back(0.f), px.y.push_back(0.f), px.w.push_back(0.f);
+      // Subtract each neighbour's disc (vectorised over the pixels).
+      for (int j : nb) {
+        const float jr = static_cast<float>(det[j].row - px.r0), jc = static_cast<float>(det[j].col - px.c0);
+        const float jR = static_cast<float>(det[j].radius), jA = static_cast<float>(contrast[j]);
+        const float is = static_cast<float>(inv_s);
+        float* y = px.y.data();
+        const float* pr = px.r.data();
+        const float* pc = px.c.data();
+        const std::size_t mm = px.size();
+        for (std::size_t k = 0; k < mm; ++k) {
+          const float er = pr[k] - jr, ec = pc[k] - jc;
+          float e, de;
+          edge((jR - std::sqrt(er * er + ec * ec)) * is, e, de);
+          y[k] -= jA * e;
+        }
+      }
+      const int m = m_real;
       if (m < 12) continue;
       accumulate(px, inv_s, cur);
       const Fit start = cur;
@@ -274,8 +310,8 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
         }
       }
       const double moved = std::hypot(cur.p[0] - start.p[0], cur.p[1] - start.p[1]);
+      rss_total += std::min(cur.rss, start.rss);
       if (!ok || !(cur.p[3] > 0) || cur.p[2] < 0.05 * D || cur.p[2] > 0.6 * D || moved > 0.3 * D) continue;
-      rss_total += cur.rss;
       // Covariance s_res^2 (J^T J)^-1 at the solution.
       Eigen::Matrix<double, 5, 5> H;
       for (int u = 0; u < 5; ++u)
@@ -320,15 +356,20 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
   }
   if (edge_width_ <= 0) {
     // Edge width: golden-section search for the s minimising the summed residual of a one-sweep fit of
-    // every particle, on this (first) frame.
+    // every particle, on this (first) frame, over the same pixels for every s (an annulus of the widest
+    // band searched: a band that shrank with s would favour small s by counting fewer pixels).
+    // The search starts from particles refined with a nominal width (0.7 px: a 0.6 px blur and the pixel's
+    // own width), so that misplaced neighbours do not favour a blurrier model.
+    least_squares(f, det, contrast, background, 0.7, options_.sweeps, nullptr);
+    double lo = 0.2, hi = std::max(1.5, 0.075 * options_.diameter_px);
+    const double band = 2.5 * hi + 1.0;
     auto cost = [&](double s) {
       Detections d = det;
       std::vector<double> a = contrast, b = background;
       double rss = 0;
-      least_squares(f, d, a, b, s, 1, &rss);
+      least_squares(f, d, a, b, s, 1, &rss, band);
       return rss;
     };
-    double lo = 0.2, hi = std::max(0.5, 0.15 * options_.diameter_px);
     const double g = 0.5 * (std::sqrt(5.0) - 1);
     double x1 = hi - g * (hi - lo), x2 = lo + g * (hi - lo), f1 = cost(x1), f2 = cost(x2);
     for (int it = 0; it < 14; ++it) {

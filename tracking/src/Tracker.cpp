@@ -78,6 +78,9 @@ Calibration detail::read_calibration(YamlMap m, bool need_time) {
   pair("origin_d", c.x_at_origin, c.h_at_origin);
   c.rows_downward = m.optional<bool>("rows_downward", true, "true or false");
   c.columns_reversed = m.optional<bool>("columns_reversed", false, "true or false");
+  m.mention({"px_per_d", "sheet_plane", "sheet_y", "sheet_z", "sheet_thickness", "d_metres", "tau_seconds",
+             "rho_grain", "rho_fluid", "g", "frame_interval_tau", "fps", "time_origin", "origin_px",
+             "origin_d", "rows_downward", "columns_reversed"});
   m.finish();
   return c;
 }

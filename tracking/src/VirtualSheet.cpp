@@ -296,7 +296,7 @@ RenderSummary render_sequence(const std::string& simulation_path, const SheetIma
   im.camera.d_metres = meta.d_metres;
   im.camera.tau_seconds = meta.tau_seconds;
   im.camera.frame_interval_tau = 1;
-  im.check("render options");
+  im.check(simulation_path + " (render options)");
   if (meta.axes != schema::Axes::XYZ)
     throw InputError(simulation_path, "measured_axes", schema::to_string(meta.axes),
                      "xyz (a simulation file: the renderer needs all three coordinates)");
@@ -305,13 +305,13 @@ RenderSummary render_sequence(const std::string& simulation_path, const SheetIma
   const auto& times = rd.times();
   if ((timing.interval_tau > 0) == (timing.interval_drop > 0))
     throw InputError(
-        "render options", "interval",
+        simulation_path, "render timing: interval_tau / interval_drop (--interval-tau / --interval-drop)",
         fmt::format("interval_tau = {}, interval_drop = {}", timing.interval_tau, timing.interval_drop),
         "exactly one of them > 0");
   const double start = timing.start < 0 ? times.front() : timing.start;
   if (start < times.front() || start > times.back())
     throw InputError(
-        "render options", "start", fmt::format("{}", start),
+        simulation_path, "render timing: start (--start)", fmt::format("{} tau", start),
         fmt::format("a time within the file's frames, {} to {} tau", times.front(), times.back()));
   auto bracket = [&](double t) {
     auto it = std::upper_bound(times.begin(), times.end(), t);
@@ -360,7 +360,7 @@ RenderSummary render_sequence(const std::string& simulation_path, const SheetIma
   if (n_images <= 0) n_images = fit;
   if (n_images > fit)
     throw InputError(
-        "render options", "frames", fmt::format("{}", n_images),
+        simulation_path, "render timing: frames (--frames)", fmt::format("{} images", n_images),
         fmt::format("at most {} images of {} tau from t = {} within the file (last frame at {} tau)", fit,
                     interval, start, times.back()));
   im.camera.frame_interval_tau = interval;

@@ -6,6 +6,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include <fmt/format.h>
+#include <initializer_list>
 #include <set>
 #include <string>
 
@@ -49,6 +50,12 @@ class YamlMap {
     return YamlMap(n, full(key), file_);
   }
 
+  // Keys that may appear here although this reading did not use them (alternatives of the keys it read):
+  // listed as known when an unknown key is refused, and still refused themselves if present.
+  void mention(std::initializer_list<const char*> keys) {
+    for (const char* k : keys) mentioned_.insert(k);
+  }
+
   std::string full(const char* key) const { return path_.empty() ? key : path_ + "." + key; }
 
   // Refuses every key not read.
@@ -78,15 +85,17 @@ class YamlMap {
     }
   }
   std::string known() const {
+    std::set<std::string> all = used_;
+    all.insert(mentioned_.begin(), mentioned_.end());
     std::string s;
-    for (const auto& k : used_) s += (s.empty() ? "" : ", ") + k;
+    for (const auto& k : all) s += (s.empty() ? "" : ", ") + k;
     return s.empty() ? "no keys here" : s;
   }
 
   YAML::Node node_;
   std::string path_;
   std::string file_;
-  std::set<std::string> used_;
+  std::set<std::string> used_, mentioned_;
 };
 
 }  // namespace granflow::schema

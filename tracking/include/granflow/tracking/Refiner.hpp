@@ -62,7 +62,8 @@ class Refiner {
   void paint(const Detections& d, int rows, int cols);
   void centroid_step(const cv::Mat& f, int i, double noise, Detection& d) const;
   void least_squares(const cv::Mat& f, Detections& d, std::vector<double>& contrast,
-                     std::vector<double>& background, double s, int sweeps, double* rss_out) const;
+                     std::vector<double>& background, double s, int sweeps, double* rss_out,
+                     double band_px = 0) const;
   RefineOptions options_;
   double edge_width_ = 0;
   cv::Mat labels_, power_;  // pixel owners (power diagram of the current estimates)

@@ -1,0 +1,276 @@
+// Tracking accuracy and speed against the ground truth of the virtual laser sheet (bench/README.md
+// "Tracking").
+//
+//   bench_tracking SIMULATION.h5 WORK_DIR [FRAMES]
+//
+// SIMULATION.h5: a dense flowing packing (bench/tracking_bench.sh makes one from
+// bench/tracking/flow-silo.yaml). For three noise levels (clean 16-bit, SNR 20 and SNR 5 in 8 bits) it
+// renders FRAMES images of the paper's camera (512 x 480 px, 20 px per d, sheet 0.05 d thick) at the
+// experiment's drift (a mean drop of 0.01 d = 0.2 px per image), tracks them with each refinement option and
+// scores them against the truth: RMS error, bias and pixel locking per axis, recall (cross-section radius >=
+// 0.4 d) and precision, the honesty of the reported uncertainties, correct links, and the time per frame on
+// one core. Then linking at 8 px per image: (a) the DEM itself near the orifice sampled every 0.4 d of drop
+// (real relative motions, few frames), and (b) the packing seen by a camera sliding up by 7.75 px per image
+// over the slow flow (8 px per image of apparent drift with the DEM's own structure, many particles entering
+// and leaving). Prints a Markdown report and writes it to WORK_DIR/tracking-bench.md.
+#include <fmt/format.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <unordered_map>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "granflow/schema/TrajectoryReader.hpp"
+#include "granflow/tracking/ImageSequence.hpp"
+#include "granflow/tracking/Linker.hpp"
+#include "granflow/tracking/Tracker.hpp"
+#include "granflow/tracking/TruthScore.hpp"
+#include "granflow/tracking/VirtualSheet.hpp"
+
+using namespace granflow;
+using namespace granflow::tracking;
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+struct Option {
+  std::string name;
+  Refinement method;
+  int centroid_iterations, sweeps;
+};
+
+struct Truths {
+  std::unordered_map<std::int64_t, std::vector<SheetTruth>> by_frame;
+};
+
+Truths load_truth(const std::string& path, const Calibration& cal) {
+  Truths t;
+  schema::TrajectoryReader rd(path);
+  for (std::size_t k = 0; k < rd.frame_count(); ++k) {
+    const schema::Frame f = rd.read_frame(k);
+    auto& v = t.by_frame[f.index];
+    for (std::size_t i = 0; i < f.size(); ++i) {
+      const auto rc = cal.to_image(f.position[2 * i], f.position[2 * i + 1]);
+      v.push_back({f.id[i], rc[0], rc[1], f.quality[i], 0.5 * f.diameter[i]});
+    }
+  }
+  return t;
+}
+
+struct Result {
+  TruthScore score;
+  double ms_process = 0, ms_read = 0;  // per frame
+  double edge_width = 0;
+};
+
+// Tracks the images of a render folder with `config` and scores them.
+Result run(const std::string& dir, const TrackingConfig& config, const Truths& truth) {
+  ImageSequence seq((fs::path(dir) / "img_%05d.png").string());
+  FrameTracker ft(config);
+  ft.background().prepare(seq);
+  Linker linker(config.link);
+  const cv::Size size = seq.frame_size();
+  TruthScorer scorer(config.calibration.px_per_d, size.height, size.width);
+  double read = 0, process = 0;
+  for (std::size_t k = 0; k < seq.size(); ++k) {
+    auto t0 = Clock::now();
+    const cv::Mat img = seq.read(k);
+    auto t1 = Clock::now();
+    const Detections det = ft.process(img);
+    const auto ids = linker.push(seq.frame_number(k), det);
+    auto t2 = Clock::now();
+    read += std::chrono::duration<double>(t1 - t0).count();
+    process += std::chrono::duration<double>(t2 - t1).count();
+    scorer.add(seq.frame_number(k), truth.by_frame.at(seq.frame_number(k)), det, ids);
+  }
+  Result r;
+  r.score = scorer.score();
+  r.ms_process = 1e3 * process / seq.size();
+  r.ms_read = 1e3 * read / seq.size();
+  r.edge_width = ft.refiner().edge_width();
+  return r;
+}
+
+TrackingConfig config_for(const std::string& render_yaml) {
+  std::ifstream in(render_yaml);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return parse_tracking_config(ss.str(), render_yaml);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 3) {
+    std::fprintf(stderr, "usage: bench_tracking SIMULATION.h5 WORK_DIR [FRAMES]\n");
+    return 2;
+  }
+  const std::string sim = argv[1], work = argv[2];
+  const std::int64_t frames = argc > 3 ? std::atoll(argv[3]) : 100;
+  fs::create_directories(work);
+  std::string md;
+  auto out = [&](const std::string& s) {
+    md += s;
+    std::fputs(s.c_str(), stdout);
+    std::fflush(stdout);
+  };
+  try {
+    // The paper's camera on the steady part of the flow (from 8.5 tau; see bench/README.md), sheet at y = 3.5
+    // d.
+    SheetImaging base;
+    base.camera.px_per_d = 20;
+    base.camera.sheet = {3.5, 0.05};
+    base.camera.x_at_origin = 36, base.camera.h_at_origin = 1.2;
+    base.rows = 480, base.cols = 512;
+    RenderTiming timing;
+    timing.start = 8.5;
+    timing.frames = frames;
+    timing.interval_drop = 0.01;
+
+    const std::vector<Option> options = {
+        {"centroid, 3 iterations", Refinement::Centroid, 3, 1},
+        {"centroid, converged (<= 10 iterations)", Refinement::Centroid, 10, 1},
+        {"least squares, 1 sweep", Refinement::LeastSquares, 10, 1},
+        {"least squares, 2 sweeps (default)", Refinement::LeastSquares, 10, 2},
+        {"least squares, 3 sweeps", Refinement::LeastSquares, 10, 3},
+    };
+    struct Level {
+      const char* name;
+      double snr;
+      int bits;
+    };
+    const std::vector<Level> levels = {
+        {"clean (16-bit, no noise)", 0, 16}, {"SNR 20 (8-bit)", 20, 8}, {"SNR 5 (8-bit)", 5, 8}};
+
+    out(fmt::format("## Tracking accuracy and speed: {} images of {} x {} px per noise level\n\n", frames,
+                    base.cols, base.rows));
+    out(fmt::format(
+        "Simulation `{}`, sheet y = {} d (thickness {} d), window x in [{}, {}] d, z in [{}, {}] d, "
+        "drift 0.01 d = 0.2 px per image. Errors in px; time per frame on one core (background "
+        "correction, detection, refinement, linking; decoding the PNG is extra).\n\n",
+        sim, base.camera.sheet.position, base.camera.sheet.thickness, 36 - 23.95, 36, 1.2, 1.2 + 25.55));
+    out("| noise | refinement | rms row / col | bias row / col | locking row / col | recall | precision | "
+        "pull rms "
+        "| links correct | ms / frame | frames/s |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+    for (const Level& lv : levels) {
+      SheetImaging im = base;
+      im.snr = lv.snr;
+      im.bit_depth = lv.bits;
+      const std::string dir = (fs::path(work) / fmt::format("snr{}", lv.snr)).string();
+      const RenderSummary rs = render_sequence(sim, im, timing, dir);
+      const TrackingConfig cfg0 = config_for(dir + "/render.yaml");
+      const Truths truth = load_truth(rs.truth_path, cfg0.calibration);
+      Result last;
+      for (const Option& op : options) {
+        TrackingConfig cfg = cfg0;
+        cfg.refine.method = op.method;
+        cfg.refine.centroid_iterations = op.centroid_iterations;
+        cfg.refine.sweeps = op.sweeps;
+        const Result r = run(dir, cfg, truth);
+        const TruthScore& s = r.score;
+        out(fmt::format(
+            "| {} | {} | {:.4f} / {:.4f} | {:+.4f} / {:+.4f} | {:.4f} / {:.4f} | {:.4f} | {:.4f} | {:.2f} | "
+            "{:.5f} | {:.2f} | {:.0f} |\n",
+            lv.name, op.name, s.rms[0], s.rms[1], s.bias[0], s.bias[1], s.locking[0], s.locking[1],
+            s.recall(), s.precision(), s.pull_rms, s.link_accuracy(), r.ms_process, 1e3 / r.ms_process));
+        last = r;
+      }
+      out(fmt::format(
+          "| | ({:.0f} particles visible per image, {:.0f} well-cut; PNG decoding {:.2f} ms per frame; "
+          "fitted edge width {:.3f} px) | | | | | | | | | |\n",
+          rs.mean_visible, double(last.score.well_cut) / std::max<std::int64_t>(1, last.score.frames),
+          last.ms_read, last.edge_width));
+    }
+
+    // Linking at 8 px per image.
+    out("\n## Linking at 8 px per image (search range 25 px > the 20 px spacing, unlinked penalty 7 px)\n\n");
+    out("| sequence | images | links | correct | true links found | largest ambiguous group "
+        "|\n|---|---|---|---|---|---|\n");
+    {
+      // (a) The DEM near the orifice, 0.4 d of mean drop per image.
+      SheetImaging im = base;
+      im.snr = 20;
+      im.rows = 240, im.cols = 320;
+      im.camera.x_at_origin = 12, im.camera.h_at_origin = 6;
+      RenderTiming t;
+      t.start = 8.5;
+      t.interval_drop = 0.4;
+      const std::string dir = (fs::path(work) / "orifice-8px").string();
+      const RenderSummary rs = render_sequence(sim, im, t, dir);
+      TrackingConfig cfg = config_for(dir + "/render.yaml");
+      cfg.link.search_range = 25;
+      cfg.link.unlinked_penalty = 7;
+      const Truths truth = load_truth(rs.truth_path, cfg.calibration);
+      ImageSequence seq(dir + "/img_%05d.png");
+      FrameTracker ft(cfg);
+      ft.background().prepare(seq);
+      Linker linker(cfg.link);
+      TruthScorer sc(20, im.rows, im.cols);
+      for (std::size_t k = 0; k < seq.size(); ++k) {
+        const Detections d = ft.process(seq.read(k));
+        sc.add(seq.frame_number(k), truth.by_frame.at(seq.frame_number(k)), d,
+               linker.push(seq.frame_number(k), d));
+      }
+      const TruthScore s = sc.score();
+      out(
+          fmt::format("| DEM above the orifice (x 0..12 d, z 6..22 d), {:.3f} tau per image | {} | {} | "
+                      "{:.5f} | {:.5f} | {} |\n",
+                      rs.interval_tau, rs.images, s.links, s.link_accuracy(), s.link_recall(),
+                      linker.stats().largest_group));
+    }
+    {
+      // (b) A camera sliding up over the slow flow: snapshots 0.05 tau apart (~0.25 px of drop each), the
+      // window 7.75 px higher each image.
+      schema::TrajectoryReader rd(sim);
+      const auto& times = rd.times();
+      SheetImaging im = base;
+      im.snr = 20;
+      im.rows = 240;
+      im.camera.x_at_origin = 13;
+      TrackingConfig cfg;
+      cfg.calibration = im.camera;
+      cfg.calibration.frame_interval_tau = 1, cfg.calibration.tau_seconds = 0.01;
+      cfg.background.method = BackgroundMethod::Spatial;  // the background moves with the camera
+      cfg.detect.diameter_px = cfg.refine.diameter_px = 20;
+      cfg.link.search_range = 25;
+      cfg.link.unlinked_penalty = 7;
+      FrameTracker ft(cfg);
+      Linker linker(cfg.link);
+      TruthScorer sc(20, im.rows, im.cols);
+      std::int64_t n = 0;
+      for (std::size_t k = 0; k < rd.frame_count() && n < 60; ++k) {
+        if (times[k] < 8.5) continue;
+        const schema::Frame f = rd.read_frame(k);
+        std::vector<SheetParticle> ps(f.size());
+        for (std::size_t i = 0; i < f.size(); ++i)
+          ps[i] = {f.id[i], f.position[3 * i], f.position[3 * i + 1], f.position[3 * i + 2],
+                   0.5 * f.diameter[i]};
+        im.camera.x_at_origin = 13 + 0.3875 * static_cast<double>(n);
+        std::vector<SheetTruth> truth;
+        const cv::Mat img = render_sheet(ps, im, n, &truth);
+        cv::Mat f32;
+        img.convertTo(f32, CV_32F, 1.0 / 255);
+        const Detections d = ft.process(f32);
+        sc.add(n, truth, d, linker.push(n, d));
+        ++n;
+      }
+      const TruthScore s = sc.score();
+      out(
+          fmt::format("| camera sliding up 7.75 px per image over the slow flow (512 x 240 px) | {} | {} | "
+                      "{:.5f} | {:.5f} | {} |\n",
+                      n, s.links, s.link_accuracy(), s.link_recall(), linker.stats().largest_group));
+    }
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "bench_tracking: %s\n", e.what());
+    return 1;
+  }
+  std::ofstream(fs::path(work) / "tracking-bench.md") << md;
+  return 0;
+}
