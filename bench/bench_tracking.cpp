@@ -156,9 +156,10 @@ int main(int argc, char** argv) {
         "drift 0.01 d = 0.2 px per image. Errors in px; time per frame on one core (background "
         "correction, detection, refinement, linking; decoding the PNG is extra).\n\n",
         sim, base.camera.sheet.position, base.camera.sheet.thickness, 36 - 23.95, 36, 1.2, 1.2 + 25.55));
-    out("| noise | refinement | rms row / col | bias row / col | locking row / col | recall | precision | "
-        "pull rms "
-        "| links correct | ms / frame | frames/s |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+    out("| noise | refinement | rms row / col | abs error median / 99 % | bias row / col | locking row / col "
+        "| "
+        "recall | precision | pull rms | links correct | ms / frame | frames/s |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for (const Level& lv : levels) {
       SheetImaging im = base;
       im.snr = lv.snr;
@@ -176,15 +177,16 @@ int main(int argc, char** argv) {
         const Result r = run(dir, cfg, truth);
         const TruthScore& s = r.score;
         out(fmt::format(
-            "| {} | {} | {:.4f} / {:.4f} | {:+.4f} / {:+.4f} | {:.4f} / {:.4f} | {:.4f} | {:.4f} | {:.2f} | "
-            "{:.5f} | {:.2f} | {:.0f} |\n",
-            lv.name, op.name, s.rms[0], s.rms[1], s.bias[0], s.bias[1], s.locking[0], s.locking[1],
-            s.recall(), s.precision(), s.pull_rms, s.link_accuracy(), r.ms_process, 1e3 / r.ms_process));
+            "| {} | {} | {:.4f} / {:.4f} | {:.4f} / {:.4f} | {:+.4f} / {:+.4f} | {:.4f} / {:.4f} | {:.4f} | "
+            "{:.4f} | {:.2f} | {:.5f} | {:.2f} | {:.0f} |\n",
+            lv.name, op.name, s.rms[0], s.rms[1], s.error_p50, s.error_p99, s.bias[0], s.bias[1],
+            s.locking[0], s.locking[1], s.recall(), s.precision(), s.pull_rms, s.link_accuracy(),
+            r.ms_process, 1e3 / r.ms_process));
         last = r;
       }
       out(fmt::format(
           "| | ({:.0f} particles visible per image, {:.0f} well-cut; PNG decoding {:.2f} ms per frame; "
-          "fitted edge width {:.3f} px) | | | | | | | | | |\n",
+          "fitted edge width {:.3f} px) | | | | | | | | | | | |\n",
           rs.mean_visible, double(last.score.well_cut) / std::max<std::int64_t>(1, last.score.frames),
           last.ms_read, last.edge_width));
     }

@@ -171,10 +171,12 @@ TEST(RenderSheet, DiscAreaCentroidAndTruthOfOneSphere) {
   // t^2/12 is 0.1 % of r^2 - h^2 here, below the tolerance on the plain disc area pi (r^2 - h^2).
   const double disc = std::numbers::pi * (r * r - h * h) * kPpd * kPpd;
   const double exact = std::numbers::pi * (r * r - h * h - t * t / 12) * kPpd * kPpd;
+  std::cout << "[ measured ] one sphere: area / exact " << area / exact << ", centroid error "
+            << sr / area - row << ", " << sc / area - col << " px\n";
   EXPECT_NEAR(area / disc, 1.0, 0.01);
-  EXPECT_NEAR(area / exact, 1.0, 0.002);  // measured: 1 - 4e-5
-  EXPECT_NEAR(sr / area, row, 0.01);      // measured: < 1e-4 px
-  EXPECT_NEAR(sc / area, col, 0.01);
+  EXPECT_NEAR(area / exact, 1.0, 0.002);  // measured: 1 - 7e-6
+  EXPECT_NEAR(sr / area, row, 0.002);     // measured: 3e-4 px
+  EXPECT_NEAR(sc / area, col, 0.002);
   ASSERT_EQ(truth.size(), 1u);
   EXPECT_EQ(truth[0].id, 7);
   EXPECT_NEAR(truth[0].row, row, 1e-9);
@@ -288,7 +290,7 @@ TEST(RenderSheet, SnrSetsTheNoiseAtTheBackgroundLevel) {
     cv::meanStdDev(f, mean, sd);
     const double ratio = sd[0] / (im.background - im.particle) * snr;
     std::cout << "[ measured ] snr " << snr << ": noise std x snr / contrast = " << ratio << "\n";
-    EXPECT_NEAR(ratio, 1.0, 0.1);                    // measured 0.99 .. 1.01
+    EXPECT_NEAR(ratio, 1.0, 0.1);                    // measured 1.001 .. 1.008
     EXPECT_NEAR(mean[0], im.background, 0.2 / snr);  // shot noise is unbiased
   }
   // With read noise, the full well is raised so that the total noise still gives the snr.
@@ -435,7 +437,9 @@ TEST(BackgroundCorrection, TemporalClosingRecoversAStaticParticle) {
   cv::Mat f;
   bg.feature(frames[0], f);
   // The static disc is covered in every frame: only the closing gives the fluid's brightness there.
-  EXPECT_NEAR(ring_mean(f, 30, 60.4, 0, R - 1.5), kContrast, 0.03);  // measured 0.875
+  std::cout << "[ measured ] static disc through the closing: feature " << ring_mean(f, 30, 60.4, 0, R - 1.5)
+            << " (contrast " << kContrast << ")\n";
+  EXPECT_NEAR(ring_mean(f, 30, 60.4, 0, R - 1.5), kContrast, 0.03);
   EXPECT_NEAR(ring_mean(f, 30, 60.4, R + 1.5, R + 6), 0.0, 0.01);
   // Without the closing (radius 1 px) the static disc would vanish from the feature image.
   BackgroundOptions no_close;
@@ -473,7 +477,7 @@ TEST(BackgroundCorrection, SpatialClosingWorksOnASingleFrame) {
     }
   std::cout << "[ measured ] spatial background: worst |feature| on the fluid " << worst << " at (" << wr
             << ", " << wc << "), mean " << mean / n << "\n";
-  EXPECT_LT(worst, 0.03);
+  EXPECT_LT(worst, 0.03);  // measured 0.022
   EXPECT_LT(std::abs(mean / n), 0.005);
 }
 
@@ -704,8 +708,8 @@ TEST(Refinement, IsolatedDiscAtSubPixelPositions) {
   const Errors ec = errors(dc, truth), el = errors(dl, truth);
   std::cout << "[ measured ] isolated, noise-free: centroid worst " << ec.worst << " px, least squares worst "
             << el.worst << " px; edge width " << ls.edge_width() << " px\n";
-  EXPECT_LT(ec.worst, 0.02);  // measured 0.004 px
-  EXPECT_LT(el.worst, 0.01);  // measured 0.001 px
+  EXPECT_LT(ec.worst, 0.02);  // measured 0.003 px
+  EXPECT_LT(el.worst, 0.01);  // measured 0.003 px
   // The fitted radius is the cross-section radius; the edge width is that of the PSF (0.6 px blur and the
   // pixel: sqrt(0.6^2 + 1/12) = 0.66 px for a Gaussian edge).
   for (const SheetTruth& t : truth) {

@@ -11,6 +11,7 @@
 #include <cstdint>
 #include <iostream>
 #include <map>
+#include <numbers>
 #include <random>
 #include <set>
 #include <string>
@@ -39,7 +40,7 @@ constexpr double kPpd = 20;
 
 // A dense near-monolayer in the sheet plane, without DEM: sphere centres on a hexagonal lattice of spacing
 // 1.02 d (cross-section discs nearly touch), each sphere offset from the sheet along y by a uniform amount in
-// [-0.35, 0.35] d (cross-section radius sqrt(r^2 - h^2) from 0.33 to 0.5 d), radius uniform in [0.475, 0.5]
+// [-0.35, 0.35] d (cross-section radius sqrt(r^2 - h^2) from 0.32 to 0.5 d), radius uniform in [0.475, 0.5]
 // d. Motion: a uniform drift plus a static jitter and a fresh per-frame wobble of each centre, each within a
 // disc of radius 0.005 d, so in-plane distances stay >= 1 d and spheres never overlap.
 struct DenseSpec {
@@ -85,7 +86,7 @@ std::uint64_t mix(std::uint64_t a, std::uint64_t b) {
 // A uniform point in the disc of radius a.
 void in_disc(std::mt19937_64& rng, double a, double& dr, double& dc) {
   std::uniform_real_distribution<double> u(0, 1);
-  const double rad = a * std::sqrt(u(rng)), ang = 2 * 3.141592653589793 * u(rng);
+  const double rad = a * std::sqrt(u(rng)), ang = 2 * std::numbers::pi * u(rng);
   dr = rad * std::sin(ang), dc = rad * std::cos(ang);
 }
 
@@ -210,17 +211,19 @@ TEST(TrackingTruth, CleanImagesLeastSquaresIsExactAndPeaksAloneAreNot) {
   print("clean, least squares", ls);
   const TruthScore& q = ls.score;
   EXPECT_GT(q.matched, 8 * 70);  // ~83 well-cut particles per frame (|h| <= 0.3 d and the disc inside)
-  // Goal 0.03 px; measured 0.0045 px (0.0028, 0.0035). The tolerance is below the centroid's 0.019 px.
+  // Goal 0.03 px; measured 0.0058 px (0.0037, 0.0045). The tolerance is below the centroid's 0.019 px.
   EXPECT_LE(q.rms_total, 0.012);
   EXPECT_LE(std::abs(q.bias[0]), 0.003);  // goal 0.01 px; measured 1e-4 px
   EXPECT_LE(std::abs(q.bias[1]), 0.003);
-  EXPECT_LE(q.locking[0], 0.006);  // measured 0.0007, 0.0018 px
+  EXPECT_LE(q.locking[0], 0.006);  // measured 0.0009, 0.0022 px
   EXPECT_LE(q.locking[1], 0.006);
   EXPECT_GE(q.recall(), 0.99);  // measured 1
   EXPECT_GE(q.precision(), 0.99);
-  EXPECT_EQ(outliers(d, det, 0.05).far, 0);  // measured worst 0.02 px
+  const Outliers o = outliers(d, det, 0.05);
+  std::cout << "[ measured ] clean: worst error of a well-cut particle " << o.worst << " px\n";
+  EXPECT_EQ(o.far, 0);  // measured worst 0.025 px
   // The fitted edge width is the PSF's (0.6 px blur with the pixel: sqrt(0.36 + 1/12) = 0.666 px).
-  EXPECT_NEAR(ls.edge_width, 0.666, 0.05);  // measured 0.665
+  EXPECT_NEAR(ls.edge_width, 0.666, 0.05);  // measured 0.667
 
   // The plain centroid is biased by the neighbours (measured 0.019 px): worse, but within a tenth of a pixel.
   const TrackRun c = track(d, config_for(d.imaging, "refine: {method: centroid}\n"));
@@ -255,19 +258,21 @@ TEST(TrackingTruth, Snr20MeetsTheGoal) {
   const TrackRun ls = track(d, config_for(d.imaging), &det);
   print("snr 20, least squares", ls);
   const TruthScore& q = ls.score;
-  // The goal is 0.05 px per axis; measured 0.015 px (0.013 to 0.017 over seeds 1 to 6).
+  // The goal is 0.05 px per axis; measured 0.0143, 0.0143 px (0.013 to 0.017 over seeds 1 to 6).
   EXPECT_LE(q.rms[0], 0.03);
   EXPECT_LE(q.rms[1], 0.03);
   EXPECT_LE(std::abs(q.bias[0]), 0.005);  // measured < 0.001 px
   EXPECT_LE(std::abs(q.bias[1]), 0.005);
   EXPECT_GE(q.recall(), 0.99);  // measured 1
   EXPECT_GE(q.precision(), 0.99);
-  EXPECT_EQ(outliers(d, det, 0.2).far, 0);  // measured worst ~0.07 px
+  const Outliers o = outliers(d, det, 0.2);
+  std::cout << "[ measured ] snr 20: worst error of a well-cut particle " << o.worst << " px\n";
+  EXPECT_EQ(o.far, 0);  // measured worst 0.069 px
   // Every link right, every true link found (links 100 %).
-  EXPECT_GT(q.links, 19 * 130);
+  EXPECT_GT(q.links, 19 * 100);  // measured 2230 (117 per frame pair)
   EXPECT_EQ(q.correct_links, q.links);
   EXPECT_EQ(q.found_links, q.truth_links);
-  // Honest uncertainties: measured pull rms 1.1 to 1.3, median sigma 0.011 px.
+  // Honest uncertainties: measured pull rms 1.23 (1.1 to 1.3 over seeds), median sigma 0.011 px.
   EXPECT_GT(q.pull_rms, 0.5);
   EXPECT_LT(q.pull_rms, 2.0);
 
@@ -290,7 +295,7 @@ TEST(TrackingTruth, Snr5) {
   print("snr 5, least squares", ls);
   // Goal 0.15 px; measured 0.045, 0.043 px. Over seeds 1 to 6 the rms is 0.044 except where one to five fits
   // (of ~1000) next to the image border fail by 1.5 to 3.7 px, which lifts it to 0.08 to 0.15 px: see
-  // TrackingTruth.NeighbourCutByTheBorder. The outlier count bounds that separately.
+  // TrackingTruth.ParticlesNextToTheImageBorder. The outlier count bounds that separately.
   EXPECT_LE(ls.score.rms[0], 0.1);
   EXPECT_LE(ls.score.rms[1], 0.1);
   const Outliers o = outliers(d, det, 0.5);
@@ -304,35 +309,49 @@ TEST(TrackingTruth, Snr5) {
   EXPECT_GE(ls.score.link_accuracy(), 0.99);
 }
 
-// A well-cut particle next to the image border whose touching neighbour is centred outside the image: the
-// neighbour's visible sliver cannot be detected (no peak outside the image), so it is not in the refiner's
-// model and its pixels lie in the particle's fitted annulus. Noise-free and at high snr least squares is not
-// disturbed; at snr 5 a few such fits (measured 1 to 5 in 1000 well-cut particles, seeds 1, 3, 4) move by
-// 1.5 to 3.7 px with a radius of ~0.59 d and a reported sigma of ~0.25 px (pull ~10), and the plain centroid
-// is off by 0.5 to 1.7 px there even at snr 20 to 50 (seed 4). This test pins the high-snr behaviour at such
-// a site.
-TEST(TrackingTruth, NeighbourCutByTheBorder) {
+// Particles next to the image border (a limitation, measured). The least-squares fit of a disc cut by the
+// border is biased towards the border: 0.01 to 0.04 px for an isolated disc, 0.05 to 0.08 px in the dense
+// packing (noise-free, blur 0.6 px; none with blur 0; the same when the scene beyond the border is rendered
+// and the image cropped, and with the ideal feature image 1 - I/b, so neither the renderer's border handling
+// nor the background correction is the cause). Those discs are not scored (not well cut), but their well-cut
+// neighbours feel the misplaced model: errors up to 0.09 px where interior particles have 0.02 px. At snr 5 a
+// few fits next to the border (1 to 5 in 1000 well-cut particles, seeds 1, 3, 4) fail by 1.5 to 3.7 px
+// (radius ~0.59 d, reported sigma ~0.25 px: pull ~10). The test pins the sizes, noise-free, for interior and
+// border-adjacent particles.
+TEST(TrackingTruth, ParticlesNextToTheImageBorder) {
   DenseSpec s;
-  s.seed = 4;  // a lattice column at col ~224.4 whose neighbours are centred ~5 px beyond the right border
-  s.frames = 12;
-  for (double snr : {0.0, 20.0}) {
-    s.snr = snr;
-    s.bit_depth = snr == 0 ? 16 : 8;
-    const Dense d = render_dense(s);
-    std::vector<Detections> det;
-    const TrackRun ls = track(d, config_for(d.imaging), &det);
-    const Outliers o = outliers(d, det, 0.1);
-    std::cout << "[ measured ] seed 4, snr " << snr << ": least squares worst error " << o.worst << " px, "
-              << o.far << " of " << o.well_cut << " beyond 0.1 px\n";
-    for (std::size_t k = 0; k < det.size(); ++k)
-      for (const SheetTruth& t : d.truth[k]) {
-        double b = 1e9;
-        for (const Detection& x : det[k]) b = std::min(b, std::hypot(x.row - t.row, x.col - t.col));
-        if (b > 0.03 && b < 5 && t.section_radius >= 0.4) std::cout << "   frame " << k << " truth " << t.row << ", " << t.col << " R " << t.section_radius * 20 << " err " << b << "\n";
-      }
-    EXPECT_EQ(o.far, 0);  // measured worst 0.02 px (snr 0), 0.07 px (snr 20)
-    EXPECT_GE(ls.score.recall(), 0.99);
-  }
+  // Seed 4: lattice columns at col ~234.6 (discs cut by the right border) touching well-cut ones at ~224.4.
+  s.seed = 4;
+  s.frames = 6;
+  s.snr = 0;
+  s.bit_depth = 16;
+  const Dense d = render_dense(s);
+  std::vector<Detections> det;
+  const TrackRun ls = track(d, config_for(d.imaging), &det);
+  EXPECT_GE(ls.score.recall(), 0.99);
+  double interior = 0, border = 0;
+  int n_border = 0;
+  for (std::size_t k = 0; k < det.size(); ++k)
+    for (const SheetTruth& t : d.truth[k]) {
+      const double R = t.section_radius * kPpd;
+      auto cut = [&](const SheetTruth& u, double r) {
+        return u.row - r < -0.5 || u.row + r > s.rows - 0.5 || u.col - r < -0.5 || u.col + r > s.cols - 0.5;
+      };
+      if (t.section_radius < 0.4 || cut(t, R)) continue;  // well-cut only
+      bool next_to_cut = false;
+      for (const SheetTruth& u : d.truth[k])
+        next_to_cut |= u.id != t.id && std::hypot(u.row - t.row, u.col - t.col) < 1.1 * kPpd &&
+                       cut(u, u.section_radius * kPpd);
+      double b = 1e300;
+      for (const Detection& x : det[k]) b = std::min(b, std::hypot(x.row - t.row, x.col - t.col));
+      (next_to_cut ? border : interior) = std::max(next_to_cut ? border : interior, b);
+      n_border += next_to_cut;
+    }
+  std::cout << "[ measured ] noise-free, seed 4: worst error of interior particles " << interior
+            << " px, of the " << n_border << " next to a disc cut by the border " << border << " px\n";
+  EXPECT_GT(n_border, 6 * 20);
+  EXPECT_LT(interior, 0.04);  // measured 0.02 px
+  EXPECT_LT(border, 0.2);     // measured 0.09 px
 }
 
 TEST(TrackingTruth, FastDriftParticlesEnteringAndLeaving) {
@@ -344,14 +363,29 @@ TEST(TrackingTruth, FastDriftParticlesEnteringAndLeaving) {
   const TrackRun r =
       track(d, config_for(d.imaging, "link: {search_range: 25, unlinked_penalty: 7, memory: 3}\n"));
   print("drift 8 px/frame", r);
-  EXPECT_GE(r.score.link_accuracy(), 0.995);  // goal 0.99; measured 1 (2550 links)
-  EXPECT_GE(r.score.link_recall(), 0.99);     // measured 1
+  // Goal 0.99; measured 1 (2264 links). Without the predictor (predict: false) link recall falls to 0.87;
+  // with unlinked_penalty 0 (= search_range) only 13 % of the links are right (LinkerOptions' shifted
+  // chains).
+  EXPECT_GE(r.score.link_accuracy(), 0.995);
+  EXPECT_GE(r.score.link_recall(), 0.99);  // measured 1
   EXPECT_GE(r.score.recall(), 0.99);
-  EXPECT_LE(r.score.rms[0], 0.03);  // motion does not blur a frame: as at drift 0.2 px (measured 0.013 px)
+  EXPECT_LE(r.score.rms[0], 0.03);  // motion does not blur a frame: as at drift 0.2 px (measured 0.014 px)
   EXPECT_LE(r.score.rms[1], 0.03);
-  // Particles leave at the bottom and enter at the top: measured 305 trajectories for 144 in a frame.
-  EXPECT_GT(r.link.new_trajectories, static_cast<std::int64_t>(d.truth[0].size()) + 100);
-  EXPECT_LT(r.link.new_trajectories, static_cast<std::int64_t>(d.truth[0].size()) + 250);
+  // Particles leave at the bottom and enter at the top: about one trajectory per particle that is well cut
+  // at some time (measured: 230 trajectories; 173 particles well cut at some time, 264 visible at some time).
+  std::set<std::int64_t> visible, well_cut;
+  for (const auto& truth : d.truth)
+    for (const SheetTruth& t : truth) {
+      visible.insert(t.id);
+      const double R = t.section_radius * kPpd;
+      if (t.section_radius >= 0.4 && t.row - R >= -0.5 && t.row + R <= s.rows - 0.5 && t.col - R >= -0.5 &&
+          t.col + R <= s.cols - 0.5)
+        well_cut.insert(t.id);
+    }
+  std::cout << "[ measured ] drift 8 px/frame: " << r.link.new_trajectories << " trajectories, "
+            << well_cut.size() << " particles well cut at some time, " << visible.size() << " visible\n";
+  EXPECT_GE(r.link.new_trajectories, static_cast<std::int64_t>(well_cut.size()));
+  EXPECT_LE(r.link.new_trajectories, static_cast<std::int64_t>(visible.size()));
 }
 
 TEST(TrackingTruth, IlluminationAndIndexMismatchSpots) {
@@ -365,14 +399,18 @@ TEST(TrackingTruth, IlluminationAndIndexMismatchSpots) {
   std::vector<Detections> det;
   const TrackRun r = track(d, config_for(d.imaging), &det);
   print("illumination 0.3, spots 2, snr 20", r);
-  // Goal 0.1 px; measured 0.037, 0.026 px (the spots, bright blobs inside the discs, are not in the model).
+  // Goal 0.1 px; measured 0.040, 0.031 px (the spots, bright blobs inside the discs, are not in the model);
+  // without background correction (method none) 0.28, 0.30 px.
   EXPECT_LE(r.score.rms[0], 0.06);
   EXPECT_LE(r.score.rms[1], 0.06);
   EXPECT_LE(std::abs(r.score.bias[0]), 0.01);
   EXPECT_LE(std::abs(r.score.bias[1]), 0.01);
   EXPECT_GE(r.score.recall(), 0.99);  // measured 1
   EXPECT_GE(r.score.precision(), 0.99);
-  EXPECT_EQ(outliers(d, det, 0.5).far, 0);
+  const Outliers o = outliers(d, det, 0.5);
+  std::cout << "[ measured ] illumination and spots: worst error of a well-cut particle " << o.worst
+            << " px\n";
+  EXPECT_EQ(o.far, 0);  // measured worst 0.31 px
   EXPECT_GE(r.score.link_accuracy(), 0.99);
 }
 
@@ -473,7 +511,7 @@ TEST(TrackingTruth, WholePipelineOnDiskWithMissingFrames) {
             << " d, worst " << worst << " d; " << rd.particle_count() << " ids for " << seen.size()
             << " particles seen (" << id_of.size() << " of them well cut)\n";
   EXPECT_GT(n, 12 * 70);
-  EXPECT_LT(worst, 0.005);                // d (0.1 px); measured 0.0024 d
+  EXPECT_LT(worst, 0.005);                // d (0.1 px); measured 0.0029 d
   EXPECT_LT(std::sqrt(sum2 / n), 0.001);  // measured 0.0003 d
   // Trajectories continue across the gaps (memory 3): a particle well cut on both sides keeps its id.
   int across = 0, kept = 0;
@@ -497,25 +535,4 @@ TEST(TrackingTruth, WholePipelineOnDiskWithMissingFrames) {
   // Ids in the file: about one per particle seen, not one per frame or per gap.
   EXPECT_GE(rd.particle_count(), id_of.size());
   EXPECT_LE(rd.particle_count(), seen.size() * 11 / 10);
-}
-TEST(Tmp, Border) {
-  for (double blur : {0.6, 0.0}) {
-    DenseSpec s;
-    s.seed = 4;
-    s.frames = 3;
-    s.snr = 0;
-    s.bit_depth = 16;
-    s.blur = blur;
-    const Dense d = render_dense(s);
-    std::vector<Detections> det;
-    track(d, config_for(d.imaging), &det);
-    const Outliers o = outliers(d, det, 0.03);
-    std::cout << "blur " << blur << ": worst " << o.worst << " far " << o.far << "\n";
-    for (const SheetTruth& t : d.truth[0]) {
-      double b = 1e9;
-      const Detection* x = nullptr;
-      for (const Detection& q : det[0]) { double e = std::hypot(q.row - t.row, q.col - t.col); if (e < b) b = e, x = &q; }
-      if (b > 0.03 && b < 5) std::cout << "   truth " << t.row << ", " << t.col << " R " << t.section_radius * 20 << " err " << x->row - t.row << ", " << x->col - t.col << " r " << x->radius << "\n";
-    }
-  }
 }

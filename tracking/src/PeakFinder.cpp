@@ -46,11 +46,11 @@ PeakFinder::PeakFinder(PeakOptions o) : options_(o) {
     throw InputError("tracking configuration", f, fmt::format("{}", v), a);
   };
   if (!(o.diameter_px >= 4 && o.diameter_px <= 1000)) bad("px_per_d", o.diameter_px, "4 to 1000 px per d");
-  if (!(o.min_separation >= 0)) bad("detect.min_separation", o.min_separation, ">= 0 px (0: 0.6 d)");
+  if (!(o.min_separation >= 0)) bad("detect.min_separation", o.min_separation, ">= 0 px (0: 0.3 d)");
   if (!(o.min_snr >= 0)) bad("detect.min_snr", o.min_snr, ">= 0");
   if (!(o.min_fraction >= 0 && o.min_fraction < 1)) bad("detect.min_fraction", o.min_fraction, "0 <= f < 1");
   if (o.scale < 0 || o.scale > 16) bad("detect.scale", o.scale, "0 (automatic) to 16");
-  if (options_.min_separation == 0) options_.min_separation = 0.6 * o.diameter_px;
+  if (options_.min_separation == 0) options_.min_separation = 0.3 * o.diameter_px;
   const double r_in_full = 0.4 * o.diameter_px, r_out_full = 0.55 * o.diameter_px;
   scale_ = o.scale > 0 ? o.scale : std::max(1, static_cast<int>(std::floor(r_in_full / 2.5)));
   const double r_in = r_in_full / scale_, r_out = r_out_full / scale_;

@@ -5,6 +5,7 @@
 #include <array>
 #include <cmath>
 #include <limits>
+#include <numbers>
 
 #include <Eigen/Dense>
 
@@ -44,8 +45,48 @@ Refiner::Refiner(RefineOptions o) : options_(o), edge_width_(o.edge_width) {
     bad("refine.mask_margin", o.mask_margin, "0 px to one particle diameter");
   if (o.sweeps < 1 || o.sweeps > 20) bad("refine.sweeps", o.sweeps, "1 to 20");
   if (o.iterations < 1 || o.iterations > 50) bad("refine.iterations", o.iterations, "1 to 50");
+  if (!(o.edge_margin >= -1 && o.edge_margin <= 1)) bad("refine.edge_margin", o.edge_margin, "-1 to 1 radii");
   if (!(o.edge_width >= 0 && o.edge_width <= 0.25 * o.diameter_px))
     bad("refine.edge_width", o.edge_width, "0 (fit it) or up to a quarter of a particle diameter, px");
+}
+
+// A first radius for a peak: the median, over 8 rays from the peak, of the distance at which the feature
+// image falls below half the level at the peak (sub-pixel by linear interpolation). A ray that runs through a
+// contact into a touching neighbour finds no edge there; the median of 8 ignores up to 3 such rays. Without
+// it, a small cross-section next to large ones starts with a mask that reaches into its neighbours.
+double Refiner::initial_radius(const cv::Mat& f, double row, double col) const {
+  const double D = options_.diameter_px, rmax = 0.6 * D;
+  const int r0 = std::clamp(static_cast<int>(std::lround(row)), 1, f.rows - 2);
+  const int c0 = std::clamp(static_cast<int>(std::lround(col)), 1, f.cols - 2);
+  double level = 0;
+  for (int a = -1; a <= 1; ++a)
+    for (int b = -1; b <= 1; ++b) level += f.at<float>(r0 + a, c0 + b);
+  const double half = 0.5 * level / 9;
+  if (!(half > 0)) return 0.45 * D;
+  auto sample = [&](double r, double c) {  // bilinear
+    r = std::clamp(r, 0.0, f.rows - 1.001), c = std::clamp(c, 0.0, f.cols - 1.001);
+    const int i = static_cast<int>(r), j = static_cast<int>(c);
+    const double u = r - i, v = c - j;
+    return (1 - u) * ((1 - v) * f.at<float>(i, j) + v * f.at<float>(i, j + 1)) +
+           u * ((1 - v) * f.at<float>(i + 1, j) + v * f.at<float>(i + 1, j + 1));
+  };
+  double d[8];
+  for (int k = 0; k < 8; ++k) {
+    const double a = k * std::numbers::pi / 4, dr = std::sin(a), dc = std::cos(a);
+    double prev = sample(row, col), t = 0;
+    d[k] = rmax;
+    for (double x = 0.5; x <= rmax; x += 0.5) {
+      const double v = sample(row + x * dr, col + x * dc);
+      if (v < half) {
+        t = (prev - half) / std::max(1e-12, prev - v);
+        d[k] = x - 0.5 + 0.5 * t;
+        break;
+      }
+      prev = v;
+    }
+  }
+  std::nth_element(d, d + 4, d + 8);
+  return std::clamp(d[4], 0.1 * D, 0.55 * D);
 }
 
 // Labels each pixel with the particle whose power distance |p - c|^2 - R^2 is smallest among those whose mask
@@ -327,11 +368,26 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
   if (rss_out) *rss_out = rss_total;
 }
 
+// Drops particles cut by the image border: a disc whose centre lies less than edge_margin radii inside the
+// image [-1/2, rows - 1/2] x [-1/2, cols - 1/2] (so that more than ~20 % of it is outside at the default 0.5)
+// cannot be located reliably -- its centroid is pulled inwards and its rim is mostly missing.
+Detections Refiner::drop_cut(Detections& det, int rows, int cols) const {
+  Detections kept;
+  kept.reserve(det.size());
+  for (const Detection& d : det) {
+    const double m = options_.edge_margin * d.radius;
+    if (d.row + 0.5 < m || rows - 0.5 - d.row < m || d.col + 0.5 < m || cols - 0.5 - d.col < m) continue;
+    kept.push_back(d);
+  }
+  return kept;
+}
+
 Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, double noise) {
   CV_Assert(f.type() == CV_32F);
   Detections det(peaks.size());
   for (std::size_t i = 0; i < peaks.size(); ++i) {
-    det[i].row = peaks[i].row, det[i].col = peaks[i].col, det[i].radius = 0.45 * options_.diameter_px;
+    det[i].row = peaks[i].row, det[i].col = peaks[i].col;
+    det[i].radius = initial_radius(f, peaks[i].row, peaks[i].col);
     det[i].sigma_row = det[i].sigma_col = 0.5 * options_.diameter_px;
     det[i].quality = peaks[i].snr;
   }
@@ -341,11 +397,17 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
     for (std::size_t i = 0; i < det.size(); ++i) {
       const double r = det[i].row, c = det[i].col;
       centroid_step(f, static_cast<int>(i), noise, det[i]);
+      // A centroid that wanders more than 0.15 d from its peak (the peak is good to about one reduced pixel)
+      // is following noise or a neighbour in a crowded place: it goes back to the peak position.
+      if (std::hypot(det[i].row - peaks[i].row, det[i].col - peaks[i].col) > 0.15 * options_.diameter_px) {
+        det[i].row = peaks[i].row, det[i].col = peaks[i].col;
+        det[i].sigma_row = det[i].sigma_col = std::max(det[i].sigma_row, 0.1 * options_.diameter_px);
+      }
       moved = std::max(moved, std::hypot(det[i].row - r, det[i].col - c));
     }
     if (moved < options_.tolerance) break;
   }
-  if (options_.method == Refinement::Centroid || det.empty()) return det;
+  if (options_.method == Refinement::Centroid || det.empty()) return drop_cut(det, f.rows, f.cols);
 
   // Initial contrast: the feature image at the centroid (a flat disc).
   std::vector<double> contrast(det.size()), background(det.size(), 0.0);
@@ -381,7 +443,7 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
     edge_width_ = 0.5 * (lo + hi);
   }
   least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
-  return det;
+  return drop_cut(det, f.rows, f.cols);
 }
 
 }  // namespace granflow::tracking

@@ -105,9 +105,9 @@ std::string TrackingConfig::describe() const {
                    detect.min_snr, detect.min_fraction, detect.min_separation, detect.scale);
   s += fmt::format(
       "refine:\n  method: {}\n  centroid_iterations: {}\n  tolerance: {}\n  mask_margin: {}\n  sweeps: {}\n"
-      "  iterations: {}\n  edge_width: {}\n",
+      "  iterations: {}\n  edge_width: {}\n  edge_margin: {}\n",
       to_string(refine.method), refine.centroid_iterations, refine.tolerance, refine.mask_margin,
-      refine.sweeps, refine.iterations, refine.edge_width);
+      refine.sweeps, refine.iterations, refine.edge_width, refine.edge_margin);
   s += fmt::format(
       "link:\n  search_range: {}\n  unlinked_penalty: {}\n  memory: {}\n  flow_cell: {}\n"
       "  initial_velocity: [{}, {}]\n  estimate_initial_drift: {}\n  predict: {}\n",
@@ -191,6 +191,7 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
     c.refine.sweeps = r.optional<int>("sweeps", c.refine.sweeps, "1 to 20");
     c.refine.iterations = r.optional<int>("iterations", c.refine.iterations, "1 to 50");
     c.refine.edge_width = r.optional<double>("edge_width", c.refine.edge_width, "px, 0 = fit it");
+    c.refine.edge_margin = r.optional<double>("edge_margin", c.refine.edge_margin, "radii, -1 to 1");
     r.finish();
   } else
     top.get("refine");

@@ -86,6 +86,7 @@ void TruthScorer::add(std::int64_t frame, std::span<const SheetTruth> truth, std
       lock_sum[a][bin] += e[a], lock_n[a][bin] += 1;
     }
     sigmas_.push_back(0.5 * (sig[0] + sig[1]));
+    errors_.push_back(std::hypot(e[0], e[1]));
   }
   // Links against the previous frame (consecutive frame numbers only).
   std::unordered_map<std::int64_t, std::int64_t> id_truth, truth_id;
@@ -133,6 +134,10 @@ TruthScore TruthScorer::score() const {
     std::vector<double> v = sigmas_;
     std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
     s.median_sigma = v[v.size() / 2];
+    std::vector<double> e = errors_;
+    std::sort(e.begin(), e.end());
+    s.error_p50 = e[e.size() / 2];
+    s.error_p99 = e[std::min(e.size() - 1, static_cast<std::size_t>(0.99 * static_cast<double>(e.size())))];
   }
   return s;
 }

@@ -22,7 +22,7 @@ namespace granflow::tracking {
 
 struct PeakOptions {
   double diameter_px = 20;    // particle diameter d in px (the calibration's px_per_d)
-  double min_separation = 0;  // px; 0: 0.6 d
+  double min_separation = 0;  // px; 0: 0.3 d (two touching cross-sections of radius 0.15 d stay apart)
   double min_snr = 5;         // response / its noise
   double min_fraction = 0.2;  // response / that of a full-contrast disc filling the template's core
   int scale = 0;              // reduction factor; 0: automatic (r_in about 2.5 px after reduction)

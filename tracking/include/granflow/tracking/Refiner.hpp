@@ -44,6 +44,9 @@ struct RefineOptions {
   int sweeps = 2;                // least squares: passes over all particles
   int iterations = 4;            // least squares: Levenberg–Marquardt steps per particle per sweep
   double edge_width = 0;         // px; 0: fitted on the first frame refined
+  // Particles whose centre is less than edge_margin x their radius inside the image are dropped (cut by the
+  // border: unreliable). 0 keeps everything whose centre is inside; negative values keep centres outside.
+  double edge_margin = 0.5;
 };
 
 class Refiner {
@@ -59,6 +62,8 @@ class Refiner {
   const RefineOptions& options() const { return options_; }
 
  private:
+  double initial_radius(const cv::Mat& f, double row, double col) const;
+  Detections drop_cut(Detections& d, int rows, int cols) const;
   void paint(const Detections& d, int rows, int cols);
   void centroid_step(const cv::Mat& f, int i, double noise, Detection& d) const;
   void least_squares(const cv::Mat& f, Detections& d, std::vector<double>& contrast,

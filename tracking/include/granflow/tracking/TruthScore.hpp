@@ -28,6 +28,7 @@ struct TruthScore {
   std::int64_t matched = 0;                          // well-cut matches used for the position statistics
   double rms[2] = {0, 0}, bias[2] = {0, 0};          // px, (row, col)
   double rms_total = 0;                              // px, sqrt(rms_row^2 + rms_col^2)
+  double error_p50 = 0, error_p99 = 0;               // px, median and 99th percentile of |error| (outliers)
   double locking[2] = {0, 0};  // px: half the peak-to-peak of the mean error versus the sub-pixel position
   double pull_rms = 0;         // rms of error / reported sigma over both axes (1 = honest uncertainties)
   double median_sigma = 0;     // px, median reported sigma (mean of both axes)
@@ -59,7 +60,7 @@ class TruthScorer {
   double sum_e[2] = {0, 0}, sum_e2[2] = {0, 0}, sum_pull2 = 0;
   static constexpr int kBins = 10;
   double lock_sum[2][kBins] = {}, lock_n[2][kBins] = {};
-  std::vector<double> sigmas_;
+  std::vector<double> sigmas_, errors_;
   // previous frame: tracker id -> truth id of the matched detection; truth id -> tracker id
   std::int64_t prev_frame_ = -2;
   std::unordered_map<std::int64_t, std::int64_t> prev_id_truth_, prev_truth_id_;
