@@ -317,7 +317,7 @@ TEST(RenderSheet, BitDepthSetsTheImageType) {
   EXPECT_EQ(m.type(), CV_8U);
   EXPECT_EQ(m.rows, 20);
   EXPECT_EQ(m.cols, 24);
-  EXPECT_EQ(m.at<std::uint8_t>(5, 5), static_cast<std::uint8_t>(std::lround(0.8 * 255)));
+  EXPECT_EQ(m.at<std::uint8_t>(5, 5), static_cast<std::uint8_t>(std::lround(im.background * 255)));
 }
 
 TEST(RenderSheet, CheckRefusesImpossibleImaging) {
@@ -1124,14 +1124,9 @@ TEST(TrackingConfig, RefusesUnknownKeysMissingBlocksAndWrongTypes) {
                      {"/nonexistent/granflow/track.yaml", "cannot be opened"});
 }
 
-// Tracker.hpp: "Unknown keys, wrong types and impossible values are refused with the file, line and key."
-// The calibration's impossible values name the file; those of the stages do not:
-// TrackingConfig::check(source) delegates to the Background, PeakFinder, Refiner and Linker constructors,
-// which name "tracking configuration" or "linker" (and the linker its bare field, "search_range"), whatever
-// the file.
+// Tracker.hpp: impossible stage values (checked by the Background, PeakFinder, Refiner and Linker
+// constructors) are refused naming the configuration file and the key as written in it.
 TEST(TrackingConfig, ImpossibleStageValuesNameTheFile) {
-  GTEST_SKIP() << "bug: parse_tracking_config refuses impossible detect/refine/background/link values "
-                  "without naming the file (the stage constructors hard-code their source), see the comment";
   expect_input_error(
       [] { parse_tracking_config(std::string(kMinimal) + "detect: {min_snr: -2}\n", "q.yaml"); },
       {"q.yaml", "detect.min_snr"});

@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -70,13 +71,29 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   }
   // Pixels covered by a particle in every sampled frame (a slow or static region) still show that particle:
   // a grey-level closing (opening for bright-on-dark) with a disc larger than a particle replaces such holes
-  // by the fluid around them, and leaves a smooth illumination field as it is.
+  // by the fluid around them.
+  // Only holes are filled: pixels more than 25 % darker (dark-on-bright; brighter for bright-on-dark) than
+  // the closing -- a particle's level, not the gentle change of the illumination, which the closing itself
+  // does not follow near the image border.
   const double radius = options_.radius_px > 0 ? options_.radius_px : 0.75 * diameter_px_;
   const int kc = 2 * static_cast<int>(std::ceil(radius)) + 1;
-  cv::morphologyEx(background_, background_,
-                   polarity_ == Polarity::DarkOnBright ? cv::MORPH_CLOSE : cv::MORPH_OPEN,
+  cv::Mat closed;
+  const bool dark = polarity_ == Polarity::DarkOnBright;
+  cv::morphologyEx(background_, closed, dark ? cv::MORPH_CLOSE : cv::MORPH_OPEN,
                    cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(kc, kc)), cv::Point(-1, -1), 1,
                    cv::BORDER_REFLECT);
+  cv::Mat hole(rows, cols, CV_8U, cv::Scalar(0));
+  for (int r = 0; r < rows; ++r) {
+    const float* b = background_.ptr<float>(r);
+    const float* c = closed.ptr<float>(r);
+    std::uint8_t* h = hole.ptr<std::uint8_t>(r);
+    for (int x = 0; x < cols; ++x)
+      h[x] = (dark ? b[x] < 0.75f * c[x] : b[x] > c[x] + 0.25f * (1.f - c[x])) ? 255 : 0;
+  }
+  // The hole's blurred rim too: grow the mask by 0.15 d.
+  const int g = 2 * static_cast<int>(std::ceil(0.15 * diameter_px_)) + 1;
+  cv::dilate(hole, hole, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(g, g)));
+  closed.copyTo(background_, hole);
   if (polarity_ == Polarity::DarkOnBright) {
     cv::max(background_, kMinBackground, background_);
     inverse_ = 1.0 / background_;

@@ -463,6 +463,44 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
   s.component_stats(D);
   s.assign(D);
 
+  // 4b. Second pass (predict only): where the flow changes faster than the trajectories' own velocities can
+  // follow (a converging flow above an orifice, sparse frames), the links just made give this frame's local
+  // field of displacements. A trajectory whose prediction differs from that field's by more than the unlinked
+  // distance L is re-predicted with the field and the frame is assigned again. The field needs >= 5 links in
+  // the 3 x 3 cells around a trajectory, so isolated pairs (two particles crossing) keep their own
+  // velocities.
+  if (o.predict && T > 0 && D > 0) {
+    const double L = unlinked_distance(o);
+    std::unordered_map<std::int64_t, std::array<double, 3>> now;  // cell -> (sum vr, sum vc, count)
+    for (int i = 0; i < T; ++i) {
+      const int j = s.row_col[i];
+      if (j < 0 || j >= D) continue;
+      const Track& t = s.tracks[i];
+      const double gap = static_cast<double>(frame_number - t.last_frame);
+      auto& c = now[s.cell_key(t.r, t.c)];
+      c[0] += (detections[j].row - t.r) / gap, c[1] += (detections[j].col - t.c) / gap, c[2] += 1;
+    }
+    bool changed = false;
+    for (int i = 0; i < T; ++i) {
+      const Track& t = s.tracks[i];
+      double sr = 0, sc = 0, n = 0;
+      for (int a = -1; a <= 1; ++a)
+        for (int b = -1; b <= 1; ++b) {
+          auto it = now.find(s.cell_key(t.r + a * o.flow_cell, t.c + b * o.flow_cell));
+          if (it == now.end()) continue;
+          sr += it->second[0], sc += it->second[1], n += it->second[2];
+        }
+      if (n < 5) continue;
+      const double dt = static_cast<double>(frame_number - t.last_frame);
+      const double qr = t.r + sr / n * dt, qc = t.c + sc / n * dt;
+      if (std::hypot(qr - s.pr[i], qc - s.pc[i]) > L) s.pr[i] = qr, s.pc[i] = qc, changed = true;
+    }
+    if (changed) {
+      s.find_edges(detections);
+      s.assign(D);
+    }
+  }
+
   // 5. Update.
   std::vector<std::int64_t> ids(static_cast<std::size_t>(D), -1);
   for (int i = 0; i < T; ++i) {

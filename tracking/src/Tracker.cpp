@@ -87,11 +87,21 @@ Calibration detail::read_calibration(YamlMap m, bool need_time) {
 
 void TrackingConfig::check(const std::string& source) const {
   calibration.check(source);
-  // The stage options are checked by their constructors (Background, PeakFinder, Refiner, Linker).
-  (void)Background(background, polarity, calibration.px_per_d);
-  (void)PeakFinder(detect);
-  (void)Refiner(refine);
-  (void)Linker(link);
+  // The stage options are checked by their constructors (Background, PeakFinder, Refiner, Linker); their
+  // refusals are re-issued naming this configuration's source and the key as written in it.
+  auto named = [&](const char* block, auto&& make) {
+    try {
+      make();
+    } catch (const InputError& e) {
+      std::string field = e.field();
+      if (field.rfind(block, 0) != 0 && field != "px_per_d") field = std::string(block) + field;
+      throw InputError(source, field, e.value(), e.allowed());
+    }
+  };
+  named("background.", [&] { (void)Background(background, polarity, calibration.px_per_d); });
+  named("detect.", [&] { (void)PeakFinder(detect); });
+  named("refine.", [&] { (void)Refiner(refine); });
+  named("link.", [&] { (void)Linker(link); });
 }
 
 std::string TrackingConfig::describe() const {

@@ -34,7 +34,8 @@ struct SheetImaging {
   // tracker uses to convert back to d and tau.
   Calibration camera;
   int rows = 480, cols = 512;  // image size, px (the paper's CCD: 512 x 480)
-  double background = 0.8;     // brightness of the lit fluid, fraction of full scale (0, 1]
+  double background = 0.6;     // brightness of the lit fluid, fraction of full scale (0, 1]; 0.6 leaves room
+                               // for the noise: < 0.01 % of pixels clip at SNR 5
   double particle = 0.1;  // brightness where a particle blocks the whole sheet thickness, [0, background)
   double blur = 0.6;      // px, standard deviation of the Gaussian point-spread function (0 = none)
   // Illumination non-uniformity: brightness multiplied by 1 + illumination * g(row, col), g a smooth field in
