@@ -345,7 +345,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
         if (trial.rss <= cur.rss) {
           cur = trial;
           lambda = std::max(1e-7, lambda * 0.1);
-          if (move * scale < 1e-4) break;
+          if (move * scale < 1e-3) break;  // converged to 0.001 px
         } else {
           lambda *= 10;
         }
@@ -391,7 +391,10 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
     det[i].sigma_row = det[i].sigma_col = 0.5 * options_.diameter_px;
     det[i].quality = peaks[i].snr;
   }
-  for (int it = 0; it < options_.centroid_iterations; ++it) {
+  // The least-squares fit only needs a start within its basin: three centroid passes (bench/README.md).
+  const int passes = options_.method == Refinement::LeastSquares ? std::min(3, options_.centroid_iterations)
+                                                                 : options_.centroid_iterations;
+  for (int it = 0; it < passes; ++it) {
     paint(det, f.rows, f.cols);
     double moved = 0;
     for (std::size_t i = 0; i < det.size(); ++i) {

@@ -38,12 +38,12 @@ const char* to_string(Refinement r);
 struct RefineOptions {
   Refinement method = Refinement::LeastSquares;
   double diameter_px = 20;       // particle diameter, px
-  int centroid_iterations = 10;  // at most, per mask radius
+  int centroid_iterations = 10;  // at most (a least-squares refinement starts after at most 3)
   double tolerance = 0.005;      // px: centroid converged when the mask moves less
   double mask_margin = 1.5;      // px beyond the disc radius
   int sweeps = 2;                // least squares: passes over all particles
-  int iterations = 4;            // least squares: Levenberg–Marquardt steps per particle per sweep
-  double edge_width = 0;         // px; 0: fitted on the first frame refined
+  int iterations = 6;  // least squares: at most this many Levenberg–Marquardt steps per particle per sweep
+  double edge_width = 0;  // px; 0: fitted on the first frame refined
   // Particles whose centre is less than edge_margin x their radius inside the image are dropped (cut by the
   // border: unreliable). 0 keeps everything whose centre is inside; negative values keep centres outside.
   double edge_margin = 0.5;
