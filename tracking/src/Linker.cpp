@@ -150,6 +150,8 @@ void Linker::State::build_grid(std::span<const Detection> det) {
 }
 
 // A trajectory or detection left unmatched costs L^2 (see LinkerOptions::unlinked_penalty).
+constexpr int kFieldPasses = 3;  // re-predictions with the frame's own field, at most (step 4b)
+
 static double unlinked_distance(const LinkerOptions& o) {
   return o.unlinked_penalty > 0 ? std::min(o.unlinked_penalty, o.search_range) : o.search_range;
 }
@@ -469,36 +471,43 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
   // distance L is re-predicted with the field and the frame is assigned again. The field needs >= 5 links in
   // the 3 x 3 cells around a trajectory, so isolated pairs (two particles crossing) keep their own
   // velocities.
-  if (o.predict && T > 0 && D > 0) {
+  for (int pass = 0; pass < kFieldPasses && o.predict && T > 0 && D > 0; ++pass) {
     const double L = unlinked_distance(o);
-    std::unordered_map<std::int64_t, std::array<double, 3>> now;  // cell -> (sum vr, sum vc, count)
+    // This frame's links, by cell: (row, col, v_row, v_col, track).
+    std::unordered_map<std::int64_t, std::vector<std::array<double, 5>>> now;
     for (int i = 0; i < T; ++i) {
       const int j = s.row_col[i];
       if (j < 0 || j >= D) continue;
       const Track& t = s.tracks[i];
       const double gap = static_cast<double>(frame_number - t.last_frame);
-      auto& c = now[s.cell_key(t.r, t.c)];
-      c[0] += (detections[j].row - t.r) / gap, c[1] += (detections[j].col - t.c) / gap, c[2] += 1;
+      now[s.cell_key(t.r, t.c)].push_back({t.r, t.c, (detections[j].row - t.r) / gap,
+                                           (detections[j].col - t.c) / gap, static_cast<double>(i)});
     }
     bool changed = false;
+    const double r2 = o.flow_cell * o.flow_cell;
     for (int i = 0; i < T; ++i) {
       const Track& t = s.tracks[i];
+      // The mean velocity of the other links within flow_cell of this trajectory.
       double sr = 0, sc = 0, n = 0;
       for (int a = -1; a <= 1; ++a)
         for (int b = -1; b <= 1; ++b) {
           auto it = now.find(s.cell_key(t.r + a * o.flow_cell, t.c + b * o.flow_cell));
           if (it == now.end()) continue;
-          sr += it->second[0], sc += it->second[1], n += it->second[2];
+          for (const auto& l : it->second) {
+            if (static_cast<int>(l[4]) == i) continue;
+            const double dr = l[0] - t.r, dc = l[1] - t.c;
+            if (dr * dr + dc * dc > r2) continue;
+            sr += l[2], sc += l[3], n += 1;
+          }
         }
       if (n < 5) continue;
       const double dt = static_cast<double>(frame_number - t.last_frame);
       const double qr = t.r + sr / n * dt, qc = t.c + sc / n * dt;
       if (std::hypot(qr - s.pr[i], qc - s.pc[i]) > L) s.pr[i] = qr, s.pc[i] = qc, changed = true;
     }
-    if (changed) {
-      s.find_edges(detections);
-      s.assign(D);
-    }
+    if (!changed) break;
+    s.find_edges(detections);
+    s.assign(D);
   }
 
   // 5. Update.
