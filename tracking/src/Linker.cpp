@@ -473,36 +473,70 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
   // velocities.
   for (int pass = 0; pass < kFieldPasses && o.predict && T > 0 && D > 0; ++pass) {
     const double L = unlinked_distance(o);
-    // This frame's links, by cell: (row, col, v_row, v_col, track).
+    // Every candidate displacement of this pass (trajectory position, velocity it implies), by the cell of
+    // the trajectory: a PIV-like field that does not depend on which links the assignment chose.
     std::unordered_map<std::int64_t, std::vector<std::array<double, 5>>> now;
     for (int i = 0; i < T; ++i) {
-      const int j = s.row_col[i];
-      if (j < 0 || j >= D) continue;
       const Track& t = s.tracks[i];
       const double gap = static_cast<double>(frame_number - t.last_frame);
-      now[s.cell_key(t.r, t.c)].push_back({t.r, t.c, (detections[j].row - t.r) / gap,
-                                           (detections[j].col - t.c) / gap, static_cast<double>(i)});
+      auto& cell = now[s.cell_key(t.r, t.c)];
+      for (int e = s.e_start[i]; e < s.e_start[i + 1]; ++e) {
+        const Detection& d = detections[s.e_det[e]];
+        cell.push_back({t.r, t.c, (d.row - t.r) / gap, (d.col - t.c) / gap, static_cast<double>(i)});
+      }
     }
     bool changed = false;
-    const double r2 = o.flow_cell * o.flow_cell;
-    for (int i = 0; i < T; ++i) {
-      const Track& t = s.tracks[i];
-      // The mean velocity of the other links within flow_cell of this trajectory.
-      double sr = 0, sc = 0, n = 0;
+    const double r2 = o.flow_cell * o.flow_cell, w = 0.5 * L, w2 = w * w;
+    std::vector<std::array<double, 2>> votes;
+    // The mode of the candidate velocities of the trajectories within flow_cell of a cell's centre: the
+    // velocity with the most votes within L/2 (a particle image velocimetry estimate), refined by their mean.
+    // Once per occupied cell (not per trajectory): (v_row, v_col, valid).
+    std::unordered_map<std::int64_t, std::array<double, 3>> mode;
+    auto cell_mode = [&](double r, double c) -> const std::array<double, 3>& {
+      const std::int64_t key = s.cell_key(r, c);
+      auto found = mode.find(key);
+      if (found != mode.end()) return found->second;
+      const double cr = (std::floor(r / o.flow_cell) + 0.5) * o.flow_cell;
+      const double cc = (std::floor(c / o.flow_cell) + 0.5) * o.flow_cell;
+      votes.clear();
       for (int a = -1; a <= 1; ++a)
         for (int b = -1; b <= 1; ++b) {
-          auto it = now.find(s.cell_key(t.r + a * o.flow_cell, t.c + b * o.flow_cell));
+          auto it = now.find(s.cell_key(cr + a * o.flow_cell, cc + b * o.flow_cell));
           if (it == now.end()) continue;
           for (const auto& l : it->second) {
-            if (static_cast<int>(l[4]) == i) continue;
-            const double dr = l[0] - t.r, dc = l[1] - t.c;
-            if (dr * dr + dc * dc > r2) continue;
-            sr += l[2], sc += l[3], n += 1;
+            const double dr = l[0] - cr, dc = l[1] - cc;
+            if (dr * dr + dc * dc <= r2) votes.push_back({l[2], l[3]});
           }
         }
-      if (n < 5) continue;
+      std::array<double, 3> m{0, 0, 0};
+      if (votes.size() >= 5) {
+        std::size_t best = 0;
+        int best_n = -1;
+        const std::size_t stride = std::max<std::size_t>(1, votes.size() / 64);  // ~64 x V pair tests at most
+        for (std::size_t u = 0; u < votes.size(); u += stride) {
+          int n = 0;
+          for (const auto& v : votes) {
+            const double dr = v[0] - votes[u][0], dc = v[1] - votes[u][1];
+            n += dr * dr + dc * dc <= w2;
+          }
+          if (n > best_n) best_n = n, best = u;
+        }
+        double sr = 0, sc = 0;
+        int n = 0;
+        for (const auto& v : votes) {
+          const double dr = v[0] - votes[best][0], dc = v[1] - votes[best][1];
+          if (dr * dr + dc * dc <= w2) sr += v[0], sc += v[1], ++n;
+        }
+        if (n >= 3) m = {sr / n, sc / n, 1};
+      }
+      return mode.emplace(key, m).first->second;
+    };
+    for (int i = 0; i < T; ++i) {
+      const Track& t = s.tracks[i];
+      const auto& m = cell_mode(t.r, t.c);
+      if (m[2] == 0) continue;
       const double dt = static_cast<double>(frame_number - t.last_frame);
-      const double qr = t.r + sr / n * dt, qc = t.c + sc / n * dt;
+      const double qr = t.r + m[0] * dt, qc = t.c + m[1] * dt;
       if (std::hypot(qr - s.pr[i], qc - s.pc[i]) > L) s.pr[i] = qr, s.pc[i] = qc, changed = true;
     }
     if (!changed) break;

@@ -16,11 +16,12 @@
 // with the most common displacement between the first two frames' detections (a vote over all pairs closer
 // than search_range), which finds a mean flow of several px per frame without help.
 //
-// Second pass: the links just made give this frame's local displacement field (the mean velocity of the other
-// links within flow_cell of a trajectory, >= 5 of them); a trajectory whose prediction differs from it by
-// more than the unlinked distance (below) is re-predicted with it and the frame is assigned again, up to
-// three times. It follows flows that change faster than the trajectories' own velocities (above an orifice,
-// sparse frames); isolated pairs (two particles crossing) keep their own velocities.
+// Second pass: a particle-image-velocimetry estimate of this frame's local displacement field -- per cell of
+// flow_cell px, the most common velocity among all candidate pairs of the trajectories within flow_cell of
+// the cell's centre (the velocity with most votes within L/2, refined by their mean; >= 5 votes), whatever
+// the assignment chose. A trajectory whose prediction differs from its cell's estimate by more than the
+// unlinked distance L (below) is re-predicted with it and the frame is assigned again, up to three times. It
+// follows flows that change faster than the trajectories' own velocities (above an orifice, sparse frames).
 //
 // Memory: a trajectory not matched in a frame stays alive, predicted forward, for `memory` frames; frame
 // numbers may skip (missing images): the prediction scales with the number of frames elapsed, and a skipped
