@@ -50,6 +50,15 @@ Refiner::Refiner(RefineOptions o) : options_(o), edge_width_(o.edge_width) {
     bad("refine.edge_width", o.edge_width, "0 (fit it) or up to a quarter of a particle diameter, px");
 }
 
+// The pixel loops are compiled twice, for SSE2 (x86-64's baseline) and AVX2, and the CPU's best is picked
+// at load time (GCC function multi-versioning). The arithmetic is the same (no FMA contraction in ISO C++
+// mode), so the results do not depend on which runs.
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define GRANFLOW_PIXEL_LOOP __attribute__((target_clones("avx2", "default")))
+#else
+#define GRANFLOW_PIXEL_LOOP
+#endif
+
 // A first radius for a peak: the median, over 8 rays from the peak, of the distance at which the feature
 // image falls below half the level at the peak (sub-pixel by linear interpolation). A ray that runs through a
 // contact into a touching neighbour finds no edge there; the median of 8 ignores up to 3 such rays. Without
@@ -92,7 +101,7 @@ double Refiner::initial_radius(const cv::Mat& f, double row, double col) const {
 // Labels each pixel with the particle whose power distance |p - c|^2 - R^2 is smallest among those whose mask
 // (radius R + mask_margin) covers it; -1 where no mask reaches. The power diagram's boundary between two
 // touching discs is their common tangent, whatever their radii: every pixel of a disc belongs to it.
-void Refiner::paint(const Detections& det, int rows, int cols) {
+GRANFLOW_PIXEL_LOOP void Refiner::paint(const Detections& det, int rows, int cols) {
   labels_.create(rows, cols, CV_32S);
   labels_.setTo(-1);
   power_.create(rows, cols, CV_32F);
@@ -124,7 +133,7 @@ void Refiner::paint(const Detections& det, int rows, int cols) {
 
 // One centroid step of particle i over the pixels it owns (labels_), mask radius R + mask_margin with an
 // anti-aliased edge. Updates position, radius (R^2 = 2 <rho^2> for a flat disc) and uncertainty.
-void Refiner::centroid_step(const cv::Mat& f, int i, double noise, Detection& d) const {
+GRANFLOW_PIXEL_LOOP void Refiner::centroid_step(const cv::Mat& f, int i, double noise, Detection& d) const {
   const double rm = d.radius + options_.mask_margin;
   const double out = rm + 0.5;
   const int r0 = std::max(0, static_cast<int>(std::ceil(d.row - out)));
@@ -182,7 +191,22 @@ struct Pixels {
 
 // J^T J, J^T r and the squared residual of the disc model at q.p over the pixels. Lanes of 8 pixels with
 // per-lane sums (a fixed summation order, so results do not depend on the compiler's vectorisation).
-void accumulate(const Pixels& px, double inv_s, Refiner::Fit& q) {
+
+// Subtracts a disc (centre jr, jc relative to the window origin, radius jR, contrast jA) from the targets.
+GRANFLOW_PIXEL_LOOP void subtract_disc(Pixels& px, float jr, float jc, float jR, float jA, float is) {
+  float* __restrict y = px.y.data();
+  const float* __restrict pr = px.r.data();
+  const float* __restrict pc = px.c.data();
+  const std::size_t mm = px.size();
+  for (std::size_t k = 0; k < mm; ++k) {
+    const float er = pr[k] - jr, ec = pc[k] - jc;
+    float e, de;
+    edge((jR - std::sqrt(er * er + ec * ec)) * is, e, de);
+    y[k] -= jA * e;
+  }
+}
+
+GRANFLOW_PIXEL_LOOP void accumulate(const Pixels& px, double inv_s, Refiner::Fit& q) {
   constexpr int L = 8;
   alignas(32) float acc[21][L] = {};
   const float cr = static_cast<float>(q.p[0] - px.r0), cc = static_cast<float>(q.p[1] - px.c0);
@@ -304,21 +328,10 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       while (px.size() % 8)
         px.r.push_back(0.f), px.c.push_back(0.f), px.y.push_back(0.f), px.w.push_back(0.f);
       // Subtract each neighbour's disc (vectorised over the pixels).
-      for (int j : nb) {
-        const float jr = static_cast<float>(det[j].row - px.r0), jc = static_cast<float>(det[j].col - px.c0);
-        const float jR = static_cast<float>(det[j].radius), jA = static_cast<float>(contrast[j]);
-        const float is = static_cast<float>(inv_s);
-        float* y = px.y.data();
-        const float* pr = px.r.data();
-        const float* pc = px.c.data();
-        const std::size_t mm = px.size();
-        for (std::size_t k = 0; k < mm; ++k) {
-          const float er = pr[k] - jr, ec = pc[k] - jc;
-          float e, de;
-          edge((jR - std::sqrt(er * er + ec * ec)) * is, e, de);
-          y[k] -= jA * e;
-        }
-      }
+      for (int j : nb)
+        subtract_disc(px, static_cast<float>(det[j].row - px.r0), static_cast<float>(det[j].col - px.c0),
+                      static_cast<float>(det[j].radius), static_cast<float>(contrast[j]),
+                      static_cast<float>(inv_s));
       const int m = m_real;
       if (m < 12) continue;
       accumulate(px, inv_s, cur);
