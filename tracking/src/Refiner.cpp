@@ -141,6 +141,7 @@ GRANFLOW_PIXEL_LOOP void Refiner::centroid_step(const cv::Mat& f, int i, double 
   const float in2 = static_cast<float>((rm - 0.5) * (rm - 0.5)), out2 = static_cast<float>(out * out);
   const float frm = static_cast<float>(rm + 0.5), fc = static_cast<float>(d.col);
   float S0 = 0, Sr = 0, Sc = 0, S2 = 0, Wrr = 0, Wcc = 0;
+  constexpr int L = 8;  // lanes with their own sums: a fixed order the compiler may vectorise
   for (int r = r0; r <= r1; ++r) {
     const double dr = r - d.row, half2 = out * out - dr * dr;
     if (half2 < 0) continue;
@@ -150,15 +151,21 @@ GRANFLOW_PIXEL_LOOP void Refiner::centroid_step(const cv::Mat& f, int i, double 
     const float* __restrict row = f.ptr<float>(r);
     const int* __restrict lab = labels_.ptr<int>(r);
     const float fdr = static_cast<float>(dr), dr2 = fdr * fdr;
-    float s0 = 0, sc = 0, s2 = 0, wcc = 0, ww = 0;
-    for (int c = c0; c <= c1; ++c) {
+    alignas(32) float a0[L] = {}, a1[L] = {}, a2[L] = {}, a3[L] = {}, a4[L] = {};
+    // Weight: 1 inside, the pixel's fraction inside the mask on the rim, 0 outside or owned by another.
+    auto pixel = [&](int c, int l) {
       const float dc = static_cast<float>(c) - fc, rho2 = dr2 + dc * dc;
-      // Weight: 1 inside, the pixel's fraction inside the mask on the rim, 0 outside or owned by another.
       float w = rho2 <= in2 ? 1.f : frm - std::sqrt(rho2);
       w = (rho2 < out2 && lab[c] == i) ? std::max(0.f, std::min(1.f, w)) : 0.f;
       const float wf = w * row[c];
-      s0 += wf, sc += wf * dc, s2 += wf * rho2, wcc += w * w * dc * dc, ww += w * w;
-    }
+      a0[l] += wf, a1[l] += wf * dc, a2[l] += wf * rho2, a3[l] += w * w * dc * dc, a4[l] += w * w;
+    };
+    int c = c0;
+    for (; c + L - 1 <= c1; c += L)
+      for (int l = 0; l < L; ++l) pixel(c + l, l);
+    for (; c <= c1; ++c) pixel(c, 0);
+    float s0 = 0, sc = 0, s2 = 0, wcc = 0, ww = 0;
+    for (int l = 0; l < L; ++l) s0 += a0[l], sc += a1[l], s2 += a2[l], wcc += a3[l], ww += a4[l];
     S0 += s0, Sr += s0 * fdr, Sc += sc, S2 += s2, Wrr += ww * dr2, Wcc += wcc;
   }
   if (!(S0 > 0)) return;  // nothing bright under the mask: keep the peak position
