@@ -46,23 +46,7 @@ struct Option {
   int centroid_iterations, sweeps;
 };
 
-struct Truths {
-  std::unordered_map<std::int64_t, std::vector<SheetTruth>> by_frame;
-};
-
-Truths load_truth(const std::string& path, const Calibration& cal) {
-  Truths t;
-  schema::TrajectoryReader rd(path);
-  for (std::size_t k = 0; k < rd.frame_count(); ++k) {
-    const schema::Frame f = rd.read_frame(k);
-    auto& v = t.by_frame[f.index];
-    for (std::size_t i = 0; i < f.size(); ++i) {
-      const auto rc = cal.to_image(f.position[2 * i], f.position[2 * i + 1]);
-      v.push_back({f.id[i], rc[0], rc[1], f.quality[i], 0.5 * f.diameter[i]});
-    }
-  }
-  return t;
-}
+using Truths = std::unordered_map<std::int64_t, std::vector<SheetTruth>>;
 
 struct Result {
   TruthScore score;
@@ -88,7 +72,7 @@ Result run(const std::string& dir, const TrackingConfig& config, const Truths& t
     auto t2 = Clock::now();
     read += std::chrono::duration<double>(t1 - t0).count();
     process += std::chrono::duration<double>(t2 - t1).count();
-    scorer.add(seq.frame_number(k), truth.by_frame.at(seq.frame_number(k)), det, ids);
+    scorer.add(seq.frame_number(k), truth.at(seq.frame_number(k)), det, ids);
   }
   Result r;
   r.score = scorer.score();
@@ -167,7 +151,7 @@ int main(int argc, char** argv) {
       const std::string dir = (fs::path(work) / fmt::format("snr{}", lv.snr)).string();
       const RenderSummary rs = render_sequence(sim, im, timing, dir);
       const TrackingConfig cfg0 = config_for(dir + "/render.yaml");
-      const Truths truth = load_truth(rs.truth_path, cfg0.calibration);
+      const Truths truth = read_render_truth(rs.truth_path, cfg0.calibration);
       Result last;
       for (const Option& op : options) {
         TrackingConfig cfg = cfg0;
@@ -209,7 +193,7 @@ int main(int argc, char** argv) {
       TrackingConfig cfg = config_for(dir + "/render.yaml");
       cfg.link.search_range = 25;
       cfg.link.unlinked_penalty = 7;
-      const Truths truth = load_truth(rs.truth_path, cfg.calibration);
+      const Truths truth = read_render_truth(rs.truth_path, cfg.calibration);
       ImageSequence seq(dir + "/img_%05d.png");
       FrameTracker ft(cfg);
       ft.background().prepare(seq);
@@ -217,8 +201,7 @@ int main(int argc, char** argv) {
       TruthScorer sc(20, im.rows, im.cols);
       for (std::size_t k = 0; k < seq.size(); ++k) {
         const Detections d = ft.process(seq.read(k));
-        sc.add(seq.frame_number(k), truth.by_frame.at(seq.frame_number(k)), d,
-               linker.push(seq.frame_number(k), d));
+        sc.add(seq.frame_number(k), truth.at(seq.frame_number(k)), d, linker.push(seq.frame_number(k), d));
       }
       const TruthScore s = sc.score();
       out(

@@ -10,7 +10,6 @@
 
 #include "Commands.hpp"
 #include "granflow/schema/Error.hpp"
-#include "granflow/schema/TrajectoryReader.hpp"
 #include "granflow/tracking/Tracker.hpp"
 #include "granflow/tracking/TruthScore.hpp"
 
@@ -53,25 +52,17 @@ Runner add_track(CLI::App& app) {
   return [o]() {
     tracking::TrackingConfig c = tracking::load_tracking_config(o->config);
     if (!o->refine.empty()) {
-      if (o->refine == "centroid")
-        c.refine.method = tracking::Refinement::Centroid;
-      else if (o->refine == "least_squares")
-        c.refine.method = tracking::Refinement::LeastSquares;
-      else
+      const auto method = tracking::refinement_from_string(o->refine);
+      if (!method)
         throw CLI::ValidationError("--refine", "centroid or least_squares, not '" + o->refine + "'");
+      c.refine.method = *method;
     }
     if (!o->background.empty()) {
-      const std::string& b = o->background;
-      if (b == "temporal")
-        c.background.method = tracking::BackgroundMethod::Temporal;
-      else if (b == "spatial")
-        c.background.method = tracking::BackgroundMethod::Spatial;
-      else if (b == "file")
-        c.background.method = tracking::BackgroundMethod::File;
-      else if (b == "none")
-        c.background.method = tracking::BackgroundMethod::None;
-      else
-        throw CLI::ValidationError("--background", "temporal, spatial, file or none, not '" + b + "'");
+      const auto method = tracking::background_method_from_string(o->background);
+      if (!method)
+        throw CLI::ValidationError("--background",
+                                   "temporal, spatial, file or none, not '" + o->background + "'");
+      c.background.method = *method;
     }
     if (!std::isnan(o->search_range)) c.link.search_range = o->search_range;
     if (o->memory >= 0) c.link.memory = o->memory;
@@ -94,22 +85,7 @@ Runner add_track(CLI::App& app) {
     std::unordered_map<std::int64_t, std::vector<tracking::SheetTruth>> truth;
     std::unique_ptr<tracking::TruthScorer> scorer;
     if (!o->truth.empty()) {
-      schema::TrajectoryReader rd(o->truth);
-      const auto& m = rd.metadata();
-      if (m.source != schema::Source::Rendered || !m.fields.quality || m.axes != c.calibration.plane)
-        throw InputError(o->truth, "source / measured_axes / quality",
-                         fmt::format("{} / {} / {}", schema::to_string(m.source), schema::to_string(m.axes),
-                                     m.fields.quality ? "present" : "absent"),
-                         fmt::format("a truth.h5 written by granflow render for a {} sheet",
-                                     schema::to_string(c.calibration.plane)));
-      for (std::size_t k = 0; k < rd.frame_count(); ++k) {
-        const schema::Frame f = rd.read_frame(k);
-        auto& v = truth[f.index];
-        for (std::size_t i = 0; i < f.size(); ++i) {
-          const auto rc = c.calibration.to_image(f.position[2 * i], f.position[2 * i + 1]);
-          v.push_back({f.id[i], rc[0], rc[1], f.quality[i], f.diameter.empty() ? 0.5 : 0.5 * f.diameter[i]});
-        }
-      }
+      truth = tracking::read_render_truth(o->truth, c.calibration);
     }
     auto report = [&](const tracking::FrameReport& r) {
       if (!o->truth.empty()) {

@@ -30,6 +30,13 @@ const char* to_string(BackgroundMethod m) {
   return "?";
 }
 
+std::optional<BackgroundMethod> background_method_from_string(const std::string& s) {
+  for (BackgroundMethod m : {BackgroundMethod::Temporal, BackgroundMethod::Spatial, BackgroundMethod::File,
+                             BackgroundMethod::None})
+    if (s == to_string(m)) return m;
+  return std::nullopt;
+}
+
 // Smallest background brightness used as a divisor (fraction of full scale): darker pixels are outside the
 // sheet or masked, and give feature 0 instead of amplified noise.
 static constexpr float kMinBackground = 0.02f;

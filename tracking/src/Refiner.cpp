@@ -17,6 +17,12 @@ const char* to_string(Refinement r) {
   return r == Refinement::Centroid ? "centroid" : "least_squares";
 }
 
+std::optional<Refinement> refinement_from_string(const std::string& s) {
+  for (Refinement r : {Refinement::Centroid, Refinement::LeastSquares})
+    if (s == to_string(r)) return r;
+  return std::nullopt;
+}
+
 namespace {
 
 // The edge profile E(x) = 1 / (1 + exp(-1.702 x)) = (1 + tanh(0.851 x)) / 2 and dE/dx, x = (R - rho) / s,

@@ -157,14 +157,8 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
   if (top.has("background")) {
     YamlMap b = top.child("background");
     const std::string m = b.optional<std::string>("method", "temporal", "temporal, spatial, file or none");
-    if (m == "temporal")
-      c.background.method = BackgroundMethod::Temporal;
-    else if (m == "spatial")
-      c.background.method = BackgroundMethod::Spatial;
-    else if (m == "file")
-      c.background.method = BackgroundMethod::File;
-    else if (m == "none")
-      c.background.method = BackgroundMethod::None;
+    if (const auto method = background_method_from_string(m))
+      c.background.method = *method;
     else
       b.fail(b.full("method"), b.node()["method"], "'" + m + "'", "temporal, spatial, file or none");
     c.background.percentile = b.optional<double>("percentile", c.background.percentile, "50 to 100");
@@ -188,10 +182,8 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
   if (top.has("refine")) {
     YamlMap r = top.child("refine");
     const std::string m = r.optional<std::string>("method", "least_squares", "centroid or least_squares");
-    if (m == "centroid")
-      c.refine.method = Refinement::Centroid;
-    else if (m == "least_squares")
-      c.refine.method = Refinement::LeastSquares;
+    if (const auto method = refinement_from_string(m))
+      c.refine.method = *method;
     else
       r.fail(r.full("method"), r.node()["method"], "'" + m + "'", "centroid or least_squares");
     c.refine.centroid_iterations =

@@ -4,6 +4,9 @@
 #include <algorithm>
 #include <cmath>
 
+#include "granflow/schema/Error.hpp"
+#include "granflow/schema/TrajectoryReader.hpp"
+
 namespace granflow::tracking {
 
 std::string TruthScore::describe() const {
@@ -140,6 +143,28 @@ TruthScore TruthScorer::score() const {
     s.error_p99 = e[std::min(e.size() - 1, static_cast<std::size_t>(0.99 * static_cast<double>(e.size())))];
   }
   return s;
+}
+
+std::unordered_map<std::int64_t, std::vector<SheetTruth>> read_render_truth(const std::string& path,
+                                                                            const Calibration& camera) {
+  schema::TrajectoryReader rd(path);
+  const schema::Metadata& m = rd.metadata();
+  if (m.source != schema::Source::Rendered || !m.fields.quality || m.axes != camera.plane)
+    throw InputError(
+        path, "source / measured_axes / quality",
+        fmt::format("{} / {} / {}", schema::to_string(m.source), schema::to_string(m.axes),
+                    m.fields.quality ? "present" : "absent"),
+        fmt::format("a truth.h5 written by granflow render for a {} sheet", schema::to_string(camera.plane)));
+  std::unordered_map<std::int64_t, std::vector<SheetTruth>> truth;
+  for (std::size_t k = 0; k < rd.frame_count(); ++k) {
+    const schema::Frame f = rd.read_frame(k);
+    auto& v = truth[f.index];
+    for (std::size_t i = 0; i < f.size(); ++i) {
+      const auto rc = camera.to_image(f.position[2 * i], f.position[2 * i + 1]);
+      v.push_back({f.id[i], rc[0], rc[1], f.quality[i], f.diameter.empty() ? 0.5 : 0.5 * f.diameter[i]});
+    }
+  }
+  return truth;
 }
 
 }  // namespace granflow::tracking

@@ -18,6 +18,7 @@
 //   - from a file (a frame of the empty cell), or not at all (images already normalised).
 #pragma once
 
+#include <optional>
 #include <string>
 
 #include <opencv2/core.hpp>
@@ -31,6 +32,8 @@ enum class BackgroundMethod { Temporal, Spatial, File, None };
 
 const char* to_string(Polarity p);
 const char* to_string(BackgroundMethod m);
+// The inverse of to_string(BackgroundMethod); std::nullopt for an unknown name.
+std::optional<BackgroundMethod> background_method_from_string(const std::string& s);
 
 struct BackgroundOptions {
   BackgroundMethod method = BackgroundMethod::Temporal;

@@ -23,6 +23,8 @@
 // more than 0.3 d, a radius outside 0.05 to 0.6 d, a non-positive contrast) keeps the centroid.
 #pragma once
 
+#include <optional>
+#include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -34,6 +36,8 @@ namespace granflow::tracking {
 
 enum class Refinement { Centroid, LeastSquares };
 const char* to_string(Refinement r);
+// The inverse of to_string; std::nullopt for an unknown name.
+std::optional<Refinement> refinement_from_string(const std::string& s);
 
 struct RefineOptions {
   Refinement method = Refinement::LeastSquares;

@@ -66,4 +66,10 @@ class TruthScorer {
   std::unordered_map<std::int64_t, std::int64_t> prev_id_truth_, prev_truth_id_;
 };
 
+// The ground truth of a render (truth.h5 written by render_sequence) by frame number, in pixels of `camera`.
+// Throws InputError unless the file is a rendered two-axis file of the camera's sheet plane with its quality
+// (cross-section radius) field.
+std::unordered_map<std::int64_t, std::vector<SheetTruth>> read_render_truth(const std::string& path,
+                                                                            const Calibration& camera);
+
 }  // namespace granflow::tracking
