@@ -56,6 +56,7 @@ target_compile_definitions(granflow_hdf5 INTERFACE ${HDF5_DEFINITIONS})
 add_subdirectory(data-schemas)
 add_subdirectory(tracking)
 add_subdirectory(simulation)
+add_subdirectory(compare)
 add_subdirectory(cli)
 add_subdirectory(bench)
 

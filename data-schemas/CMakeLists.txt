@@ -14,6 +14,7 @@ add_library(granflow_schema
   src/ExtendedXyzWriter.cpp
   src/LammpsDump.cpp
   src/Checkpoint.cpp
+  src/StatsFile.cpp
 )
 add_library(granflow::schema ALIAS granflow_schema)
 target_include_directories(granflow_schema PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

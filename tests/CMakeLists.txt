@@ -17,6 +17,20 @@ function(granflow_gtest name label)
   gtest_discover_tests(${name} PROPERTIES LABELS ${label} ENVIRONMENT "${GRANFLOW_TEST_ENV}" DISCOVERY_TIMEOUT 60)
 endfunction()
 
+# Statistics tests link only the schema and granflow::compare (they never need the engine or the tracker).
+function(granflow_compare_gtest name label)
+  add_executable(${name} ${ARGN})
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
+  target_link_libraries(${name} PRIVATE granflow::schema granflow::compare GTest::gtest_main)
+  gtest_discover_tests(${name} PROPERTIES LABELS ${label} ENVIRONMENT "${GRANFLOW_TEST_ENV}" DISCOVERY_TIMEOUT 60)
+endfunction()
+
+granflow_compare_gtest(test_compare_core unit unit/test_compare_core.cpp)
+granflow_compare_gtest(test_compare_profiles validation validation/test_compare_profiles.cpp)
+granflow_compare_gtest(test_compare_background validation validation/test_compare_background.cpp)
+granflow_compare_gtest(test_compare_diffusion validation validation/test_compare_diffusion.cpp)
+granflow_compare_gtest(test_stats_file unit unit/test_stats_file.cpp)
+
 granflow_gtest(test_trajectory_roundtrip unit unit/test_trajectory_roundtrip.cpp)
 granflow_gtest(test_trajectory_corruption unit unit/test_trajectory_corruption.cpp)
 granflow_gtest(test_lammps_dump unit unit/test_lammps_dump.cpp)
