@@ -23,7 +23,8 @@ BlockSums& BlockSums::operator+=(const BlockSums& o) {
   return *this;
 }
 
-BootstrapResult block_bootstrap(const BlockSums& sums, const Statistic& statistic, const BootstrapOptions& options) {
+BootstrapResult block_bootstrap(const BlockSums& sums, const Statistic& statistic,
+                                const BootstrapOptions& options) {
   BootstrapResult out;
   out.value = statistic(sums.total());
   const std::size_t M = out.value.size();
@@ -66,8 +67,8 @@ BootstrapResult block_bootstrap(const BlockSums& sums, const Statistic& statisti
 }
 
 std::string describe_bootstrap(const BootstrapOptions& options, double block_length_tau) {
-  return fmt::format("block bootstrap over time: {} blocks of {:.4g} tau, {} resamples, seed {}", options.blocks,
-                     block_length_tau, options.resamples, options.seed);
+  return fmt::format("block bootstrap over time: {} blocks of {:.4g} tau, {} resamples, seed {}",
+                     options.blocks, block_length_tau, options.resamples, options.seed);
 }
 
 }  // namespace granflow::compare

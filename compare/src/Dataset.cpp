@@ -129,12 +129,11 @@ Dataset load_dataset(const std::string& path, const LoadOptions& options) {
     data.frame_offset.push_back(data.id.size());
   }
   if (data.time.empty())
-    throw InputError(path, "/frames/time",
-                     reader.frame_count() == 0
-                         ? std::string("no frames")
-                         : fmt::format("frames from {:g} to {:g} tau", times.front(), times.back()),
-                     fmt::format("at least one frame in the analysis window [{:g}, {:g}] tau", options.t0,
-                                 options.t1));
+    throw InputError(
+        path, "/frames/time",
+        reader.frame_count() == 0 ? std::string("no frames")
+                                  : fmt::format("frames from {:g} to {:g} tau", times.front(), times.back()),
+        fmt::format("at least one frame in the analysis window [{:g}, {:g}] tau", options.t0, options.t1));
   index_dataset(data);
   return data;
 }

@@ -52,12 +52,14 @@ MeanFlow estimate_mean_flow(const Dataset& data, const MeanFlowOptions& options)
     const std::size_t k = data.row_frame[r];
     const double dt = data.time[k + 1] - data.time[k];
     Vec3 v{};
-    for (int a = 0; a < 3; ++a) v[a] = data.measured[a] ? (data.position[s][a] - data.position[r][a]) / dt : 0.0;
+    for (int a = 0; a < 3; ++a)
+      v[a] = data.measured[a] ? (data.position[s][a] - data.position[r][a]) / dt : 0.0;
     return v;
   };
   auto use = [&](std::uint64_t r) {
     const std::uint64_t s = data.next_row[r];
-    return s != kNoRow && (options.include_frozen || !data.frozen[r]) && options.region.contains(midpoint(data, r, s));
+    return s != kNoRow && (options.include_frozen || !data.frozen[r]) &&
+           options.region.contains(midpoint(data, r, s));
   };
 
   if (options.kind == MeanFlowKind::Spatial) {

@@ -1,1 +1,167 @@
-// (being written)
+// The statistics module's core: loading a trajectory file into the in-memory Dataset (axes, sheet, window,
+// indices), regions, and the block bootstrap's honesty on data with a known variance.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <fstream>
+#include <random>
+
+#include "TestSupport.hpp"
+#include "granflow/compare/Bootstrap.hpp"
+#include "granflow/compare/Dataset.hpp"
+#include "granflow/schema/TrajectoryWriter.hpp"
+
+namespace gc = granflow::compare;
+namespace gs = granflow::schema;
+using granflow::test::ScratchDir;
+
+TEST(CompareDataset, LoadsSimulationFileWithIndicesAndWindow) {
+  ScratchDir dir;
+  const auto meta = granflow::test::simulation_metadata();
+  const auto frames = granflow::test::sample_frames(meta, 8, 6);
+  gs::write_trajectories(dir.file("sim.h5"), meta, frames);
+
+  gc::LoadOptions opt;
+  opt.t0 = 0.7;  // frames at 0.5 + 0.25 k: drops frame 0
+  opt.t1 = 2.0;  // keeps 0.75 .. 2.0 (frames 1..6)
+  const gc::Dataset d = gc::load_dataset(dir.file("sim.h5"), opt);
+  EXPECT_EQ(d.label, "sim");
+  ASSERT_EQ(d.frames(), 6u);
+  EXPECT_DOUBLE_EQ(d.time.front(), 0.75);
+  EXPECT_DOUBLE_EQ(d.frame_interval(), 0.25);
+  EXPECT_TRUE(d.measured[0] && d.measured[1] && d.measured[2]);
+  EXPECT_EQ(d.measured_axes(), "x,y,z");
+  std::size_t rows = 0;
+  for (std::size_t k = 1; k <= 6; ++k) rows += frames[k].size();
+  ASSERT_EQ(d.rows(), rows);
+  EXPECT_EQ(d.particles(), 6u);
+  // Every row's successor is the same particle in the next frame; tracks are in frame order.
+  for (std::uint64_t r = 0; r < d.rows(); ++r) {
+    EXPECT_EQ(d.particle[d.row_particle[r]], d.id[r]);
+    if (d.next_row[r] != gc::kNoRow) {
+      EXPECT_EQ(d.id[d.next_row[r]], d.id[r]);
+      EXPECT_EQ(d.row_frame[d.next_row[r]], d.row_frame[r] + 1);
+    }
+  }
+  for (std::size_t p = 0; p < d.particles(); ++p)
+    for (std::uint64_t i = d.track_offset[p] + 1; i < d.track_offset[p + 1]; ++i)
+      EXPECT_LT(d.row_frame[d.track_row[i - 1]], d.row_frame[d.track_row[i]]);
+  // Particle 0 is frozen in the sample; positions are the file's.
+  const auto& f1 = frames[1];
+  EXPECT_DOUBLE_EQ(d.position[0][2], f1.position[2]);
+  EXPECT_EQ(d.frozen[0], 1);
+  // A particle missing from a frame is not linked across the gap.
+  std::size_t links = 0;
+  for (auto n : d.next_row) links += n != gc::kNoRow;
+  std::size_t expected = 0;
+  for (std::size_t k = 1; k < 6; ++k)
+    for (auto id : frames[k].id)
+      for (auto id2 : frames[k + 1].id) expected += id == id2;
+  EXPECT_EQ(links, expected);
+}
+
+TEST(CompareDataset, SheetFileKeepsTheUnmeasuredAxisOutAndSaysWhy) {
+  ScratchDir dir;
+  const auto meta = granflow::test::experiment_metadata();  // xz sheet at y = 1.41, 0.1 thick
+  gs::write_trajectories(dir.file("exp.h5"), meta, granflow::test::sample_frames(meta, 4, 5));
+  gc::LoadOptions opt;
+  opt.label = "experiment";
+  const gc::Dataset d = gc::load_dataset(dir.file("exp.h5"), opt);
+  EXPECT_TRUE(d.measured[0]);
+  EXPECT_FALSE(d.measured[1]);
+  EXPECT_TRUE(d.measured[2]);
+  EXPECT_EQ(d.measured_axes(), "x,z");
+  for (const auto& p : d.position) EXPECT_DOUBLE_EQ(p[1], 1.41);  // the sheet's plane, not a measurement
+  const std::string why = d.unavailable_reason(1);
+  EXPECT_NE(why.find("experiment measures x,z only"), std::string::npos) << why;
+  EXPECT_NE(why.find("1.41"), std::string::npos) << why;
+  EXPECT_EQ(d.unavailable_reason(0), "");
+  EXPECT_TRUE(d.sheet_within(1, {1.11, 1.71}));
+  EXPECT_FALSE(d.sheet_within(1, {2.0, 2.6}));
+}
+
+TEST(CompareDataset, EmptyWindowAndBadFilesAreInputErrors) {
+  ScratchDir dir;
+  const auto meta = granflow::test::simulation_metadata();
+  gs::write_trajectories(dir.file("sim.h5"), meta, granflow::test::sample_frames(meta, 3, 2));
+  gc::LoadOptions opt;
+  opt.t0 = 300;
+  opt.t1 = 900;
+  try {
+    gc::load_dataset(dir.file("sim.h5"), opt);
+    FAIL() << "expected InputError";
+  } catch (const granflow::InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("analysis window [300, 900]"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("sim.h5"), std::string::npos) << e.what();
+  }
+  std::ofstream(dir.file("junk.h5")) << "not hdf5";
+  EXPECT_THROW(gc::load_dataset(dir.file("junk.h5")), granflow::InputError);
+  EXPECT_THROW(gc::load_dataset(dir.file("missing.h5")), granflow::InputError);
+}
+
+TEST(CompareRegion, OpenIntervalsAndDescription) {
+  gc::Region r;
+  r.axis[0] = {80, 100};
+  r.axis[2] = {20, 40};
+  EXPECT_TRUE(r.contains({90, -5, 30}));
+  EXPECT_FALSE(r.contains({80, 0, 30}));  // open: 80 < x
+  EXPECT_EQ(r.describe(), "80 < x < 100, 20 < z < 40");
+  const gc::Region l = r.with_layer(1.41, 0.3);
+  EXPECT_TRUE(l.contains({90, 1.2, 30}));
+  EXPECT_FALSE(l.contains({90, 1.8, 30}));
+  EXPECT_EQ(gc::Region{}.describe(), "everywhere");
+}
+
+// Means of AR(1)-correlated data in time: the block bootstrap's error matches the spread over independent
+// repetitions (an iid bootstrap would be too small by sqrt((1+phi)/(1-phi)) = 3 for phi = 0.8).
+TEST(CompareBootstrap, BlockErrorOfACorrelatedMeanIsHonest) {
+  const int T = 20000, reps = 40;
+  const double phi = 0.8;
+  gc::BootstrapOptions bo;
+  bo.blocks = 40;
+  bo.resamples = 300;
+  std::vector<double> means, errors;
+  std::mt19937_64 rng(3);
+  std::normal_distribution<double> g;
+  for (int rep = 0; rep < reps; ++rep) {
+    gc::TimeBlocks tb{0, static_cast<double>(T), bo.blocks};
+    gc::BlockSums s(bo.blocks, 2);
+    double x = 0;
+    for (int t = 0; t < T; ++t) {
+      x = phi * x + g(rng);
+      const int b = tb.of(t + 0.5);
+      s.add(b, 0, 1);
+      s.add(b, 1, 1.0 + x);
+    }
+    const auto res = gc::block_bootstrap(
+        s, [](const std::vector<double>& v) { return std::vector<double>{v[1] / v[0]}; }, bo);
+    means.push_back(res.value[0]);
+    errors.push_back(res.error[0]);
+    EXPECT_EQ(res.blocks, bo.blocks);
+  }
+  double m = 0, v = 0, e = 0;
+  for (double x : means) m += x / reps;
+  for (double x : means) v += (x - m) * (x - m) / (reps - 1);
+  for (double x : errors) e += x / reps;
+  const double truth = std::sqrt((1 + phi) / (1 - phi) / (1 - phi * phi) / T);  // long-run variance / T
+  EXPECT_NEAR(m, 1.0, 4 * truth);
+  EXPECT_NEAR(std::sqrt(v) / truth, 1.0, 0.35);  // sample spread of 40 repetitions
+  EXPECT_NEAR(e / truth, 1.0, 0.2);              // the bootstrap's own estimate
+}
+
+TEST(CompareBootstrap, UndefinedOutputsAndShapes) {
+  gc::BootstrapOptions bo;
+  bo.blocks = 4;
+  gc::BlockSums s(4, 2);
+  s.add(0, 0, 2);
+  s.add(0, 1, 4);  // only block 0 has data: resamples without it give NaN, which are skipped
+  const auto res = gc::block_bootstrap(
+      s, [](const std::vector<double>& v) { return std::vector<double>{v[0] > 0 ? v[1] / v[0] : NAN}; }, bo);
+  EXPECT_DOUBLE_EQ(res.value[0], 2.0);
+  EXPECT_EQ(res.blocks, 1);
+  EXPECT_NEAR(res.error[0], 0.0, 1e-12);  // every defined resample gives 2
+  gc::BlockSums other(3, 2);
+  EXPECT_THROW(s += other, std::logic_error);
+  EXPECT_EQ(gc::TimeBlocks({0, 10, 5}).of(10.0), 4);
+  EXPECT_EQ(gc::TimeBlocks({0, 10, 5}).of(-1.0), 0);
+}

@@ -58,15 +58,17 @@ class BlockSums {
 
 struct BootstrapResult {
   std::vector<double> value;  // statistic of the total sums
-  std::vector<double> error;  // standard deviation over resamples (NaN where fewer than 2 resamples define it)
-  int blocks = 0;             // blocks with any contribution
+  std::vector<double>
+      error;       // standard deviation over resamples (NaN where fewer than 2 resamples define it)
+  int blocks = 0;  // blocks with any contribution
   int resamples = 0;
 };
 
 // `statistic` maps summed sums (width values) to the outputs; it may return NaN for undefined outputs (empty
 // bins) and must return the same number of outputs every time.
 using Statistic = std::function<std::vector<double>(const std::vector<double>& sums)>;
-BootstrapResult block_bootstrap(const BlockSums& sums, const Statistic& statistic, const BootstrapOptions& options);
+BootstrapResult block_bootstrap(const BlockSums& sums, const Statistic& statistic,
+                                const BootstrapOptions& options);
 
 // The method string stored with every table, e.g. "block bootstrap over time: 20 blocks of 30 tau, 200
 // resamples".

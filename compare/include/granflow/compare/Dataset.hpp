@@ -1,6 +1,6 @@
 // One trajectory file in memory, in the form every statistic uses: rows grouped by frame, positions as
-// physical (x, y, z), each row linked to the same particle's row in the next frame, and each particle's rows in
-// frame order. Read only through granflow::schema::TrajectoryReader (DESIGN.md: compare sees trajectories,
+// physical (x, y, z), each row linked to the same particle's row in the next frame, and each particle's rows
+// in frame order. Read only through granflow::schema::TrajectoryReader (DESIGN.md: compare sees trajectories,
 // never the engine or the tracker).
 //
 // Axes a file does not measure (a laser sheet measures two): measured[a] is false and the position column of
@@ -34,10 +34,10 @@ struct Dataset {
   std::vector<std::uint64_t> frame_offset;  // [F+1] rows of frame k: [frame_offset[k], frame_offset[k+1])
 
   // Rows (only those kept by the load region), grouped by frame.
-  std::vector<std::int64_t> id;         // [R]
-  std::vector<Vec3> position;           // [R] d, physical x, y, z (see the note on unmeasured axes)
-  std::vector<double> diameter;         // [R] d (1 when the file stores none)
-  std::vector<std::uint8_t> frozen;     // [R] 1 for a frozen (wall) particle
+  std::vector<std::int64_t> id;             // [R]
+  std::vector<Vec3> position;               // [R] d, physical x, y, z (see the note on unmeasured axes)
+  std::vector<double> diameter;             // [R] d (1 when the file stores none)
+  std::vector<std::uint8_t> frozen;         // [R] 1 for a frozen (wall) particle
   std::vector<std::uint32_t> row_frame;     // [R] frame of the row
   std::vector<std::uint32_t> row_particle;  // [R] index into `particle`
   // The same particle's row in the next frame (frame + 1 of this dataset), or kNoRow. Consecutive rows of
@@ -47,9 +47,9 @@ struct Dataset {
 
   // Particles: distinct ids, increasing; rows of particle p in frame order:
   // track_row[track_offset[p] .. track_offset[p+1]).
-  std::vector<std::int64_t> particle;         // [P]
-  std::vector<std::uint64_t> track_offset;    // [P+1]
-  std::vector<std::uint64_t> track_row;       // [R]
+  std::vector<std::int64_t> particle;       // [P]
+  std::vector<std::uint64_t> track_offset;  // [P+1]
+  std::vector<std::uint64_t> track_row;     // [R]
 
   std::size_t frames() const { return time.size(); }
   std::size_t rows() const { return id.size(); }

@@ -1,5 +1,6 @@
 // A particle layer parallel to the rough wall: particles with |y - centre| < half_width (paper: 0.3 d, the
-// experiment's tolerance). Layer 1 is the one next to the frozen wall (paper, flowing: 1.41, 2.30, 3.18, 4.03 d).
+// experiment's tolerance). Layer 1 is the one next to the frozen wall (paper, flowing: 1.41, 2.30, 3.18, 4.03
+// d).
 #pragma once
 
 #include <vector>
@@ -9,8 +10,8 @@
 namespace granflow::compare {
 
 struct Layer {
-  int number = 1;         // 1 = next to the rough wall
-  double centre = 0;      // y_i, d
+  int number = 1;           // 1 = next to the rough wall
+  double centre = 0;        // y_i, d
   double half_width = 0.3;  // d
   Interval y() const { return {centre - half_width, centre + half_width}; }
 };

@@ -50,8 +50,8 @@ struct MeanFlow {
 
 struct MeanFlowOptions {
   MeanFlowKind kind = MeanFlowKind::Homogeneous;
-  Region region;  // particles whose midpoint lies here define the flow
-  int a1 = 2;     // horizontal axis of the spatial grid
+  Region region;              // particles whose midpoint lies here define the flow
+  int a1 = 2;                 // horizontal axis of the spatial grid
   double box0 = 5, box1 = 3;  // box size, d (paper: 5 d x 3 d)
   bool include_frozen = false;
 };
