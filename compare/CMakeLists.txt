@@ -6,6 +6,8 @@ find_package(Eigen3 REQUIRED NO_MODULE)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(FFTW3 REQUIRED IMPORTED_TARGET fftw3)
 add_library(granflow_compare
+  src/Analysis.cpp
+  src/AnalysisConfig.cpp
   src/Autocorrelation.cpp
   src/Background.cpp
   src/Bootstrap.cpp
@@ -20,4 +22,4 @@ add_library(granflow_compare
 )
 add_library(granflow::compare ALIAS granflow_compare)
 target_include_directories(granflow_compare PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-target_link_libraries(granflow_compare PUBLIC granflow::schema PRIVATE Eigen3::Eigen PkgConfig::FFTW3 fmt::fmt)
+target_link_libraries(granflow_compare PUBLIC granflow::schema PRIVATE Eigen3::Eigen PkgConfig::FFTW3 fmt::fmt yaml-cpp)

@@ -165,3 +165,73 @@ TEST(CompareBootstrap, UndefinedOutputsAndShapes) {
   EXPECT_EQ(gc::TimeBlocks({0, 10, 5}).of(10.0), 4);
   EXPECT_EQ(gc::TimeBlocks({0, 10, 5}).of(-1.0), 0);
 }
+
+// The compare configuration: the paper's values by default, describe() read back gives the same
+// configuration, and every bad value names the file, line, key and what is allowed.
+#include "granflow/compare/Analysis.hpp"
+
+TEST(CompareConfig, DefaultsAreThePapersAndDescribeRoundTrips) {
+  const gc::CompareConfig c;
+  EXPECT_EQ(c.window.lo, 300);
+  EXPECT_EQ(c.window.hi, 900);
+  EXPECT_EQ(c.region.describe(), "80 < x < 100, 20 < z < 40");
+  EXPECT_EQ(c.continuing.describe(), "70 < x < 100, 15 < z < 45");
+  EXPECT_EQ(c.layers, (std::vector<double>{1.41, 2.30, 3.18, 4.03}));
+  EXPECT_EQ(c.layer_half_width, 0.3);
+  EXPECT_EQ(c.density_bin, 0.02);
+  EXPECT_EQ(c.velocity_frames, 10);
+  EXPECT_EQ(c.pdf_drops, (std::vector<double>{1, 8}));
+  EXPECT_EQ(c.box_x, 5);
+  EXPECT_EQ(c.box_z, 3);
+
+  gc::CompareConfig m;
+  m.window = {8.5, 14};
+  m.region = gc::CompareConfig::make_region({12, 30}, {}, {2, 26});
+  m.continuing = gc::CompareConfig::make_region({8, 32}, {-1, 1e9}, {1, 27});
+  m.layers = {1.4, 2.3};
+  m.fit_layers = false;
+  m.normalisation = "bulk";
+  m.mean_flow = gc::MeanFlowKind::Homogeneous;
+  m.box_x = 4;
+  m.box_z = 4;
+  m.pdf_drops = {0.5};
+  m.bootstrap.blocks = 7;
+  m.wave_band = {3, 9};
+  const gc::CompareConfig back = gc::parse_compare_config(m.describe(), "described.yaml");
+  EXPECT_EQ(back.describe(), m.describe());
+  EXPECT_EQ(back.region.describe(), "12 < x < 30, 2 < z < 26");
+  EXPECT_EQ(back.mean_flow, gc::MeanFlowKind::Homogeneous);
+  EXPECT_EQ(back.bootstrap.blocks, 7);
+  EXPECT_FALSE(back.fit_layers);
+  EXPECT_EQ(gc::parse_compare_config("", "empty.yaml").describe(), c.describe());
+}
+
+TEST(CompareConfig, BadValuesNameTheKeyAndWhatIsAllowed) {
+  auto message = [](const std::string& text) {
+    try {
+      gc::parse_compare_config(text, "cfg.yaml");
+    } catch (const granflow::InputError& e) {
+      return std::string(e.what());
+    }
+    return std::string("no error");
+  };
+  auto has = [](const std::string& m, const std::string& part) { return m.find(part) != std::string::npos; };
+  std::string e = message("window: [900, 300]\n");
+  EXPECT_TRUE(has(e, "cfg.yaml") && has(e, "window") && has(e, "lo < hi")) << e;
+  e = message("windw: [1, 2]\n");
+  EXPECT_TRUE(has(e, "windw") && has(e, "not a known key") && has(e, "window")) << e;
+  e = message("density: {bin: 0}\n");
+  EXPECT_TRUE(has(e, "density.bin") && has(e, "> 0")) << e;
+  e = message("fluctuations: {mean_flow: spacial}\n");
+  EXPECT_TRUE(has(e, "fluctuations.mean_flow") && has(e, "none | homogeneous | spatial")) << e;
+  e = message("region: {x: [80, 100], w: [1, 2]}\n");
+  EXPECT_TRUE(has(e, "region.w")) << e;
+  e = message("layers: {positions: [2.3, 1.4]}\n");
+  EXPECT_TRUE(has(e, "layers.positions") && has(e, "increasing")) << e;
+  e = message("bootstrap: {blocks: 1}\n");
+  EXPECT_TRUE(has(e, "bootstrap.blocks") && has(e, ">= 2")) << e;
+  e = message("window: [1, 2\n");
+  EXPECT_TRUE(has(e, "cfg.yaml") && has(e, "line")) << e;
+  e = message("fluctuations: {box: [5, -3]}\n");
+  EXPECT_TRUE(has(e, "fluctuations.box")) << e;
+}

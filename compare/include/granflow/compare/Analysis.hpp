@@ -1,0 +1,107 @@
+// `granflow compare`: every statistic of paper sections III-V for each input file by one code path, into the
+// tables of stats.h5 (data-schemas/stats.md). The configuration (YAML, every key optional) holds the time
+// window, regions, layers, bin sizes and options, with the paper's values as defaults; `describe()` writes
+// the complete configuration back (stored in stats.h5, and read again it gives the same analysis).
+#pragma once
+
+#include <array>
+#include <functional>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "granflow/compare/Bootstrap.hpp"
+#include "granflow/compare/Layer.hpp"
+#include "granflow/compare/MeanFlow.hpp"
+#include "granflow/compare/Region.hpp"
+#include "granflow/schema/StatsFile.hpp"
+
+namespace granflow::compare {
+
+struct CompareConfig {
+  // Analysis window, tau (paper: steady drainage 300 <= t <= 900 tau).
+  Interval window{300, 900};
+  BootstrapOptions bootstrap;  // blocks 20, resamples 200
+
+  // The test region (paper: 80d < x < 100d, 20d < z < 40d) and the continuing region R_c of trajectory
+  // ensembles (paper V A, simulation: 70d < x < 100d, 15d < z < 45d). R_s = region within each layer.
+  Region region = make_region({80, 100}, {}, {20, 40});
+  Region continuing = make_region({70, 100}, {}, {15, 45});
+  // Fig. 3a's profile spans the whole width: only x is restricted by default.
+  Region profile_region = make_region({80, 100}, {}, {});
+
+  // Layers: fitted from n(y) when `fit_layers` and the file measures y; otherwise `layers` (paper's flowing
+  // positions by default).
+  bool fit_layers = true;
+  std::vector<double> layers{1.41, 2.30, 3.18, 4.03};
+  double layer_half_width = 0.3;
+
+  // Profiles (Figs. 3, 4, 6).
+  double profile_bin = 0.25;           // d, v_x(y)
+  double profile_z_bin = 0.5;          // d, v_z(z), v_x(z) in a layer
+  std::string normalisation = "none";  // none | bulk | max | value
+  Interval bulk{6, 10};                // y range of the bulk velocity (paper III D)
+  double normalisation_value = 1;
+  double density_bin = 0.02;  // d
+  Interval density_range{0, 6};
+  std::string weighting = "auto";  // auto (volume when diameters differ) | number | volume
+  // Shear rate per layer: local linear regression over y +- 1 d (simulation), or an 8th-order polynomial.
+  std::string shear_method = "local";  // local | polynomial
+  double shear_half_range = 1.0;
+  int polynomial_degree = 8;
+
+  // Background velocities and spectra (Figs. 5, 8, 9).
+  double strip_width = 10;
+  Interval strip_range{0, 100};
+  int strip_layer = 3;
+  Interval strip_z{20, 40};
+  int spectrum_modes = 400;
+  int spectrum_segments = 8;
+  std::array<int, 2> wave_band{10, 50};
+  std::array<int, 2> reference_band{150, 400};
+
+  // Fluctuations (Figs. 11-16).
+  MeanFlowKind mean_flow = MeanFlowKind::Spatial;  // none | homogeneous | spatial (paper V A)
+  double box_x = 5, box_z = 3;                     // d
+  std::vector<double> pdf_drops{1, 8};             // d of mean drop
+  double pdf_bin = 0.05;                           // d
+  double msd_max_drop = 10;                        // d
+  double diffusion_from = 2;                       // d: the diffusive part starts here
+  int velocity_frames = 10;                        // autocorrelation: velocities over this many frames
+  double autocorrelation_max_drop = 3;             // d
+  int max_gap = 0;                                 // frames a trajectory may miss and continue
+
+  // Which statistics to compute (leave out what a scene does not need); all by default.
+  bool profiles = true, background = true, spectra = true, strips = true, top_surface = true;
+  bool fluctuations = true;
+
+  static Region make_region(Interval x, Interval y, Interval z) {
+    Region r;
+    r.axis = {x, y, z};
+    return r;
+  }
+  std::string describe() const;  // YAML, every key
+};
+
+// Parses YAML text (from `file`, named in errors); unknown keys, wrong types and impossible values
+// (window t0 >= t1, bins <= 0, ...) are InputErrors naming the file, line, key and what is allowed.
+CompareConfig parse_compare_config(const std::string& yaml_text, const std::string& file);
+
+struct CompareInput {
+  std::string path;
+  std::string label;  // unique; default: the file's stem
+};
+
+// Progress and timing lines ("sim: density 0.4 s"), for the CLI's log.
+using CompareLog = std::function<void(const std::string&)>;
+
+// Loads each input and computes its tables. Throws InputError for unreadable inputs, duplicate labels or
+// a window that holds no frame of an input.
+struct CompareResult {
+  std::vector<std::string> labels;  // one per input, in order
+  std::vector<schema::StatsTable> tables;
+};
+CompareResult run_compare(const std::vector<CompareInput>& inputs, const CompareConfig& config,
+                          const CompareLog& log = {});
+
+}  // namespace granflow::compare
