@@ -25,5 +25,7 @@ Runner add_convert(CLI::App& app);
 Runner add_simulate(CLI::App& app);
 Runner add_render(CLI::App& app);
 Runner add_track(CLI::App& app);
+Runner add_compare(CLI::App& app);
+Runner add_plot(CLI::App& app);
 
 }  // namespace granflow::cli

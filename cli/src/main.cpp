@@ -94,9 +94,12 @@ int main(int argc, char** argv) {
       "Convert between formats: LAMMPS text dumps or tracked CSV (trackpy) -> trajectories.h5; "
       "trajectories.h5 -> XDMF (ParaView) or extended XYZ (OVITO)",
       add_convert);
-  app.footer(
-      "Exit codes: 0 success, 1 other failure, 2 usage error, 3 invalid input.\n"
-      "More subcommands (compare, plot) arrive as their stages land.");
+  reg("compare",
+      "The paper's statistics (profiles, density and layers, background velocities and spectra, displacement "
+      "PDFs, MSD, diffusion, autocorrelations, with uncertainties) of trajectory files into DIR/stats.h5",
+      add_compare);
+  reg("plot", "Figures (PNG, SVG) and a report page (report.md) from DIR/stats.h5", add_plot);
+  app.footer("Exit codes: 0 success, 1 other failure, 2 usage error, 3 invalid input.");
 
   try {
     app.parse(argc, argv);

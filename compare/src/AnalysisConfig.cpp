@@ -70,15 +70,6 @@ std::string choice(YamlMap& m, const char* key, const std::string& fallback,
   m.fail(m.full(key), m.node()[key], fmt::format("'{}'", v), allowed);
 }
 
-std::array<int, 2> mode_band(YamlMap& m, const char* key, std::array<int, 2> fallback) {
-  const Interval iv =
-      read_interval(m, key, {double(fallback[0]), double(fallback[1])}, "[first, last] mode numbers");
-  if (iv.lo < 0 || iv.lo != std::floor(iv.lo) || iv.hi != std::floor(iv.hi))
-    m.fail(m.full(key), m.node()[key], fmt::format("[{}, {}]", iv.lo, iv.hi),
-           "two integer modes 0 <= first < last");
-  return {static_cast<int>(iv.lo), static_cast<int>(iv.hi)};
-}
-
 const char* kind_name(MeanFlowKind k) {
   switch (k) {
     case MeanFlowKind::None:
@@ -200,8 +191,8 @@ CompareConfig parse_compare_config(const std::string& yaml_text, const std::stri
     c.spectrum_modes = positive_int(b, "modes", c.spectrum_modes, "a number of modes >= 1 (paper: 400)");
     c.spectrum_segments =
         positive_int(b, "segments", c.spectrum_segments, "segments >= 2 for the averaged spectrum", 2);
-    c.wave_band = mode_band(b, "wave_band", c.wave_band);
-    c.reference_band = mode_band(b, "reference_band", c.reference_band);
+    c.wave_band = read_interval(b, "wave_band", c.wave_band, "[f0, f1] in 1/tau (paper: [0.1, 0.5])");
+    c.noise_band = read_interval(b, "noise_band", c.noise_band, "[f0, f1] in 1/tau (paper: [1.5, 4])");
     b.finish();
   } else {
     m.get("background");
@@ -268,9 +259,9 @@ std::string CompareConfig::describe() const {
   o << fmt::format(
       "background: {{enabled: {}, spectra: {}, strips: {}, strip_width: {}, strip_range: {}, strip_layer: "
       "{}, "
-      "strip_z: {}, modes: {}, segments: {}, wave_band: [{}, {}], reference_band: [{}, {}]}}\n",
+      "strip_z: {}, modes: {}, segments: {}, wave_band: {}, noise_band: {}}}\n",
       background, spectra, strips, num(strip_width), iv(strip_range), strip_layer, iv(strip_z),
-      spectrum_modes, spectrum_segments, wave_band[0], wave_band[1], reference_band[0], reference_band[1]);
+      spectrum_modes, spectrum_segments, iv(wave_band), iv(noise_band));
   o << fmt::format("top_surface: {}\n", top_surface);
   o << fmt::format(
       "fluctuations: {{enabled: {}, mean_flow: {}, box: [{}, {}], pdf_drops: {}, pdf_bin: {}, msd_max_drop: "

@@ -1,7 +1,11 @@
 #include "granflow/compare/MeanFlow.hpp"
 
+#include <fmt/format.h>
+
 #include <algorithm>
 #include <cmath>
+
+#include "granflow/schema/Error.hpp"
 
 namespace granflow::compare {
 
@@ -64,10 +68,23 @@ MeanFlow estimate_mean_flow(const Dataset& data, const MeanFlowOptions& options)
 
   if (options.kind == MeanFlowKind::Spatial) {
     // Grid over the region's extent along a0, a1 (the region must be bounded there).
+    if (options.a1 != 1 && options.a1 != 2)
+      throw InputError(data.path, "mean_flow.a1", fmt::format("{}", options.a1),
+                       "1 (y, an xy sheet) or 2 (z) as the horizontal axis of the spatial grid");
+    if (!(options.box0 > 0) || !(options.box1 > 0) || !std::isfinite(options.box0) ||
+        !std::isfinite(options.box1))
+      throw InputError(data.path, "mean_flow.box", fmt::format("{:g} x {:g} d", options.box0, options.box1),
+                       "finite box sizes > 0 (paper: 5 d x 3 d)");
     flow.a0 = 0;
     flow.a1 = options.a1;
     const Interval& r0 = options.region.axis[flow.a0];
     const Interval& r1 = options.region.axis[flow.a1];
+    if (!r0.bounded() || !r1.bounded() || !(r0.width() > 0) || !(r1.width() > 0))
+      throw InputError(
+          data.path, "mean_flow.region", options.region.describe(),
+          fmt::format("a region bounded along x and {} for a spatial mean flow (the grid of boxes "
+                      "covers it)",
+                      "xyz"[options.a1]));
     flow.n0 = std::max(1, static_cast<int>(std::lround(r0.width() / options.box0)));
     flow.n1 = std::max(1, static_cast<int>(std::lround(r1.width() / options.box1)));
     flow.spacing0 = r0.width() / flow.n0;

@@ -196,7 +196,7 @@ TEST(CompareConfig, DefaultsAreThePapersAndDescribeRoundTrips) {
   m.box_z = 4;
   m.pdf_drops = {0.5};
   m.bootstrap.blocks = 7;
-  m.wave_band = {3, 9};
+  m.wave_band = {0.2, 0.7};
   const gc::CompareConfig back = gc::parse_compare_config(m.describe(), "described.yaml");
   EXPECT_EQ(back.describe(), m.describe());
   EXPECT_EQ(back.region.describe(), "12 < x < 30, 2 < z < 26");

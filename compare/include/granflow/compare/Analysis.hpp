@@ -57,8 +57,10 @@ struct CompareConfig {
   Interval strip_z{20, 40};
   int spectrum_modes = 400;
   int spectrum_segments = 8;
-  std::array<int, 2> wave_band{10, 50};
-  std::array<int, 2> reference_band{150, 400};
+  // Wave band and noise reference band of the spectra, in 1/tau (paper Fig. 9: modes 10-50 of 10,000 frames
+  // at 0.01 tau are periods of 2-10 tau; modes >= 150 are noise alike in x, y and z).
+  Interval wave_band{0.1, 0.5};
+  Interval noise_band{1.5, 4.0};
 
   // Fluctuations (Figs. 11-16).
   MeanFlowKind mean_flow = MeanFlowKind::Spatial;  // none | homogeneous | spatial (paper V A)
