@@ -102,3 +102,13 @@ set_tests_properties(mpi.cli_simulate_2_ranks PROPERTIES LABELS mpi TIMEOUT 600 
 add_test(NAME slow.sigkill_stress
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/mpi/sigkill_stress.sh $<TARGET_FILE:granflow> ${GRANFLOW_PYTHON} 10)
 set_tests_properties(slow.sigkill_stress PROPERTIES LABELS slow TIMEOUT 1200 ENVIRONMENT "${GRANFLOW_TEST_ENV}")
+
+# granflow compare and granflow plot, end to end: a simulation and its laser sheet side by side, bad inputs.
+add_test(NAME cli.compare_and_plot COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_compare_cli.sh
+                                           $<TARGET_FILE:granflow> ${GRANFLOW_PYTHON})
+set_tests_properties(cli.compare_and_plot PROPERTIES LABELS unit TIMEOUT 300 ENVIRONMENT "${GRANFLOW_TEST_ENV}")
+
+# The plotting script on a stats.h5 made by h5py from data-schemas/stats.md (figures, report, bad files).
+add_test(NAME regression.plot_stats COMMAND ${GRANFLOW_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/regression/test_plot.py
+                                            ${CMAKE_CURRENT_BINARY_DIR}/plot-scratch)
+set_tests_properties(regression.plot_stats PROPERTIES LABELS regression TIMEOUT 300)
