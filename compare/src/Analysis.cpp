@@ -6,6 +6,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <optional>
 #include <set>
 
 #include "granflow/compare/Autocorrelation.hpp"
@@ -18,6 +19,7 @@
 #include "granflow/compare/Profiles.hpp"
 #include "granflow/compare/Spectrum.hpp"
 #include "granflow/schema/Error.hpp"
+#include "granflow/schema/TrajectoryReader.hpp"
 
 namespace granflow::compare {
 namespace {
@@ -90,7 +92,6 @@ schema::StatsTable layers_table(const Dataset& d, const std::vector<LayerRow>& r
   t.description =
       "headline numbers per layer: position and width (Gaussian fit to n(y)), mean x velocity over the window, "
       "shear rate, diffusion constants (MSD), autocorrelation decay lengths, wave band ratios of the spectra";
-  t.text["positions"] = fitted ? "fitted to this input's n(y)" : "given (configuration; the paper's by default)";
   auto col = [&](const std::string& name, const std::string& unit, auto get) {
     std::vector<double> v, e;
     for (const auto& r : rows) {
@@ -156,7 +157,21 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
     labels.push_back(label);
   }
 
+  // Inputs that measure y fit their own layers; the others (laser sheets in the xz plane) use the layers of
+  // the first input that fitted them (so "layer i" means the same y_i for all inputs, as the paper placed its
+  // sheets at the simulation's layers), else the configured positions. Inputs measuring y go first.
+  std::vector<std::size_t> order;
+  std::vector<std::optional<schema::Metadata>> metas(inputs.size());
   for (std::size_t n = 0; n < inputs.size(); ++n) {
+    metas[n] = schema::TrajectoryReader(inputs[n].path).metadata();
+    if (metas[n]->axes != schema::Axes::XZ) order.push_back(n);
+  }
+  for (std::size_t n = 0; n < inputs.size(); ++n)
+    if (metas[n]->axes == schema::Axes::XZ) order.push_back(n);
+  std::optional<std::vector<Layer>> shared_layers;
+  std::string shared_from;
+
+  for (std::size_t n : order) {
     const std::string& label = labels[n];
     const std::string base = "inputs/" + label;
     Stopwatch watch, total;
@@ -174,6 +189,11 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
     std::vector<Layer> layers;
     for (std::size_t i = 0; i < config.layers.size(); ++i)
       layers.push_back({static_cast<int>(i + 1), config.layers[i], config.layer_half_width});
+    std::string layer_source = "given (configuration; the paper's flowing layers by default)";
+    if (!data.measured[1] && shared_layers) {
+      layers = *shared_layers;
+      layer_source = "fitted to n(y) of " + shared_from;
+    }
     std::vector<LayerRow> rows(layers.size());
     bool fitted = false, have_shear = false;
 
@@ -202,10 +222,15 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
         const LayerFit fit = fit_layers(density, fo);
         if (fit.available && fit.layers.size() == layers.size()) {
           fitted = true;
+          layer_source = "fitted to this input's n(y)";
           for (std::size_t i = 0; i < layers.size(); ++i) {
             layers[i] = fit.layers[i].layer;
             rows[i].y = fit.layers[i].centre;
             rows[i].sigma = fit.layers[i].width;
+          }
+          if (!shared_layers) {
+            shared_layers = layers;
+            shared_from = label;
           }
         } else {
           say(fmt::format("{}: layer fit found {} of {} layers ({}); using the configured positions", label,
@@ -353,6 +378,7 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
       }
     }
     result.tables.push_back(layers_table(data, rows, base + "/layers", fitted, have_shear));
+    result.tables.back().text["positions"] = layer_source;
     say(fmt::format("{}: done in {:.1f} s", label, total.lap()));
   }
   result.labels = labels;
