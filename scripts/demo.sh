@@ -46,10 +46,10 @@ echo "LAMMPS took $(elapsed "$t0")"
 "$G" convert "$OUT/settle.dump" -o "$OUT/settle.h5" --dt 1e-4 --xdmf
 "$G" validate "$OUT/settle.h5"
 
-step "6/7 laser sheet: render the silo through a sheet at y = 4 d (400 x 400 px, 20 px/d, SNR 20), track, score"
+step "6/7 laser sheet: render the silo through a sheet at y = 4 d (400 x 400 px, 20 px/d, SNR 20, 3-5 tau), track, score"
 rm -rf "$OUT/sheet"
-"$G" render "$OUT/silo.h5" -o "$OUT/sheet" --sheet 4 --size 400,400 --window 20,0 --start 3 --frames 60 \
-  --interval-drop 0.01 --snr 20
+"$G" render "$OUT/silo.h5" -o "$OUT/sheet" --sheet 4 --size 400,400 --window 20,0 --start 3 --frames 41 \
+  --interval-tau 0.05 --snr 20
 "$G" track "$OUT/sheet/img_%05d.png" -c "$OUT/sheet/render.yaml" -o "$OUT/tracked.h5" --truth "$OUT/sheet/truth.h5"
 "$G" validate "$OUT/tracked.h5"
 
