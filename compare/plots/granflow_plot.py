@@ -15,6 +15,7 @@ the file); 2 on bad arguments; 1 when a figure failed to draw (the others and th
 """
 import argparse
 import math
+import multiprocessing
 import os
 import re
 import sys
@@ -128,6 +129,48 @@ def load(path):
         raise
     except Exception as e:  # a damaged file can fail anywhere inside h5py
         raise StatsError(f"is damaged: {type(e).__name__}: {e}")
+
+
+LOAD_TIMEOUT_S = 300
+
+
+def _load_child(path, conn):
+    try:
+        conn.send(("ok", load(path)))
+    except StatsError as e:
+        conn.send(("error", str(e)))
+    except BaseException as e:  # noqa: B902 - whatever happens, the parent gets a message
+        conn.send(("error", f"cannot be read: {type(e).__name__}: {e}"))
+    finally:
+        conn.close()
+
+
+def load_isolated(path):
+    """load() in a child process: HDF5 1.10 can crash (segfault) on a damaged file, and a crash must become a
+    message naming the file, not a dead interpreter."""
+    try:
+        ctx = multiprocessing.get_context("fork")
+    except ValueError:  # no fork on this platform: read in-process
+        return load(path)
+    recv, send = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_load_child, args=(path, send))
+    child.start()
+    send.close()
+    try:
+        msg = recv.recv() if recv.poll(LOAD_TIMEOUT_S) else "timeout"
+    except EOFError:
+        msg = None
+    if msg == "timeout":
+        child.kill()
+        child.join()
+        raise StatsError(f"could not be read within {LOAD_TIMEOUT_S} s (damaged?)")
+    child.join()
+    if msg is None:
+        raise StatsError(f"is damaged: the HDF5 library crashed reading it (child exit status {child.exitcode})")
+    kind, payload = msg
+    if kind == "error":
+        raise StatsError(payload)
+    return payload
 
 
 def read_open(f):
@@ -345,6 +388,8 @@ def style_axes(ax, log_x=False, log_y=False):
 
 
 def outside_legend(fig, handles):
+    """The legend to the right of the panels (layers, then which input is which)."""
+    fig.tight_layout()
     fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.0, 0.98), fontsize="small", frameon=False)
 
 
@@ -459,7 +504,10 @@ def fig_background(inputs):
     fig.suptitle("Background velocity per frame in each layer (Figs. 5, 7, 8a)", fontsize="medium")
     fig.tight_layout()
     outside_legend(fig, layer_handles(layers) + input_handles([i for i, _ in data]))
-    return fig, "Mean velocity of each layer's particles between successive frames.", [i.label for i, _ in data]
+    has_err = any(t.err(c) is not None for _, ls in data for t in ls.values() for c in comps)
+    cap = "Mean velocity of each layer's particles between successive frames" + \
+        (" (the per-frame sampling errors in the file are not drawn)." if has_err else ".")
+    return fig, cap, [i.label for i, _ in data]
 
 
 def spectrum_table(inp):
@@ -1021,7 +1069,7 @@ def main(argv):
         return 2
     stats = os.path.join(args.dir, "stats.h5")
     try:
-        meta, tables = load(stats)
+        meta, tables = load_isolated(stats)
     except StatsError as e:
         sys.stderr.write(f"granflow_plot: error: {stats}: {e}\n")
         return 3

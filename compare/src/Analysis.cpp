@@ -4,6 +4,7 @@
 
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <optional>
@@ -40,7 +41,8 @@ struct Stopwatch {
 schema::StatsTable summary_table(const Dataset& d, const std::string& path, double load_seconds) {
   schema::StatsTable t;
   t.path = path;
-  t.description = "what the input is: file, source, measured axes, laser sheet, the frames in the analysis window";
+  t.description =
+      "what the input is: file, source, measured axes, laser sheet, the frames in the analysis window";
   t.text["path"] = d.path;
   t.text["source"] = schema::to_string(d.metadata.source);
   t.text["measured_axes"] = schema::to_string(d.metadata.axes);
@@ -90,7 +92,8 @@ schema::StatsTable layers_table(const Dataset& d, const std::vector<LayerRow>& r
   schema::StatsTable t;
   t.path = path;
   t.description =
-      "headline numbers per layer: position and width (Gaussian fit to n(y)), mean x velocity over the window, "
+      "headline numbers per layer: position and width (Gaussian fit to n(y)), mean x velocity over the "
+      "window, "
       "shear rate, diffusion constants (MSD), autocorrelation decay lengths, wave band ratios of the spectra";
   auto col = [&](const std::string& name, const std::string& unit, auto get) {
     std::vector<double> v, e;
@@ -180,10 +183,12 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
     lo.t1 = config.window.hi;
     lo.label = label;
     const Dataset data = load_dataset(inputs[n].path, lo);
-    say(fmt::format("{}: loaded {} frames, {} rows ({}, measures {}) in {:.1f} s", label, data.frames(), data.rows(),
-                    schema::to_string(data.metadata.source), data.measured_axes(), watch.lap()));
+    say(fmt::format("{}: loaded {} frames, {} rows ({}, measures {}) in {:.1f} s", label, data.frames(),
+                    data.rows(), schema::to_string(data.metadata.source), data.measured_axes(), watch.lap()));
     result.tables.push_back(summary_table(data, base + "/summary", 0));
-    auto step = [&](const std::string& what) { say(fmt::format("{}: {} in {:.1f} s", label, what, watch.lap())); };
+    auto step = [&](const std::string& what) {
+      say(fmt::format("{}: {} in {:.1f} s", label, what, watch.lap()));
+    };
 
     // Layers: fitted to this input's n(y) when it measures y, otherwise the configured positions.
     std::vector<Layer> layers;
@@ -206,13 +211,15 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
       po.normalisation = normalisation_of(config.normalisation);
       po.bulk = config.bulk;
       po.value = config.normalisation_value;
-      result.tables.push_back(to_table(velocity_profile(data, po, config.bootstrap), base + "/velocity_profile"));
+      result.tables.push_back(
+          to_table(velocity_profile(data, po, config.bootstrap), base + "/velocity_profile"));
 
       DensityOptions dop;
       dop.region = config.region;
       dop.bin = config.density_bin;
       dop.range = config.density_range;
-      dop.volume_weighted = config.weighting == "volume" || (config.weighting == "auto" && polydisperse(data));
+      dop.volume_weighted =
+          config.weighting == "volume" || (config.weighting == "auto" && polydisperse(data));
       const DensityProfile density = number_density(data, dop, config.bootstrap);
       result.tables.push_back(to_table(density, base + "/density"));
       if (density.available && config.fit_layers) {
@@ -234,7 +241,8 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
           }
         } else {
           say(fmt::format("{}: layer fit found {} of {} layers ({}); using the configured positions", label,
-                          fit.layers.size(), layers.size(), fit.available ? fit.note : fit.unavailable_reason));
+                          fit.layers.size(), layers.size(),
+                          fit.available ? fit.note : fit.unavailable_reason));
         }
       }
       if (data.measured[1] && data.measured[0]) {
@@ -319,6 +327,18 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
         eo.max_gap = config.max_gap;
         eo.bootstrap = config.bootstrap;
         if (data.measured[0] && std::isfinite(series.mean[0].value)) eo.mean_velocity = series.mean[0].value;
+        // Resampling unit: a pair longer than a quarter of a time block spans blocks that are then not
+        // independent (the test of test_compare_diffusion: errors 5x too small); resample particles then.
+        const double block_tau =
+            (data.time.back() - data.time.front()) / std::max(1, config.bootstrap.blocks);
+        const double drop_rate = std::abs(eo.mean_velocity);
+        const double longest_lag =
+            std::isfinite(drop_rate) && drop_rate > 0
+                ? std::max(config.msd_max_drop, config.autocorrelation_max_drop) / drop_rate
+                : data.time.back() - data.time.front();
+        const bool by_particle = config.ensemble_bootstrap == "particle" ||
+                                 (config.ensemble_bootstrap == "auto" && longest_lag > 0.25 * block_tau);
+        eo.bootstrap_unit = by_particle ? BootstrapUnit::Particle : BootstrapUnit::StartTime;
         const Ensemble ensemble(data, flow, eo);
         const std::vector<Run> runs = ensemble.runs(data);
 

@@ -230,6 +230,7 @@ CompareConfig parse_compare_config(const std::string& yaml_text, const std::stri
     c.autocorrelation_max_drop =
         positive(f, "autocorrelation_max_drop", c.autocorrelation_max_drop, "a drop > 0 in d");
     c.max_gap = positive_int(f, "max_gap", c.max_gap, "frames >= 0", 0);
+    c.ensemble_bootstrap = choice(f, "bootstrap", c.ensemble_bootstrap, {"auto", "time", "particle"});
     f.finish();
   } else {
     m.get("fluctuations");
@@ -266,9 +267,10 @@ std::string CompareConfig::describe() const {
   o << fmt::format(
       "fluctuations: {{enabled: {}, mean_flow: {}, box: [{}, {}], pdf_drops: {}, pdf_bin: {}, msd_max_drop: "
       "{}, "
-      "diffusion_from: {}, velocity_frames: {}, autocorrelation_max_drop: {}, max_gap: {}}}\n",
+      "diffusion_from: {}, velocity_frames: {}, autocorrelation_max_drop: {}, max_gap: {}, bootstrap: {}}}\n",
       fluctuations, kind_name(mean_flow), num(box_x), num(box_z), list(pdf_drops), num(pdf_bin),
-      num(msd_max_drop), num(diffusion_from), velocity_frames, num(autocorrelation_max_drop), max_gap);
+      num(msd_max_drop), num(diffusion_from), velocity_frames, num(autocorrelation_max_drop), max_gap,
+      ensemble_bootstrap);
   return o.str();
 }
 

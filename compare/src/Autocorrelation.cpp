@@ -62,7 +62,7 @@ void AutocorrelationSums::add(const Run& run) {
   const std::size_t A = axes_.size();
   std::vector<int> start_block(Lq, -1);
   for (std::size_t k = 0; k < Lq; ++k)
-    if (w_[k]) start_block[k] = e.block(run.frame[k]);
+    if (w_[k]) start_block[k] = e.block(run, k);
   std::vector<double> out;
   const int spectra = 2 + 4 * static_cast<int>(A);  // W, Q, per axis: WV, WV^2, QV, QV^2
   for (const StartWindow& win : start_windows(start_block, Lq, max_lag_)) {
@@ -118,7 +118,7 @@ void AutocorrelationSums::add_direct(const Run& run) {
   const std::size_t A = axes_.size();
   for (std::size_t i = 0; i < Lq; ++i) {
     if (!w_[i]) continue;
-    double* block = sums_.block(e.block(run.frame[i]));
+    double* block = sums_.block(e.block(run, i));
     for (std::size_t f = i; f < Lq && f - i <= max_lag_; ++f) {
       if (!q_[f]) continue;
       double* s = block + (f - i) * width_;
@@ -156,7 +156,8 @@ std::size_t autocorrelation_max_lag(const Ensemble& e, const AutocorrelationOpti
   return m > static_cast<double>(window) ? window : static_cast<std::size_t>(m);
 }
 
-AutocorrelationResult autocorrelation_result(const AutocorrelationSums& sums, const AutocorrelationOptions& options) {
+AutocorrelationResult autocorrelation_result(const AutocorrelationSums& sums,
+                                             const AutocorrelationOptions& options) {
   const Ensemble& e = sums.ensemble();
   AutocorrelationResult r;
   r.info = e.info();
@@ -227,8 +228,8 @@ AutocorrelationResult autocorrelation_result(const AutocorrelationSums& sums, co
   const std::size_t per_axis = M + 3;
   const Statistic stat = [&](const std::vector<double>& s) {
     std::vector<double> out(A * per_axis, std::nan(""));
-    const double V = own_v ? (s[(M + 1) * W] > 0 ? s[(M + 1) * W + 1] / s[(M + 1) * W] : std::nan(""))
-                           : e.mean_velocity();
+    const double V =
+        own_v ? (s[(M + 1) * W] > 0 ? s[(M + 1) * W + 1] / s[(M + 1) * W] : std::nan("")) : e.mean_velocity();
     const double dpf = std::abs(V) * dt;
     std::vector<double> c;
     for (std::size_t j = 0; j < A; ++j) {
@@ -266,7 +267,8 @@ AutocorrelationResult autocorrelation_result(const AutocorrelationSums& sums, co
 }
 
 AutocorrelationResult compute_autocorrelation(const Dataset& data, const MeanFlow& flow,
-                                              const EnsembleOptions& ensemble, const AutocorrelationOptions& options) {
+                                              const EnsembleOptions& ensemble,
+                                              const AutocorrelationOptions& options) {
   const Ensemble e(data, flow, ensemble);
   AutocorrelationSums sums(e, options.scale_frames, autocorrelation_max_lag(e, options));
   if (e.usable()) e.for_each_run(data, [&](const Run& run) { sums.add(run); });
@@ -277,8 +279,10 @@ schema::StatsTable to_table(const AutocorrelationResult& acf, const std::string&
   schema::StatsTable t;
   t.path = path;
   t.description = fmt::format(
-      "Velocity autocorrelation (product-moment coefficient over the R_s/R_c ensemble of velocity pairs) versus "
-      "lag, velocities on a scale of {} frames, background flow subtracted (paper Figs. 15, 16); errors by block "
+      "Velocity autocorrelation (product-moment coefficient over the R_s/R_c ensemble of velocity pairs) "
+      "versus "
+      "lag, velocities on a scale of {} frames, background flow subtracted (paper Figs. 15, 16); errors by "
+      "block "
       "bootstrap over the pairs' start times",
       acf.scale_frames);
   add_ensemble_attributes(t, acf.info);
@@ -289,12 +293,19 @@ schema::StatsTable to_table(const AutocorrelationResult& acf, const std::string&
     return t;
   }
   t.text["method"] =
-      "v_k = (x_{k+n} - x_k - advect(x_k)) / (t_{k+n} - t_k); the six pair sums per lag by FFT correlations of "
+      "v_k = (x_{k+n} - x_k - advect(x_k)) / (t_{k+n} - t_k); the six pair sums per lag by FFT correlations "
+      "of "
       "each run's sequences; r = (S_if/n - S_i S_f/n^2) / sqrt((S_ii/n - (S_i/n)^2)(S_ff/n - (S_f/n)^2))";
   t.text["fit"] = fmt::format(
-      "r = exp(-drop / lambda), least squares on log r through r(0) = 1 over the lags before r first falls below "
-      "{:g}; lambda in d, lambda_tau = lambda / |V| in tau",
+      "r = exp(-drop / lambda), least squares on log r through r(0) = 1 over the lags before r first falls "
+      "below "
+      "{:g}; decay_<axis> = lambda in d of drop, decay_tau_<axis> = lambda / |V| in tau",
       acf.fit_until);
+  if (const std::string note = bootstrap_overlap_note(acf.info, acf.lag.back() + acf.scale_tau);
+      !note.empty())
+    t.text["bootstrap_note"] = note;
+  t.text["velocity_scale"] = fmt::format("{} frames ({:.4g} tau, {:.4g} d of drop)", acf.scale_frames,
+                                         acf.scale_tau, acf.scale_drop);
   t.numbers["scale_tau"] = acf.scale_tau;
   t.numbers["scale_drop"] = acf.scale_drop;
   t.numbers["fit_until"] = acf.fit_until;
@@ -311,10 +322,10 @@ schema::StatsTable to_table(const AutocorrelationResult& acf, const std::string&
     const std::string n = kAxisName[ax.axis];
     t.add("c" + n, "1", pick(ax.r));
     t.add("c" + n + "_err", "1", pick(ax.r_err));
-    t.numbers["lambda_" + n] = ax.length.value;
-    t.numbers["lambda_" + n + "_err"] = ax.length.error;
-    t.numbers["lambda_tau_" + n] = ax.length_tau.value;
-    t.numbers["lambda_tau_" + n + "_err"] = ax.length_tau.error;
+    t.numbers["decay_" + n] = ax.length.value;
+    t.numbers["decay_" + n + "_err"] = ax.length.error;
+    t.numbers["decay_tau_" + n] = ax.length_tau.value;
+    t.numbers["decay_tau_" + n + "_err"] = ax.length_tau.error;
     t.numbers["fit_lags_" + n] = static_cast<double>(ax.fit_lags);
     t.numbers["fit_to_drop_" + n] = ax.fit_to_drop;
   }

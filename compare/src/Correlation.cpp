@@ -53,7 +53,9 @@ PlanCache& plan_cache() {
   return cache;
 }
 
-fftw_complex* as_fftw(std::complex<double>* p) { return reinterpret_cast<fftw_complex*>(p); }
+fftw_complex* as_fftw(std::complex<double>* p) {
+  return reinterpret_cast<fftw_complex*>(p);
+}
 
 }  // namespace
 
@@ -67,7 +69,8 @@ std::size_t fft_size(std::size_t n) {
   }
 }
 
-std::vector<double> correlate_direct(std::span<const double> u, std::span<const double> v, std::size_t max_lag) {
+std::vector<double> correlate_direct(std::span<const double> u, std::span<const double> v,
+                                     std::size_t max_lag) {
   std::vector<double> out(max_lag + 1, 0.0);
   for (std::size_t m = 0; m <= max_lag; ++m) {
     double s = 0;
@@ -107,7 +110,8 @@ void FftCorrelator::reserve(std::size_t n, int spectra) {
     spectra_ = product_ = nullptr;
     capacity_spectra_ = 0;
     capacity_n_ = std::max(n, capacity_n_ + capacity_n_ / 2);
-    stride_ = (capacity_n_ / 2 + 1 + 7) / 8 * 8;  // 128-byte steps: every spectrum keeps fftw_malloc's alignment
+    stride_ =
+        (capacity_n_ / 2 + 1 + 7) / 8 * 8;  // 128-byte steps: every spectrum keeps fftw_malloc's alignment
     real_ = fftw_alloc_real(capacity_n_);
     product_ = reinterpret_cast<std::complex<double>*>(fftw_alloc_complex(stride_));
     if (!real_ || !product_) throw std::bad_alloc();
@@ -129,13 +133,17 @@ void FftCorrelator::prepare(std::size_t u_length, std::size_t v_length, std::siz
 }
 
 void FftCorrelator::forward(const double* x, std::size_t n, int slot) {
-  if (n > n_ || slot < 0 || slot >= capacity_spectra_) throw std::logic_error("FftCorrelator::forward: bad call");
+  if (n > n_ || slot < 0 || slot >= capacity_spectra_)
+    throw std::logic_error("FftCorrelator::forward: bad call");
   std::memcpy(real_, x, n * sizeof(double));
   std::fill(real_ + n, real_ + n_, 0.0);
-  fftw_execute_dft_r2c(static_cast<const Plans*>(plans_)->r2c, real_, as_fftw(spectra_ + static_cast<std::size_t>(slot) * stride_));
+  fftw_execute_dft_r2c(static_cast<const Plans*>(plans_)->r2c, real_,
+                       as_fftw(spectra_ + static_cast<std::size_t>(slot) * stride_));
 }
 
-void FftCorrelator::clear_product() { std::fill(product_, product_ + bins(), std::complex<double>(0, 0)); }
+void FftCorrelator::clear_product() {
+  std::fill(product_, product_ + bins(), std::complex<double>(0, 0));
+}
 
 void FftCorrelator::add_product(int u, int v, double c) {
   const std::complex<double>* a = spectra_ + static_cast<std::size_t>(u) * stride_;
@@ -150,7 +158,8 @@ void FftCorrelator::add_product(int u, int v, double c) {
 
 void FftCorrelator::inverse_product(double* out, std::size_t count) {
   if (count > max_lag_ + 1 || count > n_) throw std::logic_error("FftCorrelator::inverse_product: bad count");
-  fftw_execute_dft_c2r(static_cast<const Plans*>(plans_)->c2r, as_fftw(product_), real_);  // destroys product_
+  fftw_execute_dft_c2r(static_cast<const Plans*>(plans_)->c2r, as_fftw(product_),
+                       real_);  // destroys product_
   const double scale = 1.0 / static_cast<double>(n_);
   for (std::size_t m = 0; m < count; ++m) out[m] = real_[m] * scale;
 }

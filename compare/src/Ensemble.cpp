@@ -15,7 +15,9 @@ namespace {
 
 constexpr const char* kAxisName[3] = {"x", "y", "z"};
 
-std::string options_file(const std::string& file) { return file.empty() ? std::string("(compare options)") : file; }
+std::string options_file(const std::string& file) {
+  return file.empty() ? std::string("(compare options)") : file;
+}
 
 std::string describe_flow(const MeanFlow& flow) {
   switch (flow.kind) {
@@ -70,7 +72,9 @@ Ensemble::Ensemble(const Dataset& data, MeanFlow flow, EnsembleOptions options)
       if (!options_.start.contains(data.position[r])) continue;
       const std::size_t k = data.row_frame[r];
       const double v = (data.position[s][0] - data.position[r][0]) / (time_[k + 1] - time_[k]);
-      const int b = block(k);
+      const int b = options_.bootstrap_unit == BootstrapUnit::Particle
+                        ? static_cast<int>(data.row_particle[r] % static_cast<std::uint32_t>(blocks_.count))
+                        : block(k);
       velocity_sums_.add(b, 0, 1.0);
       velocity_sums_.add(b, 1, v);
     }
@@ -86,15 +90,16 @@ Ensemble::Ensemble(const Dataset& data, MeanFlow flow, EnsembleOptions options)
   }
   if (info_.unusable.empty()) {
     if (!std::isfinite(info_.mean_velocity.value))
-      info_.unusable = "no successive-frame displacement starts in R_s, so the layer's mean velocity V (and the "
-                       "drop |V| t of a lag) is undefined";
+      info_.unusable =
+          "no successive-frame displacement starts in R_s, so the layer's mean velocity V (and the "
+          "drop |V| t of a lag) is undefined";
     else if (info_.mean_velocity.value == 0)
       info_.unusable = "the layer's mean velocity V is zero, so the drop |V| t of a lag is undefined";
   }
 }
 
-Ensemble::Ensemble(std::vector<double> time, std::array<bool, 3> measured, MeanFlow flow, double mean_velocity,
-                   EnsembleOptions options, std::string label)
+Ensemble::Ensemble(std::vector<double> time, std::array<bool, 3> measured, MeanFlow flow,
+                   double mean_velocity, EnsembleOptions options, std::string label)
     : time_(std::move(time)), flow_(std::move(flow)), options_(std::move(options)) {
   info_.label = std::move(label);
   info_.measured = measured;
@@ -123,14 +128,16 @@ void Ensemble::setup(const std::string& file) {
   const std::size_t F = time_.size();
   for (std::size_t k = 1; k < F; ++k)
     if (!(time_[k] > time_[k - 1]))
-      throw InputError(options_file(file), "/frames/time",
-                       fmt::format("frame {} at {} tau after frame {} at {} tau", k, time_[k], k - 1, time_[k - 1]),
-                       "strictly increasing frame times");
+      throw InputError(
+          options_file(file), "/frames/time",
+          fmt::format("frame {} at {} tau after frame {} at {} tau", k, time_[k], k - 1, time_[k - 1]),
+          "strictly increasing frame times");
   info_.start = options_.start.describe();
   info_.continuing = options_.continuing.describe();
   info_.flow = describe_flow(flow_);
   info_.max_gap = options_.max_gap;
   info_.bootstrap_options = options_.bootstrap;
+  info_.bootstrap_unit = options_.bootstrap_unit;
   slot_.assign(F, 0);
   if (F == 0) {
     info_.unusable = "no frames";
@@ -139,12 +146,20 @@ void Ensemble::setup(const std::string& file) {
   info_.t0 = time_.front();
   info_.t1 = time_.back();
   blocks_ = TimeBlocks{time_.front(), time_.back(), options_.bootstrap.blocks};
-  info_.bootstrap = describe_bootstrap(options_.bootstrap, (time_.back() - time_.front()) / options_.bootstrap.blocks);
+  info_.bootstrap =
+      options_.bootstrap_unit == BootstrapUnit::Particle
+          ? fmt::format(
+                "block bootstrap over particles: {} groups (particle index mod {}), {} resamples, seed {}",
+                options_.bootstrap.blocks, options_.bootstrap.blocks, options_.bootstrap.resamples,
+                options_.bootstrap.seed)
+          : describe_bootstrap(options_.bootstrap,
+                               (time_.back() - time_.front()) / options_.bootstrap.blocks);
   cumulative_.assign(F, Vec3{0, 0, 0});
   for (std::size_t k = 0; k + 1 < F; ++k)
     for (int a = 0; a < 3; ++a)
       cumulative_[k + 1][a] =
-          cumulative_[k][a] + (k < flow_.temporal.size() ? flow_.temporal[k][a] * (time_[k + 1] - time_[k]) : 0.0);
+          cumulative_[k][a] +
+          (k < flow_.temporal.size() ? flow_.temporal[k][a] * (time_[k + 1] - time_[k]) : 0.0);
   if (F < 2) {
     slots_ = 1;
     info_.unusable = "a single frame: no lag can be formed";
@@ -164,11 +179,13 @@ void Ensemble::setup(const std::string& file) {
     if (std::abs(u - slot_[k]) > options_.time_tolerance || (k > 0 && slot_[k] <= slot_[k - 1]))
       throw InputError(
           options_file(file), "/frames/time",
-          fmt::format("frame {} at t = {:.6g} tau lies {:.3f} frame intervals off the uniform grid of {:.6g} tau", k,
-                      time_[k], u - static_cast<double>(slot_[k]), dt),
-          fmt::format("frames uniformly spaced to within {} of the frame interval (missing frames are allowed; "
-                      "analyse one uniformly sampled stretch at a time)",
-                      options_.time_tolerance));
+          fmt::format(
+              "frame {} at t = {:.6g} tau lies {:.3f} frame intervals off the uniform grid of {:.6g} tau", k,
+              time_[k], u - static_cast<double>(slot_[k]), dt),
+          fmt::format(
+              "frames uniformly spaced to within {} of the frame interval (missing frames are allowed; "
+              "analyse one uniformly sampled stretch at a time)",
+              options_.time_tolerance));
   }
   dt_ = dt;
   info_.frame_interval = dt;
@@ -182,7 +199,9 @@ std::vector<int> Ensemble::axes() const {
   return a;
 }
 
-double Ensemble::drop_per_frame() const { return std::abs(info_.mean_velocity.value) * dt_; }
+double Ensemble::drop_per_frame() const {
+  return std::abs(info_.mean_velocity.value) * dt_;
+}
 
 std::size_t Ensemble::lag_for_drop(double drop) const {
   if (!usable()) return 0;
@@ -199,22 +218,25 @@ Vec3 Ensemble::displacement(const Vec3& xi, std::size_t fi, const Vec3& xf, std:
   return dx;
 }
 
-void Ensemble::split(std::uint32_t particle, std::span<const std::uint32_t> frames, std::span<const Vec3> positions,
-                     std::span<const std::uint8_t> frozen, std::vector<Run>& out) const {
+void Ensemble::split(std::uint32_t particle, std::span<const std::uint32_t> frames,
+                     std::span<const Vec3> positions, std::span<const std::uint8_t> frozen,
+                     std::vector<Run>& out) const {
   if (frames.size() != positions.size() || (!frozen.empty() && frozen.size() != frames.size()))
-    throw InputError(options_file(info_.file), "track", fmt::format("particle {}: sample arrays of unequal length",
-                                                                    particle),
+    throw InputError(options_file(info_.file), "track",
+                     fmt::format("particle {}: sample arrays of unequal length", particle),
                      "one frame, one position (and one frozen flag) per sample");
   Run* run = nullptr;
   std::int64_t last = 0;
   for (std::size_t j = 0; j < frames.size(); ++j) {
     const std::uint32_t k = frames[j];
     if (k >= time_.size() || (j > 0 && k <= frames[j - 1]))
-      throw InputError(options_file(info_.file), "track",
-                       fmt::format("particle {}: frame {} after frame {}", particle, k, j > 0 ? frames[j - 1] : 0),
-                       fmt::format("strictly increasing frames below {}", time_.size()));
+      throw InputError(
+          options_file(info_.file), "track",
+          fmt::format("particle {}: frame {} after frame {}", particle, k, j > 0 ? frames[j - 1] : 0),
+          fmt::format("strictly increasing frames below {}", time_.size()));
     const Vec3& p = positions[j];
-    const bool in_c = options_.continuing.contains(p) && (options_.include_frozen || frozen.empty() || !frozen[j]);
+    const bool in_c =
+        options_.continuing.contains(p) && (options_.include_frozen || frozen.empty() || !frozen[j]);
     const std::int64_t s = slot_[k];
     if (run && (!in_c || s - last - 1 > options_.max_gap)) run = nullptr;  // the run ends here
     if (!in_c) continue;
@@ -266,7 +288,8 @@ std::vector<Run> Ensemble::runs(const Dataset& data) const {
   return out;
 }
 
-std::vector<EnsemblePair> pairs_at_lag(const Ensemble& ensemble, const std::vector<Run>& runs, std::size_t lag) {
+std::vector<EnsemblePair> pairs_at_lag(const Ensemble& ensemble, const std::vector<Run>& runs,
+                                       std::size_t lag) {
   std::vector<EnsemblePair> out;
   for (const Run& run : runs)
     for (std::size_t i = 0; i + lag < run.length(); ++i) {
@@ -311,6 +334,7 @@ std::vector<std::size_t> log_spaced_lags(std::size_t first, std::size_t last, in
 
 void add_ensemble_attributes(schema::StatsTable& table, const EnsembleInfo& info) {
   table.text["label"] = info.label;
+  table.text["region"] = "R_s: " + info.start + "; R_c: " + info.continuing;
   table.text["start_region"] = info.start;
   table.text["continuing_region"] = info.continuing;
   table.text["ensemble"] =
@@ -318,7 +342,8 @@ void add_ensemble_attributes(schema::StatsTable& table, const EnsembleInfo& info
       "region R_c (paper section V A); a particle missing from more than max_gap frames ends its run";
   table.text["mean_flow"] = info.flow;
   table.text["displacement"] =
-      "dx = x_f - x_i - advect(x_i): the start point advected by the background flow (field at the start point)";
+      "dx = x_f - x_i - advect(x_i): the start point advected by the background flow (field at the start "
+      "point)";
   table.text["mean_velocity_source"] = info.velocity_source;
   table.text["bootstrap"] = info.bootstrap;
   std::string reasons;
@@ -333,6 +358,20 @@ void add_ensemble_attributes(schema::StatsTable& table, const EnsembleInfo& info
   table.numbers["t1"] = info.t1;
   table.numbers["bootstrap_blocks"] = info.bootstrap_options.blocks;
   table.numbers["bootstrap_resamples"] = info.bootstrap_options.resamples;
+}
+
+std::string bootstrap_overlap_note(const EnsembleInfo& info, double longest_lag) {
+  const double block = (info.t1 - info.t0) / std::max(1, info.bootstrap_options.blocks);
+  if (info.bootstrap_unit == BootstrapUnit::Particle || info.bootstrap_options.blocks <= 1 ||
+      block >= 4 * longest_lag)
+    return "";
+  return fmt::format(
+      "the bootstrap blocks ({:.4g} tau) are shorter than 4 times the longest lag ({:.4g} tau): pairs "
+      "straddling "
+      "block boundaries tie neighbouring blocks together, so the errors of the longest lags and of fitted "
+      "constants are underestimated (by ~15 % with blocks of twice the longest lag in "
+      "tests/validation/test_compare_diffusion.cpp, more with shorter blocks); use fewer, longer blocks",
+      block, longest_lag);
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -373,19 +412,20 @@ std::vector<DisplacementPdf> pdfs_from(const Ensemble& e, const RunSource& sourc
     if (static_cast<std::int64_t>(lag[q]) >= e.slots()) {
       p.available = false;
       p.unavailable_reason =
-          fmt::format("a drop of {:g} d takes {} frames, more than the {} frames of the window", p.drop_requested,
-                      lag[q], e.slots());
+          fmt::format("a drop of {:g} d takes {} frames, more than the {} frames of the window",
+                      p.drop_requested, lag[q], e.slots());
     }
   }
-  // Calls f(q, pair's start frame, dx) for every pair of every available drop.
-  auto each_pair = [&](const std::function<void(std::size_t, std::uint32_t, const Vec3&)>& f) {
+  // Calls f(q, the pair's bootstrap block, dx) for every pair of every available drop.
+  auto each_pair = [&](const std::function<void(std::size_t, int, const Vec3&)>& f) {
     source([&](const Run& run) {
       for (std::size_t q = 0; q < D; ++q) {
         if (!out[q].available) continue;
         const std::size_t m = lag[q];
         for (std::size_t i = 0; i + m < run.length(); ++i) {
           if (!run.start[i] || !run.present(i + m)) continue;
-          f(q, run.frame[i], e.displacement(run.position[i], run.frame[i], run.position[i + m], run.frame[i + m]));
+          f(q, e.block(run, i),
+            e.displacement(run.position[i], run.frame[i], run.position[i + m], run.frame[i + m]));
         }
       }
     });
@@ -394,7 +434,7 @@ std::vector<DisplacementPdf> pdfs_from(const Ensemble& e, const RunSource& sourc
   std::vector<double> half(D, options.half_range);
   if (options.half_range == 0) {
     std::vector<std::vector<double>> s(D, std::vector<double>(1 + 2 * A, 0.0));
-    each_pair([&](std::size_t q, std::uint32_t, const Vec3& dx) {
+    each_pair([&](std::size_t q, int, const Vec3& dx) {
       s[q][0] += 1;
       for (std::size_t j = 0; j < A; ++j) {
         s[q][1 + 2 * j] += dx[axes[j]];
@@ -414,8 +454,7 @@ std::vector<DisplacementPdf> pdfs_from(const Ensemble& e, const RunSource& sourc
   const std::size_t nb = static_cast<std::size_t>(options.bins);
   const std::size_t W = 1 + A * (nb + 2);
   std::vector<BlockSums> sums(D, BlockSums(e.blocks().count, W));
-  each_pair([&](std::size_t q, std::uint32_t fi, const Vec3& dx) {
-    const int b = e.block(fi);
+  each_pair([&](std::size_t q, int b, const Vec3& dx) {
     double* s = sums[q].block(b);
     s[0] += 1;
     const double width = 2 * half[q] / static_cast<double>(nb);
@@ -434,12 +473,14 @@ std::vector<DisplacementPdf> pdfs_from(const Ensemble& e, const RunSource& sourc
     p.half_range = half[q];
     p.bin_width = 2 * half[q] / static_cast<double>(nb);
     p.centre.resize(nb);
-    for (std::size_t k = 0; k < nb; ++k) p.centre[k] = -half[q] + (static_cast<double>(k) + 0.5) * p.bin_width;
+    for (std::size_t k = 0; k < nb; ++k)
+      p.centre[k] = -half[q] + (static_cast<double>(k) + 0.5) * p.bin_width;
     const std::vector<double> total = sums[q].total();
     p.pairs = total[0];
     if (p.pairs == 0) {
       p.available = false;
-      p.unavailable_reason = fmt::format("no pair of the ensemble is {} frames ({:.4g} d of drop) long", lag[q], p.drop);
+      p.unavailable_reason =
+          fmt::format("no pair of the ensemble is {} frames ({:.4g} d of drop) long", lag[q], p.drop);
       continue;
     }
     // pdf_k = count_k / (pairs * bin width) (1/d): a probability density over all pairs (paper Figs. 11, 12).
@@ -476,9 +517,11 @@ std::vector<DisplacementPdf> pdfs_from(const Ensemble& e, const RunSource& sourc
 }  // namespace
 
 std::vector<DisplacementPdf> displacement_pdfs(const Dataset& data, const MeanFlow& flow,
-                                               const EnsembleOptions& ensemble, const DisplacementPdfOptions& options) {
+                                               const EnsembleOptions& ensemble,
+                                               const DisplacementPdfOptions& options) {
   const Ensemble e(data, flow, ensemble);
-  return pdfs_from(e, [&](const std::function<void(const Run&)>& f) { e.for_each_run(data, f); }, options);
+  return pdfs_from(
+      e, [&](const std::function<void(const Run&)>& f) { e.for_each_run(data, f); }, options);
 }
 
 std::vector<DisplacementPdf> displacement_pdfs(const Ensemble& ensemble, const std::vector<Run>& runs,
@@ -505,9 +548,16 @@ schema::StatsTable to_table(const DisplacementPdf& pdf, const std::string& path)
     t.unavailable_reason = pdf.unavailable_reason;
     return t;
   }
+  t.text["method"] =
+      "pairs at the lag nearest drop / (|V| dt) histogrammed per axis; errors by block bootstrap over the "
+      "pairs' "
+      "start times";
   t.text["normalisation"] =
-      "pdf = count / (pairs x bin width), pairs counting every pair at the lag (also those outside the range), so "
+      "pdf = count / (pairs x bin width), pairs counting every pair at the lag (also those outside the "
+      "range), so "
       "the integral over the range is at most 1";
+  if (const std::string note = bootstrap_overlap_note(pdf.info, pdf.lag); !note.empty())
+    t.text["bootstrap_note"] = note;
   t.numbers["drop"] = pdf.drop;
   t.numbers["lag"] = pdf.lag;
   t.numbers["lag_frames"] = static_cast<double>(pdf.lag_slots);
@@ -517,8 +567,8 @@ schema::StatsTable to_table(const DisplacementPdf& pdf, const std::string& path)
   t.add("displacement", "d", pdf.centre);
   for (const DisplacementPdfAxis& ax : pdf.axes) {
     const std::string n = kAxisName[ax.axis];
-    t.add("pdf_" + n, "1/d", ax.pdf);
-    t.add("pdf_" + n + "_err", "1/d", ax.pdf_err);
+    t.add("p" + n, "1/d", ax.pdf);
+    t.add("p" + n + "_err", "1/d", ax.pdf_err);
     t.add("count_" + n, "1", ax.count);
     t.numbers["mean_" + n] = ax.mean.value;
     t.numbers["mean_" + n + "_err"] = ax.mean.error;

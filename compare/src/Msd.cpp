@@ -53,15 +53,16 @@ void MsdSums::add(const Run& run) {
   std::vector<int> start_block(L, -1);
   for (std::size_t k = 0; k < L; ++k)
     if (run.start[k]) {
-      start_block[k] = e.block(run.frame[k]);
+      start_block[k] = e.block(run, k);
       starts_ += 1;
     }
   if (max_lag_ == 0) return;
   const MeanFlow& flow = e.flow();
-  const bool spatial = flow.kind == MeanFlowKind::Spatial && flow.n0 > 0 && flow.n1 > 0 && !flow.field.empty();
+  const bool spatial =
+      flow.kind == MeanFlowKind::Spatial && flow.n0 > 0 && flow.n1 > 0 && !flow.field.empty();
   const std::size_t A = axes_.size();
-  const int K = spatial ? 8 : 4;          // spectra per axis
-  const int base = spatial ? 4 : 2;       // shared spectra: W, P (, PT, PT^2)
+  const int K = spatial ? 8 : 4;     // spectra per axis
+  const int base = spatial ? 4 : 2;  // shared spectra: W, P (, PT, PT^2)
   const int spectra = base + K * static_cast<int>(A);
   std::vector<double> T, Y, S, Aq, out;
   for (const StartWindow& w : start_windows(start_block, L, max_lag_)) {
@@ -154,7 +155,8 @@ void MsdSums::add(const Run& run) {
       if (spatial) fft_.add_product(b + 4, 2, -1.0);
       fft_.inverse_product(out.data(), M + 1);
       for (std::size_t m = 1; m <= M; ++m) block[(m - 1) * width_ + 1 + 2 * j] += out[m];
-      // S2 = corr(w, pY^2) + corr(wA^2, p) + corr(ws^2, pT^2) - 2 corr(wA, pY) - 2 corr(ws, pYT) + 2 corr(wsA, pT)
+      // S2 = corr(w, pY^2) + corr(wA^2, p) + corr(ws^2, pT^2) - 2 corr(wA, pY) - 2 corr(ws, pYT) + 2
+      // corr(wsA, pT)
       fft_.clear_product();
       fft_.add_product(0, b + 3, 1.0);
       fft_.add_product(b + 1, 1, 1.0);
@@ -178,7 +180,7 @@ void MsdSums::add_direct(const Run& run) {
   for (std::size_t i = 0; i < L; ++i) {
     if (!run.start[i]) continue;
     starts_ += 1;
-    double* block = sums_.block(e.block(run.frame[i]));
+    double* block = sums_.block(e.block(run, i));
     for (std::size_t f = i + 1; f < L && f - i <= max_lag_; ++f) {
       if (!run.present(f)) continue;
       const Vec3 dx = e.displacement(run.position[i], run.frame[i], run.position[f], run.frame[f]);
@@ -195,14 +197,17 @@ void MsdSums::add_direct(const Run& run) {
 std::size_t msd_max_lag(const Ensemble& e, const MsdOptions& o) {
   const std::string where = options_file(e);
   if (!(o.max_drop > 0))
-    throw InputError(where, "msd.max_drop", fmt::format("{}", o.max_drop), "a drop in d > 0 (inf: every lag)");
+    throw InputError(where, "msd.max_drop", fmt::format("{}", o.max_drop),
+                     "a drop in d > 0 (inf: every lag)");
   if (!(o.fit_from >= 0) || !std::isfinite(o.fit_from))
     throw InputError(where, "msd.fit_from", fmt::format("{}", o.fit_from), "a drop in d >= 0");
   if (!std::isnan(o.fit_to) && !(o.fit_to > o.fit_from))
-    throw InputError(where, "msd.fit_to", fmt::format("{}", o.fit_to),
-                     fmt::format("a drop in d above fit_from = {:g}, or unset (the largest lag)", o.fit_from));
+    throw InputError(
+        where, "msd.fit_to", fmt::format("{}", o.fit_to),
+        fmt::format("a drop in d above fit_from = {:g}, or unset (the largest lag)", o.fit_from));
   if (!(o.alpha_threshold > 0) || !std::isfinite(o.alpha_threshold))
-    throw InputError(where, "msd.alpha_threshold", fmt::format("{}", o.alpha_threshold), "a local exponent > 0");
+    throw InputError(where, "msd.alpha_threshold", fmt::format("{}", o.alpha_threshold),
+                     "a local exponent > 0");
   if (o.lags_per_decade < 0)
     throw InputError(where, "msd.lags_per_decade", fmt::format("{}", o.lags_per_decade),
                      "table rows per decade of lag (0: every lag)");
@@ -210,7 +215,8 @@ std::size_t msd_max_lag(const Ensemble& e, const MsdOptions& o) {
   const std::size_t window = static_cast<std::size_t>(e.slots() - 1);
   if (!std::isfinite(o.max_drop)) return window;
   const double m = std::floor(o.max_drop / e.drop_per_frame() + 0.5);
-  return std::clamp<std::size_t>(m > static_cast<double>(window) ? window : static_cast<std::size_t>(m), 1, window);
+  return std::clamp<std::size_t>(m > static_cast<double>(window) ? window : static_cast<std::size_t>(m), 1,
+                                 window);
 }
 
 MsdResult msd_result(const MsdSums& sums, const MsdOptions& options) {
@@ -232,8 +238,9 @@ MsdResult msd_result(const MsdSums& sums, const MsdOptions& options) {
   for (std::size_t m = 1; m <= M; ++m) pairs += total[(m - 1) * W];
   if (M == 0 || pairs == 0) {
     r.available = false;
-    r.unavailable_reason = sums.starts() == 0 ? "no sample of the continuing region R_c lies in the start region R_s"
-                                              : "no pair: no run continues past its start";
+    r.unavailable_reason = sums.starts() == 0
+                               ? "no sample of the continuing region R_c lies in the start region R_s"
+                               : "no pair: no run continues past its start";
     return r;
   }
   const double dt = e.frame_interval();
@@ -335,8 +342,10 @@ schema::StatsTable to_table(const MsdResult& msd, const std::string& path) {
   schema::StatsTable t;
   t.path = path;
   t.description =
-      "Mean squared displacement Var(dx) versus lag over the R_s/R_c pair ensemble, background flow subtracted "
-      "(paper Fig. 13), with the diffusion constants of the fit Var = 2 D t + c; errors by block bootstrap over "
+      "Mean squared displacement Var(dx) versus lag over the R_s/R_c pair ensemble, background flow "
+      "subtracted "
+      "(paper Fig. 13), with the diffusion constants of the fit Var = 2 D t + c; errors by block bootstrap "
+      "over "
       "the pairs' start times";
   add_ensemble_attributes(t, msd.info);
   if (!msd.available) {
@@ -348,9 +357,13 @@ schema::StatsTable to_table(const MsdResult& msd, const std::string& path) {
       "sums n, sum dx, sum dx^2 per lag by FFT correlations of each run's sequences (O(L log L) per run); "
       "Var = sum dx^2 / n - (sum dx / n)^2";
   t.text["fit"] = fmt::format(
-      "least squares Var = 2 D t + c over the {} lags with drop in [{:g}, {:g}] d; D in d^2/tau, D_per_drop = D/|V| "
-      "in d; alpha = dlog Var / dlog t between neighbouring rows; crossover_drop = first drop where alpha < {:g}",
+      "least squares Var = 2 D t + c over the {} lags with drop in [{:g}, {:g}] d: D_<axis> = D in d^2/tau, "
+      "offset_<axis> = c in d^2, D_per_drop_<axis> = D/|V| in d; alpha = dlog Var / dlog t between "
+      "neighbouring "
+      "rows; crossover_drop = first drop where alpha < {:g}",
       msd.fit_lags, msd.fit_from, msd.fit_to, msd.alpha_threshold);
+  if (const std::string note = bootstrap_overlap_note(msd.info, msd.lag.back()); !note.empty())
+    t.text["bootstrap_note"] = note;
   t.numbers["fit_from"] = msd.fit_from;
   t.numbers["fit_to"] = msd.fit_to;
   t.numbers["fit_lags"] = static_cast<double>(msd.fit_lags);
@@ -374,8 +387,8 @@ schema::StatsTable to_table(const MsdResult& msd, const std::string& path) {
     t.add("alpha_" + n + "_err", "1", ax.alpha_err);
     t.numbers["D_" + n] = ax.diffusion.value;
     t.numbers["D_" + n + "_err"] = ax.diffusion.error;
-    t.numbers["c_" + n] = ax.offset.value;
-    t.numbers["c_" + n + "_err"] = ax.offset.error;
+    t.numbers["offset_" + n] = ax.offset.value;
+    t.numbers["offset_" + n + "_err"] = ax.offset.error;
     t.numbers["D_per_drop_" + n] = ax.diffusion_per_drop.value;
     t.numbers["D_per_drop_" + n + "_err"] = ax.diffusion_per_drop.error;
     t.numbers["crossover_drop_" + n] = ax.crossover_drop.value;

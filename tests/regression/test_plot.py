@@ -415,7 +415,7 @@ def main():
         table(f, "inputs/render/layer1/background", "bg",
               [("t", "tau", tb), ("vx", "d/tau", -0.0371 + 0.001 * np.sin(tb)), ("count", "1", 50 + 0 * tb)],
               numbers={"mean_vx": -0.0371, "mean_vx_err": 0.0009})
-    r = run(alt)
+    r = run(alt, "--format", "png")
     check(r.returncode == 0, f"alias file: exit {r.returncode} {r.stderr[-500:]}")
     for name in ("fig11_pdf_drop1", "fig13_msd", "fig15_autocorrelation", "fig05_background"):
         check(os.path.isfile(os.path.join(alt, "figures", name + ".png")), f"alias: {name} drawn")

@@ -81,7 +81,8 @@ void expect_sums_match(const gc::BlockSums& fft, const gc::BlockSums& direct, st
   const std::size_t lags = fft.width() / width;
   std::vector<double> scale(width, 0.0);
   for (int b = 0; b < fft.blocks(); ++b)
-    for (std::size_t i = 0; i < fft.width(); ++i) scale[i % width] = std::max(scale[i % width], std::abs(direct.block(b)[i]));
+    for (std::size_t i = 0; i < fft.width(); ++i)
+      scale[i % width] = std::max(scale[i % width], std::abs(direct.block(b)[i]));
   double worst = 0;
   for (int b = 0; b < fft.blocks(); ++b)
     for (std::size_t m = 0; m < lags; ++m)
@@ -92,7 +93,8 @@ void expect_sums_match(const gc::BlockSums& fft, const gc::BlockSums& direct, st
         } else {
           const double rel = std::abs(a - c) / std::max(scale[q], 1e-300);
           worst = std::max(worst, rel);
-          ASSERT_LE(rel, tol) << "block " << b << " lag index " << m << " quantity " << q << ": " << a << " vs " << c;
+          ASSERT_LE(rel, tol) << "block " << b << " lag index " << m << " quantity " << q << ": " << a
+                              << " vs " << c;
         }
       }
   std::printf("    worst relative difference FFT vs direct: %.3g\n", worst);
@@ -151,7 +153,8 @@ Messy messy_dataset(std::uint64_t seed) {
   m.flow.spacing1 = 3;
   for (int i = 0; i < m.flow.n0 * m.flow.n1; ++i)
     m.flow.field.push_back({-0.2 + 0.02 * N01(rng), 0.003 * N01(rng), 0.01 * N01(rng)});
-  for (std::size_t k = 0; k + 1 < F; ++k) m.flow.temporal.push_back({0.03 * N01(rng), 0.001 * N01(rng), 0.005 * N01(rng)});
+  for (std::size_t k = 0; k + 1 < F; ++k)
+    m.flow.temporal.push_back({0.03 * N01(rng), 0.001 * N01(rng), 0.005 * N01(rng)});
   m.options.start = box({80, 100}, {2.0, 2.6}, {20, 40});
   m.options.continuing = box({70, 100}, {-kInf, kInf}, {15, 45});
   m.options.max_gap = 2;
@@ -188,7 +191,8 @@ Walks random_walks(const WalkSpec& s, const std::vector<double>& D_of_particle =
   for (int k = 0; k < s.frames; ++k) w.time.push_back(k * s.dt);
   const double omega = 2 * M_PI / s.period, A = s.wave * s.V0;
   std::vector<double> wave(s.frames - 1);
-  for (int k = 0; k + 1 < s.frames; ++k) wave[k] = A * (std::cos(omega * w.time[k]) - std::cos(omega * w.time[k + 1])) / omega;
+  for (int k = 0; k + 1 < s.frames; ++k)
+    wave[k] = A * (std::cos(omega * w.time[k]) - std::cos(omega * w.time[k + 1])) / omega;
   w.tracks.resize(s.particles);
   for (int p = 0; p < s.particles; ++p) {
     Track& t = w.tracks[p];
@@ -224,7 +228,8 @@ Walks random_walks(const WalkSpec& s, const std::vector<double>& D_of_particle =
 // ------------------------------------------------------------------------------------------------------------
 // Ornstein-Uhlenbeck velocities dv = -v/T dt + sqrt(2 s^2 / T) dW per axis, positions integrated exactly (the
 // joint Gaussian of (x, v) increments over a frame), plus a constant drift V along x.
-gc::Dataset ou_dataset(int particles, int frames, double dt, double T, double s, double V, std::uint64_t seed) {
+gc::Dataset ou_dataset(int particles, int frames, double dt, double T, double s, double V,
+                       std::uint64_t seed) {
   std::mt19937_64 rng(seed);
   std::normal_distribution<double> N01(0.0, 1.0);
   const double g = 1 / T, e1 = std::exp(-g * dt), e2 = std::exp(-2 * g * dt), sig2 = 2 * s * s * g;
@@ -267,8 +272,9 @@ TEST(Correlation, FftMatchesDirectOnAwkwardLengths) {
   std::mt19937_64 rng(7);
   std::normal_distribution<double> N(0.0, 1.0);
   const std::vector<std::tuple<std::size_t, std::size_t, std::size_t>> cases = {
-      {1, 1, 0},       {2, 3, 2},       {7, 7, 6},       {13, 29, 28},     {97, 97, 10},   {1000, 1000, 999},
-      {1021, 1021, 1030}, {4097, 3001, 3000}, {500, 2000, 1999}, {2000, 500, 499}, {331, 331, 0}};
+      {1, 1, 0},         {2, 3, 2},         {7, 7, 6},          {13, 29, 28},
+      {97, 97, 10},      {1000, 1000, 999}, {1021, 1021, 1030}, {4097, 3001, 3000},
+      {500, 2000, 1999}, {2000, 500, 499},  {331, 331, 0}};
   for (auto [nu, nv, lags] : cases) {
     for (double offset : {0.0, 3.0}) {
       std::vector<double> u(nu), v(nv);
@@ -413,8 +419,8 @@ gc::EnsembleOptions rule_options(int max_gap) {
   return o;
 }
 
-std::vector<double> counts_of(const std::vector<Track>& tracks, std::size_t frames, int max_gap, std::size_t lags,
-                              std::vector<double> time = {}) {
+std::vector<double> counts_of(const std::vector<Track>& tracks, std::size_t frames, int max_gap,
+                              std::size_t lags, std::vector<double> time = {}) {
   if (time.empty())
     for (std::size_t k = 0; k < frames; ++k) time.push_back(static_cast<double>(k));
   return pair_counts(make_dataset(time, tracks), rule_options(max_gap), lags);
@@ -428,7 +434,8 @@ TEST(Ensemble, HandMadeTracksFollowTheStartAndContinuingRule) {
   EXPECT_EQ(counts_of({along_z({0, 1, 2, 3, 4, 5}, {1, 2, 3, 4, 5, 6})}, 6, 0, 5), (V{5, 4, 3, 2, 1}));
   // Starts in R_c outside R_s (12, 13: no pair starts there), enters R_s (8, 9), leaves R_c (20: the run
   // ends), re-enters (5, 6: a new run; no pair spans the excursion).
-  EXPECT_EQ(counts_of({along_z({0, 1, 2, 3, 4, 5, 6}, {12, 13, 8, 9, 20, 5, 6})}, 7, 0, 6), (V{2, 0, 0, 0, 0, 0}));
+  EXPECT_EQ(counts_of({along_z({0, 1, 2, 3, 4, 5, 6}, {12, 13, 8, 9, 20, 5, 6})}, 7, 0, 6),
+            (V{2, 0, 0, 0, 0, 0}));
   // Leaves R_s but stays in R_c: pairs from the R_s sample end outside R_s.
   EXPECT_EQ(counts_of({along_z({0, 1, 2, 3}, {5, 12, 14, 3})}, 4, 0, 3), (V{1, 1, 1}));
   // A tracker's gap (frame 2 missing): ends the run with max_gap = 0; bridged with max_gap = 1, the missing
@@ -488,7 +495,8 @@ TEST(Ensemble, RandomTracksMatchBruteForceRule) {
         for (std::size_t i = 0; i < t.frame.size(); ++i) {
           if (!o.start.contains(t.pos[i]) || !o.continuing.contains(t.pos[i])) continue;
           for (std::size_t f = i + 1; f < t.frame.size(); ++f) {
-            if (!o.continuing.contains(t.pos[f]) || t.frame[f] - t.frame[f - 1] - 1 > static_cast<unsigned>(max_gap))
+            if (!o.continuing.contains(t.pos[f]) ||
+                t.frame[f] - t.frame[f - 1] - 1 > static_cast<unsigned>(max_gap))
               break;
             oracle[t.frame[f] - t.frame[i]].insert({p, t.frame[i], t.frame[f]});
           }
@@ -502,7 +510,8 @@ TEST(Ensemble, RandomTracksMatchBruteForceRule) {
       std::size_t checked = 0;
       for (std::size_t m = 1; m < F; ++m) {
         std::set<std::tuple<std::uint32_t, std::uint32_t, std::uint32_t>> got;
-        for (const gc::EnsemblePair& q : gc::pairs_at_lag(e, runs, m)) got.insert({q.particle, q.frame_i, q.frame_f});
+        for (const gc::EnsemblePair& q : gc::pairs_at_lag(e, runs, m))
+          got.insert({q.particle, q.frame_i, q.frame_f});
         ASSERT_EQ(got, oracle[m]) << "lag " << m << " max_gap " << max_gap << (same ? " R_s = R_c" : "");
         ASSERT_EQ(total[(m - 1) * s.width()], static_cast<double>(oracle[m].size()));
         checked += got.size();
@@ -536,20 +545,23 @@ TEST(Diffusion, RandomWalkOnShearedWavyDriftRecoversD) {
   // V measured from the successive displacements starting in R_s: V0 plus the shear at the mean z (~10).
   EXPECT_NEAR(r.info.mean_velocity.value, spec.V0, 0.01);
   ASSERT_EQ(r.lag.size(), 40u);  // 10 d / 0.25 d per frame
-  EXPECT_GE(r.fit_lags, 32u);  // drops 2 .. 10 d: lags 8 .. 40 (8 may fall just below 2 d with the measured V)
+  EXPECT_GE(r.fit_lags,
+            32u);  // drops 2 .. 10 d: lags 8 .. 40 (8 may fall just below 2 d with the measured V)
   EXPECT_LE(r.fit_lags, 33u);
   for (const gc::MsdAxis& ax : r.axes) {
     const double D = spec.D[ax.axis];
-    std::printf("    %c: D = %.5f +- %.5f (true %.4f), D/|V| = %.5f +- %.5f d, c = %.4f +- %.4f\n", "xyz"[ax.axis],
-                ax.diffusion.value, ax.diffusion.error, D, ax.diffusion_per_drop.value, ax.diffusion_per_drop.error,
-                ax.offset.value, ax.offset.error);
+    std::printf("    %c: D = %.5f +- %.5f (true %.4f), D/|V| = %.5f +- %.5f d, c = %.4f +- %.4f\n",
+                "xyz"[ax.axis], ax.diffusion.value, ax.diffusion.error, D, ax.diffusion_per_drop.value,
+                ax.diffusion_per_drop.error, ax.offset.value, ax.offset.error);
     EXPECT_LT(std::abs(ax.diffusion.value - D), 3 * ax.diffusion.error) << "xyz"[ax.axis];
     EXPECT_LT(std::abs(ax.diffusion.value - D), 0.05 * D) << "xyz"[ax.axis];
     EXPECT_GT(ax.diffusion.error, 0.002 * D);
-    EXPECT_NEAR(ax.diffusion_per_drop.value, ax.diffusion.value / std::abs(r.info.mean_velocity.value), 1e-12);
+    EXPECT_NEAR(ax.diffusion_per_drop.value, ax.diffusion.value / std::abs(r.info.mean_velocity.value),
+                1e-12);
     // Var = 2 D t at every lag, within errors (4 sigma over 40 lags x 3 axes).
     for (std::size_t i = 0; i < r.lag.size(); ++i)
-      EXPECT_LT(std::abs(ax.var[i] - 2 * D * r.lag[i]), 4 * ax.var_err[i] + 1e-12) << "xyz"[ax.axis] << " lag " << i;
+      EXPECT_LT(std::abs(ax.var[i] - 2 * D * r.lag[i]), 4 * ax.var_err[i] + 1e-12)
+          << "xyz"[ax.axis] << " lag " << i;
     // Normal diffusion from the first lag: alpha ~ 1, so the crossover is at the first table row.
     for (std::size_t q = 0; q < ax.alpha.size(); ++q)
       EXPECT_LT(std::abs(ax.alpha[q] - 1), 4 * ax.alpha_err[q] + 0.01) << "xyz"[ax.axis] << " row " << q;
@@ -574,51 +586,106 @@ TEST(Diffusion, RandomWalkOnShearedWavyDriftRecoversD) {
   EXPECT_LT(t.find("lag")->values.size(), r.lag.size());
   EXPECT_NEAR(t.numbers.at("D_x"), r.axes[0].diffusion.value, 0);
   EXPECT_EQ(t.text.count("unavailable_axes"), 0u);
+  EXPECT_EQ(t.text.count("bootstrap_note"), 1u);  // 100 tau blocks against lags up to 40 tau
 }
 
 TEST(Diffusion, BootstrapErrorsMatchScatterOverSeeds) {
-  // Ten independent realisations: the spread of D_fit about the true D against the reported errors.
+  // Ten independent realisations: the spread of D_fit about the true D against the reported errors, for time
+  // blocks (the default: 20 blocks of 75 tau against lags up to 40 tau) and for particle groups.
   WalkSpec spec;
   spec.particles = 200;
   spec.frames = 1500;
-  std::vector<double> z;
-  std::vector<std::vector<double>> fits(3);
-  double mean_err[3] = {0, 0, 0};
-  const int seeds = std::getenv("H3_SEEDS") ? std::atoi(std::getenv("H3_SEEDS")) : 10;
+  const int seeds = 10;
+  std::vector<gc::Dataset> data;
+  gc::MeanFlow flow;
   for (int seed = 1; seed <= seeds; ++seed) {
     spec.seed = 1000 + seed;
     const Walks w = random_walks(spec);
-    const gc::MsdResult r = gc::compute_msd(make_dataset(w.time, w.tracks), w.exact, walk_options(), gc::MsdOptions{});
-    ASSERT_TRUE(r.available);
-    for (const gc::MsdAxis& ax : r.axes) {
-      z.push_back((ax.diffusion.value - spec.D[ax.axis]) / ax.diffusion.error);
-      fits[ax.axis].push_back(ax.diffusion.value);
-      mean_err[ax.axis] += ax.diffusion.error / seeds;
+    data.push_back(make_dataset(w.time, w.tracks));
+    flow = w.exact;  // the same for every seed
+  }
+  for (gc::BootstrapUnit unit : {gc::BootstrapUnit::StartTime, gc::BootstrapUnit::Particle}) {
+    gc::EnsembleOptions o = walk_options();
+    o.bootstrap_unit = unit;
+    std::vector<double> z;
+    std::vector<std::vector<double>> fits(3);
+    double mean_err[3] = {0, 0, 0};
+    for (const gc::Dataset& d : data) {
+      const gc::MsdResult r = gc::compute_msd(d, flow, o, gc::MsdOptions{});
+      ASSERT_TRUE(r.available);
+      for (const gc::MsdAxis& ax : r.axes) {
+        z.push_back((ax.diffusion.value - spec.D[ax.axis]) / ax.diffusion.error);
+        fits[ax.axis].push_back(ax.diffusion.value);
+        mean_err[ax.axis] += ax.diffusion.error / seeds;
+      }
+    }
+    const char* name = unit == gc::BootstrapUnit::StartTime ? "time blocks" : "particle groups";
+    for (int a = 0; a < 3; ++a) {
+      double m = 0, s = 0;
+      for (double v : fits[a]) m += v / seeds;
+      for (double v : fits[a]) s += (v - m) * (v - m) / (seeds - 1);
+      std::printf("    %s, %c: mean D %.5f (true %.4f), scatter %.2e, mean reported error %.2e, ratio %.2f\n",
+                  name, "xyz"[a], m, spec.D[a], std::sqrt(s), mean_err[a], std::sqrt(s) / mean_err[a]);
+      EXPECT_LT(std::abs(m - spec.D[a]), 3 * std::sqrt(s / seeds)) << name;  // unbiased
+      // Per axis, 10 seeds: the sample scatter / error ratio has ~25 % spread; allow 0.4 .. 2.2.
+      EXPECT_GT(std::sqrt(s) / mean_err[a], 0.4) << name;
+      EXPECT_LT(std::sqrt(s) / mean_err[a], 2.2) << name;
+    }
+    double rms = 0;
+    for (double v : z) rms += v * v;
+    rms = std::sqrt(rms / z.size());
+    std::printf("    %s: rms of (D_fit - D)/error over %zu fits: %.2f\n", name, z.size(), rms);
+    // 30 z-scores: the rms of honest ones is 1 within ~15 % (40 seeds gave 1.17 for time blocks: pairs
+    // straddling block boundaries make them ~15 % optimistic here).
+    EXPECT_GT(rms, 0.6) << name;
+    EXPECT_LT(rms, 1.5) << name;
+  }
+}
+
+TEST(Diffusion, LagsAsLongAsTheWindowNeedParticleGroups) {
+  // Lags up to 40 frames in a window of 60 (blocks of 3 frames): pairs span many time blocks, the time-block
+  // bootstrap is far too optimistic (and the table says so); particle groups stay honest for independent
+  // walks.
+  WalkSpec spec;
+  spec.particles = 300;
+  spec.frames = 60;
+  const int seeds = 20;
+  double rms[2] = {0, 0};
+  int n = 0;
+  for (int seed = 1; seed <= seeds; ++seed) {
+    spec.seed = 5000 + seed;
+    const Walks w = random_walks(spec);
+    const gc::Dataset d = make_dataset(w.time, w.tracks);
+    for (int u = 0; u < 2; ++u) {
+      gc::EnsembleOptions o = walk_options();
+      o.bootstrap_unit = u == 0 ? gc::BootstrapUnit::StartTime : gc::BootstrapUnit::Particle;
+      const gc::MsdResult r = gc::compute_msd(d, w.exact, o, gc::MsdOptions{});
+      ASSERT_TRUE(r.available);
+      for (const gc::MsdAxis& ax : r.axes) {
+        const double zs = (ax.diffusion.value - spec.D[ax.axis]) / ax.diffusion.error;
+        rms[u] += zs * zs;
+        n += u;
+      }
+      if (seed == 1) {
+        EXPECT_EQ(gc::to_table(r, "msd").text.count("bootstrap_note"), u == 0 ? 1u : 0u);
+      }
     }
   }
-  double rms = 0;
-  for (double v : z) rms += v * v;
-  rms = std::sqrt(rms / z.size());
-  for (int a = 0; a < 3; ++a) {
-    double m = 0, s = 0;
-    for (double v : fits[a]) m += v / seeds;
-    for (double v : fits[a]) s += (v - m) * (v - m) / (seeds - 1);
-    std::printf("    %c: mean D %.5f (true %.4f), scatter %.2e, mean reported error %.2e, ratio %.2f\n", "xyz"[a], m,
-                spec.D[a], std::sqrt(s), mean_err[a], std::sqrt(s) / mean_err[a]);
-    // Per axis, 10 seeds: the sample scatter / error ratio has ~25 % spread; allow 0.4 .. 2.2.
-    EXPECT_GT(std::sqrt(s) / mean_err[a], 0.4);
-    EXPECT_LT(std::sqrt(s) / mean_err[a], 2.2);
-  }
-  std::printf("    rms of (D_fit - D)/error over %zu fits: %.2f\n", z.size(), rms);
-  // 30 z-scores: the rms of honest ones is 1 within ~15 %.
-  EXPECT_GT(rms, 0.6);
-  EXPECT_LT(rms, 1.5);
+  rms[0] = std::sqrt(rms[0] / n);
+  rms[1] = std::sqrt(rms[1] / n);
+  std::printf("    rms of (D_fit - D)/error over %d fits: time blocks %.2f, particle groups %.2f\n", n,
+              rms[0], rms[1]);
+  EXPECT_GT(rms[0], 1.5);
+  // 100 seeds gave 1.11 for particle groups (scatter / error 1.06, 1.11, 0.89 in x, y, z) and 5.6 for time
+  // blocks.
+  EXPECT_GT(rms[1], 0.7);
+  EXPECT_LT(rms[1], 1.45);
 }
 
 TEST(Diffusion, SmallContinuingRegionBiasesMobileParticlesLow) {
   // Half the particles slow (D = 0.002), half mobile (D = 0.05), spread uniformly in z. Pairs start in R_s
-  // (5 < z < 15). With R_c = R_s the mobile particles that move out are lost and Var(dz) comes out low; with a
-  // large R_c all pairs count and Var = (D_slow + D_fast) t.
+  // (5 < z < 15). With R_c = R_s the mobile particles that move out are lost and Var(dz) comes out low; with
+  // a large R_c all pairs count and Var = (D_slow + D_fast) t.
   WalkSpec spec;
   spec.particles = 600;
   spec.frames = 1000;
@@ -639,16 +706,20 @@ TEST(Diffusion, SmallContinuingRegionBiasesMobileParticlesLow) {
   large.continuing = box({-kInf, kInf}, {-kInf, kInf}, {-40, 60});
   gc::MsdOptions mo;
   mo.fit_from = 2;
-  const gc::MsdResult rs = gc::compute_msd(d, w.exact, small, mo), rl = gc::compute_msd(d, w.exact, large, mo);
+  const gc::MsdResult rs = gc::compute_msd(d, w.exact, small, mo),
+                      rl = gc::compute_msd(d, w.exact, large, mo);
   ASSERT_TRUE(rs.available && rl.available);
   const double expected = 0.002 + 0.05;  // D of the mixture: Var = 2 <D> t, <D> = (D_slow + D_fast) / 2
   const gc::MsdAxis &zs = rs.axes[2], &zl = rl.axes[2];
   const std::size_t last = rl.lag.size() - 1;
-  std::printf("    Var_z(10 d): R_c = R_s %.3f +- %.3f, large R_c %.3f +- %.3f, expected %.3f; D_z %.4f vs %.4f +- %.4f\n",
-              zs.var[last], zs.var_err[last], zl.var[last], zl.var_err[last], expected * rl.lag[last],
-              zs.diffusion.value, zl.diffusion.value, zl.diffusion.error);
+  std::printf(
+      "    Var_z(10 d): R_c = R_s %.3f +- %.3f, large R_c %.3f +- %.3f, expected %.3f; D_z %.4f vs %.4f +- "
+      "%.4f\n",
+      zs.var[last], zs.var_err[last], zl.var[last], zl.var_err[last], expected * rl.lag[last],
+      zs.diffusion.value, zl.diffusion.value, zl.diffusion.error);
   EXPECT_LT(zs.var[last], 0.85 * expected * rl.lag[last]);
-  EXPECT_LT(std::abs(zl.var[last] - expected * rl.lag[last]), 3 * zl.var_err[last] + 0.01 * expected * rl.lag[last]);
+  EXPECT_LT(std::abs(zl.var[last] - expected * rl.lag[last]),
+            3 * zl.var_err[last] + 0.01 * expected * rl.lag[last]);
   EXPECT_LT(std::abs(zl.diffusion.value - expected / 2), 3 * zl.diffusion.error);
   EXPECT_LT(zs.diffusion.value, expected / 2 - 3 * zl.diffusion.error);
   EXPECT_LT(rs.count[last], 0.9 * rl.count[last]);  // pairs lost with the particles that left
@@ -693,17 +764,19 @@ TEST(DisplacementPdf, GaussianWalkIsGaussianWithVariance2Dt) {
         chi2 += zscore * zscore;
         ++used;
       }
-      std::printf("    drop %g d, %c: var %.4f +- %.4f (2Dt = %.4f), integral %.5f, chi2/bins = %.2f over %d bins\n",
-                  p.drop_requested, "xyz"[ax.axis], ax.variance.value, ax.variance.error, var, integral, chi2 / used,
-                  used);
+      std::printf(
+          "    drop %g d, %c: var %.4f +- %.4f (2Dt = %.4f), integral %.5f, chi2/bins = %.2f over %d bins\n",
+          p.drop_requested, "xyz"[ax.axis], ax.variance.value, ax.variance.error, var, integral, chi2 / used,
+          used);
       EXPECT_NEAR(integral, 1.0, 1e-3);  // range +-5 sigma: the tails hold ~6e-7
-      EXPECT_LT(chi2 / used, 2.0);       // errors honest bin by bin (bins are correlated, so not a strict chi2)
+      EXPECT_LT(chi2 / used, 2.0);  // errors honest bin by bin (bins are correlated, so not a strict chi2)
       EXPECT_GT(chi2 / used, 0.3);
     }
     const granflow::schema::StatsTable t = gc::to_table(p, "inputs/synthetic/pdf/drop_1");
-    EXPECT_NE(t.find("pdf_x"), nullptr);
-    EXPECT_EQ(t.find("pdf_y"), nullptr);  // y not measured: left out, and said why
-    EXPECT_EQ(t.find("pdf_z_err")->unit, "1/d");
+    EXPECT_NE(t.find("px"), nullptr);
+    EXPECT_EQ(t.find("py"), nullptr);  // y not measured: left out, and said why
+    EXPECT_EQ(t.find("pz_err")->unit, "1/d");
+    EXPECT_EQ(t.numbers.at("drop"), p.drop);
     EXPECT_EQ(t.text.count("unavailable_axes"), 1u);
   }
 }
@@ -712,7 +785,8 @@ TEST(DisplacementPdf, GaussianWalkIsGaussianWithVariance2Dt) {
 // Velocity autocorrelation of Ornstein-Uhlenbeck velocities
 
 TEST(Autocorrelation, OrnsteinUhlenbeckMatchesAveragedAnalyticResult) {
-  // Paper-like sampling: 0.01 d of drop per frame, velocities on 10 frames (0.1 d), correlation time 20 frames.
+  // Paper-like sampling: 0.01 d of drop per frame, velocities on 10 frames (0.1 d), correlation time 20
+  // frames.
   const double dt = 1, T = 20, s = 0.03, V = -0.01;
   const gc::Dataset d = ou_dataset(400, 2000, dt, T, s, V, 21);
   gc::EnsembleOptions o;  // everywhere
@@ -731,7 +805,8 @@ TEST(Autocorrelation, OrnsteinUhlenbeckMatchesAveragedAnalyticResult) {
       const double expect = ou_averaged_r(r.lag[m], h, T);
       const double zscore = (ax.r[m] - expect) / ax.r_err[m];
       worst = std::max(worst, std::abs(zscore));
-      EXPECT_LT(std::abs(zscore), 4.0) << "xyz"[ax.axis] << " lag " << m << ": " << ax.r[m] << " vs " << expect;
+      EXPECT_LT(std::abs(zscore), 4.0)
+          << "xyz"[ax.axis] << " lag " << m << ": " << ax.r[m] << " vs " << expect;
     }
     // The same estimator on the analytic curve (same lags, same range) is the expected lambda; it differs
     // from T |V| because averaging over h lowers r below exp(-t/T).
@@ -741,17 +816,20 @@ TEST(Autocorrelation, OrnsteinUhlenbeckMatchesAveragedAnalyticResult) {
       sdd += r.drop[m] * r.drop[m];
     }
     const double lambda = -sdd / sdl;
-    std::printf("    %c: worst |z| %.2f; lambda = %.4f +- %.4f d (estimator on the analytic curve %.4f, T|V| = %.3f),"
-                " %zu lags fitted\n",
-                "xyz"[ax.axis], worst, ax.length.value, ax.length.error, lambda, T * std::abs(V), ax.fit_lags);
+    std::printf(
+        "    %c: worst |z| %.2f; lambda = %.4f +- %.4f d (estimator on the analytic curve %.4f, T|V| = %.3f),"
+        " %zu lags fitted\n",
+        "xyz"[ax.axis], worst, ax.length.value, ax.length.error, lambda, T * std::abs(V), ax.fit_lags);
     EXPECT_LT(std::abs(ax.length.value - lambda), 3 * ax.length.error);
     EXPECT_NEAR(ax.length_tau.value, ax.length.value / std::abs(r.info.mean_velocity.value), 1e-9);
   }
   const granflow::schema::StatsTable t = gc::to_table(r, "inputs/synthetic/autocorrelation/layer_3");
-  for (const char* c : {"lag", "drop", "count", "cx", "cx_err", "cz", "cz_err"}) EXPECT_NE(t.find(c), nullptr) << c;
+  for (const char* c : {"lag", "drop", "count", "cx", "cx_err", "cz", "cz_err"})
+    EXPECT_NE(t.find(c), nullptr) << c;
   EXPECT_EQ(t.find("cy"), nullptr);
   EXPECT_EQ(t.text.count("unavailable_axes"), 1u);
-  EXPECT_TRUE(std::isfinite(t.numbers.at("lambda_x_err")));
+  EXPECT_TRUE(std::isfinite(t.numbers.at("decay_x_err")));
+  EXPECT_EQ(t.numbers.at("decay_z"), r.axes[1].length.value);
 }
 
 TEST(Autocorrelation, OneFrameVelocitiesDecayAsExpMinusTOverT) {
@@ -761,11 +839,12 @@ TEST(Autocorrelation, OneFrameVelocitiesDecayAsExpMinusTOverT) {
   gc::AutocorrelationOptions ao;
   ao.scale_frames = 1;
   ao.max_drop = 2.5;
-  const gc::AutocorrelationResult r = gc::compute_autocorrelation(d, gc::MeanFlow{}, gc::EnsembleOptions{}, ao);
+  const gc::AutocorrelationResult r =
+      gc::compute_autocorrelation(d, gc::MeanFlow{}, gc::EnsembleOptions{}, ao);
   ASSERT_TRUE(r.available);
   for (const gc::AutocorrelationAxis& ax : r.axes) {
-    std::printf("    %c: lambda_tau = %.2f +- %.2f tau (T = %g), fitted to r = 0.2 at %.2f d\n", "xyz"[ax.axis],
-                ax.length_tau.value, ax.length_tau.error, T, ax.fit_to_drop);
+    std::printf("    %c: lambda_tau = %.2f +- %.2f tau (T = %g), fitted to r = 0.2 at %.2f d\n",
+                "xyz"[ax.axis], ax.length_tau.value, ax.length_tau.error, T, ax.fit_to_drop);
     EXPECT_LT(std::abs(ax.length_tau.value - T), 3 * ax.length_tau.error + 0.005 * T);
     EXPECT_LT(ax.length_tau.error, 0.1 * T);
     EXPECT_NEAR(ax.fit_to_drop, T * std::log(1 / 0.2) * std::abs(V), 0.3);
@@ -792,7 +871,8 @@ TEST(Ensemble, ImpossibleStatisticsAreUnavailableTables) {
   EXPECT_TRUE(t.columns.empty());
   // No V given and none measurable in R_s: the drop is undefined.
   o.mean_velocity = std::nan("");
-  const gc::AutocorrelationResult acf = gc::compute_autocorrelation(d, w.exact, o, gc::AutocorrelationOptions{});
+  const gc::AutocorrelationResult acf =
+      gc::compute_autocorrelation(d, w.exact, o, gc::AutocorrelationOptions{});
   EXPECT_FALSE(acf.available);
   EXPECT_NE(acf.unavailable_reason.find("mean velocity"), std::string::npos) << acf.unavailable_reason;
   // A drop longer than the window.

@@ -72,6 +72,11 @@ struct CompareConfig {
   int velocity_frames = 10;                        // autocorrelation: velocities over this many frames
   double autocorrelation_max_drop = 3;             // d
   int max_gap = 0;                                 // frames a trajectory may miss and continue
+  // Resampling unit of PDFs, MSD and autocorrelations: "time" (blocks of the pair's start time), "particle"
+  // (groups of particles), or "auto": particles when the longest lag exceeds a quarter of a time block (a
+  // pair then spans several blocks, which are no longer independent, and time blocks underestimate the
+  // error).
+  std::string ensemble_bootstrap = "auto";
 
   // Which statistics to compute (leave out what a scene does not need); all by default.
   bool profiles = true, background = true, spectra = true, strips = true, top_surface = true;

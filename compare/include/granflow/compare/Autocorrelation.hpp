@@ -43,7 +43,7 @@ struct AutocorrelationOptions {
 };
 
 // Sums per lag m = 0..max_lag and block: [n, then per measured axis (S_i, S_f, S_ii, S_ff, S_if)], index
-// m * width + q.
+// m * width + q. Keeps a pointer to the ensemble, which must outlive it.
 class AutocorrelationSums {
  public:
   AutocorrelationSums(const Ensemble& ensemble, int scale_frames, std::size_t max_lag);
@@ -97,11 +97,13 @@ struct AutocorrelationResult {
   double runs = 0;
 };
 
-AutocorrelationResult autocorrelation_result(const AutocorrelationSums& sums, const AutocorrelationOptions& options);
+AutocorrelationResult autocorrelation_result(const AutocorrelationSums& sums,
+                                             const AutocorrelationOptions& options);
 AutocorrelationResult compute_autocorrelation(const Dataset& data, const MeanFlow& flow,
-                                              const EnsembleOptions& ensemble, const AutocorrelationOptions& options);
-// Columns lag (tau), drop (d), count, c<axis>, c<axis>_err (1); numbers lambda_<axis> (d), lambda_tau_<axis>
-// (tau), each with _err.
+                                              const EnsembleOptions& ensemble,
+                                              const AutocorrelationOptions& options);
+// Columns (data-schemas/stats.md "autocorrelation") lag (tau), drop (d), count, c<axis>, c<axis>_err (1);
+// numbers decay_<axis> (lambda, d of drop), decay_tau_<axis> (tau), each with _err; text velocity_scale.
 schema::StatsTable to_table(const AutocorrelationResult& acf, const std::string& path);
 
 }  // namespace granflow::compare

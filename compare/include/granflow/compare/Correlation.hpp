@@ -1,5 +1,6 @@
 // Cross-correlation of real sequences by FFT: the kernel that makes mean squared displacements and velocity
-// autocorrelations O(T log T) per trajectory instead of O(T^2) (paper section V; compare/README.md).
+// autocorrelations O(T log T) per trajectory instead of O(T^2) (paper section V; Msd.hpp,
+// Autocorrelation.hpp).
 //
 //   corr(u, v)(m) = sum_i u_i v_{i+m},   m = 0..max_lag,
 //
@@ -17,7 +18,8 @@
 namespace granflow::compare {
 
 // The O(len(u) * max_lag) reference.
-std::vector<double> correlate_direct(std::span<const double> u, std::span<const double> v, std::size_t max_lag);
+std::vector<double> correlate_direct(std::span<const double> u, std::span<const double> v,
+                                     std::size_t max_lag);
 
 // By FFT (one FftCorrelator per call; use the class to reuse spectra across many correlations).
 std::vector<double> correlate(std::span<const double> u, std::span<const double> v, std::size_t max_lag);
@@ -40,8 +42,8 @@ class FftCorrelator {
   // v_length and lags 0..max_lag (N = fft_size(max(u_length + max_lag, v_length))), with room for `spectra`
   // spectra. Keeps allocations between calls.
   void prepare(std::size_t u_length, std::size_t v_length, std::size_t max_lag, int spectra);
-  std::size_t size() const { return n_; }             // N
-  std::size_t bins() const { return n_ / 2 + 1; }     // complex values of a spectrum
+  std::size_t size() const { return n_; }          // N
+  std::size_t bins() const { return n_ / 2 + 1; }  // complex values of a spectrum
   std::size_t max_lag() const { return max_lag_; }
 
   // Spectrum `slot` = DFT of x[0..n) zero padded to N (n <= N).
@@ -56,7 +58,7 @@ class FftCorrelator {
   std::size_t n_ = 0, max_lag_ = 0, stride_ = 0;
   std::size_t capacity_n_ = 0;
   int capacity_spectra_ = 0;
-  double* real_ = nullptr;                  // [capacity_n_] (fftw_malloc)
+  double* real_ = nullptr;                   // [capacity_n_] (fftw_malloc)
   std::complex<double>* spectra_ = nullptr;  // [capacity_spectra_ * stride_] (fftw_malloc)
   std::complex<double>* product_ = nullptr;  // [stride_] (fftw_malloc)
   const void* plans_ = nullptr;              // the cached FFTW plans of size n_

@@ -16,8 +16,10 @@ namespace granflow::compare {
 
 struct LayerFitOptions {
   int count = 4;  // layers sought (ignored when guesses are given)
-  // Initial positions of the peaks, d; empty = found automatically: maxima of n(y) (smoothed over +-0.04 d)
-  // that are the highest point within +-min_separation/2, beyond `search_from`, in increasing y.
+  // Initial positions of the peaks, d; empty = found automatically: maxima of n(y) smoothed by a Gaussian of
+  // 0.04 d that are the highest point within +-min_separation/2, beyond `search_from`, and rise above the
+  // lowest smoothed value on each side within +-min_separation by > 5 % and > 4 standard errors; the first
+  // `count` in increasing y.
   std::vector<double> guesses;
   // Peaks are sought at y > search_from; NaN = automatic: the frozen centres' mean y + 0.5 d when the profile
   // counted frozen particles (skips the wall peak at 0.5 d), else the start of the profile.
@@ -40,8 +42,8 @@ struct FittedLayer {
 struct LayerFit {
   bool available = true;
   std::string unavailable_reason;
-  std::vector<FittedLayer>
-      layers;                // those found, in increasing y (fewer than asked when n(y) has fewer peaks)
+  // Those found, in increasing y (fewer than asked when n(y) has fewer peaks).
+  std::vector<FittedLayer> layers;
   Estimate separation;       // (y_N - y_1) / (N - 1), the mean of successive separations, d
   bool baseline = false;     // fitted with a constant baseline
   std::string method, note;  // note: why fewer layers than asked were found ("" otherwise)

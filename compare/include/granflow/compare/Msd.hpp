@@ -1,21 +1,23 @@
 // Mean squared displacement Var(dx) versus lag and the diffusion constants (paper section V A, Figs. 13, 14).
 //
-// For each lag m (slots; t = m dt tau, drop |V| t d) and measured axis, over the R_s/R_c pairs of the ensemble
-// (Ensemble.hpp):  Var(dx)(m) = S2/n - (S1/n)^2,  n = number of pairs, S1 = sum dx, S2 = sum dx^2, d^2.
+// For each lag m (slots; t = m dt tau, drop |V| t d) and measured axis, over the R_s/R_c pairs of the
+// ensemble (Ensemble.hpp):  Var(dx)(m) = S2/n - (S1/n)^2,  n = number of pairs, S1 = sum dx, S2 = sum dx^2,
+// d^2.
 //
-// The sums by FFT, O(L log L) per run of L samples (instead of O(L M) for M lags): with presence p_k (a sample
-// at slot k), start weight w_k (a sample in R_s), T_k the sample's time, Y_k = x_k - C_k (position less the
-// cumulative temporal background) and s_k = spatial field at x_k, a pair's displacement is
+// The sums by FFT, O(L log L) per run of L samples (instead of O(L M) for M lags): with presence p_k (a
+// sample at slot k), start weight w_k (a sample in R_s), T_k the sample's time, Y_k = x_k - C_k (position
+// less the cumulative temporal background) and s_k = spatial field at x_k, a pair's displacement is
 //   dx = Y_f - Y_i - s_i (T_f - T_i) = Y_f - A_i - s_i T_f,   A_i = Y_i - s_i T_i,
 // so that, with corr(u, v)(m) = sum_i u_i v_{i+m} (Correlation.hpp),
 //   n  = corr(w, p)
 //   S1 = corr(w, pY) - corr(wA, p) - corr(ws, pT)
-//   S2 = corr(w, pY^2) + corr(wA^2, p) + corr(ws^2, pT^2) - 2 corr(wA, pY) - 2 corr(ws, pYT) + 2 corr(wsA, pT)
+//   S2 = corr(w, pY^2) + corr(wA^2, p) + corr(ws^2, pT^2) - 2 corr(wA, pY) - 2 corr(ws, pYT) + 2 corr(wsA,
+//   pT)
 // (the s terms only with a spatial field). Using the actual frame times T keeps this exact for slightly
-// irregular frames. Per run, Y and s are shifted by constants (Y - s_bar T, s - s_bar; dx is unchanged) so the
-// expanded squares lose no precision. The block bootstrap credits a pair to the block of its start time: each
-// run's start weights are split by block, and the block's correlations are taken over its own window (starts in
-// [lo, hi), ends in [lo, hi + M)), so a run costs ~ sum over its blocks of (L_b + M) log(L_b + M).
+// irregular frames. Per run, Y and s are shifted by constants (Y - s_bar T, s - s_bar; dx is unchanged) so
+// the expanded squares lose no precision. The block bootstrap credits a pair to the block of its start time:
+// each run's start weights are split by block, and the block's correlations are taken over its own window
+// (starts in [lo, hi), ends in [lo, hi + M)), so a run costs ~ sum over its blocks of (L_b + M) log(L_b + M).
 //
 // Diffusion constant: least squares Var = 2 D t + c over the lags whose drop lies in [fit_from, fit_to] (the
 // diffusive part; the paper's super- to normal-diffusive crossover is at ~1 d), D in d^2/tau, and D/|V| in d
@@ -48,6 +50,7 @@ struct MsdOptions {
 };
 
 // The sums per lag m = 1..max_lag and block: [n, then per measured axis (S1, S2)], index (m - 1) * width + q.
+// Keeps a pointer to the ensemble, which must outlive it.
 class MsdSums {
  public:
   MsdSums(const Ensemble& ensemble, std::size_t max_lag);
@@ -77,22 +80,22 @@ class MsdSums {
 std::size_t msd_max_lag(const Ensemble& ensemble, const MsdOptions& options);
 
 struct MsdAxis {
-  int axis = 0;                           // 0 x, 1 y, 2 z
-  std::vector<double> var, var_err;       // [lags] d^2
-  std::vector<double> alpha, alpha_err;   // [table rows] dlog Var / dlog t
-  Estimate diffusion;                     // D, d^2/tau
-  Estimate offset;                        // c, d^2
-  Estimate diffusion_per_drop;            // D / |V|, d
-  Estimate crossover_drop;                // d (NaN when alpha never falls below the threshold)
+  int axis = 0;                          // 0 x, 1 y, 2 z
+  std::vector<double> var, var_err;      // [lags] d^2
+  std::vector<double> alpha, alpha_err;  // [table rows] dlog Var / dlog t
+  Estimate diffusion;                    // D, d^2/tau
+  Estimate offset;                       // c, d^2
+  Estimate diffusion_per_drop;           // D / |V|, d
+  Estimate crossover_drop;               // d (NaN when alpha never falls below the threshold)
 };
 
 struct MsdResult {
   EnsembleInfo info;
   bool available = true;
   std::string unavailable_reason;
-  std::vector<double> lag;    // [lags] tau: m dt, m = 1..M
-  std::vector<double> drop;   // [lags] d: |V| m dt
-  std::vector<double> count;  // [lags] pairs
+  std::vector<double> lag;              // [lags] tau: m dt, m = 1..M
+  std::vector<double> drop;             // [lags] d: |V| m dt
+  std::vector<double> count;            // [lags] pairs
   std::vector<std::size_t> table_rows;  // indices into lag: the log-spaced subset written to the table
   std::vector<MsdAxis> axes;            // measured axes
   double fit_from = 0, fit_to = 0;      // d, the drops actually fitted
@@ -107,7 +110,8 @@ MsdResult msd_result(const MsdSums& sums, const MsdOptions& options);
 MsdResult compute_msd(const Dataset& data, const MeanFlow& flow, const EnsembleOptions& ensemble,
                       const MsdOptions& options);
 // Columns lag (tau), drop (d), count, var_<axis>, var_<axis>_err (d^2), alpha_<axis>, alpha_<axis>_err;
-// numbers D_<axis> (d^2/tau), D_per_drop_<axis> (d), crossover_drop_<axis> (d), each with _err.
+// numbers D_<axis> (d^2/tau), offset_<axis> (d^2), D_per_drop_<axis> (d), crossover_drop_<axis> (d), each
+// with _err (data-schemas/stats.md "msd"; the layers table's Dx comes from MsdAxis::diffusion).
 schema::StatsTable to_table(const MsdResult& msd, const std::string& path);
 
 }  // namespace granflow::compare

@@ -103,8 +103,8 @@ struct DensityProfile {
   double volume = 0;           // volume of one bin, bin * Lx * Lz, d^3 (Lz = sheet thickness for an xy sheet)
   int frames = 0;
   bool spatial_blocks = false;  // bootstrap over strips of the region instead of time blocks
-  double frozen_y =
-      std::numeric_limits<double>::quiet_NaN();  // mean y of the frozen centres counted: the wall peak
+  // Mean y of the frozen centres counted (the wall peak; NaN when none was counted), d.
+  double frozen_y = std::numeric_limits<double>::quiet_NaN();
   std::string region, method;
   int blocks = 0;
   // The additive sums behind the profile, for statistics derived from it (layer fits refit inside the

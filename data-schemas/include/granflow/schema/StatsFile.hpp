@@ -25,10 +25,11 @@ struct StatsTable {
   std::string path;
   std::string description;  // one sentence: what it is, from which rows, how the error is estimated
   bool available = true;
-  std::string unavailable_reason;  // when !available, e.g. "the file measures x,z only (laser sheet at y = 3.5 d)"
+  std::string
+      unavailable_reason;  // when !available, e.g. "the file measures x,z only (laser sheet at y = 3.5 d)"
   std::vector<StatsColumn> columns;
-  std::map<std::string, std::string> text;    // string attributes (method, region, normalisation, ...)
-  std::map<std::string, double> numbers;      // numeric attributes (bin width, blocks, fitted parameters, ...)
+  std::map<std::string, std::string> text;  // string attributes (method, region, normalisation, ...)
+  std::map<std::string, double> numbers;    // numeric attributes (bin width, blocks, fitted parameters, ...)
 
   StatsColumn& add(std::string name, std::string unit, std::vector<double> values = {});
   const StatsColumn* find(const std::string& name) const;
@@ -45,7 +46,7 @@ struct StatsMetadata {
 };
 
 // Writes <path>.partial and renames it to <path> on finish(); an unfinished writer removes its .partial.
-// Throws InputError (path not writable, two tables at one path, unequal column lengths, a NaN unit string)
+// Throws InputError (path not writable, two tables at one path, unequal column lengths, an empty unit)
 // or RuntimeFailure (HDF5 write errors).
 class StatsWriter {
  public:
