@@ -361,6 +361,12 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
           }
           AutocorrelationOptions ao;
           ao.scale_frames = config.velocity_frames;
+          if (ao.scale_frames <= 0) {
+            const double per_frame = ensemble.drop_per_frame();
+            ao.scale_frames =
+                per_frame > 0 ? std::max(1, static_cast<int>(std::lround(config.velocity_drop / per_frame)))
+                              : 1;
+          }
           ao.max_drop = config.autocorrelation_max_drop;
           AutocorrelationSums acs(ensemble, ao.scale_frames, autocorrelation_max_lag(ensemble, ao));
           for (const auto& r : runs) acs.add(r);

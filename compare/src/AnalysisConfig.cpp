@@ -226,7 +226,9 @@ CompareConfig parse_compare_config(const std::string& yaml_text, const std::stri
     c.pdf_bin = positive(f, "pdf_bin", c.pdf_bin, "a bin width > 0 in d");
     c.msd_max_drop = positive(f, "msd_max_drop", c.msd_max_drop, "a drop > 0 in d");
     c.diffusion_from = positive(f, "diffusion_from", c.diffusion_from, "a drop > 0 in d");
-    c.velocity_frames = positive_int(f, "velocity_frames", c.velocity_frames, "frames >= 1 (paper: 10)");
+    c.velocity_drop = positive(f, "velocity_drop", c.velocity_drop, "a drop > 0 in d (paper: 0.1)");
+    c.velocity_frames =
+        positive_int(f, "velocity_frames", c.velocity_frames, "frames >= 1, or 0 to use velocity_drop", 0);
     c.autocorrelation_max_drop =
         positive(f, "autocorrelation_max_drop", c.autocorrelation_max_drop, "a drop > 0 in d");
     c.max_gap = positive_int(f, "max_gap", c.max_gap, "frames >= 0", 0);
@@ -267,10 +269,11 @@ std::string CompareConfig::describe() const {
   o << fmt::format(
       "fluctuations: {{enabled: {}, mean_flow: {}, box: [{}, {}], pdf_drops: {}, pdf_bin: {}, msd_max_drop: "
       "{}, "
-      "diffusion_from: {}, velocity_frames: {}, autocorrelation_max_drop: {}, max_gap: {}, bootstrap: {}}}\n",
+      "diffusion_from: {}, velocity_drop: {}, velocity_frames: {}, autocorrelation_max_drop: {}, max_gap: "
+      "{}, bootstrap: {}}}\n",
       fluctuations, kind_name(mean_flow), num(box_x), num(box_z), list(pdf_drops), num(pdf_bin),
-      num(msd_max_drop), num(diffusion_from), velocity_frames, num(autocorrelation_max_drop), max_gap,
-      ensemble_bootstrap);
+      num(msd_max_drop), num(diffusion_from), num(velocity_drop), velocity_frames,
+      num(autocorrelation_max_drop), max_gap, ensemble_bootstrap);
   return o.str();
 }
 

@@ -12,4 +12,4 @@ density: {range: [0, 8]}
 profiles: {bulk: [3, 6]}
 background: {strip_range: [0, 20], strip_width: 4, strip_z: [3, 17]}
 fluctuations: {pdf_drops: [0.2, 0.5], msd_max_drop: 1.5, diffusion_from: 0.4, autocorrelation_max_drop: 0.8,
-               velocity_frames: 2}
+               velocity_drop: 0.1}

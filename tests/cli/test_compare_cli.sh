@@ -82,7 +82,7 @@ layers: {positions: [1.65, 2.75, 3.85]}
 density: {range: [0, 6]}
 profiles: {bulk: [3, 5]}
 background: {strip_range: [0, 16], strip_width: 4, strip_z: [2, 10], strip_layer: 2}
-fluctuations: {pdf_drops: [0.1, 0.3], msd_max_drop: 0.5, diffusion_from: 0.1, autocorrelation_max_drop: 0.3, velocity_frames: 2}
+fluctuations: {pdf_drops: [0.1, 0.3], msd_max_drop: 0.5, diffusion_from: 0.1, autocorrelation_max_drop: 0.3, velocity_drop: 0.1}
 D
 expect 0 "wrote out/stats.h5 \(.* tables, 2 inputs\)" -- "$G" compare sim.h5 r/truth.h5 -l model -l sheet -c cfg.yaml -o out
 check "compare wrote stats.h5 and compare.yaml, no .partial" -- \

@@ -179,7 +179,8 @@ TEST(CompareConfig, DefaultsAreThePapersAndDescribeRoundTrips) {
   EXPECT_EQ(c.layers, (std::vector<double>{1.41, 2.30, 3.18, 4.03}));
   EXPECT_EQ(c.layer_half_width, 0.3);
   EXPECT_EQ(c.density_bin, 0.02);
-  EXPECT_EQ(c.velocity_frames, 10);
+  EXPECT_EQ(c.velocity_drop, 0.1);
+  EXPECT_EQ(c.velocity_frames, 0);
   EXPECT_EQ(c.pdf_drops, (std::vector<double>{1, 8}));
   EXPECT_EQ(c.box_x, 5);
   EXPECT_EQ(c.box_z, 3);

@@ -69,9 +69,13 @@ struct CompareConfig {
   double pdf_bin = 0.05;                           // d
   double msd_max_drop = 10;                        // d
   double diffusion_from = 2;                       // d: the diffusive part starts here
-  int velocity_frames = 10;                        // autocorrelation: velocities over this many frames
-  double autocorrelation_max_drop = 3;             // d
-  int max_gap = 0;                                 // frames a trajectory may miss and continue
+  // Autocorrelation velocities are displacements over `velocity_drop` of mean drop (paper: 0.1 d, ten frames
+  // of 0.01 d), i.e. over round(velocity_drop / (|V| dt)) frames of each input (at least 1), so inputs with
+  // different frame rates use the same physical scale; `velocity_frames` > 0 fixes the frame count instead.
+  double velocity_drop = 0.1;  // d
+  int velocity_frames = 0;
+  double autocorrelation_max_drop = 3;  // d
+  int max_gap = 0;                      // frames a trajectory may miss and continue
   // Resampling unit of PDFs, MSD and autocorrelations: "time" (blocks of the pair's start time), "particle"
   // (groups of particles), or "auto": particles when the longest lag exceeds a quarter of a time block (a
   // pair then spans several blocks, which are no longer independent, and time blocks underestimate the
