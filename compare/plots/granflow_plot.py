@@ -870,6 +870,22 @@ def layer_cell(inp, column, layer):
     return None
 
 
+def position_cell(inp, layer):
+    """The fitted layer position; else the centre the layer used (configured, or fitted to another input),
+    marked as not fitted to this input."""
+    c = layer_cell(inp, "y", layer)
+    if c is not None:
+        return c
+    t = inp.table("layers")
+    if t is None or not t.has("centre"):
+        return None
+    rows = t.col("layer").astype(int) if t.has("layer") else np.arange(1, t.col("centre").size + 1)
+    hit = np.nonzero(rows == layer)[0]
+    if not hit.size or not math.isfinite(float(t.col("centre")[hit[0]])):
+        return None
+    return Cell(note=f"({float(t.col('centre')[hit[0]]):.2f} d used, not fitted here)")
+
+
 def ratio_cell(inp, layer):
     """v_i / v_4 with first-order error propagation as if the two errors were independent."""
     a, b = layer_cell(inp, "vx", layer), layer_cell(inp, "vx", 4)
@@ -954,7 +970,7 @@ def headline_rows(inputs):
 
     for i in range(1, 5):
         add(f"layer {i} position y_{i}", f"{PAPER_LAYERS_FLOWING[i - 1]:.2f} d (flowing); "
-            f"{PAPER_LAYERS_STATIC[i - 1]:.2f} d (static)", [layer_cell(x, "y", i) for x in inputs])
+            f"{PAPER_LAYERS_STATIC[i - 1]:.2f} d (static)", [position_cell(x, i) for x in inputs])
     for i in range(1, 5):
         add(f"layer {i} mean velocity v_x", f"{PAPER_LAYER_VELOCITIES[i - 1]:.4f} d/τ",
             [layer_cell(x, "vx", i) for x in inputs])
