@@ -247,7 +247,9 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
       }
       if (data.measured[1] && data.measured[0]) {
         ShearOptions so;
-        so.method = config.shear_method == "polynomial" ? ShearMethod::Polynomial : ShearMethod::LocalLinear;
+        so.method = config.shear_method == "polynomial" ? ShearMethod::Polynomial
+                    : config.shear_method == "local"    ? ShearMethod::LocalLinear
+                                                        : ShearMethod::Auto;
         so.region = config.profile_region;
         so.half_range = config.shear_half_range;
         so.order = config.polynomial_degree;

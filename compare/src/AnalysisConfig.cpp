@@ -172,7 +172,7 @@ CompareConfig parse_compare_config(const std::string& yaml_text, const std::stri
   }
   if (m.has("shear")) {
     YamlMap s = m.child("shear");
-    c.shear_method = choice(s, "method", c.shear_method, {"local", "polynomial"});
+    c.shear_method = choice(s, "method", c.shear_method, {"auto", "local", "polynomial"});
     c.shear_half_range = positive(s, "half_range", c.shear_half_range, "a half range > 0 in d (paper: 1)");
     c.polynomial_degree = positive_int(s, "degree", c.polynomial_degree, "a degree >= 1 (paper: 8)");
     s.finish();

@@ -46,7 +46,8 @@ struct CompareConfig {
   Interval density_range{0, 6};
   std::string weighting = "auto";  // auto (volume when diameters differ) | number | volume
   // Shear rate per layer: local linear regression over y +- 1 d (simulation), or an 8th-order polynomial.
-  std::string shear_method = "local";  // local | polynomial
+  // auto: local for simulations, polynomial for experiments and renders (paper V A: sparse measured profiles)
+  std::string shear_method = "auto";  // auto | local | polynomial
   double shear_half_range = 1.0;
   int polynomial_degree = 8;
 
