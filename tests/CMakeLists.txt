@@ -30,6 +30,7 @@ granflow_compare_gtest(test_compare_profiles validation validation/test_compare_
 granflow_compare_gtest(test_compare_background validation validation/test_compare_background.cpp)
 granflow_compare_gtest(test_compare_diffusion validation validation/test_compare_diffusion.cpp)
 granflow_compare_gtest(test_stats_file unit unit/test_stats_file.cpp)
+granflow_compare_gtest(test_compare_pipeline validation validation/test_compare_pipeline.cpp)
 
 granflow_gtest(test_trajectory_roundtrip unit unit/test_trajectory_roundtrip.cpp)
 granflow_gtest(test_trajectory_corruption unit unit/test_trajectory_corruption.cpp)
