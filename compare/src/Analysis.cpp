@@ -135,6 +135,29 @@ schema::StatsTable layers_table(const Dataset& d, const std::vector<LayerRow>& r
   return t;
 }
 
+// The rows the statistics can use: the bounding box of their regions, 1 d wider (a displacement's midpoint
+// inside a region may have an end just outside), or everything for the top surface.
+Region load_region(const CompareConfig& c, bool simulation) {
+  if (!c.load_auto) return c.load_region;
+  if (c.top_surface && simulation) return {};
+  Region strips = CompareConfig::make_region(c.strip_range, {}, c.strip_z);
+  std::vector<const Region*> used;
+  if (c.profiles) used.push_back(&c.profile_region);
+  used.push_back(&c.region);
+  if (c.fluctuations) used.push_back(&c.continuing);
+  if (c.strips && c.background) used.push_back(&strips);
+  Region box;
+  for (int a = 0; a < 3; ++a) {
+    double lo = std::numeric_limits<double>::infinity(), hi = -lo;
+    for (const Region* r : used) {
+      lo = std::min(lo, r->axis[a].lo);
+      hi = std::max(hi, r->axis[a].hi);
+    }
+    box.axis[a] = {lo - 1.0, hi + 1.0};
+  }
+  return box;
+}
+
 }  // namespace
 
 CompareResult run_compare(const std::vector<CompareInput>& inputs, const CompareConfig& config,
@@ -182,6 +205,7 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
     lo.t0 = config.window.lo;
     lo.t1 = config.window.hi;
     lo.label = label;
+    lo.keep = load_region(config, metas[n]->source == schema::Source::Simulation);
     const Dataset data = load_dataset(inputs[n].path, lo);
     say(fmt::format("{}: loaded {} frames, {} rows ({}, measures {}) in {:.1f} s", label, data.frames(),
                     data.rows(), schema::to_string(data.metadata.source), data.measured_axes(), watch.lap()));

@@ -198,6 +198,16 @@ CompareConfig parse_compare_config(const std::string& yaml_text, const std::stri
     m.get("background");
   }
   c.top_surface = m.optional<bool>("top_surface", c.top_surface, "true or false");
+  if (m.has("load_region") && m.node()["load_region"].IsScalar()) {
+    const std::string v = m.required<std::string>("load_region", "auto, or a region {x: [lo, hi], ...}");
+    if (v != "auto")
+      m.fail("load_region", m.node()["load_region"], "'" + v + "'", "auto, or a region {x: [lo, hi], ...}");
+  } else if (m.has("load_region")) {
+    c.load_auto = false;
+    c.load_region = read_region(m, "load_region", c.load_region);
+  } else {
+    m.get("load_region");
+  }
   if (m.has("fluctuations")) {
     YamlMap f = m.child("fluctuations");
     c.fluctuations = f.optional<bool>("enabled", c.fluctuations, "true or false");
@@ -266,6 +276,7 @@ std::string CompareConfig::describe() const {
       background, spectra, strips, num(strip_width), iv(strip_range), strip_layer, iv(strip_z),
       spectrum_modes, spectrum_segments, iv(wave_band), iv(noise_band));
   o << fmt::format("top_surface: {}\n", top_surface);
+  o << "load_region: " << (load_auto ? std::string("auto") : region_yaml(load_region)) << "\n";
   o << fmt::format(
       "fluctuations: {{enabled: {}, mean_flow: {}, box: [{}, {}], pdf_drops: {}, pdf_bin: {}, msd_max_drop: "
       "{}, "

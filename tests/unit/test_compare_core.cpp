@@ -198,12 +198,17 @@ TEST(CompareConfig, DefaultsAreThePapersAndDescribeRoundTrips) {
   m.pdf_drops = {0.5};
   m.bootstrap.blocks = 7;
   m.wave_band = {0.2, 0.7};
+  m.load_auto = false;
+  m.load_region = gc::CompareConfig::make_region({0, 40}, {}, {0, 28});
   const gc::CompareConfig back = gc::parse_compare_config(m.describe(), "described.yaml");
   EXPECT_EQ(back.describe(), m.describe());
   EXPECT_EQ(back.region.describe(), "12 < x < 30, 2 < z < 26");
   EXPECT_EQ(back.mean_flow, gc::MeanFlowKind::Homogeneous);
   EXPECT_EQ(back.bootstrap.blocks, 7);
   EXPECT_FALSE(back.fit_layers);
+  EXPECT_FALSE(back.load_auto);
+  EXPECT_EQ(back.load_region.describe(), "0 < x < 40, 0 < z < 28");
+  EXPECT_TRUE(gc::parse_compare_config("load_region: auto\n", "a.yaml").load_auto);
   EXPECT_EQ(gc::parse_compare_config("", "empty.yaml").describe(), c.describe());
 }
 
@@ -233,6 +238,8 @@ TEST(CompareConfig, BadValuesNameTheKeyAndWhatIsAllowed) {
   EXPECT_TRUE(has(e, "bootstrap.blocks") && has(e, ">= 2")) << e;
   e = message("window: [1, 2\n");
   EXPECT_TRUE(has(e, "cfg.yaml") && has(e, "line")) << e;
+  e = message("load_region: everything\n");
+  EXPECT_TRUE(has(e, "load_region") && has(e, "auto, or a region")) << e;
   e = message("fluctuations: {box: [5, -3]}\n");
   EXPECT_TRUE(has(e, "fluctuations.box")) << e;
 }

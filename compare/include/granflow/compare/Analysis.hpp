@@ -83,6 +83,12 @@ struct CompareConfig {
   // error).
   std::string ensemble_bootstrap = "auto";
 
+  // Rows loaded into memory (~65 bytes each): "auto" keeps the bounding box of every region the statistics
+  // use, 1 d wider (everything when the top surface is computed: it needs the whole packing); a region given
+  // here keeps only its rows (for long runs of many particles: 10^4 snapshots of 147,000 would need ~95 GB).
+  bool load_auto = true;
+  Region load_region;
+
   // Which statistics to compute (leave out what a scene does not need); all by default.
   bool profiles = true, background = true, spectra = true, strips = true, top_surface = true;
   bool fluctuations = true;
