@@ -7,36 +7,12 @@
 set -u
 G="$1"
 PY="$2"
+HERE=$(cd "$(dirname "$0")" && pwd)
 T=$(mktemp -d)
 trap 'rm -rf "$T"' EXIT
 cd "$T" || exit 1
-pass=0
-fail=0
-out=""
-expect() {
-  local code="$1" pattern="$2"
-  shift 3
-  local rc
-  out=$("$@" 2>&1)
-  rc=$?
-  if [ "$rc" -eq "$code" ] && grep -Eq -- "$pattern" <<<"$out"; then
-    pass=$((pass + 1))
-  else
-    fail=$((fail + 1))
-    printf 'FAIL: %s\n  wanted exit %s and /%s/, got exit %s:\n%s\n' "$*" "$code" "$pattern" "$rc" "$out"
-  fi
-}
-check() {
-  local what="$1"
-  shift 2
-  if "$@" >"$T/check.log" 2>&1; then
-    pass=$((pass + 1))
-  else
-    fail=$((fail + 1))
-    printf 'FAIL: %s\n  (%s)\n' "$what" "$*"
-    cat "$T/check.log"
-  fi
-}
+# shellcheck source=assert.sh
+source "$HERE/assert.sh"
 
 # 1. A small silo: 1,100 spheres on a lattice with a frozen rough wall at y < 1 d drain through a slit, 3 tau.
 cat >scene.yaml <<'D'

@@ -7,6 +7,7 @@
 set -u
 G="$1"
 PY="$2"
+HERE=$(cd "$(dirname "$0")" && pwd)
 T=$(mktemp -d)
 trap 'rm -rf "$T"' EXIT
 cd "$T" || exit 1
@@ -15,41 +16,11 @@ if ! "$PY" -c 'import h5py, numpy' 2>/dev/null; then
   echo "test_track_cli: 0 passed, 1 failed"
   exit 1
 fi
-pass=0
-fail=0
+# shellcheck source=assert.sh
+source "$HERE/assert.sh"
 N=16           # images per render
 SIZE=160,200   # rows, cols
 WINDOW=9,0.5   # x of the top row, z of the left column (d)
-
-# expect CODE PATTERN -- command...: runs it, checks the exit code and that stdout+stderr match PATTERN.
-# The output is kept in $out for further checks.
-out=""
-expect() {
-  local code="$1" pattern="$2"
-  shift 3
-  local rc
-  out=$("$@" 2>&1)
-  rc=$?
-  if [ "$rc" -eq "$code" ] && grep -Eq -- "$pattern" <<<"$out"; then
-    pass=$((pass + 1))
-  else
-    fail=$((fail + 1))
-    printf 'FAIL: %s\n  wanted exit %s and /%s/, got exit %s:\n%s\n' "$*" "$code" "$pattern" "$rc" "$out"
-  fi
-}
-
-# check DESCRIPTION -- command...: passes when the command exits 0.
-check() {
-  local what="$1"
-  shift 2
-  if "$@" >"$T/check.log" 2>&1; then
-    pass=$((pass + 1))
-  else
-    fail=$((fail + 1))
-    printf 'FAIL: %s\n  (%s)\n' "$what" "$*"
-    cat "$T/check.log"
-  fi
-}
 
 # nothing_left PATH: a refused command left neither PATH nor PATH.partial (nor PATH's frame log).
 nothing_left() {
