@@ -184,6 +184,7 @@ TEST(CompareConfig, DefaultsAreThePapersAndDescribeRoundTrips) {
   EXPECT_EQ(c.pdf_drops, (std::vector<double>{1, 8}));
   EXPECT_EQ(c.box_x, 5);
   EXPECT_EQ(c.box_z, 3);
+  EXPECT_EQ(c.max_gap, 3);
 
   gc::CompareConfig m;
   m.window = {8.5, 14};

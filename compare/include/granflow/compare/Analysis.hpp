@@ -76,7 +76,11 @@ struct CompareConfig {
   double velocity_drop = 0.1;  // d
   int velocity_frames = 0;
   double autocorrelation_max_drop = 3;  // d
-  int max_gap = 0;                      // frames a trajectory may miss and continue
+  // Frames a trajectory may miss and continue (the missing samples are in no pair). 3 = the tracker's default
+  // linking memory: its ids are kept across such gaps. Cutting runs at every gap instead shortens them and
+  // biases long-lag statistics (a tracked sequence with two frames missing: D_x 0.021 instead of 0.033
+  // d^2/tau).
+  int max_gap = 3;
   // Resampling unit of PDFs, MSD and autocorrelations: "time" (blocks of the pair's start time), "particle"
   // (groups of particles), or "auto": particles when the longest lag exceeds a quarter of a time block (a
   // pair then spans several blocks, which are no longer independent, and time blocks underestimate the
