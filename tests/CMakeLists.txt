@@ -113,3 +113,7 @@ set_tests_properties(cli.compare_and_plot PROPERTIES LABELS unit TIMEOUT 300 ENV
 add_test(NAME regression.plot_stats COMMAND ${GRANFLOW_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/regression/test_plot.py
                                             ${CMAKE_CURRENT_BINARY_DIR}/plot-scratch)
 set_tests_properties(regression.plot_stats PROPERTIES LABELS regression TIMEOUT 300)
+
+# Every paper scene (scenes/paper/, models A-F, pour and drain stages, restricted outflow) parses and runs.
+add_test(NAME cli.paper_scenes_run COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_paper_scenes.sh $<TARGET_FILE:granflow>)
+set_tests_properties(cli.paper_scenes_run PROPERTIES LABELS unit TIMEOUT 120 ENVIRONMENT "${GRANFLOW_TEST_ENV}")
