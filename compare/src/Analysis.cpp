@@ -315,7 +315,13 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
       BackgroundOptions bo;
       bo.region = config.region;
       bo.bootstrap = config.bootstrap;
-      const BackgroundSeries series = background_velocity(data, layer, bo);
+      BackgroundSeries series = background_velocity(data, layer, bo);
+      if (series.available && data.frames() < 2) {
+        series = BackgroundSeries{};
+        series.available = false;
+        series.unavailable_reason = fmt::format(
+            "{} has {} frame in the window: a velocity needs two successive frames", label, data.frames());
+      }
       if (config.background || config.spectra || config.fluctuations)
         result.tables.push_back(to_table(series, lb + "/background"));
       if (!series.available) continue;  // e.g. a laser sheet in another layer: nothing else here
@@ -339,6 +345,16 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
         }
       }
 
+      if (config.fluctuations && data.frames() < 3) {
+        for (const char* name : {"/msd", "/autocorrelation"}) {
+          schema::StatsTable t;
+          t.path = lb + name;
+          t.available = false;
+          t.unavailable_reason = fmt::format(
+              "{} has {} frames in the window: trajectory statistics need at least 3", label, data.frames());
+          result.tables.push_back(std::move(t));
+        }
+      }
       if (config.fluctuations && data.frames() >= 3) {
         MeanFlowOptions mo;
         mo.kind = config.mean_flow;
