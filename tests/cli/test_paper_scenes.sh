@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every scene of scenes/paper/ parses and runs: each model's pour stage for 0.3 tau (its first batches of
 # particles), then its drainage stage from that file for 200 steps (frozen rough wall, slit orifice, removal;
-# the restricted-outflow run too). Not a physics test: the full runs take days (scenes/paper/README.md).
+# the restricted-outflow run too), and the reduced model B's two stages. Not a physics test: the full runs take days (scenes/paper/README.md).
 # Usage: test_paper_scenes.sh GRANFLOW_BINARY
 set -u
 G="$1"
@@ -18,6 +18,8 @@ for m in A B C D E F; do
   expect 0 "wrote paper-$m-pour.h5 .* of [1-9][0-9]* particles" -- "$G" simulate "$S/paper-$m-pour.yaml" --steps "$steps" -o "paper-$m-pour.h5"
   expect 0 "wrote paper-$m-drain.h5 .* of [1-9][0-9]* particles" -- "$G" simulate "$S/paper-$m-drain.yaml" --steps 200 -o "paper-$m-drain.h5"
 done
+expect 0 "wrote reduced-B-fill.h5 .* of 22000 particles" -- "$G" simulate "$S/reduced-B-fill.yaml" --steps 200 -o reduced-B-fill.h5
+expect 0 "wrote reduced-B-drain.h5 .* of 22000 particles" -- "$G" simulate "$S/reduced-B-drain.yaml" --steps 200 -o reduced-B-drain.h5
 expect 0 "wrote restricted.h5" -- "$G" simulate "$S/paper-B-restricted.yaml" --steps 200 -o restricted.h5
 expect 0 '"source": "simulation"' -- "$G" info --json paper-F-drain.h5
 echo "test_paper_scenes: $pass passed, $fail failed"
