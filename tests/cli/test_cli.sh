@@ -131,7 +131,10 @@ D
 "$G" -q simulate "$T/long.yaml" -o "$T/long-a.h5" >/dev/null
 "$G" simulate "$T/long.yaml" -o "$T/long-c.h5" >"$T/term.log" 2>&1 &
 sim=$!
-sleep 1
+# Wait until the run has installed its signal handlers (it logs the scene line right after), not a fixed time:
+# on a loaded machine start-up can take longer than a second.
+for _ in $(seq 200); do grep -q "scene 'long'" "$T/term.log" 2>/dev/null && break; sleep 0.1; done
+sleep 0.5
 kill -TERM "$sim"
 wait "$sim"
 rc=$?
