@@ -282,8 +282,8 @@ schema::StatsTable to_table(const AutocorrelationResult& acf, const std::string&
       "Velocity autocorrelation (product-moment coefficient over the R_s/R_c ensemble of velocity pairs) "
       "versus "
       "lag, velocities on a scale of {} frames, background flow subtracted (paper Figs. 15, 16); errors by "
-      "block "
-      "bootstrap over the pairs' start times",
+      "the "
+      "block bootstrap named in the attribute bootstrap",
       acf.scale_frames);
   add_ensemble_attributes(t, acf.info);
   t.numbers["scale_frames"] = acf.scale_frames;

@@ -539,7 +539,7 @@ schema::StatsTable to_table(const DisplacementPdf& pdf, const std::string& path)
   t.path = path;
   t.description = fmt::format(
       "PDF of the displacements dx after {:.3g} d of mean drop ({:.4g} tau, {} frames) over the R_s/R_c pair "
-      "ensemble, background flow subtracted; errors by block bootstrap over the pairs' start times",
+      "ensemble, background flow subtracted; errors by the block bootstrap named in the attribute bootstrap",
       pdf.drop, pdf.lag, pdf.lag_slots);
   add_ensemble_attributes(t, pdf.info);
   t.numbers["drop_requested"] = pdf.drop_requested;
@@ -549,9 +549,9 @@ schema::StatsTable to_table(const DisplacementPdf& pdf, const std::string& path)
     return t;
   }
   t.text["method"] =
-      "pairs at the lag nearest drop / (|V| dt) histogrammed per axis; errors by block bootstrap over the "
-      "pairs' "
-      "start times";
+      "pairs at the lag nearest drop / (|V| dt) histogrammed per axis; errors by the block bootstrap named "
+      "in "
+      "the attribute bootstrap (time blocks of the pairs' start times, or particle groups)";
   t.text["normalisation"] =
       "pdf = count / (pairs x bin width), pairs counting every pair at the lag (also those outside the "
       "range), so "

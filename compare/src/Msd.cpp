@@ -344,9 +344,8 @@ schema::StatsTable to_table(const MsdResult& msd, const std::string& path) {
   t.description =
       "Mean squared displacement Var(dx) versus lag over the R_s/R_c pair ensemble, background flow "
       "subtracted "
-      "(paper Fig. 13), with the diffusion constants of the fit Var = 2 D t + c; errors by block bootstrap "
-      "over "
-      "the pairs' start times";
+      "(paper Fig. 13), with the diffusion constants of the fit Var = 2 D t + c; errors by the block "
+      "bootstrap named in the attribute bootstrap";
   add_ensemble_attributes(t, msd.info);
   if (!msd.available) {
     t.available = false;
