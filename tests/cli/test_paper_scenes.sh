@@ -15,12 +15,24 @@ source "$HERE/assert.sh"
 for m in A B C D E F; do
   dt=$(sed -n 's/^timestep: *//p' "$S/paper-$m-pour.yaml")
   steps=$(awk -v dt="$dt" 'BEGIN { printf "%d", 0.3 / dt + 0.5 }')
-  expect 0 "wrote paper-$m-pour.h5 .* of [1-9][0-9]* particles" -- "$G" simulate "$S/paper-$m-pour.yaml" --steps "$steps" -o "paper-$m-pour.h5"
-  expect 0 "wrote paper-$m-drain.h5 .* of [1-9][0-9]* particles" -- "$G" simulate "$S/paper-$m-drain.yaml" --steps 200 -o "paper-$m-drain.h5"
+  # 0.3 tau of pouring at 201 per tau in batches every 0.1 tau: the batches at 0.1, 0.2 and 0.3 tau, 60 spheres.
+  expect 0 "wrote paper-$m-pour.h5 .* of 60 particles" -- "$G" simulate "$S/paper-$m-pour.yaml" --steps "$steps" -o "paper-$m-pour.h5"
+  # The drainage starts from exactly those particles (particles.from), none removed yet.
+  expect 0 "wrote paper-$m-drain.h5 .* of 60 particles" -- "$G" simulate "$S/paper-$m-drain.yaml" --steps 200 -o "paper-$m-drain.h5"
 done
 expect 0 "wrote reduced-B-fill.h5 .* of 22000 particles" -- "$G" simulate "$S/reduced-B-fill.yaml" --steps 200 -o reduced-B-fill.h5
 expect 0 "wrote reduced-B-drain.h5 .* of 22000 particles" -- "$G" simulate "$S/reduced-B-drain.yaml" --steps 200 -o reduced-B-drain.h5
 expect 0 "wrote restricted.h5" -- "$G" simulate "$S/paper-B-restricted.yaml" --steps 200 -o restricted.h5
 expect 0 '"source": "simulation"' -- "$G" info --json paper-F-drain.h5
+# The drain stage's frozen rough wall: the stored flags mark the particles with y < 1 d, and only those.
+expect 0 "^frozen ok" -- /usr/bin/python3 -c "
+import h5py, numpy as np
+f = h5py.File('paper-B-drain.h5', 'r')
+a, b = f['frames/row_offset'][-2:]
+y = f['rows/position'][a:b, 1]
+frozen = (f['rows/flags'][a:b] & 1) == 1
+assert np.array_equal(frozen, y < 1), (frozen.sum(), (y < 1).sum())
+print('frozen ok', frozen.sum())
+"
 echo "test_paper_scenes: $pass passed, $fail failed"
 [ "$fail" -eq 0 ]
