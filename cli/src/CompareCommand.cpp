@@ -47,8 +47,10 @@ Runner add_compare(CLI::App& app) {
   app.add_option("-o,--out", a->out, "output directory: DIR/stats.h5 and DIR/compare.yaml")->required();
   app.add_option("-c,--config", a->config,
                  "compare configuration (YAML; every key optional, paper's values by default; README)");
-  app.add_option("-l,--label", a->labels,
-                 "one label per file, in order (default: the file's stem), used in stats.h5 and on plots");
+  app.add_option(
+      "-l,--label", a->labels,
+      "one label per file, in order (default: the file's stem), used in stats.h5 and on plots; xz "
+      "laser-sheet files at different sheet positions may share a label: one input measured layer by layer");
   return [a] {
     const auto t0 = std::chrono::steady_clock::now();
     compare::CompareConfig config;
@@ -67,7 +69,7 @@ Runner add_compare(CLI::App& app) {
 
     schema::StatsMetadata meta;
     meta.configuration = config.describe();
-    for (const auto& in : inputs) meta.inputs.push_back(in.path);
+    meta.inputs = result.inputs;
     meta.labels = result.labels;
     const std::string stats = (fs::path(a->out) / "stats.h5").string();
     schema::StatsWriter writer(stats, meta);
@@ -79,8 +81,8 @@ Runner add_compare(CLI::App& app) {
       fs::rename(yaml + ".partial", yaml);
     }
     const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    std::cout << "wrote " << stats << " (" << tables.size() << " tables, " << inputs.size() << " inputs) in "
-              << fmt::format("{:.1f}", s) << " s\n";
+    std::cout << "wrote " << stats << " (" << tables.size() << " tables, " << result.labels.size()
+              << " inputs) in " << fmt::format("{:.1f}", s) << " s\n";
     std::cout << "plot it: granflow plot " << a->out << "\n";
     return int{kOk};
   };

@@ -26,6 +26,7 @@ struct Opts {
   bool xdmf = false;
   // LAMMPS
   double dt = 0, length_per_d = 1, time_per_tau = 1;
+  std::vector<long long> frozen_types;
   // units of the output (simulation: tau = sqrt(d/g))
   double d_metres = 1e-3, tau_seconds = 0, g = 9.81;
   // tracked CSV
@@ -84,6 +85,7 @@ int from_lammps(const Opts& o) {
   if (o.dt > 0) lo.dt_tau = o.dt;
   lo.length_per_d = o.length_per_d;
   lo.time_per_tau = o.time_per_tau;
+  lo.frozen_types = o.frozen_types;
   schema::Fields fields;
   schema::LammpsDumpColumns cols;
   auto frames = schema::read_lammps_dumps(o.inputs, lo, fields, cols);
@@ -97,10 +99,11 @@ int from_lammps(const Opts& o) {
   m.inputs = o.inputs;
   m.configuration = fmt::format(
       "lammps_dump:\n  dt_tau: {}\n  length_per_d: {}\n  time_per_tau: {}\n  positions: \"{}\"\n"
-      "  imported: [id, position{}{}{}]\n  ignored: [{}]\n  d_metres: {}\n  tau_seconds: {}\n",
+      "  imported: [id, position{}{}{}{}]\n  ignored: [{}]\n  d_metres: {}\n  tau_seconds: {}\n",
       lo.dt_tau ? fmt::format("{}", *lo.dt_tau) : std::string("null  # ITEM: TIME"), lo.length_per_d,
       lo.time_per_tau, cols.position_kind, fields.velocity ? ", velocity" : "",
       fields.angular_velocity ? ", angular_velocity" : "", fields.diameter ? ", diameter" : "",
+      fields.flags ? fmt::format(", flags (frozen: type {})", fmt::join(lo.frozen_types, " or ")) : "",
       fmt::join(cols.ignored, ", "), m.d_metres, m.tau_seconds);
   if (!cols.ignored.empty()) spdlog::info("columns not imported: {}", fmt::join(cols.ignored, " "));
   write_h5(o, m, frames);
@@ -187,6 +190,12 @@ Runner add_convert(CLI::App& app) {
       ->group(lmp)
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
+  app.add_option(
+         "--frozen-types", o->frozen_types,
+         "atom types held still in LAMMPS (fix freeze: the rough wall); their rows get the frozen flag, "
+         "as granflow's own runs mark them (needs a type column)")
+      ->group(lmp)
+      ->delimiter(',');
   auto* units = "Units recorded in the output";
   app.add_option("--d-metres", o->d_metres, "particle diameter d in metres")
       ->group(units)

@@ -166,9 +166,17 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
     if (log) log(s);
   };
   CompareResult result;
-  std::set<std::string> seen;
-  std::vector<std::string> labels;
-  for (const auto& in : inputs) {
+  // One label per file; files given the same label form one input: laser sheets in the xz plane at different
+  // layers (the paper's experiment: one image sequence per layer), each contributing the layers its sheet
+  // cuts.
+  struct Group {
+    std::string label;
+    std::vector<std::size_t> files;
+  };
+  std::vector<Group> groups;
+  std::vector<std::optional<schema::Metadata>> metas(inputs.size());
+  for (std::size_t n = 0; n < inputs.size(); ++n) {
+    const auto& in = inputs[n];
     std::string label = in.label;
     if (label.empty()) {
       const auto slash = in.path.find_last_of('/');
@@ -177,39 +185,97 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
     }
     if (label.empty() || label.find('/') != std::string::npos)
       throw InputError(in.path, "--label", "'" + label + "'", "a non-empty label without '/'");
-    if (!seen.insert(label).second)
-      throw InputError(in.path, "--label", "'" + label + "' is used twice",
-                       "distinct labels (give --label once per file)");
-    labels.push_back(label);
+    metas[n] = schema::TrajectoryReader(in.path).metadata();
+    auto g = std::find_if(groups.begin(), groups.end(), [&](const Group& x) { return x.label == label; });
+    if (g == groups.end()) {
+      groups.push_back({label, {n}});
+      continue;
+    }
+    // A second file under a label: allowed for xz laser sheets at distinct positions only.
+    const std::string allowed =
+        "distinct labels, or one label for several xz laser-sheet files at different sheet positions (one "
+        "input measured layer by layer)";
+    for (std::size_t m : {g->files.front(), n}) {
+      const auto& md = *metas[m];
+      if (md.axes != schema::Axes::XZ || !md.sheet)
+        throw InputError(inputs[m].path, "--label",
+                         fmt::format("'{}' is used for several files and this one measures {}{}", label,
+                                     schema::to_string(md.axes), md.sheet ? "" : " without a laser sheet"),
+                         allowed);
+    }
+    for (std::size_t m : g->files) {
+      const double a = metas[m]->sheet->position, b = metas[n]->sheet->position;
+      if (std::abs(a - b) <= 0.5 * (metas[m]->sheet->thickness + metas[n]->sheet->thickness) + 1e-9)
+        throw InputError(in.path, "--label",
+                         fmt::format("'{}': its sheet at y = {} d overlaps that of {} (y = {} d)", label, b,
+                                     inputs[m].path, a),
+                         allowed);
+    }
+    g->files.push_back(n);
   }
 
   // Inputs that measure y fit their own layers; the others (laser sheets in the xz plane) use the layers of
   // the first input that fitted them (so "layer i" means the same y_i for all inputs, as the paper placed its
   // sheets at the simulation's layers), else the configured positions. Inputs measuring y go first.
   std::vector<std::size_t> order;
-  std::vector<std::optional<schema::Metadata>> metas(inputs.size());
-  for (std::size_t n = 0; n < inputs.size(); ++n) {
-    metas[n] = schema::TrajectoryReader(inputs[n].path).metadata();
-    if (metas[n]->axes != schema::Axes::XZ) order.push_back(n);
-  }
-  for (std::size_t n = 0; n < inputs.size(); ++n)
-    if (metas[n]->axes == schema::Axes::XZ) order.push_back(n);
+  for (std::size_t n = 0; n < groups.size(); ++n)
+    if (metas[groups[n].files.front()]->axes != schema::Axes::XZ) order.push_back(n);
+  for (std::size_t n = 0; n < groups.size(); ++n)
+    if (metas[groups[n].files.front()]->axes == schema::Axes::XZ) order.push_back(n);
   std::optional<std::vector<Layer>> shared_layers;
   std::string shared_from;
+  result.labels.resize(groups.size());
+  result.inputs.resize(groups.size());
 
   for (std::size_t n : order) {
-    const std::string& label = labels[n];
+    const Group& group = groups[n];
+    const std::string& label = group.label;
     const std::string base = "inputs/" + label;
     Stopwatch watch, total;
     LoadOptions lo;
     lo.t0 = config.window.lo;
     lo.t1 = config.window.hi;
     lo.label = label;
-    lo.keep = load_region(config, metas[n]->source == schema::Source::Simulation);
-    const Dataset data = load_dataset(inputs[n].path, lo);
-    say(fmt::format("{}: loaded {} frames, {} rows ({}, measures {}) in {:.1f} s", label, data.frames(),
-                    data.rows(), schema::to_string(data.metadata.source), data.measured_axes(), watch.lap()));
+    std::vector<Dataset> datasets;
+    std::vector<std::string> paths;
+    for (std::size_t m : group.files) {
+      lo.keep = load_region(config, metas[m]->source == schema::Source::Simulation);
+      datasets.push_back(load_dataset(inputs[m].path, lo));
+      paths.push_back(inputs[m].path);
+      const Dataset& d = datasets.back();
+      say(fmt::format(
+          "{}: loaded {}{} frames, {} rows ({}, measures {}) in {:.1f} s", label,
+          group.files.size() > 1
+              ? fmt::format("{} (sheet at y = {} d): ", inputs[m].path, d.metadata.sheet->position)
+              : "",
+          d.frames(), d.rows(), schema::to_string(d.metadata.source), d.measured_axes(), watch.lap()));
+    }
+    result.labels[n] = label;
+    result.inputs[n] = fmt::format("{}", fmt::join(paths, "; "));
+    const Dataset& data = datasets.front();
+    // The file that measures at height y: the input itself, or the sheet of the group that cuts y.
+    auto data_at = [&](const Interval& y) -> const Dataset& {
+      for (const auto& d : datasets)
+        if (d.sheet_within(1, y)) return d;
+      return data;
+    };
     result.tables.push_back(summary_table(data, base + "/summary", 0));
+    if (datasets.size() > 1) {
+      auto& t = result.tables.back();
+      std::vector<std::string> ys;
+      double rows_total = 0;
+      for (const auto& d : datasets) {
+        ys.push_back(fmt::format("{:g}", d.metadata.sheet->position));
+        rows_total += static_cast<double>(d.rows());
+      }
+      t.text["path"] = result.inputs[n];
+      t.text["sheet_positions"] = fmt::format("{}", fmt::join(ys, ", "));
+      t.numbers["rows"] = rows_total;
+      t.numbers["sheets"] = static_cast<double>(datasets.size());
+      t.description +=
+          "; a group of laser sheets: path and sheet_positions list them all, the other numbers "
+          "are the first sheet's (rows: all sheets')";
+    }
     auto step = [&](const std::string& what) {
       say(fmt::format("{}: {} in {:.1f} s", label, what, watch.lap()));
     };
@@ -263,6 +329,12 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
             shared_layers = layers;
             shared_from = label;
           }
+        } else if (shared_layers) {  // the same y_i as the inputs before, rather than the configured ones
+          layers = *shared_layers;
+          layer_source = "fitted to n(y) of " + shared_from + " (this input's own fit failed)";
+          say(fmt::format("{}: layer fit found {} of {} layers ({}); using those fitted to {}", label,
+                          fit.layers.size(), layers.size(), fit.available ? fit.note : fit.unavailable_reason,
+                          shared_from));
         } else {
           say(fmt::format("{}: layer fit found {} of {} layers ({}); using the configured positions", label,
                           fit.layers.size(), layers.size(),
@@ -298,6 +370,7 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
 
     for (std::size_t i = 0; i < layers.size(); ++i) {
       const Layer& layer = layers[i];
+      const Dataset& data = data_at(layer.y());  // in a sheet group, the sheet that cuts this layer
       const std::string lb = fmt::format("{}/layer{}", base, layer.number);
       const Region start = config.region.with_layer(layer.centre, layer.half_width);
       if (config.profiles) {
@@ -430,7 +503,8 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
 
     if (config.strips && config.background && data.measured[0]) {
       const int li = config.strip_layer - 1;
-      if (li >= 0 && li < static_cast<int>(layers.size()) && data.sheet_within(1, layers[li].y())) {
+      const Dataset& sdata = li >= 0 && li < static_cast<int>(layers.size()) ? data_at(layers[li].y()) : data;
+      if (li >= 0 && li < static_cast<int>(layers.size()) && sdata.sheet_within(1, layers[li].y())) {
         BackgroundOptions bo;
         bo.region = config.region;
         bo.region.axis[0] = {};
@@ -440,7 +514,7 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
         so.lo = config.strip_range.lo;
         so.hi = config.strip_range.hi;
         so.width = config.strip_width;
-        for (auto& t : to_tables(strip_background_velocity(data, layers[li], bo, so), base + "/strips"))
+        for (auto& t : to_tables(strip_background_velocity(sdata, layers[li], bo, so), base + "/strips"))
           result.tables.push_back(std::move(t));
         step("strips");
       }
@@ -449,7 +523,6 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
     result.tables.back().text["positions"] = layer_source;
     say(fmt::format("{}: done in {:.1f} s", label, total.lap()));
   }
-  result.labels = labels;
   return result;
 }
 

@@ -72,7 +72,7 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
   bool have_layout = false;
   std::vector<std::string> header;  // ATOMS column names of the first frame
   int c_id = -1, c_pos[3] = {-1, -1, -1}, c_vel[3] = {-1, -1, -1}, c_omega[3] = {-1, -1, -1}, c_radius = -1,
-      c_diameter = -1;
+      c_diameter = -1, c_type = -1;
   bool scaled = false;
   const double L = opt.length_per_d, T = opt.time_per_tau;
 
@@ -159,6 +159,13 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
         c_diameter = col("diameter");
         columns.radius = c_radius >= 0;
         columns.diameter = c_diameter >= 0;
+        if (!opt.frozen_types.empty()) {
+          c_type = col("type");
+          if (c_type < 0)
+            lr.fail("no 'type' column, but frozen atom types were given",
+                    "a dump with a type column (dump custom ... id type x y z ...), or no --frozen-types");
+          columns.frozen_from_type = true;
+        }
         std::vector<int> used{c_id, c_pos[0], c_pos[1], c_pos[2]};
         if (columns.velocity) used.insert(used.end(), {c_vel[0], c_vel[1], c_vel[2]});
         if (columns.angular_velocity) used.insert(used.end(), {c_omega[0], c_omega[1], c_omega[2]});
@@ -166,6 +173,7 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
           used.push_back(c_radius);
         else if (columns.diameter)
           used.push_back(c_diameter);
+        if (c_type >= 0) used.push_back(c_type);
         for (int i = 0; i < static_cast<int>(names.size()); ++i)
           if (std::find(used.begin(), used.end(), i) == used.end())
             columns.ignored.push_back(names[static_cast<std::size_t>(i)]);
@@ -173,6 +181,7 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
         fields.velocity = columns.velocity;
         fields.angular_velocity = columns.angular_velocity;
         fields.diameter = columns.radius || columns.diameter;
+        fields.flags = columns.frozen_from_type;
         have_layout = true;
       } else if (names != header) {
         lr.fail(fmt::format("ATOMS columns '{}' differ from the first frame's '{}'", fmt::join(names, " "),
@@ -194,6 +203,7 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
       std::vector<std::int64_t> ids(N);
       std::vector<double> pos(3 * N), vel(fields.velocity ? 3 * N : 0),
           om(fields.angular_velocity ? 3 * N : 0), dia(fields.diameter ? N : 0);
+      std::vector<std::uint8_t> flg(fields.flags ? N : 0);
       for (std::size_t i = 0; i < N; ++i) {
         if (!lr.next())
           lr.fail(fmt::format("file ends after {} of {} atoms of timestep {} (truncated dump?)", i, N, step),
@@ -220,6 +230,14 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
           if (fields.angular_velocity) om[3 * i + a] = num(c_omega[a]) * T;
         }
         if (fields.diameter) dia[i] = (c_radius >= 0 ? 2.0 * num(c_radius) : num(c_diameter)) / L;
+        if (fields.flags) {
+          long long type = 0;
+          if (!parse(tok[static_cast<std::size_t>(c_type)], type))
+            lr.fail(fmt::format("'{}' in column type", tok[static_cast<std::size_t>(c_type)]),
+                    "an integer atom type");
+          const auto& ft = opt.frozen_types;
+          flg[i] = std::find(ft.begin(), ft.end(), type) != ft.end() ? kFrozen : 0;
+        }
       }
       // Sort rows by id (LAMMPS writes them in rank order).
       std::vector<std::size_t> order(N);
@@ -236,6 +254,7 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
         if (fields.angular_velocity)
           f.angular_velocity.insert(f.angular_velocity.end(), om.begin() + 3 * k, om.begin() + 3 * k + 3);
         if (fields.diameter) f.diameter.push_back(dia[k]);
+        if (fields.flags) f.flags.push_back(flg[k]);
       }
       if (!frames.empty() && !(f.time > frames.back().time))
         lr.fail(fmt::format("timestep {} (t = {} tau) does not come after timestep {} (t = {} tau)", step,

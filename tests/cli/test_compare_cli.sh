@@ -132,7 +132,33 @@ check "plot wrote the density figure (PNG and SVG) and report.md" -- \
   sh -c 'test -s out/figures/fig04_density.png && test -s out/figures/fig04_density.svg && test -s out/report.md'
 check "the report lists what the sheet could not measure" -- grep -q "x,z" out/report.md
 
-# 5. Bad inputs: exit 3, the file named, nothing written.
+# 5. Sheets at two layers under one label are one input: layer 1 from the new sheet, layer 2 from the first,
+#    identical to the single-sheet input's layer 2. Overlapping sheets under one label are refused.
+expect 0 "images in r1" -- "$G" render sim.h5 -o r1 --sheet 1.65 --size 200,220 --window 14,0.5 --interval-tau 0.05 \
+  --start 1 --frames 30 --snr 20
+expect 0 "wrote grouped/stats.h5 \(.* tables, 2 inputs\)" -- \
+  "$G" compare sim.h5 r/truth.h5 r1/truth.h5 -l model -l sheets -l sheets -c cfg.yaml -o grouped
+cat >group.py <<'D'
+import sys, h5py, numpy as np
+g, single = h5py.File(sys.argv[1], "r"), h5py.File(sys.argv[2], "r")
+t = lambda v: v.decode() if isinstance(v, bytes) else str(v)
+assert [t(l) for l in g.attrs["labels"]] == ["model", "sheets"], g.attrs["labels"]
+assert t(g.attrs["inputs"][1]) == "r/truth.h5; r1/truth.h5", g.attrs["inputs"][1]
+s = g["inputs/sheets/summary"]
+assert t(s.attrs["sheet_positions"]) == "2.75, 1.65" and s.attrs["sheets"] == 2, dict(s.attrs)
+for i in (1, 2):
+    assert g[f"inputs/sheets/layer{i}/background"].attrs["available"] == 1, i
+assert g["inputs/sheets/layer3/background"].attrs["available"] == 0  # no sheet cuts layer 3
+a, b = g["inputs/sheets/layer2/background/vx"][:], single["inputs/sheet/layer2/background/vx"][:]
+assert np.array_equal(a, b, equal_nan=True), "layer 2 of the group differs from the single sheet's"
+print("grouped ok")
+D
+expect 0 "^grouped ok" -- "$PY" group.py grouped/stats.h5 out/stats.h5
+expect 3 "r/truth.h5.*overlaps that of r/truth.h5" -- \
+  "$G" compare sim.h5 r/truth.h5 r/truth.h5 -l model -l s -l s -c cfg.yaml -o bad8
+check "no stats.h5 after the overlap refusal" -- sh -c 'test ! -e bad8/stats.h5'
+
+# 6. Bad inputs: exit 3, the file named, nothing written.
 expect 3 "missing.h5" -- "$G" compare missing.h5 -o bad1
 echo "not hdf5" >junk.h5
 expect 3 "junk.h5" -- "$G" compare junk.h5 -o bad2
@@ -143,7 +169,8 @@ printf 'window: [300, 900]\n' >late.yaml
 expect 3 "sim.h5.*analysis window \[300, 900\]" -- "$G" compare sim.h5 -c late.yaml -o bad4
 touch afile
 expect 3 "afile.*--out.*is a file" -- "$G" compare sim.h5 -c cfg.yaml -o afile
-expect 3 "'x' is used twice" -- "$G" compare sim.h5 sim.h5 -l x -l x -c cfg.yaml -o bad5
+expect 3 "sim.h5.*'x' is used for several files and this one measures xyz" -- \
+  "$G" compare sim.h5 sim.h5 -l x -l x -c cfg.yaml -o bad5
 expect 3 "--label.*one per file" -- "$G" compare sim.h5 r/truth.h5 -l x -c cfg.yaml -o bad6
 expect 3 "cfg-missing.yaml" -- "$G" compare sim.h5 -c cfg-missing.yaml -o bad7
 check "no stats.h5 after the refusals" -- sh -c 'for d in bad3 bad4 bad5 bad6 bad7; do test ! -e $d/stats.h5 || exit 1; done'

@@ -57,6 +57,37 @@ TEST(LammpsDump, ScaledCoordinatesUnitsAndSorting) {
   EXPECT_DOUBLE_EQ(frames[0].diameter[0], 0.6);  // 2 r / length_per_d
 }
 
+TEST(LammpsDump, FrozenTypesBecomeFrozenFlags) {
+  ScratchDir d;
+  auto f = write(d, "frozen.txt",
+                 "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n3\nITEM: BOX BOUNDS ff ff ff\n0 10\n0 10\n0 10\n"
+                 "ITEM: ATOMS id type x y z\n5 2 1 0.5 1\n4 1 2 3 4\n9 3 1 0.4 2\n");
+  LammpsDumpOptions o;
+  o.dt_tau = 1e-4;
+  o.frozen_types = {2, 3};
+  Fields fields;
+  LammpsDumpColumns cols;
+  auto frames = read_lammps_dumps({f}, o, fields, cols);
+  EXPECT_TRUE(fields.flags);
+  EXPECT_TRUE(cols.frozen_from_type);
+  EXPECT_TRUE(cols.ignored.empty());
+  ASSERT_EQ(frames.size(), 1u);
+  ASSERT_EQ(frames[0].id, (std::vector<std::int64_t>{4, 5, 9}));
+  EXPECT_EQ(frames[0].flags, (std::vector<std::uint8_t>{0, kFrozen, kFrozen}));
+
+  // Without frozen types: no flags field, the type column ignored.
+  Fields plain;
+  auto unflagged = read_lammps_dumps({f}, LammpsDumpOptions{1e-4}, plain, cols);
+  EXPECT_FALSE(plain.flags);
+  EXPECT_TRUE(unflagged[0].flags.empty());
+
+  // Frozen types asked for, but the dump has no type column: an error naming the file and what is needed.
+  auto g = write(d, "notype.txt",
+                 "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n1\nITEM: BOX BOUNDS ff ff ff\n0 10\n0 10\n0 10\n"
+                 "ITEM: ATOMS id x y z\n1 1 2 3\n");
+  expect_input_error([&] { read_lammps_dumps({g}, o, fields, cols); }, {"notype.txt", "type column"});
+}
+
 TEST(LammpsDump, TimeItemAndUnitsItem) {
   ScratchDir d;
   auto f = write(d, "t.txt",

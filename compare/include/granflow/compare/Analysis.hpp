@@ -111,16 +111,20 @@ CompareConfig parse_compare_config(const std::string& yaml_text, const std::stri
 
 struct CompareInput {
   std::string path;
-  std::string label;  // unique; default: the file's stem
+  // Default: the file's stem. Unique, except that several xz laser-sheet files at different sheet positions
+  // may share one: they are then one input, each sheet giving the statistics of the layers it cuts.
+  std::string label;
 };
 
 // Progress and timing lines ("sim: density 0.4 s"), for the CLI's log.
 using CompareLog = std::function<void(const std::string&)>;
 
-// Loads each input and computes its tables. Throws InputError for unreadable inputs, duplicate labels or
+// Loads each input and computes its tables. Throws InputError for unreadable inputs, a label shared by files
+// that are not xz sheets at distinct positions, or
 // a window that holds no frame of an input.
 struct CompareResult {
-  std::vector<std::string> labels;  // one per input, in order
+  std::vector<std::string> labels;  // one per input (a file, or a group of sheet files), in order
+  std::vector<std::string> inputs;  // the input's file, or its group's files joined by "; "
   std::vector<schema::StatsTable> tables;
 };
 CompareResult run_compare(const std::vector<CompareInput>& inputs, const CompareConfig& config,

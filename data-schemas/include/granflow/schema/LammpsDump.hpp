@@ -16,12 +16,15 @@ struct LammpsDumpOptions {
   std::optional<double> dt_tau;
   double length_per_d = 1.0;  // LAMMPS length units per particle diameter d (lj units with d = 1: 1)
   double time_per_tau = 1.0;  // LAMMPS time units per tau = sqrt(d/g) (lj units, g = 1, d = 1: 1)
+  // Atom types that are frozen (the rough wall, held by LAMMPS `fix freeze`): their rows get the frozen flag
+  // (schema bit 0), as granflow's own runs mark them. Needs a `type` column. Empty: no flags field.
+  std::vector<long long> frozen_types;
 };
 
 // What a dump holds, decided from its first frame's ITEM: ATOMS header.
 struct LammpsDumpColumns {
   std::string position_kind;  // "x y z" (wrapped), "xu yu zu" (unwrapped) or "xs ys zs" (scaled)
-  bool velocity = false, angular_velocity = false, radius = false, diameter = false;
+  bool velocity = false, angular_velocity = false, radius = false, diameter = false, frozen_from_type = false;
   std::vector<std::string> ignored;  // columns present but not imported (type, mass, forces, ...)
 };
 
