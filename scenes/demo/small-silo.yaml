@@ -22,5 +22,5 @@ walls:
 orifice: {x: [-5, 0], y: [0, 8], z: [0, 20], slit_center: 10, slit_width: 4}
 removal: {below_x: -10}
 output:
-  every: 2000
+  every: 500     # 0.05 tau: the laser sheets are rendered at this interval, and n(y) has frames enough for the layer fit
   fields: [velocity, angular_velocity, diameter, flags]
