@@ -116,4 +116,4 @@ set_tests_properties(regression.plot_stats PROPERTIES LABELS regression TIMEOUT 
 
 # Every paper scene (scenes/paper/, models A-F, pour and drain stages, restricted outflow) parses and runs.
 add_test(NAME cli.paper_scenes_run COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_paper_scenes.sh $<TARGET_FILE:granflow>)
-set_tests_properties(cli.paper_scenes_run PROPERTIES LABELS unit TIMEOUT 120 ENVIRONMENT "${GRANFLOW_TEST_ENV}")
+set_tests_properties(cli.paper_scenes_run PROPERTIES LABELS unit TIMEOUT 300 ENVIRONMENT "${GRANFLOW_TEST_ENV}")

@@ -1,5 +1,5 @@
 # granflow compare configuration for the reduced model B (reduced-B-drain.yaml): test region 25-35 d above the slit,
-# 5 < z < 15 d; window 15-60 tau (the 60 tau run of the trial; the drain scene runs 100).
+# 5 < z < 15 d; window 15-60 tau (the flow is steady after ~10 tau; the run ends at 60).
 window: [15, 60]
 bootstrap: {blocks: 10, resamples: 200}
 region: {x: [25, 35], z: [5, 15]}

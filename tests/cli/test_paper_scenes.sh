@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Every scene of scenes/paper/ parses and runs: each model's pour stage for 0.3 tau (its first batches of
 # particles), then its drainage stage from that file for 200 steps (frozen rough wall, slit orifice, removal;
-# the restricted-outflow run too), and the reduced model B's two stages. Not a physics test: the full runs take days (scenes/paper/README.md).
+# the restricted-outflow run too), and the reduced models' two stages (and B's restricted drainage). Not a physics test: the full runs take days (scenes/paper/README.md).
 # Usage: test_paper_scenes.sh GRANFLOW_BINARY
 set -u
 G="$1"
@@ -20,8 +20,12 @@ for m in A B C D E F; do
   # The drainage starts from exactly those particles (particles.from), none removed yet.
   expect 0 "wrote paper-$m-drain.h5 .* of 60 particles" -- "$G" simulate "$S/paper-$m-drain.yaml" --steps 200 -o "paper-$m-drain.h5"
 done
-expect 0 "wrote reduced-B-fill.h5 .* of 22000 particles" -- "$G" simulate "$S/reduced-B-fill.yaml" --steps 200 -o reduced-B-fill.h5
-expect 0 "wrote reduced-B-drain.h5 .* of 22000 particles" -- "$G" simulate "$S/reduced-B-drain.yaml" --steps 200 -o reduced-B-drain.h5
+# The reduced models: each fill for 100 steps, its drainage from it for 100 steps (B also with restricted outflow).
+for m in A B C D E F; do
+  expect 0 "wrote reduced-$m-fill.h5 .* of 22000 particles" -- "$G" simulate "$S/reduced-$m-fill.yaml" --steps 100 -o "reduced-$m-fill.h5"
+  expect 0 "wrote reduced-$m-drain.h5 .* of 22000 particles" -- "$G" simulate "$S/reduced-$m-drain.yaml" --steps 100 -o "reduced-$m-drain.h5"
+done
+expect 0 "wrote reduced-B-restricted.h5 .* of 22000 particles" -- "$G" simulate "$S/reduced-B-restricted.yaml" --steps 100 -o reduced-B-restricted.h5
 expect 0 "wrote restricted.h5" -- "$G" simulate "$S/paper-B-restricted.yaml" --steps 200 -o restricted.h5
 expect 0 '"source": "simulation"' -- "$G" info --json paper-F-drain.h5
 # The drain stage's frozen rough wall: the stored flags mark the particles with y < 1 d, and only those.
