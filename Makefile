@@ -1,15 +1,17 @@
 # granflow — the two quick-start commands (README):
 #   make demo   installs what is needed, builds, runs the demo end to end and says where its outputs are
 #   make test   installs what is needed, builds, runs the default test suite through ctest
-# Other targets: build, test-sanitize (ASan+UBSan), test-slow, fuzz, format, clean.
+# Other targets: build, test-sanitize (ASan+UBSan), test-slow, reproduction (RUNS=dir: the paper on the reduced
+# model B, hours, resumable; regenerates docs/reproduction.md), fuzz, format, clean.
 BUILD ?= build
 JOBS ?= 2
 # Warnings are errors in CI (CI=true), plain warnings elsewhere.
 WERROR ?= $(if $(CI),ON,OFF)
 DEMO_OUT ?= demo-output
+RUNS ?= runs
 FUZZ_SECONDS ?= 60
 
-.PHONY: all deps build demo test test-slow test-sanitize fuzz format clean
+.PHONY: all deps build demo test test-slow test-sanitize reproduction fuzz format clean
 
 all: build
 
@@ -25,6 +27,9 @@ demo: build
 
 test: build
 	ctest --test-dir $(BUILD) --output-on-failure -j$(JOBS) -LE slow
+
+reproduction: build
+	GRANFLOW=$(BUILD)/cli/granflow bash scripts/reproduction.sh $(RUNS)
 
 test-slow: build
 	ctest --test-dir $(BUILD) --output-on-failure -L slow

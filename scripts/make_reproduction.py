@@ -1,0 +1,432 @@
+#!/usr/bin/env python3
+"""Writes docs/reproduction.md and its figures from the runs of scripts/reproduction.sh.
+
+Usage: make_reproduction.py RUNS DOCS
+  RUNS  the directory scripts/reproduction.sh ran in (its report/ holds granflow compare outputs, its *.log the
+        run logs)
+  DOCS  where reproduction.md goes (figures into DOCS/reproduction/)
+
+Reads only stats.h5 files (through compare/plots/granflow_plot.py's reader), the run logs (for run times), and
+the scene files' provenance; every number in the report comes from them. Needs h5py, numpy, matplotlib.
+"""
+import datetime
+import math
+import os
+import re
+import shutil
+import sys
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.join(HERE, "..", "compare", "plots"))
+import granflow_plot as gp  # noqa: E402
+
+import matplotlib  # noqa: E402
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+PAPER_RESTRICTED_FACTOR = 4.73  # paper III D: unrestricted bulk velocity / restricted (0.0776 / 0.0164 d/tau)
+PAPER_BULK_VELOCITY = 0.0776  # d/tau, the paper's unrestricted bulk downward velocity in the test region
+WINDOWS = [5, 10, 20, 30, 45]  # tau, the error-against-run-time windows (scripts/reproduction.sh)
+
+
+def inputs_of(stats):
+    """{label: granflow_plot.Input} of a stats.h5, or {} when it does not exist."""
+    if not os.path.exists(stats):
+        return {}
+    meta, tables = gp.load(stats)
+    out = {}
+    for k, label in enumerate(meta["labels"]):
+        prefix = f"inputs/{label}/"
+        own = {p[len(prefix):]: t for p, t in tables.items() if p.startswith(prefix)}
+        out[label] = gp.Input(label, k, own, meta["inputs"][k])
+    return out
+
+
+def granflow_log(path):
+    """(steps, particles at the end, seconds, ranks) from a granflow simulate log, or None."""
+    if not os.path.exists(path):
+        return None
+    steps = particles = secs = None
+    ranks = 1
+    total = 0.0
+    for line in open(path, errors="replace"):
+        m = re.search(r"(\d+) steps of (\d+) particles in ([0-9.]+) s", line)
+        if m:  # a resumed run logs one such line per part
+            steps, particles, secs = int(m.group(1)), int(m.group(2)), float(m.group(3))
+            total += secs
+        m = re.search(r"(\d+) ranks,", line)
+        if m:
+            ranks = int(m.group(1))
+    if steps is None:
+        return None
+    return steps, particles, total, ranks
+
+
+def lammps_log(path):
+    """(steps, atoms at the start, atoms at the end, seconds, ranks) from a LAMMPS log, or None."""
+    if not os.path.exists(path):
+        return None
+    secs, steps, first, last, ranks = 0.0, 0, None, None, 1
+    for line in open(path, errors="replace"):
+        m = re.match(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms", line)
+        if m:
+            secs += float(m.group(1))
+            ranks = int(m.group(2))
+            steps += int(m.group(3))
+            last = int(m.group(4))
+            first = first if first is not None else last
+    if first is None:
+        return None
+    return steps, first, last, secs, ranks
+
+
+def cell(c):
+    return "—" if c is None else str(c)
+
+
+def value(c):
+    return None if c is None or c.value is None or not math.isfinite(c.value) else c.value
+
+
+def error(c):
+    return None if c is None or c.error is None or not math.isfinite(c.error) else c.error
+
+
+def sigma_apart(a, b):
+    """|a - b| / sqrt(ea^2 + eb^2), or None."""
+    va, vb, ea, eb = value(a), value(b), error(a), error(b)
+    if None in (va, vb, ea, eb) or ea + eb == 0:
+        return None
+    return abs(va - vb) / math.hypot(ea, eb)
+
+
+def md_table(head, rows):
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(gp.md_escape(x) for x in r) + " |" for r in rows]
+    return out
+
+
+def copy_figure(src_dir, name, dst_dir, new_name):
+    src = os.path.join(src_dir, "figures", name + ".png")
+    if not os.path.exists(src):
+        return None
+    shutil.copyfile(src, os.path.join(dst_dir, new_name + ".png"))
+    return f"reproduction/{new_name}.png"
+
+
+def rescaled_profile_figure(b, r, out):
+    """Fig. 6 of the paper: v_x(y) of the unrestricted and restricted runs, each divided by its bulk velocity."""
+    fig, ax = plt.subplots(figsize=(5.2, 3.6))
+    drawn = False
+    for inp, colour, name in ((b, "C0", "unrestricted"), (r, "C3", "restricted")):
+        t = inp.table("velocity_profile") if inp else None
+        if t is None:
+            continue
+        y, v, e = t.col("y"), t.col("vx"), t.err("vx")
+        norm = t.text.get("normalisation", "none")
+        ax.plot(y, v, color=colour, lw=1.4, label=f"{name} ({norm})")
+        if e is not None:
+            ax.fill_between(y, v - e, v + e, color=colour, alpha=0.25, lw=0)
+        drawn = True
+    if not drawn:
+        plt.close(fig)
+        return False
+    ax.set_xlabel("y (d)")
+    ax.set_ylabel("v_x / bulk")
+    ax.set_xlim(0, 14)
+    ax.legend(fontsize="small", frameon=False)
+    ax.grid(alpha=0.3)
+    fig.savefig(out, bbox_inches="tight", dpi=150)
+    plt.close(fig)
+    return True
+
+
+def error_vs_time_figure(rows, secs_per_tau, out):
+    """Relative uncertainty of the headline numbers against simulated time (and wall-clock time)."""
+    fig, ax = plt.subplots(figsize=(5.6, 3.8))
+    T = np.array([r[0] for r in rows], dtype=float)
+    series = {}
+    for _, cells in rows:
+        for name, c in cells.items():
+            v, e = value(c), error(c)
+            series.setdefault(name, []).append(abs(e / v) if v and e is not None else np.nan)
+    for k, (name, rel) in enumerate(series.items()):
+        ax.loglog(T, rel, marker="osD^v<>"[k % 7], lw=1.2, label=name)
+    ref = np.nanmedian([s[0] for s in series.values()])
+    if math.isfinite(ref):
+        ax.loglog(T, ref * np.sqrt(T[0] / T), color="0.5", ls="--", lw=1, label="∝ T^(-1/2)")
+    ax.set_xlabel("simulated time in the window T (τ)")
+    ax.set_ylabel("relative uncertainty (1σ)")
+    if secs_per_tau:
+        sec = ax.secondary_xaxis("top", functions=(lambda t: t * secs_per_tau / 60, lambda m: m * 60 / secs_per_tau))
+        sec.set_xlabel("wall-clock minutes on 2 cores (this VM)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize="x-small", frameon=False, ncol=2)
+    fig.savefig(out, bbox_inches="tight", dpi=150)
+    plt.close(fig)
+
+
+def main(argv):
+    if len(argv) != 2:
+        sys.stderr.write(__doc__)
+        return 2
+    runs, docs = argv
+    rep = os.path.join(runs, "report")
+    figdir = os.path.join(docs, "reproduction")
+    os.makedirs(figdir, exist_ok=True)
+    try:
+        B = inputs_of(os.path.join(rep, "B", "stats.h5"))
+        BL = inputs_of(os.path.join(rep, "B-lammps", "stats.h5"))
+        R = inputs_of(os.path.join(rep, "restricted", "stats.h5"))
+        S = inputs_of(os.path.join(rep, "static", "stats.h5"))
+        W = {T: inputs_of(os.path.join(rep, f"window-{T}", "stats.h5")) for T in WINDOWS}
+    except gp.StatsError as e:
+        sys.stderr.write(f"make_reproduction: error: {e}\n")
+        return 3
+    gf, lm, gfl = B.get("granflow"), BL.get("LAMMPS"), BL.get("granflow")
+    rs, st = R.get("restricted"), S.get("static")
+    if gf is None:
+        sys.stderr.write(f"make_reproduction: error: {rep}/B/stats.h5 has no 'granflow' input: run "
+                         "scripts/reproduction.sh first\n")
+        return 3
+
+    L = []
+    L.append("# Reproduction of Rycroft, Orpe & Kudrolli (PRE 2009) on the reduced model B")
+    L.append("")
+    L.append(f"Generated by `scripts/reproduction.sh RUNS` (then `scripts/make_reproduction.py RUNS docs`) on "
+             f"{datetime.date.today().isoformat()}; do not edit by hand. Every number is read from the runs' "
+             "`stats.h5` files (`granflow compare`, errors: 1σ block bootstrap) and their logs. Scenes and what "
+             "the reduction changes: [`scenes/paper/README.md`](../scenes/paper/README.md).")
+    L.append("")
+
+    # Runs
+    L.append("## Runs")
+    L.append("")
+    rows = []
+    secs_per_tau = None
+    for name, what in (("reduced-B-fill", "fill: 22,000 spheres placed at random, settled (granflow)"),
+                       ("reduced-B-drain", "drainage, 60 τ (granflow)"),
+                       ("reduced-B-restricted", "drainage, outflow restricted to 0.3 d/τ, 80 τ (granflow)")):
+        g = granflow_log(os.path.join(runs, name + ".log"))
+        if g is None:
+            rows.append((what, f"`scenes/paper/{name}.yaml`", "not run", "", ""))
+            continue
+        steps, particles, secs, ranks = g
+        rows.append((what, f"`scenes/paper/{name}.yaml`", f"{steps} steps (dt 1e-4 τ: {steps * 1e-4:g} τ)",
+                     f"{secs / 60:.1f} min on {ranks} ranks", f"{particles} particles at the end"))
+        if name == "reduced-B-drain":
+            secs_per_tau = secs / (steps * 1e-4)
+    lg = lammps_log(os.path.join(runs, "lammps-B", "lammps.log"))
+    if lg:
+        steps, first, last, secs, ranks = lg
+        rows.append(("drainage, 60 τ (LAMMPS, Debian `lammps`)", "`bench/lammps/reduced-B-drain.in`",
+                     f"{steps} steps", f"{secs / 60:.1f} min on {ranks} ranks", f"{first} → {last} atoms"))
+    else:
+        rows.append(("drainage (LAMMPS)", "`bench/lammps/reduced-B-drain.in`", "not run", "", ""))
+    L += md_table(["run", "input", "length", "wall-clock", "particles"], rows)
+    L.append("")
+    L.append("Wall-clock times are this 2-core VM's, and runs that overlapped shared its cores, so they are upper "
+             "bounds; granflow's and LAMMPS's throughput measured side by side on one scene is in "
+             "[`bench/README.md`](../bench/README.md).")
+    L.append("")
+
+    # Headline table
+    cols = [("granflow", gf), ("restricted", rs)]
+    cols = [(n, i) for n, i in cols if i is not None]
+    L.append("## Headline numbers beside the paper's")
+    L.append("")
+    L.append("Reduced model B: test region 25 < x < 35 d, 5 < z < 15 d, layer bands |y - y_i| < 0.3 d; window "
+             "15–60 τ (restricted: 20–80 τ). The paper: 80 < x < 100 d, 20 < z < 40 d, 300–900 τ.")
+    L.append("")
+    rows = []
+    for i in range(1, 5):
+        rows.append([f"layer {i} position, flowing (d)"] + [cell(gp.position_cell(x, i)) for _, x in cols] +
+                    [f"{gp.PAPER_LAYERS_FLOWING[i - 1]:.2f}"])
+    if st is not None:
+        for i in range(1, 5):
+            rows.append([f"layer {i} position, static (d)"] +
+                        [cell(gp.position_cell(st, i)) if n == "granflow" else "" for n, _ in cols] +
+                        [f"{gp.PAPER_LAYERS_STATIC[i - 1]:.2f}"])
+    for i in range(1, 5):
+        rows.append([f"layer {i} v_x (d/τ)"] + [cell(gp.layer_cell(x, "vx", i)) for _, x in cols] +
+                    [f"{gp.PAPER_LAYER_VELOCITIES[i - 1]:.4f}"])
+    for i in range(1, 4):
+        p = gp.PAPER_LAYER_VELOCITIES[i - 1] / gp.PAPER_LAYER_VELOCITIES[3]
+        rows.append([f"v_{i}/v_4"] + [cell(gp.ratio_cell(x, i)) for _, x in cols] + [f"{p:.3f}"])
+    for i in range(1, 5):
+        rows.append([f"layer {i} shear rate (1/τ)"] + [cell(gp.layer_cell(x, "shear_rate", i)) for _, x in cols] +
+                    ["Fig. 14"])
+    for comp in ("x", "y", "z"):
+        for i in range(1, 5):
+            rows.append([f"layer {i} D_{comp} (d²/τ)"] + [cell(gp.layer_cell(x, "D" + comp, i)) for _, x in cols] +
+                        ["Fig. 14"])
+    for comp in ("x", "z"):
+        for i in (3,):
+            rows.append([f"layer {i} wave band ratio ({comp})"] + [cell(gp.band_ratio_cell(x, i, comp))
+                                                                  for _, x in cols] + ["x: waves, z: none (Fig. 9)"])
+    rows.append(["top surface slope (d/τ)"] + [cell(gp.attr_cell(x.table("top_surface"), "slope", "d/tau"))
+                                               for _, x in cols] + [f"{gp.PAPER_TOP_SLOPE}"])
+    L += md_table(["quantity"] + [n for n, _ in cols] + ["paper"], rows)
+    L.append("")
+    L.append("— : not available from that input (the stats files say why). The wave band ratio needs the paper's "
+             "noise band (periods 0.25–0.67 τ, frequencies 1.5–4 /τ): snapshots 0.5 τ apart resolve frequencies up "
+             "to 1 /τ only, so it is unavailable here and the spectra below show the wave band alone. Layer "
+             "positions that read \"used, not fitted\" are those the fit could not resolve (the configured ones "
+             "were used for the bands).")
+    L.append("")
+
+    # granflow against LAMMPS
+    if lm is not None:
+        L.append("## granflow against LAMMPS on the same scene")
+        L.append("")
+        lt = lm.summary.numbers.get("t1", math.nan) if lm.summary else math.nan
+        L.append(f"Window 15–{lt:g} τ for both (the part of the granflow run the LAMMPS run covers).")
+        L.append("")
+        L.append("Both start from the same settled packing (written for LAMMPS by `bench/lammps/h5_to_data.py`), "
+                 "with the same contact law, walls, orifice body, frozen rough wall and timestep. The trajectories "
+                 "part within a few τ (chaos amplifies round-off), so the comparison is statistical: the "
+                 "difference of each headline number in units of its combined error.")
+        L.append("")
+        rows, z = [], []
+        checks = [(f"layer {i} position", lambda x, i=i: gp.position_cell(x, i)) for i in range(1, 5)]
+        checks += [(f"layer {i} v_x", lambda x, i=i: gp.layer_cell(x, "vx", i)) for i in range(1, 5)]
+        checks += [(f"v_{i}/v_4", lambda x, i=i: gp.ratio_cell(x, i)) for i in range(1, 4)]
+        checks += [(f"layer {i} D_{c}", lambda x, i=i, c=c: gp.layer_cell(x, "D" + c, i))
+                   for c in ("x", "y", "z") for i in range(1, 5)]
+        checks += [("top surface slope", lambda x: gp.attr_cell(x.table("top_surface"), "slope", "d/tau"))]
+        for name, fn in checks:
+            a, b = fn(gfl), fn(lm)
+            s = sigma_apart(a, b)
+            if s is not None:
+                z.append(s)
+            rows.append((name, cell(a), cell(b), "—" if s is None else f"{s:.1f}"))
+        L += md_table(["quantity", "granflow", "LAMMPS", "|difference| / σ"], rows)
+        L.append("")
+        if z:
+            z = np.array(z)
+            L.append(f"{len(z)} numbers compared: median |difference| {np.median(z):.2f}σ, "
+                     f"{int((z > 2).sum())} beyond 2σ, {int((z > 3).sum())} beyond 3σ (for independent "
+                     f"Gaussian errors expect ~{0.046 * len(z):.1f} and ~{0.0027 * len(z):.2f}; the numbers of one "
+                     "run are correlated, so these counts are indicative).")
+            L.append("")
+
+    # Rate independence
+    if rs is not None:
+        L.append("## Rate independence (restricted outflow, paper III D and Fig. 6)")
+        L.append("")
+        L.append("The restricted run enforces v = (-0.3, 0, 0) d/τ in -5 < x < -1 d of the slit (the paper: -0.2 "
+                 "in its 60 d wide silo). The paper finds its bulk velocity 4.73 times slower and the profile, "
+                 "rescaled, unchanged.")
+        L.append("")
+        v4u, v4r = gp.layer_cell(gf, "vx", 4), gp.layer_cell(rs, "vx", 4)
+        rows = []
+        if value(v4u) and value(v4r):
+            f = value(v4u) / value(v4r)
+            ef = abs(f) * math.hypot((error(v4u) or 0) / value(v4u), (error(v4r) or 0) / value(v4r))
+            rows.append(("layer-4 velocity, unrestricted / restricted", f"{f:.2f} ± {ef:.2f}",
+                         f"{PAPER_RESTRICTED_FACTOR} (bulk)"))
+        for i in range(1, 4):
+            a, b = gp.ratio_cell(gf, i), gp.ratio_cell(rs, i)
+            s = sigma_apart(a, b)
+            p = gp.PAPER_LAYER_VELOCITIES[i - 1] / gp.PAPER_LAYER_VELOCITIES[3]
+            rows.append((f"v_{i}/v_4: unrestricted | restricted", f"{cell(a)} | {cell(b)}"
+                         + ("" if s is None else f" ({s:.1f}σ apart)"), f"{p:.3f}"))
+        for c in ("x", "z"):
+            for i in (2, 4):
+                a, b = gp.layer_cell(gf, "D" + c, i), gp.layer_cell(rs, "D" + c, i)
+                if value(a) and value(b) and value(v4u) and value(v4r):
+                    # rate independence: D / |v| (per unit of drop) is the invariant
+                    da, db = value(a) / abs(value(v4u)), value(b) / abs(value(v4r))
+                    rows.append((f"layer {i} D_{c} / |v_4| (d, per unit drop): unrestricted | restricted",
+                                 f"{da:.4f} | {db:.4f}", "equal if rate independent"))
+        L += md_table(["quantity", "reduced model B", "paper"], rows)
+        L.append("")
+        if rescaled_profile_figure(gf, rs, os.path.join(figdir, "rate_independence.png")):
+            L.append("![v_x(y) of both runs, each normalised by its bulk velocity](reproduction/rate_independence.png)")
+            L.append("")
+
+    # Figures
+    bdir = os.path.join(rep, "B-lammps") if lm is not None else os.path.join(rep, "B")
+    L.append("## Figures" + (" (granflow and LAMMPS side by side, the common window)" if lm is not None else ""))
+    L.append("")
+    for name, new, caption in (
+            ("fig03a_velocity_profile", "velocity_profile", "Normalised velocity profile v_x(y) (paper Fig. 3a)."),
+            ("fig04_density", "density", "Number density n(y) and the paper's layer positions (Fig. 4)."),
+            ("fig05_background", "background", "Background velocity per frame, layers 1–4 (Fig. 5)."),
+            ("fig09_spectrum", "spectrum", "Spectra of the background velocity, layer 3 (Fig. 9): the wave band."),
+            ("fig11_pdf_drop1", "pdf", "Displacement PDFs after a drop of 1 d (Figs. 11–12)."),
+            ("pdf_drop4", "pdf4", "Displacement PDFs after a drop of 4 d (the paper's Fig. 12 is at 8 d)."),
+            ("fig13_msd", "msd", "Mean squared displacements against drop (Fig. 13)."),
+            ("fig14_diffusion", "diffusion", "Diffusion against shear rate (Fig. 14)."),
+            ("fig15_autocorrelation", "autocorrelation", "Velocity autocorrelations (Fig. 15)."),
+            ("fig16_autocorrelation_log", "autocorrelation_log", "Velocity autocorrelations, semi-log (Fig. 16)."),
+            ("top_surface", "top_surface", "Top surface of the packing.")):
+        rel = copy_figure(bdir, name, figdir, new)
+        if rel:
+            L.append(f"**{caption}**")
+            L.append("")
+            L.append(f"![{caption}]({rel})")
+            L.append("")
+    L.append(f"All figures and the per-input report: `RUNS/report/{os.path.basename(bdir)}/report.md` "
+             "(`granflow plot`).")
+    L.append("")
+
+    # Error against run time
+    L.append("## Error against run time")
+    L.append("")
+    L.append("The granflow run's statistics over windows 15 to 15 + T τ (`granflow compare` with only the window "
+             "changed): the 1σ uncertainty of the headline numbers against simulated time T, and the wall-clock "
+             "time that T costs at the drainage run's measured rate"
+             + (f" ({secs_per_tau / 60:.2f} min per τ on 2 ranks)." if secs_per_tau else "."))
+    L.append("")
+    table_rows, fig_rows = [], []
+    for T in WINDOWS:
+        x = W[T].get("granflow")
+        if x is None:
+            continue
+        cells = {"y_2": gp.position_cell(x, 2), "y_4": gp.position_cell(x, 4),
+                 "v_2": gp.layer_cell(x, "vx", 2), "v_4": gp.layer_cell(x, "vx", 4),
+                 "D_x layer 2": gp.layer_cell(x, "Dx", 2), "D_z layer 2": gp.layer_cell(x, "Dz", 2)}
+        fig_rows.append((T, cells))
+        wall = f"{T * secs_per_tau / 60:.0f} min" if secs_per_tau else "—"
+        table_rows.append([f"{T}", wall] + [cell(c) for c in cells.values()])
+    if table_rows:
+        L += md_table(["T (τ)", "wall-clock", "y_2 (d)", "y_4 (d)", "v_2 (d/τ)", "v_4 (d/τ)", "D_x, layer 2",
+                       "D_z, layer 2"], table_rows)
+        L.append("")
+        error_vs_time_figure(fig_rows, secs_per_tau, os.path.join(figdir, "error_vs_time.png"))
+        L.append("![relative uncertainty against simulated and wall-clock time](reproduction/error_vs_time.png)")
+        L.append("")
+        L.append("How to read it: the bootstrap uses 10 time blocks, so below ~20 τ a block is shorter than the "
+                 "velocity waves' periods (2–10 τ) and consecutive blocks are not independent: the errors of the "
+                 "short windows are underestimates, and the 20–45 τ points are the guide. If the layer positions do "
+                 "not improve with T, they drift during the run (compare the values down the table): the longer "
+                 "windows include later frames, and the bootstrap counts the drift as scatter. For stationary "
+                 "quantities the error falls as T^(-1/2) (dashed): half the error costs four times the run.")
+        L.append("")
+    dt_md = os.path.join(runs, "report", "dt", "dt_study.md")
+    if os.path.exists(dt_md):
+        L.append(open(dt_md).read().rstrip())
+        L.append("")
+    else:
+        L.append("The change of the headline numbers with dt: `bench/error_vs_dt.sh` (bench/README.md).")
+        L.append("")
+
+    # What differs
+    L.append("## What differs from the paper, and why")
+    L.append("")
+    L.append(open(os.path.join(HERE, "..", "scenes", "paper", "reduction-notes.md")).read().rstrip())
+    L.append("")
+    out = os.path.join(docs, "reproduction.md")
+    with open(out + ".partial", "w") as f:
+        f.write("\n".join(L) + "\n")
+    os.replace(out + ".partial", out)
+    print(f"make_reproduction: wrote {out} and {figdir}/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,91 @@
+#!/usr/bin/env bash
+# The paper's reproduction on the reduced model B (issue 7; scenes/paper/README.md), resumable, then the report.
+#   1. runs what is missing in RUNS (each stage checkpoints every 4 min; rerunning this command resumes it):
+#      reduced-B-fill      the settled packing (granflow, 2 ranks; ~20 min)
+#      reduced-B-drain     60 tau of drainage from it (granflow, 2 ranks; ~25 min)
+#      reduced-B-restricted the same with the outflow restricted (paper III D; 80 tau, ~35 min)
+#      lammps-reduced-B    the drainage of the same packing in LAMMPS (Debian `lammps`, 2 ranks; ~35 min alone;
+#                          not resumable: an interrupted LAMMPS run starts again)
+#   2. granflow compare / plot on each (RUNS/report/...), the error-against-run-time windows, and the change
+#      with dt (bench/error_vs_dt.sh: the reduced model B for 25 tau at three timesteps; ~25 min)
+#   3. docs/reproduction.md and its figures in docs/reproduction/ (scripts/make_reproduction.py)
+# Usage: scripts/reproduction.sh RUNS [--report-only]      (from the repository root; GRANFLOW=binary to override;
+#        LAMMPS_TAU=40 for a shorter LAMMPS run, default 60 tau: the side-by-side window ends where it ends)
+# Times above: this 2-core VM with nothing else running.
+set -euo pipefail
+ROOT=$(cd "$(dirname "$0")/.." && pwd)
+G=$(realpath "${GRANFLOW:-$ROOT/build/cli/granflow}")
+RUNS=${1:?usage: scripts/reproduction.sh RUNS [--report-only]}
+MODE=${2:-}
+LAMMPS_TAU=${LAMMPS_TAU:-60}
+SCN="$ROOT/scenes/paper"
+mkdir -p "$RUNS"
+RUNS=$(realpath "$RUNS")
+export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1
+cd "$RUNS"
+
+stage() {  # stage NAME: granflow on 2 ranks, resumed from its checkpoint when one exists
+  local name=$1
+  if [ -f "$name.h5" ]; then echo "$name.h5: done"; return; fi
+  local resume=()
+  [ -f "$name.h5.checkpoint" ] && resume=(--resume "$name.h5.checkpoint") && echo "$name: resuming"
+  echo "$name: running (log $RUNS/$name.log)"
+  mpirun -n 2 --oversubscribe "$G" simulate "$SCN/$name.yaml" -o "$name.h5" --checkpoint-minutes 4 \
+    "${resume[@]}" >>"$name.log" 2>&1
+}
+
+if [ "$MODE" != --report-only ]; then
+  stage reduced-B-fill
+  stage reduced-B-drain
+  stage reduced-B-restricted
+  if [ ! -f lammps-reduced-B.h5 ]; then
+    echo "lammps-reduced-B: running LAMMPS (log $RUNS/lammps-B/lammps.log)"
+    rm -rf lammps-B && mkdir -p lammps-B
+    /usr/bin/python3 "$ROOT/bench/lammps/h5_to_data.py" reduced-B-fill.h5 lammps-B/reduced-B.data \
+      --box=-12,230,-1,15,-1,21 --frozen-y 1
+    (cd lammps-B && mpirun -n 2 --oversubscribe lmp -in "$ROOT/bench/lammps/reduced-B-drain.in" \
+      -var data reduced-B.data -var nchunks $((LAMMPS_TAU * 10)) -var every 5000 -log lammps.log -screen none)
+    # shellcheck disable=SC2046  # (the dump names hold no spaces; ls -v puts the steps in numeric order)
+    "$G" -q convert $(ls -v lammps-B/dump.reduced-B.*.txt) -o lammps-reduced-B.h5 --dt 1e-4 --frozen-types 2
+    rm -f lammps-B/dump.reduced-B.*.txt
+  fi
+fi
+
+for f in reduced-B-fill.h5 reduced-B-drain.h5; do
+  [ -f "$f" ] || { echo "reproduction: $RUNS/$f is missing: run without --report-only first" >&2; exit 2; }
+done
+mkdir -p report
+# (a) the reduced model B, and granflow and LAMMPS side by side on it over the window both runs cover
+"$G" -q compare reduced-B-drain.h5 -l granflow -c "$SCN/reduced-B-compare.yaml" -o report/B
+"$G" -q plot report/B
+if [ -f lammps-reduced-B.h5 ]; then
+  lend=$("$G" info --json lammps-reduced-B.h5 | /usr/bin/python3 -c "import json, sys; print('%g' % json.load(sys.stdin)['time_range'][1])")
+  sed -E "s/^window: .*/window: [15, $lend]/" "$SCN/reduced-B-compare.yaml" >report/B-lammps.yaml
+  "$G" -q compare reduced-B-drain.h5 lammps-reduced-B.h5 -l granflow -l LAMMPS -c report/B-lammps.yaml -o report/B-lammps
+  "$G" -q plot report/B-lammps
+fi
+# (b) the restricted outflow (rate independence)
+if [ -f reduced-B-restricted.h5 ]; then
+  "$G" -q compare reduced-B-restricted.h5 -l restricted -c "$SCN/reduced-B-restricted-compare.yaml" -o report/restricted
+  "$G" -q plot report/restricted
+fi
+# (c) the static packing: the fill's last snapshot (layer positions at rest)
+"$G" -q compare reduced-B-fill.h5 -l static -c "$SCN/reduced-B-static-compare.yaml" -o report/static
+# (d) error against run time: the same statistics over windows of growing length
+for T in 5 10 20 30 45; do
+  sed -E "s/^window: .*/window: [15, $((15 + T))]/" "$SCN/reduced-B-compare.yaml" >"report/window-$T.yaml"
+  "$G" -q compare reduced-B-drain.h5 -l granflow -c "report/window-$T.yaml" -o "report/window-$T"
+done
+# (e) the change with dt: the reduced model B for 25 tau from the settled packing at dt = 2e-4, 1e-4 and 5e-5
+#     (~25 min; the 1e-4 run is the first 25 tau of reduced-B-drain.h5: the same state, scene and seed)
+mkdir -p report/dt
+if [ ! -e report/dt/run-dt1e-4.h5 ]; then
+  ln -s ../../reduced-B-drain.h5 report/dt/run-dt1e-4.h5
+  awk '/steps of .* particles in/ { for (i = 1; i < NF; i++) if ($(i + 1) == "s:") s += $i } END { print s * 25 / 60 }' \
+    reduced-B-drain.log >report/dt/run-dt1e-4.time
+fi
+if [ ! -f report/dt/dt_study.md ] && [ "$MODE" != --report-only ]; then
+  bash "$ROOT/bench/error_vs_dt.sh" "$G" "$SCN/reduced-B-drain.yaml" "$SCN/reduced-B-compare.yaml" 25 10 25 report/dt \
+    >/dev/null
+fi
+/usr/bin/python3 "$ROOT/scripts/make_reproduction.py" "$RUNS" "$ROOT/docs"
