@@ -77,7 +77,9 @@ TEST(LammpsDump, FrozenTypesBecomeFrozenFlags) {
 
   // Without frozen types: no flags field, the type column ignored.
   Fields plain;
-  auto unflagged = read_lammps_dumps({f}, LammpsDumpOptions{1e-4}, plain, cols);
+  LammpsDumpOptions no_types;
+  no_types.dt_tau = 1e-4;
+  auto unflagged = read_lammps_dumps({f}, no_types, plain, cols);
   EXPECT_FALSE(plain.flags);
   EXPECT_TRUE(unflagged[0].flags.empty());
 
