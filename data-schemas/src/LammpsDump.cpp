@@ -131,6 +131,7 @@ std::vector<Frame> read_lammps_dumps(const std::vector<std::string>& files, cons
       auto names_sv = split(atoms_header);
       std::vector<std::string> names(names_sv.begin(), names_sv.end());
       if (!have_layout) {
+        columns = LammpsDumpColumns{};  // the caller's may hold a previous read's
         header = names;
         auto col = [&](const char* nm) {
           auto it = std::find(names.begin(), names.end(), nm);
