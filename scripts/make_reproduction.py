@@ -182,12 +182,13 @@ def main(argv):
         BL = inputs_of(os.path.join(rep, "B-lammps", "stats.h5"))
         R = inputs_of(os.path.join(rep, "restricted", "stats.h5"))
         S = inputs_of(os.path.join(rep, "static", "stats.h5"))
+        F = inputs_of(os.path.join(rep, "full", "stats.h5"))
         W = {T: inputs_of(os.path.join(rep, f"window-{T}", "stats.h5")) for T in WINDOWS}
     except gp.StatsError as e:
         sys.stderr.write(f"make_reproduction: error: {e}\n")
         return 3
     gf, lm, gfl = B.get("granflow"), BL.get("LAMMPS"), BL.get("granflow")
-    rs, st = R.get("restricted"), S.get("static")
+    rs, st, full = R.get("restricted"), S.get("static"), F.get("full")
     if gf is None:
         sys.stderr.write(f"make_reproduction: error: {rep}/B/stats.h5 has no 'granflow' input: run "
                          "scripts/reproduction.sh first\n")
@@ -209,8 +210,12 @@ def main(argv):
     secs_per_tau = None
     for name, what in (("reduced-B-fill", "fill: 22,000 spheres placed at random, settled (granflow)"),
                        ("reduced-B-drain", "drainage, 60 τ (granflow)"),
-                       ("reduced-B-restricted", "drainage, outflow restricted to 0.3 d/τ, 80 τ (granflow)")):
+                       ("reduced-B-restricted", "drainage, outflow restricted to 0.3 d/τ, 80 τ (granflow)"),
+                       ("paper-B-pour", "full geometry: pouring 147,000 spheres, rest to 3000 τ (granflow)"),
+                       ("paper-B-drain", "full geometry: drainage, 2000 τ (granflow)")):
         g = granflow_log(os.path.join(runs, name + ".log"))
+        if g is None and name.startswith("paper-"):
+            continue  # the full geometry: listed only once it has run
         if g is None:
             rows.append((what, f"`scenes/paper/{name}.yaml`", "not run", "", ""))
             continue
@@ -234,13 +239,17 @@ def main(argv):
     L.append("")
 
     # Headline table
-    cols = [("granflow", gf), ("restricted", rs)]
+    cols = [("granflow", gf), ("restricted", rs), ("full geometry", full)]
     cols = [(n, i) for n, i in cols if i is not None]
     L.append("## Headline numbers beside the paper's")
     L.append("")
     L.append("Reduced model B: test region 25 < x < 35 d, 5 < z < 15 d, layer bands |y - y_i| < 0.3 d; window "
              "15–60 τ (restricted: 20–80 τ). The paper: 80 < x < 100 d, 20 < z < 40 d, 300–900 τ.")
     L.append("")
+    if full is None:
+        L.append("The full geometry (147,000 spheres, ~200 h on 2 cores) has not been run here; "
+                 "`FULL=1 scripts/reproduction.sh RUNS` runs it resumably and adds its column.")
+        L.append("")
     rows = []
     for i in range(1, 5):
         rows.append([f"layer {i} position, flowing (d)"] + [cell(gp.position_cell(x, i)) for _, x in cols] +

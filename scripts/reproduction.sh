@@ -9,6 +9,8 @@
 #   2. granflow compare / plot on each (RUNS/report/...), the error-against-run-time windows, and the change
 #      with dt (bench/error_vs_dt.sh: the reduced model B for 25 tau at three timesteps; ~25 min)
 #   3. docs/reproduction.md and its figures in docs/reproduction/ (scripts/make_reproduction.py)
+# With FULL=1 it also runs the paper's full geometry for model B (paper-B-pour, paper-B-drain: days on 2 cores,
+# checkpointed every 4 min; each rerun resumes it), whose numbers then join the report's headline table.
 # Usage: scripts/reproduction.sh RUNS [--report-only]      (from the repository root; GRANFLOW=binary to override;
 #        LAMMPS_TAU=40 for a shorter LAMMPS run, default 60 tau: the side-by-side window ends where it ends)
 # Times above: this 2-core VM with nothing else running.
@@ -34,6 +36,11 @@ stage() {  # stage NAME: granflow on 2 ranks, resumed from its checkpoint when o
     "${resume[@]}" >>"$name.log" 2>&1
 }
 
+if [ "$MODE" != --report-only ] && [ "${FULL:-0}" = 1 ]; then
+  # The paper's full geometry (scenes/paper/README.md: ~200 h on 2 cores); rerun the command to resume it.
+  stage paper-B-pour
+  stage paper-B-drain
+fi
 if [ "$MODE" != --report-only ]; then
   stage reduced-B-fill
   stage reduced-B-drain
@@ -63,6 +70,11 @@ if [ -f lammps-reduced-B.h5 ]; then
   sed -E "s/^window: .*/window: [15, $lend]/" "$SCN/reduced-B-compare.yaml" >report/B-lammps.yaml
   "$G" -q compare reduced-B-drain.h5 lammps-reduced-B.h5 -l granflow -l LAMMPS -c report/B-lammps.yaml -o report/B-lammps
   "$G" -q plot report/B-lammps
+fi
+# (a') the full geometry, when it has run: the paper's windows and regions (the compare defaults)
+if [ -f paper-B-drain.h5 ]; then
+  "$G" -q compare paper-B-drain.h5 -l full -o report/full
+  "$G" -q plot report/full
 fi
 # (b) the restricted outflow (rate independence)
 if [ -f reduced-B-restricted.h5 ]; then
