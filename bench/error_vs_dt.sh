@@ -55,7 +55,8 @@ ref = inp[meta["labels"][0]]
 L = ["### Change with the timestep (`bench/error_vs_dt.sh`)", "",
      f"`{os.path.basename(scene)}` run for {duration} τ from the same initial state at each dt (snapshots kept "
      f"0.5 τ apart), statistics over {t0}–{t1} τ; in brackets each number's change from the smallest dt in "
-     "units of the combined 1σ error. Wall-clock: 2 ranks, this VM (runs that shared the cores are slower).", "",
+     "units of the combined 1σ error. Wall-clock: 2 ranks, this VM; the cost is proportional to the steps (runs "
+     "that shared the cores with other work took longer than that).", "",
      "| dt (τ) | wall-clock | " + " | ".join(q for q, _ in quantities) + " |",
      "|---|---|" + "---|" * len(quantities)]
 for label in meta["labels"]:
@@ -71,7 +72,8 @@ for label in meta["labels"]:
         cells.append(("—" if c is None else str(c)) + s)
     tf = os.path.join(out, f"run-dt{dt}.time")
     wall = f"{float(open(tf).read()) / 60:.1f} min" if os.path.exists(tf) else "—"
-    L.append(f"| {dt} | {wall} | " + " | ".join(cells) + " |")
+    steps = round(float(duration) / float(dt))
+    L.append(f"| {dt} | {wall} ({steps} steps) | " + " | ".join(cells) + " |")
 L.append("")
 with open(os.path.join(out, "dt_study.md"), "w") as f:
     f.write("\n".join(L) + "\n")

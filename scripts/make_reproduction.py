@@ -126,8 +126,11 @@ def rescaled_profile_figure(b, r, out):
         if t is None:
             continue
         y, v, e = t.col("y"), t.col("vx"), t.err("vx")
-        norm = t.text.get("normalisation", "none")
-        ax.plot(y, v, color=colour, lw=1.4, label=f"{name} ({norm})")
+        if t.text.get("normalisation", "none") == "none":  # divide by the bulk (6 < y < 10 d, as the configuration)
+            bulk = float(np.nanmean(v[(y > 6) & (y < 10)]))
+            v = v / bulk
+            e = e / abs(bulk) if e is not None else None
+        ax.plot(y, v, color=colour, lw=1.4, label=name)
         if e is not None:
             ax.fill_between(y, v - e, v + e, color=colour, alpha=0.25, lw=0)
         drawn = True
@@ -135,7 +138,7 @@ def rescaled_profile_figure(b, r, out):
         plt.close(fig)
         return False
     ax.set_xlabel("y (d)")
-    ax.set_ylabel("v_x / bulk")
+    ax.set_ylabel("v_x / v_bulk  (bulk: 6 < y < 10 d)")
     ax.set_xlim(0, 14)
     ax.legend(fontsize="small", frameon=False)
     ax.grid(alpha=0.3)
@@ -348,9 +351,14 @@ def main(argv):
                 a, b = gp.layer_cell(gf, "D" + c, i), gp.layer_cell(rs, "D" + c, i)
                 if value(a) and value(b) and value(v4u) and value(v4r):
                     # rate independence: D / |v| (per unit of drop) is the invariant
-                    da, db = value(a) / abs(value(v4u)), value(b) / abs(value(v4r))
-                    rows.append((f"layer {i} D_{c} / |v_4| (d, per unit drop): unrestricted | restricted",
-                                 f"{da:.4f} | {db:.4f}", "equal if rate independent"))
+                    q = [gp.Cell(value(d) / abs(value(v)),
+                                 abs(value(d) / value(v)) * math.hypot((error(d) or 0) / value(d),
+                                                                       (error(v) or 0) / value(v)), "d")
+                         for d, v in ((a, v4u), (b, v4r))]
+                    s = sigma_apart(q[0], q[1])
+                    rows.append((f"layer {i} D_{c} / |v_4| (per unit drop): unrestricted | restricted",
+                                 f"{q[0]} | {q[1]}" + ("" if s is None else f" ({s:.1f}σ apart)"),
+                                 "equal if rate independent"))
         L += md_table(["quantity", "reduced model B", "paper"], rows)
         L.append("")
         if rescaled_profile_figure(gf, rs, os.path.join(figdir, "rate_independence.png")):

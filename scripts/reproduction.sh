@@ -96,7 +96,7 @@ if [ ! -e report/dt/run-dt1e-4.h5 ]; then
   awk '/steps of .* particles in/ { for (i = 1; i < NF; i++) if ($(i + 1) == "s:") s += $i } END { print s * 25 / 60 }' \
     reduced-B-drain.log >report/dt/run-dt1e-4.time
 fi
-if [ ! -f report/dt/dt_study.md ] && [ "$MODE" != --report-only ]; then
+if [ "$MODE" != --report-only ]; then  # runs only the timesteps not run yet, then redoes the table
   bash "$ROOT/bench/error_vs_dt.sh" "$G" "$SCN/reduced-B-drain.yaml" "$SCN/reduced-B-compare.yaml" 25 10 25 report/dt \
     >/dev/null
 fi
