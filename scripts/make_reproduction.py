@@ -186,6 +186,7 @@ def main(argv):
         R = inputs_of(os.path.join(rep, "restricted", "stats.h5"))
         S = inputs_of(os.path.join(rep, "static", "stats.h5"))
         F = inputs_of(os.path.join(rep, "full", "stats.h5"))
+        C = inputs_of(os.path.join(rep, "control", "stats.h5"))
         W = {T: inputs_of(os.path.join(rep, f"window-{T}", "stats.h5")) for T in WINDOWS}
     except gp.StatsError as e:
         sys.stderr.write(f"make_reproduction: error: {e}\n")
@@ -323,6 +324,36 @@ def main(argv):
                      f"{int((z > 2).sum())} beyond 2σ, {int((z > 3).sum())} beyond 3σ (for independent "
                      f"Gaussian errors expect ~{0.046 * len(z):.1f} and ~{0.0027 * len(z):.2f}; the numbers of one "
                      "run are correlated, so these counts are indicative).")
+            L.append("")
+
+    # The control: granflow against granflow
+    if C.get("granflow") and C.get("granflow-dt2e-4") and C.get("LAMMPS"):
+        g1, g2, cl = C["granflow"], C["granflow-dt2e-4"], C["LAMMPS"]
+        L.append("### The control: two granflow realisations against LAMMPS")
+        L.append("")
+        L.append("How far apart two runs of the same code fall: granflow at dt = 1e-4 and 2e-4 τ (chaos makes them "
+                 "independent realisations of the same flow; the dt study shows no timestep effect at this "
+                 "precision) and LAMMPS, over 10–25 τ, the window all three cover. If granflow–LAMMPS differences "
+                 "exceed granflow–granflow ones, the codes differ; if not, the bootstrap errors understate the "
+                 "scatter between realisations.")
+        L.append("")
+        rows, zg, zl = [], [], []
+        for name, fn in checks:
+            a, b, c = fn(g1), fn(g2), fn(cl)
+            s1, s2, s3 = sigma_apart(a, b), sigma_apart(a, c), sigma_apart(b, c)
+            if s1 is not None:
+                zg.append(s1)
+            zl += [z for z in (s2, s3) if z is not None]
+            f = lambda z: "—" if z is None else f"{z:.1f}"
+            rows.append((name, cell(a), cell(b), cell(c), f(s1), f(s2), f(s3)))
+        L += md_table(["quantity", "granflow dt 1e-4", "granflow dt 2e-4", "LAMMPS", "g1–g2 (σ)", "g1–L (σ)",
+                       "g2–L (σ)"], rows)
+        L.append("")
+        if zg and zl:
+            zg, zl = np.array(zg), np.array(zl)
+            L.append(f"granflow against granflow: median {np.median(zg):.2f}σ, {int((zg > 2).sum())} of {zg.size} "
+                     f"beyond 2σ; granflow against LAMMPS: median {np.median(zl):.2f}σ, {int((zl > 2).sum())} of "
+                     f"{zl.size} beyond 2σ.")
             L.append("")
 
     # Rate independence

@@ -100,4 +100,11 @@ if [ "$MODE" != --report-only ]; then  # runs only the timesteps not run yet, th
   bash "$ROOT/bench/error_vs_dt.sh" "$G" "$SCN/reduced-B-drain.yaml" "$SCN/reduced-B-compare.yaml" 25 10 25 report/dt \
     >/dev/null
 fi
+# (f) the control: two granflow realisations (dt 1e-4 and 2e-4: chaos makes them independent) and LAMMPS over
+#       the window all three cover, so the granflow-LAMMPS differences can be read against granflow-granflow ones
+if [ -f lammps-reduced-B.h5 ] && [ -f report/dt/run-dt2e-4.h5 ]; then
+  sed -E "s/^window: .*/window: [10, 25]/" "$SCN/reduced-B-compare.yaml" >report/control.yaml
+  "$G" -q compare reduced-B-drain.h5 report/dt/run-dt2e-4.h5 lammps-reduced-B.h5 -l granflow -l granflow-dt2e-4 \
+    -l LAMMPS -c report/control.yaml -o report/control
+fi
 /usr/bin/python3 "$ROOT/scripts/make_reproduction.py" "$RUNS" "$ROOT/docs"
