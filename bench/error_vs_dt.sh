@@ -7,7 +7,8 @@
 # of the same flow, so a change within ~2 sigma is statistics, not a timestep error.
 # Usage: bench/error_vs_dt.sh GRANFLOW SCENE.yaml COMPARE.yaml DURATION T0 T1 OUT [DTS]
 #   run from the directory the scene's `particles.from` is relative to; DTS default "2e-4 1e-4 5e-5".
-#   A run whose OUT/run-dt<dt>.h5 exists is not repeated (its wall-clock seconds may be put in OUT/run-dt<dt>.time).
+#   A run whose OUT/run-dt<dt>.h5 exists is not repeated (its wall-clock seconds may be put in OUT/run-dt<dt>.time);
+#   an interrupted one resumes from its checkpoint (the time then counts only the last part).
 # scripts/reproduction.sh calls it on the reduced model B (25 tau from the settled packing, window 10-25 tau).
 set -euo pipefail
 G=$(realpath "$1")
@@ -28,8 +29,11 @@ for dt in $DTS; do
   every=$(python3 -c "print(max(1, round($base_every * $base_dt / $dt)))")
   sed -E -e "s/^timestep: .*/timestep: $dt/" -e "s/^duration: .*/duration: $DURATION/" \
     -e "s/^  every: *[0-9]+(.*)/  every: $every/" "$SCENE" >"$OUT/scene-dt$dt.yaml"
+  resume=()  # an interrupted run resumes from its checkpoint (written every 4 min)
+  [ -f "$OUT/run-dt$dt.h5.checkpoint" ] && resume=(--resume "$OUT/run-dt$dt.h5.checkpoint")
   t0=$(date +%s.%N)
-  mpirun -n 2 --oversubscribe "$G" -q simulate "$OUT/scene-dt$dt.yaml" -o "$OUT/run-dt$dt.h5" >"$OUT/run-dt$dt.log" 2>&1
+  mpirun -n 2 --oversubscribe "$G" -q simulate "$OUT/scene-dt$dt.yaml" -o "$OUT/run-dt$dt.h5" \
+    --checkpoint-minutes 4 "${resume[@]}" >>"$OUT/run-dt$dt.log" 2>&1
   python3 -c "print($(date +%s.%N) - $t0)" >"$OUT/run-dt$dt.time"
 done
 files=() labels=()
