@@ -35,6 +35,7 @@ for dt in $DTS; do
   mpirun -n 2 --oversubscribe "$G" -q simulate "$OUT/scene-dt$dt.yaml" -o "$OUT/run-dt$dt.h5" \
     --checkpoint-minutes 4 "${resume[@]}" >>"$OUT/run-dt$dt.log" 2>&1
   python3 -c "print($(date +%s.%N) - $t0)" >"$OUT/run-dt$dt.time"
+  if [ ${#resume[@]} -gt 0 ]; then touch "$OUT/run-dt$dt.resumed"; else rm -f "$OUT/run-dt$dt.resumed"; fi
 done
 files=() labels=()
 for dt in $(tr ' ' '\n' <<<"$DTS" | sort -g); do files+=("$OUT/run-dt$dt.h5") labels+=(-l "dt$dt"); done
@@ -76,6 +77,8 @@ for label in meta["labels"]:
         cells.append(("—" if c is None else str(c)) + s)
     tf = os.path.join(out, f"run-dt{dt}.time")
     wall = f"{float(open(tf).read()) / 60:.1f} min" if os.path.exists(tf) else "—"
+    if os.path.exists(os.path.join(out, f"run-dt{dt}.resumed")):
+        wall = f"resumed, last part {wall}"
     steps = round(float(duration) / float(dt))
     L.append(f"| {dt} | {wall} ({steps} steps) | " + " | ".join(cells) + " |")
 L.append("")
