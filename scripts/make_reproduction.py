@@ -291,6 +291,13 @@ def main(argv):
              "were used for the bands).")
     L.append("")
 
+    # The headline numbers compared between runs (LAMMPS section and the control)
+    checks = [(f"layer {i} position", lambda x, i=i: gp.position_cell(x, i)) for i in range(1, 5)]
+    checks += [(f"layer {i} v_x", lambda x, i=i: gp.layer_cell(x, "vx", i)) for i in range(1, 5)]
+    checks += [(f"v_{i}/v_4", lambda x, i=i: gp.ratio_cell(x, i)) for i in range(1, 4)]
+    checks += [(f"layer {i} D_{c}", lambda x, i=i, c=c: gp.layer_cell(x, "D" + c, i))
+               for c in ("x", "y", "z") for i in range(1, 5)]
+    checks += [("top surface slope", lambda x: gp.attr_cell(x.table("top_surface"), "slope", "d/tau"))]
     # granflow against LAMMPS
     if lm is not None:
         L.append("## granflow against LAMMPS on the same scene")
@@ -304,12 +311,6 @@ def main(argv):
                  "difference of each headline number in units of its combined error.")
         L.append("")
         rows, z = [], []
-        checks = [(f"layer {i} position", lambda x, i=i: gp.position_cell(x, i)) for i in range(1, 5)]
-        checks += [(f"layer {i} v_x", lambda x, i=i: gp.layer_cell(x, "vx", i)) for i in range(1, 5)]
-        checks += [(f"v_{i}/v_4", lambda x, i=i: gp.ratio_cell(x, i)) for i in range(1, 4)]
-        checks += [(f"layer {i} D_{c}", lambda x, i=i, c=c: gp.layer_cell(x, "D" + c, i))
-                   for c in ("x", "y", "z") for i in range(1, 5)]
-        checks += [("top surface slope", lambda x: gp.attr_cell(x.table("top_surface"), "slope", "d/tau"))]
         for name, fn in checks:
             a, b = fn(gfl), fn(lm)
             s = sigma_apart(a, b)
