@@ -79,7 +79,10 @@ step "8/8 compare: tracked sheets against their truth and the simulation; Hooke 
 # The four sheets of each kind share a label: one input measured layer by layer, as the paper's experiment.
 "$G" compare "$OUT/silo.h5" "$OUT/silo-hertz.h5" "${TRACKED[@]}" "${TRUTH[@]}" -l hooke -l hertz "${TRACKED_L[@]}" \
   "${TRUTH_L[@]}" -c "$SCENES/demo/compare.yaml" -o "$OUT/compare"
-"$G" plot "$OUT/compare"
+# The report's differences: tracked - truth is the measurement error (detection, refinement, linking), truth -
+# hooke the bias of seeing only inside the sheets (the same particles' true motion, cut to the sheet), hertz - hooke
+# the contact law.
+"$G" plot "$OUT/compare" --difference tracked,truth --difference truth,hooke --difference hertz,hooke
 
 printf '\ndemo finished in %s. Outputs in %s:\n' "$(elapsed "$start")" "$OUT"
 printf '  %-22s %s\n' silo.h5 "granflow DEM trajectories of the draining silo, model B (granflow info / validate; h5py)" \

@@ -172,6 +172,176 @@ def error_vs_time_figure(rows, secs_per_tau, out):
     plt.close(fig)
 
 
+WAVE_RUNS = [("B", "model B: Hooke, k_n = 2e5, dt 1e-4"), ("D", "model D: Hooke, k_n = 2e6, dt 3e-5"),
+             ("E", "model E: Hertz, k_n = 2e5, dt 1e-4")]
+
+
+def wave_numbers(t, comp="vx", segments=4):
+    """(amplitude Cell, correlation time Cell) of a layer's background series t (layer<i>/background).
+
+    amplitude: the RMS of the series about its linear trend less the per-frame sampling variance (the file's
+    error column: particle spread / sqrt(count)), sqrt(max(var - <err^2>, 0)), in d/tau: the part of the frame to
+    frame variation that is collective (the paper's waves), not the finite number of particles per frame.
+    correlation time: the first zero crossing of the autocorrelation of the detrended series, in tau (white noise:
+    one frame). Errors: the spread of the numbers over `segments` equal parts of the series / sqrt(segments)."""
+    if t is None or not t.has(comp) or not t.has("t"):
+        return None, None
+    tt, v = t.col("t"), t.col(comp)
+    e = t.err(comp)
+    ok = np.isfinite(tt) & np.isfinite(v)
+    tt, v = tt[ok], v[ok]
+    e = e[ok] if e is not None else np.zeros_like(v)
+
+    def one(a, b):
+        ts, vs, es = tt[a:b], v[a:b], e[a:b]
+        if ts.size < 8:
+            return math.nan, math.nan
+        r = vs - np.polyval(np.polyfit(ts, vs, 1), ts)
+        amp = math.sqrt(max(float(np.mean(r ** 2) - np.mean(es ** 2)), 0.0))
+        acf = np.correlate(r, r, "full")[r.size - 1:]
+        neg = np.nonzero(acf <= 0)[0]
+        dt = float(np.median(np.diff(ts)))
+        return amp, (neg[0] * dt if neg.size else math.nan)
+
+    amp, tc = one(0, tt.size)
+    cuts = np.linspace(0, tt.size, segments + 1).astype(int)
+    parts = np.array([one(a, b) for a, b in zip(cuts[:-1], cuts[1:])])
+    spread = [np.nanstd(parts[:, k], ddof=1) / math.sqrt(np.isfinite(parts[:, k]).sum())
+              if np.isfinite(parts[:, k]).sum() > 1 else math.nan for k in range(2)]
+    return gp.Cell(amp, spread[0], "d/tau"), gp.Cell(tc, spread[1], "tau")
+
+
+def ensemble_section(rep, checks):
+    """The realisations of both codes over 10-25 tau (scripts/reproduction.sh (f')): their scatter against the
+    one-run bootstrap errors, and granflow against LAMMPS with errors from that scatter."""
+    E = inputs_of(os.path.join(rep, "ensemble", "stats.h5"))
+    g = [x for k, x in E.items() if k.startswith("granflow")]
+    lm = [x for k, x in E.items() if k.startswith("LAMMPS")]
+    if len(g) < 2 or len(lm) < 2:
+        return []
+    L = ["## Realisations: the scatter between runs against the bootstrap errors", ""]
+    L.append(f"Window 10–25 τ. granflow: {len(g)} realisations ("
+             + ", ".join(f"`{x.label}`" for x in g) + "); LAMMPS: " + f"{len(lm)} ("
+             + ", ".join(f"`{x.label}`" for x in lm) + "). `-turned`: the settled packing turned by 180° about "
+             "the silo's axis before the rough wall is frozen (`scenes/paper/reduced-B-turned.yaml`, "
+             "`h5_to_data.py --rotate-about-x 7,10`; the paper's second packing, Sec. V C); `-dt…`: the dt study's "
+             "runs, which chaos makes further realisations (no timestep trend at this precision, below).")
+    L.append("")
+    L.append("Per quantity: s, the scatter of a single run about its code's mean pooled over both codes "
+             f"({len(g) + len(lm) - 2} degrees of freedom); s / σ_boot, that scatter over the root-mean-square "
+             "bootstrap error of one run (1 if the bootstrap captured the run-to-run variation); the codes' "
+             "ensemble means with errors s/√n; and t = their difference / (s √(1/n_g + 1/n_L)), Student's t "
+             f"with {len(g) + len(lm) - 2} degrees of freedom (|t| > 2.78: 5 % two-sided).")
+    L.append("")
+    rows, ratios, ts = [], [], []
+    for name, fn in checks:
+        cg, cl = [fn(x) for x in g], [fn(x) for x in lm]
+        vg = [value(c) for c in cg]
+        vl = [value(c) for c in cl]
+        if any(v is None for v in vg + vl):
+            continue
+        eb = [error(c) for c in cg + cl]
+        vg, vl = np.array(vg), np.array(vl)
+        ss = ((vg - vg.mean()) ** 2).sum() + ((vl - vl.mean()) ** 2).sum()
+        dof = vg.size + vl.size - 2
+        sd = math.sqrt(ss / dof)
+        boot = math.sqrt(np.mean([e * e for e in eb])) if all(e is not None for e in eb) else None
+        ratio = sd / boot if boot else None
+        den = sd * math.sqrt(1 / vg.size + 1 / vl.size)
+        t = (vg.mean() - vl.mean()) / den if den > 0 else None
+        unit = cg[0].unit
+        if ratio is not None:
+            ratios.append(ratio)
+        if t is not None:
+            ts.append(abs(t))
+        rows.append((name, str(gp.Cell(vg.mean(), sd / math.sqrt(vg.size), unit)),
+                     str(gp.Cell(vl.mean(), sd / math.sqrt(vl.size), unit)), f"{sd:.2g}",
+                     "—" if ratio is None else f"{ratio:.2f}", "—" if t is None else f"{t:+.1f}"))
+    L += md_table(["quantity", "granflow mean", "LAMMPS mean", "s (one run)", "s / σ_boot", "t"], rows)
+    L.append("")
+    if ratios and ts:
+        ratios, ts = np.array(ratios), np.array(ts)
+        L.append(f"Scatter over bootstrap error: median {np.median(ratios):.2f} (quartiles "
+                 f"{np.percentile(ratios, 25):.2f}–{np.percentile(ratios, 75):.2f}) over {ratios.size} "
+                 f"quantities. granflow against LAMMPS: {int((ts > 2.78).sum())} of {ts.size} beyond |t| = 2.78 "
+                 f"(expected by chance: ~{0.05 * ts.size:.1f}), median |t| {np.median(ts):.2f}.")
+        L.append("")
+    return L
+
+
+def waves_section(runs, rep, figdir, checks):
+    """The velocity waves against the contact law (paper Sec. IV, Figs. 8-9): the reduced B, D and E runs from
+    one packing, snapshots 0.05 tau apart (scripts/reproduction.sh, stage waves)."""
+    Wv = inputs_of(os.path.join(rep, "waves", "stats.h5"))
+    if not Wv:
+        return ["## Velocity waves and the contact law (paper Sec. IV)", "",
+                "Not run yet: `scripts/reproduction.sh RUNS` runs `scenes/paper/reduced-{B,D,E}-waves.yaml` "
+                "(~15, ~50 and ~15 min on 2 cores) and adds this section.", ""]
+    L = ["## Velocity waves and the contact law (paper Sec. IV, Figs. 8–9)", ""]
+    L.append("Models B, D (k_n ten times larger) and E (Hertz) drain the same settled packing (that of "
+             "`reduced-B-fill.yaml`, so only the contact law differs) for 30 τ, written every 0.05 τ in "
+             "15 < x < 45 d (`scenes/paper/reduced-{B,D,E}-waves.yaml`); statistics over 10–30 τ "
+             "(`reduced-waves-compare.yaml`: spectra averaged over 4 segments of 5 τ). The paper: 10^4 snapshots "
+             "0.01 τ apart of the full silo; it finds a band of modes with periods 2–10 τ in v_x that v_y and v_z "
+             "lack, smaller and faster for D, larger and slower for E.")
+    L.append("")
+    rows = []
+    for name, what in WAVE_RUNS:
+        g = granflow_log(os.path.join(runs, f"reduced-{name}-waves.log"))
+        if g:
+            steps, particles, secs, ranks = g
+            rows.append((what, f"`scenes/paper/reduced-{name}-waves.yaml`", f"{steps} steps",
+                         f"{secs / 60:.1f} min on {ranks} ranks"))
+    if rows:
+        L += md_table(["run", "scene", "length", "wall-clock"], rows)
+        L.append("")
+    models = [(n, Wv.get(n)) for n, _ in WAVE_RUNS if Wv.get(n) is not None]
+    rows = []
+    for i in (1, 2, 3, 4):
+        for c in ("x", "y", "z"):
+            rows.append([f"layer {i} band ratio ({c})"] + [cell(gp.band_ratio_cell(x, i, c)) for _, x in models])
+    amp = {n: {i: wave_numbers(x.layers("background").get(i)) for i in (1, 2, 3, 4)} for n, x in models}
+    ampz = {n: {i: wave_numbers(x.layers("background").get(i), "vz") for i in (1, 2, 3, 4)} for n, x in models}
+    for i in (1, 2, 3, 4):
+        rows.append([f"layer {i} wave amplitude in v_x (d/τ)"] + [cell(amp[n][i][0]) for n, _ in models])
+    for i in (1, 2, 3, 4):
+        rows.append([f"layer {i} amplitude in v_z (d/τ)"] + [cell(ampz[n][i][0]) for n, _ in models])
+    for i in (1, 2, 3, 4):
+        rows.append([f"layer {i} correlation time of v_x (τ)"] + [cell(amp[n][i][1]) for n, _ in models])
+    L += md_table(["quantity"] + [dict(WAVE_RUNS)[n] for n, _ in models], rows)
+    L.append("")
+    L.append("Band ratio: mean |V_k| over the wave band (0.1–0.5 /τ, periods 2–10 τ) over its mean in the noise band "
+             "(1.5–4 /τ), segment-averaged spectrum; ~1 is noise, well above 1 in x alone is the paper's wave "
+             "signature. Wave amplitude: the RMS of the layer's background velocity about its linear trend, less "
+             "the per-frame sampling variance (particle spread² / count), i.e. the collective part of the "
+             "frame-to-frame variation. Correlation time: the first zero of the autocorrelation of the detrended "
+             "series (a frame, 0.05 τ, for white noise). Errors: spread over the four 5 τ segments / 2.")
+    L.append("")
+    # the mean flow with the three laws
+    rows = []
+    for name, fn in checks:
+        if name.startswith("top surface"):
+            continue
+        cells = [fn(x) for _, x in models]
+        s = [sigma_apart(cells[0], c) for c in cells[1:]]
+        rows.append([name] + [cell(c) for c in cells] + ["—" if z is None else f"{z:.1f}" for z in s])
+    L.append("The mean flow and diffusion with the three laws, same window (last columns: difference from "
+             "model B in units of the combined error):")
+    L.append("")
+    L += md_table(["quantity"] + [n for n, _ in models] + [f"{n}–B (σ)" for n, _ in models[1:]], rows)
+    L.append("")
+    for name, new, caption in (
+            ("fig09_spectrum", "waves_spectrum", "Spectra of the background velocity in layer 3 for models B, D "
+             "and E (the paper's Fig. 9 a–c), segment-averaged, with the wave band shaded."),
+            ("fig05_background", "waves_background", "Background velocity per frame (0.05 τ) in each layer for "
+             "models B, D and E (Figs. 5b, 8a)."),
+            ("fig08b_strips", "waves_strips", "Background v_x of layer 3 in 5 d strips from 15 to 45 d (Fig. 8b).")):
+        rel = copy_figure(os.path.join(rep, "waves"), name, figdir, new)
+        if rel:
+            L += [f"**{caption}**", "", f"![{caption}]({rel})", ""]
+    return L
+
+
 def main(argv):
     if len(argv) != 2:
         sys.stderr.write(__doc__)
@@ -215,6 +385,7 @@ def main(argv):
     for name, what in (("reduced-B-fill", "fill: 22,000 spheres placed at random, settled (granflow)"),
                        ("reduced-B-drain", "drainage, 60 τ (granflow)"),
                        ("reduced-B-restricted", "drainage, outflow restricted to 0.3 d/τ, 80 τ (granflow)"),
+                       ("reduced-B-turned", "drainage of the packing turned 180° about the axis, 25 τ (granflow)"),
                        ("paper-B-pour", "full geometry: pouring 147,000 spheres, rest to 3000 τ (granflow)"),
                        ("paper-B-drain", "full geometry: drainage, 2000 τ (granflow)")):
         g = granflow_log(os.path.join(runs, name + ".log"))
@@ -231,10 +402,15 @@ def main(argv):
     lg = lammps_log(os.path.join(runs, "lammps-B", "lammps.log"))
     if lg:
         steps, first, last, secs, ranks = lg
-        rows.append(("drainage, 60 τ (LAMMPS, Debian `lammps`)", "`bench/lammps/reduced-B-drain.in`",
+        rows.append((f"drainage, {steps * 1e-4:g} τ (LAMMPS, Debian `lammps`)", "`bench/lammps/reduced-B-drain.in`",
                      f"{steps} steps", f"{secs / 60:.1f} min on {ranks} ranks", f"{first} → {last} atoms"))
     else:
         rows.append(("drainage (LAMMPS)", "`bench/lammps/reduced-B-drain.in`", "not run", "", ""))
+    lg = lammps_log(os.path.join(runs, "lammps-B-turned", "lammps.log"))
+    if lg:
+        steps, first, last, secs, ranks = lg
+        rows.append(("drainage of the turned packing, 25 τ (LAMMPS)", "`bench/lammps/reduced-B-drain.in`",
+                     f"{steps} steps", f"{secs / 60:.1f} min on {ranks} ranks", f"{first} → {last} atoms"))
     L += md_table(["run", "input", "length", "wall-clock", "particles"], rows)
     L.append("")
     L.append("Wall-clock times are this 2-core VM's, and runs that overlapped shared its cores, so they are upper "
@@ -356,6 +532,9 @@ def main(argv):
                      f"beyond 2σ; granflow against LAMMPS: median {np.median(zl):.2f}σ, {int((zl > 2).sum())} of "
                      f"{zl.size} beyond 2σ.")
             L.append("")
+
+    L += ensemble_section(rep, checks)
+    L += waves_section(runs, rep, figdir, checks)
 
     # Rate independence
     if rs is not None:

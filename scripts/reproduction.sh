@@ -4,6 +4,10 @@
 #      reduced-B-fill      the settled packing (granflow, 2 ranks; ~20 min)
 #      reduced-B-drain     60 tau of drainage from it (granflow, 2 ranks; ~25 min)
 #      reduced-B-restricted the same with the outflow restricted (paper III D; 80 tau, ~35 min)
+#      reduced-{E,B,D}-waves 30 tau of drainage of the same packing with models E, B, D, snapshots 0.05 tau apart
+#                          (paper Sec. IV; ~15, ~15, ~50 min)
+#      reduced-B-turned    25 tau of drainage of the packing turned 180 degrees about the silo's axis (~12 min),
+#      lammps-reduced-B-turned  the same in LAMMPS (~20 min): the ensemble of realisations
 #      lammps-reduced-B    the drainage of the same packing in LAMMPS (Debian `lammps`, 2 ranks; ~35 min alone;
 #                          not resumable: an interrupted LAMMPS run starts again)
 #   2. granflow compare / plot on each (RUNS/report/...), the error-against-run-time windows, and the change
@@ -36,6 +40,21 @@ stage() {  # stage NAME: granflow on 2 ranks, resumed from its checkpoint when o
     "${resume[@]}" >>"$name.log" 2>&1
 }
 
+lammps_run() {  # lammps_run DIR OUTPUT TAU [h5_to_data options]: the reduced B drainage in LAMMPS from the fill
+  local dir=$1 out=$2 tau=$3
+  shift 3
+  if [ -f "$out.h5" ]; then echo "$out.h5: done"; return; fi
+  echo "$out: running LAMMPS (log $RUNS/$dir/lammps.log)"
+  rm -rf "$dir" && mkdir -p "$dir"
+  /usr/bin/python3 "$ROOT/bench/lammps/h5_to_data.py" reduced-B-fill.h5 "$dir/reduced-B.data" \
+    --box=-12,230,-1,15,-1,21 --frozen-y 1 "$@"
+  (cd "$dir" && mpirun -n 2 --oversubscribe lmp -in "$ROOT/bench/lammps/reduced-B-drain.in" \
+    -var data reduced-B.data -var nchunks $((tau * 10)) -var every 5000 -log lammps.log -screen none)
+  # shellcheck disable=SC2046  # (the dump names hold no spaces; ls -v puts the steps in numeric order)
+  "$G" -q convert $(ls -v "$dir"/dump.reduced-B.*.txt) -o "$out.h5" --dt 1e-4 --frozen-types 2
+  rm -f "$dir"/dump.reduced-B.*.txt
+}
+
 if [ "$MODE" != --report-only ] && [ "${FULL:-0}" = 1 ]; then
   # The paper's full geometry (scenes/paper/README.md: ~200 h on 2 cores); rerun the command to resume it.
   stage paper-B-pour
@@ -45,17 +64,14 @@ if [ "$MODE" != --report-only ]; then
   stage reduced-B-fill
   stage reduced-B-drain
   stage reduced-B-restricted
-  if [ ! -f lammps-reduced-B.h5 ]; then
-    echo "lammps-reduced-B: running LAMMPS (log $RUNS/lammps-B/lammps.log)"
-    rm -rf lammps-B && mkdir -p lammps-B
-    /usr/bin/python3 "$ROOT/bench/lammps/h5_to_data.py" reduced-B-fill.h5 lammps-B/reduced-B.data \
-      --box=-12,230,-1,15,-1,21 --frozen-y 1
-    (cd lammps-B && mpirun -n 2 --oversubscribe lmp -in "$ROOT/bench/lammps/reduced-B-drain.in" \
-      -var data reduced-B.data -var nchunks $((LAMMPS_TAU * 10)) -var every 5000 -log lammps.log -screen none)
-    # shellcheck disable=SC2046  # (the dump names hold no spaces; ls -v puts the steps in numeric order)
-    "$G" -q convert $(ls -v lammps-B/dump.reduced-B.*.txt) -o lammps-reduced-B.h5 --dt 1e-4 --frozen-types 2
-    rm -f lammps-B/dump.reduced-B.*.txt
-  fi
+  # the velocity waves against the contact law (paper Sec. IV): B, D, E from the same packing, 0.05 tau snapshots
+  stage reduced-E-waves
+  stage reduced-B-waves
+  # the ensemble: the packing turned by 180 degrees about the silo's axis (paper Sec. V C), in both codes, 25 tau
+  stage reduced-B-turned
+  lammps_run lammps-B-turned lammps-reduced-B-turned 25 --rotate-about-x 7,10
+  stage reduced-D-waves
+  lammps_run lammps-B lammps-reduced-B "$LAMMPS_TAU"
 fi
 
 for f in reduced-B-fill.h5 reduced-B-drain.h5; do
@@ -106,5 +122,21 @@ if [ -f lammps-reduced-B.h5 ] && [ -f report/dt/run-dt2e-4.h5 ]; then
   sed -E "s/^window: .*/window: [10, 25]/" "$SCN/reduced-B-compare.yaml" >report/control.yaml
   "$G" -q compare reduced-B-drain.h5 report/dt/run-dt2e-4.h5 lammps-reduced-B.h5 -l granflow -l granflow-dt2e-4 \
     -l LAMMPS -c report/control.yaml -o report/control
+fi
+# (f') the ensemble over 10-25 tau: granflow's realisations (both packings, and the dt runs of the other) and
+#      LAMMPS's (both packings), so the scatter between realisations can be set beside the bootstrap errors
+if [ -f reduced-B-turned.h5 ] && [ -f lammps-reduced-B-turned.h5 ] && [ -f lammps-reduced-B.h5 ]; then
+  el=(reduced-B-drain.h5 -l granflow reduced-B-turned.h5 -l granflow-turned)
+  for d in 5e-5 2e-4; do [ -f "report/dt/run-dt$d.h5" ] && el+=("report/dt/run-dt$d.h5" -l "granflow-dt$d"); done
+  el+=(lammps-reduced-B.h5 -l LAMMPS lammps-reduced-B-turned.h5 -l LAMMPS-turned)
+  sed -E "s/^window: .*/window: [10, 25]/" "$SCN/reduced-B-compare.yaml" >report/ensemble.yaml
+  "$G" -q compare "${el[@]}" -c report/ensemble.yaml -o report/ensemble
+fi
+# (g) the velocity waves with models B, D and E (whichever have run)
+wl=()
+for m in B D E; do [ -f "reduced-$m-waves.h5" ] && wl+=("reduced-$m-waves.h5" -l "$m"); done
+if [ ${#wl[@]} -gt 0 ]; then
+  "$G" -q compare "${wl[@]}" -c "$SCN/reduced-waves-compare.yaml" -o report/waves
+  "$G" -q plot report/waves
 fi
 /usr/bin/python3 "$ROOT/scripts/make_reproduction.py" "$RUNS" "$ROOT/docs"

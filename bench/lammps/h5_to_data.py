@@ -3,9 +3,13 @@
 unit density as DESIGN.md: m_p = pi/6), so LAMMPS starts from exactly the state granflow starts from.
 
 Usage: h5_to_data.py IN.h5 OUT.data [--frame -1] [--box XLO,XHI,YLO,YHI,ZLO,ZHI] [--frozen-y Y]
+                      [--rotate-about-x YC,ZC]
   --frame     frame index to write (default -1: the last, as granflow's `particles: from:` takes it)
   --box       the simulation box (default: the particles' bounding box grown by 1 d)
   --frozen-y  atoms with y < Y get type 2 (granflow's `freeze: {region: {y: [.., Y]}}`), the rest type 1
+  --rotate-about-x  turn the frame by 180 degrees about the line (y, z) = (YC, ZC) along x before typing it, as
+              granflow's `particles: {from: .., rotate_about_x: {y: YC, z: ZC}}`: y -> 2 YC - y, z -> 2 ZC - z,
+              velocities and spins (a_x, -a_y, -a_z) (the paper's second packing, Sec. V C)
 Velocities and spins are written when the file has them. Contact histories are not (neither code carries them
 across a restart from a snapshot).
 """
@@ -23,6 +27,7 @@ def main():
     ap.add_argument("--frame", type=int, default=-1)
     ap.add_argument("--box", type=str, default=None)
     ap.add_argument("--frozen-y", type=float, default=None)
+    ap.add_argument("--rotate-about-x", type=str, default=None)
     a = ap.parse_args()
     try:
         f = h5py.File(a.input, "r")
@@ -49,6 +54,16 @@ def main():
         box = []
         for ax in range(3):
             box += [pos[:, ax].min() - 1, pos[:, ax].max() + 1]
+    if a.rotate_about_x:
+        try:
+            yc, zc = (float(v) for v in a.rotate_about_x.split(","))
+        except ValueError:
+            sys.exit(f"h5_to_data: --rotate-about-x: two numbers YC,ZC, not '{a.rotate_about_x}'")
+        pos = pos.copy()
+        pos[:, 1], pos[:, 2] = 2 * yc - pos[:, 1], 2 * zc - pos[:, 2]
+        for arr in (vel, om):
+            if arr is not None:
+                arr[:, 1:] = -arr[:, 1:]
     types = np.ones(len(ids), dtype=int)
     if a.frozen_y is not None:
         types[pos[:, 1] < a.frozen_y] = 2

@@ -9,6 +9,8 @@
 #include <fstream>
 #include <iostream>
 #include <sstream>
+#include <string>
+#include <vector>
 
 #include "Commands.hpp"
 #include "granflow/compare/Analysis.hpp"
@@ -91,11 +93,16 @@ Runner add_compare(CLI::App& app) {
 Runner add_plot(CLI::App& app) {
   struct Args {
     std::string dir, format = "png,svg";
+    std::vector<std::string> differences;
   };
   auto a = std::make_shared<Args>();
   app.add_option("DIR", a->dir, "a directory written by granflow compare (reads DIR/stats.h5 only)")
       ->required();
   app.add_option("--format", a->format, "figure formats, comma separated (png, svg, pdf)");
+  app.add_option("--difference", a->differences,
+                 "A,B: add to the report the headline numbers of input A minus input B (labels; repeatable, "
+                 "e.g. --difference tracked,truth)")
+      ->allow_extra_args(false);
   return [a] {
     const std::string stats = (fs::path(a->dir) / "stats.h5").string();
     if (!fs::exists(stats))
@@ -110,8 +117,9 @@ Runner add_plot(CLI::App& app) {
       for (char c : s) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
       return q + "'";
     };
-    const std::string cmd =
+    std::string cmd =
         quote(GRANFLOW_PYTHON) + " " + quote(script) + " " + quote(a->dir) + " --format " + quote(a->format);
+    for (const auto& d : a->differences) cmd += " --difference " + quote(d);
     spdlog::info("{}", cmd);
     const int rc = std::system(cmd.c_str());
     if (rc == -1 || !WIFEXITED(rc)) throw RuntimeFailure("could not run " + cmd);

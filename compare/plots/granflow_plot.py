@@ -1007,7 +1007,52 @@ def md_escape(s):
     return str(s).replace("|", "\\|").replace("\n", " ")
 
 
-def write_report(path, meta, inputs, figures, skipped, failed, tables, formats):
+def difference_rows(a, b):
+    """[(quantity, cell a, cell b, a - b cell, |a - b| / sigma or None)] over the headline quantities both
+    inputs give; the error of a - b is the two errors in quadrature (independent inputs)."""
+    out = []
+    for q, _, cells in headline_rows([a, b]):
+        ca, cb = cells
+        if ca is None or cb is None or ca.value is None or cb.value is None:
+            continue
+        if not (math.isfinite(ca.value) and math.isfinite(cb.value)):
+            continue
+        ea = ca.error if ca.error is not None and math.isfinite(ca.error) else None
+        eb = cb.error if cb.error is not None and math.isfinite(cb.error) else None
+        e = math.hypot(ea, eb) if ea is not None and eb is not None else None
+        d = Cell(ca.value - cb.value, e, ca.unit)
+        out.append((q, ca, cb, d, abs(d.value) / e if e else None))
+    return out
+
+
+def difference_section(inputs, pairs):
+    """The report's "Differences" section: for each (A, B) label pair, A - B over the headline numbers."""
+    by = {i.label: i for i in inputs}
+    L = ["## Differences between inputs\n"]
+    L.append("Each headline number both inputs give, A − B with the errors in quadrature (as if independent: "
+             "for two views of the same particles, such as tracked images and their ground truth, the errors are "
+             "correlated and the true uncertainty of the difference is smaller).\n")
+    for la, lb in pairs:
+        rows = difference_rows(by[la], by[lb])
+        L.append(f"### {md_escape(la)} − {md_escape(lb)}\n")
+        if not rows:
+            L.append("No headline number is given by both.\n")
+            continue
+        L.append(f"| quantity | {md_escape(la)} | {md_escape(lb)} | difference | \\|difference\\| / σ |")
+        L.append("|---|---|---|---|---|")
+        for q, ca, cb, d, z in rows:
+            L.append(f"| {md_escape(q)} | {md_escape(ca)} | {md_escape(cb)} | {md_escape(d)} | "
+                     f"{'—' if z is None else f'{z:.1f}'} |")
+        zs = [z for *_, z in rows if z is not None]
+        if zs:
+            L.append("")
+            L.append(f"{len(zs)} numbers: median {float(np.median(zs)):.2f}σ, {sum(z > 2 for z in zs)} beyond 2σ, "
+                     f"{sum(z > 3 for z in zs)} beyond 3σ.")
+        L.append("")
+    return L
+
+
+def write_report(path, meta, inputs, figures, skipped, failed, tables, formats, differences=()):
     L = []
     L.append("# granflow comparison report\n")
     L.append(f"From `stats.h5` (schema {SCHEMA} v{SCHEMA_VERSION}), written by granflow "
@@ -1032,6 +1077,8 @@ def write_report(path, meta, inputs, figures, skipped, failed, tables, formats):
                  f" | {md_escape(paper or '—')} |")
     L.append("")
     L.append("— : the input does not provide the quantity (see below) or the paper gives no value.\n")
+    if differences:
+        L += difference_section(inputs, differences)
 
     L.append("## Figures\n")
     ext = "png" if "png" in formats else formats[0]
@@ -1077,6 +1124,9 @@ def main(argv):
     ap.add_argument("dir", help="the directory granflow compare wrote (holds stats.h5)")
     ap.add_argument("--format", default="png,svg", help="comma-separated figure formats: png, svg, pdf "
                     "(default png,svg)")
+    ap.add_argument("--difference", action="append", default=[], metavar="A,B",
+                    help="add a table of the headline numbers of input A minus those of input B (labels; "
+                    "repeatable)")
     args = ap.parse_args(argv)
     formats = [s.strip().lower() for s in args.format.split(",") if s.strip()]
     bad = [f for f in formats if f not in ("png", "svg", "pdf")]
@@ -1099,6 +1149,16 @@ def main(argv):
         inp.k = counts[inp.kind]
         counts[inp.kind] += 1
         inputs.append(inp)
+
+    pairs = []
+    labels = [i.label for i in inputs]
+    for d in args.difference:
+        parts = [x.strip() for x in d.split(",")]
+        if len(parts) != 2 or any(x not in labels for x in parts) or parts[0] == parts[1]:
+            sys.stderr.write(f"granflow_plot: error: --difference {d}: two different input labels A,B from "
+                             f"{stats}, one of: {', '.join(labels)}\n")
+            return 3
+        pairs.append(tuple(parts))
 
     plt.rcParams.update({"font.size": 10, "axes.titlesize": "medium", "svg.hashsalt": "granflow",
                          "savefig.dpi": 150})
@@ -1127,7 +1187,7 @@ def main(argv):
         finally:
             plt.close(fig)
     report = os.path.join(args.dir, "report.md")
-    write_report(report, meta, inputs, drawn, skipped, failed, tables, formats)
+    write_report(report, meta, inputs, drawn, skipped, failed, tables, formats, pairs)
     print(f"granflow_plot: {len(drawn)} figures in {figdir}, {len(skipped)} skipped; report {report}")
     for title, reason in failed:
         sys.stderr.write(f"granflow_plot: error: {title}: {reason}\n")

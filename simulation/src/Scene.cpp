@@ -172,6 +172,9 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     if (sources != 1)
       p.fail("particles", p.node(), sources ? "has more than one source" : "has no source",
              "exactly one of lattice, list, random or from");
+    if (p.has("rotate_about_x") && !p.has("from"))
+      p.fail(p.full("rotate_about_x"), p.node()["rotate_about_x"], "is given without particles.from",
+             "rotate_about_x only with from: the packing of another run turned about an axis along x");
     const bool lattice = p.has("lattice");
     if (p.has("random")) {
       Map r = p.child("random");
@@ -187,6 +190,24 @@ Scene parse_scene(const std::string& text, const std::string& file) {
       const auto src =
           p.required<std::string>("from", "a trajectory file (.h5) whose last frame is the start");
       s.particles = particles_from_trajectory(src, file);
+      if (p.has("rotate_about_x")) {
+        // The paper's second drainage packing (Sec. V C): the settled packing turned by 180 degrees about
+        // the line (y, z) = (y_c, z_c) parallel to x (gravity's axis), so that other particles end up in the
+        // rough wall. A proper rotation: (x, y, z) -> (x, 2 y_c - y, 2 z_c - z), and velocities and angular
+        // velocities (an axial vector transforms like a vector under rotations) -> (a_x, -a_y, -a_z).
+        Map r = p.child("rotate_about_x");
+        const double yc =
+            r.required<double>("y", "the axis' y (d): the middle of the box, e.g. 7 for 0 < y < 14");
+        const double zc = r.required<double>("z", "the axis' z (d): the middle of the box");
+        check(std::isfinite(yc), r, "y", yc, "finite (d)");
+        check(std::isfinite(zc), r, "z", zc, "finite (d)");
+        r.finish();
+        auto& q = s.particles;
+        for (std::size_t i = 0; i < q.size(); ++i) {
+          q.y[i] = 2 * yc - q.y[i], q.z[i] = 2 * zc - q.z[i];
+          q.vy[i] = -q.vy[i], q.vz[i] = -q.vz[i], q.wy[i] = -q.wy[i], q.wz[i] = -q.wz[i];
+        }
+      }
       p.get("lattice"), p.get("list"), p.get("random");
     } else if (lattice) {
       Map l = p.child("lattice");

@@ -131,6 +131,28 @@ expect 0 "figures in out/figures" -- "$G" plot out
 check "plot wrote the density figure (PNG and SVG) and report.md" -- \
   sh -c 'test -s out/figures/fig04_density.png && test -s out/figures/fig04_density.svg && test -s out/report.md'
 check "the report lists what the sheet could not measure" -- grep -q "x,z" out/report.md
+# --difference: the sheet minus the model, number by number; the layer-2 v_x row agrees with stats.h5.
+expect 0 "figures in out/figures" -- "$G" plot out --format png --difference sheet,model
+cat >diff.py <<'D'
+import re, sys, h5py, numpy as np
+f = h5py.File(sys.argv[1], "r")
+rep = open(sys.argv[2]).read()
+sec = rep.split("### sheet − model", 1)[1]
+row = re.search(r"^\| layer 2 mean velocity v_x \| [^|]+ \| [^|]+ \| (-?[0-9.]+) ± ([0-9.]+) d/τ \| ([0-9.]+) \|$", sec, re.M)
+assert row, sec[:800]
+d, e, z = (float(row.group(k)) for k in (1, 2, 3))
+s, m = f["inputs/sheet/layers"], f["inputs/model/layers"]
+want = s["vx"][1] - m["vx"][1]
+want_e = np.hypot(s["vx_err"][1], m["vx_err"][1])
+digits = len(row.group(1).split(".")[1])
+assert abs(d - want) <= 0.51 * 10 ** -digits + 1e-12, (d, want)
+assert abs(e - want_e) <= 0.51 * 10 ** -len(row.group(2).split(".")[1]) + 1e-12, (e, want_e)
+assert abs(z - abs(want) / want_e) <= 0.051 + 0.01 * z, (z, abs(want) / want_e)
+print("difference ok")
+D
+expect 0 "^difference ok" -- "$PY" diff.py out/stats.h5 out/report.md
+expect 3 "--difference sheet,nope: two different input labels.*model, sheet" -- \
+  "$G" plot out --difference sheet,nope
 
 # 5. Sheets at two layers under one label are one input: layer 1 from the new sheet, layer 2 from the first,
 #    identical to the single-sheet input's layer 2. Overlapping sheets under one label are refused.

@@ -166,6 +166,37 @@ output: {every: 5000, fields: [velocity, angular_velocity, diameter]}
   EXPECT_EQ(s2.particles.id[0], 2);
   EXPECT_NEAR(s2.particles.vx[0], -2.0, 1e-9);  // v = -g t after 2 tau of free fall
   EXPECT_EQ(s2.particles.frozen[1], 1);
+
+  // The same start turned by 180 degrees about the line y = 3, z = 4 along x (the paper's second packing).
+  const std::string turned =
+      "scene: turned\ntimestep: 1.0e-4\nsteps: 10\ncontact: {law: hooke, kn: 2.0e5, mu: 0.3}\n"
+      "particles: {from: " +
+      dir.file("fall.h5") + ", rotate_about_x: {y: 3, z: 4}}\noutput: {every: 10}\n";
+  Scene s3 = parse_scene(turned, "turned.yaml");
+  ASSERT_EQ(s3.particles.size(), 2u);
+  for (std::size_t i = 0; i < 2; ++i) {
+    EXPECT_EQ(s3.particles.id[i], s2.particles.id[i]);
+    EXPECT_EQ(s3.particles.x[i], s2.particles.x[i]);
+    EXPECT_DOUBLE_EQ(s3.particles.y[i], 6.0 - s2.particles.y[i]);
+    EXPECT_DOUBLE_EQ(s3.particles.z[i], 8.0 - s2.particles.z[i]);
+    EXPECT_EQ(s3.particles.vx[i], s2.particles.vx[i]);
+    EXPECT_EQ(s3.particles.vy[i], -s2.particles.vy[i]);
+    EXPECT_EQ(s3.particles.vz[i], -s2.particles.vz[i]);
+    EXPECT_EQ(s3.particles.wx[i], s2.particles.wx[i]);
+    EXPECT_EQ(s3.particles.wy[i], -s2.particles.wy[i]);
+    EXPECT_EQ(s3.particles.frozen[i], s2.particles.frozen[i]);
+  }
+  try {  // only with from
+    parse_scene(
+        "scene: bad\ntimestep: 1.0e-4\nsteps: 10\ncontact: {law: hooke, kn: 2.0e5, mu: 0.3}\n"
+        "particles: {lattice: {region: {x: [0, 2], y: [0, 2], z: [0, 2]}, spacing: 1.1}, "
+        "rotate_about_x: {y: 1, z: 1}}\noutput: {every: 10}\n",
+        "bad.yaml");
+    FAIL() << "rotate_about_x without from was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("particles.rotate_about_x"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("only with from"), std::string::npos) << e.what();
+  }
 }
 
 TEST(Scene, PouringInsertsAtTheRateWithoutOverlaps) {
