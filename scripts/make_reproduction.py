@@ -269,6 +269,29 @@ def ensemble_section(rep, checks):
     return L
 
 
+def layer_correlation(ta, tb, comp="vx", segments=4):
+    """Pearson correlation of two layers' detrended background series (paper: the waves are "strongly correlated
+    between the layers" in x, not in y and z), with the spread over `segments` parts / sqrt(segments)."""
+    if ta is None or tb is None or not ta.has(comp) or not tb.has(comp):
+        return None
+    ka = {round(float(t), 6): v for t, v in zip(ta.col("t"), ta.col(comp)) if math.isfinite(v)}
+    kb = {round(float(t), 6): v for t, v in zip(tb.col("t"), tb.col(comp)) if math.isfinite(v)}
+    ts = np.array(sorted(set(ka) & set(kb)))
+    if ts.size < 16:
+        return None
+    a, b = np.array([ka[t] for t in ts]), np.array([kb[t] for t in ts])
+
+    def one(lo, hi):
+        x, y, t = a[lo:hi], b[lo:hi], ts[lo:hi]
+        x = x - np.polyval(np.polyfit(t, x, 1), t)
+        y = y - np.polyval(np.polyfit(t, y, 1), t)
+        return float(np.corrcoef(x, y)[0, 1])
+
+    cuts = np.linspace(0, ts.size, segments + 1).astype(int)
+    parts = np.array([one(lo, hi) for lo, hi in zip(cuts[:-1], cuts[1:])])
+    return gp.Cell(one(0, ts.size), float(np.std(parts, ddof=1) / math.sqrt(segments)), "1")
+
+
 def waves_section(runs, rep, figdir, checks):
     """The velocity waves against the contact law (paper Sec. IV, Figs. 8-9): the reduced B, D and E runs from
     one packing, snapshots 0.05 tau apart (scripts/reproduction.sh, stage waves)."""
@@ -308,6 +331,10 @@ def waves_section(runs, rep, figdir, checks):
         rows.append([f"layer {i} amplitude in v_z (d/τ)"] + [cell(ampz[n][i][0]) for n, _ in models])
     for i in (1, 2, 3, 4):
         rows.append([f"layer {i} correlation time of v_x (τ)"] + [cell(amp[n][i][1]) for n, _ in models])
+    for c in ("x", "y", "z"):
+        rows.append([f"correlation of layers 2 and 4 in v_{c}"] +
+                    [cell(layer_correlation(x.layers("background").get(2), x.layers("background").get(4), "v" + c))
+                     for _, x in models])
     L += md_table(["quantity"] + [dict(WAVE_RUNS)[n] for n, _ in models], rows)
     L.append("")
     L.append("Band ratio: mean |V_k| over the wave band (0.1–0.5 /τ, periods 2–10 τ) over its mean in the noise band "
@@ -315,7 +342,8 @@ def waves_section(runs, rep, figdir, checks):
              "signature. Wave amplitude: the RMS of the layer's background velocity about its linear trend, less "
              "the per-frame sampling variance (particle spread² / count), i.e. the collective part of the "
              "frame-to-frame variation. Correlation time: the first zero of the autocorrelation of the detrended "
-             "series (a frame, 0.05 τ, for white noise). Errors: spread over the four 5 τ segments / 2.")
+             "series (a frame, 0.05 τ, for white noise). Correlation of layers: Pearson's coefficient of the two "
+             "layers' detrended series. Errors: spread over the four 5 τ segments / 2.")
     L.append("")
     # the mean flow with the three laws
     rows = []

@@ -1009,7 +1009,7 @@ def md_escape(s):
 
 def difference_rows(a, b):
     """[(quantity, cell a, cell b, a - b cell, |a - b| / sigma or None)] over the headline quantities both
-    inputs give; the error of a - b is the two errors in quadrature (independent inputs)."""
+    inputs give with an error; the error of a - b is the two errors in quadrature (independent inputs)."""
     out = []
     for q, _, cells in headline_rows([a, b]):
         ca, cb = cells
@@ -1019,9 +1019,11 @@ def difference_rows(a, b):
             continue
         ea = ca.error if ca.error is not None and math.isfinite(ca.error) else None
         eb = cb.error if cb.error is not None and math.isfinite(cb.error) else None
-        e = math.hypot(ea, eb) if ea is not None and eb is not None else None
+        if ea is None or eb is None:
+            continue  # a number without an error (a single spectrum's band ratio) cannot be weighed
+        e = math.hypot(ea, eb)
         d = Cell(ca.value - cb.value, e, ca.unit)
-        out.append((q, ca, cb, d, abs(d.value) / e if e else None))
+        out.append((q, ca, cb, d, abs(d.value) / e if e > 0 else None))
     return out
 
 
@@ -1029,9 +1031,9 @@ def difference_section(inputs, pairs):
     """The report's "Differences" section: for each (A, B) label pair, A - B over the headline numbers."""
     by = {i.label: i for i in inputs}
     L = ["## Differences between inputs\n"]
-    L.append("Each headline number both inputs give, A − B with the errors in quadrature (as if independent: "
-             "for two views of the same particles, such as tracked images and their ground truth, the errors are "
-             "correlated and the true uncertainty of the difference is smaller).\n")
+    L.append("Each headline number both inputs give with an error, A − B with the errors in quadrature (as if "
+             "independent: for two views of the same particles, such as tracked images and their ground truth, "
+             "the errors are correlated and the true uncertainty of the difference is smaller).\n")
     for la, lb in pairs:
         rows = difference_rows(by[la], by[lb])
         L.append(f"### {md_escape(la)} − {md_escape(lb)}\n")
