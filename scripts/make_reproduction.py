@@ -331,6 +331,22 @@ def waves_section(runs, rep, figdir, checks):
         rows.append([f"layer {i} amplitude in v_z (d/τ)"] + [cell(ampz[n][i][0]) for n, _ in models])
     for i in (1, 2, 3, 4):
         rows.append([f"layer {i} correlation time of v_x (τ)"] + [cell(amp[n][i][1]) for n, _ in models])
+    def strips(x):
+        out = {}
+        for rel, t in x.tables.items():
+            m = re.fullmatch(r"strips/strip(\d+)", rel)
+            if m and t.available and t.has("vx"):
+                out[int(m.group(1))] = t
+        return [out[j] for j in sorted(out)]
+    st = {n: strips(x) for n, x in models}
+    if all(len(v) >= 2 for v in st.values()):
+        for which, pick in (("lowest", 0), ("highest", -1)):
+            cells = []
+            for n, _ in models:
+                t = st[n][pick]
+                a = wave_numbers(t)[0]
+                cells.append(f"{cell(a)} ({t.number('x_lo'):g}–{t.number('x_hi'):g} d)")
+            rows.append([f"layer 3 wave amplitude in v_x, {which} strip"] + cells)
     for c in ("x", "y", "z"):
         rows.append([f"correlation of layers 2 and 4 in v_{c}"] +
                     [cell(layer_correlation(x.layers("background").get(2), x.layers("background").get(4), "v" + c))

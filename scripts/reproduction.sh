@@ -126,17 +126,22 @@ fi
 # (f') the ensemble over 10-25 tau: granflow's realisations (both packings, and the dt runs of the other) and
 #      LAMMPS's (both packings), so the scatter between realisations can be set beside the bootstrap errors
 if [ -f reduced-B-turned.h5 ] && [ -f lammps-reduced-B-turned.h5 ] && [ -f lammps-reduced-B.h5 ]; then
-  el=(reduced-B-drain.h5 -l granflow reduced-B-turned.h5 -l granflow-turned)
-  for d in 5e-5 2e-4; do [ -f "report/dt/run-dt$d.h5" ] && el+=("report/dt/run-dt$d.h5" -l "granflow-dt$d"); done
-  el+=(lammps-reduced-B.h5 -l LAMMPS lammps-reduced-B-turned.h5 -l LAMMPS-turned)
+  ef=(reduced-B-drain.h5 reduced-B-turned.h5) el=(-l granflow -l granflow-turned)
+  for d in 5e-5 2e-4; do
+    [ -f "report/dt/run-dt$d.h5" ] && ef+=("report/dt/run-dt$d.h5") && el+=(-l "granflow-dt$d")
+  done
+  # the waves run of model B: the same scene written every 0.05 tau, which also removes the particles below the
+  # slit at those steps (removal runs at every snapshot and every 1000 steps): another realisation
+  [ -f reduced-B-waves.h5 ] && ef+=(reduced-B-waves.h5) && el+=(-l granflow-waves)
+  ef+=(lammps-reduced-B.h5 lammps-reduced-B-turned.h5) el+=(-l LAMMPS -l LAMMPS-turned)
   sed -E "s/^window: .*/window: [10, 25]/" "$SCN/reduced-B-compare.yaml" >report/ensemble.yaml
-  "$G" -q compare "${el[@]}" -c report/ensemble.yaml -o report/ensemble
+  "$G" -q compare "${ef[@]}" "${el[@]}" -c report/ensemble.yaml -o report/ensemble
 fi
 # (g) the velocity waves with models B, D and E (whichever have run)
-wl=()
-for m in B D E; do [ -f "reduced-$m-waves.h5" ] && wl+=("reduced-$m-waves.h5" -l "$m"); done
-if [ ${#wl[@]} -gt 0 ]; then
-  "$G" -q compare "${wl[@]}" -c "$SCN/reduced-waves-compare.yaml" -o report/waves
+wf=() wl=()  # files, then their labels (-l takes the labels in the files' order)
+for m in B D E; do [ -f "reduced-$m-waves.h5" ] && wf+=("reduced-$m-waves.h5") && wl+=(-l "$m"); done
+if [ ${#wf[@]} -gt 0 ]; then
+  "$G" -q compare "${wf[@]}" "${wl[@]}" -c "$SCN/reduced-waves-compare.yaml" -o report/waves
   "$G" -q plot report/waves
 fi
 /usr/bin/python3 "$ROOT/scripts/make_reproduction.py" "$RUNS" "$ROOT/docs"
