@@ -211,6 +211,9 @@ def wave_numbers(t, comp="vx", segments=4):
     return gp.Cell(amp, spread[0], "d/tau"), gp.Cell(tc, spread[1], "tau")
 
 
+T95 = {1: 12.71, 2: 4.30, 3: 3.18, 4: 2.78, 5: 2.57, 6: 2.45, 7: 2.36, 8: 2.31}  # Student's t, 5 % two-sided
+
+
 def ensemble_section(rep, checks):
     """The realisations of both codes over 10-25 tau (scripts/reproduction.sh (f')): their scatter against the
     one-run bootstrap errors, and granflow against LAMMPS with errors from that scatter."""
@@ -227,19 +230,21 @@ def ensemble_section(rep, checks):
              "`h5_to_data.py --rotate-about-x 7,10`; the paper's second packing, Sec. V C); `-dt…`: the dt study's "
              "runs, which chaos makes further realisations (no timestep trend at this precision, below).")
     L.append("")
-    L.append("Per quantity: s, the scatter of a single run about its code's mean pooled over both codes "
-             f"({len(g) + len(lm) - 2} degrees of freedom); s / σ_boot, that scatter over the root-mean-square "
+    L.append("Per quantity (over the runs that give it: the waves run writes only 15 < x < 45 d, so no top "
+             "surface): s, the scatter of a single run about its code's mean pooled over both codes "
+             f"(runs − 2 degrees of freedom, {len(g) + len(lm) - 2} with all); s / σ_boot, that scatter over the root-mean-square "
              "bootstrap error of one run (1 if the bootstrap captured the run-to-run variation); the codes' "
              "ensemble means with errors s/√n; and t = their difference / (s √(1/n_g + 1/n_L)), Student's t "
-             f"with {len(g) + len(lm) - 2} degrees of freedom (|t| > 2.78: 5 % two-sided).")
+             f"(with {len(g) + len(lm) - 2} degrees of freedom |t| > {T95.get(len(g) + len(lm) - 2, 2.0):.2f} is 5 % "
+             "two-sided).")
     L.append("")
-    rows, ratios, ts = [], [], []
+    rows, ratios, ts, by_kind = [], [], [], {}
     for name, fn in checks:
-        cg, cl = [fn(x) for x in g], [fn(x) for x in lm]
-        vg = [value(c) for c in cg]
-        vl = [value(c) for c in cl]
-        if any(v is None for v in vg + vl):
+        cg = [c for c in (fn(x) for x in g) if value(c) is not None]  # the realisations that give it
+        cl = [c for c in (fn(x) for x in lm) if value(c) is not None]
+        if len(cg) < 2 or len(cl) < 1 or len(cg) + len(cl) < 4:
             continue
+        vg, vl = [value(c) for c in cg], [value(c) for c in cl]
         eb = [error(c) for c in cg + cl]
         vg, vl = np.array(vg), np.array(vl)
         ss = ((vg - vg.mean()) ** 2).sum() + ((vl - vl.mean()) ** 2).sum()
@@ -252,19 +257,29 @@ def ensemble_section(rep, checks):
         unit = cg[0].unit
         if ratio is not None:
             ratios.append(ratio)
+            kind = ("layer positions" if name.endswith("position") else "velocities and ratios"
+                    if ("v_" in name) else "diffusion constants" if " D_" in name else None)
+            if kind:
+                by_kind.setdefault(kind, []).append(ratio)
         if t is not None:
-            ts.append(abs(t))
+            ts.append(abs(t) / T95.get(dof, 2.0))  # |t| over its 5 % two-sided critical value
         rows.append((name, str(gp.Cell(vg.mean(), sd / math.sqrt(vg.size), unit)),
-                     str(gp.Cell(vl.mean(), sd / math.sqrt(vl.size), unit)), f"{sd:.2g}",
+                     str(gp.Cell(vl.mean(), sd / math.sqrt(vl.size), unit)), f"{vg.size} + {vl.size}", f"{sd:.2g}",
                      "—" if ratio is None else f"{ratio:.2f}", "—" if t is None else f"{t:+.1f}"))
-    L += md_table(["quantity", "granflow mean", "LAMMPS mean", "s (one run)", "s / σ_boot", "t"], rows)
+    L += md_table(["quantity", "granflow mean", "LAMMPS mean", "runs", "s (one run)", "s / σ_boot", "t"], rows)
     L.append("")
     if ratios and ts:
         ratios, ts = np.array(ratios), np.array(ts)
         L.append(f"Scatter over bootstrap error: median {np.median(ratios):.2f} (quartiles "
                  f"{np.percentile(ratios, 25):.2f}–{np.percentile(ratios, 75):.2f}) over {ratios.size} "
-                 f"quantities. granflow against LAMMPS: {int((ts > 2.78).sum())} of {ts.size} beyond |t| = 2.78 "
-                 f"(expected by chance: ~{0.05 * ts.size:.1f}), median |t| {np.median(ts):.2f}.")
+                 f"quantities. granflow against LAMMPS: {int((ts > 1).sum())} of {ts.size} differ at the 5 % level "
+                 f"(|t| beyond Student's two-sided critical value for its degrees of freedom; expected by chance: "
+                 f"~{0.05 * ts.size:.1f}).")
+        L.append("")
+        L.append("The scatter between runs in units of one run's bootstrap error (median s / σ_boot of each kind): "
+                 + "; ".join(f"{k} {np.median(v):.1f}" for k, v in by_kind.items())
+                 + ". Where it is above 1, the errors quoted in the other tables (one run's bootstrap) understate "
+                 "the uncertainty by that factor, and the granflow–LAMMPS differences counted in them shrink by it.")
         L.append("")
     return L
 
@@ -506,9 +521,10 @@ def main(argv):
     L.append("")
     L.append("— : not available from that input (the stats files say why). The wave band ratio needs the paper's "
              "noise band (periods 0.25–0.67 τ, frequencies 1.5–4 /τ): snapshots 0.5 τ apart resolve frequencies up "
-             "to 1 /τ only, so it is unavailable here and the spectra below show the wave band alone. Layer "
-             "positions that read \"used, not fitted\" are those the fit could not resolve (the configured ones "
-             "were used for the bands).")
+             "to 1 /τ only, so it is unavailable here; the waves runs (0.05 τ snapshots, section \"Velocity waves\") "
+             "give it. Layer positions that read \"used, not fitted\" are those the fit could not resolve (the "
+             "configured ones were used for the bands). Errors are one run's block bootstrap; the section "
+             "\"Realisations\" measures how far they understate the scatter between runs.")
     L.append("")
 
     # The headline numbers compared between runs (LAMMPS section and the control)

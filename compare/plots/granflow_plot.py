@@ -526,7 +526,8 @@ def fig_spectrum(inputs):
     data = [(i, spectrum_table(i)) for i in inputs]
     data = [(i, s) for i, s in data if s is not None]
     need(data, "layer<i>/spectrum")
-    fig, axes = plt.subplots(len(data), 1, figsize=(7.2, 2.8 * len(data) + 0.6), squeeze=False)
+    # One y scale for all inputs, so that their wave bands compare at a glance (the paper's Fig. 9 a-c).
+    fig, axes = plt.subplots(len(data), 1, figsize=(7.2, 2.8 * len(data) + 0.6), squeeze=False, sharey=True)
     for r, (inp, (n, t)) in enumerate(data):
         ax = axes[r][0]
         f = t.col("frequency")

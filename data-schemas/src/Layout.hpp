@@ -22,6 +22,9 @@ inline constexpr const char* kAttrProducer = "producer";
 inline constexpr const char* kAttrConfiguration = "configuration";
 inline constexpr const char* kAttrConfigurationFormat = "configuration_format";
 inline constexpr const char* kAttrInputs = "inputs";
+// written_x_min, written_x_max, written_y_min, ...: the box only whose particles were written (optional).
+inline constexpr const char* kAttrWrittenRegion[6] = {"written_x_min", "written_y_min", "written_z_min",
+                                                      "written_x_max", "written_y_max", "written_z_max"};
 inline constexpr const char* kAttrSoftwareVersion = "software_version";
 inline constexpr const char* kAttrCreated = "created_utc";
 inline constexpr const char* kAttrQualityDefinition = "definition";

@@ -52,6 +52,10 @@ std::string summary_json(const TrajectoryReader& r) {
                   {"thickness", m.sheet->thickness}};
   else
     j["sheet"] = nullptr;
+  if (m.written_region) {
+    const auto& r = *m.written_region;
+    j["written_region"] = {{"x", {r[0], r[3]}}, {"y", {r[1], r[4]}}, {"z", {r[2], r[5]}}};
+  }
   j["fields"] = field_names(m.fields);
   if (m.fields.quality) j["quality_definition"] = m.quality_definition;
   j["provenance"] = {{"producer", m.producer},
@@ -86,6 +90,12 @@ std::string summary_text(const TrajectoryReader& r) {
   if (m.sheet)
     s += fmt::format("laser sheet     {} = {:g} d, thickness {:g} d ({} not measured)\n",
                      unmeasured_axis(m.axes), m.sheet->position, m.sheet->thickness, unmeasured_axis(m.axes));
+  if (m.written_region) {
+    const auto& r = *m.written_region;
+    s += fmt::format(
+        "written region  {:g} < x < {:g}, {:g} < y < {:g}, {:g} < z < {:g} d (only particles inside)\n", r[0],
+        r[3], r[1], r[4], r[2], r[5]);
+  }
   auto names = field_names(m.fields);
   s += fmt::format("fields          {}\n", fmt::join(names, ", "));
   if (m.fields.quality) s += fmt::format("quality         {}\n", m.quality_definition);

@@ -248,6 +248,19 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
   m.configuration = I.attr<std::string>(L::kAttrConfiguration, "the configuration text");
   m.configuration_format = I.attr<std::string>(L::kAttrConfigurationFormat, "yaml, json or text");
   m.inputs = I.attr<std::vector<std::string>>(L::kAttrInputs, "a list of input files (may be empty)");
+  if (h5::has_attribute(I.file.get(), L::kAttrWrittenRegion[0])) {
+    std::array<double, 6> r{};
+    for (int k = 0; k < 6; ++k) {
+      r[k] = I.attr<double>(L::kAttrWrittenRegion[k], "all six written_* bounds, in d (min < max)");
+      if (std::isnan(r[k]))
+        I.bad(std::string("attribute ") + L::kAttrWrittenRegion[k], "NaN", "a bound in d");
+    }
+    for (int a = 0; a < 3; ++a)
+      if (!(r[a] < r[a + 3]))
+        I.bad(std::string("attribute ") + L::kAttrWrittenRegion[a + 3],
+              fmt::format("{} <= {}", r[a + 3], r[a]), "written_*_max > written_*_min");
+    m.written_region = r;
+  }
   m.software_version = I.attr<std::string>(L::kAttrSoftwareVersion, "the granflow version");
   m.created_utc = I.attr<std::string>(L::kAttrCreated, "an ISO 8601 time");
   m.fields.velocity = h5::has_link(F, L::kVelocity);

@@ -184,6 +184,8 @@ TrajectoryWriter::TrajectoryWriter(std::string path, Metadata metadata, WriterOp
   h5::write_attribute(F, L::kAttrConfiguration, m.configuration);
   h5::write_attribute(F, L::kAttrConfigurationFormat, m.configuration_format);
   h5::write_attribute(F, L::kAttrInputs, m.inputs);
+  if (m.written_region)
+    for (int k = 0; k < 6; ++k) h5::write_attribute(F, L::kAttrWrittenRegion[k], (*m.written_region)[k]);
   h5::write_attribute(F, L::kAttrSoftwareVersion, m.software_version);
   h5::write_attribute(F, L::kAttrCreated, m.created_utc);
 

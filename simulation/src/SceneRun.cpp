@@ -97,6 +97,10 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
   m.configuration = scene.text;
   m.configuration_format = "yaml";
   m.inputs = {scene.path};
+  if (scene.output.region) {
+    const Box& r = *scene.output.region;
+    m.written_region = std::array<double, 6>{r.lo[0], r.lo[1], r.lo[2], r.hi[0], r.hi[1], r.hi[2]};
+  }
   schema::WriterOptions wo;
   wo.deflate_level = scene.output.compression;
   wo.comm = comm;

@@ -180,6 +180,30 @@ expect 3 "r/truth.h5.*overlaps that of r/truth.h5" -- \
   "$G" compare sim.h5 r/truth.h5 r/truth.h5 -l model -l s -l s -c cfg.yaml -o bad8
 check "no stats.h5 after the overlap refusal" -- sh -c 'test ! -e bad8/stats.h5'
 
+# 5'. A file that holds only a box of the packing (a scene's output.region, here marked on a copy): its top
+#     surface is unavailable, with the reason; the rest is computed as before.
+cp sim.h5 boxed.h5
+"$PY" -c "
+import h5py
+f = h5py.File('boxed.h5', 'r+')
+for k, v in zip(('x', 'y', 'z'), ((0, 14), (-1, 7), (-1, 13))):
+    f.attrs['written_%s_min' % k], f.attrs['written_%s_max' % k] = float(v[0]), float(v[1])
+"
+expect 0 "written region  0 < x < 14" -- "$G" info boxed.h5
+printf 'top_surface: true\n' >cfg-top.yaml && cat cfg.yaml >>cfg-top.yaml
+expect 0 "wrote boxed/stats.h5" -- "$G" compare boxed.h5 sim.h5 -l boxed -l whole -c cfg-top.yaml -o boxed
+expect 0 "^top ok" -- "$PY" -c "
+import h5py
+f = h5py.File('boxed/stats.h5', 'r')
+b, w = f['inputs/boxed/top_surface'], f['inputs/whole/top_surface']
+t = lambda v: v.decode() if isinstance(v, bytes) else str(v)
+assert b.attrs['available'] == 0 and 'only the particles inside 0 < x < 14 d' in t(b.attrs['unavailable_reason']), dict(b.attrs)
+assert w.attrs['available'] == 1
+import numpy as np
+assert np.array_equal(f['inputs/boxed/layers/vx'][:], f['inputs/whole/layers/vx'][:], equal_nan=True)
+print('top ok')
+"
+
 # 6. Bad inputs: exit 3, the file named, nothing written.
 expect 3 "missing.h5" -- "$G" compare missing.h5 -o bad1
 echo "not hdf5" >junk.h5

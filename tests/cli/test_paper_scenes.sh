@@ -34,8 +34,10 @@ done
 expect 0 "wrote reduced-B-turned.h5 .* of 22000 particles" -- "$G" simulate "$S/reduced-B-turned.yaml" --steps 100 -o reduced-B-turned.h5
 expect 0 "^slab ok" -- /usr/bin/python3 -c "
 import h5py, numpy as np
-x = h5py.File('reduced-D-waves.h5', 'r')['rows/position'][:, 0]
+f = h5py.File('reduced-D-waves.h5', 'r')
+x = f['rows/position'][:, 0]
 assert x.size > 0 and x.min() >= 15 and x.max() <= 45, (x.min(), x.max())
+assert (f.attrs['written_x_min'], f.attrs['written_x_max'], f.attrs['written_z_max']) == (15, 45, 21), dict(f.attrs)
 print('slab ok', x.size)
 "
 # The turned packing: y -> 14 - y, z -> 20 - z of the fill's particles, a different rough wall.

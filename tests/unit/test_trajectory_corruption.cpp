@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <hdf5.h>
 
+#include <array>
 #include <cmath>
 #include <cstring>
 #include <filesystem>
@@ -209,6 +210,39 @@ TEST_F(Corruption, ParticleIndexInconsistent) {
 TEST_F(Corruption, SheetMissingOnTwoAxisFile) {
   damage([&](hid_t f) { set_string_attr(f, "measured_axes", "xz"); });
   expect_input_error([&] { TrajectoryReader r(path); }, {"sheet_axis", "missing"});
+}
+
+TEST_F(Corruption, WrittenRegionRoundTripsAndBadBoundsAreRefused) {
+  Metadata m = test::simulation_metadata();
+  m.written_region = std::array<double, 6>{15, -1, -1, 45, 15, 21};
+  const std::string boxed = dir.file("boxed.h5");
+  write_trajectories(boxed, m, test::sample_frames(m, 2, 4));
+  validate_trajectories(boxed);
+  {
+    TrajectoryReader r(boxed);
+    ASSERT_TRUE(r.metadata().written_region.has_value());
+    EXPECT_EQ(*r.metadata().written_region, (std::array<double, 6>{15, -1, -1, 45, 15, 21}));
+    TrajectoryReader plain(path);
+    EXPECT_FALSE(plain.metadata().written_region.has_value());
+  }
+  hid_t f = H5Fopen(boxed.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+  ASSERT_GE(f, 0);
+  double lo = 50;  // above written_x_max
+  hid_t a = H5Aopen(f, "written_x_min", H5P_DEFAULT);
+  H5Awrite(a, H5T_NATIVE_DOUBLE, &lo);
+  H5Aclose(a);
+  H5Adelete(f, "written_z_max");
+  H5Fclose(f);
+  expect_input_error([&] { TrajectoryReader r(boxed); }, {"attribute written_z_max", "missing"});
+  f = H5Fopen(boxed.c_str(), H5F_ACC_RDWR, H5P_DEFAULT);
+  ASSERT_GE(f, 0);
+  hid_t sp = H5Screate(H5S_SCALAR);
+  double hi = 21;
+  a = H5Acreate2(f, "written_z_max", H5T_NATIVE_DOUBLE, sp, H5P_DEFAULT, H5P_DEFAULT);
+  H5Awrite(a, H5T_NATIVE_DOUBLE, &hi);
+  H5Aclose(a), H5Sclose(sp), H5Fclose(f);
+  expect_input_error([&] { TrajectoryReader r(boxed); },
+                     {"attribute written_x_max", "45 <= 50", "> written_*_min"});
 }
 
 TEST_F(Corruption, VariableLengthStringRefused) {

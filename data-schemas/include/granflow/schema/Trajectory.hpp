@@ -68,6 +68,9 @@ struct Metadata {
   std::string configuration_format = "yaml";  // "yaml", "json" or "text"
   std::vector<std::string> inputs;            // provenance: input files this was made from (may be empty)
   std::string quality_definition;             // what /rows/quality means (required when fields.quality)
+  // Only particles inside this box were written (a simulation's output.region): lo x, y, z, then hi x, y, z
+  // (d). Statistics that need the whole packing (its top surface) are not available from such a file.
+  std::optional<std::array<double, 6>> written_region;
   // Set by the writer, read back by the reader:
   std::string software_version;
   std::string created_utc;  // ISO 8601
