@@ -307,6 +307,59 @@ def layer_correlation(ta, tb, comp="vx", segments=4):
     return gp.Cell(one(0, ts.size), float(np.std(parts, ddof=1) / math.sqrt(segments)), "1")
 
 
+def wall_layer_cell(inp, near=(12.5, 13.5), bulk=(6.0, 10.0)):
+    """v_x next to the smooth wall over the bulk's, from the velocity profile: mean v_x over the bins with centres
+    in `near` (the smooth wall is at y = 14 d) / mean over `bulk`, errors from the bins' (as independent). Below 1:
+    a boundary layer of slower particles at the smooth wall (the paper's Fig. 3a, growing with mu)."""
+    t = inp.table("velocity_profile")
+    if t is None or not t.has("vx") or not t.has("y"):
+        return None
+    y, v = t.col("y"), t.col("vx")
+    e = t.err("vx") if t.err("vx") is not None else np.zeros_like(v)
+    a = (y >= near[0]) & (y <= near[1]) & np.isfinite(v)
+    b = (y >= bulk[0]) & (y <= bulk[1]) & np.isfinite(v)
+    if not a.any() or not b.any():
+        return None
+    va, vb = float(np.mean(v[a])), float(np.mean(v[b]))
+    ea, eb = math.sqrt(float(np.sum(e[a] ** 2))) / a.sum(), math.sqrt(float(np.sum(e[b] ** 2))) / b.sum()
+    r = va / vb
+    return gp.Cell(r, abs(r) * math.hypot(ea / va, eb / vb), "1")
+
+
+def friction_section(rep, figdir, checks):
+    """Models A, B, C (mu 0.2, 0.3, 0.4) from one packing over 10-25 tau (the paper's Sec. III A, Fig. 3a)."""
+    Fr = inputs_of(os.path.join(rep, "friction", "stats.h5"))
+    if not Fr.get("A") or not Fr.get("C") or not Fr.get("B"):
+        return []
+    models = [(n, Fr[n]) for n in ("A", "B", "B-turned", "C") if n in Fr]
+    L = ["## Friction (paper Sec. III A, Fig. 3a)", ""]
+    L.append("Models A (μ = 0.2) and C (μ = 0.4) drain the settled packing of model B for 25 τ "
+             "(`scenes/paper/reduced-{A,C}-friction.yaml`), beside model B's runs of the same packing and of the "
+             "turned one (μ = 0.3); window 10–25 τ. The paper: the shear zone at the rough wall is almost unchanged "
+             "by μ, while a boundary layer of slower particles appears at the smooth wall for μ = 0.3 and grows for "
+             "0.4 (none for 0.2). Last columns: difference from model B (the first packing) in units of the "
+             "combined bootstrap error; the run-to-run scatter (section \"Realisations\") is larger for layer "
+             "positions.")
+    L.append("")
+    rows = []
+    b = Fr["B"]
+    for name, fn in checks:
+        cells = [fn(x) for _, x in models]
+        if all(c is None for c in cells):
+            continue
+        cb = fn(b)
+        sig = [sigma_apart(fn(Fr[n]), cb) for n in ("A", "C")]
+        rows.append([name] + [cell(c) for c in cells] + ["—" if z is None else f"{z:.1f}" for z in sig])
+    L += md_table(["quantity"] + [f"{n} (μ {dict(A='0.2', C='0.4').get(n, '0.3')})" for n, _ in models] +
+                  ["A–B (σ)", "C–B (σ)"], rows)
+    L.append("")
+    rel = copy_figure(os.path.join(rep, "friction"), "fig03a_velocity_profile", figdir, "friction_profile")
+    if rel:
+        cap = "Velocity profiles v_x(y) across the silo for μ = 0.2, 0.3 and 0.4 (the paper's Fig. 3a)."
+        L += [f"**{cap}**", "", f"![{cap}]({rel})", ""]
+    return L
+
+
 def waves_section(runs, rep, figdir, checks):
     """The velocity waves against the contact law (paper Sec. IV, Figs. 8-9): the reduced B, D and E runs from
     one packing, snapshots 0.05 tau apart (scripts/reproduction.sh, stage waves)."""
@@ -445,6 +498,8 @@ def main(argv):
                        ("reduced-B-drain", "drainage, 60 τ (granflow)"),
                        ("reduced-B-restricted", "drainage, outflow restricted to 0.3 d/τ, 80 τ (granflow)"),
                        ("reduced-B-turned", "drainage of the packing turned 180° about the axis, 25 τ (granflow)"),
+                       ("reduced-A-friction", "model A (μ 0.2) from B's packing, 25 τ (granflow)"),
+                       ("reduced-C-friction", "model C (μ 0.4) from B's packing, 25 τ (granflow)"),
                        ("paper-B-pour", "full geometry: pouring 147,000 spheres, rest to 3000 τ (granflow)"),
                        ("paper-B-drain", "full geometry: drainage, 2000 τ (granflow)")):
         g = granflow_log(os.path.join(runs, name + ".log"))
@@ -534,6 +589,7 @@ def main(argv):
     checks += [(f"layer {i} D_{c}", lambda x, i=i, c=c: gp.layer_cell(x, "D" + c, i))
                for c in ("x", "y", "z") for i in range(1, 5)]
     checks += [("top surface slope", lambda x: gp.attr_cell(x.table("top_surface"), "slope", "d/tau"))]
+    checks += [("smooth-wall layer v_x(12.5–13.5 d) / v_x(6–10 d)", wall_layer_cell)]
     # granflow against LAMMPS
     if lm is not None:
         L.append("## granflow against LAMMPS on the same scene")
@@ -595,6 +651,7 @@ def main(argv):
 
     L += ensemble_section(rep, checks)
     L += waves_section(runs, rep, figdir, checks)
+    L += friction_section(rep, figdir, checks)
 
     # Rate independence
     if rs is not None:

@@ -8,6 +8,7 @@
 #                          (paper Sec. IV; ~15, ~15, ~50 min)
 #      reduced-B-turned    25 tau of drainage of the packing turned 180 degrees about the silo's axis (~12 min),
 #      lammps-reduced-B-turned  the same in LAMMPS (~20 min): the ensemble of realisations
+#      reduced-{A,C}-friction   25 tau of drainage of B's packing with mu = 0.2 and 0.4 (~12 min each)
 #      lammps-reduced-B    the drainage of the same packing in LAMMPS (Debian `lammps`, 2 ranks; ~35 min alone;
 #                          not resumable: an interrupted LAMMPS run starts again)
 #   2. granflow compare / plot on each (RUNS/report/...), the error-against-run-time windows, and the change
@@ -71,6 +72,9 @@ if [ "$MODE" != --report-only ]; then
   stage reduced-B-turned
   lammps_run lammps-B-turned lammps-reduced-B-turned 25 --rotate-about-x 7,10
   stage reduced-D-waves
+  # friction (paper Fig. 3a): models A and C drain B's packing, 25 tau each
+  stage reduced-A-friction
+  stage reduced-C-friction
   lammps_run lammps-B lammps-reduced-B "$LAMMPS_TAU"
 fi
 
@@ -136,6 +140,14 @@ if [ -f reduced-B-turned.h5 ] && [ -f lammps-reduced-B-turned.h5 ] && [ -f lammp
   ef+=(lammps-reduced-B.h5 lammps-reduced-B-turned.h5) el+=(-l LAMMPS -l LAMMPS-turned)
   sed -E "s/^window: .*/window: [10, 25]/" "$SCN/reduced-B-compare.yaml" >report/ensemble.yaml
   "$G" -q compare "${ef[@]}" "${el[@]}" -c report/ensemble.yaml -o report/ensemble
+fi
+# (f'') friction: models A, B (both packings) and C over 10-25 tau
+if [ -f reduced-A-friction.h5 ] && [ -f reduced-C-friction.h5 ]; then
+  sed -E "s/^window: .*/window: [10, 25]/" "$SCN/reduced-B-compare.yaml" >report/friction.yaml
+  ff=(reduced-A-friction.h5 reduced-B-drain.h5) fl=(-l A -l B)
+  [ -f reduced-B-turned.h5 ] && ff+=(reduced-B-turned.h5) && fl+=(-l B-turned)
+  "$G" -q compare "${ff[@]}" reduced-C-friction.h5 "${fl[@]}" -l C -c report/friction.yaml -o report/friction
+  "$G" -q plot report/friction
 fi
 # (g) the velocity waves with models B, D and E (whichever have run)
 wf=() wl=()  # files, then their labels (-l takes the labels in the files' order)

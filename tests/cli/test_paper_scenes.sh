@@ -31,6 +31,9 @@ expect 0 "wrote reduced-B-restricted.h5 .* of 22000 particles" -- "$G" simulate 
 for m in B D E; do
   expect 0 "wrote reduced-$m-waves.h5 .* of 22000 particles" -- "$G" simulate "$S/reduced-$m-waves.yaml" --steps 100 -o "reduced-$m-waves.h5"
 done
+for m in A C; do
+  expect 0 "wrote reduced-$m-friction.h5 .* of 22000 particles" -- "$G" simulate "$S/reduced-$m-friction.yaml" --steps 100 -o "reduced-$m-friction.h5"
+done
 expect 0 "wrote reduced-B-turned.h5 .* of 22000 particles" -- "$G" simulate "$S/reduced-B-turned.yaml" --steps 100 -o reduced-B-turned.h5
 expect 0 "^slab ok" -- /usr/bin/python3 -c "
 import h5py, numpy as np
