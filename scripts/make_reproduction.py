@@ -176,6 +176,11 @@ WAVE_RUNS = [("B", "model B: Hooke, k_n = 2e5, dt 1e-4"), ("D", "model D: Hooke,
              ("E", "model E: Hertz, k_n = 2e5, dt 1e-4")]
 
 
+def detrended(t, v):
+    """v less its least-squares line in t."""
+    return v - np.polyval(np.polyfit(t, v, 1), t)
+
+
 def wave_numbers(t, comp="vx", segments=4):
     """(amplitude Cell, correlation time Cell) of a layer's background series t (layer<i>/background).
 
@@ -196,7 +201,7 @@ def wave_numbers(t, comp="vx", segments=4):
         ts, vs, es = tt[a:b], v[a:b], e[a:b]
         if ts.size < 8:
             return math.nan, math.nan
-        r = vs - np.polyval(np.polyfit(ts, vs, 1), ts)
+        r = detrended(ts, vs)
         amp = math.sqrt(max(float(np.mean(r ** 2) - np.mean(es ** 2)), 0.0))
         acf = np.correlate(r, r, "full")[r.size - 1:]
         neg = np.nonzero(acf <= 0)[0]
@@ -298,8 +303,7 @@ def layer_correlation(ta, tb, comp="vx", segments=4):
 
     def one(lo, hi):
         x, y, t = a[lo:hi], b[lo:hi], ts[lo:hi]
-        x = x - np.polyval(np.polyfit(t, x, 1), t)
-        y = y - np.polyval(np.polyfit(t, y, 1), t)
+        x, y = detrended(t, x), detrended(t, y)
         return float(np.corrcoef(x, y)[0, 1])
 
     cuts = np.linspace(0, ts.size, segments + 1).astype(int)

@@ -364,21 +364,7 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
     if (config.top_surface && data.metadata.source == schema::Source::Simulation && data.measured[0]) {
       SurfaceOptions so;
       so.fit = config.window;
-      if (const auto& w = data.metadata.written_region) {
-        // Only a box was written (output.region): the highest particle held is that box's edge, not the top.
-        schema::StatsTable t;
-        t.path = base + "/top_surface";
-        t.description = "top surface x_top(t) of the packing";
-        t.available = false;
-        t.unavailable_reason = fmt::format(
-            "{} holds only the particles inside {} < x < {} d (the scene's output.region), so the packing's "
-            "top "
-            "is not in it",
-            data.path, (*w)[0], (*w)[3]);
-        result.tables.push_back(std::move(t));
-      } else {
-        result.tables.push_back(to_table(top_surface(data, so, config.bootstrap), base + "/top_surface"));
-      }
+      result.tables.push_back(to_table(top_surface(data, so, config.bootstrap), base + "/top_surface"));
       step("top surface");
     }
 

@@ -812,6 +812,16 @@ TopSurface top_surface(const Dataset& data, const SurfaceOptions& options,
                                data.unavailable_reason(a);
       return out;
     }
+  if (const auto& w = data.metadata.written_region) {
+    // Only a box was written (output.region): the highest particle held is that box's edge, not the top.
+    out.available = false;
+    out.unavailable_reason = fmt::format(
+        "{} holds only the particles inside {} < x < {} d (the scene's output.region), so the packing's top "
+        "is "
+        "not in it",
+        data.path, (*w)[0], (*w)[3]);
+    return out;
+  }
   std::vector<double> x;
   for (std::size_t k = 0; k < data.frames(); ++k) {
     x.clear();
