@@ -10,12 +10,15 @@
 // scores them against the truth: RMS error, bias and pixel locking per axis, recall (cross-section radius >=
 // 0.4 d) and precision, the honesty of the reported uncertainties, correct links, and the time per frame on
 // one core. Then linking at 8 px per image: (a) the DEM itself near the orifice sampled every 0.4 d of drop
-// (real relative motions, few frames), and (b) the packing seen by a camera sliding up by 7.75 px per image
+// (real relative motions, few frames; six sheets), with the oracle bound of a perfect local predictor on the
+// same detections, and (b) the packing seen by a camera sliding up by 7.75 px per image
 // over the slow flow (8 px per image of apparent drift with the DEM's own structure, many particles entering
 // and leaving). Prints a Markdown report and writes it to WORK_DIR/tracking-bench.md.
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -80,6 +83,66 @@ Result run(const std::string& dir, const TrackingConfig& config, const Truths& t
   r.ms_read = 1e3 * read / seq.size();
   r.edge_width = ft.refiner().edge_width();
   return r;
+}
+
+// The oracle bound of linking on a tracker's detections: each detection of image f is moved by the mean true
+// displacement, f -> f + 1, of the 4 particles nearest to it that are seen in both images (not its own
+// particle: a perfect local field, which no tracker has), and linked to image f + 1's detections with the
+// same cost, penalty and exact assignment (the Linker without its own predictor). Detections are labelled
+// with the truth particle within 0.25 d, as TruthScorer does; returns (links between labelled detections,
+// correct ones).
+std::pair<std::int64_t, std::int64_t> oracle_links(const std::vector<Detections>& det,
+                                                   const std::vector<std::vector<SheetTruth>>& truth,
+                                                   LinkerOptions lo) {
+  lo.predict = false;
+  auto label = [](const Detections& d, const std::vector<SheetTruth>& t) {
+    std::vector<std::int64_t> lab(d.size(), -1);
+    for (std::size_t a = 0; a < d.size(); ++a) {
+      double best = 25;  // (0.25 d)^2 in px^2
+      for (const SheetTruth& x : t) {
+        const double d2 = (d[a].row - x.row) * (d[a].row - x.row) + (d[a].col - x.col) * (d[a].col - x.col);
+        if (d2 < best) best = d2, lab[a] = x.id;
+      }
+    }
+    return lab;
+  };
+  std::int64_t links = 0, correct = 0;
+  for (std::size_t f = 0; f + 1 < det.size(); ++f) {
+    const auto la = label(det[f], truth[f]), lb = label(det[f + 1], truth[f + 1]);
+    std::unordered_map<std::int64_t, const SheetTruth*> next;
+    for (const SheetTruth& x : truth[f + 1]) next[x.id] = &x;
+    struct Moved {
+      std::int64_t id;
+      double r, c, dr, dc;
+    };
+    std::vector<Moved> both;
+    for (const SheetTruth& x : truth[f])
+      if (auto it = next.find(x.id); it != next.end())
+        both.push_back({x.id, x.row, x.col, it->second->row - x.row, it->second->col - x.col});
+    Detections pred = det[f];
+    for (std::size_t a = 0; a < pred.size(); ++a) {
+      std::vector<std::pair<double, std::size_t>> near;
+      for (std::size_t m = 0; m < both.size(); ++m)
+        if (both[m].id != la[a])
+          near.push_back({std::hypot(both[m].r - pred[a].row, both[m].c - pred[a].col), m});
+      const std::size_t k = std::min<std::size_t>(4, near.size());
+      std::partial_sort(near.begin(), near.begin() + static_cast<std::ptrdiff_t>(k), near.end());
+      double sr = 0, sc = 0;
+      for (std::size_t m = 0; m < k; ++m) sr += both[near[m].second].dr, sc += both[near[m].second].dc;
+      if (k > 0) pred[a].row += sr / k, pred[a].col += sc / k;
+    }
+    Linker linker(lo);
+    const auto ia = linker.push(0, pred), ib = linker.push(1, det[f + 1]);
+    std::unordered_map<std::int64_t, std::size_t> at;
+    for (std::size_t a = 0; a < ia.size(); ++a) at[ia[a]] = a;
+    for (std::size_t b = 0; b < ib.size(); ++b) {
+      auto it = at.find(ib[b]);
+      if (it == at.end() || la[it->second] < 0 || lb[b] < 0) continue;
+      ++links;
+      correct += la[it->second] == lb[b];
+    }
+  }
+  return {links, correct};
 }
 
 TrackingConfig config_for(const std::string& render_yaml) {
@@ -176,39 +239,87 @@ int main(int argc, char** argv) {
     }
 
     // Linking at 8 px per image.
-    out("\n## Linking at 8 px per image (search range 25 px > the 20 px spacing, unlinked penalty 7 px)\n\n");
+    out("\n## Linking at 8 px per image (search range 25 px > the 20 px spacing; unlinked penalty L)\n\n");
     out("| sequence | images | links | correct | true links found | largest ambiguous group "
         "|\n|---|---|---|---|---|---|\n");
     {
-      // (a) The DEM near the orifice, 0.4 d of mean drop per image.
-      SheetImaging im = base;
-      im.snr = 20;
-      im.rows = 240, im.cols = 320;
-      im.camera.x_at_origin = 12, im.camera.h_at_origin = 6;
+      // (a) The DEM near the orifice, 0.4 d of mean drop per image, through six sheets (y = 1.5 ... 6.5 d:
+      // six independent samples of the same flow), tracked with three linking settings; then the oracle
+      // bound on the same detections.
+      struct Setting {
+        const char* name;
+        double penalty, radius_weight;
+      };
+      const std::vector<Setting> settings = {{"L = 7 px (0.35 d, the default), radius weight 4", 7, 4},
+                                             {"L = 5 px (0.25 d), radius weight 4", 5, 4},
+                                             {"L = 5 px, radius weight 0 (positions only)", 5, 0}};
+      std::vector<std::vector<Detections>> dets;  // per sheet, per image
+      std::vector<std::vector<std::vector<SheetTruth>>> truths;
+      std::vector<TrackingConfig> cfgs;
+      double interval = 0;
+      std::int64_t images = 0;
       RenderTiming t;
       t.start = 8.5;
-      t.interval_drop = 0.4;
-      const std::string dir = (fs::path(work) / "orifice-8px").string();
-      const RenderSummary rs = render_sequence(sim, im, t, dir);
-      TrackingConfig cfg = config_for(dir + "/render.yaml");
-      cfg.link.search_range = 25;
-      cfg.link.unlinked_penalty = 7;
-      const Truths truth = read_render_truth(rs.truth_path, cfg.calibration);
-      ImageSequence seq(dir + "/img_%05d.png");
-      FrameTracker ft(cfg);
-      ft.background().prepare(seq);
-      Linker linker(cfg.link);
-      TruthScorer sc(20, im.rows, im.cols);
-      for (std::size_t k = 0; k < seq.size(); ++k) {
-        const Detections d = ft.process(seq.read(k));
-        sc.add(seq.frame_number(k), truth.at(seq.frame_number(k)), d, linker.push(seq.frame_number(k), d));
+      t.interval_drop = 0.4;  // measured on the first sheet (y = 3.5 d); the others use its interval
+      const double sheets[] = {3.5, 1.5, 2.5, 4.5, 5.5, 6.5};  // 3.5 d first: its drop sets the interval
+      for (int k = 0; k < 6; ++k) {
+        SheetImaging im = base;
+        im.snr = 20;
+        im.rows = 240, im.cols = 320;
+        im.camera.x_at_origin = 12, im.camera.h_at_origin = 6;
+        im.camera.sheet.position = sheets[k];
+        const std::string dir = (fs::path(work) / fmt::format("orifice-8px-y{}", sheets[k])).string();
+        const RenderSummary rs = render_sequence(sim, im, t, dir);
+        t.interval_drop = 0, t.interval_tau = rs.interval_tau;
+        interval = rs.interval_tau, images += rs.images;
+        TrackingConfig cfg = config_for(dir + "/render.yaml");
+        cfg.link.search_range = 25;
+        const Truths truth = read_render_truth(rs.truth_path, cfg.calibration);
+        ImageSequence seq(dir + "/img_%05d.png");
+        FrameTracker ft(cfg);
+        ft.background().prepare(seq);
+        dets.emplace_back(), truths.emplace_back();
+        for (std::size_t f = 0; f < seq.size(); ++f) {
+          dets.back().push_back(ft.process(seq.read(f)));
+          truths.back().push_back(truth.at(seq.frame_number(f)));
+        }
+        cfgs.push_back(cfg);
       }
-      const TruthScore s = sc.score();
-      out(
-          fmt::format("| DEM above the orifice (x 0..12 d, z 6..22 d), {:.3f} tau per image | {} | {} | "
-                      "{:.5f} | {:.5f} | {} |\n",
-                      rs.interval_tau, rs.images, s.links, s.link_accuracy(), s.link_recall(),
-                      linker.stats().largest_group));
+      for (const Setting& st : settings) {
+        TruthScore total;
+        std::int64_t largest = 0;
+        for (std::size_t k = 0; k < dets.size(); ++k) {
+          LinkerOptions lo = cfgs[k].link;
+          lo.unlinked_penalty = st.penalty, lo.radius_weight = st.radius_weight;
+          Linker linker(lo);
+          TruthScorer sc(20, 240, 320);
+          for (std::size_t f = 0; f < dets[k].size(); ++f) {
+            const auto fn = static_cast<std::int64_t>(f);
+            sc.add(fn, truths[k][f], dets[k][f], linker.push(fn, dets[k][f]));
+          }
+          const TruthScore s = sc.score();
+          total.links += s.links, total.correct_links += s.correct_links;
+          total.truth_links += s.truth_links, total.found_links += s.found_links;
+          largest = std::max(largest, linker.stats().largest_group);
+        }
+        out(fmt::format(
+            "| DEM above the orifice (x 0..12 d, z 6..22 d), 6 sheets, {:.3f} tau per image; {} | "
+            "{} | {} | {:.5f} | {:.5f} | {} |\n",
+            interval, st.name, images, total.links, total.link_accuracy(), total.link_recall(), largest));
+      }
+      for (const double penalty : {7.0, 5.0}) {
+        std::int64_t links = 0, correct = 0;
+        for (std::size_t k = 0; k < dets.size(); ++k) {
+          LinkerOptions lo = cfgs[k].link;
+          lo.unlinked_penalty = penalty;
+          const auto [n, c] = oracle_links(dets[k], truths[k], lo);
+          links += n, correct += c;
+        }
+        out(fmt::format(
+            "| oracle on the same detections: each predicted by the mean true displacement of its "
+            "4 nearest neighbours; L = {:.0f} px, radius weight 4 | {} | {} | {:.5f} | | |\n",
+            penalty, images, links, links ? double(correct) / links : 0.0));
+      }
     }
     {
       // (b) A camera sliding up over the slow flow: snapshots 0.05 tau apart (~0.25 px of drop each), the
@@ -248,7 +359,8 @@ int main(int argc, char** argv) {
       }
       const TruthScore s = sc.score();
       out(
-          fmt::format("| camera sliding up 7.75 px per image over the slow flow (512 x 240 px) | {} | {} | "
+          fmt::format("| camera sliding up 7.75 px per image over the slow flow (512 x 240 px); L = 7 px, "
+                      "radius weight 4 | {} | {} | "
                       "{:.5f} | {:.5f} | {} |\n",
                       n, s.links, s.link_accuracy(), s.link_recall(), linker.stats().largest_group));
     }

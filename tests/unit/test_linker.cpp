@@ -10,6 +10,7 @@
 #include <functional>
 #include <limits>
 #include <map>
+#include <numbers>
 #include <random>
 #include <set>
 #include <vector>
@@ -266,8 +267,8 @@ TEST(Linker, FastDriftLargerThanHalfTheSpacingFoundByTheVote) {
   EXPECT_EQ(linker.stats().new_trajectories, 600);
 
   // 12 px/frame along the rows, more than half the spacing: without the vote (initial velocity 0) the optimal
-  // first links go to the neighbours 8 px away and the wrong velocities persist; with it, every link is
-  // right.
+  // first links go to the neighbours 8 px away and the wrong velocities persist (the neighbour consensus
+  // repairs a part: 0.61 correct, 0.09 without it); with it, every link is right.
   const auto frames12 = stream(
       start,
       [](const Pos&) {
@@ -278,7 +279,7 @@ TEST(Linker, FastDriftLargerThanHalfTheSpacingFoundByTheVote) {
   EXPECT_GE(link_and_score(voted, frames12).fraction(), 0.999);
   o.estimate_initial_drift = false;
   Linker blind(o);
-  EXPECT_LT(link_and_score(blind, frames12).fraction(), 0.5);
+  EXPECT_LT(link_and_score(blind, frames12).fraction(), 0.7);
 }
 
 TEST(Linker, FastDriftThroughAWindow) {
@@ -628,4 +629,73 @@ TEST(Linker, EmptyFramesAndMove) {
   Linker moved(std::move(linker));
   EXPECT_EQ(moved.push(3, Detections{at(1.5, 1)}), (std::vector<std::int64_t>{0}));
   EXPECT_EQ(moved.stats().links_after_gap, 1);
+}
+
+TEST(Linker, NeighbourConsensusFollowsAFlowThatChangesOnShortScales) {
+  // A lattice (20 px spacing) drifting down 4 px/frame plus a smooth random displacement field that is new
+  // every frame (two plane waves of wavelength 160 px per axis with random directions and phases, up to
+  // 6 px per axis): like the flow above an orifice sampled sparsely, each particle's own last velocity says
+  // nothing about its next displacement, but its neighbours move with it. The links of the same frame know
+  // where the flow went; the cell field (3 x 3 cells of 40 px) averages over the waves.
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> noise(0, 0.1);
+  std::uniform_real_distribution<double> angle(0, 2 * std::numbers::pi);
+  std::vector<Pos> x = jittered_lattice(30, 16, 20, 1, {-200, 10}, rng);
+  std::vector<Frame> frames;
+  for (std::int64_t t = 0; t < 30; ++t) {
+    Frame f;
+    f.number = t;
+    for (std::size_t p = 0; p < x.size(); ++p)
+      if (x[p][0] >= 0 && x[p][0] < 320) {
+        Detection d;
+        d.row = x[p][0] + noise(rng), d.col = x[p][1] + noise(rng);
+        f.det.push_back(d);
+        f.truth.push_back(static_cast<int>(p));
+      }
+    frames.push_back(std::move(f));
+    double k[2][2][2], phase[2][2];
+    for (int a = 0; a < 2; ++a)
+      for (int w = 0; w < 2; ++w) {
+        const double th = angle(rng), kk = 2 * std::numbers::pi / 160;
+        k[a][w][0] = kk * std::cos(th), k[a][w][1] = kk * std::sin(th), phase[a][w] = angle(rng);
+      }
+    for (Pos& p : x)
+      for (int a = 0; a < 2; ++a) {
+        double u = a == 0 ? 4 : 0;
+        for (int w = 0; w < 2; ++w) u += 3 * std::cos(k[a][w][0] * p[0] + k[a][w][1] * p[1] + phase[a][w]);
+        p[a] += u;
+      }
+  }
+  std::array<Score, 2> s;
+  for (bool consensus : {false, true}) {
+    LinkerOptions o;
+    o.search_range = 25, o.unlinked_penalty = 7, o.consensus = consensus;
+    Linker linker(o);
+    s[consensus] = link_and_score(linker, frames);
+  }
+  EXPECT_GT(s[1].total, 5000);
+  EXPECT_GE(s[1].fraction(), 0.995) << s[1].correct << " of " << s[1].total;  // 0.998 measured
+  EXPECT_LT(s[0].fraction(), s[1].fraction() - 0.01) << s[0].correct << " of " << s[0].total;
+}
+
+TEST(Linker, RadiusChangeEntersTheCost) {
+  // A trajectory of radius 5 px; next frame, a detection of radius 9 px 3 px from its prediction and one of
+  // radius 5 px 3.5 px from it. Positions alone take the nearer; with the radius term (4 x 16 px^2) the
+  // same-sized one.
+  auto disc = [](double r, double c, double radius) {
+    Detection d = at(r, c);
+    d.radius = radius;
+    return d;
+  };
+  for (double w : {0.0, 4.0}) {
+    LinkerOptions o;
+    o.predict = false, o.radius_weight = w;
+    Linker linker(o);
+    linker.push(0, Detections{disc(100, 100, 5)});
+    const auto ids = linker.push(1, Detections{disc(100, 97, 9), disc(100, 103.5, 5)});
+    EXPECT_EQ(ids, w > 0 ? (std::vector<std::int64_t>{1, 0}) : (std::vector<std::int64_t>{0, 1})) << w;
+  }
+  LinkerOptions bad;
+  bad.radius_weight = -1;
+  expect_input_error([&] { Linker l(bad); }, {"linker", "radius_weight", ">= 0"});
 }

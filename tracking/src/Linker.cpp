@@ -42,6 +42,7 @@ struct Track {
   std::int64_t last_frame = 0;
   double r = 0, c = 0;    // last position, px
   double vr = 0, vc = 0;  // last link velocity, px/frame (valid when points >= 2)
+  double radius = 0;      // last detection's radius, px
   std::int64_t points = 0;
 };
 
@@ -112,6 +113,9 @@ struct Linker::State {
   void assign(int D);
   void component_stats(int D);
   std::int64_t cell_key(double r, double c) const;
+  bool consensus_pass(std::int64_t frame, std::span<const Detection> det);
+  std::vector<int> n_start, n_items, n_fill;
+  std::vector<double> n_r, n_c, ur, uc;
 };
 
 // ---------------------------------------------------------------------------------------------------------
@@ -150,7 +154,11 @@ void Linker::State::build_grid(std::span<const Detection> det) {
 }
 
 // A trajectory or detection left unmatched costs L^2 (see LinkerOptions::unlinked_penalty).
-constexpr int kFieldPasses = 3;  // re-predictions with the frame's own field, at most (step 4b)
+constexpr int kFieldPasses = 3;          // re-predictions with the frame's own field, at most (step 4b)
+constexpr int kConsensusPasses = 3;      // neighbour-consensus re-predictions, at most (step 4c)
+constexpr int kConsensusNeighbours = 6;  // nearest linked neighbours whose median displacement is used
+constexpr int kConsensusMin = 4;         // fewer linked neighbours within flow_cell: own prediction kept
+constexpr double kConsensusShift = 0.5;  // re-predict when the consensus differs by more than this x L
 
 static double unlinked_distance(const LinkerOptions& o) {
   return o.unlinked_penalty > 0 ? std::min(o.unlinked_penalty, o.search_range) : o.search_range;
@@ -181,12 +189,16 @@ void Linker::State::for_each_near(double r, double c, std::span<const Detection>
 void Linker::State::find_edges(std::span<const Detection> det) {
   const int T = static_cast<int>(tracks.size());
   const double L = unlinked_distance(opt), twoL2 = 2 * L * L;
+  const double rw = opt.radius_weight;
   e_start.resize(static_cast<std::size_t>(T) + 1);
   e_det.clear();
   e_d2.clear();
   for (int i = 0; i < T; ++i) {
     e_start[i] = static_cast<int>(e_det.size());
+    const double rt = tracks[i].radius;
     for_each_near(pr[i], pc[i], det, [&](int j, double d2) {
+      const double dR = det[j].radius - rt;
+      d2 += rw * dR * dR;
       if (d2 >= twoL2) return;  // never cheaper than leaving both unmatched
       e_det.push_back(j);
       e_d2.push_back(d2);
@@ -276,6 +288,92 @@ std::array<double, 2> Linker::State::estimate_drift(std::int64_t frame, std::spa
     radius = 1.0 * bin;
   }
   return {v0[0] + m[0], v0[1] + m[1]};
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// Neighbour consensus (step 4c of push): each trajectory's displacement is re-predicted with the median of
+// the displacements that the current assignment gives its kConsensusNeighbours nearest linked neighbours
+// (within flow_cell of it; at least kConsensusMin of them), when that differs from its prediction by more
+// than kConsensusShift x L. Then the frame is assigned again. Returns whether any prediction changed.
+
+bool Linker::State::consensus_pass(std::int64_t frame, std::span<const Detection> det) {
+  const int T = static_cast<int>(tracks.size()), D = static_cast<int>(det.size());
+  const double L = unlinked_distance(opt), rc = opt.flow_cell, rc2 = rc * rc;
+  const double shift2 = kConsensusShift * kConsensusShift * L * L;
+  // Linked trajectories' displacements per frame elapsed, and a cell list of their last positions.
+  ur.assign(static_cast<std::size_t>(T), 0.0);
+  uc.assign(static_cast<std::size_t>(T), 0.0);
+  double r0 = 0, c0 = 0, r1 = 0, c1 = 0;
+  bool any = false;
+  for (int i = 0; i < T; ++i) {
+    const Track& t = tracks[i];
+    if (!any) r0 = r1 = t.r, c0 = c1 = t.c, any = true;
+    r0 = std::min(r0, t.r), r1 = std::max(r1, t.r), c0 = std::min(c0, t.c), c1 = std::max(c1, t.c);
+    const int j = row_col[i];
+    if (j >= D) continue;
+    const double gap = static_cast<double>(frame - t.last_frame);
+    ur[i] = (det[j].row - t.r) / gap, uc[i] = (det[j].col - t.c) / gap;
+  }
+  const int nr = static_cast<int>(std::min(2048.0, (r1 - r0) / rc)) + 1;
+  const int nc = static_cast<int>(std::min(2048.0, (c1 - c0) / rc)) + 1;
+  const double sr = std::max(rc, (r1 - r0) / nr + 1e-9), sc = std::max(rc, (c1 - c0) / nc + 1e-9);
+  n_start.assign(static_cast<std::size_t>(nr) * nc + 1, 0);
+  auto cell = [&](const Track& t) {
+    return std::min(nr - 1, static_cast<int>((t.r - r0) / sr)) * nc +
+           std::min(nc - 1, static_cast<int>((t.c - c0) / sc));
+  };
+  for (int i = 0; i < T; ++i)
+    if (row_col[i] < D) ++n_start[static_cast<std::size_t>(cell(tracks[i])) + 1];
+  for (std::size_t k = 1; k < n_start.size(); ++k) n_start[k] += n_start[k - 1];
+  n_items.resize(static_cast<std::size_t>(n_start.back()));
+  n_fill.assign(n_start.begin(), n_start.end() - 1);
+  n_r.resize(n_items.size());
+  n_c.resize(n_items.size());
+  for (int i = 0; i < T; ++i)
+    if (row_col[i] < D) {
+      const auto q = static_cast<std::size_t>(n_fill[cell(tracks[i])]++);
+      n_items[q] = i, n_r[q] = tracks[i].r, n_c[q] = tracks[i].c;  // positions by cell: contiguous scans
+    }
+  bool changed = false;
+  constexpr int K = kConsensusNeighbours;
+  for (int i = 0; i < T; ++i) {
+    const Track& t = tracks[i];
+    // The K nearest linked neighbours within flow_cell, by insertion into a sorted array.
+    int nk = 0, best[K];
+    double bd2[K];
+    const int a = std::min(nr - 1, static_cast<int>((t.r - r0) / sr));
+    const int b = std::min(nc - 1, static_cast<int>((t.c - c0) / sc));
+    for (int x = std::max(0, a - 1); x <= std::min(nr - 1, a + 1); ++x)
+      for (int y = std::max(0, b - 1); y <= std::min(nc - 1, b + 1); ++y)
+        for (int q = n_start[x * nc + y]; q < n_start[x * nc + y + 1]; ++q) {
+          const double dr = n_r[q] - t.r, dc = n_c[q] - t.c, d2 = dr * dr + dc * dc;
+          if (d2 > rc2 || (nk == K && d2 >= bd2[K - 1])) continue;
+          const int j = n_items[q];
+          if (j == i) continue;
+          int m = nk < K ? nk++ : K - 1;
+          for (; m > 0 && bd2[m - 1] > d2; --m) best[m] = best[m - 1], bd2[m] = bd2[m - 1];
+          best[m] = j, bd2[m] = d2;
+        }
+    if (nk < kConsensusMin) continue;
+    auto median = [&](const std::vector<double>& u) {
+      double v[K];
+      for (int m = 0; m < nk; ++m) {  // insertion sort of at most K values
+        const double x = u[best[m]];
+        int w = m;
+        for (; w > 0 && v[w - 1] > x; --w) v[w] = v[w - 1];
+        v[w] = x;
+      }
+      return nk % 2 ? v[nk / 2] : 0.5 * (v[nk / 2 - 1] + v[nk / 2]);
+    };
+    const double gap = static_cast<double>(frame - t.last_frame);
+    const double qr = t.r + median(ur) * gap, qc = t.c + median(uc) * gap;
+    const double er = qr - pr[i], ec = qc - pc[i];
+    if (er * er + ec * ec > shift2) pr[i] = qr, pc[i] = qc, changed = true;
+  }
+  if (!changed) return false;
+  find_edges(det);
+  assign(D);
+  return true;
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -396,6 +494,8 @@ Linker::Linker(LinkerOptions options) : state_(std::make_unique<State>()) {
   if (options.memory < 0)
     throw InputError("linker", "memory", fmt::format("{}", options.memory), ">= 0 frames");
   positive(options.flow_cell, "flow_cell", "> 0 px (finite)");
+  if (!(options.radius_weight >= 0) || !std::isfinite(options.radius_weight))
+    throw InputError("linker", "radius_weight", fmt::format("{}", options.radius_weight), ">= 0 (finite)");
   if (!(options.unlinked_penalty >= 0) || !std::isfinite(options.unlinked_penalty))
     throw InputError("linker", "unlinked_penalty", fmt::format("{}", options.unlinked_penalty),
                      ">= 0 px (0: search_range)");
@@ -544,6 +644,10 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
     s.assign(D);
   }
 
+  // 4c. Neighbour consensus (predict only).
+  for (int pass = 0; pass < kConsensusPasses && o.predict && o.consensus && T > 0 && D > 0; ++pass)
+    if (!s.consensus_pass(frame_number, detections)) break;
+
   // 5. Update.
   std::vector<std::int64_t> ids(static_cast<std::size_t>(D), -1);
   for (int i = 0; i < T; ++i) {
@@ -553,7 +657,8 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
     const Detection& d = detections[j];
     const std::int64_t gap = frame_number - t.last_frame;
     const double vr = (d.row - t.r) / static_cast<double>(gap), vc = (d.col - t.c) / static_cast<double>(gap);
-    t.vr = vr, t.vc = vc, t.r = d.row, t.c = d.col, t.last_frame = frame_number, ++t.points;
+    t.vr = vr, t.vc = vc, t.r = d.row, t.c = d.col, t.radius = d.radius, t.last_frame = frame_number,
+    ++t.points;
     ids[j] = t.id;
     ++s.stats.links;
     if (gap > 1) ++s.stats.links_after_gap;
@@ -567,7 +672,7 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
     Track t;
     t.id = s.next_id++;
     t.last_frame = frame_number;
-    t.r = detections[j].row, t.c = detections[j].col;
+    t.r = detections[j].row, t.c = detections[j].col, t.radius = detections[j].radius;
     t.points = 1;
     s.tracks.push_back(t);
     ids[j] = t.id;

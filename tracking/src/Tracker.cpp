@@ -120,9 +120,11 @@ std::string TrackingConfig::describe() const {
       refine.sweeps, refine.iterations, refine.edge_width, refine.edge_margin);
   s += fmt::format(
       "link:\n  search_range: {}\n  unlinked_penalty: {}\n  memory: {}\n  flow_cell: {}\n"
-      "  initial_velocity: [{}, {}]\n  estimate_initial_drift: {}\n  predict: {}\n",
-      link.search_range, link.unlinked_penalty, link.memory, link.flow_cell, link.initial_velocity[0],
-      link.initial_velocity[1], link.estimate_initial_drift, link.predict);
+      "  radius_weight: {}\n  initial_velocity: [{}, {}]\n  estimate_initial_drift: {}\n  predict: {}\n"
+      "  consensus: {}\n",
+      link.search_range, link.unlinked_penalty, link.memory, link.flow_cell, link.radius_weight,
+      link.initial_velocity[0], link.initial_velocity[1], link.estimate_initial_drift, link.predict,
+      link.consensus);
   return s;
 }
 
@@ -206,6 +208,8 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
     c.link.unlinked_penalty =
         l.optional<double>("unlinked_penalty", c.link.unlinked_penalty, "px, >= 0 (0: search_range)");
     c.link.flow_cell = l.optional<double>("flow_cell", c.link.flow_cell, "px, > 0");
+    c.link.radius_weight =
+        l.optional<double>("radius_weight", c.link.radius_weight, ">= 0 (0: positions only)");
     if (l.has("initial_velocity")) {
       const auto v = l.required<std::vector<double>>("initial_velocity", "[row, col] px per frame");
       if (v.size() != 2)
@@ -217,6 +221,7 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
     c.link.estimate_initial_drift =
         l.optional<bool>("estimate_initial_drift", c.link.estimate_initial_drift, "true or false");
     c.link.predict = l.optional<bool>("predict", c.link.predict, "true or false");
+    c.link.consensus = l.optional<bool>("consensus", c.link.consensus, "true or false");
     l.finish();
   } else
     top.get("link");

@@ -2,7 +2,8 @@
 // 179, 298, section 4, with a motion predictor and optimal assignment).
 //
 // Each frame's detections are matched to the trajectories alive in the previous frames by minimising the sum
-// of squared distances between a trajectory's *predicted* position and the detection, over all one-to-one
+// of link costs -- the squared distance between a trajectory's *predicted* position and the detection, plus
+// radius_weight x the squared change of the particle image's radius (below) -- over all one-to-one
 // assignments in which no matched pair is farther apart than `search_range` (unmatched trajectories and
 // detections cost search_range^2 each, so a link is made only when it is cheaper than leaving both alone).
 // Candidate pairs form a bipartite graph; each connected component ("ambiguous group") is solved exactly by
@@ -22,6 +23,20 @@
 // the assignment chose. A trajectory whose prediction differs from its cell's estimate by more than the
 // unlinked distance L (below) is re-predicted with it and the frame is assigned again, up to three times. It
 // follows flows that change faster than the trajectories' own velocities (above an orifice, sparse frames).
+//
+// Third pass, neighbour consensus: each trajectory is re-predicted with the median displacement that the
+// assignment just made gives its 6 nearest linked neighbours (within flow_cell; at least 4), where that
+// differs from its prediction by more than L/2, and the frame is assigned again (up to three times). Where
+// the displacement field varies on the scale of a few spacings (a converging flow), this follows it more
+// closely than the cell field: on the DEM above an orifice at 0.8 tau per image it is what a perfect local
+// field of the neighbours' true displacements does (bench/README.md "Tracking").
+//
+// Radius term: in a laser sheet a particle's image radius sqrt(r^2 - h^2) changes only as fast as the
+// particle moves across the sheet, while a different particle near the predicted position has an unrelated
+// radius (measured above an orifice: median |dR| 0.3 px for the same particle, 1.5 px for the nearest other
+// one). With comparable in-plane and out-of-plane velocity fluctuations the two terms scale alike with the
+// frame interval, so one dimensionless weight serves every frame rate; 4 was best on that benchmark and
+// changes nothing measurable in slow flows (where both terms are tiny).
 //
 // Memory: a trajectory not matched in a frame stays alive, predicted forward, for `memory` frames; frame
 // numbers may skip (missing images): the prediction scales with the number of frames elapsed, and a skipped
@@ -54,6 +69,9 @@ struct LinkerOptions {
   // px): set L below half the spacing there. Links longer than sqrt(2) L (after prediction) are then never
   // made; search_range still bounds the initial drift vote.
   double unlinked_penalty = 0;
+  // Weight of the squared radius change in a link's cost (px^2 per px^2; 0: positions only).
+  double radius_weight = 4;
+  bool consensus = true;  // the neighbour-consensus pass (with predict)
 };
 
 struct LinkStats {

@@ -12,7 +12,7 @@
 //   detect: {min_snr, min_fraction, min_separation, scale}
 //   refine: {method: centroid|least_squares, centroid_iterations, tolerance, mask_margin, sweeps, iterations,
 //            edge_width}
-//   link: {search_range, unlinked_penalty, memory, flow_cell, initial_velocity: [row, col],
+//   link: {search_range, unlinked_penalty, memory, flow_cell, radius_weight, initial_velocity: [row, col],
 //   estimate_initial_drift, predict}
 // The `render.yaml` that `granflow render` writes is a valid configuration (its calibration block; its other
 // blocks are ignored), so rendered images are tracked with exactly the camera that made them.
