@@ -85,30 +85,50 @@ Result run(const std::string& dir, const TrackingConfig& config, const Truths& t
   return r;
 }
 
+// Labels each detection with the id of the truth particle within 0.25 d (the nearest), or -1 -- as
+// TruthScorer matches them.
+std::vector<std::int64_t> truth_labels(const Detections& d, const std::vector<SheetTruth>& t) {
+  std::vector<std::int64_t> lab(d.size(), -1);
+  for (std::size_t a = 0; a < d.size(); ++a) {
+    double best = 25;  // (0.25 d)^2 in px^2
+    for (const SheetTruth& x : t) {
+      const double d2 = (d[a].row - x.row) * (d[a].row - x.row) + (d[a].col - x.col) * (d[a].col - x.col);
+      if (d2 < best) best = d2, lab[a] = x.id;
+    }
+  }
+  return lab;
+}
+
+// One link between labelled detections: the image row it starts from, and whether both ends are the same
+// particle.
+struct LinkRecord {
+  double row;
+  bool correct;
+};
+
+// The links of image f -> f + 1 given each image's trajectory ids.
+void record_links(const Detections& da, const std::vector<std::int64_t>& la,
+                  const std::vector<std::int64_t>& lb, const std::vector<std::int64_t>& ia,
+                  const std::vector<std::int64_t>& ib, std::vector<LinkRecord>& out) {
+  std::unordered_map<std::int64_t, std::size_t> at;
+  for (std::size_t a = 0; a < ia.size(); ++a) at[ia[a]] = a;
+  for (std::size_t b = 0; b < ib.size(); ++b) {
+    auto it = at.find(ib[b]);
+    if (it == at.end() || la[it->second] < 0 || lb[b] < 0) continue;
+    out.push_back({da[it->second].row, la[it->second] == lb[b]});
+  }
+}
+
 // The oracle bound of linking on a tracker's detections: each detection of image f is moved by the mean true
 // displacement, f -> f + 1, of the 4 particles nearest to it that are seen in both images (not its own
 // particle: a perfect local field, which no tracker has), and linked to image f + 1's detections with the
-// same cost, penalty and exact assignment (the Linker without its own predictor). Detections are labelled
-// with the truth particle within 0.25 d, as TruthScorer does; returns (links between labelled detections,
-// correct ones).
-std::pair<std::int64_t, std::int64_t> oracle_links(const std::vector<Detections>& det,
-                                                   const std::vector<std::vector<SheetTruth>>& truth,
-                                                   LinkerOptions lo) {
+// same cost, penalty and exact assignment (the Linker without its own predictor).
+std::vector<LinkRecord> oracle_links(const std::vector<Detections>& det,
+                                     const std::vector<std::vector<SheetTruth>>& truth, LinkerOptions lo) {
   lo.predict = false;
-  auto label = [](const Detections& d, const std::vector<SheetTruth>& t) {
-    std::vector<std::int64_t> lab(d.size(), -1);
-    for (std::size_t a = 0; a < d.size(); ++a) {
-      double best = 25;  // (0.25 d)^2 in px^2
-      for (const SheetTruth& x : t) {
-        const double d2 = (d[a].row - x.row) * (d[a].row - x.row) + (d[a].col - x.col) * (d[a].col - x.col);
-        if (d2 < best) best = d2, lab[a] = x.id;
-      }
-    }
-    return lab;
-  };
-  std::int64_t links = 0, correct = 0;
+  std::vector<LinkRecord> links;
   for (std::size_t f = 0; f + 1 < det.size(); ++f) {
-    const auto la = label(det[f], truth[f]), lb = label(det[f + 1], truth[f + 1]);
+    const auto la = truth_labels(det[f], truth[f]), lb = truth_labels(det[f + 1], truth[f + 1]);
     std::unordered_map<std::int64_t, const SheetTruth*> next;
     for (const SheetTruth& x : truth[f + 1]) next[x.id] = &x;
     struct Moved {
@@ -133,16 +153,9 @@ std::pair<std::int64_t, std::int64_t> oracle_links(const std::vector<Detections>
     }
     Linker linker(lo);
     const auto ia = linker.push(0, pred), ib = linker.push(1, det[f + 1]);
-    std::unordered_map<std::int64_t, std::size_t> at;
-    for (std::size_t a = 0; a < ia.size(); ++a) at[ia[a]] = a;
-    for (std::size_t b = 0; b < ib.size(); ++b) {
-      auto it = at.find(ib[b]);
-      if (it == at.end() || la[it->second] < 0 || lb[b] < 0) continue;
-      ++links;
-      correct += la[it->second] == lb[b];
-    }
+    record_links(det[f], la, lb, ia, ib, links);
   }
-  return {links, correct};
+  return links;
 }
 
 TrackingConfig config_for(const std::string& render_yaml) {
@@ -239,6 +252,7 @@ int main(int argc, char** argv) {
     }
 
     // Linking at 8 px per image.
+    std::string band_table;  // printed after the main table
     out("\n## Linking at 8 px per image (search range 25 px > the 20 px spacing; unlinked penalty L)\n\n");
     out("| sequence | images | links | correct | true links found | largest ambiguous group "
         "|\n|---|---|---|---|---|---|\n");
@@ -285,7 +299,17 @@ int main(int argc, char** argv) {
         }
         cfgs.push_back(cfg);
       }
-      for (const Setting& st : settings) {
+      // Links by height above the slit (x = 12 d - row / 20), for the L = 5 px setting and its oracle.
+      const std::vector<double> bands = {0, 2, 4, 8, 12};
+      auto band_of = [&](double row) {
+        const double x = 12 - row / 20;
+        for (std::size_t b = 0; b + 1 < bands.size(); ++b)
+          if (x < bands[b + 1]) return b;
+        return bands.size() - 2;
+      };
+      std::vector<LinkRecord> tracker5, oracle5;
+      for (std::size_t si = 0; si < settings.size(); ++si) {
+        const Setting& st = settings[si];
         TruthScore total;
         std::int64_t largest = 0;
         for (std::size_t k = 0; k < dets.size(); ++k) {
@@ -293,9 +317,14 @@ int main(int argc, char** argv) {
           lo.unlinked_penalty = st.penalty, lo.radius_weight = st.radius_weight;
           Linker linker(lo);
           TruthScorer sc(20, 240, 320);
+          std::vector<std::int64_t> prev_ids, prev_lab;
           for (std::size_t f = 0; f < dets[k].size(); ++f) {
             const auto fn = static_cast<std::int64_t>(f);
-            sc.add(fn, truths[k][f], dets[k][f], linker.push(fn, dets[k][f]));
+            const auto ids = linker.push(fn, dets[k][f]);
+            sc.add(fn, truths[k][f], dets[k][f], ids);
+            const auto lab = truth_labels(dets[k][f], truths[k][f]);
+            if (si == 1 && f > 0) record_links(dets[k][f - 1], prev_lab, lab, prev_ids, ids, tracker5);
+            prev_ids = ids, prev_lab = lab;
           }
           const TruthScore s = sc.score();
           total.links += s.links, total.correct_links += s.correct_links;
@@ -308,17 +337,51 @@ int main(int argc, char** argv) {
             interval, st.name, images, total.links, total.link_accuracy(), total.link_recall(), largest));
       }
       for (const double penalty : {7.0, 5.0}) {
-        std::int64_t links = 0, correct = 0;
+        std::vector<LinkRecord> all;
         for (std::size_t k = 0; k < dets.size(); ++k) {
           LinkerOptions lo = cfgs[k].link;
           lo.unlinked_penalty = penalty;
-          const auto [n, c] = oracle_links(dets[k], truths[k], lo);
-          links += n, correct += c;
+          const auto r = oracle_links(dets[k], truths[k], lo);
+          all.insert(all.end(), r.begin(), r.end());
         }
+        const auto correct =
+            std::count_if(all.begin(), all.end(), [](const LinkRecord& l) { return l.correct; });
         out(fmt::format(
             "| oracle on the same detections: each predicted by the mean true displacement of its "
             "4 nearest neighbours; L = {:.0f} px, radius weight 4 | {} | {} | {:.5f} | | |\n",
-            penalty, images, links, links ? double(correct) / links : 0.0));
+            penalty, images, all.size(), all.empty() ? 0.0 : double(correct) / all.size()));
+        if (penalty == 5.0) oracle5 = all;
+      }
+      // True displacements per image by band (the particles seen in consecutive images).
+      std::vector<std::vector<double>> disp(bands.size() - 1);
+      for (const auto& sheet : truths)
+        for (std::size_t f = 0; f + 1 < sheet.size(); ++f) {
+          std::unordered_map<std::int64_t, const SheetTruth*> next;
+          for (const SheetTruth& x : sheet[f + 1]) next[x.id] = &x;
+          for (const SheetTruth& x : sheet[f])
+            if (auto it = next.find(x.id); it != next.end())
+              disp[band_of(x.row)].push_back(std::hypot(it->second->row - x.row, it->second->col - x.col));
+        }
+      band_table += std::string(
+          "\nThe same links (L = 5 px, radius weight 4) by height above the slit, with the "
+          "oracle's:\n\n"
+          "| height above the slit | true displacement per image, median / 90 % | links | correct | "
+          "oracle correct |\n|---|---|---|---|---|\n");
+      for (std::size_t b = 0; b + 1 < bands.size(); ++b) {
+        auto frac = [&](const std::vector<LinkRecord>& v, std::int64_t& n) {
+          std::int64_t c = 0;
+          n = 0;
+          for (const LinkRecord& l : v)
+            if (band_of(l.row) == b) ++n, c += l.correct;
+          return n ? double(c) / n : 0.0;
+        };
+        std::int64_t nt = 0, no = 0;
+        const double ft = frac(tracker5, nt), fo = frac(oracle5, no);
+        auto& d = disp[b];
+        std::sort(d.begin(), d.end());
+        const double p50 = d.empty() ? 0 : d[d.size() / 2], p90 = d.empty() ? 0 : d[d.size() * 9 / 10];
+        band_table += fmt::format("| {:.0f}–{:.0f} d | {:.1f} / {:.1f} px | {} | {:.5f} | {:.5f} |\n",
+                                  bands[b], bands[b + 1], p50, p90, nt, ft, fo);
       }
     }
     {
@@ -364,6 +427,7 @@ int main(int argc, char** argv) {
                       "{:.5f} | {:.5f} | {} |\n",
                       n, s.links, s.link_accuracy(), s.link_recall(), linker.stats().largest_group));
     }
+    out(band_table);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "bench_tracking: %s\n", e.what());
     return 1;

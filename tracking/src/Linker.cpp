@@ -24,6 +24,7 @@
 #include <algorithm>
 #include <cmath>
 #include <functional>
+#include <limits>
 #include <numeric>
 #include <unordered_map>
 #include <utility>
@@ -116,6 +117,7 @@ struct Linker::State {
   bool consensus_pass(std::int64_t frame, std::span<const Detection> det);
   std::vector<int> n_start, n_items, n_fill;
   std::vector<double> n_r, n_c, ur, uc;
+  std::vector<std::array<double, 4>> n_box;
 };
 
 // ---------------------------------------------------------------------------------------------------------
@@ -329,10 +331,18 @@ bool Linker::State::consensus_pass(std::int64_t frame, std::span<const Detection
   n_fill.assign(n_start.begin(), n_start.end() - 1);
   n_r.resize(n_items.size());
   n_c.resize(n_items.size());
+  // Each cell's range of linked displacements (min row, max row, min col, max col): the median of any
+  // neighbours lies in the union of their cells' ranges, so a trajectory whose prediction is within the
+  // shift of every point of that box cannot be moved (slow, well-predicted flows skip the search).
+  const double inf = std::numeric_limits<double>::infinity();
+  n_box.assign(static_cast<std::size_t>(nr) * nc, {inf, -inf, inf, -inf});
   for (int i = 0; i < T; ++i)
     if (row_col[i] < D) {
-      const auto q = static_cast<std::size_t>(n_fill[cell(tracks[i])]++);
+      const int k = cell(tracks[i]);
+      const auto q = static_cast<std::size_t>(n_fill[k]++);
       n_items[q] = i, n_r[q] = tracks[i].r, n_c[q] = tracks[i].c;  // positions by cell: contiguous scans
+      auto& bx = n_box[static_cast<std::size_t>(k)];
+      bx = {std::min(bx[0], ur[i]), std::max(bx[1], ur[i]), std::min(bx[2], uc[i]), std::max(bx[3], uc[i])};
     }
   bool changed = false;
   constexpr int K = kConsensusNeighbours;
@@ -343,8 +353,24 @@ bool Linker::State::consensus_pass(std::int64_t frame, std::span<const Detection
     double bd2[K];
     const int a = std::min(nr - 1, static_cast<int>((t.r - r0) / sr));
     const int b = std::min(nc - 1, static_cast<int>((t.c - c0) / sc));
-    for (int x = std::max(0, a - 1); x <= std::min(nr - 1, a + 1); ++x)
-      for (int y = std::max(0, b - 1); y <= std::min(nc - 1, b + 1); ++y)
+    const int xa = std::max(0, a - 1), xb = std::min(nr - 1, a + 1);
+    const int ya = std::max(0, b - 1), yb = std::min(nc - 1, b + 1);
+    {
+      const double gap = static_cast<double>(frame - t.last_frame);
+      const double pu = (pr[i] - t.r) / gap, pv = (pc[i] - t.c) / gap;  // predicted displacement per frame
+      std::array<double, 4> bx{inf, -inf, inf, -inf};
+      for (int x = xa; x <= xb; ++x)
+        for (int y = ya; y <= yb; ++y) {
+          const auto& c = n_box[static_cast<std::size_t>(x) * nc + y];
+          bx = {std::min(bx[0], c[0]), std::max(bx[1], c[1]), std::min(bx[2], c[2]), std::max(bx[3], c[3])};
+        }
+      if (!(bx[0] <= bx[1])) continue;  // no linked neighbour
+      const double er = std::max(std::abs(bx[0] - pu), std::abs(bx[1] - pu)) * gap;
+      const double ec = std::max(std::abs(bx[2] - pv), std::abs(bx[3] - pv)) * gap;
+      if (er * er + ec * ec <= shift2) continue;  // no median of these can differ by more than the shift
+    }
+    for (int x = xa; x <= xb; ++x)
+      for (int y = ya; y <= yb; ++y)
         for (int q = n_start[x * nc + y]; q < n_start[x * nc + y + 1]; ++q) {
           const double dr = n_r[q] - t.r, dc = n_c[q] - t.c, d2 = dr * dr + dc * dc;
           if (d2 > rc2 || (nk == K && d2 >= bd2[K - 1])) continue;
