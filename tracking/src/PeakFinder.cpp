@@ -28,16 +28,21 @@ double pixel_in_disc(double x, double y, double R) {
 
 double robust_pixel_noise(const cv::Mat& image) {
   CV_Assert(image.type() == CV_32F);
-  std::vector<float> d;
-  const int step = std::max(1, image.rows / 64);
-  d.reserve(static_cast<std::size_t>(image.rows / step + 1) * image.cols);
+  // ~16 evenly spaced rows (~8,000 differences on a 512-px-wide frame: the median to ~1.5 %), so that the
+  // estimate costs ~0.05 ms per frame rather than the 0.3 ms of 64 rows.
+  thread_local std::vector<float> d;
+  const int step = std::max(1, image.rows / 16);
+  d.resize(static_cast<std::size_t>((image.rows + step - 1) / step) * std::max(0, image.cols - 1));
+  std::size_t n = 0;
   for (int r = 0; r < image.rows; r += step) {
     const float* p = image.ptr<float>(r);
-    for (int c = 0; c + 1 < image.cols; ++c) d.push_back(std::abs(p[c + 1] - p[c]));
+    float* __restrict out = d.data() + n;
+    for (int c = 0; c + 1 < image.cols; ++c) out[c] = std::abs(p[c + 1] - p[c]);
+    n += static_cast<std::size_t>(std::max(0, image.cols - 1));
   }
-  if (d.empty()) return 0;
-  auto mid = d.begin() + static_cast<std::ptrdiff_t>(d.size() / 2);
-  std::nth_element(d.begin(), mid, d.end());
+  if (n == 0) return 0;
+  auto mid = d.begin() + static_cast<std::ptrdiff_t>(n / 2);
+  std::nth_element(d.begin(), mid, d.begin() + static_cast<std::ptrdiff_t>(n));
   return 1.4826 * static_cast<double>(*mid) / std::sqrt(2.0);
 }
 

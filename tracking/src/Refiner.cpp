@@ -76,25 +76,33 @@ double Refiner::initial_radius(const cv::Mat& f, double row, double col) const {
   double level = 0;
   for (int a = -1; a <= 1; ++a)
     for (int b = -1; b <= 1; ++b) level += f.at<float>(r0 + a, c0 + b);
-  const double half = 0.5 * level / 9;
+  const float half = static_cast<float>(0.5 * level / 9);
   if (!(half > 0)) return 0.45 * D;
-  auto sample = [&](double r, double c) {  // bilinear
-    r = std::clamp(r, 0.0, f.rows - 1.001), c = std::clamp(c, 0.0, f.cols - 1.001);
+  // Samples every 1 px along each ray (the edge is ~0.65 px wide: the crossing is interpolated linearly
+  // between the last sample above and the first below); bilinear, with raw row pointers when the whole ray
+  // is inside the image.
+  const float* base = f.ptr<float>(0);
+  const std::size_t stride = f.step1();
+  const bool inside =
+      row - rmax >= 0 && row + rmax <= f.rows - 1.001 && col - rmax >= 0 && col + rmax <= f.cols - 1.001;
+  auto sample = [&](double r, double c) -> float {
+    if (!inside) r = std::clamp(r, 0.0, f.rows - 1.001), c = std::clamp(c, 0.0, f.cols - 1.001);
     const int i = static_cast<int>(r), j = static_cast<int>(c);
-    const double u = r - i, v = c - j;
-    return (1 - u) * ((1 - v) * f.at<float>(i, j) + v * f.at<float>(i, j + 1)) +
-           u * ((1 - v) * f.at<float>(i + 1, j) + v * f.at<float>(i + 1, j + 1));
+    const float u = static_cast<float>(r - i), v = static_cast<float>(c - j);
+    const float* p = base + static_cast<std::size_t>(i) * stride + j;
+    return (1 - u) * ((1 - v) * p[0] + v * p[1]) + u * ((1 - v) * p[stride] + v * p[stride + 1]);
   };
+  constexpr double kDir[8][2] = {{0, 1},  {0.70710678, 0.70710678},   {1, 0},  {0.70710678, -0.70710678},
+                                 {0, -1}, {-0.70710678, -0.70710678}, {-1, 0}, {-0.70710678, 0.70710678}};
   double d[8];
   for (int k = 0; k < 8; ++k) {
-    const double a = k * std::numbers::pi / 4, dr = std::sin(a), dc = std::cos(a);
-    double prev = sample(row, col), t = 0;
+    const double dr = kDir[k][0], dc = kDir[k][1];
+    float prev = sample(row, col);
     d[k] = rmax;
-    for (double x = 0.5; x <= rmax; x += 0.5) {
-      const double v = sample(row + x * dr, col + x * dc);
+    for (double x = 1; x <= rmax; x += 1) {
+      const float v = sample(row + x * dr, col + x * dc);
       if (v < half) {
-        t = (prev - half) / std::max(1e-12, prev - v);
-        d[k] = x - 0.5 + 0.5 * t;
+        d[k] = x - 1 + (prev - half) / std::max(1e-12f, prev - v);
         break;
       }
       prev = v;
@@ -146,8 +154,11 @@ GRANFLOW_PIXEL_LOOP void Refiner::centroid_step(const cv::Mat& f, int i, double 
   const int r1 = std::min(f.rows - 1, static_cast<int>(std::floor(d.row + out)));
   const float in2 = static_cast<float>((rm - 0.5) * (rm - 0.5)), out2 = static_cast<float>(out * out);
   const float frm = static_cast<float>(rm + 0.5), fc = static_cast<float>(d.col);
-  float S0 = 0, Sr = 0, Sc = 0, S2 = 0, Wrr = 0, Wcc = 0;
-  constexpr int L = 8;  // lanes with their own sums: a fixed order the compiler may vectorise
+  // Lanes of 8 pixels with their own sums, kept over the whole mask and added once at the end (a fixed order
+  // the compiler vectorises); a row's last chunk runs past its span with weight 0 (it reads at most 7
+  // pixels beyond the span, inside the image: a chunk that would leave the image goes pixel by pixel).
+  constexpr int L = 8;
+  alignas(32) float a0[L] = {}, a1[L] = {}, a2[L] = {}, a3[L] = {}, a4[L] = {}, a5[L] = {}, a6[L] = {};
   for (int r = r0; r <= r1; ++r) {
     const double dr = r - d.row, half2 = out * out - dr * dr;
     if (half2 < 0) continue;
@@ -157,23 +168,23 @@ GRANFLOW_PIXEL_LOOP void Refiner::centroid_step(const cv::Mat& f, int i, double 
     const float* __restrict row = f.ptr<float>(r);
     const int* __restrict lab = labels_.ptr<int>(r);
     const float fdr = static_cast<float>(dr), dr2 = fdr * fdr;
-    alignas(32) float a0[L] = {}, a1[L] = {}, a2[L] = {}, a3[L] = {}, a4[L] = {};
-    // Weight: 1 inside, the pixel's fraction inside the mask on the rim, 0 outside or owned by another.
+    // Weight: 1 inside, the pixel's fraction inside the mask on the rim, 0 outside, owned by another, or past
+    // the span.
     auto pixel = [&](int c, int l) {
       const float dc = static_cast<float>(c) - fc, rho2 = dr2 + dc * dc;
       float w = rho2 <= in2 ? 1.f : frm - std::sqrt(rho2);
-      w = (rho2 < out2 && lab[c] == i) ? std::max(0.f, std::min(1.f, w)) : 0.f;
-      const float wf = w * row[c];
-      a0[l] += wf, a1[l] += wf * dc, a2[l] += wf * rho2, a3[l] += w * w * dc * dc, a4[l] += w * w;
+      w = (rho2 < out2 && lab[c] == i && c <= c1) ? std::max(0.f, std::min(1.f, w)) : 0.f;
+      const float wf = w * row[c], ww = w * w;
+      a0[l] += wf, a1[l] += wf * dc, a2[l] += wf * rho2, a3[l] += ww * dc * dc, a4[l] += ww;
+      a5[l] += wf * fdr, a6[l] += ww * dr2;
     };
     int c = c0;
-    for (; c + L - 1 <= c1; c += L)
+    for (; c <= c1 && c + L <= f.cols; c += L)
       for (int l = 0; l < L; ++l) pixel(c + l, l);
     for (; c <= c1; ++c) pixel(c, 0);
-    float s0 = 0, sc = 0, s2 = 0, wcc = 0, ww = 0;
-    for (int l = 0; l < L; ++l) s0 += a0[l], sc += a1[l], s2 += a2[l], wcc += a3[l], ww += a4[l];
-    S0 += s0, Sr += s0 * fdr, Sc += sc, S2 += s2, Wrr += ww * dr2, Wcc += wcc;
   }
+  float S0 = 0, Sr = 0, Sc = 0, S2 = 0, Wrr = 0, Wcc = 0;
+  for (int l = 0; l < L; ++l) S0 += a0[l], Sc += a1[l], S2 += a2[l], Wcc += a3[l], Sr += a5[l], Wrr += a6[l];
   if (!(S0 > 0)) return;  // nothing bright under the mask: keep the peak position
   const double mr = Sr / S0, mc = Sc / S0;
   d.row += mr, d.col += mc;
