@@ -208,9 +208,9 @@ namespace {
 // (the feature value minus the neighbours' model there).
 struct Pixels {
   double r0 = 0, c0 = 0;  // window origin, px (coordinates are stored relative to it: float precision)
-  std::vector<float> r, c, y, w;  // w: 1, or 0 for the padding up to a multiple of 8
-  void clear() { r.clear(), c.clear(), y.clear(), w.clear(); }
-  std::size_t size() const { return r.size(); }
+  std::vector<float> r, c, y, w;  // w: 1, or 0 for the padding up to a multiple of 8; n of them in use
+  std::size_t n = 0;
+  std::size_t size() const { return n; }
 };
 
 // J^T J, J^T r and the squared residual of the disc model at q.p over the pixels. Lanes of 8 pixels with
@@ -327,30 +327,43 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
             if (dr * dr + dc * dc < lim * lim) nb.push_back(j);
           }
       // The annulus pixels, with the neighbours' discs subtracted from the data.
-      px.clear();
       px.r0 = std::floor(cur.p[0]), px.c0 = std::floor(cur.p[1]);
       const int r0 = std::max(0, static_cast<int>(std::floor(cur.p[0] - reach)));
       const int r1 = std::min(f.rows - 1, static_cast<int>(std::ceil(cur.p[0] + reach)));
       const double lo = std::max(0.0, cur.p[2] - band - 0.5), lo2 = lo * lo, hi2 = reach * reach;
+      // At most the bounding box (+ padding to a multiple of 8), written in place.
+      const std::size_t cap =
+          static_cast<std::size_t>(r1 - r0 + 1) * static_cast<std::size_t>(2 * reach + 3) + 8;
+      if (px.r.size() < cap) px.r.resize(cap), px.c.resize(cap), px.y.resize(cap), px.w.resize(cap);
+      std::size_t n_px = 0;
       for (int r = r0; r <= r1; ++r) {
         const double dr = r - cur.p[0];
         if (dr * dr > hi2) continue;
         const double half = std::sqrt(hi2 - dr * dr);
         const int c0 = std::max(0, static_cast<int>(std::ceil(cur.p[1] - half)));
         const int c1 = std::min(f.cols - 1, static_cast<int>(std::floor(cur.p[1] + half)));
+        // Columns inside the inner radius (the disc's flat interior) are skipped as one block.
+        const double in2 = lo2 - dr * dr;
+        int skip0 = c1 + 1, skip1 = c1;
+        if (in2 > 0) {
+          const double h = std::sqrt(in2);
+          skip0 = static_cast<int>(std::floor(cur.p[1] - h)) + 1,
+          skip1 = static_cast<int>(std::ceil(cur.p[1] + h)) - 1;
+        }
         const float* row = f.ptr<float>(r);
+        const float fr = static_cast<float>(r - px.r0);
         for (int c = c0; c <= c1; ++c) {
-          const double dc = c - cur.p[1];
-          if (dr * dr + dc * dc < lo2) continue;
-          px.r.push_back(static_cast<float>(r - px.r0));
-          px.c.push_back(static_cast<float>(c - px.c0));
-          px.y.push_back(row[c]);
-          px.w.push_back(1.f);
+          if (c >= skip0 && c <= skip1) {
+            const double dc = c - cur.p[1];
+            if (dr * dr + dc * dc < lo2) continue;
+          }
+          px.r[n_px] = fr, px.c[n_px] = static_cast<float>(c - px.c0), px.y[n_px] = row[c], px.w[n_px] = 1.f;
+          ++n_px;
         }
       }
-      const int m_real = static_cast<int>(px.size());
-      while (px.size() % 8)
-        px.r.push_back(0.f), px.c.push_back(0.f), px.y.push_back(0.f), px.w.push_back(0.f);
+      const int m_real = static_cast<int>(n_px);
+      while (n_px % 8) px.r[n_px] = px.c[n_px] = px.y[n_px] = px.w[n_px] = 0.f, ++n_px;
+      px.n = n_px;
       // Subtract each neighbour's disc (vectorised over the pixels).
       for (int j : nb)
         subtract_disc(px, static_cast<float>(det[j].row - px.r0), static_cast<float>(det[j].col - px.c0),
