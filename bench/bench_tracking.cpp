@@ -197,9 +197,9 @@ int main(int argc, char** argv) {
     const std::vector<Option> options = {
         {"centroid, 3 iterations", Refinement::Centroid, 3, 1},
         {"centroid, converged (<= 10 iterations)", Refinement::Centroid, 10, 1},
-        {"least squares, 1 sweep", Refinement::LeastSquares, 3, 1},
-        {"least squares, 2 sweeps (default)", Refinement::LeastSquares, 3, 2},
-        {"least squares, 3 sweeps", Refinement::LeastSquares, 3, 3},
+        {"least squares, 1 sweep", Refinement::LeastSquares, 2, 1},
+        {"least squares, 2 sweeps (default)", Refinement::LeastSquares, 2, 2},
+        {"least squares, 3 sweeps", Refinement::LeastSquares, 2, 3},
     };
     struct Level {
       const char* name;

@@ -50,7 +50,7 @@ int main(int argc, char** argv) {
       int centroid_iterations, sweeps;
     };
     const Option options[] = {{"centroid, 3 iterations", Refinement::Centroid, 3, 1},
-                              {"least squares, 2 sweeps (default)", Refinement::LeastSquares, 3, 2}};
+                              {"least squares, 2 sweeps (default)", Refinement::LeastSquares, 2, 2}};
     std::printf("%zu images of %d x %d px from %s, fastest of %d repetitions, ms per frame:\n\n",
                 images.size(), images[0].cols, images[0].rows, dir.c_str(), repeats);
     std::printf("| refinement | background | detection | refinement | linking | total | frames/s |\n");

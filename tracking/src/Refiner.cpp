@@ -441,8 +441,9 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
     det[i].sigma_row = det[i].sigma_col = 0.5 * options_.diameter_px;
     det[i].quality = peaks[i].snr;
   }
-  // The least-squares fit only needs a start within its basin: three centroid passes (bench/README.md).
-  const int passes = options_.method == Refinement::LeastSquares ? std::min(3, options_.centroid_iterations)
+  // The least-squares fit only needs a start within its basin: two centroid passes (as accurate as three on
+  // the benchmark and in the tests; one pass leaves a rare fit 0.1 px off on clean images; bench/README.md).
+  const int passes = options_.method == Refinement::LeastSquares ? std::min(2, options_.centroid_iterations)
                                                                  : options_.centroid_iterations;
   for (int it = 0; it < passes; ++it) {
     paint(det, f.rows, f.cols);

@@ -42,7 +42,7 @@ std::optional<Refinement> refinement_from_string(const std::string& s);
 struct RefineOptions {
   Refinement method = Refinement::LeastSquares;
   double diameter_px = 20;       // particle diameter, px
-  int centroid_iterations = 10;  // at most (a least-squares refinement starts after at most 3)
+  int centroid_iterations = 10;  // at most (a least-squares refinement starts after at most 2)
   double tolerance = 0.005;      // px: centroid converged when the mask moves less
   double mask_margin = 1.5;      // px beyond the disc radius
   int sweeps = 2;                // least squares: passes over all particles
