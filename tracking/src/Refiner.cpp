@@ -395,7 +395,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
         if (trial.rss <= cur.rss) {
           cur = trial;
           lambda = std::max(1e-7, lambda * 0.1);
-          if (move * scale < 1e-3) break;  // converged to 0.001 px
+          if (move * scale < 5e-3) break;  // converged: a step of < 0.005 px (the next is far smaller)
         } else {
           lambda *= 10;
         }
