@@ -1,12 +1,13 @@
 // Tracking speed per stage on one core, images in memory (bench/README.md "Tracking").
 //
-//   bench_tracking_speed RENDER_DIR [REPEATS] [FRAMES]
+//   bench_tracking_speed RENDER_DIR [REPEATS] [FRAMES] [centroid|least_squares]
 //
 // RENDER_DIR: a `granflow render` folder (img_*.png and render.yaml; bench/tracking_bench.sh leaves them in
 // build/bench-tracking/work/snr20). Decodes FRAMES images (default 50) once, then tracks them REPEATS times
 // (default 5) with each refinement option -- background correction, detection, refinement and linking, a
 // fresh linker each time -- and prints, per stage, the fastest repetition's time per frame (the least
-// disturbed by other processes on a shared machine), and frames per second.
+// disturbed by other processes on a shared machine), and frames per second. A fourth argument runs one option
+// only (for a profiler).
 #include <fmt/format.h>
 
 #include <algorithm>
@@ -30,12 +31,14 @@ using Clock = std::chrono::steady_clock;
 
 int main(int argc, char** argv) {
   if (argc < 2) {
-    std::fprintf(stderr, "usage: bench_tracking_speed RENDER_DIR [REPEATS] [FRAMES]\n");
+    std::fprintf(stderr,
+                 "usage: bench_tracking_speed RENDER_DIR [REPEATS] [FRAMES] [centroid|least_squares]\n");
     return 2;
   }
   const std::string dir = argv[1];
   const int repeats = argc > 2 ? std::max(1, std::atoi(argv[2])) : 5;
   const std::size_t frames = argc > 3 ? static_cast<std::size_t>(std::max(2, std::atoi(argv[3]))) : 50;
+  const std::string only = argc > 4 ? argv[4] : "";
   try {
     std::ifstream in(dir + "/render.yaml");
     std::stringstream ss;
@@ -56,6 +59,7 @@ int main(int argc, char** argv) {
     std::printf("| refinement | background | detection | refinement | linking | total | frames/s |\n");
     std::printf("|---|---|---|---|---|---|---|\n");
     for (const Option& op : options) {
+      if (!only.empty() && only != to_string(op.method)) continue;
       TrackingConfig cfg = base;
       cfg.refine.method = op.method;
       cfg.refine.centroid_iterations = op.centroid_iterations;
