@@ -21,6 +21,7 @@ struct Opts {
   std::string images, config, output, refine, background, frame_log, truth;
   double search_range = NAN;
   int memory = -1;
+  int threads = 1;
 };
 
 }  // namespace
@@ -41,6 +42,10 @@ Runner add_track(CLI::App& app) {
                  "override background.method: temporal, spatial, file or none");
   app.add_option("--search-range", o->search_range, "override link.search_range, px");
   app.add_option("--memory", o->memory, "override link.memory, frames");
+  app.add_option("-j,--threads", o->threads,
+                 "frames detected and refined in parallel (0: one per hardware thread; default 1); the "
+                 "output does not depend on it")
+      ->check(CLI::Range(0, 1024));
   app.add_option(
       "--frame-log", o->frame_log,
       "per-frame table (TSV: frame, detections, linked, median SNR, median uncertainty px); default "
@@ -105,7 +110,7 @@ Runner add_track(CLI::App& app) {
     spdlog::info("tracking {} ({}, {} refinement, {} background, search range {} px, memory {})", o->images,
                  tracking::to_string(c.polarity), tracking::to_string(c.refine.method),
                  tracking::to_string(c.background.method), c.link.search_range, c.link.memory);
-    const auto s = tracking::track_sequence(o->images, c, o->output, report);
+    const auto s = tracking::track_sequence(o->images, c, o->output, report, o->threads);
     if (log_path != "none") {
       const std::string tmp = log_path + ".partial";
       std::ofstream out(tmp, std::ios::binary);
@@ -132,6 +137,9 @@ Runner add_track(CLI::App& app) {
         1e3 * s.seconds_link / std::max<std::int64_t>(1, s.frames),
         1e3 * s.seconds_write / std::max<std::int64_t>(1, s.frames),
         processing > 0 ? s.frames / processing : 0.0);
+    if (s.threads > 1)
+      spdlog::info("{} threads: stage times above are summed over them; {:.0f} frames/s by the wall clock",
+                   s.threads, s.seconds_total > 0 ? s.frames / s.seconds_total : 0.0);
     if (scorer) {
       const auto sc = scorer->score();
       spdlog::info("against the ground truth {} (well-cut: cross-section radius >= 0.4 d, inside the image):",

@@ -32,6 +32,7 @@
 
 using namespace granflow;
 using namespace granflow::tracking;
+using granflow::test::expect_input_error;
 using granflow::test::ScratchDir;
 
 namespace {
@@ -464,6 +465,27 @@ TEST(TrackingTruth, WholePipelineOnDiskWithMissingFrames) {
   EXPECT_EQ(m.configuration, cfg.describe());
   EXPECT_EQ(parse_tracking_config(m.configuration, "recorded").describe(), cfg.describe());
   schema::validate_trajectories(out);
+
+  // Frames refined on three threads (the first frame alone, fitting the edge width they all use): the same
+  // file, value for value.
+  {
+    const std::string out3 = dir.file("out3.h5");
+    const TrackSummary s3 = track_sequence(dir.file("img_%05d.png"), cfg, out3, {}, 3);
+    EXPECT_EQ(s3.threads, 3);
+    EXPECT_EQ(s3.frames, sum.frames);
+    EXPECT_EQ(s3.edge_width_px, sum.edge_width_px);
+    schema::TrajectoryReader a(out), b(out3);
+    ASSERT_EQ(a.frame_count(), b.frame_count());
+    for (std::size_t k = 0; k < a.frame_count(); ++k) {
+      const schema::Frame fa = a.read_frame(k), fb = b.read_frame(k);
+      EXPECT_EQ(fa.id, fb.id) << "frame " << k;
+      EXPECT_EQ(fa.position, fb.position) << "frame " << k;
+      EXPECT_EQ(fa.uncertainty, fb.uncertainty) << "frame " << k;
+      EXPECT_EQ(fa.quality, fb.quality) << "frame " << k;
+    }
+    expect_input_error([&] { track_sequence(dir.file("img_%05d.png"), cfg, dir.file("bad.h5"), {}, -1); },
+                       {"threads", "-1"});
+  }
 
   ASSERT_EQ(rd.frame_count(), present.size());
   for (std::size_t k = 0; k < present.size(); ++k) {

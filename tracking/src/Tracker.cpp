@@ -4,8 +4,13 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <deque>
 #include <fstream>
+#include <future>
+#include <memory>
+#include <mutex>
 #include <sstream>
+#include <thread>
 
 #include "ConfigYaml.hpp"
 #include "granflow/schema/Error.hpp"
@@ -241,6 +246,9 @@ TrackingConfig load_tracking_config(const std::string& path) {
 FrameTracker::FrameTracker(const TrackingConfig& c)
     : background_(c.background, c.polarity, c.calibration.px_per_d), peaks_(c.detect), refiner_(c.refine) {}
 
+FrameTracker::FrameTracker(const TrackingConfig& c, const Background& b)
+    : background_(b), peaks_(c.detect), refiner_(c.refine) {}
+
 Detections FrameTracker::process(const cv::Mat& frame) {
   auto t0 = Clock::now();
   background_.feature(frame, feature_);
@@ -257,10 +265,15 @@ Detections FrameTracker::process(const cv::Mat& frame) {
 
 TrackSummary track_sequence(const std::string& images, const TrackingConfig& config,
                             const std::string& output,
-                            const std::function<void(const FrameReport&)>& on_frame) {
+                            const std::function<void(const FrameReport&)>& on_frame, int threads) {
   const auto wall0 = Clock::now();
   TrackSummary sum;
   config.check("tracking configuration");
+  if (threads < 0 || threads > 1024)
+    throw InputError("tracking", "threads", fmt::format("{}", threads), "0 (all cores) to 1024");
+  const int workers =
+      threads > 0 ? threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  sum.threads = workers;
   ImageSequence seq(images);
   FrameTracker ft(config);
   {
@@ -286,13 +299,10 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
   meta.inputs = {images};
   schema::TrajectoryWriter writer(output, meta);
 
+  // Linking, writing and reporting of one frame's detections, in frame order.
   std::vector<double> snr, sig;
-  for (std::size_t k = 0; k < seq.size(); ++k) {
+  auto consume = [&](std::size_t k, int rows, int cols, const Detections& det) {
     auto t = Clock::now();
-    const cv::Mat img = seq.read(k);
-    sum.seconds_read += since(t);
-    const Detections det = ft.process(img);
-    t = Clock::now();
     const std::int64_t number = seq.frame_number(k);
     const std::vector<std::int64_t> ids = linker.push(number, det);
     sum.seconds_link += since(t);
@@ -330,14 +340,72 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
     rep.median_sigma_px = median(sig);
     rep.linked = static_cast<std::size_t>(linker.stats().links) -
                  static_cast<std::size_t>(sum.link.links);  // this frame's links
-    rep.rows = img.rows, rep.cols = img.cols;
+    rep.rows = rows, rep.cols = cols;
     rep.found = det;
     rep.ids = ids;
     sum.link = linker.stats();
     sum.frames += 1;
     sum.detections += static_cast<std::int64_t>(n);
     if (on_frame) on_frame(rep);
+  };
+
+  // Worker trackers (threads > 1), made after the first frame has fixed the edge width; each job takes an
+  // idle one and gives it back. At most `workers` jobs are in flight, so one is always idle when a job
+  // starts. (Declared before the jobs: a job still running when an error unwinds is waited for first.)
+  std::vector<std::unique_ptr<FrameTracker>> pool;
+  std::vector<FrameTracker*> idle;
+  std::mutex idle_mutex;
+  struct Job {
+    std::size_t k;
+    int rows, cols;
+    std::future<Detections> det;
+  };
+  std::deque<Job> jobs;
+  auto finish_oldest = [&]() {
+    Job& j = jobs.front();
+    const Detections det = j.det.get();  // rethrows a worker's exception here
+    consume(j.k, j.rows, j.cols, det);
+    jobs.pop_front();
+  };
+  for (std::size_t k = 0; k < seq.size(); ++k) {
+    auto t = Clock::now();
+    cv::Mat img = seq.read(k);
+    sum.seconds_read += since(t);
+    if (workers == 1 || k == 0) {
+      consume(k, img.rows, img.cols, ft.process(img));
+      if (workers > 1) {
+        TrackingConfig wc = config;
+        if (ft.refiner().edge_width() > 0) wc.refine.edge_width = ft.refiner().edge_width();
+        for (int w = 0; w < workers; ++w) {
+          pool.push_back(std::make_unique<FrameTracker>(wc, ft.background()));
+          idle.push_back(pool.back().get());
+        }
+      }
+      continue;
+    }
+    if (static_cast<int>(jobs.size()) >= workers) finish_oldest();
+    FrameTracker* tracker = nullptr;
+    {
+      std::lock_guard<std::mutex> lock(idle_mutex);
+      tracker = idle.back();
+      idle.pop_back();
+    }
+    const int rows = img.rows, cols = img.cols;
+    jobs.push_back(
+        {k, rows, cols, std::async(std::launch::async, [tracker, image = std::move(img), &idle, &idle_mutex] {
+           struct GiveBack {
+             FrameTracker* t;
+             std::vector<FrameTracker*>& idle;
+             std::mutex& m;
+             ~GiveBack() {
+               std::lock_guard<std::mutex> lock(m);
+               idle.push_back(t);
+             }
+           } give_back{tracker, idle, idle_mutex};
+           return tracker->process(image);
+         })});
   }
+  while (!jobs.empty()) finish_oldest();
   {
     const auto t = Clock::now();
     writer.finish();
@@ -349,6 +417,11 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
   sum.seconds_feature = ft.seconds_feature;
   sum.seconds_detect = ft.seconds_detect;
   sum.seconds_refine = ft.seconds_refine;
+  for (const auto& w : pool) {
+    sum.seconds_feature += w->seconds_feature;
+    sum.seconds_detect += w->seconds_detect;
+    sum.seconds_refine += w->seconds_refine;
+  }
   sum.seconds_total = since(wall0);
   sum.output = output;
   return sum;

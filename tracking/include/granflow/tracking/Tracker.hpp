@@ -58,6 +58,8 @@ TrackingConfig load_tracking_config(const std::string& path);
 class FrameTracker {
  public:
   explicit FrameTracker(const TrackingConfig& config);
+  // With a background already prepared (shared read-only: Background::feature is const).
+  FrameTracker(const TrackingConfig& config, const Background& background);
   Background& background() { return background_; }
   // Detections of one raw frame (CV_32F in [0, 1]).
   Detections process(const cv::Mat& frame);
@@ -91,17 +93,25 @@ struct TrackSummary {
   std::int64_t trajectories = 0;
   LinkStats link;
   double edge_width_px = 0;
-  double seconds_total = 0;
+  double seconds_total = 0;       // wall clock
+  int threads = 1;                // frames refined in parallel
   double seconds_read = 0;        // decoding images
   double seconds_background = 0;  // estimating the background before the first frame
+  // Stage times, summed over the threads (CPU time of each stage).
   double seconds_feature = 0, seconds_detect = 0, seconds_refine = 0, seconds_link = 0, seconds_write = 0;
   std::string output;
 };
 
 // Tracks a whole sequence (ImageSequence spec) into `output` (written atomically). `on_frame` (optional) is
-// called after each frame.
+// called after each frame, in frame order.
+//
+// threads > 1 (0: one per hardware thread) detects and refines that many frames at once, each on its own
+// FrameTracker sharing the prepared background; the first frame is processed alone first, so that the edge
+// width it fits is the one every thread uses. Images are decoded, and frames linked and written, in order on
+// the calling thread. The output is the same for any number of threads (frames are independent up to the
+// linking; tested).
 TrackSummary track_sequence(const std::string& images, const TrackingConfig& config,
                             const std::string& output,
-                            const std::function<void(const FrameReport&)>& on_frame = {});
+                            const std::function<void(const FrameReport&)>& on_frame = {}, int threads = 1);
 
 }  // namespace granflow::tracking
