@@ -28,8 +28,9 @@
 // assignment just made gives its 6 nearest linked neighbours (within flow_cell; at least 4), where that
 // differs from its prediction by more than L/2, and the frame is assigned again (up to three times). Where
 // the displacement field varies on the scale of a few spacings (a converging flow), this follows it more
-// closely than the cell field: on the DEM above an orifice at 0.8 tau per image it is what a perfect local
-// field of the neighbours' true displacements does (bench/README.md "Tracking").
+// closely than the cell field. On the DEM above an orifice at 0.8 tau per image it links as well as a perfect
+// local field of the neighbours' true displacements would more than 4 d above the slit, not in the jet just
+// above it, where particles move more than a spacing per image (bench/README.md "Tracking").
 //
 // Radius term: in a laser sheet a particle's image radius sqrt(r^2 - h^2) changes only as fast as the
 // particle moves across the sheet, while a different particle near the predicted position has an unrelated
