@@ -192,6 +192,11 @@ with h5py.File(sys.argv[1], "r") as a, h5py.File(sys.argv[2], "r") as b:
             sys.exit(f"{d} differs")
 P
 check "folder spec == pattern spec (frames, ids, positions)" -- "$PY" same.py t.h5 tf.h5
+# Frames refined on two threads: the same file; an impossible thread count is refused.
+expect 0 "2 threads: stage times above are summed" -- "$G" track r -c r/render.yaml -o tj.h5 -j 2
+check "-j 2 == one thread (frames, ids, positions)" -- "$PY" same.py t.h5 tj.h5
+expect 2 "--threads: Value -1 not in range 0 to 1024" -- "$G" track r -c r/render.yaml -o tjb.h5 -j -1
+nothing_left tjb.h5
 check "--config render.yaml repeats truth.h5 (frames, ids, positions)" -- "$PY" same.py r/truth.h5 r2/truth.h5
 
 # Centroid refinement works too (less precise: only a loose bound).
