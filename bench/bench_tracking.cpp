@@ -85,8 +85,8 @@ Result run(const std::string& dir, const TrackingConfig& config, const Truths& t
   return r;
 }
 
-// Labels each detection with the id of the truth particle within 0.25 d (the nearest), or -1 -- as
-// TruthScorer matches them.
+// Labels each detection with the id of the nearest truth particle within 0.25 d, or -1 (TruthScorer's
+// radius; it also makes the matching one to one, which only differs for two detections of one particle).
 std::vector<std::int64_t> truth_labels(const Detections& d, const std::vector<SheetTruth>& t) {
   std::vector<std::int64_t> lab(d.size(), -1);
   for (std::size_t a = 0; a < d.size(); ++a) {

@@ -199,8 +199,10 @@ void Linker::State::find_edges(std::span<const Detection> det) {
     e_start[i] = static_cast<int>(e_det.size());
     const double rt = tracks[i].radius;
     for_each_near(pr[i], pc[i], det, [&](int j, double d2) {
-      const double dR = det[j].radius - rt;
-      d2 += rw * dR * dR;
+      if (rt > 0 && det[j].radius > 0) {  // radius 0: not estimated (Detection.hpp), no radius term
+        const double dR = det[j].radius - rt;
+        d2 += rw * dR * dR;
+      }
       if (d2 >= twoL2) return;  // never cheaper than leaving both unmatched
       e_det.push_back(j);
       e_d2.push_back(d2);

@@ -158,7 +158,7 @@ GRANFLOW_PIXEL_LOOP void Refiner::centroid_step(const cv::Mat& f, int i, double 
   // the compiler vectorises); a row's last chunk runs past its span with weight 0 (it reads at most 7
   // pixels beyond the span, inside the image: a chunk that would leave the image goes pixel by pixel).
   constexpr int L = 8;
-  alignas(32) float a0[L] = {}, a1[L] = {}, a2[L] = {}, a3[L] = {}, a4[L] = {}, a5[L] = {}, a6[L] = {};
+  alignas(32) float a0[L] = {}, a1[L] = {}, a2[L] = {}, a3[L] = {}, a5[L] = {}, a6[L] = {};
   for (int r = r0; r <= r1; ++r) {
     const double dr = r - d.row, half2 = out * out - dr * dr;
     if (half2 < 0) continue;
@@ -175,7 +175,7 @@ GRANFLOW_PIXEL_LOOP void Refiner::centroid_step(const cv::Mat& f, int i, double 
       float w = rho2 <= in2 ? 1.f : frm - std::sqrt(rho2);
       w = (rho2 < out2 && lab[c] == i && c <= c1) ? std::max(0.f, std::min(1.f, w)) : 0.f;
       const float wf = w * row[c], ww = w * w;
-      a0[l] += wf, a1[l] += wf * dc, a2[l] += wf * rho2, a3[l] += ww * dc * dc, a4[l] += ww;
+      a0[l] += wf, a1[l] += wf * dc, a2[l] += wf * rho2, a3[l] += ww * dc * dc;
       a5[l] += wf * fdr, a6[l] += ww * dr2;
     };
     int c = c0;
@@ -342,7 +342,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
         const double half = std::sqrt(hi2 - dr * dr);
         const int c0 = std::max(0, static_cast<int>(std::ceil(cur.p[1] - half)));
         const int c1 = std::min(f.cols - 1, static_cast<int>(std::floor(cur.p[1] + half)));
-        // Columns inside the inner radius (the disc's flat interior) are skipped as one block.
+        // Only columns within the inner circle's span [skip0, skip1] can fall inside it: the test runs there.
         const double in2 = lo2 - dr * dr;
         int skip0 = c1 + 1, skip1 = c1;
         if (in2 > 0) {

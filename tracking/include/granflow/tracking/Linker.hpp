@@ -70,7 +70,8 @@ struct LinkerOptions {
   // px): set L below half the spacing there. Links longer than sqrt(2) L (after prediction) are then never
   // made; search_range still bounds the initial drift vote.
   double unlinked_penalty = 0;
-  // Weight of the squared radius change in a link's cost (px^2 per px^2; 0: positions only).
+  // Weight of the squared radius change in a link's cost (px^2 per px^2; 0: positions only). Detections of
+  // radius 0 (not estimated) add no radius term.
   double radius_weight = 4;
   bool consensus = true;  // the neighbour-consensus pass (with predict)
 };
