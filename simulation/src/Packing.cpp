@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <random>
 #include <vector>
@@ -21,10 +22,16 @@ struct InsertionGrid {
   std::vector<std::vector<std::uint32_t>> cells;
   std::vector<double> x, y, z, r;
 
-  InsertionGrid(const Box& b, double dmax) : box(b), cell(dmax) {
-    for (int a = 0; a < 3; ++a)
-      n[a] = std::max(1, static_cast<int>(
-                             (b.hi[static_cast<std::size_t>(a)] - b.lo[static_cast<std::size_t>(a)]) / cell));
+  // Cells of at least `dmax` (the overlap search looks two cells out), and no more than `max_cells`: a huge,
+  // sparsely filled region gets coarser cells instead of an allocation of volume / dmax^3 cells (a
+  // 1e6^3 d region would ask for 1e18). The cell size changes only the speed, never the result.
+  InsertionGrid(const Box& b, double dmax, double max_cells) : box(b), cell(dmax) {
+    auto cells_along = [&](int a, double c) {
+      return std::max(
+          1.0, std::floor((b.hi[static_cast<std::size_t>(a)] - b.lo[static_cast<std::size_t>(a)]) / c));
+    };
+    while (cells_along(0, cell) * cells_along(1, cell) * cells_along(2, cell) > max_cells) cell *= 1.26;
+    for (int a = 0; a < 3; ++a) n[a] = static_cast<int>(cells_along(a, cell));
     cells.resize(static_cast<std::size_t>(n[0]) * n[1] * n[2]);
   }
   int index(double v, int a) const {
@@ -67,14 +74,22 @@ void random_centre(const Box& box, double d, std::mt19937_64& rng, double c[3]) 
 
 }  // namespace
 
+double random_capacity(const Box& box, double dmax) {
+  double volume = 1;  // of the centres' box: a radius in from every face
+  for (int a = 0; a < 3; ++a) {
+    const double side = box.hi[static_cast<std::size_t>(a)] - box.lo[static_cast<std::size_t>(a)] - dmax;
+    if (!(side > 0)) return 0;  // a side not wider than one sphere (before: two such sides gave volume > 0)
+    volume *= side;
+  }
+  return std::floor(kRandomInsertionFraction * volume / (std::numbers::pi / 6 * dmax * dmax * dmax));
+}
+
 Particles random_packing(const Box& box, std::size_t count, double dmin, double dmax, std::uint64_t seed) {
   check_diameters(dmin, dmax);
-  double volume = 1;
-  for (int a = 0; a < 3; ++a)
-    volume *= box.hi[static_cast<std::size_t>(a)] - box.lo[static_cast<std::size_t>(a)] - dmax;
-  const double fraction =
-      static_cast<double>(count) * std::numbers::pi / 6 * dmax * dmax * dmax / std::max(volume, 1e-300);
-  if (!(volume > 0) || fraction > 0.35)
+  const double capacity = random_capacity(box, dmax);
+  const double fraction = capacity > 0 ? kRandomInsertionFraction * static_cast<double>(count) / capacity
+                                       : std::numeric_limits<double>::infinity();
+  if (static_cast<double>(count) > capacity)
     throw InputError("random packing", "count",
                      fmt::format("{} spheres in the region (packing fraction {:.2f})", count, fraction),
                      "at most a packing fraction of 0.35 for random insertion: enlarge the region");
@@ -91,7 +106,8 @@ Particles random_insert(const Box& box, std::size_t count, double dmin, double d
                         const Particles& existing, std::int64_t first_id, std::size_t tries_per_sphere) {
   check_diameters(dmin, dmax);
   std::uniform_real_distribution<double> du(dmin, dmax);
-  InsertionGrid grid(box, dmax);
+  InsertionGrid grid(box, dmax,
+                     std::max(double(1 << 20), 4.0 * static_cast<double>(count + existing.size())));
   double rmax_existing = 0;
   for (double r : existing.radius) rmax_existing = std::max(rmax_existing, r);
   const double reach = rmax_existing;

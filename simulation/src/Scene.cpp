@@ -2,7 +2,10 @@
 
 #include <yaml-cpp/yaml.h>
 
+#include <unistd.h>
+
 #include <fmt/format.h>
+#include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <random>
@@ -26,14 +29,37 @@ void check(bool ok, Map& m, const char* key, double value, const char* allowed) 
            allowed);
 }
 
+const std::string kCoordinates = fmt::format("within +-{:g} d", kMaxCoordinate);
+
+bool coordinate(double v) {
+  return std::abs(v) <= kMaxCoordinate;
+}  // false for NaN
+
+// A coordinate (a plane's position, an axis): finite and within +-kMaxCoordinate.
+double read_coordinate(Map& m, const char* key, const char* what) {
+  const std::string allowed = fmt::format("{}: a number {}", what, kCoordinates);
+  const double v = m.required<double>(key, allowed.c_str());
+  check(coordinate(v), m, key, v, allowed.c_str());
+  return v;
+}
+
+// [low, high] in d with low < high, both finite and within +-kMaxCoordinate.
+std::array<double, 2> read_range(Map& m, const char* key, const std::string& what) {
+  const std::string allowed = fmt::format("{}: [low, high] in d, low < high, {}", what, kCoordinates);
+  const auto v = m.numbers(key, 2, allowed.c_str());
+  if (!coordinate(v[0]) || !coordinate(v[1]))
+    m.fail(m.full(key), m.node()[key], fmt::format("[{}, {}] is out of range", v[0], v[1]), allowed);
+  if (!(v[0] < v[1]))
+    m.fail(m.full(key), m.node()[key], fmt::format("[{}, {}] is inverted or empty (low >= high)", v[0], v[1]),
+           allowed);
+  return {v[0], v[1]};
+}
+
 Box read_box(Map m, const std::string& file) {
   Box b;
   const char* names[3] = {"x", "y", "z"};
   for (int a = 0; a < 3; ++a) {
-    auto v = m.required<std::vector<double>>(names[a], "[low, high] in d");
-    if (v.size() != 2 || !(v[0] < v[1]) || !std::isfinite(v[0]) || !std::isfinite(v[1]))
-      m.fail(m.full(names[a]), m.node()[names[a]], fmt::format("{} values", v.size()),
-             "[low, high] with low < high (d)");
+    const auto v = read_range(m, names[a], std::string(names[a]) + " range");
     b.lo[static_cast<std::size_t>(a)] = v[0], b.hi[static_cast<std::size_t>(a)] = v[1];
   }
   m.finish();
@@ -41,23 +67,64 @@ Box read_box(Map m, const std::string& file) {
   return b;
 }
 
+// [x, y, z]: three finite numbers (a velocity, an angular velocity; `bound` also bounds their size).
+std::array<double, 3> read_vector(Map& m, const char* key, const char* what, double bound,
+                                  const std::vector<double>* fallback = nullptr) {
+  const std::string allowed = fmt::format("{}: [x, y, z], 3 finite numbers within +-{:g}", what, bound);
+  const auto v = m.numbers(key, 3, allowed.c_str(), fallback);
+  for (double c : v)
+    if (!(std::abs(c) <= bound))
+      m.fail(m.full(key), m.node()[key], fmt::format("[{}, {}, {}] is out of range", v[0], v[1], v[2]),
+             allowed);
+  return {v[0], v[1], v[2]};
+}
+
+double physical_memory() {  // bytes; 0 where the system does not say
+  const long pages = sysconf(_SC_PHYS_PAGES), page = sysconf(_SC_PAGE_SIZE);
+  return pages > 0 && page > 0 ? static_cast<double>(pages) * static_cast<double>(page) : 0;
+}
+
+std::string gigabytes(double bytes) {
+  return fmt::format("{:.3g} GB", bytes / 1e9);
+}
+
+// Refuses a particle count above particle_limit() before anything is allocated: says how many particles, how
+// much memory they would need and the limit.
+void check_count(Map& m, const char* key, const YAML::Node& at, double count, const std::string& what) {
+  const double limit = particle_limit();
+  if (count <= limit) return;
+  m.fail(m.full(key), at,
+         fmt::format("{} {:.4g} particles, which would need {} ({:g} bytes each)", what, count,
+                     gigabytes(count * kBytesPerParticle), kBytesPerParticle),
+         fmt::format("at most {:.4g} particles: the smaller of {:g} and what this machine's memory ({}) "
+                     "holds at {:g} bytes per particle (Engine::memory_bytes)",
+                     limit, kMaxParticles, gigabytes(physical_memory()), kBytesPerParticle));
+}
+
 // `diameter: 1.0` or `diameter: {uniform: [min, max]}` (default 1 d) under `m`.
+const std::string kDiameters = fmt::format("{:g} to {:g} d", kMinDiameter, kMaxDiameter);
+
+bool diameter_ok(double d) {
+  return d >= kMinDiameter && d <= kMaxDiameter;
+}  // false for NaN
+
 void read_diameters(Map& m, const std::string& file, double& dmin, double& dmax) {
   dmin = dmax = 1.0;
   YAML::Node dn = m.get("diameter");
   if (!dn.IsDefined() || dn.IsNull()) return;
+  const std::string allowed = "a diameter in d or {uniform: [min, max]}, " + kDiameters;
   if (dn.IsScalar()) {
-    dmin = dmax = m.optional<double>("diameter", 1.0, "a diameter in d or {uniform: [min, max]}");
+    dmin = dmax = m.optional<double>("diameter", 1.0, allowed.c_str());
+    check(diameter_ok(dmin), m, "diameter", dmin, allowed.c_str());
   } else {
     Map dm(dn, m.full("diameter"), file);
-    auto v = dm.required<std::vector<double>>("uniform", "[min, max] in d");
-    if (v.size() != 2 || !(v[0] > 0) || !(v[0] <= v[1]))
-      dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("{} values", v.size()),
-              "[min, max] with 0 < min <= max (d)");
+    const std::string range = "[min, max] with min <= max, " + kDiameters;
+    auto v = dm.numbers("uniform", 2, range.c_str());
+    if (!diameter_ok(v[0]) || !diameter_ok(v[1]) || !(v[0] <= v[1]))
+      dm.fail(dm.full("uniform"), dn["uniform"], fmt::format("[{}, {}]", v[0], v[1]), range);
     dmin = v[0], dmax = v[1];
     dm.finish();
   }
-  check(dmin > 0 && std::isfinite(dmax), m, "diameter", dmin, "> 0 (d)");
 }
 
 int axis_index(Map& m, const char* key) {
@@ -128,14 +195,22 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     top.fail(has_steps ? "steps" : "duration", root,
              has_steps ? "and duration both given" : "neither steps nor duration given",
              "one of steps (count) or duration (tau)");
+  const std::string steps_allowed = fmt::format("a whole number of steps, 0 to {:g}", double(kMaxSteps));
   if (has_steps) {
-    s.steps = top.required<std::int64_t>("steps", "an integer number of steps >= 0");
-    check(s.steps >= 0, top, "steps", static_cast<double>(s.steps), ">= 0");
+    s.steps = top.required<std::int64_t>("steps", steps_allowed.c_str());
+    check(s.steps >= 0 && s.steps <= kMaxSteps, top, "steps", static_cast<double>(s.steps),
+          steps_allowed.c_str());
     top.get("duration");
   } else {
-    const double dur = top.required<double>("duration", "simulated time in tau");
-    check(dur >= 0 && std::isfinite(dur), top, "duration", dur, ">= 0 (tau)");
-    s.steps = static_cast<std::int64_t>(std::llround(dur / e.dt));
+    const std::string allowed = fmt::format(
+        "simulated time in tau, 0 or at least half a timestep, at most {:g} timesteps", double(kMaxSteps));
+    const double dur = top.required<double>("duration", allowed.c_str());
+    check(dur >= 0 && std::isfinite(dur), top, "duration", dur, allowed.c_str());
+    const double n = std::round(dur / e.dt);  // in double: a huge ratio must not overflow the cast
+    if (!(n <= static_cast<double>(kMaxSteps)) || (dur > 0 && n < 1))
+      top.fail("duration", top.node()["duration"],
+               fmt::format("{} tau at timestep {} tau is {:.4g} steps", dur, e.dt, dur / e.dt), allowed);
+    s.steps = static_cast<std::int64_t>(n);
     top.get("steps");
   }
 
@@ -163,15 +238,21 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     c.finish();
   }
 
+  std::string source_key = "particles";  // where the initial particles come from (for the refusal of none)
   if (!top.has("particles") && top.has("pour")) {  // an empty container filled by pouring
     top.get("particles");
   } else {  // particles
-    Map p = top.child("particles");
+    Map p =
+        top.child("particles",
+                  "a mapping with one of lattice, list, random or from (scenes/README.md); or no particles "
+                  "and a pour block that fills an empty container");
     const int sources =
         int(p.has("lattice")) + int(p.has("list")) + int(p.has("random")) + int(p.has("from"));
     if (sources != 1)
       p.fail("particles", p.node(), sources ? "has more than one source" : "has no source",
              "exactly one of lattice, list, random or from");
+    for (const char* k : {"lattice", "list", "random", "from"})
+      if (p.has(k)) source_key = p.full(k);
     if (p.has("rotate_about_x") && !p.has("from"))
       p.fail(p.full("rotate_about_x"), p.node()["rotate_about_x"], "is given without particles.from",
              "rotate_about_x only with from: the packing of another run turned about an axis along x");
@@ -181,10 +262,22 @@ Scene parse_scene(const std::string& text, const std::string& file) {
       Box region = read_box(r.child("region"), file);
       const auto count = r.required<std::int64_t>("count", "number of spheres (> 0)");
       check(count > 0, r, "count", static_cast<double>(count), "> 0");
+      check_count(r, "count", r.node()["count"], static_cast<double>(count), "asks for");
       double dmin = 1, dmax = 1;
       read_diameters(r, file, dmin, dmax);
       r.finish();
-      s.particles = random_packing(region, static_cast<std::size_t>(count), dmin, dmax, s.seed);
+      const double capacity = random_capacity(region, dmax);
+      if (static_cast<double>(count) > capacity)
+        r.fail(r.full("count"), r.node()["count"],
+               fmt::format("{} spheres of up to {} d do not fit the region", count, dmax),
+               fmt::format("at most {:.0f} here (random insertion up to a packing fraction of {}): fewer "
+                           "spheres or a larger region",
+                           capacity, kRandomInsertionFraction));
+      try {
+        s.particles = random_packing(region, static_cast<std::size_t>(count), dmin, dmax, s.seed);
+      } catch (const InputError& ex) {  // jammed before the last sphere: name the scene's key
+        r.fail(r.full("count"), r.node()["count"], ex.value(), ex.allowed());
+      }
       p.get("lattice"), p.get("list"), p.get("from");
     } else if (p.has("from")) {
       const auto src =
@@ -197,10 +290,8 @@ Scene parse_scene(const std::string& text, const std::string& file) {
         // velocities (an axial vector transforms like a vector under rotations) -> (a_x, -a_y, -a_z).
         Map r = p.child("rotate_about_x");
         const double yc =
-            r.required<double>("y", "the axis' y (d): the middle of the box, e.g. 7 for 0 < y < 14");
-        const double zc = r.required<double>("z", "the axis' z (d): the middle of the box");
-        check(std::isfinite(yc), r, "y", yc, "finite (d)");
-        check(std::isfinite(zc), r, "z", zc, "finite (d)");
+            read_coordinate(r, "y", "the axis' y (d): the middle of the box, e.g. 7 for 0 < y < 14");
+        const double zc = read_coordinate(r, "z", "the axis' z (d): the middle of the box");
         r.finish();
         auto& q = s.particles;
         for (std::size_t i = 0; i < q.size(); ++i) {
@@ -223,10 +314,16 @@ Scene parse_scene(const std::string& text, const std::string& file) {
       check(jitter >= 0 && 2 * jitter <= spacing - dmax + 1e-12, l, "jitter", jitter,
             ">= 0 and at most (spacing - largest diameter) / 2");
       l.finish();
+      const double o = 0.5 * dmax + jitter;
+      double sites = 1;  // counted before any is allocated (the loops below find the same number)
+      for (std::size_t a = 0; a < 3; ++a) {
+        const double room = region.hi[a] - region.lo[a] - 2 * o + 1e-12;
+        sites *= room >= 0 ? std::floor(room / spacing) + 1 : 0;
+      }
+      check_count(l, "region", l.node()["region"], sites, "fills the lattice with");
       std::mt19937_64 rng(s.seed);
       std::uniform_real_distribution<double> u(-1, 1), du(dmin, dmax);
       std::normal_distribution<double> g(0, vrms > 0 ? vrms : 1);
-      const double o = 0.5 * dmax + jitter;
       std::int64_t id = 1;
       for (double x = region.lo[0] + o; x <= region.hi[0] - o + 1e-12; x += spacing)
         for (double y = region.lo[1] + o; y <= region.hi[1] - o + 1e-12; y += spacing)
@@ -248,16 +345,13 @@ Scene parse_scene(const std::string& text, const std::string& file) {
         Map it(items[k], fmt::format("particles.list[{}]", k), file);
         const auto id = it.required<std::int64_t>("id", "an integer id, unique");
         if (!ids.insert(id).second) it.fail(it.full("id"), items[k]["id"], std::to_string(id), "unique ids");
-        auto vec = [&](const char* key, bool req) {
-          std::vector<double> v = req ? it.required<std::vector<double>>(key, "[x, y, z]")
-                                      : it.optional<std::vector<double>>(key, {0, 0, 0}, "[x, y, z]");
-          if (v.size() != 3 || !std::isfinite(v[0]) || !std::isfinite(v[1]) || !std::isfinite(v[2]))
-            it.fail(it.full(key), items[k][key], fmt::format("{} values", v.size()), "[x, y, z], finite");
-          return v;
-        };
-        auto pos = vec("position", true), vel = vec("velocity", false), om = vec("angular_velocity", false);
-        const double dia = it.optional<double>("diameter", 1.0, "diameter in d");
-        check(dia > 0 && std::isfinite(dia), it, "diameter", dia, "> 0 (d)");
+        const std::vector<double> zero{0, 0, 0};
+        const auto pos = read_vector(it, "position", "the centre, d", kMaxCoordinate);
+        const auto vel = read_vector(it, "velocity", "d/tau", kMaxCoordinate, &zero);
+        const auto om = read_vector(it, "angular_velocity", "rad/tau", kMaxCoordinate, &zero);
+        const std::string dia_allowed = "diameter in d, " + kDiameters;
+        const double dia = it.optional<double>("diameter", 1.0, dia_allowed.c_str());
+        check(diameter_ok(dia), it, "diameter", dia, dia_allowed.c_str());
         const bool frozen = it.optional<bool>("frozen", false, "true or false");
         it.finish();
         s.particles.add(id, pos[0], pos[1], pos[2], dia);
@@ -292,17 +386,57 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     check(ps.rate > 0 && std::isfinite(ps.rate), pm, "rate", ps.rate, "> 0 per tau");
     ps.count = pm.required<std::int64_t>("count", "total number of particles to pour (> 0)");
     check(ps.count > 0, pm, "count", static_cast<double>(ps.count), "> 0");
+    check_count(pm, "count", pm.node()["count"],
+                static_cast<double>(s.particles.size()) + static_cast<double>(ps.count),
+                s.particles.size() ? "with the initial particles pours up to" : "pours");
     read_diameters(pm, file, ps.dmin, ps.dmax);
-    auto v = pm.optional<std::vector<double>>("velocity", {0, 0, 0}, "[vx, vy, vz] in d/tau");
-    if (v.size() != 3)
-      pm.fail(pm.full("velocity"), pm.node()["velocity"], fmt::format("{} values", v.size()), "[vx, vy, vz]");
-    ps.velocity = {v[0], v[1], v[2]};
-    ps.interval = pm.optional<double>("interval", 0.1, "tau between insertion batches (default 0.1)");
-    check(ps.interval > 0 && std::isfinite(ps.interval), pm, "interval", ps.interval, "> 0 (tau)");
+    const std::vector<double> zero{0, 0, 0};
+    ps.velocity = read_vector(pm, "velocity", "the initial velocity, d/tau", kMaxCoordinate, &zero);
+    const std::string interval_allowed = fmt::format(
+        "tau between insertion batches (default 0.1), > 0 and at most {:g} timesteps", double(kMaxSteps));
+    ps.interval = pm.optional<double>("interval", 0.1, interval_allowed.c_str());
+    check(ps.interval > 0 && ps.interval / e.dt <= static_cast<double>(kMaxSteps), pm, "interval",
+          ps.interval, interval_allowed.c_str());
     pm.finish();
+    // Every batch must fit the region (random insertion up to kRandomInsertionFraction), and the pour must
+    // insert a particle before the run ends: the region is checked by axis, then the batch, then the end.
+    const char* names[3] = {"x", "y", "z"};
+    const YAML::Node region_node = pm.node()["region"];
+    for (std::size_t a = 0; a < 3; ++a)
+      if (!(ps.region.hi[a] - ps.region.lo[a] > ps.dmax))
+        pm.fail(
+            pm.full("region"), region_node,
+            fmt::format("{} range [{}, {}] is not wider than the largest diameter, {} d: no particle fits",
+                        names[a], ps.region.lo[a], ps.region.hi[a], ps.dmax),
+            "a region wider than the largest diameter along x, y and z");
+    const double capacity = random_capacity(ps.region, ps.dmax);
+    const double every = std::max(1.0, std::round(ps.interval / e.dt));  // steps between batches
+    const double batch = ps.rate * every * e.dt;
+    if (batch > capacity)
+      pm.fail(pm.full("rate"), pm.node()["rate"],
+              fmt::format("{} per tau asks for {:.4g} particles in each batch (every {} tau)", ps.rate, batch,
+                          every * e.dt),
+              fmt::format("rate x interval at most {:.0f}, what the pour region holds at a packing fraction "
+                          "of {} (random insertion): a lower rate, a shorter interval or a larger region",
+                          capacity, kRandomInsertionFraction));
+    if (pour_target(ps, s.steps, e.dt) < 1)
+      pm.fail(pm.full("rate"), pm.node()["rate"],
+              fmt::format("{} per tau in batches every {} tau inserts no particle in the run's {:.6g} tau "
+                          "(the first would be inserted at {:.6g} tau)",
+                          ps.rate, every * e.dt, static_cast<double>(s.steps) * e.dt,
+                          std::ceil((1 - 1e-9) / batch) * every * e.dt),
+              "a rate, interval and duration that insert at least one particle before the run ends");
     s.pour = ps;
   } else {
     top.get("pour");
+  }
+  if (s.particles.size() == 0 && !s.pour) {  // a run that can never hold a particle
+    const bool from = source_key == "particles.from";
+    throw InputError(
+        file, source_key,
+        from ? "the file's last frame holds no particle, and there is no pour"
+             : "holds no particle, and there is no pour",
+        "at least one particle: a non-empty particles source, or a pour block that inserts some");
   }
   if (top.has("stop_when")) {
     Map st = top.child("stop_when");
@@ -316,8 +450,7 @@ Scene parse_scene(const std::string& text, const std::string& file) {
   }
   if (top.has("removal")) {
     Map r = top.child("removal");
-    const double below = r.required<double>("below_x", "the removal plane's x in d (the paper: -10)");
-    check(std::isfinite(below), r, "below_x", below, "a finite coordinate (d)");
+    const double below = read_coordinate(r, "below_x", "the removal plane's x in d (the paper: -10)");
     s.removal_below_x = below;
     r.finish();
   } else {
@@ -332,8 +465,7 @@ Scene parse_scene(const std::string& text, const std::string& file) {
         Map w(walls[k], fmt::format("walls[{}]", k), file);
         PlaneWall pw;
         pw.axis = axis_index(w, "axis");
-        pw.position = w.required<double>("position", "the plane's coordinate in d");
-        check(std::isfinite(pw.position), w, "position", pw.position, "a finite coordinate (d)");
+        pw.position = read_coordinate(w, "position", "the plane's coordinate in d");
         const auto side = w.required<std::string>("side", "above or below (where the particles are)");
         if (side != "above" && side != "below")
           w.fail(w.full("side"), walls[k]["side"], "'" + side + "'", "above or below");
@@ -364,16 +496,10 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     }
     if (top.has("orifice")) {
       Map o = top.child("orifice");
-      auto range = [&](const char* key, const char* allowed) {
-        auto v = o.required<std::vector<double>>(key, allowed);
-        if (v.size() != 2 || !(v[0] < v[1]))
-          o.fail(o.full(key), o.node()[key], fmt::format("{} values", v.size()), allowed);
-        return v;
-      };
-      auto x = range("x", "[bottom, top] of the base in d (the paper: [-5, 0])");
-      auto y = range("y", "[low, high] across the cell in d");
-      auto z = range("z", "[low, high] of the container along z in d (the paper: [0, 60])");
-      const double centre = o.required<double>("slit_center", "z of the slit's centre in d (the paper: 30)");
+      const auto x = read_range(o, "x", "the base's bottom and top (the paper: [-5, 0])");
+      const auto y = read_range(o, "y", "across the cell");
+      const auto z = read_range(o, "z", "the container along z (the paper: [0, 60])");
+      const double centre = read_coordinate(o, "slit_center", "z of the slit's centre in d (the paper: 30)");
       const double width = o.required<double>("slit_width", "the slit's width in d (the paper: 6)");
       check(width > 0 && centre - width / 2 > z[0] && centre + width / 2 < z[1], o, "slit_width", width,
             "> 0 with the slit inside the container's z range");
@@ -392,9 +518,8 @@ Scene parse_scene(const std::string& text, const std::string& file) {
   if (top.has("restriction")) {
     Map r = top.child("restriction");
     Box b = read_box(r.child("region"), file);
-    auto v = r.required<std::vector<double>>("velocity", "[vx, vy, vz] in d/tau (the paper: [-0.2, 0, 0])");
-    if (v.size() != 3)
-      r.fail(r.full("velocity"), r.node()["velocity"], fmt::format("{} values", v.size()), "[vx, vy, vz]");
+    const auto v =
+        read_vector(r, "velocity", "the enforced velocity, d/tau (the paper: [-0.2, 0, 0])", kMaxCoordinate);
     r.finish();
     e.restriction =
         std::array<std::array<double, 2>, 3>{{{b.lo[0], b.hi[0]}, {b.lo[1], b.hi[1]}, {b.lo[2], b.hi[2]}}};
@@ -404,8 +529,10 @@ Scene parse_scene(const std::string& text, const std::string& file) {
   }
   if (top.has("neighbor")) {
     Map n = top.child("neighbor");
-    e.skin = n.optional<double>("skin", 0.2, "neighbour skin in d (default 0.2)");
-    check(e.skin > 0 && std::isfinite(e.skin), n, "skin", e.skin, "> 0 (d)");
+    // The list holds every pair closer than 2 r + skin: its size grows as (1 + skin)^3 (d = 1).
+    const char* skin_allowed = "neighbour skin in d (default 0.2), > 0 and at most 10";
+    e.skin = n.optional<double>("skin", 0.2, skin_allowed);
+    check(e.skin > 0 && e.skin <= 10, n, "skin", e.skin, skin_allowed);
     n.finish();
   } else {
     top.get("neighbor");
@@ -442,6 +569,18 @@ Scene parse_scene(const std::string& text, const std::string& file) {
   top.finish();
   if (s.removal_below_x) s.output.fields.flags = true;  // removed particles are recorded with their flag
   return s;
+}
+
+double particle_limit() {
+  const double memory = physical_memory();
+  return memory > 0 ? std::min(kMaxParticles, std::floor(memory / kBytesPerParticle)) : kMaxParticles;
+}
+
+std::int64_t pour_target(const PourSpec& ps, std::int64_t steps, double dt) {
+  const double every = std::max(1.0, std::round(ps.interval / dt));  // as run_scene: batches at multiples
+  const double t = std::floor(static_cast<double>(steps) / every) * every * dt;  // the last batch's time
+  return static_cast<std::int64_t>(
+      std::min(static_cast<double>(ps.count), std::max(0.0, std::floor(ps.rate * t + 1e-9))));
 }
 
 Scene load_scene(const std::string& path) {

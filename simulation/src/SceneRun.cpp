@@ -61,6 +61,16 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
   const bool parallel = ranks > 1;
   const MPI_Comm comm = parallel ? opt.comm : MPI_COMM_NULL;
   const std::int64_t total = opt.steps ? *opt.steps : scene.steps;
+  if (total < 0 || total > kMaxSteps)
+    throw InputError(scene.path, "steps", fmt::format("{} steps", total),
+                     fmt::format("0 to {:g} steps", double(kMaxSteps)));
+  if (!(cfg.dt > 0) || !std::isfinite(cfg.dt))
+    throw InputError(scene.path, "timestep", fmt::format("{} tau", cfg.dt), "> 0 (tau), finite");
+  // The scene was checked to hold a particle with its own length and timestep; with others it must still.
+  if (scene.particles.size() == 0 && (!scene.pour || pour_target(*scene.pour, total, cfg.dt) < 1))
+    throw InputError(scene.path, "pour.rate",
+                     fmt::format("inserts no particle in the {} steps of {} tau asked for", total, cfg.dt),
+                     "a run long enough for the pour to insert one, or initial particles");
   RunSummary summary;
   {  // the stiffest contact includes the smallest particle still to be poured
     Particles all = scene.particles;
@@ -139,8 +149,11 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
   std::mt19937_64 pour_rng(scene.seed + 0x9e3779b97f4a7c15ULL);
   std::int64_t poured = 0, next_id = 1;
   for (std::int64_t id : scene.particles.id) next_id = std::max(next_id, id + 1);
+  // Steps between pour batches, rounded in double (a long interval or a short timestep must not overflow).
   const std::int64_t pour_every =
-      scene.pour ? std::max<std::int64_t>(1, std::llround(scene.pour->interval / cfg.dt)) : total + 1;
+      scene.pour ? static_cast<std::int64_t>(std::clamp(std::round(scene.pour->interval / cfg.dt), 1.0,
+                                                        static_cast<double>(kMaxSteps) + 1))
+                 : total + 1;
   if (resume) {  // the run state besides the engine's
     poured = resume->scalar_int("run_poured");
     next_id = resume->scalar_int("run_next_id");
@@ -242,8 +255,9 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
   auto last_checkpoint = clock::now();
   auto pour = [&] {
     const auto& ps = *scene.pour;
-    const auto target = std::min<std::int64_t>(
-        ps.count, static_cast<std::int64_t>(std::floor(ps.rate * engine.time() + 1e-9)));
+    // In double first: rate * t may exceed any int64 (the cast would be undefined).
+    const auto target = static_cast<std::int64_t>(
+        std::min(static_cast<double>(ps.count), std::floor(ps.rate * engine.time() + 1e-9)));
     if (target <= poured) return;
     // Only particles reaching into the region can overlap a new one: gathered from every rank, so that every
     // rank draws the same batch (and keeps the part in its own box).

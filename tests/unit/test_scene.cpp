@@ -78,9 +78,9 @@ TEST(Scene, RefusesBadInputWithKeyAndLine) {
   expect_input_error([] { parse_scene(with("mu: 0.3", "mu: -0.1"), "s.yaml"); },
                      {"contact.mu", "-0.1", ">= 0"});
   expect_input_error([] { parse_scene(with("mu: 0.3", "mu: lots"), "s.yaml"); },
-                     {"contact.mu", "wrong type"});
+                     {"line 5, contact.mu", "'lots' is not a number (wrong type)"});
   expect_input_error([] { parse_scene(with("contact: {law: hertz, kn: 2.0e5, mu: 0.3}\n", ""), "s.yaml"); },
-                     {"contact", "not a mapping"});
+                     {"s.yaml: contact: the key is missing"});
   expect_input_error([] { parse_scene(with("law: hertz", "law: springy"), "s.yaml"); },
                      {"contact.law", "springy", "hooke or hertz"});
   expect_input_error([] { parse_scene(with("timestep: 1.0e-4", "timestep: 0"), "s.yaml"); },

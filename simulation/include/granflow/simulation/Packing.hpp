@@ -14,6 +14,14 @@ namespace granflow::simulation {
 // positions inside `box` (centres at least a radius from its faces), ids 1..count, at rest. Cell grid for the
 // overlap test: O(count) expected. Throws InputError if the box cannot take them (RSI jams near a packing
 // fraction of ~0.38; ask for at most ~0.3).
+// Random sequential insertion jams near a packing fraction of ~0.38: ask for at most this.
+inline constexpr double kRandomInsertionFraction = 0.35;
+
+// How many spheres of diameter `dmax` random insertion can be asked to place in `box`: the packing fraction
+// kRandomInsertionFraction of the box the centres may occupy (a radius in from each face); 0 when a side is
+// not wider than one sphere.
+double random_capacity(const Box& box, double dmax);
+
 Particles random_packing(const Box& box, std::size_t count, double dmin, double dmax, std::uint64_t seed);
 
 // Inserts up to `count` new spheres into `box`, avoiding each other and every particle of `existing`

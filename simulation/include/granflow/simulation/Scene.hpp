@@ -55,6 +55,28 @@ struct Scene {
   OutputSpec output;
 };
 
+// Limits every scene is checked against before anything is allocated or run (scenes/README.md, "Limits").
+// Steps: 1e12 fits an int64 with room (t = step dt stays exact to 1e-4 of a step) and is 1e5 times the
+// paper's longest run (900 tau at 1e-4 tau: 9e6 steps).
+inline constexpr std::int64_t kMaxSteps = 1'000'000'000'000;
+// Particles: at most 1e8, and no more than the machine's physical memory holds at the engine's ~535 bytes
+// per particle (Engine::memory_bytes, measured by bench_dem_kernels: bench/README.md).
+inline constexpr double kMaxParticles = 1e8;
+inline constexpr double kBytesPerParticle = 535;
+// Coordinates (region bounds, positions, planes) within +-1e9 d: a double there still resolves 1.2e-7 d,
+// under 1e-3 of a typical contact overlap (1e-4 d).
+inline constexpr double kMaxCoordinate = 1e9;
+// Diameters, in units of d, within [1e-3, 1e3]: masses (d^3) within 1e-9..1e9 m.
+inline constexpr double kMinDiameter = 1e-3, kMaxDiameter = 1e3;
+
+// The most particles this machine may be asked to hold: min(kMaxParticles, physical memory /
+// kBytesPerParticle).
+double particle_limit();
+
+// How many particles `pour` has inserted after `steps` steps of `dt` (batches every interval, rate * t by
+// time t, up to count; a batch that does not fit is carried over, so this is what is asked for).
+std::int64_t pour_target(const PourSpec& pour, std::int64_t steps, double dt);
+
 Scene load_scene(const std::string& path);
 Scene parse_scene(const std::string& yaml_text, const std::string& source_name);
 
