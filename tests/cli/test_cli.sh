@@ -163,5 +163,43 @@ expect 3 "cut.h5.*truncated" -- "$G" validate "$T/cut.h5"
 test ! -e "$T/x.h5" && pass=$((pass + 1)) || { fail=$((fail + 1)); echo "FAIL: a failed convert left $T/x.h5"; }
 ls "$T"/*.partial >/dev/null 2>&1 && { fail=$((fail + 1)); echo "FAIL: .partial files left behind"; } || pass=$((pass + 1))
 
+# --- Issue 16, hostile scenes (scene loading and YAML): exit 3 naming the file, line and key, before any output.
+cat >"$T/h-base.yaml" <<'D'
+scene: h
+timestep: 1.0e-4
+steps: 100
+contact:
+  law: hooke
+  kn: 2.0e5
+  mu: 0.3
+particles:
+  list:
+    - {id: 1, position: [0.6, 1, 1]}
+output: {every: 50}
+D
+sed 's/  mu: 0.3/  mu: 0.3\n  mu: 5/' "$T/h-base.yaml" >"$T/h-dup.yaml"
+expect 3 "h-dup.yaml: line 8, contact.mu: is given twice, on line 7 \('0.3'\) and on line 8 \('5'\)" -- \
+  "$G" simulate "$T/h-dup.yaml" -o "$T/h.h5"
+sed 's/^steps: 100/steps: 100\n[1, 2]: x/' "$T/h-base.yaml" >"$T/h-key.yaml"
+expect 3 "h-key.yaml: line 4, \(top level\): has a key that is not a name" -- "$G" simulate "$T/h-key.yaml" -o "$T/h.h5"
+sed 's/^steps: 100/duration: abc/' "$T/h-base.yaml" >"$T/h-type.yaml"
+expect 3 "h-type.yaml: line 3, duration: 'abc' is not a number" -- "$G" simulate "$T/h-type.yaml" -o "$T/h.h5"
+sed 's/^steps: 100/duration: 1e300/' "$T/h-base.yaml" >"$T/h-long.yaml"
+expect 3 "h-long.yaml: line 3, duration: 1e\+300 tau .* is 1e\+304 steps .*at most 1e\+12" -- \
+  "$G" simulate "$T/h-long.yaml" -o "$T/h.h5"
+sed '/^  list:/,/position/c\  list: []' "$T/h-base.yaml" >"$T/h-empty.yaml"
+expect 3 "h-empty.yaml: particles.list: holds no particle, and there is no pour" -- \
+  "$G" simulate "$T/h-empty.yaml" -o "$T/h.h5"
+sed 's/position: \[0.6, 1, 1\]/position: [.nan, 1, 1]/' "$T/h-base.yaml" >"$T/h-nan.yaml"
+expect 3 "h-nan.yaml: line 10, particles.list\[0\].position: '\[.nan, 1, 1\]' is not finite" -- \
+  "$G" simulate "$T/h-nan.yaml" -o "$T/h.h5"
+sed '/^particles:/,/position/c\particles: {lattice: {region: {x: [0, 1e6], y: [0, 1e6], z: [0, 1e6]}, spacing: 1}}' \
+  "$T/h-base.yaml" >"$T/h-huge.yaml"
+# (memory capped: before the fix this allocated until bad_alloc)
+expect 3 "h-huge.yaml: line 8, particles.lattice.region: fills the lattice with 1e\+18 particles, which would need" -- \
+  bash -c 'ulimit -v 4000000; exec "$0" "$@"' "$G" simulate "$T/h-huge.yaml" -o "$T/h.h5"
+test ! -e "$T/h.h5" && pass=$((pass + 1)) || { fail=$((fail + 1)); echo "FAIL: a refused scene left $T/h.h5"; }
+# --- end of issue 16 hostile scenes
+
 echo "cli: $pass passed, $fail failed"
 [ "$fail" -eq 0 ]

@@ -270,3 +270,209 @@ output: {every: 100000}
   EXPECT_DOUBLE_EQ(r.times().back(), sum.last.time);  // the state at rest is the last frame
   EXPECT_NEAR(r.read_frame(r.frame_count() - 1).position[0], 0.5, 1e-4);
 }
+
+// Issue 16 (hardening): hostile scenes. Every refusal names the file, the line (where the key is present),
+// the key, the value found and what is allowed.
+namespace {
+// kScene's lines: 1 scene, 2 seed, 3 timestep, 4 steps, 5 contact, 6 particles, 7 list, 8-9 items,
+// 10 walls, 11 the wall, 12 output.
+const char* kPour = R"(scene: p
+timestep: 1.0e-4
+duration: 0.2
+contact: {law: hooke, kn: 2.0e5, mu: 0.3}
+pour:
+  region: {x: [0, 10], y: [0, 10], z: [0, 10]}
+  rate: 100
+  count: 50
+output: {every: 500}
+)";
+std::string pour_with(const std::string& from, const std::string& to) {
+  std::string s = kPour;
+  auto k = s.find(from);
+  EXPECT_NE(k, std::string::npos) << from;
+  return s.replace(k, from.size(), to);
+}
+}  // namespace
+
+TEST(SceneHostile, NoParticleEverIsRefused) {
+  // An empty list and no pour: before, a valid file of 0 particles.
+  expect_input_error(
+      [] {
+        parse_scene(with("  list:\n    - {id: 5, position: [0.6, 1, 1], velocity: [-1, 0, 0]}\n"
+                         "    - {id: 9, position: [2.0, 1, 1], diameter: 0.9, frozen: true}\n",
+                         "  list: []\n"),
+                    "s.yaml");
+      },
+      {"s.yaml: particles.list: holds no particle, and there is no pour", "at least one particle"});
+  // A pour that cannot insert one before the end: 0.001 per tau for 0.2 tau (the first at 1000 tau).
+  expect_input_error([] { parse_scene(pour_with("rate: 100", "rate: 0.001"), "p.yaml"); },
+                     {"p.yaml: line 7, pour.rate", "inserts no particle in the run's 0.2 tau",
+                      "first would be inserted at 1000 tau"});
+  // A pour region thinner than a particle.
+  expect_input_error(
+      [] { parse_scene(pour_with("y: [0, 10]", "y: [0, 0.5]"), "p.yaml"); },
+      {"p.yaml: line 6, pour.region", "y range [0, 0.5] is not wider than the largest diameter, 1 d"});
+  // The scene's own length pours; an override of 0 steps would leave the run without a particle.
+  test::ScratchDir dir;
+  Scene s = parse_scene(kPour, "p.yaml");
+  RunOptions o;
+  o.steps = 0;
+  expect_input_error([&] { run_scene(s, dir.file("p.h5"), o); },
+                     {"p.yaml: pour.rate", "inserts no particle in the 0 steps"});
+  EXPECT_FALSE(std::filesystem::exists(dir.file("p.h5")));
+}
+
+TEST(SceneHostile, StepCountsAreFiniteAndBounded) {
+  // duration / timestep beyond int64 (before: a negative or zero step count, exit 0).
+  expect_input_error([] { parse_scene(with("steps: 200", "duration: 1e300"), "s.yaml"); },
+                     {"s.yaml: line 4, duration", "1e+300 tau at timestep 0.0001 tau is 1e+304 steps",
+                      "at most 1e+12 timesteps"});
+  expect_input_error(
+      [] { parse_scene(with("timestep: 1.0e-4\nsteps: 200", "timestep: 1e-300\nduration: 1"), "s.yaml"); },
+      {"line 4, duration", "timestep 1e-300 tau is 1e+300 steps"});
+  // A positive duration that rounds to no step at all.
+  expect_input_error([] { parse_scene(with("steps: 200", "duration: 1e-9"), "s.yaml"); },
+                     {"line 4, duration", "is 1e-05 steps", "at least half a timestep"});
+  expect_input_error([] { parse_scene(with("steps: 200", "steps: 2000000000000"), "s.yaml"); },
+                     {"line 4, steps", "2000000000000", "0 to 1e+12"});
+  expect_input_error([] { parse_scene(with("steps: 200", "steps: 1.5"), "s.yaml"); },
+                     {"line 4, steps", "'1.5' is not a whole number"});
+}
+
+TEST(SceneHostile, CountsAreCheckedBeforeAllocating) {
+  // A lattice of 1e6^3 d: before, it allocated until bad_alloc.
+  const char* lat = R"(scene: l
+timestep: 1.0e-4
+steps: 10
+contact: {law: hooke, kn: 2.0e5, mu: 0.0}
+particles:
+  lattice: {region: {x: [0, 1e6], y: [0, 1e6], z: [0, 1e6]}, spacing: 1.0}
+output: {every: 10}
+)";
+  expect_input_error([&] { parse_scene(lat, "l.yaml"); },
+                     {"l.yaml: line 6, particles.lattice.region", "fills the lattice with 1e+18 particles",
+                      "would need 5.35e+11 GB (535 bytes each)", "at most", "Engine::memory_bytes"});
+  EXPECT_LE(particle_limit(), kMaxParticles);
+  // Random insertion of 1e9 spheres into a region that would take them (before: a grid of 1e12 cells).
+  const std::string big = R"(scene: r
+timestep: 1.0e-4
+steps: 10
+contact: {law: hooke, kn: 2.0e5, mu: 0.0}
+particles:
+  random: {region: {x: [0, 1e4], y: [0, 1e4], z: [0, 1e4]}, count: 1000000000}
+output: {every: 10}
+)";
+  expect_input_error([&] { parse_scene(big, "r.yaml"); },
+                     {"r.yaml: line 6, particles.random.count", "asks for 1e+09 particles", "535 bytes"});
+  // A few spheres in a huge region: the insertion grid is bounded (before: 1e18 cells, bad_alloc).
+  std::string few = big;
+  few.replace(few.find("1000000000"), 10, "10");
+  few.replace(few.find("1e4], y: [0, 1e4], z: [0, 1e4]"), 30, "1e6], y: [0, 1e6], z: [0, 1e6]");
+  Scene s = parse_scene(few, "r.yaml");
+  ASSERT_EQ(s.particles.size(), 10u);
+  for (std::size_t i = 0; i < 10; ++i) EXPECT_TRUE(s.particles.x[i] >= 0.5 && s.particles.x[i] <= 1e6 - 0.5);
+  // Two sides thinner than a sphere (before: their negative widths multiplied into a positive volume).
+  std::string thin = big;
+  thin.replace(thin.find("{x: [0, 1e4], y: [0, 1e4]"), 25, "{x: [0, 0.5], y: [0, 0.5]");
+  thin.replace(thin.find("1000000000"), 10, "1");
+  expect_input_error([&] { parse_scene(thin, "r.yaml"); },
+                     {"line 6, particles.random.count", "1 spheres of up to 1 d do not fit", "at most 0"});
+  // A pour whose batches overflow the region (before: rate 1e300 overflowed the cast and poured nothing).
+  expect_input_error([] { parse_scene(pour_with("rate: 100", "rate: 1e300"), "p.yaml"); },
+                     {"p.yaml: line 7, pour.rate", "asks for 1e+299 particles in each batch",
+                      "at most 487, what the pour region holds"});
+  expect_input_error([] { parse_scene(pour_with("count: 50", "count: 1000000000000"), "p.yaml"); },
+                     {"line 8, pour.count", "pours 1e+12 particles", "at most"});
+}
+
+TEST(SceneHostile, EveryNumberIsFiniteAndInRange) {
+  // A NaN position: before, "position: 3 values".
+  expect_input_error([] { parse_scene(with("position: [2.0, 1, 1]", "position: [.nan, 1, 1]"), "s.yaml"); },
+                     {"s.yaml: line 9, particles.list[1].position",
+                      "'[.nan, 1, 1]' is not finite (value 1 is nan)", "3 finite numbers"});
+  expect_input_error([] { parse_scene(with("velocity: [-1, 0, 0]", "velocity: [-1, .inf, 0]"), "s.yaml"); },
+                     {"line 8, particles.list[0].velocity", "value 2 is inf"});
+  expect_input_error([] { parse_scene(with("diameter: 0.9", "diameter: 1e300"), "s.yaml"); },
+                     {"line 9, particles.list[1].diameter", "1e+300", "0.001 to 1000 d"});
+  expect_input_error([] { parse_scene(with("position: 0, side", "position: 1e300, side"), "s.yaml"); },
+                     {"line 11, walls[0].position", "1e+300", "within +-1e+09 d"});
+  expect_input_error([] { parse_scene(with("walls:", "neighbor: {skin: 1e300}\nwalls:"), "s.yaml"); },
+                     {"line 10, neighbor.skin", "1e+300", "at most 10"});
+  expect_input_error([] { parse_scene(pour_with("x: [0, 10]", "x: [10, 0]"), "p.yaml"); },
+                     {"line 6, pour.region.x", "[10, 0] is inverted or empty"});
+  expect_input_error(
+      [] { parse_scene(pour_with("rate: 100", "rate: 100\n  velocity: [.nan, 0, 0]"), "p.yaml"); },
+      {"line 8, pour.velocity", "is not finite"});
+  expect_input_error(
+      [] {
+        parse_scene(with("walls:",
+                         "orifice: {x: [-.inf, 0], y: [0, 2], z: [0, 10], slit_center: 5, "
+                         "slit_width: 2}\nwalls:"),
+                    "s.yaml");
+      },
+      {"line 10, orifice.x", "is not finite"});
+  expect_input_error(
+      [] {
+        parse_scene(with("walls:",
+                         "restriction: {region: {x: [0, 1], y: [0, 1], z: [0, 1]}, "
+                         "velocity: [.inf, 0, 0]}\nwalls:"),
+                    "s.yaml");
+      },
+      {"line 10, restriction.velocity", "is not finite"});
+  expect_input_error([] { parse_scene(with("walls:", "removal: {below_x: -1e300}\nwalls:"), "s.yaml"); },
+                     {"line 10, removal.below_x", "-1e+300", "within +-1e+09 d"});
+  expect_input_error([] { parse_scene(with("seed: 3", "seed: -1"), "s.yaml"); },
+                     {"line 2, seed", "'-1' is not a whole number >= 0"});
+}
+
+TEST(SceneHostile, YamlDuplicatesTypesAndMissingKeys) {
+  // A duplicate key: before, the first value was silently kept.
+  expect_input_error(
+      [] {
+        parse_scene(with("contact: {law: hertz, kn: 2.0e5, mu: 0.3}",
+                         "contact:\n  law: hertz\n  kn: 2.0e5\n  mu: 0.3\n  mu: 5"),
+                    "s.yaml");
+      },
+      {"s.yaml: line 9, contact.mu", "is given twice, on line 8 ('0.3') and on line 9 ('5')",
+       "each key once"});
+  expect_input_error([] { parse_scene(with("steps: 200", "steps: 200\nsteps: 300"), "s.yaml"); },
+                     {"line 5, steps", "on line 4 ('200') and on line 5 ('300')"});
+  expect_input_error(
+      [] { parse_scene(with("diameter: 0.9,", "diameter: 0.9, diameter: 2,"), "s.yaml"); },
+      {"line 9, particles.list[1].diameter", "given twice, on line 9 column", "('0.9')", "('2')"});
+  // A key that is not a name: before, yaml-cpp's "bad conversion" (exit 1, no file).
+  expect_input_error([] { parse_scene(with("seed: 3", "seed: 3\n[1, 2]: x"), "s.yaml"); },
+                     {"s.yaml: line 3", "has a key that is not a name: '[1, 2]'"});
+  // Wrong types: the value and the expected type.
+  expect_input_error([] { parse_scene(with("mu: 0.3", "mu: [1, 2]"), "s.yaml"); },
+                     {"s.yaml: line 5, contact.mu", "'[1, 2]' is not a number"});
+  expect_input_error([] { parse_scene(with("steps: 200", "duration: abc"), "s.yaml"); },
+                     {"s.yaml: line 4, duration", "'abc' is not a number"});
+  // A missing block: before, "line 0, particles: is not a mapping".
+  expect_input_error(
+      [] {
+        parse_scene(with("particles:\n  list:\n    - {id: 5, position: [0.6, 1, 1], velocity: [-1, 0, 0]}\n"
+                         "    - {id: 9, position: [2.0, 1, 1], diameter: 0.9, frozen: true}\n",
+                         ""),
+                    "s.yaml");
+      },
+      {"s.yaml: particles: the key is missing", "one of lattice, list, random or from", "pour block"});
+  try {
+    parse_scene(with("contact: {law: hertz, kn: 2.0e5, mu: 0.3}", "contact: {law: hertz, kn: 2.0e5}"),
+                "s.yaml");
+    ADD_FAILURE() << "a contact block without mu was accepted";
+  } catch (const InputError& e) {
+    EXPECT_STREQ(e.what(),
+                 "s.yaml: line 5, contact.mu: the key is missing from contact (allowed: Coulomb friction "
+                 "coefficient >= 0 (the paper: 0.2, 0.3, 0.4))");
+  }
+  expect_input_error(
+      [] { parse_scene(with("contact: {law: hertz, kn: 2.0e5, mu: 0.3}", "contact: 3"), "s.yaml"); },
+      {"s.yaml: line 5, contact: is not a mapping: '3'"});
+  // Nesting deeper than any configuration needs (an alias to itself recurses without end).
+  expect_input_error(
+      [] {
+        parse_scene(with("seed: 3", "seed: 3\nx: " + std::string(70, '[') + std::string(70, ']')), "s.yaml");
+      },
+      {"s.yaml", "nested more than 64 levels deep"});
+}
