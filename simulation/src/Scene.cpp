@@ -191,10 +191,10 @@ Scene parse_scene(const std::string& text, const std::string& file) {
   e.dt = top.required<double>("timestep", "the timestep in tau (the paper: 1e-4)");
   check(e.dt > 0 && std::isfinite(e.dt), top, "timestep", e.dt, "> 0 (tau)");
   const bool has_steps = top.has("steps"), has_duration = top.has("duration");
-  if (has_steps == has_duration)
-    top.fail(has_steps ? "steps" : "duration", root,
-             has_steps ? "and duration both given" : "neither steps nor duration given",
+  if (has_steps && has_duration)
+    top.fail("duration", top.node()["duration"], "and steps both given",
              "one of steps (count) or duration (tau)");
+  if (!has_steps && !has_duration) top.missing("steps", "one of steps (count) or duration (tau)");
   const std::string steps_allowed = fmt::format("a whole number of steps, 0 to {:g}", double(kMaxSteps));
   if (has_steps) {
     s.steps = top.required<std::int64_t>("steps", steps_allowed.c_str());
@@ -215,7 +215,7 @@ Scene parse_scene(const std::string& text, const std::string& file) {
   }
 
   {  // contact law
-    Map c = top.child("contact");
+    Map c = top.child("contact", "contact: {law: hooke or hertz, kn, mu; optional kt, gamma_n, gamma_t}");
     const auto law = c.required<std::string>("law", "hooke or hertz");
     if (law == "hooke")
       e.law = NormalLaw::Hooke;
@@ -538,8 +538,7 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     top.get("neighbor");
   }
   {  // output
-    if (!top.has("output")) top.fail("output", root, "is missing", "output: {every: steps, fields: [...]}");
-    Map o = top.child("output");
+    Map o = top.child("output", "output: {every: steps, fields: [...]}");
     s.output.every = o.required<std::int64_t>("every", "steps between snapshots (> 0)");
     check(s.output.every > 0, o, "every", static_cast<double>(s.output.every), "> 0 steps");
     auto fields = o.optional<std::vector<std::string>>(

@@ -304,6 +304,28 @@ TEST(SceneHostile, NoParticleEverIsRefused) {
                     "s.yaml");
       },
       {"s.yaml: particles.list: holds no particle, and there is no pour", "at least one particle"});
+  // A start from a run whose every particle was removed (its last frame: one row, flagged removed).
+  test::ScratchDir dir;
+  const std::string gone = R"(scene: gone
+timestep: 1.0e-4
+duration: 1.2
+contact: {law: hooke, kn: 2.0e5, mu: 0.3}
+particles:
+  list:
+    - {id: 1, position: [0, 0, 0]}
+removal: {below_x: -0.5}
+output: {every: 12000, fields: [velocity, angular_velocity, diameter]}
+)";
+  EXPECT_EQ(run_scene(parse_scene(gone, "gone.yaml"), dir.file("gone.h5")).removed, 1u);
+  expect_input_error(
+      [&] {
+        parse_scene(
+            "scene: more\ntimestep: 1.0e-4\nsteps: 10\ncontact: {law: hooke, kn: 2.0e5, mu: 0.3}\n"
+            "particles: {from: " +
+                dir.file("gone.h5") + "}\noutput: {every: 10}\n",
+            "more.yaml");
+      },
+      {"more.yaml: particles.from: the file's last frame holds no particle, and there is no pour"});
   // A pour that cannot insert one before the end: 0.001 per tau for 0.2 tau (the first at 1000 tau).
   expect_input_error([] { parse_scene(pour_with("rate: 100", "rate: 0.001"), "p.yaml"); },
                      {"p.yaml: line 7, pour.rate", "inserts no particle in the run's 0.2 tau",
@@ -313,7 +335,6 @@ TEST(SceneHostile, NoParticleEverIsRefused) {
       [] { parse_scene(pour_with("y: [0, 10]", "y: [0, 0.5]"), "p.yaml"); },
       {"p.yaml: line 6, pour.region", "y range [0, 0.5] is not wider than the largest diameter, 1 d"});
   // The scene's own length pours; an override of 0 steps would leave the run without a particle.
-  test::ScratchDir dir;
   Scene s = parse_scene(kPour, "p.yaml");
   RunOptions o;
   o.steps = 0;
@@ -466,6 +487,10 @@ TEST(SceneHostile, YamlDuplicatesTypesAndMissingKeys) {
                  "s.yaml: line 5, contact.mu: the key is missing from contact (allowed: Coulomb friction "
                  "coefficient >= 0 (the paper: 0.2, 0.3, 0.4))");
   }
+  expect_input_error([] { parse_scene(with("mu: 0.3", "mu:"), "s.yaml"); },
+                     {"s.yaml: line 5, contact.mu: has no value"});
+  expect_input_error([] { parse_scene(with("steps: 200\n", ""), "s.yaml"); },
+                     {"s.yaml: steps: the key is missing (allowed: one of steps (count) or duration (tau))"});
   expect_input_error(
       [] { parse_scene(with("contact: {law: hertz, kn: 2.0e5, mu: 0.3}", "contact: 3"), "s.yaml"); },
       {"s.yaml: line 5, contact: is not a mapping: '3'"});

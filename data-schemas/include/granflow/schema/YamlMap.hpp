@@ -205,7 +205,9 @@ class YamlMap {
 
   // An absent required key: named with the mapping that lacks it.
   [[noreturn]] void missing(const char* key, const char* allowed) const {
-    fail(full(key), YAML::Node(),
+    const YAML::Node n = node_[key];
+    if (n.IsDefined()) fail(full(key), n, "has no value", allowed);  // `key:` with nothing after it
+    fail(full(key), YAML::Node(YAML::NodeType::Undefined),
          path_.empty() ? "the key is missing" : fmt::format("the key is missing from {}", path_), allowed);
   }
 
