@@ -317,6 +317,9 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
         fo.count = static_cast<int>(config.layers.size());
         fo.half_width = config.layer_half_width;
         const LayerFit fit = fit_layers(density, fo);
+        // The fit itself, resolved or not ("no layer resolved: ..." on a flat n(y)).
+        result.tables.push_back(to_table(fit, base + "/layer_fit"));
+        const std::string why = fit.available ? fit.note : fit.unavailable_reason;
         if (fit.available && fit.layers.size() == layers.size()) {
           fitted = true;
           layer_source = "fitted to this input's n(y)";
@@ -331,14 +334,14 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
           }
         } else if (shared_layers) {  // the same y_i as the inputs before, rather than the configured ones
           layers = *shared_layers;
-          layer_source = "fitted to n(y) of " + shared_from + " (this input's own fit failed)";
+          layer_source = "fitted to n(y) of " + shared_from + " (this input's own fit failed: " + why + ")";
           say(fmt::format("{}: layer fit found {} of {} layers ({}); using those fitted to {}", label,
                           fit.layers.size(), layers.size(), fit.available ? fit.note : fit.unavailable_reason,
                           shared_from));
         } else {
           say(fmt::format("{}: layer fit found {} of {} layers ({}); using the configured positions", label,
-                          fit.layers.size(), layers.size(),
-                          fit.available ? fit.note : fit.unavailable_reason));
+                          fit.layers.size(), layers.size(), why));
+          layer_source += "; this input's own fit: " + why;
         }
       }
       if (data.measured[1] && data.measured[0]) {

@@ -1,6 +1,7 @@
 #include "granflow/compare/Layers.hpp"
 
 #include <fmt/format.h>
+#include <fmt/ranges.h>
 
 #include <Eigen/Dense>
 #include <algorithm>
@@ -14,6 +15,9 @@ namespace granflow::compare {
 namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+// A layer is resolved when its peak contrast exceeds this many bootstrap errors (3 sigma: a flat n(y) passes
+// at 0.13 % per candidate peak).
+constexpr double kResolved = 3.0;
 
 struct Gaussian {
   double A = kNaN, mu = kNaN, s = kNaN, c = 0;
@@ -244,43 +248,90 @@ LayerFit fit_layers(const DensityProfile& density, const LayerFitOptions& option
   }
   const std::size_t L = windows.size();
   const bool baseline = options.baseline;
+  // Peak contrast, the test that a layer stands above the noise: the mean n(y) over the bins within
+  // window / 4 of the window's centre minus the mean over its outer half (window / 2 < |y - centre| <=
+  // window, both sides). A Gaussian layer of s = 0.1 d in a 0.2 d window has a contrast of about 0.6 A; a flat
+  // n(y) has 0 on average. A layer is resolved when contrast > kResolved x its bootstrap error.
+  std::vector<std::vector<int>> core(L), shoulder(L);
+  for (std::size_t l = 0; l < L; ++l) {
+    if (windows[l].first < 0) continue;
+    const double c = 0.5 * (y[windows[l].first] + y[windows[l].second]);
+    for (int i = windows[l].first; i <= windows[l].second; ++i) {
+      const double u = std::abs(y[i] - c);
+      if (u <= 0.25 * options.window + 1e-12) core[l].push_back(i);
+      else if (u > 0.5 * options.window + 1e-12) shoulder[l].push_back(i);
+    }
+  }
+  auto mean_of = [](const std::vector<double>& d, const std::vector<int>& bins) {
+    double sum = 0;
+    int k = 0;
+    for (int i : bins)
+      if (std::isfinite(d[i])) {
+        sum += d[i];
+        ++k;
+      }
+    return k > 0 ? sum / k : kNaN;
+  };
   // Statistic: the density of the (resampled) sums, refitted in every window. Outputs per layer
-  // [4 l .. 4 l + 3] = mu, s, A, c; [4 L] = mean separation (mu_L - mu_1) / (L - 1).
+  // [5 l .. 5 l + 4] = mu, s, A, c, contrast; [5 L] = mean separation (mu_L - mu_1) / (L - 1).
   auto statistic = [&](const std::vector<double>& s) {
     const std::vector<double> d = density_from_sums(density, s);
-    std::vector<double> res(4 * L + 1, kNaN);
+    std::vector<double> res(5 * L + 1, kNaN);
     for (std::size_t l = 0; l < L; ++l) {
+      res[5 * l + 4] = mean_of(d, core[l]) - mean_of(d, shoulder[l]);
       const Gaussian g = fit_bins(y, d, windows[l], baseline);
       if (!g.ok) continue;
-      res[4 * l] = g.mu;
-      res[4 * l + 1] = g.s;
-      res[4 * l + 2] = g.A;
-      res[4 * l + 3] = g.c;
+      res[5 * l] = g.mu;
+      res[5 * l + 1] = g.s;
+      res[5 * l + 2] = g.A;
+      res[5 * l + 3] = g.c;
     }
-    if (L >= 2) res[4 * L] = (res[4 * (L - 1)] - res[0]) / static_cast<double>(L - 1);
+    if (L >= 2) res[5 * L] = (res[5 * (L - 1)] - res[0]) / static_cast<double>(L - 1);
     return res;
   };
-  const BootstrapResult r = block_bootstrap(density.sums, statistic, density.bootstrap);
+  const BootstrapResult r = density_bootstrap(density, statistic);
   int number = 0;
+  std::vector<std::string> unresolved;
   for (std::size_t l = 0; l < L; ++l) {
-    if (!std::isfinite(r.value[4 * l])) {
+    const Estimate contrast{r.value[5 * l + 4], r.error[5 * l + 4]};
+    if (!(contrast.value > kResolved * contrast.error)) {
+      unresolved.push_back(fmt::format("y = {:.3g} d: peak contrast {:.3g} +- {:.2g} / d^3", kept[l],
+                                       contrast.value, contrast.error));
+      continue;
+    }
+    if (!std::isfinite(r.value[5 * l])) {
       if (!out.note.empty()) out.note += "; ";
       out.note += fmt::format("the Gaussian fit near y = {:.3g} d failed", kept[l]);
       continue;
     }
     FittedLayer f;
-    f.layer = {++number, r.value[4 * l], options.half_width};
-    f.centre = {r.value[4 * l], r.error[4 * l]};
-    f.width = {r.value[4 * l + 1], r.error[4 * l + 1]};
-    f.amplitude = {r.value[4 * l + 2], r.error[4 * l + 2]};
-    f.baseline = baseline ? Estimate{r.value[4 * l + 3], r.error[4 * l + 3]} : Estimate{0, 0};
+    f.layer = {++number, r.value[5 * l], options.half_width};
+    f.centre = {r.value[5 * l], r.error[5 * l]};
+    f.width = {r.value[5 * l + 1], r.error[5 * l + 1]};
+    f.amplitude = {r.value[5 * l + 2], r.error[5 * l + 2]};
+    f.baseline = baseline ? Estimate{r.value[5 * l + 3], r.error[5 * l + 3]} : Estimate{0, 0};
+    f.contrast = contrast;
     f.window = {y[windows[l].first], y[windows[l].second]};
     out.layers.push_back(f);
   }
+  const std::string criterion = fmt::format(
+      "a layer is resolved when its peak contrast (mean n(y) within +-{:g} d of the peak minus the mean over "
+      "{:g} < |y - peak| <= {:g} d) exceeds {:g} times its bootstrap error",
+      0.25 * options.window, 0.5 * options.window, options.window, kResolved);
+  if (!unresolved.empty()) {
+    if (!out.note.empty()) out.note += "; ";
+    out.note += fmt::format("not resolved above the noise: {}", fmt::join(unresolved, ", "));
+  }
+  if (out.layers.empty()) {
+    out.available = false;
+    out.unavailable_reason =
+        L == 0 ? fmt::format("no layer resolved: {}", out.note.empty() ? "n(y) has no peak" : out.note)
+               : fmt::format("no layer resolved: {} ({})", out.note, criterion);
+  }
   if (out.layers.size() >= 2) {
     if (out.layers.size() == L) {
-      out.separation = {r.value[4 * L], r.error[4 * L]};
-    } else {  // a failed fit in between: the separation of the fitted ones, without error
+      out.separation = {r.value[5 * L], r.error[5 * L]};
+    } else {  // a failed or unresolved layer in between: the separation of the fitted ones, without error
       out.separation = {(out.layers.back().centre.value - out.layers.front().centre.value) /
                             static_cast<double>(out.layers.size() - 1),
                         kNaN};
@@ -288,6 +339,7 @@ LayerFit fit_layers(const DensityProfile& density, const LayerFitOptions& option
   } else {
     out.separation = {kNaN, kNaN};
   }
+  out.criterion = criterion;
   out.method = fmt::format(
       "Gaussian{} fitted by least squares to n(y) over +-{:g} d around each peak ({} bins of {:g} d), "
       "refitted in "
@@ -309,7 +361,7 @@ schema::StatsTable to_table(const LayerFit& fit, const std::string& path) {
     t.unavailable_reason = fit.unavailable_reason;
     return t;
   }
-  std::vector<double> num, y, ye, w, we, a, ae, c, ce, hw;
+  std::vector<double> num, y, ye, w, we, a, ae, c, ce, hw, k, ke;
   const bool baseline = fit.baseline;
   for (const FittedLayer& l : fit.layers) {
     num.push_back(l.layer.number);
@@ -322,6 +374,8 @@ schema::StatsTable to_table(const LayerFit& fit, const std::string& path) {
     c.push_back(l.baseline.value);
     ce.push_back(l.baseline.error);
     hw.push_back(l.layer.half_width);
+    k.push_back(l.contrast.value);
+    ke.push_back(l.contrast.error);
   }
   t.columns.push_back({"layer", "1", num});
   t.columns.push_back({"y", "d", y});
@@ -335,9 +389,12 @@ schema::StatsTable to_table(const LayerFit& fit, const std::string& path) {
     t.columns.push_back({"baseline_err", "1/d^3", ce});
   }
   t.columns.push_back({"half_width", "d", hw});
+  t.columns.push_back({"contrast", "1/d^3", k});
+  t.columns.push_back({"contrast_err", "1/d^3", ke});
   t.numbers["separation"] = fit.separation.value;
   t.numbers["separation_err"] = fit.separation.error;
   t.text["method"] = fit.method;
+  t.text["criterion"] = fit.criterion;
   if (!fit.note.empty()) t.text["note"] = fit.note;
   return t;
 }

@@ -117,15 +117,29 @@ BlockSums bin_velocities(const Dataset& data, const Region& region, bool include
   return sums;
 }
 
-// Extent of the midpoints' coordinate over the pairs in the region (lo > hi when there is none).
+// The extent of the packing in `v`: from the median value outwards to the first gap of more than
+// kPackingGap d that holds no value, in each direction (lo > hi when v is empty). A side of a binned range
+// the configuration leaves unbounded ends there: a particle detached from the packing or escaped to 1e8 d
+// lies beyond such a gap and is not binned (the bins would otherwise follow it: 1e8 d / 0.25 d bins is
+// 4e8 bins). Nothing inside the packing is left out: its centres lie within ~1 d of each other.
+constexpr double kPackingGap = 2.0;  // d
+std::pair<double, double> packed_extent(std::vector<double> v) {
+  v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return !std::isfinite(x); }), v.end());
+  if (v.empty()) return {kInf, -kInf};
+  std::sort(v.begin(), v.end());
+  std::size_t lo = v.size() / 2, hi = lo;
+  while (lo > 0 && v[lo] - v[lo - 1] <= kPackingGap) --lo;
+  while (hi + 1 < v.size() && v[hi + 1] - v[hi] <= kPackingGap) ++hi;
+  return {v[lo], v[hi]};
+}
+
+// Extent of the midpoints' coordinate over the pairs in the region, the packing's only (packed_extent).
 std::pair<double, double> pair_extent(const Dataset& data, const Region& region, bool include_frozen,
                                       int coordinate) {
-  double lo = kInf, hi = -kInf;
-  for_each_pair(data, region, include_frozen, [&](std::uint64_t, std::uint64_t, const Vec3& m, double) {
-    lo = std::min(lo, m[coordinate]);
-    hi = std::max(hi, m[coordinate]);
-  });
-  return {lo, hi};
+  std::vector<double> v;
+  for_each_pair(data, region, include_frozen,
+                [&](std::uint64_t, std::uint64_t, const Vec3& m, double) { v.push_back(m[coordinate]); });
+  return packed_extent(std::move(v));
 }
 
 schema::StatsColumn column(std::string name, std::string unit, std::vector<double> values) {
@@ -393,12 +407,10 @@ DensityProfile number_density(const Dataset& data, const DensityOptions& options
   auto counted = [&](std::uint64_t r) {
     return (options.include_frozen || !data.frozen[r]) && options.region.contains(data.position[r]);
   };
-  double lo = kInf, hi = -kInf;
+  std::vector<double> ys;
   for (std::uint64_t r = 0; r < data.rows(); ++r)
-    if (counted(r)) {
-      lo = std::min(lo, data.position[r][1]);
-      hi = std::max(hi, data.position[r][1]);
-    }
+    if (counted(r)) ys.push_back(data.position[r][1]);
+  const auto [lo, hi] = packed_extent(std::move(ys));
   if (!(lo <= hi) && !(options.range.bounded() || options.region.axis[1].bounded())) {
     p.available = false;
     p.unavailable_reason = fmt::format("{} has no particle in the region {}", data.label, p.region);
@@ -410,33 +422,35 @@ DensityProfile number_density(const Dataset& data, const DensityOptions& options
   p.frames = static_cast<int>(data.frames());
   p.volume = p.bin * area;
 
-  // Blocks: time blocks of frames, or with a single frame / fewer frames than blocks, B strips of the region
-  // along z (along x for an xy sheet), each exposed over all frames.
-  const int B = std::max(1, bootstrap.blocks);
-  p.spatial_blocks = p.frames < B && B > 1;
-  p.bootstrap.blocks = B;
+  // Cells: time blocks of frames x strips of the region along z (along x for an xy sheet), each strip
+  // exposed over its block's frames; the errors come from the two-way bootstrap over both
+  // (two_way_bootstrap, Bootstrap.hpp). Time blocks alone see nothing of the sampling noise of particles that
+  // sit in every block (a static or slowly moving packing gives the same n(y) in every block, hence an error
+  // of 0); strips alone miss a fluctuation shared by the whole packing. A single frame has one time block.
+  const int G = std::max(1, bootstrap.blocks);
+  const int Bt = std::max(1, std::min(bootstrap.blocks, p.frames));
+  p.spatial_blocks = Bt < 2 && G > 1;
+  p.time_blocks = Bt;
+  p.groups = G;
+  p.bootstrap.blocks = Bt * G;
   const int strip_axis = data.measured[2] ? 2 : 0;
   const Interval strip = options.region.axis[strip_axis];
-  const TimeBlocks tb{data.time.front(), data.time.back(), B};
-  p.sums = BlockSums(B, n + 1);
+  const TimeBlocks tb{data.time.front(), data.time.back(), Bt};
+  p.sums = BlockSums(Bt * G, n + 1);
   double frozen_sum = 0, frozen_n = 0;
   std::vector<double> count(n, 0.0);
   for (std::size_t k = 0; k < data.frames(); ++k) {
-    if (p.spatial_blocks)
-      for (int b = 0; b < B; ++b) p.sums.add(b, n, area / B);
-    else
-      p.sums.add(tb.of(data.time[k]), n, area);
+    const int bt = tb.of(data.time[k]);
+    for (int g = 0; g < G; ++g) p.sums.add(bt * G + g, n, area / G);
     for (std::uint64_t r = data.frame_offset[k]; r < data.frame_offset[k + 1]; ++r) {
       if (!counted(r)) continue;
       const int i = bins.index(data.position[r][1]);
       if (i < 0) continue;
-      int b = tb.of(data.time[k]);
-      if (p.spatial_blocks)
-        b = std::clamp(static_cast<int>((data.position[r][strip_axis] - strip.lo) / strip.width() * B), 0,
-                       B - 1);
+      const int g = std::clamp(
+          static_cast<int>((data.position[r][strip_axis] - strip.lo) / strip.width() * G), 0, G - 1);
       // Weight 1, or the volume relative to a particle of diameter 1 d (Fig. 4, polydisperse).
       const double w = options.volume_weighted ? std::pow(data.diameter[r], 3) : 1.0;
-      p.sums.add(b, i, w);
+      p.sums.add(bt * G + g, i, w);
       count[i] += 1;
       if (data.frozen[r]) {
         frozen_sum += data.position[r][1];
@@ -449,21 +463,29 @@ DensityProfile number_density(const Dataset& data, const DensityOptions& options
   for (std::size_t i = 0; i < n; ++i) p.centre[i] = bins.centre(static_cast<int>(i));
   const DensityProfile& cp = p;
   auto statistic = [&cp](const std::vector<double>& s) { return density_from_sums(cp, s); };
-  const BootstrapResult res = block_bootstrap(p.sums, statistic, p.bootstrap);
+  const BootstrapResult res = density_bootstrap(p, statistic);
   p.value = res.value;
   p.error = res.error;
   p.count = count;
   p.blocks = res.blocks;
   if (p.spatial_blocks)
     p.method = fmt::format(
-        "block bootstrap over space: {} strips of {:.4g} d along {} ({} frame{}, fewer than {} time blocks), "
-        "{} "
+        "block bootstrap over space: {} strips of {:.4g} d along {} ({} frame{}: one time block), {} "
         "resamples, seed {}",
-        B, strip.width() / B, kAxisName[strip_axis], p.frames, p.frames == 1 ? "" : "s", B,
-        bootstrap.resamples, bootstrap.seed);
+        G, strip.width() / G, kAxisName[strip_axis], p.frames, p.frames == 1 ? "" : "s", bootstrap.resamples,
+        bootstrap.seed);
   else
-    p.method = describe_bootstrap(p.bootstrap, (data.time.back() - data.time.front()) / B);
+    p.method = fmt::format(
+        "two-way block bootstrap over time and space: {} time blocks of {:.4g} tau x {} strips of {:.4g} d "
+        "along {}, variance = var(time blocks) + var(strips) - var(cells), at least the larger of the first "
+        "two (McCullagh 2000), {} resamples each, seed {}",
+        Bt, (data.time.back() - data.time.front()) / Bt, G, strip.width() / G, kAxisName[strip_axis],
+        bootstrap.resamples, bootstrap.seed);
   return p;
+}
+
+BootstrapResult density_bootstrap(const DensityProfile& profile, const Statistic& statistic) {
+  return two_way_bootstrap(profile.sums, profile.time_blocks, profile.groups, statistic, profile.bootstrap);
 }
 
 schema::StatsTable to_table(const DensityProfile& profile, const std::string& path) {
@@ -750,30 +772,43 @@ std::vector<schema::StatsTable> to_tables(const ShearRates& rates, const std::st
 namespace {
 
 // x_top of one frame from the heights of its particles (see top_surface); NaN when the packing is too thin.
+// The count histogram is sparse (its occupied bins only, in increasing x), so its size is bounded by the
+// particles, not by their extent: a particle escaped to x = 1e9 d adds one bin, not 2e9 (it lies above an
+// empty bin, so it is not counted either).
 double surface_height(std::vector<double>& x, const SurfaceOptions& o) {
+  x.erase(std::remove_if(x.begin(), x.end(), [](double v) { return !std::isfinite(v); }), x.end());
   if (x.size() < 10) return kNaN;
   std::sort(x.begin(), x.end());
   const double x0 = std::floor(x.front() / o.bin) * o.bin;
-  const int nb = static_cast<int>(std::floor((x.back() - x0) / o.bin)) + 1;
-  std::vector<double> h(nb, 0.0);
-  for (double v : x) h[std::min(nb - 1, static_cast<int>((v - x0) / o.bin))] += 1;
+  // Occupied bins: (index, count); index = floor((x - x0) / bin), capped far beyond any packing (2^62).
+  std::vector<std::pair<std::int64_t, double>> h;
+  for (double v : x) {
+    const double u = std::floor((v - x0) / o.bin);
+    const std::int64_t k = u < 4.6e18 ? static_cast<std::int64_t>(u) : (std::int64_t{1} << 62);
+    if (h.empty() || h.back().first != k)
+      h.push_back({k, 1.0});
+    else
+      h.back().second += 1;
+  }
   // Bulk reference: the median count of the occupied bins (most of a packing's height is bulk).
   std::vector<double> occ;
-  for (double c : h)
-    if (c > 0) occ.push_back(c);
+  for (const auto& b : h) occ.push_back(b.second);
   std::nth_element(occ.begin(), occ.begin() + occ.size() / 2, occ.end());
   const double half = 0.5 * occ[occ.size() / 2];
-  // Highest crossing of half the bulk count, interpolated between bin centres.
-  int j = nb - 1;
-  while (j >= 0 && h[j] < half) --j;
+  // Highest crossing of half the bulk count, interpolated between bin centres (an unoccupied bin counts 0).
+  int j = static_cast<int>(h.size()) - 1;
+  while (j >= 0 && h[j].second < half) --j;
   if (j < 0) return kNaN;
-  const double above = j + 1 < nb ? h[j + 1] : 0.0;
-  const double x_half = x0 + (j + 0.5) * o.bin + (h[j] - half) / (h[j] - above) * o.bin;
+  const std::size_t J = static_cast<std::size_t>(j);
+  const bool next = J + 1 < h.size() && h[J + 1].first == h[J].first + 1;
+  const double above = next ? h[J + 1].second : 0.0;
+  const double x_half =
+      x0 + (static_cast<double>(h[J].first) + 0.5) * o.bin + (h[J].second - half) / (h[J].second - above) * o.bin;
   // The surface ends at the first empty bin above x_half: particles detached from the packing (bouncing
   // above it, separated by at least one empty bin) are not part of it.
-  int top = j;
-  while (top + 1 < nb && h[top + 1] > 0) ++top;
-  const double x_end = x0 + (top + 1) * o.bin;
+  std::size_t top = J;
+  while (top + 1 < h.size() && h[top + 1].first == h[top].first + 1) ++top;
+  const double x_end = x0 + (static_cast<double>(h[top].first) + 1) * o.bin;
   // Levelled height: x_top = x_ref + N(x_ref < x < x_end) / lambda, lambda = particles per unit height just
   // below x_ref.
   const double x_ref = x_half - o.margin;

@@ -213,6 +213,11 @@ printf 'windw: [1, 2]\n' >typo.yaml
 expect 3 "typo.yaml.*windw.*not a known key" -- "$G" compare sim.h5 -c typo.yaml -o bad3
 printf 'window: [300, 900]\n' >late.yaml
 expect 3 "sim.h5.*analysis window \[300, 900\]" -- "$G" compare sim.h5 -c late.yaml -o bad4
+# The default window (the paper's 300-900 tau) on a 3 tau run: the message names the file's time range, the
+# window, and how to set it (-c with a `window:` line).
+expect 3 "sim.h5: /frames/time: frames from 0 to 3 tau, none in the analysis window \[300, 900\] tau .*-c compare.yaml.*\`window: \[0, 3\]\`" -- \
+  "$G" compare sim.h5 -o bad4b
+check "no output folder left after the window refusal" -- sh -c 'test ! -e bad4b/stats.h5'
 touch afile
 expect 3 "afile.*--out.*is a file" -- "$G" compare sim.h5 -c cfg.yaml -o afile
 expect 3 "sim.h5.*'x' is used for several files and this one measures xyz" -- \

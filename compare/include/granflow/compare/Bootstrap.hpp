@@ -70,6 +70,26 @@ using Statistic = std::function<std::vector<double>(const std::vector<double>& s
 BootstrapResult block_bootstrap(const BlockSums& sums, const Statistic& statistic,
                                 const BootstrapOptions& options);
 
+// Two-way bootstrap over time blocks and groups of particles (spatial strips, or particles by id): `cells`
+// holds time_blocks * groups blocks, cell (b, g) at block index b * groups + g. A time-block bootstrap alone
+// cannot see the sampling noise of particles that sit in every block (a static or slowly moving packing:
+// every block holds the same centres, so every resample gives the same n(y)); a bootstrap over particle
+// groups alone cannot see a fluctuation the whole packing shares in time. For a statistic of sums over a
+// crossed (time x group) array the variance is var_T + var_G + var_E / (B G) (random effects of the blocks,
+// of the groups, and of the cells); resampling blocks estimates var_T + var_E / G (per B), resampling groups
+// var_G + var_E / B (per G), resampling cells iid var_E / (B G) + ..., so
+//   variance = var(blocks) + var(groups) - var(cells)
+// is unbiased for it to first order (the variance-component combination: P. McCullagh, Bernoulli 6 (2000)
+// 285, "Resampling and exchangeable arrays"; A. B. Owen, Ann. Appl. Stat. 1 (2007) 386, who notes that
+// resampling both factors at once, the "pigeonhole" bootstrap, overestimates it by up to var_E twice). It is
+// floored at the larger one-way variance (each one-way bootstrap is a lower bound). R resamples each (3 R
+// statistic evaluations). With one group it is the time-block bootstrap, with one block the group bootstrap.
+BootstrapResult two_way_bootstrap(const BlockSums& cells, int time_blocks, int groups,
+                                  const Statistic& statistic, const BootstrapOptions& options);
+
+// The group of a particle id among `groups` (a fixed pseudo-random assignment, splitmix64 of the id).
+int particle_group(std::int64_t id, int groups);
+
 // The method string stored with every table, e.g. "block bootstrap over time: 20 blocks of 30 tau, 200
 // resamples".
 std::string describe_bootstrap(const BootstrapOptions& options, double block_length_tau);

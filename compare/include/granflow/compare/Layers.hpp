@@ -37,6 +37,9 @@ struct FittedLayer {
   Estimate amplitude;  // A, 1/d^3
   Estimate baseline;   // c, 1/d^3 (0 +- 0 without a baseline)
   Interval window;     // y range of the fitted bins, d
+  // Peak contrast: mean n(y) within window/4 of the peak minus the mean over the window's outer half, 1/d^3
+  // (the layer is kept only when it exceeds 3 times its error: LayerFit::criterion).
+  Estimate contrast;
 };
 
 struct LayerFit {
@@ -47,13 +50,16 @@ struct LayerFit {
   Estimate separation;       // (y_N - y_1) / (N - 1), the mean of successive separations, d
   bool baseline = false;     // fitted with a constant baseline
   std::string method, note;  // note: why fewer layers than asked were found ("" otherwise)
+  std::string criterion;     // the test a layer passed to be kept (resolved above the noise)
   std::vector<Layer> as_layers() const;
 };
 
 // Fit over the bins within the window around each peak (the window is centred once more on the first fit's
 // mu, then kept for the resamples): a count-weighted log-parabola ln n = a + b y + c y^2 gives the start, a
 // Levenberg-Marquardt least-squares fit of the Gaussian (+ c) the result. Errors: the fits are repeated in
-// every bootstrap resample of the density sums. Throws InputError for invalid options.
+// every bootstrap resample of the density sums (two-way: time blocks x strips). A peak is kept only when it
+// stands above the noise: its contrast (FittedLayer::contrast) exceeds 3 bootstrap errors; when none does,
+// available = false with "no layer resolved: ..." (a flat n(y)). Throws InputError for invalid options.
 LayerFit fit_layers(const DensityProfile& density, const LayerFitOptions& options = {});
 
 // Columns "layer", "y", "y_err", "width", "width_err", "amplitude", "amplitude_err", "half_width"

@@ -108,18 +108,24 @@ struct DensityProfile {
   std::string region, method;
   int blocks = 0;
   // The additive sums behind the profile, for statistics derived from it (layer fits refit inside the
-  // bootstrap): per block, [i] = weighted count of bin i, [centre.size()] = exposure of the block (frames *
-  // area of the block perpendicular to y, d^2). n_i = sums[i] / (sums[exposure] * bin).
+  // bootstrap): per cell (time block b, strip g) at block b * groups + g, [i] = weighted count of bin i,
+  // [centre.size()] = exposure of the cell (frames * area of the strip perpendicular to y, d^2).
+  // n_i = sums[i] / (sums[exposure] * bin). Resampled by density_bootstrap (two-way: time x strips).
   BlockSums sums;
-  BootstrapOptions bootstrap;
+  int time_blocks = 1, groups = 1;
+  BootstrapOptions bootstrap;  // resamples and seed (blocks = cells)
 };
 
 // n(y) = sum over frames and centres in the bin of w / (frames * bin * Lx * Lz), w = 1 or (diameter/d)^3
-// (paper Fig. 4: "the number of particle centres per unit volume"). Bootstrap over time blocks; a single
-// frame (a static packing) or fewer frames than blocks: over strips of the region along z (along x for an
-// xy sheet), named in `method`. A dataset that does not measure y: available = false.
+// (paper Fig. 4: "the number of particle centres per unit volume"). Errors: two-way bootstrap over time
+// blocks and strips of the region along z (along x for an xy sheet), named in `method`; a single frame (a
+// static packing) has one time block, so strips alone. A dataset that does not measure y: available = false.
 DensityProfile number_density(const Dataset& data, const DensityOptions& options,
                               const BootstrapOptions& bootstrap = {});
+
+// The two-way bootstrap (time blocks x strips) of a statistic of the profile's sums: what number_density
+// uses for n(y) and the layer fits for their parameters.
+BootstrapResult density_bootstrap(const DensityProfile& profile, const Statistic& statistic);
 
 // The density of given block sums (the statistic of number_density; used by the layer fits).
 std::vector<double> density_from_sums(const DensityProfile& profile, const std::vector<double>& sums);
