@@ -249,17 +249,21 @@ LayerFit fit_layers(const DensityProfile& density, const LayerFitOptions& option
   const std::size_t L = windows.size();
   const bool baseline = options.baseline;
   // Peak contrast, the test that a layer stands above the noise: the mean n(y) over the bins within
-  // window / 4 of the window's centre minus the mean over its outer half (window / 2 < |y - centre| <=
-  // window, both sides). A Gaussian layer of s = 0.1 d in a 0.2 d window has a contrast of about 0.6 A; a flat
-  // n(y) has 0 on average. A layer is resolved when contrast > kResolved x its bootstrap error.
+  // window / 2 of the window's centre (the core) minus the mean over the ring window < |y - centre| <= ring,
+  // ring = min(2 window, 0.8 min_separation) (both sides; short of a neighbour at the closest separation
+  // allowed). A Gaussian layer of s = 0.1 d in the default 0.2 d window has a contrast of about 0.83 A; a
+  // flat n(y) 0 on average. A layer is resolved when contrast > kResolved x its bootstrap error.
+  const double ring = std::min(2 * options.window, 0.8 * options.min_separation);
   std::vector<std::vector<int>> core(L), shoulder(L);
   for (std::size_t l = 0; l < L; ++l) {
     if (windows[l].first < 0) continue;
     const double c = 0.5 * (y[windows[l].first] + y[windows[l].second]);
-    for (int i = windows[l].first; i <= windows[l].second; ++i) {
+    for (int i = 0; i < nb; ++i) {
       const double u = std::abs(y[i] - c);
-      if (u <= 0.25 * options.window + 1e-12) core[l].push_back(i);
-      else if (u > 0.5 * options.window + 1e-12) shoulder[l].push_back(i);
+      if (u <= 0.5 * options.window + 1e-12)
+        core[l].push_back(i);
+      else if (u > options.window + 1e-12 && u <= ring + 1e-12)
+        shoulder[l].push_back(i);
     }
   }
   auto mean_of = [](const std::vector<double>& d, const std::vector<int>& bins) {
@@ -317,7 +321,7 @@ LayerFit fit_layers(const DensityProfile& density, const LayerFitOptions& option
   const std::string criterion = fmt::format(
       "a layer is resolved when its peak contrast (mean n(y) within +-{:g} d of the peak minus the mean over "
       "{:g} < |y - peak| <= {:g} d) exceeds {:g} times its bootstrap error",
-      0.25 * options.window, 0.5 * options.window, options.window, kResolved);
+      0.5 * options.window, options.window, ring, kResolved);
   if (!unresolved.empty()) {
     if (!out.note.empty()) out.note += "; ";
     out.note += fmt::format("not resolved above the noise: {}", fmt::join(unresolved, ", "));

@@ -69,11 +69,27 @@ Vec3 midpoint(const Vec3& a, const Vec3& b) {
   return {0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]), 0.5 * (a[2] + b[2])};
 }
 
-// Time blocks of a velocity statistic: contributions are credited to the block of their start frame.
+// Cells of a velocity statistic: a contribution is credited to the time block of its start frame and to the
+// group of its particle (particle_group of the id: a fixed pseudo-random split of the particles into
+// `groups`). The two-way bootstrap over both (two_way_bootstrap) sees the sampling noise of particles that
+// stay in a bin through every block (a slow flow in which each keeps its own velocity), which time blocks
+// alone cannot.
 struct PairBlocks {
   TimeBlocks blocks;
-  BootstrapOptions options;  // with the block count actually used
-  double length = 0;         // tau
+  BootstrapOptions options;  // with the block count actually used (time blocks)
+  int groups = 1;
+  double length = 0;  // tau
+  int cell(const Dataset& data, std::uint64_t r) const {
+    return blocks.of(data.time[data.row_frame[r]]) * groups + particle_group(data.id[r], groups);
+  }
+  int cells() const { return options.blocks * groups; }
+  std::string describe() const {
+    return fmt::format(
+        "two-way bootstrap over time and particles: {} time blocks of {:.4g} tau x {} groups of particles (by "
+        "id), variance = var(time blocks) + var(groups) - var(cells), at least the larger of the first two "
+        "(McCullagh 2000), {} resamples each, seed {}",
+        options.blocks, length, groups, options.resamples, options.seed);
+  }
 };
 
 PairBlocks pair_blocks(const Dataset& data, const BootstrapOptions& bootstrap) {
@@ -81,9 +97,14 @@ PairBlocks pair_blocks(const Dataset& data, const BootstrapOptions& bootstrap) {
   p.options = bootstrap;
   const int intervals = static_cast<int>(data.frames()) - 1;
   p.options.blocks = std::max(1, std::min(bootstrap.blocks, intervals));
+  p.groups = std::max(1, bootstrap.blocks);
   p.blocks = {data.time.front(), data.time.back(), p.options.blocks};
   p.length = (data.time.back() - data.time.front()) / p.options.blocks;
   return p;
+}
+
+BootstrapResult pair_bootstrap(const BlockSums& sums, const Statistic& statistic, const PairBlocks& pb) {
+  return two_way_bootstrap(sums, pb.options.blocks, pb.groups, statistic, pb.options);
 }
 
 // Successive-frame displacements (row r -> data.next_row[r]) whose midpoint lies in `region`, skipping frozen
@@ -104,12 +125,12 @@ void for_each_pair(const Dataset& data, const Region& region, bool include_froze
 // coordinate; `extra` more zero columns after them. v = (x_{k+1} - x_k) / (t_{k+1} - t_k), d/tau.
 BlockSums bin_velocities(const Dataset& data, const Region& region, bool include_frozen, int coordinate,
                          int component, const Bins& bins, const PairBlocks& pb, std::size_t extra) {
-  BlockSums sums(pb.options.blocks, 3 * static_cast<std::size_t>(bins.n) + extra);
+  BlockSums sums(pb.cells(), 3 * static_cast<std::size_t>(bins.n) + extra);
   for_each_pair(data, region, include_frozen,
                 [&](std::uint64_t r, std::uint64_t s, const Vec3& m, double dt) {
                   const int i = bins.index(m[coordinate]);
                   if (i < 0) return;
-                  const int b = pb.blocks.of(data.time[data.row_frame[r]]);
+                  const int b = pb.cell(data, r);
                   sums.add(b, 3 * i, (data.position[s][component] - data.position[r][component]) / dt);
                   sums.add(b, 3 * i + 1, 1.0);
                   sums.add(b, 3 * i + 2, m[coordinate]);
@@ -233,7 +254,7 @@ VelocityProfile velocity_profile(const Dataset& data, const ProfileOptions& opti
   const Bins bins = make_bins(p.range.lo, p.range.hi, p.bin);
   const std::size_t n = bins.n;
   const PairBlocks pb = pair_blocks(data, bootstrap);
-  p.method = describe_bootstrap(pb.options, pb.length);
+  p.method = pb.describe();
 
   // Sums per block: the bins, then [3n] = sum of v and [3n + 1] = count over the bulk range (Bulk only).
   BlockSums sums = bin_velocities(data, options.region, options.include_frozen, c, v, bins, pb, 2);
@@ -243,7 +264,7 @@ VelocityProfile velocity_profile(const Dataset& data, const ProfileOptions& opti
     bulk.axis[c].hi = std::min(bulk.axis[c].hi, options.bulk.hi);
     for_each_pair(data, bulk, options.include_frozen,
                   [&](std::uint64_t r, std::uint64_t s, const Vec3&, double dt) {
-                    const int b = pb.blocks.of(data.time[data.row_frame[r]]);
+                    const int b = pb.cell(data, r);
                     sums.add(b, 3 * n, (data.position[s][v] - data.position[r][v]) / dt);
                     sums.add(b, 3 * n + 1, 1.0);
                   });
@@ -275,7 +296,7 @@ VelocityProfile velocity_profile(const Dataset& data, const ProfileOptions& opti
     out[n] = scale;
     return out;
   };
-  const BootstrapResult res = block_bootstrap(sums, statistic, pb.options);
+  const BootstrapResult res = pair_bootstrap(sums, statistic, pb);
   p.blocks = res.blocks;
 
   const std::string unit_axis = axis_name(c);
@@ -622,7 +643,7 @@ ShearRates shear_rates(const Dataset& data, const std::vector<Layer>& layers, co
   const Bins bins = make_bins(range.lo, range.hi, out.bin);
   const std::size_t n = bins.n, L = layers.size();
   const PairBlocks pb = pair_blocks(data, bootstrap);
-  out.bootstrap_method = describe_bootstrap(pb.options, pb.length);
+  out.bootstrap_method = pb.describe();
   // Coordinate 1 (y), component 0 (v_x).
   const BlockSums sums = bin_velocities(data, options.region, options.include_frozen, 1, 0, bins, pb, 0);
   const std::vector<double> total = sums.total();
@@ -692,7 +713,7 @@ ShearRates shear_rates(const Dataset& data, const std::vector<Layer>& layers, co
     }
     return res;
   };
-  const BootstrapResult r = block_bootstrap(sums, statistic, pb.options);
+  const BootstrapResult r = pair_bootstrap(sums, statistic, pb);
 
   for (std::size_t b = 0; b < n; ++b) {
     if (!(total[3 * b + 1] > 0)) continue;
@@ -772,11 +793,13 @@ std::vector<schema::StatsTable> to_tables(const ShearRates& rates, const std::st
 namespace {
 
 // x_top of one frame from the heights of its particles (see top_surface); NaN when the packing is too thin.
-// The count histogram is sparse (its occupied bins only, in increasing x), so its size is bounded by the
-// particles, not by their extent: a particle escaped to x = 1e9 d adds one bin, not 2e9 (it lies above an
-// empty bin, so it is not counted either).
+// Only the packing is binned: the particles within its extent (packed_extent: from the median height to
+// the first gap of more than 2 d without a particle, both ways); one escaped to x = 1e9 d is left out (it
+// used to size the histogram: 2e9 bins). The count histogram is sparse (its occupied bins only).
 double surface_height(std::vector<double>& x, const SurfaceOptions& o) {
-  x.erase(std::remove_if(x.begin(), x.end(), [](double v) { return !std::isfinite(v); }), x.end());
+  const auto [lo, hi] = packed_extent(x);
+  x.erase(std::remove_if(x.begin(), x.end(), [lo = lo, hi = hi](double v) { return !(v >= lo && v <= hi); }),
+          x.end());
   if (x.size() < 10) return kNaN;
   std::sort(x.begin(), x.end());
   const double x0 = std::floor(x.front() / o.bin) * o.bin;

@@ -65,13 +65,19 @@ double shear_vx(double y) {
   return -kV0 * (1 - std::exp(-y / kL));
 }
 
-Dataset shear_dataset(std::uint64_t seed) {
+// With random_points each particle sits at a lattice point drawn at random (kPerPoint per point on
+// average), as the particles of a packing sample y: the same particles in every frame, so the mix of lattice
+// points in a bin is sampling noise that every time block shares (a time-block bootstrap alone misses it);
+// without, exactly kPerPoint per point (a fixed design: the exact counts).
+Dataset shear_dataset(std::uint64_t seed, bool random_points = true) {
   std::mt19937_64 rng(seed);
   std::normal_distribution<double> noise(0.0, kSigma);
   std::uniform_real_distribution<double> uz(0.0, 20.0), ux(80.0, 100.0);
+  std::uniform_int_distribution<int> point(0, kLattice - 1);
   const int N = kLattice * kPerPoint;
   std::vector<Vec3> p(N);
-  for (int i = 0; i < N; ++i) p[i] = {ux(rng), lattice_y(i / kPerPoint), uz(rng)};
+  for (int i = 0; i < N; ++i)
+    p[i] = {ux(rng), lattice_y(random_points ? point(rng) : i / kPerPoint), uz(rng)};
   Builder b;
   for (int k = 0; k < kFrames; ++k) {
     b.frame(k * kDt);
@@ -167,7 +173,7 @@ TEST(VelocityProfile, PrescribedShearProfileRecoveredWithHonestErrors) {
 }
 
 TEST(VelocityProfile, CountsAndTableColumns) {
-  const Dataset data = shear_dataset(11);
+  const Dataset data = shear_dataset(11, false);
   const VelocityProfile p = velocity_profile(data, shear_profile_options());
   ASSERT_TRUE(p.available);
   // Bin [0, 0.25) holds the lattice points 0.03, 0.13, 0.23: 3 * 10 particles * 100 intervals.
@@ -187,7 +193,7 @@ TEST(VelocityProfile, CountsAndTableColumns) {
   EXPECT_DOUBLE_EQ(all.range.hi, 12);
   EXPECT_EQ(all.value.size(), 48u);
   EXPECT_EQ(t.text.at("normalisation"), "none");
-  EXPECT_NE(t.text.at("method").find("block bootstrap over time: 20 blocks"), std::string::npos);
+  EXPECT_NE(t.text.at("method").find("two-way bootstrap over time and particles: 20 time blocks"), std::string::npos);
   EXPECT_DOUBLE_EQ(t.numbers.at("bin"), 0.25);
 }
 
@@ -603,6 +609,141 @@ TEST(Layers, GuessesBaselineAndTable) {
 }
 
 // ---------------------------------------------------------------------------------------------------------
+// Error coverage where the same particles sit in every frame (issue 16): a packing drawn once (the wall,
+// four Gaussian layers, a uniform background, as layered_dataset) whose particles only slide along x between
+// frames (periodic in 80 < x < 100), so every time block holds the same y's. A time-block bootstrap gives
+// errors of exactly 0 here; the true scatter of a layer's position over seeds is ~0.005 d.
+
+namespace {
+
+Dataset static_layered_dataset(std::uint64_t seed, int frames) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> ux(80, 100), uz(0, 20), uy(0, 6);
+  const int per_layer[4] = {400, 300, 250, 200};
+  std::vector<Vec3> p;
+  std::vector<bool> frozen;
+  std::normal_distribution<double> wall(0.5, 0.05);
+  for (int i = 0; i < 300; ++i) {
+    p.push_back({ux(rng), wall(rng), uz(rng)});
+    frozen.push_back(true);
+  }
+  for (int l = 0; l < 4; ++l) {
+    std::normal_distribution<double> g(kLayerY[l], 0.1);
+    for (int i = 0; i < per_layer[l]; ++i) {
+      p.push_back({ux(rng), g(rng), uz(rng)});
+      frozen.push_back(false);
+    }
+  }
+  for (int i = 0; i < 400; ++i) {
+    p.push_back({ux(rng), uy(rng), uz(rng)});
+    frozen.push_back(false);
+  }
+  Builder b;
+  for (int k = 0; k < frames; ++k) {
+    b.frame(2.0 * k);
+    for (std::size_t i = 0; i < p.size(); ++i) {
+      Vec3 q = p[i];
+      if (!frozen[i]) q[0] = 80 + std::fmod(q[0] - 80 + 0.3 * k, 20.0);  // slides down, y and z fixed
+      b.row(static_cast<std::int64_t>(i), q, 1.0, frozen[i]);
+    }
+  }
+  return b.done();
+}
+
+// The expected n(y) of that packing in the bin (lo, hi): the layers' and the background's centres per unit
+// volume (the wall lies below 0.9 d), 1/d^3.
+double static_layered_truth(double lo, double hi) {
+  const double per_layer[4] = {400, 300, 250, 200}, area = 20.0 * 20.0;
+  auto Phi = [](double u) { return 0.5 * std::erfc(-u / std::sqrt(2.0)); };
+  double n = 400.0 / 6.0 * (hi - lo);
+  for (int l = 0; l < 4; ++l) n += per_layer[l] * (Phi((hi - kLayerY[l]) / 0.1) - Phi((lo - kLayerY[l]) / 0.1));
+  return n / (area * (hi - lo));
+}
+
+}  // namespace
+
+TEST(ErrorCoverage, LayerPositionsOfAStaticPackingOverSeeds) {
+  // 200 packings: the truth within 1 sigma about 68 % of the time, within 2 sigma about 95 % (800 layers).
+  BootstrapOptions bo;
+  bo.resamples = 100;
+  int in1 = 0, in2 = 0, total = 0, zero = 0;
+  double scatter = 0, mean_err = 0;
+  int bins_in1 = 0, bins_in2 = 0, bins = 0;
+  for (std::uint64_t seed = 1; seed <= 200; ++seed) {
+    bo.seed = 1000 + seed;
+    const Dataset data = static_layered_dataset(seed, 4);
+    const DensityProfile d = number_density(data, layered_options(), bo);
+    ASSERT_FALSE(d.spatial_blocks);
+    const LayerFit f = fit_layers(d);
+    ASSERT_TRUE(f.available) << f.unavailable_reason;
+    for (const FittedLayer& fl : f.layers) {
+      int l = 0;  // the true layer nearest the fitted one (a layer left unresolved is left out)
+      for (int m = 1; m < 4; ++m)
+        if (std::abs(fl.centre.value - kLayerY[m]) < std::abs(fl.centre.value - kLayerY[l])) l = m;
+      const Estimate& c = fl.centre;
+      if (!(c.error > 0)) ++zero;
+      const double z = std::abs(c.value - kLayerY[l]) / c.error;
+      in1 += z < 1;
+      in2 += z < 2;
+      ++total;
+      scatter += std::pow(c.value - kLayerY[l], 2);
+      mean_err += c.error;
+    }
+    // n(y) itself, in the bins holding > 15 centres per frame (the same centres in every frame).
+    for (std::size_t i = 0; i < d.value.size(); ++i) {
+      const double lo = d.range.lo + i * d.bin, truth = static_layered_truth(lo, lo + d.bin);
+      if (d.centre[i] < 0.9 || truth * d.volume < 15) continue;
+      const double z = std::abs(d.value[i] - truth) / d.error[i];
+      bins_in1 += z < 1;
+      bins_in2 += z < 2;
+      ++bins;
+    }
+  }
+  std::printf(
+      "static layers: rms error of y_i %.4f d, mean sigma %.4f d; truth within 1 sigma %.3f, 2 sigma %.3f "
+      "(%d layers, %d with sigma 0); n(y) bins within 1 sigma %.3f, 2 sigma %.3f (%d)\n",
+      std::sqrt(scatter / total), mean_err / total, double(in1) / total, double(in2) / total, total, zero,
+      double(bins_in1) / bins, double(bins_in2) / bins, bins);
+  EXPECT_EQ(zero, 0);
+  EXPECT_GE(total, 796);  // at most 0.5 % of these (5 sigma) layers left unresolved
+  EXPECT_GT(double(in1) / total, 0.58);
+  EXPECT_LT(double(in1) / total, 0.78);
+  EXPECT_GT(double(in2) / total, 0.90);
+  EXPECT_LT(double(in2) / total, 0.99);
+  EXPECT_GT(double(bins_in1) / bins, 0.58);
+  EXPECT_LT(double(bins_in1) / bins, 0.78);
+  EXPECT_GT(double(bins_in2) / bins, 0.90);
+  EXPECT_LT(double(bins_in2) / bins, 0.99);
+}
+
+TEST(Layers, FlatDensityResolvesNoLayerAndALayeredOneDoes) {
+  // A uniform static packing (the same centres in every frame, the case whose errors were 0): no layer
+  // resolved, said so; the layered one of the same size: four.
+  std::mt19937_64 rng(77);
+  std::uniform_real_distribution<double> ux(80, 100), uz(0, 20), uy(0, 6);
+  std::vector<Vec3> p(1550);
+  for (auto& q : p) q = {ux(rng), uy(rng), uz(rng)};
+  Builder b;
+  for (int k = 0; k < 5; ++k) {
+    b.frame(k);
+    for (std::size_t i = 0; i < p.size(); ++i) b.row(static_cast<std::int64_t>(i), p[i]);
+  }
+  const Dataset flat = b.done();
+  const LayerFit none = fit_layers(number_density(flat, layered_options()));
+  EXPECT_FALSE(none.available);
+  EXPECT_TRUE(none.layers.empty());
+  EXPECT_EQ(none.unavailable_reason.rfind("no layer resolved: ", 0), 0u) << none.unavailable_reason;
+  const schema::StatsTable t = to_table(none, "inputs/sim/layer_fit");
+  EXPECT_FALSE(t.available);
+  EXPECT_EQ(t.unavailable_reason, none.unavailable_reason);
+  const LayerFit four = fit_layers(number_density(static_layered_dataset(5, 5), layered_options()));
+  ASSERT_TRUE(four.available) << four.unavailable_reason;
+  ASSERT_EQ(four.layers.size(), 4u);
+  for (const FittedLayer& l : four.layers) EXPECT_GT(l.contrast.value, 3 * l.contrast.error);
+  EXPECT_NE(to_table(four, "x").text.at("criterion").find("3 times its bootstrap error"), std::string::npos);
+}
+
+// ---------------------------------------------------------------------------------------------------------
 // Frozen particles and laser sheets
 
 TEST(VelocityProfile, FrozenParticlesExcludedByDefault) {
@@ -800,4 +941,73 @@ TEST(TopSurface, DescendingTopRecoveredWithinErrors) {
   EXPECT_DOUBLE_EQ(t.numbers.at("fit_t1"), 198);
   // The paper's window 300 < t < 2000 tau holds none of these frames.
   EXPECT_FALSE(top_surface(data, SurfaceOptions{}).available);
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// Escaped particles (issue 16): one particle at 1e8 d and one at 1e9 d used to size the bins by the data's
+// extent (the top surface's 0.5 d histogram up to 1e9 d: 16 GB, bad_alloc; an unbounded v_x(y) range:
+// 4e8 bins). Bins follow the configured ranges, or the packing's own extent; the escaped particles are not
+// binned, and every statistic of the others is the same.
+
+namespace {
+
+// `data` with two more particles, ids 9000001 and 9000002, at `far` and 10 `far` d along `axis` in every
+// frame (their other coordinates those of row 0 of the frame).
+Dataset with_escaped(const Dataset& data, int axis, double far) {
+  Builder b(data.label);
+  b.d.metadata = data.metadata;
+  for (std::size_t k = 0; k < data.frames(); ++k) {
+    b.frame(data.time[k]);
+    for (std::uint64_t r = data.frame_offset[k]; r < data.frame_offset[k + 1]; ++r)
+      b.row(data.id[r], data.position[r], data.diameter[r], data.frozen[r] != 0);
+    for (int j = 0; j < 2; ++j) {
+      Vec3 p = data.position[data.frame_offset[k]];
+      p[axis] = far * (j == 0 ? 1 : 10);
+      b.row(9000001 + j, p);
+    }
+  }
+  return b.done();
+}
+
+}  // namespace
+
+TEST(EscapedParticles, BinsFollowTheRegionsNotTheDataExtent) {
+  // The top surface: particles at x = 1e8 and 1e9 d (above an empty bin: not part of the packing).
+  const Dataset box = draining_box(2);
+  const Dataset far_box = with_escaped(box, 0, 1e8);
+  SurfaceOptions so;
+  so.fit = {-1, 1000};
+  const TopSurface a = top_surface(box, so), b = top_surface(far_box, so);
+  ASSERT_TRUE(b.available) << b.unavailable_reason;
+  ASSERT_EQ(a.height.size(), b.height.size());
+  for (std::size_t k = 0; k < a.height.size(); ++k) EXPECT_DOUBLE_EQ(a.height[k], b.height[k]) << k;
+  EXPECT_DOUBLE_EQ(a.slope.value, b.slope.value);
+  EXPECT_DOUBLE_EQ(a.intercept.value, b.intercept.value);
+
+  // v_x(y) and n(y) with an unbounded y range: the bins end at the packing's edge (0 < y < 12), and the
+  // particles at y = 1e8, 1e9 d are left out.
+  const Dataset shear = shear_dataset(5);
+  const Dataset far_shear = with_escaped(shear, 1, 1e8);
+  const VelocityProfile p = velocity_profile(shear, ProfileOptions{});
+  const VelocityProfile q = velocity_profile(far_shear, ProfileOptions{});
+  ASSERT_TRUE(q.available) << q.unavailable_reason;
+  EXPECT_DOUBLE_EQ(q.range.lo, 0);
+  EXPECT_DOUBLE_EQ(q.range.hi, 12);
+  ASSERT_EQ(p.value.size(), q.value.size());
+  for (std::size_t i = 0; i < p.value.size(); ++i) {
+    EXPECT_DOUBLE_EQ(p.value[i], q.value[i]) << i;
+    EXPECT_EQ(p.count[i], q.count[i]) << i;
+  }
+  DensityOptions o;
+  o.region.axis[0] = {80, 100};
+  o.region.axis[2] = {0, 20};
+  const DensityProfile n = number_density(far_shear, o);
+  ASSERT_TRUE(n.available);
+  EXPECT_LT(n.range.hi, 12.1);
+  EXPECT_LT(n.value.size(), 700u);  // 0.02 d bins over the packing's ~12 d
+  ShearOptions sho;
+  const ShearRates r = shear_rates(far_shear, paper_flowing_layers(), sho);
+  ASSERT_TRUE(r.available);
+  EXPECT_LT(r.y.size(), 700u);
+  EXPECT_LT(r.y.back(), 12.0);
 }

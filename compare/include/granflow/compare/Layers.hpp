@@ -37,8 +37,9 @@ struct FittedLayer {
   Estimate amplitude;  // A, 1/d^3
   Estimate baseline;   // c, 1/d^3 (0 +- 0 without a baseline)
   Interval window;     // y range of the fitted bins, d
-  // Peak contrast: mean n(y) within window/4 of the peak minus the mean over the window's outer half, 1/d^3
-  // (the layer is kept only when it exceeds 3 times its error: LayerFit::criterion).
+  // Peak contrast: mean n(y) within window/2 of the peak minus the mean over window < |y - peak| <=
+  // min(2 window, 0.8 min_separation), 1/d^3 (the layer is kept only when it exceeds 3 times its error:
+  // LayerFit::criterion).
   Estimate contrast;
 };
 
