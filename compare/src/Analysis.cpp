@@ -391,16 +391,32 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
       BackgroundOptions bo;
       bo.region = config.region;
       bo.bootstrap = config.bootstrap;
-      BackgroundSeries series = background_velocity(data, layer, bo);
-      if (series.available && data.frames() < 2) {
-        series = BackgroundSeries{};
-        series.available = false;
-        series.unavailable_reason = fmt::format(
-            "{} has {} frame in the window: a velocity needs two successive frames", label, data.frames());
-      }
+      // Unavailable with a reason (one frame: no velocity; background_velocity says so).
+      const BackgroundSeries series = background_velocity(data, layer, bo);
       if (config.background || config.spectra || config.fluctuations)
         result.tables.push_back(to_table(series, lb + "/background"));
-      if (!series.available) continue;  // e.g. a laser sheet in another layer: nothing else here
+      // Tables asked for that the input cannot give: present, unavailable, with the reason.
+      auto unavailable = [&](const std::string& name, const std::string& why) {
+        schema::StatsTable t;
+        t.path = lb + name;
+        t.available = false;
+        t.unavailable_reason = why;
+        result.tables.push_back(std::move(t));
+      };
+      auto unavailable_fluctuations = [&](const std::string& why) {
+        for (double drop : config.pdf_drops) unavailable(fmt::format("/pdf_drop{:g}", drop), why);
+        unavailable("/msd", why);
+        unavailable("/autocorrelation", why);
+      };
+      if (!series.available) {
+        // A file with fewer than two frames: every time statistic is unavailable, said so table by table
+        // (a laser sheet in another layer has nothing here at all).
+        if (data.frames() < 2) {
+          if (config.spectra) unavailable("/spectrum", series.unavailable_reason);
+          if (config.fluctuations) unavailable_fluctuations(series.unavailable_reason);
+        }
+        continue;
+      }
       if (data.measured[0]) rows[i].vx = series.mean[0];
 
       if (config.spectra) {
@@ -421,16 +437,9 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
         }
       }
 
-      if (config.fluctuations && data.frames() < 3) {
-        for (const char* name : {"/msd", "/autocorrelation"}) {
-          schema::StatsTable t;
-          t.path = lb + name;
-          t.available = false;
-          t.unavailable_reason = fmt::format(
-              "{} has {} frames in the window: trajectory statistics need at least 3", label, data.frames());
-          result.tables.push_back(std::move(t));
-        }
-      }
+      if (config.fluctuations && data.frames() < 3)
+        unavailable_fluctuations(fmt::format(
+            "{} has {} frames in the window: trajectory statistics need at least 3", label, data.frames()));
       if (config.fluctuations && data.frames() >= 3) {
         MeanFlowOptions mo;
         mo.kind = config.mean_flow;

@@ -114,6 +114,13 @@ BackgroundSeries make_series(const Dataset& data, const Layer& layer, const Regi
     s.unavailable_reason = sel.reason;
     return s;
   }
+  if (data.frames() < 2) {  // no frame interval: no velocity (a strip would be 0 rows of NaN means)
+    s.available = false;
+    s.unavailable_reason =
+        fmt::format("{} has {} frame in the window: a velocity needs two successive frames", data.label,
+                    data.frames());
+    return s;
+  }
   const std::size_t K = sums.n.size();
   s.time.resize(K);
   s.dt.resize(K);

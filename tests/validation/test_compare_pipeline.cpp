@@ -165,3 +165,58 @@ fluctuations: {mean_flow: homogeneous, pdf_drops: [1], msd_max_drop: 2, diffusio
   EXPECT_TRUE(table("inputs/sheet/layer2/background").available);
   EXPECT_NE(table("inputs/sheet/layers").text.at("positions").find("model"), std::string::npos);
 }
+
+TEST(ComparePipeline, OneFrameFileMakesEveryTimeStatisticUnavailableWithItsReason) {
+  // A single snapshot (issue 16: its strips were written available, with 0 rows and NaN means): n(y) and
+  // the layers come from it, every statistic that needs two frames or more is a table with available = 0
+  // and the reason.
+  granflow::test::ScratchDir dir;
+  const Synthetic s = make(5, 1, 700);
+  gs::Metadata sim = granflow::test::simulation_metadata();
+  sim.fields = {};
+  sim.fields.flags = true;
+  gs::write_trajectories(dir.file("one.h5"), sim, s.sim);
+  gc::CompareConfig c = gc::parse_compare_config(R"(
+window: [0, 50]
+bootstrap: {blocks: 10, resamples: 50}
+region: {x: [10, 50], z: [2, 18]}
+continuing_region: {x: [5, 55], z: [-5, 25]}
+profile_region: {x: [10, 50]}
+density: {range: [0, 5], bin: 0.08}
+background: {strip_range: [0, 60], strip_width: 10, strip_z: [2, 18], strip_layer: 3}
+fluctuations: {pdf_drops: [1, 8]}
+)",
+                                                 "one.yaml");
+  const gc::CompareResult r = gc::run_compare({{dir.file("one.h5"), "snap"}}, c);
+  auto find = [&](const std::string& path) -> const gs::StatsTable* {
+    for (const auto& t : r.tables)
+      if (t.path == path) return &t;
+    return nullptr;
+  };
+  const std::string two = "snap has 1 frame in the window: a velocity needs two successive frames";
+  for (int j = 1; j <= 6; ++j) {
+    const gs::StatsTable* t = find("inputs/snap/strips/strip" + std::to_string(j));
+    ASSERT_NE(t, nullptr) << "strip " << j;
+    EXPECT_FALSE(t->available) << "strip " << j;
+    EXPECT_EQ(t->unavailable_reason, two);
+    EXPECT_TRUE(t->columns.empty());
+  }
+  for (int i = 1; i <= 4; ++i) {
+    const std::string lb = "inputs/snap/layer" + std::to_string(i);
+    for (const char* name : {"/background", "/spectrum", "/pdf_drop1", "/pdf_drop8", "/msd", "/autocorrelation",
+                             "/velocity_z", "/velocity_x"}) {
+      const gs::StatsTable* t = find(lb + name);
+      ASSERT_NE(t, nullptr) << lb << name;
+      EXPECT_FALSE(t->available) << lb << name;
+      EXPECT_NE(t->unavailable_reason.find("1 frame"), std::string::npos) << lb << name << ": "
+                                                                         << t->unavailable_reason;
+    }
+  }
+  const gs::StatsTable* v = find("inputs/snap/velocity_profile");
+  ASSERT_NE(v, nullptr);
+  EXPECT_FALSE(v->available);
+  // The snapshot's own n(y) still gives its layers (spatial-strip errors).
+  const gs::StatsTable* fit = find("inputs/snap/layer_fit");
+  ASSERT_NE(fit, nullptr);
+  EXPECT_TRUE(fit->available) << fit->unavailable_reason;
+}
