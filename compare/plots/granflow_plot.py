@@ -30,6 +30,7 @@ try:
     import matplotlib.patches
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
+    from matplotlib.ticker import ScalarFormatter
 except ImportError as e:  # pragma: no cover - a broken installation
     sys.stderr.write(f"granflow_plot: error: {e} (needs python3-h5py, python3-numpy, python3-matplotlib)\n")
     sys.exit(1)
@@ -57,6 +58,13 @@ EXP_COLOURS = ["black", "#555555", "#888888", "#aaaaaa"]
 EXP_MARKERS = ["o", "s", "^", "D"]
 COMPONENTS = ("x", "y", "z")
 COMPONENT_COLOURS = {"x": "black", "y": "red", "z": "blue"}
+# Opacity of a simulation's shaded one-sigma band (0.22 was lost against the line at the sizes of n(y)).
+BAND_ALPHA = 0.35
+# n(y) below this (d) is the frozen wall's peak (the paper's at 0.5 d).
+WALL_PEAK_BELOW = 0.9
+# Linear axes write numbers below 10^-3 or from 10^4 with a common x10^n multiplier (0.0004 -> 4 x10^-4):
+# ScalarFormatter's power limits.
+POWER_LIMITS = (-3, 4)
 
 
 class StatsError(Exception):
@@ -341,7 +349,7 @@ def draw(ax, inp, x, y, err=None, colour="black", marker="o", log_y=False, label
             lo, hi = y - e, y + e
             if log_y:
                 lo = np.where(lo > 0, lo, np.nan)
-            ax.fill_between(x, lo, hi, color=colour, alpha=0.22, lw=0, zorder=1)
+            ax.fill_between(x, lo, hi, color=colour, alpha=BAND_ALPHA, lw=0, zorder=1)
     return True
 
 
@@ -380,6 +388,11 @@ def style_axes(ax, log_x=False, log_y=False):
         ax.set_xscale("log")
     if log_y:
         ax.set_yscale("log")
+    for axis, log in ((ax.xaxis, log_x), (ax.yaxis, log_y)):
+        if not log:  # small or large numbers with a x10^n offset, not 0.00040
+            f = ScalarFormatter(useMathText=True)
+            f.set_powerlimits(POWER_LIMITS)
+            axis.set_major_formatter(f)
     ax.grid(True, which="major", color="0.85", lw=0.6)
     if log_x or log_y:
         ax.grid(True, which="minor", color="0.93", lw=0.4)
@@ -387,10 +400,27 @@ def style_axes(ax, log_x=False, log_y=False):
     ax.tick_params(direction="in", which="both", top=True, right=True)
 
 
+LEGEND_ROW_INCH = 0.2  # height of one legend row at fontsize "small" (10 pt fonts)
+
+
 def outside_legend(fig, handles):
-    """The legend to the right of the panels (layers, then which input is which)."""
-    fig.tight_layout()
-    fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.0, 0.98), fontsize="small", frameon=False)
+    """The legend below the panels, inside the figure, in as many columns as the width holds (layers, then
+    which input is which); the figure grows by the legend's rows, so the panels keep their size and the full
+    width (a legend to the right took up to a third of it)."""
+    n = len(handles)
+    if n == 0:
+        fig.tight_layout()
+        return
+    w, h = fig.get_size_inches()
+    longest = max(len(getattr(hd, "get_label", lambda: "")() or "") for hd in handles)
+    per = 0.45 + 0.065 * longest  # inch per entry: the symbol and the text at fontsize "small"
+    ncol = max(1, min(n, int(w // per)))
+    rows = math.ceil(n / ncol)
+    band = LEGEND_ROW_INCH * rows + 0.12
+    fig.set_size_inches(w, h + band)
+    fig.tight_layout(rect=(0, band / (h + band), 1, 1))
+    fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.0), ncol=ncol, fontsize="small",
+               frameon=False, columnspacing=1.2, handlelength=1.8, borderaxespad=0.2)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -457,19 +487,63 @@ def fig_density(inputs):
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
     for inp, t in data:
         draw(ax, inp, t.col("y"), t.col("n"), t.err("n"), colour=input_colour(inp),
-             marker=EXP_MARKERS[inp.k % len(EXP_MARKERS)], lw=1.1)
+             marker=EXP_MARKERS[inp.k % len(EXP_MARKERS)], lw=0.8)
     for y in PAPER_LAYERS_FLOWING:
         ax.axvline(y, color="0.6", ls="--", lw=0.7, zorder=0)
+    # The layers fitted to each input's n(y) (layers table, column y), in the input's colour, numbered.
+    hs = input_handles([i for i, _ in data], coloured=True)
+    hs.append(Line2D([], [], color="0.6", ls="--", lw=0.7, label="paper's flowing layers y_1..y_4"))
+    fitted_any = False
+    for inp, _ in data:
+        fitted = fitted_layers(inp)
+        if not fitted:
+            continue
+        c = input_colour(inp)
+        for n, y, e in fitted:
+            ax.axvline(y, color=c, ls=":", lw=1.1, zorder=1, gid=f"fitted-layer-{inp.label}-{n}")
+            if e is not None and math.isfinite(e) and e > 0:
+                ax.axvspan(y - e, y + e, color=c, alpha=0.25, lw=0, zorder=0)
+            ax.annotate(f"$y_{n}$", xy=(y, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -10),
+                        textcoords="offset points", fontsize="small", color=c)
+        hs.append(Line2D([], [], color=c, ls=":", lw=1.1, label=f"{inp.label}: fitted layers y_i (± 1σ)"))
+        fitted_any = True
+    # The frozen wall's peak (y < 0.9 d) is ~10 times the layers': the axis is scaled to the layers, where
+    # the ±1σ band shows, and the wall peak is marked off scale with its value.
+    wall_note = ""
+    ys = np.concatenate([finite_or_nan(t.col("y")) for _, t in data])
+    ns = np.concatenate([finite_or_nan(t.col("n")) for _, t in data])
+    es = np.concatenate([finite_or_nan(t.err("n")) if t.err("n") is not None else 0 * finite_or_nan(t.col("n"))
+                         for _, t in data])
+    beyond = (ys >= WALL_PEAK_BELOW) & np.isfinite(ns)
+    if np.any(beyond) and np.nanmax(ns) > 1.6 * np.nanmax(ns[beyond]):
+        top = float(np.nanmax(ns[beyond] + np.where(np.isfinite(es[beyond]), es[beyond], 0)))
+        ax.set_ylim(0, 1.25 * top)
+        k = int(np.nanargmax(np.where(np.isfinite(ns), ns, -np.inf)))
+        ax.annotate(f"wall peak n = {ns[k]:.3g} (off scale)", xy=(ys[k], 1.0), xycoords=("data", "axes fraction"),
+                    xytext=(4, -24), textcoords="offset points", fontsize="small", color="0.3")
+        wall_note = f"; the frozen wall's peak at y = {ys[k]:.2g} d (n = {ns[k]:.3g}) is off scale"
     style_axes(ax)
     ax.set_xlabel("y (d)")
     ax.set_ylabel(axis_label("$n$", data[0][1].unit("n")))
     ax.set_title("Number density across the cell (Fig. 4)", fontsize="medium")
-    hs = input_handles([i for i, _ in data], coloured=True)
-    hs.append(Line2D([], [], color="0.6", ls="--", lw=0.7, label="paper's flowing layers y_1..y_4"))
     outside_legend(fig, hs)
     w = data[0][1].text.get("weighting", "number")
-    return fig, f"Number density of particle centres n(y) ({w} weighting); dashed: the paper's layer positions.", \
+    return fig, f"Number density of particle centres n(y) ({w} weighting), shaded: ±1σ; dashed: the paper's " \
+                f"layer positions{'; dotted: the layers fitted to each input' if fitted_any else ''}{wall_note}.", \
         [i.label for i, _ in data]
+
+
+def fitted_layers(inp):
+    """[(layer, y, y_err)] fitted to this input's n(y): the layers table's y column (stats.md), only when
+    present (an input whose fit resolved no layer has none)."""
+    t = inp.table("layers")
+    if t is None or not t.has("y"):
+        return []
+    y = t.col("y")
+    e = t.err("y")
+    rows = t.col("layer").astype(int) if t.has("layer") else np.arange(1, y.size + 1)
+    return [(int(n), float(v), float(e[k]) if e is not None else None)
+            for k, (n, v) in enumerate(zip(rows, y)) if math.isfinite(float(v))]
 
 
 def fig_background(inputs):
@@ -528,6 +602,7 @@ def fig_spectrum(inputs):
     need(data, "layer<i>/spectrum")
     # One y scale for all inputs, so that their wave bands compare at a glance (the paper's Fig. 9 a-c).
     fig, axes = plt.subplots(len(data), 1, figsize=(7.2, 2.8 * len(data) + 0.6), squeeze=False, sharey=True)
+    bands = []
     for r, (inp, (n, t)) in enumerate(data):
         ax = axes[r][0]
         f = t.col("frequency")
@@ -540,7 +615,9 @@ def fig_spectrum(inputs):
                 e = t.err(name)
                 draw(ax, inp, f[keep], t.col(name)[keep], e[keep] if e is not None else None,
                      colour=COMPONENT_COLOURS[c], marker="o", lw=0.9, label=f"|V_k| of v_{c}")
-        ax.axvspan(BAND_LO, BAND_HI, color="orange", alpha=0.12, lw=0, zorder=0)
+        lo, hi = wave_band(t)
+        bands.append((lo, hi))
+        ax.axvspan(lo, hi, color="orange", alpha=0.12, lw=0, zorder=0, gid="wave-band")
         style_axes(ax)
         ax.set_xlim(0, upto)
         ax.set_ylabel(axis_label("$|V_k|$", t.unit("vx") or t.unit("vz")))
@@ -548,10 +625,27 @@ def fig_spectrum(inputs):
         ax.set_title(f"{inp.label}: layer {n}, {which} spectrum (Fig. 9)", fontsize="medium")
     axes[-1][0].set_xlabel("frequency k/(N Δt) (1/τ)")
     hs = [Line2D([], [], color=COMPONENT_COLOURS[c], lw=1.2, label=f"$|V_k|$ of $v_{c}$") for c in COMPONENTS]
-    hs.append(matplotlib.patches.Patch(color="orange", alpha=0.25, label="wave band (periods 2–10 τ)"))
+    shown = sorted(set(bands))
+    words = "; ".join(band_words(lo, hi) for lo, hi in shown)
+    hs.append(matplotlib.patches.Patch(color="orange", alpha=0.25, label=f"wave band {words}"))
     outside_legend(fig, hs + input_handles([i for i, _ in data]))
     return fig, "Magnitudes of the discrete Fourier modes of the background velocity, layer 3 as in the paper " \
-                "(or the highest layer available); shaded: the paper's wave band.", [i.label for i, _ in data]
+                f"(or the highest layer available); shaded: the configured wave band, {words}.", \
+        [i.label for i, _ in data]
+
+
+def wave_band(t):
+    """The wave band (1/tau) the spectrum's table was analysed with (numbers band_lo, band_hi: compare's
+    background.wave_band), else the paper's 0.1-0.5 /tau."""
+    lo, hi = t.number("band_lo"), t.number("band_hi")
+    if math.isfinite(lo) and math.isfinite(hi) and hi > lo:
+        return lo, hi
+    return BAND_LO, BAND_HI
+
+
+def band_words(lo, hi):
+    periods = f"periods {1 / hi:.3g}–{1 / lo:.3g} τ" if lo > 0 else f"periods > {1 / hi:.3g} τ"
+    return f"{lo:g}–{hi:g} /τ ({periods})"
 
 
 def fig_strips(inputs):
@@ -884,7 +978,10 @@ def position_cell(inp, layer):
     hit = np.nonzero(rows == layer)[0]
     if not hit.size or not math.isfinite(float(t.col("centre")[hit[0]])):
         return None
-    return Cell(note=f"({float(t.col('centre')[hit[0]]):.2f} d used, not fitted here)")
+    fit = inp.tables.get("layer_fit")
+    why = "no layer resolved" if fit is not None and not fit.available and \
+        (fit.reason or "").startswith("no layer resolved") else "not fitted here"
+    return Cell(note=f"({float(t.col('centre')[hit[0]]):.2f} d used, {why})")
 
 
 def ratio_cell(inp, layer):
@@ -1068,8 +1165,10 @@ def write_report(path, meta, inputs, figures, skipped, failed, tables, formats, 
         L.append(f"| {md_escape(inp.label)} | {md_escape(inp.source)} | {md_escape(inp.axes or '?')} | "
                  f"`{md_escape(inp.path)}` | {drawn} |")
     L.append("")
-    L.append("Uncertainties are one standard deviation from a block bootstrap over time (data-schemas/stats.md) "
-             "unless the table's method says otherwise; ratios propagate them to first order as if independent.\n")
+    L.append("Uncertainties are one standard deviation from a block bootstrap over time, or over time blocks and "
+             "spatial strips or particle groups together (n(y), the layer fits, v_x(y), the shear rates: each "
+             "table's `method` names it; data-schemas/stats.md); ratios propagate them to first order as if "
+             "independent.\n")
 
     L.append("## Headline numbers\n")
     head = "| quantity | " + " | ".join(md_escape(i.label) for i in inputs) + " | paper |"
@@ -1122,6 +1221,20 @@ def write_report(path, meta, inputs, figures, skipped, failed, tables, formats, 
     os.replace(tmp, path)
 
 
+def make_inputs(meta, tables):
+    """The inputs of a loaded stats.h5 (load()), in file order, each numbered among those of its kind."""
+    inputs = []
+    counts = {"experiment": 0, "simulation": 0}
+    for k, label in enumerate(meta["labels"]):
+        prefix = f"inputs/{label}/"
+        own = {p[len(prefix):]: t for p, t in tables.items() if p.startswith(prefix)}
+        inp = Input(label, k, own, meta["inputs"][k] if k < len(meta["inputs"]) else "")
+        inp.k = counts[inp.kind]
+        counts[inp.kind] += 1
+        inputs.append(inp)
+    return inputs
+
+
 def main(argv):
     ap = argparse.ArgumentParser(description="Figures and report.md from DIR/stats.h5 (granflow compare output).")
     ap.add_argument("dir", help="the directory granflow compare wrote (holds stats.h5)")
@@ -1143,15 +1256,7 @@ def main(argv):
         sys.stderr.write(f"granflow_plot: error: {stats}: {e}\n")
         return 3
 
-    inputs = []
-    counts = {"experiment": 0, "simulation": 0}
-    for k, label in enumerate(meta["labels"]):
-        prefix = f"inputs/{label}/"
-        own = {p[len(prefix):]: t for p, t in tables.items() if p.startswith(prefix)}
-        inp = Input(label, k, own, meta["inputs"][k] if k < len(meta["inputs"]) else "")
-        inp.k = counts[inp.kind]
-        counts[inp.kind] += 1
-        inputs.append(inp)
+    inputs = make_inputs(meta, tables)
 
     pairs = []
     labels = [i.label for i in inputs]

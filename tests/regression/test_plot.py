@@ -73,6 +73,7 @@ SIM_V_ERR = [0.0010, 0.0011, 0.0012, 0.0010]
 EXP_V = [-0.0365, -0.0630, -0.0705, -0.0770]
 EXP_V_ERR = [0.0015, 0.0016, 0.0014, 0.0018]
 SHEET = "the file measures x,z only (laser sheet at y = 1.41 d)"
+SIM_WAVE_BAND = {"band_lo": 0.2, "band_hi": 0.8, "noise_lo": 1.5, "noise_hi": 4.0}
 
 
 def gaussian(x, s):
@@ -173,6 +174,8 @@ def write_input(f, label, kind, rng):
             mags = np.array([np.abs(np.fft.fft(s - s.mean()))[: M // 2] for s in segs[4 * ci: 4 * ci + 4]])
             avg += [("v" + c, "d/tau", mags.mean(axis=0)), ("v" + c + "_err", "d/tau", mags.std(axis=0) / 2)]
         nums = {"segments": 4, "segment_length": M * dt}
+        if sim:  # a configured wave band (compare's background.wave_band), not the paper's 0.1-0.5 /tau
+            nums.update(SIM_WAVE_BAND)
         if sim and i == 3:
             nums.update(band_ratio_x=3.21, band_ratio_x_err=0.25)
         table(f, q + "spectrum_averaged", "segment-averaged |V_k|", avg, text=dict(ua, method="4 segments"),
@@ -365,6 +368,8 @@ def main():
     check("- `inputs/exp/layer1/pdf_drop1`: y: " + SHEET in una, "left-out y components listed")
     check("inputs/sim/" not in una, "nothing of the simulation listed as unavailable")
 
+    figure_checks(stats)
+
     # A file with summaries only: every figure skipped cleanly and said so.
     bare = os.path.join(scratch, "bare")
     os.makedirs(bare)
@@ -411,6 +416,9 @@ def main():
               [("lag", "tau", dd[1:] / 0.037), ("drop", "d", dd[1:]), ("var_x", "d^2", 0.004 * dd[1:]),
                ("var_x_err", "d^2", 0.0004 * dd[1:]), ("count", "1", 100 + 0 * dd[1:])],
               numbers={"D_x": 0.0042, "D_x_err": 0.0004})
+        table(f, "inputs/render/layer_fit", "layer fit", available=False,
+              reason="no layer resolved: not resolved above the noise: y = 1.52 d: peak contrast 0.02 +- 0.04 / d^3")
+        table(f, "inputs/render/layers", "layers", [("layer", "1", [1]), ("centre", "d", [1.41])])
         tb = np.arange(0, 10, 0.1)
         table(f, "inputs/render/layer1/background", "bg",
               [("t", "tau", tb), ("vx", "d/tau", -0.0371 + 0.001 * np.sin(tb)), ("count", "1", 50 + 0 * tb)],
@@ -426,6 +434,11 @@ def main():
     check(row_of(rep, "layer 1 autocorrelation decay length (x)") ==
           ["layer 1 autocorrelation decay length (x)", "0.330 ± 0.030 d", "—"], "alias: decay from lambda_x")
     check("| render | rendered | xz |" in rep and "symbols with error bars" in rep, "alias: rendered as experiment")
+    # An input whose layer fit resolved no layer (a flat n(y)): its position row and the unavailable list say so.
+    check(row_of(rep, "layer 1 position y_1") is not None and
+          row_of(rep, "layer 1 position y_1")[1] == "(1.41 d used, no layer resolved)",
+          f"no layer resolved in the position row: {row_of(rep, 'layer 1 position y_1')}")
+    check("- `inputs/render/layer_fit`: no layer resolved: " in rep, "no layer resolved listed as unavailable")
 
     # Refusals: a message naming the file, no traceback, exit status 3.
     def refused(name, content_fn, words):
@@ -470,6 +483,79 @@ def main():
     check(r.returncode == 2 and "allowed png, svg, pdf" in r.stderr, f"bad --format refused: {r.stderr!r}")
     print(f"test_plot: full report in {elapsed:.1f} s")
     return finish()
+
+
+def figure_checks(stats):
+    """The figures as objects (the plot script imported): the configured wave band shaded in Fig. 9, the
+    fitted layers and a visible ±1σ band in Fig. 4, a x10^n multiplier instead of 0.000ddd tick labels on
+    every linear axis, legends inside the figure that leave the panels the full width."""
+    sys.path.insert(0, os.path.dirname(SCRIPT))
+    import granflow_plot as gp
+    import matplotlib.pyplot as plt
+
+    meta, tables = gp.load(stats)
+    inputs = gp.make_inputs(meta, tables)
+
+    # Fig. 9: the band read from the spectrum table (sim: 0.2-0.8 /tau), the paper's where none is stored.
+    fig, cap, _ = gp.fig_spectrum(inputs)
+    bands = []
+    for ax in fig.axes:
+        for p in ax.patches:
+            if p.get_gid() == "wave-band":
+                xy = np.asarray(p.get_xy())
+                bands.append((round(float(xy[:, 0].min()), 9), round(float(xy[:, 0].max()), 9)))
+    check(bands == [(0.2, 0.8), (0.1, 0.5)], f"Fig. 9 shades the configured wave bands: {bands}")
+    check("0.2–0.8 /τ (periods 1.25–5 τ)" in cap, f"Fig. 9 caption names the band: {cap}")
+    plt.close(fig)
+
+    # Fig. 4: a dotted line at each fitted layer (the layers table's y), the ±1σ band visible (its height at
+    # least 1 % of the axis at the layer peaks, opacity >= 0.3).
+    fig, cap, _ = gp.fig_density(inputs)
+    ax = fig.axes[0]
+    fitted = sorted(float(l.get_xdata()[0]) for l in ax.lines if str(l.get_gid()).startswith("fitted-layer-sim-"))
+    check(fitted == sorted(LAYERS_Y), f"Fig. 4 marks the fitted layers: {fitted}")
+    check("fitted" in cap, f"Fig. 4 caption: {cap}")
+    lo, hi = ax.get_ylim()
+    heights = []
+    for c in ax.collections:
+        for path in c.get_paths():
+            v = path.vertices
+            near = np.abs(v[:, 0] - LAYERS_Y[0]) < 0.02
+            if near.any():
+                heights.append((float(v[near, 1].max() - v[near, 1].min()) / (hi - lo), c.get_alpha() or 1.0))
+    check(heights and max(h for h, _ in heights) > 0.01 and max(a for _, a in heights) >= 0.3,
+          f"Fig. 4's ±1σ band is visible (height / axis, alpha at y_1): {heights}")
+    plt.close(fig)
+
+    # Every figure: no tick label 0.000ddd (a x10^n offset instead; Fig. 14's D ~ 4e-3 shows one), and the
+    # legends inside the figure, the panels spanning at least 85 % of its width.
+    zeros = re.compile(r"^[−-]?0\.00\d")
+    offsets = {}
+    for name, title, fn in gp.FIGURES:
+        try:
+            fig, _, _ = fn(inputs)
+        except gp.Skip:
+            continue
+        fig.canvas.draw()
+        fb = fig.bbox
+        for ax in fig.axes:
+            for which, axis in (("x", ax.xaxis), ("y", ax.yaxis)):
+                if axis.get_scale() != "linear":
+                    continue
+                bad = [t.get_text() for t in axis.get_ticklabels() if zeros.match(t.get_text())]
+                check(not bad, f"{name}: {which} tick labels without a multiplier: {bad}")
+                off = axis.get_offset_text().get_text()
+                if off:
+                    offsets[(name, which)] = off
+        for leg in fig.legends + [a.get_legend() for a in fig.axes if a.get_legend() is not None]:
+            b = leg.get_window_extent()
+            check(b.x0 >= fb.x0 - 1 and b.x1 <= fb.x1 + 1 and b.y0 >= fb.y0 - 1 and b.y1 <= fb.y1 + 1,
+                  f"{name}: legend inside the figure ({b} in {fb})")
+        right = max(a.get_position().x1 for a in fig.axes)
+        check(right >= 0.85, f"{name}: the panels span {right:.2f} of the width (a legend beside them?)")
+        plt.close(fig)
+    check(any(n == "fig14_diffusion" and re.search(r"10\^\{[−-]3\}", o) for (n, _), o in offsets.items()),
+          f"Fig. 14's D axis has a x10^-3 multiplier: {offsets}")
 
 
 def finish():
