@@ -181,8 +181,60 @@ BackgroundSeries make_series(const Dataset& data, const Layer& layer, const Regi
     s.mean[a] = {r.value[a], r.error[a]};
     s.mean_particle[a] = {r.value[3 + a], r.error[3 + a]};
   }
-  s.method = describe_bootstrap(bo, (s.window_t1 - s.window_t0) / std::max(bo.blocks, 1)) +
-             "; each frame interval credited to the block of its start time";
+
+  // Errors: the two-way bootstrap over time blocks and groups of particles (two_way_bootstrap). The same
+  // particles stay in a layer for hundreds of tau (a test region 20 d tall at 0.05 d/tau), so time blocks
+  // alone miss the particle-to-particle scatter that every block shares. The means are resampled through
+  // their linear influences (first-order delta method): contribution i of interval k (particle group g,
+  // time block b) adds dt_k (v_i - vbar_k) / (n_k D) to cell (b, g), and interval k adds
+  // dt_k (vbar_k - mean) / (G D) to each cell of its block (D = sum dt_k); the particle-weighted mean adds
+  // (v_i - mean_p) / N. Summing drawn cells resamples the mean to first order.
+  const int G = std::max(1, bo.blocks);
+  BlockSums cells(bo.blocks * G, 6);
+  std::vector<char> in_window(K, 0);
+  for (std::size_t k : used) in_window[k] = 1;
+  const double D = bs.total()[0], N = bs.total()[4];
+  for (std::size_t k : used) {
+    const int b = blocks.of(data.time[k]);
+    for (int a = 0; a < 3; ++a) {
+      if (!data.measured[a] || !std::isfinite(s.mean[a].value)) continue;
+      const double share = s.dt[k] * (sums.mean[k][a] - s.mean[a].value) / (G * D);
+      for (int g = 0; g < G; ++g) cells.add(b * G + g, a, share);
+    }
+  }
+  for (std::size_t k = 0; k < K; ++k) {
+    if (!in_window[k]) continue;
+    const int b = blocks.of(data.time[k]);
+    const double dt = s.dt[k];
+    for (std::uint64_t row = data.frame_offset[k]; row < data.frame_offset[k + 1]; ++row) {
+      const std::uint64_t nx = data.next_row[row];
+      if (nx == kNoRow || (!o.include_frozen && data.frozen[row])) continue;
+      const Vec3& p = data.position[row];
+      const Vec3& q = data.position[nx];
+      const Vec3 mid{0.5 * (p[0] + q[0]), 0.5 * (p[1] + q[1]), 0.5 * (p[2] + q[2])};
+      if (!sel.region.contains(mid)) continue;
+      const int cell = b * G + particle_group(data.id[row], G);
+      for (int a = 0; a < 3; ++a) {
+        if (!data.measured[a]) continue;
+        const double v = (q[a] - p[a]) / dt;
+        cells.add(cell, a, dt * (v - sums.mean[k][a]) / (sums.n[k] * D));
+        if (std::isfinite(s.mean_particle[a].value)) cells.add(cell, 3 + a, (v - s.mean_particle[a].value) / N);
+      }
+    }
+  }
+  const Statistic identity = [](const std::vector<double>& x) { return x; };
+  const BootstrapResult two = two_way_bootstrap(cells, bo.blocks, G, identity, bo);
+  for (int a = 0; a < 3; ++a) {
+    if (!data.measured[a]) continue;
+    s.mean[a].error = two.error[a];
+    s.mean_particle[a].error = two.error[3 + a];
+  }
+  s.method = fmt::format(
+      "two-way bootstrap over time and particles: {} time blocks of {:.4g} tau (each frame interval credited "
+      "to the block of its start time) x {} groups of particles (by id), variance = var(time blocks) + "
+      "var(groups) - var(cells), at least the larger of the first two (McCullagh 2000), of the means' "
+      "first-order influences, {} resamples each, seed {}",
+      bo.blocks, (s.window_t1 - s.window_t0) / std::max(bo.blocks, 1), G, bo.resamples, bo.seed);
   return s;
 }
 

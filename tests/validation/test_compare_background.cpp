@@ -230,6 +230,55 @@ TEST(BackgroundSeries, OverallMeanErrorIsHonestOverSeeds) {
 }
 
 // |y - y_i| < 0.3 on the midpoint of the two positions; frozen particles never count.
+// Particles that stay in the layer through the whole window, each with its own velocity V + u_p (u_p ~
+// N(0, 0.01) d/tau: a slow flow in which neighbours keep their speeds), with little noise per frame: the
+// layer mean's error is the particle-to-particle scatter / sqrt(P), which every time block shares, so a
+// time-block bootstrap alone reports ~0 (issue 16). Over 200 seeds the truth V lies within 1 sigma about 68 %
+// of the time and within 2 sigma about 95 %, for the time-weighted and the particle-weighted mean.
+TEST(BackgroundSeries, PersistentParticleVelocitiesCoveredOverSeeds) {
+  const double V = -0.05, sigma_u = 0.01, sigma_n = 0.0005;
+  const auto time = uniform_times(41, 300, 1.0);
+  const int seeds = 200, P = 60;
+  int in1 = 0, in2 = 0, p_in1 = 0, p_in2 = 0;
+  double ratio = 0;
+  for (int seed = 0; seed < seeds; ++seed) {
+    std::mt19937_64 rng(5000 + seed);
+    std::normal_distribution<double> g(0, 1);
+    std::vector<double> u(P);
+    for (auto& x : u) x = sigma_u * g(rng);
+    const auto start = scatter(P, 3.18, rng);
+    const gc::Dataset d = integrate(time, start, [&](std::size_t p, std::size_t) {
+      return Vec3{V + u[p] + sigma_n * g(rng), 0, 0};
+    });
+    gc::BackgroundOptions o;
+    o.region = {};
+    o.bootstrap.resamples = 100;
+    o.bootstrap.seed = 77 + seed;
+    const gc::BackgroundSeries s = gc::background_velocity(d, {3, 3.18, 0.3}, o);
+    ASSERT_TRUE(s.available);
+    const double z = std::abs(s.mean[0].value - V) / s.mean[0].error;
+    in1 += z < 1;
+    in2 += z < 2;
+    const double zp = std::abs(s.mean_particle[0].value - V) / s.mean_particle[0].error;
+    p_in1 += zp < 1;
+    p_in2 += zp < 2;
+    ratio += s.mean[0].error / (sigma_u / std::sqrt(P)) / seeds;
+  }
+  std::printf(
+      "persistent velocities: within 1 sigma %.3f, 2 sigma %.3f (particle weighted %.3f, %.3f); error / "
+      "(sigma_u / sqrt P) = %.3f\n",
+      double(in1) / seeds, double(in2) / seeds, double(p_in1) / seeds, double(p_in2) / seeds, ratio);
+  for (double f : {double(in1) / seeds, double(p_in1) / seeds}) {
+    EXPECT_GT(f, 0.58);
+    EXPECT_LT(f, 0.78);
+  }
+  for (double f : {double(in2) / seeds, double(p_in2) / seeds}) {
+    EXPECT_GT(f, 0.90);
+    EXPECT_LT(f, 0.99);
+  }
+  EXPECT_NEAR(ratio, 1.0, 0.15);
+}
+
 TEST(BackgroundSeries, LayerSelectionByMidpoint) {
   const double yc = 2.30, in_v = -0.06, out_v = -0.5;
   const auto time = uniform_times(41, 0, 1.0);
