@@ -796,11 +796,19 @@ namespace {
 // Only the packing is binned: the particles within its extent (packed_extent: from the median height to
 // the first gap of more than 2 d without a particle, both ways); one escaped to x = 1e9 d is left out (it
 // used to size the histogram: 2e9 bins). The count histogram is sparse (its occupied bins only).
-double surface_height(std::vector<double>& x, const SurfaceOptions& o) {
+struct SurfaceLevel {
+  double height = kNaN;  // x_top, d
+  // The counts it rests on: A = N(x_ref <= x < x_end), L = N(x_ref - slab <= x < x_ref), so that
+  // x_top = x_ref + A slab / L.
+  double x_ref = kNaN, x_end = kNaN, slab = kNaN, above = 0, below = 0;
+};
+
+SurfaceLevel surface_level(std::vector<double>& x, const SurfaceOptions& o) {
+  SurfaceLevel out;
   const auto [lo, hi] = packed_extent(x);
   x.erase(std::remove_if(x.begin(), x.end(), [lo = lo, hi = hi](double v) { return !(v >= lo && v <= hi); }),
           x.end());
-  if (x.size() < 10) return kNaN;
+  if (x.size() < 10) return out;
   std::sort(x.begin(), x.end());
   const double x0 = std::floor(x.front() / o.bin) * o.bin;
   // Occupied bins: (index, count); index = floor((x - x0) / bin), capped far beyond any packing (2^62).
@@ -821,7 +829,7 @@ double surface_height(std::vector<double>& x, const SurfaceOptions& o) {
   // Highest crossing of half the bulk count, interpolated between bin centres (an unoccupied bin counts 0).
   int j = static_cast<int>(h.size()) - 1;
   while (j >= 0 && h[j].second < half) --j;
-  if (j < 0) return kNaN;
+  if (j < 0) return out;
   const std::size_t J = static_cast<std::size_t>(j);
   const bool next = J + 1 < h.size() && h[J + 1].first == h[J].first + 1;
   const double above = next ? h[J + 1].second : 0.0;
@@ -836,13 +844,19 @@ double surface_height(std::vector<double>& x, const SurfaceOptions& o) {
   // below x_ref.
   const double x_ref = x_half - o.margin;
   const double slab = std::min(o.slab, x_ref - x.front());
-  if (!(slab >= 1)) return kNaN;
+  if (!(slab >= 1)) return out;
   const auto below = std::lower_bound(x.begin(), x.end(), x_ref - slab);
   const auto ref = std::lower_bound(x.begin(), x.end(), x_ref);
   const auto end = std::lower_bound(x.begin(), x.end(), x_end);
   const double lambda = static_cast<double>(ref - below) / slab;  // 1/d
-  if (!(lambda > 0)) return kNaN;
-  return x_ref + static_cast<double>(end - ref) / lambda;
+  if (!(lambda > 0)) return out;
+  out.x_ref = x_ref;
+  out.x_end = x_end;
+  out.slab = slab;
+  out.above = static_cast<double>(end - ref);
+  out.below = static_cast<double>(ref - below);
+  out.height = x_ref + out.above / lambda;
+  return out;
 }
 
 }  // namespace
@@ -880,15 +894,34 @@ TopSurface top_surface(const Dataset& data, const SurfaceOptions& options,
         data.path, (*w)[0], (*w)[3]);
     return out;
   }
+  // Per frame the height, and per group of particles (particle_group of the id) the counts it rests on:
+  // the sampling noise of the particles that make the surface, shared by every frame they stay in.
+  const int G = std::max(1, bootstrap.blocks);
   std::vector<double> x;
+  std::vector<SurfaceLevel> levels;
+  std::vector<std::vector<double>> above_g, below_g;  // [frame][group]
   for (std::size_t k = 0; k < data.frames(); ++k) {
     x.clear();
+    auto counted = [&](std::uint64_t r) {
+      return (options.include_frozen || !data.frozen[r]) && options.region.contains(data.position[r]);
+    };
     for (std::uint64_t r = data.frame_offset[k]; r < data.frame_offset[k + 1]; ++r)
-      if ((options.include_frozen || !data.frozen[r]) && options.region.contains(data.position[r]))
-        x.push_back(data.position[r][0]);
+      if (counted(r)) x.push_back(data.position[r][0]);
     out.time.push_back(data.time[k]);
     out.count.push_back(static_cast<double>(x.size()));
-    out.height.push_back(surface_height(x, options));
+    const SurfaceLevel level = surface_level(x, options);
+    out.height.push_back(level.height);
+    levels.push_back(level);
+    above_g.emplace_back(G, 0.0);
+    below_g.emplace_back(G, 0.0);
+    if (!std::isfinite(level.height)) continue;
+    for (std::uint64_t r = data.frame_offset[k]; r < data.frame_offset[k + 1]; ++r) {
+      if (!counted(r)) continue;
+      const double v = data.position[r][0];
+      const int g = particle_group(data.id[r], G);
+      if (v >= level.x_ref && v < level.x_end) above_g[k][g] += 1;
+      if (v >= level.x_ref - level.slab && v < level.x_ref) below_g[k][g] += 1;
+    }
   }
   std::vector<std::size_t> use;
   for (std::size_t k = 0; k < out.time.size(); ++k)
@@ -929,6 +962,46 @@ TopSurface top_surface(const Dataset& data, const SurfaceOptions& options,
   out.fit = {t_lo, t_hi};
   out.intercept = {r.value[0], r.error[0]};
   out.slope = {r.value[1], r.error[1]};
+  // Errors: the two-way bootstrap over time blocks and groups of particles (two_way_bootstrap) of the fit's
+  // first-order influences. The least-squares line beta = (X'X)^-1 X'h moves by (X'X)^-1 x_k dh_k when frame
+  // k's height moves by dh_k (x_k = (1, t_k)). Resampling frames (time blocks) moves it by the residual,
+  // dh_k = e_k; resampling particles moves frame k's height by dh_k = (slab / L)(dA - (A / L) dL), the change
+  // of x_top = x_ref + A slab / L with the counts A above x_ref and L in the slab below (x_ref itself moves
+  // x_top only at second order: a shift of x_ref moves A slab / L by the opposite amount). Cell (b, g) holds
+  // sum over frames k of block b of (X'X)^-1 x_k (e_k / G + slab / L_k (A_kg - A_k L_kg / L_k)). A static
+  // packing has e_k = 0 in every frame (a time-block error of 0); the particles' counting noise remains.
+  {
+    double S0 = 0, S1 = 0, S2 = 0;
+    for (std::size_t k : use) {
+      const double u = out.time[k] - tc;
+      S0 += 1;
+      S1 += u;
+      S2 += u * u;
+    }
+    const double det = S0 * S2 - S1 * S1;
+    BlockSums cells(bo.blocks * G, 2);
+    for (std::size_t k : use) {
+      const double u = out.time[k] - tc;
+      // (X'X)^-1 x_k for x = (1, u): intercept at u = 0, slope.
+      const double ia = (S2 - S1 * u) / det, ib = (S0 * u - S1) / det;
+      const double e = out.height[k] - (r.value[0] + r.value[1] * out.time[k]);
+      const SurfaceLevel& lv = levels[k];
+      const int b = tb.of(out.time[k]);
+      for (int g = 0; g < G; ++g) {
+        const double dh =
+            e / G + lv.slab / lv.below * (above_g[k][g] - lv.above * below_g[k][g] / lv.below);
+        // The intercept at t = 0 from the one at t = tc: a(0) = a(tc) - b tc.
+        cells.add(b * G + g, 0, (ia - ib * tc) * dh);
+        cells.add(b * G + g, 1, ib * dh);
+      }
+    }
+    const Statistic identity = [](const std::vector<double>& v) { return v; };
+    const BootstrapResult two = two_way_bootstrap(cells, bo.blocks, G, identity, bo);
+    if (det > 0) {
+      out.intercept.error = two.error[0];
+      out.slope.error = two.error[1];
+    }
+  }
   // Ordinary least-squares standard errors from the residuals: s^2 = RSS / (N - 2), se(b) = s / sqrt(Sxx),
   // se(a) = s sqrt(1/N + tbar^2 / Sxx).
   const double N = static_cast<double>(use.size());
@@ -943,8 +1016,13 @@ TopSurface top_surface(const Dataset& data, const SurfaceOptions& options,
   const double s = N > 2 ? std::sqrt(rss / (N - 2)) : kNaN;
   out.slope_residual_error = s / std::sqrt(sxx);
   out.intercept_residual_error = s * std::sqrt(1 / N + tbar * tbar / sxx);
-  out.method = describe_bootstrap(bo, (t_hi - t_lo) / bo.blocks) +
-               "; residual standard errors of the least-squares fit also given (*_residual_err)";
+  out.method = fmt::format(
+      "two-way bootstrap over time and particles: {} time blocks of {:.4g} tau x {} groups of particles (by "
+      "id), variance = var(time blocks) + var(groups) - var(cells), at least the larger of the first two "
+      "(McCullagh 2000), of the fit's first-order influences (residuals; the particles' counts above x_ref "
+      "and in the slab), {} resamples each, seed {}; residual standard errors of the least-squares fit also "
+      "given (*_residual_err)",
+      bo.blocks, (t_hi - t_lo) / bo.blocks, G, bo.resamples, bo.seed);
   return out;
 }
 

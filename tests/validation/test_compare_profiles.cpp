@@ -1011,3 +1011,44 @@ TEST(EscapedParticles, BinsFollowTheRegionsNotTheDataExtent) {
   EXPECT_LT(r.y.size(), 700u);
   EXPECT_LT(r.y.back(), 12.0);
 }
+
+TEST(ErrorCoverage, TopSurfaceOfAStaticPackingOverSeeds) {
+  // A static box packing, 80 centres per d of height uniform in 0 < x < 40 d (the same in every frame): the
+  // levelled height estimates 40 d; its error was 0 (every frame alike, no residual). Over 200 seeds the
+  // truth lies within 1 sigma about 68 % of the time, within 2 sigma about 95 %; the slope is exactly 0.
+  int in1 = 0, in2 = 0;
+  double scatter = 0, mean_err = 0;
+  const int seeds = 200;
+  BootstrapOptions bo;
+  bo.resamples = 100;
+  for (int seed = 0; seed < seeds; ++seed) {
+    std::mt19937_64 rng(900 + seed);
+    std::uniform_real_distribution<double> u(0, 1);
+    std::vector<Vec3> p(3200);
+    for (auto& q : p) q = {40 * u(rng), 10 * u(rng), 10 * u(rng)};
+    Builder b;
+    for (int k = 0; k < 4; ++k) {
+      b.frame(2.0 * k);
+      for (std::size_t i = 0; i < p.size(); ++i) b.row(static_cast<std::int64_t>(i), p[i]);
+    }
+    const Dataset data = b.done();
+    SurfaceOptions so;
+    so.fit = {-1, 100};
+    bo.seed = 31 + seed;
+    const TopSurface s = top_surface(data, so, bo);
+    ASSERT_TRUE(s.available) << s.unavailable_reason;
+    EXPECT_NEAR(s.slope.value, 0, 1e-12);
+    ASSERT_GT(s.intercept.error, 0);
+    const double z = std::abs(s.intercept.value - 40) / s.intercept.error;
+    in1 += z < 1;
+    in2 += z < 2;
+    scatter += std::pow(s.intercept.value - 40, 2) / seeds;
+    mean_err += s.intercept.error / seeds;
+  }
+  std::printf("static top surface: rms error %.3f d, mean sigma %.3f d; within 1 sigma %.3f, 2 sigma %.3f\n",
+              std::sqrt(scatter), mean_err, double(in1) / seeds, double(in2) / seeds);
+  EXPECT_GT(double(in1) / seeds, 0.58);
+  EXPECT_LT(double(in1) / seeds, 0.78);
+  EXPECT_GT(double(in2) / seeds, 0.90);
+  EXPECT_LT(double(in2) / seeds, 0.99);
+}
