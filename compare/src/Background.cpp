@@ -116,9 +116,8 @@ BackgroundSeries make_series(const Dataset& data, const Layer& layer, const Regi
   }
   if (data.frames() < 2) {  // no frame interval: no velocity (a strip would be 0 rows of NaN means)
     s.available = false;
-    s.unavailable_reason =
-        fmt::format("{} has {} frame in the window: a velocity needs two successive frames", data.label,
-                    data.frames());
+    s.unavailable_reason = fmt::format(
+        "{} has {} frame in the window: a velocity needs two successive frames", data.label, data.frames());
     return s;
   }
   const std::size_t K = sums.n.size();
@@ -218,7 +217,8 @@ BackgroundSeries make_series(const Dataset& data, const Layer& layer, const Regi
         if (!data.measured[a]) continue;
         const double v = (q[a] - p[a]) / dt;
         cells.add(cell, a, dt * (v - sums.mean[k][a]) / (sums.n[k] * D));
-        if (std::isfinite(s.mean_particle[a].value)) cells.add(cell, 3 + a, (v - s.mean_particle[a].value) / N);
+        if (std::isfinite(s.mean_particle[a].value))
+          cells.add(cell, 3 + a, (v - s.mean_particle[a].value) / N);
       }
     }
   }
@@ -299,7 +299,7 @@ schema::StatsTable to_table(const BackgroundSeries& s, const std::string& path) 
       "section III B, "
       "Fig. 5); v*_err = particle spread / sqrt(count) (independent-particle sampling error, a lower bound); "
       "the "
-      "overall mean over the window carries a block-bootstrap error",
+      "overall mean over the window carries a two-way (time blocks x particle groups) bootstrap error",
       s.label, layer_text(s.layer), s.region.describe());
   t.text["region"] = s.region.describe();
   t.numbers["layer"] = s.layer.number;

@@ -132,13 +132,13 @@ Dataset load_dataset(const std::string& path, const LoadOptions& options) {
     // Say what to do: the window is compare.yaml's `window: [t0, t1]` (tau), given with `-c`; the default
     // is the paper's 300-900 tau, longer than most test runs.
     if (reader.frame_count() == 0)
-      throw InputError(path, "/frames/time", "no frames",
-                       fmt::format("at least one frame in the analysis window [{:g}, {:g}] tau", options.t0,
-                                   options.t1));
+      throw InputError(
+          path, "/frames/time", "no frames",
+          fmt::format("at least one frame in the analysis window [{:g}, {:g}] tau", options.t0, options.t1));
     throw InputError(
         path, "/frames/time",
-        fmt::format("frames from {:g} to {:g} tau, none in the analysis window [{:g}, {:g}] tau", times.front(),
-                    times.back(), options.t0, options.t1),
+        fmt::format("frames from {:g} to {:g} tau, none in the analysis window [{:g}, {:g}] tau",
+                    times.front(), times.back(), options.t0, options.t1),
         fmt::format("a window that holds frames: set it in a configuration file given with -c compare.yaml, "
                     "e.g. the line `window: [{:g}, {:g}]` (tau) for this file's whole time range",
                     times.front(), times.back()));

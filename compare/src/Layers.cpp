@@ -359,7 +359,8 @@ schema::StatsTable to_table(const LayerFit& fit, const std::string& path) {
   t.description =
       "layer positions: Gaussians fitted locally to the peaks of the number density n(y) beyond the wall "
       "peak "
-      "(paper III B); block-bootstrap errors";
+      "(paper III B); two-way (time blocks x strips) bootstrap errors, a layer kept only when resolved above "
+      "the noise (criterion)";
   if (!fit.available) {
     t.available = false;
     t.unavailable_reason = fit.unavailable_reason;

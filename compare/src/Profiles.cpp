@@ -85,8 +85,8 @@ struct PairBlocks {
   int cells() const { return options.blocks * groups; }
   std::string describe() const {
     return fmt::format(
-        "two-way bootstrap over time and particles: {} time blocks of {:.4g} tau x {} groups of particles (by "
-        "id), variance = var(time blocks) + var(groups) - var(cells), at least the larger of the first two "
+        "two-way bootstrap over time and particles: {} time blocks of {:.4g} tau x {} groups of particles "
+        "(by id), variance = var(time blocks) + var(groups) - var(cells), at least the larger of the first two "
         "(McCullagh 2000), {} resamples each, seed {}",
         options.blocks, length, groups, options.resamples, options.seed);
   }
@@ -341,9 +341,10 @@ VelocityProfile velocity_profile(const Dataset& data, const ProfileOptions& opti
 schema::StatsTable to_table(const VelocityProfile& profile, const std::string& path) {
   const std::string coord = axis_name(profile.coordinate);
   const std::string name = fmt::format("v{}", kAxisName[profile.component]);
-  const std::string description =
-      fmt::format("mean {} of successive-frame displacements binned along {} ({}), block-bootstrap errors",
-                  name, coord, to_string(profile.normalisation));
+  const std::string description = fmt::format(
+      "mean {} of successive-frame displacements binned along {} ({}), two-way (time blocks x particle "
+      "groups) bootstrap errors",
+      name, coord, to_string(profile.normalisation));
   if (!profile.available) return unavailable_table(path, description, profile.unavailable_reason);
   schema::StatsTable t;
   t.path = path;
@@ -513,7 +514,7 @@ schema::StatsTable to_table(const DensityProfile& profile, const std::string& pa
   const std::string description =
       "number density n(y): particle centres per unit volume in bins along y, averaged over frames" +
       std::string(profile.volume_weighted ? ", each weighted by (diameter / d)^3" : "") +
-      "; block-bootstrap errors";
+      "; two-way (time blocks x strips) bootstrap errors";
   if (!profile.available) return unavailable_table(path, description, profile.unavailable_reason);
   schema::StatsTable t;
   t.path = path;
@@ -738,7 +739,7 @@ ShearRates shear_rates(const Dataset& data, const std::vector<Layer>& layers, co
 std::vector<schema::StatsTable> to_tables(const ShearRates& rates, const std::string& path) {
   const std::string d_layers =
       "shear rate |dv_x/dy| per layer: density-weighted mean of the local dv_x/dy over "
-      "|y - y_i| < half width; block-bootstrap errors";
+      "|y - y_i| < half width; two-way (time blocks x particle groups) bootstrap errors";
   const std::string d_profile = "local shear rate dv_x/dy (signed) at each bin of the v_x(y) profile";
   if (!rates.available)
     return {unavailable_table(path + "/layers", d_layers, rates.unavailable_reason),
@@ -833,8 +834,8 @@ SurfaceLevel surface_level(std::vector<double>& x, const SurfaceOptions& o) {
   const std::size_t J = static_cast<std::size_t>(j);
   const bool next = J + 1 < h.size() && h[J + 1].first == h[J].first + 1;
   const double above = next ? h[J + 1].second : 0.0;
-  const double x_half =
-      x0 + (static_cast<double>(h[J].first) + 0.5) * o.bin + (h[J].second - half) / (h[J].second - above) * o.bin;
+  const double x_half = x0 + (static_cast<double>(h[J].first) + 0.5) * o.bin +
+                        (h[J].second - half) / (h[J].second - above) * o.bin;
   // The surface ends at the first empty bin above x_half: particles detached from the packing (bouncing
   // above it, separated by at least one empty bin) are not part of it.
   std::size_t top = J;
@@ -988,8 +989,7 @@ TopSurface top_surface(const Dataset& data, const SurfaceOptions& options,
       const SurfaceLevel& lv = levels[k];
       const int b = tb.of(out.time[k]);
       for (int g = 0; g < G; ++g) {
-        const double dh =
-            e / G + lv.slab / lv.below * (above_g[k][g] - lv.above * below_g[k][g] / lv.below);
+        const double dh = e / G + lv.slab / lv.below * (above_g[k][g] - lv.above * below_g[k][g] / lv.below);
         // The intercept at t = 0 from the one at t = tc: a(0) = a(tc) - b tc.
         cells.add(b * G + g, 0, (ia - ib * tc) * dh);
         cells.add(b * G + g, 1, ib * dh);

@@ -203,13 +203,13 @@ fluctuations: {pdf_drops: [1, 8]}
   }
   for (int i = 1; i <= 4; ++i) {
     const std::string lb = "inputs/snap/layer" + std::to_string(i);
-    for (const char* name : {"/background", "/spectrum", "/pdf_drop1", "/pdf_drop8", "/msd", "/autocorrelation",
-                             "/velocity_z", "/velocity_x"}) {
+    for (const char* name : {"/background", "/spectrum", "/pdf_drop1", "/pdf_drop8", "/msd",
+                             "/autocorrelation", "/velocity_z", "/velocity_x"}) {
       const gs::StatsTable* t = find(lb + name);
       ASSERT_NE(t, nullptr) << lb << name;
       EXPECT_FALSE(t->available) << lb << name;
-      EXPECT_NE(t->unavailable_reason.find("1 frame"), std::string::npos) << lb << name << ": "
-                                                                         << t->unavailable_reason;
+      EXPECT_NE(t->unavailable_reason.find("1 frame"), std::string::npos)
+          << lb << name << ": " << t->unavailable_reason;
     }
   }
   const gs::StatsTable* v = find("inputs/snap/velocity_profile");

@@ -193,7 +193,8 @@ TEST(VelocityProfile, CountsAndTableColumns) {
   EXPECT_DOUBLE_EQ(all.range.hi, 12);
   EXPECT_EQ(all.value.size(), 48u);
   EXPECT_EQ(t.text.at("normalisation"), "none");
-  EXPECT_NE(t.text.at("method").find("two-way bootstrap over time and particles: 20 time blocks"), std::string::npos);
+  EXPECT_NE(t.text.at("method").find("two-way bootstrap over time and particles: 20 time blocks"),
+            std::string::npos);
   EXPECT_DOUBLE_EQ(t.numbers.at("bin"), 0.25);
 }
 
@@ -656,7 +657,8 @@ double static_layered_truth(double lo, double hi) {
   const double per_layer[4] = {400, 300, 250, 200}, area = 20.0 * 20.0;
   auto Phi = [](double u) { return 0.5 * std::erfc(-u / std::sqrt(2.0)); };
   double n = 400.0 / 6.0 * (hi - lo);
-  for (int l = 0; l < 4; ++l) n += per_layer[l] * (Phi((hi - kLayerY[l]) / 0.1) - Phi((lo - kLayerY[l]) / 0.1));
+  for (int l = 0; l < 4; ++l)
+    n += per_layer[l] * (Phi((hi - kLayerY[l]) / 0.1) - Phi((lo - kLayerY[l]) / 0.1));
   return n / (area * (hi - lo));
 }
 
