@@ -86,7 +86,8 @@ struct PairBlocks {
   std::string describe() const {
     return fmt::format(
         "two-way bootstrap over time and particles: {} time blocks of {:.4g} tau x {} groups of particles "
-        "(by id), variance = var(time blocks) + var(groups) - var(cells), at least the larger of the first two "
+        "(by id), variance = var(time blocks) + var(groups) - var(cells), at least the larger of the first "
+        "two "
         "(McCullagh 2000), {} resamples each, seed {}",
         options.blocks, length, groups, options.resamples, options.seed);
   }
@@ -903,14 +904,29 @@ TopSurface top_surface(const Dataset& data, const SurfaceOptions& options,
   std::vector<std::vector<double>> above_g, below_g;  // [frame][group]
   for (std::size_t k = 0; k < data.frames(); ++k) {
     x.clear();
-    auto counted = [&](std::uint64_t r) {
+    auto in_region = [&](std::uint64_t r) {
       return (options.include_frozen || !data.frozen[r]) && options.region.contains(data.position[r]);
+    };
+    // The packing's extent across (y, z): a particle escaped sideways (y = 1e9 d) is not part of it.
+    std::array<std::pair<double, double>, 3> across{};
+    for (int a = 1; a < 3; ++a) {
+      std::vector<double> v;
+      for (std::uint64_t r = data.frame_offset[k]; r < data.frame_offset[k + 1]; ++r)
+        if (in_region(r)) v.push_back(data.position[r][a]);
+      across[a] = packed_extent(std::move(v));
+    }
+    auto counted = [&](std::uint64_t r) {
+      if (!in_region(r)) return false;
+      for (int a = 1; a < 3; ++a)
+        if (!(data.position[r][a] >= across[a].first && data.position[r][a] <= across[a].second))
+          return false;
+      return true;
     };
     for (std::uint64_t r = data.frame_offset[k]; r < data.frame_offset[k + 1]; ++r)
       if (counted(r)) x.push_back(data.position[r][0]);
     out.time.push_back(data.time[k]);
+    const SurfaceLevel level = surface_level(x, options);  // keeps in x the packing's particles only
     out.count.push_back(static_cast<double>(x.size()));
-    const SurfaceLevel level = surface_level(x, options);
     out.height.push_back(level.height);
     levels.push_back(level);
     above_g.emplace_back(G, 0.0);

@@ -8,6 +8,8 @@
 #include <cmath>
 #include <random>
 
+#include <sys/resource.h>
+
 #include "TestSupport.hpp"
 #include "granflow/compare/Analysis.hpp"
 #include "granflow/schema/TrajectoryWriter.hpp"
@@ -219,4 +221,72 @@ fluctuations: {pdf_drops: [1, 8]}
   const gs::StatsTable* fit = find("inputs/snap/layer_fit");
   ASSERT_NE(fit, nullptr);
   EXPECT_TRUE(fit->available) << fit->unavailable_reason;
+}
+
+TEST(ComparePipeline, EscapedParticlesAt1e8And1e9ChangeNothingAndCostNoMemory) {
+  // Issue 16: a position of 1e8 d made compare allocate 1.6 GB (the top surface's histogram spanned the
+  // data), 1e9 d: bad_alloc. Two particles escaped to x = 1e8 d and y = 1e9 d (inside the profile region's x
+  // and z, so v_x(y) and n(y) see them unless their bins follow the regions): every table but the summary is
+  // the same as without them, and the process stays far below the 1.6 GB.
+  granflow::test::ScratchDir dir;
+  Synthetic s = make(23, 60, 150);
+  gs::Metadata sim = granflow::test::simulation_metadata();
+  sim.fields = {};
+  sim.fields.flags = true;
+  gs::write_trajectories(dir.file("plain.h5"), sim, s.sim);
+  for (auto& f : s.sim) {
+    f.id.insert(f.id.end(), {900001, 900002});
+    f.position.insert(f.position.end(), {1e8, 2.0, 10.0, 30.0, 1e9, 10.0});
+    f.flags.insert(f.flags.end(), {0, 0});
+  }
+  gs::write_trajectories(dir.file("escaped.h5"), sim, s.sim);
+  const gc::CompareConfig c = gc::parse_compare_config(R"(
+window: [0, 10]
+bootstrap: {blocks: 5, resamples: 20}
+region: {x: [10, 50], z: [2, 18]}
+continuing_region: {x: [5, 55], z: [-5, 25]}
+profile_region: {x: [10, 50]}
+layers: {fit: false}
+background: {strip_range: [0, 60], strip_width: 10, strip_z: [2, 18], spectra: false}
+fluctuations: {mean_flow: homogeneous, pdf_drops: [0.5], msd_max_drop: 1, diffusion_from: 0.2, autocorrelation_max_drop: 0.5}
+)",
+                                                       "escaped.yaml");
+  const gc::CompareResult a = gc::run_compare({{dir.file("plain.h5"), "sim"}}, c);
+  const gc::CompareResult b = gc::run_compare({{dir.file("escaped.h5"), "sim"}}, c);
+  ASSERT_EQ(a.tables.size(), b.tables.size());
+  int compared = 0;
+  for (std::size_t i = 0; i < a.tables.size(); ++i) {
+    const gs::StatsTable &x = a.tables[i], &y = b.tables[i];
+    ASSERT_EQ(x.path, y.path);
+    if (x.path == "inputs/sim/summary") continue;
+    EXPECT_EQ(x.available, y.available) << x.path;
+    ASSERT_EQ(x.columns.size(), y.columns.size()) << x.path;
+    for (std::size_t k = 0; k < x.columns.size(); ++k) {
+      ASSERT_EQ(x.columns[k].values.size(), y.columns[k].values.size()) << x.path << " " << x.columns[k].name;
+      for (std::size_t r = 0; r < x.columns[k].values.size(); ++r) {
+        const double u = x.columns[k].values[r], v = y.columns[k].values[r];
+        if (std::isnan(u) && std::isnan(v)) continue;
+        EXPECT_EQ(u, v) << x.path << " " << x.columns[k].name << " row " << r;
+      }
+    }
+    for (const auto& [name, u] : x.numbers) {
+      if (name == "load_seconds") continue;
+      const double v = y.numbers.at(name);
+      if (!(std::isnan(u) && std::isnan(v))) {
+        EXPECT_EQ(u, v) << x.path << " " << name;
+      }
+    }
+    ++compared;
+  }
+  EXPECT_GT(compared, 20);
+  const gs::StatsTable* top = nullptr;
+  for (const auto& t : b.tables)
+    if (t.path == "inputs/sim/top_surface") top = &t;
+  ASSERT_NE(top, nullptr);
+  EXPECT_TRUE(top->available) << top->unavailable_reason;
+  rusage use{};
+  getrusage(RUSAGE_SELF, &use);
+  std::printf("escaped particles: %d tables identical; peak resident memory %.0f MB\n", compared,
+              use.ru_maxrss / 1024.0);
+  EXPECT_LT(use.ru_maxrss, 600 * 1024);  // kB (Linux): far below the 1.6 GB the 1e8 d histogram took
 }

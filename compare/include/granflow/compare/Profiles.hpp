@@ -202,7 +202,9 @@ struct SurfaceOptions {
 struct TopSurface {
   bool available = true;
   std::string unavailable_reason;
-  std::vector<double> time, height, count;  // per frame: tau, d (NaN when undefined), particles
+  // Per frame: tau, d (NaN when undefined), particles of the packing (within its extent: escaped or
+  // detached ones more than 2 d beyond it are not counted).
+  std::vector<double> time, height, count;
   // Fit height = intercept + slope * t over the frames in options.fit. value and error: error by the block
   // bootstrap over time (blocks of frames); *_residual_error: the ordinary least-squares standard error from
   // the residuals (assumes independent residuals; smaller when the surface height is correlated in time).
