@@ -226,14 +226,15 @@ BackgroundSeries make_series(const Dataset& data, const Layer& layer, const Regi
   const BootstrapResult two = two_way_bootstrap(cells, bo.blocks, G, identity, bo);
   for (int a = 0; a < 3; ++a) {
     if (!data.measured[a]) continue;
-    s.mean[a].error = two.error[a];
-    s.mean_particle[a].error = two.error[3 + a];
+    // At least the time-block bootstrap of the ratio itself (equal to first order).
+    s.mean[a].error = std::fmax(two.error[a], r.error[a]);
+    s.mean_particle[a].error = std::fmax(two.error[3 + a], r.error[3 + a]);
   }
   s.method = fmt::format(
       "two-way bootstrap over time and particles: {} time blocks of {:.4g} tau (each frame interval credited "
       "to the block of its start time) x {} groups of particles (by id), variance = var(time blocks) + "
       "var(groups) - var(cells), at least the larger of the first two (McCullagh 2000), of the means' "
-      "first-order influences, {} resamples each, seed {}",
+      "first-order influences, at least the time-block bootstrap of the means, {} resamples each, seed {}",
       bo.blocks, (s.window_t1 - s.window_t0) / std::max(bo.blocks, 1), G, bo.resamples, bo.seed);
   return s;
 }

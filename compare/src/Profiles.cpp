@@ -1013,9 +1013,11 @@ TopSurface top_surface(const Dataset& data, const SurfaceOptions& options,
     }
     const Statistic identity = [](const std::vector<double>& v) { return v; };
     const BootstrapResult two = two_way_bootstrap(cells, bo.blocks, G, identity, bo);
+    // At least the time-block bootstrap of the fit itself (it also resamples the fitted times: with few
+    // blocks and a curved x_top(t) it can exceed the first-order influences).
     if (det > 0) {
-      out.intercept.error = two.error[0];
-      out.slope.error = two.error[1];
+      out.intercept.error = std::fmax(two.error[0], r.error[0]);
+      out.slope.error = std::fmax(two.error[1], r.error[1]);
     }
   }
   // Ordinary least-squares standard errors from the residuals: s^2 = RSS / (N - 2), se(b) = s / sqrt(Sxx),
@@ -1036,7 +1038,8 @@ TopSurface top_surface(const Dataset& data, const SurfaceOptions& options,
       "two-way bootstrap over time and particles: {} time blocks of {:.4g} tau x {} groups of particles (by "
       "id), variance = var(time blocks) + var(groups) - var(cells), at least the larger of the first two "
       "(McCullagh 2000), of the fit's first-order influences (residuals; the particles' counts above x_ref "
-      "and in the slab), {} resamples each, seed {}; residual standard errors of the least-squares fit also "
+      "and in the slab), at least the time-block bootstrap of the fit, {} resamples each, seed {}; residual "
+      "standard errors of the least-squares fit also "
       "given (*_residual_err)",
       bo.blocks, (t_hi - t_lo) / bo.blocks, G, bo.resamples, bo.seed);
   return out;
