@@ -317,6 +317,9 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
         fo.count = static_cast<int>(config.layers.size());
         fo.half_width = config.layer_half_width;
         const LayerFit fit = fit_layers(density, fo);
+        // The fit itself, resolved or not ("no layer resolved: ..." on a flat n(y)).
+        result.tables.push_back(to_table(fit, base + "/layer_fit"));
+        const std::string why = fit.available ? fit.note : fit.unavailable_reason;
         if (fit.available && fit.layers.size() == layers.size()) {
           fitted = true;
           layer_source = "fitted to this input's n(y)";
@@ -331,14 +334,14 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
           }
         } else if (shared_layers) {  // the same y_i as the inputs before, rather than the configured ones
           layers = *shared_layers;
-          layer_source = "fitted to n(y) of " + shared_from + " (this input's own fit failed)";
+          layer_source = "fitted to n(y) of " + shared_from + " (this input's own fit failed: " + why + ")";
           say(fmt::format("{}: layer fit found {} of {} layers ({}); using those fitted to {}", label,
                           fit.layers.size(), layers.size(), fit.available ? fit.note : fit.unavailable_reason,
                           shared_from));
         } else {
           say(fmt::format("{}: layer fit found {} of {} layers ({}); using the configured positions", label,
-                          fit.layers.size(), layers.size(),
-                          fit.available ? fit.note : fit.unavailable_reason));
+                          fit.layers.size(), layers.size(), why));
+          layer_source += "; this input's own fit: " + why;
         }
       }
       if (data.measured[1] && data.measured[0]) {
@@ -388,16 +391,32 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
       BackgroundOptions bo;
       bo.region = config.region;
       bo.bootstrap = config.bootstrap;
-      BackgroundSeries series = background_velocity(data, layer, bo);
-      if (series.available && data.frames() < 2) {
-        series = BackgroundSeries{};
-        series.available = false;
-        series.unavailable_reason = fmt::format(
-            "{} has {} frame in the window: a velocity needs two successive frames", label, data.frames());
-      }
+      // Unavailable with a reason (one frame: no velocity; background_velocity says so).
+      const BackgroundSeries series = background_velocity(data, layer, bo);
       if (config.background || config.spectra || config.fluctuations)
         result.tables.push_back(to_table(series, lb + "/background"));
-      if (!series.available) continue;  // e.g. a laser sheet in another layer: nothing else here
+      // Tables asked for that the input cannot give: present, unavailable, with the reason.
+      auto unavailable = [&](const std::string& name, const std::string& why) {
+        schema::StatsTable t;
+        t.path = lb + name;
+        t.available = false;
+        t.unavailable_reason = why;
+        result.tables.push_back(std::move(t));
+      };
+      auto unavailable_fluctuations = [&](const std::string& why) {
+        for (double drop : config.pdf_drops) unavailable(fmt::format("/pdf_drop{:g}", drop), why);
+        unavailable("/msd", why);
+        unavailable("/autocorrelation", why);
+      };
+      if (!series.available) {
+        // A file with fewer than two frames: every time statistic is unavailable, said so table by table
+        // (a laser sheet in another layer has nothing here at all).
+        if (data.frames() < 2) {
+          if (config.spectra) unavailable("/spectrum", series.unavailable_reason);
+          if (config.fluctuations) unavailable_fluctuations(series.unavailable_reason);
+        }
+        continue;
+      }
       if (data.measured[0]) rows[i].vx = series.mean[0];
 
       if (config.spectra) {
@@ -418,16 +437,9 @@ CompareResult run_compare(const std::vector<CompareInput>& inputs, const Compare
         }
       }
 
-      if (config.fluctuations && data.frames() < 3) {
-        for (const char* name : {"/msd", "/autocorrelation"}) {
-          schema::StatsTable t;
-          t.path = lb + name;
-          t.available = false;
-          t.unavailable_reason = fmt::format(
-              "{} has {} frames in the window: trajectory statistics need at least 3", label, data.frames());
-          result.tables.push_back(std::move(t));
-        }
-      }
+      if (config.fluctuations && data.frames() < 3)
+        unavailable_fluctuations(fmt::format(
+            "{} has {} frames in the window: trajectory statistics need at least 3", label, data.frames()));
       if (config.fluctuations && data.frames() >= 3) {
         MeanFlowOptions mo;
         mo.kind = config.mean_flow;

@@ -69,11 +69,28 @@ Vec3 midpoint(const Vec3& a, const Vec3& b) {
   return {0.5 * (a[0] + b[0]), 0.5 * (a[1] + b[1]), 0.5 * (a[2] + b[2])};
 }
 
-// Time blocks of a velocity statistic: contributions are credited to the block of their start frame.
+// Cells of a velocity statistic: a contribution is credited to the time block of its start frame and to the
+// group of its particle (particle_group of the id: a fixed pseudo-random split of the particles into
+// `groups`). The two-way bootstrap over both (two_way_bootstrap) sees the sampling noise of particles that
+// stay in a bin through every block (a slow flow in which each keeps its own velocity), which time blocks
+// alone cannot.
 struct PairBlocks {
   TimeBlocks blocks;
-  BootstrapOptions options;  // with the block count actually used
-  double length = 0;         // tau
+  BootstrapOptions options;  // with the block count actually used (time blocks)
+  int groups = 1;
+  double length = 0;  // tau
+  int cell(const Dataset& data, std::uint64_t r) const {
+    return blocks.of(data.time[data.row_frame[r]]) * groups + particle_group(data.id[r], groups);
+  }
+  int cells() const { return options.blocks * groups; }
+  std::string describe() const {
+    return fmt::format(
+        "two-way bootstrap over time and particles: {} time blocks of {:.4g} tau x {} groups of particles "
+        "(by id), variance = var(time blocks) + var(groups) - var(cells), at least the larger of the first "
+        "two "
+        "(McCullagh 2000), {} resamples each, seed {}",
+        options.blocks, length, groups, options.resamples, options.seed);
+  }
 };
 
 PairBlocks pair_blocks(const Dataset& data, const BootstrapOptions& bootstrap) {
@@ -81,9 +98,14 @@ PairBlocks pair_blocks(const Dataset& data, const BootstrapOptions& bootstrap) {
   p.options = bootstrap;
   const int intervals = static_cast<int>(data.frames()) - 1;
   p.options.blocks = std::max(1, std::min(bootstrap.blocks, intervals));
+  p.groups = std::max(1, bootstrap.blocks);
   p.blocks = {data.time.front(), data.time.back(), p.options.blocks};
   p.length = (data.time.back() - data.time.front()) / p.options.blocks;
   return p;
+}
+
+BootstrapResult pair_bootstrap(const BlockSums& sums, const Statistic& statistic, const PairBlocks& pb) {
+  return two_way_bootstrap(sums, pb.options.blocks, pb.groups, statistic, pb.options);
 }
 
 // Successive-frame displacements (row r -> data.next_row[r]) whose midpoint lies in `region`, skipping frozen
@@ -104,12 +126,12 @@ void for_each_pair(const Dataset& data, const Region& region, bool include_froze
 // coordinate; `extra` more zero columns after them. v = (x_{k+1} - x_k) / (t_{k+1} - t_k), d/tau.
 BlockSums bin_velocities(const Dataset& data, const Region& region, bool include_frozen, int coordinate,
                          int component, const Bins& bins, const PairBlocks& pb, std::size_t extra) {
-  BlockSums sums(pb.options.blocks, 3 * static_cast<std::size_t>(bins.n) + extra);
+  BlockSums sums(pb.cells(), 3 * static_cast<std::size_t>(bins.n) + extra);
   for_each_pair(data, region, include_frozen,
                 [&](std::uint64_t r, std::uint64_t s, const Vec3& m, double dt) {
                   const int i = bins.index(m[coordinate]);
                   if (i < 0) return;
-                  const int b = pb.blocks.of(data.time[data.row_frame[r]]);
+                  const int b = pb.cell(data, r);
                   sums.add(b, 3 * i, (data.position[s][component] - data.position[r][component]) / dt);
                   sums.add(b, 3 * i + 1, 1.0);
                   sums.add(b, 3 * i + 2, m[coordinate]);
@@ -117,15 +139,29 @@ BlockSums bin_velocities(const Dataset& data, const Region& region, bool include
   return sums;
 }
 
-// Extent of the midpoints' coordinate over the pairs in the region (lo > hi when there is none).
+// The extent of the packing in `v`: from the median value outwards to the first gap of more than
+// kPackingGap d that holds no value, in each direction (lo > hi when v is empty). A side of a binned range
+// the configuration leaves unbounded ends there: a particle detached from the packing or escaped to 1e8 d
+// lies beyond such a gap and is not binned (the bins would otherwise follow it: 1e8 d / 0.25 d bins is
+// 4e8 bins). Nothing inside the packing is left out: its centres lie within ~1 d of each other.
+constexpr double kPackingGap = 2.0;  // d
+std::pair<double, double> packed_extent(std::vector<double> v) {
+  v.erase(std::remove_if(v.begin(), v.end(), [](double x) { return !std::isfinite(x); }), v.end());
+  if (v.empty()) return {kInf, -kInf};
+  std::sort(v.begin(), v.end());
+  std::size_t lo = v.size() / 2, hi = lo;
+  while (lo > 0 && v[lo] - v[lo - 1] <= kPackingGap) --lo;
+  while (hi + 1 < v.size() && v[hi + 1] - v[hi] <= kPackingGap) ++hi;
+  return {v[lo], v[hi]};
+}
+
+// Extent of the midpoints' coordinate over the pairs in the region, the packing's only (packed_extent).
 std::pair<double, double> pair_extent(const Dataset& data, const Region& region, bool include_frozen,
                                       int coordinate) {
-  double lo = kInf, hi = -kInf;
-  for_each_pair(data, region, include_frozen, [&](std::uint64_t, std::uint64_t, const Vec3& m, double) {
-    lo = std::min(lo, m[coordinate]);
-    hi = std::max(hi, m[coordinate]);
-  });
-  return {lo, hi};
+  std::vector<double> v;
+  for_each_pair(data, region, include_frozen,
+                [&](std::uint64_t, std::uint64_t, const Vec3& m, double) { v.push_back(m[coordinate]); });
+  return packed_extent(std::move(v));
 }
 
 schema::StatsColumn column(std::string name, std::string unit, std::vector<double> values) {
@@ -219,7 +255,7 @@ VelocityProfile velocity_profile(const Dataset& data, const ProfileOptions& opti
   const Bins bins = make_bins(p.range.lo, p.range.hi, p.bin);
   const std::size_t n = bins.n;
   const PairBlocks pb = pair_blocks(data, bootstrap);
-  p.method = describe_bootstrap(pb.options, pb.length);
+  p.method = pb.describe();
 
   // Sums per block: the bins, then [3n] = sum of v and [3n + 1] = count over the bulk range (Bulk only).
   BlockSums sums = bin_velocities(data, options.region, options.include_frozen, c, v, bins, pb, 2);
@@ -229,7 +265,7 @@ VelocityProfile velocity_profile(const Dataset& data, const ProfileOptions& opti
     bulk.axis[c].hi = std::min(bulk.axis[c].hi, options.bulk.hi);
     for_each_pair(data, bulk, options.include_frozen,
                   [&](std::uint64_t r, std::uint64_t s, const Vec3&, double dt) {
-                    const int b = pb.blocks.of(data.time[data.row_frame[r]]);
+                    const int b = pb.cell(data, r);
                     sums.add(b, 3 * n, (data.position[s][v] - data.position[r][v]) / dt);
                     sums.add(b, 3 * n + 1, 1.0);
                   });
@@ -261,7 +297,7 @@ VelocityProfile velocity_profile(const Dataset& data, const ProfileOptions& opti
     out[n] = scale;
     return out;
   };
-  const BootstrapResult res = block_bootstrap(sums, statistic, pb.options);
+  const BootstrapResult res = pair_bootstrap(sums, statistic, pb);
   p.blocks = res.blocks;
 
   const std::string unit_axis = axis_name(c);
@@ -306,9 +342,10 @@ VelocityProfile velocity_profile(const Dataset& data, const ProfileOptions& opti
 schema::StatsTable to_table(const VelocityProfile& profile, const std::string& path) {
   const std::string coord = axis_name(profile.coordinate);
   const std::string name = fmt::format("v{}", kAxisName[profile.component]);
-  const std::string description =
-      fmt::format("mean {} of successive-frame displacements binned along {} ({}), block-bootstrap errors",
-                  name, coord, to_string(profile.normalisation));
+  const std::string description = fmt::format(
+      "mean {} of successive-frame displacements binned along {} ({}), two-way (time blocks x particle "
+      "groups) bootstrap errors",
+      name, coord, to_string(profile.normalisation));
   if (!profile.available) return unavailable_table(path, description, profile.unavailable_reason);
   schema::StatsTable t;
   t.path = path;
@@ -393,12 +430,10 @@ DensityProfile number_density(const Dataset& data, const DensityOptions& options
   auto counted = [&](std::uint64_t r) {
     return (options.include_frozen || !data.frozen[r]) && options.region.contains(data.position[r]);
   };
-  double lo = kInf, hi = -kInf;
+  std::vector<double> ys;
   for (std::uint64_t r = 0; r < data.rows(); ++r)
-    if (counted(r)) {
-      lo = std::min(lo, data.position[r][1]);
-      hi = std::max(hi, data.position[r][1]);
-    }
+    if (counted(r)) ys.push_back(data.position[r][1]);
+  const auto [lo, hi] = packed_extent(std::move(ys));
   if (!(lo <= hi) && !(options.range.bounded() || options.region.axis[1].bounded())) {
     p.available = false;
     p.unavailable_reason = fmt::format("{} has no particle in the region {}", data.label, p.region);
@@ -410,33 +445,35 @@ DensityProfile number_density(const Dataset& data, const DensityOptions& options
   p.frames = static_cast<int>(data.frames());
   p.volume = p.bin * area;
 
-  // Blocks: time blocks of frames, or with a single frame / fewer frames than blocks, B strips of the region
-  // along z (along x for an xy sheet), each exposed over all frames.
-  const int B = std::max(1, bootstrap.blocks);
-  p.spatial_blocks = p.frames < B && B > 1;
-  p.bootstrap.blocks = B;
+  // Cells: time blocks of frames x strips of the region along z (along x for an xy sheet), each strip
+  // exposed over its block's frames; the errors come from the two-way bootstrap over both
+  // (two_way_bootstrap, Bootstrap.hpp). Time blocks alone see nothing of the sampling noise of particles that
+  // sit in every block (a static or slowly moving packing gives the same n(y) in every block, hence an error
+  // of 0); strips alone miss a fluctuation shared by the whole packing. A single frame has one time block.
+  const int G = std::max(1, bootstrap.blocks);
+  const int Bt = std::max(1, std::min(bootstrap.blocks, p.frames));
+  p.spatial_blocks = Bt < 2 && G > 1;
+  p.time_blocks = Bt;
+  p.groups = G;
+  p.bootstrap.blocks = Bt * G;
   const int strip_axis = data.measured[2] ? 2 : 0;
   const Interval strip = options.region.axis[strip_axis];
-  const TimeBlocks tb{data.time.front(), data.time.back(), B};
-  p.sums = BlockSums(B, n + 1);
+  const TimeBlocks tb{data.time.front(), data.time.back(), Bt};
+  p.sums = BlockSums(Bt * G, n + 1);
   double frozen_sum = 0, frozen_n = 0;
   std::vector<double> count(n, 0.0);
   for (std::size_t k = 0; k < data.frames(); ++k) {
-    if (p.spatial_blocks)
-      for (int b = 0; b < B; ++b) p.sums.add(b, n, area / B);
-    else
-      p.sums.add(tb.of(data.time[k]), n, area);
+    const int bt = tb.of(data.time[k]);
+    for (int g = 0; g < G; ++g) p.sums.add(bt * G + g, n, area / G);
     for (std::uint64_t r = data.frame_offset[k]; r < data.frame_offset[k + 1]; ++r) {
       if (!counted(r)) continue;
       const int i = bins.index(data.position[r][1]);
       if (i < 0) continue;
-      int b = tb.of(data.time[k]);
-      if (p.spatial_blocks)
-        b = std::clamp(static_cast<int>((data.position[r][strip_axis] - strip.lo) / strip.width() * B), 0,
-                       B - 1);
+      const int g = std::clamp(
+          static_cast<int>((data.position[r][strip_axis] - strip.lo) / strip.width() * G), 0, G - 1);
       // Weight 1, or the volume relative to a particle of diameter 1 d (Fig. 4, polydisperse).
       const double w = options.volume_weighted ? std::pow(data.diameter[r], 3) : 1.0;
-      p.sums.add(b, i, w);
+      p.sums.add(bt * G + g, i, w);
       count[i] += 1;
       if (data.frozen[r]) {
         frozen_sum += data.position[r][1];
@@ -449,28 +486,36 @@ DensityProfile number_density(const Dataset& data, const DensityOptions& options
   for (std::size_t i = 0; i < n; ++i) p.centre[i] = bins.centre(static_cast<int>(i));
   const DensityProfile& cp = p;
   auto statistic = [&cp](const std::vector<double>& s) { return density_from_sums(cp, s); };
-  const BootstrapResult res = block_bootstrap(p.sums, statistic, p.bootstrap);
+  const BootstrapResult res = density_bootstrap(p, statistic);
   p.value = res.value;
   p.error = res.error;
   p.count = count;
   p.blocks = res.blocks;
   if (p.spatial_blocks)
     p.method = fmt::format(
-        "block bootstrap over space: {} strips of {:.4g} d along {} ({} frame{}, fewer than {} time blocks), "
-        "{} "
+        "block bootstrap over space: {} strips of {:.4g} d along {} ({} frame{}: one time block), {} "
         "resamples, seed {}",
-        B, strip.width() / B, kAxisName[strip_axis], p.frames, p.frames == 1 ? "" : "s", B,
-        bootstrap.resamples, bootstrap.seed);
+        G, strip.width() / G, kAxisName[strip_axis], p.frames, p.frames == 1 ? "" : "s", bootstrap.resamples,
+        bootstrap.seed);
   else
-    p.method = describe_bootstrap(p.bootstrap, (data.time.back() - data.time.front()) / B);
+    p.method = fmt::format(
+        "two-way block bootstrap over time and space: {} time blocks of {:.4g} tau x {} strips of {:.4g} d "
+        "along {}, variance = var(time blocks) + var(strips) - var(cells), at least the larger of the first "
+        "two (McCullagh 2000), {} resamples each, seed {}",
+        Bt, (data.time.back() - data.time.front()) / Bt, G, strip.width() / G, kAxisName[strip_axis],
+        bootstrap.resamples, bootstrap.seed);
   return p;
+}
+
+BootstrapResult density_bootstrap(const DensityProfile& profile, const Statistic& statistic) {
+  return two_way_bootstrap(profile.sums, profile.time_blocks, profile.groups, statistic, profile.bootstrap);
 }
 
 schema::StatsTable to_table(const DensityProfile& profile, const std::string& path) {
   const std::string description =
       "number density n(y): particle centres per unit volume in bins along y, averaged over frames" +
       std::string(profile.volume_weighted ? ", each weighted by (diameter / d)^3" : "") +
-      "; block-bootstrap errors";
+      "; two-way (time blocks x strips) bootstrap errors";
   if (!profile.available) return unavailable_table(path, description, profile.unavailable_reason);
   schema::StatsTable t;
   t.path = path;
@@ -600,7 +645,7 @@ ShearRates shear_rates(const Dataset& data, const std::vector<Layer>& layers, co
   const Bins bins = make_bins(range.lo, range.hi, out.bin);
   const std::size_t n = bins.n, L = layers.size();
   const PairBlocks pb = pair_blocks(data, bootstrap);
-  out.bootstrap_method = describe_bootstrap(pb.options, pb.length);
+  out.bootstrap_method = pb.describe();
   // Coordinate 1 (y), component 0 (v_x).
   const BlockSums sums = bin_velocities(data, options.region, options.include_frozen, 1, 0, bins, pb, 0);
   const std::vector<double> total = sums.total();
@@ -670,7 +715,7 @@ ShearRates shear_rates(const Dataset& data, const std::vector<Layer>& layers, co
     }
     return res;
   };
-  const BootstrapResult r = block_bootstrap(sums, statistic, pb.options);
+  const BootstrapResult r = pair_bootstrap(sums, statistic, pb);
 
   for (std::size_t b = 0; b < n; ++b) {
     if (!(total[3 * b + 1] > 0)) continue;
@@ -695,7 +740,7 @@ ShearRates shear_rates(const Dataset& data, const std::vector<Layer>& layers, co
 std::vector<schema::StatsTable> to_tables(const ShearRates& rates, const std::string& path) {
   const std::string d_layers =
       "shear rate |dv_x/dy| per layer: density-weighted mean of the local dv_x/dy over "
-      "|y - y_i| < half width; block-bootstrap errors";
+      "|y - y_i| < half width; two-way (time blocks x particle groups) bootstrap errors";
   const std::string d_profile = "local shear rate dv_x/dy (signed) at each bin of the v_x(y) profile";
   if (!rates.available)
     return {unavailable_table(path + "/layers", d_layers, rates.unavailable_reason),
@@ -750,41 +795,70 @@ std::vector<schema::StatsTable> to_tables(const ShearRates& rates, const std::st
 namespace {
 
 // x_top of one frame from the heights of its particles (see top_surface); NaN when the packing is too thin.
-double surface_height(std::vector<double>& x, const SurfaceOptions& o) {
-  if (x.size() < 10) return kNaN;
+// Only the packing is binned: the particles within its extent (packed_extent: from the median height to
+// the first gap of more than 2 d without a particle, both ways); one escaped to x = 1e9 d is left out (it
+// used to size the histogram: 2e9 bins). The count histogram is sparse (its occupied bins only).
+struct SurfaceLevel {
+  double height = kNaN;  // x_top, d
+  // The counts it rests on: A = N(x_ref <= x < x_end), L = N(x_ref - slab <= x < x_ref), so that
+  // x_top = x_ref + A slab / L.
+  double x_ref = kNaN, x_end = kNaN, slab = kNaN, above = 0, below = 0;
+};
+
+SurfaceLevel surface_level(std::vector<double>& x, const SurfaceOptions& o) {
+  SurfaceLevel out;
+  const auto [lo, hi] = packed_extent(x);
+  x.erase(std::remove_if(x.begin(), x.end(), [lo = lo, hi = hi](double v) { return !(v >= lo && v <= hi); }),
+          x.end());
+  if (x.size() < 10) return out;
   std::sort(x.begin(), x.end());
   const double x0 = std::floor(x.front() / o.bin) * o.bin;
-  const int nb = static_cast<int>(std::floor((x.back() - x0) / o.bin)) + 1;
-  std::vector<double> h(nb, 0.0);
-  for (double v : x) h[std::min(nb - 1, static_cast<int>((v - x0) / o.bin))] += 1;
+  // Occupied bins: (index, count); index = floor((x - x0) / bin), capped far beyond any packing (2^62).
+  std::vector<std::pair<std::int64_t, double>> h;
+  for (double v : x) {
+    const double u = std::floor((v - x0) / o.bin);
+    const std::int64_t k = u < 4.6e18 ? static_cast<std::int64_t>(u) : (std::int64_t{1} << 62);
+    if (h.empty() || h.back().first != k)
+      h.push_back({k, 1.0});
+    else
+      h.back().second += 1;
+  }
   // Bulk reference: the median count of the occupied bins (most of a packing's height is bulk).
   std::vector<double> occ;
-  for (double c : h)
-    if (c > 0) occ.push_back(c);
+  for (const auto& b : h) occ.push_back(b.second);
   std::nth_element(occ.begin(), occ.begin() + occ.size() / 2, occ.end());
   const double half = 0.5 * occ[occ.size() / 2];
-  // Highest crossing of half the bulk count, interpolated between bin centres.
-  int j = nb - 1;
-  while (j >= 0 && h[j] < half) --j;
-  if (j < 0) return kNaN;
-  const double above = j + 1 < nb ? h[j + 1] : 0.0;
-  const double x_half = x0 + (j + 0.5) * o.bin + (h[j] - half) / (h[j] - above) * o.bin;
+  // Highest crossing of half the bulk count, interpolated between bin centres (an unoccupied bin counts 0).
+  int j = static_cast<int>(h.size()) - 1;
+  while (j >= 0 && h[j].second < half) --j;
+  if (j < 0) return out;
+  const std::size_t J = static_cast<std::size_t>(j);
+  const bool next = J + 1 < h.size() && h[J + 1].first == h[J].first + 1;
+  const double above = next ? h[J + 1].second : 0.0;
+  const double x_half = x0 + (static_cast<double>(h[J].first) + 0.5) * o.bin +
+                        (h[J].second - half) / (h[J].second - above) * o.bin;
   // The surface ends at the first empty bin above x_half: particles detached from the packing (bouncing
   // above it, separated by at least one empty bin) are not part of it.
-  int top = j;
-  while (top + 1 < nb && h[top + 1] > 0) ++top;
-  const double x_end = x0 + (top + 1) * o.bin;
+  std::size_t top = J;
+  while (top + 1 < h.size() && h[top + 1].first == h[top].first + 1) ++top;
+  const double x_end = x0 + (static_cast<double>(h[top].first) + 1) * o.bin;
   // Levelled height: x_top = x_ref + N(x_ref < x < x_end) / lambda, lambda = particles per unit height just
   // below x_ref.
   const double x_ref = x_half - o.margin;
   const double slab = std::min(o.slab, x_ref - x.front());
-  if (!(slab >= 1)) return kNaN;
+  if (!(slab >= 1)) return out;
   const auto below = std::lower_bound(x.begin(), x.end(), x_ref - slab);
   const auto ref = std::lower_bound(x.begin(), x.end(), x_ref);
   const auto end = std::lower_bound(x.begin(), x.end(), x_end);
   const double lambda = static_cast<double>(ref - below) / slab;  // 1/d
-  if (!(lambda > 0)) return kNaN;
-  return x_ref + static_cast<double>(end - ref) / lambda;
+  if (!(lambda > 0)) return out;
+  out.x_ref = x_ref;
+  out.x_end = x_end;
+  out.slab = slab;
+  out.above = static_cast<double>(end - ref);
+  out.below = static_cast<double>(ref - below);
+  out.height = x_ref + out.above / lambda;
+  return out;
 }
 
 }  // namespace
@@ -822,15 +896,49 @@ TopSurface top_surface(const Dataset& data, const SurfaceOptions& options,
         data.path, (*w)[0], (*w)[3]);
     return out;
   }
+  // Per frame the height, and per group of particles (particle_group of the id) the counts it rests on:
+  // the sampling noise of the particles that make the surface, shared by every frame they stay in.
+  const int G = std::max(1, bootstrap.blocks);
   std::vector<double> x;
+  std::vector<SurfaceLevel> levels;
+  std::vector<std::vector<double>> above_g, below_g;  // [frame][group]
   for (std::size_t k = 0; k < data.frames(); ++k) {
     x.clear();
+    auto in_region = [&](std::uint64_t r) {
+      return (options.include_frozen || !data.frozen[r]) && options.region.contains(data.position[r]);
+    };
+    // The packing's extent across (y, z): a particle escaped sideways (y = 1e9 d) is not part of it.
+    std::array<std::pair<double, double>, 3> across{};
+    for (int a = 1; a < 3; ++a) {
+      std::vector<double> v;
+      for (std::uint64_t r = data.frame_offset[k]; r < data.frame_offset[k + 1]; ++r)
+        if (in_region(r)) v.push_back(data.position[r][a]);
+      across[a] = packed_extent(std::move(v));
+    }
+    auto counted = [&](std::uint64_t r) {
+      if (!in_region(r)) return false;
+      for (int a = 1; a < 3; ++a)
+        if (!(data.position[r][a] >= across[a].first && data.position[r][a] <= across[a].second))
+          return false;
+      return true;
+    };
     for (std::uint64_t r = data.frame_offset[k]; r < data.frame_offset[k + 1]; ++r)
-      if ((options.include_frozen || !data.frozen[r]) && options.region.contains(data.position[r]))
-        x.push_back(data.position[r][0]);
+      if (counted(r)) x.push_back(data.position[r][0]);
     out.time.push_back(data.time[k]);
+    const SurfaceLevel level = surface_level(x, options);  // keeps in x the packing's particles only
     out.count.push_back(static_cast<double>(x.size()));
-    out.height.push_back(surface_height(x, options));
+    out.height.push_back(level.height);
+    levels.push_back(level);
+    above_g.emplace_back(G, 0.0);
+    below_g.emplace_back(G, 0.0);
+    if (!std::isfinite(level.height)) continue;
+    for (std::uint64_t r = data.frame_offset[k]; r < data.frame_offset[k + 1]; ++r) {
+      if (!counted(r)) continue;
+      const double v = data.position[r][0];
+      const int g = particle_group(data.id[r], G);
+      if (v >= level.x_ref && v < level.x_end) above_g[k][g] += 1;
+      if (v >= level.x_ref - level.slab && v < level.x_ref) below_g[k][g] += 1;
+    }
   }
   std::vector<std::size_t> use;
   for (std::size_t k = 0; k < out.time.size(); ++k)
@@ -871,6 +979,47 @@ TopSurface top_surface(const Dataset& data, const SurfaceOptions& options,
   out.fit = {t_lo, t_hi};
   out.intercept = {r.value[0], r.error[0]};
   out.slope = {r.value[1], r.error[1]};
+  // Errors: the two-way bootstrap over time blocks and groups of particles (two_way_bootstrap) of the fit's
+  // first-order influences. The least-squares line beta = (X'X)^-1 X'h moves by (X'X)^-1 x_k dh_k when frame
+  // k's height moves by dh_k (x_k = (1, t_k)). Resampling frames (time blocks) moves it by the residual,
+  // dh_k = e_k; resampling particles moves frame k's height by dh_k = (slab / L)(dA - (A / L) dL), the change
+  // of x_top = x_ref + A slab / L with the counts A above x_ref and L in the slab below (x_ref itself moves
+  // x_top only at second order: a shift of x_ref moves A slab / L by the opposite amount). Cell (b, g) holds
+  // sum over frames k of block b of (X'X)^-1 x_k (e_k / G + slab / L_k (A_kg - A_k L_kg / L_k)). A static
+  // packing has e_k = 0 in every frame (a time-block error of 0); the particles' counting noise remains.
+  {
+    double S0 = 0, S1 = 0, S2 = 0;
+    for (std::size_t k : use) {
+      const double u = out.time[k] - tc;
+      S0 += 1;
+      S1 += u;
+      S2 += u * u;
+    }
+    const double det = S0 * S2 - S1 * S1;
+    BlockSums cells(bo.blocks * G, 2);
+    for (std::size_t k : use) {
+      const double u = out.time[k] - tc;
+      // (X'X)^-1 x_k for x = (1, u): intercept at u = 0, slope.
+      const double ia = (S2 - S1 * u) / det, ib = (S0 * u - S1) / det;
+      const double e = out.height[k] - (r.value[0] + r.value[1] * out.time[k]);
+      const SurfaceLevel& lv = levels[k];
+      const int b = tb.of(out.time[k]);
+      for (int g = 0; g < G; ++g) {
+        const double dh = e / G + lv.slab / lv.below * (above_g[k][g] - lv.above * below_g[k][g] / lv.below);
+        // The intercept at t = 0 from the one at t = tc: a(0) = a(tc) - b tc.
+        cells.add(b * G + g, 0, (ia - ib * tc) * dh);
+        cells.add(b * G + g, 1, ib * dh);
+      }
+    }
+    const Statistic identity = [](const std::vector<double>& v) { return v; };
+    const BootstrapResult two = two_way_bootstrap(cells, bo.blocks, G, identity, bo);
+    // At least the time-block bootstrap of the fit itself (it also resamples the fitted times: with few
+    // blocks and a curved x_top(t) it can exceed the first-order influences).
+    if (det > 0) {
+      out.intercept.error = std::fmax(two.error[0], r.error[0]);
+      out.slope.error = std::fmax(two.error[1], r.error[1]);
+    }
+  }
   // Ordinary least-squares standard errors from the residuals: s^2 = RSS / (N - 2), se(b) = s / sqrt(Sxx),
   // se(a) = s sqrt(1/N + tbar^2 / Sxx).
   const double N = static_cast<double>(use.size());
@@ -885,8 +1034,14 @@ TopSurface top_surface(const Dataset& data, const SurfaceOptions& options,
   const double s = N > 2 ? std::sqrt(rss / (N - 2)) : kNaN;
   out.slope_residual_error = s / std::sqrt(sxx);
   out.intercept_residual_error = s * std::sqrt(1 / N + tbar * tbar / sxx);
-  out.method = describe_bootstrap(bo, (t_hi - t_lo) / bo.blocks) +
-               "; residual standard errors of the least-squares fit also given (*_residual_err)";
+  out.method = fmt::format(
+      "two-way bootstrap over time and particles: {} time blocks of {:.4g} tau x {} groups of particles (by "
+      "id), variance = var(time blocks) + var(groups) - var(cells), at least the larger of the first two "
+      "(McCullagh 2000), of the fit's first-order influences (residuals; the particles' counts above x_ref "
+      "and in the slab), at least the time-block bootstrap of the fit, {} resamples each, seed {}; residual "
+      "standard errors of the least-squares fit also "
+      "given (*_residual_err)",
+      bo.blocks, (t_hi - t_lo) / bo.blocks, G, bo.resamples, bo.seed);
   return out;
 }
 
