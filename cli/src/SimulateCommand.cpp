@@ -94,6 +94,7 @@ Runner add_simulate(CLI::App& app) {
     if (o->steps >= 0) ro.steps = o->steps;
     ro.progress_interval_seconds = o->progress;
     ro.warn = [](const std::string& w) { spdlog::warn("{}", w); };
+    ro.info = [](const std::string& i) { spdlog::info("{}", i); };
     ro.checkpoint_path = o->checkpoint.empty() ? o->output + ".checkpoint" : o->checkpoint;
     ro.checkpoint_every = o->checkpoint_every;
     ro.checkpoint_seconds = 60 * o->checkpoint_minutes;

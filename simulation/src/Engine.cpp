@@ -6,9 +6,11 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <unordered_set>
 
 #include "granflow/schema/Checkpoint.hpp"
 #include "granflow/schema/Error.hpp"
+#include "granflow/simulation/Stability.hpp"
 
 namespace granflow::simulation {
 
@@ -54,6 +56,21 @@ void append_particle(Particles& to, const Particles& from, std::size_t i) {
   for (std::size_t k = 0; k < dst.size(); ++k) dst[k]->push_back((*src[k])[i]);
 }
 
+std::string wall_name(const PlaneWall& w) {
+  return fmt::format("the wall {} = {} (particles {})", "xyz"[w.axis], w.position,
+                     w.particles_above ? "above" : "below");
+}
+std::string block_name(const Block& b, std::size_t k) {
+  return fmt::format("block {} ([{}, {}] x [{}, {}] x [{}, {}])", k, b.lo[0], b.hi[0], b.lo[1], b.hi[1], b.lo[2],
+                     b.hi[2]);
+}
+
+// Frozen particles are held fixed: no velocity, no spin (whatever the input gave them), from index `from` on.
+void zero_frozen(Particles& p, std::size_t from = 0) {
+  for (std::size_t i = from; i < p.size(); ++i)
+    if (p.frozen[i]) p.vx[i] = p.vy[i] = p.vz[i] = p.wx[i] = p.wy[i] = p.wz[i] = 0.0;
+}
+
 }  // namespace
 
 // Contact histories of the touching contacts of each local particle, seen from it (the shear spring of the
@@ -92,6 +109,11 @@ struct Engine::Impl {
   std::size_t rebuilds = 0, reorders = 0, rebalances = 0;
   EngineTimings timings;
   std::size_t contacts2 = 0;  // twice the touching contacts this rank sees (pairs with ghosts count once)
+  // Over local and ghost particles at the last list build: bounds for the impact trigger.
+  double rmin_seen = 0.5, mmax_seen = 0;
+  OverlapReport overlap0;             // the initial state's deepest overlap
+  std::vector<std::string> warnings;  // not yet taken
+  bool impact_warned = false;         // one impact warning per engine
 
   // Half neighbour list over local particles, CSR: partners j > i among local particles, every ghost partner,
   // sorted by partner id (so the order forces are summed in does not depend on where ghosts are stored).
@@ -141,6 +163,11 @@ struct Engine::Impl {
   void restore_build(const Histories& h, bool keep_reference);
   [[noreturn]] void fail(const std::string& message) const;
   void fail_collectively(const std::string& mine) const;
+  std::pair<double, std::string> agree_worst(double mine, const std::string& message) const;
+  OverlapReport scan_overlaps(const std::unordered_set<std::int64_t>* only) const;
+  void check_overlaps(const std::unordered_set<std::int64_t>* only, const char* source);
+  bool impact_due(double vmax) const;
+  void impact_check();
 
   template <class Normal, bool kFriction>
   void forces(bool update_history);
@@ -151,7 +178,7 @@ struct Engine::Impl {
       friction ? forces<HertzNormal, true>(update_history) : forces<HertzNormal, false>(update_history);
     }
   }
-  std::string initial_integrate();
+  std::string initial_integrate(double& vmax);
   void final_integrate();
   bool needs_rebuild() const;
   void validate_config() const;
@@ -537,11 +564,13 @@ void Engine::Impl::build_list(const Histories& h, double skin) {
     return;
   }
   double lo[3] = {p.x[0], p.y[0], p.z[0]}, hi[3] = {p.x[0], p.y[0], p.z[0]}, rmax = 0;
+  rmin_seen = kInf, mmax_seen = 0;
   for (std::size_t i = 0; i < n; ++i) {
     lo[0] = std::min(lo[0], p.x[i]), hi[0] = std::max(hi[0], p.x[i]);
     lo[1] = std::min(lo[1], p.y[i]), hi[1] = std::max(hi[1], p.y[i]);
     lo[2] = std::min(lo[2], p.z[i]), hi[2] = std::max(hi[2], p.z[i]);
     rmax = std::max(rmax, p.radius[i]);
+    rmin_seen = std::min(rmin_seen, p.radius[i]), mmax_seen = std::max(mmax_seen, p.mass[i]);
   }
   // Cells at least as large as the largest cutoff (2 r_max + skin), and not more cells than ~2 per particle.
   double cell = 2 * rmax + skin;
@@ -660,6 +689,85 @@ void Engine::Impl::fail_collectively(const std::string& mine) const {
   fail(fmt::format("rank {} of {}: {}", who, size, msg));
 }
 
+// The largest `mine` over the ranks and the message of the rank that has it (the lowest such rank), on every
+// rank. Serial: the arguments.
+std::pair<double, std::string> Engine::Impl::agree_worst(double mine, const std::string& message) const {
+  if (!parallel()) return {mine, message};
+  struct {
+    double value;
+    int rank;
+  } in{mine, rank}, out{0, 0};
+  MPI_Allreduce(&in, &out, 1, MPI_DOUBLE_INT, MPI_MAXLOC, comm);
+  std::string msg = rank == out.rank ? message : std::string();
+  int len = static_cast<int>(msg.size());
+  MPI_Bcast(&len, 1, MPI_INT, out.rank, comm);
+  msg.resize(static_cast<std::size_t>(len));
+  MPI_Bcast(msg.data(), len, MPI_CHAR, out.rank, comm);
+  return {out.value, msg};
+}
+
+// The deepest overlap among the local particles' contacts (pairs of the neighbour list, walls, blocks), as a
+// fraction of the smaller diameter; with `only`, contacts involving one of those ids. Not collective.
+OverlapReport Engine::Impl::scan_overlaps(const std::unordered_set<std::int64_t>* only) const {
+  OverlapReport r;
+  auto take = [&](double delta, double diameter, std::size_t i, const std::function<std::string()>& with) {
+    if (!(delta > 0) || !(delta / diameter > r.fraction)) return;
+    r.fraction = delta / diameter;
+    r.summary = fmt::format("{:.4g} d between particle id {} and {} ({:.3g} % of the smaller diameter)", delta,
+                            p.id[i], with(), 100 * r.fraction);
+  };
+  auto wanted = [&](std::int64_t id) { return !only || only->count(id) > 0; };
+  for (std::size_t i = 0; i < nlocal; ++i) {
+    for (std::uint32_t e = nl_offset[i]; e < nl_offset[i + 1]; ++e) {
+      const std::uint32_t j = nl_j[e];
+      if (!wanted(p.id[i]) && !wanted(nl_jid[e])) continue;
+      const double dx = p.x[i] - p.x[j], dy = p.y[i] - p.y[j], dz = p.z[i] - p.z[j];
+      take(p.radius[i] + p.radius[j] - std::sqrt(dx * dx + dy * dy + dz * dz),
+           2 * std::min(p.radius[i], p.radius[j]), i, [&] { return fmt::format("particle id {}", nl_jid[e]); });
+    }
+    if (p.frozen[i] || !wanted(p.id[i])) continue;  // frozen particles do not touch walls and blocks
+    for (const auto& w : c.walls)
+      take(p.radius[i] - wall_distance(w, p.x[i], p.y[i], p.z[i]), 2 * p.radius[i], i,
+           [&] { return wall_name(w); });
+    for (std::size_t b = 0; b < c.blocks.size(); ++b) {
+      const Block& blk = c.blocks[b];
+      const double pos[3] = {p.x[i], p.y[i], p.z[i]};
+      double r2 = 0;
+      for (int a = 0; a < 3; ++a) {
+        const double d = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]);
+        r2 += d * d;
+      }
+      take(p.radius[i] - std::sqrt(r2), 2 * p.radius[i], i, [&] { return block_name(blk, b); });
+    }
+  }
+  return r;
+}
+
+// The initial-overlap rule (kOverlapWarnFraction, kOverlapLimitFraction, Engine.hpp) on the deepest overlap
+// of every rank: refused above the limit unless allow_overlap, a warning above the warning level. Records
+// the report (constructor: `only` = nullptr). Collective: every rank throws or warns the same.
+void Engine::Impl::check_overlaps(const std::unordered_set<std::int64_t>* only, const char* source) {
+  const OverlapReport mine = scan_overlaps(only);
+  const auto [fraction, message] = agree_worst(mine.fraction, mine.summary);
+  OverlapReport r;
+  r.fraction = fraction;
+  r.summary = fraction > 0 ? fmt::format("{}: deepest overlap {}", source, message)
+                           : fmt::format("{}: no overlaps", source);
+  if (fraction > kOverlapLimitFraction && !c.allow_overlap)
+    throw InputError(source, "overlap", message,
+                     fmt::format("at most {:.0f} % of the smaller diameter (an overlap released at once shoots the "
+                                 "spheres apart at ~ overlap * sqrt(k_n / m_eff)); set allow_overlap "
+                                 "(particles: allow_overlap: true in a scene) to start from a relaxation",
+                                 100 * kOverlapLimitFraction));
+  if (fraction > kOverlapWarnFraction)
+    warnings.push_back(fmt::format(
+        "{}: an overlap of {} is {} {:.0f} % of the smaller diameter: it relaxes at once, at ~ overlap * "
+        "sqrt(k_n / m_eff) (settled packings overlap less than ~1 %)",
+        source, message, fraction > kOverlapLimitFraction ? "allowed (allow_overlap) but above" : "above",
+        100 * (fraction > kOverlapLimitFraction ? kOverlapLimitFraction : kOverlapWarnFraction)));
+  if (!only) overlap0 = r;
+}
+
 void Engine::Impl::validate_config() const {
   const auto& k = c.contact;
   require(std::isfinite(k.kn) && k.kn > 0, "contact.kn", k.kn, "> 0 (m g / d)");
@@ -680,11 +788,35 @@ void Engine::Impl::validate_config() const {
 }
 
 namespace {
-void validate_particles(const Particles& p) {
-  for (std::size_t i = 0; i < p.size(); ++i) {
-    require(p.radius[i] > 0 && std::isfinite(p.radius[i]), "particle diameter", 2 * p.radius[i], "> 0 (d)");
-    for (double v : {p.x[i], p.y[i], p.z[i], p.vx[i], p.vy[i], p.vz[i], p.wx[i], p.wy[i], p.wz[i]})
-      require(std::isfinite(v), "particle state", v, "finite positions and velocities");
+// Every particle of `p` from index `from` on: a finite positive radius and mass, a finite position, velocity
+// and spin, and a centre outside every wall's half-space and every block (Walls.hpp). `source` names where
+// the particles came from in the message.
+void validate_particles(const Particles& p, const EngineConfig& c, const std::string& source,
+                        std::size_t from = 0) {
+  for (std::size_t i = from; i < p.size(); ++i) {
+    auto bad = [&](const std::string& field, double value, const std::string& allowed) {
+      throw InputError(source, fmt::format("particle id {} {}", p.id[i], field), fmt::format("{}", value), allowed);
+    };
+    if (!(p.radius[i] > 0 && std::isfinite(p.radius[i]))) bad("diameter", 2 * p.radius[i], "> 0 and finite (d)");
+    if (!(p.mass[i] > 0 && std::isfinite(p.mass[i]))) bad("mass", p.mass[i], "> 0 and finite (m)");
+    const double state[9] = {p.x[i], p.y[i], p.z[i], p.vx[i], p.vy[i], p.vz[i], p.wx[i], p.wy[i], p.wz[i]};
+    constexpr const char* names[9] = {"x", "y", "z", "vx", "vy", "vz", "wx", "wy", "wz"};
+    for (int k = 0; k < 9; ++k)
+      if (!std::isfinite(state[k]))
+        bad(fmt::format("state ({})", names[k]), state[k], "finite positions, velocities and spins");
+    for (const auto& w : c.walls)
+      if (behind_wall(w, p.x[i], p.y[i], p.z[i]))
+        throw InputError(source, fmt::format("particle id {} position", p.id[i]),
+                         fmt::format("({}, {}, {}) d is on or behind {}", p.x[i], p.y[i], p.z[i], wall_name(w)),
+                         fmt::format("a centre strictly on the particles' side of every wall ({} {} {}): walls "
+                                     "are solid half-spaces",
+                                     "xyz"[w.axis], w.particles_above ? ">" : "<", w.position));
+    for (std::size_t b = 0; b < c.blocks.size(); ++b)
+      if (inside_block(c.blocks[b], p.x[i], p.y[i], p.z[i]))
+        throw InputError(source, fmt::format("particle id {} position", p.id[i]),
+                         fmt::format("({}, {}, {}) d is inside {}", p.x[i], p.y[i], p.z[i],
+                                     block_name(c.blocks[b], b)),
+                         "a centre outside every block (blocks are solid bodies)");
   }
 }
 }  // namespace
@@ -693,7 +825,8 @@ Engine::Engine(Particles particles, EngineConfig config) : impl_(std::make_uniqu
   auto& I = *impl_;
   I.c = std::move(config);
   I.validate_config();
-  validate_particles(particles);
+  validate_particles(particles, I.c, "initial particles");
+  zero_frozen(particles);
   I.friction = I.c.contact.mu > 0 && I.c.contact.kt > 0;
   I.setup_domain();
   I.p = std::move(particles);
@@ -710,6 +843,7 @@ Engine::Engine(Particles particles, EngineConfig config) : impl_(std::make_uniqu
   Histories none;
   none.offset.assign(I.nlocal + 1, 0);
   I.rebuild_with(std::move(none));  // so that energies() sees the initial contacts
+  I.check_overlaps(nullptr, "initial particles");
 }
 
 Engine::~Engine() = default;
@@ -768,6 +902,14 @@ int Engine::ranks() const {
 const EngineTimings& Engine::timings() const {
   return impl_->timings;
 }
+const OverlapReport& Engine::initial_overlap() const {
+  return impl_->overlap0;
+}
+std::vector<std::string> Engine::take_warnings() {
+  std::vector<std::string> w;
+  w.swap(impl_->warnings);
+  return w;
+}
 std::size_t Engine::rebalances() const {
   return impl_->rebalances;
 }
@@ -811,6 +953,7 @@ void Engine::Impl::forces(bool update_history) {
   const ContactParameters& k = c.contact;
   ContactInput in{};
   ContactOutput out{};
+  in.hertz_scale = 1.0;
   in.dt = c.dt;
   in.update_history = update_history;
   double dummy[3] = {0, 0, 0};
@@ -862,6 +1005,7 @@ void Engine::Impl::forces(bool update_history) {
         in.meff = frozen_i ? mj : FROZEN[j] ? mi : mi * mj / (mi + mj);
         in.vr[0] = VX[i] - VX[j], in.vr[1] = VY[i] - VY[j], in.vr[2] = VZ[i] - VZ[j];
         const double rj = R[j];
+        if constexpr (Normal::kHertz) in.hertz_scale = hertz_scale_pair(ri, rj);
         in.wsum[0] = ri * WX[i] + rj * WX[j];
         in.wsum[1] = ri * WY[i] + rj * WY[j];
         in.wsum[2] = ri * WZ[i] + rj * WZ[j];
@@ -896,6 +1040,7 @@ void Engine::Impl::forces(bool update_history) {
       in.rsq = dist * dist;
       in.radsum = ri;
       in.meff = p.mass[i];
+      if constexpr (Normal::kHertz) in.hertz_scale = hertz_scale_wall(ri);
       in.vr[0] = p.vx[i], in.vr[1] = p.vy[i], in.vr[2] = p.vz[i];
       in.wsum[0] = ri * p.wx[i], in.wsum[1] = ri * p.wy[i], in.wsum[2] = ri * p.wz[i];
       evaluate_contact<Normal, kFriction>(k, in, shear, out);
@@ -913,30 +1058,13 @@ void Engine::Impl::forces(bool update_history) {
       const double ri = p.radius[i];
       const double pos[3] = {p.x[i], p.y[i], p.z[i]};
       double d[3];
-      bool inside = true;
-      for (int a = 0; a < 3; ++a) {
-        const double q = std::clamp(pos[a], blk.lo[a], blk.hi[a]);
-        d[a] = pos[a] - q;
-        inside = inside && d[a] == 0.0;
-      }
+      for (int a = 0; a < 3; ++a) d[a] = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]);
       double* shear = kFriction ? &block_shear[b][3 * i] : dummy;
-      if (inside) {  // centre inside the body: push out through the nearest face
-        int best = 0;
-        double depth = 1e300, sign = 1;
-        for (int a = 0; a < 3; ++a) {
-          if (pos[a] - blk.lo[a] < depth) depth = pos[a] - blk.lo[a], best = a, sign = -1;
-          if (blk.hi[a] - pos[a] < depth) depth = blk.hi[a] - pos[a], best = a, sign = 1;
-        }
-        // Treat as a face contact with the centre at distance 0+: full overlap ri + depth along the face
-        // normal.
-        d[0] = d[1] = d[2] = 0;
-        d[best] = sign * 1e-9;
-        in.radsum = ri + depth;
-      } else {
-        in.radsum = ri;
-      }
+      // The centre is outside the closed block (refused at set-up, a run stops when a centre enters:
+      // initial_integrate), so the nearest point is a distinct point of its surface and d != 0.
       const double rsq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
-      if (rsq > ri * ri && !inside) {
+      in.radsum = ri;
+      if (rsq > ri * ri) {
         if constexpr (kFriction) shear[0] = shear[1] = shear[2] = 0.0;
         continue;
       }
@@ -944,6 +1072,7 @@ void Engine::Impl::forces(bool update_history) {
       in.del[0] = d[0], in.del[1] = d[1], in.del[2] = d[2];
       in.rsq = rsq;
       in.meff = p.mass[i];
+      if constexpr (Normal::kHertz) in.hertz_scale = hertz_scale_wall(ri);
       in.vr[0] = p.vx[i], in.vr[1] = p.vy[i], in.vr[2] = p.vz[i];
       in.wsum[0] = ri * p.wx[i], in.wsum[1] = ri * p.wy[i], in.wsum[2] = ri * p.wz[i];
       evaluate_contact<Normal, kFriction>(k, in, shear, out);
@@ -959,12 +1088,15 @@ void Engine::Impl::forces(bool update_history) {
   contacts2 = touching2;
 }
 
-// First half of velocity Verlet. Returns an empty string, or what went wrong (a particle moving more than
-// half the skin in one step, or a non-finite position).
-std::string Engine::Impl::initial_integrate() {
+// First half of velocity Verlet. Returns an empty string, or what went wrong: a centre that crossed a wall
+// plane or entered a block (walls and blocks are solid), a particle moving more than half the skin in one
+// step, or a non-finite position. `vmax` is set to the largest speed |v| of a moving particle this step.
+std::string Engine::Impl::initial_integrate(double& vmax) {
   const double dt = c.dt, half = 0.5 * dt;
   double worst = 0;
-  std::size_t worst_i = 0;
+  std::size_t worst_i = 0, crossed = nlocal;
+  std::string body;
+  const bool bodies = !c.walls.empty() || !c.blocks.empty();
   for (std::size_t i = 0; i < nlocal; ++i) {
     if (p.frozen[i]) {
       p.vx[i] = p.vy[i] = p.vz[i] = p.wx[i] = p.wy[i] = p.wz[i] = 0.0;
@@ -978,6 +1110,22 @@ std::string Engine::Impl::initial_integrate() {
     p.wx[i] += dtir * p.tx[i], p.wy[i] += dtir * p.ty[i], p.wz[i] += dtir * p.tz[i];
     const double s2 = sx * sx + sy * sy + sz * sz;
     if (!(s2 <= worst)) worst = s2, worst_i = i;  // NaN-safe: a NaN step becomes the worst
+    if (bodies && crossed == nlocal) {
+      for (const auto& w : c.walls)
+        if (behind_wall(w, p.x[i], p.y[i], p.z[i])) crossed = i, body = wall_name(w);
+      for (std::size_t b = 0; b < c.blocks.size(); ++b)
+        if (inside_block(c.blocks[b], p.x[i], p.y[i], p.z[i])) crossed = i, body = block_name(c.blocks[b], b);
+    }
+  }
+  vmax = std::sqrt(worst) / dt;
+  if (crossed < nlocal) {
+    const std::size_t i = crossed;
+    return fmt::format(
+        "step {}: particle id {} (radius {} d) crossed into {}: its centre is at ({}, {}, {}) d, moving at "
+        "({}, {}, {}) d/tau. Walls and blocks are solid and a contact cannot hold a centre that reaches them "
+        "(the impact criterion, Stability.hpp, stops deep impacts before this): stiffen the contact "
+        "(contact.kn, with a smaller timestep), reduce the timestep, or slow the particles down",
+        steps + 1, p.id[i], p.radius[i], body, p.x[i], p.y[i], p.z[i], p.vx[i], p.vy[i], p.vz[i]);
   }
   if (worst <= 0.25 * c.skin * c.skin) return {};
   const double s = std::sqrt(worst);
@@ -986,6 +1134,97 @@ std::string Engine::Impl::initial_integrate() {
       "({} d): contacts could be missed. Reduce dt, increase neighbor.skin, or check for an instability{}",
       steps + 1, p.id[worst_i], s, s / dt, 0.5 * c.skin,
       std::isfinite(s) ? "" : " (the position is not finite)");
+}
+
+// Whether a contact could go deeper than kImpactWarnFraction of a radius this step, from bounds alone: the
+// fastest local particle (speed vmax) meeting another as fast head-on (2 vmax, m_eff <= m_max / 2) or a body
+// at rest (vmax, m_eff <= m_max), with the heaviest mass and the smallest radius (the smallest Hertz scale,
+// 2 r_min) seen at the last list build. Zero cost in ordinary runs; impact_check() then looks at the actual
+// contacts. (A rank's fast particle is local to it, and its contacts with ghosts are in its list, so the rank
+// owning the faster partner of every pair checks it.) The bound ignores overlaps already there: a static
+// overload is not an impact.
+bool Engine::Impl::impact_due(double vmax) const {
+  if (!(vmax > 0) || mmax_seen <= 0) return false;
+  const double scale = hertz_scale_wall(rmin_seen);
+  const double pair = impact_overlap(c.law, c.contact.kn, 0.5 * mmax_seen, 2 * vmax, scale, 0.0, c.dt);
+  const double body = impact_overlap(c.law, c.contact.kn, mmax_seen, vmax, scale, 0.0, c.dt);
+  return std::max(pair, body) > kImpactWarnFraction * rmin_seen;
+}
+
+// The impact criterion on the actual contacts of the local particles: every pair of the neighbour list, wall
+// and block contact that touches, or will within the next step, while closing at normal speed u gets
+// impact_overlap(u) (Stability.hpp, from first touch) against the smaller radius. Above kImpactStopFraction every rank throws the
+// worst case's message; above kImpactWarnFraction one warning per engine. Collective.
+void Engine::Impl::impact_check() {
+  struct Case {
+    double ratio = 0, u = 0, delta = 0, overlap = 0, meff = 0, scale = 1, radius = 0;
+    std::size_t i = 0;
+    int kind = 0;  // 0: pair with partner id `partner`, 1: wall `partner`, 2: block `partner`
+    std::int64_t partner = 0;
+  } worst;
+  auto consider = [&](double u, double delta, double meff, double scale, double radius, std::size_t i, int kind,
+                      std::int64_t partner) {
+    if (!(u > 0) || delta + u * c.dt <= 0) return;  // opening, or not touching within the next step
+    // The depth an impact at this closing speed reaches from first touch (delta0 = 0): the criterion is
+    // about speed. An overlap already there (a static load, an allowed initial overlap) is not an impact; by
+    // energy conservation its relaxation produces impacts about as deep as itself, checked here as they come.
+    const double ov = impact_overlap(c.law, c.contact.kn, meff, u, scale, 0.0, c.dt);
+    if (!(ov / radius > worst.ratio)) return;
+    worst = Case{ov / radius, u, delta, ov, meff, scale, radius, i, kind, partner};
+  };
+  for (std::size_t i = 0; i < nlocal; ++i) {
+    for (std::uint32_t e = nl_offset[i]; e < nl_offset[i + 1]; ++e) {
+      const std::uint32_t j = nl_j[e];
+      const double dx = p.x[i] - p.x[j], dy = p.y[i] - p.y[j], dz = p.z[i] - p.z[j];
+      const double r = std::sqrt(dx * dx + dy * dy + dz * dz);
+      if (!(r > 0)) continue;
+      const double u = -((p.vx[i] - p.vx[j]) * dx + (p.vy[i] - p.vy[j]) * dy + (p.vz[i] - p.vz[j]) * dz) / r;
+      const double mi = p.mass[i], mj = p.mass[j];
+      const double meff = p.frozen[i] ? mj : p.frozen[j] ? mi : mi * mj / (mi + mj);
+      consider(u, p.radius[i] + p.radius[j] - r, meff, hertz_scale_pair(p.radius[i], p.radius[j]),
+               std::min(p.radius[i], p.radius[j]), i, 0, nl_jid[e]);
+    }
+    if (p.frozen[i]) continue;
+    const double v[3] = {p.vx[i], p.vy[i], p.vz[i]}, pos[3] = {p.x[i], p.y[i], p.z[i]};
+    for (std::size_t k = 0; k < c.walls.size(); ++k) {
+      const PlaneWall& w = c.walls[k];
+      const double dist = wall_distance(w, pos[0], pos[1], pos[2]);
+      const double u = w.particles_above ? -v[w.axis] : v[w.axis];
+      consider(u, p.radius[i] - dist, p.mass[i], hertz_scale_wall(p.radius[i]), p.radius[i], i, 1,
+               static_cast<std::int64_t>(k));
+    }
+    for (std::size_t b = 0; b < c.blocks.size(); ++b) {
+      const Block& blk = c.blocks[b];
+      double d[3], r2 = 0;
+      for (int a = 0; a < 3; ++a) d[a] = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]), r2 += d[a] * d[a];
+      const double dist = std::sqrt(r2);
+      if (!(dist > 0)) continue;
+      const double u = -(v[0] * d[0] + v[1] * d[1] + v[2] * d[2]) / dist;
+      consider(u, p.radius[i] - dist, p.mass[i], hertz_scale_wall(p.radius[i]), p.radius[i], i, 2,
+               static_cast<std::int64_t>(b));
+    }
+  }
+  std::string what;
+  if (worst.ratio > kImpactWarnFraction) {
+    const auto k = static_cast<std::size_t>(worst.partner);
+    const std::string partner = worst.kind == 0   ? fmt::format("particle id {}", worst.partner)
+                                : worst.kind == 1 ? wall_name(c.walls[k])
+                                                  : block_name(c.blocks[k], k);
+    what = fmt::format(
+        "step {}: particle id {} and {} close at {:.4g} d/tau (overlap now {:.3g} d): the contact would reach "
+        "an overlap of {:.3g} d = {:.0f} % of the smaller radius {:.3g} d (m_eff = {:.4g} m, k_n = {:.4g} m g/d; "
+        "impact criterion: warning above {:.0f} %, stop above {:.0f} %, where centres pass through a wall or "
+        "each other). {}",
+        steps + 1, p.id[worst.i], partner, worst.u, std::max(worst.delta, 0.0), worst.overlap, 100 * worst.ratio,
+        worst.radius, worst.meff, c.contact.kn, 100 * kImpactWarnFraction, 100 * kImpactStopFraction,
+        impact_remedy(c, p, worst.meff, worst.u, worst.scale, worst.radius));
+  }
+  const auto [global, message] = agree_worst(worst.ratio, what);
+  if (global > kImpactStopFraction) fail(message);
+  if (global > kImpactWarnFraction && !impact_warned) {
+    impact_warned = true;
+    warnings.push_back(message + " (warned once per run)");
+  }
 }
 
 void Engine::Impl::final_integrate() {
@@ -1014,6 +1253,8 @@ void Engine::run(std::int64_t n) {
 
 void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
   auto& I = *impl_;
+  if (I.dirty && !I.parallel())  // mutable_particles() may have moved particles: the set-up rules again
+    validate_particles(I.p, I.c, "particles (after mutable_particles)");
   if (!I.set_up) {
     if (I.dirty) I.rebuild();
     I.compute_forces(false);
@@ -1029,8 +1270,10 @@ void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
   auto& T = I.timings;
   for (std::int64_t s = 0; s < n; ++s) {
     auto t = clock::now();
-    const std::string error = I.initial_integrate();
-    int flags = (error.empty() ? 0 : 2) | ((I.dirty || I.needs_rebuild()) ? 1 : 0) | (stop && stop() ? 4 : 0);
+    double vmax = 0;
+    const std::string error = I.initial_integrate(vmax);
+    int flags = (error.empty() ? 0 : 2) | ((I.dirty || I.needs_rebuild()) ? 1 : 0) | (stop && stop() ? 4 : 0) |
+                (I.impact_due(vmax) ? 8 : 0);
     T.integrate += since(t);
     if (I.parallel()) MPI_Allreduce(MPI_IN_PLACE, &flags, 1, MPI_INT, MPI_BOR, I.comm);
     if (flags & 2) I.fail_collectively(error);
@@ -1043,6 +1286,7 @@ void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
       T.communicate += since(t);
     }
     I.compute_forces(true);
+    if (flags & 8) I.impact_check();  // a fast particle somewhere: the actual contacts (collective)
     T.forces += since(t);
     I.final_integrate();
     T.integrate += since(t);
@@ -1078,9 +1322,7 @@ Particles Engine::remove_below_x(double plane) {
 void Engine::add_particles(const Particles& more) {
   auto& I = *impl_;
   if (more.size() == 0) return;
-  for (std::size_t k = 0; k < more.size(); ++k)
-    for (double v : {more.x[k], more.y[k], more.z[k], more.vx[k], more.vy[k], more.vz[k]})
-      require(std::isfinite(v), "added particle state", v, "finite positions and velocities");
+  validate_particles(more, I.c, "added particles");
   Histories h = I.collect_histories();
   I.strip_ghosts();
   auto& p = I.p;
@@ -1092,10 +1334,13 @@ void Engine::add_particles(const Particles& more) {
     p.fx[i] = p.fy[i] = p.fz[i] = p.tx[i] = p.ty[i] = p.tz[i] = 0;
     ++added;
   }
+  zero_frozen(p, I.nlocal);
   I.nlocal = p.size();
   h.add_empty(added);
   I.resize_body_histories();
   I.rebuild_with(std::move(h));
+  const std::unordered_set<std::int64_t> ids(more.id.begin(), more.id.end());
+  I.check_overlaps(&ids, "added particles");
   if (I.set_up) I.compute_forces(false);  // forces on the new particles before the next half kick
 }
 
@@ -1136,15 +1381,15 @@ Energies Engine::energies() const {
     e.rotational += 0.5 * p.inertia(i) * (p.wx[i] * p.wx[i] + p.wy[i] * p.wy[i] + p.wz[i] * p.wz[i]);
     e.gravitational += p.mass[i] * I.c.gravity * p.x[i];
   }
-  // Elastic energy of the normal springs: Hooke k d^2 / 2, Hertz (2/5) k d^(5/2) (d = 1), and of the
-  // tangential springs k_t f |s|^2 / 2.
+  // Elastic energy of the normal springs: Hooke k d^2 / 2, Hertz (2/5) k sqrt(s) d^(5/2) (s = R_eff / R_ref,
+  // ContactLaw.hpp), and of the tangential springs k_t f |s|^2 / 2.
   const double kn = I.c.contact.kn, kt = I.c.contact.kt;
-  auto add = [&](double delta, const double* shear) {
+  auto add = [&](double delta, double scale, const double* shear) {
     if (delta <= 0) return;
     const bool hertz = I.c.law == NormalLaw::Hertz;
-    e.elastic += hertz ? 0.4 * kn * std::pow(delta, 2.5) : 0.5 * kn * delta * delta;
+    e.elastic += hertz ? 0.4 * kn * std::sqrt(scale) * std::pow(delta, 2.5) : 0.5 * kn * delta * delta;
     if (shear)
-      e.elastic += 0.5 * kt * (hertz ? std::sqrt(delta) : 1.0) *
+      e.elastic += 0.5 * kt * (hertz ? std::sqrt(scale * delta) : 1.0) *
                    (shear[0] * shear[0] + shear[1] * shear[1] + shear[2] * shear[2]);
   };
   if (I.nl_offset.size() == n + 1)
@@ -1154,7 +1399,7 @@ Energies Engine::energies() const {
         if (j >= n && I.nl_jid[k] < p.id[i]) continue;  // a pair across ranks: counted by one side
         const double dx = p.x[i] - p.x[j], dy = p.y[i] - p.y[j], dz = p.z[i] - p.z[j];
         add(p.radius[i] + p.radius[j] - std::sqrt(dx * dx + dy * dy + dz * dz),
-            I.friction ? &I.nl_shear[3 * k] : nullptr);
+            hertz_scale_pair(p.radius[i], p.radius[j]), I.friction ? &I.nl_shear[3 * k] : nullptr);
       }
   for (std::size_t w = 0; w < I.c.walls.size(); ++w) {
     const PlaneWall& wall = I.c.walls[w];
@@ -1162,7 +1407,7 @@ Energies Engine::energies() const {
     for (std::size_t i = 0; i < n; ++i) {
       if (p.frozen[i]) continue;
       const double dist = wall.particles_above ? coordv[i] - wall.position : wall.position - coordv[i];
-      add(p.radius[i] - dist, I.friction ? &I.wall_shear[w][3 * i] : nullptr);
+      add(p.radius[i] - dist, hertz_scale_wall(p.radius[i]), I.friction ? &I.wall_shear[w][3 * i] : nullptr);
     }
   }
   for (std::size_t b = 0; b < I.c.blocks.size(); ++b) {
@@ -1175,7 +1420,8 @@ Energies Engine::energies() const {
         const double d = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]);
         r2 += d * d;
       }
-      add(p.radius[i] - std::sqrt(r2), I.friction ? &I.block_shear[b][3 * i] : nullptr);
+      add(p.radius[i] - std::sqrt(r2), hertz_scale_wall(p.radius[i]),
+          I.friction ? &I.block_shear[b][3 * i] : nullptr);
     }
   }
   if (I.parallel()) {
@@ -1358,7 +1604,8 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
 
   Engine e(Particles{}, config);  // validates the configuration and sets up the domain
   auto& I = *e.impl_;
-  validate_particles(all);
+  validate_particles(all, config, in.path());
+  zero_frozen(all);
   // Same rank count and grid: each rank takes back its own block in its order, with the cuts it had (bit for
   // bit). Otherwise: cut the stored state afresh and take what lies in our box.
   bool same = static_cast<std::int64_t>(counts.size()) == I.size && in.scalar_int("ranks") == I.size;

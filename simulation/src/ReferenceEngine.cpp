@@ -1,12 +1,35 @@
 #include "granflow/simulation/ReferenceEngine.hpp"
 
+#include <fmt/format.h>
+#include <algorithm>
 #include <array>
 #include <cmath>
 
+#include "granflow/schema/Error.hpp"
+
 namespace granflow::simulation {
 
+namespace {
+// The solid body (wall or block) whose inside holds particle i's centre, or -1 (walls first, then blocks).
+int inside_body(const EngineConfig& c, const Particles& p, std::size_t i) {
+  for (std::size_t w = 0; w < c.walls.size(); ++w)
+    if (behind_wall(c.walls[w], p.x[i], p.y[i], p.z[i])) return static_cast<int>(w);
+  for (std::size_t b = 0; b < c.blocks.size(); ++b)
+    if (inside_block(c.blocks[b], p.x[i], p.y[i], p.z[i])) return static_cast<int>(c.walls.size() + b);
+  return -1;
+}
+}  // namespace
+
 ReferenceEngine::ReferenceEngine(Particles particles, EngineConfig config)
-    : p_(std::move(particles)), c_(std::move(config)) {}
+    : p_(std::move(particles)), c_(std::move(config)) {
+  for (std::size_t i = 0; i < p_.size(); ++i) {
+    if (inside_body(c_, p_, i) >= 0)
+      throw InputError("reference engine", fmt::format("particle id {} position", p_.id[i]),
+                       fmt::format("({}, {}, {})", p_.x[i], p_.y[i], p_.z[i]),
+                       "a centre outside every wall's half-space and every block");
+    if (p_.frozen[i]) p_.vx[i] = p_.vy[i] = p_.vz[i] = p_.wx[i] = p_.wy[i] = p_.wz[i] = 0.0;
+  }
+}
 
 void ReferenceEngine::forces(bool update_history) {
   const std::size_t n = p_.size();
@@ -34,6 +57,7 @@ void ReferenceEngine::forces(bool update_history) {
       }
       const double mi = p_.mass[i], mj = p_.mass[j];
       in.meff = p_.frozen[i] ? mj : p_.frozen[j] ? mi : mi * mj / (mi + mj);
+      in.hertz_scale = hertz_scale_pair(p_.radius[i], p_.radius[j]);
       in.vr[0] = p_.vx[i] - p_.vx[j], in.vr[1] = p_.vy[i] - p_.vy[j], in.vr[2] = p_.vz[i] - p_.vz[j];
       in.wsum[0] = p_.radius[i] * p_.wx[i] + p_.radius[j] * p_.wx[j];
       in.wsum[1] = p_.radius[i] * p_.wy[i] + p_.radius[j] * p_.wy[j];
@@ -66,6 +90,38 @@ void ReferenceEngine::forces(bool update_history) {
       in.rsq = dist * dist;
       in.radsum = p_.radius[i];
       in.meff = p_.mass[i];
+      in.hertz_scale = hertz_scale_wall(p_.radius[i]);
+      in.vr[0] = p_.vx[i], in.vr[1] = p_.vy[i], in.vr[2] = p_.vz[i];
+      in.wsum[0] = p_.radius[i] * p_.wx[i], in.wsum[1] = p_.radius[i] * p_.wy[i];
+      in.wsum[2] = p_.radius[i] * p_.wz[i];
+      in.dt = c_.dt;
+      in.update_history = update_history;
+      auto& shear = wall_shear_[key];
+      ContactOutput out{};
+      eval(in, shear.data(), out);
+      p_.fx[i] += out.force[0], p_.fy[i] += out.force[1], p_.fz[i] += out.force[2];
+      p_.tx[i] -= p_.radius[i] * out.tor[0], p_.ty[i] -= p_.radius[i] * out.tor[1],
+          p_.tz[i] -= p_.radius[i] * out.tor[2];
+    }
+  }
+  // Blocks: the contact with the block's nearest point to the centre (the centre is outside: checked every
+  // step), histories keyed (walls + block index, particle id).
+  for (std::size_t b = 0; b < c_.blocks.size(); ++b) {
+    const Block& blk = c_.blocks[b];
+    for (std::size_t i = 0; i < n; ++i) {
+      if (p_.frozen[i]) continue;
+      const double pos[3] = {p_.x[i], p_.y[i], p_.z[i]};
+      ContactInput in{};
+      for (int a = 0; a < 3; ++a) in.del[a] = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]);
+      in.rsq = in.del[0] * in.del[0] + in.del[1] * in.del[1] + in.del[2] * in.del[2];
+      const auto key = std::make_pair(c_.walls.size() + b, p_.id[i]);
+      if (in.rsq > p_.radius[i] * p_.radius[i]) {
+        wall_shear_.erase(key);
+        continue;
+      }
+      in.radsum = p_.radius[i];
+      in.meff = p_.mass[i];
+      in.hertz_scale = hertz_scale_wall(p_.radius[i]);
       in.vr[0] = p_.vx[i], in.vr[1] = p_.vy[i], in.vr[2] = p_.vz[i];
       in.wsum[0] = p_.radius[i] * p_.wx[i], in.wsum[1] = p_.radius[i] * p_.wy[i];
       in.wsum[2] = p_.radius[i] * p_.wz[i];
@@ -98,6 +154,9 @@ void ReferenceEngine::run(std::int64_t n) {
       p_.vx[i] += a * p_.fx[i], p_.vy[i] += a * p_.fy[i], p_.vz[i] += a * p_.fz[i];
       p_.x[i] += dt * p_.vx[i], p_.y[i] += dt * p_.vy[i], p_.z[i] += dt * p_.vz[i];
       p_.wx[i] += b * p_.tx[i], p_.wy[i] += b * p_.ty[i], p_.wz[i] += b * p_.tz[i];
+      if (inside_body(c_, p_, i) >= 0)
+        throw RuntimeFailure(fmt::format("reference engine: step {}: particle id {} crossed into a wall or block",
+                                         steps_ + 1, p_.id[i]));
     }
     forces(true);
     for (std::size_t i = 0; i < p_.size(); ++i) {

@@ -176,6 +176,9 @@ Scene parse_scene(const std::string& text, const std::string& file) {
       p.fail(p.full("rotate_about_x"), p.node()["rotate_about_x"], "is given without particles.from",
              "rotate_about_x only with from: the packing of another run turned about an axis along x");
     const bool lattice = p.has("lattice");
+    // Initial overlaps above 10 % of the smaller diameter are refused unless the scene asks for a relaxation.
+    e.allow_overlap = p.optional<bool>("allow_overlap", false,
+                                       "true or false (start from overlaps deeper than 10 % of a diameter)");
     if (p.has("random")) {
       Map r = p.child("random");
       Box region = read_box(r.child("region"), file);
@@ -265,6 +268,9 @@ Scene parse_scene(const std::string& text, const std::string& file) {
         s.particles.vx[i] = vel[0], s.particles.vy[i] = vel[1], s.particles.vz[i] = vel[2];
         s.particles.wx[i] = om[0], s.particles.wy[i] = om[1], s.particles.wz[i] = om[2];
         s.particles.frozen[i] = frozen ? 1 : 0;
+        if (frozen)  // held fixed: no velocity or spin, whatever the list says (as the freeze region)
+          s.particles.vx[i] = s.particles.vy[i] = s.particles.vz[i] = s.particles.wx[i] = s.particles.wy[i] =
+              s.particles.wz[i] = 0;
       }
       p.get("lattice"), p.get("random"), p.get("from");
     }

@@ -78,6 +78,19 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
         fmt::format("timestep {} tau > t_c/30 = {:.3g} tau: contacts are resolved by fewer than 30 steps; "
                     "recommended {:.3g} tau",
                     cfg.dt, summary.advice.contact_time / 30, summary.advice.recommended_dt));
+  if (opt.resume_from.empty()) {  // the impact criterion on the initial velocities (and the pour's)
+    Particles moving = scene.particles;
+    if (scene.pour) {
+      moving.add(-1, 0, 0, 0, scene.pour->dmax);  // the heaviest poured sphere at the pour velocity
+      moving.vx.back() = scene.pour->velocity[0], moving.vy.back() = scene.pour->velocity[1];
+      moving.vz.back() = scene.pour->velocity[2];
+    }
+    const ImpactAdvice impact = advise_impact(cfg, moving);
+    if (impact.refuse)
+      throw InputError(scene.path, "particles (velocities)", impact.summary,
+                       fmt::format("impacts that stay below {:.0f} % of the smaller radius", 100 * kImpactStopFraction));
+    if (impact.warn && opt.warn && rank == 0) opt.warn(impact.summary);
+  }
 
   std::optional<schema::CheckpointReader> resume;
   if (!opt.resume_from.empty()) {
@@ -87,6 +100,12 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
                        "the scene file the checkpointed run used, unchanged");
   }
   Engine engine = resume ? Engine::restore(*resume, cfg) : Engine(scene.particles, cfg);
+  auto pass_warnings = [&] {  // the engine's (the same on every rank), printed by rank 0
+    for (const auto& w : engine.take_warnings())
+      if (opt.warn && rank == 0) opt.warn(w);
+  };
+  if (!resume && opt.info && rank == 0) opt.info(engine.initial_overlap().summary);
+  pass_warnings();
   schema::Metadata m;
   m.source = schema::Source::Simulation;
   m.axes = schema::Axes::XYZ;
@@ -236,6 +255,34 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     ck->commit();
     ++summary.checkpoints;
   };
+  // A failure of the engine (a centre through a wall, an impact too deep, an instability) keeps what the run
+  // has: the trajectory so far (OUT.partial) and the last periodic checkpoint, and says so.
+  std::int64_t checkpoint_step = resume ? engine.step() : -1;
+  auto run_engine = [&](std::int64_t chunk) {
+    try {
+      if (opt.interrupt)
+        engine.run(chunk, [&] { return opt.interrupt(engine.step()); });
+      else
+        engine.run(chunk);
+    } catch (const RuntimeFailure& e) {
+      const std::size_t frames = writer.frame_count();
+      try {
+        writer.close_keep_partial();
+      } catch (const std::exception& w) {
+        throw RuntimeFailure(fmt::format("{}. The trajectory so far could not be kept: {}", e.what(), w.what()));
+      }
+      throw RuntimeFailure(fmt::format(
+          "{}. Kept {}.partial ({} frames, readable with granflow info --partial){}", e.what(), output_path,
+          frames,
+          checkpoint_step >= 0
+              ? fmt::format(" and the checkpoint {} of step {}; resuming it with the same scene repeats this "
+                            "failure: change the scene as said and start again",
+                            opt.resume_from.empty() || summary.checkpoints > 0 ? opt.checkpoint_path
+                                                                               : opt.resume_from,
+                            checkpoint_step)
+              : std::string("; no checkpoint was written (none was due yet, or --checkpoint-every is 0)")));
+    }
+  };
   double reach = scene.pour ? scene.pour->dmax : 0;  // the largest radius that can reach into the pour region
   for (double r : scene.particles.radius) reach = std::max(reach, r);
   const bool checkpointing = !opt.checkpoint_path.empty();
@@ -268,17 +315,15 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     if (checkpointing && opt.checkpoint_every > 0)
       chunk = std::min(chunk, opt.checkpoint_every - s0 % opt.checkpoint_every);
     // SIGINT/SIGTERM are acted on within a step: the run stops between steps and checkpoints there.
-    if (opt.interrupt)
-      engine.run(chunk, [&] { return opt.interrupt(engine.step()); });
-    else
-      engine.run(chunk);
+    run_engine(chunk);
+    pass_warnings();
     const std::int64_t s = engine.step();
     const bool cut_short = s < s0 + chunk;  // interrupted inside the chunk: no scene action at this step
     // Scene actions at scene-defined steps only (not at checkpoints), so a run's physics does not depend on
     // how it was checkpointed or interrupted.
     const bool pour_step = !cut_short && scene.pour && poured < scene.pour->count && s % pour_every == 0;
     const bool scene_step = !cut_short && (s % every == 0 || s % 1000 == 0 || s == total || pour_step);
-    if (pour_step) pour();
+    if (pour_step) pour(), pass_warnings();
     if (scene.removal_below_x && scene_step) {
       Particles gone = engine.remove_below_x(*scene.removal_below_x);
       for (std::size_t i = 0; i < gone.size(); ++i) {
@@ -313,6 +358,7 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     if (checkpointing && engine.step() < total &&
         ((opt.checkpoint_every > 0 && engine.step() % opt.checkpoint_every == 0) || clock_due)) {
       save_checkpoint();
+      checkpoint_step = engine.step();
       last_checkpoint = clock::now();
     }
     const bool stop = agree(opt.interrupt && engine.step() < total && opt.interrupt(engine.step()), MPI_MAX);

@@ -39,6 +39,11 @@ TEST(DemReference, FastEngineMatchesAllPairsReference) {
       cfg.law = law;
       cfg.contact.gamma_t = law == NormalLaw::Hertz ? 50 : 0;
       cfg.walls = test::box_walls(100, 5.2, 5.2);
+      // The block starts pressed up to 40 % of a diameter into the side walls: allowed, and overdamped
+      // (critical gamma_n = 2 sqrt(k_n / m_eff) ~ 1750 / tau) so that the relaxation does not shoot spheres
+      // into each other at ~200 d/tau (an impact the engine stops, Stability.hpp).
+      cfg.allow_overlap = true;
+      cfg.contact.gamma_n = 2000;
       // 5 x 5 x 5 block of 0.9-1.1 d spheres, 1.12 d apart, colliding at random velocities and settling.
       auto p = test::lattice_block(5, 5, 5, 1.12, 0.9, 1.1, 0.5, 11);
       std::size_t most_contacts = 0;
@@ -199,6 +204,10 @@ TEST(DemConservation, NewtonsThirdLawInADenseRandomPacking) {
   EngineConfig cfg;
   cfg.gravity = 0;
   cfg.contact.mu = 0.4;
+  cfg.allow_overlap = true;  // squeezed on purpose: overlaps of up to ~40 % of a diameter
+  // Overdamped (critical gamma_n = 2 sqrt(k_n / m_eff) ~ 1750 / tau): the overlaps relax without shooting the
+  // spheres into each other at ~200 d/tau (an impact the engine stops, Stability.hpp).
+  cfg.contact.gamma_n = 5000;
   Engine e(std::move(p), cfg);
   std::size_t most = 0;
   double worst_force = 0, scale = 0;

@@ -22,6 +22,7 @@ TEST(DemExtremes, CoincidentCentresSeparateWithoutNaN) {
     cfg.gravity = 0;
     cfg.contact.mu = mu;
     cfg.dt = 1e-5;
+    cfg.allow_overlap = true;  // a 100 % overlap on purpose
     Engine e(std::move(p), cfg);
     e.run(2000);
     const auto& q = e.particles();
@@ -39,6 +40,7 @@ TEST(DemExtremes, LargeOverlapResolvesWithoutNaN) {
   EngineConfig cfg;
   cfg.gravity = 0;
   cfg.dt = 1e-5;
+  cfg.allow_overlap = true;  // the 50 % overlap is the point
   Engine e(std::move(p), cfg);
   const double e0 = e.energies().total();
   e.run(5000);
@@ -70,7 +72,7 @@ TEST(DemExtremes, SkinCrossingInOneStepIsDetected) {
 TEST(DemExtremes, NonFiniteInputRefused) {
   Particles p;
   p.add(1, 0, 0, std::nan(""), 1.0);
-  test::expect_input_error([&] { Engine e(p, EngineConfig{}); }, {"particle state", "nan", "finite"});
+  test::expect_input_error([&] { Engine e(p, EngineConfig{}); }, {"particle id 1 state (z)", "nan", "finite"});
   EngineConfig bad;
   bad.contact.kn = -1;
   Particles ok;

@@ -14,10 +14,15 @@
 // cap and s is reset so that (2) holds with the capped force (LAMMPS's rule). m_eff = m_i m_j / (m_i + m_j);
 // for a frozen partner or a wall, m_eff = the moving particle's mass.
 //
-// f(delta) = 1 (Hooke) or sqrt(delta / d) (Hertz as the paper writes it, d = 1 the unit diameter). Current
-// LAMMPS gran/hertz/history uses f = sqrt(delta R_eff) with R_eff = r_i r_j / (r_i + r_j) (= d/4 for two unit
-// spheres, = r for a sphere on a wall): to reproduce granflow's Hertz run in LAMMPS, pass
-// k_LAMMPS = k_paper / sqrt(R_eff / d), i.e. 2 k_n for two unit spheres and sqrt(2) k_n against a wall.
+// f(delta) = 1 (Hooke) or, for Hertz, f = sqrt(delta R_eff / R_ref) ("Hertz convention"): R_eff = r_i r_j /
+// (r_i + r_j) for a pair (R_ref = d/4, the unit pair) and R_eff = r_i against a wall or block (R_ref = d/2, a
+// unit sphere on a wall), d = 1 the unit diameter. For unit spheres this is the paper's sqrt(delta / d)
+// unchanged; for other sizes it is Hertz's scaling F ~ sqrt(R_eff) delta^(3/2). Source: LAMMPS's
+// gran/hertz/history multiplies the Hooke expression by polyhertz = sqrt(delta R_eff) (LAMMPS documentation of
+// pair_style gran/*; pair_gran_hertz_history.cpp; fix wall/gran hertz/history uses sqrt(delta r_i)), so it
+// reproduces granflow's Hertz law with every coefficient (k_n, k_t, gamma_n, gamma_t) multiplied by
+// sqrt(1 / R_ref): 2 for pairs (pair_style gran/hertz/history) and sqrt(2) for walls (fix wall/gran
+// hertz/history). ContactInput::hertz_scale carries R_eff / R_ref (hertz_scale_pair / hertz_scale_wall).
 //
 // Damping as LAMMPS: m_eff gamma_n v_n with no clamp, so the normal force can turn slightly attractive at the
 // end of a strongly damped contact (limit_damping off, LAMMPS's default).
@@ -30,14 +35,24 @@ namespace granflow::simulation {
 // f(delta) for the Hookean law: 1.
 struct HookeNormal {
   static constexpr bool kHertz = false;
-  static double factor(double /*delta*/) { return 1.0; }
+  static double factor(double /*delta*/, double /*scale*/) { return 1.0; }
 };
 
-// f(delta) for the Hertzian law as the paper writes it: sqrt(delta / d), d = 1.
+// f(delta) for the Hertzian law: sqrt(delta R_eff / R_ref), `scale` = R_eff / R_ref (1 for unit spheres: the
+// paper's sqrt(delta / d)).
 struct HertzNormal {
   static constexpr bool kHertz = true;
-  static double factor(double delta) { return std::sqrt(delta > 0 ? delta : 0.0); }
+  static double factor(double delta, double scale) { return std::sqrt(delta > 0 ? delta * scale : 0.0); }
 };
+
+// R_eff / R_ref of the Hertz convention above (radii in d): a pair, R_eff = r_i r_j / (r_i + r_j), R_ref = 1/4;
+// a sphere on a wall or block, R_eff = r_i, R_ref = 1/2. Both are 1 for unit spheres.
+inline double hertz_scale_pair(double ri, double rj) {
+  return 4.0 * ri * rj / (ri + rj);
+}
+inline double hertz_scale_wall(double ri) {
+  return 2.0 * ri;
+}
 
 // Contact parameters shared by every pair and wall contact of a run.
 struct ContactParameters {
@@ -58,6 +73,7 @@ struct ContactInput {
   double vr[3];
   double wsum[3];
   double meff;
+  double hertz_scale;  // R_eff / R_ref (Hertz only; hertz_scale_pair / hertz_scale_wall)
   double dt;
   bool update_history;  // false on the set-up force evaluation (as LAMMPS's setupflag)
 };
@@ -77,7 +93,7 @@ inline void evaluate_contact(const ContactParameters& p, const ContactInput& in,
   // pair separates deterministically instead of producing NaN.
   if (r < 1e-12 * in.radsum) {
     const double delta = in.radsum;
-    const double fn = p.kn * Normal::factor(delta) * delta;
+    const double fn = p.kn * Normal::factor(delta, in.hertz_scale) * delta;
     out.force[0] = fn, out.force[1] = 0, out.force[2] = 0;
     out.tor[0] = out.tor[1] = out.tor[2] = 0;
     if constexpr (kFriction) shear[0] = shear[1] = shear[2] = 0;
@@ -85,7 +101,7 @@ inline void evaluate_contact(const ContactParameters& p, const ContactInput& in,
   }
   const double rinv = 1.0 / r, rsqinv = 1.0 / in.rsq;
   const double delta = in.radsum - r;
-  const double f = Normal::factor(delta);
+  const double f = Normal::factor(delta, in.hertz_scale);
 
   // normal relative velocity and normal force magnitude per unit |del| (ccel as LAMMPS)
   const double vnnr = in.vr[0] * in.del[0] + in.vr[1] * in.del[1] + in.vr[2] * in.del[2];

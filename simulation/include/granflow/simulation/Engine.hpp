@@ -20,6 +20,7 @@
 #include <functional>
 #include <memory>
 #include <optional>
+#include <string>
 #include <vector>
 
 #include "granflow/simulation/ContactLaw.hpp"
@@ -62,7 +63,27 @@ struct EngineConfig {
   // Particles are reordered by cell every `reorder_every` neighbour rebuilds, so neighbours sit close in
   // memory (0: never). Reordering changes the order forces are summed in, hence round-off, not the physics.
   int reorder_every = 20;
+  // Initial overlaps above kOverlapLimitFraction of the smaller diameter are refused unless this is set (a
+  // scene that wants a relaxation). Not part of a checkpoint's identity: it only concerns the start.
+  bool allow_overlap = false;
   DomainConfig domain;  // not part of a checkpoint's identity: a run may resume on another rank count
+};
+
+// Initial overlaps, as fractions of the smaller diameter of the pair (the particle's own against a wall or
+// block). An overlap delta0 released at once becomes a speed of about delta0 sqrt(k_n / m_eff) (Hooke): at the
+// paper's k_n = 2e5 ~ 9 d/tau per 1 % of d for two unit spheres.
+// - above kOverlapWarnFraction (2 %) a warning: settled packings under gravity overlap 1e-3..1e-2 d (a settled
+//   packing passes), anything deeper is not a packing at rest and starts with a burst of ~17 d/tau or more;
+// - above kOverlapLimitFraction (10 %) refused (InputError) unless EngineConfig::allow_overlap: the depth at
+//   which the impact criterion (Stability.hpp) warns, where the contact laws stop being small-overlap laws
+//   and the relaxation shoots particles off at ~90 d/tau.
+inline constexpr double kOverlapWarnFraction = 0.02;
+inline constexpr double kOverlapLimitFraction = 0.10;
+
+// The deepest initial overlap (pairs and particle-wall/block contacts; frozen-frozen pairs do not interact).
+struct OverlapReport {
+  double fraction = 0;  // of the smaller diameter (0: nothing overlaps)
+  std::string summary;  // one sentence for the log: the depth in d, both particles (or particle and body)
 };
 
 // Energies in m g d.
@@ -80,8 +101,12 @@ struct EngineTimings {
 
 class Engine {
  public:
-  // Throws InputError for an impossible configuration (negative stiffness, mu < 0, dt <= 0, ...). On several
-  // ranks every rank passes the same particles; each keeps those in its box.
+  // Throws InputError for an impossible configuration (negative stiffness, mu < 0, dt <= 0, ...), a particle
+  // with a non-finite or non-positive radius or mass or a non-finite position, velocity or spin, a particle
+  // whose centre is on or behind a wall plane or inside a block (walls and blocks are solid: a centre there
+  // has no defined contact), and an initial overlap above kOverlapLimitFraction unless allow_overlap. Frozen
+  // particles have their velocity and spin set to zero. On several ranks every rank passes the same
+  // particles; each keeps those in its box.
   Engine(Particles particles, EngineConfig config);
   ~Engine();
   Engine(Engine&&) noexcept;
@@ -89,8 +114,12 @@ class Engine {
 
   // Advances n steps. The first call computes the initial forces without updating contact histories (as
   // LAMMPS's set-up). Throws RuntimeFailure if a particle crosses more than half the skin in one step
-  // (contacts could be missed) or a position becomes non-finite, naming the particle and what to change; on
-  // several ranks every rank throws the same message.
+  // (contacts could be missed), a position becomes non-finite, a centre crosses a wall plane or enters a
+  // block, or a contact is about to go deeper than kImpactStopFraction of the smaller radius (the impact
+  // criterion, Stability.hpp: checked whenever a particle moves fast enough to matter), naming the particle,
+  // the step and what to change; on several ranks every rank throws the same message. An impact deeper than
+  // kImpactWarnFraction gives one warning (take_warnings()). After a RuntimeFailure the engine's state is
+  // that of the failing step, not a step boundary: do not save or continue it.
   void run(std::int64_t n);
   // The same, ending early (after a whole step) once `stop` returns true on any rank; every rank ends after
   // the same step (the request travels with the per-step reduction). Polled every step: a SIGTERM is acted
@@ -101,8 +130,10 @@ class Engine {
   // their last state (on several ranks: those this rank owned). Contact histories of the others are kept.
   Particles remove_below_x(double plane);
 
-  // Adds particles (pouring). Their ids must be new; contact histories of the others are kept. On several
-  // ranks every rank passes the same particles.
+  // Adds particles (pouring). Their ids must be new; contact histories of the others are kept. Refused
+  // (InputError) as in the constructor: a centre behind a wall or inside a block, a non-finite state, an
+  // overlap above kOverlapLimitFraction (unless allow_overlap). Frozen ones get zero velocity and spin. On
+  // several ranks every rank passes the same particles.
   void add_particles(const Particles& more);
 
   // Every particle (of every rank) whose centre is inside [lo, hi], in rank order: what a
@@ -143,6 +174,11 @@ class Engine {
   std::size_t memory_bytes() const;
   Energies energies() const;             // all ranks
   const EngineTimings& timings() const;  // this rank
+  // The deepest overlap of the initial state (constructor), the same on every rank.
+  const OverlapReport& initial_overlap() const;
+  // Warnings since the last call (a deep initial overlap, a deep impact during run()), the same on every
+  // rank; the caller prints them.
+  std::vector<std::string> take_warnings();
 
  private:
   struct Impl;

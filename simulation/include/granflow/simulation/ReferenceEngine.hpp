@@ -1,7 +1,8 @@
 // A slow, obviously correct reference of the DEM step (DESIGN.md): every pair tested every step (O(N^2)),
-// contact histories in a map keyed by the pair of ids, the same contact law (ContactLaw.hpp), walls and
+// contact histories in a map keyed by the pair of ids, the same contact law (ContactLaw.hpp), walls, blocks and
 // integrator sequence as Engine but none of its machinery (no neighbour list, no skin, no cells). Tests hold
-// Engine against it.
+// Engine against it. Like Engine, it refuses a centre behind a wall or inside a block at construction
+// (InputError), throws RuntimeFailure when one gets there, and holds frozen particles at zero velocity.
 #pragma once
 
 #include <array>
@@ -26,7 +27,8 @@ class ReferenceEngine {
   std::int64_t steps_ = 0;
   bool set_up_ = false;
   std::map<std::pair<std::int64_t, std::int64_t>, std::array<double, 3>> pair_shear_;
-  std::map<std::pair<std::size_t, std::int64_t>, std::array<double, 3>> wall_shear_;  // (wall, particle id)
+  // (wall, particle id); blocks follow the walls: (walls + block, particle id)
+  std::map<std::pair<std::size_t, std::int64_t>, std::array<double, 3>> wall_shear_;
 };
 
 }  // namespace granflow::simulation

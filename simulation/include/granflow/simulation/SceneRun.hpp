@@ -27,6 +27,7 @@ struct RunOptions {
   double progress_interval_seconds = 5;  // how often `progress` is called
   std::function<void(const Progress&)> progress;
   std::function<void(const std::string&)> warn;  // inaccurate timestep and similar
+  std::function<void(const std::string&)> info;  // set-up facts for the log (the deepest initial overlap)
   // Checkpoints: the complete run state is written to `checkpoint_path` (atomically) every `checkpoint_every`
   // steps and when `interrupt` returns true (polled every step; e.g. after SIGTERM): the run stops after
   // that step and checkpoints; an interrupted run keeps its "<output>.partial" trajectory file for the
@@ -62,8 +63,10 @@ struct RunSummary {
   double slowest_rank_forces = 0;  // the largest force time over the ranks (load balance)
 };
 
-// Throws InputError (unstable timestep: the message says which dt to use) or RuntimeFailure (instability
-// during the run). The output appears at `output_path` only when the run completed.
+// Throws InputError (unstable timestep: the message says which dt to use; an initial impact or overlap too
+// deep, a particle inside a wall or block) or RuntimeFailure (instability, a centre through a wall, an
+// impact too deep during the run: "<output>.partial" and the last periodic checkpoint are kept and the
+// message says so). The output appears at `output_path` only when the run completed.
 RunSummary run_scene(const Scene& scene, const std::string& output_path, const RunOptions& options = {});
 
 }  // namespace granflow::simulation

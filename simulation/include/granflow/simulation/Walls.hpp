@@ -3,6 +3,11 @@
 // Planar walls: the plane `axis = position`, with the particles on the `upper` (coordinate > position)
 // or lower side. A particle touches the wall when its distance to the plane is below its radius; the contact
 // law is the pair law with m_eff = the particle's mass and the wall at rest (LAMMPS fix wall/gran).
+//
+// Walls and blocks are solid (a half-space, a solid box): a centre on or behind a wall plane, or in a block
+// (its boundary included), has no meaningful contact (the normal is undefined or points the wrong way, and
+// the penalty force would push the sphere further through or hold it inside). The engines refuse such a
+// particle at set-up and stop the run when a centre gets there (Engine.hpp).
 #pragma once
 
 #include <vector>
@@ -23,5 +28,21 @@ struct PlaneWall {
 struct Block {
   double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
 };
+
+// Signed distance of a centre from the wall plane, positive on the particles' side (d).
+inline double wall_distance(const PlaneWall& w, double x, double y, double z) {
+  const double q = w.axis == 0 ? x : w.axis == 1 ? y : z;
+  return w.particles_above ? q - w.position : w.position - q;
+}
+
+// A centre on or behind the plane (or NaN): outside the half-space particles may occupy.
+inline bool behind_wall(const PlaneWall& w, double x, double y, double z) {
+  return !(wall_distance(w, x, y, z) > 0);
+}
+
+// A centre in the closed block (on its boundary included).
+inline bool inside_block(const Block& b, double x, double y, double z) {
+  return x >= b.lo[0] && x <= b.hi[0] && y >= b.lo[1] && y <= b.hi[1] && z >= b.lo[2] && z <= b.hi[2];
+}
 
 }  // namespace granflow::simulation
