@@ -136,6 +136,54 @@ TEST(AnalyticContact, HertzContactTime) {
   }
 }
 
+TEST(AnalyticContact, HertzWithTheEffectiveRadius) {
+  // The Hertz convention (ContactLaw.hpp): F = k_n sqrt(delta R_eff / R_ref) delta. A 0.5 d sphere on a 1.5 d
+  // one (R_eff = 0.1875 d, s = R_eff / (1/4) = 0.75) and a 2 d sphere on a wall (R_eff = 1 d, s = 2): the
+  // measured deepest overlap and contact time against delta_max = (5 m_eff v0^2 / (4 k_n sqrt(s)))^(2/5)
+  // and its t_c. The old law (s = 1 whatever the radii) misses delta_max by s^(-1/5): 6 % and 13 %.
+  EngineConfig cfg = frictionless(2e5, 0, 1e-5);
+  cfg.law = NormalLaw::Hertz;
+  const double v0 = 1.5;
+  {
+    auto e = test::two_spheres(cfg, v0, 0.01, 0.5, 1.5);
+    const double m0 = std::numbers::pi / 6 * 0.125, m1 = std::numbers::pi / 6 * 3.375;
+    const double meff = m0 * m1 / (m0 + m1), s = hertz_scale_pair(0.25, 0.75);
+    EXPECT_DOUBLE_EQ(s, 0.75);
+    auto c = measure_collision(e, true, 1000000);
+    EXPECT_NEAR(c.max_overlap, hertz_max_overlap(2e5, meff, v0, s), 0.002 * c.max_overlap);
+    EXPECT_NEAR(c.contact_time, hertz_contact_time(2e5, meff, v0, s), 0.005 * c.contact_time);
+    // The impact criterion's prediction (from first touch, minus its one-step allowance) is the same.
+    EXPECT_NEAR(impact_overlap(NormalLaw::Hertz, 2e5, meff, v0, s, 0.0, 1e-5) - v0 * 1e-5, c.max_overlap,
+                0.002 * c.max_overlap);
+    std::printf("Hertz 0.5 d on 1.5 d at %g d/tau: max overlap %.6f d (formula %.6f, old law %.6f)\n", v0,
+                c.max_overlap, hertz_max_overlap(2e5, meff, v0, s), hertz_max_overlap(2e5, meff, v0, 1.0));
+  }
+  {
+    simulation::Particles p;
+    p.add(1, 1.01, 0, 0, 2.0);
+    p.vx[0] = -v0;
+    EngineConfig w = cfg;
+    w.gravity = 0;
+    w.walls = {PlaneWall{0, 0.0, true}};
+    Engine e(std::move(p), w);
+    auto c = measure_collision(e, false, 1000000);
+    const double m = std::numbers::pi / 6 * 8;
+    EXPECT_NEAR(c.max_overlap, hertz_max_overlap(2e5, m, v0, 2.0), 0.002 * c.max_overlap);
+    EXPECT_NEAR(c.contact_time, hertz_contact_time(2e5, m, v0, 2.0), 0.005 * c.contact_time);
+  }
+}
+
+TEST(AnalyticContact, HookeImpactDepthIsTheImpactCriterionsPrediction) {
+  // Undamped Hooke: delta_max = v0 sqrt(m_eff / k_n), what the impact criterion uses (Stability.hpp).
+  for (double v0 : {1.0, 30.0}) {
+    auto e = test::two_spheres(frictionless(2e5, 0, 1e-5), v0);
+    auto c = measure_collision(e, true, 1000000);
+    EXPECT_NEAR(impact_overlap(NormalLaw::Hooke, 2e5, kPairMeff, v0, 1.0, 0.0, 0.0), c.max_overlap,
+                0.002 * c.max_overlap)
+        << v0;
+  }
+}
+
 TEST(AnalyticContact, OverdampedContactHasNoBounceAndNoNaN) {
   for (double gamma : {2000.0, 1e5}) {
     EngineConfig cfg = frictionless(2e5, gamma, 1e-5);
