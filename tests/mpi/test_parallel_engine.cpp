@@ -341,6 +341,40 @@ TEST(ParallelEngine, AFailureOnOneRankStopsEveryRank) {
   }
 }
 
+// The impact criterion across ranks: a deep impact on rank 1 stops every rank with the same message, a
+// moderate one warns every rank once, with the same text.
+TEST(ParallelEngine, ImpactCriterionIsTheSameOnEveryRank) {
+  for (double speed : {300.0, 100.0}) {
+    Silo s = silo();
+    // The highest particle (rank 1's slab) is shot down onto the one below it.
+    const auto top = static_cast<std::size_t>(std::max_element(s.particles.x.begin(), s.particles.x.end()) -
+                                              s.particles.x.begin());
+    s.particles.vx[top] = -speed;
+    s.config.gravity = 0;
+    Engine par(s.particles, on_world(s.config));
+    std::string what;
+    try {
+      par.run(40);
+      const auto w = par.take_warnings();
+      ASSERT_EQ(w.size(), 1u) << "speed " << speed;
+      what = w[0];
+    } catch (const RuntimeFailure& e) {
+      EXPECT_EQ(speed, 300.0) << e.what();
+      what = e.what();
+    }
+    EXPECT_NE(what.find(speed == 300 ? "stop above 50 %" : "warned once per run"), std::string::npos) << what;
+    EXPECT_NE(what.find(fmt::format("particle id {}", s.particles.id[top])), std::string::npos) << what;
+    // The same text on both ranks.
+    int len = static_cast<int>(what.size()), other = 0;
+    MPI_Allreduce(&len, &other, 1, MPI_INT, MPI_MAX, MPI_COMM_WORLD);
+    EXPECT_EQ(len, other);
+    std::string all(static_cast<std::size_t>(2 * other), '\0');
+    what.resize(static_cast<std::size_t>(other));
+    MPI_Allgather(what.data(), other, MPI_CHAR, all.data(), other, MPI_CHAR, MPI_COMM_WORLD);
+    EXPECT_EQ(all.substr(0, static_cast<std::size_t>(other)), all.substr(static_cast<std::size_t>(other)));
+  }
+}
+
 int main(int argc, char** argv) {
   MPI_Init(&argc, &argv);
   ::testing::InitGoogleTest(&argc, argv);
