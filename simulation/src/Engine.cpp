@@ -61,8 +61,8 @@ std::string wall_name(const PlaneWall& w) {
                      w.particles_above ? "above" : "below");
 }
 std::string block_name(const Block& b, std::size_t k) {
-  return fmt::format("block {} ([{}, {}] x [{}, {}] x [{}, {}])", k, b.lo[0], b.hi[0], b.lo[1], b.hi[1], b.lo[2],
-                     b.hi[2]);
+  return fmt::format("block {} ([{}, {}] x [{}, {}] x [{}, {}])", k, b.lo[0], b.hi[0], b.lo[1], b.hi[1],
+                     b.lo[2], b.hi[2]);
 }
 
 // Frozen particles are held fixed: no velocity, no spin (whatever the input gave them), from index `from` on.
@@ -713,8 +713,8 @@ OverlapReport Engine::Impl::scan_overlaps(const std::unordered_set<std::int64_t>
   auto take = [&](double delta, double diameter, std::size_t i, const std::function<std::string()>& with) {
     if (!(delta > 0) || !(delta / diameter > r.fraction)) return;
     r.fraction = delta / diameter;
-    r.summary = fmt::format("{:.4g} d between particle id {} and {} ({:.3g} % of the smaller diameter)", delta,
-                            p.id[i], with(), 100 * r.fraction);
+    r.summary = fmt::format("{:.4g} d between particle id {} and {} ({:.3g} % of the smaller diameter)",
+                            delta, p.id[i], with(), 100 * r.fraction);
   };
   auto wanted = [&](std::int64_t id) { return !only || only->count(id) > 0; };
   for (std::size_t i = 0; i < nlocal; ++i) {
@@ -723,7 +723,8 @@ OverlapReport Engine::Impl::scan_overlaps(const std::unordered_set<std::int64_t>
       if (!wanted(p.id[i]) && !wanted(nl_jid[e])) continue;
       const double dx = p.x[i] - p.x[j], dy = p.y[i] - p.y[j], dz = p.z[i] - p.z[j];
       take(p.radius[i] + p.radius[j] - std::sqrt(dx * dx + dy * dy + dz * dz),
-           2 * std::min(p.radius[i], p.radius[j]), i, [&] { return fmt::format("particle id {}", nl_jid[e]); });
+           2 * std::min(p.radius[i], p.radius[j]), i,
+           [&] { return fmt::format("particle id {}", nl_jid[e]); });
     }
     if (p.frozen[i] || !wanted(p.id[i])) continue;  // frozen particles do not touch walls and blocks
     for (const auto& w : c.walls)
@@ -754,11 +755,12 @@ void Engine::Impl::check_overlaps(const std::unordered_set<std::int64_t>* only, 
   r.summary = fraction > 0 ? fmt::format("{}: deepest overlap {}", source, message)
                            : fmt::format("{}: no overlaps", source);
   if (fraction > kOverlapLimitFraction && !c.allow_overlap)
-    throw InputError(source, "overlap", message,
-                     fmt::format("at most {:.0f} % of the smaller diameter (an overlap released at once shoots the "
-                                 "spheres apart at ~ overlap * sqrt(k_n / m_eff)); set allow_overlap "
-                                 "(particles: allow_overlap: true in a scene) to start from a relaxation",
-                                 100 * kOverlapLimitFraction));
+    throw InputError(
+        source, "overlap", message,
+        fmt::format("at most {:.0f} % of the smaller diameter (an overlap released at once shoots the "
+                    "spheres apart at ~ overlap * sqrt(k_n / m_eff)); set allow_overlap "
+                    "(particles: allow_overlap: true in a scene) to start from a relaxation",
+                    100 * kOverlapLimitFraction));
   if (fraction > kOverlapWarnFraction)
     warnings.push_back(fmt::format(
         "{}: an overlap of {} is {} {:.0f} % of the smaller diameter: it relaxes at once, at ~ overlap * "
@@ -795,9 +797,11 @@ void validate_particles(const Particles& p, const EngineConfig& c, const std::st
                         std::size_t from = 0) {
   for (std::size_t i = from; i < p.size(); ++i) {
     auto bad = [&](const std::string& field, double value, const std::string& allowed) {
-      throw InputError(source, fmt::format("particle id {} {}", p.id[i], field), fmt::format("{}", value), allowed);
+      throw InputError(source, fmt::format("particle id {} {}", p.id[i], field), fmt::format("{}", value),
+                       allowed);
     };
-    if (!(p.radius[i] > 0 && std::isfinite(p.radius[i]))) bad("diameter", 2 * p.radius[i], "> 0 and finite (d)");
+    if (!(p.radius[i] > 0 && std::isfinite(p.radius[i])))
+      bad("diameter", 2 * p.radius[i], "> 0 and finite (d)");
     if (!(p.mass[i] > 0 && std::isfinite(p.mass[i]))) bad("mass", p.mass[i], "> 0 and finite (m)");
     const double state[9] = {p.x[i], p.y[i], p.z[i], p.vx[i], p.vy[i], p.vz[i], p.wx[i], p.wy[i], p.wz[i]};
     constexpr const char* names[9] = {"x", "y", "z", "vx", "vy", "vz", "wx", "wy", "wz"};
@@ -806,17 +810,18 @@ void validate_particles(const Particles& p, const EngineConfig& c, const std::st
         bad(fmt::format("state ({})", names[k]), state[k], "finite positions, velocities and spins");
     for (const auto& w : c.walls)
       if (behind_wall(w, p.x[i], p.y[i], p.z[i]))
-        throw InputError(source, fmt::format("particle id {} position", p.id[i]),
-                         fmt::format("({}, {}, {}) d is on or behind {}", p.x[i], p.y[i], p.z[i], wall_name(w)),
-                         fmt::format("a centre strictly on the particles' side of every wall ({} {} {}): walls "
-                                     "are solid half-spaces",
-                                     "xyz"[w.axis], w.particles_above ? ">" : "<", w.position));
+        throw InputError(
+            source, fmt::format("particle id {} position", p.id[i]),
+            fmt::format("({}, {}, {}) d is on or behind {}", p.x[i], p.y[i], p.z[i], wall_name(w)),
+            fmt::format("a centre strictly on the particles' side of every wall ({} {} {}): walls "
+                        "are solid half-spaces",
+                        "xyz"[w.axis], w.particles_above ? ">" : "<", w.position));
     for (std::size_t b = 0; b < c.blocks.size(); ++b)
       if (inside_block(c.blocks[b], p.x[i], p.y[i], p.z[i]))
-        throw InputError(source, fmt::format("particle id {} position", p.id[i]),
-                         fmt::format("({}, {}, {}) d is inside {}", p.x[i], p.y[i], p.z[i],
-                                     block_name(c.blocks[b], b)),
-                         "a centre outside every block (blocks are solid bodies)");
+        throw InputError(
+            source, fmt::format("particle id {} position", p.id[i]),
+            fmt::format("({}, {}, {}) d is inside {}", p.x[i], p.y[i], p.z[i], block_name(c.blocks[b], b)),
+            "a centre outside every block (blocks are solid bodies)");
   }
 }
 }  // namespace
@@ -1153,8 +1158,8 @@ bool Engine::Impl::impact_due(double vmax) const {
 
 // The impact criterion on the actual contacts of the local particles: every pair of the neighbour list, wall
 // and block contact that touches, or will within the next step, while closing at normal speed u gets
-// impact_overlap(u) (Stability.hpp, from first touch) against the smaller radius. Above kImpactStopFraction every rank throws the
-// worst case's message; above kImpactWarnFraction one warning per engine. Collective.
+// impact_overlap(u) (Stability.hpp, from first touch) against the smaller radius. Above kImpactStopFraction
+// every rank throws the worst case's message; above kImpactWarnFraction one warning per engine. Collective.
 void Engine::Impl::impact_check() {
   struct Case {
     double ratio = 0, u = 0, delta = 0, overlap = 0, meff = 0, scale = 1, radius = 0;
@@ -1162,8 +1167,8 @@ void Engine::Impl::impact_check() {
     int kind = 0;  // 0: pair with partner id `partner`, 1: wall `partner`, 2: block `partner`
     std::int64_t partner = 0;
   } worst;
-  auto consider = [&](double u, double delta, double meff, double scale, double radius, std::size_t i, int kind,
-                      std::int64_t partner) {
+  auto consider = [&](double u, double delta, double meff, double scale, double radius, std::size_t i,
+                      int kind, std::int64_t partner) {
     if (!(u > 0) || delta + u * c.dt <= 0) return;  // opening, or not touching within the next step
     // The depth an impact at this closing speed reaches from first touch (delta0 = 0): the criterion is
     // about speed. An overlap already there (a static load, an allowed initial overlap) is not an impact; by
@@ -1211,13 +1216,15 @@ void Engine::Impl::impact_check() {
                                 : worst.kind == 1 ? wall_name(c.walls[k])
                                                   : block_name(c.blocks[k], k);
     what = fmt::format(
-        "step {}: particle id {} and {} close at {:.4g} d/tau (overlap now {:.3g} d): the contact would reach "
-        "an overlap of {:.3g} d = {:.0f} % of the smaller radius {:.3g} d (m_eff = {:.4g} m, k_n = {:.4g} m g/d; "
+        "step {}: particle id {} and {} close at {:.4g} d/tau (overlap now {:.3g} d): the contact would "
+        "reach "
+        "an overlap of {:.3g} d = {:.0f} % of the smaller radius {:.3g} d (m_eff = {:.4g} m, k_n = {:.4g} m "
+        "g/d; "
         "impact criterion: warning above {:.0f} %, stop above {:.0f} %, where centres pass through a wall or "
         "each other). {}",
-        steps + 1, p.id[worst.i], partner, worst.u, std::max(worst.delta, 0.0), worst.overlap, 100 * worst.ratio,
-        worst.radius, worst.meff, c.contact.kn, 100 * kImpactWarnFraction, 100 * kImpactStopFraction,
-        impact_remedy(c, p, worst.meff, worst.u, worst.scale, worst.radius));
+        steps + 1, p.id[worst.i], partner, worst.u, std::max(worst.delta, 0.0), worst.overlap,
+        100 * worst.ratio, worst.radius, worst.meff, c.contact.kn, 100 * kImpactWarnFraction,
+        100 * kImpactStopFraction, impact_remedy(c, p, worst.meff, worst.u, worst.scale, worst.radius));
   }
   const auto [global, message] = agree_worst(worst.ratio, what);
   if (global > kImpactStopFraction) fail(message);
@@ -1272,8 +1279,8 @@ void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
     auto t = clock::now();
     double vmax = 0;
     const std::string error = I.initial_integrate(vmax);
-    int flags = (error.empty() ? 0 : 2) | ((I.dirty || I.needs_rebuild()) ? 1 : 0) | (stop && stop() ? 4 : 0) |
-                (I.impact_due(vmax) ? 8 : 0);
+    int flags = (error.empty() ? 0 : 2) | ((I.dirty || I.needs_rebuild()) ? 1 : 0) |
+                (stop && stop() ? 4 : 0) | (I.impact_due(vmax) ? 8 : 0);
     T.integrate += since(t);
     if (I.parallel()) MPI_Allreduce(MPI_IN_PLACE, &flags, 1, MPI_INT, MPI_BOR, I.comm);
     if (flags & 2) I.fail_collectively(error);

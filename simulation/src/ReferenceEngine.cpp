@@ -155,8 +155,8 @@ void ReferenceEngine::run(std::int64_t n) {
       p_.x[i] += dt * p_.vx[i], p_.y[i] += dt * p_.vy[i], p_.z[i] += dt * p_.vz[i];
       p_.wx[i] += b * p_.tx[i], p_.wy[i] += b * p_.ty[i], p_.wz[i] += b * p_.tz[i];
       if (inside_body(c_, p_, i) >= 0)
-        throw RuntimeFailure(fmt::format("reference engine: step {}: particle id {} crossed into a wall or block",
-                                         steps_ + 1, p_.id[i]));
+        throw RuntimeFailure(fmt::format(
+            "reference engine: step {}: particle id {} crossed into a wall or block", steps_ + 1, p_.id[i]));
     }
     forces(true);
     for (std::size_t i = 0; i < p_.size(); ++i) {
@@ -168,8 +168,8 @@ void ReferenceEngine::run(std::int64_t n) {
     if (c_.restriction) {  // the enforced velocity inside the restriction region (open box), as Engine
       const auto& r = *c_.restriction;
       for (std::size_t i = 0; i < p_.size(); ++i)
-        if (!p_.frozen[i] && p_.x[i] > r[0][0] && p_.x[i] < r[0][1] && p_.y[i] > r[1][0] && p_.y[i] < r[1][1] &&
-            p_.z[i] > r[2][0] && p_.z[i] < r[2][1])
+        if (!p_.frozen[i] && p_.x[i] > r[0][0] && p_.x[i] < r[0][1] && p_.y[i] > r[1][0] &&
+            p_.y[i] < r[1][1] && p_.z[i] > r[2][0] && p_.z[i] < r[2][1])
           p_.vx[i] = c_.restriction_velocity[0], p_.vy[i] = c_.restriction_velocity[1],
           p_.vz[i] = c_.restriction_velocity[2];
     }

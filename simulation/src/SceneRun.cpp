@@ -87,8 +87,9 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     }
     const ImpactAdvice impact = advise_impact(cfg, moving);
     if (impact.refuse)
-      throw InputError(scene.path, "particles (velocities)", impact.summary,
-                       fmt::format("impacts that stay below {:.0f} % of the smaller radius", 100 * kImpactStopFraction));
+      throw InputError(
+          scene.path, "particles (velocities)", impact.summary,
+          fmt::format("impacts that stay below {:.0f} % of the smaller radius", 100 * kImpactStopFraction));
     if (impact.warn && opt.warn && rank == 0) opt.warn(impact.summary);
   }
 
@@ -269,7 +270,8 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
       try {
         writer.close_keep_partial();
       } catch (const std::exception& w) {
-        throw RuntimeFailure(fmt::format("{}. The trajectory so far could not be kept: {}", e.what(), w.what()));
+        throw RuntimeFailure(
+            fmt::format("{}. The trajectory so far could not be kept: {}", e.what(), w.what()));
       }
       throw RuntimeFailure(fmt::format(
           "{}. Kept {}.partial ({} frames, readable with granflow info --partial){}", e.what(), output_path,

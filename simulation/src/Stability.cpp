@@ -33,11 +33,13 @@ double hertz_contact_time(double kn, double meff, double v0, double scale) {
   return 2.0 * hertz_max_overlap(kn, meff, v0, scale) / v0 * integral;
 }
 
-double impact_overlap(NormalLaw law, double kn, double meff, double u, double scale, double delta0, double dt) {
+double impact_overlap(NormalLaw law, double kn, double meff, double u, double scale, double delta0,
+                      double dt) {
   const double d0 = std::max(delta0, 0.0);
-  const double deepest = law == NormalLaw::Hooke
-                             ? std::sqrt(d0 * d0 + meff * u * u / kn)
-                             : std::pow(std::pow(d0, 2.5) + 1.25 * meff * u * u / (kn * std::sqrt(scale)), 0.4);
+  const double deepest =
+      law == NormalLaw::Hooke
+          ? std::sqrt(d0 * d0 + meff * u * u / kn)
+          : std::pow(std::pow(d0, 2.5) + 1.25 * meff * u * u / (kn * std::sqrt(scale)), 0.4);
   return deepest + u * dt;
 }
 
@@ -51,9 +53,11 @@ std::string impact_remedy(const EngineConfig& config, const Particles& particles
   EngineConfig stiff = config;
   stiff.contact.kn = std::max(kn, config.contact.kn);
   double dt = advise_timestep(stiff, particles).recommended_dt;
-  if (config.law == NormalLaw::Hertz) dt = std::min(dt, hertz_contact_time(stiff.contact.kn, meff, u, scale) / 50);
+  if (config.law == NormalLaw::Hertz)
+    dt = std::min(dt, hertz_contact_time(stiff.contact.kn, meff, u, scale) / 50);
   return fmt::format(
-      "contact.kn >= {:.3g} m g/d keeps it below {:.0f} % of the radius (with timestep <= {:.3g} tau, t_c/50 at that "
+      "contact.kn >= {:.3g} m g/d keeps it below {:.0f} % of the radius (with timestep <= {:.3g} tau, t_c/50 "
+      "at that "
       "stiffness); or slow the particles down. A smaller timestep alone does not make the contact stiffer",
       stiff.contact.kn, 100 * kImpactWarnFraction, dt);
 }
@@ -62,7 +66,9 @@ ImpactAdvice advise_impact(const EngineConfig& config, const Particles& p) {
   ImpactAdvice a;
   // The two fastest moving particles.
   std::size_t first = p.size(), second = p.size();
-  auto speed = [&](std::size_t i) { return std::sqrt(p.vx[i] * p.vx[i] + p.vy[i] * p.vy[i] + p.vz[i] * p.vz[i]); };
+  auto speed = [&](std::size_t i) {
+    return std::sqrt(p.vx[i] * p.vx[i] + p.vy[i] * p.vy[i] + p.vz[i] * p.vz[i]);
+  };
   for (std::size_t i = 0; i < p.size(); ++i) {
     if (p.frozen[i]) continue;
     if (first == p.size() || speed(i) > speed(first)) {
@@ -79,23 +85,27 @@ ImpactAdvice advise_impact(const EngineConfig& config, const Particles& p) {
     a.overlap = overlap, a.ratio = overlap / radius;
     a.warn = a.ratio > kImpactWarnFraction, a.refuse = a.ratio > kImpactStopFraction;
     a.summary = fmt::format(
-        "{} reaches an overlap of {:.3g} d = {:.0f} % of the radius {:.3g} d (m_eff = {:.4g} m, k_n = {:.4g} m "
-        "g/d, impact criterion: warning above {:.0f} %, refused above {:.0f} %, where centres can pass through a "
+        "{} reaches an overlap of {:.3g} d = {:.0f} % of the radius {:.3g} d (m_eff = {:.4g} m, k_n = {:.4g} "
+        "m "
+        "g/d, impact criterion: warning above {:.0f} %, refused above {:.0f} %, where centres can pass "
+        "through a "
         "wall or each other). {}",
         what, overlap, 100 * a.ratio, radius, meff, kn, 100 * kImpactWarnFraction, 100 * kImpactStopFraction,
         impact_remedy(config, p, meff, u, scale, radius));
   };
   const double u1 = speed(first);
-  consider(u1, p.mass[first], hertz_scale_wall(p.radius[first]), p.radius[first],
-           fmt::format("particle id {} moves at {:.4g} d/tau: straight onto a wall, block or frozen particle it",
-                       p.id[first], u1));
+  consider(
+      u1, p.mass[first], hertz_scale_wall(p.radius[first]), p.radius[first],
+      fmt::format("particle id {} moves at {:.4g} d/tau: straight onto a wall, block or frozen particle it",
+                  p.id[first], u1));
   if (second != p.size()) {
     const double u2 = speed(second), m1 = p.mass[first], m2 = p.mass[second];
-    consider(u1 + u2, m1 * m2 / (m1 + m2), hertz_scale_pair(p.radius[first], p.radius[second]),
-             std::min(p.radius[first], p.radius[second]),
-             fmt::format("particle id {} moves at {:.4g} d/tau and id {} at {:.4g} d/tau: meeting head-on (at "
-                         "{:.4g} d/tau) they",
-                         p.id[first], u1, p.id[second], u2, u1 + u2));
+    consider(
+        u1 + u2, m1 * m2 / (m1 + m2), hertz_scale_pair(p.radius[first], p.radius[second]),
+        std::min(p.radius[first], p.radius[second]),
+        fmt::format("particle id {} moves at {:.4g} d/tau and id {} at {:.4g} d/tau: meeting head-on (at "
+                    "{:.4g} d/tau) they",
+                    p.id[first], u1, p.id[second], u2, u1 + u2));
   }
   if (!a.warn) a.summary.clear();
   return a;
@@ -108,11 +118,11 @@ TimestepAdvice advise_timestep(const EngineConfig& config, const Particles& part
     if (particles.mass[i] < mmin) mmin = particles.mass[i], rlight = particles.radius[i];
   if (!std::isfinite(mmin)) mmin = std::numbers::pi / 6, rlight = 0.5;  // no particles yet: unit sphere
   // Pair of the two lightest particles: m_eff = m/2 (stiffer than a wall contact, m_eff = m). Hertz: two
-  // equal spheres of diameter D = 2 r have s = R_eff / R_ref = D; at delta = 0.05 D, sqrt(s delta) = sqrt(0.05) D.
+  // equal spheres of diameter D = 2 r have s = R_eff / R_ref = D; at delta = 0.05 D, sqrt(s delta) =
+  // sqrt(0.05) D.
   const double meff = 0.5 * mmin;
-  const double k = config.law == NormalLaw::Hooke
-                       ? config.contact.kn
-                       : 1.5 * config.contact.kn * std::sqrt(0.05) * 2 * rlight;
+  const double k = config.law == NormalLaw::Hooke ? config.contact.kn
+                                                  : 1.5 * config.contact.kn * std::sqrt(0.05) * 2 * rlight;
   const LinearContact lc = linear_contact(k, config.contact.gamma_n, meff);
   a.omega = lc.omega0;
   a.contact_time = lc.overdamped ? std::numbers::pi / lc.omega0 : lc.contact_time;

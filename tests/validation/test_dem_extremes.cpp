@@ -3,6 +3,8 @@
 // the impact criterion, initial overlaps, frozen particles' velocity, a failed run's kept files (issue 16).
 #include <gtest/gtest.h>
 
+#include <fmt/format.h>
+
 #include <cmath>
 #include <cstdio>
 #include <numbers>
@@ -80,7 +82,8 @@ TEST(DemExtremes, SkinCrossingInOneStepIsDetected) {
 TEST(DemExtremes, NonFiniteInputRefused) {
   Particles p;
   p.add(1, 0, 0, std::nan(""), 1.0);
-  test::expect_input_error([&] { Engine e(p, EngineConfig{}); }, {"particle id 1 state (z)", "nan", "finite"});
+  test::expect_input_error([&] { Engine e(p, EngineConfig{}); },
+                           {"particle id 1 state (z)", "nan", "finite"});
   EngineConfig bad;
   bad.contact.kn = -1;
   Particles ok;
@@ -178,22 +181,24 @@ TEST(SolidBodies, CentreBehindAWallOrInsideABlockIsRefusedAtSetUp) {
     p.add(1, 2, 2, 0, 1.0);
     p.add(5, 2, y, 0, 1.0);
     test::expect_input_error([&] { Engine e(p, walls); },
-                             {"initial particles", "particle id 5 position", "behind the wall y = 4 (particles below)",
-                              "y < 4", "solid half-spaces"});
+                             {"initial particles", "particle id 5 position",
+                              "behind the wall y = 4 (particles below)", "y < 4", "solid half-spaces"});
     test::expect_input_error([&] { ReferenceEngine e(p, walls); }, {"particle id 5 position"});
   }
   EngineConfig block;
   block.blocks = {base_block()};
   Particles in;
   in.add(3, -0.2, 0, 10, 1.0);  // inside the base
-  test::expect_input_error([&] { Engine e(in, block); },
-                           {"particle id 3 position", "(-0.2, 0, 10) d is inside block 0", "outside every block"});
+  test::expect_input_error(
+      [&] { Engine e(in, block); },
+      {"particle id 3 position", "(-0.2, 0, 10) d is inside block 0", "outside every block"});
   test::expect_input_error([&] { ReferenceEngine e(in, block); }, {"particle id 3 position"});
   // Pouring into the block is refused the same way (add_particles), naming the added particle.
   Particles ok;
   ok.add(1, 2, 0, 10, 1.0);
   Engine e(ok, block);
-  test::expect_input_error([&] { e.add_particles(in); }, {"added particles", "particle id 3 position", "inside block 0"});
+  test::expect_input_error([&] { e.add_particles(in); },
+                           {"added particles", "particle id 3 position", "inside block 0"});
   EXPECT_EQ(e.particles().size(), 1u);
 }
 
@@ -214,8 +219,9 @@ TEST(SolidBodies, ACentreDrivenIntoAWallEndsTheRun) {
     ADD_FAILURE() << "not detected; x = " << e.particles().x[0];
   } catch (const RuntimeFailure& err) {
     const std::string w = err.what();
-    for (const char* part : {"step 342: particle id 4 (radius 0.5 d) crossed into the wall x = 0 (particles above)",
-                             "moving at (-10.43", "contact.kn", "reduce the timestep"})
+    for (const char* part :
+         {"step 342: particle id 4 (radius 0.5 d) crossed into the wall x = 0 (particles above)",
+          "moving at (-10.43", "contact.kn", "reduce the timestep"})
       EXPECT_NE(w.find(part), std::string::npos) << part << "\n" << w;
     EXPECT_EQ(e.step(), 341);  // the failing step did not complete
   }
@@ -227,7 +233,8 @@ TEST(SolidBodies, ACentreDrivenIntoAWallEndsTheRun) {
     ref.run(2000);
     ADD_FAILURE() << "reference: not detected";
   } catch (const RuntimeFailure& err) {
-    EXPECT_NE(std::string(err.what()).find("step 342: particle id 4 crossed"), std::string::npos) << err.what();
+    EXPECT_NE(std::string(err.what()).find("step 342: particle id 4 crossed"), std::string::npos)
+        << err.what();
   }
 }
 
@@ -372,8 +379,9 @@ TEST(InitialOverlap, ReportedWarnedAndRefusedAboveTheLimit) {
   {
     Engine e(pair(0.005), cfg);  // a settled packing's overlap: reported, not warned
     EXPECT_NEAR(e.initial_overlap().fraction, 0.005, 1e-12);
-    EXPECT_NE(e.initial_overlap().summary.find("deepest overlap 0.005 d between particle id 1 and particle id 2"),
-              std::string::npos)
+    EXPECT_NE(
+        e.initial_overlap().summary.find("deepest overlap 0.005 d between particle id 1 and particle id 2"),
+        std::string::npos)
         << e.initial_overlap().summary;
     EXPECT_TRUE(e.take_warnings().empty());
   }
@@ -381,8 +389,10 @@ TEST(InitialOverlap, ReportedWarnedAndRefusedAboveTheLimit) {
     Engine e(pair(0.05), cfg);
     const auto w = e.take_warnings();
     ASSERT_EQ(w.size(), 1u);
-    EXPECT_NE(w[0].find("0.05 d between particle id 1 and particle id 2 (5 % of the smaller diameter) is above 2 %"),
-              std::string::npos)
+    EXPECT_NE(
+        w[0].find(
+            "0.05 d between particle id 1 and particle id 2 (5 % of the smaller diameter) is above 2 %"),
+        std::string::npos)
         << w[0];
   }
   {
@@ -404,6 +414,40 @@ TEST(InitialOverlap, ReportedWarnedAndRefusedAboveTheLimit) {
     Engine none(Particles{}, floor);
     EXPECT_EQ(none.initial_overlap().summary, "initial particles: no overlaps");
   }
+}
+
+TEST(InitialOverlap, SceneKeyAllowOverlapAndTheLogLines) {
+  auto scene = [](bool allow) {
+    return fmt::format(R"(scene: overlap
+timestep: 1.0e-4
+steps: 10
+gravity: 0
+contact: {{law: hooke, kn: 2.0e5, mu: 0.3}}
+particles:
+  allow_overlap: {}
+  list:
+    - {{id: 1, position: [0, 0, 0]}}
+    - {{id: 2, position: [0.7, 0, 0]}}
+output: {{every: 10}}
+)",
+                       allow ? "true" : "false");
+  };
+  test::ScratchDir dir;
+  test::expect_input_error([&] { run_scene(parse_scene(scene(false), "o.yaml"), dir.file("a.h5")); },
+                           {"0.3 d between particle id 1 and particle id 2", "allow_overlap"});
+  const Scene s = parse_scene(scene(true), "o.yaml");
+  EXPECT_TRUE(s.engine.allow_overlap);
+  std::vector<std::string> info, warn;
+  RunOptions opt;
+  opt.info = [&](const std::string& m) { info.push_back(m); };
+  opt.warn = [&](const std::string& m) { warn.push_back(m); };
+  run_scene(s, dir.file("b.h5"), opt);
+  ASSERT_EQ(info.size(), 1u);
+  EXPECT_EQ(info[0],
+            "initial particles: deepest overlap 0.3 d between particle id 1 and particle id 2 (30 % of the "
+            "smaller diameter)");
+  ASSERT_EQ(warn.size(), 1u);
+  EXPECT_NE(warn[0].find("allowed (allow_overlap) but above 10 %"), std::string::npos) << warn[0];
 }
 
 // ---------------------------------------------------------------------------------------------------------
@@ -465,7 +509,8 @@ TEST(NonFinite, RadiusMassOrVelocityRefusedByParticle) {
   r.radius[1] = std::nan("");
   m.mass[1] = std::nan("");
   v.vx[1] = std::numeric_limits<double>::infinity();
-  test::expect_input_error([&] { Engine e(r, EngineConfig{}); }, {"particle id 3 diameter", "nan", "> 0 and finite"});
+  test::expect_input_error([&] { Engine e(r, EngineConfig{}); },
+                           {"particle id 3 diameter", "nan", "> 0 and finite"});
   test::expect_input_error([&] { Engine e(m, EngineConfig{}); }, {"particle id 3 mass", "nan"});
   test::expect_input_error([&] { Engine e(v, EngineConfig{}); }, {"particle id 3 state (vx)", "inf"});
   Engine ok(p, EngineConfig{});
@@ -504,7 +549,7 @@ output: {every: 200, fields: [velocity]}
     ADD_FAILURE() << "not detected";
   } catch (const RuntimeFailure& err) {
     const std::string w = err.what();
-    for (const std::string part :
+    for (const std::string& part :
          {std::string("step 342: particle id 4 (radius 0.5 d) crossed into the wall x = 0"),
           "Kept " + dir.file("out.h5") + ".partial (2 frames, readable with granflow info --partial)",
           "and the checkpoint " + dir.file("out.h5.checkpoint") + " of step 300",

@@ -10,8 +10,8 @@
 #include <cstdlib>
 #include <fstream>
 #include <map>
-#include <vector>
 #include <sstream>
+#include <vector>
 
 #include "DemSupport.hpp"
 #include "TestSupport.hpp"
@@ -42,15 +42,16 @@ void write_data_file(const std::string& path, const Particles& p, double lx, dou
 // `pair_scale` multiplies k_n, k_t, gamma_n and gamma_t of the pair style, `wall_scale` those of the walls
 // (the Hertz mapping, see compare()). Particles with ids in `frozen` are held by fix freeze (LAMMPS's pair
 // gran styles then take m_eff = the moving particle's mass, as granflow).
-std::map<std::int64_t, std::array<double, 3>> run_lammps(const test::ScratchDir& dir, const std::string& style,
-                                                         const ContactParameters& k, double pair_scale,
-                                                         double wall_scale, double gravity, double ly, double lz,
+std::map<std::int64_t, std::array<double, 3>> run_lammps(const test::ScratchDir& dir,
+                                                         const std::string& style, const ContactParameters& k,
+                                                         double pair_scale, double wall_scale, double gravity,
+                                                         double ly, double lz,
                                                          const std::vector<std::int64_t>& frozen, int steps) {
   std::ofstream in(dir.file("in.run"));
   auto args = [&](double scale) {
     char b[256];
-    std::snprintf(b, sizeof b, "%.17g %.17g %.17g %.17g %.17g 1", scale * k.kn, scale * k.kt, scale * k.gamma_n,
-                  scale * k.gamma_t, k.mu);
+    std::snprintf(b, sizeof b, "%.17g %.17g %.17g %.17g %.17g 1", scale * k.kn, scale * k.kt,
+                  scale * k.gamma_n, scale * k.gamma_t, k.mu);
     return std::string(b);
   };
   const std::string pa = args(pair_scale), wa = args(wall_scale);
@@ -89,15 +90,16 @@ void compare(NormalLaw law) {
   const bool hertz = law == NormalLaw::Hertz;
   // 216 polydisperse spheres (0.9-1.1 d) dropped on the floor between side walls, under gravity, friction on,
   // a few of them frozen (fix freeze in LAMMPS). Hertz: LAMMPS multiplies the Hooke expression by
-  // sqrt(delta R_eff), granflow by sqrt(delta R_eff / R_ref) with R_ref = 1/4 for pairs and 1/2 against a wall
-  // (ContactLaw.hpp), so LAMMPS with k_n, k_t, gamma_n, gamma_t multiplied by 2 (pairs) and sqrt(2) (walls)
-  // is the same law for every pair of radii.
+  // sqrt(delta R_eff), granflow by sqrt(delta R_eff / R_ref) with R_ref = 1/4 for pairs and 1/2 against a
+  // wall (ContactLaw.hpp), so LAMMPS with k_n, k_t, gamma_n, gamma_t multiplied by 2 (pairs) and sqrt(2)
+  // (walls) is the same law for every pair of radii.
   const double lx = 30, ly = 7.5, lz = 7.5;
   auto p = test::lattice_block(6, 6, 6, 1.105, 0.9, 1.1, 1.5, hertz ? 23 : 21);
   std::vector<std::int64_t> frozen;
   for (std::size_t i = 0; i < p.size(); i += 17) {  // 13 frozen spheres spread through the block
     p.frozen[i] = 1;
-    p.vx[i] = p.vy[i] = p.vz[i] = 0;  // (granflow zeroes a frozen particle's velocity; LAMMPS's data file too)
+    p.vx[i] = p.vy[i] = p.vz[i] =
+        0;  // (granflow zeroes a frozen particle's velocity; LAMMPS's data file too)
     frozen.push_back(p.id[i]);
   }
   write_data_file(dir.file("state.data"), p, lx, ly, lz);

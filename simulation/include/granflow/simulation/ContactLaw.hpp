@@ -18,8 +18,8 @@
 // (r_i + r_j) for a pair (R_ref = d/4, the unit pair) and R_eff = r_i against a wall or block (R_ref = d/2, a
 // unit sphere on a wall), d = 1 the unit diameter. For unit spheres this is the paper's sqrt(delta / d)
 // unchanged; for other sizes it is Hertz's scaling F ~ sqrt(R_eff) delta^(3/2). Source: LAMMPS's
-// gran/hertz/history multiplies the Hooke expression by polyhertz = sqrt(delta R_eff) (LAMMPS documentation of
-// pair_style gran/*; pair_gran_hertz_history.cpp; fix wall/gran hertz/history uses sqrt(delta r_i)), so it
+// gran/hertz/history multiplies the Hooke expression by polyhertz = sqrt(delta R_eff) (LAMMPS documentation
+// of pair_style gran/*; pair_gran_hertz_history.cpp; fix wall/gran hertz/history uses sqrt(delta r_i)), so it
 // reproduces granflow's Hertz law with every coefficient (k_n, k_t, gamma_n, gamma_t) multiplied by
 // sqrt(1 / R_ref): 2 for pairs (pair_style gran/hertz/history) and sqrt(2) for walls (fix wall/gran
 // hertz/history). ContactInput::hertz_scale carries R_eff / R_ref (hertz_scale_pair / hertz_scale_wall).
@@ -45,8 +45,8 @@ struct HertzNormal {
   static double factor(double delta, double scale) { return std::sqrt(delta > 0 ? delta * scale : 0.0); }
 };
 
-// R_eff / R_ref of the Hertz convention above (radii in d): a pair, R_eff = r_i r_j / (r_i + r_j), R_ref = 1/4;
-// a sphere on a wall or block, R_eff = r_i, R_ref = 1/2. Both are 1 for unit spheres.
+// R_eff / R_ref of the Hertz convention above (radii in d): a pair, R_eff = r_i r_j / (r_i + r_j), R_ref =
+// 1/4; a sphere on a wall or block, R_eff = r_i, R_ref = 1/2. Both are 1 for unit spheres.
 inline double hertz_scale_pair(double ri, double rj) {
   return 4.0 * ri * rj / (ri + rj);
 }

@@ -9,9 +9,10 @@
 // wall (m_eff = pi/6) t_c = 0.00509 tau, e = 0.881.
 //
 // Hertz (F = k_n sqrt(s delta) delta, s = R_eff / R_ref the convention of ContactLaw.hpp, 1 for unit
-// spheres), undamped, impact speed v0: energy conservation, m_eff v0^2 / 2 = (2/5) k_n sqrt(s) delta_max^(5/2):
-//   delta_max = (5 m_eff v0^2 / (4 k_n sqrt(s)))^(2/5),  t_c = 2 (delta_max / v0) * integral_0^1 du / sqrt(1 -
-//   u^(5/2)) with the integral = (2/5) B(2/5, 1/2) = 1.4716...  (e.g. Landau & Lifshitz, Elasticity)
+// spheres), undamped, impact speed v0: energy conservation, m_eff v0^2 / 2 = (2/5) k_n sqrt(s)
+// delta_max^(5/2):
+//   delta_max = (5 m_eff v0^2 / (4 k_n sqrt(s)))^(2/5),  t_c = 2 (delta_max / v0) * integral_0^1 du / sqrt(1
+//   - u^(5/2)) with the integral = (2/5) B(2/5, 1/2) = 1.4716...  (e.g. Landau & Lifshitz, Elasticity)
 // (s = 1: the paper's f = sqrt(delta / d), delta_max = (5 m_eff v0^2 / (4 k_n))^(2/5)).
 //
 // Velocity Verlet integrates a linear oscillator stably for omega_0 dt < 2 and accurately for dt <~ t_c / 30.
@@ -40,7 +41,8 @@ double hertz_max_overlap(double kn, double meff, double v0, double scale = 1.0);
 //   Hertz: delta_max = (delta0^(5/2) + 5 m_eff u^2 / (4 k_n sqrt(s)))^(2/5)
 // and a time-stepped contact can overshoot that by up to one step's approach u dt (the force acts only once
 // the overlap is there): impact_overlap returns delta_max + u dt, in d.
-double impact_overlap(NormalLaw law, double kn, double meff, double u, double scale, double delta0, double dt);
+double impact_overlap(NormalLaw law, double kn, double meff, double u, double scale, double delta0,
+                      double dt);
 
 // Limits on impact_overlap, as fractions of the smaller radius of the two bodies (the particle's own radius
 // against a wall or block):
@@ -57,14 +59,15 @@ inline constexpr double kImpactWarnFraction = 0.2;
 inline constexpr double kImpactStopFraction = 0.5;
 
 // What would keep an impact of speed u (m_eff, Hertz scale s, smaller radius r) below the warning limit: the
-// k_n it needs and the timestep that stiffness needs (t_c / 50, at that impact speed for Hertz). One sentence.
+// k_n it needs and the timestep that stiffness needs (t_c / 50, at that impact speed for Hertz). One
+// sentence.
 std::string impact_remedy(const EngineConfig& config, const Particles& particles, double meff, double u,
                           double scale, double radius);
 
 struct ImpactAdvice {
-  double overlap = 0;  // impact_overlap of the worst case, d
-  double ratio = 0;    // overlap / smaller radius
-  bool warn = false;   // ratio > kImpactWarnFraction
+  double overlap = 0;   // impact_overlap of the worst case, d
+  double ratio = 0;     // overlap / smaller radius
+  bool warn = false;    // ratio > kImpactWarnFraction
   bool refuse = false;  // ratio > kImpactStopFraction
   std::string summary;  // which particle(s), speed, overlap and the remedy (empty when fine)
 };
