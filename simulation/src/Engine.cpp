@@ -114,6 +114,11 @@ struct Engine::Impl {
   OverlapReport overlap0;             // the initial state's deepest overlap
   std::vector<std::string> warnings;  // not yet taken
   bool impact_warned = false;         // one impact warning per engine
+  // Every local centre was more than a skin from every wall plane and block at the last list build (its
+  // reference positions x0): until the next build no centre can reach one (a particle moves at most skin/2
+  // from x0 before a rebuild, plus at most skin/2 in the step that triggers it), so the per-step crossing
+  // check is skipped.
+  bool bodies_clear = false;
 
   // Half neighbour list over local particles, CSR: partners j > i among local particles, every ghost partner,
   // sorted by partner id (so the order forces are summed in does not depend on where ghosts are stored).
@@ -181,6 +186,7 @@ struct Engine::Impl {
   std::string initial_integrate(double& vmax);
   void final_integrate();
   bool needs_rebuild() const;
+  void update_clearance();
   void validate_config() const;
 };
 
@@ -654,6 +660,25 @@ void Engine::Impl::rebuild_with(Histories h) {
   x0.assign(p.x.begin(), p.x.begin() + static_cast<std::ptrdiff_t>(nlocal));
   y0.assign(p.y.begin(), p.y.begin() + static_cast<std::ptrdiff_t>(nlocal));
   z0.assign(p.z.begin(), p.z.begin() + static_cast<std::ptrdiff_t>(nlocal));
+  update_clearance();
+}
+
+void Engine::Impl::update_clearance() {
+  bodies_clear = x0.size() == nlocal;
+  const double skin2 = c.skin * c.skin;
+  for (std::size_t i = 0; i < nlocal && bodies_clear; ++i) {
+    for (const auto& w : c.walls)
+      bodies_clear = bodies_clear && wall_distance(w, x0[i], y0[i], z0[i]) > c.skin;
+    const double pos[3] = {x0[i], y0[i], z0[i]};
+    for (const auto& b : c.blocks) {
+      double r2 = 0;
+      for (int a = 0; a < 3; ++a) {
+        const double d = pos[a] - std::clamp(pos[a], b.lo[a], b.hi[a]);
+        r2 += d * d;
+      }
+      bodies_clear = bodies_clear && r2 > skin2;
+    }
+  }
 }
 
 // After a restore: ghosts and list from the current positions without counting a rebuild, with a doubled skin
@@ -669,6 +694,7 @@ void Engine::Impl::restore_build(const Histories& h, bool keep_reference) {
     y0.assign(p.y.begin(), p.y.begin() + static_cast<std::ptrdiff_t>(nlocal));
     z0.assign(p.z.begin(), p.z.begin() + static_cast<std::ptrdiff_t>(nlocal));
   }
+  update_clearance();
 }
 
 void Engine::Impl::fail(const std::string& message) const {
@@ -866,6 +892,7 @@ Particles& Engine::mutable_particles() {
 }
 void Engine::invalidate() {
   impl_->dirty = true;
+  impl_->bodies_clear = false;  // particles may have been moved by hand
 }
 const EngineConfig& Engine::config() const {
   return impl_->c;
@@ -1099,9 +1126,7 @@ void Engine::Impl::forces(bool update_history) {
 std::string Engine::Impl::initial_integrate(double& vmax) {
   const double dt = c.dt, half = 0.5 * dt;
   double worst = 0;
-  std::size_t worst_i = 0, crossed = nlocal;
-  std::string body;
-  const bool bodies = !c.walls.empty() || !c.blocks.empty();
+  std::size_t worst_i = 0;
   for (std::size_t i = 0; i < nlocal; ++i) {
     if (p.frozen[i]) {
       p.vx[i] = p.vy[i] = p.vz[i] = p.wx[i] = p.wy[i] = p.wz[i] = 0.0;
@@ -1115,14 +1140,39 @@ std::string Engine::Impl::initial_integrate(double& vmax) {
     p.wx[i] += dtir * p.tx[i], p.wy[i] += dtir * p.ty[i], p.wz[i] += dtir * p.tz[i];
     const double s2 = sx * sx + sy * sy + sz * sz;
     if (!(s2 <= worst)) worst = s2, worst_i = i;  // NaN-safe: a NaN step becomes the worst
-    if (bodies && crossed == nlocal) {
-      for (const auto& w : c.walls)
-        if (behind_wall(w, p.x[i], p.y[i], p.z[i])) crossed = i, body = wall_name(w);
-      for (std::size_t b = 0; b < c.blocks.size(); ++b)
-        if (inside_block(c.blocks[b], p.x[i], p.y[i], p.z[i])) crossed = i, body = block_name(c.blocks[b], b);
-    }
   }
   vmax = std::sqrt(worst) / dt;
+  // Solid bodies: unless every centre was clear of them at the last list build (bodies_clear), one
+  // branch-free pass per wall and block over every local centre (frozen ones never got there: refused at
+  // set-up, and they do not move); the culprit is looked for only when there is one.
+  std::size_t crossed = nlocal;
+  std::string body;
+  const double* __restrict X = p.x.data();
+  const double* __restrict Y = p.y.data();
+  const double* __restrict Z = p.z.data();
+  const std::size_t nwalls = bodies_clear ? 0 : c.walls.size(), nblocks = bodies_clear ? 0 : c.blocks.size();
+  for (std::size_t wi = 0; wi < nwalls; ++wi) {
+    const PlaneWall& w = c.walls[wi];
+    const double* __restrict q = w.axis == 0 ? X : w.axis == 1 ? Y : Z;
+    const double sign = w.particles_above ? 1.0 : -1.0, at = w.position;
+    double any = 0;  // a count in a double: the form GCC vectorises (SSE2)
+    for (std::size_t i = 0; i < nlocal; ++i) any += sign * (q[i] - at) > 0 ? 0.0 : 1.0;
+    if (any > 0 && crossed == nlocal)
+      for (std::size_t i = 0; i < nlocal && crossed == nlocal; ++i)
+        if (behind_wall(w, X[i], Y[i], Z[i])) crossed = i, body = wall_name(w);
+  }
+  for (std::size_t b = 0; b < nblocks; ++b) {
+    const Block& k = c.blocks[b];
+    const double l0 = k.lo[0], l1 = k.lo[1], l2 = k.lo[2], h0 = k.hi[0], h1 = k.hi[1], h2 = k.hi[2];
+    double any = 0;
+    for (std::size_t i = 0; i < nlocal; ++i) {
+      const bool in = (X[i] >= l0) & (X[i] <= h0) & (Y[i] >= l1) & (Y[i] <= h1) & (Z[i] >= l2) & (Z[i] <= h2);
+      any += in ? 1.0 : 0.0;
+    }
+    if (any > 0 && crossed == nlocal)
+      for (std::size_t i = 0; i < nlocal && crossed == nlocal; ++i)
+        if (inside_block(k, X[i], Y[i], Z[i])) crossed = i, body = block_name(k, b);
+  }
   if (crossed < nlocal) {
     const std::size_t i = crossed;
     return fmt::format(
