@@ -300,8 +300,9 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     check(ps.count > 0, pm, "count", static_cast<double>(ps.count), "> 0");
     read_diameters(pm, file, ps.dmin, ps.dmax);
     auto v = pm.optional<std::vector<double>>("velocity", {0, 0, 0}, "[vx, vy, vz] in d/tau");
-    if (v.size() != 3)
-      pm.fail(pm.full("velocity"), pm.node()["velocity"], fmt::format("{} values", v.size()), "[vx, vy, vz]");
+    if (v.size() != 3 || !std::isfinite(v[0]) || !std::isfinite(v[1]) || !std::isfinite(v[2]))
+      pm.fail(pm.full("velocity"), pm.node()["velocity"], fmt::format("{} values", v.size()),
+              "[vx, vy, vz], finite");
     ps.velocity = {v[0], v[1], v[2]};
     ps.interval = pm.optional<double>("interval", 0.1, "tau between insertion batches (default 0.1)");
     check(ps.interval > 0 && std::isfinite(ps.interval), pm, "interval", ps.interval, "> 0 (tau)");
@@ -399,8 +400,9 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     Map r = top.child("restriction");
     Box b = read_box(r.child("region"), file);
     auto v = r.required<std::vector<double>>("velocity", "[vx, vy, vz] in d/tau (the paper: [-0.2, 0, 0])");
-    if (v.size() != 3)
-      r.fail(r.full("velocity"), r.node()["velocity"], fmt::format("{} values", v.size()), "[vx, vy, vz]");
+    if (v.size() != 3 || !std::isfinite(v[0]) || !std::isfinite(v[1]) || !std::isfinite(v[2]))
+      r.fail(r.full("velocity"), r.node()["velocity"], fmt::format("{} values", v.size()),
+             "[vx, vy, vz], finite");
     r.finish();
     e.restriction =
         std::array<std::array<double, 2>, 3>{{{b.lo[0], b.hi[0]}, {b.lo[1], b.hi[1]}, {b.lo[2], b.hi[2]}}};

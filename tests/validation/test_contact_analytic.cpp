@@ -149,6 +149,15 @@ TEST(AnalyticContact, HertzWithTheEffectiveRadius) {
     const double m0 = std::numbers::pi / 6 * 0.125, m1 = std::numbers::pi / 6 * 3.375;
     const double meff = m0 * m1 / (m0 + m1), s = hertz_scale_pair(0.25, 0.75);
     EXPECT_DOUBLE_EQ(s, 0.75);
+    // Undamped and frictionless: the elastic energy (2/5) k_n sqrt(s) delta^(5/2) takes up the kinetic one.
+    auto twin = test::two_spheres(cfg, v0, 0.01, 0.5, 1.5);
+    const double e0 = twin.energies().total();
+    double drift = 0;
+    for (int k = 0; k < 300; ++k) {
+      twin.run(10);
+      drift = std::max(drift, std::fabs(twin.energies().total() - e0) / e0);
+    }
+    EXPECT_LT(drift, 1e-4) << "energy with the effective radius";
     auto c = measure_collision(e, true, 1000000);
     EXPECT_NEAR(c.max_overlap, hertz_max_overlap(2e5, meff, v0, s), 0.002 * c.max_overlap);
     EXPECT_NEAR(c.contact_time, hertz_contact_time(2e5, meff, v0, s), 0.005 * c.contact_time);

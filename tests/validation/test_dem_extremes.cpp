@@ -513,6 +513,16 @@ TEST(NonFinite, RadiusMassOrVelocityRefusedByParticle) {
                            {"particle id 3 diameter", "nan", "> 0 and finite"});
   test::expect_input_error([&] { Engine e(m, EngineConfig{}); }, {"particle id 3 mass", "nan"});
   test::expect_input_error([&] { Engine e(v, EngineConfig{}); }, {"particle id 3 state (vx)", "inf"});
+  // A scene's pour and restriction velocities are checked as the particles' are.
+  for (const char* bad :
+       {"pour: {region: {x: [5, 8], y: [0, 4], z: [0, 4]}, rate: 10, count: 5, velocity: [.nan, 0, 0]}",
+        "restriction: {region: {x: [-1, 1], y: [0, 4], z: [0, 4]}, velocity: [0, .inf, 0]}"}) {
+    const std::string scene = std::string(
+                                  "scene: nan\ntimestep: 1.0e-4\nsteps: 10\ncontact: {law: hooke, kn: 2.0e5, "
+                                  "mu: 0}\nparticles: {list: [{id: 1, position: [1, 1, 1]}]}\n") +
+                              bad + "\noutput: {every: 10}\n";
+    test::expect_input_error([&] { parse_scene(scene, "nan.yaml"); }, {"nan.yaml", "velocity", "finite"});
+  }
   Engine ok(p, EngineConfig{});
   Particles more;
   more.add(9, 5, 0, 0, 1.0);
