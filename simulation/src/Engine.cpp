@@ -1176,10 +1176,13 @@ std::string Engine::Impl::initial_integrate(double& vmax) {
   if (crossed < nlocal) {
     const std::size_t i = crossed;
     return fmt::format(
-        "step {}: particle id {} (radius {} d) crossed into {}: its centre is at ({}, {}, {}) d, moving at "
-        "({}, {}, {}) d/tau. Walls and blocks are solid and a contact cannot hold a centre that reaches them "
-        "(the impact criterion, Stability.hpp, stops deep impacts before this): stiffen the contact "
-        "(contact.kn, with a smaller timestep), reduce the timestep, or slow the particles down",
+        "step {}: particle id {} (radius {} d) crossed into {}: its centre is at ({:.6g}, {:.6g}, {:.6g}) d, "
+        "moving at ({:.6g}, {:.6g}, {:.6g}) d/tau. Walls and blocks are solid and a contact cannot hold a "
+        "centre "
+        "that reaches them (the impact criterion stops deep impacts before this; this one was driven, or "
+        "loaded, through): stiffen the contact (contact.kn, with a smaller timestep), reduce the timestep, "
+        "or "
+        "slow the particles down",
         steps + 1, p.id[i], p.radius[i], body, p.x[i], p.y[i], p.z[i], p.vx[i], p.vy[i], p.vz[i]);
   }
   if (worst <= 0.25 * c.skin * c.skin) return {};

@@ -100,7 +100,15 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
       throw InputError(opt.resume_from, "scene", "the checkpoint was written by another scene text",
                        "the scene file the checkpointed run used, unchanged");
   }
-  Engine engine = resume ? Engine::restore(*resume, cfg) : Engine(scene.particles, cfg);
+  auto start = [&] {  // the engine's set-up refusals name the scene file
+    try {
+      return Engine(scene.particles, cfg);
+    } catch (const InputError& e) {
+      if (e.file() != "initial particles") throw;
+      throw InputError(scene.path, "particles: " + e.field(), e.value(), e.allowed());
+    }
+  };
+  Engine engine = resume ? Engine::restore(*resume, cfg) : start();
   auto pass_warnings = [&] {  // the engine's (the same on every rank), printed by rank 0
     for (const auto& w : engine.take_warnings())
       if (opt.warn && rank == 0) opt.warn(w);

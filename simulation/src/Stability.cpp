@@ -85,7 +85,8 @@ ImpactAdvice advise_impact(const EngineConfig& config, const Particles& p) {
     a.overlap = overlap, a.ratio = overlap / radius;
     a.warn = a.ratio > kImpactWarnFraction, a.refuse = a.ratio > kImpactStopFraction;
     a.summary = fmt::format(
-        "{} reaches an overlap of {:.3g} d = {:.0f} % of the radius {:.3g} d (m_eff = {:.4g} m, k_n = {:.4g} "
+        "{} would reach an overlap of {:.3g} d = {:.0f} % of the radius {:.3g} d (m_eff = {:.4g} m, k_n = "
+        "{:.4g} "
         "m "
         "g/d, impact criterion: warning above {:.0f} %, refused above {:.0f} %, where centres can pass "
         "through a "
@@ -96,7 +97,7 @@ ImpactAdvice advise_impact(const EngineConfig& config, const Particles& p) {
   const double u1 = speed(first);
   consider(
       u1, p.mass[first], hertz_scale_wall(p.radius[first]), p.radius[first],
-      fmt::format("particle id {} moves at {:.4g} d/tau: straight onto a wall, block or frozen particle it",
+      fmt::format("particle id {} moves at {:.4g} d/tau: straight onto a wall, block or frozen particle, it",
                   p.id[first], u1));
   if (second != p.size()) {
     const double u2 = speed(second), m1 = p.mass[first], m2 = p.mass[second];
@@ -104,7 +105,7 @@ ImpactAdvice advise_impact(const EngineConfig& config, const Particles& p) {
         u1 + u2, m1 * m2 / (m1 + m2), hertz_scale_pair(p.radius[first], p.radius[second]),
         std::min(p.radius[first], p.radius[second]),
         fmt::format("particle id {} moves at {:.4g} d/tau and id {} at {:.4g} d/tau: meeting head-on (at "
-                    "{:.4g} d/tau) they",
+                    "{:.4g} d/tau), they",
                     p.id[first], u1, p.id[second], u2, u1 + u2));
   }
   if (!a.warn) a.summary.clear();

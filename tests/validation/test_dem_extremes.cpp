@@ -433,8 +433,9 @@ output: {{every: 10}}
                        allow ? "true" : "false");
   };
   test::ScratchDir dir;
-  test::expect_input_error([&] { run_scene(parse_scene(scene(false), "o.yaml"), dir.file("a.h5")); },
-                           {"0.3 d between particle id 1 and particle id 2", "allow_overlap"});
+  test::expect_input_error(
+      [&] { run_scene(parse_scene(scene(false), "o.yaml"), dir.file("a.h5")); },
+      {"o.yaml: particles: overlap: 0.3 d between particle id 1 and particle id 2", "allow_overlap"});
   const Scene s = parse_scene(scene(true), "o.yaml");
   EXPECT_TRUE(s.engine.allow_overlap);
   std::vector<std::string> info, warn;
