@@ -265,7 +265,8 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     ++summary.checkpoints;
   };
   // A failure of the engine (a centre through a wall, an impact too deep, an instability) keeps what the run
-  // has: the trajectory so far (OUT.partial) and the last periodic checkpoint, and says so.
+  // has when it has a checkpoint: the checkpoint and the trajectory so far (OUT.partial, which the checkpoint
+  // resumes into), and says so. Without a checkpoint nothing is left behind, as for any failed run.
   std::int64_t checkpoint_step = resume ? engine.step() : -1;
   auto run_engine = [&](std::int64_t chunk) {
     try {
@@ -274,6 +275,11 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
       else
         engine.run(chunk);
     } catch (const RuntimeFailure& e) {
+      if (checkpoint_step < 0)
+        throw RuntimeFailure(
+            fmt::format("{}. Nothing was kept (no checkpoint was due yet; --checkpoint-every N "
+                        "keeps one and the trajectory up to it)",
+                        e.what()));
       const std::size_t frames = writer.frame_count();
       try {
         writer.close_keep_partial();
@@ -282,15 +288,13 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
             fmt::format("{}. The trajectory so far could not be kept: {}", e.what(), w.what()));
       }
       throw RuntimeFailure(fmt::format(
-          "{}. Kept {}.partial ({} frames, readable with granflow info --partial){}", e.what(), output_path,
-          frames,
-          checkpoint_step >= 0
-              ? fmt::format(" and the checkpoint {} of step {}; resuming it with the same scene repeats this "
-                            "failure: change the scene as said and start again",
-                            opt.resume_from.empty() || summary.checkpoints > 0 ? opt.checkpoint_path
-                                                                               : opt.resume_from,
-                            checkpoint_step)
-              : std::string("; no checkpoint was written (none was due yet, or --checkpoint-every is 0)")));
+          "{}. Kept {}.partial ({} frames, readable with granflow info --partial) and the checkpoint {} of "
+          "step "
+          "{}; resuming it with the same scene repeats this failure: change the scene as said and start "
+          "again",
+          e.what(), output_path, frames,
+          opt.resume_from.empty() || summary.checkpoints > 0 ? opt.checkpoint_path : opt.resume_from,
+          checkpoint_step));
     }
   };
   double reach = scene.pour ? scene.pour->dmax : 0;  // the largest radius that can reach into the pour region

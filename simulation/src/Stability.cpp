@@ -94,19 +94,21 @@ ImpactAdvice advise_impact(const EngineConfig& config, const Particles& p) {
         what, overlap, 100 * a.ratio, radius, meff, kn, 100 * kImpactWarnFraction, 100 * kImpactStopFraction,
         impact_remedy(config, p, meff, u, scale, radius));
   };
+  // A negative id stands for a particle still to be poured (SceneRun adds one at the pour velocity).
+  auto name = [&](std::size_t i) {
+    return p.id[i] < 0 ? std::string("a poured particle") : fmt::format("particle id {}", p.id[i]);
+  };
   const double u1 = speed(first);
-  consider(
-      u1, p.mass[first], hertz_scale_wall(p.radius[first]), p.radius[first],
-      fmt::format("particle id {} moves at {:.4g} d/tau: straight onto a wall, block or frozen particle, it",
-                  p.id[first], u1));
+  consider(u1, p.mass[first], hertz_scale_wall(p.radius[first]), p.radius[first],
+           fmt::format("{} moves at {:.4g} d/tau: straight onto a wall, block or frozen particle, it",
+                       name(first), u1));
   if (second != p.size()) {
     const double u2 = speed(second), m1 = p.mass[first], m2 = p.mass[second];
-    consider(
-        u1 + u2, m1 * m2 / (m1 + m2), hertz_scale_pair(p.radius[first], p.radius[second]),
-        std::min(p.radius[first], p.radius[second]),
-        fmt::format("particle id {} moves at {:.4g} d/tau and id {} at {:.4g} d/tau: meeting head-on (at "
-                    "{:.4g} d/tau), they",
-                    p.id[first], u1, p.id[second], u2, u1 + u2));
+    consider(u1 + u2, m1 * m2 / (m1 + m2), hertz_scale_pair(p.radius[first], p.radius[second]),
+             std::min(p.radius[first], p.radius[second]),
+             fmt::format(
+                 "{} moves at {:.4g} d/tau and {} at {:.4g} d/tau: meeting head-on (at {:.4g} d/tau), they",
+                 name(first), u1, name(second), u2, u1 + u2));
   }
   if (!a.warn) a.summary.clear();
   return a;

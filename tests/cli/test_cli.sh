@@ -108,7 +108,8 @@ expect 3 "drop.yaml: timestep: 0.01 tau is unstable.*recommended 7.19e-05 tau" -
 sed 's/mu: 0.3/mu: -1/' "$T/drop.yaml" >"$T/bad.yaml"
 expect 3 "bad.yaml: line 4, contact.mu: -1 \(allowed: >= 0\)" -- "$G" simulate "$T/bad.yaml" -o "$T/x.h5"
 sed 's/velocity: \[-1, 0, 0\]/velocity: [-5000, 0, 0]/' "$T/drop.yaml" >"$T/fast.yaml"
-expect 1 "particle id 1 moved .* half the neighbour skin" -- "$G" simulate "$T/fast.yaml" -o "$T/fast.h5"
+# 5000 d/tau onto the floor: refused before the run by the impact criterion (a contact 17 d deep), exit 3.
+expect 3 "fast.yaml: particles \(velocities\): particle id 1 moves at 5000 d/tau.*refused above 50 %" -- "$G" simulate "$T/fast.yaml" -o "$T/fast.h5"
 test ! -e "$T/fast.h5" && test ! -e "$T/fast.h5.partial" && pass=$((pass + 1)) ||
   { fail=$((fail + 1)); echo "FAIL: a failed simulation left an output file"; }
 # SIGTERM mid-run: a checkpoint, the .partial kept, exit 1 with the resume command; the resumed run's file equals

@@ -74,8 +74,9 @@ check "the .partial file stays readable" "$G" info --partial "$T/kill.h5.partial
 check "resume after SIGKILL" mpi2 -q "${LONG[@]}" -o "$T/kill.h5" --checkpoint-every 20000 --resume "$T/kill.h5.checkpoint"
 check "resumed after SIGKILL = straight, bit for bit" "$PY" "$CMP" "$T/straight.h5" "$T/kill.h5" 0
 
-# A failure on one rank: the highest particles (rank 1's slab) are poured at a speed that crosses the skin.
-sed 's/velocity: \[-1, 0, 0\]/velocity: [-9000, 0, 0]/' "$SCENE" >"$T/fast.yaml"
+# A failure on one rank: the particles poured on top (rank 1's slab) are given a speed that crosses the skin
+# (by a restriction region over the pour region; a pour velocity that fast is refused before the run).
+{ cat "$SCENE"; echo 'restriction: {region: {x: [9, 12], y: [0, 6], z: [0, 8]}, velocity: [-9000, 0, 0]}'; } >"$T/fast.yaml"
 mpi2 simulate "$T/fast.yaml" -o "$T/fast.h5" --checkpoint-every 500 >"$T/fast.log" 2>&1
 rc=$?
 if [ "$rc" -eq 1 ] && [ "$(grep -c "rank 1 of 2: step .* moved .* half the neighbour skin" "$T/fast.log")" -eq 1 ] &&

@@ -307,7 +307,7 @@ output: {every: 100}
   Scene s = parse_scene(scene, "head-on.yaml");
   test::ScratchDir dir;
   test::expect_input_error([&] { run_scene(s, dir.file("out.h5")); },
-                           {"head-on.yaml", "particle id 1 moves at 500 d/tau and id 2 at 500 d/tau",
+                           {"head-on.yaml", "particle id 1 moves at 500 d/tau and particle id 2 at 500 d/tau",
                             "meeting head-on (at 1000 d/tau)", "refused above 50 %", "contact.kn >="});
   EXPECT_FALSE(std::filesystem::exists(dir.file("out.h5.partial")));
 }
@@ -574,4 +574,14 @@ output: {every: 200, fields: [velocity]}
   ro.allow_partial = true;
   schema::TrajectoryReader r(dir.file("out.h5.partial"), ro);
   EXPECT_EQ(r.frame_count(), 2u);  // steps 0 and 200
+  // Without a checkpoint nothing is left behind (as for any failed run), and the message says so.
+  try {
+    run_scene(parse_scene(scene, "floor.yaml"), dir.file("bare.h5"));
+    ADD_FAILURE() << "not detected";
+  } catch (const RuntimeFailure& err) {
+    EXPECT_NE(std::string(err.what()).find("Nothing was kept (no checkpoint was due yet"), std::string::npos)
+        << err.what();
+  }
+  EXPECT_FALSE(std::filesystem::exists(dir.file("bare.h5.partial")));
+  EXPECT_FALSE(std::filesystem::exists(dir.file("bare.h5")));
 }

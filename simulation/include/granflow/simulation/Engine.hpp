@@ -72,9 +72,8 @@ struct EngineConfig {
 // Initial overlaps, as fractions of the smaller diameter of the pair (the particle's own against a wall or
 // block). An overlap delta0 released at once becomes a speed of about delta0 sqrt(k_n / m_eff) (Hooke): at
 // the paper's k_n = 2e5 ~ 9 d/tau per 1 % of d for two unit spheres.
-// - above kOverlapWarnFraction (2 %) a warning: settled packings under gravity overlap 1e-3..1e-2 d (a
-// settled
-//   packing passes), anything deeper is not a packing at rest and starts with a burst of ~17 d/tau or more;
+// - above kOverlapWarnFraction (2 %) a warning: settled packings under gravity overlap 1e-3..1e-2 d and
+//   pass; anything deeper is not a packing at rest and starts with a burst of ~17 d/tau or more;
 // - above kOverlapLimitFraction (10 %) refused (InputError) unless EngineConfig::allow_overlap: the depth at
 //   which the impact criterion (Stability.hpp) warns, where the contact laws stop being small-overlap laws
 //   and the relaxation shoots particles off at ~90 d/tau.

@@ -40,7 +40,9 @@ double hertz_max_overlap(double kn, double meff, double v0, double scale = 1.0);
 //   Hooke: delta_max = sqrt(delta0^2 + m_eff u^2 / k_n)              (= u sqrt(m_eff / k_n) from first touch)
 //   Hertz: delta_max = (delta0^(5/2) + 5 m_eff u^2 / (4 k_n sqrt(s)))^(2/5)
 // and a time-stepped contact can overshoot that by up to one step's approach u dt (the force acts only once
-// the overlap is there): impact_overlap returns delta_max + u dt, in d.
+// the overlap is there): impact_overlap returns delta_max + u dt, in d. The engine and the start check use it
+// from first touch (delta0 = 0): the criterion is about speed, an overlap already there is a static load or
+// an allowed initial overlap, whose relaxation makes impacts about as deep as itself (checked as they come).
 double impact_overlap(NormalLaw law, double kn, double meff, double u, double scale, double delta0,
                       double dt);
 
@@ -75,7 +77,7 @@ struct ImpactAdvice {
 // The impact criterion at the start, from the velocities alone: the two fastest moving particles meeting
 // head-on (relative speed the sum of their speeds), and the fastest one straight onto a wall, block or frozen
 // particle (m_eff its own mass). An upper bound on the velocities given: speeds gained later (a pour falling)
-// are checked by the engine during the run.
+// are checked by the engine during the run. A particle with a negative id is named "a poured particle".
 ImpactAdvice advise_impact(const EngineConfig& config, const Particles& particles);
 
 struct TimestepAdvice {
