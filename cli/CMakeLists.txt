@@ -8,6 +8,7 @@ add_executable(granflow
   src/RenderCommand.cpp
   src/TrackCommand.cpp
   src/CompareCommand.cpp
+  src/Outputs.cpp
 )
 target_include_directories(granflow PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(granflow PRIVATE granflow::schema granflow::tracking granflow::simulation granflow::compare CLI11::CLI11 spdlog::spdlog fmt::fmt)

@@ -3,6 +3,8 @@
 
 #include <CLI/CLI.hpp>
 #include <functional>
+#include <string>
+#include <vector>
 
 namespace granflow::cli {
 
@@ -18,6 +20,16 @@ struct MpiJob {
   int rank = 0, size = 1;
 };
 const MpiJob& mpi_job();
+// argv[0] as the user typed it (for printed commands that can be pasted as they are).
+const std::string& program_name();
+
+// Output checks before any work (Outputs.cpp). A file output: its extension one of `extensions` (lower
+// case, with the dot; else CLI::ValidationError, exit 2), not an existing folder, in an existing folder, and
+// not the same file as any of `inputs` (std::filesystem::equivalent); else InputError (exit 3).
+void check_output_file(const std::string& output, const char* option, const std::vector<std::string>& inputs,
+                       const std::vector<std::string>& extensions);
+// A folder output: not an existing file (nor one of `inputs`), its parent folder exists.
+void check_output_folder(const std::string& dir, const char* option, const std::vector<std::string>& inputs);
 
 Runner add_info(CLI::App& app);
 Runner add_validate(CLI::App& app);

@@ -29,13 +29,15 @@ std::string read_text(const std::string& path, const char* option) {
   return s.str();
 }
 
-// DIR must be a directory (created when missing), never a file.
-void prepare_out_dir(const std::string& dir) {
+// DIR must be a directory (created when missing, in an existing folder), never a file. Returns whether this
+// call created it (a failed compare removes only a folder it created).
+bool prepare_out_dir(const std::string& dir) {
   std::error_code ec;
   if (fs::exists(dir, ec) && !fs::is_directory(dir, ec))
     throw InputError(dir, "--out", "is a file", "a directory (created when missing)");
-  fs::create_directories(dir, ec);
+  const bool created = fs::create_directory(dir, ec);
   if (ec) throw InputError(dir, "--out", "cannot be created: " + ec.message(), "a writable directory");
+  return created;
 }
 }  // namespace
 
@@ -55,6 +57,11 @@ Runner add_compare(CLI::App& app) {
       "laser-sheet files at different sheet positions may share a label: one input measured layer by layer");
   return [a] {
     const auto t0 = std::chrono::steady_clock::now();
+    {
+      std::vector<std::string> inputs = a->files;
+      inputs.push_back(a->config);
+      check_output_folder(a->out, "--out", inputs);
+    }
     compare::CompareConfig config;
     if (!a->config.empty())
       config = compare::parse_compare_config(read_text(a->config, "--config"), a->config);
@@ -64,28 +71,36 @@ Runner add_compare(CLI::App& app) {
     std::vector<compare::CompareInput> inputs;
     for (std::size_t i = 0; i < a->files.size(); ++i)
       inputs.push_back({a->files[i], a->labels.empty() ? "" : a->labels[i]});
-    prepare_out_dir(a->out);
-    const auto result =
-        compare::run_compare(inputs, config, [](const std::string& line) { spdlog::info("{}", line); });
-    const auto& tables = result.tables;
+    const bool created = prepare_out_dir(a->out);
+    try {
+      const auto result =
+          compare::run_compare(inputs, config, [](const std::string& line) { spdlog::info("{}", line); });
+      const auto& tables = result.tables;
 
-    schema::StatsMetadata meta;
-    meta.configuration = config.describe();
-    meta.inputs = result.inputs;
-    meta.labels = result.labels;
-    const std::string stats = (fs::path(a->out) / "stats.h5").string();
-    schema::StatsWriter writer(stats, meta);
-    for (const auto& t : tables) writer.write(t);
-    writer.finish();
-    {
-      const std::string yaml = (fs::path(a->out) / "compare.yaml").string();
-      std::ofstream(yaml + ".partial") << meta.configuration;
-      fs::rename(yaml + ".partial", yaml);
+      schema::StatsMetadata meta;
+      meta.configuration = config.describe();
+      meta.inputs = result.inputs;
+      meta.labels = result.labels;
+      const std::string stats = (fs::path(a->out) / "stats.h5").string();
+      schema::StatsWriter writer(stats, meta);
+      for (const auto& t : tables) writer.write(t);
+      writer.finish();
+      {
+        const std::string yaml = (fs::path(a->out) / "compare.yaml").string();
+        std::ofstream(yaml + ".partial") << meta.configuration;
+        fs::rename(yaml + ".partial", yaml);
+      }
+      const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      std::cout << "wrote " << stats << " (" << tables.size() << " tables, " << result.labels.size()
+                << " inputs) in " << fmt::format("{:.1f}", s) << " s\n";
+      std::cout << "plot it: granflow plot " << a->out << "\n";
+    } catch (...) {  // nothing half-written stays; a folder this run created goes with it
+      if (created) {
+        std::error_code ec;
+        fs::remove_all(a->out, ec);
+      }
+      throw;
     }
-    const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    std::cout << "wrote " << stats << " (" << tables.size() << " tables, " << result.labels.size()
-              << " inputs) in " << fmt::format("{:.1f}", s) << " s\n";
-    std::cout << "plot it: granflow plot " << a->out << "\n";
     return int{kOk};
   };
 }

@@ -256,6 +256,13 @@ Runner add_convert(CLI::App& app) {
     auto t0 = std::chrono::steady_clock::now();
     const std::string from = detect(*o);
     const std::string to = output_kind(o->output);
+    check_output_file(o->output, "--output", o->inputs, {});
+    if (o->xdmf && to == "h5") {
+      std::vector<std::string> in = o->inputs;
+      in.push_back(o->output);
+      check_output_file(std::filesystem::path(o->output).replace_extension(".xdmf").string(), "--xdmf", in,
+                        {});
+    }
     int rc;
     if (from == "h5") {
       rc = from_h5(*o, to);

@@ -4,6 +4,7 @@
 #include <spdlog/spdlog.h>
 
 #include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <sstream>
 
@@ -63,6 +64,7 @@ Runner add_render(CLI::App& app) {
   app.add_option("--bit-depth", o->bit_depth, "8 or 16 (default 8)");
   app.add_option("--seed", o->seed, "seed of the noise and defects (default 1)");
   return [o]() {
+    check_output_folder(o->out, "--out", {o->input, o->config});
     tracking::RenderConfig rc;
     if (!o->config.empty()) {
       std::ifstream in(o->config, std::ios::binary);
@@ -125,7 +127,14 @@ Runner add_render(CLI::App& app) {
     spdlog::info("rendering {} ({} plane at {} = {} d, thickness {} d, {} x {} px at {} px/d, snr {})",
                  o->input, schema::to_string(cam.plane), schema::unmeasured_axis(cam.plane),
                  cam.sheet.position, cam.sheet.thickness, im.rows, im.cols, cam.px_per_d, im.snr);
-    const auto s = tracking::render_sequence(o->input, im, rc.timing, o->out);
+    tracking::RenderSummary s;
+    try {
+      s = tracking::render_sequence(o->input, im, rc.timing, o->out);
+    } catch (...) {  // its staging folder (OUT.partial, made and emptied by this render) goes with the error
+      std::error_code ec;
+      std::filesystem::remove_all(o->out + ".partial", ec);
+      throw;
+    }
     spdlog::info(
         "{} images in {} ({} tau apart, mean drop {:.4f} d = {:.3f} px per image, {:.1f} particles visible "
         "per image), ground truth {}; {:.1f} s",

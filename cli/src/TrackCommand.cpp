@@ -55,6 +55,7 @@ Runner add_track(CLI::App& app) {
       "ground truth of rendered images (truth.h5 from granflow render): report the tracking errors "
       "against it (position rms and bias, pixel locking, recall, precision, correct links)");
   return [o]() {
+    check_output_file(o->output, "--output", {o->images, o->config, o->truth}, {".h5", ".hdf5"});
     tracking::TrackingConfig c = tracking::load_tracking_config(o->config);
     if (!o->refine.empty()) {
       const auto method = tracking::refinement_from_string(o->refine);
@@ -76,6 +77,8 @@ Runner add_track(CLI::App& app) {
     std::string log_path = o->frame_log;
     if (log_path.empty())
       log_path = std::filesystem::path(o->output).replace_extension(".frames.tsv").string();
+    if (log_path != "none")
+      check_output_file(log_path, "--frame-log", {o->images, o->config, o->truth, o->output}, {});
     if (!o->frame_log.empty() && log_path != "none") {
       // Refuse an unwritable table before tracking, not after the output is in place. (The default table sits
       // beside the output, whose folder the trajectory writer checks first.)

@@ -17,11 +17,22 @@
 namespace granflow::cli {
 namespace {
 MpiJob job;
-}
+std::string program = "granflow";
+}  // namespace
 const MpiJob& mpi_job() {
   return job;
 }
+const std::string& program_name() {
+  return program;
+}
+void set_program_name(const char* argv0) {
+  if (argv0 && *argv0) program = argv0;
+}
 }  // namespace granflow::cli
+
+namespace granflow::cli {
+void set_program_name(const char* argv0);
+}
 
 namespace {
 // A failure on some rank. If every rank failed (the engine and scene loading fail collectively, with the
@@ -56,6 +67,7 @@ int finish_failure(int code, const std::string& message) {
 
 int main(int argc, char** argv) {
   using namespace granflow::cli;
+  set_program_name(argc > 0 ? argv[0] : nullptr);
   auto log = spdlog::stderr_color_mt("granflow");
   spdlog::set_default_logger(log);
   spdlog::set_pattern("granflow: %^%l%$: %v");

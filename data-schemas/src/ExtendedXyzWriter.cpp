@@ -1,4 +1,6 @@
 #include <fmt/format.h>
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 
@@ -24,7 +26,17 @@ void write_extended_xyz(const TrajectoryReader& r, const std::string& xyz_path, 
                         to_string(m.axes), unmeasured_axis(m.axes), m.sheet->position, m.sheet->thickness);
 
   const std::string tmp = xyz_path + ".partial";
+  // Whatever fails below (a write error, a damaged input frame), the half-written file goes.
+  struct RemoveUnlessRenamed {
+    const std::string& path;
+    bool renamed = false;
+    ~RemoveUnlessRenamed() {
+      std::error_code ec;
+      if (!renamed) std::filesystem::remove(path, ec);
+    }
+  } guard{tmp};
   {
+    errno = 0;
     std::ofstream o(tmp);
     if (!o) throw InputError(xyz_path, "(output)", "cannot be created", "a writable path");
     std::string line;
@@ -61,9 +73,13 @@ void write_extended_xyz(const TrajectoryReader& r, const std::string& xyz_path, 
       }
     }
     o.flush();
-    if (!o) throw RuntimeFailure(xyz_path + ": writing failed (disk full?)");
+    if (!o)
+      throw RuntimeFailure(xyz_path + ": writing failed: " +
+                           (errno ? std::string(std::strerror(errno)) : std::string("stream error")) +
+                           " (disk full or over the file-size limit?)");
   }
   std::filesystem::rename(tmp, xyz_path);
+  guard.renamed = true;
 }
 
 }  // namespace granflow::schema

@@ -7,6 +7,21 @@
 
 namespace granflow::schema::h5 {
 
+namespace {
+// HDF5 1.10 crashes in its exit handler when an H5Fclose failed: a full disk makes the close's flush fail,
+// the half-closed file stays in HDF5's table of open files, and H5_term_library (atexit, or MPI_Finalize
+// through an attribute on MPI_COMM_SELF) closes it again in H5F__close_cb: SIGSEGV, exit 139, right after
+// the correct "No space left on device" message (a second H5Fclose crashes the same way). So the library
+// is initialised here, before main and before MPI_Init (then no MPI_Finalize hook is installed), without
+// its exit handler: every file granflow writes is closed explicitly (finished, or abandoned on an error),
+// and the operating system reclaims the rest at exit.
+[[maybe_unused]] const bool kLibraryWithoutExitHandler = [] {
+  H5dont_atexit();
+  H5open();
+  return true;
+}();
+}  // namespace
+
 void silence_errors() {
   static std::once_flag once;
   std::call_once(once, [] { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); });
@@ -19,7 +34,18 @@ herr_t collect(unsigned n, const H5E_error2_t* err, void* data) {
   H5Eget_msg(err->maj_num, nullptr, maj, sizeof maj);
   H5Eget_msg(err->min_num, nullptr, min, sizeof min);
   if (!out->empty()) *out += "; ";
-  *out += err->desc ? err->desc : "";
+  std::string desc = err->desc ? err->desc : "";
+  // The file driver's detail: "file write failed: time = ..., filename = ..., file descriptor = 3, errno =
+  // 28, error message = 'No space left on device', buf = ..." -> "file write failed: No space left on device
+  // (errno 28)".
+  const auto e = desc.find(", errno = "), m = desc.find("error message = '"), t = desc.find(": time = ");
+  if (e != std::string::npos && m != std::string::npos && t != std::string::npos && t < e) {
+    const auto m0 = m + 17, m1 = desc.find('\'', m0);
+    const std::string no = desc.substr(e + 10, desc.find(',', e + 10) - (e + 10));
+    desc = desc.substr(0, t) + ": " + desc.substr(m0, m1 == std::string::npos ? std::string::npos : m1 - m0) +
+           " (errno " + no + ")";
+  }
+  *out += desc;
   *out += " (";
   *out += min;
   *out += ")";
@@ -34,6 +60,9 @@ std::string error_stack() {
   H5Ewalk2(H5E_DEFAULT, H5E_WALK_DOWNWARD, collect, &out);
   H5Eclear2(H5E_DEFAULT);
   if (out.empty()) return "no HDF5 error detail";
+  // HDF5's file-driver details contain a newline ("time = ...\n, filename = ..."): one line per message.
+  for (auto& c : out)
+    if (c == '\n') c = ' ';
   // Keep the outermost and the innermost entries: what failed, and the detail that explains it.
   const auto first = out.find("; "), last = out.rfind("; ");
   if (first != std::string::npos && first != last)

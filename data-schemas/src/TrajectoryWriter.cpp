@@ -1,10 +1,13 @@
 #include "granflow/schema/TrajectoryWriter.hpp"
 
+#include <fcntl.h>
 #include <fmt/format.h>
 #include <unistd.h>
 #include <algorithm>
+#include <cerrno>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <ctime>
 #include <filesystem>
 
@@ -40,8 +43,19 @@ struct Column {
   hsize_t cols = 0;  // 0: 1-D dataset
 };
 
+// Dataset access of a crash-safe writer: no chunk cache, so that raw data goes to the file in append_frame()
+// and a flush() writes metadata only (see reserve_allocated_space).
+Handle dataset_access(bool crash_safe) {
+  Handle dapl = h5::plist(check(H5Pcreate(H5P_DATASET_ACCESS), "H5Pcreate"));
+  if (crash_safe)
+    check(H5Pset_chunk_cache(dapl.get(), H5D_CHUNK_CACHE_NSLOTS_DEFAULT, 0, H5D_CHUNK_CACHE_W0_DEFAULT),
+          "H5Pset_chunk_cache");
+  return dapl;
+}
+
 Handle create_column(hid_t file, const char* path, hid_t file_type, hid_t mem_type, hsize_t cols,
-                     hsize_t chunk_rows, int deflate, const char* unit, const char* axes_attr, Column& out) {
+                     hsize_t chunk_rows, int deflate, bool crash_safe, const char* unit,
+                     const char* axes_attr, Column& out) {
   const int rank = cols ? 2 : 1;
   hsize_t dims[2] = {0, cols}, maxdims[2] = {H5S_UNLIMITED, cols}, chunk[2] = {chunk_rows, cols ? cols : 1};
   Handle space = h5::dataspace(check(H5Screate_simple(rank, dims, maxdims), "H5Screate_simple"));
@@ -53,8 +67,9 @@ Handle create_column(hid_t file, const char* path, hid_t file_type, hid_t mem_ty
   }
   Handle lcpl = h5::plist(check(H5Pcreate(H5P_LINK_CREATE), "H5Pcreate"));
   check(H5Pset_create_intermediate_group(lcpl.get(), 1), "H5Pset_create_intermediate_group");
+  Handle dapl = dataset_access(crash_safe);
   out.dset =
-      h5::dataset(check(H5Dcreate2(file, path, file_type, space.get(), lcpl.get(), dcpl.get(), H5P_DEFAULT),
+      h5::dataset(check(H5Dcreate2(file, path, file_type, space.get(), lcpl.get(), dcpl.get(), dapl.get()),
                         std::string("creating dataset ") + path));
   out.mem_type = mem_type;
   out.cols = cols;
@@ -98,6 +113,29 @@ struct TrajectoryWriter::Impl {
                     &uncertainty, &quality})
       c->dset.reset();
     file.reset();
+  }
+
+  // A crash-safe flush either completes or leaves the file as the previous flush left it (a full disk then
+  // leaves a run that resumes from its last checkpoint). A flush writes metadata only (no chunk cache: raw
+  // data went to the file in append_frame), all of it inside the space HDF5 has already allocated (its end
+  // of allocation, EOA); reserving that space on disk first (posix_fallocate) turns a full disk or the
+  // file-size limit into an error before any of it is written, where a failure half-way through the flush
+  // would leave metadata pointing at blocks that never reached the disk. Serial writers only (an MPI-IO
+  // file has no descriptor to reserve through).
+  void reserve_allocated_space() {
+    if (!opt.crash_safe || parallel) return;
+    haddr_t eoa = 0;
+    check(H5Fget_eoa(file.get(), &eoa), "H5Fget_eoa");
+    void* handle = nullptr;
+    check(H5Fget_vfd_handle(file.get(), H5P_DEFAULT, &handle), "H5Fget_vfd_handle");
+    if (!handle) return;
+    const int e = posix_fallocate(*static_cast<int*>(handle), 0, static_cast<off_t>(eoa));
+    if (e == EOPNOTSUPP || e == ENOSYS || e == EINVAL) return;  // no reservation on this file system
+    if (e != 0)
+      throw RuntimeFailure(fmt::format(
+          "flushing {}: cannot reserve the {} bytes it needs: {} (nothing written: the file stays as its "
+          "last flush left it)",
+          partial, static_cast<unsigned long long>(eoa), std::strerror(e)));
   }
 
   void write_rows(Column& c, const void* data, hsize_t first, hsize_t n_local, hsize_t total_after) {
@@ -193,26 +231,33 @@ TrajectoryWriter::TrajectoryWriter(std::string path, Metadata metadata, WriterOp
   const hsize_t rc = I.opt.row_chunk, fc = 1024;
   const int z = I.opt.deflate_level;
   const std::string ax = axes_columns(m.axes);
-  create_column(F, L::kTime, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, fc, z, "tau", nullptr, I.time);
-  create_column(F, L::kIndex, H5T_STD_I64LE, H5T_NATIVE_INT64, 0, fc, z, "1", nullptr, I.index);
-  create_column(F, L::kRowOffset, H5T_STD_U64LE, H5T_NATIVE_UINT64, 0, fc, z, "1", nullptr, I.offset);
-  create_column(F, L::kId, H5T_STD_I64LE, H5T_NATIVE_INT64, 0, rc, z, "1", nullptr, I.id);
-  create_column(F, L::kPosition, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, A, rc, z, "d", ax.c_str(), I.position);
+  create_column(F, L::kTime, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, fc, z, I.opt.crash_safe, "tau", nullptr,
+                I.time);
+  create_column(F, L::kIndex, H5T_STD_I64LE, H5T_NATIVE_INT64, 0, fc, z, I.opt.crash_safe, "1", nullptr,
+                I.index);
+  create_column(F, L::kRowOffset, H5T_STD_U64LE, H5T_NATIVE_UINT64, 0, fc, z, I.opt.crash_safe, "1", nullptr,
+                I.offset);
+  create_column(F, L::kId, H5T_STD_I64LE, H5T_NATIVE_INT64, 0, rc, z, I.opt.crash_safe, "1", nullptr, I.id);
+  create_column(F, L::kPosition, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, A, rc, z, I.opt.crash_safe, "d",
+                ax.c_str(), I.position);
   if (m.fields.velocity)
-    create_column(F, L::kVelocity, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, A, rc, z, "d/tau", ax.c_str(),
-                  I.velocity);
+    create_column(F, L::kVelocity, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, A, rc, z, I.opt.crash_safe, "d/tau",
+                  ax.c_str(), I.velocity);
   if (m.fields.angular_velocity)
-    create_column(F, L::kAngularVelocity, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 3, rc, z, "rad/tau", "x,y,z",
-                  I.angvel);
+    create_column(F, L::kAngularVelocity, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 3, rc, z, I.opt.crash_safe,
+                  "rad/tau", "x,y,z", I.angvel);
   if (m.fields.diameter)
-    create_column(F, L::kDiameter, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, rc, z, "d", nullptr, I.diameter);
+    create_column(F, L::kDiameter, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, rc, z, I.opt.crash_safe, "d",
+                  nullptr, I.diameter);
   if (m.fields.flags)
-    create_column(F, L::kFlags, H5T_STD_U8LE, H5T_NATIVE_UINT8, 0, rc, z, "1", nullptr, I.flags);
+    create_column(F, L::kFlags, H5T_STD_U8LE, H5T_NATIVE_UINT8, 0, rc, z, I.opt.crash_safe, "1", nullptr,
+                  I.flags);
   if (m.fields.uncertainty)
-    create_column(F, L::kUncertainty, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, A, rc, z, "d", ax.c_str(),
-                  I.uncertainty);
+    create_column(F, L::kUncertainty, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, A, rc, z, I.opt.crash_safe, "d",
+                  ax.c_str(), I.uncertainty);
   if (m.fields.quality) {
-    create_column(F, L::kQuality, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, 0, rc, z, "1", nullptr, I.quality);
+    create_column(F, L::kQuality, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, 0, rc, z, I.opt.crash_safe, "1", nullptr,
+                  I.quality);
     h5::write_attribute(I.quality.dset.get(), L::kAttrQualityDefinition, m.quality_definition);
   }
   // row_offset starts with its leading 0.
@@ -291,13 +336,19 @@ void TrajectoryWriter::append_frame(const Frame& f) {
 void TrajectoryWriter::flush() {
   auto& I = *impl_;
   h5::write_attribute(I.file.get(), L::kAttrFramesCommitted, static_cast<std::int64_t>(I.frames));
+  I.reserve_allocated_space();
   check(H5Fflush(I.file.get(), H5F_SCOPE_GLOBAL), "flushing " + I.partial);
 }
 
 void TrajectoryWriter::finish() {
   auto& I = *impl_;
   if (I.finished) return;
-  h5::write_attribute(I.file.get(), L::kAttrFramesCommitted, static_cast<std::int64_t>(I.frames));
+  // A crash-safe file is flushed completely (or not at all) before it is closed: then the close has
+  // nothing left to write half-way.
+  if (I.opt.crash_safe)
+    flush();
+  else
+    h5::write_attribute(I.file.get(), L::kAttrFramesCommitted, static_cast<std::int64_t>(I.frames));
   // Close the (possibly parallel) file, then index it from one process.
   I.dxpl.reset();
   for (auto* c : {&I.time, &I.index, &I.offset, &I.id, &I.position, &I.velocity, &I.angvel, &I.diameter,
@@ -345,6 +396,17 @@ void TrajectoryWriter::close_keep_partial() {
   I.finished = true;  // nothing more to do; the destructor keeps the file
 }
 
+void TrajectoryWriter::abandon_keep_partial() noexcept {
+  if (!impl_ || impl_->finished) return;
+  auto& I = *impl_;
+  I.dxpl.release();
+  for (auto* c : {&I.time, &I.index, &I.offset, &I.id, &I.position, &I.velocity, &I.angvel, &I.diameter,
+                  &I.flags, &I.uncertainty, &I.quality})
+    c->dset.release();
+  I.file.release();
+  I.finished = true;  // the destructor keeps the file
+}
+
 TrajectoryWriter TrajectoryWriter::resume(std::string path, std::size_t frames, WriterOptions options) {
   h5::silence_errors();
   const std::string partial = path + ".partial";
@@ -368,6 +430,9 @@ TrajectoryWriter TrajectoryWriter::resume(std::string path, std::size_t frames, 
   TrajectoryWriter w;
   w.impl_ = std::make_unique<Impl>();
   auto& I = *w.impl_;
+  // Until it is open and truncated to the checkpoint, a failure (the file cannot be opened for writing, the
+  // disk is full) leaves the user's .partial as it is, for another try.
+  I.finished = true;
   I.path = std::move(path);
   I.partial = partial;
   I.meta = meta;
@@ -392,8 +457,9 @@ TrajectoryWriter TrajectoryWriter::resume(std::string path, std::size_t frames, 
                      "a writable file");
   I.file = h5::file(f);
   const hsize_t A = static_cast<hsize_t>(axis_count(meta.axes));
+  const Handle dapl = dataset_access(I.opt.crash_safe);
   auto open = [&](Column& c, const char* p, hid_t mem, hsize_t cols) {
-    c.dset = h5::dataset(check(H5Dopen2(f, p, H5P_DEFAULT), std::string("opening ") + p));
+    c.dset = h5::dataset(check(H5Dopen2(f, p, dapl.get()), std::string("opening ") + p));
     c.mem_type = mem;
     c.cols = cols;
   };
@@ -423,6 +489,7 @@ TrajectoryWriter TrajectoryWriter::resume(std::string path, std::size_t frames, 
   I.offsets = std::move(offsets);
   I.frames = frames;
   I.last_time = last_time;
+  I.finished = false;
   return w;
 }
 

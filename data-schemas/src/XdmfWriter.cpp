@@ -1,4 +1,6 @@
 #include <fmt/format.h>
+#include <cerrno>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 
@@ -82,7 +84,17 @@ void write_xdmf(const TrajectoryReader& r, const std::string& xdmf_path) {
   const Item pos{L::kPosition, "Float", 8, A};
 
   const std::string tmp = xdmf_path + ".partial";
+  // Whatever fails below (a write error, a damaged input frame), the half-written file goes.
+  struct RemoveUnlessRenamed {
+    const std::string& path;
+    bool renamed = false;
+    ~RemoveUnlessRenamed() {
+      std::error_code ec;
+      if (!renamed) std::filesystem::remove(path, ec);
+    }
+  } guard{tmp};
   {
+    errno = 0;
     std::ofstream o(tmp);
     if (!o) throw InputError(xdmf_path, "(output)", "cannot be created", "a writable path");
     o << "<?xml version=\"1.0\" ?>\n<!DOCTYPE Xdmf SYSTEM \"Xdmf.dtd\" []>\n<Xdmf Version=\"2.0\">\n "
@@ -113,9 +125,13 @@ void write_xdmf(const TrajectoryReader& r, const std::string& xdmf_path) {
     }
     o << "  </Grid>\n </Domain>\n</Xdmf>\n";
     o.flush();
-    if (!o) throw RuntimeFailure(xdmf_path + ": writing failed (disk full?)");
+    if (!o)
+      throw RuntimeFailure(xdmf_path + ": writing failed: " +
+                           (errno ? std::string(std::strerror(errno)) : std::string("stream error")) +
+                           " (disk full or over the file-size limit?)");
   }
   std::filesystem::rename(tmp, xdmf_path);
+  guard.renamed = true;
 }
 
 }  // namespace granflow::schema

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <exception>
 #include <optional>
 #include <random>
 #include <sstream>
@@ -116,16 +117,32 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
                    output_path, static_cast<std::size_t>(resume->scalar_int("run_frames")), wo)
              : schema::TrajectoryWriter(output_path, m, wo);
 
+  // A failure after a checkpoint (a full disk, an engine error) leaves a run that resumes from it: the
+  // crash-safe .partial stays as that checkpoint's flush left it (the caller says so and how to resume).
+  struct KeepResumable {
+    schema::TrajectoryWriter& writer;
+    bool crash_safe;
+    const bool& resumable;
+    int exceptions = std::uncaught_exceptions();
+    ~KeepResumable() {
+      if (crash_safe && resumable && std::uncaught_exceptions() > exceptions) writer.abandon_keep_partial();
+    }
+  };
+  bool checkpoint_exists = resume.has_value();
+  const KeepResumable keep_resumable{writer, wo.crash_safe, checkpoint_exists};
+
   using clock = std::chrono::steady_clock;
   const auto t0 = clock::now();
+  const std::int64_t first_step = engine.step();
   auto last_report = t0;
   auto progress = [&] {
     Progress p;
     p.step = engine.step();
+    p.first_step = first_step;
     p.total_steps = total;
     p.time = engine.time();
     p.wall_seconds = std::chrono::duration<double>(clock::now() - t0).count();
-    p.steps_per_second = p.wall_seconds > 0 ? static_cast<double>(p.step) / p.wall_seconds : 0;
+    p.steps_per_second = p.wall_seconds > 0 ? static_cast<double>(p.step - first_step) / p.wall_seconds : 0;
     p.particles = engine.global_count();
     p.particle_steps_per_second = p.steps_per_second * static_cast<double>(p.particles);
     p.eta_seconds = p.steps_per_second > 0 ? static_cast<double>(total - p.step) / p.steps_per_second : 0;
@@ -218,6 +235,7 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     if (rank == 0) ck.emplace(opt.checkpoint_path, "granflow simulate");
     engine.save(ck ? &*ck : nullptr);
     if (rank != 0) {
+      checkpoint_exists = true;
       ++summary.checkpoints;
       return;
     }
@@ -234,6 +252,7 @@ RunSummary run_scene(const Scene& scene, const std::string& output_path, const R
     for (std::size_t k = 0; k < rv.size(); ++k) ck->put(std::string("run_removed_") + names[k], rv[k]);
     ck->scalar("run_removed_total", static_cast<std::int64_t>(removed_sum));
     ck->commit();
+    checkpoint_exists = true;
     ++summary.checkpoints;
   };
   double reach = scene.pour ? scene.pour->dmax : 0;  // the largest radius that can reach into the pour region

@@ -128,8 +128,11 @@ walls:
   - {axis: z, position: 6, side: below}
 output: {every: 20000, fields: [velocity, angular_velocity]}
 D
-"$G" -q simulate "$T/long.yaml" -o "$T/long-a.h5" >/dev/null
-"$G" simulate "$T/long.yaml" -o "$T/long-c.h5" >"$T/term.log" 2>&1 &
+# The run is shortened by --steps and checkpoints periodically: the printed resume command must carry both
+# (pasted as printed, it ends at step 300000 with the uninterrupted run's 16 frames, not the scene's 400000).
+"$G" -q simulate "$T/long.yaml" -o "$T/long-a.h5" --steps 300000 >/dev/null
+"$G" simulate "$T/long.yaml" -o "$T/long-c.h5" --steps 300000 --checkpoint-every 100000 --progress 30 \
+  >"$T/term.log" 2>&1 &
 sim=$!
 # Wait until the run has installed its signal handlers (it logs the scene line right after), not a fixed time:
 # on a loaded machine start-up can take longer than a second.
@@ -141,16 +144,71 @@ rc=$?
 if [ "$rc" -eq 1 ] && grep -q "interrupted at step .*--resume" "$T/term.log" && test -e "$T/long-c.h5.checkpoint" &&
   test -e "$T/long-c.h5.partial" && test ! -e "$T/long-c.h5"; then pass=$((pass + 1)); else
   fail=$((fail + 1)); echo "FAIL: SIGTERM handling (exit $rc):"; cat "$T/term.log"; fi
-expect 0 "wrote .*long-c.h5 \(21 frames\)" -- "$G" simulate "$T/long.yaml" -o "$T/long-c.h5" --resume "$T/long-c.h5.checkpoint"
+cp "$T/long-c.h5.checkpoint" "$T/long-copy.checkpoint"
+resume_cmd=$(grep -o "continue with: .*" "$T/term.log" | sed 's/^continue with: //')
+expect 0 "^.*granflow simulate .*long.yaml -o .*long-c.h5 --steps 300000 --checkpoint-every 100000 --progress 30 --resume .*long-c.h5.checkpoint$" -- echo "$resume_cmd"
+expect 0 "wrote .*long-c.h5 \(16 frames\)\. [0-9]+ steps \(resumed at step [1-9][0-9]*, to step 300000\)" -- eval "$resume_cmd"
+expect 0 "" -- test ! -e "$T/long-c.h5.checkpoint"  # a complete run removes its checkpoint
 for d in /frames/time /frames/row_offset /rows/id /rows/position /rows/velocity /rows/angular_velocity; do
   expect 0 "" -- h5diff -d 0 "$T/long-a.h5" "$T/long-c.h5" "$d"
 done
 sed 's/mu: 0.3/mu: 0.25/' "$T/long.yaml" >"$T/other.yaml"
-expect 3 "long-c.h5.checkpoint: scene: the checkpoint was written by another scene" -- \
-  "$G" simulate "$T/other.yaml" -o "$T/x.h5" --resume "$T/long-c.h5.checkpoint"
+expect 3 "long-copy.checkpoint: scene: the checkpoint was written by another scene" -- \
+  "$G" simulate "$T/other.yaml" -o "$T/x.h5" --resume "$T/long-copy.checkpoint"
 expect 2 "SCENE" -- "$G" simulate -o "$T/x.h5"
 expect 0 "0.0001 +300 " -- "$G" simulate "$T/drop.yaml" --convergence 1e-4,5e-5,2.5e-5
 expect 2 "--output" -- "$G" simulate "$T/drop.yaml"
+
+# A full disk (here the file-size limit: ulimit -f in KiB, SIGXFSZ ignored so that writes fail with EFBIG):
+# exit 1 with the error, never a crash (HDF5 1.10 used to segfault in its exit handler, exit 139), and nothing
+# half-written left. With periodic checkpoints the .partial stays beside the checkpoint and the printed
+# command, run once there is room, ends with the uninterrupted run's file.
+sed -e 's/steps: 400000/steps: 40000/' -e 's/every: 20000/every: 1000/' "$T/long.yaml" >"$T/full.yaml"
+"$G" -q simulate "$T/full.yaml" -o "$T/full-a.h5" >/dev/null
+limited() { (trap '' XFSZ; ulimit -f "$1"; shift; "$@"); }  # limited KIB command...
+expect 1 "granflow: error: .*full-b.h5.partial: .*File too large \(errno 27\)" -- limited 200 "$G" -q simulate "$T/full.yaml" -o "$T/full-b.h5"
+expect 0 "" -- test ! -e "$T/full-b.h5" -a ! -e "$T/full-b.h5.partial"
+limited 500 "$G" -q simulate "$T/full.yaml" -o "$T/full-c.h5" --checkpoint-every 5000 >"$T/full.log" 2>&1
+rc=$?
+expect 0 "" -- test "$rc" -eq 1 -a -e "$T/full-c.h5.partial" -a -e "$T/full-c.h5.checkpoint" -a ! -e "$T/full-c.h5"
+expect 0 "checkpoint .*full-c.h5.checkpoint and .*full-c.h5.partial are kept.*continue with: .*--checkpoint-every 5000 --resume" -- cat "$T/full.log"
+resume_cmd=$(grep -o "continue with: .*" "$T/full.log" | sed 's/^continue with: //')
+expect 0 "wrote .*full-c.h5 \(41 frames\)\. [0-9]+ steps \(resumed at step [1-9][0-9]*, to step 40000\)" -- eval "$resume_cmd"
+for d in /frames/time /rows/id /rows/position /rows/velocity /rows/angular_velocity; do
+  expect 0 "" -- h5diff -d 0 "$T/full-a.h5" "$T/full-c.h5" "$d"
+done
+expect 1 "full.xyz: writing failed: File too large" -- limited 200 "$G" -q convert "$T/full-a.h5" -o "$T/full.xyz"
+expect 0 "" -- test ! -e "$T/full.xyz" -a ! -e "$T/full.xyz.partial"
+echo "window: [0, 4]" >"$T/window.yaml"
+expect 1 "stats.h5.partial: .*File too large" -- limited 200 "$G" -q compare "$T/full-a.h5" -c "$T/window.yaml" -o "$T/full-stats"
+expect 0 "" -- test ! -e "$T/full-stats"  # the folder it created goes too
+expect 1 "truth.h5.partial: .*File too large" -- limited 20 "$G" -q render "$T/full-a.h5" -o "$T/full-render" --interval-tau 0.1 --frames 30
+expect 0 "" -- test ! -e "$T/full-render" -a ! -e "$T/full-render.partial"
+
+# Outputs that would destroy an input or fail only after the work are refused before any work.
+cp "$T/drop.yaml" "$T/keep.yaml"
+expect 2 "--output: '.*keep.yaml': the extension must be .h5 or .hdf5" -- "$G" simulate "$T/keep.yaml" -o "$T/keep.yaml"
+expect 0 "^scene: drop" -- head -1 "$T/keep.yaml"
+expect 2 "--output: '.*out.txt': the extension must be .h5 or .hdf5" -- "$G" simulate "$T/keep.yaml" -o "$T/out.txt"
+mkdir "$T/folder.h5"
+expect 3 "folder.h5: --output: is an existing folder" -- "$G" simulate "$T/keep.yaml" -o "$T/folder.h5"
+expect 3 "x.h5: --output: its folder .*no-such-folder does not exist" -- "$G" simulate "$T/keep.yaml" -o "$T/no-such-folder/x.h5"
+expect 3 "keep.yaml: --checkpoint: is the same file as the input .*keep.yaml" -- "$G" simulate "$T/keep.yaml" -o "$T/k.h5" --checkpoint "$T/keep.yaml"
+cp "$T/sim.h5" "$T/in.h5"
+expect 3 "in.h5: --output: is the same file as the input .*in.h5" -- "$G" convert "$T/in.h5" -o "$T/./in.h5"
+expect 3 "folder.h5: --output: is an existing folder" -- "$G" convert "$T/dump.txt" -o "$T/folder.h5" --dt 1e-4
+expect 3 "in.h5: --out: is the same file as the input" -- "$G" compare "$T/in.h5" -o "$T/in.h5"
+expect 3 "--out: its folder .*no-such-folder does not exist" -- "$G" compare "$T/in.h5" -o "$T/no-such-folder/stats"
+expect 3 "in.h5: --out: is the same file as the input" -- "$G" render "$T/in.h5" -o "$T/in.h5" --interval-tau 0.1
+expect 3 "--out: its folder .*no-such-folder does not exist" -- "$G" render "$T/in.h5" -o "$T/no-such-folder/r" --interval-tau 0.1
+expect 3 "in.h5: --output: is the same file as the input" -- "$G" track "$T/in.h5" -c "$T/keep.yaml" -o "$T/in.h5"
+expect 2 "--output: '.*t.csv': the extension must be .h5 or .hdf5" -- "$G" track "$T/in.h5" -c "$T/keep.yaml" -o "$T/t.csv"
+expect 3 "in.h5: 0 frames|/frames/time" -- "$G" compare "$T/in.h5" -o "$T/new-stats"  # a failed compare ...
+expect 0 "" -- test ! -e "$T/new-stats"                                              # ... leaves no folder
+mkdir "$T/old-stats"
+expect 3 "/frames/time" -- "$G" compare "$T/in.h5" -o "$T/old-stats"
+expect 0 "" -- test -d "$T/old-stats"  # one that existed before stays
+cmp -s "$T/sim.h5" "$T/in.h5" && pass=$((pass + 1)) || { fail=$((fail + 1)); echo "FAIL: an input was changed"; }
 
 # Usage errors (exit 2) and invalid input (exit 3) name what is wrong.
 expect 2 "--sheet-position" -- "$G" convert "$T/tracks.csv" -o "$T/x.h5" --frames-per-tau 2

@@ -45,6 +45,12 @@ class TrajectoryWriter {
   // Closes the file but keeps "<path>.partial" (an interrupted run that will be resumed from a checkpoint).
   void close_keep_partial();
 
+  // After a failed write (a full disk) of a crash-safe writer: leaves "<path>.partial" exactly as the last
+  // flush() left it, as a killed process would, so that a run resumes from the checkpoint taken at that
+  // flush. Nothing more is written: the HDF5 handles are let go without closing (closing the file would
+  // rewrite its metadata half-way on the full disk); the process is expected to exit. Never throws.
+  void abandon_keep_partial() noexcept;
+
   // Appends one frame. Throws InputError if the frame is inconsistent with the metadata (field sizes,
   // NaN/inf values, duplicate ids, time not after the previous frame). In parallel every rank passes the
   // same time and index and its own rows; ids must be unique across ranks.

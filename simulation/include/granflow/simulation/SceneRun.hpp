@@ -14,9 +14,10 @@ namespace granflow::simulation {
 
 struct Progress {
   std::int64_t step = 0, total_steps = 0;
+  std::int64_t first_step = 0;  // where this run started: 0, or the checkpoint's step when resumed
   double time = 0;  // tau
   double wall_seconds = 0;
-  double steps_per_second = 0, particle_steps_per_second = 0;
+  double steps_per_second = 0, particle_steps_per_second = 0;  // of this run's part: step - first_step
   double eta_seconds = 0;
   std::size_t particles = 0, contacts = 0;
 };
