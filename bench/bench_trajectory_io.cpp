@@ -74,6 +74,31 @@ BENCHMARK(BM_WriteFrames)
     ->Unit(benchmark::kMillisecond)
     ->UseRealTime();
 
+// A simulation with periodic checkpoints: the crash-safe writer (uncompressed, metadata only at flush()),
+// with a flush every 5 frames as a checkpoint does.
+void BM_WriteFramesCrashSafe(benchmark::State& st) {
+  const auto n = static_cast<std::size_t>(st.range(0));
+  const int frames = 20;
+  std::vector<Frame> fs;
+  for (int k = 0; k < frames; ++k) fs.push_back(frame(n, k));
+  const auto path = scratch("bench-write-safe-");
+  for (auto _ : st) {
+    WriterOptions o;
+    o.crash_safe = true;
+    TrajectoryWriter w(path, meta(), o);
+    for (int k = 0; k < frames; ++k) {
+      w.append_frame(fs[static_cast<std::size_t>(k)]);
+      if (k % 5 == 4) w.flush();
+    }
+    w.finish();
+  }
+  const auto rows = static_cast<std::int64_t>(n) * frames;
+  st.SetItemsProcessed(st.iterations() * rows);
+  st.SetBytesProcessed(st.iterations() * rows * 56);
+  std::filesystem::remove(path);
+}
+BENCHMARK(BM_WriteFramesCrashSafe)->Arg(17000)->Arg(147000)->Unit(benchmark::kMillisecond)->UseRealTime();
+
 struct ReadFixture {
   std::string path = scratch("bench-read-");
   ReadFixture(std::size_t n, int frames, std::size_t chunk) {

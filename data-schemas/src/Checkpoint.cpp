@@ -1,6 +1,7 @@
 #include "granflow/schema/Checkpoint.hpp"
 
 #include <fmt/format.h>
+#include <algorithm>
 #include <chrono>
 #include <ctime>
 #include <filesystem>
@@ -17,6 +18,7 @@ using h5::Handle;
 namespace {
 constexpr const char* kName = "granflow.checkpoint";
 constexpr std::int64_t kVersion = 1;
+constexpr hsize_t kChunkValues = 1 << 16;  // values per checksummed chunk of an array
 
 std::string now_utc() {
   std::time_t t = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
@@ -34,8 +36,16 @@ void write_array(hid_t file, const std::string& name, const std::vector<T>& v, h
   Handle lcpl = h5::plist(check(H5Pcreate(H5P_LINK_CREATE), "H5Pcreate"));
   check(H5Pset_create_intermediate_group(lcpl.get(), 1), "H5Pset_create_intermediate_group");
   const std::string path = "/arrays/" + name;
+  // Chunked, so that every chunk carries a Fletcher32 checksum: a damaged checkpoint is refused, never
+  // resumed into another trajectory (checkpoint.md).
+  Handle dcpl = h5::plist(check(H5Pcreate(H5P_DATASET_CREATE), "H5Pcreate"));
+  if (n > 0) {
+    const hsize_t chunk = std::min<hsize_t>(n, kChunkValues);
+    check(H5Pset_chunk(dcpl.get(), 1, &chunk), "H5Pset_chunk");
+    h5::add_checksum(dcpl.get());
+  }
   Handle d = h5::dataset(
-      check(H5Dcreate2(file, path.c_str(), file_type, space.get(), lcpl.get(), H5P_DEFAULT, H5P_DEFAULT),
+      check(H5Dcreate2(file, path.c_str(), file_type, space.get(), lcpl.get(), dcpl.get(), H5P_DEFAULT),
             "creating checkpoint array " + name));
   if (n)
     check(H5Dwrite(d.get(), h5::native<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()),
@@ -53,7 +63,10 @@ CheckpointWriter::CheckpointWriter(std::string path, std::string producer) : imp
   h5::silence_errors();
   impl_->path = std::move(path);
   impl_->partial = impl_->path + ".partial";
-  hid_t f = H5Fcreate(impl_->partial.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+  // HDF5 1.8 format or later: object headers (the scalars live in their attributes) carry checksums too.
+  Handle fapl = h5::plist(check(H5Pcreate(H5P_FILE_ACCESS), "H5Pcreate"));
+  check(H5Pset_libver_bounds(fapl.get(), H5F_LIBVER_V18, H5F_LIBVER_LATEST), "H5Pset_libver_bounds");
+  hid_t f = H5Fcreate(impl_->partial.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.get());
   if (f < 0)
     throw InputError(impl_->partial, "(checkpoint)", "cannot be created: " + h5::error_stack(),
                      "a writable path");
@@ -126,7 +139,7 @@ struct CheckpointReader::Impl {
       bad(p, "has another type or shape", "the array type this granflow writes");
     std::vector<T> v(dims[0]);
     if (!v.empty() && H5Dread(d.get(), h5::native<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, v.data()) < 0)
-      bad(p, "cannot be read: " + h5::error_stack(), "readable data (file damaged?)");
+      h5::read_failed(path, p, fmt::format("its {} values", v.size()));
     return v;
   }
   template <class T>

@@ -1,5 +1,7 @@
 #include "Hdf5.hpp"
 
+#include <fmt/format.h>
+
 #include <algorithm>
 #include <mutex>
 
@@ -55,10 +57,15 @@ herr_t collect(unsigned n, const H5E_error2_t* err, void* data) {
 }
 }  // namespace
 
-std::string error_stack() {
+std::string error_stack(bool* checksum_mismatch) {
   std::string out;
   H5Ewalk2(H5E_DEFAULT, H5E_WALK_DOWNWARD, collect, &out);
   H5Eclear2(H5E_DEFAULT);
+  // Fletcher32 on raw data ("data error detected by Fletcher32 checksum"), or a metadata checksum
+  // ("incorrect metadata checksum after all read tries"), anywhere in the stack.
+  if (checksum_mismatch)
+    *checksum_mismatch =
+        out.find("Fletcher32") != std::string::npos || out.find("checksum") != std::string::npos;
   if (out.empty()) return "no HDF5 error detail";
   // HDF5's file-driver details contain a newline ("time = ...\n, filename = ..."): one line per message.
   for (auto& c : out)
@@ -68,6 +75,23 @@ std::string error_stack() {
   if (first != std::string::npos && first != last)
     out = out.substr(0, first) + "; ...; " + out.substr(last + 2);
   return out;
+}
+
+void read_failed(const std::string& file, const std::string& dataset, const std::string& what) {
+  bool checksum = false;
+  const std::string stack = error_stack(&checksum);
+  if (checksum)
+    throw InputError(file, dataset,
+                     fmt::format("checksum mismatch in {} of {} ({}): the file is damaged, its bytes are not "
+                                 "those that were written",
+                                 dataset, file, what),
+                     "an intact copy of the file (copy it again, or rerun its producer)");
+  throw InputError(file, dataset, fmt::format("{} cannot be read: {}", what, stack),
+                   "readable data (file truncated or damaged?)");
+}
+
+void add_checksum(hid_t dcpl) {
+  check(H5Pset_fletcher32(dcpl), "H5Pset_fletcher32");
 }
 
 hid_t check(hid_t status, const std::string& what) {

@@ -14,7 +14,16 @@ namespace granflow::schema::h5 {
 void silence_errors();
 
 // The current HDF5 error stack as one line ("major: minor; ..."), innermost detail last; clears the stack.
-std::string error_stack();
+// With `checksum_mismatch`: whether the failure is a checksum mismatch (Fletcher32 on data, or metadata).
+std::string error_stack(bool* checksum_mismatch = nullptr);
+
+// After a failed read of `what` (e.g. "rows 0..4096") from `dataset` of `file`: throws InputError; a
+// checksum mismatch says "checksum mismatch in DATASET of FILE ...: the file is damaged".
+[[noreturn]] void read_failed(const std::string& file, const std::string& dataset, const std::string& what);
+
+// Every chunked dataset granflow writes carries HDF5's Fletcher32 checksum per chunk (after any
+// compression); HDF5 verifies it on every read. Files written without it read as before.
+void add_checksum(hid_t dcpl);
 
 // Owns an hid_t and closes it with the matching H5?close.
 class Handle {
@@ -123,9 +132,10 @@ bool has_link(hid_t loc, const char* path);
 std::vector<hsize_t> shape(hid_t dset);
 H5T_class_t type_class(hid_t dset);
 
-// Reads a whole 1-D dataset; returns false (and leaves `out` empty) when it cannot be opened or read.
+// Reads a whole 1-D dataset; returns false (and leaves `out` empty) when it cannot be opened or is not 1-D;
+// a failed read throws read_failed(file_name, path, ...).
 template <class T>
-bool read_all(hid_t file, const char* path, std::vector<T>& out) {
+bool read_all(hid_t file, const char* path, std::vector<T>& out, const std::string& file_name) {
   out.clear();
   Handle d = dataset(H5Dopen2(file, path, H5P_DEFAULT));
   if (!d) return false;
@@ -133,7 +143,9 @@ bool read_all(hid_t file, const char* path, std::vector<T>& out) {
   if (dims.size() != 1) return false;
   out.resize(dims[0]);
   if (dims[0] == 0) return true;
-  return H5Dread(d.get(), native<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) >= 0;
+  if (H5Dread(d.get(), native<T>(), H5S_ALL, H5S_ALL, H5P_DEFAULT, out.data()) < 0)
+    read_failed(file_name, path, "all " + std::to_string(dims[0]) + " values");
+  return true;
 }
 
 }  // namespace granflow::schema::h5

@@ -27,6 +27,7 @@ void write_1d(hid_t file, const char* path, hid_t file_type, const std::vector<T
       check(H5Pset_shuffle(dcpl.get()), "H5Pset_shuffle");
       check(H5Pset_deflate(dcpl.get(), static_cast<unsigned>(deflate)), "H5Pset_deflate");
     }
+    h5::add_checksum(dcpl.get());
   }
   Handle lcpl = h5::plist(check(H5Pcreate(H5P_LINK_CREATE), "H5Pcreate"));
   check(H5Pset_create_intermediate_group(lcpl.get(), 1), "H5Pset_create_intermediate_group");

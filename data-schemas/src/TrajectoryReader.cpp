@@ -112,8 +112,7 @@ struct TrajectoryReader::Impl {
     check(H5Sselect_hyperslab(fspace.get(), H5S_SELECT_SET, start, nullptr, cnt, nullptr), "selecting rows");
     Handle mspace = h5::dataspace(check(H5Screate_simple(r, cnt, nullptr), "H5Screate_simple"));
     if (H5Dread(d.dset.get(), h5::native<T>(), mspace.get(), fspace.get(), H5P_DEFAULT, out.data()) < 0)
-      bad(d.path, fmt::format("rows {}..{} cannot be read: {}", first, first + count, h5::error_stack()),
-          "readable data (file truncated or damaged?)");
+      h5::read_failed(path, d.path, fmt::format("rows {}..{}", first, first + count));
   }
 
   template <class T>
@@ -135,8 +134,7 @@ struct TrajectoryReader::Impl {
     hsize_t n = which.size() * d.cols;
     Handle mspace = h5::dataspace(check(H5Screate_simple(1, &n, nullptr), "H5Screate_simple"));
     if (H5Dread(d.dset.get(), h5::native<T>(), mspace.get(), fspace.get(), H5P_DEFAULT, out.data()) < 0)
-      bad(d.path, "selected rows cannot be read: " + h5::error_stack(),
-          "readable data (file truncated or damaged?)");
+      h5::read_failed(path, d.path, fmt::format("{} selected rows", which.size()));
   }
 
   // Reads every declared field with read_one(dataset, vector); row_of(i) is the global row of entry i.
@@ -216,7 +214,7 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
   if (!I.complete && !options.allow_partial)
     I.bad("attribute complete",
           fmt::format("0: the producer did not finish this file ({} frames committed)", committed),
-          "a finished file (or read it as partial: the frames committed so far)");
+          "a finished file (only `granflow info --partial` reads an unfinished one: the frames committed so far)");
 
   // Metadata.
   auto& m = I.meta;

@@ -77,8 +77,8 @@ void validate_trajectories(const std::string& path) {
   // Particle index: a permutation of the rows, grouped by id, each group in row (= frame) order.
   std::vector<std::int64_t> pid, row_id;
   std::vector<std::uint64_t> poff, prow;
-  if (!h5::read_all(F, L::kParticleId, pid) || !h5::read_all(F, L::kParticleRowOffset, poff) ||
-      !h5::read_all(F, L::kParticleRow, prow) || !h5::read_all(F, L::kId, row_id))
+  if (!h5::read_all(F, L::kParticleId, pid, path) || !h5::read_all(F, L::kParticleRowOffset, poff, path) ||
+      !h5::read_all(F, L::kParticleRow, prow, path) || !h5::read_all(F, L::kId, row_id, path))
     throw InputError(path, L::kParticles, "cannot be read: " + h5::error_stack(),
                      "a readable particle index");
   const std::uint64_t R = r.row_count();

@@ -65,6 +65,7 @@ Handle create_column(hid_t file, const char* path, hid_t file_type, hid_t mem_ty
     check(H5Pset_shuffle(dcpl.get()), "H5Pset_shuffle");
     check(H5Pset_deflate(dcpl.get(), static_cast<unsigned>(deflate)), "H5Pset_deflate");
   }
+  h5::add_checksum(dcpl.get());
   Handle lcpl = h5::plist(check(H5Pcreate(H5P_LINK_CREATE), "H5Pcreate"));
   check(H5Pset_create_intermediate_group(lcpl.get(), 1), "H5Pset_create_intermediate_group");
   Handle dapl = dataset_access(crash_safe);
@@ -422,6 +423,12 @@ TrajectoryWriter TrajectoryWriter::resume(std::string path, std::size_t frames, 
     if (frames > r.frame_count())
       throw InputError(partial, "attribute frames_committed", std::to_string(r.frame_count()),
                        fmt::format("at least {} committed frames (the checkpoint's)", frames));
+    // Every committed row is read once, so that a damaged .partial (a checksum mismatch, a NaN position) is
+    // refused here, not carried into the resumed file.
+    const std::uint64_t rows = r.row_offsets()[frames];
+    constexpr std::uint64_t kBlock = std::uint64_t{1} << 20;
+    for (std::uint64_t first = 0; first < rows; first += kBlock)
+      (void)r.read_rows(first, std::min(kBlock, rows - first));
     meta = r.metadata();
     offsets.assign(r.row_offsets().begin(),
                    r.row_offsets().begin() + static_cast<std::ptrdiff_t>(frames) + 1);

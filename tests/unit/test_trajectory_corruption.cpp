@@ -6,11 +6,13 @@
 
 #include <array>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 
 #include "TestSupport.hpp"
+#include "granflow/schema/Checkpoint.hpp"
 #include "granflow/schema/TrajectoryReader.hpp"
 #include "granflow/schema/TrajectoryWriter.hpp"
 
@@ -69,6 +71,40 @@ class Corruption : public ::testing::Test {
   std::string path;
 };
 
+// Flips one bit of byte `at` of the bytes HDF5 stored for `dset`: its first chunk (H5Dget_chunk_info), or its
+// contiguous block (H5Dget_offset). The HDF5 structure stays intact; only the data differ from what was
+// written.
+void flip_stored_byte(const std::string& path, const char* dset, std::uint64_t at) {
+  hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+  ASSERT_GE(f, 0);
+  hid_t d = H5Dopen2(f, dset, H5P_DEFAULT);
+  ASSERT_GE(d, 0);
+  hid_t dcpl = H5Dget_create_plist(d);
+  haddr_t addr = HADDR_UNDEF;
+  hsize_t size = 0;
+  if (H5Pget_layout(dcpl) == H5D_CHUNKED) {
+    hsize_t offset[2];
+    unsigned mask = 0;
+    hid_t space = H5Dget_space(d);
+    const herr_t got = H5Dget_chunk_info(d, space, 0, offset, &mask, &addr, &size);
+    H5Sclose(space);
+    ASSERT_GE(got, 0);
+  } else {
+    addr = H5Dget_offset(d);
+    size = H5Dget_storage_size(d);
+  }
+  H5Pclose(dcpl), H5Dclose(d), H5Fclose(f);
+  ASSERT_NE(addr, HADDR_UNDEF);
+  ASSERT_LT(at, size);
+  std::fstream io(path, std::ios::in | std::ios::out | std::ios::binary);
+  io.seekg(static_cast<std::streamoff>(addr + at));
+  char c = 0;
+  io.get(c);
+  io.seekp(static_cast<std::streamoff>(addr + at));
+  io.put(static_cast<char>(c ^ 0x01));
+  ASSERT_TRUE(io.good());
+}
+
 }  // namespace
 
 TEST_F(Corruption, MissingFileAndDirectory) {
@@ -112,7 +148,10 @@ TEST_F(Corruption, NewerVersion) {
 
 TEST_F(Corruption, UnfinishedFile) {
   damage([&](hid_t f) { set_int_attr(f, "complete", 0); });
-  expect_input_error([&] { TrajectoryReader r(path); }, {"complete", "did not finish"});
+  expect_input_error(
+      [&] { TrajectoryReader r(path); },
+      {"complete", "did not finish", "only `granflow info --partial` reads an unfinished one"});
+  expect_input_error([&] { validate_trajectories(path); }, {"granflow info --partial"});
 }
 
 TEST_F(Corruption, MissingDataset) {
@@ -309,4 +348,73 @@ TEST(WriterRefuses, BadFramesAndMetadata) {
   expect_input_error([&] { TrajectoryWriter w(dir.file("x.h5"), two); }, {"angular", "xyz"});
   expect_input_error([&] { TrajectoryWriter w(dir.file("no/such/dir/x.h5"), m); }, {"cannot be created"});
   EXPECT_FALSE(std::filesystem::exists(dir.file("x.h5")));
+}
+
+// Checksums: a flipped bit in any dataset's stored bytes is refused by every read (exit 3 in the CLI), in an
+// uncompressed crash-safe file (which no decompressor would notice), a compressed one and the particle index.
+// Before granflow wrote Fletcher32 checksums, the crash-safe file validated with the changed position.
+TEST(Checksums, FlippedBytesInACrashSafeFileAreRefused) {
+  ScratchDir dir;
+  const std::string path = dir.file("safe.h5");
+  Metadata m = test::simulation_metadata();
+  WriterOptions o;
+  o.crash_safe = true;
+  write_trajectories(path, m, test::sample_frames(m, 6, 10), o);
+  validate_trajectories(path);
+  flip_stored_byte(path, "/rows/position", 3);  // a low mantissa byte of row 0's x: still a finite number
+  expect_input_error(
+      [&] { validate_trajectories(path); },
+      {"safe.h5", "/rows/position", "checksum mismatch in /rows/position of", "the file is damaged"});
+  TrajectoryReader r(path);
+  expect_input_error([&] { r.read_frame(0); }, {"/rows/position", "checksum mismatch"});
+  expect_input_error([&] { r.read_particle(1000); }, {"/rows/position", "checksum mismatch"});
+}
+
+TEST(Checksums, FlippedBytesInACompressedFileAndTheIndexAreRefused) {
+  ScratchDir dir;
+  Metadata m = test::simulation_metadata();
+  for (const char* dset : {"/rows/velocity", "/frames/time", "/particles/row"}) {
+    const std::string path = dir.file("z.h5");
+    write_trajectories(path, m, test::sample_frames(m, 6, 10));
+    flip_stored_byte(path, dset, 0);
+    expect_input_error([&] { validate_trajectories(path); }, {dset, "checksum mismatch"});
+  }
+}
+
+TEST(Checksums, FilesWithoutChecksumsStayReadable) {
+  // A file as granflow wrote it before checksums: the same layout, no Fletcher32 filter.
+  ScratchDir dir;
+  const std::string path = dir.file("old.h5");
+  Metadata m = test::simulation_metadata();
+  const auto frames = test::sample_frames(m, 3, 4);
+  write_trajectories(path, m, frames);
+  const std::string old = dir.file("old-nofilter.h5");
+  const std::string cmd = "h5repack -f NONE '" + path + "' '" + old + "' >/dev/null 2>&1";
+  ASSERT_EQ(std::system(cmd.c_str()), 0);
+  {
+    hid_t f = H5Fopen(old.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    hid_t d = H5Dopen2(f, "/rows/position", H5P_DEFAULT);
+    hid_t dcpl = H5Dget_create_plist(d);
+    EXPECT_EQ(H5Pget_nfilters(dcpl), 0);
+    H5Pclose(dcpl), H5Dclose(d), H5Fclose(f);
+  }
+  validate_trajectories(old);
+  TrajectoryReader r(old);
+  EXPECT_EQ(r.read_frame(2).position, frames[2].position);
+}
+
+TEST(Checksums, FlippedBytesInACheckpointAreRefused) {
+  ScratchDir dir;
+  const std::string path = dir.file("run.checkpoint");
+  {
+    CheckpointWriter w(path, "test");
+    w.put("x", std::vector<double>(1000, 1.25));
+    w.scalar("step", std::int64_t{7});
+    w.commit();
+  }
+  EXPECT_EQ(CheckpointReader(path).doubles("x")[999], 1.25);
+  flip_stored_byte(path, "/arrays/x", 8 * 500 + 2);
+  CheckpointReader r(path);
+  expect_input_error([&] { r.doubles("x"); }, {"run.checkpoint", "/arrays/x",
+                                               "checksum mismatch in /arrays/x of", "the file is damaged"});
 }
