@@ -58,7 +58,7 @@ if(NOT GRANFLOW_SANITIZE)  # one case overflows inside HDF5 1.10.8 itself (see t
 endif()
 
 # The command line, end to end.
-add_test(NAME cli.exit_codes_and_round_trip COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_cli.sh $<TARGET_FILE:granflow>)
+add_test(NAME cli.exit_codes_and_round_trip COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_cli.sh $<TARGET_FILE:granflow> ${GRANFLOW_PYTHON})
 set_tests_properties(cli.exit_codes_and_round_trip PROPERTIES LABELS unit ENVIRONMENT "${GRANFLOW_TEST_ENV}")
 
 # granflow render and granflow track, end to end, with the bad inputs a user meets.

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # End-to-end tests of the `granflow` command line: exit codes (0 ok, 1 failure, 2 usage, 3 invalid input),
 # messages that name the file and field, and the convert/info/validate round trip.
-# Usage: test_cli.sh GRANFLOW_BINARY
+# Usage: test_cli.sh GRANFLOW_BINARY [PYTHON_WITH_H5PY]
 set -u
 G="$1"
+PY="${2:-/usr/bin/python3}"
 T=$(mktemp -d)
 trap 'rm -rf "$T"' EXIT
 pass=0
@@ -173,6 +174,34 @@ rc=$?
 expect 0 "" -- test "$rc" -eq 1 -a -e "$T/full-c.h5.partial" -a -e "$T/full-c.h5.checkpoint" -a ! -e "$T/full-c.h5"
 expect 0 "checkpoint .*full-c.h5.checkpoint and .*full-c.h5.partial are kept.*continue with: .*--checkpoint-every 5000 --resume" -- cat "$T/full.log"
 resume_cmd=$(grep -o "continue with: .*" "$T/full.log" | sed 's/^continue with: //')
+# Checksums: a flipped bit in the kept .partial or in the checkpoint is refused by --resume (exit 3), and both
+# files stay for another try. (Before checksums both resumed into another trajectory.)
+flip() {  # flip FILE DATASET: one bit of the first chunk's stored bytes (h5py finds where they are)
+  "$PY" - "$1" "$2" <<'PYFLIP'
+import sys, h5py
+path, name = sys.argv[1], sys.argv[2]
+with h5py.File(path, "r") as f:
+    d = f[name]
+    at = (d.id.get_chunk_info(0).byte_offset if d.chunks else d.id.get_offset()) + 3
+with open(path, "r+b") as fh:
+    fh.seek(at)
+    b = fh.read(1)
+    fh.seek(at)
+    fh.write(bytes([b[0] ^ 1]))
+PYFLIP
+}
+for what in partial checkpoint; do
+  cp "$T/full-c.h5.partial" "$T/dmg-$what.h5.partial"
+  cp "$T/full-c.h5.checkpoint" "$T/dmg-$what.checkpoint"
+done
+flip "$T/dmg-partial.h5.partial" /rows/position
+expect 3 "dmg-partial.h5.partial: /rows/position: checksum mismatch in /rows/position of .*the file is damaged" -- \
+  "$G" -q simulate "$T/full.yaml" -o "$T/dmg-partial.h5" --checkpoint-every 5000 --resume "$T/dmg-partial.checkpoint"
+flip "$T/dmg-checkpoint.checkpoint" /arrays/x
+expect 3 "dmg-checkpoint.checkpoint: /arrays/x: checksum mismatch in /arrays/x of .*the file is damaged" -- \
+  "$G" -q simulate "$T/full.yaml" -o "$T/dmg-checkpoint.h5" --checkpoint-every 5000 --resume "$T/dmg-checkpoint.checkpoint"
+expect 0 "" -- test -e "$T/dmg-partial.h5.partial" -a -e "$T/dmg-checkpoint.h5.partial"
+rm -f "$T"/dmg-*
 expect 0 "wrote .*full-c.h5 \(41 frames\)\. [0-9]+ steps \(resumed at step [1-9][0-9]*, to step 40000\)" -- eval "$resume_cmd"
 for d in /frames/time /rows/id /rows/position /rows/velocity /rows/angular_velocity; do
   expect 0 "" -- h5diff -d 0 "$T/full-a.h5" "$T/full-c.h5" "$d"
@@ -211,6 +240,10 @@ expect 0 "" -- test -d "$T/old-stats"  # one that existed before stays
 cmp -s "$T/sim.h5" "$T/in.h5" && pass=$((pass + 1)) || { fail=$((fail + 1)); echo "FAIL: an input was changed"; }
 
 # Usage errors (exit 2) and invalid input (exit 3) name what is wrong.
+cp "$T/sim.h5" "$T/unfinished.h5"
+"$PY" -c "import h5py,sys; f=h5py.File(sys.argv[1],'r+'); f.attrs.modify('complete', f.attrs['complete']*0)" "$T/unfinished.h5"
+expect 3 "unfinished.h5: attribute complete: 0: .*only \`granflow info --partial\` reads an unfinished one" -- "$G" validate "$T/unfinished.h5"
+expect 0 "frames +2" -- "$G" info --partial "$T/unfinished.h5"
 expect 2 "--sheet-position" -- "$G" convert "$T/tracks.csv" -o "$T/x.h5" --frames-per-tau 2
 expect 2 "extension must be .h5, .xdmf or .xyz" -- "$G" convert "$T/dump.txt" -o "$T/x.txt" --dt 1e-4
 expect 3 "dump.txt: line [0-9]+: no ITEM: TIME.*--dt" -- "$G" convert "$T/dump.txt" -o "$T/x.h5"
