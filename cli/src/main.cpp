@@ -86,6 +86,9 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   bool quiet = false;
   app.add_flag("-q,--quiet", quiet, "only warnings and errors on stderr");
+  // Global flags (-q/--quiet, --version, --help) are accepted before or after the subcommand: what a
+  // subcommand does not know falls through to here.
+  app.fallthrough();
   std::map<CLI::App*, Runner> runners;
   auto reg = [&](const char* name, const char* help, Runner (*add)(CLI::App&)) {
     CLI::App* sub = app.add_subcommand(name, help);

@@ -103,6 +103,11 @@ output: {every: 100, fields: [velocity, diameter]}
 D
 expect 0 "wrote .*drop.h5 \(4 frames\).*particle-steps/s" -- "$G" simulate "$T/drop.yaml" -o "$T/drop.h5"
 expect 0 "drop.h5: valid" -- "$G" validate "$T/drop.h5"
+# Global flags (-q, --version, --help) after the subcommand too: -q there leaves only the result line.
+quiet_run() { out=$("$@" 2>&1) && ! grep -q "info:" <<<"$out" && echo "quiet: $out"; }
+expect 0 "^quiet: wrote .*q.h5 \(4 frames\)" -- quiet_run "$G" simulate "$T/drop.yaml" -o "$T/q.h5" -q
+expect 0 "^quiet: .*drop.h5: valid" -- quiet_run "$G" validate "$T/drop.h5" --quiet
+expect 0 "granflow 0\." -- "$G" info --version
 expect 0 "producer +granflow simulate" -- "$G" info "$T/drop.h5"
 expect 0 "scene: drop" -- "$G" info --json "$T/drop.h5"
 expect 3 "drop.yaml: timestep: 0.01 tau is unstable.*recommended 7.19e-05 tau" -- "$G" simulate "$T/drop.yaml" -o "$T/x.h5" --dt 0.01
