@@ -150,7 +150,9 @@ int from_csv(const Opts& o) {
 
 int from_h5(const Opts& o, const std::string& kind) {
   if (o.inputs.size() != 1) throw CLI::ValidationError("INPUT", "give exactly one .h5 file to export");
-  schema::TrajectoryReader r(o.inputs.front());
+  schema::ReaderOptions ro;
+  ro.verify = true;  // an export carries every row: refuse what validate refuses
+  schema::TrajectoryReader r(o.inputs.front(), ro);
   if (kind == "xdmf") {
     schema::write_xdmf(r, o.output);
     std::cout << fmt::format("wrote {} ({} frames; open it in ParaView)\n", o.output, r.frame_count());

@@ -95,6 +95,7 @@ void index_dataset(Dataset& data) {
 Dataset load_dataset(const std::string& path, const LoadOptions& options) {
   schema::ReaderOptions ro;
   ro.allow_partial = options.allow_partial;
+  ro.verify = true;  // the statistics rely on the whole file: what validate checks, checked here too
   schema::TrajectoryReader reader(path, ro);
   Dataset data;
   data.path = path;

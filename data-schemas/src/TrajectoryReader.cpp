@@ -64,6 +64,44 @@ void OpenDataset::open(hid_t file, const std::string& path_in_file, const std::s
   rank = want_rank;
 }
 
+void check_particle_index(const std::string& path, const std::vector<std::int64_t>& pid,
+                          const std::vector<std::uint64_t>& poff, const std::vector<std::uint64_t>& prow,
+                          const std::vector<std::int64_t>& row_id) {
+  const std::uint64_t R = row_id.size();
+  if (poff.size() != pid.size() + 1 || poff.front() != 0 || poff.back() != R)
+    throw InputError(path, L::kParticleRowOffset,
+                     fmt::format("{} values from {} to {} for {} particles", poff.size(),
+                                 poff.empty() ? 0 : poff.front(), poff.empty() ? 0 : poff.back(), pid.size()),
+                     fmt::format("particle count + 1 values from 0 to the row count {}", R));
+  if (prow.size() != R)
+    throw InputError(path, L::kParticleRow, fmt::format("{} values for {} rows", prow.size(), R),
+                     "one value per row");
+  std::vector<bool> seen(R, false);
+  for (std::size_t p = 0; p < pid.size(); ++p) {
+    if (poff[p + 1] <= poff[p])
+      throw InputError(path, L::kParticleRowOffset, fmt::format("particle id {} has no rows", pid[p]),
+                       "only ids that occur in /rows/id, offsets non-decreasing");
+    for (std::uint64_t k = poff[p]; k < poff[p + 1]; ++k) {
+      const std::uint64_t row = prow[k];
+      if (row >= R)
+        throw InputError(path, L::kParticleRow, fmt::format("row {} at entry {}", row, k),
+                         fmt::format("< {}", R));
+      if (seen[row])
+        throw InputError(path, L::kParticleRow, fmt::format("row {} listed twice", row), "each row once");
+      seen[row] = true;
+      if (row_id[row] != pid[p])
+        throw InputError(
+            path, L::kParticleRow,
+            fmt::format("row {} listed for particle id {} holds id {}", row, pid[p], row_id[row]),
+            "rows of that particle only");
+      if (k > poff[p] && !(row > prow[k - 1]))
+        throw InputError(path, L::kParticleRow,
+                         fmt::format("rows of particle id {} out of order at entry {}", pid[p], k),
+                         "each particle's rows in increasing order");
+    }
+  }
+}
+
 }  // namespace detail
 
 using detail::OpenDataset;
@@ -83,6 +121,7 @@ struct TrajectoryReader::Impl {
   OpenDataset pid, poffset, prow;
   std::vector<std::int64_t> particle_ids;
   std::vector<std::uint64_t> particle_offsets;
+  bool verify = false;
 
   [[noreturn]] void bad(const std::string& field, const std::string& value,
                         const std::string& allowed) const {
@@ -170,6 +209,7 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
   h5::silence_errors();
   auto& I = *impl_;
   I.path = path;
+  I.verify = options.verify;
   {
     std::error_code ec;
     if (!std::filesystem::exists(path, ec))
@@ -214,7 +254,8 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
   if (!I.complete && !options.allow_partial)
     I.bad("attribute complete",
           fmt::format("0: the producer did not finish this file ({} frames committed)", committed),
-          "a finished file (only `granflow info --partial` reads an unfinished one: the frames committed so far)");
+          "a finished file (only `granflow info --partial` reads an unfinished one: the frames committed so "
+          "far)");
 
   // Metadata.
   auto& m = I.meta;
@@ -365,6 +406,13 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
               fmt::format("not increasing at entry {} ({} after {})", p, I.particle_ids[p],
                           I.particle_ids[p - 1]),
               "strictly increasing ids");
+    if (I.verify) {
+      std::vector<std::uint64_t> prow;
+      std::vector<std::int64_t> row_id;
+      I.read(I.prow, 0, I.rows, prow);
+      I.read(I.id, 0, I.rows, row_id);
+      detail::check_particle_index(path, I.particle_ids, I.particle_offsets, prow, row_id);
+    }
   }
 }
 
@@ -429,6 +477,7 @@ Frame TrajectoryReader::read_frame(std::size_t i) const {
   Frame f = I.rows_range(I.offsets[i], I.offsets[i + 1] - I.offsets[i]);
   f.time = I.times[i];
   f.index = I.indices[i];
+  if (I.verify) detail::check_frame_values(f, I.meta, I.path, I.offsets[i], i);
   return f;
 }
 
@@ -446,6 +495,7 @@ std::vector<Frame> TrajectoryReader::read_window(double t0, double t1) const {
     f.time = I.times[i];
     f.index = I.indices[i];
     for (std::uint64_t k = I.offsets[i]; k < I.offsets[i + 1]; ++k) f.push_row(all, r++, A);
+    if (I.verify) detail::check_frame_values(f, I.meta, I.path, I.offsets[i], i);
     out.push_back(std::move(f));
   }
   return out;

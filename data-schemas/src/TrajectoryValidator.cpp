@@ -6,6 +6,7 @@
 #include "FrameCheck.hpp"
 #include "Hdf5.hpp"
 #include "Layout.hpp"
+#include "ReaderDetail.hpp"
 #include "granflow/schema/Error.hpp"
 #include "granflow/schema/TrajectoryReader.hpp"
 
@@ -81,31 +82,7 @@ void validate_trajectories(const std::string& path) {
       !h5::read_all(F, L::kParticleRow, prow, path) || !h5::read_all(F, L::kId, row_id, path))
     throw InputError(path, L::kParticles, "cannot be read: " + h5::error_stack(),
                      "a readable particle index");
-  const std::uint64_t R = r.row_count();
-  std::vector<bool> seen(R, false);
-  for (std::size_t p = 0; p < pid.size(); ++p) {
-    if (poff[p + 1] == poff[p])
-      throw InputError(path, L::kParticleRowOffset, fmt::format("particle id {} has no rows", pid[p]),
-                       "only ids that occur in /rows/id");
-    for (std::uint64_t k = poff[p]; k < poff[p + 1]; ++k) {
-      const std::uint64_t row = prow[k];
-      if (row >= R)
-        throw InputError(path, L::kParticleRow, fmt::format("row {} at entry {}", row, k),
-                         fmt::format("< {}", R));
-      if (seen[row])
-        throw InputError(path, L::kParticleRow, fmt::format("row {} listed twice", row), "each row once");
-      seen[row] = true;
-      if (row_id[row] != pid[p])
-        throw InputError(
-            path, L::kParticleRow,
-            fmt::format("row {} listed for particle id {} holds id {}", row, pid[p], row_id[row]),
-            "rows of that particle only");
-      if (k > poff[p] && !(row > prow[k - 1]))
-        throw InputError(path, L::kParticleRow,
-                         fmt::format("rows of particle id {} out of order at entry {}", pid[p], k),
-                         "each particle's rows in increasing order");
-    }
-  }
+  detail::check_particle_index(path, pid, poff, prow, row_id);
 }
 
 }  // namespace granflow::schema

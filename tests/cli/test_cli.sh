@@ -216,6 +216,13 @@ expect 0 "" -- test ! -e "$T/full.xyz" -a ! -e "$T/full.xyz.partial"
 echo "window: [0, 4]" >"$T/window.yaml"
 expect 1 "stats.h5.partial: .*File too large" -- limited 200 "$G" -q compare "$T/full-a.h5" -c "$T/window.yaml" -o "$T/full-stats"
 expect 0 "" -- test ! -e "$T/full-stats"  # the folder it created goes too
+# compare refuses what validate refuses: a particle index that lists row 1 for the particle of row 0.
+cp "$T/full-a.h5" "$T/bad-index.h5"
+"$PY" -c "import h5py,sys; f=h5py.File(sys.argv[1],'r+'); d=f['/particles/row']; d[0]=1" "$T/bad-index.h5"
+expect 3 "bad-index.h5: /particles/row: row 1" -- "$G" validate "$T/bad-index.h5"
+expect 3 "invalid input: .*bad-index.h5: /particles/row: row 1" -- "$G" -q compare "$T/bad-index.h5" -c "$T/window.yaml" -o "$T/bad-stats"
+expect 3 "bad-index.h5: /particles/row: row 1" -- "$G" -q convert "$T/bad-index.h5" -o "$T/bad.xyz"
+expect 0 "" -- test ! -e "$T/bad-stats" -a ! -e "$T/bad.xyz"
 expect 1 "truth.h5.partial: .*File too large" -- limited 20 "$G" -q render "$T/full-a.h5" -o "$T/full-render" --interval-tau 0.1 --frames 30
 expect 0 "" -- test ! -e "$T/full-render" -a ! -e "$T/full-render.partial"
 

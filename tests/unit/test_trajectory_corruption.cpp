@@ -244,6 +244,27 @@ TEST_F(Corruption, ParticleAfterRemoval) {
 TEST_F(Corruption, ParticleIndexInconsistent) {
   damage([&](hid_t f) { write_element(f, "/particles/row", 0, 0, std::uint64_t{1}, H5T_NATIVE_UINT64); });
   expect_input_error([&] { validate_trajectories(path); }, {"/particles/row"});
+  // A reader for a caller that relies on the whole file (compare, convert) refuses it too, at open; a plain
+  // reader opens it (it checks the index's shape only) and refuses the damaged track when it is read.
+  ReaderOptions ro;
+  ro.verify = true;
+  expect_input_error([&] { TrajectoryReader r(path, ro); }, {"c.h5", "/particles/row", "row 1"});
+  TrajectoryReader plain(path);
+  EXPECT_EQ(plain.frame_count(), 6u);
+}
+
+TEST_F(Corruption, VerifyingReaderChecksFrameValues) {
+  damage([&](hid_t f) { write_element(f, "/rows/id", 1, 0, std::int64_t{1000}, H5T_NATIVE_INT64); });
+  // The index no longer matches /rows/id either (refused at open); an unfinished file has no index yet, so
+  // mark the file unfinished to see the per-frame check.
+  damage([&](hid_t f) { set_int_attr(f, "complete", 0); });
+  ReaderOptions ro;
+  ro.verify = true;
+  ro.allow_partial = true;
+  TrajectoryReader r(path, ro);
+  expect_input_error([&] { r.read_frame(0); }, {"/rows/id", "particle id 1000 appears twice in frame 0"});
+  expect_input_error([&] { r.read_window(0, 1e9); }, {"/rows/id", "twice in frame 0"});
+  EXPECT_NO_THROW(r.read_frame(1));  // the other frames are intact
 }
 
 TEST_F(Corruption, SheetMissingOnTwoAxisFile) {

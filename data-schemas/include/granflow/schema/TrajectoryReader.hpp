@@ -15,6 +15,12 @@ struct ReaderOptions {
   // A file whose writer did not finish (a .partial of a running or crashed producer) is refused unless
   // this is set; then only its committed frames are visible.
   bool allow_partial = false;
+  // For a caller that relies on the whole file (granflow compare, convert): also check, cheaply, what the
+  // reader does not check by itself. At open, a complete file's particle index against /rows/id (a
+  // permutation of the rows, grouped by id, each particle's rows in frame order: one extra read of /rows/id
+  // and /particles/row); on every frame read, its values (ids unique in the frame, flags, diameters,
+  // uncertainties and qualities: invariants 7 and 8 of trajectories.md, except the order of removals).
+  bool verify = false;
 };
 
 class TrajectoryReader {
