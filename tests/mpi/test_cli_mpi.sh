@@ -51,8 +51,18 @@ if [ "$rc" -ne 0 ] && grep -q "interrupted at step .*--resume" "$T/term.log" && 
   fail=$((fail + 1)); echo "FAIL: SIGTERM on 2 ranks (exit $rc):"; cat "$T/term.log"; fi
 cp "$T/term.h5.checkpoint" "$T/term-copy.checkpoint"
 cp "$T/term.h5.partial" "$T/term-copy.h5.partial"
-check "resume on 2 ranks" mpi2 -q "${LONG[@]}" -o "$T/term.h5" --resume "$T/term.h5.checkpoint"
+# The printed command continues the run exactly: on 2 ranks (mpirun -n 2) and to step 300000 (--steps), not
+# to the scene's own length. Pasted as printed (with this machine's launcher and --oversubscribe):
+check "the printed resume command" grep -q \
+  "continue with: mpirun -n 2 $G simulate $SCENE -o $T/term.h5 --steps 300000 --resume $T/term.h5.checkpoint$" \
+  "$T/term.log"
+resume_cmd=$(grep -o "continue with: .*" "$T/term.log" | sed -e 's/^continue with: //' \
+  -e "s|^mpirun -n 2 |$MPI -n 2 --oversubscribe |")
+eval "$resume_cmd" >"$T/resume.log" 2>&1
+check "resume on 2 ranks with the printed command, to step 300000" grep -Eq \
+  "wrote .*term.h5 \([0-9]+ frames\)\. [0-9]+ steps \(resumed at step [1-9][0-9]*, to step 300000\)" "$T/resume.log"
 check "resumed on 2 ranks = straight, bit for bit" "$PY" "$CMP" "$T/straight.h5" "$T/term.h5" 0
+check "the complete run removed its checkpoint" test ! -e "$T/term.h5.checkpoint"
 # The same checkpoint on 1 rank: the same physics; the trajectory departs only by round-off growth, so
 # compare the number of particles and frames (the comparison of statistics is tests/mpi engine tests').
 check "resume a 2-rank checkpoint on 1 rank" "$G" -q "${LONG[@]}" -o "$T/term-copy.h5" --resume "$T/term-copy.checkpoint"
