@@ -28,7 +28,8 @@ const std::string& program_name();
 // not the same file as any of `inputs` (std::filesystem::equivalent); else InputError (exit 3).
 void check_output_file(const std::string& output, const char* option, const std::vector<std::string>& inputs,
                        const std::vector<std::string>& extensions);
-// A folder output: not an existing file (nor one of `inputs`), its parent folder exists.
+// A folder output: not one of `inputs`, its parent folder exists (an existing file there is refused by the
+// command itself, which knows what it may replace).
 void check_output_folder(const std::string& dir, const char* option, const std::vector<std::string>& inputs);
 
 Runner add_info(CLI::App& app);

@@ -65,7 +65,7 @@ void check_output_folder(const std::string& dir, const char* option, const std::
   std::error_code ec;
   if (fs::exists(dir, ec) && !fs::is_directory(dir, ec)) {
     check_not_an_input(dir, option, inputs);
-    throw InputError(dir, option, "is a file", "a folder (created when missing)");
+    return;  // another file: the command says what it accepts there (render: an earlier render)
   }
   fs::path p(dir);
   if (!p.has_filename()) p = p.parent_path();  // "runs/out/"

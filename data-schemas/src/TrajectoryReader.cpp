@@ -39,9 +39,14 @@ void OpenDataset::open(hid_t file, const std::string& path_in_file, const std::s
                        H5T_class_t want, int want_rank, hsize_t want_cols) {
   path = path_in_file;
   hid_t d = H5Dopen2(file, path.c_str(), H5P_DEFAULT);
-  if (d < 0)
-    throw InputError(file_name, path, "cannot be opened: " + h5::error_stack(),
+  if (d < 0) {
+    bool checksum = false;
+    const std::string stack = h5::error_stack(&checksum);
+    throw InputError(file_name, path,
+                     (checksum ? "checksum mismatch in its HDF5 metadata: the file is damaged (" + stack + ")"
+                               : "cannot be opened: " + stack),
                      "a readable dataset (file damaged?)");
+  }
   dset = h5::dataset(d);
   std::vector<hsize_t> dims;
   try {
@@ -226,10 +231,14 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
   }
   hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
   if (f < 0) {
-    std::string stack = h5::error_stack();
+    bool checksum = false;
+    std::string stack = h5::error_stack(&checksum);
     if (stack.find("truncated") != std::string::npos)
       I.bad("(file)", "is truncated: " + stack,
             "a complete HDF5 file (copy it again, or rerun its producer)");
+    if (checksum)
+      I.bad("(file)", "checksum mismatch in its HDF5 metadata: the file is damaged (" + stack + ")",
+            "an intact copy of the file (copy it again, or rerun its producer)");
     I.bad("(file)", "cannot be opened as HDF5: " + stack, "an intact HDF5 file");
   }
   I.file = h5::file(f);

@@ -439,3 +439,21 @@ TEST(Checksums, FlippedBytesInACheckpointAreRefused) {
   expect_input_error([&] { r.doubles("x"); }, {"run.checkpoint", "/arrays/x",
                                                "checksum mismatch in /arrays/x of", "the file is damaged"});
 }
+
+TEST(Checksums, FlippedBytesInTheMetadataAreRefused) {
+  // The HDF5 1.8+ format checksums metadata too: a bit flipped in the superblock (its first 48 bytes).
+  ScratchDir dir;
+  const std::string path = dir.file("meta.h5");
+  Metadata m = test::simulation_metadata();
+  write_trajectories(path, m, test::sample_frames(m, 2, 4));
+  {
+    std::fstream io(path, std::ios::in | std::ios::out | std::ios::binary);
+    io.seekg(30);
+    char c = 0;
+    io.get(c);
+    io.seekp(30);
+    io.put(static_cast<char>(c ^ 0x01));
+  }
+  expect_input_error([&] { TrajectoryReader r(path); },
+                     {"meta.h5", "checksum mismatch in its HDF5 metadata: the file is damaged"});
+}
