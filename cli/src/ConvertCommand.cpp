@@ -150,7 +150,9 @@ int from_csv(const Opts& o) {
 
 int from_h5(const Opts& o, const std::string& kind) {
   if (o.inputs.size() != 1) throw CLI::ValidationError("INPUT", "give exactly one .h5 file to export");
-  schema::TrajectoryReader r(o.inputs.front());
+  schema::ReaderOptions ro;
+  ro.verify = true;  // an export carries every row: refuse what validate refuses
+  schema::TrajectoryReader r(o.inputs.front(), ro);
   if (kind == "xdmf") {
     schema::write_xdmf(r, o.output);
     std::cout << fmt::format("wrote {} ({} frames; open it in ParaView)\n", o.output, r.frame_count());
@@ -256,6 +258,13 @@ Runner add_convert(CLI::App& app) {
     auto t0 = std::chrono::steady_clock::now();
     const std::string from = detect(*o);
     const std::string to = output_kind(o->output);
+    check_output_file(o->output, "--output", o->inputs, {});
+    if (o->xdmf && to == "h5") {
+      std::vector<std::string> in = o->inputs;
+      in.push_back(o->output);
+      check_output_file(std::filesystem::path(o->output).replace_extension(".xdmf").string(), "--xdmf", in,
+                        {});
+    }
     int rc;
     if (from == "h5") {
       rc = from_h5(*o, to);

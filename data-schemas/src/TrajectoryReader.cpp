@@ -39,9 +39,14 @@ void OpenDataset::open(hid_t file, const std::string& path_in_file, const std::s
                        H5T_class_t want, int want_rank, hsize_t want_cols) {
   path = path_in_file;
   hid_t d = H5Dopen2(file, path.c_str(), H5P_DEFAULT);
-  if (d < 0)
-    throw InputError(file_name, path, "cannot be opened: " + h5::error_stack(),
+  if (d < 0) {
+    bool checksum = false;
+    const std::string stack = h5::error_stack(&checksum);
+    throw InputError(file_name, path,
+                     (checksum ? "checksum mismatch in its HDF5 metadata: the file is damaged (" + stack + ")"
+                               : "cannot be opened: " + stack),
                      "a readable dataset (file damaged?)");
+  }
   dset = h5::dataset(d);
   std::vector<hsize_t> dims;
   try {
@@ -64,6 +69,44 @@ void OpenDataset::open(hid_t file, const std::string& path_in_file, const std::s
   rank = want_rank;
 }
 
+void check_particle_index(const std::string& path, const std::vector<std::int64_t>& pid,
+                          const std::vector<std::uint64_t>& poff, const std::vector<std::uint64_t>& prow,
+                          const std::vector<std::int64_t>& row_id) {
+  const std::uint64_t R = row_id.size();
+  if (poff.size() != pid.size() + 1 || poff.front() != 0 || poff.back() != R)
+    throw InputError(path, L::kParticleRowOffset,
+                     fmt::format("{} values from {} to {} for {} particles", poff.size(),
+                                 poff.empty() ? 0 : poff.front(), poff.empty() ? 0 : poff.back(), pid.size()),
+                     fmt::format("particle count + 1 values from 0 to the row count {}", R));
+  if (prow.size() != R)
+    throw InputError(path, L::kParticleRow, fmt::format("{} values for {} rows", prow.size(), R),
+                     "one value per row");
+  std::vector<bool> seen(R, false);
+  for (std::size_t p = 0; p < pid.size(); ++p) {
+    if (poff[p + 1] <= poff[p])
+      throw InputError(path, L::kParticleRowOffset, fmt::format("particle id {} has no rows", pid[p]),
+                       "only ids that occur in /rows/id, offsets non-decreasing");
+    for (std::uint64_t k = poff[p]; k < poff[p + 1]; ++k) {
+      const std::uint64_t row = prow[k];
+      if (row >= R)
+        throw InputError(path, L::kParticleRow, fmt::format("row {} at entry {}", row, k),
+                         fmt::format("< {}", R));
+      if (seen[row])
+        throw InputError(path, L::kParticleRow, fmt::format("row {} listed twice", row), "each row once");
+      seen[row] = true;
+      if (row_id[row] != pid[p])
+        throw InputError(
+            path, L::kParticleRow,
+            fmt::format("row {} listed for particle id {} holds id {}", row, pid[p], row_id[row]),
+            "rows of that particle only");
+      if (k > poff[p] && !(row > prow[k - 1]))
+        throw InputError(path, L::kParticleRow,
+                         fmt::format("rows of particle id {} out of order at entry {}", pid[p], k),
+                         "each particle's rows in increasing order");
+    }
+  }
+}
+
 }  // namespace detail
 
 using detail::OpenDataset;
@@ -83,6 +126,7 @@ struct TrajectoryReader::Impl {
   OpenDataset pid, poffset, prow;
   std::vector<std::int64_t> particle_ids;
   std::vector<std::uint64_t> particle_offsets;
+  bool verify = false;
 
   [[noreturn]] void bad(const std::string& field, const std::string& value,
                         const std::string& allowed) const {
@@ -112,8 +156,7 @@ struct TrajectoryReader::Impl {
     check(H5Sselect_hyperslab(fspace.get(), H5S_SELECT_SET, start, nullptr, cnt, nullptr), "selecting rows");
     Handle mspace = h5::dataspace(check(H5Screate_simple(r, cnt, nullptr), "H5Screate_simple"));
     if (H5Dread(d.dset.get(), h5::native<T>(), mspace.get(), fspace.get(), H5P_DEFAULT, out.data()) < 0)
-      bad(d.path, fmt::format("rows {}..{} cannot be read: {}", first, first + count, h5::error_stack()),
-          "readable data (file truncated or damaged?)");
+      h5::read_failed(path, d.path, fmt::format("rows {}..{}", first, first + count));
   }
 
   template <class T>
@@ -135,8 +178,7 @@ struct TrajectoryReader::Impl {
     hsize_t n = which.size() * d.cols;
     Handle mspace = h5::dataspace(check(H5Screate_simple(1, &n, nullptr), "H5Screate_simple"));
     if (H5Dread(d.dset.get(), h5::native<T>(), mspace.get(), fspace.get(), H5P_DEFAULT, out.data()) < 0)
-      bad(d.path, "selected rows cannot be read: " + h5::error_stack(),
-          "readable data (file truncated or damaged?)");
+      h5::read_failed(path, d.path, fmt::format("{} selected rows", which.size()));
   }
 
   // Reads every declared field with read_one(dataset, vector); row_of(i) is the global row of entry i.
@@ -172,6 +214,7 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
   h5::silence_errors();
   auto& I = *impl_;
   I.path = path;
+  I.verify = options.verify;
   {
     std::error_code ec;
     if (!std::filesystem::exists(path, ec))
@@ -188,10 +231,14 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
   }
   hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
   if (f < 0) {
-    std::string stack = h5::error_stack();
+    bool checksum = false;
+    std::string stack = h5::error_stack(&checksum);
     if (stack.find("truncated") != std::string::npos)
       I.bad("(file)", "is truncated: " + stack,
             "a complete HDF5 file (copy it again, or rerun its producer)");
+    if (checksum)
+      I.bad("(file)", "checksum mismatch in its HDF5 metadata: the file is damaged (" + stack + ")",
+            "an intact copy of the file (copy it again, or rerun its producer)");
     I.bad("(file)", "cannot be opened as HDF5: " + stack, "an intact HDF5 file");
   }
   I.file = h5::file(f);
@@ -216,7 +263,8 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
   if (!I.complete && !options.allow_partial)
     I.bad("attribute complete",
           fmt::format("0: the producer did not finish this file ({} frames committed)", committed),
-          "a finished file (or read it as partial: the frames committed so far)");
+          "a finished file (only `granflow info --partial` reads an unfinished one: the frames committed so "
+          "far)");
 
   // Metadata.
   auto& m = I.meta;
@@ -367,6 +415,13 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
               fmt::format("not increasing at entry {} ({} after {})", p, I.particle_ids[p],
                           I.particle_ids[p - 1]),
               "strictly increasing ids");
+    if (I.verify) {
+      std::vector<std::uint64_t> prow;
+      std::vector<std::int64_t> row_id;
+      I.read(I.prow, 0, I.rows, prow);
+      I.read(I.id, 0, I.rows, row_id);
+      detail::check_particle_index(path, I.particle_ids, I.particle_offsets, prow, row_id);
+    }
   }
 }
 
@@ -431,6 +486,7 @@ Frame TrajectoryReader::read_frame(std::size_t i) const {
   Frame f = I.rows_range(I.offsets[i], I.offsets[i + 1] - I.offsets[i]);
   f.time = I.times[i];
   f.index = I.indices[i];
+  if (I.verify) detail::check_frame_values(f, I.meta, I.path, I.offsets[i], i);
   return f;
 }
 
@@ -448,6 +504,7 @@ std::vector<Frame> TrajectoryReader::read_window(double t0, double t1) const {
     f.time = I.times[i];
     f.index = I.indices[i];
     for (std::uint64_t k = I.offsets[i]; k < I.offsets[i + 1]; ++k) f.push_row(all, r++, A);
+    if (I.verify) detail::check_frame_values(f, I.meta, I.path, I.offsets[i], i);
     out.push_back(std::move(f));
   }
   return out;
