@@ -4,6 +4,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "PartialFile.hpp"
 #include "granflow/schema/Error.hpp"
 #include "granflow/schema/Export.hpp"
 
@@ -27,14 +28,7 @@ void write_extended_xyz(const TrajectoryReader& r, const std::string& xyz_path, 
 
   const std::string tmp = xyz_path + ".partial";
   // Whatever fails below (a write error, a damaged input frame), the half-written file goes.
-  struct RemoveUnlessRenamed {
-    const std::string& path;
-    bool renamed = false;
-    ~RemoveUnlessRenamed() {
-      std::error_code ec;
-      if (!renamed) std::filesystem::remove(path, ec);
-    }
-  } guard{tmp};
+  detail::RemoveUnlessKept guard(tmp);
   {
     errno = 0;
     std::ofstream o(tmp);
@@ -79,7 +73,7 @@ void write_extended_xyz(const TrajectoryReader& r, const std::string& xyz_path, 
                            " (disk full or over the file-size limit?)");
   }
   std::filesystem::rename(tmp, xyz_path);
-  guard.renamed = true;
+  guard.keep();
 }
 
 }  // namespace granflow::schema

@@ -5,6 +5,7 @@
 #include <fstream>
 
 #include "Layout.hpp"
+#include "PartialFile.hpp"
 #include "granflow/schema/Error.hpp"
 #include "granflow/schema/Export.hpp"
 
@@ -85,14 +86,7 @@ void write_xdmf(const TrajectoryReader& r, const std::string& xdmf_path) {
 
   const std::string tmp = xdmf_path + ".partial";
   // Whatever fails below (a write error, a damaged input frame), the half-written file goes.
-  struct RemoveUnlessRenamed {
-    const std::string& path;
-    bool renamed = false;
-    ~RemoveUnlessRenamed() {
-      std::error_code ec;
-      if (!renamed) std::filesystem::remove(path, ec);
-    }
-  } guard{tmp};
+  detail::RemoveUnlessKept guard(tmp);
   {
     errno = 0;
     std::ofstream o(tmp);
@@ -131,7 +125,7 @@ void write_xdmf(const TrajectoryReader& r, const std::string& xdmf_path) {
                            " (disk full or over the file-size limit?)");
   }
   std::filesystem::rename(tmp, xdmf_path);
-  guard.renamed = true;
+  guard.keep();
 }
 
 }  // namespace granflow::schema

@@ -43,6 +43,23 @@ void ReferenceEngine::forces(bool update_history) {
       friction ? evaluate_contact<HertzNormal, true>(c_.contact, in, shear, out)
                : evaluate_contact<HertzNormal, false>(c_.contact, in, shear, out);
   };
+  // A wall or block contact, given the separation `in.del` (centre minus the body's nearest point) and
+  // `in.rsq`: the pair law with the body at rest, m_eff = m_i, radsum = r_i (LAMMPS fix wall/gran).
+  auto body_contact = [&](std::size_t i, ContactInput& in, std::array<double, 3>& shear) {
+    in.radsum = p_.radius[i];
+    in.meff = p_.mass[i];
+    in.hertz_scale = hertz_scale_wall(p_.radius[i]);
+    in.vr[0] = p_.vx[i], in.vr[1] = p_.vy[i], in.vr[2] = p_.vz[i];
+    in.wsum[0] = p_.radius[i] * p_.wx[i], in.wsum[1] = p_.radius[i] * p_.wy[i];
+    in.wsum[2] = p_.radius[i] * p_.wz[i];
+    in.dt = c_.dt;
+    in.update_history = update_history;
+    ContactOutput out{};
+    eval(in, shear.data(), out);
+    p_.fx[i] += out.force[0], p_.fy[i] += out.force[1], p_.fz[i] += out.force[2];
+    p_.tx[i] -= p_.radius[i] * out.tor[0], p_.ty[i] -= p_.radius[i] * out.tor[1],
+        p_.tz[i] -= p_.radius[i] * out.tor[2];
+  };
   for (std::size_t i = 0; i < n; ++i)
     for (std::size_t j = i + 1; j < n; ++j) {
       if (p_.frozen[i] && p_.frozen[j]) continue;
@@ -88,20 +105,7 @@ void ReferenceEngine::forces(bool update_history) {
       ContactInput in{};
       in.del[wall.axis] = wall.particles_above ? dist : -dist;
       in.rsq = dist * dist;
-      in.radsum = p_.radius[i];
-      in.meff = p_.mass[i];
-      in.hertz_scale = hertz_scale_wall(p_.radius[i]);
-      in.vr[0] = p_.vx[i], in.vr[1] = p_.vy[i], in.vr[2] = p_.vz[i];
-      in.wsum[0] = p_.radius[i] * p_.wx[i], in.wsum[1] = p_.radius[i] * p_.wy[i];
-      in.wsum[2] = p_.radius[i] * p_.wz[i];
-      in.dt = c_.dt;
-      in.update_history = update_history;
-      auto& shear = wall_shear_[key];
-      ContactOutput out{};
-      eval(in, shear.data(), out);
-      p_.fx[i] += out.force[0], p_.fy[i] += out.force[1], p_.fz[i] += out.force[2];
-      p_.tx[i] -= p_.radius[i] * out.tor[0], p_.ty[i] -= p_.radius[i] * out.tor[1],
-          p_.tz[i] -= p_.radius[i] * out.tor[2];
+      body_contact(i, in, wall_shear_[key]);
     }
   }
   // Blocks: the contact with the block's nearest point to the centre (the centre is outside: checked every
@@ -119,20 +123,7 @@ void ReferenceEngine::forces(bool update_history) {
         wall_shear_.erase(key);
         continue;
       }
-      in.radsum = p_.radius[i];
-      in.meff = p_.mass[i];
-      in.hertz_scale = hertz_scale_wall(p_.radius[i]);
-      in.vr[0] = p_.vx[i], in.vr[1] = p_.vy[i], in.vr[2] = p_.vz[i];
-      in.wsum[0] = p_.radius[i] * p_.wx[i], in.wsum[1] = p_.radius[i] * p_.wy[i];
-      in.wsum[2] = p_.radius[i] * p_.wz[i];
-      in.dt = c_.dt;
-      in.update_history = update_history;
-      auto& shear = wall_shear_[key];
-      ContactOutput out{};
-      eval(in, shear.data(), out);
-      p_.fx[i] += out.force[0], p_.fy[i] += out.force[1], p_.fz[i] += out.force[2];
-      p_.tx[i] -= p_.radius[i] * out.tor[0], p_.ty[i] -= p_.radius[i] * out.tor[1],
-          p_.tz[i] -= p_.radius[i] * out.tor[2];
+      body_contact(i, in, wall_shear_[key]);
     }
   }
   for (std::size_t i = 0; i < n; ++i) p_.fx[i] -= p_.mass[i] * c_.gravity;
