@@ -345,9 +345,8 @@ LayerFit fit_layers(const DensityProfile& density, const LayerFitOptions& option
   }
   out.criterion = criterion;
   out.method = fmt::format(
-      "Gaussian{} fitted by least squares to n(y) over +-{:g} d around each peak ({} bins of {:g} d), "
-      "refitted in "
-      "every resample of the {}",
+      "Gaussian{} fitted by least squares to n(y) over +-{:g} d around each peak ({} in bins of {:g} d), "
+      "refitted in every resample of the {}",
       baseline ? " + constant" : "", options.window, options.guesses.empty() ? "peaks found" : "peaks given",
       density.bin, density.method);
   return out;
