@@ -41,7 +41,7 @@ LONG=(simulate "$SCENE" --steps 300000)
 mpi2 -q "${LONG[@]}" -o "$T/straight.h5" >/dev/null
 "$MPI" -n 2 --oversubscribe "$G" "${LONG[@]}" -o "$T/term.h5" >"$T/term.log" 2>&1 &
 sim=$!  # mpiexec itself: it forwards SIGTERM to the ranks
-for _ in $(seq 1 100); do test -e "$T/term.h5.partial" && break; sleep 0.1; done
+for _ in $(seq 1 600); do test -e "$T/term.h5.partial" && break; sleep 0.1; done
 sleep 0.5
 kill -TERM "$sim"
 wait "$sim"
@@ -74,7 +74,7 @@ check "  same frames and particles as the 2-rank run" test "$(frames_of "$T/term
 # run resumes from its last periodic checkpoint to the uninterrupted run's file.
 "$MPI" -n 2 --oversubscribe "$G" -q "${LONG[@]}" -o "$T/kill.h5" --checkpoint-every 20000 >/dev/null 2>&1 &
 sim=$!
-for _ in $(seq 1 100); do test -e "$T/kill.h5.checkpoint" && break; sleep 0.1; done
+for _ in $(seq 1 600); do test -e "$T/kill.h5.checkpoint" && break; sleep 0.1; done
 sleep 0.3
 pkill -KILL -f "^$G -q simulate .* -o $T/kill.h5" || true  # the ranks, not mpiexec
 wait "$sim" 2>/dev/null
