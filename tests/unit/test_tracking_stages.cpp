@@ -1288,3 +1288,70 @@ TEST(RenderConfig, ValuesReadAndUnknownKeysRefused) {
   expect_input_error([] { parse_render_config("imaging: {rows: many}\n", "x.yaml"); },
                      {"x.yaml", "imaging.rows", "wrong type"});
 }
+
+namespace {
+
+// An 8-bit frame (CV_32F in [0, 1], whole multiples of 1/255): dark discs of radius 9.5 px on a bright
+// background with a gentle gradient (so that grey levels fall at every offset to the integer grid), plus
+// Gaussian noise of sigma_dn grey levels, rounded to 8 bits.
+cv::Mat quantised_frame(double sigma_dn, unsigned seed, std::vector<std::array<double, 2>>* centres) {
+  constexpr int rows = 200, cols = 240;
+  cv::Mat f = gaussian_noise(rows, cols, sigma_dn / 255.0, seed);
+  for (int r = 0; r < rows; ++r)
+    for (int c = 0; c < cols; ++c) f.at<float>(r, c) += static_cast<float>(0.70 + 0.10 * c / cols);
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 5; ++j) {
+      const double r = 30 + 45.0 * i + 0.37 * j, c = 28 + 46.0 * j + 0.21 * i;
+      add_disc(f, r, c, 9.5, -0.4);
+      if (centres) centres->push_back({r, c});
+    }
+  cv::Mat q;
+  f.convertTo(q, CV_8U, 255.0);  // rounds to the nearest grey level
+  q.convertTo(f, CV_32F, 1.0 / 255.0);
+  return f;
+}
+
+}  // namespace
+
+// Issue 17: with noise of a fraction of a grey level most neighbour differences of an 8-bit image are 0, so
+// the median was 0, the SNR infinite and min_snr off. The noise of the recorded image relative to the light
+// is sqrt(sigma^2 + q^2 / 12) (the sensor's noise plus the rounding's, q = 1 grey level).
+TEST(PeakFinding, NoiseOfQuantisedLowNoiseImagesIsFiniteAndNearTheTruth) {
+  const double q = 1.0 / 255.0;
+  for (double sigma_dn : {0.0, 0.2, 0.4, 1.0, 3.0}) {
+    const cv::Mat f = quantised_frame(sigma_dn, 11, nullptr);
+    const double truth = q * std::sqrt(sigma_dn * sigma_dn + 1.0 / 12.0);
+    const double est = robust_pixel_noise(f, q);
+    std::cout << "[ measured ] quantised noise: sigma " << sigma_dn << " grey levels, truth " << truth / q
+              << ", estimate " << est / q << ", plain median " << robust_pixel_noise(f) / q
+              << " (grey levels)\n";
+    EXPECT_GT(est, 0);
+    EXPECT_NEAR(est / truth, 1.0, 0.15) << "sigma " << sigma_dn;  // measured 1.00, 0.91, 0.97, 1.04, 1.05
+  }
+  // Continuous data (step 0) keep the plain estimate; coarse noise is unchanged by the interpolation.
+  const cv::Mat g = gaussian_noise(200, 240, 0.05, 17);
+  EXPECT_EQ(robust_pixel_noise(g, 0), robust_pixel_noise(g));
+}
+
+TEST(FrameTracking, TinyNoiseOnAnEightBitImageKeepsMinSnrAndTheDetections) {
+  TrackingConfig c = parse_tracking_config(std::string(kMinimal) + "background: {method: none}\n", "m.yaml");
+  std::vector<std::array<double, 2>> centres;
+  const cv::Mat tiny = quantised_frame(0.2, 5, &centres), more = quantised_frame(1.5, 5, nullptr);
+  FrameTracker a(c), b(c);
+  a.set_grey_step(1.0 / 255.0), b.set_grey_step(1.0 / 255.0);
+  const Detections da = a.process(tiny), db = b.process(more);
+  double max_snr = 0;
+  for (const Detection& d : da) max_snr = std::max(max_snr, d.quality);
+  std::cout << "[ measured ] 8-bit, noise 0.2 / 1.5 grey levels: " << da.size() << " / " << db.size()
+            << " detections, noise " << a.peaks().pixel_noise() * 255 << " / "
+            << b.peaks().pixel_noise() * 255 << " grey levels, largest SNR " << max_snr << "\n";
+  EXPECT_GT(a.peaks().pixel_noise(), 0.25 / 255);
+  EXPECT_LT(max_snr, 1e6);  // finite: was infinite (reported as 1e30)
+  EXPECT_EQ(da.size(), centres.size());
+  EXPECT_EQ(db.size(), centres.size());
+  // min_snr acts: a threshold above the tiny-noise frame's largest SNR leaves no detection.
+  c.detect.min_snr = 2 * max_snr;
+  FrameTracker strict(c);
+  strict.set_grey_step(1.0 / 255.0);
+  EXPECT_EQ(strict.process(tiny).size(), 0u);
+}

@@ -139,6 +139,11 @@ void Background::spatial(const cv::Mat& frame, cv::Mat& b) const {
   cv::blur(b, b, cv::Size(k, k), cv::Point(-1, -1), cv::BORDER_REFLECT);
 }
 
+double Background::feature_gain() const {
+  if (polarity_ == Polarity::DarkOnBright && !inverse_.empty()) return cv::mean(inverse_)[0];
+  return 1.0;
+}
+
 void Background::feature(const cv::Mat& frame, cv::Mat& out) const {
   CV_Assert(frame.type() == CV_32F);
   const bool dark = polarity_ == Polarity::DarkOnBright;

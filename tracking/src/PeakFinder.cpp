@@ -26,24 +26,57 @@ double pixel_in_disc(double x, double y, double R) {
 
 }  // namespace
 
-double robust_pixel_noise(const cv::Mat& image) {
+double robust_pixel_noise(const cv::Mat& image, double step) {
   CV_Assert(image.type() == CV_32F);
   // ~16 evenly spaced rows (~8,000 differences on a 512-px-wide frame: the median to ~1.5 %), so that the
   // estimate costs ~0.05 ms per frame rather than the 0.3 ms of 64 rows.
   thread_local std::vector<float> d;
-  const int step = std::max(1, image.rows / 16);
-  d.resize(static_cast<std::size_t>((image.rows + step - 1) / step) * std::max(0, image.cols - 1));
+  const int step_rows = std::max(1, image.rows / 16);
+  d.resize(static_cast<std::size_t>((image.rows + step_rows - 1) / step_rows) * std::max(0, image.cols - 1));
   std::size_t n = 0;
-  for (int r = 0; r < image.rows; r += step) {
+  for (int r = 0; r < image.rows; r += step_rows) {
     const float* p = image.ptr<float>(r);
     float* __restrict out = d.data() + n;
     for (int c = 0; c + 1 < image.cols; ++c) out[c] = std::abs(p[c + 1] - p[c]);
     n += static_cast<std::size_t>(std::max(0, image.cols - 1));
   }
-  if (n == 0) return 0;
+  if (n == 0) return step > 0 ? step / std::sqrt(12.0) : 0;
   auto mid = d.begin() + static_cast<std::ptrdiff_t>(n / 2);
   std::nth_element(d.begin(), mid, d.begin() + static_cast<std::ptrdiff_t>(n));
-  return 1.4826 * static_cast<double>(*mid) / std::sqrt(2.0);
+  // sigma = 1.4826 MAD / sqrt(2): for Gaussian noise of sigma, a neighbour difference has sigma sqrt(2) and
+  // the median of its absolute value is 0.6745 sigma sqrt(2) (1.4826 = 1 / 0.6745).
+  const double m = *mid;
+  if (step > 0) {
+    // Quantised data (issue 17): the differences are (close to) whole multiples k q of the grey step q, so
+    // the plain median is a whole multiple too, and 0 when more than half the differences are 0 (tiny noise
+    // on 8-bit images): the SNR was then infinite and min_snr off. The fraction of differences below a class
+    // boundary b = (k + 1/2) q is not changed by the rounding, and for Gaussian noise of sigma (neighbour
+    // differences of sigma sqrt(2)) it is P(|D| < b) = erf(b / (2 sigma)); so sigma = b / (2 erfinv(F)),
+    // with F the observed fraction at the boundary nearest the median (F near 1/2: as robust as the median).
+    const double k = std::round(m / step);
+    auto fraction_below = [&](double bound) {
+      std::size_t c = 0;
+      for (std::size_t i = 0; i < n; ++i) c += d[i] < bound;
+      return static_cast<double>(c) / static_cast<double>(n);
+    };
+    double bound = (k + 0.5) * step, f = fraction_below(bound);
+    if (k >= 1) {
+      const double lower = (k - 0.5) * step, fl = fraction_below(lower);
+      if (std::abs(fl - 0.5) < std::abs(f - 0.5)) bound = lower, f = fl;
+    }
+    if (f <= 0 || f >= 1) return step / std::sqrt(12.0);  // every difference below (a flat image): the floor
+    // erfinv(f) by bisection on erf (monotonic): x in [0, 6], 60 halvings.
+    double lo = 0, hi = 6;
+    for (int i = 0; i < 60; ++i) {
+      const double x = 0.5 * (lo + hi);
+      (std::erf(x) < f ? lo : hi) = x;
+    }
+    // Floor: rounding to a uniform step q adds noise of sigma q / sqrt(12) (the variance of a uniform
+    // distribution of width q; Widrow & Kollar, Quantization Noise, 2008, ch. 4), so no quantised image has
+    // less noise than that relative to the light that made it.
+    return std::max(bound / (2 * 0.5 * (lo + hi)), step / std::sqrt(12.0));
+  }
+  return 1.4826 * m / std::sqrt(2.0);
 }
 
 PeakFinder::PeakFinder(PeakOptions o) : options_(o) {
@@ -76,7 +109,7 @@ PeakFinder::PeakFinder(PeakOptions o) : options_(o) {
 
 std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
   CV_Assert(feature.type() == CV_32F);
-  pixel_noise_ = robust_pixel_noise(feature);
+  pixel_noise_ = robust_pixel_noise(feature, grey_step_);
   if (scale_ > 1) {
     // Whole blocks only, so that reduced pixel r covers full-resolution rows [r s, r s + s).
     const cv::Mat whole =

@@ -281,6 +281,10 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
     ft.background().prepare(seq);
     sum.seconds_background = since(t);
   }
+  // One grey level, in the frames' [0, 1] units (ImageSequence: 8-bit / 255, 16-bit / 65535, float kept).
+  const int bits = seq.bit_depth();
+  const double grey_step = bits == 8 ? 1.0 / 255.0 : bits == 16 ? 1.0 / 65535.0 : 0.0;
+  ft.set_grey_step(grey_step);
   Linker linker(config.link);
   const Calibration& cal = config.calibration;
 
@@ -378,6 +382,7 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
         if (ft.refiner().edge_width() > 0) wc.refine.edge_width = ft.refiner().edge_width();
         for (int w = 0; w < workers; ++w) {
           pool.push_back(std::make_unique<FrameTracker>(wc, ft.background()));
+          pool.back()->set_grey_step(grey_step);
           idle.push_back(pool.back().get());
         }
       }

@@ -58,6 +58,11 @@ class Background {
   void feature(const cv::Mat& frame, cv::Mat& out) const;
 
   const cv::Mat& background() const { return background_; }  // CV_32F; empty for spatial and none
+  // Change of the feature per unit change of the frame near the background: 1 for subtraction (none,
+  // bright-on-dark), the mean of 1 / B for division by a prepared background (dark-on-bright temporal or
+  // file), 1 for the spatial division (B is per frame; B <= 1, so 1 understates it). Used to turn a grey
+  // level of the images into feature units (the noise estimate's quantisation step).
+  double feature_gain() const;
   const BackgroundOptions& options() const { return options_; }
   Polarity polarity() const { return polarity_; }
 

@@ -47,6 +47,11 @@ class PeakFinder {
   int scale() const { return scale_; }
   const PeakOptions& options() const { return options_; }
   const cv::Mat& response() const { return response_; }  // reduced resolution, last frame
+  // The feature value of one grey level of the images (0: continuous, the default): the noise estimate is
+  // then the estimated from the fraction of differences below a class boundary and is at least step /
+  // sqrt(12) (robust_pixel_noise).
+  void set_grey_step(double step) { grey_step_ = step; }
+  double grey_step() const { return grey_step_; }
 
  private:
   PeakOptions options_;
@@ -55,9 +60,14 @@ class PeakFinder {
   double kernel_norm_ = 0, kernel_positive_ = 0;
   cv::Mat small_, response_, dilated_;
   double pixel_noise_ = 0, contrast_ = 0;
+  double grey_step_ = 0;
 };
 
 // Robust noise of an image: 1.4826 MAD of horizontal neighbour differences / sqrt(2), from a sample of rows.
-double robust_pixel_noise(const cv::Mat& image);
+// step > 0: the image is quantised to that step (one grey level in the image's units); sigma is then solved
+// from the fraction F of differences below the class boundary b nearest the median, F = erf(b / (2 sigma)),
+// and is at least step / sqrt(12), so that it is never 0 on low-noise 8-bit images whose neighbour
+// differences are mostly 0 (PeakFinder.cpp).
+double robust_pixel_noise(const cv::Mat& image, double step = 0);
 
 }  // namespace granflow::tracking

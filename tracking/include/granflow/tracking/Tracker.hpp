@@ -63,6 +63,10 @@ class FrameTracker {
   Background& background() { return background_; }
   // Detections of one raw frame (CV_32F in [0, 1]).
   Detections process(const cv::Mat& frame);
+  // One grey level of the frames in their [0, 1] units (1/255 for 8-bit images, 1/65535 for 16-bit, 0 for
+  // float): the noise estimate's quantisation step (robust_pixel_noise), scaled by the background's gain.
+  // Call after the background is prepared.
+  void set_grey_step(double step) { peaks_.set_grey_step(step * background_.feature_gain()); }
   const PeakFinder& peaks() const { return peaks_; }
   const Refiner& refiner() const { return refiner_; }
   // Seconds spent in each stage so far.
