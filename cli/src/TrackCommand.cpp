@@ -48,7 +48,8 @@ Runner add_track(CLI::App& app) {
       ->check(CLI::Range(0, 1024));
   app.add_option(
       "--frame-log", o->frame_log,
-      "per-frame table (TSV: frame, detections, linked, median SNR, median uncertainty px); default "
+      "per-frame table (TSV: frame, detections, linked, median SNR, median uncertainty px, status: tracked "
+      "or 'gap: why'); default "
       "OUTPUT with .frames.tsv; 'none' for no table");
   app.add_option(
       "--truth", o->truth,
@@ -87,7 +88,7 @@ Runner add_track(CLI::App& app) {
         throw InputError(log_path, "--frame-log", "its folder does not exist",
                          "a path in an existing folder, or none");
     }
-    std::string table = "frame\tdetections\tlinked\tmedian_snr\tmedian_uncertainty_px\n";
+    std::string table = "frame\tdetections\tlinked\tmedian_snr\tmedian_uncertainty_px\tstatus\n";
     std::int64_t seen = 0;
     // Ground truth, by frame number, in pixels of this calibration.
     std::unordered_map<std::int64_t, std::vector<tracking::SheetTruth>> truth;
@@ -96,6 +97,12 @@ Runner add_track(CLI::App& app) {
       truth = tracking::read_render_truth(o->truth, c.calibration);
     }
     auto report = [&](const tracking::FrameReport& r) {
+      if (!r.gap.empty()) {
+        spdlog::warn("frame {} skipped (a gap): {}", r.frame_number, r.gap);
+        table += fmt::format("{}\t0\t0\tnan\tnan\tgap: {}\n", r.frame_number, r.gap);
+        ++seen;
+        return;
+      }
       if (!o->truth.empty()) {
         if (!scorer) scorer = std::make_unique<tracking::TruthScorer>(c.calibration.px_per_d, r.rows, r.cols);
         auto it = truth.find(r.frame_number);
@@ -104,7 +111,7 @@ Runner add_track(CLI::App& app) {
                            "the truth of every tracked image (the same render)");
         scorer->add(r.frame_number, it->second, r.found, r.ids);
       }
-      table += fmt::format("{}\t{}\t{}\t{:.2f}\t{:.4f}\n", r.frame_number, r.detections, r.linked,
+      table += fmt::format("{}\t{}\t{}\t{:.2f}\t{:.4f}\ttracked\n", r.frame_number, r.detections, r.linked,
                            r.median_snr, r.median_sigma_px);
       if (seen++ % 100 == 0)
         spdlog::info("frame {}: {} detections, {} linked, median SNR {:.1f}, median uncertainty {:.3f} px",
@@ -122,6 +129,10 @@ Runner add_track(CLI::App& app) {
       if (!out) throw RuntimeFailure("cannot write the frame log " + log_path);
       std::filesystem::rename(tmp, log_path);
     }
+    for (const auto& w : s.warnings) spdlog::warn("{}", w);
+    if (s.unreadable_frames > 0)
+      spdlog::warn("{} of {} frames could not be used and are gaps (listed above and in {})",
+                   s.unreadable_frames, s.frames + s.unreadable_frames, log_path);
     const double processing = s.seconds_feature + s.seconds_detect + s.seconds_refine + s.seconds_link;
     spdlog::info(
         "{} frames ({} missing), {} detections ({:.1f} per frame), {} trajectories, {} links ({} across "

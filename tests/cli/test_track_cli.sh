@@ -206,6 +206,33 @@ check "centroid: position rms ${rmsc:-?} < 0.5 px" -- \
   awk -v a="${rmsc% *}" -v b="${rmsc#* }" 'BEGIN { exit !(a != "" && b != "" && a < 0.5 && b < 0.5) }'
 expect 0 "tc.h5: valid" -- "$G" validate tc.h5
 
+# Low-noise 8-bit images (flat background of 200, dark discs of d = 20 px, noise 0.3 grey levels): most
+# neighbour differences are 0. The noise estimate was then 0, the SNR 1e30 in frames.tsv and min_snr off
+# (issue 17); now it is the quantisation-aware estimate, and the SNR finite.
+mkdir lownoise
+"$PY" -c "
+import struct, zlib, random
+random.seed(7)
+def chunk(t, d): return struct.pack('>I', len(d)) + t + d + struct.pack('>I', zlib.crc32(t + d) & 0xffffffff)
+rows, cols = 160, 200
+for f in range(4):
+    img = [[200.0] * cols for _ in range(rows)]
+    for i in range(3):
+        for j in range(4):
+            cr, cc = 30 + 50 * i + 0.4 * f, 30 + 46 * j + 0.7 * f
+            for r in range(int(cr) - 12, int(cr) + 13):
+                for c in range(int(cc) - 12, int(cc) + 13):
+                    # coverage of the pixel by the disc of radius 10 px, by 4 x 4 supersampling
+                    k = sum((r - 0.375 + a / 4 - cr) ** 2 + (c - 0.375 + b / 4 - cc) ** 2 <= 100 for a in range(4) for b in range(4))
+                    img[r][c] -= 120 * k / 16
+    raw = b''.join(b'\0' + bytes(min(255, max(0, round(v + random.gauss(0, 0.3)))) for v in row) for row in img)
+    open(f'lownoise/img_{f:05d}.png', 'wb').write(b'\x89PNG\r\n\x1a\n' + chunk(b'IHDR', struct.pack('>IIBBBBB', cols, rows, 8, 0, 0, 0, 0)) + chunk(b'IDAT', zlib.compress(raw)) + chunk(b'IEND', b''))"
+for bg in temporal none; do
+  expect 0 "4 frames" -- "$G" track lownoise -c r/render.yaml -o tlow$bg.h5 --background $bg
+  check "low-noise 8-bit, $bg background: 12 detections and a finite median SNR (< 1e4) in every row of tlow$bg.frames.tsv" -- \
+    awk -F'\t' 'NR > 1 { n++; if (!($4 > 5 && $4 < 1e4 && $2 == 12)) bad = 1 } END { exit bad || n != 4 }' tlow$bg.frames.tsv
+done
+
 # A 16-bit sequence.
 expect 0 "$N images in r16" -- render -o r16 --frames $N --bit-depth 16
 check "render --bit-depth 16 writes 16-bit PNGs" -- "$PY" -c \
@@ -229,19 +256,53 @@ expect 0 "tg.h5: valid" -- "$G" validate tg.h5
 # 4. Invalid input: exit 3, the file named, nothing left behind.
 seq_copy() { rm -rf "$1" && mkdir "$1" && cp r/img_*.png "$1"/; }
 
+# One damaged frame is a gap, reported (warning and frames.tsv), not the end of the run (issue 17).
 seq_copy corrupt
 head -c 3000 /dev/urandom >corrupt/img_00005.png
-expect 3 "corrupt/img_00005.png: image: could not be decoded" -- "$G" track corrupt -c r/render.yaml -o b1.h5
-nothing_left b1.h5
+expect 0 "warning.*frame 5 skipped \(a gap\): corrupt/img_00005.png: image: could not be decoded" -- \
+  "$G" track corrupt -c r/render.yaml -o b1.h5
+grep -q "1 of $N frames could not be used" <<<"$out" && pass=$((pass + 1)) ||
+  { fail=$((fail + 1)); printf 'FAIL: corrupt: no count of unusable frames:\n%s\n' "$out"; }
+check "corrupt: frames.tsv has $N rows, frame 5 a gap naming the file" -- sh -c \
+  "test \$(wc -l <b1.frames.tsv) -eq $((N + 1)) && grep -q '^5	0	0	nan	nan	gap: corrupt/img_00005.png: image: could not be decoded' b1.frames.tsv && test \$(grep -c '	tracked\$' b1.frames.tsv) -eq $((N - 1))"
+check "corrupt: b1.h5 has $((N - 1)) frames, not 5" -- "$PY" -c "
+import sys, h5py
+i = list(h5py.File('b1.h5', 'r')['frames/index'][:])
+sys.exit(len(i) != $((N - 1)) or 5 in i)"
 # ... also when the damage is found after the output file was opened (no background pass reads it first).
-expect 3 "corrupt/img_00005.png: image: could not be decoded" -- \
+expect 0 "frame 5 skipped \(a gap\): corrupt/img_00005.png: image: could not be decoded" -- \
   "$G" track corrupt -c r/render.yaml -o b1n.h5 --background none
-nothing_left b1n.h5
+# ... and when it is frame 0, which no longer fixes the size and depth.
+seq_copy first
+: >first/img_00000.png
+expect 0 "frame 0 skipped \(a gap\): first/img_00000.png: image: is empty \(0 bytes\)" -- \
+  "$G" track first -c r/render.yaml -o b1f.h5
 
 seq_copy trunc
 head -c $(($(wc -c <r/img_00007.png) / 2)) r/img_00007.png >trunc/img_00007.png
-expect 3 "trunc/img_00007.png: image: is truncated" -- "$G" track 'trunc/img_%05d.png' -c r/render.yaml -o b2.h5
-nothing_left b2.h5
+expect 0 "frame 7 skipped \(a gap\): trunc/img_00007.png: image: is truncated" -- \
+  "$G" track 'trunc/img_%05d.png' -c r/render.yaml -o b2.h5
+
+# A 16-bit frame in an 8-bit sequence: refused as a gap, both depths named.
+seq_copy deep
+cp r16/img_00003.png deep/img_00003.png
+expect 0 "frame 3 skipped \(a gap\): deep/img_00003.png: bit depth: 16-bit \(allowed: 8-bit like the first frame deep/img_00000.png\)" -- \
+  "$G" track deep -c r/render.yaml -o b2d.h5
+
+# A 20000 x 20000 PNG of one grey level (~400 kB): refused from its header, not decoded (was 39 s).
+seq_copy huge
+"$PY" -c "
+import struct, zlib
+def chunk(t, d): return struct.pack('>I', len(d)) + t + d + struct.pack('>I', zlib.crc32(t + d) & 0xffffffff)
+w = h = 20000
+z = zlib.compressobj(9)
+row = bytes(w + 1)
+idat = b''.join(z.compress(row) for _ in range(h)) + z.flush()
+open('huge/img_00002.png', 'wb').write(b'\x89PNG\r\n\x1a\n' + chunk(b'IHDR', struct.pack('>IIBBBBB', w, h, 8, 0, 0, 0, 0)) + chunk(b'IDAT', idat) + chunk(b'IEND', b''))"
+t0=$(date +%s)
+expect 0 "frame 2 skipped \(a gap\): huge/img_00002.png: image size: 20000x20000 \(width x height\) \(from its header; not decoded\) \(allowed: at most 268435456 pixels" -- \
+  "$G" track huge -c r/render.yaml -o b2h.h5
+check "huge: tracked in under 10 s (the frame is not decoded)" -- test $(($(date +%s) - t0)) -lt 10
 
 mkdir empty
 expect 3 "empty: folder: is empty" -- "$G" track empty -c r/render.yaml -o b3.h5
@@ -255,8 +316,32 @@ expect 0 "1 images in small" -- "$G" render sim.h5 -o small --sheet 2.75 --size 
   --interval-tau 0.04 --frames 1
 seq_copy sized
 cp small/img_00000.png sized/img_00009.png
-expect 3 "sized/img_00009.png: image size: 120x100.*200x160" -- "$G" track sized -c r/render.yaml -o b5.h5
-nothing_left b5.h5
+expect 0 "frame 9 skipped \(a gap\): sized/img_00009.png: image size: 120x100.*200x160" -- \
+  "$G" track sized -c r/render.yaml -o b5.h5
+
+# No frame readable, or no particle in any frame (all black, all white, pure noise): exit 3 saying what to
+# check, nothing written (issue 17: was exit 0 with 0 detections).
+mkdir unreadable
+for i in 0 1 2; do head -c 500 /dev/urandom >unreadable/img_0000$i.png; done
+expect 3 "error: invalid input: unreadable: image sequence: has no readable frame \(3 files; the first fails: unreadable/img_00000.png: image: could not be decoded\) \(allowed: a PNG, TIFF, BMP, PGM or JPEG image\)$" -- \
+  "$G" track unreadable -c r/render.yaml -o b5u.h5
+nothing_left b5u.h5
+"$PY" -c "
+import struct, zlib, random
+def png(path, rows, cols, value):
+    def chunk(t, d): return struct.pack('>I', len(d)) + t + d + struct.pack('>I', zlib.crc32(t + d) & 0xffffffff)
+    raw = b''.join(b'\0' + bytes(value(r, c) for c in range(cols)) for r in range(rows))
+    open(path, 'wb').write(b'\x89PNG\r\n\x1a\n' + chunk(b'IHDR', struct.pack('>IIBBBBB', cols, rows, 8, 0, 0, 0, 0)) + chunk(b'IDAT', zlib.compress(raw)) + chunk(b'IEND', b''))
+import os
+random.seed(4)
+for name, value in [('black', lambda r, c: 0), ('white', lambda r, c: 255), ('noise', lambda r, c: min(255, max(0, int(random.gauss(200, 10)))))]:
+    os.mkdir(name)
+    for i in range(4): png(f'{name}/img_{i:05d}.png', 160, 200, value)"
+for kind in black white noise; do
+  expect 3 "error: invalid input: $kind: detections: none in 4 frame\(s\) \(allowed: particles in the images; check polarity \(now dark_on_bright: particles darker than the background\), calibration.px_per_d \(the particle diameter in px, now 20\) and background.method \(now temporal" -- \
+    "$G" track $kind -c r/render.yaml -o b5$kind.h5
+  nothing_left b5$kind.h5
+done
 
 sed 's/^  px_per_d: 20$/  px_per_d: 20\n  px_per_dd: 3/' r/render.yaml >unknown.yaml
 line=$(grep -n '^  px_per_dd:' unknown.yaml | cut -d: -f1)

@@ -331,14 +331,16 @@ TEST(ImageSequence, ColourIsConvertedToGreyWithOneWarning) {
   const cv::Mat bgr(20, 30, CV_8UC3, cv::Scalar(10, 100, 200));  // B, G, R
   ASSERT_TRUE(cv::imwrite(dir.file("c_1.png"), bgr));
   ASSERT_TRUE(cv::imwrite(dir.file("c_2.png"), bgr));
+  // 16-bit colour with alpha, in a sequence of its own (a 16-bit frame among 8-bit ones is refused).
+  fs::create_directory(dir.path() / "deep");
   cv::Mat bgra(20, 30, CV_16UC4, cv::Scalar(1000, 10000, 50000, 65535));
-  ASSERT_TRUE(cv::imwrite(dir.file("c_3.png"), bgra));
+  ASSERT_TRUE(cv::imwrite(dir.file("deep/c_3.png"), bgra));
   ImageSequence seq(dir.path().string());
   const double luminance = (0.114 * 10 + 0.587 * 100 + 0.299 * 200) / 255.0;
   EXPECT_NEAR(seq.read(0).at<float>(5, 5), luminance, 1.0 / 255.0);
   EXPECT_NEAR(seq.read(1).at<float>(5, 5), luminance, 1.0 / 255.0);
   const double lum16 = (0.114 * 1000 + 0.587 * 10000 + 0.299 * 50000) / 65535.0;
-  EXPECT_NEAR(seq.read(2).at<float>(5, 5), lum16, 2.0 / 65535.0);
+  EXPECT_NEAR(ImageSequence(dir.file("deep")).read(0).at<float>(5, 5), lum16, 2.0 / 65535.0);
   EXPECT_EQ(seq.read(0).channels(), 1);
   ASSERT_EQ(seq.warnings().size(), 1u);
   EXPECT_NE(seq.warnings()[0].find("colour"), std::string::npos) << seq.warnings()[0];
@@ -418,4 +420,100 @@ TEST(WriteImageAtomic, IoFailureIsRuntimeFailureAndRemovesTheTemporaryFile) {
   EXPECT_TRUE(fs::is_directory(dir.path() / "out.png"));
   // A directory that does not exist.
   EXPECT_THROW(write_image_atomic(dir.file("nowhere/x.png"), grey), granflow::RuntimeFailure);
+}
+
+// Issue 17: the first frame fixes size and depth only when it can be read; a damaged frame 0 made the whole
+// sequence unreadable (frame_size() and every read() threw frame 0's error).
+TEST(ImageSequence, DamagedFirstFrameLeavesTheFirstReadableOneAsReference) {
+  ScratchDir dir;
+  std::ofstream(dir.file("img_0.png")).close();  // 0 bytes
+  write_image_atomic(dir.file("img_1.png"), constant_image(7, 48, 64));
+  write_image_atomic(dir.file("img_2.png"), constant_image(9, 32, 32));
+  ImageSequence seq(dir.path().string());
+  EXPECT_EQ(seq.frame_size(), cv::Size(64, 48));
+  EXPECT_EQ(seq.bit_depth(), 8);
+  expect_input_error([&] { seq.read(0); }, {"img_0.png", "is empty (0 bytes)"});
+  EXPECT_FLOAT_EQ(seq.read(1).at<float>(0, 0), 7.0f / 255.0f);
+  expect_input_error([&] { seq.read(2); }, {"img_2.png", "image size", "32x32", "64x48", "img_1.png"});
+}
+
+TEST(ImageSequence, NoReadableFrameIsAnInputErrorNamingTheSequence) {
+  ScratchDir dir;
+  std::ofstream(dir.file("img_0.png")).close();
+  std::ofstream(dir.file("img_1.png")) << "not an image";
+  ImageSequence seq(dir.path().string());
+  expect_input_error(
+      [&] { seq.frame_size(); },
+      {dir.path().string(), "has no readable frame (2 files; the first fails: ", "img_0.png", "is empty"});
+  expect_input_error([&] { seq.read(1); }, {"has no readable frame"});
+}
+
+// Issue 17: a 16-bit frame in an 8-bit sequence was accepted silently (scaled by 1/65535, so ~256 times too
+// dark). It is refused, naming both depths and the reference frame; the tracker makes it a gap.
+TEST(ImageSequence, FrameOfAnotherBitDepthIsRefused) {
+  ScratchDir dir;
+  write_image_atomic(dir.file("img_0.png"), constant_image(100));
+  cv::Mat deep(24, 32, CV_16U, cv::Scalar(25700));
+  write_image_atomic(dir.file("img_1.png"), deep);
+  write_image_atomic(dir.file("img_2.png"), constant_image(101));
+  ImageSequence seq(dir.path().string());
+  EXPECT_NO_THROW(seq.read(0));
+  expect_input_error([&] { seq.read(1); },
+                     {"img_1.png", "bit depth", "16-bit", "8-bit like the first frame", "img_0.png"});
+  EXPECT_NO_THROW(seq.read(2));
+}
+
+namespace {
+
+// CRC-32 of PNG chunks (ISO 3309 polynomial, PNG spec. annex D).
+std::uint32_t png_crc(const unsigned char* p, std::size_t n) {
+  std::uint32_t c = 0xFFFFFFFFu;
+  for (std::size_t i = 0; i < n; ++i) {
+    c ^= p[i];
+    for (int k = 0; k < 8; ++k) c = (c & 1) ? 0xEDB88320u ^ (c >> 1) : c >> 1;
+  }
+  return c ^ 0xFFFFFFFFu;
+}
+
+void put_be32(std::vector<unsigned char>& b, std::size_t at, std::uint32_t v) {
+  for (int i = 0; i < 4; ++i) b[at + i] = static_cast<unsigned char>(v >> (24 - 8 * i));
+}
+
+}  // namespace
+
+// Issue 17: a 20000 x 20000 PNG of one grey level (a few hundred kB) was decoded for 39 s before its size
+// was checked. The size is read from the IHDR chunk and refused before decoding.
+TEST(ImageSequence, HugeImageIsRefusedFromItsHeaderBeforeDecoding) {
+  ScratchDir dir;
+  write_image_atomic(dir.file("img_0.png"), constant_image(100));
+  write_image_atomic(dir.file("img_1.png"), constant_image(100));
+  // A valid IHDR (with its CRC) claiming 20000 x 20000.
+  std::vector<unsigned char> b = file_bytes(dir.file("img_1.png"));
+  put_be32(b, 16, 20000), put_be32(b, 20, 20000);
+  put_be32(b, 29, png_crc(b.data() + 12, 17));
+  write_bytes(dir.file("img_1.png"), b, b.size());
+  ImageSequence seq(dir.path().string());
+  expect_input_error([&] { seq.read(1); }, {"img_1.png", "image size",
+                                            "20000x20000 (width x height) (from its header; not decoded)",
+                                            "at most 268435456 pixels (16384 x 16384)"});
+  // A header of another size than the first frame's is refused before decoding too.
+  b = file_bytes(dir.file("img_0.png"));
+  put_be32(b, 16, 33);
+  put_be32(b, 29, png_crc(b.data() + 12, 17));
+  write_bytes(dir.file("img_1.png"), b, b.size());
+  expect_input_error([&] { seq.read(1); }, {"img_1.png", "image size", "33x24", "32x24", "img_0.png"});
+}
+
+// The header sizes of the other formats agree with the decoded images.
+TEST(ImageSequence, HeaderSizeOfTiffBmpAndJpegIsChecked) {
+  for (const char* ext : {"tif", "bmp", "jpg"}) {
+    ScratchDir dir;
+    const cv::Mat a = constant_image(50, 40, 30), other = constant_image(50, 30, 40);
+    cv::imwrite(dir.file(std::string("img_0.") + ext), a);
+    cv::imwrite(dir.file(std::string("img_1.") + ext), a);
+    cv::imwrite(dir.file(std::string("img_2.") + ext), other);
+    ImageSequence seq(dir.path().string());
+    EXPECT_NO_THROW(seq.read(1)) << ext;
+    expect_input_error([&] { seq.read(2); }, {std::string("img_2.") + ext, "image size", "40x30", "30x40"});
+  }
 }

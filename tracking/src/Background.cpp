@@ -125,7 +125,23 @@ void Background::prepare(const ImageSequence& seq) {
   const std::size_t n = seq.size(), m = std::min<std::size_t>(n, static_cast<std::size_t>(options_.samples));
   std::vector<cv::Mat> frames;
   frames.reserve(m);
-  for (std::size_t i = 0; i < m; ++i) frames.push_back(seq.read(m > 1 ? i * (n - 1) / (m - 1) : 0));
+  // An unreadable frame (damaged, other size or depth) is left out of the sample, as the tracker leaves it
+  // out of the sequence (a gap; issue 17). ImageSequence throws when no frame at all can be read.
+  for (std::size_t i = 0; i < m; ++i) {
+    try {
+      frames.push_back(seq.read(m > 1 ? i * (n - 1) / (m - 1) : 0));
+    } catch (const InputError&) {
+    }
+  }
+  if (frames.empty()) {
+    (void)seq.frame_size();  // throws "has no readable frame" when none can be read
+    for (std::size_t k = 0; k < n && frames.empty(); ++k) {
+      try {
+        frames.push_back(seq.read(k));
+      } catch (const InputError&) {
+      }
+    }
+  }
   prepare(frames);
 }
 

@@ -52,6 +52,9 @@ constexpr const char* kImageExtensions = "png, tif, tiff, bmp, pgm, jpg, jpeg";
 // (time stamps, say); missing() would need gigabytes.
 constexpr std::int64_t kMaxMissing = 10'000'000;
 constexpr std::size_t kMaxListedIgnored = 20;
+// Largest image decoded: 2^28 pixels (16384 x 16384; 1 GiB as the CV_32F frame). Checked from the file's
+// header before decoding (a 20000 x 20000 PNG of one grey level is a few hundred kB but took 39 s to decode).
+constexpr std::int64_t kMaxPixels = std::int64_t{1} << 28;
 
 std::string lower(std::string s) {
   for (auto& c : s) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
@@ -139,6 +142,10 @@ class QuietOpenCvLog {
   }
 };
 
+std::string size_text(const cv::Size& s) {
+  return fmt::format("{}x{} (width x height)", s.width, s.height);
+}
+
 std::vector<unsigned char> read_file_bytes(const std::string& file) {
   std::ifstream in(file, std::ios::binary);
   if (!in) {
@@ -180,12 +187,82 @@ void check_complete(const std::string& file, const std::vector<unsigned char>& b
   }
 }
 
+std::uint32_t be32(const std::vector<unsigned char>& b, std::size_t i) {
+  return (std::uint32_t{b[i]} << 24) | (std::uint32_t{b[i + 1]} << 16) | (std::uint32_t{b[i + 2]} << 8) |
+         b[i + 3];
+}
+std::uint32_t le32(const std::vector<unsigned char>& b, std::size_t i) {
+  return (std::uint32_t{b[i + 3]} << 24) | (std::uint32_t{b[i + 2]} << 16) | (std::uint32_t{b[i + 1]} << 8) |
+         b[i];
+}
+
+// Width and height from the file's header, without decoding the pixels (0 x 0 when the format's header is
+// not read here: PGM, BigTIFF, or a header this does not understand; the decoder then decides):
+//   PNG: the IHDR chunk first, width and height big-endian at bytes 16-19 and 20-23 (PNG spec., 11.2.2);
+//   BMP: BITMAPINFOHEADER width and height little-endian at bytes 18-21 and 22-25 (height < 0: top-down);
+//   TIFF: tags 256 (ImageWidth) and 257 (ImageLength) of the first IFD (TIFF 6.0, section 2);
+//   JPEG: the first start-of-frame marker (FFC0-FFCF but C4, C8, CC), height and width at its bytes 5-8.
+cv::Size header_size(const std::vector<unsigned char>& b) {
+  const std::size_t n = b.size();
+  auto clamp = [](std::int64_t v) { return static_cast<int>(std::min<std::int64_t>(v, 1'000'000'000)); };
+  if (starts_with(b, {0x89, 'P', 'N', 'G', 0x0D, 0x0A, 0x1A, 0x0A})) {
+    if (n >= 24 && b[12] == 'I' && b[13] == 'H' && b[14] == 'D' && b[15] == 'R')
+      return {clamp(be32(b, 16)), clamp(be32(b, 20))};
+  } else if (starts_with(b, {'B', 'M'})) {
+    if (n >= 26) {
+      const auto h = static_cast<std::int32_t>(le32(b, 22));
+      return {clamp(static_cast<std::int32_t>(le32(b, 18))), clamp(std::abs(static_cast<std::int64_t>(h)))};
+    }
+  } else if (starts_with(b, {'I', 'I', 42, 0}) || starts_with(b, {'M', 'M', 0, 42})) {
+    const bool big = b[0] == 'M';
+    auto u16 = [&](std::size_t i) -> std::uint32_t {
+      return big ? (b[i] << 8) | b[i + 1] : (b[i + 1] << 8) | b[i];
+    };
+    auto u32 = [&](std::size_t i) { return big ? be32(b, i) : le32(b, i); };
+    if (n < 8) return {};
+    const std::size_t ifd = u32(4);
+    if (ifd + 2 > n) return {};
+    const std::size_t count = u16(ifd);
+    std::int64_t w = 0, h = 0;
+    for (std::size_t e = 0; e < count && ifd + 2 + 12 * e + 12 <= n; ++e) {
+      const std::size_t at = ifd + 2 + 12 * e;
+      const std::uint32_t tag = u16(at), type = u16(at + 2);
+      const std::int64_t v = type == 3 ? u16(at + 8) : type == 4 ? u32(at + 8) : 0;
+      if (tag == 256) w = v;
+      if (tag == 257) h = v;
+    }
+    if (w > 0 && h > 0) return {clamp(w), clamp(h)};
+  } else if (starts_with(b, {0xFF, 0xD8})) {
+    std::size_t i = 2;
+    while (i + 9 < n && b[i] == 0xFF) {
+      const unsigned char m = b[i + 1];
+      if (m == 0xFF) {
+        ++i;
+        continue;
+      }
+      const std::size_t len = (std::size_t{b[i + 2]} << 8) | b[i + 3];
+      if (m >= 0xC0 && m <= 0xCF && m != 0xC4 && m != 0xC8 && m != 0xCC)
+        return {static_cast<int>((b[i + 7] << 8) | b[i + 8]), static_cast<int>((b[i + 5] << 8) | b[i + 6])};
+      i += 2 + len;
+    }
+  }
+  return {};
+}
+
 // Decodes one image file as stored (any depth, any channel count). Throws InputError for empty, truncated
-// and undecodable files.
-cv::Mat decode_file(const std::string& file) {
+// and undecodable files, and, from the header before decoding, for images of more than kMaxPixels pixels
+// or of another size than `expected` (when not empty).
+cv::Mat decode_file(const std::string& file, cv::Size expected = {}, const std::string& reference = {}) {
   const auto bytes = read_file_bytes(file);
   if (bytes.empty()) throw InputError(file, "image", "is empty (0 bytes)", kImageKinds);
   check_complete(file, bytes);
+  const cv::Size h = header_size(bytes);
+  if (static_cast<double>(h.width) * h.height > static_cast<double>(kMaxPixels))
+    throw InputError(file, "image size", fmt::format("{} (from its header; not decoded)", size_text(h)),
+                     fmt::format("at most {} pixels (16384 x 16384)", kMaxPixels));
+  if (h.area() > 0 && !expected.empty() && h != expected)
+    throw InputError(file, "image size", size_text(h),
+                     fmt::format("{} like the first frame {}", size_text(expected), reference));
   cv::Mat img;
   try {
     QuietOpenCvLog quiet;
@@ -251,10 +328,6 @@ Converted to_unit_grey(const cv::Mat& raw, const std::string& file) {
     c.bits = 32;
   }
   return c;
-}
-
-std::string size_text(const cv::Size& s) {
-  return fmt::format("{}x{} (width x height)", s.width, s.height);
 }
 
 // A printf pattern split around its one conversion.
@@ -344,6 +417,7 @@ struct ImageSequence::Impl {
   std::mutex mutex;
   std::vector<std::string> warnings;
   bool have_reference = false;
+  std::size_t reference_index = 0;  // the first frame that can be read: it fixes the size and the depth
   cv::Size reference_size;
   int reference_bits = 0;
   bool warned_colour = false;
@@ -366,6 +440,8 @@ struct ImageSequence::Impl {
   bool reopen_and_skip(std::int64_t k);
   cv::Mat video_raw_locked(std::size_t k);
   void check_size_locked(const cv::Mat& grey, std::size_t k) const;
+  void check_bits_locked(int bits, std::size_t k) const;
+  void ensure_reference();
 };
 
 void ImageSequence::Impl::list_folder(const std::string& dir) {
@@ -588,8 +664,47 @@ cv::Mat ImageSequence::Impl::video_raw_locked(std::size_t k) {
 
 void ImageSequence::Impl::check_size_locked(const cv::Mat& grey, std::size_t k) const {
   if (grey.size() != reference_size)
-    throw InputError(names[k], "image size", size_text(grey.size()),
-                     fmt::format("{} like the first frame {}", size_text(reference_size), names[0]));
+    throw InputError(
+        names[k], "image size", size_text(grey.size()),
+        fmt::format("{} like the first frame {}", size_text(reference_size), names[reference_index]));
+}
+
+// Issue 17: a 16-bit frame in an 8-bit sequence was accepted silently (and scaled by 1/65535 instead of
+// 1/255). Frames of another depth are refused, not rescaled: a camera's depth does not change within a run,
+// so such a frame comes from elsewhere (the tracker makes it a gap).
+void ImageSequence::Impl::check_bits_locked(int bits, std::size_t k) const {
+  auto name = [](int b) { return b == 32 ? std::string("32-bit float") : fmt::format("{}-bit", b); };
+  if (bits != reference_bits)
+    throw InputError(names[k], "bit depth", name(bits),
+                     fmt::format("{} like the first frame {}", name(reference_bits), names[reference_index]));
+}
+
+// The first frame that decodes fixes the size and depth (frame 0 unless it is damaged). Throws when none can
+// be read.
+void ImageSequence::Impl::ensure_reference() {
+  {
+    std::lock_guard<std::mutex> lock(mutex);
+    if (have_reference) return;
+  }
+  std::string first_error;
+  for (std::size_t i = 0; i < names.size(); ++i) {
+    Converted c;
+    try {
+      c = to_unit_grey(decode_file(names[i]), names[i]);
+    } catch (const InputError& e) {
+      if (first_error.empty()) first_error = fmt::format("{}: {}: {}", e.file(), e.field(), e.value());
+      continue;
+    }
+    std::lock_guard<std::mutex> lock(mutex);
+    if (c.colour) warn_colour(names[i]);
+    if (!have_reference)
+      reference_index = i, reference_size = c.grey.size(), reference_bits = c.bits, have_reference = true;
+    return;
+  }
+  throw InputError(
+      spec, "image sequence",
+      fmt::format("has no readable frame ({} files; the first fails: {})", names.size(), first_error),
+      kImageKinds);
 }
 
 ImageSequence::ImageSequence(const std::string& spec) : impl_(std::make_unique<Impl>()) {
@@ -652,17 +767,13 @@ const std::vector<std::string>& ImageSequence::inputs() const {
 }
 
 cv::Size ImageSequence::frame_size() const {
-  {
-    std::lock_guard<std::mutex> lock(impl_->mutex);
-    if (impl_->have_reference) return impl_->reference_size;
-  }
-  read(0);
+  impl_->ensure_reference();
   std::lock_guard<std::mutex> lock(impl_->mutex);
   return impl_->reference_size;
 }
 
 int ImageSequence::bit_depth() const {
-  frame_size();
+  impl_->ensure_reference();
   std::lock_guard<std::mutex> lock(impl_->mutex);
   return impl_->reference_bits;
 }
@@ -677,24 +788,21 @@ cv::Mat ImageSequence::read(std::size_t k) const {
     const cv::Mat raw = m.video_raw_locked(k);
     Converted c = to_unit_grey(raw, m.names[k]);
     m.check_size_locked(c.grey, k);
+    m.check_bits_locked(c.bits, k);
     return c.grey;
   }
-  Converted c = to_unit_grey(decode_file(m.names[k]), m.names[k]);
-  std::unique_lock<std::mutex> lock(m.mutex);
-  if (c.colour) m.warn_colour(m.names[k]);
-  if (!m.have_reference) {
-    if (k == 0) {
-      m.reference_size = c.grey.size(), m.reference_bits = c.bits;
-    } else {
-      lock.unlock();
-      const Converted first = to_unit_grey(decode_file(m.names[0]), m.names[0]);
-      lock.lock();
-      if (first.colour) m.warn_colour(m.names[0]);
-      if (!m.have_reference) m.reference_size = first.grey.size(), m.reference_bits = first.bits;
-    }
-    m.have_reference = true;
+  m.ensure_reference();
+  cv::Size expected;
+  std::string reference;
+  {
+    std::lock_guard<std::mutex> lock(m.mutex);
+    expected = m.reference_size, reference = m.names[m.reference_index];
   }
+  Converted c = to_unit_grey(decode_file(m.names[k], expected, reference), m.names[k]);
+  std::lock_guard<std::mutex> lock(m.mutex);
+  if (c.colour) m.warn_colour(m.names[k]);
   m.check_size_locked(c.grey, k);
+  m.check_bits_locked(c.bits, k);
   return c.grey;
 }
 

@@ -371,11 +371,28 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
     consume(j.k, j.rows, j.cols, det);
     jobs.pop_front();
   };
+  bool first = true;
   for (std::size_t k = 0; k < seq.size(); ++k) {
     auto t = Clock::now();
-    cv::Mat img = seq.read(k);
+    cv::Mat img;
+    try {
+      img = seq.read(k);
+    } catch (const InputError& e) {
+      // One unusable frame is a gap, reported, not the end of the run (issue 17); the linker bridges it
+      // like an absent frame number (link.memory). A sequence with no readable frame at all failed above,
+      // in the background pass or in bit_depth().
+      sum.seconds_read += since(t);
+      while (!jobs.empty()) finish_oldest();  // reports stay in frame order
+      sum.unreadable_frames += 1;
+      FrameReport rep;
+      rep.frame_number = seq.frame_number(k);
+      rep.gap = e.what();
+      if (on_frame) on_frame(rep);
+      continue;
+    }
     sum.seconds_read += since(t);
-    if (workers == 1 || k == 0) {
+    if (workers == 1 || first) {
+      first = false;
       consume(k, img.rows, img.cols, ft.process(img));
       if (workers > 1) {
         TrackingConfig wc = config;
@@ -411,12 +428,25 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
          })});
   }
   while (!jobs.empty()) finish_oldest();
+  // No particle in any frame: the settings do not fit the images, which is an error, not an empty result.
+  if (sum.detections == 0)
+    throw InputError(
+        images, "detections",
+        fmt::format("none in {} frame(s){}", sum.frames,
+                    sum.unreadable_frames ? fmt::format(" ({} unreadable)", sum.unreadable_frames) : ""),
+        fmt::format("particles in the images; check polarity (now {}: particles {} than the background), "
+                    "calibration.px_per_d (the particle diameter in px, now {}) and background.method (now "
+                    "{}; a static particle vanishes into a temporal background)",
+                    to_string(config.polarity),
+                    config.polarity == Polarity::DarkOnBright ? "darker" : "brighter", cal.px_per_d,
+                    to_string(config.background.method)));
   {
     const auto t = Clock::now();
     writer.finish();
     sum.seconds_write += since(t);
   }
   sum.missing_frames = static_cast<std::int64_t>(seq.missing().size());
+  sum.warnings = seq.warnings();
   sum.trajectories = linker.stats().new_trajectories;
   sum.edge_width_px = ft.refiner().edge_width();
   sum.seconds_feature = ft.seconds_feature;

@@ -8,8 +8,11 @@
 //   - a video file (avi, mp4, mkv, mov): frames numbered 0, 1, 2, ... in order.
 // Numbers absent between the first and last frame are gaps (missing()), never an error.
 // Every frame is returned as a single-channel CV_32F image with values in [0, 1] (8-bit / 255, 16-bit /
-// 65535; colour images converted to grey, noted in warnings()). A file that cannot be decoded, is empty, or
-// has a different size from the first frame is an InputError naming that file.
+// 65535; colour images converted to grey, noted in warnings()). A file that cannot be decoded, is empty, is
+// truncated, has more than 2^28 pixels (from its header, before decoding), or has another size or bit depth
+// than the first readable frame is an InputError naming that file (the tracker makes such a frame a gap).
+// The first frame that can be read (frame 0 unless it is damaged) fixes the size and the depth; a sequence
+// with no readable frame is an InputError naming the sequence.
 #pragma once
 
 #include <cstdint>
@@ -37,12 +40,13 @@ class ImageSequence {
   bool is_video() const;
   const std::vector<std::string>& inputs() const;  // files the frames come from (provenance)
 
-  // Size (rows, cols) and bit depth (8 or 16) of the first frame (reads it once).
+  // Size (rows, cols) and bit depth (8, 16, or 32 for float) of the first readable frame (found once).
   cv::Size frame_size() const;
   int bit_depth() const;
 
   // The k-th present frame, CV_32F in [0, 1]. Sequential reading of a video is efficient; random access
-  // seeks. Throws InputError naming the file for an undecodable, empty or differently sized frame.
+  // seeks. Throws InputError naming the file for an undecodable, empty, truncated or too large frame, or one
+  // of another size or bit depth than the first readable frame.
   cv::Mat read(std::size_t k) const;
 
   const std::vector<std::string>& warnings() const;

@@ -88,11 +88,16 @@ struct FrameReport {
   int rows = 0, cols = 0;             // image size, px
   std::span<const Detection> found;   // this frame's detections (valid during the callback)
   std::span<const std::int64_t> ids;  // their trajectory ids
+  // Non-empty: the frame could not be used and is a gap (the error naming the file and why: damaged, empty,
+  // truncated, another size or bit depth, too large); nothing was detected or written for it.
+  std::string gap;
 };
 
 struct TrackSummary {
   std::int64_t frames = 0;
   std::int64_t missing_frames = 0;
+  std::int64_t unreadable_frames = 0;  // frames present but unusable: gaps (FrameReport::gap)
+  std::vector<std::string> warnings;   // the image sequence's (colour converted, files ignored)
   std::int64_t detections = 0;
   std::int64_t trajectories = 0;
   LinkStats link;
