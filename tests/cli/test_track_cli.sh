@@ -272,6 +272,9 @@ sys.exit(len(i) != $((N - 1)) or 5 in i)"
 # ... also when the damage is found after the output file was opened (no background pass reads it first).
 expect 0 "frame 5 skipped \(a gap\): corrupt/img_00005.png: image: could not be decoded" -- \
   "$G" track corrupt -c r/render.yaml -o b1n.h5 --background none
+# ... and with frames refined in parallel (the gap waits for the frames before it): the same table.
+expect 0 "frame 5 skipped \(a gap\)" -- "$G" track corrupt -c r/render.yaml -o b1j.h5 -j 3
+check "corrupt, 3 threads: the same frames.tsv as 1 thread" -- cmp b1.frames.tsv b1j.frames.tsv
 # ... and when it is frame 0, which no longer fixes the size and depth.
 seq_copy first
 : >first/img_00000.png
