@@ -11,6 +11,7 @@ add_library(granflow_tracking
   src/PeakFinder.cpp
   src/Refiner.cpp
   src/TrackedCsv.cpp
+  src/TrackedCsvWriter.cpp
   src/Tracker.cpp
   src/TruthScore.cpp
   src/VirtualSheet.cpp

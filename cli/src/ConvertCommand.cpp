@@ -15,6 +15,7 @@
 #include "granflow/schema/TrajectoryWriter.hpp"
 #include "granflow/tracking/Calibration.hpp"
 #include "granflow/tracking/TrackedCsv.hpp"
+#include "granflow/tracking/TrackedCsvWriter.hpp"
 
 namespace granflow::cli {
 
@@ -37,6 +38,7 @@ struct Opts {
   bool rows_upward = false, columns_reversed = false;
   // XYZ
   std::size_t stride = 1;
+  std::vector<CLI::Option*> csv_calibration;  // the tracked-CSV calibration options (refused for .h5 -> .csv)
 };
 
 std::string ext_of(const std::string& p) {
@@ -65,7 +67,8 @@ std::string output_kind(const std::string& out) {
   if (e == ".h5" || e == ".hdf5") return "h5";
   if (e == ".xdmf" || e == ".xmf") return "xdmf";
   if (e == ".xyz" || e == ".extxyz") return "xyz";
-  throw CLI::ValidationError("--output", "'" + out + "': the extension must be .h5, .xdmf or .xyz");
+  if (e == ".csv") return "csv";
+  throw CLI::ValidationError("--output", "'" + out + "': the extension must be .h5, .xdmf, .xyz or .csv");
 }
 
 void write_h5(const Opts& o, const schema::Metadata& m, const std::vector<schema::Frame>& frames) {
@@ -148,6 +151,22 @@ int from_csv(const Opts& o) {
   return kOk;
 }
 
+// The `granflow convert TRACKS.csv` options that read an exported CSV back with calibration `c`.
+std::string import_options(const tracking::Calibration& c) {
+  std::string s = fmt::format(
+      "--px-per-d {} --sheet-plane {} --sheet-position {} --sheet-thickness {} --origin-px {} {} "
+      "--origin-d {} {}{}{} --d-metres {}",
+      c.px_per_d, schema::to_string(c.plane), c.sheet.position, c.sheet.thickness, c.origin_row, c.origin_col,
+      c.x_at_origin, c.h_at_origin, c.rows_downward ? "" : " --rows-upward",
+      c.columns_reversed ? " --columns-reversed" : "", c.d_metres);
+  if (c.tau_seconds > 0) s += fmt::format(" --tau-seconds {}", c.tau_seconds);
+  if (c.frame_interval_tau > 0)
+    s += fmt::format(" --frames-per-tau {}", 1.0 / c.frame_interval_tau);
+  else
+    s += " --frames-per-tau N (the file records no frame interval)";
+  return s;
+}
+
 int from_h5(const Opts& o, const std::string& kind) {
   if (o.inputs.size() != 1) throw CLI::ValidationError("INPUT", "give exactly one .h5 file to export");
   schema::ReaderOptions ro;
@@ -162,8 +181,23 @@ int from_h5(const Opts& o, const std::string& kind) {
     schema::write_extended_xyz(r, o.output, xo);
     std::cout << fmt::format("wrote {} ({} frames; open it in OVITO)\n", o.output,
                              (r.frame_count() + o.stride - 1) / o.stride);
+  } else if (kind == "csv") {
+    // The pixels come from the calibration the file records; options would silently disagree with it.
+    for (const CLI::Option* opt : o.csv_calibration)
+      if (opt->count() > 0)
+        throw CLI::ValidationError(opt->get_name(),
+                                   "a .h5 -> .csv export takes the calibration the file records (its "
+                                   "configuration's calibration: block); leave this option out");
+    const auto e = tracking::write_tracked_csv(r, o.inputs.front(), o.output);
+    std::cout << fmt::format("wrote {} ({} frames, {} rows; columns {}; {} px per d)\n", o.output, e.frames,
+                             e.rows, fmt::join(e.columns, ","), e.calibration.px_per_d);
+    std::cout << fmt::format("read it back with: granflow convert {} -o OUT.h5 {}\n", o.output,
+                             import_options(e.calibration));
+    if (e.calibration.time_origin != 0)
+      std::cout << fmt::format("(times there start at frame 0 = 0 tau; this file's frame 0 is at {} tau)\n",
+                               e.calibration.time_origin);
   } else {
-    throw CLI::ValidationError("--output", "a .h5 input converts to .xdmf or .xyz");
+    throw CLI::ValidationError("--output", "a .h5 input converts to .xdmf, .xyz or .csv (trackpy columns)");
   }
   return kOk;
 }
@@ -175,7 +209,9 @@ Runner add_convert(CLI::App& app) {
   app.add_option("INPUT", o->inputs,
                  "input files: LAMMPS text dumps (in time order), one trackpy CSV, or one .h5")
       ->required();
-  app.add_option("-o,--output", o->output, "output: .h5 (trajectories), .xdmf (ParaView) or .xyz (OVITO)")
+  app.add_option("-o,--output", o->output,
+                 "output: .h5 (trajectories), .xdmf (ParaView), .xyz (OVITO) or, from a tracked .h5, .csv "
+                 "(trackpy columns frame, particle, x, y [, size, mass, ep], in px)")
       ->required();
   app.add_option("--from", o->from, "input format (default: from extension / content)")
       ->check(CLI::IsMember({"auto", "lammps", "csv", "h5"}));
@@ -250,6 +286,8 @@ Runner add_convert(CLI::App& app) {
   app.add_flag("--rows-upward", o->rows_upward, "image rows grow upwards (along +x)")->group(csv);
   app.add_flag("--columns-reversed", o->columns_reversed, "image columns grow against the horizontal axis")
       ->group(csv);
+  for (CLI::Option* opt : app.get_options())
+    if (opt->get_group() == csv || opt->get_group() == units) o->csv_calibration.push_back(opt);
   app.add_option("--stride", o->stride, "extended XYZ: write every n-th frame")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);

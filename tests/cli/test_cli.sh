@@ -258,7 +258,7 @@ cp "$T/sim.h5" "$T/unfinished.h5"
 expect 3 "unfinished.h5: attribute complete: 0: .*only \`granflow info --partial\` reads an unfinished one" -- "$G" validate "$T/unfinished.h5"
 expect 0 "frames +2" -- "$G" info --partial "$T/unfinished.h5"
 expect 2 "--sheet-position" -- "$G" convert "$T/tracks.csv" -o "$T/x.h5" --frames-per-tau 2
-expect 2 "extension must be .h5, .xdmf or .xyz" -- "$G" convert "$T/dump.txt" -o "$T/x.txt" --dt 1e-4
+expect 2 "extension must be .h5, .xdmf, .xyz or .csv" -- "$G" convert "$T/dump.txt" -o "$T/x.txt" --dt 1e-4
 expect 3 "dump.txt: line [0-9]+: no ITEM: TIME.*--dt" -- "$G" convert "$T/dump.txt" -o "$T/x.h5"
 expect 3 "missing.h5: \(file\): does not exist" -- "$G" info "$T/missing.h5"
 expect 3 "not an HDF5 file" -- "$G" validate "$T/tracks.csv"
