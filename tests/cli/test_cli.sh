@@ -305,5 +305,45 @@ expect 3 "h-huge.yaml: line 8, particles.lattice.region: fills the lattice with 
 test ! -e "$T/h.h5" && pass=$((pass + 1)) || { fail=$((fail + 1)); echo "FAIL: a refused scene left $T/h.h5"; }
 # --- end of issue 16 hostile scenes
 
+# --- Issue 17, CSV export: `convert tracked.h5 -o tracks.csv` writes trackpy's columns in px from the
+# calibration the file records; the command it prints reads the CSV back to the same trajectories.
+expect 0 "wrote .*exp.csv \(2 frames, 4 rows; columns frame,particle,x,y,ep; 20 px per d\)" -- \
+  "$G" convert "$T/exp.h5" -o "$T/exp.csv"
+# (ep: 0.05 px imported as the float 0.0025 d, times 20 px per d, printed as a float)
+printf 'frame,particle,x,y,ep\n0,1,40,100,0.049999997\n0,2,80,120,0.049999997\n1,1,40,101,0.049999997\n1,2,80,121,0.049999997\n' \
+  >"$T/exp-want.csv"
+expect 0 "^$" -- diff "$T/exp-want.csv" "$T/exp.csv"
+back=$("$G" -q convert "$T/exp.h5" -o "$T/exp.csv" | sed -n 's/^read it back with: granflow //p')
+# shellcheck disable=SC2086 # the printed options, word by word
+expect 0 "wrote .*back.h5 \(2 frames, 4 rows\)" -- "$G" ${back/OUT.h5/$T/back.h5}
+expect 0 "back.csv" -- "$G" -q convert "$T/back.h5" -o "$T/back.csv"
+expect 0 "^$" -- diff "$T/exp.csv" "$T/back.csv"
+expect 0 "^$" -- sh -c "'$G' -q convert '$T/exp.h5' -o '$T/e17.xyz' >/dev/null && '$G' -q convert '$T/back.h5' \
+  -o '$T/b17.xyz' >/dev/null && diff '$T/e17.xyz' '$T/b17.xyz'"
+# Refusals: a simulation has no camera; calibration options would disagree with the file's; bad outputs.
+expect 3 "sim.h5: measured_axes: x,y,z .*no image plane to express in pixels; export it to .xyz or .xdmf" -- \
+  "$G" convert "$T/sim.h5" -o "$T/sim.csv"
+expect 2 "--px-per-d: a .h5 -> .csv export takes the calibration the file records" -- \
+  "$G" convert "$T/exp.h5" -o "$T/x17.csv" --px-per-d 10
+expect 3 "x17.csv: --output: its folder .*nowhere does not exist" -- "$G" convert "$T/exp.h5" -o "$T/nowhere/x17.csv"
+ln -s exp.h5 "$T/link17.csv"
+expect 3 "link17.csv: --output: is the same file as the input .*exp.h5" -- "$G" convert "$T/exp.h5" -o "$T/link17.csv"
+expect 0 "" -- "$G" -q validate "$T/exp.h5"  # untouched
+# A full disk: exit 1 naming the file, neither the CSV nor its .partial left.
+awk 'BEGIN { print "frame,particle,x,y"; for (f = 0; f < 200; f++) for (p = 0; p < 100; p++)
+  printf "%d,%d,%.4f,%.4f\n", f, p, 10 + 5 * p + 0.01 * f, 300 - 0.37 * f }' >"$T/big17.csv"
+"$G" -q convert "$T/big17.csv" -o "$T/big17.h5" --frames-per-tau 10 --sheet-position 1 >/dev/null
+expect 1 "big17-out.csv: writing failed: File too large" -- limited 200 "$G" -q convert "$T/big17.h5" -o "$T/big17-out.csv"
+expect 0 "" -- test ! -e "$T/big17-out.csv" -a ! -e "$T/big17-out.csv.partial"
+expect 2 "LAMMPS dumps and CSV convert to a .h5 file first" -- "$G" convert "$T/exp.csv" -o "$T/x17.csv"
+test ! -e "$T/sim.csv" && test ! -e "$T/sim.csv.partial" && test ! -e "$T/x17.csv" && pass=$((pass + 1)) ||
+  { fail=$((fail + 1)); echo "FAIL: a refused CSV export left a file"; }
+# pandas, when the test's Python has it (no dependency added): read_csv sees trackpy's columns and values.
+if "$PY" -c "import pandas" 2>/dev/null; then
+  expect 0 "^\['frame', 'particle', 'x', 'y', 'ep'\] 4 121.0$" -- "$PY" -c "import pandas as p; \
+t = p.read_csv('$T/exp.csv'); print(list(t.columns), len(t), float(t.y.max()))"
+fi
+# --- end of issue 17 CSV export
+
 echo "cli: $pass passed, $fail failed"
 [ "$fail" -eq 0 ]

@@ -77,7 +77,9 @@ TrackedCsvExport write_tracked_csv(const schema::TrajectoryReader& r, const std:
         if (m.fields.quality) fmt::format_to(std::back_inserter(line), ",{}", f.quality[k]);
         if (m.fields.uncertainty) {
           const double u0 = f.uncertainty[2 * k], u1 = f.uncertainty[2 * k + 1];
-          fmt::format_to(std::back_inserter(line), ",{}", s * std::sqrt(0.5 * (u0 * u0 + u1 * u1)));
+          // The file stores uncertainties as floats: printed as a float (shortest form, ~7 digits).
+          fmt::format_to(std::back_inserter(line), ",{}",
+                         static_cast<float>(s * std::sqrt(0.5 * (u0 * u0 + u1 * u1))));
         }
         line += '\n';
         o << line;

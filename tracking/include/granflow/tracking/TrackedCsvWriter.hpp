@@ -17,7 +17,8 @@
 //          SNR (see the file's quality_definition), for imported trackpy files trackpy's mass; not an
 //          integrated brightness unless the file's quality is one;
 //   ep   = one positional error in px (trackpy's `ep` is a single value): the RMS of the two per-axis
-//          uncertainties, px_per_d sqrt((u_1^2 + u_2^2) / 2) (fields.uncertainty).
+//          uncertainties, px_per_d sqrt((u_1^2 + u_2^2) / 2) (fields.uncertainty), printed as a float
+//          (the file stores uncertainties as floats).
 // Frames without rows have no line (a CSV cannot hold an empty frame; the import reads them as gaps).
 #pragma once
 
