@@ -31,7 +31,7 @@ struct Opts {
   // units of the output (simulation: tau = sqrt(d/g))
   double d_metres = 1e-3, tau_seconds = 0, g = 9.81;
   // tracked CSV
-  double px_per_d = 20, frames_per_tau = 0, fps = 0, rho_fluid = 0, rho_grain = 0;
+  double px_per_d = 20, frames_per_tau = 0, fps = 0, rho_fluid = 0, rho_grain = 0, time_origin = 0;
   std::string sheet_plane = "xz";
   double sheet_position = NAN, sheet_thickness = 0.1;
   std::vector<double> origin_px{0, 0}, origin_d{0, 0};
@@ -128,6 +128,7 @@ int from_csv(const Opts& o) {
   c.rows_downward = !o.rows_upward;
   c.columns_reversed = o.columns_reversed;
   c.d_metres = o.d_metres;
+  c.time_origin = o.time_origin;
   if (o.frames_per_tau > 0 && o.fps > 0)
     throw CLI::ValidationError("--frames-per-tau/--fps", "give one of them, not both");
   if (o.frames_per_tau > 0) {
@@ -164,6 +165,7 @@ std::string import_options(const tracking::Calibration& c) {
     s += fmt::format(" --frames-per-tau {}", 1.0 / c.frame_interval_tau);
   else
     s += " --frames-per-tau N (the file records no frame interval)";
+  if (c.time_origin != 0) s += fmt::format(" --time-origin {}", c.time_origin);
   return s;
 }
 
@@ -193,9 +195,6 @@ int from_h5(const Opts& o, const std::string& kind) {
                              e.rows, fmt::join(e.columns, ","), e.calibration.px_per_d);
     std::cout << fmt::format("read it back with: granflow convert {} -o OUT.h5 {}\n", o.output,
                              import_options(e.calibration));
-    if (e.calibration.time_origin != 0)
-      std::cout << fmt::format("(times there start at frame 0 = 0 tau; this file's frame 0 is at {} tau)\n",
-                               e.calibration.time_origin);
   } else {
     throw CLI::ValidationError("--output", "a .h5 input converts to .xdmf, .xyz or .csv (trackpy columns)");
   }
@@ -258,6 +257,7 @@ Runner add_convert(CLI::App& app) {
   app.add_option("--fps", o->fps, "camera frame rate in Hz (with --rho-grain [--rho-fluid]: tau from g_eff)")
       ->group(csv)
       ->check(CLI::PositiveNumber);
+  app.add_option("--time-origin", o->time_origin, "tau at frame number 0 (default 0)")->group(csv);
   app.add_option("--rho-fluid", o->rho_fluid, "interstitial fluid density, kg/m^3")
       ->group(csv)
       ->check(CLI::NonNegativeNumber);

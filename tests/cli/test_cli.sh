@@ -320,6 +320,20 @@ expect 0 "back.csv" -- "$G" -q convert "$T/back.h5" -o "$T/back.csv"
 expect 0 "^$" -- diff "$T/exp.csv" "$T/back.csv"
 expect 0 "^$" -- sh -c "'$G' -q convert '$T/exp.h5' -o '$T/e17.xyz' >/dev/null && '$G' -q convert '$T/back.h5' \
   -o '$T/b17.xyz' >/dev/null && diff '$T/e17.xyz' '$T/b17.xyz'"
+# Every calibration term at a value of its own (origin, directions, time origin, xy plane) comes back too.
+expect 0 "wrote .*odd17.h5" -- "$G" convert "$T/tracks.csv" -o "$T/odd17.h5" --px-per-d 17.3 --frames-per-tau 3 \
+  --time-origin 2.5 --sheet-plane xy --sheet-position -1.5 --origin-px 10.5 -20 --origin-d 5 6.25 --rows-upward \
+  --columns-reversed
+back=$("$G" -q convert "$T/odd17.h5" -o "$T/odd17.csv" | sed -n 's/^read it back with: granflow //p')
+expect 0 "--time-origin 2.5" -- echo "$back"
+# shellcheck disable=SC2086
+expect 0 "wrote .*odd17-back.h5 \(2 frames, 4 rows\)" -- "$G" ${back/OUT.h5/$T/odd17-back.h5}
+expect 0 "^$" -- sh -c "'$G' -q convert '$T/odd17.h5' -o '$T/o17.xyz' >/dev/null && '$G' -q convert \
+  '$T/odd17-back.h5' -o '$T/ob17.xyz' >/dev/null && diff '$T/o17.xyz' '$T/ob17.xyz'"
+expect 0 "Time=2.5 frame=0 " -- cat "$T/ob17.xyz"
+# (the pixel row 100 comes back as 100.00000000000001 after px -> d -> px at 17.3 px per d)
+expect 0 "^0,1,(40|39\.9999999999999[0-9]*|40\.0000000000000[0-9]*),(100|99\.9999999999999[0-9]*|100\.0000000000000[0-9]*),0\.049999997$" -- \
+  sed -n 2p "$T/odd17.csv"
 # Refusals: a simulation has no camera; calibration options would disagree with the file's; bad outputs.
 expect 3 "sim.h5: measured_axes: x,y,z .*no image plane to express in pixels; export it to .xyz or .xdmf" -- \
   "$G" convert "$T/sim.h5" -o "$T/sim.csv"

@@ -133,6 +133,7 @@ Calibration odd_calibration() {  // nothing at its default: every term of to_ima
   Calibration c;
   c.px_per_d = 17.3;
   c.frame_interval_tau = 0.37;
+  c.time_origin = 4.25;
   c.plane = schema::Axes::XZ;
   c.sheet = {2.5, 0.08};
   c.origin_row = 250.5, c.origin_col = 12.25;
