@@ -38,7 +38,9 @@ struct Opts {
   bool rows_upward = false, columns_reversed = false;
   // XYZ
   std::size_t stride = 1;
-  std::vector<CLI::Option*> csv_calibration;  // the tracked-CSV calibration options (refused for .h5 -> .csv)
+  // Options by what they apply to: each is refused where it would be silently ignored.
+  std::vector<CLI::Option*> lammps_options, csv_options, unit_options;
+  CLI::Option *stride_option = nullptr, *xdmf_option = nullptr;
 };
 
 std::string ext_of(const std::string& p) {
@@ -169,6 +171,25 @@ std::string import_options(const tracking::Calibration& c) {
   return s;
 }
 
+// An option that does not apply to this conversion is refused (exit 2), not silently ignored.
+void refuse_ignored_options(const Opts& o, const std::string& from, const std::string& to) {
+  const std::string what =
+      fmt::format("this is a {} -> .{} conversion", from == "lammps" ? "LAMMPS dump" : "." + from, to);
+  auto refuse = [&](const std::vector<CLI::Option*>& opts, const std::string& why) {
+    for (const CLI::Option* opt : opts)
+      if (opt && opt->count() > 0) throw CLI::ValidationError(opt->get_name(), why + "; leave it out");
+  };
+  if (from == "h5" && to == "csv")
+    refuse(o.csv_options,
+           "a .h5 -> .csv export takes the calibration the file records (its configuration's "
+           "calibration: block)");
+  if (from != "lammps") refuse(o.lammps_options, "applies to LAMMPS dumps only (" + what + ")");
+  if (from != "csv") refuse(o.csv_options, "applies to a tracked CSV input only (" + what + ")");
+  if (from == "h5") refuse(o.unit_options, "sets the units of a LAMMPS or CSV import (" + what + ")");
+  if (to != "xyz") refuse({o.stride_option}, "applies to an extended XYZ output only (" + what + ")");
+  if (to != "h5") refuse({o.xdmf_option}, "writes the sidecar of a .h5 output (" + what + ")");
+}
+
 int from_h5(const Opts& o, const std::string& kind) {
   if (o.inputs.size() != 1) throw CLI::ValidationError("INPUT", "give exactly one .h5 file to export");
   schema::ReaderOptions ro;
@@ -184,12 +205,6 @@ int from_h5(const Opts& o, const std::string& kind) {
     std::cout << fmt::format("wrote {} ({} frames; open it in OVITO)\n", o.output,
                              (r.frame_count() + o.stride - 1) / o.stride);
   } else if (kind == "csv") {
-    // The pixels come from the calibration the file records; options would silently disagree with it.
-    for (const CLI::Option* opt : o.csv_calibration)
-      if (opt->count() > 0)
-        throw CLI::ValidationError(opt->get_name(),
-                                   "a .h5 -> .csv export takes the calibration the file records (its "
-                                   "configuration's calibration: block); leave this option out");
     const auto e = tracking::write_tracked_csv(r, o.inputs.front(), o.output);
     std::cout << fmt::format("wrote {} ({} frames, {} rows; columns {}; {} px per d)\n", o.output, e.frames,
                              e.rows, fmt::join(e.columns, ","), e.calibration.px_per_d);
@@ -286,16 +301,21 @@ Runner add_convert(CLI::App& app) {
   app.add_flag("--rows-upward", o->rows_upward, "image rows grow upwards (along +x)")->group(csv);
   app.add_flag("--columns-reversed", o->columns_reversed, "image columns grow against the horizontal axis")
       ->group(csv);
-  for (CLI::Option* opt : app.get_options())
-    if (opt->get_group() == csv || opt->get_group() == units) o->csv_calibration.push_back(opt);
-  app.add_option("--stride", o->stride, "extended XYZ: write every n-th frame")
-      ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+  for (CLI::Option* opt : app.get_options()) {
+    if (opt->get_group() == lmp) o->lammps_options.push_back(opt);
+    if (opt->get_group() == csv) o->csv_options.push_back(opt);
+    if (opt->get_group() == units) o->unit_options.push_back(opt);
+  }
+  o->xdmf_option = app.get_option("--xdmf");
+  o->stride_option = app.add_option("--stride", o->stride, "extended XYZ: write every n-th frame")
+                         ->capture_default_str()
+                         ->check(CLI::PositiveNumber);
 
   return [o] {
     auto t0 = std::chrono::steady_clock::now();
     const std::string from = detect(*o);
     const std::string to = output_kind(o->output);
+    refuse_ignored_options(*o, from, to);
     check_output_file(o->output, "--output", o->inputs, {});
     if (o->xdmf && to == "h5") {
       std::vector<std::string> in = o->inputs;

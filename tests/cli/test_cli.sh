@@ -352,6 +352,19 @@ expect 0 "" -- test ! -e "$T/big17-out.csv" -a ! -e "$T/big17-out.csv.partial"
 expect 2 "LAMMPS dumps and CSV convert to a .h5 file first" -- "$G" convert "$T/exp.csv" -o "$T/x17.csv"
 test ! -e "$T/sim.csv" && test ! -e "$T/sim.csv.partial" && test ! -e "$T/x17.csv" && pass=$((pass + 1)) ||
   { fail=$((fail + 1)); echo "FAIL: a refused CSV export left a file"; }
+# Siblings: an option that does not apply to a conversion is refused (exit 2), not silently ignored.
+expect 2 "--dt: applies to LAMMPS dumps only \(this is a .csv -> .h5 conversion\)" -- \
+  "$G" convert "$T/tracks.csv" -o "$T/x17.h5" --frames-per-tau 1 --sheet-position 1 --dt 1
+expect 2 "--px-per-d: applies to a tracked CSV input only \(this is a LAMMPS dump -> .h5 conversion\)" -- \
+  "$G" convert "$T/dump.txt" -o "$T/x17.h5" --dt 1e-4 --px-per-d 10
+expect 2 "--stride: applies to an extended XYZ output only \(this is a .h5 -> .xdmf conversion\)" -- \
+  "$G" convert "$T/exp.h5" -o "$T/x17.xdmf" --stride 2
+expect 2 "--xdmf: writes the sidecar of a .h5 output \(this is a .h5 -> .xyz conversion\)" -- \
+  "$G" convert "$T/exp.h5" -o "$T/x17.xyz" --xdmf
+expect 2 "--d-metres: sets the units of a LAMMPS or CSV import \(this is a .h5 -> .csv conversion\)" -- \
+  "$G" convert "$T/exp.h5" -o "$T/x17.csv" --d-metres 0.002
+test ! -e "$T/x17.h5" && test ! -e "$T/x17.xdmf" && test ! -e "$T/x17.xyz" && pass=$((pass + 1)) ||
+  { fail=$((fail + 1)); echo "FAIL: a refused option left an output"; }
 # pandas, when the test's Python has it (no dependency added): read_csv sees trackpy's columns and values.
 if "$PY" -c "import pandas" 2>/dev/null; then
   expect 0 "^\['frame', 'particle', 'x', 'y', 'ep'\] 4 121.0$" -- "$PY" -c "import pandas as p; \
