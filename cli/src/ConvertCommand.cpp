@@ -15,6 +15,7 @@
 #include "granflow/schema/TrajectoryWriter.hpp"
 #include "granflow/tracking/Calibration.hpp"
 #include "granflow/tracking/TrackedCsv.hpp"
+#include "granflow/tracking/TrackedCsvWriter.hpp"
 
 namespace granflow::cli {
 
@@ -30,13 +31,16 @@ struct Opts {
   // units of the output (simulation: tau = sqrt(d/g))
   double d_metres = 1e-3, tau_seconds = 0, g = 9.81;
   // tracked CSV
-  double px_per_d = 20, frames_per_tau = 0, fps = 0, rho_fluid = 0, rho_grain = 0;
+  double px_per_d = 20, frames_per_tau = 0, fps = 0, rho_fluid = 0, rho_grain = 0, time_origin = 0;
   std::string sheet_plane = "xz";
   double sheet_position = NAN, sheet_thickness = 0.1;
   std::vector<double> origin_px{0, 0}, origin_d{0, 0};
   bool rows_upward = false, columns_reversed = false;
   // XYZ
   std::size_t stride = 1;
+  // Options by what they apply to: each is refused where it would be silently ignored.
+  std::vector<CLI::Option*> lammps_options, csv_options, unit_options;
+  CLI::Option *stride_option = nullptr, *xdmf_option = nullptr;
 };
 
 std::string ext_of(const std::string& p) {
@@ -65,7 +69,8 @@ std::string output_kind(const std::string& out) {
   if (e == ".h5" || e == ".hdf5") return "h5";
   if (e == ".xdmf" || e == ".xmf") return "xdmf";
   if (e == ".xyz" || e == ".extxyz") return "xyz";
-  throw CLI::ValidationError("--output", "'" + out + "': the extension must be .h5, .xdmf or .xyz");
+  if (e == ".csv") return "csv";
+  throw CLI::ValidationError("--output", "'" + out + "': the extension must be .h5, .xdmf, .xyz or .csv");
 }
 
 void write_h5(const Opts& o, const schema::Metadata& m, const std::vector<schema::Frame>& frames) {
@@ -125,6 +130,7 @@ int from_csv(const Opts& o) {
   c.rows_downward = !o.rows_upward;
   c.columns_reversed = o.columns_reversed;
   c.d_metres = o.d_metres;
+  c.time_origin = o.time_origin;
   if (o.frames_per_tau > 0 && o.fps > 0)
     throw CLI::ValidationError("--frames-per-tau/--fps", "give one of them, not both");
   if (o.frames_per_tau > 0) {
@@ -148,6 +154,42 @@ int from_csv(const Opts& o) {
   return kOk;
 }
 
+// The `granflow convert TRACKS.csv` options that read an exported CSV back with calibration `c`.
+std::string import_options(const tracking::Calibration& c) {
+  std::string s = fmt::format(
+      "--px-per-d {} --sheet-plane {} --sheet-position {} --sheet-thickness {} --origin-px {} {} "
+      "--origin-d {} {}{}{} --d-metres {}",
+      c.px_per_d, schema::to_string(c.plane), c.sheet.position, c.sheet.thickness, c.origin_row, c.origin_col,
+      c.x_at_origin, c.h_at_origin, c.rows_downward ? "" : " --rows-upward",
+      c.columns_reversed ? " --columns-reversed" : "", c.d_metres);
+  if (c.tau_seconds > 0) s += fmt::format(" --tau-seconds {}", c.tau_seconds);
+  if (c.frame_interval_tau > 0)
+    s += fmt::format(" --frames-per-tau {}", 1.0 / c.frame_interval_tau);
+  else
+    s += " --frames-per-tau N (the file records no frame interval)";
+  if (c.time_origin != 0) s += fmt::format(" --time-origin {}", c.time_origin);
+  return s;
+}
+
+// An option that does not apply to this conversion is refused (exit 2), not silently ignored.
+void refuse_ignored_options(const Opts& o, const std::string& from, const std::string& to) {
+  const std::string what =
+      fmt::format("this is a {} -> .{} conversion", from == "lammps" ? "LAMMPS dump" : "." + from, to);
+  auto refuse = [&](const std::vector<CLI::Option*>& opts, const std::string& why) {
+    for (const CLI::Option* opt : opts)
+      if (opt && opt->count() > 0) throw CLI::ValidationError(opt->get_name(), why + "; leave it out");
+  };
+  if (from == "h5" && to == "csv")
+    refuse(o.csv_options,
+           "a .h5 -> .csv export takes the calibration the file records (its configuration's "
+           "calibration: block)");
+  if (from != "lammps") refuse(o.lammps_options, "applies to LAMMPS dumps only (" + what + ")");
+  if (from != "csv") refuse(o.csv_options, "applies to a tracked CSV input only (" + what + ")");
+  if (from == "h5") refuse(o.unit_options, "sets the units of a LAMMPS or CSV import (" + what + ")");
+  if (to != "xyz") refuse({o.stride_option}, "applies to an extended XYZ output only (" + what + ")");
+  if (to != "h5") refuse({o.xdmf_option}, "writes the sidecar of a .h5 output (" + what + ")");
+}
+
 int from_h5(const Opts& o, const std::string& kind) {
   if (o.inputs.size() != 1) throw CLI::ValidationError("INPUT", "give exactly one .h5 file to export");
   schema::ReaderOptions ro;
@@ -162,8 +204,14 @@ int from_h5(const Opts& o, const std::string& kind) {
     schema::write_extended_xyz(r, o.output, xo);
     std::cout << fmt::format("wrote {} ({} frames; open it in OVITO)\n", o.output,
                              (r.frame_count() + o.stride - 1) / o.stride);
+  } else if (kind == "csv") {
+    const auto e = tracking::write_tracked_csv(r, o.inputs.front(), o.output);
+    std::cout << fmt::format("wrote {} ({} frames, {} rows; columns {}; {} px per d)\n", o.output, e.frames,
+                             e.rows, fmt::join(e.columns, ","), e.calibration.px_per_d);
+    std::cout << fmt::format("read it back with: granflow convert {} -o OUT.h5 {}\n", o.output,
+                             import_options(e.calibration));
   } else {
-    throw CLI::ValidationError("--output", "a .h5 input converts to .xdmf or .xyz");
+    throw CLI::ValidationError("--output", "a .h5 input converts to .xdmf, .xyz or .csv (trackpy columns)");
   }
   return kOk;
 }
@@ -175,7 +223,9 @@ Runner add_convert(CLI::App& app) {
   app.add_option("INPUT", o->inputs,
                  "input files: LAMMPS text dumps (in time order), one trackpy CSV, or one .h5")
       ->required();
-  app.add_option("-o,--output", o->output, "output: .h5 (trajectories), .xdmf (ParaView) or .xyz (OVITO)")
+  app.add_option("-o,--output", o->output,
+                 "output: .h5 (trajectories), .xdmf (ParaView), .xyz (OVITO) or, from a tracked .h5, .csv "
+                 "(trackpy columns frame, particle, x, y [, size, mass, ep], in px)")
       ->required();
   app.add_option("--from", o->from, "input format (default: from extension / content)")
       ->check(CLI::IsMember({"auto", "lammps", "csv", "h5"}));
@@ -222,6 +272,7 @@ Runner add_convert(CLI::App& app) {
   app.add_option("--fps", o->fps, "camera frame rate in Hz (with --rho-grain [--rho-fluid]: tau from g_eff)")
       ->group(csv)
       ->check(CLI::PositiveNumber);
+  app.add_option("--time-origin", o->time_origin, "tau at frame number 0 (default 0)")->group(csv);
   app.add_option("--rho-fluid", o->rho_fluid, "interstitial fluid density, kg/m^3")
       ->group(csv)
       ->check(CLI::NonNegativeNumber);
@@ -250,14 +301,21 @@ Runner add_convert(CLI::App& app) {
   app.add_flag("--rows-upward", o->rows_upward, "image rows grow upwards (along +x)")->group(csv);
   app.add_flag("--columns-reversed", o->columns_reversed, "image columns grow against the horizontal axis")
       ->group(csv);
-  app.add_option("--stride", o->stride, "extended XYZ: write every n-th frame")
-      ->capture_default_str()
-      ->check(CLI::PositiveNumber);
+  for (CLI::Option* opt : app.get_options()) {
+    if (opt->get_group() == lmp) o->lammps_options.push_back(opt);
+    if (opt->get_group() == csv) o->csv_options.push_back(opt);
+    if (opt->get_group() == units) o->unit_options.push_back(opt);
+  }
+  o->xdmf_option = app.get_option("--xdmf");
+  o->stride_option = app.add_option("--stride", o->stride, "extended XYZ: write every n-th frame")
+                         ->capture_default_str()
+                         ->check(CLI::PositiveNumber);
 
   return [o] {
     auto t0 = std::chrono::steady_clock::now();
     const std::string from = detect(*o);
     const std::string to = output_kind(o->output);
+    refuse_ignored_options(*o, from, to);
     check_output_file(o->output, "--output", o->inputs, {});
     if (o->xdmf && to == "h5") {
       std::vector<std::string> in = o->inputs;

@@ -258,7 +258,7 @@ cp "$T/sim.h5" "$T/unfinished.h5"
 expect 3 "unfinished.h5: attribute complete: 0: .*only \`granflow info --partial\` reads an unfinished one" -- "$G" validate "$T/unfinished.h5"
 expect 0 "frames +2" -- "$G" info --partial "$T/unfinished.h5"
 expect 2 "--sheet-position" -- "$G" convert "$T/tracks.csv" -o "$T/x.h5" --frames-per-tau 2
-expect 2 "extension must be .h5, .xdmf or .xyz" -- "$G" convert "$T/dump.txt" -o "$T/x.txt" --dt 1e-4
+expect 2 "extension must be .h5, .xdmf, .xyz or .csv" -- "$G" convert "$T/dump.txt" -o "$T/x.txt" --dt 1e-4
 expect 3 "dump.txt: line [0-9]+: no ITEM: TIME.*--dt" -- "$G" convert "$T/dump.txt" -o "$T/x.h5"
 expect 3 "missing.h5: \(file\): does not exist" -- "$G" info "$T/missing.h5"
 expect 3 "not an HDF5 file" -- "$G" validate "$T/tracks.csv"
@@ -304,6 +304,73 @@ expect 3 "h-huge.yaml: line 8, particles.lattice.region: fills the lattice with 
   bash -c 'ulimit -v 4000000; exec "$0" "$@"' "$G" simulate "$T/h-huge.yaml" -o "$T/h.h5"
 test ! -e "$T/h.h5" && pass=$((pass + 1)) || { fail=$((fail + 1)); echo "FAIL: a refused scene left $T/h.h5"; }
 # --- end of issue 16 hostile scenes
+
+# --- Issue 17, CSV export: `convert tracked.h5 -o tracks.csv` writes trackpy's columns in px from the
+# calibration the file records; the command it prints reads the CSV back to the same trajectories.
+expect 0 "wrote .*exp.csv \(2 frames, 4 rows; columns frame,particle,x,y,ep; 20 px per d\)" -- \
+  "$G" convert "$T/exp.h5" -o "$T/exp.csv"
+# (ep: 0.05 px imported as the float 0.0025 d, times 20 px per d, printed as a float)
+printf 'frame,particle,x,y,ep\n0,1,40,100,0.049999997\n0,2,80,120,0.049999997\n1,1,40,101,0.049999997\n1,2,80,121,0.049999997\n' \
+  >"$T/exp-want.csv"
+expect 0 "^$" -- diff "$T/exp-want.csv" "$T/exp.csv"
+back=$("$G" -q convert "$T/exp.h5" -o "$T/exp.csv" | sed -n 's/^read it back with: granflow //p')
+# shellcheck disable=SC2086 # the printed options, word by word
+expect 0 "wrote .*back.h5 \(2 frames, 4 rows\)" -- "$G" ${back/OUT.h5/$T/back.h5}
+expect 0 "back.csv" -- "$G" -q convert "$T/back.h5" -o "$T/back.csv"
+expect 0 "^$" -- diff "$T/exp.csv" "$T/back.csv"
+expect 0 "^$" -- sh -c "'$G' -q convert '$T/exp.h5' -o '$T/e17.xyz' >/dev/null && '$G' -q convert '$T/back.h5' \
+  -o '$T/b17.xyz' >/dev/null && diff '$T/e17.xyz' '$T/b17.xyz'"
+# Every calibration term at a value of its own (origin, directions, time origin, xy plane) comes back too.
+expect 0 "wrote .*odd17.h5" -- "$G" convert "$T/tracks.csv" -o "$T/odd17.h5" --px-per-d 17.3 --frames-per-tau 3 \
+  --time-origin 2.5 --sheet-plane xy --sheet-position -1.5 --origin-px 10.5 -20 --origin-d 5 6.25 --rows-upward \
+  --columns-reversed
+back=$("$G" -q convert "$T/odd17.h5" -o "$T/odd17.csv" | sed -n 's/^read it back with: granflow //p')
+expect 0 "--time-origin 2.5" -- echo "$back"
+# shellcheck disable=SC2086
+expect 0 "wrote .*odd17-back.h5 \(2 frames, 4 rows\)" -- "$G" ${back/OUT.h5/$T/odd17-back.h5}
+expect 0 "^$" -- sh -c "'$G' -q convert '$T/odd17.h5' -o '$T/o17.xyz' >/dev/null && '$G' -q convert \
+  '$T/odd17-back.h5' -o '$T/ob17.xyz' >/dev/null && diff '$T/o17.xyz' '$T/ob17.xyz'"
+expect 0 "Time=2.5 frame=0 " -- cat "$T/ob17.xyz"
+# (the pixel row 100 comes back as 100.00000000000001 after px -> d -> px at 17.3 px per d)
+expect 0 "^0,1,(40|39\.9999999999999[0-9]*|40\.0000000000000[0-9]*),(100|99\.9999999999999[0-9]*|100\.0000000000000[0-9]*),0\.049999997$" -- \
+  sed -n 2p "$T/odd17.csv"
+# Refusals: a simulation has no camera; calibration options would disagree with the file's; bad outputs.
+expect 3 "sim.h5: measured_axes: x,y,z .*no image plane to express in pixels; export it to .xyz or .xdmf" -- \
+  "$G" convert "$T/sim.h5" -o "$T/sim.csv"
+expect 2 "--px-per-d: a .h5 -> .csv export takes the calibration the file records" -- \
+  "$G" convert "$T/exp.h5" -o "$T/x17.csv" --px-per-d 10
+expect 3 "x17.csv: --output: its folder .*nowhere does not exist" -- "$G" convert "$T/exp.h5" -o "$T/nowhere/x17.csv"
+ln -s exp.h5 "$T/link17.csv"
+expect 3 "link17.csv: --output: is the same file as the input .*exp.h5" -- "$G" convert "$T/exp.h5" -o "$T/link17.csv"
+expect 0 "" -- "$G" -q validate "$T/exp.h5"  # untouched
+# A full disk: exit 1 naming the file, neither the CSV nor its .partial left.
+awk 'BEGIN { print "frame,particle,x,y"; for (f = 0; f < 200; f++) for (p = 0; p < 100; p++)
+  printf "%d,%d,%.4f,%.4f\n", f, p, 10 + 5 * p + 0.01 * f, 300 - 0.37 * f }' >"$T/big17.csv"
+"$G" -q convert "$T/big17.csv" -o "$T/big17.h5" --frames-per-tau 10 --sheet-position 1 >/dev/null
+expect 1 "big17-out.csv: writing failed: File too large" -- limited 200 "$G" -q convert "$T/big17.h5" -o "$T/big17-out.csv"
+expect 0 "" -- test ! -e "$T/big17-out.csv" -a ! -e "$T/big17-out.csv.partial"
+expect 2 "LAMMPS dumps and CSV convert to a .h5 file first" -- "$G" convert "$T/exp.csv" -o "$T/x17.csv"
+test ! -e "$T/sim.csv" && test ! -e "$T/sim.csv.partial" && test ! -e "$T/x17.csv" && pass=$((pass + 1)) ||
+  { fail=$((fail + 1)); echo "FAIL: a refused CSV export left a file"; }
+# Siblings: an option that does not apply to a conversion is refused (exit 2), not silently ignored.
+expect 2 "--dt: applies to LAMMPS dumps only \(this is a .csv -> .h5 conversion\)" -- \
+  "$G" convert "$T/tracks.csv" -o "$T/x17.h5" --frames-per-tau 1 --sheet-position 1 --dt 1
+expect 2 "--px-per-d: applies to a tracked CSV input only \(this is a LAMMPS dump -> .h5 conversion\)" -- \
+  "$G" convert "$T/dump.txt" -o "$T/x17.h5" --dt 1e-4 --px-per-d 10
+expect 2 "--stride: applies to an extended XYZ output only \(this is a .h5 -> .xdmf conversion\)" -- \
+  "$G" convert "$T/exp.h5" -o "$T/x17.xdmf" --stride 2
+expect 2 "--xdmf: writes the sidecar of a .h5 output \(this is a .h5 -> .xyz conversion\)" -- \
+  "$G" convert "$T/exp.h5" -o "$T/x17.xyz" --xdmf
+expect 2 "--d-metres: sets the units of a LAMMPS or CSV import \(this is a .h5 -> .csv conversion\)" -- \
+  "$G" convert "$T/exp.h5" -o "$T/x17.csv" --d-metres 0.002
+test ! -e "$T/x17.h5" && test ! -e "$T/x17.xdmf" && test ! -e "$T/x17.xyz" && pass=$((pass + 1)) ||
+  { fail=$((fail + 1)); echo "FAIL: a refused option left an output"; }
+# pandas, when the test's Python has it (no dependency added): read_csv sees trackpy's columns and values.
+if "$PY" -c "import pandas" 2>/dev/null; then
+  expect 0 "^\['frame', 'particle', 'x', 'y', 'ep'\] 4 121.0$" -- "$PY" -c "import pandas as p; \
+t = p.read_csv('$T/exp.csv'); print(list(t.columns), len(t), float(t.y.max()))"
+fi
+# --- end of issue 17 CSV export
 
 echo "cli: $pass passed, $fail failed"
 [ "$fail" -eq 0 ]
