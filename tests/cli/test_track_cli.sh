@@ -286,6 +286,12 @@ head -c $(($(wc -c <r/img_00007.png) / 2)) r/img_00007.png >trunc/img_00007.png
 expect 0 "frame 7 skipped \(a gap\): trunc/img_00007.png: image: is truncated" -- \
   "$G" track 'trunc/img_%05d.png' -c r/render.yaml -o b2.h5
 
+# The sequence's own warnings (files ignored, colour converted) are shown (they were collected, never printed).
+seq_copy notes
+echo x >notes/readme.txt
+expect 0 "warning: notes: ignored 1 file\(s\): readme.txt \(not an image: extension 'txt'\)" -- \
+  "$G" track notes -c r/render.yaml -o b1w.h5
+
 # A 16-bit frame in an 8-bit sequence: refused as a gap, both depths named.
 seq_copy deep
 cp r16/img_00003.png deep/img_00003.png
