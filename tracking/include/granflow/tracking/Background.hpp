@@ -23,11 +23,12 @@
 
 #include <opencv2/core.hpp>
 
+#include "granflow/tracking/ImageModel.hpp"
+
 namespace granflow::tracking {
 
 class ImageSequence;
 
-enum class Polarity { DarkOnBright, BrightOnDark };
 enum class BackgroundMethod { Temporal, Spatial, File, None };
 
 const char* to_string(Polarity p);

@@ -18,10 +18,16 @@
 
 #include <opencv2/core.hpp>
 
+#include "granflow/tracking/ImageModel.hpp"
+
 namespace granflow::tracking {
 
 struct PeakOptions {
-  double diameter_px = 20;    // particle diameter d in px (the calibration's px_per_d)
+  double diameter_px = 20;    // nominal particle image diameter in px (`particle: diameter_px`)
+  // The range of image diameters, px (`particle: diameter_range_px`); 0: diameter_px. Polydisperse particles
+  // and discs cut off-centre by the sheet give images between these.
+  double diameter_min_px = 0, diameter_max_px = 0;
+  ParticleShape shape = ParticleShape::Disc;  // from the image model (ImageModel.hpp)
   double min_separation = 0;  // px; 0: 0.3 d (two touching cross-sections of radius 0.15 d stay apart)
   double min_snr = 5;         // response / its noise
   double min_fraction = 0.2;  // response / that of a full-contrast disc filling the template's core

@@ -41,7 +41,9 @@ std::optional<Refinement> refinement_from_string(const std::string& s);
 
 struct RefineOptions {
   Refinement method = Refinement::LeastSquares;
-  double diameter_px = 20;       // particle diameter, px
+  double diameter_px = 20;       // nominal particle image diameter, px (`particle: diameter_px`)
+  double diameter_min_px = 0, diameter_max_px = 0;  // range of image diameters, px; 0: diameter_px
+  ParticleShape shape = ParticleShape::Disc;        // from the image model (ImageModel.hpp)
   int centroid_iterations = 10;  // at most (a least-squares refinement starts after at most 2)
   double tolerance = 0.005;      // px: centroid converged when the mask moves less
   double mask_margin = 1.5;      // px beyond the disc radius
