@@ -130,6 +130,16 @@ Runner add_track(CLI::App& app) {
       std::filesystem::rename(tmp, log_path);
     }
     for (const auto& w : s.warnings) spdlog::warn("{}", w);
+    if (s.background_coverage.samples > 0) {
+      const auto& cov = s.background_coverage;
+      if (cov.filled_fraction > 0.05)
+        spdlog::warn("{}: more than 5 % of the image is never seen clearly (a slow or static region, or too "
+                     "few frames); background.samples (now {}) over a longer sequence, or background.method: "
+                     "spatial, may do better there",
+                     cov.describe(), c.background.samples);
+      else
+        spdlog::info("{}", cov.describe());
+    }
     if (s.unreadable_frames > 0)
       spdlog::warn("{} of {} frames could not be used and are gaps (listed above and in {})",
                    s.unreadable_frames, s.frames + s.unreadable_frames, log_path);
@@ -142,15 +152,18 @@ Runner add_track(CLI::App& app) {
     if (c.refine.method == tracking::Refinement::LeastSquares)
       spdlog::info("edge width {:.3f} px (fitted on the first frame)", s.edge_width_px);
     spdlog::info(
-        "time: {:.2f} s total; per frame {:.3f} ms reading, {:.3f} ms background, {:.3f} ms detection, "
-        "{:.3f} ms refinement, {:.3f} ms linking, {:.3f} ms writing ({:.0f} frames/s without I/O)",
-        s.seconds_total, 1e3 * s.seconds_read / std::max<std::int64_t>(1, s.frames),
+        "time: {:.2f} s total ({:.2f} s of it the temporal background); per frame {:.3f} ms reading ({:.3f} "
+        "ms of it waited for: decoding runs one frame ahead on its own thread), {:.3f} ms background, {:.3f} "
+        "ms detection, {:.3f} ms refinement, {:.3f} ms linking, {:.3f} ms writing ({:.0f} frames/s without "
+        "I/O, {:.0f} frames/s by the wall clock)",
+        s.seconds_total, s.seconds_background, 1e3 * s.seconds_read / std::max<std::int64_t>(1, s.frames),
+        1e3 * s.seconds_read_wait / std::max<std::int64_t>(1, s.frames),
         1e3 * s.seconds_feature / std::max<std::int64_t>(1, s.frames),
         1e3 * s.seconds_detect / std::max<std::int64_t>(1, s.frames),
         1e3 * s.seconds_refine / std::max<std::int64_t>(1, s.frames),
         1e3 * s.seconds_link / std::max<std::int64_t>(1, s.frames),
         1e3 * s.seconds_write / std::max<std::int64_t>(1, s.frames),
-        processing > 0 ? s.frames / processing : 0.0);
+        processing > 0 ? s.frames / processing : 0.0, s.seconds_total > 0 ? s.frames / s.seconds_total : 0.0);
     if (s.threads > 1)
       spdlog::info("{} threads: stage times above are summed over them; {:.0f} frames/s by the wall clock",
                    s.threads, s.seconds_total > 0 ? s.frames / s.seconds_total : 0.0);

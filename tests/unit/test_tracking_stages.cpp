@@ -408,11 +408,12 @@ TEST(BackgroundCorrection, TemporalRemovesAStrongIlluminationGradient) {
   EXPECT_NEAR(cv::sum(left(interior))[0] / (kContrast * std::numbers::pi * R * R), 1.0, 0.01);
 }
 
-// Suspicious behaviour, measured (not a failure): the closing that fills static particles is applied to the
-// whole background, and with cv::BORDER_REFLECT it treats an illumination that falls towards an image border
-// as a valley, raising it within one closing radius of that border. Here the estimate at the left border is
-// 11 % too bright, so the fluid there reads as feature 0.1 instead of 0. The test pins the present size of
-// the effect (a change either way is worth a look) and that it stays within the closing radius.
+// Suspicious behaviour, measured (not a failure): a closing with cv::BORDER_REPLICATE reads an illumination
+// that falls towards an image border as a valley and overestimates it within one closing radius of that
+// border. The temporal background's clear-pixel test uses such a closing as its reference, so near the dim
+// border (here 2.5-fold over the image) no sample is clear and the spatial fill, from the brighter pixels
+// inside, is ~11 % too bright (the fluid there reads as feature ~0.1). The test pins the size of the effect
+// (a change either way is worth a look) and that it stays within the closing radius.
 TEST(BackgroundCorrection, ClosingBiasAtTheDimBorder) {
   const int rows = 40, cols = 200, n = 6;
   std::vector<cv::Mat> frames;
@@ -423,8 +424,55 @@ TEST(BackgroundCorrection, ClosingBiasAtTheDimBorder) {
   const double inside = bg.background().at<float>(20, 16) / (kB * light(16, cols)) - 1;
   std::cout << "[ measured ] temporal background at the dim border: " << at_border << " (relative), at 16 px "
             << inside << "\n";
-  EXPECT_LT(at_border, 0.15);  // measured +0.113 = 15 px x slope / level
+  EXPECT_LT(at_border, 0.15);  // measured +0.11 (before the clear-pixel test: +0.113)
   EXPECT_LT(std::abs(inside), 1e-4);
+}
+
+// A dense packing drifting slowly (issue 17: 0.2 px per frame): over 100 frames it moves by about one
+// spacing, so many pixels are clear (no disc on them) in only a few percent of the frames. A high percentile
+// of all samples was then a disc-edge value at ~16 % of the pixels. The background is now each pixel's clear
+// samples (those within noise of the frame's own closing), and pixels clear in fewer than 5 % of the samples
+// take a spatial estimate from the well-covered background around them; the coverage is reported.
+TEST(BackgroundCorrection, SlowDriftDensePackingPixelsRarelyUncovered) {
+  const int rows = 120, cols = 160, n = 100;
+  const double R = 9, spacing = 20.4;  // area fraction of the discs 0.71
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> gauss(0, 1);
+  const double noise = (kB - kP) / 20;  // SNR 20 at the background level
+  std::vector<cv::Mat> frames;
+  for (int k = 0; k < n; ++k) {
+    std::vector<std::array<double, 2>> centres;
+    for (int j = -2; j * spacing * 0.866 < rows + 2 * spacing; ++j)
+      for (int i = -2; i * spacing < cols + 2 * spacing; ++i)
+        centres.push_back({j * spacing * 0.866 + 0.2 * k, i * spacing + (j % 2 ? spacing / 2 : 0) + 0.03 * k});
+    cv::Mat f = lit_frame(rows, cols, centres, R);
+    for (int r = 0; r < rows; ++r)
+      for (int c = 0; c < cols; ++c) f.at<float>(r, c) += static_cast<float>(noise * gauss(rng));
+    frames.push_back(f);
+  }
+  Background bg({}, Polarity::DarkOnBright, 20);
+  bg.prepare(frames);
+  // The 90th percentile of a pixel's fluid samples is the fluid plus 1.28 noise sigmas, everywhere (a
+  // uniform offset, harmless: the refinement fits each particle's local background). Errors are measured
+  // from that, in units of the noise.
+  std::vector<double> err;
+  for (int r = 0; r < rows; ++r)
+    for (int c = 0; c < cols; ++c)
+      err.push_back(std::abs(bg.background().at<float>(r, c) - kB * light(c, cols) - 1.2816 * noise) / noise);
+  std::sort(err.begin(), err.end());
+  const double p50 = err[err.size() / 2], p99 = err[err.size() * 99 / 100], worst = err.back();
+  const BackgroundCoverage& cov = bg.coverage();
+  std::cout << "[ measured ] slow drift, 100 frames: |B - B_true - 1.28 sigma| / sigma median " << p50
+            << ", p99 " << p99 << ", max " << worst << "; " << cov.describe() << "\n";
+  // Before (the 90th percentile of all samples, then a closing's hole filling): median 0.64, p99 3.41,
+  // max 6.33 sigma. What remains is the statistical error of a percentile of ~20 clear samples.
+  EXPECT_LT(p99, 2.0);    // measured 1.23-1.29
+  EXPECT_LT(worst, 4.0);  // measured 2.06
+  EXPECT_EQ(cov.samples, n);
+  EXPECT_GT(cov.median_clear_fraction, 0.1);  // 29 % of the area is fluid; edges and noise take some
+  EXPECT_LT(cov.median_clear_fraction, 0.35);
+  EXPECT_LT(cov.filled_fraction, 0.05);
+  EXPECT_NE(cov.describe().find("spatial estimate"), std::string::npos);
 }
 
 TEST(BackgroundCorrection, TemporalClosingRecoversAStaticParticle) {
@@ -441,6 +489,11 @@ TEST(BackgroundCorrection, TemporalClosingRecoversAStaticParticle) {
             << " (contrast " << kContrast << ")\n";
   EXPECT_NEAR(ring_mean(f, 30, 60.4, 0, R - 1.5), kContrast, 0.03);
   EXPECT_NEAR(ring_mean(f, 30, 60.4, R + 1.5, R + 6), 0.0, 0.01);
+  // The static disc's pixels are never clear: they take the spatial estimate, and the coverage says so
+  // (with the disc's rim and the dim left border, see ClosingBiasAtTheDimBorder: measured 3.0 disc areas).
+  const double disc_fraction = std::numbers::pi * R * R / (rows * cols);
+  EXPECT_GT(bg.coverage().filled_fraction, 0.8 * disc_fraction);
+  EXPECT_LT(bg.coverage().filled_fraction, 4.0 * disc_fraction);
   // Without the closing (radius 1 px) the static disc would vanish from the feature image.
   BackgroundOptions no_close;
   no_close.radius_px = 1;

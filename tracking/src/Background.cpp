@@ -4,12 +4,15 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <future>
+#include <thread>
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "granflow/schema/Error.hpp"
 #include "granflow/tracking/ImageSequence.hpp"
+#include "granflow/tracking/PeakFinder.hpp"
 
 namespace granflow::tracking {
 
@@ -64,47 +67,162 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   if (options_.method != BackgroundMethod::Temporal) return;
   if (frames.empty()) throw InputError("background", "frames", "none", "at least one frame");
   const int rows = frames[0].rows, cols = frames[0].cols, n = static_cast<int>(frames.size());
-  const double pct = polarity_ == Polarity::DarkOnBright ? options_.percentile : 100 - options_.percentile;
-  const int k = std::clamp(static_cast<int>(std::lround(pct / 100.0 * (n - 1))), 0, n - 1);
+  for (const cv::Mat& f : frames)
+    if (f.size() != frames[0].size() || f.type() != CV_32F)
+      throw InputError("background", "frame size", fmt::format("{} x {}", f.cols, f.rows),
+                       fmt::format("CV_32F frames of one size, {} x {}", cols, rows));
+  const bool dark = polarity_ == Polarity::DarkOnBright;
+  const double radius = options_.radius_px > 0 ? options_.radius_px : 0.75 * diameter_px_;
+
+  // 1. Which pixels each sampled frame shows clearly (no particle on them). The reference is the frame's own
+  //    spatial background: a grey-level closing (dark-on-bright; opening for bright-on-dark) with a disc of
+  //    `radius`, which removes every particle and keeps the fluid between them. It runs on the frame reduced
+  //    by an integer factor (block maxima, minima for bright-on-dark; about 4 px per radius there) and is
+  //    interpolated back: it only decides which pixels are clear. A pixel is clear when it lies within tol of that reference towards the
+  //    particles' side, tol = 0.02 kappa + 3 sigma: sigma the frame's pixel noise (robust_pixel_noise), kappa
+  //    the particles' contrast (the 99.5th percentile of |frame - reference| over the sampled frames). The
+  //    reference is itself the fluid plus ~2 sigma (a closing is a maximum of noisy pixels, then a minimum of
+  //    those), so most fluid samples pass and samples darker than the fluid by more than ~1 sigma do not.
+  const int scale = std::max(1, static_cast<int>(std::floor(radius / 4)));
+  const cv::Size small_size((cols + scale - 1) / scale, (rows + scale - 1) / scale);
+  const double small_radius = std::max(1.0, radius / scale);
+  const int ks = 2 * static_cast<int>(std::ceil(small_radius)) + 1;
+  const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(ks, ks));
+  std::vector<cv::Mat> excess(n);  // |frame - reference| towards the particles' side (>= 0 mostly)
+  std::vector<double> noise(n);
+  cv::Mat reference_sum(rows, cols, CV_32F, cv::Scalar(0));
+  for (int i = 0; i < n; ++i) {
+    cv::Mat small(small_size, CV_32F), ref;
+    // Block maximum (dark-on-bright; minimum for bright-on-dark): the closing's dilation is a maximum, so
+    // the fluid inside any block survives the reduction (an average would blend it with the discs around
+    // the small gaps of a dense packing).
+    for (int br = 0; br < small_size.height; ++br)
+      for (int bc = 0; bc < small_size.width; ++bc) {
+        float v = dark ? -1e30f : 1e30f;
+        for (int r = br * scale; r < std::min(rows, (br + 1) * scale); ++r) {
+          const float* f = frames[i].ptr<float>(r);
+          for (int c = bc * scale; c < std::min(cols, (bc + 1) * scale); ++c)
+            v = dark ? std::max(v, f[c]) : std::min(v, f[c]);
+        }
+        small.at<float>(br, bc) = v;
+      }
+    cv::morphologyEx(small, small, dark ? cv::MORPH_CLOSE : cv::MORPH_OPEN, disc, cv::Point(-1, -1), 1,
+                     cv::BORDER_REPLICATE);
+    cv::resize(small, ref, frames[i].size(), 0, 0, cv::INTER_LINEAR);
+    reference_sum += ref;
+    if (dark)
+      cv::subtract(ref, frames[i], excess[i]);
+    else
+      cv::subtract(frames[i], ref, excess[i]);
+    noise[i] = robust_pixel_noise(frames[i]);
+  }
+  double kappa = 0;
+  {
+    std::vector<float> all;
+    const int step = std::max(1, rows * cols * n / 400000);  // a sample of at most ~400k values
+    for (int i = 0, at = 0; i < n; ++i)
+      for (int r = 0; r < rows; ++r) {
+        const float* e = excess[i].ptr<float>(r);
+        for (int c = 0; c < cols; ++c, ++at)
+          if (at % step == 0) all.push_back(e[c]);
+      }
+    auto q = all.begin() + static_cast<std::ptrdiff_t>(0.995 * (all.size() - 1));
+    std::nth_element(all.begin(), q, all.end());
+    kappa = std::max(0.0, static_cast<double>(*q));
+  }
+
+  // 2. Per pixel: the percentile options_.percentile (90) of its clear samples, counted from the particles'
+  //    side (dark-on-bright: high values; bright-on-dark: low): a pixel clear within noise of the reference
+  //    may still be lightly covered by a disc edge, which only lowers (raises) it, so the fluid is read from
+  //    the far side of its samples (the fluid plus 1.28 sigma for Gaussian noise: a uniform offset the
+  //    refinement's local background absorbs). Coverage = the number of clear samples.
+  const double pct = dark ? options_.percentile : 100 - options_.percentile;
   background_.create(rows, cols, CV_32F);
-  std::vector<float> v(n);
+  cv::Mat count(rows, cols, CV_32F);
+  std::vector<float> tol(n);
+  for (int i = 0; i < n; ++i) tol[i] = static_cast<float>(0.02 * kappa + 3 * noise[i]);
+  std::vector<float> v;
+  v.reserve(n);
   for (int r = 0; r < rows; ++r) {
     float* out = background_.ptr<float>(r);
+    float* cnt = count.ptr<float>(r);
     for (int c = 0; c < cols; ++c) {
-      for (int i = 0; i < n; ++i) v[i] = frames[i].ptr<float>(r)[c];
+      v.clear();
+      for (int i = 0; i < n; ++i)
+        if (excess[i].ptr<float>(r)[c] <= tol[i]) v.push_back(frames[i].ptr<float>(r)[c]);
+      cnt[c] = static_cast<float>(v.size());
+      if (v.empty()) {
+        out[c] = 0;
+        continue;
+      }
+      const int m = static_cast<int>(v.size());
+      const int k = std::clamp(static_cast<int>(std::lround(pct / 100.0 * (m - 1))), 0, m - 1);
       std::nth_element(v.begin(), v.begin() + k, v.end());
       out[c] = v[k];
     }
   }
-  // Pixels covered by a particle in every sampled frame (a slow or static region) still show that particle:
-  // a grey-level closing (opening for bright-on-dark) with a disc larger than a particle replaces such holes
-  // by the fluid around them.
-  // Only holes are filled: pixels more than 25 % darker (dark-on-bright; brighter for bright-on-dark) than
-  // the closing -- a particle's level, not the gentle change of the illumination, which the closing itself
-  // does not follow near the image border.
-  const double radius = options_.radius_px > 0 ? options_.radius_px : 0.75 * diameter_px_;
-  const int kc = 2 * static_cast<int>(std::ceil(radius)) + 1;
-  cv::Mat closed;
-  const bool dark = polarity_ == Polarity::DarkOnBright;
-  cv::morphologyEx(background_, closed, dark ? cv::MORPH_CLOSE : cv::MORPH_OPEN,
-                   cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(kc, kc)), cv::Point(-1, -1), 1,
-                   cv::BORDER_REFLECT);
-  cv::Mat hole(rows, cols, CV_8U, cv::Scalar(0));
+
+  // 3. Pixels the sequence never shows clearly (fewer than min_clear clear samples: a slow or static region,
+  //    a short sequence, the middle of a particle that does not move) take a spatial estimate: the
+  //    normalised convolution of the well-covered background around them (a Gaussian of 0.5 d: sum w B /
+  //    sum w with w = 1 on well-covered pixels), and where no well-covered pixel is near (within ~1.5 d),
+  //    the mean of the sampled frames' own spatial references.
+  const int min_clear = std::max(1, static_cast<int>(std::ceil(0.05 * n)));
+  cv::Mat good = count >= static_cast<float>(min_clear);  // CV_8U 0/255
+  cv::Mat w, bw, wb, ww;
+  good.convertTo(w, CV_32F, 1.0 / 255);
+  cv::multiply(background_, w, bw);
+  const double sigma = std::max(1.0, 0.5 * diameter_px_);
+  cv::GaussianBlur(bw, wb, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
+  cv::GaussianBlur(w, ww, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
+  std::int64_t filled = 0, from_reference = 0;
+  std::vector<float> fractions;
+  fractions.reserve(static_cast<std::size_t>(rows) * cols);
   for (int r = 0; r < rows; ++r) {
-    const float* b = background_.ptr<float>(r);
-    const float* c = closed.ptr<float>(r);
-    std::uint8_t* h = hole.ptr<std::uint8_t>(r);
-    for (int x = 0; x < cols; ++x)
-      h[x] = (dark ? b[x] < 0.75f * c[x] : b[x] > c[x] + 0.25f * (1.f - c[x])) ? 255 : 0;
+    float* out = background_.ptr<float>(r);
+    const float* cnt = count.ptr<float>(r);
+    const float* a = wb.ptr<float>(r);
+    const float* b = ww.ptr<float>(r);
+    const float* ref = reference_sum.ptr<float>(r);
+    for (int c = 0; c < cols; ++c) {
+      fractions.push_back(cnt[c] / n);
+      if (cnt[c] >= static_cast<float>(min_clear)) continue;
+      ++filled;
+      if (b[c] > 1e-3f)
+        out[c] = a[c] / b[c];
+      else
+        out[c] = ref[c] / n, ++from_reference;
+    }
   }
-  // The hole's blurred rim too: grow the mask by 0.15 d.
-  const int g = 2 * static_cast<int>(std::ceil(0.15 * diameter_px_)) + 1;
-  cv::dilate(hole, hole, cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(g, g)));
-  closed.copyTo(background_, hole);
+  coverage_ = {};
+  coverage_.samples = n;
+  coverage_.min_clear = min_clear;
+  coverage_.filled_fraction = static_cast<double>(filled) / (static_cast<double>(rows) * cols);
+  coverage_.far_fraction = static_cast<double>(from_reference) / (static_cast<double>(rows) * cols);
+  {
+    auto q = [&](double p) {
+      auto it = fractions.begin() + static_cast<std::ptrdiff_t>(p * (fractions.size() - 1));
+      std::nth_element(fractions.begin(), it, fractions.end());
+      return static_cast<double>(*it);
+    };
+    coverage_.median_clear_fraction = q(0.5);
+    coverage_.p05_clear_fraction = q(0.05);
+  }
   if (polarity_ == Polarity::DarkOnBright) {
     cv::max(background_, kMinBackground, background_);
     inverse_ = 1.0 / background_;
   }
+}
+
+std::string BackgroundCoverage::describe() const {
+  if (samples == 0) return "no temporal background";
+  return fmt::format(
+      "temporal background from {} sampled frames: a pixel is clear (no particle on it) in {:.0f} % of them "
+      "(median; 5th percentile {:.0f} %); {:.1f} % of the pixels are clear in fewer than {} and take a "
+      "spatial estimate from the background around them{}",
+      samples, 100 * median_clear_fraction, 100 * p05_clear_fraction, 100 * filled_fraction, min_clear,
+      far_fraction > 0 ? fmt::format(" ({:.1f} % far from any, from the frames' own closing)", 100 * far_fraction)
+                       : "");
 }
 
 void Background::prepare(const ImageSequence& seq) {
@@ -123,16 +241,31 @@ void Background::prepare(const ImageSequence& seq) {
   }
   if (options_.method != BackgroundMethod::Temporal) return;
   const std::size_t n = seq.size(), m = std::min<std::size_t>(n, static_cast<std::size_t>(options_.samples));
-  std::vector<cv::Mat> frames;
-  frames.reserve(m);
   // An unreadable frame (damaged, other size or depth) is left out of the sample, as the tracker leaves it
   // out of the sequence (a gap; issue 17). ImageSequence throws when no frame at all can be read.
-  for (std::size_t i = 0; i < m; ++i) {
-    try {
-      frames.push_back(seq.read(m > 1 ? i * (n - 1) / (m - 1) : 0));
-    } catch (const InputError&) {
+  // The samples are decoded on up to 4 threads at once (ImageSequence::read is thread-safe; a video is read
+  // on one, in order: it seeks).
+  std::vector<cv::Mat> sampled(m);
+  const std::size_t threads =
+      seq.is_video() ? 1 : std::clamp<std::size_t>(std::thread::hardware_concurrency(), 1, 4);
+  auto read_some = [&](std::size_t first) {
+    for (std::size_t i = first; i < m; i += threads) {
+      try {
+        sampled[i] = seq.read(m > 1 ? i * (n - 1) / (m - 1) : 0);
+      } catch (const InputError&) {
+      }
     }
+  };
+  {
+    std::vector<std::future<void>> readers;
+    for (std::size_t t = 1; t < threads; ++t) readers.push_back(std::async(std::launch::async, read_some, t));
+    read_some(0);
+    for (auto& r : readers) r.get();
   }
+  std::vector<cv::Mat> frames;
+  frames.reserve(m);
+  for (auto& f : sampled)
+    if (!f.empty()) frames.push_back(std::move(f));
   if (frames.empty()) {
     (void)seq.frame_size();  // throws "has no readable frame" when none can be read
     for (std::size_t k = 0; k < n && frames.empty(); ++k) {

@@ -249,10 +249,38 @@ cv::Size header_size(const std::vector<unsigned char>& b) {
   return {};
 }
 
-// Decodes one image file as stored (any depth, any channel count). Throws InputError for empty, truncated
-// and undecodable files, and, from the header before decoding, for images of more than kMaxPixels pixels
-// or of another size than `expected` (when not empty).
-cv::Mat decode_file(const std::string& file, cv::Size expected = {}, const std::string& reference = {}) {
+// Whether the header says the pixels are colour (or grey with alpha), without decoding them: PNG colour type
+// (IHDR byte 25: 2 RGB, 3 palette, 4 grey + alpha, 6 RGBA; PNG spec. 11.2.2) and the JPEG start-of-frame's
+// component count (3 or 4). Other formats: false (the decoder gives their channels; to_unit_grey converts).
+bool header_says_colour(const std::vector<unsigned char>& b) {
+  const std::size_t n = b.size();
+  if (starts_with(b, {0x89, 'P', 'N', 'G', 0x0D, 0x0A, 0x1A, 0x0A}))
+    return n > 25 && b[12] == 'I' && b[13] == 'H' && b[14] == 'D' && b[15] == 'R' &&
+           (b[25] == 2 || b[25] == 3 || b[25] == 4 || b[25] == 6);
+  if (starts_with(b, {0xFF, 0xD8})) {
+    std::size_t i = 2;
+    while (i + 9 < n && b[i] == 0xFF) {
+      const unsigned char m = b[i + 1];
+      if (m == 0xFF) {
+        ++i;
+        continue;
+      }
+      const std::size_t len = (std::size_t{b[i + 2]} << 8) | b[i + 3];
+      if (m >= 0xC0 && m <= 0xCF && m != 0xC4 && m != 0xC8 && m != 0xCC) return b[i + 9] >= 3;
+      i += 2 + len;
+    }
+  }
+  return false;
+}
+
+// Decodes one image file. Throws InputError for empty, truncated and undecodable files, and, from the header
+// before decoding, for images of more than kMaxPixels pixels or of another size than `expected` (when not
+// empty). Colour PNG and JPEG files (header_says_colour; *colour is set) are decoded straight to one grey
+// channel at their own bit depth (IMREAD_GRAYSCALE | IMREAD_ANYDEPTH: libpng's and libjpeg's own
+// conversion, luminance 0.299 R + 0.587 G + 0.114 B as cv::cvtColor's, without a 3- or 4-channel buffer and
+// a second pass); everything else is decoded as stored.
+cv::Mat decode_file(const std::string& file, cv::Size expected = {}, const std::string& reference = {},
+                    bool* colour = nullptr) {
   const auto bytes = read_file_bytes(file);
   if (bytes.empty()) throw InputError(file, "image", "is empty (0 bytes)", kImageKinds);
   check_complete(file, bytes);
@@ -266,7 +294,9 @@ cv::Mat decode_file(const std::string& file, cv::Size expected = {}, const std::
   cv::Mat img;
   try {
     QuietOpenCvLog quiet;
-    img = cv::imdecode(bytes, cv::IMREAD_UNCHANGED);
+    const bool to_grey = header_says_colour(bytes);
+    if (colour) *colour = to_grey;
+    img = cv::imdecode(bytes, to_grey ? cv::IMREAD_GRAYSCALE | cv::IMREAD_ANYDEPTH : cv::IMREAD_UNCHANGED);
   } catch (const cv::Exception& e) {
     throw InputError(file, "image", fmt::format("could not be decoded ({})", e.err), kImageKinds);
   }
@@ -690,7 +720,9 @@ void ImageSequence::Impl::ensure_reference() {
   for (std::size_t i = 0; i < names.size(); ++i) {
     Converted c;
     try {
-      c = to_unit_grey(decode_file(names[i]), names[i]);
+      bool colour = false;
+      c = to_unit_grey(decode_file(names[i], {}, {}, &colour), names[i]);
+      c.colour = c.colour || colour;
     } catch (const InputError& e) {
       if (first_error.empty()) first_error = fmt::format("{}: {}: {}", e.file(), e.field(), e.value());
       continue;
@@ -798,7 +830,9 @@ cv::Mat ImageSequence::read(std::size_t k) const {
     std::lock_guard<std::mutex> lock(m.mutex);
     expected = m.reference_size, reference = m.names[m.reference_index];
   }
-  Converted c = to_unit_grey(decode_file(m.names[k], expected, reference), m.names[k]);
+  bool colour = false;
+  Converted c = to_unit_grey(decode_file(m.names[k], expected, reference, &colour), m.names[k]);
+  c.colour = c.colour || colour;
   std::lock_guard<std::mutex> lock(m.mutex);
   if (c.colour) m.warn_colour(m.names[k]);
   m.check_size_locked(c.grey, k);

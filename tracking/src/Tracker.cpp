@@ -280,6 +280,7 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
     const auto t = Clock::now();
     ft.background().prepare(seq);
     sum.seconds_background = since(t);
+    sum.background_coverage = ft.background().coverage();
   }
   // One grey level, in the frames' [0, 1] units (ImageSequence: 8-bit / 255, 16-bit / 65535, float kept).
   const int bits = seq.bit_depth();
@@ -371,26 +372,48 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
     consume(j.k, j.rows, j.cols, det);
     jobs.pop_front();
   };
+  // Frames are decoded one ahead, on their own thread, while the previous one is processed: decoding a
+  // 512 x 480 PNG (zlib's inflate) costs a third to a half of a frame's refinement, and overlapped it costs
+  // the wall clock nothing where a second core is free. (ImageSequence::read is thread-safe; reads stay in
+  // frame order, so a video is still read sequentially.)
+  struct Decoded {
+    cv::Mat img;
+    std::string gap;  // an InputError's message: the frame is a gap
+    double seconds = 0;
+  };
+  auto decode = [&seq](std::size_t k) {
+    Decoded d;
+    const auto t = Clock::now();
+    try {
+      d.img = seq.read(k);
+    } catch (const InputError& e) {
+      d.gap = e.what();
+    }
+    d.seconds = since(t);
+    return d;
+  };
+  std::future<Decoded> ahead;
+  if (seq.size() > 0) ahead = std::async(std::launch::async, decode, std::size_t{0});
   bool first = true;
   for (std::size_t k = 0; k < seq.size(); ++k) {
-    auto t = Clock::now();
-    cv::Mat img;
-    try {
-      img = seq.read(k);
-    } catch (const InputError& e) {
+    const auto t = Clock::now();
+    Decoded dec = ahead.get();  // rethrows anything but an InputError (memory, a decoder's own failure)
+    sum.seconds_read_wait += since(t);
+    sum.seconds_read += dec.seconds;
+    if (k + 1 < seq.size()) ahead = std::async(std::launch::async, decode, k + 1);
+    if (!dec.gap.empty()) {
       // One unusable frame is a gap, reported, not the end of the run (issue 17); the linker bridges it
       // like an absent frame number (link.memory). A sequence with no readable frame at all failed above,
       // in the background pass or in bit_depth().
-      sum.seconds_read += since(t);
       while (!jobs.empty()) finish_oldest();  // reports stay in frame order
       sum.unreadable_frames += 1;
       FrameReport rep;
       rep.frame_number = seq.frame_number(k);
-      rep.gap = e.what();
+      rep.gap = std::move(dec.gap);
       if (on_frame) on_frame(rep);
       continue;
     }
-    sum.seconds_read += since(t);
+    cv::Mat img = std::move(dec.img);
     if (workers == 1 || first) {
       first = false;
       consume(k, img.rows, img.cols, ft.process(img));

@@ -7,12 +7,15 @@
 // level.
 //
 // The background B is estimated either
-//   - temporally: per pixel, a high percentile (dark-on-bright; low for bright-on-dark) of a sample of frames
-//     spread over the sequence, then a grey-level closing (opening) with a disc larger than a particle: where
-//     the flow uncovers a pixel in some sampled frames the percentile is the fluid's brightness; where it
-//     never does (a slow or static region, a short sequence) the closing fills the particle-shaped hole from
-//     the fluid around it. Background features smaller than a particle (dust) are smoothed away with the
-//     holes. Cheap per frame (one multiply per pixel).
+//   - temporally, from a sample of frames spread over the sequence: each sampled frame's pixels are
+//     classified clear (no particle on them: within noise of that frame's own closing, a grey-level closing
+//     with a disc larger than a particle, which keeps only the fluid between particles), and each pixel's
+//     background is a high percentile (`percentile`, 90; low for bright-on-dark) of its clear samples only.
+//     Pixels that the sampled frames show clearly fewer than 5 % of the time (a slow drift that never
+//     uncovers them, a static particle, a short sequence) take a spatial estimate instead: the normalised
+//     convolution of the well-covered background around them. How much of the image that is, is reported
+//     (coverage()). Background features smaller than a particle (dust) are kept where the fluid is seen.
+//     Cheap per frame (one multiply per pixel).
 //   - spatially, per frame: a grey-level closing (dark-on-bright) or opening with a disc larger than a
 //     particle picks the fluid between particles, smoothed; works for static packings and single frames.
 //   - from a file (a frame of the empty cell), or not at all (images already normalised).
@@ -39,10 +42,22 @@ std::optional<BackgroundMethod> background_method_from_string(const std::string&
 struct BackgroundOptions {
   BackgroundMethod method = BackgroundMethod::Temporal;
   double percentile =
-      90;  // temporal: percentile of the sampled frames (dark-on-bright; 100 - it for bright-on-dark)
+      90;  // temporal: percentile of each pixel's clear samples (dark-on-bright; 100 - it for bright-on-dark)
   int samples = 64;      // temporal: frames sampled evenly over the sequence (all if fewer)
   double radius_px = 0;  // temporal and spatial: closing radius, px (0: 0.75 particle diameters)
   std::string file;      // file: the background image
+};
+
+// How well a temporal background saw the fluid: per pixel, the fraction of the sampled frames that show it
+// clearly (no particle on it; Background::prepare).
+struct BackgroundCoverage {
+  int samples = 0;                    // frames sampled (0: not a temporal background)
+  int min_clear = 0;                  // clear samples a pixel needs for its own estimate
+  double median_clear_fraction = 0;   // over the pixels
+  double p05_clear_fraction = 0;      // 5th percentile over the pixels
+  double filled_fraction = 0;         // pixels with fewer than min_clear clear samples (spatial estimate)
+  double far_fraction = 0;            // of which no well-covered pixel is near (the frames' own closing)
+  std::string describe() const;       // one sentence, for logs
 };
 
 class Background {
@@ -65,6 +80,7 @@ class Background {
   // level of the images into feature units (the noise estimate's quantisation step).
   double feature_gain() const;
   const BackgroundOptions& options() const { return options_; }
+  const BackgroundCoverage& coverage() const { return coverage_; }  // temporal, after prepare
   Polarity polarity() const { return polarity_; }
 
  private:
@@ -73,6 +89,7 @@ class Background {
   Polarity polarity_;
   double diameter_px_;
   cv::Mat background_, inverse_;
+  BackgroundCoverage coverage_;
 };
 
 }  // namespace granflow::tracking

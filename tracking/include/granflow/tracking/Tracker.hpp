@@ -104,8 +104,10 @@ struct TrackSummary {
   double edge_width_px = 0;
   double seconds_total = 0;       // wall clock
   int threads = 1;                // frames refined in parallel
-  double seconds_read = 0;        // decoding images
+  double seconds_read = 0;        // decoding images (on the decoding thread, one frame ahead)
+  double seconds_read_wait = 0;   // of which the pipeline waited for (not overlapped with processing)
   double seconds_background = 0;  // estimating the background before the first frame
+  BackgroundCoverage background_coverage;  // temporal background: how clearly the frames show the fluid
   // Stage times, summed over the threads (CPU time of each stage).
   double seconds_feature = 0, seconds_detect = 0, seconds_refine = 0, seconds_link = 0, seconds_write = 0;
   std::string output;
