@@ -6,11 +6,13 @@
 #include <cstdint>
 #include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <random>
 #include <string>
 #include <vector>
 
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
 #include "TestSupport.hpp"
@@ -345,6 +347,41 @@ TEST(ImageSequence, ColourIsConvertedToGreyWithOneWarning) {
   ASSERT_EQ(seq.warnings().size(), 1u);
   EXPECT_NE(seq.warnings()[0].find("colour"), std::string::npos) << seq.warnings()[0];
   EXPECT_NE(seq.warnings()[0].find("grey"), std::string::npos) << seq.warnings()[0];
+}
+
+// Colour PNG and JPEG frames are decoded straight to one grey channel (the decoders' own conversion, no
+// 3- or 4-channel buffer). PNG: the same luminance as decoding the colour and cv::cvtColor, within a grey
+// level, on random colours. JPEG: its luma channel, which is closer to the original luminance than the
+// colour decode's (chroma subsampling and clipping) cvtColor.
+TEST(ImageSequence, ColourDecodedStraightToGreyIsTheLuminance) {
+  ScratchDir dir;
+  cv::Mat bgr(48, 64, CV_8UC3);
+  cv::RNG(7).fill(bgr, cv::RNG::UNIFORM, 0, 256);
+  for (const char* ext : {"png", "jpg"}) {
+    const std::string sub = std::string("seq_") + ext;
+    fs::create_directory(dir.path() / sub);
+    const std::string file = dir.file(sub + "/c_1." + ext);
+    ASSERT_TRUE(cv::imwrite(file, bgr));
+    ASSERT_TRUE(cv::imwrite(dir.file(sub + "/c_2." + ext), bgr));
+    cv::Mat decoded = cv::imread(file, cv::IMREAD_COLOR), grey, expected, original;
+    cv::cvtColor(decoded, grey, cv::COLOR_BGR2GRAY);
+    grey.convertTo(expected, CV_32F, 1.0 / 255);
+    cv::cvtColor(bgr, grey, cv::COLOR_BGR2GRAY);
+    grey.convertTo(original, CV_32F, 1.0 / 255);
+    ImageSequence seq(dir.file(sub));
+    const cv::Mat got = seq.read(0);
+    ASSERT_EQ(got.type(), CV_32F);
+    if (std::string(ext) == "png") {
+      EXPECT_LE(cv::norm(got, expected, cv::NORM_INF), 1.01 / 255);
+    } else {
+      const double straight = cv::norm(got, original, cv::NORM_L2), via_colour = cv::norm(expected, original);
+      std::cout << "[ measured ] JPEG luminance error (L2): straight to grey " << straight << ", colour + cvtColor "
+                << via_colour << "\n";
+      EXPECT_LE(straight, via_colour);
+    }
+    ASSERT_EQ(seq.warnings().size(), 1u) << ext;
+    EXPECT_NE(seq.warnings()[0].find("colour"), std::string::npos) << seq.warnings()[0];
+  }
 }
 
 TEST(ImageSequence, FloatTiffIsAcceptedWithinUnitRangeOnly) {
