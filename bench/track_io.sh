@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# What reading the images adds to `granflow track` (issue 17: the whole command within 20 % of its
+# compute-only rate). bench/README.md "Tracking: the whole command against its compute".
+#   bash bench/track_io.sh [GRANFLOW] [FRAMES]
+# Simulates bench/tracking/io-scene.yaml (~1 s), renders FRAMES images of 512 x 480 px (default 300) at 8 and
+# 16 bits, tracks each sequence with one processing thread (-j 1) three times, and prints one table row per
+# run: the wall-clock rate of the whole command, the compute-only rate it logs (background correction,
+# detection, refinement and linking), their ratio, the decoding time per frame and how much of it the
+# pipeline waited for (decoding runs one frame ahead on its own thread), and the temporal background's
+# one-off time.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+G=$(realpath "${1:-build/cli/granflow}")
+FRAMES=${2:-300}
+W=build/bench-track-io
+mkdir -p "$W"
+cd "$W"
+[ -s sim.h5 ] || "$G" -q simulate ../../bench/tracking/io-scene.yaml -o sim.h5
+for bits in 8 16; do
+  [ -d "r$bits" ] || "$G" -q render sim.h5 --sheet 2.75 --size 480,512 --px-per-d 20 --interval-tau 0.005 \
+    --frames "$FRAMES" --snr 20 --bit-depth "$bits" -o "r$bits"
+done
+echo "| images | run | whole command, frames/s | compute only, frames/s | ratio | decoding, ms/frame | waited for, ms/frame | temporal background, s |"
+echo "|---|---|---|---|---|---|---|---|"
+for bits in 8 16; do
+  for run in 1 2 3; do
+    line=$("$G" track "r$bits/img_%05d.png" -c "r$bits/render.yaml" -o "t$bits.h5" -j 1 2>&1 | grep "time:")
+    wall=$(sed -E 's/.*without I\/O, ([0-9.]+) frames\/s by the wall clock.*/\1/' <<<"$line")
+    comp=$(sed -E 's/.*\(([0-9.]+) frames\/s without I\/O.*/\1/' <<<"$line")
+    read=$(sed -E 's/.*per frame ([0-9.]+) ms reading.*/\1/' <<<"$line")
+    wait=$(sed -E 's/.*reading \(([0-9.]+) ms of it waited.*/\1/' <<<"$line")
+    bg=$(sed -E 's/.*\(([0-9.]+) s of it the temporal background\).*/\1/' <<<"$line")
+    ratio=$(awk -v a="$wall" -v b="$comp" 'BEGIN { printf "%.2f", a / b }')
+    echo "| $FRAMES x 512 x 480, $bits-bit PNG | $run | $wall | $comp | $ratio | $read | $wait | $bg |"
+  done
+done
