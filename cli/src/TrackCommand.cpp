@@ -133,10 +133,11 @@ Runner add_track(CLI::App& app) {
     if (s.background_coverage.samples > 0) {
       const auto& cov = s.background_coverage;
       if (cov.filled_fraction > 0.05)
-        spdlog::warn("{}: more than 5 % of the image is never seen clearly (a slow or static region, or too "
-                     "few frames); background.samples (now {}) over a longer sequence, or background.method: "
-                     "spatial, may do better there",
-                     cov.describe(), c.background.samples);
+        spdlog::warn(
+            "{}: more than 5 % of the image is never seen clearly (a slow or static region, or too "
+            "few frames); background.samples (now {}) over a longer sequence, or background.method: "
+            "spatial, may do better there",
+            cov.describe(), c.background.samples);
       else
         spdlog::info("{}", cov.describe());
     }

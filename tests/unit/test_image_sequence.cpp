@@ -375,8 +375,8 @@ TEST(ImageSequence, ColourDecodedStraightToGreyIsTheLuminance) {
       EXPECT_LE(cv::norm(got, expected, cv::NORM_INF), 1.01 / 255);
     } else {
       const double straight = cv::norm(got, original, cv::NORM_L2), via_colour = cv::norm(expected, original);
-      std::cout << "[ measured ] JPEG luminance error (L2): straight to grey " << straight << ", colour + cvtColor "
-                << via_colour << "\n";
+      std::cout << "[ measured ] JPEG luminance error (L2): straight to grey " << straight
+                << ", colour + cvtColor " << via_colour << "\n";
       EXPECT_LE(straight, via_colour);
     }
     ASSERT_EQ(seq.warnings().size(), 1u) << ext;

@@ -78,11 +78,12 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   //    spatial background: a grey-level closing (dark-on-bright; opening for bright-on-dark) with a disc of
   //    `radius`, which removes every particle and keeps the fluid between them. It runs on the frame reduced
   //    by an integer factor (block maxima, minima for bright-on-dark; about 4 px per radius there) and is
-  //    interpolated back: it only decides which pixels are clear. A pixel is clear when it lies within tol of that reference towards the
-  //    particles' side, tol = 0.02 kappa + 3 sigma: sigma the frame's pixel noise (robust_pixel_noise), kappa
-  //    the particles' contrast (the 99.5th percentile of |frame - reference| over the sampled frames). The
-  //    reference is itself the fluid plus ~2 sigma (a closing is a maximum of noisy pixels, then a minimum of
-  //    those), so most fluid samples pass and samples darker than the fluid by more than ~1 sigma do not.
+  //    interpolated back: it only decides which pixels are clear. A pixel is clear when it lies within tol of
+  //    that reference towards the particles' side, tol = 0.02 kappa + 3 sigma: sigma the frame's pixel noise
+  //    (robust_pixel_noise), kappa the particles' contrast (the 99.5th percentile of |frame - reference| over
+  //    the sampled frames). The reference is itself the fluid plus ~2 sigma (a closing is a maximum of noisy
+  //    pixels, then a minimum of those), so most fluid samples pass and samples darker than the fluid by more
+  //    than ~1 sigma do not.
   const int scale = std::max(1, static_cast<int>(std::floor(radius / 4)));
   const cv::Size small_size((cols + scale - 1) / scale, (rows + scale - 1) / scale);
   const double small_radius = std::max(1.0, radius / scale);
@@ -92,20 +93,21 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   std::vector<double> noise(n);
   cv::Mat reference_sum(rows, cols, CV_32F, cv::Scalar(0));
   for (int i = 0; i < n; ++i) {
-    cv::Mat small(small_size, CV_32F), ref;
+    cv::Mat small(small_size, CV_32F), ref, pooled;
     // Block maximum (dark-on-bright; minimum for bright-on-dark): the closing's dilation is a maximum, so
     // the fluid inside any block survives the reduction (an average would blend it with the discs around
-    // the small gaps of a dense packing).
-    for (int br = 0; br < small_size.height; ++br)
-      for (int bc = 0; bc < small_size.width; ++bc) {
-        float v = dark ? -1e30f : 1e30f;
-        for (int r = br * scale; r < std::min(rows, (br + 1) * scale); ++r) {
-          const float* f = frames[i].ptr<float>(r);
-          for (int c = bc * scale; c < std::min(cols, (bc + 1) * scale); ++c)
-            v = dark ? std::max(v, f[c]) : std::min(v, f[c]);
-        }
-        small.at<float>(br, bc) = v;
-      }
+    // the small gaps of a dense packing). A scale x scale dilation (erosion) anchored at the block's first
+    // pixel, sampled at every block's first pixel.
+    const cv::Mat block = cv::Mat::ones(scale, scale, CV_8U);
+    if (dark)
+      cv::dilate(frames[i], pooled, block, cv::Point(0, 0), 1, cv::BORDER_REPLICATE);
+    else
+      cv::erode(frames[i], pooled, block, cv::Point(0, 0), 1, cv::BORDER_REPLICATE);
+    for (int br = 0; br < small_size.height; ++br) {
+      const float* p = pooled.ptr<float>(br * scale);
+      float* o = small.ptr<float>(br);
+      for (int bc = 0; bc < small_size.width; ++bc) o[bc] = p[bc * scale];
+    }
     cv::morphologyEx(small, small, dark ? cv::MORPH_CLOSE : cv::MORPH_OPEN, disc, cv::Point(-1, -1), 1,
                      cv::BORDER_REPLICATE);
     cv::resize(small, ref, frames[i].size(), 0, 0, cv::INTER_LINEAR);
@@ -143,13 +145,16 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   for (int i = 0; i < n; ++i) tol[i] = static_cast<float>(0.02 * kappa + 3 * noise[i]);
   std::vector<float> v;
   v.reserve(n);
+  std::vector<const float*> frame_row(n), excess_row(n);
   for (int r = 0; r < rows; ++r) {
     float* out = background_.ptr<float>(r);
     float* cnt = count.ptr<float>(r);
+    for (int i = 0; i < n; ++i)
+      frame_row[i] = frames[i].ptr<float>(r), excess_row[i] = excess[i].ptr<float>(r);
     for (int c = 0; c < cols; ++c) {
       v.clear();
       for (int i = 0; i < n; ++i)
-        if (excess[i].ptr<float>(r)[c] <= tol[i]) v.push_back(frames[i].ptr<float>(r)[c]);
+        if (excess_row[i][c] <= tol[i]) v.push_back(frame_row[i][c]);
       cnt[c] = static_cast<float>(v.size());
       if (v.empty()) {
         out[c] = 0;
@@ -221,8 +226,9 @@ std::string BackgroundCoverage::describe() const {
       "(median; 5th percentile {:.0f} %); {:.1f} % of the pixels are clear in fewer than {} and take a "
       "spatial estimate from the background around them{}",
       samples, 100 * median_clear_fraction, 100 * p05_clear_fraction, 100 * filled_fraction, min_clear,
-      far_fraction > 0 ? fmt::format(" ({:.1f} % far from any, from the frames' own closing)", 100 * far_fraction)
-                       : "");
+      far_fraction > 0
+          ? fmt::format(" ({:.1f} % far from any, from the frames' own closing)", 100 * far_fraction)
+          : "");
 }
 
 void Background::prepare(const ImageSequence& seq) {

@@ -51,13 +51,13 @@ struct BackgroundOptions {
 // How well a temporal background saw the fluid: per pixel, the fraction of the sampled frames that show it
 // clearly (no particle on it; Background::prepare).
 struct BackgroundCoverage {
-  int samples = 0;                    // frames sampled (0: not a temporal background)
-  int min_clear = 0;                  // clear samples a pixel needs for its own estimate
-  double median_clear_fraction = 0;   // over the pixels
-  double p05_clear_fraction = 0;      // 5th percentile over the pixels
-  double filled_fraction = 0;         // pixels with fewer than min_clear clear samples (spatial estimate)
-  double far_fraction = 0;            // of which no well-covered pixel is near (the frames' own closing)
-  std::string describe() const;       // one sentence, for logs
+  int samples = 0;                   // frames sampled (0: not a temporal background)
+  int min_clear = 0;                 // clear samples a pixel needs for its own estimate
+  double median_clear_fraction = 0;  // over the pixels
+  double p05_clear_fraction = 0;     // 5th percentile over the pixels
+  double filled_fraction = 0;        // pixels with fewer than min_clear clear samples (spatial estimate)
+  double far_fraction = 0;           // of which no well-covered pixel is near (the frames' own closing)
+  std::string describe() const;      // one sentence, for logs
 };
 
 class Background {
