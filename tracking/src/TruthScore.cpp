@@ -16,10 +16,10 @@ std::string TruthScore::describe() const {
       "{:.4f} px "
       "(over {} matches)\n"
       "reported uncertainty: median {:.4f} px, pull rms {:.2f} (1 = honest)\n"
-      "links: {:.5f} correct ({} of {}), {:.5f} of true links found ({} of {})",
+      "links: {:.5f} correct ({} of {}; {} with an unmatched end), {:.5f} of true links found ({} of {})",
       frames, recall(), well_cut_found, well_cut, precision(), true_detections, detections, rms[0], rms[1],
       bias[0], bias[1], locking[0], locking[1], matched, median_sigma, pull_rms, link_accuracy(),
-      correct_links, links, link_recall(), found_links, truth_links);
+      correct_links, links, unmatched_links, link_recall(), found_links, truth_links);
 }
 
 TruthScorer::TruthScorer(double px_per_d, int rows, int cols, double min_section_radius,
@@ -91,21 +91,25 @@ void TruthScorer::add(std::int64_t frame, std::span<const SheetTruth> truth, std
     sigmas_.push_back(0.5 * (sig[0] + sig[1]));
     errors_.push_back(std::hypot(e[0], e[1]));
   }
-  // Links against the previous frame (consecutive frame numbers only).
+  // Links against the previous frame (consecutive frame numbers only), counting every detection: a link is a
+  // tracker id present in both frames; it is correct only when both of its detections are matched to the
+  // same truth particle, so a link with an end matched to no truth particle (a duplicate detection of one
+  // particle, or a false one) is incorrect.
   std::unordered_map<std::int64_t, std::int64_t> id_truth, truth_id;
   if (!ids.empty())
-    for (std::size_t k = 0; k < det.size(); ++k)
-      if (det_truth[k] >= 0) {
-        const std::int64_t tid = truth[det_truth[k]].id;
-        id_truth[ids[k]] = tid;
-        truth_id[tid] = ids[k];
-      }
+    for (std::size_t k = 0; k < det.size(); ++k) {
+      const std::int64_t tid = det_truth[k] >= 0 ? truth[det_truth[k]].id : kUnmatched;
+      id_truth[ids[k]] = tid;
+      if (tid != kUnmatched) truth_id[tid] = ids[k];
+    }
   if (!ids.empty() && frame == prev_frame_ + 1) {
     for (const auto& [id, tid] : id_truth) {
       auto it = prev_id_truth_.find(id);
       if (it == prev_id_truth_.end()) continue;
       s_.links += 1;
-      s_.correct_links += it->second == tid;
+      const bool unmatched = tid == kUnmatched || it->second == kUnmatched;
+      s_.unmatched_links += unmatched;
+      s_.correct_links += !unmatched && it->second == tid;
     }
     for (const auto& [tid, id] : truth_id) {
       auto it = prev_truth_id_.find(tid);

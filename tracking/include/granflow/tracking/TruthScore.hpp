@@ -6,11 +6,14 @@
 // to one, nearest pairs first). Position statistics use the "well-cut" particles: truth with cross-section
 // radius >= min_section_radius (d) whose disc lies inside the image. Recall counts well-cut truth with a
 // match; precision counts detections matched to any truth particle (a small cut of a real particle is not a
-// false detection). A link is a trajectory id present in consecutive frames (consecutive frame numbers); it
-// is correct when both ends match the same truth particle.
+// false detection). A link is a trajectory id present in consecutive frames (consecutive frame numbers),
+// counting every detection: it is correct when both ends match the same truth particle, and incorrect when
+// they match different ones or when either end matches none (a duplicate detection of one particle, or a
+// false detection), so double detections linked into tracks of their own lower the link score.
 #pragma once
 
 #include <cstdint>
+#include <limits>
 #include <span>
 #include <string>
 #include <unordered_map>
@@ -32,7 +35,8 @@ struct TruthScore {
   double locking[2] = {0, 0};  // px: half the peak-to-peak of the mean error versus the sub-pixel position
   double pull_rms = 0;         // rms of error / reported sigma over both axes (1 = honest uncertainties)
   double median_sigma = 0;     // px, median reported sigma (mean of both axes)
-  std::int64_t links = 0, correct_links = 0;      // links made by the tracker between matched detections
+  std::int64_t links = 0, correct_links = 0;      // links made by the tracker, between any two detections
+  std::int64_t unmatched_links = 0;               // of those, links with an end matched to no truth particle
   std::int64_t truth_links = 0, found_links = 0;  // truth particles matched in consecutive frames / linked
   double recall() const { return well_cut ? double(well_cut_found) / well_cut : 0; }
   double precision() const { return detections ? double(true_detections) / detections : 0; }
@@ -63,6 +67,8 @@ class TruthScorer {
   std::vector<double> sigmas_, errors_;
   // previous frame: tracker id -> truth id of the matched detection; truth id -> tracker id
   std::int64_t prev_frame_ = -2;
+  // (kUnmatched: the detection matched no truth particle)
+  static constexpr std::int64_t kUnmatched = std::numeric_limits<std::int64_t>::min();
   std::unordered_map<std::int64_t, std::int64_t> prev_id_truth_, prev_truth_id_;
 };
 
