@@ -1,5 +1,13 @@
 # Benchmarks (Google Benchmark). Built with the project; run them by hand (README "Benchmarks").
 find_package(benchmark REQUIRED)
+# The independent image generator (tests/support/IndependentImages.hpp): ground truth for the tracker that is not
+# granflow render's. Defined here (bench is always configured, tests only with GRANFLOW_TESTS) and linked by the
+# tests and benchmarks; it uses OpenCV and the schema's errors, and nothing from tracking/.
+find_package(OpenCV REQUIRED COMPONENTS core imgcodecs)
+add_library(granflow_independent_images STATIC ${PROJECT_SOURCE_DIR}/tests/support/IndependentImages.cpp)
+target_include_directories(granflow_independent_images PUBLIC ${PROJECT_SOURCE_DIR}/tests/support)
+target_include_directories(granflow_independent_images SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+target_link_libraries(granflow_independent_images PUBLIC granflow::schema ${OpenCV_LIBS} PRIVATE fmt::fmt)
 add_executable(bench_trajectory_io bench_trajectory_io.cpp)
 target_link_libraries(bench_trajectory_io PRIVATE granflow::schema benchmark::benchmark)
 add_executable(bench_dem_kernels bench_dem_kernels.cpp)
