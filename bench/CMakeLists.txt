@@ -18,3 +18,6 @@ add_executable(bench_compare bench_compare.cpp)
 target_link_libraries(bench_compare PRIVATE granflow::compare granflow::schema fmt::fmt)
 add_executable(bench_tracking_speed bench_tracking_speed.cpp)
 target_link_libraries(bench_tracking_speed PRIVATE granflow::tracking fmt::fmt)
+# The tracker on granflow render's images and on the independent generator's, side by side (issue 17).
+add_executable(bench_tracking_independent bench_tracking_independent.cpp)
+target_link_libraries(bench_tracking_independent PRIVATE granflow_independent_images granflow::tracking granflow::schema fmt::fmt)
