@@ -1,6 +1,7 @@
 // The independent image generator itself (tests/support/IndependentImages.hpp), not the tracker: the exact
 // pixel coverage, the integrated darkness or brightness of a particle, the noise against the requested SNR,
-// the vignetting, the motion's truth (no overlaps, exact drift, Brownian MSD) and reproducibility.
+// the vignetting, the motion's truth (no overlaps, exact drift, Brownian MSD) and reproducibility; and the
+// adapter that lets TruthScorer score against that truth (IndependentTruth.hpp).
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -10,7 +11,9 @@
 #include <vector>
 
 #include "IndependentImages.hpp"
+#include "IndependentTruth.hpp"
 #include "TestSupport.hpp"
+#include "granflow/tracking/TruthScore.hpp"
 
 using namespace granflow::independent;
 using granflow::test::expect_input_error;
@@ -264,4 +267,42 @@ TEST(IndependentImages, IdenticalSeedsGiveIdenticalImages) {
   EXPECT_GT(cv::norm(a, render(t1[2], o2, 2), cv::NORM_INF), 0.0);
   s.seed = 2;
   EXPECT_NE(drift_scene(o, Population{}, s)[0][0].row, t1[0][0].row);
+}
+
+TEST(IndependentImages, TruthScorerReadsTheIndependentTruth) {
+  Optics o;
+  o.rows = 200, o.cols = 220;
+  DriftSpec s;
+  s.frames = 4;
+  s.v_row = 8;
+  const auto truth = drift_scene(o, Population{}, s);
+  // Detections at the truth itself, one track per particle: everything found and linked; a twin 0.3 px away
+  // on every particle, in tracks of its own, halves precision and correct links.
+  granflow::tracking::TruthScorer exact(20, o.rows, o.cols), doubled(20, o.rows, o.cols);
+  std::int64_t inside = 0;
+  for (int t = 0; t < s.frames; ++t) {
+    const auto st = to_sheet_truth(truth[t], 20);
+    granflow::tracking::Detections det, det2;
+    std::vector<std::int64_t> ids, ids2;
+    for (const Disc& d : truth[t]) {
+      det.push_back({d.row, d.col, d.radius, 0.01, 0.01, 50});
+      ids.push_back(d.id);
+      det2.push_back(det.back()), ids2.push_back(d.id);
+      det2.push_back({d.row + 0.3, d.col, d.radius, 0.01, 0.01, 50}), ids2.push_back(-d.id);
+      inside += d.row - d.radius >= -0.5 && d.row + d.radius <= o.rows - 0.5 && d.col - d.radius >= -0.5 &&
+                d.col + d.radius <= o.cols - 0.5;
+    }
+    exact.add(t, st, det, ids);
+    doubled.add(t, st, det2, ids2);
+  }
+  const auto a = exact.score(), b = doubled.score();
+  EXPECT_EQ(a.well_cut, inside);  // radius a px = a / 20 d >= 0.4 d: every disc inside the image is well cut
+  EXPECT_DOUBLE_EQ(a.recall(), 1);
+  EXPECT_DOUBLE_EQ(a.precision(), 1);
+  EXPECT_EQ(a.rms_total, 0);
+  EXPECT_GT(a.links, 3 * 50);
+  EXPECT_EQ(a.correct_links, a.links);
+  EXPECT_DOUBLE_EQ(b.precision(), 0.5);
+  EXPECT_EQ(b.links, 2 * a.links);
+  EXPECT_EQ(b.correct_links, a.links);
 }
