@@ -85,22 +85,30 @@ Result run(const std::string& dir, const TrackingConfig& config, const Truths& t
   return r;
 }
 
-// Labels each detection with the id of the nearest truth particle within 0.25 d, or -1 (TruthScorer's
-// radius; it also makes the matching one to one, which only differs for two detections of one particle).
+// Labels each detection with the id of the truth particle it is matched to, or -1: one to one, nearest
+// pairs first, within 0.25 d (TruthScorer's matching), so the twin of a double detection is unlabelled.
 std::vector<std::int64_t> truth_labels(const Detections& d, const std::vector<SheetTruth>& t) {
-  std::vector<std::int64_t> lab(d.size(), -1);
-  for (std::size_t a = 0; a < d.size(); ++a) {
-    double best = 25;  // (0.25 d)^2 in px^2
-    for (const SheetTruth& x : t) {
-      const double d2 = (d[a].row - x.row) * (d[a].row - x.row) + (d[a].col - x.col) * (d[a].col - x.col);
-      if (d2 < best) best = d2, lab[a] = x.id;
+  struct Pair {
+    double d2;
+    std::size_t det, truth;
+  };
+  std::vector<Pair> pairs;
+  for (std::size_t a = 0; a < d.size(); ++a)
+    for (std::size_t b = 0; b < t.size(); ++b) {
+      const double d2 =
+          (d[a].row - t[b].row) * (d[a].row - t[b].row) + (d[a].col - t[b].col) * (d[a].col - t[b].col);
+      if (d2 <= 25) pairs.push_back({d2, a, b});  // (0.25 d)^2 in px^2
     }
-  }
+  std::sort(pairs.begin(), pairs.end(), [](const Pair& p, const Pair& q) { return p.d2 < q.d2; });
+  std::vector<std::int64_t> lab(d.size(), -1);
+  std::vector<char> taken(t.size(), 0);
+  for (const Pair& p : pairs)
+    if (lab[p.det] < 0 && !taken[p.truth]) lab[p.det] = t[p.truth].id, taken[p.truth] = 1;
   return lab;
 }
 
-// One link between labelled detections: the image row it starts from, and whether both ends are the same
-// particle.
+// One link between detections: the image row it starts from, and whether both ends are the same particle
+// (a link with an unlabelled end, a double or false detection, is not: links count every detection).
 struct LinkRecord {
   double row;
   bool correct;
@@ -114,8 +122,8 @@ void record_links(const Detections& da, const std::vector<std::int64_t>& la,
   for (std::size_t a = 0; a < ia.size(); ++a) at[ia[a]] = a;
   for (std::size_t b = 0; b < ib.size(); ++b) {
     auto it = at.find(ib[b]);
-    if (it == at.end() || la[it->second] < 0 || lb[b] < 0) continue;
-    out.push_back({da[it->second].row, la[it->second] == lb[b]});
+    if (it == at.end()) continue;
+    out.push_back({da[it->second].row, la[it->second] >= 0 && la[it->second] == lb[b]});
   }
 }
 
