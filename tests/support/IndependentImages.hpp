@@ -13,17 +13,18 @@
 //        analytically (the area of a disc inside a rectangle, from the antiderivative of sqrt(a^2 - x^2):
 //        S(x) = (x sqrt(a^2 - x^2) + a^2 asin(x / a)) / 2), then convolved with a Gaussian point-spread
 //        function of standard deviation psf_sigma px (separable, sampled and normalised to sum 1, so the
-//        integrated coverage pi a^2 is kept exactly). The discs are laid out on a canvas extended by the
-//        PSF's reach beyond the image, so a disc cut by the border is blurred as the camera would see it.
+//        integrated coverage pi a^2 is kept exactly). Each disc is covered and blurred on its own patch,
+//        which extends beyond the image where the disc does, so a disc cut by the border is blurred as the
+//        camera would see it (the PSF is linear: the sum of blurred discs is the blurred scene).
 //      - BrightSpot with spot_core = 0: a Gaussian spot of standard deviation s_i = spot_sigma * a_i,
 //        integrated over the pixel with erf:
 //          P = 2 pi s^2 * [Phi((r + 1/2 - r_i) / s) - Phi((r - 1/2 - r_i) / s)]
 //                       * [Phi((c + 1/2 - c_i) / s) - Phi((c - 1/2 - c_i) / s)],   Phi the normal CDF,
 //        the pixel average of exp(-rho^2 / (2 s^2)): peak 1 at the centre of the continuous spot, integral
 //        2 pi s^2 px^2.
-//      - BrightSpot with spot_core > 0: a flat-top spot: the exact coverage of a disc of radius spot_core *
-//      a_i
-//        convolved with a Gaussian of standard deviation s_i (sampled, normalised), integral pi (core a_i)^2.
+//      - BrightSpot with spot_core > 0: a flat-top spot: the exact coverage of a disc of radius
+//        spot_core * a_i convolved with a Gaussian of standard deviation s_i (sampled, normalised),
+//        integral pi (spot_core a_i)^2.
 //   2. Scene light L = V(r, c) * (background + sign * contrast * P), sign = -1 for DarkDisc (beads blocking a
 //      bright, fluorescent fluid), +1 for BrightDisc and BrightSpot (light from the particles on a dim
 //      background), clamped at 0. V is the illumination (vignetting):
@@ -44,8 +45,9 @@
 //      Given snr, FW is the positive root of T FW^2 - background FW - read_noise^2 = 0 with
 //      T = (contrast / snr)^2 - q^2 / 12 (refused when T <= 0: the quantisation alone is noisier).
 //
-// Ground truth of a frame: every particle whose disc (radius a_i) meets the image rectangle [-1/2, rows -
-// 1/2] x [-1/2, cols - 1/2], with its exact centre and radius in px.
+// Ground truth of a frame: every particle whose disc (radius a_i; for BrightSpot radius max(a_i, 3 s_i), the
+// spot's reach) meets the image rectangle [-1/2, rows - 1/2] x [-1/2, cols - 1/2], with its exact centre and
+// radius a_i in px.
 //
 // Particle population (polydisperse): diameters uniform in [diameter (1 - spread), diameter (1 + spread)].
 //
@@ -64,7 +66,7 @@
 //     jumps.
 //
 // Differences from granflow render (so a tracker tuned to one does not pass the other by construction):
-// analytic pixel coverage instead of supersampled occupancy; a sampled Gaussian PSF on an extended canvas;
+// analytic pixel coverage instead of supersampled occupancy; a sampled Gaussian PSF of another width;
 // erf-integrated Gaussian spots; PRNU and a dark offset in the sensor, and an SNR defined with the
 // quantisation; cos^4 vignetting instead of a gradient with streaks; polydisperse particles both larger and
 // smaller than nominal in a random (RSA) packing instead of a lattice; Brownian motion.
