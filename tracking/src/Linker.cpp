@@ -25,6 +25,7 @@
 #include <cmath>
 #include <functional>
 #include <limits>
+#include <numbers>
 #include <numeric>
 #include <unordered_map>
 #include <utility>
@@ -107,8 +108,8 @@ struct Linker::State {
 
   void build_grid(std::span<const Detection> det);
   template <class Fn>
-  void for_each_near(double r, double c, std::span<const Detection> det, Fn&& fn) const;
-  void find_edges(std::span<const Detection> det);
+  void for_each_near(double r, double c, double R, std::span<const Detection> det, Fn&& fn) const;
+  void find_edges(std::span<const Detection> det, std::int64_t frame);
   std::array<double, 2> field_velocity(double r, double c) const;
   std::array<double, 2> estimate_drift(std::int64_t frame, std::span<const Detection> det);
   void assign(int D);
@@ -119,6 +120,8 @@ struct Linker::State {
   std::vector<double> n_r, n_c, ur, uc;
   std::vector<std::array<double, 4>> n_box;
 };
+
+static double max_search_range(const LinkerOptions& o);  // below
 
 // ---------------------------------------------------------------------------------------------------------
 // Cell list: cells of side s >= search_range over the detections' bounding box, about 4 M cells at most.
@@ -133,7 +136,7 @@ void Linker::State::build_grid(std::span<const Detection> det) {
     cmin = std::min(cmin, d.col), cmax = std::max(cmax, d.col);
   }
   const double K = std::ceil(2.0 * std::sqrt(static_cast<double>(M))) + 6;  // cells per side, at most
-  g_s = std::max(opt.search_range, std::max(rmax - rmin, cmax - cmin) / K);
+  g_s = std::max(max_search_range(opt), std::max(rmax - rmin, cmax - cmin) / K);
   g_r0 = rmin, g_c0 = cmin;
   g_nr = static_cast<int>((rmax - rmin) / g_s) + 1;
   g_nc = static_cast<int>((cmax - cmin) / g_s) + 1;
@@ -163,13 +166,30 @@ constexpr int kConsensusMin = 4;         // fewer linked neighbours within flow_
 constexpr double kConsensusShift = 0.5;  // re-predict when the consensus differs by more than this x L
 
 static double unlinked_distance(const LinkerOptions& o) {
-  return o.unlinked_penalty > 0 ? std::min(o.unlinked_penalty, o.search_range) : o.search_range;
+  if (o.unlinked_penalty > 0) return std::min(o.unlinked_penalty, o.search_range);
+  // Brownian: a link at the search range costs as much as leaving both unmatched (2 L^2 = R^2, Linker.hpp).
+  return o.motion == Motion::Brownian ? o.search_range / std::numbers::sqrt2 : o.search_range;
+}
+
+// Brownian: the mean squared step over g frames, s_g^2 = 4 D g + 4 sigma^2 (px^2; Linker.hpp), or with
+// D = 0, g (search_range / k)^2.
+static double brownian_step2(const LinkerOptions& o, double g) {
+  if (o.diffusion_px2 > 0) return 4 * o.diffusion_px2 * g + 4 * o.localisation_px * o.localisation_px;
+  const double s1 = o.search_range / brownian_range_factor();
+  return g * s1 * s1;
+}
+
+// The largest distance any trajectory is searched at: search_range, or for brownian the range after the
+// longest gap memory allows, k s_{memory + 1}.
+static double max_search_range(const LinkerOptions& o) {
+  if (o.motion != Motion::Brownian) return o.search_range;
+  return brownian_range_factor() * std::sqrt(brownian_step2(o, static_cast<double>(o.memory) + 1));
 }
 
 template <class Fn>
-void Linker::State::for_each_near(double r, double c, std::span<const Detection> det, Fn&& fn) const {
+void Linker::State::for_each_near(double r, double c, double R, std::span<const Detection> det,
+                                  Fn&& fn) const {
   if (g_nr == 0 || !std::isfinite(r) || !std::isfinite(c)) return;
-  const double R = opt.search_range;
   const double lo_r = (r - R - g_r0) / g_s, hi_r = (r + R - g_r0) / g_s;
   const double lo_c = (c - R - g_c0) / g_s, hi_c = (c + R - g_c0) / g_s;
   if (hi_r < 0 || hi_c < 0 || lo_r >= g_nr || lo_c >= g_nc) return;
@@ -188,17 +208,28 @@ void Linker::State::for_each_near(double r, double c, std::span<const Detection>
     }
 }
 
-void Linker::State::find_edges(std::span<const Detection> det) {
+// Candidate edges and their costs: flow, the squared distance from the prediction; brownian, the negative
+// log-likelihood of the step over the trajectory's gap g in px^2, s_1^2 |dr|^2 / s_g^2 + s_1^2 ln(s_g^2 /
+// s_1^2) (Linker.hpp), searched within k s_g. Both plus the radius term.
+void Linker::State::find_edges(std::span<const Detection> det, std::int64_t frame) {
   const int T = static_cast<int>(tracks.size());
   const double L = unlinked_distance(opt), twoL2 = 2 * L * L;
   const double rw = opt.radius_weight;
+  const bool brownian = opt.motion == Motion::Brownian;
+  const double s1 = brownian ? brownian_step2(opt, 1) : 0, k = brownian_range_factor();
   e_start.resize(static_cast<std::size_t>(T) + 1);
   e_det.clear();
   e_d2.clear();
   for (int i = 0; i < T; ++i) {
     e_start[i] = static_cast<int>(e_det.size());
     const double rt = tracks[i].radius;
-    for_each_near(pr[i], pc[i], det, [&](int j, double d2) {
+    double R = opt.search_range, scale = 1, offset = 0;
+    if (brownian) {
+      const double sg = brownian_step2(opt, static_cast<double>(frame - tracks[i].last_frame));
+      if (sg > s1) R = k * std::sqrt(sg), scale = s1 / sg, offset = s1 * std::log(sg / s1);
+    }
+    for_each_near(pr[i], pc[i], R, det, [&](int j, double d2) {
+      d2 = d2 * scale + offset;
       if (rt > 0 && det[j].radius > 0) {  // radius 0: not estimated (Detection.hpp), no radius term
         const double dR = det[j].radius - rt;
         d2 += rw * dR * dR;
@@ -252,7 +283,7 @@ std::array<double, 2> Linker::State::estimate_drift(std::int64_t frame, std::spa
     const double dt = static_cast<double>(frame - tracks[i].last_frame);
     pr[i] = tracks[i].r + v0[0] * dt, pc[i] = tracks[i].c + v0[1] * dt;
   }
-  find_edges(det);
+  find_edges(det, frame);
   if (e_det.empty()) return v0;
   const double R = opt.search_range;
   const double bin = std::max(1.0, R / 128);
@@ -399,7 +430,7 @@ bool Linker::State::consensus_pass(std::int64_t frame, std::span<const Detection
     if (er * er + ec * ec > shift2) pr[i] = qr, pc[i] = qc, changed = true;
   }
   if (!changed) return false;
-  find_edges(det);
+  find_edges(det, frame);
   assign(D);
   return true;
 }
@@ -514,6 +545,34 @@ void Linker::State::component_stats(int D) {
 
 // ---------------------------------------------------------------------------------------------------------
 
+std::string to_string(Motion m) {
+  return m == Motion::Brownian ? "brownian" : "flow";
+}
+
+std::optional<Motion> motion_from_string(std::string_view s) {
+  if (s == "flow") return Motion::Flow;
+  if (s == "brownian") return Motion::Brownian;
+  return std::nullopt;
+}
+
+double brownian_range_factor() {
+  return std::sqrt(std::log(1 / kBrownianMissProbability));
+}
+
+LinkerOptions brownian_options(double diffusion_px2, double localisation_px, int memory) {
+  LinkerOptions o;
+  o.motion = Motion::Brownian;
+  o.diffusion_px2 = diffusion_px2;
+  o.localisation_px = localisation_px;
+  o.memory = memory;
+  o.radius_weight = 0;
+  o.unlinked_penalty = 0;  // search_range / sqrt(2)
+  o.estimate_initial_drift = false;
+  o.predict = false;
+  o.consensus = false;
+  return o;
+}
+
 Linker::Linker(LinkerOptions options) : state_(std::make_unique<State>()) {
   auto positive = [](double x, const char* field, const char* allowed) {
     if (!(x > 0) || !std::isfinite(x)) throw InputError("linker", field, fmt::format("{}", x), allowed);
@@ -531,6 +590,17 @@ Linker::Linker(LinkerOptions options) : state_(std::make_unique<State>()) {
     throw InputError("linker", "initial_velocity",
                      fmt::format("({}, {})", options.initial_velocity[0], options.initial_velocity[1]),
                      "finite px/frame (row, col)");
+  if (!(options.diffusion_px2 >= 0) || !std::isfinite(options.diffusion_px2))
+    throw InputError("linker", "diffusion_px2", fmt::format("{}", options.diffusion_px2),
+                     ">= 0 px^2 per frame (finite; 0: from search_range)");
+  if (!(options.localisation_px >= 0) || !std::isfinite(options.localisation_px))
+    throw InputError("linker", "localisation_px", fmt::format("{}", options.localisation_px),
+                     ">= 0 px (finite)");
+  if (options.motion == Motion::Brownian && options.diffusion_px2 > 0) {
+    // R = k s_1 (Linker.hpp): a true step is outside it with probability kBrownianMissProbability.
+    options.search_range = brownian_range_factor() * std::sqrt(brownian_step2(options, 1));
+    positive(options.search_range, "diffusion_px2", "a search range k sqrt(4 D + 4 sigma^2) > 0, finite");
+  }
   state_->opt = options;
 }
 
@@ -568,15 +638,17 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
   s.build_grid(detections);
   s.pr.resize(static_cast<std::size_t>(T));
   s.pc.resize(static_cast<std::size_t>(T));
+  // Brownian: no predictor (each trajectory at its last position), no field pass, consensus or drift vote.
+  const bool predict = o.predict && o.motion == Motion::Flow;
   std::array<double, 2> drift = o.initial_velocity;
-  if (!o.predict)
+  if (!predict)
     drift = {0, 0};
   else if (o.estimate_initial_drift && !(s.global.w > 0) && T > 0 && D > 0)
     drift = s.estimate_drift(frame_number, detections);
   for (int i = 0; i < T; ++i) {
     const Track& t = s.tracks[i];
     std::array<double, 2> vel{0, 0};
-    if (o.predict) {
+    if (predict) {
       if (t.points >= 2)
         vel = {t.vr, t.vc};
       else if (s.global.w > 0)
@@ -589,7 +661,7 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
   }
 
   // 3.-4. Candidates and the assignment.
-  s.find_edges(detections);
+  s.find_edges(detections, frame_number);
   s.component_stats(D);
   s.assign(D);
 
@@ -599,7 +671,7 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
   // distance L is re-predicted with the field and the frame is assigned again. The field needs >= 5 links in
   // the 3 x 3 cells around a trajectory, so isolated pairs (two particles crossing) keep their own
   // velocities.
-  for (int pass = 0; pass < kFieldPasses && o.predict && T > 0 && D > 0; ++pass) {
+  for (int pass = 0; pass < kFieldPasses && predict && T > 0 && D > 0; ++pass) {
     const double L = unlinked_distance(o);
     // Every candidate displacement of this pass (trajectory position, velocity it implies), by the cell of
     // the trajectory: a PIV-like field that does not depend on which links the assignment chose.
@@ -668,12 +740,12 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
       if (std::hypot(qr - s.pr[i], qc - s.pc[i]) > L) s.pr[i] = qr, s.pc[i] = qc, changed = true;
     }
     if (!changed) break;
-    s.find_edges(detections);
+    s.find_edges(detections, frame_number);
     s.assign(D);
   }
 
   // 4c. Neighbour consensus (predict only).
-  for (int pass = 0; pass < kConsensusPasses && o.predict && o.consensus && T > 0 && D > 0; ++pass)
+  for (int pass = 0; pass < kConsensusPasses && predict && o.consensus && T > 0 && D > 0; ++pass)
     if (!s.consensus_pass(frame_number, detections)) break;
 
   // 5. Update.
@@ -690,7 +762,7 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
     ids[j] = t.id;
     ++s.stats.links;
     if (gap > 1) ++s.stats.links_after_gap;
-    if (o.predict) {
+    if (predict) {
       s.field[s.cell_key(d.row, d.col)].add(vr, vc, frame_number);
       s.global.add(vr, vc, frame_number);
     }

@@ -123,13 +123,17 @@ std::string TrackingConfig::describe() const {
       "  iterations: {}\n  edge_width: {}\n  edge_margin: {}\n",
       to_string(refine.method), refine.centroid_iterations, refine.tolerance, refine.mask_margin,
       refine.sweeps, refine.iterations, refine.edge_width, refine.edge_margin);
+  s += fmt::format("link:\n  motion: {}\n", to_string(link.motion));
+  if (link.motion == Motion::Brownian)  // diffusion_px2 > 0 sets the search range (one of the two keys)
+    s += fmt::format("  diffusion_px2: {}\n  localisation_px: {}\n", link.diffusion_px2, link.localisation_px);
+  if (link.motion == Motion::Flow || link.diffusion_px2 == 0)
+    s += fmt::format("  search_range: {}\n", link.search_range);
   s += fmt::format(
-      "link:\n  search_range: {}\n  unlinked_penalty: {}\n  memory: {}\n  flow_cell: {}\n"
+      "  unlinked_penalty: {}\n  memory: {}\n  flow_cell: {}\n"
       "  radius_weight: {}\n  initial_velocity: [{}, {}]\n  estimate_initial_drift: {}\n  predict: {}\n"
       "  consensus: {}\n",
-      link.search_range, link.unlinked_penalty, link.memory, link.flow_cell, link.radius_weight,
-      link.initial_velocity[0], link.initial_velocity[1], link.estimate_initial_drift, link.predict,
-      link.consensus);
+      link.unlinked_penalty, link.memory, link.flow_cell, link.radius_weight, link.initial_velocity[0],
+      link.initial_velocity[1], link.estimate_initial_drift, link.predict, link.consensus);
   return s;
 }
 
@@ -208,10 +212,29 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
   c.link.unlinked_penalty = 0.35 * D;  // below half a spacing: see LinkerOptions::unlinked_penalty
   if (top.has("link")) {
     YamlMap l = top.child("link");
+    // motion: flow (the paper's, default) or brownian (Linker.hpp): brownian's defaults are no radius term
+    // and an unlinked penalty of search_range / sqrt(2), and its search range may come from diffusion_px2.
+    const std::string m = l.optional<std::string>("motion", "flow", "flow or brownian");
+    if (const auto motion = motion_from_string(m))
+      c.link.motion = *motion;
+    else
+      l.fail(l.full("motion"), l.node()["motion"], "'" + m + "'", "flow or brownian");
+    const bool brownian = c.link.motion == Motion::Brownian;
+    if (brownian) c.link.unlinked_penalty = 0, c.link.radius_weight = 0;
+    c.link.diffusion_px2 = l.optional<double>("diffusion_px2", 0.0, "px^2 per frame, >= 0 (brownian)");
+    c.link.localisation_px = l.optional<double>("localisation_px", 0.0, "px, >= 0 (brownian)");
+    if (!brownian && (l.has("diffusion_px2") || l.has("localisation_px"))) {
+      const char* key = l.has("diffusion_px2") ? "diffusion_px2" : "localisation_px";
+      l.fail(l.full(key), l.node()[key], "given with motion: flow", "only with motion: brownian");
+    }
+    if (c.link.diffusion_px2 > 0 && l.has("search_range"))
+      l.fail(l.full("search_range"), l.node()["search_range"], "given with diffusion_px2",
+             "one of search_range or diffusion_px2 (which sets the search range k sqrt(4 D + 4 sigma^2))");
     c.link.search_range = l.optional<double>("search_range", c.link.search_range, "px, > 0");
     c.link.memory = l.optional<int>("memory", c.link.memory, "frames, >= 0");
-    c.link.unlinked_penalty =
-        l.optional<double>("unlinked_penalty", c.link.unlinked_penalty, "px, >= 0 (0: search_range)");
+    c.link.unlinked_penalty = l.optional<double>(
+        "unlinked_penalty", c.link.unlinked_penalty,
+        brownian ? "px, >= 0 (0: search_range / sqrt(2))" : "px, >= 0 (0: search_range)");
     c.link.flow_cell = l.optional<double>("flow_cell", c.link.flow_cell, "px, > 0");
     c.link.radius_weight =
         l.optional<double>("radius_weight", c.link.radius_weight, ">= 0 (0: positions only)");

@@ -43,20 +43,56 @@
 // numbers may skip (missing images): the prediction scales with the number of frames elapsed, and a skipped
 // frame counts towards the memory.
 // Ids are assigned in order of creation, from 0, and never reused.
+//
+// Motion models (LinkerOptions::motion). Everything above is the `flow` model, the paper's: particles carried
+// by a flow whose velocity persists from frame to frame, so a predictor helps. `brownian` is for particles
+// that diffuse (colloids in a microscope), whose steps are independent and isotropic Gaussians: a velocity
+// predictor only adds the last step's noise to the prediction (the error dr_t - dr_{t-1} has twice the
+// variance of dr_t), so there is none, nor field pass, consensus or drift vote; each trajectory is predicted
+// at its last position. For isotropic 2-D diffusion a link over g frames has the density
+//   p(dr | g) = exp(-|dr|^2 / s_g^2) / (pi s_g^2),   s_g^2 = 4 D g + 4 sigma^2   (px^2)
+// (D = diffusion_px2 in px^2 per frame, sigma = localisation_px per axis, which adds 2 sigma^2 per axis to
+// every step, independent of g), so the maximum-likelihood assignment minimises the sum over links of
+//   -s_1^2 ln(p(dr | g) pi s_1^2) = s_1^2 |dr|^2 / s_g^2 + s_1^2 ln(s_g^2 / s_1^2)   (px^2),
+// which for g = 1 is the plain squared displacement (Crocker & Grier 1996, section 4). The search range
+// is k s_1 with k = sqrt(ln(1 / 1e-4)) = 3.035: the step length r is Rayleigh distributed,
+// P(r > R) = exp(-R^2 / s^2), so a true step is outside the search range with probability 1e-4 (and it
+// carries 1 - (1 + k^2) e^{-k^2} = 99.9 % of the mean squared step); a trajectory missed for g - 1 frames is
+// searched within k s_g. Leaving a trajectory and a detection unmatched costs as much as a link at the
+// search range (2 L^2 = R^2, L = R / sqrt(2), unless unlinked_penalty is set), so every candidate within
+// range is worth linking. With diffusion_px2 = 0, s_1 = search_range / k and s_g^2 = g s_1^2.
+// Why flow linking biases D low: it links only steps shorter than R_c = min(search_range, sqrt(2) L) from
+// the prediction; for Brownian steps without a predictor the mean squared step of the steps kept is
+// s^2 (1 - x e^{-x} / (1 - e^{-x})), x = R_c^2 / s^2: 16 % low at x = 3, 7.5 % at x = 4, under 3 % only
+// for x > 5.2 (R_c > 2.3 s); the own-velocity predictor halves x. Steps cut start new trajectories, so long lags see only trajectories that
+// never made a large step (lower still), and cut steps near a neighbour become swaps.
 #pragma once
 
 #include <array>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <span>
+#include <string>
+#include <string_view>
 #include <vector>
 
 #include "granflow/tracking/Detection.hpp"
 
 namespace granflow::tracking {
 
+enum class Motion { Flow, Brownian };
+std::string to_string(Motion m);                              // "flow", "brownian"
+std::optional<Motion> motion_from_string(std::string_view s);  // inverse of to_string
+
+// Probability that a Brownian step falls outside the search range derived from diffusion_px2, and the
+// search range in units of the rms step s_1: k = sqrt(ln(1 / p)) (Rayleigh tail, Linker.hpp's header).
+inline constexpr double kBrownianMissProbability = 1e-4;
+double brownian_range_factor();  // sqrt(ln(1 / kBrownianMissProbability)) = 3.035
+
 struct LinkerOptions {
-  double search_range = 10;                      // px, > 0
+  Motion motion = Motion::Flow;
+  double search_range = 10;                      // px, > 0 (brownian with diffusion_px2 > 0: derived)
   int memory = 3;                                // frames, >= 0
   double flow_cell = 40;                         // px, > 0
   std::array<double, 2> initial_velocity{0, 0};  // px/frame (row, col)
@@ -74,7 +110,17 @@ struct LinkerOptions {
   // radius 0 (not estimated) add no radius term.
   double radius_weight = 4;
   bool consensus = true;  // the neighbour-consensus pass (with predict)
+  // Brownian motion only (ignored by flow): the diffusion constant D (px^2 per frame, >= 0) and the
+  // localisation error sigma (px per axis, >= 0). D > 0 sets search_range = k sqrt(4 D + 4 sigma^2) (k =
+  // brownian_range_factor()); D = 0 keeps search_range as given. unlinked_penalty 0 means search_range /
+  // sqrt(2) here. radius_weight applies as in flow: set it 0 for Brownian images whose radius is not a
+  // particle's signature (brownian_options() does; so does the tracking configuration).
+  double diffusion_px2 = 0;
+  double localisation_px = 0;
 };
+
+// Options for Brownian linking: no predictor, radius term off, D in px^2 per frame (> 0), sigma in px.
+LinkerOptions brownian_options(double diffusion_px2, double localisation_px = 0, int memory = 3);
 
 struct LinkStats {
   std::int64_t frames = 0;
