@@ -1,6 +1,7 @@
 // Frame-to-frame linking against known truth: synthetic particles with known identities, detected with noise;
 // every link is scored (the id of the same true particle in the previous frame, or a fresh id for a particle
 // new in view), so each test can fail.
+#include <fmt/format.h>
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -11,12 +12,15 @@
 #include <limits>
 #include <map>
 #include <numbers>
+#include <numeric>
 #include <random>
 #include <set>
+#include <string>
 #include <vector>
 
 #include "TestSupport.hpp"
 #include "granflow/tracking/Linker.hpp"
+#include "granflow/tracking/Tracker.hpp"
 
 using namespace granflow;
 using namespace granflow::tracking;
@@ -698,4 +702,370 @@ TEST(Linker, RadiusChangeEntersTheCost) {
   LinkerOptions bad;
   bad.radius_weight = -1;
   expect_input_error([&] { Linker l(bad); }, {"linker", "radius_weight", ">= 0"});
+}
+
+// ---------------------------------------------------------------------------------------------------------
+// Brownian motion: diffusion constants from linked trajectories against the truth.
+//
+// `particles` hard-core discs (diameter kCore px) in a periodic square box, at area fraction phi, moved by
+// Monte Carlo Brownian dynamics: per frame, n_sub sweeps of Gaussian trial moves of variance 2 D / n_sub per
+// axis (D in px^2 per frame), a move that overlaps another disc rejected (the small-step limit of hard-core
+// Brownian dynamics; n_sub keeps trial moves below 0.2 diameter rms per axis). The camera sees the window
+// [kMargin, kBox - kMargin)^2, so particles enter and leave; a fraction `dropout` of detections is missed at
+// random (the 2 kMargin between the window's edges across the periodic boundary are beyond any search range
+// used here); detections carry Gaussian localisation noise sigma per axis and are shuffled. The rms step is s
+// = sqrt(4 D) (2-D), quoted against the mean spacing a = 1 / sqrt(n).
+//
+// D per lag m: D(m) = (MSD(m) - 4 sigma^2) / (4 m), MSD over every pair of one trajectory's detections m
+// frame numbers apart (the true lag: a link across a gap is counted at its own lag); 4 sigma^2 = 2 sigma^2
+// per axis is the localisation noise's known offset. The truth is the same statistic of the exact positions
+// over the truth tracks' pairs (the true particles' detections split where one was out of view for longer
+// than the linker's memory, which no linker can bridge): with hard cores at phi = 0.4 D falls with lag
+// (caging), and the ratio of the two on the same movie has no sampling error of its own where linking is
+// right.
+namespace {
+
+constexpr double kCore = 8, kMargin = 40;
+// Particles in the box: the box grows as the density falls.
+constexpr int kParticles = 900;
+
+// The tolerance on D / D_true: 3 %, except where the rms step is 0.3 spacings in a dilute gas (phi 0.05,
+// discs of 8 px, steps of 9.5 px): there neighbours come within a step of each other, ~3 % of the links are
+// swaps, and the maximum-likelihood assignment, which takes the smaller sum of squared steps, biases D low
+// by 1.5-2 % at lag 1 and 2-3 % at lag 10 (measured over 4 movies of 3600 particles; with 900 particles the
+// movie-to-movie scatter is ~1 %). That residual is the assignment's, not the search's: it is the same with
+// memory 0, and no single assignment can remove it.
+double tolerance(double phi, double step) {
+  return phi < 0.1 && step > 0.2 ? 0.04 : 0.03;
+}
+
+struct BrownianMovie {
+  std::vector<Frame> frames;
+  std::vector<std::vector<Pos>> exact;  // per frame, per detection: the true position, unwrapped
+  double D = 0, sigma = 0, spacing = 0;
+};
+
+BrownianMovie brownian_movie(double phi, double step_over_spacing, double sigma, int nframes,
+                             std::uint64_t seed, double dropout = 0, int particles = kParticles) {
+  std::mt19937_64 rng(seed);
+  const double n = phi / (std::numbers::pi * kCore * kCore / 4);
+  const double box = std::sqrt(particles / n);
+  std::uniform_real_distribution<double> u(0, box);
+  const int N = particles;
+  BrownianMovie m;
+  m.spacing = 1 / std::sqrt(n);
+  const double s = step_over_spacing * m.spacing;
+  m.D = s * s / 4, m.sigma = sigma;
+  const int nc = static_cast<int>(box / kCore);  // cells of >= one diameter
+  const double cs = box / nc;
+  std::vector<std::vector<int>> cell(static_cast<std::size_t>(nc * nc));
+  std::vector<Pos> x;
+  auto wrap = [&](double v) { return v - box * std::floor(v / box); };
+  auto cell_of = [&](const Pos& p) {
+    return std::min(nc - 1, static_cast<int>(p[0] / cs)) * nc + std::min(nc - 1, static_cast<int>(p[1] / cs));
+  };
+  auto free_at = [&](const Pos& p, int self) {
+    const int a0 = std::min(nc - 1, static_cast<int>(p[0] / cs)),
+              b0 = std::min(nc - 1, static_cast<int>(p[1] / cs));
+    for (int a = -1; a <= 1; ++a)
+      for (int b = -1; b <= 1; ++b)
+        for (int q : cell[static_cast<std::size_t>(((a0 + a + nc) % nc) * nc + (b0 + b + nc) % nc)]) {
+          if (q == self) continue;
+          double dr = std::abs(x[q][0] - p[0]), dc = std::abs(x[q][1] - p[1]);
+          dr = std::min(dr, box - dr), dc = std::min(dc, box - dc);
+          if (dr * dr + dc * dc < kCore * kCore) return false;
+        }
+    return true;
+  };
+  // Random sequential addition, then sweeps of 0.3-diameter trial moves to forget it.
+  while (static_cast<int>(x.size()) < N) {
+    const Pos p{u(rng), u(rng)};
+    if (!free_at(p, -1)) continue;
+    cell[static_cast<std::size_t>(cell_of(p))].push_back(static_cast<int>(x.size()));
+    x.push_back(p);
+  }
+  auto sweep = [&](double step) {
+    std::normal_distribution<double> g(0, step);
+    for (int i = 0; i < N; ++i) {
+      const Pos p{wrap(x[i][0] + g(rng)), wrap(x[i][1] + g(rng))};
+      if (!free_at(p, i)) continue;
+      const int c0 = cell_of(x[i]), c1 = cell_of(p);
+      if (c0 != c1) {
+        auto& v = cell[static_cast<std::size_t>(c0)];
+        v.erase(std::find(v.begin(), v.end(), i));
+        cell[static_cast<std::size_t>(c1)].push_back(i);
+      }
+      x[i] = p;
+    }
+  };
+  for (int k = 0; k < 30; ++k) sweep(0.3 * kCore);
+  const int n_sub = std::max(1, static_cast<int>(std::ceil(2 * m.D / std::pow(0.2 * kCore, 2))));
+  // Unwrapped positions: the wrapped ones plus whole boxes crossed.
+  std::vector<Pos> unwrap = x, last = x;
+  std::normal_distribution<double> noise(0, sigma);
+  std::bernoulli_distribution missed(dropout);
+  for (int t = 0; t < nframes; ++t) {
+    if (t > 0)
+      for (int k = 0; k < n_sub; ++k) sweep(std::sqrt(2 * m.D / n_sub));
+    Frame f;
+    f.number = t;
+    std::vector<Pos> ex;
+    std::vector<int> order(static_cast<std::size_t>(N));
+    std::iota(order.begin(), order.end(), 0);
+    std::shuffle(order.begin(), order.end(), rng);
+    for (int i = 0; i < N; ++i) {
+      for (int a = 0; a < 2; ++a) {
+        double d = x[i][a] - last[i][a];
+        d -= box * std::round(d / box);
+        unwrap[i][a] += d;
+      }
+      last[i] = x[i];
+    }
+    for (int i : order) {
+      const Pos& p = x[i];
+      if (p[0] < kMargin || p[0] >= box - kMargin || p[1] < kMargin || p[1] >= box - kMargin) continue;
+      if (dropout > 0 && missed(rng)) continue;
+      Detection d;
+      d.row = p[0] + (sigma > 0 ? noise(rng) : 0.0);
+      d.col = p[1] + (sigma > 0 ? noise(rng) : 0.0);
+      f.det.push_back(d);
+      f.truth.push_back(i);
+      ex.push_back(unwrap[i]);
+    }
+    m.frames.push_back(std::move(f));
+    m.exact.push_back(std::move(ex));
+  }
+  return m;
+}
+
+// MSD at each lag of `lags` over every pair of detections with the same key m frame numbers apart.
+std::vector<double> msd(const std::vector<std::vector<std::int64_t>>& keys, const std::vector<Frame>& frames,
+                        const std::vector<std::vector<Pos>>& pos, const std::vector<int>& lags) {
+  std::map<std::int64_t, std::map<std::int64_t, Pos>> traj;
+  for (std::size_t k = 0; k < frames.size(); ++k)
+    for (std::size_t j = 0; j < keys[k].size(); ++j) traj[keys[k][j]][frames[k].number] = pos[k][j];
+  std::vector<double> out;
+  for (int m : lags) {
+    double s = 0;
+    std::int64_t n = 0;
+    for (const auto& [id, pts] : traj)
+      for (const auto& [t, p] : pts) {
+        auto it = pts.find(t + m);
+        if (it == pts.end()) continue;
+        s += std::pow(it->second[0] - p[0], 2) + std::pow(it->second[1] - p[1], 2), ++n;
+      }
+    out.push_back(n > 0 ? s / static_cast<double>(n) : std::numeric_limits<double>::quiet_NaN());
+  }
+  return out;
+}
+
+// D(m) from the linker's trajectories over D(m) of the truth, per lag.
+std::vector<double> d_ratio(Linker& linker, const BrownianMovie& movie, const std::vector<int>& lags) {
+  std::vector<std::vector<std::int64_t>> ids, truth;
+  std::vector<std::vector<Pos>> detected;
+  for (const Frame& f : movie.frames) {
+    ids.push_back(linker.push(f.number, f.det));
+    truth.emplace_back(f.truth.begin(), f.truth.end());
+    std::vector<Pos> p;
+    for (const Detection& d : f.det) p.push_back({d.row, d.col});
+    detected.push_back(std::move(p));
+  }
+  const std::vector<double> linked = msd(ids, movie.frames, detected, lags);
+  // The truth tracks: each particle's detections, split where it was out of view for more frames than the
+  // linker's memory (what a perfect linker would give).
+  std::map<int, std::pair<std::int64_t, std::int64_t>> seen;  // particle: (last frame, segment)
+  std::int64_t segments = 0;
+  for (std::size_t k = 0; k < movie.frames.size(); ++k)
+    for (std::size_t j = 0; j < truth[k].size(); ++j) {
+      const int p = movie.frames[k].truth[j];
+      const std::int64_t f = movie.frames[k].number;
+      auto it = seen.find(p);
+      if (it == seen.end() || f - it->second.first > linker.options().memory + 1)
+        it = seen.insert_or_assign(p, std::pair{f, segments++}).first;
+      it->second.first = f;
+      truth[k][j] = it->second.second;
+    }
+  const std::vector<double> exact = msd(truth, movie.frames, movie.exact, lags);
+  const double offset = 4 * movie.sigma * movie.sigma;
+  std::vector<double> r;
+  for (std::size_t k = 0; k < lags.size(); ++k) r.push_back((linked[k] - offset) / exact[k]);
+  return r;
+}
+
+// The tracking configuration's flow defaults for particles of d px: search range 0.5 d, penalty 0.35 d.
+LinkerOptions flow_defaults(double d) {
+  LinkerOptions o;
+  o.search_range = 0.5 * d;
+  o.unlinked_penalty = 0.35 * d;
+  return o;
+}
+
+}  // namespace
+
+// Every density (area fraction 0.05, 0.2, 0.4) and step (rms step / mean spacing 0.05, 0.15, 0.3), lags 1,
+// 2, 5, 10: Brownian linking with the true free D gives D within 3 % of the truth's (4 % at phi 0.05, step
+// 0.3: see tolerance()). Flow linking with the
+// tracking defaults (particle diameter = kCore: search range 4 px, penalty 2.8 px) is printed beside it, and
+// at phi 0.2, step 0.15 (rms step 2.4 px) it is off by more than 3 % at every lag, the bias.
+TEST(LinkerBrownian, DiffusionConstantUnbiasedAtEveryLagDensityAndStep) {
+  const std::vector<int> lags{1, 2, 5, 10};
+  std::uint64_t seed = 100;
+  for (double phi : {0.05, 0.2, 0.4})
+    for (double step : {0.05, 0.15, 0.3}) {
+      const BrownianMovie movie = brownian_movie(phi, step, 0.0, 30, ++seed);
+      Linker brownian(brownian_options(movie.D));
+      Linker flow(flow_defaults(kCore));
+      const auto rb = d_ratio(brownian, movie, lags);
+      const auto rf = d_ratio(flow, movie, lags);
+      std::string line =
+          fmt::format("phi {:.2f} step/spacing {:.2f} (s {:.2f} px):", phi, step, 2 * std::sqrt(movie.D));
+      for (std::size_t k = 0; k < lags.size(); ++k)
+        line += fmt::format("  lag {} brownian {:.4f} flow {:.4f}", lags[k], rb[k], rf[k]);
+      std::printf("%s\n", line.c_str());
+      for (std::size_t k = 0; k < lags.size(); ++k) {
+        EXPECT_NEAR(rb[k], 1.0, tolerance(phi, step))
+            << "phi " << phi << " step " << step << " lag " << lags[k];
+        if (phi == 0.2 && step == 0.15) {
+          EXPECT_LT(rf[k], 0.97) << "flow, lag " << lags[k];
+        }
+      }
+    }
+}
+
+// Localisation noise sigma = 0.2 px per axis (D from (MSD - 4 sigma^2) / (4 m), the truth from the exact
+// positions) and 5 % of detections missed at random (links across gaps, counted at their true lag):
+// still within 3 % (see tolerance()), the smallest step (0.56 px at phi 0.4) included, where 4 sigma^2 is
+// half the MSD.
+TEST(LinkerBrownian, DiffusionConstantUnbiasedWithNoiseAndMissedDetections) {
+  const std::vector<int> lags{1, 2, 5, 10};
+  const double sigma = 0.2;
+  std::uint64_t seed = 200;
+  for (double phi : {0.05, 0.2, 0.4})
+    for (double step : {0.05, 0.3}) {
+      const BrownianMovie movie = brownian_movie(phi, step, sigma, 30, ++seed, 0.05);
+      Linker brownian(brownian_options(movie.D, sigma));
+      const auto rb = d_ratio(brownian, movie, lags);
+      EXPECT_GT(brownian.stats().links_after_gap, 100);
+      std::string line =
+          fmt::format("phi {:.2f} step/spacing {:.2f} sigma {} px, 5 % missed:", phi, step, sigma);
+      for (std::size_t k = 0; k < lags.size(); ++k) line += fmt::format("  lag {} {:.4f}", lags[k], rb[k]);
+      std::printf("%s\n", line.c_str());
+      for (std::size_t k = 0; k < lags.size(); ++k)
+        EXPECT_NEAR(rb[k], 1.0, tolerance(phi, step))
+            << "phi " << phi << " step " << step << " lag " << lags[k];
+    }
+}
+
+// The search range k s_1 misses a step with probability exp(-k^2) = 1e-4 (Rayleigh tail): 1e5 steps of
+// isolated particles (memory 0, so a miss is a new trajectory) give ~10 new trajectories beyond the first
+// frame's; the range and the penalty are as documented.
+TEST(LinkerBrownian, SearchRangeMissesOneStepInTenThousand) {
+  EXPECT_NEAR(brownian_range_factor(), 3.0349, 1e-4);
+  const double D = 2.0;
+  Linker linker(brownian_options(D, 0.0, 0));
+  EXPECT_DOUBLE_EQ(linker.options().search_range, brownian_range_factor() * std::sqrt(4 * D));
+  EXPECT_EQ(linker.options().radius_weight, 0);
+  std::mt19937_64 rng(7);
+  std::normal_distribution<double> g(0, std::sqrt(2 * D));
+  std::vector<Pos> x;
+  for (int r = 0; r < 40; ++r)
+    for (int c = 0; c < 25; ++c) x.push_back({r * 1000.0, c * 1000.0});
+  for (int t = 0; t <= 100; ++t) {
+    Detections det;
+    for (auto& p : x) {
+      if (t > 0) p[0] += g(rng), p[1] += g(rng);
+      det.push_back(at(p[0], p[1]));
+    }
+    linker.push(t, det);
+  }
+  const std::int64_t misses = linker.stats().new_trajectories - 1000;
+  EXPECT_GE(misses, 2);  // Poisson mean 10: P(< 2) = 5e-4, P(> 24) = 1e-4
+  EXPECT_LE(misses, 24);
+  EXPECT_EQ(linker.stats().links, 100000 - misses);
+}
+
+// A trajectory missed for g - 1 frames is searched within k s_g = k sqrt(4 D g): a 10 px step over 4 frames
+// (D = 1, s_1 = 2 px, range 6.1 px per frame, 12.1 px after 4) is linked; after one frame it is not. The gap
+// link costs |dr|^2 / g + s_1^2 ln g, so of two detections the one more likely under Brownian steps wins: a
+// 9 px step over the gap of 4 beats a new trajectory's 5.9 px step over 1 frame (9^2 / 4 + 4 ln 4 = 25.8 <
+// 5.9^2 = 34.8), which plain squared distances would have chosen (81 > 34.8).
+TEST(LinkerBrownian, GapsWidenTheSearchAndScaleTheCost) {
+  {
+    Linker linker(brownian_options(1.0));
+    linker.push(0, Detections{at(100, 100)});
+    EXPECT_EQ(linker.push(4, Detections{at(110, 100)})[0], 0);
+  }
+  {
+    Linker linker(brownian_options(1.0));
+    linker.push(0, Detections{at(100, 100)});
+    EXPECT_EQ(linker.push(1, Detections{at(110, 100)})[0], 1);
+  }
+  {
+    // Track 0 at (100, 100) last seen at frame 0; track 1 at (100, 114.9), seen at frame 3. Frame 4 has one
+    // detection at (100, 109): 9 px from track 0 (gap 4), 5.9 px from track 1 (gap 1, within its 6.1 px
+    // range): the likelier gap link wins.
+    Linker linker(brownian_options(1.0));
+    linker.push(0, Detections{at(100, 100)});
+    linker.push(3, Detections{at(100, 114.9)});
+    const auto ids = linker.push(4, Detections{at(100, 109)});
+    EXPECT_EQ(ids[0], 0);
+    EXPECT_EQ(linker.stats().links_after_gap, 1);
+  }
+}
+
+TEST(LinkerBrownian, BadOptionsThrow) {
+  LinkerOptions o = brownian_options(1.0);
+  o.diffusion_px2 = -1;
+  expect_input_error([&] { Linker l(o); }, {"diffusion_px2", "-1", ">= 0 px^2 per frame"});
+  o = brownian_options(1.0);
+  o.localisation_px = std::numeric_limits<double>::infinity();
+  expect_input_error([&] { Linker l(o); }, {"localisation_px", "inf", ">= 0 px"});
+  EXPECT_EQ(to_string(Motion::Brownian), "brownian");
+  EXPECT_EQ(motion_from_string("flow"), Motion::Flow);
+  EXPECT_FALSE(motion_from_string("drift").has_value());
+}
+
+// The tracking configuration's link block: motion, diffusion_px2, localisation_px; brownian's defaults (no
+// radius term, penalty search_range / sqrt(2)); the effective configuration round-trips; refusals name the
+// key, the value and what is allowed.
+TEST(LinkerBrownian, TrackingConfigurationKeys) {
+  const std::string cal =
+      "calibration:\n  px_per_d: 10\n  frame_interval_tau: 0.25\n  sheet_y: 1.4\n  sheet_thickness: 0.1\n"
+      "  tau_seconds: 0.0129\n";
+  const TrackingConfig c = parse_tracking_config(
+      cal + "link: {motion: brownian, diffusion_px2: 2.5, localisation_px: 0.3}\n", "b.yaml");
+  EXPECT_EQ(c.link.motion, Motion::Brownian);
+  EXPECT_EQ(c.link.diffusion_px2, 2.5);
+  EXPECT_EQ(c.link.localisation_px, 0.3);
+  EXPECT_EQ(c.link.radius_weight, 0);
+  EXPECT_EQ(c.link.unlinked_penalty, 0);
+  EXPECT_NEAR(Linker(c.link).options().search_range, 3.0349 * std::sqrt(4 * 2.5 + 4 * 0.09), 1e-3);
+  const TrackingConfig d = parse_tracking_config(c.describe(), "described.yaml");
+  EXPECT_EQ(d.describe(), c.describe());
+  EXPECT_EQ(d.link.motion, Motion::Brownian);
+  EXPECT_EQ(d.link.diffusion_px2, 2.5);
+  // Without diffusion_px2 the search range is given (default 0.5 d) and recorded.
+  const TrackingConfig e =
+      parse_tracking_config(cal + "link: {motion: brownian, search_range: 6}\n", "e.yaml");
+  EXPECT_EQ(e.link.search_range, 6);
+  EXPECT_EQ(parse_tracking_config(e.describe(), "described.yaml").describe(), e.describe());
+  // The flow default is unchanged.
+  const TrackingConfig f = parse_tracking_config(cal, "f.yaml");
+  EXPECT_EQ(f.link.motion, Motion::Flow);
+  EXPECT_EQ(f.link.search_range, 5);
+  EXPECT_EQ(f.link.unlinked_penalty, 3.5);
+  EXPECT_EQ(f.link.radius_weight, 4);
+  expect_input_error([&] { parse_tracking_config(cal + "link: {motion: drift}\n", "m.yaml"); },
+                     {"m.yaml", "link.motion", "'drift'", "flow or brownian"});
+  expect_input_error([&] { parse_tracking_config(cal + "link: {diffusion_px2: 2}\n", "m.yaml"); },
+                     {"link.diffusion_px2", "given with motion: flow", "only with motion: brownian"});
+  expect_input_error(
+      [&] {
+        parse_tracking_config(cal + "link: {motion: brownian, diffusion_px2: 2, search_range: 6}\n",
+                              "m.yaml");
+      },
+      {"link.search_range", "given with diffusion_px2", "one of search_range or diffusion_px2"});
+  expect_input_error(
+      [&] { parse_tracking_config(cal + "link: {motion: brownian, diffusion_px2: -2}\n", "m.yaml"); },
+      {"m.yaml", "link.diffusion_px2", "-2"});
 }

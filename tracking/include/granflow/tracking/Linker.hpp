@@ -64,8 +64,9 @@
 // Why flow linking biases D low: it links only steps shorter than R_c = min(search_range, sqrt(2) L) from
 // the prediction; for Brownian steps without a predictor the mean squared step of the steps kept is
 // s^2 (1 - x e^{-x} / (1 - e^{-x})), x = R_c^2 / s^2: 16 % low at x = 3, 7.5 % at x = 4, under 3 % only
-// for x > 5.2 (R_c > 2.3 s); the own-velocity predictor halves x. Steps cut start new trajectories, so long lags see only trajectories that
-// never made a large step (lower still), and cut steps near a neighbour become swaps.
+// for x > 5.2 (R_c > 2.3 s); the own-velocity predictor halves x. Steps cut start new trajectories, so long
+// lags see only trajectories that never made a large step (lower still), and cut steps near a neighbour
+// become swaps.
 #pragma once
 
 #include <array>
@@ -82,7 +83,7 @@
 namespace granflow::tracking {
 
 enum class Motion { Flow, Brownian };
-std::string to_string(Motion m);                              // "flow", "brownian"
+std::string to_string(Motion m);                               // "flow", "brownian"
 std::optional<Motion> motion_from_string(std::string_view s);  // inverse of to_string
 
 // Probability that a Brownian step falls outside the search range derived from diffusion_px2, and the
