@@ -125,7 +125,8 @@ std::string TrackingConfig::describe() const {
       refine.sweeps, refine.iterations, refine.edge_width, refine.edge_margin);
   s += fmt::format("link:\n  motion: {}\n", to_string(link.motion));
   if (link.motion == Motion::Brownian)  // diffusion_px2 > 0 sets the search range (one of the two keys)
-    s += fmt::format("  diffusion_px2: {}\n  localisation_px: {}\n", link.diffusion_px2, link.localisation_px);
+    s +=
+        fmt::format("  diffusion_px2: {}\n  localisation_px: {}\n", link.diffusion_px2, link.localisation_px);
   if (link.motion == Motion::Flow || link.diffusion_px2 == 0)
     s += fmt::format("  search_range: {}\n", link.search_range);
   s += fmt::format(
@@ -232,9 +233,9 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
              "one of search_range or diffusion_px2 (which sets the search range k sqrt(4 D + 4 sigma^2))");
     c.link.search_range = l.optional<double>("search_range", c.link.search_range, "px, > 0");
     c.link.memory = l.optional<int>("memory", c.link.memory, "frames, >= 0");
-    c.link.unlinked_penalty = l.optional<double>(
-        "unlinked_penalty", c.link.unlinked_penalty,
-        brownian ? "px, >= 0 (0: search_range / sqrt(2))" : "px, >= 0 (0: search_range)");
+    c.link.unlinked_penalty =
+        l.optional<double>("unlinked_penalty", c.link.unlinked_penalty,
+                           brownian ? "px, >= 0 (0: search_range / sqrt(2))" : "px, >= 0 (0: search_range)");
     c.link.flow_cell = l.optional<double>("flow_cell", c.link.flow_cell, "px, > 0");
     c.link.radius_weight =
         l.optional<double>("radius_weight", c.link.radius_weight, ">= 0 (0: positions only)");

@@ -12,8 +12,9 @@
 //   detect: {min_snr, min_fraction, min_separation, scale}
 //   refine: {method: centroid|least_squares, centroid_iterations, tolerance, mask_margin, sweeps, iterations,
 //            edge_width}
-//   link: {search_range, unlinked_penalty, memory, flow_cell, radius_weight, initial_velocity: [row, col],
-//   estimate_initial_drift, predict}
+//   link: {motion: flow|brownian, search_range | diffusion_px2 (brownian), localisation_px (brownian),
+//          unlinked_penalty, memory, flow_cell, radius_weight, initial_velocity: [row, col],
+//          estimate_initial_drift, predict, consensus}
 // The `render.yaml` that `granflow render` writes is a valid configuration (its calibration block; its other
 // blocks are ignored), so rendered images are tracked with exactly the camera that made them.
 #pragma once
@@ -40,7 +41,7 @@ struct TrackingConfig {
   BackgroundOptions background;
   PeakOptions detect;    // diameter_px is set from the calibration
   RefineOptions refine;  // diameter_px is set from the calibration
-  LinkerOptions link;    // defaults: search_range 0.5 d, unlinked_penalty 0.35 d
+  LinkerOptions link;    // defaults: search_range 0.5 d, unlinked_penalty 0.35 d (brownian: 0 and no radius)
   std::string text;      // the configuration as read (YAML), for provenance
 
   // Throws InputError naming the source for impossible values.
