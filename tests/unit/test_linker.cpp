@@ -958,7 +958,7 @@ TEST(LinkerBrownian, DiffusionConstantUnbiasedWithNoiseAndMissedDetections) {
 
 // The search range k s_1 misses a step with probability exp(-k^2) = 1e-4 (Rayleigh tail): 1e5 steps of
 // isolated particles (memory 0, so a miss is a new trajectory) give ~10 new trajectories beyond the first
-// frame's; the range and the penalty are as documented.
+// frame's; the range and the penalty are as documented, and the links' mean squared step is 4 D.
 TEST(LinkerBrownian, SearchRangeMissesOneStepInTenThousand) {
   EXPECT_NEAR(brownian_range_factor(), 3.0349, 1e-4);
   const double D = 2.0;
@@ -982,6 +982,8 @@ TEST(LinkerBrownian, SearchRangeMissesOneStepInTenThousand) {
   EXPECT_GE(misses, 2);  // Poisson mean 10: P(< 2) = 5e-4, P(> 24) = 1e-4
   EXPECT_LE(misses, 24);
   EXPECT_EQ(linker.stats().links, 100000 - misses);
+  // The mean squared step per frame of the links made is 4 D (1e5 steps: 0.3 % rms).
+  EXPECT_NEAR(linker.stats().step2_sum / static_cast<double>(linker.stats().links), 4 * D, 0.02 * 4 * D);
 }
 
 // A trajectory missed for g - 1 frames is searched within k s_g = k sqrt(4 D g): a 10 px step over 4 frames

@@ -761,6 +761,7 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
     ++t.points;
     ids[j] = t.id;
     ++s.stats.links;
+    s.stats.step2_sum += (vr * vr + vc * vc) * static_cast<double>(gap);  // |dr|^2 / gap
     if (gap > 1) ++s.stats.links_after_gap;
     if (predict) {
       s.field[s.cell_key(d.row, d.col)].add(vr, vc, frame_number);

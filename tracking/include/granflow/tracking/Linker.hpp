@@ -67,6 +67,11 @@
 // for x > 5.2 (R_c > 2.3 s); the own-velocity predictor halves x. Steps cut start new trajectories, so long
 // lags see only trajectories that never made a large step (lower still), and cut steps near a neighbour
 // become swaps.
+// What brownian leaves: a link across a gap of g frames has g times the variance, so an MSD must be taken at
+// the lag in frame numbers (compare/'s Msd uses the frames' times), never in points along a trajectory. And
+// where neighbours come within a step of each other (a dilute gas at rms step ~0.3 spacings) a few % of the
+// links are swaps, which the most likely assignment -- the smaller sum of squared steps -- biases low: D
+// 1.5-3 % low there (tests/unit/test_linker.cpp, LinkerBrownian), < 0.5 % below 0.15 spacings.
 #pragma once
 
 #include <array>
@@ -131,6 +136,10 @@ struct LinkStats {
   std::int64_t new_trajectories = 0;
   std::int64_t groups = 0;         // connected components with more than one candidate edge
   std::int64_t largest_group = 0;  // detections + trajectories in the largest component
+  // Sum over links of |dr|^2 / g (px^2; g = frames elapsed): step2_sum / links is the mean squared step per
+  // frame, 4 D + 4 sigma^2 for Brownian steps without gaps. A search range below brownian_range_factor() x
+  // its square root cuts steps off and biases D low (Linker.hpp's header).
+  double step2_sum = 0;
 };
 
 class Linker {
