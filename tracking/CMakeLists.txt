@@ -10,6 +10,7 @@ add_library(granflow_tracking
   src/Linker.cpp
   src/PeakFinder.cpp
   src/Refiner.cpp
+  src/SpotRefiner.cpp
   src/TrackedCsv.cpp
   src/TrackedCsvWriter.cpp
   src/Tracker.cpp
@@ -22,4 +23,4 @@ target_include_directories(granflow_tracking SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS
 target_link_libraries(granflow_tracking PUBLIC granflow::schema ${OpenCV_LIBS} PRIVATE Eigen3::Eigen fmt::fmt yaml-cpp)
 # The refinement's pixel loops vectorise only without errno from sqrt and without trapping-math semantics
 # (granflow reads neither errno nor floating-point exception flags).
-set_source_files_properties(src/Refiner.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")
+set_source_files_properties(src/Refiner.cpp src/SpotRefiner.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-fno-trapping-math")

@@ -88,6 +88,11 @@ PeakFinder::PeakFinder(PeakOptions o) : options_(o) {
   if (!(o.min_snr >= 0)) bad("detect.min_snr", o.min_snr, ">= 0");
   if (!(o.min_fraction >= 0 && o.min_fraction < 1)) bad("detect.min_fraction", o.min_fraction, "0 <= f < 1");
   if (o.scale < 0 || o.scale > 16) bad("detect.scale", o.scale, "0 (automatic) to 16");
+  if (o.shape == ParticleShape::Spot) {
+    if (options_.min_separation == 0) options_.min_separation = 0.5 * o.diameter_px;
+    spot_template();
+    return;
+  }
   if (options_.min_separation == 0) options_.min_separation = 0.3 * o.diameter_px;
   const double r_in_full = 0.4 * o.diameter_px, r_out_full = 0.55 * o.diameter_px;
   scale_ = o.scale > 0 ? o.scale : std::max(1, static_cast<int>(std::floor(r_in_full / 2.5)));
@@ -107,6 +112,29 @@ PeakFinder::PeakFinder(PeakOptions o) : options_(o) {
   kernel_positive_ = core_sum;
 }
 
+// The spot's matched filter K = g g^T - (sum g)^2 / (2 h + 1)^2 (PeakFinder.hpp), on the image reduced by
+// scale (area averaging widens the spot by the block: sigma^2 + (scale^2 - 1) / 12 in full-resolution px^2).
+void PeakFinder::spot_template() {
+  const double s_full = 0.25 * options_.diameter_px;  // sigma_0 = D / 4 (SpotRefiner.hpp)
+  scale_ = options_.scale > 0 ? options_.scale : (s_full >= 4 ? static_cast<int>(std::floor(s_full / 2)) : 1);
+  const double s = std::sqrt(s_full * s_full + (scale_ * scale_ - 1) / 12.0) / scale_;
+  spot_h_ = std::max(1, static_cast<int>(std::ceil(3 * s)));
+  const int n = 2 * spot_h_ + 1;
+  spot_g_.create(n, 1, CV_32F);
+  double sum = 0;
+  for (int k = -spot_h_; k <= spot_h_; ++k) {
+    const double g = std::exp(-0.5 * k * k / (s * s));
+    spot_g_.at<float>(k + spot_h_) = static_cast<float>(g);
+    sum += g;
+  }
+  spot_box_ = sum * sum / (static_cast<double>(n) * n);
+  kernel_ = spot_g_ * spot_g_.t() - spot_box_;
+  kernel_norm_ = std::sqrt(kernel_.dot(kernel_));
+  // The response of a spot of unit peak amplitude at the window's centre: sum K g g^T.
+  cv::Mat spot = spot_g_ * spot_g_.t();
+  kernel_positive_ = kernel_.dot(spot);
+}
+
 std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
   CV_Assert(feature.type() == CV_32F);
   pixel_noise_ = robust_pixel_noise(feature, grey_step_);
@@ -117,9 +145,18 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
     cv::resize(whole, small_, cv::Size(whole.cols / scale_, whole.rows / scale_), 0, 0, cv::INTER_AREA);
   } else
     small_ = feature;
-  cv::filter2D(small_, response_, CV_32F, kernel_, cv::Point(-1, -1), 0, cv::BORDER_REFLECT);
+  const bool spots = options_.shape == ParticleShape::Spot;
+  if (spots) {
+    // Separable Gaussian minus the box (PeakFinder.hpp); the mass threshold follows the maxima below.
+    cv::sepFilter2D(small_, response_, CV_32F, spot_g_, spot_g_, cv::Point(-1, -1), 0, cv::BORDER_REFLECT);
+    cv::boxFilter(small_, box_, CV_32F, cv::Size(2 * spot_h_ + 1, 2 * spot_h_ + 1), cv::Point(-1, -1), false,
+                  cv::BORDER_REFLECT);
+    cv::scaleAdd(box_, -spot_box_, response_, response_);
+    contrast_ = 0;
+  } else
+    cv::filter2D(small_, response_, CV_32F, kernel_, cv::Point(-1, -1), 0, cv::BORDER_REFLECT);
   // Particle level: a high quantile of the reduced image (particles cover a large part of a dense image).
-  {
+  if (!spots) {
     std::vector<float> v;
     v.reserve(small_.total() / 4 + 1);
     for (int r = 0; r < small_.rows; r += 2) {
@@ -157,6 +194,17 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
       peaks.push_back(
           {(r + dr) * scale_ + off, (c + dc) * scale_ + off, p[c], sigma > 0 ? p[c] / sigma : 1e30});
     }
+  }
+  if (spots && !peaks.empty()) {
+    // Spots' mass threshold: min_fraction of the median response of the maxima above the noise threshold.
+    std::vector<double> v;
+    v.reserve(peaks.size());
+    for (const Peak& pk : peaks) v.push_back(pk.response);
+    auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+    std::nth_element(v.begin(), mid, v.end());
+    contrast_ = *mid / kernel_positive_;
+    const double mass = options_.min_fraction * *mid;
+    std::erase_if(peaks, [&](const Peak& pk) { return pk.response < mass; });
   }
   std::sort(peaks.begin(), peaks.end(), [](const Peak& a, const Peak& b) { return a.response > b.response; });
   // Minimum separation (plateaus and the square dilation can leave close pairs): keep the stronger, with a

@@ -10,6 +10,7 @@
 #include <Eigen/Dense>
 
 #include "granflow/schema/Error.hpp"
+#include "granflow/tracking/SpotRefiner.hpp"
 
 namespace granflow::tracking {
 
@@ -434,6 +435,8 @@ Detections Refiner::drop_cut(Detections& det, int rows, int cols) const {
 
 Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, double noise) {
   CV_Assert(f.type() == CV_32F);
+  if (options_.shape == ParticleShape::Spot)
+    return refine_spots(f, peaks, noise, options_);  // SpotRefiner.hpp
   Detections det(peaks.size());
   for (std::size_t i = 0; i < peaks.size(); ++i) {
     det[i].row = peaks[i].row, det[i].col = peaks[i].col;

@@ -12,6 +12,21 @@
 // A local maximum is a detection when its response exceeds both min_snr times the response's noise (from the
 // pixel noise, estimated robustly per frame) and min_fraction of the response of a full-contrast disc of
 // radius r_in; of two maxima closer than min_separation the weaker is dropped.
+//
+// Spots (shape Spot, image model bright_spot): the template is the matched filter of a Gaussian spot of
+// sigma_0 = D / 4 (D = diameter_px, the spot's 1/e^2 diameter; SpotRefiner.hpp), made zero-mean over its
+// square window of half-width h = ceil(3 sigma_0):
+//   K(i, j) = g(i) g(j) - (sum_k g(k))^2 / (2 h + 1)^2,   g(k) = exp(-k^2 / (2 sigma_0^2)),  |i|, |j| <= h,
+// computed as a separable Gaussian filter minus a box filter (cost independent of D's square). It is
+// Crocker & Grier's bandpass (1996, J. Colloid Interface Sci. 179, 298, section 2: Gaussian smoothing minus a
+// boxcar average, as in trackpy's `locate`) with the smoothing Gaussian widened from the noise's ~1 px to the
+// spot's own sigma, which makes it the matched filter, the linear filter of largest signal-to-noise ratio for
+// a known spot in white noise (Turin 1960, IRE Trans. Inf. Theory 6, 311). A uniform background gives zero.
+// Maxima at least min_separation apart (0: 0.5 D = 2 sigma_0, below which two spots' filtered images merge)
+// whose response exceeds min_snr times the response's noise are kept, and then only those whose response is
+// at least min_fraction of the median response of all kept maxima (a relative mass threshold, as trackpy's
+// `minmass` but independent of the exposure): dim out-of-focus spots and noise peaks on a spot's flank go.
+// No reduction (scale 1) unless sigma_0 >= 4 px (D >= 16): then scale = floor(sigma_0 / 2).
 #pragma once
 
 #include <vector>
@@ -49,7 +64,8 @@ class PeakFinder {
   std::vector<Peak> find(const cv::Mat& feature);
 
   double pixel_noise() const { return pixel_noise_; }  // robust sigma of the feature image, last frame
-  double contrast() const { return contrast_; }        // particle level of the feature image, last frame
+  // Particle level of the feature image, last frame (spots: the median peak amplitude of the maxima kept).
+  double contrast() const { return contrast_; }
   int scale() const { return scale_; }
   const PeakOptions& options() const { return options_; }
   const cv::Mat& response() const { return response_; }  // reduced resolution, last frame
@@ -60,11 +76,16 @@ class PeakFinder {
   double grey_step() const { return grey_step_; }
 
  private:
+  void spot_template();  // the spot's matched filter (above), PeakFinder.cpp
   PeakOptions options_;
   int scale_ = 1;
   cv::Mat kernel_;
   double kernel_norm_ = 0, kernel_positive_ = 0;
   cv::Mat small_, response_, dilated_;
+  // Spots: the separable Gaussian g and the box filter's coefficient (sum g)^2 / (2 h + 1)^2.
+  cv::Mat spot_g_, box_;
+  double spot_box_ = 0;
+  int spot_h_ = 0;
   double pixel_noise_ = 0, contrast_ = 0;
   double grey_step_ = 0;
 };

@@ -1,0 +1,282 @@
+// The image models (ImageModel.hpp) against ground truth drawn here, not with granflow's renderer: bright
+// Gaussian spots (the spot template, PeakFinder.hpp, and the spot refinement, SpotRefiner.hpp) and bright
+// discs (the disc path with polarity bright_on_dark) against dark discs.
+//
+// Spot images: each pixel is the integral over the pixel of a 2-D Gaussian of peak A and sigma 1.5 to 2.5 px
+// (erf differences), plus a flat background, in ADU; noise is shot noise (Poisson in electrons, half the
+// variance at the background) plus Gaussian read noise (the other half), then rounding to 8 or 16 bits. SNR
+// = A / (the noise at the background). Spot positions are random (sub-pixel uniform), some in close pairs
+// 1.0-1.5 D apart. Pixel (r, c) has its centre at (r, c) (Detection.hpp).
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <cmath>
+#include <iostream>
+#include <numbers>
+#include <random>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "TestSupport.hpp"
+#include "granflow/tracking/Detection.hpp"
+#include "granflow/tracking/ImageModel.hpp"
+#include "granflow/tracking/PeakFinder.hpp"
+#include "granflow/tracking/Refiner.hpp"
+#include "granflow/tracking/SpotRefiner.hpp"
+#include "granflow/tracking/Tracker.hpp"
+
+using namespace granflow;
+using namespace granflow::tracking;
+
+namespace {
+
+constexpr int kRows = 480, kCols = 512;
+
+struct TrueSpot {
+  double row, col, sigma;
+  bool paired;  // one of a close pair
+};
+
+// The integral of a unit-area 1-D Gaussian (centre x0, sigma s) over pixel k, [k - 1/2, k + 1/2].
+double pixel_gauss(int k, double x0, double s) {
+  const double q = 1 / (std::sqrt(2.0) * s);
+  return 0.5 * (std::erf((k + 0.5 - x0) * q) - std::erf((k - 0.5 - x0) * q));
+}
+
+// Random spots at least `spacing` apart (pairs: their centre), `pairs` of them close pairs 1.0-1.5 D apart,
+// at least 2 D inside the image, sigma uniform in [s_lo, s_hi].
+std::vector<TrueSpot> layout(int n, int pairs, double D, double spacing, double s_lo, double s_hi,
+                             unsigned seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> ur(2 * D, kRows - 1 - 2 * D), uc(2 * D, kCols - 1 - 2 * D),
+      us(s_lo, s_hi), ua(0, 2 * std::numbers::pi), ud(1.0, 1.5);
+  std::vector<TrueSpot> out;
+  std::vector<std::array<double, 2>> centres;
+  int tries = 0;
+  while (static_cast<int>(out.size()) < n && ++tries < 200000) {
+    const bool pair = static_cast<int>(out.size()) < 2 * pairs;
+    const double r = ur(rng), c = uc(rng);
+    bool free = true;
+    for (const auto& x : centres)
+      if ((x[0] - r) * (x[0] - r) + (x[1] - c) * (x[1] - c) < spacing * spacing) free = false;
+    if (!free) continue;
+    centres.push_back({r, c});
+    if (pair) {
+      const double a = ua(rng), d = 0.5 * ud(rng) * D;
+      out.push_back({r + d * std::sin(a), c + d * std::cos(a), us(rng), true});
+      out.push_back({r - d * std::sin(a), c - d * std::cos(a), us(rng), true});
+    } else
+      out.push_back({r, c, us(rng), false});
+  }
+  return out;
+}
+
+// The expected image in ADU: background + sum of the pixel-integrated Gaussians of peak A.
+cv::Mat expected_adu(const std::vector<TrueSpot>& spots, double A, double background) {
+  cv::Mat mu(kRows, kCols, CV_64F, cv::Scalar(background));
+  for (const TrueSpot& s : spots) {
+    const int h = static_cast<int>(std::ceil(6 * s.sigma));
+    const int r0 = std::max(0, static_cast<int>(s.row) - h),
+              r1 = std::min(kRows - 1, static_cast<int>(s.row) + h);
+    const int c0 = std::max(0, static_cast<int>(s.col) - h),
+              c1 = std::min(kCols - 1, static_cast<int>(s.col) + h);
+    const double N = A * 2 * std::numbers::pi * s.sigma * s.sigma;
+    for (int r = r0; r <= r1; ++r) {
+      const double ey = pixel_gauss(r, s.row, s.sigma);
+      for (int c = c0; c <= c1; ++c) mu.at<double>(r, c) += N * ey * pixel_gauss(c, s.col, s.sigma);
+    }
+  }
+  return mu;
+}
+
+struct Camera {
+  int bits = 8;
+  double background = 50;  // ADU
+  double noise = 2;        // ADU at the background
+  double shot_fraction = 0.5;
+  double gain() const { return background / (shot_fraction * noise * noise); }  // electrons per ADU
+  double read() const { return std::sqrt(1 - shot_fraction) * noise; }          // ADU
+  double full() const { return bits == 8 ? 255.0 : 65535.0; }
+  // Variance of a pixel of expected value mu, ADU^2 (shot + read + rounding).
+  double variance(double mu) const { return mu / gain() + read() * read() + 1.0 / 12; }
+};
+
+// A frame in [0, 1] (CV_32F): Poisson electrons (exact below 200 electrons, above it the normal
+// approximation, whose error is far below the noise), Gaussian read noise, rounded and clipped to the depth.
+cv::Mat noisy_frame(const cv::Mat& mu, const Camera& cam, unsigned seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> read(0, cam.read()), unit(0, 1);
+  cv::Mat out(mu.size(), CV_32F);
+  const double g = cam.gain();
+  for (int r = 0; r < mu.rows; ++r)
+    for (int c = 0; c < mu.cols; ++c) {
+      const double e = mu.at<double>(r, c) * g;
+      double electrons;
+      if (e < 200) {
+        std::poisson_distribution<long> shot(e);
+        electrons = static_cast<double>(shot(rng));
+      } else
+        electrons = std::round(e + std::sqrt(e) * unit(rng));
+      const double v = std::round(electrons / g + read(rng));
+      out.at<float>(r, c) = static_cast<float>(std::clamp(v, 0.0, cam.full()) / cam.full());
+    }
+  return out;
+}
+
+// Cramér–Rao bound of an isolated spot's row and column under the camera's noise: the 5-parameter (row, col,
+// sigma, A, background) Fisher matrix F = sum_pixels (d mu / d theta)(d mu / d theta)^T / var(mu), with the
+// derivatives by central differences of the pixel-integrated model; returns sqrt((F^-1)_00) (= (F^-1)_11).
+double cramer_rao(double sigma, double A, const Camera& cam) {
+  const double y0 = 0.3, x0 = -0.2;
+  const int h = static_cast<int>(std::ceil(5 * sigma));
+  auto model = [&](int r, int c, const double* p) {
+    return p[4] + p[3] * 2 * std::numbers::pi * p[2] * p[2] * pixel_gauss(r, p[0], p[2]) *
+                      pixel_gauss(c, p[1], p[2]);
+  };
+  cv::Mat F(5, 5, CV_64F, cv::Scalar(0));
+  const double p0[5] = {y0, x0, sigma, A, cam.background};
+  for (int r = -h; r <= h; ++r)
+    for (int c = -h; c <= h; ++c) {
+      double d[5];
+      for (int k = 0; k < 5; ++k) {
+        double a[5], b[5];
+        std::copy(p0, p0 + 5, a), std::copy(p0, p0 + 5, b);
+        const double e = 1e-5 * std::max(1.0, std::abs(p0[k]));
+        a[k] += e, b[k] -= e;
+        d[k] = (model(r, c, a) - model(r, c, b)) / (2 * e);
+      }
+      const double v = cam.variance(model(r, c, p0));
+      for (int u = 0; u < 5; ++u)
+        for (int w = 0; w < 5; ++w) F.at<double>(u, w) += d[u] * d[w] / v;
+    }
+  cv::Mat inv;
+  cv::invert(F, inv, cv::DECOMP_SVD);
+  return std::sqrt(inv.at<double>(1, 1));
+}
+
+TrackingConfig spot_config(double D) {
+  TrackingConfig c = parse_tracking_config(
+      "calibration: {px_per_d: " + std::to_string(D) +
+          ", frame_interval_tau: 1, sheet_y: 0, sheet_thickness: 0.1, tau_seconds: 0.01}\n"
+          "polarity: bright_on_dark\nbackground: {method: none}\n",
+      "spots.yaml");
+  c.detect.shape = c.refine.shape = ParticleShape::Spot;  // what `particle: model: bright_spot` sets
+  return c;
+}
+
+struct Score {
+  int truths = 0, found = 0, detections = 0, matched = 0;
+  double se[2] = {0, 0}, pull2 = 0;
+  int n_err = 0;
+  double se_single = 0;
+  int n_single = 0;
+  // Mean row (col) error in 5 bins of the true sub-pixel row (col) position: pixel locking.
+  double bin_sum[2][5] = {}, bin_n[2][5] = {};
+  double recall() const { return static_cast<double>(found) / truths; }
+  double precision() const { return static_cast<double>(matched) / detections; }
+  double rms(int a) const { return std::sqrt(se[a] / n_err); }
+  double rms_single() const { return std::sqrt(se_single / (2 * n_single)); }
+  double pull_rms() const { return std::sqrt(pull2 / (2 * n_err)); }
+  double locking(int a) const {
+    double lo = 1e9, hi = -1e9;
+    for (int b = 0; b < 5; ++b) {
+      const double m = bin_sum[a][b] / std::max(1.0, bin_n[a][b]);
+      lo = std::min(lo, m), hi = std::max(hi, m);
+    }
+    return 0.5 * (hi - lo);
+  }
+};
+
+// Each truth matched to its nearest detection within `within` px (each detection used once).
+void score(const std::vector<TrueSpot>& truth, const Detections& det, double within, Score& s) {
+  s.truths += static_cast<int>(truth.size());
+  s.detections += static_cast<int>(det.size());
+  std::vector<bool> used(det.size(), false);
+  for (const TrueSpot& t : truth) {
+    int best = -1;
+    double bd = within;
+    for (std::size_t k = 0; k < det.size(); ++k) {
+      const double d = std::hypot(det[k].row - t.row, det[k].col - t.col);
+      if (!used[k] && d < bd) bd = d, best = static_cast<int>(k);
+    }
+    if (best < 0) continue;
+    used[static_cast<std::size_t>(best)] = true;
+    ++s.found, ++s.matched;
+    const Detection& d = det[static_cast<std::size_t>(best)];
+    const double e[2] = {d.row - t.row, d.col - t.col}, sg[2] = {d.sigma_row, d.sigma_col},
+                 pos[2] = {t.row, t.col};
+    for (int a = 0; a < 2; ++a) {
+      s.se[a] += e[a] * e[a];
+      s.pull2 += e[a] * e[a] / (sg[a] * sg[a]);
+      const double frac = pos[a] - std::round(pos[a]);  // [-0.5, 0.5]
+      const int b = std::clamp(static_cast<int>((frac + 0.5) * 5), 0, 4);
+      s.bin_sum[a][b] += e[a], s.bin_n[a][b] += 1;
+    }
+    ++s.n_err;
+    if (!t.paired) s.se_single += e[0] * e[0] + e[1] * e[1], ++s.n_single;
+  }
+}
+
+}  // namespace
+
+// The spot path end to end through FrameTracker (config.detect.shape = config.refine.shape = Spot), at SNR 20
+// and 5, 8 and 16 bits: recall, precision, RMS error against the Cramér–Rao bound, honest uncertainties, no
+// pixel locking.
+TEST(SpotModel, AccuracyRecallPrecisionPullAndNoPixelLockingAtSnr20And5) {
+  const double D = 8;  // nominal 1/e^2 diameter: sigma_0 = 2 px; the spots' sigma 1.5-2.5 px
+  struct Case {
+    double snr;
+    int bits;
+    double rms_goal;  // px per axis (issue 17's goal where the Cramér–Rao bound allows it)
+  };
+  for (const Case k : {Case{20, 8, 0.05}, Case{20, 16, 0.05}, Case{5, 8, 1}, Case{5, 16, 1}}) {
+    Camera cam;
+    cam.bits = k.bits;
+    const double A = k.bits == 8 ? 40 : 2000;
+    cam.background = k.bits == 8 ? 50 : 2500;
+    cam.noise = A / k.snr;
+    // The bound for the spots drawn (sigma uniform in [1.5, 2.5]): the mean of CRB^2 over sigma.
+    double crb2 = 0;
+    for (int i = 0; i < 11; ++i) crb2 += std::pow(cramer_rao(1.5 + 0.1 * i, A, cam), 2) / 11;
+    const double crb = std::sqrt(crb2);
+    Score s;
+    double ms = 0;
+    int frames = 0;
+    for (unsigned f = 0; f < 3; ++f) {
+      const std::vector<TrueSpot> truth = layout(300, 20, D, 2.5 * D, 1.5, 2.5, 100 + f + 10 * k.bits);
+      const cv::Mat frame = noisy_frame(expected_adu(truth, A, cam.background), cam, 7 + f + 10 * k.bits);
+      FrameTracker ft(spot_config(D));
+      ft.set_grey_step(1.0 / cam.full());
+      const auto t0 = std::chrono::steady_clock::now();
+      const Detections det = ft.process(frame);
+      ms += std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+      ++frames;
+      score(truth, det, 0.5 * D, s);
+    }
+    std::cout << "[ measured ] spots, SNR " << k.snr << ", " << k.bits << "-bit: recall " << s.recall()
+              << ", precision " << s.precision() << ", rms " << s.rms(0) << " / " << s.rms(1)
+              << " px (isolated " << s.rms_single() << ", Cramer-Rao " << crb << "), pull rms "
+              << s.pull_rms() << ", locking " << s.locking(0) << " / " << s.locking(1) << " px, "
+              << ms / frames << " ms per frame (" << s.truths / frames << " spots)\n";
+    EXPECT_GE(s.recall(), 0.99);
+    EXPECT_GE(s.precision(), 0.995);
+    // The bound is ~0.8 / SNR px per axis for any spot size (for Gaussian noise of sigma n and a spot of peak
+    // A, sigma_x^2 >= 2 n^2 / (pi A^2), pixel integration aside): 0.04 px at SNR 20, 0.16 px at SNR 5, where
+    // issue 17's 0.12 px is below the bound; shot noise raises it a little (printed above).
+    EXPECT_LE(s.rms(0), std::min(k.rms_goal, 1.15 * crb));
+    EXPECT_LE(s.rms(1), std::min(k.rms_goal, 1.15 * crb));
+    // Efficient: isolated spots within 10 % of the bound.
+    EXPECT_LE(s.rms_single(), 1.1 * crb);
+    EXPECT_GE(s.pull_rms(), 0.8);
+    EXPECT_LE(s.pull_rms(), 1.25);
+    // No pixel locking: the mean error in each fifth of the pixel is within ~3 standard errors of 0.
+    const double se_bin = std::max(s.rms(0), s.rms(1)) / std::sqrt(s.n_err / 5.0);
+    EXPECT_LE(s.locking(0), std::max(0.004, 3 * se_bin));
+    EXPECT_LE(s.locking(1), std::max(0.004, 3 * se_bin));
+  }
+}

@@ -1,0 +1,64 @@
+// Sub-pixel refinement of bright, centrally peaked spots (image model `bright_spot`, ImageModel.hpp): the
+// refinement Refiner uses when RefineOptions::shape is ParticleShape::Spot.
+//
+// Spot size. A spot of image diameter D (`particle: diameter_px`) is taken as a Gaussian of standard
+// deviation sigma_0 = D / 4, i.e. D is its 1/e^2 diameter (the convention for Gaussian beams and point-spread
+// functions; trackpy's `diameter` is the extent of the feature, ~ the same). Each spot's own sigma is fitted.
+//
+// Least squares (`refine: method: least_squares`, the default). Each pixel of a spot's window is the integral
+// over the pixel of a 2-D Gaussian plus a local background:
+//   m(r, c) = B + N E(r; y0, s) E(c; x0, s),   E(k; x0, s) = Phi((k + 1/2 - x0) / s) - Phi((k - 1/2 - x0) /
+//   s)
+// with Phi the standard normal CDF (so N is the spot's integrated brightness and its peak A = N / (2 pi
+// s^2)). The model is separable, so a window of n x n pixels needs only 2 (n + 1) erf evaluations per
+// iteration. The five parameters (y0, x0, s, N, B) are fitted by Levenberg–Marquardt over a square window of
+// half-width ceil(3 sigma_max) (sigma_max from the largest diameter), with the spots of the neighbours whose
+// windows overlap subtracted at their current estimates, in Gauss–Seidel sweeps (later spots see the updated
+// earlier ones; Refiner's disc fit does the same with discs). Integrating the Gaussian over the pixel,
+// instead of sampling it at the pixel centre, is what makes the fit free of pixel locking for spots of sigma
+// ~ 1 px (Smith et al. 2010, Nat. Methods 7, 373, eq. 4; Mortensen et al. 2010, Nat. Methods 7, 377).
+//   Noise model: the pixel variance is var = a + b S, S the spot signal at the pixel (all spots' models),
+// i.e. read noise plus shot noise with a gain; a and b are fitted once per frame, by least squares of the
+// squared residuals (times n / (n - 5) for the fitted parameters) against S over every spot's window, after
+// the first sweep (before it: a = the frame's robust pixel noise^2, b = 0). Later sweeps weight the pixels by
+// 1 / var. Uncertainty: the diagonal of (J^T W J)^-1 x max(1, chi^2 / (n - 5)) at the final parameters, with
+// W = 1 / var: the Cramér–Rao bound of the model under that noise, enlarged where the spot's residuals say
+// the model fits worse than the noise (an unexplained neighbour, a non-Gaussian spot). A fit that fails
+// (moves by more than 0.5 D, sigma outside 0.3 to 2 sigma_0, a non-positive brightness, fewer than 12 pixels)
+// keeps the peak position with an uncertainty of 0.25 D.
+//
+// Centroid (`refine: method: centroid`): the iterated Gaussian-weighted centroid, the fixed point of
+//   F(c) = sum_p w(p - c) (f(p) - B) (p - c) = 0,   w(u) = exp(-|u|^2 / (2 sigma_0^2)),
+// over the same window, B the median of the window's border pixels; iterated until it moves less than
+// `tolerance` (at most `centroid_iterations` steps). A symmetric spot gives F = 0 at its true centre for any
+// sigma_0, and w moves continuously with c (no pixel locking from a hard mask edge). Uncertainty, per axis
+// (x for row or column): sigma_c^2 = sigma^2 sum w^2 (x - c)^2 / (dF/dc)^2, dF/dc = sum w (f - B)
+// (1 - (x - c)^2 / sigma_0^2) (implicit differentiation of F = 0; sigma the pixel noise). No neighbour model:
+// spots closer than ~2 D pull each other.
+//
+// Both: Detection::radius is the fitted 2 s (the spot's 1/e^2 radius; sigma_0 x 2 for the centroid), and
+// spots whose centre lies less than edge_margin x radius inside the image are dropped (Refiner.hpp).
+#pragma once
+
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "granflow/tracking/Detection.hpp"
+#include "granflow/tracking/PeakFinder.hpp"
+#include "granflow/tracking/Refiner.hpp"
+
+namespace granflow::tracking {
+
+// The nominal Gaussian sigma of a spot of image diameter D (its 1/e^2 diameter): D / 4, px.
+inline double spot_sigma(double diameter_px) {
+  return 0.25 * diameter_px;
+}
+
+// Refines the peaks of bright spots in a CV_32F feature image (spots bright on ~0); pixel_noise is the
+// frame's robust pixel noise (PeakFinder::pixel_noise()). Uses options.method, diameter_px (and the range),
+// centroid_iterations, tolerance, sweeps, iterations and edge_margin.
+Detections refine_spots(const cv::Mat& feature, const std::vector<Peak>& peaks, double pixel_noise,
+                        const RefineOptions& options);
+
+}  // namespace granflow::tracking

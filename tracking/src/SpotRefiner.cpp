@@ -1,0 +1,428 @@
+// Refinement of bright spots: pixel-integrated Gaussian least squares with neighbours, or the
+// Gaussian-weighted centroid (formulas, sources and failure rules in SpotRefiner.hpp).
+#include "granflow/tracking/SpotRefiner.hpp"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <limits>
+#include <vector>
+
+#include <Eigen/Dense>
+
+namespace granflow::tracking {
+
+namespace {
+
+constexpr double kInvSqrt2 = 0.70710678118654752440, kInvSqrt2Pi = 0.39894228040143267794;
+
+// The pixel loops are compiled for SSE2 and AVX2 and the CPU's best is picked at load time (as Refiner.cpp's;
+// the arithmetic is the same, so the results do not depend on which runs).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define GRANFLOW_SPOT_LOOP __attribute__((target_clones("avx2", "default")))
+#else
+#define GRANFLOW_SPOT_LOOP
+#endif
+
+constexpr int kLanes = 8;  // float lanes of the pixel loops; window rows are padded to a multiple of this
+
+// The pixel integrals E(k) = Phi((k + 1/2 - x0) / s) - Phi((k - 1/2 - x0) / s) of a unit Gaussian of centre
+// x0 and sigma s over the pixels k = lo .. lo + n - 1, and their derivatives dE/dx0 = -(phi(u+) - phi(u-)) /
+// s and dE/ds = -(u+ phi(u+) - u- phi(u-)) / s (u+- = (k +- 1/2 - x0) / s; phi the standard normal density),
+// in double, stored as float and zero-padded to `padded` entries.
+// Phi(u) and phi(u) from one exp: Phi by Abramowitz & Stegun 7.1.26 (erf to 1.5e-7 absolute; here a model
+// error below 1e-6 of a spot's peak, far below any noise), phi = exp(-u^2 / 2) / sqrt(2 pi).
+inline void normal_cdf_pdf(double u, double& Phi, double& phi) {
+  const double g = std::exp(-0.5 * u * u), x = std::abs(u) * kInvSqrt2, t = 1 / (1 + 0.3275911 * x);
+  const double tail =
+      0.5 * t *
+      (0.254829592 + t * (-0.284496736 + t * (1.421413741 + t * (-1.453152027 + t * 1.061405429)))) * g;
+  Phi = u >= 0 ? 1 - tail : tail;
+  phi = kInvSqrt2Pi * g;
+}
+
+struct Profile {
+  std::vector<float> e, dx, ds;
+  void compute(int lo, int n, int padded, double x0, double s, bool derivatives) {
+    const auto m = static_cast<std::size_t>(padded);
+    e.assign(m, 0.f), dx.assign(m, 0.f), ds.assign(m, 0.f);
+    const double is = 1.0 / s;
+    double u0 = (lo - 0.5 - x0) * is, P0, g0;
+    normal_cdf_pdf(u0, P0, g0);
+    for (int k = 0; k < n; ++k) {
+      const double u1 = (lo + k + 0.5 - x0) * is;
+      double P1, g1;
+      normal_cdf_pdf(u1, P1, g1);
+      const auto i = static_cast<std::size_t>(k);
+      e[i] = static_cast<float>(P1 - P0);
+      if (derivatives) {
+        dx[i] = static_cast<float>(-(g1 - g0) * is);
+        ds[i] = static_cast<float>(-(u1 * g1 - u0 * g0) * is);
+      }
+      P0 = P1, g0 = g1, u0 = u1;
+    }
+  }
+};
+
+struct Spot {
+  double p[5];  // centre row y0, centre column x0, sigma s, integrated brightness N, background B
+  bool ok = false;
+};
+
+// A spot's window of nr x nc pixels from (r0, c0), rows padded to ncp columns (padding: weight 0): data minus
+// the neighbours' spots (y), the neighbours' signal (nb) and the weights (w).
+struct Window {
+  int r0 = 0, c0 = 0, nr = 0, nc = 0, ncp = 0;
+  std::vector<float> y, nb, w;
+  int size() const { return nr * nc; }  // real pixels
+};
+
+struct Normal {
+  double H[5][5]{};  // J^T W J
+  double g[5]{};     // J^T W r
+  double chi2 = 0;   // sum W r^2
+};
+
+// J^T W J, J^T W r and chi^2 of the model at (N, B) and the profiles, lanes of 8 pixels with per-lane sums (a
+// fixed summation order: the result does not depend on the vectorisation).
+GRANFLOW_SPOT_LOOP void accumulate_lanes(const Window& win, const Profile& py, const Profile& px, float N,
+                                         float B, double* sum) {
+  alignas(32) float acc[21][kLanes] = {};
+  const float* __restrict ex = px.e.data();
+  const float* __restrict dx = px.dx.data();
+  const float* __restrict ds = px.ds.data();
+  for (int i = 0; i < win.nr; ++i) {
+    const auto ii = static_cast<std::size_t>(i);
+    const float ey = py.e[ii], ay = N * py.dx[ii], sy = N * py.ds[ii], ny = N * ey;
+    const float* __restrict y = win.y.data() + ii * static_cast<std::size_t>(win.ncp);
+    const float* __restrict w = win.w.data() + ii * static_cast<std::size_t>(win.ncp);
+    for (int j0 = 0; j0 < win.ncp; j0 += kLanes)
+      for (int l = 0; l < kLanes; ++l) {
+        const int j = j0 + l;
+        const float exj = ex[j];
+        const float J0 = ay * exj, J1 = ny * dx[j], J2 = sy * exj + ny * ds[j], J3 = ey * exj;
+        const float r = y[j] - (B + ny * exj), wj = w[j];
+        const float a0 = wj * J0, a1 = wj * J1, a2 = wj * J2, a3 = wj * J3;
+        acc[0][l] += a0 * J0, acc[1][l] += a1 * J0, acc[2][l] += a1 * J1, acc[3][l] += a2 * J0;
+        acc[4][l] += a2 * J1, acc[5][l] += a2 * J2, acc[6][l] += a3 * J0, acc[7][l] += a3 * J1;
+        acc[8][l] += a3 * J2, acc[9][l] += a3 * J3, acc[10][l] += a0, acc[11][l] += a1;
+        acc[12][l] += a2, acc[13][l] += a3, acc[14][l] += wj;
+        acc[15][l] += a0 * r, acc[16][l] += a1 * r, acc[17][l] += a2 * r, acc[18][l] += a3 * r;
+        acc[19][l] += wj * r, acc[20][l] += wj * r * r;
+      }
+  }
+  for (int a = 0; a < 21; ++a) {
+    sum[a] = 0;
+    for (int l = 0; l < kLanes; ++l) sum[a] += acc[a][l];
+  }
+}
+
+void accumulate(const Window& win, const double* p, Profile& py, Profile& px, Normal& out) {
+  py.compute(win.r0, win.nr, win.nr, p[0], p[2], true);
+  px.compute(win.c0, win.nc, win.ncp, p[1], p[2], true);
+  double sum[21];
+  accumulate_lanes(win, py, px, static_cast<float>(p[3]), static_cast<float>(p[4]), sum);
+  int n = 0;
+  for (int u = 0; u < 5; ++u) {
+    out.g[u] = sum[15 + u];
+    for (int v = 0; v <= u; ++v) out.H[u][v] = out.H[v][u] = sum[n++];
+  }
+  out.chi2 = sum[20];
+}
+
+double median_of(std::vector<double>& v) {
+  if (v.empty()) return 0;
+  auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+  std::nth_element(v.begin(), mid, v.end());
+  return *mid;
+}
+
+// The median of the border pixels of the window [r0, r1] x [c0, c1] (a local background that a neighbour
+// covering less than half the border does not move).
+double border_median(const cv::Mat& f, int r0, int r1, int c0, int c1, std::vector<double>& buf) {
+  buf.clear();
+  for (int c = c0; c <= c1; ++c) buf.push_back(f.at<float>(r0, c)), buf.push_back(f.at<float>(r1, c));
+  for (int r = r0 + 1; r < r1; ++r) buf.push_back(f.at<float>(r, c0)), buf.push_back(f.at<float>(r, c1));
+  return median_of(buf);
+}
+
+class SpotFit {
+ public:
+  SpotFit(const cv::Mat& f, const RefineOptions& o, double noise) : f_(f), o_(o), noise_(noise) {
+    const double dmin = o.diameter_min_px > 0 ? o.diameter_min_px : o.diameter_px;
+    const double dmax = o.diameter_max_px > 0 ? o.diameter_max_px : o.diameter_px;
+    s0_ = spot_sigma(o.diameter_px);
+    s_lo_ = 0.3 * spot_sigma(std::min(dmin, o.diameter_px));
+    s_hi_ = 2.0 * spot_sigma(std::max(dmax, o.diameter_px));
+    h_ = std::max(2, static_cast<int>(std::ceil(3 * spot_sigma(std::max(dmax, o.diameter_px)))));
+    a_ = std::max(noise * noise, 1e-12), b_ = 0;
+  }
+
+  Detections run(const std::vector<Peak>& peaks) {
+    const int n = static_cast<int>(peaks.size());
+    spots_.resize(static_cast<std::size_t>(n));
+    Detections det(static_cast<std::size_t>(n));
+    std::vector<double> buf;
+    for (int i = 0; i < n; ++i) {
+      Spot& s = spots_[static_cast<std::size_t>(i)];
+      int r0, r1, c0, c1;
+      window_of(peaks[i].row, peaks[i].col, r0, r1, c0, c1);
+      const double B = border_median(f_, r0, r1, c0, c1, buf);
+      const int rp = std::clamp(static_cast<int>(std::lround(peaks[i].row)), 0, f_.rows - 1);
+      const int cp = std::clamp(static_cast<int>(std::lround(peaks[i].col)), 0, f_.cols - 1);
+      // N from the peak pixel: m(peak) - B ~ N E(0)^2, E(0) = 2 Phi(1 / (2 s)) - 1 = erf(1 / (2 sqrt2 s)).
+      const double e0 = std::erf(0.5 * kInvSqrt2 / s0_);
+      s.p[0] = peaks[i].row, s.p[1] = peaks[i].col, s.p[2] = s0_;
+      s.p[3] = std::max(1e-6, (f_.at<float>(rp, cp) - B) / (e0 * e0)), s.p[4] = B;
+      det[static_cast<std::size_t>(i)].quality = peaks[i].snr;
+    }
+    build_grid();
+    if (o_.method == Refinement::Centroid) {
+      for (int i = 0; i < n; ++i) centroid(i, det[static_cast<std::size_t>(i)]);
+    } else {
+      for (int sweep = 0; sweep < o_.sweeps; ++sweep) {
+        sums_ = {};
+        for (int i = 0; i < n; ++i) fit(i);
+        update_noise_model();
+      }
+      for (int i = 0; i < n; ++i) finish(i, peaks[i], det[static_cast<std::size_t>(i)]);
+    }
+    // Spots cut by the border (Refiner.hpp: edge_margin radii inside the image).
+    Detections kept;
+    kept.reserve(det.size());
+    for (const Detection& d : det) {
+      const double m = o_.edge_margin * d.radius;
+      if (d.row + 0.5 < m || f_.rows - 0.5 - d.row < m || d.col + 0.5 < m || f_.cols - 0.5 - d.col < m)
+        continue;
+      kept.push_back(d);
+    }
+    return kept;
+  }
+
+ private:
+  void window_of(double row, double col, int& r0, int& r1, int& c0, int& c1) const {
+    const int rc = std::clamp(static_cast<int>(std::lround(row)), 0, f_.rows - 1);
+    const int cc = std::clamp(static_cast<int>(std::lround(col)), 0, f_.cols - 1);
+    r0 = std::max(0, rc - h_), r1 = std::min(f_.rows - 1, rc + h_);
+    c0 = std::max(0, cc - h_), c1 = std::min(f_.cols - 1, cc + h_);
+  }
+
+  // Neighbours: a grid of cells of one window width; spots move little during the fit (< 0.5 D), so the grid
+  // of the peak positions serves all sweeps (the search reaches one cell further than needed).
+  void build_grid() {
+    cell_ = 2 * h_ + 1;
+    gr_ = f_.rows / cell_ + 1, gc_ = f_.cols / cell_ + 1;
+    grid_.assign(static_cast<std::size_t>(gr_) * gc_, {});
+    for (int i = 0; i < static_cast<int>(spots_.size()); ++i) {
+      const Spot& s = spots_[static_cast<std::size_t>(i)];
+      grid_[cell_index(s.p[0], s.p[1])].push_back(i);
+    }
+  }
+  std::size_t cell_index(double row, double col) const {
+    const int a = std::clamp(static_cast<int>(row / cell_), 0, gr_ - 1);
+    const int b = std::clamp(static_cast<int>(col / cell_), 0, gc_ - 1);
+    return static_cast<std::size_t>(a) * gc_ + b;
+  }
+
+  // The window of spot i around its current centre, the neighbours' spots subtracted, weights 1 / (a + b S).
+  void prepare(int i, Window& win) {
+    const Spot& si = spots_[static_cast<std::size_t>(i)];
+    int r1, c1;
+    window_of(si.p[0], si.p[1], win.r0, r1, win.c0, c1);
+    win.nr = r1 - win.r0 + 1, win.nc = c1 - win.c0 + 1;
+    win.ncp = (win.nc + kLanes - 1) / kLanes * kLanes;
+    const auto m = static_cast<std::size_t>(win.nr) * static_cast<std::size_t>(win.ncp);
+    win.y.assign(m, 0.f), win.nb.assign(m, 0.f), win.w.assign(m, 0.f);
+    for (int r = 0; r < win.nr; ++r) {
+      const float* row = f_.ptr<float>(win.r0 + r);
+      std::copy(row + win.c0, row + win.c0 + win.nc, win.y.data() + static_cast<std::size_t>(r) * win.ncp);
+    }
+    const int a = std::clamp(static_cast<int>(si.p[0] / cell_), 0, gr_ - 1);
+    const int b = std::clamp(static_cast<int>(si.p[1] / cell_), 0, gc_ - 1);
+    for (int x = std::max(0, a - 2); x <= std::min(gr_ - 1, a + 2); ++x)
+      for (int z = std::max(0, b - 2); z <= std::min(gc_ - 1, b + 2); ++z)
+        for (int j : grid_[static_cast<std::size_t>(x) * gc_ + z]) {
+          if (j == i) continue;
+          const Spot& sj = spots_[static_cast<std::size_t>(j)];
+          const double reach = 4 * sj.p[2] + 1;  // beyond 4 s the spot is < 3e-4 of its peak
+          if (sj.p[0] < win.r0 - reach || sj.p[0] > r1 + reach || sj.p[1] < win.c0 - reach ||
+              sj.p[1] > c1 + reach)
+            continue;
+          nby_.compute(win.r0, win.nr, win.nr, sj.p[0], sj.p[2], false);
+          nbx_.compute(win.c0, win.nc, win.ncp, sj.p[1], sj.p[2], false);
+          for (int r = 0; r < win.nr; ++r) {
+            const float ey = static_cast<float>(sj.p[3]) * nby_.e[static_cast<std::size_t>(r)];
+            float* nb = win.nb.data() + static_cast<std::size_t>(r) * win.ncp;
+            for (int c = 0; c < win.ncp; ++c) nb[c] += ey * nbx_.e[static_cast<std::size_t>(c)];
+          }
+        }
+    ey_.compute(win.r0, win.nr, win.nr, si.p[0], si.p[2], false);
+    ex_.compute(win.c0, win.nc, win.ncp, si.p[1], si.p[2], false);
+    for (int r = 0; r < win.nr; ++r)
+      for (int c = 0; c < win.nc; ++c) {
+        const auto k = static_cast<std::size_t>(r) * win.ncp + static_cast<std::size_t>(c);
+        win.y[k] -= win.nb[k];
+        const double S =
+            win.nb[k] + si.p[3] * ey_.e[static_cast<std::size_t>(r)] * ex_.e[static_cast<std::size_t>(c)];
+        win.w[k] = static_cast<float>(1.0 / (a_ + b_ * std::max(0.0, S)));
+      }
+  }
+
+  bool plausible(const double* p, const Peak* peak) const {
+    if (!(p[3] > 0) || !(p[2] >= s_lo_ && p[2] <= s_hi_)) return false;
+    if (peak && std::hypot(p[0] - peak->row, p[1] - peak->col) > 0.5 * o_.diameter_px) return false;
+    return std::isfinite(p[0]) && std::isfinite(p[1]);
+  }
+
+  // Levenberg–Marquardt on spot i (SpotRefiner.hpp), then its residuals into the noise model's sums.
+  void fit(int i) {
+    Spot& s = spots_[static_cast<std::size_t>(i)];
+    prepare(i, win_);
+    const int m = win_.size();
+    if (m < 12) {
+      s.ok = false;
+      return;
+    }
+    Normal cur;
+    accumulate(win_, s.p, py_, px_, cur);
+    double p[5];
+    std::copy(s.p, s.p + 5, p);
+    double lambda = 1e-3;
+    bool ok = true;
+    for (int it = 0; it < o_.iterations; ++it) {
+      Eigen::Matrix<double, 5, 5> H;
+      Eigen::Matrix<double, 5, 1> g;
+      for (int u = 0; u < 5; ++u) {
+        g[u] = cur.g[u];
+        for (int v = 0; v < 5; ++v) H(u, v) = cur.H[u][v];
+        H(u, u) *= 1 + lambda;
+      }
+      const Eigen::Matrix<double, 5, 1> step = H.ldlt().solve(g);
+      if (!step.allFinite()) {
+        ok = false;
+        break;
+      }
+      const double move = std::hypot(step[0], step[1]), scale = move > 1.0 ? 1.0 / move : 1.0;
+      double q[5];
+      for (int u = 0; u < 5; ++u) q[u] = p[u] + scale * step[u];
+      if (move < 1e-3 && std::abs(step[2]) < 1e-3) {  // converged: the last step (< 0.001 px) needs no check
+        std::copy(q, q + 5, p);
+        break;
+      }
+      Normal trial;
+      if (q[2] > 0.1 * s_lo_) accumulate(win_, q, py_, px_, trial);
+      if (q[2] > 0.1 * s_lo_ && trial.chi2 <= cur.chi2) {
+        std::copy(q, q + 5, p);
+        cur = trial;
+        lambda = std::max(1e-7, lambda * 0.1);
+      } else {
+        lambda *= 10;
+      }
+    }
+    s.ok = ok && plausible(p, nullptr) && std::hypot(p[0] - s.p[0], p[1] - s.p[1]) < 0.5 * o_.diameter_px;
+    if (!s.ok) return;
+    std::copy(p, p + 5, s.p);
+    // Squared residuals against the signal S (SpotRefiner.hpp: var = a + b S), each scaled by m / (m - 5)
+    // for the five fitted parameters.
+    ey_.compute(win_.r0, win_.nr, win_.nr, p[0], p[2], false);
+    ex_.compute(win_.c0, win_.nc, win_.ncp, p[1], p[2], false);
+    const double dof = static_cast<double>(m) / (m - 5);
+    for (int r = 0; r < win_.nr; ++r)
+      for (int c = 0; c < win_.nc; ++c) {
+        const auto k = static_cast<std::size_t>(r) * win_.ncp + static_cast<std::size_t>(c);
+        const double own = p[3] * ey_.e[static_cast<std::size_t>(r)] * ex_.e[static_cast<std::size_t>(c)];
+        const double res = win_.y[k] - p[4] - own, S = std::max(0.0, own + win_.nb[k]), r2 = res * res * dof;
+        sums_[0] += 1, sums_[1] += S, sums_[2] += S * S, sums_[3] += r2, sums_[4] += S * r2;
+      }
+  }
+
+  // var = a + b S by least squares of the squared residuals on S; b >= 0 (shot noise adds variance).
+  void update_noise_model() {
+    const double n = sums_[0];
+    if (n < 50) return;
+    const double den = n * sums_[2] - sums_[1] * sums_[1];
+    double b = den > 0 ? (n * sums_[4] - sums_[1] * sums_[3]) / den : 0;
+    double a = (sums_[3] - b * sums_[1]) / n;
+    if (b < 0 || a <= 0) b = 0, a = sums_[3] / n;
+    if (a > 0) a_ = a, b_ = b;
+  }
+
+  // The uncertainty at the final parameters (SpotRefiner.hpp), or the peak's position for a failed fit.
+  void finish(int i, const Peak& peak, Detection& d) {
+    Spot& s = spots_[static_cast<std::size_t>(i)];
+    if (s.ok && !plausible(s.p, &peak)) s.ok = false;
+    if (s.ok) {
+      prepare(i, win_);
+      Normal at;
+      accumulate(win_, s.p, py_, px_, at);
+      Eigen::Matrix<double, 5, 5> H;
+      for (int u = 0; u < 5; ++u)
+        for (int v = 0; v < 5; ++v) H(u, v) = at.H[u][v];
+      const double m = win_.size();
+      const Eigen::Matrix<double, 5, 5> cov = H.inverse() * std::max(1.0, at.chi2 / (m - 5));
+      if (cov.allFinite() && cov(0, 0) > 0 && cov(1, 1) > 0) {
+        d.row = s.p[0], d.col = s.p[1], d.radius = 2 * s.p[2];
+        d.sigma_row = std::sqrt(cov(0, 0)), d.sigma_col = std::sqrt(cov(1, 1));
+        return;
+      }
+    }
+    d.row = peak.row, d.col = peak.col, d.radius = 2 * s0_;
+    d.sigma_row = d.sigma_col = 0.25 * o_.diameter_px;
+  }
+
+  // The Gaussian-weighted centroid of spot i (SpotRefiner.hpp).
+  void centroid(int i, Detection& d) {
+    const Spot& s = spots_[static_cast<std::size_t>(i)];
+    const double B = s.p[4], k = -0.5 / (s0_ * s0_);
+    double y0 = s.p[0], x0 = s.p[1];
+    double Fy = 0, Fx = 0, Dy = 0, Dx = 0, Vy = 0, Vx = 0;
+    for (int it = 0; it < o_.centroid_iterations; ++it) {
+      int r0, r1, c0, c1;
+      window_of(y0, x0, r0, r1, c0, c1);
+      double S = 0;
+      Fy = Fx = Dy = Dx = Vy = Vx = 0;
+      for (int r = r0; r <= r1; ++r) {
+        const float* row = f_.ptr<float>(r);
+        const double dy = r - y0;
+        for (int c = c0; c <= c1; ++c) {
+          const double dx = c - x0, w = std::exp(k * (dy * dy + dx * dx)), v = w * (row[c] - B);
+          S += v, Fy += v * dy, Fx += v * dx;
+          Dy += v * (1 - dy * dy / (s0_ * s0_)), Dx += v * (1 - dx * dx / (s0_ * s0_));
+          Vy += w * w * dy * dy, Vx += w * w * dx * dx;
+        }
+      }
+      if (!(S > 0)) break;
+      const double my = Fy / S, mx = Fx / S;
+      y0 += my, x0 += mx;
+      if (std::hypot(my, mx) < o_.tolerance) break;
+    }
+    const bool ok = Dy > 0 && Dx > 0 && std::hypot(y0 - s.p[0], x0 - s.p[1]) < 0.5 * o_.diameter_px;
+    d.row = ok ? y0 : s.p[0], d.col = ok ? x0 : s.p[1], d.radius = 2 * s0_;
+    d.sigma_row = ok ? noise_ * std::sqrt(Vy) / Dy : 0.25 * o_.diameter_px;
+    d.sigma_col = ok ? noise_ * std::sqrt(Vx) / Dx : 0.25 * o_.diameter_px;
+  }
+
+  const cv::Mat& f_;
+  const RefineOptions& o_;
+  double noise_;
+  double s0_ = 1, s_lo_ = 0.3, s_hi_ = 2, a_ = 1, b_ = 0;
+  int h_ = 2;
+  std::vector<Spot> spots_;
+  int cell_ = 1, gr_ = 1, gc_ = 1;
+  std::vector<std::vector<int>> grid_;
+  Window win_;
+  Profile py_, px_, ey_, ex_, nby_, nbx_;
+  std::array<double, 5> sums_{};
+};
+
+}  // namespace
+
+Detections refine_spots(const cv::Mat& feature, const std::vector<Peak>& peaks, double pixel_noise,
+                        const RefineOptions& options) {
+  CV_Assert(feature.type() == CV_32F);
+  if (peaks.empty()) return {};
+  SpotFit fit(feature, options, pixel_noise);
+  return fit.run(peaks);
+}
+
+}  // namespace granflow::tracking
