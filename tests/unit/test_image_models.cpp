@@ -280,3 +280,134 @@ TEST(SpotModel, AccuracyRecallPrecisionPullAndNoPixelLockingAtSnr20And5) {
     EXPECT_LE(s.locking(1), std::max(0.004, 3 * se_bin));
   }
 }
+
+// Noise-free spots (16-bit rounding only) of D = 5, 11 and 15 px at sub-pixel offsets on a 0.1 px grid: the
+// pixel-integrated fit has no pixel locking at any size; the Gaussian-weighted centroid neither (a symmetric
+// weight moves continuously with the centre), to a larger error from the sampling.
+TEST(SpotModel, NoiseFreeSpotsOfDiameter5To15AtEverySubPixelPosition) {
+  for (const double D : {5.0, 11.0, 15.0}) {
+    const double sigma = D / 4, spacing = 3 * D;
+    std::vector<TrueSpot> truth;
+    int k = 0;
+    for (double r = 2 * D; r < kRows - 2 * D; r += spacing)
+      for (double c = 2 * D; c < kCols - 2 * D; c += spacing, ++k)
+        truth.push_back({std::floor(r) + 0.1 * (k % 10) - 0.45, std::floor(c) + 0.1 * ((k / 10) % 10) - 0.45,
+                         sigma, false});
+    Camera cam;
+    cam.bits = 16, cam.background = 1000;
+    const cv::Mat mu = expected_adu(truth, 20000, cam.background);
+    cv::Mat frame;
+    mu.convertTo(frame, CV_32F);
+    for (int r = 0; r < frame.rows; ++r)
+      for (int c = 0; c < frame.cols; ++c)
+        frame.at<float>(r, c) = std::round(frame.at<float>(r, c)) / 65535.f;
+    for (const Refinement method : {Refinement::LeastSquares, Refinement::Centroid}) {
+      TrackingConfig cfg = spot_config(D);
+      cfg.refine.method = method;
+      FrameTracker ft(cfg);
+      ft.set_grey_step(1.0 / 65535);
+      const Detections det = ft.process(frame);
+      Score s;
+      score(truth, det, 0.5 * D, s);
+      double worst = 0;
+      for (const TrueSpot& t : truth)
+        for (const Detection& d : det)
+          if (std::hypot(d.row - t.row, d.col - t.col) < 0.5 * D)
+            worst = std::max(worst, std::hypot(d.row - t.row, d.col - t.col));
+      std::cout << "[ measured ] noise-free spots, D " << D << " px, " << to_string(method) << ": "
+                << det.size() << " of " << truth.size() << ", worst error " << worst << " px, locking "
+                << s.locking(0) << " / " << s.locking(1) << " px\n";
+      EXPECT_EQ(det.size(), truth.size());
+      EXPECT_EQ(s.found, s.truths);
+      // Least squares: measured <= 5e-5 px (float sums); centroid: measured <= 0.0052 px (D = 5: the sampled
+      // Gaussian weight of sigma 1.25 px is not quite symmetric about a sub-pixel centre).
+      EXPECT_LE(worst, method == Refinement::LeastSquares ? 0.001 : 0.01) << "D " << D;
+    }
+  }
+}
+
+// Two spots 1.0, 1.25 and 1.5 D apart (D = 8, noise-free 16-bit): both found; the least-squares fit with the
+// neighbour in the model is unbiased, the centroid (no neighbour model) is pulled towards the other spot.
+TEST(SpotModel, CloseSpotsAreBothFoundAndTheNeighbourModelRemovesTheirPull) {
+  const double D = 8;
+  for (const double sep : {1.0, 1.25, 1.5}) {
+    std::vector<TrueSpot> truth;
+    for (int i = 0; i < 6; ++i) {
+      const double r = 60 + 70 * (i / 3) + 0.37 * i, c = 80 + 120 * (i % 3) + 0.21 * i, a = 0.5 * i;
+      truth.push_back({r + 0.5 * sep * D * std::sin(a), c + 0.5 * sep * D * std::cos(a), 2.0, true});
+      truth.push_back({r - 0.5 * sep * D * std::sin(a), c - 0.5 * sep * D * std::cos(a), 2.0, true});
+    }
+    const cv::Mat mu = expected_adu(truth, 20000, 1000);
+    cv::Mat frame;
+    mu.convertTo(frame, CV_32F, 1.0 / 65535);
+    double worst[2] = {0, 0};
+    for (const Refinement method : {Refinement::LeastSquares, Refinement::Centroid}) {
+      TrackingConfig cfg = spot_config(D);
+      cfg.refine.method = method;
+      FrameTracker ft(cfg);
+      ft.set_grey_step(1.0 / 65535);
+      const Detections det = ft.process(frame);
+      EXPECT_EQ(det.size(), truth.size()) << "separation " << sep << " D";
+      Score s;
+      score(truth, det, 0.3 * D, s);
+      EXPECT_EQ(s.found, s.truths);
+      for (const TrueSpot& t : truth)
+        for (const Detection& d : det)
+          if (std::hypot(d.row - t.row, d.col - t.col) < 0.3 * D)
+            worst[method == Refinement::Centroid] =
+                std::max(worst[method == Refinement::Centroid], std::hypot(d.row - t.row, d.col - t.col));
+    }
+    std::cout << "[ measured ] spot pairs " << sep << " D apart: worst error least squares " << worst[0]
+              << " px, centroid " << worst[1] << " px\n";
+    EXPECT_LE(worst[0], 0.002);
+    if (sep == 1.0) {
+      EXPECT_GE(worst[1], 0.1);  // the pull the neighbour model removes (measured 0.17 px)
+    }
+  }
+}
+
+// The spot template: pure noise gives no peaks; the relative mass threshold drops a spot of a tenth of the
+// others' brightness at min_fraction 0.2 and keeps it at 0.05; the noise estimate is the pixel noise.
+TEST(SpotModel, TemplateIgnoresNoiseAndItsMassThresholdDropsDimSpots) {
+  // White noise, 10 frames: a Gaussian random field smoothed by the template has E[maxima above u sigma] =
+  // area lambda_2 u exp(-u^2 / 2) / (2 pi)^(3/2), lambda_2 = 1 / (2 sigma_0^2) (Adler 1981, The Geometry of
+  // Random Fields, ch. 6): 0.04 per 512 x 480 frame at min_snr 5. Before the border correction (the reflected
+  // border counts pixels twice) 4 more came from the image's edges in 20 frames.
+  std::size_t false_peaks = 0;
+  for (unsigned seed = 1; seed <= 10; ++seed) {
+    cv::Mat f(kRows, kCols, CV_32F);
+    cv::RNG rng(seed);
+    rng.fill(f, cv::RNG::NORMAL, 0, 0.02);
+    PeakOptions o;
+    o.diameter_px = 8, o.shape = ParticleShape::Spot;
+    PeakFinder pf(o);
+    false_peaks += pf.find(f).size();
+    EXPECT_NEAR(pf.pixel_noise() / 0.02, 1.0, 0.05);
+    EXPECT_EQ(pf.scale(), 1);
+  }
+  EXPECT_LE(false_peaks, 2u);  // measured 1 (SNR 5.09, inside the image)
+  std::vector<TrueSpot> truth;
+  for (int i = 0; i < 12; ++i) truth.push_back({40.3 + 35 * (i / 4), 40.6 + 40 * (i % 4), 2.0, false});
+  cv::Mat mu = expected_adu(truth, 1.0, 0);
+  mu += expected_adu({{150.2, 150.7, 2.0, false}}, 0.1, 0);  // the dim one, 10 % of the others
+  cv::Mat f;
+  mu.convertTo(f, CV_32F);
+  cv::Mat noise(f.size(), CV_32F);
+  cv::RNG rng(9);
+  rng.fill(noise, cv::RNG::NORMAL, 0, 0.005);  // the dim spot at SNR 20
+  f += noise;
+  for (const double fraction : {0.2, 0.05}) {
+    PeakOptions o;
+    o.diameter_px = 8, o.shape = ParticleShape::Spot, o.min_fraction = fraction;
+    PeakFinder pf(o);
+    const std::vector<Peak> peaks = pf.find(f);
+    EXPECT_EQ(peaks.size(), fraction == 0.2 ? 12u : 13u) << "min_fraction " << fraction;
+    EXPECT_NEAR(pf.contrast(), 1.0, 0.1);  // the median spot's peak amplitude
+    for (const Peak& p : peaks) {
+      double best = 1e9;
+      for (const TrueSpot& t : truth) best = std::min(best, std::hypot(p.row - t.row, p.col - t.col));
+      best = std::min(best, std::hypot(p.row - 150.2, p.col - 150.7));
+      EXPECT_LT(best, 0.5);  // the template's peak, interpolated, is good to a fraction of a pixel
+    }
+  }
+}

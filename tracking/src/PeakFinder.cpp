@@ -133,6 +133,32 @@ void PeakFinder::spot_template() {
   // The response of a spot of unit peak amplitude at the window's centre: sum K g g^T.
   cv::Mat spot = spot_g_ * spot_g_.t();
   kernel_positive_ = kernel_.dot(spot);
+  // The template folded by the border reflection (OpenCV's BORDER_REFLECT: pixel -1 - m reads pixel m) at
+  // distance d = 0 .. h from an edge, per axis: its weights a on the image's pixels, and the box's b; the
+  // folded 2-D template's norm^2 is aa_r aa_c - 2 k ab_r ab_c + k^2 bb_r bb_c (k the box coefficient).
+  const int h = spot_h_;
+  spot_fold_.assign(static_cast<std::size_t>(h + 1), {0, 0, 0});
+  for (int dist = 0; dist <= h; ++dist) {
+    std::vector<double> a(static_cast<std::size_t>(dist + h + 1), 0.0), b(a.size(), 0.0);
+    for (int k = -h; k <= h; ++k) {
+      const int m = dist + k >= 0 ? dist + k : -(dist + k) - 1;
+      a[static_cast<std::size_t>(m)] += spot_g_.at<float>(k + h), b[static_cast<std::size_t>(m)] += 1;
+    }
+    auto& f = spot_fold_[static_cast<std::size_t>(dist)];
+    for (std::size_t m = 0; m < a.size(); ++m) f[0] += a[m] * a[m], f[1] += a[m] * b[m], f[2] += b[m] * b[m];
+  }
+}
+
+// The response's noise at reduced pixel (r, c) relative to the interior's (1 more than h from every edge).
+double PeakFinder::spot_noise_factor(int r, int c) const {
+  const int h = spot_h_;
+  const int dr = std::min({r, response_.rows - 1 - r, h}), dc = std::min({c, response_.cols - 1 - c, h});
+  if (dr == h && dc == h) return 1.0;
+  const auto& a = spot_fold_[static_cast<std::size_t>(dr)];
+  const auto& b = spot_fold_[static_cast<std::size_t>(dc)];
+  const double k = spot_box_;
+  const double n2 = a[0] * b[0] - 2 * k * a[1] * b[1] + k * k * a[2] * b[2];
+  return std::sqrt(std::max(n2, 0.0)) / kernel_norm_;
 }
 
 std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
@@ -179,7 +205,9 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
     const float* p = response_.ptr<float>(r);
     const float* d = dilated_.ptr<float>(r);
     for (int c = 0; c < response_.cols; ++c) {
-      if (p[c] < d[c] || p[c] <= threshold) continue;
+      // Spots: near the border the reflected image counts pixels twice and the response is noisier.
+      const double nf = spots ? spot_noise_factor(r, c) : 1.0;
+      if (p[c] < d[c] || p[c] <= threshold * nf) continue;
       // Quadratic interpolation of the peak within the reduced pixel.
       double dr = 0, dc = 0;
       if (r > 0 && r + 1 < response_.rows) {
@@ -192,7 +220,7 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
         if (den < 0) dc = std::clamp(0.5 * (a - b) / den, -0.5, 0.5);
       }
       peaks.push_back(
-          {(r + dr) * scale_ + off, (c + dc) * scale_ + off, p[c], sigma > 0 ? p[c] / sigma : 1e30});
+          {(r + dr) * scale_ + off, (c + dc) * scale_ + off, p[c], sigma > 0 ? p[c] / (sigma * nf) : 1e30});
     }
   }
   if (spots && !peaks.empty()) {

@@ -26,9 +26,13 @@
 // whose response exceeds min_snr times the response's noise are kept, and then only those whose response is
 // at least min_fraction of the median response of all kept maxima (a relative mass threshold, as trackpy's
 // `minmass` but independent of the exposure): dim out-of-focus spots and noise peaks on a spot's flank go.
-// No reduction (scale 1) unless sigma_0 >= 4 px (D >= 16): then scale = floor(sigma_0 / 2).
+// No reduction (scale 1) unless sigma_0 >= 4 px (D >= 16): then scale = floor(sigma_0 / 2). Within h of the
+// image's edge the reflected border counts pixels twice, so the response's noise there is that of the folded
+// template (its norm, per pixel; up to ~1.4 x the interior's) and so are the threshold and the SNR. On white
+// noise a smoothed field has ~0.04 maxima above 5 sigma per 512 x 480 frame (Adler 1981, ch. 6).
 #pragma once
 
+#include <array>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -38,7 +42,7 @@
 namespace granflow::tracking {
 
 struct PeakOptions {
-  double diameter_px = 20;    // nominal particle image diameter in px (`particle: diameter_px`)
+  double diameter_px = 20;  // nominal particle image diameter in px (`particle: diameter_px`)
   // The range of image diameters, px (`particle: diameter_range_px`); 0: diameter_px. Polydisperse particles
   // and discs cut off-centre by the sheet give images between these.
   double diameter_min_px = 0, diameter_max_px = 0;
@@ -77,6 +81,7 @@ class PeakFinder {
 
  private:
   void spot_template();  // the spot's matched filter (above), PeakFinder.cpp
+  double spot_noise_factor(int r, int c) const;
   PeakOptions options_;
   int scale_ = 1;
   cv::Mat kernel_;
@@ -86,6 +91,7 @@ class PeakFinder {
   cv::Mat spot_g_, box_;
   double spot_box_ = 0;
   int spot_h_ = 0;
+  std::vector<std::array<double, 3>> spot_fold_;  // the template folded at the border (PeakFinder.cpp)
   double pixel_noise_ = 0, contrast_ = 0;
   double grey_step_ = 0;
 };
