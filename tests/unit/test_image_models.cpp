@@ -411,3 +411,122 @@ TEST(SpotModel, TemplateIgnoresNoiseAndItsMassThresholdDropsDimSpots) {
     }
   }
 }
+
+namespace {
+
+// Flat discs drawn here (not with the virtual sheet): each pixel's covered fraction by 8 x 8 supersampling,
+// then a Gaussian blur of 0.7 px; radii 8.0-9.5 px (nominal diameter 20 px), centres at least 22 px apart.
+cv::Mat disc_occupancy(int n, unsigned seed, std::vector<TrueSpot>& truth) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> ur(15, kRows - 16), uc(15, kCols - 16), urad(8.0, 9.5);
+  truth.clear();
+  for (int t = 0; t < 200000 && static_cast<int>(truth.size()) < n; ++t) {
+    const double r = ur(rng), c = uc(rng);
+    bool free = true;
+    for (const TrueSpot& x : truth)
+      if ((x.row - r) * (x.row - r) + (x.col - c) * (x.col - c) < 22.0 * 22.0) free = false;
+    if (free) truth.push_back({r, c, urad(rng), false});  // sigma holds the radius here
+  }
+  cv::Mat occ(kRows, kCols, CV_32F, cv::Scalar(0));
+  for (const TrueSpot& d : truth) {
+    const double R = d.sigma;
+    for (int r = static_cast<int>(d.row - R - 1); r <= static_cast<int>(d.row + R + 1); ++r)
+      for (int c = static_cast<int>(d.col - R - 1); c <= static_cast<int>(d.col + R + 1); ++c) {
+        int in = 0;
+        for (int i = 0; i < 8; ++i)
+          for (int j = 0; j < 8; ++j) {
+            const double y = r - 0.5 + (i + 0.5) / 8 - d.row, x = c - 0.5 + (j + 0.5) / 8 - d.col;
+            in += x * x + y * y <= R * R;
+          }
+        occ.at<float>(r, c) += in / 64.f;
+      }
+  }
+  cv::GaussianBlur(occ, occ, cv::Size(0, 0), 0.7);
+  return occ;
+}
+
+TrackingConfig disc_config(Polarity polarity) {
+  TrackingConfig c = parse_tracking_config(
+      "calibration: {px_per_d: 20, frame_interval_tau: 1, sheet_y: 0, sheet_thickness: 0.1, tau_seconds: "
+      "0.01}\n"
+      "background: {method: spatial}\n",
+      "discs.yaml");
+  c.polarity = polarity;  // what `particle: model: bright_disc` (dark_disc) sets
+  return c;
+}
+
+}  // namespace
+
+// Bright discs (bright_disc: polarity bright_on_dark, shape disc) are found and refined as well as the same
+// discs dark on a bright background: the bright frame is the dark one inverted, each tracked with its
+// polarity and a spatial background (an opening and a subtraction for bright, a closing and a division for
+// dark).
+TEST(ImageModels, BrightDiscsAreFoundAndRefinedAsWellAsDarkDiscsOnTheInvertedImage) {
+  std::vector<TrueSpot> truth;
+  const cv::Mat occ = disc_occupancy(250, 21, truth);
+  cv::Mat dark = 0.8 - 0.6 * occ, noise(occ.size(), CV_32F);
+  cv::RNG rng(5);
+  rng.fill(noise, cv::RNG::NORMAL, 0, 0.03);  // SNR 20
+  dark += noise;
+  const cv::Mat bright = 1.0 - dark;
+  Score s[2];
+  Detections det[2];
+  for (int k = 0; k < 2; ++k) {
+    FrameTracker ft(disc_config(k == 0 ? Polarity::DarkOnBright : Polarity::BrightOnDark));
+    det[k] = ft.process(k == 0 ? dark : bright);
+    score(truth, det[k], 5, s[k]);
+    std::cout << "[ measured ] " << (k == 0 ? "dark" : "bright") << " discs: " << det[k].size() << " of "
+              << truth.size() << ", recall " << s[k].recall() << ", precision " << s[k].precision()
+              << ", rms " << s[k].rms(0) << " / " << s[k].rms(1) << " px, pull rms " << s[k].pull_rms()
+              << "\n";
+    EXPECT_GE(s[k].recall(), 0.99);
+    EXPECT_GE(s[k].precision(), 0.995);
+    EXPECT_LE(s[k].rms(0), 0.05);
+    EXPECT_LE(s[k].rms(1), 0.05);
+  }
+  // As well: the same detections, to about their error (the dark feature image is the bright one divided by
+  // the background, ~0.8, whose noise modulates it: the fits differ by up to 0.01 px), and the same RMS to
+  // within its statistical error (~5 % for 250 discs; measured 0.0166 / 0.0173 against 0.0156 / 0.0166 px).
+  ASSERT_EQ(det[0].size(), det[1].size());
+  double worst = 0;
+  for (const Detection& a : det[0]) {
+    double best = 1e9;
+    for (const Detection& b : det[1]) best = std::min(best, std::hypot(a.row - b.row, a.col - b.col));
+    worst = std::max(worst, best);
+  }
+  std::cout << "[ measured ] bright against dark: largest position difference " << worst << " px\n";
+  EXPECT_LE(worst, 0.02);
+  for (int a = 0; a < 2; ++a) EXPECT_LE(s[1].rms(a), 1.15 * s[0].rms(a));
+  EXPECT_LE(s[1].pull_rms(), 1.25);
+}
+
+// Time per 512 x 480 frame of the spot path (300 spots, D = 8, SNR 20) against the disc path on a frame of
+// 250 discs of D = 20 (after the disc path's first frame, which fits the edge width): the fastest of 5 each.
+TEST(ImageModels, SpotPathIsNoSlowerPerFrameThanTheDiscPath) {
+  Camera cam;
+  cam.noise = 2;
+  const cv::Mat spots = noisy_frame(expected_adu(layout(300, 20, 8, 20, 1.5, 2.5, 3), 40, 50), cam, 4);
+  std::vector<TrueSpot> truth;
+  const cv::Mat occ = disc_occupancy(250, 22, truth);
+  cv::Mat discs = 0.8 - 0.6 * occ, noise(occ.size(), CV_32F);
+  cv::RNG rng(6);
+  rng.fill(noise, cv::RNG::NORMAL, 0, 0.03);
+  discs += noise;
+  FrameTracker fs(spot_config(8)), fd(disc_config(Polarity::DarkOnBright));
+  fs.set_grey_step(1.0 / 255);
+  fd.process(discs);  // fits the edge width
+  double best[2] = {1e9, 1e9};
+  std::size_t n[2] = {0, 0};
+  for (int rep = 0; rep < 5; ++rep)
+    for (int k = 0; k < 2; ++k) {
+      const auto t0 = std::chrono::steady_clock::now();
+      n[k] = (k == 0 ? fs : fd).process(k == 0 ? spots : discs).size();
+      best[k] = std::min(
+          best[k], std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    }
+  std::cout << "[ measured ] ms per 512 x 480 frame: spots " << best[0] << " (" << n[0] << "), discs "
+            << best[1] << " (" << n[1] << ")\n";
+  EXPECT_EQ(n[0], 300u);
+  EXPECT_EQ(n[1], truth.size());
+  EXPECT_LE(best[0] / n[0], 1.2 * best[1] / n[1]);  // per particle, with room for a shared machine's noise
+}
