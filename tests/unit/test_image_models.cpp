@@ -20,6 +20,7 @@
 #include <vector>
 
 #include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "TestSupport.hpp"
@@ -529,4 +530,52 @@ TEST(ImageModels, SpotPathIsNoSlowerPerFrameThanTheDiscPath) {
   EXPECT_EQ(n[0], 300u);
   EXPECT_EQ(n[1], truth.size());
   EXPECT_LE(best[0] / n[0], 1.2 * best[1] / n[1]);  // per particle, with room for a shared machine's noise
+}
+
+// The whole pipeline (track_sequence: image files, spatial background, detection, refinement, linking) with
+// config.detect.shape = config.refine.shape = Spot on 8 8-bit PNG frames of 200 spots (D = 8, SNR 20)
+// drifting by (0.3, 0.5) px per frame: every spot in every frame, one trajectory each, positions to the spot
+// path's accuracy.
+TEST(ImageModels, TrackSequenceHonoursTheSpotShape) {
+  const int frames = 8, n = 200;
+  const std::vector<TrueSpot> start = layout(n, 0, 8, 24, 1.5, 2.5, 31);
+  Camera cam;
+  cam.noise = 2;
+  test::ScratchDir dir;
+  std::vector<std::vector<TrueSpot>> truth;
+  for (int k = 0; k < frames; ++k) {
+    std::vector<TrueSpot> t = start;
+    for (TrueSpot& s : t) s.row += 0.3 * k, s.col += 0.5 * k;
+    const cv::Mat f = noisy_frame(expected_adu(t, 40, cam.background), cam, 40 + k);
+    cv::Mat u8;
+    f.convertTo(u8, CV_8U, 255.0);
+    ASSERT_TRUE(cv::imwrite(dir.file("img_" + std::to_string(10000 + k).substr(1) + ".png"), u8));
+    truth.push_back(std::move(t));
+  }
+  TrackingConfig cfg = spot_config(8);
+  cfg.background.method = BackgroundMethod::Spatial;  // temporal: see the README (slow drift)
+  Score s;
+  double radius_sum = 0;
+  const TrackSummary sum =
+      track_sequence(dir.file("img_%04d.png"), cfg, dir.file("out.h5"), [&](const FrameReport& rep) {
+        const Detections det(rep.found.begin(), rep.found.end());
+        score(truth[static_cast<std::size_t>(rep.frame_number)], det, 4, s);
+        for (const Detection& d : det) radius_sum += d.radius;
+      });
+  // The spot model's radius is 2 sigma (SpotRefiner.hpp): 4.0 px on average for sigma uniform in [1.5, 2.5]
+  // (the disc path, on the same frames, reports the disc radius, 2.2 px, and 2 detections too many).
+  const double mean_radius = radius_sum / static_cast<double>(std::max<std::int64_t>(1, sum.detections));
+  EXPECT_NEAR(mean_radius, 4.0, 0.1);
+  std::cout << "[ measured ] track_sequence, spots: " << sum.detections << " detections, " << sum.trajectories
+            << " trajectories, " << sum.link.links << " links, rms " << s.rms(0) << " / " << s.rms(1)
+            << " px, pull rms " << s.pull_rms() << ", mean radius " << mean_radius << " px\n";
+  EXPECT_EQ(sum.frames, frames);
+  EXPECT_EQ(sum.detections, frames * n);
+  EXPECT_EQ(sum.trajectories, n);
+  EXPECT_EQ(sum.link.links, (frames - 1) * n);
+  EXPECT_EQ(s.found, frames * n);
+  EXPECT_LE(s.rms(0), 0.05);
+  EXPECT_LE(s.rms(1), 0.05);
+  EXPECT_GE(s.pull_rms(), 0.8);
+  EXPECT_LE(s.pull_rms(), 1.25);
 }
