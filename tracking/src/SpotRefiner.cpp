@@ -279,10 +279,7 @@ class SpotFit {
     Spot& s = spots_[static_cast<std::size_t>(i)];
     prepare(i, win_);
     const int m = win_.size();
-    if (m < 12) {
-      s.ok = false;
-      return;
-    }
+    if (m < 12) return;  // keeps the last good fit, if any (s.ok)
     Normal cur;
     accumulate(win_, s.p, py_, px_, cur);
     double p[5];
@@ -319,8 +316,10 @@ class SpotFit {
         lambda *= 10;
       }
     }
-    s.ok = ok && plausible(p, nullptr) && std::hypot(p[0] - s.p[0], p[1] - s.p[1]) < 0.5 * o_.diameter_px;
-    if (!s.ok) return;
+    // A failed fit keeps the spot's last good parameters (an earlier sweep's), or none (s.ok stays false).
+    if (!(ok && plausible(p, nullptr) && std::hypot(p[0] - s.p[0], p[1] - s.p[1]) < 0.5 * o_.diameter_px))
+      return;
+    s.ok = true;
     std::copy(p, p + 5, s.p);
     // Squared residuals against the signal S (SpotRefiner.hpp: var = a + b S), each scaled by m / (m - 5)
     // for the five fitted parameters.

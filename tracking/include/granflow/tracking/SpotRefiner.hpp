@@ -5,27 +5,27 @@
 // deviation sigma_0 = D / 4, i.e. D is its 1/e^2 diameter (the convention for Gaussian beams and point-spread
 // functions; trackpy's `diameter` is the extent of the feature, ~ the same). Each spot's own sigma is fitted.
 //
-// Least squares (`refine: method: least_squares`, the default). Each pixel of a spot's window is the integral
-// over the pixel of a 2-D Gaussian plus a local background:
-//   m(r, c) = B + N E(r; y0, s) E(c; x0, s),   E(k; x0, s) = Phi((k + 1/2 - x0) / s) - Phi((k - 1/2 - x0) /
-//   s)
-// with Phi the standard normal CDF (so N is the spot's integrated brightness and its peak A = N / (2 pi
-// s^2)). The model is separable, so a window of n x n pixels needs only 2 (n + 1) erf evaluations per
-// iteration. The five parameters (y0, x0, s, N, B) are fitted by Levenberg–Marquardt over a square window of
-// half-width ceil(3 sigma_max) (sigma_max from the largest diameter), with the spots of the neighbours whose
-// windows overlap subtracted at their current estimates, in Gauss–Seidel sweeps (later spots see the updated
-// earlier ones; Refiner's disc fit does the same with discs). Integrating the Gaussian over the pixel,
-// instead of sampling it at the pixel centre, is what makes the fit free of pixel locking for spots of sigma
-// ~ 1 px (Smith et al. 2010, Nat. Methods 7, 373, eq. 4; Mortensen et al. 2010, Nat. Methods 7, 377).
+// Least squares (`refine: method: least_squares`, the default). Each pixel of a spot's window is the
+// integral over the pixel of a 2-D Gaussian plus a local background:
+//   m(r, c) = B + N E(r; y0, s) E(c; x0, s),
+//   E(k; x0, s) = Phi((k + 1/2 - x0) / s) - Phi((k - 1/2 - x0) / s),
+// with Phi the standard normal CDF (so N is the spot's integrated brightness, its peak A = N / (2 pi s^2)).
+// The model is separable: an n x n window needs 2 (n + 1) erf evaluations per iteration. The five parameters
+// (y0, x0, s, N, B) are fitted by Levenberg–Marquardt over a square window of half-width ceil(3 sigma_max)
+// (sigma_max from the largest diameter), with the spots of the neighbours whose windows overlap subtracted
+// at their current estimates, in Gauss–Seidel sweeps (later spots see the updated earlier ones; Refiner's
+// disc fit does the same with discs). Integrating the Gaussian over the pixel, instead of sampling it at the
+// pixel centre, is what keeps the fit free of pixel locking for spots of sigma ~ 1 px (Smith et al. 2010,
+// Nat. Methods 7, 373, eq. 4; Mortensen et al. 2010, Nat. Methods 7, 377).
 //   Noise model: the pixel variance is var = a + b S, S the spot signal at the pixel (all spots' models),
 // i.e. read noise plus shot noise with a gain; a and b are fitted once per frame, by least squares of the
 // squared residuals (times n / (n - 5) for the fitted parameters) against S over every spot's window, after
-// the first sweep (before it: a = the frame's robust pixel noise^2, b = 0). Later sweeps weight the pixels by
-// 1 / var. Uncertainty: the diagonal of (J^T W J)^-1 x max(1, chi^2 / (n - 5)) at the final parameters, with
+// each sweep (before the first: a = the frame's robust pixel noise^2, b = 0). Later sweeps weight the pixels
+// by 1 / var. Uncertainty: the diagonal of (J^T W J)^-1 x max(1, chi^2 / (n - 5)) at the final parameters,
 // W = 1 / var: the Cramér–Rao bound of the model under that noise, enlarged where the spot's residuals say
 // the model fits worse than the noise (an unexplained neighbour, a non-Gaussian spot). A fit that fails
-// (moves by more than 0.5 D, sigma outside 0.3 to 2 sigma_0, a non-positive brightness, fewer than 12 pixels)
-// keeps the peak position with an uncertainty of 0.25 D.
+// (moves by more than 0.5 D, sigma outside 0.3 to 2 sigma_0, a non-positive brightness, fewer than 12
+// pixels) keeps an earlier sweep's fit, or else the peak position with an uncertainty of 0.25 D.
 //
 // Centroid (`refine: method: centroid`): the iterated Gaussian-weighted centroid, the fixed point of
 //   F(c) = sum_p w(p - c) (f(p) - B) (p - c) = 0,   w(u) = exp(-|u|^2 / (2 sigma_0^2)),
