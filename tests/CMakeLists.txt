@@ -52,6 +52,7 @@ granflow_gtest(test_dem_extremes validation validation/test_dem_extremes.cpp)
 granflow_gtest(test_orifice validation validation/test_orifice.cpp)
 granflow_gtest(test_checkpoint validation validation/test_checkpoint.cpp)
 granflow_gtest(test_tracking_truth validation validation/test_tracking_truth.cpp)
+granflow_gtest(test_tracking_refine_independent validation validation/test_tracking_refine_independent.cpp)
 target_compile_definitions(test_dem_vs_lammps PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 target_compile_definitions(test_lammps_import PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")
 

@@ -44,6 +44,16 @@ Refiner::Refiner(RefineOptions o) : options_(o), edge_width_(o.edge_width) {
     throw InputError("tracking configuration", f, fmt::format("{}", v), a);
   };
   if (!(o.diameter_px >= 4 && o.diameter_px <= 1000)) bad("px_per_d", o.diameter_px, "4 to 1000 px per d");
+  if (!(o.diameter_min_px == 0 || (o.diameter_min_px >= 1 && o.diameter_min_px <= 1000)))
+    bad("particle.diameter_range_px", o.diameter_min_px,
+        "a smallest diameter of 1 to 1000 px (0: diameter_px)");
+  if (!(o.diameter_max_px == 0 || (o.diameter_max_px >= 4 && o.diameter_max_px <= 1000)))
+    bad("particle.diameter_range_px", o.diameter_max_px,
+        "a largest diameter of 4 to 1000 px (0: diameter_px)");
+  // The radius bounds (see the header): from the smallest and largest image diameters.
+  const double d_lo = o.diameter_min_px > 0 ? std::min(o.diameter_min_px, o.diameter_px) : o.diameter_px;
+  const double d_hi = o.diameter_max_px > 0 ? std::max(o.diameter_max_px, o.diameter_px) : o.diameter_px;
+  r_lo_ = 0.05 * d_lo, r_start_lo_ = 0.1 * d_lo, r_hi_ = 0.6 * d_hi, r_fail_ = 0.7 * d_hi;
   if (o.centroid_iterations < 1 || o.centroid_iterations > 100)
     bad("refine.centroid_iterations", o.centroid_iterations, "1 to 100");
   if (!(o.tolerance > 0 && o.tolerance < 1)) bad("refine.tolerance", o.tolerance, "0 < tolerance < 1 px");
@@ -70,7 +80,7 @@ Refiner::Refiner(RefineOptions o) : options_(o), edge_width_(o.edge_width) {
 // contact into a touching neighbour finds no edge there; the median of 8 ignores up to 3 such rays. Without
 // it, a small cross-section next to large ones starts with a mask that reaches into its neighbours.
 double Refiner::initial_radius(const cv::Mat& f, double row, double col) const {
-  const double D = options_.diameter_px, rmax = 0.6 * D;
+  const double D = options_.diameter_px, rmax = r_fail_;
   const int r0 = std::clamp(static_cast<int>(std::lround(row)), 1, f.rows - 2);
   const int c0 = std::clamp(static_cast<int>(std::lround(col)), 1, f.cols - 2);
   double level = 0;
@@ -109,7 +119,7 @@ double Refiner::initial_radius(const cv::Mat& f, double row, double col) const {
     }
   }
   std::nth_element(d, d + 4, d + 8);
-  return std::clamp(d[4], 0.1 * D, 0.55 * D);
+  return std::clamp(d[4], r_start_lo_, r_hi_);
 }
 
 // Labels each pixel with the particle whose power distance |p - c|^2 - R^2 is smallest among those whose mask
@@ -189,8 +199,7 @@ GRANFLOW_PIXEL_LOOP void Refiner::centroid_step(const cv::Mat& f, int i, double 
   const double mr = Sr / S0, mc = Sc / S0;
   d.row += mr, d.col += mc;
   const double m2 = S2 / S0 - (mr * mr + mc * mc);
-  d.radius = std::clamp(m2 > 0 ? std::sqrt(2 * m2) : d.radius, 0.05 * options_.diameter_px,
-                        0.55 * options_.diameter_px);
+  d.radius = std::clamp(m2 > 0 ? std::sqrt(2 * m2) : d.radius, r_lo_, r_hi_);
   d.sigma_row = noise * std::sqrt(Wrr) / S0;
   d.sigma_col = noise * std::sqrt(Wcc) / S0;
 }
@@ -312,7 +321,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
     for (int i = 0; i < n; ++i) {
       Detection& di = det[i];
       Fit cur;
-      cur.p[0] = di.row, cur.p[1] = di.col, cur.p[2] = std::clamp(di.radius, 0.1 * D, 0.55 * D);
+      cur.p[0] = di.row, cur.p[1] = di.col, cur.p[2] = std::clamp(di.radius, r_start_lo_, r_hi_);
       cur.p[3] = contrast[i], cur.p[4] = background[i];
       const double reach = cur.p[2] + band + 0.5;
       nb.clear();
@@ -402,7 +411,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       }
       const double moved = std::hypot(cur.p[0] - start.p[0], cur.p[1] - start.p[1]);
       rss_total += std::min(cur.rss, start.rss);
-      if (!ok || !(cur.p[3] > 0) || cur.p[2] < 0.05 * D || cur.p[2] > 0.6 * D || moved > 0.3 * D) continue;
+      if (!ok || !(cur.p[3] > 0) || cur.p[2] < r_lo_ || cur.p[2] > r_fail_ || moved > 0.3 * D) continue;
       // Covariance s_res^2 (J^T J)^-1 at the solution.
       Eigen::Matrix<double, 5, 5> H;
       for (int u = 0; u < 5; ++u)
@@ -432,6 +441,84 @@ Detections Refiner::drop_cut(Detections& det, int rows, int cols) const {
   return kept;
 }
 
+// Near-coincident detections (issue 17). Two discs that do not overlap are at least the sum of their radii
+// apart, so two detections closer than `factor` x (R_i + R_j) (factor < 1/2) are one particle: the weaker
+// (lower quality) goes. factor 0: closer than the larger radius (one centre inside the other's disc), and
+// the smaller goes (a fit onto part of a disc that another fit explains). average: the survivor moves to the
+// quality-weighted mean of the positions it absorbed (for peaks on a plateau, whose mean is nearer the centre
+// than any of them). contrast and background (optional) are kept aligned with det. Returns the number
+// dropped.
+std::size_t Refiner::merge_coincident(Detections& det, double factor, bool average,
+                                      std::vector<double>* contrast, std::vector<double>* background) const {
+  const std::size_t n = det.size();
+  if (n < 2) return 0;
+  // Grid of cells of the largest merging distance: a partner is in the 3 x 3 cells around.
+  double rmax = 0;
+  for (const Detection& d : det) rmax = std::max(rmax, d.radius);
+  const double cell = std::max(1.0, std::max(2 * factor, 1.0) * rmax);
+  double r_lo = det[0].row, r_hi = r_lo, c_lo = det[0].col, c_hi = c_lo;
+  for (const Detection& d : det)
+    r_lo = std::min(r_lo, d.row), r_hi = std::max(r_hi, d.row), c_lo = std::min(c_lo, d.col),
+    c_hi = std::max(c_hi, d.col);
+  const int gr = static_cast<int>((r_hi - r_lo) / cell) + 1, gc = static_cast<int>((c_hi - c_lo) / cell) + 1;
+  std::vector<std::vector<int>> grid(static_cast<std::size_t>(gr) * gc);
+  auto cell_of = [&](const Detection& d, int& a, int& b) {
+    a = std::clamp(static_cast<int>((d.row - r_lo) / cell), 0, gr - 1);
+    b = std::clamp(static_cast<int>((d.col - c_lo) / cell), 0, gc - 1);
+  };
+  // Strongest (factor > 0) or largest (factor 0) first, so that each detection is compared with the kept ones
+  // before it.
+  std::vector<int> order(n);
+  for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<int>(i);
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
+    return factor > 0 ? det[a].quality > det[b].quality : det[a].radius > det[b].radius;
+  });
+  std::vector<int> into(n, -1);  // the survivor each detection merged into (itself if kept)
+  std::size_t dropped = 0;
+  for (int i : order) {
+    int a, b;
+    cell_of(det[i], a, b);
+    for (int x = std::max(0, a - 1); x <= std::min(gr - 1, a + 1) && into[i] < 0; ++x)
+      for (int y = std::max(0, b - 1); y <= std::min(gc - 1, b + 1) && into[i] < 0; ++y)
+        for (int j : grid[static_cast<std::size_t>(x) * gc + y]) {
+          const double lim =
+              factor > 0 ? factor * (det[i].radius + det[j].radius) : std::max(det[i].radius, det[j].radius);
+          if (std::hypot(det[i].row - det[j].row, det[i].col - det[j].col) < lim) {
+            into[i] = j;
+            break;
+          }
+        }
+    if (into[i] >= 0) {
+      ++dropped;
+      continue;
+    }
+    into[i] = i;
+    grid[static_cast<std::size_t>(a) * gc + b].push_back(i);
+  }
+  if (dropped == 0) return 0;
+  if (average) {
+    std::vector<double> w(n, 0), sr(n, 0), sc(n, 0);
+    for (std::size_t i = 0; i < n; ++i) {
+      const double q = std::max(1e-12, det[i].quality);
+      w[into[i]] += q, sr[into[i]] += q * det[i].row, sc[into[i]] += q * det[i].col;
+    }
+    for (std::size_t i = 0; i < n; ++i)
+      if (into[i] == static_cast<int>(i)) det[i].row = sr[i] / w[i], det[i].col = sc[i] / w[i];
+  }
+  std::size_t m = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (into[i] != static_cast<int>(i)) continue;
+    det[m] = det[i];
+    if (contrast) (*contrast)[m] = (*contrast)[i];
+    if (background) (*background)[m] = (*background)[i];
+    ++m;
+  }
+  det.resize(m);
+  if (contrast) contrast->resize(m);
+  if (background) background->resize(m);
+  return dropped;
+}
+
 Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, double noise) {
   CV_Assert(f.type() == CV_32F);
   Detections det(peaks.size());
@@ -441,6 +528,14 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
     det[i].sigma_row = det[i].sigma_col = 0.5 * options_.diameter_px;
     det[i].quality = peaks[i].snr;
   }
+  // Peaks of one disc (a disc larger than the template's core gives a plateau of response with maxima farther
+  // apart than min_separation): peaks closer than 0.4 (R_i + R_j), with the rim radii R seen from them, are
+  // one particle, at their weighted mean. Left in, each would own part of the disc in the centroid's power
+  // diagram (which keeps them apart) and subtract its disc from the other's fit.
+  merge_coincident(det, 0.4, true);
+  // The start of each centroid (for the wander check below).
+  std::vector<std::array<double, 2>> start(det.size());
+  for (std::size_t i = 0; i < det.size(); ++i) start[i] = {det[i].row, det[i].col};
   // The least-squares fit only needs a start within its basin: two centroid passes (as accurate as three on
   // the benchmark and in the tests; one pass leaves a rare fit 0.1 px off on clean images; bench/README.md).
   const int passes = options_.method == Refinement::LeastSquares ? std::min(2, options_.centroid_iterations)
@@ -453,8 +548,8 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
       centroid_step(f, static_cast<int>(i), noise, det[i]);
       // A centroid that wanders more than 0.15 d from its peak (the peak is good to about one reduced pixel)
       // is following noise or a neighbour in a crowded place: it goes back to the peak position.
-      if (std::hypot(det[i].row - peaks[i].row, det[i].col - peaks[i].col) > 0.15 * options_.diameter_px) {
-        det[i].row = peaks[i].row, det[i].col = peaks[i].col;
+      if (std::hypot(det[i].row - start[i][0], det[i].col - start[i][1]) > 0.15 * options_.diameter_px) {
+        det[i].row = start[i][0], det[i].col = start[i][1];
         det[i].sigma_row = det[i].sigma_col = std::max(det[i].sigma_row, 0.1 * options_.diameter_px);
       }
       moved = std::max(moved, std::hypot(det[i].row - r, det[i].col - c));
@@ -497,6 +592,11 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
     edge_width_ = 0.5 * (lo + hi);
   }
   least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
+  // Fits that converged onto one disc, or onto part of another's (a centre inside another fit's disc; rare
+  // after the merge of the peaks): the smaller is dropped and the fits are repeated (the survivor and its
+  // neighbours were fitted with the other's disc in the model), at most three times.
+  for (int round = 0; round < 3 && merge_coincident(det, 0, false, &contrast, &background); ++round)
+    least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
   return drop_cut(det, f.rows, f.cols);
 }
 

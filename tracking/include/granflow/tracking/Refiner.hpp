@@ -20,7 +20,16 @@
 // removes the dense-packing bias. Sweeps over all particles (Gauss–Seidel: later particles see the updated
 // earlier ones) repeat `sweeps` times. Uncertainty: sqrt of the diagonal of s_res^2 (J^T J)^-1 with s_res^2
 // the particle's residual variance (which also counts any misfit of the model). A fit that fails (moves by
-// more than 0.3 d, a radius outside 0.05 to 0.6 d, a non-positive contrast) keeps the centroid.
+// more than 0.3 d, a radius outside 0.05 d_min to 0.7 d_max, a non-positive contrast) keeps the centroid;
+// d_min, d_max are the smallest and largest image diameters (RefineOptions::diameter_min_px,
+// diameter_max_px; 0: diameter_px), and starting radii are clamped to 0.1 d_min to 0.6 d_max.
+//
+// One particle, one detection (issue 17): a disc larger than the template's core gives a plateau of response
+// with several maxima farther apart than min_separation. Two discs that do not overlap are at least the sum
+// of their radii apart, so peaks closer than 0.4 (R_i + R_j) (R from the rays of initial_radius) are merged
+// into one start at their quality-weighted mean; after the fits, a detection whose centre lies inside
+// another's disc (closer than the larger radius) is dropped, the smaller of the two, and the fits are
+// repeated (at most three times).
 #pragma once
 
 #include <optional>
@@ -41,7 +50,7 @@ std::optional<Refinement> refinement_from_string(const std::string& s);
 
 struct RefineOptions {
   Refinement method = Refinement::LeastSquares;
-  double diameter_px = 20;       // nominal particle image diameter, px (`particle: diameter_px`)
+  double diameter_px = 20;  // nominal particle image diameter, px (`particle: diameter_px`)
   double diameter_min_px = 0, diameter_max_px = 0;  // range of image diameters, px; 0: diameter_px
   ParticleShape shape = ParticleShape::Disc;        // from the image model (ImageModel.hpp)
   int centroid_iterations = 10;  // at most (a least-squares refinement starts after at most 2)
@@ -70,12 +79,18 @@ class Refiner {
  private:
   double initial_radius(const cv::Mat& f, double row, double col) const;
   Detections drop_cut(Detections& d, int rows, int cols) const;
+  std::size_t merge_coincident(Detections& d, double factor, bool average,
+                               std::vector<double>* contrast = nullptr,
+                               std::vector<double>* background = nullptr) const;
   void paint(const Detections& d, int rows, int cols);
   void centroid_step(const cv::Mat& f, int i, double noise, Detection& d) const;
   void least_squares(const cv::Mat& f, Detections& d, std::vector<double>& contrast,
                      std::vector<double>& background, double s, int sweeps, double* rss_out,
                      double band_px = 0) const;
   RefineOptions options_;
+  // Radius bounds, px: a fit outside [r_lo_, r_fail_] fails; starts and centroids are clamped to
+  // [r_start_lo_, r_hi_] (r_lo_ for the centroid).
+  double r_lo_ = 0, r_start_lo_ = 0, r_hi_ = 0, r_fail_ = 0;
   double edge_width_ = 0;
   cv::Mat labels_, power_;  // pixel owners (power diagram of the current estimates)
 };
