@@ -231,3 +231,56 @@ TEST(IndependentImages, DiameterRangeWidensTheRadiusBounds) {
     }
   }
 }
+
+// Issue 17, slice mode: a laser sheet cuts spheres off-centre, so small discs lie among full-size ones. With
+// min_fraction 0.2 relative to a disc filling the template's core (radius 0.4 d) a disc of radius a passes
+// only if (a / 0.4 d)^2 > 0.2 after blur and the reduction. With a diameter range the reference is the
+// smallest disc of the range: here diameter_min_px 8 (radius 4 px, 0.2 d). Measured without the range (the
+// old behaviour): recall of the small discs 0.975 at snr 20, 0.983 at snr 5; with it 1 and 1.
+TEST(IndependentImages, SmallCrossSectionsAmongFullOnesAreFound) {
+  for (double snr : {20.0, 5.0}) {
+    ImageSpec s;
+    s.snr = snr, s.seed = 9;
+    std::vector<Disc> discs = place(s.rows, s.cols, 9.5, 10, 160, 9);
+    // Small discs in the gaps left, at least 3 px from any other disc: radius 4 to 5 px. (Two small discs
+    // that touch give one peak between them, and one touching a full disc can lie in its template's negative
+    // ring: the template has one size; not tested here.)
+    std::mt19937_64 rng(10);
+    std::uniform_real_distribution<double> u(0, 1);
+    int added = 0;
+    for (int tries = 0; tries < 20000 && added < 120; ++tries) {
+      const double R = 4 + u(rng);
+      const Disc d{R + 2 + (s.rows - 2 * R - 4) * u(rng), R + 2 + (s.cols - 2 * R - 4) * u(rng), R};
+      bool ok = true;
+      for (const Disc& e : discs)
+        if (std::hypot(d.row - e.row, d.col - e.col) < d.radius + e.radius + 3) {
+          ok = false;
+          break;
+        }
+      if (ok) discs.push_back(d), ++added;
+    }
+    ASSERT_GE(added, 100);
+    const cv::Mat f = feature_image(discs, s);
+    PeakOptions po;
+    po.diameter_min_px = 8;
+    const Detections det = track(f, 20, s, po);
+    const Score all = score(discs, det, 20);
+    int found_small = 0, n_small = 0;
+    for (const Disc& d : discs) {
+      if (d.radius > 5) continue;
+      ++n_small;
+      for (const Detection& x : det)
+        if (std::hypot(x.row - d.row, x.col - d.col) < 0.5 * d.radius) {
+          ++found_small;
+          break;
+        }
+    }
+    const double recall_small = static_cast<double>(found_small) / n_small;
+    std::cout << "[ measured ] " << n_small << " discs of r 4..5 px among " << all.truth - n_small
+              << " of r 9.5..10 px, " << label(snr) << ": small recall " << recall_small << ", recall "
+              << all.recall << ", precision " << all.precision << ", rms " << all.rms << " px\n";
+    EXPECT_GE(recall_small, 0.99);
+    EXPECT_GE(all.recall, 0.99);
+    EXPECT_GE(all.precision, 0.995);
+  }
+}

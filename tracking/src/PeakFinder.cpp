@@ -104,7 +104,18 @@ PeakFinder::PeakFinder(PeakOptions o) : options_(o) {
     }
   kernel_ = core - ring * (core_sum / ring_sum);  // zero mean
   kernel_norm_ = std::sqrt(kernel_.dot(kernel_));
-  kernel_positive_ = core_sum;
+  // min_fraction's reference (issue 17): the response to a full-contrast disc of the smallest cross-section
+  // radius to be found, r_ref = min(r_in, diameter_min_px / 2); without a range r_in (a disc filling the
+  // core). A lower default reference (0.2 d) finds small discs without a range but also admits slivers of
+  // discs cut by the image border, which degrade their neighbours' fits (measured: rms 0.019 instead of
+  // 0.012 px on the rendered dense packings, tests/validation/test_tracking_truth.cpp), so it is left out.
+  const double r_ref = o.diameter_min_px > 0 ? std::min(r_in, 0.5 * o.diameter_min_px / scale_) : r_in;
+  double ref = 0;
+  for (int i = -h; i <= h; ++i)
+    for (int j = -h; j <= h; ++j) ref += kernel_.at<float>(i + h, j + h) * pixel_in_disc(i, j, r_ref);
+  // Without a range: the core's area, as before issue 17 (the response to a disc of exactly r_in is a little
+  // less, by the rim pixels the ring shares).
+  kernel_positive_ = o.diameter_min_px > 0 && r_ref < r_in ? ref : core_sum;
 }
 
 std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {

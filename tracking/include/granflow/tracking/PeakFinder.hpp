@@ -10,8 +10,11 @@
 // per 512 x 480 frame; the sub-pixel position comes from the refinement at full resolution.
 //
 // A local maximum is a detection when its response exceeds both min_snr times the response's noise (from the
-// pixel noise, estimated robustly per frame) and min_fraction of the response of a full-contrast disc of
-// radius r_in; of two maxima closer than min_separation the weaker is dropped.
+// pixel noise, estimated robustly per frame) and min_fraction of the response of a full-contrast disc (full
+// contrast: the 90 % quantile of the reduced feature image) of radius r_ref = min(r_in, diameter_min_px / 2),
+// r_in without a diameter range; of two maxima closer than min_separation the weaker is dropped. (Issue 17:
+// with r_ref = r_in = 0.4 d, min_fraction 0.2 drops cross-sections under ~0.2 d; a sheet cutting spheres
+// off-centre makes them, and `particle: diameter_range_px: [lo, hi]` now finds them down to lo / 2.)
 #pragma once
 
 #include <vector>
@@ -23,14 +26,14 @@
 namespace granflow::tracking {
 
 struct PeakOptions {
-  double diameter_px = 20;    // nominal particle image diameter in px (`particle: diameter_px`)
+  double diameter_px = 20;  // nominal particle image diameter in px (`particle: diameter_px`)
   // The range of image diameters, px (`particle: diameter_range_px`); 0: diameter_px. Polydisperse particles
   // and discs cut off-centre by the sheet give images between these.
   double diameter_min_px = 0, diameter_max_px = 0;
   ParticleShape shape = ParticleShape::Disc;  // from the image model (ImageModel.hpp)
   double min_separation = 0;  // px; 0: 0.3 d (two touching cross-sections of radius 0.15 d stay apart)
   double min_snr = 5;         // response / its noise
-  double min_fraction = 0.2;  // response / that of a full-contrast disc filling the template's core
+  double min_fraction = 0.2;  // response / that of a full-contrast disc of radius min(0.4 d, d_min / 2)
   int scale = 0;              // reduction factor; 0: automatic (r_in about 2.5 px after reduction)
 };
 
