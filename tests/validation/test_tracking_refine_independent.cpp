@@ -284,3 +284,26 @@ TEST(IndependentImages, SmallCrossSectionsAmongFullOnesAreFound) {
     EXPECT_GE(all.precision, 0.995);
   }
 }
+
+// Issue 17, honest uncertainties: the pull rms (error / reported sigma, per axis) on images whose edge is an
+// exact area coverage blurred by a Gaussian PSF (not the refiner's logistic edge), with two blurs, at snr 5,
+// 20 and clean (8-bit quantisation the only noise). Before the merge of near-coincident detections the
+// twins, each fitted with the other's disc subtracted, had errors of ~0.1 px with sigmas of ~0.002 px: pull
+// rms 1.3 to 2.2 on clean images of r 9..11 px and ~600 with r up to 12 px.
+TEST(IndependentImages, ReportedUncertaintiesAreHonest) {
+  for (double blur : {0.8, 1.5})
+    for (double snr : {0.0, 20.0, 5.0}) {
+      ImageSpec s;
+      s.snr = snr, s.blur = blur, s.seed = 11;
+      const std::vector<Disc> discs = place(s.rows, s.cols, 9, 12, 260, 11);
+      const Score q = score(discs, track(feature_image(discs, s), 20, s), 20);
+      std::cout << "[ measured ] blur " << blur << " px, " << label(snr) << ": rms " << q.rms
+                << " px, median sigma " << q.median_sigma << " px, pull rms " << q.pull_rms << ", recall "
+                << q.recall << ", precision " << q.precision << "\n";
+      EXPECT_GE(q.pull_rms, 0.8);
+      EXPECT_LE(q.pull_rms, 1.25);
+      EXPECT_GE(q.recall, 0.99);
+      EXPECT_GE(q.precision, 0.995);
+      EXPECT_LE(q.rms, snr == 5 ? 0.12 : 0.05);
+    }
+}
