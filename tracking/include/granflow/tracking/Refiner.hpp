@@ -19,9 +19,12 @@
 // current estimates) in the model: the neighbours' rims are explained instead of pulling the centre, which
 // removes the dense-packing bias. Sweeps over all particles (Gauss–Seidel: later particles see the updated
 // earlier ones) repeat `sweeps` times. Uncertainty: sqrt of the diagonal of s_res^2 (J^T J)^-1 with s_res^2
-// the particle's residual variance (which also counts any misfit of the model). A fit that fails (moves by
-// more than 0.3 d, a radius outside 0.05 d_min to 0.7 d_max, a non-positive contrast) keeps the centroid;
-// d_min, d_max are the smallest and largest image diameters (RefineOptions::diameter_min_px,
+// the particle's residual variance (which also counts any misfit of the model): measured pull rms 0.98 to
+// 1.06 on images the tracker did not make (exact area coverage, Gaussian PSF 0.8 and 1.5 px, snr 5, 20 and
+// clean 8-bit; tests/validation/test_tracking_refine_independent.cpp), 0.5 (too cautious) on clean images
+// with a 0.5 px PSF, where the logistic edge's misfit is symmetric and moves no centre. A fit that fails
+// (moves by more than 0.3 d, a radius outside 0.05 d_min to 0.7 d_max, a non-positive contrast) keeps the
+// centroid; d_min, d_max are the smallest and largest image diameters (RefineOptions::diameter_min_px,
 // diameter_max_px; 0: diameter_px), and starting radii are clamped to 0.1 d_min to 0.6 d_max.
 //
 // One particle, one detection (issue 17): a disc larger than the template's core gives a plateau of response
