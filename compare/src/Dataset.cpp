@@ -101,6 +101,19 @@ Dataset load_dataset(const std::string& path, const LoadOptions& options) {
   data.path = path;
   data.label = options.label.empty() ? std::filesystem::path(path).stem().string() : options.label;
   data.metadata = reader.metadata();
+  // compare sets experiments and renders side by side with the DEM: in d and tau, and two-axis data placed
+  // in the 3-D scene by its laser sheet. A microscope's image-plane file (other units, no sheet) has no place
+  // there.
+  if (data.metadata.length_unit != "d" || data.metadata.time_unit != "tau")
+    throw InputError(path, "length_unit, time_unit",
+                     fmt::format("{}, {}", data.metadata.length_unit, data.metadata.time_unit),
+                     "d and tau: compare's statistics are in particle diameters and sqrt(d/g), side by side "
+                     "with the DEM (a file tracked in other units, e.g. a microscope's in um and s, is read "
+                     "by granflow info, validate and convert)");
+  if (schema::axis_count(data.metadata.axes) == 2 && !data.metadata.sheet)
+    throw InputError(path, "sheet", "absent: an image-plane file (no laser sheet)",
+                     "a laser-sheet section (calibration sheet_y|sheet_z and sheet_thickness when tracking), "
+                     "which compare places in the DEM's 3-D scene");
   const schema::Axes axes = data.metadata.axes;
   const int A = schema::axis_count(axes);
   for (int c = 0; c < A; ++c) data.measured[schema::physical_axis(axes, c)] = true;

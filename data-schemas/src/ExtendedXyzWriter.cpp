@@ -25,6 +25,12 @@ void write_extended_xyz(const TrajectoryReader& r, const std::string& xyz_path, 
   if (m.sheet)
     extra = fmt::format(" measured_axes={} unmeasured_axis={} sheet_position={} sheet_thickness={}",
                         to_string(m.axes), unmeasured_axis(m.axes), m.sheet->position, m.sheet->thickness);
+  else if (A == 2)  // an image-plane file: the third coordinate is not a position, written 0 and said so
+    extra = fmt::format(" measured_axes={} unmeasured_axis={} image_plane=1 unmeasured_written_as=0",
+                        to_string(m.axes), unmeasured_axis(m.axes));
+  // The comment line names the file's units (d,tau for the DEM and the laser sheet).
+  const std::string units = m.length_unit + "," + m.time_unit;
+  const double third = m.sheet ? m.sheet->position : 0.0;
 
   const std::string tmp = xyz_path + ".partial";
   // Whatever fails below (a write error, a damaged input frame), the half-written file goes.
@@ -37,8 +43,8 @@ void write_extended_xyz(const TrajectoryReader& r, const std::string& xyz_path, 
     for (std::size_t i = 0; i < r.frame_count(); i += options.frame_stride) {
       Frame f = r.read_frame(i);
       o << f.size() << '\n';
-      o << fmt::format("Properties={} Time={} frame={} source={} units=d,tau{}\n", props, f.time, f.index,
-                       to_string(m.source), extra);
+      o << fmt::format("Properties={} Time={} frame={} source={} units={}{}\n", props, f.time, f.index,
+                       to_string(m.source), units, extra);
       for (std::size_t k = 0; k < f.size(); ++k) {
         line.clear();
         double p[3];
@@ -48,9 +54,9 @@ void write_extended_xyz(const TrajectoryReader& r, const std::string& xyz_path, 
           p[0] = f.position[2 * k];
           const double second = f.position[2 * k + 1];
           if (m.axes == Axes::XZ)
-            p[1] = m.sheet->position, p[2] = second;
+            p[1] = third, p[2] = second;
           else
-            p[1] = second, p[2] = m.sheet->position;
+            p[1] = second, p[2] = third;
         }
         fmt::format_to(std::back_inserter(line), "{} {:.10g} {:.10g} {:.10g}", f.id[k], p[0], p[1], p[2]);
         for (int c = 0; c < (m.fields.velocity ? A : 0); ++c)

@@ -28,28 +28,48 @@ std::string where(std::uint64_t frame_no, std::uint64_t row, std::int64_t id) {
 
 void check_metadata(const Metadata& m, const std::string& file) {
   const int A = axis_count(m.axes);
-  if (A == 2 && !m.sheet)
-    throw InputError(file, "sheet", "missing for a two-axis (laser-sheet) file",
-                     fmt::format("sheet position and thickness along {}", unmeasured_axis(m.axes)));
+  // A two-axis file is a laser-sheet section (sheet attributes) or, from an experiment only, a plain
+  // image-plane trajectory file (a microscope's; no 3-D scene). A rendered file always has its sheet.
+  if (A == 2 && !m.sheet && m.source != Source::Experiment)
+    throw InputError(file, "sheet", fmt::format("missing for a two-axis {} file", to_string(m.source)),
+                     fmt::format("sheet position and thickness along {} (only an experiment's image-plane "
+                                 "file has no sheet)",
+                                 unmeasured_axis(m.axes)));
   if (A == 3 && m.sheet)
     throw InputError(file, "sheet", "given for a file that measures x, y and z",
                      "no sheet for measured_axes xyz");
   if (m.sheet) {
     if (!std::isfinite(m.sheet->position))
       throw InputError(file, layout::kAttrSheetPosition, fmt::format("{}", m.sheet->position),
-                       "a finite number (d)");
+                       fmt::format("a finite number ({})", m.length_unit));
     if (!(m.sheet->thickness > 0) || !std::isfinite(m.sheet->thickness))
       throw InputError(file, layout::kAttrSheetThickness, fmt::format("{}", m.sheet->thickness),
-                       "a finite thickness > 0 (d)");
+                       fmt::format("a finite thickness > 0 ({})", m.length_unit));
   }
   if (m.fields.angular_velocity && A != 3)
     throw InputError(file, layout::kAngularVelocity, "declared for a two-axis file",
                      "angular velocity only with measured_axes xyz");
-  if (!(m.d_metres > 0) || !std::isfinite(m.d_metres))
-    throw InputError(file, layout::kAttrDMetres, fmt::format("{}", m.d_metres), "a finite length > 0 (m)");
-  if (!(m.tau_seconds > 0) || !std::isfinite(m.tau_seconds))
-    throw InputError(file, layout::kAttrTauSeconds, fmt::format("{}", m.tau_seconds),
-                     "a finite time > 0 (s)");
+  if (!is_length_unit(m.length_unit))
+    throw InputError(file, layout::kAttrLengthUnit, "'" + m.length_unit + "'", "d, um, mm, m or px");
+  if (!is_time_unit(m.time_unit))
+    throw InputError(file, layout::kAttrTimeUnit, "'" + m.time_unit + "'", "tau, s, ms or frame");
+  // The units' SI sizes: given (> 0) for d and tau, the unit's own for um, mm, m, s, ms, 0 (unknown) for px
+  // and frame.
+  auto size = [&](const char* attr, double v, const std::string& unit, const char* si) {
+    if (unit_size_unknown(unit)) {
+      if (v != 0)
+        throw InputError(file, attr, fmt::format("{}", v),
+                         fmt::format("0 (the size of one {} is unknown)", unit));
+    } else if (const double fixed = fixed_unit_size(unit); fixed > 0) {
+      if (!(std::abs(v - fixed) <= 1e-9 * fixed))
+        throw InputError(file, attr, fmt::format("{}", v), fmt::format("{} (1 {} in {})", fixed, unit, si));
+    } else if (!(v > 0) || !std::isfinite(v)) {
+      throw InputError(file, attr, fmt::format("{}", v),
+                       fmt::format("a finite size > 0 ({}) of 1 {}", si, unit));
+    }
+  };
+  size(layout::kAttrDMetres, m.d_metres, m.length_unit, "m");
+  size(layout::kAttrTauSeconds, m.tau_seconds, m.time_unit, "s");
   if (m.producer.empty())
     throw InputError(file, layout::kAttrProducer, "empty", "the name of the producing program");
   if (m.configuration_format != "yaml" && m.configuration_format != "json" &&
@@ -78,7 +98,7 @@ void check_frame_values(const Frame& f, const Metadata& m, const std::string& fi
                         std::uint64_t frame_no) {
   const std::size_t n = f.id.size();
   const auto A = static_cast<std::size_t>(axis_count(m.axes));
-  auto finite_rows = [&](const auto& v, std::size_t comps, const char* field, const char* unit) {
+  auto finite_rows = [&](const auto& v, std::size_t comps, const char* field, const std::string& unit) {
     for (std::size_t i = 0; i < v.size(); ++i)
       if (!std::isfinite(v[i])) {
         std::size_t r = i / comps;
@@ -88,9 +108,9 @@ void check_frame_values(const Frame& f, const Metadata& m, const std::string& fi
                          fmt::format("finite numbers ({})", unit));
       }
   };
-  finite_rows(f.position, A, layout::kPosition, "d");
-  finite_rows(f.velocity, A, layout::kVelocity, "d/tau");
-  finite_rows(f.angular_velocity, 3, layout::kAngularVelocity, "rad/tau");
+  finite_rows(f.position, A, layout::kPosition, m.length_unit);
+  finite_rows(f.velocity, A, layout::kVelocity, m.length_unit + "/" + m.time_unit);
+  finite_rows(f.angular_velocity, 3, layout::kAngularVelocity, "rad/" + m.time_unit);
   for (std::size_t r = 0; r < f.diameter.size(); ++r)
     if (!(f.diameter[r] > 0) || !std::isfinite(f.diameter[r]))
       throw InputError(file, layout::kDiameter,

@@ -43,8 +43,10 @@ std::string summary_json(const TrajectoryReader& r) {
     j["time_range"] = nullptr;
     j["frame_index_range"] = nullptr;
   }
-  j["units"] = {
-      {"length", "d"}, {"time", "tau"}, {"d_in_metres", m.d_metres}, {"tau_in_seconds", m.tau_seconds}};
+  j["units"] = {{"length", m.length_unit},
+                {"time", m.time_unit},
+                {"d_in_metres", m.d_metres},
+                {"tau_in_seconds", m.tau_seconds}};
   j["measured_axes"] = to_string(m.axes);
   if (m.sheet)
     j["sheet"] = {{"axis", std::string(1, unmeasured_axis(m.axes))},
@@ -81,15 +83,18 @@ std::string summary_text(const TrajectoryReader& r) {
                        ? fmt::format("  ({:.1f} per frame)", double(r.row_count()) / double(r.frame_count()))
                        : std::string());
   if (r.frame_count())
-    s += fmt::format("time            {:.6g} .. {:.6g} tau  (frame index {} .. {})\n", r.times().front(),
-                     r.times().back(), r.frame_indices().front(), r.frame_indices().back());
+    s += fmt::format("time            {:.6g} .. {:.6g} {}  (frame index {} .. {})\n", r.times().front(),
+                     r.times().back(), m.time_unit, r.frame_indices().front(), r.frame_indices().back());
   else
     s += "time            (no frames)\n";
-  s += fmt::format("units           length d = {:g} m, time tau = {:g} s\n", m.d_metres, m.tau_seconds);
+  s += fmt::format("units           {}\n", units_text(m));
   s += fmt::format("measured axes   {}\n", axes_names(m.axes));
   if (m.sheet)
-    s += fmt::format("laser sheet     {} = {:g} d, thickness {:g} d ({} not measured)\n",
-                     unmeasured_axis(m.axes), m.sheet->position, m.sheet->thickness, unmeasured_axis(m.axes));
+    s += fmt::format("laser sheet     {} = {:g} {}, thickness {:g} {} ({} not measured)\n",
+                     unmeasured_axis(m.axes), m.sheet->position, m.length_unit, m.sheet->thickness,
+                     m.length_unit, unmeasured_axis(m.axes));
+  else if (axis_count(m.axes) == 2)
+    s += "laser sheet     none: an image-plane file (no 3-D scene to place it in)\n";
   if (m.written_region) {
     const auto& r = *m.written_region;
     s += fmt::format(

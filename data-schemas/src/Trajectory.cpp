@@ -1,5 +1,7 @@
 #include "granflow/schema/Trajectory.hpp"
 
+#include <fmt/format.h>
+
 #include "granflow/schema/Error.hpp"
 
 namespace granflow::schema {
@@ -33,6 +35,33 @@ const char* to_string(Axes a) {
       return "xy";
   }
   return "?";
+}
+
+bool is_length_unit(const std::string& u) {
+  return u == "d" || u == "um" || u == "mm" || u == "m" || u == "px";
+}
+
+bool is_time_unit(const std::string& u) {
+  return u == "tau" || u == "s" || u == "ms" || u == "frame";
+}
+
+double fixed_unit_size(const std::string& u) {
+  if (u == "um") return 1e-6;
+  if (u == "mm" || u == "ms") return 1e-3;
+  if (u == "m" || u == "s") return 1.0;
+  return 0.0;
+}
+
+bool unit_size_unknown(const std::string& u) {
+  return u == "px" || u == "frame";
+}
+
+std::string units_text(const Metadata& m) {
+  auto one = [](const char* what, const std::string& unit, double size, const char* si) {
+    if (unit_size_unknown(unit)) return fmt::format("{} {} (size unknown)", what, unit);
+    return fmt::format("{} {} = {:g} {}", what, unit, size, si);
+  };
+  return one("length", m.length_unit, m.d_metres, "m") + ", " + one("time", m.time_unit, m.tau_seconds, "s");
 }
 
 std::optional<Axes> axes_from_string(const std::string& s) {

@@ -276,22 +276,31 @@ TrajectoryReader::TrajectoryReader(const std::string& path, ReaderOptions option
   auto ax = axes_from_string(axes);
   if (!ax) I.bad("attribute measured_axes", "'" + axes + "'", "xyz, xz or xy");
   m.axes = *ax;
-  if (axis_count(m.axes) == 2) {
+  // Units first: the sheet's position and thickness are in the length unit.
+  m.length_unit = I.attr<std::string>(L::kAttrLengthUnit, "d, um, mm, m or px");
+  if (!is_length_unit(m.length_unit))
+    I.bad("attribute length_unit", "'" + m.length_unit + "'", "d (particle diameters), um, mm, m or px");
+  m.time_unit = I.attr<std::string>(L::kAttrTimeUnit, "tau, s, ms or frame");
+  if (!is_time_unit(m.time_unit))
+    I.bad("attribute time_unit", "'" + m.time_unit + "'", "tau (sqrt(d/g)), s, ms or frame");
+  // A two-axis experiment without sheet attributes is an image-plane file (no laser sheet); every other
+  // two-axis file has them.
+  const bool image_plane = axis_count(m.axes) == 2 && m.source == Source::Experiment &&
+                           !h5::has_attribute(I.file.get(), L::kAttrSheetAxis) &&
+                           !h5::has_attribute(I.file.get(), L::kAttrSheetPosition) &&
+                           !h5::has_attribute(I.file.get(), L::kAttrSheetThickness);
+  if (axis_count(m.axes) == 2 && !image_plane) {
     auto sheet_axis = I.attr<std::string>(L::kAttrSheetAxis, "the axis normal to the sheet");
     if (sheet_axis != std::string(1, unmeasured_axis(m.axes)))
       I.bad("attribute sheet_axis", "'" + sheet_axis + "'",
             std::string(1, unmeasured_axis(m.axes)) + " (the axis measured_axes leaves out)");
     Sheet s;
-    s.position = I.attr<double>(L::kAttrSheetPosition, "the sheet's position in d");
-    s.thickness = I.attr<double>(L::kAttrSheetThickness, "the sheet's thickness in d");
+    s.position = I.attr<double>(L::kAttrSheetPosition, "the sheet's position in the length unit");
+    s.thickness = I.attr<double>(L::kAttrSheetThickness, "the sheet's thickness in the length unit");
     m.sheet = s;
   }
-  auto lu = I.attr<std::string>(L::kAttrLengthUnit, "d");
-  if (lu != "d") I.bad("attribute length_unit", "'" + lu + "'", "d (particle diameters)");
-  auto tu = I.attr<std::string>(L::kAttrTimeUnit, "tau");
-  if (tu != "tau") I.bad("attribute time_unit", "'" + tu + "'", "tau (sqrt(d/g))");
-  m.d_metres = I.attr<double>(L::kAttrDMetres, "d in metres");
-  m.tau_seconds = I.attr<double>(L::kAttrTauSeconds, "tau in seconds");
+  m.d_metres = I.attr<double>(L::kAttrDMetres, "the length unit in metres");
+  m.tau_seconds = I.attr<double>(L::kAttrTauSeconds, "the time unit in seconds");
   m.producer = I.attr<std::string>(L::kAttrProducer, "the producing program");
   m.configuration = I.attr<std::string>(L::kAttrConfiguration, "the configuration text");
   m.configuration_format = I.attr<std::string>(L::kAttrConfigurationFormat, "yaml, json or text");

@@ -49,12 +49,13 @@ void validate_trajectories(const std::string& path) {
   const hid_t F = file.get();
 
   const char* ax = axes_columns(m.axes);
-  check_unit(F, path, L::kTime, "tau", nullptr);
-  check_unit(F, path, L::kPosition, "d", ax);
-  check_unit(F, path, L::kVelocity, "d/tau", ax);
-  check_unit(F, path, L::kAngularVelocity, "rad/tau", "x,y,z");
-  check_unit(F, path, L::kDiameter, "d", nullptr);
-  check_unit(F, path, L::kUncertainty, "d", ax);
+  const std::string lu = m.length_unit, tu = m.time_unit, vu = lu + "/" + tu, wu = "rad/" + tu;
+  check_unit(F, path, L::kTime, tu.c_str(), nullptr);
+  check_unit(F, path, L::kPosition, lu.c_str(), ax);
+  check_unit(F, path, L::kVelocity, vu.c_str(), ax);
+  check_unit(F, path, L::kAngularVelocity, wu.c_str(), "x,y,z");
+  check_unit(F, path, L::kDiameter, lu.c_str(), nullptr);
+  check_unit(F, path, L::kUncertainty, lu.c_str(), ax);
 
   // Per frame: values, unique ids, nothing after removal.
   const auto& offsets = r.row_offsets();

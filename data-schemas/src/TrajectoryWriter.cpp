@@ -215,8 +215,8 @@ TrajectoryWriter::TrajectoryWriter(std::string path, Metadata metadata, WriterOp
     h5::write_attribute(F, L::kAttrSheetPosition, m.sheet->position);
     h5::write_attribute(F, L::kAttrSheetThickness, m.sheet->thickness);
   }
-  h5::write_attribute(F, L::kAttrLengthUnit, std::string("d"));
-  h5::write_attribute(F, L::kAttrTimeUnit, std::string("tau"));
+  h5::write_attribute(F, L::kAttrLengthUnit, m.length_unit);
+  h5::write_attribute(F, L::kAttrTimeUnit, m.time_unit);
   h5::write_attribute(F, L::kAttrDMetres, m.d_metres);
   h5::write_attribute(F, L::kAttrTauSeconds, m.tau_seconds);
   h5::write_attribute(F, L::kAttrProducer, m.producer);
@@ -232,30 +232,32 @@ TrajectoryWriter::TrajectoryWriter(std::string path, Metadata metadata, WriterOp
   const hsize_t rc = I.opt.row_chunk, fc = 1024;
   const int z = I.opt.deflate_level;
   const std::string ax = axes_columns(m.axes);
-  create_column(F, L::kTime, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, fc, z, I.opt.crash_safe, "tau", nullptr,
-                I.time);
+  // Dataset units from the file's (trajectories.md): L, T, L/T, rad/T.
+  const std::string lu = m.length_unit, tu = m.time_unit, vu = lu + "/" + tu, wu = "rad/" + tu;
+  create_column(F, L::kTime, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, fc, z, I.opt.crash_safe, tu.c_str(),
+                nullptr, I.time);
   create_column(F, L::kIndex, H5T_STD_I64LE, H5T_NATIVE_INT64, 0, fc, z, I.opt.crash_safe, "1", nullptr,
                 I.index);
   create_column(F, L::kRowOffset, H5T_STD_U64LE, H5T_NATIVE_UINT64, 0, fc, z, I.opt.crash_safe, "1", nullptr,
                 I.offset);
   create_column(F, L::kId, H5T_STD_I64LE, H5T_NATIVE_INT64, 0, rc, z, I.opt.crash_safe, "1", nullptr, I.id);
-  create_column(F, L::kPosition, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, A, rc, z, I.opt.crash_safe, "d",
+  create_column(F, L::kPosition, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, A, rc, z, I.opt.crash_safe, lu.c_str(),
                 ax.c_str(), I.position);
   if (m.fields.velocity)
-    create_column(F, L::kVelocity, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, A, rc, z, I.opt.crash_safe, "d/tau",
+    create_column(F, L::kVelocity, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, A, rc, z, I.opt.crash_safe, vu.c_str(),
                   ax.c_str(), I.velocity);
   if (m.fields.angular_velocity)
     create_column(F, L::kAngularVelocity, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 3, rc, z, I.opt.crash_safe,
-                  "rad/tau", "x,y,z", I.angvel);
+                  wu.c_str(), "x,y,z", I.angvel);
   if (m.fields.diameter)
-    create_column(F, L::kDiameter, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, rc, z, I.opt.crash_safe, "d",
+    create_column(F, L::kDiameter, H5T_IEEE_F64LE, H5T_NATIVE_DOUBLE, 0, rc, z, I.opt.crash_safe, lu.c_str(),
                   nullptr, I.diameter);
   if (m.fields.flags)
     create_column(F, L::kFlags, H5T_STD_U8LE, H5T_NATIVE_UINT8, 0, rc, z, I.opt.crash_safe, "1", nullptr,
                   I.flags);
   if (m.fields.uncertainty)
-    create_column(F, L::kUncertainty, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, A, rc, z, I.opt.crash_safe, "d",
-                  ax.c_str(), I.uncertainty);
+    create_column(F, L::kUncertainty, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, A, rc, z, I.opt.crash_safe,
+                  lu.c_str(), ax.c_str(), I.uncertainty);
   if (m.fields.quality) {
     create_column(F, L::kQuality, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, 0, rc, z, I.opt.crash_safe, "1", nullptr,
                   I.quality);

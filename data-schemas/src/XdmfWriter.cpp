@@ -95,13 +95,14 @@ void write_xdmf(const TrajectoryReader& r, const std::string& xdmf_path) {
          "<Domain>\n";
     o << "  <Grid Name=\"trajectories\" GridType=\"Collection\" CollectionType=\"Temporal\">\n";
     o << fmt::format("   <Information Name=\"source\" Value=\"{}\"/>\n", to_string(m.source));
-    o << fmt::format("   <Information Name=\"units\" Value=\"length d = {} m, time tau = {} s\"/>\n",
-                     m.d_metres, m.tau_seconds);
+    o << fmt::format("   <Information Name=\"units\" Value=\"{}\"/>\n", units_text(m));
     if (m.sheet)
       o << fmt::format(
-          "   <Information Name=\"sheet\" Value=\"laser sheet at {} = {} d, thickness {} d; geometry X = x, "
+          "   <Information Name=\"sheet\" Value=\"laser sheet at {} = {} {}, thickness {} {}; geometry X = "
+          "x, "
           "Y = {}\"/>\n",
-          unmeasured_axis(m.axes), m.sheet->position, m.sheet->thickness, m.axes == Axes::XZ ? 'z' : 'y');
+          unmeasured_axis(m.axes), m.sheet->position, m.length_unit, m.sheet->thickness, m.length_unit,
+          m.axes == Axes::XZ ? 'z' : 'y');
     const auto& off = r.row_offsets();
     for (std::size_t i = 0; i < r.frame_count(); ++i) {
       const std::uint64_t first = off[i], n = off[i + 1] - off[i];

@@ -360,6 +360,7 @@ TEST(WriterRefuses, BadFramesAndMetadata) {
   EXPECT_EQ(TrajectoryReader(dir.file("w.h5")).frame_count(), 2u);
   Metadata two = test::experiment_metadata();
   two.sheet.reset();
+  two.source = Source::Rendered;  // an experiment without a sheet is an image plane (test_tracking_units)
   expect_input_error([&] { TrajectoryWriter w(dir.file("x.h5"), two); }, {"sheet", "missing"});
   two = test::experiment_metadata();
   two.sheet->thickness = 0;

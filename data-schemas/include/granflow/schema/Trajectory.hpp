@@ -31,7 +31,21 @@ const char* axes_columns(Axes a);
 // The axis a 2-axis file does not measure ('y' for XZ, 'z' for XY); 0 for XYZ.
 char unmeasured_axis(Axes a);
 
-// Where a laser sheet sits: required when the file measures two axes, absent for three.
+// Units of a file (trajectories.md "Units and axes"). Length: "d" (particle diameters, the DEM's and the
+// laser sheet's unit; d_in_metres gives d), "um", "mm", "m" (fixed sizes), "px" (image pixels, size unknown).
+// Time: "tau" (sqrt(d / g_eff); tau_in_seconds gives it), "s", "ms" (fixed), "frame" (camera frame numbers,
+// size unknown). Velocities are in length/time, angular velocities in rad/time.
+bool is_length_unit(const std::string& u);
+bool is_time_unit(const std::string& u);
+// The SI size of a unit with a fixed one (um 1e-6 m, mm 1e-3, m 1, s 1, ms 1e-3); 0 for d and tau (given by
+// the file) and for px and frame (unknown).
+double fixed_unit_size(const std::string& u);
+// Whether the unit's SI size is unknown (px, frame): the file records 0 for it.
+bool unit_size_unknown(const std::string& u);
+
+// Where a laser sheet sits: required when a rendered file measures two axes, absent for three. An
+// experiment's two-axis file without a sheet is a plain image-plane trajectory file (a microscope's: no 3-D
+// scene to place it in).
 struct Sheet {
   double position = 0;   // coordinate of the sheet's mid-plane along the unmeasured axis, in d
   double thickness = 0;  // full thickness, in d (> 0)
@@ -59,10 +73,14 @@ struct Fields {
 struct Metadata {
   Source source = Source::Simulation;
   Axes axes = Axes::XYZ;
-  std::optional<Sheet> sheet;  // required iff axis_count(axes) == 2
+  std::optional<Sheet> sheet;  // two-axis files of a laser sheet (required for `rendered`); never for xyz
   Fields fields;
-  double d_metres = 1e-3;     // the length unit d in metres
-  double tau_seconds = 0;     // the time unit tau in seconds
+  std::string length_unit = "d";  // is_length_unit
+  std::string time_unit = "tau";  // is_time_unit
+  // The SI size of the length and time units (attributes d_in_metres, tau_in_seconds: named when the units
+  // were always d and tau): d in m, tau in s; fixed_unit_size for um, mm, m, s, ms; 0 for px and frame.
+  double d_metres = 1e-3;
+  double tau_seconds = 0;
   std::string producer;       // e.g. "granflow simulate", "granflow convert (LAMMPS dump)"
   std::string configuration;  // complete scene / tracking / conversion configuration that made the file
   std::string configuration_format = "yaml";  // "yaml", "json" or "text"
@@ -75,6 +93,10 @@ struct Metadata {
   std::string software_version;
   std::string created_utc;  // ISO 8601
 };
+
+// "length d = 0.001 m, time tau = 0.0129 s" ("length px (size unknown)" for px and frame): the units as
+// info, XDMF and extended XYZ print them.
+std::string units_text(const Metadata& m);
 
 // One frame: a time and the rows observed at it. Vector fields are row-major, A (or 3) values per row.
 // Vectors of optional fields not in Metadata::fields stay empty.
