@@ -206,10 +206,17 @@ int from_h5(const Opts& o, const std::string& kind) {
                              (r.frame_count() + o.stride - 1) / o.stride);
   } else if (kind == "csv") {
     const auto e = tracking::write_tracked_csv(r, o.inputs.front(), o.output);
-    std::cout << fmt::format("wrote {} ({} frames, {} rows; columns {}; {} px per d)\n", o.output, e.frames,
-                             e.rows, fmt::join(e.columns, ","), e.calibration.px_per_d);
-    std::cout << fmt::format("read it back with: granflow convert {} -o OUT.h5 {}\n", o.output,
-                             import_options(e.calibration));
+    const tracking::Calibration& c = e.calibration;
+    std::cout << fmt::format("wrote {} ({} frames, {} rows; columns {}; {} px per {})\n", o.output, e.frames,
+                             e.rows, fmt::join(e.columns, ","), c.px_per_d, c.unit);
+    // The CSV import calibrates laser-sheet sections in d and tau only (--px-per-d, --sheet-position).
+    if (c.unit == "d" && c.time_unit == "tau" && c.laser_sheet)
+      std::cout << fmt::format("read it back with: granflow convert {} -o OUT.h5 {}\n", o.output,
+                               import_options(c));
+    else
+      std::cout << fmt::format(
+          "(the CSV import reads laser-sheet files in d and tau only; this one is in {} and {}{})\n", c.unit,
+          c.time_unit, c.laser_sheet ? "" : ", an image plane");
   } else {
     throw CLI::ValidationError("--output", "a .h5 input converts to .xdmf, .xyz or .csv (trackpy columns)");
   }

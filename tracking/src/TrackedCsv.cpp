@@ -109,14 +109,10 @@ TrackedCsv read_tracked_csv(const std::string& path, const Calibration& cal) {
     throw InputError(path, "(file)", "has a header but no rows", "at least one detection");
 
   auto& m = out.metadata;
-  m.source = schema::Source::Experiment;
-  m.axes = cal.plane;
-  m.sheet = cal.sheet;
+  cal.fill_metadata(m);  // source experiment, the sheet plane and sheet, units
   m.fields.uncertainty = c_ep >= 0;
   m.fields.quality = c_mass >= 0;
   m.quality_definition = "trackpy 'mass': integrated brightness of the feature (image intensity units)";
-  m.d_metres = cal.d_metres;
-  m.tau_seconds = cal.tau_seconds;
   m.producer = "granflow convert (tracked CSV, trackpy columns)";
   m.configuration = cal.describe();
   m.configuration_format = "yaml";

@@ -42,11 +42,17 @@ TrackedCsvExport write_tracked_csv(const schema::TrajectoryReader& r, const std:
                      ".xdmf, or render it (granflow render) and track the images");
   const auto cal = recorded_calibration(m, input_path);
   if (!cal)
-    throw InputError(input_path, "configuration", "records no camera calibration (no calibration: block)",
-                     "a file made by granflow track, granflow render or granflow convert of a tracked CSV, "
-                     "which record px_per_d, origin and axes; export this one to .xyz or .xdmf");
+    throw InputError(
+        input_path, "configuration", "records no camera calibration (no calibration: block)",
+        "a file made by granflow track, granflow render or granflow convert of a tracked CSV, "
+        "which record px per length unit (px_per_unit or px_per_d), origin and axes; export this one to "
+        ".xyz or .xdmf");
   if (!(cal->px_per_d > 0) || !std::isfinite(cal->px_per_d))
-    throw InputError(input_path, "calibration.px_per_d", fmt::format("{}", cal->px_per_d), "> 0");
+    throw InputError(input_path, "calibration.px_per_unit (px_per_d)", fmt::format("{}", cal->px_per_d),
+                     "> 0");
+  if (cal->unit != m.length_unit)
+    throw InputError(input_path, "calibration.unit", cal->unit,
+                     fmt::format("the file's length unit ({})", m.length_unit));
 
   TrackedCsvExport out;
   out.calibration = *cal;

@@ -9,6 +9,7 @@
 #include <future>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <sstream>
 #include <thread>
 
@@ -29,69 +30,50 @@ double since(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
 }
 
-}  // namespace
-
-Calibration detail::read_calibration(YamlMap m, bool need_time) {
-  Calibration c;
-  c.px_per_d = m.required<double>("px_per_d", "pixels per particle diameter (> 0)");
-  const std::string plane = m.optional<std::string>("sheet_plane", "xz", "xz or xy");
-  if (plane == "xz")
-    c.plane = schema::Axes::XZ;
-  else if (plane == "xy")
-    c.plane = schema::Axes::XY;
-  else
-    m.fail(m.full("sheet_plane"), m.node()["sheet_plane"], "'" + plane + "'",
-           "xz (sheet at y = y_s, measures x and z) or xy (sheet at z = z_s)");
-  const char* pos_key = c.plane == schema::Axes::XZ ? "sheet_y" : "sheet_z";
-  c.sheet.position = m.required<double>(pos_key, "the sheet's position along its normal axis, d");
-  c.sheet.thickness = m.required<double>("sheet_thickness", "the sheet's full thickness, d (> 0)");
-  c.d_metres = m.optional<double>("d_metres", 1e-3, "the particle diameter in m");
-  // Time unit: tau_seconds directly, or from g and the grain and fluid densities (g_eff = g (1 -
-  // rho_f/rho_g)).
-  for (const char* k : {"g", "rho_fluid"})
-    if (!m.has("rho_grain")) m.get(k);  // only meaningful with rho_grain
-  if (m.has("tau_seconds")) {
-    c.tau_seconds = m.required<double>("tau_seconds", "sqrt(d / g_eff) in s");
-  } else if (m.has("rho_grain")) {
-    const double g = m.optional<double>("g", 9.81, "m/s^2");
-    const double rf = m.optional<double>("rho_fluid", 0.0, "kg/m^3");
-    const double rg = m.required<double>("rho_grain", "kg/m^3");
-    c.tau_seconds = tau_seconds(c.d_metres, g, rf, rg);
-  } else if (need_time) {
-    m.fail(m.full("tau_seconds"), m.node(), "is missing",
-           "tau_seconds, or rho_grain (and rho_fluid, g) to derive tau = sqrt(d / g_eff)");
-  }
-  if (m.has("frame_interval_tau"))
-    c.frame_interval_tau = m.required<double>("frame_interval_tau", "tau per frame (> 0)");
-  else if (m.has("fps"))
-    c.frame_interval_tau =
-        Calibration::interval_from_fps(m.required<double>("fps", "frames per second"), c.tau_seconds);
-  else if (need_time)
-    m.fail(m.full("frame_interval_tau"), m.node(), "is missing",
-           "frame_interval_tau (tau per frame) or fps (Hz)");
-  c.time_origin = m.optional<double>("time_origin", 0.0, "tau at frame number 0");
-  auto pair = [&](const char* key, double& a, double& b) {
-    if (!m.has(key)) {
-      m.get(key);
-      return;
-    }
-    const auto v = m.required<std::vector<double>>(key, "[a, b]");
-    if (v.size() != 2) m.fail(m.full(key), m.node()[key], fmt::format("{} values", v.size()), "two numbers");
-    a = v[0], b = v[1];
-  };
-  pair("origin_px", c.origin_row, c.origin_col);
-  pair("origin_d", c.x_at_origin, c.h_at_origin);
-  c.rows_downward = m.optional<bool>("rows_downward", true, "true or false");
-  c.columns_reversed = m.optional<bool>("columns_reversed", false, "true or false");
-  m.mention({"px_per_d", "sheet_plane", "sheet_y", "sheet_z", "sheet_thickness", "d_metres", "tau_seconds",
-             "rho_grain", "rho_fluid", "g", "frame_interval_tau", "fps", "time_origin", "origin_px",
-             "origin_d", "rows_downward", "columns_reversed"});
-  m.finish();
-  return c;
+// The particle-size setting to check when nothing was found, named as the configuration sets it.
+std::string size_hint(const TrackingConfig& c) {
+  const PeakOptions& p = c.detect;
+  if (p.diameter_min_px > 0 || p.diameter_max_px > 0)
+    return fmt::format("particle.diameter_range_px (the particle image's diameters in px, now [{}, {}])",
+                       p.diameter_min_px, p.diameter_max_px);
+  if (c.calibration.unit == "d" && p.diameter_px == c.calibration.px_per_d)
+    return fmt::format("calibration.px_per_d (the particle diameter in px, now {})", p.diameter_px);
+  return fmt::format("particle.diameter_px (the particle image's diameter in px, now {})", p.diameter_px);
 }
+
+}  // namespace
 
 void TrackingConfig::check(const std::string& source) const {
   calibration.check(source);
+  // The particle's image (`particle:`): one diameter and shape for detection and refinement, the polarity
+  // of an image model. The template-size limit belongs here, not to the calibration (whose px_per_unit is
+  // any positive number): the detection template needs a particle image of at least 4 px across (its core,
+  // 0.4 d in radius, spans a few pixels; PeakFinder.hpp), and at most 1000 px.
+  if (detect.diameter_px != refine.diameter_px || detect.diameter_min_px != refine.diameter_min_px ||
+      detect.diameter_max_px != refine.diameter_max_px || detect.shape != refine.shape)
+    throw InputError(source, "particle",
+                     fmt::format("detect has diameter {} px ({} to {}), refine {} px ({} to {})",
+                                 detect.diameter_px, detect.diameter_min_px, detect.diameter_max_px,
+                                 refine.diameter_px, refine.diameter_min_px, refine.diameter_max_px),
+                     "one particle image for detection and refinement (set both from particle:)");
+  const bool range = detect.diameter_min_px > 0 || detect.diameter_max_px > 0;
+  const char* key = range ? "particle.diameter_range_px" : "particle.diameter_px";
+  if (!(detect.diameter_px >= 4 && detect.diameter_px <= 1000))
+    throw InputError(source, key,
+                     range ? fmt::format("[{}, {}] (mean {} px)", detect.diameter_min_px,
+                                         detect.diameter_max_px, detect.diameter_px)
+                           : fmt::format("{}", detect.diameter_px),
+                     "a particle image of 4 to 1000 px across (mean of the range; the detection template "
+                     "needs at least 4 px; without particle: it is calibration.px_per_d)");
+  if (range && !(detect.diameter_min_px > 0 && detect.diameter_min_px <= detect.diameter_px &&
+                 detect.diameter_px <= detect.diameter_max_px && std::isfinite(detect.diameter_max_px)))
+    throw InputError(source, key,
+                     fmt::format("[{}, {}] around {} px", detect.diameter_min_px, detect.diameter_max_px,
+                                 detect.diameter_px),
+                     "[smallest, largest] image diameter in px, 0 < smallest <= largest");
+  if (polarity == Polarity::DarkOnBright && detect.shape == ParticleShape::Spot)
+    throw InputError(source, "particle.model", "dark spots (polarity dark_on_bright with shape spot)",
+                     "dark_disc, bright_disc or bright_spot");
   // The stage options are checked by their constructors (Background, PeakFinder, Refiner, Linker); their
   // refusals are re-issued naming this configuration's source and the key as written in it.
   auto named = [&](const char* block, auto&& make) {
@@ -103,15 +85,26 @@ void TrackingConfig::check(const std::string& source) const {
       throw InputError(source, field, e.value(), e.allowed());
     }
   };
-  named("background.", [&] { (void)Background(background, polarity, calibration.px_per_d); });
+  named("background.", [&] { (void)Background(background, polarity, largest_diameter_px()); });
   named("detect.", [&] { (void)PeakFinder(detect); });
   named("refine.", [&] { (void)Refiner(refine); });
   named("link.", [&] { (void)Linker(link); });
 }
 
+ImageModel TrackingConfig::model() const {
+  if (polarity == Polarity::DarkOnBright) return ImageModel::DarkDisc;
+  return detect.shape == ParticleShape::Spot ? ImageModel::BrightSpot : ImageModel::BrightDisc;
+}
+
 std::string TrackingConfig::describe() const {
   std::string s = calibration.describe();
-  s += fmt::format("polarity: {}\n", to_string(polarity));
+  // The particle's image (polarity and shape as the image model; the diameter or its range).
+  s += fmt::format("particle:\n  model: {}\n", to_string(model()));
+  if (detect.diameter_min_px > 0 || detect.diameter_max_px > 0)
+    s += fmt::format("  diameter_range_px: [{}, {}]  # nominal {} px\n", detect.diameter_min_px,
+                     detect.diameter_max_px, detect.diameter_px);
+  else
+    s += fmt::format("  diameter_px: {}\n", detect.diameter_px);
   s += fmt::format(
       "background:\n  method: {}\n  percentile: {}\n  samples: {}\n  radius_px: {}\n  file: \"{}\"\n",
       to_string(background.method), background.percentile, background.samples, background.radius_px,
@@ -150,17 +143,81 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
   for (const char* ignored : {"imaging", "timing", "source"})
     top.get(ignored);  // a render.yaml's other blocks
   if (!top.has("calibration"))
-    top.fail("calibration", root, "is missing", "a calibration block (px_per_d, frame interval, sheet, tau)");
+    top.fail("calibration", root, "is missing",
+             "a calibration block (px_per_unit and unit, or px_per_d; frame interval or fps; time unit)");
   c.calibration = detail::read_calibration(top.child("calibration"));
-  const std::string pol =
-      top.optional<std::string>("polarity", "dark_on_bright", "dark_on_bright or bright_on_dark");
-  if (pol == "dark_on_bright")
-    c.polarity = Polarity::DarkOnBright;
-  else if (pol == "bright_on_dark")
-    c.polarity = Polarity::BrightOnDark;
-  else
-    top.fail("polarity", root["polarity"], "'" + pol + "'", "dark_on_bright or bright_on_dark");
-  const double D = c.calibration.px_per_d;
+
+  // The particle's image: `particle: {model, diameter_px | diameter_range_px}`. The older top-level
+  // `polarity` still works (dark_on_bright: dark_disc, bright_on_dark: bright_disc) and may be given with a
+  // model it agrees with; without a diameter, a calibration in particle diameters (unit d) gives it:
+  // diameter_px = px_per_d.
+  std::optional<Polarity> pol;
+  if (top.has("polarity")) {
+    const std::string p = top.required<std::string>("polarity", "dark_on_bright or bright_on_dark");
+    if (p == "dark_on_bright")
+      pol = Polarity::DarkOnBright;
+    else if (p == "bright_on_dark")
+      pol = Polarity::BrightOnDark;
+    else
+      top.fail("polarity", root["polarity"], "'" + p + "'", "dark_on_bright or bright_on_dark");
+  } else
+    top.get("polarity");
+  ImageModel model = pol == Polarity::BrightOnDark ? ImageModel::BrightDisc : ImageModel::DarkDisc;
+  double D = 0, D_min = 0, D_max = 0;
+  if (top.has("particle")) {
+    YamlMap p = top.child("particle");
+    const char* models = "dark_disc, bright_disc or bright_spot (tracking/README.md \"Image models\")";
+    if (p.has("model")) {
+      const std::string name = p.required<std::string>("model", models);
+      const auto m = image_model_from_string(name);
+      if (!m) p.fail(p.full("model"), p.node()["model"], "'" + name + "'", models);
+      if (pol && polarity_of(*m) != *pol)
+        top.fail("polarity", root["polarity"],
+                 fmt::format("'{}' contradicts particle.model '{}' (particles {} than the background)",
+                             to_string(*pol), name,
+                             polarity_of(*m) == Polarity::DarkOnBright ? "darker" : "brighter"),
+                 "particle.model alone (it sets the polarity: dark_disc is dark_on_bright, bright_disc and "
+                 "bright_spot are bright_on_dark), or a polarity that agrees with it");
+      model = *m;
+    } else
+      p.get("model");
+    if (p.has("diameter_px") && p.has("diameter_range_px"))
+      p.fail(
+          p.full("diameter_px"), p.node()["diameter_px"], "is given together with particle.diameter_range_px",
+          "one of them: diameter_px (one image diameter, px) or diameter_range_px: [smallest, largest] (px)");
+    if (p.has("diameter_range_px")) {
+      const auto r = p.numbers("diameter_range_px", 2, "[smallest, largest] image diameter in px");
+      if (!(r[0] > 0 && r[0] <= r[1]))
+        p.fail(p.full("diameter_range_px"), p.node()["diameter_range_px"],
+               fmt::format("[{}, {}]", r[0], r[1]),
+               "[smallest, largest] image diameter in px, 0 < smallest <= largest");
+      D_min = r[0], D_max = r[1], D = 0.5 * (r[0] + r[1]);  // nominal: the range's mean
+    } else if (p.has("diameter_px")) {
+      D = p.required<double>("diameter_px", "the particle image's diameter in px");
+    } else
+      p.get("diameter_px");
+    p.finish();
+  } else
+    top.get("particle");
+  if (D == 0) {
+    if (c.calibration.unit != "d")
+      top.fail(
+          "particle.diameter_px", root["particle"], "is missing",
+          fmt::format("the particle image's diameter in px (particle: diameter_px, or diameter_range_px: "
+                      "[smallest, largest]); a calibration in {} does not say how large the particles "
+                      "look",
+                      c.calibration.unit));
+    D = c.calibration.px_per_d;  // px per d: the particle's diameter in px
+  }
+  if (!(D >= 4 && D <= 1000) || !std::isfinite(D))
+    top.fail(top.has("particle") ? "particle.diameter_px" : "calibration.px_per_d",
+             top.has("particle") ? root["particle"] : root["calibration"], fmt::format("{} px", D),
+             "a particle image of 4 to 1000 px across (the detection template needs at least 4 px; the "
+             "calibration's px_per_unit may be any positive number)");
+  c.polarity = polarity_of(model);
+  c.detect.shape = c.refine.shape = shape_of(model);
+  c.detect.diameter_min_px = c.refine.diameter_min_px = D_min;
+  c.detect.diameter_max_px = c.refine.diameter_max_px = D_max;
   if (top.has("background")) {
     YamlMap b = top.child("background");
     const std::string m = b.optional<std::string>("method", "temporal", "temporal, spatial, file or none");
@@ -204,8 +261,10 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
     r.finish();
   } else
     top.get("refine");
+  // Link defaults in particle diameters (the nominal image diameter D, not the length unit): search 0.5 D,
+  // unlinked penalty 0.35 D, below half a spacing (see LinkerOptions::unlinked_penalty).
   c.link.search_range = 0.5 * D;
-  c.link.unlinked_penalty = 0.35 * D;  // below half a spacing: see LinkerOptions::unlinked_penalty
+  c.link.unlinked_penalty = 0.35 * D;
   if (top.has("link")) {
     YamlMap l = top.child("link");
     c.link.search_range = l.optional<double>("search_range", c.link.search_range, "px, > 0");
@@ -244,7 +303,7 @@ TrackingConfig load_tracking_config(const std::string& path) {
 }
 
 FrameTracker::FrameTracker(const TrackingConfig& c)
-    : background_(c.background, c.polarity, c.calibration.px_per_d), peaks_(c.detect), refiner_(c.refine) {}
+    : background_(c.background, c.polarity, c.largest_diameter_px()), peaks_(c.detect), refiner_(c.refine) {}
 
 FrameTracker::FrameTracker(const TrackingConfig& c, const Background& b)
     : background_(b), peaks_(c.detect), refiner_(c.refine) {}
@@ -289,15 +348,11 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
   const Calibration& cal = config.calibration;
 
   schema::Metadata meta;
-  meta.source = schema::Source::Experiment;
-  meta.axes = cal.plane;
-  meta.sheet = cal.sheet;
+  cal.fill_metadata(meta);  // source, axes, sheet (or none: an image plane), units and their SI sizes
   meta.fields.uncertainty = true;
   meta.fields.quality = true;
   meta.quality_definition =
       "detection signal-to-noise ratio: particle-template response over its noise (tracking/PeakFinder.hpp)";
-  meta.d_metres = cal.d_metres;
-  meta.tau_seconds = cal.tau_seconds;
   meta.producer = "granflow track";
   meta.configuration = config.describe();
   meta.inputs = {images};
@@ -326,8 +381,8 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
     for (std::size_t i = 0; i < n; ++i) {
       const auto xh = cal.to_physical(det[i].row, det[i].col);
       fr.position[2 * i] = xh[0], fr.position[2 * i + 1] = xh[1];
-      fr.uncertainty[2 * i] = static_cast<float>(cal.px_to_d(det[i].sigma_row));
-      fr.uncertainty[2 * i + 1] = static_cast<float>(cal.px_to_d(det[i].sigma_col));
+      fr.uncertainty[2 * i] = static_cast<float>(cal.px_to_unit(det[i].sigma_row));
+      fr.uncertainty[2 * i + 1] = static_cast<float>(cal.px_to_unit(det[i].sigma_col));
       fr.quality[i] = static_cast<float>(std::min(det[i].quality, 1e30));
       snr.push_back(det[i].quality);
       sig.push_back(0.5 * (det[i].sigma_row + det[i].sigma_col));
@@ -435,10 +490,10 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
         fmt::format("none in {} frame(s){}", sum.frames,
                     sum.unreadable_frames ? fmt::format(" ({} unreadable)", sum.unreadable_frames) : ""),
         fmt::format("particles in the images; check polarity (now {}: particles {} than the background), "
-                    "calibration.px_per_d (the particle diameter in px, now {}) and background.method (now "
+                    "{} and background.method (now "
                     "{}; a static particle vanishes into a temporal background)",
                     to_string(config.polarity),
-                    config.polarity == Polarity::DarkOnBright ? "darker" : "brighter", cal.px_per_d,
+                    config.polarity == Polarity::DarkOnBright ? "darker" : "brighter", size_hint(config),
                     to_string(config.background.method)));
   {
     const auto t = Clock::now();

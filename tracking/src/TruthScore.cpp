@@ -155,6 +155,13 @@ std::unordered_map<std::int64_t, std::vector<SheetTruth>> read_render_truth(cons
         fmt::format("{} / {} / {}", schema::to_string(m.source), schema::to_string(m.axes),
                     m.fields.quality ? "present" : "absent"),
         fmt::format("a truth.h5 written by granflow render for a {} sheet", schema::to_string(camera.plane)));
+  // The truth is in d (a render's); scoring places it in the images through this calibration, so the
+  // calibration must be in d as well (px per d), not another unit.
+  if (camera.unit != m.length_unit || !camera.laser_sheet)
+    throw InputError(path, "length_unit", m.length_unit,
+                     fmt::format("the tracking calibration's unit (now {}{}): score a render's truth with "
+                                 "its render.yaml's calibration",
+                                 camera.unit, camera.laser_sheet ? "" : ", no laser sheet"));
   std::unordered_map<std::int64_t, std::vector<SheetTruth>> truth;
   for (std::size_t k = 0; k < rd.frame_count(); ++k) {
     const schema::Frame f = rd.read_frame(k);

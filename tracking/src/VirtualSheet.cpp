@@ -88,6 +88,12 @@ cv::Mat illumination_field(const SheetImaging& im) {
 
 void SheetImaging::check(const std::string& source) const {
   camera.check(source);
+  if (camera.unit != "d" || camera.time_unit != "tau" || !camera.laser_sheet)
+    throw InputError(source, "calibration",
+                     fmt::format("unit {}, time_unit {}{}", camera.unit, camera.time_unit,
+                                 camera.laser_sheet ? "" : ", no sheet"),
+                     "unit d and time_unit tau with a laser sheet: the virtual sheet images a simulation "
+                     "(in d and tau) through a sheet");
   auto bad = [&](const char* field, double v, const char* allowed) {
     throw InputError(source, field, fmt::format("{}", v), allowed);
   };
@@ -468,7 +474,8 @@ RenderConfig parse_render_config(const std::string& text, const std::string& fil
   if (!root.IsDefined() || root.IsNull()) return rc;
   schema::YamlMap top(root, "", file);
   top.get("source");  // recorded by render_sequence, not an input
-  if (top.has("calibration")) rc.imaging.camera = detail::read_calibration(top.child("calibration"), false);
+  if (top.has("calibration"))
+    rc.imaging.camera = detail::read_calibration(top.child("calibration"), false, true);
   if (top.has("imaging")) {
     schema::YamlMap m = top.child("imaging");
     SheetImaging& im = rc.imaging;

@@ -1,19 +1,29 @@
 // The tracking pipeline: image sequence -> background correction -> template peaks -> sub-pixel refinement ->
 // linking -> calibration -> trajectory file (schema v1, source = experiment, axes = the sheet plane).
 //
-// Configuration (YAML; every key optional except the calibration's px_per_d, frame interval and sheet;
-// pixel-valued options are in px of the image):
-//   calibration: {px_per_d, frame_interval_tau | fps (+ tau_seconds, or g, rho_fluid, rho_grain),
-//   time_origin,
-//                 sheet_plane: xz|xy, sheet_y|sheet_z, sheet_thickness, origin_px: [row, col],
-//                 origin_d: [x, h], rows_downward, columns_reversed, d_metres, tau_seconds}
-//   polarity: dark_on_bright | bright_on_dark
+// Configuration (YAML; tracking/README.md "Configuration" lists every key). Two blocks say what the images
+// are; every other key is optional, and pixel-valued options are in px of the image:
+//   calibration: the camera only -- px_per_unit + unit (d | um | mm | m | px; d_metres for d), a frame
+//                interval in time_unit (frame_interval, or fps in Hz; time_unit tau | s | ms | frame, tau
+//                with tau_seconds or g, rho_fluid, rho_grain), time_origin, orientation (origin_px,
+//                origin, rows_downward, columns_reversed) and, for laser-sheet sections only, the sheet
+//                (sheet_plane: xz|xy, sheet_y|sheet_z, sheet_thickness). Without sheet keys the file is a
+//                plain image-plane trajectory file (measured axes x, y). The older keys px_per_d (=
+//                px_per_unit with unit d), frame_interval_tau and origin_d are read as before.
+//   particle:    the particle's image -- model: dark_disc | bright_disc | bright_spot (ImageModel.hpp) and
+//                diameter_px: D or diameter_range_px: [lo, hi] (nominal: the mean). Without it: dark_disc
+//                (or the older top-level polarity: dark_on_bright | bright_on_dark) and, with unit d,
+//                diameter_px = px_per_d. The template-size limit (4 to 1000 px) is the particle's.
 //   background: {method: temporal|spatial|file|none, percentile, samples, radius_px, file}
 //   detect: {min_snr, min_fraction, min_separation, scale}
 //   refine: {method: centroid|least_squares, centroid_iterations, tolerance, mask_margin, sweeps, iterations,
-//            edge_width}
+//            edge_width, edge_margin}
 //   link: {search_range, unlinked_penalty, memory, flow_cell, radius_weight, initial_velocity: [row, col],
-//   estimate_initial_drift, predict}
+//   estimate_initial_drift, predict, consensus}; search_range and unlinked_penalty default to 0.5 and 0.35
+//   particle image diameters.
+// Contradictions are refused naming both keys (px_per_d with px_per_unit or a unit other than d, polarity
+// against particle.model, diameter_px with diameter_range_px, tau keys with a time unit other than tau, two
+// frame intervals).
 // The `render.yaml` that `granflow render` writes is a valid configuration (its calibration block; its other
 // blocks are ignored), so rendered images are tracked with exactly the camera that made them.
 #pragma once
@@ -38,15 +48,22 @@ struct TrackingConfig {
   Calibration calibration;
   Polarity polarity = Polarity::DarkOnBright;
   BackgroundOptions background;
-  PeakOptions detect;    // diameter_px is set from the calibration
-  RefineOptions refine;  // diameter_px is set from the calibration
-  LinkerOptions link;    // defaults: search_range 0.5 d, unlinked_penalty 0.35 d
+  PeakOptions detect;    // diameter_px, its range and shape are set from the particle block
+  RefineOptions refine;  // the same particle image as detect
+  LinkerOptions link;    // defaults: search_range 0.5, unlinked_penalty 0.35 particle image diameters
   std::string text;      // the configuration as read (YAML), for provenance
 
   // Throws InputError naming the source for impossible values.
   void check(const std::string& source) const;
-  // The effective configuration, complete, as YAML (what the output file records).
+  // The effective configuration, complete, as YAML (what the output file records); itself a valid
+  // configuration that parses to this one.
   std::string describe() const;
+  // The image model that polarity and detect.shape make (ImageModel.hpp).
+  ImageModel model() const;
+  // The largest particle image, px (the background's closing must fill it).
+  double largest_diameter_px() const {
+    return detect.diameter_max_px > 0 ? detect.diameter_max_px : detect.diameter_px;
+  }
 };
 
 // Parses a tracking configuration (see above). Unknown keys, wrong types and impossible values are refused
