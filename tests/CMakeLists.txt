@@ -48,6 +48,9 @@ target_link_libraries(test_independent_images PRIVATE granflow_independent_image
 granflow_gtest(test_image_sequence unit unit/test_image_sequence.cpp)
 granflow_gtest(test_tracking_stages unit unit/test_tracking_stages.cpp)
 granflow_gtest(test_image_models unit unit/test_image_models.cpp)
+# Calibration units, the particle block and image-plane files (issue 17); compare's refusal of them.
+granflow_gtest(test_tracking_units unit unit/test_tracking_units.cpp)
+target_link_libraries(test_tracking_units PRIVATE granflow::compare)
 granflow_gtest(test_lammps_import validation validation/test_lammps_import.cpp)
 granflow_gtest(test_contact_analytic validation validation/test_contact_analytic.cpp)
 granflow_gtest(test_dem_conservation validation validation/test_dem_conservation.cpp)
