@@ -129,3 +129,9 @@ set_tests_properties(regression.plot_stats PROPERTIES LABELS regression TIMEOUT 
 # Every paper scene (scenes/paper/, models A-F, pour and drain stages, restricted outflow) parses and runs.
 add_test(NAME cli.paper_scenes_run COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/test_paper_scenes.sh $<TARGET_FILE:granflow>)
 set_tests_properties(cli.paper_scenes_run PROPERTIES LABELS unit TIMEOUT 300 ENVIRONMENT "${GRANFLOW_TEST_ENV}")
+
+# Issue 17's accuracy goals on both generators (granflow render and the independent one), default settings:
+# bench_tracking_independent --check on a reduced run (12 frames at 0.2 px per frame, 8 at 8 px per frame).
+add_test(NAME TrackingGoals.BothGenerators
+         COMMAND $<TARGET_FILE:bench_tracking_independent> --frames 12 --fast-frames 8 --check)
+set_tests_properties(TrackingGoals.BothGenerators PROPERTIES LABELS validation TIMEOUT 300)
