@@ -12,10 +12,10 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 G=$(realpath "${1:-build/cli/granflow}")
 FRAMES=${2:-300}
-W=build/bench-track-io
+W=build/bench-track-io/$FRAMES
 mkdir -p "$W"
 cd "$W"
-[ -s sim.h5 ] || "$G" -q simulate ../../bench/tracking/io-scene.yaml -o sim.h5
+[ -s sim.h5 ] || "$G" -q simulate ../../../bench/tracking/io-scene.yaml -o sim.h5
 for bits in 8 16; do
   [ -d "r$bits" ] || "$G" -q render sim.h5 --sheet 2.75 --size 480,512 --px-per-d 20 --interval-tau 0.005 \
     --frames "$FRAMES" --snr 20 --bit-depth "$bits" -o "r$bits"

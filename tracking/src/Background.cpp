@@ -7,6 +7,7 @@
 #include <future>
 #include <thread>
 
+#include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -91,33 +92,39 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(ks, ks));
   std::vector<cv::Mat> excess(n);  // |frame - reference| towards the particles' side (>= 0 mostly)
   std::vector<double> noise(n);
-  cv::Mat reference_sum(rows, cols, CV_32F, cv::Scalar(0));
-  for (int i = 0; i < n; ++i) {
-    cv::Mat small(small_size, CV_32F), ref, pooled;
-    // Block maximum (dark-on-bright; minimum for bright-on-dark): the closing's dilation is a maximum, so
-    // the fluid inside any block survives the reduction (an average would blend it with the discs around
-    // the small gaps of a dense packing). A scale x scale dilation (erosion) anchored at the block's first
-    // pixel, sampled at every block's first pixel.
-    const cv::Mat block = cv::Mat::ones(scale, scale, CV_8U);
-    if (dark)
-      cv::dilate(frames[i], pooled, block, cv::Point(0, 0), 1, cv::BORDER_REPLICATE);
-    else
-      cv::erode(frames[i], pooled, block, cv::Point(0, 0), 1, cv::BORDER_REPLICATE);
-    for (int br = 0; br < small_size.height; ++br) {
-      const float* p = pooled.ptr<float>(br * scale);
-      float* o = small.ptr<float>(br);
-      for (int bc = 0; bc < small_size.width; ++bc) o[bc] = p[bc * scale];
+  // Frames are independent here: OpenCV's thread pool classifies several at once.
+  std::vector<cv::Mat> refs(n);
+  cv::parallel_for_(cv::Range(0, n), [&](const cv::Range& range) {
+    for (int i = range.start; i < range.end; ++i) {
+      cv::Mat small(small_size, CV_32F), ref, pooled;
+      // Block maximum (dark-on-bright; minimum for bright-on-dark): the closing's dilation is a maximum, so
+      // the fluid inside any block survives the reduction (an average would blend it with the discs around
+      // the small gaps of a dense packing). A scale x scale dilation (erosion) anchored at the block's first
+      // pixel, sampled at every block's first pixel.
+      const cv::Mat block = cv::Mat::ones(scale, scale, CV_8U);
+      if (dark)
+        cv::dilate(frames[i], pooled, block, cv::Point(0, 0), 1, cv::BORDER_REPLICATE);
+      else
+        cv::erode(frames[i], pooled, block, cv::Point(0, 0), 1, cv::BORDER_REPLICATE);
+      for (int br = 0; br < small_size.height; ++br) {
+        const float* p = pooled.ptr<float>(br * scale);
+        float* o = small.ptr<float>(br);
+        for (int bc = 0; bc < small_size.width; ++bc) o[bc] = p[bc * scale];
+      }
+      cv::morphologyEx(small, small, dark ? cv::MORPH_CLOSE : cv::MORPH_OPEN, disc, cv::Point(-1, -1), 1,
+                       cv::BORDER_REPLICATE);
+      cv::resize(small, ref, frames[i].size(), 0, 0, cv::INTER_LINEAR);
+      if (dark)
+        cv::subtract(ref, frames[i], excess[i]);
+      else
+        cv::subtract(frames[i], ref, excess[i]);
+      noise[i] = robust_pixel_noise(frames[i]);
+      refs[i] = ref;
     }
-    cv::morphologyEx(small, small, dark ? cv::MORPH_CLOSE : cv::MORPH_OPEN, disc, cv::Point(-1, -1), 1,
-                     cv::BORDER_REPLICATE);
-    cv::resize(small, ref, frames[i].size(), 0, 0, cv::INTER_LINEAR);
-    reference_sum += ref;
-    if (dark)
-      cv::subtract(ref, frames[i], excess[i]);
-    else
-      cv::subtract(frames[i], ref, excess[i]);
-    noise[i] = robust_pixel_noise(frames[i]);
-  }
+  });
+  cv::Mat reference_sum(rows, cols, CV_32F, cv::Scalar(0));
+  for (const cv::Mat& ref : refs) reference_sum += ref;
+  refs.clear();
   double kappa = 0;
   {
     std::vector<float> all;
@@ -143,29 +150,31 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   cv::Mat count(rows, cols, CV_32F);
   std::vector<float> tol(n);
   for (int i = 0; i < n; ++i) tol[i] = static_cast<float>(0.02 * kappa + 3 * noise[i]);
-  std::vector<float> v;
-  v.reserve(n);
-  std::vector<const float*> frame_row(n), excess_row(n);
-  for (int r = 0; r < rows; ++r) {
-    float* out = background_.ptr<float>(r);
-    float* cnt = count.ptr<float>(r);
-    for (int i = 0; i < n; ++i)
-      frame_row[i] = frames[i].ptr<float>(r), excess_row[i] = excess[i].ptr<float>(r);
-    for (int c = 0; c < cols; ++c) {
-      v.clear();
+  cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
+    std::vector<float> v;
+    v.reserve(n);
+    std::vector<const float*> frame_row(n), excess_row(n);
+    for (int r = range.start; r < range.end; ++r) {
+      float* out = background_.ptr<float>(r);
+      float* cnt = count.ptr<float>(r);
       for (int i = 0; i < n; ++i)
-        if (excess_row[i][c] <= tol[i]) v.push_back(frame_row[i][c]);
-      cnt[c] = static_cast<float>(v.size());
-      if (v.empty()) {
-        out[c] = 0;
-        continue;
+        frame_row[i] = frames[i].ptr<float>(r), excess_row[i] = excess[i].ptr<float>(r);
+      for (int c = 0; c < cols; ++c) {
+        v.clear();
+        for (int i = 0; i < n; ++i)
+          if (excess_row[i][c] <= tol[i]) v.push_back(frame_row[i][c]);
+        cnt[c] = static_cast<float>(v.size());
+        if (v.empty()) {
+          out[c] = 0;
+          continue;
+        }
+        const int m = static_cast<int>(v.size());
+        const int k = std::clamp(static_cast<int>(std::lround(pct / 100.0 * (m - 1))), 0, m - 1);
+        std::nth_element(v.begin(), v.begin() + k, v.end());
+        out[c] = v[k];
       }
-      const int m = static_cast<int>(v.size());
-      const int k = std::clamp(static_cast<int>(std::lround(pct / 100.0 * (m - 1))), 0, m - 1);
-      std::nth_element(v.begin(), v.begin() + k, v.end());
-      out[c] = v[k];
     }
-  }
+  });
 
   // 3. Pixels the sequence never shows clearly (fewer than min_clear clear samples: a slow or static region,
   //    a short sequence, the middle of a particle that does not move) take a spatial estimate: the
