@@ -5,9 +5,10 @@
 // the nominal 1 d), 512 x 480 px, drifting down the rows at 0.2 and at 8 px per frame, particles entering and
 // leaving. For clean (16-bit, no noise), SNR 20 and SNR 5 (8-bit), and each refinement option (centroid,
 // least squares) it tracks in memory with default settings (only the calibration, 20 px per d, and the
-// particle's image, `particle: {model: dark_disc, diameter_range_px: [18, 22]}`, configured) and prints a Markdown table: RMS error,
-// its 99th percentile, recall, precision, false (unmatched, mostly double) detections per frame, pull RMS,
-// correct links at 0.2 and 8 px per frame counting every detection (TruthScore.hpp), and ms per frame.
+// particle's image, `particle: {model: dark_disc, diameter_range_px: [18, 22]}`, configured) and prints a
+// Markdown table: RMS error, its 99th percentile, recall, precision, false (unmatched, mostly double)
+// detections per frame, pull RMS, correct links at 0.2 and 8 px per frame counting every detection
+// (TruthScore.hpp), and ms per frame.
 //
 //   bench_tracking_independent [--frames N] [--fast-frames M] [--only NAME] [--write DIR] [--check]
 //
@@ -136,9 +137,10 @@ struct Result {
 // Default settings: the calibration (20 px per d), the particle's image (dark discs of 18-22 px) and the
 // refinement option only.
 Result track(const Sequence& s, Refinement method, int bits) {
-  TrackingConfig cfg = parse_tracking_config(
-      render_camera({"", 0, bits}).camera.describe() + "particle: {model: dark_disc, diameter_range_px: [18, 22]}\n",
-      "bench");
+  TrackingConfig cfg =
+      parse_tracking_config(render_camera({"", 0, bits}).camera.describe() +
+                                "particle: {model: dark_disc, diameter_range_px: [18, 22]}\n",
+                            "bench");
   cfg.refine.method = method;
   FrameTracker ft(cfg);
   ft.background().prepare(s.frames);
@@ -211,7 +213,8 @@ int main(int argc, char** argv) {
 
     std::printf(
         "## Tracking on two generators: %d x %d px, dark discs d = 20 px +- 10 %% (RSA packing, %.0f "
-        "visible per frame), default settings (20 px per d; particle: dark discs, diameter_range_px [18, 22])\n\n",
+        "visible per frame), default settings (20 px per d; particle: dark discs, diameter_range_px [18, "
+        "22])\n\n",
         kCols, kRows, visible);
     std::printf(
         "Positions, recall, precision, false detections, pull and time from %d frames at 0.2 px per "
@@ -272,7 +275,8 @@ int main(int argc, char** argv) {
     }
     std::printf("\n(%.0f s)\n", std::chrono::duration<double>(Clock::now() - t_start).count());
     if (check) {
-      std::printf(failures ? "%d goal(s) not met\n" : "every goal checked holds on both generators\n", failures);
+      std::printf(failures ? "%d goal(s) not met\n" : "every goal checked holds on both generators\n",
+                  failures);
       return failures ? 1 : 0;
     }
   } catch (const std::exception& e) {

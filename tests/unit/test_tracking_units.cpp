@@ -85,9 +85,16 @@ TEST(TrackingUnits, ColloidConfigurationNeedsNoTauAndNoSheet) {
   EXPECT_EQ(c.detect.diameter_px, 11);
   EXPECT_EQ(c.refine.diameter_px, 11);
   EXPECT_EQ(c.largest_diameter_px(), 11);
-  // Link defaults in particle image diameters, not in px per unit: 0.5 x 11 and 0.35 x 11 px.
+  // Link defaults in particle image diameters, not in px per unit: search 0.5 x 11 px. An image plane
+  // without a laser sheet links as Brownian motion by default (unlinked penalty 0: search_range / sqrt(2),
+  // no radius term); a laser sheet with the flow predictor.
   EXPECT_DOUBLE_EQ(c.link.search_range, 5.5);
-  EXPECT_DOUBLE_EQ(c.link.unlinked_penalty, 3.85);
+  EXPECT_EQ(c.link.motion, Motion::Brownian);
+  EXPECT_DOUBLE_EQ(c.link.unlinked_penalty, 0);
+  EXPECT_DOUBLE_EQ(c.link.radius_weight, 0);
+  EXPECT_DOUBLE_EQ(parse_tracking_config(std::string(kColloid) + "link: {motion: flow}\n", "flow.yaml")
+                       .link.unlinked_penalty,
+                   3.85);
   // Pixels to um: 2.85 px down is 1 um against x, 5.7 px across is 2 um along y.
   const auto xy = k.to_physical(2.85, 5.7);
   EXPECT_DOUBLE_EQ(xy[0], -1.0);

@@ -270,11 +270,15 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
   // unlinked penalty 0.35 D, below half a spacing (see LinkerOptions::unlinked_penalty).
   c.link.search_range = 0.5 * D;
   c.link.unlinked_penalty = 0.35 * D;
+  // The default motion model follows the experiment: a laser sheet through a flowing packing (the paper)
+  // links with the flow predictor; an image plane without a sheet (a microscope's colloids) with Brownian
+  // motion, whose diffusion constants the flow defaults bias low (Linker.hpp). `link: motion:` overrides.
+  const Motion default_motion = c.calibration.laser_sheet ? Motion::Flow : Motion::Brownian;
   if (top.has("link")) {
     YamlMap l = top.child("link");
     // motion: flow (the paper's, default) or brownian (Linker.hpp): brownian's defaults are no radius term
     // and an unlinked penalty of search_range / sqrt(2), and its search range may come from diffusion_px2.
-    const std::string m = l.optional<std::string>("motion", "flow", "flow or brownian");
+    const std::string m = l.optional<std::string>("motion", to_string(default_motion), "flow or brownian");
     if (const auto motion = motion_from_string(m))
       c.link.motion = *motion;
     else
@@ -311,8 +315,11 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
     c.link.predict = l.optional<bool>("predict", c.link.predict, "true or false");
     c.link.consensus = l.optional<bool>("consensus", c.link.consensus, "true or false");
     l.finish();
-  } else
+  } else {
     top.get("link");
+    c.link.motion = default_motion;
+    if (default_motion == Motion::Brownian) c.link.unlinked_penalty = 0, c.link.radius_weight = 0;
+  }
   top.finish();
   c.check(file);
   return c;

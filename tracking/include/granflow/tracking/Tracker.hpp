@@ -18,7 +18,8 @@
 //   detect: {min_snr, min_fraction, min_separation, scale}
 //   refine: {method: centroid|least_squares, centroid_iterations, tolerance, mask_margin, sweeps, iterations,
 //            edge_width, edge_margin}
-//   link: {motion: flow|brownian, search_range | diffusion_px2 (brownian), localisation_px (brownian),
+//   link: {motion: flow|brownian (default: flow with a laser sheet, brownian without), search_range |
+//   diffusion_px2 (brownian), localisation_px (brownian),
 //          unlinked_penalty, memory, flow_cell, radius_weight, initial_velocity: [row, col],
 //          estimate_initial_drift, predict, consensus}; search_range and unlinked_penalty default to 0.5 and
 //          0.35 particle image diameters (flow).
