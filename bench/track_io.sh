@@ -2,8 +2,8 @@
 # What reading the images adds to `granflow track` (issue 17: the whole command within 20 % of its
 # compute-only rate). bench/README.md "Tracking: the whole command against its compute".
 #   bash bench/track_io.sh [GRANFLOW] [FRAMES]
-# Simulates bench/tracking/io-scene.yaml (~1 s), renders FRAMES images of 512 x 480 px (default 300) at 8 and
-# 16 bits, tracks each sequence with one processing thread (-j 1) three times, and prints one table row per
+# Simulates bench/tracking/io-scene.yaml (~1 s), renders FRAMES images of 512 x 480 px (default 300, spanning
+# 1.5 tau of the drainage) at 8 and 16 bits, tracks each sequence with one processing thread (-j 1) three times, and prints one table row per
 # run: the wall-clock rate of the whole command, the compute-only rate it logs (background correction,
 # detection, refinement and linking), their ratio, the decoding time per frame and how much of it the
 # pipeline waited for (decoding runs one frame ahead on its own thread), and the temporal background's
@@ -16,8 +16,10 @@ W=build/bench-track-io/$FRAMES
 mkdir -p "$W"
 cd "$W"
 [ -s sim.h5 ] || "$G" -q simulate ../../../bench/tracking/io-scene.yaml -o sim.h5
+# The images span 1.5 tau of the 1.6 tau simulation, whatever their number.
+interval=$(awk -v n="$FRAMES" 'BEGIN { printf "%.6g", 1.5 / n }')
 for bits in 8 16; do
-  [ -d "r$bits" ] || "$G" -q render sim.h5 --sheet 2.75 --size 480,512 --px-per-d 20 --interval-tau 0.005 \
+  [ -d "r$bits" ] || "$G" -q render sim.h5 --sheet 2.75 --size 480,512 --px-per-d 20 --interval-tau "$interval" \
     --frames "$FRAMES" --snr 20 --bit-depth "$bits" -o "r$bits"
 done
 echo "| images | run | whole command, frames/s | compute only, frames/s | ratio | decoding, ms/frame | waited for, ms/frame | temporal background, s |"
