@@ -196,6 +196,25 @@ std::uint32_t le32(const std::vector<unsigned char>& b, std::size_t i) {
          b[i];
 }
 
+// The offset of a JPEG's first start-of-frame marker (FFC0-FFCF but C4, C8, CC: its bytes 5-8 are height
+// and width, byte 9 the number of components), walking the marker segments from the start; 0 when the file
+// is not a JPEG or has none within its bytes.
+std::size_t jpeg_start_of_frame(const std::vector<unsigned char>& b) {
+  if (!starts_with(b, {0xFF, 0xD8})) return 0;
+  const std::size_t n = b.size();
+  std::size_t i = 2;
+  while (i + 9 < n && b[i] == 0xFF) {
+    const unsigned char m = b[i + 1];
+    if (m == 0xFF) {
+      ++i;
+      continue;
+    }
+    if (m >= 0xC0 && m <= 0xCF && m != 0xC4 && m != 0xC8 && m != 0xCC) return i;
+    i += 2 + ((std::size_t{b[i + 2]} << 8) | b[i + 3]);
+  }
+  return 0;
+}
+
 // Width and height from the file's header, without decoding the pixels (0 x 0 when the format's header is
 // not read here: PGM, BigTIFF, or a header this does not understand; the decoder then decides):
 //   PNG: the IHDR chunk first, width and height big-endian at bytes 16-19 and 20-23 (PNG spec., 11.2.2);
@@ -232,19 +251,8 @@ cv::Size header_size(const std::vector<unsigned char>& b) {
       if (tag == 257) h = v;
     }
     if (w > 0 && h > 0) return {clamp(w), clamp(h)};
-  } else if (starts_with(b, {0xFF, 0xD8})) {
-    std::size_t i = 2;
-    while (i + 9 < n && b[i] == 0xFF) {
-      const unsigned char m = b[i + 1];
-      if (m == 0xFF) {
-        ++i;
-        continue;
-      }
-      const std::size_t len = (std::size_t{b[i + 2]} << 8) | b[i + 3];
-      if (m >= 0xC0 && m <= 0xCF && m != 0xC4 && m != 0xC8 && m != 0xCC)
-        return {static_cast<int>((b[i + 7] << 8) | b[i + 8]), static_cast<int>((b[i + 5] << 8) | b[i + 6])};
-      i += 2 + len;
-    }
+  } else if (const std::size_t i = jpeg_start_of_frame(b)) {
+    return {static_cast<int>((b[i + 7] << 8) | b[i + 8]), static_cast<int>((b[i + 5] << 8) | b[i + 6])};
   }
   return {};
 }
@@ -257,19 +265,7 @@ bool header_says_colour(const std::vector<unsigned char>& b) {
   if (starts_with(b, {0x89, 'P', 'N', 'G', 0x0D, 0x0A, 0x1A, 0x0A}))
     return n > 25 && b[12] == 'I' && b[13] == 'H' && b[14] == 'D' && b[15] == 'R' &&
            (b[25] == 2 || b[25] == 3 || b[25] == 4 || b[25] == 6);
-  if (starts_with(b, {0xFF, 0xD8})) {
-    std::size_t i = 2;
-    while (i + 9 < n && b[i] == 0xFF) {
-      const unsigned char m = b[i + 1];
-      if (m == 0xFF) {
-        ++i;
-        continue;
-      }
-      const std::size_t len = (std::size_t{b[i + 2]} << 8) | b[i + 3];
-      if (m >= 0xC0 && m <= 0xCF && m != 0xC4 && m != 0xC8 && m != 0xCC) return b[i + 9] >= 3;
-      i += 2 + len;
-    }
-  }
+  if (const std::size_t i = jpeg_start_of_frame(b)) return b[i + 9] >= 3;
   return false;
 }
 
