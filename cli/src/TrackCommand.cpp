@@ -117,9 +117,16 @@ Runner add_track(CLI::App& app) {
         spdlog::info("frame {}: {} detections, {} linked, median SNR {:.1f}, median uncertainty {:.3f} px",
                      r.frame_number, r.detections, r.linked, r.median_snr, r.median_sigma_px);
     };
-    spdlog::info("tracking {} ({}, {} refinement, {} background, search range {} px, memory {})", o->images,
-                 tracking::to_string(c.polarity), tracking::to_string(c.refine.method),
-                 tracking::to_string(c.background.method), c.link.search_range, c.link.memory);
+    const bool range = c.detect.diameter_min_px > 0 || c.detect.diameter_max_px > 0;
+    spdlog::info(
+        "tracking {} ({} of {} px, {} refinement, {} background, {} linking, search range {} px, memory {}; "
+        "trajectories in {} and {}{})",
+        o->images, tracking::to_string(c.model()),
+        range ? fmt::format("{}-{}", c.detect.diameter_min_px, c.detect.diameter_max_px)
+              : fmt::format("{}", c.detect.diameter_px),
+        tracking::to_string(c.refine.method), tracking::to_string(c.background.method),
+        tracking::to_string(c.link.motion), c.link.search_range, c.link.memory, c.calibration.unit,
+        c.calibration.time_unit, c.calibration.laser_sheet ? ", a laser-sheet section" : ", an image plane");
     const auto s = tracking::track_sequence(o->images, c, o->output, report, o->threads);
     if (log_path != "none") {
       const std::string tmp = log_path + ".partial";

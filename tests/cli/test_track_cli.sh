@@ -182,6 +182,9 @@ echo "  python score of t.h5: $(sed -n 1p check.log)"
 
 # The folder spec gives the same result as the pattern spec.
 expect 0 "$N frames \(0 missing\)" -- "$G" track r -c r/render.yaml -o tf.h5
+# The first line says what the run assumes: the image model and size, the motion model and the units.
+expect 0 "tracking r \(dark_disc of 20 px, least_squares refinement, temporal background, flow linking, search range 10 px, memory 3; trajectories in d and tau, a laser-sheet section\)" -- \
+  "$G" track r -c r/render.yaml -o tf2.h5
 cat >same.py <<'P'
 import sys
 import h5py
