@@ -9,6 +9,7 @@
 
 #include <Eigen/Dense>
 
+#include "DampedStep.hpp"
 #include "granflow/schema/Error.hpp"
 #include "granflow/tracking/SpotRefiner.hpp"
 
@@ -386,19 +387,11 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       double lambda = 1e-3;
       bool ok = true;
       for (int it = 0; it < options_.iterations; ++it) {
-        Eigen::Matrix<double, 5, 5> H;
-        Eigen::Matrix<double, 5, 1> g;
-        for (int u = 0; u < 5; ++u) {
-          g[u] = cur.g[u];
-          for (int v = 0; v < 5; ++v) H(u, v) = cur.H[u][v];
-          H(u, u) *= 1 + lambda;
-        }
-        const Eigen::Matrix<double, 5, 1> step = H.ldlt().solve(g);
-        if (!step.allFinite()) {
+        double step[5], move = 0, scale = 1;
+        if (!detail::damped_step(cur.H, cur.g, lambda, step, move, scale)) {
           ok = false;
           break;
         }
-        const double move = std::hypot(step[0], step[1]), scale = move > 1.0 ? 1.0 / move : 1.0;
         Fit trial;
         for (int u = 0; u < 5; ++u) trial.p[u] = cur.p[u] + scale * step[u];
         accumulate(px, inv_s, trial);

@@ -1,6 +1,7 @@
 // Refinement of bright spots: pixel-integrated Gaussian least squares with neighbours, or the
 // Gaussian-weighted centroid (formulas, sources and failure rules in SpotRefiner.hpp).
 #include "granflow/tracking/SpotRefiner.hpp"
+#include "DampedStep.hpp"
 
 #include <algorithm>
 #include <array>
@@ -287,19 +288,11 @@ class SpotFit {
     double lambda = 1e-3;
     bool ok = true;
     for (int it = 0; it < o_.iterations; ++it) {
-      Eigen::Matrix<double, 5, 5> H;
-      Eigen::Matrix<double, 5, 1> g;
-      for (int u = 0; u < 5; ++u) {
-        g[u] = cur.g[u];
-        for (int v = 0; v < 5; ++v) H(u, v) = cur.H[u][v];
-        H(u, u) *= 1 + lambda;
-      }
-      const Eigen::Matrix<double, 5, 1> step = H.ldlt().solve(g);
-      if (!step.allFinite()) {
+      double step[5], move = 0, scale = 1;
+      if (!detail::damped_step(cur.H, cur.g, lambda, step, move, scale)) {
         ok = false;
         break;
       }
-      const double move = std::hypot(step[0], step[1]), scale = move > 1.0 ? 1.0 / move : 1.0;
       double q[5];
       for (int u = 0; u < 5; ++u) q[u] = p[u] + scale * step[u];
       if (move < 1e-3 && std::abs(step[2]) < 1e-3) {  // converged: the last step (< 0.001 px) needs no check
