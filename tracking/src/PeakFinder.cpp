@@ -2,6 +2,7 @@
 
 #include <fmt/format.h>
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 
 #include <opencv2/imgproc.hpp>
@@ -11,6 +12,15 @@
 namespace granflow::tracking {
 
 namespace {
+
+using Clock = std::chrono::steady_clock;
+// Profiling (DetectTimes): adds the time since t to acc and restarts t; nothing when off.
+inline void lap(bool on, Clock::time_point& t, double& acc) {
+  if (!on) return;
+  const Clock::time_point now = Clock::now();
+  acc += std::chrono::duration<double>(now - t).count();
+  t = now;
+}
 
 // Area of the pixel [x-1/2, x+1/2] x [y-1/2, y+1/2] inside a disc of radius R centred at 0, by supersampling.
 double pixel_in_disc(double x, double y, double R) {
@@ -174,7 +184,10 @@ double PeakFinder::spot_noise_factor(int r, int c) const {
 
 std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
   CV_Assert(feature.type() == CV_32F);
+  const bool prof = profile_;
+  Clock::time_point tp = prof ? Clock::now() : Clock::time_point{};
   pixel_noise_ = robust_pixel_noise(feature, grey_step_);
+  lap(prof, tp, times_.noise);
   if (scale_ > 1) {
     // Whole blocks only, so that reduced pixel r covers full-resolution rows [r s, r s + s).
     const cv::Mat whole =
@@ -182,6 +195,7 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
     cv::resize(whole, small_, cv::Size(whole.cols / scale_, whole.rows / scale_), 0, 0, cv::INTER_AREA);
   } else
     small_ = feature;
+  lap(prof, tp, times_.reduce);
   const bool spots = options_.shape == ParticleShape::Spot;
   if (spots) {
     // Separable Gaussian minus the box (PeakFinder.hpp); the mass threshold follows the maxima below.
@@ -192,6 +206,7 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
     contrast_ = 0;
   } else
     cv::filter2D(small_, response_, CV_32F, kernel_, cv::Point(-1, -1), 0, cv::BORDER_REFLECT);
+  lap(prof, tp, times_.convolve);
   // Particle level: a high quantile of the reduced image (particles cover a large part of a dense image).
   if (!spots) {
     std::vector<float> v;
@@ -204,6 +219,7 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
     std::nth_element(v.begin(), q, v.end());
     contrast_ = std::max(0.0f, *q);
   }
+  lap(prof, tp, times_.level);
   // Noise of the response: pixel noise averaged over scale^2 pixels, through the template.
   const double sigma = pixel_noise_ / scale_ * kernel_norm_;
   const double threshold =
@@ -234,6 +250,7 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
           {(r + dr) * scale_ + off, (c + dc) * scale_ + off, p[c], sigma > 0 ? p[c] / (sigma * nf) : 1e30});
     }
   }
+  lap(prof, tp, times_.maxima);
   if (spots && !peaks.empty()) {
     // Spots' mass threshold: min_fraction of the median response of the maxima above the noise threshold.
     std::vector<double> v;
@@ -270,6 +287,8 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
     grid[static_cast<std::size_t>(ir) * gc + ic].push_back(static_cast<int>(kept.size()));
     kept.push_back(pk);
   }
+  lap(prof, tp, times_.separate);
+  if (prof) ++times_.frames, times_.peaks += kept.size();
   return kept;
 }
 

@@ -3,6 +3,7 @@
 #include <fmt/format.h>
 #include <algorithm>
 #include <array>
+#include <chrono>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -26,6 +27,15 @@ std::optional<Refinement> refinement_from_string(const std::string& s) {
 }
 
 namespace {
+
+// Profiling (RefineTimes): adds the time since t to acc and restarts t; nothing when off.
+using Clock = std::chrono::steady_clock;
+inline void lap(bool on, Clock::time_point& t, double& acc) {
+  if (!on) return;
+  const Clock::time_point now = Clock::now();
+  acc += std::chrono::duration<double>(now - t).count();
+  t = now;
+}
 
 // The edge profile E(x) = 1 / (1 + exp(-1.702 x)) = (1 + tanh(0.851 x)) / 2 and dE/dx, x = (R - rho) / s,
 // with tanh by its [7/6] Pade approximant on |y| <= 4.97 (clamped beyond; error < 1e-4): branch-free, so the
@@ -318,9 +328,12 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
   std::vector<int> nb;
   Pixels px;
   double rss_total = 0;
+  const bool prof = profile_;
+  Clock::time_point tp = prof ? Clock::now() : Clock::time_point{};
   for (int sweep = 0; sweep < sweeps; ++sweep) {
     rss_total = 0;
     for (int i = 0; i < n; ++i) {
+      lap(prof, tp, times_.ls_fit);
       Detection& di = det[i];
       Fit cur;
       cur.p[0] = di.row, cur.p[1] = di.col, cur.p[2] = std::clamp(di.radius, r_start_lo_, r_hi_);
@@ -375,13 +388,16 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       const int m_real = static_cast<int>(n_px);
       while (n_px % 8) px.r[n_px] = px.c[n_px] = px.y[n_px] = px.w[n_px] = 0.f, ++n_px;
       px.n = n_px;
+      lap(prof, tp, times_.ls_pixels);
       // Subtract each neighbour's disc (vectorised over the pixels).
       for (int j : nb)
         subtract_disc(px, static_cast<float>(det[j].row - px.r0), static_cast<float>(det[j].col - px.c0),
                       static_cast<float>(det[j].radius), static_cast<float>(contrast[j]),
                       static_cast<float>(inv_s));
+      lap(prof, tp, times_.ls_neighbours);
       const int m = m_real;
       if (m < 12) continue;
+      if (prof) ++times_.fits, times_.pixels += static_cast<std::size_t>(m), times_.neighbours += nb.size();
       accumulate(px, inv_s, cur);
       const Fit start = cur;
       double lambda = 1e-3;
@@ -395,6 +411,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
         Fit trial;
         for (int u = 0; u < 5; ++u) trial.p[u] = cur.p[u] + scale * step[u];
         accumulate(px, inv_s, trial);
+        if (prof) ++times_.evaluations, times_.rejected += trial.rss > cur.rss;
         if (trial.rss <= cur.rss) {
           cur = trial;
           lambda = std::max(1e-7, lambda * 0.1);
@@ -418,6 +435,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       background[i] = cur.p[4];
     }
   }
+  lap(prof, tp, times_.ls_fit);
   if (rss_out) *rss_out = rss_total;
 }
 
@@ -517,6 +535,9 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
   CV_Assert(f.type() == CV_32F);
   if (options_.shape == ParticleShape::Spot)
     return refine_spots(f, peaks, noise, options_);  // SpotRefiner.hpp
+  const bool prof = profile_;
+  Clock::time_point tp = prof ? Clock::now() : Clock::time_point{};
+  if (prof) ++times_.frames;
   Detections det(peaks.size());
   for (std::size_t i = 0; i < peaks.size(); ++i) {
     det[i].row = peaks[i].row, det[i].col = peaks[i].col;
@@ -529,6 +550,7 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
   // one particle, at their weighted mean. Left in, each would own part of the disc in the centroid's power
   // diagram (which keeps them apart) and subtract its disc from the other's fit.
   merge_coincident(det, 0.4, true);
+  lap(prof, tp, times_.radii);
   // The start of each centroid (for the wander check below).
   std::vector<std::array<double, 2>> start(det.size());
   for (std::size_t i = 0; i < det.size(); ++i) start[i] = {det[i].row, det[i].col};
@@ -552,7 +574,12 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
     }
     if (moved < options_.tolerance) break;
   }
-  if (options_.method == Refinement::Centroid || det.empty()) return drop_cut(det, f.rows, f.cols);
+  lap(prof, tp, times_.centroid);
+  if (options_.method == Refinement::Centroid || det.empty()) {
+    Detections kept = drop_cut(det, f.rows, f.cols);
+    lap(prof, tp, times_.drop);
+    return kept;
+  }
 
   // Initial contrast: the feature image at the centroid (a flat disc).
   std::vector<double> contrast(det.size()), background(det.size(), 0.0);
@@ -587,13 +614,18 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
     }
     edge_width_ = 0.5 * (lo + hi);
   }
+  lap(prof, tp, times_.edge_width);
   least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
+  lap(prof, tp, times_.sweeps);
   // Fits that converged onto one disc, or onto part of another's (a centre inside another fit's disc; rare
   // after the merge of the peaks): the smaller is dropped and the fits are repeated (the survivor and its
   // neighbours were fitted with the other's disc in the model), at most three times.
   for (int round = 0; round < 3 && merge_coincident(det, 0, false, &contrast, &background); ++round)
     least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
-  return drop_cut(det, f.rows, f.cols);
+  lap(prof, tp, times_.refits);
+  Detections kept = drop_cut(det, f.rows, f.cols);
+  lap(prof, tp, times_.drop);
+  return kept;
 }
 
 }  // namespace granflow::tracking

@@ -36,6 +36,7 @@
 #pragma once
 
 #include <array>
+#include <cstddef>
 #include <vector>
 
 #include <opencv2/core.hpp>
@@ -62,6 +63,18 @@ struct Peak {
   double snr = 0;           // response / its noise
 };
 
+// Where the detection's time goes (seconds, summed over the frames found while profiling is on;
+// bench_tracking_speed --breakdown).
+struct DetectTimes {
+  double noise = 0;     // robust_pixel_noise
+  double reduce = 0;    // area reduction by scale
+  double convolve = 0;  // the template (and the spots' box filter)
+  double level = 0;     // the particle level (90 % quantile)
+  double maxima = 0;    // dilation, the local maxima above the threshold, sub-pixel interpolation
+  double separate = 0;  // spots' mass threshold, sorting, minimum separation
+  std::size_t frames = 0, peaks = 0;
+};
+
 class PeakFinder {
  public:
   // Throws InputError for impossible options.
@@ -81,6 +94,8 @@ class PeakFinder {
   // sqrt(12) (robust_pixel_noise).
   void set_grey_step(double step) { grey_step_ = step; }
   double grey_step() const { return grey_step_; }
+  void set_profiling(bool on) { profile_ = on; }
+  const DetectTimes& times() const { return times_; }
 
  private:
   void spot_template();  // the spot's matched filter (above), PeakFinder.cpp
@@ -97,6 +112,8 @@ class PeakFinder {
   std::vector<std::array<double, 3>> spot_fold_;  // the template folded at the border (PeakFinder.cpp)
   double pixel_noise_ = 0, contrast_ = 0;
   double grey_step_ = 0;
+  bool profile_ = false;
+  DetectTimes times_;
 };
 
 // Robust noise of an image: 1.4826 MAD of horizontal neighbour differences / sqrt(2), from a sample of rows.

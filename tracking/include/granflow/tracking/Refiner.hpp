@@ -35,6 +35,7 @@
 // repeated (at most three times).
 #pragma once
 
+#include <cstddef>
 #include <optional>
 #include <string>
 #include <vector>
@@ -67,6 +68,22 @@ struct RefineOptions {
   double edge_margin = 0.5;
 };
 
+// Where the refinement's time goes (seconds and counts, summed over the frames refined while profiling is on;
+// bench_tracking_speed --breakdown). The least-squares split (pixels, neighbours, fit) covers every sweep,
+// the refits' and the edge-width search's included.
+struct RefineTimes {
+  double radii = 0;          // first radii along the rays and the merge of the peaks
+  double centroid = 0;       // centroid passes: the power diagram painted and the steps
+  double edge_width = 0;     // the first frame's edge-width search (its fits too)
+  double sweeps = 0;         // the least-squares sweeps
+  double refits = 0;         // coincident fits merged and the sweeps repeated
+  double drop = 0;           // border-cut detections dropped
+  double ls_pixels = 0;      // least squares: the neighbour search and each annulus's pixels gathered
+  double ls_neighbours = 0;  // the neighbours' discs subtracted from the annulus
+  double ls_fit = 0;         // the Levenberg-Marquardt steps (normal equations, solves) and the covariance
+  std::size_t frames = 0, fits = 0, pixels = 0, neighbours = 0, evaluations = 0, rejected = 0;
+};
+
 class Refiner {
  public:
   struct Fit;  // Refiner.cpp
@@ -78,6 +95,9 @@ class Refiner {
 
   double edge_width() const { return edge_width_; }  // px, after the first least-squares frame
   const RefineOptions& options() const { return options_; }
+  // Stage timers (RefineTimes); off by default (they cost ~1 % of the least-squares time).
+  void set_profiling(bool on) { profile_ = on; }
+  const RefineTimes& times() const { return times_; }
 
  private:
   double initial_radius(const cv::Mat& f, double row, double col) const;
@@ -96,6 +116,8 @@ class Refiner {
   double r_lo_ = 0, r_start_lo_ = 0, r_hi_ = 0, r_fail_ = 0;
   double edge_width_ = 0;
   cv::Mat labels_, power_;  // pixel owners (power diagram of the current estimates)
+  bool profile_ = false;
+  mutable RefineTimes times_;
 };
 
 }  // namespace granflow::tracking

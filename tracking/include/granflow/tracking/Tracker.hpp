@@ -89,6 +89,8 @@ class FrameTracker {
   void set_grey_step(double step) { peaks_.set_grey_step(step * background_.feature_gain()); }
   const PeakFinder& peaks() const { return peaks_; }
   const Refiner& refiner() const { return refiner_; }
+  PeakFinder& peaks() { return peaks_; }
+  Refiner& refiner() { return refiner_; }
   // Seconds spent in each stage so far.
   double seconds_feature = 0, seconds_detect = 0, seconds_refine = 0;
 
