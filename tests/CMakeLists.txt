@@ -46,6 +46,10 @@ granflow_gtest(test_truth_score unit unit/test_truth_score.cpp)
 granflow_gtest(test_independent_images unit unit/test_independent_images.cpp)
 target_link_libraries(test_independent_images PRIVATE granflow_independent_images)
 granflow_gtest(test_image_sequence unit unit/test_image_sequence.cpp)
+# The centroid's false detections and the disc template's border noise (issue 17); links the independent
+# generator.
+granflow_gtest(test_tracking_refine_paths unit unit/test_tracking_refine_paths.cpp)
+target_link_libraries(test_tracking_refine_paths PRIVATE granflow_independent_images)
 granflow_gtest(test_tracking_stages unit unit/test_tracking_stages.cpp)
 granflow_gtest(test_image_models unit unit/test_image_models.cpp)
 # Calibration units, the particle block and image-plane files (issue 17); compare's refusal of them.

@@ -576,6 +576,18 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
   }
   lap(prof, tp, times_.centroid);
   if (options_.method == Refinement::Centroid || det.empty()) {
+    // A disc cut by the border gives the centroid of its visible cap, which lies inside the image (and inside
+    // the disc) with a smaller radius: the edge_margin test on it keeps caps of discs centred outside the
+    // image, 5-6 px from their true centre (the false detections of the centroid on the polydisperse
+    // packings, bench/README.md). The cap's own estimate always reaches beyond the border (a half disc's
+    // centroid lies 4 R / (3 pi) = 0.42 R inside, its second-moment radius is 0.80 R; a sliver's radius is
+    // about a third of its chord): so with edge_margin > 0 a centroid is kept only if its disc, at its own
+    // radius, lies inside the image [-1/2, rows - 1/2] x [-1/2, cols - 1/2] (to 0.5 px for the blur).
+    if (options_.method == Refinement::Centroid && options_.edge_margin > 0)
+      std::erase_if(det, [&](const Detection& d) {
+        const double m = d.radius - 0.5;
+        return d.row + 0.5 < m || f.rows - 0.5 - d.row < m || d.col + 0.5 < m || f.cols - 0.5 - d.col < m;
+      });
     Detections kept = drop_cut(det, f.rows, f.cols);
     lap(prof, tp, times_.drop);
     return kept;
