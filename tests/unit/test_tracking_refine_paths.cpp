@@ -68,3 +68,38 @@ TEST(CentroidRefinement, DiscsCutByTheBorderMakeNoFalseDetections) {
     EXPECT_EQ(s.well_cut_found, s.well_cut) << "SNR " << snr;
   }
 }
+
+// The disc template (D = 20 px: reduced by 3, half-width h = 5 reduced px) on white noise, min_fraction 0 so
+// that only min_snr decides: BORDER_REFLECT counts the pixels next to the border twice, and the response's
+// noise on the outermost reduced row or column is 1.21 times the interior's (PeakFinder.cpp disc_fold). With
+// the interior's threshold there, noise maxima above 3.5 sigma were far denser on the outermost reduced rows
+// and columns than inside; with the folded template's noise they are about as dense (per reduced pixel).
+TEST(DiscTemplate, BorderResponseNoiseIsThatOfTheFoldedTemplate) {
+  PeakOptions o;
+  o.diameter_px = 20, o.min_fraction = 0, o.min_snr = 3.5;
+  double edge = 0, inside = 0, edge_px = 0, inside_px = 0;
+  for (unsigned seed = 1; seed <= 30; ++seed) {
+    cv::Mat f(480, 512, CV_32F);
+    cv::RNG rng(seed);
+    rng.fill(f, cv::RNG::NORMAL, 0, 0.02);
+    PeakFinder pf(o);
+    const std::vector<Peak> peaks = pf.find(f);
+    ASSERT_EQ(pf.scale(), 3);
+    const int s = pf.scale(), rows = pf.response().rows, cols = pf.response().cols, h = 5;
+    for (const Peak& p : peaks) {
+      // Reduced pixel (a peak on the outermost row or column has no interpolation across it).
+      const int r = static_cast<int>(std::lround((p.row - 0.5 * (s - 1)) / s));
+      const int c = static_cast<int>(std::lround((p.col - 0.5 * (s - 1)) / s));
+      const int dist = std::min({r, rows - 1 - r, c, cols - 1 - c});
+      if (dist == 0) edge += 1;
+      if (dist > h + 1) inside += 1;
+    }
+    edge_px += 2.0 * (rows + cols) - 4;
+    inside_px += static_cast<double>(rows - 2 * (h + 2)) * (cols - 2 * (h + 2));
+  }
+  const double ratio = (edge / edge_px) / (inside / inside_px);
+  std::cout << "[ measured ] noise maxima above 3.5 sigma: " << edge << " on the outermost reduced rows and "
+            << "columns, " << inside << " inside; density ratio " << ratio << "\n";
+  EXPECT_GT(inside, 50);
+  EXPECT_LT(ratio, 2.0);
+}

@@ -119,6 +119,7 @@ PeakFinder::PeakFinder(PeakOptions o) : options_(o) {
     }
   kernel_ = core - ring * (core_sum / ring_sum);  // zero mean
   kernel_norm_ = std::sqrt(kernel_.dot(kernel_));
+  disc_fold();
   // min_fraction's reference (issue 17): the response to a full-contrast disc of the smallest cross-section
   // radius to be found, r_ref = min(r_in, diameter_min_px / 2); without a range r_in (a disc filling the
   // core). A lower default reference (0.2 d) finds small discs without a range but also admits slivers of
@@ -168,6 +169,41 @@ void PeakFinder::spot_template() {
     auto& f = spot_fold_[static_cast<std::size_t>(dist)];
     for (std::size_t m = 0; m < a.size(); ++m) f[0] += a[m] * a[m], f[1] += a[m] * b[m], f[2] += b[m] * b[m];
   }
+}
+
+// The disc template folded by the border reflection (as the spot's above; the disc's template is not
+// separable, so per pair of distances): at distances (dr, dc) = 0 .. h from the nearest row and column edge
+// the filter applies to the image's own pixels the weights a(m_r, m_c) = sum of K(i, j) over the (i, j) that
+// reflect onto (m_r, m_c), and white pixel noise gives the response a noise of |a| instead of |K|. On the
+// outermost reduced row or column |a| / |K| is 1.21 (D = 20 px: h = 5; 1.46 in a corner), 0.85-0.94 one to
+// two pixels further in: a threshold of min_snr |K| sigma was min_snr / 1.21 of the response's own noise
+// there.
+void PeakFinder::disc_fold() {
+  const int h = (kernel_.rows - 1) / 2, n = kernel_.rows;
+  disc_h_ = h;
+  disc_nf_.assign(static_cast<std::size_t>((h + 1) * (h + 1)), 1.0);
+  std::vector<double> a;
+  for (int dr = 0; dr <= h; ++dr)
+    for (int dc = 0; dc <= h; ++dc) {
+      const int m = dr + h + 1, w = dc + h + 1;  // folded rows 0 .. dr + h, columns 0 .. dc + h
+      a.assign(static_cast<std::size_t>(m * w), 0.0);
+      for (int i = 0; i < n; ++i) {
+        const int fr = dr + i - h >= 0 ? dr + i - h : -(dr + i - h) - 1;  // BORDER_REFLECT: -1 - x reads x
+        for (int j = 0; j < n; ++j) {
+          const int fc = dc + j - h >= 0 ? dc + j - h : -(dc + j - h) - 1;
+          a[static_cast<std::size_t>(fr * w + fc)] += kernel_.at<float>(i, j);
+        }
+      }
+      double n2 = 0;
+      for (const double v : a) n2 += v * v;
+      disc_nf_[static_cast<std::size_t>(dr * (h + 1) + dc)] = std::sqrt(n2) / kernel_norm_;
+    }
+}
+
+double PeakFinder::disc_noise_factor(int r, int c) const {
+  const int h = disc_h_;
+  const int dr = std::min({r, response_.rows - 1 - r, h}), dc = std::min({c, response_.cols - 1 - c, h});
+  return disc_nf_[static_cast<std::size_t>(dr * (h + 1) + dc)];
 }
 
 // The response's noise at reduced pixel (r, c) relative to the interior's (1 more than h from every edge).
@@ -222,8 +258,8 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
   lap(prof, tp, times_.level);
   // Noise of the response: pixel noise averaged over scale^2 pixels, through the template.
   const double sigma = pixel_noise_ / scale_ * kernel_norm_;
-  const double threshold =
-      std::max(options_.min_snr * sigma, options_.min_fraction * contrast_ * kernel_positive_);
+  const double snr_threshold = options_.min_snr * sigma;
+  const double fraction_threshold = options_.min_fraction * contrast_ * kernel_positive_;
   const int m = std::max(1, static_cast<int>(std::floor(options_.min_separation / scale_ / 2)));
   cv::dilate(response_, dilated_, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * m + 1, 2 * m + 1)));
   std::vector<Peak> peaks;
@@ -232,9 +268,10 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
     const float* p = response_.ptr<float>(r);
     const float* d = dilated_.ptr<float>(r);
     for (int c = 0; c < response_.cols; ++c) {
-      // Spots: near the border the reflected image counts pixels twice and the response is noisier.
-      const double nf = spots ? spot_noise_factor(r, c) : 1.0;
-      if (p[c] < d[c] || p[c] <= threshold * nf) continue;
+      // Near the border the reflected image counts pixels twice: the response's noise is that of the
+      // folded template (the interior's times nf).
+      const double nf = spots ? spot_noise_factor(r, c) : disc_noise_factor(r, c);
+      if (p[c] < d[c] || p[c] <= std::max(snr_threshold * nf, fraction_threshold)) continue;
       // Quadratic interpolation of the peak within the reduced pixel.
       double dr = 0, dc = 0;
       if (r > 0 && r + 1 < response_.rows) {

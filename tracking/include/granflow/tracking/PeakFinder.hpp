@@ -15,6 +15,10 @@
 // r_in without a diameter range; of two maxima closer than min_separation the weaker is dropped. (Issue 17:
 // with r_ref = r_in = 0.4 d, min_fraction 0.2 drops cross-sections under ~0.2 d; a sheet cutting spheres
 // off-centre makes them, and `particle: diameter_range_px: [lo, hi]` now finds them down to lo / 2.)
+// Within h (the template's half-width, reduced px) of the image's edge the reflected border counts pixels
+// twice, so the noise term of the threshold and the SNR use the folded template's norm at that pixel (1.21 x
+// the interior's on the outermost reduced row or column for D = 20 px, 1.46 in a corner, 0.85-0.94 just
+// inside; PeakFinder.cpp disc_fold), as for spots below.
 //
 // Spots (shape Spot, image model bright_spot): the template is the matched filter of a Gaussian spot of
 // sigma_0 = D / 4 (D = diameter_px, the spot's 1/e^2 diameter; SpotRefiner.hpp), made zero-mean over its
@@ -100,6 +104,8 @@ class PeakFinder {
  private:
   void spot_template();  // the spot's matched filter (above), PeakFinder.cpp
   double spot_noise_factor(int r, int c) const;
+  void disc_fold();  // the disc template folded at the border (PeakFinder.cpp)
+  double disc_noise_factor(int r, int c) const;
   PeakOptions options_;
   int scale_ = 1;
   cv::Mat kernel_;
@@ -110,6 +116,8 @@ class PeakFinder {
   double spot_box_ = 0;
   int spot_h_ = 0;
   std::vector<std::array<double, 3>> spot_fold_;  // the template folded at the border (PeakFinder.cpp)
+  std::vector<double> disc_nf_;  // discs: the folded template's norm / the interior's, (h + 1)^2 distances
+  int disc_h_ = 0;
   double pixel_noise_ = 0, contrast_ = 0;
   double grey_step_ = 0;
   bool profile_ = false;
