@@ -231,24 +231,55 @@ struct Pixels {
   double r0 = 0, c0 = 0;  // window origin, px (coordinates are stored relative to it: float precision)
   std::vector<float> r, c, y, w;  // w: 1, or 0 for the padding up to a multiple of 8; n of them in use
   std::size_t n = 0;
+  // The image rows, in order: each one's row relative to the origin and the index of its first pixel (one
+  // more entry: the end of the last row's pixels, before the padding).
+  std::vector<float> row_at;
+  std::vector<std::size_t> row_begin;
   std::size_t size() const { return n; }
 };
+
+// Appends the pixels [from, to] of one image row (its pointer, its row relative to the window) at px's end, n
+// of them in use (room for them is the caller's).
+void append_run(Pixels& px, std::size_t& n, const float* row, float fr, int from, int to) {
+  float* __restrict r = px.r.data() + n;
+  float* __restrict c = px.c.data() + n;
+  float* __restrict y = px.y.data() + n;
+  float* __restrict w = px.w.data() + n;
+  for (int k = 0; k <= to - from; ++k)
+    r[k] = fr, c[k] = static_cast<float>(from + k - px.c0), y[k] = row[from + k], w[k] = 1.f;
+  n += static_cast<std::size_t>(std::max(0, to - from + 1));
+}
 
 // J^T J, J^T r and the squared residual of the disc model at q.p over the pixels. Lanes of 8 pixels with
 // per-lane sums (a fixed summation order, so results do not depend on the compiler's vectorisation).
 
 // Subtracts a disc (centre jr, jc relative to the window origin, radius jR, contrast jA) from the targets.
+// Rows farther than jR + 6 s + 1 px from the disc's centre are beyond the edge profile's clamp (x = (jR -
+// rho) / s < -6, |0.851 x| > 4.97) at every pixel: they get the clamped value without the square root and the
+// rational function (the same float operations on the same values: the same targets, bit for bit; a
+// neighbour touches the annulus over a few of its rows). The padding is not touched (its weight is 0).
 GRANFLOW_PIXEL_LOOP void subtract_disc(Pixels& px, float jr, float jc, float jR, float jA, float is) {
   float* __restrict y = px.y.data();
   const float* __restrict pr = px.r.data();
   const float* __restrict pc = px.c.data();
-  const std::size_t mm = px.size();
-  for (std::size_t k = 0; k < mm; ++k) {
+  float e_far, de_far;
+  edge(2 * kEdgeLo, e_far, de_far);
+  const float far = jR + 6.f / is + 1.f, sub_far = jA * e_far;
+  // The rows are in increasing order: those within reach are one run of pixels [k0, k1).
+  if (px.row_begin.empty()) return;
+  const std::size_t nr = px.row_begin.size() - 1;
+  std::size_t q0 = 0, q1 = nr;
+  while (q0 < nr && px.row_at[q0] - jr < -far) ++q0;
+  while (q1 > q0 && px.row_at[q1 - 1] - jr > far) --q1;
+  const std::size_t k0 = px.row_begin[q0], k1 = px.row_begin[q1], end = px.row_begin[nr];
+  for (std::size_t k = 0; k < k0; ++k) y[k] -= sub_far;
+  for (std::size_t k = k0; k < k1; ++k) {
     const float er = pr[k] - jr, ec = pc[k] - jc;
     float e, de;
     edge((jR - std::sqrt(er * er + ec * ec)) * is, e, de);
     y[k] -= jA * e;
   }
+  for (std::size_t k = k1; k < end; ++k) y[k] -= sub_far;
 }
 
 GRANFLOW_PIXEL_LOOP void accumulate(const Pixels& px, double inv_s, Refiner::Fit& q) {
@@ -280,10 +311,12 @@ GRANFLOW_PIXEL_LOOP void accumulate(const Pixels& px, double inv_s, Refiner::Fit
       const float j0 = J0[l], j1 = J1[l], j2 = J2[l], j3 = J3[l], j4 = J4[l], r = rs[l];
       acc[0][l] += j0 * j0, acc[1][l] += j1 * j0, acc[2][l] += j1 * j1, acc[3][l] += j2 * j0;
       acc[4][l] += j2 * j1, acc[5][l] += j2 * j2, acc[6][l] += j3 * j0, acc[7][l] += j3 * j1;
-      acc[8][l] += j3 * j2, acc[9][l] += j3 * j3, acc[10][l] += j4 * j0, acc[11][l] += j4 * j1;
-      acc[12][l] += j4 * j2, acc[13][l] += j4 * j3, acc[14][l] += j4 * j4;
+      // j4 is the weight, 1 or 0, and j0 .. j3 and r already carry it: j4 x j0 = j0, ..., j4 x j4 = j4,
+      // j4 x r = r exactly, so those products are not formed (the same sums, bit for bit).
+      acc[8][l] += j3 * j2, acc[9][l] += j3 * j3, acc[10][l] += j0, acc[11][l] += j1;
+      acc[12][l] += j2, acc[13][l] += j3, acc[14][l] += j4;
       acc[15][l] += j0 * r, acc[16][l] += j1 * r, acc[17][l] += j2 * r, acc[18][l] += j3 * r;
-      acc[19][l] += j4 * r, acc[20][l] += r * r;
+      acc[19][l] += r, acc[20][l] += r * r;
     }
   }
   double sum[21];
@@ -360,9 +393,11 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
           static_cast<std::size_t>(r1 - r0 + 1) * static_cast<std::size_t>(2 * reach + 3) + 8;
       if (px.r.size() < cap) px.r.resize(cap), px.c.resize(cap), px.y.resize(cap), px.w.resize(cap);
       std::size_t n_px = 0;
+      px.row_at.clear(), px.row_begin.clear();
       for (int r = r0; r <= r1; ++r) {
         const double dr = r - cur.p[0];
         if (dr * dr > hi2) continue;
+        px.row_at.push_back(static_cast<float>(r - px.r0)), px.row_begin.push_back(n_px);
         const double half = std::sqrt(hi2 - dr * dr);
         const int c0 = std::max(0, static_cast<int>(std::ceil(cur.p[1] - half)));
         const int c1 = std::min(f.cols - 1, static_cast<int>(std::floor(cur.p[1] + half)));
@@ -376,15 +411,25 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
         }
         const float* row = f.ptr<float>(r);
         const float fr = static_cast<float>(r - px.r0);
-        for (int c = c0; c <= c1; ++c) {
-          if (c >= skip0 && c <= skip1) {
-            const double dc = c - cur.p[1];
-            if (dr * dr + dc * dc < lo2) continue;
-          }
-          px.r[n_px] = fr, px.c[n_px] = static_cast<float>(c - px.c0), px.y[n_px] = row[c], px.w[n_px] = 1.f;
-          ++n_px;
+        // The columns inside the inner circle are one run (dc^2 grows with |dc|): the pixels left of it and
+        // right of it, in column order, are two runs, found by the test at the run's two ends only.
+        auto inside = [&](int c) {
+          const double dc = c - cur.p[1];
+          return dr * dr + dc * dc < lo2;
+        };
+        int a = std::max(c0, skip0);
+        const int b = std::min(c1, skip1);
+        while (a <= b && !inside(a)) ++a;
+        int e = b;
+        while (e >= a && !inside(e)) --e;
+        if (a > e) {
+          append_run(px, n_px, row, fr, c0, c1);  // no column inside
+        } else {
+          append_run(px, n_px, row, fr, c0, a - 1);
+          append_run(px, n_px, row, fr, e + 1, c1);
         }
       }
+      px.row_begin.push_back(n_px);
       const int m_real = static_cast<int>(n_px);
       while (n_px % 8) px.r[n_px] = px.c[n_px] = px.y[n_px] = px.w[n_px] = 0.f, ++n_px;
       px.n = n_px;
