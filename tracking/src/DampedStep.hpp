@@ -14,9 +14,9 @@ namespace granflow::tracking::detail {
 inline bool damped_step(const double (&H)[5][5], const double (&g)[5], double lambda, double (&step)[5],
                         double& move, double& scale) {
   // A = H + lambda diag(H) is symmetric positive definite when J has full rank: Cholesky A = L L^T written
-  // out (Eigen's pivoting LDLT of a 5 x 5 matrix took ~1,800 instructions, 5 % of the disc fit's: bench
-  // README), L y = g, L^T s = y. A pivot that is not positive (J rank-deficient, e.g. a contrast of 0) goes
-  // to the pivoting LDLT, as before.
+  // out, L y = g, L^T s = y (Eigen's pivoting LDLT with its solve cost ~900 instructions per step, 6 % of
+  // the default refinement's instructions per frame by callgrind). A pivot that is not positive (J
+  // rank-deficient, e.g. a contrast of 0) goes to the pivoting LDLT, as before.
   double L[5][5], y[5];
   bool spd = true;
   for (int i = 0; i < 5 && spd; ++i)
