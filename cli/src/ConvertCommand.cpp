@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <map>
 
 #include "Commands.hpp"
 #include "granflow/schema/Error.hpp"
@@ -31,11 +32,18 @@ struct Opts {
   // units of the output (simulation: tau = sqrt(d/g))
   double d_metres = 1e-3, tau_seconds = 0, g = 9.81;
   // tracked CSV
-  double px_per_d = 20, frames_per_tau = 0, fps = 0, rho_fluid = 0, rho_grain = 0, time_origin = 0;
-  std::string sheet_plane = "xz";
+  double px_per_d = 20, px_per_unit = 0, frames_per_tau = 0, frame_interval = 0, fps = 0, rho_fluid = 0,
+         rho_grain = 0, time_origin = 0;
+  std::string unit = "d", time_unit, sheet_plane = "xz";
   double sheet_position = NAN, sheet_thickness = 0.1;
-  std::vector<double> origin_px{0, 0}, origin_d{0, 0};
+  std::vector<double> origin_px{0, 0}, origin_d{0, 0}, origin{0, 0};
   bool rows_upward = false, columns_reversed = false;
+  // Whether an option was given (by its name, e.g. "--fps").
+  std::map<std::string, CLI::Option*> named;
+  bool given(const std::string& name) const {
+    auto it = named.find(name);
+    return it != named.end() && it->second->count() > 0;
+  }
   // XYZ
   std::size_t stride = 1;
   // Options by what they apply to: each is refused where it would be silently ignored.
@@ -115,58 +123,160 @@ int from_lammps(const Opts& o) {
   return kOk;
 }
 
-int from_csv(const Opts& o) {
-  if (std::isnan(o.sheet_position))
-    throw CLI::RequiredError(
-        "--sheet-position (the laser sheet's coordinate along the unmeasured axis, in d)");
+// The calibration of a tracked CSV import from the command line (the options mirror the tracking
+// configuration's calibration: keys, Calibration.hpp): px per length unit and the unit (d, um, mm, m, px),
+// the time unit (tau, s, ms, frame) and the frame interval in it or a frame rate, the orientation, and a
+// laser sheet only when one of the sheet options is given (without: an image-plane file, measured axes x, y,
+// as a microscope's colloids). Contradictory or inapplicable options are refused (exit 2), naming them.
+tracking::Calibration csv_calibration(const Opts& o) {
+  auto refuse_with = [&](const char* opt, const std::string& why) {
+    if (o.given(opt)) throw CLI::ValidationError(opt, why);
+  };
   tracking::Calibration c;
-  c.px_per_d = o.px_per_d;
-  c.plane = *schema::axes_from_string(o.sheet_plane);
-  c.sheet = {o.sheet_position, o.sheet_thickness};
-  c.origin_row = o.origin_px[0];
-  c.origin_col = o.origin_px[1];
-  c.x_at_origin = o.origin_d[0];
-  c.h_at_origin = o.origin_d[1];
-  c.rows_downward = !o.rows_upward;
-  c.columns_reversed = o.columns_reversed;
-  c.d_metres = o.d_metres;
-  c.time_origin = o.time_origin;
-  if (o.frames_per_tau > 0 && o.fps > 0)
-    throw CLI::ValidationError("--frames-per-tau/--fps", "give one of them, not both");
-  if (o.frames_per_tau > 0) {
-    c.frame_interval_tau = 1.0 / o.frames_per_tau;
+  c.unit = o.unit;
+  // Length: --px-per-d (pixels per particle diameter, unit d) or --px-per-unit (pixels per length unit).
+  if (o.given("--px-per-d") && o.given("--px-per-unit"))
+    throw CLI::ValidationError("--px-per-d/--px-per-unit", "give one of them, not both");
+  if (c.unit != "d")
+    refuse_with("--px-per-d", "is pixels per particle diameter, but --unit is " + c.unit +
+                                  "; give --px-per-unit (pixels per " + c.unit + ")");
+  if (c.unit == "px") {
+    if (o.given("--px-per-unit") && o.px_per_unit != 1)
+      throw CLI::ValidationError("--px-per-unit",
+                                 fmt::format("{}: must be 1 (or absent) for --unit px", o.px_per_unit));
+    c.px_per_d = 1;
+  } else if (o.given("--px-per-unit")) {
+    c.px_per_d = o.px_per_unit;
+  } else if (c.unit == "d") {
+    c.px_per_d = o.px_per_d;  // default 20 px per d (the paper's camera)
+  } else {
+    throw CLI::RequiredError("--px-per-unit (pixels per " + c.unit + ")");
+  }
+  if (c.unit == "d")
+    c.d_metres = o.d_metres;
+  else {
+    refuse_with("--d-metres", "is the particle diameter of unit d, but --unit is " + c.unit +
+                                  (c.unit == "px" ? " (size unknown)" : " (a fixed size)"));
+    c.d_metres = schema::fixed_unit_size(c.unit);  // 0 for px: unknown
+  }
+
+  // Time: the unit (tau only with d: tau = sqrt(d / g_eff)), then the frame interval in it or a frame rate.
+  if (o.time_unit.empty() && c.unit != "d")
+    throw CLI::RequiredError("--time-unit (s, ms or frame with --unit " + c.unit + ")");
+  c.time_unit = o.time_unit.empty() ? "tau" : o.time_unit;
+  if (c.time_unit == "tau" && c.unit != "d")
+    throw CLI::ValidationError("--time-unit", "tau with --unit " + c.unit +
+                                                  ": tau = sqrt(d / g_eff) is defined through d; give s, ms "
+                                                  "or frame");
+  int intervals = 0;
+  for (const char* k : {"--frames-per-tau", "--frame-interval", "--fps"}) intervals += o.given(k);
+  if (intervals > 1)
+    throw CLI::ValidationError("--frames-per-tau/--frame-interval/--fps", "give one of them, not more");
+  if (c.time_unit == "tau") {
+    // tau in s: --tau-seconds, or sqrt(d / g_eff) with g_eff = g (1 - rho_fluid / rho_grain).
     c.tau_seconds = o.tau_seconds > 0 ? o.tau_seconds
                                       : tracking::tau_seconds(o.d_metres, o.g, o.rho_fluid,
                                                               o.rho_grain > 0 ? o.rho_grain : 1);
-  } else if (o.fps > 0) {
-    if (!(o.rho_grain > 0))
-      throw CLI::RequiredError(
-          "--rho-grain (with --fps: grain density, kg/m^3, for g_eff = g(1 - rho_fluid/rho_grain))");
-    c.tau_seconds =
-        o.tau_seconds > 0 ? o.tau_seconds : tracking::tau_seconds(o.d_metres, o.g, o.rho_fluid, o.rho_grain);
-    c.frame_interval_tau = tracking::Calibration::interval_from_fps(o.fps, c.tau_seconds);
+    if (o.frames_per_tau > 0)
+      c.frame_interval_tau = 1.0 / o.frames_per_tau;
+    else if (o.frame_interval > 0)
+      c.frame_interval_tau = o.frame_interval;
+    else if (o.fps > 0) {
+      if (!(o.rho_grain > 0) && !(o.tau_seconds > 0))
+        throw CLI::RequiredError(
+            "--rho-grain or --tau-seconds (with --fps in tau: grain density, kg/m^3, for g_eff = g(1 - "
+            "rho_fluid/rho_grain), or tau in s)");
+      c.frame_interval_tau = tracking::Calibration::interval_from_fps(o.fps, c.tau_seconds);
+    } else
+      throw CLI::RequiredError("--frames-per-tau, --frame-interval or --fps (how camera frames map to time)");
   } else {
-    throw CLI::RequiredError("--frames-per-tau or --fps (how camera frames map to time)");
+    for (const char* k : {"--frames-per-tau", "--tau-seconds", "--rho-grain", "--rho-fluid", "--g"})
+      refuse_with(k, "applies to time unit tau = sqrt(d / g_eff) only, but --time-unit is " + c.time_unit);
+    c.tau_seconds = schema::fixed_unit_size(c.time_unit);  // 0 for frame: unknown
+    if (c.time_unit == "frame") {
+      refuse_with("--fps", "is given with --time-unit frame (the time is the frame number)");
+      if (o.given("--frame-interval") && o.frame_interval != 1)
+        throw CLI::ValidationError(
+            "--frame-interval",
+            fmt::format("{}: must be 1 (or absent) for --time-unit frame", o.frame_interval));
+      c.frame_interval_tau = 1;
+    } else if (o.frame_interval > 0) {
+      c.frame_interval_tau = o.frame_interval;
+    } else if (o.fps > 0) {
+      c.frame_interval_tau =
+          tracking::Calibration::interval_from_fps(o.fps, c.tau_seconds);  // 1/(fps t_unit)
+    } else {
+      throw CLI::RequiredError("--frame-interval or --fps (" + c.time_unit +
+                               " per frame, or frames per second)");
+    }
   }
+  c.time_origin = o.time_origin;
+
+  // A laser sheet when any sheet option is given; otherwise an image plane (x against the rows, y along the
+  // columns).
+  c.laser_sheet = o.given("--sheet-position") || o.given("--sheet-plane") || o.given("--sheet-thickness");
+  if (c.laser_sheet) {
+    if (std::isnan(o.sheet_position))
+      throw CLI::RequiredError(
+          "--sheet-position (the laser sheet's coordinate along the unmeasured axis, in the length unit)");
+    c.plane = *schema::axes_from_string(o.sheet_plane);
+    c.sheet = {o.sheet_position, o.sheet_thickness};
+  } else {
+    c.plane = schema::Axes::XY;
+    c.sheet = {};
+  }
+  // Orientation: a reference pixel and its coordinates (--origin in the length unit; --origin-d in d).
+  if (o.given("--origin") && o.given("--origin-d"))
+    throw CLI::ValidationError("--origin/--origin-d", "give one of them, not both");
+  if (c.unit != "d")
+    refuse_with("--origin-d", "is in particle diameters, but --unit is " + c.unit + "; give --origin");
+  const auto& origin = o.given("--origin") ? o.origin : o.origin_d;
+  c.origin_row = o.origin_px[0];
+  c.origin_col = o.origin_px[1];
+  c.x_at_origin = origin[0];
+  c.h_at_origin = origin[1];
+  c.rows_downward = !o.rows_upward;
+  c.columns_reversed = o.columns_reversed;
+  return c;
+}
+
+int from_csv(const Opts& o) {
+  const tracking::Calibration c = csv_calibration(o);
   auto t = tracking::read_tracked_csv(o.inputs.front(), c);
   if (!t.ignored_columns.empty()) spdlog::info("columns not imported: {}", fmt::join(t.ignored_columns, " "));
+  if (!c.laser_sheet)
+    spdlog::info("an image-plane file (measured axes x, y; no laser sheet: give --sheet-position for one)");
   write_h5(o, t.metadata, t.frames);
   return kOk;
 }
 
-// The `granflow convert TRACKS.csv` options that read an exported CSV back with calibration `c`.
+// The `granflow convert TRACKS.csv` options that read an exported CSV back with calibration `c`: every
+// calibration term the file records, in the options of its units.
 std::string import_options(const tracking::Calibration& c) {
-  std::string s = fmt::format(
-      "--px-per-d {} --sheet-plane {} --sheet-position {} --sheet-thickness {} --origin-px {} {} "
-      "--origin-d {} {}{}{} --d-metres {}",
-      c.px_per_d, schema::to_string(c.plane), c.sheet.position, c.sheet.thickness, c.origin_row, c.origin_col,
-      c.x_at_origin, c.h_at_origin, c.rows_downward ? "" : " --rows-upward",
-      c.columns_reversed ? " --columns-reversed" : "", c.d_metres);
-  if (c.tau_seconds > 0) s += fmt::format(" --tau-seconds {}", c.tau_seconds);
-  if (c.frame_interval_tau > 0)
-    s += fmt::format(" --frames-per-tau {}", 1.0 / c.frame_interval_tau);
+  const bool d = c.unit == "d", tau = c.time_unit == "tau";
+  std::string s;
+  if (d)
+    s = fmt::format("--px-per-d {}", c.px_per_d);
   else
-    s += " --frames-per-tau N (the file records no frame interval)";
+    s = fmt::format("--unit {}{}", c.unit,
+                    c.unit == "px" ? "" : fmt::format(" --px-per-unit {}", c.px_per_d));
+  if (c.laser_sheet)
+    s += fmt::format(" --sheet-plane {} --sheet-position {} --sheet-thickness {}", schema::to_string(c.plane),
+                     c.sheet.position, c.sheet.thickness);
+  s += fmt::format(" --origin-px {} {} {} {} {}{}{}", c.origin_row, c.origin_col,
+                   d ? "--origin-d" : "--origin", c.x_at_origin, c.h_at_origin,
+                   c.rows_downward ? "" : " --rows-upward", c.columns_reversed ? " --columns-reversed" : "");
+  if (d) s += fmt::format(" --d-metres {}", c.d_metres);
+  if (!tau || !d) s += fmt::format(" --time-unit {}", c.time_unit);
+  if (tau && c.tau_seconds > 0) s += fmt::format(" --tau-seconds {}", c.tau_seconds);
+  if (c.time_unit == "frame")
+    ;  // the time is the frame number
+  else if (c.frame_interval_tau > 0)
+    s += tau ? fmt::format(" --frames-per-tau {}", 1.0 / c.frame_interval_tau)
+             : fmt::format(" --frame-interval {}", c.frame_interval_tau);
+  else
+    s += tau ? " --frames-per-tau N (the file records no frame interval)"
+             : " --frame-interval N (the file records no frame interval)";
   if (c.time_origin != 0) s += fmt::format(" --time-origin {}", c.time_origin);
   return s;
 }
@@ -209,14 +319,8 @@ int from_h5(const Opts& o, const std::string& kind) {
     const tracking::Calibration& c = e.calibration;
     std::cout << fmt::format("wrote {} ({} frames, {} rows; columns {}; {} px per {})\n", o.output, e.frames,
                              e.rows, fmt::join(e.columns, ","), c.px_per_d, c.unit);
-    // The CSV import calibrates laser-sheet sections in d and tau only (--px-per-d, --sheet-position).
-    if (c.unit == "d" && c.time_unit == "tau" && c.laser_sheet)
-      std::cout << fmt::format("read it back with: granflow convert {} -o OUT.h5 {}\n", o.output,
-                               import_options(c));
-    else
-      std::cout << fmt::format(
-          "(the CSV import reads laser-sheet files in d and tau only; this one is in {} and {}{})\n", c.unit,
-          c.time_unit, c.laser_sheet ? "" : ", an image plane");
+    std::cout << fmt::format("read it back with: granflow convert {} -o OUT.h5 {}\n", o.output,
+                             import_options(c));
   } else {
     throw CLI::ValidationError("--output", "a .h5 input converts to .xdmf, .xyz or .csv (trackpy columns)");
   }
@@ -268,18 +372,37 @@ Runner add_convert(CLI::App& app) {
       ->group(units)
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
-  auto* csv = "Tracked CSV (trackpy columns frame, particle, x, y [, ep, mass])";
-  app.add_option("--px-per-d", o->px_per_d, "pixels per particle diameter")
+  auto* csv = "Tracked CSV (trackpy columns frame, particle, x, y [, size, mass, ep])";
+  app.add_option("--unit", o->unit,
+                 "length unit of the trajectories: d (particle diameters), um, mm, m or px (image pixels)")
+      ->group(csv)
+      ->capture_default_str()
+      ->check(CLI::IsMember({"d", "um", "mm", "m", "px"}));
+  app.add_option("--px-per-d", o->px_per_d, "pixels per particle diameter (unit d)")
       ->group(csv)
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
+  app.add_option("--px-per-unit", o->px_per_unit, "pixels per length unit (--unit; 1 for px)")
+      ->group(csv)
+      ->check(CLI::PositiveNumber);
+  app.add_option("--time-unit", o->time_unit,
+                 "time unit: tau (sqrt(d/g_eff), unit d only; the default there), s, ms or frame (the frame "
+                 "number)")
+      ->group(csv)
+      ->check(CLI::IsMember({"tau", "s", "ms", "frame"}));
   app.add_option("--frames-per-tau", o->frames_per_tau, "camera frames per tau")
       ->group(csv)
       ->check(CLI::PositiveNumber);
-  app.add_option("--fps", o->fps, "camera frame rate in Hz (with --rho-grain [--rho-fluid]: tau from g_eff)")
+  app.add_option("--frame-interval", o->frame_interval, "time units (--time-unit) between consecutive frames")
       ->group(csv)
       ->check(CLI::PositiveNumber);
-  app.add_option("--time-origin", o->time_origin, "tau at frame number 0 (default 0)")->group(csv);
+  app.add_option("--fps", o->fps,
+                 "camera frame rate in Hz (time unit tau: with --tau-seconds or --rho-grain [--rho-fluid], "
+                 "tau from g_eff)")
+      ->group(csv)
+      ->check(CLI::PositiveNumber);
+  app.add_option("--time-origin", o->time_origin, "the time at frame number 0, in the time unit (default 0)")
+      ->group(csv);
   app.add_option("--rho-fluid", o->rho_fluid, "interstitial fluid density, kg/m^3")
       ->group(csv)
       ->check(CLI::NonNegativeNumber);
@@ -291,9 +414,12 @@ Runner add_convert(CLI::App& app) {
       ->group(csv)
       ->capture_default_str()
       ->check(CLI::IsMember({"xz", "xy"}));
-  app.add_option("--sheet-position", o->sheet_position, "sheet coordinate along the unmeasured axis, in d")
+  app.add_option(
+         "--sheet-position", o->sheet_position,
+         "laser sheet's coordinate along the unmeasured axis, in the length unit (any sheet option: a "
+         "laser-sheet section; none: an image plane)")
       ->group(csv);
-  app.add_option("--sheet-thickness", o->sheet_thickness, "sheet thickness in d")
+  app.add_option("--sheet-thickness", o->sheet_thickness, "sheet thickness in the length unit")
       ->group(csv)
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
@@ -305,10 +431,15 @@ Runner add_convert(CLI::App& app) {
       ->group(csv)
       ->expected(2)
       ->capture_default_str();
+  app.add_option("--origin", o->origin, "its physical coordinates X H (H = z or y), in the length unit")
+      ->group(csv)
+      ->expected(2)
+      ->capture_default_str();
   app.add_flag("--rows-upward", o->rows_upward, "image rows grow upwards (along +x)")->group(csv);
   app.add_flag("--columns-reversed", o->columns_reversed, "image columns grow against the horizontal axis")
       ->group(csv);
   for (CLI::Option* opt : app.get_options()) {
+    o->named[opt->get_name()] = opt;
     if (opt->get_group() == lmp) o->lammps_options.push_back(opt);
     if (opt->get_group() == csv) o->csv_options.push_back(opt);
     if (opt->get_group() == units) o->unit_options.push_back(opt);

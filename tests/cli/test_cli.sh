@@ -257,7 +257,7 @@ cp "$T/sim.h5" "$T/unfinished.h5"
 "$PY" -c "import h5py,sys; f=h5py.File(sys.argv[1],'r+'); f.attrs.modify('complete', f.attrs['complete']*0)" "$T/unfinished.h5"
 expect 3 "unfinished.h5: attribute complete: 0: .*only \`granflow info --partial\` reads an unfinished one" -- "$G" validate "$T/unfinished.h5"
 expect 0 "frames +2" -- "$G" info --partial "$T/unfinished.h5"
-expect 2 "--sheet-position" -- "$G" convert "$T/tracks.csv" -o "$T/x.h5" --frames-per-tau 2
+expect 2 "--sheet-position .*is required" -- "$G" convert "$T/tracks.csv" -o "$T/x.h5" --frames-per-tau 2 --sheet-thickness 0.2
 expect 2 "extension must be .h5, .xdmf, .xyz or .csv" -- "$G" convert "$T/dump.txt" -o "$T/x.txt" --dt 1e-4
 expect 3 "dump.txt: line [0-9]+: no ITEM: TIME.*--dt" -- "$G" convert "$T/dump.txt" -o "$T/x.h5"
 expect 3 "missing.h5: \(file\): does not exist" -- "$G" info "$T/missing.h5"
@@ -370,6 +370,55 @@ if "$PY" -c "import pandas" 2>/dev/null; then
   expect 0 "^\['frame', 'particle', 'x', 'y', 'ep'\] 4 121.0$" -- "$PY" -c "import pandas as p; \
 t = p.read_csv('$T/exp.csv'); print(list(t.columns), len(t), float(t.y.max()))"
 fi
+# Image-plane files (no laser sheet) in other units read back too: a microscope's colloids in um and s, and
+# plain px and frame numbers. The import takes the camera's units (--unit, --px-per-unit, --time-unit,
+# --frame-interval or --fps, --origin); a sheet only when a sheet option is given. (It read d and tau with a
+# sheet only: such an export printed no way back.)
+expect 0 "wrote .*col17.h5 \(2 frames, 4 rows\)" -- "$G" convert "$T/tracks.csv" -o "$T/col17.h5" --unit um \
+  --px-per-unit 2.85 --time-unit s --fps 30 --origin-px 10 20 --origin 1.5 -2
+expect 0 "units +length um = 1e-06 m, time s = 1 s" -- "$G" info "$T/col17.h5"
+expect 0 "laser sheet +none: an image-plane file" -- "$G" info "$T/col17.h5"
+expect 0 "measured axes +x, y$" -- "$G" info "$T/col17.h5"
+expect 0 "time +0 \.\. 0\.0333333 s" -- "$G" info "$T/col17.h5"
+back=$("$G" -q convert "$T/col17.h5" -o "$T/col17.csv" | sed -n 's/^read it back with: granflow //p')
+expect 0 "--unit um --px-per-unit 2.85 --origin-px 10 20 --origin 1.5 -2 --time-unit s --frame-interval 0.0333" -- echo "$back"
+# shellcheck disable=SC2086
+expect 0 "wrote .*col17-back.h5 \(2 frames, 4 rows\)" -- "$G" ${back/OUT.h5/$T/col17-back.h5}
+expect 0 "^$" -- sh -c "'$G' -q convert '$T/col17-back.h5' -o '$T/col17-back.csv' >/dev/null && diff '$T/col17.csv' '$T/col17-back.csv'"
+expect 0 "^$" -- sh -c "'$G' -q convert '$T/col17.h5' -o '$T/c17.xyz' >/dev/null && '$G' -q convert \
+  '$T/col17-back.h5' -o '$T/cb17.xyz' >/dev/null && diff '$T/c17.xyz' '$T/cb17.xyz'"
+expect 0 "^$" -- sh -c "'$G' info '$T/col17.h5' | grep -E '^(units|measured|laser|time|frames|rows|fields) ' >'$T/ci17.txt' && \
+  '$G' info '$T/col17-back.h5' | grep -E '^(units|measured|laser|time|frames|rows|fields) ' | diff '$T/ci17.txt' -"
+expect 0 "wrote .*px17.h5" -- "$G" convert "$T/tracks.csv" -o "$T/px17.h5" --unit px --time-unit frame
+expect 0 "units +length px \(size unknown\), time frame" -- "$G" info "$T/px17.h5"
+back=$("$G" -q convert "$T/px17.h5" -o "$T/px17.csv" | sed -n 's/^read it back with: granflow //p')
+# shellcheck disable=SC2086
+expect 0 "wrote .*px17-back.h5" -- "$G" ${back/OUT.h5/$T/px17-back.h5}
+expect 0 "^$" -- sh -c "'$G' -q convert '$T/px17-back.h5' -o '$T/px17-back.csv' >/dev/null && diff '$T/px17.csv' '$T/px17-back.csv' && diff '$T/tracks.csv' '$T/px17.csv'"
+# A frame rate in tau needs tau's size: --tau-seconds is enough (it wanted --rho-grain as well).
+expect 0 "wrote .*fps17.h5" -- "$G" convert "$T/tracks.csv" -o "$T/fps17.h5" --fps 60 --tau-seconds 0.0129 \
+  --sheet-position 1
+expect 0 "time +0 \.\. 1\.29199" -- "$G" info "$T/fps17.h5"
+# Options that contradict the units are refused naming them.
+expect 2 "--time-unit \(s, ms or frame with --unit um\) is required" -- "$G" convert "$T/tracks.csv" -o "$T/x17.h5" \
+  --unit um --px-per-unit 2.85 --fps 30
+expect 2 "--px-per-d: is pixels per particle diameter, but --unit is um; give --px-per-unit" -- "$G" convert \
+  "$T/tracks.csv" -o "$T/x17.h5" --unit um --px-per-d 2.85 --time-unit s --fps 30
+expect 2 "--px-per-unit \(pixels per mm\) is required" -- "$G" convert "$T/tracks.csv" -o "$T/x17.h5" --unit mm \
+  --time-unit s --fps 30
+expect 2 "--time-unit: tau with --unit um" -- "$G" convert "$T/tracks.csv" -o "$T/x17.h5" --unit um \
+  --px-per-unit 2.85 --time-unit tau --frames-per-tau 3
+expect 2 "--frames-per-tau: applies to time unit tau = sqrt\(d / g_eff\) only, but --time-unit is s" -- "$G" convert \
+  "$T/tracks.csv" -o "$T/x17.h5" --unit um --px-per-unit 2.85 --time-unit s --frames-per-tau 3
+expect 2 "--d-metres: is the particle diameter of unit d, but --unit is um" -- "$G" convert "$T/tracks.csv" \
+  -o "$T/x17.h5" --unit um --px-per-unit 2.85 --time-unit s --fps 30 --d-metres 1e-6
+expect 2 "--origin-d: is in particle diameters, but --unit is um; give --origin" -- "$G" convert "$T/tracks.csv" \
+  -o "$T/x17.h5" --unit um --px-per-unit 2.85 --time-unit s --fps 30 --origin-d 1 1
+expect 2 "--frames-per-tau/--frame-interval/--fps: give one of them" -- "$G" convert "$T/tracks.csv" -o "$T/x17.h5" \
+  --unit um --px-per-unit 2.85 --time-unit s --fps 30 --frame-interval 0.1
+expect 2 "--fps: is given with --time-unit frame" -- "$G" convert "$T/tracks.csv" -o "$T/x17.h5" --unit px \
+  --time-unit frame --fps 30
+expect 0 "" -- test ! -e "$T/x17.h5"
 # --- end of issue 17 CSV export
 
 echo "cli: $pass passed, $fail failed"

@@ -235,6 +235,15 @@ TEST(TrackedCsvExport, AppliesTheRecordedCalibration) {
             "frame,particle,x,y,size,mass\n"
             "6,2,80,120,7.071067811865475,0.5\n"
             "6,5,40.625,98.75,6.363961030678928,0.25\n");
+  // The import reads `size` back as that disc's diameter, D = 2 sqrt(2) size / px_per_d (it was ignored, and
+  // the round trip lost the diameters).
+  const auto t = read_tracked_csv(d.file("t.csv"), c);
+  EXPECT_TRUE(t.metadata.fields.diameter);
+  EXPECT_TRUE(t.ignored_columns.empty());
+  ASSERT_EQ(t.frames.size(), 1u);
+  ASSERT_EQ(t.frames[0].diameter.size(), 2u);
+  EXPECT_NEAR(t.frames[0].diameter[0], 1.0, 1e-15);
+  EXPECT_NEAR(t.frames[0].diameter[1], 0.9, 1e-15);
 
   // ep is the RMS of the two per-axis uncertainties, in px: 20 sqrt((0.003^2 + 0.004^2) / 2).
   m = tracked_metadata(c);

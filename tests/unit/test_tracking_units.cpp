@@ -18,6 +18,7 @@
 #include "granflow/schema/Summary.hpp"
 #include "granflow/schema/TrajectoryReader.hpp"
 #include "granflow/schema/TrajectoryWriter.hpp"
+#include "granflow/tracking/TrackedCsv.hpp"
 #include "granflow/tracking/TrackedCsvWriter.hpp"
 #include "granflow/tracking/Tracker.hpp"
 #include "granflow/tracking/TruthScore.hpp"
@@ -355,6 +356,56 @@ TEST(TrackingUnits, ColloidsAreTrackedIntoMicrometresAndSeconds) {
   ASSERT_EQ(std::sscanf(line.c_str(), "%lf,%lf,%lf,%lf", &frame, &id, &x, &y), 4);
   EXPECT_NEAR(x, f0.position[1] * 2.85, 1e-9);   // column
   EXPECT_NEAR(y, -f0.position[0] * 2.85, 1e-9);  // row
+
+  // ... and reading that CSV back with the calibration the file records gives the same trajectories in the
+  // same units: an image plane (no sheet) in um and s, the same frames, times, ids, positions, uncertainties
+  // and qualities (the import once knew only laser-sheet files in d and tau).
+  const auto cal = recorded_calibration(m, out);
+  ASSERT_TRUE(cal.has_value());
+  EXPECT_FALSE(cal->laser_sheet);
+  const TrackedCsv back = read_tracked_csv(dir.file("tracks.csv"), *cal);
+  EXPECT_EQ(back.metadata.axes, schema::Axes::XY);
+  EXPECT_FALSE(back.metadata.sheet.has_value());
+  EXPECT_EQ(back.metadata.length_unit, "um");
+  EXPECT_EQ(back.metadata.time_unit, "s");
+  EXPECT_EQ(back.metadata.d_metres, 1e-6);
+  EXPECT_EQ(back.metadata.tau_seconds, 1.0);
+  EXPECT_TRUE(back.metadata.fields.uncertainty);
+  EXPECT_TRUE(back.metadata.fields.quality);
+  ASSERT_EQ(back.frames.size(), static_cast<std::size_t>(F));
+  double worst = 0;
+  for (int f = 0; f < F; ++f) {
+    const schema::Frame a = r.read_frame(f), &b = back.frames[f];
+    EXPECT_EQ(b.index, a.index);
+    EXPECT_NEAR(b.time, a.time, 1e-15);
+    ASSERT_EQ(b.size(), a.size());
+    for (std::size_t i = 0; i < a.size(); ++i) {  // the import orders a frame's rows by id
+      const auto at = std::find(b.id.begin(), b.id.end(), a.id[i]);
+      ASSERT_NE(at, b.id.end()) << "frame " << f << ", id " << a.id[i];
+      const auto j = static_cast<std::size_t>(at - b.id.begin());
+      for (int k = 0; k < 2; ++k)
+        worst = std::max(worst, std::abs(b.position[2 * j + k] - a.position[2 * i + k]));
+      EXPECT_EQ(b.quality[j], a.quality[i]);
+      // ep is one value for both axes: the RMS of the two.
+      const double u0 = a.uncertainty[2 * i], u1 = a.uncertainty[2 * i + 1];
+      EXPECT_NEAR(b.uncertainty[2 * j], std::sqrt(0.5 * (u0 * u0 + u1 * u1)), 1e-6 * u0);
+      EXPECT_EQ(b.uncertainty[2 * j + 1], b.uncertainty[2 * j]);
+    }
+  }
+  EXPECT_LT(worst, 1e-12);  // um: only the px <-> um arithmetic rounds
+  // Written again, it is the same CSV up to the order of a frame's rows (sorted here line by line) and ep's
+  // last float digit.
+  schema::write_trajectories(dir.file("back.h5"), back.metadata, back.frames);
+  write_tracked_csv(schema::TrajectoryReader(dir.file("back.h5")), dir.file("back.h5"), dir.file("back.csv"));
+  auto slurp = [](const std::string& path) {
+    std::ifstream in(path);
+    std::vector<std::string> lines;
+    // ep (the last column) is stored as a float in um: px -> um -> px may change its last printed digit.
+    for (std::string l; std::getline(in, l);) lines.push_back(l.substr(0, l.rfind(',')));
+    std::sort(lines.begin() + 1, lines.end());  // the header stays first
+    return lines;
+  };
+  EXPECT_EQ(slurp(dir.file("back.csv")), slurp(dir.file("tracks.csv")));
 
   // compare refuses it, saying why (its statistics are in d and tau, beside the DEM).
   expect_input_error([&] { compare::load_dataset(out, {}); },

@@ -59,7 +59,7 @@ TrackedCsv read_tracked_csv(const std::string& path, const Calibration& cal) {
     return it == header.end() ? -1 : static_cast<int>(it - header.begin());
   };
   const int c_frame = col("frame"), c_particle = col("particle"), c_x = col("x"), c_y = col("y"),
-            c_ep = col("ep"), c_mass = col("mass");
+            c_ep = col("ep"), c_mass = col("mass"), c_size = col("size");
   for (auto [c, name] : {std::pair{c_frame, "frame"}, {c_particle, "particle"}, {c_x, "x"}, {c_y, "y"}})
     if (c < 0)
       fail("header", fmt::format("no '{}' column (columns: {})", name, fmt::join(header, ",")),
@@ -68,12 +68,12 @@ TrackedCsv read_tracked_csv(const std::string& path, const Calibration& cal) {
   TrackedCsv out;
   for (std::size_t i = 0; i < header.size(); ++i) {
     const int c = static_cast<int>(i);
-    if (c != c_frame && c != c_particle && c != c_x && c != c_y && c != c_ep && c != c_mass)
+    if (c != c_frame && c != c_particle && c != c_x && c != c_y && c != c_ep && c != c_mass && c != c_size)
       out.ignored_columns.push_back(header[i].empty() ? "(unnamed index)" : header[i]);
   }
   struct Row {
     std::int64_t particle;
-    double x, h, ep, mass;
+    double x, h, ep, mass, size;
   };
   std::map<std::int64_t, std::vector<Row>> by_frame;
   while (std::getline(in, line)) {
@@ -103,7 +103,9 @@ TrackedCsv read_tracked_csv(const std::string& path, const Calibration& cal) {
     double ep = c_ep >= 0 ? num(c_ep) : 0, mass = c_mass >= 0 ? num(c_mass) : 0;
     if (c_ep >= 0 && ep < 0) fail("column ep", fmt::format("{}", ep), "positional errors >= 0 (px)");
     if (c_mass >= 0 && mass < 0) fail("column mass", fmt::format("{}", mass), "integrated brightness >= 0");
-    by_frame[frame].push_back({particle, p[0], p[1], ep, mass});
+    const double size = c_size >= 0 ? num(c_size) : 0;
+    if (c_size >= 0 && size < 0) fail("column size", fmt::format("{}", size), "radii of gyration >= 0 (px)");
+    by_frame[frame].push_back({particle, p[0], p[1], ep, mass, size});
   }
   if (by_frame.empty())
     throw InputError(path, "(file)", "has a header but no rows", "at least one detection");
@@ -112,6 +114,7 @@ TrackedCsv read_tracked_csv(const std::string& path, const Calibration& cal) {
   cal.fill_metadata(m);  // source experiment, the sheet plane and sheet, units
   m.fields.uncertainty = c_ep >= 0;
   m.fields.quality = c_mass >= 0;
+  m.fields.diameter = c_size >= 0;
   m.quality_definition = "trackpy 'mass': integrated brightness of the feature (image intensity units)";
   m.producer = "granflow convert (tracked CSV, trackpy columns)";
   m.configuration = cal.describe();
@@ -136,6 +139,8 @@ TrackedCsv read_tracked_csv(const std::string& path, const Calibration& cal) {
         f.uncertainty.push_back(e);
       }
       if (m.fields.quality) f.quality.push_back(static_cast<float>(rows[i].mass));
+      // size = R_g of a uniform disc of diameter D px: D = 2 sqrt(2) size (TrackedCsvWriter.hpp's inverse).
+      if (m.fields.diameter) f.diameter.push_back(cal.px_to_unit(2 * std::sqrt(2.0) * rows[i].size));
     }
     out.frames.push_back(std::move(f));
   }
