@@ -92,6 +92,12 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(ks, ks));
   std::vector<cv::Mat> excess(n);  // |frame - reference| towards the particles' side (>= 0 mostly)
   std::vector<double> noise(n);
+  // kappa's sample: the excess values at every `step`-th position of the frames laid end to end (frame, row,
+  // column), at most ~400k values; each frame collects its own while it is classified (the sample's order
+  // differs from frame to frame, its 99.5th percentile does not).
+  const std::int64_t frame_px = static_cast<std::int64_t>(rows) * cols;
+  const std::int64_t step = std::max<std::int64_t>(1, frame_px * n / 400000);
+  std::vector<std::vector<float>> kappa_sample(n);
   // Frames are independent here: OpenCV's thread pool classifies several at once.
   std::vector<cv::Mat> refs(n);
   cv::parallel_for_(cv::Range(0, n), [&](const cv::Range& range) {
@@ -120,6 +126,14 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
         cv::subtract(frames[i], ref, excess[i]);
       noise[i] = robust_pixel_noise(frames[i]);
       refs[i] = ref;
+      // The sample's positions in this frame: global index at = i rows cols + r cols + c, at % step == 0.
+      const std::int64_t begin = static_cast<std::int64_t>(i) * frame_px;
+      auto& mine = kappa_sample[i];
+      mine.clear();
+      for (std::int64_t at = (begin + step - 1) / step * step; at < begin + frame_px; at += step) {
+        const std::int64_t local = at - begin;
+        mine.push_back(excess[i].ptr<float>(static_cast<int>(local / cols))[local % cols]);
+      }
     }
   });
   cv::Mat reference_sum(rows, cols, CV_32F, cv::Scalar(0));
@@ -128,13 +142,8 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   double kappa = 0;
   {
     std::vector<float> all;
-    const int step = std::max(1, rows * cols * n / 400000);  // a sample of at most ~400k values
-    for (int i = 0, at = 0; i < n; ++i)
-      for (int r = 0; r < rows; ++r) {
-        const float* e = excess[i].ptr<float>(r);
-        for (int c = 0; c < cols; ++c, ++at)
-          if (at % step == 0) all.push_back(e[c]);
-      }
+    for (const auto& v : kappa_sample) all.insert(all.end(), v.begin(), v.end());
+    kappa_sample.clear();
     auto q = all.begin() + static_cast<std::ptrdiff_t>(0.995 * (all.size() - 1));
     std::nth_element(all.begin(), q, all.end());
     kappa = std::max(0.0, static_cast<double>(*q));
@@ -150,16 +159,50 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   cv::Mat count(rows, cols, CV_32F);
   std::vector<float> tol(n);
   for (int i = 0; i < n; ++i) tol[i] = static_cast<float>(0.02 * kappa + 3 * noise[i]);
+  // The k-th smallest of a pixel's m clear samples, k = round(pct / 100 (m - 1)), is the (m - 1 - k)-th from
+  // the top: for pct >= 50 at most `depth` = max over m <= n of (m - 1 - k) places from the top (6 of 64 at
+  // the default 90), so one pass that keeps the depth + 1 largest clear samples in order finds it, with no
+  // per-pixel selection (for pct < 50, the smallest, mirrored). The same value as a selection over all of
+  // them; a selection (nth_element) is used when the depth is large.
+  auto rank_of = [&](int m) {
+    return std::clamp(static_cast<int>(std::lround(pct / 100.0 * (m - 1))), 0, m - 1);
+  };
+  const bool from_top = pct >= 50;
+  int depth = 0;
+  for (int m = 1; m <= n; ++m) depth = std::max(depth, from_top ? m - 1 - rank_of(m) : rank_of(m));
+  constexpr int kMaxDepth = 15;
   cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
     std::vector<float> v;
     v.reserve(n);
     std::vector<const float*> frame_row(n), excess_row(n);
+    float kept[kMaxDepth + 1];
     for (int r = range.start; r < range.end; ++r) {
       float* out = background_.ptr<float>(r);
       float* cnt = count.ptr<float>(r);
       for (int i = 0; i < n; ++i)
         frame_row[i] = frames[i].ptr<float>(r), excess_row[i] = excess[i].ptr<float>(r);
       for (int c = 0; c < cols; ++c) {
+        if (depth <= kMaxDepth) {
+          // kept[0..size): the largest (smallest) clear samples so far, best first.
+          int m = 0, size = 0;
+          for (int i = 0; i < n; ++i) {
+            if (excess_row[i][c] > tol[i]) continue;
+            const float x = frame_row[i][c];
+            ++m;
+            int at = size;
+            if (size <= depth)
+              ++size;
+            else if (from_top ? !(x > kept[depth]) : !(x < kept[depth]))
+              continue;
+            else
+              at = depth;
+            while (at > 0 && (from_top ? kept[at - 1] < x : kept[at - 1] > x)) kept[at] = kept[at - 1], --at;
+            kept[at] = x;
+          }
+          cnt[c] = static_cast<float>(m);
+          out[c] = m == 0 ? 0.0f : kept[from_top ? m - 1 - rank_of(m) : rank_of(m)];
+          continue;
+        }
         v.clear();
         for (int i = 0; i < n; ++i)
           if (excess_row[i][c] <= tol[i]) v.push_back(frame_row[i][c]);
@@ -169,7 +212,7 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
           continue;
         }
         const int m = static_cast<int>(v.size());
-        const int k = std::clamp(static_cast<int>(std::lround(pct / 100.0 * (m - 1))), 0, m - 1);
+        const int k = rank_of(m);
         std::nth_element(v.begin(), v.begin() + k, v.end());
         out[c] = v[k];
       }
