@@ -102,20 +102,27 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   std::vector<cv::Mat> refs(n);
   cv::parallel_for_(cv::Range(0, n), [&](const cv::Range& range) {
     for (int i = range.start; i < range.end; ++i) {
-      cv::Mat small(small_size, CV_32F), ref, pooled;
+      cv::Mat small(small_size, CV_32F), ref;
       // Block maximum (dark-on-bright; minimum for bright-on-dark): the closing's dilation is a maximum, so
       // the fluid inside any block survives the reduction (an average would blend it with the discs around
-      // the small gaps of a dense packing). A scale x scale dilation (erosion) anchored at the block's first
-      // pixel, sampled at every block's first pixel.
-      const cv::Mat block = cv::Mat::ones(scale, scale, CV_8U);
-      if (dark)
-        cv::dilate(frames[i], pooled, block, cv::Point(0, 0), 1, cv::BORDER_REPLICATE);
-      else
-        cv::erode(frames[i], pooled, block, cv::Point(0, 0), 1, cv::BORDER_REPLICATE);
+      // the small gaps of a dense packing). The maximum of each block [br s, br s + s) x [bc s, bc s + s),
+      // cut at the image's edge (what a scale x scale dilation anchored at the block's first pixel with a
+      // replicated border gives there, computed at the block anchors only).
       for (int br = 0; br < small_size.height; ++br) {
-        const float* p = pooled.ptr<float>(br * scale);
         float* o = small.ptr<float>(br);
-        for (int bc = 0; bc < small_size.width; ++bc) o[bc] = p[bc * scale];
+        const int r0 = br * scale, r1 = std::min(rows, r0 + scale);
+        for (int r = r0; r < r1; ++r) {
+          const float* p = frames[i].ptr<float>(r);
+          for (int bc = 0; bc < small_size.width; ++bc) {
+            const int c0 = bc * scale, c1 = std::min(cols, c0 + scale);
+            float m = r == r0 ? p[c0] : o[bc];
+            if (dark)
+              for (int c = c0; c < c1; ++c) m = std::max(m, p[c]);
+            else
+              for (int c = c0; c < c1; ++c) m = std::min(m, p[c]);
+            o[bc] = m;
+          }
+        }
       }
       cv::morphologyEx(small, small, dark ? cv::MORPH_CLOSE : cv::MORPH_OPEN, disc, cv::Point(-1, -1), 1,
                        cv::BORDER_REPLICATE);
