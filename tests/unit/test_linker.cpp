@@ -746,7 +746,8 @@ struct BrownianMovie {
 };
 
 BrownianMovie brownian_movie(double phi, double step_over_spacing, double sigma, int nframes,
-                             std::uint64_t seed, double dropout = 0, int particles = kParticles) {
+                             std::uint64_t seed, double dropout = 0, int particles = kParticles,
+                             bool exclusion = true) {
   std::mt19937_64 rng(seed);
   const double n = phi / (std::numbers::pi * kCore * kCore / 4);
   const double box = std::sqrt(particles / n);
@@ -765,6 +766,7 @@ BrownianMovie brownian_movie(double phi, double step_over_spacing, double sigma,
     return std::min(nc - 1, static_cast<int>(p[0] / cs)) * nc + std::min(nc - 1, static_cast<int>(p[1] / cs));
   };
   auto free_at = [&](const Pos& p, int self) {
+    if (!exclusion) return true;
     const int a0 = std::min(nc - 1, static_cast<int>(p[0] / cs)),
               b0 = std::min(nc - 1, static_cast<int>(p[1] / cs));
     for (int a = -1; a <= 1; ++a)
@@ -1070,4 +1072,68 @@ TEST(LinkerBrownian, TrackingConfigurationKeys) {
   expect_input_error(
       [&] { parse_tracking_config(cal + "link: {motion: brownian, diffusion_px2: -2}\n", "m.yaml"); },
       {"m.yaml", "link.diffusion_px2", "-2"});
+  // assignment: most_likely (default) or sampled, brownian only; recorded by describe().
+  EXPECT_FALSE(c.link.sample_assignment);
+  EXPECT_NE(c.describe().find("  assignment: most_likely\n"), std::string::npos);
+  const TrackingConfig s =
+      parse_tracking_config(cal + "link: {motion: brownian, assignment: sampled}\n", "s.yaml");
+  EXPECT_TRUE(s.link.sample_assignment);
+  EXPECT_NE(s.describe().find("  assignment: sampled\n"), std::string::npos);
+  EXPECT_TRUE(parse_tracking_config(s.describe(), "described.yaml").link.sample_assignment);
+  expect_input_error(
+      [&] { parse_tracking_config(cal + "link: {motion: brownian, assignment: random}\n", "m.yaml"); },
+      {"m.yaml", "link.assignment", "'random'", "most_likely (the likeliest links) or sampled"});
+  expect_input_error([&] { parse_tracking_config(cal + "link: {assignment: sampled}\n", "m.yaml"); },
+                     {"link.assignment", "given with motion: flow", "only with motion: brownian"});
+}
+
+// Point particles (no exclusion: an ideal gas at the number density of the dilute corner, phi 0.05 of 8-px
+// discs, n = 1e-3 px^-2; 2000 of them, so that lag 10's movie-to-movie scatter is ~1 %) at rms steps of 0.3
+// spacings (9.5 px): neighbours come within a step of each other all the time, ~13 % of the most likely links
+// are swaps, and the most likely assignment -- the smallest sum of squared steps -- gives D 7-10 % low (lag 1
+// to 10). Drawing each frame's assignment from its posterior (sample_assignment) gives trajectories
+// distributed as the true ones under the Gaussian step model: D within 3 % at every lag (0.975-1.009 over 8
+// movies), with 5 % missed detections and 0.2 px noise too, although more links are wrong (~18 %). Hard discs
+// of 8 px at the same steps are not that model (the exclusion makes swaps rarer than free steps say): sampled
+// D is 3-6 % high there, where the most likely assignment is 1.5-2.5 % low (printed).
+TEST(LinkerBrownian, SampledAssignmentUnbiasedForPointParticles) {
+  const std::vector<int> lags{1, 2, 5, 10};
+  const double phi = 0.05, step = 0.3;
+  auto line = [&](const char* what, const std::vector<double>& r) {
+    std::string s = what;
+    for (std::size_t k = 0; k < lags.size(); ++k) s += fmt::format("  lag {} {:.4f}", lags[k], r[k]);
+    std::printf("%s\n", s.c_str());
+  };
+  for (const double sigma : {0.0, 0.2}) {
+    const double dropout = sigma > 0 ? 0.05 : 0.0;
+    const BrownianMovie movie = brownian_movie(phi, step, sigma, 30, 300 + (sigma > 0), dropout, 2000, false);
+    LinkerOptions o = brownian_options(movie.D, sigma);
+    Linker likeliest(o);
+    o.sample_assignment = true;
+    Linker sampled(o);
+    const auto rl = d_ratio(likeliest, movie, lags);
+    const auto rs = d_ratio(sampled, movie, lags);
+    line(sigma > 0 ? "point particles, sigma 0.2 px, 5 % missed, most likely:"
+                   : "point particles, most likely:",
+         rl);
+    line(sigma > 0 ? "point particles, sigma 0.2 px, 5 % missed, sampled:    "
+                   : "point particles, sampled:    ",
+         rs);
+    for (std::size_t k = 0; k < lags.size(); ++k) {
+      EXPECT_LT(rl[k], 0.95) << "most likely, sigma " << sigma << " lag " << lags[k];
+      EXPECT_NEAR(rs[k], 1.0, 0.03) << "sampled, sigma " << sigma << " lag " << lags[k];
+    }
+  }
+  // The same input gives the same trajectories (the draws are seeded by the frame number).
+  const BrownianMovie movie = brownian_movie(phi, step, 0.0, 10, 310, 0.0, 300, false);
+  LinkerOptions o = brownian_options(movie.D);
+  o.sample_assignment = true;
+  Linker a(o), b(o);
+  for (const Frame& f : movie.frames) EXPECT_EQ(a.push(f.number, f.det), b.push(f.number, f.det));
+  // Hard discs (the dilute corner of DiffusionConstantUnbiasedAtEveryLagDensityAndStep), for the record.
+  const BrownianMovie discs = brownian_movie(phi, step, 0.0, 30, 103);
+  o = brownian_options(discs.D);
+  o.sample_assignment = true;
+  Linker sampled_discs(o);
+  line("hard discs of 8 px, sampled:", d_ratio(sampled_discs, discs, lags));
 }

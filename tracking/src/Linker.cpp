@@ -113,6 +113,8 @@ struct Linker::State {
   std::array<double, 2> field_velocity(double r, double c) const;
   std::array<double, 2> estimate_drift(std::int64_t frame, std::span<const Detection> det);
   void assign(int D);
+  void sample_assignment(int D, std::int64_t frame);
+  std::vector<int> active;
   void component_stats(int D);
   std::int64_t cell_key(double r, double c) const;
   bool consensus_pass(std::int64_t frame, std::span<const Detection> det);
@@ -164,6 +166,7 @@ constexpr int kConsensusPasses = 3;      // neighbour-consensus re-predictions, 
 constexpr int kConsensusNeighbours = 6;  // nearest linked neighbours whose median displacement is used
 constexpr int kConsensusMin = 4;         // fewer linked neighbours within flow_cell: own prediction kept
 constexpr double kConsensusShift = 0.5;  // re-predict when the consensus differs by more than this x L
+constexpr int kSampleSweeps = 20;        // sample_assignment: Metropolis moves per trajectory with candidates
 
 static double unlinked_distance(const LinkerOptions& o) {
   if (o.unlinked_penalty > 0) return std::min(o.unlinked_penalty, o.search_range);
@@ -518,6 +521,73 @@ void Linker::State::assign(int D) {
   }
 }
 
+// Brownian, sample_assignment: Metropolis-Hastings over the frame's partial matchings, from the most likely
+// one, with the posterior P(M) ~ exp(-E(M) / s_1^2), E = sum over links of the cost (d^2 - 2 L^2, the
+// assignment's) -- the costs are -s_1^2 ln of the step likelihood (find_edges), so exp(-E / s_1^2) is the
+// likelihood of the frame's steps under M times the unmatched terms. A move picks a trajectory i with
+// candidates (uniformly) and one of its deg_i + 1 options t (a candidate detection or its lost column,
+// uniformly): t free (a free detection, or lost): i moves to t; t held by trajectory k: i takes t and k takes
+// i's column (refused if k has no edge to it; i's lost column becomes k's). Proposals are symmetric except
+// lost-for-detection swaps, whose reverse is picked through k: Hastings factor (deg_i + 1) / (deg_k + 1).
+void Linker::State::sample_assignment(int D, std::int64_t frame) {
+  const int T = static_cast<int>(tracks.size());
+  active.clear();
+  for (int i = 0; i < T; ++i)
+    if (e_start[i + 1] > e_start[i]) active.push_back(i);
+  if (active.empty()) return;
+  const double temp = brownian_step2(opt, 1);  // s_1^2, px^2
+  const double L = unlinked_distance(opt), twoL2 = 2 * L * L;
+  // splitmix64, seeded by the frame number: the same input gives the same trajectories.
+  std::uint64_t rng = 0x9e3779b97f4a7c15ull * static_cast<std::uint64_t>(frame + 1) + 0x2545f4914f6cdd1dull;
+  auto next = [&] {
+    std::uint64_t z = (rng += 0x9e3779b97f4a7c15ull);
+    z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+    z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+    return z ^ (z >> 31);
+  };
+  auto below = [&](std::uint64_t n) { return static_cast<int>(next() % n); };
+  auto accept = [&](double dE, double hastings) {
+    const double a = hastings * std::exp(-dE / temp);
+    return a >= 1 || static_cast<double>(next() >> 11) * 0x1.0p-53 < a;
+  };
+  auto edge_cost = [&](int k, int col, double& cost) {
+    for (int e = e_start[k]; e < e_start[k + 1]; ++e)
+      if (e_det[e] == col) return cost = e_d2[e] - twoL2, true;
+    return false;
+  };
+  const std::int64_t moves =
+      static_cast<std::int64_t>(kSampleSweeps) * static_cast<std::int64_t>(active.size());
+  for (std::int64_t n = 0; n < moves; ++n) {
+    const int i = active[below(active.size())];
+    const int deg = e_start[i + 1] - e_start[i];
+    const int u = below(static_cast<std::uint64_t>(deg) + 1);
+    const int t = u == deg ? D + i : e_det[e_start[i] + u];
+    const double ct = u == deg ? 0.0 : e_d2[e_start[i] + u] - twoL2;
+    const int c = row_col[i];
+    const double cc = row_cost[i];
+    if (t == c) continue;
+    if (t >= D || col_row[t] < 0) {  // free
+      if (!accept(ct - cc, 1)) continue;
+      if (c < D) col_row[c] = -1;
+      row_col[i] = t, row_cost[i] = ct;
+      if (t < D) col_row[t] = i;
+      continue;
+    }
+    const int k = col_row[t];
+    const double ckt = row_cost[k];
+    double ckc = 0, hastings = 1;
+    if (c < D) {
+      if (!edge_cost(k, c, ckc)) continue;
+    } else {
+      hastings = static_cast<double>(deg + 1) / static_cast<double>(e_start[k + 1] - e_start[k] + 1);
+    }
+    if (!accept(ct + ckc - cc - ckt, hastings)) continue;
+    row_col[i] = t, row_cost[i] = ct, col_row[t] = i;
+    row_col[k] = c < D ? c : D + k, row_cost[k] = ckc;
+    if (c < D) col_row[c] = k;
+  }
+}
+
 // Connected components of the candidate graph, for LinkStats.
 void Linker::State::component_stats(int D) {
   const int T = static_cast<int>(tracks.size()), n = T + D;
@@ -664,6 +734,8 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
   s.find_edges(detections, frame_number);
   s.component_stats(D);
   s.assign(D);
+  if (o.motion == Motion::Brownian && o.sample_assignment && T > 0 && D > 0)
+    s.sample_assignment(D, frame_number);
 
   // 4b. Second pass (predict only): where the flow changes faster than the trajectories' own velocities can
   // follow (a converging flow above an orifice, sparse frames), the links just made give this frame's local

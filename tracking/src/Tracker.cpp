@@ -118,8 +118,8 @@ std::string TrackingConfig::describe() const {
       refine.sweeps, refine.iterations, refine.edge_width, refine.edge_margin);
   s += fmt::format("link:\n  motion: {}\n", to_string(link.motion));
   if (link.motion == Motion::Brownian)  // diffusion_px2 > 0 sets the search range (one of the two keys)
-    s +=
-        fmt::format("  diffusion_px2: {}\n  localisation_px: {}\n", link.diffusion_px2, link.localisation_px);
+    s += fmt::format("  diffusion_px2: {}\n  localisation_px: {}\n  assignment: {}\n", link.diffusion_px2,
+                     link.localisation_px, link.sample_assignment ? "sampled" : "most_likely");
   if (link.motion == Motion::Flow || link.diffusion_px2 == 0)
     s += fmt::format("  search_range: {}\n", link.search_range);
   s += fmt::format(
@@ -287,8 +287,16 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
     if (brownian) c.link.unlinked_penalty = 0, c.link.radius_weight = 0;
     c.link.diffusion_px2 = l.optional<double>("diffusion_px2", 0.0, "px^2 per frame, >= 0 (brownian)");
     c.link.localisation_px = l.optional<double>("localisation_px", 0.0, "px, >= 0 (brownian)");
-    if (!brownian && (l.has("diffusion_px2") || l.has("localisation_px"))) {
-      const char* key = l.has("diffusion_px2") ? "diffusion_px2" : "localisation_px";
+    // assignment (brownian): most_likely (default) or sampled from its posterior (Linker.hpp).
+    const std::string a = l.optional<std::string>("assignment", "most_likely", "most_likely or sampled");
+    if (a != "most_likely" && a != "sampled")
+      l.fail(l.full("assignment"), l.node()["assignment"], "'" + a + "'",
+             "most_likely (the likeliest links) or sampled (links drawn from their posterior; brownian)");
+    c.link.sample_assignment = a == "sampled";
+    if (!brownian && (l.has("diffusion_px2") || l.has("localisation_px") || l.has("assignment"))) {
+      const char* key = l.has("diffusion_px2")     ? "diffusion_px2"
+                        : l.has("localisation_px") ? "localisation_px"
+                                                   : "assignment";
       l.fail(l.full(key), l.node()[key], "given with motion: flow", "only with motion: brownian");
     }
     if (c.link.diffusion_px2 > 0 && l.has("search_range"))

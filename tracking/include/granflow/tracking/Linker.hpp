@@ -71,7 +71,24 @@
 // the lag in frame numbers (compare/'s Msd uses the frames' times), never in points along a trajectory. And
 // where neighbours come within a step of each other (a dilute gas at rms step ~0.3 spacings) a few % of the
 // links are swaps, which the most likely assignment -- the smaller sum of squared steps -- biases low: D
-// 1.5-3 % low there (tests/unit/test_linker.cpp, LinkerBrownian), < 0.5 % below 0.15 spacings.
+// 1.5-3 % low there (tests/unit/test_linker.cpp, LinkerBrownian), < 0.5 % below 0.15 spacings. That is no
+// fault of the search or the costs (the search misses 1e-4 of the steps; the bias is the same with memory 0,
+// without noise and without missed detections): Brownian steps are independent, so no later frame tells a
+// swap from the truth, and any rule that picks the likeliest assignment keeps the smaller sum of squared
+// steps whenever the two are close. For point particles (nothing keeps neighbours apart) at the same density
+// and steps it is 7-10 % low, with 13 % of the links swapped.
+// Sampled assignment (sample_assignment, brownian only): each frame's assignment is drawn from its posterior
+// P(M) ~ exp(-E(M) / s_1^2) (E = the sum of the costs above: -s_1^2 ln of the steps' likelihood under M, and
+// L^2 per unmatched trajectory or detection) by Metropolis-Hastings from the most likely one, 20 moves per
+// trajectory with candidates; draws seeded by the frame number (the same input gives the same output).
+// Under the Gaussian step model the sampled trajectories are distributed as the true ones given the
+// detections, so MSDs and D are unbiased whatever the swap rate: for point particles D within 1-2.5 % at
+// every lag where the likeliest links are 7-10 % low, though more links are wrong (18 % rather than 13 %).
+// Hard discs whose steps are about their diameter are not that model: they cannot pass through each other,
+// which makes swaps rarer than free steps say, and sampled D is 3-5 % high there (phi 0.05, steps 0.3
+// spacings = 1.2 diameters), where the likeliest links are 1.5-2.5 % low. Which to use: most_likely (the
+// default) for particles whose size keeps them apart on the scale of a step, sampled for point-like ones
+// (tracers much smaller than their steps).
 #pragma once
 
 #include <array>
@@ -123,6 +140,10 @@ struct LinkerOptions {
   // particle's signature (brownian_options() does; so does the tracking configuration).
   double diffusion_px2 = 0;
   double localisation_px = 0;
+  // Brownian motion only: each frame's assignment drawn from its posterior (Linker.hpp's header, "Sampled
+  // assignment") instead of taking the most likely one. true: MSDs and D unbiased; false: the most likely
+  // trajectories (fewer wrong links, D biased low where neighbours come within a step).
+  bool sample_assignment = false;
 };
 
 // Options for Brownian linking: no predictor, radius term off, D in px^2 per frame (> 0), sigma in px.
