@@ -104,6 +104,19 @@ add_test(NAME mpi.parallel_engine_2_ranks
 set_tests_properties(mpi.parallel_engine_2_ranks PROPERTIES LABELS mpi TIMEOUT 300 ENVIRONMENT
   "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")
 
+# The DEM engine on 4 and 8 ranks (oversubscribed) against 1: slabs and 3-D grids follow the 1-rank
+# trajectory of a poured, draining silo to 1e-9 d; ranks empty from the start or left empty by the particles.
+add_executable(test_many_ranks mpi/test_many_ranks.cpp)
+target_include_directories(test_many_ranks PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
+target_link_libraries(test_many_ranks PRIVATE granflow::simulation GTest::gtest)
+foreach(ranks 4 8)
+  add_test(NAME mpi.many_ranks_${ranks}
+           COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} ${ranks} --oversubscribe ${MPIEXEC_PREFLAGS}
+                   $<TARGET_FILE:test_many_ranks> ${MPIEXEC_POSTFLAGS})
+  set_tests_properties(mpi.many_ranks_${ranks} PROPERTIES LABELS mpi TIMEOUT 300 ENVIRONMENT
+    "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")
+endforeach()
+
 # granflow simulate under mpirun: 1 vs 2 ranks, SIGTERM/SIGKILL and resume on 2 and 1 ranks, a failing rank.
 add_test(NAME mpi.cli_simulate_2_ranks
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/mpi/test_cli_mpi.sh $<TARGET_FILE:granflow> ${MPIEXEC_EXECUTABLE}
