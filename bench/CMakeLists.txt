@@ -21,3 +21,11 @@ target_link_libraries(bench_tracking_speed PRIVATE granflow::tracking fmt::fmt)
 # The tracker on granflow render's images and on the independent generator's, side by side (issue 17).
 add_executable(bench_tracking_independent bench_tracking_independent.cpp)
 target_link_libraries(bench_tracking_independent PRIVATE granflow_independent_images granflow::tracking granflow::schema fmt::fmt)
+# MPI traffic per rank and step against the rank count (weak scaling), counted by a PMPI interposition library
+# (bench/mpicount): an object library, so that its MPI_ definitions are linked into the executable itself and
+# take precedence over libmpi's. bench/comm_scaling.sh runs it at 2 to 64 ranks and prints the table.
+add_library(granflow_mpicount OBJECT mpicount/MpiCount.cpp)
+target_include_directories(granflow_mpicount PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(granflow_mpicount PUBLIC MPI::MPI_C)
+add_executable(bench_comm_scaling bench_comm_scaling.cpp)
+target_link_libraries(bench_comm_scaling PRIVATE granflow_mpicount granflow::simulation granflow::schema)

@@ -117,6 +117,16 @@ foreach(ranks 4 8)
     "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")
 endforeach()
 
+# The PMPI counting library of bench/comm_scaling.sh (bench/mpicount) on 3 ranks: calls, messages and bytes
+# of each interposed function, and the calls still doing what MPI does.
+add_executable(test_mpi_count mpi/test_mpi_count.cpp)
+target_link_libraries(test_mpi_count PRIVATE granflow_mpicount GTest::gtest MPI::MPI_CXX)
+add_test(NAME mpi.mpi_count_3_ranks
+         COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} 3 --oversubscribe ${MPIEXEC_PREFLAGS}
+                 $<TARGET_FILE:test_mpi_count> ${MPIEXEC_POSTFLAGS})
+set_tests_properties(mpi.mpi_count_3_ranks PROPERTIES LABELS mpi TIMEOUT 60 ENVIRONMENT
+  "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")
+
 # granflow simulate under mpirun: 1 vs 2 ranks, SIGTERM/SIGKILL and resume on 2 and 1 ranks, a failing rank.
 add_test(NAME mpi.cli_simulate_2_ranks
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/mpi/test_cli_mpi.sh $<TARGET_FILE:granflow> ${MPIEXEC_EXECUTABLE}
