@@ -134,6 +134,13 @@ add_test(NAME mpi.cli_simulate_2_ranks
 set_tests_properties(mpi.cli_simulate_2_ranks PROPERTIES LABELS mpi TIMEOUT 600 ENVIRONMENT
   "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")
 
+# granflow simulate on 4 and 8 ranks, slabs and grids, against 1 rank (slow: `make test-slow`, minutes).
+add_test(NAME slow.cli_simulate_many_ranks
+         COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/mpi/test_cli_many_ranks.sh $<TARGET_FILE:granflow> ${MPIEXEC_EXECUTABLE}
+                 ${GRANFLOW_PYTHON})
+set_tests_properties(slow.cli_simulate_many_ranks PROPERTIES LABELS slow TIMEOUT 1200 ENVIRONMENT
+  "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")
+
 # SIGKILL at random moments, 10 trials (slow: `make test-slow`).
 add_test(NAME slow.sigkill_stress
          COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/mpi/sigkill_stress.sh $<TARGET_FILE:granflow> ${GRANFLOW_PYTHON} 10)

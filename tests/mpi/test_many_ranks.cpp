@@ -4,18 +4,22 @@
 // the start, and ranks that a falling cloud leaves empty, follow it too.
 #include <gtest/gtest.h>
 #include <mpi.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <filesystem>
+#include <optional>
 #include <set>
 #include <string>
 #include <vector>
 
 #include "DemSupport.hpp"
 #include "EngineState.hpp"
+#include "granflow/schema/Checkpoint.hpp"
 #include "granflow/simulation/Engine.hpp"
 
 using namespace granflow;
@@ -263,6 +267,65 @@ TEST(ManyRanks, RanksLeftEmptyByAFallingCloud) {
     EXPECT_LE(d.velocity, 1e-6);
     EXPECT_EQ(par.global_count(), p.size());
   }
+}
+
+// A checkpoint written on n ranks (the last grid, 3-D where n allows) during the drainage resumes on the
+// same grid bit for bit, and on slabs and on one rank to <= 1e-9 d (the 1-rank trajectory, as above).
+TEST(ManyRanks, CheckpointResumesOnAnotherGridAndOnOneRank) {
+  const int n = world_size(), rank = test::world_rank();
+  std::string dir;
+  if (rank == 0) {
+    dir = (std::filesystem::temp_directory_path() / ("granflow-many-ck-" + std::to_string(::getpid())))
+              .string();
+    std::filesystem::create_directories(dir);
+  }
+  int len = static_cast<int>(dir.size());
+  MPI_Bcast(&len, 1, MPI_INT, 0, MPI_COMM_WORLD);
+  dir.resize(static_cast<std::size_t>(len));
+  MPI_Bcast(dir.data(), len, MPI_CHAR, 0, MPI_COMM_WORLD);
+  const std::string file = dir + "/many.checkpoint";
+
+  Silo s = silo();
+  const std::array<int, 3> grid = grids(n).back();
+  EngineConfig c = on_world(s.config, grid);
+  c.domain.balance_every = 2;
+  Engine straight(s.particles, c), first(s.particles, c);
+  straight.run(1000);
+  first.run(1000);
+  straight.remove_below_x(-3.2);
+  first.remove_below_x(-3.2);
+  {
+    std::optional<schema::CheckpointWriter> w;
+    if (rank == 0) w.emplace(file, "test");
+    first.save(w ? &*w : nullptr);
+    if (w) w->commit();
+  }
+  MPI_Barrier(MPI_COMM_WORLD);
+  straight.run(1000);
+  const State want = gather_state(straight);
+  // The same grid: bit for bit.
+  Engine again = Engine::restore(schema::CheckpointReader(file), c);
+  again.run(1000);
+  const State got = gather_state(again);
+  ASSERT_EQ(got.size(), want.size());
+  bool bitwise = true;
+  for (const auto& [id, v] : want) bitwise = bitwise && got.count(id) && got.at(id) == v;
+  EXPECT_TRUE(bitwise) << "grid " << name(grid);
+  EXPECT_EQ(again.neighbor_rebuilds(), straight.neighbor_rebuilds());
+  // Slabs on the same ranks, and one rank: the stored state cut afresh.
+  for (std::optional<std::array<int, 3>> other :
+       {std::optional<std::array<int, 3>>{std::array<int, 3>{n, 1, 1}},
+        std::optional<std::array<int, 3>>{}}) {
+    Engine resumed =
+        Engine::restore(schema::CheckpointReader(file), other ? on_world(s.config, *other) : s.config);
+    EXPECT_EQ(resumed.ranks(), other ? n : 1);
+    resumed.run(1000);
+    const Difference d = compare(want, gather_state(resumed));
+    EXPECT_TRUE(d.same_ids);
+    EXPECT_LE(d.position, 1e-9) << (other ? "slabs" : "one rank");
+  }
+  MPI_Barrier(MPI_COMM_WORLD);
+  if (rank == 0) std::filesystem::remove_all(dir);
 }
 
 int main(int argc, char** argv) {
