@@ -1,7 +1,8 @@
 // The DEM engine on many MPI ranks (run under mpiexec -n 4 and -n 8, oversubscribed) against the same engine
 // on one: slabs and 3-D grids follow the 1-rank trajectory of a silo that is poured into, drains through a
 // slit orifice and loses its particles below a removal plane, to <= 1e-9 d; ranks that hold no particle at
-// the start, and ranks that a falling cloud leaves empty, follow it too.
+// the start, and ranks that a falling cloud leaves empty, follow it too; a checkpoint written on many ranks
+// resumes bit for bit on the same grid and to round-off on another grid or on one rank.
 #include <gtest/gtest.h>
 #include <mpi.h>
 #include <unistd.h>
