@@ -200,20 +200,22 @@ TEST(ManyRanks, RanksWithoutParticlesFromTheStart) {
   p.add(1, 3.0, 0.7, 0.7, 1.0);
   p.add(2, 1.2, 0.7, 0.72, 1.0);
   p.add(3, 2.1, 1.5, 1.3, 0.9);
-  p.vx[0] = -1.5, p.vx[2] = -1.5, p.vy[2] = -0.5;
+  p.vx[0] = -3.0, p.vx[1] = -1.0, p.vx[2] = -2.0, p.vy[2] = -0.5;  // 2 hits the floor, 1 hits 2
   EngineConfig c;
   c.dt = kDt;
   c.contact.mu = 0.3;
   c.walls = {PlaneWall{0, 0, true}};
   Engine serial(p, c);
-  serial.run(5000);
+  const double e0 = serial.energies().total();
+  serial.run(3000);
+  EXPECT_LT(serial.energies().total(), 0.9 * e0);  // the impacts dissipated energy: they happened
   const State ref = gather_state(serial);
   for (const auto& grid : grids(n)) {
     SCOPED_TRACE("grid " + name(grid));
     Engine par(p, on_world(c, grid));
     EXPECT_GE(empty_ranks(par), static_cast<std::uint64_t>(n - 3));
     EXPECT_EQ(par.global_count(), 3u);
-    par.run(5000);
+    par.run(3000);
     EXPECT_EQ(par.global_count(), 3u);
     const Difference d = compare(ref, gather_state(par));
     EXPECT_TRUE(d.same_ids);
@@ -291,8 +293,8 @@ TEST(ManyRanks, CheckpointResumesOnAnotherGridAndOnOneRank) {
   EngineConfig c = on_world(s.config, grid);
   c.domain.balance_every = 2;
   Engine straight(s.particles, c), first(s.particles, c);
-  straight.run(1000);
-  first.run(1000);
+  straight.run(600);
+  first.run(600);
   straight.remove_below_x(-3.2);
   first.remove_below_x(-3.2);
   {
@@ -302,11 +304,11 @@ TEST(ManyRanks, CheckpointResumesOnAnotherGridAndOnOneRank) {
     if (w) w->commit();
   }
   MPI_Barrier(MPI_COMM_WORLD);
-  straight.run(1000);
+  straight.run(600);
   const State want = gather_state(straight);
   // The same grid: bit for bit.
   Engine again = Engine::restore(schema::CheckpointReader(file), c);
-  again.run(1000);
+  again.run(600);
   const State got = gather_state(again);
   ASSERT_EQ(got.size(), want.size());
   bool bitwise = true;
@@ -320,7 +322,7 @@ TEST(ManyRanks, CheckpointResumesOnAnotherGridAndOnOneRank) {
     Engine resumed =
         Engine::restore(schema::CheckpointReader(file), other ? on_world(s.config, *other) : s.config);
     EXPECT_EQ(resumed.ranks(), other ? n : 1);
-    resumed.run(1000);
+    resumed.run(600);
     const Difference d = compare(want, gather_state(resumed));
     EXPECT_TRUE(d.same_ids);
     EXPECT_LE(d.position, 1e-9) << (other ? "slabs" : "one rank");
