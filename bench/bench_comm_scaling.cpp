@@ -4,10 +4,10 @@
 // random velocities of 2 d/tau rms in a closed box, no gravity, so that every rank's box holds the same
 // number of particles with the same dynamics at any rank count. The box grows with the ranks: slabs along x
 // (`--grid slab`, ranks x 1 x 1) or a 3-D grid (`--grid 3d`, MPI_Dims_create), each rank's box holding
-// A x B x C lattice sites (`--block A,B,C`, default 6,6,6: 216 particles). Each step is run alone (Engine::run(1), the
-// same as run(n)) and its traffic is put in one of two phases by whether a neighbour rebuild happened in it
-// (Engine::neighbor_rebuilds): plain steps and rebuild steps (migration, ghost exchange, balancing).
-// Construction (the initial decomposition) is not counted.
+// A x B x C lattice sites (`--block A,B,C`, default 6,6,6: 216 particles). Each step is run alone
+// (Engine::run(1), the same as run(n)) and its traffic is put in one of two phases by whether a neighbour
+// rebuild happened in it (Engine::neighbor_rebuilds): plain steps and rebuild steps (migration, ghost
+// exchange, balancing). Construction (the initial decomposition) is not counted.
 //
 // Output (rank 0), one line per phase and MPI function that was called, for bench/comm_scaling.sh:
 //   row RANKS GRID PER_RANK STEPS PHASE_STEPS PHASE FUNCTION CALLS MESSAGES BYTES MAX_BYTES
