@@ -2,6 +2,15 @@
 add_library(granflow_simulation
   src/Particles.cpp
   src/Engine.cpp
+  src/EngineCheckpoint.cpp
+  src/engine/State.cpp
+  src/engine/ContactHistory.cpp
+  src/engine/NeighborList.cpp
+  src/engine/Domain.cpp
+  src/engine/Forces.cpp
+  src/engine/Integrator.cpp
+  src/engine/Safeguards.cpp
+  src/engine/Diagnostics.cpp
   src/Stability.cpp
   src/ReferenceEngine.cpp
   src/Scene.cpp

@@ -1,0 +1,331 @@
+// The domain decomposition over MPI ranks (Domain.hpp): ownership, balance, migration, ghosts, agreement.
+#include "Domain.hpp"
+
+#include <fmt/format.h>
+
+#include <algorithm>
+#include <utility>
+
+#include "granflow/schema/Error.hpp"
+
+namespace granflow::simulation::engine {
+
+void Domain::setup(const DomainConfig& config) {
+  comm = config.comm;
+  if (comm == MPI_COMM_NULL) return;
+  MPI_Comm_rank(comm, &rank);
+  MPI_Comm_size(comm, &size);
+  auto require = [](bool ok, double value, const char* allowed) {
+    if (!ok) throw InputError("engine configuration", "domain.grid", fmt::format("{}", value), allowed);
+  };
+  auto g = config.grid;
+  int fixed = 1, zeros = 0;
+  for (int v : g) {
+    if (v < 0) require(false, v, ">= 0 ranks per axis (0: the rest)");
+    if (v > 0) fixed *= v;
+    zeros += v == 0;
+  }
+  if (zeros > 0) {
+    if (size % fixed != 0)
+      require(false, fixed, "a product of fixed entries that divides the number of ranks");
+    bool first = true;
+    for (int& v : g)
+      if (v == 0) v = first ? size / fixed : 1, first = false;
+  }
+  if (g[0] * g[1] * g[2] != size)
+    throw InputError("engine configuration", "domain.grid", fmt::format("{} x {} x {}", g[0], g[1], g[2]),
+                     fmt::format("a grid of {} ranks (the number of MPI ranks)", size));
+  dims = g;
+  coord = {rank / (dims[1] * dims[2]), (rank / dims[2]) % dims[1], rank % dims[2]};
+  for (int a = 0; a < 3; ++a) {
+    cuts[static_cast<std::size_t>(a)].assign(static_cast<std::size_t>(dims[static_cast<std::size_t>(a)]) + 1,
+                                             0);
+    cuts[static_cast<std::size_t>(a)].front() = -kInf, cuts[static_cast<std::size_t>(a)].back() = kInf;
+  }
+  send_idx_.assign(static_cast<std::size_t>(size), {});
+  send_buf_.assign(static_cast<std::size_t>(size), {});
+  recv_buf_.assign(static_cast<std::size_t>(size), {});
+  recv_first_.assign(static_cast<std::size_t>(size), 0);
+  recv_count_.assign(static_cast<std::size_t>(size), 0);
+}
+
+int Domain::owner_of(double x, double y, double z) const {
+  const double v[3] = {x, y, z};
+  int cc[3];
+  for (int a = 0; a < 3; ++a) {
+    const auto& cu = cuts[static_cast<std::size_t>(a)];
+    // Number of interior cuts <= v: box index along the axis.
+    cc[a] = static_cast<int>(std::upper_bound(cu.begin() + 1, cu.end() - 1, v[a]) - (cu.begin() + 1));
+  }
+  return (cc[0] * dims[1] + cc[1]) * dims[2] + cc[2];
+}
+
+void Domain::box_of(int r, double lo[3], double hi[3]) const {
+  const int cc[3] = {r / (dims[1] * dims[2]), (r / dims[2]) % dims[1], r % dims[2]};
+  for (int a = 0; a < 3; ++a) {
+    lo[a] = cuts[static_cast<std::size_t>(a)][static_cast<std::size_t>(cc[a])];
+    hi[a] = cuts[static_cast<std::size_t>(a)][static_cast<std::size_t>(cc[a]) + 1];
+  }
+}
+
+void Domain::balance_cuts(const State& s, bool everyone_has_everything) {
+  constexpr int kBins = 4096;
+  const Particles& p = s.p;
+  const std::size_t nlocal = s.nlocal;
+  for (int a = 0; a < 3; ++a) {
+    const auto A = static_cast<std::size_t>(a);
+    const int D = dims[A];
+    if (D == 1) continue;
+    const std::vector<double>& v = a == 0 ? p.x : a == 1 ? p.y : p.z;
+    double mm[2] = {kInf, -kInf};
+    for (std::size_t i = 0; i < nlocal; ++i) mm[0] = std::min(mm[0], v[i]), mm[1] = std::max(mm[1], v[i]);
+    double neg[2] = {-mm[0], mm[1]};
+    if (!everyone_has_everything) MPI_Allreduce(MPI_IN_PLACE, neg, 2, MPI_DOUBLE, MPI_MAX, comm);
+    const double lo = -neg[0], hi = neg[1];
+    std::vector<double> hist(kBins, 0.0);
+    const double width = hi > lo ? (hi - lo) / kBins : 1.0;
+    for (std::size_t i = 0; i < nlocal; ++i)
+      hist[static_cast<std::size_t>(std::clamp(static_cast<int>((v[i] - lo) / width), 0, kBins - 1))] += 1;
+    if (!everyone_has_everything) MPI_Allreduce(MPI_IN_PLACE, hist.data(), kBins, MPI_DOUBLE, MPI_SUM, comm);
+    double total = 0;
+    for (double h : hist) total += h;
+    auto& cu = cuts[A];
+    if (total == 0) {  // nothing to balance: keep the cuts where they are
+      continue;
+    }
+    double cum = 0;
+    int b = 0;
+    for (int k = 1; k < D; ++k) {
+      const double target = total * k / D;
+      while (b < kBins - 1 && cum + hist[static_cast<std::size_t>(b)] < target)
+        cum += hist[static_cast<std::size_t>(b++)];
+      const double in_bin = hist[static_cast<std::size_t>(b)];
+      const double frac = in_bin > 0 ? std::clamp((target - cum) / in_bin, 0.0, 1.0) : 0.0;
+      cu[static_cast<std::size_t>(k)] = lo + (b + frac) * width;
+    }
+    for (int k = 2; k < D; ++k)  // monotone (equal cuts make an empty box, which is allowed)
+      cu[static_cast<std::size_t>(k)] =
+          std::max(cu[static_cast<std::size_t>(k)], cu[static_cast<std::size_t>(k) - 1]);
+  }
+}
+
+void Domain::maybe_balance(const State& s, double threshold) {
+  double load[2] = {static_cast<double>(s.nlocal), static_cast<double>(s.nlocal)};  // max, sum
+  MPI_Allreduce(MPI_IN_PLACE, &load[0], 1, MPI_DOUBLE, MPI_MAX, comm);
+  MPI_Allreduce(MPI_IN_PLACE, &load[1], 1, MPI_DOUBLE, MPI_SUM, comm);
+  const double mean = load[1] / size;
+  if (load[1] == 0 || load[0] <= threshold * mean) return;
+  balance_cuts(s, false);
+  ++rebalances;
+}
+
+double Domain::global_rmax(const State& s) const {
+  double r = 0;
+  for (std::size_t i = 0; i < s.nlocal; ++i) r = std::max(r, s.p.radius[i]);
+  if (parallel()) MPI_Allreduce(MPI_IN_PLACE, &r, 1, MPI_DOUBLE, MPI_MAX, comm);
+  return r;
+}
+
+// Record: id, 15 dynamic doubles, radius, mass, frozen, 3 per wall and block, history count, then per history
+// the partner id (and its 3 spring components with friction).
+void Domain::migrate(State& s, BodyHistories& bodies, Histories& h, bool friction, std::size_t walls,
+                     std::size_t blocks) {
+  Particles& p = s.p;
+  auto& wall_shear = bodies.wall_shear;
+  auto& block_shear = bodies.block_shear;
+  const std::size_t nw = friction ? walls : 0, nb = friction ? blocks : 0;
+  const auto S = static_cast<std::size_t>(size);
+  std::vector<std::vector<double>> out(S);
+  std::vector<std::uint32_t> keep;
+  keep.reserve(s.nlocal);
+  const auto dyn = dynamic_arrays(std::as_const(p));
+  for (std::size_t i = 0; i < s.nlocal; ++i) {
+    const int r = owner_of(p.x[i], p.y[i], p.z[i]);
+    if (r == rank) {
+      keep.push_back(static_cast<std::uint32_t>(i));
+      continue;
+    }
+    auto& b = out[static_cast<std::size_t>(r)];
+    b.push_back(pack_id(p.id[i]));
+    for (const auto* v : dyn) b.push_back((*v)[i]);
+    b.insert(b.end(), {p.radius[i], p.mass[i], static_cast<double>(p.frozen[i])});
+    for (std::size_t w = 0; w < nw; ++w) b.insert(b.end(), &wall_shear[w][3 * i], &wall_shear[w][3 * i] + 3);
+    for (std::size_t w = 0; w < nb; ++w)
+      b.insert(b.end(), &block_shear[w][3 * i], &block_shear[w][3 * i] + 3);
+    b.push_back(static_cast<double>(h.of(i)));
+    for (std::uint32_t e = h.offset[i]; e < h.offset[i + 1]; ++e) {
+      b.push_back(pack_id(h.partner[e]));
+      if (friction) b.insert(b.end(), &h.shear[3 * e], &h.shear[3 * e] + 3);
+    }
+  }
+  std::vector<int> scount(S), rcount(S), sdispl(S), rdispl(S);
+  for (std::size_t r = 0; r < S; ++r) scount[r] = static_cast<int>(out[r].size());
+  MPI_Alltoall(scount.data(), 1, MPI_INT, rcount.data(), 1, MPI_INT, comm);
+  std::vector<double> sbuf, rbuf;
+  for (std::size_t r = 0; r < S; ++r) {
+    sdispl[r] = static_cast<int>(sbuf.size());
+    sbuf.insert(sbuf.end(), out[r].begin(), out[r].end());
+  }
+  int rtotal = 0;
+  for (std::size_t r = 0; r < S; ++r) rdispl[r] = rtotal, rtotal += rcount[r];
+  rbuf.resize(static_cast<std::size_t>(rtotal));
+  MPI_Alltoallv(sbuf.data(), scount.data(), sdispl.data(), MPI_DOUBLE, rbuf.data(), rcount.data(),
+                rdispl.data(), MPI_DOUBLE, comm);
+
+  // Keep ours (in order), then append arrivals in rank order.
+  if (keep.size() != s.nlocal) {
+    keep_particles(s, bodies, h, keep, friction);
+  }
+  std::size_t pos = 0;
+  const auto R = rbuf.size();
+  auto dst = dynamic_arrays(p);
+  while (pos < R) {
+    p.id.push_back(unpack_id(rbuf[pos++]));
+    for (auto* v : dst) v->push_back(rbuf[pos++]);
+    p.radius.push_back(rbuf[pos++]), p.mass.push_back(rbuf[pos++]);
+    p.frozen.push_back(static_cast<std::uint8_t>(rbuf[pos++]));
+    for (std::size_t w = 0; w < nw; ++w)
+      wall_shear[w].insert(wall_shear[w].end(), &rbuf[pos], &rbuf[pos] + 3), pos += 3;
+    for (std::size_t w = 0; w < nb; ++w)
+      block_shear[w].insert(block_shear[w].end(), &rbuf[pos], &rbuf[pos] + 3), pos += 3;
+    const auto m = static_cast<std::size_t>(rbuf[pos++]);
+    for (std::size_t e = 0; e < m; ++e) {
+      h.partner.push_back(unpack_id(rbuf[pos++]));
+      if (friction) h.shear.insert(h.shear.end(), &rbuf[pos], &rbuf[pos] + 3), pos += 3;
+    }
+    h.offset.push_back(static_cast<std::uint32_t>(h.partner.size()));
+    ++s.nlocal;
+  }
+}
+
+void Domain::exchange_ghosts(State& s, double cutoff) {
+  Particles& p = s.p;
+  const std::size_t nlocal = s.nlocal;
+  const auto S = static_cast<std::size_t>(size);
+  const double cut2 = cutoff * cutoff;
+  double mlo[3], mhi[3];
+  box_of(rank, mlo, mhi);
+  std::vector<std::array<double, 6>> boxes(S);
+  for (std::size_t r = 0; r < S; ++r) box_of(static_cast<int>(r), &boxes[r][0], &boxes[r][3]);
+  for (auto& si : send_idx_) si.clear();
+  for (std::size_t i = 0; i < nlocal; ++i) {
+    const double v[3] = {p.x[i], p.y[i], p.z[i]};
+    // Deep inside our own box: no other box is within reach.
+    if (v[0] - mlo[0] > cutoff && mhi[0] - v[0] > cutoff && v[1] - mlo[1] > cutoff &&
+        mhi[1] - v[1] > cutoff && v[2] - mlo[2] > cutoff && mhi[2] - v[2] > cutoff)
+      continue;
+    for (std::size_t r = 0; r < S; ++r) {
+      if (static_cast<int>(r) == rank) continue;
+      double d2 = 0;
+      for (int a = 0; a < 3; ++a) {
+        const double d = std::max({boxes[r][a] - v[a], v[a] - boxes[r][3 + a], 0.0});
+        d2 += d * d;
+      }
+      if (d2 < cut2) send_idx_[r].push_back(static_cast<std::uint32_t>(i));
+    }
+  }
+  constexpr int kRecord = 13;
+  std::vector<int> scount(S), rcount(S), sdispl(S), rdispl(S);
+  std::vector<double> sbuf;
+  for (std::size_t r = 0; r < S; ++r) {
+    sdispl[r] = static_cast<int>(sbuf.size());
+    for (std::uint32_t i : send_idx_[r])
+      sbuf.insert(sbuf.end(), {pack_id(p.id[i]), p.x[i], p.y[i], p.z[i], p.vx[i], p.vy[i], p.vz[i], p.wx[i],
+                               p.wy[i], p.wz[i], p.radius[i], p.mass[i], static_cast<double>(p.frozen[i])});
+    scount[r] = static_cast<int>(sbuf.size()) - sdispl[r];
+  }
+  MPI_Alltoall(scount.data(), 1, MPI_INT, rcount.data(), 1, MPI_INT, comm);
+  int rtotal = 0;
+  for (std::size_t r = 0; r < S; ++r) rdispl[r] = rtotal, rtotal += rcount[r];
+  std::vector<double> rbuf(static_cast<std::size_t>(rtotal));
+  MPI_Alltoallv(sbuf.data(), scount.data(), sdispl.data(), MPI_DOUBLE, rbuf.data(), rcount.data(),
+                rdispl.data(), MPI_DOUBLE, comm);
+  const std::size_t ng = rbuf.size() / kRecord;
+  resize_particles(p, nlocal + ng);
+  for (std::size_t r = 0; r < S; ++r) {
+    recv_first_[r] = nlocal + static_cast<std::size_t>(rdispl[r] / kRecord);
+    recv_count_[r] = static_cast<std::size_t>(rcount[r] / kRecord);
+  }
+  for (std::size_t g = 0; g < ng; ++g) {
+    const double* q = &rbuf[kRecord * g];
+    const std::size_t k = nlocal + g;
+    p.id[k] = unpack_id(q[0]);
+    p.x[k] = q[1], p.y[k] = q[2], p.z[k] = q[3], p.vx[k] = q[4], p.vy[k] = q[5], p.vz[k] = q[6];
+    p.wx[k] = q[7], p.wy[k] = q[8], p.wz[k] = q[9], p.radius[k] = q[10], p.mass[k] = q[11];
+    p.frozen[k] = static_cast<std::uint8_t>(q[12]);
+    p.fx[k] = p.fy[k] = p.fz[k] = p.tx[k] = p.ty[k] = p.tz[k] = 0;
+  }
+}
+
+void Domain::forward_ghosts(State& s) {
+  Particles& p = s.p;
+  const auto S = static_cast<std::size_t>(size);
+  std::vector<MPI_Request> req;
+  req.reserve(2 * S);
+  for (std::size_t r = 0; r < S; ++r) {
+    if (recv_count_[r] == 0) continue;
+    recv_buf_[r].resize(9 * recv_count_[r]);
+    req.emplace_back();
+    MPI_Irecv(recv_buf_[r].data(), static_cast<int>(recv_buf_[r].size()), MPI_DOUBLE, static_cast<int>(r), 17,
+              comm, &req.back());
+  }
+  for (std::size_t r = 0; r < S; ++r) {
+    if (send_idx_[r].empty()) continue;
+    auto& b = send_buf_[r];
+    b.resize(9 * send_idx_[r].size());
+    double* q = b.data();
+    for (std::uint32_t i : send_idx_[r]) {
+      q[0] = p.x[i], q[1] = p.y[i], q[2] = p.z[i], q[3] = p.vx[i], q[4] = p.vy[i], q[5] = p.vz[i];
+      q[6] = p.wx[i], q[7] = p.wy[i], q[8] = p.wz[i];
+      q += 9;
+    }
+    req.emplace_back();
+    MPI_Isend(b.data(), static_cast<int>(b.size()), MPI_DOUBLE, static_cast<int>(r), 17, comm, &req.back());
+  }
+  MPI_Waitall(static_cast<int>(req.size()), req.data(), MPI_STATUSES_IGNORE);
+  for (std::size_t r = 0; r < S; ++r) {
+    const double* q = recv_buf_[r].data();
+    for (std::size_t g = 0; g < recv_count_[r]; ++g, q += 9) {
+      const std::size_t k = recv_first_[r] + g;
+      p.x[k] = q[0], p.y[k] = q[1], p.z[k] = q[2], p.vx[k] = q[3], p.vy[k] = q[4], p.vz[k] = q[5];
+      p.wx[k] = q[6], p.wy[k] = q[7], p.wz[k] = q[8];
+    }
+  }
+}
+
+void Domain::fail_collectively(const std::string& mine) const {
+  if (!parallel()) throw RuntimeFailure(mine);
+  int who = mine.empty() ? size : rank;
+  MPI_Allreduce(MPI_IN_PLACE, &who, 1, MPI_INT, MPI_MIN, comm);
+  std::string msg = rank == who ? mine : std::string();
+  int len = static_cast<int>(msg.size());
+  MPI_Bcast(&len, 1, MPI_INT, who, comm);
+  msg.resize(static_cast<std::size_t>(len));
+  MPI_Bcast(msg.data(), len, MPI_CHAR, who, comm);
+  throw RuntimeFailure(fmt::format("rank {} of {}: {}", who, size, msg));
+}
+
+std::pair<double, std::string> Domain::agree_worst(double mine, const std::string& message) const {
+  if (!parallel()) return {mine, message};
+  struct {
+    double value;
+    int rank;
+  } in{mine, rank}, out{0, 0};
+  MPI_Allreduce(&in, &out, 1, MPI_DOUBLE_INT, MPI_MAXLOC, comm);
+  std::string msg = rank == out.rank ? message : std::string();
+  int len = static_cast<int>(msg.size());
+  MPI_Bcast(&len, 1, MPI_INT, out.rank, comm);
+  msg.resize(static_cast<std::size_t>(len));
+  MPI_Bcast(msg.data(), len, MPI_CHAR, out.rank, comm);
+  return {out.value, msg};
+}
+
+std::size_t Domain::bytes() const {
+  std::size_t b = 0;
+  for (const auto& v : send_idx_) b += v.capacity() * sizeof(std::uint32_t);
+  for (const auto& v : send_buf_) b += v.capacity() * sizeof(double);
+  for (const auto& v : recv_buf_) b += v.capacity() * sizeof(double);
+  return b;
+}
+
+}  // namespace granflow::simulation::engine

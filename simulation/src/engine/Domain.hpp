@@ -1,0 +1,76 @@
+// The domain decomposition over MPI ranks: a grid of dims[0] x dims[1] x dims[2] boxes, box (a, b, c)
+// spanning [cuts[0][a], cuts[0][a+1]) x ..., slabs along x by default. Which rank owns a point, load balance
+// (cuts at the quantiles of the particle distribution), migration of particles with their histories to their
+// owners at rebuilds, ghost copies of other ranks' particles within reach (exchanged at rebuilds, forwarded
+// every step), and the collective agreement on failures and worst cases. Serial (one rank): every call is a
+// no-op or the identity. Every member that communicates is collective.
+#pragma once
+
+#include <mpi.h>
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "ContactHistory.hpp"
+#include "State.hpp"
+#include "granflow/simulation/Engine.hpp"
+
+namespace granflow::simulation::engine {
+
+class Domain {
+ public:
+  static constexpr double kInf = std::numeric_limits<double>::infinity();
+
+  MPI_Comm comm = MPI_COMM_NULL;
+  int rank = 0, size = 1;
+  std::array<int, 3> dims{1, 1, 1}, coord{0, 0, 0};
+  std::array<std::vector<double>, 3> cuts{std::vector<double>{-kInf, kInf}, std::vector<double>{-kInf, kInf},
+                                          std::vector<double>{-kInf, kInf}};
+  std::size_t rebalances = 0;
+
+  bool parallel() const { return size > 1; }
+
+  // Reads the communicator and the grid (InputError for a grid that does not match the rank count).
+  void setup(const DomainConfig& config);
+  int owner_of(double x, double y, double z) const;
+  void box_of(int r, double lo[3], double hi[3]) const;
+  // Cuts at the quantiles of the particle distribution along each decomposed axis (a histogram of 4096 bins
+  // between the extreme coordinates, interpolated within the bin): equal counts per slab. On a grid the axes
+  // are balanced independently (marginal quantiles). `everyone_has_everything`: every rank holds every
+  // particle (set-up), no reduction needed.
+  void balance_cuts(const State& s, bool everyone_has_everything);
+  // Rebalances when the largest local count exceeds `threshold` times the mean.
+  void maybe_balance(const State& s, double threshold);
+  // The largest radius over all ranks' local particles.
+  double global_rmax(const State& s) const;
+  // Sends every local particle outside this rank's box to its owner, with its wall/block (`walls`, `blocks`
+  // sets, with friction) and pair histories. Ghosts must have been stripped.
+  void migrate(State& s, BodyHistories& bodies, Histories& h, bool friction, std::size_t walls,
+               std::size_t blocks);
+  // Ghosts: every local particle within `cutoff` of another rank's box is sent there (id, position,
+  // velocity, spin, radius, mass, frozen) and appended after that rank's local particles, in rank order.
+  void exchange_ghosts(State& s, double cutoff);
+  // Every step between rebuilds: the same ghosts get their owners' new positions, velocities and spins.
+  void forward_ghosts(State& s);
+
+  // Every rank learns the first failing rank's message and throws it (RuntimeFailure), so no rank waits in a
+  // collective for a rank that has given up. Serial: throws `mine`.
+  [[noreturn]] void fail_collectively(const std::string& mine) const;
+  // The largest `mine` over the ranks and the message of the rank that has it (the lowest such rank), on
+  // every rank. Serial: the arguments.
+  std::pair<double, std::string> agree_worst(double mine, const std::string& message) const;
+  std::size_t bytes() const;
+
+ private:
+  // Ghost plan from the last exchange: local indices sent to each rank, ghosts received from each rank.
+  std::vector<std::vector<std::uint32_t>> send_idx_;
+  std::vector<std::size_t> recv_first_, recv_count_;
+  std::vector<std::vector<double>> send_buf_, recv_buf_;
+};
+
+}  // namespace granflow::simulation::engine

@@ -1,0 +1,50 @@
+// Engine::Impl: the parts the engine is composed of (State, Domain, NeighborList, BodyHistories) and the
+// counters of a run. It holds no physics: the forces are in Forces.cpp / ForceKernels.hpp, the time stepping
+// in Integrator.cpp, the checks in Safeguards.cpp, the energies in Diagnostics.cpp, the checkpoint in
+// EngineCheckpoint.cpp. Private to the library (Engine.cpp and EngineCheckpoint.cpp).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <unordered_set>
+#include <vector>
+
+#include "ContactHistory.hpp"
+#include "Domain.hpp"
+#include "NeighborList.hpp"
+#include "State.hpp"
+#include "granflow/simulation/Engine.hpp"
+
+namespace granflow::simulation {
+
+struct Engine::Impl {
+  EngineConfig c;
+  bool friction = false;  // mu > 0 and k_t > 0: contacts carry a tangential history
+  engine::State s;
+  engine::Domain domain;
+  engine::NeighborList list;
+  engine::BodyHistories bodies;
+
+  double t = 0;
+  std::int64_t steps = 0;
+  bool set_up = false, dirty = true;
+  std::size_t rebuilds = 0, reorders = 0;
+  EngineTimings timings;
+  std::size_t contacts2 = 0;          // twice the touching contacts this rank sees
+  OverlapReport overlap0;             // the initial state's deepest overlap
+  std::vector<std::string> warnings;  // not yet taken
+  bool impact_warned = false;         // one impact warning per engine
+  bool bodies_clear = false;  // Safeguards.hpp: no centre can reach a wall or block before the rebuild
+
+  engine::Histories collect_histories() const { return list.collect(s, friction); }
+  // A neighbour rebuild: (rebalance,) migrate, (reorder,) ghosts, list; displacements measured from here.
+  void rebuild() { rebuild_with(collect_histories()); }
+  void rebuild_with(engine::Histories h);
+  // After a restore: ghosts and list from the current positions without counting a rebuild
+  // (EngineCheckpoint).
+  void restore_build(const engine::Histories& h, bool keep_reference);
+  void compute_forces(bool update_history);
+  void check_overlaps(const std::unordered_set<std::int64_t>* only, const char* source);
+};
+
+}  // namespace granflow::simulation

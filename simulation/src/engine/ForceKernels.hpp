@@ -1,0 +1,196 @@
+// The force kernels: contact forces and torques of the neighbour list's pairs, of planar walls and of solid
+// blocks, and gravity, each a loop over plain arrays (ParticleView, PairListView, a history pointer) that
+// allocates nothing and calls nothing virtual. The contact law is a template argument `Model` (one
+// instantiation per run, made in Forces.cpp) with
+//   static constexpr bool kHistory;  // uses 3 doubles of tangential history per contact
+//   static constexpr bool kScale;    // reads ContactInput::hertz_scale (R_eff / R_ref)
+//   void evaluate(const ContactInput&, double* shear, ContactOutput&) const;
+// Forces are summed straight into memory in list order (as LAMMPS and the reference engine do): the order of
+// the loops here is part of the engine's bit-for-bit agreement with them. Each returns twice the number of
+// touching contacts it saw (a pair with a ghost counts once, its owner counts the other half). Units: forces
+// in m g, torques in m g d (ContactLaw.hpp).
+#pragma once
+
+#include <algorithm>
+#include <cstddef>
+#include <cstdint>
+
+#include "NeighborList.hpp"
+#include "State.hpp"
+#include "granflow/simulation/ContactLaw.hpp"
+#include "granflow/simulation/Walls.hpp"
+
+namespace granflow::simulation::engine {
+
+// Forces and torques of local and ghost slots to zero.
+inline void clear_forces(const ParticleView& v) {
+  std::fill(v.fx, v.fx + v.n, 0.0), std::fill(v.fy, v.fy + v.n, 0.0), std::fill(v.fz, v.fz + v.n, 0.0);
+  std::fill(v.tx, v.tx + v.n, 0.0), std::fill(v.ty, v.ty + v.n, 0.0), std::fill(v.tz, v.tz + v.n, 0.0);
+}
+
+// Pairs of the half list. A partner j >= nlocal is a ghost: its force is computed here for our particle only
+// (its owner computes the mirrored pair for its own), so what is added to ghost slots is never used. A pair
+// that stops touching loses its history (no write for pairs apart). Raw pointers, declared non-aliasing, so
+// the compiler keeps them in registers across the history stores.
+template <class Model>
+std::size_t pair_forces(const Model& model, const ParticleView& v, const PairListView& l, double dt,
+                        bool update_history) {
+  constexpr bool kHistory = Model::kHistory;
+  const std::size_t n = v.nlocal;
+  std::size_t touching2 = 0;
+  ContactInput in{};
+  ContactOutput out{};
+  in.hertz_scale = 1.0;
+  in.dt = dt;
+  in.update_history = update_history;
+  double dummy[3] = {0, 0, 0};
+  const double* __restrict X = v.x;
+  const double* __restrict Y = v.y;
+  const double* __restrict Z = v.z;
+  const double* __restrict VX = v.vx;
+  const double* __restrict VY = v.vy;
+  const double* __restrict VZ = v.vz;
+  const double* __restrict WX = v.wx;
+  const double* __restrict WY = v.wy;
+  const double* __restrict WZ = v.wz;
+  const double* __restrict R = v.radius;
+  const double* __restrict M = v.mass;
+  const std::uint8_t* __restrict FROZEN = v.frozen;
+  double* __restrict FX = v.fx;
+  double* __restrict FY = v.fy;
+  double* __restrict FZ = v.fz;
+  double* __restrict TX = v.tx;
+  double* __restrict TY = v.ty;
+  double* __restrict TZ = v.tz;
+  const std::uint32_t* __restrict OFF = l.offset;
+  const std::uint32_t* __restrict J = l.j;
+  std::uint8_t* __restrict TOUCH = l.touch;
+  double* __restrict SHEAR = kHistory ? l.shear : nullptr;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double xi = X[i], yi = Y[i], zi = Z[i], ri = R[i], mi = M[i];
+    const bool frozen_i = FROZEN[i] != 0;
+    for (std::uint32_t e = OFF[i]; e < OFF[i + 1]; ++e) {
+      const std::uint32_t j = J[e];
+      in.del[0] = xi - X[j], in.del[1] = yi - Y[j], in.del[2] = zi - Z[j];
+      in.rsq = in.del[0] * in.del[0] + in.del[1] * in.del[1] + in.del[2] * in.del[2];
+      in.radsum = ri + R[j];
+      if (in.rsq >= in.radsum * in.radsum) {
+        if (TOUCH[e]) {  // the contact just ended: its history ends with it
+          TOUCH[e] = 0;
+          if constexpr (kHistory) SHEAR[3 * e] = SHEAR[3 * e + 1] = SHEAR[3 * e + 2] = 0.0;
+        }
+        continue;
+      }
+      TOUCH[e] = 1;
+      touching2 += j < n ? 2 : 1;
+      const double mj = M[j];
+      in.meff = frozen_i ? mj : FROZEN[j] ? mi : mi * mj / (mi + mj);
+      in.vr[0] = VX[i] - VX[j], in.vr[1] = VY[i] - VY[j], in.vr[2] = VZ[i] - VZ[j];
+      const double rj = R[j];
+      if constexpr (Model::kScale) in.hertz_scale = hertz_scale_pair(ri, rj);
+      in.wsum[0] = ri * WX[i] + rj * WX[j];
+      in.wsum[1] = ri * WY[i] + rj * WY[j];
+      in.wsum[2] = ri * WZ[i] + rj * WZ[j];
+      model.evaluate(in, kHistory ? &SHEAR[3 * e] : dummy, out);
+      FX[i] += out.force[0], FY[i] += out.force[1], FZ[i] += out.force[2];
+      FX[j] -= out.force[0], FY[j] -= out.force[1], FZ[j] -= out.force[2];
+      if constexpr (kHistory) {
+        TX[i] -= ri * out.tor[0], TY[i] -= ri * out.tor[1], TZ[i] -= ri * out.tor[2];
+        TX[j] -= rj * out.tor[0], TY[j] -= rj * out.tor[1], TZ[j] -= rj * out.tor[2];
+      }
+    }
+  }
+  return touching2;
+}
+
+// One planar wall: the pair law with the wall at rest, m_eff = m_i, radsum = r_i (LAMMPS fix wall/gran).
+// `shear`: 3 doubles per local particle (kHistory only). Frozen particles do not touch walls.
+template <class Model>
+std::size_t wall_forces(const Model& model, const ParticleView& v, const PlaneWall& wall, double* shear_all,
+                        double dt, bool update_history) {
+  constexpr bool kHistory = Model::kHistory;
+  const std::size_t n = v.nlocal;
+  std::size_t touching2 = 0;
+  ContactInput in{};
+  ContactOutput out{};
+  in.hertz_scale = 1.0;
+  in.dt = dt;
+  in.update_history = update_history;
+  double dummy[3] = {0, 0, 0};
+  const double* coordv = wall.axis == 0 ? v.x : wall.axis == 1 ? v.y : v.z;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (v.frozen[i]) continue;
+    const double dist = wall.particles_above ? coordv[i] - wall.position : wall.position - coordv[i];
+    double* shear = kHistory ? &shear_all[3 * i] : dummy;
+    const double ri = v.radius[i];
+    if (dist > ri) {
+      if constexpr (kHistory) shear[0] = shear[1] = shear[2] = 0.0;
+      continue;
+    }
+    touching2 += 2;
+    in.del[0] = in.del[1] = in.del[2] = 0.0;
+    in.del[wall.axis] = wall.particles_above ? dist : -dist;
+    in.rsq = dist * dist;
+    in.radsum = ri;
+    in.meff = v.mass[i];
+    if constexpr (Model::kScale) in.hertz_scale = hertz_scale_wall(ri);
+    in.vr[0] = v.vx[i], in.vr[1] = v.vy[i], in.vr[2] = v.vz[i];
+    in.wsum[0] = ri * v.wx[i], in.wsum[1] = ri * v.wy[i], in.wsum[2] = ri * v.wz[i];
+    model.evaluate(in, shear, out);
+    v.fx[i] += out.force[0], v.fy[i] += out.force[1], v.fz[i] += out.force[2];
+    if constexpr (kHistory)
+      v.tx[i] -= ri * out.tor[0], v.ty[i] -= ri * out.tor[1], v.tz[i] -= ri * out.tor[2];
+  }
+  return touching2;
+}
+
+// One solid block: contact with the nearest point of the block (faces, edges, corners alike). The centre is
+// outside the closed block (refused at set-up, a run stops when a centre enters: Safeguards.hpp), so the
+// nearest point is a distinct point of its surface and the normal is defined.
+template <class Model>
+std::size_t block_forces(const Model& model, const ParticleView& v, const Block& blk, double* shear_all,
+                         double dt, bool update_history) {
+  constexpr bool kHistory = Model::kHistory;
+  const std::size_t n = v.nlocal;
+  std::size_t touching2 = 0;
+  ContactInput in{};
+  ContactOutput out{};
+  in.hertz_scale = 1.0;
+  in.dt = dt;
+  in.update_history = update_history;
+  double dummy[3] = {0, 0, 0};
+  for (std::size_t i = 0; i < n; ++i) {
+    if (v.frozen[i]) continue;
+    const double ri = v.radius[i];
+    const double pos[3] = {v.x[i], v.y[i], v.z[i]};
+    double d[3];
+    for (int a = 0; a < 3; ++a) d[a] = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]);
+    double* shear = kHistory ? &shear_all[3 * i] : dummy;
+    const double rsq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
+    in.radsum = ri;
+    if (rsq > ri * ri) {
+      if constexpr (kHistory) shear[0] = shear[1] = shear[2] = 0.0;
+      continue;
+    }
+    touching2 += 2;
+    in.del[0] = d[0], in.del[1] = d[1], in.del[2] = d[2];
+    in.rsq = rsq;
+    in.meff = v.mass[i];
+    if constexpr (Model::kScale) in.hertz_scale = hertz_scale_wall(ri);
+    in.vr[0] = v.vx[i], in.vr[1] = v.vy[i], in.vr[2] = v.vz[i];
+    in.wsum[0] = ri * v.wx[i], in.wsum[1] = ri * v.wy[i], in.wsum[2] = ri * v.wz[i];
+    model.evaluate(in, shear, out);
+    v.fx[i] += out.force[0], v.fy[i] += out.force[1], v.fz[i] += out.force[2];
+    if constexpr (kHistory)
+      v.tx[i] -= ri * out.tor[0], v.ty[i] -= ri * out.tor[1], v.tz[i] -= ri * out.tor[2];
+  }
+  return touching2;
+}
+
+// Gravity along -x on the local particles: F = -m g (g in units of g: 1 for the paper).
+inline void gravity_forces(const ParticleView& v, double g) {
+  if (g != 0.0)
+    for (std::size_t i = 0; i < v.nlocal; ++i) v.fx[i] -= v.mass[i] * g;
+}
+
+}  // namespace granflow::simulation::engine

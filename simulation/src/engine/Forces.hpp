@@ -1,0 +1,19 @@
+// One force evaluation of the whole system: clears forces, runs the pair, wall and block kernels
+// (ForceKernels.hpp) with the contact model the configuration selects, and adds gravity.
+#pragma once
+
+#include <cstddef>
+
+#include "ContactHistory.hpp"
+#include "NeighborList.hpp"
+#include "State.hpp"
+#include "granflow/simulation/Engine.hpp"
+
+namespace granflow::simulation::engine {
+
+// Returns twice the touching contacts this rank sees (ForceKernels.hpp). `update_history` false on the
+// set-up evaluation (as LAMMPS's setupflag).
+std::size_t compute_forces(const EngineConfig& c, State& s, NeighborList& list, BodyHistories& bodies,
+                           bool update_history);
+
+}  // namespace granflow::simulation::engine

@@ -1,0 +1,49 @@
+// Velocity-Verlet time integration (Integrator.hpp).
+#include "Integrator.hpp"
+
+namespace granflow::simulation::engine {
+
+Drift initial_integrate(State& s, double dt) {
+  Particles& p = s.p;
+  const double half = 0.5 * dt;
+  Drift d;
+  for (std::size_t i = 0; i < s.nlocal; ++i) {
+    if (p.frozen[i]) {
+      p.vx[i] = p.vy[i] = p.vz[i] = p.wx[i] = p.wy[i] = p.wz[i] = 0.0;
+      continue;
+    }
+    const double dtfm = half / p.mass[i];
+    p.vx[i] += dtfm * p.fx[i], p.vy[i] += dtfm * p.fy[i], p.vz[i] += dtfm * p.fz[i];
+    const double sx = dt * p.vx[i], sy = dt * p.vy[i], sz = dt * p.vz[i];
+    p.x[i] += sx, p.y[i] += sy, p.z[i] += sz;
+    const double dtir = half / p.inertia(i);
+    p.wx[i] += dtir * p.tx[i], p.wy[i] += dtir * p.ty[i], p.wz[i] += dtir * p.tz[i];
+    const double s2 = sx * sx + sy * sy + sz * sz;
+    if (!(s2 <= d.worst_s2)) d.worst_s2 = s2, d.worst_i = i;  // NaN-safe: a NaN step becomes the worst
+  }
+  return d;
+}
+
+void final_integrate(State& s, const EngineConfig& c) {
+  Particles& p = s.p;
+  const std::size_t nlocal = s.nlocal;
+  const double half = 0.5 * c.dt;
+  for (std::size_t i = 0; i < nlocal; ++i) {
+    if (p.frozen[i]) continue;
+    const double dtfm = half / p.mass[i];
+    p.vx[i] += dtfm * p.fx[i], p.vy[i] += dtfm * p.fy[i], p.vz[i] += dtfm * p.fz[i];
+    const double dtir = half / p.inertia(i);
+    p.wx[i] += dtir * p.tx[i], p.wy[i] += dtir * p.ty[i], p.wz[i] += dtir * p.tz[i];
+  }
+  if (c.restriction) {  // enforced velocity in the restriction region (paper: -5 d < x < -d, v = (-0.2, 0,
+                        // 0))
+    const auto& r = *c.restriction;
+    for (std::size_t i = 0; i < nlocal; ++i)
+      if (!p.frozen[i] && p.x[i] > r[0][0] && p.x[i] < r[0][1] && p.y[i] > r[1][0] && p.y[i] < r[1][1] &&
+          p.z[i] > r[2][0] && p.z[i] < r[2][1])
+        p.vx[i] = c.restriction_velocity[0], p.vy[i] = c.restriction_velocity[1],
+        p.vz[i] = c.restriction_velocity[2];
+  }
+}
+
+}  // namespace granflow::simulation::engine

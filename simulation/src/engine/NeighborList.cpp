@@ -1,0 +1,181 @@
+// The neighbour list with the live contact histories (NeighborList.hpp).
+#include "NeighborList.hpp"
+
+#include <algorithm>
+#include <limits>
+
+namespace granflow::simulation::engine {
+
+namespace {
+constexpr double kInf = std::numeric_limits<double>::infinity();
+}
+
+Histories NeighborList::collect(const State& s, bool friction) const {
+  Histories h;
+  const std::size_t n = s.nlocal;
+  h.offset.assign(n + 1, 0);
+  if (offset.size() != n + 1) return h;  // no list yet
+  for (std::size_t i = 0; i < n; ++i)
+    for (std::uint32_t e = offset[i]; e < offset[i + 1]; ++e)
+      if (touch[e]) {
+        ++h.offset[i + 1];
+        if (j[e] < n) ++h.offset[j[e] + 1];
+      }
+  for (std::size_t i = 0; i < n; ++i) h.offset[i + 1] += h.offset[i];
+  h.partner.resize(h.offset[n]);
+  if (friction) h.shear.resize(3 * h.offset[n]);
+  std::vector<std::uint32_t> fill(h.offset.begin(), h.offset.end() - 1);
+  for (std::size_t i = 0; i < n; ++i)
+    for (std::uint32_t e = offset[i]; e < offset[i + 1]; ++e) {
+      if (!touch[e]) continue;
+      const std::uint32_t jj = j[e];
+      std::uint32_t k = fill[i]++;
+      h.partner[k] = jid[e];
+      if (friction)
+        for (int q = 0; q < 3; ++q) h.shear[3 * k + q] = shear[3 * e + q];
+      if (jj < n) {
+        k = fill[jj]++;
+        h.partner[k] = s.p.id[i];
+        if (friction)
+          for (int q = 0; q < 3; ++q) h.shear[3 * k + q] = -shear[3 * e + q];
+      }
+    }
+  return h;
+}
+
+void NeighborList::build(const State& s, const Histories& h, double skin, bool friction) {
+  const Particles& p = s.p;
+  const std::size_t n = p.size(), nl = s.nlocal;
+  j.clear(), jid.clear();
+  offset.assign(nl + 1, 0);
+  if (nl == 0) {
+    touch.clear(), shear.clear();
+    return;
+  }
+  double lo[3] = {p.x[0], p.y[0], p.z[0]}, hi[3] = {p.x[0], p.y[0], p.z[0]}, rmax = 0;
+  rmin_seen = kInf, mmax_seen = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    lo[0] = std::min(lo[0], p.x[i]), hi[0] = std::max(hi[0], p.x[i]);
+    lo[1] = std::min(lo[1], p.y[i]), hi[1] = std::max(hi[1], p.y[i]);
+    lo[2] = std::min(lo[2], p.z[i]), hi[2] = std::max(hi[2], p.z[i]);
+    rmax = std::max(rmax, p.radius[i]);
+    rmin_seen = std::min(rmin_seen, p.radius[i]), mmax_seen = std::max(mmax_seen, p.mass[i]);
+  }
+  // Cells at least as large as the largest cutoff (2 r_max + skin), and not more cells than ~2 per particle.
+  double cell = 2 * rmax + skin;
+  auto dims3 = [&](double w, int a) {
+    return std::max<std::int64_t>(1, static_cast<std::int64_t>((hi[a] - lo[a]) / w) + 1);
+  };
+  while (static_cast<double>(dims3(cell, 0)) * static_cast<double>(dims3(cell, 1)) *
+             static_cast<double>(dims3(cell, 2)) >
+         2.0 * static_cast<double>(n) + 27)
+    cell *= 1.26;
+  const std::int64_t nx = dims3(cell, 0), ny = dims3(cell, 1), nz = dims3(cell, 2);
+  const auto ncell = static_cast<std::size_t>(nx * ny * nz);
+  auto cidx = [&](std::int64_t a, std::int64_t b, std::int64_t d) {
+    return static_cast<std::size_t>((a * ny + b) * nz + d);
+  };
+  auto cco = [&](double v, int a, std::int64_t m) {
+    return std::clamp<std::int64_t>(static_cast<std::int64_t>((v - lo[a]) / cell), 0, m - 1);
+  };
+  cell_of_.resize(n);
+  cell_start_.assign(ncell + 1, 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    cell_of_[i] =
+        static_cast<std::uint32_t>(cidx(cco(p.x[i], 0, nx), cco(p.y[i], 1, ny), cco(p.z[i], 2, nz)));
+    ++cell_start_[cell_of_[i] + 1];
+  }
+  for (std::size_t k = 0; k < ncell; ++k) cell_start_[k + 1] += cell_start_[k];
+  cell_items_.resize(n);
+  {
+    std::vector<std::uint32_t> fill(cell_start_.begin(), cell_start_.end() - 1);
+    for (std::size_t i = 0; i < n; ++i) cell_items_[fill[cell_of_[i]]++] = static_cast<std::uint32_t>(i);
+  }
+  auto& cand = scratch_pairs_;
+  for (std::size_t i = 0; i < nl; ++i) {
+    const std::int64_t a = cco(p.x[i], 0, nx), b = cco(p.y[i], 1, ny), d = cco(p.z[i], 2, nz);
+    cand.clear();
+    for (std::int64_t da = std::max<std::int64_t>(a - 1, 0); da <= std::min(a + 1, nx - 1); ++da)
+      for (std::int64_t db = std::max<std::int64_t>(b - 1, 0); db <= std::min(b + 1, ny - 1); ++db)
+        for (std::int64_t dd = std::max<std::int64_t>(d - 1, 0); dd <= std::min(d + 1, nz - 1); ++dd) {
+          const std::size_t cc = cidx(da, db, dd);
+          for (std::uint32_t k = cell_start_[cc]; k < cell_start_[cc + 1]; ++k) {
+            const std::uint32_t jj = cell_items_[k];
+            if ((jj < nl && jj <= i) || (p.frozen[i] && p.frozen[jj])) continue;
+            const double dx = p.x[i] - p.x[jj], dy = p.y[i] - p.y[jj], dz = p.z[i] - p.z[jj];
+            const double cut = p.radius[i] + p.radius[jj] + skin;
+            if (dx * dx + dy * dy + dz * dz < cut * cut) cand.emplace_back(p.id[jj], jj);
+          }
+        }
+    std::sort(cand.begin(), cand.end());  // by partner id: a summation order independent of storage
+    for (const auto& [pid, jj] : cand) j.push_back(jj), jid.push_back(pid);
+    offset[i + 1] = static_cast<std::uint32_t>(j.size());
+  }
+  const std::size_t m = j.size();
+  touch.assign(m, 0);
+  if (friction) shear.assign(3 * m, 0.0);
+  for (std::size_t i = 0; i < nl && h.offset.size() == nl + 1; ++i) {
+    if (h.of(i) == 0) continue;
+    for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k)
+      for (std::uint32_t e = h.offset[i]; e < h.offset[i + 1]; ++e)
+        if (h.partner[e] == jid[k]) {
+          touch[k] = 1;
+          if (friction)
+            for (int q = 0; q < 3; ++q) shear[3 * k + q] = h.shear[3 * e + q];
+          break;
+        }
+  }
+}
+
+void NeighborList::set_reference(const State& s) {
+  const auto n = static_cast<std::ptrdiff_t>(s.nlocal);
+  x0.assign(s.p.x.begin(), s.p.x.begin() + n);
+  y0.assign(s.p.y.begin(), s.p.y.begin() + n);
+  z0.assign(s.p.z.begin(), s.p.z.begin() + n);
+}
+
+bool NeighborList::needs_rebuild(const State& s, double skin) const {
+  const Particles& p = s.p;
+  const double lim = 0.25 * skin * skin;
+  for (std::size_t i = 0; i < s.nlocal; ++i) {
+    const double dx = p.x[i] - x0[i], dy = p.y[i] - y0[i], dz = p.z[i] - z0[i];
+    if (dx * dx + dy * dy + dz * dz > lim) return true;
+  }
+  return false;
+}
+
+std::size_t NeighborList::bytes() const {
+  auto b = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
+  return b(offset) + b(j) + b(jid) + b(shear) + b(touch) + b(x0) + b(y0) + b(z0) + b(cell_start_) +
+         b(cell_items_) + b(cell_of_) + b(scratch_pairs_);
+}
+
+std::vector<std::uint32_t> cell_order(const State& s, double skin) {
+  const Particles& p = s.p;
+  const std::size_t n = s.nlocal;
+  std::vector<std::uint32_t> order(n);
+  if (n == 0) return order;
+  double lo[3] = {p.x[0], p.y[0], p.z[0]}, hi[3] = {p.x[0], p.y[0], p.z[0]}, rmax = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    lo[0] = std::min(lo[0], p.x[i]), hi[0] = std::max(hi[0], p.x[i]);
+    lo[1] = std::min(lo[1], p.y[i]), hi[1] = std::max(hi[1], p.y[i]);
+    lo[2] = std::min(lo[2], p.z[i]), hi[2] = std::max(hi[2], p.z[i]);
+    rmax = std::max(rmax, p.radius[i]);
+  }
+  const double cell = 2 * rmax + skin;
+  auto dim = [&](int a) { return static_cast<std::uint64_t>((hi[a] - lo[a]) / cell) + 1; };
+  const std::uint64_t ny = dim(1), nz = dim(2);
+  std::vector<std::uint64_t> key(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto a = static_cast<std::uint64_t>((p.x[i] - lo[0]) / cell);
+    const auto b = static_cast<std::uint64_t>((p.y[i] - lo[1]) / cell);
+    const auto d = static_cast<std::uint64_t>((p.z[i] - lo[2]) / cell);
+    key[i] = (a * ny + b) * nz + d;
+  }
+  for (std::size_t i = 0; i < n; ++i) order[i] = static_cast<std::uint32_t>(i);
+  std::stable_sort(order.begin(), order.end(),
+                   [&](std::uint32_t u, std::uint32_t v) { return key[u] < key[v]; });
+  return order;
+}
+
+}  // namespace granflow::simulation::engine

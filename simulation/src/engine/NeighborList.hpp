@@ -1,0 +1,65 @@
+// The neighbour list with the live contact histories: a half Verlet list over the local particles (pairs
+// within r_i + r_j + skin, binned in cells of at least the largest cutoff), CSR, each particle's partners
+// sorted by partner id (so the order forces are summed in does not depend on where ghosts are stored), with
+// per entry a touching flag and (with friction) the 3-component shear spring. Also the reference positions
+// the rebuild criterion measures displacements from, and the cell sort that reorders particles.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <utility>
+#include <vector>
+
+#include "ContactHistory.hpp"
+#include "State.hpp"
+
+namespace granflow::simulation::engine {
+
+// What the pair kernel reads of the list (plain arrays).
+struct PairListView {
+  const std::uint32_t* offset;  // nlocal + 1
+  const std::uint32_t* j;
+  std::uint8_t* touch;
+  double* shear;  // 3 per entry; nullptr without friction
+};
+
+class NeighborList {
+ public:
+  // Partners j > i among local particles, every ghost partner (j >= nlocal).
+  std::vector<std::uint32_t> offset, j;
+  std::vector<std::int64_t> jid;
+  std::vector<double> shear;  // 3 per entry, only with friction
+  std::vector<std::uint8_t> touch;
+  std::vector<double> x0, y0, z0;  // positions of local particles at the last build
+  // Over local and ghost particles at the last build: bounds for the impact trigger (Safeguards.hpp).
+  double rmin_seen = 0.5, mmax_seen = 0;
+
+  bool built(std::size_t nlocal) const { return offset.size() == nlocal + 1; }
+
+  // The list from the current local and ghost positions, with each touching contact's history found by
+  // partner id in `h`.
+  void build(const State& s, const Histories& h, double skin, bool friction);
+  // Every touching contact of the current list, entered for i as stored and, when j is local too, for j with
+  // the spring seen from j (negated: del = x_j - x_i). A pair with a ghost is entered for the local side
+  // only; the owner of the ghost holds its own (identical, mirrored) copy.
+  Histories collect(const State& s, bool friction) const;
+  // Displacements are measured from the current local positions.
+  void set_reference(const State& s);
+  // Some local particle moved more than skin / 2 since the reference positions.
+  bool needs_rebuild(const State& s, double skin) const;
+  PairListView view() {
+    return {offset.data(), j.data(), touch.data(), shear.empty() ? nullptr : shear.data()};
+  }
+  std::size_t bytes() const;
+
+ private:
+  // Cell binning scratch.
+  std::vector<std::uint32_t> cell_start_, cell_items_, cell_of_;
+  std::vector<std::pair<std::int64_t, std::uint32_t>> scratch_pairs_;
+};
+
+// The order that sorts the local particles by the cell (of 2 r_max + skin, x-major) they are in, stable:
+// neighbours close in memory.
+std::vector<std::uint32_t> cell_order(const State& s, double skin);
+
+}  // namespace granflow::simulation::engine
