@@ -1,6 +1,7 @@
 // Cundall–Strack contact laws of the paper (Rycroft, Orpe & Kudrolli 2009, eqs. 1–2) in LAMMPS's convention
-// (pair gran/hooke/history, gran/hertz/history), which is what the paper ran. Header-only evaluators,
-// composed at compile time; the scene picks one instantiation per run (see ContactKernel below).
+// (pair gran/hooke/history, gran/hertz/history), which is what the paper ran. Header-only sub-models, one a
+// file in contact/ (normal elastic, normal damping, tangential, rolling), composed at compile time by
+// contact/ContactModel.hpp; the engine instantiates one per run (engine/Forces.cpp).
 //
 // Units: lengths in d, masses in m (particle mass m_p = pi/6 m for d = 1, unit density), time in tau =
 // sqrt(d/g); so k in m g / d, gamma in 1/tau, forces in m g.
@@ -28,131 +29,31 @@
 // end of a strongly damped contact (limit_damping off, LAMMPS's default).
 #pragma once
 
-#include <cmath>
+#include <type_traits>
+
+#include "granflow/simulation/contact/ContactModel.hpp"
+#include "granflow/simulation/contact/ContactTypes.hpp"
+#include "granflow/simulation/contact/HertzNormal.hpp"
+#include "granflow/simulation/contact/HookeNormal.hpp"
+#include "granflow/simulation/contact/NoRolling.hpp"
+#include "granflow/simulation/contact/NoTangential.hpp"
+#include "granflow/simulation/contact/TangentialHistory.hpp"
+#include "granflow/simulation/contact/ViscousDamping.hpp"
 
 namespace granflow::simulation {
 
-// f(delta) for the Hookean law: 1.
-struct HookeNormal {
-  static constexpr bool kHertz = false;
-  static double factor(double /*delta*/, double /*scale*/) { return 1.0; }
-};
+// The paper's law: normal law `Normal` (HookeNormal or HertzNormal), viscous normal damping, tangential
+// spring with history when kFriction (mu > 0 and k_t > 0), no rolling resistance.
+template <class Normal, bool kFriction>
+using PaperContact = ContactModel<Normal, ViscousDamping,
+                                  std::conditional_t<kFriction, TangentialHistory, NoTangential>, NoRolling>;
 
-// f(delta) for the Hertzian law: sqrt(delta R_eff / R_ref), `scale` = R_eff / R_ref (1 for unit spheres: the
-// paper's sqrt(delta / d)).
-struct HertzNormal {
-  static constexpr bool kHertz = true;
-  static double factor(double delta, double scale) { return std::sqrt(delta > 0 ? delta * scale : 0.0); }
-};
-
-// R_eff / R_ref of the Hertz convention above (radii in d): a pair, R_eff = r_i r_j / (r_i + r_j), R_ref =
-// 1/4; a sphere on a wall or block, R_eff = r_i, R_ref = 1/2. Both are 1 for unit spheres.
-inline double hertz_scale_pair(double ri, double rj) {
-  return 4.0 * ri * rj / (ri + rj);
-}
-inline double hertz_scale_wall(double ri) {
-  return 2.0 * ri;
-}
-
-// Contact parameters shared by every pair and wall contact of a run.
-struct ContactParameters {
-  double kn = 2e5;  // m g / d
-  double kt = 2e5 * 2.0 / 7.0;
-  double gamma_n = 50;  // 1/tau
-  double gamma_t = 0;   // 1/tau
-  double mu = 0.3;
-};
-
-// What one contact evaluation needs and gives. del = x_i - x_j (or particle minus its projection on a wall),
-// vr = v_i - v_j, wsum = r_i w_i + r_j w_j (r_i w_i for a wall; divided by |del| inside, as LAMMPS's wr: the
-// rotational part of the contact-point velocity before the cross product), radsum = r_i + r_j (or r_i).
-struct ContactInput {
-  double del[3];
-  double rsq;
-  double radsum;
-  double vr[3];
-  double wsum[3];
-  double meff;
-  double hertz_scale;  // R_eff / R_ref (Hertz only; hertz_scale_pair / hertz_scale_wall)
-  double dt;
-  bool update_history;  // false on the set-up force evaluation (as LAMMPS's setupflag)
-};
-
-struct ContactOutput {
-  double force[3];  // on i (minus on j)
-  double tor[3];    // rinv (del x F_t): torque on i is -r_i tor, on j -r_j tor (LAMMPS convention)
-};
-
-// One contact: normal law `Normal`, tangential spring with history when kFriction (mu > 0 and k_t > 0).
-// `shear` (3 doubles) is the contact's history; ignored when !kFriction.
+// One contact of the paper's law (PaperContact). `shear` (3 doubles) is the contact's history; ignored when
+// !kFriction.
 template <class Normal, bool kFriction>
 inline void evaluate_contact(const ContactParameters& p, const ContactInput& in, double* shear,
                              ContactOutput& out) {
-  const double r = std::sqrt(in.rsq);
-  // Two centres at the same point: no defined normal. Push along +x with the full elastic force so the
-  // pair separates deterministically instead of producing NaN.
-  if (r < 1e-12 * in.radsum) {
-    const double delta = in.radsum;
-    const double fn = p.kn * Normal::factor(delta, in.hertz_scale) * delta;
-    out.force[0] = fn, out.force[1] = 0, out.force[2] = 0;
-    out.tor[0] = out.tor[1] = out.tor[2] = 0;
-    if constexpr (kFriction) shear[0] = shear[1] = shear[2] = 0;
-    return;
-  }
-  const double rinv = 1.0 / r, rsqinv = 1.0 / in.rsq;
-  const double delta = in.radsum - r;
-  const double f = Normal::factor(delta, in.hertz_scale);
-
-  // normal relative velocity and normal force magnitude per unit |del| (ccel as LAMMPS)
-  const double vnnr = in.vr[0] * in.del[0] + in.vr[1] * in.del[1] + in.vr[2] * in.del[2];
-  const double vn[3] = {in.del[0] * vnnr * rsqinv, in.del[1] * vnnr * rsqinv, in.del[2] * vnnr * rsqinv};
-  const double damp = in.meff * p.gamma_n * vnnr * rsqinv;
-  const double ccel = f * (p.kn * delta * rinv - damp);
-  out.force[0] = in.del[0] * ccel, out.force[1] = in.del[1] * ccel, out.force[2] = in.del[2] * ccel;
-  out.tor[0] = out.tor[1] = out.tor[2] = 0;
-  if constexpr (!kFriction) {
-    return;
-  } else {
-    // tangential relative velocity at the contact point: vt - (del x wr)
-    const double vt[3] = {in.vr[0] - vn[0], in.vr[1] - vn[1], in.vr[2] - vn[2]};
-    const double wr[3] = {in.wsum[0] * rinv, in.wsum[1] * rinv, in.wsum[2] * rinv};
-    const double vtr[3] = {vt[0] - (in.del[2] * wr[1] - in.del[1] * wr[2]),
-                           vt[1] - (in.del[0] * wr[2] - in.del[2] * wr[0]),
-                           vt[2] - (in.del[1] * wr[0] - in.del[0] * wr[1])};
-    if (in.update_history) {
-      shear[0] += vtr[0] * in.dt, shear[1] += vtr[1] * in.dt, shear[2] += vtr[2] * in.dt;
-    }
-    // LAMMPS tests |s| != 0 below; |s|^2 != 0 is the same test without the square root.
-    const double shrmag2 = shear[0] * shear[0] + shear[1] * shear[1] + shear[2] * shear[2];
-    // keep the spring in the tangent plane (rotate with the contact)
-    if (in.update_history) {
-      const double rsht = (shear[0] * in.del[0] + shear[1] * in.del[1] + shear[2] * in.del[2]) * rsqinv;
-      shear[0] -= rsht * in.del[0], shear[1] -= rsht * in.del[1], shear[2] -= rsht * in.del[2];
-    }
-    const double mgt = in.meff * p.gamma_t;
-    double fs[3] = {-f * (p.kt * shear[0] + mgt * vtr[0]), -f * (p.kt * shear[1] + mgt * vtr[1]),
-                    -f * (p.kt * shear[2] + mgt * vtr[2])};
-    const double fsmag = std::sqrt(fs[0] * fs[0] + fs[1] * fs[1] + fs[2] * fs[2]);
-    const double fncap = p.mu * std::fabs(ccel * r);
-    if (fsmag > fncap) {
-      if (shrmag2 != 0.0) {
-        // rescale the spring so that (2) holds with the capped force: s = (cap/|F_t|)(s + m gt vt/kt) - m gt
-        // vt/kt
-        const double ratio = fncap / fsmag;
-        const double g = mgt / p.kt;
-        for (int c = 0; c < 3; ++c) {
-          shear[c] = ratio * (shear[c] + g * vtr[c]) - g * vtr[c];
-          fs[c] *= ratio;
-        }
-      } else {
-        fs[0] = fs[1] = fs[2] = 0;
-      }
-    }
-    out.force[0] += fs[0], out.force[1] += fs[1], out.force[2] += fs[2];
-    out.tor[0] = rinv * (in.del[1] * fs[2] - in.del[2] * fs[1]);
-    out.tor[1] = rinv * (in.del[2] * fs[0] - in.del[0] * fs[2]);
-    out.tor[2] = rinv * (in.del[0] * fs[1] - in.del[1] * fs[0]);
-  }
+  PaperContact<Normal, kFriction>{p}.evaluate(in, shear, out);
 }
 
 }  // namespace granflow::simulation

@@ -1,0 +1,68 @@
+// A contact law composed of four sub-models at compile time: normal elastic (HookeNormal, HertzNormal),
+// normal damping (ViscousDamping), tangential (NoTangential, TangentialHistory) and rolling resistance
+// (NoRolling). One instantiation per run; no virtual call, no allocation.
+//
+//   F_n = f(delta) ( Elastic::spring(delta) n - Damping (m_eff gamma_n v_n) )        (1)
+//   F_t = Tangential (f, F_n, v_t, history)                                          (2)
+//
+// in the Cundall–Strack form of Rycroft, Orpe & Kudrolli 2009 (eqs. 1–2) and LAMMPS (ContactLaw.hpp). The
+// arithmetic, and its order, is that of LAMMPS's pair gran/hooke/history and gran/hertz/history, so that the
+// engine agrees with LAMMPS bit for bit (test_dem_vs_lammps).
+//
+// The interface the kernels use (ForceKernels.hpp), which any other law must offer too:
+//   static constexpr const char* kKey;  // the scene's contact.law value
+//   static constexpr bool kHistory;  // 3 doubles of history per contact
+//   static constexpr bool kScale;    // ContactInput::hertz_scale must be filled
+//   void evaluate(const ContactInput&, double* shear, ContactOutput&) const;
+//   void add_energy(double& elastic, double delta, double scale, const double* shear) const;
+#pragma once
+
+#include <cmath>
+
+#include "granflow/simulation/contact/ContactTypes.hpp"
+
+namespace granflow::simulation {
+
+template <class Elastic, class Damping, class Tangential, class Rolling>
+struct ContactModel {
+  static constexpr const char* kKey = Elastic::kKey;
+  static constexpr bool kHistory = Tangential::kHistory || Rolling::kHistory;
+  static constexpr bool kScale = Elastic::kHertz;
+  ContactParameters p;
+
+  // One contact; `shear` (3 doubles) is its history, ignored without kHistory.
+  void evaluate(const ContactInput& in, double* shear, ContactOutput& out) const {
+    const double r = std::sqrt(in.rsq);
+    // Two centres at the same point: no defined normal. Push along +x with the full elastic force so the
+    // pair separates deterministically instead of producing NaN.
+    if (r < 1e-12 * in.radsum) {
+      const double fn = Elastic::coincident(p, in.radsum, in.hertz_scale);
+      out.force[0] = fn, out.force[1] = 0, out.force[2] = 0;
+      out.tor[0] = out.tor[1] = out.tor[2] = 0;
+      if constexpr (kHistory) shear[0] = shear[1] = shear[2] = 0;
+      return;
+    }
+    const double rinv = 1.0 / r, rsqinv = 1.0 / in.rsq;
+    const double delta = in.radsum - r;
+    const double f = Elastic::factor(delta, in.hertz_scale);
+
+    // normal relative velocity and normal force magnitude per unit |del| (ccel as LAMMPS)
+    const double vnnr = in.vr[0] * in.del[0] + in.vr[1] * in.del[1] + in.vr[2] * in.del[2];
+    const double vn[3] = {in.del[0] * vnnr * rsqinv, in.del[1] * vnnr * rsqinv, in.del[2] * vnnr * rsqinv};
+    const double damp = Damping::rate(p, in.meff, vnnr, rsqinv);
+    const double ccel = f * (Elastic::spring(p, delta) * rinv - damp);
+    out.force[0] = in.del[0] * ccel, out.force[1] = in.del[1] * ccel, out.force[2] = in.del[2] * ccel;
+    out.tor[0] = out.tor[1] = out.tor[2] = 0;
+    Tangential::apply(p, in, f, ccel, r, rinv, rsqinv, vn, shear, out);
+    Rolling::apply(p, in, ccel * r, out);
+  }
+
+  // Elastic energy of one contact at overlap delta > 0 (m g d): the normal spring, then the tangential one.
+  void add_energy(double& elastic, double delta, double scale, const double* shear) const {
+    elastic += Elastic::energy(p, delta, scale);
+    if constexpr (Tangential::kHistory)
+      elastic += Tangential::energy(p, Elastic::factor(delta, scale), shear);
+  }
+};
+
+}  // namespace granflow::simulation

@@ -1,0 +1,47 @@
+// What every contact model reads and writes: the run's contact parameters, one contact's input (separation,
+// relative velocity, masses, radii) and output (force and torque), in granflow's units (lengths in d, masses
+// in m, time in tau = sqrt(d/g); k in m g / d, gamma in 1/tau, forces in m g). Shared by the sub-models in
+// this directory, the composed ContactModel (ContactModel.hpp) and the engines' kernels.
+#pragma once
+
+namespace granflow::simulation {
+
+// Contact parameters shared by every pair and wall contact of a run.
+struct ContactParameters {
+  double kn = 2e5;  // m g / d
+  double kt = 2e5 * 2.0 / 7.0;
+  double gamma_n = 50;  // 1/tau
+  double gamma_t = 0;   // 1/tau
+  double mu = 0.3;
+};
+
+// What one contact evaluation needs and gives. del = x_i - x_j (or particle minus its projection on a wall),
+// vr = v_i - v_j, wsum = r_i w_i + r_j w_j (r_i w_i for a wall; divided by |del| inside, as LAMMPS's wr: the
+// rotational part of the contact-point velocity before the cross product), radsum = r_i + r_j (or r_i).
+struct ContactInput {
+  double del[3];
+  double rsq;
+  double radsum;
+  double vr[3];
+  double wsum[3];
+  double meff;
+  double hertz_scale;  // R_eff / R_ref (filled when the model's kScale; hertz_scale_pair / hertz_scale_wall)
+  double dt;
+  bool update_history;  // false on the set-up force evaluation (as LAMMPS's setupflag)
+};
+
+struct ContactOutput {
+  double force[3];  // on i (minus on j)
+  double tor[3];    // rinv (del x F_t): torque on i is -r_i tor, on j -r_j tor (LAMMPS convention)
+};
+
+// R_eff / R_ref of the Hertz convention (HertzNormal.hpp; radii in d): a pair, R_eff = r_i r_j / (r_i + r_j),
+// R_ref = 1/4; a sphere on a wall or block, R_eff = r_i, R_ref = 1/2. Both are 1 for unit spheres.
+inline double hertz_scale_pair(double ri, double rj) {
+  return 4.0 * ri * rj / (ri + rj);
+}
+inline double hertz_scale_wall(double ri) {
+  return 2.0 * ri;
+}
+
+}  // namespace granflow::simulation

@@ -1,0 +1,17 @@
+// Tangential sub-model: none. Frictionless contacts (mu = 0 or k_t = 0): no tangential force, no torque and
+// no history storage (the kernels then keep no shear springs at all).
+#pragma once
+
+#include "granflow/simulation/contact/ContactTypes.hpp"
+
+namespace granflow::simulation {
+
+struct NoTangential {
+  static constexpr bool kHistory = false;
+  static void apply(const ContactParameters& /*p*/, const ContactInput& /*in*/, double /*f*/, double /*ccel*/,
+                    double /*r*/, double /*rinv*/, double /*rsqinv*/, const double* /*vn*/, double* /*shear*/,
+                    ContactOutput& /*out*/) {}
+  static double energy(const ContactParameters& /*p*/, double /*f*/, const double* /*shear*/) { return 0.0; }
+};
+
+}  // namespace granflow::simulation
