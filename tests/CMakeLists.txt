@@ -37,6 +37,7 @@ granflow_gtest(test_trajectory_corruption unit unit/test_trajectory_corruption.c
 granflow_gtest(test_lammps_dump unit unit/test_lammps_dump.cpp)
 granflow_gtest(test_tracked_csv unit unit/test_tracked_csv.cpp)
 granflow_gtest(test_scene unit unit/test_scene.cpp)
+granflow_gtest(test_contact_table unit unit/test_contact_table.cpp)
 # The tracking, render and compare configurations' YAML checks (schema::YamlMap): links the statistics too.
 granflow_gtest(test_config_yaml unit unit/test_config_yaml.cpp)
 target_link_libraries(test_config_yaml PRIVATE granflow::compare)

@@ -14,6 +14,7 @@
 #include "engine/Integrator.hpp"
 #include "engine/Safeguards.hpp"
 #include "granflow/schema/Error.hpp"
+#include "granflow/simulation/contact/ContactTable.hpp"
 
 namespace granflow::simulation {
 
@@ -55,7 +56,7 @@ Engine::Engine(Particles particles, EngineConfig config) : impl_(std::make_uniqu
   engine::validate_config(I.c);
   engine::validate_particles(particles, I.c, "initial particles");
   engine::zero_frozen(particles);
-  I.friction = I.c.contact.mu > 0 && I.c.contact.kt > 0;
+  I.friction = contact_has_history(I.c);  // the contact table: mu > 0 and k_t > 0 for the paper's laws
   I.domain.setup(I.c.domain);
   I.s.p = std::move(particles);
   I.s.nlocal = I.s.p.size();

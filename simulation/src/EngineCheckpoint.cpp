@@ -12,6 +12,7 @@
 #include "granflow/schema/Checkpoint.hpp"
 #include "granflow/schema/Error.hpp"
 #include "granflow/simulation/Engine.hpp"
+#include "granflow/simulation/contact/ContactTable.hpp"
 
 namespace granflow::simulation {
 
@@ -34,10 +35,10 @@ void Engine::Impl::restore_build(const Histories& h, bool keep_reference) {
 namespace {
 // What must match between the run that wrote a checkpoint and the one that resumes it (not the rank count).
 std::string fingerprint(const EngineConfig& c) {
-  std::string s = fmt::format(
-      "law={} kn={} kt={} gamma_n={} gamma_t={} mu={} dt={} gravity={} skin={} reorder_every={}",
-      c.law == NormalLaw::Hooke ? "hooke" : "hertz", c.contact.kn, c.contact.kt, c.contact.gamma_n,
-      c.contact.gamma_t, c.contact.mu, c.dt, c.gravity, c.skin, c.reorder_every);
+  std::string s =
+      fmt::format("law={} kn={} kt={} gamma_n={} gamma_t={} mu={} dt={} gravity={} skin={} reorder_every={}",
+                  contact_law_key(c), c.contact.kn, c.contact.kt, c.contact.gamma_n, c.contact.gamma_t,
+                  c.contact.mu, c.dt, c.gravity, c.skin, c.reorder_every);
   for (const auto& w : c.walls) s += fmt::format(" wall({},{},{})", w.axis, w.position, w.particles_above);
   for (const auto& b : c.blocks)
     s += fmt::format(" block({},{},{},{},{},{})", b.lo[0], b.hi[0], b.lo[1], b.hi[1], b.lo[2], b.hi[2]);
@@ -181,7 +182,7 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
   const std::vector<std::int64_t> counts = in.int64s("rank_counts");
   if (x0.size() != N || y0.size() != N || z0.size() != N)
     throw bad("/arrays/x0, y0, z0", "have the wrong length", std::to_string(N));
-  const bool friction = config.contact.mu > 0 && config.contact.kt > 0;
+  const bool friction = contact_has_history(config);
   const std::size_t nw = friction ? config.walls.size() : 0, nb = friction ? config.blocks.size() : 0;
   if (ws.size() != 3 * N * nw)
     throw bad("/arrays/wall_shear", fmt::format("{} values", ws.size()), std::to_string(3 * N * nw));

@@ -4,63 +4,63 @@
 #include <algorithm>
 #include <cmath>
 
+#include "granflow/simulation/contact/ContactTable.hpp"
+
 namespace granflow::simulation::engine {
 
 Energies energies(const State& s, const NeighborList& list, const BodyHistories& bodies,
                   const EngineConfig& c, const Domain& domain) {
   const Particles& p = s.p;
   const std::size_t n = s.nlocal;
-  const bool friction = c.contact.mu > 0 && c.contact.kt > 0;
+  const bool friction = contact_has_history(c);
   Energies e;
   for (std::size_t i = 0; i < n; ++i) {
     e.translational += 0.5 * p.mass[i] * (p.vx[i] * p.vx[i] + p.vy[i] * p.vy[i] + p.vz[i] * p.vz[i]);
     e.rotational += 0.5 * p.inertia(i) * (p.wx[i] * p.wx[i] + p.wy[i] * p.wy[i] + p.wz[i] * p.wz[i]);
     e.gravitational += p.mass[i] * c.gravity * p.x[i];
   }
-  // Elastic energy of the normal springs: Hooke k d^2 / 2, Hertz (2/5) k sqrt(s) d^(5/2) (s = R_eff / R_ref,
-  // ContactLaw.hpp), and of the tangential springs k_t f |s|^2 / 2.
-  const double kn = c.contact.kn, kt = c.contact.kt;
-  auto add = [&](double delta, double scale, const double* shear) {
-    if (delta <= 0) return;
-    const bool hertz = c.law == NormalLaw::Hertz;
-    e.elastic += hertz ? 0.4 * kn * std::sqrt(scale) * std::pow(delta, 2.5) : 0.5 * kn * delta * delta;
-    if (shear)
-      e.elastic += 0.5 * kt * (hertz ? std::sqrt(scale * delta) : 1.0) *
-                   (shear[0] * shear[0] + shear[1] * shear[1] + shear[2] * shear[2]);
-  };
-  if (list.built(n))
-    for (std::size_t i = 0; i < n; ++i)
-      for (std::uint32_t k = list.offset[i]; k < list.offset[i + 1]; ++k) {
-        const std::uint32_t j = list.j[k];
-        if (j >= n && list.jid[k] < p.id[i]) continue;  // a pair across ranks: counted by one side
-        const double dx = p.x[i] - p.x[j], dy = p.y[i] - p.y[j], dz = p.z[i] - p.z[j];
-        add(p.radius[i] + p.radius[j] - std::sqrt(dx * dx + dy * dy + dz * dz),
-            hertz_scale_pair(p.radius[i], p.radius[j]), friction ? &list.shear[3 * k] : nullptr);
+  // Elastic energy of the normal and tangential springs, as the run's contact model defines it (for the
+  // paper's laws: Hooke k d^2 / 2, Hertz (2/5) k sqrt(s) d^(5/2) with s = R_eff / R_ref, and k_t f |s|^2 /
+  // 2).
+  with_contact_model(c, [&](const auto& model) {
+    auto add = [&](double delta, double scale, const double* shear) {
+      if (delta <= 0) return;
+      model.add_energy(e.elastic, delta, scale, shear);
+    };
+    if (list.built(n))
+      for (std::size_t i = 0; i < n; ++i)
+        for (std::uint32_t k = list.offset[i]; k < list.offset[i + 1]; ++k) {
+          const std::uint32_t j = list.j[k];
+          if (j >= n && list.jid[k] < p.id[i]) continue;  // a pair across ranks: counted by one side
+          const double dx = p.x[i] - p.x[j], dy = p.y[i] - p.y[j], dz = p.z[i] - p.z[j];
+          add(p.radius[i] + p.radius[j] - std::sqrt(dx * dx + dy * dy + dz * dz),
+              hertz_scale_pair(p.radius[i], p.radius[j]), friction ? &list.shear[3 * k] : nullptr);
+        }
+    for (std::size_t w = 0; w < c.walls.size(); ++w) {
+      const PlaneWall& wall = c.walls[w];
+      const std::vector<double>& coordv = wall.axis == 0 ? p.x : wall.axis == 1 ? p.y : p.z;
+      for (std::size_t i = 0; i < n; ++i) {
+        if (p.frozen[i]) continue;
+        const double dist = wall.particles_above ? coordv[i] - wall.position : wall.position - coordv[i];
+        add(p.radius[i] - dist, hertz_scale_wall(p.radius[i]),
+            friction ? &bodies.wall_shear[w][3 * i] : nullptr);
       }
-  for (std::size_t w = 0; w < c.walls.size(); ++w) {
-    const PlaneWall& wall = c.walls[w];
-    const std::vector<double>& coordv = wall.axis == 0 ? p.x : wall.axis == 1 ? p.y : p.z;
-    for (std::size_t i = 0; i < n; ++i) {
-      if (p.frozen[i]) continue;
-      const double dist = wall.particles_above ? coordv[i] - wall.position : wall.position - coordv[i];
-      add(p.radius[i] - dist, hertz_scale_wall(p.radius[i]),
-          friction ? &bodies.wall_shear[w][3 * i] : nullptr);
     }
-  }
-  for (std::size_t b = 0; b < c.blocks.size(); ++b) {
-    const Block& blk = c.blocks[b];
-    for (std::size_t i = 0; i < n; ++i) {
-      if (p.frozen[i]) continue;
-      const double pos[3] = {p.x[i], p.y[i], p.z[i]};
-      double r2 = 0;
-      for (int a = 0; a < 3; ++a) {
-        const double d = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]);
-        r2 += d * d;
+    for (std::size_t b = 0; b < c.blocks.size(); ++b) {
+      const Block& blk = c.blocks[b];
+      for (std::size_t i = 0; i < n; ++i) {
+        if (p.frozen[i]) continue;
+        const double pos[3] = {p.x[i], p.y[i], p.z[i]};
+        double r2 = 0;
+        for (int a = 0; a < 3; ++a) {
+          const double d = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]);
+          r2 += d * d;
+        }
+        add(p.radius[i] - std::sqrt(r2), hertz_scale_wall(p.radius[i]),
+            friction ? &bodies.block_shear[b][3 * i] : nullptr);
       }
-      add(p.radius[i] - std::sqrt(r2), hertz_scale_wall(p.radius[i]),
-          friction ? &bodies.block_shear[b][3 * i] : nullptr);
     }
-  }
+  });
   if (domain.parallel()) {
     double v[4] = {e.translational, e.rotational, e.gravitational, e.elastic};
     MPI_Allreduce(MPI_IN_PLACE, v, 4, MPI_DOUBLE, MPI_SUM, domain.comm);

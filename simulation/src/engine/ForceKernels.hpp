@@ -1,7 +1,7 @@
 // The force kernels: contact forces and torques of the neighbour list's pairs, of planar walls and of solid
 // blocks, and gravity, each a loop over plain arrays (ParticleView, PairListView, a history pointer) that
 // allocates nothing and calls nothing virtual. The contact law is a template argument `Model` (one
-// instantiation per run, made in Forces.cpp) with
+// instantiation per run, chosen by the table in contact/ContactTable.hpp) with
 //   static constexpr bool kHistory;  // uses 3 doubles of tangential history per contact
 //   static constexpr bool kScale;    // reads ContactInput::hertz_scale (R_eff / R_ref)
 //   void evaluate(const ContactInput&, double* shear, ContactOutput&) const;

@@ -1,22 +1,13 @@
-// One force evaluation of the whole system (Forces.hpp): the contact law's instantiation of the kernels.
+// One force evaluation of the whole system (Forces.hpp): the kernels instantiated with the run's contact
+// model (contact/ContactTable.hpp).
 #include "Forces.hpp"
 
 #include "ForceKernels.hpp"
+#include "granflow/simulation/contact/ContactTable.hpp"
 
 namespace granflow::simulation::engine {
 
 namespace {
-
-// The paper's law (ContactLaw.hpp) in the kernels' model interface (ForceKernels.hpp).
-template <class Normal, bool kFriction>
-struct LawModel {
-  static constexpr bool kHistory = kFriction;
-  static constexpr bool kScale = Normal::kHertz;
-  ContactParameters p;
-  void evaluate(const ContactInput& in, double* shear, ContactOutput& out) const {
-    evaluate_contact<Normal, kFriction>(p, in, shear, out);
-  }
-};
 
 template <class Model>
 std::size_t all_forces(const Model& model, const EngineConfig& c, State& s, NeighborList& list,
@@ -38,13 +29,8 @@ std::size_t all_forces(const Model& model, const EngineConfig& c, State& s, Neig
 
 std::size_t compute_forces(const EngineConfig& c, State& s, NeighborList& list, BodyHistories& bodies,
                            bool update_history) {
-  const bool friction = c.contact.mu > 0 && c.contact.kt > 0;
-  if (c.law == NormalLaw::Hooke) {
-    return friction ? all_forces(LawModel<HookeNormal, true>{c.contact}, c, s, list, bodies, update_history)
-                    : all_forces(LawModel<HookeNormal, false>{c.contact}, c, s, list, bodies, update_history);
-  }
-  return friction ? all_forces(LawModel<HertzNormal, true>{c.contact}, c, s, list, bodies, update_history)
-                  : all_forces(LawModel<HertzNormal, false>{c.contact}, c, s, list, bodies, update_history);
+  return with_contact_model(
+      c, [&](const auto& model) { return all_forces(model, c, s, list, bodies, update_history); });
 }
 
 }  // namespace granflow::simulation::engine

@@ -1,7 +1,7 @@
 // Cundall–Strack contact laws of the paper (Rycroft, Orpe & Kudrolli 2009, eqs. 1–2) in LAMMPS's convention
 // (pair gran/hooke/history, gran/hertz/history), which is what the paper ran. Header-only sub-models, one a
 // file in contact/ (normal elastic, normal damping, tangential, rolling), composed at compile time by
-// contact/ContactModel.hpp; the engine instantiates one per run (engine/Forces.cpp).
+// contact/ContactModel.hpp; the scene's keys pick one instantiation per run (contact/ContactTable.hpp).
 //
 // Units: lengths in d, masses in m (particle mass m_p = pi/6 m for d = 1, unit density), time in tau =
 // sqrt(d/g); so k in m g / d, gamma in 1/tau, forces in m g.

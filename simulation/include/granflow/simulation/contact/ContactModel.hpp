@@ -1,6 +1,6 @@
 // A contact law composed of four sub-models at compile time: normal elastic (HookeNormal, HertzNormal),
 // normal damping (ViscousDamping), tangential (NoTangential, TangentialHistory) and rolling resistance
-// (NoRolling). One instantiation per run; no virtual call, no allocation.
+// (NoRolling). One instantiation per run, chosen by ContactTable.hpp; no virtual call, no allocation.
 //
 //   F_n = f(delta) ( Elastic::spring(delta) n - Damping (m_eff gamma_n v_n) )        (1)
 //   F_t = Tangential (f, F_n, v_t, history)                                          (2)

@@ -1,0 +1,108 @@
+// The contact table (simulation/include/granflow/simulation/contact/ContactTable.hpp): which contact model a
+// configuration instantiates, that the composed sub-models give the paper's law (Hertz's normal force against
+// its closed form, the table's model equal to evaluate_contact bit for bit), and that a frictionless run
+// keeps no history storage (memory per particle).
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
+
+#include "granflow/simulation/Engine.hpp"
+#include "granflow/simulation/contact/ContactTable.hpp"
+
+using namespace granflow::simulation;
+
+namespace {
+
+EngineConfig config(NormalLaw law, double mu, double kt) {
+  EngineConfig c;
+  c.law = law;
+  c.contact.mu = mu;
+  c.contact.kt = kt;
+  return c;
+}
+
+// A closing, sliding, spinning contact of two spheres r = 0.5 and 0.6 overlapping by 0.01 d.
+ContactInput sample() {
+  ContactInput in{};
+  in.del[0] = 1.09, in.del[1] = 0, in.del[2] = 0;
+  in.rsq = 1.09 * 1.09;
+  in.radsum = 1.1;
+  in.vr[0] = -0.3, in.vr[1] = 0.2, in.vr[2] = -0.1;
+  in.wsum[0] = 0.05, in.wsum[1] = -0.4, in.wsum[2] = 0.7;
+  in.meff = 0.3;
+  in.hertz_scale = hertz_scale_pair(0.5, 0.6);
+  in.dt = 1e-4;
+  in.update_history = true;
+  return in;
+}
+
+}  // namespace
+
+TEST(ContactTable, HistoryOnlyWithFrictionAndTheSceneKey) {
+  for (NormalLaw law : {NormalLaw::Hooke, NormalLaw::Hertz}) {
+    EXPECT_TRUE(contact_has_history(config(law, 0.3, 5e4)));
+    EXPECT_FALSE(contact_has_history(config(law, 0.0, 5e4)));  // mu = 0: no tangential part
+    EXPECT_FALSE(contact_has_history(config(law, 0.3, 0.0)));  // k_t = 0: no tangential part
+  }
+  EXPECT_EQ(contact_law_key(config(NormalLaw::Hooke, 0.3, 5e4)), "hooke");
+  EXPECT_EQ(contact_law_key(config(NormalLaw::Hertz, 0.0, 5e4)), "hertz");
+}
+
+TEST(ContactTable, RowsAreThePaperLawBitForBit) {
+  for (NormalLaw law : {NormalLaw::Hooke, NormalLaw::Hertz})
+    for (double mu : {0.0, 0.5}) {
+      const EngineConfig c = config(law, mu, 5e4);
+      ContactInput in = sample();
+      double s_table[3] = {1e-3, 2e-3, -1e-3}, s_law[3] = {1e-3, 2e-3, -1e-3};
+      ContactOutput a{}, b{};
+      with_contact_model(c, [&](const auto& model) { model.evaluate(in, s_table, a); });
+      const bool fr = mu > 0;
+      if (law == NormalLaw::Hooke)
+        fr ? evaluate_contact<HookeNormal, true>(c.contact, in, s_law, b)
+           : evaluate_contact<HookeNormal, false>(c.contact, in, s_law, b);
+      else
+        fr ? evaluate_contact<HertzNormal, true>(c.contact, in, s_law, b)
+           : evaluate_contact<HertzNormal, false>(c.contact, in, s_law, b);
+      EXPECT_EQ(std::memcmp(&a, &b, sizeof a), 0) << contact_law_key(c) << " mu " << mu;
+      EXPECT_EQ(std::memcmp(s_table, s_law, sizeof s_table), 0);
+    }
+}
+
+// Hertz at rest (v = w = 0, no damping force): F_n = k_n sqrt(delta R_eff / R_ref) delta along the normal,
+// R_eff / R_ref = 4 r_i r_j / (r_i + r_j) (HertzNormal.hpp), and no tangential force.
+TEST(ContactTable, HertzNormalForceAtRestIsTheClosedForm) {
+  ContactModel<HertzNormal, ViscousDamping, TangentialHistory, NoRolling> model{};
+  model.p.kn = 2e5;
+  ContactInput in = sample();
+  in.vr[0] = in.vr[1] = in.vr[2] = 0, in.wsum[0] = in.wsum[1] = in.wsum[2] = 0;
+  double shear[3] = {0, 0, 0};
+  ContactOutput out{};
+  model.evaluate(in, shear, out);
+  const double delta = 0.01, scale = 4 * 0.5 * 0.6 / 1.1;
+  EXPECT_NEAR(out.force[0], 2e5 * std::sqrt(delta * scale) * delta, 1e-9);
+  EXPECT_EQ(out.force[1], 0.0);
+  EXPECT_EQ(out.force[2], 0.0);
+  EXPECT_EQ(out.tor[0] * out.tor[0] + out.tor[1] * out.tor[1] + out.tor[2] * out.tor[2], 0.0);
+  double e = 0;
+  model.add_energy(e, delta, scale, shear);
+  EXPECT_NEAR(e, 0.4 * 2e5 * std::sqrt(scale) * std::pow(delta, 2.5), 1e-12);
+}
+
+// With mu = 0 the engine keeps no shear springs: no 3 doubles per list entry and none per particle and wall.
+TEST(ContactTable, FrictionlessRunsStoreNoHistories) {
+  auto bytes = [](double mu) {
+    Particles p;
+    std::int64_t id = 1;
+    for (int a = 0; a < 6; ++a)
+      for (int b = 0; b < 6; ++b)
+        for (int k = 0; k < 6; ++k) p.add(id++, 0.6 + 1.0 * a, 0.6 + 1.0 * b, 0.6 + 1.0 * k, 1.0);
+    EngineConfig c = config(NormalLaw::Hooke, mu, 5e4);
+    c.walls = {PlaneWall{0, 0, true}, PlaneWall{1, 0, true}, PlaneWall{2, 0, true}};
+    Engine e(std::move(p), c);
+    return e.memory_bytes();
+  };
+  const std::size_t with = bytes(0.3), without = bytes(0.0);
+  // 216 particles x 3 walls x 3 doubles of wall history at least.
+  EXPECT_GE(with - without, 216u * 3u * 3u * sizeof(double));
+}
