@@ -6,6 +6,7 @@ add_library(granflow_simulation
   src/engine/State.cpp
   src/engine/ContactHistory.cpp
   src/engine/NeighborList.cpp
+  src/engine/BodyList.cpp
   src/engine/Domain.cpp
   src/engine/Forces.cpp
   src/engine/Integrator.cpp

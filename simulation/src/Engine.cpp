@@ -27,16 +27,17 @@ void Engine::Impl::rebuild_with(Histories h) {
   if (domain.parallel()) {
     if (c.domain.balance_every > 0 && rebuilds % static_cast<std::size_t>(c.domain.balance_every) == 0)
       domain.maybe_balance(s, c.domain.balance_threshold);
-    domain.migrate(s, bodies, h, friction, c.walls.size(), c.blocks.size());
+    domain.migrate(s, h, friction);
   }
   if (c.reorder_every > 0 && rebuilds % static_cast<std::size_t>(c.reorder_every) == 1 && rebuilds > 1) {
     if (s.nlocal > 0) {
-      engine::keep_particles(s, bodies, h, engine::cell_order(s, c.skin), friction);
+      engine::keep_particles(s, h, engine::cell_order(s, c.skin), friction);
       ++reorders;
     }
   }
   if (domain.parallel()) domain.exchange_ghosts(s, 2 * domain.global_rmax(s) + c.skin);
   list.build(s, h, c.skin, friction);
+  bodies.build(s, c, h, c.skin, friction);
   list.set_reference(s);
   bodies_clear = engine::bodies_clear(s, list, c);
 }
@@ -69,10 +70,7 @@ Engine::Engine(Particles particles, EngineConfig config) : impl_(std::make_uniqu
     I.s.p.permute(mine);
     I.s.nlocal = mine.size();
   }
-  I.bodies.resize(I.friction, I.c.walls.size(), I.c.blocks.size(), I.s.nlocal);
-  Histories none;
-  none.offset.assign(I.s.nlocal + 1, 0);
-  I.rebuild_with(std::move(none));  // so that energies() sees the initial contacts
+  I.rebuild_with(Histories::none(I.s.nlocal));  // so that energies() sees the initial contacts
   I.check_overlaps(nullptr, "initial particles");
 }
 
@@ -219,7 +217,7 @@ Particles Engine::remove_below_x(double plane) {
   if (!any) return gone;
   Histories h = I.collect_histories();
   I.s.strip_ghosts();
-  if (keep.size() != I.s.nlocal) engine::keep_particles(I.s, I.bodies, h, keep, I.friction);
+  if (keep.size() != I.s.nlocal) engine::keep_particles(I.s, h, keep, I.friction);
   I.rebuild_with(std::move(h));  // indices changed: rebuild now, carrying the histories over by id
   return gone;
 }
@@ -242,7 +240,6 @@ void Engine::add_particles(const Particles& more) {
   engine::zero_frozen(p, I.s.nlocal);
   I.s.nlocal = p.size();
   h.add_empty(added);
-  I.bodies.resize(I.friction, I.c.walls.size(), I.c.blocks.size(), I.s.nlocal);
   I.rebuild_with(std::move(h));
   const std::unordered_set<std::int64_t> ids(more.id.begin(), more.id.end());
   I.check_overlaps(&ids, "added particles");

@@ -28,6 +28,7 @@ void Engine::Impl::restore_build(const Histories& h, bool keep_reference) {
   s.strip_ghosts();
   if (domain.parallel()) domain.exchange_ghosts(s, 2 * domain.global_rmax(s) + 2 * c.skin);
   list.build(s, h, 2 * c.skin, friction);
+  bodies.build(s, c, h, 2 * c.skin, friction);
   if (!keep_reference) list.set_reference(s);
   bodies_clear = engine::bodies_clear(s, list, c);
 }
@@ -106,15 +107,24 @@ void Engine::save(schema::CheckpointWriter* out) const {
   std::vector<std::vector<double>> dyn;
   for (const auto* v : dynamic_arrays(p)) dyn.push_back(local(*v));
   std::vector<double> x0 = local(I.list.x0), y0 = local(I.list.y0), z0 = local(I.list.z0);
-  auto gather_bodies = [&](const std::vector<std::vector<double>>& sets) {
+  // Wall and block springs as dense arrays (3 per particle and body, zero where not touching; bodies in
+  // order, each over every rank's particles): the format does not depend on how the engine stores them.
+  auto gather_bodies = [&](std::size_t first, std::size_t count) {
     std::vector<double> flat;
-    for (const auto& s : sets) {
-      std::vector<double> all = gather0(I.domain.comm, I.domain.size, I.domain.rank, s);
+    if (!I.friction) return flat;
+    for (std::size_t k = first; k < first + count; ++k) {
+      std::vector<double> dense(3 * n, 0.0);
+      for (std::size_t i = 0; i < n; ++i)
+        for (std::uint32_t e = h.body_offset[i]; e < h.body_offset[i + 1]; ++e)
+          if (h.body[e] == k)
+            for (int q = 0; q < 3; ++q) dense[3 * i + q] = h.body_shear[3 * e + q];
+      std::vector<double> all = gather0(I.domain.comm, I.domain.size, I.domain.rank, dense);
       flat.insert(flat.end(), all.begin(), all.end());
     }
     return flat;
   };
-  std::vector<double> ws = gather_bodies(I.bodies.wall_shear), bs = gather_bodies(I.bodies.block_shear);
+  std::vector<double> ws = gather_bodies(0, I.c.walls.size()),
+                      bs = gather_bodies(I.c.walls.size(), I.c.blocks.size());
   std::vector<std::uint32_t> hc = gather0(I.domain.comm, I.domain.size, I.domain.rank, hcount);
   std::vector<std::int64_t> hp = gather0(I.domain.comm, I.domain.size, I.domain.rank, h.partner);
   std::vector<double> hs = gather0(I.domain.comm, I.domain.size, I.domain.rank, h.shear);
@@ -240,22 +250,23 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
   I.list.x0.resize(n), I.list.y0.resize(n), I.list.z0.resize(n);
   for (std::size_t k = 0; k < n; ++k)
     I.list.x0[k] = x0[mine[k]], I.list.y0[k] = y0[mine[k]], I.list.z0[k] = z0[mine[k]];
-  auto scatter_bodies = [&](const std::vector<double>& flat, std::vector<std::vector<double>>& sets,
-                            std::size_t count) {
-    sets.assign(count, std::vector<double>(3 * n));
-    for (std::size_t b = 0; b < count; ++b)
-      for (std::size_t k = 0; k < n; ++k)
-        for (int q = 0; q < 3; ++q) sets[b][3 * k + q] = flat[3 * N * b + 3 * mine[k] + q];
-  };
-  scatter_bodies(ws, I.bodies.wall_shear, nw);
-  scatter_bodies(bs, I.bodies.block_shear, nb);
+  // Pair histories, and the nonzero wall and block springs (walls first, then blocks) as body histories.
   Histories h;
+  h.body_offset.reserve(n + 1);
   for (std::size_t k = 0; k < n; ++k) {
     for (std::uint64_t e2 = hoff[mine[k]]; e2 < hoff[mine[k] + 1]; ++e2) {
       h.partner.push_back(hp[e2]);
       if (friction) h.shear.insert(h.shear.end(), &hs[3 * e2], &hs[3 * e2] + 3);
     }
     h.offset.push_back(static_cast<std::uint32_t>(h.partner.size()));
+    for (std::size_t b = 0; b < nw + nb; ++b) {
+      const double* q = b < nw ? &ws[3 * N * b + 3 * mine[k]] : &bs[3 * N * (b - nw) + 3 * mine[k]];
+      if (q[0] != 0.0 || q[1] != 0.0 || q[2] != 0.0) {
+        h.body.push_back(static_cast<std::uint32_t>(b));
+        h.body_shear.insert(h.body_shear.end(), q, q + 3);
+      }
+    }
+    h.body_offset.push_back(static_cast<std::uint32_t>(h.body.size()));
   }
   I.steps = in.scalar_int("steps");
   I.t = in.scalar_double("time");

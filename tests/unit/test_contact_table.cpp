@@ -1,9 +1,10 @@
 // The contact table (simulation/include/granflow/simulation/contact/ContactTable.hpp): which contact model a
 // configuration instantiates, that the composed sub-models give the paper's law (Hertz's normal force against
-// its closed form, the table's model equal to evaluate_contact bit for bit), and that a frictionless run
-// keeps no history storage (memory per particle).
+// its closed form, the table's model equal to evaluate_contact bit for bit), that a frictionless run keeps
+// no history storage (memory per particle), and that walls cost memory only for the particles near them.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 
@@ -105,4 +106,34 @@ TEST(ContactTable, FrictionlessRunsStoreNoHistories) {
   const std::size_t with = bytes(0.3), without = bytes(0.0);
   // 216 particles x 3 walls x 3 doubles of wall history at least.
   EXPECT_GE(with - without, 216u * 3u * 3u * sizeof(double));
+}
+
+// Wall and block contacts come from a sparse list of the particles within reach (BodyList.hpp): walls that no
+// particle is near cost no memory (the dense histories they replace kept 3 doubles per particle and wall,
+// 216 x 5 x 24 = 25,920 bytes here), and a floor under one layer keeps springs for that layer only.
+TEST(BodyList, WallsCostMemoryOnlyForTheParticlesNearThem) {
+  auto engine = [](std::vector<PlaneWall> walls) {
+    Particles p;
+    std::int64_t id = 1;
+    for (int a = 0; a < 6; ++a)
+      for (int b = 0; b < 6; ++b)
+        for (int k = 0; k < 6; ++k) p.add(id++, 0.6 + 1.0 * a, 0.6 + 1.0 * b, 0.6 + 1.0 * k, 1.0);
+    EngineConfig c = config(NormalLaw::Hooke, 0.3, 5e4);
+    c.walls = std::move(walls);
+    return Engine(std::move(p), c);
+  };
+  const std::size_t none = engine({}).memory_bytes();
+  const std::size_t far = engine({PlaneWall{0, -5, true}, PlaneWall{1, -5, true}, PlaneWall{1, 20, false},
+                                  PlaneWall{2, -5, true}, PlaneWall{2, 20, false}})
+                              .memory_bytes();
+  EXPECT_LE(far - none, 64u);  // the list's per-body offsets only
+  Engine floor = engine({PlaneWall{0, 0, true}});
+  const std::size_t layer = floor.memory_bytes() - none;
+  EXPECT_GE(layer, 36u * 3u * sizeof(double));  // the 36 spheres of the bottom layer (x = 0.6 d)...
+  EXPECT_LE(layer, 2u * 36u * (3u * sizeof(double) + 4u));  // ... and no other
+  floor.run(30000);  // they settle onto the floor: 36 wall contacts, each found through the list
+  std::size_t on_floor = 0;
+  for (std::size_t i = 0; i < floor.local_count(); ++i)
+    on_floor += floor.particles().x[i] < floor.particles().radius[i];
+  EXPECT_EQ(on_floor, 36u) << "lowest centre " << *std::min_element(floor.particles().x.begin(), floor.particles().x.end());
 }

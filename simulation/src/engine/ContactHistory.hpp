@@ -13,33 +13,32 @@
 namespace granflow::simulation::engine {
 
 // The touching contacts of each local particle, seen from it (the shear spring of the pair (i, j) as i's
-// list would hold it), keyed by the partner's id.
+// list would hold it), keyed by the partner's id; and its touching wall and block contacts (with a nonzero
+// spring: a zero one is what a new contact starts with), keyed by the body's index (walls first, then
+// blocks).
 struct Histories {
   std::vector<std::uint32_t> offset{0};  // CSR over local particles
   std::vector<std::int64_t> partner;
-  std::vector<double> shear;  // 3 per entry, only with friction
+  std::vector<double> shear;                  // 3 per entry, only with friction
+  std::vector<std::uint32_t> body_offset{0};  // CSR over local particles
+  std::vector<std::uint32_t> body;
+  std::vector<double> body_shear;  // 3 per entry (body entries exist only with friction)
 
+  // No contacts for n particles.
+  static Histories none(std::size_t n);
   std::size_t of(std::size_t i) const { return offset[i + 1] - offset[i]; }
+  std::size_t bodies_of(std::size_t i) const { return body_offset[i + 1] - body_offset[i]; }
+  bool covers(std::size_t n) const { return offset.size() == n + 1 && body_offset.size() == n + 1; }
   // Keeps (and reorders to) the particles `order` (old index of each new one).
   Histories select(const std::vector<std::uint32_t>& order, bool friction) const;
-  void add_empty(std::size_t n) { offset.insert(offset.end(), n, offset.back()); }
+  void add_empty(std::size_t n) {
+    offset.insert(offset.end(), n, offset.back());
+    body_offset.insert(body_offset.end(), n, body_offset.back());
+  }
 };
 
-// Wall and block contact histories: per body, 3 doubles per local particle (empty without friction).
-struct BodyHistories {
-  std::vector<std::vector<double>> wall_shear;
-  std::vector<std::vector<double>> block_shear;
-
-  // Sized for `nlocal` particles (new entries zero) with friction; nothing otherwise.
-  void resize(bool friction, std::size_t walls, std::size_t blocks, std::size_t nlocal);
-  // Keeps (and reorders to) the particles `order`.
-  void select(const std::vector<std::uint32_t>& order);
-  std::size_t bytes() const;
-};
-
-// Keeps (and reorders to) the local particles `order` (old index of each new one), with their wall, block and
-// pair histories. Ghosts must have been stripped.
-void keep_particles(State& s, BodyHistories& bodies, Histories& h, const std::vector<std::uint32_t>& order,
-                    bool friction);
+// Keeps (and reorders to) the local particles `order` (old index of each new one), with their histories.
+// Ghosts must have been stripped.
+void keep_particles(State& s, Histories& h, const std::vector<std::uint32_t>& order, bool friction);
 
 }  // namespace granflow::simulation::engine

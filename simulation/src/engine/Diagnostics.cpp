@@ -8,8 +8,8 @@
 
 namespace granflow::simulation::engine {
 
-Energies energies(const State& s, const NeighborList& list, const BodyHistories& bodies,
-                  const EngineConfig& c, const Domain& domain) {
+Energies energies(const State& s, const NeighborList& list, const BodyList& bodies, const EngineConfig& c,
+                  const Domain& domain) {
   const Particles& p = s.p;
   const std::size_t n = s.nlocal;
   const bool friction = contact_has_history(c);
@@ -36,30 +36,29 @@ Energies energies(const State& s, const NeighborList& list, const BodyHistories&
           add(p.radius[i] + p.radius[j] - std::sqrt(dx * dx + dy * dy + dz * dz),
               hertz_scale_pair(p.radius[i], p.radius[j]), friction ? &list.shear[3 * k] : nullptr);
         }
-    for (std::size_t w = 0; w < c.walls.size(); ++w) {
-      const PlaneWall& wall = c.walls[w];
-      const std::vector<double>& coordv = wall.axis == 0 ? p.x : wall.axis == 1 ? p.y : p.z;
-      for (std::size_t i = 0; i < n; ++i) {
-        if (p.frozen[i]) continue;
-        const double dist = wall.particles_above ? coordv[i] - wall.position : wall.position - coordv[i];
-        add(p.radius[i] - dist, hertz_scale_wall(p.radius[i]),
-            friction ? &bodies.wall_shear[w][3 * i] : nullptr);
-      }
-    }
-    for (std::size_t b = 0; b < c.blocks.size(); ++b) {
-      const Block& blk = c.blocks[b];
-      for (std::size_t i = 0; i < n; ++i) {
-        if (p.frozen[i]) continue;
-        const double pos[3] = {p.x[i], p.y[i], p.z[i]};
-        double r2 = 0;
-        for (int a = 0; a < 3; ++a) {
-          const double d = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]);
-          r2 += d * d;
+    // Walls and blocks: the entries of the sparse body list (the particles within reach at the last build,
+    // ascending: the others do not touch).
+    const std::size_t nw = c.walls.size();
+    for (std::size_t k = 0; k < bodies.bodies(); ++k)
+      for (std::uint32_t e = bodies.offset[k]; e < bodies.offset[k + 1]; ++e) {
+        const std::uint32_t i = bodies.particle[e];
+        double dist;
+        if (k < nw) {
+          const PlaneWall& wall = c.walls[k];
+          const double q = wall.axis == 0 ? p.x[i] : wall.axis == 1 ? p.y[i] : p.z[i];
+          dist = wall.particles_above ? q - wall.position : wall.position - q;
+        } else {
+          const Block& blk = c.blocks[k - nw];
+          const double pos[3] = {p.x[i], p.y[i], p.z[i]};
+          double r2 = 0;
+          for (int a = 0; a < 3; ++a) {
+            const double d = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]);
+            r2 += d * d;
+          }
+          dist = std::sqrt(r2);
         }
-        add(p.radius[i] - std::sqrt(r2), hertz_scale_wall(p.radius[i]),
-            friction ? &bodies.block_shear[b][3 * i] : nullptr);
+        add(p.radius[i] - dist, hertz_scale_wall(p.radius[i]), friction ? &bodies.shear[3 * e] : nullptr);
       }
-    }
   });
   if (domain.parallel()) {
     double v[4] = {e.translational, e.rotational, e.gravitational, e.elastic};

@@ -4,7 +4,7 @@
 
 #include <chrono>
 
-#include "ContactHistory.hpp"
+#include "BodyList.hpp"
 #include "Domain.hpp"
 #include "NeighborList.hpp"
 #include "State.hpp"
@@ -13,8 +13,8 @@
 namespace granflow::simulation::engine {
 
 // Energies in m g d, summed over all ranks (collective).
-Energies energies(const State& s, const NeighborList& list, const BodyHistories& bodies,
-                  const EngineConfig& c, const Domain& domain);
+Energies energies(const State& s, const NeighborList& list, const BodyList& bodies, const EngineConfig& c,
+                  const Domain& domain);
 
 // Seconds since the last lap, for EngineTimings.
 class PhaseClock {

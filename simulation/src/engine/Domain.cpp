@@ -126,14 +126,11 @@ double Domain::global_rmax(const State& s) const {
   return r;
 }
 
-// Record: id, 15 dynamic doubles, radius, mass, frozen, 3 per wall and block, history count, then per history
-// the partner id (and its 3 spring components with friction).
-void Domain::migrate(State& s, BodyHistories& bodies, Histories& h, bool friction, std::size_t walls,
-                     std::size_t blocks) {
+// Record: id, 15 dynamic doubles, radius, mass, frozen, body history count, then per body history the body
+// index and its 3 spring components, pair history count, then per pair history the partner id (and its 3
+// spring components with friction).
+void Domain::migrate(State& s, Histories& h, bool friction) {
   Particles& p = s.p;
-  auto& wall_shear = bodies.wall_shear;
-  auto& block_shear = bodies.block_shear;
-  const std::size_t nw = friction ? walls : 0, nb = friction ? blocks : 0;
   const auto S = static_cast<std::size_t>(size);
   std::vector<std::vector<double>> out(S);
   std::vector<std::uint32_t> keep;
@@ -149,9 +146,11 @@ void Domain::migrate(State& s, BodyHistories& bodies, Histories& h, bool frictio
     b.push_back(pack_id(p.id[i]));
     for (const auto* v : dyn) b.push_back((*v)[i]);
     b.insert(b.end(), {p.radius[i], p.mass[i], static_cast<double>(p.frozen[i])});
-    for (std::size_t w = 0; w < nw; ++w) b.insert(b.end(), &wall_shear[w][3 * i], &wall_shear[w][3 * i] + 3);
-    for (std::size_t w = 0; w < nb; ++w)
-      b.insert(b.end(), &block_shear[w][3 * i], &block_shear[w][3 * i] + 3);
+    b.push_back(static_cast<double>(h.bodies_of(i)));
+    for (std::uint32_t e = h.body_offset[i]; e < h.body_offset[i + 1]; ++e) {
+      b.push_back(static_cast<double>(h.body[e]));
+      b.insert(b.end(), &h.body_shear[3 * e], &h.body_shear[3 * e] + 3);
+    }
     b.push_back(static_cast<double>(h.of(i)));
     for (std::uint32_t e = h.offset[i]; e < h.offset[i + 1]; ++e) {
       b.push_back(pack_id(h.partner[e]));
@@ -174,7 +173,7 @@ void Domain::migrate(State& s, BodyHistories& bodies, Histories& h, bool frictio
 
   // Keep ours (in order), then append arrivals in rank order.
   if (keep.size() != s.nlocal) {
-    keep_particles(s, bodies, h, keep, friction);
+    keep_particles(s, h, keep, friction);
   }
   std::size_t pos = 0;
   const auto R = rbuf.size();
@@ -184,10 +183,12 @@ void Domain::migrate(State& s, BodyHistories& bodies, Histories& h, bool frictio
     for (auto* v : dst) v->push_back(rbuf[pos++]);
     p.radius.push_back(rbuf[pos++]), p.mass.push_back(rbuf[pos++]);
     p.frozen.push_back(static_cast<std::uint8_t>(rbuf[pos++]));
-    for (std::size_t w = 0; w < nw; ++w)
-      wall_shear[w].insert(wall_shear[w].end(), &rbuf[pos], &rbuf[pos] + 3), pos += 3;
-    for (std::size_t w = 0; w < nb; ++w)
-      block_shear[w].insert(block_shear[w].end(), &rbuf[pos], &rbuf[pos] + 3), pos += 3;
+    const auto mb = static_cast<std::size_t>(rbuf[pos++]);
+    for (std::size_t e = 0; e < mb; ++e) {
+      h.body.push_back(static_cast<std::uint32_t>(rbuf[pos++]));
+      h.body_shear.insert(h.body_shear.end(), &rbuf[pos], &rbuf[pos] + 3), pos += 3;
+    }
+    h.body_offset.push_back(static_cast<std::uint32_t>(h.body.size()));
     const auto m = static_cast<std::size_t>(rbuf[pos++]);
     for (std::size_t e = 0; e < m; ++e) {
       h.partner.push_back(unpack_id(rbuf[pos++]));

@@ -48,10 +48,9 @@ class Domain {
   void maybe_balance(const State& s, double threshold);
   // The largest radius over all ranks' local particles.
   double global_rmax(const State& s) const;
-  // Sends every local particle outside this rank's box to its owner, with its wall/block (`walls`, `blocks`
-  // sets, with friction) and pair histories. Ghosts must have been stripped.
-  void migrate(State& s, BodyHistories& bodies, Histories& h, bool friction, std::size_t walls,
-               std::size_t blocks);
+  // Sends every local particle outside this rank's box to its owner, with its pair and body histories.
+  // Ghosts must have been stripped.
+  void migrate(State& s, Histories& h, bool friction);
   // Ghosts: every local particle within `cutoff` of another rank's box is sent there (id, position,
   // velocity, spin, radius, mass, frozen) and appended after that rank's local particles, in rank order.
   void exchange_ghosts(State& s, double cutoff);

@@ -1,4 +1,4 @@
-// Engine::Impl: the parts the engine is composed of (State, Domain, NeighborList, BodyHistories) and the
+// Engine::Impl: the parts the engine is composed of (State, Domain, NeighborList, BodyList) and the
 // counters of a run. It holds no physics: the forces are in Forces.cpp / ForceKernels.hpp, the time stepping
 // in Integrator.cpp, the checks in Safeguards.cpp, the energies in Diagnostics.cpp, the checkpoint in
 // EngineCheckpoint.cpp. Private to the library (Engine.cpp and EngineCheckpoint.cpp).
@@ -9,6 +9,7 @@
 #include <unordered_set>
 #include <vector>
 
+#include "BodyList.hpp"
 #include "ContactHistory.hpp"
 #include "Domain.hpp"
 #include "NeighborList.hpp"
@@ -23,7 +24,7 @@ struct Engine::Impl {
   engine::State s;
   engine::Domain domain;
   engine::NeighborList list;
-  engine::BodyHistories bodies;
+  engine::BodyList bodies;  // the sparse wall and block contacts
 
   double t = 0;
   std::int64_t steps = 0;
@@ -36,7 +37,11 @@ struct Engine::Impl {
   bool impact_warned = false;         // one impact warning per engine
   bool bodies_clear = false;  // Safeguards.hpp: no centre can reach a wall or block before the rebuild
 
-  engine::Histories collect_histories() const { return list.collect(s, friction); }
+  engine::Histories collect_histories() const {
+    engine::Histories h = list.collect(s, friction);
+    bodies.collect(s.nlocal, friction, h);
+    return h;
+  }
   // A neighbour rebuild: (rebalance,) migrate, (reorder,) ghosts, list; displacements measured from here.
   void rebuild() { rebuild_with(collect_histories()); }
   void rebuild_with(engine::Histories h);

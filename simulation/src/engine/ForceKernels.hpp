@@ -1,5 +1,5 @@
 // The force kernels: contact forces and torques of the neighbour list's pairs, of planar walls and of solid
-// blocks, and gravity, each a loop over plain arrays (ParticleView, PairListView, a history pointer) that
+// blocks, and gravity, each a loop over plain arrays (ParticleView, PairListView, BodyListView) that
 // allocates nothing and calls nothing virtual. The contact law is a template argument `Model` (one
 // instantiation per run, chosen by the table in contact/ContactTable.hpp) with
 //   static constexpr bool kHistory;  // uses 3 doubles of tangential history per contact
@@ -15,6 +15,7 @@
 #include <cstddef>
 #include <cstdint>
 
+#include "BodyList.hpp"
 #include "NeighborList.hpp"
 #include "State.hpp"
 #include "granflow/simulation/ContactLaw.hpp"
@@ -103,13 +104,14 @@ std::size_t pair_forces(const Model& model, const ParticleView& v, const PairLis
   return touching2;
 }
 
-// One planar wall: the pair law with the wall at rest, m_eff = m_i, radsum = r_i (LAMMPS fix wall/gran).
-// `shear`: 3 doubles per local particle (kHistory only). Frozen particles do not touch walls.
+// One planar wall: the pair law with the wall at rest, m_eff = m_i, radsum = r_i (LAMMPS fix wall/gran), over
+// the wall's entries of the sparse body list (BodyList.hpp: the moving particles within reach, ascending, so
+// each particle's force is summed in the same order as over all particles). A contact that ends loses its
+// spring.
 template <class Model>
-std::size_t wall_forces(const Model& model, const ParticleView& v, const PlaneWall& wall, double* shear_all,
-                        double dt, bool update_history) {
+std::size_t wall_forces(const Model& model, const ParticleView& v, const PlaneWall& wall,
+                        const BodyListView& l, double dt, bool update_history) {
   constexpr bool kHistory = Model::kHistory;
-  const std::size_t n = v.nlocal;
   std::size_t touching2 = 0;
   ContactInput in{};
   ContactOutput out{};
@@ -118,10 +120,10 @@ std::size_t wall_forces(const Model& model, const ParticleView& v, const PlaneWa
   in.update_history = update_history;
   double dummy[3] = {0, 0, 0};
   const double* coordv = wall.axis == 0 ? v.x : wall.axis == 1 ? v.y : v.z;
-  for (std::size_t i = 0; i < n; ++i) {
-    if (v.frozen[i]) continue;
+  for (std::size_t e = 0; e < l.count; ++e) {
+    const std::uint32_t i = l.particle[e];
     const double dist = wall.particles_above ? coordv[i] - wall.position : wall.position - coordv[i];
-    double* shear = kHistory ? &shear_all[3 * i] : dummy;
+    double* shear = kHistory ? &l.shear[3 * e] : dummy;
     const double ri = v.radius[i];
     if (dist > ri) {
       if constexpr (kHistory) shear[0] = shear[1] = shear[2] = 0.0;
@@ -144,14 +146,14 @@ std::size_t wall_forces(const Model& model, const ParticleView& v, const PlaneWa
   return touching2;
 }
 
-// One solid block: contact with the nearest point of the block (faces, edges, corners alike). The centre is
-// outside the closed block (refused at set-up, a run stops when a centre enters: Safeguards.hpp), so the
-// nearest point is a distinct point of its surface and the normal is defined.
+// One solid block: contact with the nearest point of the block (faces, edges, corners alike), over the
+// block's entries of the sparse body list. The centre is outside the closed block (refused at set-up, a run
+// stops when a centre enters: Safeguards.hpp), so the nearest point is a distinct point of its surface and
+// the normal is defined.
 template <class Model>
-std::size_t block_forces(const Model& model, const ParticleView& v, const Block& blk, double* shear_all,
+std::size_t block_forces(const Model& model, const ParticleView& v, const Block& blk, const BodyListView& l,
                          double dt, bool update_history) {
   constexpr bool kHistory = Model::kHistory;
-  const std::size_t n = v.nlocal;
   std::size_t touching2 = 0;
   ContactInput in{};
   ContactOutput out{};
@@ -159,13 +161,13 @@ std::size_t block_forces(const Model& model, const ParticleView& v, const Block&
   in.dt = dt;
   in.update_history = update_history;
   double dummy[3] = {0, 0, 0};
-  for (std::size_t i = 0; i < n; ++i) {
-    if (v.frozen[i]) continue;
+  for (std::size_t e = 0; e < l.count; ++e) {
+    const std::uint32_t i = l.particle[e];
     const double ri = v.radius[i];
     const double pos[3] = {v.x[i], v.y[i], v.z[i]};
     double d[3];
     for (int a = 0; a < 3; ++a) d[a] = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]);
-    double* shear = kHistory ? &shear_all[3 * i] : dummy;
+    double* shear = kHistory ? &l.shear[3 * e] : dummy;
     const double rsq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
     in.radsum = ri;
     if (rsq > ri * ri) {

@@ -11,23 +11,22 @@ namespace {
 
 template <class Model>
 std::size_t all_forces(const Model& model, const EngineConfig& c, State& s, NeighborList& list,
-                       BodyHistories& bodies, bool update_history) {
+                       BodyList& bodies, bool update_history) {
   const ParticleView v = view(s);
   clear_forces(v);
   std::size_t touching2 = pair_forces(model, v, list.view(), c.dt, update_history);
-  for (std::size_t w = 0; w < c.walls.size(); ++w)
-    touching2 += wall_forces(model, v, c.walls[w], Model::kHistory ? bodies.wall_shear[w].data() : nullptr,
-                             c.dt, update_history);
+  const std::size_t nw = c.walls.size();
+  for (std::size_t w = 0; w < nw; ++w)
+    touching2 += wall_forces(model, v, c.walls[w], bodies.view(w), c.dt, update_history);
   for (std::size_t b = 0; b < c.blocks.size(); ++b)
-    touching2 += block_forces(model, v, c.blocks[b], Model::kHistory ? bodies.block_shear[b].data() : nullptr,
-                              c.dt, update_history);
+    touching2 += block_forces(model, v, c.blocks[b], bodies.view(nw + b), c.dt, update_history);
   gravity_forces(v, c.gravity);
   return touching2;
 }
 
 }  // namespace
 
-std::size_t compute_forces(const EngineConfig& c, State& s, NeighborList& list, BodyHistories& bodies,
+std::size_t compute_forces(const EngineConfig& c, State& s, NeighborList& list, BodyList& bodies,
                            bool update_history) {
   return with_contact_model(
       c, [&](const auto& model) { return all_forces(model, c, s, list, bodies, update_history); });

@@ -4,7 +4,7 @@
 
 #include <cstddef>
 
-#include "ContactHistory.hpp"
+#include "BodyList.hpp"
 #include "NeighborList.hpp"
 #include "State.hpp"
 #include "granflow/simulation/Engine.hpp"
@@ -13,7 +13,7 @@ namespace granflow::simulation::engine {
 
 // Returns twice the touching contacts this rank sees (ForceKernels.hpp). `update_history` false on the
 // set-up evaluation (as LAMMPS's setupflag).
-std::size_t compute_forces(const EngineConfig& c, State& s, NeighborList& list, BodyHistories& bodies,
+std::size_t compute_forces(const EngineConfig& c, State& s, NeighborList& list, BodyList& bodies,
                            bool update_history);
 
 }  // namespace granflow::simulation::engine

@@ -11,9 +11,8 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 }
 
 Histories NeighborList::collect(const State& s, bool friction) const {
-  Histories h;
   const std::size_t n = s.nlocal;
-  h.offset.assign(n + 1, 0);
+  Histories h = Histories::none(n);
   if (offset.size() != n + 1) return h;  // no list yet
   for (std::size_t i = 0; i < n; ++i)
     for (std::uint32_t e = offset[i]; e < offset[i + 1]; ++e)

@@ -39,9 +39,10 @@ class NeighborList {
   // The list from the current local and ghost positions, with each touching contact's history found by
   // partner id in `h`.
   void build(const State& s, const Histories& h, double skin, bool friction);
-  // Every touching contact of the current list, entered for i as stored and, when j is local too, for j with
-  // the spring seen from j (negated: del = x_j - x_i). A pair with a ghost is entered for the local side
-  // only; the owner of the ghost holds its own (identical, mirrored) copy.
+  // Every touching contact of the current list (the pair part of a Histories; its body part empty), entered
+  // for i as stored and, when j is local too, for j with the spring seen from j (negated: del = x_j - x_i). A
+  // pair with a ghost is entered for the local side only; the owner of the ghost holds its own (identical,
+  // mirrored) copy.
   Histories collect(const State& s, bool friction) const;
   // Displacements are measured from the current local positions.
   void set_reference(const State& s);
