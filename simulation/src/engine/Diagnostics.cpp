@@ -1,0 +1,71 @@
+// Energies of the system (Diagnostics.hpp).
+#include "Diagnostics.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "granflow/simulation/contact/ContactTable.hpp"
+
+namespace granflow::simulation::engine {
+
+Energies energies(const State& s, const NeighborList& list, const BodyList& bodies, const EngineConfig& c,
+                  const Domain& domain) {
+  const Particles& p = s.p;
+  const std::size_t n = s.nlocal;
+  const bool friction = contact_has_history(c);
+  Energies e;
+  for (std::size_t i = 0; i < n; ++i) {
+    e.translational += 0.5 * p.mass[i] * (p.vx[i] * p.vx[i] + p.vy[i] * p.vy[i] + p.vz[i] * p.vz[i]);
+    e.rotational += 0.5 * p.inertia(i) * (p.wx[i] * p.wx[i] + p.wy[i] * p.wy[i] + p.wz[i] * p.wz[i]);
+    e.gravitational += p.mass[i] * c.gravity * p.x[i];
+  }
+  // Elastic energy of the normal and tangential springs, as the run's contact model defines it (for the
+  // paper's laws: Hooke k d^2 / 2, Hertz (2/5) k sqrt(s) d^(5/2) with s = R_eff / R_ref, and k_t f |s|^2 /
+  // 2).
+  with_contact_model(c, [&](const auto& model) {
+    auto add = [&](double delta, double scale, const double* shear) {
+      if (delta <= 0) return;
+      model.add_energy(e.elastic, delta, scale, shear);
+    };
+    if (list.built(n))
+      for (std::size_t i = 0; i < n; ++i)
+        for (std::uint32_t k = list.offset[i]; k < list.offset[i + 1]; ++k) {
+          const std::uint32_t j = list.j[k];
+          if (j >= n && list.jid[k] < p.id[i]) continue;  // a pair across ranks: counted by one side
+          const double dx = p.x[i] - p.x[j], dy = p.y[i] - p.y[j], dz = p.z[i] - p.z[j];
+          add(p.radius[i] + p.radius[j] - std::sqrt(dx * dx + dy * dy + dz * dz),
+              hertz_scale_pair(p.radius[i], p.radius[j]), friction ? &list.shear[3 * k] : nullptr);
+        }
+    // Walls and blocks: the entries of the sparse body list (the particles within reach at the last build,
+    // ascending: the others do not touch).
+    const std::size_t nw = c.walls.size();
+    for (std::size_t k = 0; k < bodies.bodies(); ++k)
+      for (std::uint32_t e = bodies.offset[k]; e < bodies.offset[k + 1]; ++e) {
+        const std::uint32_t i = bodies.particle[e];
+        double dist;
+        if (k < nw) {
+          const PlaneWall& wall = c.walls[k];
+          const double q = wall.axis == 0 ? p.x[i] : wall.axis == 1 ? p.y[i] : p.z[i];
+          dist = wall.particles_above ? q - wall.position : wall.position - q;
+        } else {
+          const Block& blk = c.blocks[k - nw];
+          const double pos[3] = {p.x[i], p.y[i], p.z[i]};
+          double r2 = 0;
+          for (int a = 0; a < 3; ++a) {
+            const double d = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]);
+            r2 += d * d;
+          }
+          dist = std::sqrt(r2);
+        }
+        add(p.radius[i] - dist, hertz_scale_wall(p.radius[i]), friction ? &bodies.shear[3 * e] : nullptr);
+      }
+  });
+  if (domain.parallel()) {
+    double v[4] = {e.translational, e.rotational, e.gravitational, e.elastic};
+    MPI_Allreduce(MPI_IN_PLACE, v, 4, MPI_DOUBLE, MPI_SUM, domain.comm);
+    e = Energies{v[0], v[1], v[2], v[3]};
+  }
+  return e;
+}
+
+}  // namespace granflow::simulation::engine
