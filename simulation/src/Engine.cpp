@@ -797,6 +797,9 @@ void Engine::Impl::check_overlaps(const std::unordered_set<std::int64_t>* only, 
 }
 
 void Engine::Impl::validate_config() const {
+  if (c.law == NormalLaw::HertzMaterial)  // contact/HertzMindlinMaterial.hpp: ReferenceEngine only, so far
+    throw InputError("engine configuration", "contact.law", "hertz_material",
+                     "hooke or hertz (law hertz_material is not yet in the fast engine)");
   const auto& k = c.contact;
   require(std::isfinite(k.kn) && k.kn > 0, "contact.kn", k.kn, "> 0 (m g / d)");
   require(std::isfinite(k.kt) && k.kt >= 0, "contact.kt", k.kt, ">= 0 (m g / d)");

@@ -22,6 +22,20 @@ int inside_body(const EngineConfig& c, const Particles& p, std::size_t i) {
 
 ReferenceEngine::ReferenceEngine(Particles particles, EngineConfig config)
     : p_(std::move(particles)), c_(std::move(config)) {
+  if (c_.law == NormalLaw::HertzMaterial) {  // the ranges of contact/HertzMindlinMaterial.hpp
+    const auto& m = c_.material;
+    auto need = [](bool ok, const char* field, double v, const char* allowed) {
+      if (!ok) throw InputError("reference engine", field, fmt::format("{}", v), allowed);
+    };
+    need(std::isfinite(m.youngs_modulus) && m.youngs_modulus > 0, "contact.youngs_modulus", m.youngs_modulus,
+         "> 0 (m g / d^2)");
+    need(m.poisson_ratio > -1 && m.poisson_ratio <= 0.5, "contact.poisson_ratio", m.poisson_ratio,
+         "-1 < nu <= 0.5");
+    need(m.restitution > 0 && m.restitution <= 1, "contact.restitution", m.restitution, "0 < e <= 1");
+    need(std::isfinite(m.mu) && m.mu >= 0, "contact.mu", m.mu, ">= 0");
+    need(std::isfinite(m.tangential_damping) && m.tangential_damping >= 0, "contact.tangential_damping",
+         m.tangential_damping, ">= 0");
+  }
   for (std::size_t i = 0; i < p_.size(); ++i) {
     if (inside_body(c_, p_, i) >= 0)
       throw InputError("reference engine", fmt::format("particle id {} position", p_.id[i]),
@@ -33,10 +47,17 @@ ReferenceEngine::ReferenceEngine(Particles particles, EngineConfig config)
 
 void ReferenceEngine::forces(bool update_history) {
   const std::size_t n = p_.size();
-  const bool friction = c_.contact.mu > 0 && c_.contact.kt > 0;
+  const bool material = c_.law == NormalLaw::HertzMaterial;
+  const bool friction = material ? c_.material.mu > 0 : c_.contact.mu > 0 && c_.contact.kt > 0;
+  const HertzMindlinCoefficients hm_pair = hertz_mindlin_pair(c_.material);
+  const HertzMindlinCoefficients hm_wall = hertz_mindlin_wall(c_.material);
   for (std::size_t i = 0; i < n; ++i) p_.fx[i] = p_.fy[i] = p_.fz[i] = p_.tx[i] = p_.ty[i] = p_.tz[i] = 0.0;
-  auto eval = [&](const ContactInput& in, double* shear, ContactOutput& out) {
-    if (c_.law == NormalLaw::Hooke)
+  // `wall`: a wall or block contact (only the Hertz-Mindlin law has other coefficients there).
+  auto eval = [&](const ContactInput& in, double* shear, ContactOutput& out, bool wall) {
+    if (material)
+      friction ? evaluate_hertz_mindlin<true>(wall ? hm_wall : hm_pair, in, shear, out)
+               : evaluate_hertz_mindlin<false>(wall ? hm_wall : hm_pair, in, shear, out);
+    else if (c_.law == NormalLaw::Hooke)
       friction ? evaluate_contact<HookeNormal, true>(c_.contact, in, shear, out)
                : evaluate_contact<HookeNormal, false>(c_.contact, in, shear, out);
     else
@@ -49,13 +70,15 @@ void ReferenceEngine::forces(bool update_history) {
     in.radsum = p_.radius[i];
     in.meff = p_.mass[i];
     in.hertz_scale = hertz_scale_wall(p_.radius[i]);
+    in.reff = p_.radius[i];
     in.vr[0] = p_.vx[i], in.vr[1] = p_.vy[i], in.vr[2] = p_.vz[i];
     in.wsum[0] = p_.radius[i] * p_.wx[i], in.wsum[1] = p_.radius[i] * p_.wy[i];
     in.wsum[2] = p_.radius[i] * p_.wz[i];
     in.dt = c_.dt;
     in.update_history = update_history;
     ContactOutput out{};
-    eval(in, shear.data(), out);
+    eval(in, shear.data(), out, true);
+    // the lever arm is r_i against a body for every law (LAMMPS fix wall/gran), out.arm_shift is for pairs
     p_.fx[i] += out.force[0], p_.fy[i] += out.force[1], p_.fz[i] += out.force[2];
     p_.tx[i] -= p_.radius[i] * out.tor[0], p_.ty[i] -= p_.radius[i] * out.tor[1],
         p_.tz[i] -= p_.radius[i] * out.tor[2];
@@ -75,6 +98,7 @@ void ReferenceEngine::forces(bool update_history) {
       const double mi = p_.mass[i], mj = p_.mass[j];
       in.meff = p_.frozen[i] ? mj : p_.frozen[j] ? mi : mi * mj / (mi + mj);
       in.hertz_scale = hertz_scale_pair(p_.radius[i], p_.radius[j]);
+      in.reff = p_.radius[i] * p_.radius[j] / in.radsum;
       in.vr[0] = p_.vx[i] - p_.vx[j], in.vr[1] = p_.vy[i] - p_.vy[j], in.vr[2] = p_.vz[i] - p_.vz[j];
       in.wsum[0] = p_.radius[i] * p_.wx[i] + p_.radius[j] * p_.wx[j];
       in.wsum[1] = p_.radius[i] * p_.wy[i] + p_.radius[j] * p_.wy[j];
@@ -83,13 +107,12 @@ void ReferenceEngine::forces(bool update_history) {
       in.update_history = update_history;
       auto& shear = pair_shear_[key];  // zero-initialised when the contact is new
       ContactOutput out{};
-      eval(in, shear.data(), out);
+      eval(in, shear.data(), out, false);
       p_.fx[i] += out.force[0], p_.fy[i] += out.force[1], p_.fz[i] += out.force[2];
       p_.fx[j] -= out.force[0], p_.fy[j] -= out.force[1], p_.fz[j] -= out.force[2];
-      p_.tx[i] -= p_.radius[i] * out.tor[0], p_.ty[i] -= p_.radius[i] * out.tor[1],
-          p_.tz[i] -= p_.radius[i] * out.tor[2];
-      p_.tx[j] -= p_.radius[j] * out.tor[0], p_.ty[j] -= p_.radius[j] * out.tor[1],
-          p_.tz[j] -= p_.radius[j] * out.tor[2];
+      const double ai = p_.radius[i] - out.arm_shift, aj = p_.radius[j] - out.arm_shift;  // lever arms
+      p_.tx[i] -= ai * out.tor[0], p_.ty[i] -= ai * out.tor[1], p_.tz[i] -= ai * out.tor[2];
+      p_.tx[j] -= aj * out.tor[0], p_.ty[j] -= aj * out.tor[1], p_.tz[j] -= aj * out.tor[2];
     }
   for (std::size_t w = 0; w < c_.walls.size(); ++w) {
     const PlaneWall& wall = c_.walls[w];

@@ -76,11 +76,17 @@ struct ContactInput {
   double hertz_scale;  // R_eff / R_ref (Hertz only; hertz_scale_pair / hertz_scale_wall)
   double dt;
   bool update_history;  // false on the set-up force evaluation (as LAMMPS's setupflag)
+  // R_eff in d: r_i r_j / (r_i + r_j) for a pair, r_i against a wall or block. Read by the laws with a
+  // contact radius sqrt(delta R_eff) (contact/HertzMindlinMaterial.hpp); the laws above use hertz_scale.
+  double reff = 0;
 };
 
 struct ContactOutput {
   double force[3];  // on i (minus on j)
   double tor[3];    // rinv (del x F_t): torque on i is -r_i tor, on j -r_j tor (LAMMPS convention)
+  // d: the lever arm's shortening. 0 for the laws above; contact/HertzMindlinMaterial.hpp sets delta / 2 for
+  // pairs (LAMMPS pair granular: torque on i is -(r_i - arm_shift) tor, on j -(r_j - arm_shift) tor).
+  double arm_shift = 0;
 };
 
 // One contact: normal law `Normal`, tangential spring with history when kFriction (mu > 0 and k_t > 0).

@@ -26,6 +26,7 @@
 #include "granflow/simulation/ContactLaw.hpp"
 #include "granflow/simulation/Particles.hpp"
 #include "granflow/simulation/Walls.hpp"
+#include "granflow/simulation/contact/HertzMindlinMaterial.hpp"
 
 namespace granflow::schema {
 class CheckpointWriter;
@@ -34,7 +35,10 @@ class CheckpointReader;
 
 namespace granflow::simulation {
 
-enum class NormalLaw { Hooke, Hertz };
+// Hooke and Hertz: ContactLaw.hpp (k_n, k_t, gamma_n, gamma_t, mu of EngineConfig::contact). HertzMaterial:
+// Hertz-Mindlin from material constants (contact/HertzMindlinMaterial.hpp, EngineConfig::material), run by
+// ReferenceEngine; Engine refuses it until its contact-law table has the row.
+enum class NormalLaw { Hooke, Hertz, HertzMaterial };
 
 // How the engine spreads over MPI ranks.
 struct DomainConfig {
@@ -51,8 +55,9 @@ struct DomainConfig {
 struct EngineConfig {
   NormalLaw law = NormalLaw::Hooke;
   ContactParameters contact;
-  double dt = 1e-4;      // tau
-  double gravity = 1.0;  // g, along -x (0: none)
+  HertzMaterialParameters material;  // law HertzMaterial only
+  double dt = 1e-4;                  // tau
+  double gravity = 1.0;              // g, along -x (0: none)
   std::vector<PlaneWall> walls;
   std::vector<Block> blocks;  // solid bodies: the slit orifice
   // Restricted outflow (the paper's slower-drainage run): particles whose centre is inside `restriction` have

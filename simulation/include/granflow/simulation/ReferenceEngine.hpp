@@ -3,7 +3,8 @@
 // and integrator sequence (and restriction region) as Engine but none of its machinery (no neighbour list, no
 // skin, no cells). Tests hold Engine against it. Like Engine, it refuses a centre behind a wall or inside a
 // block at construction (InputError), throws RuntimeFailure when one gets there, and holds frozen particles
-// at zero velocity.
+// at zero velocity. It also runs the law Engine does not have yet, Hertz-Mindlin from material constants
+// (NormalLaw::HertzMaterial, contact/HertzMindlinMaterial.hpp), refusing constants outside its ranges.
 #pragma once
 
 #include <array>
