@@ -6,6 +6,7 @@
 
 #include <fmt/format.h>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <fstream>
 #include <random>
@@ -215,27 +216,68 @@ Scene parse_scene(const std::string& text, const std::string& file) {
   }
 
   {  // contact law
-    Map c = top.child("contact", "contact: {law: hooke or hertz, kn, mu; optional kt, gamma_n, gamma_t}");
-    const auto law = c.required<std::string>("law", "hooke or hertz");
+    Map c = top.child("contact",
+                      "contact: {law: hooke or hertz, kn, mu; optional kt, gamma_n, gamma_t} or {law: "
+                      "hertz_material, youngs_modulus, poisson_ratio, restitution, mu; optional "
+                      "tangential_damping}");
+    const auto law = c.required<std::string>("law", "hooke, hertz or hertz_material");
     if (law == "hooke")
       e.law = NormalLaw::Hooke;
     else if (law == "hertz")
       e.law = NormalLaw::Hertz;
+    else if (law == "hertz_material")
+      e.law = NormalLaw::HertzMaterial;
     else
-      c.fail(c.full("law"), c.node()["law"], "'" + law + "'", "hooke or hertz");
-    auto& k = e.contact;
-    k.kn = c.required<double>("kn", "normal stiffness in m g / d (the paper: 2e5; model D 2e6)");
-    check(k.kn > 0 && std::isfinite(k.kn), c, "kn", k.kn, "> 0 (m g / d)");
-    k.kt = c.optional<double>("kt", 2.0 / 7.0 * k.kn, "tangential stiffness in m g / d (default 2/7 kn)");
-    check(k.kt >= 0 && std::isfinite(k.kt), c, "kt", k.kt, ">= 0 (m g / d)");
-    k.gamma_n = c.optional<double>("gamma_n", 50.0, "normal damping in 1/tau (default 50)");
-    check(k.gamma_n >= 0 && std::isfinite(k.gamma_n), c, "gamma_n", k.gamma_n, ">= 0 (1/tau)");
-    k.gamma_t = c.optional<double>("gamma_t", e.law == NormalLaw::Hertz ? k.gamma_n : 0.0,
-                                   "tangential damping in 1/tau (default 0 for hooke, gamma_n for hertz)");
-    check(k.gamma_t >= 0 && std::isfinite(k.gamma_t), c, "gamma_t", k.gamma_t, ">= 0 (1/tau)");
-    k.mu = c.required<double>("mu", "Coulomb friction coefficient >= 0 (the paper: 0.2, 0.3, 0.4)");
-    check(k.mu >= 0 && std::isfinite(k.mu), c, "mu", k.mu, ">= 0");
-    c.finish();
+      c.fail(c.full("law"), c.node()["law"], "'" + law + "'", "hooke, hertz or hertz_material");
+    // The other law's keys: refused by name (not as unknown keys) so that the message says which law they
+    // belong to.
+    const bool material = e.law == NormalLaw::HertzMaterial;
+    static constexpr std::array<const char*, 4> kStiffnessKeys{"kn", "kt", "gamma_n", "gamma_t"};
+    static constexpr std::array<const char*, 4> kMaterialKeys{"youngs_modulus", "poisson_ratio",
+                                                              "restitution", "tangential_damping"};
+    for (const char* k : material ? kStiffnessKeys : kMaterialKeys)
+      if (c.has(k))
+        c.fail(c.full(k), c.node()[k],
+               material ? "is a key of law hooke and hertz" : "is a key of law hertz_material",
+               material ? "with law hertz_material: youngs_modulus, poisson_ratio, restitution, mu, "
+                          "tangential_damping"
+                        : "with law " + law + ": kn, mu, kt, gamma_n, gamma_t");
+    if (material) {
+      // Hertz-Mindlin from material constants (contact/HertzMindlinMaterial.hpp; LAMMPS pair granular
+      // hertz/material E e nu damping tsuji tangential mindlin NULL x_gt mu). Moduli in m g / d^2 = rho g d:
+      // E [Pa] / (rho_p g d); glass beads of 3 mm: 9.5e8.
+      auto& m = e.material;
+      m.youngs_modulus =
+          c.required<double>("youngs_modulus", "Young's modulus in m g / d^2 (E [Pa] / (rho_p g d)), > 0");
+      check(m.youngs_modulus > 0 && std::isfinite(m.youngs_modulus), c, "youngs_modulus", m.youngs_modulus,
+            "> 0 (m g / d^2)");
+      m.poisson_ratio = c.required<double>("poisson_ratio", "Poisson ratio nu, -1 < nu <= 0.5 (glass: 0.22)");
+      check(m.poisson_ratio > -1 && m.poisson_ratio <= 0.5, c, "poisson_ratio", m.poisson_ratio,
+            "-1 < nu <= 0.5");
+      m.restitution = c.required<double>("restitution", "normal coefficient of restitution e, 0 < e <= 1");
+      check(m.restitution > 0 && m.restitution <= 1, c, "restitution", m.restitution, "0 < e <= 1");
+      m.mu = c.required<double>("mu", "Coulomb friction coefficient >= 0");
+      check(m.mu >= 0 && std::isfinite(m.mu), c, "mu", m.mu, ">= 0");
+      m.tangential_damping = c.optional<double>(
+          "tangential_damping", 1.0, "tangential over normal damping, >= 0 (default 1, LAMMPS's x_gamma,t)");
+      check(m.tangential_damping >= 0 && std::isfinite(m.tangential_damping), c, "tangential_damping",
+            m.tangential_damping, ">= 0");
+      c.finish();
+    } else {
+      auto& k = e.contact;
+      k.kn = c.required<double>("kn", "normal stiffness in m g / d (the paper: 2e5; model D 2e6)");
+      check(k.kn > 0 && std::isfinite(k.kn), c, "kn", k.kn, "> 0 (m g / d)");
+      k.kt = c.optional<double>("kt", 2.0 / 7.0 * k.kn, "tangential stiffness in m g / d (default 2/7 kn)");
+      check(k.kt >= 0 && std::isfinite(k.kt), c, "kt", k.kt, ">= 0 (m g / d)");
+      k.gamma_n = c.optional<double>("gamma_n", 50.0, "normal damping in 1/tau (default 50)");
+      check(k.gamma_n >= 0 && std::isfinite(k.gamma_n), c, "gamma_n", k.gamma_n, ">= 0 (1/tau)");
+      k.gamma_t = c.optional<double>("gamma_t", e.law == NormalLaw::Hertz ? k.gamma_n : 0.0,
+                                     "tangential damping in 1/tau (default 0 for hooke, gamma_n for hertz)");
+      check(k.gamma_t >= 0 && std::isfinite(k.gamma_t), c, "gamma_t", k.gamma_t, ">= 0 (1/tau)");
+      k.mu = c.required<double>("mu", "Coulomb friction coefficient >= 0 (the paper: 0.2, 0.3, 0.4)");
+      check(k.mu >= 0 && std::isfinite(k.mu), c, "mu", k.mu, ">= 0");
+      c.finish();
+    }
   }
 
   std::string source_key = "particles";  // where the initial particles come from (for the refusal of none)

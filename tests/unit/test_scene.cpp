@@ -53,6 +53,43 @@ TEST(Scene, ParsesEverythingItStates) {
   EXPECT_DOUBLE_EQ(h.engine.contact.gamma_t, 0);  // Hooke default
 }
 
+// Hertz-Mindlin from material constants (contact/HertzMindlinMaterial.hpp): its keys, their ranges and the
+// other law's keys refused by name.
+TEST(Scene, ParsesTheHertzMaterialLawAndRefusesWhatItDoesNotTake) {
+  const std::string hm =
+      "contact: {law: hertz_material, youngs_modulus: 9.5e8, poisson_ratio: 0.22, "
+      "restitution: 0.9, mu: 0.3}";
+  Scene s = parse_scene(with("contact: {law: hertz, kn: 2.0e5, mu: 0.3}", hm), "t.yaml");
+  EXPECT_EQ(s.engine.law, NormalLaw::HertzMaterial);
+  EXPECT_DOUBLE_EQ(s.engine.material.youngs_modulus, 9.5e8);
+  EXPECT_DOUBLE_EQ(s.engine.material.poisson_ratio, 0.22);
+  EXPECT_DOUBLE_EQ(s.engine.material.restitution, 0.9);
+  EXPECT_DOUBLE_EQ(s.engine.material.mu, 0.3);
+  EXPECT_DOUBLE_EQ(s.engine.material.tangential_damping, 1.0);  // default: LAMMPS's x_gamma,t = 1
+  auto bad = [&](const std::string& from, const std::string& to) {
+    std::string t = hm;
+    t.replace(t.find(from), from.size(), to);
+    return with("contact: {law: hertz, kn: 2.0e5, mu: 0.3}", t);
+  };
+  expect_input_error([&] { parse_scene(bad("youngs_modulus: 9.5e8", "youngs_modulus: -1"), "s.yaml"); },
+                     {"s.yaml: line 5, contact.youngs_modulus: -1 (allowed: > 0 (m g / d^2))"});
+  expect_input_error([&] { parse_scene(bad("poisson_ratio: 0.22", "poisson_ratio: 0.7"), "s.yaml"); },
+                     {"s.yaml: line 5, contact.poisson_ratio: 0.7 (allowed: -1 < nu <= 0.5)"});
+  expect_input_error([&] { parse_scene(bad("restitution: 0.9", "restitution: 1.2"), "s.yaml"); },
+                     {"s.yaml: line 5, contact.restitution: 1.2 (allowed: 0 < e <= 1)"});
+  expect_input_error([&] { parse_scene(bad("restitution: 0.9, ", ""), "s.yaml"); },
+                     {"s.yaml: line 5, contact.restitution: the key is missing from contact"});
+  expect_input_error([&] { parse_scene(bad("mu: 0.3", "mu: 0.3, kn: 2e5"), "s.yaml"); },
+                     {"s.yaml: line 5, contact.kn: is a key of law hooke and hertz (allowed: with law "
+                      "hertz_material: youngs_modulus, poisson_ratio, restitution, mu, tangential_damping)"});
+  expect_input_error(
+      [] { parse_scene(with("mu: 0.3", "mu: 0.3, restitution: 0.5"), "s.yaml"); },
+      {"s.yaml: line 5, contact.restitution: is a key of law hertz_material (allowed: with law "
+       "hertz: kn, mu, kt, gamma_n, gamma_t)"});
+  expect_input_error([&] { parse_scene(bad("mu: 0.3", "mu: 0.3, tangential_damping: -2"), "s.yaml"); },
+                     {"contact.tangential_damping: -2 (allowed: >= 0)"});
+}
+
 TEST(Scene, LatticeFillIsDeterministicBySeed) {
   const char* lat = R"(scene: l
 timestep: 1.0e-4
@@ -82,7 +119,7 @@ TEST(Scene, RefusesBadInputWithKeyAndLine) {
   expect_input_error([] { parse_scene(with("contact: {law: hertz, kn: 2.0e5, mu: 0.3}\n", ""), "s.yaml"); },
                      {"s.yaml: contact: the key is missing"});
   expect_input_error([] { parse_scene(with("law: hertz", "law: springy"), "s.yaml"); },
-                     {"contact.law", "springy", "hooke or hertz"});
+                     {"contact.law", "springy", "hooke, hertz or hertz_material"});
   expect_input_error([] { parse_scene(with("timestep: 1.0e-4", "timestep: 0"), "s.yaml"); },
                      {"timestep", "> 0"});
   expect_input_error([] { parse_scene(with("steps: 200", "steps: 200\nduration: 1"), "s.yaml"); },
