@@ -9,10 +9,10 @@
 // 2021 model that takes a restitution coefficient: the second hertz/material argument is then a restitution,
 // not a damping coefficient. One difference, on purpose: LAMMPS turns its argument into Tsuji's alpha without
 // a factor sqrt(2), so its spheres rebound with more than the e asked for (e = 0.3, 0.6, 0.9 give 0.440,
-// 0.699, 0.928, measured here and by an independent integration of (3); the missing sqrt(2) is discussed in
-// LAMMPS pull request #5113). granflow uses alpha = sqrt(2) alpha_LAMMPS(e), which gives back e to 1e-3
-// (0.2999, 0.6006, 0.9002); the same law in LAMMPS 2021 is its tsuji with the argument e' solving
-// alpha_LAMMPS(e') = sqrt(2) alpha_LAMMPS(e) (e' exists for e > 0.115;
+// 0.699, 0.928, measured with this evaluator without the sqrt(2), dt 1e-6 tau, and by an RK4 integration of
+// (3); the missing sqrt(2) is discussed in LAMMPS pull request #5113). granflow uses alpha = sqrt(2)
+// alpha_LAMMPS(e), which gives back e to 1e-3 (0.2999, 0.6006, 0.9002); the same law in LAMMPS 2021 is its
+// tsuji with the argument e' solving alpha_LAMMPS(e') = sqrt(2) alpha_LAMMPS(e) (e' exists for e > 0.115;
 // tests/validation/test_hertz_mindlin_vs_lammps.cpp). Header-only, no allocation, no virtual call: a kernel
 // can call it as it is.
 //
