@@ -49,14 +49,16 @@ void ReferenceEngine::forces(bool update_history) {
   const std::size_t n = p_.size();
   const bool material = c_.law == NormalLaw::HertzMaterial;
   const bool friction = material ? c_.material.mu > 0 : c_.contact.mu > 0 && c_.contact.kt > 0;
-  const HertzMindlinCoefficients hm_pair = hertz_mindlin_pair(c_.material);
-  const HertzMindlinCoefficients hm_wall = hertz_mindlin_wall(c_.material);
+  // the law as the contact table will hold it (contact/HertzMindlinMaterial.hpp)
+  const HertzMindlinMaterialModel<true> hm_pair{hertz_mindlin_pair(c_.material)},
+      hm_wall{hertz_mindlin_wall(c_.material)};
+  const HertzMindlinMaterialModel<false> hm_pair0{hm_pair.c}, hm_wall0{hm_wall.c};
   for (std::size_t i = 0; i < n; ++i) p_.fx[i] = p_.fy[i] = p_.fz[i] = p_.tx[i] = p_.ty[i] = p_.tz[i] = 0.0;
   // `wall`: a wall or block contact (only the Hertz-Mindlin law has other coefficients there).
   auto eval = [&](const ContactInput& in, double* shear, ContactOutput& out, bool wall) {
     if (material)
-      friction ? evaluate_hertz_mindlin<true>(wall ? hm_wall : hm_pair, in, shear, out)
-               : evaluate_hertz_mindlin<false>(wall ? hm_wall : hm_pair, in, shear, out);
+      friction ? (wall ? hm_wall : hm_pair).evaluate(in, shear, out)
+               : (wall ? hm_wall0 : hm_pair0).evaluate(in, shear, out);
     else if (c_.law == NormalLaw::Hooke)
       friction ? evaluate_contact<HookeNormal, true>(c_.contact, in, shear, out)
                : evaluate_contact<HookeNormal, false>(c_.contact, in, shear, out);

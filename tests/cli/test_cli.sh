@@ -118,6 +118,12 @@ sed 's/velocity: \[-1, 0, 0\]/velocity: [-5000, 0, 0]/' "$T/drop.yaml" >"$T/fast
 expect 3 "fast.yaml: particles \(velocities\): particle id 1 moves at 5000 d/tau.*refused above 50 %" -- "$G" simulate "$T/fast.yaml" -o "$T/fast.h5"
 test ! -e "$T/fast.h5" && test ! -e "$T/fast.h5.partial" && pass=$((pass + 1)) ||
   { fail=$((fail + 1)); echo "FAIL: a failed simulation left an output file"; }
+# Hertz-Mindlin from material constants parses, but only the reference engine runs it so far: exit 3, no file.
+sed 's/contact: {law: hooke, kn: 2.0e5, mu: 0.3}/contact: {law: hertz_material, youngs_modulus: 1.0e5, poisson_ratio: 0.3, restitution: 0.8, mu: 0.3}/' \
+  "$T/drop.yaml" >"$T/hm.yaml"
+expect 3 "engine configuration: contact.law: hertz_material \(allowed: hooke or hertz \(law hertz_material is not yet in the fast engine\)\)" -- "$G" simulate "$T/hm.yaml" -o "$T/hm.h5"
+test ! -e "$T/hm.h5" && test ! -e "$T/hm.h5.partial" && pass=$((pass + 1)) ||
+  { fail=$((fail + 1)); echo "FAIL: a refused law left an output file"; }
 # SIGTERM mid-run: a checkpoint, the .partial kept, exit 1 with the resume command; the resumed run's file equals
 # an uninterrupted run's, dataset by dataset (h5diff, exact).
 cat >"$T/long.yaml" <<'D'

@@ -269,6 +269,37 @@ TEST(HertzMindlinMaterial, CoefficientsAreLammpsFormulas) {
   EXPECT_LT(e1, 0.6);
 }
 
+// The contact-table model's energy is the work of its normal force: Simpson's rule over the force the
+// evaluator gives for a pair pressed to overlap delta (no velocity), R = 0.3 (radii 0.5 and 0.75).
+TEST(HertzMindlinMaterial, NormalEnergyIsTheWorkOfTheForce) {
+  HertzMaterialParameters m;
+  m.youngs_modulus = 1e5, m.poisson_ratio = 0.3, m.restitution = 0.5, m.mu = 0.4;
+  const HertzMindlinMaterialModel<true> model{hertz_mindlin_pair(m)};
+  const double ri = 0.5, rj = 0.75, delta = 0.02;
+  auto force = [&](double d) {
+    ContactInput in{};
+    in.del[0] = ri + rj - d, in.rsq = in.del[0] * in.del[0], in.radsum = ri + rj;
+    in.meff = 1, in.reff = ri * rj / (ri + rj), in.dt = 1e-4, in.update_history = false;
+    double shear[3] = {0, 0, 0};
+    ContactOutput out{};
+    model.evaluate(in, shear, out);
+    EXPECT_NEAR(out.arm_shift, 0.5 * d, 1e-15);  // delta / 2, from |del| (round-off)
+    return out.force[0];
+  };
+  const int n = 2000;  // even
+  double work = force(0) + force(delta);
+  for (int k = 1; k < n; ++k) work += (k % 2 ? 4 : 2) * force(delta * k / n);
+  work *= delta / n / 3;
+  double u = 0;
+  const double shear[3] = {1e-3, -2e-3, 0};
+  model.add_energy(u, delta, ri * rj / (ri + rj), shear);
+  const double tangential = 0.5 * model.c.kt_per_a * std::sqrt(delta * 0.3) * 5e-6;
+  EXPECT_NEAR((u - tangential) / work, 1.0, 1e-7);
+  EXPECT_NEAR(u - tangential, 8.0 / 15.0 * 1e5 / (2 * 0.91) * std::sqrt(0.3) * std::pow(delta, 2.5), 1e-12);
+  EXPECT_FALSE(HertzMindlinMaterialModel<false>::kHistory);
+  EXPECT_STREQ(HertzMindlinMaterialModel<true>::kKey, "hertz_material");
+}
+
 TEST(HertzMindlinMaterial, ReferenceEngineRefusesConstantsOutsideTheirRanges) {
   Particles p = two_spheres(1, 0, false);
   auto expect = [&](EngineConfig c, const std::string& message) {

@@ -189,4 +189,41 @@ inline void evaluate_hertz_mindlin(const HertzMindlinCoefficients& c, const Cont
   }
 }
 
+// Elastic energy of one contact (m g d): the Hertz spring, integral of (2) over the overlap,
+//   U_n = 2/5 (4/3 E*) sqrt(R) delta^(5/2) = 8/15 E* sqrt(R) delta^(5/2),
+// plus the tangential spring as the paper's laws count it, 1/2 k_t |xi|^2 with k_t = 8 G* a of (4) at this
+// overlap (Mindlin's stiffness changes with a, so this is the energy of the current spring, not a path
+// integral). `reff` is R (ContactInput::reff); shear may be null without friction.
+inline double hertz_mindlin_energy(const HertzMindlinCoefficients& c, double delta, double reff,
+                                   const double* shear) {
+  if (!(delta > 0)) return 0.0;
+  const double a = std::sqrt(delta * reff);
+  double u = 0.4 * c.kn_per_a * a * delta * delta;  // 2/5 (4/3 E*) sqrt(R delta) delta^2
+  if (shear) u += 0.5 * c.kt_per_a * a * (shear[0] * shear[0] + shear[1] * shear[1] + shear[2] * shear[2]);
+  return u;
+}
+
+// The law as a contact-table model (the interface of the fast engine's contact/ContactModel.hpp: kKey,
+// kHistory, evaluate, add_energy), so that adding it to the table is one row. What the kernels must do for
+// it, beyond the paper's laws: fill ContactInput::reff (R = r_i r_j / (r_i + r_j), r_i against a body)
+// instead of hertz_scale (kScale false, kReff true); take pair torques with the arms r_i - out.arm_shift and
+// r_j - out.arm_shift (bodies keep r_i); pass add_energy R instead of the Hertz scale. `c` holds the pair
+// coefficients; bodies use the same ones (hertz_mindlin_wall is hertz_mindlin_pair). ReferenceEngine runs the
+// law through this struct.
+template <bool kFriction>
+struct HertzMindlinMaterialModel {
+  static constexpr const char* kKey = "hertz_material";
+  static constexpr bool kHistory = kFriction;  // 3 doubles (xi) per touching contact when mu > 0
+  static constexpr bool kScale = false;        // ContactInput::hertz_scale unused
+  static constexpr bool kReff = true;          // ContactInput::reff read, ContactOutput::arm_shift written
+  HertzMindlinCoefficients c;
+
+  void evaluate(const ContactInput& in, double* shear, ContactOutput& out) const {
+    evaluate_hertz_mindlin<kFriction>(c, in, shear, out);
+  }
+  void add_energy(double& elastic, double delta, double reff, const double* shear) const {
+    elastic += hertz_mindlin_energy(c, delta, reff, kFriction ? shear : nullptr);
+  }
+};
+
 }  // namespace granflow::simulation
