@@ -40,6 +40,9 @@ std::string fingerprint(const EngineConfig& c) {
       fmt::format("law={} kn={} kt={} gamma_n={} gamma_t={} mu={} dt={} gravity={} skin={} reorder_every={}",
                   contact_law_key(c), c.contact.kn, c.contact.kt, c.contact.gamma_n, c.contact.gamma_t,
                   c.contact.mu, c.dt, c.gravity, c.skin, c.reorder_every);
+  if (c.law == NormalLaw::HertzMaterial)
+    s += fmt::format(" E={} nu={} e={} mu_m={} xgt={}", c.material.youngs_modulus, c.material.poisson_ratio,
+                     c.material.restitution, c.material.mu, c.material.tangential_damping);
   for (const auto& w : c.walls) s += fmt::format(" wall({},{},{})", w.axis, w.position, w.particles_above);
   for (const auto& b : c.blocks)
     s += fmt::format(" block({},{},{},{},{},{})", b.lo[0], b.hi[0], b.lo[1], b.hi[1], b.lo[2], b.hi[2]);

@@ -6,6 +6,8 @@
 #include <limits>
 #include <numbers>
 
+#include "granflow/simulation/contact/HertzMindlinMaterial.hpp"
+
 namespace granflow::simulation {
 
 LinearContact linear_contact(double kn, double gamma_n, double meff) {
@@ -33,6 +35,11 @@ double hertz_contact_time(double kn, double meff, double v0, double scale) {
   return 2.0 * hertz_max_overlap(kn, meff, v0, scale) / v0 * integral;
 }
 
+double equivalent_kn(const EngineConfig& config) {
+  if (config.law != NormalLaw::HertzMaterial) return config.contact.kn;
+  return (2.0 / 3.0) * hertz_effective_modulus(config.material.youngs_modulus, config.material.poisson_ratio);
+}
+
 double impact_overlap(NormalLaw law, double kn, double meff, double u, double scale, double delta0,
                       double dt) {
   const double d0 = std::max(delta0, 0.0);
@@ -51,10 +58,19 @@ std::string impact_remedy(const EngineConfig& config, const Particles& particles
                         ? meff * u * u / (target * target)
                         : 1.25 * meff * u * u / (std::sqrt(scale) * std::pow(target, 2.5));
   EngineConfig stiff = config;
-  stiff.contact.kn = std::max(kn, config.contact.kn);
+  const double kn_now = equivalent_kn(config), kn_needed = std::max(kn, kn_now);
+  if (config.law == NormalLaw::HertzMaterial)  // E = 2 (1 - nu^2) E*, E* = 3/2 k_n (equivalent_kn)
+    stiff.material.youngs_modulus *= kn_needed / kn_now;
+  else
+    stiff.contact.kn = kn_needed;
   double dt = advise_timestep(stiff, particles).recommended_dt;
-  if (config.law == NormalLaw::Hertz)
-    dt = std::min(dt, hertz_contact_time(stiff.contact.kn, meff, u, scale) / 50);
+  if (config.law != NormalLaw::Hooke) dt = std::min(dt, hertz_contact_time(kn_needed, meff, u, scale) / 50);
+  if (config.law == NormalLaw::HertzMaterial)
+    return fmt::format(
+        "contact.youngs_modulus >= {:.3g} m g/d^2 keeps it below {:.0f} % of the radius (with timestep <= "
+        "{:.3g} tau, t_c/50 at that stiffness); or slow the particles down. A smaller timestep alone does not "
+        "make the contact stiffer",
+        stiff.material.youngs_modulus, 100 * kImpactWarnFraction, dt);
   return fmt::format(
       "contact.kn >= {:.3g} m g/d keeps it below {:.0f} % of the radius (with timestep <= {:.3g} tau, t_c/50 "
       "at that "
@@ -78,7 +94,7 @@ ImpactAdvice advise_impact(const EngineConfig& config, const Particles& p) {
     }
   }
   if (first == p.size() || speed(first) == 0) return a;
-  const double kn = config.contact.kn, dt = config.dt;
+  const double kn = equivalent_kn(config), dt = config.dt;
   auto consider = [&](double u, double meff, double scale, double radius, const std::string& what) {
     const double overlap = impact_overlap(config.law, kn, meff, u, scale, 0.0, dt);
     if (overlap / radius <= a.ratio) return;
@@ -125,8 +141,12 @@ TimestepAdvice advise_timestep(const EngineConfig& config, const Particles& part
   // sqrt(0.05) D.
   const double meff = 0.5 * mmin;
   const double k = config.law == NormalLaw::Hooke ? config.contact.kn
-                                                  : 1.5 * config.contact.kn * std::sqrt(0.05) * 2 * rlight;
-  const LinearContact lc = linear_contact(k, config.contact.gamma_n, meff);
+                                                  : 1.5 * equivalent_kn(config) * std::sqrt(0.05) * 2 * rlight;
+  // Hertz-Mindlin's damping eta_n = alpha sqrt(m_eff k) is m_eff gamma with gamma = alpha sqrt(k / m_eff).
+  const double gamma = config.law == NormalLaw::HertzMaterial
+                           ? hertz_mindlin_pair(config.material).alpha * std::sqrt(k / meff)
+                           : config.contact.gamma_n;
+  const LinearContact lc = linear_contact(k, gamma, meff);
   a.omega = lc.omega0;
   a.contact_time = lc.overdamped ? std::numbers::pi / lc.omega0 : lc.contact_time;
   a.omega_dt = a.omega * config.dt;

@@ -118,6 +118,14 @@ sed 's/velocity: \[-1, 0, 0\]/velocity: [-5000, 0, 0]/' "$T/drop.yaml" >"$T/fast
 expect 3 "fast.yaml: particles \(velocities\): particle id 1 moves at 5000 d/tau.*refused above 50 %" -- "$G" simulate "$T/fast.yaml" -o "$T/fast.h5"
 test ! -e "$T/fast.h5" && test ! -e "$T/fast.h5.partial" && pass=$((pass + 1)) ||
   { fail=$((fail + 1)); echo "FAIL: a failed simulation left an output file"; }
+# Hertz-Mindlin from material constants runs (the fast engine has the law); constants out of range: exit 3, no file.
+sed 's/contact: {law: hooke, kn: 2.0e5, mu: 0.3}/contact: {law: hertz_material, youngs_modulus: 1.0e5, poisson_ratio: 0.3, restitution: 0.8, mu: 0.3}/' \
+  "$T/drop.yaml" >"$T/hm.yaml"
+expect 0 "wrote .*hm.h5 \(4 frames\)" -- "$G" simulate "$T/hm.yaml" -o "$T/hm.h5"
+sed 's/poisson_ratio: 0.3/poisson_ratio: 0.7/' "$T/hm.yaml" >"$T/hm-bad.yaml"
+expect 3 "hm-bad.yaml: .*contact.poisson_ratio: 0.7" -- "$G" simulate "$T/hm-bad.yaml" -o "$T/hm-bad.h5"
+test ! -e "$T/hm-bad.h5" && test ! -e "$T/hm-bad.h5.partial" && pass=$((pass + 1)) ||
+  { fail=$((fail + 1)); echo "FAIL: a refused scene left an output file"; }
 # SIGTERM mid-run: a checkpoint, the .partial kept, exit 1 with the resume command; the resumed run's file equals
 # an uninterrupted run's, dataset by dataset (h5diff, exact).
 cat >"$T/long.yaml" <<'D'

@@ -33,8 +33,10 @@ Energies energies(const State& s, const NeighborList& list, const BodyList& bodi
           const std::uint32_t j = list.j[k];
           if (j >= n && list.jid[k] < p.id[i]) continue;  // a pair across ranks: counted by one side
           const double dx = p.x[i] - p.x[j], dy = p.y[i] - p.y[j], dz = p.z[i] - p.z[j];
-          add(p.radius[i] + p.radius[j] - std::sqrt(dx * dx + dy * dy + dz * dz),
-              hertz_scale_pair(p.radius[i], p.radius[j]), friction ? &list.shear[3 * k] : nullptr);
+          const double ri = p.radius[i], rj = p.radius[j];
+          add(ri + rj - std::sqrt(dx * dx + dy * dy + dz * dz),
+              model.kReff ? ri * rj / (ri + rj) : hertz_scale_pair(ri, rj),
+              friction ? &list.shear[3 * k] : nullptr);
         }
     // Walls and blocks: the entries of the sparse body list (the particles within reach at the last build,
     // ascending: the others do not touch).
@@ -57,7 +59,8 @@ Energies energies(const State& s, const NeighborList& list, const BodyList& bodi
           }
           dist = std::sqrt(r2);
         }
-        add(p.radius[i] - dist, hertz_scale_wall(p.radius[i]), friction ? &bodies.shear[3 * e] : nullptr);
+        add(p.radius[i] - dist, model.kReff ? p.radius[i] : hertz_scale_wall(p.radius[i]),
+            friction ? &bodies.shear[3 * e] : nullptr);
       }
   });
   if (domain.parallel()) {

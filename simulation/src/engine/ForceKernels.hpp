@@ -4,6 +4,8 @@
 // instantiation per run, chosen by the table in contact/ContactTable.hpp) with
 //   static constexpr bool kHistory;  // uses 3 doubles of tangential history per contact
 //   static constexpr bool kScale;    // reads ContactInput::hertz_scale (R_eff / R_ref)
+//   static constexpr bool kReff;     // reads ContactInput::reff (R_eff); pair torques use the arms
+//                                    // r - ContactOutput::arm_shift
 //   void evaluate(const ContactInput&, double* shear, ContactOutput&) const;
 // Forces are summed straight into memory in list order (as LAMMPS and the reference engine do): the order of
 // the loops here is part of the engine's bit-for-bit agreement with them. Each returns twice the number of
@@ -89,6 +91,7 @@ std::size_t pair_forces(const Model& model, const ParticleView& v, const PairLis
       in.vr[0] = VX[i] - VX[j], in.vr[1] = VY[i] - VY[j], in.vr[2] = VZ[i] - VZ[j];
       const double rj = R[j];
       if constexpr (Model::kScale) in.hertz_scale = hertz_scale_pair(ri, rj);
+      if constexpr (Model::kReff) in.reff = ri * rj / (ri + rj);
       in.wsum[0] = ri * WX[i] + rj * WX[j];
       in.wsum[1] = ri * WY[i] + rj * WY[j];
       in.wsum[2] = ri * WZ[i] + rj * WZ[j];
@@ -96,8 +99,10 @@ std::size_t pair_forces(const Model& model, const ParticleView& v, const PairLis
       FX[i] += out.force[0], FY[i] += out.force[1], FZ[i] += out.force[2];
       FX[j] -= out.force[0], FY[j] -= out.force[1], FZ[j] -= out.force[2];
       if constexpr (kHistory) {
-        TX[i] -= ri * out.tor[0], TY[i] -= ri * out.tor[1], TZ[i] -= ri * out.tor[2];
-        TX[j] -= rj * out.tor[0], TY[j] -= rj * out.tor[1], TZ[j] -= rj * out.tor[2];
+        // lever arms: r_i and r_j, or shortened by the model's arm_shift (kReff laws)
+        const double ai = Model::kReff ? ri - out.arm_shift : ri, aj = Model::kReff ? rj - out.arm_shift : rj;
+        TX[i] -= ai * out.tor[0], TY[i] -= ai * out.tor[1], TZ[i] -= ai * out.tor[2];
+        TX[j] -= aj * out.tor[0], TY[j] -= aj * out.tor[1], TZ[j] -= aj * out.tor[2];
       }
     }
   }
@@ -136,6 +141,7 @@ std::size_t wall_forces(const Model& model, const ParticleView& v, const PlaneWa
     in.radsum = ri;
     in.meff = v.mass[i];
     if constexpr (Model::kScale) in.hertz_scale = hertz_scale_wall(ri);
+    if constexpr (Model::kReff) in.reff = ri;
     in.vr[0] = v.vx[i], in.vr[1] = v.vy[i], in.vr[2] = v.vz[i];
     in.wsum[0] = ri * v.wx[i], in.wsum[1] = ri * v.wy[i], in.wsum[2] = ri * v.wz[i];
     model.evaluate(in, shear, out);
@@ -179,6 +185,7 @@ std::size_t block_forces(const Model& model, const ParticleView& v, const Block&
     in.rsq = rsq;
     in.meff = v.mass[i];
     if constexpr (Model::kScale) in.hertz_scale = hertz_scale_wall(ri);
+    if constexpr (Model::kReff) in.reff = ri;
     in.vr[0] = v.vx[i], in.vr[1] = v.vy[i], in.vr[2] = v.vz[i];
     in.wsum[0] = ri * v.wx[i], in.wsum[1] = ri * v.wy[i], in.wsum[2] = ri * v.wz[i];
     model.evaluate(in, shear, out);

@@ -28,6 +28,18 @@ std::string block_name(const Block& b, std::size_t k) {
 }
 
 void validate_config(const EngineConfig& c) {
+  if (c.law == NormalLaw::HertzMaterial) {  // contact/HertzMindlinMaterial.hpp; Scene.cpp checks the same
+    const auto& m = c.material;
+    require(std::isfinite(m.youngs_modulus) && m.youngs_modulus > 0, "contact.youngs_modulus", m.youngs_modulus,
+            "> 0 (m g / d^2)");
+    require(std::isfinite(m.poisson_ratio) && m.poisson_ratio > -1 && m.poisson_ratio <= 0.5,
+            "contact.poisson_ratio", m.poisson_ratio, "-1 < nu <= 0.5");
+    require(std::isfinite(m.restitution) && m.restitution > 0 && m.restitution <= 1, "contact.restitution",
+            m.restitution, "0 < e <= 1");
+    require(std::isfinite(m.mu) && m.mu >= 0, "contact.mu", m.mu, ">= 0");
+    require(std::isfinite(m.tangential_damping) && m.tangential_damping >= 0, "contact.tangential_damping",
+            m.tangential_damping, ">= 0");
+  }
   const auto& k = c.contact;
   require(std::isfinite(k.kn) && k.kn > 0, "contact.kn", k.kn, "> 0 (m g / d)");
   require(std::isfinite(k.kt) && k.kt >= 0, "contact.kt", k.kt, ">= 0 (m g / d)");
@@ -227,8 +239,8 @@ OverlapReport check_overlaps(const State& s, const NeighborList& list, const Eng
 bool impact_due(const NeighborList& list, const EngineConfig& c, double vmax) {
   if (!(vmax > 0) || list.mmax_seen <= 0) return false;
   const double scale = hertz_scale_wall(list.rmin_seen);
-  const double pair = impact_overlap(c.law, c.contact.kn, 0.5 * list.mmax_seen, 2 * vmax, scale, 0.0, c.dt);
-  const double body = impact_overlap(c.law, c.contact.kn, list.mmax_seen, vmax, scale, 0.0, c.dt);
+  const double pair = impact_overlap(c.law, equivalent_kn(c), 0.5 * list.mmax_seen, 2 * vmax, scale, 0.0, c.dt);
+  const double body = impact_overlap(c.law, equivalent_kn(c), list.mmax_seen, vmax, scale, 0.0, c.dt);
   return std::max(pair, body) > kImpactWarnFraction * list.rmin_seen;
 }
 
@@ -250,7 +262,7 @@ void impact_check(const State& s, const NeighborList& list, const EngineConfig& 
     // The depth an impact at this closing speed reaches from first touch (delta0 = 0): the criterion is
     // about speed. An overlap already there (a static load, an allowed initial overlap) is not an impact; by
     // energy conservation its relaxation produces impacts about as deep as itself, checked here as they come.
-    const double ov = impact_overlap(c.law, c.contact.kn, meff, u, scale, 0.0, c.dt);
+    const double ov = impact_overlap(c.law, equivalent_kn(c), meff, u, scale, 0.0, c.dt);
     if (!(ov / radius > worst.ratio)) return;
     worst = Case{ov / radius, u, delta, ov, meff, scale, radius, i, kind, partner};
   };
@@ -300,7 +312,7 @@ void impact_check(const State& s, const NeighborList& list, const EngineConfig& 
         "impact criterion: warning above {:.0f} %, stop above {:.0f} %, where centres pass through a wall or "
         "each other). {}",
         step, p.id[worst.i], partner, worst.u, std::max(worst.delta, 0.0), worst.overlap, 100 * worst.ratio,
-        worst.radius, worst.meff, c.contact.kn, 100 * kImpactWarnFraction, 100 * kImpactStopFraction,
+        worst.radius, worst.meff, equivalent_kn(c), 100 * kImpactWarnFraction, 100 * kImpactStopFraction,
         impact_remedy(c, p, worst.meff, worst.u, worst.scale, worst.radius));
   }
   const auto [global, message] = domain.agree_worst(worst.ratio, what);

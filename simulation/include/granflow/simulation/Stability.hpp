@@ -33,6 +33,13 @@ struct LinearContact {
 LinearContact linear_contact(double kn, double gamma_n, double meff);
 
 double hertz_contact_time(double kn, double meff, double v0, double scale = 1.0);
+
+// The k_n of the run's law in the convention above (Hooke, or Hertz F = k_n sqrt(s delta) delta): contact.kn
+// for the paper's laws; for Hertz-Mindlin from material constants (contact/HertzMindlinMaterial.hpp), whose
+// elastic force is F = (4/3) E* sqrt(R_eff delta) delta, the pair's equivalent k_n = (4/3) E* sqrt(R_eff / s)
+// = (2/3) E* (s = 4 R_eff). Against a wall (s = 2 r_i) the law's own k_n would be (4/3) E* / sqrt(2), so this
+// value overestimates wall-impact overlaps by 2^(1/5) (~15 %): a conservative bound for the impact criterion.
+double equivalent_kn(const EngineConfig& config);
 double hertz_max_overlap(double kn, double meff, double v0, double scale = 1.0);
 
 // Impact criterion: how deep a contact goes. A contact at overlap delta0 >= 0 closing at normal speed u

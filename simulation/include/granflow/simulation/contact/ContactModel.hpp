@@ -13,6 +13,7 @@
 //   static constexpr const char* kKey;  // the scene's contact.law value
 //   static constexpr bool kHistory;  // 3 doubles of history per contact
 //   static constexpr bool kScale;    // ContactInput::hertz_scale must be filled
+//   static constexpr bool kReff;     // ContactInput::reff must be filled, ContactOutput::arm_shift is read
 //   void evaluate(const ContactInput&, double* shear, ContactOutput&) const;
 //   void add_energy(double& elastic, double delta, double scale, const double* shear) const;
 #pragma once
@@ -28,6 +29,7 @@ struct ContactModel {
   static constexpr const char* kKey = Elastic::kKey;
   static constexpr bool kHistory = Tangential::kHistory || Rolling::kHistory;
   static constexpr bool kScale = Elastic::kHertz;
+  static constexpr bool kReff = false;
   ContactParameters p;
 
   // One contact; `shear` (3 doubles) is its history, ignored without kHistory.

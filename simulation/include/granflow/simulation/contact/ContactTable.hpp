@@ -6,6 +6,8 @@
 //   contact.mu, .kt   mu > 0 and kt > 0  -> tangential history spring with Coulomb cap (TangentialHistory);
 //                     otherwise           -> no tangential force and no history storage (NoTangential)
 //   contact.kn, .gamma_n, .gamma_t       -> ContactParameters, read by the sub-models
+//   contact.law       hertz_material     -> HertzMindlinMaterialModel (contact/HertzMindlinMaterial.hpp), from
+//                                           EngineConfig::material; history when material.mu > 0
 //
 // HOW TO ADD A LAW (one file plus one row):
 //   1. One header in this directory with the law's formula, units and source next to the code, offering the
@@ -13,8 +15,11 @@
 //        static constexpr const char* kKey;   // the scene's contact.law value (also in the fingerprint)
 //        static constexpr bool kHistory;      // 3 doubles of history per contact
 //        static constexpr bool kScale;        // the kernels fill ContactInput::hertz_scale (R_eff / R_ref)
+//        static constexpr bool kReff;         // the kernels fill ContactInput::reff (R_eff) and read
+//                                             // ContactOutput::arm_shift for pair torques
 //        void evaluate(const ContactInput&, double* shear, ContactOutput&) const;
 //        void add_energy(double& elastic, double delta, double scale, const double* shear) const;
+//                                             // scale: R_eff for a kReff model, else R_eff / R_ref
 //      Either compose sub-models (ContactModel<Elastic, Damping, Tangential, Rolling>, adding a sub-model
 //      file where a new piece is needed) or write a self-contained struct (a law whose parameters come from
 //      other EngineConfig fields, e.g. material constants, holds them as members).
@@ -31,6 +36,7 @@
 #include "granflow/schema/Error.hpp"
 #include "granflow/simulation/ContactLaw.hpp"
 #include "granflow/simulation/Engine.hpp"
+#include "granflow/simulation/contact/HertzMindlinMaterial.hpp"
 
 namespace granflow::simulation {
 
@@ -46,6 +52,9 @@ decltype(auto) with_contact_model(const EngineConfig& c, F&& f) {
     case NormalLaw::Hertz:
       return friction ? f(PaperContact<HertzNormal, true>{c.contact})
                       : f(PaperContact<HertzNormal, false>{c.contact});
+    case NormalLaw::HertzMaterial:
+      return c.material.mu > 0 ? f(HertzMindlinMaterialModel<true>{hertz_mindlin_pair(c.material)})
+                               : f(HertzMindlinMaterialModel<false>{hertz_mindlin_pair(c.material)});
   }
   throw InputError("engine configuration", "contact.law", std::to_string(static_cast<int>(c.law)),
                    "a law of the contact table (contact/ContactTable.hpp)");

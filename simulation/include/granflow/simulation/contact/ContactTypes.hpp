@@ -28,11 +28,18 @@ struct ContactInput {
   double hertz_scale;  // R_eff / R_ref (filled when the model's kScale; hertz_scale_pair / hertz_scale_wall)
   double dt;
   bool update_history;  // false on the set-up force evaluation (as LAMMPS's setupflag)
+  // R_eff in d: r_i r_j / (r_i + r_j) for a pair, r_i against a wall or block. Filled only for a model with
+  // kReff (a law with a contact radius sqrt(delta R_eff): contact/HertzMindlinMaterial.hpp).
+  double reff = 0;
 };
 
 struct ContactOutput {
   double force[3];  // on i (minus on j)
   double tor[3];    // rinv (del x F_t): torque on i is -r_i tor, on j -r_j tor (LAMMPS convention)
+  // d: the lever arm's shortening, read only for a model with kReff: a pair's torque on i is -(r_i -
+  // arm_shift) tor, on j -(r_j - arm_shift) tor (LAMMPS pair granular puts the contact point delta/2 inside
+  // each surface); a wall or block contact keeps the arm r_i.
+  double arm_shift = 0;
 };
 
 // R_eff / R_ref of the Hertz convention (HertzNormal.hpp; radii in d): a pair, R_eff = r_i r_j / (r_i + r_j),
