@@ -10,17 +10,22 @@
 // detections per frame, pull RMS, correct links at 0.2 and 8 px per frame counting every detection
 // (TruthScore.hpp), and ms per frame.
 //
-//   bench_tracking_independent [--frames N] [--fast-frames M] [--only NAME] [--write DIR] [--check]
+//   bench_tracking_independent [--frames N] [--fast-frames M] [--only NAME] [--background-frames K]
+//                              [--write DIR] [--check]
 //
 // N frames at 0.2 px per frame (default 40; positions, recall, precision, pull and time come from these),
 // M at 8 px per frame (default 20). --only runs one generator ("granflow render", "independent") or one noise
-// level ("clean", "SNR 20", "SNR 5"). --write DIR also writes the independent generator's images as PNG with
-// a truth CSV (DIR/<noise>_drift<v>/frame_00000.png ..., truth.csv; IndependentImages.hpp write_sequence) for
-// other trackers (bench/trackpy_independent.sh). --check (a test, `TrackingGoals.BothGenerators`) tracks with
-// the default refinement only (least squares) and exits 1 unless, on both generators, issue 17's goals hold:
-// RMS <= 0.05 px at SNR 20 and <= 0.12 px at SNR 5, recall >= 99 %, precision >= 99.5 %, correct links
-// >= 99.9 % at 0.2 px per frame and >= 99 % at 8 px per frame; and the pull RMS stays below 1.6 (the goal,
-// 0.8-1.25, is not met on clean and SNR 20 images: bench/README.md).
+// level ("clean", "SNR 20", "SNR 5"). --background-frames K (a diagnostic, not default settings) prepares
+// the temporal background of the 0.2 px-per-frame runs from K frames of a longer drift (another RSA packing
+// of the same population, imaged by the same camera) instead of the tracked frames themselves, so that the
+// background's error at slow drift (pixels rarely seen clear) can be told from the refinement's. --write DIR
+// also writes the independent generator's images as PNG with a truth CSV
+// (DIR/<noise>_drift<v>/frame_00000.png ..., truth.csv; IndependentImages.hpp write_sequence) for other
+// trackers (bench/trackpy_independent.sh). --check (a test, `TrackingGoals.BothGenerators`) tracks with the
+// default refinement only (least squares) and exits 1 unless, on both generators, issue 17's goals hold: RMS
+// <= 0.05 px at SNR 20 and <= 0.12 px at SNR 5, recall >= 99 %, precision >= 99.5 %, correct links
+// >= 99.9 % at 0.2 px per frame and >= 99 % at 8 px per frame; and the pull RMS (error / reported sigma per
+// axis, 1 = honest) in [0.8, 1.25] at every noise level.
 #include <fmt/format.h>
 
 #include <chrono>
@@ -136,14 +141,16 @@ struct Result {
 
 // Default settings: the calibration (20 px per d), the particle's image (dark discs of 18-22 px) and the
 // refinement option only.
-Result track(const Sequence& s, Refinement method, int bits) {
+// background: the frames the temporal background is prepared from (nullptr: the tracked frames).
+Result track(const Sequence& s, Refinement method, int bits,
+             const std::vector<cv::Mat>* background = nullptr) {
   TrackingConfig cfg =
       parse_tracking_config(render_camera({"", 0, bits}).camera.describe() +
                                 "particle: {model: dark_disc, diameter_range_px: [18, 22]}\n",
                             "bench");
   cfg.refine.method = method;
   FrameTracker ft(cfg);
-  ft.background().prepare(s.frames);
+  ft.background().prepare(background ? *background : s.frames);
   ft.set_grey_step(1.0 / (bits == 16 ? 65535.0 : 255.0));
   Linker linker(cfg.link);
   TruthScorer scorer(kPpd, kRows, kCols);
@@ -161,7 +168,7 @@ Result track(const Sequence& s, Refinement method, int bits) {
 [[noreturn]] void usage(const std::string& why) {
   std::fprintf(stderr,
                "bench_tracking_independent: %s\nusage: bench_tracking_independent [--frames N] "
-               "[--fast-frames M] [--only NAME] [--write DIR] [--check]\n",
+               "[--fast-frames M] [--only NAME] [--background-frames K] [--write DIR] [--check]\n",
                why.c_str());
   std::exit(2);
 }
@@ -169,7 +176,7 @@ Result track(const Sequence& s, Refinement method, int bits) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  int frames = 40, fast_frames = 20;
+  int frames = 40, fast_frames = 20, background_frames = 0;
   std::string write_dir, only;
   bool check = false;
   int failures = 0;
@@ -189,6 +196,8 @@ int main(int argc, char** argv) {
       frames = count(value());
     else if (a == "--fast-frames")
       fast_frames = count(value());
+    else if (a == "--background-frames")
+      background_frames = count(value());
     else if (a == "--write")
       write_dir = value();
     else if (a == "--only")
@@ -223,6 +232,12 @@ int main(int argc, char** argv) {
         "99th percentile of |error|. Time: background correction, detection, refinement, linking, "
         "one core.\n\n",
         frames, fast_frames);
+    if (background_frames > 0)
+      std::printf(
+          "Diagnostic (--background-frames %d, not default settings): the temporal background of the 0.2 "
+          "px-per-frame runs is prepared from %d frames of a longer drift of another packing, not from the "
+          "tracked frames.\n\n",
+          background_frames, background_frames);
     std::printf(
         "| generator | noise | refinement | RMS px (row, col) | p99 px | recall | precision | false det. "
         "/ frame | pull RMS | links 0.2 px/frame | links 8 px/frame | ms / frame |\n"
@@ -233,9 +248,17 @@ int main(int argc, char** argv) {
         if (!only.empty() && only != lv.name && only != gen) continue;
         const Sequence a = independent ? by_independent(scene_slow, lv) : by_render(scene_slow, lv);
         const Sequence b = independent ? by_independent(scene_fast, lv) : by_render(scene_fast, lv);
+        Sequence bg;  // --background-frames: the frames of a longer drift
+        if (background_frames > 0) {
+          ind::DriftSpec longer = slow;
+          longer.frames = background_frames;
+          const auto scene_long = ind::drift_scene(geometry, pop, longer);
+          bg = independent ? by_independent(scene_long, lv) : by_render(scene_long, lv);
+        }
         for (Refinement m : {Refinement::Centroid, Refinement::LeastSquares}) {
           if (check && m != Refinement::LeastSquares) continue;
-          const Result r = track(a, m, lv.bits), f = track(b, m, lv.bits);
+          const Result r = track(a, m, lv.bits, background_frames > 0 ? &bg.frames : nullptr),
+                       f = track(b, m, lv.bits);
           const TruthScore& s = r.score;
           if (check) {
             auto goal = [&](bool ok, const char* what, double value) {
@@ -249,7 +272,7 @@ int main(int argc, char** argv) {
             goal(s.precision() >= 0.995, "precision (>= 0.995)", s.precision());
             goal(s.link_accuracy() >= 0.999, "links at 0.2 px/frame (>= 0.999)", s.link_accuracy());
             goal(f.score.link_accuracy() >= 0.99, "links at 8 px/frame (>= 0.99)", f.score.link_accuracy());
-            goal(s.pull_rms < 1.6, "pull RMS (< 1.6)", s.pull_rms);
+            goal(s.pull_rms >= 0.8 && s.pull_rms <= 1.25, "pull RMS (0.8 to 1.25)", s.pull_rms);
           }
           std::printf(
               "| %s | %s | %s | %.4f (%.4f, %.4f) | %.3f | %.4f | %.4f | %.2f | %.2f | %.4f | %.4f | "

@@ -289,6 +289,65 @@ GRANFLOW_PIXEL_LOOP void accumulate(const Pixels& px, double inv_s, Refiner::Fit
   q.rss = sum[20];
 }
 
+// The sector-robust (cluster sandwich) variances of the centre row and column of a converged fit (Refiner.hpp
+// "Uncertainty"): the annulus is cut into G sectors of ~kSectorArc px of rim (at least 8), g_b = sum over the
+// pixels k of sector b of J_k r_k (J the model's Jacobian at q.p, r the residual), M = sum_b g_b g_b^T and
+// V = (J^T J)^-1 M (J^T J)^-1 (Liang & Zeger 1986; White 1980). With white noise of variance s^2 its
+// expectation is s^2 (J^T J)^-1 C (J^T J)^-1, C = J^T J - sum_b H_b (J^T J)^-1 H_b (H_b = J^T J over sector
+// b: the fit's own parameters absorb part of each sector's score), so each variance is divided by
+// (H^-1 C H^-1)_uu / (H^-1)_uu to be unbiased for white noise (a factor ~1.2 at G ~ 20). work: scratch.
+constexpr double kSectorArc = 3.0;  // px of rim per sector
+// atan2(y, x) in (-pi, pi] to ~1e-5 rad (a minimax polynomial of atan on [0, 1] and the octant's symmetry):
+// only used to put a pixel in its sector.
+inline double sector_angle(double y, double x) {
+  const double ax = std::abs(x), ay = std::abs(y), a = std::min(ax, ay) / std::max(std::max(ax, ay), 1e-30);
+  const double q = a * a;
+  double t = ((-0.0464964749 * q + 0.15931422) * q - 0.327622764) * q * a + a;
+  if (ay > ax) t = 0.5 * std::numbers::pi - t;
+  if (x < 0) t = std::numbers::pi - t;
+  return y < 0 ? -t : t;
+}
+std::array<double, 2> sector_robust_variance(const Pixels& px, double inv_s, const Refiner::Fit& q,
+                                             const Eigen::Matrix<double, 5, 5>& H,
+                                             const Eigen::Matrix<double, 5, 5>& Hi,
+                                             std::vector<double>& work) {
+  const int n_sect = std::max(8, static_cast<int>(std::lround(2 * std::numbers::pi * q.p[2] / kSectorArc)));
+  work.assign(static_cast<std::size_t>(n_sect) * 20, 0.0);  // per sector: g (5), H_b's lower triangle (15)
+  const double cr = q.p[0] - px.r0, cc = q.p[1] - px.c0, R = q.p[2], A = q.p[3], B = q.p[4];
+  const double per_rad = n_sect / (2 * std::numbers::pi);
+  for (std::size_t k = 0; k < px.size(); ++k) {
+    if (px.w[k] == 0.f) continue;  // padding
+    const double dr = px.r[k] - cr, dc = px.c[k] - cc, rho = std::sqrt(dr * dr + dc * dc);
+    float e, de;
+    edge(static_cast<float>((R - rho) * inv_s), e, de);
+    const double gs = A * de * inv_s, ir = gs / std::max(rho, 1e-6);
+    const double J[5] = {ir * dr, ir * dc, gs, e, 1.0};
+    const double res = px.y[k] - (B + A * e);
+    const int b =
+        std::clamp(static_cast<int>((sector_angle(dr, dc) + std::numbers::pi) * per_rad), 0, n_sect - 1);
+    double* w = work.data() + static_cast<std::size_t>(b) * 20;
+    int t = 5;
+    for (int u = 0; u < 5; ++u) {
+      w[u] += J[u] * res;
+      for (int v = 0; v <= u; ++v) w[t++] += J[u] * J[v];
+    }
+  }
+  Eigen::Matrix<double, 5, 5> M = Eigen::Matrix<double, 5, 5>::Zero(), C = H;
+  for (int b = 0; b < n_sect; ++b) {
+    const double* w = work.data() + static_cast<std::size_t>(b) * 20;
+    const Eigen::Map<const Eigen::Matrix<double, 5, 1>> g(w);
+    Eigen::Matrix<double, 5, 5> Hb;
+    for (int u = 0, t = 5; u < 5; ++u)
+      for (int v = 0; v <= u; ++v, ++t) Hb(u, v) = Hb(v, u) = w[t];
+    M += g * g.transpose();
+    C -= Hb * Hi * Hb;
+  }
+  const Eigen::Matrix<double, 5, 5> V = Hi * M * Hi, W = Hi * C * Hi;
+  std::array<double, 2> out{};
+  for (int u = 0; u < 2; ++u) out[u] = W(u, u) > 0 ? V(u, u) * Hi(u, u) / W(u, u) : V(u, u);
+  return out;
+}
+
 }  // namespace
 
 // Gauss–Seidel least-squares sweeps (see the header). det holds centres and radii, contrast and background
@@ -317,6 +376,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
   }
   std::vector<int> nb;
   Pixels px;
+  std::vector<double> scores;  // sector_robust_variance's work space
   double rss_total = 0;
   for (int sweep = 0; sweep < sweeps; ++sweep) {
     rss_total = 0;
@@ -406,14 +466,21 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       const double moved = std::hypot(cur.p[0] - start.p[0], cur.p[1] - start.p[1]);
       rss_total += std::min(cur.rss, start.rss);
       if (!ok || !(cur.p[3] > 0) || cur.p[2] < r_lo_ || cur.p[2] > r_fail_ || moved > 0.3 * D) continue;
-      // Covariance s_res^2 (J^T J)^-1 at the solution.
+      // Uncertainty (the header's "Uncertainty"): the larger, per axis, of the white-noise covariance
+      // s_res^2 (J^T J)^-1 and the sector-robust (sandwich) covariance, computed on the last sweep only.
       Eigen::Matrix<double, 5, 5> H;
       for (int u = 0; u < 5; ++u)
         for (int v = 0; v < 5; ++v) H(u, v) = cur.H[u][v];
-      const Eigen::Matrix<double, 5, 5> cov = H.inverse() * (cur.rss / std::max(1, m - 5));
+      const Eigen::Matrix<double, 5, 5> Hi = H.inverse();
+      double var_row = Hi(0, 0) * cur.rss / std::max(1, m - 5),
+             var_col = Hi(1, 1) * cur.rss / std::max(1, m - 5);
+      if (sweep == sweeps - 1 && !rss_out) {  // not for the edge-width search's trial fits
+        const std::array<double, 2> robust = sector_robust_variance(px, inv_s, cur, H, Hi, scores);
+        var_row = std::max(var_row, robust[0]), var_col = std::max(var_col, robust[1]);
+      }
       di.row = cur.p[0], di.col = cur.p[1], di.radius = cur.p[2];
-      di.sigma_row = std::sqrt(std::max(0.0, cov(0, 0)));
-      di.sigma_col = std::sqrt(std::max(0.0, cov(1, 1)));
+      di.sigma_row = std::sqrt(std::max(0.0, var_row));
+      di.sigma_col = std::sqrt(std::max(0.0, var_col));
       contrast[i] = cur.p[3];
       background[i] = cur.p[4];
     }
