@@ -292,59 +292,82 @@ GRANFLOW_PIXEL_LOOP void accumulate(const Pixels& px, double inv_s, Refiner::Fit
 // The sector-robust (cluster sandwich) variances of the centre row and column of a converged fit (Refiner.hpp
 // "Uncertainty"): the annulus is cut into G sectors of ~kSectorArc px of rim (at least 8), g_b = sum over the
 // pixels k of sector b of J_k r_k (J the model's Jacobian at q.p, r the residual), M = sum_b g_b g_b^T and
-// V = (J^T J)^-1 M (J^T J)^-1 (Liang & Zeger 1986; White 1980). With white noise of variance s^2 its
-// expectation is s^2 (J^T J)^-1 C (J^T J)^-1, C = J^T J - sum_b H_b (J^T J)^-1 H_b (H_b = J^T J over sector
-// b: the fit's own parameters absorb part of each sector's score), so each variance is divided by
-// (H^-1 C H^-1)_uu / (H^-1)_uu to be unbiased for white noise (a factor ~1.2 at G ~ 20). work: scratch.
+// V = H^-1 M H^-1, H = J^T J (Liang & Zeger 1986; White 1980). With white noise of variance s^2 its
+// expectation is s^2 H^-1 C H^-1, C = H - sum_b H_b H^-1 H_b (H_b = J^T J over sector b: the fit's own
+// parameters absorb part of each sector's score), so each variance is divided by (H^-1 C H^-1)_uu / (H^-1)_uu
+// to be unbiased for white noise (a factor ~1.2 at G ~ 20). Per axis u only z_k = (H^-1 J_k)_u is needed:
+// (H^-1 g_b)_u = sum_b z_k r_k and (H^-1 H_b H^-1 H_b H^-1)_uu = q_b^T H^-1 q_b with q_b = sum_b J_k z_k.
+// The per-pixel values are computed in lanes of 8 (vectorised, like `accumulate`), then summed per sector.
 constexpr double kSectorArc = 3.0;  // px of rim per sector
-// atan2(y, x) in (-pi, pi] to ~1e-5 rad (a minimax polynomial of atan on [0, 1] and the octant's symmetry):
-// only used to put a pixel in its sector.
-inline double sector_angle(double y, double x) {
-  const double ax = std::abs(x), ay = std::abs(y), a = std::min(ax, ay) / std::max(std::max(ax, ay), 1e-30);
-  const double q = a * a;
-  double t = ((-0.0464964749 * q + 0.15931422) * q - 0.327622764) * q * a + a;
-  if (ay > ax) t = 0.5 * std::numbers::pi - t;
-  if (x < 0) t = std::numbers::pi - t;
-  return y < 0 ? -t : t;
+struct SectorWork {
+  std::vector<float> v;      // per pixel: J (5), z_row, z_col, r, sector
+  std::vector<double> sums;  // per sector: z_u r (2), J z_u (2 x 5)
+};
+GRANFLOW_PIXEL_LOOP void sector_pixels(const Pixels& px, double inv_s, const Refiner::Fit& q,
+                                       const Eigen::Matrix<double, 5, 5>& Hi, int n_sect, float* out) {
+  constexpr int L = 8;
+  const float cr = static_cast<float>(q.p[0] - px.r0), cc = static_cast<float>(q.p[1] - px.c0);
+  const float R = static_cast<float>(q.p[2]), A = static_cast<float>(q.p[3]), B = static_cast<float>(q.p[4]);
+  const float is = static_cast<float>(inv_s), per_rad = static_cast<float>(n_sect / (2 * std::numbers::pi));
+  const float pi = static_cast<float>(std::numbers::pi), top = static_cast<float>(n_sect) - 0.5f;
+  float h[2][5];
+  for (int u = 0; u < 2; ++u)
+    for (int v = 0; v < 5; ++v) h[u][v] = static_cast<float>(Hi(u, v));
+  const float* __restrict pr = px.r.data();
+  const float* __restrict pc = px.c.data();
+  const float* __restrict py = px.y.data();
+  float* __restrict o = out;
+  const std::size_t m = px.size();
+  for (std::size_t k0 = 0; k0 < m; k0 += L)
+    for (int l = 0; l < L; ++l) {
+      const std::size_t k = k0 + static_cast<std::size_t>(l);
+      const float dr = pr[k] - cr, dc = pc[k] - cc, rho = std::sqrt(dr * dr + dc * dc);
+      float e, de;
+      edge((R - rho) * is, e, de);
+      const float gs = A * de * is, ir = gs / std::max(rho, 1e-6f);
+      const float J0 = ir * dr, J1 = ir * dc, J2 = gs, J3 = e;
+      // The pixel's angle atan2(dr, dc) in (-pi, pi] to ~1e-5 rad (a minimax polynomial of atan on [0, 1]
+      // and the octants' symmetry), branch-free.
+      const float ax = std::abs(dc), ay = std::abs(dr);
+      const float a = std::min(ax, ay) / std::max(std::max(ax, ay), 1e-30f), a2 = a * a;
+      float t = ((-0.0464964749f * a2 + 0.15931422f) * a2 - 0.327622764f) * a2 * a + a;
+      t = ay > ax ? 0.5f * pi - t : t;
+      t = dc < 0 ? pi - t : t;
+      t = dr < 0 ? -t : t;
+      float* w = o + 9 * k;
+      w[0] = J0, w[1] = J1, w[2] = J2, w[3] = J3, w[4] = 1.f;
+      w[5] = h[0][0] * J0 + h[0][1] * J1 + h[0][2] * J2 + h[0][3] * J3 + h[0][4];
+      w[6] = h[1][0] * J0 + h[1][1] * J1 + h[1][2] * J2 + h[1][3] * J3 + h[1][4];
+      w[7] = py[k] - (B + A * e);
+      w[8] = std::min(top, std::max(0.f, (t + pi) * per_rad));
+    }
 }
+
 std::array<double, 2> sector_robust_variance(const Pixels& px, double inv_s, const Refiner::Fit& q,
-                                             const Eigen::Matrix<double, 5, 5>& H,
-                                             const Eigen::Matrix<double, 5, 5>& Hi,
-                                             std::vector<double>& work) {
+                                             const Eigen::Matrix<double, 5, 5>& Hi, SectorWork& work) {
   const int n_sect = std::max(8, static_cast<int>(std::lround(2 * std::numbers::pi * q.p[2] / kSectorArc)));
-  work.assign(static_cast<std::size_t>(n_sect) * 20, 0.0);  // per sector: g (5), H_b's lower triangle (15)
-  const double cr = q.p[0] - px.r0, cc = q.p[1] - px.c0, R = q.p[2], A = q.p[3], B = q.p[4];
-  const double per_rad = n_sect / (2 * std::numbers::pi);
+  if (work.v.size() < 9 * px.size()) work.v.resize(9 * px.size());
+  work.sums.assign(static_cast<std::size_t>(n_sect) * 12, 0.0);
+  sector_pixels(px, inv_s, q, Hi, n_sect, work.v.data());
   for (std::size_t k = 0; k < px.size(); ++k) {
     if (px.w[k] == 0.f) continue;  // padding
-    const double dr = px.r[k] - cr, dc = px.c[k] - cc, rho = std::sqrt(dr * dr + dc * dc);
-    float e, de;
-    edge(static_cast<float>((R - rho) * inv_s), e, de);
-    const double gs = A * de * inv_s, ir = gs / std::max(rho, 1e-6);
-    const double J[5] = {ir * dr, ir * dc, gs, e, 1.0};
-    const double res = px.y[k] - (B + A * e);
-    const int b =
-        std::clamp(static_cast<int>((sector_angle(dr, dc) + std::numbers::pi) * per_rad), 0, n_sect - 1);
-    double* w = work.data() + static_cast<std::size_t>(b) * 20;
-    int t = 5;
-    for (int u = 0; u < 5; ++u) {
-      w[u] += J[u] * res;
-      for (int v = 0; v <= u; ++v) w[t++] += J[u] * J[v];
-    }
+    const float* w = work.v.data() + 9 * k;
+    double* s = work.sums.data() + 12 * static_cast<std::size_t>(w[8]);
+    s[0] += w[5] * w[7], s[1] += w[6] * w[7];
+    for (int v = 0; v < 5; ++v) s[2 + v] += w[v] * w[5], s[7 + v] += w[v] * w[6];
   }
-  Eigen::Matrix<double, 5, 5> M = Eigen::Matrix<double, 5, 5>::Zero(), C = H;
-  for (int b = 0; b < n_sect; ++b) {
-    const double* w = work.data() + static_cast<std::size_t>(b) * 20;
-    const Eigen::Map<const Eigen::Matrix<double, 5, 1>> g(w);
-    Eigen::Matrix<double, 5, 5> Hb;
-    for (int u = 0, t = 5; u < 5; ++u)
-      for (int v = 0; v <= u; ++v, ++t) Hb(u, v) = Hb(v, u) = w[t];
-    M += g * g.transpose();
-    C -= Hb * Hi * Hb;
-  }
-  const Eigen::Matrix<double, 5, 5> V = Hi * M * Hi, W = Hi * C * Hi;
   std::array<double, 2> out{};
-  for (int u = 0; u < 2; ++u) out[u] = W(u, u) > 0 ? V(u, u) * Hi(u, u) / W(u, u) : V(u, u);
+  for (int u = 0; u < 2; ++u) {
+    double V = 0, absorbed = 0;
+    for (int b = 0; b < n_sect; ++b) {
+      const double* s = work.sums.data() + 12 * static_cast<std::size_t>(b);
+      const Eigen::Map<const Eigen::Matrix<double, 5, 1>> qb(s + 2 + 5 * u);
+      V += s[u] * s[u];
+      absorbed += qb.dot(Hi * qb);
+    }
+    const double W = Hi(u, u) - absorbed;  // (H^-1 C H^-1)_uu
+    out[u] = W > 0 ? V * Hi(u, u) / W : V;
+  }
   return out;
 }
 
@@ -376,7 +399,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
   }
   std::vector<int> nb;
   Pixels px;
-  std::vector<double> scores;  // sector_robust_variance's work space
+  SectorWork sector_work;  // sector_robust_variance's scratch
   double rss_total = 0;
   for (int sweep = 0; sweep < sweeps; ++sweep) {
     rss_total = 0;
@@ -475,7 +498,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       double var_row = Hi(0, 0) * cur.rss / std::max(1, m - 5),
              var_col = Hi(1, 1) * cur.rss / std::max(1, m - 5);
       if (sweep == sweeps - 1 && !rss_out) {  // not for the edge-width search's trial fits
-        const std::array<double, 2> robust = sector_robust_variance(px, inv_s, cur, H, Hi, scores);
+        const std::array<double, 2> robust = sector_robust_variance(px, inv_s, cur, Hi, sector_work);
         var_row = std::max(var_row, robust[0]), var_col = std::max(var_col, robust[1]);
       }
       di.row = cur.p[0], di.col = cur.p[1], di.radius = cur.p[2];
