@@ -19,28 +19,30 @@
 // current estimates) in the model: the neighbours' rims are explained instead of pulling the centre, which
 // removes the dense-packing bias. Sweeps over all particles (Gauss–Seidel: later particles see the updated
 // earlier ones) repeat `sweeps` times. Uncertainty, per axis u (centre row, column): the larger of
-//   the white-noise variance  V_w = s_res^2 [(J^T J)^-1]_uu,  s_res^2 = rss / (m - 5) over the m fitted pixels,
-//   and the sector-robust (cluster sandwich) variance  V_s = [H^-1 M H^-1]_uu [H^-1]_uu / [H^-1 C H^-1]_uu,
-//   H = J^T J, M = sum_b g_b g_b^T, g_b = sum over the pixels of sector b of J_k r_k, C = H - sum_b H_b H^-1 H_b
-//   (H_b = J^T J over sector b), the annulus cut into sectors of ~3 px of rim (at least 8).
+//   the white-noise variance  V_w = s_res^2 [(J^T J)^-1]_uu,  s_res^2 = rss / (m - 5) over the m fitted
+//   pixels, and the sector-robust (cluster sandwich) variance  V_s = [H^-1 M H^-1]_uu [H^-1]_uu / [H^-1 C
+//   H^-1]_uu, H = J^T J, M = sum_b g_b g_b^T, g_b = sum over the pixels of sector b of J_k r_k, C = H - sum_b
+//   H_b H^-1 H_b (H_b = J^T J over sector b), the annulus cut into sectors of ~3 px of rim (at least 8).
 // V_w assumes independent residuals; the residual of a model that does not have the image's edge profile is
 // not independent: it is correlated along the rim (the pixel phase of the edge, a neighbour's misfit or the
 // background's error near a contact), so clean images came out over-confident (pull rms 1.3-1.5). V_s is the
 // covariance of the estimator when residuals are correlated within a sector and independent between sectors
-// (Liang & Zeger 1986; White 1980 for single pixels); a misfit that is the same all around the rim (symmetric:
-// it moves no centre) is absorbed by the radius and contrast within every sector and adds nothing. Its
-// normalisation makes it unbiased for white noise: the fit's own parameters take up part of each sector's
-// score, so the plain sandwich reads ~20 % low at ~20 sectors, and C (the white-noise expectation of M /
-// s^2) says how much. With ~20 sectors V_s is itself noisy (a few degrees of freedom per particle), so the
-// white-noise V_w is kept as a floor: on noisy images the two agree and V_w is the stable one. Measured
-// (bench_tracking_independent, bench/README.md): pull rms 0.98-1.14 at clean, SNR 20 and SNR 5 on granflow
-// render's and the independent generator's images (before: 1.04-1.31); exact area coverage with a Gaussian
-// PSF of 0.8 or 1.5 px 0.94-1.04 (tests/validation/test_tracking_refine_independent.cpp). Not in the
-// uncertainty: the background's own error (a temporal background at slow drift, pixels rarely seen clear),
-// which the fit takes as signal; bench_tracking_independent --background-frames separates it. A fit that fails
-// (moves by more than 0.3 d, a radius outside 0.05 d_min to 0.7 d_max, a non-positive contrast) keeps the
-// centroid; d_min, d_max are the smallest and largest image diameters (RefineOptions::diameter_min_px,
-// diameter_max_px; 0: diameter_px), and starting radii are clamped to 0.1 d_min to 0.6 d_max.
+// (Liang & Zeger 1986; White 1980 for single pixels); a misfit that is the same all around the rim
+// (symmetric: it moves no centre) is absorbed by the radius and contrast within every sector and adds
+// nothing. Its normalisation makes it unbiased for white noise: the fit's own parameters take up part of each
+// sector's score, so the plain sandwich reads ~20 % low at ~20 sectors, and C (the white-noise expectation of
+// M / s^2) says how much. With ~20 sectors V_s is itself noisy (a few degrees of freedom per particle), so
+// the white-noise V_w is kept as a floor: on noisy images the two agree and V_w is the stable one. Measured
+// (bench_tracking_independent --frames 12 --fast-frames 8, the test TrackingGoals.BothGenerators): pull rms
+// 0.98-1.14 at clean, SNR 20 and SNR 5 on granflow render's and the independent generator's images (before
+// 1.04-1.31; over 40 frames render 0.98-1.11, independent 1.11-1.42, tracking/README.md); exact area coverage
+// with a Gaussian PSF of 0.8 or 1.5 px 0.94-1.04 (tests/validation/test_tracking_refine_independent.cpp). Not
+// in the uncertainty: the background's own error (a temporal background at slow drift, pixels rarely seen
+// clear), which the fit takes as signal; bench_tracking_independent --background-frames separates it. A fit
+// that fails (moves by more than 0.3 d, a radius outside 0.05 d_min to 0.7 d_max, a non-positive contrast)
+// keeps the centroid; d_min, d_max are the smallest and largest image diameters
+// (RefineOptions::diameter_min_px, diameter_max_px; 0: diameter_px), and starting radii are clamped to 0.1
+// d_min to 0.6 d_max.
 //
 // One particle, one detection (issue 17): a disc larger than the template's core gives a plateau of response
 // with several maxima farther apart than min_separation. Two discs that do not overlap are at least the sum
