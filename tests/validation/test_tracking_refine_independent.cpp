@@ -307,3 +307,71 @@ TEST(IndependentImages, ReportedUncertaintiesAreHonest) {
       EXPECT_LE(q.rms, snr == 5 ? 0.12 : 0.05);
     }
 }
+
+namespace {
+
+// Full discs of r 9.5..10 px (RSA) and, in the gaps, pairs of touching small discs (each r 5..6.5 px, 0.3 px
+// apart, at least 3 px from any other disc), as a laser sheet cutting two touching spheres far off-centre
+// makes them. Returns the pairs' discs after the full ones; *n_small their number.
+std::vector<Disc> pairs_among_full(const ImageSpec& s, unsigned seed, int pairs, int* n_small) {
+  std::vector<Disc> discs = place(s.rows, s.cols, 9.5, 10, 150, seed);
+  std::mt19937_64 rng(seed + 1);
+  std::uniform_real_distribution<double> u(0, 1);
+  int added = 0;
+  for (int tries = 0; tries < 40000 && added < pairs; ++tries) {
+    const double Ra = 5 + 1.5 * u(rng), Rb = 5 + 1.5 * u(rng), th = 3.14159265358979 * u(rng);
+    const double cr = 15 + (s.rows - 30) * u(rng), cc = 15 + (s.cols - 30) * u(rng);
+    const double sep = Ra + Rb + 0.3;
+    const Disc a{cr + 0.5 * sep * std::cos(th), cc + 0.5 * sep * std::sin(th), Ra};
+    const Disc b{cr - 0.5 * sep * std::cos(th), cc - 0.5 * sep * std::sin(th), Rb};
+    bool ok = true;
+    for (const Disc& e : discs)
+      for (const Disc* x : {&a, &b})
+        if (std::hypot(x->row - e.row, x->col - e.col) < x->radius + e.radius + 3) ok = false;
+    if (ok) discs.push_back(a), discs.push_back(b), ++added;
+  }
+  *n_small = 2 * added;
+  return discs;
+}
+
+}  // namespace
+
+// Issue 17, DEM silo benchmark: two touching cross-sections smaller than the template's core (r < 0.4 d) give
+// one template peak at their contact, and the least-squares fit from it one disc of about their joint size
+// over both: a detection 5-7 px from either particle (151 in 100 frames of bench/tracking_bench.sh at SNR 20,
+// links 0.99696). A fit whose interior is more than 15 % darker than half its contrast is split along the
+// principal axis of its bright pixels and refitted (Refiner::split_pairs).
+TEST(IndependentImages, TouchingSmallCrossSectionsAreTwoDetections) {
+  for (double snr : {20.0, 5.0}) {
+    ImageSpec s;
+    s.snr = snr, s.seed = 12;
+    int n_small = 0;
+    const std::vector<Disc> discs = pairs_among_full(s, 12, 60, &n_small);
+    ASSERT_GE(n_small, 80);
+    const Detections det = track(feature_image(discs, s), 20, s);
+    const Score all = score(discs, det, 20);
+    int found_small = 0, between = 0;
+    for (std::size_t i = discs.size() - static_cast<std::size_t>(n_small); i < discs.size(); ++i)
+      for (const Detection& x : det)
+        if (std::hypot(x.row - discs[i].row, x.col - discs[i].col) < 0.5 * discs[i].radius) {
+          ++found_small;
+          break;
+        }
+    for (const Detection& x : det) {
+      double nearest = 1e300;
+      for (const Disc& d : discs) nearest = std::min(nearest, std::hypot(x.row - d.row, x.col - d.col));
+      between += nearest > 3;
+    }
+    const double recall_small = static_cast<double>(found_small) / n_small;
+    std::cout << "[ measured ] " << n_small / 2 << " touching pairs of r 5..6.5 px among " << all.truth - n_small
+              << " of r 9.5..10 px, " << label(snr) << ": small recall " << recall_small
+              << ", detections > 3 px from every disc " << between << ", recall " << all.recall
+              << ", precision " << all.precision << ", rms " << all.rms << " px\n";
+    // Measured 0.925 / 0.933 (snr 20 / 5): the misses are discs of r ~5 px whose partner (r ~6 px) took the
+    // pair's peak; the fit from it is the partner's own, a full disc, and nothing starts on the smaller one.
+    EXPECT_GE(recall_small, 0.9);
+    EXPECT_EQ(between, 0);
+    EXPECT_GE(all.precision, 0.995);
+    EXPECT_LE(all.rms, snr >= 20 ? 0.05 : 0.12);
+  }
+}

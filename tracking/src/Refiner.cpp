@@ -296,7 +296,7 @@ GRANFLOW_PIXEL_LOOP void accumulate(const Pixels& px, double inv_s, Refiner::Fit
 // the last sweep.
 void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<double>& contrast,
                             std::vector<double>& background, double s, int sweeps, double* rss_out,
-                            double band_px) const {
+                            double band_px, const std::vector<char>* active) const {
   const double D = options_.diameter_px, inv_s = 1.0 / s;
   // Half-width of the fitted annulus around the rim, px (fixed by the caller when comparing edge widths, so
   // that every width is judged on the same pixels).
@@ -321,6 +321,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
   for (int sweep = 0; sweep < sweeps; ++sweep) {
     rss_total = 0;
     for (int i = 0; i < n; ++i) {
+      if (active && !(*active)[static_cast<std::size_t>(i)]) continue;  // held fixed (split_pairs)
       Detection& di = det[i];
       Fit cur;
       cur.p[0] = di.row, cur.p[1] = di.col, cur.p[2] = std::clamp(di.radius, r_start_lo_, r_hi_);
@@ -513,6 +514,138 @@ std::size_t Refiner::merge_coincident(Detections& det, double factor, bool avera
   return dropped;
 }
 
+// The share of a fitted disc's interior (rho <= R - 1.5 px, inside the image) darker than half its fitted
+// contrast above its background: f < B + A / 2. A flat disc fills its interior (0, up to noise: at SNR 5
+// a pixel falls below the half level with probability Phi(-2.5) = 0.6 %); one fit spread over two touching
+// smaller discs has the gaps beside their contact inside it (two equal discs of radius a fitted by one of
+// radius 2a leave 1 - 2 a^2 / (2a)^2 = 1/2 of it empty). -1 when fewer than 12 interior pixels.
+double Refiner::hollow_fraction(const cv::Mat& f, const Detection& d, double contrast, double background) const {
+  const double ri = d.radius - 1.5;
+  if (!(ri > 0) || !(contrast > 0)) return -1;
+  const float half = static_cast<float>(background + 0.5 * contrast);
+  const int r0 = std::max(0, static_cast<int>(std::ceil(d.row - ri)));
+  const int r1 = std::min(f.rows - 1, static_cast<int>(std::floor(d.row + ri)));
+  int in = 0, dark = 0;
+  for (int r = r0; r <= r1; ++r) {
+    const double dr = r - d.row, h2 = ri * ri - dr * dr;
+    if (h2 < 0) continue;
+    const double h = std::sqrt(h2);
+    const int c0 = std::max(0, static_cast<int>(std::ceil(d.col - h)));
+    const int c1 = std::min(f.cols - 1, static_cast<int>(std::floor(d.col + h)));
+    const float* p = f.ptr<float>(r);
+    for (int c = c0; c <= c1; ++c) in += 1, dark += p[c] < half;
+  }
+  return in >= 12 ? static_cast<double>(dark) / in : -1;
+}
+
+// Distance from (row, col) along the unit direction (dr, dc) to the first fall of the feature image below
+// `half`, sampled every 0.5 px (nearest pixel), up to r_fail_; r_fail_ if it does not fall.
+double Refiner::edge_along(const cv::Mat& f, double row, double col, double dr, double dc, float half) const {
+  for (double x = 0.5; x <= r_fail_; x += 0.5) {
+    const int r = static_cast<int>(std::lround(row + x * dr)), c = static_cast<int>(std::lround(col + x * dc));
+    if (r < 0 || c < 0 || r >= f.rows || c >= f.cols) return x;
+    if (f.at<float>(r, c) < half) return x - 0.25;
+  }
+  return r_fail_;
+}
+
+// Two touching cross-sections smaller than the template's core give one template peak at their contact, and
+// the fit from it one disc over both (issue 17: on the DEM silo benchmark, 1.5 per frame, 5-7 px from either
+// particle, persistent and bright). Criterion: a fitted disc whose interior is more than kMaxHollow empty
+// (hollow_fraction) is not one flat disc. It is split along the principal axis of its bright interior pixels
+// (f >= B + A / 2): from their centroid m along +u and -u the distances e+, e- to the pair's far edges give
+// two starts at m +- (e / 2) u of radius e / 2 (exact for two equal discs touching at m). Those and every
+// detection within reach are refitted (the others held fixed); a split is kept if both halves are full discs
+// (hollow fraction <= kMaxHollow) and apart (not one centre inside the other's disc), else the original fit
+// and its neighbours are restored. Returns the number of splits kept.
+std::size_t Refiner::split_pairs(const cv::Mat& f, Detections& det, std::vector<double>& contrast,
+                                 std::vector<double>& background) const {
+  constexpr double kMaxHollow = 0.15;
+  const std::size_t n = det.size();
+  std::vector<std::size_t> bad;
+  for (std::size_t i = 0; i < n; ++i)
+    if (hollow_fraction(f, det[i], contrast[i], background[i]) > kMaxHollow) bad.push_back(i);
+  if (bad.empty()) return 0;
+  const Detections det0 = det;
+  const std::vector<double> contrast0 = contrast, background0 = background;
+  std::vector<char> active(n, 0);
+  struct Split {
+    std::size_t a, b;  // the two halves' indices in det
+  };
+  std::vector<Split> splits;
+  for (std::size_t i : bad) {
+    const Detection d = det[i];
+    const float half = static_cast<float>(background[i] + 0.5 * contrast[i]);
+    // Moments of the bright pixels within the fitted radius.
+    double s0 = 0, sr = 0, sc = 0, srr = 0, scc = 0, src = 0;
+    const double R = d.radius;
+    const int r0 = std::max(0, static_cast<int>(std::ceil(d.row - R)));
+    const int r1 = std::min(f.rows - 1, static_cast<int>(std::floor(d.row + R)));
+    for (int r = r0; r <= r1; ++r) {
+      const double dr = r - d.row, h2 = R * R - dr * dr;
+      if (h2 < 0) continue;
+      const double h = std::sqrt(h2);
+      const int c0 = std::max(0, static_cast<int>(std::ceil(d.col - h)));
+      const int c1 = std::min(f.cols - 1, static_cast<int>(std::floor(d.col + h)));
+      const float* p = f.ptr<float>(r);
+      for (int c = c0; c <= c1; ++c) {
+        if (p[c] < half) continue;
+        const double dc = c - d.col;
+        s0 += 1, sr += dr, sc += dc, srr += dr * dr, scc += dc * dc, src += dr * dc;
+      }
+    }
+    if (s0 < 12) continue;
+    const double mr = sr / s0, mc = sc / s0;
+    const double vrr = srr / s0 - mr * mr, vcc = scc / s0 - mc * mc, vrc = src / s0 - mr * mc;
+    // Major axis of the 2 x 2 covariance: angle 0.5 atan2(2 v_rc, v_rr - v_cc) from the row axis.
+    const double th = 0.5 * std::atan2(2 * vrc, vrr - vcc), ur = std::cos(th), uc = std::sin(th);
+    const double cr = d.row + mr, cc = d.col + mc;
+    const double ep = edge_along(f, cr, cc, ur, uc, half), em = edge_along(f, cr, cc, -ur, -uc, half);
+    if (ep < 2 || em < 2) continue;
+    Detection a = d, b = d;
+    a.row = cr + 0.5 * ep * ur, a.col = cc + 0.5 * ep * uc, a.radius = 0.5 * ep;
+    b.row = cr - 0.5 * em * ur, b.col = cc - 0.5 * em * uc, b.radius = 0.5 * em;
+    det[i] = a;
+    det.push_back(b);
+    contrast.push_back(contrast[i]), background.push_back(background[i]);
+    active.push_back(1);
+    active[i] = 1;
+    splits.push_back({i, det.size() - 1});
+    // Neighbours whose fits saw the single disc.
+    for (std::size_t j = 0; j < n; ++j) {
+      const double lim = d.radius + det[j].radius + 6;
+      if (std::hypot(det0[j].row - d.row, det0[j].col - d.col) < lim) active[j] = 1;
+    }
+  }
+  if (splits.empty()) return 0;
+  least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr, 0, &active);
+  std::vector<char> drop(det.size(), 0);
+  std::size_t kept = 0;
+  for (const Split& s : splits) {
+    const Detection &a = det[s.a], &b = det[s.b];
+    const bool ok = hollow_fraction(f, a, contrast[s.a], background[s.a]) <= kMaxHollow &&
+                    hollow_fraction(f, b, contrast[s.b], background[s.b]) <= kMaxHollow &&
+                    std::hypot(a.row - b.row, a.col - b.col) >= std::max(a.radius, b.radius);
+    if (ok) {
+      ++kept;
+      continue;
+    }
+    drop[s.b] = 1;  // restore the single fit and its neighbours
+    const Detection& d = det0[s.a];
+    for (std::size_t j = 0; j < n; ++j)
+      if (j == s.a || std::hypot(det0[j].row - d.row, det0[j].col - d.col) < d.radius + det0[j].radius + 6)
+        det[j] = det0[j], contrast[j] = contrast0[j], background[j] = background0[j];
+  }
+  std::size_t m = 0;
+  for (std::size_t i = 0; i < det.size(); ++i) {
+    if (drop[i]) continue;
+    det[m] = det[i], contrast[m] = contrast[i], background[m] = background[i];
+    ++m;
+  }
+  det.resize(m), contrast.resize(m), background.resize(m);
+  return kept;
+}
+
 Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, double noise) {
   CV_Assert(f.type() == CV_32F);
   if (options_.shape == ParticleShape::Spot)
@@ -593,6 +726,9 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
   // neighbours were fitted with the other's disc in the model), at most three times.
   for (int round = 0; round < 3 && merge_coincident(det, 0, false, &contrast, &background); ++round)
     least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
+  // One fit over two touching small cross-sections: split (split_pairs), at most twice (a third disc).
+  for (int round = 0; round < 2 && split_pairs(f, det, contrast, background); ++round) {
+  }
   return drop_cut(det, f.rows, f.cols);
 }
 

@@ -89,7 +89,11 @@ class Refiner {
   void centroid_step(const cv::Mat& f, int i, double noise, Detection& d) const;
   void least_squares(const cv::Mat& f, Detections& d, std::vector<double>& contrast,
                      std::vector<double>& background, double s, int sweeps, double* rss_out,
-                     double band_px = 0) const;
+                     double band_px = 0, const std::vector<char>* active = nullptr) const;
+  double hollow_fraction(const cv::Mat& f, const Detection& d, double contrast, double background) const;
+  double edge_along(const cv::Mat& f, double row, double col, double dr, double dc, float half) const;
+  std::size_t split_pairs(const cv::Mat& f, Detections& d, std::vector<double>& contrast,
+                          std::vector<double>& background) const;
   RefineOptions options_;
   // Radius bounds, px: a fit outside [r_lo_, r_fail_] fails; starts and centroids are clamped to
   // [r_start_lo_, r_hi_] (r_lo_ for the centroid).
