@@ -363,10 +363,10 @@ TEST(IndependentImages, TouchingSmallCrossSectionsAreTwoDetections) {
       between += nearest > 3;
     }
     const double recall_small = static_cast<double>(found_small) / n_small;
-    std::cout << "[ measured ] " << n_small / 2 << " touching pairs of r 5..6.5 px among " << all.truth - n_small
-              << " of r 9.5..10 px, " << label(snr) << ": small recall " << recall_small
-              << ", detections > 3 px from every disc " << between << ", recall " << all.recall
-              << ", precision " << all.precision << ", rms " << all.rms << " px\n";
+    std::cout << "[ measured ] " << n_small / 2 << " touching pairs of r 5..6.5 px among "
+              << all.truth - n_small << " of r 9.5..10 px, " << label(snr) << ": small recall "
+              << recall_small << ", detections > 3 px from every disc " << between << ", recall "
+              << all.recall << ", precision " << all.precision << ", rms " << all.rms << " px\n";
     // Measured 0.925 / 0.933 (snr 20 / 5): the misses are discs of r ~5 px whose partner (r ~6 px) took the
     // pair's peak; the fit from it is the partner's own, a full disc, and nothing starts on the smaller one.
     EXPECT_GE(recall_small, 0.9);

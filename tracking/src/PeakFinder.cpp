@@ -94,7 +94,14 @@ PeakFinder::PeakFinder(PeakOptions o) : options_(o) {
     return;
   }
   if (options_.min_separation == 0) options_.min_separation = 0.3 * o.diameter_px;
-  const double r_in_full = 0.4 * o.diameter_px, r_out_full = 0.55 * o.diameter_px;
+  // The ring reaches 0.55 of the largest diameter (diameter_max_px), at most 1.15 d (issue 17): a disc larger
+  // than the ring gave a plateau of response with maxima off its centre (discs of r 12-13.5 px at d = 20 px:
+  // rms 0.32 px at SNR 20 with a ring of 11 px, 0.012 px with 12.65 px; tests/validation/
+  // test_tracking_sections.cpp). Not further: a wider ring takes small discs' neighbours into the
+  // negative part (a range [10, 40] px: small discs' recall 0.83 with the nominal ring, 0.66 with 1.15 d,
+  // 0.42 with 0.55 d_max).
+  const double r_in_full = 0.4 * o.diameter_px,
+               r_out_full = 0.55 * std::clamp(o.diameter_max_px, o.diameter_px, 1.15 * o.diameter_px);
   scale_ = o.scale > 0 ? o.scale : std::max(1, static_cast<int>(std::floor(r_in_full / 2.5)));
   const double r_in = r_in_full / scale_, r_out = r_out_full / scale_;
   const int h = static_cast<int>(std::ceil(r_out + 0.5));
@@ -110,17 +117,21 @@ PeakFinder::PeakFinder(PeakOptions o) : options_(o) {
   kernel_ = core - ring * (core_sum / ring_sum);  // zero mean
   kernel_norm_ = std::sqrt(kernel_.dot(kernel_));
   // min_fraction's reference (issue 17): the response to a full-contrast disc of the smallest cross-section
-  // radius to be found, r_ref = min(r_in, diameter_min_px / 2); without a range r_in (a disc filling the
-  // core). A lower default reference (0.2 d) finds small discs without a range but also admits slivers of
-  // discs cut by the image border, which degrade their neighbours' fits (measured: rms 0.019 instead of
-  // 0.012 px on the rendered dense packings, tests/validation/test_tracking_truth.cpp), so it is left out.
-  const double r_ref = o.diameter_min_px > 0 ? std::min(r_in, 0.5 * o.diameter_min_px / scale_) : r_in;
+  // radius to be found, r_ref = min(r_in, d_min / 2) with d_min = diameter_min_px, or 0.4 d without a range
+  // (slice mode: a sheet cuts spheres off-centre, and chords of radius 0.2 d are found with the defaults).
+  // Before, without a range r_ref was r_in = 0.4 d, which dropped chords under ~0.25 d; lowering it admitted
+  // peaks in narrow gaps and beside discs cut by the border, which degraded their neighbours' fits (rms 0.020
+  // instead of 0.012 px on the rendered dense packings, tests/validation/test_tracking_truth.cpp): those are
+  // now refused below (a maximum off every disc) and in the refiner (overlapping fits; cut discs are dropped
+  // before the last fits).
+  const double d_min = o.diameter_min_px > 0 ? o.diameter_min_px : 0.4 * o.diameter_px;
+  const double r_ref = std::min(r_in, 0.5 * d_min / scale_);
   double ref = 0;
   for (int i = -h; i <= h; ++i)
     for (int j = -h; j <= h; ++j) ref += kernel_.at<float>(i + h, j + h) * pixel_in_disc(i, j, r_ref);
-  // Without a range: the core's area, as before issue 17 (the response to a disc of exactly r_in is a little
+  // r_ref = r_in: the core's area, as before issue 17 (the response to a disc of exactly r_in is a little
   // less, by the rim pixels the ring shares).
-  kernel_positive_ = o.diameter_min_px > 0 && r_ref < r_in ? ref : core_sum;
+  kernel_positive_ = r_ref < r_in ? ref : core_sum;
 }
 
 // The spot's matched filter K = g g^T - (sum g)^2 / (2 h + 1)^2 (PeakFinder.hpp), on the image reduced by
@@ -230,8 +241,17 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
         const double a = p[c - 1], b = p[c + 1], den = a - 2 * p[c] + b;
         if (den < 0) dc = std::clamp(0.5 * (a - b) / den, -0.5, 0.5);
       }
-      peaks.push_back(
-          {(r + dr) * scale_ + off, (c + dc) * scale_ + off, p[c], sigma > 0 ? p[c] / (sigma * nf) : 1e30});
+      const double pr = (r + dr) * scale_ + off, pc = (c + dc) * scale_ + off;
+      // Discs: a maximum where the feature image (full resolution, the pixel nearest the interpolated peak)
+      // is below half the particle level lies outside every disc -- in a narrow gap whose two rims fill the
+      // template's core, or beside a disc cut by the border -- and is no particle's centre (a disc of radius
+      // a blurred by a Gaussian of sigma <= a / 2 keeps 1 - exp(-2) = 0.86 of its level at its centre).
+      if (!spots) {
+        const int ir = std::clamp(static_cast<int>(std::lround(pr)), 0, feature.rows - 1);
+        const int ic = std::clamp(static_cast<int>(std::lround(pc)), 0, feature.cols - 1);
+        if (feature.at<float>(ir, ic) < 0.5 * contrast_) continue;
+      }
+      peaks.push_back({pr, pc, p[c], sigma > 0 ? p[c] / (sigma * nf) : 1e30});
     }
   }
   if (spots && !peaks.empty()) {

@@ -318,6 +318,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
   std::vector<int> nb;
   Pixels px;
   double rss_total = 0;
+  fit_ok_.resize(static_cast<std::size_t>(n), 0);  // entries of detections not refitted keep their value
   for (int sweep = 0; sweep < sweeps; ++sweep) {
     rss_total = 0;
     for (int i = 0; i < n; ++i) {
@@ -382,7 +383,10 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
                       static_cast<float>(det[j].radius), static_cast<float>(contrast[j]),
                       static_cast<float>(inv_s));
       const int m = m_real;
-      if (m < 12) continue;
+      if (m < 12) {
+        fit_ok_[static_cast<std::size_t>(i)] = 0;
+        continue;
+      }
       accumulate(px, inv_s, cur);
       const Fit start = cur;
       double lambda = 1e-3;
@@ -406,7 +410,9 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       }
       const double moved = std::hypot(cur.p[0] - start.p[0], cur.p[1] - start.p[1]);
       rss_total += std::min(cur.rss, start.rss);
+      fit_ok_[static_cast<std::size_t>(i)] = 0;
       if (!ok || !(cur.p[3] > 0) || cur.p[2] < r_lo_ || cur.p[2] > r_fail_ || moved > 0.3 * D) continue;
+      fit_ok_[static_cast<std::size_t>(i)] = 1;
       // Covariance s_res^2 (J^T J)^-1 at the solution.
       Eigen::Matrix<double, 5, 5> H;
       for (int u = 0; u < 5; ++u)
@@ -519,7 +525,8 @@ std::size_t Refiner::merge_coincident(Detections& det, double factor, bool avera
 // a pixel falls below the half level with probability Phi(-2.5) = 0.6 %); one fit spread over two touching
 // smaller discs has the gaps beside their contact inside it (two equal discs of radius a fitted by one of
 // radius 2a leave 1 - 2 a^2 / (2a)^2 = 1/2 of it empty). -1 when fewer than 12 interior pixels.
-double Refiner::hollow_fraction(const cv::Mat& f, const Detection& d, double contrast, double background) const {
+double Refiner::hollow_fraction(const cv::Mat& f, const Detection& d, double contrast,
+                                double background) const {
   const double ri = d.radius - 1.5;
   if (!(ri > 0) || !(contrast > 0)) return -1;
   const float half = static_cast<float>(background + 0.5 * contrast);
@@ -542,7 +549,8 @@ double Refiner::hollow_fraction(const cv::Mat& f, const Detection& d, double con
 // `half`, sampled every 0.5 px (nearest pixel), up to r_fail_; r_fail_ if it does not fall.
 double Refiner::edge_along(const cv::Mat& f, double row, double col, double dr, double dc, float half) const {
   for (double x = 0.5; x <= r_fail_; x += 0.5) {
-    const int r = static_cast<int>(std::lround(row + x * dr)), c = static_cast<int>(std::lround(col + x * dc));
+    const int r = static_cast<int>(std::lround(row + x * dr)),
+              c = static_cast<int>(std::lround(col + x * dc));
     if (r < 0 || c < 0 || r >= f.rows || c >= f.cols) return x;
     if (f.at<float>(r, c) < half) return x - 0.25;
   }
@@ -728,6 +736,47 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
     least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
   // One fit over two touching small cross-sections: split (split_pairs), at most twice (a third disc).
   for (int round = 0; round < 2 && split_pairs(f, det, contrast, background); ++round) {
+  }
+  // Two fitted discs that overlap by more than a fifth of their radii' sum (centres closer than 0.8 (R_i +
+  // R_j)) are not two cross-sections of non-overlapping spheres: the weaker (lower peak SNR) is a peak of
+  // another particle's light (a disc cut by the border seen from inside, a narrow gap) and goes; the fits
+  // repeat.
+  for (int round = 0; round < 2 && merge_coincident(det, 0.8, false, &contrast, &background); ++round)
+    least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
+  // Discs cut by the border (drop_cut) whose fit failed (it kept the centroid) or whose fitted centre lies
+  // outside the image (fitted from less than half its rim: a sliver) go before the last fits, and their
+  // neighbours are refitted without them: such a fit is a wrong model on their rims (measured: a neighbour
+  // 0.46 px off on the rendered packings with the lower min_fraction reference). Other cut discs stay in the
+  // model (their light is explained; dropping them too doubled the rms on the independent images).
+  std::vector<char> active(det.size(), 0);
+  {
+    const Detections kept = drop_cut(det, f.rows, f.cols);
+    if (kept.size() < det.size()) {
+      std::vector<char> cut(det.size(), 1);
+      for (std::size_t i = 0, k = 0; i < det.size() && k < kept.size(); ++i)
+        if (det[i].row == kept[k].row && det[i].col == kept[k].col) cut[i] = 0, ++k;
+      for (std::size_t i = 0; i < det.size(); ++i)
+        for (std::size_t i = 0; i < det.size(); ++i) {
+          const Detection& d = det[i];
+          const bool outside = d.row < -0.5 || d.col < -0.5 || d.row > f.rows - 0.5 || d.col > f.cols - 0.5;
+          if (i < fit_ok_.size() && fit_ok_[i] && !outside) cut[i] = 0;
+        }
+      for (std::size_t i = 0; i < det.size(); ++i)
+        if (cut[i])
+          for (std::size_t j = 0; j < det.size(); ++j)
+            if (!cut[j] && std::hypot(det[i].row - det[j].row, det[i].col - det[j].col) <
+                               det[i].radius + det[j].radius + 6)
+              active[j] = 1;
+      std::size_t m = 0;
+      for (std::size_t i = 0; i < det.size(); ++i) {
+        if (cut[i]) continue;
+        det[m] = det[i], contrast[m] = contrast[i], background[m] = background[i], active[m] = active[i];
+        ++m;
+      }
+      det.resize(m), contrast.resize(m), background.resize(m), active.resize(m);
+      if (std::count(cut.begin(), cut.end(), 1) > 0)
+        least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr, 0, &active);
+    }
   }
   return drop_cut(det, f.rows, f.cols);
 }

@@ -2,8 +2,9 @@
 // (Tsai & Gollub 2004, PRE 70, 031303: correlating the image with a particle template turns each particle
 // into a sharp peak even in a dense packing where particles touch).
 //
-// Template: a disc of radius r_in = 0.4 d minus a ring out to r_out = 0.55 d, weighted to zero mean. A flat
-// disc of any cross-section radius up to ~0.5 d gives its highest response at its centre, a uniform
+// Template: a disc of radius r_in = 0.4 d minus a ring out to r_out = 0.55 min(max(d, d_max), 1.15 d) (d_max
+// = diameter_max_px: the ring reaches the rim of discs up to 15 % larger than nominal), weighted to zero mean.
+// A flat disc of any cross-section radius up to r_out gives its highest response at its centre, a uniform
 // background gives zero, and the neighbours of a particle, which touch its rim, fall in the negative ring and
 // sharpen the peak. The convolution runs on the feature image reduced by an integer factor (area averaging)
 // so that r_in is about 2.5 px there: the template stays small and detection costs well under a millisecond
@@ -11,10 +12,12 @@
 //
 // A local maximum is a detection when its response exceeds both min_snr times the response's noise (from the
 // pixel noise, estimated robustly per frame) and min_fraction of the response of a full-contrast disc (full
-// contrast: the 90 % quantile of the reduced feature image) of radius r_ref = min(r_in, diameter_min_px / 2),
-// r_in without a diameter range; of two maxima closer than min_separation the weaker is dropped. (Issue 17:
-// with r_ref = r_in = 0.4 d, min_fraction 0.2 drops cross-sections under ~0.2 d; a sheet cutting spheres
-// off-centre makes them, and `particle: diameter_range_px: [lo, hi]` now finds them down to lo / 2.)
+// contrast: the 90 % quantile of the reduced feature image) of radius r_ref = min(r_in, d_min / 2), d_min =
+// diameter_min_px or, without a range, 0.4 d (slice mode: chords down to ~0.2 d with the defaults; issue 17:
+// with r_ref = r_in, min_fraction 0.2 dropped chords under ~0.25 d); and when the feature image at the
+// (interpolated) maximum is at least half the particle level: a maximum off every disc -- in a narrow gap
+// whose two rims fill the core, or beside a disc cut by the border -- is no particle's centre. Of two maxima
+// closer than min_separation the weaker is dropped.
 //
 // Spots (shape Spot, image model bright_spot): the template is the matched filter of a Gaussian spot of
 // sigma_0 = D / 4 (D = diameter_px, the spot's 1/e^2 diameter; SpotRefiner.hpp), made zero-mean over its
@@ -53,6 +56,7 @@ struct PeakOptions {
   double min_separation = 0;  // px; 0: 0.3 d (two touching cross-sections of radius 0.15 d stay apart)
   double min_snr = 5;         // response / its noise
   double min_fraction = 0.2;  // response / that of a full-contrast disc of radius min(0.4 d, d_min / 2)
+                              // (d_min: diameter_min_px, or 0.4 d without a range)
   int scale = 0;              // reduction factor; 0: automatic (r_in about 2.5 px after reduction)
 };
 

@@ -33,6 +33,15 @@
 // into one start at their quality-weighted mean; after the fits, a detection whose centre lies inside
 // another's disc (closer than the larger radius) is dropped, the smaller of the two, and the fits are
 // repeated (at most three times).
+//
+// Cross-sections of many sizes (issue 17): a fit whose interior (rho <= R - 1.5 px) is more than 15 % below
+// half its contrast (f < B + A / 2) is not one flat disc -- one template peak at the contact of two touching
+// cross-sections smaller than the template's core, fitted by one disc over both -- and is split along the
+// principal axis of its bright pixels into two starts, which are refitted with their neighbours (kept if
+// both are full discs and apart, else the single fit is restored; split_pairs). Two fits whose centres are
+// closer than 0.8 (R_i + R_j) overlap (cross-sections of non-overlapping spheres do not): the one of lower
+// peak SNR goes and the fits repeat. Discs cut by the border whose fit failed are dropped before the last
+// fits, and their neighbours refitted without them.
 #pragma once
 
 #include <optional>
@@ -100,6 +109,8 @@ class Refiner {
   double r_lo_ = 0, r_start_lo_ = 0, r_hi_ = 0, r_fail_ = 0;
   double edge_width_ = 0;
   cv::Mat labels_, power_;  // pixel owners (power diagram of the current estimates)
+  // Whether each detection's last least-squares fit succeeded (least_squares; indices of its last call).
+  mutable std::vector<char> fit_ok_;
 };
 
 }  // namespace granflow::tracking

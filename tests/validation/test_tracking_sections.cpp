@@ -1,0 +1,199 @@
+// Detection of cross-sections of many sizes (issue 17, "sections"): laser-sheet chords much smaller than the
+// particle, and polydisperse discs much larger than the nominal size, on images of the independent generator
+// (tests/support/IndependentImages.hpp), which shares no code with granflow render or the refiner's model.
+// The feature image is the ideal background correction (L_bg - L) / L_bg of the recorded light, so these
+// tests see detection and refinement only.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <iostream>
+#include <random>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "IndependentImages.hpp"
+#include "granflow/tracking/Detection.hpp"
+#include "granflow/tracking/PeakFinder.hpp"
+#include "granflow/tracking/Refiner.hpp"
+
+using namespace granflow::tracking;
+namespace ind = granflow::independent;
+
+namespace {
+
+// The feature image of one recorded frame: (v_bg - v) / (v_bg - dark offset), particles bright, ~0 around.
+cv::Mat feature_of(const cv::Mat& img, const ind::Optics& o) {
+  cv::Mat f;
+  img.convertTo(f, CV_32F, 1.0 / (o.bit_depth == 16 ? 65535.0 : 255.0));
+  const double bg = o.dark_offset + o.background;
+  f = (bg - f) / o.background;
+  return f;
+}
+
+struct Score {
+  int truth = 0, found = 0, detections = 0, false_det = 0, twins = 0;
+  double recall = 0, precision = 0, rms = 0;
+};
+
+// Truth discs whose centre lies at least their radius + 1 px inside the image count; a truth disc is found
+// by the nearest detection within half its radius; a detection is false when no disc centre (counted or not)
+// lies within half that disc's radius; twins: two detections within half the radius of one disc.
+Score score(const ind::Truth& truth, const Detections& det, int rows, int cols, double r_lo = 0,
+            double r_hi = 1e9) {
+  Score s;
+  s.detections = static_cast<int>(det.size());
+  double e2 = 0;
+  for (const ind::Disc& d : truth) {
+    const bool inside = d.row >= d.radius + 1 && d.col >= d.radius + 1 && d.row <= rows - 2 - d.radius &&
+                        d.col <= cols - 2 - d.radius;
+    int near = 0;
+    double best = 1e300;
+    for (const Detection& x : det) {
+      const double e = std::hypot(x.row - d.row, x.col - d.col);
+      if (e < 0.5 * d.radius) ++near, best = std::min(best, e);
+    }
+    if (near > 1) ++s.twins;
+    if (!inside || d.radius < r_lo || d.radius > r_hi) continue;
+    ++s.truth;
+    if (near) ++s.found, e2 += best * best;
+  }
+  for (const Detection& x : det) {
+    bool matched = false;
+    for (const ind::Disc& d : truth) matched |= std::hypot(x.row - d.row, x.col - d.col) < 0.5 * d.radius;
+    s.false_det += !matched;
+  }
+  s.recall = s.truth ? static_cast<double>(s.found) / s.truth : 0;
+  s.precision = s.detections ? 1.0 - static_cast<double>(s.false_det) / s.detections : 0;
+  s.rms = s.found ? std::sqrt(e2 / (2 * s.found)) : 0;
+  return s;
+}
+
+Detections track(const cv::Mat& f, const ind::Optics& o, PeakOptions po, RefineOptions ro) {
+  PeakFinder pf(po);
+  pf.set_grey_step(1.0 / 255 / o.background);
+  const std::vector<Peak> peaks = pf.find(f);
+  Refiner refiner(ro);
+  return refiner.refine(f, peaks, pf.pixel_noise());
+}
+
+}  // namespace
+
+// A wide polydisperse range, d in [10, 40] px around the nominal 25 px (`particle: diameter_range_px: [10,
+// 40]`): the template (core 0.4 x 25 px, ring to 0.55 x 25 px) is sized by the nominal diameter, so discs up
+// to 1.45 x its ring give a plateau of response whose maxima are merged (Refiner.hpp). Measured: discs of r
+// 10..20 px all found once (recall 1, no twins, rms 0.02-0.05 px); the small end, r 5..10 px, only 0.66 (snr
+// 20 and 5): a disc smaller than the core sees its large neighbours' rims inside the core and the ring
+// (0.87 with the nominal ring and before the maxima off every disc were refused, PeakFinder.cpp). A template
+// sized by the smallest diameter instead (core 0.4 x 12.5 px) finds 0.99 of the small ones but gives ~290
+// false detections per image on the large discs' plateaus: not done; one template cannot serve a 4x range.
+TEST(Sections, WidePolydisperseRange) {
+  for (double snr : {20.0, 5.0}) {
+    ind::Optics o;
+    o.snr = snr, o.seed = 21;
+    ind::Population pop;
+    pop.diameter = 25, pop.spread = 0.6;  // [10, 40] px
+    ind::DriftSpec spec;
+    spec.frames = 1, spec.area_fraction = 0.5, spec.seed = 21;
+    const auto scene = ind::drift_scene(o, pop, spec);
+    const cv::Mat f = feature_of(ind::render(scene[0], o, 0), o);
+    PeakOptions po;
+    RefineOptions ro;
+    po.diameter_px = ro.diameter_px = 25;
+    po.diameter_min_px = ro.diameter_min_px = 10;
+    po.diameter_max_px = ro.diameter_max_px = 40;
+    const Detections det = track(f, o, po, ro);
+    const Score small = score(scene[0], det, o.rows, o.cols, 5, 10),
+                large = score(scene[0], det, o.rows, o.cols, 10, 20);
+    const Score all = score(scene[0], det, o.rows, o.cols);
+    std::cout << "[ measured ] d 10..40 px at nominal 25 px, snr " << snr << ": r 10..20 px: " << large.truth
+              << " discs, recall " << large.recall << ", rms " << large.rms
+              << " px; r 5..10 px: " << small.truth << " discs, recall " << small.recall << ", rms "
+              << small.rms << " px; precision " << all.precision << " (" << all.false_det << " false), twins "
+              << all.twins << "\n";
+    EXPECT_GE(large.recall, 0.99);
+    EXPECT_LE(large.rms, snr >= 20 ? 0.05 : 0.12);
+    EXPECT_EQ(all.twins, 0);
+    EXPECT_GE(all.precision, 0.98);  // measured 0.989, 0.986 (3-4 false detections)
+    EXPECT_GE(small.recall, 0.6);
+  }
+}
+
+// Slice mode with default settings (issue 17): a laser sheet cuts spheres off-centre, so chords much smaller
+// than the particle lie among full cross-sections. Full discs of d = 20 px +- 2 % (RSA, area fraction 0.45)
+// and, in the gaps, chords of radius 4 to 5 px (0.2 to 0.25 d) at least 2 px from any disc; only the
+// nominal diameter is configured (no diameter_range_px). Before: min_fraction's reference was a disc filling
+// the template's core (r 0.4 d), so a chord passed only if (a / 0.4 d)^2 > 0.2 after blur and reduction.
+TEST(Sections, SmallChordsAreFoundWithDefaultSettings) {
+  for (double snr : {20.0, 5.0}) {
+    ind::Optics o;
+    o.snr = snr, o.seed = 31;
+    ind::Population pop;
+    pop.diameter = 20, pop.spread = 0.02;
+    ind::DriftSpec spec;
+    spec.frames = 1, spec.area_fraction = 0.45, spec.seed = 31;
+    ind::Truth discs = ind::drift_scene(o, pop, spec)[0];
+    std::mt19937_64 rng(32);
+    std::uniform_real_distribution<double> u(0, 1);
+    int added = 0;
+    for (int tries = 0; tries < 40000 && added < 80; ++tries) {
+      const double R = 4 + u(rng);
+      const ind::Disc d{1000000 + added, R + 2 + (o.rows - 2 * R - 4) * u(rng),
+                        R + 2 + (o.cols - 2 * R - 4) * u(rng), R};
+      bool ok = true;
+      for (const ind::Disc& e : discs)
+        if (std::hypot(d.row - e.row, d.col - e.col) < d.radius + e.radius + 2) ok = false;
+      if (ok) discs.push_back(d), ++added;
+    }
+    ASSERT_GE(added, 60);
+    const cv::Mat f = feature_of(ind::render(discs, o, 0), o);
+    PeakOptions po;
+    RefineOptions ro;
+    const Detections det = track(f, o, po, ro);
+    const Score small = score(discs, det, o.rows, o.cols, 0, 5.01),
+                full = score(discs, det, o.rows, o.cols, 9, 11);
+    const Score all = score(discs, det, o.rows, o.cols);
+    std::cout << "[ measured ] " << small.truth << " chords of r 4..5 px among " << full.truth
+              << " discs of d 20 px, snr " << snr << ", defaults: chord recall " << small.recall << ", rms "
+              << small.rms << " px; full discs recall " << full.recall << ", rms " << full.rms
+              << " px; precision " << all.precision << " (" << all.false_det << " false), twins " << all.twins
+              << "\n";
+    // Measured 0.80 and 0.80 (snr 20, 5); before 0.425 and 0.475. The rest: maxima beside a full disc whose
+    // interpolated position is off the chord (the brightness test) or not a local maximum.
+    EXPECT_GE(small.recall, 0.75);
+    EXPECT_GE(full.recall, 0.99);
+    EXPECT_GE(all.precision, 0.995);
+    EXPECT_EQ(all.twins, 0);
+    EXPECT_LE(full.rms, snr >= 20 ? 0.05 : 0.12);
+  }
+}
+
+// Discs 20-35 % larger than nominal (r 12 to 13.5 px at d = 20 px) with `diameter_range_px` reaching 27 px
+// (issue 17, tracking/README.md's known limitation): the template's ring (0.55 d = 11 px) lay inside them, so
+// each gave a plateau of response with maxima off its centre, and fits from them failed (measured before: rms
+// 0.316 px at snr 20, precision 0.987). The ring now reaches 0.55 x min(diameter_max_px, 1.15 d).
+TEST(Sections, DiscsUpTo35PercentLargerThanNominal) {
+  for (double snr : {20.0, 5.0}) {
+    ind::Optics o;
+    o.snr = snr, o.seed = 23;
+    ind::Population pop;
+    pop.diameter = 25.5, pop.spread = 0.06;  // [24, 27] px
+    ind::DriftSpec spec;
+    spec.frames = 1, spec.area_fraction = 0.5, spec.seed = 23;
+    const auto scene = ind::drift_scene(o, pop, spec);
+    const cv::Mat f = feature_of(ind::render(scene[0], o, 0), o);
+    PeakOptions po;
+    RefineOptions ro;
+    po.diameter_px = ro.diameter_px = 20;
+    po.diameter_max_px = ro.diameter_max_px = 27;
+    const Score q = score(scene[0], track(f, o, po, ro), o.rows, o.cols);
+    std::cout << "[ measured ] r 12..13.5 px at d 20 px, diameter_max_px 27, snr " << snr << ": " << q.truth
+              << " discs, recall " << q.recall << ", rms " << q.rms << " px, precision " << q.precision
+              << " (" << q.false_det << " false), twins " << q.twins << "\n";
+    EXPECT_GE(q.recall, 0.99);
+    EXPECT_GE(q.precision, 0.995);
+    EXPECT_EQ(q.twins, 0);
+    EXPECT_LE(q.rms, snr >= 20 ? 0.05 : 0.12);  // measured 0.0116, 0.047
+  }
+}
