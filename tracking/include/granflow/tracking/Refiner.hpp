@@ -50,6 +50,15 @@
 // into one start at their quality-weighted mean; after the fits, a detection whose centre lies inside
 // another's disc (closer than the larger radius) is dropped, the smaller of the two, and the fits are
 // repeated (at most three times).
+//
+// Cross-sections of many sizes (issue 17): a fit whose interior (rho <= R - 1.5 px) is more than 15 % below
+// half its contrast (f < B + A / 2) is not one flat disc -- one template peak at the contact of two touching
+// cross-sections smaller than the template's core, fitted by one disc over both -- and is split along the
+// principal axis of its bright pixels into two starts, which are refitted with their neighbours (kept if
+// both are full discs and apart, else the single fit is restored; split_pairs). Two fits whose centres are
+// closer than 0.8 (R_i + R_j) overlap (cross-sections of non-overlapping spheres do not): the one of lower
+// peak SNR goes and the fits repeat. Discs cut by the border whose fit failed are dropped before the last
+// fits, and their neighbours refitted without them.
 #pragma once
 
 #include <cstddef>
@@ -126,7 +135,11 @@ class Refiner {
   void centroid_step(const cv::Mat& f, int i, double noise, Detection& d) const;
   void least_squares(const cv::Mat& f, Detections& d, std::vector<double>& contrast,
                      std::vector<double>& background, double s, int sweeps, double* rss_out,
-                     double band_px = 0) const;
+                     double band_px = 0, const std::vector<char>* active = nullptr) const;
+  double hollow_fraction(const cv::Mat& f, const Detection& d, double contrast, double background) const;
+  double edge_along(const cv::Mat& f, double row, double col, double dr, double dc, float half) const;
+  std::size_t split_pairs(const cv::Mat& f, Detections& d, std::vector<double>& contrast,
+                          std::vector<double>& background) const;
   RefineOptions options_;
   // Radius bounds, px: a fit outside [r_lo_, r_fail_] fails; starts and centroids are clamped to
   // [r_start_lo_, r_hi_] (r_lo_ for the centroid).
@@ -135,6 +148,8 @@ class Refiner {
   cv::Mat labels_, power_;  // pixel owners (power diagram of the current estimates)
   bool profile_ = false;
   mutable RefineTimes times_;
+  // Whether each detection's last least-squares fit succeeded (least_squares; indices of its last call).
+  mutable std::vector<char> fit_ok_;
 };
 
 }  // namespace granflow::tracking
