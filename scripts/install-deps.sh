@@ -7,7 +7,7 @@ set -euo pipefail
 PACKAGES=(
   # toolchain
   build-essential cmake pkg-config git clang libclang-rt-14-dev clang-format
-  # libraries (DESIGN.md "Dependencies")
+  # libraries (docs/architecture.md "Dependencies")
   libopenmpi-dev openmpi-bin libhdf5-openmpi-dev hdf5-tools
   libeigen3-dev libfftw3-dev libopencv-dev
   libyaml-cpp-dev libcli11-dev libspdlog-dev libfmt-dev nlohmann-json3-dev

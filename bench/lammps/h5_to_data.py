@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes one frame of a granflow trajectory file as a LAMMPS data file (atom_style sphere, lj units with d = 1,
-unit density as DESIGN.md: m_p = pi/6), so LAMMPS starts from exactly the state granflow starts from.
+unit density as docs/architecture.md: m_p = pi/6), so LAMMPS starts from exactly the state granflow starts from.
 
 Usage: h5_to_data.py IN.h5 OUT.data [--frame -1] [--box XLO,XHI,YLO,YHI,ZLO,ZHI] [--frozen-y Y]
                       [--rotate-about-x YC,ZC]

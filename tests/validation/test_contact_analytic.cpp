@@ -1,4 +1,4 @@
-// Single contacts against their analytic solutions (DESIGN.md "Analytic checks"): contact time and
+// Single contacts against their analytic solutions (docs/architecture.md "The contact law"): contact time and
 // restitution of the linear spring-dashpot for sphere-sphere and sphere-wall impacts, their first-order
 // convergence in dt, the Hertz contact time, overdamped contacts, and a sliding sphere that reaches rolling
 // at 5/7 v0.

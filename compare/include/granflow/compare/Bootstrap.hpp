@@ -1,4 +1,4 @@
-// Uncertainties of every statistic: a block bootstrap over time (DESIGN.md). The analysis window is cut into
+// Uncertainties of every statistic: a block bootstrap over time (docs/architecture.md). The analysis window is cut into
 // B contiguous blocks of equal duration; every contribution (a displacement, a pair of positions, a density
 // count) is credited to the block of its start time as additive sums. A statistic is a function of the summed
 // sums; its uncertainty is the standard deviation of that function over R resamples that draw B blocks with

@@ -1,6 +1,6 @@
 // One trajectory file in memory, in the form every statistic uses: rows grouped by frame, positions as
 // physical (x, y, z), each row linked to the same particle's row in the next frame, and each particle's rows
-// in frame order. Read only through granflow::schema::TrajectoryReader (DESIGN.md: compare sees trajectories,
+// in frame order. Read only through granflow::schema::TrajectoryReader (docs/architecture.md: compare sees trajectories,
 // never the engine or the tracker).
 //
 // Axes a file does not measure (a laser sheet measures two): measured[a] is false and the position column of

@@ -1,5 +1,5 @@
 // Boxes in physical coordinates (d): the test regions, start and continuing regions R_s / R_c of the paper
-// (section V A) and layers |y - y_i| < w. Axes as in DESIGN.md: x vertical, y across from the rough wall, z
+// (section V A) and layers |y - y_i| < w. Axes as in docs/architecture.md: x vertical, y across from the rough wall, z
 // along it.
 #pragma once
 

@@ -1,5 +1,5 @@
 // Typed errors shared by every granflow library. Libraries throw; only the CLI maps them to exit codes
-// (DESIGN.md "Conventions of the code"): InputError -> 3 (invalid input), anything else -> 1.
+// (docs/architecture.md "Conventions of the code"): InputError -> 3 (invalid input), anything else -> 1.
 #pragma once
 
 #include <stdexcept>

@@ -1,6 +1,6 @@
 // Reads LAMMPS text dump files (`dump ID group custom N file id x y z ...`) into schema frames, so LAMMPS
 // users can run granflow's statistics on their runs. Axes are taken as granflow's: x vertical (gravity along
-// -x), y across from the rough wall, z along it (DESIGN.md); remap in LAMMPS if your run differs.
+// -x), y across from the rough wall, z along it (docs/architecture.md); remap in LAMMPS if your run differs.
 #pragma once
 
 #include <optional>

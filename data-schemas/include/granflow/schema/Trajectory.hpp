@@ -1,5 +1,5 @@
 // In-memory form of the trajectory schema v1 (data-schemas/trajectories.md). Plain data, no HDF5.
-// Units: positions in d, velocities in d/tau, angular velocities in rad/tau, times in tau (DESIGN.md).
+// Units: positions in d, velocities in d/tau, angular velocities in rad/tau, times in tau (docs/architecture.md).
 #pragma once
 
 #include <array>

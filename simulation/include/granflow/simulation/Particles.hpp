@@ -1,4 +1,4 @@
-// Particle state, structure of arrays (DESIGN.md): one contiguous vector per component, so loops vectorise
+// Particle state, structure of arrays (docs/architecture.md): one contiguous vector per component, so loops vectorise
 // and the same layout can later move to a GPU or be partitioned across MPI ranks. Units: d, m, tau.
 #pragma once
 

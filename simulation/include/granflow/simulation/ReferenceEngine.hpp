@@ -1,4 +1,4 @@
-// A slow, obviously correct reference of the DEM step (DESIGN.md): every pair tested every step (O(N^2)),
+// A slow, obviously correct reference of the DEM step (docs/architecture.md): every pair tested every step (O(N^2)),
 // contact histories in a map keyed by the pair of ids, the same contact law (ContactLaw.hpp), walls, blocks
 // and integrator sequence (and restriction region) as Engine but none of its machinery (no neighbour list, no
 // skin, no cells). Tests hold Engine against it. Like Engine, it refuses a centre behind a wall or inside a

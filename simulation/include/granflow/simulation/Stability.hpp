@@ -1,4 +1,4 @@
-// Contact time, restitution and timestep stability of the contact laws (DESIGN.md "Timestep").
+// Contact time, restitution and timestep stability of the contact laws (docs/architecture.md "The contact law").
 //
 // Linear spring-dashpot in LAMMPS's convention (damping force m_eff gamma_n v_n), no gravity:
 //   m_eff delta'' = -k_n delta - m_eff gamma_n delta'

@@ -1,5 +1,5 @@
 // Camera calibration: image pixels and frame numbers to the trajectory file's length and time units. This is
-// the one place where experimental units are converted (DESIGN.md "Units"). It describes the camera only;
+// the one place where experimental units are converted (docs/architecture.md "Units"). It describes the camera only;
 // what a particle looks like in the images (its diameter in px, its image model) is the tracking
 // configuration's `particle:` block (Tracker.hpp), not part of the calibration.
 //
@@ -12,7 +12,7 @@
 // fluid (buoyancy; paper section II A: d = 1 mm, rho_glass = 2500, rho_fluid = 1000 kg/m^3, giving g_eff =
 // 0.6 g and tau = 12.9 ms). tau is defined through d, so time unit tau needs length unit d.
 //
-// Image orientation (DESIGN.md "Axes"): image rows run along x (vertical), columns along the image's second
+// Image orientation (docs/architecture.md "Axes"): image rows run along x (vertical), columns along the image's second
 // axis h (z for a sheet in the xz plane, y for one in the xy plane and for an image plane without a sheet).
 // Cameras number rows downwards, so by default x = x0 - (row - row0) / px_per_unit and
 // h = h0 + (col - col0) / px_per_unit.
