@@ -18,14 +18,7 @@ void BodyList::build(const State& s, const EngineConfig& c, const Histories& h, 
       if (k < nw) {
         near = wall_distance(c.walls[k], p.x[i], p.y[i], p.z[i]) <= reach;
       } else {
-        const Block& b = c.blocks[k - nw];
-        const double pos[3] = {p.x[i], p.y[i], p.z[i]};
-        double r2 = 0;
-        for (int a = 0; a < 3; ++a) {
-          const double d = pos[a] - std::clamp(pos[a], b.lo[a], b.hi[a]);
-          r2 += d * d;
-        }
-        near = r2 <= reach * reach;
+        near = block_distance_squared(c.blocks[k - nw], p.x[i], p.y[i], p.z[i]) <= reach * reach;
       }
       if (near) particle.push_back(static_cast<std::uint32_t>(i));
     }

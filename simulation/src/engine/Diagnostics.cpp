@@ -44,21 +44,8 @@ Energies energies(const State& s, const NeighborList& list, const BodyList& bodi
     for (std::size_t k = 0; k < bodies.bodies(); ++k)
       for (std::uint32_t e = bodies.offset[k]; e < bodies.offset[k + 1]; ++e) {
         const std::uint32_t i = bodies.particle[e];
-        double dist;
-        if (k < nw) {
-          const PlaneWall& wall = c.walls[k];
-          const double q = wall.axis == 0 ? p.x[i] : wall.axis == 1 ? p.y[i] : p.z[i];
-          dist = wall.particles_above ? q - wall.position : wall.position - q;
-        } else {
-          const Block& blk = c.blocks[k - nw];
-          const double pos[3] = {p.x[i], p.y[i], p.z[i]};
-          double r2 = 0;
-          for (int a = 0; a < 3; ++a) {
-            const double d = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]);
-            r2 += d * d;
-          }
-          dist = std::sqrt(r2);
-        }
+        const double dist = k < nw ? wall_distance(c.walls[k], p.x[i], p.y[i], p.z[i])
+                                   : std::sqrt(block_distance_squared(c.blocks[k - nw], p.x[i], p.y[i], p.z[i]));
         add(p.radius[i] - dist, model.kReff ? p.radius[i] : hertz_scale_wall(p.radius[i]),
             friction ? &bodies.shear[3 * e] : nullptr);
       }

@@ -40,6 +40,18 @@ inline bool behind_wall(const PlaneWall& w, double x, double y, double z) {
   return !(wall_distance(w, x, y, z) > 0);
 }
 
+// Squared distance from a centre to the nearest point of a block (the centre clamped into it per axis), d^2:
+// 0 inside. A sphere of radius r touches the block when it is below r^2.
+inline double block_distance_squared(const Block& b, double x, double y, double z) {
+  const double pos[3] = {x, y, z};
+  double r2 = 0;
+  for (int a = 0; a < 3; ++a) {
+    const double d = pos[a] - (pos[a] < b.lo[a] ? b.lo[a] : pos[a] > b.hi[a] ? b.hi[a] : pos[a]);
+    r2 += d * d;
+  }
+  return r2;
+}
+
 // A centre in the closed block (on its boundary included).
 inline bool inside_block(const Block& b, double x, double y, double z) {
   return x >= b.lo[0] && x <= b.hi[0] && y >= b.lo[1] && y <= b.hi[1] && z >= b.lo[2] && z <= b.hi[2];
