@@ -5,27 +5,8 @@
 # tests/mpi/test_many_ranks.cpp, runs in the default suite.
 # Usage: test_cli_many_ranks.sh GRANFLOW MPIEXEC PYTHON
 set -u
-G="$1"
-MPI="$2"
-PY="$3"
-HERE="$(cd "$(dirname "$0")" && pwd)"
-SCENE="$HERE/pour-silo.yaml"
-CMP="$HERE/compare_runs.py"
-T=$(mktemp -d)
-trap 'rm -rf "$T"' EXIT
-pass=0
-fail=0
-check() {  # check DESCRIPTION command...: passes when the command succeeds
-  local what="$1"
-  shift
-  local out
-  if out=$("$@" 2>&1); then
-    pass=$((pass + 1))
-  else
-    fail=$((fail + 1))
-    printf 'FAIL: %s\n  %s\n%s\n' "$what" "$*" "$out"
-  fi
-}
+# shellcheck source=cli_common.sh
+source "$(dirname "$0")/cli_common.sh" "$@"
 
 "$G" -q simulate "$SCENE" -o "$T/one.h5" >/dev/null
 for case in 4:4,1,1 4:2,2,1 4:1,2,2 8:8,1,1 8:2,2,2; do
@@ -37,5 +18,4 @@ for case in 4:4,1,1 4:2,2,1 4:1,2,2 8:8,1,1 8:2,2,2; do
   check "  agrees with 1 rank to 1e-9 d" "$PY" "$CMP" "$T/one.h5" "$out" 1e-9
 done
 
-echo "$pass passed, $fail failed"
-[ "$fail" -eq 0 ]
+finish

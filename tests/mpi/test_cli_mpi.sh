@@ -5,27 +5,8 @@
 # an uninterrupted run; a failure on one rank ends the job with one message and keeps the last checkpoint.
 # Usage: test_cli_mpi.sh GRANFLOW MPIEXEC PYTHON
 set -u
-G="$1"
-MPI="$2"
-PY="$3"
-HERE="$(cd "$(dirname "$0")" && pwd)"
-SCENE="$HERE/pour-silo.yaml"
-CMP="$HERE/compare_runs.py"
-T=$(mktemp -d)
-trap 'rm -rf "$T"' EXIT
-pass=0
-fail=0
-check() {  # check DESCRIPTION command...: passes when the command succeeds
-  local what="$1"
-  shift
-  local out
-  if out=$("$@" 2>&1); then
-    pass=$((pass + 1))
-  else
-    fail=$((fail + 1))
-    printf 'FAIL: %s\n  %s\n%s\n' "$what" "$*" "$out"
-  fi
-}
+# shellcheck source=cli_common.sh
+source "$(dirname "$0")/cli_common.sh" "$@"
 mpi2() { "$MPI" -n 2 --oversubscribe "$G" "$@"; }
 
 # 1 rank and 2 ranks: the same frames, ids and flags; positions and velocities to round-off.
@@ -94,5 +75,4 @@ if [ "$rc" -eq 1 ] && [ "$(grep -c "rank 1 of 2: step .* moved .* half the neigh
   pass=$((pass + 1)); else
   fail=$((fail + 1)); echo "FAIL: failure on one rank (exit $rc):"; cat "$T/fast.log"; fi
 
-echo "$pass passed, $fail failed"
-[ "$fail" -eq 0 ]
+finish
