@@ -160,6 +160,33 @@ void Engine::run(std::int64_t n) {
   run(n, {});
 }
 
+int Engine::Impl::step_flags(const engine::Drift& drift, const std::function<bool()>& stop, std::string& error) {
+  const double vmax = std::sqrt(drift.worst_s2) / c.dt;
+  error = engine::check_drift(s, c, drift, bodies_clear, steps + 1);
+  return (error.empty() ? 0 : 2) | ((dirty || list.needs_rebuild(s, c.skin)) ? 1 : 0) | (stop && stop() ? 4 : 0) |
+         (engine::impact_due(list, c, vmax) ? 8 : 0);
+}
+
+int Engine::Impl::flags_ahead(const std::function<bool()>& stop, std::string& error) {
+  const engine::Drift drift = engine::drift_ahead(s, c.dt, ahead);
+  auto& p = s.p;
+  auto swap_all = [&] {  // the predicted positions and velocities in place of the current ones, and back
+    p.x.swap(ahead.x), p.y.swap(ahead.y), p.z.swap(ahead.z);
+    p.vx.swap(ahead.vx), p.vy.swap(ahead.vy), p.vz.swap(ahead.vz);
+  };
+  swap_all();
+  const int flags = step_flags(drift, stop, error);
+  swap_all();
+  return flags;
+}
+
+// A step: drift, the step's flags agreed on by every rank (rebuild, error, stop, impact check), rebuild or
+// ghost forwarding, forces, kick. One rank computes the flags after its drift. Several ranks compute them at
+// the end of the step before, from the drift the next step will make (flags_ahead, the same values), and
+// start a non-blocking MPI_Iallreduce that completes after the next drift: no rank waits for all others in
+// the step itself, the reduction's latency runs behind the drift. The first step of a run() reduces the
+// flags of the state it starts from the same way. Rebuild steps, failures (every rank throws the first
+// failing rank's message) and the step a stop request ends the run at are those of one rank.
 void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
   auto& I = *impl_;
   if (I.dirty &&
@@ -171,21 +198,27 @@ void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
     I.set_up = true;
   }
   auto& T = I.timings;
+  const bool parallel = I.domain.parallel();
+  std::string error;  // this rank's message for the step the flags are for
+  int flags = 0;
+  MPI_Request pending = MPI_REQUEST_NULL;
+  auto start_reduction = [&] {
+    flags = I.flags_ahead(stop, error);
+    MPI_Iallreduce(MPI_IN_PLACE, &flags, 1, MPI_INT, MPI_BOR, I.domain.comm, &pending);
+  };
+  if (parallel && n > 0) start_reduction();
   for (std::int64_t s = 0; s < n; ++s) {
     engine::PhaseClock clock;
     const engine::Drift drift = engine::initial_integrate(I.s, I.c.dt);
-    const double vmax = std::sqrt(drift.worst_s2) / I.c.dt;
-    const std::string error = engine::check_drift(I.s, I.c, drift, I.bodies_clear, I.steps + 1);
-    int flags = (error.empty() ? 0 : 2) | ((I.dirty || I.list.needs_rebuild(I.s, I.c.skin)) ? 1 : 0) |
-                (stop && stop() ? 4 : 0) | (engine::impact_due(I.list, I.c, vmax) ? 8 : 0);
+    if (!parallel) flags = I.step_flags(drift, stop, error);
     T.integrate += clock.lap();
-    if (I.domain.parallel()) MPI_Allreduce(MPI_IN_PLACE, &flags, 1, MPI_INT, MPI_BOR, I.domain.comm);
+    if (parallel) MPI_Wait(&pending, MPI_STATUS_IGNORE);
     if (flags & 2) I.domain.fail_collectively(error);
     if (flags & 1) {
       T.communicate += clock.lap();
       I.rebuild();  // migration and ghost exchange included
       T.neighbor += clock.lap();
-    } else if (I.domain.parallel()) {
+    } else if (parallel) {
       I.domain.forward_ghosts(I.s);
       T.communicate += clock.lap();
     }
@@ -194,10 +227,11 @@ void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
       engine::impact_check(I.s, I.list, I.c, I.domain, I.steps + 1, I.warnings, I.impact_warned);
     T.forces += clock.lap();
     engine::final_integrate(I.s, I.c);
-    T.integrate += clock.lap();
     ++I.steps;
     I.t = static_cast<double>(I.steps) * I.c.dt;
     if (flags & 4) break;
+    if (parallel && s + 1 < n) start_reduction();
+    T.integrate += clock.lap();
   }
 }
 

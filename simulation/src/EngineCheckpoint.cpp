@@ -238,6 +238,7 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
         throw bad(fmt::format("/arrays/cuts_{}", "xyz"[a]), "has the wrong length",
                   "ranks along the axis + 1");
     }
+    I.domain.cuts_changed();  // no partners known yet: the first migration goes to every rank
   } else {
     I.s.p = all;
     I.s.nlocal = N;

@@ -4,11 +4,17 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <utility>
 
 #include "granflow/schema/Error.hpp"
 
 namespace granflow::simulation::engine {
+
+namespace {
+// Message tags: one per kind of point-to-point exchange.
+constexpr int kTagForward = 17, kTagMigrate = 21, kTagGhosts = 22;
+}  // namespace
 
 void Domain::setup(const DomainConfig& config) {
   comm = config.comm;
@@ -42,11 +48,7 @@ void Domain::setup(const DomainConfig& config) {
                                              0);
     cuts[static_cast<std::size_t>(a)].front() = -kInf, cuts[static_cast<std::size_t>(a)].back() = kInf;
   }
-  send_idx_.assign(static_cast<std::size_t>(size), {});
-  send_buf_.assign(static_cast<std::size_t>(size), {});
-  recv_buf_.assign(static_cast<std::size_t>(size), {});
-  recv_first_.assign(static_cast<std::size_t>(size), 0);
-  recv_count_.assign(static_cast<std::size_t>(size), 0);
+  global_migration_ = true;
 }
 
 int Domain::owner_of(double x, double y, double z) const {
@@ -72,6 +74,7 @@ void Domain::balance_cuts(const State& s, bool everyone_has_everything) {
   constexpr int kBins = 4096;
   const Particles& p = s.p;
   const std::size_t nlocal = s.nlocal;
+  global_migration_ = true;
   for (int a = 0; a < 3; ++a) {
     const auto A = static_cast<std::size_t>(a);
     const int D = dims[A];
@@ -131,8 +134,17 @@ double Domain::global_rmax(const State& s) const {
 // spring components with friction).
 void Domain::migrate(State& s, Histories& h, bool friction) {
   Particles& p = s.p;
-  const auto S = static_cast<std::size_t>(size);
-  std::vector<std::vector<double>> out(S);
+  const bool global = global_migration_;
+  global_migration_ = false;
+  // Destinations: every rank after the cuts moved, else the partners (Domain.hpp: a particle's new owner is
+  // one of them).
+  std::vector<int> dest;
+  if (global) {
+    for (int r = 0; r < size; ++r) dest.push_back(r);
+  } else {
+    dest = partners_;
+  }
+  std::vector<std::vector<double>> out(dest.size());
   std::vector<std::uint32_t> keep;
   keep.reserve(s.nlocal);
   const auto dyn = dynamic_arrays(std::as_const(p));
@@ -142,7 +154,19 @@ void Domain::migrate(State& s, Histories& h, bool friction) {
       keep.push_back(static_cast<std::uint32_t>(i));
       continue;
     }
-    auto& b = out[static_cast<std::size_t>(r)];
+    const auto slot = std::lower_bound(dest.begin(), dest.end(), r);
+    if (slot == dest.end() || *slot != r) {
+      // Impossible while the drift checks hold (a particle moves less than the cutoff between rebuilds); the
+      // owner expects no message from us, so no collective error can be agreed on: stop the job with the cause.
+      const std::string msg = fmt::format(
+          "rank {} of {}: particle id {} at ({:.6g}, {:.6g}, {:.6g}) d moved into the box of rank {}, which is "
+          "not within the ghost cutoff of this rank's box (internal error: more than a skin since the last "
+          "neighbour rebuild)",
+          rank, size, p.id[i], p.x[i], p.y[i], p.z[i], r);
+      std::fprintf(stderr, "%s\n", msg.c_str());
+      MPI_Abort(comm, 4);
+    }
+    auto& b = out[static_cast<std::size_t>(slot - dest.begin())];
     b.push_back(pack_id(p.id[i]));
     for (const auto* v : dyn) b.push_back((*v)[i]);
     b.insert(b.end(), {p.radius[i], p.mass[i], static_cast<double>(p.frozen[i])});
@@ -157,19 +181,25 @@ void Domain::migrate(State& s, Histories& h, bool friction) {
       if (friction) b.insert(b.end(), &h.shear[3 * e], &h.shear[3 * e] + 3);
     }
   }
-  std::vector<int> scount(S), rcount(S), sdispl(S), rdispl(S);
-  for (std::size_t r = 0; r < S; ++r) scount[r] = static_cast<int>(out[r].size());
-  MPI_Alltoall(scount.data(), 1, MPI_INT, rcount.data(), 1, MPI_INT, comm);
-  std::vector<double> sbuf, rbuf;
-  for (std::size_t r = 0; r < S; ++r) {
-    sdispl[r] = static_cast<int>(sbuf.size());
-    sbuf.insert(sbuf.end(), out[r].begin(), out[r].end());
+  std::vector<double> rbuf;
+  if (global) {  // after the cuts moved: to every rank (rare)
+    const auto S = static_cast<std::size_t>(size);
+    std::vector<int> scount(S), rcount(S), sdispl(S), rdispl(S);
+    for (std::size_t r = 0; r < S; ++r) scount[r] = static_cast<int>(out[r].size());
+    MPI_Alltoall(scount.data(), 1, MPI_INT, rcount.data(), 1, MPI_INT, comm);
+    std::vector<double> sbuf;
+    for (std::size_t r = 0; r < S; ++r) {
+      sdispl[r] = static_cast<int>(sbuf.size());
+      sbuf.insert(sbuf.end(), out[r].begin(), out[r].end());
+    }
+    int rtotal = 0;
+    for (std::size_t r = 0; r < S; ++r) rdispl[r] = rtotal, rtotal += rcount[r];
+    rbuf.resize(static_cast<std::size_t>(rtotal));
+    MPI_Alltoallv(sbuf.data(), scount.data(), sdispl.data(), MPI_DOUBLE, rbuf.data(), rcount.data(),
+                  rdispl.data(), MPI_DOUBLE, comm);
+  } else {  // the partners, in rank order as the all-to-all would place them
+    for (const auto& in : exchange_with_partners(out, kTagMigrate)) rbuf.insert(rbuf.end(), in.begin(), in.end());
   }
-  int rtotal = 0;
-  for (std::size_t r = 0; r < S; ++r) rdispl[r] = rtotal, rtotal += rcount[r];
-  rbuf.resize(static_cast<std::size_t>(rtotal));
-  MPI_Alltoallv(sbuf.data(), scount.data(), sdispl.data(), MPI_DOUBLE, rbuf.data(), rcount.data(),
-                rdispl.data(), MPI_DOUBLE, comm);
 
   // Keep ours (in order), then append arrivals in rank order.
   if (keep.size() != s.nlocal) {
@@ -199,15 +229,29 @@ void Domain::migrate(State& s, Histories& h, bool friction) {
   }
 }
 
+// The box-to-box distance along each axis is max(lo_r - hi_me, lo_me - hi_r, 0) (never inf - inf: a lower
+// bound is finite or -inf, an upper one finite or +inf).
 void Domain::exchange_ghosts(State& s, double cutoff) {
   Particles& p = s.p;
   const std::size_t nlocal = s.nlocal;
-  const auto S = static_cast<std::size_t>(size);
   const double cut2 = cutoff * cutoff;
   double mlo[3], mhi[3];
   box_of(rank, mlo, mhi);
-  std::vector<std::array<double, 6>> boxes(S);
-  for (std::size_t r = 0; r < S; ++r) box_of(static_cast<int>(r), &boxes[r][0], &boxes[r][3]);
+  partners_.clear();
+  std::vector<std::array<double, 6>> boxes;  // the partners' boxes
+  for (int r = 0; r < size; ++r) {
+    if (r == rank) continue;
+    std::array<double, 6> b{};
+    box_of(r, &b[0], &b[3]);
+    double d2 = 0;
+    for (int a = 0; a < 3; ++a) {
+      const double d = std::max({b[static_cast<std::size_t>(a)] - mhi[a], mlo[a] - b[3 + static_cast<std::size_t>(a)], 0.0});
+      d2 += d * d;
+    }
+    if (d2 < cut2) partners_.push_back(r), boxes.push_back(b);
+  }
+  const std::size_t K = partners_.size();
+  send_idx_.resize(K);
   for (auto& si : send_idx_) si.clear();
   for (std::size_t i = 0; i < nlocal; ++i) {
     const double v[3] = {p.x[i], p.y[i], p.z[i]};
@@ -215,81 +259,95 @@ void Domain::exchange_ghosts(State& s, double cutoff) {
     if (v[0] - mlo[0] > cutoff && mhi[0] - v[0] > cutoff && v[1] - mlo[1] > cutoff &&
         mhi[1] - v[1] > cutoff && v[2] - mlo[2] > cutoff && mhi[2] - v[2] > cutoff)
       continue;
-    for (std::size_t r = 0; r < S; ++r) {
-      if (static_cast<int>(r) == rank) continue;
+    for (std::size_t k = 0; k < K; ++k) {
       double d2 = 0;
-      for (int a = 0; a < 3; ++a) {
-        const double d = std::max({boxes[r][a] - v[a], v[a] - boxes[r][3 + a], 0.0});
+      for (std::size_t a = 0; a < 3; ++a) {
+        const double d = std::max({boxes[k][a] - v[a], v[a] - boxes[k][3 + a], 0.0});
         d2 += d * d;
       }
-      if (d2 < cut2) send_idx_[r].push_back(static_cast<std::uint32_t>(i));
+      if (d2 < cut2) send_idx_[k].push_back(static_cast<std::uint32_t>(i));
     }
   }
-  constexpr int kRecord = 13;
-  std::vector<int> scount(S), rcount(S), sdispl(S), rdispl(S);
-  std::vector<double> sbuf;
-  for (std::size_t r = 0; r < S; ++r) {
-    sdispl[r] = static_cast<int>(sbuf.size());
-    for (std::uint32_t i : send_idx_[r])
-      sbuf.insert(sbuf.end(), {pack_id(p.id[i]), p.x[i], p.y[i], p.z[i], p.vx[i], p.vy[i], p.vz[i], p.wx[i],
-                               p.wy[i], p.wz[i], p.radius[i], p.mass[i], static_cast<double>(p.frozen[i])});
-    scount[r] = static_cast<int>(sbuf.size()) - sdispl[r];
+  constexpr std::size_t kRecord = 13;
+  std::vector<std::vector<double>> out(K);
+  for (std::size_t k = 0; k < K; ++k)
+    for (std::uint32_t i : send_idx_[k])
+      out[k].insert(out[k].end(), {pack_id(p.id[i]), p.x[i], p.y[i], p.z[i], p.vx[i], p.vy[i], p.vz[i], p.wx[i],
+                                   p.wy[i], p.wz[i], p.radius[i], p.mass[i], static_cast<double>(p.frozen[i])});
+  const std::vector<std::vector<double>> in = exchange_with_partners(out, kTagGhosts);
+  std::size_t ng = 0;
+  recv_first_.assign(K, 0), recv_count_.assign(K, 0);
+  for (std::size_t k = 0; k < K; ++k) {
+    recv_first_[k] = nlocal + ng;
+    recv_count_[k] = in[k].size() / kRecord;
+    ng += recv_count_[k];
   }
-  MPI_Alltoall(scount.data(), 1, MPI_INT, rcount.data(), 1, MPI_INT, comm);
-  int rtotal = 0;
-  for (std::size_t r = 0; r < S; ++r) rdispl[r] = rtotal, rtotal += rcount[r];
-  std::vector<double> rbuf(static_cast<std::size_t>(rtotal));
-  MPI_Alltoallv(sbuf.data(), scount.data(), sdispl.data(), MPI_DOUBLE, rbuf.data(), rcount.data(),
-                rdispl.data(), MPI_DOUBLE, comm);
-  const std::size_t ng = rbuf.size() / kRecord;
   resize_particles(p, nlocal + ng);
-  for (std::size_t r = 0; r < S; ++r) {
-    recv_first_[r] = nlocal + static_cast<std::size_t>(rdispl[r] / kRecord);
-    recv_count_[r] = static_cast<std::size_t>(rcount[r] / kRecord);
+  for (std::size_t k = 0; k < K; ++k)
+    for (std::size_t g = 0; g < recv_count_[k]; ++g) {
+      const double* q = &in[k][kRecord * g];
+      const std::size_t j = recv_first_[k] + g;
+      p.id[j] = unpack_id(q[0]);
+      p.x[j] = q[1], p.y[j] = q[2], p.z[j] = q[3], p.vx[j] = q[4], p.vy[j] = q[5], p.vz[j] = q[6];
+      p.wx[j] = q[7], p.wy[j] = q[8], p.wz[j] = q[9], p.radius[j] = q[10], p.mass[j] = q[11];
+      p.frozen[j] = static_cast<std::uint8_t>(q[12]);
+      p.fx[j] = p.fy[j] = p.fz[j] = p.tx[j] = p.ty[j] = p.tz[j] = 0;
+    }
+}
+
+std::vector<std::vector<double>> Domain::exchange_with_partners(const std::vector<std::vector<double>>& out,
+                                                                int tag) const {
+  const std::size_t K = partners_.size();
+  std::vector<MPI_Request> req(K);
+  for (std::size_t k = 0; k < K; ++k)
+    MPI_Isend(out[k].data(), static_cast<int>(out[k].size()), MPI_DOUBLE, partners_[k], tag, comm, &req[k]);
+  std::vector<std::vector<double>> in(K);
+  for (std::size_t k = 0; k < K; ++k) {
+    MPI_Status st;
+    MPI_Probe(partners_[k], tag, comm, &st);
+    int n = 0;
+    MPI_Get_count(&st, MPI_DOUBLE, &n);
+    in[k].resize(static_cast<std::size_t>(n));
+    MPI_Recv(in[k].data(), n, MPI_DOUBLE, partners_[k], tag, comm, MPI_STATUS_IGNORE);
   }
-  for (std::size_t g = 0; g < ng; ++g) {
-    const double* q = &rbuf[kRecord * g];
-    const std::size_t k = nlocal + g;
-    p.id[k] = unpack_id(q[0]);
-    p.x[k] = q[1], p.y[k] = q[2], p.z[k] = q[3], p.vx[k] = q[4], p.vy[k] = q[5], p.vz[k] = q[6];
-    p.wx[k] = q[7], p.wy[k] = q[8], p.wz[k] = q[9], p.radius[k] = q[10], p.mass[k] = q[11];
-    p.frozen[k] = static_cast<std::uint8_t>(q[12]);
-    p.fx[k] = p.fy[k] = p.fz[k] = p.tx[k] = p.ty[k] = p.tz[k] = 0;
-  }
+  MPI_Waitall(static_cast<int>(K), req.data(), MPI_STATUSES_IGNORE);
+  return in;
 }
 
 void Domain::forward_ghosts(State& s) {
   Particles& p = s.p;
-  const auto S = static_cast<std::size_t>(size);
+  const std::size_t K = partners_.size();
+  send_buf_.resize(K), recv_buf_.resize(K);
   std::vector<MPI_Request> req;
-  req.reserve(2 * S);
-  for (std::size_t r = 0; r < S; ++r) {
-    if (recv_count_[r] == 0) continue;
-    recv_buf_[r].resize(9 * recv_count_[r]);
+  req.reserve(2 * K);
+  for (std::size_t k = 0; k < K; ++k) {
+    if (recv_count_[k] == 0) continue;
+    recv_buf_[k].resize(9 * recv_count_[k]);
     req.emplace_back();
-    MPI_Irecv(recv_buf_[r].data(), static_cast<int>(recv_buf_[r].size()), MPI_DOUBLE, static_cast<int>(r), 17,
+    MPI_Irecv(recv_buf_[k].data(), static_cast<int>(recv_buf_[k].size()), MPI_DOUBLE, partners_[k], kTagForward,
               comm, &req.back());
   }
-  for (std::size_t r = 0; r < S; ++r) {
-    if (send_idx_[r].empty()) continue;
-    auto& b = send_buf_[r];
-    b.resize(9 * send_idx_[r].size());
+  for (std::size_t k = 0; k < K; ++k) {
+    if (send_idx_[k].empty()) continue;
+    auto& b = send_buf_[k];
+    b.resize(9 * send_idx_[k].size());
     double* q = b.data();
-    for (std::uint32_t i : send_idx_[r]) {
+    for (std::uint32_t i : send_idx_[k]) {
       q[0] = p.x[i], q[1] = p.y[i], q[2] = p.z[i], q[3] = p.vx[i], q[4] = p.vy[i], q[5] = p.vz[i];
       q[6] = p.wx[i], q[7] = p.wy[i], q[8] = p.wz[i];
       q += 9;
     }
     req.emplace_back();
-    MPI_Isend(b.data(), static_cast<int>(b.size()), MPI_DOUBLE, static_cast<int>(r), 17, comm, &req.back());
+    MPI_Isend(b.data(), static_cast<int>(b.size()), MPI_DOUBLE, partners_[k], kTagForward, comm, &req.back());
   }
   MPI_Waitall(static_cast<int>(req.size()), req.data(), MPI_STATUSES_IGNORE);
-  for (std::size_t r = 0; r < S; ++r) {
-    const double* q = recv_buf_[r].data();
-    for (std::size_t g = 0; g < recv_count_[r]; ++g, q += 9) {
-      const std::size_t k = recv_first_[r] + g;
-      p.x[k] = q[0], p.y[k] = q[1], p.z[k] = q[2], p.vx[k] = q[3], p.vy[k] = q[4], p.vz[k] = q[5];
-      p.wx[k] = q[6], p.wy[k] = q[7], p.wz[k] = q[8];
+  for (std::size_t k = 0; k < K; ++k) {
+    if (recv_count_[k] == 0) continue;
+    const double* q = recv_buf_[k].data();
+    for (std::size_t g = 0; g < recv_count_[k]; ++g, q += 9) {
+      const std::size_t j = recv_first_[k] + g;
+      p.x[j] = q[0], p.y[j] = q[1], p.z[j] = q[2], p.vx[j] = q[3], p.vy[j] = q[4], p.vz[j] = q[5];
+      p.wx[j] = q[6], p.wy[j] = q[7], p.wz[j] = q[8];
     }
   }
 }

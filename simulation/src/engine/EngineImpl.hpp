@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <unordered_set>
 #include <vector>
@@ -12,7 +13,9 @@
 #include "BodyList.hpp"
 #include "ContactHistory.hpp"
 #include "Domain.hpp"
+#include "Integrator.hpp"
 #include "NeighborList.hpp"
+#include "Safeguards.hpp"
 #include "State.hpp"
 #include "granflow/simulation/Engine.hpp"
 
@@ -36,6 +39,7 @@ struct Engine::Impl {
   std::vector<std::string> warnings;  // not yet taken
   bool impact_warned = false;         // one impact warning per engine
   bool bodies_clear = false;  // Safeguards.hpp: no centre can reach a wall or block before the rebuild
+  engine::Ahead ahead;        // the next drift, computed ahead on several ranks (flags_ahead)
 
   engine::Histories collect_histories() const {
     engine::Histories h = list.collect(s, friction);
@@ -49,6 +53,11 @@ struct Engine::Impl {
   // (EngineCheckpoint).
   void restore_build(const engine::Histories& h, bool keep_reference);
   void compute_forces(bool update_history);
+  // The flags of the step whose drift is `drift` (just made): 1 rebuild due, 2 error (its message into
+  // `error`), 4 stop requested, 8 impact check due. Local, not collective.
+  int step_flags(const engine::Drift& drift, const std::function<bool()>& stop, std::string& error);
+  // The same flags for the next step, before its drift (engine::drift_ahead), the state unchanged.
+  int flags_ahead(const std::function<bool()>& stop, std::string& error);
   void check_overlaps(const std::unordered_set<std::int64_t>* only, const char* source);
 };
 
