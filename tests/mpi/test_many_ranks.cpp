@@ -127,6 +127,7 @@ std::size_t pour(Engine& e, std::int64_t& next_id) {
 constexpr int kChunks = 16, kChunkSteps = 250;
 struct Trace {
   std::vector<State> states;
+  std::vector<std::size_t> rebuilds;  // neighbour rebuilds so far, after each chunk
   std::uint64_t removed = 0, poured = 0;
 };
 Trace run_silo(Engine& e) {
@@ -137,6 +138,7 @@ Trace run_silo(Engine& e) {
     t.removed += global_sum(e, e.remove_below_x(-3.2).size());
     if (chunk % 4 == 1) t.poured += pour(e, next_id);
     t.states.push_back(gather_state(e));
+    t.rebuilds.push_back(e.neighbor_rebuilds());
   }
   return t;
 }
@@ -171,6 +173,9 @@ TEST(ManyRanks, PouredDrainingSiloFollowsOneRank) {
     const Trace t = run_silo(par);
     EXPECT_EQ(t.removed, ref.removed);
     EXPECT_EQ(t.poured, ref.poured);
+    // The same rebuilds as on one rank: several ranks agree on a step's flags computed at the end of the step
+    // before (Engine::run, drift_ahead), one rank computes them after the drift; they must be the same.
+    EXPECT_EQ(t.rebuilds, ref.rebuilds);
     double worst = 0;
     for (std::size_t k = 0; k < t.states.size(); ++k) {
       const Difference d = compare(ref.states[k], t.states[k]);
