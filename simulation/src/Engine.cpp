@@ -35,7 +35,7 @@ void Engine::Impl::rebuild_with(Histories h) {
       ++reorders;
     }
   }
-  if (domain.parallel()) domain.exchange_ghosts(s, 2 * domain.global_rmax(s) + c.skin);
+  if (domain.parallel()) domain.exchange_ghosts(s, 2 * rmax + c.skin);
   list.build(s, h, c.skin, friction);
   bodies.build(s, c, h, c.skin, friction);
   list.set_reference(s);
@@ -61,6 +61,7 @@ Engine::Engine(Particles particles, EngineConfig config) : impl_(std::make_uniqu
   I.domain.setup(I.c.domain);
   I.s.p = std::move(particles);
   I.s.nlocal = I.s.p.size();
+  for (double r : I.s.p.radius) I.rmax = std::max(I.rmax, r);  // every rank has every particle here
   if (I.domain.parallel()) {  // everyone has everything: cut at the quantiles, keep ours (in the given order)
     I.domain.balance_cuts(I.s, true);
     std::vector<std::uint32_t> mine;
@@ -246,9 +247,12 @@ Particles Engine::remove_below_x(double plane) {
     else
       keep.push_back(static_cast<std::uint32_t>(i));
   }
-  int any = gone.size() > 0;
-  if (I.domain.parallel()) MPI_Allreduce(MPI_IN_PLACE, &any, 1, MPI_INT, MPI_LOR, I.domain.comm);
-  if (!any) return gone;
+  // Whether any rank removed a particle, and the largest radius left: one reduction.
+  double any_rmax[2] = {gone.size() > 0 ? 1.0 : 0.0, 0.0};
+  for (std::uint32_t i : keep) any_rmax[1] = std::max(any_rmax[1], p.radius[i]);
+  if (I.domain.parallel()) MPI_Allreduce(MPI_IN_PLACE, any_rmax, 2, MPI_DOUBLE, MPI_MAX, I.domain.comm);
+  if (any_rmax[0] == 0) return gone;
+  I.rmax = any_rmax[1];
   Histories h = I.collect_histories();
   I.s.strip_ghosts();
   if (keep.size() != I.s.nlocal) engine::keep_particles(I.s, h, keep, I.friction);
@@ -260,6 +264,7 @@ void Engine::add_particles(const Particles& more) {
   auto& I = *impl_;
   if (more.size() == 0) return;
   engine::validate_particles(more, I.c, "added particles");
+  for (double r : more.radius) I.rmax = std::max(I.rmax, r);  // every rank passes the same particles
   Histories h = I.collect_histories();
   I.s.strip_ghosts();
   auto& p = I.s.p;

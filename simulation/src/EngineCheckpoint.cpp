@@ -26,7 +26,7 @@ using engine::kDynamicNames;
 // forces are bit for bit those of the uninterrupted run.
 void Engine::Impl::restore_build(const Histories& h, bool keep_reference) {
   s.strip_ghosts();
-  if (domain.parallel()) domain.exchange_ghosts(s, 2 * domain.global_rmax(s) + 2 * c.skin);
+  if (domain.parallel()) domain.exchange_ghosts(s, 2 * rmax + 2 * c.skin);
   list.build(s, h, 2 * c.skin, friction);
   bodies.build(s, c, h, 2 * c.skin, friction);
   if (!keep_reference) list.set_reference(s);
@@ -248,6 +248,8 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
         mine.push_back(static_cast<std::uint32_t>(i));
   }
   I.s.p = all;
+  I.rmax = 0;
+  for (double r : all.radius) I.rmax = std::max(I.rmax, r);  // every rank has every particle here
   I.s.p.permute(mine);
   I.s.nlocal = mine.size();
   const std::size_t n = I.s.nlocal;

@@ -122,13 +122,6 @@ void Domain::maybe_balance(const State& s, double threshold) {
   ++rebalances;
 }
 
-double Domain::global_rmax(const State& s) const {
-  double r = 0;
-  for (std::size_t i = 0; i < s.nlocal; ++i) r = std::max(r, s.p.radius[i]);
-  if (parallel()) MPI_Allreduce(MPI_IN_PLACE, &r, 1, MPI_DOUBLE, MPI_MAX, comm);
-  return r;
-}
-
 // Record: id, 15 dynamic doubles, radius, mass, frozen, body history count, then per body history the body
 // index and its 3 spring components, pair history count, then per pair history the partner id (and its 3
 // spring components with friction).

@@ -59,8 +59,6 @@ class Domain {
   void cuts_changed() { global_migration_ = true; }
   // Rebalances when the largest local count exceeds `threshold` times the mean.
   void maybe_balance(const State& s, double threshold);
-  // The largest radius over all ranks' local particles.
-  double global_rmax(const State& s) const;
   // Sends every local particle outside this rank's box to its owner, with its pair and body histories:
   // to the partners of the last ghost exchange, or to every rank after the cuts moved. Ghosts must have been
   // stripped.

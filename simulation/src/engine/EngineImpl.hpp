@@ -40,6 +40,11 @@ struct Engine::Impl {
   bool impact_warned = false;         // one impact warning per engine
   bool bodies_clear = false;  // Safeguards.hpp: no centre can reach a wall or block before the rebuild
   engine::Ahead ahead;        // the next drift, computed ahead on several ranks (flags_ahead)
+  // The largest radius over every rank's particles (the ghost cutoff 2 r_max + skin), kept exact where the
+  // particles change, each a point where every rank knows it without a reduction at rebuilds: set-up and
+  // restore (every rank holds every particle), add_particles (every rank passes the same ones),
+  // remove_below_x (reduced with the removal's own reduction).
+  double rmax = 0;
 
   engine::Histories collect_histories() const {
     engine::Histories h = list.collect(s, friction);
