@@ -161,11 +161,12 @@ void Engine::run(std::int64_t n) {
   run(n, {});
 }
 
-int Engine::Impl::step_flags(const engine::Drift& drift, const std::function<bool()>& stop, std::string& error) {
+int Engine::Impl::step_flags(const engine::Drift& drift, const std::function<bool()>& stop,
+                             std::string& error) {
   const double vmax = std::sqrt(drift.worst_s2) / c.dt;
   error = engine::check_drift(s, c, drift, bodies_clear, steps + 1);
-  return (error.empty() ? 0 : 2) | ((dirty || list.needs_rebuild(s, c.skin)) ? 1 : 0) | (stop && stop() ? 4 : 0) |
-         (engine::impact_due(list, c, vmax) ? 8 : 0);
+  return (error.empty() ? 0 : 2) | ((dirty || list.needs_rebuild(s, c.skin)) ? 1 : 0) |
+         (stop && stop() ? 4 : 0) | (engine::impact_due(list, c, vmax) ? 8 : 0);
 }
 
 int Engine::Impl::flags_ahead(const std::function<bool()>& stop, std::string& error) {

@@ -28,7 +28,8 @@ State random_state(std::size_t n, unsigned seed) {
   std::mt19937_64 rng(seed);
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   State s;
-  for (std::size_t i = 0; i < n; ++i) s.p.add(static_cast<std::int64_t>(i + 1), 5 * u(rng), 5 * u(rng), 5 * u(rng), 1.0 + 0.05 * u(rng));
+  for (std::size_t i = 0; i < n; ++i)
+    s.p.add(static_cast<std::int64_t>(i + 1), 5 * u(rng), 5 * u(rng), 5 * u(rng), 1.0 + 0.05 * u(rng));
   for (std::size_t i = 0; i < n; ++i) {
     s.p.vx[i] = u(rng), s.p.vy[i] = u(rng), s.p.vz[i] = u(rng);
     s.p.wx[i] = u(rng), s.p.wy[i] = u(rng), s.p.wz[i] = u(rng);
@@ -49,7 +50,8 @@ void expect_ahead_is_the_step(State s, double dt) {
     ASSERT_TRUE(same_bits(s.p.x[i], before.p.x[i]) && same_bits(s.p.vx[i], before.p.vx[i]) &&
                 same_bits(s.p.vz[i], before.p.vz[i]));
   const Drift actual = initial_integrate(s, dt);
-  EXPECT_TRUE(same_bits(predicted.worst_s2, actual.worst_s2)) << predicted.worst_s2 << " vs " << actual.worst_s2;
+  EXPECT_TRUE(same_bits(predicted.worst_s2, actual.worst_s2))
+      << predicted.worst_s2 << " vs " << actual.worst_s2;
   EXPECT_EQ(predicted.worst_i, actual.worst_i);
   for (std::size_t i = 0; i < s.nlocal; ++i) {
     SCOPED_TRACE("particle " + std::to_string(i));

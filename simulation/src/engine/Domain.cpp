@@ -150,9 +150,11 @@ void Domain::migrate(State& s, Histories& h, bool friction) {
     const auto slot = std::lower_bound(dest.begin(), dest.end(), r);
     if (slot == dest.end() || *slot != r) {
       // Impossible while the drift checks hold (a particle moves less than the cutoff between rebuilds); the
-      // owner expects no message from us, so no collective error can be agreed on: stop the job with the cause.
+      // owner expects no message from us, so no collective error can be agreed on: stop the job with the
+      // cause.
       const std::string msg = fmt::format(
-          "rank {} of {}: particle id {} at ({:.6g}, {:.6g}, {:.6g}) d moved into the box of rank {}, which is "
+          "rank {} of {}: particle id {} at ({:.6g}, {:.6g}, {:.6g}) d moved into the box of rank {}, which "
+          "is "
           "not within the ghost cutoff of this rank's box (internal error: more than a skin since the last "
           "neighbour rebuild)",
           rank, size, p.id[i], p.x[i], p.y[i], p.z[i], r);
@@ -191,7 +193,8 @@ void Domain::migrate(State& s, Histories& h, bool friction) {
     MPI_Alltoallv(sbuf.data(), scount.data(), sdispl.data(), MPI_DOUBLE, rbuf.data(), rcount.data(),
                   rdispl.data(), MPI_DOUBLE, comm);
   } else {  // the partners, in rank order as the all-to-all would place them
-    for (const auto& in : exchange_with_partners(out, kTagMigrate)) rbuf.insert(rbuf.end(), in.begin(), in.end());
+    for (const auto& in : exchange_with_partners(out, kTagMigrate))
+      rbuf.insert(rbuf.end(), in.begin(), in.end());
   }
 
   // Keep ours (in order), then append arrivals in rank order.
@@ -238,7 +241,8 @@ void Domain::exchange_ghosts(State& s, double cutoff) {
     box_of(r, &b[0], &b[3]);
     double d2 = 0;
     for (int a = 0; a < 3; ++a) {
-      const double d = std::max({b[static_cast<std::size_t>(a)] - mhi[a], mlo[a] - b[3 + static_cast<std::size_t>(a)], 0.0});
+      const double d = std::max(
+          {b[static_cast<std::size_t>(a)] - mhi[a], mlo[a] - b[3 + static_cast<std::size_t>(a)], 0.0});
       d2 += d * d;
     }
     if (d2 < cut2) partners_.push_back(r), boxes.push_back(b);
@@ -265,8 +269,9 @@ void Domain::exchange_ghosts(State& s, double cutoff) {
   std::vector<std::vector<double>> out(K);
   for (std::size_t k = 0; k < K; ++k)
     for (std::uint32_t i : send_idx_[k])
-      out[k].insert(out[k].end(), {pack_id(p.id[i]), p.x[i], p.y[i], p.z[i], p.vx[i], p.vy[i], p.vz[i], p.wx[i],
-                                   p.wy[i], p.wz[i], p.radius[i], p.mass[i], static_cast<double>(p.frozen[i])});
+      out[k].insert(out[k].end(),
+                    {pack_id(p.id[i]), p.x[i], p.y[i], p.z[i], p.vx[i], p.vy[i], p.vz[i], p.wx[i], p.wy[i],
+                     p.wz[i], p.radius[i], p.mass[i], static_cast<double>(p.frozen[i])});
   const std::vector<std::vector<double>> in = exchange_with_partners(out, kTagGhosts);
   std::size_t ng = 0;
   recv_first_.assign(K, 0), recv_count_.assign(K, 0);
@@ -317,8 +322,8 @@ void Domain::forward_ghosts(State& s) {
     if (recv_count_[k] == 0) continue;
     recv_buf_[k].resize(9 * recv_count_[k]);
     req.emplace_back();
-    MPI_Irecv(recv_buf_[k].data(), static_cast<int>(recv_buf_[k].size()), MPI_DOUBLE, partners_[k], kTagForward,
-              comm, &req.back());
+    MPI_Irecv(recv_buf_[k].data(), static_cast<int>(recv_buf_[k].size()), MPI_DOUBLE, partners_[k],
+              kTagForward, comm, &req.back());
   }
   for (std::size_t k = 0; k < K; ++k) {
     if (send_idx_[k].empty()) continue;

@@ -8,8 +8,8 @@
 // Who talks to whom: every rank knows every box (the cuts are the same everywhere), so each rank computes
 // without communication its partners, the ranks whose box comes within the ghost cutoff of its own (a
 // symmetric relation: the box-to-box distance). Ghost exchange, ghost forwarding and migration are
-// point-to-point messages to the partners only: up to 26 on a 3-D grid, 2 on slabs, when every box is at least
-// a cutoff wide; a box thinner than the cutoff (or empty, between equal cuts) makes the boxes beyond it
+// point-to-point messages to the partners only: up to 26 on a 3-D grid, 2 on slabs, when every box is at
+// least a cutoff wide; a box thinner than the cutoff (or empty, between equal cuts) makes the boxes beyond it
 // partners too, so a ghost that reaches past the nearest box is still sent, directly. Migration uses the
 // partners of the last ghost exchange: a particle moves less than a skin between rebuilds (half a skin
 // before the rebuild, less than half a skin in the step that triggers it, Safeguards.hpp), and the cutoff is

@@ -30,8 +30,8 @@ std::string block_name(const Block& b, std::size_t k) {
 void validate_config(const EngineConfig& c) {
   if (c.law == NormalLaw::HertzMaterial) {  // contact/HertzMindlinMaterial.hpp; Scene.cpp checks the same
     const auto& m = c.material;
-    require(std::isfinite(m.youngs_modulus) && m.youngs_modulus > 0, "contact.youngs_modulus", m.youngs_modulus,
-            "> 0 (m g / d^2)");
+    require(std::isfinite(m.youngs_modulus) && m.youngs_modulus > 0, "contact.youngs_modulus",
+            m.youngs_modulus, "> 0 (m g / d^2)");
     require(std::isfinite(m.poisson_ratio) && m.poisson_ratio > -1 && m.poisson_ratio <= 0.5,
             "contact.poisson_ratio", m.poisson_ratio, "-1 < nu <= 0.5");
     require(std::isfinite(m.restitution) && m.restitution > 0 && m.restitution <= 1, "contact.restitution",
@@ -262,7 +262,8 @@ Drift drift_ahead(const State& s, double dt, Ahead& out) {
 bool impact_due(const NeighborList& list, const EngineConfig& c, double vmax) {
   if (!(vmax > 0) || list.mmax_seen <= 0) return false;
   const double scale = hertz_scale_wall(list.rmin_seen);
-  const double pair = impact_overlap(c.law, equivalent_kn(c), 0.5 * list.mmax_seen, 2 * vmax, scale, 0.0, c.dt);
+  const double pair =
+      impact_overlap(c.law, equivalent_kn(c), 0.5 * list.mmax_seen, 2 * vmax, scale, 0.0, c.dt);
   const double body = impact_overlap(c.law, equivalent_kn(c), list.mmax_seen, vmax, scale, 0.0, c.dt);
   return std::max(pair, body) > kImpactWarnFraction * list.rmin_seen;
 }
