@@ -149,7 +149,10 @@ std::array<std::vector<double>, 3> Engine::cuts() const {
 
 std::size_t Engine::memory_bytes() const {
   const auto& I = *impl_;
-  return I.s.bytes() + I.list.bytes() + I.bodies.bytes() + I.domain.bytes();
+  std::size_t ahead = 0;  // several ranks: the next drift computed ahead (6 doubles a local particle)
+  for (const auto* v : {&I.ahead.x, &I.ahead.y, &I.ahead.z, &I.ahead.vx, &I.ahead.vy, &I.ahead.vz})
+    ahead += v->capacity() * sizeof(double);
+  return I.s.bytes() + I.list.bytes() + I.bodies.bytes() + I.domain.bytes() + ahead;
 }
 
 Energies Engine::energies() const {
