@@ -35,7 +35,7 @@ void Engine::Impl::rebuild_with(Histories h) {
       ++reorders;
     }
   }
-  if (domain.parallel()) domain.exchange_ghosts(s, 2 * domain.global_rmax(s) + c.skin);
+  if (domain.parallel()) domain.exchange_ghosts(s, 2 * rmax + c.skin);
   list.build(s, h, c.skin, friction);
   bodies.build(s, c, h, c.skin, friction);
   list.set_reference(s);
@@ -61,6 +61,7 @@ Engine::Engine(Particles particles, EngineConfig config) : impl_(std::make_uniqu
   I.domain.setup(I.c.domain);
   I.s.p = std::move(particles);
   I.s.nlocal = I.s.p.size();
+  for (double r : I.s.p.radius) I.rmax = std::max(I.rmax, r);  // every rank has every particle here
   if (I.domain.parallel()) {  // everyone has everything: cut at the quantiles, keep ours (in the given order)
     I.domain.balance_cuts(I.s, true);
     std::vector<std::uint32_t> mine;
@@ -148,7 +149,10 @@ std::array<std::vector<double>, 3> Engine::cuts() const {
 
 std::size_t Engine::memory_bytes() const {
   const auto& I = *impl_;
-  return I.s.bytes() + I.list.bytes() + I.bodies.bytes() + I.domain.bytes();
+  std::size_t ahead = 0;  // several ranks: the next drift computed ahead (6 doubles a local particle)
+  for (const auto* v : {&I.ahead.x, &I.ahead.y, &I.ahead.z, &I.ahead.vx, &I.ahead.vy, &I.ahead.vz})
+    ahead += v->capacity() * sizeof(double);
+  return I.s.bytes() + I.list.bytes() + I.bodies.bytes() + I.domain.bytes() + ahead;
 }
 
 Energies Engine::energies() const {
@@ -160,6 +164,34 @@ void Engine::run(std::int64_t n) {
   run(n, {});
 }
 
+int Engine::Impl::step_flags(const engine::Drift& drift, const std::function<bool()>& stop,
+                             std::string& error) {
+  const double vmax = std::sqrt(drift.worst_s2) / c.dt;
+  error = engine::check_drift(s, c, drift, bodies_clear, steps + 1);
+  return (error.empty() ? 0 : 2) | ((dirty || list.needs_rebuild(s, c.skin)) ? 1 : 0) |
+         (stop && stop() ? 4 : 0) | (engine::impact_due(list, c, vmax) ? 8 : 0);
+}
+
+int Engine::Impl::flags_ahead(const std::function<bool()>& stop, std::string& error) {
+  const engine::Drift drift = engine::drift_ahead(s, c.dt, ahead);
+  auto& p = s.p;
+  auto swap_all = [&] {  // the predicted positions and velocities in place of the current ones, and back
+    p.x.swap(ahead.x), p.y.swap(ahead.y), p.z.swap(ahead.z);
+    p.vx.swap(ahead.vx), p.vy.swap(ahead.vy), p.vz.swap(ahead.vz);
+  };
+  swap_all();
+  const int flags = step_flags(drift, stop, error);
+  swap_all();
+  return flags;
+}
+
+// A step: drift, the step's flags agreed on by every rank (rebuild, error, stop, impact check), rebuild or
+// ghost forwarding, forces, kick. One rank computes the flags after its drift. Several ranks compute them at
+// the end of the step before, from the drift the next step will make (flags_ahead, the same values), and
+// start a non-blocking MPI_Iallreduce that completes after the next drift: no rank waits for all others in
+// the step itself, the reduction's latency runs behind the drift. The first step of a run() reduces the
+// flags of the state it starts from the same way. Rebuild steps, failures (every rank throws the first
+// failing rank's message) and the step a stop request ends the run at are those of one rank.
 void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
   auto& I = *impl_;
   if (I.dirty &&
@@ -171,21 +203,27 @@ void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
     I.set_up = true;
   }
   auto& T = I.timings;
+  const bool parallel = I.domain.parallel();
+  std::string error;  // this rank's message for the step the flags are for
+  int flags = 0;
+  MPI_Request pending = MPI_REQUEST_NULL;
+  auto start_reduction = [&] {
+    flags = I.flags_ahead(stop, error);
+    MPI_Iallreduce(MPI_IN_PLACE, &flags, 1, MPI_INT, MPI_BOR, I.domain.comm, &pending);
+  };
+  if (parallel && n > 0) start_reduction();
   for (std::int64_t s = 0; s < n; ++s) {
     engine::PhaseClock clock;
     const engine::Drift drift = engine::initial_integrate(I.s, I.c.dt);
-    const double vmax = std::sqrt(drift.worst_s2) / I.c.dt;
-    const std::string error = engine::check_drift(I.s, I.c, drift, I.bodies_clear, I.steps + 1);
-    int flags = (error.empty() ? 0 : 2) | ((I.dirty || I.list.needs_rebuild(I.s, I.c.skin)) ? 1 : 0) |
-                (stop && stop() ? 4 : 0) | (engine::impact_due(I.list, I.c, vmax) ? 8 : 0);
+    if (!parallel) flags = I.step_flags(drift, stop, error);
     T.integrate += clock.lap();
-    if (I.domain.parallel()) MPI_Allreduce(MPI_IN_PLACE, &flags, 1, MPI_INT, MPI_BOR, I.domain.comm);
+    if (parallel) MPI_Wait(&pending, MPI_STATUS_IGNORE);
     if (flags & 2) I.domain.fail_collectively(error);
     if (flags & 1) {
       T.communicate += clock.lap();
       I.rebuild();  // migration and ghost exchange included
       T.neighbor += clock.lap();
-    } else if (I.domain.parallel()) {
+    } else if (parallel) {
       I.domain.forward_ghosts(I.s);
       T.communicate += clock.lap();
     }
@@ -194,10 +232,11 @@ void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
       engine::impact_check(I.s, I.list, I.c, I.domain, I.steps + 1, I.warnings, I.impact_warned);
     T.forces += clock.lap();
     engine::final_integrate(I.s, I.c);
-    T.integrate += clock.lap();
     ++I.steps;
     I.t = static_cast<double>(I.steps) * I.c.dt;
     if (flags & 4) break;
+    if (parallel && s + 1 < n) start_reduction();
+    T.integrate += clock.lap();
   }
 }
 
@@ -212,9 +251,12 @@ Particles Engine::remove_below_x(double plane) {
     else
       keep.push_back(static_cast<std::uint32_t>(i));
   }
-  int any = gone.size() > 0;
-  if (I.domain.parallel()) MPI_Allreduce(MPI_IN_PLACE, &any, 1, MPI_INT, MPI_LOR, I.domain.comm);
-  if (!any) return gone;
+  // Whether any rank removed a particle, and the largest radius left: one reduction.
+  double any_rmax[2] = {gone.size() > 0 ? 1.0 : 0.0, 0.0};
+  for (std::uint32_t i : keep) any_rmax[1] = std::max(any_rmax[1], p.radius[i]);
+  if (I.domain.parallel()) MPI_Allreduce(MPI_IN_PLACE, any_rmax, 2, MPI_DOUBLE, MPI_MAX, I.domain.comm);
+  if (any_rmax[0] == 0) return gone;
+  I.rmax = any_rmax[1];
   Histories h = I.collect_histories();
   I.s.strip_ghosts();
   if (keep.size() != I.s.nlocal) engine::keep_particles(I.s, h, keep, I.friction);
@@ -226,6 +268,7 @@ void Engine::add_particles(const Particles& more) {
   auto& I = *impl_;
   if (more.size() == 0) return;
   engine::validate_particles(more, I.c, "added particles");
+  for (double r : more.radius) I.rmax = std::max(I.rmax, r);  // every rank passes the same particles
   Histories h = I.collect_histories();
   I.s.strip_ghosts();
   auto& p = I.s.p;
