@@ -29,3 +29,7 @@ target_include_directories(granflow_mpicount PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(granflow_mpicount PUBLIC MPI::MPI_C)
 add_executable(bench_comm_scaling bench_comm_scaling.cpp)
 target_link_libraries(bench_comm_scaling PRIVATE granflow_mpicount granflow::simulation granflow::schema)
+# One dense packing with 5 walls, with the walls out of reach and with none (issue 18): cost per particle-step
+# and bytes per particle of each; bench/walls_vs_none.sh adds callgrind's instruction counts.
+add_executable(bench_walls bench_walls.cpp)
+target_link_libraries(bench_walls PRIVATE granflow::simulation)
