@@ -1,7 +1,8 @@
 // The contact table (simulation/include/granflow/simulation/contact/ContactTable.hpp): which contact model a
 // configuration instantiates, that the composed sub-models give the paper's law (Hertz's normal force against
 // its closed form, the table's model equal to evaluate_contact bit for bit), that a frictionless run keeps
-// no history storage (memory per particle), and that walls cost memory only for the particles near them.
+// no history storage for pairs, walls or blocks (memory per particle), and that walls cost memory only for
+// the particles near them.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -90,22 +91,44 @@ TEST(ContactTable, HertzNormalForceAtRestIsTheClosedForm) {
   EXPECT_NEAR(e, 0.4 * 2e5 * std::sqrt(scale) * std::pow(delta, 2.5), 1e-12);
 }
 
-// With mu = 0 the engine keeps no shear springs: no 3 doubles per list entry and none per particle and wall.
-TEST(ContactTable, FrictionlessRunsStoreNoHistories) {
-  auto bytes = [](double mu) {
+// With mu = 0 or k_t = 0 the engine keeps no shear springs: none per pair, none per particle and wall, none
+// per particle and block (the history storage follows the contact table's kHistory). A 6 x 6 x 6 cubic
+// lattice 0.998 d apart (unit spheres, every lattice neighbour overlapping by 0.002 d: 3 x 36 x 5 = 540
+// touching pairs, no diagonal within the 0.2 d skin), resting on 3 walls (x, y, z = 0: 36 contacts each) and
+// touched by one block above it (36 contacts). Whatever the layout, a history holds at least 3 doubles per
+// touching contact: a frictional engine holds at least 24 bytes x (540 + 3 x 36 + 36) more than a
+// frictionless one, which is only met if no shear storage is allocated for pairs, walls or blocks without
+// friction.
+TEST(ContactTable, FrictionlessRunsStoreNoHistoriesForPairsWallsOrBlocks) {
+  constexpr double a = 0.998;
+  auto engine = [&](double mu, double kt) {
     Particles p;
     std::int64_t id = 1;
-    for (int a = 0; a < 6; ++a)
-      for (int b = 0; b < 6; ++b)
-        for (int k = 0; k < 6; ++k) p.add(id++, 0.6 + 1.0 * a, 0.6 + 1.0 * b, 0.6 + 1.0 * k, 1.0);
-    EngineConfig c = config(NormalLaw::Hooke, mu, 5e4);
+    for (int i = 0; i < 6; ++i)
+      for (int j = 0; j < 6; ++j)
+        for (int k = 0; k < 6; ++k) p.add(id++, 0.499 + a * i, 0.499 + a * j, 0.499 + a * k, 1.0);
+    EngineConfig c = config(NormalLaw::Hooke, mu, kt);
+    c.gravity = 0;
     c.walls = {PlaneWall{0, 0, true}, PlaneWall{1, 0, true}, PlaneWall{2, 0, true}};
-    Engine e(std::move(p), c);
-    return e.memory_bytes();
+    Block top;  // above the top layer (centres at x = 0.499 + 5 a), overlapping it by 0.002 d
+    top.lo[0] = 0.499 + 5 * a + 0.499, top.hi[0] = top.lo[0] + 2;
+    top.lo[1] = top.lo[2] = 0, top.hi[1] = top.hi[2] = 6;
+    c.blocks = {top};
+    return Engine(std::move(p), c);
   };
-  const std::size_t with = bytes(0.3), without = bytes(0.0);
-  // 216 particles x 3 walls x 3 doubles of wall history at least.
-  EXPECT_GE(with - without, 216u * 3u * 3u * sizeof(double));
+  const std::size_t pairs = 540, walls = 3 * 36, blocks = 36;
+  Engine with = engine(0.3, 5e4), no_mu = engine(0.0, 5e4), no_kt = engine(0.3, 0.0);
+  const std::size_t b_with = with.memory_bytes(), b_no_mu = no_mu.memory_bytes();
+  EXPECT_EQ(no_kt.memory_bytes(), b_no_mu);  // k_t = 0 stores what mu = 0 stores
+  ASSERT_GT(b_with, b_no_mu);
+  EXPECT_GE(b_with - b_no_mu, (pairs + walls + blocks) * 3 * sizeof(double))
+      << "bytes per particle: " << static_cast<double>(b_with) / 216 << " with friction, "
+      << static_cast<double>(b_no_mu) / 216 << " without";
+  // The contacts the bound counts are there: every engine sees them on its first step.
+  for (Engine* e : {&with, &no_mu, &no_kt}) {
+    e->run(1);
+    EXPECT_EQ(e->contact_count(), pairs + walls + blocks);
+  }
 }
 
 // Wall and block contacts come from a sparse list of the particles within reach (BodyList.hpp): walls that no
