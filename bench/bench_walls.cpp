@@ -12,9 +12,11 @@
 // REBUILD_EVERY steps (Engine::invalidate), as a settling packing rebuilds them (~50 steps in
 // bench_dem_kernels), so their build cost is included, amortised.
 //
-// Run: build/bench/bench_walls [N=16384] [STEPS=200] [SCENE=all|walls|far|none] [REPEATS=5] [REBUILD_EVERY=50]
-// Prints one "scene" line per scene (ns per particle-step, median of REPEATS timed runs, and the engine's
-// bytes per particle, contacts), then the ratios to "none". Timings depend on the machine's load; for a
+// Run: build/bench/bench_walls [N=16384] [STEPS=200] [SCENES=all] [REPEATS=5] [REBUILD_EVERY=50]
+// SCENES: "all" (walls,far,none) or a comma-separated list of walls, far, none and full (the 5 walls with the
+// full neighbour list, EngineConfig::NeighborListKind::Full). Prints one "scene" line per scene (ns per
+// particle-step, median of REPEATS timed runs, the engine's bytes per particle, contacts), then the ratios
+// to the last scene. Timings depend on the machine's load; for a
 // load-independent count run it under callgrind with collection limited to measured_steps (bench/walls_vs_none.sh
 // does that and prints instructions per particle-step of each scene).
 #include <algorithm>
@@ -78,6 +80,10 @@ void run_scene(const Particles& settled, const std::string& scene, int steps, in
   cfg.dt = 1e-9;  // the settled state, unchanged (see the top of the file)
   if (scene == "walls") cfg.walls = box_walls(0.0);
   if (scene == "far") cfg.walls = box_walls(0.5);  // centres >= ~1 d away: beyond r + skin = 0.7 d
+  if (scene == "full") {  // the 5 walls, pairs through the full neighbour list (engine/FullListKernels.hpp)
+    cfg.walls = box_walls(0.0);
+    cfg.neighbor_list = EngineConfig::NeighborListKind::Full;
+  }
   Engine e(settled, cfg);
   e.run(1);  // the set-up force evaluation and the first step, outside the measured region
   const auto t0 = std::chrono::steady_clock::now();
@@ -96,26 +102,33 @@ int main(int argc, char** argv) {
   const std::string which = argc > 3 ? argv[3] : "all";
   const int repeats = argc > 4 ? std::atoi(argv[4]) : 5;
   const int rebuild_every = argc > 5 ? std::atoi(argv[5]) : 50;
-  if (n < 140 || steps < 1 || repeats < 1 || rebuild_every < 1 ||
-      (which != "all" && which != "walls" && which != "far" && which != "none")) {
-    std::fprintf(stderr, "usage: bench_walls [N >= 140] [STEPS >= 1] [all|walls|far|none] [REPEATS >= 1] "
-                 "[REBUILD_EVERY >= 1]\n");
+  std::vector<std::string> scenes;  // "all" or a comma-separated list of walls, far, none, full
+  for (std::size_t a = 0; a <= which.size();) {
+    const std::size_t b = std::min(which.find(',', a), which.size());
+    scenes.push_back(which.substr(a, b - a));
+    a = b + 1;
+  }
+  if (which == "all") scenes = {"walls", "far", "none"};
+  bool known = true;
+  for (const auto& q : scenes) known = known && (q == "walls" || q == "far" || q == "none" || q == "full");
+  if (n < 140 || steps < 1 || repeats < 1 || rebuild_every < 1 || !known) {
+    std::fprintf(stderr,
+                 "usage: bench_walls [N >= 140] [STEPS >= 1] [all|SCENE,SCENE,... of walls, far, none, full] "
+                 "[REPEATS >= 1] [REBUILD_EVERY >= 1]\n");
     return 2;
   }
   const Particles settled = settled_packing(n, 1000);
   std::printf("# %zu particles, %d measured steps per run (a rebuild every %d), median of %d runs\n", n, steps,
               rebuild_every, repeats);
   std::printf("# scene  ns/particle-step  bytes/particle  contacts (pairs + wall contacts)\n");
-  std::vector<std::string> scenes = which == "all" ? std::vector<std::string>{"walls", "far", "none"}
-                                                   : std::vector<std::string>{which};
   std::vector<Result> res(scenes.size());
   for (int k = 0; k < repeats; ++k)  // scenes alternate, so that a change of the machine's load hits all
     for (std::size_t q = 0; q < scenes.size(); ++q) run_scene(settled, scenes[q], steps, rebuild_every, res[q]);
   for (std::size_t q = 0; q < scenes.size(); ++q)
     std::printf("scene %-5s %10.1f %10.1f %10zu\n", scenes[q].c_str(), res[q].median(), res[q].bytes,
                 res[q].contacts);
-  if (which == "all")
-    std::printf("ratio walls/none %.4f  far/none %.4f (time, medians)\n", res[0].median() / res[2].median(),
-                res[1].median() / res[2].median());
+  for (std::size_t q = 0; q + 1 < scenes.size(); ++q)
+    std::printf("ratio %s/%s %.4f (time, medians)\n", scenes[q].c_str(), scenes.back().c_str(),
+                res[q].median() / res.back().median());
   return 0;
 }

@@ -65,6 +65,8 @@ granflow_gtest(test_packing_layers validation validation/test_packing_layers.cpp
 granflow_gtest(test_dem_extremes validation validation/test_dem_extremes.cpp)
 granflow_gtest(test_orifice validation validation/test_orifice.cpp)
 granflow_gtest(test_checkpoint validation validation/test_checkpoint.cpp)
+# The full neighbour list against the half one, its fixed summation order, its checkpoint (issue 18).
+granflow_gtest(test_full_neighbor_list validation validation/test_full_neighbor_list.cpp)
 granflow_gtest(test_tracking_truth validation validation/test_tracking_truth.cpp)
 granflow_gtest(test_tracking_refine_independent validation validation/test_tracking_refine_independent.cpp)
 target_compile_definitions(test_dem_vs_lammps PRIVATE GRANFLOW_LMP="${GRANFLOW_LMP}")

@@ -36,7 +36,7 @@ void Engine::Impl::rebuild_with(Histories h) {
     }
   }
   if (domain.parallel()) domain.exchange_ghosts(s, 2 * domain.global_rmax(s) + c.skin);
-  list.build(s, h, c.skin, friction);
+  list.build(s, h, c.skin, friction, c.neighbor_list == EngineConfig::NeighborListKind::Full);
   bodies.build(s, c, h, c.skin, friction);
   list.set_reference(s);
   bodies_clear = engine::bodies_clear(s, list, c);

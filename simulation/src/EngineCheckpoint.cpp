@@ -27,7 +27,7 @@ using engine::kDynamicNames;
 void Engine::Impl::restore_build(const Histories& h, bool keep_reference) {
   s.strip_ghosts();
   if (domain.parallel()) domain.exchange_ghosts(s, 2 * domain.global_rmax(s) + 2 * c.skin);
-  list.build(s, h, 2 * c.skin, friction);
+  list.build(s, h, 2 * c.skin, friction, c.neighbor_list == EngineConfig::NeighborListKind::Full);
   bodies.build(s, c, h, 2 * c.skin, friction);
   if (!keep_reference) list.set_reference(s);
   bodies_clear = engine::bodies_clear(s, list, c);
@@ -40,6 +40,7 @@ std::string fingerprint(const EngineConfig& c) {
       fmt::format("law={} kn={} kt={} gamma_n={} gamma_t={} mu={} dt={} gravity={} skin={} reorder_every={}",
                   contact_law_key(c), c.contact.kn, c.contact.kt, c.contact.gamma_n, c.contact.gamma_t,
                   c.contact.mu, c.dt, c.gravity, c.skin, c.reorder_every);
+  if (c.neighbor_list == EngineConfig::NeighborListKind::Full) s += " neighbor_list=full";  // another sum order
   if (c.law == NormalLaw::HertzMaterial)
     s += fmt::format(" E={} nu={} e={} mu_m={} xgt={}", c.material.youngs_modulus, c.material.poisson_ratio,
                      c.material.restitution, c.material.mu, c.material.tangential_damping);

@@ -581,6 +581,14 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     const char* skin_allowed = "neighbour skin in d (default 0.2), > 0 and at most 10";
     e.skin = n.optional<double>("skin", 0.2, skin_allowed);
     check(e.skin > 0 && e.skin <= 10, n, "skin", e.skin, skin_allowed);
+    // half: each pair once (the default); full: each pair in both particles' rows, every particle summing its
+    // own partners (engine/FullListKernels.hpp)
+    const char* list_allowed = "half (the default) or full";
+    const auto kind = n.optional<std::string>("list", "half", list_allowed);
+    if (kind == "full")
+      e.neighbor_list = EngineConfig::NeighborListKind::Full;
+    else if (kind != "half")
+      n.fail(n.full("list"), n.node()["list"], "'" + kind + "'", list_allowed);
     n.finish();
   } else {
     top.get("neighbor");

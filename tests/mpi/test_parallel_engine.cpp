@@ -127,6 +127,37 @@ TEST(ParallelEngine, OtherLawsAndGridsFollowOneRank) {
   }
 }
 
+// The full neighbour list (EngineConfig::NeighborListKind::Full) on 2 ranks: every particle sums its own
+// partners in ascending id on whichever rank owns it, with ghosts as exact copies, so the 2-rank run is the
+// 1-rank full-list run bit for bit (particles cross the cut, histories migrate), and both follow the half
+// list to round-off. The silo's lattice packed dense (1 d apart, d in [1, 1.004]: lattice neighbours
+// touch), so that hundreds of frictional contacts live across the cut.
+TEST(ParallelEngine, FullListOnTwoRanksIsTheOneRankRunBitForBit) {
+  Silo s = silo();
+  s.particles = test::lattice_block(7, 6, 8, 1.0, 1.0, 1.004, 0.3, 5, 0.002);
+  for (std::size_t i = 0; i < s.particles.size(); ++i)
+    if (s.particles.y[i] < 1.0) s.particles.frozen[i] = 1;
+  EngineConfig full = s.config;
+  full.neighbor_list = EngineConfig::NeighborListKind::Full;
+  Engine half(s.particles, s.config), serial(s.particles, full), par(s.particles, on_world(full));
+  std::size_t most = 0;
+  for (int chunk = 0; chunk < 20; ++chunk) {
+    half.run(100), serial.run(100), par.run(100);
+    EXPECT_EQ(par.contact_count(), serial.contact_count()) << "step " << serial.step();
+    most = std::max(most, par.contact_count());
+  }
+  const Difference d = compare(gather_state(serial), gather_state(par));
+  EXPECT_TRUE(d.same_ids);
+  EXPECT_EQ(d.position, 0.0);
+  EXPECT_EQ(d.velocity, 0.0);
+  const Difference h = compare(gather_state(half), gather_state(par));
+  EXPECT_LT(h.position, 1e-10);
+  EXPECT_LT(h.velocity, 1e-7);
+  EXPECT_GT(global_ghosts(par), 50u);
+  EXPECT_GT(most, 150u) << "contacts, at most";  // 198 measured
+  EXPECT_NEAR(par.energies().elastic, half.energies().elastic, 1e-9 * std::max(1.0, half.energies().elastic));
+}
+
 // Later the trajectories part (chaos amplifies round-off) but the statistics agree: how many particles left
 // through the slit and the kinetic energy of the flow.
 TEST(ParallelEngine, SameStatisticsAfterTheTrajectoriesPart) {

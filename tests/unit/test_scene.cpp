@@ -443,6 +443,19 @@ output: {every: 10}
                      {"line 8, pour.count", "pours 1e+12 particles", "at most"});
 }
 
+// neighbor.list selects the full neighbour list (engine/FullListKernels.hpp); the half list is the default;
+// anything else is refused, naming the key and what is allowed.
+TEST(Scene, NeighborListKind) {
+  EXPECT_EQ(parse_scene(with("walls:", "walls:"), "s.yaml").engine.neighbor_list,
+            EngineConfig::NeighborListKind::Half);
+  EXPECT_EQ(parse_scene(with("walls:", "neighbor: {skin: 0.3, list: full}\nwalls:"), "s.yaml").engine.neighbor_list,
+            EngineConfig::NeighborListKind::Full);
+  EXPECT_EQ(parse_scene(with("walls:", "neighbor: {list: half}\nwalls:"), "s.yaml").engine.neighbor_list,
+            EngineConfig::NeighborListKind::Half);
+  expect_input_error([] { parse_scene(with("walls:", "neighbor: {list: fulll}\nwalls:"), "s.yaml"); },
+                     {"s.yaml: line 10, neighbor.list", "'fulll'", "half (the default) or full"});
+}
+
 TEST(SceneHostile, EveryNumberIsFiniteAndInRange) {
   // A NaN position: before, "position: 3 values".
   expect_input_error([] { parse_scene(with("position: [2.0, 1, 1]", "position: [.nan, 1, 1]"), "s.yaml"); },

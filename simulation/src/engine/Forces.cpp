@@ -1,8 +1,10 @@
 // One force evaluation of the whole system (Forces.hpp): the kernels instantiated with the run's contact
-// model (contact/ContactTable.hpp).
+// model (contact/ContactTable.hpp); pairs through the half list's kernel or the full list's
+// (FullListKernels.hpp), whichever list was built (EngineConfig::neighbor_list).
 #include "Forces.hpp"
 
 #include "ForceKernels.hpp"
+#include "FullListKernels.hpp"
 #include "granflow/simulation/contact/ContactTable.hpp"
 
 namespace granflow::simulation::engine {
@@ -14,7 +16,8 @@ std::size_t all_forces(const Model& model, const EngineConfig& c, State& s, Neig
                        BodyList& bodies, bool update_history) {
   const ParticleView v = view(s);
   clear_forces(v);
-  std::size_t touching2 = pair_forces(model, v, list.view(), c.dt, update_history);
+  std::size_t touching2 = list.full ? pair_forces_full(model, v, list.view(), c.dt, update_history)
+                                    : pair_forces(model, v, list.view(), c.dt, update_history);
   const std::size_t nw = c.walls.size();
   for (std::size_t w = 0; w < nw; ++w)
     touching2 += wall_forces(model, v, c.walls[w], bodies.view(w), c.dt, update_history);

@@ -14,6 +14,17 @@ Histories NeighborList::collect(const State& s, bool friction) const {
   const std::size_t n = s.nlocal;
   Histories h = Histories::none(n);
   if (offset.size() != n + 1) return h;  // no list yet
+  if (full) {  // every row holds its particle's own springs: copied row by row
+    for (std::size_t i = 0; i < n; ++i) {
+      for (std::uint32_t e = offset[i]; e < offset[i + 1]; ++e)
+        if (touch[e]) {
+          h.partner.push_back(jid[e]);
+          if (friction) h.shear.insert(h.shear.end(), &shear[3 * e], &shear[3 * e] + 3);
+        }
+      h.offset[i + 1] = static_cast<std::uint32_t>(h.partner.size());
+    }
+    return h;
+  }
   for (std::size_t i = 0; i < n; ++i)
     for (std::uint32_t e = offset[i]; e < offset[i + 1]; ++e)
       if (touch[e]) {
@@ -42,7 +53,8 @@ Histories NeighborList::collect(const State& s, bool friction) const {
   return h;
 }
 
-void NeighborList::build(const State& s, const Histories& h, double skin, bool friction) {
+void NeighborList::build(const State& s, const Histories& h, double skin, bool friction, bool full_list) {
+  full = full_list;
   const Particles& p = s.p;
   const std::size_t n = p.size(), nl = s.nlocal;
   j.clear(), jid.clear();
@@ -100,7 +112,8 @@ void NeighborList::build(const State& s, const Histories& h, double skin, bool f
           const std::size_t cc = cidx(da, db, dd);
           for (std::uint32_t k = cell_start_[cc]; k < cell_start_[cc + 1]; ++k) {
             const std::uint32_t jj = cell_items_[k];
-            if ((jj < nl && jj <= i) || (p.frozen[i] && p.frozen[jj])) continue;
+            // half: each local pair once (j > i); full: every partner but itself
+            if ((full ? jj == i : jj < nl && jj <= i) || (p.frozen[i] && p.frozen[jj])) continue;
             const double dx = p.x[i] - p.x[jj], dy = p.y[i] - p.y[jj], dz = p.z[i] - p.z[jj];
             const double cut = p.radius[i] + p.radius[jj] + skin;
             if (dx * dx + dy * dy + dz * dz < cut * cut) cand.emplace_back(p.id[jj], jj);

@@ -1,5 +1,6 @@
 // The neighbour list with the live contact histories: a half Verlet list over the local particles (pairs
-// within r_i + r_j + skin, binned in cells of at least the largest cutoff), CSR, each particle's partners
+// within r_i + r_j + skin, binned in cells of at least the largest cutoff), or on request a full one (every
+// partner of every local particle, EngineConfig::NeighborListKind::Full), CSR, each particle's partners
 // sorted by partner id (so the order forces are summed in does not depend on where ghosts are stored), with
 // per entry a touching flag and (with friction) the 3-component shear spring. Also the reference positions
 // the rebuild criterion measures displacements from, and the cell sort that reorders particles.
@@ -25,7 +26,10 @@ struct PairListView {
 
 class NeighborList {
  public:
-  // Partners j > i among local particles, every ghost partner (j >= nlocal).
+  // Half list: partners j > i among local particles, every ghost partner (j >= nlocal). Full list: every
+  // partner j != i, local or ghost; the pair (i, j) of two local particles is in both rows, each entry with
+  // the spring as its row's particle sees it (j's is minus i's).
+  bool full = false;
   std::vector<std::uint32_t> offset, j;
   std::vector<std::int64_t> jid;
   std::vector<double> shear;  // 3 per entry, only with friction
@@ -36,13 +40,13 @@ class NeighborList {
 
   bool built(std::size_t nlocal) const { return offset.size() == nlocal + 1; }
 
-  // The list from the current local and ghost positions, with each touching contact's history found by
-  // partner id in `h`.
-  void build(const State& s, const Histories& h, double skin, bool friction);
+  // The list (half, or full with `full_list`) from the current local and ghost positions, with each touching
+  // contact's history found by partner id in `h`.
+  void build(const State& s, const Histories& h, double skin, bool friction, bool full_list = false);
   // Every touching contact of the current list (the pair part of a Histories; its body part empty), entered
-  // for i as stored and, when j is local too, for j with the spring seen from j (negated: del = x_j - x_i). A
-  // pair with a ghost is entered for the local side only; the owner of the ghost holds its own (identical,
-  // mirrored) copy.
+  // for i as stored and, when j is local too, for j with the spring seen from j (negated: del = x_j - x_i; a
+  // full list holds that entry itself). A pair with a ghost is entered for the local side only; the owner of
+  // the ghost holds its own (identical, mirrored) copy.
   Histories collect(const State& s, bool friction) const;
   // Displacements are measured from the current local positions.
   void set_reference(const State& s);

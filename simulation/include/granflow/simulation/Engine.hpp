@@ -68,6 +68,14 @@ struct EngineConfig {
   // Particles are reordered by cell every `reorder_every` neighbour rebuilds, so neighbours sit close in
   // memory (0: never). Reordering changes the order forces are summed in, hence round-off, not the physics.
   int reorder_every = 20;
+  // The pair neighbour list (scene key neighbor.list, engine/FullListKernels.hpp). Half (the default): each
+  // pair once, its force added to both particles. Full: each pair in both particles' rows, every particle
+  // sums the forces of its own partners in ascending partner id and writes only to itself (no writes to a
+  // partner, no atomics: the pattern of a GPU backend, one thread per particle), each direction integrating
+  // its own copy of the tangential spring with the same arithmetic (the two stay exact negatives). Twice the
+  // pair arithmetic on a CPU; the same trajectories to round-off (the sums are in another order).
+  enum class NeighborListKind { Half, Full };
+  NeighborListKind neighbor_list = NeighborListKind::Half;
   // Initial overlaps above kOverlapLimitFraction of the smaller diameter are refused unless this is set (a
   // scene that wants a relaxation). Not part of a checkpoint's identity: it only concerns the start.
   bool allow_overlap = false;

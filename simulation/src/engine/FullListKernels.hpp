@@ -1,0 +1,82 @@
+// The pair kernel of the full neighbour list (EngineConfig::NeighborListKind::Full, NeighborList::build with
+// full_list): every local particle i sums the contact forces and torques of all its partners itself, in its
+// row's order (ascending partner id), and writes only its own force and torque: no write to a partner, so
+// rows are independent (one GPU thread per particle, no atomics), and each particle's sum has a fixed order
+// whatever the storage or the number of ranks. Each direction of a pair holds its own tangential spring (the
+// entry in i's row, the entry in j's row) and integrates it with the same arithmetic: seen from j, del, the
+// relative velocity, the normal and tangential velocities and the spring are the exact negatives of what i
+// sees (IEEE negation and round-to-nearest are symmetric) and wsum, m_eff, the Hertz scale and r are the
+// same bits (each computed symmetrically in i and j below), so the two springs stay exact negatives and a
+// pair that separates loses both in the same step. The contact law is the same Model as the half list's
+// (ForceKernels.hpp: its interface and units, forces in m g, torques in m g d); the force on i is out.force,
+// the torque on i -a_i out.tor with a_i = r_i (or r_i - out.arm_shift for kReff laws), as in pair_forces.
+// Costs twice the pair arithmetic of the half list on a CPU (bench/README.md, "Full neighbour list").
+#pragma once
+
+#include <algorithm>
+#include <cstddef>
+#include <cstdint>
+
+#include "NeighborList.hpp"
+#include "State.hpp"
+#include "granflow/simulation/ContactLaw.hpp"
+
+namespace granflow::simulation::engine {
+
+// Returns the touching directed entries (twice the touching pairs among local particles, once a pair with a
+// ghost: the same count as pair_forces).
+template <class Model>
+std::size_t pair_forces_full(const Model& model, const ParticleView& v, const PairListView& l, double dt,
+                             bool update_history) {
+  constexpr bool kHistory = Model::kHistory;
+  const std::size_t n = v.nlocal;
+  std::size_t touching = 0;
+  double dummy[3] = {0, 0, 0};
+  for (std::size_t i = 0; i < n; ++i) {
+    ContactInput in{};
+    ContactOutput out{};
+    in.hertz_scale = 1.0;
+    in.dt = dt;
+    in.update_history = update_history;
+    const double xi = v.x[i], yi = v.y[i], zi = v.z[i], ri = v.radius[i], mi = v.mass[i];
+    const bool frozen_i = v.frozen[i] != 0;
+    double f[3] = {0, 0, 0}, t[3] = {0, 0, 0};
+    for (std::uint32_t e = l.offset[i]; e < l.offset[i + 1]; ++e) {
+      const std::uint32_t j = l.j[e];
+      const double rj = v.radius[j];
+      in.del[0] = xi - v.x[j], in.del[1] = yi - v.y[j], in.del[2] = zi - v.z[j];
+      in.rsq = in.del[0] * in.del[0] + in.del[1] * in.del[1] + in.del[2] * in.del[2];
+      in.radsum = ri + rj;
+      double* shear = kHistory ? &l.shear[3 * e] : dummy;
+      if (in.rsq >= in.radsum * in.radsum) {
+        if (l.touch[e]) {  // the contact just ended: its history ends with it (in j's row too, same step)
+          l.touch[e] = 0;
+          if constexpr (kHistory) shear[0] = shear[1] = shear[2] = 0.0;
+        }
+        continue;
+      }
+      l.touch[e] = 1;
+      ++touching;
+      const double mj = v.mass[j];
+      in.meff = frozen_i ? mj : v.frozen[j] ? mi : mi * mj / (mi + mj);
+      in.vr[0] = v.vx[i] - v.vx[j], in.vr[1] = v.vy[i] - v.vy[j], in.vr[2] = v.vz[i] - v.vz[j];
+      // hertz_scale_pair is not symmetric in its arguments to the last bit: the smaller radius first
+      if constexpr (Model::kScale) in.hertz_scale = hertz_scale_pair(std::min(ri, rj), std::max(ri, rj));
+      if constexpr (Model::kReff) in.reff = ri * rj / (ri + rj);
+      in.wsum[0] = ri * v.wx[i] + rj * v.wx[j];
+      in.wsum[1] = ri * v.wy[i] + rj * v.wy[j];
+      in.wsum[2] = ri * v.wz[i] + rj * v.wz[j];
+      model.evaluate(in, shear, out);
+      f[0] += out.force[0], f[1] += out.force[1], f[2] += out.force[2];
+      if constexpr (kHistory) {
+        const double ai = Model::kReff ? ri - out.arm_shift : ri;
+        t[0] -= ai * out.tor[0], t[1] -= ai * out.tor[1], t[2] -= ai * out.tor[2];
+      }
+    }
+    v.fx[i] += f[0], v.fy[i] += f[1], v.fz[i] += f[2];
+    v.tx[i] += t[0], v.ty[i] += t[1], v.tz[i] += t[2];
+  }
+  return touching;
+}
+
+}  // namespace granflow::simulation::engine
