@@ -2,13 +2,16 @@
 // sums its own partners' forces in ascending partner id. It follows the half list's trajectory to round-off
 // on a frictional packing with walls, a block and frozen particles (the sums are in another order, so not
 // bit for bit); its per-particle order is fixed, so reordering the particles in memory changes nothing, bit
-// for bit; a checkpoint resumes bit for bit and is refused by a half-list configuration. On 2 ranks:
+// for bit; both directions of a pair hold springs that are exact negatives of each other; a checkpoint
+// resumes bit for bit and is refused by a half-list configuration. On 2 ranks:
 // tests/mpi/test_parallel_engine.cpp.
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <array>
 #include <cstdio>
 #include <map>
+#include <string>
 
 #include "DemSupport.hpp"
 #include "TestSupport.hpp"
@@ -41,6 +44,8 @@ Packing packing(NormalLaw law, double mu) {
   c.contact.mu = mu;
   c.contact.kt = 2.0 / 7.0 * c.contact.kn;
   c.contact.gamma_t = law == NormalLaw::Hertz ? 0.5 * c.contact.gamma_n : 0;
+  c.material.youngs_modulus = 1e5, c.material.poisson_ratio = 0.3, c.material.restitution = 0.7;  // HertzMaterial
+  c.material.mu = mu;
   c.walls = {PlaneWall{0, 0, true}, PlaneWall{1, 0, true}, PlaneWall{1, 6.04, false}, PlaneWall{2, 0, true},
              PlaneWall{2, 6.04, false}};
   Block ceiling;
@@ -76,12 +81,45 @@ std::pair<double, double> difference(const Engine& a, const Engine& b) {
   return {dx, dv};
 }
 
+// The springs of a full-list engine, as its checkpoint stores them (each particle's own, keyed by partner id):
+// every touching pair is there from both sides, with springs that are exact negatives of each other (both
+// directions integrate the same spring). Returns the pairs with a nonzero spring.
+std::size_t expect_mirrored_springs(const Engine& e, const std::string& path) {
+  {
+    schema::CheckpointWriter w(path, "test");
+    e.save(w);
+    w.commit();
+  }
+  const schema::CheckpointReader r(path);
+  const auto id = r.int64s("id"), partner = r.int64s("history_partner");
+  const auto count = r.uint32s("history_count");
+  const auto shear = r.doubles("history_shear");
+  std::map<std::pair<std::int64_t, std::int64_t>, std::array<double, 3>> spring;
+  std::size_t k = 0;
+  for (std::size_t i = 0; i < id.size(); ++i)
+    for (std::uint32_t c = 0; c < count[i]; ++c, ++k)
+      spring[{id[i], partner[k]}] = {shear[3 * k], shear[3 * k + 1], shear[3 * k + 2]};
+  std::size_t nonzero = 0;
+  for (const auto& [key, s] : spring) {
+    const auto other = spring.find({key.second, key.first});
+    if (other == spring.end()) {
+      ADD_FAILURE() << "pair " << key.first << "-" << key.second << " held by one side only";
+      continue;
+    }
+    for (int q = 0; q < 3; ++q) EXPECT_EQ(s[q], -other->second[q]) << key.first << "-" << key.second;
+    nonzero += key.first < key.second && (s[0] != 0 || s[1] != 0 || s[2] != 0);
+  }
+  return nonzero;
+}
+
 }  // namespace
 
 // The test: 1000 steps of the frictional packing with walls give the half list's trajectory to
-// <= 1e-10 d, with the same contacts every 100 steps, for the Hooke and the Hertz rows of the contact table.
+// <= 1e-10 d, with the same contacts every 100 steps, for the Hooke, Hertz and Hertz-Mindlin-from-material
+// rows of the contact table (the last with kReff: lever arms r - delta / 2).
 TEST(FullNeighborList, FollowsTheHalfListToRoundOff) {
-  for (auto [law, mu] : {std::pair{NormalLaw::Hooke, 0.5}, std::pair{NormalLaw::Hertz, 0.4}}) {
+  for (auto [law, mu] : {std::pair{NormalLaw::Hooke, 0.5}, std::pair{NormalLaw::Hertz, 0.4},
+                         std::pair{NormalLaw::HertzMaterial, 0.4}}) {
     Packing s = packing(law, mu);
     EngineConfig full_config = s.config;
     full_config.neighbor_list = kFull;
@@ -103,6 +141,8 @@ TEST(FullNeighborList, FollowsTheHalfListToRoundOff) {
     EXPECT_NEAR(ef.elastic, eh.elastic, 1e-9 * std::max(1.0, eh.elastic));  // each pair counted once
     EXPECT_GT(eh.elastic, 0.0);
     EXPECT_GT(full.memory_bytes(), half.memory_bytes());  // both directions of every local pair
+    test::ScratchDir dir;
+    EXPECT_GT(expect_mirrored_springs(full, dir.file("c.h5")), 30u);  // 43 to 200+ measured
   }
 }
 

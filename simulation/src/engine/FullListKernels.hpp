@@ -10,10 +10,10 @@
 // pair that separates loses both in the same step. The contact law is the same Model as the half list's
 // (ForceKernels.hpp: its interface and units, forces in m g, torques in m g d); the force on i is out.force,
 // the torque on i -a_i out.tor with a_i = r_i (or r_i - out.arm_shift for kReff laws), as in pair_forces.
-// Costs twice the pair arithmetic of the half list on a CPU (bench/README.md, "Full neighbour list").
+// Evaluates each pair's law twice, from each side: on a CPU the pair kernel executes 1.7415 times the half
+// list's instructions (bench/README.md, "Full neighbour list").
 #pragma once
 
-#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 
@@ -60,8 +60,8 @@ std::size_t pair_forces_full(const Model& model, const ParticleView& v, const Pa
       const double mj = v.mass[j];
       in.meff = frozen_i ? mj : v.frozen[j] ? mi : mi * mj / (mi + mj);
       in.vr[0] = v.vx[i] - v.vx[j], in.vr[1] = v.vy[i] - v.vy[j], in.vr[2] = v.vz[i] - v.vz[j];
-      // hertz_scale_pair is not symmetric in its arguments to the last bit: the smaller radius first
-      if constexpr (Model::kScale) in.hertz_scale = hertz_scale_pair(std::min(ri, rj), std::max(ri, rj));
+      // 4 r_i r_j / (r_i + r_j): the same bits either way round (the factor 4 is exact)
+      if constexpr (Model::kScale) in.hertz_scale = hertz_scale_pair(ri, rj);
       if constexpr (Model::kReff) in.reff = ri * rj / (ri + rj);
       in.wsum[0] = ri * v.wx[i] + rj * v.wx[j];
       in.wsum[1] = ri * v.wy[i] + rj * v.wy[j];
