@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <array>
 #include <chrono>
+#include <cstdlib>
 #include <cmath>
 #include <functional>
 #include <limits>
@@ -1136,4 +1137,96 @@ TEST(LinkerBrownian, SampledAssignmentUnbiasedForPointParticles) {
   o.sample_assignment = true;
   Linker sampled_discs(o);
   line("hard discs of 8 px, sampled:", d_ratio(sampled_discs, discs, lags));
+}
+
+TEST(LinkerBrownian, DISABLED_Explore) {
+  const std::vector<int> lags{1, 2, 5, 10};
+  auto line = [&](const std::string& what, const std::vector<double>& r) {
+    std::string s = what;
+    for (std::size_t k = 0; k < lags.size(); ++k) s += fmt::format("  lag {} {:.4f}", lags[k], r[k]);
+    std::printf("%s\n", s.c_str());
+  };
+  const int nmov = std::getenv("NMOV") ? std::atoi(std::getenv("NMOV")) : 2;
+  const double phi = std::getenv("PHI") ? std::atof(std::getenv("PHI")) : 0.05;
+  const double step = std::getenv("STEP") ? std::atof(std::getenv("STEP")) : 0.3;
+  const double sigma = std::getenv("SIG") ? std::atof(std::getenv("SIG")) : 0.0;
+  const double drop = std::getenv("DROP") ? std::atof(std::getenv("DROP")) : 0.0;
+  const int np = std::getenv("NP") ? std::atoi(std::getenv("NP")) : 900;
+  for (int mv = 0; mv < nmov; ++mv) {
+    const BrownianMovie movie = brownian_movie(phi, step, sigma, 30, 500 + mv, drop, np);
+    LinkerOptions o = brownian_options(movie.D, sigma);
+    Linker likeliest(o);
+    o.sample_assignment = true;
+    Linker sampled(o);
+    o.exclusion_diameter = kCore;
+    Linker excl(o);
+    const auto t0 = std::chrono::steady_clock::now();
+    const auto re = d_ratio(excl, movie, lags);
+    const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    line(fmt::format("movie {} most likely", mv), d_ratio(likeliest, movie, lags));
+    line(fmt::format("movie {} sampled    ", mv), d_ratio(sampled, movie, lags));
+    line(fmt::format("movie {} excluded   ", mv), re);
+    std::printf("  excluded took %.2f s\n", sec);
+  }
+}
+
+TEST(LinkerBrownian, DISABLED_PairWeight) {
+  const double d = 8, v = 90;  // the dilute corner: relative per-axis variance 4 D
+  const int nsub = std::getenv("NSUB") ? std::atoi(std::getenv("NSUB")) : 72;
+  const int walkers = std::getenv("NW") ? std::atoi(std::getenv("NW")) : 400000;
+  const Pos r0{10, 0};
+  const std::vector<Pos> ends{{-10, 0}, {10, 5}, {0, 12}, {-9, 6}, {14, -4}, {-16, 0}, {8.5, 0}, {20, 0}};
+  const double half = 1.5;
+  std::vector<double> hd(ends.size()), fr(ends.size());
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> g(0, std::sqrt(v / nsub));
+  for (int w = 0; w < walkers; ++w) {
+    Pos x = r0, f = r0;
+    for (int j = 0; j < nsub; ++j) {
+      const double a = g(rng), b = g(rng);
+      f[0] += a, f[1] += b;
+      const Pos y{x[0] + a, x[1] + b};
+      if (y[0] * y[0] + y[1] * y[1] >= d * d) x = y;
+    }
+    for (std::size_t e = 0; e < ends.size(); ++e) {
+      if (std::abs(x[0] - ends[e][0]) < half && std::abs(x[1] - ends[e][1]) < half) ++hd[e];
+      if (std::abs(f[0] - ends[e][0]) < half && std::abs(f[1] - ends[e][1]) < half) ++fr[e];
+    }
+  }
+  for (std::size_t e = 0; e < ends.size(); ++e) {
+    // free density in the box, exact: product of per-axis Gaussian integrals
+    auto box = [&](double c, double c0) {
+      const double s = std::sqrt(2 * v);
+      return 0.5 * (std::erf((c + half - c0) / s) - std::erf((c - half - c0) / s));
+    };
+    const double pf = box(ends[e][0], r0[0]) * box(ends[e][1], r0[1]);
+    std::printf("end (%g, %g): simulated %.4f +- %.4f (free check %.4f)  weight %.4f\n", ends[e][0], ends[e][1],
+                hd[e] / walkers / pf, std::sqrt(hd[e]) / walkers / pf, fr[e] / walkers / pf,
+                hard_disc_pair_weight(r0, ends[e], v, d));
+  }
+}
+
+TEST(LinkerBrownian, DISABLED_ExploreGrid) {
+  const std::vector<int> lags{1, 2, 5, 10};
+  const double sigma = std::getenv("SIG") ? std::atof(std::getenv("SIG")) : 0.0;
+  const double drop = std::getenv("DROP") ? std::atof(std::getenv("DROP")) : 0.0;
+  const double core = std::getenv("CORE") ? std::atof(std::getenv("CORE")) : kCore;
+  std::uint64_t seed = std::getenv("SEED") ? std::atoi(std::getenv("SEED")) : 700;
+  for (double phi : {0.05, 0.2, 0.4})
+    for (double step : {0.05, 0.15, 0.3}) {
+      ++seed;
+      if (std::getenv("ONLY") && fmt::format("{},{}", phi, step) != std::getenv("ONLY")) continue;
+      const BrownianMovie movie = brownian_movie(phi, step, sigma, 30, seed, drop);
+      LinkerOptions o = brownian_options(movie.D, sigma);
+      o.sample_assignment = !std::getenv("LIKELIEST");
+      o.exclusion_diameter = core;
+      Linker excl(o);
+      const auto t0 = std::chrono::steady_clock::now();
+      const auto re = d_ratio(excl, movie, lags);
+      const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      std::string s = fmt::format("phi {} step {} excluded:", phi, step);
+      for (std::size_t k = 0; k < lags.size(); ++k) s += fmt::format("  lag {} {:.4f}", lags[k], re[k]);
+      std::printf("%s  (%.1f s)\n", s.c_str(), sec);
+      std::fflush(stdout);
+    }
 }

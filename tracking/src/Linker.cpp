@@ -113,7 +113,8 @@ struct Linker::State {
   std::array<double, 2> field_velocity(double r, double c) const;
   std::array<double, 2> estimate_drift(std::int64_t frame, std::span<const Detection> det);
   void assign(int D);
-  void sample_assignment(int D, std::int64_t frame);
+  void sample_assignment(std::span<const Detection> det, std::int64_t frame);
+  std::vector<int> nb_start, nb_items, nb_pair;  // sample_assignment: hard-disc neighbours, CSR by track
   std::vector<int> active;
   void component_stats(int D);
   std::int64_t cell_key(double r, double c) const;
@@ -521,19 +522,122 @@ void Linker::State::assign(int D) {
   }
 }
 
-// Brownian, sample_assignment: Metropolis-Hastings over the frame's partial matchings, from the most likely
-// one, with the posterior P(M) ~ exp(-E(M) / s_1^2), E = sum over links of the cost (d^2 - 2 L^2, the
-// assignment's) -- the costs are -s_1^2 ln of the step likelihood (find_edges), so exp(-E / s_1^2) is the
-// likelihood of the frame's steps under M times the unmatched terms. A move picks a trajectory i with
-// candidates (uniformly) and one of its deg_i + 1 options t (a candidate detection or its lost column,
-// uniformly): t free (a free detection, or lost): i moves to t; t held by trajectory k: i takes t and k takes
-// i's column (refused if k has no edge to it; i's lost column becomes k's). Proposals are symmetric except
-// lost-for-detection swaps, whose reverse is picked through k: Hastings factor (deg_i + 1) / (deg_k + 1).
-void Linker::State::sample_assignment(int D, std::int64_t frame) {
-  const int T = static_cast<int>(tracks.size());
-  active.clear();
+// Hard-disc pair weight (Linker.hpp, "Hard-disc exclusion"). The relative position r of two hard discs of
+// diameter d diffuses with per-axis variance v per link and is reflected at |r| = d; its transition density
+// p_hd obeys Chapman-Kolmogorov at the link's midpoint, and, the exterior's uniform density being
+// stationary, detailed balance p_hd(m -> r1) = p_hd(r1 -> m):
+//   p_hd(r0 -> r1; v) = integral dm  p_hd(r0 -> m; v/2) p_hd(r1 -> m; v/2).
+// Both halves are clouds of kPairWalkers walkers started at r0 and at r1, moved for v/2 by kPairSubsteps
+// Gaussian sub-steps each, a sub-step that would enter the disc refused (the small-step limit of reflection,
+// the Monte Carlo Brownian dynamics of hard discs); the integral is the clouds' overlap, the mean over walker
+// pairs of a Gaussian kernel of per-axis variance (kPairKernel^2 v). The same walkers without the disc give the
+// free density's overlap, and the weight is the ratio of the two (the kernel's smoothing and the walkers'
+// sampling error largely cancel in it). The sub-steps are drawn once from a fixed seed (common random
+// numbers: the weight is a deterministic function of its arguments, as the Metropolis-Hastings sampler needs).
+
+namespace {
+
+constexpr int kPairWalkers = 64;    // walkers per cloud
+constexpr int kPairSubsteps = 32;   // sub-steps per half link: per-axis sub-step variance v / 64
+constexpr double kPairKernel = 0.3;  // overlap kernel's rms per axis, in sqrt(v)
+constexpr double kPairReach = 2.5;  // pairs whose straight relative path stays d + 2.5 sqrt(v) away: weight 1
+
+struct PairSteps {
+  // Sub-step j of walker n of cloud c (0: from r0, 1: from r1), unit per-axis variance in total per half:
+  // (x, y)[(c * kPairWalkers + n) * kPairSubsteps + j].
+  std::vector<double> x, y;
+  PairSteps() {
+    const std::size_t n = 2 * static_cast<std::size_t>(kPairWalkers) * kPairSubsteps;
+    x.resize(n), y.resize(n);
+    std::uint64_t state = 0x243f6a8885a308d3ull;  // splitmix64 stream, then Box-Muller
+    auto uniform = [&] {
+      std::uint64_t z = (state += 0x9e3779b97f4a7c15ull);
+      z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ull;
+      z = (z ^ (z >> 27)) * 0x94d049bb133111ebull;
+      return (static_cast<double>((z ^ (z >> 31)) >> 11) + 0.5) * 0x1.0p-53;
+    };
+    for (std::size_t k = 0; k < n; ++k) {
+      const double r = std::sqrt(-2 * std::log(uniform()) / kPairSubsteps), a = 2 * std::numbers::pi * uniform();
+      x[k] = r * std::cos(a), y[k] = r * std::sin(a);
+    }
+  }
+};
+
+const PairSteps& pair_steps() {
+  static const PairSteps s;
+  return s;
+}
+
+// Distance from the origin to the segment a -> b.
+double segment_distance(double ax, double ay, double bx, double by) {
+  const double ux = bx - ax, uy = by - ay, uu = ux * ux + uy * uy;
+  const double t = uu > 0 ? std::clamp(-(ax * ux + ay * uy) / uu, 0.0, 1.0) : 0.0;
+  return std::hypot(ax + t * ux, ay + t * uy);
+}
+
+}  // namespace
+
+double hard_disc_pair_weight(std::array<double, 2> r0, std::array<double, 2> r1, double v, double d) {
+  if (!(d > 0) || !(v > 0)) return 1;
+  // End points closer than d (localisation noise, a diameter given slightly large): d shrinks to the closer
+  // one's distance, so that the pair is at contact there rather than impossible.
+  d = std::min({d, std::hypot(r0[0], r0[1]), std::hypot(r1[0], r1[1])});
+  const double sv = std::sqrt(0.5 * v);  // per-axis rms of a half link
+  if (segment_distance(r0[0], r0[1], r1[0], r1[1]) >= d + kPairReach * std::sqrt(v)) return 1;
+  const PairSteps& st = pair_steps();
+  const double d2 = d * d;
+  std::array<std::array<double, 2>, kPairWalkers> hd[2], fr[2];
+  bool touched = false;  // no walker refused a sub-step: the clouds are the free ones, weight 1
+  for (int c = 0; c < 2; ++c) {
+    const auto& s0 = c == 0 ? r0 : r1;
+    for (int n = 0; n < kPairWalkers; ++n) {
+      double x = s0[0], y = s0[1], fx = s0[0], fy = s0[1];
+      const std::size_t base = (static_cast<std::size_t>(c) * kPairWalkers + n) * kPairSubsteps;
+      for (int j = 0; j < kPairSubsteps; ++j) {
+        const double ux = sv * st.x[base + j], uy = sv * st.y[base + j];
+        fx += ux, fy += uy;
+        const double nx = x + ux, ny = y + uy;
+        if (nx * nx + ny * ny >= d2)
+          x = nx, y = ny;
+        else
+          touched = true;
+      }
+      hd[c][n] = {x, y}, fr[c][n] = {fx, fy};
+    }
+  }
+  if (!touched) return 1;
+  // Kernel terms below e^-30 of the largest are left out.
+  const double inv2h2 = 1 / (2 * kPairKernel * kPairKernel * v), cut = 30 / inv2h2;
+  double a = 0, b = 0;
+  for (int n = 0; n < kPairWalkers; ++n)
+    for (int q = 0; q < kPairWalkers; ++q) {
+      const double hx = hd[0][n][0] - hd[1][q][0], hy = hd[0][n][1] - hd[1][q][1];
+      const double fx = fr[0][n][0] - fr[1][q][0], fy = fr[0][n][1] - fr[1][q][1];
+      const double h2 = hx * hx + hy * hy, f2 = fx * fx + fy * fy;
+      if (h2 < cut) a += std::exp(-h2 * inv2h2);
+      if (f2 < cut) b += std::exp(-f2 * inv2h2);
+    }
+  return b > 0 ? a / b : 1;
+}
+
+// Brownian, sample_assignment: Metropolis-Hastings over the frame's matchings that link the same
+// trajectories as the most likely one (which trajectories are lost and which detections are new stays the
+// most likely assignment's), from the most likely one, with the posterior P(M) ~ exp(-E(M) / s_1^2), E = sum
+// over links of the cost (d^2 - 2 L^2, the assignment's) -- the costs are -s_1^2 ln of the step likelihood
+// (find_edges), so exp(-E / s_1^2) is the likelihood of the frame's steps under M -- plus, with
+// exclusion_diameter, the hard-disc pair terms below. A move picks a linked trajectory i (uniformly) and one
+// of its deg_i candidate detections t (uniformly): t free: i moves to t; t held by trajectory k: i takes t and
+// k takes i's detection (refused if k has no edge to it). Proposals are symmetric (an exchange of i and k is
+// proposed through i or k alike, both ways). Why the linked set is held: a trajectory whose particle was not
+// detected could take a neighbour's detection and leave the neighbour lost, which the frame's own steps
+// cannot tell from the truth; only the next frames can (the particle reappears next to where it was), and a
+// frame-by-frame sampler never sees them -- with 5 % of detections missed, sampling that choice read hard
+// discs' D 2-5 % high at steps of 0.3 spacings (1.5 % with it held).
+void Linker::State::sample_assignment(std::span<const Detection> det, std::int64_t frame) {
+  const int T = static_cast<int>(tracks.size()), D = static_cast<int>(det.size());
+  active.clear();  // the trajectories the most likely assignment links
   for (int i = 0; i < T; ++i)
-    if (e_start[i + 1] > e_start[i]) active.push_back(i);
+    if (row_col[i] < D) active.push_back(i);
   if (active.empty()) return;
   const double temp = brownian_step2(opt, 1);  // s_1^2, px^2
   const double L = unlinked_distance(opt), twoL2 = 2 * L * L;
@@ -555,36 +659,124 @@ void Linker::State::sample_assignment(int D, std::int64_t frame) {
       if (e_det[e] == col) return cost = e_d2[e] - twoL2, true;
     return false;
   };
+
+  // Hard-disc exclusion (exclusion_diameter > 0; Linker.hpp): E gains -s_1^2 ln w for every pair of
+  // trajectories last seen in the same frame and both linked now, w = hard_disc_pair_weight of their relative
+  // positions then and now. Pairs that no candidate links can bring within d + kPairReach sqrt(v) have w = 1
+  // and are left out: neighbours are the active trajectories closer than reach_i + reach_k + d + 3 sqrt(v),
+  // reach = the trajectory's longest candidate link.
+  const double dx = opt.exclusion_diameter;
+  const double D1 = opt.diffusion_px2 > 0 ? opt.diffusion_px2 : brownian_step2(opt, 1) / 4;  // px^2 / frame
+  // Per pair, the energies of the link combinations (a, b) met so far (few: each trajectory has few
+  // candidates), the last one met first.
+  struct PairMemo {
+    int a, b;
+    double e;
+  };
+  std::vector<std::vector<PairMemo>> memo;
+  std::vector<std::array<int, 2>> pairs;  // (i, k), i < k: the pair index p of nb_pair
+  if (dx > 0) {
+    std::vector<double> reach(static_cast<std::size_t>(T), 0.0);
+    double reach_max = 0, vmax = 0;
+    for (int i : active) {
+      for (int e = e_start[i]; e < e_start[i + 1]; ++e) {
+        const Detection& d = det[e_det[e]];
+        reach[i] = std::max(reach[i], std::hypot(d.row - tracks[i].r, d.col - tracks[i].c));
+      }
+      reach_max = std::max(reach_max, reach[i]);
+      vmax = std::max(vmax, 4 * D1 * static_cast<double>(frame - tracks[i].last_frame));  // both: 2 D g
+    }
+    std::vector<int> by_row = active;
+    std::sort(by_row.begin(), by_row.end(), [&](int a, int b) { return tracks[a].r < tracks[b].r; });
+    const double extra = dx + kPairReach * std::sqrt(vmax);
+    for (std::size_t x = 0; x < by_row.size(); ++x) {
+      const int i = by_row[x];
+      for (std::size_t y = x + 1; y < by_row.size(); ++y) {
+        const int k = by_row[y];
+        if (tracks[k].r - tracks[i].r > reach[i] + reach_max + extra) break;
+        const double v = 2 * D1 * static_cast<double>(2 * frame - tracks[i].last_frame - tracks[k].last_frame);
+        const double lim = reach[i] + reach[k] + dx + kPairReach * std::sqrt(v);
+        if (std::hypot(tracks[k].r - tracks[i].r, tracks[k].c - tracks[i].c) < lim)
+          pairs.push_back({std::min(i, k), std::max(i, k)});
+      }
+    }
+    memo.resize(pairs.size());
+    nb_start.assign(static_cast<std::size_t>(T) + 1, 0);
+    for (const auto& q : pairs) ++nb_start[q[0] + 1], ++nb_start[q[1] + 1];
+    for (int i = 0; i < T; ++i) nb_start[i + 1] += nb_start[i];
+    nb_items.resize(static_cast<std::size_t>(nb_start[T]));
+    nb_pair.resize(nb_items.size());
+    std::vector<int> fill(nb_start.begin(), nb_start.end() - 1);
+    for (int p = 0; p < static_cast<int>(pairs.size()); ++p)
+      for (int s = 0; s < 2; ++s) {
+        const int a = pairs[p][s], b = pairs[p][1 - s], q = fill[a]++;
+        nb_items[q] = b, nb_pair[q] = p;
+      }
+  }
+  // -s_1^2 ln w of pair p in the current assignment (0 unless both are linked).
+  auto pair_energy = [&](int p) {
+    const int i = pairs[p][0], k = pairs[p][1], a = row_col[i], b = row_col[k];
+    if (a >= D || b >= D) return 0.0;
+    auto& m = memo[static_cast<std::size_t>(p)];
+    for (std::size_t q = 0; q < m.size(); ++q)
+      if (m[q].a == a && m[q].b == b) {
+        if (q > 0) std::swap(m[q], m[0]);
+        return m[0].e;
+      }
+    const double v = 2 * D1 * static_cast<double>(2 * frame - tracks[i].last_frame - tracks[k].last_frame);
+    const double w = hard_disc_pair_weight({tracks[i].r - tracks[k].r, tracks[i].c - tracks[k].c},
+                                           {det[a].row - det[b].row, det[a].col - det[b].col}, v, dx);
+    m.push_back({a, b, w > 0 ? -temp * std::log(w) : std::numeric_limits<double>::infinity()});
+    std::swap(m.back(), m[0]);
+    return m[0].e;
+  };
+  // The pair terms of trajectory i and (k >= 0) k, each pair once.
+  auto local_energy = [&](int i, int k) {
+    double e = 0;
+    for (int q = nb_start[i]; q < nb_start[i + 1]; ++q) e += pair_energy(nb_pair[q]);
+    if (k >= 0)
+      for (int q = nb_start[k]; q < nb_start[k + 1]; ++q)
+        if (nb_items[q] != i) e += pair_energy(nb_pair[q]);
+    return e;
+  };
+  auto set = [&](int r, int col, double cost) {
+    row_col[r] = col, row_cost[r] = cost;
+    if (col < D) col_row[col] = r;
+  };
+
   const std::int64_t moves =
       static_cast<std::int64_t>(kSampleSweeps) * static_cast<std::int64_t>(active.size());
   for (std::int64_t n = 0; n < moves; ++n) {
     const int i = active[below(active.size())];
     const int deg = e_start[i + 1] - e_start[i];
-    const int u = below(static_cast<std::uint64_t>(deg) + 1);
-    const int t = u == deg ? D + i : e_det[e_start[i] + u];
-    const double ct = u == deg ? 0.0 : e_d2[e_start[i] + u] - twoL2;
+    const int u = below(static_cast<std::uint64_t>(deg));
+    const int t = e_det[e_start[i] + u];
+    const double ct = e_d2[e_start[i] + u] - twoL2;
     const int c = row_col[i];
     const double cc = row_cost[i];
-    if (t == c) continue;
-    if (t >= D || col_row[t] < 0) {  // free
-      if (!accept(ct - cc, 1)) continue;
-      if (c < D) col_row[c] = -1;
-      row_col[i] = t, row_cost[i] = ct;
-      if (t < D) col_row[t] = i;
+    // The set of linked trajectories stays the most likely assignment's (see above).
+    if (t == c || t >= D || c >= D) continue;
+    if (col_row[t] < 0) {  // a free detection
+      const double before = dx > 0 ? local_energy(i, -1) : 0.0;
+      col_row[c] = -1;
+      set(i, t, ct);
+      const double after = dx > 0 ? local_energy(i, -1) : 0.0;
+      if (accept(ct - cc + after - before, 1)) continue;
+      col_row[t] = -1;
+      set(i, c, cc);
       continue;
     }
-    const int k = col_row[t];
+    const int k = col_row[t];  // held by k: exchange, if k has an edge to i's detection
     const double ckt = row_cost[k];
-    double ckc = 0, hastings = 1;
-    if (c < D) {
-      if (!edge_cost(k, c, ckc)) continue;
-    } else {
-      hastings = static_cast<double>(deg + 1) / static_cast<double>(e_start[k + 1] - e_start[k] + 1);
-    }
-    if (!accept(ct + ckc - cc - ckt, hastings)) continue;
-    row_col[i] = t, row_cost[i] = ct, col_row[t] = i;
-    row_col[k] = c < D ? c : D + k, row_cost[k] = ckc;
-    if (c < D) col_row[c] = k;
+    double ckc = 0;
+    if (!edge_cost(k, c, ckc)) continue;
+    const double before = dx > 0 ? local_energy(i, k) : 0.0;
+    set(i, t, ct);
+    set(k, c, ckc);
+    const double after = dx > 0 ? local_energy(i, k) : 0.0;
+    if (accept(ct + ckc - cc - ckt + after - before, 1)) continue;
+    set(i, c, cc);
+    set(k, t, ckt);
   }
 }
 
@@ -666,6 +858,9 @@ Linker::Linker(LinkerOptions options) : state_(std::make_unique<State>()) {
   if (!(options.localisation_px >= 0) || !std::isfinite(options.localisation_px))
     throw InputError("linker", "localisation_px", fmt::format("{}", options.localisation_px),
                      ">= 0 px (finite)");
+  if (!(options.exclusion_diameter >= 0) || !std::isfinite(options.exclusion_diameter))
+    throw InputError("linker", "exclusion_diameter", fmt::format("{}", options.exclusion_diameter),
+                     ">= 0 px (finite; 0: point particles)");
   if (options.motion == Motion::Brownian && options.diffusion_px2 > 0) {
     // R = k s_1 (Linker.hpp): a true step is outside it with probability kBrownianMissProbability.
     options.search_range = brownian_range_factor() * std::sqrt(brownian_step2(options, 1));
@@ -735,7 +930,7 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
   s.component_stats(D);
   s.assign(D);
   if (o.motion == Motion::Brownian && o.sample_assignment && T > 0 && D > 0)
-    s.sample_assignment(D, frame_number);
+    s.sample_assignment(detections, frame_number);
 
   // 4b. Second pass (predict only): where the flow changes faster than the trajectories' own velocities can
   // follow (a converging flow above an orifice, sparse frames), the links just made give this frame's local

@@ -144,7 +144,16 @@ struct LinkerOptions {
   // assignment") instead of taking the most likely one. true: MSDs and D unbiased; false: the most likely
   // trajectories (fewer wrong links, D biased low where neighbours come within a step).
   bool sample_assignment = false;
+  // Brownian with sample_assignment: the particles' hard-core diameter d (px, >= 0; 0: point particles).
+  // d > 0 puts the pair exclusion into the sampled posterior (Linker.hpp's header, "Hard-disc exclusion").
+  double exclusion_diameter = 0;
 };
+
+// Hard-disc exclusion (Linker.hpp's header): for two hard discs of diameter d (px) whose relative position
+// (px) goes from r0 to r1 over one link, with the relative displacement's free variance v per axis (px^2; 4 D
+// g for two particles of D over g frames), the pair's transition density over the free one's, p_hd / p_free
+// (>= 0; 1 for d = 0 or pairs far apart). Deterministic (a fixed set of bridges).
+double hard_disc_pair_weight(std::array<double, 2> r0, std::array<double, 2> r1, double v, double d);
 
 // Options for Brownian linking: no predictor, radius term off, D in px^2 per frame (> 0), sigma in px.
 LinkerOptions brownian_options(double diffusion_px2, double localisation_px = 0, int memory = 3);
