@@ -176,3 +176,10 @@ set_tests_properties(TrackingGoals.BothGenerators PROPERTIES LABELS validation T
 # Cross-sections of many sizes (issue 17): slice-mode chords, wide polydisperse ranges; independent images.
 granflow_gtest(test_tracking_sections validation validation/test_tracking_sections.cpp)
 target_link_libraries(test_tracking_sections PRIVATE granflow_independent_images)
+
+# Brownian linking: the sampled assignment with the hard-disc exclusion on the whole density x step grid,
+# clean and with noise and missed detections (slow: `make test-slow`, ~1-2 min).
+add_test(NAME slow.linker_exclusion_grid
+         COMMAND test_linker --gtest_also_run_disabled_tests
+                 --gtest_filter=LinkerBrownian.DISABLED_ExclusionSampledUnbiasedOnTheWholeGrid)
+set_tests_properties(slow.linker_exclusion_grid PROPERTIES LABELS slow TIMEOUT 1200 ENVIRONMENT "${GRANFLOW_TEST_ENV}")

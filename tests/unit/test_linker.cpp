@@ -708,10 +708,11 @@ TEST(Linker, RadiusChangeEntersTheCost) {
 // ---------------------------------------------------------------------------------------------------------
 // Brownian motion: diffusion constants from linked trajectories against the truth.
 //
-// `particles` hard-core discs (diameter kCore px) in a periodic square box, at area fraction phi, moved by
-// Monte Carlo Brownian dynamics: per frame, n_sub sweeps of Gaussian trial moves of variance 2 D / n_sub per
-// axis (D in px^2 per frame), a move that overlaps another disc rejected (the small-step limit of hard-core
-// Brownian dynamics; n_sub keeps trial moves below 0.2 diameter rms per axis). The camera sees the window
+// `particles` hard-core discs (diameter `core` px, default kCore; 0: point particles) in a periodic square
+// box, at the number density of kCore discs at area fraction phi, moved by Monte Carlo Brownian dynamics: per
+// frame, n_sub sweeps of Gaussian trial moves of variance 2 D / n_sub per axis (D in px^2 per frame), a move
+// that overlaps another disc rejected (the small-step limit of hard-core Brownian dynamics; n_sub keeps trial
+// moves below 0.2 diameter rms per axis). The camera sees the window
 // [kMargin, kBox - kMargin)^2, so particles enter and leave; a fraction `dropout` of detections is missed at
 // random (the 2 kMargin between the window's edges across the periodic boundary are beyond any search range
 // used here); detections carry Gaussian localisation noise sigma per axis and are shuffled. The rms step is s
@@ -748,7 +749,7 @@ struct BrownianMovie {
 
 BrownianMovie brownian_movie(double phi, double step_over_spacing, double sigma, int nframes,
                              std::uint64_t seed, double dropout = 0, int particles = kParticles,
-                             bool exclusion = true) {
+                             double core = kCore) {
   std::mt19937_64 rng(seed);
   const double n = phi / (std::numbers::pi * kCore * kCore / 4);
   const double box = std::sqrt(particles / n);
@@ -767,7 +768,7 @@ BrownianMovie brownian_movie(double phi, double step_over_spacing, double sigma,
     return std::min(nc - 1, static_cast<int>(p[0] / cs)) * nc + std::min(nc - 1, static_cast<int>(p[1] / cs));
   };
   auto free_at = [&](const Pos& p, int self) {
-    if (!exclusion) return true;
+    if (core == 0) return true;
     const int a0 = std::min(nc - 1, static_cast<int>(p[0] / cs)),
               b0 = std::min(nc - 1, static_cast<int>(p[1] / cs));
     for (int a = -1; a <= 1; ++a)
@@ -776,7 +777,7 @@ BrownianMovie brownian_movie(double phi, double step_over_spacing, double sigma,
           if (q == self) continue;
           double dr = std::abs(x[q][0] - p[0]), dc = std::abs(x[q][1] - p[1]);
           dr = std::min(dr, box - dr), dc = std::min(dc, box - dc);
-          if (dr * dr + dc * dc < kCore * kCore) return false;
+          if (dr * dr + dc * dc < core * core) return false;
         }
     return true;
   };
@@ -802,7 +803,8 @@ BrownianMovie brownian_movie(double phi, double step_over_spacing, double sigma,
     }
   };
   for (int k = 0; k < 30; ++k) sweep(0.3 * kCore);
-  const int n_sub = std::max(1, static_cast<int>(std::ceil(2 * m.D / std::pow(0.2 * kCore, 2))));
+  const double trial = 0.2 * (core > 0 ? std::min(core, kCore) : kCore);  // rms trial move per axis, px
+  const int n_sub = std::max(1, static_cast<int>(std::ceil(2 * m.D / (trial * trial))));
   // Unwrapped positions: the wrapped ones plus whole boxes crossed.
   std::vector<Pos> unwrap = x, last = x;
   std::normal_distribution<double> noise(0, sigma);
@@ -1073,17 +1075,36 @@ TEST(LinkerBrownian, TrackingConfigurationKeys) {
   expect_input_error(
       [&] { parse_tracking_config(cal + "link: {motion: brownian, diffusion_px2: -2}\n", "m.yaml"); },
       {"m.yaml", "link.diffusion_px2", "-2"});
-  // assignment: most_likely (default) or sampled, brownian only; recorded by describe().
-  EXPECT_FALSE(c.link.sample_assignment);
-  EXPECT_NE(c.describe().find("  assignment: most_likely\n"), std::string::npos);
-  const TrackingConfig s =
-      parse_tracking_config(cal + "link: {motion: brownian, assignment: sampled}\n", "s.yaml");
+  // assignment: sampled (default) or most_likely, brownian only; exclusion_diameter_px defaults to the
+  // particle's image diameter (px_per_d 10 here); both recorded by describe().
+  EXPECT_TRUE(c.link.sample_assignment);
+  EXPECT_EQ(c.link.exclusion_diameter_px, 10);
+  EXPECT_NE(c.describe().find("  assignment: sampled\n  exclusion_diameter_px: 10\n"), std::string::npos);
+  const TrackingConfig s = parse_tracking_config(
+      cal + "link: {motion: brownian, assignment: sampled, exclusion_diameter_px: 0}\n", "s.yaml");
   EXPECT_TRUE(s.link.sample_assignment);
-  EXPECT_NE(s.describe().find("  assignment: sampled\n"), std::string::npos);
-  EXPECT_TRUE(parse_tracking_config(s.describe(), "described.yaml").link.sample_assignment);
+  EXPECT_EQ(s.link.exclusion_diameter_px, 0);
+  EXPECT_NE(s.describe().find("  assignment: sampled\n  exclusion_diameter_px: 0\n"), std::string::npos);
+  EXPECT_EQ(parse_tracking_config(s.describe(), "described.yaml").link.exclusion_diameter_px, 0);
+  const TrackingConfig ml =
+      parse_tracking_config(cal + "link: {motion: brownian, assignment: most_likely}\n", "l.yaml");
+  EXPECT_FALSE(ml.link.sample_assignment);
+  EXPECT_NE(ml.describe().find("  assignment: most_likely\n"), std::string::npos);
+  EXPECT_FALSE(parse_tracking_config(ml.describe(), "described.yaml").link.sample_assignment);
   expect_input_error(
       [&] { parse_tracking_config(cal + "link: {motion: brownian, assignment: random}\n", "m.yaml"); },
-      {"m.yaml", "link.assignment", "'random'", "most_likely (the likeliest links) or sampled"});
+      {"m.yaml", "link.assignment", "'random'", "sampled (links drawn from their posterior; brownian) or"});
+  expect_input_error(
+      [&] { parse_tracking_config(cal + "link: {motion: brownian, exclusion_diameter_px: -2}\n", "m.yaml"); },
+      {"m.yaml", "link.exclusion_diameter_px", "-2", ">= 0 px"});
+  expect_input_error(
+      [&] {
+        parse_tracking_config(cal + "link: {motion: brownian, assignment: most_likely, exclusion_diameter_px: 8}\n",
+                              "m.yaml");
+      },
+      {"link.exclusion_diameter_px", "given with most_likely", "only with assignment: sampled"});
+  expect_input_error([&] { parse_tracking_config(cal + "link: {exclusion_diameter_px: 8}\n", "m.yaml"); },
+                     {"link.exclusion_diameter_px", "given with motion: flow", "only with motion: brownian"});
   expect_input_error([&] { parse_tracking_config(cal + "link: {assignment: sampled}\n", "m.yaml"); },
                      {"link.assignment", "given with motion: flow", "only with motion: brownian"});
 }
@@ -1107,7 +1128,7 @@ TEST(LinkerBrownian, SampledAssignmentUnbiasedForPointParticles) {
   };
   for (const double sigma : {0.0, 0.2}) {
     const double dropout = sigma > 0 ? 0.05 : 0.0;
-    const BrownianMovie movie = brownian_movie(phi, step, sigma, 30, 300 + (sigma > 0), dropout, 2000, false);
+    const BrownianMovie movie = brownian_movie(phi, step, sigma, 30, 300 + (sigma > 0), dropout, 2000, 0.0);
     LinkerOptions o = brownian_options(movie.D, sigma);
     Linker likeliest(o);
     o.sample_assignment = true;
@@ -1126,7 +1147,7 @@ TEST(LinkerBrownian, SampledAssignmentUnbiasedForPointParticles) {
     }
   }
   // The same input gives the same trajectories (the draws are seeded by the frame number).
-  const BrownianMovie movie = brownian_movie(phi, step, 0.0, 10, 310, 0.0, 300, false);
+  const BrownianMovie movie = brownian_movie(phi, step, 0.0, 10, 310, 0.0, 300, 0.0);
   LinkerOptions o = brownian_options(movie.D);
   o.sample_assignment = true;
   Linker a(o), b(o);
@@ -1139,94 +1160,108 @@ TEST(LinkerBrownian, SampledAssignmentUnbiasedForPointParticles) {
   line("hard discs of 8 px, sampled:", d_ratio(sampled_discs, discs, lags));
 }
 
-TEST(LinkerBrownian, DISABLED_Explore) {
+// hard_disc_pair_weight against the pair it models: the relative position of two hard discs of d = 8 px
+// (the dilute corner's, relative per-axis variance v = 4 D = 90 px^2 per frame), simulated as the movies are
+// (72 sub-steps, a sub-step into |r| < d refused), from r0 = (10, 0); the density at each end point (a 3 x 3
+// px box) over the free one there. In front of the disc the pair is pushed out (weight > 1), behind it the
+// discs would have had to pass through each other (weight ~0.1 and below). The weight's kernel (0.3 sqrt(v)
+// rms) smooths the density over ~3 px: it agrees within 35 % where the density is not small, and is small
+// where the simulation's is.
+TEST(LinkerBrownian, HardDiscPairWeightAgainstSimulatedPairs) {
+  const double d = 8, v = 90, half = 1.5;
+  const int nsub = 72, walkers = 200000;
+  const Pos r0{10, 0};
+  const std::vector<Pos> ends{{10, 5}, {14, -4}, {20, 0}, {0, 13}, {-9, 6}, {-10, 0}, {-16, 0}};
+  std::vector<double> count(ends.size(), 0.0);
+  std::mt19937_64 rng(11);
+  std::normal_distribution<double> g(0, std::sqrt(v / nsub));
+  for (int w = 0; w < walkers; ++w) {
+    Pos x = r0;
+    for (int j = 0; j < nsub; ++j) {
+      const Pos y{x[0] + g(rng), x[1] + g(rng)};
+      if (y[0] * y[0] + y[1] * y[1] >= d * d) x = y;
+    }
+    for (std::size_t e = 0; e < ends.size(); ++e)
+      if (std::abs(x[0] - ends[e][0]) < half && std::abs(x[1] - ends[e][1]) < half) ++count[e];
+  }
+  auto box = [&](double c, double c0) {  // free probability of the box, per axis
+    const double s = std::sqrt(2 * v);
+    return 0.5 * (std::erf((c + half - c0) / s) - std::erf((c - half - c0) / s));
+  };
+  for (std::size_t e = 0; e < ends.size(); ++e) {
+    const double free = box(ends[e][0], r0[0]) * box(ends[e][1], r0[1]) * walkers;
+    const double sim = count[e] / free, err = std::sqrt(std::max(count[e], 1.0)) / free;
+    const double w = hard_disc_pair_weight(r0, ends[e], v, d);
+    std::printf("end (%g, %g): simulated %.3f +- %.3f, weight %.3f\n", ends[e][0], ends[e][1], sim, err, w);
+    if (sim > 0.5)
+      EXPECT_NEAR(std::log(w / sim), 0.0, std::log(1.35)) << ends[e][0] << ", " << ends[e][1];
+    else
+      EXPECT_LT(w, 0.2) << ends[e][0] << ", " << ends[e][1];
+  }
+  EXPECT_EQ(hard_disc_pair_weight(r0, {60, 0}, v, d), 1.0);  // far from the disc
+  EXPECT_EQ(hard_disc_pair_weight(r0, {-10, 0}, v, 0.0), 1.0);  // point particles
+  EXPECT_EQ(hard_disc_pair_weight(r0, {-10, 0}, v, d), hard_disc_pair_weight(r0, {-10, 0}, v, d));
+}
+
+// The dilute corner (phi 0.05, rms steps 0.3 spacings = 1.2 diameters of 8 px) with 0.2 px noise and 5 % of
+// detections missed, where ~3 % of the links are swaps between passing neighbours: the most likely
+// assignment reads D 1.5-3.6 % low, the sampled one without exclusion 3-5 % high (the free steps' posterior
+// lets discs pass through each other). With exclusion_diameter_px = 8 px (the pair terms of hard discs) the
+// sampled D is within 3 % at every lag, on two movies; and for tracers of 2 px (a fifth of the step) linked
+// with their own diameter too.
+TEST(LinkerBrownian, ExclusionSampledUnbiasedForDiluteHardDiscs) {
   const std::vector<int> lags{1, 2, 5, 10};
+  const double phi = 0.05, step = 0.3, sigma = 0.2;
   auto line = [&](const std::string& what, const std::vector<double>& r) {
     std::string s = what;
     for (std::size_t k = 0; k < lags.size(); ++k) s += fmt::format("  lag {} {:.4f}", lags[k], r[k]);
     std::printf("%s\n", s.c_str());
   };
-  const int nmov = std::getenv("NMOV") ? std::atoi(std::getenv("NMOV")) : 2;
-  const double phi = std::getenv("PHI") ? std::atof(std::getenv("PHI")) : 0.05;
-  const double step = std::getenv("STEP") ? std::atof(std::getenv("STEP")) : 0.3;
-  const double sigma = std::getenv("SIG") ? std::atof(std::getenv("SIG")) : 0.0;
-  const double drop = std::getenv("DROP") ? std::atof(std::getenv("DROP")) : 0.0;
-  const int np = std::getenv("NP") ? std::atoi(std::getenv("NP")) : 900;
-  for (int mv = 0; mv < nmov; ++mv) {
-    const BrownianMovie movie = brownian_movie(phi, step, sigma, 30, 500 + mv, drop, np);
+  for (const double core : {kCore, kCore, 2.0}) {
+    static std::uint64_t seed = 400;
+    // Tracers: 2000 of them, so that lag 10's movie-to-movie scatter is ~1 % (SampledAssignmentUnbiased...).
+    const int particles = core < kCore ? 2000 : kParticles;
+    const BrownianMovie movie = brownian_movie(phi, step, sigma, 30, ++seed, 0.05, particles, core);
     LinkerOptions o = brownian_options(movie.D, sigma);
     Linker likeliest(o);
     o.sample_assignment = true;
     Linker sampled(o);
-    o.exclusion_diameter = kCore;
-    Linker excl(o);
-    const auto t0 = std::chrono::steady_clock::now();
-    const auto re = d_ratio(excl, movie, lags);
-    const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    line(fmt::format("movie {} most likely", mv), d_ratio(likeliest, movie, lags));
-    line(fmt::format("movie {} sampled    ", mv), d_ratio(sampled, movie, lags));
-    line(fmt::format("movie {} excluded   ", mv), re);
-    std::printf("  excluded took %.2f s\n", sec);
+    o.exclusion_diameter_px = core;
+    Linker excluded(o);
+    const auto rl = d_ratio(likeliest, movie, lags), rs = d_ratio(sampled, movie, lags);
+    const auto re = d_ratio(excluded, movie, lags);
+    const std::string what = fmt::format("{} discs of {} px, seed {}", particles, core, seed);
+    line(what + ", most likely:", rl);
+    line(what + ", sampled:    ", rs);
+    line(what + ", excluded:   ", re);
+    for (std::size_t k = 0; k < lags.size(); ++k)
+      EXPECT_NEAR(re[k], 1.0, 0.03) << "core " << core << " seed " << seed << " lag " << lags[k];
   }
 }
 
-TEST(LinkerBrownian, DISABLED_PairWeight) {
-  const double d = 8, v = 90;  // the dilute corner: relative per-axis variance 4 D
-  const int nsub = std::getenv("NSUB") ? std::atoi(std::getenv("NSUB")) : 72;
-  const int walkers = std::getenv("NW") ? std::atoi(std::getenv("NW")) : 400000;
-  const Pos r0{10, 0};
-  const std::vector<Pos> ends{{-10, 0}, {10, 5}, {0, 12}, {-9, 6}, {14, -4}, {-16, 0}, {8.5, 0}, {20, 0}};
-  const double half = 1.5;
-  std::vector<double> hd(ends.size()), fr(ends.size());
-  std::mt19937_64 rng(11);
-  std::normal_distribution<double> g(0, std::sqrt(v / nsub));
-  for (int w = 0; w < walkers; ++w) {
-    Pos x = r0, f = r0;
-    for (int j = 0; j < nsub; ++j) {
-      const double a = g(rng), b = g(rng);
-      f[0] += a, f[1] += b;
-      const Pos y{x[0] + a, x[1] + b};
-      if (y[0] * y[0] + y[1] * y[1] >= d * d) x = y;
-    }
-    for (std::size_t e = 0; e < ends.size(); ++e) {
-      if (std::abs(x[0] - ends[e][0]) < half && std::abs(x[1] - ends[e][1]) < half) ++hd[e];
-      if (std::abs(f[0] - ends[e][0]) < half && std::abs(f[1] - ends[e][1]) < half) ++fr[e];
-    }
-  }
-  for (std::size_t e = 0; e < ends.size(); ++e) {
-    // free density in the box, exact: product of per-axis Gaussian integrals
-    auto box = [&](double c, double c0) {
-      const double s = std::sqrt(2 * v);
-      return 0.5 * (std::erf((c + half - c0) / s) - std::erf((c - half - c0) / s));
-    };
-    const double pf = box(ends[e][0], r0[0]) * box(ends[e][1], r0[1]);
-    std::printf("end (%g, %g): simulated %.4f +- %.4f (free check %.4f)  weight %.4f\n", ends[e][0], ends[e][1],
-                hd[e] / walkers / pf, std::sqrt(hd[e]) / walkers / pf, fr[e] / walkers / pf,
-                hard_disc_pair_weight(r0, ends[e], v, d));
-  }
-}
-
-TEST(LinkerBrownian, DISABLED_ExploreGrid) {
+// The whole grid of DiffusionConstantUnbiasedAtEveryLagDensityAndStep (area fraction 0.05, 0.2, 0.4; rms step
+// 0.05, 0.15, 0.3 spacings), clean and with 0.2 px noise and 5 % missed: the sampled assignment with the
+// hard-disc exclusion is within 3 % of the truth at every lag (slow: ctest -L slow, ~1-2 min).
+TEST(LinkerBrownian, DISABLED_ExclusionSampledUnbiasedOnTheWholeGrid) {
   const std::vector<int> lags{1, 2, 5, 10};
-  const double sigma = std::getenv("SIG") ? std::atof(std::getenv("SIG")) : 0.0;
-  const double drop = std::getenv("DROP") ? std::atof(std::getenv("DROP")) : 0.0;
-  const double core = std::getenv("CORE") ? std::atof(std::getenv("CORE")) : kCore;
-  std::uint64_t seed = std::getenv("SEED") ? std::atoi(std::getenv("SEED")) : 700;
-  for (double phi : {0.05, 0.2, 0.4})
-    for (double step : {0.05, 0.15, 0.3}) {
-      ++seed;
-      if (std::getenv("ONLY") && fmt::format("{},{}", phi, step) != std::getenv("ONLY")) continue;
-      const BrownianMovie movie = brownian_movie(phi, step, sigma, 30, seed, drop);
-      LinkerOptions o = brownian_options(movie.D, sigma);
-      o.sample_assignment = !std::getenv("LIKELIEST");
-      o.exclusion_diameter = core;
-      Linker excl(o);
-      const auto t0 = std::chrono::steady_clock::now();
-      const auto re = d_ratio(excl, movie, lags);
-      const double sec = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      std::string s = fmt::format("phi {} step {} excluded:", phi, step);
-      for (std::size_t k = 0; k < lags.size(); ++k) s += fmt::format("  lag {} {:.4f}", lags[k], re[k]);
-      std::printf("%s  (%.1f s)\n", s.c_str(), sec);
-      std::fflush(stdout);
-    }
+  std::uint64_t seed = 700;
+  for (const double sigma : {0.0, 0.2})
+    for (double phi : {0.05, 0.2, 0.4})
+      for (double step : {0.05, 0.15, 0.3}) {
+        const double dropout = sigma > 0 ? 0.05 : 0.0;
+        const BrownianMovie movie = brownian_movie(phi, step, sigma, 30, ++seed, dropout);
+        LinkerOptions o = brownian_options(movie.D, sigma);
+        o.sample_assignment = true;
+        o.exclusion_diameter_px = kCore;
+        Linker excluded(o);
+        const auto re = d_ratio(excluded, movie, lags);
+        std::string s = fmt::format("phi {:.2f} step/spacing {:.2f} sigma {} missed {}, excluded:", phi, step,
+                                    sigma, dropout);
+        for (std::size_t k = 0; k < lags.size(); ++k) s += fmt::format("  lag {} {:.4f}", lags[k], re[k]);
+        std::printf("%s\n", s.c_str());
+        std::fflush(stdout);
+        for (std::size_t k = 0; k < lags.size(); ++k)
+          EXPECT_NEAR(re[k], 1.0, 0.03) << "phi " << phi << " step " << step << " sigma " << sigma << " lag "
+                                        << lags[k];
+      }
 }

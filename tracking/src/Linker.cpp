@@ -625,7 +625,7 @@ double hard_disc_pair_weight(std::array<double, 2> r0, std::array<double, 2> r1,
 // most likely assignment's), from the most likely one, with the posterior P(M) ~ exp(-E(M) / s_1^2), E = sum
 // over links of the cost (d^2 - 2 L^2, the assignment's) -- the costs are -s_1^2 ln of the step likelihood
 // (find_edges), so exp(-E / s_1^2) is the likelihood of the frame's steps under M -- plus, with
-// exclusion_diameter, the hard-disc pair terms below. A move picks a linked trajectory i (uniformly) and one
+// exclusion_diameter_px, the hard-disc pair terms below. A move picks a linked trajectory i (uniformly) and one
 // of its deg_i candidate detections t (uniformly): t free: i moves to t; t held by trajectory k: i takes t and
 // k takes i's detection (refused if k has no edge to it). Proposals are symmetric (an exchange of i and k is
 // proposed through i or k alike, both ways). Why the linked set is held: a trajectory whose particle was not
@@ -660,12 +660,12 @@ void Linker::State::sample_assignment(std::span<const Detection> det, std::int64
     return false;
   };
 
-  // Hard-disc exclusion (exclusion_diameter > 0; Linker.hpp): E gains -s_1^2 ln w for every pair of
+  // Hard-disc exclusion (exclusion_diameter_px > 0; Linker.hpp): E gains -s_1^2 ln w for every pair of
   // trajectories last seen in the same frame and both linked now, w = hard_disc_pair_weight of their relative
   // positions then and now. Pairs that no candidate links can bring within d + kPairReach sqrt(v) have w = 1
   // and are left out: neighbours are the active trajectories closer than reach_i + reach_k + d + 3 sqrt(v),
   // reach = the trajectory's longest candidate link.
-  const double dx = opt.exclusion_diameter;
+  const double dx = opt.exclusion_diameter_px;
   const double D1 = opt.diffusion_px2 > 0 ? opt.diffusion_px2 : brownian_step2(opt, 1) / 4;  // px^2 / frame
   // Per pair, the energies of the link combinations (a, b) met so far (few: each trajectory has few
   // candidates), the last one met first.
@@ -858,8 +858,8 @@ Linker::Linker(LinkerOptions options) : state_(std::make_unique<State>()) {
   if (!(options.localisation_px >= 0) || !std::isfinite(options.localisation_px))
     throw InputError("linker", "localisation_px", fmt::format("{}", options.localisation_px),
                      ">= 0 px (finite)");
-  if (!(options.exclusion_diameter >= 0) || !std::isfinite(options.exclusion_diameter))
-    throw InputError("linker", "exclusion_diameter", fmt::format("{}", options.exclusion_diameter),
+  if (!(options.exclusion_diameter_px >= 0) || !std::isfinite(options.exclusion_diameter_px))
+    throw InputError("linker", "exclusion_diameter_px", fmt::format("{}", options.exclusion_diameter_px),
                      ">= 0 px (finite; 0: point particles)");
   if (options.motion == Motion::Brownian && options.diffusion_px2 > 0) {
     // R = k s_1 (Linker.hpp): a true step is outside it with probability kBrownianMissProbability.

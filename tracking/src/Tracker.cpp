@@ -117,9 +117,11 @@ std::string TrackingConfig::describe() const {
       to_string(refine.method), refine.centroid_iterations, refine.tolerance, refine.mask_margin,
       refine.sweeps, refine.iterations, refine.edge_width, refine.edge_margin);
   s += fmt::format("link:\n  motion: {}\n", to_string(link.motion));
-  if (link.motion == Motion::Brownian)  // diffusion_px2 > 0 sets the search range (one of the two keys)
+  if (link.motion == Motion::Brownian) {  // diffusion_px2 > 0 sets the search range (one of the two keys)
     s += fmt::format("  diffusion_px2: {}\n  localisation_px: {}\n  assignment: {}\n", link.diffusion_px2,
                      link.localisation_px, link.sample_assignment ? "sampled" : "most_likely");
+    if (link.sample_assignment) s += fmt::format("  exclusion_diameter_px: {}\n", link.exclusion_diameter_px);
+  }
   if (link.motion == Motion::Flow || link.diffusion_px2 == 0)
     s += fmt::format("  search_range: {}\n", link.search_range);
   s += fmt::format(
@@ -287,18 +289,27 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
     if (brownian) c.link.unlinked_penalty = 0, c.link.radius_weight = 0;
     c.link.diffusion_px2 = l.optional<double>("diffusion_px2", 0.0, "px^2 per frame, >= 0 (brownian)");
     c.link.localisation_px = l.optional<double>("localisation_px", 0.0, "px, >= 0 (brownian)");
-    // assignment (brownian): most_likely (default) or sampled from its posterior (Linker.hpp).
-    const std::string a = l.optional<std::string>("assignment", "most_likely", "most_likely or sampled");
+    // assignment (brownian): sampled from its posterior with the hard-disc exclusion of particles of
+    // exclusion_diameter_px (default: the particle's image diameter D; 0: point-like tracers), the default,
+    // or most_likely (Linker.hpp).
+    const std::string a = l.optional<std::string>("assignment", "sampled", "sampled or most_likely");
     if (a != "most_likely" && a != "sampled")
       l.fail(l.full("assignment"), l.node()["assignment"], "'" + a + "'",
-             "most_likely (the likeliest links) or sampled (links drawn from their posterior; brownian)");
-    c.link.sample_assignment = a == "sampled";
-    if (!brownian && (l.has("diffusion_px2") || l.has("localisation_px") || l.has("assignment"))) {
+             "sampled (links drawn from their posterior; brownian) or most_likely (the likeliest links)");
+    c.link.sample_assignment = brownian && a == "sampled";
+    c.link.exclusion_diameter_px =
+        brownian ? l.optional<double>("exclusion_diameter_px", D, "px, >= 0 (0: point-like tracers)") : 0.0;
+    if (!brownian && (l.has("diffusion_px2") || l.has("localisation_px") || l.has("assignment") ||
+                      l.has("exclusion_diameter_px"))) {
       const char* key = l.has("diffusion_px2")     ? "diffusion_px2"
                         : l.has("localisation_px") ? "localisation_px"
-                                                   : "assignment";
+                        : l.has("assignment")      ? "assignment"
+                                                   : "exclusion_diameter_px";
       l.fail(l.full(key), l.node()[key], "given with motion: flow", "only with motion: brownian");
     }
+    if (!c.link.sample_assignment && l.has("exclusion_diameter_px"))
+      l.fail(l.full("exclusion_diameter_px"), l.node()["exclusion_diameter_px"], "given with most_likely",
+             "only with assignment: sampled");
     if (c.link.diffusion_px2 > 0 && l.has("search_range"))
       l.fail(l.full("search_range"), l.node()["search_range"], "given with diffusion_px2",
              "one of search_range or diffusion_px2 (which sets the search range k sqrt(4 D + 4 sigma^2))");
@@ -326,7 +337,10 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
   } else {
     top.get("link");
     c.link.motion = default_motion;
-    if (default_motion == Motion::Brownian) c.link.unlinked_penalty = 0, c.link.radius_weight = 0;
+    if (default_motion == Motion::Brownian) {
+      c.link.unlinked_penalty = 0, c.link.radius_weight = 0;
+      c.link.sample_assignment = true, c.link.exclusion_diameter_px = D;  // the defaults above
+    }
   }
   top.finish();
   c.check(file);

@@ -146,7 +146,7 @@ struct LinkerOptions {
   bool sample_assignment = false;
   // Brownian with sample_assignment: the particles' hard-core diameter d (px, >= 0; 0: point particles).
   // d > 0 puts the pair exclusion into the sampled posterior (Linker.hpp's header, "Hard-disc exclusion").
-  double exclusion_diameter = 0;
+  double exclusion_diameter_px = 0;
 };
 
 // Hard-disc exclusion (Linker.hpp's header): for two hard discs of diameter d (px) whose relative position
