@@ -1112,12 +1112,12 @@ TEST(LinkerBrownian, TrackingConfigurationKeys) {
 // Point particles (no exclusion: an ideal gas at the number density of the dilute corner, phi 0.05 of 8-px
 // discs, n = 1e-3 px^-2; 2000 of them, so that lag 10's movie-to-movie scatter is ~1 %) at rms steps of 0.3
 // spacings (9.5 px): neighbours come within a step of each other all the time, ~13 % of the most likely links
-// are swaps, and the most likely assignment -- the smallest sum of squared steps -- gives D 7-10 % low (lag 1
-// to 10). Drawing each frame's assignment from its posterior (sample_assignment) gives trajectories
-// distributed as the true ones under the Gaussian step model: D within 3 % at every lag (0.975-1.009 over 8
-// movies), with 5 % missed detections and 0.2 px noise too, although more links are wrong (~18 %). Hard discs
+// are swaps, and the most likely assignment -- the smallest sum of squared steps -- gives D 7-11 % low (lag 1
+// to 10). Drawing each frame's assignment from its posterior (sample_assignment, exclusion_diameter_px 0: the
+// free steps' posterior) gives trajectories distributed as the true ones under the Gaussian step model: D
+// within 3 % at every lag (0.975-0.996; 0.984-0.986 with 5 % missed detections and 0.2 px noise). Hard discs
 // of 8 px at the same steps are not that model (the exclusion makes swaps rarer than free steps say): sampled
-// D is 3-6 % high there, where the most likely assignment is 1.5-2.5 % low (printed).
+// D without the exclusion is 3-5 % high there (printed; ExclusionSampledUnbiasedForDiluteHardDiscs).
 TEST(LinkerBrownian, SampledAssignmentUnbiasedForPointParticles) {
   const std::vector<int> lags{1, 2, 5, 10};
   const double phi = 0.05, step = 0.3;

@@ -631,8 +631,9 @@ double hard_disc_pair_weight(std::array<double, 2> r0, std::array<double, 2> r1,
 // proposed through i or k alike, both ways). Why the linked set is held: a trajectory whose particle was not
 // detected could take a neighbour's detection and leave the neighbour lost, which the frame's own steps
 // cannot tell from the truth; only the next frames can (the particle reappears next to where it was), and a
-// frame-by-frame sampler never sees them -- with 5 % of detections missed, sampling that choice read hard
-// discs' D 2-5 % high at steps of 0.3 spacings (1.5 % with it held).
+// frame-by-frame sampler never sees them -- with 0.2 px noise and 5 % of detections missed, sampling that
+// choice too read hard discs' D 1.4-5.3 % high at steps of 0.3 spacings (phi 0.05 and 0.2, with the
+// exclusion; 2026-12-24, exploratory runs), against 0.99-1.014 with it held.
 void Linker::State::sample_assignment(std::span<const Detection> det, std::int64_t frame) {
   const int T = static_cast<int>(tracks.size()), D = static_cast<int>(det.size());
   active.clear();  // the trajectories the most likely assignment links

@@ -78,17 +78,39 @@
 // steps whenever the two are close. For point particles (nothing keeps neighbours apart) at the same density
 // and steps it is 7-10 % low, with 13 % of the links swapped.
 // Sampled assignment (sample_assignment, brownian only): each frame's assignment is drawn from its posterior
-// P(M) ~ exp(-E(M) / s_1^2) (E = the sum of the costs above: -s_1^2 ln of the steps' likelihood under M, and
-// L^2 per unmatched trajectory or detection) by Metropolis-Hastings from the most likely one, 20 moves per
-// trajectory with candidates; draws seeded by the frame number (the same input gives the same output).
-// Under the Gaussian step model the sampled trajectories are distributed as the true ones given the
-// detections, so MSDs and D are unbiased whatever the swap rate: for point particles D within 1-2.5 % at
-// every lag where the likeliest links are 7-10 % low, though more links are wrong (18 % rather than 13 %).
-// Hard discs whose steps are about their diameter are not that model: they cannot pass through each other,
-// which makes swaps rarer than free steps say, and sampled D is 3-5 % high there (phi 0.05, steps 0.3
-// spacings = 1.2 diameters), where the likeliest links are 1.5-2.5 % low. Which to use: most_likely (the
-// default) for particles whose size keeps them apart on the scale of a step, sampled for point-like ones
-// (tracers much smaller than their steps).
+// P(M) ~ exp(-E(M) / s_1^2) (E = the sum of the costs above: -s_1^2 ln of the steps' likelihood under M) by
+// Metropolis-Hastings from the most likely one, 20 moves per linked trajectory, among the matchings that link
+// the same trajectories as the most likely one (which particles were missed is not sampled: only later frames
+// could tell a missed particle from a neighbour's, and a frame-by-frame sampler never sees them); draws seeded
+// by the frame number (the same input gives the same output). Under the Gaussian step model the sampled
+// trajectories are distributed as the true ones given the detections, so MSDs and D are unbiased whatever the
+// swap rate: for point particles (an ideal gas) D within 2.5 % at every lag where the likeliest links are 7-11 %
+// low. Hard discs whose steps are about their diameter are not that model: they cannot pass through each
+// other, which makes swaps rarer than free steps say, and the free posterior reads D 3-8 % high there (phi
+// 0.05, steps 0.3 spacings = 1.2 diameters), where the likeliest links are 0.5-3.6 % low.
+// Hard-disc exclusion (exclusion_diameter_px = d > 0, with sample_assignment; the tracking configuration's
+// default for brownian, d = the particle's image diameter): the posterior of two hard discs i, k is the free
+// one times their pair's transition density over the free one, w = p_hd(r0 -> r1) / p_free(r0 -> r1), r0 and
+// r1 their relative positions before and after the links (the centre of mass moves freely; the relative
+// position r diffuses with twice a particle's D, per-axis variance v = 2 D (g_i + g_k) over gaps g, and is
+// reflected at |r| = d). E gains -s_1^2 ln w for every pair of linked trajectories (the pair approximation:
+// three-body terms are left out). w > 1 in front of the disc (the pair is
+// pushed apart), w << 1 behind it (a swap that would need the discs to pass through each other), w = 1 for
+// pairs whose straight relative path keeps d + 2.5 sqrt(v) away. p_hd is computed by Chapman-Kolmogorov at
+// the link's midpoint with detailed balance (the exterior's uniform density is stationary):
+//   p_hd(r0 -> r1; v) = integral dm p_hd(r0 -> m; v/2) p_hd(r1 -> m; v/2),
+// two clouds of 64 walkers from r0 and from r1, each moved for v/2 by 32 Gaussian sub-steps, a sub-step into
+// the disc refused (the hard discs' Monte Carlo Brownian dynamics, reflecting in the small-step limit), their
+// overlap a Gaussian kernel of 0.3 sqrt(v) rms per axis; the same walkers without the disc give the free
+// overlap, and w is the ratio (smoothing and sampling error largely cancel; fixed walkers: w is a
+// deterministic function, as Metropolis-Hastings needs). Against simulated pairs (d = 8 px, v = 90 px^2) w is
+// within 35 % where the density is not small and small (< 0.2) where it is (tests/unit/test_linker.cpp,
+// HardDiscPairWeightAgainstSimulatedPairs); end points closer than d (localisation noise) shrink d to them.
+// With it, D of hard discs is within 1.3 % at every lag on the whole grid (area fraction 0.05-0.4, steps
+// 0.05-0.3 spacings, clean and with 0.2 px noise and 5 % missed), and within 1 % for tracers of 2 px linked
+// with their diameter (LinkerBrownian.ExclusionSampled*). Cost: a pair weight is ~10^4 operations, computed
+// once per pair and link combination per frame, only for pairs near contact; where steps are much smaller
+// than the spacing no move is possible and the sampler costs little.
 #pragma once
 
 #include <array>
@@ -141,11 +163,12 @@ struct LinkerOptions {
   double diffusion_px2 = 0;
   double localisation_px = 0;
   // Brownian motion only: each frame's assignment drawn from its posterior (Linker.hpp's header, "Sampled
-  // assignment") instead of taking the most likely one. true: MSDs and D unbiased; false: the most likely
-  // trajectories (fewer wrong links, D biased low where neighbours come within a step).
+  // assignment") instead of taking the most likely one. true: MSDs and D unbiased (hard discs: with
+  // exclusion_diameter_px); false: the most likely trajectories (fewer wrong links, D biased low where
+  // neighbours come within a step).
   bool sample_assignment = false;
-  // Brownian with sample_assignment: the particles' hard-core diameter d (px, >= 0; 0: point particles).
-  // d > 0 puts the pair exclusion into the sampled posterior (Linker.hpp's header, "Hard-disc exclusion").
+  // Brownian with sample_assignment: the particles' hard-core diameter d (px, >= 0; 0: point particles, the
+  // free posterior). d > 0 puts the pair exclusion into the sampled posterior (header, "Hard-disc exclusion").
   double exclusion_diameter_px = 0;
 };
 
