@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdint>
 #include <future>
+#include <numbers>
 #include <thread>
 
 #include <opencv2/core/utility.hpp>
@@ -163,7 +164,8 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   //    refinement's local background absorbs). Coverage = the number of clear samples.
   const double pct = dark ? options_.percentile : 100 - options_.percentile;
   background_.create(rows, cols, CV_32F);
-  cv::Mat count(rows, cols, CV_32F);
+  count_.create(rows, cols, CV_32F);
+  cv::Mat& count = count_;
   std::vector<float> tol(n);
   for (int i = 0; i < n; ++i) tol[i] = static_cast<float>(0.02 * kappa + 3 * noise[i]);
   // The k-th smallest of a pixel's m clear samples, k = round(pct / 100 (m - 1)), is the (m - 1 - k)-th from
@@ -258,6 +260,7 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
         out[c] = ref[c] / n, ++from_reference;
     }
   }
+  error_from_coverage(n, min_clear, noise);
   coverage_ = {};
   coverage_.samples = n;
   coverage_.min_clear = min_clear;
@@ -275,6 +278,127 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   if (polarity_ == Polarity::DarkOnBright) {
     cv::max(background_, kMinBackground, background_);
     inverse_ = 1.0 / background_;
+  }
+}
+
+// 4. The background's own error, per pixel (relative_error_: dB / B for dark-on-bright, dB for
+//    bright-on-dark; Refiner.hpp "Uncertainty", V_b). A pixel seen clear in few sampled frames is read from
+//    samples that a disc edge still darkens by up to the clear tolerance (a gap between touching discs that
+//    the drift never opens): its background is too dark (bright), by an amount that grows as its coverage m
+//    falls (measured on the independent generator's clean drift at 0.2 px per frame, 40 frames: rms 0.0097 of
+//    B at m = 2, 0.0034 at m = 6-9, 0.0005 at m >= 25). The sequence measures this itself: against the
+//    spatial reference B_ref (the normalised convolution, a Gaussian of 0.5 d, of the well-covered pixels,
+//    m >= n / 4), each pixel's deviation d = (B - B_ref) / B_ref (relative; absolute for bright-on-dark)
+//    holds its error plus what is really there and what the well-covered pixels share (a fixed-pattern
+//    pixel gain, the reference's own error) plus the percentile's noise. The error's variance at coverage
+//    m is then
+//        sigma_b^2(m) = < d^2 - c_q s^2 / m >_m - < d^2 - c_q s^2 / m >_well,
+//    the mean over the pixels of coverage m (bins: each m up to 6, then 25 % wide) less the mean over the
+//    well-covered pixels, with the percentile's white noise taken out: a q-quantile of m samples of noise s
+//    (the frames' pixel noise, relative) has variance c_q s^2 / m, c_q = q (1 - q) / phi(z_q)^2 (2.92 at q =
+//    0.9; Gaussian noise). That white part is in the fit's residuals (V_w); sigma_b is what is not. A pixel
+//    that takes the spatial estimate (m < min_clear) carries the error of the pixels it is averaged from:
+//    the same Gaussian's normalised convolution of their sigma_b (the errors of neighbours taken as equal).
+//    Negative bin means are 0.
+void Background::error_from_coverage(int n, int min_clear, const std::vector<double>& noise) {
+  const int rows = background_.rows, cols = background_.cols;
+  const bool dark = polarity_ == Polarity::DarkOnBright;
+  const int well = std::max(min_clear, (n + 3) / 4);
+  cv::Mat good = count_ >= static_cast<float>(well), w, bw, wb, ww;
+  good.convertTo(w, CV_32F, 1.0 / 255);
+  cv::multiply(background_, w, bw);
+  const double sigma = std::max(1.0, 0.5 * diameter_px_);
+  cv::GaussianBlur(bw, wb, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
+  cv::GaussianBlur(w, ww, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
+  // c_q for the percentile's side q (0.9 at the default), Gaussian: phi(z_q) with z_q from the inverse CDF.
+  // (Bright-on-dark reads the 1 - q quantile from below: the same c_q.) z_q by bisection on erfc.
+  const double q = options_.percentile / 100;
+  double zlo = 0, zhi = 10;
+  for (int it = 0; it < 60; ++it) {
+    const double mid = 0.5 * (zlo + zhi);
+    (0.5 * std::erfc(-mid / std::sqrt(2.0)) < q ? zlo : zhi) = mid;
+  }
+  const double z = 0.5 * (zlo + zhi);
+  const double phi = std::exp(-0.5 * z * z) / std::sqrt(2 * std::numbers::pi);
+  const double c_q = q < 1 ? q * (1 - q) / (phi * phi) : 0;
+  double s2 = 0;
+  for (double s : noise) s2 += s * s;
+  s2 /= std::max<std::size_t>(1, noise.size());
+  auto bin_of = [](int m) {
+    return m <= 6 ? m : 6 + static_cast<int>(std::floor(std::log(m / 6.0) / std::log(1.25)));
+  };
+  const int bins = bin_of(std::max(n, 1)) + 1;
+  std::vector<double> sum(bins, 0.0);
+  std::vector<std::int64_t> cnt(bins, 0);
+  double well_sum = 0;
+  std::int64_t well_cnt = 0;
+  for (int r = 0; r < rows; ++r) {
+    const float* m = count_.ptr<float>(r);
+    const float* b = background_.ptr<float>(r);
+    const float* a = wb.ptr<float>(r);
+    const float* aw = ww.ptr<float>(r);
+    for (int c = 0; c < cols; ++c) {
+      const int mc = static_cast<int>(m[c]);
+      if (mc < min_clear || !(aw[c] > 1e-3f)) continue;
+      const double ref = a[c] / aw[c], scale = dark ? std::max<double>(ref, kMinBackground) : 1.0;
+      const double d = (b[c] - ref) / scale, e2 = d * d - c_q * s2 / (scale * scale) / mc;
+      sum[bin_of(mc)] += e2, ++cnt[bin_of(mc)];
+      if (mc >= well) well_sum += e2, ++well_cnt;
+    }
+  }
+  const double base = well_cnt > 0 ? well_sum / well_cnt : 0;
+  std::vector<float> var(bins, 0.0f);
+  for (int k = 0; k < bins; ++k) {
+    // A bin of fewer than 20 pixels takes the value of the bin below (less covered: no smaller).
+    if (cnt[k] < 20) {
+      var[k] = k > 0 ? var[k - 1] : 0.0f;
+      continue;
+    }
+    var[k] = static_cast<float>(std::max(0.0, sum[k] / cnt[k] - base));
+  }
+  error_bins_.assign(var.begin(), var.end());
+  relative_error_.create(rows, cols, CV_32F);
+  cv::Mat known(rows, cols, CV_32F);
+  for (int r = 0; r < rows; ++r) {
+    const float* m = count_.ptr<float>(r);
+    float* e = relative_error_.ptr<float>(r);
+    float* k = known.ptr<float>(r);
+    for (int c = 0; c < cols; ++c) {
+      const int mc = static_cast<int>(m[c]);
+      k[c] = mc >= min_clear ? 1.0f : 0.0f;
+      e[c] = mc >= min_clear ? std::sqrt(var[static_cast<std::size_t>(bin_of(mc))]) : 0.0f;
+    }
+  }
+  // The filled pixels: the normalised convolution of the known pixels' sigma_b.
+  cv::Mat a, b;
+  cv::GaussianBlur(relative_error_, a, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
+  cv::GaussianBlur(known, b, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
+  for (int r = 0; r < rows; ++r) {
+    const float* k = known.ptr<float>(r);
+    const float* pa = a.ptr<float>(r);
+    const float* pb = b.ptr<float>(r);
+    float* e = relative_error_.ptr<float>(r);
+    for (int c = 0; c < cols; ++c)
+      if (k[c] == 0) e[c] = pb[c] > 1e-3f ? pa[c] / pb[c] : 0.0f;
+  }
+}
+
+void Background::feature_error(const cv::Mat& feature, cv::Mat& out) const {
+  if (relative_error_.empty() || feature.size() != relative_error_.size()) {
+    out.release();
+    return;
+  }
+  CV_Assert(feature.type() == CV_32F);
+  if (polarity_ == Polarity::DarkOnBright) {
+    out.create(feature.size(), CV_32F);
+    for (int r = 0; r < feature.rows; ++r) {
+      const float* f = feature.ptr<float>(r);
+      const float* e = relative_error_.ptr<float>(r);
+      float* o = out.ptr<float>(r);
+      for (int c = 0; c < feature.cols; ++c) o[c] = std::max(0.0f, 1.0f - f[c]) * e[c];
+    }
+  } else {
+    relative_error_.copyTo(out);
   }
 }
 

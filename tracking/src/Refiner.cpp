@@ -230,6 +230,9 @@ namespace {
 struct Pixels {
   double r0 = 0, c0 = 0;  // window origin, px (coordinates are stored relative to it: float precision)
   std::vector<float> r, c, y, w;  // w: 1, or 0 for the padding up to a multiple of 8; n of them in use
+  // The background's standard error at each pixel, feature units (Background::feature_error); empty when
+  // the background has none (spatial, file, none).
+  std::vector<float> sb;
   std::size_t n = 0;
   // The image rows, in order: each one's row relative to the origin and the index of its first pixel (one
   // more entry: the end of the last row's pixels, before the padding).
@@ -239,8 +242,12 @@ struct Pixels {
 };
 
 // Appends the pixels [from, to] of one image row (its pointer, its row relative to the window) at px's end, n
-// of them in use (room for them is the caller's).
-void append_run(Pixels& px, std::size_t& n, const float* row, float fr, int from, int to) {
+// of them in use (room for them is the caller's); sb_row: the row of the background's standard error, or
+// nullptr.
+void append_run(Pixels& px, std::size_t& n, const float* row, float fr, int from, int to,
+                const float* sb_row) {
+  if (sb_row)
+    for (int k = 0; k <= to - from; ++k) px.sb[n + static_cast<std::size_t>(k)] = sb_row[from + k];
   float* __restrict r = px.r.data() + n;
   float* __restrict c = px.c.data() + n;
   float* __restrict y = px.y.data() + n;
@@ -386,30 +393,45 @@ GRANFLOW_PIXEL_LOOP void sector_pixels(const Pixels& px, double inv_s, const Ref
     }
 }
 
-std::array<double, 2> sector_robust_variance(const Pixels& px, double inv_s, const Refiner::Fit& q,
+// Returns the robust variances of the row and the column, then the background's (below) of each.
+//
+// The background's share (Refiner.hpp "Uncertainty", V_b): the fitted targets are y_k + e_k with e_k the
+// background's error at pixel k (standard error sb_k, feature units, Background::feature_error). The fit is
+// linear in the targets near convergence, so the centre moves by delta_u = sum_k z_k e_k (z_k = (H^-1
+// J_k)_u, as above), and Var(delta_u) = z^T Cov(e) z. The background's error is not independent from pixel
+// to pixel: where it is large (a gap between touching discs that the drift seldom shows clear) the whole
+// gap's samples are lowered by the same disc edges, so neighbouring pixels err together. It is taken as
+// fully correlated within a sector and independent between sectors (the sector model of V_s):
+// V_b = sum_b (sum over the pixels k of sector b of z_k sb_k)^2.
+std::array<double, 4> sector_robust_variance(const Pixels& px, double inv_s, const Refiner::Fit& q,
                                              const Eigen::Matrix<double, 5, 5>& Hi, SectorWork& work) {
   const int n_sect = std::max(8, static_cast<int>(std::lround(2 * std::numbers::pi * q.p[2] / kSectorArc)));
+  constexpr std::size_t kS = 14;  // sums per sector
   if (work.v.size() < 9 * px.size()) work.v.resize(9 * px.size());
-  work.sums.assign(static_cast<std::size_t>(n_sect) * 12, 0.0);
+  work.sums.assign(static_cast<std::size_t>(n_sect) * kS, 0.0);
   sector_pixels(px, inv_s, q, Hi, n_sect, work.v.data());
+  const bool with_bg = px.sb.size() >= px.size() && !px.sb.empty();
   for (std::size_t k = 0; k < px.size(); ++k) {
     if (px.w[k] == 0.f) continue;  // padding
     const float* w = work.v.data() + 9 * k;
-    double* s = work.sums.data() + 12 * static_cast<std::size_t>(w[8]);
+    double* s = work.sums.data() + kS * static_cast<std::size_t>(w[8]);
     s[0] += w[5] * w[7], s[1] += w[6] * w[7];
     for (int v = 0; v < 5; ++v) s[2 + v] += w[v] * w[5], s[7 + v] += w[v] * w[6];
+    if (with_bg) s[12] += w[5] * px.sb[k], s[13] += w[6] * px.sb[k];
   }
-  std::array<double, 2> out{};
+  std::array<double, 4> out{};
   for (int u = 0; u < 2; ++u) {
-    double V = 0, absorbed = 0;
+    double V = 0, absorbed = 0, Vb = 0;
     for (int b = 0; b < n_sect; ++b) {
-      const double* s = work.sums.data() + 12 * static_cast<std::size_t>(b);
+      const double* s = work.sums.data() + kS * static_cast<std::size_t>(b);
       const Eigen::Map<const Eigen::Matrix<double, 5, 1>> qb(s + 2 + 5 * u);
       V += s[u] * s[u];
       absorbed += qb.dot(Hi * qb);
+      Vb += s[12 + u] * s[12 + u];
     }
     const double W = Hi(u, u) - absorbed;  // (H^-1 C H^-1)_uu
     out[u] = W > 0 ? V * Hi(u, u) / W : V;
+    out[2 + u] = Vb;
   }
   return out;
 }
@@ -443,6 +465,9 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
   std::vector<int> nb;
   Pixels px;
   SectorWork sector_work;  // sector_robust_variance's scratch
+  // The background's standard error per pixel (set_background_error), when it has the feature's size.
+  const cv::Mat* bg_error =
+      bg_error_ && !bg_error_->empty() && bg_error_->size() == f.size() ? bg_error_ : nullptr;
   double rss_total = 0;
   fit_ok_.resize(static_cast<std::size_t>(n), 0);  // entries of detections not refitted keep their value
   const bool prof = profile_;
@@ -477,6 +502,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       const std::size_t cap =
           static_cast<std::size_t>(r1 - r0 + 1) * static_cast<std::size_t>(2 * reach + 3) + 8;
       if (px.r.size() < cap) px.r.resize(cap), px.c.resize(cap), px.y.resize(cap), px.w.resize(cap);
+      if (bg_error && px.sb.size() < cap) px.sb.resize(cap);
       std::size_t n_px = 0;
       px.row_at.clear(), px.row_begin.clear();
       for (int r = r0; r <= r1; ++r) {
@@ -495,6 +521,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
           skip1 = static_cast<int>(std::ceil(cur.p[1] + h)) - 1;
         }
         const float* row = f.ptr<float>(r);
+        const float* sb_row = bg_error ? bg_error->ptr<float>(r) : nullptr;
         const float fr = static_cast<float>(r - px.r0);
         // The columns inside the inner circle are one run (dc^2 grows with |dc|): the pixels left of it and
         // right of it, in column order, are two runs, found by the test at the run's two ends only.
@@ -508,15 +535,18 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
         int e = b;
         while (e >= a && !inside(e)) --e;
         if (a > e) {
-          append_run(px, n_px, row, fr, c0, c1);  // no column inside
+          append_run(px, n_px, row, fr, c0, c1, sb_row);  // no column inside
         } else {
-          append_run(px, n_px, row, fr, c0, a - 1);
-          append_run(px, n_px, row, fr, e + 1, c1);
+          append_run(px, n_px, row, fr, c0, a - 1, sb_row);
+          append_run(px, n_px, row, fr, e + 1, c1, sb_row);
         }
       }
       px.row_begin.push_back(n_px);
       const int m_real = static_cast<int>(n_px);
-      while (n_px % 8) px.r[n_px] = px.c[n_px] = px.y[n_px] = px.w[n_px] = 0.f, ++n_px;
+      while (n_px % 8) {
+        if (bg_error) px.sb[n_px] = 0.f;
+        px.r[n_px] = px.c[n_px] = px.y[n_px] = px.w[n_px] = 0.f, ++n_px;
+      }
       px.n = n_px;
       lap(prof, tp, times_.ls_pixels);
       // Subtract each neighbour's disc (vectorised over the pixels).
@@ -567,8 +597,8 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       double var_row = Hi(0, 0) * cur.rss / std::max(1, m - 5),
              var_col = Hi(1, 1) * cur.rss / std::max(1, m - 5);
       if (sweep == sweeps - 1 && !rss_out) {  // not for the edge-width search's trial fits
-        const std::array<double, 2> robust = sector_robust_variance(px, inv_s, cur, Hi, sector_work);
-        var_row = std::max(var_row, robust[0]), var_col = std::max(var_col, robust[1]);
+        const std::array<double, 4> robust = sector_robust_variance(px, inv_s, cur, Hi, sector_work);
+        var_row = std::max(var_row, robust[0]) + robust[2], var_col = std::max(var_col, robust[1]) + robust[3];
       }
       di.row = cur.p[0], di.col = cur.p[1], di.radius = cur.p[2];
       di.sigma_row = std::sqrt(std::max(0.0, var_row));

@@ -353,6 +353,9 @@ Detections FrameTracker::process(const cv::Mat& frame) {
   auto t1 = Clock::now();
   const std::vector<Peak> pk = peaks_.find(feature_);
   auto t2 = Clock::now();
+  // The background's own error, propagated into each fit's variance (Refiner.hpp "Uncertainty", V_b).
+  background_.feature_error(feature_, feature_error_);
+  refiner_.set_background_error(&feature_error_);
   Detections d = refiner_.refine(feature_, pk, peaks_.pixel_noise());
   auto t3 = Clock::now();
   seconds_feature += std::chrono::duration<double>(t1 - t0).count();

@@ -23,6 +23,7 @@
 
 #include <optional>
 #include <string>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -73,22 +74,36 @@ class Background {
   // The feature image of a CV_32F frame in [0, 1] (out: CV_32F, same size).
   void feature(const cv::Mat& frame, cv::Mat& out) const;
 
+  // The standard error of a feature image's values from the background's own error (CV_32F, same size):
+  // temporal backgrounds only (out is emptied otherwise). Dark-on-bright, feature = 1 - I / B, so an error
+  // dB of B moves it by (I / B) dB / B = (1 - feature) dB / B; bright-on-dark, feature = I - B: by dB.
+  void feature_error(const cv::Mat& feature, cv::Mat& out) const;
+  bool has_error() const { return !relative_error_.empty(); }
   const cv::Mat& background() const { return background_; }  // CV_32F; empty for spatial and none
   // Change of the feature per unit change of the frame near the background: 1 for subtraction (none,
   // bright-on-dark), the mean of 1 / B for division by a prepared background (dark-on-bright temporal or
   // file), 1 for the spatial division (B is per frame; B <= 1, so 1 understates it). Used to turn a grey
   // level of the images into feature units (the noise estimate's quantisation step).
   double feature_gain() const;
+  // Temporal, after prepare (empty otherwise): each pixel's clear samples (CV_32F), and the standard error
+  // of its background (CV_32F; dB / B for dark-on-bright, dB for bright-on-dark; Background.cpp step 4),
+  // and that error's variance per coverage bin (each count of clear samples up to 6, then 25 % wide).
+  const cv::Mat& clear_count() const { return count_; }
+  const cv::Mat& relative_error() const { return relative_error_; }
+  const std::vector<float>& error_bins() const { return error_bins_; }
   const BackgroundOptions& options() const { return options_; }
   const BackgroundCoverage& coverage() const { return coverage_; }  // temporal, after prepare
   Polarity polarity() const { return polarity_; }
 
  private:
   void spatial(const cv::Mat& frame, cv::Mat& b) const;
+  void error_from_coverage(int n, int min_clear, const std::vector<double>& noise);
   BackgroundOptions options_;
   Polarity polarity_;
   double diameter_px_;
   cv::Mat background_, inverse_;
+  cv::Mat count_, relative_error_;
+  std::vector<float> error_bins_;  // temporal: clear samples per pixel; the background's standard error (frame units)
   BackgroundCoverage coverage_;
 };
 

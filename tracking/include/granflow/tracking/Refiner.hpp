@@ -121,6 +121,10 @@ class Refiner {
 
   double edge_width() const { return edge_width_; }  // px, after the first least-squares frame
   const RefineOptions& options() const { return options_; }
+  // The background's standard error per pixel of the feature images to come (CV_32F, feature units,
+  // Background::feature_error; the "Uncertainty" V_b). nullptr or an empty or other-sized map: none (the
+  // variance as without it). The map must outlive the refine() calls that use it.
+  void set_background_error(const cv::Mat* e) { bg_error_ = e; }
   // Stage timers (RefineTimes); off by default (they cost ~1 % of the least-squares time).
   void set_profiling(bool on) { profile_ = on; }
   const RefineTimes& times() const { return times_; }
@@ -150,6 +154,7 @@ class Refiner {
   mutable RefineTimes times_;
   // Whether each detection's last least-squares fit succeeded (least_squares; indices of its last call).
   mutable std::vector<char> fit_ok_;
+  const cv::Mat* bg_error_ = nullptr;  // set_background_error
 };
 
 }  // namespace granflow::tracking

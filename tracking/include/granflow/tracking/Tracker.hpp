@@ -98,7 +98,7 @@ class FrameTracker {
   Background background_;
   PeakFinder peaks_;
   Refiner refiner_;
-  cv::Mat feature_;
+  cv::Mat feature_, feature_error_;
 };
 
 struct FrameReport {
