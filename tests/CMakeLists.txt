@@ -173,6 +173,9 @@ set_tests_properties(cli.paper_scenes_run PROPERTIES LABELS unit TIMEOUT 300 ENV
 add_test(NAME TrackingGoals.BothGenerators
          COMMAND $<TARGET_FILE:bench_tracking_independent> --frames 12 --fast-frames 8 --check)
 set_tests_properties(TrackingGoals.BothGenerators PROPERTIES LABELS validation TIMEOUT 300)
+# The temporal background's own error and its share of the uncertainty (issue 17); independent images.
+granflow_gtest(test_tracking_background_error validation validation/test_tracking_background_error.cpp)
+target_link_libraries(test_tracking_background_error PRIVATE granflow_independent_images)
 # Cross-sections of many sizes (issue 17): slice-mode chords, wide polydisperse ranges; independent images.
 granflow_gtest(test_tracking_sections validation validation/test_tracking_sections.cpp)
 target_link_libraries(test_tracking_sections PRIVATE granflow_independent_images)
