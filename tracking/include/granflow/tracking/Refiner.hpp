@@ -35,10 +35,22 @@
 // the white-noise V_w is kept as a floor: on noisy images the two agree and V_w is the stable one. Measured
 // (bench_tracking_independent --frames 12 --fast-frames 8, the test TrackingGoals.BothGenerators): pull rms
 // 0.98-1.14 at clean, SNR 20 and SNR 5 on granflow render's and the independent generator's images (before
-// 1.04-1.31; over 40 frames render 0.98-1.11, independent 1.11-1.42, tracking/README.md); exact area coverage
-// with a Gaussian PSF of 0.8 or 1.5 px 0.94-1.04 (tests/validation/test_tracking_refine_independent.cpp). Not
-// in the uncertainty: the background's own error (a temporal background at slow drift, pixels rarely seen
-// clear), which the fit takes as signal; bench_tracking_independent --background-frames separates it. A fit
+// 1.04-1.31; over 40 frames render 0.98-1.11, independent 1.11-1.42, tracking/README.md), with V_b (below)
+// 0.92-1.09 (over 40 frames render 0.98-1.06, independent 1.10-1.18); exact area coverage
+// with a Gaussian PSF of 0.8 or 1.5 px 0.94-1.04 (tests/validation/test_tracking_refine_independent.cpp).
+//   The background's own error is added to that: V_u = max(V_w, V_s) + V_b. A temporal background at slow
+// drift reads the pixels between touching discs (rarely seen clear) from samples a disc edge still darkens;
+// that error is the same in every frame and the fit takes it as signal, and its share along J is absorbed
+// into the centre, so no residual shows it (V_w and V_s miss it). With sb_k the standard error of the
+// feature at pixel k from the background (set_background_error; Background::feature_error: (1 - f) dB / B for
+// dark-on-bright, dB for bright-on-dark, with dB / B measured per pixel from its coverage, Background.cpp step
+// 4) and z_k = (H^-1 J_k)_u the centre's linear response to pixel k's target, the centre moves by sum_k z_k
+// e_k; the background's error is smooth on the scale of a sector (neighbouring pixels in a gap are darkened by
+// the same edges), so it is taken as fully correlated within a sector and independent between sectors:
+//   V_b = sum_b (sum over the pixels k of sector b of z_k sb_k)^2.
+// Its white part (the percentile's noise) is left out of sb: it is in the residuals, so in V_w. No map
+// (spatial, file or no background): V_b = 0, the variance as before. bench_tracking_independent
+// --background-frames separates the background's error from the fit's. A fit
 // that fails (moves by more than 0.3 d, a radius outside 0.05 d_min to 0.7 d_max, a non-positive contrast)
 // keeps the centroid; d_min, d_max are the smallest and largest image diameters
 // (RefineOptions::diameter_min_px, diameter_max_px; 0: diameter_px), and starting radii are clamped to 0.1
