@@ -502,7 +502,9 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       const std::size_t cap =
           static_cast<std::size_t>(r1 - r0 + 1) * static_cast<std::size_t>(2 * reach + 3) + 8;
       if (px.r.size() < cap) px.r.resize(cap), px.c.resize(cap), px.y.resize(cap), px.w.resize(cap);
-      if (bg_error && px.sb.size() < cap) px.sb.resize(cap);
+      // The background's error is needed where the variance is computed (the last sweep's fits, below).
+      const cv::Mat* sb_map = sweep == sweeps - 1 && !rss_out ? bg_error : nullptr;
+      if (sb_map && px.sb.size() < cap) px.sb.resize(cap);
       std::size_t n_px = 0;
       px.row_at.clear(), px.row_begin.clear();
       for (int r = r0; r <= r1; ++r) {
@@ -521,7 +523,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
           skip1 = static_cast<int>(std::ceil(cur.p[1] + h)) - 1;
         }
         const float* row = f.ptr<float>(r);
-        const float* sb_row = bg_error ? bg_error->ptr<float>(r) : nullptr;
+        const float* sb_row = sb_map ? sb_map->ptr<float>(r) : nullptr;
         const float fr = static_cast<float>(r - px.r0);
         // The columns inside the inner circle are one run (dc^2 grows with |dc|): the pixels left of it and
         // right of it, in column order, are two runs, found by the test at the run's two ends only.
@@ -544,7 +546,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       px.row_begin.push_back(n_px);
       const int m_real = static_cast<int>(n_px);
       while (n_px % 8) {
-        if (bg_error) px.sb[n_px] = 0.f;
+        if (sb_map) px.sb[n_px] = 0.f;
         px.r[n_px] = px.c[n_px] = px.y[n_px] = px.w[n_px] = 0.f, ++n_px;
       }
       px.n = n_px;
