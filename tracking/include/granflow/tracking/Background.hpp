@@ -15,6 +15,9 @@
 //     uncovers them, a static particle, a short sequence) take a spatial estimate instead: the normalised
 //     convolution of the well-covered background around them. How much of the image that is, is reported
 //     (coverage()). Background features smaller than a particle (dust) are kept where the fluid is seen.
+//     Its own error per pixel (relative_error(), feature_error()): measured from the pixel's coverage against
+//     the well-covered pixels (Background.cpp step 4); the least-squares refinement adds it to each centre's
+//     variance (Refiner.hpp "Uncertainty", V_b).
 //     Cheap per frame (one multiply per pixel).
 //   - spatially, per frame: a grey-level closing (dark-on-bright) or opening with a disc larger than a
 //     particle picks the fluid between particles, smoothed; works for static packings and single frames.
