@@ -600,7 +600,8 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
              var_col = Hi(1, 1) * cur.rss / std::max(1, m - 5);
       if (sweep == sweeps - 1 && !rss_out) {  // not for the edge-width search's trial fits
         const std::array<double, 4> robust = sector_robust_variance(px, inv_s, cur, Hi, sector_work);
-        var_row = std::max(var_row, robust[0]) + robust[2], var_col = std::max(var_col, robust[1]) + robust[3];
+        var_row = std::max(var_row, robust[0]) + robust[2];
+        var_col = std::max(var_col, robust[1]) + robust[3];
       }
       di.row = cur.p[0], di.col = cur.p[1], di.radius = cur.p[2];
       di.sigma_row = std::sqrt(std::max(0.0, var_row));

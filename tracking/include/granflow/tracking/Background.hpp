@@ -105,8 +105,9 @@ class Background {
   Polarity polarity_;
   double diameter_px_;
   cv::Mat background_, inverse_;
+  // Temporal: clear samples per pixel, the background's relative error, its variance per coverage bin.
   cv::Mat count_, relative_error_;
-  std::vector<float> error_bins_;  // temporal: clear samples per pixel; the background's standard error (frame units)
+  std::vector<float> error_bins_;
   BackgroundCoverage coverage_;
 };
 

@@ -43,10 +43,11 @@
 // that error is the same in every frame and the fit takes it as signal, and its share along J is absorbed
 // into the centre, so no residual shows it (V_w and V_s miss it). With sb_k the standard error of the
 // feature at pixel k from the background (set_background_error; Background::feature_error: (1 - f) dB / B for
-// dark-on-bright, dB for bright-on-dark, with dB / B measured per pixel from its coverage, Background.cpp step
-// 4) and z_k = (H^-1 J_k)_u the centre's linear response to pixel k's target, the centre moves by sum_k z_k
-// e_k; the background's error is smooth on the scale of a sector (neighbouring pixels in a gap are darkened by
-// the same edges), so it is taken as fully correlated within a sector and independent between sectors:
+// dark-on-bright, dB for bright-on-dark, with dB / B measured per pixel from its coverage, Background.cpp
+// step 4) and z_k = (H^-1 J_k)_u the centre's linear response to pixel k's target, the centre moves by sum_k
+// z_k e_k; the background's error is smooth on the scale of a sector (neighbouring pixels in a gap are
+// darkened by the same edges), so it is taken as fully correlated within a sector and independent between
+// sectors:
 //   V_b = sum_b (sum over the pixels k of sector b of z_k sb_k)^2.
 // Its white part (the percentile's noise) is left out of sb: it is in the residuals, so in V_w. No map
 // (spatial, file or no background): V_b = 0, the variance as before. bench_tracking_independent
