@@ -31,7 +31,7 @@ Energies energies(const State& s, const NeighborList& list, const BodyList& bodi
       for (std::size_t i = 0; i < n; ++i)
         for (std::uint32_t k = list.offset[i]; k < list.offset[i + 1]; ++k) {
           const std::uint32_t j = list.j[k];
-          if (j >= n && list.jid[k] < p.id[i]) continue;  // a pair across ranks: counted by one side
+          if (j >= n && p.id[j] < p.id[i]) continue;  // a pair across ranks: counted by one side
           const double dx = p.x[i] - p.x[j], dy = p.y[i] - p.y[j], dz = p.z[i] - p.z[j];
           const double ri = p.radius[i], rj = p.radius[j];
           add(ri + rj - std::sqrt(dx * dx + dy * dy + dz * dz),

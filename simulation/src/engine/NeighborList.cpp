@@ -29,7 +29,7 @@ Histories NeighborList::collect(const State& s, bool friction) const {
       if (!touch[e]) continue;
       const std::uint32_t jj = j[e];
       std::uint32_t k = fill[i]++;
-      h.partner[k] = jid[e];
+      h.partner[k] = s.p.id[jj];  // the partner's id (ghost ids stay put between rebuilds)
       if (friction)
         for (int q = 0; q < 3; ++q) h.shear[3 * k + q] = shear[3 * e + q];
       if (jj < n) {
@@ -45,7 +45,7 @@ Histories NeighborList::collect(const State& s, bool friction) const {
 void NeighborList::build(const State& s, const Histories& h, double skin, bool friction) {
   const Particles& p = s.p;
   const std::size_t n = p.size(), nl = s.nlocal;
-  j.clear(), jid.clear();
+  j.clear();
   offset.assign(nl + 1, 0);
   if (nl == 0) {
     touch.clear(), shear.clear();
@@ -107,7 +107,7 @@ void NeighborList::build(const State& s, const Histories& h, double skin, bool f
           }
         }
     std::sort(cand.begin(), cand.end());  // by partner id: a summation order independent of storage
-    for (const auto& [pid, jj] : cand) j.push_back(jj), jid.push_back(pid);
+    for (const auto& pair : cand) j.push_back(pair.second);
     offset[i + 1] = static_cast<std::uint32_t>(j.size());
   }
   const std::size_t m = j.size();
@@ -117,7 +117,7 @@ void NeighborList::build(const State& s, const Histories& h, double skin, bool f
     if (h.of(i) == 0) continue;
     for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k)
       for (std::uint32_t e = h.offset[i]; e < h.offset[i + 1]; ++e)
-        if (h.partner[e] == jid[k]) {
+        if (h.partner[e] == p.id[j[k]]) {
           touch[k] = 1;
           if (friction)
             for (int q = 0; q < 3; ++q) shear[3 * k + q] = h.shear[3 * e + q];
@@ -145,7 +145,7 @@ bool NeighborList::needs_rebuild(const State& s, double skin) const {
 
 std::size_t NeighborList::bytes() const {
   auto b = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
-  return b(offset) + b(j) + b(jid) + b(shear) + b(touch) + b(x0) + b(y0) + b(z0) + b(cell_start_) +
+  return b(offset) + b(j) + b(shear) + b(touch) + b(x0) + b(y0) + b(z0) + b(cell_start_) +
          b(cell_items_) + b(cell_of_) + b(scratch_pairs_);
 }
 

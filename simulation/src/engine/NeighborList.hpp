@@ -25,9 +25,10 @@ struct PairListView {
 
 class NeighborList {
  public:
-  // Partners j > i among local particles, every ghost partner (j >= nlocal).
+  // Partners j > i among local particles, every ghost partner (j >= nlocal). A partner's id is
+  // s.p.id[j]: ghost slots keep their particles from one rebuild to the next (Domain::forward_ghosts moves
+  // only positions and velocities), so the list stores no ids.
   std::vector<std::uint32_t> offset, j;
-  std::vector<std::int64_t> jid;
   std::vector<double> shear;  // 3 per entry, only with friction
   std::vector<std::uint8_t> touch;
   std::vector<double> x0, y0, z0;  // positions of local particles at the last build

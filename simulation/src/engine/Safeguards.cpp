@@ -182,11 +182,11 @@ OverlapReport scan_overlaps(const State& s, const NeighborList& list, const Engi
   for (std::size_t i = 0; i < s.nlocal; ++i) {
     for (std::uint32_t e = list.offset[i]; e < list.offset[i + 1]; ++e) {
       const std::uint32_t j = list.j[e];
-      if (!wanted(p.id[i]) && !wanted(list.jid[e])) continue;
+      if (!wanted(p.id[i]) && !wanted(p.id[j])) continue;
       const double dx = p.x[i] - p.x[j], dy = p.y[i] - p.y[j], dz = p.z[i] - p.z[j];
       take(p.radius[i] + p.radius[j] - std::sqrt(dx * dx + dy * dy + dz * dz),
            2 * std::min(p.radius[i], p.radius[j]), i,
-           [&] { return fmt::format("particle id {}", list.jid[e]); });
+           [&] { return fmt::format("particle id {}", p.id[j]); });
     }
     if (p.frozen[i] || !wanted(p.id[i])) continue;  // frozen particles do not touch walls and blocks
     for (const auto& w : c.walls)
@@ -276,7 +276,7 @@ void impact_check(const State& s, const NeighborList& list, const EngineConfig& 
       const double mi = p.mass[i], mj = p.mass[j];
       const double meff = p.frozen[i] ? mj : p.frozen[j] ? mi : mi * mj / (mi + mj);
       consider(u, p.radius[i] + p.radius[j] - r, meff, hertz_scale_pair(p.radius[i], p.radius[j]),
-               std::min(p.radius[i], p.radius[j]), i, 0, list.jid[e]);
+               std::min(p.radius[i], p.radius[j]), i, 0, p.id[j]);
     }
     if (p.frozen[i]) continue;
     const double v[3] = {p.vx[i], p.vy[i], p.vz[i]}, pos[3] = {p.x[i], p.y[i], p.z[i]};
