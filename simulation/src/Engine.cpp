@@ -36,6 +36,7 @@ void Engine::Impl::rebuild_with(Histories h) {
     }
   }
   if (domain.parallel()) domain.exchange_ghosts(s, 2 * domain.global_rmax(s) + c.skin);
+  s.refresh_inverse_masses();
   list.build(s, h, c.skin, friction);
   bodies.build(s, c, h, c.skin, friction);
   list.set_reference(s);
@@ -165,6 +166,10 @@ void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
   if (I.dirty &&
       !I.domain.parallel())  // mutable_particles() may have moved particles: the set-up rules again
     engine::validate_particles(I.s.p, I.c, "particles (after mutable_particles)");
+  if (I.dirty) {  // masses, velocities or frozen flags may have been changed by hand
+    engine::zero_frozen(I.s.p);
+    I.s.refresh_inverse_masses();
+  }
   if (!I.set_up) {
     if (I.dirty) I.rebuild();
     I.compute_forces(false);

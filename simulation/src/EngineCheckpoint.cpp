@@ -27,6 +27,7 @@ using engine::kDynamicNames;
 void Engine::Impl::restore_build(const Histories& h, bool keep_reference) {
   s.strip_ghosts();
   if (domain.parallel()) domain.exchange_ghosts(s, 2 * domain.global_rmax(s) + 2 * c.skin);
+  s.refresh_inverse_masses();
   list.build(s, h, 2 * c.skin, friction);
   bodies.build(s, c, h, 2 * c.skin, friction);
   if (!keep_reference) list.set_reference(s);

@@ -97,8 +97,10 @@ void ReferenceEngine::forces(bool update_history) {
         pair_shear_.erase(key);  // the history lives exactly as long as the contact
         continue;
       }
-      const double mi = p_.mass[i], mj = p_.mass[j];
-      in.meff = p_.frozen[i] ? mj : p_.frozen[j] ? mi : mi * mj / (mi + mj);
+      // m_eff = 1 / (1/m_i + 1/m_j), 1/m = 0 for a frozen particle: the fast engine's arithmetic
+      // (engine/State.hpp inv_mass), so that the two agree to round-off; LAMMPS is the independent check.
+      const double imi = p_.frozen[i] ? 0.0 : 1.0 / p_.mass[i], imj = p_.frozen[j] ? 0.0 : 1.0 / p_.mass[j];
+      in.meff = 1.0 / (imi + imj);
       in.hertz_scale = hertz_scale_pair(p_.radius[i], p_.radius[j]);
       in.reff = p_.radius[i] * p_.radius[j] / in.radsum;
       in.vr[0] = p_.vx[i] - p_.vx[j], in.vr[1] = p_.vy[i] - p_.vy[j], in.vr[2] = p_.vz[i] - p_.vz[j];
@@ -160,13 +162,15 @@ void ReferenceEngine::run(std::int64_t n) {
     set_up_ = true;
   }
   const double dt = c_.dt;
+  // dt/2 / m and dt/2 / (2/5 m r^2) as the fast engine forms them (engine/Integrator.cpp)
+  auto kick = [&](std::size_t i) { return 0.5 * dt * (1.0 / p_.mass[i]); };
   for (std::int64_t s = 0; s < n; ++s) {
     for (std::size_t i = 0; i < p_.size(); ++i) {
       if (p_.frozen[i]) {
         p_.vx[i] = p_.vy[i] = p_.vz[i] = p_.wx[i] = p_.wy[i] = p_.wz[i] = 0.0;
         continue;
       }
-      const double a = 0.5 * dt / p_.mass[i], b = 0.5 * dt / p_.inertia(i);
+      const double a = kick(i), b = 2.5 * a / (p_.radius[i] * p_.radius[i]);
       p_.vx[i] += a * p_.fx[i], p_.vy[i] += a * p_.fy[i], p_.vz[i] += a * p_.fz[i];
       p_.x[i] += dt * p_.vx[i], p_.y[i] += dt * p_.vy[i], p_.z[i] += dt * p_.vz[i];
       p_.wx[i] += b * p_.tx[i], p_.wy[i] += b * p_.ty[i], p_.wz[i] += b * p_.tz[i];
@@ -177,7 +181,7 @@ void ReferenceEngine::run(std::int64_t n) {
     forces(true);
     for (std::size_t i = 0; i < p_.size(); ++i) {
       if (p_.frozen[i]) continue;
-      const double a = 0.5 * dt / p_.mass[i], b = 0.5 * dt / p_.inertia(i);
+      const double a = kick(i), b = 2.5 * a / (p_.radius[i] * p_.radius[i]);
       p_.vx[i] += a * p_.fx[i], p_.vy[i] += a * p_.fy[i], p_.vz[i] += a * p_.fz[i];
       p_.wx[i] += b * p_.tx[i], p_.wy[i] += b * p_.ty[i], p_.wz[i] += b * p_.tz[i];
     }

@@ -18,6 +18,7 @@
 #include <cstdint>
 
 #include "BodyList.hpp"
+#include "CpuDispatch.hpp"
 #include "NeighborList.hpp"
 #include "State.hpp"
 #include "granflow/simulation/ContactLaw.hpp"
@@ -36,7 +37,7 @@ inline void clear_forces(const ParticleView& v) {
 // that stops touching loses its history (no write for pairs apart). Raw pointers, declared non-aliasing, so
 // the compiler keeps them in registers across the history stores.
 template <class Model>
-std::size_t pair_forces(const Model& model, const ParticleView& v, const PairListView& l, double dt,
+GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView& v, const PairListView& l, double dt,
                         bool update_history) {
   constexpr bool kHistory = Model::kHistory;
   const std::size_t n = v.nlocal;
@@ -57,8 +58,7 @@ std::size_t pair_forces(const Model& model, const ParticleView& v, const PairLis
   const double* __restrict WY = v.wy;
   const double* __restrict WZ = v.wz;
   const double* __restrict R = v.radius;
-  const double* __restrict M = v.mass;
-  const std::uint8_t* __restrict FROZEN = v.frozen;
+  const double* __restrict IM = v.inv_mass;
   double* __restrict FX = v.fx;
   double* __restrict FY = v.fy;
   double* __restrict FZ = v.fz;
@@ -70,8 +70,7 @@ std::size_t pair_forces(const Model& model, const ParticleView& v, const PairLis
   std::uint8_t* __restrict TOUCH = l.touch;
   double* __restrict SHEAR = kHistory ? l.shear : nullptr;
   for (std::size_t i = 0; i < n; ++i) {
-    const double xi = X[i], yi = Y[i], zi = Z[i], ri = R[i], mi = M[i];
-    const bool frozen_i = FROZEN[i] != 0;
+    const double xi = X[i], yi = Y[i], zi = Z[i], ri = R[i], imi = IM[i];
     for (std::uint32_t e = OFF[i]; e < OFF[i + 1]; ++e) {
       const std::uint32_t j = J[e];
       in.del[0] = xi - X[j], in.del[1] = yi - Y[j], in.del[2] = zi - Z[j];
@@ -86,8 +85,9 @@ std::size_t pair_forces(const Model& model, const ParticleView& v, const PairLis
       }
       TOUCH[e] = 1;
       touching2 += j < n ? 2 : 1;
-      const double mj = M[j];
-      in.meff = frozen_i ? mj : FROZEN[j] ? mi : mi * mj / (mi + mj);
+      // m_eff = m_i m_j / (m_i + m_j) as 1 / (1/m_i + 1/m_j): a frozen particle has 1/m = 0, so against
+      // one m_eff is the moving partner's mass, without a branch (two frozen particles are never listed).
+      in.meff = 1.0 / (imi + IM[j]);
       in.vr[0] = VX[i] - VX[j], in.vr[1] = VY[i] - VY[j], in.vr[2] = VZ[i] - VZ[j];
       const double rj = R[j];
       if constexpr (Model::kScale) in.hertz_scale = hertz_scale_pair(ri, rj);

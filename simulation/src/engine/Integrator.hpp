@@ -1,6 +1,6 @@
 // Velocity-Verlet time integration of spheres, as LAMMPS fix nve/sphere: half kick of v and w with the
 // current force and torque, drift of x by dt v (initial_integrate), then after the new forces another half
-// kick (final_integrate). Frozen particles are held (v = w = 0, not moved). The restricted-outflow region
+// kick (final_integrate). Frozen particles are held (v = w = 0, not moved) by their inverse mass 0 (State::inv_mass), without a branch. The restricted-outflow region
 // (EngineConfig::restriction) has its velocity imposed after the second half kick. Moment of inertia of a
 // solid sphere 2/5 m r^2. Units: d, m, tau; forces in m g.
 #pragma once

@@ -30,9 +30,14 @@ void zero_frozen(Particles& p, std::size_t from) {
     if (p.frozen[i]) p.vx[i] = p.vy[i] = p.vz[i] = p.wx[i] = p.wy[i] = p.wz[i] = 0.0;
 }
 
+void State::refresh_inverse_masses() {
+  inv_mass.resize(p.size());
+  for (std::size_t i = 0; i < p.size(); ++i) inv_mass[i] = p.frozen[i] ? 0.0 : 1.0 / p.mass[i];
+}
+
 std::size_t State::bytes() const {
   auto b = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
-  std::size_t total = b(p.id) + b(p.frozen) + b(p.radius) + b(p.mass);
+  std::size_t total = b(p.id) + b(p.frozen) + b(p.radius) + b(p.mass) + b(inv_mass);
   for (const auto* v : dynamic_arrays(p)) total += b(*v);
   return total;
 }
@@ -45,6 +50,7 @@ ParticleView view(State& s) {
   v.vx = p.vx.data(), v.vy = p.vy.data(), v.vz = p.vz.data();
   v.wx = p.wx.data(), v.wy = p.wy.data(), v.wz = p.wz.data();
   v.radius = p.radius.data(), v.mass = p.mass.data(), v.frozen = p.frozen.data();
+  v.inv_mass = s.inv_mass.data();
   v.fx = p.fx.data(), v.fy = p.fy.data(), v.fz = p.fz.data();
   v.tx = p.tx.data(), v.ty = p.ty.data(), v.tz = p.tz.data();
   return v;

@@ -37,8 +37,14 @@ void zero_frozen(Particles& p, std::size_t from = 0);
 struct State {
   Particles p;             // local particles [0, nlocal), then ghosts
   std::size_t nlocal = 0;  // particles this rank owns
+  // 1/m (1/m) of every local and ghost particle, 0 for a frozen one (held fixed): the pair loop's
+  // m_eff = 1 / (1/m_i + 1/m_j) and the integrator's kicks take frozen particles without a branch. Masses
+  // are constant, so it is refreshed only where particles change: at every neighbour rebuild (after the
+  // ghosts), after a restore, and when a run starts on particles changed by hand (invalidate()).
+  std::vector<double> inv_mass;
 
   void strip_ghosts() { resize_particles(p, nlocal); }
+  void refresh_inverse_masses();
   std::size_t bytes() const;
 };
 
@@ -47,6 +53,7 @@ struct State {
 struct ParticleView {
   std::size_t nlocal = 0, n = 0;
   const double *x, *y, *z, *vx, *vy, *vz, *wx, *wy, *wz, *radius, *mass;
+  const double* inv_mass;  // State::inv_mass: 0 for frozen particles
   const std::uint8_t* frozen;
   double *fx, *fy, *fz, *tx, *ty, *tz;
 };

@@ -40,9 +40,11 @@ struct TangentialHistory {
     const double mgt = in.meff * p.gamma_t;
     double fs[3] = {-f * (p.kt * shear[0] + mgt * vtr[0]), -f * (p.kt * shear[1] + mgt * vtr[1]),
                     -f * (p.kt * shear[2] + mgt * vtr[2])};
-    const double fsmag = std::sqrt(fs[0] * fs[0] + fs[1] * fs[1] + fs[2] * fs[2]);
+    // The cap test |F_t| > mu |F_n| as |F_t|^2 > (mu |F_n|)^2: the square root only for a sliding contact.
+    const double fs2 = fs[0] * fs[0] + fs[1] * fs[1] + fs[2] * fs[2];
     const double fncap = p.mu * std::fabs(ccel * r);
-    if (fsmag > fncap) {
+    if (fs2 > fncap * fncap) {
+      const double fsmag = std::sqrt(fs2);
       if (shrmag2 != 0.0) {
         // rescale the spring so that (2) holds with the capped force: s = (cap/|F_t|)(s + m gt vt/kt) - m gt
         // vt/kt
