@@ -114,7 +114,7 @@ GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView
 // each particle's force is summed in the same order as over all particles). A contact that ends loses its
 // spring.
 template <class Model>
-std::size_t wall_forces(const Model& model, const ParticleView& v, const PlaneWall& wall,
+GRANFLOW_HOT_LOOP std::size_t wall_forces(const Model& model, const ParticleView& v, const PlaneWall& wall,
                         const BodyListView& l, double dt, bool update_history) {
   constexpr bool kHistory = Model::kHistory;
   std::size_t touching2 = 0;
@@ -157,7 +157,7 @@ std::size_t wall_forces(const Model& model, const ParticleView& v, const PlaneWa
 // stops when a centre enters: Safeguards.hpp), so the nearest point is a distinct point of its surface and
 // the normal is defined.
 template <class Model>
-std::size_t block_forces(const Model& model, const ParticleView& v, const Block& blk, const BodyListView& l,
+GRANFLOW_HOT_LOOP std::size_t block_forces(const Model& model, const ParticleView& v, const Block& blk, const BodyListView& l,
                          double dt, bool update_history) {
   constexpr bool kHistory = Model::kHistory;
   std::size_t touching2 = 0;

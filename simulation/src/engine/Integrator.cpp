@@ -1,6 +1,8 @@
 // Velocity-Verlet time integration (Integrator.hpp).
 #include "Integrator.hpp"
 
+#include "CpuDispatch.hpp"
+
 namespace granflow::simulation::engine {
 
 namespace {
@@ -11,7 +13,7 @@ inline double kick_spin(double dtfm, double r) {
 }
 }  // namespace
 
-Drift initial_integrate(State& s, double dt) {
+GRANFLOW_HOT_LOOP Drift initial_integrate(State& s, double dt) {
   Particles& p = s.p;
   const double half = 0.5 * dt;
   Drift d;
@@ -28,7 +30,7 @@ Drift initial_integrate(State& s, double dt) {
   return d;
 }
 
-void final_integrate(State& s, const EngineConfig& c) {
+GRANFLOW_HOT_LOOP void final_integrate(State& s, const EngineConfig& c) {
   Particles& p = s.p;
   const std::size_t nlocal = s.nlocal;
   const double half = 0.5 * c.dt;

@@ -110,9 +110,15 @@ void NeighborList::build(const State& s, const Histories& h, double skin, bool f
     for (const auto& pair : cand) j.push_back(pair.second);
     offset[i + 1] = static_cast<std::uint32_t>(j.size());
   }
+  // What the list holds between rebuilds is exactly its entries (bytes() counts capacity), and the cell
+  // scratch is given back: it is rebuilt with the list.
+  j.shrink_to_fit();
+  std::vector<std::uint32_t>().swap(cell_start_), std::vector<std::uint32_t>().swap(cell_items_);
+  std::vector<std::uint32_t>().swap(cell_of_);
+  decltype(scratch_pairs_)().swap(scratch_pairs_);
   const std::size_t m = j.size();
-  touch.assign(m, 0);
-  if (friction) shear.assign(3 * m, 0.0);
+  touch.assign(m, 0), touch.shrink_to_fit();
+  if (friction) shear.assign(3 * m, 0.0), shear.shrink_to_fit();
   for (std::size_t i = 0; i < nl && h.offset.size() == nl + 1; ++i) {
     if (h.of(i) == 0) continue;
     for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k)

@@ -55,7 +55,7 @@ class NeighborList {
   std::size_t bytes() const;
 
  private:
-  // Cell binning scratch.
+  // Cell binning scratch, held only during a build (given back at its end).
   std::vector<std::uint32_t> cell_start_, cell_items_, cell_of_;
   std::vector<std::pair<std::int64_t, std::uint32_t>> scratch_pairs_;
 };
