@@ -456,6 +456,46 @@ output: {{every: 10}}
 // wrote it in frame 0 and used it in the first force evaluation (the moving neighbour's vy after one step
 // was -1.89818 instead of -1.90565).
 
+// Frozen particles are held by their inverse mass 0 (engine/State.hpp), not by a branch: a velocity given to one
+// by hand after set-up (mutable_particles, invalidate) must not move it, and a mass changed by hand must enter
+// the next kicks.
+TEST(Frozen, HeldAfterChangesByHandAndNewMassesEnterTheKicks) {
+  EngineConfig cfg;
+  cfg.reorder_every = 0;
+  Particles p;
+  p.add(1, 3.0, 2.0, 2.0, 1.0);
+  p.add(2, 0.5, 2.0, 2.0, 1.0);
+  p.frozen[1] = 1;
+  Engine e(p, cfg);
+  e.run(10);
+  e.mutable_particles().vx[1] = 3, e.mutable_particles().wz[1] = 2;
+  e.invalidate();
+  e.run(10);
+  EXPECT_EQ(e.particles().x[1], 0.5) << "the frozen particle moved";
+  EXPECT_EQ(e.particles().vx[1], 0.0);
+  EXPECT_EQ(e.particles().wz[1], 0.0);
+  // A mass changed by hand after set-up enters the next kicks, the first half kick included (it runs
+  // before the rebuild the change asks for): the same contact force changes a twice heavier sphere's
+  // velocity half as much.
+  auto kick = [&](double mass) {
+    Particles q;
+    q.add(1, 3.0, 2.0, 2.0, 1.0);
+    q.add(2, 3.0, 2.95, 2.0, 1.0);  // overlapping by 0.05 d: a repulsive contact along y
+    EngineConfig k;
+    k.gravity = 0, k.allow_overlap = true;
+    Engine f(q, k);
+    f.run(1);
+    f.mutable_particles().mass[0] = mass;
+    f.invalidate();
+    const double before = f.particles().vy[0];
+    f.run(1);
+    return f.particles().vy[0] - before;
+  };
+  const double light = kick(std::numbers::pi / 6), heavy = kick(2 * std::numbers::pi / 6);
+  EXPECT_LT(light, 0.0);
+  EXPECT_NEAR(heavy / light, 0.5, 0.02) << "the kick did not use the mass set by hand";
+}
+
 TEST(Frozen, VelocityIsZeroedAndDoesNotEnterTheFirstForces) {
   EngineConfig cfg;
   cfg.gravity = 0;

@@ -44,9 +44,7 @@ struct ContactModel {
       if constexpr (kHistory) shear[0] = shear[1] = shear[2] = 0;
       return;
     }
-    // 1/|del|^2 as (1/|del|)^2: one division per contact instead of two (LAMMPS divides twice; the two
-    // differ by rounding, ~1e-16 relative).
-    const double rinv = 1.0 / r, rsqinv = rinv * rinv;
+    const double rinv = 1.0 / r, rsqinv = 1.0 / in.rsq;
     const double delta = in.radsum - r;
     const double f = Elastic::factor(delta, in.hertz_scale);
 
