@@ -39,6 +39,8 @@ State random_state(std::size_t n, unsigned seed) {
     s.p.frozen[i] = i % 7 == 3;
   }
   s.nlocal = n;
+  zero_frozen(s.p);  // as the engine holds them: frozen particles at rest
+  s.refresh_inverse_masses();
   return s;
 }
 
@@ -76,6 +78,7 @@ TEST(StepFlagsAhead, DriftAheadIsTheNextDriftBitForBit) {
 TEST(StepFlagsAhead, ANonFiniteForceAsInTheDrift) {
   State s = random_state(50, 11);
   s.p.frozen[49] = 0;
+  s.refresh_inverse_masses();
   s.p.fy[49] = std::numeric_limits<double>::quiet_NaN();  // the last particle: its NaN step is the worst
   Ahead a;
   const Drift d = drift_ahead(s, 1e-4, a);
@@ -83,6 +86,21 @@ TEST(StepFlagsAhead, ANonFiniteForceAsInTheDrift) {
   EXPECT_TRUE(std::isnan(d.worst_s2));
   expect_ahead_is_the_step(s, 1e-4);
   s.p.fy[17] = std::numeric_limits<double>::quiet_NaN(), s.p.frozen[17] = 0;
+  s.refresh_inverse_masses();
+  expect_ahead_is_the_step(s, 1e-4);
+}
+
+// A NaN step stays the worst when moving particles follow it (a later finite step compares unordered with
+// NaN and must not replace it), in the drift and in its prediction alike.
+TEST(StepFlagsAhead, ANonFiniteStepIsNotHiddenByLaterParticles) {
+  State s = random_state(50, 17);
+  s.p.frozen[5] = 0;
+  s.refresh_inverse_masses();
+  s.p.fx[5] = std::numeric_limits<double>::quiet_NaN();
+  Ahead a;
+  const Drift d = drift_ahead(s, 1e-4, a);
+  EXPECT_EQ(d.worst_i, 5u);
+  EXPECT_TRUE(std::isnan(d.worst_s2));
   expect_ahead_is_the_step(s, 1e-4);
 }
 

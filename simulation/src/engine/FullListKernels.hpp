@@ -38,8 +38,7 @@ std::size_t pair_forces_full(const Model& model, const ParticleView& v, const Pa
     in.hertz_scale = 1.0;
     in.dt = dt;
     in.update_history = update_history;
-    const double xi = v.x[i], yi = v.y[i], zi = v.z[i], ri = v.radius[i], mi = v.mass[i];
-    const bool frozen_i = v.frozen[i] != 0;
+    const double xi = v.x[i], yi = v.y[i], zi = v.z[i], ri = v.radius[i], imi = v.inv_mass[i];
     double f[3] = {0, 0, 0}, t[3] = {0, 0, 0};
     for (std::uint32_t e = l.offset[i]; e < l.offset[i + 1]; ++e) {
       const std::uint32_t j = l.j[e];
@@ -57,8 +56,7 @@ std::size_t pair_forces_full(const Model& model, const ParticleView& v, const Pa
       }
       l.touch[e] = 1;
       ++touching;
-      const double mj = v.mass[j];
-      in.meff = frozen_i ? mj : v.frozen[j] ? mi : mi * mj / (mi + mj);
+      in.meff = 1.0 / (imi + v.inv_mass[j]);  // 1/m = 0 for a frozen particle: m_eff = the other's mass
       in.vr[0] = v.vx[i] - v.vx[j], in.vr[1] = v.vy[i] - v.vy[j], in.vr[2] = v.vz[i] - v.vz[j];
       // 4 r_i r_j / (r_i + r_j): the same bits either way round (the factor 4 is exact)
       if constexpr (Model::kScale) in.hertz_scale = hertz_scale_pair(ri, rj);

@@ -18,7 +18,7 @@ Histories NeighborList::collect(const State& s, bool friction) const {
     for (std::size_t i = 0; i < n; ++i) {
       for (std::uint32_t e = offset[i]; e < offset[i + 1]; ++e)
         if (touch[e]) {
-          h.partner.push_back(jid[e]);
+          h.partner.push_back(s.p.id[j[e]]);
           if (friction) h.shear.insert(h.shear.end(), &shear[3 * e], &shear[3 * e] + 3);
         }
       h.offset[i + 1] = static_cast<std::uint32_t>(h.partner.size());
@@ -40,7 +40,7 @@ Histories NeighborList::collect(const State& s, bool friction) const {
       if (!touch[e]) continue;
       const std::uint32_t jj = j[e];
       std::uint32_t k = fill[i]++;
-      h.partner[k] = jid[e];
+      h.partner[k] = s.p.id[jj];  // the partner's id (ghost ids stay put between rebuilds)
       if (friction)
         for (int q = 0; q < 3; ++q) h.shear[3 * k + q] = shear[3 * e + q];
       if (jj < n) {
@@ -57,7 +57,7 @@ void NeighborList::build(const State& s, const Histories& h, double skin, bool f
   full = full_list;
   const Particles& p = s.p;
   const std::size_t n = p.size(), nl = s.nlocal;
-  j.clear(), jid.clear();
+  j.clear();
   offset.assign(nl + 1, 0);
   if (nl == 0) {
     touch.clear(), shear.clear();
@@ -120,17 +120,23 @@ void NeighborList::build(const State& s, const Histories& h, double skin, bool f
           }
         }
     std::sort(cand.begin(), cand.end());  // by partner id: a summation order independent of storage
-    for (const auto& [pid, jj] : cand) j.push_back(jj), jid.push_back(pid);
+    for (const auto& pair : cand) j.push_back(pair.second);
     offset[i + 1] = static_cast<std::uint32_t>(j.size());
   }
+  // What the list holds between rebuilds is exactly its entries (bytes() counts capacity), and the cell
+  // scratch is given back: it is rebuilt with the list.
+  j.shrink_to_fit();
+  std::vector<std::uint32_t>().swap(cell_start_), std::vector<std::uint32_t>().swap(cell_items_);
+  std::vector<std::uint32_t>().swap(cell_of_);
+  decltype(scratch_pairs_)().swap(scratch_pairs_);
   const std::size_t m = j.size();
-  touch.assign(m, 0);
-  if (friction) shear.assign(3 * m, 0.0);
+  touch.assign(m, 0), touch.shrink_to_fit();
+  if (friction) shear.assign(3 * m, 0.0), shear.shrink_to_fit();
   for (std::size_t i = 0; i < nl && h.offset.size() == nl + 1; ++i) {
     if (h.of(i) == 0) continue;
     for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k)
       for (std::uint32_t e = h.offset[i]; e < h.offset[i + 1]; ++e)
-        if (h.partner[e] == jid[k]) {
+        if (h.partner[e] == p.id[j[k]]) {
           touch[k] = 1;
           if (friction)
             for (int q = 0; q < 3; ++q) shear[3 * k + q] = h.shear[3 * e + q];
@@ -158,7 +164,7 @@ bool NeighborList::needs_rebuild(const State& s, double skin) const {
 
 std::size_t NeighborList::bytes() const {
   auto b = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
-  return b(offset) + b(j) + b(jid) + b(shear) + b(touch) + b(x0) + b(y0) + b(z0) + b(cell_start_) +
+  return b(offset) + b(j) + b(shear) + b(touch) + b(x0) + b(y0) + b(z0) + b(cell_start_) +
          b(cell_items_) + b(cell_of_) + b(scratch_pairs_);
 }
 

@@ -28,10 +28,11 @@ class NeighborList {
  public:
   // Half list: partners j > i among local particles, every ghost partner (j >= nlocal). Full list: every
   // partner j != i, local or ghost; the pair (i, j) of two local particles is in both rows, each entry with
-  // the spring as its row's particle sees it (j's is minus i's).
+  // the spring as its row's particle sees it (j's is minus i's). A partner's id is s.p.id[j]: ghost slots keep
+  // their particles from one rebuild to the next (Domain::forward_ghosts moves only positions and
+  // velocities), so the list stores no ids.
   bool full = false;
   std::vector<std::uint32_t> offset, j;
-  std::vector<std::int64_t> jid;
   std::vector<double> shear;  // 3 per entry, only with friction
   std::vector<std::uint8_t> touch;
   std::vector<double> x0, y0, z0;  // positions of local particles at the last build
@@ -58,7 +59,7 @@ class NeighborList {
   std::size_t bytes() const;
 
  private:
-  // Cell binning scratch.
+  // Cell binning scratch, held only during a build (given back at its end).
   std::vector<std::uint32_t> cell_start_, cell_items_, cell_of_;
   std::vector<std::pair<std::int64_t, std::uint32_t>> scratch_pairs_;
 };

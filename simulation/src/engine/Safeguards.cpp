@@ -182,11 +182,11 @@ OverlapReport scan_overlaps(const State& s, const NeighborList& list, const Engi
   for (std::size_t i = 0; i < s.nlocal; ++i) {
     for (std::uint32_t e = list.offset[i]; e < list.offset[i + 1]; ++e) {
       const std::uint32_t j = list.j[e];
-      if (!wanted(p.id[i]) && !wanted(list.jid[e])) continue;
+      if (!wanted(p.id[i]) && !wanted(p.id[j])) continue;
       const double dx = p.x[i] - p.x[j], dy = p.y[i] - p.y[j], dz = p.z[i] - p.z[j];
       take(p.radius[i] + p.radius[j] - std::sqrt(dx * dx + dy * dy + dz * dz),
            2 * std::min(p.radius[i], p.radius[j]), i,
-           [&] { return fmt::format("particle id {}", list.jid[e]); });
+           [&] { return fmt::format("particle id {}", p.id[j]); });
     }
     if (p.frozen[i] || !wanted(p.id[i])) continue;  // frozen particles do not touch walls and blocks
     for (const auto& w : c.walls)
@@ -242,19 +242,15 @@ Drift drift_ahead(const State& s, double dt, Ahead& out) {
   const double half = 0.5 * dt;
   for (auto* v : {&out.x, &out.y, &out.z, &out.vx, &out.vy, &out.vz}) v->resize(n);
   Drift d;
+  const double* im = s.inv_mass.data();
   for (std::size_t i = 0; i < n; ++i) {
-    if (p.frozen[i]) {
-      out.x[i] = p.x[i], out.y[i] = p.y[i], out.z[i] = p.z[i];
-      out.vx[i] = out.vy[i] = out.vz[i] = 0.0;
-      continue;
-    }
-    const double dtfm = half / p.mass[i];
+    const double dtfm = half * im[i];  // 0 for a frozen particle (at rest): it stays where it is
     out.vx[i] = p.vx[i] + dtfm * p.fx[i], out.vy[i] = p.vy[i] + dtfm * p.fy[i];
     out.vz[i] = p.vz[i] + dtfm * p.fz[i];
     const double sx = dt * out.vx[i], sy = dt * out.vy[i], sz = dt * out.vz[i];
     out.x[i] = p.x[i] + sx, out.y[i] = p.y[i] + sy, out.z[i] = p.z[i] + sz;
     const double s2 = sx * sx + sy * sy + sz * sz;
-    if (!(s2 <= d.worst_s2)) d.worst_s2 = s2, d.worst_i = i;  // NaN-safe, as initial_integrate
+    if (!(s2 <= d.worst_s2) && !std::isnan(d.worst_s2)) d.worst_s2 = s2, d.worst_i = i;  // as initial_integrate
   }
   return d;
 }
@@ -300,7 +296,7 @@ void impact_check(const State& s, const NeighborList& list, const EngineConfig& 
       const double mi = p.mass[i], mj = p.mass[j];
       const double meff = p.frozen[i] ? mj : p.frozen[j] ? mi : mi * mj / (mi + mj);
       consider(u, p.radius[i] + p.radius[j] - r, meff, hertz_scale_pair(p.radius[i], p.radius[j]),
-               std::min(p.radius[i], p.radius[j]), i, 0, list.jid[e]);
+               std::min(p.radius[i], p.radius[j]), i, 0, p.id[j]);
     }
     if (p.frozen[i]) continue;
     const double v[3] = {p.vx[i], p.vy[i], p.vz[i]}, pos[3] = {p.x[i], p.y[i], p.z[i]};
