@@ -816,6 +816,76 @@ TEST(Refinement, LeastSquaresRemovesTheBiasOfTouchingNeighbours) {
   EXPECT_GT(all_c.worst, 0.015);
 }
 
+TEST(Refinement, RefitAfterADroppedFitStaysLocalAndMatchesTheFullRefit) {
+  // A hexagonal packing of flat discs (R = 9.7 px, 23 px apart), the one nearest the image centre larger (R =
+  // 11.5 px) and found as two peaks 0.5 R either side of its centre (a disc larger than the template's core:
+  // two maxima on its plateau, farther apart than the pre-fit merge's 0.4 (R_i + R_j)). Both fits land on
+  // that disc; the smaller is dropped after the fits (a centre inside the other's disc), and the particles
+  // that had it in their model are refitted (Refiner::refit_chain). The refit reaches only the chain of
+  // neighbours that the change moves: the same positions as refitting every particle
+  // (RefineOptions::refit_all), for a fraction of the fits.
+  cv::Mat f(200, 300, CV_32F, cv::Scalar(0));
+  const double a = 23.0;
+  struct Disc {
+    double row, col, R;
+  };
+  std::vector<Disc> truth;
+  std::mt19937_64 rng(17);
+  std::uniform_real_distribution<double> u(-0.3, 0.3);
+  for (int i = 0; i * a * std::sqrt(3.0) / 2 + 22 < 200; ++i)
+    for (int j = 0; j * a + 22 < 300; ++j) {
+      const double row = 11 + i * a * std::sqrt(3.0) / 2 + u(rng), col = 11 + j * a + (i % 2) * a / 2 + u(rng);
+      if (col + 11 > 300) continue;
+      truth.push_back({row, col, 9.7});
+    }
+  std::size_t mid = 0;  // the disc nearest the image centre is the large one
+  for (std::size_t k = 0; k < truth.size(); ++k)
+    if (std::hypot(truth[k].row - 100, truth[k].col - 150) <
+        std::hypot(truth[mid].row - 100, truth[mid].col - 150))
+      mid = k;
+  truth[mid].R = 11.5;
+  for (const Disc& t : truth) add_disc(f, t.row, t.col, t.R, 1.0);
+  f += gaussian_noise(f.rows, f.cols, 0.02, 3);
+  std::vector<Peak> peaks;
+  std::uniform_real_distribution<double> off(-1, 1);
+  for (std::size_t k = 0; k < truth.size(); ++k)
+    if (k != mid) peaks.push_back({truth[k].row + off(rng), truth[k].col + off(rng), 1, 100});
+  peaks.push_back({truth[mid].row, truth[mid].col - 6, 1, 100});
+  peaks.push_back({truth[mid].row, truth[mid].col + 6, 1, 90});
+  const std::size_t n = truth.size();
+  RefineOptions o = refine_options(Refinement::LeastSquares);
+  o.diameter_max_px = 26;
+  o.edge_margin = 0;  // every disc lies inside the image
+  RefineOptions o_full = o;
+  o_full.refit_all = true;
+  Refiner local(o), full(o_full);
+  local.refine(f, peaks, 0.02), full.refine(f, peaks, 0.02);  // the edge width is fitted on a first frame
+  local.set_profiling(true), full.set_profiling(true);
+  const Detections dl = local.refine(f, peaks, 0.02), df = full.refine(f, peaks, 0.02);
+  ASSERT_EQ(dl.size(), n);
+  ASSERT_EQ(df.size(), n);
+  double worst = 0, diff = 0;
+  for (const Disc& t : truth) {
+    const Detection* x = nearest(dl, t.row, t.col);
+    const Detection* y = nearest(df, t.row, t.col);
+    worst = std::max({worst, std::abs(x->row - t.row), std::abs(x->col - t.col)});
+    diff = std::max({diff, std::abs(x->row - y->row), std::abs(x->col - y->col)});
+  }
+  const std::size_t fits_local = local.times().fits, fits_full = full.times().fits;
+  std::cout << "[ measured ] " << n << " discs, one dropped fit: worst error " << worst
+            << " px, largest difference to the full refit " << diff << " px; fits " << fits_local
+            << " (local) against " << fits_full << " (full refit)\n";
+  // Measured: worst error 0.017 px (the sharp edges of add_disc against the logistic model, noise 0.02),
+  // largest difference 5e-5 px, 247 fits against 454.
+  EXPECT_LT(worst, 0.03);
+  EXPECT_LT(diff, 1e-3);
+  // Both fit the n + 1 starts twice; the full refit then fits the n survivors twice more, the local one
+  // the dropped fit's neighbours (and any fit whose neighbours moved by more than kChainMove).
+  EXPECT_EQ(fits_full, 2 * (n + 1) + 2 * n);
+  EXPECT_GT(fits_local, 2 * (n + 1));
+  EXPECT_LT(fits_local, 2 * (n + 1) + n / 2);  // less than a quarter of the full refit's extra fits
+}
+
 TEST(Refinement, ReportedUncertaintyMatchesTheScatterOverNoiseRealisations) {
   SheetImaging im = imaging(130, 170);
   im.snr = 20;

@@ -450,7 +450,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
   for (int sweep = 0; sweep < sweeps; ++sweep) {
     rss_total = 0;
     for (int i = 0; i < n; ++i) {
-      if (active && !(*active)[static_cast<std::size_t>(i)]) continue;  // held fixed (split_pairs)
+      if (active && !(*active)[static_cast<std::size_t>(i)]) continue;  // held fixed
       lap(prof, tp, times_.ls_fit);
       Detection& di = det[i];
       Fit cur;
@@ -566,7 +566,8 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       const Eigen::Matrix<double, 5, 5> Hi = H.inverse();
       double var_row = Hi(0, 0) * cur.rss / std::max(1, m - 5),
              var_col = Hi(1, 1) * cur.rss / std::max(1, m - 5);
-      if (sweep == sweeps - 1 && !rss_out) {  // not for the edge-width search's trial fits
+      // Not for the edge-width search's trial fits, nor for fits that will be refitted (active code 2).
+      if (sweep == sweeps - 1 && !rss_out && !(active && (*active)[static_cast<std::size_t>(i)] == 2)) {
         const std::array<double, 2> robust = sector_robust_variance(px, inv_s, cur, Hi, sector_work);
         var_row = std::max(var_row, robust[0]), var_col = std::max(var_col, robust[1]);
       }
@@ -603,7 +604,8 @@ Detections Refiner::drop_cut(Detections& det, int rows, int cols) const {
 // than any of them). contrast and background (optional) are kept aligned with det. Returns the number
 // dropped.
 std::size_t Refiner::merge_coincident(Detections& det, double factor, bool average,
-                                      std::vector<double>* contrast, std::vector<double>* background) const {
+                                      std::vector<double>* contrast, std::vector<double>* background,
+                                      Detections* gone) const {
   const std::size_t n = det.size();
   if (n < 2) return 0;
   // Grid of cells of the largest merging distance: a partner is in the 3 x 3 cells around.
@@ -659,17 +661,24 @@ std::size_t Refiner::merge_coincident(Detections& det, double factor, bool avera
     for (std::size_t i = 0; i < n; ++i)
       if (into[i] == static_cast<int>(i)) det[i].row = sr[i] / w[i], det[i].col = sc[i] / w[i];
   }
+  // After the fits (contrast given) the fit flags stay aligned with det.
+  const bool flags = contrast && fit_ok_.size() == n;
   std::size_t m = 0;
   for (std::size_t i = 0; i < n; ++i) {
-    if (into[i] != static_cast<int>(i)) continue;
+    if (into[i] != static_cast<int>(i)) {
+      if (gone) gone->push_back(det[i]);
+      continue;
+    }
     det[m] = det[i];
     if (contrast) (*contrast)[m] = (*contrast)[i];
     if (background) (*background)[m] = (*background)[i];
+    if (flags) fit_ok_[m] = fit_ok_[i];
     ++m;
   }
   det.resize(m);
   if (contrast) contrast->resize(m);
   if (background) background->resize(m);
+  if (flags) fit_ok_.resize(m);
   return dropped;
 }
 
@@ -708,6 +717,85 @@ double Refiner::edge_along(const cv::Mat& f, double row, double col, double dr, 
     if (f.at<float>(r, c) < half) return x - 0.25;
   }
   return r_fail_;
+}
+
+// Gauss–Seidel passes over an active set only, until the fits stop moving (Refiner.hpp "Refits"). The seeds
+// get the first `min_passes` passes. After each pass every particle keeps a tally of how far the discs in its
+// model (centre or radius, px) have moved since its own last fit: a particle that was not refitted in the
+// pass, or was refitted before the neighbour that moved, adds that neighbour's move. A particle whose tally
+// exceeds kChainMove is refitted in the next pass (at most kChainPasses passes); the others keep their fits:
+// a fit moves by ~0.15 of its neighbours' moves (measured on the DEM silo: moves per sweep fall ~7x).
+void Refiner::refit_chain(const cv::Mat& f, Detections& det, std::vector<double>& contrast,
+                          std::vector<double>& background, const std::vector<char>& seeds,
+                          int min_passes) const {
+  const std::size_t n = det.size();
+  const double tol = kChainMove, cell = options_.diameter_px;
+  std::vector<char> active(seeds), next(n);
+  std::vector<std::array<double, 3>> before(n);
+  std::vector<double> tally(n, 0.0);
+  // Grid of cells of one diameter over the centres (rebuilt each pass: the centres move), with a border
+  // cell for centres outside the image.
+  const int gr = static_cast<int>(f.rows / cell) + 3, gc = static_cast<int>(f.cols / cell) + 3;
+  std::vector<std::vector<int>> grid(static_cast<std::size_t>(gr) * gc);
+  auto cell_of = [&](const Detection& x, int& a, int& b) {
+    a = std::clamp(static_cast<int>(std::floor(x.row / cell)) + 1, 0, gr - 1);
+    b = std::clamp(static_cast<int>(std::floor(x.col / cell)) + 1, 0, gc - 1);
+  };
+  for (int pass = 0; pass < kChainPasses; ++pass) {
+    if (std::find_if(active.begin(), active.end(), [](char a) { return a != 0; }) == active.end()) break;
+    // A seed refitted in the next pass anyway needs no uncertainty now (code 2: fitted, no sector-robust
+    // variance).
+    for (std::size_t i = 0; i < n; ++i) {
+      before[i] = {det[i].row, det[i].col, det[i].radius};
+      if (active[i] && seeds[i] && pass + 1 < min_passes) active[i] = 2;
+    }
+    least_squares(f, det, contrast, background, edge_width_, 1, nullptr, 0, &active);
+    for (auto& g : grid) g.clear();
+    double rmax = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+      int a, b;
+      cell_of(det[i], a, b);
+      grid[static_cast<std::size_t>(a) * gc + b].push_back(static_cast<int>(i));
+      rmax = std::max(rmax, det[i].radius);
+      if (active[i]) tally[i] = 0;
+    }
+    const int span = static_cast<int>(std::ceil((2 * rmax + reach_margin()) / cell));
+    for (std::size_t i = 0; i < n; ++i) {
+      if (!active[i]) continue;
+      const double move = std::max(std::hypot(det[i].row - before[i][0], det[i].col - before[i][1]),
+                                   std::abs(det[i].radius - before[i][2]));
+      if (!(move > 0)) continue;
+      int a, b;
+      cell_of(det[i], a, b);
+      for (int x = std::max(0, a - span); x <= std::min(gr - 1, a + span); ++x)
+        for (int y = std::max(0, b - span); y <= std::min(gc - 1, b + span); ++y)
+          for (int j : grid[static_cast<std::size_t>(x) * gc + y]) {
+            const std::size_t k = static_cast<std::size_t>(j);
+            if ((!active[k] || k < i) && k != i &&
+                std::hypot(det[k].row - det[i].row, det[k].col - det[i].col) <
+                    det[i].radius + det[k].radius + reach_margin())
+              tally[k] += move;
+          }
+    }
+    for (std::size_t i = 0; i < n; ++i)
+      next[i] = (pass + 1 < min_passes && seeds[i]) || tally[i] > tol;
+    active.swap(next);
+  }
+}
+
+// The survivors whose fits had one of the `gone` discs in their model, refitted without it (refit_chain).
+void Refiner::refit_around(const cv::Mat& f, Detections& det, std::vector<double>& contrast,
+                           std::vector<double>& background, const Detections& gone) const {
+  if (options_.refit_all) {
+    least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
+    return;
+  }
+  std::vector<char> seeds(det.size(), 0);
+  for (const Detection& g : gone)
+    for (std::size_t j = 0; j < det.size(); ++j)
+      if (std::hypot(det[j].row - g.row, det[j].col - g.col) < g.radius + det[j].radius + reach_margin())
+        seeds[j] = 1;
+  refit_chain(f, det, contrast, background, seeds, options_.sweeps);
 }
 
 // Two touching cross-sections smaller than the template's core give one template peak at their contact, and
@@ -779,6 +867,7 @@ std::size_t Refiner::split_pairs(const cv::Mat& f, Detections& det, std::vector<
     }
   }
   if (splits.empty()) return 0;
+  const std::vector<char> fit_ok0 = fit_ok_;  // the fit flags of det0 (its indices)
   least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr, 0, &active);
   std::vector<char> drop(det.size(), 0);
   std::size_t kept = 0;
@@ -795,15 +884,16 @@ std::size_t Refiner::split_pairs(const cv::Mat& f, Detections& det, std::vector<
     const Detection& d = det0[s.a];
     for (std::size_t j = 0; j < n; ++j)
       if (j == s.a || std::hypot(det0[j].row - d.row, det0[j].col - d.col) < d.radius + det0[j].radius + 6)
-        det[j] = det0[j], contrast[j] = contrast0[j], background[j] = background0[j];
+        det[j] = det0[j], contrast[j] = contrast0[j], background[j] = background0[j],
+        fit_ok_[j] = j < fit_ok0.size() ? fit_ok0[j] : 0;
   }
   std::size_t m = 0;
   for (std::size_t i = 0; i < det.size(); ++i) {
     if (drop[i]) continue;
-    det[m] = det[i], contrast[m] = contrast[i], background[m] = background[i];
+    det[m] = det[i], contrast[m] = contrast[i], background[m] = background[i], fit_ok_[m] = fit_ok_[i];
     ++m;
   }
-  det.resize(m), contrast.resize(m), background.resize(m);
+  det.resize(m), contrast.resize(m), background.resize(m), fit_ok_.resize(m);
   return kept;
 }
 
@@ -903,13 +993,19 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
     edge_width_ = 0.5 * (lo + hi);
   }
   lap(prof, tp, times_.edge_width);
-  least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
+  if (options_.refit_all)
+    least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
+  else
+    refit_chain(f, det, contrast, background, std::vector<char>(det.size(), 1), options_.sweeps);
   lap(prof, tp, times_.sweeps);
   // Fits that converged onto one disc, or onto part of another's (a centre inside another fit's disc; rare
   // after the merge of the peaks): the smaller is dropped and the fits are repeated (the survivor and its
   // neighbours were fitted with the other's disc in the model), at most three times.
-  for (int round = 0; round < 3 && merge_coincident(det, 0, false, &contrast, &background); ++round)
-    least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
+  for (int round = 0; round < 3; ++round) {
+    Detections gone;
+    if (!merge_coincident(det, 0, false, &contrast, &background, &gone)) break;
+    refit_around(f, det, contrast, background, gone);
+  }
   // One fit over two touching small cross-sections: split (split_pairs), at most twice (a third disc).
   for (int round = 0; round < 2 && split_pairs(f, det, contrast, background); ++round) {
   }
@@ -917,8 +1013,11 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
   // R_j)) are not two cross-sections of non-overlapping spheres: the weaker (lower peak SNR) is a peak of
   // another particle's light (a disc cut by the border seen from inside, a narrow gap) and goes; the fits
   // repeat.
-  for (int round = 0; round < 2 && merge_coincident(det, 0.8, false, &contrast, &background); ++round)
-    least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
+  for (int round = 0; round < 2; ++round) {
+    Detections gone;
+    if (!merge_coincident(det, 0.8, false, &contrast, &background, &gone)) break;
+    refit_around(f, det, contrast, background, gone);
+  }
   // Discs cut by the border (drop_cut) whose fit failed (it kept the centroid) or whose fitted centre lies
   // outside the image (fitted from less than half its rim: a sliver) go before the last fits, and their
   // neighbours are refitted without them: such a fit is a wrong model on their rims (measured: a neighbour
@@ -946,11 +1045,16 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
       for (std::size_t i = 0; i < det.size(); ++i) {
         if (cut[i]) continue;
         det[m] = det[i], contrast[m] = contrast[i], background[m] = background[i], active[m] = active[i];
+        if (i < fit_ok_.size()) fit_ok_[m] = fit_ok_[i];
         ++m;
       }
-      det.resize(m), contrast.resize(m), background.resize(m), active.resize(m);
-      if (std::count(cut.begin(), cut.end(), 1) > 0)
-        least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr, 0, &active);
+      det.resize(m), contrast.resize(m), background.resize(m), active.resize(m), fit_ok_.resize(m);
+      if (std::count(cut.begin(), cut.end(), 1) > 0) {
+        if (options_.refit_all)
+          least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr, 0, &active);
+        else
+          refit_chain(f, det, contrast, background, active, options_.sweeps);
+      }
     }
   }
   lap(prof, tp, times_.refits);

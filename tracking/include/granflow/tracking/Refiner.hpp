@@ -61,6 +61,7 @@
 // fits, and their neighbours refitted without them.
 #pragma once
 
+#include <algorithm>
 #include <cstddef>
 #include <optional>
 #include <string>
@@ -92,6 +93,10 @@ struct RefineOptions {
   // Particles whose centre is less than edge_margin x their radius inside the image are dropped (cut by the
   // border: unreliable). 0 keeps everything whose centre is inside; negative values keep centres outside.
   double edge_margin = 0.5;
+  // After a fit is dropped (merged, split, cut by the border), refit every particle instead of the chain of
+  // neighbours that the change reaches (refit_chain; the behaviour before 2026-12-24, for comparisons:
+  // bench_tracking_speed --refit-all; not a configuration key).
+  bool refit_all = false;
 };
 
 // Where the refinement's time goes (seconds and counts, summed over the frames refined while profiling is on;
@@ -130,7 +135,13 @@ class Refiner {
   Detections drop_cut(Detections& d, int rows, int cols) const;
   std::size_t merge_coincident(Detections& d, double factor, bool average,
                                std::vector<double>* contrast = nullptr,
-                               std::vector<double>* background = nullptr) const;
+                               std::vector<double>* background = nullptr, Detections* gone = nullptr) const;
+  void refit_chain(const cv::Mat& f, Detections& d, std::vector<double>& contrast,
+                   std::vector<double>& background, const std::vector<char>& seeds, int min_passes) const;
+  void refit_around(const cv::Mat& f, Detections& d, std::vector<double>& contrast,
+                    std::vector<double>& background, const Detections& gone) const;
+  // px: a particle within R_i + R_j + reach_margin() of another has it in its fitted model (least_squares).
+  double reach_margin() const { return std::max(6.0, 5.5 * edge_width_ + 2.0); }
   void paint(const Detections& d, int rows, int cols);
   void centroid_step(const cv::Mat& f, int i, double noise, Detection& d) const;
   void least_squares(const cv::Mat& f, Detections& d, std::vector<double>& contrast,
@@ -150,6 +161,8 @@ class Refiner {
   mutable RefineTimes times_;
   // Whether each detection's last least-squares fit succeeded (least_squares; indices of its last call).
   mutable std::vector<char> fit_ok_;
+  static constexpr double kChainMove = 0.02;  // px (refit_chain)
+  static constexpr int kChainPasses = 8;
 };
 
 }  // namespace granflow::tracking
