@@ -1,7 +1,7 @@
 // Tracking speed per stage on one core, images in memory (bench/README.md "Tracking").
 //
 //   bench_tracking_speed RENDER_DIR [REPEATS] [FRAMES] [centroid|least_squares] [--breakdown]
-//                        [--positions FILE] [--refit-all]
+//                        [--positions FILE] [--refit-chain]
 //
 // RENDER_DIR: a `granflow render` folder (img_*.png and render.yaml; bench/tracking_bench.sh leaves them in
 // build/bench-tracking/work/snr20). Decodes FRAMES images (default 50) once, then tracks them REPEATS times
@@ -12,8 +12,8 @@
 // (PeakFinder's DetectTimes, Refiner's RefineTimes: their sums over all repetitions, per frame, and the
 // counts per frame). --positions FILE writes each option's detections of the first repetition (frame, row,
 // col, radius, sigma_row, sigma_col; %.9g) to FILE.OPTION.csv, to compare two versions' results.
-// --refit-all refits every particle after a dropped fit (RefineOptions::refit_all, the behaviour before
-// 2026-12-24) instead of the chain of neighbours the change reaches.
+// --refit-chain refits only the fits whose model changed, until they stop moving (RefineOptions::refit_all
+// false: Refiner::refit_chain) instead of every particle after each dropped fit.
 #include <fmt/format.h>
 
 #include <algorithm>
@@ -84,13 +84,13 @@ std::string breakdown_table(const char* name, const FrameTracker& ft, double tot
 
 int main(int argc, char** argv) {
   std::vector<std::string> args;
-  bool breakdown = false, refit_all = false;
+  bool breakdown = false, refit_all = true;
   std::string positions;
   for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--breakdown") == 0)
       breakdown = true;
-    else if (std::strcmp(argv[i], "--refit-all") == 0)
-      refit_all = true;
+    else if (std::strcmp(argv[i], "--refit-chain") == 0)
+      refit_all = false;
     else if (std::strcmp(argv[i], "--positions") == 0 && i + 1 < argc)
       positions = argv[++i];
     else
@@ -99,7 +99,7 @@ int main(int argc, char** argv) {
   if (args.empty() || args.size() > 4 || (args.size() == 4 && !refinement_from_string(args[3]))) {
     std::fprintf(stderr,
                  "usage: bench_tracking_speed RENDER_DIR [REPEATS] [FRAMES] [centroid|least_squares] "
-                 "[--breakdown] [--positions FILE] [--refit-all]\n");
+                 "[--breakdown] [--positions FILE] [--refit-chain]\n");
     return 2;
   }
   const std::string dir = args[0];

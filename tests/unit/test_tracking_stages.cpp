@@ -857,6 +857,7 @@ TEST(Refinement, RefitAfterADroppedFitStaysLocalAndMatchesTheFullRefit) {
   o.diameter_max_px = 26;
   o.edge_margin = 0;  // every disc lies inside the image
   RefineOptions o_full = o;
+  o.refit_all = false;  // the chain
   o_full.refit_all = true;
   Refiner local(o), full(o_full);
   local.refine(f, peaks, 0.02), full.refine(f, peaks, 0.02);  // the edge width is fitted on a first frame

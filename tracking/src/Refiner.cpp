@@ -445,6 +445,8 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
   SectorWork sector_work;  // sector_robust_variance's scratch
   double rss_total = 0;
   fit_ok_.resize(static_cast<std::size_t>(n), 0);  // entries of detections not refitted keep their value
+  fit_open_.assign(static_cast<std::size_t>(n), 0);
+  fit_robust_.assign(static_cast<std::size_t>(n), 1);  // 0: this call fitted it without the robust variance
   const bool prof = profile_;
   Clock::time_point tp = prof ? Clock::now() : Clock::time_point{};
   for (int sweep = 0; sweep < sweeps; ++sweep) {
@@ -534,7 +536,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       accumulate(px, inv_s, cur);
       const Fit start = cur;
       double lambda = 1e-3;
-      bool ok = true;
+      bool ok = true, converged = false;
       for (int it = 0; it < options_.iterations; ++it) {
         double step[5], move = 0, scale = 1;
         if (!detail::damped_step(cur.H, cur.g, lambda, step, move, scale)) {
@@ -548,7 +550,10 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
         if (trial.rss <= cur.rss) {
           cur = trial;
           lambda = std::max(1e-7, lambda * 0.1);
-          if (move * scale < 5e-3) break;  // converged: a step of < 0.005 px (the next is far smaller)
+          if (move * scale < 5e-3) {  // converged: a step of < 0.005 px (the next is far smaller)
+            converged = true;
+            break;
+          }
         } else {
           lambda *= 10;
         }
@@ -556,7 +561,12 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       const double moved = std::hypot(cur.p[0] - start.p[0], cur.p[1] - start.p[1]);
       rss_total += std::min(cur.rss, start.rss);
       fit_ok_[static_cast<std::size_t>(i)] = 0;
-      if (!ok || !(cur.p[3] > 0) || cur.p[2] < r_lo_ || cur.p[2] > r_fail_ || moved > 0.3 * D) continue;
+      fit_open_[static_cast<std::size_t>(i)] = ok && !converged;
+      fit_robust_[static_cast<std::size_t>(i)] = 0;
+      if (!ok || !(cur.p[3] > 0) || cur.p[2] < r_lo_ || cur.p[2] > r_fail_ || moved > 0.3 * D) {
+        fit_robust_[static_cast<std::size_t>(i)] = 1;  // failed: keeps its earlier estimate and sigma
+        continue;
+      }
       fit_ok_[static_cast<std::size_t>(i)] = 1;
       // Uncertainty (the header's "Uncertainty"): the larger, per axis, of the white-noise covariance
       // s_res^2 (J^T J)^-1 and the sector-robust (sandwich) covariance, computed on the last sweep only.
@@ -566,8 +576,12 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       const Eigen::Matrix<double, 5, 5> Hi = H.inverse();
       double var_row = Hi(0, 0) * cur.rss / std::max(1, m - 5),
              var_col = Hi(1, 1) * cur.rss / std::max(1, m - 5);
-      // Not for the edge-width search's trial fits, nor for fits that will be refitted (active code 2).
-      if (sweep == sweeps - 1 && !rss_out && !(active && (*active)[static_cast<std::size_t>(i)] == 2)) {
+      // Not for the edge-width search's trial fits, nor for fits that will be refitted (active code 2, or a
+      // move of more than robust_below_: refit_chain).
+      const double moved_fit = std::max(moved, std::abs(cur.p[2] - start.p[2]));
+      if (sweep == sweeps - 1 && !rss_out && !(active && (*active)[static_cast<std::size_t>(i)] == 2) &&
+          !(moved_fit > robust_below_)) {
+        fit_robust_[static_cast<std::size_t>(i)] = 1;
         const std::array<double, 2> robust = sector_robust_variance(px, inv_s, cur, Hi, sector_work);
         var_row = std::max(var_row, robust[0]), var_col = std::max(var_col, robust[1]);
       }
@@ -723,7 +737,8 @@ double Refiner::edge_along(const cv::Mat& f, double row, double col, double dr, 
 // get the first `min_passes` passes. After each pass every particle keeps a tally of how far the discs in its
 // model (centre or radius, px) have moved since its own last fit: a particle that was not refitted in the
 // pass, or was refitted before the neighbour that moved, adds that neighbour's move. A particle whose tally
-// exceeds kChainMove is refitted in the next pass (at most kChainPasses passes); the others keep their fits:
+// exceeds kChainMove is refitted in the next pass, and so is one whose fit stopped at the iteration limit
+// before converging (at most kChainPasses passes); the others keep their fits:
 // a fit moves by ~0.15 of its neighbours' moves (measured on the DEM silo: moves per sweep fall ~7x).
 void Refiner::refit_chain(const cv::Mat& f, Detections& det, std::vector<double>& contrast,
                           std::vector<double>& background, const std::vector<char>& seeds,
@@ -733,6 +748,7 @@ void Refiner::refit_chain(const cv::Mat& f, Detections& det, std::vector<double>
   std::vector<char> active(seeds), next(n);
   std::vector<std::array<double, 3>> before(n);
   std::vector<double> tally(n, 0.0);
+  std::vector<char> no_robust(n, 0);  // last fitted without the sector-robust variance
   // Grid of cells of one diameter over the centres (rebuilt each pass: the centres move), with a border
   // cell for centres outside the image.
   const int gr = static_cast<int>(f.rows / cell) + 3, gc = static_cast<int>(f.cols / cell) + 3;
@@ -749,7 +765,10 @@ void Refiner::refit_chain(const cv::Mat& f, Detections& det, std::vector<double>
       before[i] = {det[i].row, det[i].col, det[i].radius};
       if (active[i] && seeds[i] && pass + 1 < min_passes) active[i] = 2;
     }
+    robust_below_ = pass + 1 < kChainPasses ? tol : std::numeric_limits<double>::infinity();
     least_squares(f, det, contrast, background, edge_width_, 1, nullptr, 0, &active);
+    for (std::size_t i = 0; i < n; ++i)
+      if (active[i]) no_robust[i] = !fit_robust_[i];
     for (auto& g : grid) g.clear();
     double rmax = 0;
     for (std::size_t i = 0; i < n; ++i) {
@@ -778,14 +797,19 @@ void Refiner::refit_chain(const cv::Mat& f, Detections& det, std::vector<double>
           }
     }
     for (std::size_t i = 0; i < n; ++i)
-      next[i] = (pass + 1 < min_passes && seeds[i]) || tally[i] > tol;
+      next[i] = (pass + 1 < min_passes && seeds[i]) || tally[i] > tol || (active[i] && fit_open_[i]);
     active.swap(next);
   }
+  // A fit that moved by more than kChainMove skipped the sector-robust variance (it is usually refitted); the
+  // ones that were not get a last pass with it.
+  robust_below_ = std::numeric_limits<double>::infinity();
+  if (std::find(no_robust.begin(), no_robust.end(), 1) != no_robust.end())
+    least_squares(f, det, contrast, background, edge_width_, 1, nullptr, 0, &no_robust);
 }
 
 // The survivors whose fits had one of the `gone` discs in their model, refitted without it (refit_chain).
 void Refiner::refit_around(const cv::Mat& f, Detections& det, std::vector<double>& contrast,
-                           std::vector<double>& background, const Detections& gone) const {
+                           std::vector<double>& background, const Detections& gone, int min_passes) const {
   if (options_.refit_all) {
     least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
     return;
@@ -795,7 +819,7 @@ void Refiner::refit_around(const cv::Mat& f, Detections& det, std::vector<double
     for (std::size_t j = 0; j < det.size(); ++j)
       if (std::hypot(det[j].row - g.row, det[j].col - g.col) < g.radius + det[j].radius + reach_margin())
         seeds[j] = 1;
-  refit_chain(f, det, contrast, background, seeds, options_.sweeps);
+  refit_chain(f, det, contrast, background, seeds, min_passes);
 }
 
 // Two touching cross-sections smaller than the template's core give one template peak at their contact, and
@@ -1004,10 +1028,21 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
   for (int round = 0; round < 3; ++round) {
     Detections gone;
     if (!merge_coincident(det, 0, false, &contrast, &background, &gone)) break;
-    refit_around(f, det, contrast, background, gone);
+    refit_around(f, det, contrast, background, gone, options_.sweeps);
   }
   // One fit over two touching small cross-sections: split (split_pairs), at most twice (a third disc).
-  for (int round = 0; round < 2 && split_pairs(f, det, contrast, background); ++round) {
+  // A kept split changes its neighbours' models more than the split's own two sweeps settle: the changed fits
+  // and their neighbours go on (refit_chain) until they stop moving.
+  for (int round = 0; round < 2; ++round) {
+    const Detections before = det;
+    if (!split_pairs(f, det, contrast, background)) break;
+    if (options_.refit_all) continue;
+    Detections changed;
+    for (std::size_t i = 0; i < det.size(); ++i)
+      if (i >= before.size() || det[i].row != before[i].row || det[i].col != before[i].col ||
+          det[i].radius != before[i].radius)
+        changed.push_back(det[i]);
+    refit_around(f, det, contrast, background, changed, 1);
   }
   // Two fitted discs that overlap by more than a fifth of their radii' sum (centres closer than 0.8 (R_i +
   // R_j)) are not two cross-sections of non-overlapping spheres: the weaker (lower peak SNR) is a peak of
@@ -1016,7 +1051,7 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
   for (int round = 0; round < 2; ++round) {
     Detections gone;
     if (!merge_coincident(det, 0.8, false, &contrast, &background, &gone)) break;
-    refit_around(f, det, contrast, background, gone);
+    refit_around(f, det, contrast, background, gone, options_.sweeps);
   }
   // Discs cut by the border (drop_cut) whose fit failed (it kept the centroid) or whose fitted centre lies
   // outside the image (fitted from less than half its rim: a sliver) go before the last fits, and their

@@ -59,10 +59,22 @@
 // closer than 0.8 (R_i + R_j) overlap (cross-sections of non-overlapping spheres do not): the one of lower
 // peak SNR goes and the fits repeat. Discs cut by the border whose fit failed are dropped before the last
 // fits, and their neighbours refitted without them.
+//
+// Refits. By default (RefineOptions::refit_all) every particle is refitted (`sweeps` sweeps) after each round
+// of dropped fits. With refit_all false (refit_chain) only the fits whose model changed are repeated: each
+// particle keeps a tally of how far (centre or radius, px) the discs in its model moved since its own last
+// fit; one whose tally exceeds kChainMove = 0.02 px is refitted in the next pass (and one whose fit stopped at
+// the iteration limit before converging), and so on until nothing moves (at most kChainPasses passes); the
+// `sweeps` sweeps, the neighbours of a dropped fit and those of a kept split all run this way. Two sweeps are
+// not converged (on the DEM silo the median move falls 0.23 -> 0.035 -> 0.005 -> 0.0008 px over sweeps 1-4):
+// the full refits converge them, and refitting only a dropped fit's neighbours lost accuracy (SNR 20 rms
+// 0.0237 / 0.0230 px against 0.0220 / 0.0217). The chain keeps it (0.0219 / 0.0218) but costs 14 % more
+// instructions than the full refits (bench/README.md "Refits that follow the moved neighbours").
 #pragma once
 
 #include <algorithm>
 #include <cstddef>
+#include <limits>
 #include <optional>
 #include <string>
 #include <vector>
@@ -93,10 +105,11 @@ struct RefineOptions {
   // Particles whose centre is less than edge_margin x their radius inside the image are dropped (cut by the
   // border: unreliable). 0 keeps everything whose centre is inside; negative values keep centres outside.
   double edge_margin = 0.5;
-  // After a fit is dropped (merged, split, cut by the border), refit every particle instead of the chain of
-  // neighbours that the change reaches (refit_chain; the behaviour before 2026-12-24, for comparisons:
-  // bench_tracking_speed --refit-all; not a configuration key).
-  bool refit_all = false;
+  // After the sweeps and after a fit is dropped (merged, split, cut by the border), refit every particle
+  // (default) or only the fits whose model changed, until they stop moving (false: refit_chain, Refiner.hpp
+  // "Refits"; as accurate on the DEM silo, but 14 % more instructions per frame; bench_tracking_speed
+  // --refit-chain; not a configuration key).
+  bool refit_all = true;
 };
 
 // Where the refinement's time goes (seconds and counts, summed over the frames refined while profiling is on;
@@ -139,7 +152,7 @@ class Refiner {
   void refit_chain(const cv::Mat& f, Detections& d, std::vector<double>& contrast,
                    std::vector<double>& background, const std::vector<char>& seeds, int min_passes) const;
   void refit_around(const cv::Mat& f, Detections& d, std::vector<double>& contrast,
-                    std::vector<double>& background, const Detections& gone) const;
+                    std::vector<double>& background, const Detections& gone, int min_passes) const;
   // px: a particle within R_i + R_j + reach_margin() of another has it in its fitted model (least_squares).
   double reach_margin() const { return std::max(6.0, 5.5 * edge_width_ + 2.0); }
   void paint(const Detections& d, int rows, int cols);
@@ -161,6 +174,12 @@ class Refiner {
   mutable RefineTimes times_;
   // Whether each detection's last least-squares fit succeeded (least_squares; indices of its last call).
   mutable std::vector<char> fit_ok_;
+  // Whether each detection's last fit stopped at the iteration limit before converging (refit_chain).
+  mutable std::vector<char> fit_open_;
+  // Whether each detection's fit in the last least_squares call computed the sector-robust variance, and the
+  // move (px) above which a fit skips it (refit_chain; infinite otherwise).
+  mutable std::vector<char> fit_robust_;
+  mutable double robust_below_ = std::numeric_limits<double>::infinity();
   static constexpr double kChainMove = 0.02;  // px (refit_chain)
   static constexpr int kChainPasses = 8;
 };
