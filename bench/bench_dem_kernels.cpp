@@ -7,25 +7,19 @@
 
 #include <cmath>
 
+#include "FccColumn.hpp"
 #include "granflow/simulation/Engine.hpp"
 
 using namespace granflow::simulation;
 
 namespace {
 
-// A dense packing: face-centred cubic, (100) layers stacked along x (square layers of unit spheres 1 d apart,
-// alternate layers shifted by half a diameter, 0.707 d apart), touching exactly, then loaded by gravity: each
+// A dense packing: FccColumn.hpp's face-centred cubic column, loaded by gravity: each
 // sphere rests on the four below it (~4 contacts per particle, packing fraction 0.74 as in a crystallised
 // region of a settled packing). 14 d x 10 d cross-section with floor and side walls, paper model B contact
 // law with friction and history. Height grows with n.
 Engine dense_packing(std::size_t n) {
-  Particles p;
-  std::int64_t id = 1;
-  for (int k = 0; p.size() < n; ++k) {
-    const double off = 0.5 * (k % 2), x = 0.5 + std::sqrt(0.5) * k;
-    for (double y = 0.5 + off; y <= 13.5 + 1e-9 && p.size() < n; y += 1.0)
-      for (double z = 0.5 + off; z <= 9.5 + 1e-9 && p.size() < n; z += 1.0) p.add(id++, x, y, z, 1.0);
-  }
+  Particles p = granflow::bench::fcc_column(n);
   EngineConfig cfg;
   cfg.walls = {PlaneWall{0, 0, true}, PlaneWall{1, 0, true}, PlaneWall{1, 14, false}, PlaneWall{2, 0, true},
                PlaneWall{2, 10, false}};

@@ -27,6 +27,7 @@
 #include <string>
 #include <vector>
 
+#include "FccColumn.hpp"
 #include "granflow/simulation/Engine.hpp"
 
 using namespace granflow::simulation;
@@ -42,13 +43,7 @@ std::vector<PlaneWall> box_walls(double out) {
 // bench_dem_kernels' dense packing: FCC, (100) layers along x, unit spheres touching, loaded by gravity for
 // `settle` steps inside the 5 walls.
 Particles settled_packing(std::size_t n, int settle) {
-  Particles p;
-  std::int64_t id = 1;
-  for (int k = 0; p.size() < n; ++k) {
-    const double off = 0.5 * (k % 2), x = 0.5 + std::sqrt(0.5) * k;
-    for (double y = 0.5 + off; y <= 13.5 + 1e-9 && p.size() < n; y += 1.0)
-      for (double z = 0.5 + off; z <= 9.5 + 1e-9 && p.size() < n; z += 1.0) p.add(id++, x, y, z, 1.0);
-  }
+  Particles p = granflow::bench::fcc_column(n);
   EngineConfig cfg;
   cfg.walls = box_walls(0.0);
   Engine e(std::move(p), cfg);
