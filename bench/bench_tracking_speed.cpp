@@ -1,7 +1,7 @@
 // Tracking speed per stage on one core, images in memory (bench/README.md "Tracking").
 //
 //   bench_tracking_speed RENDER_DIR [REPEATS] [FRAMES] [centroid|least_squares] [--breakdown]
-//                        [--positions FILE] [--refit-chain]
+//                        [--positions FILE] [--refit-chain] [--cold]
 //
 // RENDER_DIR: a `granflow render` folder (img_*.png and render.yaml; bench/tracking_bench.sh leaves them in
 // build/bench-tracking/work/snr20). Decodes FRAMES images (default 50) once, then tracks them REPEATS times
@@ -13,7 +13,9 @@
 // counts per frame). --positions FILE writes each option's detections of the first repetition (frame, row,
 // col, radius, sigma_row, sigma_col; %.9g) to FILE.OPTION.csv, to compare two versions' results.
 // --refit-chain refits only the fits whose model changed, until they stop moving (RefineOptions::refit_all
-// false: Refiner::refit_chain) instead of every particle after each dropped fit.
+// false: Refiner::refit_chain) instead of every particle after each dropped fit. --cold starts every fit from
+// the centroids (RefineOptions::warm_start false) instead of from the previous frame's fits; each repetition
+// starts cold either way (Refiner::forget).
 #include <fmt/format.h>
 
 #include <algorithm>
@@ -71,12 +73,14 @@ std::string breakdown_table(const char* name, const FrameTracker& ft, double tot
   row("  least squares: LM steps, covariance", r.ls_fit, nr);
   out += fmt::format(
       "\nPer frame: {:.1f} peaks, {:.1f} fits, {:.0f} pixels per fit, {:.1f} neighbours per fit, {:.2f} "
-      "LM trial steps per fit ({:.2f} of them rejected; each trial and the start evaluate the model once).\n",
+      "LM trial steps per fit ({:.2f} of them rejected; each trial and the start evaluate the model once); "
+      "{:.1f} detections started from the previous frame's fits, {:.1f} cold (RefineOptions::warm_start).\n",
       static_cast<double>(d.peaks) / nd, static_cast<double>(r.fits) / nr,
       static_cast<double>(r.pixels) / std::max<double>(1, static_cast<double>(r.fits)),
       static_cast<double>(r.neighbours) / std::max<double>(1, static_cast<double>(r.fits)),
       static_cast<double>(r.evaluations) / std::max<double>(1, static_cast<double>(r.fits)),
-      static_cast<double>(r.rejected) / std::max<double>(1, static_cast<double>(r.fits)));
+      static_cast<double>(r.rejected) / std::max<double>(1, static_cast<double>(r.fits)),
+      static_cast<double>(r.warm) / nr, static_cast<double>(r.cold) / nr);
   return out;
 }
 
@@ -84,13 +88,15 @@ std::string breakdown_table(const char* name, const FrameTracker& ft, double tot
 
 int main(int argc, char** argv) {
   std::vector<std::string> args;
-  bool breakdown = false, refit_all = true;
+  bool breakdown = false, refit_all = true, warm_start = true;
   std::string positions;
   for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--breakdown") == 0)
       breakdown = true;
     else if (std::strcmp(argv[i], "--refit-chain") == 0)
       refit_all = false;
+    else if (std::strcmp(argv[i], "--cold") == 0)
+      warm_start = false;
     else if (std::strcmp(argv[i], "--positions") == 0 && i + 1 < argc)
       positions = argv[++i];
     else
@@ -99,7 +105,7 @@ int main(int argc, char** argv) {
   if (args.empty() || args.size() > 4 || (args.size() == 4 && !refinement_from_string(args[3]))) {
     std::fprintf(stderr,
                  "usage: bench_tracking_speed RENDER_DIR [REPEATS] [FRAMES] [centroid|least_squares] "
-                 "[--breakdown] [--positions FILE] [--refit-chain]\n");
+                 "[--breakdown] [--positions FILE] [--refit-chain] [--cold]\n");
     return 2;
   }
   const std::string dir = args[0];
@@ -134,6 +140,7 @@ int main(int argc, char** argv) {
       cfg.refine.centroid_iterations = op.centroid_iterations;
       cfg.refine.sweeps = op.sweeps;
       cfg.refine.refit_all = refit_all;
+      cfg.refine.warm_start = warm_start;
       FrameTracker ft(cfg);
       ft.background().prepare(seq);
       ft.process(images[0]);  // the first frame fits the edge width (least squares): not timed
@@ -152,6 +159,7 @@ int main(int argc, char** argv) {
         const double f0 = ft.seconds_feature, d0 = ft.seconds_detect, r0 = ft.seconds_refine;
         double link = 0;
         Linker linker(cfg.link);
+        ft.refiner().forget();  // each repetition starts cold, as a sequence does
         for (std::size_t k = 0; k < images.size(); ++k) {
           const Detections det = ft.process(images[k]);
           if (pos && rep == 0)

@@ -103,3 +103,74 @@ TEST(DiscTemplate, BorderResponseNoiseIsThatOfTheFoldedTemplate) {
   EXPECT_GT(inside, 50);
   EXPECT_LT(ratio, 2.0);
 }
+
+// Warm start (RefineOptions::warm_start, Refiner.hpp "Warm start"): the independent generator's packing at
+// SNR 20 (8-bit), drifting 0.2 and 8 px per frame down the rows, tracked with the user's settings twice, with
+// each fit started from the previous frame's (the default) and from the centroids (warm_start false). The
+// first frame is the same either way (nothing to start from: single-image tracking is unchanged); after it
+// nearly every detection starts warm at both drifts (the drift is estimated per frame, so 8 px per frame is
+// followed), the least-squares fits per frame fall (measured 0.57x over 40 frames, bench/README.md), and the
+// accuracy stays: RMS, recall and precision as the cold start's.
+TEST(WarmStart, FewerFitsSameAccuracyAtSlowAndFastDrift) {
+  ind::Optics o;
+  o.look = ind::Look::DarkDisc;
+  o.rows = kRows, o.cols = kCols;
+  o.psf_sigma = 0.8, o.vignetting = 0.1, o.snr = 20, o.prnu = 0.01, o.bit_depth = 8, o.seed = 5;
+  const double grey = 1.0 / 255;
+  for (const double v : {0.2, 8.0}) {
+    ind::DriftSpec drift;
+    drift.frames = 8, drift.v_row = v, drift.seed = 13;
+    const auto scene = ind::drift_scene(o, ind::Population{}, drift);
+    std::vector<cv::Mat> frames;
+    for (std::size_t k = 0; k < scene.size(); ++k) {
+      cv::Mat f;
+      ind::render(scene[k], o, static_cast<std::int64_t>(k)).convertTo(f, CV_32F, grey);
+      frames.push_back(f);
+    }
+    struct Run {
+      TruthScore score;
+      std::vector<Detections> det;
+      RefineTimes times;  // frames after the first
+    };
+    auto run = [&](bool warm) {
+      TrackingConfig cfg = parse_tracking_config(
+          "calibration: {px_per_d: 20, tau_seconds: 0.01, frame_interval_tau: 1}\n"
+          "particle: {model: dark_disc, diameter_range_px: [18, 22]}\n",
+          "test");
+      cfg.refine.warm_start = warm;
+      FrameTracker ft(cfg);
+      ft.background().prepare(frames);
+      ft.set_grey_step(grey);
+      TruthScorer scorer(kPpd, kRows, kCols);
+      Run r;
+      for (std::size_t k = 0; k < frames.size(); ++k) {
+        ft.refiner().set_profiling(k > 0);
+        r.det.push_back(ft.process(frames[k]));
+        scorer.add(static_cast<std::int64_t>(k), ind::to_sheet_truth(scene[k], kPpd), r.det.back());
+      }
+      r.score = scorer.score();
+      r.times = ft.refiner().times();
+      return r;
+    };
+    const Run cold = run(false), warm = run(true);
+    const double fits = static_cast<double>(warm.times.fits) / static_cast<double>(cold.times.fits);
+    const double warm_share = static_cast<double>(warm.times.warm) /
+                              static_cast<double>(warm.times.warm + warm.times.cold);
+    std::cout << "[ measured ] " << v << " px per frame: fits warm / cold " << fits << ", started warm "
+              << warm_share << ", rms " << warm.score.rms_total << " (cold " << cold.score.rms_total
+              << ") px, recall " << warm.score.recall() << " (" << cold.score.recall() << "), precision "
+              << warm.score.precision() << " (" << cold.score.precision() << ")\n";
+    ASSERT_EQ(warm.det[0].size(), cold.det[0].size());
+    for (std::size_t i = 0; i < warm.det[0].size(); ++i) {
+      EXPECT_EQ(warm.det[0][i].row, cold.det[0][i].row);
+      EXPECT_EQ(warm.det[0][i].col, cold.det[0][i].col);
+      EXPECT_EQ(warm.det[0][i].sigma_row, cold.det[0][i].sigma_row);
+    }
+    EXPECT_EQ(cold.times.warm, 0u);
+    EXPECT_GT(warm_share, 0.9) << v << " px per frame";
+    EXPECT_LT(fits, 0.75) << v << " px per frame";
+    EXPECT_LE(warm.score.rms_total, 1.05 * cold.score.rms_total) << v << " px per frame";
+    EXPECT_GE(warm.score.recall(), cold.score.recall()) << v << " px per frame";
+    EXPECT_GE(warm.score.precision(), cold.score.precision()) << v << " px per frame";
+  }
+}

@@ -41,6 +41,8 @@ inline void lap(bool on, Clock::time_point& t, double& acc) {
 // with tanh by its [7/6] Pade approximant on |y| <= 4.97 (clamped beyond; error < 1e-4): branch-free, so the
 // pixel loops below vectorise. The least-squares loop evaluates it ~10^6 times per frame.
 constexpr float kEdgeLo = -5.84f;  // x beyond which E = 0 to within 1e-4 (|0.851 x| > 4.97)
+using Point = std::array<double, 2>;  // row, col, px
+
 inline void edge(float x, float& e, float& de) {
   const float y = std::min(4.97f, std::max(-4.97f, 0.851f * x)), y2 = y * y;
   const float t = y * (135135.f + y2 * (17325.f + y2 * (378.f + y2))) /
@@ -436,6 +438,71 @@ std::array<double, 4> sector_robust_variance(const Pixels& px, double inv_s, con
   return out;
 }
 
+// One-to-one pairs (i, j) of the points a_i and b_j + off closer than reach, nearest pairs first (ties by
+// index; warm start): a grid of cells of reach over the shifted b.
+std::vector<std::pair<std::size_t, std::size_t>> match_points(const std::vector<Point>& a,
+                                                              const std::vector<Point>& b, Point off,
+                                                              double reach) {
+  std::vector<std::pair<std::size_t, std::size_t>> out;
+  if (a.empty() || b.empty() || !(reach > 0)) return out;
+  double r_lo = b[0][0], r_hi = r_lo, c_lo = b[0][1], c_hi = c_lo;
+  for (const Point& p : b)
+    r_lo = std::min(r_lo, p[0]), r_hi = std::max(r_hi, p[0]), c_lo = std::min(c_lo, p[1]),
+    c_hi = std::max(c_hi, p[1]);
+  const int gr = static_cast<int>((r_hi - r_lo) / reach) + 1, gc = static_cast<int>((c_hi - c_lo) / reach) + 1;
+  std::vector<std::vector<std::size_t>> grid(static_cast<std::size_t>(gr) * gc);
+  auto cell_of = [&](double r, double c, int& x, int& y) {  // r, c: unshifted b coordinates
+    x = std::clamp(static_cast<int>(std::floor((r - r_lo) / reach)), -1, gr);
+    y = std::clamp(static_cast<int>(std::floor((c - c_lo) / reach)), -1, gc);
+  };
+  for (std::size_t j = 0; j < b.size(); ++j) {
+    int x, y;
+    cell_of(b[j][0], b[j][1], x, y);
+    grid[static_cast<std::size_t>(x) * gc + y].push_back(j);
+  }
+  struct Pair {
+    double d2;
+    std::size_t i, j;
+  };
+  std::vector<Pair> pairs;
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    const double r = a[i][0] - off[0], c = a[i][1] - off[1];
+    int x0, y0;
+    cell_of(r, c, x0, y0);
+    for (int x = std::max(0, x0 - 1); x <= std::min(gr - 1, x0 + 1); ++x)
+      for (int y = std::max(0, y0 - 1); y <= std::min(gc - 1, y0 + 1); ++y)
+        for (std::size_t j : grid[static_cast<std::size_t>(x) * gc + y]) {
+          const double dr = r - b[j][0], dc = c - b[j][1], d2 = dr * dr + dc * dc;
+          if (d2 < reach * reach) pairs.push_back({d2, i, j});
+        }
+  }
+  std::sort(pairs.begin(), pairs.end(), [](const Pair& p, const Pair& q) {
+    return p.d2 < q.d2 || (p.d2 == q.d2 && (p.i < q.i || (p.i == q.i && p.j < q.j)));
+  });
+  std::vector<char> used_a(a.size(), 0), used_b(b.size(), 0);
+  for (const Pair& p : pairs) {
+    if (used_a[p.i] || used_b[p.j]) continue;
+    used_a[p.i] = used_b[p.j] = 1;
+    out.emplace_back(p.i, p.j);
+  }
+  return out;
+}
+
+// The median, per axis, of a_i - b_j over the pairs of match_points(a, b, off, reach); false (drift
+// untouched) with fewer than min_pairs pairs.
+bool median_drift(const std::vector<Point>& a, const std::vector<Point>& b, Point off, double reach,
+                  std::size_t min_pairs, Point& drift) {
+  const auto pairs = match_points(a, b, off, reach);
+  if (pairs.size() < min_pairs || pairs.empty()) return false;
+  std::vector<double> dr, dc;
+  for (const auto& [i, j] : pairs) dr.push_back(a[i][0] - b[j][0]), dc.push_back(a[i][1] - b[j][1]);
+  const std::size_t h = pairs.size() / 2;
+  std::nth_element(dr.begin(), dr.begin() + static_cast<std::ptrdiff_t>(h), dr.end());
+  std::nth_element(dc.begin(), dc.begin() + static_cast<std::ptrdiff_t>(h), dc.end());
+  drift = {dr[h], dc[h]};
+  return true;
+}
+
 }  // namespace
 
 // Gauss–Seidel least-squares sweeps (see the header). det holds centres and radii, contrast and background
@@ -632,15 +699,76 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
 // Drops particles cut by the image border: a disc whose centre lies less than edge_margin radii inside the
 // image [-1/2, rows - 1/2] x [-1/2, cols - 1/2] (so that more than ~20 % of it is outside at the default 0.5)
 // cannot be located reliably -- its centroid is pulled inwards and its rim is mostly missing.
+bool Refiner::cut_by_border(const Detection& d, int rows, int cols) const {
+  const double m = options_.edge_margin * d.radius;
+  return d.row + 0.5 < m || rows - 0.5 - d.row < m || d.col + 0.5 < m || cols - 0.5 - d.col < m;
+}
+
 Detections Refiner::drop_cut(Detections& det, int rows, int cols) const {
   Detections kept;
   kept.reserve(det.size());
-  for (const Detection& d : det) {
-    const double m = options_.edge_margin * d.radius;
-    if (d.row + 0.5 < m || rows - 0.5 - d.row < m || d.col + 0.5 < m || cols - 0.5 - d.col < m) continue;
-    kept.push_back(d);
-  }
+  for (const Detection& d : det)
+    if (!cut_by_border(d, rows, cols)) kept.push_back(d);
   return kept;
+}
+
+// Warm start (Refiner.hpp "Warm start"). The peaks' drift is the median, per axis, of the displacements
+// from each detection to the nearest previous fit within 0.5 d (at 0.2-8 px per frame, with centres at least
+// ~0.9 d apart, that is the same particle for most detections); the peaks are good to about a reduced pixel,
+// so where the previous frame's own drift (its fits against theirs, sub-pixel) agrees with it to within
+// kWarmAgree d, that is the drift. Each detection then takes the previous fit nearest to its prediction
+// (previous centre + drift) within kWarmReach d, one to one, nearest pairs first, and starts from it: centre
+// = previous centre + drift, the previous radius, contrast and background. The others stay cold. Returns the
+// number started warm.
+std::size_t Refiner::warm_from_previous(Detections& det, std::vector<char>& warm, std::vector<double>& contrast,
+                                        std::vector<double>& background, int rows, int cols) {
+  const std::size_t n = det.size(), m = prev_.size();
+  warm.assign(n, 0);
+  if (m == 0 || n == 0 || rows != prev_rows_ || cols != prev_cols_) return 0;
+  const double D = options_.diameter_px;
+  std::vector<Point> a(n), b(m);
+  for (std::size_t i = 0; i < n; ++i) a[i] = {det[i].row, det[i].col};
+  for (std::size_t j = 0; j < m; ++j) b[j] = {prev_[j].d.row, prev_[j].d.col};
+  Point drift{};
+  // Too few pairs for a drift (a new scene, a jump of more than half a diameter): every fit starts cold.
+  if (!median_drift(a, b, {0, 0}, 0.5 * D, std::max<std::size_t>(8, n / 4), drift)) return 0;
+  if (prev_drift_ok_ && std::hypot(drift[0] - prev_drift_[0], drift[1] - prev_drift_[1]) < kWarmAgree * D)
+    drift = prev_drift_;
+  start_drift_ = drift;
+  std::size_t count = 0;
+  for (const auto& [i, j] : match_points(a, b, drift, kWarmReach * D)) {
+    warm[i] = 1, ++count;
+    const PreviousFit& q = prev_[j];
+    Detection& d = det[i];
+    d.row = q.d.row + drift[0], d.col = q.d.col + drift[1], d.radius = q.d.radius;
+    d.sigma_row = q.d.sigma_row, d.sigma_col = q.d.sigma_col;
+    contrast[i] = q.contrast, background[i] = q.background;
+  }
+  return count;
+}
+
+// The sweeps of a warm-started frame: one over every detection; the cold ones and every detection within
+// reach of one (whose model holds a disc that starts from a centroid) get the remaining sweeps - 1, as in a
+// cold frame. The first sweep's fits that are refitted skip the sector-robust variance (active code 2).
+void Refiner::warm_sweeps(const cv::Mat& f, Detections& det, std::vector<double>& contrast,
+                          std::vector<double>& background, const std::vector<char>& warm) const {
+  const std::size_t n = det.size();
+  std::vector<char> near(n, 0);
+  bool any = false;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (warm[i]) continue;
+    near[i] = 1, any = true;
+    for (std::size_t j = 0; j < n; ++j)
+      if (std::hypot(det[i].row - det[j].row, det[i].col - det[j].col) <
+          det[i].radius + det[j].radius + reach_margin())
+        near[j] = 1;
+  }
+  const bool more = any && options_.sweeps > 1;
+  std::vector<char> first(n, 1);
+  if (more)
+    for (std::size_t i = 0; i < n; ++i) first[i] = near[i] ? 2 : 1;
+  least_squares(f, det, contrast, background, edge_width_, 1, nullptr, 0, &first);
+  if (more) least_squares(f, det, contrast, background, edge_width_, options_.sweeps - 1, nullptr, 0, &near);
 }
 
 // Near-coincident detections (issue 17). Two discs that do not overlap are at least the sum of their radii
@@ -973,6 +1101,14 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
   // one particle, at their weighted mean. Left in, each would own part of the disc in the centroid's power
   // diagram (which keeps them apart) and subtract its disc from the other's fit.
   merge_coincident(det, 0.4, true);
+  // Contrast and background of each fit (least squares; a warm start takes the previous fit's, the others
+  // are set after the centroid passes).
+  std::vector<double> contrast(det.size(), 0.0), background(det.size(), 0.0);
+  std::vector<char> warm(det.size(), 0);
+  const bool use_warm = options_.method == Refinement::LeastSquares && options_.warm_start && edge_width_ > 0;
+  const std::size_t n_warm =
+      use_warm ? warm_from_previous(det, warm, contrast, background, f.rows, f.cols) : 0;
+  if (prof) times_.warm += n_warm, times_.cold += det.size() - n_warm;
   lap(prof, tp, times_.radii);
   // The start of each centroid (for the wander check below).
   std::vector<std::array<double, 2>> start(det.size());
@@ -981,10 +1117,12 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
   // the benchmark and in the tests; one pass leaves a rare fit 0.1 px off on clean images; bench/README.md).
   const int passes = options_.method == Refinement::LeastSquares ? std::min(2, options_.centroid_iterations)
                                                                  : options_.centroid_iterations;
-  for (int it = 0; it < passes; ++it) {
+  // A warm start needs no centroid: only the cold detections step (in the power diagram of every start).
+  for (int it = 0; it < passes && n_warm < det.size(); ++it) {
     paint(det, f.rows, f.cols);
     double moved = 0;
     for (std::size_t i = 0; i < det.size(); ++i) {
+      if (warm[i]) continue;
       const double r = det[i].row, c = det[i].col;
       centroid_step(f, static_cast<int>(i), noise, det[i]);
       // A centroid that wanders more than 0.15 d from its peak (the peak is good to about one reduced pixel)
@@ -1017,8 +1155,8 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
   }
 
   // Initial contrast: the feature image at the centroid (a flat disc).
-  std::vector<double> contrast(det.size()), background(det.size(), 0.0);
   for (std::size_t i = 0; i < det.size(); ++i) {
+    if (warm[i]) continue;
     const int r = std::clamp(static_cast<int>(std::lround(det[i].row)), 0, f.rows - 1);
     const int c = std::clamp(static_cast<int>(std::lround(det[i].col)), 0, f.cols - 1);
     contrast[i] = std::max(0.05, static_cast<double>(f.at<float>(r, c)));
@@ -1050,7 +1188,9 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
     edge_width_ = 0.5 * (lo + hi);
   }
   lap(prof, tp, times_.edge_width);
-  if (options_.refit_all)
+  if (n_warm > 0)
+    warm_sweeps(f, det, contrast, background, warm);
+  else if (options_.refit_all)
     least_squares(f, det, contrast, background, edge_width_, options_.sweeps, nullptr);
   else
     refit_chain(f, det, contrast, background, std::vector<char>(det.size(), 1), options_.sweeps);
@@ -1126,6 +1266,24 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
     }
   }
   lap(prof, tp, times_.refits);
+  // The converged fits, the next frame's warm starts (cut ones too: they enter or leave).
+  // The drift of this frame's fits against the previous ones (sub-pixel: the next frame's drift where its
+  // peaks agree), from the pairs within kWarmAgree d of the drift this frame started from.
+  if (options_.warm_start) {
+    std::vector<PreviousFit> fits;
+    for (std::size_t i = 0; i < det.size(); ++i)
+      if (i < fit_ok_.size() && fit_ok_[i]) fits.push_back({det[i], contrast[i], background[i]});
+    prev_drift_ok_ = false;
+    if (n_warm > 0) {
+      std::vector<Point> a(fits.size()), b(prev_.size());
+      for (std::size_t i = 0; i < fits.size(); ++i) a[i] = {fits[i].d.row, fits[i].d.col};
+      for (std::size_t j = 0; j < prev_.size(); ++j) b[j] = {prev_[j].d.row, prev_[j].d.col};
+      prev_drift_ok_ = median_drift(a, b, start_drift_, kWarmAgree * options_.diameter_px,
+                                    std::max<std::size_t>(8, fits.size() / 4), prev_drift_);
+    }
+    prev_ = std::move(fits);
+    prev_rows_ = f.rows, prev_cols_ = f.cols;
+  }
   Detections kept = drop_cut(det, f.rows, f.cols);
   lap(prof, tp, times_.drop);
   return kept;

@@ -113,9 +113,10 @@ std::string TrackingConfig::describe() const {
                    detect.min_snr, detect.min_fraction, detect.min_separation, detect.scale);
   s += fmt::format(
       "refine:\n  method: {}\n  centroid_iterations: {}\n  tolerance: {}\n  mask_margin: {}\n  sweeps: {}\n"
-      "  iterations: {}\n  edge_width: {}\n  edge_margin: {}\n",
+      "  iterations: {}\n  edge_width: {}\n  edge_margin: {}\n  warm_start: {}\n",
       to_string(refine.method), refine.centroid_iterations, refine.tolerance, refine.mask_margin,
-      refine.sweeps, refine.iterations, refine.edge_width, refine.edge_margin);
+      refine.sweeps, refine.iterations, refine.edge_width, refine.edge_margin,
+      refine.warm_start ? "true" : "false");
   s += fmt::format("link:\n  motion: {}\n", to_string(link.motion));
   if (link.motion == Motion::Brownian) {  // diffusion_px2 > 0 sets the search range (one of the two keys)
     s += fmt::format("  diffusion_px2: {}\n  localisation_px: {}\n  assignment: {}\n", link.diffusion_px2,
@@ -265,6 +266,7 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
     c.refine.iterations = r.optional<int>("iterations", c.refine.iterations, "1 to 50");
     c.refine.edge_width = r.optional<double>("edge_width", c.refine.edge_width, "px, 0 = fit it");
     c.refine.edge_margin = r.optional<double>("edge_margin", c.refine.edge_margin, "radii, -1 to 1");
+    c.refine.warm_start = r.optional<bool>("warm_start", c.refine.warm_start, "true or false");
     r.finish();
   } else
     top.get("refine");
@@ -471,17 +473,56 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
   std::vector<std::unique_ptr<FrameTracker>> pool;
   std::vector<FrameTracker*> idle;
   std::mutex idle_mutex;
+  // A job is a block of frames that follow each other (kWarmBlock, warm starts): each frame's fits start
+  // from the previous frame's, the block's first from nothing.
   struct Job {
-    std::size_t k;
+    std::vector<std::size_t> k;
     int rows, cols;
-    std::future<Detections> det;
+    std::future<std::vector<Detections>> det;
   };
   std::deque<Job> jobs;
   auto finish_oldest = [&]() {
     Job& j = jobs.front();
-    const Detections det = j.det.get();  // rethrows a worker's exception here
-    consume(j.k, j.rows, j.cols, det);
+    const std::vector<Detections> det = j.det.get();  // rethrows a worker's exception here
+    for (std::size_t b = 0; b < det.size(); ++b) consume(j.k[b], j.rows, j.cols, det[b]);
     jobs.pop_front();
+  };
+  // Warm starts (RefineOptions::warm_start): every frame whose index is a multiple of `block`, and every
+  // frame after a gap, starts cold, on one thread as on many, so that the output does not depend on the
+  // thread count; on many, each block of frames goes to one worker.
+  const bool warm = config.refine.warm_start && config.refine.method == Refinement::LeastSquares &&
+                    config.refine.shape != ParticleShape::Spot;
+  const std::size_t block = warm ? kWarmBlock : 1;
+  std::vector<std::size_t> pending_k;  // the block being gathered (threads > 1)
+  std::vector<cv::Mat> pending_img;
+  auto dispatch = [&]() {
+    if (pending_k.empty()) return;
+    if (static_cast<int>(jobs.size()) >= workers) finish_oldest();
+    FrameTracker* tracker = nullptr;
+    {
+      std::lock_guard<std::mutex> lock(idle_mutex);
+      tracker = idle.back();
+      idle.pop_back();
+    }
+    const int rows = pending_img.front().rows, cols = pending_img.front().cols;
+    jobs.push_back({std::move(pending_k), rows, cols,
+                    std::async(std::launch::async, [tracker, images = std::move(pending_img), &idle,
+                                                    &idle_mutex] {
+                      struct GiveBack {
+                        FrameTracker* t;
+                        std::vector<FrameTracker*>& idle;
+                        std::mutex& m;
+                        ~GiveBack() {
+                          std::lock_guard<std::mutex> lock(m);
+                          idle.push_back(t);
+                        }
+                      } give_back{tracker, idle, idle_mutex};
+                      tracker->refiner().forget();
+                      std::vector<Detections> out;
+                      for (const cv::Mat& image : images) out.push_back(tracker->process(image));
+                      return out;
+                    })});
+    pending_k.clear(), pending_img.clear();
   };
   // Frames are decoded one ahead, on their own thread, while the previous one is processed: decoding a
   // 512 x 480 PNG (zlib's inflate) costs a third to a half of a frame's refinement, and overlapped it costs
@@ -516,8 +557,10 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
       // One unusable frame is a gap, reported, not the end of the run (issue 17); the linker bridges it
       // like an absent frame number (link.memory). A sequence with no readable frame at all failed above,
       // in the background pass or in bit_depth().
+      dispatch();
       while (!jobs.empty()) finish_oldest();  // reports stay in frame order
       sum.unreadable_frames += 1;
+      ft.refiner().forget();  // the frame after a gap starts cold (RefineOptions::warm_start)
       FrameReport rep;
       rep.frame_number = seq.frame_number(k);
       rep.gap = std::move(dec.gap);
@@ -525,10 +568,11 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
       continue;
     }
     cv::Mat img = std::move(dec.img);
-    if (workers == 1 || first) {
-      first = false;
+    // The first block on the calling thread (its first frame fits the edge width every worker uses).
+    if (workers == 1 || first || k < block) {
+      if (k % block == 0) ft.refiner().forget();
       consume(k, img.rows, img.cols, ft.process(img));
-      if (workers > 1) {
+      if (workers > 1 && first) {
         TrackingConfig wc = config;
         if (ft.refiner().edge_width() > 0) wc.refine.edge_width = ft.refiner().edge_width();
         for (int w = 0; w < workers; ++w) {
@@ -537,30 +581,13 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
           idle.push_back(pool.back().get());
         }
       }
+      first = false;
       continue;
     }
-    if (static_cast<int>(jobs.size()) >= workers) finish_oldest();
-    FrameTracker* tracker = nullptr;
-    {
-      std::lock_guard<std::mutex> lock(idle_mutex);
-      tracker = idle.back();
-      idle.pop_back();
-    }
-    const int rows = img.rows, cols = img.cols;
-    jobs.push_back(
-        {k, rows, cols, std::async(std::launch::async, [tracker, image = std::move(img), &idle, &idle_mutex] {
-           struct GiveBack {
-             FrameTracker* t;
-             std::vector<FrameTracker*>& idle;
-             std::mutex& m;
-             ~GiveBack() {
-               std::lock_guard<std::mutex> lock(m);
-               idle.push_back(t);
-             }
-           } give_back{tracker, idle, idle_mutex};
-           return tracker->process(image);
-         })});
+    if (k % block == 0) dispatch();
+    pending_k.push_back(k), pending_img.push_back(std::move(img));
   }
+  dispatch();
   while (!jobs.empty()) finish_oldest();
   // No particle in any frame: the settings do not fit the images, which is an error, not an empty result.
   if (sum.detections == 0)

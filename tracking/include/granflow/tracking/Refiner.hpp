@@ -86,6 +86,7 @@
 #pragma once
 
 #include <algorithm>
+#include <array>
 #include <cstddef>
 #include <limits>
 #include <optional>
@@ -123,6 +124,10 @@ struct RefineOptions {
   // "Refits"; as accurate on the DEM silo, but 14 % more instructions per frame; bench_tracking_speed
   // --refit-chain; not a configuration key).
   bool refit_all = true;
+  // Least squares in a sequence: start each fit from the previous frame's converged fit of the same particle,
+  // moved by the frame's drift, instead of from the centroid (Refiner.hpp "Warm start"; `refine: warm_start`).
+  // The first frame, and every detection without a previous fit near its prediction, start cold.
+  bool warm_start = true;
 };
 
 // Where the refinement's time goes (seconds and counts, summed over the frames refined while profiling is on;
@@ -139,6 +144,7 @@ struct RefineTimes {
   double ls_neighbours = 0;  // the neighbours' discs subtracted from the annulus
   double ls_fit = 0;         // the Levenberg-Marquardt steps (normal equations, solves) and the covariance
   std::size_t frames = 0, fits = 0, pixels = 0, neighbours = 0, evaluations = 0, rejected = 0;
+  std::size_t warm = 0, cold = 0;  // detections started from the previous frame's fits, and from centroids
 };
 
 class Refiner {
@@ -159,9 +165,17 @@ class Refiner {
   // Stage timers (RefineTimes); off by default (they cost ~1 % of the least-squares time).
   void set_profiling(bool on) { profile_ = on; }
   const RefineTimes& times() const { return times_; }
+  // The next frame starts cold (RefineOptions::warm_start): call it when the next frame does not follow the
+  // last one refined (a gap, another sequence). refine() keeps each frame's fits for the next.
+  void forget() { prev_.clear(), prev_drift_ok_ = false; }
 
  private:
   double initial_radius(const cv::Mat& f, double row, double col) const;
+  std::size_t warm_from_previous(Detections& det, std::vector<char>& warm, std::vector<double>& contrast,
+                                 std::vector<double>& background, int rows, int cols);
+  void warm_sweeps(const cv::Mat& f, Detections& det, std::vector<double>& contrast,
+                   std::vector<double>& background, const std::vector<char>& warm) const;
+  bool cut_by_border(const Detection& d, int rows, int cols) const;
   Detections drop_cut(Detections& d, int rows, int cols) const;
   std::size_t merge_coincident(Detections& d, double factor, bool average,
                                std::vector<double>* contrast = nullptr,
@@ -198,8 +212,22 @@ class Refiner {
   // move (px) above which a fit skips it (refit_chain; infinite otherwise).
   mutable std::vector<char> fit_robust_;
   mutable double robust_below_ = std::numeric_limits<double>::infinity();
+  // The previous frame's converged fits (their fit succeeded), with their contrast and background, and its
+  // size (warm_start).
+  struct PreviousFit {
+    Detection d;
+    double contrast, background;
+  };
+  std::vector<PreviousFit> prev_;
+  int prev_rows_ = 0, prev_cols_ = 0;
+  // The drift (row, col, px per frame) the last warm frame started from, and that frame's fits against the
+  // ones before (prev_drift_ok_: measured).
+  std::array<double, 2> start_drift_{}, prev_drift_{};
+  bool prev_drift_ok_ = false;
   static constexpr double kChainMove = 0.02;  // px (refit_chain)
   static constexpr int kChainPasses = 8;
+  static constexpr double kWarmReach = 0.25;  // d: a detection this far from a prediction starts cold
+  static constexpr double kWarmAgree = 0.1;   // d: the peaks' drift and the fits' agree
 };
 
 }  // namespace granflow::tracking

@@ -142,7 +142,11 @@ struct TrackSummary {
 // FrameTracker sharing the prepared background; the first frame is processed alone first, so that the edge
 // width it fits is the one every thread uses. Images are decoded, and frames linked and written, in order on
 // the calling thread. The output is the same for any number of threads (frames are independent up to the
-// linking; tested).
+// linking; tested). With refine.warm_start (least squares) each frame's fits start from the previous frame's
+// within blocks of kWarmBlock frames: a frame whose index is a multiple of kWarmBlock, or that follows a gap,
+// starts cold, on one thread as on many; on many threads each block goes to one worker (up to threads x
+// kWarmBlock decoded frames are held at once).
+inline constexpr std::size_t kWarmBlock = 16;
 TrackSummary track_sequence(const std::string& images, const TrackingConfig& config,
                             const std::string& output,
                             const std::function<void(const FrameReport&)>& on_frame = {}, int threads = 1);
