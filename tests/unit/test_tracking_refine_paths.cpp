@@ -109,17 +109,26 @@ TEST(DiscTemplate, BorderResponseNoiseIsThatOfTheFoldedTemplate) {
 // each fit started from the previous frame's (the default) and from the centroids (warm_start false). The
 // first frame is the same either way (nothing to start from: single-image tracking is unchanged); after it
 // nearly every detection starts warm at both drifts (the drift is estimated per frame, so 8 px per frame is
-// followed), the least-squares fits per frame fall (measured 0.57x over 40 frames, bench/README.md), and the
-// accuracy stays: RMS, recall and precision as the cold start's.
+// followed), the least-squares fits per frame fall (measured 0.57x and 0.61x), and the accuracy stays: RMS,
+// recall and precision as the cold start's. In a shear flow the one drift per frame is wrong at the sides:
+// the fits that move from their start by more than their noise are refitted with their neighbours, so the
+// accuracy stays there too (without that rule, and with the drift left out, the RMS at 0.2 px per frame rose
+// from 0.0242 to 0.0265 px).
 TEST(WarmStart, FewerFitsSameAccuracyAtSlowAndFastDrift) {
   ind::Optics o;
   o.look = ind::Look::DarkDisc;
   o.rows = kRows, o.cols = kCols;
   o.psf_sigma = 0.8, o.vignetting = 0.1, o.snr = 20, o.prnu = 0.01, o.bit_depth = 8, o.seed = 5;
   const double grey = 1.0 / 255;
-  for (const double v : {0.2, 8.0}) {
+  // Uniform drift at 0.2 and 8 px per frame, and a shear flow (0.2 px per frame in the middle, -0.3 to +0.7
+  // across the columns: one drift per frame is up to 0.5 px wrong at the sides).
+  struct Flow {
+    double v, shear;
+  };
+  for (const Flow fl : {Flow{0.2, 0}, Flow{8, 0}, Flow{0.2, 0.002}}) {
+    const double v = fl.v;
     ind::DriftSpec drift;
-    drift.frames = 8, drift.v_row = v, drift.seed = 13;
+    drift.frames = 8, drift.v_row = v, drift.shear = fl.shear, drift.seed = 13;
     const auto scene = ind::drift_scene(o, ind::Population{}, drift);
     std::vector<cv::Mat> frames;
     for (std::size_t k = 0; k < scene.size(); ++k) {
@@ -156,7 +165,7 @@ TEST(WarmStart, FewerFitsSameAccuracyAtSlowAndFastDrift) {
     const double fits = static_cast<double>(warm.times.fits) / static_cast<double>(cold.times.fits);
     const double warm_share = static_cast<double>(warm.times.warm) /
                               static_cast<double>(warm.times.warm + warm.times.cold);
-    std::cout << "[ measured ] " << v << " px per frame: fits warm / cold " << fits << ", started warm "
+    std::cout << "[ measured ] " << v << " px per frame, shear " << fl.shear << ": fits warm / cold " << fits << ", started warm "
               << warm_share << ", rms " << warm.score.rms_total << " (cold " << cold.score.rms_total
               << ") px, recall " << warm.score.recall() << " (" << cold.score.recall() << "), precision "
               << warm.score.precision() << " (" << cold.score.precision() << ")\n";
@@ -168,7 +177,9 @@ TEST(WarmStart, FewerFitsSameAccuracyAtSlowAndFastDrift) {
     }
     EXPECT_EQ(cold.times.warm, 0u);
     EXPECT_GT(warm_share, 0.9) << v << " px per frame";
-    EXPECT_LT(fits, 0.75) << v << " px per frame";
+    // In the shear flow most warm fits move by more than their noise from the one drift's prediction and
+    // are refitted with their neighbours (accuracy kept, little saved: measured 0.97x).
+    EXPECT_LT(fits, fl.shear == 0 ? 0.75 : 1.0) << v << " px per frame";
     EXPECT_LE(warm.score.rms_total, 1.05 * cold.score.rms_total) << v << " px per frame";
     EXPECT_GE(warm.score.recall(), cold.score.recall()) << v << " px per frame";
     EXPECT_GE(warm.score.precision(), cold.score.precision()) << v << " px per frame";

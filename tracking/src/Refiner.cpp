@@ -747,28 +747,42 @@ std::size_t Refiner::warm_from_previous(Detections& det, std::vector<char>& warm
   return count;
 }
 
-// The sweeps of a warm-started frame: one over every detection; the cold ones and every detection within
-// reach of one (whose model holds a disc that starts from a centroid) get the remaining sweeps - 1, as in a
-// cold frame. The first sweep's fits that are refitted skip the sector-robust variance (active code 2).
+// The sweeps of a warm-started frame: one over every detection. A warm fit is converged if its start was
+// (its neighbours' discs were at their converged places, moved by the drift); what its first sweep moves
+// moves its neighbours' models. So the cold detections, the warm ones whose fit moved from its start by
+// more than kWarmMove px or twice its own sigma (a local motion other than the drift; noise moves a fit by
+// about its sigma, and a neighbour by a fraction of that), and every detection within reach of either get
+// the remaining sweeps - 1, as in a cold frame. Cold ones and their neighbours skip the sector-robust
+// variance in the first sweep (active code 2: refitted).
 void Refiner::warm_sweeps(const cv::Mat& f, Detections& det, std::vector<double>& contrast,
                           std::vector<double>& background, const std::vector<char>& warm) const {
   const std::size_t n = det.size();
-  std::vector<char> near(n, 0);
-  bool any = false;
-  for (std::size_t i = 0; i < n; ++i) {
-    if (warm[i]) continue;
-    near[i] = 1, any = true;
+  if (options_.sweeps < 2) {
+    least_squares(f, det, contrast, background, edge_width_, 1, nullptr);
+    return;
+  }
+  std::vector<char> again(n, 0);
+  auto with_neighbours = [&](std::size_t i) {
+    again[i] = 1;
     for (std::size_t j = 0; j < n; ++j)
       if (std::hypot(det[i].row - det[j].row, det[i].col - det[j].col) <
           det[i].radius + det[j].radius + reach_margin())
-        near[j] = 1;
-  }
-  const bool more = any && options_.sweeps > 1;
+        again[j] = 1;
+  };
+  for (std::size_t i = 0; i < n; ++i)
+    if (!warm[i]) with_neighbours(i);
   std::vector<char> first(n, 1);
-  if (more)
-    for (std::size_t i = 0; i < n; ++i) first[i] = near[i] ? 2 : 1;
+  for (std::size_t i = 0; i < n; ++i) first[i] = again[i] ? 2 : 1;
+  const Detections start = det;
   least_squares(f, det, contrast, background, edge_width_, 1, nullptr, 0, &first);
-  if (more) least_squares(f, det, contrast, background, edge_width_, options_.sweeps - 1, nullptr, 0, &near);
+  for (std::size_t i = 0; i < n; ++i) {
+    if (!warm[i]) continue;
+    const double move = std::max(std::hypot(det[i].row - start[i].row, det[i].col - start[i].col),
+                                 std::abs(det[i].radius - start[i].radius));
+    if (move > std::max(kWarmMove, 3 * std::hypot(det[i].sigma_row, det[i].sigma_col))) with_neighbours(i);
+  }
+  if (std::find(again.begin(), again.end(), 1) != again.end())
+    least_squares(f, det, contrast, background, edge_width_, options_.sweeps - 1, nullptr, 0, &again);
 }
 
 // Near-coincident detections (issue 17). Two discs that do not overlap are at least the sum of their radii

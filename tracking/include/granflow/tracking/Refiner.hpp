@@ -228,6 +228,7 @@ class Refiner {
   static constexpr int kChainPasses = 8;
   static constexpr double kWarmReach = 0.25;  // d: a detection this far from a prediction starts cold
   static constexpr double kWarmAgree = 0.1;   // d: the peaks' drift and the fits' agree
+  static constexpr double kWarmMove = 0.01;   // px: a warm fit that moved more (and > 2 sigma) is refitted
 };
 
 }  // namespace granflow::tracking
