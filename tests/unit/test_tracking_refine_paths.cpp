@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <fstream>
 #include <iostream>
 #include <vector>
 
@@ -11,6 +12,8 @@
 
 #include "IndependentImages.hpp"
 #include "IndependentTruth.hpp"
+#include "TestSupport.hpp"
+#include "granflow/schema/TrajectoryReader.hpp"
 #include "granflow/tracking/PeakFinder.hpp"
 #include "granflow/tracking/Tracker.hpp"
 #include "granflow/tracking/TruthScore.hpp"
@@ -184,4 +187,53 @@ TEST(WarmStart, FewerFitsSameAccuracyAtSlowAndFastDrift) {
     EXPECT_GE(warm.score.recall(), cold.score.recall()) << v << " px per frame";
     EXPECT_GE(warm.score.precision(), cold.score.precision()) << v << " px per frame";
   }
+}
+
+// The warm start in a whole run (track_sequence): fits start from the previous frame's within blocks of
+// kWarmBlock frames, each block's first frame and the frame after a gap cold, so that one thread and three
+// give the same file value for value (each block goes to one worker) -- here 40 frames (blocks at 0, 16, 32)
+// with an unreadable frame at 21 (a gap inside the second block). And the warm start is in use: the run
+// differs from one with warm_start false except in the frames that start cold (measured 35 of 39 differ;
+// with every frame started cold, none).
+TEST(WarmStart, WholeRunIsTheSameOnOneThreadAndOnThree) {
+  ind::Optics o;
+  o.look = ind::Look::DarkDisc;
+  o.rows = 200, o.cols = 240;
+  o.psf_sigma = 0.8, o.vignetting = 0.1, o.snr = 20, o.prnu = 0.01, o.bit_depth = 8, o.seed = 9;
+  ind::DriftSpec drift;
+  drift.frames = 40, drift.v_row = 0.5, drift.seed = 17;
+  granflow::test::ScratchDir dir;
+  ind::write_sequence(dir.path().string(), ind::drift_scene(o, ind::Population{}, drift), o);
+  {
+    std::ofstream bad(dir.file("frame_00021.png"), std::ios::binary | std::ios::trunc);
+    bad << "not a png";
+  }
+  const std::string yaml =
+      "calibration: {px_per_d: 20, tau_seconds: 0.01, frame_interval_tau: 1}\n"
+      "particle: {model: dark_disc, diameter_range_px: [18, 22]}\n";
+  const TrackingConfig warm = parse_tracking_config(yaml, "test");
+  TrackingConfig cold = warm;
+  cold.refine.warm_start = false;
+  const std::string images = dir.file("frame_%05d.png");
+  const TrackSummary s1 = track_sequence(images, warm, dir.file("one.h5"), {}, 1);
+  const TrackSummary s3 = track_sequence(images, warm, dir.file("three.h5"), {}, 3);
+  track_sequence(images, cold, dir.file("cold.h5"), {}, 1);
+  EXPECT_EQ(s1.unreadable_frames, 1);
+  EXPECT_EQ(s3.threads, 3);
+  granflow::schema::TrajectoryReader a(dir.file("one.h5")), b(dir.file("three.h5")), c(dir.file("cold.h5"));
+  ASSERT_EQ(a.frame_count(), 39u);
+  ASSERT_EQ(b.frame_count(), a.frame_count());
+  ASSERT_EQ(c.frame_count(), a.frame_count());
+  std::size_t differ_cold = 0;
+  for (std::size_t k = 0; k < a.frame_count(); ++k) {
+    const granflow::schema::Frame fa = a.read_frame(k), fb = b.read_frame(k), fc = c.read_frame(k);
+    EXPECT_EQ(fa.id, fb.id) << "frame " << k;
+    EXPECT_EQ(fa.position, fb.position) << "frame " << k;
+    EXPECT_EQ(fa.uncertainty, fb.uncertainty) << "frame " << k;
+    differ_cold += fa.position != fc.position;
+  }
+  // Frames 0, 16, 22 (after the gap) and 32 start cold: the same as the cold run there (before linking).
+  std::cout << "[ measured ] frames differing from the cold run: " << differ_cold << " of " << a.frame_count()
+            << "\n";
+  EXPECT_GT(differ_cold, a.frame_count() / 2);
 }

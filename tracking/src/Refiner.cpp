@@ -139,12 +139,15 @@ double Refiner::initial_radius(const cv::Mat& f, double row, double col) const {
 // Labels each pixel with the particle whose power distance |p - c|^2 - R^2 is smallest among those whose mask
 // (radius R + mask_margin) covers it; -1 where no mask reaches. The power diagram's boundary between two
 // touching discs is their common tangent, whatever their radii: every pixel of a disc belongs to it.
-GRANFLOW_PIXEL_LOOP void Refiner::paint(const Detections& det, int rows, int cols) {
+// only (optional): paint just the flagged particles (the others' pixels keep no owner or a flagged one: for
+// centroids of particles none of whose unflagged neighbours' masks reach their own).
+GRANFLOW_PIXEL_LOOP void Refiner::paint(const Detections& det, int rows, int cols, const std::vector<char>* only) {
   labels_.create(rows, cols, CV_32S);
   labels_.setTo(-1);
   power_.create(rows, cols, CV_32F);
   power_.setTo(std::numeric_limits<float>::max());
   for (int i = 0; i < static_cast<int>(det.size()); ++i) {
+    if (only && !(*only)[static_cast<std::size_t>(i)]) continue;
     const Detection& d = det[i];
     const double R = d.radius, rm = R + options_.mask_margin + 0.5;
     const int r0 = std::max(0, static_cast<int>(std::ceil(d.row - rm)));
@@ -1132,8 +1135,21 @@ Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, dou
   const int passes = options_.method == Refinement::LeastSquares ? std::min(2, options_.centroid_iterations)
                                                                  : options_.centroid_iterations;
   // A warm start needs no centroid: only the cold detections step (in the power diagram of every start).
+  // With warm ones, only the discs whose masks can reach a cold one's are painted, so the cold ones' pixels
+  // have the owners of a full painting: masks of radius R + mask_margin + 0.5 with R <= r_fail_, and each cold
+  // centre within 0.15 d of its start (the wander rule below); warm ones stay put.
+  std::vector<char> painted;
+  if (n_warm > 0 && n_warm < det.size()) {
+    painted.assign(det.size(), 0);
+    const double lim = 2 * (r_fail_ + options_.mask_margin + 0.5) + 0.3 * options_.diameter_px + 1;
+    for (std::size_t i = 0; i < det.size(); ++i) {
+      if (warm[i]) continue;
+      for (std::size_t j = 0; j < det.size(); ++j)
+        if (std::hypot(det[i].row - det[j].row, det[i].col - det[j].col) < lim) painted[j] = 1;
+    }
+  }
   for (int it = 0; it < passes && n_warm < det.size(); ++it) {
-    paint(det, f.rows, f.cols);
+    paint(det, f.rows, f.cols, painted.empty() ? nullptr : &painted);
     double moved = 0;
     for (std::size_t i = 0; i < det.size(); ++i) {
       if (warm[i]) continue;

@@ -83,6 +83,30 @@
 // the full refits converge them, and refitting only a dropped fit's neighbours lost accuracy (SNR 20 rms
 // 0.0237 / 0.0230 px against 0.0220 / 0.0217). The chain keeps it (0.0219 / 0.0218) but costs 14 % more
 // instructions than the full refits (bench/README.md "Refits that follow the moved neighbours").
+//
+// Warm start (RefineOptions::warm_start, least squares, default on; bench/README.md "Warm start"). In a
+// sequence a particle moves little between frames (0.2-8 px), and its previous fit, moved by the flow, is a
+// start nearer than a centroid's (the first cold sweep moves fits by 0.23 px median). The refiner keeps each
+// frame's converged fits (centre, radius, contrast A, background B). In the next frame the drift is the
+// median, per axis, of the displacements from each detection to its nearest previous fit within 0.5 d; the
+// peaks are good to about a reduced pixel, so where the previous frame's own drift (its fits against the ones
+// before, sub-pixel) agrees with it within 0.1 d, that one is used. Each detection takes the previous fit
+// nearest to its prediction (previous centre + drift) within kWarmReach = 0.25 d (centres of non-overlapping
+// discs are >= ~0.9 d apart: no other particle is that near), one to one, nearest pairs first, and starts
+// there with the previous radius, A and B; it skips the centroid passes. The others (new particles, peaks of
+// discs cut by the border) start cold, from two centroid passes. Sweeps: one over every detection; then the
+// remaining `sweeps - 1` over the cold detections, the warm ones whose fit moved from its start by more than
+// kWarmMove = 0.01 px and 3 sigma (sqrt(sigma_row^2 + sigma_col^2): a local motion other than the one drift;
+// noise alone moves a refit by ~1.4 sigma per axis), and every detection within reach of either (R_i + R_j +
+// reach_margin()). The dropped-fit merges, splits and border refits that follow are unchanged. A frame with
+// no previous fits (the first, or after forget()), another size, or fewer than max(8, n / 4) detections with a
+// previous fit within 0.5 d starts every fit cold, exactly as with warm_start false: single images give the
+// same fits. Measured (bench_tracking_independent, both generators, 40 frames at 0.2 px per frame and 20 at
+// 8): every RMS, p99, recall, precision, pull and link number equal or better; 0.57x the fits per frame at
+// 0.2 px per frame, 0.61x at 8 (test WarmStart.FewerFitsSameAccuracyAtSlowAndFastDrift), 0.97x in a shear
+// flow whose one drift is up to 0.5 px wrong (the moved fits are refitted, accuracy kept). Not thread-safe
+// state: track_sequence starts every 16th frame cold (kWarmBlock) so that its output does not depend on the
+// thread count.
 #pragma once
 
 #include <algorithm>
@@ -186,7 +210,7 @@ class Refiner {
                     std::vector<double>& background, const Detections& gone, int min_passes) const;
   // px: a particle within R_i + R_j + reach_margin() of another has it in its fitted model (least_squares).
   double reach_margin() const { return std::max(6.0, 5.5 * edge_width_ + 2.0); }
-  void paint(const Detections& d, int rows, int cols);
+  void paint(const Detections& d, int rows, int cols, const std::vector<char>* only = nullptr);
   void centroid_step(const cv::Mat& f, int i, double noise, Detection& d) const;
   void least_squares(const cv::Mat& f, Detections& d, std::vector<double>& contrast,
                      std::vector<double>& background, double s, int sweeps, double* rss_out,
