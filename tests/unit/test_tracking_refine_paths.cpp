@@ -26,6 +26,17 @@ namespace {
 constexpr double kPpd = 20;
 constexpr int kRows = 480, kCols = 512;
 
+// The scene's frames imaged by the independent generator, in [0, 1] (grey: one grey level).
+std::vector<cv::Mat> render_frames(const std::vector<ind::Truth>& scene, const ind::Optics& o, double grey) {
+  std::vector<cv::Mat> frames;
+  for (std::size_t k = 0; k < scene.size(); ++k) {
+    cv::Mat f;
+    ind::render(scene[k], o, static_cast<std::int64_t>(k)).convertTo(f, CV_32F, grey);
+    frames.push_back(f);
+  }
+  return frames;
+}
+
 }  // namespace
 
 // The independent generator's polydisperse packing (d = 20 px +- 10 %, dark discs,
@@ -46,12 +57,7 @@ TEST(CentroidRefinement, DiscsCutByTheBorderMakeNoFalseDetections) {
     ind::DriftSpec drift;
     drift.frames = 3, drift.v_row = 0.2, drift.seed = 11;
     const auto scene = ind::drift_scene(o, ind::Population{}, drift);
-    std::vector<cv::Mat> frames;
-    for (std::size_t k = 0; k < scene.size(); ++k) {
-      cv::Mat f;
-      ind::render(scene[k], o, static_cast<std::int64_t>(k)).convertTo(f, CV_32F, grey);
-      frames.push_back(f);
-    }
+    const std::vector<cv::Mat> frames = render_frames(scene, o, grey);
     TrackingConfig cfg = parse_tracking_config(
         "calibration: {px_per_d: 20, tau_seconds: 0.01, frame_interval_tau: 1}\n"
         "particle: {model: dark_disc, diameter_range_px: [18, 22]}\n",
@@ -133,12 +139,7 @@ TEST(WarmStart, FewerFitsSameAccuracyAtSlowAndFastDrift) {
     ind::DriftSpec drift;
     drift.frames = 8, drift.v_row = v, drift.shear = fl.shear, drift.seed = 13;
     const auto scene = ind::drift_scene(o, ind::Population{}, drift);
-    std::vector<cv::Mat> frames;
-    for (std::size_t k = 0; k < scene.size(); ++k) {
-      cv::Mat f;
-      ind::render(scene[k], o, static_cast<std::int64_t>(k)).convertTo(f, CV_32F, grey);
-      frames.push_back(f);
-    }
+    const std::vector<cv::Mat> frames = render_frames(scene, o, grey);
     struct Run {
       TruthScore score;
       std::vector<Detections> det;
