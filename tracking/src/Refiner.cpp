@@ -753,8 +753,10 @@ std::size_t Refiner::warm_from_previous(Detections& det, std::vector<char>& warm
 // The sweeps of a warm-started frame: one over every detection. A warm fit is converged if its start was
 // (its neighbours' discs were at their converged places, moved by the drift); what its first sweep moves
 // moves its neighbours' models. So the cold detections, the warm ones whose fit moved from its start by
-// more than kWarmMove px or twice its own sigma (a local motion other than the drift; noise moves a fit by
-// about its sigma, and a neighbour by a fraction of that), and every detection within reach of either get
+// more than kWarmMove px and 3 sqrt(sigma_row^2 + sigma_col^2) (a local motion other than the drift; noise
+// alone moves a refit by ~1.4 sigma per axis, and a neighbour by a fraction of that; a threshold of 2 instead
+// of 3 cost 0.68x instead of 0.57x the cold fits for the same RMS, bench/README.md), and every detection
+// within reach of either get
 // the remaining sweeps - 1, as in a cold frame. Cold ones and their neighbours skip the sector-robust
 // variance in the first sweep (active code 2: refitted).
 void Refiner::warm_sweeps(const cv::Mat& f, Detections& det, std::vector<double>& contrast,
