@@ -34,6 +34,62 @@ double pixel_in_disc(double x, double y, double R) {
   return static_cast<double>(in) / (n * n);
 }
 
+// The zero-mean disc template of core radius r_in minus a ring out to r_out (reduced px; PeakFinder.hpp):
+// K = core - ring * (sum core / sum ring); returns the core's sum (the response, per unit contrast, to a disc
+// filling the core, less the rim pixels the ring shares).
+double disc_template(double r_in, double r_out, cv::Mat& kernel) {
+  const int h = static_cast<int>(std::ceil(r_out + 0.5));
+  cv::Mat core(2 * h + 1, 2 * h + 1, CV_32F), ring(2 * h + 1, 2 * h + 1, CV_32F);
+  double core_sum = 0, ring_sum = 0;
+  for (int i = -h; i <= h; ++i)
+    for (int j = -h; j <= h; ++j) {
+      const double a = pixel_in_disc(i, j, r_in), b = pixel_in_disc(i, j, r_out) - a;
+      core.at<float>(i + h, j + h) = static_cast<float>(a);
+      ring.at<float>(i + h, j + h) = static_cast<float>(b);
+      core_sum += a, ring_sum += b;
+    }
+  kernel = core - ring * (core_sum / ring_sum);  // zero mean
+  return core_sum;
+}
+
+// The response, per unit contrast, of template K to a flat disc of radius r (reduced px) at its centre.
+double disc_response(const cv::Mat& kernel, double r) {
+  const int h = (kernel.rows - 1) / 2;
+  double ref = 0;
+  for (int i = -h; i <= h; ++i)
+    for (int j = -h; j <= h; ++j) ref += kernel.at<float>(i + h, j + h) * pixel_in_disc(i, j, r);
+  return ref;
+}
+
+// The disc template folded by the border reflection (as the spot's, PeakFinder::spot_template; the disc's
+// template is not separable, so per pair of distances): at distances (dr, dc) = 0 .. h from the nearest row
+// and column edge the filter applies to the image's own pixels the weights a(m_r, m_c) = sum of K(i, j) over
+// the (i, j) that reflect onto (m_r, m_c), and white pixel noise gives the response a noise of |a| instead
+// of |K|. On the outermost reduced row or column |a| / |K| is 1.21 (D = 20 px: h = 5; 1.46 in a corner),
+// 0.85-0.94 one to two pixels further in: a threshold of min_snr |K| sigma was min_snr / 1.21 of the
+// response's own noise there. Fills nf ((h + 1)^2 ratios |a| / |K|) and returns h.
+int fold_norms(const cv::Mat& kernel, double norm, std::vector<double>& nf) {
+  const int h = (kernel.rows - 1) / 2, n = kernel.rows;
+  nf.assign(static_cast<std::size_t>((h + 1) * (h + 1)), 1.0);
+  std::vector<double> a;
+  for (int dr = 0; dr <= h; ++dr)
+    for (int dc = 0; dc <= h; ++dc) {
+      const int m = dr + h + 1, w = dc + h + 1;  // folded rows 0 .. dr + h, columns 0 .. dc + h
+      a.assign(static_cast<std::size_t>(m * w), 0.0);
+      for (int i = 0; i < n; ++i) {
+        const int fr = dr + i - h >= 0 ? dr + i - h : -(dr + i - h) - 1;  // BORDER_REFLECT: -1 - x reads x
+        for (int j = 0; j < n; ++j) {
+          const int fc = dc + j - h >= 0 ? dc + j - h : -(dc + j - h) - 1;
+          a[static_cast<std::size_t>(fr * w + fc)] += kernel.at<float>(i, j);
+        }
+      }
+      double n2 = 0;
+      for (const double v : a) n2 += v * v;
+      nf[static_cast<std::size_t>(dr * (h + 1) + dc)] = std::sqrt(n2) / norm;
+    }
+  return h;
+}
+
 }  // namespace
 
 double robust_pixel_noise(const cv::Mat& image, double step) {
@@ -114,18 +170,9 @@ PeakFinder::PeakFinder(PeakOptions o) : options_(o) {
                r_out_full = 0.55 * std::clamp(o.diameter_max_px, o.diameter_px, 1.15 * o.diameter_px);
   scale_ = o.scale > 0 ? o.scale : std::max(1, static_cast<int>(std::floor(r_in_full / 2.5)));
   const double r_in = r_in_full / scale_, r_out = r_out_full / scale_;
-  const int h = static_cast<int>(std::ceil(r_out + 0.5));
-  cv::Mat core(2 * h + 1, 2 * h + 1, CV_32F), ring(2 * h + 1, 2 * h + 1, CV_32F);
-  double core_sum = 0, ring_sum = 0;
-  for (int i = -h; i <= h; ++i)
-    for (int j = -h; j <= h; ++j) {
-      const double a = pixel_in_disc(i, j, r_in), b = pixel_in_disc(i, j, r_out) - a;
-      core.at<float>(i + h, j + h) = static_cast<float>(a);
-      ring.at<float>(i + h, j + h) = static_cast<float>(b);
-      core_sum += a, ring_sum += b;
-    }
-  kernel_ = core - ring * (core_sum / ring_sum);  // zero mean
+  const double core_sum = disc_template(r_in, r_out, kernel_);
   kernel_norm_ = std::sqrt(kernel_.dot(kernel_));
+  matched_ = core_sum;
   disc_fold();
   // min_fraction's reference (issue 17): the response to a full-contrast disc of the smallest cross-section
   // radius to be found, r_ref = min(r_in, d_min / 2) with d_min = diameter_min_px, or 0.4 d without a range
@@ -137,12 +184,30 @@ PeakFinder::PeakFinder(PeakOptions o) : options_(o) {
   // before the last fits).
   const double d_min = o.diameter_min_px > 0 ? o.diameter_min_px : 0.4 * o.diameter_px;
   const double r_ref = std::min(r_in, 0.5 * d_min / scale_);
-  double ref = 0;
-  for (int i = -h; i <= h; ++i)
-    for (int j = -h; j <= h; ++j) ref += kernel_.at<float>(i + h, j + h) * pixel_in_disc(i, j, r_ref);
   // r_ref = r_in: the core's area, as before issue 17 (the response to a disc of exactly r_in is a little
   // less, by the rim pixels the ring shares).
-  kernel_positive_ = r_ref < r_in ? ref : core_sum;
+  kernel_positive_ = r_ref < r_in ? disc_response(kernel_, r_ref) : core_sum;
+  // The bank of smaller templates (issue 17, PeakFinder.hpp "Small cross-sections"): diameters D_k = D
+  // 2^(-k / kBankPerOctave), k = 1, 2, ..., down to the smallest image diameter d_min (the last one within
+  // half a step below it), each on its own reduction (core ~2.5 px there, at least 1 px per px), with the
+  // ring at 0.55 D_k and min_fraction's reference a disc of radius min(0.4 D_k, d_min / 2). Only when d_min
+  // is below kBankBelow D: the nominal template finds discs down to ~0.35 D.
+  if (o.small_templates && d_min < kBankBelow * o.diameter_px) {
+    for (int k = 1;; ++k) {
+      const double dk = o.diameter_px * std::pow(2.0, -static_cast<double>(k) / kBankPerOctave);
+      if (dk < d_min * std::pow(2.0, -0.5 / kBankPerOctave) || dk < 4) break;
+      Scale b;
+      b.diameter = dk;
+      b.scale = std::max(1, static_cast<int>(std::floor(0.4 * dk / 2.5)));
+      const double ri = 0.4 * dk / b.scale, ro = 0.55 * dk / b.scale;
+      b.matched = disc_template(ri, ro, b.kernel);
+      b.norm = std::sqrt(b.kernel.dot(b.kernel));
+      const double rr = std::min(ri, 0.5 * d_min / b.scale);
+      b.positive = rr < ri ? disc_response(b.kernel, rr) : b.matched;
+      b.h = fold_norms(b.kernel, b.norm, b.nf);
+      bank_.push_back(std::move(b));
+    }
+  }
 }
 
 // The spot's matched filter K = g g^T - (sum g)^2 / (2 h + 1)^2 (PeakFinder.hpp), on the image reduced by
@@ -182,34 +247,8 @@ void PeakFinder::spot_template() {
   }
 }
 
-// The disc template folded by the border reflection (as the spot's above; the disc's template is not
-// separable, so per pair of distances): at distances (dr, dc) = 0 .. h from the nearest row and column edge
-// the filter applies to the image's own pixels the weights a(m_r, m_c) = sum of K(i, j) over the (i, j) that
-// reflect onto (m_r, m_c), and white pixel noise gives the response a noise of |a| instead of |K|. On the
-// outermost reduced row or column |a| / |K| is 1.21 (D = 20 px: h = 5; 1.46 in a corner), 0.85-0.94 one to
-// two pixels further in: a threshold of min_snr |K| sigma was min_snr / 1.21 of the response's own noise
-// there.
-void PeakFinder::disc_fold() {
-  const int h = (kernel_.rows - 1) / 2, n = kernel_.rows;
-  disc_h_ = h;
-  disc_nf_.assign(static_cast<std::size_t>((h + 1) * (h + 1)), 1.0);
-  std::vector<double> a;
-  for (int dr = 0; dr <= h; ++dr)
-    for (int dc = 0; dc <= h; ++dc) {
-      const int m = dr + h + 1, w = dc + h + 1;  // folded rows 0 .. dr + h, columns 0 .. dc + h
-      a.assign(static_cast<std::size_t>(m * w), 0.0);
-      for (int i = 0; i < n; ++i) {
-        const int fr = dr + i - h >= 0 ? dr + i - h : -(dr + i - h) - 1;  // BORDER_REFLECT: -1 - x reads x
-        for (int j = 0; j < n; ++j) {
-          const int fc = dc + j - h >= 0 ? dc + j - h : -(dc + j - h) - 1;
-          a[static_cast<std::size_t>(fr * w + fc)] += kernel_.at<float>(i, j);
-        }
-      }
-      double n2 = 0;
-      for (const double v : a) n2 += v * v;
-      disc_nf_[static_cast<std::size_t>(dr * (h + 1) + dc)] = std::sqrt(n2) / kernel_norm_;
-    }
-}
+// The nominal template folded at the border (fold_norms).
+void PeakFinder::disc_fold() { disc_h_ = fold_norms(kernel_, kernel_norm_, disc_nf_); }
 
 double PeakFinder::disc_noise_factor(int r, int c) const {
   const int h = disc_h_;
@@ -345,8 +384,126 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
     kept.push_back(pk);
   }
   lap(prof, tp, times_.separate);
+  if (!bank_.empty()) {
+    small_sections(feature, kept);
+    lap(prof, tp, times_.bank);
+  }
   if (prof) ++times_.frames, times_.peaks += kept.size();
   return kept;
+}
+
+// The rim radius seen from (row, col), px: along 8 directions the distance to the first pixel below level
+// (or off the image), the median of the 8 (the mean of the 4th and 5th): a ray through a contact with a
+// neighbour runs on, the others stop at the disc's own rim.
+double PeakFinder::rim_radius(const cv::Mat& f, double row, double col, double level, int reach) const {
+  static constexpr double dir[8][2] = {{1, 0},  {0.7071, 0.7071},  {0, 1},  {-0.7071, 0.7071},
+                                       {-1, 0}, {-0.7071, -0.7071}, {0, -1}, {0.7071, -0.7071}};
+  std::array<double, 8> r{};
+  for (int k = 0; k < 8; ++k) {
+    int t = 1;
+    for (; t <= reach; ++t) {
+      const int ir = static_cast<int>(std::lround(row + t * dir[k][0]));
+      const int ic = static_cast<int>(std::lround(col + t * dir[k][1]));
+      if (ir < 0 || ic < 0 || ir >= f.rows || ic >= f.cols || f.at<float>(ir, ic) < level) break;
+    }
+    r[static_cast<std::size_t>(k)] = t - 0.5;
+  }
+  std::sort(r.begin(), r.end());
+  return 0.5 * (r[3] + r[4]);
+}
+
+// Small cross-sections (PeakFinder.hpp): the maxima of each smaller template of the bank, largest first,
+// above its thresholds, on a disc (the feature at least half the particle level) and outside the disc of
+// every peak kept so far (its rim radius seen from it), are added to `kept`, strongest first within a scale.
+void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak>& kept) {
+  const double level = 0.5 * contrast_;
+  const double d_big = std::max(options_.diameter_px, options_.diameter_max_px);
+  const int reach = static_cast<int>(std::ceil(0.6 * d_big));
+  // Kept peaks and their rim radii on a grid of cells of `reach` px (a radius is at most reach - 0.5).
+  const double cell = reach;
+  const int gr = static_cast<int>(feature.rows / cell) + 1, gc = static_cast<int>(feature.cols / cell) + 1;
+  std::vector<std::vector<int>> grid(static_cast<std::size_t>(gr) * gc);
+  std::vector<double> radius;
+  radius.reserve(kept.size() * 2);
+  auto cell_of = [&](double row, double col) {
+    return std::array<int, 2>{std::clamp(static_cast<int>(row / cell), 0, gr - 1),
+                              std::clamp(static_cast<int>(col / cell), 0, gc - 1)};
+  };
+  for (std::size_t i = 0; i < kept.size(); ++i) {
+    radius.push_back(rim_radius(feature, kept[i].row, kept[i].col, level, reach));
+    const auto g = cell_of(kept[i].row, kept[i].col);
+    grid[static_cast<std::size_t>(g[0]) * gc + g[1]].push_back(static_cast<int>(i));
+  }
+  auto covered = [&](double row, double col, double margin) {
+    const auto g = cell_of(row, col);
+    for (int a = std::max(0, g[0] - 1); a <= std::min(gr - 1, g[0] + 1); ++a)
+      for (int b = std::max(0, g[1] - 1); b <= std::min(gc - 1, g[1] + 1); ++b)
+        for (int k : grid[static_cast<std::size_t>(a) * gc + b]) {
+          const double dr = kept[k].row - row, dc = kept[k].col - col, rk = radius[k] + margin;
+          if (dr * dr + dc * dc < rk * rk) return true;
+        }
+    return false;
+  };
+  std::vector<Peak> found;
+  double next_core = 0.4 * options_.diameter_px;  // the core radius of the next larger template, px
+  for (Scale& b : bank_) {
+    const int s = b.scale;
+    // A peak within half this template's core radius of a kept disc's rim is on that disc or its edge (a
+    // cross-section touching it lies a radius, at least 0.4 D_k, outside); one whose own rim radius reaches
+    // the next larger template's core is that template's.
+    const double margin = 0.2 * b.diameter, largest = next_core;
+    next_core = 0.4 * b.diameter;
+    const cv::Mat* img = &feature;
+    if (s > 1) {
+      const cv::Mat whole = feature(cv::Rect(0, 0, feature.cols / s * s, feature.rows / s * s));
+      cv::resize(whole, b.small, cv::Size(whole.cols / s, whole.rows / s), 0, 0, cv::INTER_AREA);
+      img = &b.small;
+    }
+    cv::filter2D(*img, b.response, CV_32F, b.kernel, cv::Point(-1, -1), 0, cv::BORDER_REFLECT);
+    const double sigma = pixel_noise_ / s * b.norm;
+    const double snr_threshold = options_.min_snr * sigma;
+    const double fraction_threshold = options_.min_fraction * contrast_ * b.positive;
+    const int m = std::max(1, static_cast<int>(std::floor(0.3 * b.diameter / s / 2)));
+    cv::dilate(b.response, b.dilated, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * m + 1, 2 * m + 1)));
+    const double off = 0.5 * (s - 1);
+    found.clear();
+    const cv::Mat& resp = b.response;
+    for (int r = 0; r < resp.rows; ++r) {
+      const float* p = resp.ptr<float>(r);
+      const float* d = b.dilated.ptr<float>(r);
+      for (int c = 0; c < resp.cols; ++c) {
+        if (p[c] < d[c] || p[c] <= std::max(snr_threshold, fraction_threshold)) continue;
+        const int hr = std::min({r, resp.rows - 1 - r, b.h}), hc = std::min({c, resp.cols - 1 - c, b.h});
+        const double nf = b.nf[static_cast<std::size_t>(hr * (b.h + 1) + hc)];
+        if (p[c] <= snr_threshold * nf) continue;
+        double dr = 0, dc = 0;
+        if (r > 0 && r + 1 < resp.rows) {
+          const double a = resp.at<float>(r - 1, c), e = resp.at<float>(r + 1, c), den = a - 2 * p[c] + e;
+          if (den < 0) dr = std::clamp(0.5 * (a - e) / den, -0.5, 0.5);
+        }
+        if (c > 0 && c + 1 < resp.cols) {
+          const double a = p[c - 1], e = p[c + 1], den = a - 2 * p[c] + e;
+          if (den < 0) dc = std::clamp(0.5 * (a - e) / den, -0.5, 0.5);
+        }
+        const double pr = (r + dr) * s + off, pc = (c + dc) * s + off;
+        const int ir = std::clamp(static_cast<int>(std::lround(pr)), 0, feature.rows - 1);
+        const int ic = std::clamp(static_cast<int>(std::lround(pc)), 0, feature.cols - 1);
+        if (feature.at<float>(ir, ic) < level) continue;
+        found.push_back({pr, pc, p[c], sigma > 0 ? p[c] / (sigma * nf) : 1e30});
+      }
+    }
+    std::sort(found.begin(), found.end(), [](const Peak& x, const Peak& y) { return x.response > y.response; });
+    for (const Peak& pk : found) {
+      if (covered(pk.row, pk.col, margin)) continue;
+      // Not a small disc: seen from a peak on the rim of a larger disc the rays run on across it.
+      const double rim = rim_radius(feature, pk.row, pk.col, level, reach);
+      if (rim >= largest) continue;
+      kept.push_back(pk);
+      radius.push_back(rim);
+      const auto g = cell_of(pk.row, pk.col);
+      grid[static_cast<std::size_t>(g[0]) * gc + g[1]].push_back(static_cast<int>(kept.size() - 1));
+    }
+  }
 }
 
 }  // namespace granflow::tracking

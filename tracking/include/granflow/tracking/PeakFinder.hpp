@@ -63,6 +63,9 @@ struct PeakOptions {
   double min_fraction = 0.2;  // response / that of a full-contrast disc of radius min(0.4 d, d_min / 2)
                               // (d_min: diameter_min_px, or 0.4 d without a range)
   int scale = 0;              // reduction factor; 0: automatic (r_in about 2.5 px after reduction)
+  // Discs: the bank of smaller templates for small cross-sections (`detect: small_templates`; "Small
+  // cross-sections" above); false: the nominal template only, as before issue 17's bank.
+  bool small_templates = true;
 };
 
 struct Peak {
@@ -80,6 +83,7 @@ struct DetectTimes {
   double level = 0;     // the particle level (90 % quantile)
   double maxima = 0;    // dilation, the local maxima above the threshold, sub-pixel interpolation
   double separate = 0;  // spots' mass threshold, sorting, minimum separation
+  double bank = 0;      // discs: the smaller templates of the bank (small cross-sections)
   std::size_t frames = 0, peaks = 0;
 };
 
@@ -110,6 +114,23 @@ class PeakFinder {
   double spot_noise_factor(int r, int c) const;
   void disc_fold();  // the disc template folded at the border (PeakFinder.cpp)
   double disc_noise_factor(int r, int c) const;
+  double rim_radius(const cv::Mat& f, double row, double col, double level, int reach) const;
+  void small_sections(const cv::Mat& feature, std::vector<Peak>& kept);
+  // One smaller template of the bank (PeakFinder.cpp): its diameter (full-resolution px), reduction, kernel,
+  // norm, min_fraction reference, matched-disc response (core sum), border fold and work images.
+  struct Scale {
+    double diameter = 0;
+    int scale = 1;
+    cv::Mat kernel;
+    double norm = 0, positive = 0, matched = 0;
+    std::vector<double> nf;
+    int h = 0;
+    cv::Mat small, response, dilated;
+  };
+  static constexpr int kBankPerOctave = 1;    // templates per octave of diameter
+  static constexpr double kBankBelow = 0.7;  // a bank only when d_min < kBankBelow D
+  std::vector<Scale> bank_;
+  double matched_ = 0;  // the nominal template's core sum
   PeakOptions options_;
   int scale_ = 1;
   cv::Mat kernel_;
