@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <numbers>
 
 #include <opencv2/imgproc.hpp>
 
@@ -385,53 +386,59 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
   }
   lap(prof, tp, times_.separate);
   if (!bank_.empty()) {
-    small_sections(feature, kept);
+    small_sections(feature, std::move(peaks), kept);
     lap(prof, tp, times_.bank);
   }
   if (prof) ++times_.frames, times_.peaks += kept.size();
   return kept;
 }
 
-// The rim radius seen from (row, col), px: along 8 directions the distance to the first pixel below level
-// (or off the image), the median of the 8 (the mean of the 4th and 5th): a ray through a contact with a
-// neighbour runs on, the others stop at the disc's own rim.
-double PeakFinder::rim_radius(const cv::Mat& f, double row, double col, double level, int reach) const {
-  static constexpr double dir[8][2] = {{1, 0},  {0.7071, 0.7071},  {0, 1},  {-0.7071, 0.7071},
-                                       {-1, 0}, {-0.7071, -0.7071}, {0, -1}, {0.7071, -0.7071}};
-  std::array<double, 8> r{};
-  for (int k = 0; k < 8; ++k) {
+// The rim seen from (row, col), px: along 16 directions the distance to the first pixel below level (or off
+// the image), sorted. Its median is the disc's radius (a ray through a contact with a neighbour runs on, the
+// others stop at the disc's own rim); its upper quartile (the 12th of 16) says whether the point is on a
+// small disc (every ray but those through contacts stops at its rim) or on the edge of a larger one (the
+// rays across that disc, more than a quarter of them, run on).
+std::array<double, 16> PeakFinder::rim_rays(const cv::Mat& f, double row, double col, double level,
+                                            int reach) const {
+  std::array<double, 16> r{};
+  for (int k = 0; k < 16; ++k) {
+    const double a = k * (std::numbers::pi / 8), dr = std::sin(a), dc = std::cos(a);
     int t = 1;
     for (; t <= reach; ++t) {
-      const int ir = static_cast<int>(std::lround(row + t * dir[k][0]));
-      const int ic = static_cast<int>(std::lround(col + t * dir[k][1]));
+      const int ir = static_cast<int>(std::lround(row + t * dr)), ic = static_cast<int>(std::lround(col + t * dc));
       if (ir < 0 || ic < 0 || ir >= f.rows || ic >= f.cols || f.at<float>(ir, ic) < level) break;
     }
     r[static_cast<std::size_t>(k)] = t - 0.5;
   }
   std::sort(r.begin(), r.end());
-  return 0.5 * (r[3] + r[4]);
+  return r;
 }
 
 // Small cross-sections (PeakFinder.hpp): the maxima of each smaller template of the bank, largest first,
-// above its thresholds, on a disc (the feature at least half the particle level) and outside the disc of
-// every peak kept so far (its rim radius seen from it), are added to `kept`, strongest first within a scale.
-void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak>& kept) {
+// above its thresholds, on a disc (the feature at least half the particle level), on a small disc (the rim
+// rays' upper quartile below the next larger template's core radius), not on the border, and outside the
+// disc of every nominal maximum above the thresholds (`cover`, those min_separation dropped included) and of
+// every bank peak kept so far (its rim radius seen from it), are added to `kept`, strongest first within a
+// scale.
+void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak> cover, std::vector<Peak>& kept) {
   const double level = 0.5 * contrast_;
   const double d_big = std::max(options_.diameter_px, options_.diameter_max_px);
   const int reach = static_cast<int>(std::ceil(0.6 * d_big));
-  // Kept peaks and their rim radii on a grid of cells of `reach` px (a radius is at most reach - 0.5).
-  const double cell = reach;
+  // Kept peaks and their rim radii on a grid of cells no smaller than the largest covered distance (a rim
+  // radius is at most reach - 0.5, plus the margin below, at most 0.1 D, or min_separation).
+  const double cell = std::max(reach + 0.1 * options_.diameter_px, options_.min_separation);
   const int gr = static_cast<int>(feature.rows / cell) + 1, gc = static_cast<int>(feature.cols / cell) + 1;
   std::vector<std::vector<int>> grid(static_cast<std::size_t>(gr) * gc);
   std::vector<double> radius;
-  radius.reserve(kept.size() * 2);
+  radius.reserve(cover.size() * 2);
   auto cell_of = [&](double row, double col) {
     return std::array<int, 2>{std::clamp(static_cast<int>(row / cell), 0, gr - 1),
                               std::clamp(static_cast<int>(col / cell), 0, gc - 1)};
   };
-  for (std::size_t i = 0; i < kept.size(); ++i) {
-    radius.push_back(rim_radius(feature, kept[i].row, kept[i].col, level, reach));
-    const auto g = cell_of(kept[i].row, kept[i].col);
+  for (std::size_t i = 0; i < cover.size(); ++i) {
+    const auto rays = rim_rays(feature, cover[i].row, cover[i].col, level, reach);
+    radius.push_back(0.5 * (rays[7] + rays[8]));
+    const auto g = cell_of(cover[i].row, cover[i].col);
     grid[static_cast<std::size_t>(g[0]) * gc + g[1]].push_back(static_cast<int>(i));
   }
   auto covered = [&](double row, double col, double margin) {
@@ -439,7 +446,8 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak>& kept)
     for (int a = std::max(0, g[0] - 1); a <= std::min(gr - 1, g[0] + 1); ++a)
       for (int b = std::max(0, g[1] - 1); b <= std::min(gc - 1, g[1] + 1); ++b)
         for (int k : grid[static_cast<std::size_t>(a) * gc + b]) {
-          const double dr = kept[k].row - row, dc = kept[k].col - col, rk = radius[k] + margin;
+          const double dr = cover[k].row - row, dc = cover[k].col - col;
+          const double rk = std::max(radius[k] + margin, options_.min_separation);
           if (dr * dr + dc * dc < rk * rk) return true;
         }
     return false;
@@ -496,12 +504,19 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak>& kept)
     for (const Peak& pk : found) {
       if (covered(pk.row, pk.col, margin)) continue;
       // Not a small disc: seen from a peak on the rim of a larger disc the rays run on across it.
-      const double rim = rim_radius(feature, pk.row, pk.col, level, reach);
-      if (rim >= largest) continue;
+      const auto rays = rim_rays(feature, pk.row, pk.col, level, reach);
+      const double rim = 0.5 * (rays[7] + rays[8]);
+      if (rays[11] >= largest) continue;
+      // On the border: the reflection makes a cut disc's sliver a lens centred on the edge, a small disc to
+      // this template (its whole disc is off the image); a small disc whose centre is less than half its
+      // radius inside is dropped by the refinement anyway (edge_margin).
+      const double edge = std::min({pk.row, pk.col, feature.rows - 1 - pk.row, feature.cols - 1 - pk.col});
+      if (edge < 0.5 * rim + 1) continue;
       kept.push_back(pk);
+      cover.push_back(pk);
       radius.push_back(rim);
       const auto g = cell_of(pk.row, pk.col);
-      grid[static_cast<std::size_t>(g[0]) * gc + g[1]].push_back(static_cast<int>(kept.size() - 1));
+      grid[static_cast<std::size_t>(g[0]) * gc + g[1]].push_back(static_cast<int>(cover.size() - 1));
     }
   }
 }
