@@ -1014,7 +1014,7 @@ TEST(TrackingConfig, EveryKeyIsRead) {
       "  tau_seconds: 0.02\n"
       "polarity: bright_on_dark\n"
       "background: {method: spatial, percentile: 80, samples: 10, radius_px: 12}\n"
-      "detect: {min_snr: 4, min_fraction: 0.3, min_separation: 9, scale: 2}\n"
+      "detect: {min_snr: 4, min_fraction: 0.3, min_separation: 9, scale: 2, small_templates: false}\n"
       "refine: {method: centroid, centroid_iterations: 7, tolerance: 0.01, mask_margin: 2, sweeps: 3,\n"
       "         iterations: 6, edge_width: 0.8}\n"
       "link: {search_range: 12, unlinked_penalty: 5, memory: 2, flow_cell: 30, initial_velocity: [1.5, -2],\n"
@@ -1047,6 +1047,7 @@ TEST(TrackingConfig, EveryKeyIsRead) {
   EXPECT_EQ(c.detect.min_fraction, 0.3);
   EXPECT_EQ(c.detect.min_separation, 9);
   EXPECT_EQ(c.detect.scale, 2);
+  EXPECT_FALSE(c.detect.small_templates);
   EXPECT_EQ(c.detect.diameter_px, 16);
   EXPECT_EQ(c.refine.method, Refinement::Centroid);
   EXPECT_EQ(c.refine.centroid_iterations, 7);
@@ -1091,6 +1092,7 @@ TEST(TrackingConfig, EveryKeyIsRead) {
   EXPECT_EQ(d.detect.min_fraction, c.detect.min_fraction);
   EXPECT_EQ(d.detect.min_separation, c.detect.min_separation);
   EXPECT_EQ(d.detect.scale, c.detect.scale);
+  EXPECT_EQ(d.detect.small_templates, c.detect.small_templates);
   EXPECT_EQ(d.refine.method, c.refine.method);
   EXPECT_EQ(d.refine.centroid_iterations, c.refine.centroid_iterations);
   EXPECT_EQ(d.refine.tolerance, c.refine.tolerance);

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <iostream>
 #include <numbers>
@@ -83,13 +84,11 @@ Detections track(const cv::Mat& f, const ind::Optics& o, PeakOptions po, RefineO
 }  // namespace
 
 // A wide polydisperse range, d in [10, 40] px around the nominal 25 px (`particle: diameter_range_px: [10,
-// 40]`): the template (core 0.4 x 25 px, ring to 0.55 x 25 px) is sized by the nominal diameter, so discs up
-// to 1.45 x its ring give a plateau of response whose maxima are merged (Refiner.hpp). Measured: discs of r
-// 10..20 px all found once (recall 1, no twins, rms 0.02-0.05 px); the small end, r 5..10 px, only 0.66 (snr
-// 20 and 5): a disc smaller than the core sees its large neighbours' rims inside the core and the ring
-// (0.87 with the nominal ring and before the maxima off every disc were refused, PeakFinder.cpp). A template
-// sized by the smallest diameter instead (core 0.4 x 12.5 px) finds 0.99 of the small ones but gives ~290
-// false detections per image on the large discs' plateaus: not done; one template cannot serve a 4x range.
+// 40]`): the nominal template (core 0.4 x 25 px, ring to 0.55 x 25 px) found discs of r 10..20 px all once
+// (recall 1, no twins), but of the small end, r 5..10 px, only 0.66 (snr 20 and 5; issue 17: "one template
+// cannot serve a range of 4x in diameter"): a disc smaller than the core sees its large neighbours' rims
+// inside the core and the ring. The bank of smaller templates (PeakFinder.hpp "Small cross-sections"; here
+// one, D 12.5 px) adds them: measured 0.995 and 0.995 (218 of 219), precision 1 (was 0.989, 0.986).
 TEST(Sections, WidePolydisperseRange) {
   for (double snr : {20.0, 5.0}) {
     ind::Optics o;
@@ -117,8 +116,8 @@ TEST(Sections, WidePolydisperseRange) {
     EXPECT_GE(large.recall, 0.99);
     EXPECT_LE(large.rms, snr >= 20 ? 0.05 : 0.12);
     EXPECT_EQ(all.twins, 0);
-    EXPECT_GE(all.precision, 0.98);  // measured 0.989, 0.986 (3-4 false detections)
-    EXPECT_GE(small.recall, 0.6);
+    EXPECT_GE(all.precision, 0.995);
+    EXPECT_GE(small.recall, 0.99);
   }
 }
 
@@ -126,7 +125,10 @@ TEST(Sections, WidePolydisperseRange) {
 // than the particle lie among full cross-sections. Full discs of d = 20 px +- 2 % (RSA, area fraction 0.45)
 // and, in the gaps, chords of radius 4 to 5 px (0.2 to 0.25 d) at least 2 px from any disc; only the
 // nominal diameter is configured (no diameter_range_px). Before: min_fraction's reference was a disc filling
-// the template's core (r 0.4 d), so a chord passed only if (a / 0.4 d)^2 > 0.2 after blur and reduction.
+// the template's core (r 0.4 d), so a chord passed only if (a / 0.4 d)^2 > 0.2 after blur and reduction
+// (recall 0.425, 0.475); with the reference lowered to r 0.2 d, 0.80 and 0.80: the rest were maxima beside a
+// full disc whose interpolated position is off the chord or not a local maximum of the nominal template. The
+// bank's template of D / 2 (core 4 px, ring 5.5 px) is matched to these chords: measured 1 and 1.
 TEST(Sections, SmallChordsAreFoundWithDefaultSettings) {
   for (double snr : {20.0, 5.0}) {
     ind::Optics o;
@@ -161,9 +163,7 @@ TEST(Sections, SmallChordsAreFoundWithDefaultSettings) {
               << small.rms << " px; full discs recall " << full.recall << ", rms " << full.rms
               << " px; precision " << all.precision << " (" << all.false_det << " false), twins " << all.twins
               << "\n";
-    // Measured 0.80 and 0.80 (snr 20, 5); before 0.425 and 0.475. The rest: maxima beside a full disc whose
-    // interpolated position is off the chord (the brightness test) or not a local maximum.
-    EXPECT_GE(small.recall, 0.75);
+    EXPECT_GE(small.recall, 0.99);
     EXPECT_GE(full.recall, 0.99);
     EXPECT_GE(all.precision, 0.995);
     EXPECT_EQ(all.twins, 0);
@@ -310,6 +310,74 @@ TEST(Sections, SheetThroughAPackingBothGenerators) {
       for (std::size_t i = 2; i < bins.size(); ++i) EXPECT_GE(bins[i].recall, 0.99) << "bin " << i;
       EXPECT_GE(all.precision, 0.995);
       EXPECT_EQ(all.twins, 0);
+    }
+  }
+}
+
+// The bank's cost (issue 17: the default not more than ~20 % slower): detection and refinement of one frame
+// with the bank and without it (`detect: small_templates: false`, the nominal template alone, as before),
+// alternating, 7 times each, median wall time, at snr 20 with the defaults: on the sheet's sections above
+// and on full discs (d 20 px +- 10 %, area fraction 0.5, where the bank finds nothing to add: the same
+// detections). Printed; asserted only that the full discs' detections are the same.
+TEST(Sections, SmallTemplatesCost) {
+  const int rows = 480, cols = 512;
+  ind::Optics o;
+  o.snr = 20, o.seed = 41, o.rows = rows, o.cols = cols;
+  const std::vector<Section> sec = sheet_sections(rows, cols, 10, 0.45, 0.5, 41);
+  ind::Truth sheet;
+  for (std::size_t i = 0; i < sec.size(); ++i)
+    sheet.push_back({static_cast<std::int64_t>(i), sec[i].row, sec[i].col, sec[i].r});
+  ind::Population pop;
+  ind::DriftSpec spec;
+  spec.frames = 1, spec.seed = 42;
+  const ind::Truth full = ind::drift_scene(o, pop, spec)[0];
+  for (const auto& [name, truth] : {std::pair{"sheet sections", sheet}, std::pair{"full discs", full}}) {
+    const cv::Mat f = feature_of(ind::render(truth, o, 0), o);
+    std::vector<double> t[2];
+    std::size_t n[2] = {0, 0};
+    Detections last[2];
+    for (int rep = 0; rep < 7; ++rep)
+      for (int on = 0; on < 2; ++on) {
+        PeakOptions po;
+        po.small_templates = on;
+        const auto t0 = std::chrono::steady_clock::now();
+        last[on] = track(f, o, po, RefineOptions{});
+        t[on].push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+        n[on] = last[on].size();
+      }
+    for (auto& v : t) std::sort(v.begin(), v.end());
+    {
+      PeakOptions po;
+      PeakFinder pf(po);
+      pf.set_grey_step(1.0 / 255 / o.background);
+      pf.set_profiling(true);
+      std::size_t added = 0;
+      for (int rep = 0; rep < 20; ++rep) added = pf.find(f).size();
+      PeakOptions p0;
+      p0.small_templates = false;
+      PeakFinder pf0(p0);
+      pf0.set_grey_step(1.0 / 255 / o.background);
+      pf0.set_profiling(true);
+      std::size_t base = 0;
+      for (int rep = 0; rep < 20; ++rep) base = pf0.find(f).size();
+      const DetectTimes& a = pf.times();
+      const DetectTimes& b = pf0.times();
+      auto total = [](const DetectTimes& x) {
+        return x.noise + x.reduce + x.convolve + x.level + x.maxima + x.separate + x.bank;
+      };
+      std::cout << "[ measured ] " << name << ": detection " << 1e3 * total(a) / a.frames << " ms per frame (bank "
+                << 1e3 * a.bank / a.frames << " ms), without the bank " << 1e3 * total(b) / b.frames << " ms; peaks "
+                << added << " against " << base << "\n";
+    }
+    std::cout << "[ measured ] " << name << ", snr 20, detection + refinement per frame (median of 7, "
+              << "alternating): bank " << t[1][3] << " ms (" << n[1] << " detections), nominal template only "
+              << t[0][3] << " ms (" << n[0] << "), ratio " << t[1][3] / t[0][3] << "\n";
+    if (std::string(name) == "full discs") {
+      ASSERT_EQ(n[1], n[0]);
+      for (std::size_t i = 0; i < n[0]; ++i) {
+        EXPECT_EQ(last[1][i].row, last[0][i].row);
+        EXPECT_EQ(last[1][i].col, last[0][i].col);
+      }
     }
   }
 }

@@ -199,7 +199,7 @@ PeakFinder::PeakFinder(PeakOptions o) : options_(o) {
       if (dk < d_min * std::pow(2.0, -0.5 / kBankPerOctave) || dk < 4) break;
       Scale b;
       b.diameter = dk;
-      b.scale = std::max(1, static_cast<int>(std::floor(0.4 * dk / 2.5)));
+      b.scale = std::max(1, static_cast<int>(std::floor(0.4 * dk / 2)));
       const double ri = 0.4 * dk / b.scale, ro = 0.55 * dk / b.scale;
       b.matched = disc_template(ri, ro, b.kernel);
       b.norm = std::sqrt(b.kernel.dot(b.kernel));
@@ -208,6 +208,15 @@ PeakFinder::PeakFinder(PeakOptions o) : options_(o) {
       b.h = fold_norms(b.kernel, b.norm, b.nf);
       bank_.push_back(std::move(b));
     }
+    // The rim rays' pixel offsets (rim_rays): 16 directions k pi / 8, steps t = 1 .. 0.6 max(D, d_max) px.
+    ray_reach_ = static_cast<int>(std::ceil(0.6 * std::max(o.diameter_px, o.diameter_max_px)));
+    ray_.resize(static_cast<std::size_t>(16 * ray_reach_));
+    for (int k = 0; k < 16; ++k)
+      for (int t = 1; t <= ray_reach_; ++t) {
+        const double a = k * (std::numbers::pi / 8);
+        ray_[static_cast<std::size_t>(k * ray_reach_ + t - 1)] = {static_cast<int>(std::lround(t * std::sin(a))),
+                                                                   static_cast<int>(std::lround(t * std::cos(a)))};
+      }
   }
 }
 
@@ -400,13 +409,16 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
 // rays across that disc, more than a quarter of them, run on).
 std::array<double, 16> PeakFinder::rim_rays(const cv::Mat& f, double row, double col, double level,
                                             int reach) const {
+  // From the pixel nearest (row, col), along the rays' pixel offsets (ray_, PeakFinder.cpp constructor).
+  const int r0 = static_cast<int>(std::lround(row)), c0 = static_cast<int>(std::lround(col));
+  const int n = std::min(reach, ray_reach_);
   std::array<double, 16> r{};
   for (int k = 0; k < 16; ++k) {
-    const double a = k * (std::numbers::pi / 8), dr = std::sin(a), dc = std::cos(a);
+    const std::array<int, 2>* off = ray_.data() + static_cast<std::size_t>(k) * ray_reach_;
     int t = 1;
-    for (; t <= reach; ++t) {
-      const int ir = static_cast<int>(std::lround(row + t * dr)), ic = static_cast<int>(std::lround(col + t * dc));
-      if (ir < 0 || ic < 0 || ir >= f.rows || ic >= f.cols || f.at<float>(ir, ic) < level) break;
+    for (; t <= n; ++t) {
+      const int ir = r0 + off[t - 1][0], ic = c0 + off[t - 1][1];
+      if (ir < 0 || ic < 0 || ir >= f.rows || ic >= f.cols || f.ptr<float>(ir)[ic] < level) break;
     }
     r[static_cast<std::size_t>(k)] = t - 0.5;
   }

@@ -109,8 +109,9 @@ std::string TrackingConfig::describe() const {
       "background:\n  method: {}\n  percentile: {}\n  samples: {}\n  radius_px: {}\n  file: \"{}\"\n",
       to_string(background.method), background.percentile, background.samples, background.radius_px,
       background.file);
-  s += fmt::format("detect:\n  min_snr: {}\n  min_fraction: {}\n  min_separation: {}\n  scale: {}\n",
-                   detect.min_snr, detect.min_fraction, detect.min_separation, detect.scale);
+  s += fmt::format(
+      "detect:\n  min_snr: {}\n  min_fraction: {}\n  min_separation: {}\n  scale: {}\n  small_templates: {}\n",
+      detect.min_snr, detect.min_fraction, detect.min_separation, detect.scale, detect.small_templates);
   s += fmt::format(
       "refine:\n  method: {}\n  centroid_iterations: {}\n  tolerance: {}\n  mask_margin: {}\n  sweeps: {}\n"
       "  iterations: {}\n  edge_width: {}\n  edge_margin: {}\n",
@@ -246,6 +247,7 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
     c.detect.min_fraction = d.optional<double>("min_fraction", c.detect.min_fraction, "0 to 1");
     c.detect.min_separation = d.optional<double>("min_separation", c.detect.min_separation, "px, >= 0");
     c.detect.scale = d.optional<int>("scale", c.detect.scale, "0 (automatic) to 16");
+    c.detect.small_templates = d.optional<bool>("small_templates", c.detect.small_templates, "true or false");
     d.finish();
   } else
     top.get("detect");

@@ -130,6 +130,8 @@ class PeakFinder {
   static constexpr int kBankPerOctave = 1;    // templates per octave of diameter
   static constexpr double kBankBelow = 0.7;  // a bank only when d_min < kBankBelow D
   std::vector<Scale> bank_;
+  std::vector<std::array<int, 2>> ray_;  // the rim rays' pixel offsets, 16 x ray_reach_ (rim_rays)
+  int ray_reach_ = 0;
   double matched_ = 0;  // the nominal template's core sum
   PeakOptions options_;
   int scale_ = 1;

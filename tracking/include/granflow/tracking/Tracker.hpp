@@ -15,7 +15,7 @@
 //                (or the older top-level polarity: dark_on_bright | bright_on_dark) and, with unit d,
 //                diameter_px = px_per_d. The template-size limit (4 to 1000 px) is the particle's.
 //   background: {method: temporal|spatial|file|none, percentile, samples, radius_px, file}
-//   detect: {min_snr, min_fraction, min_separation, scale}
+//   detect: {min_snr, min_fraction, min_separation, scale, small_templates}
 //   refine: {method: centroid|least_squares, centroid_iterations, tolerance, mask_margin, sweeps, iterations,
 //            edge_width, edge_margin}
 //   link: {motion: flow|brownian (default: flow with a laser sheet, brownian without), search_range |
