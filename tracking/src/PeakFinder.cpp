@@ -91,6 +91,22 @@ int fold_norms(const cv::Mat& kernel, double norm, std::vector<double>& nf) {
   return h;
 }
 
+// The offset (rows, columns; within +-1/2) of the vertex of the parabola through a maximum of `resp` at (r,
+// c) and its two neighbours along each axis (0 where the curvature is not negative or at the edge).
+std::array<double, 2> subpixel(const cv::Mat& resp, int r, int c) {
+  const double v = resp.at<float>(r, c);
+  double dr = 0, dc = 0;
+  if (r > 0 && r + 1 < resp.rows) {
+    const double a = resp.at<float>(r - 1, c), b = resp.at<float>(r + 1, c), den = a - 2 * v + b;
+    if (den < 0) dr = std::clamp(0.5 * (a - b) / den, -0.5, 0.5);
+  }
+  if (c > 0 && c + 1 < resp.cols) {
+    const double a = resp.at<float>(r, c - 1), b = resp.at<float>(r, c + 1), den = a - 2 * v + b;
+    if (den < 0) dc = std::clamp(0.5 * (a - b) / den, -0.5, 0.5);
+  }
+  return {dr, dc};
+}
+
 }  // namespace
 
 double robust_pixel_noise(const cv::Mat& image, double step) {
@@ -333,16 +349,7 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
       const double nf = spots ? spot_noise_factor(r, c) : disc_noise_factor(r, c);
       if (p[c] < d[c] || p[c] <= std::max(snr_threshold * nf, fraction_threshold)) continue;
       // Quadratic interpolation of the peak within the reduced pixel.
-      double dr = 0, dc = 0;
-      if (r > 0 && r + 1 < response_.rows) {
-        const double a = response_.at<float>(r - 1, c), b = response_.at<float>(r + 1, c),
-                     den = a - 2 * p[c] + b;
-        if (den < 0) dr = std::clamp(0.5 * (a - b) / den, -0.5, 0.5);
-      }
-      if (c > 0 && c + 1 < response_.cols) {
-        const double a = p[c - 1], b = p[c + 1], den = a - 2 * p[c] + b;
-        if (den < 0) dc = std::clamp(0.5 * (a - b) / den, -0.5, 0.5);
-      }
+      const auto [dr, dc] = subpixel(response_, r, c);
       const double pr = (r + dr) * scale_ + off, pc = (c + dc) * scale_ + off;
       // Discs: a maximum where the feature image (full resolution, the pixel nearest the interpolated peak)
       // is below half the particle level lies outside every disc -- in a narrow gap whose two rims fill the
@@ -496,15 +503,7 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak> cover,
         const int hr = std::min({r, resp.rows - 1 - r, b.h}), hc = std::min({c, resp.cols - 1 - c, b.h});
         const double nf = b.nf[static_cast<std::size_t>(hr * (b.h + 1) + hc)];
         if (p[c] <= snr_threshold * nf) continue;
-        double dr = 0, dc = 0;
-        if (r > 0 && r + 1 < resp.rows) {
-          const double a = resp.at<float>(r - 1, c), e = resp.at<float>(r + 1, c), den = a - 2 * p[c] + e;
-          if (den < 0) dr = std::clamp(0.5 * (a - e) / den, -0.5, 0.5);
-        }
-        if (c > 0 && c + 1 < resp.cols) {
-          const double a = p[c - 1], e = p[c + 1], den = a - 2 * p[c] + e;
-          if (den < 0) dc = std::clamp(0.5 * (a - e) / den, -0.5, 0.5);
-        }
+        const auto [dr, dc] = subpixel(resp, r, c);
         const double pr = (r + dr) * s + off, pc = (c + dc) * s + off;
         const int ir = std::clamp(static_cast<int>(std::lround(pr)), 0, feature.rows - 1);
         const int ic = std::clamp(static_cast<int>(std::lround(pc)), 0, feature.cols - 1);

@@ -23,6 +23,34 @@
 // the interior's on the outermost reduced row or column for D = 20 px, 1.46 in a corner, 0.85-0.94 just
 // inside; PeakFinder.cpp disc_fold), as for spots below.
 //
+// Small cross-sections (issue 17; discs, `detect: small_templates`, on by default): a laser sheet cuts every
+// sphere at a random height, so its chords have radii from 0 to d / 2, and a polydisperse range may reach
+// far below the nominal diameter; the nominal template misses small discs beside large ones (their rims fill
+// its core and ring: chords of r 0.2-0.25 d 0.80 found, discs of r 5-10 px in a [10, 40] px range 0.66). A
+// bank of smaller templates, one per octave of diameter below D, D_k = D 2^-k, down to d_min (diameter_min_px,
+// or 0.4 d without a range; the last D_k within half an octave below it; none when d_min >= 0.7 D), each the
+// same core-minus-ring at 0.4 and 0.55 D_k on the image reduced by floor(0.4 D_k / 2) (core ~2 px there;
+// D = 20 px: one template, D_1 = 10 px, reduction 2, core 4 px and ring 5.5 px at full resolution, matched
+// to chords of r 4-5.5 px), looks for what the nominal one left: the local maxima of each (largest first,
+// window 0.3 D_k) above min_snr x its own noise (its folded norm at the border) and min_fraction x the
+// response of a full-contrast disc of radius min(0.4 D_k, d_min / 2), on a disc (feature >= half the
+// particle level), are kept when
+//   - they lie outside the disc of every nominal maximum above the thresholds (those min_separation drops
+//     included) and of every bank peak kept before: farther than that peak's rim radius (seen from it: the
+//     median of 16 rays' distances to the first pixel below half the particle level) + 0.2 D_k, and at least
+//     min_separation (a cross-section touching a disc lies its own radius, >= 0.4 D_k, outside it);
+//   - they are on a small disc: the upper quartile (12th of 16) of their own rim rays is below the next
+//     larger template's core radius (0.4 D_{k-1}); from a maximum on the inner edge of a larger disc more
+//     than a quarter of the rays run on across it (such maxima are the bank's false peaks on large discs);
+//   - they are at least half their rim radius + 1 px inside the image (the reflected border makes a cut
+//     disc's sliver a lens centred on the edge, a small disc to this template).
+// The bank's peaks follow the nominal ones (whose order and values are unchanged), strongest first within a
+// scale; the refinement takes them all (Refiner.hpp: merged starts, overlap rules). Measured
+// (tests/validation/test_tracking_sections.cpp): chords of r 4-5 px among full discs 1.00 (was 0.80); in a
+// [10, 40] px range discs of r 5-10 px 0.995 (was 0.66); a sheet through a packing, every chord-radius bin
+// >= 0.2 d 1.00 on the independent generator, 58 of 59 of r 4-5 px on granflow render; full discs (d 20 px
+// +- 10 %) the same detections. Cost: `Sections.SmallTemplatesCost`.
+//
 // Spots (shape Spot, image model bright_spot): the template is the matched filter of a Gaussian spot of
 // sigma_0 = D / 4 (D = diameter_px, the spot's 1/e^2 diameter; SpotRefiner.hpp), made zero-mean over its
 // square window of half-width h = ceil(3 sigma_0):
