@@ -6,8 +6,10 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <iostream>
+#include <numbers>
 #include <random>
 #include <vector>
 
@@ -17,6 +19,7 @@
 #include "granflow/tracking/Detection.hpp"
 #include "granflow/tracking/PeakFinder.hpp"
 #include "granflow/tracking/Refiner.hpp"
+#include "granflow/tracking/VirtualSheet.hpp"
 
 using namespace granflow::tracking;
 namespace ind = granflow::independent;
@@ -81,13 +84,11 @@ Detections track(const cv::Mat& f, const ind::Optics& o, PeakOptions po, RefineO
 }  // namespace
 
 // A wide polydisperse range, d in [10, 40] px around the nominal 25 px (`particle: diameter_range_px: [10,
-// 40]`): the template (core 0.4 x 25 px, ring to 0.55 x 25 px) is sized by the nominal diameter, so discs up
-// to 1.45 x its ring give a plateau of response whose maxima are merged (Refiner.hpp). Measured: discs of r
-// 10..20 px all found once (recall 1, no twins, rms 0.02-0.05 px); the small end, r 5..10 px, only 0.66 (snr
-// 20 and 5): a disc smaller than the core sees its large neighbours' rims inside the core and the ring
-// (0.87 with the nominal ring and before the maxima off every disc were refused, PeakFinder.cpp). A template
-// sized by the smallest diameter instead (core 0.4 x 12.5 px) finds 0.99 of the small ones but gives ~290
-// false detections per image on the large discs' plateaus: not done; one template cannot serve a 4x range.
+// 40]`): the nominal template (core 0.4 x 25 px, ring to 0.55 x 25 px) found discs of r 10..20 px all once
+// (recall 1, no twins), but of the small end, r 5..10 px, only 0.66 (snr 20 and 5; issue 17: "one template
+// cannot serve a range of 4x in diameter"): a disc smaller than the core sees its large neighbours' rims
+// inside the core and the ring. The bank of smaller templates (PeakFinder.hpp "Small cross-sections"; here
+// one, D 12.5 px) adds them: measured 0.995 and 0.995 (218 of 219), precision 1 (was 0.989, 0.986).
 TEST(Sections, WidePolydisperseRange) {
   for (double snr : {20.0, 5.0}) {
     ind::Optics o;
@@ -115,8 +116,8 @@ TEST(Sections, WidePolydisperseRange) {
     EXPECT_GE(large.recall, 0.99);
     EXPECT_LE(large.rms, snr >= 20 ? 0.05 : 0.12);
     EXPECT_EQ(all.twins, 0);
-    EXPECT_GE(all.precision, 0.98);  // measured 0.989, 0.986 (3-4 false detections)
-    EXPECT_GE(small.recall, 0.6);
+    EXPECT_GE(all.precision, 0.995);
+    EXPECT_GE(small.recall, 0.99);
   }
 }
 
@@ -124,7 +125,10 @@ TEST(Sections, WidePolydisperseRange) {
 // than the particle lie among full cross-sections. Full discs of d = 20 px +- 2 % (RSA, area fraction 0.45)
 // and, in the gaps, chords of radius 4 to 5 px (0.2 to 0.25 d) at least 2 px from any disc; only the
 // nominal diameter is configured (no diameter_range_px). Before: min_fraction's reference was a disc filling
-// the template's core (r 0.4 d), so a chord passed only if (a / 0.4 d)^2 > 0.2 after blur and reduction.
+// the template's core (r 0.4 d), so a chord passed only if (a / 0.4 d)^2 > 0.2 after blur and reduction
+// (recall 0.425, 0.475); with the reference lowered to r 0.2 d, 0.80 and 0.80: the rest were maxima beside a
+// full disc whose interpolated position is off the chord or not a local maximum of the nominal template. The
+// bank's template of D / 2 (core 4 px, ring 5.5 px) is matched to these chords: measured 1 and 1.
 TEST(Sections, SmallChordsAreFoundWithDefaultSettings) {
   for (double snr : {20.0, 5.0}) {
     ind::Optics o;
@@ -159,9 +163,7 @@ TEST(Sections, SmallChordsAreFoundWithDefaultSettings) {
               << small.rms << " px; full discs recall " << full.recall << ", rms " << full.rms
               << " px; precision " << all.precision << " (" << all.false_det << " false), twins " << all.twins
               << "\n";
-    // Measured 0.80 and 0.80 (snr 20, 5); before 0.425 and 0.475. The rest: maxima beside a full disc whose
-    // interpolated position is off the chord (the brightness test) or not a local maximum.
-    EXPECT_GE(small.recall, 0.75);
+    EXPECT_GE(small.recall, 0.99);
     EXPECT_GE(full.recall, 0.99);
     EXPECT_GE(all.precision, 0.995);
     EXPECT_EQ(all.twins, 0);
@@ -195,5 +197,187 @@ TEST(Sections, DiscsUpTo35PercentLargerThanNominal) {
     EXPECT_GE(q.precision, 0.995);
     EXPECT_EQ(q.twins, 0);
     EXPECT_LE(q.rms, snr >= 20 ? 0.05 : 0.12);  // measured 0.0116, 0.047
+  }
+}
+
+namespace {
+
+// The cross-sections a thin laser sheet makes in a random packing of equal spheres of radius a (px): a sphere
+// whose centre lies at distance h from the sheet's mid-plane, h uniform in [0, a) for the spheres the sheet
+// cuts, shows a disc of radius sqrt(a^2 - h^2) (VirtualSheet.hpp: "For t -> 0 a particle is a disc of radius
+// sqrt(r^2 - h^2)"). Cross-sections of non-overlapping spheres in one plane do not overlap; their centres are
+// placed by random sequential addition (at least `gap` px apart at the rims) until the area fraction is
+// reached or 200000 tries fail. Discs of radius below 1 px are not placed.
+struct Section {
+  double row, col, r, h;  // px
+};
+
+std::vector<Section> sheet_sections(int rows, int cols, double a, double area_fraction, double gap,
+                                    std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<Section> out;
+  double area = 0;
+  const double target = area_fraction * (rows + 2 * a) * (cols + 2 * a);
+  for (int tries = 0; tries < 200000 && area < target; ++tries) {
+    const double h = a * u(rng), r = std::sqrt(a * a - h * h);
+    if (r < 1) continue;
+    const Section s{-a + (rows + 2 * a) * u(rng), -a + (cols + 2 * a) * u(rng), r, h};
+    bool ok = true;
+    for (const Section& e : out)
+      if (std::hypot(s.row - e.row, s.col - e.col) < s.r + e.r + gap) {
+        ok = false;
+        break;
+      }
+    if (ok) out.push_back(s), area += std::numbers::pi * r * r;
+  }
+  return out;
+}
+
+// Recall per chord-radius bin (px), precision over all detections.
+void report_bins(const char* generator, double snr, const ind::Truth& truth, const Detections& det, int rows,
+                 int cols, const std::vector<double>& edges, std::vector<Score>& bins, Score& all) {
+  bins.clear();
+  std::cout << "[ measured ] " << generator << ", snr " << snr << ", defaults (d 20 px):";
+  for (std::size_t i = 0; i + 1 < edges.size(); ++i) {
+    bins.push_back(score(truth, det, rows, cols, edges[i], edges[i + 1] - 1e-9));
+    std::cout << " r " << edges[i] << ".." << edges[i + 1] << " px: " << bins.back().found << "/"
+              << bins.back().truth << " (" << bins.back().recall << ", rms " << bins.back().rms << ");";
+  }
+  all = score(truth, det, rows, cols);
+  std::cout << " precision " << all.precision << " (" << all.false_det << " false of " << all.detections
+            << "), twins " << all.twins << "\n";
+}
+
+}  // namespace
+
+// Slice mode on both generators (issue 17): the sections of a thin sheet through a random packing of spheres
+// of d = 20 px, chord radii from 1 px to d / 2 as the sheet cuts them (sheet_sections), area fraction 0.45,
+// only the nominal diameter configured. Goal: recall >= 0.99 in every bin of chord radius >= 0.2 d (4 px),
+// precision >= 0.995, no twins. Chords under 0.2 d are counted but not required (a disc of r 3 px is ~30
+// pixels; the bank's smallest template, D / 2, is matched to r 4-5.5 px).
+TEST(Sections, SheetThroughAPackingBothGenerators) {
+  const int rows = 480, cols = 512;
+  const std::vector<double> edges = {1, 4, 5, 6, 8, 10.01};
+  const std::vector<Section> sec = sheet_sections(rows, cols, 10, 0.45, 0.5, 41);
+  ind::Truth discs;
+  for (std::size_t i = 0; i < sec.size(); ++i)
+    discs.push_back({static_cast<std::int64_t>(i), sec[i].row, sec[i].col, sec[i].r});
+  for (double snr : {20.0, 5.0}) {
+    std::vector<Score> bins;
+    Score all;
+    {
+      ind::Optics o;
+      o.snr = snr, o.seed = 41, o.rows = rows, o.cols = cols;
+      const cv::Mat f = feature_of(ind::render(discs, o, 0), o);
+      const Detections det = track(f, o, PeakOptions{}, RefineOptions{});
+      report_bins("independent", snr, discs, det, rows, cols, edges, bins, all);
+      for (std::size_t i = 1; i < bins.size(); ++i) EXPECT_GE(bins[i].recall, 0.99) << "bin " << i;
+      EXPECT_GE(all.precision, 0.995);
+      EXPECT_EQ(all.twins, 0);
+    }
+    {
+      // granflow render: the same spheres, centres at h from a sheet of thickness 0.01 d.
+      SheetImaging im;
+      im.camera.px_per_d = 20;
+      im.camera.plane = granflow::schema::Axes::XZ;
+      im.camera.sheet = {0.0, 0.01};
+      im.camera.origin_row = 0, im.camera.origin_col = 0;
+      im.camera.x_at_origin = rows / 20.0, im.camera.h_at_origin = 0;
+      im.camera.frame_interval_tau = 1;
+      im.rows = rows, im.cols = cols, im.snr = snr, im.seed = 43;
+      std::vector<SheetParticle> p;
+      std::mt19937_64 sign(44);
+      for (std::size_t i = 0; i < sec.size(); ++i) {
+        const auto xz = im.camera.to_physical(sec[i].row, sec[i].col);
+        const double h = (sign() & 1 ? 1 : -1) * sec[i].h / 20.0;
+        p.push_back({static_cast<std::int64_t>(i), xz[0], h, xz[1], 0.5});
+      }
+      std::vector<SheetTruth> st;
+      const cv::Mat img = render_sheet(p, im, 0, &st);
+      cv::Mat f;
+      img.convertTo(f, CV_32F, 1.0 / 255);
+      f = (im.background - f) / (im.background - im.particle);
+      ind::Truth truth;
+      for (const SheetTruth& t : st) truth.push_back({t.id, t.row, t.col, t.section_radius * 20});
+      PeakFinder pf(PeakOptions{});
+      pf.set_grey_step(1.0 / 255 / (im.background - im.particle));
+      Refiner refiner(RefineOptions{});
+      const Detections det = refiner.refine(f, pf.find(f), pf.pixel_noise());
+      report_bins("granflow render", snr, truth, det, rows, cols, edges, bins, all);
+      // r 4..5 px: 58 of 59 found at snr 20 and 5 (0.983); the other bins 1.
+      EXPECT_GE(bins[1].recall, 0.98);
+      for (std::size_t i = 2; i < bins.size(); ++i) EXPECT_GE(bins[i].recall, 0.99) << "bin " << i;
+      EXPECT_GE(all.precision, 0.995);
+      EXPECT_EQ(all.twins, 0);
+    }
+  }
+}
+
+// The bank's cost (issue 17: the default not more than ~20 % slower): detection and refinement of one frame
+// with the bank and without it (`detect: small_templates: false`, the nominal template alone, as before),
+// alternating, 7 times each, median wall time, at snr 20 with the defaults: on the sheet's sections above
+// and on full discs (d 20 px +- 10 %, area fraction 0.5, where the bank finds nothing to add: the same
+// detections). Printed; asserted only that the full discs' detections are the same.
+TEST(Sections, SmallTemplatesCost) {
+  const int rows = 480, cols = 512;
+  ind::Optics o;
+  o.snr = 20, o.seed = 41, o.rows = rows, o.cols = cols;
+  const std::vector<Section> sec = sheet_sections(rows, cols, 10, 0.45, 0.5, 41);
+  ind::Truth sheet;
+  for (std::size_t i = 0; i < sec.size(); ++i)
+    sheet.push_back({static_cast<std::int64_t>(i), sec[i].row, sec[i].col, sec[i].r});
+  ind::Population pop;
+  ind::DriftSpec spec;
+  spec.frames = 1, spec.seed = 42;
+  const ind::Truth full = ind::drift_scene(o, pop, spec)[0];
+  for (const auto& [name, truth] : {std::pair{"sheet sections", sheet}, std::pair{"full discs", full}}) {
+    const cv::Mat f = feature_of(ind::render(truth, o, 0), o);
+    std::vector<double> t[2];
+    std::size_t n[2] = {0, 0};
+    Detections last[2];
+    for (int rep = 0; rep < 7; ++rep)
+      for (int on = 0; on < 2; ++on) {
+        PeakOptions po;
+        po.small_templates = on;
+        const auto t0 = std::chrono::steady_clock::now();
+        last[on] = track(f, o, po, RefineOptions{});
+        t[on].push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+        n[on] = last[on].size();
+      }
+    for (auto& v : t) std::sort(v.begin(), v.end());
+    {
+      PeakOptions po;
+      PeakFinder pf(po);
+      pf.set_grey_step(1.0 / 255 / o.background);
+      pf.set_profiling(true);
+      std::size_t added = 0;
+      for (int rep = 0; rep < 20; ++rep) added = pf.find(f).size();
+      PeakOptions p0;
+      p0.small_templates = false;
+      PeakFinder pf0(p0);
+      pf0.set_grey_step(1.0 / 255 / o.background);
+      pf0.set_profiling(true);
+      std::size_t base = 0;
+      for (int rep = 0; rep < 20; ++rep) base = pf0.find(f).size();
+      const DetectTimes& a = pf.times();
+      const DetectTimes& b = pf0.times();
+      auto total = [](const DetectTimes& x) {
+        return x.noise + x.reduce + x.convolve + x.level + x.maxima + x.separate + x.bank;
+      };
+      std::cout << "[ measured ] " << name << ": detection " << 1e3 * total(a) / a.frames << " ms per frame (bank "
+                << 1e3 * a.bank / a.frames << " ms), without the bank " << 1e3 * total(b) / b.frames << " ms; peaks "
+                << added << " against " << base << "\n";
+    }
+    std::cout << "[ measured ] " << name << ", snr 20, detection + refinement per frame (median of 7, "
+              << "alternating): bank " << t[1][3] << " ms (" << n[1] << " detections), nominal template only "
+              << t[0][3] << " ms (" << n[0] << "), ratio " << t[1][3] / t[0][3] << "\n";
+    if (std::string(name) == "full discs") {
+      ASSERT_EQ(n[1], n[0]);
+      for (std::size_t i = 0; i < n[0]; ++i) {
+        EXPECT_EQ(last[1][i].row, last[0][i].row);
+        EXPECT_EQ(last[1][i].col, last[0][i].col);
+      }
+    }
   }
 }
