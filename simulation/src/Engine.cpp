@@ -27,18 +27,18 @@ void Engine::Impl::rebuild_with(Histories h) {
   if (domain.parallel()) {
     if (c.domain.balance_every > 0 && rebuilds % static_cast<std::size_t>(c.domain.balance_every) == 0)
       domain.maybe_balance(s, c.domain.balance_threshold);
-    domain.migrate(s, h, friction);
+    domain.migrate(s, h, hw);
   }
   if (c.reorder_every > 0 && rebuilds % static_cast<std::size_t>(c.reorder_every) == 1 && rebuilds > 1) {
     if (s.nlocal > 0) {
-      engine::keep_particles(s, h, engine::cell_order(s, c.skin), friction);
+      engine::keep_particles(s, h, engine::cell_order(s, c.skin), hw);
       ++reorders;
     }
   }
   if (domain.parallel()) domain.exchange_ghosts(s, 2 * rmax + c.skin);
   s.refresh_inverse_masses();
-  list.build(s, h, c.skin, friction, c.neighbor_list == EngineConfig::NeighborListKind::Full);
-  bodies.build(s, c, h, c.skin, friction);
+  list.build(s, h, c.skin, hw, c.neighbor_list == EngineConfig::NeighborListKind::Full);
+  bodies.build(s, c, h, c.skin, hw);
   list.set_reference(s);
   bodies_clear = engine::bodies_clear(s, list, c);
 }
@@ -58,7 +58,7 @@ Engine::Engine(Particles particles, EngineConfig config) : impl_(std::make_uniqu
   engine::validate_config(I.c);
   engine::validate_particles(particles, I.c, "initial particles");
   engine::zero_frozen(particles);
-  I.friction = contact_has_history(I.c);  // the contact table: mu > 0 and k_t > 0 for the paper's laws
+  I.hw = contact_history_width(I.c);  // the contact table: mu > 0 and k_t > 0 for the paper's laws
   I.domain.setup(I.c.domain);
   I.s.p = std::move(particles);
   I.s.nlocal = I.s.p.size();
@@ -264,7 +264,7 @@ Particles Engine::remove_below_x(double plane) {
   I.rmax = any_rmax[1];
   Histories h = I.collect_histories();
   I.s.strip_ghosts();
-  if (keep.size() != I.s.nlocal) engine::keep_particles(I.s, h, keep, I.friction);
+  if (keep.size() != I.s.nlocal) engine::keep_particles(I.s, h, keep, I.hw);
   I.rebuild_with(std::move(h));  // indices changed: rebuild now, carrying the histories over by id
   return gone;
 }

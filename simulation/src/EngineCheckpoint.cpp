@@ -5,6 +5,7 @@
 // resumed run continues bit for bit. The file format itself is data-schemas' Checkpoint.hpp.
 #include <fmt/format.h>
 
+#include <algorithm>
 #include <type_traits>
 
 #include "engine/EngineImpl.hpp"
@@ -28,8 +29,8 @@ void Engine::Impl::restore_build(const Histories& h, bool keep_reference) {
   s.strip_ghosts();
   if (domain.parallel()) domain.exchange_ghosts(s, 2 * rmax + 2 * c.skin);
   s.refresh_inverse_masses();
-  list.build(s, h, 2 * c.skin, friction, c.neighbor_list == EngineConfig::NeighborListKind::Full);
-  bodies.build(s, c, h, 2 * c.skin, friction);
+  list.build(s, h, 2 * c.skin, hw, c.neighbor_list == EngineConfig::NeighborListKind::Full);
+  bodies.build(s, c, h, 2 * c.skin, hw);
   if (!keep_reference) list.set_reference(s);
   bodies_clear = engine::bodies_clear(s, list, c);
 }
@@ -45,6 +46,9 @@ std::string fingerprint(const EngineConfig& c) {
   if (c.law == NormalLaw::HertzMaterial)
     s += fmt::format(" E={} nu={} e={} mu_m={} xgt={}", c.material.youngs_modulus, c.material.poisson_ratio,
                      c.material.restitution, c.material.mu, c.material.tangential_damping);
+  if (c.rolling.on)  // contact/RollingSds.hpp (the law key says rolling_sds too)
+    s += fmt::format(" k_roll={} gamma_roll={} mu_roll={}", c.rolling.k_roll, c.rolling.gamma_roll,
+                     c.rolling.mu_roll);
   for (const auto& w : c.walls) s += fmt::format(" wall({},{},{})", w.axis, w.position, w.particles_above);
   for (const auto& b : c.blocks)
     s += fmt::format(" block({},{},{},{},{},{})", b.lo[0], b.hi[0], b.lo[1], b.hi[1], b.lo[2], b.hi[2]);
@@ -112,17 +116,19 @@ void Engine::save(schema::CheckpointWriter* out) const {
   std::vector<std::vector<double>> dyn;
   for (const auto* v : dynamic_arrays(p)) dyn.push_back(local(*v));
   std::vector<double> x0 = local(I.list.x0), y0 = local(I.list.y0), z0 = local(I.list.z0);
-  // Wall and block springs as dense arrays (3 per particle and body, zero where not touching; bodies in
-  // order, each over every rank's particles): the format does not depend on how the engine stores them.
+  // Wall and block histories as dense arrays (hw = 3 or 6 per particle and body, zero where not touching;
+  // bodies in order, each over every rank's particles): the format does not depend on how the engine stores
+  // them.
   auto gather_bodies = [&](std::size_t first, std::size_t count) {
     std::vector<double> flat;
-    if (!I.friction) return flat;
+    const unsigned hw = I.hw;
+    if (!hw) return flat;
     for (std::size_t k = first; k < first + count; ++k) {
-      std::vector<double> dense(3 * n, 0.0);
+      std::vector<double> dense(hw * n, 0.0);
       for (std::size_t i = 0; i < n; ++i)
         for (std::uint32_t e = h.body_offset[i]; e < h.body_offset[i + 1]; ++e)
           if (h.body[e] == k)
-            for (int q = 0; q < 3; ++q) dense[3 * i + q] = h.body_shear[3 * e + q];
+            for (unsigned q = 0; q < hw; ++q) dense[hw * i + q] = h.body_shear[hw * e + q];
       std::vector<double> all = gather0(I.domain.comm, I.domain.size, I.domain.rank, dense);
       flat.insert(flat.end(), all.begin(), all.end());
     }
@@ -197,16 +203,16 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
   const std::vector<std::int64_t> counts = in.int64s("rank_counts");
   if (x0.size() != N || y0.size() != N || z0.size() != N)
     throw bad("/arrays/x0, y0, z0", "have the wrong length", std::to_string(N));
-  const bool friction = contact_has_history(config);
-  const std::size_t nw = friction ? config.walls.size() : 0, nb = friction ? config.blocks.size() : 0;
-  if (ws.size() != 3 * N * nw)
-    throw bad("/arrays/wall_shear", fmt::format("{} values", ws.size()), std::to_string(3 * N * nw));
-  if (bs.size() != 3 * N * nb)
-    throw bad("/arrays/block_shear", fmt::format("{} values", bs.size()), std::to_string(3 * N * nb));
+  const std::size_t hw = contact_history_width(config);  // 0, 3 or 6 (a rolling model)
+  const std::size_t nw = hw ? config.walls.size() : 0, nb = hw ? config.blocks.size() : 0;
+  if (ws.size() != hw * N * nw)
+    throw bad("/arrays/wall_shear", fmt::format("{} values", ws.size()), std::to_string(hw * N * nw));
+  if (bs.size() != hw * N * nb)
+    throw bad("/arrays/block_shear", fmt::format("{} values", bs.size()), std::to_string(hw * N * nb));
   std::vector<std::uint64_t> hoff(N + 1, 0);
   if (hc.size() != N) throw bad("/arrays/history_count", "has the wrong length", std::to_string(N));
   for (std::size_t i = 0; i < N; ++i) hoff[i + 1] = hoff[i] + hc[i];
-  if (hp.size() != hoff[N] || hs.size() != (friction ? 3 * hoff[N] : 0))
+  if (hp.size() != hoff[N] || hs.size() != hw * hoff[N])
     throw bad("/arrays/history_*", "inconsistent contact histories", "a complete checkpoint");
   std::int64_t sum = 0;
   bool negative = false;
@@ -264,14 +270,14 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
   for (std::size_t k = 0; k < n; ++k) {
     for (std::uint64_t e2 = hoff[mine[k]]; e2 < hoff[mine[k] + 1]; ++e2) {
       h.partner.push_back(hp[e2]);
-      if (friction) h.shear.insert(h.shear.end(), &hs[3 * e2], &hs[3 * e2] + 3);
+      if (hw) h.shear.insert(h.shear.end(), &hs[hw * e2], &hs[hw * e2] + hw);
     }
     h.offset.push_back(static_cast<std::uint32_t>(h.partner.size()));
     for (std::size_t b = 0; b < nw + nb; ++b) {
-      const double* q = b < nw ? &ws[3 * N * b + 3 * mine[k]] : &bs[3 * N * (b - nw) + 3 * mine[k]];
-      if (q[0] != 0.0 || q[1] != 0.0 || q[2] != 0.0) {
+      const double* q = b < nw ? &ws[hw * N * b + hw * mine[k]] : &bs[hw * N * (b - nw) + hw * mine[k]];
+      if (std::any_of(q, q + hw, [](double v) { return v != 0.0; })) {
         h.body.push_back(static_cast<std::uint32_t>(b));
-        h.body_shear.insert(h.body_shear.end(), q, q + 3);
+        h.body_shear.insert(h.body_shear.end(), q, q + hw);
       }
     }
     h.body_offset.push_back(static_cast<std::uint32_t>(h.body.size()));

@@ -22,6 +22,9 @@ int inside_body(const EngineConfig& c, const Particles& p, std::size_t i) {
 
 ReferenceEngine::ReferenceEngine(Particles particles, EngineConfig config)
     : p_(std::move(particles)), c_(std::move(config)) {
+  if (c_.rolling.on)  // the fast engine has it (contact/RollingSds.hpp); the reference keeps the paper's set
+    throw InputError("reference engine", "contact.rolling", "sds",
+                     "none (rolling resistance runs in the fast engine, Engine, only)");
   if (c_.law == NormalLaw::HertzMaterial) {  // the ranges of contact/HertzMindlinMaterial.hpp
     const auto& m = c_.material;
     auto need = [](bool ok, const char* field, double v, const char* allowed) {

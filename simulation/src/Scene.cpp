@@ -219,7 +219,7 @@ Scene parse_scene(const std::string& text, const std::string& file) {
     Map c = top.child("contact",
                       "contact: {law: hooke or hertz, kn, mu; optional kt, gamma_n, gamma_t} or {law: "
                       "hertz_material, youngs_modulus, poisson_ratio, restitution, mu; optional "
-                      "tangential_damping}");
+                      "tangential_damping, rolling}");
     const auto law = c.required<std::string>("law", "hooke, hertz or hertz_material");
     if (law == "hooke")
       e.law = NormalLaw::Hooke;
@@ -242,6 +242,28 @@ Scene parse_scene(const std::string& text, const std::string& file) {
                material ? "with law hertz_material: youngs_modulus, poisson_ratio, restitution, mu, "
                           "tangential_damping"
                         : "with law " + law + ": kn, mu, kt, gamma_n, gamma_t");
+    // Rolling resistance (contact/RollingSds.hpp; LAMMPS pair granular ... rolling sds k_roll gamma_roll
+    // mu_roll), with law hertz_material only: {model: none} or {model: sds, k_roll, gamma_roll, mu_roll}.
+    if (c.has("rolling")) {
+      if (!material)
+        c.fail(c.full("rolling"), c.node()["rolling"], "is a key of law hertz_material",
+               "no rolling with law " + law + " (rolling resistance needs law hertz_material)");
+      Map r = c.child("rolling", "rolling: {model: sds, k_roll, gamma_roll, mu_roll} or {model: none}");
+      const auto model = r.required<std::string>("model", "none or sds");
+      auto& k = e.rolling;
+      if (model == "sds") {
+        k.on = true;
+        k.k_roll = r.required<double>("k_roll", "rolling stiffness in m g / d, > 0");
+        check(k.k_roll > 0 && std::isfinite(k.k_roll), r, "k_roll", k.k_roll, "> 0 (m g / d)");
+        k.gamma_roll = r.required<double>("gamma_roll", "rolling damping in m / tau, >= 0");
+        check(k.gamma_roll >= 0 && std::isfinite(k.gamma_roll), r, "gamma_roll", k.gamma_roll, ">= 0 (m / tau)");
+        k.mu_roll = r.required<double>("mu_roll", "rolling friction coefficient, >= 0");
+        check(k.mu_roll >= 0 && std::isfinite(k.mu_roll), r, "mu_roll", k.mu_roll, ">= 0");
+      } else if (model != "none") {
+        r.fail(r.full("model"), r.node()["model"], "'" + model + "'", "none or sds");
+      }
+      r.finish();
+    }
     if (material) {
       // Hertz-Mindlin from material constants (contact/HertzMindlinMaterial.hpp; LAMMPS pair granular
       // hertz/material E e nu damping tsuji tangential mindlin NULL x_gt mu). Moduli in m g / d^2 = rho g d:

@@ -5,7 +5,8 @@
 
 namespace granflow::simulation::engine {
 
-void BodyList::build(const State& s, const EngineConfig& c, const Histories& h, double skin, bool history) {
+void BodyList::build(const State& s, const EngineConfig& c, const Histories& h, double skin, unsigned width) {
+  hw = width;
   const Particles& p = s.p;
   const std::size_t n = s.nlocal, nw = c.walls.size(), nb = c.blocks.size();
   offset.assign(1, 0);
@@ -24,38 +25,41 @@ void BodyList::build(const State& s, const EngineConfig& c, const Histories& h, 
     }
     offset.push_back(static_cast<std::uint32_t>(particle.size()));
   }
-  shear.assign(history ? 3 * particle.size() : 0, 0.0);
-  if (!history || !h.covers(n) || h.body.empty()) return;
+  shear.assign(hw * particle.size(), 0.0);
+  if (!hw || !h.covers(n) || h.body.empty()) return;
   for (std::size_t k = 0; k < nw + nb; ++k)
     for (std::uint32_t e = offset[k]; e < offset[k + 1]; ++e) {
       const std::uint32_t i = particle[e];
       for (std::uint32_t q = h.body_offset[i]; q < h.body_offset[i + 1]; ++q)
         if (h.body[q] == k) {
-          for (int a = 0; a < 3; ++a) shear[3 * e + a] = h.body_shear[3 * q + a];
+          for (unsigned a = 0; a < hw; ++a) shear[hw * e + a] = h.body_shear[hw * q + a];
           break;
         }
     }
 }
 
-void BodyList::collect(std::size_t nlocal, bool history, Histories& h) const {
+void BodyList::collect(std::size_t nlocal, unsigned width, Histories& h) const {
+  const unsigned hw = width;
   h.body_offset.assign(nlocal + 1, 0);
   h.body.clear(), h.body_shear.clear();
-  if (!history) return;
+  if (!hw) return;
   auto carried = [&](std::uint32_t e) {
-    return shear[3 * e] != 0.0 || shear[3 * e + 1] != 0.0 || shear[3 * e + 2] != 0.0;
+    for (unsigned a = 0; a < hw; ++a)
+      if (shear[hw * e + a] != 0.0) return true;
+    return false;
   };
   for (std::uint32_t e = 0; e < particle.size(); ++e)
     if (carried(e) && particle[e] < nlocal) ++h.body_offset[particle[e] + 1];
   for (std::size_t i = 0; i < nlocal; ++i) h.body_offset[i + 1] += h.body_offset[i];
   h.body.resize(h.body_offset[nlocal]);
-  h.body_shear.resize(3 * h.body_offset[nlocal]);
+  h.body_shear.resize(hw * h.body_offset[nlocal]);
   std::vector<std::uint32_t> fill(h.body_offset.begin(), h.body_offset.end() - 1);
   for (std::size_t k = 0; k + 1 < offset.size(); ++k)  // bodies in order: each particle's entries by body
     for (std::uint32_t e = offset[k]; e < offset[k + 1]; ++e) {
       if (!carried(e) || particle[e] >= nlocal) continue;
       const std::uint32_t q = fill[particle[e]]++;
       h.body[q] = static_cast<std::uint32_t>(k);
-      for (int a = 0; a < 3; ++a) h.body_shear[3 * q + a] = shear[3 * e + a];
+      for (unsigned a = 0; a < hw; ++a) h.body_shear[hw * q + a] = shear[hw * e + a];
     }
 }
 

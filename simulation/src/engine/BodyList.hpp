@@ -21,24 +21,25 @@ namespace granflow::simulation::engine {
 struct BodyListView {
   const std::uint32_t* particle;
   std::size_t count;
-  double* shear;  // 3 per entry; nullptr without history
+  double* shear;  // hw (3 or 6) per entry; nullptr without history
 };
 
 class BodyList {
  public:
   std::vector<std::uint32_t> offset{0};  // per body: entries [offset[k], offset[k + 1])
   std::vector<std::uint32_t> particle;
-  std::vector<double> shear;  // 3 per entry, only with history
+  std::vector<double> shear;  // hw per entry (contact_history_width: 3 or 6), only with history
+  unsigned hw = 0;
 
   // The list from the current local positions, with the springs of `h`'s body entries.
-  void build(const State& s, const EngineConfig& c, const Histories& h, double skin, bool history);
+  void build(const State& s, const EngineConfig& c, const Histories& h, double skin, unsigned hw);
   // Adds the entries with a nonzero spring to `h`'s body part (which must cover the local particles and be
   // empty): what a rebuild, a migration or a checkpoint carries over.
-  void collect(std::size_t nlocal, bool history, Histories& h) const;
+  void collect(std::size_t nlocal, unsigned hw, Histories& h) const;
   std::size_t bodies() const { return offset.size() - 1; }
   BodyListView view(std::size_t k) {
     return {particle.data() + offset[k], offset[k + 1] - offset[k],
-            shear.empty() ? nullptr : shear.data() + 3 * offset[k]};
+            shear.empty() ? nullptr : shear.data() + std::size_t{hw} * offset[k]};
   }
   std::size_t bytes() const;
 };

@@ -10,29 +10,28 @@ Histories Histories::none(std::size_t n) {
   return h;
 }
 
-Histories Histories::select(const std::vector<std::uint32_t>& order, bool friction) const {
+Histories Histories::select(const std::vector<std::uint32_t>& order, unsigned hw) const {
   Histories h;
   h.offset.reserve(order.size() + 1);
   h.body_offset.reserve(order.size() + 1);
   for (std::uint32_t o : order) {
     for (std::uint32_t e = offset[o]; e < offset[o + 1]; ++e) {
       h.partner.push_back(partner[e]);
-      if (friction) h.shear.insert(h.shear.end(), {shear[3 * e], shear[3 * e + 1], shear[3 * e + 2]});
+      if (hw) h.shear.insert(h.shear.end(), &shear[hw * e], &shear[hw * e] + hw);
     }
     h.offset.push_back(static_cast<std::uint32_t>(h.partner.size()));
     for (std::uint32_t e = body_offset[o]; e < body_offset[o + 1]; ++e) {
       h.body.push_back(body[e]);
-      h.body_shear.insert(h.body_shear.end(),
-                          {body_shear[3 * e], body_shear[3 * e + 1], body_shear[3 * e + 2]});
+      h.body_shear.insert(h.body_shear.end(), &body_shear[hw * e], &body_shear[hw * e] + hw);
     }
     h.body_offset.push_back(static_cast<std::uint32_t>(h.body.size()));
   }
   return h;
 }
 
-void keep_particles(State& s, Histories& h, const std::vector<std::uint32_t>& order, bool friction) {
+void keep_particles(State& s, Histories& h, const std::vector<std::uint32_t>& order, unsigned hw) {
   s.p.permute(order);
-  h = h.select(order, friction);
+  h = h.select(order, hw);
   s.nlocal = order.size();
 }
 

@@ -12,7 +12,7 @@ Energies energies(const State& s, const NeighborList& list, const BodyList& bodi
                   const Domain& domain) {
   const Particles& p = s.p;
   const std::size_t n = s.nlocal;
-  const bool friction = contact_has_history(c);
+  const unsigned hw = contact_history_width(c);
   Energies e;
   for (std::size_t i = 0; i < n; ++i) {
     e.translational += 0.5 * p.mass[i] * (p.vx[i] * p.vx[i] + p.vy[i] * p.vy[i] + p.vz[i] * p.vz[i]);
@@ -21,7 +21,7 @@ Energies energies(const State& s, const NeighborList& list, const BodyList& bodi
   }
   // Elastic energy of the normal and tangential springs, as the run's contact model defines it (for the
   // paper's laws: Hooke k d^2 / 2, Hertz (2/5) k sqrt(s) d^(5/2) with s = R_eff / R_ref, and k_t f |s|^2 /
-  // 2).
+  // 2; with a rolling model its spring k_roll |xi_r|^2 / 2).
   with_contact_model(c, [&](const auto& model) {
     auto add = [&](double delta, double scale, const double* shear) {
       if (delta <= 0) return;
@@ -37,7 +37,7 @@ Energies energies(const State& s, const NeighborList& list, const BodyList& bodi
           const double ri = p.radius[i], rj = p.radius[j];
           add(ri + rj - std::sqrt(dx * dx + dy * dy + dz * dz),
               model.kReff ? ri * rj / (ri + rj) : hertz_scale_pair(ri, rj),
-              friction ? &list.shear[3 * k] : nullptr);
+              hw ? &list.shear[hw * k] : nullptr);
         }
     // Walls and blocks: the entries of the sparse body list (the particles within reach at the last build,
     // ascending: the others do not touch).
@@ -48,7 +48,7 @@ Energies energies(const State& s, const NeighborList& list, const BodyList& bodi
         const double dist = k < nw ? wall_distance(c.walls[k], p.x[i], p.y[i], p.z[i])
                                    : std::sqrt(block_distance_squared(c.blocks[k - nw], p.x[i], p.y[i], p.z[i]));
         add(p.radius[i] - dist, model.kReff ? p.radius[i] : hertz_scale_wall(p.radius[i]),
-            friction ? &bodies.shear[3 * e] : nullptr);
+            hw ? &bodies.shear[hw * e] : nullptr);
       }
   });
   if (domain.parallel()) {

@@ -123,9 +123,9 @@ void Domain::maybe_balance(const State& s, double threshold) {
 }
 
 // Record: id, 15 dynamic doubles, radius, mass, frozen, body history count, then per body history the body
-// index and its 3 spring components, pair history count, then per pair history the partner id (and its 3
-// spring components with friction).
-void Domain::migrate(State& s, Histories& h, bool friction) {
+// index and its hw history values, pair history count, then per pair history the partner id (and its hw
+// history values: contact_history_width, 0, 3 or 6).
+void Domain::migrate(State& s, Histories& h, unsigned hw) {
   Particles& p = s.p;
   const bool global = global_migration_;
   global_migration_ = false;
@@ -168,12 +168,12 @@ void Domain::migrate(State& s, Histories& h, bool friction) {
     b.push_back(static_cast<double>(h.bodies_of(i)));
     for (std::uint32_t e = h.body_offset[i]; e < h.body_offset[i + 1]; ++e) {
       b.push_back(static_cast<double>(h.body[e]));
-      b.insert(b.end(), &h.body_shear[3 * e], &h.body_shear[3 * e] + 3);
+      b.insert(b.end(), &h.body_shear[hw * e], &h.body_shear[hw * e] + hw);
     }
     b.push_back(static_cast<double>(h.of(i)));
     for (std::uint32_t e = h.offset[i]; e < h.offset[i + 1]; ++e) {
       b.push_back(pack_id(h.partner[e]));
-      if (friction) b.insert(b.end(), &h.shear[3 * e], &h.shear[3 * e] + 3);
+      if (hw) b.insert(b.end(), &h.shear[hw * e], &h.shear[hw * e] + hw);
     }
   }
   std::vector<double> rbuf;
@@ -199,7 +199,7 @@ void Domain::migrate(State& s, Histories& h, bool friction) {
 
   // Keep ours (in order), then append arrivals in rank order.
   if (keep.size() != s.nlocal) {
-    keep_particles(s, h, keep, friction);
+    keep_particles(s, h, keep, hw);
   }
   std::size_t pos = 0;
   const auto R = rbuf.size();
@@ -212,13 +212,13 @@ void Domain::migrate(State& s, Histories& h, bool friction) {
     const auto mb = static_cast<std::size_t>(rbuf[pos++]);
     for (std::size_t e = 0; e < mb; ++e) {
       h.body.push_back(static_cast<std::uint32_t>(rbuf[pos++]));
-      h.body_shear.insert(h.body_shear.end(), &rbuf[pos], &rbuf[pos] + 3), pos += 3;
+      h.body_shear.insert(h.body_shear.end(), &rbuf[pos], &rbuf[pos] + hw), pos += hw;
     }
     h.body_offset.push_back(static_cast<std::uint32_t>(h.body.size()));
     const auto m = static_cast<std::size_t>(rbuf[pos++]);
     for (std::size_t e = 0; e < m; ++e) {
       h.partner.push_back(unpack_id(rbuf[pos++]));
-      if (friction) h.shear.insert(h.shear.end(), &rbuf[pos], &rbuf[pos] + 3), pos += 3;
+      if (hw) h.shear.insert(h.shear.end(), &rbuf[pos], &rbuf[pos] + hw), pos += hw;
     }
     h.offset.push_back(static_cast<std::uint32_t>(h.partner.size()));
     ++s.nlocal;

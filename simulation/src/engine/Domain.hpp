@@ -62,7 +62,7 @@ class Domain {
   // Sends every local particle outside this rank's box to its owner, with its pair and body histories:
   // to the partners of the last ghost exchange, or to every rank after the cuts moved. Ghosts must have been
   // stripped.
-  void migrate(State& s, Histories& h, bool friction);
+  void migrate(State& s, Histories& h, unsigned hw);
   // Ghosts: every local particle within `cutoff` of another rank's box is sent there (id, position,
   // velocity, spin, radius, mass, frozen) and appended after that rank's local particles, in rank order.
   // Sets the partners (the ranks whose box is within `cutoff` of this one) and messages only them.

@@ -23,7 +23,9 @@ namespace granflow::simulation {
 
 struct Engine::Impl {
   EngineConfig c;
-  bool friction = false;  // mu > 0 and k_t > 0: contacts carry a tangential history
+  // doubles of history per contact (contact_history_width): 0, 3 (the tangential spring: mu > 0 and k_t > 0
+  // for the paper's laws), 6 (and the rolling displacement: contact.rolling)
+  unsigned hw = 0;
   engine::State s;
   engine::Domain domain;
   engine::NeighborList list;
@@ -47,8 +49,8 @@ struct Engine::Impl {
   double rmax = 0;
 
   engine::Histories collect_histories() const {
-    engine::Histories h = list.collect(s, friction);
-    bodies.collect(s.nlocal, friction, h);
+    engine::Histories h = list.collect(s, hw);
+    bodies.collect(s.nlocal, hw, h);
     return h;
   }
   // A neighbour rebuild: (rebalance,) migrate, (reorder,) ghosts, list; displacements measured from here.

@@ -2,7 +2,10 @@
 // blocks, and gravity, each a loop over plain arrays (ParticleView, PairListView, BodyListView) that
 // allocates nothing and calls nothing virtual. The contact law is a template argument `Model` (one
 // instantiation per run, chosen by the table in contact/ContactTable.hpp) with
-//   static constexpr bool kHistory;  // uses 3 doubles of tangential history per contact
+//   static constexpr bool kHistory;  // uses kHistoryWidth doubles of history per contact
+//   static constexpr unsigned kHistoryWidth;  // 3 (tangential spring) or 6 (and rolling displacement)
+//   static constexpr bool kRolling;  // reads ContactInput::wrel (w_i - w_j), writes ContactOutput::rtor (the
+//                                    // rolling torque on i, minus on j: contact/RollingSds.hpp)
 //   static constexpr bool kScale;    // reads ContactInput::hertz_scale (R_eff / R_ref)
 //   static constexpr bool kReff;     // reads ContactInput::reff (R_eff); pair torques use the arms
 //                                    // r - ContactOutput::arm_shift
@@ -40,6 +43,7 @@ template <class Model>
 GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView& v, const PairListView& l, double dt,
                         bool update_history) {
   constexpr bool kHistory = Model::kHistory;
+  constexpr std::size_t W = Model::kHistoryWidth;
   const std::size_t n = v.nlocal;
   std::size_t touching2 = 0;
   ContactInput in{};
@@ -47,7 +51,7 @@ GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView
   in.hertz_scale = 1.0;
   in.dt = dt;
   in.update_history = update_history;
-  double dummy[3] = {0, 0, 0};
+  double dummy[6] = {0, 0, 0, 0, 0, 0};
   const double* __restrict X = v.x;
   const double* __restrict Y = v.y;
   const double* __restrict Z = v.z;
@@ -79,7 +83,7 @@ GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView
       if (in.rsq >= in.radsum * in.radsum) {
         if (TOUCH[e]) {  // the contact just ended: its history ends with it
           TOUCH[e] = 0;
-          if constexpr (kHistory) SHEAR[3 * e] = SHEAR[3 * e + 1] = SHEAR[3 * e + 2] = 0.0;
+          if constexpr (kHistory) std::fill(SHEAR + W * e, SHEAR + W * (e + 1), 0.0);
         }
         continue;
       }
@@ -95,7 +99,9 @@ GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView
       in.wsum[0] = ri * WX[i] + rj * WX[j];
       in.wsum[1] = ri * WY[i] + rj * WY[j];
       in.wsum[2] = ri * WZ[i] + rj * WZ[j];
-      model.evaluate(in, kHistory ? &SHEAR[3 * e] : dummy, out);
+      if constexpr (Model::kRolling)
+        in.wrel[0] = WX[i] - WX[j], in.wrel[1] = WY[i] - WY[j], in.wrel[2] = WZ[i] - WZ[j];
+      model.evaluate(in, kHistory ? &SHEAR[W * e] : dummy, out);
       FX[i] += out.force[0], FY[i] += out.force[1], FZ[i] += out.force[2];
       FX[j] -= out.force[0], FY[j] -= out.force[1], FZ[j] -= out.force[2];
       if constexpr (kHistory) {
@@ -103,6 +109,10 @@ GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView
         const double ai = Model::kReff ? ri - out.arm_shift : ri, aj = Model::kReff ? rj - out.arm_shift : rj;
         TX[i] -= ai * out.tor[0], TY[i] -= ai * out.tor[1], TZ[i] -= ai * out.tor[2];
         TX[j] -= aj * out.tor[0], TY[j] -= aj * out.tor[1], TZ[j] -= aj * out.tor[2];
+      }
+      if constexpr (Model::kRolling) {  // the rolling torque: equal and opposite (RollingSds.hpp, (R5))
+        TX[i] += out.rtor[0], TY[i] += out.rtor[1], TZ[i] += out.rtor[2];
+        TX[j] -= out.rtor[0], TY[j] -= out.rtor[1], TZ[j] -= out.rtor[2];
       }
     }
   }
@@ -123,15 +133,15 @@ GRANFLOW_HOT_LOOP std::size_t wall_forces(const Model& model, const ParticleView
   in.hertz_scale = 1.0;
   in.dt = dt;
   in.update_history = update_history;
-  double dummy[3] = {0, 0, 0};
+  double dummy[6] = {0, 0, 0, 0, 0, 0};
   const double* coordv = wall.axis == 0 ? v.x : wall.axis == 1 ? v.y : v.z;
   for (std::size_t e = 0; e < l.count; ++e) {
     const std::uint32_t i = l.particle[e];
     const double dist = wall.particles_above ? coordv[i] - wall.position : wall.position - coordv[i];
-    double* shear = kHistory ? &l.shear[3 * e] : dummy;
+    double* shear = kHistory ? &l.shear[Model::kHistoryWidth * e] : dummy;
     const double ri = v.radius[i];
     if (dist > ri) {
-      if constexpr (kHistory) shear[0] = shear[1] = shear[2] = 0.0;
+      if constexpr (kHistory) std::fill(shear, shear + Model::kHistoryWidth, 0.0);
       continue;
     }
     touching2 += 2;
@@ -144,10 +154,13 @@ GRANFLOW_HOT_LOOP std::size_t wall_forces(const Model& model, const ParticleView
     if constexpr (Model::kReff) in.reff = ri;
     in.vr[0] = v.vx[i], in.vr[1] = v.vy[i], in.vr[2] = v.vz[i];
     in.wsum[0] = ri * v.wx[i], in.wsum[1] = ri * v.wy[i], in.wsum[2] = ri * v.wz[i];
+    if constexpr (Model::kRolling) in.wrel[0] = v.wx[i], in.wrel[1] = v.wy[i], in.wrel[2] = v.wz[i];
     model.evaluate(in, shear, out);
     v.fx[i] += out.force[0], v.fy[i] += out.force[1], v.fz[i] += out.force[2];
     if constexpr (kHistory)
       v.tx[i] -= ri * out.tor[0], v.ty[i] -= ri * out.tor[1], v.tz[i] -= ri * out.tor[2];
+    if constexpr (Model::kRolling)  // rolling resistance against the body at rest (fix wall/gran granular)
+      v.tx[i] += out.rtor[0], v.ty[i] += out.rtor[1], v.tz[i] += out.rtor[2];
   }
   return touching2;
 }
@@ -166,18 +179,18 @@ GRANFLOW_HOT_LOOP std::size_t block_forces(const Model& model, const ParticleVie
   in.hertz_scale = 1.0;
   in.dt = dt;
   in.update_history = update_history;
-  double dummy[3] = {0, 0, 0};
+  double dummy[6] = {0, 0, 0, 0, 0, 0};
   for (std::size_t e = 0; e < l.count; ++e) {
     const std::uint32_t i = l.particle[e];
     const double ri = v.radius[i];
     const double pos[3] = {v.x[i], v.y[i], v.z[i]};
     double d[3];
     for (int a = 0; a < 3; ++a) d[a] = pos[a] - std::clamp(pos[a], blk.lo[a], blk.hi[a]);
-    double* shear = kHistory ? &l.shear[3 * e] : dummy;
+    double* shear = kHistory ? &l.shear[Model::kHistoryWidth * e] : dummy;
     const double rsq = d[0] * d[0] + d[1] * d[1] + d[2] * d[2];
     in.radsum = ri;
     if (rsq > ri * ri) {
-      if constexpr (kHistory) shear[0] = shear[1] = shear[2] = 0.0;
+      if constexpr (kHistory) std::fill(shear, shear + Model::kHistoryWidth, 0.0);
       continue;
     }
     touching2 += 2;
@@ -188,10 +201,13 @@ GRANFLOW_HOT_LOOP std::size_t block_forces(const Model& model, const ParticleVie
     if constexpr (Model::kReff) in.reff = ri;
     in.vr[0] = v.vx[i], in.vr[1] = v.vy[i], in.vr[2] = v.vz[i];
     in.wsum[0] = ri * v.wx[i], in.wsum[1] = ri * v.wy[i], in.wsum[2] = ri * v.wz[i];
+    if constexpr (Model::kRolling) in.wrel[0] = v.wx[i], in.wrel[1] = v.wy[i], in.wrel[2] = v.wz[i];
     model.evaluate(in, shear, out);
     v.fx[i] += out.force[0], v.fy[i] += out.force[1], v.fz[i] += out.force[2];
     if constexpr (kHistory)
       v.tx[i] -= ri * out.tor[0], v.ty[i] -= ri * out.tor[1], v.tz[i] -= ri * out.tor[2];
+    if constexpr (Model::kRolling)  // rolling resistance against the body at rest (fix wall/gran granular)
+      v.tx[i] += out.rtor[0], v.ty[i] += out.rtor[1], v.tz[i] += out.rtor[2];
   }
   return touching2;
 }

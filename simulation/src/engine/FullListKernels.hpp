@@ -31,7 +31,7 @@ std::size_t pair_forces_full(const Model& model, const ParticleView& v, const Pa
   constexpr bool kHistory = Model::kHistory;
   const std::size_t n = v.nlocal;
   std::size_t touching = 0;
-  double dummy[3] = {0, 0, 0};
+  double dummy[6] = {0, 0, 0, 0, 0, 0};
   for (std::size_t i = 0; i < n; ++i) {
     ContactInput in{};
     ContactOutput out{};
@@ -46,11 +46,11 @@ std::size_t pair_forces_full(const Model& model, const ParticleView& v, const Pa
       in.del[0] = xi - v.x[j], in.del[1] = yi - v.y[j], in.del[2] = zi - v.z[j];
       in.rsq = in.del[0] * in.del[0] + in.del[1] * in.del[1] + in.del[2] * in.del[2];
       in.radsum = ri + rj;
-      double* shear = kHistory ? &l.shear[3 * e] : dummy;
+      double* shear = kHistory ? &l.shear[Model::kHistoryWidth * e] : dummy;
       if (in.rsq >= in.radsum * in.radsum) {
         if (l.touch[e]) {  // the contact just ended: its history ends with it (in j's row too, same step)
           l.touch[e] = 0;
-          if constexpr (kHistory) shear[0] = shear[1] = shear[2] = 0.0;
+          if constexpr (kHistory) std::fill(shear, shear + Model::kHistoryWidth, 0.0);
         }
         continue;
       }
@@ -64,12 +64,17 @@ std::size_t pair_forces_full(const Model& model, const ParticleView& v, const Pa
       in.wsum[0] = ri * v.wx[i] + rj * v.wx[j];
       in.wsum[1] = ri * v.wy[i] + rj * v.wy[j];
       in.wsum[2] = ri * v.wz[i] + rj * v.wz[j];
+      if constexpr (Model::kRolling)
+        in.wrel[0] = v.wx[i] - v.wx[j], in.wrel[1] = v.wy[i] - v.wy[j], in.wrel[2] = v.wz[i] - v.wz[j];
       model.evaluate(in, shear, out);
       f[0] += out.force[0], f[1] += out.force[1], f[2] += out.force[2];
       if constexpr (kHistory) {
         const double ai = Model::kReff ? ri - out.arm_shift : ri;
         t[0] -= ai * out.tor[0], t[1] -= ai * out.tor[1], t[2] -= ai * out.tor[2];
       }
+      // j's row holds the same rolling displacement (it does not change sign with i and j: RollingSds.hpp)
+      // and gives j minus this torque
+      if constexpr (Model::kRolling) t[0] += out.rtor[0], t[1] += out.rtor[1], t[2] += out.rtor[2];
     }
     v.fx[i] += f[0], v.fy[i] += f[1], v.fz[i] += f[2];
     v.tx[i] += t[0], v.ty[i] += t[1], v.tz[i] += t[2];

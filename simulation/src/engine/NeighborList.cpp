@@ -10,7 +10,7 @@ namespace {
 constexpr double kInf = std::numeric_limits<double>::infinity();
 }
 
-Histories NeighborList::collect(const State& s, bool friction) const {
+Histories NeighborList::collect(const State& s, unsigned hw) const {
   const std::size_t n = s.nlocal;
   Histories h = Histories::none(n);
   if (offset.size() != n + 1) return h;  // no list yet
@@ -19,7 +19,7 @@ Histories NeighborList::collect(const State& s, bool friction) const {
       for (std::uint32_t e = offset[i]; e < offset[i + 1]; ++e)
         if (touch[e]) {
           h.partner.push_back(s.p.id[j[e]]);
-          if (friction) h.shear.insert(h.shear.end(), &shear[3 * e], &shear[3 * e] + 3);
+          if (hw) h.shear.insert(h.shear.end(), &shear[hw * e], &shear[hw * e] + hw);
         }
       h.offset[i + 1] = static_cast<std::uint32_t>(h.partner.size());
     }
@@ -33,7 +33,7 @@ Histories NeighborList::collect(const State& s, bool friction) const {
       }
   for (std::size_t i = 0; i < n; ++i) h.offset[i + 1] += h.offset[i];
   h.partner.resize(h.offset[n]);
-  if (friction) h.shear.resize(3 * h.offset[n]);
+  if (hw) h.shear.resize(hw * h.offset[n]);
   std::vector<std::uint32_t> fill(h.offset.begin(), h.offset.end() - 1);
   for (std::size_t i = 0; i < n; ++i)
     for (std::uint32_t e = offset[i]; e < offset[i + 1]; ++e) {
@@ -41,19 +41,19 @@ Histories NeighborList::collect(const State& s, bool friction) const {
       const std::uint32_t jj = j[e];
       std::uint32_t k = fill[i]++;
       h.partner[k] = s.p.id[jj];  // the partner's id (ghost ids stay put between rebuilds)
-      if (friction)
-        for (int q = 0; q < 3; ++q) h.shear[3 * k + q] = shear[3 * e + q];
+      for (unsigned q = 0; q < hw; ++q) h.shear[hw * k + q] = shear[hw * e + q];
       if (jj < n) {
         k = fill[jj]++;
         h.partner[k] = s.p.id[i];
-        if (friction)
-          for (int q = 0; q < 3; ++q) h.shear[3 * k + q] = -shear[3 * e + q];
+        // seen from j: the tangential spring negated, a rolling displacement (q >= 3) the same
+        // (contact/RollingSds.hpp)
+        for (unsigned q = 0; q < hw; ++q) h.shear[hw * k + q] = q < 3 ? -shear[hw * e + q] : shear[hw * e + q];
       }
     }
   return h;
 }
 
-void NeighborList::build(const State& s, const Histories& h, double skin, bool friction, bool full_list) {
+void NeighborList::build(const State& s, const Histories& h, double skin, unsigned hw, bool full_list) {
   full = full_list;
   const Particles& p = s.p;
   const std::size_t n = p.size(), nl = s.nlocal;
@@ -131,15 +131,14 @@ void NeighborList::build(const State& s, const Histories& h, double skin, bool f
   decltype(scratch_pairs_)().swap(scratch_pairs_);
   const std::size_t m = j.size();
   touch.assign(m, 0), touch.shrink_to_fit();
-  if (friction) shear.assign(3 * m, 0.0), shear.shrink_to_fit();
+  if (hw) shear.assign(hw * m, 0.0), shear.shrink_to_fit();
   for (std::size_t i = 0; i < nl && h.offset.size() == nl + 1; ++i) {
     if (h.of(i) == 0) continue;
     for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k)
       for (std::uint32_t e = h.offset[i]; e < h.offset[i + 1]; ++e)
         if (h.partner[e] == p.id[j[k]]) {
           touch[k] = 1;
-          if (friction)
-            for (int q = 0; q < 3; ++q) shear[3 * k + q] = h.shear[3 * e + q];
+          for (unsigned q = 0; q < hw; ++q) shear[hw * k + q] = h.shear[hw * e + q];
           break;
         }
   }

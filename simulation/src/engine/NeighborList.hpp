@@ -2,7 +2,8 @@
 // within r_i + r_j + skin, binned in cells of at least the largest cutoff), or on request a full one (every
 // partner of every local particle, EngineConfig::NeighborListKind::Full), CSR, each particle's partners
 // sorted by partner id (so the order forces are summed in does not depend on where ghosts are stored), with
-// per entry a touching flag and (with friction) the 3-component shear spring. Also the reference positions
+// per entry a touching flag and (with a history-carrying law) its history: the 3-component shear spring, and
+// with a rolling model the 3-component rolling displacement after it (6 doubles). Also the reference positions
 // the rebuild criterion measures displacements from, and the cell sort that reorders particles.
 #pragma once
 
@@ -21,7 +22,7 @@ struct PairListView {
   const std::uint32_t* offset;  // nlocal + 1
   const std::uint32_t* j;
   std::uint8_t* touch;
-  double* shear;  // 3 per entry; nullptr without friction
+  double* shear;  // hw (3 or 6) per entry; nullptr without history
 };
 
 class NeighborList {
@@ -33,7 +34,7 @@ class NeighborList {
   // velocities), so the list stores no ids.
   bool full = false;
   std::vector<std::uint32_t> offset, j;
-  std::vector<double> shear;  // 3 per entry, only with friction
+  std::vector<double> shear;  // hw (contact_history_width: 3 or 6) per entry, only with history
   std::vector<std::uint8_t> touch;
   std::vector<double> x0, y0, z0;  // positions of local particles at the last build
   // Over local and ghost particles at the last build: bounds for the impact trigger (Safeguards.hpp).
@@ -43,12 +44,12 @@ class NeighborList {
 
   // The list (half, or full with `full_list`) from the current local and ghost positions, with each touching
   // contact's history found by partner id in `h`.
-  void build(const State& s, const Histories& h, double skin, bool friction, bool full_list = false);
+  void build(const State& s, const Histories& h, double skin, unsigned hw, bool full_list = false);
   // Every touching contact of the current list (the pair part of a Histories; its body part empty), entered
   // for i as stored and, when j is local too, for j with the spring seen from j (negated: del = x_j - x_i; a
   // full list holds that entry itself). A pair with a ghost is entered for the local side only; the owner of
   // the ghost holds its own (identical, mirrored) copy.
-  Histories collect(const State& s, bool friction) const;
+  Histories collect(const State& s, unsigned hw) const;
   // Displacements are measured from the current local positions.
   void set_reference(const State& s);
   // Some local particle moved more than skin / 2 since the reference positions.

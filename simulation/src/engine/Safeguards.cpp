@@ -40,6 +40,16 @@ void validate_config(const EngineConfig& c) {
     require(std::isfinite(m.tangential_damping) && m.tangential_damping >= 0, "contact.tangential_damping",
             m.tangential_damping, ">= 0");
   }
+  if (c.rolling.on) {  // contact/RollingSds.hpp; Scene.cpp checks the same
+    if (c.law != NormalLaw::HertzMaterial)
+      throw InputError("engine configuration", "contact.rolling", "given with law hooke or hertz",
+                       "rolling resistance (model sds) with law hertz_material only");
+    const auto& r = c.rolling;
+    require(std::isfinite(r.k_roll) && r.k_roll > 0, "contact.rolling.k_roll", r.k_roll, "> 0 (m g / d)");
+    require(std::isfinite(r.gamma_roll) && r.gamma_roll >= 0, "contact.rolling.gamma_roll", r.gamma_roll,
+            ">= 0 (m / tau)");
+    require(std::isfinite(r.mu_roll) && r.mu_roll >= 0, "contact.rolling.mu_roll", r.mu_roll, ">= 0");
+  }
   const auto& k = c.contact;
   require(std::isfinite(k.kn) && k.kn > 0, "contact.kn", k.kn, "> 0 (m g / d)");
   require(std::isfinite(k.kt) && k.kt >= 0, "contact.kt", k.kt, ">= 0 (m g / d)");

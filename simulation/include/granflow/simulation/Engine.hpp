@@ -56,6 +56,9 @@ struct EngineConfig {
   NormalLaw law = NormalLaw::Hooke;
   ContactParameters contact;
   HertzMaterialParameters material;  // law HertzMaterial only
+  // Rolling resistance (contact/RollingSds.hpp, LAMMPS rolling sds; scene key contact.rolling), law
+  // HertzMaterial only: pairs, walls and blocks. Off by default: no rolling torque, no rolling history.
+  RollingSdsParameters rolling;
   double dt = 1e-4;                  // tau
   double gravity = 1.0;              // g, along -x (0: none)
   std::vector<PlaneWall> walls;

@@ -11,7 +11,9 @@
 //
 // The interface the kernels use (ForceKernels.hpp), which any other law must offer too:
 //   static constexpr const char* kKey;  // the scene's contact.law value
-//   static constexpr bool kHistory;  // 3 doubles of history per contact
+//   static constexpr bool kHistory;  // kHistoryWidth doubles of history per contact
+//   static constexpr unsigned kHistoryWidth;  // 3 (the tangential spring), 6 with a rolling history after it
+//   static constexpr bool kRolling;  // ContactInput::wrel must be filled, ContactOutput::rtor is read
 //   static constexpr bool kScale;    // ContactInput::hertz_scale must be filled
 //   static constexpr bool kReff;     // ContactInput::reff must be filled, ContactOutput::arm_shift is read
 //   void evaluate(const ContactInput&, double* shear, ContactOutput&) const;
@@ -28,6 +30,8 @@ template <class Elastic, class Damping, class Tangential, class Rolling>
 struct ContactModel {
   static constexpr const char* kKey = Elastic::kKey;
   static constexpr bool kHistory = Tangential::kHistory || Rolling::kHistory;
+  static constexpr bool kRolling = Rolling::kRolling;  // writes ContactOutput::rtor, reads ContactInput::wrel
+  static constexpr unsigned kHistoryWidth = 3;         // doubles of history per contact (with kHistory)
   static constexpr bool kScale = Elastic::kHertz;
   static constexpr bool kReff = false;
   ContactParameters p;

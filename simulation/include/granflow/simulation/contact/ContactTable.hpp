@@ -8,6 +8,8 @@
 //   contact.kn, .gamma_n, .gamma_t       -> ContactParameters, read by the sub-models
 //   contact.law       hertz_material     -> HertzMindlinMaterialModel (contact/HertzMindlinMaterial.hpp), from
 //                                           EngineConfig::material; history when material.mu > 0
+//   contact.rolling   {model: sds, k_roll, gamma_roll, mu_roll}, law hertz_material only -> the same law
+//                     with RollingSds.hpp (EngineConfig::rolling): 6 doubles of history per contact
 //
 // HOW TO ADD A LAW (one file plus one row):
 //   1. One header in this directory with the law's formula, units and source next to the code, offering the
@@ -52,17 +54,27 @@ decltype(auto) with_contact_model(const EngineConfig& c, F&& f) {
     case NormalLaw::Hertz:
       return friction ? f(PaperContact<HertzNormal, true>{c.contact})
                       : f(PaperContact<HertzNormal, false>{c.contact});
-    case NormalLaw::HertzMaterial:
-      return c.material.mu > 0 ? f(HertzMindlinMaterialModel<true>{hertz_mindlin_pair(c.material)})
-                               : f(HertzMindlinMaterialModel<false>{hertz_mindlin_pair(c.material)});
+    case NormalLaw::HertzMaterial: {
+      HertzMindlinCoefficients k = hertz_mindlin_pair(c.material);
+      k.roll = c.rolling;  // contact.rolling (RollingSds.hpp): 3 more doubles of history per contact
+      if (c.rolling.on)
+        return c.material.mu > 0 ? f(HertzMindlinMaterialModel<true, true>{k})
+                                 : f(HertzMindlinMaterialModel<false, true>{k});
+      return c.material.mu > 0 ? f(HertzMindlinMaterialModel<true>{k}) : f(HertzMindlinMaterialModel<false>{k});
+    }
   }
   throw InputError("engine configuration", "contact.law", std::to_string(static_cast<int>(c.law)),
                    "a law of the contact table (contact/ContactTable.hpp)");
 }
 
-// Whether the run's contacts carry a history (3 doubles per touching pair and per particle and body).
+// Whether the run's contacts carry a history (3 doubles per touching pair and per particle and body, 6 with
+// a rolling model).
 inline bool contact_has_history(const EngineConfig& c) {
   return with_contact_model(c, [](const auto& m) { return m.kHistory; });
+}
+// Doubles of history per contact: 0 (none), 3 (the tangential spring), 6 (spring and rolling displacement).
+inline unsigned contact_history_width(const EngineConfig& c) {
+  return with_contact_model(c, [](const auto& m) { return m.kHistory ? m.kHistoryWidth : 0u; });
 }
 // The scene key of the run's law (contact.law), as the checkpoint fingerprint names it.
 inline std::string contact_law_key(const EngineConfig& c) {

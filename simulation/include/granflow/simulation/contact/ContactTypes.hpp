@@ -31,6 +31,8 @@ struct ContactInput {
   // R_eff in d: r_i r_j / (r_i + r_j) for a pair, r_i against a wall or block. Filled only for a model with
   // kReff (a law with a contact radius sqrt(delta R_eff): contact/HertzMindlinMaterial.hpp).
   double reff = 0;
+  // w_i - w_j (w_i for a wall or block), rad / tau. Filled only for a model with kRolling (RollingSds.hpp).
+  double wrel[3] = {0, 0, 0};
 };
 
 struct ContactOutput {
@@ -40,6 +42,9 @@ struct ContactOutput {
   // arm_shift) tor, on j -(r_j - arm_shift) tor (LAMMPS pair granular puts the contact point delta/2 inside
   // each surface); a wall or block contact keeps the arm r_i.
   double arm_shift = 0;
+  // m g d: the rolling-resistance torque on i (minus on j), written only by a model with kRolling
+  // (RollingSds.hpp: R n x F_r, the same arm for both particles).
+  double rtor[3] = {0, 0, 0};
 };
 
 // R_eff / R_ref of the Hertz convention (HertzNormal.hpp; radii in d): a pair, R_eff = r_i r_j / (r_i + r_j),

@@ -62,6 +62,7 @@
 #include <cmath>
 
 #include "granflow/simulation/ContactLaw.hpp"
+#include "granflow/simulation/contact/RollingSds.hpp"
 
 namespace granflow::simulation {
 
@@ -81,6 +82,7 @@ struct HertzMindlinCoefficients {
   double alpha = 0;     // alpha of (3): sqrt(2) tsuji_alpha(e), dimensionless
   double xgt = 1;       // eta_t / eta_n
   double mu = 0;
+  RollingSdsParameters roll;  // rolling resistance (RollingSds.hpp), the same for pairs and bodies
 };
 
 // alpha_LAMMPS(e): the fit to Tsuji, Tanaka & Ishida (1992) in LAMMPS pair_granular.cpp coeff(), damping
@@ -119,8 +121,10 @@ inline HertzMindlinCoefficients hertz_mindlin_wall(const HertzMaterialParameters
 // in.meff, in.reff, in.dt, in.update_history; `shear` is xi (3 doubles, zero for a new contact), ignored
 // when !kFriction (mu = 0: LAMMPS then caps F_t at 0 every step, so no tangential force and no history).
 // out.tor = n x F_t; out.arm_shift = delta / 2 (a pair: torque on i is -(r_i - arm_shift) out.tor; a wall
-// contact uses the arm r_i, see above).
-template <bool kFriction>
+// contact uses the arm r_i, see above). With kRolling, shear holds 6 doubles: xi, then the rolling
+// displacement xi_r of RollingSds.hpp (LAMMPS's order, pair_style granular with rolling sds), in.wrel is read
+// and out.rtor written (the rolling torque on i, minus on j, arm R for both).
+template <bool kFriction, bool kRolling = false>
 inline void evaluate_hertz_mindlin(const HertzMindlinCoefficients& c, const ContactInput& in, double* shear,
                                    ContactOutput& out) {
   const double r = std::sqrt(in.rsq);
@@ -132,6 +136,10 @@ inline void evaluate_hertz_mindlin(const HertzMindlinCoefficients& c, const Cont
     out.force[0] = c.kn_per_a * std::sqrt(delta * in.reff) * delta, out.force[1] = 0, out.force[2] = 0;
     out.arm_shift = 0.5 * delta;
     if constexpr (kFriction) shear[0] = shear[1] = shear[2] = 0;
+    if constexpr (kRolling) {
+      shear[3] = shear[4] = shear[5] = 0;
+      out.rtor[0] = out.rtor[1] = out.rtor[2] = 0;
+    }
     return;
   }
   const double rinv = 1.0 / r;
@@ -187,6 +195,10 @@ inline void evaluate_hertz_mindlin(const HertzMindlinCoefficients& c, const Cont
   } else {
     (void)shear;
   }
+  if constexpr (kRolling) {
+    const double n[3] = {nx, ny, nz};
+    rolling_sds(c.roll, n, in.wrel, in.reff, std::fabs(fntot), in.dt, in.update_history, shear + 3, out.rtor);
+  }
 }
 
 // Elastic energy of one contact (m g d): the Hertz spring, integral of (2) over the overlap,
@@ -210,19 +222,25 @@ inline double hertz_mindlin_energy(const HertzMindlinCoefficients& c, double del
 // r_j - out.arm_shift (bodies keep r_i); pass add_energy R instead of the Hertz scale. `c` holds the pair
 // coefficients; bodies use the same ones (hertz_mindlin_wall is hertz_mindlin_pair). ReferenceEngine runs the
 // law through this struct.
-template <bool kFriction>
+// With kRolling (the scene's contact.rolling, model sds) the rolling resistance of RollingSds.hpp is added:
+// 6 doubles of history per touching contact (xi, then xi_r; xi stays zero when mu = 0), the kernels fill
+// ContactInput::wrel and add ContactOutput::rtor to the torques (plus on i, minus on j).
+template <bool kFriction, bool kRoll = false>
 struct HertzMindlinMaterialModel {
-  static constexpr const char* kKey = "hertz_material";
-  static constexpr bool kHistory = kFriction;  // 3 doubles (xi) per touching contact when mu > 0
-  static constexpr bool kScale = false;        // ContactInput::hertz_scale unused
-  static constexpr bool kReff = true;          // ContactInput::reff read, ContactOutput::arm_shift written
+  static constexpr const char* kKey = kRoll ? "hertz_material+rolling_sds" : "hertz_material";
+  static constexpr bool kHistory = kFriction || kRoll;  // xi per touching contact when mu > 0, xi_r
+  static constexpr unsigned kHistoryWidth = kRoll ? 6 : 3;
+  static constexpr bool kRolling = kRoll;
+  static constexpr bool kScale = false;  // ContactInput::hertz_scale unused
+  static constexpr bool kReff = true;    // ContactInput::reff read, ContactOutput::arm_shift written
   HertzMindlinCoefficients c;
 
   void evaluate(const ContactInput& in, double* shear, ContactOutput& out) const {
-    evaluate_hertz_mindlin<kFriction>(c, in, shear, out);
+    evaluate_hertz_mindlin<kFriction, kRoll>(c, in, shear, out);
   }
   void add_energy(double& elastic, double delta, double reff, const double* shear) const {
     elastic += hertz_mindlin_energy(c, delta, reff, kFriction ? shear : nullptr);
+    if constexpr (kRoll) elastic += rolling_sds_energy(c.roll, shear + 3);
   }
 };
 
