@@ -9,6 +9,14 @@
 // - the elastic limit (e = 1) lasts the Hertz contact time t_c = 2.868 (m_eff^2 / (R E*^2 v))^(1/5), and
 //   restitution e gives back e v whatever the impact speed (alpha = sqrt(2) Tsuji's fit; LAMMPS 2021 gets the
 //   same law from its tsuji damping with the argument lammps_tsuji_argument(e)).
+// With rolling resistance (contact/RollingSds.hpp, LAMMPS rolling sds on pairs and fix wall/gran granular
+// walls), the fast engine (the reference engine has no rolling model) against the same LAMMPS runs:
+// - the two spinning spheres, sticking and sliding, with the rolling spring held and at its cap: positions,
+//   velocities and spins to 1e-10;
+// - the 64-sphere packing on a floor between side walls, some frozen: positions and spins to 1e-10 d
+//   (rad/tau), the half and the full neighbour list;
+// and the analytic case: a sphere rolling without slip on a floor decelerates at (5/7) mu_roll g (a rolling
+// torque at its cap r mu_roll m g), and rolls on without the rolling model.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -87,6 +95,9 @@ State run_lammps(const Particles& p, const EngineConfig& c, int steps, bool wall
   // the wall as the particles' material, through LAMMPS 2021's wall formulas (bench/lammps/hertz_mindlin.in)
   vars += " -var Ew " + num(E / (1 + nu)) + " -var ktw " + num(hertz_mindlin_wall(m).kt_per_a) + " -var ly " +
           num(ly) + " -var lz " + num(lz);
+  if (c.rolling.on)  // rolling sds on pairs and walls (contact/RollingSds.hpp)
+    vars += " -var kr " + num(c.rolling.k_roll) + " -var gr " + num(c.rolling.gamma_roll) + " -var mur " +
+            num(c.rolling.mu_roll);
   const std::string cmd = "cd '" + dir.path().string() +
                           "' && '" GRANFLOW_LMP "' -in '" GRANFLOW_HM_LAMMPS_IN "' -log none -screen none" +
                           vars;
@@ -362,3 +373,132 @@ TEST(HertzMindlinMaterial, FastEngineElasticEnergyIsHertz) {
 }
 
 }  // namespace
+
+namespace {
+
+EngineConfig rolling_config(double mu, double k_roll, double gamma_roll, double mu_roll) {
+  EngineConfig c = material_config(1e5, 0.3, 0.6, mu, 1e-4);
+  c.rolling.on = true;
+  c.rolling.k_roll = k_roll, c.rolling.gamma_roll = gamma_roll, c.rolling.mu_roll = mu_roll;
+  return c;
+}
+
+// Largest |difference| of the spins of two runs (rad/tau): how much the rolling torque changed them.
+double spin_change(const Particles& a, const Particles& b) {
+  double d = 0;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    d = std::max({d, std::fabs(a.wx[i] - b.wx[i]), std::fabs(a.wy[i] - b.wy[i]), std::fabs(a.wz[i] - b.wz[i])});
+  return d;
+}
+
+}  // namespace
+
+TEST(RollingSdsVsLammps, ObliqueCollisionWithSpinsAgreesAfter1000Steps) {
+  // k_roll 2000 m g / d against k_n ~ 1400 m g / d at this overlap: the rolling torque is of the order of
+  // the tangential one. mu_roll 0.5: the spring holds; 0.02: it slides at its cap for most of the contact.
+  for (const double mu_roll : {0.5, 0.02}) {
+    const EngineConfig c = rolling_config(0.5, 2000, 0.5, mu_roll);
+    const Particles p = two_spheres(1.0, 0.5, true);
+    Engine fast(p, c);
+    fast.run(1000);
+    EngineConfig off = c;
+    off.rolling.on = false;
+    Engine without(p, off);
+    without.run(1000);
+    const State lammps = run_lammps(p, c, 1000, false);
+    const Difference d = compare(fast.particles(), lammps);
+    const double changed = spin_change(fast.particles(), without.particles());
+    std::printf(
+        "rolling sds, mu_roll = %g: max |dx| %.3g d, |dv| %.3g d/tau, |dw| %.3g rad/tau after 1000 steps; the "
+        "rolling torque changed the spins by up to %.4f rad/tau\n",
+        mu_roll, d.position, d.velocity, d.spin, changed);
+    EXPECT_LT(d.position, 1e-10);
+    EXPECT_LT(d.velocity, 1e-10);
+    EXPECT_LT(d.spin, 1e-10);
+    EXPECT_GT(changed, 0.05);
+  }
+}
+
+TEST(RollingSdsVsLammps, PackingWithWallsAndFrozenAgreesAfter1000Steps) {
+  const double ly = 5, lz = 5;
+  EngineConfig c = material_config(1e5, 0.25, 0.7, 0.4, 1e-4);
+  c.rolling.on = true;
+  c.rolling.k_roll = 1000, c.rolling.gamma_roll = 0.2, c.rolling.mu_roll = 0.1;
+  c.gravity = 1;
+  c.walls = {PlaneWall{0, 0, true}, PlaneWall{1, 0, true}, PlaneWall{1, ly, false}, PlaneWall{2, 0, true},
+             PlaneWall{2, lz, false}};
+  auto p = test::lattice_block(4, 4, 4, 1.105, 0.9, 1.1, 1.0, 31);
+  for (std::size_t i = 0; i < p.size(); i += 13) p.frozen[i] = 1, p.vx[i] = p.vy[i] = p.vz[i] = 0;
+  for (std::size_t i = 0; i < p.size(); ++i)  // spins, so that the rolling springs load from the start
+    if (!p.frozen[i]) p.wx[i] = 0.5 * std::sin(1.0 * i), p.wy[i] = std::cos(0.7 * i), p.wz[i] = 0.8 * std::sin(0.3 * i);
+  Engine fast(p, c);
+  fast.run(1000);
+  EngineConfig full = c;
+  full.neighbor_list = EngineConfig::NeighborListKind::Full;
+  Engine fast_full(p, full);
+  fast_full.run(1000);
+  // Reordered at every other rebuild of a thin skin: pairs change rows and sides, their histories carried by
+  // partner id (the rolling displacement unnegated from j's side, RollingSds.hpp).
+  EngineConfig shuffled = c;
+  shuffled.reorder_every = 2, shuffled.skin = 0.02;
+  Engine fast_shuffled(p, shuffled);
+  fast_shuffled.run(1000);
+  EngineConfig off = c;
+  off.rolling.on = false;
+  Engine without(p, off);
+  without.run(1000);
+  const State lammps = run_lammps(p, c, 1000, true, ly, lz);
+  const Difference d = compare(fast.particles(), lammps), df = compare(fast_full.particles(), lammps);
+  const Difference ds = compare(fast_shuffled.particles(), lammps);
+  std::printf("reordered at every other of %zu rebuilds (%zu reorders): max |dx| %.3g d, |dw| %.3g rad/tau\n",
+              fast_shuffled.neighbor_rebuilds(), fast_shuffled.reorders(), ds.position, ds.spin);
+  EXPECT_LT(ds.position, 1e-10);
+  EXPECT_LT(ds.spin, 1e-10);
+  EXPECT_GT(fast_shuffled.reorders(), 5u);
+  const double changed = spin_change(fast.particles(), without.particles());
+  std::printf(
+      "rolling sds packing, 64 spheres, 5 walls: max |dx| %.3g d, |dw| %.3g rad/tau after 1000 steps (full "
+      "list %.3g d, %.3g rad/tau); the rolling torque changed the spins by up to %.4f rad/tau\n",
+      d.position, d.spin, df.position, df.spin, changed);
+  EXPECT_LT(d.position, 1e-10);
+  EXPECT_LT(d.spin, 1e-10);
+  EXPECT_LT(df.position, 1e-10);
+  EXPECT_LT(df.spin, 1e-10);
+  EXPECT_GT(changed, 0.05);
+}
+
+// A sphere (d = 1) rolling without slip along y on the floor x = 0 under gravity: the rolling torque at its
+// cap, M = r mu_roll m g (R = r against a wall), with the friction force that keeps v = w r, gives
+//   (I + m r^2) dw/dt = -M,   I = 2/5 m r^2   =>   dv/dt = r dw/dt = -(5/7) mu_roll g
+// until it stops. Without the rolling model (the same law, no rolling torque) it rolls on at v0.
+TEST(RollingSdsAnalytic, SphereRollingOnAFloorDeceleratesAtFiveSeventhsMuRollG) {
+  const double r = 0.5, v0 = 0.5, mu_roll = 0.05, T = 2.0;
+  EngineConfig c = rolling_config(0.5, 2000, 0.5, mu_roll);
+  c.gravity = 1;
+  c.dt = 1e-4;
+  c.walls = {PlaneWall{0, 0, true}};
+  Particles p;
+  // resting on the floor: overlap of the Hertz weight m g = (4/3 E*) sqrt(r) delta^(3/2)
+  const double m = std::numbers::pi / 6, Estar = hertz_effective_modulus(1e5, 0.3);
+  const double delta = std::pow(m / (4.0 / 3.0 * Estar * std::sqrt(r)), 2.0 / 3.0);
+  p.add(1, r - delta, 0, 0, 2 * r);
+  p.vy[0] = v0, p.wz[0] = v0 / r;  // no slip: v_y - r w_z = 0 at the contact point (below the centre)
+  auto speed_after = [&](const EngineConfig& cfg) {
+    Engine e(p, cfg);
+    e.run(static_cast<std::int64_t>(std::llround(T / cfg.dt)));
+    return std::pair{e.particles().vy[0], e.particles().wz[0]};
+  };
+  const auto [v, w] = speed_after(c);
+  EngineConfig off = c;
+  off.rolling.on = false;
+  const auto [v_off, w_off] = speed_after(off);
+  const double decel = (v0 - v) / T, expected = 5.0 / 7.0 * mu_roll * c.gravity;
+  std::printf(
+      "sphere rolling on a floor, mu_roll %g: deceleration %.6f d/tau^2 over %g tau, (5/7) mu_roll g = %.6f "
+      "(ratio %.5f), v / (w r) %.6f; without rolling resistance v %.6f of %.6f d/tau\n",
+      mu_roll, decel, T, expected, decel / expected, v / (w * r), v_off, v0);
+  EXPECT_NEAR(decel / expected, 1.0, 1e-2);
+  EXPECT_NEAR(v / (w * r), 1.0, 1e-3);  // still rolling without slip
+  EXPECT_NEAR(v_off, v0, 1e-3 * v0);    // no rolling torque: rolls on
+  EXPECT_NEAR(w_off * r, v0, 1e-3 * v0);
+}
