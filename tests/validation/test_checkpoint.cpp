@@ -1,8 +1,10 @@
 // Exact restart: 2N steps in one go equal N steps, a checkpoint written to disk, a restored engine and N more
-// steps, bit for bit (positions, velocities, spins, histories through reorders, walls and blocks).
+// steps, bit for bit (positions, velocities, spins, histories through reorders, walls and blocks; with the
+// rolling-resistance history too).
 // Checkpoints are written atomically and refused when damaged or written for another configuration.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 
@@ -29,12 +31,11 @@ EngineConfig config() {
   cfg.blocks = {b};
   return cfg;
 }
-}  // namespace
 
-TEST(Checkpoint, ResumeIsBitForBit) {
+// 4000 steps in one go against 2000, a checkpoint on disk, a restore and 2000 more: bit for bit.
+void expect_resume_bit_for_bit(const Particles& p, const EngineConfig& cfg) {
   test::ScratchDir dir;
-  auto p = test::lattice_block(6, 6, 6, 1.105, 0.9, 1.1, 1.5, 13);
-  Engine a(p, config()), b(p, config());
+  Engine a(p, cfg), b(p, cfg);
   std::size_t most = 0;
   for (int s = 0; s < 40; ++s) {
     a.run(100);
@@ -47,7 +48,7 @@ TEST(Checkpoint, ResumeIsBitForBit) {
     w.commit();
   }
   EXPECT_FALSE(std::filesystem::exists(dir.file("c.h5.partial")));
-  Engine c = Engine::restore(schema::CheckpointReader(dir.file("c.h5")), config());
+  Engine c = Engine::restore(schema::CheckpointReader(dir.file("c.h5")), cfg);
   EXPECT_EQ(c.step(), 2000);
   c.run(2000);
   EXPECT_EQ(c.step(), a.step());
@@ -60,9 +61,34 @@ TEST(Checkpoint, ResumeIsBitForBit) {
   EXPECT_EQ(pa.y, pc.y);
   EXPECT_EQ(pa.z, pc.z);
   EXPECT_EQ(pa.vx, pc.vx);
+  EXPECT_EQ(pa.wx, pc.wx);
   EXPECT_EQ(pa.wy, pc.wy);
   EXPECT_EQ(pa.wz, pc.wz);
   EXPECT_GT(most, 10u);  // a colliding, frictional packing with live histories at the checkpoint
+}
+
+// The law hertz_material with rolling resistance (contact/RollingSds.hpp): 6 doubles of history per pair,
+// wall and block contact, the rolling displacement included in the checkpoint.
+EngineConfig rolling_config() {
+  EngineConfig cfg = config();
+  cfg.law = NormalLaw::HertzMaterial;
+  cfg.material.youngs_modulus = 1e5, cfg.material.poisson_ratio = 0.3, cfg.material.restitution = 0.7;
+  cfg.material.mu = 0.4;
+  cfg.rolling.on = true;
+  cfg.rolling.k_roll = 1000, cfg.rolling.gamma_roll = 0.2, cfg.rolling.mu_roll = 0.1;
+  return cfg;
+}
+}  // namespace
+
+TEST(Checkpoint, ResumeIsBitForBit) {
+  expect_resume_bit_for_bit(test::lattice_block(6, 6, 6, 1.105, 0.9, 1.1, 1.5, 13), config());
+}
+
+TEST(Checkpoint, ResumeWithRollingResistanceIsBitForBit) {
+  auto p = test::lattice_block(6, 6, 6, 1.105, 0.9, 1.1, 1.5, 13);
+  for (std::size_t i = 0; i < p.size(); ++i)  // spins: the rolling springs load at once
+    p.wx[i] = std::sin(1.3 * i), p.wy[i] = std::cos(0.7 * i), p.wz[i] = std::sin(0.4 * i);
+  expect_resume_bit_for_bit(p, rolling_config());
 }
 
 TEST(Checkpoint, RefusesAnotherConfigurationOrADamagedFile) {
@@ -90,6 +116,22 @@ TEST(Checkpoint, RefusesAnotherConfigurationOrADamagedFile) {
   }
   EXPECT_FALSE(std::filesystem::exists(dir.file("c.h5.partial")));
   EXPECT_EQ(Engine::restore(schema::CheckpointReader(dir.file("c.h5")), config()).step(), 10);
+  {  // a checkpoint with rolling resistance resumes only with the same rolling model and constants
+    Engine r(test::lattice_block(3, 3, 3, 1.2, 1.0, 1.0, 0.5, 2), rolling_config());
+    r.run(10);
+    schema::CheckpointWriter w(dir.file("r.h5"), "test");
+    r.save(w);
+    w.commit();
+  }
+  EngineConfig no_rolling = rolling_config();
+  no_rolling.rolling.on = false;
+  test::expect_input_error([&] { Engine::restore(schema::CheckpointReader(dir.file("r.h5")), no_rolling); },
+                           {"r.h5", "engine configuration", "law=hertz_material+rolling_sds", "k_roll=1000"});
+  EngineConfig stiffer = rolling_config();
+  stiffer.rolling.k_roll = 2000;
+  test::expect_input_error([&] { Engine::restore(schema::CheckpointReader(dir.file("r.h5")), stiffer); },
+                           {"r.h5", "k_roll=1000", "k_roll=2000"});
+  EXPECT_EQ(Engine::restore(schema::CheckpointReader(dir.file("r.h5")), rolling_config()).step(), 10);
 }
 
 TEST(Checkpoint, InterruptedSceneResumesToTheSameTrajectoryFile) {
