@@ -197,6 +197,48 @@ TEST(ManyRanks, PouredDrainingSiloFollowsOneRank) {
   }
 }
 
+// The silo with the law hertz_material and rolling resistance (contact/RollingSds.hpp: 6 doubles of history
+// per contact, migrated with the particles, each side of a pair across ranks integrating its own copy of the
+// rolling displacement, unnegated), every particle spinning at the start: a slab and a 3-D grid follow the
+// 1-rank run to <= 1e-9 d.
+TEST(ManyRanks, SiloWithRollingResistanceFollowsOneRank) {
+  const int n = world_size();
+  ASSERT_GE(n, 4) << "run under mpiexec -n 4 or more";
+  Silo s = silo();
+  auto& c = s.config;
+  c.law = NormalLaw::HertzMaterial;
+  c.material.youngs_modulus = 1e5, c.material.poisson_ratio = 0.3, c.material.restitution = 0.6;
+  c.material.mu = 0.3;
+  c.rolling.on = true;
+  c.rolling.k_roll = 1000, c.rolling.gamma_roll = 0.2, c.rolling.mu_roll = 0.1;
+  for (std::size_t i = 0; i < s.particles.size(); ++i)
+    if (!s.particles.frozen[i])
+      s.particles.wy[i] = 2 * std::sin(0.9 * static_cast<double>(i)), s.particles.wz[i] = std::cos(0.4 * static_cast<double>(i));
+  Trace ref;
+  {
+    Engine one(s.particles, c);
+    ref = run_silo(one);
+  }
+  EXPECT_GT(ref.removed, 20u);
+  for (const auto& grid : {grids(n).front(), grids(n).back()}) {
+    SCOPED_TRACE("grid " + name(grid));
+    Engine par(s.particles, on_world(c, grid));
+    const Trace t = run_silo(par);
+    EXPECT_EQ(t.removed, ref.removed);
+    EXPECT_EQ(t.rebuilds, ref.rebuilds);
+    double worst = 0;
+    for (std::size_t k = 0; k < t.states.size(); ++k) {
+      const Difference d = compare(ref.states[k], t.states[k]);
+      EXPECT_TRUE(d.same_ids) << "after chunk " << k + 1;
+      worst = std::max(worst, d.position);
+      EXPECT_LE(d.position, 1e-9) << "after chunk " << k + 1;
+    }
+    if (test::world_rank() == 0)
+      std::printf("rolling sds, grid %s: %llu removed, largest position difference %g d\n", name(grid).c_str(),
+                  static_cast<unsigned long long>(t.removed), worst);
+  }
+}
+
 // More ranks than the particles need: three spheres on n ranks (n - 3 or more boxes empty from the start);
 // thrown down onto a floor, they collide and bounce across the cuts, as on one rank.
 TEST(ManyRanks, RanksWithoutParticlesFromTheStart) {
