@@ -240,7 +240,7 @@ Scene parse_scene(const std::string& text, const std::string& file) {
         c.fail(c.full(k), c.node()[k],
                material ? "is a key of law hooke and hertz" : "is a key of law hertz_material",
                material ? "with law hertz_material: youngs_modulus, poisson_ratio, restitution, mu, "
-                          "tangential_damping"
+                          "tangential_damping, rolling"
                         : "with law " + law + ": kn, mu, kt, gamma_n, gamma_t");
     // Rolling resistance (contact/RollingSds.hpp; LAMMPS pair granular ... rolling sds k_roll gamma_roll
     // mu_roll), with law hertz_material only: {model: none} or {model: sds, k_roll, gamma_roll, mu_roll}.

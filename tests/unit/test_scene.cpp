@@ -81,13 +81,56 @@ TEST(Scene, ParsesTheHertzMaterialLawAndRefusesWhatItDoesNotTake) {
                      {"s.yaml: line 5, contact.restitution: the key is missing from contact"});
   expect_input_error([&] { parse_scene(bad("mu: 0.3", "mu: 0.3, kn: 2e5"), "s.yaml"); },
                      {"s.yaml: line 5, contact.kn: is a key of law hooke and hertz (allowed: with law "
-                      "hertz_material: youngs_modulus, poisson_ratio, restitution, mu, tangential_damping)"});
+                      "hertz_material: youngs_modulus, poisson_ratio, restitution, mu, tangential_damping, rolling)"});
   expect_input_error(
       [] { parse_scene(with("mu: 0.3", "mu: 0.3, restitution: 0.5"), "s.yaml"); },
       {"s.yaml: line 5, contact.restitution: is a key of law hertz_material (allowed: with law "
        "hertz: kn, mu, kt, gamma_n, gamma_t)"});
   expect_input_error([&] { parse_scene(bad("mu: 0.3", "mu: 0.3, tangential_damping: -2"), "s.yaml"); },
                      {"contact.tangential_damping: -2 (allowed: >= 0)"});
+}
+
+// Rolling resistance (contact/RollingSds.hpp): contact.rolling {model: sds, k_roll, gamma_roll, mu_roll} with
+// law hertz_material, or {model: none}; refused with the paper's laws, and every value checked by key.
+TEST(Scene, ParsesRollingResistanceAndRefusesWhatItDoesNotTake) {
+  const std::string hm =
+      "contact: {law: hertz_material, youngs_modulus: 9.5e8, poisson_ratio: 0.22, restitution: 0.9, mu: 0.3, "
+      "rolling: {model: sds, k_roll: 1000, gamma_roll: 0.2, mu_roll: 0.1}}";
+  const std::string paper = "contact: {law: hertz, kn: 2.0e5, mu: 0.3}";
+  Scene s = parse_scene(with(paper, hm), "t.yaml");
+  EXPECT_TRUE(s.engine.rolling.on);
+  EXPECT_DOUBLE_EQ(s.engine.rolling.k_roll, 1000);
+  EXPECT_DOUBLE_EQ(s.engine.rolling.gamma_roll, 0.2);
+  EXPECT_DOUBLE_EQ(s.engine.rolling.mu_roll, 0.1);
+  auto bad = [&](const std::string& from, const std::string& to) {
+    std::string t = hm;
+    t.replace(t.find(from), from.size(), to);
+    return with(paper, t);
+  };
+  EXPECT_FALSE(parse_scene(bad("model: sds, k_roll: 1000, gamma_roll: 0.2, mu_roll: 0.1", "model: none"),
+                           "t.yaml")
+                   .engine.rolling.on);
+  EXPECT_FALSE(parse_scene(with(paper, "contact: {law: hertz_material, youngs_modulus: 9.5e8, poisson_ratio: "
+                                       "0.22, restitution: 0.9, mu: 0.3}"),
+                           "t.yaml")
+                   .engine.rolling.on);  // the default: none
+  expect_input_error([&] { parse_scene(bad("k_roll: 1000", "k_roll: 0"), "s.yaml"); },
+                     {"s.yaml: line 5, contact.rolling.k_roll: 0 (allowed: > 0 (m g / d))"});
+  expect_input_error([&] { parse_scene(bad("gamma_roll: 0.2", "gamma_roll: -1"), "s.yaml"); },
+                     {"s.yaml: line 5, contact.rolling.gamma_roll: -1 (allowed: >= 0 (m / tau))"});
+  expect_input_error([&] { parse_scene(bad("mu_roll: 0.1", "mu_roll: .nan"), "s.yaml"); },
+                     {"s.yaml: line 5, contact.rolling.mu_roll"});
+  expect_input_error([&] { parse_scene(bad(", mu_roll: 0.1", ""), "s.yaml"); },
+                     {"s.yaml: line 5, contact.rolling.mu_roll: the key is missing from contact.rolling"});
+  expect_input_error([&] { parse_scene(bad("model: sds", "model: sdss"), "s.yaml"); },
+                     {"s.yaml: line 5, contact.rolling.model: 'sdss' (allowed: none or sds)"});
+  expect_input_error([&] { parse_scene(bad("mu_roll: 0.1", "mu_roll: 0.1, k_twist: 3"), "s.yaml"); },
+                     {"s.yaml: line 5, contact.rolling.k_twist: is not a known key"});
+  expect_input_error(
+      [] { parse_scene(with("mu: 0.3}", "mu: 0.3, rolling: {model: sds, k_roll: 1, gamma_roll: 0, mu_roll: 0}}"),
+                       "s.yaml"); },
+      {"s.yaml: line 5, contact.rolling: is a key of law hertz_material (allowed: no rolling with law hertz "
+       "(rolling resistance needs law hertz_material))"});
 }
 
 TEST(Scene, LatticeFillIsDeterministicBySeed) {
