@@ -10,6 +10,8 @@
 #include <cstring>
 
 #include "granflow/simulation/Engine.hpp"
+#include "TestSupport.hpp"
+#include "granflow/simulation/ReferenceEngine.hpp"
 #include "granflow/simulation/contact/ContactTable.hpp"
 
 using namespace granflow::simulation;
@@ -99,23 +101,27 @@ TEST(ContactTable, HertzNormalForceAtRestIsTheClosedForm) {
 // touching contact: a frictional engine holds at least 24 bytes x (540 + 3 x 36 + 36) more than a
 // frictionless one, which is only met if no shear storage is allocated for pairs, walls or blocks without
 // friction.
-TEST(ContactTable, FrictionlessRunsStoreNoHistoriesForPairsWallsOrBlocks) {
+namespace {
+// The lattice of the test below on its 3 walls and under its block, with the contact keys of `c`.
+Engine lattice_engine(EngineConfig c) {
   constexpr double a = 0.998;
-  auto engine = [&](double mu, double kt) {
-    Particles p;
-    std::int64_t id = 1;
-    for (int i = 0; i < 6; ++i)
-      for (int j = 0; j < 6; ++j)
-        for (int k = 0; k < 6; ++k) p.add(id++, 0.499 + a * i, 0.499 + a * j, 0.499 + a * k, 1.0);
-    EngineConfig c = config(NormalLaw::Hooke, mu, kt);
-    c.gravity = 0;
-    c.walls = {PlaneWall{0, 0, true}, PlaneWall{1, 0, true}, PlaneWall{2, 0, true}};
-    Block top;  // above the top layer (centres at x = 0.499 + 5 a), overlapping it by 0.002 d
-    top.lo[0] = 0.499 + 5 * a + 0.499, top.hi[0] = top.lo[0] + 2;
-    top.lo[1] = top.lo[2] = 0, top.hi[1] = top.hi[2] = 6;
-    c.blocks = {top};
-    return Engine(std::move(p), c);
-  };
+  Particles p;
+  std::int64_t id = 1;
+  for (int i = 0; i < 6; ++i)
+    for (int j = 0; j < 6; ++j)
+      for (int k = 0; k < 6; ++k) p.add(id++, 0.499 + a * i, 0.499 + a * j, 0.499 + a * k, 1.0);
+  c.gravity = 0;
+  c.walls = {PlaneWall{0, 0, true}, PlaneWall{1, 0, true}, PlaneWall{2, 0, true}};
+  Block top;  // above the top layer (centres at x = 0.499 + 5 a), overlapping it by 0.002 d
+  top.lo[0] = 0.499 + 5 * a + 0.499, top.hi[0] = top.lo[0] + 2;
+  top.lo[1] = top.lo[2] = 0, top.hi[1] = top.hi[2] = 6;
+  c.blocks = {top};
+  return Engine(std::move(p), c);
+}
+}  // namespace
+
+TEST(ContactTable, FrictionlessRunsStoreNoHistoriesForPairsWallsOrBlocks) {
+  auto engine = [&](double mu, double kt) { return lattice_engine(config(NormalLaw::Hooke, mu, kt)); };
   const std::size_t pairs = 540, walls = 3 * 36, blocks = 36;
   Engine with = engine(0.3, 5e4), no_mu = engine(0.0, 5e4), no_kt = engine(0.3, 0.0);
   const std::size_t b_with = with.memory_bytes(), b_no_mu = no_mu.memory_bytes();
@@ -159,4 +165,84 @@ TEST(BodyList, WallsCostMemoryOnlyForTheParticlesNearThem) {
   for (std::size_t i = 0; i < floor.local_count(); ++i)
     on_floor += floor.particles().x[i] < floor.particles().radius[i];
   EXPECT_EQ(on_floor, 36u) << "lowest centre " << *std::min_element(floor.particles().x.begin(), floor.particles().x.end());
+}
+
+namespace {
+EngineConfig material(double mu, bool rolling) {
+  EngineConfig c;
+  c.law = NormalLaw::HertzMaterial;
+  c.material.youngs_modulus = 1e5, c.material.poisson_ratio = 0.3, c.material.restitution = 0.7;
+  c.material.mu = mu;
+  c.rolling.on = rolling;
+  c.rolling.k_roll = 1000, c.rolling.gamma_roll = 0.2, c.rolling.mu_roll = 0.1;
+  return c;
+}
+}  // namespace
+
+// Rolling resistance (contact/RollingSds.hpp) is a row of the table: 6 doubles of history per contact (the
+// tangential spring, then the rolling displacement) only when contact.rolling is on, the paper's laws and
+// hertz_material without it keep 3 (0 without friction); refused with the paper's laws.
+TEST(ContactTable, RollingHistoryOnlyWithTheRollingModel) {
+  EXPECT_EQ(contact_history_width(config(NormalLaw::Hooke, 0.3, 5e4)), 3u);
+  EXPECT_EQ(contact_history_width(config(NormalLaw::Hertz, 0.0, 5e4)), 0u);
+  EXPECT_EQ(contact_history_width(material(0.3, false)), 3u);
+  EXPECT_EQ(contact_history_width(material(0.0, false)), 0u);
+  EXPECT_EQ(contact_history_width(material(0.3, true)), 6u);
+  EXPECT_EQ(contact_history_width(material(0.0, true)), 6u);  // the rolling spring without friction
+  EXPECT_EQ(contact_law_key(material(0.3, false)), "hertz_material");
+  EXPECT_EQ(contact_law_key(material(0.3, true)), "hertz_material+rolling_sds");
+  EngineConfig hooke = config(NormalLaw::Hooke, 0.3, 5e4);
+  hooke.rolling = material(0.3, true).rolling;
+  granflow::test::expect_input_error([&] { Engine e(Particles{}, hooke); },
+                                     {"engine configuration", "contact.rolling", "hertz_material only"});
+  EngineConfig soft = material(0.3, true);
+  soft.rolling.k_roll = 0;
+  granflow::test::expect_input_error([&] { Engine e(Particles{}, soft); },
+                                     {"engine configuration", "contact.rolling.k_roll", "> 0"});
+  granflow::test::expect_input_error([&] { ReferenceEngine r(Particles{}, material(0.3, true)); },
+                                     {"reference engine", "contact.rolling"});
+  // Memory: the rolling model adds 3 doubles per touching pair, wall and block contact of the lattice; the
+  // same law without it stores what it stored before (3 per contact).
+  Engine with = lattice_engine(material(0.3, true)), without = lattice_engine(material(0.3, false));
+  const std::size_t contacts = 540 + 3 * 36 + 36;
+  ASSERT_GT(with.memory_bytes(), without.memory_bytes());
+  EXPECT_GE(with.memory_bytes() - without.memory_bytes(), contacts * 3 * sizeof(double));
+  for (Engine* e : {&with, &without}) {
+    e->run(1);
+    EXPECT_EQ(e->contact_count(), contacts);
+  }
+}
+
+// The rolling torque of one contact against (R1)-(R5) of RollingSds.hpp by hand: a new contact of spheres
+// r = 0.5 and 0.6 with w_i - w_j = (0.2, -1.5, 0.9) rad/tau along the normal x: v_r = R (w_i - w_j) x n,
+// xi_r = v_r dt after one step, F_r = -k xi_r - gamma v_r, M_r = R n x F_r (below the cap), equal and
+// opposite, no rolling force.
+TEST(ContactTable, RollingTorqueOfOneContactIsTheFormula) {
+  const HertzMindlinMaterialModel<true, true> model{[] {
+    HertzMindlinCoefficients k = hertz_mindlin_pair(material(0.3, true).material);
+    k.roll = material(0.3, true).rolling;
+    return k;
+  }()};
+  ContactInput in = sample();
+  in.reff = 0.5 * 0.6 / 1.1;
+  in.wrel[0] = 0.2, in.wrel[1] = -1.5, in.wrel[2] = 0.9;
+  double hist[6] = {0, 0, 0, 0, 0, 0};
+  ContactOutput with{};
+  model.evaluate(in, hist, with);
+  const double R = in.reff, k = 1000, g = 0.2;
+  // n = +x: v_r = R (0, wz, -wy)
+  const double vr[3] = {0, R * 0.9, R * 1.5};
+  for (int c = 0; c < 3; ++c) EXPECT_DOUBLE_EQ(hist[3 + c], vr[c] * in.dt);
+  const double fr[3] = {0, -k * vr[1] * in.dt - g * vr[1], -k * vr[2] * in.dt - g * vr[2]};
+  EXPECT_DOUBLE_EQ(with.rtor[0], 0.0);
+  EXPECT_DOUBLE_EQ(with.rtor[1], R * -fr[2]);  // n x F_r = (0, -F_z, F_y)
+  EXPECT_DOUBLE_EQ(with.rtor[2], R * fr[1]);
+  // The rolling model adds a torque and nothing else: force and tangential torque as without it.
+  const HertzMindlinMaterialModel<true> plain{hertz_mindlin_pair(material(0.3, false).material)};
+  double shear[3] = {0, 0, 0};
+  ContactOutput without{};
+  plain.evaluate(in, shear, without);
+  EXPECT_EQ(std::memcmp(with.force, without.force, sizeof with.force), 0);
+  EXPECT_EQ(std::memcmp(with.tor, without.tor, sizeof with.tor), 0);
+  EXPECT_EQ(std::memcmp(hist, shear, sizeof shear), 0);
 }
