@@ -11,10 +11,9 @@
 //   same law from its tsuji damping with the argument lammps_tsuji_argument(e)).
 // With rolling resistance (contact/RollingSds.hpp, LAMMPS rolling sds on pairs and fix wall/gran granular
 // walls), the fast engine (the reference engine has no rolling model) against the same LAMMPS runs:
-// - the two spinning spheres, sticking and sliding, with the rolling spring held and at its cap: positions,
-//   velocities and spins to 1e-10;
+// - the two spinning spheres, mu_roll 0.5 and 0.02: positions, velocities and spins to 1e-10;
 // - the 64-sphere packing on a floor between side walls, some frozen: positions and spins to 1e-10 d
-//   (rad/tau), the half and the full neighbour list;
+//   (rad/tau), the half and the full neighbour list, and reordered at every other rebuild of a thin skin;
 // and the analytic case: a sphere rolling without slip on a floor decelerates at (5/7) mu_roll g (a rolling
 // torque at its cap r mu_roll m g), and rolls on without the rolling model.
 #include <gtest/gtest.h>
@@ -395,7 +394,7 @@ double spin_change(const Particles& a, const Particles& b) {
 
 TEST(RollingSdsVsLammps, ObliqueCollisionWithSpinsAgreesAfter1000Steps) {
   // k_roll 2000 m g / d against k_n ~ 1400 m g / d at this overlap: the rolling torque is of the order of
-  // the tangential one. mu_roll 0.5: the spring holds; 0.02: it slides at its cap for most of the contact.
+  // the tangential one. mu_roll 0.5 and 0.02 (a cap 25 times lower).
   for (const double mu_roll : {0.5, 0.02}) {
     const EngineConfig c = rolling_config(0.5, 2000, 0.5, mu_roll);
     const Particles p = two_spheres(1.0, 0.5, true);

@@ -37,7 +37,7 @@ namespace granflow::simulation {
 
 // Hooke and Hertz: ContactLaw.hpp (k_n, k_t, gamma_n, gamma_t, mu of EngineConfig::contact). HertzMaterial:
 // Hertz-Mindlin from material constants (contact/HertzMindlinMaterial.hpp, EngineConfig::material), run by
-// ReferenceEngine; Engine refuses it until its contact-law table has the row.
+// both engines; with rolling resistance (EngineConfig::rolling, contact/RollingSds.hpp) by Engine only.
 enum class NormalLaw { Hooke, Hertz, HertzMaterial };
 
 // How the engine spreads over MPI ranks.

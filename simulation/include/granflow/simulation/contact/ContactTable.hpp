@@ -15,7 +15,10 @@
 //   1. One header in this directory with the law's formula, units and source next to the code, offering the
 //      model interface of ContactModel.hpp:
 //        static constexpr const char* kKey;   // the scene's contact.law value (also in the fingerprint)
-//        static constexpr bool kHistory;      // 3 doubles of history per contact
+//        static constexpr bool kHistory;      // kHistoryWidth doubles of history per contact
+//        static constexpr unsigned kHistoryWidth;  // 3 (the spring), 6 (and a rolling displacement)
+//        static constexpr bool kRolling;      // the kernels fill ContactInput::wrel (w_i - w_j) and add
+//                                             // ContactOutput::rtor (plus on i, minus on j): RollingSds.hpp
 //        static constexpr bool kScale;        // the kernels fill ContactInput::hertz_scale (R_eff / R_ref)
 //        static constexpr bool kReff;         // the kernels fill ContactInput::reff (R_eff) and read
 //                                             // ContactOutput::arm_shift for pair torques
