@@ -256,7 +256,8 @@ Scene parse_scene(const std::string& text, const std::string& file) {
         k.k_roll = r.required<double>("k_roll", "rolling stiffness in m g / d, > 0");
         check(k.k_roll > 0 && std::isfinite(k.k_roll), r, "k_roll", k.k_roll, "> 0 (m g / d)");
         k.gamma_roll = r.required<double>("gamma_roll", "rolling damping in m / tau, >= 0");
-        check(k.gamma_roll >= 0 && std::isfinite(k.gamma_roll), r, "gamma_roll", k.gamma_roll, ">= 0 (m / tau)");
+        check(k.gamma_roll >= 0 && std::isfinite(k.gamma_roll), r, "gamma_roll", k.gamma_roll,
+              ">= 0 (m / tau)");
         k.mu_roll = r.required<double>("mu_roll", "rolling friction coefficient, >= 0");
         check(k.mu_roll >= 0 && std::isfinite(k.mu_roll), r, "mu_roll", k.mu_roll, ">= 0");
       } else if (model != "none") {

@@ -143,6 +143,20 @@ Trace run_silo(Engine& e) {
   return t;
 }
 
+// Compares a run with the 1-rank one chunk by chunk (the same particles, positions to <= 1e-9 d, velocities
+// to <= 1e-6 d/tau); returns the largest position difference.
+double expect_follows(const Trace& ref, const Trace& t) {
+  double worst = 0;
+  for (std::size_t k = 0; k < t.states.size(); ++k) {
+    const Difference d = compare(ref.states[k], t.states[k]);
+    EXPECT_TRUE(d.same_ids) << "after chunk " << k + 1;
+    worst = std::max(worst, d.position);
+    EXPECT_LE(d.position, 1e-9) << "after chunk " << k + 1;
+    EXPECT_LE(d.velocity, 1e-6) << "after chunk " << k + 1;
+  }
+  return worst;
+}
+
 // The 1-rank run, once per process.
 const Trace& serial_silo() {
   static const Trace t = [] {
@@ -176,14 +190,7 @@ TEST(ManyRanks, PouredDrainingSiloFollowsOneRank) {
     // The same rebuilds as on one rank: several ranks agree on a step's flags computed at the end of the step
     // before (Engine::run, drift_ahead), one rank computes them after the drift; they must be the same.
     EXPECT_EQ(t.rebuilds, ref.rebuilds);
-    double worst = 0;
-    for (std::size_t k = 0; k < t.states.size(); ++k) {
-      const Difference d = compare(ref.states[k], t.states[k]);
-      EXPECT_TRUE(d.same_ids) << "after chunk " << k + 1;
-      worst = std::max(worst, d.position);
-      EXPECT_LE(d.position, 1e-9) << "after chunk " << k + 1;
-      EXPECT_LE(d.velocity, 1e-6) << "after chunk " << k + 1;
-    }
+    const double worst = expect_follows(ref, t);
     RecordProperty("worst_position_" + name(grid), std::to_string(worst));
     if (test::world_rank() == 0)
       std::printf("grid %s: %llu poured, %llu removed, largest position difference %g d\n",
@@ -213,7 +220,8 @@ TEST(ManyRanks, SiloWithRollingResistanceFollowsOneRank) {
   c.rolling.k_roll = 1000, c.rolling.gamma_roll = 0.2, c.rolling.mu_roll = 0.1;
   for (std::size_t i = 0; i < s.particles.size(); ++i)
     if (!s.particles.frozen[i])
-      s.particles.wy[i] = 2 * std::sin(0.9 * static_cast<double>(i)), s.particles.wz[i] = std::cos(0.4 * static_cast<double>(i));
+      s.particles.wy[i] = 2 * std::sin(0.9 * static_cast<double>(i)),
+      s.particles.wz[i] = std::cos(0.4 * static_cast<double>(i));
   Trace ref;
   {
     Engine one(s.particles, c);
@@ -226,16 +234,10 @@ TEST(ManyRanks, SiloWithRollingResistanceFollowsOneRank) {
     const Trace t = run_silo(par);
     EXPECT_EQ(t.removed, ref.removed);
     EXPECT_EQ(t.rebuilds, ref.rebuilds);
-    double worst = 0;
-    for (std::size_t k = 0; k < t.states.size(); ++k) {
-      const Difference d = compare(ref.states[k], t.states[k]);
-      EXPECT_TRUE(d.same_ids) << "after chunk " << k + 1;
-      worst = std::max(worst, d.position);
-      EXPECT_LE(d.position, 1e-9) << "after chunk " << k + 1;
-    }
+    const double worst = expect_follows(ref, t);
     if (test::world_rank() == 0)
-      std::printf("rolling sds, grid %s: %llu removed, largest position difference %g d\n", name(grid).c_str(),
-                  static_cast<unsigned long long>(t.removed), worst);
+      std::printf("rolling sds, grid %s: %llu removed, largest position difference %g d\n",
+                  name(grid).c_str(), static_cast<unsigned long long>(t.removed), worst);
   }
 }
 

@@ -9,8 +9,8 @@
 #include <cmath>
 #include <cstring>
 
-#include "granflow/simulation/Engine.hpp"
 #include "TestSupport.hpp"
+#include "granflow/simulation/Engine.hpp"
 #include "granflow/simulation/ReferenceEngine.hpp"
 #include "granflow/simulation/contact/ContactTable.hpp"
 
@@ -245,4 +245,10 @@ TEST(ContactTable, RollingTorqueOfOneContactIsTheFormula) {
   EXPECT_EQ(std::memcmp(with.force, without.force, sizeof with.force), 0);
   EXPECT_EQ(std::memcmp(with.tor, without.tor, sizeof with.tor), 0);
   EXPECT_EQ(std::memcmp(hist, shear, sizeof shear), 0);
+  // Its elastic energy is the rolling spring's k |xi_r|^2 / 2 on top of the law's.
+  double u_with = 0, u_without = 0;
+  model.add_energy(u_with, 0.01, in.reff, hist);
+  plain.add_energy(u_without, 0.01, in.reff, shear);
+  EXPECT_NEAR(u_with - u_without, 0.5 * k * (hist[3] * hist[3] + hist[4] * hist[4] + hist[5] * hist[5]), 1e-18);
+  EXPECT_GT(u_with - u_without, 0.0);
 }

@@ -32,6 +32,12 @@ std::string with(const std::string& from, const std::string& to) {
   EXPECT_NE(k, std::string::npos) << from;
   return s.replace(k, from.size(), to);
 }
+
+// kScene with the contact line `contact`, in which `from` is replaced by `to`.
+std::string with_contact(std::string contact, const std::string& from, const std::string& to) {
+  contact.replace(contact.find(from), from.size(), to);
+  return with("contact: {law: hertz, kn: 2.0e5, mu: 0.3}", contact);
+}
 }  // namespace
 
 TEST(Scene, ParsesEverythingItStates) {
@@ -66,11 +72,7 @@ TEST(Scene, ParsesTheHertzMaterialLawAndRefusesWhatItDoesNotTake) {
   EXPECT_DOUBLE_EQ(s.engine.material.restitution, 0.9);
   EXPECT_DOUBLE_EQ(s.engine.material.mu, 0.3);
   EXPECT_DOUBLE_EQ(s.engine.material.tangential_damping, 1.0);  // default: LAMMPS's x_gamma,t = 1
-  auto bad = [&](const std::string& from, const std::string& to) {
-    std::string t = hm;
-    t.replace(t.find(from), from.size(), to);
-    return with("contact: {law: hertz, kn: 2.0e5, mu: 0.3}", t);
-  };
+  auto bad = [&](const std::string& from, const std::string& to) { return with_contact(hm, from, to); };
   expect_input_error([&] { parse_scene(bad("youngs_modulus: 9.5e8", "youngs_modulus: -1"), "s.yaml"); },
                      {"s.yaml: line 5, contact.youngs_modulus: -1 (allowed: > 0 (m g / d^2))"});
   expect_input_error([&] { parse_scene(bad("poisson_ratio: 0.22", "poisson_ratio: 0.7"), "s.yaml"); },
@@ -79,9 +81,10 @@ TEST(Scene, ParsesTheHertzMaterialLawAndRefusesWhatItDoesNotTake) {
                      {"s.yaml: line 5, contact.restitution: 1.2 (allowed: 0 < e <= 1)"});
   expect_input_error([&] { parse_scene(bad("restitution: 0.9, ", ""), "s.yaml"); },
                      {"s.yaml: line 5, contact.restitution: the key is missing from contact"});
-  expect_input_error([&] { parse_scene(bad("mu: 0.3", "mu: 0.3, kn: 2e5"), "s.yaml"); },
-                     {"s.yaml: line 5, contact.kn: is a key of law hooke and hertz (allowed: with law "
-                      "hertz_material: youngs_modulus, poisson_ratio, restitution, mu, tangential_damping, rolling)"});
+  expect_input_error(
+      [&] { parse_scene(bad("mu: 0.3", "mu: 0.3, kn: 2e5"), "s.yaml"); },
+      {"s.yaml: line 5, contact.kn: is a key of law hooke and hertz (allowed: with law "
+       "hertz_material: youngs_modulus, poisson_ratio, restitution, mu, tangential_damping, rolling)"});
   expect_input_error(
       [] { parse_scene(with("mu: 0.3", "mu: 0.3, restitution: 0.5"), "s.yaml"); },
       {"s.yaml: line 5, contact.restitution: is a key of law hertz_material (allowed: with law "
@@ -102,16 +105,13 @@ TEST(Scene, ParsesRollingResistanceAndRefusesWhatItDoesNotTake) {
   EXPECT_DOUBLE_EQ(s.engine.rolling.k_roll, 1000);
   EXPECT_DOUBLE_EQ(s.engine.rolling.gamma_roll, 0.2);
   EXPECT_DOUBLE_EQ(s.engine.rolling.mu_roll, 0.1);
-  auto bad = [&](const std::string& from, const std::string& to) {
-    std::string t = hm;
-    t.replace(t.find(from), from.size(), to);
-    return with(paper, t);
-  };
-  EXPECT_FALSE(parse_scene(bad("model: sds, k_roll: 1000, gamma_roll: 0.2, mu_roll: 0.1", "model: none"),
-                           "t.yaml")
-                   .engine.rolling.on);
-  EXPECT_FALSE(parse_scene(with(paper, "contact: {law: hertz_material, youngs_modulus: 9.5e8, poisson_ratio: "
-                                       "0.22, restitution: 0.9, mu: 0.3}"),
+  auto bad = [&](const std::string& from, const std::string& to) { return with_contact(hm, from, to); };
+  EXPECT_FALSE(
+      parse_scene(bad("model: sds, k_roll: 1000, gamma_roll: 0.2, mu_roll: 0.1", "model: none"), "t.yaml")
+          .engine.rolling.on);
+  EXPECT_FALSE(parse_scene(with(paper,
+                                "contact: {law: hertz_material, youngs_modulus: 9.5e8, poisson_ratio: "
+                                "0.22, restitution: 0.9, mu: 0.3}"),
                            "t.yaml")
                    .engine.rolling.on);  // the default: none
   expect_input_error([&] { parse_scene(bad("k_roll: 1000", "k_roll: 0"), "s.yaml"); },
@@ -127,8 +127,10 @@ TEST(Scene, ParsesRollingResistanceAndRefusesWhatItDoesNotTake) {
   expect_input_error([&] { parse_scene(bad("mu_roll: 0.1", "mu_roll: 0.1, k_twist: 3"), "s.yaml"); },
                      {"s.yaml: line 5, contact.rolling.k_twist: is not a known key"});
   expect_input_error(
-      [] { parse_scene(with("mu: 0.3}", "mu: 0.3, rolling: {model: sds, k_roll: 1, gamma_roll: 0, mu_roll: 0}}"),
-                       "s.yaml"); },
+      [] {
+        parse_scene(with("mu: 0.3}", "mu: 0.3, rolling: {model: sds, k_roll: 1, gamma_roll: 0, mu_roll: 0}}"),
+                    "s.yaml");
+      },
       {"s.yaml: line 5, contact.rolling: is a key of law hertz_material (allowed: no rolling with law hertz "
        "(rolling resistance needs law hertz_material))"});
 }

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <string>
 
 #include "DemSupport.hpp"
 #include "TestSupport.hpp"
@@ -32,6 +33,13 @@ EngineConfig config() {
   return cfg;
 }
 
+// Writes e's checkpoint to `path` (atomically: committed).
+void save_to(const Engine& e, const std::string& path) {
+  schema::CheckpointWriter w(path, "test");
+  e.save(w);
+  w.commit();
+}
+
 // 4000 steps in one go against 2000, a checkpoint on disk, a restore and 2000 more: bit for bit.
 void expect_resume_bit_for_bit(const Particles& p, const EngineConfig& cfg) {
   test::ScratchDir dir;
@@ -42,11 +50,7 @@ void expect_resume_bit_for_bit(const Particles& p, const EngineConfig& cfg) {
     most = std::max(most, a.contact_count());
   }
   b.run(2000);
-  {
-    schema::CheckpointWriter w(dir.file("c.h5"), "test");
-    b.save(w);
-    w.commit();
-  }
+  save_to(b, dir.file("c.h5"));
   EXPECT_FALSE(std::filesystem::exists(dir.file("c.h5.partial")));
   Engine c = Engine::restore(schema::CheckpointReader(dir.file("c.h5")), cfg);
   EXPECT_EQ(c.step(), 2000);
@@ -95,11 +99,7 @@ TEST(Checkpoint, RefusesAnotherConfigurationOrADamagedFile) {
   test::ScratchDir dir;
   Engine e(test::lattice_block(3, 3, 3, 1.2, 1.0, 1.0, 0.5, 2), config());
   e.run(10);
-  {
-    schema::CheckpointWriter w(dir.file("c.h5"), "test");
-    e.save(w);
-    w.commit();
-  }
+  save_to(e, dir.file("c.h5"));
   EngineConfig other = config();
   other.contact.mu = 0.2;
   test::expect_input_error([&] { Engine::restore(schema::CheckpointReader(dir.file("c.h5")), other); },
@@ -116,13 +116,10 @@ TEST(Checkpoint, RefusesAnotherConfigurationOrADamagedFile) {
   }
   EXPECT_FALSE(std::filesystem::exists(dir.file("c.h5.partial")));
   EXPECT_EQ(Engine::restore(schema::CheckpointReader(dir.file("c.h5")), config()).step(), 10);
-  {  // a checkpoint with rolling resistance resumes only with the same rolling model and constants
-    Engine r(test::lattice_block(3, 3, 3, 1.2, 1.0, 1.0, 0.5, 2), rolling_config());
-    r.run(10);
-    schema::CheckpointWriter w(dir.file("r.h5"), "test");
-    r.save(w);
-    w.commit();
-  }
+  // a checkpoint with rolling resistance resumes only with the same rolling model and constants
+  Engine r(test::lattice_block(3, 3, 3, 1.2, 1.0, 1.0, 0.5, 2), rolling_config());
+  r.run(10);
+  save_to(r, dir.file("r.h5"));
   EngineConfig no_rolling = rolling_config();
   no_rolling.rolling.on = false;
   test::expect_input_error([&] { Engine::restore(schema::CheckpointReader(dir.file("r.h5")), no_rolling); },

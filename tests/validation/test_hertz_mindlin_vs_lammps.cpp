@@ -382,11 +382,19 @@ EngineConfig rolling_config(double mu, double k_roll, double gamma_roll, double 
   return c;
 }
 
+// The particles after `steps` steps of the fast engine.
+Particles stepped(const Particles& p, const EngineConfig& c, int steps) {
+  Engine e(p, c);
+  e.run(steps);
+  return e.particles();
+}
+
 // Largest |difference| of the spins of two runs (rad/tau): how much the rolling torque changed them.
 double spin_change(const Particles& a, const Particles& b) {
   double d = 0;
   for (std::size_t i = 0; i < a.size(); ++i)
-    d = std::max({d, std::fabs(a.wx[i] - b.wx[i]), std::fabs(a.wy[i] - b.wy[i]), std::fabs(a.wz[i] - b.wz[i])});
+    d = std::max(
+        {d, std::fabs(a.wx[i] - b.wx[i]), std::fabs(a.wy[i] - b.wy[i]), std::fabs(a.wz[i] - b.wz[i])});
   return d;
 }
 
@@ -398,17 +406,15 @@ TEST(RollingSdsVsLammps, ObliqueCollisionWithSpinsAgreesAfter1000Steps) {
   for (const double mu_roll : {0.5, 0.02}) {
     const EngineConfig c = rolling_config(0.5, 2000, 0.5, mu_roll);
     const Particles p = two_spheres(1.0, 0.5, true);
-    Engine fast(p, c);
-    fast.run(1000);
     EngineConfig off = c;
     off.rolling.on = false;
-    Engine without(p, off);
-    without.run(1000);
+    const Particles fast = stepped(p, c, 1000), without = stepped(p, off, 1000);
     const State lammps = run_lammps(p, c, 1000, false);
-    const Difference d = compare(fast.particles(), lammps);
-    const double changed = spin_change(fast.particles(), without.particles());
+    const Difference d = compare(fast, lammps);
+    const double changed = spin_change(fast, without);
     std::printf(
-        "rolling sds, mu_roll = %g: max |dx| %.3g d, |dv| %.3g d/tau, |dw| %.3g rad/tau after 1000 steps; the "
+        "rolling sds, mu_roll = %g: max |dx| %.3g d, |dv| %.3g d/tau, |dw| %.3g rad/tau after 1000 steps; "
+        "the "
         "rolling torque changed the spins by up to %.4f rad/tau\n",
         mu_roll, d.position, d.velocity, d.spin, changed);
     EXPECT_LT(d.position, 1e-10);
@@ -429,13 +435,10 @@ TEST(RollingSdsVsLammps, PackingWithWallsAndFrozenAgreesAfter1000Steps) {
   auto p = test::lattice_block(4, 4, 4, 1.105, 0.9, 1.1, 1.0, 31);
   for (std::size_t i = 0; i < p.size(); i += 13) p.frozen[i] = 1, p.vx[i] = p.vy[i] = p.vz[i] = 0;
   for (std::size_t i = 0; i < p.size(); ++i)  // spins, so that the rolling springs load from the start
-    if (!p.frozen[i]) p.wx[i] = 0.5 * std::sin(1.0 * i), p.wy[i] = std::cos(0.7 * i), p.wz[i] = 0.8 * std::sin(0.3 * i);
-  Engine fast(p, c);
-  fast.run(1000);
+    if (!p.frozen[i])
+      p.wx[i] = 0.5 * std::sin(1.0 * i), p.wy[i] = std::cos(0.7 * i), p.wz[i] = 0.8 * std::sin(0.3 * i);
   EngineConfig full = c;
   full.neighbor_list = EngineConfig::NeighborListKind::Full;
-  Engine fast_full(p, full);
-  fast_full.run(1000);
   // Reordered at every other rebuild of a thin skin: pairs change rows and sides, their histories carried by
   // partner id (the rolling displacement unnegated from j's side, RollingSds.hpp).
   EngineConfig shuffled = c;
@@ -444,17 +447,17 @@ TEST(RollingSdsVsLammps, PackingWithWallsAndFrozenAgreesAfter1000Steps) {
   fast_shuffled.run(1000);
   EngineConfig off = c;
   off.rolling.on = false;
-  Engine without(p, off);
-  without.run(1000);
+  const Particles fast = stepped(p, c, 1000), fast_full = stepped(p, full, 1000),
+                  without = stepped(p, off, 1000);
   const State lammps = run_lammps(p, c, 1000, true, ly, lz);
-  const Difference d = compare(fast.particles(), lammps), df = compare(fast_full.particles(), lammps);
+  const Difference d = compare(fast, lammps), df = compare(fast_full, lammps);
   const Difference ds = compare(fast_shuffled.particles(), lammps);
   std::printf("reordered at every other of %zu rebuilds (%zu reorders): max |dx| %.3g d, |dw| %.3g rad/tau\n",
               fast_shuffled.neighbor_rebuilds(), fast_shuffled.reorders(), ds.position, ds.spin);
   EXPECT_LT(ds.position, 1e-10);
   EXPECT_LT(ds.spin, 1e-10);
   EXPECT_GT(fast_shuffled.reorders(), 5u);
-  const double changed = spin_change(fast.particles(), without.particles());
+  const double changed = spin_change(fast, without);
   std::printf(
       "rolling sds packing, 64 spheres, 5 walls: max |dx| %.3g d, |dw| %.3g rad/tau after 1000 steps (full "
       "list %.3g d, %.3g rad/tau); the rolling torque changed the spins by up to %.4f rad/tau\n",

@@ -1,7 +1,8 @@
 // Contact histories that outlive the neighbour list: the pair histories of each local particle keyed by the
 // partner's id (what survives a rebuild, a migration, a reorder, a removal and a checkpoint: the list itself
 // is rebuilt from positions), and the wall and block histories (hw doubles per particle and body, only with
-// a history-carrying law: contact_history_width). The live pair histories are stored in the list (NeighborList.hpp).
+// a history-carrying law: contact_history_width). The live pair histories are stored in the list
+// (NeighborList.hpp).
 #pragma once
 
 #include <cstddef>

@@ -47,7 +47,8 @@ Histories NeighborList::collect(const State& s, unsigned hw) const {
         h.partner[k] = s.p.id[i];
         // seen from j: the tangential spring negated, a rolling displacement (q >= 3) the same
         // (contact/RollingSds.hpp)
-        for (unsigned q = 0; q < hw; ++q) h.shear[hw * k + q] = q < 3 ? -shear[hw * e + q] : shear[hw * e + q];
+        for (unsigned q = 0; q < hw; ++q)
+          h.shear[hw * k + q] = q < 3 ? -shear[hw * e + q] : shear[hw * e + q];
       }
     }
   return h;

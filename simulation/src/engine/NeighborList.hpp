@@ -3,8 +3,8 @@
 // partner of every local particle, EngineConfig::NeighborListKind::Full), CSR, each particle's partners
 // sorted by partner id (so the order forces are summed in does not depend on where ghosts are stored), with
 // per entry a touching flag and (with a history-carrying law) its history: the 3-component shear spring, and
-// with a rolling model the 3-component rolling displacement after it (6 doubles). Also the reference positions
-// the rebuild criterion measures displacements from, and the cell sort that reorders particles.
+// with a rolling model the 3-component rolling displacement after it (6 doubles). Also the reference
+// positions the rebuild criterion measures displacements from, and the cell sort that reorders particles.
 #pragma once
 
 #include <cstddef>

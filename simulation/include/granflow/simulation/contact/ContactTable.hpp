@@ -63,7 +63,8 @@ decltype(auto) with_contact_model(const EngineConfig& c, F&& f) {
       if (c.rolling.on)
         return c.material.mu > 0 ? f(HertzMindlinMaterialModel<true, true>{k})
                                  : f(HertzMindlinMaterialModel<false, true>{k});
-      return c.material.mu > 0 ? f(HertzMindlinMaterialModel<true>{k}) : f(HertzMindlinMaterialModel<false>{k});
+      return c.material.mu > 0 ? f(HertzMindlinMaterialModel<true>{k})
+                               : f(HertzMindlinMaterialModel<false>{k});
     }
   }
   throw InputError("engine configuration", "contact.law", std::to_string(static_cast<int>(c.law)),
