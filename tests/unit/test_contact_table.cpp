@@ -249,6 +249,7 @@ TEST(ContactTable, RollingTorqueOfOneContactIsTheFormula) {
   double u_with = 0, u_without = 0;
   model.add_energy(u_with, 0.01, in.reff, hist);
   plain.add_energy(u_without, 0.01, in.reff, shear);
-  EXPECT_NEAR(u_with - u_without, 0.5 * k * (hist[3] * hist[3] + hist[4] * hist[4] + hist[5] * hist[5]), 1e-18);
-  EXPECT_GT(u_with - u_without, 0.0);
+  const double spring = 0.5 * k * (hist[3] * hist[3] + hist[4] * hist[4] + hist[5] * hist[5]);
+  ASSERT_GT(spring, 0.0);
+  EXPECT_NEAR((u_with - u_without) / spring, 1.0, 1e-9);  // round-off of the difference of two sums
 }
