@@ -206,8 +206,8 @@ TEST(ManyRanks, PouredDrainingSiloFollowsOneRank) {
 
 // The silo with the law hertz_material and rolling resistance (contact/RollingSds.hpp: 6 doubles of history
 // per contact, migrated with the particles, each side of a pair across ranks integrating its own copy of the
-// rolling displacement, unnegated), every particle spinning at the start: a slab and a 3-D grid follow the
-// 1-rank run to <= 1e-9 d.
+// rolling displacement, unnegated), every particle spinning at the start: the 3-D grid follows the 1-rank
+// run to <= 1e-9 d.
 TEST(ManyRanks, SiloWithRollingResistanceFollowsOneRank) {
   const int n = world_size();
   ASSERT_GE(n, 4) << "run under mpiexec -n 4 or more";
@@ -228,7 +228,9 @@ TEST(ManyRanks, SiloWithRollingResistanceFollowsOneRank) {
     ref = run_silo(one);
   }
   EXPECT_GT(ref.removed, 20u);
-  for (const auto& grid : {grids(n).front(), grids(n).back()}) {
+  {  // the 3-D grid of each rank count (1 x 2 x 2, 2 x 2 x 2): every kind of boundary (the slabs are the
+     // silo test's)
+    const auto grid = grids(n).back();
     SCOPED_TRACE("grid " + name(grid));
     Engine par(s.particles, on_world(c, grid));
     const Trace t = run_silo(par);
