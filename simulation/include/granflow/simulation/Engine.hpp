@@ -37,7 +37,7 @@ namespace granflow::simulation {
 
 // Hooke and Hertz: ContactLaw.hpp (k_n, k_t, gamma_n, gamma_t, mu of EngineConfig::contact). HertzMaterial:
 // Hertz-Mindlin from material constants (contact/HertzMindlinMaterial.hpp, EngineConfig::material), run by
-// ReferenceEngine; Engine refuses it until its contact-law table has the row.
+// both engines; with rolling resistance (EngineConfig::rolling, contact/RollingSds.hpp) by Engine only.
 enum class NormalLaw { Hooke, Hertz, HertzMaterial };
 
 // How the engine spreads over MPI ranks.
@@ -56,6 +56,9 @@ struct EngineConfig {
   NormalLaw law = NormalLaw::Hooke;
   ContactParameters contact;
   HertzMaterialParameters material;  // law HertzMaterial only
+  // Rolling resistance (contact/RollingSds.hpp, LAMMPS rolling sds; scene key contact.rolling), law
+  // HertzMaterial only: pairs, walls and blocks. Off by default: no rolling torque, no rolling history.
+  RollingSdsParameters rolling;
   double dt = 1e-4;                  // tau
   double gravity = 1.0;              // g, along -x (0: none)
   std::vector<PlaneWall> walls;
