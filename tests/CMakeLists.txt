@@ -126,12 +126,20 @@ set_tests_properties(mpi.step_flags_ahead PROPERTIES LABELS mpi)
 add_executable(test_many_ranks mpi/test_many_ranks.cpp)
 target_include_directories(test_many_ranks PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/support)
 target_link_libraries(test_many_ranks PRIVATE granflow::simulation GTest::gtest)
+# Each with newton off (mpi.many_ranks_N) and on (mpi.many_ranks_N_newton: pairs across ranks computed once,
+# the ghosts' forces sent back, DomainConfig::newton).
 foreach(ranks 4 8)
-  add_test(NAME mpi.many_ranks_${ranks}
-           COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} ${ranks} --oversubscribe ${MPIEXEC_PREFLAGS}
-                   $<TARGET_FILE:test_many_ranks> ${MPIEXEC_POSTFLAGS})
-  set_tests_properties(mpi.many_ranks_${ranks} PROPERTIES LABELS mpi TIMEOUT 300 ENVIRONMENT
-    "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")
+  foreach(newton off on)
+    set(name mpi.many_ranks_${ranks})
+    if(newton STREQUAL "on")
+      set(name mpi.many_ranks_${ranks}_newton)
+    endif()
+    add_test(NAME ${name}
+             COMMAND ${MPIEXEC_EXECUTABLE} ${MPIEXEC_NUMPROC_FLAG} ${ranks} --oversubscribe ${MPIEXEC_PREFLAGS}
+                     $<TARGET_FILE:test_many_ranks> ${MPIEXEC_POSTFLAGS} --newton=${newton})
+    set_tests_properties(${name} PROPERTIES LABELS mpi TIMEOUT 300 ENVIRONMENT
+      "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")
+  endforeach()
 endforeach()
 
 # The PMPI counting library of bench/comm_scaling.sh (bench/mpicount) on 3 ranks: calls, messages and bytes

@@ -37,14 +37,14 @@ void Engine::Impl::rebuild_with(Histories h) {
   }
   if (domain.parallel()) domain.exchange_ghosts(s, 2 * rmax + c.skin);
   s.refresh_inverse_masses();
-  list.build(s, h, c.skin, friction, c.neighbor_list == EngineConfig::NeighborListKind::Full);
+  list.build(s, h, c.skin, friction, c.neighbor_list == EngineConfig::NeighborListKind::Full, newton());
   bodies.build(s, c, h, c.skin, friction);
   list.set_reference(s);
   bodies_clear = engine::bodies_clear(s, list, c);
 }
 
 void Engine::Impl::compute_forces(bool update_history) {
-  contacts2 = engine::compute_forces(c, s, list, bodies, update_history);
+  contacts2 = engine::compute_forces(c, s, list, bodies, domain, update_history);
 }
 
 void Engine::Impl::check_overlaps(const std::unordered_set<std::int64_t>* only, const char* source) {

@@ -6,6 +6,7 @@
 #include <fmt/format.h>
 
 #include <type_traits>
+#include <unordered_map>
 
 #include "engine/EngineImpl.hpp"
 #include "engine/Safeguards.hpp"
@@ -28,13 +29,56 @@ void Engine::Impl::restore_build(const Histories& h, bool keep_reference) {
   s.strip_ghosts();
   if (domain.parallel()) domain.exchange_ghosts(s, 2 * rmax + 2 * c.skin);
   s.refresh_inverse_masses();
-  list.build(s, h, 2 * c.skin, friction, c.neighbor_list == EngineConfig::NeighborListKind::Full);
+  list.build(s, h, 2 * c.skin, friction, c.neighbor_list == EngineConfig::NeighborListKind::Full, newton());
   bodies.build(s, c, h, 2 * c.skin, friction);
   if (!keep_reference) list.set_reference(s);
   bodies_clear = engine::bodies_clear(s, list, c);
 }
 
 namespace {
+// A run with newton on across ranks keeps the spring of a pair across ranks with the particle of smaller id
+// only (DomainConfig::newton): the entries a partner lacks are added to it (its spring is minus its
+// partner's), so that any grid, one rank, and either setting find every spring. The entries stored stay
+// first in each particle's list. `id`, `off` (CSR), `partner` and `shear` (3 per entry with friction) are
+// over every stored particle.
+void complete_mirrors(const std::vector<std::int64_t>& id, std::vector<std::uint64_t>& off,
+                      std::vector<std::int64_t>& partner, std::vector<double>& shear, bool friction) {
+  const std::size_t N = id.size();
+  std::unordered_map<std::int64_t, std::size_t> index;
+  index.reserve(N);
+  for (std::size_t i = 0; i < N; ++i) index.emplace(id[i], i);
+  auto has = [&](std::size_t a, std::int64_t b) {
+    for (std::uint64_t e = off[a]; e < off[a + 1]; ++e)
+      if (partner[e] == b) return true;
+    return false;
+  };
+  // Per particle: the partners' entries it lacks (the entry, the partner's id).
+  std::vector<std::vector<std::pair<std::uint64_t, std::int64_t>>> lacks(N);
+  bool any = false;
+  for (std::size_t a = 0; a < N; ++a)
+    for (std::uint64_t e = off[a]; e < off[a + 1]; ++e) {
+      const auto it = index.find(partner[e]);
+      if (it != index.end() && !has(it->second, id[a])) lacks[it->second].emplace_back(e, id[a]), any = true;
+    }
+  if (!any) return;
+  std::vector<std::uint64_t> off2(N + 1, 0);
+  std::vector<std::int64_t> partner2;
+  std::vector<double> shear2;
+  for (std::size_t a = 0; a < N; ++a) {
+    for (std::uint64_t e = off[a]; e < off[a + 1]; ++e) {
+      partner2.push_back(partner[e]);
+      if (friction) shear2.insert(shear2.end(), &shear[3 * e], &shear[3 * e] + 3);
+    }
+    for (const auto& [e, from] : lacks[a]) {
+      partner2.push_back(from);
+      if (friction)
+        for (int q = 0; q < 3; ++q) shear2.push_back(-shear[3 * e + static_cast<std::uint64_t>(q)]);
+    }
+    off2[a + 1] = partner2.size();
+  }
+  off.swap(off2), partner.swap(partner2), shear.swap(shear2);
+}
+
 // What must match between the run that wrote a checkpoint and the one that resumes it (not the rank count).
 std::string fingerprint(const EngineConfig& c) {
   std::string s =
@@ -192,8 +236,8 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
   const std::vector<double> x0 = in.doubles("x0"), y0 = in.doubles("y0"), z0 = in.doubles("z0");
   const std::vector<double> ws = in.doubles("wall_shear"), bs = in.doubles("block_shear");
   const std::vector<std::uint32_t> hc = in.uint32s("history_count");
-  const std::vector<std::int64_t> hp = in.int64s("history_partner");
-  const std::vector<double> hs = in.doubles("history_shear");
+  std::vector<std::int64_t> hp = in.int64s("history_partner");
+  std::vector<double> hs = in.doubles("history_shear");
   const std::vector<std::int64_t> counts = in.int64s("rank_counts");
   if (x0.size() != N || y0.size() != N || z0.size() != N)
     throw bad("/arrays/x0, y0, z0", "have the wrong length", std::to_string(N));
@@ -208,6 +252,7 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
   for (std::size_t i = 0; i < N; ++i) hoff[i + 1] = hoff[i] + hc[i];
   if (hp.size() != hoff[N] || hs.size() != (friction ? 3 * hoff[N] : 0))
     throw bad("/arrays/history_*", "inconsistent contact histories", "a complete checkpoint");
+  complete_mirrors(all.id, hoff, hp, hs, friction);
   std::int64_t sum = 0;
   bool negative = false;
   for (std::int64_t v : counts) sum += v, negative = negative || v < 0;

@@ -589,6 +589,12 @@ Scene parse_scene(const std::string& text, const std::string& file) {
       e.neighbor_list = EngineConfig::NeighborListKind::Full;
     else if (kind != "half")
       n.fail(n.full("list"), n.node()["list"], "'" + kind + "'", list_allowed);
+    // on: a pair across ranks computed once, its ghost's force sent back (DomainConfig::newton); off: on both
+    const char* newton_allowed = "on or off (pairs across ranks computed once or on both ranks)";
+    const auto newton = n.optional<std::string>("newton", e.domain.newton ? "on" : "off", newton_allowed);
+    if (newton != "on" && newton != "off")
+      n.fail(n.full("newton"), n.node()["newton"], "'" + newton + "'", newton_allowed);
+    e.domain.newton = newton == "on";
     n.finish();
   } else {
     top.get("neighbor");

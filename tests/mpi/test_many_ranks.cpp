@@ -50,9 +50,13 @@ std::string name(const std::array<int, 3>& g) {
   return std::to_string(g[0]) + "x" + std::to_string(g[1]) + "x" + std::to_string(g[2]);
 }
 
+// Newton across ranks for every engine on several ranks here (DomainConfig::newton): --newton=on|off.
+bool g_newton = false;
+
 EngineConfig on_world(EngineConfig c, std::array<int, 3> grid) {
   c.domain.comm = MPI_COMM_WORLD;
   c.domain.grid = grid;
+  c.domain.newton = g_newton;
   return c;
 }
 
@@ -332,6 +336,17 @@ TEST(ManyRanks, CheckpointResumesOnAnotherGridAndOnOneRank) {
     EXPECT_TRUE(d.same_ids);
     EXPECT_LE(d.position, 1e-9) << (other ? "slabs" : "one rank");
   }
+  // Slabs with the other newton setting: a newton checkpoint holds a spring across ranks once (the smaller
+  // id's), which the restore mirrors for the partner; without newton each side's copy is there.
+  {
+    EngineConfig flipped = on_world(s.config, {n, 1, 1});
+    flipped.domain.newton = !g_newton;
+    Engine resumed = Engine::restore(schema::CheckpointReader(file), flipped);
+    resumed.run(600);
+    const Difference d = compare(want, gather_state(resumed));
+    EXPECT_TRUE(d.same_ids);
+    EXPECT_LE(d.position, 1e-9) << "slabs, newton " << (flipped.domain.newton ? "on" : "off");
+  }
   MPI_Barrier(MPI_COMM_WORLD);
   if (rank == 0) std::filesystem::remove_all(dir);
 }
@@ -339,6 +354,15 @@ TEST(ManyRanks, CheckpointResumesOnAnotherGridAndOnOneRank) {
 int main(int argc, char** argv) {
   MPI_Init(&argc, &argv);
   ::testing::InitGoogleTest(&argc, argv);
+  for (int a = 1; a < argc; ++a) {
+    const std::string arg = argv[a];
+    if (arg == "--newton=on" || arg == "--newton=off") {
+      g_newton = arg == "--newton=on";
+    } else {
+      std::fprintf(stderr, "test_many_ranks: unknown argument '%s' (allowed: --newton=on|off)\n", argv[a]);
+      MPI_Abort(MPI_COMM_WORLD, 3);
+    }
+  }
   if (granflow::test::world_rank() != 0) {  // one report, from rank 0
     auto& listeners = ::testing::UnitTest::GetInstance()->listeners();
     delete listeners.Release(listeners.default_result_printer());

@@ -13,7 +13,8 @@ namespace granflow::simulation::engine {
 
 namespace {
 // Message tags: one per kind of point-to-point exchange.
-constexpr int kTagForward = 17, kTagMigrate = 21, kTagGhosts = 22;
+constexpr int kTagForward = 17, kTagMigrate = 21, kTagGhosts = 22, kTagReverse = 23;
+constexpr std::size_t kReverse = 6;  // doubles a ghost sends back: force and torque
 }  // namespace
 
 void Domain::setup(const DomainConfig& config) {
@@ -346,6 +347,42 @@ void Domain::forward_ghosts(State& s) {
       const std::size_t j = recv_first_[k] + g;
       p.x[j] = q[0], p.y[j] = q[1], p.z[j] = q[2], p.vx[j] = q[3], p.vy[j] = q[4], p.vz[j] = q[5];
       p.wx[j] = q[6], p.wy[j] = q[7], p.wz[j] = q[8];
+    }
+  }
+}
+
+void Domain::reverse_forces(State& s) {
+  Particles& p = s.p;
+  const std::size_t K = partners_.size();
+  send_buf_.resize(K), recv_buf_.resize(K);
+  requests_.clear();
+  // What comes back for the particles we sent (send_idx_), what goes back for the ghosts we hold.
+  for (std::size_t k = 0; k < K; ++k) {
+    if (send_idx_[k].empty()) continue;
+    recv_buf_[k].resize(kReverse * send_idx_[k].size());
+    requests_.emplace_back();
+    MPI_Irecv(recv_buf_[k].data(), static_cast<int>(recv_buf_[k].size()), MPI_DOUBLE, partners_[k],
+              kTagReverse, comm, &requests_.back());
+  }
+  for (std::size_t k = 0; k < K; ++k) {
+    if (recv_count_[k] == 0) continue;
+    auto& b = send_buf_[k];
+    b.resize(kReverse * recv_count_[k]);
+    double* q = b.data();
+    for (std::size_t g = 0; g < recv_count_[k]; ++g, q += kReverse) {
+      const std::size_t j = recv_first_[k] + g;
+      q[0] = p.fx[j], q[1] = p.fy[j], q[2] = p.fz[j], q[3] = p.tx[j], q[4] = p.ty[j], q[5] = p.tz[j];
+    }
+    requests_.emplace_back();
+    MPI_Isend(b.data(), static_cast<int>(b.size()), MPI_DOUBLE, partners_[k], kTagReverse, comm,
+              &requests_.back());
+  }
+  MPI_Waitall(static_cast<int>(requests_.size()), requests_.data(), MPI_STATUSES_IGNORE);
+  for (std::size_t k = 0; k < K; ++k) {
+    const double* q = recv_buf_[k].data();
+    for (std::uint32_t i : send_idx_[k]) {
+      p.fx[i] += q[0], p.fy[i] += q[1], p.fz[i] += q[2], p.tx[i] += q[3], p.ty[i] += q[4], p.tz[i] += q[5];
+      q += kReverse;
     }
   }
 }

@@ -8,7 +8,7 @@
 // Who talks to whom: every rank knows every box (the cuts are the same everywhere), so each rank computes
 // without communication its partners, the ranks whose box comes within the ghost cutoff of its own (a
 // symmetric relation: the box-to-box distance). Ghost exchange, ghost forwarding and migration are
-// point-to-point messages to the partners only: up to 26 on a 3-D grid, 2 on slabs, when every box is at
+// point-to-point messages to the partners only (and, with newton on, the ghost forces sent back): up to 26 on a 3-D grid, 2 on slabs, when every box is at
 // least a cutoff wide; a box thinner than the cutoff (or empty, between equal cuts) makes the boxes beyond it
 // partners too, so a ghost that reaches past the nearest box is still sent, directly. Migration uses the
 // partners of the last ghost exchange: a particle moves less than a skin between rebuilds (half a skin
@@ -69,6 +69,11 @@ class Domain {
   void exchange_ghosts(State& s, double cutoff);
   // Every step between rebuilds: the same ghosts get their owners' new positions, velocities and spins.
   void forward_ghosts(State& s);
+  // Newton on (DomainConfig::newton): after the force loops, each ghost's force and torque (what this rank's
+  // pairs added to its slot) go back to its owner, who adds them to the particle: the reverse of
+  // forward_ghosts, to the same partners (6 doubles a ghost). Per particle, the contributions from other
+  // ranks come after its own rank's, in partner order, then in the order the particle was sent.
+  void reverse_forces(State& s);
 
   // Every rank learns the first failing rank's message and throws it (RuntimeFailure), so no rank waits in a
   // collective for a rank that has given up. Serial: throws `mine`.
@@ -92,6 +97,7 @@ class Domain {
   std::vector<std::vector<std::uint32_t>> send_idx_;
   std::vector<std::size_t> recv_first_, recv_count_;
   std::vector<std::vector<double>> send_buf_, recv_buf_;
+  std::vector<MPI_Request> requests_;
 };
 
 }  // namespace granflow::simulation::engine

@@ -57,6 +57,9 @@ struct Engine::Impl {
   // After a restore: ghosts and list from the current positions without counting a rebuild
   // (EngineCheckpoint).
   void restore_build(const engine::Histories& h, bool keep_reference);
+  // Newton on across ranks for this run (several ranks, the half list).
+  bool newton() const { return c.domain.newton && domain.parallel(); }
+  // Forces of the current state; with newton on the ghosts' parts sent back to their owners (collective).
   void compute_forces(bool update_history);
   // The flags of the step whose drift is `drift` (just made): 1 rebuild due, 2 error (its message into
   // `error`), 4 stop requested, 8 impact check due. Local, not collective.

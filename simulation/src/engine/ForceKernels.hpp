@@ -9,7 +9,8 @@
 //   void evaluate(const ContactInput&, double* shear, ContactOutput&) const;
 // Forces are summed straight into memory in list order (as LAMMPS and the reference engine do): the order of
 // the loops here is part of the engine's bit-for-bit agreement with them. Each returns twice the number of
-// touching contacts it saw (a pair with a ghost counts once, its owner counts the other half). Units: forces
+// touching contacts it saw (a pair with a ghost counts once, its owner counts the other half; twice with
+// newton on, the only rank that sees it). Units: forces
 // in m g, torques in m g d (ContactLaw.hpp).
 #pragma once
 
@@ -32,8 +33,10 @@ inline void clear_forces(const ParticleView& v) {
   std::fill(v.tx, v.tx + v.n, 0.0), std::fill(v.ty, v.ty + v.n, 0.0), std::fill(v.tz, v.tz + v.n, 0.0);
 }
 
-// Pairs of the half list. A partner j >= nlocal is a ghost: its force is computed here for our particle only
-// (its owner computes the mirrored pair for its own), so what is added to ghost slots is never used. A pair
+// Pairs of the half list. A partner j >= nlocal is a ghost. Newton off: its force is computed here for our
+// particle only (its owner computes the mirrored pair for its own), so what is added to ghost slots is never
+// used. Newton on (l.newton): the pair is on this rank's list only, and what is added to the ghost's slot is
+// sent back to its owner after the loop (Domain::reverse_forces). A pair
 // that stops touching loses its history (no write for pairs apart). Raw pointers, declared non-aliasing, so
 // the compiler keeps them in registers across the history stores.
 template <class Model>
@@ -41,6 +44,7 @@ GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView
                         bool update_history) {
   constexpr bool kHistory = Model::kHistory;
   const std::size_t n = v.nlocal;
+  const std::size_t ghost2 = l.newton ? 2 : 1;  // a pair with a ghost: all of it here, or our half
   std::size_t touching2 = 0;
   ContactInput in{};
   ContactOutput out{};
@@ -84,7 +88,7 @@ GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView
         continue;
       }
       TOUCH[e] = 1;
-      touching2 += j < n ? 2 : 1;
+      touching2 += j < n ? 2 : ghost2;
       // m_eff = m_i m_j / (m_i + m_j) as 1 / (1/m_i + 1/m_j): a frozen particle has 1/m = 0, so against
       // one m_eff is the moving partner's mass, without a branch (two frozen particles are never listed).
       in.meff = 1.0 / (imi + IM[j]);

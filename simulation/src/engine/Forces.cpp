@@ -1,6 +1,7 @@
 // One force evaluation of the whole system (Forces.hpp): the kernels instantiated with the run's contact
 // model (contact/ContactTable.hpp); pairs through the half list's kernel or the full list's
-// (FullListKernels.hpp), whichever list was built (EngineConfig::neighbor_list).
+// (FullListKernels.hpp), whichever list was built (EngineConfig::neighbor_list); with newton on across ranks
+// the ghosts' pair forces sent back to their owners (Domain::reverse_forces).
 #include "Forces.hpp"
 
 #include "ForceKernels.hpp"
@@ -13,11 +14,15 @@ namespace {
 
 template <class Model>
 std::size_t all_forces(const Model& model, const EngineConfig& c, State& s, NeighborList& list,
-                       BodyList& bodies, bool update_history) {
+                       BodyList& bodies, Domain& domain, bool update_history) {
   const ParticleView v = view(s);
   clear_forces(v);
   std::size_t touching2 = list.full ? pair_forces_full(model, v, list.view(), c.dt, update_history)
                                     : pair_forces(model, v, list.view(), c.dt, update_history);
+  // Newton on: the ghosts' pair forces to their owners now, before walls, blocks and gravity, so that every
+  // particle sums its pair forces first as without newton (two pair forces sum the same in either order: the
+  // 1-rank trajectory to the last bit wherever no particle has three pair contacts or more).
+  if (list.newton) domain.reverse_forces(s);
   const std::size_t nw = c.walls.size();
   for (std::size_t w = 0; w < nw; ++w)
     touching2 += wall_forces(model, v, c.walls[w], bodies.view(w), c.dt, update_history);
@@ -30,9 +35,9 @@ std::size_t all_forces(const Model& model, const EngineConfig& c, State& s, Neig
 }  // namespace
 
 std::size_t compute_forces(const EngineConfig& c, State& s, NeighborList& list, BodyList& bodies,
-                           bool update_history) {
+                           Domain& domain, bool update_history) {
   return with_contact_model(
-      c, [&](const auto& model) { return all_forces(model, c, s, list, bodies, update_history); });
+      c, [&](const auto& model) { return all_forces(model, c, s, list, bodies, domain, update_history); });
 }
 
 }  // namespace granflow::simulation::engine

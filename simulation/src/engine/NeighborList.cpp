@@ -53,8 +53,10 @@ Histories NeighborList::collect(const State& s, bool friction) const {
   return h;
 }
 
-void NeighborList::build(const State& s, const Histories& h, double skin, bool friction, bool full_list) {
+void NeighborList::build(const State& s, const Histories& h, double skin, bool friction, bool full_list,
+                         bool newton_on) {
   full = full_list;
+  newton = newton_on && !full_list;
   const Particles& p = s.p;
   const std::size_t n = p.size(), nl = s.nlocal;
   j.clear();
@@ -114,6 +116,7 @@ void NeighborList::build(const State& s, const Histories& h, double skin, bool f
             const std::uint32_t jj = cell_items_[k];
             // half: each local pair once (j > i); full: every partner but itself
             if ((full ? jj == i : jj < nl && jj <= i) || (p.frozen[i] && p.frozen[jj])) continue;
+            if (newton && jj >= nl && p.id[jj] < p.id[i]) continue;  // the ghost's owner computes it
             const double dx = p.x[i] - p.x[jj], dy = p.y[i] - p.y[jj], dz = p.z[i] - p.z[jj];
             const double cut = p.radius[i] + p.radius[jj] + skin;
             if (dx * dx + dy * dy + dz * dz < cut * cut) cand.emplace_back(p.id[jj], jj);
@@ -132,17 +135,21 @@ void NeighborList::build(const State& s, const Histories& h, double skin, bool f
   const std::size_t m = j.size();
   touch.assign(m, 0), touch.shrink_to_fit();
   if (friction) shear.assign(3 * m, 0.0), shear.shrink_to_fit();
-  for (std::size_t i = 0; i < nl && h.offset.size() == nl + 1; ++i) {
-    if (h.of(i) == 0) continue;
+  // With newton, a pair across ranks had its spring with the smaller id only: when both are local now and
+  // the row is the other particle's, the spring is found under the partner, seen from it (negated).
+  auto find = [&](std::size_t a, std::int64_t b, std::uint32_t k, double sign) {
+    for (std::uint32_t e = h.offset[a]; e < h.offset[a + 1]; ++e)
+      if (h.partner[e] == b) {
+        touch[k] = 1;
+        if (friction)
+          for (int q = 0; q < 3; ++q) shear[3 * k + q] = sign * h.shear[3 * e + q];
+        return true;
+      }
+    return false;
+  };
+  for (std::size_t i = 0; i < nl && h.offset.size() == nl + 1; ++i)
     for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k)
-      for (std::uint32_t e = h.offset[i]; e < h.offset[i + 1]; ++e)
-        if (h.partner[e] == p.id[j[k]]) {
-          touch[k] = 1;
-          if (friction)
-            for (int q = 0; q < 3; ++q) shear[3 * k + q] = h.shear[3 * e + q];
-          break;
-        }
-  }
+      if (!find(i, p.id[j[k]], k, 1.0) && newton && j[k] < nl) find(j[k], p.id[i], k, -1.0);
 }
 
 void NeighborList::set_reference(const State& s) {

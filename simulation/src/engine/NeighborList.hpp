@@ -22,6 +22,7 @@ struct PairListView {
   const std::uint32_t* j;
   std::uint8_t* touch;
   double* shear;  // 3 per entry; nullptr without friction
+  bool newton;    // the half list holds a pair with a ghost only on one rank (DomainConfig::newton)
 };
 
 class NeighborList {
@@ -32,6 +33,9 @@ class NeighborList {
   // their particles from one rebuild to the next (Domain::forward_ghosts moves only positions and
   // velocities), so the list stores no ids.
   bool full = false;
+  // Half list with newton on across ranks: a ghost partner is listed only when its id is larger than the
+  // local particle's (the owner of the smaller id computes the pair, DomainConfig::newton).
+  bool newton = false;
   std::vector<std::uint32_t> offset, j;
   std::vector<double> shear;  // 3 per entry, only with friction
   std::vector<std::uint8_t> touch;
@@ -42,8 +46,11 @@ class NeighborList {
   bool built(std::size_t nlocal) const { return offset.size() == nlocal + 1; }
 
   // The list (half, or full with `full_list`) from the current local and ghost positions, with each touching
-  // contact's history found by partner id in `h`.
-  void build(const State& s, const Histories& h, double skin, bool friction, bool full_list = false);
+  // contact's history found by partner id in `h`; with `newton` (half list) ghost partners of smaller id are
+  // left out, and a local pair's spring held only by its second particle (a pair that was across ranks,
+  // whose spring lived with the smaller id) is found there, negated.
+  void build(const State& s, const Histories& h, double skin, bool friction, bool full_list = false,
+             bool newton = false);
   // Every touching contact of the current list (the pair part of a Histories; its body part empty), entered
   // for i as stored and, when j is local too, for j with the spring seen from j (negated: del = x_j - x_i; a
   // full list holds that entry itself). A pair with a ghost is entered for the local side only; the owner of
@@ -54,7 +61,7 @@ class NeighborList {
   // Some local particle moved more than skin / 2 since the reference positions.
   bool needs_rebuild(const State& s, double skin) const;
   PairListView view() {
-    return {offset.data(), j.data(), touch.data(), shear.empty() ? nullptr : shear.data()};
+    return {offset.data(), j.data(), touch.data(), shear.empty() ? nullptr : shear.data(), newton};
   }
   std::size_t bytes() const;
 

@@ -50,6 +50,13 @@ struct DomainConfig {
   // reproducible.
   int balance_every = 10;
   double balance_threshold = 1.05;
+  // Newton's third law across ranks (scene key neighbor.newton, LAMMPS `newton on`), half list only: a pair
+  // of a local particle and a ghost is computed by one rank, the owner of the particle with the smaller id,
+  // which adds the ghost's force and torque to the ghost's slot and sends them back to the owner after the
+  // pair loop (Domain::reverse_forces); the spring of such a pair lives on the computing rank only. Off:
+  // both ranks compute the pair, each keeps its own particle's half (no reverse message). A full list
+  // always computes both directions (no reverse message either).
+  bool newton = false;
 };
 
 struct EngineConfig {
