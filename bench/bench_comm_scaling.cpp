@@ -14,7 +14,8 @@
 // with CALLS, MESSAGES and BYTES per rank and per step of the phase (mean over ranks), MAX_BYTES the largest
 // rank's bytes per step of the phase; PHASE is plain, rebuild or all (every step: the amortised cost).
 // MESSAGES and BYTES as defined in bench/mpicount/MpiCount.hpp.
-// Usage: mpiexec -n P bench_comm_scaling [--grid slab|3d] [--block A,B,C] [--steps N]
+// Usage: mpiexec -n P bench_comm_scaling [--grid slab|3d] [--block A,B,C] [--steps N] [--newton on|off]
+// (--newton: DomainConfig::newton, default off: with on, the ghosts' forces go back every step)
 #include <mpi.h>
 
 #include <array>
@@ -38,13 +39,14 @@ struct Options {
   bool slab = true;
   std::array<int, 3> block{6, 6, 6};
   long steps = 1000;
+  bool newton = false;
 };
 
 [[noreturn]] void usage(const std::string& why) {
   std::fprintf(
       stderr,
       "bench_comm_scaling: %s\nusage: mpiexec -n P bench_comm_scaling [--grid slab|3d] [--block A,B,C] "
-      "[--steps N]\n",
+      "[--steps N] [--newton on|off]\n",
       why.c_str());
   std::exit(2);
 }
@@ -62,6 +64,9 @@ Options parse(int argc, char** argv) {
       if (std::sscanf(v.c_str(), "%d,%d,%d", &o.block[0], &o.block[1], &o.block[2]) != 3 || o.block[0] < 1 ||
           o.block[1] < 1 || o.block[2] < 1)
         usage("--block " + v + ": three positive lattice counts A,B,C");
+    } else if (a == "--newton") {
+      if (v != "on" && v != "off") usage("--newton " + v + ": on or off");
+      o.newton = v == "on";
     } else if (a == "--steps") {
       char* end = nullptr;
       o.steps = std::strtol(v.c_str(), &end, 10);
@@ -111,6 +116,7 @@ int main(int argc, char** argv) {
   }
   cfg.domain.comm = MPI_COMM_WORLD;
   cfg.domain.grid = dims;
+  cfg.domain.newton = o.newton;
 
   // Per phase (0 plain, 1 rebuild) this rank's traffic, summed over the phase's steps.
   std::array<mc::Counters, 2> phase{};

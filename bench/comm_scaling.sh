@@ -7,7 +7,7 @@
 # Counts, not timings: oversubscribing a small machine changes the time a run takes, not what it sends.
 # Usage: bench/comm_scaling.sh [BUILD_DIR]   (default build)
 # Environment: RANKS (default "2 4 8 16 32 64"), GRIDS ("slab 3d"), STEPS (1000), BLOCK (lattice sites per
-# rank, "6,6,6": 216 particles), MPIEXEC (mpiexec).
+# rank, "6,6,6": 216 particles), NEWTON (off: DomainConfig::newton), MPIEXEC (mpiexec).
 set -euo pipefail
 BUILD="${1:-build}"
 BIN="$BUILD/bench/bench_comm_scaling"
@@ -15,6 +15,7 @@ RANKS="${RANKS:-2 4 8 16 32 64}"
 GRIDS="${GRIDS:-slab 3d}"
 STEPS="${STEPS:-1000}"
 BLOCK="${BLOCK:-6,6,6}"
+NEWTON="${NEWTON:-off}"
 MPIEXEC="${MPIEXEC:-mpiexec}"
 if [ ! -x "$BIN" ]; then
   echo "comm_scaling.sh: $BIN not found: build it first (cmake --build $BUILD --target bench_comm_scaling)" >&2
@@ -25,7 +26,7 @@ ROWS=$(mktemp)
 trap 'rm -f "$ROWS"' EXIT
 for grid in $GRIDS; do
   for n in $RANKS; do
-    "$MPIEXEC" -n "$n" --oversubscribe "$BIN" --grid "$grid" --block "$BLOCK" --steps "$STEPS" | grep '^row ' \
+    "$MPIEXEC" -n "$n" --oversubscribe "$BIN" --grid "$grid" --block "$BLOCK" --steps "$STEPS" --newton "$NEWTON" | grep '^row ' \
       | sed "s/^row /row $grid /" >>"$ROWS"
   done
 done

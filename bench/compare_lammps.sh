@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Throughput of granflow against LAMMPS (Debian `lammps`) on identical scenes, measured in the same run, on 1 and
 # 2 MPI ranks (issue 4). Both start from the same state and use the same contact law (gran/hooke/history,
-# k_n = 2e5, k_t = 2/7 k_n, gamma_n = 50, gamma_t = 0, mu = 0.3), dt = 1e-4, skin 0.2, neighbour check every step.
+# k_n = 2e5, k_t = 2/7 k_n, gamma_n = 50, gamma_t = 0, mu = 0.3), dt = 1e-4, skin 0.2, neighbour check every step,
+# newton off (each pair across ranks computed on both ranks); SKIN and NEWTON (environment) change the skin (d)
+# and newton (on/off) of both codes alike (LAMMPS `neighbor SKIN bin`, `newton on|off`; granflow
+# `neighbor: {skin, newton}`).
 #   (a) packing: the settled dense packing of ../shared/bench/lammps/ (16,848 spheres, 14 d x NZ d, flat walls),
 #       LAMMPS runs the shared bench.in from its restart.
 #   (b) silo: the same packing drains through a 6 d slit orifice (two solid blocks -5 < x < 0 replace the floor),
@@ -20,10 +23,18 @@ HERE=$(cd "$(dirname "$0")" && pwd)
 SHARED="$HERE/../../shared/bench/lammps"
 [ -d "$SHARED" ] || SHARED="$HERE/../shared/bench/lammps"
 WORK=${WORK:-build/bench-lammps}
+SKIN=${SKIN:-0.2}
+NEWTON=${NEWTON:-off}
+case "$NEWTON" in on | off) ;; *) echo "compare_lammps.sh: NEWTON=$NEWTON: on or off" >&2; exit 2 ;; esac
 export OMPI_ALLOW_RUN_AS_ROOT=1 OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1 OMPI_MCA_rmaps_base_oversubscribe=1
 mkdir -p "$WORK"
 cd "$WORK"
-cp "$SHARED"/make_packing.in "$SHARED"/bench.in "$HERE"/lammps/silo.in .
+cp "$SHARED"/make_packing.in .
+# The runs' inputs with this skin and newton (the packing itself is made as the shared input says).
+for f in "$SHARED"/bench.in "$HERE"/lammps/silo.in; do
+  sed -E -e "s/^neighbor( +)[0-9.]+ bin/neighbor\1$SKIN bin/" -e "s/^newton( +)off/newton\1$NEWTON/" "$f" \
+    >"$(basename "$f")"
+done
 if [ ! -f "packed_${NZ}.restart" ]; then
   echo "making the packing with LAMMPS (150,000 steps)..."
   lmp -in make_packing.in -var nz "$NZ" -log make.log -screen none
@@ -49,7 +60,7 @@ walls:
   - {axis: y, position: 14, side: below}
   - {axis: z, position: 0, side: above}
   - {axis: z, position: $NZ, side: below}
-neighbor: {skin: 0.2}
+neighbor: {skin: $SKIN, newton: $NEWTON}
 output: {every: $STEPS, compression: 0}
 YAML
 cat >silo.yaml <<YAML
@@ -67,7 +78,7 @@ blocks:
   - {x: [-5, 0], y: [-1, 15], z: [-1, $ZL]}
   - {x: [-5, 0], y: [-1, 15], z: [$ZR, $((NZ + 1))]}
 removal: {below_x: -10}
-neighbor: {skin: 0.2}
+neighbor: {skin: $SKIN, newton: $NEWTON}
 output: {every: $SILO_STEPS, compression: 0}
 YAML
 

@@ -456,6 +456,15 @@ TEST(Scene, NeighborListKind) {
                      {"s.yaml: line 10, neighbor.list", "'fulll'", "half (the default) or full"});
 }
 
+// neighbor.newton: off (the default) or on (DomainConfig::newton); anything else is refused, naming the key.
+TEST(Scene, NeighborNewton) {
+  EXPECT_FALSE(parse_scene(with("walls:", "walls:"), "s.yaml").engine.domain.newton);
+  EXPECT_TRUE(parse_scene(with("walls:", "neighbor: {newton: on}\nwalls:"), "s.yaml").engine.domain.newton);
+  EXPECT_FALSE(parse_scene(with("walls:", "neighbor: {newton: off}\nwalls:"), "s.yaml").engine.domain.newton);
+  expect_input_error([] { parse_scene(with("walls:", "neighbor: {newton: yes}\nwalls:"), "s.yaml"); },
+                     {"s.yaml: line 10, neighbor.newton", "'yes'", "on or off"});
+}
+
 TEST(SceneHostile, EveryNumberIsFiniteAndInRange) {
   // A NaN position: before, "position: 3 values".
   expect_input_error([] { parse_scene(with("position: [2.0, 1, 1]", "position: [.nan, 1, 1]"), "s.yaml"); },

@@ -6,8 +6,9 @@
 // On several MPI ranks the space is cut into a grid of boxes (slabs along x by default, the silo being tall);
 // each rank owns the particles whose centres are in its box and holds ghost copies (position, velocity, spin)
 // of the other ranks' particles within reach. Pairs with a ghost are evaluated on both ranks, each keeping
-// the force on its own particle (LAMMPS's "newton off"): no reverse communication, and both copies of the
-// pair's history evolve identically. Ghosts are refreshed every step; particles migrate to their new owner
+// the force on its own particle (LAMMPS's "newton off", the default): no reverse communication, and both
+// copies of the pair's history evolve identically; or, with DomainConfig::newton, once, by the owner of the
+// smaller id, the ghost's force sent back. Ghosts are refreshed every step; particles migrate to their new owner
 // with their contact histories (keyed by partner id) at neighbour rebuilds, when the cuts also move to
 // balance the particle count (empty ranks allowed). Every member function is collective then: all ranks call
 // it in the same order.
