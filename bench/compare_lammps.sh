@@ -3,8 +3,8 @@
 # 2 MPI ranks (issue 4). Both start from the same state and use the same contact law (gran/hooke/history,
 # k_n = 2e5, k_t = 2/7 k_n, gamma_n = 50, gamma_t = 0, mu = 0.3), dt = 1e-4, skin 0.2, neighbour check every step,
 # newton off (each pair across ranks computed on both ranks); SKIN and NEWTON (environment) change the skin (d)
-# and newton (on/off) of both codes alike (LAMMPS `neighbor SKIN bin`, `newton on|off`; granflow
-# `neighbor: {skin, newton}`).
+# and newton (on/off) of both codes alike (LAMMPS `neighbor SKIN bin` and `newton on|off off`: pairs on or off,
+# bonds off, as they cannot change after the restart's box; granflow `neighbor: {skin, newton}`).
 #   (a) packing: the settled dense packing of ../shared/bench/lammps/ (16,848 spheres, 14 d x NZ d, flat walls),
 #       LAMMPS runs the shared bench.in from its restart.
 #   (b) silo: the same packing drains through a 6 d slit orifice (two solid blocks -5 < x < 0 replace the floor),
@@ -32,7 +32,7 @@ cd "$WORK"
 cp "$SHARED"/make_packing.in .
 # The runs' inputs with this skin and newton (the packing itself is made as the shared input says).
 for f in "$SHARED"/bench.in "$HERE"/lammps/silo.in; do
-  sed -E -e "s/^neighbor( +)[0-9.]+ bin/neighbor\1$SKIN bin/" -e "s/^newton( +)off/newton\1$NEWTON/" "$f" \
+  sed -E -e "s/^neighbor( +)[0-9.]+ bin/neighbor\1$SKIN bin/" -e "s/^newton( +)off\b.*/newton\1$NEWTON off/" "$f" \
     >"$(basename "$f")"
 done
 if [ ! -f "packed_${NZ}.restart" ]; then
