@@ -132,6 +132,7 @@ constexpr int kChunks = 16, kChunkSteps = 250;
 struct Trace {
   std::vector<State> states;
   std::vector<std::size_t> rebuilds;  // neighbour rebuilds so far, after each chunk
+  std::vector<std::size_t> contacts;  // touching contacts of the last force evaluation, after each chunk
   std::uint64_t removed = 0, poured = 0;
 };
 Trace run_silo(Engine& e) {
@@ -143,6 +144,7 @@ Trace run_silo(Engine& e) {
     if (chunk % 4 == 1) t.poured += pour(e, next_id);
     t.states.push_back(gather_state(e));
     t.rebuilds.push_back(e.neighbor_rebuilds());
+    t.contacts.push_back(e.contact_count());
   }
   return t;
 }
@@ -180,6 +182,8 @@ TEST(ManyRanks, PouredDrainingSiloFollowsOneRank) {
     // The same rebuilds as on one rank: several ranks agree on a step's flags computed at the end of the step
     // before (Engine::run, drift_ahead), one rank computes them after the drift; they must be the same.
     EXPECT_EQ(t.rebuilds, ref.rebuilds);
+    // Each touching pair counted once over the ranks (with newton a pair across ranks is seen by one rank).
+    EXPECT_EQ(t.contacts, ref.contacts);
     double worst = 0;
     for (std::size_t k = 0; k < t.states.size(); ++k) {
       const Difference d = compare(ref.states[k], t.states[k]);
