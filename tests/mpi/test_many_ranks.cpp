@@ -50,9 +50,13 @@ std::string name(const std::array<int, 3>& g) {
   return std::to_string(g[0]) + "x" + std::to_string(g[1]) + "x" + std::to_string(g[2]);
 }
 
+// Newton across ranks for every engine on several ranks here (DomainConfig::newton): --newton=on|off.
+bool g_newton = false;
+
 EngineConfig on_world(EngineConfig c, std::array<int, 3> grid) {
   c.domain.comm = MPI_COMM_WORLD;
   c.domain.grid = grid;
+  c.domain.newton = g_newton;
   return c;
 }
 
@@ -128,6 +132,7 @@ constexpr int kChunks = 16, kChunkSteps = 250;
 struct Trace {
   std::vector<State> states;
   std::vector<std::size_t> rebuilds;  // neighbour rebuilds so far, after each chunk
+  std::vector<std::size_t> contacts;  // touching contacts of the last force evaluation, after each chunk
   std::uint64_t removed = 0, poured = 0;
 };
 Trace run_silo(Engine& e) {
@@ -139,6 +144,7 @@ Trace run_silo(Engine& e) {
     if (chunk % 4 == 1) t.poured += pour(e, next_id);
     t.states.push_back(gather_state(e));
     t.rebuilds.push_back(e.neighbor_rebuilds());
+    t.contacts.push_back(e.contact_count());
   }
   return t;
 }
@@ -146,6 +152,8 @@ Trace run_silo(Engine& e) {
 // Compares a run with the 1-rank one chunk by chunk (the same particles, positions to <= 1e-9 d, velocities
 // to <= 1e-6 d/tau); returns the largest position difference.
 double expect_follows(const Trace& ref, const Trace& t) {
+  // Each touching pair counted once over the ranks (with newton a pair across ranks is seen by one rank).
+  EXPECT_EQ(t.contacts, ref.contacts);
   double worst = 0;
   for (std::size_t k = 0; k < t.states.size(); ++k) {
     const Difference d = compare(ref.states[k], t.states[k]);
@@ -378,6 +386,17 @@ TEST(ManyRanks, CheckpointResumesOnAnotherGridAndOnOneRank) {
     EXPECT_TRUE(d.same_ids);
     EXPECT_LE(d.position, 1e-9) << (other ? "slabs" : "one rank");
   }
+  // Slabs with the other newton setting: a newton checkpoint holds a spring across ranks once (the smaller
+  // id's), which the restore mirrors for the partner; without newton each side's copy is there.
+  {
+    EngineConfig flipped = on_world(s.config, {n, 1, 1});
+    flipped.domain.newton = !g_newton;
+    Engine resumed = Engine::restore(schema::CheckpointReader(file), flipped);
+    resumed.run(600);
+    const Difference d = compare(want, gather_state(resumed));
+    EXPECT_TRUE(d.same_ids);
+    EXPECT_LE(d.position, 1e-9) << "slabs, newton " << (flipped.domain.newton ? "on" : "off");
+  }
   MPI_Barrier(MPI_COMM_WORLD);
   if (rank == 0) std::filesystem::remove_all(dir);
 }
@@ -385,6 +404,15 @@ TEST(ManyRanks, CheckpointResumesOnAnotherGridAndOnOneRank) {
 int main(int argc, char** argv) {
   MPI_Init(&argc, &argv);
   ::testing::InitGoogleTest(&argc, argv);
+  for (int a = 1; a < argc; ++a) {
+    const std::string arg = argv[a];
+    if (arg == "--newton=on" || arg == "--newton=off") {
+      g_newton = arg == "--newton=on";
+    } else {
+      std::fprintf(stderr, "test_many_ranks: unknown argument '%s' (allowed: --newton=on|off)\n", argv[a]);
+      MPI_Abort(MPI_COMM_WORLD, 3);
+    }
+  }
   if (granflow::test::world_rank() != 0) {  // one report, from rank 0
     auto& listeners = ::testing::UnitTest::GetInstance()->listeners();
     delete listeners.Release(listeners.default_result_printer());

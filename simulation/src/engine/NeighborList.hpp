@@ -23,6 +23,7 @@ struct PairListView {
   const std::uint32_t* j;
   std::uint8_t* touch;
   double* shear;  // hw (3 or 6) per entry; nullptr without history
+  bool newton;    // the half list holds a pair with a ghost only on one rank (DomainConfig::newton)
 };
 
 class NeighborList {
@@ -33,6 +34,9 @@ class NeighborList {
   // their particles from one rebuild to the next (Domain::forward_ghosts moves only positions and
   // velocities), so the list stores no ids.
   bool full = false;
+  // Half list with newton on across ranks: a ghost partner is listed only when its id is larger than the
+  // local particle's (the owner of the smaller id computes the pair, DomainConfig::newton).
+  bool newton = false;
   std::vector<std::uint32_t> offset, j;
   std::vector<double> shear;  // hw (contact_history_width: 3 or 6) per entry, only with history
   std::vector<std::uint8_t> touch;
@@ -43,8 +47,11 @@ class NeighborList {
   bool built(std::size_t nlocal) const { return offset.size() == nlocal + 1; }
 
   // The list (half, or full with `full_list`) from the current local and ghost positions, with each touching
-  // contact's history found by partner id in `h`.
-  void build(const State& s, const Histories& h, double skin, unsigned hw, bool full_list = false);
+  // contact's history found by partner id in `h`; with `newton` (half list) ghost partners of smaller id are
+  // left out, and a local pair's history held only by its second particle (a pair that was across ranks,
+  // whose history lived with the smaller id) is found there (the spring negated).
+  void build(const State& s, const Histories& h, double skin, unsigned hw, bool full_list = false,
+             bool newton = false);
   // Every touching contact of the current list (the pair part of a Histories; its body part empty), entered
   // for i as stored and, when j is local too, for j with the spring seen from j (negated: del = x_j - x_i; a
   // full list holds that entry itself). A pair with a ghost is entered for the local side only; the owner of
@@ -55,7 +62,7 @@ class NeighborList {
   // Some local particle moved more than skin / 2 since the reference positions.
   bool needs_rebuild(const State& s, double skin) const;
   PairListView view() {
-    return {offset.data(), j.data(), touch.data(), shear.empty() ? nullptr : shear.data()};
+    return {offset.data(), j.data(), touch.data(), shear.empty() ? nullptr : shear.data(), newton};
   }
   std::size_t bytes() const;
 

@@ -6,8 +6,9 @@
 // On several MPI ranks the space is cut into a grid of boxes (slabs along x by default, the silo being tall);
 // each rank owns the particles whose centres are in its box and holds ghost copies (position, velocity, spin)
 // of the other ranks' particles within reach. Pairs with a ghost are evaluated on both ranks, each keeping
-// the force on its own particle (LAMMPS's "newton off"): no reverse communication, and both copies of the
-// pair's history evolve identically. Ghosts are refreshed every step; particles migrate to their new owner
+// the force on its own particle (LAMMPS's "newton off", the default): no reverse communication, and both
+// copies of the pair's history evolve identically; or, with DomainConfig::newton, once, by the owner of the
+// smaller id, the ghost's force sent back. Ghosts are refreshed every step; particles migrate to their new owner
 // with their contact histories (keyed by partner id) at neighbour rebuilds, when the cuts also move to
 // balance the particle count (empty ranks allowed). Every member function is collective then: all ranks call
 // it in the same order.
@@ -50,6 +51,13 @@ struct DomainConfig {
   // reproducible.
   int balance_every = 10;
   double balance_threshold = 1.05;
+  // Newton's third law across ranks (scene key neighbor.newton, LAMMPS `newton on`), half list only: a pair
+  // of a local particle and a ghost is computed by one rank, the owner of the particle with the smaller id,
+  // which adds the ghost's force and torque to the ghost's slot and sends them back to the owner after the
+  // pair loop (Domain::reverse_forces); the spring of such a pair lives on the computing rank only. Off:
+  // both ranks compute the pair, each keeps its own particle's half (no reverse message). A full list
+  // always computes both directions (no reverse message either).
+  bool newton = false;
 };
 
 struct EngineConfig {
