@@ -21,6 +21,9 @@ target_link_libraries(bench_tracking_speed PRIVATE granflow::tracking fmt::fmt)
 # The tracker on granflow render's images and on the independent generator's, side by side (issue 17).
 add_executable(bench_tracking_independent bench_tracking_independent.cpp)
 target_link_libraries(bench_tracking_independent PRIVATE granflow_independent_images granflow::tracking granflow::schema fmt::fmt)
+# Brownian D through the images on both generators (issue 17); tests/support/BrownianTracking.hpp.
+add_executable(bench_tracking_brownian bench_tracking_brownian.cpp)
+target_link_libraries(bench_tracking_brownian PRIVATE granflow_independent_images granflow::tracking granflow::schema)
 # MPI traffic per rank and step against the rank count (weak scaling), counted by a PMPI interposition library
 # (bench/mpicount): an object library, so that its MPI_ definitions are linked into the executable itself and
 # take precedence over libmpi's. bench/comm_scaling.sh runs it at 2 to 64 ranks and prints the table.

@@ -188,6 +188,11 @@ target_link_libraries(test_tracking_background_error PRIVATE granflow_independen
 # Cross-sections of many sizes (issue 17): slice-mode chords, wide polydisperse ranges; independent images.
 granflow_gtest(test_tracking_sections validation validation/test_tracking_sections.cpp)
 target_link_libraries(test_tracking_sections PRIVATE granflow_independent_images)
+# Brownian D through the images on both generators (issue 17): a reduced case; the whole grid is slow.
+granflow_gtest(test_tracking_brownian validation validation/test_tracking_brownian.cpp)
+target_link_libraries(test_tracking_brownian PRIVATE granflow_independent_images)
+add_test(NAME slow.tracking_brownian_grid COMMAND $<TARGET_FILE:bench_tracking_brownian> --check)
+set_tests_properties(slow.tracking_brownian_grid PROPERTIES LABELS slow TIMEOUT 1200)
 
 # Brownian linking: the sampled assignment with the hard-disc exclusion on the whole density x step grid,
 # clean and with noise and missed detections (slow: `make test-slow`, ~1-2 min).

@@ -225,9 +225,18 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
   c.detect.shape = c.refine.shape = shape_of(model);
   c.detect.diameter_min_px = c.refine.diameter_min_px = D_min;
   c.detect.diameter_max_px = c.refine.diameter_max_px = D_max;
+  // The default background follows the experiment, as the motion model below does: temporal for a laser
+  // sheet (the flow uncovers the fluid behind every particle), spatial (per frame) for an image plane without
+  // a sheet (a microscope's colloids). Diffusing particles move less than their size over the sampled frames,
+  // so a temporal background keeps a faint copy of each at its mean position; subtracting it pushes every
+  // detection away from that position, magnifying the displacements: D through the images 5-8 % high for
+  // bright spots of 11 px at rms steps of 2 px per frame (bench_tracking_brownian, tracking/README.md
+  // "Example: Brownian colloids"). `background: method:` overrides.
+  c.background.method = c.calibration.laser_sheet ? BackgroundMethod::Temporal : BackgroundMethod::Spatial;
   if (top.has("background")) {
     YamlMap b = top.child("background");
-    const std::string m = b.optional<std::string>("method", "temporal", "temporal, spatial, file or none");
+    const std::string m = b.optional<std::string>("method", to_string(c.background.method),
+                                                  "temporal, spatial, file or none");
     if (const auto method = background_method_from_string(m))
       c.background.method = *method;
     else
