@@ -6,13 +6,15 @@
 // trajectories against the truth's own D from the exact positions (same pairs' statistic). Prints a
 // Markdown table over the grid: area fraction 0.05 and 0.3, rms step 0.5 and 2 px per frame, SNR 20 and 5.
 //
-//   bench_tracking_brownian [--frames N] [--size S] [--seed K] [--only GENERATOR] [--extra YAML]
-//                           [--check]
+//   bench_tracking_brownian [--frames N] [--size S] [--seed K] [--phi X] [--step X] [--snr X]
+//                           [--only GENERATOR] [--extra YAML] [--check]
 //
-// N frames per movie (default 60), S x S px images (default 384). --only runs one generator ("independent"
-// or "render"). --extra adds lines to the configuration (a diagnostic, not what a user
-// gives: "link: {motion: flow}" is the laser sheet's linking). --check exits 1 unless every per-lag D(m) / D_truth(m) (lags 1, 2, 5, 10, the reported
-// localisation variance subtracted) is within 3 %.
+// N frames per movie (default 60), S x S px images (default 384). --phi, --step, --snr run one value of
+// that axis of the grid. --only runs one generator ("independent" or "render"). --extra adds lines to the
+// configuration (a diagnostic, not what a user gives: "link: {motion: flow}" is the laser sheet's linking).
+// --check (the test slow.tracking_brownian_grid) exits 1 unless every per-lag D(m) / D_truth(m) (lags 1, 2,
+// 5, 10, the localisation noise subtracted by the steps' covariance) is within 3 %; the reported-sigma
+// estimator and the slope are printed beside it.
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -30,7 +32,7 @@ namespace {
 [[noreturn]] void usage(const std::string& why) {
   std::fprintf(stderr,
                "bench_tracking_brownian: %s\nusage: bench_tracking_brownian [--frames N] [--size S] "
-               "[--seed K] [--only independent|render] [--extra YAML] [--check]\n",
+               "[--seed K] [--phi X] [--step X] [--snr X] [--only independent|render] [--extra YAML] [--check]\n",
                why.c_str());
   std::exit(2);
 }
@@ -88,14 +90,18 @@ int main(int argc, char** argv) {
         "diameter_px: 11})%s%s\n\n",
         size, size, frames, extra.empty() ? "" : "; added: ", extra.substr(0, extra.size() - 1).c_str());
     std::printf(
-        "D(m) = (MSD(m) - 4 sigma^2) / (4 m), sigma^2 the mean reported variance per axis; the truth's D(m) "
-        "= MSD_true(m) / (4 m) over the exact positions (pairs starting 2 diameters inside the image). "
-        "Ratios D / D_truth at lags 1, 2, 5, 10; slope: least squares of MSD over lags 1-10, tracked / "
-        "truth. D_truth / D_set: the truth's D(1) over the free D set (collisions lower it).\n\n");
+        "D / D_truth, the truth's D from the exact positions by the same estimator (pairs starting 2 "
+        "diameters inside the image). Lags 1, 2, 5, 10: D(m) = (MSD(m) + 2 C) / (4 m), C = <dr_n . "
+        "dr_{n+1}> the covariance of successive steps (-2 sigma^2 for localisation noise; Vestergaard et "
+        "al. 2014). Reported sigma, lags 1 and 10: D(m) = (MSD(m) - 4 sigma^2) / (4 m), sigma^2 the mean "
+        "reported variance per axis (below 1 px^2). Slope: least squares of MSD over lags 1-10. sigma px: "
+        "rms reported / sqrt((C_truth - C) / 2), the localisation error the tracked steps show. D_truth(1) / D_set: the truth's MSD(1) / 4 over "
+        "the free D set (collisions lower it).\n\n");
     std::printf(
-        "| generator | phi | rms step px | SNR | visible / frame | detections / frame | sigma px | D_truth(1) "
-        "/ D_set | lag 1 | lag 2 | lag 5 | lag 10 | slope | worst |\n"
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+        "| generator | phi | rms step px | SNR | visible / frame | detections / frame | sigma px (reported "
+        "/ steps) | D_truth(1) / D_set | lag 1 | lag 2 | lag 5 | lag 10 | reported sigma: lag 1 | lag 10 | "
+        "slope | worst |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for (bw::Generator g : {bw::Generator::Independent, bw::Generator::Render}) {
       if (!only.empty() && (only == "independent") != (g == bw::Generator::Independent)) continue;
       for (double phi : phis)
@@ -105,10 +111,11 @@ int main(int argc, char** argv) {
             c.area_fraction = phi, c.rms_step = step, c.snr = snr, c.frames = frames;
             c.rows = c.cols = size, c.seed = static_cast<std::uint64_t>(seed);
             const bw::Result r = bw::run(c, g, extra);
-            std::printf("| %s | %.2f | %.1f | %.0f | %.1f | %.1f | %.4f | %.4f |", bw::to_string(g), phi, step,
-                        snr, r.visible, r.detections, r.sigma, r.D_truth_lag[0] / r.D_set);
+            std::printf("| %s | %.2f | %.1f | %.0f | %.1f | %.1f | %.4f / %.4f | %.4f |", bw::to_string(g), phi,
+                        step, snr, r.visible, r.detections, r.sigma, r.sigma_cov, r.D_truth_plain[0] / r.D_set);
             for (int k = 0; k < 4; ++k) std::printf(" %.4f |", r.D_lag[k] / r.D_truth_lag[k]);
-            std::printf(" %.4f | %.4f |\n", r.D_slope / r.D_truth_slope, r.worst());
+            std::printf(" %.4f | %.4f | %.4f | %.4f |\n", r.D_rep_lag[0] / r.D_truth_plain[0],
+                        r.D_rep_lag[3] / r.D_truth_plain[3], r.D_slope / r.D_truth_slope, r.worst());
             std::fflush(stdout);
             if (check && r.worst() > 0.03) {
               ++failures;

@@ -27,17 +27,22 @@
 // biases D low); the truth's MSD is the same statistic of the exact positions over the truth's ids, so the
 // two share the finite sample's noise. Localisation noise of sigma px per axis, independent between frames,
 // adds 4 sigma^2 to the 2-D MSD at every lag (Michalet 2010, PRE 82, 041914, eq. 4 without motion blur: the
-// generators image instants). Two estimators of D (px^2 per frame), both computed on tracked and true
-// positions alike:
-//   - per lag: D(m) = (MSD(m) - 4 sigma^2) / (4 m), sigma^2 the mean of the tracker's reported variances
-//     (sigma_row^2 + sigma_col^2) / 2 over the pairs' positions (0 for the truth). It needs the reported
-//     uncertainties to be honest: an error e in sigma^2 moves D(m) by 4 e / (4 m D), largest at lag 1, slow
-//     steps and low SNR.
+// generators image instants). Three estimators of D (px^2 per frame), each computed on tracked and true
+// positions alike and compared as a ratio:
+//   - per lag, the steps' covariance (the default, `worst()`): D(m) = (MSD(m) + 2 C) / (4 m), C = <dr_n .
+//     dr_{n+1}> over consecutive one-frame steps (2-D). For free diffusion with localisation noise C = -2
+//     sigma^2 (Vestergaard, Blainey & Flyvbjerg 2014, PRE 89, 022726: the covariance-based estimator), so
+//     this subtracts the noise the trajectories themselves show, whatever the tracker reports. Hard cores
+//     also anticorrelate successive true steps (C < 0 for the truth at phi 0.3); the truth's D(m) takes its
+//     own C, so the ratio compares like with like.
+//   - per lag, the reported uncertainties (`worst_reported()`): D(m) = (MSD(m) - 4 sigma^2) / (4 m), sigma^2
+//     the mean of the tracker's reported variances (sigma_row^2 + sigma_col^2) / 2 below 1 px^2 over the
+//     pairs' positions (the truth: MSD_true(m) / (4 m)). It needs the reported uncertainties to be honest: a
+//     relative error e in sigma^2 moves D(m) by e sigma^2 / (m D), largest at lag 1, slow steps and low SNR.
 //   - slope: least squares of MSD(m) = 4 D m + c over m = 1 .. 10 (every lag): the offset c absorbs the
 //     localisation noise whatever it is, at the price of a larger statistical error (Michalet 2010: the
-//     optimal number of fitted lags grows with x = sigma^2 / D). Where hard cores cage the particles (phi 0.3)
-//     the truth's own MSD is concave and its slope is below D(1); the comparison is always with the truth's
-//     slope.
+//     optimal number of fitted lags grows with x = sigma^2 / D). Where hard cores cage the particles the
+//     truth's own MSD is concave and its slope is below D(1); the comparison is with the truth's slope.
 #pragma once
 
 #include <algorithm>
@@ -76,15 +81,24 @@ constexpr int kMaxLag = 10;
 
 struct Result {
   double D_set = 0;
-  double D_lag[4] = {}, D_truth_lag[4] = {};  // per lag of kLags, px^2 per frame
+  double D_lag[4] = {}, D_truth_lag[4] = {};  // per lag of kLags, px^2 per frame: the steps' covariance
+  double D_rep_lag[4] = {}, D_truth_plain[4] = {};  // the reported variances subtracted; MSD_true / (4 m)
   double D_slope = 0, D_truth_slope = 0;      // slope over lags 1 .. 10
-  double sigma = 0;                           // rms reported uncertainty per axis, px (the pairs' positions)
+  double sigma = 0;      // rms reported uncertainty per axis, px (the pairs' positions)
+  // sqrt((C_truth - C) / 2), px per axis: the localisation error the tracked steps show, their covariance
+  // beyond the truth's (a diagnostic of the reported sigma's honesty; 0 where sampling makes it negative).
+  double sigma_cov = 0;
   double visible = 0;                         // particles in view per frame (truth)
   double detections = 0;                      // per frame
   std::int64_t pairs_lag1 = 0, truth_pairs_lag1 = 0;
-  double worst() const {  // largest |D / D_truth - 1| over the per-lag estimators
+  double worst() const {  // largest |D / D_truth - 1| over the lags, the steps' covariance subtracted
     double w = 0;
     for (int k = 0; k < 4; ++k) w = std::max(w, std::abs(D_lag[k] / D_truth_lag[k] - 1));
+    return w;
+  }
+  double worst_reported() const {  // ... the reported variances subtracted
+    double w = 0;
+    for (int k = 0; k < 4; ++k) w = std::max(w, std::abs(D_rep_lag[k] / D_truth_plain[k] - 1));
     return w;
   }
 };
@@ -100,6 +114,7 @@ using Tracks = std::map<std::int64_t, std::map<std::int64_t, Point>>;
 struct Msd {
   std::vector<double> msd;
   double var = 0;
+  double cov = 0;  // <dr_n . dr_{n+1}> over consecutive one-frame steps, px^2 (2-D)
   std::int64_t pairs1 = 0;
 };
 inline Msd msd(const Tracks& tracks, int rows, int cols, double margin) {
@@ -119,9 +134,27 @@ inline Msd msd(const Tracks& tracks, int rows, int cols, double margin) {
     out.msd.push_back(n > 0 ? s / static_cast<double>(n) : std::numeric_limits<double>::quiet_NaN());
     if (m == 1) out.pairs1 = n;
   }
+  double c = 0;
+  std::int64_t nc = 0;
+  for (const auto& [id, pts] : tracks)
+    for (const auto& [t, p] : pts) {
+      if (std::min({p.row, p.col, rows - 1 - p.row, cols - 1 - p.col}) < margin) continue;
+      const auto a = pts.find(t + 1), b = pts.find(t + 2);
+      if (a == pts.end() || b == pts.end()) continue;
+      c += (a->second.row - p.row) * (b->second.row - a->second.row) +
+           (a->second.col - p.col) * (b->second.col - a->second.col);
+      ++nc;
+    }
+  out.cov = nc > 0 ? c / static_cast<double>(nc) : 0;
   if (!vars.empty()) {
-    std::nth_element(vars.begin(), vars.begin() + vars.size() / 2, vars.end());
-    out.var = vars[vars.size() / 2];
+    // Mean of the variances below 1 px^2: a few fits per thousand report sigma of 7 to 5000 px at SNR 5
+    // where their errors are 0.1-0.8 px (ill-conditioned fits; a failed fit's 0.25 d), which would dominate
+    // a plain mean.
+    double sum = 0;
+    std::int64_t n = 0;
+    for (double v : vars)
+      if (v < 1) sum += v, ++n;
+    out.var = n > 0 ? sum / static_cast<double>(n) : 0;
   }
   return out;
 }
@@ -236,11 +269,14 @@ inline Result run(const Case& c, Generator g, const std::string& extra = "") {
   const Msd a = msd(tracked, c.rows, c.cols, margin), b = msd(truth, c.rows, c.cols, margin);
   for (int k = 0; k < 4; ++k) {
     const int m = kLags[k];
-    r.D_lag[k] = (a.msd[m - 1] - 4 * a.var) / (4 * m);
-    r.D_truth_lag[k] = b.msd[m - 1] / (4 * m);
+    r.D_rep_lag[k] = (a.msd[m - 1] - 4 * a.var) / (4 * m);
+    r.D_truth_plain[k] = b.msd[m - 1] / (4 * m);
+    r.D_lag[k] = (a.msd[m - 1] + 2 * a.cov) / (4 * m);
+    r.D_truth_lag[k] = (b.msd[m - 1] + 2 * b.cov) / (4 * m);
   }
   r.D_slope = slope_D(a.msd), r.D_truth_slope = slope_D(b.msd);
   r.sigma = std::sqrt(a.var);
+  r.sigma_cov = std::sqrt(std::max(0.0, (b.cov - a.cov) / 2));
   r.pairs_lag1 = a.pairs1, r.truth_pairs_lag1 = b.pairs1;
   return r;
 }

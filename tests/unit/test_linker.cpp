@@ -1118,6 +1118,58 @@ TEST(LinkerBrownian, TrackingConfigurationKeys) {
 // within 3 % at every lag (0.975-0.996; 0.984-0.986 with 5 % missed detections and 0.2 px noise). Hard discs
 // of 8 px at the same steps are not that model (the exclusion makes swaps rarer than free steps say): sampled
 // D without the exclusion is 3-5 % high there (printed; ExclusionSampledUnbiasedForDiluteHardDiscs).
+// adapt_search (LinkerOptions; the tracking configuration's default for brownian without diffusion_px2 or
+// search_range): the search range follows the measured steps. Hard discs at phi 0.05, rms steps 0.3
+// spacings (9.5 px), the search starting at 0.5 diameters (4 px, under half a step): fixed, it links almost
+// nothing and D is far off; adapted, R reaches k s (within 10 %) and D is within 4 % (tolerance() at this
+// density and step) at every lag.
+TEST(LinkerBrownian, AdaptiveSearchRangeFollowsTheSteps) {
+  const BrownianMovie movie = brownian_movie(0.05, 0.3, 0.0, 40, 31);
+  LinkerOptions o = brownian_options(1.0);
+  o.diffusion_px2 = 0, o.search_range = 1.5 * std::sqrt(4 * movie.D);
+  o.sample_assignment = true, o.exclusion_diameter_px = kCore;
+  const std::vector<int> lags = {1, 2, 5, 10};
+  Linker fixed(o);
+  const std::vector<double> rf = d_ratio(fixed, movie, lags);
+  o.adapt_search = true;
+  Linker adapted(o);
+  const std::vector<double> ra = d_ratio(adapted, movie, lags);
+  const double s = std::sqrt(4 * movie.D), R = adapted.options().search_range;
+  std::cout << "[ measured ] rms step " << s << " px, search range " << R << " px (k s = "
+            << brownian_range_factor() * s << "); D / D_true at lags 1, 2, 5, 10: fixed " << rf[0] << " "
+            << rf[1] << " " << rf[2] << " " << rf[3] << ", adapted " << ra[0] << " " << ra[1] << " " << ra[2]
+            << " " << ra[3] << "\n";
+  EXPECT_NEAR(R / (brownian_range_factor() * s), 1, 0.1);
+  EXPECT_EQ(fixed.options().search_range, 1.5 * s);
+  for (std::size_t k = 0; k < lags.size(); ++k) {
+    EXPECT_NEAR(ra[k], 1, tolerance(0.05, 0.3)) << "lag " << lags[k];
+    EXPECT_FALSE(std::abs(rf[k] - 1) < 0.1) << "lag " << lags[k];
+  }
+  // The configuration: the default without diffusion_px2 and search_range, off when either is given,
+  // refused with flow or beside diffusion_px2, recorded by describe().
+  const std::string cal =
+      "calibration: {px_per_unit: 2.85, unit: um, fps: 30, time_unit: s}\nparticle: {diameter_px: 11}\n";
+  const TrackingConfig a = parse_tracking_config(cal, "a.yaml");
+  EXPECT_EQ(a.link.motion, Motion::Brownian);
+  EXPECT_TRUE(a.link.adapt_search);
+  EXPECT_EQ(a.background.method, BackgroundMethod::Spatial);  // no laser sheet
+  EXPECT_EQ(parse_tracking_config(a.describe(), "described.yaml").describe(), a.describe());
+  EXPECT_TRUE(parse_tracking_config(a.describe(), "described.yaml").link.adapt_search);
+  EXPECT_FALSE(parse_tracking_config(cal + "link: {search_range: 6}\n", "b.yaml").link.adapt_search);
+  EXPECT_TRUE(parse_tracking_config(cal + "link: {search_range: 6, adapt_search: true}\n", "b.yaml")
+                  .link.adapt_search);
+  EXPECT_FALSE(parse_tracking_config(cal + "link: {diffusion_px2: 2}\n", "b.yaml").link.adapt_search);
+  expect_input_error(
+      [&] { parse_tracking_config(cal + "link: {motion: flow, adapt_search: true}\n", "m.yaml"); },
+      {"m.yaml", "link.adapt_search", "given with motion: flow", "only with motion: brownian"});
+  expect_input_error(
+      [&] { parse_tracking_config(cal + "link: {diffusion_px2: 2, adapt_search: true}\n", "m.yaml"); },
+      {"link.adapt_search", "given with diffusion_px2"});
+  LinkerOptions bad = o;
+  bad.adapt_max_px = -1;
+  expect_input_error([&] { Linker l(bad); }, {"linker", "adapt_max_px", "-1"});
+}
+
 TEST(LinkerBrownian, SampledAssignmentUnbiasedForPointParticles) {
   const std::vector<int> lags{1, 2, 5, 10};
   const double phi = 0.05, step = 0.3;

@@ -77,6 +77,10 @@ struct FlowCell {
 
 struct Linker::State {
   LinkerOptions opt;
+  // adapt_search: sum of |dr|^2 and count of the one-frame links made at the current search range.
+  double adapt_sum = 0;
+  std::int64_t adapt_n = 0;
+  void adapt_search_range();
   LinkStats stats;
   std::int64_t next_id = 0;
   bool have_frame = false;
@@ -862,6 +866,9 @@ Linker::Linker(LinkerOptions options) : state_(std::make_unique<State>()) {
   if (!(options.exclusion_diameter_px >= 0) || !std::isfinite(options.exclusion_diameter_px))
     throw InputError("linker", "exclusion_diameter_px", fmt::format("{}", options.exclusion_diameter_px),
                      ">= 0 px (finite; 0: point particles)");
+  if (!(options.adapt_max_px >= 0) || !std::isfinite(options.adapt_max_px))
+    throw InputError("linker", "adapt_max_px", fmt::format("{}", options.adapt_max_px),
+                     ">= 0 px (finite; 0: 8 x search_range)");
   if (options.motion == Motion::Brownian && options.diffusion_px2 > 0) {
     // R = k s_1 (Linker.hpp): a true step is outside it with probability kBrownianMissProbability.
     options.search_range = brownian_range_factor() * std::sqrt(brownian_step2(options, 1));
@@ -1030,6 +1037,7 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
     ids[j] = t.id;
     ++s.stats.links;
     s.stats.step2_sum += (vr * vr + vc * vc) * static_cast<double>(gap);  // |dr|^2 / gap
+    if (gap == 1) s.adapt_sum += vr * vr + vc * vc, ++s.adapt_n;
     if (gap > 1) ++s.stats.links_after_gap;
     if (predict) {
       s.field[s.cell_key(d.row, d.col)].add(vr, vc, frame_number);
@@ -1051,7 +1059,36 @@ std::vector<std::int64_t> Linker::push(std::int64_t frame_number, std::span<cons
   s.stats.detections += D;
   s.have_frame = true;
   s.last_frame = frame_number;
+  if (o.adapt_search && o.motion == Motion::Brownian && o.diffusion_px2 == 0) s.adapt_search_range();
   return ids;
+}
+
+// The search range from the measured steps (LinkerOptions::adapt_search): the mean squared one-frame step m
+// of the links made within R is that of a Rayleigh distribution of scale s cut at R,
+//   m = s^2 f(x),  f(x) = 1 - x e^-x / (1 - e^-x),  x = R^2 / s^2,
+// (the truncated second moment of P(|dr| > r) = exp(-r^2 / s^2)); s^2 = m / f(R^2 / s^2) by fixed-point
+// iteration from s^2 = m (f rises with s^2 falling, so the iteration climbs monotonically to the root; it has
+// one wherever m < R^2 / 2, the untruncated limit x -> 0 where f ~ x / 2). Then R = k s, clamped to [R / 2,
+// 2 R] and to adapt_max_px; a change under 3 % keeps R (the estimate's sampling error over kAdaptSteps
+// links is ~7 % in s, and each kept R keeps collecting).
+void Linker::State::adapt_search_range() {
+  if (adapt_n < kAdaptSteps) return;
+  const double R = opt.search_range, m = adapt_sum / static_cast<double>(adapt_n);
+  double s2 = m;
+  for (int it = 0; it < 100 && m < 0.5 * R * R; ++it) {
+    const double x = R * R / s2;
+    const double f = x > 700 ? 1.0 : 1 - x * std::exp(-x) / -std::expm1(-x);
+    const double next = m / f;
+    if (std::abs(next - s2) <= 1e-9 * s2) break;
+    s2 = next;
+  }
+  const double cap = opt.adapt_max_px > 0 ? opt.adapt_max_px : 8 * R;  // R here: the first R (never raised)
+  double next = std::clamp(brownian_range_factor() * std::sqrt(s2), 0.5 * R, 2 * R);
+  next = std::min(next, cap);
+  if (std::abs(next - R) <= 0.03 * R) return;
+  if (opt.adapt_max_px == 0) opt.adapt_max_px = cap;
+  opt.search_range = next;
+  adapt_sum = 0, adapt_n = 0;
 }
 
 }  // namespace granflow::tracking

@@ -124,6 +124,8 @@ std::string TrackingConfig::describe() const {
   }
   if (link.motion == Motion::Flow || link.diffusion_px2 == 0)
     s += fmt::format("  search_range: {}\n", link.search_range);
+  if (link.motion == Motion::Brownian && link.diffusion_px2 == 0)
+    s += fmt::format("  adapt_search: {}\n", link.adapt_search);
   s += fmt::format(
       "  unlinked_penalty: {}\n  memory: {}\n  flow_cell: {}\n"
       "  radius_weight: {}\n  initial_velocity: [{}, {}]\n  estimate_initial_drift: {}\n  predict: {}\n"
@@ -308,11 +310,19 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
     c.link.sample_assignment = brownian && a == "sampled";
     c.link.exclusion_diameter_px =
         brownian ? l.optional<double>("exclusion_diameter_px", D, "px, >= 0 (0: point-like tracers)") : 0.0;
+    // adapt_search (brownian without diffusion_px2): the search range follows the measured steps
+    // (LinkerOptions::adapt_search); the default unless search_range is given.
+    c.link.adapt_search = brownian && c.link.diffusion_px2 == 0 &&
+                          l.optional<bool>("adapt_search", !l.has("search_range"), "true or false");
+    if (brownian && c.link.diffusion_px2 > 0 && l.has("adapt_search"))
+      l.fail(l.full("adapt_search"), l.node()["adapt_search"], "given with diffusion_px2",
+             "only without diffusion_px2 (which sets the search range)");
     if (!brownian && (l.has("diffusion_px2") || l.has("localisation_px") || l.has("assignment") ||
-                      l.has("exclusion_diameter_px"))) {
+                      l.has("exclusion_diameter_px") || l.has("adapt_search"))) {
       const char* key = l.has("diffusion_px2")     ? "diffusion_px2"
                         : l.has("localisation_px") ? "localisation_px"
                         : l.has("assignment")      ? "assignment"
+                        : l.has("adapt_search")    ? "adapt_search"
                                                    : "exclusion_diameter_px";
       l.fail(l.full(key), l.node()[key], "given with motion: flow", "only with motion: brownian");
     }
@@ -349,6 +359,7 @@ TrackingConfig parse_tracking_config(const std::string& text, const std::string&
     if (default_motion == Motion::Brownian) {
       c.link.unlinked_penalty = 0, c.link.radius_weight = 0;
       c.link.sample_assignment = true, c.link.exclusion_diameter_px = D;  // the defaults above
+      c.link.adapt_search = true;
     }
   }
   top.finish();

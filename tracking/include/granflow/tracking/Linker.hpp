@@ -170,7 +170,20 @@ struct LinkerOptions {
   // Brownian with sample_assignment: the particles' hard-core diameter d (px, >= 0; 0: point particles, the
   // free posterior). d > 0 puts the pair exclusion into the sampled posterior (header, "Hard-disc exclusion").
   double exclusion_diameter_px = 0;
+  // Brownian with diffusion_px2 = 0 only: the search range follows the measured steps (the tracking
+  // configuration's default when neither diffusion_px2 nor search_range is given). Over the links of one
+  // frame to the next made at the current range R, the mean squared step m is that of a Rayleigh
+  // distribution cut at R: m = s^2 (1 - x e^-x / (1 - e^-x)), x = R^2 / s^2 (Linker.hpp's header); s^2 is
+  // solved from it (fixed point), and once kAdaptSteps such links are in, R becomes k s (k =
+  // brownian_range_factor(): one true step in 10^4 outside), at most twice and at least half the current R
+  // per update, never above adapt_max_px; a change under 3 % keeps R, and the sums restart at each change.
+  // search_range is the starting R; s_1 = R / k sets the costs and the sampler's temperature as without it.
+  bool adapt_search = false;
+  double adapt_max_px = 0;  // px, the largest R (0: 8 x the starting search_range)
 };
+// Links of one frame to the next that an adaptive search range (LinkerOptions::adapt_search) waits for
+// before each update.
+inline constexpr int kAdaptSteps = 50;
 
 // Hard-disc exclusion (Linker.hpp's header): for two hard discs of diameter d (px) whose relative position
 // (px) goes from r0 to r1 over one link, with the relative displacement's free variance v per axis (px^2; 4 D
