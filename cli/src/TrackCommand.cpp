@@ -71,7 +71,7 @@ Runner add_track(CLI::App& app) {
                                    "temporal, spatial, file or none, not '" + o->background + "'");
       c.background.method = *method;
     }
-    if (!std::isnan(o->search_range)) c.link.search_range = o->search_range;
+    if (!std::isnan(o->search_range)) c.link.search_range = o->search_range, c.link.adapt_search = false;
     if (o->memory >= 0) c.link.memory = o->memory;
     c.check(o->config);
 
@@ -119,13 +119,14 @@ Runner add_track(CLI::App& app) {
     };
     const bool range = c.detect.diameter_min_px > 0 || c.detect.diameter_max_px > 0;
     spdlog::info(
-        "tracking {} ({} of {} px, {} refinement, {} background, {} linking, search range {} px, memory {}; "
+        "tracking {} ({} of {} px, {} refinement, {} background, {} linking, search range {} px{}, memory {}; "
         "trajectories in {} and {}{})",
         o->images, tracking::to_string(c.model()),
         range ? fmt::format("{}-{}", c.detect.diameter_min_px, c.detect.diameter_max_px)
               : fmt::format("{}", c.detect.diameter_px),
         tracking::to_string(c.refine.method), tracking::to_string(c.background.method),
-        tracking::to_string(c.link.motion), c.link.search_range, c.link.memory, c.calibration.unit,
+        tracking::to_string(c.link.motion), c.link.search_range,
+        c.link.adapt_search ? " (then following the steps)" : "", c.link.memory, c.calibration.unit,
         c.calibration.time_unit, c.calibration.laser_sheet ? ", a laser-sheet section" : ", an image plane");
     const auto s = tracking::track_sequence(o->images, c, o->output, report, o->threads);
     if (log_path != "none") {

@@ -49,8 +49,11 @@ TEST(CentroidRefinement, DiscsCutByTheBorderMakeNoFalseDetections) {
       ind::render(scene[k], o, static_cast<std::int64_t>(k)).convertTo(f, CV_32F, grey);
       frames.push_back(f);
     }
+    // A laser sheet's defaults (temporal background), as bench_tracking_independent's: without the sheet
+    // keys the configuration is an image plane, whose background is spatial by default.
     TrackingConfig cfg = parse_tracking_config(
-        "calibration: {px_per_d: 20, tau_seconds: 0.01, frame_interval_tau: 1}\n"
+        "calibration: {px_per_d: 20, tau_seconds: 0.01, frame_interval_tau: 1, sheet_plane: xz, sheet_y: 0, "
+        "sheet_thickness: 0.05}\n"
         "particle: {model: dark_disc, diameter_range_px: [18, 22]}\n",
         "test");
     cfg.refine.method = Refinement::Centroid;
