@@ -38,6 +38,10 @@ granflow_gtest(test_lammps_dump unit unit/test_lammps_dump.cpp)
 granflow_gtest(test_tracked_csv unit unit/test_tracked_csv.cpp)
 granflow_gtest(test_scene unit unit/test_scene.cpp)
 granflow_gtest(test_contact_table unit unit/test_contact_table.cpp)
+# The spring pool of the neighbour list (engine/ContactHistory.hpp): touching contacts only, re-contact from
+# zero, growth between rebuilds bit for bit; reads the engine's internal headers.
+granflow_gtest(test_contact_springs unit unit/test_contact_springs.cpp)
+target_include_directories(test_contact_springs PRIVATE ${PROJECT_SOURCE_DIR}/simulation/src)
 # The tracking, render and compare configurations' YAML checks (schema::YamlMap): links the statistics too.
 granflow_gtest(test_config_yaml unit unit/test_config_yaml.cpp)
 target_link_libraries(test_config_yaml PRIVATE granflow::compare)

@@ -118,17 +118,18 @@ TEST(ContactTable, FrictionlessRunsStoreNoHistoriesForPairsWallsOrBlocks) {
   };
   const std::size_t pairs = 540, walls = 3 * 36, blocks = 36;
   Engine with = engine(0.3, 5e4), no_mu = engine(0.0, 5e4), no_kt = engine(0.3, 0.0);
+  // The contacts the bound counts are there: every engine sees them on its first step (springs are stored
+  // for touching contacts only, from the step they touch on: ContactSlots).
+  for (Engine* e : {&with, &no_mu, &no_kt}) {
+    e->run(1);
+    EXPECT_EQ(e->contact_count(), pairs + walls + blocks);
+  }
   const std::size_t b_with = with.memory_bytes(), b_no_mu = no_mu.memory_bytes();
   EXPECT_EQ(no_kt.memory_bytes(), b_no_mu);  // k_t = 0 stores what mu = 0 stores
   ASSERT_GT(b_with, b_no_mu);
   EXPECT_GE(b_with - b_no_mu, (pairs + walls + blocks) * 3 * sizeof(double))
       << "bytes per particle: " << static_cast<double>(b_with) / 216 << " with friction, "
       << static_cast<double>(b_no_mu) / 216 << " without";
-  // The contacts the bound counts are there: every engine sees them on its first step.
-  for (Engine* e : {&with, &no_mu, &no_kt}) {
-    e->run(1);
-    EXPECT_EQ(e->contact_count(), pairs + walls + blocks);
-  }
 }
 
 // Wall and block contacts come from a sparse list of the particles within reach (BodyList.hpp): walls that no

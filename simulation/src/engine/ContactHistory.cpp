@@ -1,6 +1,9 @@
 // Contact histories keyed by partner id and body index (ContactHistory.hpp).
 #include "ContactHistory.hpp"
 
+#include <algorithm>
+#include <stdexcept>
+
 namespace granflow::simulation::engine {
 
 Histories Histories::none(std::size_t n) {
@@ -28,6 +31,22 @@ Histories Histories::select(const std::vector<std::uint32_t>& order, bool fricti
     h.body_offset.push_back(static_cast<std::uint32_t>(h.body.size()));
   }
   return h;
+}
+
+void ContactSlots::compact(std::uint32_t* slot, std::size_t count, std::size_t need) {
+  std::size_t live = 0;
+  for (std::size_t e = 0; e < count; ++e) live += slot[e] != kNoSlot;
+  const std::size_t cap = need == 0 ? live : live + std::max(need, live / 4 + 64);
+  if (cap > kNoSlot) throw std::length_error("ContactSlots: more than 2^32 - 1 touching contacts on one rank");
+  std::vector<double> moved(3 * cap, 0.0);
+  std::uint32_t k = 0;
+  for (std::size_t e = 0; e < count; ++e) {
+    if (slot[e] == kNoSlot) continue;
+    for (int q = 0; q < 3; ++q) moved[3 * k + q] = shear[3 * static_cast<std::size_t>(slot[e]) + q];
+    slot[e] = k++;
+  }
+  shear.swap(moved);
+  used = k;
 }
 
 void keep_particles(State& s, Histories& h, const std::vector<std::uint32_t>& order, bool friction) {

@@ -6,6 +6,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 #include "State.hpp"
@@ -35,6 +36,31 @@ struct Histories {
     offset.insert(offset.end(), n, offset.back());
     body_offset.insert(body_offset.end(), n, body_offset.back());
   }
+};
+
+// A list entry's slot when the contact does not touch: no history is stored for it.
+inline constexpr std::uint32_t kNoSlot = std::numeric_limits<std::uint32_t>::max();
+
+// The live per-contact histories of a list's touching contacts, indexed by slot: a list entry that touches
+// holds a slot (NeighborList::slot), one that does not holds kNoSlot and costs no history. Every per-contact
+// history is an array indexed by the same slot (today the tangential spring, 3 doubles a slot; a second
+// history, e.g. a rolling spring, is one more array here, sized, zeroed, copied and moved wherever `shear`
+// is). Slots [0, used) have been handed out since the last compaction, live or released: a contact that
+// starts touching takes slot `used` (in the kernel's sequential order, so the assignment is deterministic),
+// one that separates releases its slot to nothing until the next compaction. Rebuilds compact (the live
+// slots renumbered in list order, capacity exactly the live count); a kernel that would need more slots
+// than capacity() stops at the contact that needs one, and the host compacts and grows the pool outside the
+// kernel (NeighborList::make_room), then resumes it there (KernelPass, Forces.cpp).
+struct ContactSlots {
+  std::vector<double> shear;  // 3 per slot, capacity() slots; empty without a history-carrying law
+  std::uint32_t used = 0;
+
+  std::size_t capacity() const { return shear.size() / 3; }
+  // Renumbers the live slots of `slot` (count entries, kNoSlot for the others) 0, 1, ... in entry order,
+  // their histories moved with them, and leaves room for at least `need` more: capacity becomes the live
+  // count when `need` is 0 (a rebuild's exact size), else live + max(need, live / 4 + 64).
+  void compact(std::uint32_t* slot, std::size_t count, std::size_t need);
+  std::size_t bytes() const { return shear.capacity() * sizeof(double); }
 };
 
 // Keeps (and reorders to) the local particles `order` (old index of each new one), with their histories.

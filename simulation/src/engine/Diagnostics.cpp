@@ -22,6 +22,9 @@ Energies energies(const State& s, const NeighborList& list, const BodyList& bodi
   // Elastic energy of the normal and tangential springs, as the run's contact model defines it (for the
   // paper's laws: Hooke k d^2 / 2, Hertz (2/5) k sqrt(s) d^(5/2) with s = R_eff / R_ref, and k_t f |s|^2 /
   // 2).
+  // An entry that does not hold a slot (no contact at the last force evaluation) has a zero spring.
+  static constexpr double kZero[3] = {0, 0, 0};
+  auto spring_or_zero = [](const double* sp) { return sp ? sp : kZero; };
   with_contact_model(c, [&](const auto& model) {
     auto add = [&](double delta, double scale, const double* shear) {
       if (delta <= 0) return;
@@ -37,7 +40,7 @@ Energies energies(const State& s, const NeighborList& list, const BodyList& bodi
           const double ri = p.radius[i], rj = p.radius[j];
           add(ri + rj - std::sqrt(dx * dx + dy * dy + dz * dz),
               model.kReff ? ri * rj / (ri + rj) : hertz_scale_pair(ri, rj),
-              friction ? &list.shear[3 * k] : nullptr);
+              friction ? spring_or_zero(list.spring(k)) : nullptr);
         }
     // Walls and blocks: the entries of the sparse body list (the particles within reach at the last build,
     // ascending: the others do not touch).

@@ -32,13 +32,28 @@ inline void clear_forces(const ParticleView& v) {
   std::fill(v.tx, v.tx + v.n, 0.0), std::fill(v.ty, v.ty + v.n, 0.0), std::fill(v.tz, v.tz + v.n, 0.0);
 }
 
-// Pairs of the half list. A partner j >= nlocal is a ghost: its force is computed here for our particle only
-// (its owner computes the mirrored pair for its own), so what is added to ghost slots is never used. A pair
-// that stops touching loses its history (no write for pairs apart). Raw pointers, declared non-aliasing, so
-// the compiler keeps them in registers across the history stores.
+// Where a pair kernel's pass begins or stopped: row i at entry e (e == offset[i] for a row's start), with
+// the row's partial sums of a full-list pass (which writes a row's force and torque at its end). A pass
+// stops only at a contact that starts touching while every slot of the spring pool is handed out
+// (ContactSlots), before anything of that entry is written; forces are summed in the same order either way,
+// so the host makes room outside the kernel (NeighborList::make_room) and a pass resumed there does the
+// same arithmetic in the same order as one that never stopped. `touching2`: twice the touching contacts the
+// pass saw (as the kernels count them); row == nlocal when it finished.
+struct KernelPass {
+  std::size_t touching2 = 0, row = 0;
+  std::uint32_t entry = 0;
+  double f[3] = {0, 0, 0}, t[3] = {0, 0, 0};  // full list: row `row`'s sums so far
+};
+
+// Pairs of the half list, from `from` (KernelPass: its row and entry) on. A partner j >= nlocal is a ghost:
+// its force is computed here for our particle only (its owner computes the mirrored pair for its own), so
+// what is added to ghost slots is never used. A pair that starts touching takes the next slot of the pool
+// with a zero spring; one that stops touching gives its slot up and with it its history (no write for pairs
+// apart). Raw pointers, declared non-aliasing, so the compiler keeps them in registers across the history
+// stores.
 template <class Model>
-GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView& v, const PairListView& l, double dt,
-                        bool update_history) {
+GRANFLOW_HOT_LOOP KernelPass pair_forces(const Model& model, const ParticleView& v, const PairListView& l,
+                                         double dt, bool update_history, const KernelPass& from) {
   constexpr bool kHistory = Model::kHistory;
   const std::size_t n = v.nlocal;
   std::size_t touching2 = 0;
@@ -67,23 +82,36 @@ GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView
   double* __restrict TZ = v.tz;
   const std::uint32_t* __restrict OFF = l.offset;
   const std::uint32_t* __restrict J = l.j;
-  std::uint8_t* __restrict TOUCH = l.touch;
+  std::uint32_t* __restrict SLOT = l.slot;
   double* __restrict SHEAR = kHistory ? l.shear : nullptr;
-  for (std::size_t i = 0; i < n; ++i) {
+  std::uint32_t used = kHistory ? *l.used : 0;
+  const std::uint32_t cap = l.capacity;
+  for (std::size_t i = from.row; i < n; ++i) {
     const double xi = X[i], yi = Y[i], zi = Z[i], ri = R[i], imi = IM[i];
-    for (std::uint32_t e = OFF[i]; e < OFF[i + 1]; ++e) {
+    for (std::uint32_t e = i == from.row ? from.entry : OFF[i]; e < OFF[i + 1]; ++e) {
       const std::uint32_t j = J[e];
       in.del[0] = xi - X[j], in.del[1] = yi - Y[j], in.del[2] = zi - Z[j];
       in.rsq = in.del[0] * in.del[0] + in.del[1] * in.del[1] + in.del[2] * in.del[2];
       in.radsum = ri + R[j];
       if (in.rsq >= in.radsum * in.radsum) {
-        if (TOUCH[e]) {  // the contact just ended: its history ends with it
-          TOUCH[e] = 0;
-          if constexpr (kHistory) SHEAR[3 * e] = SHEAR[3 * e + 1] = SHEAR[3 * e + 2] = 0.0;
-        }
+        SLOT[e] = kNoSlot;  // apart (or the contact just ended: its history ends with it)
         continue;
       }
-      TOUCH[e] = 1;
+      std::uint32_t slot = SLOT[e];
+      if constexpr (kHistory) {
+        if (slot == kNoSlot) {  // a new contact: the next slot, its spring starting at zero
+          if (used == cap) {      // none left: stop here, the host makes room and resumes at this entry
+            *l.used = used;
+            KernelPass stop;
+            stop.touching2 = touching2, stop.row = i, stop.entry = e;
+            return stop;
+          }
+          slot = SLOT[e] = used++;
+          SHEAR[3 * slot] = SHEAR[3 * slot + 1] = SHEAR[3 * slot + 2] = 0.0;
+        }
+      } else {
+        SLOT[e] = 0;  // touching (no history to index)
+      }
       touching2 += j < n ? 2 : 1;
       // m_eff = m_i m_j / (m_i + m_j) as 1 / (1/m_i + 1/m_j): a frozen particle has 1/m = 0, so against
       // one m_eff is the moving partner's mass, without a branch (two frozen particles are never listed).
@@ -95,7 +123,7 @@ GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView
       in.wsum[0] = ri * WX[i] + rj * WX[j];
       in.wsum[1] = ri * WY[i] + rj * WY[j];
       in.wsum[2] = ri * WZ[i] + rj * WZ[j];
-      model.evaluate(in, kHistory ? &SHEAR[3 * e] : dummy, out);
+      model.evaluate(in, kHistory ? &SHEAR[3 * std::size_t{slot}] : dummy, out);
       FX[i] += out.force[0], FY[i] += out.force[1], FZ[i] += out.force[2];
       FX[j] -= out.force[0], FY[j] -= out.force[1], FZ[j] -= out.force[2];
       if constexpr (kHistory) {
@@ -106,7 +134,10 @@ GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView
       }
     }
   }
-  return touching2;
+  if constexpr (kHistory) *l.used = used;
+  KernelPass done;
+  done.touching2 = touching2, done.row = n;
+  return done;
 }
 
 // One planar wall: the pair law with the wall at rest, m_eff = m_i, radsum = r_i (LAMMPS fix wall/gran), over

@@ -16,8 +16,18 @@ std::size_t all_forces(const Model& model, const EngineConfig& c, State& s, Neig
                        BodyList& bodies, bool update_history) {
   const ParticleView v = view(s);
   clear_forces(v);
-  std::size_t touching2 = list.full ? pair_forces_full(model, v, list.view(), c.dt, update_history)
-                                    : pair_forces(model, v, list.view(), c.dt, update_history);
+  // Pairs in passes: a pass stops at a new contact the spring pool has no slot for; room is made here,
+  // outside the kernel, and the next pass resumes at that entry (KernelPass).
+  std::size_t touching2 = 0;
+  for (KernelPass from;;) {
+    KernelPass pass = list.full ? pair_forces_full(model, v, list.view(), c.dt, update_history, from)
+                                : pair_forces(model, v, list.view(), c.dt, update_history, from);
+    touching2 += pass.touching2;
+    if (pass.row >= s.nlocal) break;
+    list.make_room();
+    from = pass;
+    from.touching2 = 0;
+  }
   const std::size_t nw = c.walls.size();
   for (std::size_t w = 0; w < nw; ++w)
     touching2 += wall_forces(model, v, c.walls[w], bodies.view(w), c.dt, update_history);

@@ -17,22 +17,27 @@
 #include <cstddef>
 #include <cstdint>
 
+#include "ForceKernels.hpp"
 #include "NeighborList.hpp"
 #include "State.hpp"
 #include "granflow/simulation/ContactLaw.hpp"
 
 namespace granflow::simulation::engine {
 
-// Returns the touching directed entries (twice the touching pairs among local particles, once a pair with a
-// ghost: the same count as pair_forces).
+// From `from` on (KernelPass: row, entry and the row's sums so far). Returns the touching directed entries
+// (twice the touching pairs among local particles, once a pair with a ghost: the same count as pair_forces)
+// and where it stopped, as pair_forces does: at a new contact while the pool has no free slot, with the
+// row's partial sums, so that a pass resumed there is exact.
 template <class Model>
-std::size_t pair_forces_full(const Model& model, const ParticleView& v, const PairListView& l, double dt,
-                             bool update_history) {
+KernelPass pair_forces_full(const Model& model, const ParticleView& v, const PairListView& l, double dt,
+                            bool update_history, const KernelPass& from) {
   constexpr bool kHistory = Model::kHistory;
   const std::size_t n = v.nlocal;
   std::size_t touching = 0;
   double dummy[3] = {0, 0, 0};
-  for (std::size_t i = 0; i < n; ++i) {
+  std::uint32_t used = kHistory ? *l.used : 0;
+  for (std::size_t i = from.row; i < n; ++i) {
+    const bool resumed = i == from.row;
     ContactInput in{};
     ContactOutput out{};
     in.hertz_scale = 1.0;
@@ -40,21 +45,37 @@ std::size_t pair_forces_full(const Model& model, const ParticleView& v, const Pa
     in.update_history = update_history;
     const double xi = v.x[i], yi = v.y[i], zi = v.z[i], ri = v.radius[i], imi = v.inv_mass[i];
     double f[3] = {0, 0, 0}, t[3] = {0, 0, 0};
-    for (std::uint32_t e = l.offset[i]; e < l.offset[i + 1]; ++e) {
+    if (resumed)
+      for (int q = 0; q < 3; ++q) f[q] = from.f[q], t[q] = from.t[q];
+    for (std::uint32_t e = resumed ? from.entry : l.offset[i]; e < l.offset[i + 1]; ++e) {
       const std::uint32_t j = l.j[e];
       const double rj = v.radius[j];
       in.del[0] = xi - v.x[j], in.del[1] = yi - v.y[j], in.del[2] = zi - v.z[j];
       in.rsq = in.del[0] * in.del[0] + in.del[1] * in.del[1] + in.del[2] * in.del[2];
       in.radsum = ri + rj;
-      double* shear = kHistory ? &l.shear[3 * e] : dummy;
       if (in.rsq >= in.radsum * in.radsum) {
-        if (l.touch[e]) {  // the contact just ended: its history ends with it (in j's row too, same step)
-          l.touch[e] = 0;
-          if constexpr (kHistory) shear[0] = shear[1] = shear[2] = 0.0;
-        }
+        l.slot[e] = kNoSlot;  // apart; a contact that just ended loses its history (in j's row too, same step)
         continue;
       }
-      l.touch[e] = 1;
+      double* shear = dummy;
+      if constexpr (kHistory) {
+        if (l.slot[e] == kNoSlot) {  // a new contact: the next slot, its spring starting at zero
+          if (used == l.capacity) {  // none left: stop here with the row's sums (pair_forces)
+            *l.used = used;
+            KernelPass stop;
+            stop.touching2 = touching, stop.row = i, stop.entry = e;
+            for (int q = 0; q < 3; ++q) stop.f[q] = f[q], stop.t[q] = t[q];
+            return stop;
+          }
+          l.slot[e] = used++;
+          shear = &l.shear[3 * std::size_t{l.slot[e]}];
+          shear[0] = shear[1] = shear[2] = 0.0;
+        } else {
+          shear = &l.shear[3 * std::size_t{l.slot[e]}];
+        }
+      } else {
+        l.slot[e] = 0;  // touching (no history to index)
+      }
       ++touching;
       in.meff = 1.0 / (imi + v.inv_mass[j]);  // 1/m = 0 for a frozen particle: m_eff = the other's mass
       in.vr[0] = v.vx[i] - v.vx[j], in.vr[1] = v.vy[i] - v.vy[j], in.vr[2] = v.vz[i] - v.vz[j];
@@ -74,7 +95,10 @@ std::size_t pair_forces_full(const Model& model, const ParticleView& v, const Pa
     v.fx[i] += f[0], v.fy[i] += f[1], v.fz[i] += f[2];
     v.tx[i] += t[0], v.ty[i] += t[1], v.tz[i] += t[2];
   }
-  return touching;
+  if constexpr (kHistory) *l.used = used;
+  KernelPass done;
+  done.touching2 = touching, done.row = n;
+  return done;
 }
 
 }  // namespace granflow::simulation::engine

@@ -17,9 +17,9 @@ Histories NeighborList::collect(const State& s, bool friction) const {
   if (full) {  // every row holds its particle's own springs: copied row by row
     for (std::size_t i = 0; i < n; ++i) {
       for (std::uint32_t e = offset[i]; e < offset[i + 1]; ++e)
-        if (touch[e]) {
+        if (slot[e] != kNoSlot) {
           h.partner.push_back(s.p.id[j[e]]);
-          if (friction) h.shear.insert(h.shear.end(), &shear[3 * e], &shear[3 * e] + 3);
+          if (friction) h.shear.insert(h.shear.end(), spring(e), spring(e) + 3);
         }
       h.offset[i + 1] = static_cast<std::uint32_t>(h.partner.size());
     }
@@ -27,7 +27,7 @@ Histories NeighborList::collect(const State& s, bool friction) const {
   }
   for (std::size_t i = 0; i < n; ++i)
     for (std::uint32_t e = offset[i]; e < offset[i + 1]; ++e)
-      if (touch[e]) {
+      if (slot[e] != kNoSlot) {
         ++h.offset[i + 1];
         if (j[e] < n) ++h.offset[j[e] + 1];
       }
@@ -37,17 +37,18 @@ Histories NeighborList::collect(const State& s, bool friction) const {
   std::vector<std::uint32_t> fill(h.offset.begin(), h.offset.end() - 1);
   for (std::size_t i = 0; i < n; ++i)
     for (std::uint32_t e = offset[i]; e < offset[i + 1]; ++e) {
-      if (!touch[e]) continue;
+      if (slot[e] == kNoSlot) continue;
       const std::uint32_t jj = j[e];
+      const double* sp = spring(e);
       std::uint32_t k = fill[i]++;
       h.partner[k] = s.p.id[jj];  // the partner's id (ghost ids stay put between rebuilds)
       if (friction)
-        for (int q = 0; q < 3; ++q) h.shear[3 * k + q] = shear[3 * e + q];
+        for (int q = 0; q < 3; ++q) h.shear[3 * k + q] = sp[q];
       if (jj < n) {
         k = fill[jj]++;
         h.partner[k] = s.p.id[i];
         if (friction)
-          for (int q = 0; q < 3; ++q) h.shear[3 * k + q] = -shear[3 * e + q];
+          for (int q = 0; q < 3; ++q) h.shear[3 * k + q] = -sp[q];
       }
     }
   return h;
@@ -60,7 +61,7 @@ void NeighborList::build(const State& s, const Histories& h, double skin, bool f
   j.clear();
   offset.assign(nl + 1, 0);
   if (nl == 0) {
-    touch.clear(), shear.clear();
+    slot.clear(), springs = ContactSlots{};
     return;
   }
   double lo[3] = {p.x[0], p.y[0], p.z[0]}, hi[3] = {p.x[0], p.y[0], p.z[0]}, rmax = 0;
@@ -130,19 +131,30 @@ void NeighborList::build(const State& s, const Histories& h, double skin, bool f
   std::vector<std::uint32_t>().swap(cell_of_);
   decltype(scratch_pairs_)().swap(scratch_pairs_);
   const std::size_t m = j.size();
-  touch.assign(m, 0), touch.shrink_to_fit();
-  if (friction) shear.assign(3 * m, 0.0), shear.shrink_to_fit();
+  // Each touching contact of `h` found by partner id: first its index in h, then (counted) a slot in list
+  // order, the pool exactly as large as the touching contacts (ContactSlots::compact).
+  slot.assign(m, kNoSlot), slot.shrink_to_fit();
+  springs = ContactSlots{};
+  std::size_t live = 0;
   for (std::size_t i = 0; i < nl && h.offset.size() == nl + 1; ++i) {
     if (h.of(i) == 0) continue;
     for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k)
       for (std::uint32_t e = h.offset[i]; e < h.offset[i + 1]; ++e)
         if (h.partner[e] == p.id[j[k]]) {
-          touch[k] = 1;
-          if (friction)
-            for (int q = 0; q < 3; ++q) shear[3 * k + q] = h.shear[3 * e + q];
+          slot[k] = friction ? e : 0;
+          ++live;
           break;
         }
   }
+  if (!friction || live == 0) return;
+  springs.shear.assign(3 * live, 0.0);
+  std::uint32_t c = 0;
+  for (std::size_t k = 0; k < m; ++k)
+    if (slot[k] != kNoSlot) {
+      for (int q = 0; q < 3; ++q) springs.shear[3 * c + q] = h.shear[3 * std::size_t{slot[k]} + q];
+      slot[k] = c++;
+    }
+  springs.used = c;
 }
 
 void NeighborList::set_reference(const State& s) {
@@ -164,7 +176,7 @@ bool NeighborList::needs_rebuild(const State& s, double skin) const {
 
 std::size_t NeighborList::bytes() const {
   auto b = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
-  return b(offset) + b(j) + b(shear) + b(touch) + b(x0) + b(y0) + b(z0) + b(cell_start_) +
+  return b(offset) + b(j) + b(slot) + springs.bytes() + b(x0) + b(y0) + b(z0) + b(cell_start_) +
          b(cell_items_) + b(cell_of_) + b(scratch_pairs_);
 }
 

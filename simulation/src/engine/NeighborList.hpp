@@ -2,8 +2,9 @@
 // within r_i + r_j + skin, binned in cells of at least the largest cutoff), or on request a full one (every
 // partner of every local particle, EngineConfig::NeighborListKind::Full), CSR, each particle's partners
 // sorted by partner id (so the order forces are summed in does not depend on where ghosts are stored), with
-// per entry a touching flag and (with friction) the 3-component shear spring. Also the reference positions
-// the rebuild criterion measures displacements from, and the cell sort that reorders particles.
+// per entry a slot (kNoSlot when the pair does not touch) into the per-contact histories of the touching
+// contacts (ContactSlots: with friction the 3-component shear spring). Also the reference positions the
+// rebuild criterion measures displacements from, and the cell sort that reorders particles.
 #pragma once
 
 #include <cstddef>
@@ -20,8 +21,10 @@ namespace granflow::simulation::engine {
 struct PairListView {
   const std::uint32_t* offset;  // nlocal + 1
   const std::uint32_t* j;
-  std::uint8_t* touch;
-  double* shear;  // 3 per entry; nullptr without friction
+  std::uint32_t* slot;     // per entry: kNoSlot, or the touching contact's slot (0 without friction: no pool)
+  double* shear;           // 3 per slot; nullptr without friction
+  std::uint32_t* used;     // ContactSlots::used: slots handed out
+  std::uint32_t capacity;  // slots shear holds
 };
 
 class NeighborList {
@@ -33,8 +36,8 @@ class NeighborList {
   // velocities), so the list stores no ids.
   bool full = false;
   std::vector<std::uint32_t> offset, j;
-  std::vector<double> shear;  // 3 per entry, only with friction
-  std::vector<std::uint8_t> touch;
+  std::vector<std::uint32_t> slot;  // per entry: kNoSlot when not touching (ContactHistory.hpp)
+  ContactSlots springs;             // the touching contacts' histories, only with friction
   std::vector<double> x0, y0, z0;  // positions of local particles at the last build
   // Over local and ghost particles at the last build: bounds for the impact trigger (Safeguards.hpp).
   double rmin_seen = 0.5, mmax_seen = 0;
@@ -54,8 +57,16 @@ class NeighborList {
   // Some local particle moved more than skin / 2 since the reference positions.
   bool needs_rebuild(const State& s, double skin) const;
   PairListView view() {
-    return {offset.data(), j.data(), touch.data(), shear.empty() ? nullptr : shear.data()};
+    return {offset.data(), j.data(), slot.data(), springs.shear.empty() ? nullptr : springs.shear.data(),
+            &springs.used, static_cast<std::uint32_t>(springs.capacity())};
   }
+  // The touching contact of entry e: its spring (3 doubles), or nullptr when it does not touch or without
+  // friction.
+  const double* spring(std::size_t e) const {
+    return slot[e] == kNoSlot || springs.shear.empty() ? nullptr : &springs.shear[3 * std::size_t{slot[e]}];
+  }
+  // Before a pair kernel resumes (KernelPass): the pool compacted and grown (ContactSlots::compact).
+  void make_room() { springs.compact(slot.data(), slot.size(), 1); }
   std::size_t bytes() const;
 
  private:
