@@ -36,7 +36,7 @@ Histories Histories::select(const std::vector<std::uint32_t>& order, bool fricti
 void ContactSlots::compact(std::uint32_t* slot, std::size_t count, std::size_t need) {
   std::size_t live = 0;
   for (std::size_t e = 0; e < count; ++e) live += slot[e] != kNoSlot;
-  const std::size_t cap = need == 0 ? live : live + std::max(need, live / 4 + 64);
+  const std::size_t cap = need == 0 ? live : live + std::max(need, live / 32 + 16);
   if (cap > kNoSlot) throw std::length_error("ContactSlots: more than 2^32 - 1 touching contacts on one rank");
   std::vector<double> moved(3 * cap, 0.0);
   std::uint32_t k = 0;

@@ -58,7 +58,8 @@ struct ContactSlots {
   std::size_t capacity() const { return shear.size() / 3; }
   // Renumbers the live slots of `slot` (count entries, kNoSlot for the others) 0, 1, ... in entry order,
   // their histories moved with them, and leaves room for at least `need` more: capacity becomes the live
-  // count when `need` is 0 (a rebuild's exact size), else live + max(need, live / 4 + 64).
+  // count when `need` is 0 (a rebuild's exact size), else live + max(need, live / 32 + 16) (a 3 % margin: a compaction copies the pool,
+  // about 1 % of a step, so a few per rebuild interval cost less than the memory a larger margin holds).
   void compact(std::uint32_t* slot, std::size_t count, std::size_t need);
   std::size_t bytes() const { return shear.capacity() * sizeof(double); }
 };
