@@ -84,8 +84,7 @@ GRANFLOW_HOT_LOOP KernelPass pair_forces(const Model& model, const ParticleView&
   const std::uint32_t* __restrict J = l.j;
   std::uint32_t* __restrict SLOT = l.slot;
   double* __restrict SHEAR = kHistory ? l.shear : nullptr;
-  std::uint32_t used = kHistory ? *l.used : 0;
-  const std::uint32_t cap = l.capacity;
+  std::uint32_t* __restrict USED = l.used;  // in memory, not a register: read and written at new contacts only
   for (std::size_t i = from.row; i < n; ++i) {
     const double xi = X[i], yi = Y[i], zi = Z[i], ri = R[i], imi = IM[i];
     for (std::uint32_t e = i == from.row ? from.entry : OFF[i]; e < OFF[i + 1]; ++e) {
@@ -100,13 +99,12 @@ GRANFLOW_HOT_LOOP KernelPass pair_forces(const Model& model, const ParticleView&
       std::uint32_t slot = SLOT[e];
       if constexpr (kHistory) {
         if (slot == kNoSlot) {  // a new contact: the next slot, its spring starting at zero
-          if (used == cap) {      // none left: stop here, the host makes room and resumes at this entry
-            *l.used = used;
+          if (*USED == l.capacity) {  // none left: stop here, the host makes room and resumes at this entry
             KernelPass stop;
             stop.touching2 = touching2, stop.row = i, stop.entry = e;
             return stop;
           }
-          slot = SLOT[e] = used++;
+          slot = SLOT[e] = (*USED)++;
           SHEAR[3 * slot] = SHEAR[3 * slot + 1] = SHEAR[3 * slot + 2] = 0.0;
         }
       } else {
@@ -134,7 +132,6 @@ GRANFLOW_HOT_LOOP KernelPass pair_forces(const Model& model, const ParticleView&
       }
     }
   }
-  if constexpr (kHistory) *l.used = used;
   KernelPass done;
   done.touching2 = touching2, done.row = n;
   return done;
