@@ -9,7 +9,8 @@
 //   void evaluate(const ContactInput&, double* shear, ContactOutput&) const;
 // Forces are summed straight into memory in list order (as LAMMPS and the reference engine do): the order of
 // the loops here is part of the engine's bit-for-bit agreement with them. Each returns twice the number of
-// touching contacts it saw (a pair with a ghost counts once, its owner counts the other half). Units: forces
+// touching contacts it saw (a pair with a ghost counts once, its owner counts the other half); the pair
+// kernels within a KernelPass, which also says where a pass stopped for want of a spring slot. Units: forces
 // in m g, torques in m g d (ContactLaw.hpp).
 #pragma once
 
