@@ -124,17 +124,18 @@ TEST(ContactTable, FrictionlessRunsStoreNoHistoriesForPairsWallsOrBlocks) {
   auto engine = [&](double mu, double kt) { return lattice_engine(config(NormalLaw::Hooke, mu, kt)); };
   const std::size_t pairs = 540, walls = 3 * 36, blocks = 36;
   Engine with = engine(0.3, 5e4), no_mu = engine(0.0, 5e4), no_kt = engine(0.3, 0.0);
+  // The contacts the bound counts are there: every engine sees them on its first step (springs are stored
+  // for touching contacts only, from the step they touch on: ContactSlots).
+  for (Engine* e : {&with, &no_mu, &no_kt}) {
+    e->run(1);
+    EXPECT_EQ(e->contact_count(), pairs + walls + blocks);
+  }
   const std::size_t b_with = with.memory_bytes(), b_no_mu = no_mu.memory_bytes();
   EXPECT_EQ(no_kt.memory_bytes(), b_no_mu);  // k_t = 0 stores what mu = 0 stores
   ASSERT_GT(b_with, b_no_mu);
   EXPECT_GE(b_with - b_no_mu, (pairs + walls + blocks) * 3 * sizeof(double))
       << "bytes per particle: " << static_cast<double>(b_with) / 216 << " with friction, "
       << static_cast<double>(b_no_mu) / 216 << " without";
-  // The contacts the bound counts are there: every engine sees them on its first step.
-  for (Engine* e : {&with, &no_mu, &no_kt}) {
-    e->run(1);
-    EXPECT_EQ(e->contact_count(), pairs + walls + blocks);
-  }
 }
 
 // Wall and block contacts come from a sparse list of the particles within reach (BodyList.hpp): walls that no
@@ -202,15 +203,16 @@ TEST(ContactTable, RollingHistoryOnlyWithTheRollingModel) {
   granflow::test::expect_input_error([&] { ReferenceEngine r(Particles{}, material(0.3, true)); },
                                      {"reference engine", "contact.rolling"});
   // Memory: the rolling model adds 3 doubles per touching pair, wall and block contact of the lattice; the
-  // same law without it stores what it stored before (3 per contact).
+  // same law without it stores what it stored before (3 per contact). Measured after a step: pair histories
+  // are held only for touching contacts, which the first step finds (ContactSlots).
   Engine with = lattice_engine(material(0.3, true)), without = lattice_engine(material(0.3, false));
   const std::size_t contacts = 540 + 3 * 36 + 36;
-  ASSERT_GT(with.memory_bytes(), without.memory_bytes());
-  EXPECT_GE(with.memory_bytes() - without.memory_bytes(), contacts * 3 * sizeof(double));
   for (Engine* e : {&with, &without}) {
     e->run(1);
     EXPECT_EQ(e->contact_count(), contacts);
   }
+  ASSERT_GT(with.memory_bytes(), without.memory_bytes());
+  EXPECT_GE(with.memory_bytes() - without.memory_bytes(), contacts * 3 * sizeof(double));
 }
 
 // The rolling torque of one contact against (R1)-(R5) of RollingSds.hpp by hand: a new contact of spheres

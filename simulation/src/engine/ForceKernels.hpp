@@ -13,7 +13,8 @@
 // Forces are summed straight into memory in list order (as LAMMPS and the reference engine do): the order of
 // the loops here is part of the engine's bit-for-bit agreement with them. Each returns twice the number of
 // touching contacts it saw (a pair with a ghost counts once, its owner counts the other half; twice with
-// newton on, the only rank that sees it). Units: forces
+// newton on, the only rank that sees it); the pair kernels within a KernelPass, which also says where a pass
+// stopped for want of a history slot. Units: forces
 // in m g, torques in m g d (ContactLaw.hpp).
 #pragma once
 
@@ -36,15 +37,30 @@ inline void clear_forces(const ParticleView& v) {
   std::fill(v.tx, v.tx + v.n, 0.0), std::fill(v.ty, v.ty + v.n, 0.0), std::fill(v.tz, v.tz + v.n, 0.0);
 }
 
-// Pairs of the half list. A partner j >= nlocal is a ghost. Newton off: its force is computed here for our
-// particle only (its owner computes the mirrored pair for its own), so what is added to ghost slots is never
-// used. Newton on (l.newton): the pair is on this rank's list only, and what is added to the ghost's slot is
-// sent back to its owner after the loop (Domain::reverse_forces). A pair
-// that stops touching loses its history (no write for pairs apart). Raw pointers, declared non-aliasing, so
-// the compiler keeps them in registers across the history stores.
+// Where a pair kernel's pass begins or stopped: row i at entry e (e == offset[i] for a row's start), with
+// the row's partial sums of a full-list pass (which writes a row's force and torque at its end). A pass
+// stops only at a contact that starts touching while every slot of the spring pool is handed out
+// (ContactSlots), before anything of that entry is written; forces are summed in the same order either way,
+// so the host makes room outside the kernel (NeighborList::make_room) and a pass resumed there does the
+// same arithmetic in the same order as one that never stopped. `touching2`: twice the touching contacts the
+// pass saw (as the kernels count them); row == nlocal when it finished.
+struct KernelPass {
+  std::size_t touching2 = 0, row = 0;
+  std::uint32_t entry = 0;
+  double f[3] = {0, 0, 0}, t[3] = {0, 0, 0};  // full list: row `row`'s sums so far
+};
+
+// Pairs of the half list, from `from` (KernelPass: its row and entry) on. A partner j >= nlocal is a ghost.
+// Newton off: its force is computed here for our particle only (its owner computes the mirrored pair for its
+// own), so what is added to ghost slots is never used. Newton on (l.newton): the pair is on this rank's list
+// only, and what is added to the ghost's slot is sent back to its owner after the loop
+// (Domain::reverse_forces). A pair that starts touching takes the next slot of the pool
+// with a zero history; one that stops touching gives its slot up and with it its history (no write for pairs
+// apart). Raw pointers, declared non-aliasing, so the compiler keeps them in registers across the history
+// stores.
 template <class Model>
-GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView& v, const PairListView& l, double dt,
-                        bool update_history) {
+GRANFLOW_HOT_LOOP KernelPass pair_forces(const Model& model, const ParticleView& v, const PairListView& l,
+                                         double dt, bool update_history, const KernelPass& from) {
   constexpr bool kHistory = Model::kHistory;
   constexpr std::size_t W = Model::kHistoryWidth;
   const std::size_t n = v.nlocal;
@@ -75,23 +91,34 @@ GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView
   double* __restrict TZ = v.tz;
   const std::uint32_t* __restrict OFF = l.offset;
   const std::uint32_t* __restrict J = l.j;
-  std::uint8_t* __restrict TOUCH = l.touch;
+  std::uint32_t* __restrict SLOT = l.slot;
   double* __restrict SHEAR = kHistory ? l.shear : nullptr;
-  for (std::size_t i = 0; i < n; ++i) {
+  std::uint32_t* __restrict USED = l.used;  // in memory, not a register: read and written at new contacts only
+  for (std::size_t i = from.row; i < n; ++i) {
     const double xi = X[i], yi = Y[i], zi = Z[i], ri = R[i], imi = IM[i];
-    for (std::uint32_t e = OFF[i]; e < OFF[i + 1]; ++e) {
+    for (std::uint32_t e = i == from.row ? from.entry : OFF[i]; e < OFF[i + 1]; ++e) {
       const std::uint32_t j = J[e];
       in.del[0] = xi - X[j], in.del[1] = yi - Y[j], in.del[2] = zi - Z[j];
       in.rsq = in.del[0] * in.del[0] + in.del[1] * in.del[1] + in.del[2] * in.del[2];
       in.radsum = ri + R[j];
       if (in.rsq >= in.radsum * in.radsum) {
-        if (TOUCH[e]) {  // the contact just ended: its history ends with it
-          TOUCH[e] = 0;
-          if constexpr (kHistory) std::fill(SHEAR + W * e, SHEAR + W * (e + 1), 0.0);
-        }
+        SLOT[e] = kNoSlot;  // apart (or the contact just ended: its history ends with it)
         continue;
       }
-      TOUCH[e] = 1;
+      std::uint32_t slot = SLOT[e];
+      if constexpr (kHistory) {
+        if (slot == kNoSlot) {  // a new contact: the next slot, its history starting at zero
+          if (*USED == l.capacity) {  // none left: stop here, the host makes room and resumes at this entry
+            KernelPass stop;
+            stop.touching2 = touching2, stop.row = i, stop.entry = e;
+            return stop;
+          }
+          slot = SLOT[e] = (*USED)++;
+          std::fill(SHEAR + W * slot, SHEAR + W * (slot + 1), 0.0);
+        }
+      } else {
+        SLOT[e] = 0;  // touching (no history to index)
+      }
       touching2 += j < n ? 2 : ghost2;
       // m_eff = m_i m_j / (m_i + m_j) as 1 / (1/m_i + 1/m_j): a frozen particle has 1/m = 0, so against
       // one m_eff is the moving partner's mass, without a branch (two frozen particles are never listed).
@@ -105,7 +132,7 @@ GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView
       in.wsum[2] = ri * WZ[i] + rj * WZ[j];
       if constexpr (Model::kRolling)
         in.wrel[0] = WX[i] - WX[j], in.wrel[1] = WY[i] - WY[j], in.wrel[2] = WZ[i] - WZ[j];
-      model.evaluate(in, kHistory ? &SHEAR[W * e] : dummy, out);
+      model.evaluate(in, kHistory ? &SHEAR[W * std::size_t{slot}] : dummy, out);
       FX[i] += out.force[0], FY[i] += out.force[1], FZ[i] += out.force[2];
       FX[j] -= out.force[0], FY[j] -= out.force[1], FZ[j] -= out.force[2];
       if constexpr (kHistory) {
@@ -120,7 +147,9 @@ GRANFLOW_HOT_LOOP std::size_t pair_forces(const Model& model, const ParticleView
       }
     }
   }
-  return touching2;
+  KernelPass done;
+  done.touching2 = touching2, done.row = n;
+  return done;
 }
 
 // One planar wall: the pair law with the wall at rest, m_eff = m_i, radsum = r_i (LAMMPS fix wall/gran), over

@@ -17,8 +17,18 @@ std::size_t all_forces(const Model& model, const EngineConfig& c, State& s, Neig
                        BodyList& bodies, Domain& domain, bool update_history) {
   const ParticleView v = view(s);
   clear_forces(v);
-  std::size_t touching2 = list.full ? pair_forces_full(model, v, list.view(), c.dt, update_history)
-                                    : pair_forces(model, v, list.view(), c.dt, update_history);
+  // Pairs in passes: a pass stops at a new contact the spring pool has no slot for; room is made here,
+  // outside the kernel, and the next pass resumes at that entry (KernelPass).
+  std::size_t touching2 = 0;
+  for (KernelPass from;;) {
+    KernelPass pass = list.full ? pair_forces_full(model, v, list.view(), c.dt, update_history, from)
+                                : pair_forces(model, v, list.view(), c.dt, update_history, from);
+    touching2 += pass.touching2;
+    if (pass.row >= s.nlocal) break;
+    list.make_room();
+    from = pass;
+    from.touching2 = 0;
+  }
   // Newton on: the ghosts' pair forces to their owners now, before walls, blocks and gravity, so that every
   // particle sums its pair forces first as without newton (two pair forces sum the same in either order: the
   // 1-rank trajectory to the last bit wherever no particle has three pair contacts or more).

@@ -17,9 +17,9 @@ Histories NeighborList::collect(const State& s, unsigned hw) const {
   if (full) {  // every row holds its particle's own springs: copied row by row
     for (std::size_t i = 0; i < n; ++i) {
       for (std::uint32_t e = offset[i]; e < offset[i + 1]; ++e)
-        if (touch[e]) {
+        if (slot[e] != kNoSlot) {
           h.partner.push_back(s.p.id[j[e]]);
-          if (hw) h.shear.insert(h.shear.end(), &shear[hw * e], &shear[hw * e] + hw);
+          if (hw) h.shear.insert(h.shear.end(), spring(e), spring(e) + hw);
         }
       h.offset[i + 1] = static_cast<std::uint32_t>(h.partner.size());
     }
@@ -27,7 +27,7 @@ Histories NeighborList::collect(const State& s, unsigned hw) const {
   }
   for (std::size_t i = 0; i < n; ++i)
     for (std::uint32_t e = offset[i]; e < offset[i + 1]; ++e)
-      if (touch[e]) {
+      if (slot[e] != kNoSlot) {
         ++h.offset[i + 1];
         if (j[e] < n) ++h.offset[j[e] + 1];
       }
@@ -37,18 +37,18 @@ Histories NeighborList::collect(const State& s, unsigned hw) const {
   std::vector<std::uint32_t> fill(h.offset.begin(), h.offset.end() - 1);
   for (std::size_t i = 0; i < n; ++i)
     for (std::uint32_t e = offset[i]; e < offset[i + 1]; ++e) {
-      if (!touch[e]) continue;
+      if (slot[e] == kNoSlot) continue;
       const std::uint32_t jj = j[e];
+      const double* sp = spring(e);
       std::uint32_t k = fill[i]++;
       h.partner[k] = s.p.id[jj];  // the partner's id (ghost ids stay put between rebuilds)
-      for (unsigned q = 0; q < hw; ++q) h.shear[hw * k + q] = shear[hw * e + q];
+      for (unsigned q = 0; q < hw; ++q) h.shear[hw * k + q] = sp[q];
       if (jj < n) {
         k = fill[jj]++;
         h.partner[k] = s.p.id[i];
         // seen from j: the tangential spring negated, a rolling displacement (q >= 3) the same
         // (contact/RollingSds.hpp)
-        for (unsigned q = 0; q < hw; ++q)
-          h.shear[hw * k + q] = q < 3 ? -shear[hw * e + q] : shear[hw * e + q];
+        for (unsigned q = 0; q < hw; ++q) h.shear[hw * k + q] = q < 3 ? -sp[q] : sp[q];
       }
     }
   return h;
@@ -63,7 +63,7 @@ void NeighborList::build(const State& s, const Histories& h, double skin, unsign
   j.clear();
   offset.assign(nl + 1, 0);
   if (nl == 0) {
-    touch.clear(), shear.clear();
+    slot.clear(), springs = ContactSlots{};
     return;
   }
   double lo[3] = {p.x[0], p.y[0], p.z[0]}, hi[3] = {p.x[0], p.y[0], p.z[0]}, rmax = 0;
@@ -134,25 +134,42 @@ void NeighborList::build(const State& s, const Histories& h, double skin, unsign
   std::vector<std::uint32_t>().swap(cell_of_);
   decltype(scratch_pairs_)().swap(scratch_pairs_);
   const std::size_t m = j.size();
-  touch.assign(m, 0), touch.shrink_to_fit();
-  if (hw) shear.assign(hw * m, 0.0), shear.shrink_to_fit();
-  // With newton, a pair across ranks had its history with the smaller id only: when both are local now and
-  // the row is the other particle's, the history is found under the partner, seen from it: the tangential
-  // spring (components 0-2) negated, a rolling displacement (3-5, RollingSds.hpp) the same from both sides.
-  auto find = [&](std::size_t a, std::int64_t b, std::uint32_t k, double sign) {
+  // Each touching contact of `h` found by partner id: first its index in h, then (counted) a slot in list
+  // order, the pool exactly as large as the touching contacts (ContactSlots::compact). With newton, a pair
+  // across ranks had its history with the smaller id only: when both are local now and the row is the other
+  // particle's, the history is found under the partner, seen from it (`mirrored`): the tangential spring
+  // (components 0-2) negated, a rolling displacement (3-5, RollingSds.hpp) the same from both sides.
+  slot.assign(m, kNoSlot), slot.shrink_to_fit();
+  springs = ContactSlots{};
+  springs.width = hw ? hw : 3;
+  std::size_t live = 0;
+  std::vector<std::uint8_t> mirrored;
+  if (newton) mirrored.assign(m, 0);
+  auto find = [&](std::size_t a, std::int64_t b) {
     for (std::uint32_t e = h.offset[a]; e < h.offset[a + 1]; ++e)
-      if (h.partner[e] == b) {
-        touch[k] = 1;
-        for (unsigned q = 0; q < hw; ++q) shear[hw * k + q] = (q < 3 ? sign : 1.0) * h.shear[hw * e + q];
-        return true;
-      }
-    return false;
+      if (h.partner[e] == b) return e;
+    return kNoSlot;
   };
   for (std::size_t i = 0; i < nl && h.offset.size() == nl + 1; ++i) {
     if (h.of(i) == 0 && !newton) continue;
     for (std::uint32_t k = offset[i]; k < offset[i + 1]; ++k)
-      if (!find(i, p.id[j[k]], k, 1.0) && newton && j[k] < nl) find(j[k], p.id[i], k, -1.0);
+    {
+      std::uint32_t e = find(i, p.id[j[k]]);
+      if (e == kNoSlot && newton && j[k] < nl && (e = find(j[k], p.id[i])) != kNoSlot) mirrored[k] = 1;
+      if (e != kNoSlot) slot[k] = hw ? e : 0, ++live;
+    }
   }
+  if (!hw || live == 0) return;
+  springs.shear.assign(hw * live, 0.0);
+  std::uint32_t c = 0;
+  for (std::size_t k = 0; k < m; ++k)
+    if (slot[k] != kNoSlot) {
+      const double sign = !mirrored.empty() && mirrored[k] ? -1.0 : 1.0;
+      for (unsigned q = 0; q < hw; ++q)
+        springs.shear[std::size_t{hw} * c + q] = (q < 3 ? sign : 1.0) * h.shear[std::size_t{hw} * slot[k] + q];
+      slot[k] = c++;
+    }
+  springs.used = c;
 }
 
 void NeighborList::set_reference(const State& s) {
@@ -174,7 +191,7 @@ bool NeighborList::needs_rebuild(const State& s, double skin) const {
 
 std::size_t NeighborList::bytes() const {
   auto b = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
-  return b(offset) + b(j) + b(shear) + b(touch) + b(x0) + b(y0) + b(z0) + b(cell_start_) +
+  return b(offset) + b(j) + b(slot) + springs.bytes() + b(x0) + b(y0) + b(z0) + b(cell_start_) +
          b(cell_items_) + b(cell_of_) + b(scratch_pairs_);
 }
 

@@ -2,9 +2,10 @@
 // within r_i + r_j + skin, binned in cells of at least the largest cutoff), or on request a full one (every
 // partner of every local particle, EngineConfig::NeighborListKind::Full), CSR, each particle's partners
 // sorted by partner id (so the order forces are summed in does not depend on where ghosts are stored), with
-// per entry a touching flag and (with a history-carrying law) its history: the 3-component shear spring, and
-// with a rolling model the 3-component rolling displacement after it (6 doubles). Also the reference
-// positions the rebuild criterion measures displacements from, and the cell sort that reorders particles.
+// per entry a slot (kNoSlot when the pair does not touch) into the per-contact histories of the touching
+// contacts (ContactSlots: the 3-component shear spring, and with a rolling model the 3-component rolling
+// displacement after it, 6 doubles a slot). Also the reference positions the rebuild criterion measures
+// displacements from, and the cell sort that reorders particles.
 #pragma once
 
 #include <cstddef>
@@ -21,9 +22,11 @@ namespace granflow::simulation::engine {
 struct PairListView {
   const std::uint32_t* offset;  // nlocal + 1
   const std::uint32_t* j;
-  std::uint8_t* touch;
-  double* shear;  // hw (3 or 6) per entry; nullptr without history
-  bool newton;    // the half list holds a pair with a ghost only on one rank (DomainConfig::newton)
+  std::uint32_t* slot;     // per entry: kNoSlot, or the touching contact's slot (0 without history: no pool)
+  double* shear;           // hw (3 or 6) per slot; nullptr without history
+  std::uint32_t* used;     // ContactSlots::used: slots handed out
+  std::uint32_t capacity;  // slots shear holds
+  bool newton;             // the half list holds a pair with a ghost only on one rank (DomainConfig::newton)
 };
 
 class NeighborList {
@@ -38,8 +41,8 @@ class NeighborList {
   // local particle's (the owner of the smaller id computes the pair, DomainConfig::newton).
   bool newton = false;
   std::vector<std::uint32_t> offset, j;
-  std::vector<double> shear;  // hw (contact_history_width: 3 or 6) per entry, only with history
-  std::vector<std::uint8_t> touch;
+  std::vector<std::uint32_t> slot;  // per entry: kNoSlot when not touching (ContactHistory.hpp)
+  ContactSlots springs;             // the touching contacts' histories (hw per slot), only with history
   std::vector<double> x0, y0, z0;  // positions of local particles at the last build
   // Over local and ghost particles at the last build: bounds for the impact trigger (Safeguards.hpp).
   double rmin_seen = 0.5, mmax_seen = 0;
@@ -62,8 +65,17 @@ class NeighborList {
   // Some local particle moved more than skin / 2 since the reference positions.
   bool needs_rebuild(const State& s, double skin) const;
   PairListView view() {
-    return {offset.data(), j.data(), touch.data(), shear.empty() ? nullptr : shear.data(), newton};
+    return {offset.data(), j.data(), slot.data(), springs.shear.empty() ? nullptr : springs.shear.data(),
+            &springs.used, static_cast<std::uint32_t>(springs.capacity()), newton};
   }
+  // The touching contact of entry e: its history (springs.width doubles: the spring, then a rolling
+  // displacement), or nullptr when it does not touch or without history.
+  const double* spring(std::size_t e) const {
+    return slot[e] == kNoSlot || springs.shear.empty() ? nullptr
+                                                       : &springs.shear[std::size_t{springs.width} * slot[e]];
+  }
+  // Before a pair kernel resumes (KernelPass): the pool compacted and grown (ContactSlots::compact).
+  void make_room() { springs.compact(slot.data(), slot.size(), 1); }
   std::size_t bytes() const;
 
  private:
