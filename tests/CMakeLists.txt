@@ -200,6 +200,11 @@ target_link_libraries(test_tracking_background_error PRIVATE granflow_independen
 # Cross-sections of many sizes (issue 17): slice-mode chords, wide polydisperse ranges; independent images.
 granflow_gtest(test_tracking_sections validation validation/test_tracking_sections.cpp)
 target_link_libraries(test_tracking_sections PRIVATE granflow_independent_images)
+# The sheet through a packing on 20 sheets per SNR, both generators: recall per chord-radius bin (slow, ~30 s).
+add_test(NAME slow.tracking_sheet_sections
+         COMMAND test_tracking_sections --gtest_also_run_disabled_tests
+                 --gtest_filter=Sections.DISABLED_ManySheetsBothGenerators)
+set_tests_properties(slow.tracking_sheet_sections PROPERTIES LABELS slow TIMEOUT 1200 ENVIRONMENT "${GRANFLOW_TEST_ENV}")
 # Brownian D through the images on both generators (issue 17): a reduced case; the whole grid is slow.
 granflow_gtest(test_tracking_brownian validation validation/test_tracking_brownian.cpp)
 target_link_libraries(test_tracking_brownian PRIVATE granflow_independent_images)

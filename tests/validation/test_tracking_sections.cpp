@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <iostream>
 #include <numbers>
 #include <random>
@@ -249,6 +250,68 @@ void report_bins(const char* generator, double snr, const ind::Truth& truth, con
             << "), twins " << all.twins << "\n";
 }
 
+// One sheet through a packing of spheres of d = 20 px (sheet_sections, area fraction 0.45) imaged by both
+// generators at one SNR: the truth of each, the detections with the defaults (only the nominal diameter
+// configured), and the peaks they came from.
+struct SheetRun {
+  ind::Truth truth[2];        // 0: independent, 1: granflow render
+  Detections det[2];
+  std::vector<Peak> peaks[2];
+  std::size_t nominal[2] = {0, 0};  // the first peaks are the nominal template's, the rest the bank's
+  cv::Mat feature[2];
+};
+constexpr const char* kGenerator[2] = {"independent", "granflow render"};
+
+SheetRun sheet_run(int rows, int cols, double snr, std::uint64_t seed) {
+  const std::vector<Section> sec = sheet_sections(rows, cols, 10, 0.45, 0.5, seed);
+  SheetRun out;
+  for (std::size_t i = 0; i < sec.size(); ++i)
+    out.truth[0].push_back({static_cast<std::int64_t>(i), sec[i].row, sec[i].col, sec[i].r});
+  auto detect = [&](int g, double step) {
+    PeakFinder pf(PeakOptions{});
+    pf.set_grey_step(step);
+    out.peaks[g] = pf.find(out.feature[g]);
+    PeakOptions p0;
+    p0.small_templates = false;
+    PeakFinder pf0(p0);
+    pf0.set_grey_step(step);
+    out.nominal[g] = pf0.find(out.feature[g]).size();
+    Refiner refiner(RefineOptions{});
+    out.det[g] = refiner.refine(out.feature[g], out.peaks[g], pf.pixel_noise());
+  };
+  {
+    ind::Optics o;
+    o.snr = snr, o.seed = seed, o.rows = rows, o.cols = cols;
+    out.feature[0] = feature_of(ind::render(out.truth[0], o, 0), o);
+    detect(0, 1.0 / 255 / o.background);
+  }
+  {
+    // granflow render: the same spheres, centres at h from a sheet of thickness 0.01 d.
+    SheetImaging im;
+    im.camera.px_per_d = 20;
+    im.camera.plane = granflow::schema::Axes::XZ;
+    im.camera.sheet = {0.0, 0.01};
+    im.camera.origin_row = 0, im.camera.origin_col = 0;
+    im.camera.x_at_origin = rows / 20.0, im.camera.h_at_origin = 0;
+    im.camera.frame_interval_tau = 1;
+    im.rows = rows, im.cols = cols, im.snr = snr, im.seed = seed + 2;
+    std::vector<SheetParticle> p;
+    std::mt19937_64 sign(seed + 3);
+    for (std::size_t i = 0; i < sec.size(); ++i) {
+      const auto xz = im.camera.to_physical(sec[i].row, sec[i].col);
+      const double h = (sign() & 1 ? 1 : -1) * sec[i].h / 20.0;
+      p.push_back({static_cast<std::int64_t>(i), xz[0], h, xz[1], 0.5});
+    }
+    std::vector<SheetTruth> st;
+    const cv::Mat img = render_sheet(p, im, 0, &st);
+    img.convertTo(out.feature[1], CV_32F, 1.0 / 255);
+    out.feature[1] = (im.background - out.feature[1]) / (im.background - im.particle);
+    for (const SheetTruth& t : st) out.truth[1].push_back({t.id, t.row, t.col, t.section_radius * 20});
+    detect(1, 1.0 / 255 / (im.background - im.particle));
+  }
+  return out;
+}
+
 }  // namespace
 
 // Slice mode on both generators (issue 17): the sections of a thin sheet through a random packing of spheres
@@ -259,57 +322,125 @@ void report_bins(const char* generator, double snr, const ind::Truth& truth, con
 TEST(Sections, SheetThroughAPackingBothGenerators) {
   const int rows = 480, cols = 512;
   const std::vector<double> edges = {1, 4, 5, 6, 8, 10.01};
-  const std::vector<Section> sec = sheet_sections(rows, cols, 10, 0.45, 0.5, 41);
-  ind::Truth discs;
-  for (std::size_t i = 0; i < sec.size(); ++i)
-    discs.push_back({static_cast<std::int64_t>(i), sec[i].row, sec[i].col, sec[i].r});
   for (double snr : {20.0, 5.0}) {
-    std::vector<Score> bins;
-    Score all;
-    {
-      ind::Optics o;
-      o.snr = snr, o.seed = 41, o.rows = rows, o.cols = cols;
-      const cv::Mat f = feature_of(ind::render(discs, o, 0), o);
-      const Detections det = track(f, o, PeakOptions{}, RefineOptions{});
-      report_bins("independent", snr, discs, det, rows, cols, edges, bins, all);
+    const SheetRun run = sheet_run(rows, cols, snr, 41);
+    for (int g = 0; g < 2; ++g) {
+      std::vector<Score> bins;
+      Score all;
+      report_bins(kGenerator[g], snr, run.truth[g], run.det[g], rows, cols, edges, bins, all);
       for (std::size_t i = 1; i < bins.size(); ++i) EXPECT_GE(bins[i].recall, 0.99) << "bin " << i;
       EXPECT_GE(all.precision, 0.995);
       EXPECT_EQ(all.twins, 0);
     }
-    {
-      // granflow render: the same spheres, centres at h from a sheet of thickness 0.01 d.
-      SheetImaging im;
-      im.camera.px_per_d = 20;
-      im.camera.plane = granflow::schema::Axes::XZ;
-      im.camera.sheet = {0.0, 0.01};
-      im.camera.origin_row = 0, im.camera.origin_col = 0;
-      im.camera.x_at_origin = rows / 20.0, im.camera.h_at_origin = 0;
-      im.camera.frame_interval_tau = 1;
-      im.rows = rows, im.cols = cols, im.snr = snr, im.seed = 43;
-      std::vector<SheetParticle> p;
-      std::mt19937_64 sign(44);
-      for (std::size_t i = 0; i < sec.size(); ++i) {
-        const auto xz = im.camera.to_physical(sec[i].row, sec[i].col);
-        const double h = (sign() & 1 ? 1 : -1) * sec[i].h / 20.0;
-        p.push_back({static_cast<std::int64_t>(i), xz[0], h, xz[1], 0.5});
+  }
+}
+
+// The sheet above on many sheets (seeds 41, 42, ...; slow: `slow.tracking_sheet_sections`): the recall per
+// bin summed over the sheets, and each missed chord of r >= 0.2 d with what was near it (the nearest peak,
+// nominal or bank, the nearest detection, the nearest truth disc, the border).
+TEST(Sections, DISABLED_ManySheetsBothGenerators) {
+  const int rows = 480, cols = 512;
+  const int sheets = std::getenv("SECTIONS_SHEETS") ? std::atoi(std::getenv("SECTIONS_SHEETS")) : 20;
+  const std::vector<double> edges = {1, 4, 5, 6, 8, 10.01};
+  for (double snr : {20.0, 5.0}) {
+    std::vector<Score> sum[2];
+    for (auto& v : sum) v.resize(edges.size() - 1);
+    Score all[2];
+    for (int k = 0; k < sheets; ++k) {
+      const SheetRun run = sheet_run(rows, cols, snr, 41 + k);
+      for (int g = 0; g < 2; ++g) {
+        for (std::size_t i = 0; i + 1 < edges.size(); ++i) {
+          const Score s = score(run.truth[g], run.det[g], rows, cols, edges[i], edges[i + 1] - 1e-9);
+          sum[g][i].truth += s.truth, sum[g][i].found += s.found;
+          sum[g][i].rms += s.rms * s.rms * 2 * s.found;
+        }
+        const Score a = score(run.truth[g], run.det[g], rows, cols);
+        all[g].detections += a.detections, all[g].false_det += a.false_det, all[g].twins += a.twins;
+        if (std::getenv("SECTIONS_FALSE"))
+          for (const Detection& x : run.det[g]) {
+            double bt = 1e300, rt = 0;
+            for (const ind::Disc& e : run.truth[g]) {
+              const double q = std::hypot(e.row - x.row, e.col - x.col);
+              if (q < bt) bt = q, rt = e.radius;
+            }
+            if (bt < 0.5 * rt) continue;
+            double bp = 1e300;
+            std::size_t ip = 0;
+            for (std::size_t j = 0; j < run.peaks[g].size(); ++j) {
+              const double e = std::hypot(run.peaks[g][j].row - x.row, run.peaks[g][j].col - x.col);
+              if (e < bp) bp = e, ip = j;
+            }
+            const double edge = std::min({x.row, x.col, rows - 1 - x.row, cols - 1 - x.col});
+            std::cout << "[ false ] " << kGenerator[g] << " snr " << snr << " sheet " << 41 + k << ": r "
+                      << x.radius << " at (" << x.row << ", " << x.col << "), border " << edge
+                      << "; nearest truth r " << rt << " at " << bt << "; peak " << bp << " "
+                      << (ip < run.nominal[g] ? "nominal" : "bank") << "\n";
+            if (std::getenv("SECTIONS_DEBUG")) {
+              for (const ind::Disc& e : run.truth[g])
+                if (std::hypot(e.row - x.row, e.col - x.col) < 16)
+                  std::cout << "    truth " << e.row - x.row << " " << e.col - x.col << " r " << e.radius << "\n";
+              for (const Detection& e : run.det[g])
+                if (std::hypot(e.row - x.row, e.col - x.col) < 16)
+                  std::cout << "    det " << e.row - x.row << " " << e.col - x.col << " r " << e.radius << "\n";
+            }
+          }
+        for (const ind::Disc& d : run.truth[g]) {
+          if (d.radius < 4 || d.row < d.radius + 1 || d.col < d.radius + 1 || d.row > rows - 2 - d.radius ||
+              d.col > cols - 2 - d.radius)
+            continue;
+          double best = 1e300;
+          for (const Detection& x : run.det[g]) best = std::min(best, std::hypot(x.row - d.row, x.col - d.col));
+          if (best < 0.5 * d.radius) continue;
+          double bp = 1e300;
+          std::size_t ip = 0;
+          for (std::size_t j = 0; j < run.peaks[g].size(); ++j) {
+            const double e = std::hypot(run.peaks[g][j].row - d.row, run.peaks[g][j].col - d.col);
+            if (e < bp) bp = e, ip = j;
+          }
+          double bt = 1e300, rt = 0;
+          for (const ind::Disc& e : run.truth[g])
+            if (&e != &d) {
+              const double x = std::hypot(e.row - d.row, e.col - d.col) - e.radius - d.radius;
+              if (x < bt) bt = x, rt = e.radius;
+            }
+          const double edge = std::min({d.row, d.col, rows - 1 - d.row, cols - 1 - d.col});
+          std::cout << "[ missed ] " << kGenerator[g] << " snr " << snr << " sheet " << 41 + k << ": r "
+                    << d.radius << " at (" << d.row << ", " << d.col << "), border " << edge
+                    << " px; nearest peak " << bp << " px ("
+                    << (ip < run.nominal[g] ? "nominal" : "bank") << ", snr "
+                    << (run.peaks[g].empty() ? 0 : run.peaks[g][ip].snr) << "); nearest detection " << best
+                    << " px; nearest disc r " << rt << " with a gap of " << bt << " px\n";
+          if (std::getenv("SECTIONS_DEBUG")) {
+            for (const ind::Disc& e : run.truth[g])
+              if (std::hypot(e.row - d.row, e.col - d.col) < 16)
+                std::cout << "    truth " << e.row - d.row << " " << e.col - d.col << " r " << e.radius << "\n";
+            for (std::size_t j = 0; j < run.peaks[g].size(); ++j) {
+              const Peak& e = run.peaks[g][j];
+              if (std::hypot(e.row - d.row, e.col - d.col) < 16)
+                std::cout << "    peak " << (j < run.nominal[g] ? "nom " : "bank ") << e.row - d.row << " "
+                          << e.col - d.col << " snr " << e.snr << "\n";
+            }
+            for (const Detection& e : run.det[g])
+              if (std::hypot(e.row - d.row, e.col - d.col) < 16)
+                std::cout << "    det " << e.row - d.row << " " << e.col - d.col << " r " << e.radius << "\n";
+          }
+        }
       }
-      std::vector<SheetTruth> st;
-      const cv::Mat img = render_sheet(p, im, 0, &st);
-      cv::Mat f;
-      img.convertTo(f, CV_32F, 1.0 / 255);
-      f = (im.background - f) / (im.background - im.particle);
-      ind::Truth truth;
-      for (const SheetTruth& t : st) truth.push_back({t.id, t.row, t.col, t.section_radius * 20});
-      PeakFinder pf(PeakOptions{});
-      pf.set_grey_step(1.0 / 255 / (im.background - im.particle));
-      Refiner refiner(RefineOptions{});
-      const Detections det = refiner.refine(f, pf.find(f), pf.pixel_noise());
-      report_bins("granflow render", snr, truth, det, rows, cols, edges, bins, all);
-      // r 4..5 px: 58 of 59 found at snr 20 and 5 (0.983); the other bins 1.
-      EXPECT_GE(bins[1].recall, 0.98);
-      for (std::size_t i = 2; i < bins.size(); ++i) EXPECT_GE(bins[i].recall, 0.99) << "bin " << i;
-      EXPECT_GE(all.precision, 0.995);
-      EXPECT_EQ(all.twins, 0);
+    }
+    for (int g = 0; g < 2; ++g) {
+      std::cout << "[ measured ] " << sheets << " sheets, " << kGenerator[g] << ", snr " << snr << ":";
+      for (std::size_t i = 0; i < sum[g].size(); ++i) {
+        const Score& s = sum[g][i];
+        std::cout << " r " << edges[i] << ".." << edges[i + 1] << " px: " << s.found << "/" << s.truth << " ("
+                  << static_cast<double>(s.found) / s.truth << ", rms "
+                  << (s.found ? std::sqrt(s.rms / (2 * s.found)) : 0) << ");";
+      }
+      std::cout << " precision " << 1.0 - static_cast<double>(all[g].false_det) / all[g].detections << " ("
+                << all[g].false_det << " false of " << all[g].detections << "), twins " << all[g].twins << "\n";
+      for (std::size_t i = 1; i < sum[g].size(); ++i)
+        EXPECT_GE(static_cast<double>(sum[g][i].found) / sum[g][i].truth, 0.99) << kGenerator[g] << " bin " << i;
+      EXPECT_GE(1.0 - static_cast<double>(all[g].false_det) / all[g].detections, 0.995);
+      EXPECT_EQ(all[g].twins, 0);
     }
   }
 }

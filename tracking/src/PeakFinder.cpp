@@ -460,14 +460,21 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak> cover,
     const auto g = cell_of(cover[i].row, cover[i].col);
     grid[static_cast<std::size_t>(g[0]) * gc + g[1]].push_back(static_cast<int>(i));
   }
-  auto covered = [&](double row, double col, double margin) {
+  const std::size_t n_nominal = cover.size(), n_kept = kept.size();
+  std::vector<char> gone(n_kept, 0);
+  // own < 0: every maximum's disc covers; else (the peak's own rim radius) a nominal maximum covers only when
+  // it also lies within own / 2 + 1 px of the peak.
+  auto covered = [&](double row, double col, double margin, double own) {
     const auto g = cell_of(row, col);
     for (int a = std::max(0, g[0] - 1); a <= std::min(gr - 1, g[0] + 1); ++a)
       for (int b = std::max(0, g[1] - 1); b <= std::min(gc - 1, g[1] + 1); ++b)
         for (int k : grid[static_cast<std::size_t>(a) * gc + b]) {
           const double dr = cover[k].row - row, dc = cover[k].col - col;
           const double rk = std::max(radius[k] + margin, options_.min_separation);
-          if (dr * dr + dc * dc < rk * rk) return true;
+          if (dr * dr + dc * dc >= rk * rk) continue;
+          if (own < 0 || static_cast<std::size_t>(k) >= n_nominal) return true;
+          const double near = 0.5 * own + 1;
+          if (dr * dr + dc * dc < near * near) return true;
         }
     return false;
   };
@@ -513,7 +520,8 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak> cover,
     }
     std::sort(found.begin(), found.end(), [](const Peak& x, const Peak& y) { return x.response > y.response; });
     for (const Peak& pk : found) {
-      if (covered(pk.row, pk.col, margin)) continue;
+      // Cheap first: inside the disc of a bank peak kept before, or within 1 px of a nominal maximum.
+      if (covered(pk.row, pk.col, margin, 0)) continue;
       // Not a small disc: seen from a peak on the rim of a larger disc the rays run on across it.
       const auto rays = rim_rays(feature, pk.row, pk.col, level, reach);
       const double rim = 0.5 * (rays[7] + rays[8]);
@@ -523,6 +531,17 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak> cover,
       // radius inside is dropped by the refinement anyway (edge_margin).
       const double edge = std::min({pk.row, pk.col, feature.rows - 1 - pk.row, feature.cols - 1 - pk.col});
       if (edge < 0.5 * rim + 1) continue;
+      // Inside a nominal maximum's disc: the same disc when that maximum lies within half the small disc's
+      // radius + 1 px of it, else a small disc beside the one (or the pair) the nominal maximum sits on. A
+      // small disc reaching the border may be the visible part of a cut one, whose nominal maximum lies off
+      // its centre: any nominal maximum's disc covers it.
+      if (covered(pk.row, pk.col, margin, edge >= rays[11] + 1 ? rim : -1)) continue;
+      // A nominal maximum on this small disc's rim (the contact of a pair, their fits one disc over both):
+      // this peak takes its place.
+      for (std::size_t j = 0; j < n_kept; ++j) {
+        const double dr = kept[j].row - pk.row, dc = kept[j].col - pk.col;
+        if (dr * dr + dc * dc < (rim + 0.5) * (rim + 0.5)) gone[j] = 1;
+      }
       kept.push_back(pk);
       cover.push_back(pk);
       radius.push_back(rim);
@@ -530,6 +549,10 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak> cover,
       grid[static_cast<std::size_t>(g[0]) * gc + g[1]].push_back(static_cast<int>(cover.size() - 1));
     }
   }
+  std::size_t m = 0;
+  for (std::size_t i = 0; i < kept.size(); ++i)
+    if (i >= n_kept || !gone[i]) kept[m++] = kept[i];
+  kept.resize(m);
 }
 
 }  // namespace granflow::tracking
