@@ -438,7 +438,7 @@ TEST(Sections, DISABLED_ManySheetsBothGenerators) {
       std::cout << " precision " << 1.0 - static_cast<double>(all[g].false_det) / all[g].detections << " ("
                 << all[g].false_det << " false of " << all[g].detections << "), twins " << all[g].twins << "\n";
       for (std::size_t i = 1; i < sum[g].size(); ++i)
-        EXPECT_GE(static_cast<double>(sum[g][i].found) / sum[g][i].truth, 0.99) << kGenerator[g] << " bin " << i;
+        EXPECT_GE(static_cast<double>(sum[g][i].found) / sum[g][i].truth, 0.995) << kGenerator[g] << " bin " << i;
       EXPECT_GE(1.0 - static_cast<double>(all[g].false_det) / all[g].detections, 0.995);
       EXPECT_EQ(all[g].twins, 0);
     }
@@ -511,4 +511,34 @@ TEST(Sections, SmallTemplatesCost) {
       }
     }
   }
+}
+
+// The instruction-count harness of the detection (tracking/README.md "Known limitations": the bank's cost):
+// three PeakFinder::find calls with the defaults on one frame of SECTIONS_SCENE (sheet: the sheet's sections
+// above, seed 41; full: full discs d 20 px +- 10 %, area fraction 0.5, seed 42), SNR 20, run under
+//   valgrind --tool=callgrind --toggle-collect='granflow::tracking::PeakFinder::find*'
+// (with LD_PRELOAD of a stub for libhwy's timer, which valgrind 3.19 cannot run; bench/README.md).
+TEST(Sections, DISABLED_DetectionInstructions) {
+  const int rows = 480, cols = 512;
+  ind::Optics o;
+  o.snr = 20, o.seed = 41, o.rows = rows, o.cols = cols;
+  const char* which = std::getenv("SECTIONS_SCENE");
+  ind::Truth truth;
+  if (which && std::string(which) == "full") {
+    ind::Population pop;
+    ind::DriftSpec spec;
+    spec.frames = 1, spec.seed = 42;
+    truth = ind::drift_scene(o, pop, spec)[0];
+  } else {
+    const std::vector<Section> sec = sheet_sections(rows, cols, 10, 0.45, 0.5, 41);
+    for (std::size_t i = 0; i < sec.size(); ++i)
+      truth.push_back({static_cast<std::int64_t>(i), sec[i].row, sec[i].col, sec[i].r});
+  }
+  const cv::Mat f = feature_of(ind::render(truth, o, 0), o);
+  PeakFinder pf(PeakOptions{});
+  pf.set_grey_step(1.0 / 255 / o.background);
+  std::size_t n = 0;
+  for (int rep = 0; rep < 3; ++rep) n = pf.find(f).size();
+  std::cout << "[ measured ] " << (which ? which : "sheet") << ": " << n << " peaks\n";
+  EXPECT_GT(n, 300u);  // both scenes hold more than 300 particles inside the frame
 }

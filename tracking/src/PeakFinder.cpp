@@ -414,13 +414,20 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
 // others stop at the disc's own rim); its upper quartile (the 12th of 16) says whether the point is on a
 // small disc (every ray but those through contacts stops at its rim) or on the edge of a larger one (the
 // rays across that disc, more than a quarter of them, run on).
-std::array<double, 16> PeakFinder::rim_rays(const cv::Mat& f, double row, double col, double level,
-                                            int reach) const {
+// give_up > 0: once that many rays run the whole reach the rest are taken to as well (each ray that did not
+// stop reads reach + 0.5); the rays are walked from direction `first` (k pi / 8 from the column axis towards
+// +row) outwards, so that where the long rays lie is known they are met first.
+std::array<double, 16> PeakFinder::rim_rays(const cv::Mat& f, double row, double col, double level, int reach,
+                                            int give_up, int first) const {
   // From the pixel nearest (row, col), along the rays' pixel offsets (ray_, PeakFinder.cpp constructor).
   const int r0 = static_cast<int>(std::lround(row)), c0 = static_cast<int>(std::lround(col));
   const int n = std::min(reach, ray_reach_);
-  std::array<double, 16> r{};
-  for (int k = 0; k < 16; ++k) {
+  std::array<double, 16> r;
+  r.fill(n + 0.5);
+  int through = 0;
+  for (int i = 0; i < 16 && (give_up <= 0 || through < give_up); ++i) {
+    // first, then alternately either side of it: first, first + 1, first - 1, first + 2, ...
+    const int k = (first + (i % 2 ? (i + 1) / 2 : 16 - i / 2)) % 16;
     const std::array<int, 2>* off = ray_.data() + static_cast<std::size_t>(k) * ray_reach_;
     int t = 1;
     for (; t <= n; ++t) {
@@ -428,6 +435,7 @@ std::array<double, 16> PeakFinder::rim_rays(const cv::Mat& f, double row, double
       if (ir < 0 || ic < 0 || ir >= f.rows || ic >= f.cols || f.ptr<float>(ir)[ic] < level) break;
     }
     r[static_cast<std::size_t>(k)] = t - 0.5;
+    through += t > n;
   }
   std::sort(r.begin(), r.end());
   return r;
@@ -450,6 +458,11 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak> cover,
   std::vector<std::vector<int>> grid(static_cast<std::size_t>(gr) * gc);
   std::vector<double> radius;
   radius.reserve(cover.size() * 2);
+  // A nominal maximum at the centre of a round disc: its rays' quartiles within half its radius + 1 px
+  // (contacts lengthen a few rays only); one at the contact of two small discs or on a larger disc's edge
+  // sees rays of very different lengths.
+  std::vector<char> round;
+  round.reserve(cover.size());
   auto cell_of = [&](double row, double col) {
     return std::array<int, 2>{std::clamp(static_cast<int>(row / cell), 0, gr - 1),
                               std::clamp(static_cast<int>(col / cell), 0, gc - 1)};
@@ -457,11 +470,17 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak> cover,
   for (std::size_t i = 0; i < cover.size(); ++i) {
     const auto rays = rim_rays(feature, cover[i].row, cover[i].col, level, reach);
     radius.push_back(0.5 * (rays[7] + rays[8]));
+    round.push_back(rays[11] - rays[3] <= 0.5 * radius.back() + 1);
     const auto g = cell_of(cover[i].row, cover[i].col);
     grid[static_cast<std::size_t>(g[0]) * gc + g[1]].push_back(static_cast<int>(i));
   }
   const std::size_t n_nominal = cover.size(), n_kept = kept.size();
-  std::vector<char> gone(n_kept, 0);
+  std::vector<char> gone(n_kept, 0);  // nominal peaks whose place a bank peak took
+  std::vector<std::vector<int>> kept_grid(grid.size());
+  for (std::size_t j = 0; j < n_kept; ++j) {
+    const auto g = cell_of(kept[j].row, kept[j].col);
+    kept_grid[static_cast<std::size_t>(g[0]) * gc + g[1]].push_back(static_cast<int>(j));
+  }
   // own < 0: every maximum's disc covers; else (the peak's own rim radius) a nominal maximum covers only when
   // it also lies within own / 2 + 1 px of the peak.
   auto covered = [&](double row, double col, double margin, double own) {
@@ -472,7 +491,7 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak> cover,
           const double dr = cover[k].row - row, dc = cover[k].col - col;
           const double rk = std::max(radius[k] + margin, options_.min_separation);
           if (dr * dr + dc * dc >= rk * rk) continue;
-          if (own < 0 || static_cast<std::size_t>(k) >= n_nominal) return true;
+          if (own < 0 || static_cast<std::size_t>(k) >= n_nominal || round[k]) return true;
           const double near = 0.5 * own + 1;
           if (dr * dr + dc * dc < near * near) return true;
         }
@@ -522,8 +541,27 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak> cover,
     for (const Peak& pk : found) {
       // Cheap first: inside the disc of a bank peak kept before, or within 1 px of a nominal maximum.
       if (covered(pk.row, pk.col, margin, 0)) continue;
+      // Inside the disc of a nominal maximum (the nearest): the rays towards it are walked first (on a larger
+      // disc's inner edge they are the long ones).
+      int first = 0;
+      {
+        const auto g = cell_of(pk.row, pk.col);
+        double best = 1e300;
+        for (int a = std::max(0, g[0] - 1); a <= std::min(gr - 1, g[0] + 1); ++a)
+          for (int b = std::max(0, g[1] - 1); b <= std::min(gc - 1, g[1] + 1); ++b)
+            for (int k : grid[static_cast<std::size_t>(a) * gc + b]) {
+              if (static_cast<std::size_t>(k) >= n_nominal) continue;
+              const double dr = cover[k].row - pk.row, dc = cover[k].col - pk.col, d2 = dr * dr + dc * dc;
+              const double rk = std::max(radius[k] + margin, options_.min_separation);
+              if (d2 < rk * rk && d2 < best)
+                best = d2, first = static_cast<int>(std::lround(std::atan2(dr, dc) / (std::numbers::pi / 8)) + 16) % 16;
+            }
+      }
       // Not a small disc: seen from a peak on the rim of a larger disc the rays run on across it.
-      const auto rays = rim_rays(feature, pk.row, pk.col, level, reach);
+      // The rays only to the first step at or beyond `largest`, and no more once 5 of them ran that far (then
+      // rays[11] >= largest): the same decision as from the whole reach, and rim (<= rays[11]) the same.
+      const auto rays = rim_rays(feature, pk.row, pk.col, level, static_cast<int>(std::ceil(largest + 0.5)), 5,
+                                 first);
       const double rim = 0.5 * (rays[7] + rays[8]);
       if (rays[11] >= largest) continue;
       // On the border: the reflection makes a cut disc's sliver a lens centred on the edge, a small disc to
@@ -538,9 +576,14 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak> cover,
       if (covered(pk.row, pk.col, margin, edge >= rays[11] + 1 ? rim : -1)) continue;
       // A nominal maximum on this small disc's rim (the contact of a pair, their fits one disc over both):
       // this peak takes its place.
-      for (std::size_t j = 0; j < n_kept; ++j) {
-        const double dr = kept[j].row - pk.row, dc = kept[j].col - pk.col;
-        if (dr * dr + dc * dc < (rim + 0.5) * (rim + 0.5)) gone[j] = 1;
+      {
+        const auto g = cell_of(pk.row, pk.col);
+        for (int a = std::max(0, g[0] - 1); a <= std::min(gr - 1, g[0] + 1); ++a)
+          for (int b = std::max(0, g[1] - 1); b <= std::min(gc - 1, g[1] + 1); ++b)
+            for (int j : kept_grid[static_cast<std::size_t>(a) * gc + b]) {
+              const double dr = kept[j].row - pk.row, dc = kept[j].col - pk.col;
+              if (dr * dr + dc * dc < (rim + 0.5) * (rim + 0.5)) gone[j] = 1;
+            }
       }
       kept.push_back(pk);
       cover.push_back(pk);

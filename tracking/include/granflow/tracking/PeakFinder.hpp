@@ -142,7 +142,8 @@ class PeakFinder {
   double spot_noise_factor(int r, int c) const;
   void disc_fold();  // the disc template folded at the border (PeakFinder.cpp)
   double disc_noise_factor(int r, int c) const;
-  std::array<double, 16> rim_rays(const cv::Mat& f, double row, double col, double level, int reach) const;
+  std::array<double, 16> rim_rays(const cv::Mat& f, double row, double col, double level, int reach,
+                                  int give_up = 0, int first = 0) const;
   void small_sections(const cv::Mat& feature, std::vector<Peak> cover, std::vector<Peak>& kept);
   // One smaller template of the bank (PeakFinder.cpp): its diameter (full-resolution px), reduction, kernel,
   // norm, min_fraction reference, matched-disc response (core sum), border fold and work images.
