@@ -35,21 +35,29 @@
 // window 0.3 D_k) above min_snr x its own noise (its folded norm at the border) and min_fraction x the
 // response of a full-contrast disc of radius min(0.4 D_k, d_min / 2), on a disc (feature >= half the
 // particle level), are kept when
-//   - they lie outside the disc of every nominal maximum above the thresholds (those min_separation drops
-//     included) and of every bank peak kept before: farther than that peak's rim radius (seen from it: the
-//     median of 16 rays' distances to the first pixel below half the particle level) + 0.2 D_k, and at least
-//     min_separation (a cross-section touching a disc lies its own radius, >= 0.4 D_k, outside it);
+//   - they lie outside the disc of every bank peak kept before and of every nominal maximum above the
+//     thresholds (those min_separation drops included): farther than that peak's rim radius (seen from it:
+//     the median of 16 rays' distances to the first pixel below half the particle level) + 0.2 D_k, and at
+//     least min_separation (a cross-section touching a disc lies its own radius, >= 0.4 D_k, outside it).
+//     Inside the disc of a nominal maximum that is not at the centre of a round disc (its rays' quartiles
+//     differ by more than half its rim radius + 1 px: a maximum at the contact of two touching small
+//     cross-sections, or on the edge of a larger disc, issue 17 "chords2") a peak is kept unless that
+//     maximum lies within half the peak's own rim radius + 1 px of it (then both are on the same disc), or
+//     the peak's disc reaches the border (it may be the visible part of a cut disc);
 //   - they are on a small disc: the upper quartile (12th of 16) of their own rim rays is below the next
 //     larger template's core radius (0.4 D_{k-1}); from a maximum on the inner edge of a larger disc more
 //     than a quarter of the rays run on across it (such maxima are the bank's false peaks on large discs);
 //   - they are at least half their rim radius + 1 px inside the image (the reflected border makes a cut
 //     disc's sliver a lens centred on the edge, a small disc to this template).
-// The bank's peaks follow the nominal ones (whose order and values are unchanged), strongest first within a
-// scale; the refinement takes them all (Refiner.hpp: merged starts, overlap rules). Measured
+// A nominal peak within a kept bank peak's rim radius + 0.5 px (on that small disc's rim: the contact of a
+// pair, from which the fit was one disc over both) is dropped: the bank's peak takes its place. The other
+// nominal peaks keep their order and values, the bank's follow them, strongest first within a scale; the
+// refinement takes them all (Refiner.hpp: merged starts, overlap rules). Measured
 // (tests/validation/test_tracking_sections.cpp): chords of r 4-5 px among full discs 1.00 (was 0.80); in a
-// [10, 40] px range discs of r 5-10 px 0.995 (was 0.66); a sheet through a packing, every chord-radius bin
-// >= 0.2 d 1.00 on the independent generator, 58 of 59 of r 4-5 px on granflow render; full discs (d 20 px
-// +- 10 %) the same detections. Cost: `Sections.SmallTemplatesCost`.
+// [10, 40] px range discs of r 5-10 px 0.995 (was 0.66); 20 sheets through a packing (slow
+// `Sections.DISABLED_ManySheetsBothGenerators`), every chord-radius bin >= 0.2 d at least 0.9957 on both
+// generators at SNR 20 and 5 (r 4-5 px 0.9902-0.9945 before the pair and edge rule); full discs (d 20 px
+// +- 10 %) the same detections. Cost: `Sections.SmallTemplatesCost`, `Sections.DISABLED_DetectionInstructions`.
 //
 // Spots (shape Spot, image model bright_spot): the template is the matched filter of a Gaussian spot of
 // sigma_0 = D / 4 (D = diameter_px, the spot's 1/e^2 diameter; SpotRefiner.hpp), made zero-mean over its
