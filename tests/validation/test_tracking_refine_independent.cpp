@@ -367,9 +367,10 @@ TEST(IndependentImages, TouchingSmallCrossSectionsAreTwoDetections) {
               << all.truth - n_small << " of r 9.5..10 px, " << label(snr) << ": small recall "
               << recall_small << ", detections > 3 px from every disc " << between << ", recall "
               << all.recall << ", precision " << all.precision << ", rms " << all.rms << " px\n";
-    // Measured 0.991667 / 0.991667 (snr 20 / 5) with the bank of smaller templates (PeakFinder.hpp "Small
-    // cross-sections"), which starts a fit on the smaller disc outside its partner's; 0.925 / 0.933 with the
-    // nominal template alone: the misses were discs of r ~5 px whose partner (r ~6 px) took the pair's peak.
+    // Measured 1 / 1 (snr 20 / 5) with the bank of smaller templates (PeakFinder.hpp "Small cross-sections"),
+    // which starts a fit on the smaller disc outside its partner's, and on a small disc beside a peak at the
+    // pair's contact (0.991667 / 0.991667 before that); 0.925 / 0.933 with the nominal template alone: the
+    // misses were discs of r ~5 px whose partner (r ~6 px) took the pair's peak.
     EXPECT_GE(recall_small, 0.98);
     EXPECT_EQ(between, 0);
     EXPECT_GE(all.precision, 0.995);
