@@ -337,7 +337,11 @@ TEST(Sections, SheetThroughAPackingBothGenerators) {
 
 // The sheet above on many sheets (seeds 41, 42, ...; slow: `slow.tracking_sheet_sections`): the recall per
 // bin summed over the sheets, and each missed chord of r >= 0.2 d with what was near it (the nearest peak,
-// nominal or bank, the nearest detection, the nearest truth disc, the border).
+// nominal or bank, the nearest detection, the nearest truth disc, the border). Environment: SECTIONS_SHEETS
+// (number of sheets, 20), SECTIONS_FALSE (also list each false detection), SECTIONS_DEBUG (the truth discs,
+// peaks and fits within 16 px of each one listed). Before the pair and edge rule (PeakFinder.hpp "Small
+// cross-sections"; c3491d2) r 4-5 px was found at 0.99326 / 0.994485 (independent, SNR 20 / 5) and
+// 0.992034 / 0.990196 (render), now 0.995711 / 0.997549 and 0.995711 / 0.999387.
 TEST(Sections, DISABLED_ManySheetsBothGenerators) {
   const int rows = 480, cols = 512;
   const int sheets = std::getenv("SECTIONS_SHEETS") ? std::atoi(std::getenv("SECTIONS_SHEETS")) : 20;
