@@ -57,6 +57,7 @@ granflow_gtest(test_tracking_refine_paths unit unit/test_tracking_refine_paths.c
 target_link_libraries(test_tracking_refine_paths PRIVATE granflow_independent_images)
 granflow_gtest(test_tracking_stages unit unit/test_tracking_stages.cpp)
 granflow_gtest(test_image_models unit unit/test_image_models.cpp)
+target_link_libraries(test_image_models PRIVATE granflow_independent_images)
 # Calibration units, the particle block and image-plane files (issue 17); compare's refusal of them.
 granflow_gtest(test_tracking_units unit unit/test_tracking_units.cpp)
 target_link_libraries(test_tracking_units PRIVATE granflow::compare)

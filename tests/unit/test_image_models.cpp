@@ -23,6 +23,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "BrownianTracking.hpp"
 #include "TestSupport.hpp"
 #include "granflow/tracking/Detection.hpp"
 #include "granflow/tracking/ImageModel.hpp"
@@ -578,4 +579,54 @@ TEST(ImageModels, TrackSequenceHonoursTheSpotShape) {
   EXPECT_LE(s.rms(1), 0.05);
   EXPECT_GE(s.pull_rms(), 0.8);
   EXPECT_LE(s.pull_rms(), 1.25);
+}
+
+// Every spot fit's uncertainty is honest on another generator's spots (issue 17: pull RMS 0.8-1.25 on
+// images of a generator other than the one the model was fitted to). Hard-core Brownian spots of 11 px +-
+// 10 % from the independent generator (tests/support/BrownianTracking.hpp: its Gaussian spots, vignetting,
+// PRNU, Poisson + read noise, 8 bit), area fraction 0.3, 256 x 256 px, 20 frames, through FrameTracker with
+// the colloid configuration only. Every detection within 3 px of a particle counts: no reported sigma above
+// 1 px (5 x the rms sigma at SNR 5) where the error is below 1 px, and the pull RMS over all of them within
+// 0.8-1.25. Before the fit started from the window's least-squares brightness (SpotRefiner.cpp
+// initial_brightness) 8 of these 4164 fits at SNR 5 reported sigma above 1 px with errors below 1 px, the
+// largest 470.5 px (a peak pixel below the border median: a start at N ~ 0; measured on c3491d2).
+TEST(SpotModel, EveryFitOnIndependentSpotsReportsAnHonestUncertainty) {
+  namespace bw = granflow::brownian;
+  for (double snr : {5.0, 20.0}) {
+    bw::Case c;
+    c.area_fraction = 0.3, c.rms_step = 0.5, c.snr = snr, c.frames = 20, c.rows = c.cols = 256;
+    const independent::Optics optics = bw::spot_optics(c);
+    independent::Population pop;
+    pop.diameter = c.diameter, pop.spread = 0.1, pop.gap = 0.5;
+    independent::BrownianSpec spec;
+    spec.frames = c.frames, spec.D = c.D(), spec.area_fraction = c.area_fraction, spec.seed = c.seed;
+    const auto scene = independent::brownian_scene(optics, pop, spec);
+    std::vector<cv::Mat> frames;
+    for (std::size_t k = 0; k < scene.size(); ++k)
+      frames.push_back(bw::to_float(independent::render(scene[k], optics, static_cast<std::int64_t>(k))));
+    FrameTracker ft(bw::colloid_config(bw::Generator::Independent, c.diameter));
+    ft.background().prepare(frames);
+    ft.set_grey_step(1.0 / 255.0);
+    double pull2 = 0, worst_sigma = 0;
+    std::int64_t n = 0, dishonest = 0;
+    for (std::size_t k = 0; k < frames.size(); ++k)
+      for (const Detection& d : ft.process(frames[k])) {
+        double best = 1e9, er = 0, ec = 0;
+        for (const independent::Disc& t : scene[k])
+          if (std::hypot(t.row - d.row, t.col - d.col) < best)
+            best = std::hypot(t.row - d.row, t.col - d.col), er = d.row - t.row, ec = d.col - t.col;
+        if (best > 3) continue;
+        pull2 += er * er / (d.sigma_row * d.sigma_row) + ec * ec / (d.sigma_col * d.sigma_col), n += 2;
+        worst_sigma = std::max({worst_sigma, d.sigma_row, d.sigma_col});
+        if (std::max(d.sigma_row, d.sigma_col) > 1 && best < 1) ++dishonest;
+      }
+    const double pull = std::sqrt(pull2 / static_cast<double>(n));
+    std::cout << "[ measured ] independent spots, phi 0.3, SNR " << snr << ": " << n / 2 << " fits, pull rms "
+              << pull << ", largest sigma " << worst_sigma << " px, " << dishonest
+              << " with sigma > 1 px and error < 1 px\n";
+    EXPECT_EQ(dishonest, 0) << "SNR " << snr;
+    EXPECT_LE(worst_sigma, 1.0) << "SNR " << snr;
+    EXPECT_GE(pull, 0.8) << "SNR " << snr;
+    EXPECT_LE(pull, 1.25) << "SNR " << snr;
+  }
 }

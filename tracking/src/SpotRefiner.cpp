@@ -68,6 +68,7 @@ struct Profile {
 struct Spot {
   double p[5];  // centre row y0, centre column x0, sigma s, integrated brightness N, background B
   bool ok = false;
+  bool converged = false;  // the last fit's last step was below the tolerance
 };
 
 // A spot's window of nr x nc pixels from (r0, c0), rows padded to ncp columns (padding: weight 0): data minus
@@ -169,12 +170,8 @@ class SpotFit {
       int r0, r1, c0, c1;
       window_of(peaks[i].row, peaks[i].col, r0, r1, c0, c1);
       const double B = border_median(f_, r0, r1, c0, c1, buf);
-      const int rp = std::clamp(static_cast<int>(std::lround(peaks[i].row)), 0, f_.rows - 1);
-      const int cp = std::clamp(static_cast<int>(std::lround(peaks[i].col)), 0, f_.cols - 1);
-      // N from the peak pixel: m(peak) - B ~ N E(0)^2, E(0) = 2 Phi(1 / (2 s)) - 1 = erf(1 / (2 sqrt2 s)).
-      const double e0 = std::erf(0.5 * kInvSqrt2 / s0_);
-      s.p[0] = peaks[i].row, s.p[1] = peaks[i].col, s.p[2] = s0_;
-      s.p[3] = std::max(1e-6, (f_.at<float>(rp, cp) - B) / (e0 * e0)), s.p[4] = B;
+      s.p[0] = peaks[i].row, s.p[1] = peaks[i].col, s.p[2] = s0_, s.p[4] = B;
+      s.p[3] = initial_brightness(s.p, r0, r1, c0, c1);
       det[static_cast<std::size_t>(i)].quality = peaks[i].snr;
     }
     build_grid();
@@ -183,7 +180,7 @@ class SpotFit {
     } else {
       for (int sweep = 0; sweep < o_.sweeps; ++sweep) {
         sums_ = {};
-        for (int i = 0; i < n; ++i) fit(i);
+        for (int i = 0; i < n; ++i) fit(i, o_.iterations, true);
         update_noise_model();
       }
       for (int i = 0; i < n; ++i) finish(i, peaks[i], det[static_cast<std::size_t>(i)]);
@@ -269,14 +266,37 @@ class SpotFit {
       }
   }
 
+  // The starting N: the least-squares brightness of the model with the peak's centre, sigma_0 and B fixed,
+  // N = sum (f - B) E_r E_c / sum (E_r E_c)^2 over the window (linear in N: one pass). It uses every pixel of
+  // the spot, not the peak pixel alone: at SNR 5 the peak pixel is often a noise dip below the border median
+  // B, and a start at N ~ 0 leaves J ~ N without a gradient in position or sigma: the fit crept, did not
+  // converge, and its covariance reported sigma of 10-10^4 px (a few fits per thousand). Not below the
+  // brightness of a spot whose peak is the pixel noise (N = 2 pi s^2 A, A = noise): the detector found one.
+  double initial_brightness(const double* p, int r0, int r1, int c0, int c1) {
+    const int nr = r1 - r0 + 1, nc = c1 - c0 + 1;
+    ey_.compute(r0, nr, nr, p[0], p[2], false);
+    ex_.compute(c0, nc, nc, p[1], p[2], false);
+    double num = 0, den = 0;
+    for (int r = 0; r < nr; ++r) {
+      const float* row = f_.ptr<float>(r0 + r) + c0;
+      for (int c = 0; c < nc; ++c) {
+        const double e = ey_.e[static_cast<std::size_t>(r)] * ex_.e[static_cast<std::size_t>(c)];
+        num += (row[c] - p[4]) * e, den += e * e;
+      }
+    }
+    const double floor = 2 * M_PI * p[2] * p[2] * std::max(noise_, 1e-6);
+    return den > 0 ? std::max(floor, num / den) : floor;
+  }
+
   bool plausible(const double* p, const Peak* peak) const {
     if (!(p[3] > 0) || !(p[2] >= s_lo_ && p[2] <= s_hi_)) return false;
     if (peak && std::hypot(p[0] - peak->row, p[1] - peak->col) > 0.5 * o_.diameter_px) return false;
     return std::isfinite(p[0]) && std::isfinite(p[1]);
   }
 
-  // Levenberg–Marquardt on spot i (SpotRefiner.hpp), then its residuals into the noise model's sums.
-  void fit(int i) {
+  // Levenberg–Marquardt on spot i (SpotRefiner.hpp), at most `iterations` steps, then (noise_sums) its
+  // residuals into the noise model's sums.
+  void fit(int i, int iterations, bool noise_sums) {
     Spot& s = spots_[static_cast<std::size_t>(i)];
     prepare(i, win_);
     const int m = win_.size();
@@ -286,8 +306,8 @@ class SpotFit {
     double p[5];
     std::copy(s.p, s.p + 5, p);
     double lambda = 1e-3;
-    bool ok = true;
-    for (int it = 0; it < o_.iterations; ++it) {
+    bool ok = true, converged = false;
+    for (int it = 0; it < iterations; ++it) {
       double step[5], move = 0, scale = 1;
       if (!detail::damped_step(cur.H, cur.g, lambda, step, move, scale)) {
         ok = false;
@@ -297,6 +317,7 @@ class SpotFit {
       for (int u = 0; u < 5; ++u) q[u] = p[u] + scale * step[u];
       if (move < 1e-3 && std::abs(step[2]) < 1e-3) {  // converged: the last step (< 0.001 px) needs no check
         std::copy(q, q + 5, p);
+        converged = true;
         break;
       }
       Normal trial;
@@ -312,8 +333,9 @@ class SpotFit {
     // A failed fit keeps the spot's last good parameters (an earlier sweep's), or none (s.ok stays false).
     if (!(ok && plausible(p, nullptr) && std::hypot(p[0] - s.p[0], p[1] - s.p[1]) < 0.5 * o_.diameter_px))
       return;
-    s.ok = true;
+    s.ok = true, s.converged = converged;
     std::copy(p, p + 5, s.p);
+    if (!noise_sums) return;
     // Squared residuals against the signal S (SpotRefiner.hpp: var = a + b S), each scaled by m / (m - 5)
     // for the five fitted parameters.
     ey_.compute(win_.r0, win_.nr, win_.nr, p[0], p[2], false);
@@ -342,16 +364,28 @@ class SpotFit {
   // The uncertainty at the final parameters (SpotRefiner.hpp), or the peak's position for a failed fit.
   void finish(int i, const Peak& peak, Detection& d) {
     Spot& s = spots_[static_cast<std::size_t>(i)];
+    // A fit the last sweep left unconverged continues, with the same neighbours, to convergence (at most 4
+    // x `iterations` more steps): its curvature is the uncertainty's only where the gradient vanishes.
+    if (s.ok && !s.converged) fit(i, 4 * o_.iterations, false);
     if (s.ok && !plausible(s.p, &peak)) s.ok = false;
     if (s.ok) {
       prepare(i, win_);
       Normal at;
       accumulate(win_, s.p, py_, px_, at);
+      // The covariance from the equilibrated system: C = D^-1/2 (D^-1/2 H D^-1/2)^-1 D^-1/2, D = diag(H)
+      // (the five parameters' curvatures span ~10 decades: N against B), by Cholesky; a matrix that is not
+      // positive definite after equilibration (J rank-deficient: no gradient in some direction) is a failed fit.
       Eigen::Matrix<double, 5, 5> H;
+      Eigen::Matrix<double, 5, 1> q;
+      for (int u = 0; u < 5; ++u) q[u] = at.H[u][u] > 0 ? 1 / std::sqrt(at.H[u][u]) : 0;
       for (int u = 0; u < 5; ++u)
-        for (int v = 0; v < 5; ++v) H(u, v) = at.H[u][v];
+        for (int v = 0; v < 5; ++v) H(u, v) = q[u] * at.H[u][v] * q[v];
+      const Eigen::LLT<Eigen::Matrix<double, 5, 5>> llt(H);
       const double m = win_.size();
-      const Eigen::Matrix<double, 5, 5> cov = H.inverse() * std::max(1.0, at.chi2 / (m - 5));
+      Eigen::Matrix<double, 5, 5> cov = Eigen::Matrix<double, 5, 5>::Zero();
+      if (llt.info() == Eigen::Success && q.minCoeff() > 0)
+        cov = q.asDiagonal() * llt.solve(Eigen::Matrix<double, 5, 5>::Identity()) * q.asDiagonal() *
+              std::max(1.0, at.chi2 / (m - 5));
       if (cov.allFinite() && cov(0, 0) > 0 && cov(1, 1) > 0) {
         d.row = s.p[0], d.col = s.p[1], d.radius = 2 * s.p[2];
         d.sigma_row = std::sqrt(cov(0, 0)), d.sigma_col = std::sqrt(cov(1, 1));
