@@ -7,16 +7,20 @@
 // Markdown table over the grid: area fraction 0.05 and 0.3, rms step 0.5 and 2 px per frame, SNR 20 and 5.
 //
 //   bench_tracking_brownian [--frames N] [--size S] [--seed K] [--phi X] [--step X] [--snr X]
-//                           [--only GENERATOR] [--extra YAML] [--check]
+//                           [--only GENERATOR] [--extra YAML] [--check] [--write DIR]
 //
 // N frames per movie (default 60), S x S px images (default 384). --phi, --step, --snr run one value of
 // that axis of the grid. --only runs one generator ("independent" or "render"). --extra adds lines to the
 // configuration (a diagnostic, not what a user gives: "link: {motion: flow}" is the laser sheet's linking).
 // --check (the test slow.tracking_brownian_grid) exits 1 unless every per-lag D(m) / D_truth(m) (lags 1, 2,
 // 5, 10, the localisation noise subtracted by the steps' covariance) is within 3 %; the reported-sigma
-// estimator and the slope are printed beside it.
+// estimator and the slope are printed beside it. --write DIR also saves every movie, for another tracker
+// (bench/trackpy_brownian.sh): DIR/GEN_phiX_stepX_snrX/ (GEN independent or render) with frame_00000.png ...
+// and truth.csv (BrownianTracking.hpp write_movie), and granflow.tsv, this row's numbers (the case, D /
+// D_truth at lags 1, 2, 5, 10, visible and detected per frame, the truth's D(m) in px^2 per frame).
 #include <chrono>
 #include <cstdio>
+#include <fstream>
 #include <cstdlib>
 #include <string>
 #include <vector>
@@ -32,7 +36,7 @@ namespace {
 [[noreturn]] void usage(const std::string& why) {
   std::fprintf(stderr,
                "bench_tracking_brownian: %s\nusage: bench_tracking_brownian [--frames N] [--size S] "
-               "[--seed K] [--phi X] [--step X] [--snr X] [--only independent|render] [--extra YAML] [--check]\n",
+               "[--seed K] [--phi X] [--step X] [--snr X] [--only independent|render] [--extra YAML] [--check] [--write DIR]\n",
                why.c_str());
   std::exit(2);
 }
@@ -49,7 +53,7 @@ int whole(const std::string& flag, const std::string& v, long lo, long hi) {
 
 int main(int argc, char** argv) {
   int frames = 60, size = 384, seed = 1;
-  std::string only, extra;
+  std::string only, extra, write;
   std::vector<double> phis = {0.05, 0.3}, steps = {0.5, 2.0}, snrs = {20.0, 5.0};
   bool check = false;
   for (int i = 1; i < argc; ++i) {
@@ -78,6 +82,8 @@ int main(int argc, char** argv) {
       (a == "--phi" ? phis : a == "--step" ? steps : snrs) = {x};
     } else if (a == "--check")
       check = true;
+    else if (a == "--write")
+      write = value();
     else
       usage("unknown argument " + a);
   }
@@ -110,7 +116,22 @@ int main(int argc, char** argv) {
             bw::Case c;
             c.area_fraction = phi, c.rms_step = step, c.snr = snr, c.frames = frames;
             c.rows = c.cols = size, c.seed = static_cast<std::uint64_t>(seed);
-            const bw::Result r = bw::run(c, g, extra);
+            char name[96];
+            std::snprintf(name, sizeof name, "/%s_phi%g_step%g_snr%g",
+                          g == bw::Generator::Independent ? "independent" : "render", phi, step, snr);
+            const std::string dir = write.empty() ? "" : write + name;
+            const bw::Result r = bw::run(c, g, extra, dir);
+            if (!dir.empty()) {
+              std::ofstream t(dir + "/granflow.tsv");
+              t.precision(10);
+              t << "generator\tphi\tstep\tsnr\tlag1\tlag2\tlag5\tlag10\tvisible\tdetections\ttruth1\ttruth2\ttruth5\ttruth10\n"
+                << bw::to_string(g) << '\t' << phi << '\t' << step << '\t' << snr;
+              for (int k = 0; k < 4; ++k) t << '\t' << r.D_lag[k] / r.D_truth_lag[k];
+              t << '\t' << r.visible << '\t' << r.detections;
+              for (int k = 0; k < 4; ++k) t << '\t' << r.D_truth_lag[k];
+              t << '\n';
+              if (!t) throw std::runtime_error(dir + "/granflow.tsv: cannot write");
+            }
             std::printf("| %s | %.2f | %.1f | %.0f | %.1f | %.1f | %.4f / %.4f | %.4f |", bw::to_string(g), phi,
                         step, snr, r.visible, r.detections, r.sigma, r.sigma_cov, r.D_truth_plain[0] / r.D_set);
             for (int k = 0; k < 4; ++k) std::printf(" %.4f |", r.D_lag[k] / r.D_truth_lag[k]);

@@ -48,12 +48,17 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
 #include <limits>
+#include <stdexcept>
 #include <map>
 #include <string>
 #include <vector>
 
 #include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include "IndependentImages.hpp"
 #include "granflow/tracking/Linker.hpp"
@@ -219,7 +224,32 @@ inline tracking::TrackingConfig colloid_config(Generator g, double diameter, con
   return tracking::parse_tracking_config(yaml, "colloid.yaml");
 }
 
-inline Result run(const Case& c, Generator g, const std::string& extra = "") {
+// A movie as bench/trackpy_brownian.sh reads it: dir/frame_00000.png ... (the 8-bit images tracked) and
+// dir/truth.csv (frame,id,row,col,radius_px,x,y: every particle of the scene in that frame, px; x = col, y =
+// row as trackpy names them).
+inline void write_movie(const std::string& dir, const std::vector<cv::Mat>& images,
+                        const std::vector<independent::Truth>& scene) {
+  std::filesystem::create_directories(dir);
+  for (std::size_t k = 0; k < images.size(); ++k) {
+    char name[32];
+    std::snprintf(name, sizeof name, "/frame_%05zu.png", k);
+    if (!cv::imwrite(dir + name, images[k])) throw std::runtime_error(dir + name + ": cannot write the image");
+  }
+  std::ofstream csv(dir + "/truth.csv");
+  csv << "frame,id,row,col,radius_px,x,y\n";
+  char line[160];
+  for (std::size_t k = 0; k < scene.size(); ++k)
+    for (const independent::Disc& d : scene[k]) {
+      std::snprintf(line, sizeof line, "%zu,%lld,%.6f,%.6f,%.6f,%.6f,%.6f\n", k, static_cast<long long>(d.id), d.row,
+                    d.col, d.radius, d.col, d.row);
+      csv << line;
+    }
+  csv.close();
+  if (!csv) throw std::runtime_error(dir + "/truth.csv: cannot write");
+}
+
+// `write_dir` (not empty): the movie is also written there (write_movie).
+inline Result run(const Case& c, Generator g, const std::string& extra = "", const std::string& write_dir = "") {
   const independent::Optics optics = spot_optics(c);
   independent::Population pop;
   pop.diameter = c.diameter, pop.spread = 0.1, pop.gap = 0.5;
@@ -227,20 +257,22 @@ inline Result run(const Case& c, Generator g, const std::string& extra = "") {
   spec.frames = c.frames, spec.D = c.D(), spec.area_fraction = c.area_fraction, spec.seed = c.seed;
   const auto scene = independent::brownian_scene(optics, pop, spec);
 
-  std::vector<cv::Mat> frames;
+  std::vector<cv::Mat> frames, images;
   const tracking::SheetImaging im = render_imaging(c);
   for (std::size_t k = 0; k < scene.size(); ++k) {
     if (g == Generator::Independent) {
-      frames.push_back(to_float(independent::render(scene[k], optics, static_cast<std::int64_t>(k))));
+      images.push_back(independent::render(scene[k], optics, static_cast<std::int64_t>(k)));
     } else {
       std::vector<tracking::SheetParticle> p;
       for (const independent::Disc& d : scene[k]) {
         const auto xz = im.camera.to_physical(d.row, d.col);
         p.push_back({d.id, xz[0], im.camera.sheet.position, xz[1], d.radius / im.camera.px_per_d});
       }
-      frames.push_back(to_float(tracking::render_sheet(p, im, static_cast<std::int64_t>(k))));
+      images.push_back(tracking::render_sheet(p, im, static_cast<std::int64_t>(k)));
     }
+    frames.push_back(to_float(images.back()));
   }
+  if (!write_dir.empty()) write_movie(write_dir, images, scene);
 
   const tracking::TrackingConfig cfg = colloid_config(g, c.diameter, extra);
   tracking::FrameTracker ft(cfg);
