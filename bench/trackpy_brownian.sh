@@ -15,10 +15,12 @@
 # trackpy settings (its documented usage for bright spots; nothing tuned per movie): locate with diameter 13
 # (odd, >= the largest particle image, 12.1 px), invert=True for the render's dark discs, separation 10 px
 # (trackpy's default, diameter + 1 = 14 px, is more than the hard cores' closest centre distances of ~10.4
-# px at phi 0.3 and would drop one of each close pair), minmass at the valley of the mass histogram of the
-# first frame's features found with minmass 0 (trackpy's walkthrough reads it off the histogram; here Otsu's
-# split of log mass, so nothing is chosen by eye; half the median mass, trackpy_independent.sh's rule for a
-# packing, keeps ~5 noise features per particle on these dilute movies); link with search_range
+# px at phi 0.3 and would drop one of each close pair), minmass = half the median mass of the particles
+# among the first frame's features found with minmass 0, the particles being the upper class of Otsu's split
+# of log mass (trackpy's walkthrough reads a threshold between noise features and particles off the mass
+# histogram by eye; half the median of all features, trackpy_independent.sh's rule for a packing, keeps ~5
+# noise features per particle on these dilute movies, and the split itself, on a dense clean movie with no
+# noise features, cuts the particles in two); link with search_range
 # 3 x the movie's rms 2-D step s (the expected displacement: a 2-D Gaussian step exceeds 3 s with
 # probability exp(-9) = 1.2e-4), at least 2 px (localisation noise at slow steps), and memory 3.
 #
@@ -61,10 +63,10 @@ tp.quiet()
 root = sys.argv[1]
 DIAMETER, SEPARATION, MEMORY, LAGS, MAX_LAG, MARGIN = 13, 10, 3, (1, 2, 5, 10), 10, 2 * 11.0
 
-def valley(mass):
-    """minmass at the valley of the first frame's mass histogram between the noise features and the particles
-    (trackpy's walkthrough picks it by eye), found by Otsu's method on log mass: the split of largest
-    between-class variance."""
+def min_mass(mass):
+    """Half the median mass of the particles among the first frame's features (trackpy's walkthrough reads a
+    threshold between the noise features and the particles off the mass histogram by eye): the particles are
+    the upper class of Otsu's split of log mass (the split of largest between-class variance)."""
     x = np.sort(np.log(mass[mass > 0]))
     if len(x) < 2:
         return 0.0
@@ -73,7 +75,7 @@ def valley(mass):
     c = np.cumsum(x)[:-1]
     m0, m1 = c / n, (x.sum() - c) / (len(x) - n)
     k = int(np.argmax(w0 * w1 * (m0 - m1) ** 2))
-    return float(np.exp(0.5 * (x[k] + x[k + 1])))
+    return 0.5 * float(np.exp(np.median(x[k + 1:])))
 
 def d_per_lag(tracks, rows, cols):
     """D(m) = (MSD(m) + 2 C) / (4 m) at LAGS; tracks: DataFrame id, frame, row, col."""
@@ -105,7 +107,7 @@ for movie in sorted(glob.glob(os.path.join(root, "*"))):
     frames = [np.asarray(Image.open(f)) for f in files]
     rows, cols = frames[0].shape
     probe = tp.locate(frames[0], DIAMETER, invert=invert, minmass=0, separation=SEPARATION)
-    minmass = valley(probe["mass"].to_numpy())
+    minmass = min_mass(probe["mass"].to_numpy())
     t0 = time.perf_counter()
     feats = pd.concat([tp.locate(f, DIAMETER, invert=invert, minmass=minmass, separation=SEPARATION).assign(frame=k)
                        for k, f in enumerate(frames)], ignore_index=True)

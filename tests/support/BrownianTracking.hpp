@@ -152,9 +152,9 @@ inline Msd msd(const Tracks& tracks, int rows, int cols, double margin) {
     }
   out.cov = nc > 0 ? c / static_cast<double>(nc) : 0;
   if (!vars.empty()) {
-    // Mean of the variances below 1 px^2: a few fits per thousand report sigma of 7 to 5000 px at SNR 5
-    // where their errors are 0.1-0.8 px (ill-conditioned fits; a failed fit's 0.25 d), which would dominate
-    // a plain mean.
+    // Mean of the variances below 1 px^2: a failed fit reports 0.25 d, which would dominate a plain mean
+    // (before 203eaac also a few fits per thousand at SNR 5 reported sigma of 7 to 5000 px where their
+    // errors were 0.1-0.8 px: fits started at N ~ 0, SpotRefiner.cpp initial_brightness).
     double sum = 0;
     std::int64_t n = 0;
     for (double v : vars)

@@ -590,9 +590,12 @@ TEST(ImageModels, TrackSequenceHonoursTheSpotShape) {
 // 0.8-1.25. Before the fit started from the window's least-squares brightness (SpotRefiner.cpp
 // initial_brightness) 8 of these 4164 fits at SNR 5 reported sigma above 1 px with errors below 1 px, the
 // largest 470.5 px (a peak pixel below the border median: a start at N ~ 0; measured on c3491d2).
+// Clean images (snr 0: PRNU and 8-bit quantisation only) are run and printed, their pull not asserted: the
+// goal is not met there (measured 1.84; tracking/README.md "Image models": the spatial background between
+// dense spots and the vignetting's gradient are errors no residual shows).
 TEST(SpotModel, EveryFitOnIndependentSpotsReportsAnHonestUncertainty) {
   namespace bw = granflow::brownian;
-  for (double snr : {5.0, 20.0}) {
+  for (double snr : {5.0, 20.0, 0.0}) {
     bw::Case c;
     c.area_fraction = 0.3, c.rms_step = 0.5, c.snr = snr, c.frames = 20, c.rows = c.cols = 256;
     const independent::Optics optics = bw::spot_optics(c);
@@ -621,11 +624,12 @@ TEST(SpotModel, EveryFitOnIndependentSpotsReportsAnHonestUncertainty) {
         if (std::max(d.sigma_row, d.sigma_col) > 1 && best < 1) ++dishonest;
       }
     const double pull = std::sqrt(pull2 / static_cast<double>(n));
-    std::cout << "[ measured ] independent spots, phi 0.3, SNR " << snr << ": " << n / 2 << " fits, pull rms "
+    std::cout << "[ measured ] independent spots, phi 0.3, " << (snr > 0 ? "SNR " + std::to_string(static_cast<int>(snr)) : "clean") << ": " << n / 2 << " fits, pull rms "
               << pull << ", largest sigma " << worst_sigma << " px, " << dishonest
               << " with sigma > 1 px and error < 1 px\n";
     EXPECT_EQ(dishonest, 0) << "SNR " << snr;
     EXPECT_LE(worst_sigma, 1.0) << "SNR " << snr;
+    if (snr == 0) continue;
     EXPECT_GE(pull, 0.8) << "SNR " << snr;
     EXPECT_LE(pull, 1.25) << "SNR " << snr;
   }

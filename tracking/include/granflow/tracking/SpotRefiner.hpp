@@ -21,11 +21,19 @@
 // i.e. read noise plus shot noise with a gain; a and b are fitted once per frame, by least squares of the
 // squared residuals (times n / (n - 5) for the fitted parameters) against S over every spot's window, after
 // each sweep (before the first: a = the frame's robust pixel noise^2, b = 0). Later sweeps weight the pixels
-// by 1 / var. Uncertainty: the diagonal of (J^T W J)^-1 x max(1, chi^2 / (n - 5)) at the final parameters,
-// W = 1 / var: the Cramér–Rao bound of the model under that noise, enlarged where the spot's residuals say
-// the model fits worse than the noise (an unexplained neighbour, a non-Gaussian spot). A fit that fails
-// (moves by more than 0.5 D, sigma outside 0.3 to 2 sigma_0, a non-positive brightness, fewer than 12
-// pixels) keeps an earlier sweep's fit, or else the peak position with an uncertainty of 0.25 D.
+// by 1 / var. Start: the peak's position, sigma_0, B the window border's median and N the least-squares
+// brightness with those fixed, N = sum (f - B) E_r E_c / sum (E_r E_c)^2 over the window (at least that of
+// a spot whose peak is the pixel noise). Not the peak pixel alone: at SNR 5 it is often a noise dip, and a
+// start at N ~ 0 has J ~ N, no gradient in position or sigma, so the fit crept and reported sigma of 10 to
+// 10^4 px. A fit whose last step of the last sweep was not below the tolerance (0.001 px) continues, with
+// the same neighbours, for up to 4 x `iterations` more steps before its uncertainty is taken.
+// Uncertainty: the diagonal of (J^T W J)^-1 x max(1, chi^2 / (n - 5)) at the final parameters, W = 1 / var:
+// the Cramér–Rao bound of the model under that noise, enlarged where the spot's residuals say the model
+// fits worse than the noise (an unexplained neighbour, a non-Gaussian spot). The inverse is taken of the
+// equilibrated matrix D^-1/2 H D^-1/2 (D = diag H: the curvatures of N and B differ by ~10 decades) by
+// Cholesky. A fit that fails (moves by more than 0.5 D, sigma outside 0.3 to 2 sigma_0, a non-positive
+// brightness, fewer than 12 pixels, an equilibrated H that is not positive definite) keeps an earlier
+// sweep's fit, or else the peak position with an uncertainty of 0.25 D.
 //
 // Centroid (`refine: method: centroid`): the iterated Gaussian-weighted centroid, the fixed point of
 //   F(c) = sum_p w(p - c) (f(p) - B) (p - c) = 0,   w(u) = exp(-|u|^2 / (2 sigma_0^2)),
