@@ -33,24 +33,7 @@
 set -euo pipefail
 dir=${1:?usage: trackpy_brownian.sh MOVIES_DIR [TRACKPY_SRC]}
 src=${2:-}
-py=/usr/bin/python3
-
-if ! "$py" -c 'import numpy, scipy, pandas, PIL' 2>/dev/null; then
-  if [[ $(id -u) == 0 ]]; then
-    DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends python3-numpy python3-scipy \
-      python3-pandas python3-pil >/dev/null
-  else
-    echo "trackpy_brownian.sh: needs python3-numpy python3-scipy python3-pandas python3-pil (apt-get)" >&2
-    exit 1
-  fi
-fi
-shim=$(mktemp -d)
-trap 'rm -rf "$shim"' EXIT
-if ! "$py" -c 'import looseversion' 2>/dev/null; then
-  printf 'import warnings\nwith warnings.catch_warnings():\n    warnings.simplefilter("ignore")\n    from distutils.version import LooseVersion\n' \
-    >"$shim/looseversion.py"
-fi
-export PYTHONPATH="${src:+$src:}$shim${PYTHONPATH:+:$PYTHONPATH}"
+source "$(dirname "${BASH_SOURCE[0]}")/trackpy_env.sh" trackpy_brownian.sh "$src"  # sets py, PYTHONPATH
 
 "$py" - "$dir" <<'EOF'
 import glob, os, sys, time, warnings
