@@ -38,6 +38,7 @@ granflow_gtest(test_lammps_dump unit unit/test_lammps_dump.cpp)
 granflow_gtest(test_tracked_csv unit unit/test_tracked_csv.cpp)
 granflow_gtest(test_scene unit unit/test_scene.cpp)
 granflow_gtest(test_contact_table unit unit/test_contact_table.cpp)
+target_include_directories(test_contact_table PRIVATE ${PROJECT_SOURCE_DIR}/simulation/src)  # ForceKernels.hpp
 # The spring pool of the neighbour list (engine/ContactHistory.hpp): touching contacts only, re-contact from
 # zero, growth between rebuilds bit for bit; reads the engine's internal headers.
 granflow_gtest(test_contact_springs unit unit/test_contact_springs.cpp)

@@ -1,8 +1,8 @@
 // The contact table (simulation/include/granflow/simulation/contact/ContactTable.hpp): which contact model a
 // configuration instantiates, that the composed sub-models give the paper's law (Hertz's normal force against
 // its closed form, the table's model equal to evaluate_contact bit for bit), that a frictionless run keeps
-// no history storage for pairs, walls or blocks (memory per particle), and that walls cost memory only for
-// the particles near them.
+// no history storage for pairs, walls or blocks (memory per particle), that walls cost memory only for
+// the particles near them, and that the plane-wall kernel gives the full-vector law bit for bit.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -10,6 +10,7 @@
 #include <cstring>
 
 #include "TestSupport.hpp"
+#include "engine/ForceKernels.hpp"
 #include "granflow/simulation/Engine.hpp"
 #include "granflow/simulation/ReferenceEngine.hpp"
 #include "granflow/simulation/contact/ContactTable.hpp"
@@ -254,4 +255,103 @@ TEST(ContactTable, RollingTorqueOfOneContactIsTheFormula) {
   const double spring = 0.5 * k * (hist[3] * hist[3] + hist[4] * hist[4] + hist[5] * hist[5]);
   ASSERT_GT(spring, 0.0);
   EXPECT_NEAR((u_with - u_without) / spring, 1.0, 1e-9);  // round-off of the difference of two sums
+}
+
+// The plane-wall kernel (engine/ForceKernels.hpp, wall_forces) evaluates a contact with del along the wall's
+// axis and its two other components compile-time zeros (ContactModel::evaluate_along, Zero in
+// contact/ContactTypes.hpp), r = |x_i - x_wall| instead of sqrt(rsq), and leaves out the torque about the
+// normal. It must give the doubles of the law with the full vector (zeros in the other components) as the
+// kernel computed them before: forces, torques and springs compared with ==, on each axis and side, over
+// steps in which contacts start, slide (the Coulomb cap), end and start again, for every row of the table
+// (hertz_material and its rolling model through the full-vector fallback).
+TEST(WallKernel, AxisNormalGivesTheFullVectorLawBitForBit) {
+  namespace E = granflow::simulation::engine;
+  std::vector<EngineConfig> rows = {config(NormalLaw::Hooke, 0.3, 5e4), config(NormalLaw::Hertz, 0.5, 5e4),
+                                    material(0.3, false), material(0.3, true)};
+  rows[1].contact.gamma_t = 40;  // tangential damping in the spring's cap rescaling too
+  const std::size_t n = 48;
+  std::size_t touching = 0, capped = 0, stuck = 0;
+  for (const EngineConfig& c : rows)
+    for (int axis = 0; axis < 3; ++axis)
+      for (bool above : {true, false}) {
+        const PlaneWall wall{axis, above ? -0.25 : 3.5, above};
+        // particles near the wall: distances from 0.3 to 0.75 d (radii 0.45-0.55: some touch, some not),
+        // random velocities and spins, moved each step by twice their velocity times dt (centres stay
+        // >= 0.18 d in front of the wall)
+        std::vector<double> a[17];
+        for (auto& v : a) v.assign(n, 0.0);
+        auto& [x, y, z, vx, vy, vz, wx, wy, wz, r, m, fx, fy, fz, tx, ty, tz] = a;
+        std::uint64_t seed = 12345 + 7 * axis + above;
+        auto uniform = [&seed](double lo, double hi) {
+          seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
+          return lo + (hi - lo) * static_cast<double>(seed >> 11) * 0x1p-53;
+        };
+        for (std::size_t i = 0; i < n; ++i) {
+          x[i] = uniform(0, 3), y[i] = uniform(0, 3), z[i] = uniform(0, 3);
+          double* q = axis == 0 ? &x[i] : axis == 1 ? &y[i] : &z[i];
+          *q = wall.position + (above ? 1 : -1) * uniform(0.3, 0.75);
+          vx[i] = uniform(-2, 2), vy[i] = uniform(-2, 2), vz[i] = uniform(-2, 2);
+          (axis == 0 ? vx[i] : axis == 1 ? vy[i] : vz[i]) *= 0.25;  // at most 0.12 d towards the wall
+          wx[i] = uniform(-5, 5), wy[i] = uniform(-5, 5), wz[i] = uniform(-5, 5);
+          r[i] = uniform(0.45, 0.55), m[i] = r[i] * r[i] * r[i] * 8;
+        }
+        std::vector<std::uint32_t> list(n);
+        for (std::size_t i = 0; i < n; ++i) list[i] = static_cast<std::uint32_t>(i);
+        std::vector<double> shear(6 * n, 0.0), shear_ref(6 * n, 0.0), ref[6];
+        E::ParticleView v{};
+        v.nlocal = v.n = n;
+        v.x = x.data(), v.y = y.data(), v.z = z.data(), v.vx = vx.data(), v.vy = vy.data(), v.vz = vz.data();
+        v.wx = wx.data(), v.wy = wy.data(), v.wz = wz.data(), v.radius = r.data(), v.mass = m.data();
+        v.fx = fx.data(), v.fy = fy.data(), v.fz = fz.data(), v.tx = tx.data(), v.ty = ty.data(), v.tz = tz.data();
+        with_contact_model(c, [&](const auto& model) {
+          using Model = std::decay_t<decltype(model)>;
+          constexpr unsigned W = Model::kHistoryWidth;
+          const double dt = 2e-3;
+          for (int step = 0; step < 60; ++step) {
+            for (int k = 11; k < 17; ++k) std::fill(a[k].begin(), a[k].end(), 0.0), ref[k - 11].assign(n, 0.0);
+            E::wall_forces(model, v, wall, E::BodyListView{list.data(), n, shear.data()}, dt, step > 0);
+            // the kernel as it was: the law with the full vector del = (+-dist) e_axis, r = sqrt(dist^2)
+            for (std::size_t i = 0; i < n; ++i) {
+              const double q = axis == 0 ? x[i] : axis == 1 ? y[i] : z[i];
+              const double dist = above ? q - wall.position : wall.position - q;
+              double* s = &shear_ref[W * i];
+              if (dist > r[i]) {
+                std::fill(s, s + W, 0.0);
+                continue;
+              }
+              ContactInput in{};
+              in.del[axis] = above ? dist : -dist;
+              in.rsq = dist * dist, in.radsum = r[i], in.meff = m[i];
+              in.hertz_scale = Model::kScale ? hertz_scale_wall(r[i]) : 1.0;
+              in.reff = Model::kReff ? r[i] : 0.0;
+              in.vr[0] = vx[i], in.vr[1] = vy[i], in.vr[2] = vz[i];
+              in.wsum[0] = r[i] * wx[i], in.wsum[1] = r[i] * wy[i], in.wsum[2] = r[i] * wz[i];
+              if (Model::kRolling) in.wrel[0] = wx[i], in.wrel[1] = wy[i], in.wrel[2] = wz[i];
+              in.dt = dt, in.update_history = step > 0;
+              ContactOutput out{};
+              model.evaluate(in, s, out);
+              for (int k = 0; k < 3; ++k) ref[k][i] += out.force[k], ref[3 + k][i] -= r[i] * out.tor[k];
+              if (Model::kRolling)
+                for (int k = 0; k < 3; ++k) ref[3 + k][i] += out.rtor[k];
+              ++touching;
+              const double fn = std::fabs(out.force[axis]), ft2 = out.force[0] * out.force[0] +
+                                                                    out.force[1] * out.force[1] +
+                                                                    out.force[2] * out.force[2] - fn * fn;
+              const double mu = c.law == NormalLaw::HertzMaterial ? c.material.mu : c.contact.mu;
+              capped += ft2 > 0.99 * mu * mu * fn * fn, stuck += ft2 < 0.5 * mu * mu * fn * fn;
+            }
+            for (int k = 0; k < 6; ++k)
+              for (std::size_t i = 0; i < n; ++i)
+                ASSERT_EQ(a[11 + k][i], ref[k][i])
+                    << contact_law_key(c) << " axis " << axis << (above ? " above" : " below") << " step "
+                    << step << " particle " << i << " component " << k;
+            for (std::size_t e = 0; e < W * n; ++e) ASSERT_EQ(shear[e], shear_ref[e]) << "spring entry " << e;
+            for (std::size_t i = 0; i < n; ++i)  // move on: contacts start, deepen, end
+              x[i] += vx[i] * dt * 2, y[i] += vy[i] * dt * 2, z[i] += vz[i] * dt * 2;
+          }
+        });
+      }
+  EXPECT_GT(touching, 1000u);
+  EXPECT_GT(capped, 50u) << touching;  // sliding contacts (|F_t| at mu |F_n|)
+  EXPECT_GT(stuck, 50u) << touching;   // and sticking ones
 }

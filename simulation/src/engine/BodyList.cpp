@@ -11,17 +11,24 @@ void BodyList::build(const State& s, const EngineConfig& c, const Histories& h, 
   const std::size_t n = s.nlocal, nw = c.walls.size(), nb = c.blocks.size();
   offset.assign(1, 0);
   particle.clear();
-  for (std::size_t k = 0; k < nw + nb; ++k) {
+  const std::uint8_t* __restrict frozen = p.frozen.data();
+  const double* __restrict R = p.radius.data();
+  // One pass per body over the local particles, the moving ones within reach (distance to the body <= r_i +
+  // skin) in ascending index; the wall's axis and side chosen once per wall, not per particle.
+  for (std::size_t k = 0; k < nw; ++k) {
+    const PlaneWall& w = c.walls[k];
+    const double* __restrict q = w.axis == 0 ? p.x.data() : w.axis == 1 ? p.y.data() : p.z.data();
+    const double sign = w.particles_above ? 1.0 : -1.0, at = w.position;
+    for (std::size_t i = 0; i < n; ++i)  // wall_distance as sign (q - at): the same double (fl(a-b) = -fl(b-a))
+      if (sign * (q[i] - at) <= R[i] + skin && !frozen[i]) particle.push_back(static_cast<std::uint32_t>(i));
+    offset.push_back(static_cast<std::uint32_t>(particle.size()));
+  }
+  for (std::size_t k = 0; k < nb; ++k) {
+    const Block& b = c.blocks[k];
     for (std::size_t i = 0; i < n; ++i) {
-      if (p.frozen[i]) continue;
-      const double reach = p.radius[i] + skin;
-      bool near;
-      if (k < nw) {
-        near = wall_distance(c.walls[k], p.x[i], p.y[i], p.z[i]) <= reach;
-      } else {
-        near = block_distance_squared(c.blocks[k - nw], p.x[i], p.y[i], p.z[i]) <= reach * reach;
-      }
-      if (near) particle.push_back(static_cast<std::uint32_t>(i));
+      const double reach = R[i] + skin;
+      if (block_distance_squared(b, p.x[i], p.y[i], p.z[i]) <= reach * reach && !frozen[i])
+        particle.push_back(static_cast<std::uint32_t>(i));
     }
     offset.push_back(static_cast<std::uint32_t>(particle.size()));
   }

@@ -19,6 +19,7 @@
 #pragma once
 
 #include <algorithm>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 
@@ -152,14 +153,25 @@ GRANFLOW_HOT_LOOP KernelPass pair_forces(const Model& model, const ParticleView&
   return done;
 }
 
-// One planar wall: the pair law with the wall at rest, m_eff = m_i, radsum = r_i (LAMMPS fix wall/gran), over
-// the wall's entries of the sparse body list (BodyList.hpp: the moving particles within reach, ascending, so
-// each particle's force is summed in the same order as over all particles). A contact that ends loses its
-// spring.
+// Whether a model evaluates a contact with del given component by component (ContactModel::evaluate_along:
+// a plane wall's normal with compile-time zeros) and reads nothing else of del (no rolling model).
 template <class Model>
-GRANFLOW_HOT_LOOP std::size_t wall_forces(const Model& model, const ParticleView& v, const PlaneWall& wall,
-                        const BodyListView& l, double dt, bool update_history) {
+concept EvaluatesAlong = !Model::kRolling && requires(const Model& m, const ContactInput& in, double* s,
+                                                      ContactOutput& o) {
+  m.evaluate_along(axis_del<0>(1.0), 1.0, in, s, o);
+};
+
+// One planar wall along axis A: the pair law with the wall at rest, m_eff = m_i, radsum = r_i (LAMMPS fix
+// wall/gran), over the wall's entries of the sparse body list (BodyList.hpp: the moving particles within
+// reach, ascending, so each particle's force is summed in the same order as over all particles). A contact
+// that ends loses its spring. del = (x_i - x_wall) e_A, the same double for either side (fl(a - b) = -fl(b -
+// a)); a model with evaluate_along gets it with the two other components Zero and r = |del| (what
+// sqrt(del^2) gives), the others the full vector.
+template <int A, class Model>
+GRANFLOW_HOT_LOOP std::size_t wall_forces_along(const Model& model, const ParticleView& v, const PlaneWall& wall,
+                                                const BodyListView& l, double dt, bool update_history) {
   constexpr bool kHistory = Model::kHistory;
+  constexpr unsigned W = Model::kHistoryWidth;
   std::size_t touching2 = 0;
   ContactInput in{};
   ContactOutput out{};
@@ -167,35 +179,75 @@ GRANFLOW_HOT_LOOP std::size_t wall_forces(const Model& model, const ParticleView
   in.dt = dt;
   in.update_history = update_history;
   double dummy[6] = {0, 0, 0, 0, 0, 0};
-  const double* coordv = wall.axis == 0 ? v.x : wall.axis == 1 ? v.y : v.z;
+  const double* __restrict Q = A == 0 ? v.x : A == 1 ? v.y : v.z;
+  const double* __restrict VX = v.vx;
+  const double* __restrict VY = v.vy;
+  const double* __restrict VZ = v.vz;
+  const double* __restrict WX = v.wx;
+  const double* __restrict WY = v.wy;
+  const double* __restrict WZ = v.wz;
+  const double* __restrict R = v.radius;
+  const double* __restrict M = v.mass;
+  double* __restrict FX = v.fx;
+  double* __restrict FY = v.fy;
+  double* __restrict FZ = v.fz;
+  double* __restrict TX = v.tx;
+  double* __restrict TY = v.ty;
+  double* __restrict TZ = v.tz;
+  const std::uint32_t* __restrict P = l.particle;
+  double* __restrict SHEAR = kHistory ? l.shear : nullptr;
+  const double at = wall.position;
+  const bool above = wall.particles_above;
   for (std::size_t e = 0; e < l.count; ++e) {
-    const std::uint32_t i = l.particle[e];
-    const double dist = wall.particles_above ? coordv[i] - wall.position : wall.position - coordv[i];
-    double* shear = kHistory ? &l.shear[Model::kHistoryWidth * e] : dummy;
-    const double ri = v.radius[i];
+    const std::uint32_t i = P[e];
+    const double s = Q[i] - at;  // del along A
+    const double dist = above ? s : -s;
+    double* shear = kHistory ? &SHEAR[W * e] : dummy;
+    const double ri = R[i];
     if (dist > ri) {
-      if constexpr (kHistory) std::fill(shear, shear + Model::kHistoryWidth, 0.0);
+      if constexpr (kHistory) std::fill(shear, shear + W, 0.0);
       continue;
     }
     touching2 += 2;
-    in.del[0] = in.del[1] = in.del[2] = 0.0;
-    in.del[wall.axis] = wall.particles_above ? dist : -dist;
     in.rsq = dist * dist;
     in.radsum = ri;
-    in.meff = v.mass[i];
+    in.meff = M[i];
     if constexpr (Model::kScale) in.hertz_scale = hertz_scale_wall(ri);
     if constexpr (Model::kReff) in.reff = ri;
-    in.vr[0] = v.vx[i], in.vr[1] = v.vy[i], in.vr[2] = v.vz[i];
-    in.wsum[0] = ri * v.wx[i], in.wsum[1] = ri * v.wy[i], in.wsum[2] = ri * v.wz[i];
-    if constexpr (Model::kRolling) in.wrel[0] = v.wx[i], in.wrel[1] = v.wy[i], in.wrel[2] = v.wz[i];
-    model.evaluate(in, shear, out);
-    v.fx[i] += out.force[0], v.fy[i] += out.force[1], v.fz[i] += out.force[2];
-    if constexpr (kHistory)
-      v.tx[i] -= ri * out.tor[0], v.ty[i] -= ri * out.tor[1], v.tz[i] -= ri * out.tor[2];
+    in.vr[0] = VX[i], in.vr[1] = VY[i], in.vr[2] = VZ[i];
+    in.wsum[0] = ri * WX[i], in.wsum[1] = ri * WY[i], in.wsum[2] = ri * WZ[i];
+    if constexpr (Model::kRolling) in.wrel[0] = WX[i], in.wrel[1] = WY[i], in.wrel[2] = WZ[i];
+    if constexpr (EvaluatesAlong<Model>) {
+      model.evaluate_along(axis_del<A>(s), std::fabs(s), in, shear, out);
+    } else {
+      in.del[0] = in.del[1] = in.del[2] = 0.0;
+      in.del[A] = s;
+      model.evaluate(in, shear, out);
+    }
+    FX[i] += out.force[0], FY[i] += out.force[1], FZ[i] += out.force[2];
+    if constexpr (kHistory) {
+      // tor = del x F_t / |del| has no part along del: with evaluate_along tor[A] is the constant +0, and t -
+      // r_i (+0) = t, the same double, so that component is left out
+      constexpr bool kSkip = EvaluatesAlong<Model>;
+      if constexpr (A != 0 || !kSkip) TX[i] -= ri * out.tor[0];
+      if constexpr (A != 1 || !kSkip) TY[i] -= ri * out.tor[1];
+      if constexpr (A != 2 || !kSkip) TZ[i] -= ri * out.tor[2];
+    }
     if constexpr (Model::kRolling)  // rolling resistance against the body at rest (fix wall/gran granular)
-      v.tx[i] += out.rtor[0], v.ty[i] += out.rtor[1], v.tz[i] += out.rtor[2];
+      TX[i] += out.rtor[0], TY[i] += out.rtor[1], TZ[i] += out.rtor[2];
   }
   return touching2;
+}
+
+// One planar wall: the kernel of its axis.
+template <class Model>
+std::size_t wall_forces(const Model& model, const ParticleView& v, const PlaneWall& wall, const BodyListView& l,
+                        double dt, bool update_history) {
+  switch (wall.axis) {
+    case 0: return wall_forces_along<0>(model, v, wall, l, dt, update_history);
+    case 1: return wall_forces_along<1>(model, v, wall, l, dt, update_history);
+    default: return wall_forces_along<2>(model, v, wall, l, dt, update_history);
+  }
 }
 
 // One solid block: contact with the nearest point of the block (faces, edges, corners alike), over the

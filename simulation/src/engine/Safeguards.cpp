@@ -70,6 +70,16 @@ void validate_config(const EngineConfig& c) {
 
 void validate_particles(const Particles& p, const EngineConfig& c, const std::string& source,
                         std::size_t from) {
+  // Walls first, one branch-free pass each over the new particles (a count in a double, vectorised); the
+  // particles are looked at one by one below only when a pass finds a centre on or behind its wall (or NaN).
+  bool wall_check = false;
+  for (const auto& w : c.walls) {
+    const double* __restrict q = w.axis == 0 ? p.x.data() : w.axis == 1 ? p.y.data() : p.z.data();
+    const double sign = w.particles_above ? 1.0 : -1.0, at = w.position;
+    double behind = 0;  // behind_wall: !(wall_distance > 0), the distance as sign (q - at) (the same double)
+    for (std::size_t i = from; i < p.size(); ++i) behind += sign * (q[i] - at) > 0 ? 0.0 : 1.0;
+    wall_check = wall_check || behind > 0;
+  }
   for (std::size_t i = from; i < p.size(); ++i) {
     auto bad = [&](const std::string& field, double value, const std::string& allowed) {
       throw InputError(source, fmt::format("particle id {} {}", p.id[i], field), fmt::format("{}", value),
@@ -84,7 +94,7 @@ void validate_particles(const Particles& p, const EngineConfig& c, const std::st
       if (!std::isfinite(state[k]))
         bad(fmt::format("state ({})", names[k]), state[k], "finite positions, velocities and spins");
     for (const auto& w : c.walls)
-      if (behind_wall(w, p.x[i], p.y[i], p.z[i]))
+      if (wall_check && behind_wall(w, p.x[i], p.y[i], p.z[i]))
         throw InputError(
             source, fmt::format("particle id {} position", p.id[i]),
             fmt::format("({}, {}, {}) d is on or behind {}", p.x[i], p.y[i], p.z[i], wall_name(w)),
@@ -101,24 +111,24 @@ void validate_particles(const Particles& p, const EngineConfig& c, const std::st
 }
 
 bool bodies_clear(const State& s, const NeighborList& list, const EngineConfig& c) {
-  const auto& x0 = list.x0;
-  const auto& y0 = list.y0;
-  const auto& z0 = list.z0;
-  bool clear = x0.size() == s.nlocal;
-  const double skin2 = c.skin * c.skin;
-  for (std::size_t i = 0; i < s.nlocal && clear; ++i) {
-    for (const auto& w : c.walls) clear = clear && wall_distance(w, x0[i], y0[i], z0[i]) > c.skin;
-    const double pos[3] = {x0[i], y0[i], z0[i]};
-    for (const auto& b : c.blocks) {
-      double r2 = 0;
-      for (int a = 0; a < 3; ++a) {
-        const double d = pos[a] - std::clamp(pos[a], b.lo[a], b.hi[a]);
-        r2 += d * d;
-      }
-      clear = clear && r2 > skin2;
-    }
+  const std::size_t n = s.nlocal;
+  if (list.x0.size() != n) return false;
+  const double* __restrict X = list.x0.data();
+  const double* __restrict Y = list.y0.data();
+  const double* __restrict Z = list.z0.data();
+  const double skin = c.skin, skin2 = skin * skin;
+  // One branch-free pass per wall and block over the reference positions, counting the centres within the
+  // skin (a count in a double: the form GCC vectorises, as in check_drift).
+  double near = 0;
+  for (const auto& w : c.walls) {
+    const double* __restrict q = w.axis == 0 ? X : w.axis == 1 ? Y : Z;
+    const double sign = w.particles_above ? 1.0 : -1.0, at = w.position;
+    // wall_distance(w, ...) > skin, with the distance as the sign times q - at (the same double)
+    for (std::size_t i = 0; i < n; ++i) near += sign * (q[i] - at) > skin ? 0.0 : 1.0;
   }
-  return clear;
+  for (const auto& b : c.blocks)
+    for (std::size_t i = 0; i < n; ++i) near += block_distance_squared(b, X[i], Y[i], Z[i]) > skin2 ? 0.0 : 1.0;
+  return near == 0;
 }
 
 std::string check_drift(const State& s, const EngineConfig& c, const Drift& drift, bool clear,

@@ -38,7 +38,15 @@ struct ContactModel {
 
   // One contact; `shear` (3 doubles) is its history, ignored without kHistory.
   void evaluate(const ContactInput& in, double* shear, ContactOutput& out) const {
-    const double r = std::sqrt(in.rsq);
+    evaluate_along(Vec3{in.del[0], in.del[1], in.del[2]}, std::sqrt(in.rsq), in, shear, out);
+  }
+
+  // The same contact with del given as `del` (components double or Zero: a plane wall's normal along an axis,
+  // ContactTypes.hpp) and r = |del| (for a wall |x_i - x_wall|, which is what sqrt(rsq) rounds to: sqrt of a
+  // correctly rounded square is the number itself in IEEE double), in.rsq = |del|^2; in.del is not read.
+  // Only for rolling models that do not read in.del (the kernels pass a full del to the others).
+  template <class Del>
+  void evaluate_along(const Del& del, double r, const ContactInput& in, double* shear, ContactOutput& out) const {
     // Two centres at the same point: no defined normal. Push along +x with the full elastic force so the
     // pair separates deterministically instead of producing NaN.
     if (r < 1e-12 * in.radsum) {
@@ -53,13 +61,13 @@ struct ContactModel {
     const double f = Elastic::factor(delta, in.hertz_scale);
 
     // normal relative velocity and normal force magnitude per unit |del| (ccel as LAMMPS)
-    const double vnnr = in.vr[0] * in.del[0] + in.vr[1] * in.del[1] + in.vr[2] * in.del[2];
-    const double vn[3] = {in.del[0] * vnnr * rsqinv, in.del[1] * vnnr * rsqinv, in.del[2] * vnnr * rsqinv};
+    const double vnnr = in.vr[0] * del.x + in.vr[1] * del.y + in.vr[2] * del.z;
+    const Vec3 vn{del.x * vnnr * rsqinv, del.y * vnnr * rsqinv, del.z * vnnr * rsqinv};
     const double damp = Damping::rate(p, in.meff, vnnr, rsqinv);
     const double ccel = f * (Elastic::spring(p, delta) * rinv - damp);
-    out.force[0] = in.del[0] * ccel, out.force[1] = in.del[1] * ccel, out.force[2] = in.del[2] * ccel;
+    out.force[0] = del.x * ccel, out.force[1] = del.y * ccel, out.force[2] = del.z * ccel;
     out.tor[0] = out.tor[1] = out.tor[2] = 0;
-    Tangential::apply(p, in, f, ccel, r, rinv, rsqinv, vn, shear, out);
+    Tangential::apply(p, in, del, f, ccel, r, rinv, rsqinv, vn, shear, out);
     Rolling::apply(p, in, ccel * r, out);
   }
 

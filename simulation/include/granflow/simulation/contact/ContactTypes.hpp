@@ -47,6 +47,48 @@ struct ContactOutput {
   double rtor[3] = {0, 0, 0};
 };
 
+// A contact's separation vector del as three components, each a double or Zero (below): Vec3<double, double,
+// double> for any direction, a plane wall's normal along axis a with the other two components Zero
+// (axis_del<a>). The sub-models that take one (ContactModel.hpp, TangentialHistory.hpp) are written once for
+// both; with Zero components the zero products and sums drop out at compile time.
+template <class X, class Y, class Z>
+struct Vec3 {
+  X x;
+  Y y;
+  Z z;
+};
+template <class X, class Y, class Z>
+Vec3(X, Y, Z) -> Vec3<X, Y, Z>;
+
+// A component known to be zero at compile time: the arithmetic of +0.0 with its trivial operations left out
+// (0 a -> 0, a + 0 -> a, a - 0 -> a, 0 - a -> -a). For finite operands this gives the same doubles as the
+// full expression with 0.0 in that place, up to the sign of a result that is zero (IEEE: -0 + 0 = +0), and a
+// signed zero added to a nonzero number leaves it unchanged, so a trajectory stays bit for bit the same.
+struct Zero {
+  constexpr operator double() const { return 0.0; }
+};
+constexpr Zero operator*(Zero, double) { return {}; }
+constexpr Zero operator*(double, Zero) { return {}; }
+constexpr Zero operator*(Zero, Zero) { return {}; }
+constexpr double operator+(double a, Zero) { return a; }
+constexpr double operator+(Zero, double a) { return a; }
+constexpr Zero operator+(Zero, Zero) { return {}; }
+constexpr double operator-(double a, Zero) { return a; }
+constexpr double operator-(Zero, double a) { return -a; }
+constexpr Zero operator-(Zero, Zero) { return {}; }
+constexpr double& operator+=(double& a, Zero) { return a; }
+constexpr double& operator-=(double& a, Zero) { return a; }
+
+// del = (x_i - x_wall) e_a of a sphere on a plane wall along axis a (0, 1, 2 for x, y, z), `s` the signed
+// coordinate difference.
+template <int A>
+constexpr auto axis_del(double s) {
+  static_assert(A >= 0 && A < 3, "axis x, y or z");
+  if constexpr (A == 0) return Vec3{s, Zero{}, Zero{}};
+  if constexpr (A == 1) return Vec3{Zero{}, s, Zero{}};
+  if constexpr (A == 2) return Vec3{Zero{}, Zero{}, s};
+}
+
 // R_eff / R_ref of the Hertz convention (HertzNormal.hpp; radii in d): a pair, R_eff = r_i r_j / (r_i + r_j),
 // R_ref = 1/4; a sphere on a wall or block, R_eff = r_i, R_ref = 1/2. Both are 1 for unit spheres.
 inline double hertz_scale_pair(double ri, double rj) {

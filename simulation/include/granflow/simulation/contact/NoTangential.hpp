@@ -8,9 +8,10 @@ namespace granflow::simulation {
 
 struct NoTangential {
   static constexpr bool kHistory = false;
-  static void apply(const ContactParameters& /*p*/, const ContactInput& /*in*/, double /*f*/, double /*ccel*/,
-                    double /*r*/, double /*rinv*/, double /*rsqinv*/, const double* /*vn*/, double* /*shear*/,
-                    ContactOutput& /*out*/) {}
+  template <class Del, class Vn>
+  static void apply(const ContactParameters& /*p*/, const ContactInput& /*in*/, const Del& /*del*/, double /*f*/,
+                    double /*ccel*/, double /*r*/, double /*rinv*/, double /*rsqinv*/, const Vn& /*vn*/,
+                    double* /*shear*/, ContactOutput& /*out*/) {}
   static double energy(const ContactParameters& /*p*/, double /*f*/, const double* /*shear*/) { return 0.0; }
 };
 

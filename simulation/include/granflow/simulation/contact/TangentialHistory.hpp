@@ -17,16 +17,17 @@ namespace granflow::simulation {
 
 struct TangentialHistory {
   static constexpr bool kHistory = true;  // 3 doubles per contact: the spring s
-  // `f` the elastic law's factor, `ccel` the normal force per unit |del| (so |F_n| = |ccel| r), `vn` the
-  // normal relative velocity vector. Adds F_t to out.force and sets out.tor.
-  static void apply(const ContactParameters& p, const ContactInput& in, double f, double ccel, double r,
-                    double rinv, double rsqinv, const double* vn, double* shear, ContactOutput& out) {
+  // `del` the separation (Vec3 of doubles or Zero: ContactTypes.hpp; in.del is not read), `f` the elastic
+  // law's factor, `ccel` the normal force per unit |del| (so |F_n| = |ccel| r), `vn` the normal relative
+  // velocity vector (a Vec3 like del). Adds F_t to out.force and sets out.tor.
+  template <class Del, class Vn>
+  static void apply(const ContactParameters& p, const ContactInput& in, const Del& del, double f, double ccel,
+                    double r, double rinv, double rsqinv, const Vn& vn, double* shear, ContactOutput& out) {
     // tangential relative velocity at the contact point: vt - (del x wr)
-    const double vt[3] = {in.vr[0] - vn[0], in.vr[1] - vn[1], in.vr[2] - vn[2]};
+    const double vt[3] = {in.vr[0] - vn.x, in.vr[1] - vn.y, in.vr[2] - vn.z};
     const double wr[3] = {in.wsum[0] * rinv, in.wsum[1] * rinv, in.wsum[2] * rinv};
-    const double vtr[3] = {vt[0] - (in.del[2] * wr[1] - in.del[1] * wr[2]),
-                           vt[1] - (in.del[0] * wr[2] - in.del[2] * wr[0]),
-                           vt[2] - (in.del[1] * wr[0] - in.del[0] * wr[1])};
+    const double vtr[3] = {vt[0] - (del.z * wr[1] - del.y * wr[2]), vt[1] - (del.x * wr[2] - del.z * wr[0]),
+                           vt[2] - (del.y * wr[0] - del.x * wr[1])};
     if (in.update_history) {
       shear[0] += vtr[0] * in.dt, shear[1] += vtr[1] * in.dt, shear[2] += vtr[2] * in.dt;
     }
@@ -34,8 +35,8 @@ struct TangentialHistory {
     const double shrmag2 = shear[0] * shear[0] + shear[1] * shear[1] + shear[2] * shear[2];
     // keep the spring in the tangent plane (rotate with the contact)
     if (in.update_history) {
-      const double rsht = (shear[0] * in.del[0] + shear[1] * in.del[1] + shear[2] * in.del[2]) * rsqinv;
-      shear[0] -= rsht * in.del[0], shear[1] -= rsht * in.del[1], shear[2] -= rsht * in.del[2];
+      const double rsht = (shear[0] * del.x + shear[1] * del.y + shear[2] * del.z) * rsqinv;
+      shear[0] -= rsht * del.x, shear[1] -= rsht * del.y, shear[2] -= rsht * del.z;
     }
     const double mgt = in.meff * p.gamma_t;
     double fs[3] = {-f * (p.kt * shear[0] + mgt * vtr[0]), -f * (p.kt * shear[1] + mgt * vtr[1]),
@@ -59,9 +60,9 @@ struct TangentialHistory {
       }
     }
     out.force[0] += fs[0], out.force[1] += fs[1], out.force[2] += fs[2];
-    out.tor[0] = rinv * (in.del[1] * fs[2] - in.del[2] * fs[1]);
-    out.tor[1] = rinv * (in.del[2] * fs[0] - in.del[0] * fs[2]);
-    out.tor[2] = rinv * (in.del[0] * fs[1] - in.del[1] * fs[0]);
+    out.tor[0] = rinv * (del.y * fs[2] - del.z * fs[1]);
+    out.tor[1] = rinv * (del.z * fs[0] - del.x * fs[2]);
+    out.tor[2] = rinv * (del.x * fs[1] - del.y * fs[0]);
   }
   // k_t f |s|^2 / 2 (m g d), f the elastic law's factor.
   static double energy(const ContactParameters& p, double f, const double* shear) {
