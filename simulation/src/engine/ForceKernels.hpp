@@ -10,6 +10,7 @@
 //   static constexpr bool kReff;     // reads ContactInput::reff (R_eff); pair torques use the arms
 //                                    // r - ContactOutput::arm_shift
 //   void evaluate(const ContactInput&, double* shear, ContactOutput&) const;
+//   (optional) evaluate_along(del, r, in, shear, out): del with compile-time zero components (plane walls)
 // Forces are summed straight into memory in list order (as LAMMPS and the reference engine do): the order of
 // the loops here is part of the engine's bit-for-bit agreement with them. Each returns twice the number of
 // touching contacts it saw (a pair with a ghost counts once, its owner counts the other half; twice with

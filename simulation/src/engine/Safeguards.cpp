@@ -93,8 +93,8 @@ void validate_particles(const Particles& p, const EngineConfig& c, const std::st
     for (int k = 0; k < 9; ++k)
       if (!std::isfinite(state[k]))
         bad(fmt::format("state ({})", names[k]), state[k], "finite positions, velocities and spins");
-    for (const auto& w : c.walls)
-      if (wall_check && behind_wall(w, p.x[i], p.y[i], p.z[i]))
+    for (std::size_t k = 0; k < (wall_check ? c.walls.size() : 0); ++k)
+      if (const PlaneWall& w = c.walls[k]; behind_wall(w, p.x[i], p.y[i], p.z[i]))
         throw InputError(
             source, fmt::format("particle id {} position", p.id[i]),
             fmt::format("({}, {}, {}) d is on or behind {}", p.x[i], p.y[i], p.z[i], wall_name(w)),

@@ -18,6 +18,9 @@
 //   static constexpr bool kReff;     // ContactInput::reff must be filled, ContactOutput::arm_shift is read
 //   void evaluate(const ContactInput&, double* shear, ContactOutput&) const;
 //   void add_energy(double& elastic, double delta, double scale, const double* shear) const;
+// and, optionally (the plane-wall kernel uses it where offered, and the full vector otherwise):
+//   template <class Del> void evaluate_along(const Del& del, double r, const ContactInput&, double* shear,
+//                                            ContactOutput&) const;  // del a Vec3 of doubles or Zero
 #pragma once
 
 #include <cmath>

@@ -25,6 +25,8 @@
 //        void evaluate(const ContactInput&, double* shear, ContactOutput&) const;
 //        void add_energy(double& elastic, double delta, double scale, const double* shear) const;
 //                                             // scale: R_eff for a kReff model, else R_eff / R_ref
+//      and optionally evaluate_along(del, r, in, shear, out) for plane walls (ContactModel.hpp; del a Vec3
+//      with compile-time Zero components, bit for bit the full vector's result: test WallKernel.*).
 //      Either compose sub-models (ContactModel<Elastic, Damping, Tangential, Rolling>, adding a sub-model
 //      file where a new piece is needed) or write a self-contained struct (a law whose parameters come from
 //      other EngineConfig fields, e.g. material constants, holds them as members).
