@@ -302,13 +302,15 @@ TEST(WallKernel, AxisNormalGivesTheFullVectorLawBitForBit) {
         v.nlocal = v.n = n;
         v.x = x.data(), v.y = y.data(), v.z = z.data(), v.vx = vx.data(), v.vy = vy.data(), v.vz = vz.data();
         v.wx = wx.data(), v.wy = wy.data(), v.wz = wz.data(), v.radius = r.data(), v.mass = m.data();
-        v.fx = fx.data(), v.fy = fy.data(), v.fz = fz.data(), v.tx = tx.data(), v.ty = ty.data(), v.tz = tz.data();
+        v.fx = fx.data(), v.fy = fy.data(), v.fz = fz.data(), v.tx = tx.data(), v.ty = ty.data(),
+        v.tz = tz.data();
         with_contact_model(c, [&](const auto& model) {
           using Model = std::decay_t<decltype(model)>;
           constexpr unsigned W = Model::kHistoryWidth;
           const double dt = 2e-3;
           for (int step = 0; step < 60; ++step) {
-            for (int k = 11; k < 17; ++k) std::fill(a[k].begin(), a[k].end(), 0.0), ref[k - 11].assign(n, 0.0);
+            for (int k = 11; k < 17; ++k)
+              std::fill(a[k].begin(), a[k].end(), 0.0), ref[k - 11].assign(n, 0.0);
             E::wall_forces(model, v, wall, E::BodyListView{list.data(), n, shear.data()}, dt, step > 0);
             // the kernel as it was: the law with the full vector del = (+-dist) e_axis, r = sqrt(dist^2)
             for (std::size_t i = 0; i < n; ++i) {
@@ -335,8 +337,8 @@ TEST(WallKernel, AxisNormalGivesTheFullVectorLawBitForBit) {
                 for (int k = 0; k < 3; ++k) ref[3 + k][i] += out.rtor[k];
               ++touching;
               const double fn = std::fabs(out.force[axis]), ft2 = out.force[0] * out.force[0] +
-                                                                    out.force[1] * out.force[1] +
-                                                                    out.force[2] * out.force[2] - fn * fn;
+                                                                  out.force[1] * out.force[1] +
+                                                                  out.force[2] * out.force[2] - fn * fn;
               const double mu = c.law == NormalLaw::HertzMaterial ? c.material.mu : c.contact.mu;
               capped += ft2 > 0.99 * mu * mu * fn * fn, stuck += ft2 < 0.5 * mu * mu * fn * fn;
             }

@@ -19,7 +19,8 @@ void BodyList::build(const State& s, const EngineConfig& c, const Histories& h, 
     const PlaneWall& w = c.walls[k];
     const double* __restrict q = w.axis == 0 ? p.x.data() : w.axis == 1 ? p.y.data() : p.z.data();
     const double sign = w.particles_above ? 1.0 : -1.0, at = w.position;
-    for (std::size_t i = 0; i < n; ++i)  // wall_distance as sign (q - at): the same double (fl(a-b) = -fl(b-a))
+    for (std::size_t i = 0; i < n;
+         ++i)  // wall_distance as sign (q - at): the same double (fl(a-b) = -fl(b-a))
       if (sign * (q[i] - at) <= R[i] + skin && !frozen[i]) particle.push_back(static_cast<std::uint32_t>(i));
     offset.push_back(static_cast<std::uint32_t>(particle.size()));
   }

@@ -157,8 +157,8 @@ GRANFLOW_HOT_LOOP KernelPass pair_forces(const Model& model, const ParticleView&
 // Whether a model evaluates a contact with del given component by component (ContactModel::evaluate_along:
 // a plane wall's normal with compile-time zeros) and reads nothing else of del (no rolling model).
 template <class Model>
-concept EvaluatesAlong = !Model::kRolling && requires(const Model& m, const ContactInput& in, double* s,
-                                                      ContactOutput& o) {
+concept EvaluatesAlong =
+    !Model::kRolling && requires(const Model& m, const ContactInput& in, double* s, ContactOutput& o) {
   m.evaluate_along(axis_del<0>(1.0), 1.0, in, s, o);
 };
 
@@ -169,8 +169,9 @@ concept EvaluatesAlong = !Model::kRolling && requires(const Model& m, const Cont
 // a)); a model with evaluate_along gets it with the two other components Zero and r = |del| (what
 // sqrt(del^2) gives), the others the full vector.
 template <int A, class Model>
-GRANFLOW_HOT_LOOP std::size_t wall_forces_along(const Model& model, const ParticleView& v, const PlaneWall& wall,
-                                                const BodyListView& l, double dt, bool update_history) {
+GRANFLOW_HOT_LOOP std::size_t wall_forces_along(const Model& model, const ParticleView& v,
+                                                const PlaneWall& wall, const BodyListView& l, double dt,
+                                                bool update_history) {
   constexpr bool kHistory = Model::kHistory;
   constexpr unsigned W = Model::kHistoryWidth;
   std::size_t touching2 = 0;
@@ -242,12 +243,15 @@ GRANFLOW_HOT_LOOP std::size_t wall_forces_along(const Model& model, const Partic
 
 // One planar wall: the kernel of its axis.
 template <class Model>
-std::size_t wall_forces(const Model& model, const ParticleView& v, const PlaneWall& wall, const BodyListView& l,
-                        double dt, bool update_history) {
+std::size_t wall_forces(const Model& model, const ParticleView& v, const PlaneWall& wall,
+                        const BodyListView& l, double dt, bool update_history) {
   switch (wall.axis) {
-    case 0: return wall_forces_along<0>(model, v, wall, l, dt, update_history);
-    case 1: return wall_forces_along<1>(model, v, wall, l, dt, update_history);
-    default: return wall_forces_along<2>(model, v, wall, l, dt, update_history);
+    case 0:
+      return wall_forces_along<0>(model, v, wall, l, dt, update_history);
+    case 1:
+      return wall_forces_along<1>(model, v, wall, l, dt, update_history);
+    default:
+      return wall_forces_along<2>(model, v, wall, l, dt, update_history);
   }
 }
 

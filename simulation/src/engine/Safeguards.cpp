@@ -127,7 +127,8 @@ bool bodies_clear(const State& s, const NeighborList& list, const EngineConfig& 
     for (std::size_t i = 0; i < n; ++i) near += sign * (q[i] - at) > skin ? 0.0 : 1.0;
   }
   for (const auto& b : c.blocks)
-    for (std::size_t i = 0; i < n; ++i) near += block_distance_squared(b, X[i], Y[i], Z[i]) > skin2 ? 0.0 : 1.0;
+    for (std::size_t i = 0; i < n; ++i)
+      near += block_distance_squared(b, X[i], Y[i], Z[i]) > skin2 ? 0.0 : 1.0;
   return near == 0;
 }
 

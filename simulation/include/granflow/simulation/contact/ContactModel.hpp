@@ -49,7 +49,8 @@ struct ContactModel {
   // correctly rounded square is the number itself in IEEE double), in.rsq = |del|^2; in.del is not read.
   // Only for rolling models that do not read in.del (the kernels pass a full del to the others).
   template <class Del>
-  void evaluate_along(const Del& del, double r, const ContactInput& in, double* shear, ContactOutput& out) const {
+  void evaluate_along(const Del& del, double r, const ContactInput& in, double* shear,
+                      ContactOutput& out) const {
     // Two centres at the same point: no defined normal. Push along +x with the full elastic force so the
     // pair separates deterministically instead of producing NaN.
     if (r < 1e-12 * in.radsum) {

@@ -67,17 +67,39 @@ Vec3(X, Y, Z) -> Vec3<X, Y, Z>;
 struct Zero {
   constexpr operator double() const { return 0.0; }
 };
-constexpr Zero operator*(Zero, double) { return {}; }
-constexpr Zero operator*(double, Zero) { return {}; }
-constexpr Zero operator*(Zero, Zero) { return {}; }
-constexpr double operator+(double a, Zero) { return a; }
-constexpr double operator+(Zero, double a) { return a; }
-constexpr Zero operator+(Zero, Zero) { return {}; }
-constexpr double operator-(double a, Zero) { return a; }
-constexpr double operator-(Zero, double a) { return -a; }
-constexpr Zero operator-(Zero, Zero) { return {}; }
-constexpr double& operator+=(double& a, Zero) { return a; }
-constexpr double& operator-=(double& a, Zero) { return a; }
+constexpr Zero operator*(Zero, double) {
+  return {};
+}
+constexpr Zero operator*(double, Zero) {
+  return {};
+}
+constexpr Zero operator*(Zero, Zero) {
+  return {};
+}
+constexpr double operator+(double a, Zero) {
+  return a;
+}
+constexpr double operator+(Zero, double a) {
+  return a;
+}
+constexpr Zero operator+(Zero, Zero) {
+  return {};
+}
+constexpr double operator-(double a, Zero) {
+  return a;
+}
+constexpr double operator-(Zero, double a) {
+  return -a;
+}
+constexpr Zero operator-(Zero, Zero) {
+  return {};
+}
+constexpr double& operator+=(double& a, Zero) {
+  return a;
+}
+constexpr double& operator-=(double& a, Zero) {
+  return a;
+}
 
 // del = (x_i - x_wall) e_a of a sphere on a plane wall along axis a (0, 1, 2 for x, y, z), `s` the signed
 // coordinate difference.

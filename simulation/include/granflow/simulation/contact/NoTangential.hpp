@@ -9,9 +9,9 @@ namespace granflow::simulation {
 struct NoTangential {
   static constexpr bool kHistory = false;
   template <class Del, class Vn>
-  static void apply(const ContactParameters& /*p*/, const ContactInput& /*in*/, const Del& /*del*/, double /*f*/,
-                    double /*ccel*/, double /*r*/, double /*rinv*/, double /*rsqinv*/, const Vn& /*vn*/,
-                    double* /*shear*/, ContactOutput& /*out*/) {}
+  static void apply(const ContactParameters& /*p*/, const ContactInput& /*in*/, const Del& /*del*/,
+                    double /*f*/, double /*ccel*/, double /*r*/, double /*rinv*/, double /*rsqinv*/,
+                    const Vn& /*vn*/, double* /*shear*/, ContactOutput& /*out*/) {}
   static double energy(const ContactParameters& /*p*/, double /*f*/, const double* /*shear*/) { return 0.0; }
 };
 
