@@ -1,11 +1,13 @@
 // One force evaluation of the whole system (Forces.hpp): the kernels instantiated with the run's contact
-// model (contact/ContactTable.hpp); pairs through the half list's kernel or the full list's
+// model (contact/ContactTable.hpp); pairs through the half list's kernel (the AVX2 one for its law where the
+// CPU has it: PairKernelSimd.hpp) or the full list's
 // (FullListKernels.hpp), whichever list was built (EngineConfig::neighbor_list); with newton on across ranks
 // the ghosts' pair forces sent back to their owners (Domain::reverse_forces).
 #include "Forces.hpp"
 
 #include "ForceKernels.hpp"
 #include "FullListKernels.hpp"
+#include "PairKernelSimd.hpp"
 #include "granflow/simulation/contact/ContactTable.hpp"
 
 namespace granflow::simulation::engine {
@@ -22,7 +24,7 @@ std::size_t all_forces(const Model& model, const EngineConfig& c, State& s, Neig
   std::size_t touching2 = 0;
   for (KernelPass from;;) {
     KernelPass pass = list.full ? pair_forces_full(model, v, list.view(), c.dt, update_history, from)
-                                : pair_forces(model, v, list.view(), c.dt, update_history, from);
+                                : pair_forces_dispatch(model, v, list.view(), c.dt, update_history, from);
     touching2 += pass.touching2;
     if (pass.row >= s.nlocal) break;
     list.make_room();

@@ -1,0 +1,382 @@
+// An explicit-SIMD pair kernel (AVX2, 4 doubles a register) for the Hooke law with the tangential history
+// spring (PaperContact<HookeNormal, true>: LAMMPS pair gran/hooke/history, the law of bench/compare_lammps.sh),
+// chosen at run time: pair_forces_dispatch() runs it where the CPU has AVX2 (cpuid, once) and the scalar
+// pair_forces (ForceKernels.hpp) otherwise, for every other law, and when the environment variable
+// GRANFLOW_SCALAR_PAIRS is set (to compare the two in one binary). Only this function is compiled for AVX2
+// (`__attribute__((target("avx2")))`), so the build runs on any x86-64.
+//
+// The same result, bit for bit, as pair_forces: per contact the same IEEE operations in the same order on
+// each lane (no FMA: "avx2" does not enable it, so GCC cannot contract a * b + c; no reassociation), the
+// Coulomb cap as a masked select of the two values pair_forces would pick between, new contacts' slots handed
+// out in entry order by a scalar pass, and the forces and torques added to i and j in entry order, scalar,
+// so every sum is formed in the same order (test_pair_simd checks all bits against pair_forces). Per block of
+// up to kBlock touching contacts:
+//   A. the overlap test 4 entries at a time within a row (gathers of x, y, z, r of the partners), apart
+//      entries marked kNoSlot by a masked store, the touching ones compacted (a shuffle from a table indexed
+//      by the 4-bit mask, no branch) with del, |del|^2, r_i + r_j, r_i, r_j into the block's arrays;
+//   S. the block's touching contacts in order: a new one takes the next slot of the pool with a zero spring
+//      (or the pass stops there, as pair_forces does, KernelPass), each counted;
+//   B. the law 4 contacts at a time (gathers of 1/m, v, w of i and j and of the spring), its outputs stored;
+//   C. the forces and torques added, contact by contact in entry order.
+// A pass that stops in S (no slot left) evaluates and adds the contacts before the stop and returns there:
+// the entries after it in the block that are apart were already marked kNoSlot, which pair_forces would do
+// on its resumed pass anyway (a slot released early is freed by the host's compaction a pass sooner; the
+// forces and springs do not depend on slot numbers). Units and formulas: ContactModel.hpp, ViscousDamping.hpp,
+// TangentialHistory.hpp (m g, d, tau).
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <cstdlib>
+#include <type_traits>
+
+#include "ForceKernels.hpp"
+#include "granflow/simulation/ContactLaw.hpp"
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && !defined(GRANFLOW_NO_CLONES)
+#define GRANFLOW_PAIR_SIMD 1
+#include <immintrin.h>
+#endif
+
+namespace granflow::simulation::engine {
+
+// The laws the SIMD kernel evaluates: the Hooke law with the history spring and Coulomb cap.
+template <class Model>
+inline constexpr bool kSimdPairLaw = std::is_same_v<Model, PaperContact<HookeNormal, true>>;
+
+#ifdef GRANFLOW_PAIR_SIMD
+
+namespace simd_detail {
+
+// Shuffle tables indexed by a 4-bit mask of touching lanes: the selected lanes moved to the front, in order.
+// k32: bytes for _mm_shuffle_epi8 on 4 x 32-bit; k64: 32-bit lane indices for _mm256_permutevar8x32_epi32
+// on 4 x 64-bit.
+struct CompactTables {
+  alignas(16) std::uint8_t k32[16][16];
+  alignas(32) std::int32_t k64[16][8];
+  constexpr CompactTables() : k32{}, k64{} {
+    for (int m = 0; m < 16; ++m) {
+      int out = 0;
+      for (int q = 0; q < 4; ++q) {
+        if (!(m >> q & 1)) continue;
+        for (int b = 0; b < 4; ++b) k32[m][4 * out + b] = static_cast<std::uint8_t>(4 * q + b);
+        k64[m][2 * out] = 2 * q, k64[m][2 * out + 1] = 2 * q + 1;
+        ++out;
+      }
+      for (; out < 4; ++out) {  // the rest: anything (overwritten by the next group or never read)
+        for (int b = 0; b < 4; ++b) k32[m][4 * out + b] = static_cast<std::uint8_t>(b);
+        k64[m][2 * out] = 0, k64[m][2 * out + 1] = 1;
+      }
+    }
+  }
+};
+inline constexpr CompactTables kCompact{};
+
+#define GRANFLOW_SIMD_INLINE __attribute__((target("avx2"), always_inline)) inline
+// The lanes of `a` selected by the table row `sh` stored from dst on (4 doubles written).
+GRANFLOW_SIMD_INLINE void put(double* dst, __m256d a, __m256i sh) {
+  _mm256_storeu_pd(dst, _mm256_castsi256_pd(_mm256_permutevar8x32_epi32(_mm256_castpd_si256(a), sh)));
+}
+// TangentialHistory's rescaled spring (cap / |F_t|) (s + g v_t) - g v_t where `rescale`, else s.
+GRANFLOW_SIMD_INLINE __m256d capped_spring(__m256d s, __m256d vtr, __m256d g, __m256d ratio, __m256d rescale) {
+  const __m256d gv = _mm256_mul_pd(g, vtr);
+  return _mm256_blendv_pd(s, _mm256_sub_pd(_mm256_mul_pd(ratio, _mm256_add_pd(s, gv)), gv), rescale);
+}
+// The capped force: where `slide`, F_t (cap / |F_t|) with a nonzero spring (`nz`), 0 with a zero one.
+GRANFLOW_SIMD_INLINE __m256d capped_force(__m256d f, __m256d ratio, __m256d nz, __m256d slide) {
+  return _mm256_blendv_pd(f, _mm256_and_pd(nz, _mm256_mul_pd(f, ratio)), slide);
+}
+// a[idx] for 4 indices (32-bit, 64-bit); the masked form with every lane on (the unmasked intrinsic reads an
+// undefined source register in GCC's header, which -Wmaybe-uninitialized reports).
+GRANFLOW_SIMD_INLINE __m256d gather(const double* a, __m128i idx) {
+  return _mm256_mask_i32gather_pd(_mm256_setzero_pd(), a, idx, _mm256_castsi256_pd(_mm256_set1_epi64x(-1)), 8);
+}
+GRANFLOW_SIMD_INLINE __m256d gather(const double* a, __m256i idx) {
+  return _mm256_mask_i64gather_pd(_mm256_setzero_pd(), a, idx, _mm256_castsi256_pd(_mm256_set1_epi64x(-1)), 8);
+}
+#undef GRANFLOW_SIMD_INLINE
+
+}  // namespace simd_detail
+
+// pair_forces (ForceKernels.hpp) for a kSimdPairLaw model on the half list, 4 contacts a time; the same
+// arguments, the same results bit for bit, the same stops.
+template <class Model>
+__attribute__((target("avx2"))) KernelPass pair_forces_avx2(const Model& model, const ParticleView& v,
+                                                            const PairListView& l, double dt,
+                                                            bool update_history, const KernelPass& from) {
+  static_assert(kSimdPairLaw<Model>, "the SIMD kernel implements the Hooke law with the history spring only");
+  constexpr std::size_t kBlock = 128;  // touching contacts a block (A fills it to kBlock - 3 at least)
+  constexpr std::size_t kPad = kBlock + 4;
+  const std::size_t n = v.nlocal;
+  const std::size_t ghost2 = l.newton ? 2 : 1;
+  const ContactParameters& p = model.p;
+  const double* __restrict X = v.x;
+  const double* __restrict Y = v.y;
+  const double* __restrict Z = v.z;
+  const double* __restrict R = v.radius;
+  const double* __restrict IM = v.inv_mass;
+  double* __restrict FX = v.fx;
+  double* __restrict FY = v.fy;
+  double* __restrict FZ = v.fz;
+  double* __restrict TX = v.tx;
+  double* __restrict TY = v.ty;
+  double* __restrict TZ = v.tz;
+  const std::uint32_t* __restrict OFF = l.offset;
+  const std::uint32_t* __restrict J = l.j;
+  std::uint32_t* __restrict SLOT = l.slot;
+  double* __restrict SHEAR = l.shear;
+  std::uint32_t* __restrict USED = l.used;
+
+  // The block: per touching contact its row, partner, entry, slot; del, |del|^2, r_i + r_j, r_i, r_j; and
+  // the law's outputs (force on i, torques r_i tor and r_j tor).
+  alignas(32) std::uint32_t bi[kPad], bj[kPad], be[kPad], bs[kPad];
+  alignas(32) double dx[kPad], dy[kPad], dz[kPad], rsq[kPad], rad[kPad], rib[kPad], rjb[kPad];
+  alignas(32) double f0[kPad], f1[kPad], f2[kPad], ti0[kPad], ti1[kPad], ti2[kPad], tj0[kPad], tj1[kPad],
+      tj2[kPad];
+
+  using simd_detail::gather;
+  const __m128i lane = _mm_setr_epi32(0, 1, 2, 3);
+  const __m256i even = _mm256_setr_epi32(0, 2, 4, 6, 0, 2, 4, 6);
+  const __m256d sign = _mm256_set1_pd(-0.0);
+  const __m256d kn = _mm256_set1_pd(p.kn), kt = _mm256_set1_pd(p.kt), gn = _mm256_set1_pd(p.gamma_n);
+  const __m256d gt = _mm256_set1_pd(p.gamma_t), mu = _mm256_set1_pd(p.mu), vdt = _mm256_set1_pd(dt);
+  const __m256d one = _mm256_set1_pd(1.0), zero = _mm256_setzero_pd(), tiny = _mm256_set1_pd(1e-12);
+
+  std::size_t touching2 = 0;
+  std::size_t i = from.row;
+  std::uint32_t e = from.row < n ? from.entry : 0;  // entries run on from row to row (e == OFF[i] at a start)
+  while (i < n) {
+    // A: fill the block.
+    std::size_t cnt = 0;
+    for (; i < n; ++i) {
+      const std::uint32_t end = OFF[i + 1];
+      if (e < end) {
+        const __m256d xi = _mm256_set1_pd(X[i]), yi = _mm256_set1_pd(Y[i]), zi = _mm256_set1_pd(Z[i]);
+        const __m256d ri = _mm256_set1_pd(R[i]);
+        const __m128i iv = _mm_set1_epi32(static_cast<std::int32_t>(i));
+        for (; e < end && cnt + 4 <= kBlock; e += 4) {
+          const std::uint32_t rem = end - e;
+          const __m128i valid = _mm_cmpgt_epi32(_mm_set1_epi32(static_cast<std::int32_t>(rem < 4 ? rem : 4)), lane);
+          const __m128i jv = _mm_maskload_epi32(reinterpret_cast<const int*>(J + e), valid);  // 0 past the row
+          const __m256d xj = gather(X, jv), yj = gather(Y, jv);
+          const __m256d zj = gather(Z, jv), rj = gather(R, jv);
+          const __m256d ddx = _mm256_sub_pd(xi, xj), ddy = _mm256_sub_pd(yi, yj), ddz = _mm256_sub_pd(zi, zj);
+          const __m256d rr = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(ddx, ddx), _mm256_mul_pd(ddy, ddy)),
+                                           _mm256_mul_pd(ddz, ddz));
+          const __m256d rs = _mm256_add_pd(ri, rj);
+          // touching: !(rsq >= radsum^2), as pair_forces tests apart
+          const __m256d touch = _mm256_cmp_pd(rr, _mm256_mul_pd(rs, rs), _CMP_NGE_UQ);
+          // the 4 comparison masks (64-bit lanes) as 32-bit lanes, restricted to the row's entries
+          const __m128i tmask = _mm_and_si128(
+              valid, _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(_mm256_castpd_si256(touch), even)));
+          _mm_maskstore_epi32(reinterpret_cast<int*>(SLOT + e), _mm_andnot_si128(tmask, valid),
+                              _mm_set1_epi32(static_cast<std::int32_t>(kNoSlot)));
+          const int m = _mm_movemask_ps(_mm_castsi128_ps(tmask));
+          if (m == 0) continue;
+          const __m128i sh32 = _mm_load_si128(reinterpret_cast<const __m128i*>(simd_detail::kCompact.k32[m]));
+          const __m256i sh64 = _mm256_load_si256(reinterpret_cast<const __m256i*>(simd_detail::kCompact.k64[m]));
+          const __m128i ev = _mm_add_epi32(_mm_set1_epi32(static_cast<std::int32_t>(e)), lane);
+          _mm_storeu_si128(reinterpret_cast<__m128i*>(bi + cnt), iv);
+          _mm_storeu_si128(reinterpret_cast<__m128i*>(bj + cnt), _mm_shuffle_epi8(jv, sh32));
+          _mm_storeu_si128(reinterpret_cast<__m128i*>(be + cnt), _mm_shuffle_epi8(ev, sh32));
+          using simd_detail::put;
+          put(dx + cnt, ddx, sh64), put(dy + cnt, ddy, sh64), put(dz + cnt, ddz, sh64);
+          put(rsq + cnt, rr, sh64), put(rad + cnt, rs, sh64), put(rjb + cnt, rj, sh64);
+          _mm256_storeu_pd(rib + cnt, ri);
+          cnt += static_cast<std::size_t>(__builtin_popcount(static_cast<unsigned>(m)));
+        }
+        if (e < end) break;  // the block is full: row i goes on in the next block
+      }
+      e = end;  // a group that ran past the row's end
+    }
+    // S: slots of new contacts, in entry order; a stop when the pool has none left.
+    std::size_t go = cnt;
+    bool stopped = false;
+    for (std::size_t k = 0; k < cnt; ++k) {
+      std::uint32_t slot = SLOT[be[k]];
+      if (slot == kNoSlot) {
+        if (*USED == l.capacity) {
+          go = k, stopped = true;
+          break;
+        }
+        slot = SLOT[be[k]] = (*USED)++;
+        double* s = SHEAR + 3 * std::size_t{slot};
+        s[0] = s[1] = s[2] = 0.0;
+      }
+      bs[k] = slot;
+      touching2 += bj[k] < n ? 2 : ghost2;
+    }
+    const std::uint32_t stop_row = stopped ? bi[go] : 0, stop_entry = stopped ? be[go] : 0;
+    // B: the law, 4 contacts at a time; the lanes past `go` repeat contact 0 and are dropped.
+    if (go > 0)
+      for (std::size_t k = go; k < go + 3; ++k) {
+        bi[k] = bi[0], bj[k] = bj[0], bs[k] = bs[0];
+        dx[k] = dx[0], dy[k] = dy[0], dz[k] = dz[0], rsq[k] = rsq[0], rad[k] = rad[0];
+        rib[k] = rib[0], rjb[k] = rjb[0];
+      }
+    for (std::size_t k = 0; k < go; k += 4) {
+      const __m128i iv = _mm_loadu_si128(reinterpret_cast<const __m128i*>(bi + k));
+      const __m128i jv = _mm_loadu_si128(reinterpret_cast<const __m128i*>(bj + k));
+      const __m256i sv = _mm256_cvtepu32_epi64(_mm_loadu_si128(reinterpret_cast<const __m128i*>(bs + k)));
+      const __m256i s3 = _mm256_add_epi64(_mm256_slli_epi64(sv, 1), sv);  // 3 slot
+      const __m256d d0 = _mm256_load_pd(dx + k), d1 = _mm256_load_pd(dy + k), d2 = _mm256_load_pd(dz + k);
+      const __m256d rr = _mm256_load_pd(rsq + k), rs = _mm256_load_pd(rad + k);
+      const __m256d ri = _mm256_load_pd(rib + k), rj = _mm256_load_pd(rjb + k);
+      // m_eff = 1 / (1/m_i + 1/m_j) (pair_forces)
+      const __m256d meff =
+          _mm256_div_pd(one, _mm256_add_pd(gather(IM, iv), gather(IM, jv)));
+      const __m256d vr0 = _mm256_sub_pd(gather(v.vx, iv), gather(v.vx, jv));
+      const __m256d vr1 = _mm256_sub_pd(gather(v.vy, iv), gather(v.vy, jv));
+      const __m256d vr2 = _mm256_sub_pd(gather(v.vz, iv), gather(v.vz, jv));
+      const __m256d ws0 = _mm256_add_pd(_mm256_mul_pd(ri, gather(v.wx, iv)),
+                                        _mm256_mul_pd(rj, gather(v.wx, jv)));
+      const __m256d ws1 = _mm256_add_pd(_mm256_mul_pd(ri, gather(v.wy, iv)),
+                                        _mm256_mul_pd(rj, gather(v.wy, jv)));
+      const __m256d ws2 = _mm256_add_pd(_mm256_mul_pd(ri, gather(v.wz, iv)),
+                                        _mm256_mul_pd(rj, gather(v.wz, jv)));
+      __m256d s0 = gather(SHEAR, s3), s1 = gather(SHEAR + 1, s3);
+      __m256d s2 = gather(SHEAR + 2, s3);
+      const std::size_t lanes = go - k < 4 ? go - k : 4;
+      // ContactModel::evaluate: r, 1/r, 1/r^2, the overlap; two centres at one point go the scalar way below
+      const __m256d r = _mm256_sqrt_pd(rr);
+      const int coincident = _mm256_movemask_pd(_mm256_cmp_pd(r, _mm256_mul_pd(tiny, rs), _CMP_LT_OQ)) &
+                             ((1 << lanes) - 1);
+      const __m256d rinv = _mm256_div_pd(one, r), rsqinv = _mm256_div_pd(one, rr);
+      const __m256d delta = _mm256_sub_pd(rs, r);
+      // normal: vnnr = v_r . del, vn = del vnnr / r^2, damp = m_eff gamma_n vnnr / r^2,
+      // ccel = k_n delta / r - damp (Hooke: f = 1), F_n = del ccel
+      const __m256d vnnr =
+          _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(vr0, d0), _mm256_mul_pd(vr1, d1)), _mm256_mul_pd(vr2, d2));
+      const __m256d vn0 = _mm256_mul_pd(_mm256_mul_pd(d0, vnnr), rsqinv);
+      const __m256d vn1 = _mm256_mul_pd(_mm256_mul_pd(d1, vnnr), rsqinv);
+      const __m256d vn2 = _mm256_mul_pd(_mm256_mul_pd(d2, vnnr), rsqinv);
+      const __m256d damp = _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(meff, gn), vnnr), rsqinv);
+      const __m256d ccel = _mm256_sub_pd(_mm256_mul_pd(_mm256_mul_pd(kn, delta), rinv), damp);
+      // TangentialHistory::apply: v_t at the contact point, the spring's increment and rotation
+      const __m256d wr0 = _mm256_mul_pd(ws0, rinv), wr1 = _mm256_mul_pd(ws1, rinv), wr2 = _mm256_mul_pd(ws2, rinv);
+      const __m256d vtr0 = _mm256_sub_pd(_mm256_sub_pd(vr0, vn0),
+                                         _mm256_sub_pd(_mm256_mul_pd(d2, wr1), _mm256_mul_pd(d1, wr2)));
+      const __m256d vtr1 = _mm256_sub_pd(_mm256_sub_pd(vr1, vn1),
+                                         _mm256_sub_pd(_mm256_mul_pd(d0, wr2), _mm256_mul_pd(d2, wr0)));
+      const __m256d vtr2 = _mm256_sub_pd(_mm256_sub_pd(vr2, vn2),
+                                         _mm256_sub_pd(_mm256_mul_pd(d1, wr0), _mm256_mul_pd(d0, wr1)));
+      if (update_history) {
+        s0 = _mm256_add_pd(s0, _mm256_mul_pd(vtr0, vdt));
+        s1 = _mm256_add_pd(s1, _mm256_mul_pd(vtr1, vdt));
+        s2 = _mm256_add_pd(s2, _mm256_mul_pd(vtr2, vdt));
+      }
+      const __m256d shrmag2 =
+          _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(s0, s0), _mm256_mul_pd(s1, s1)), _mm256_mul_pd(s2, s2));
+      if (update_history) {
+        const __m256d rsht = _mm256_mul_pd(
+            _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(s0, d0), _mm256_mul_pd(s1, d1)), _mm256_mul_pd(s2, d2)),
+            rsqinv);
+        s0 = _mm256_sub_pd(s0, _mm256_mul_pd(rsht, d0));
+        s1 = _mm256_sub_pd(s1, _mm256_mul_pd(rsht, d1));
+        s2 = _mm256_sub_pd(s2, _mm256_mul_pd(rsht, d2));
+      }
+      // F_t = -(k_t s + m_eff gamma_t v_t) (f = 1: -f x is -x exactly), capped at mu |F_n|
+      const __m256d mgt = _mm256_mul_pd(meff, gt);
+      __m256d fs0 = _mm256_xor_pd(sign, _mm256_add_pd(_mm256_mul_pd(kt, s0), _mm256_mul_pd(mgt, vtr0)));
+      __m256d fs1 = _mm256_xor_pd(sign, _mm256_add_pd(_mm256_mul_pd(kt, s1), _mm256_mul_pd(mgt, vtr1)));
+      __m256d fs2 = _mm256_xor_pd(sign, _mm256_add_pd(_mm256_mul_pd(kt, s2), _mm256_mul_pd(mgt, vtr2)));
+      const __m256d fsq =
+          _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(fs0, fs0), _mm256_mul_pd(fs1, fs1)), _mm256_mul_pd(fs2, fs2));
+      const __m256d fncap = _mm256_mul_pd(mu, _mm256_andnot_pd(sign, _mm256_mul_pd(ccel, r)));
+      const __m256d slide = _mm256_cmp_pd(fsq, _mm256_mul_pd(fncap, fncap), _CMP_GT_OQ);
+      if (_mm256_movemask_pd(slide) != 0) {
+        // sliding: s = (cap/|F_t|)(s + g v_t) - g v_t with g = m_eff gamma_t / k_t, F_t scaled to the cap;
+        // a zero spring (shrmag2 == 0): F_t = 0
+        const __m256d ratio = _mm256_div_pd(fncap, _mm256_sqrt_pd(fsq));
+        const __m256d g = _mm256_div_pd(mgt, kt);
+        const __m256d nz = _mm256_cmp_pd(shrmag2, zero, _CMP_NEQ_UQ);
+        const __m256d rescale = _mm256_and_pd(slide, nz);
+        using simd_detail::capped_force;
+        using simd_detail::capped_spring;
+        s0 = capped_spring(s0, vtr0, g, ratio, rescale), s1 = capped_spring(s1, vtr1, g, ratio, rescale);
+        s2 = capped_spring(s2, vtr2, g, ratio, rescale);
+        fs0 = capped_force(fs0, ratio, nz, slide), fs1 = capped_force(fs1, ratio, nz, slide);
+        fs2 = capped_force(fs2, ratio, nz, slide);
+      }
+      // outputs: F = F_n + F_t on i; tor = (del x F_t) / r, the torques -r_i tor on i and -r_j tor on j
+      _mm256_store_pd(f0 + k, _mm256_add_pd(_mm256_mul_pd(d0, ccel), fs0));
+      _mm256_store_pd(f1 + k, _mm256_add_pd(_mm256_mul_pd(d1, ccel), fs1));
+      _mm256_store_pd(f2 + k, _mm256_add_pd(_mm256_mul_pd(d2, ccel), fs2));
+      const __m256d tor0 = _mm256_mul_pd(rinv, _mm256_sub_pd(_mm256_mul_pd(d1, fs2), _mm256_mul_pd(d2, fs1)));
+      const __m256d tor1 = _mm256_mul_pd(rinv, _mm256_sub_pd(_mm256_mul_pd(d2, fs0), _mm256_mul_pd(d0, fs2)));
+      const __m256d tor2 = _mm256_mul_pd(rinv, _mm256_sub_pd(_mm256_mul_pd(d0, fs1), _mm256_mul_pd(d1, fs0)));
+      _mm256_store_pd(ti0 + k, _mm256_mul_pd(ri, tor0)), _mm256_store_pd(tj0 + k, _mm256_mul_pd(rj, tor0));
+      _mm256_store_pd(ti1 + k, _mm256_mul_pd(ri, tor1)), _mm256_store_pd(tj1 + k, _mm256_mul_pd(rj, tor1));
+      _mm256_store_pd(ti2 + k, _mm256_mul_pd(ri, tor2)), _mm256_store_pd(tj2 + k, _mm256_mul_pd(rj, tor2));
+      alignas(32) double sp[3][4];
+      _mm256_store_pd(sp[0], s0), _mm256_store_pd(sp[1], s1), _mm256_store_pd(sp[2], s2);
+      for (std::size_t q = 0; q < lanes; ++q) {
+        double* s = SHEAR + 3 * std::size_t{bs[k + q]};
+        s[0] = sp[0][q], s[1] = sp[1][q], s[2] = sp[2][q];
+      }
+      for (int q = 0; coincident >> q; ++q) {  // rare: the scalar law, inputs formed as pair_forces does
+        if (!(coincident >> q & 1)) continue;
+        const std::size_t c = k + static_cast<std::size_t>(q);
+        const std::uint32_t ii = bi[c], jj = bj[c];
+        ContactInput in{};
+        ContactOutput out{};
+        in.hertz_scale = 1.0, in.dt = dt, in.update_history = update_history;
+        in.del[0] = dx[c], in.del[1] = dy[c], in.del[2] = dz[c], in.rsq = rsq[c], in.radsum = rad[c];
+        in.meff = 1.0 / (IM[ii] + IM[jj]);
+        in.vr[0] = v.vx[ii] - v.vx[jj], in.vr[1] = v.vy[ii] - v.vy[jj], in.vr[2] = v.vz[ii] - v.vz[jj];
+        in.wsum[0] = rib[c] * v.wx[ii] + rjb[c] * v.wx[jj];
+        in.wsum[1] = rib[c] * v.wy[ii] + rjb[c] * v.wy[jj];
+        in.wsum[2] = rib[c] * v.wz[ii] + rjb[c] * v.wz[jj];
+        double* s = SHEAR + 3 * std::size_t{bs[c]};
+        model.evaluate(in, s, out);
+        f0[c] = out.force[0], f1[c] = out.force[1], f2[c] = out.force[2];
+        ti0[c] = rib[c] * out.tor[0], ti1[c] = rib[c] * out.tor[1], ti2[c] = rib[c] * out.tor[2];
+        tj0[c] = rjb[c] * out.tor[0], tj1[c] = rjb[c] * out.tor[1], tj2[c] = rjb[c] * out.tor[2];
+      }
+    }
+    // C: the sums, in entry order (pair_forces's order for every particle).
+    for (std::size_t k = 0; k < go; ++k) {
+      const std::uint32_t ii = bi[k], jj = bj[k];
+      FX[ii] += f0[k], FY[ii] += f1[k], FZ[ii] += f2[k];
+      FX[jj] -= f0[k], FY[jj] -= f1[k], FZ[jj] -= f2[k];
+      TX[ii] -= ti0[k], TY[ii] -= ti1[k], TZ[ii] -= ti2[k];
+      TX[jj] -= tj0[k], TY[jj] -= tj1[k], TZ[jj] -= tj2[k];
+    }
+    if (stopped) {
+      KernelPass stop;
+      stop.touching2 = touching2, stop.row = stop_row, stop.entry = stop_entry;
+      return stop;
+    }
+  }
+  KernelPass done;
+  done.touching2 = touching2, done.row = n;
+  return done;
+}
+
+// Whether pair_forces_dispatch uses the SIMD kernel: the CPU has AVX2 and GRANFLOW_SCALAR_PAIRS is not set
+// (asked once).
+inline bool pair_simd_enabled() {
+  static const bool on = __builtin_cpu_supports("avx2") && std::getenv("GRANFLOW_SCALAR_PAIRS") == nullptr;
+  return on;
+}
+
+#else
+
+inline bool pair_simd_enabled() {
+  return false;
+}
+
+#endif  // GRANFLOW_PAIR_SIMD
+
+// The half list's pair kernel for the run: the SIMD one for its laws where the CPU has it, else pair_forces.
+template <class Model>
+KernelPass pair_forces_dispatch(const Model& model, const ParticleView& v, const PairListView& l, double dt,
+                                bool update_history, const KernelPass& from) {
+#ifdef GRANFLOW_PAIR_SIMD
+  if constexpr (kSimdPairLaw<Model>)
+    if (pair_simd_enabled()) return pair_forces_avx2(model, v, l, dt, update_history, from);
+#endif
+  return pair_forces(model, v, l, dt, update_history, from);
+}
+
+}  // namespace granflow::simulation::engine

@@ -1,0 +1,167 @@
+// The AVX2 pair kernel (engine/PairKernelSimd.hpp) against the scalar one (ForceKernels.hpp pair_forces) on
+// the Hooke law with the history spring: a jittered, squeezed block of spheres with ghosts and frozen
+// particles, stepped while it is squeezed and released, so that contacts start (from an empty spring pool:
+// the passes stop for room and resume), go on, end, and slide at the Coulomb cap. Every force, torque,
+// spring and slot, and the touching count, must be the same bits after every step, with and without the
+// history update.
+#include <gtest/gtest.h>
+
+#include <cstring>
+#include <random>
+#include <vector>
+
+#include "engine/ContactHistory.hpp"
+#include "engine/ForceKernels.hpp"
+#include "engine/NeighborList.hpp"
+#include "engine/PairKernelSimd.hpp"
+#include "engine/State.hpp"
+
+using namespace granflow::simulation;
+using namespace granflow::simulation::engine;
+
+namespace {
+
+using Law = PaperContact<HookeNormal, true>;
+static_assert(kSimdPairLaw<Law>);
+
+bool same_bits(double a, double b) {
+  return std::memcmp(&a, &b, sizeof a) == 0;
+}
+
+// side^3 spheres (diameters 1 +- 2 %) on a jittered cubic lattice of spacing a, random velocities and spins
+// (|v| up to 1 d/tau: far above the sliding threshold for many contacts), the last `ghosts` of them ghosts,
+// every 17th frozen.
+State block(int side, double a, std::size_t ghosts, unsigned seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  State s;
+  std::int64_t id = 1;
+  for (int i = 0; i < side; ++i)
+    for (int j = 0; j < side; ++j)
+      for (int k = 0; k < side; ++k)
+        s.p.add(id++, a * i + 0.01 * u(rng), a * j + 0.01 * u(rng), a * k + 0.01 * u(rng), 1.0 + 0.02 * u(rng));
+  for (std::size_t i = 0; i < s.p.size(); ++i) {
+    s.p.vx[i] = u(rng), s.p.vy[i] = u(rng), s.p.vz[i] = u(rng);
+    s.p.wx[i] = 3 * u(rng), s.p.wy[i] = 3 * u(rng), s.p.wz[i] = 3 * u(rng);
+    s.p.frozen[i] = i % 17 == 5;
+  }
+  zero_frozen(s.p);
+  s.nlocal = s.p.size() - ghosts;
+  s.refresh_inverse_masses();
+  return s;
+}
+
+// The pair passes of one force evaluation (as Forces.cpp runs them): room made where a pass stops.
+template <class Kernel>
+std::size_t pairs(Kernel kernel, const Law& law, State& s, NeighborList& list, double dt, bool update,
+                  int& stops) {
+  const ParticleView v = view(s);
+  clear_forces(v);
+  std::size_t touching2 = 0;
+  for (KernelPass from;;) {
+    KernelPass pass = kernel(law, v, list.view(), dt, update, from);
+    touching2 += pass.touching2;
+    if (pass.row >= s.nlocal) return touching2;
+    ++stops;
+    list.make_room();
+    from = pass;
+    from.touching2 = 0;
+  }
+}
+
+// Contacts of the list whose tangential force is at the Coulomb cap: the law on a copy of each touching
+// contact's spring, with the cap and without it (mu huge), differs.
+std::size_t sliding(const Law& law, State& s, const NeighborList& list, double dt) {
+  Law uncapped = law;
+  uncapped.p.mu = 1e300;
+  std::size_t k = 0;
+  for (std::size_t i = 0; i < s.nlocal; ++i)
+    for (std::uint32_t e = list.offset[i]; e < list.offset[i + 1]; ++e) {
+      const double* sp = list.spring(e);
+      if (sp == nullptr) continue;
+      const std::uint32_t j = list.j[e];
+      ContactInput in{};
+      in.hertz_scale = 1.0, in.dt = dt, in.update_history = true;
+      in.del[0] = s.p.x[i] - s.p.x[j], in.del[1] = s.p.y[i] - s.p.y[j], in.del[2] = s.p.z[i] - s.p.z[j];
+      in.rsq = in.del[0] * in.del[0] + in.del[1] * in.del[1] + in.del[2] * in.del[2];
+      in.radsum = s.p.radius[i] + s.p.radius[j];
+      in.meff = 1.0 / (s.inv_mass[i] + s.inv_mass[j]);
+      in.vr[0] = s.p.vx[i] - s.p.vx[j], in.vr[1] = s.p.vy[i] - s.p.vy[j], in.vr[2] = s.p.vz[i] - s.p.vz[j];
+      in.wsum[0] = s.p.radius[i] * s.p.wx[i] + s.p.radius[j] * s.p.wx[j];
+      in.wsum[1] = s.p.radius[i] * s.p.wy[i] + s.p.radius[j] * s.p.wy[j];
+      in.wsum[2] = s.p.radius[i] * s.p.wz[i] + s.p.radius[j] * s.p.wz[j];
+      double a[3] = {sp[0], sp[1], sp[2]}, b[3] = {sp[0], sp[1], sp[2]};
+      ContactOutput oa{}, ob{};
+      law.evaluate(in, a, oa), uncapped.evaluate(in, b, ob);
+      k += !same_bits(oa.force[1], ob.force[1]);
+    }
+  return k;
+}
+
+}  // namespace
+
+TEST(PairSimd, SameBitsAsTheScalarKernel) {
+#ifndef GRANFLOW_PAIR_SIMD
+  GTEST_SKIP() << "no AVX2 kernel in this build (not x86-64 GCC/clang)";
+#else
+  if (!__builtin_cpu_supports("avx2")) GTEST_SKIP() << "this CPU has no AVX2";
+  ContactParameters p;
+  p.mu = 0.3, p.kt = 2e5 * 2.0 / 7.0, p.gamma_t = 20;  // gamma_t > 0: the cap's rescaling with m_eff gamma_t
+  const Law law{p};
+  const double dt = 1e-4;
+  State a = block(8, 1.02, 40, 3);  // apart by ~0.02 d at the build: the pool starts empty
+  NeighborList la;
+  la.build(a, Histories::none(a.nlocal), 0.3, 3);
+  State b = a;
+  NeighborList lb = la;
+  const auto scalar = [](const Law& m, const ParticleView& v, const PairListView& l, double t, bool u,
+                         const KernelPass& f) { return pair_forces(m, v, l, t, u, f); };
+  const auto simd = [](const Law& m, const ParticleView& v, const PairListView& l, double t, bool u,
+                       const KernelPass& f) { return pair_forces_avx2(m, v, l, t, u, f); };
+  int stops_a = 0, stops_b = 0;
+  std::size_t started = 0, ended = 0, slid = 0, max_touching = 0;
+  for (int step = 0; step < 24; ++step) {
+    // squeezed by 0.4 % a step for 12 steps (contacts form, a pool from empty), then released (they end)
+    const double scale = step < 12 ? 0.996 : 1.0 / 0.996;
+    for (State* s : {&a, &b})
+      for (std::size_t i = 0; i < s->p.size(); ++i) {
+        s->p.x[i] = s->p.x[i] * scale + s->p.vx[i] * dt;
+        s->p.y[i] = s->p.y[i] * scale + s->p.vy[i] * dt;
+        s->p.z[i] = s->p.z[i] * scale + s->p.vz[i] * dt;
+      }
+    const std::vector<std::uint32_t> before = la.slot;
+    const bool update = step != 3;  // one evaluation without the history update (the set-up's)
+    const std::size_t ta = pairs(scalar, law, a, la, dt, update, stops_a);
+    const std::size_t tb = pairs(simd, law, b, lb, dt, update, stops_b);
+    ASSERT_EQ(ta, tb) << "step " << step;
+    std::size_t differ = 0;
+    for (std::size_t i = 0; i < a.p.size(); ++i)
+      differ += !(same_bits(a.p.fx[i], b.p.fx[i]) && same_bits(a.p.fy[i], b.p.fy[i]) &&
+                  same_bits(a.p.fz[i], b.p.fz[i]) && same_bits(a.p.tx[i], b.p.tx[i]) &&
+                  same_bits(a.p.ty[i], b.p.ty[i]) && same_bits(a.p.tz[i], b.p.tz[i]));
+    EXPECT_EQ(differ, 0u) << "particles whose force or torque differ, step " << step;
+    ASSERT_EQ(la.slot.size(), lb.slot.size());
+    std::size_t springs_differ = 0, touching = 0;
+    for (std::size_t e = 0; e < la.slot.size(); ++e) {
+      ASSERT_EQ(la.slot[e] == kNoSlot, lb.slot[e] == kNoSlot) << "entry " << e << " step " << step;
+      started += before[e] == kNoSlot && la.slot[e] != kNoSlot;
+      ended += before[e] != kNoSlot && la.slot[e] == kNoSlot;
+      if (la.slot[e] == kNoSlot) continue;
+      ++touching;
+      for (int q = 0; q < 3; ++q) springs_differ += !same_bits(la.spring(e)[q], lb.spring(e)[q]);
+    }
+    EXPECT_EQ(springs_differ, 0u) << "step " << step;
+    max_touching = std::max(max_touching, touching);
+    slid += sliding(law, a, la, dt);
+  }
+  EXPECT_EQ(stops_a, stops_b);
+  // what the run went through (else the comparison would prove little)
+  EXPECT_GT(stops_a, 0) << "no pass stopped for room";
+  EXPECT_GT(max_touching, 1000u);
+  EXPECT_GT(started, 1000u);
+  EXPECT_GT(ended, 100u);
+  EXPECT_GT(slid, 100u) << "contacts at the Coulomb cap";
+  std::printf("touching at most %zu, started %zu, ended %zu, at the cap %zu (summed over steps), stops %d\n",
+              max_touching, started, ended, slid, stops_a);
+#endif
+}
