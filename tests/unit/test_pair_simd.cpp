@@ -6,6 +6,7 @@
 // history update.
 #include <gtest/gtest.h>
 
+#include <cstdlib>
 #include <cstring>
 #include <random>
 #include <vector>
@@ -163,5 +164,58 @@ TEST(PairSimd, SameBitsAsTheScalarKernel) {
   EXPECT_GT(slid, 100u) << "contacts at the Coulomb cap";
   std::printf("touching at most %zu, started %zu, ended %zu, at the cap %zu (summed over steps), stops %d\n",
               max_touching, started, ended, slid, stops_a);
+#endif
+}
+
+// Two centres at one point (no normal: the law pushes along +x, ContactModel.hpp) among ordinary contacts
+// in the same group of 4: that lane goes the scalar way, the others stay vector lanes; the same bits.
+TEST(PairSimd, CoincidentCentresInAGroupGiveTheScalarBits) {
+#ifndef GRANFLOW_PAIR_SIMD
+  GTEST_SKIP() << "no AVX2 kernel in this build (not x86-64 GCC/clang)";
+#else
+  if (!__builtin_cpu_supports("avx2")) GTEST_SKIP() << "this CPU has no AVX2";
+  ContactParameters p;
+  p.mu = 0.3, p.kt = 2e5 * 2.0 / 7.0;
+  const Law law{p};
+  State a = block(2, 0.95, 0, 5);  // 8 spheres, every neighbour touching
+  a.p.x[1] = a.p.x[0], a.p.y[1] = a.p.y[0], a.p.z[1] = a.p.z[0];  // 0 and 1 at one point
+  NeighborList la;
+  la.build(a, Histories::none(a.nlocal), 0.3, 3);
+  la.springs.compact(la.slot.data(), la.slot.size(), la.j.size());  // room for every entry
+  State b = a;
+  NeighborList lb = la;
+  int stops = 0;
+  const std::size_t ta = pairs([](const Law& m, const ParticleView& v, const PairListView& l, double t, bool u,
+                                  const KernelPass& f) { return pair_forces(m, v, l, t, u, f); },
+                               law, a, la, 1e-4, true, stops);
+  const std::size_t tb = pairs([](const Law& m, const ParticleView& v, const PairListView& l, double t, bool u,
+                                  const KernelPass& f) { return pair_forces_avx2(m, v, l, t, u, f); },
+                               law, b, lb, 1e-4, true, stops);
+  EXPECT_EQ(ta, tb);
+  EXPECT_GE(ta, 2u * 8);  // at least 8 touching pairs (the block's edges and more)
+  EXPECT_EQ(stops, 0);
+  EXPECT_NE(a.p.fx[0], 0.0);
+  for (std::size_t i = 0; i < a.p.size(); ++i) {
+    EXPECT_TRUE(same_bits(a.p.fx[i], b.p.fx[i]) && same_bits(a.p.fy[i], b.p.fy[i]) &&
+                same_bits(a.p.fz[i], b.p.fz[i]) && same_bits(a.p.tx[i], b.p.tx[i]) &&
+                same_bits(a.p.ty[i], b.p.ty[i]) && same_bits(a.p.tz[i], b.p.tz[i]))
+        << "particle " << i;
+  }
+  for (std::size_t e = 0; e < la.slot.size(); ++e) {
+    ASSERT_EQ(la.slot[e] == kNoSlot, lb.slot[e] == kNoSlot) << e;
+    if (la.slot[e] == kNoSlot) continue;
+    for (int q = 0; q < 3; ++q) EXPECT_TRUE(same_bits(la.spring(e)[q], lb.spring(e)[q])) << e;
+  }
+#endif
+}
+
+// Where the CPU has AVX2 the engine's force evaluation (Forces.cpp) takes the SIMD kernel for this law,
+// unless GRANFLOW_SCALAR_PAIRS is set.
+TEST(PairSimd, DispatchChoosesTheSimdKernelWhereTheCpuHasAvx2) {
+#ifdef GRANFLOW_PAIR_SIMD
+  EXPECT_EQ(pair_simd_enabled(),
+            __builtin_cpu_supports("avx2") && std::getenv("GRANFLOW_SCALAR_PAIRS") == nullptr);
+#else
+  EXPECT_FALSE(pair_simd_enabled());
 #endif
 }
