@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <cstring>
+#include <functional>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -15,6 +17,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "../../tracking/src/GreyPng.hpp"
 #include "TestSupport.hpp"
 #include "granflow/schema/Error.hpp"
 #include "granflow/tracking/ImageSequence.hpp"
@@ -552,5 +555,175 @@ TEST(ImageSequence, HeaderSizeOfTiffBmpAndJpegIsChecked) {
     ImageSequence seq(dir.path().string());
     EXPECT_NO_THROW(seq.read(1)) << ext;
     expect_input_error([&] { seq.read(2); }, {std::string("img_2.") + ext, "image size", "40x30", "30x40"});
+  }
+}
+
+namespace {
+
+// A grey PNG built here, byte by byte, with the filter type of each row chosen (PNG spec. 9.2), the image
+// data in zlib "stored" blocks (RFC 1950/1951: no compression, so no compressor is involved) split over
+// IDAT chunks of `idat` bytes, every chunk with its CRC. `filter(row)` gives the row's filter type; a type
+// above 4 is written as such (a damaged file).
+std::vector<unsigned char> handmade_png(const cv::Mat& img, const std::function<int(int)>& filter,
+                                        std::size_t idat = 5000) {
+  const int bpp = img.depth() == CV_16U ? 2 : 1, w = img.cols, h = img.rows;
+  const std::size_t row_bytes = static_cast<std::size_t>(w) * bpp;
+  std::vector<unsigned char> raw, prev(row_bytes, 0), cur(row_bytes);
+  for (int r = 0; r < h; ++r) {
+    for (int c = 0; c < w; ++c) {
+      if (bpp == 1) {
+        cur[c] = img.at<std::uint8_t>(r, c);
+      } else {
+        const std::uint16_t v = img.at<std::uint16_t>(r, c);
+        cur[2 * c] = static_cast<unsigned char>(v >> 8), cur[2 * c + 1] = static_cast<unsigned char>(v);
+      }
+    }
+    const int type = filter(r);
+    raw.push_back(static_cast<unsigned char>(type));
+    for (std::size_t i = 0; i < row_bytes; ++i) {
+      const int a = i >= static_cast<std::size_t>(bpp) ? cur[i - bpp] : 0, b = r > 0 ? prev[i] : 0,
+                c = r > 0 && i >= static_cast<std::size_t>(bpp) ? prev[i - bpp] : 0;
+      int pred = 0;
+      if (type == 1) pred = a;
+      if (type == 2) pred = b;
+      if (type == 3) pred = (a + b) / 2;
+      if (type == 4) {
+        const int p = a + b - c, pa = std::abs(p - a), pb = std::abs(p - b), pc = std::abs(p - c);
+        pred = pa <= pb && pa <= pc ? a : pb <= pc ? b : c;
+      }
+      raw.push_back(static_cast<unsigned char>(cur[i] - pred));
+    }
+    prev = cur;
+  }
+  std::vector<unsigned char> z = {0x78, 0x01};
+  for (std::size_t at = 0; at < raw.size();) {
+    const std::size_t n = std::min<std::size_t>(65535, raw.size() - at);
+    z.push_back(at + n == raw.size() ? 1 : 0);  // BFINAL, BTYPE 00
+    z.push_back(static_cast<unsigned char>(n)), z.push_back(static_cast<unsigned char>(n >> 8));
+    z.push_back(static_cast<unsigned char>(~n)), z.push_back(static_cast<unsigned char>(~n >> 8));
+    z.insert(z.end(), raw.begin() + static_cast<std::ptrdiff_t>(at),
+             raw.begin() + static_cast<std::ptrdiff_t>(at + n));
+    at += n;
+  }
+  std::uint32_t s1 = 1, s2 = 0;  // Adler-32 of the uncompressed data
+  for (unsigned char x : raw) s1 = (s1 + x) % 65521, s2 = (s2 + s1) % 65521;
+  for (int i = 3; i >= 0; --i) z.push_back(static_cast<unsigned char>(((s2 << 16) | s1) >> (8 * i)));
+  std::vector<unsigned char> png = {0x89, 'P', 'N', 'G', 0x0D, 0x0A, 0x1A, 0x0A};
+  auto chunk = [&](const char* type, const unsigned char* data, std::size_t n) {
+    const std::size_t at = png.size();
+    png.resize(at + 12 + n);
+    put_be32(png, at, static_cast<std::uint32_t>(n));
+    std::copy(type, type + 4, png.begin() + static_cast<std::ptrdiff_t>(at + 4));
+    std::copy(data, data + n, png.begin() + static_cast<std::ptrdiff_t>(at + 8));
+    put_be32(png, at + 8 + n, png_crc(png.data() + at + 4, n + 4));
+  };
+  std::vector<unsigned char> ihdr(13, 0);
+  put_be32(ihdr, 0, static_cast<std::uint32_t>(w)), put_be32(ihdr, 4, static_cast<std::uint32_t>(h));
+  ihdr[8] = static_cast<unsigned char>(8 * bpp);  // colour type 0 (grey), compression, filter, interlace 0
+  chunk("IHDR", ihdr.data(), ihdr.size());
+  for (std::size_t at = 0; at < z.size(); at += idat) chunk("IDAT", z.data() + at, std::min(idat, z.size() - at));
+  chunk("IEND", nullptr, 0);
+  return png;
+}
+
+// What OpenCV (libpng) makes of the file: CV_32F in [0, 1], as ImageSequence converted it before.
+cv::Mat opencv_reading(const std::vector<unsigned char>& png) {
+  const cv::Mat raw = cv::imdecode(png, cv::IMREAD_UNCHANGED);
+  cv::Mat f;
+  if (!raw.empty()) raw.convertTo(f, CV_32F, raw.depth() == CV_8U ? 1.0 / 255.0 : 1.0 / 65535.0);
+  return f;
+}
+
+bool same_bits(const cv::Mat& a, const cv::Mat& b) {
+  return a.type() == CV_32F && b.type() == CV_32F && a.size() == b.size() &&
+         std::memcmp(a.data, b.data, a.total() * sizeof(float)) == 0;
+}
+
+}  // namespace
+
+// Issue 17 (I/O speed): grey 8- and 16-bit PNGs are decoded by the tracker's own fast path (GreyPng.hpp:
+// libdeflate, then the rows unfiltered and converted in one pass). On rows of every filter type (None, Sub,
+// Up, Average, Paeth, in turn and at random), at both depths and at odd widths, it gives exactly the floats
+// that libpng through cv::imdecode and Mat::convertTo give, and what the pixel values say.
+TEST(GreyPng, FastPathEqualsLibpngOnEveryFilterTypeBitForBit) {
+  std::mt19937 rng(17);
+  for (const int type : {CV_8U, CV_16U})
+    for (const cv::Size size : {cv::Size(61, 37), cv::Size(512, 40), cv::Size(1, 5)}) {
+      cv::Mat img = random_image(size.height, size.width, type, 3);
+      // Smooth parts too, where the predictors' branches differ from noise: ramps, and diagonal stripes
+      // v = f(c - r), where the left and upper neighbours lie equally far on either side of the upper-left
+      // one (Paeth's ties, PNG spec. 9.4).
+      for (int r = 0; r < img.rows / 2; ++r)
+        for (int c = 0; c < img.cols; ++c) {
+          const bool ramp = r < img.rows / 4;
+          if (type == CV_8U)
+            img.at<std::uint8_t>(r, c) =
+                static_cast<std::uint8_t>(ramp ? (r * 3 + c) % 256 : (1000 + 5 * (c - r)) % 256);
+          else
+            img.at<std::uint16_t>(r, c) =
+                static_cast<std::uint16_t>(ramp ? r * 1000 + 250 * c : 30000 + 7 * (c - r));
+        }
+      for (int mode = 0; mode < 6; ++mode) {
+        const auto filter = [&](int r) {
+          return mode < 5 ? mode : static_cast<int>(std::uniform_int_distribution<int>(0, 4)(rng) + 0 * r);
+        };
+        const auto png = handmade_png(img, filter);
+        cv::Mat fast;
+        int bits = 0;
+        ASSERT_TRUE(granflow::tracking::detail::decode_grey_png(png.data(), png.size(), fast, bits))
+            << "mode " << mode;
+        EXPECT_EQ(bits, type == CV_8U ? 8 : 16);
+        const cv::Mat slow = opencv_reading(png);
+        ASSERT_FALSE(slow.empty());
+        EXPECT_TRUE(same_bits(fast, slow)) << "type " << type << " size " << size << " filter mode " << mode;
+        expect_scaled(fast, img, type == CV_8U ? 255.0 : 65535.0);
+      }
+    }
+  // And on what OpenCV's own encoder writes (zlib-compressed, its filter choice), through ImageSequence.
+  ScratchDir dir;
+  for (const int type : {CV_8U, CV_16U}) {
+    const cv::Mat img = random_image(48, 64, type, 9);
+    write_image_atomic(dir.file(type == CV_8U ? "a_0.png" : "b_0.png"), img);
+    const auto png = file_bytes(dir.file(type == CV_8U ? "a_0.png" : "b_0.png"));
+    cv::Mat fast;
+    int bits = 0;
+    ASSERT_TRUE(granflow::tracking::detail::decode_grey_png(png.data(), png.size(), fast, bits));
+    EXPECT_TRUE(same_bits(fast, opencv_reading(png)));
+  }
+}
+
+// A damaged grey PNG is not taken by the fast path, and ImageSequence refuses it naming the file (libpng's
+// verdict): a flipped byte in the image data (chunk CRC), the same with the CRC made to match (the zlib
+// stream's Adler-32), intact data under a damaged CRC, a filter type 5, and rows that end early (the
+// stream inflates to less than the header's height).
+TEST(GreyPng, DamagedImageDataIsRefusedNamingTheFile) {
+  ScratchDir dir;
+  const cv::Mat img = random_image(30, 40, CV_16U, 4);
+  const auto good = handmade_png(img, [](int r) { return r % 5; }, 700);
+  write_bytes(dir.file("img_0.png"), good, good.size());
+  std::vector<std::vector<unsigned char>> bad;
+  // The second IDAT chunk's data start at 8 + 25 + 712 + 8.
+  const std::size_t second = 8 + 25 + 12 + 700 + 8;
+  bad.push_back(good), bad.back()[second + 100] ^= 0x10;  // CRC mismatch
+  bad.push_back(bad.back());
+  put_be32(bad.back(), second + 700, png_crc(bad.back().data() + second - 4, 704));  // CRC fixed: Adler-32 fails
+  bad.push_back(good), bad.back()[second + 701] ^= 0x01;  // the data intact, their CRC not
+  bad.push_back(handmade_png(img, [](int r) { return r == 7 ? 5 : 0; }));
+  bad.push_back(handmade_png(img(cv::Rect(0, 0, 40, 29)).clone(), [](int) { return 1; }));
+  {  // ... with the 30-row header of the intact file
+    auto& b = bad.back();
+    put_be32(b, 20, 30), put_be32(b, 29, png_crc(b.data() + 12, 17));
+  }
+  for (std::size_t i = 0; i < bad.size(); ++i)
+    write_bytes(dir.file("img_" + std::to_string(i + 1) + ".png"), bad[i], bad[i].size());
+  ImageSequence seq(dir.path().string());
+  EXPECT_TRUE(same_bits(seq.read(0), opencv_reading(good)));
+  for (std::size_t i = 0; i < bad.size(); ++i) {
+    cv::Mat out;
+    int bits = 0;
+    EXPECT_FALSE(granflow::tracking::detail::decode_grey_png(bad[i].data(), bad[i].size(), out, bits)) << i;
+    EXPECT_TRUE(out.empty()) << i;
+    const std::string name = "img_" + std::to_string(i + 1) + ".png";
+    expect_input_error([&] { seq.read(i + 1); }, {name, "image", "could not be decoded"});
   }
 }

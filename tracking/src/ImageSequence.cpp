@@ -21,6 +21,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/videoio.hpp>
 
+#include "GreyPng.hpp"
 #include "granflow/schema/Error.hpp"
 
 // What a damaged image file turns into (checked against OpenCV 4.6 with Debian's libpng 1.6, libtiff 4.5,
@@ -269,37 +270,6 @@ bool header_says_colour(const std::vector<unsigned char>& b) {
   return false;
 }
 
-// Decodes one image file. Throws InputError for empty, truncated and undecodable files, and, from the header
-// before decoding, for images of more than kMaxPixels pixels or of another size than `expected` (when not
-// empty). Colour PNG and JPEG files (header_says_colour; *colour is set) are decoded straight to one grey
-// channel at their own bit depth (IMREAD_GRAYSCALE | IMREAD_ANYDEPTH: libpng's and libjpeg's own
-// conversion, luminance 0.299 R + 0.587 G + 0.114 B as cv::cvtColor's, without a 3- or 4-channel buffer and
-// a second pass); everything else is decoded as stored.
-cv::Mat decode_file(const std::string& file, cv::Size expected = {}, const std::string& reference = {},
-                    bool* colour = nullptr) {
-  const auto bytes = read_file_bytes(file);
-  if (bytes.empty()) throw InputError(file, "image", "is empty (0 bytes)", kImageKinds);
-  check_complete(file, bytes);
-  const cv::Size h = header_size(bytes);
-  if (static_cast<double>(h.width) * h.height > static_cast<double>(kMaxPixels))
-    throw InputError(file, "image size", fmt::format("{} (from its header; not decoded)", size_text(h)),
-                     fmt::format("at most {} pixels (16384 x 16384)", kMaxPixels));
-  if (h.area() > 0 && !expected.empty() && h != expected)
-    throw InputError(file, "image size", size_text(h),
-                     fmt::format("{} like the first frame {}", size_text(expected), reference));
-  cv::Mat img;
-  try {
-    QuietOpenCvLog quiet;
-    const bool to_grey = header_says_colour(bytes);
-    if (colour) *colour = to_grey;
-    img = cv::imdecode(bytes, to_grey ? cv::IMREAD_GRAYSCALE | cv::IMREAD_ANYDEPTH : cv::IMREAD_UNCHANGED);
-  } catch (const cv::Exception& e) {
-    throw InputError(file, "image", fmt::format("could not be decoded ({})", e.err), kImageKinds);
-  }
-  if (img.empty()) throw InputError(file, "image", "could not be decoded", kImageKinds);
-  return img;
-}
-
 struct Converted {
   cv::Mat grey;  // CV_32F in [0, 1]
   int bits = 0;  // 8, 16 or 32 (float)
@@ -353,6 +323,42 @@ Converted to_unit_grey(const cv::Mat& raw, const std::string& file) {
     c.grey = grey;
     c.bits = 32;
   }
+  return c;
+}
+
+// Decodes one image file to CV_32F in [0, 1]. Throws InputError for empty, truncated and undecodable files,
+// and, from the header before decoding, for images of more than kMaxPixels pixels or of another size than
+// `expected` (when not empty). Grey 8- and 16-bit PNGs (a camera's, a render's) go straight from the
+// inflated rows to the float frame (GreyPng.hpp: libdeflate, every checksum checked); any other file, and a
+// PNG that path does not take whole (damaged, say), through cv::imdecode, which gives the verdict. Colour PNG
+// and JPEG files (header_says_colour; colour is set) are decoded straight to one grey channel at their own
+// bit depth (IMREAD_GRAYSCALE | IMREAD_ANYDEPTH: libpng's and libjpeg's own conversion, luminance 0.299 R +
+// 0.587 G + 0.114 B as cv::cvtColor's, without a 3- or 4-channel buffer and a second pass); everything else
+// is decoded as stored.
+Converted decode_file(const std::string& file, cv::Size expected = {}, const std::string& reference = {}) {
+  const auto bytes = read_file_bytes(file);
+  if (bytes.empty()) throw InputError(file, "image", "is empty (0 bytes)", kImageKinds);
+  check_complete(file, bytes);
+  const cv::Size h = header_size(bytes);
+  if (static_cast<double>(h.width) * h.height > static_cast<double>(kMaxPixels))
+    throw InputError(file, "image size", fmt::format("{} (from its header; not decoded)", size_text(h)),
+                     fmt::format("at most {} pixels (16384 x 16384)", kMaxPixels));
+  if (h.area() > 0 && !expected.empty() && h != expected)
+    throw InputError(file, "image size", size_text(h),
+                     fmt::format("{} like the first frame {}", size_text(expected), reference));
+  Converted c;
+  if (detail::decode_grey_png(bytes.data(), bytes.size(), c.grey, c.bits)) return c;
+  cv::Mat img;
+  const bool to_grey = header_says_colour(bytes);
+  try {
+    QuietOpenCvLog quiet;
+    img = cv::imdecode(bytes, to_grey ? cv::IMREAD_GRAYSCALE | cv::IMREAD_ANYDEPTH : cv::IMREAD_UNCHANGED);
+  } catch (const cv::Exception& e) {
+    throw InputError(file, "image", fmt::format("could not be decoded ({})", e.err), kImageKinds);
+  }
+  if (img.empty()) throw InputError(file, "image", "could not be decoded", kImageKinds);
+  c = to_unit_grey(img, file);
+  c.colour = c.colour || to_grey;
   return c;
 }
 
@@ -716,9 +722,7 @@ void ImageSequence::Impl::ensure_reference() {
   for (std::size_t i = 0; i < names.size(); ++i) {
     Converted c;
     try {
-      bool colour = false;
-      c = to_unit_grey(decode_file(names[i], {}, {}, &colour), names[i]);
-      c.colour = c.colour || colour;
+      c = decode_file(names[i]);
     } catch (const InputError& e) {
       if (first_error.empty()) first_error = fmt::format("{}: {}: {}", e.file(), e.field(), e.value());
       continue;
@@ -826,9 +830,7 @@ cv::Mat ImageSequence::read(std::size_t k) const {
     std::lock_guard<std::mutex> lock(m.mutex);
     expected = m.reference_size, reference = m.names[m.reference_index];
   }
-  bool colour = false;
-  Converted c = to_unit_grey(decode_file(m.names[k], expected, reference, &colour), m.names[k]);
-  c.colour = c.colour || colour;
+  Converted c = decode_file(m.names[k], expected, reference);
   std::lock_guard<std::mutex> lock(m.mutex);
   if (c.colour) m.warn_colour(m.names[k]);
   m.check_size_locked(c.grey, k);
