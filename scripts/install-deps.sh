@@ -9,7 +9,7 @@ PACKAGES=(
   build-essential cmake pkg-config git clang libclang-rt-14-dev clang-format
   # libraries (docs/architecture.md "Dependencies")
   libopenmpi-dev openmpi-bin libhdf5-openmpi-dev hdf5-tools
-  libeigen3-dev libfftw3-dev libopencv-dev
+  libeigen3-dev libfftw3-dev libopencv-dev libdeflate-dev
   libyaml-cpp-dev libcli11-dev libspdlog-dev libfmt-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
   # figures and independent readers of our files
