@@ -1,7 +1,11 @@
 #include "GreyPng.hpp"
 
 #include <libdeflate.h>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
+#include <algorithm>
 #include <cstdint>
 #include <cstdlib>
 #include <cstring>
@@ -60,9 +64,36 @@ bool unfilter(unsigned char type, unsigned char* x, const unsigned char* above, 
   switch (type) {
     case 0:
       return true;
-    case 1:
-      for (std::size_t i = bpp; i < n; ++i) x[i] = static_cast<unsigned char>(x[i] + x[i - bpp]);
+    case 1: {
+      std::size_t i = bpp;
+#if defined(__SSE2__)
+      // 16 bytes at a time: a prefix sum of the block's bytes at lag bpp (shifted adds, lags bpp, 2 bpp,
+      // 4 bpp, 8 bpp, modulo 256 per byte as the scalar loop), plus the last pixel before the block repeated.
+      if (bpp <= 2) {
+        for (i = 0; i + 16 <= n; i += 16) {
+          __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(x + i));
+          if (bpp == 1) {
+            v = _mm_add_epi8(v, _mm_slli_si128(v, 1));
+            v = _mm_add_epi8(v, _mm_slli_si128(v, 2));
+          } else {
+            v = _mm_add_epi8(v, _mm_slli_si128(v, 2));
+          }
+          v = _mm_add_epi8(v, _mm_slli_si128(v, 4));
+          v = _mm_add_epi8(v, _mm_slli_si128(v, 8));
+          if (i > 0) {
+            std::uint16_t last = 0;
+            std::memcpy(&last, x + i - 2, 2);
+            v = _mm_add_epi8(v, bpp == 1 ? _mm_set1_epi8(static_cast<char>(x[i - 1]))
+                                         : _mm_set1_epi16(static_cast<short>(last)));
+          }
+          _mm_storeu_si128(reinterpret_cast<__m128i*>(x + i), v);
+        }
+        i = std::max(i, bpp);
+      }
+#endif
+      for (; i < n; ++i) x[i] = static_cast<unsigned char>(x[i] + x[i - bpp]);
       return true;
+    }
     case 2:
       if (above)
         for (std::size_t i = 0; i < n; ++i) x[i] = static_cast<unsigned char>(x[i] + above[i]);
@@ -146,8 +177,20 @@ bool decode_grey_png(const unsigned char* data, std::size_t size, cv::Mat& out, 
     if (depth == 8) {
       for (std::uint32_t c = 0; c < width; ++c) o[c] = static_cast<float>(x[c]) * scale;
     } else {
-      for (std::uint32_t c = 0; c < width; ++c)
-        o[c] = static_cast<float>((unsigned{x[2 * c]} << 8) | x[2 * c + 1]) * scale;
+      std::uint32_t c = 0;
+#if defined(__SSE2__)
+      // 8 samples at a time: big-endian to native 16 bits, widened to 32, to float (exact below 2^24), times
+      // the scale: the scalar loop's float(v) * scale.
+      const __m128i zero = _mm_setzero_si128();
+      const __m128 k = _mm_set1_ps(scale);
+      for (; c + 8 <= width; c += 8) {
+        __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(x + 2 * c));
+        v = _mm_or_si128(_mm_slli_epi16(v, 8), _mm_srli_epi16(v, 8));
+        _mm_storeu_ps(o + c, _mm_mul_ps(_mm_cvtepi32_ps(_mm_unpacklo_epi16(v, zero)), k));
+        _mm_storeu_ps(o + c + 4, _mm_mul_ps(_mm_cvtepi32_ps(_mm_unpackhi_epi16(v, zero)), k));
+      }
+#endif
+      for (; c < width; ++c) o[c] = static_cast<float>((unsigned{x[2 * c]} << 8) | x[2 * c + 1]) * scale;
     }
     above = x;
   }
