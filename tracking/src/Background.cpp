@@ -324,9 +324,12 @@ void Background::error_from_coverage(int n, int min_clear, const std::vector<dou
   double s2 = 0;
   for (double s : noise) s2 += s * s;
   s2 /= std::max<std::size_t>(1, noise.size());
-  auto bin_of = [](int m) {
-    return m <= 6 ? m : 6 + static_cast<int>(std::floor(std::log(m / 6.0) / std::log(1.25)));
-  };
+  // Computed once per coverage m (0..n), not once per pixel.
+  std::vector<int> bin_table(static_cast<std::size_t>(std::max(n, 1)) + 1);
+  for (std::size_t m = 0; m < bin_table.size(); ++m)
+    bin_table[m] = m <= 6 ? static_cast<int>(m)
+                          : 6 + static_cast<int>(std::floor(std::log(static_cast<double>(m) / 6.0) / std::log(1.25)));
+  auto bin_of = [&](int m) { return bin_table[static_cast<std::size_t>(m)]; };
   const int bins = bin_of(std::max(n, 1)) + 1;
   std::vector<double> sum(bins, 0.0);
   std::vector<std::int64_t> cnt(bins, 0);
@@ -414,7 +417,7 @@ std::string BackgroundCoverage::describe() const {
           : "");
 }
 
-void Background::prepare(const ImageSequence& seq) {
+void Background::prepare(const ImageSequence& seq, std::vector<std::pair<std::size_t, cv::Mat>>* decoded) {
   if (options_.method == BackgroundMethod::File) {
     ImageSequence one(options_.file);
     background_ = one.read(0);
@@ -434,13 +437,14 @@ void Background::prepare(const ImageSequence& seq) {
   // out of the sequence (a gap; issue 17). ImageSequence throws when no frame at all can be read.
   // The samples are decoded on up to 4 threads at once (ImageSequence::read is thread-safe; a video is read
   // on one, in order: it seeks).
+  auto sample_index = [&](std::size_t i) { return m > 1 ? i * (n - 1) / (m - 1) : std::size_t{0}; };
   std::vector<cv::Mat> sampled(m);
   const std::size_t threads =
       seq.is_video() ? 1 : std::clamp<std::size_t>(std::thread::hardware_concurrency(), 1, 4);
   auto read_some = [&](std::size_t first) {
     for (std::size_t i = first; i < m; i += threads) {
       try {
-        sampled[i] = seq.read(m > 1 ? i * (n - 1) / (m - 1) : 0);
+        sampled[i] = seq.read(sample_index(i));
       } catch (const InputError&) {
       }
     }
@@ -452,19 +456,27 @@ void Background::prepare(const ImageSequence& seq) {
     for (auto& r : readers) r.get();
   }
   std::vector<cv::Mat> frames;
+  std::vector<std::size_t> index;  // each frame's index in the sequence
   frames.reserve(m);
-  for (auto& f : sampled)
-    if (!f.empty()) frames.push_back(std::move(f));
+  for (std::size_t i = 0; i < m; ++i)
+    if (!sampled[i].empty()) frames.push_back(std::move(sampled[i])), index.push_back(sample_index(i));
   if (frames.empty()) {
     (void)seq.frame_size();  // throws "has no readable frame" when none can be read
     for (std::size_t k = 0; k < n && frames.empty(); ++k) {
       try {
-        frames.push_back(seq.read(k));
+        frames.push_back(seq.read(k)), index.push_back(k);
       } catch (const InputError&) {
       }
     }
   }
   prepare(frames);
+  if (decoded) {
+    decoded->clear();
+    std::size_t bytes = 0;
+    for (const cv::Mat& f : frames) bytes += f.total() * f.elemSize();
+    if (bytes <= kKeepBytes)
+      for (std::size_t i = 0; i < frames.size(); ++i) decoded->emplace_back(index[i], std::move(frames[i]));
+  }
 }
 
 void Background::spatial(const cv::Mat& frame, cv::Mat& b) const {

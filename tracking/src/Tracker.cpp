@@ -415,9 +415,11 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
   sum.threads = workers;
   ImageSequence seq(images);
   FrameTracker ft(config);
+  // The temporal background's sampled frames, decoded once: the pipeline below takes them from here.
+  std::vector<std::pair<std::size_t, cv::Mat>> sampled;
   {
     const auto t = Clock::now();
-    ft.background().prepare(seq);
+    ft.background().prepare(seq, &sampled);
     sum.seconds_background = since(t);
     sum.background_coverage = ft.background().coverage();
   }
@@ -547,17 +549,25 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
     pending_k.clear(), pending_img.clear();
   };
   // Frames are decoded one ahead, on their own thread, while the previous one is processed: decoding a
-  // 512 x 480 PNG (zlib's inflate) costs a third to a half of a frame's refinement, and overlapped it costs
-  // the wall clock nothing where a second core is free. (ImageSequence::read is thread-safe; reads stay in
-  // frame order, so a video is still read sequentially.)
+  // 512 x 480 PNG costs half of a frame's tracking, and overlapped it costs the wall clock nothing where a
+  // second core is free. (ImageSequence::read is thread-safe; reads stay in frame order, so a video is still
+  // read sequentially.) The background's sampled frames are not decoded again: they are taken, in order, from
+  // `sampled` (the same ImageSequence::read of the same file), and released as they are used.
   struct Decoded {
     cv::Mat img;
     std::string gap;  // an InputError's message: the frame is a gap
     double seconds = 0;
   };
-  auto decode = [&seq](std::size_t k) {
+  std::size_t next_sampled = 0;  // touched by one decode at a time (each starts after the last is taken)
+  auto decode = [&seq, &sampled, &next_sampled](std::size_t k) {
     Decoded d;
     const auto t = Clock::now();
+    while (next_sampled < sampled.size() && sampled[next_sampled].first < k) ++next_sampled;
+    if (next_sampled < sampled.size() && sampled[next_sampled].first == k) {
+      d.img = std::move(sampled[next_sampled++].second);
+      d.seconds = since(t);
+      return d;
+    }
     try {
       d.img = seq.read(k);
     } catch (const InputError& e) {
