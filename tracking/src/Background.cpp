@@ -108,21 +108,31 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
       // the fluid inside any block survives the reduction (an average would blend it with the discs around
       // the small gaps of a dense packing). The maximum of each block [br s, br s + s) x [bc s, bc s + s),
       // cut at the image's edge (what a scale x scale dilation anchored at the block's first pixel with a
-      // replicated border gives there, computed at the block anchors only).
+      // replicated border gives there, computed at the block anchors only): first over the block's rows,
+      // column by column (a loop the compiler vectorises), then over each block's columns. (The maximum of
+      // finite values is the same in any order.)
+      std::vector<float> strip(static_cast<std::size_t>(cols));
       for (int br = 0; br < small_size.height; ++br) {
         float* o = small.ptr<float>(br);
         const int r0 = br * scale, r1 = std::min(rows, r0 + scale);
-        for (int r = r0; r < r1; ++r) {
+        const float* first = frames[i].ptr<float>(r0);
+        std::copy(first, first + cols, strip.begin());
+        for (int r = r0 + 1; r < r1; ++r) {
           const float* p = frames[i].ptr<float>(r);
-          for (int bc = 0; bc < small_size.width; ++bc) {
-            const int c0 = bc * scale, c1 = std::min(cols, c0 + scale);
-            float m = r == r0 ? p[c0] : o[bc];
-            if (dark)
-              for (int c = c0; c < c1; ++c) m = std::max(m, p[c]);
-            else
-              for (int c = c0; c < c1; ++c) m = std::min(m, p[c]);
-            o[bc] = m;
-          }
+          float* q = strip.data();
+          if (dark)
+            for (int c = 0; c < cols; ++c) q[c] = std::max(q[c], p[c]);
+          else
+            for (int c = 0; c < cols; ++c) q[c] = std::min(q[c], p[c]);
+        }
+        for (int bc = 0; bc < small_size.width; ++bc) {
+          const int c0 = bc * scale, c1 = std::min(cols, c0 + scale);
+          float m = strip[static_cast<std::size_t>(c0)];
+          if (dark)
+            for (int c = c0 + 1; c < c1; ++c) m = std::max(m, strip[static_cast<std::size_t>(c)]);
+          else
+            for (int c = c0 + 1; c < c1; ++c) m = std::min(m, strip[static_cast<std::size_t>(c)]);
+          o[bc] = m;
         }
       }
       cv::morphologyEx(small, small, dark ? cv::MORPH_CLOSE : cv::MORPH_OPEN, disc, cv::Point(-1, -1), 1,
