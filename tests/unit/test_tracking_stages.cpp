@@ -15,8 +15,10 @@
 #include <random>
 #include <sstream>
 #include <string>
+#include <utility>
 #include <vector>
 
+#include <fmt/format.h>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
@@ -27,6 +29,7 @@
 #include "granflow/tracking/Background.hpp"
 #include "granflow/tracking/Calibration.hpp"
 #include "granflow/tracking/Detection.hpp"
+#include "granflow/tracking/ImageSequence.hpp"
 #include "granflow/tracking/PeakFinder.hpp"
 #include "granflow/tracking/Refiner.hpp"
 #include "granflow/tracking/Tracker.hpp"
@@ -371,6 +374,42 @@ cv::Mat lit_frame(int rows, int cols, const std::vector<std::array<double, 2>>& 
 }
 
 }  // namespace
+
+// Issue 17 (I/O speed): the temporal background hands its sampled frames on (the tracking pass takes them
+// instead of decoding them again). They must be the frames the sequence's indices name, exactly as
+// ImageSequence::read gives them, with an unreadable sample left out (a gap), and the background the same as
+// without handing them on. 20 frames, 6 samples: indices 0, 3, 7, 11, 15, 19; frame 7 is damaged.
+TEST(BackgroundCorrection, SampledFramesAreHandedOnExactlyAsRead) {
+  ScratchDir dir;
+  const int n = 20;
+  for (int k = 0; k < n; ++k) {
+    cv::Mat grey;
+    lit_frame(40, 90, {{20.2, 10.0 + 3.5 * k}}, 8).convertTo(grey, CV_16U, 65535.0);
+    write_image_atomic(dir.file(fmt::format("img_{:02d}.png", k)), grey);
+  }
+  {
+    std::ofstream bad(dir.file("img_07.png"), std::ios::binary | std::ios::trunc);
+    bad << "not a png";
+  }
+  const ImageSequence seq(dir.file("img_%02d.png"));
+  BackgroundOptions opts;
+  opts.samples = 6;
+  Background handing(opts, Polarity::DarkOnBright, 16), keeping(opts, Polarity::DarkOnBright, 16);
+  std::vector<std::pair<std::size_t, cv::Mat>> decoded;
+  handing.prepare(seq, &decoded);
+  keeping.prepare(seq);
+  std::vector<std::size_t> index;
+  for (const auto& [k, frame] : decoded) {
+    index.push_back(k);
+    const cv::Mat again = seq.read(k);
+    ASSERT_EQ(frame.type(), CV_32F);
+    ASSERT_EQ(frame.size(), again.size());
+    EXPECT_EQ(cv::norm(frame, again, cv::NORM_INF), 0.0) << "frame " << k;
+  }
+  EXPECT_EQ(index, (std::vector<std::size_t>{0, 3, 11, 15, 19}));
+  ASSERT_EQ(handing.background().size(), keeping.background().size());
+  EXPECT_EQ(cv::norm(handing.background(), keeping.background(), cv::NORM_INF), 0.0);
+}
 
 TEST(BackgroundCorrection, TemporalRemovesAStrongIlluminationGradient) {
   const int rows = 60, cols = 200, n = 12;
