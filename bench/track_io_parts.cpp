@@ -24,7 +24,8 @@ int main(int argc, char** argv) {
   if (mode == "none") return 0;
   if ((mode == "decode" || mode == "decode-opencv") && argc == 4) {
     std::ifstream in(argv[2], std::ios::binary);
-    const std::vector<unsigned char> bytes{std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+    const std::vector<unsigned char> bytes{std::istreambuf_iterator<char>(in),
+                                           std::istreambuf_iterator<char>()};
     const int reps = std::atoi(argv[3]);
     cv::Mat f;
     for (int i = 0; i < reps; ++i) {

@@ -5,9 +5,9 @@
 #include <algorithm>
 #include <cstdint>
 #include <cstring>
-#include <functional>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iostream>
 #include <random>
 #include <string>
@@ -621,7 +621,8 @@ std::vector<unsigned char> handmade_png(const cv::Mat& img, const std::function<
   put_be32(ihdr, 0, static_cast<std::uint32_t>(w)), put_be32(ihdr, 4, static_cast<std::uint32_t>(h));
   ihdr[8] = static_cast<unsigned char>(8 * bpp);  // colour type 0 (grey), compression, filter, interlace 0
   chunk("IHDR", ihdr.data(), ihdr.size());
-  for (std::size_t at = 0; at < z.size(); at += idat) chunk("IDAT", z.data() + at, std::min(idat, z.size() - at));
+  for (std::size_t at = 0; at < z.size(); at += idat)
+    chunk("IDAT", z.data() + at, std::min(idat, z.size() - at));
   chunk("IEND", nullptr, 0);
   return png;
 }
@@ -699,15 +700,18 @@ TEST(GreyPng, FastPathEqualsLibpngOnEveryFilterTypeBitForBit) {
 TEST(GreyPng, DamagedImageDataIsRefusedNamingTheFile) {
   ScratchDir dir;
   const cv::Mat img = random_image(30, 40, CV_16U, 4);
-  const auto good = handmade_png(img, [](int r) { return r % 5; }, 700);
+  const auto good = handmade_png(
+      img, [](int r) { return r % 5; }, 700);
   write_bytes(dir.file("img_0.png"), good, good.size());
   std::vector<std::vector<unsigned char>> bad;
-  // The second IDAT chunk's data start at 8 + 25 + 712 + 8.
+  // The second IDAT chunk's data start after the signature (8), IHDR (25), the first IDAT (12 + 700) and its own
+  // length and type (8).
   const std::size_t second = 8 + 25 + 12 + 700 + 8;
   bad.push_back(good), bad.back()[second + 100] ^= 0x10;  // CRC mismatch
   bad.push_back(bad.back());
-  put_be32(bad.back(), second + 700, png_crc(bad.back().data() + second - 4, 704));  // CRC fixed: Adler-32 fails
-  bad.push_back(good), bad.back()[second + 701] ^= 0x01;  // the data intact, their CRC not
+  put_be32(bad.back(), second + 700,
+           png_crc(bad.back().data() + second - 4, 704));  // CRC fixed: Adler-32 fails
+  bad.push_back(good), bad.back()[second + 701] ^= 0x01;   // the data intact, their CRC not
   bad.push_back(handmade_png(img, [](int r) { return r == 7 ? 5 : 0; }));
   bad.push_back(handmade_png(img(cv::Rect(0, 0, 40, 29)).clone(), [](int) { return 1; }));
   {  // ... with the 30-row header of the intact file

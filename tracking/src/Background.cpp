@@ -337,8 +337,9 @@ void Background::error_from_coverage(int n, int min_clear, const std::vector<dou
   // Computed once per coverage m (0..n), not once per pixel.
   std::vector<int> bin_table(static_cast<std::size_t>(std::max(n, 1)) + 1);
   for (std::size_t m = 0; m < bin_table.size(); ++m)
-    bin_table[m] = m <= 6 ? static_cast<int>(m)
-                          : 6 + static_cast<int>(std::floor(std::log(static_cast<double>(m) / 6.0) / std::log(1.25)));
+    bin_table[m] =
+        m <= 6 ? static_cast<int>(m)
+               : 6 + static_cast<int>(std::floor(std::log(static_cast<double>(m) / 6.0) / std::log(1.25)));
   auto bin_of = [&](int m) { return bin_table[static_cast<std::size_t>(m)]; };
   const int bins = bin_of(std::max(n, 1)) + 1;
   std::vector<double> sum(bins, 0.0);

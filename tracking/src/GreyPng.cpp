@@ -13,11 +13,11 @@
 #include <vector>
 
 // Why this exists (issue 17, "the whole `granflow track` command within 20 % of its compute"): decoding a
-// 512 x 480 16-bit grey PNG through cv::imdecode (libpng, zlib) and Mat::convertTo took ~3.5 ms, more than the
-// tracking of the frame; zlib's inflate was half of it, libpng's row handling and the conversion the rest.
-// libdeflate (already loaded by OpenCV's libtiff; Debian libdeflate-dev) inflates the same stream in ~60 % of
-// zlib's time, and the rows are unfiltered and converted here in one pass (bench/README.md "Tracking: the
-// whole command against its compute").
+// 512 x 480 16-bit grey PNG through cv::imdecode (libpng, zlib) and Mat::convertTo took ~3.5 ms, more than
+// the tracking of the frame; zlib's inflate was half of it, libpng's row handling and the conversion the
+// rest. libdeflate (already loaded by OpenCV's libtiff; Debian libdeflate-dev) inflates the same stream in
+// ~60 % of zlib's time, and the rows are unfiltered and converted here in one pass (bench/README.md
+// "Tracking: the whole command against its compute").
 //
 // The format (ISO/IEC 15948:2003, the PNG specification): an 8-byte signature, then chunks of
 // length (4 bytes, big-endian), type (4), data (length), CRC-32 of type and data (4); IHDR first (width,
@@ -60,7 +60,8 @@ inline unsigned char paeth(int a, int b, int c) {
 // Reverses filter `type` on one row of n bytes in place (PNG spec. 9.2): x += a (Sub), b (Up),
 // floor((a + b) / 2) (Average), Paeth(a, b, c), a the byte bpp to the left, b the byte above (the previous
 // row, already unfiltered; zeros for the first row), c the one above a. False for an unknown type.
-bool unfilter(unsigned char type, unsigned char* x, const unsigned char* above, std::size_t n, std::size_t bpp) {
+bool unfilter(unsigned char type, unsigned char* x, const unsigned char* above, std::size_t n,
+              std::size_t bpp) {
   switch (type) {
     case 0:
       return true;

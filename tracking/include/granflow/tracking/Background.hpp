@@ -74,7 +74,8 @@ class Background {
   // `decoded`, when given, receives the temporal background's sampled frames as read (index in the sequence,
   // the CV_32F frame ImageSequence::read gave), in index order, when they take at most kKeepBytes (else
   // none): a caller that reads the whole sequence then need not decode them twice (issue 17, I/O speed).
-  void prepare(const ImageSequence& sequence, std::vector<std::pair<std::size_t, cv::Mat>>* decoded = nullptr);
+  void prepare(const ImageSequence& sequence,
+               std::vector<std::pair<std::size_t, cv::Mat>>* decoded = nullptr);
   static constexpr std::size_t kKeepBytes = std::size_t{256} << 20;
   // Temporal from frames already in memory (CV_32F), e.g. in tests.
   void prepare(const std::vector<cv::Mat>& frames);
