@@ -124,6 +124,15 @@ bool decode_grey_png(const unsigned char* data, std::size_t size, cv::Mat& out, 
   if (size < 8 + 25 || std::memcmp(data, signature, 8) != 0) return false;
   Scratch& s = scratch();
   if (!s.inflater) return false;
+  // Buffers of a huge frame (up to 512 MiB for 2^28 16-bit pixels) are not kept for the thread's lifetime.
+  struct Trim {
+    Scratch& s;
+    ~Trim() {
+      constexpr std::size_t kKeep = std::size_t{64} << 20;
+      if (s.rows.capacity() > kKeep) std::vector<unsigned char>().swap(s.rows);
+      if (s.compressed.capacity() > kKeep) std::vector<unsigned char>().swap(s.compressed);
+    }
+  } trim{s};
   s.compressed.clear();
   std::uint32_t width = 0, height = 0;
   int depth = 0;
