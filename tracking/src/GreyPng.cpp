@@ -152,7 +152,8 @@ bool decode_grey_png(const unsigned char* data, std::size_t size, cv::Mat& out, 
       if (std::memcmp(type, "IHDR", 4) != 0 || n != 13) return false;
       width = be32(body), height = be32(body + 4), depth = body[8];
       const int colour = body[9], compression = body[10], filter = body[11], interlace = body[12];
-      if (width == 0 || height == 0 || width > 0x7FFFFFFFu || height > 0x7FFFFFFFu) return false;
+      // At most 2^28 pixels, as ImageSequence allows (it refuses larger ones from this header before).
+      if (width == 0 || height == 0 || std::uint64_t{width} * height > (std::uint64_t{1} << 28)) return false;
       if (colour != 0 || (depth != 8 && depth != 16) || compression != 0 || filter != 0 || interlace != 0)
         return false;
       header = true;
@@ -168,7 +169,6 @@ bool decode_grey_png(const unsigned char* data, std::size_t size, cv::Mat& out, 
   if (s.compressed.empty()) return false;
   const std::size_t bpp = static_cast<std::size_t>(depth / 8);
   const std::size_t row_bytes = std::size_t{width} * bpp, stride = row_bytes + 1;
-  if (height > (std::size_t{1} << 40) / stride) return false;
   s.rows.resize(stride * height);
   std::size_t inflated = 0;
   if (libdeflate_zlib_decompress(s.inflater.get(), s.compressed.data(), s.compressed.size(), s.rows.data(),
