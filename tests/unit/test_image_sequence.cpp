@@ -704,8 +704,8 @@ TEST(GreyPng, DamagedImageDataIsRefusedNamingTheFile) {
       img, [](int r) { return r % 5; }, 700);
   write_bytes(dir.file("img_0.png"), good, good.size());
   std::vector<std::vector<unsigned char>> bad;
-  // The second IDAT chunk's data start after the signature (8), IHDR (25), the first IDAT (12 + 700) and its own
-  // length and type (8).
+  // The second IDAT chunk's data start after the signature (8), IHDR (25), the first IDAT (12 + 700) and its
+  // own length and type (8).
   const std::size_t second = 8 + 25 + 12 + 700 + 8;
   bad.push_back(good), bad.back()[second + 100] ^= 0x10;  // CRC mismatch
   bad.push_back(bad.back());
@@ -730,4 +730,49 @@ TEST(GreyPng, DamagedImageDataIsRefusedNamingTheFile) {
     const std::string name = "img_" + std::to_string(i + 1) + ".png";
     expect_input_error([&] { seq.read(i + 1); }, {name, "image", "could not be decoded"});
   }
+}
+
+// A differential check of the fast path against libpng on damaged files: small 8- and 16-bit PNGs written by
+// OpenCV, each mutated (1-8 random bytes, a random truncation one time in four, every chunk's CRC recomputed
+// one time in two, so that the damage reaches the inflate and the unfilter). Whatever the fast path takes,
+// libpng decodes to the same floats; the rest goes to libpng anyway. (Run 200,000 times under ASan and UBSan
+// when written: no error.)
+TEST(GreyPng, MutatedFilesTakenByTheFastPathAreWhatLibpngGives) {
+  std::mt19937 rng(2026);
+  int taken = 0;
+  for (const int type : {CV_8U, CV_16U}) {
+    cv::Mat img(9, 13, type);
+    cv::randu(img, 0, type == CV_8U ? 256 : 65536);
+    std::vector<unsigned char> png;
+    ASSERT_TRUE(cv::imencode(".png", img, png));
+    for (int it = 0; it < 5000; ++it) {
+      std::vector<unsigned char> m = png;
+      for (int f = 1 + static_cast<int>(rng() % 8); f > 0; --f)
+        m[rng() % m.size()] = static_cast<unsigned char>(rng());
+      if (rng() % 4 == 0) m.resize(rng() % m.size());
+      if (rng() % 2 == 0)
+        for (std::size_t at = 8; at + 12 <= m.size();) {
+          const std::uint32_t n = (std::uint32_t{m[at]} << 24) | (std::uint32_t{m[at + 1]} << 16) |
+                                  (std::uint32_t{m[at + 2]} << 8) | m[at + 3];
+          if (n > m.size() - at - 12) break;
+          put_be32(m, at + 8 + n, png_crc(m.data() + at + 4, std::size_t{n} + 4));
+          at += std::size_t{n} + 12;
+        }
+      cv::Mat fast;
+      int bits = 0;
+      if (m.size() >= 24 &&
+          (std::uint64_t{m[16]} << 24 | std::uint64_t{m[17]} << 16 | std::uint64_t{m[18]} << 8 | m[19]) *
+                  (std::uint64_t{m[20]} << 24 | std::uint64_t{m[21]} << 16 | std::uint64_t{m[22]} << 8 |
+                   m[23]) >
+              (std::uint64_t{1} << 20))
+        continue;  // ImageSequence refuses such a header before decoding (here a smaller limit)
+      if (!granflow::tracking::detail::decode_grey_png(m.data(), m.size(), fast, bits)) continue;
+      ++taken;
+      const cv::Mat slow = opencv_reading(m);
+      ASSERT_FALSE(slow.empty()) << "iteration " << it << ": taken by the fast path, refused by libpng";
+      EXPECT_TRUE(same_bits(fast, slow)) << "iteration " << it;
+    }
+  }
+  std::cout << "[ measured ] mutated files the fast path took: " << taken << " of 10000\n";
+  EXPECT_GT(taken, 0);
 }
