@@ -42,6 +42,8 @@ granflow_gtest(test_contact_table unit unit/test_contact_table.cpp)
 # zero, growth between rebuilds bit for bit; reads the engine's internal headers.
 granflow_gtest(test_contact_springs unit unit/test_contact_springs.cpp)
 target_include_directories(test_contact_springs PRIVATE ${PROJECT_SOURCE_DIR}/simulation/src)
+granflow_gtest(test_memory_layout unit unit/test_memory_layout.cpp)
+target_include_directories(test_memory_layout PRIVATE ${PROJECT_SOURCE_DIR}/simulation/src)
 # The tracking, render and compare configurations' YAML checks (schema::YamlMap): links the statistics too.
 granflow_gtest(test_config_yaml unit unit/test_config_yaml.cpp)
 target_link_libraries(test_config_yaml PRIVATE granflow::compare)

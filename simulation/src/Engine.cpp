@@ -39,7 +39,7 @@ void Engine::Impl::rebuild_with(Histories h) {
   s.refresh_inverse_masses();
   list.build(s, h, c.skin, hw, c.neighbor_list == EngineConfig::NeighborListKind::Full, newton());
   bodies.build(s, c, h, c.skin, hw);
-  list.set_reference(s);
+  list.set_reference(s, c.skin);
   bodies_clear = engine::bodies_clear(s, list, c);
 }
 
@@ -169,7 +169,7 @@ int Engine::Impl::step_flags(const engine::Drift& drift, const std::function<boo
                              std::string& error) {
   const double vmax = std::sqrt(drift.worst_s2) / c.dt;
   error = engine::check_drift(s, c, drift, bodies_clear, steps + 1);
-  return (error.empty() ? 0 : 2) | ((dirty || list.needs_rebuild(s, c.skin)) ? 1 : 0) |
+  return (error.empty() ? 0 : 2) | ((dirty || list.needs_rebuild(s)) ? 1 : 0) |
          (stop && stop() ? 4 : 0) | (engine::impact_due(list, c, vmax) ? 8 : 0);
 }
 

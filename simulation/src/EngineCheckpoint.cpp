@@ -32,7 +32,7 @@ void Engine::Impl::restore_build(const Histories& h, bool keep_reference) {
   s.refresh_inverse_masses();
   list.build(s, h, 2 * c.skin, hw, c.neighbor_list == EngineConfig::NeighborListKind::Full, newton());
   bodies.build(s, c, h, 2 * c.skin, hw);
-  if (!keep_reference) list.set_reference(s);
+  if (!keep_reference) list.set_reference(s, c.skin);
   bodies_clear = engine::bodies_clear(s, list, c);
 }
 
@@ -159,7 +159,12 @@ void Engine::save(schema::CheckpointWriter* out) const {
   std::vector<double> radius = local(p.radius), mass = local(p.mass);
   std::vector<std::vector<double>> dyn;
   for (const auto* v : dynamic_arrays(p)) dyn.push_back(local(*v));
-  std::vector<double> x0 = local(I.list.x0), y0 = local(I.list.y0), z0 = local(I.list.z0);
+  // The reference positions as the run uses them (floats widened exactly, or doubles: RebuildReference), so
+  // that set() on them gives back the same reference.
+  const auto& ref = I.list.reference;
+  std::vector<double> rx(ref.size()), ry(ref.size()), rz(ref.size());
+  for (std::size_t i = 0; i < ref.size(); ++i) rx[i] = ref.x(i), ry[i] = ref.y(i), rz[i] = ref.z(i);
+  std::vector<double> x0 = local(rx), y0 = local(ry), z0 = local(rz);
   // Wall and block histories as dense arrays (hw = 3 or 6 per particle and body, zero where not touching;
   // bodies in order, each over every rank's particles): the format does not depend on how the engine stores
   // them.
@@ -306,9 +311,14 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
   I.s.p.permute(mine);
   I.s.nlocal = mine.size();
   const std::size_t n = I.s.nlocal;
-  I.list.x0.resize(n), I.list.y0.resize(n), I.list.z0.resize(n);
-  for (std::size_t k = 0; k < n; ++k)
-    I.list.x0[k] = x0[mine[k]], I.list.y0[k] = y0[mine[k]], I.list.z0[k] = z0[mine[k]];
+  // The reference positions: a checkpoint of this version holds the run's own (floats widened, or doubles),
+  // an older one the exact positions they were rounded from; set() gives back the run's reference from
+  // either (RebuildReference). Without the same grid the reference is taken afresh (restore_build).
+  {
+    std::vector<double> rx(n), ry(n), rz(n);
+    for (std::size_t k = 0; k < n; ++k) rx[k] = x0[mine[k]], ry[k] = y0[mine[k]], rz[k] = z0[mine[k]];
+    I.list.reference.set(rx.data(), ry.data(), rz.data(), n, I.c.skin);
+  }
   // Pair histories, and the nonzero wall and block springs (walls first, then blocks) as body histories.
   Histories h;
   h.body_offset.reserve(n + 1);

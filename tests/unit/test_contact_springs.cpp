@@ -94,6 +94,7 @@ TEST(ContactSprings, PoolHoldsOnlyTouchingContactsAfterARebuild) {
     const std::size_t touching = touching_entries(list);
     ASSERT_GT(touching, 0u);
     list.build(s, list.collect(s, 3), skin, 3, full);  // a rebuild with the histories carried over
+    list.set_reference(s, skin);
     EXPECT_EQ(touching_entries(list), touching) << "full " << full;
     EXPECT_GT(list.j.size(), touching + touching / 2) << "the list has non-touching entries too";
     EXPECT_EQ(list.springs.capacity(), touching) << "full " << full;
@@ -107,7 +108,8 @@ TEST(ContactSprings, PoolHoldsOnlyTouchingContactsAfterARebuild) {
     }
     EXPECT_EQ(list.bytes(), (list.offset.capacity() + list.j.capacity() + list.slot.capacity()) * 4 +
                                 touching * 3 * sizeof(double) +
-                                (list.x0.capacity() + list.y0.capacity() + list.z0.capacity()) * 8);
+                                list.reference.bytes());
+    EXPECT_EQ(list.reference.bytes(), 3 * sizeof(float) * s.nlocal) << "reference positions as floats";
   }
 }
 

@@ -2,6 +2,7 @@
 #include "NeighborList.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
 
 namespace granflow::simulation::engine {
@@ -172,26 +173,52 @@ void NeighborList::build(const State& s, const Histories& h, double skin, unsign
   springs.used = c;
 }
 
-void NeighborList::set_reference(const State& s) {
-  const auto n = static_cast<std::ptrdiff_t>(s.nlocal);
-  x0.assign(s.p.x.begin(), s.p.x.begin() + n);
-  y0.assign(s.p.y.begin(), s.p.y.begin() + n);
-  z0.assign(s.p.z.begin(), s.p.z.begin() + n);
+void RebuildReference::set(const double* x, const double* y, const double* z, std::size_t n, double skin) {
+  const double half = 0.5 * skin;
+  xf_.resize(n), yf_.resize(n), zf_.resize(n);
+  double worst = 0;  // max_i |fx_i| + |fy_i| + |fz_i| (inf where a coordinate overflows a float)
+  for (std::size_t i = 0; i < n; ++i) {
+    xf_[i] = static_cast<float>(x[i]), yf_[i] = static_cast<float>(y[i]), zf_[i] = static_cast<float>(z[i]);
+    worst = std::max(worst, std::abs(double{xf_[i]}) + std::abs(double{yf_[i]}) + std::abs(double{zf_[i]}));
+  }
+  // the bound (NeighborList.hpp: 3 components of <= 2^-150 each are < 2^-147); the double rounding of
+  // `worst` (< 2^-51 relative, so < 2^-51 slack <= 2^-54 skin / 2) is inside the 2^-40 skin / 2 margin
+  slack_ = std::ldexp(worst, -24) + std::ldexp(1.0, -147);
+  wide_ = !(slack_ <= half / 8);
+  if (wide_) {
+    std::vector<float>().swap(xf_), std::vector<float>().swap(yf_), std::vector<float>().swap(zf_);
+    xd_.assign(x, x + n), yd_.assign(y, y + n), zd_.assign(z, z + n);
+    slack_ = 0, lim2_ = half * half;
+    return;
+  }
+  std::vector<double>().swap(xd_), std::vector<double>().swap(yd_), std::vector<double>().swap(zd_);
+  const double lim = half * (1 - std::ldexp(1.0, -40)) - slack_;
+  lim2_ = lim * lim;
 }
 
-bool NeighborList::needs_rebuild(const State& s, double skin) const {
-  const Particles& p = s.p;
-  const double lim = 0.25 * skin * skin;
-  for (std::size_t i = 0; i < s.nlocal; ++i) {
-    const double dx = p.x[i] - x0[i], dy = p.y[i] - y0[i], dz = p.z[i] - z0[i];
-    if (dx * dx + dy * dy + dz * dz > lim) return true;
+bool RebuildReference::exceeded(const double* x, const double* y, const double* z, std::size_t n) const {
+  if (wide_) {
+    for (std::size_t i = 0; i < n; ++i) {
+      const double dx = x[i] - xd_[i], dy = y[i] - yd_[i], dz = z[i] - zd_[i];
+      if (dx * dx + dy * dy + dz * dz > lim2_) return true;
+    }
+    return false;
+  }
+  for (std::size_t i = 0; i < n; ++i) {
+    const double dx = x[i] - double{xf_[i]}, dy = y[i] - double{yf_[i]}, dz = z[i] - double{zf_[i]};
+    if (dx * dx + dy * dy + dz * dz > lim2_) return true;
   }
   return false;
 }
 
+std::size_t RebuildReference::bytes() const {
+  auto b = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
+  return b(xf_) + b(yf_) + b(zf_) + b(xd_) + b(yd_) + b(zd_);
+}
+
 std::size_t NeighborList::bytes() const {
   auto b = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
-  return b(offset) + b(j) + b(slot) + springs.bytes() + b(x0) + b(y0) + b(z0) + b(cell_start_) +
+  return b(offset) + b(j) + b(slot) + springs.bytes() + reference.bytes() + b(cell_start_) +
          b(cell_items_) + b(cell_of_) + b(scratch_pairs_);
 }
 

@@ -18,6 +18,41 @@
 
 namespace granflow::simulation::engine {
 
+// The positions the rebuild criterion measures displacements from (those of the local particles at the last
+// build), stored as floats: they only feed the test "some particle moved more than skin / 2", which is made
+// conservative against their rounding, so a rebuild is never later than with the exact positions (12 bytes a
+// particle instead of 24). Rounding to nearest float: |x - fl(x)| <= 2^-24 |fl(x)| for a normal float and
+// <= 2^-150 for a subnormal or zero one, so the stored point is within
+//   slack = 2^-24 max_i (|fx_i| + |fy_i| + |fz_i|) + 2^-147
+// (1-norm >= 2-norm) of the exact one, and |x - x_ref| <= |x - fl(x_ref)| + slack: the test moves the
+// threshold from skin / 2 to skin / 2 - slack, less a further 2^-40 skin / 2 that covers the double rounding
+// of the test's own arithmetic (a few 2^-53 relative). Where coordinates are so large that slack would exceed
+// skin / 16 (|x| ~ 10^5 d for skin 0.2 d) or do not fit a float, the positions are kept as doubles instead
+// (and the threshold is skin / 2, as ever). Which of the two, and the floats, are a function of the positions
+// given to set(): a checkpoint stores position(i) (a float widened exactly, or the double) and set() on those
+// gives back the same floats, slack and threshold, so a resumed run rebuilds at the same steps.
+class RebuildReference {
+ public:
+  void set(const double* x, const double* y, const double* z, std::size_t n, double skin);
+  // Some particle i < n moved more than skin / 2 (the skin given to set()) from its reference position.
+  bool exceeded(const double* x, const double* y, const double* z, std::size_t n) const;
+  std::size_t size() const { return wide_ ? xd_.size() : xf_.size(); }
+  // The stored reference position of particle i (d): what the test measures from.
+  double x(std::size_t i) const { return wide_ ? xd_[i] : double{xf_[i]}; }
+  double y(std::size_t i) const { return wide_ ? yd_[i] : double{yf_[i]}; }
+  double z(std::size_t i) const { return wide_ ? zd_[i] : double{zf_[i]}; }
+  // At most this far (d) from the exact positions given to set() (0 when kept as doubles).
+  double slack() const { return slack_; }
+  bool wide() const { return wide_; }
+  std::size_t bytes() const;
+
+ private:
+  std::vector<float> xf_, yf_, zf_;
+  std::vector<double> xd_, yd_, zd_;  // only where floats would not do
+  double slack_ = 0, lim2_ = 0;       // lim2_: the squared threshold
+  bool wide_ = false;
+};
+
 // What the pair kernel reads of the list (plain arrays).
 struct PairListView {
   const std::uint32_t* offset;  // nlocal + 1
@@ -43,7 +78,7 @@ class NeighborList {
   std::vector<std::uint32_t> offset, j;
   std::vector<std::uint32_t> slot;  // per entry: kNoSlot when not touching (ContactHistory.hpp)
   ContactSlots springs;             // the touching contacts' histories (hw per slot), only with history
-  std::vector<double> x0, y0, z0;  // positions of local particles at the last build
+  RebuildReference reference;  // positions of local particles at the last build (rounded to float)
   // Over local and ghost particles at the last build: bounds for the impact trigger (Safeguards.hpp).
   double rmin_seen = 0.5, mmax_seen = 0;
 
@@ -61,9 +96,13 @@ class NeighborList {
   // the ghost holds its own (identical, mirrored) copy.
   Histories collect(const State& s, unsigned hw) const;
   // Displacements are measured from the current local positions.
-  void set_reference(const State& s);
-  // Some local particle moved more than skin / 2 since the reference positions.
-  bool needs_rebuild(const State& s, double skin) const;
+  void set_reference(const State& s, double skin) {
+    reference.set(s.p.x.data(), s.p.y.data(), s.p.z.data(), s.nlocal, skin);
+  }
+  // Some local particle moved more than skin / 2 (set_reference's skin) since the reference positions.
+  bool needs_rebuild(const State& s) const {
+    return reference.exceeded(s.p.x.data(), s.p.y.data(), s.p.z.data(), s.nlocal);
+  }
   PairListView view() {
     return {offset.data(), j.data(), slot.data(), springs.shear.empty() ? nullptr : springs.shear.data(),
             &springs.used, static_cast<std::uint32_t>(springs.capacity()), newton};

@@ -101,14 +101,13 @@ void validate_particles(const Particles& p, const EngineConfig& c, const std::st
 }
 
 bool bodies_clear(const State& s, const NeighborList& list, const EngineConfig& c) {
-  const auto& x0 = list.x0;
-  const auto& y0 = list.y0;
-  const auto& z0 = list.z0;
-  bool clear = x0.size() == s.nlocal;
-  const double skin2 = c.skin * c.skin;
+  const auto& ref = list.reference;
+  bool clear = ref.size() == s.nlocal;
+  // a reference position is within ref.slack() of the exact one (RebuildReference): clear by that much more
+  const double reach = c.skin + ref.slack(), skin2 = reach * reach;
   for (std::size_t i = 0; i < s.nlocal && clear; ++i) {
-    for (const auto& w : c.walls) clear = clear && wall_distance(w, x0[i], y0[i], z0[i]) > c.skin;
-    const double pos[3] = {x0[i], y0[i], z0[i]};
+    const double pos[3] = {ref.x(i), ref.y(i), ref.z(i)};
+    for (const auto& w : c.walls) clear = clear && wall_distance(w, pos[0], pos[1], pos[2]) > reach;
     for (const auto& b : c.blocks) {
       double r2 = 0;
       for (int a = 0; a < 3; ++a) {
