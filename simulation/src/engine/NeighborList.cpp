@@ -5,6 +5,8 @@
 #include <cmath>
 #include <limits>
 
+#include "CpuDispatch.hpp"
+
 namespace granflow::simulation::engine {
 
 namespace {
@@ -196,19 +198,24 @@ void RebuildReference::set(const double* x, const double* y, const double* z, st
   lim2_ = lim * lim;
 }
 
-bool RebuildReference::exceeded(const double* x, const double* y, const double* z, std::size_t n) const {
-  if (wide_) {
-    for (std::size_t i = 0; i < n; ++i) {
-      const double dx = x[i] - xd_[i], dy = y[i] - yd_[i], dz = z[i] - zd_[i];
-      if (dx * dx + dy * dy + dz * dz > lim2_) return true;
-    }
-    return false;
-  }
+namespace {
+// Whether some |(x, y, z)_i - ref_i|^2 > lim2: every particle tested, no early exit, so that the loop
+// vectorises (the float reference widened 4 at a time with AVX2); a NaN compares false, as ever.
+template <class T>
+GRANFLOW_HOT_LOOP bool any_beyond(const double* x, const double* y, const double* z, const T* rx, const T* ry,
+                                  const T* rz, std::size_t n, double lim2) {
+  unsigned beyond = 0;
   for (std::size_t i = 0; i < n; ++i) {
-    const double dx = x[i] - double{xf_[i]}, dy = y[i] - double{yf_[i]}, dz = z[i] - double{zf_[i]};
-    if (dx * dx + dy * dy + dz * dz > lim2_) return true;
+    const double dx = x[i] - double{rx[i]}, dy = y[i] - double{ry[i]}, dz = z[i] - double{rz[i]};
+    beyond |= static_cast<unsigned>(dx * dx + dy * dy + dz * dz > lim2);
   }
-  return false;
+  return beyond != 0;
+}
+}  // namespace
+
+bool RebuildReference::exceeded(const double* x, const double* y, const double* z, std::size_t n) const {
+  return wide_ ? any_beyond(x, y, z, xd_.data(), yd_.data(), zd_.data(), n, lim2_)
+               : any_beyond(x, y, z, xf_.data(), yf_.data(), zf_.data(), n, lim2_);
 }
 
 std::size_t RebuildReference::bytes() const {
