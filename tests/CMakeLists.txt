@@ -47,6 +47,8 @@ target_include_directories(test_contact_springs PRIVATE ${PROJECT_SOURCE_DIR}/si
 # internal headers.
 granflow_gtest(test_pair_simd unit unit/test_pair_simd.cpp)
 target_include_directories(test_pair_simd PRIVATE ${PROJECT_SOURCE_DIR}/simulation/src)
+granflow_gtest(test_memory_layout unit unit/test_memory_layout.cpp)
+target_include_directories(test_memory_layout PRIVATE ${PROJECT_SOURCE_DIR}/simulation/src)
 # The tracking, render and compare configurations' YAML checks (schema::YamlMap): links the statistics too.
 granflow_gtest(test_config_yaml unit unit/test_config_yaml.cpp)
 target_link_libraries(test_config_yaml PRIVATE granflow::compare)

@@ -111,25 +111,27 @@ void validate_particles(const Particles& p, const EngineConfig& c, const std::st
 }
 
 bool bodies_clear(const State& s, const NeighborList& list, const EngineConfig& c) {
+  const auto& ref = list.reference;
   const std::size_t n = s.nlocal;
-  if (list.x0.size() != n) return false;
-  const double* __restrict X = list.x0.data();
-  const double* __restrict Y = list.y0.data();
-  const double* __restrict Z = list.z0.data();
-  const double skin = c.skin, skin2 = skin * skin;
-  // One branch-free pass per wall and block over the reference positions, counting the centres within the
-  // skin (a count in a double: the form GCC vectorises, as in check_drift).
-  double near = 0;
-  for (const auto& w : c.walls) {
-    const double* __restrict q = w.axis == 0 ? X : w.axis == 1 ? Y : Z;
-    const double sign = w.particles_above ? 1.0 : -1.0, at = w.position;
-    // wall_distance(w, ...) > skin, with the distance as the sign times q - at (the same double)
-    for (std::size_t i = 0; i < n; ++i) near += sign * (q[i] - at) > skin ? 0.0 : 1.0;
-  }
-  for (const auto& b : c.blocks)
-    for (std::size_t i = 0; i < n; ++i)
-      near += block_distance_squared(b, X[i], Y[i], Z[i]) > skin2 ? 0.0 : 1.0;
-  return near == 0;
+  if (ref.size() != n) return false;
+  // A reference position is within ref.slack() of the exact one (RebuildReference): clear by that much more.
+  const double reach = c.skin + ref.slack(), reach2 = reach * reach;
+  // One branch-free pass per wall and block over the reference positions (floats, or doubles where floats
+  // would not do), counting the centres within reach (a count in a double: the form GCC vectorises, as in
+  // check_drift).
+  return ref.visit([&](const auto* __restrict X, const auto* __restrict Y, const auto* __restrict Z) {
+    double near = 0;
+    for (const auto& w : c.walls) {
+      const auto* __restrict q = w.axis == 0 ? X : w.axis == 1 ? Y : Z;
+      const double sign = w.particles_above ? 1.0 : -1.0, at = w.position;
+      // wall_distance(w, ...) > reach, with the distance as the sign times q - at (the same double)
+      for (std::size_t i = 0; i < n; ++i) near += sign * (double{q[i]} - at) > reach ? 0.0 : 1.0;
+    }
+    for (const auto& b : c.blocks)
+      for (std::size_t i = 0; i < n; ++i)
+        near += block_distance_squared(b, double{X[i]}, double{Y[i]}, double{Z[i]}) > reach2 ? 0.0 : 1.0;
+    return near == 0;
+  });
 }
 
 std::string check_drift(const State& s, const EngineConfig& c, const Drift& drift, bool clear,
