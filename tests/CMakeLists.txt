@@ -43,7 +43,7 @@ target_include_directories(test_contact_table PRIVATE ${PROJECT_SOURCE_DIR}/simu
 # zero, growth between rebuilds bit for bit; reads the engine's internal headers.
 granflow_gtest(test_contact_springs unit unit/test_contact_springs.cpp)
 target_include_directories(test_contact_springs PRIVATE ${PROJECT_SOURCE_DIR}/simulation/src)
-# The AVX2 pair kernel (engine/PairKernelSimd.hpp) bit for bit against the scalar one; reads the engine's
+# The AVX2 and AVX-512F pair kernels (engine/PairKernelSimd.hpp) bit for bit against the scalar one; reads the engine's
 # internal headers.
 granflow_gtest(test_pair_simd unit unit/test_pair_simd.cpp)
 target_include_directories(test_pair_simd PRIVATE ${PROJECT_SOURCE_DIR}/simulation/src)

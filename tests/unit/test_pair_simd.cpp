@@ -9,6 +9,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "engine/ContactHistory.hpp"
@@ -99,13 +100,29 @@ std::size_t sliding(const Law& law, State& s, const NeighborList& list, double d
   return k;
 }
 
+#ifdef GRANFLOW_PAIR_SIMD
+using Kernel = KernelPass (*)(const Law&, const ParticleView&, const PairListView&, double, bool,
+                              const KernelPass&);
+// The SIMD kernel of an instruction set, and whether this CPU has that set.
+Kernel variant_kernel(const std::string& isa) {
+  return isa == "avx512f" ? &pair_forces_avx512<Law> : &pair_forces_avx2<Law>;
+}
+bool cpu_has(const std::string& isa) {
+  return isa == "avx512f" ? __builtin_cpu_supports("avx512f") : __builtin_cpu_supports("avx2");
+}
+#endif
+
+// Each SIMD kernel (AVX2, AVX-512F) is checked where the CPU has its instruction set, else skipped.
+class PairSimdVariant : public testing::TestWithParam<std::string> {};
+
 }  // namespace
 
-TEST(PairSimd, SameBitsAsTheScalarKernel) {
+TEST_P(PairSimdVariant, SameBitsAsTheScalarKernel) {
 #ifndef GRANFLOW_PAIR_SIMD
-  GTEST_SKIP() << "no AVX2 kernel in this build (not x86-64 GCC/clang)";
+  GTEST_SKIP() << "no SIMD kernel in this build (not x86-64 GCC/clang)";
 #else
-  if (!__builtin_cpu_supports("avx2")) GTEST_SKIP() << "this CPU has no AVX2";
+  const std::string isa = GetParam();
+  if (!cpu_has(isa)) GTEST_SKIP() << "this CPU has no " << isa << ": its kernel is not checked here";
   ContactParameters p;
   p.mu = 0.3, p.kt = 2e5 * 2.0 / 7.0, p.gamma_t = 20;  // gamma_t > 0: the cap's rescaling with m_eff gamma_t
   const Law law{p};
@@ -117,8 +134,7 @@ TEST(PairSimd, SameBitsAsTheScalarKernel) {
   NeighborList lb = la;
   const auto scalar = [](const Law& m, const ParticleView& v, const PairListView& l, double t, bool u,
                          const KernelPass& f) { return pair_forces(m, v, l, t, u, f); };
-  const auto simd = [](const Law& m, const ParticleView& v, const PairListView& l, double t, bool u,
-                       const KernelPass& f) { return pair_forces_avx2(m, v, l, t, u, f); };
+  const Kernel simd = variant_kernel(isa);
   int stops_a = 0, stops_b = 0;
   std::size_t started = 0, ended = 0, slid = 0, max_touching = 0;
   for (int step = 0; step < 24; ++step) {
@@ -169,11 +185,12 @@ TEST(PairSimd, SameBitsAsTheScalarKernel) {
 
 // Two centres at one point (no normal: the law pushes along +x, ContactModel.hpp) among ordinary contacts
 // in the same group of 4: that lane goes the scalar way, the others stay vector lanes; the same bits.
-TEST(PairSimd, CoincidentCentresInAGroupGiveTheScalarBits) {
+TEST_P(PairSimdVariant, CoincidentCentresInAGroupGiveTheScalarBits) {
 #ifndef GRANFLOW_PAIR_SIMD
-  GTEST_SKIP() << "no AVX2 kernel in this build (not x86-64 GCC/clang)";
+  GTEST_SKIP() << "no SIMD kernel in this build (not x86-64 GCC/clang)";
 #else
-  if (!__builtin_cpu_supports("avx2")) GTEST_SKIP() << "this CPU has no AVX2";
+  const std::string isa = GetParam();
+  if (!cpu_has(isa)) GTEST_SKIP() << "this CPU has no " << isa << ": its kernel is not checked here";
   ContactParameters p;
   p.mu = 0.3, p.kt = 2e5 * 2.0 / 7.0;
   const Law law{p};
@@ -188,9 +205,7 @@ TEST(PairSimd, CoincidentCentresInAGroupGiveTheScalarBits) {
   const std::size_t ta = pairs([](const Law& m, const ParticleView& v, const PairListView& l, double t, bool u,
                                   const KernelPass& f) { return pair_forces(m, v, l, t, u, f); },
                                law, a, la, 1e-4, true, stops);
-  const std::size_t tb = pairs([](const Law& m, const ParticleView& v, const PairListView& l, double t, bool u,
-                                  const KernelPass& f) { return pair_forces_avx2(m, v, l, t, u, f); },
-                               law, b, lb, 1e-4, true, stops);
+  const std::size_t tb = pairs(variant_kernel(isa), law, b, lb, 1e-4, true, stops);
   EXPECT_EQ(ta, tb);
   EXPECT_GE(ta, 2u * 8);  // at least 8 touching pairs (the block's edges and more)
   EXPECT_EQ(stops, 0);
@@ -209,13 +224,20 @@ TEST(PairSimd, CoincidentCentresInAGroupGiveTheScalarBits) {
 #endif
 }
 
-// Where the CPU has AVX2 the engine's force evaluation (Forces.cpp) takes the SIMD kernel for this law,
-// unless GRANFLOW_SCALAR_PAIRS is set.
-TEST(PairSimd, DispatchChoosesTheSimdKernelWhereTheCpuHasAvx2) {
+INSTANTIATE_TEST_SUITE_P(PairSimd, PairSimdVariant, testing::Values("avx2", "avx512f"),
+                         [](const testing::TestParamInfo<std::string>& info) { return info.param; });
+
+// The engine's force evaluation (Forces.cpp) takes, for this law, the AVX-512F kernel where the CPU has
+// AVX-512F, the AVX2 one where it has AVX2 (or GRANFLOW_PAIRS_AVX2 is set), the scalar loop where
+// GRANFLOW_SCALAR_PAIRS is set or the CPU has neither.
+TEST(PairSimd, DispatchChoosesTheKernelByTheCpu) {
 #ifdef GRANFLOW_PAIR_SIMD
-  EXPECT_EQ(pair_simd_enabled(),
-            __builtin_cpu_supports("avx2") && std::getenv("GRANFLOW_SCALAR_PAIRS") == nullptr);
+  const bool scalar = std::getenv("GRANFLOW_SCALAR_PAIRS") != nullptr || !__builtin_cpu_supports("avx2");
+  const bool avx2 = std::getenv("GRANFLOW_PAIRS_AVX2") != nullptr || !__builtin_cpu_supports("avx512f");
+  EXPECT_EQ(pair_simd_level(), scalar ? 0 : avx2 ? 2 : 5);
+  EXPECT_EQ(pair_simd_enabled(), !scalar);
 #else
+  EXPECT_EQ(pair_simd_level(), 0);
   EXPECT_FALSE(pair_simd_enabled());
 #endif
 }

@@ -353,15 +353,310 @@ __attribute__((target("avx2"))) KernelPass pair_forces_avx2(const Model& model, 
   return done;
 }
 
-// Whether pair_forces_dispatch uses the SIMD kernel: the CPU has AVX2 and GRANFLOW_SCALAR_PAIRS is not set
-// (asked once).
+// GCC 12's avx512fintrin.h fills the unused source of many unmasked intrinsics (sqrt, andnot, the 256-bit
+// halves) with an undefined register, which -Wmaybe-uninitialized reports where they are inlined.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+namespace simd_detail {
+#define GRANFLOW_SIMD512_INLINE __attribute__((target("avx512f"), always_inline)) inline
+// The AVX-512F forms of the helpers above (8 doubles; masks in k registers). Sign flips and |x| as integer
+// bit operations (the _pd forms of xor / andnot need AVX-512DQ).
+GRANFLOW_SIMD512_INLINE __m512d neg512(__m512d a) {
+  return _mm512_castsi512_pd(_mm512_xor_epi64(_mm512_castpd_si512(a), _mm512_set1_epi64(INT64_MIN)));
+}
+GRANFLOW_SIMD512_INLINE __m512d abs512(__m512d a) {
+  return _mm512_castsi512_pd(_mm512_andnot_epi64(_mm512_set1_epi64(INT64_MIN), _mm512_castpd_si512(a)));
+}
+GRANFLOW_SIMD512_INLINE __m512d capped_spring512(__m512d s, __m512d vtr, __m512d g, __m512d ratio,
+                                                 __mmask8 rescale) {
+  const __m512d gv = _mm512_mul_pd(g, vtr);
+  return _mm512_mask_blend_pd(rescale, s, _mm512_sub_pd(_mm512_mul_pd(ratio, _mm512_add_pd(s, gv)), gv));
+}
+GRANFLOW_SIMD512_INLINE __m512d capped_force512(__m512d f, __m512d ratio, __mmask8 nz, __mmask8 slide) {
+  return _mm512_mask_blend_pd(slide, f, _mm512_maskz_mul_pd(nz, f, ratio));
+}
+// The lanes of `a` selected by `m` stored from dst on, in order (8 doubles written: a compress in a
+// register and a full store, not the memory form of vcompress, which is slow on AMD Zen 4).
+GRANFLOW_SIMD512_INLINE void put512(double* dst, __m512d a, __mmask8 m) {
+  _mm512_storeu_pd(dst, _mm512_maskz_compress_pd(m, a));
+}
+// a[idx] for 8 32-bit indices, 8 64-bit ones; the masked forms with every lane on (as gather above)
+GRANFLOW_SIMD512_INLINE __m512d g32(const double* a, __m256i idx) {
+  return _mm512_mask_i32gather_pd(_mm512_setzero_pd(), 0xff, idx, a, 8);
+}
+GRANFLOW_SIMD512_INLINE __m512d g64(const double* a, __m512i idx) {
+  return _mm512_mask_i64gather_pd(_mm512_setzero_pd(), 0xff, idx, a, 8);
+}
+#undef GRANFLOW_SIMD512_INLINE
+}  // namespace simd_detail
+
+// pair_forces_avx2 with AVX-512F: 8 contacts a register, the touching entries compacted by vcompress under the
+// comparison's mask (no table), the partial group at a row's end by masked loads and gathers. The same
+// operations per lane as pair_forces_avx2 and pair_forces (AVX-512F has FMA instructions, so contraction is
+// switched off for this function: fp-contract=off), hence the same bits (test_pair_simd).
+template <class Model>
+__attribute__((target("avx512f"), optimize("fp-contract=off"))) KernelPass pair_forces_avx512(
+    const Model& model, const ParticleView& v, const PairListView& l, double dt, bool update_history,
+    const KernelPass& from) {
+  static_assert(kSimdPairLaw<Model>, "the SIMD kernel implements the Hooke law with the history spring only");
+  constexpr std::size_t kBlock = 256;  // touching contacts a block (A fills it to kBlock - 7 at least)
+  constexpr std::size_t kPad = kBlock + 8;
+  const std::size_t n = v.nlocal;
+  const std::size_t ghost2 = l.newton ? 2 : 1;
+  const ContactParameters& p = model.p;
+  const double* __restrict X = v.x;
+  const double* __restrict Y = v.y;
+  const double* __restrict Z = v.z;
+  const double* __restrict R = v.radius;
+  const double* __restrict IM = v.inv_mass;
+  double* __restrict FX = v.fx;
+  double* __restrict FY = v.fy;
+  double* __restrict FZ = v.fz;
+  double* __restrict TX = v.tx;
+  double* __restrict TY = v.ty;
+  double* __restrict TZ = v.tz;
+  const std::uint32_t* __restrict OFF = l.offset;
+  const std::uint32_t* __restrict J = l.j;
+  std::uint32_t* __restrict SLOT = l.slot;
+  double* __restrict SHEAR = l.shear;
+  std::uint32_t* __restrict USED = l.used;
+
+  alignas(64) std::uint32_t bi[kPad], bj[kPad], be[kPad], bs[kPad];
+  alignas(64) double dx[kPad], dy[kPad], dz[kPad], rsq[kPad], rad[kPad], rib[kPad], rjb[kPad];
+  alignas(64) double f0[kPad], f1[kPad], f2[kPad], ti0[kPad], ti1[kPad], ti2[kPad], tj0[kPad], tj1[kPad],
+      tj2[kPad];
+
+  using simd_detail::abs512;
+  using simd_detail::neg512;
+  const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 0, 0, 0, 0, 0, 0, 0, 0);
+  const __m512d kn = _mm512_set1_pd(p.kn), kt = _mm512_set1_pd(p.kt), gn = _mm512_set1_pd(p.gamma_n);
+  const __m512d gt = _mm512_set1_pd(p.gamma_t), mu = _mm512_set1_pd(p.mu), vdt = _mm512_set1_pd(dt);
+  const __m512d one = _mm512_set1_pd(1.0), zero = _mm512_setzero_pd(), tiny = _mm512_set1_pd(1e-12);
+  using simd_detail::g32;
+  using simd_detail::g64;
+
+  std::size_t touching2 = 0;
+  std::size_t i = from.row;
+  std::uint32_t e = from.row < n ? from.entry : 0;
+  while (i < n) {
+    // A: fill the block, 8 entries at a time.
+    std::size_t cnt = 0;
+    for (; i < n; ++i) {
+      const std::uint32_t end = OFF[i + 1];
+      if (e < end) {
+        const __m512d xi = _mm512_set1_pd(X[i]), yi = _mm512_set1_pd(Y[i]), zi = _mm512_set1_pd(Z[i]);
+        const __m512d ri = _mm512_set1_pd(R[i]);
+        const __m256i iv = _mm256_set1_epi32(static_cast<std::int32_t>(i));
+        for (; e < end && cnt + 8 <= kBlock; e += 8) {
+          const std::uint32_t rem = end - e;
+          const __mmask8 valid = static_cast<__mmask8>(rem < 8 ? (1u << rem) - 1u : 0xffu);
+          const __m256i jv =
+              _mm512_castsi512_si256(_mm512_maskz_loadu_epi32(valid, J + e));  // 0 past the row
+          const __m512d xj = _mm512_mask_i32gather_pd(zero, valid, jv, X, 8);
+          const __m512d yj = _mm512_mask_i32gather_pd(zero, valid, jv, Y, 8);
+          const __m512d zj = _mm512_mask_i32gather_pd(zero, valid, jv, Z, 8);
+          const __m512d rj = _mm512_mask_i32gather_pd(zero, valid, jv, R, 8);
+          const __m512d ddx = _mm512_sub_pd(xi, xj), ddy = _mm512_sub_pd(yi, yj), ddz = _mm512_sub_pd(zi, zj);
+          const __m512d rr = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(ddx, ddx), _mm512_mul_pd(ddy, ddy)),
+                                           _mm512_mul_pd(ddz, ddz));
+          const __m512d rs = _mm512_add_pd(ri, rj);
+          // touching: !(rsq >= radsum^2), as pair_forces tests apart, restricted to the row's entries
+          const __mmask8 m = _mm512_mask_cmp_pd_mask(valid, rr, _mm512_mul_pd(rs, rs), _CMP_NGE_UQ);
+          _mm512_mask_storeu_epi32(SLOT + e, static_cast<__mmask16>(valid & ~m),
+                                   _mm512_set1_epi32(static_cast<std::int32_t>(kNoSlot)));
+          if (m == 0) continue;
+          const __m512i ev = _mm512_add_epi32(_mm512_set1_epi32(static_cast<std::int32_t>(e)), lane);
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(bi + cnt), iv);
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(bj + cnt),
+                              _mm512_castsi512_si256(_mm512_maskz_compress_epi32(m, _mm512_zextsi256_si512(jv))));
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(be + cnt),
+                              _mm512_castsi512_si256(_mm512_maskz_compress_epi32(m, ev)));
+          using simd_detail::put512;
+          put512(dx + cnt, ddx, m), put512(dy + cnt, ddy, m), put512(dz + cnt, ddz, m);
+          put512(rsq + cnt, rr, m), put512(rad + cnt, rs, m), put512(rjb + cnt, rj, m);
+          _mm512_storeu_pd(rib + cnt, ri);
+          cnt += static_cast<std::size_t>(__builtin_popcount(static_cast<unsigned>(m)));
+        }
+        if (e < end) break;  // the block is full: row i goes on in the next block
+      }
+      e = end;
+    }
+    // S: slots of new contacts, in entry order; a stop when the pool has none left.
+    std::size_t go = cnt;
+    bool stopped = false;
+    for (std::size_t k = 0; k < cnt; ++k) {
+      std::uint32_t slot = SLOT[be[k]];
+      if (slot == kNoSlot) {
+        if (*USED == l.capacity) {
+          go = k, stopped = true;
+          break;
+        }
+        slot = SLOT[be[k]] = (*USED)++;
+        double* s = SHEAR + 3 * std::size_t{slot};
+        s[0] = s[1] = s[2] = 0.0;
+      }
+      bs[k] = slot;
+      touching2 += bj[k] < n ? 2 : ghost2;
+    }
+    const std::uint32_t stop_row = stopped ? bi[go] : 0, stop_entry = stopped ? be[go] : 0;
+    // B: the law, 8 contacts at a time; the lanes past `go` repeat contact 0 and are dropped.
+    if (go > 0)
+      for (std::size_t k = go; k < go + 7; ++k) {
+        bi[k] = bi[0], bj[k] = bj[0], bs[k] = bs[0];
+        dx[k] = dx[0], dy[k] = dy[0], dz[k] = dz[0], rsq[k] = rsq[0], rad[k] = rad[0];
+        rib[k] = rib[0], rjb[k] = rjb[0];
+      }
+    for (std::size_t k = 0; k < go; k += 8) {
+      const __m256i iv = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(bi + k));
+      const __m256i jv = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(bj + k));
+      const __m512i sv =
+          _mm512_maskz_cvtepu32_epi64(0xff, _mm256_loadu_si256(reinterpret_cast<const __m256i*>(bs + k)));
+      const __m512i s3 = _mm512_add_epi64(_mm512_add_epi64(sv, sv), sv);  // 3 slot
+      const __m512d d0 = _mm512_load_pd(dx + k), d1 = _mm512_load_pd(dy + k), d2 = _mm512_load_pd(dz + k);
+      const __m512d rr = _mm512_load_pd(rsq + k), rs = _mm512_load_pd(rad + k);
+      const __m512d ri = _mm512_load_pd(rib + k), rj = _mm512_load_pd(rjb + k);
+      const __m512d meff = _mm512_div_pd(one, _mm512_add_pd(g32(IM, iv), g32(IM, jv)));
+      const __m512d vr0 = _mm512_sub_pd(g32(v.vx, iv), g32(v.vx, jv));
+      const __m512d vr1 = _mm512_sub_pd(g32(v.vy, iv), g32(v.vy, jv));
+      const __m512d vr2 = _mm512_sub_pd(g32(v.vz, iv), g32(v.vz, jv));
+      const __m512d ws0 = _mm512_add_pd(_mm512_mul_pd(ri, g32(v.wx, iv)), _mm512_mul_pd(rj, g32(v.wx, jv)));
+      const __m512d ws1 = _mm512_add_pd(_mm512_mul_pd(ri, g32(v.wy, iv)), _mm512_mul_pd(rj, g32(v.wy, jv)));
+      const __m512d ws2 = _mm512_add_pd(_mm512_mul_pd(ri, g32(v.wz, iv)), _mm512_mul_pd(rj, g32(v.wz, jv)));
+      __m512d s0 = g64(SHEAR, s3), s1 = g64(SHEAR + 1, s3);
+      __m512d s2 = g64(SHEAR + 2, s3);
+      const std::size_t lanes = go - k < 8 ? go - k : 8;
+      const __m512d r = _mm512_sqrt_pd(rr);
+      const unsigned coincident =
+          static_cast<unsigned>(_mm512_cmp_pd_mask(r, _mm512_mul_pd(tiny, rs), _CMP_LT_OQ)) & ((1u << lanes) - 1u);
+      const __m512d rinv = _mm512_div_pd(one, r), rsqinv = _mm512_div_pd(one, rr);
+      const __m512d delta = _mm512_sub_pd(rs, r);
+      const __m512d vnnr =
+          _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(vr0, d0), _mm512_mul_pd(vr1, d1)), _mm512_mul_pd(vr2, d2));
+      const __m512d vn0 = _mm512_mul_pd(_mm512_mul_pd(d0, vnnr), rsqinv);
+      const __m512d vn1 = _mm512_mul_pd(_mm512_mul_pd(d1, vnnr), rsqinv);
+      const __m512d vn2 = _mm512_mul_pd(_mm512_mul_pd(d2, vnnr), rsqinv);
+      const __m512d damp = _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(meff, gn), vnnr), rsqinv);
+      const __m512d ccel = _mm512_sub_pd(_mm512_mul_pd(_mm512_mul_pd(kn, delta), rinv), damp);
+      const __m512d wr0 = _mm512_mul_pd(ws0, rinv), wr1 = _mm512_mul_pd(ws1, rinv), wr2 = _mm512_mul_pd(ws2, rinv);
+      const __m512d vtr0 = _mm512_sub_pd(_mm512_sub_pd(vr0, vn0),
+                                         _mm512_sub_pd(_mm512_mul_pd(d2, wr1), _mm512_mul_pd(d1, wr2)));
+      const __m512d vtr1 = _mm512_sub_pd(_mm512_sub_pd(vr1, vn1),
+                                         _mm512_sub_pd(_mm512_mul_pd(d0, wr2), _mm512_mul_pd(d2, wr0)));
+      const __m512d vtr2 = _mm512_sub_pd(_mm512_sub_pd(vr2, vn2),
+                                         _mm512_sub_pd(_mm512_mul_pd(d1, wr0), _mm512_mul_pd(d0, wr1)));
+      if (update_history) {
+        s0 = _mm512_add_pd(s0, _mm512_mul_pd(vtr0, vdt));
+        s1 = _mm512_add_pd(s1, _mm512_mul_pd(vtr1, vdt));
+        s2 = _mm512_add_pd(s2, _mm512_mul_pd(vtr2, vdt));
+      }
+      const __m512d shrmag2 =
+          _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(s0, s0), _mm512_mul_pd(s1, s1)), _mm512_mul_pd(s2, s2));
+      if (update_history) {
+        const __m512d rsht = _mm512_mul_pd(
+            _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(s0, d0), _mm512_mul_pd(s1, d1)), _mm512_mul_pd(s2, d2)),
+            rsqinv);
+        s0 = _mm512_sub_pd(s0, _mm512_mul_pd(rsht, d0));
+        s1 = _mm512_sub_pd(s1, _mm512_mul_pd(rsht, d1));
+        s2 = _mm512_sub_pd(s2, _mm512_mul_pd(rsht, d2));
+      }
+      const __m512d mgt = _mm512_mul_pd(meff, gt);
+      __m512d fs0 = neg512(_mm512_add_pd(_mm512_mul_pd(kt, s0), _mm512_mul_pd(mgt, vtr0)));
+      __m512d fs1 = neg512(_mm512_add_pd(_mm512_mul_pd(kt, s1), _mm512_mul_pd(mgt, vtr1)));
+      __m512d fs2 = neg512(_mm512_add_pd(_mm512_mul_pd(kt, s2), _mm512_mul_pd(mgt, vtr2)));
+      const __m512d fsq =
+          _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(fs0, fs0), _mm512_mul_pd(fs1, fs1)), _mm512_mul_pd(fs2, fs2));
+      const __m512d fncap = _mm512_mul_pd(mu, abs512(_mm512_mul_pd(ccel, r)));
+      const __mmask8 slide = _mm512_cmp_pd_mask(fsq, _mm512_mul_pd(fncap, fncap), _CMP_GT_OQ);
+      if (slide != 0) {
+        const __m512d ratio = _mm512_div_pd(fncap, _mm512_sqrt_pd(fsq));
+        const __m512d g = _mm512_div_pd(mgt, kt);
+        const __mmask8 nz = _mm512_cmp_pd_mask(shrmag2, zero, _CMP_NEQ_UQ);
+        const __mmask8 rescale = slide & nz;
+        using simd_detail::capped_force512;
+        using simd_detail::capped_spring512;
+        s0 = capped_spring512(s0, vtr0, g, ratio, rescale), s1 = capped_spring512(s1, vtr1, g, ratio, rescale);
+        s2 = capped_spring512(s2, vtr2, g, ratio, rescale);
+        fs0 = capped_force512(fs0, ratio, nz, slide), fs1 = capped_force512(fs1, ratio, nz, slide);
+        fs2 = capped_force512(fs2, ratio, nz, slide);
+      }
+      _mm512_store_pd(f0 + k, _mm512_add_pd(_mm512_mul_pd(d0, ccel), fs0));
+      _mm512_store_pd(f1 + k, _mm512_add_pd(_mm512_mul_pd(d1, ccel), fs1));
+      _mm512_store_pd(f2 + k, _mm512_add_pd(_mm512_mul_pd(d2, ccel), fs2));
+      const __m512d tor0 = _mm512_mul_pd(rinv, _mm512_sub_pd(_mm512_mul_pd(d1, fs2), _mm512_mul_pd(d2, fs1)));
+      const __m512d tor1 = _mm512_mul_pd(rinv, _mm512_sub_pd(_mm512_mul_pd(d2, fs0), _mm512_mul_pd(d0, fs2)));
+      const __m512d tor2 = _mm512_mul_pd(rinv, _mm512_sub_pd(_mm512_mul_pd(d0, fs1), _mm512_mul_pd(d1, fs0)));
+      _mm512_store_pd(ti0 + k, _mm512_mul_pd(ri, tor0)), _mm512_store_pd(tj0 + k, _mm512_mul_pd(rj, tor0));
+      _mm512_store_pd(ti1 + k, _mm512_mul_pd(ri, tor1)), _mm512_store_pd(tj1 + k, _mm512_mul_pd(rj, tor1));
+      _mm512_store_pd(ti2 + k, _mm512_mul_pd(ri, tor2)), _mm512_store_pd(tj2 + k, _mm512_mul_pd(rj, tor2));
+      alignas(64) double sp[3][8];
+      _mm512_store_pd(sp[0], s0), _mm512_store_pd(sp[1], s1), _mm512_store_pd(sp[2], s2);
+      for (std::size_t q = 0; q < lanes; ++q) {
+        double* s = SHEAR + 3 * std::size_t{bs[k + q]};
+        s[0] = sp[0][q], s[1] = sp[1][q], s[2] = sp[2][q];
+      }
+      for (int q = 0; coincident >> q; ++q) {  // rare: the scalar law, inputs formed as pair_forces does
+        if (!(coincident >> q & 1)) continue;
+        const std::size_t c = k + static_cast<std::size_t>(q);
+        const std::uint32_t ii = bi[c], jj = bj[c];
+        ContactInput in{};
+        ContactOutput out{};
+        in.hertz_scale = 1.0, in.dt = dt, in.update_history = update_history;
+        in.del[0] = dx[c], in.del[1] = dy[c], in.del[2] = dz[c], in.rsq = rsq[c], in.radsum = rad[c];
+        in.meff = 1.0 / (IM[ii] + IM[jj]);
+        in.vr[0] = v.vx[ii] - v.vx[jj], in.vr[1] = v.vy[ii] - v.vy[jj], in.vr[2] = v.vz[ii] - v.vz[jj];
+        in.wsum[0] = rib[c] * v.wx[ii] + rjb[c] * v.wx[jj];
+        in.wsum[1] = rib[c] * v.wy[ii] + rjb[c] * v.wy[jj];
+        in.wsum[2] = rib[c] * v.wz[ii] + rjb[c] * v.wz[jj];
+        double* s = SHEAR + 3 * std::size_t{bs[c]};
+        model.evaluate(in, s, out);
+        f0[c] = out.force[0], f1[c] = out.force[1], f2[c] = out.force[2];
+        ti0[c] = rib[c] * out.tor[0], ti1[c] = rib[c] * out.tor[1], ti2[c] = rib[c] * out.tor[2];
+        tj0[c] = rjb[c] * out.tor[0], tj1[c] = rjb[c] * out.tor[1], tj2[c] = rjb[c] * out.tor[2];
+      }
+    }
+    // C: the sums, in entry order.
+    for (std::size_t k = 0; k < go; ++k) {
+      const std::uint32_t ii = bi[k], jj = bj[k];
+      FX[ii] += f0[k], FY[ii] += f1[k], FZ[ii] += f2[k];
+      FX[jj] -= f0[k], FY[jj] -= f1[k], FZ[jj] -= f2[k];
+      TX[ii] -= ti0[k], TY[ii] -= ti1[k], TZ[ii] -= ti2[k];
+      TX[jj] -= tj0[k], TY[jj] -= tj1[k], TZ[jj] -= tj2[k];
+    }
+    if (stopped) {
+      KernelPass stop;
+      stop.touching2 = touching2, stop.row = stop_row, stop.entry = stop_entry;
+      return stop;
+    }
+  }
+  KernelPass done;
+  done.touching2 = touching2, done.row = n;
+  return done;
+}
+
+#pragma GCC diagnostic pop
+
+// The SIMD kernel pair_forces_dispatch uses: 0 the scalar pair_forces, 2 pair_forces_avx2, 5
+// pair_forces_avx512. By the CPU (cpuid, asked once): AVX-512F -> 5, AVX2 -> 2, else 0;
+// GRANFLOW_SCALAR_PAIRS set -> 0, GRANFLOW_PAIRS_AVX2 set -> at most 2.
+inline int pair_simd_level() {
+  static const int level = [] {
+    if (std::getenv("GRANFLOW_SCALAR_PAIRS") != nullptr || !__builtin_cpu_supports("avx2")) return 0;
+    if (std::getenv("GRANFLOW_PAIRS_AVX2") != nullptr || !__builtin_cpu_supports("avx512f")) return 2;
+    return 5;
+  }();
+  return level;
+}
+
+// Whether pair_forces_dispatch uses a SIMD kernel.
 inline bool pair_simd_enabled() {
-  static const bool on = __builtin_cpu_supports("avx2") && std::getenv("GRANFLOW_SCALAR_PAIRS") == nullptr;
-  return on;
+  return pair_simd_level() > 0;
 }
 
 #else
 
+inline int pair_simd_level() {
+  return 0;
+}
 inline bool pair_simd_enabled() {
   return false;
 }
@@ -373,8 +668,11 @@ template <class Model>
 KernelPass pair_forces_dispatch(const Model& model, const ParticleView& v, const PairListView& l, double dt,
                                 bool update_history, const KernelPass& from) {
 #ifdef GRANFLOW_PAIR_SIMD
-  if constexpr (kSimdPairLaw<Model>)
-    if (pair_simd_enabled()) return pair_forces_avx2(model, v, l, dt, update_history, from);
+  if constexpr (kSimdPairLaw<Model>) {
+    const int level = pair_simd_level();
+    if (level == 5) return pair_forces_avx512(model, v, l, dt, update_history, from);
+    if (level == 2) return pair_forces_avx2(model, v, l, dt, update_history, from);
+  }
 #endif
   return pair_forces(model, v, l, dt, update_history, from);
 }
