@@ -1,12 +1,16 @@
-// An explicit-SIMD pair kernel (AVX2, 4 doubles a register) for the Hooke law with the tangential history
-// spring (PaperContact<HookeNormal, true>: LAMMPS pair gran/hooke/history, the law of bench/compare_lammps.sh),
-// chosen at run time: pair_forces_dispatch() runs it where the CPU has AVX2 (cpuid, once) and the scalar
-// pair_forces (ForceKernels.hpp) otherwise, for every other law, and when the environment variable
-// GRANFLOW_SCALAR_PAIRS is set (to compare the two in one binary). Only this function is compiled for AVX2
-// (`__attribute__((target("avx2")))`), so the build runs on any x86-64.
+// An explicit-SIMD pair kernel (AVX2, 4 doubles a register; AVX-512F, 8) for the Hooke law with the tangential
+// history spring (PaperContact<HookeNormal, true>: LAMMPS pair gran/hooke/history, the law of
+// bench/compare_lammps.sh), chosen at run time: pair_forces_dispatch() runs the AVX-512F one where the CPU has
+// AVX-512F, the AVX2 one where it has AVX2 (cpuid, once), and the scalar pair_forces (ForceKernels.hpp)
+// otherwise, for every other law, and when the environment variable GRANFLOW_SCALAR_PAIRS is set;
+// GRANFLOW_PAIRS_AVX2 keeps the AVX2 one on an AVX-512F CPU (both switches compare kernels in one binary). Only
+// these functions are compiled for AVX2 / AVX-512F (`__attribute__((target(...)))`), so the build runs on any
+// x86-64. The AVX-512F kernel (pair_forces_avx512, below) is the AVX2 one's steps 8 lanes wide, with k masks:
+// the touching entries compacted by vcompress under the comparison's mask instead of the shuffle table.
 //
 // The same result, bit for bit, as pair_forces: per contact the same IEEE operations in the same order on
-// each lane (no FMA: "avx2" does not enable it, so GCC cannot contract a * b + c; no reassociation), the
+// each lane (no FMA: "avx2" does not enable it, so GCC cannot contract a * b + c; "avx512f" has FMA, so that function
+// carries optimize("fp-contract=off"); no reassociation), the
 // Coulomb cap as a masked select of the two values pair_forces would pick between, new contacts' slots handed
 // out in entry order by a scalar pass, and the forces and torques added to i and j in entry order, scalar,
 // so every sum is formed in the same order (test_pair_simd checks all bits against pair_forces). Per block of
