@@ -100,6 +100,84 @@ GRANFLOW_SIMD_INLINE __m256d gather(const double* a, __m256i idx) {
 }
 #undef GRANFLOW_SIMD_INLINE
 
+// The block of touching contacts a SIMD kernel works on (kPad entries): per contact its row, partner, entry,
+// slot; del, |del|^2, r_i + r_j, r_i, r_j; and the law's outputs (force on i, torques r_i tor and r_j tor);
+// with the kernels' scalar steps.
+template <std::size_t kPad>
+struct Block {
+  alignas(64) std::uint32_t bi[kPad], bj[kPad], be[kPad], bs[kPad];
+  alignas(64) double dx[kPad], dy[kPad], dz[kPad], rsq[kPad], rad[kPad], rib[kPad], rjb[kPad];
+  alignas(64) double f0[kPad], f1[kPad], f2[kPad], ti0[kPad], ti1[kPad], ti2[kPad], tj0[kPad], tj1[kPad],
+      tj2[kPad];
+
+  // S: the slots of the first cnt contacts in entry order, a new one given the pool's next slot with a zero
+  // spring, each counted in touching2; returns how many have a slot (< cnt with `stopped` where the pool has
+  // no slot left, as pair_forces stops).
+  std::size_t assign_slots(std::size_t cnt, const PairListView& l, std::size_t n, std::size_t ghost2,
+                           std::size_t& touching2, bool& stopped) {
+    for (std::size_t k = 0; k < cnt; ++k) {
+      std::uint32_t slot = l.slot[be[k]];
+      if (slot == kNoSlot) {
+        if (*l.used == l.capacity) {
+          stopped = true;
+          return k;
+        }
+        slot = l.slot[be[k]] = (*l.used)++;
+        double* s = l.shear + 3 * std::size_t{slot};
+        s[0] = s[1] = s[2] = 0.0;
+      }
+      bs[k] = slot;
+      touching2 += bj[k] < n ? 2 : ghost2;
+    }
+    return cnt;
+  }
+  // The `extra` entries after the first go: copies of contact 0 (the law's lanes past go, dropped).
+  void pad(std::size_t go, std::size_t extra) {
+    if (go == 0) return;
+    for (std::size_t k = go; k < go + extra; ++k) {
+      bi[k] = bi[0], bj[k] = bj[0], bs[k] = bs[0];
+      dx[k] = dx[0], dy[k] = dy[0], dz[k] = dz[0], rsq[k] = rsq[0], rad[k] = rad[0];
+      rib[k] = rib[0], rjb[k] = rjb[0];
+    }
+  }
+  // Contact c by the scalar law (two centres at one point), its inputs formed as pair_forces forms them.
+  template <class Model>
+  void scalar_law(const Model& model, const ParticleView& v, const PairListView& l, double dt, bool update_history,
+                  std::size_t c) {
+    const std::uint32_t ii = bi[c], jj = bj[c];
+    ContactInput in{};
+    ContactOutput out{};
+    in.hertz_scale = 1.0, in.dt = dt, in.update_history = update_history;
+    in.del[0] = dx[c], in.del[1] = dy[c], in.del[2] = dz[c], in.rsq = rsq[c], in.radsum = rad[c];
+    in.meff = 1.0 / (v.inv_mass[ii] + v.inv_mass[jj]);
+    in.vr[0] = v.vx[ii] - v.vx[jj], in.vr[1] = v.vy[ii] - v.vy[jj], in.vr[2] = v.vz[ii] - v.vz[jj];
+    in.wsum[0] = rib[c] * v.wx[ii] + rjb[c] * v.wx[jj];
+    in.wsum[1] = rib[c] * v.wy[ii] + rjb[c] * v.wy[jj];
+    in.wsum[2] = rib[c] * v.wz[ii] + rjb[c] * v.wz[jj];
+    double* s = l.shear + 3 * std::size_t{bs[c]};
+    model.evaluate(in, s, out);
+    f0[c] = out.force[0], f1[c] = out.force[1], f2[c] = out.force[2];
+    ti0[c] = rib[c] * out.tor[0], ti1[c] = rib[c] * out.tor[1], ti2[c] = rib[c] * out.tor[2];
+    tj0[c] = rjb[c] * out.tor[0], tj1[c] = rjb[c] * out.tor[1], tj2[c] = rjb[c] * out.tor[2];
+  }
+  // C: the first go contacts' forces and torques added to i and j, contact by contact in entry order.
+  void add(const ParticleView& v, std::size_t go) const {
+    double* __restrict FX = v.fx;
+    double* __restrict FY = v.fy;
+    double* __restrict FZ = v.fz;
+    double* __restrict TX = v.tx;
+    double* __restrict TY = v.ty;
+    double* __restrict TZ = v.tz;
+    for (std::size_t k = 0; k < go; ++k) {
+      const std::uint32_t ii = bi[k], jj = bj[k];
+      FX[ii] += f0[k], FY[ii] += f1[k], FZ[ii] += f2[k];
+      FX[jj] -= f0[k], FY[jj] -= f1[k], FZ[jj] -= f2[k];
+      TX[ii] -= ti0[k], TY[ii] -= ti1[k], TZ[ii] -= ti2[k];
+      TX[jj] -= tj0[k], TY[jj] -= tj1[k], TZ[jj] -= tj2[k];
+    }
+  }
+};
+
 }  // namespace simd_detail
 
 // pair_forces (ForceKernels.hpp) for a kSimdPairLaw model on the half list, 4 contacts a time; the same
@@ -119,24 +197,17 @@ __attribute__((target("avx2"))) KernelPass pair_forces_avx2(const Model& model, 
   const double* __restrict Z = v.z;
   const double* __restrict R = v.radius;
   const double* __restrict IM = v.inv_mass;
-  double* __restrict FX = v.fx;
-  double* __restrict FY = v.fy;
-  double* __restrict FZ = v.fz;
-  double* __restrict TX = v.tx;
-  double* __restrict TY = v.ty;
-  double* __restrict TZ = v.tz;
   const std::uint32_t* __restrict OFF = l.offset;
   const std::uint32_t* __restrict J = l.j;
   std::uint32_t* __restrict SLOT = l.slot;
   double* __restrict SHEAR = l.shear;
-  std::uint32_t* __restrict USED = l.used;
 
-  // The block: per touching contact its row, partner, entry, slot; del, |del|^2, r_i + r_j, r_i, r_j; and
-  // the law's outputs (force on i, torques r_i tor and r_j tor).
-  alignas(32) std::uint32_t bi[kPad], bj[kPad], be[kPad], bs[kPad];
-  alignas(32) double dx[kPad], dy[kPad], dz[kPad], rsq[kPad], rad[kPad], rib[kPad], rjb[kPad];
-  alignas(32) double f0[kPad], f1[kPad], f2[kPad], ti0[kPad], ti1[kPad], ti2[kPad], tj0[kPad], tj1[kPad],
-      tj2[kPad];
+  simd_detail::Block<kPad> blk;
+  auto &bi = blk.bi, &bj = blk.bj, &be = blk.be;
+  auto &dx = blk.dx, &dy = blk.dy, &dz = blk.dz, &rsq = blk.rsq, &rad = blk.rad, &rib = blk.rib, &rjb = blk.rjb;
+  auto &f0 = blk.f0, &f1 = blk.f1, &f2 = blk.f2, &ti0 = blk.ti0, &ti1 = blk.ti1, &ti2 = blk.ti2;
+  auto &tj0 = blk.tj0, &tj1 = blk.tj1, &tj2 = blk.tj2;
+  const std::uint32_t* bs = blk.bs;
 
   using simd_detail::gather;
   const __m128i lane = _mm_setr_epi32(0, 1, 2, 3);
@@ -194,30 +265,11 @@ __attribute__((target("avx2"))) KernelPass pair_forces_avx2(const Model& model, 
       e = end;  // a group that ran past the row's end
     }
     // S: slots of new contacts, in entry order; a stop when the pool has none left.
-    std::size_t go = cnt;
     bool stopped = false;
-    for (std::size_t k = 0; k < cnt; ++k) {
-      std::uint32_t slot = SLOT[be[k]];
-      if (slot == kNoSlot) {
-        if (*USED == l.capacity) {
-          go = k, stopped = true;
-          break;
-        }
-        slot = SLOT[be[k]] = (*USED)++;
-        double* s = SHEAR + 3 * std::size_t{slot};
-        s[0] = s[1] = s[2] = 0.0;
-      }
-      bs[k] = slot;
-      touching2 += bj[k] < n ? 2 : ghost2;
-    }
+    const std::size_t go = blk.assign_slots(cnt, l, n, ghost2, touching2, stopped);
     const std::uint32_t stop_row = stopped ? bi[go] : 0, stop_entry = stopped ? be[go] : 0;
     // B: the law, 4 contacts at a time; the lanes past `go` repeat contact 0 and are dropped.
-    if (go > 0)
-      for (std::size_t k = go; k < go + 3; ++k) {
-        bi[k] = bi[0], bj[k] = bj[0], bs[k] = bs[0];
-        dx[k] = dx[0], dy[k] = dy[0], dz[k] = dz[0], rsq[k] = rsq[0], rad[k] = rad[0];
-        rib[k] = rib[0], rjb[k] = rjb[0];
-      }
+    blk.pad(go, 3);
     for (std::size_t k = 0; k < go; k += 4) {
       const __m128i iv = _mm_loadu_si128(reinterpret_cast<const __m128i*>(bi + k));
       const __m128i jv = _mm_loadu_si128(reinterpret_cast<const __m128i*>(bj + k));
@@ -318,34 +370,11 @@ __attribute__((target("avx2"))) KernelPass pair_forces_avx2(const Model& model, 
         double* s = SHEAR + 3 * std::size_t{bs[k + q]};
         s[0] = sp[0][q], s[1] = sp[1][q], s[2] = sp[2][q];
       }
-      for (int q = 0; coincident >> q; ++q) {  // rare: the scalar law, inputs formed as pair_forces does
-        if (!(coincident >> q & 1)) continue;
-        const std::size_t c = k + static_cast<std::size_t>(q);
-        const std::uint32_t ii = bi[c], jj = bj[c];
-        ContactInput in{};
-        ContactOutput out{};
-        in.hertz_scale = 1.0, in.dt = dt, in.update_history = update_history;
-        in.del[0] = dx[c], in.del[1] = dy[c], in.del[2] = dz[c], in.rsq = rsq[c], in.radsum = rad[c];
-        in.meff = 1.0 / (IM[ii] + IM[jj]);
-        in.vr[0] = v.vx[ii] - v.vx[jj], in.vr[1] = v.vy[ii] - v.vy[jj], in.vr[2] = v.vz[ii] - v.vz[jj];
-        in.wsum[0] = rib[c] * v.wx[ii] + rjb[c] * v.wx[jj];
-        in.wsum[1] = rib[c] * v.wy[ii] + rjb[c] * v.wy[jj];
-        in.wsum[2] = rib[c] * v.wz[ii] + rjb[c] * v.wz[jj];
-        double* s = SHEAR + 3 * std::size_t{bs[c]};
-        model.evaluate(in, s, out);
-        f0[c] = out.force[0], f1[c] = out.force[1], f2[c] = out.force[2];
-        ti0[c] = rib[c] * out.tor[0], ti1[c] = rib[c] * out.tor[1], ti2[c] = rib[c] * out.tor[2];
-        tj0[c] = rjb[c] * out.tor[0], tj1[c] = rjb[c] * out.tor[1], tj2[c] = rjb[c] * out.tor[2];
-      }
+      for (int q = 0; coincident >> q; ++q)  // rare: the scalar law
+        if (coincident >> q & 1) blk.scalar_law(model, v, l, dt, update_history, k + static_cast<std::size_t>(q));
     }
     // C: the sums, in entry order (pair_forces's order for every particle).
-    for (std::size_t k = 0; k < go; ++k) {
-      const std::uint32_t ii = bi[k], jj = bj[k];
-      FX[ii] += f0[k], FY[ii] += f1[k], FZ[ii] += f2[k];
-      FX[jj] -= f0[k], FY[jj] -= f1[k], FZ[jj] -= f2[k];
-      TX[ii] -= ti0[k], TY[ii] -= ti1[k], TZ[ii] -= ti2[k];
-      TX[jj] -= tj0[k], TY[jj] -= tj1[k], TZ[jj] -= tj2[k];
-    }
+    blk.add(v, go);
     if (stopped) {
       KernelPass stop;
       stop.touching2 = touching2, stop.row = stop_row, stop.entry = stop_entry;
@@ -413,22 +442,17 @@ __attribute__((target("avx512f"), optimize("fp-contract=off"))) KernelPass pair_
   const double* __restrict Z = v.z;
   const double* __restrict R = v.radius;
   const double* __restrict IM = v.inv_mass;
-  double* __restrict FX = v.fx;
-  double* __restrict FY = v.fy;
-  double* __restrict FZ = v.fz;
-  double* __restrict TX = v.tx;
-  double* __restrict TY = v.ty;
-  double* __restrict TZ = v.tz;
   const std::uint32_t* __restrict OFF = l.offset;
   const std::uint32_t* __restrict J = l.j;
   std::uint32_t* __restrict SLOT = l.slot;
   double* __restrict SHEAR = l.shear;
-  std::uint32_t* __restrict USED = l.used;
 
-  alignas(64) std::uint32_t bi[kPad], bj[kPad], be[kPad], bs[kPad];
-  alignas(64) double dx[kPad], dy[kPad], dz[kPad], rsq[kPad], rad[kPad], rib[kPad], rjb[kPad];
-  alignas(64) double f0[kPad], f1[kPad], f2[kPad], ti0[kPad], ti1[kPad], ti2[kPad], tj0[kPad], tj1[kPad],
-      tj2[kPad];
+  simd_detail::Block<kPad> blk;
+  auto &bi = blk.bi, &bj = blk.bj, &be = blk.be;
+  auto &dx = blk.dx, &dy = blk.dy, &dz = blk.dz, &rsq = blk.rsq, &rad = blk.rad, &rib = blk.rib, &rjb = blk.rjb;
+  auto &f0 = blk.f0, &f1 = blk.f1, &f2 = blk.f2, &ti0 = blk.ti0, &ti1 = blk.ti1, &ti2 = blk.ti2;
+  auto &tj0 = blk.tj0, &tj1 = blk.tj1, &tj2 = blk.tj2;
+  const std::uint32_t* bs = blk.bs;
 
   using simd_detail::abs512;
   using simd_detail::neg512;
@@ -486,30 +510,11 @@ __attribute__((target("avx512f"), optimize("fp-contract=off"))) KernelPass pair_
       e = end;
     }
     // S: slots of new contacts, in entry order; a stop when the pool has none left.
-    std::size_t go = cnt;
     bool stopped = false;
-    for (std::size_t k = 0; k < cnt; ++k) {
-      std::uint32_t slot = SLOT[be[k]];
-      if (slot == kNoSlot) {
-        if (*USED == l.capacity) {
-          go = k, stopped = true;
-          break;
-        }
-        slot = SLOT[be[k]] = (*USED)++;
-        double* s = SHEAR + 3 * std::size_t{slot};
-        s[0] = s[1] = s[2] = 0.0;
-      }
-      bs[k] = slot;
-      touching2 += bj[k] < n ? 2 : ghost2;
-    }
+    const std::size_t go = blk.assign_slots(cnt, l, n, ghost2, touching2, stopped);
     const std::uint32_t stop_row = stopped ? bi[go] : 0, stop_entry = stopped ? be[go] : 0;
     // B: the law, 8 contacts at a time; the lanes past `go` repeat contact 0 and are dropped.
-    if (go > 0)
-      for (std::size_t k = go; k < go + 7; ++k) {
-        bi[k] = bi[0], bj[k] = bj[0], bs[k] = bs[0];
-        dx[k] = dx[0], dy[k] = dy[0], dz[k] = dz[0], rsq[k] = rsq[0], rad[k] = rad[0];
-        rib[k] = rib[0], rjb[k] = rjb[0];
-      }
+    blk.pad(go, 7);
     for (std::size_t k = 0; k < go; k += 8) {
       const __m256i iv = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(bi + k));
       const __m256i jv = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(bj + k));
@@ -598,34 +603,11 @@ __attribute__((target("avx512f"), optimize("fp-contract=off"))) KernelPass pair_
         double* s = SHEAR + 3 * std::size_t{bs[k + q]};
         s[0] = sp[0][q], s[1] = sp[1][q], s[2] = sp[2][q];
       }
-      for (int q = 0; coincident >> q; ++q) {  // rare: the scalar law, inputs formed as pair_forces does
-        if (!(coincident >> q & 1)) continue;
-        const std::size_t c = k + static_cast<std::size_t>(q);
-        const std::uint32_t ii = bi[c], jj = bj[c];
-        ContactInput in{};
-        ContactOutput out{};
-        in.hertz_scale = 1.0, in.dt = dt, in.update_history = update_history;
-        in.del[0] = dx[c], in.del[1] = dy[c], in.del[2] = dz[c], in.rsq = rsq[c], in.radsum = rad[c];
-        in.meff = 1.0 / (IM[ii] + IM[jj]);
-        in.vr[0] = v.vx[ii] - v.vx[jj], in.vr[1] = v.vy[ii] - v.vy[jj], in.vr[2] = v.vz[ii] - v.vz[jj];
-        in.wsum[0] = rib[c] * v.wx[ii] + rjb[c] * v.wx[jj];
-        in.wsum[1] = rib[c] * v.wy[ii] + rjb[c] * v.wy[jj];
-        in.wsum[2] = rib[c] * v.wz[ii] + rjb[c] * v.wz[jj];
-        double* s = SHEAR + 3 * std::size_t{bs[c]};
-        model.evaluate(in, s, out);
-        f0[c] = out.force[0], f1[c] = out.force[1], f2[c] = out.force[2];
-        ti0[c] = rib[c] * out.tor[0], ti1[c] = rib[c] * out.tor[1], ti2[c] = rib[c] * out.tor[2];
-        tj0[c] = rjb[c] * out.tor[0], tj1[c] = rjb[c] * out.tor[1], tj2[c] = rjb[c] * out.tor[2];
-      }
+      for (int q = 0; coincident >> q; ++q)  // rare: the scalar law
+        if (coincident >> q & 1) blk.scalar_law(model, v, l, dt, update_history, k + static_cast<std::size_t>(q));
     }
-    // C: the sums, in entry order.
-    for (std::size_t k = 0; k < go; ++k) {
-      const std::uint32_t ii = bi[k], jj = bj[k];
-      FX[ii] += f0[k], FY[ii] += f1[k], FZ[ii] += f2[k];
-      FX[jj] -= f0[k], FY[jj] -= f1[k], FZ[jj] -= f2[k];
-      TX[ii] -= ti0[k], TY[ii] -= ti1[k], TZ[ii] -= ti2[k];
-      TX[jj] -= tj0[k], TY[jj] -= tj1[k], TZ[jj] -= tj2[k];
-    }
+    // C: the sums, in entry order (pair_forces's order for every particle).
+    blk.add(v, go);
     if (stopped) {
       KernelPass stop;
       stop.touching2 = touching2, stop.row = stop_row, stop.entry = stop_entry;
