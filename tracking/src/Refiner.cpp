@@ -352,14 +352,22 @@ GRANFLOW_PIXEL_LOOP void accumulate(const Pixels& px, double inv_s, Refiner::Fit
 // parameters absorb part of each sector's score), so each variance is divided by (H^-1 C H^-1)_uu / (H^-1)_uu
 // to be unbiased for white noise (a factor ~1.2 at G ~ 20). Per axis u only z_k = (H^-1 J_k)_u is needed:
 // (H^-1 g_b)_u = sum_b z_k r_k and (H^-1 H_b H^-1 H_b H^-1)_uu = q_b^T H^-1 q_b with q_b = sum_b J_k z_k.
-// The per-pixel values are computed in lanes of 8 (vectorised, like `accumulate`), then summed per sector.
+// The per-pixel values are computed in lanes of 8 (vectorised, like `accumulate`); each pixel's 16 products
+// z_u (r, J_0 .. J_4, sb, 0), u = row, col, are then added to its sector's 16 float sums as two 8-wide vector
+// adds (sector_sums). Float sums: a sector has ~20-60 pixels, so they carry ~1e-6 relative error, far below
+// the variance's own sampling error (a few per cent at ~20 sectors).
 constexpr double kSectorArc = 3.0;  // px of rim per sector
+constexpr int kSectorSums = 16;     // per sector: z_row (r, J_0 .. J_4, sb, 0), then z_col (the same)
 struct SectorWork {
-  std::vector<float> v;      // per pixel: J (5), z_row, z_col, r, sector
-  std::vector<double> sums;  // per sector: z_u r (2), J z_u (2 x 5)
+  std::vector<float> a;     // per pixel: r, J_0 .. J_4 (J_4 = 1), sb, 0
+  std::vector<float> z;     // per pixel: z_row, z_col (0 for the padding)
+  std::vector<int> sector;  // per pixel: its sector
+  std::vector<float> sums;  // per sector: kSectorSums
+  std::vector<float> zero;  // per pixel: 0 (sb where the background has no standard error)
 };
 GRANFLOW_PIXEL_LOOP void sector_pixels(const Pixels& px, double inv_s, const Refiner::Fit& q,
-                                       const Eigen::Matrix<double, 5, 5>& Hi, int n_sect, float* out) {
+                                       const Eigen::Matrix<double, 5, 5>& Hi, int n_sect, bool with_bg,
+                                       SectorWork& work) {
   constexpr int L = 8;
   const float cr = static_cast<float>(q.p[0] - px.r0), cc = static_cast<float>(q.p[1] - px.c0);
   const float R = static_cast<float>(q.p[2]), A = static_cast<float>(q.p[3]), B = static_cast<float>(q.p[4]);
@@ -371,16 +379,23 @@ GRANFLOW_PIXEL_LOOP void sector_pixels(const Pixels& px, double inv_s, const Ref
   const float* __restrict pr = px.r.data();
   const float* __restrict pc = px.c.data();
   const float* __restrict py = px.y.data();
-  float* __restrict o = out;
+  const float* __restrict pw = px.w.data();
+  if (!with_bg) work.zero.assign(px.size(), 0.f);
+  const float* __restrict psb = with_bg ? px.sb.data() : work.zero.data();
+  float* __restrict oa = work.a.data();
+  float* __restrict oz = work.z.data();
+  int* __restrict os = work.sector.data();
   const std::size_t m = px.size();
-  for (std::size_t k0 = 0; k0 < m; k0 += L)
+  for (std::size_t k0 = 0; k0 < m; k0 += L) {
+    alignas(32) float J0[L], J1[L], J2[L], J3[L], rs[L], z0[L], z1[L], sb[L];
+    alignas(32) int sc[L];
     for (int l = 0; l < L; ++l) {
       const std::size_t k = k0 + static_cast<std::size_t>(l);
       const float dr = pr[k] - cr, dc = pc[k] - cc, rho = std::sqrt(dr * dr + dc * dc);
       float e, de;
       edge((R - rho) * is, e, de);
       const float gs = A * de * is, ir = gs / std::max(rho, 1e-6f);
-      const float J0 = ir * dr, J1 = ir * dc, J2 = gs, J3 = e;
+      J0[l] = ir * dr, J1[l] = ir * dc, J2[l] = gs, J3[l] = e;
       // The pixel's angle atan2(dr, dc) in (-pi, pi] to ~1e-5 rad (a minimax polynomial of atan on [0, 1]
       // and the octants' symmetry), branch-free.
       const float ax = std::abs(dc), ay = std::abs(dr);
@@ -389,13 +404,35 @@ GRANFLOW_PIXEL_LOOP void sector_pixels(const Pixels& px, double inv_s, const Ref
       t = ay > ax ? 0.5f * pi - t : t;
       t = dc < 0 ? pi - t : t;
       t = dr < 0 ? -t : t;
-      float* w = o + 9 * k;
-      w[0] = J0, w[1] = J1, w[2] = J2, w[3] = J3, w[4] = 1.f;
-      w[5] = h[0][0] * J0 + h[0][1] * J1 + h[0][2] * J2 + h[0][3] * J3 + h[0][4];
-      w[6] = h[1][0] * J0 + h[1][1] * J1 + h[1][2] * J2 + h[1][3] * J3 + h[1][4];
-      w[7] = py[k] - (B + A * e);
-      w[8] = std::min(top, std::max(0.f, (t + pi) * per_rad));
+      // The padding (weight 0) adds nothing: its z are 0.
+      z0[l] = (h[0][0] * J0[l] + h[0][1] * J1[l] + h[0][2] * J2[l] + h[0][3] * J3[l] + h[0][4]) * pw[k];
+      z1[l] = (h[1][0] * J0[l] + h[1][1] * J1[l] + h[1][2] * J2[l] + h[1][3] * J3[l] + h[1][4]) * pw[k];
+      rs[l] = py[k] - (B + A * e);
+      sb[l] = psb[k];
+      sc[l] = static_cast<int>(std::min(top, std::max(0.f, (t + pi) * per_rad)));
     }
+    for (int l = 0; l < L; ++l) {
+      const std::size_t k = k0 + static_cast<std::size_t>(l);
+      float* o = oa + 8 * k;
+      o[0] = rs[l], o[1] = J0[l], o[2] = J1[l], o[3] = J2[l], o[4] = J3[l], o[5] = 1.f, o[6] = sb[l], o[7] = 0.f;
+      oz[2 * k] = z0[l], oz[2 * k + 1] = z1[l], os[k] = sc[l];
+    }
+  }
+}
+// Each pixel's products z_u (r, J, sb, 0) added to its sector's sums: two 8-wide vector multiply-adds (GCC's
+// vector extension; two SSE operations each on the baseline).
+GRANFLOW_PIXEL_LOOP void sector_sums(std::size_t m, SectorWork& work) {
+  typedef float v8 __attribute__((vector_size(32), aligned(4)));
+  const float* a = work.a.data();
+  const float* z = work.z.data();
+  const int* sect = work.sector.data();
+  float* sums = work.sums.data();
+  for (std::size_t k = 0; k < m; ++k) {
+    v8* s = reinterpret_cast<v8*>(sums + kSectorSums * sect[k]);
+    const v8 ak = *reinterpret_cast<const v8*>(a + 8 * k);
+    s[0] += z[2 * k] * ak;
+    s[1] += z[2 * k + 1] * ak;
+  }
 }
 
 // Returns the robust variances of the row and the column, then the background's (below) of each.
@@ -411,28 +448,22 @@ GRANFLOW_PIXEL_LOOP void sector_pixels(const Pixels& px, double inv_s, const Ref
 std::array<double, 4> sector_robust_variance(const Pixels& px, double inv_s, const Refiner::Fit& q,
                                              const Eigen::Matrix<double, 5, 5>& Hi, SectorWork& work) {
   const int n_sect = std::max(8, static_cast<int>(std::lround(2 * std::numbers::pi * q.p[2] / kSectorArc)));
-  constexpr std::size_t kS = 14;  // sums per sector
-  if (work.v.size() < 9 * px.size()) work.v.resize(9 * px.size());
-  work.sums.assign(static_cast<std::size_t>(n_sect) * kS, 0.0);
-  sector_pixels(px, inv_s, q, Hi, n_sect, work.v.data());
-  const bool with_bg = px.sb.size() >= px.size() && !px.sb.empty();
-  for (std::size_t k = 0; k < px.size(); ++k) {
-    if (px.w[k] == 0.f) continue;  // padding
-    const float* w = work.v.data() + 9 * k;
-    double* s = work.sums.data() + kS * static_cast<std::size_t>(w[8]);
-    s[0] += w[5] * w[7], s[1] += w[6] * w[7];
-    for (int v = 0; v < 5; ++v) s[2 + v] += w[v] * w[5], s[7 + v] += w[v] * w[6];
-    if (with_bg) s[12] += w[5] * px.sb[k], s[13] += w[6] * px.sb[k];
-  }
+  const std::size_t m = px.size();
+  if (work.sector.size() < m) work.a.resize(8 * m), work.z.resize(2 * m), work.sector.resize(m);
+  work.sums.assign(static_cast<std::size_t>(n_sect) * kSectorSums, 0.f);
+  const bool with_bg = px.sb.size() >= m && !px.sb.empty();
+  sector_pixels(px, inv_s, q, Hi, n_sect, with_bg, work);
+  sector_sums(m, work);
   std::array<double, 4> out{};
   for (int u = 0; u < 2; ++u) {
     double V = 0, absorbed = 0, Vb = 0;
     for (int b = 0; b < n_sect; ++b) {
-      const double* s = work.sums.data() + kS * static_cast<std::size_t>(b);
-      const Eigen::Map<const Eigen::Matrix<double, 5, 1>> qb(s + 2 + 5 * u);
-      V += s[u] * s[u];
+      const float* s = work.sums.data() + kSectorSums * static_cast<std::size_t>(b) + 8 * u;
+      Eigen::Matrix<double, 5, 1> qb;
+      for (int v = 0; v < 5; ++v) qb(v) = s[1 + v];
+      V += static_cast<double>(s[0]) * s[0];
       absorbed += qb.dot(Hi * qb);
-      Vb += s[12 + u] * s[12 + u];
+      Vb += static_cast<double>(s[6]) * s[6];
     }
     const double W = Hi(u, u) - absorbed;  // (H^-1 C H^-1)_uu
     out[u] = W > 0 ? V * Hi(u, u) / W : V;
