@@ -107,6 +107,43 @@ std::array<double, 2> subpixel(const cv::Mat& resp, int r, int c) {
   return {dr, dc};
 }
 
+// The image reduced by a whole factor s: each output pixel the mean of its s x s block (what cv::resize's
+// INTER_AREA gives for a whole factor, to float rounding; the rows and columns beyond the last whole block
+// dropped). Sums of s rows first (vectorised over the columns), then of s columns; ~0.1 of INTER_AREA's
+// instructions for s = 2, 3 (callgrind). Compiled for the baseline and AVX2 (as Refiner.cpp's pixel loops;
+// the same arithmetic either way).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+void block_mean(const cv::Mat& f, int s, cv::Mat& out) {
+  CV_Assert(f.type() == CV_32F && s >= 1);
+  const int rows = f.rows / s, cols = f.cols / s, width = cols * s;
+  out.create(rows, cols, CV_32F);
+  thread_local std::vector<float> acc;
+  acc.resize(static_cast<std::size_t>(width));
+  const float inv = 1.f / static_cast<float>(s * s);
+  for (int r = 0; r < rows; ++r) {
+    float* __restrict a = acc.data();
+    const float* p = f.ptr<float>(r * s);
+    for (int c = 0; c < width; ++c) a[c] = p[c];
+    for (int i = 1; i < s; ++i) {
+      const float* __restrict q = f.ptr<float>(r * s + i);
+      for (int c = 0; c < width; ++c) a[c] += q[c];
+    }
+    float* __restrict o = out.ptr<float>(r);
+    if (s == 2)
+      for (int c = 0; c < cols; ++c) o[c] = (a[2 * c] + a[2 * c + 1]) * inv;
+    else if (s == 3)
+      for (int c = 0; c < cols; ++c) o[c] = (a[3 * c] + a[3 * c + 1] + a[3 * c + 2]) * inv;
+    else
+      for (int c = 0; c < cols; ++c) {
+        float v = a[s * c];
+        for (int j = 1; j < s; ++j) v += a[s * c + j];
+        o[c] = v * inv;
+      }
+  }
+}
+
 }  // namespace
 
 double robust_pixel_noise(const cv::Mat& image, double step) {
@@ -302,9 +339,7 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
   lap(prof, tp, times_.noise);
   if (scale_ > 1) {
     // Whole blocks only, so that reduced pixel r covers full-resolution rows [r s, r s + s).
-    const cv::Mat whole =
-        feature(cv::Rect(0, 0, feature.cols / scale_ * scale_, feature.rows / scale_ * scale_));
-    cv::resize(whole, small_, cv::Size(whole.cols / scale_, whole.rows / scale_), 0, 0, cv::INTER_AREA);
+    block_mean(feature, scale_, small_);
   } else
     small_ = feature;
   lap(prof, tp, times_.reduce);
@@ -346,8 +381,9 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
     for (int c = 0; c < response_.cols; ++c) {
       // Near the border the reflected image counts pixels twice: the response's noise is that of the
       // folded template (the interior's times nf).
+      if (p[c] < d[c]) continue;  // not a local maximum (most pixels): no noise factor needed
       const double nf = spots ? spot_noise_factor(r, c) : disc_noise_factor(r, c);
-      if (p[c] < d[c] || p[c] <= std::max(snr_threshold * nf, fraction_threshold)) continue;
+      if (p[c] <= std::max(snr_threshold * nf, fraction_threshold)) continue;
       // Quadratic interpolation of the peak within the reduced pixel.
       const auto [dr, dc] = subpixel(response_, r, c);
       const double pr = (r + dr) * scale_ + off, pc = (c + dc) * scale_ + off;
@@ -508,8 +544,7 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak> cover,
     next_core = 0.4 * b.diameter;
     const cv::Mat* img = &feature;
     if (s > 1) {
-      const cv::Mat whole = feature(cv::Rect(0, 0, feature.cols / s * s, feature.rows / s * s));
-      cv::resize(whole, b.small, cv::Size(whole.cols / s, whole.rows / s), 0, 0, cv::INTER_AREA);
+      block_mean(feature, s, b.small);
       img = &b.small;
     }
     cv::filter2D(*img, b.response, CV_32F, b.kernel, cv::Point(-1, -1), 0, cv::BORDER_REFLECT);

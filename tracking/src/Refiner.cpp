@@ -248,18 +248,27 @@ struct Pixels {
 
 // Appends the pixels [from, to] of one image row (its pointer, its row relative to the window) at px's end, n
 // of them in use (room for them is the caller's); sb_row: the row of the background's standard error, or
-// nullptr.
+// nullptr. The runs are short (~3-8 px on the annulus' sides): a scalar loop, without the vectoriser's
+// peeling and remainder code, is cheaper (callgrind).
+#if defined(__GNUC__) && !defined(__clang__)
+__attribute__((optimize("no-tree-vectorize")))
+#endif
 void append_run(Pixels& px, std::size_t& n, const float* row, float fr, int from, int to,
                 const float* sb_row) {
-  if (sb_row)
-    for (int k = 0; k <= to - from; ++k) px.sb[n + static_cast<std::size_t>(k)] = sb_row[from + k];
+  if (to < from) return;
+  const std::size_t len = static_cast<std::size_t>(to - from + 1);
+  // The window origin's column is a whole number (floor of the centre): the columns relative to it are
+  // whole numbers, exact in float.
+  const int rel = from - static_cast<int>(px.c0);
   float* __restrict r = px.r.data() + n;
   float* __restrict c = px.c.data() + n;
   float* __restrict y = px.y.data() + n;
   float* __restrict w = px.w.data() + n;
-  for (int k = 0; k <= to - from; ++k)
-    r[k] = fr, c[k] = static_cast<float>(from + k - px.c0), y[k] = row[from + k], w[k] = 1.f;
-  n += static_cast<std::size_t>(std::max(0, to - from + 1));
+  const float* __restrict src = row + from;
+  for (std::size_t k = 0; k < len; ++k)
+    r[k] = fr, c[k] = static_cast<float>(rel + static_cast<int>(k)), y[k] = src[k], w[k] = 1.f;
+  if (sb_row) std::copy(sb_row + from, sb_row + from + len, px.sb.data() + n);
+  n += len;
 }
 
 // J^T J, J^T r and the squared residual of the disc model at q.p over the pixels. Lanes of 8 pixels with
@@ -470,6 +479,45 @@ std::array<double, 4> sector_robust_variance(const Pixels& px, double inv_s, con
     out[2 + u] = Vb;
   }
   return out;
+}
+
+// (J^T J)^-1 of a fit's normal matrix by Cholesky, written out: H = L L^T, H^-1 = L^-T L^-1 (Eigen's LU
+// inverse of the 5 x 5, with its blocked solves, cost ~4,000 instructions a fit). A pivot that is not
+// positive (J rank-deficient) goes to Eigen's LU inverse, as before.
+Eigen::Matrix<double, 5, 5> normal_inverse(const double (&H)[5][5]) {
+  double L[5][5] = {}, M[5][5] = {};  // M = L^-1 (lower triangular)
+  for (int i = 0; i < 5; ++i)
+    for (int j = 0; j <= i; ++j) {
+      double sum = H[i][j];
+      for (int k = 0; k < j; ++k) sum -= L[i][k] * L[j][k];
+      if (i == j) {
+        if (!(sum > 0)) {
+          Eigen::Matrix<double, 5, 5> A;
+          for (int u = 0; u < 5; ++u)
+            for (int v = 0; v < 5; ++v) A(u, v) = H[u][v];
+          return A.inverse();
+        }
+        L[i][i] = std::sqrt(sum);
+      } else {
+        L[i][j] = sum / L[j][j];
+      }
+    }
+  for (int j = 0; j < 5; ++j) {
+    M[j][j] = 1 / L[j][j];
+    for (int i = j + 1; i < 5; ++i) {
+      double sum = 0;
+      for (int k = j; k < i; ++k) sum -= L[i][k] * M[k][j];
+      M[i][j] = sum / L[i][i];
+    }
+  }
+  Eigen::Matrix<double, 5, 5> Hi;
+  for (int u = 0; u < 5; ++u)
+    for (int v = 0; v <= u; ++v) {
+      double sum = 0;
+      for (int k = u; k < 5; ++k) sum += M[k][u] * M[k][v];
+      Hi(u, v) = Hi(v, u) = sum;
+    }
+  return Hi;
 }
 
 // One-to-one pairs (i, j) of the points a_i and b_j + off closer than reach, nearest pairs first (ties by
@@ -703,10 +751,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       fit_ok_[static_cast<std::size_t>(i)] = 1;
       // Uncertainty (the header's "Uncertainty"): the larger, per axis, of the white-noise covariance
       // s_res^2 (J^T J)^-1 and the sector-robust (sandwich) covariance, computed on the last sweep only.
-      Eigen::Matrix<double, 5, 5> H;
-      for (int u = 0; u < 5; ++u)
-        for (int v = 0; v < 5; ++v) H(u, v) = cur.H[u][v];
-      const Eigen::Matrix<double, 5, 5> Hi = H.inverse();
+      const Eigen::Matrix<double, 5, 5> Hi = normal_inverse(cur.H);
       double var_row = Hi(0, 0) * cur.rss / std::max(1, m - 5),
              var_col = Hi(1, 1) * cur.rss / std::max(1, m - 5);
       // Not for the edge-width search's trial fits, nor for fits that will be refitted (active code 2, or a
