@@ -521,7 +521,7 @@ Eigen::Matrix<double, 5, 5> normal_inverse(const double (&H)[5][5]) {
 }
 
 // One-to-one pairs (i, j) of the points a_i and b_j + off closer than reach, nearest pairs first (ties by
-// index; warm start): a grid of cells of reach over the shifted b.
+// index; warm start): a grid of cells over the shifted b.
 std::vector<std::pair<std::size_t, std::size_t>> match_points(const std::vector<Point>& a,
                                                               const std::vector<Point>& b, Point off,
                                                               double reach) {
@@ -531,32 +531,48 @@ std::vector<std::pair<std::size_t, std::size_t>> match_points(const std::vector<
   for (const Point& p : b)
     r_lo = std::min(r_lo, p[0]), r_hi = std::max(r_hi, p[0]), c_lo = std::min(c_lo, p[1]),
     c_hi = std::max(c_hi, p[1]);
-  const int gr = static_cast<int>((r_hi - r_lo) / reach) + 1, gc = static_cast<int>((c_hi - c_lo) / reach) + 1;
-  std::vector<std::vector<std::size_t>> grid(static_cast<std::size_t>(gr) * gc);
+  // Cells of at least reach (the 3 x 3 cells around a point hold every b within reach), and of about one b
+  // each where reach is smaller (fewer cells to clear; the pairs found are the same).
+  const double side = std::max(
+      reach, std::sqrt((r_hi - r_lo + 1) * (c_hi - c_lo + 1) / static_cast<double>(b.size())));
+  const int gr = static_cast<int>((r_hi - r_lo) / side) + 1, gc = static_cast<int>((c_hi - c_lo) / side) + 1;
   auto cell_of = [&](double r, double c, int& x, int& y) {  // r, c: unshifted b coordinates
-    x = std::clamp(static_cast<int>(std::floor((r - r_lo) / reach)), -1, gr);
-    y = std::clamp(static_cast<int>(std::floor((c - c_lo) / reach)), -1, gc);
+    x = std::clamp(static_cast<int>(std::floor((r - r_lo) / side)), -1, gr);
+    y = std::clamp(static_cast<int>(std::floor((c - c_lo) / side)), -1, gc);
   };
+  // The grid as one array of b's indices sorted by cell, in index order within a cell (a counting sort:
+  // no vector per cell to allocate), with each cell's start.
+  std::vector<std::size_t> start(static_cast<std::size_t>(gr) * gc + 1, 0), cell(b.size()), order(b.size());
   for (std::size_t j = 0; j < b.size(); ++j) {
     int x, y;
     cell_of(b[j][0], b[j][1], x, y);
-    grid[static_cast<std::size_t>(x) * gc + y].push_back(j);
+    cell[j] = static_cast<std::size_t>(x) * gc + y;
+    ++start[cell[j] + 1];
+  }
+  for (std::size_t k = 1; k < start.size(); ++k) start[k] += start[k - 1];
+  {
+    std::vector<std::size_t> fill(start.begin(), start.end() - 1);
+    for (std::size_t j = 0; j < b.size(); ++j) order[fill[cell[j]]++] = j;
   }
   struct Pair {
     double d2;
     std::size_t i, j;
   };
   std::vector<Pair> pairs;
+  pairs.reserve(a.size() + a.size() / 2);
   for (std::size_t i = 0; i < a.size(); ++i) {
     const double r = a[i][0] - off[0], c = a[i][1] - off[1];
     int x0, y0;
     cell_of(r, c, x0, y0);
     for (int x = std::max(0, x0 - 1); x <= std::min(gr - 1, x0 + 1); ++x)
-      for (int y = std::max(0, y0 - 1); y <= std::min(gc - 1, y0 + 1); ++y)
-        for (std::size_t j : grid[static_cast<std::size_t>(x) * gc + y]) {
+      for (int y = std::max(0, y0 - 1); y <= std::min(gc - 1, y0 + 1); ++y) {
+        const std::size_t g = static_cast<std::size_t>(x) * gc + y;
+        for (std::size_t t = start[g]; t < start[g + 1]; ++t) {
+          const std::size_t j = order[t];
           const double dr = r - b[j][0], dc = c - b[j][1], d2 = dr * dr + dc * dc;
           if (d2 < reach * reach) pairs.push_back({d2, i, j});
         }
+      }
   }
   std::sort(pairs.begin(), pairs.end(), [](const Pair& p, const Pair& q) {
     return p.d2 < q.d2 || (p.d2 == q.d2 && (p.i < q.i || (p.i == q.i && p.j < q.j)));
@@ -601,15 +617,22 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
   // Neighbours: a grid of cells of one diameter.
   const double cell = D;
   const int gr = static_cast<int>(f.rows / cell) + 1, gc = static_cast<int>(f.cols / cell) + 1;
-  std::vector<std::vector<int>> grid(static_cast<std::size_t>(gr) * gc);
   auto cell_of = [&](const Detection& x, int& a, int& b) {
     a = std::clamp(static_cast<int>(x.row / cell), 0, gr - 1);
     b = std::clamp(static_cast<int>(x.col / cell), 0, gc - 1);
   };
+  // The detections sorted by cell, in index order within a cell (a counting sort), with each cell's start.
+  std::vector<int> cell_start(static_cast<std::size_t>(gr) * gc + 1, 0), cell_of_i(n), by_cell(n);
   for (int i = 0; i < n; ++i) {
     int a, b;
     cell_of(det[i], a, b);
-    grid[static_cast<std::size_t>(a) * gc + b].push_back(i);
+    cell_of_i[i] = a * gc + b;
+    ++cell_start[static_cast<std::size_t>(cell_of_i[i]) + 1];
+  }
+  for (std::size_t k = 1; k < cell_start.size(); ++k) cell_start[k] += cell_start[k - 1];
+  {
+    std::vector<int> fill(cell_start.begin(), cell_start.end() - 1);
+    for (int i = 0; i < n; ++i) by_cell[fill[cell_of_i[i]]++] = i;
   }
   std::vector<int> nb;
   Pixels px;
@@ -638,7 +661,8 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       cell_of(di, a, b);
       for (int x = std::max(0, a - 2); x <= std::min(gr - 1, a + 2); ++x)
         for (int y = std::max(0, b - 2); y <= std::min(gc - 1, b + 2); ++y)
-          for (int j : grid[static_cast<std::size_t>(x) * gc + y]) {
+          for (int t = cell_start[x * gc + y]; t < cell_start[x * gc + y + 1]; ++t) {
+            const int j = by_cell[t];
             if (j == i) continue;
             const double dr = det[j].row - cur.p[0], dc = det[j].col - cur.p[1];
             const double lim = reach + det[j].radius + 3 * s;
@@ -722,6 +746,15 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
         double step[5], move = 0, scale = 1;
         if (!detail::damped_step(cur.H, cur.g, lambda, step, move, scale)) {
           ok = false;
+          break;
+        }
+        // A step of < 0.005 px in the centre and the radius is the converged fit's last (the accepted ones
+        // below stop there too): it is taken without evaluating the model at it, and H, g and the residual
+        // stay those of the point it started from (the covariance changes by ~1e-5 relative). Not in the
+        // edge-width search (rss_out), whose cost is the residual at the end point.
+        if (!rss_out && move * scale < 5e-3 && std::abs(scale * step[2]) < 5e-3) {
+          for (int u = 0; u < 5; ++u) cur.p[u] += scale * step[u];
+          converged = true;
           break;
         }
         Fit trial;
