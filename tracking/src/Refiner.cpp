@@ -431,7 +431,7 @@ GRANFLOW_PIXEL_LOOP void sector_pixels(const Pixels& px, double inv_s, const Ref
 // Each pixel's products z_u (r, J, sb, 0) added to its sector's sums: two 8-wide vector multiply-adds (GCC's
 // vector extension; two SSE operations each on the baseline).
 GRANFLOW_PIXEL_LOOP void sector_sums(std::size_t m, SectorWork& work) {
-  typedef float v8 __attribute__((vector_size(32), aligned(4)));
+  typedef float v8 __attribute__((vector_size(32), aligned(4), may_alias));
   const float* a = work.a.data();
   const float* z = work.z.data();
   const int* sect = work.sector.data();
