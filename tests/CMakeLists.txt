@@ -126,13 +126,6 @@ add_test(NAME mpi.parallel_engine_2_ranks
 set_tests_properties(mpi.parallel_engine_2_ranks PROPERTIES LABELS mpi TIMEOUT 300 ENVIRONMENT
   "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1;OMPI_MCA_rmaps_base_oversubscribe=1;${GRANFLOW_TEST_ENV}")
 
-# The step's flags computed ahead on several ranks (engine::drift_ahead) are the next drift's, bit for bit.
-add_executable(test_step_flags mpi/test_step_flags.cpp)
-target_include_directories(test_step_flags PRIVATE ${PROJECT_SOURCE_DIR}/simulation/src)
-target_link_libraries(test_step_flags PRIVATE granflow::simulation GTest::gtest GTest::gtest_main)
-add_test(NAME mpi.step_flags_ahead COMMAND test_step_flags)
-set_tests_properties(mpi.step_flags_ahead PROPERTIES LABELS mpi)
-
 # The DEM engine on 4 and 8 ranks (oversubscribed) against 1: slabs and 3-D grids follow the 1-rank
 # trajectory of a poured, draining silo to 1e-9 d; ranks empty from the start or left empty by the particles.
 add_executable(test_many_ranks mpi/test_many_ranks.cpp)

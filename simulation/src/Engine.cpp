@@ -150,10 +150,7 @@ std::array<std::vector<double>, 3> Engine::cuts() const {
 
 std::size_t Engine::memory_bytes() const {
   const auto& I = *impl_;
-  std::size_t ahead = 0;  // several ranks: the next drift computed ahead (6 doubles a local particle)
-  for (const auto* v : {&I.ahead.x, &I.ahead.y, &I.ahead.z, &I.ahead.vx, &I.ahead.vy, &I.ahead.vz})
-    ahead += v->capacity() * sizeof(double);
-  return I.s.bytes() + I.list.bytes() + I.bodies.bytes() + I.domain.bytes() + ahead;
+  return I.s.bytes() + I.list.bytes() + I.bodies.bytes() + I.domain.bytes();
 }
 
 Energies Engine::energies() const {
@@ -173,26 +170,14 @@ int Engine::Impl::step_flags(const engine::Drift& drift, const std::function<boo
          (stop && stop() ? 4 : 0) | (engine::impact_due(list, c, vmax) ? 8 : 0);
 }
 
-int Engine::Impl::flags_ahead(const std::function<bool()>& stop, std::string& error) {
-  const engine::Drift drift = engine::drift_ahead(s, c.dt, ahead);
-  auto& p = s.p;
-  auto swap_all = [&] {  // the predicted positions and velocities in place of the current ones, and back
-    p.x.swap(ahead.x), p.y.swap(ahead.y), p.z.swap(ahead.z);
-    p.vx.swap(ahead.vx), p.vy.swap(ahead.vy), p.vz.swap(ahead.vz);
-  };
-  swap_all();
-  const int flags = step_flags(drift, stop, error);
-  swap_all();
-  return flags;
-}
-
-// A step: drift, the step's flags agreed on by every rank (rebuild, error, stop, impact check), rebuild or
-// ghost forwarding, forces, kick. One rank computes the flags after its drift. Several ranks compute them at
-// the end of the step before, from the drift the next step will make (flags_ahead, the same values), and
-// start a non-blocking MPI_Iallreduce that completes after the next drift: no rank waits for all others in
-// the step itself, the reduction's latency runs behind the drift. The first step of a run() reduces the
-// flags of the state it starts from the same way. Rebuild steps, failures (every rank throws the first
-// failing rank's message) and the step a stop request ends the run at are those of one rank.
+// A step: drift, the step's flags (rebuild, error, stop, impact check) computed after it, agreed on by every
+// rank, rebuild (or ghost forwarding), forces, kick. Several ranks reduce the flags with a non-blocking
+// MPI_Iallreduce started right after the drift and completed after the ghost forwarding, which needs the
+// drift's positions and runs whatever the flags say: the reduction's latency runs behind the point-to-point
+// messages (on a rebuild step the forwarded ghosts are replaced by the rebuild's exchange, a wasted message
+// to each partner on a rare step). Every rank waits each step for every rank's flags of that step (a global
+// dependency, as LAMMPS's `neigh_modify check yes`, which blocks). Rebuild steps, failures (every rank throws
+// the first failing rank's message) and the step a stop request ends the run at are those of one rank.
 void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
   auto& I = *impl_;
   if (I.dirty &&
@@ -209,28 +194,23 @@ void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
   }
   auto& T = I.timings;
   const bool parallel = I.domain.parallel();
-  std::string error;  // this rank's message for the step the flags are for
-  int flags = 0;
-  MPI_Request pending = MPI_REQUEST_NULL;
-  auto start_reduction = [&] {
-    flags = I.flags_ahead(stop, error);
-    MPI_Iallreduce(MPI_IN_PLACE, &flags, 1, MPI_INT, MPI_BOR, I.domain.comm, &pending);
-  };
-  if (parallel && n > 0) start_reduction();
+  std::string error;  // this rank's message for the step
   for (std::int64_t s = 0; s < n; ++s) {
     engine::PhaseClock clock;
     const engine::Drift drift = engine::initial_integrate(I.s, I.c.dt);
-    if (!parallel) flags = I.step_flags(drift, stop, error);
+    int flags = I.step_flags(drift, stop, error);
     T.integrate += clock.lap();
-    if (parallel) MPI_Wait(&pending, MPI_STATUS_IGNORE);
+    if (parallel) {
+      MPI_Request pending = MPI_REQUEST_NULL;
+      MPI_Iallreduce(MPI_IN_PLACE, &flags, 1, MPI_INT, MPI_BOR, I.domain.comm, &pending);
+      I.domain.forward_ghosts(I.s);
+      MPI_Wait(&pending, MPI_STATUS_IGNORE);
+      T.communicate += clock.lap();
+    }
     if (flags & 2) I.domain.fail_collectively(error);
     if (flags & 1) {
-      T.communicate += clock.lap();
       I.rebuild();  // migration and ghost exchange included
       T.neighbor += clock.lap();
-    } else if (parallel) {
-      I.domain.forward_ghosts(I.s);
-      T.communicate += clock.lap();
     }
     I.compute_forces(true);
     if (flags & 8)  // a fast particle somewhere: the actual contacts (collective)
@@ -239,9 +219,8 @@ void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
     engine::final_integrate(I.s, I.c);
     ++I.steps;
     I.t = static_cast<double>(I.steps) * I.c.dt;
-    if (flags & 4) break;
-    if (parallel && s + 1 < n) start_reduction();
     T.integrate += clock.lap();
+    if (flags & 4) break;
   }
 }
 

@@ -195,8 +195,8 @@ TEST(ManyRanks, PouredDrainingSiloFollowsOneRank) {
     const Trace t = run_silo(par);
     EXPECT_EQ(t.removed, ref.removed);
     EXPECT_EQ(t.poured, ref.poured);
-    // The same rebuilds as on one rank: several ranks agree on a step's flags computed at the end of the step
-    // before (Engine::run, drift_ahead), one rank computes them after the drift; they must be the same.
+    // The same rebuilds as on one rank: several ranks agree on each rank's flags (reduced while the ghosts
+    // are forwarded, Engine::run); the rebuild steps must be one rank's.
     EXPECT_EQ(t.rebuilds, ref.rebuilds);
     const double worst = expect_follows(ref, t);
     RecordProperty("worst_position_" + name(grid), std::to_string(worst));

@@ -41,7 +41,6 @@ struct Engine::Impl {
   std::vector<std::string> warnings;  // not yet taken
   bool impact_warned = false;         // one impact warning per engine
   bool bodies_clear = false;  // Safeguards.hpp: no centre can reach a wall or block before the rebuild
-  engine::Ahead ahead;        // the next drift, computed ahead on several ranks (flags_ahead)
   // The largest radius over every rank's particles (the ghost cutoff 2 r_max + skin), kept exact where the
   // particles change, each a point where every rank knows it without a reduction at rebuilds: set-up and
   // restore (every rank holds every particle), add_particles (every rank passes the same ones),
@@ -66,8 +65,6 @@ struct Engine::Impl {
   // The flags of the step whose drift is `drift` (just made): 1 rebuild due, 2 error (its message into
   // `error`), 4 stop requested, 8 impact check due. Local, not collective.
   int step_flags(const engine::Drift& drift, const std::function<bool()>& stop, std::string& error);
-  // The same flags for the next step, before its drift (engine::drift_ahead), the state unchanged.
-  int flags_ahead(const std::function<bool()>& stop, std::string& error);
   void check_overlaps(const std::unordered_set<std::int64_t>* only, const char* source);
 };
 

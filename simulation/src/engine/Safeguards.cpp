@@ -259,25 +259,6 @@ OverlapReport check_overlaps(const State& s, const NeighborList& list, const Eng
 // smallest Hertz scale, 2 r_min) seen at the last list build. (A rank's fast particle is local to it, and its
 // contacts with ghosts are in its list, so the rank owning the faster partner of every pair checks it.) The
 // bound ignores overlaps already there: a static overload is not an impact.
-Drift drift_ahead(const State& s, double dt, Ahead& out) {
-  const Particles& p = s.p;
-  const std::size_t n = s.nlocal;
-  const double half = 0.5 * dt;
-  for (auto* v : {&out.x, &out.y, &out.z, &out.vx, &out.vy, &out.vz}) v->resize(n);
-  Drift d;
-  const double* im = s.inv_mass.data();
-  for (std::size_t i = 0; i < n; ++i) {
-    const double dtfm = half * im[i];  // 0 for a frozen particle (at rest): it stays where it is
-    out.vx[i] = p.vx[i] + dtfm * p.fx[i], out.vy[i] = p.vy[i] + dtfm * p.fy[i];
-    out.vz[i] = p.vz[i] + dtfm * p.fz[i];
-    const double sx = dt * out.vx[i], sy = dt * out.vy[i], sz = dt * out.vz[i];
-    out.x[i] = p.x[i] + sx, out.y[i] = p.y[i] + sy, out.z[i] = p.z[i] + sz;
-    const double s2 = sx * sx + sy * sy + sz * sz;
-    if (!(s2 <= d.worst_s2) && !std::isnan(d.worst_s2)) d.worst_s2 = s2, d.worst_i = i;  // as initial_integrate
-  }
-  return d;
-}
-
 bool impact_due(const NeighborList& list, const EngineConfig& c, double vmax) {
   if (!(vmax > 0) || list.mmax_seen <= 0) return false;
   const double scale = hertz_scale_wall(list.rmin_seen);

@@ -40,16 +40,6 @@ bool bodies_clear(const State& s, const NeighborList& list, const EngineConfig& 
 // to a non-finite position; an empty string when neither.
 std::string check_drift(const State& s, const EngineConfig& c, const Drift& d, bool clear, std::int64_t step);
 
-// The drift the next initial_integrate (Integrator.cpp) will make, without changing the state: the positions
-// after it and the half-kicked velocities of the local particles, with the same arithmetic operation for
-// operation (frozen particles stay, v = 0), and the same Drift it will return. The flags computed on them
-// (check_drift, needs_rebuild, impact_due) are those the step itself would compute, so the parallel engine
-// evaluates a step's flags at the end of the step before and reduces them without blocking (Engine.cpp).
-struct Ahead {
-  std::vector<double> x, y, z, vx, vy, vz;
-};
-Drift drift_ahead(const State& s, double dt, Ahead& out);
-
 // The deepest overlap among the local particles' contacts (pairs of the neighbour list, walls, blocks), as a
 // fraction of the smaller diameter; with `only`, contacts involving one of those ids. Not collective.
 OverlapReport scan_overlaps(const State& s, const NeighborList& list, const EngineConfig& c,
