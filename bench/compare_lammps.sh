@@ -14,6 +14,12 @@
 #   STEPS (default 10000; scene b rounds to whole 1000-step chunks), NZ (30), RANKS ("1 2").
 # The packing is made with LAMMPS on first use (~7 min) and kept in $WORK (default build/bench-lammps).
 # Prints particle-steps/s of both codes, their ratio per scene and rank count, and parallel efficiencies.
+# The interval timed is the time stepping on both sides: LAMMPS's "Loop time" (summed over scene b's runs;
+# without each run's set-up: its neighbour build and first force evaluation), granflow's "stepping" time on
+# rank 0 (Engine::run's steps, EngineTimings::total(); without the set-up's first force evaluation, the
+# trajectory's frames and scene b's removals between chunks, which LAMMPS also does outside its loops). The
+# ratio on granflow's whole run (from its start after the set-up to the last frame written, which the
+# throughput columns used before 2026-12-25) is printed beside it as "ratio (run)".
 set -euo pipefail
 G=$(realpath "$1")
 STEPS=${2:-10000}
@@ -101,22 +107,28 @@ for scene in packing silo; do
     lend=$(awk '/^Loop time/ {n = $(NF-1)} END {print n}' "lammps-$scene-$n.log")
     out=$(launch "$n" "$G" -q simulate "$scene.yaml" -o "granflow-$scene-$n.h5")
     gt=$(sed -E 's/.* in ([0-9.]+) s:.*/\1/' <<<"$out")
+    gs=$(sed -E 's/.*; stepping ([0-9.]+) s.*/\1/' <<<"$out")
+    if [[ "$out" != *"; stepping "* ]]; then  # a binary from before the stepping time: its whole run
+      echo "compare_lammps.sh: $G prints no stepping time: granflow s is its whole run" >&2
+      gs=$gt
+    fi
     gend=$(sed -E 's/.* steps of ([0-9]+) particles.*/\1/' <<<"$out")
-    results+=("$scene $n $natoms $steps $lt $gt $lend $gend")
+    results+=("$scene $n $natoms $steps $lt $gs $gt $lend $gend")
   done
 done
 python3 - "${results[@]}" <<'PY'
 import sys
 rows = [r.split() for r in sys.argv[1:]]
 print(f"{'scene':8} {'ranks':>5} {'particles':>9} {'steps':>6} {'LAMMPS s':>9} {'granflow s':>10} "
-      f"{'LAMMPS p-steps/s':>16} {'granflow p-steps/s':>18} {'ratio':>6} {'left (L/g)':>12}")
+      f"{'LAMMPS p-steps/s':>16} {'granflow p-steps/s':>18} {'ratio':>6} {'run s':>6} {'ratio (run)':>11} "
+      f"{'left (L/g)':>12}")
 rate = {}
-for scene, n, natoms, steps, lt, gt, lend, gend in rows:
-    n, natoms, steps, lt, gt = int(n), int(natoms), int(steps), float(lt), float(gt)
-    l, g = natoms * steps / lt, natoms * steps / gt
+for scene, n, natoms, steps, lt, gs, gt, lend, gend in rows:
+    n, natoms, steps, lt, gs, gt = int(n), int(natoms), int(steps), float(lt), float(gs), float(gt)
+    l, g = natoms * steps / lt, natoms * steps / gs
     rate[(scene, n)] = (l, g)
-    print(f"{scene:8} {n:5d} {natoms:9d} {steps:6d} {lt:9.2f} {gt:10.2f} {l:16.3g} {g:18.3g} {g / l:6.2f} "
-          f"{lend + '/' + gend:>12}")
+    print(f"{scene:8} {n:5d} {natoms:9d} {steps:6d} {lt:9.2f} {gs:10.2f} {l:16.3g} {g:18.3g} {g / l:6.2f} "
+          f"{gt:6.2f} {lt / gt:11.2f} {lend + '/' + gend:>12}")
 for scene in ("packing", "silo"):
     ns = sorted(n for s, n in rate if s == scene)
     for n in ns[1:]:

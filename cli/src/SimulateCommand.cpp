@@ -222,13 +222,14 @@ Runner add_simulate(CLI::App& app) {
       std::cout << fmt::format(
           "wrote {} ({} frames). {} steps{} of {} particles in {:.2f} s: {:.3g} steps/s, {:.3g} "
           "particle-steps/s; "
-          "{} neighbour rebuilds\n",
+          "{} neighbour rebuilds; stepping {:.2f} s{}\n",
           o->output, sum.frames, own_steps,
           sum.last.first_step > 0
               ? fmt::format(" (resumed at step {}, to step {})", sum.last.first_step, sum.last.step)
               : std::string(),
           sum.last.particles, sum.last.wall_seconds, sum.last.steps_per_second,
-          sum.last.particle_steps_per_second, sum.neighbor_rebuilds);
+          sum.last.particle_steps_per_second, sum.neighbor_rebuilds, sum.timings.total(),
+          sum.ranks > 1 ? " on rank 0" : "");
     return int{kOk};
   };
 }
