@@ -101,7 +101,9 @@ walls:
   - {axis: x, position: 0, side: above}
 output: {every: 100, fields: [velocity, diameter]}
 D
-expect 0 "wrote .*drop.h5 \(4 frames\).*particle-steps/s" -- "$G" simulate "$T/drop.yaml" -o "$T/drop.h5"
+# The stepping time (rank 0's Engine::run steps) closes the line: bench/compare_lammps.sh reads it.
+expect 0 "wrote .*drop.h5 \(4 frames\).*particle-steps/s; [0-9]+ neighbour rebuilds; stepping [0-9.]+ s$" -- \
+  "$G" simulate "$T/drop.yaml" -o "$T/drop.h5"
 expect 0 "drop.h5: valid" -- "$G" validate "$T/drop.h5"
 # Global flags (-q, --version, --help) after the subcommand too: -q there leaves only the result line.
 quiet_run() { out=$("$@" 2>&1) && ! grep -q "info:" <<<"$out" && echo "quiet: $out"; }
