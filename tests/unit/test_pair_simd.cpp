@@ -1,13 +1,17 @@
-// The AVX2 pair kernel (engine/PairKernelSimd.hpp) against the scalar one (ForceKernels.hpp pair_forces) on
-// the Hooke law with the history spring: a jittered, squeezed block of spheres with ghosts and frozen
-// particles, stepped while it is squeezed and released, so that contacts start (from an empty spring pool:
-// the passes stop for room and resume), go on, end, and slide at the Coulomb cap. Every force, torque,
-// spring and slot, and the touching count, must be the same bits after every step, with and without the
-// history update.
+// The AVX2 and AVX-512F pair kernels (engine/PairKernelSimd.hpp, PairKernelSimdHertz.hpp) against the scalar
+// one (ForceKernels.hpp pair_forces) on each law they cover, all with the history spring: Hooke, Hertz (the
+// paper's laws) and Hertz-Mindlin from material constants. A jittered, squeezed block of spheres with ghosts
+// and frozen particles, stepped while it is squeezed and released, so that contacts start (from an empty
+// spring pool: the passes stop for room and resume), go on, end, and slide at the Coulomb cap. Every force,
+// torque, spring and slot, and the touching count, must be the same bits after every step, with and without
+// the history update.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdlib>
 #include <cstring>
+#include <tuple>
+#include <type_traits>
 #include <random>
 #include <string>
 #include <vector>
@@ -23,8 +27,36 @@ using namespace granflow::simulation::engine;
 
 namespace {
 
-using Law = PaperContact<HookeNormal, true>;
-static_assert(kSimdPairLaw<Law>);
+using Hooke = PaperContact<HookeNormal, true>;
+using Hertz = PaperContact<HertzNormal, true>;
+using HertzMindlin = HertzMindlinMaterialModel<true, false>;
+static_assert(kSimdPairLaw<Hooke> && kSimdPairLaw<Hertz> && kSimdPairLaw<HertzMindlin>);
+static_assert(!kSimdPairLaw<PaperContact<HertzNormal, false>> && !kSimdPairLaw<HertzMindlinMaterialModel<true, true>>);
+
+// The laws' parameters: the paper's with gamma_t > 0 (the cap's rescaling with m_eff gamma_t); Hertz-Mindlin
+// with E* and G* giving k_n ~ 1e5 m g / d at the block's overlaps (a ~ 0.05 d), e = 0.7, mu = 0.3.
+ContactParameters paper_parameters() {
+  ContactParameters p;
+  p.mu = 0.3, p.kt = 2e5 * 2.0 / 7.0, p.gamma_t = 20;
+  return p;
+}
+template <class Law>
+Law make_law() {
+  if constexpr (std::is_same_v<Law, HertzMindlin>) {
+    HertzMaterialParameters m;
+    m.youngs_modulus = 2e6, m.poisson_ratio = 0.25, m.restitution = 0.7, m.mu = 0.3, m.tangential_damping = 0.5;
+    return Law{hertz_mindlin_pair(m)};
+  } else {
+    return Law{paper_parameters()};
+  }
+}
+template <class Law>
+double law_mu(const Law& law) {
+  if constexpr (std::is_same_v<Law, HertzMindlin>)
+    return law.c.mu;
+  else
+    return law.p.mu;
+}
 
 bool same_bits(double a, double b) {
   return std::memcmp(&a, &b, sizeof a) == 0;
@@ -54,7 +86,7 @@ State block(int side, double a, std::size_t ghosts, unsigned seed) {
 }
 
 // The pair passes of one force evaluation (as Forces.cpp runs them): room made where a pass stops.
-template <class Kernel>
+template <class Law, class Kernel>
 std::size_t pairs(Kernel kernel, const Law& law, State& s, NeighborList& list, double dt, bool update,
                   int& stops) {
   const ParticleView v = view(s);
@@ -72,10 +104,9 @@ std::size_t pairs(Kernel kernel, const Law& law, State& s, NeighborList& list, d
 }
 
 // Contacts of the list whose tangential force is at the Coulomb cap: the law on a copy of each touching
-// contact's spring, with the cap and without it (mu huge), differs.
+// contact's spring gives |F_t| = mu |F_n| to 1e-9 (F_n the force's part along del, F_t the rest).
+template <class Law>
 std::size_t sliding(const Law& law, State& s, const NeighborList& list, double dt) {
-  Law uncapped = law;
-  uncapped.p.mu = 1e300;
   std::size_t k = 0;
   for (std::size_t i = 0; i < s.nlocal; ++i)
     for (std::uint32_t e = list.offset[i]; e < list.offset[i + 1]; ++e) {
@@ -84,6 +115,9 @@ std::size_t sliding(const Law& law, State& s, const NeighborList& list, double d
       const std::uint32_t j = list.j[e];
       ContactInput in{};
       in.hertz_scale = 1.0, in.dt = dt, in.update_history = true;
+      const double ri = s.p.radius[i], rj = s.p.radius[j];
+      if constexpr (Law::kScale) in.hertz_scale = hertz_scale_pair(ri, rj);
+      if constexpr (Law::kReff) in.reff = ri * rj / (ri + rj);
       in.del[0] = s.p.x[i] - s.p.x[j], in.del[1] = s.p.y[i] - s.p.y[j], in.del[2] = s.p.z[i] - s.p.z[j];
       in.rsq = in.del[0] * in.del[0] + in.del[1] * in.del[1] + in.del[2] * in.del[2];
       in.radsum = s.p.radius[i] + s.p.radius[j];
@@ -92,19 +126,25 @@ std::size_t sliding(const Law& law, State& s, const NeighborList& list, double d
       in.wsum[0] = s.p.radius[i] * s.p.wx[i] + s.p.radius[j] * s.p.wx[j];
       in.wsum[1] = s.p.radius[i] * s.p.wy[i] + s.p.radius[j] * s.p.wy[j];
       in.wsum[2] = s.p.radius[i] * s.p.wz[i] + s.p.radius[j] * s.p.wz[j];
-      double a[3] = {sp[0], sp[1], sp[2]}, b[3] = {sp[0], sp[1], sp[2]};
-      ContactOutput oa{}, ob{};
-      law.evaluate(in, a, oa), uncapped.evaluate(in, b, ob);
-      k += !same_bits(oa.force[1], ob.force[1]);
+      double a[3] = {sp[0], sp[1], sp[2]};
+      ContactOutput o{};
+      law.evaluate(in, a, o);
+      const double r = std::sqrt(in.rsq), n[3] = {in.del[0] / r, in.del[1] / r, in.del[2] / r};
+      const double fn = o.force[0] * n[0] + o.force[1] * n[1] + o.force[2] * n[2];
+      const double ft = std::hypot(o.force[0] - fn * n[0], o.force[1] - fn * n[1], o.force[2] - fn * n[2]);
+      const double cap = law_mu(law) * std::fabs(fn);
+      k += cap > 0 && std::fabs(ft - cap) <= 1e-9 * cap;
     }
   return k;
 }
 
 #ifdef GRANFLOW_PAIR_SIMD
+template <class Law>
 using Kernel = KernelPass (*)(const Law&, const ParticleView&, const PairListView&, double, bool,
                               const KernelPass&);
 // The SIMD kernel of an instruction set, and whether this CPU has that set.
-Kernel variant_kernel(const std::string& isa) {
+template <class Law>
+Kernel<Law> variant_kernel(const std::string& isa) {
   return isa == "avx512f" ? &pair_forces_avx512<Law> : &pair_forces_avx2<Law>;
 }
 bool cpu_has(const std::string& isa) {
@@ -112,20 +152,22 @@ bool cpu_has(const std::string& isa) {
 }
 #endif
 
-// Each SIMD kernel (AVX2, AVX-512F) is checked where the CPU has its instruction set, else skipped.
-class PairSimdVariant : public testing::TestWithParam<std::string> {};
+// Each law's SIMD kernel of each instruction set (AVX2, AVX-512F) is checked where the CPU has that set, else
+// skipped: the parameter is (law, set).
+class PairSimdVariant : public testing::TestWithParam<std::tuple<std::string, std::string>> {};
 
-}  // namespace
+// Calls f(law) with the law named (hooke, hertz, hertz_material).
+template <class F>
+void with_law(const std::string& name, F&& f) {
+  if (name == "hooke") return f(make_law<Hooke>());
+  if (name == "hertz") return f(make_law<Hertz>());
+  if (name == "hertz_material") return f(make_law<HertzMindlin>());
+  FAIL() << "no law " << name;
+}
 
-TEST_P(PairSimdVariant, SameBitsAsTheScalarKernel) {
-#ifndef GRANFLOW_PAIR_SIMD
-  GTEST_SKIP() << "no SIMD kernel in this build (not x86-64 GCC/clang)";
-#else
-  const std::string isa = GetParam();
-  if (!cpu_has(isa)) GTEST_SKIP() << "this CPU has no " << isa << ": its kernel is not checked here";
-  ContactParameters p;
-  p.mu = 0.3, p.kt = 2e5 * 2.0 / 7.0, p.gamma_t = 20;  // gamma_t > 0: the cap's rescaling with m_eff gamma_t
-  const Law law{p};
+#ifdef GRANFLOW_PAIR_SIMD
+template <class Law>
+void same_bits_over_steps(const Law& law, const std::string& isa) {
   const double dt = 1e-4;
   State a = block(8, 1.02, 40, 3);  // apart by ~0.02 d at the build: the pool starts empty
   NeighborList la;
@@ -134,7 +176,7 @@ TEST_P(PairSimdVariant, SameBitsAsTheScalarKernel) {
   NeighborList lb = la;
   const auto scalar = [](const Law& m, const ParticleView& v, const PairListView& l, double t, bool u,
                          const KernelPass& f) { return pair_forces(m, v, l, t, u, f); };
-  const Kernel simd = variant_kernel(isa);
+  const Kernel<Law> simd = variant_kernel<Law>(isa);
   int stops_a = 0, stops_b = 0;
   std::size_t started = 0, ended = 0, slid = 0, max_touching = 0;
   for (int step = 0; step < 24; ++step) {
@@ -180,20 +222,10 @@ TEST_P(PairSimdVariant, SameBitsAsTheScalarKernel) {
   EXPECT_GT(slid, 100u) << "contacts at the Coulomb cap";
   std::printf("touching at most %zu, started %zu, ended %zu, at the cap %zu (summed over steps), stops %d\n",
               max_touching, started, ended, slid, stops_a);
-#endif
 }
 
-// Two centres at one point (no normal: the law pushes along +x, ContactModel.hpp) among ordinary contacts
-// in the same group of 4: that lane goes the scalar way, the others stay vector lanes; the same bits.
-TEST_P(PairSimdVariant, CoincidentCentresInAGroupGiveTheScalarBits) {
-#ifndef GRANFLOW_PAIR_SIMD
-  GTEST_SKIP() << "no SIMD kernel in this build (not x86-64 GCC/clang)";
-#else
-  const std::string isa = GetParam();
-  if (!cpu_has(isa)) GTEST_SKIP() << "this CPU has no " << isa << ": its kernel is not checked here";
-  ContactParameters p;
-  p.mu = 0.3, p.kt = 2e5 * 2.0 / 7.0;
-  const Law law{p};
+template <class Law>
+void coincident_centres(const Law& law, const std::string& isa) {
   State a = block(2, 0.95, 0, 5);  // 8 spheres, every neighbour touching
   a.p.x[1] = a.p.x[0], a.p.y[1] = a.p.y[0], a.p.z[1] = a.p.z[0];  // 0 and 1 at one point
   NeighborList la;
@@ -205,7 +237,7 @@ TEST_P(PairSimdVariant, CoincidentCentresInAGroupGiveTheScalarBits) {
   const std::size_t ta = pairs([](const Law& m, const ParticleView& v, const PairListView& l, double t, bool u,
                                   const KernelPass& f) { return pair_forces(m, v, l, t, u, f); },
                                law, a, la, 1e-4, true, stops);
-  const std::size_t tb = pairs(variant_kernel(isa), law, b, lb, 1e-4, true, stops);
+  const std::size_t tb = pairs(variant_kernel<Law>(isa), law, b, lb, 1e-4, true, stops);
   EXPECT_EQ(ta, tb);
   EXPECT_GE(ta, 2u * 8);  // at least 8 touching pairs (the block's edges and more)
   EXPECT_EQ(stops, 0);
@@ -221,11 +253,39 @@ TEST_P(PairSimdVariant, CoincidentCentresInAGroupGiveTheScalarBits) {
     if (la.slot[e] == kNoSlot) continue;
     for (int q = 0; q < 3; ++q) EXPECT_TRUE(same_bits(la.spring(e)[q], lb.spring(e)[q])) << e;
   }
+}
+#endif
+
+}  // namespace
+
+TEST_P(PairSimdVariant, SameBitsAsTheScalarKernel) {
+#ifndef GRANFLOW_PAIR_SIMD
+  GTEST_SKIP() << "no SIMD kernel in this build (not x86-64 GCC/clang)";
+#else
+  const auto& [name, isa] = GetParam();
+  if (!cpu_has(isa)) GTEST_SKIP() << "this CPU has no " << isa << ": its kernel is not checked here";
+  with_law(name, [&](const auto& law) { same_bits_over_steps(law, isa); });
 #endif
 }
 
-INSTANTIATE_TEST_SUITE_P(PairSimd, PairSimdVariant, testing::Values("avx2", "avx512f"),
-                         [](const testing::TestParamInfo<std::string>& info) { return info.param; });
+// Two centres at one point (no normal: the law pushes along +x, ContactModel.hpp) among ordinary contacts
+// in the same group of lanes: that lane goes the scalar way, the others stay vector lanes; the same bits.
+TEST_P(PairSimdVariant, CoincidentCentresInAGroupGiveTheScalarBits) {
+#ifndef GRANFLOW_PAIR_SIMD
+  GTEST_SKIP() << "no SIMD kernel in this build (not x86-64 GCC/clang)";
+#else
+  const auto& [name, isa] = GetParam();
+  if (!cpu_has(isa)) GTEST_SKIP() << "this CPU has no " << isa << ": its kernel is not checked here";
+  with_law(name, [&](const auto& law) { coincident_centres(law, isa); });
+#endif
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    PairSimd, PairSimdVariant,
+    testing::Combine(testing::Values("hooke", "hertz", "hertz_material"), testing::Values("avx2", "avx512f")),
+    [](const testing::TestParamInfo<std::tuple<std::string, std::string>>& info) {
+      return std::get<0>(info.param) + "_" + std::get<1>(info.param);
+    });
 
 // The engine's force evaluation (Forces.cpp) takes, for this law, the AVX-512F kernel where the CPU has
 // AVX-512F, the AVX2 one where it has AVX2 (or GRANFLOW_PAIRS_AVX2 is set), the scalar loop where

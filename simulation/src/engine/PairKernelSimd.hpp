@@ -36,6 +36,7 @@
 
 #include "ForceKernels.hpp"
 #include "granflow/simulation/ContactLaw.hpp"
+#include "granflow/simulation/contact/HertzMindlinMaterial.hpp"
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && !defined(GRANFLOW_NO_CLONES)
 #define GRANFLOW_PAIR_SIMD 1
@@ -44,13 +45,36 @@
 
 namespace granflow::simulation::engine {
 
-// The laws the SIMD kernel evaluates: the Hooke law with the history spring and Coulomb cap.
+// The laws the SIMD kernels evaluate, each with the history spring and Coulomb cap: the paper's Hooke and
+// Hertz laws (ContactModel: the law's lanes below, Hertz's factor f under `if constexpr (Model::kScale)`),
+// and Hertz-Mindlin from material constants without rolling (its lanes in PairKernelSimdHertz.hpp). The
+// other instantiations of the contact table (no friction: no history; rolling resistance) run pair_forces.
 template <class Model>
-inline constexpr bool kSimdPairLaw = std::is_same_v<Model, PaperContact<HookeNormal, true>>;
+inline constexpr bool kSimdHertzMindlin = std::is_same_v<Model, HertzMindlinMaterialModel<true, false>>;
+template <class Model>
+inline constexpr bool kSimdPairLaw = std::is_same_v<Model, PaperContact<HookeNormal, true>> ||
+                                     std::is_same_v<Model, PaperContact<HertzNormal, true>> ||
+                                     kSimdHertzMindlin<Model>;
 
 #ifdef GRANFLOW_PAIR_SIMD
 
 namespace simd_detail {
+
+// The lanes of a law that is not a ContactModel (kSimdHertzMindlin): avx2() and avx512() evaluate the
+// block's contacts k to k + 3 (k + 7) as the kernels' step B does (PairKernelSimdHertz.hpp).
+template <class Model>
+struct SimdLanes;
+
+// A ContactModel's parameters; a law without them (SimdLanes) gets the defaults, which its lanes do not read.
+template <class Model>
+const ContactParameters& law_parameters(const Model& model) {
+  if constexpr (requires { model.p; }) {
+    return model.p;
+  } else {
+    static const ContactParameters unused{};
+    return unused;
+  }
+}
 
 // Shuffle tables indexed by a 4-bit mask of touching lanes: the selected lanes moved to the front, in order.
 // k32: bytes for _mm_shuffle_epi8 on 4 x 32-bit; k64: 32-bit lane indices for _mm256_permutevar8x32_epi32
@@ -148,6 +172,8 @@ struct Block {
     ContactInput in{};
     ContactOutput out{};
     in.hertz_scale = 1.0, in.dt = dt, in.update_history = update_history;
+    if constexpr (Model::kScale) in.hertz_scale = hertz_scale_pair(rib[c], rjb[c]);
+    if constexpr (Model::kReff) in.reff = rib[c] * rjb[c] / (rib[c] + rjb[c]);
     in.del[0] = dx[c], in.del[1] = dy[c], in.del[2] = dz[c], in.rsq = rsq[c], in.radsum = rad[c];
     in.meff = 1.0 / (v.inv_mass[ii] + v.inv_mass[jj]);
     in.vr[0] = v.vx[ii] - v.vx[jj], in.vr[1] = v.vy[ii] - v.vy[jj], in.vr[2] = v.vz[ii] - v.vz[jj];
@@ -157,8 +183,11 @@ struct Block {
     double* s = l.shear + 3 * std::size_t{bs[c]};
     model.evaluate(in, s, out);
     f0[c] = out.force[0], f1[c] = out.force[1], f2[c] = out.force[2];
-    ti0[c] = rib[c] * out.tor[0], ti1[c] = rib[c] * out.tor[1], ti2[c] = rib[c] * out.tor[2];
-    tj0[c] = rjb[c] * out.tor[0], tj1[c] = rjb[c] * out.tor[1], tj2[c] = rjb[c] * out.tor[2];
+    // lever arms as pair_forces: r_i and r_j, shortened by arm_shift for a kReff law
+    const double ai = Model::kReff ? rib[c] - out.arm_shift : rib[c];
+    const double aj = Model::kReff ? rjb[c] - out.arm_shift : rjb[c];
+    ti0[c] = ai * out.tor[0], ti1[c] = ai * out.tor[1], ti2[c] = ai * out.tor[2];
+    tj0[c] = aj * out.tor[0], tj1[c] = aj * out.tor[1], tj2[c] = aj * out.tor[2];
   }
   // C: the first go contacts' forces and torques added to i and j, contact by contact in entry order.
   void add(const ParticleView& v, std::size_t go) const {
@@ -186,12 +215,12 @@ template <class Model>
 __attribute__((target("avx2"))) KernelPass pair_forces_avx2(const Model& model, const ParticleView& v,
                                                             const PairListView& l, double dt,
                                                             bool update_history, const KernelPass& from) {
-  static_assert(kSimdPairLaw<Model>, "the SIMD kernel implements the Hooke law with the history spring only");
+  static_assert(kSimdPairLaw<Model>, "the SIMD kernels implement the laws of kSimdPairLaw only");
   constexpr std::size_t kBlock = 128;  // touching contacts a block (A fills it to kBlock - 3 at least)
   constexpr std::size_t kPad = kBlock + 4;
   const std::size_t n = v.nlocal;
   const std::size_t ghost2 = l.newton ? 2 : 1;
-  const ContactParameters& p = model.p;
+  const ContactParameters& p = simd_detail::law_parameters(model);
   const double* __restrict X = v.x;
   const double* __restrict Y = v.y;
   const double* __restrict Z = v.z;
@@ -271,6 +300,10 @@ __attribute__((target("avx2"))) KernelPass pair_forces_avx2(const Model& model, 
     // B: the law, 4 contacts at a time; the lanes past `go` repeat contact 0 and are dropped.
     blk.pad(go, 3);
     for (std::size_t k = 0; k < go; k += 4) {
+      if constexpr (kSimdHertzMindlin<Model>) {
+        simd_detail::SimdLanes<Model>::avx2(model, v, l, dt, update_history, blk, k, go);
+        continue;
+      }
       const __m128i iv = _mm_loadu_si128(reinterpret_cast<const __m128i*>(bi + k));
       const __m128i jv = _mm_loadu_si128(reinterpret_cast<const __m128i*>(bj + k));
       const __m256i sv = _mm256_cvtepu32_epi64(_mm_loadu_si128(reinterpret_cast<const __m128i*>(bs + k)));
@@ -299,6 +332,13 @@ __attribute__((target("avx2"))) KernelPass pair_forces_avx2(const Model& model, 
                              ((1 << lanes) - 1);
       const __m256d rinv = _mm256_div_pd(one, r), rsqinv = _mm256_div_pd(one, rr);
       const __m256d delta = _mm256_sub_pd(rs, r);
+      // Hertz (HertzNormal::factor): f = sqrt(delta > 0 ? delta scale : 0), scale = R_eff / R_ref = 4 r_i r_j /
+      // (r_i + r_j) (hertz_scale_pair; r_i + r_j is rs); Hooke: f = 1, left out
+      [[maybe_unused]] __m256d hf = one;
+      if constexpr (Model::kScale) {
+        const __m256d scale = _mm256_div_pd(_mm256_mul_pd(_mm256_mul_pd(_mm256_set1_pd(4.0), ri), rj), rs);
+        hf = _mm256_sqrt_pd(_mm256_and_pd(_mm256_cmp_pd(delta, zero, _CMP_GT_OQ), _mm256_mul_pd(delta, scale)));
+      }
       // normal: vnnr = v_r . del, vn = del vnnr / r^2, damp = m_eff gamma_n vnnr / r^2,
       // ccel = k_n delta / r - damp (Hooke: f = 1), F_n = del ccel
       const __m256d vnnr =
@@ -307,7 +347,8 @@ __attribute__((target("avx2"))) KernelPass pair_forces_avx2(const Model& model, 
       const __m256d vn1 = _mm256_mul_pd(_mm256_mul_pd(d1, vnnr), rsqinv);
       const __m256d vn2 = _mm256_mul_pd(_mm256_mul_pd(d2, vnnr), rsqinv);
       const __m256d damp = _mm256_mul_pd(_mm256_mul_pd(_mm256_mul_pd(meff, gn), vnnr), rsqinv);
-      const __m256d ccel = _mm256_sub_pd(_mm256_mul_pd(_mm256_mul_pd(kn, delta), rinv), damp);
+      __m256d ccel = _mm256_sub_pd(_mm256_mul_pd(_mm256_mul_pd(kn, delta), rinv), damp);
+      if constexpr (Model::kScale) ccel = _mm256_mul_pd(hf, ccel);  // f (k_n delta / r - damp)
       // TangentialHistory::apply: v_t at the contact point, the spring's increment and rotation
       const __m256d wr0 = _mm256_mul_pd(ws0, rinv), wr1 = _mm256_mul_pd(ws1, rinv), wr2 = _mm256_mul_pd(ws2, rinv);
       const __m256d vtr0 = _mm256_sub_pd(_mm256_sub_pd(vr0, vn0),
@@ -336,6 +377,9 @@ __attribute__((target("avx2"))) KernelPass pair_forces_avx2(const Model& model, 
       __m256d fs0 = _mm256_xor_pd(sign, _mm256_add_pd(_mm256_mul_pd(kt, s0), _mm256_mul_pd(mgt, vtr0)));
       __m256d fs1 = _mm256_xor_pd(sign, _mm256_add_pd(_mm256_mul_pd(kt, s1), _mm256_mul_pd(mgt, vtr1)));
       __m256d fs2 = _mm256_xor_pd(sign, _mm256_add_pd(_mm256_mul_pd(kt, s2), _mm256_mul_pd(mgt, vtr2)));
+      if constexpr (Model::kScale) {  // Hertz: (-f) (k_t s + m_eff gamma_t v_t), -f x being -(f x) exactly
+        fs0 = _mm256_mul_pd(hf, fs0), fs1 = _mm256_mul_pd(hf, fs1), fs2 = _mm256_mul_pd(hf, fs2);
+      }
       const __m256d fsq =
           _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(fs0, fs0), _mm256_mul_pd(fs1, fs1)), _mm256_mul_pd(fs2, fs2));
       const __m256d fncap = _mm256_mul_pd(mu, _mm256_andnot_pd(sign, _mm256_mul_pd(ccel, r)));
@@ -431,12 +475,12 @@ template <class Model>
 __attribute__((target("avx512f"), optimize("fp-contract=off"))) KernelPass pair_forces_avx512(
     const Model& model, const ParticleView& v, const PairListView& l, double dt, bool update_history,
     const KernelPass& from) {
-  static_assert(kSimdPairLaw<Model>, "the SIMD kernel implements the Hooke law with the history spring only");
+  static_assert(kSimdPairLaw<Model>, "the SIMD kernels implement the laws of kSimdPairLaw only");
   constexpr std::size_t kBlock = 256;  // touching contacts a block (A fills it to kBlock - 7 at least)
   constexpr std::size_t kPad = kBlock + 8;
   const std::size_t n = v.nlocal;
   const std::size_t ghost2 = l.newton ? 2 : 1;
-  const ContactParameters& p = model.p;
+  const ContactParameters& p = simd_detail::law_parameters(model);
   const double* __restrict X = v.x;
   const double* __restrict Y = v.y;
   const double* __restrict Z = v.z;
@@ -516,6 +560,10 @@ __attribute__((target("avx512f"), optimize("fp-contract=off"))) KernelPass pair_
     // B: the law, 8 contacts at a time; the lanes past `go` repeat contact 0 and are dropped.
     blk.pad(go, 7);
     for (std::size_t k = 0; k < go; k += 8) {
+      if constexpr (kSimdHertzMindlin<Model>) {
+        simd_detail::SimdLanes<Model>::avx512(model, v, l, dt, update_history, blk, k, go);
+        continue;
+      }
       const __m256i iv = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(bi + k));
       const __m256i jv = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(bj + k));
       const __m512i sv =
@@ -539,13 +587,19 @@ __attribute__((target("avx512f"), optimize("fp-contract=off"))) KernelPass pair_
           static_cast<unsigned>(_mm512_cmp_pd_mask(r, _mm512_mul_pd(tiny, rs), _CMP_LT_OQ)) & ((1u << lanes) - 1u);
       const __m512d rinv = _mm512_div_pd(one, r), rsqinv = _mm512_div_pd(one, rr);
       const __m512d delta = _mm512_sub_pd(rs, r);
+      [[maybe_unused]] __m512d hf = one;  // Hertz's f, as in pair_forces_avx2
+      if constexpr (Model::kScale) {
+        const __m512d scale = _mm512_div_pd(_mm512_mul_pd(_mm512_mul_pd(_mm512_set1_pd(4.0), ri), rj), rs);
+        hf = _mm512_sqrt_pd(_mm512_maskz_mul_pd(_mm512_cmp_pd_mask(delta, zero, _CMP_GT_OQ), delta, scale));
+      }
       const __m512d vnnr =
           _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(vr0, d0), _mm512_mul_pd(vr1, d1)), _mm512_mul_pd(vr2, d2));
       const __m512d vn0 = _mm512_mul_pd(_mm512_mul_pd(d0, vnnr), rsqinv);
       const __m512d vn1 = _mm512_mul_pd(_mm512_mul_pd(d1, vnnr), rsqinv);
       const __m512d vn2 = _mm512_mul_pd(_mm512_mul_pd(d2, vnnr), rsqinv);
       const __m512d damp = _mm512_mul_pd(_mm512_mul_pd(_mm512_mul_pd(meff, gn), vnnr), rsqinv);
-      const __m512d ccel = _mm512_sub_pd(_mm512_mul_pd(_mm512_mul_pd(kn, delta), rinv), damp);
+      __m512d ccel = _mm512_sub_pd(_mm512_mul_pd(_mm512_mul_pd(kn, delta), rinv), damp);
+      if constexpr (Model::kScale) ccel = _mm512_mul_pd(hf, ccel);
       const __m512d wr0 = _mm512_mul_pd(ws0, rinv), wr1 = _mm512_mul_pd(ws1, rinv), wr2 = _mm512_mul_pd(ws2, rinv);
       const __m512d vtr0 = _mm512_sub_pd(_mm512_sub_pd(vr0, vn0),
                                          _mm512_sub_pd(_mm512_mul_pd(d2, wr1), _mm512_mul_pd(d1, wr2)));
@@ -572,6 +626,9 @@ __attribute__((target("avx512f"), optimize("fp-contract=off"))) KernelPass pair_
       __m512d fs0 = neg512(_mm512_add_pd(_mm512_mul_pd(kt, s0), _mm512_mul_pd(mgt, vtr0)));
       __m512d fs1 = neg512(_mm512_add_pd(_mm512_mul_pd(kt, s1), _mm512_mul_pd(mgt, vtr1)));
       __m512d fs2 = neg512(_mm512_add_pd(_mm512_mul_pd(kt, s2), _mm512_mul_pd(mgt, vtr2)));
+      if constexpr (Model::kScale) {
+        fs0 = _mm512_mul_pd(hf, fs0), fs1 = _mm512_mul_pd(hf, fs1), fs2 = _mm512_mul_pd(hf, fs2);
+      }
       const __m512d fsq =
           _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(fs0, fs0), _mm512_mul_pd(fs1, fs1)), _mm512_mul_pd(fs2, fs2));
       const __m512d fncap = _mm512_mul_pd(mu, abs512(_mm512_mul_pd(ccel, r)));
@@ -664,3 +721,5 @@ KernelPass pair_forces_dispatch(const Model& model, const ParticleView& v, const
 }
 
 }  // namespace granflow::simulation::engine
+
+#include "PairKernelSimdHertz.hpp"  // SimdLanes of Hertz-Mindlin, which the kernels above instantiate
