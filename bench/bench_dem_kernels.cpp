@@ -17,10 +17,9 @@ namespace {
 // A dense packing: FccColumn.hpp's face-centred cubic column, loaded by gravity: each
 // sphere rests on the four below it (~4 contacts per particle, packing fraction 0.74 as in a crystallised
 // region of a settled packing). 14 d x 10 d cross-section with floor and side walls, paper model B contact
-// law with friction and history. Height grows with n.
-Engine dense_packing(std::size_t n) {
+// law with friction and history (or the law of `cfg`). Height grows with n.
+Engine dense_packing(std::size_t n, EngineConfig cfg = {}) {
   Particles p = granflow::bench::fcc_column(n);
-  EngineConfig cfg;
   cfg.walls = {PlaneWall{0, 0, true}, PlaneWall{1, 0, true}, PlaneWall{1, 14, false}, PlaneWall{2, 0, true},
                PlaneWall{2, 10, false}};
   Engine e(std::move(p), cfg);
@@ -30,9 +29,9 @@ Engine dense_packing(std::size_t n) {
 
 // One full step; the counters split it into the contact loop (pairs, walls, gravity), the integration and the
 // neighbour rebuilds (EngineTimings), per particle-step.
-void BM_Step(benchmark::State& st) {
+void step(benchmark::State& st, const EngineConfig& cfg) {
   const auto n = static_cast<std::size_t>(st.range(0));
-  Engine e = dense_packing(n);
+  Engine e = dense_packing(n, cfg);
   const EngineTimings before = e.timings();
   for (auto _ : st) e.run(10);
   st.SetItemsProcessed(st.iterations() * 10 * static_cast<std::int64_t>(n));  // particle-steps
@@ -47,7 +46,28 @@ void BM_Step(benchmark::State& st) {
       benchmark::Counter(static_cast<double>(st.iterations()) * 10 * static_cast<double>(n),
                          benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
 }
+void BM_Step(benchmark::State& st) {
+  step(st, EngineConfig{});
+}
 BENCHMARK(BM_Step)->RangeMultiplier(4)->Range(1024, 131072)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The same packing with the Hertz laws (both with friction and history, as the SIMD pair kernels cover them):
+// `hertz`, the paper's Hertz law with BM_Step's coefficients (contact.law hertz); `hertz_material`,
+// Hertz-Mindlin from material constants (contact.law hertz_material) with E = 1e6 m g / d^2, nu = 0.25,
+// e = 0.5, mu = 0.5: the overlap under the column's weight ~1e-3 d, a contact time well above dt = 1e-4 tau.
+void BM_StepLaw(benchmark::State& st, NormalLaw law) {
+  EngineConfig cfg;
+  cfg.law = law;
+  cfg.material.youngs_modulus = 1e6, cfg.material.poisson_ratio = 0.25;
+  cfg.material.restitution = 0.5, cfg.material.mu = 0.5;
+  step(st, cfg);
+}
+BENCHMARK_CAPTURE(BM_StepLaw, hertz, NormalLaw::Hertz)->Arg(1024)->Arg(16384)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_StepLaw, hertz_material, NormalLaw::HertzMaterial)
+    ->Arg(1024)
+    ->Arg(16384)
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 void BM_NeighborBuild(benchmark::State& st) {
   const auto n = static_cast<std::size_t>(st.range(0));
