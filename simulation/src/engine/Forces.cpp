@@ -1,6 +1,6 @@
 // One force evaluation of the whole system (Forces.hpp): the kernels instantiated with the run's contact
-// model (contact/ContactTable.hpp); pairs through the half list's kernel (the AVX2 one for its law where the
-// CPU has it: PairKernelSimd.hpp) or the full list's
+// model (contact/ContactTable.hpp); pairs through the half list's kernel (an AVX-512F or AVX2 one for the laws
+// that have one where the CPU has it: PairKernelSimd.hpp, kSimdPairLaw) or the full list's
 // (FullListKernels.hpp), whichever list was built (EngineConfig::neighbor_list); with newton on across ranks
 // the ghosts' pair forces sent back to their owners (Domain::reverse_forces).
 #include "Forces.hpp"

@@ -1,6 +1,7 @@
-// An explicit-SIMD pair kernel (AVX2, 4 doubles a register; AVX-512F, 8) for the Hooke law with the tangential
-// history spring (PaperContact<HookeNormal, true>: LAMMPS pair gran/hooke/history, the law of
-// bench/compare_lammps.sh), chosen at run time: pair_forces_dispatch() runs the AVX-512F one where the CPU has
+// An explicit-SIMD pair kernel (AVX2, 4 doubles a register; AVX-512F, 8) for the laws with the tangential
+// history spring of kSimdPairLaw: Hooke (PaperContact<HookeNormal, true>: LAMMPS pair gran/hooke/history, the
+// law of bench/compare_lammps.sh), Hertz (PaperContact<HertzNormal, true>: gran/hertz/history) and Hertz-Mindlin
+// from material constants without rolling (its lanes in PairKernelSimdHertz.hpp), chosen at run time: pair_forces_dispatch() runs the AVX-512F one where the CPU has
 // AVX-512F, the AVX2 one where it has AVX2 (cpuid, once), and the scalar pair_forces (ForceKernels.hpp)
 // otherwise, for every other law, and when the environment variable GRANFLOW_SCALAR_PAIRS is set;
 // GRANFLOW_PAIRS_AVX2 keeps the AVX2 one on an AVX-512F CPU (both switches compare kernels in one binary). Only
@@ -20,7 +21,8 @@
 //      by the 4-bit mask, no branch) with del, |del|^2, r_i + r_j, r_i, r_j into the block's arrays;
 //   S. the block's touching contacts in order: a new one takes the next slot of the pool with a zero spring
 //      (or the pass stops there, as pair_forces does, KernelPass), each counted;
-//   B. the law 4 contacts at a time (gathers of 1/m, v, w of i and j and of the spring), its outputs stored;
+//   B. the law 4 contacts at a time (gathers of 1/m, v, w of i and j and of the spring), its outputs stored
+//      (the paper's laws below, Hertz-Mindlin in simd_detail::SimdLanes);
 //   C. the forces and torques added, contact by contact in entry order.
 // A pass that stops in S (no slot left) evaluates and adds the contacts before the stop and returns there:
 // the entries after it in the block that are apart were already marked kNoSlot, which pair_forces would do
