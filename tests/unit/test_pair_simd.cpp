@@ -256,28 +256,29 @@ void coincident_centres(const Law& law, const std::string& isa) {
 }
 #endif
 
+// The check of a (law, set) parameter where this build and CPU have that set's kernel, else skipped.
+template <class Check>
+void check_variant(const std::tuple<std::string, std::string>& param, const Check& check) {
+#ifndef GRANFLOW_PAIR_SIMD
+  (void)param, (void)check;
+  GTEST_SKIP() << "no SIMD kernel in this build (not x86-64 GCC/clang)";
+#else
+  const auto& [name, isa] = param;
+  if (!cpu_has(isa)) GTEST_SKIP() << "this CPU has no " << isa << ": its kernel is not checked here";
+  with_law(name, [&](const auto& law) { check(law, isa); });
+#endif
+}
+
 }  // namespace
 
 TEST_P(PairSimdVariant, SameBitsAsTheScalarKernel) {
-#ifndef GRANFLOW_PAIR_SIMD
-  GTEST_SKIP() << "no SIMD kernel in this build (not x86-64 GCC/clang)";
-#else
-  const auto& [name, isa] = GetParam();
-  if (!cpu_has(isa)) GTEST_SKIP() << "this CPU has no " << isa << ": its kernel is not checked here";
-  with_law(name, [&](const auto& law) { same_bits_over_steps(law, isa); });
-#endif
+  check_variant(GetParam(), [](const auto& law, const std::string& isa) { same_bits_over_steps(law, isa); });
 }
 
 // Two centres at one point (no normal: the law pushes along +x, ContactModel.hpp) among ordinary contacts
 // in the same group of lanes: that lane goes the scalar way, the others stay vector lanes; the same bits.
 TEST_P(PairSimdVariant, CoincidentCentresInAGroupGiveTheScalarBits) {
-#ifndef GRANFLOW_PAIR_SIMD
-  GTEST_SKIP() << "no SIMD kernel in this build (not x86-64 GCC/clang)";
-#else
-  const auto& [name, isa] = GetParam();
-  if (!cpu_has(isa)) GTEST_SKIP() << "this CPU has no " << isa << ": its kernel is not checked here";
-  with_law(name, [&](const auto& law) { coincident_centres(law, isa); });
-#endif
+  check_variant(GetParam(), [](const auto& law, const std::string& isa) { coincident_centres(law, isa); });
 }
 
 INSTANTIATE_TEST_SUITE_P(
