@@ -3,14 +3,21 @@
 #include <fmt/format.h>
 #include <algorithm>
 #include <cmath>
+#include <array>
 #include <cstdint>
 #include <future>
+#include <limits>
+#include <utility>
 #include <numbers>
 #include <thread>
 
 #include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "granflow/schema/Error.hpp"
 #include "granflow/tracking/ImageSequence.hpp"
@@ -41,6 +48,60 @@ std::optional<BackgroundMethod> background_method_from_string(const std::string&
     if (s == to_string(m)) return m;
   return std::nullopt;
 }
+
+namespace {
+
+#if defined(__SSE2__)
+// Step 2 of the temporal background for 8 neighbouring columns [c, c + 8) at once (two SSE2 registers of 4):
+// over the n sampled frames, each column's clear samples (excess <= tol, written !(excess > tol) as the
+// scalar loop does) are counted, and the D + 1 largest of them (Top; the smallest otherwise) kept in order,
+// best first, by a branch-free insertion: each sample x, or -inf (+inf) where it is not clear, passes down
+// the list, every place keeping max(place, x) and handing min(place, x) on. The list is the D + 1 best of
+// the column's clear samples in order, padded with -inf (+inf), so the value at any place below the column's
+// count is the one the scalar insertion keeps there (max and min of finite floats are exact, order-free).
+// D is a template parameter so that the list lives in registers. Out: kept_out[8 j + lane] is place j of
+// that column, count_out[lane] its clear samples.
+template <int D, bool Top>
+void best_clear_8(int n, const float* const* frame_row, const float* const* excess_row, const float* tol,
+                  int c, float* kept_out, int* count_out) {
+  const __m128 fill = _mm_set1_ps(Top ? -std::numeric_limits<float>::infinity()
+                                      : std::numeric_limits<float>::infinity());
+  __m128 k0[D + 1], k1[D + 1];
+  for (int j = 0; j <= D; ++j) k0[j] = fill, k1[j] = fill;
+  __m128i m0 = _mm_setzero_si128(), m1 = _mm_setzero_si128();
+  for (int i = 0; i < n; ++i) {
+    const __m128 t = _mm_set1_ps(tol[i]);
+    const __m128 clear0 = _mm_cmpngt_ps(_mm_loadu_ps(excess_row[i] + c), t);
+    const __m128 clear1 = _mm_cmpngt_ps(_mm_loadu_ps(excess_row[i] + c + 4), t);
+    m0 = _mm_sub_epi32(m0, _mm_castps_si128(clear0));  // a true lane is all ones: -1
+    m1 = _mm_sub_epi32(m1, _mm_castps_si128(clear1));
+    __m128 x0 = _mm_or_ps(_mm_and_ps(clear0, _mm_loadu_ps(frame_row[i] + c)), _mm_andnot_ps(clear0, fill));
+    __m128 x1 =
+        _mm_or_ps(_mm_and_ps(clear1, _mm_loadu_ps(frame_row[i] + c + 4)), _mm_andnot_ps(clear1, fill));
+    for (int j = 0; j <= D; ++j) {
+      const __m128 a0 = k0[j], a1 = k1[j];
+      if constexpr (Top) {
+        k0[j] = _mm_max_ps(a0, x0), x0 = _mm_min_ps(a0, x0);
+        k1[j] = _mm_max_ps(a1, x1), x1 = _mm_min_ps(a1, x1);
+      } else {
+        k0[j] = _mm_min_ps(a0, x0), x0 = _mm_max_ps(a0, x0);
+        k1[j] = _mm_min_ps(a1, x1), x1 = _mm_max_ps(a1, x1);
+      }
+    }
+  }
+  for (int j = 0; j <= D; ++j) _mm_storeu_ps(kept_out + 8 * j, k0[j]), _mm_storeu_ps(kept_out + 8 * j + 4, k1[j]);
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(count_out), m0);
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(count_out + 4), m1);
+}
+
+using BestClearFn = void (*)(int, const float* const*, const float* const*, const float*, int, float*, int*);
+template <bool Top, int... D>
+constexpr std::array<BestClearFn, sizeof...(D)> best_clear_table(std::integer_sequence<int, D...>) {
+  return {&best_clear_8<D, Top>...};
+}
+#endif
+
+}  // namespace
 
 // Smallest background brightness used as a divisor (fraction of full scale): darker pixels are outside the
 // sheet or masked, and give feature 0 instead of amplified noise.
@@ -187,9 +248,19 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
     return std::clamp(static_cast<int>(std::lround(pct / 100.0 * (m - 1))), 0, m - 1);
   };
   const bool from_top = pct >= 50;
+  // place[m]: where the value sits in the kept list of a pixel with m clear samples (m >= 1).
+  std::vector<int> place(static_cast<std::size_t>(n) + 1, 0);
   int depth = 0;
-  for (int m = 1; m <= n; ++m) depth = std::max(depth, from_top ? m - 1 - rank_of(m) : rank_of(m));
+  for (int m = 1; m <= n; ++m) {
+    place[static_cast<std::size_t>(m)] = from_top ? m - 1 - rank_of(m) : rank_of(m);
+    depth = std::max(depth, place[static_cast<std::size_t>(m)]);
+  }
   constexpr int kMaxDepth = 15;
+#if defined(__SSE2__)
+  static constexpr auto kBestTop = best_clear_table<true>(std::make_integer_sequence<int, kMaxDepth + 1>{});
+  static constexpr auto kBestBottom =
+      best_clear_table<false>(std::make_integer_sequence<int, kMaxDepth + 1>{});
+#endif
   cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
     std::vector<float> v;
     v.reserve(n);
@@ -200,7 +271,24 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
       float* cnt = count.ptr<float>(r);
       for (int i = 0; i < n; ++i)
         frame_row[i] = frames[i].ptr<float>(r), excess_row[i] = excess[i].ptr<float>(r);
-      for (int c = 0; c < cols; ++c) {
+      int c = 0;
+#if defined(__SSE2__)
+      if (depth <= kMaxDepth) {
+        // Eight columns at a time (best_clear_8), the same values as the loop below.
+        const BestClearFn best = (from_top ? kBestTop : kBestBottom)[static_cast<std::size_t>(depth)];
+        alignas(16) float kept8[8 * (kMaxDepth + 1)];
+        alignas(16) int count8[8];
+        for (; c + 8 <= cols; c += 8) {
+          best(n, frame_row.data(), excess_row.data(), tol.data(), c, kept8, count8);
+          for (int l = 0; l < 8; ++l) {
+            const int m = count8[l];
+            cnt[c + l] = static_cast<float>(m);
+            out[c + l] = m == 0 ? 0.0f : kept8[8 * place[static_cast<std::size_t>(m)] + l];
+          }
+        }
+      }
+#endif
+      for (; c < cols; ++c) {
         if (depth <= kMaxDepth) {
           // kept[0..size): the largest (smallest) clear samples so far, best first.
           int m = 0, size = 0;
@@ -219,7 +307,7 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
             kept[at] = x;
           }
           cnt[c] = static_cast<float>(m);
-          out[c] = m == 0 ? 0.0f : kept[from_top ? m - 1 - rank_of(m) : rank_of(m)];
+          out[c] = m == 0 ? 0.0f : kept[place[static_cast<std::size_t>(m)]];
           continue;
         }
         v.clear();
