@@ -53,8 +53,9 @@ namespace {
 
 #if defined(__SSE2__)
 // Step 2 of the temporal background for 8 neighbouring columns [c, c + 8) at once (two SSE2 registers of 4):
-// over the n sampled frames, each column's clear samples (excess <= tol, written !(excess > tol) as the
-// scalar loop does) are counted, and the D + 1 largest of them (Top; the smallest otherwise) kept in order,
+// over the n sampled frames, each column's clear samples (excess = plus - minus <= tol, written !(excess >
+// tol) as the scalar loop does: plus and minus are the frame and its reference, in the particles' order) are
+// counted, and the D + 1 largest of them (Top; the smallest otherwise) kept in order,
 // best first, by a branch-free insertion: each sample x, or -inf (+inf) where it is not clear, passes down
 // the list, every place keeping max(place, x) and handing min(place, x) on. The list is the D + 1 best of
 // the column's clear samples in order, padded with -inf (+inf), so the value at any place below the column's
@@ -62,8 +63,8 @@ namespace {
 // D is a template parameter so that the list lives in registers. Out: kept_out[8 j + lane] is place j of
 // that column, count_out[lane] its clear samples.
 template <int D, bool Top>
-void best_clear_8(int n, const float* const* frame_row, const float* const* excess_row, const float* tol,
-                  int c, float* kept_out, int* count_out) {
+void best_clear_8(int n, const float* const* frame_row, const float* const* plus_row,
+                  const float* const* minus_row, const float* tol, int c, float* kept_out, int* count_out) {
   const __m128 fill = _mm_set1_ps(Top ? -std::numeric_limits<float>::infinity()
                                       : std::numeric_limits<float>::infinity());
   __m128 k0[D + 1], k1[D + 1];
@@ -71,8 +72,9 @@ void best_clear_8(int n, const float* const* frame_row, const float* const* exce
   __m128i m0 = _mm_setzero_si128(), m1 = _mm_setzero_si128();
   for (int i = 0; i < n; ++i) {
     const __m128 t = _mm_set1_ps(tol[i]);
-    const __m128 clear0 = _mm_cmpngt_ps(_mm_loadu_ps(excess_row[i] + c), t);
-    const __m128 clear1 = _mm_cmpngt_ps(_mm_loadu_ps(excess_row[i] + c + 4), t);
+    const __m128 e0 = _mm_sub_ps(_mm_loadu_ps(plus_row[i] + c), _mm_loadu_ps(minus_row[i] + c));
+    const __m128 e1 = _mm_sub_ps(_mm_loadu_ps(plus_row[i] + c + 4), _mm_loadu_ps(minus_row[i] + c + 4));
+    const __m128 clear0 = _mm_cmpngt_ps(e0, t), clear1 = _mm_cmpngt_ps(e1, t);
     m0 = _mm_sub_epi32(m0, _mm_castps_si128(clear0));  // a true lane is all ones: -1
     m1 = _mm_sub_epi32(m1, _mm_castps_si128(clear1));
     __m128 x0 = _mm_or_ps(_mm_and_ps(clear0, _mm_loadu_ps(frame_row[i] + c)), _mm_andnot_ps(clear0, fill));
@@ -94,12 +96,23 @@ void best_clear_8(int n, const float* const* frame_row, const float* const* exce
   _mm_storeu_si128(reinterpret_cast<__m128i*>(count_out + 4), m1);
 }
 
-using BestClearFn = void (*)(int, const float* const*, const float* const*, const float*, int, float*, int*);
+using BestClearFn = void (*)(int, const float* const*, const float* const*, const float* const*, const float*,
+                             int, float*, int*);
 template <bool Top, int... D>
 constexpr std::array<BestClearFn, sizeof...(D)> best_clear_table(std::integer_sequence<int, D...>) {
   return {&best_clear_8<D, Top>...};
 }
 #endif
+
+// Two independent Gaussian blurs (sigma px, replicated border) at once, the second on its own thread: the
+// temporal background's normalised convolutions (sum w B and sum w), each the same call as alone.
+void blur_pair(const cv::Mat& a, cv::Mat& a_out, const cv::Mat& b, cv::Mat& b_out, double sigma) {
+  auto second = std::async(std::launch::async, [&] {
+    cv::GaussianBlur(b, b_out, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
+  });
+  cv::GaussianBlur(a, a_out, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
+  second.get();
+}
 
 }  // namespace
 
@@ -152,7 +165,8 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   const double small_radius = std::max(1.0, radius / scale);
   const int ks = 2 * static_cast<int>(std::ceil(small_radius)) + 1;
   const cv::Mat disc = cv::getStructuringElement(cv::MORPH_ELLIPSE, cv::Size(ks, ks));
-  std::vector<cv::Mat> excess(n);  // |frame - reference| towards the particles' side (>= 0 mostly)
+  // The excess of a sample over its frame's reference towards the particles' side (>= 0 mostly): ref - frame
+  // (dark-on-bright; frame - ref for bright-on-dark), computed where it is used, not stored.
   std::vector<double> noise(n);
   // kappa's sample: the excess values at every `step`-th position of the frames laid end to end (frame, row,
   // column), at most ~400k values; each frame collects its own while it is classified (the sample's order
@@ -160,7 +174,7 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   const std::int64_t frame_px = static_cast<std::int64_t>(rows) * cols;
   const std::int64_t step = std::max<std::int64_t>(1, frame_px * n / 400000);
   std::vector<std::vector<float>> kappa_sample(n);
-  // Frames are independent here: OpenCV's thread pool classifies several at once.
+  // Frames are independent here: OpenCV's thread pool classifies several at once. refs[i]: frame i's reference.
   std::vector<cv::Mat> refs(n);
   cv::parallel_for_(cv::Range(0, n), [&](const cv::Range& range) {
     for (int i = range.start; i < range.end; ++i) {
@@ -199,10 +213,6 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
       cv::morphologyEx(small, small, dark ? cv::MORPH_CLOSE : cv::MORPH_OPEN, disc, cv::Point(-1, -1), 1,
                        cv::BORDER_REPLICATE);
       cv::resize(small, ref, frames[i].size(), 0, 0, cv::INTER_LINEAR);
-      if (dark)
-        cv::subtract(ref, frames[i], excess[i]);
-      else
-        cv::subtract(frames[i], ref, excess[i]);
       noise[i] = robust_pixel_noise(frames[i]);
       refs[i] = ref;
       // The sample's positions in this frame: global index at = i rows cols + r cols + c, at % step == 0.
@@ -211,13 +221,12 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
       mine.clear();
       for (std::int64_t at = (begin + step - 1) / step * step; at < begin + frame_px; at += step) {
         const std::int64_t local = at - begin;
-        mine.push_back(excess[i].ptr<float>(static_cast<int>(local / cols))[local % cols]);
+        const int r = static_cast<int>(local / cols), c = static_cast<int>(local % cols);
+        const float f = frames[i].ptr<float>(r)[c], b = ref.ptr<float>(r)[c];
+        mine.push_back(dark ? b - f : f - b);
       }
     }
   });
-  cv::Mat reference_sum(rows, cols, CV_32F, cv::Scalar(0));
-  for (const cv::Mat& ref : refs) reference_sum += ref;
-  refs.clear();
   double kappa = 0;
   {
     std::vector<float> all;
@@ -264,13 +273,16 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   cv::parallel_for_(cv::Range(0, rows), [&](const cv::Range& range) {
     std::vector<float> v;
     v.reserve(n);
-    std::vector<const float*> frame_row(n), excess_row(n);
+    std::vector<const float*> frame_row(n), ref_row(n);
     float kept[kMaxDepth + 1];
     for (int r = range.start; r < range.end; ++r) {
       float* out = background_.ptr<float>(r);
       float* cnt = count.ptr<float>(r);
       for (int i = 0; i < n; ++i)
-        frame_row[i] = frames[i].ptr<float>(r), excess_row[i] = excess[i].ptr<float>(r);
+        frame_row[i] = frames[i].ptr<float>(r), ref_row[i] = refs[i].ptr<float>(r);
+      // The excess is plus - minus: ref - frame (dark-on-bright), frame - ref (bright-on-dark).
+      const float* const* plus = dark ? ref_row.data() : frame_row.data();
+      const float* const* minus = dark ? frame_row.data() : ref_row.data();
       int c = 0;
 #if defined(__SSE2__)
       if (depth <= kMaxDepth) {
@@ -279,7 +291,7 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
         alignas(16) float kept8[8 * (kMaxDepth + 1)];
         alignas(16) int count8[8];
         for (; c + 8 <= cols; c += 8) {
-          best(n, frame_row.data(), excess_row.data(), tol.data(), c, kept8, count8);
+          best(n, frame_row.data(), plus, minus, tol.data(), c, kept8, count8);
           for (int l = 0; l < 8; ++l) {
             const int m = count8[l];
             cnt[c + l] = static_cast<float>(m);
@@ -293,7 +305,7 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
           // kept[0..size): the largest (smallest) clear samples so far, best first.
           int m = 0, size = 0;
           for (int i = 0; i < n; ++i) {
-            if (excess_row[i][c] > tol[i]) continue;
+            if (plus[i][c] - minus[i][c] > tol[i]) continue;
             const float x = frame_row[i][c];
             ++m;
             int at = size;
@@ -312,7 +324,7 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
         }
         v.clear();
         for (int i = 0; i < n; ++i)
-          if (excess_row[i][c] <= tol[i]) v.push_back(frame_row[i][c]);
+          if (plus[i][c] - minus[i][c] <= tol[i]) v.push_back(frame_row[i][c]);
         cnt[c] = static_cast<float>(v.size());
         if (v.empty()) {
           out[c] = 0;
@@ -337,8 +349,7 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   good.convertTo(w, CV_32F, 1.0 / 255);
   cv::multiply(background_, w, bw);
   const double sigma = std::max(1.0, 0.5 * diameter_px_);
-  cv::GaussianBlur(bw, wb, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
-  cv::GaussianBlur(w, ww, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
+  blur_pair(bw, wb, w, ww, sigma);
   std::int64_t filled = 0, from_reference = 0;
   std::vector<float> fractions;
   fractions.reserve(static_cast<std::size_t>(rows) * cols);
@@ -347,17 +358,21 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
     const float* cnt = count.ptr<float>(r);
     const float* a = wb.ptr<float>(r);
     const float* b = ww.ptr<float>(r);
-    const float* ref = reference_sum.ptr<float>(r);
     for (int c = 0; c < cols; ++c) {
       fractions.push_back(cnt[c] / n);
       if (cnt[c] >= static_cast<float>(min_clear)) continue;
       ++filled;
-      if (b[c] > 1e-3f)
+      if (b[c] > 1e-3f) {
         out[c] = a[c] / b[c];
-      else
-        out[c] = ref[c] / n, ++from_reference;
+      } else {
+        // The references' sum, in frame order (as a whole-image sum of the references would give it).
+        float sum = 0;
+        for (const cv::Mat& ref : refs) sum += ref.ptr<float>(r)[c];
+        out[c] = sum / n, ++from_reference;
+      }
     }
   }
+  refs.clear();
   error_from_coverage(n, min_clear, noise);
   coverage_ = {};
   coverage_.samples = n;
@@ -406,8 +421,7 @@ void Background::error_from_coverage(int n, int min_clear, const std::vector<dou
   good.convertTo(w, CV_32F, 1.0 / 255);
   cv::multiply(background_, w, bw);
   const double sigma = std::max(1.0, 0.5 * diameter_px_);
-  cv::GaussianBlur(bw, wb, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
-  cv::GaussianBlur(w, ww, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
+  blur_pair(bw, wb, w, ww, sigma);
   // c_q for the percentile's side q (0.9 at the default), Gaussian: phi(z_q) with z_q from the inverse CDF.
   // (Bright-on-dark reads the 1 - q quantile from below: the same c_q.) z_q by bisection on erfc.
   const double q = options_.percentile / 100;
@@ -473,8 +487,7 @@ void Background::error_from_coverage(int n, int min_clear, const std::vector<dou
   }
   // The filled pixels: the normalised convolution of the known pixels' sigma_b.
   cv::Mat a, b;
-  cv::GaussianBlur(relative_error_, a, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
-  cv::GaussianBlur(known, b, cv::Size(), sigma, sigma, cv::BORDER_REPLICATE);
+  blur_pair(relative_error_, a, known, b, sigma);
   for (int r = 0; r < rows; ++r) {
     const float* k = known.ptr<float>(r);
     const float* pa = a.ptr<float>(r);
