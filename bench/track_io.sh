@@ -7,8 +7,9 @@
 # run: the wall-clock rate of the whole command, the compute-only rate it logs (background correction,
 # detection, refinement and linking), their ratio, the decoding time per frame and how much of it the
 # pipeline waited for (decoding runs one frame ahead on its own thread), the temporal background's
-# one-off time, and the whole command's CPU time (user + sys of all its threads, /usr/bin/time) per frame:
-# what a loaded machine's wall clock does not show.
+# one-off time, the whole command's CPU time (user + sys of all its threads, /usr/bin/time) per frame
+# (what a loaded machine's wall clock does not show), and how long per frame the pipeline waited for the
+# output's writing (each frame written on its own thread since branch bgspeed; "-" for a binary before it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 G=$(realpath "${1:-build/cli/granflow}")
@@ -23,8 +24,8 @@ for bits in 8 16; do
   [ -d "r$bits" ] || "$G" -q render sim.h5 --sheet 2.75 --size 480,512 --px-per-d 20 --interval-tau "$interval" \
     --frames "$FRAMES" --snr 20 --bit-depth "$bits" -o "r$bits"
 done
-echo "| images | run | whole command, frames/s | compute only, frames/s | ratio | decoding, ms/frame | waited for, ms/frame | temporal background, s | CPU, ms/frame |"
-echo "|---|---|---|---|---|---|---|---|---|"
+echo "| images | run | whole command, frames/s | compute only, frames/s | ratio | decoding, ms/frame | waited for, ms/frame | temporal background, s | CPU, ms/frame | writing waited for, ms/frame |"
+echo "|---|---|---|---|---|---|---|---|---|---|"
 for bits in 8 16; do
   for run in 1 2 3; do
     line=$(/usr/bin/time -f "%U %S" -o cpu.txt "$G" track "r$bits/img_%05d.png" -c "r$bits/render.yaml" -o "t$bits.h5" -j 1 2>&1 | grep "time:")
@@ -34,7 +35,8 @@ for bits in 8 16; do
     read=$(sed -E 's/.*per frame ([0-9.]+) ms reading.*/\1/' <<<"$line")
     wait=$(sed -E 's/.*reading \(([0-9.]+) ms of it waited.*/\1/' <<<"$line")
     bg=$(sed -E 's/.*\(([0-9.]+) s of it the temporal background\).*/\1/' <<<"$line")
+    wwait=$(sed -nE 's/.*ms writing \(([0-9.]+) ms of it waited.*/\1/p' <<<"$line")
     ratio=$(awk -v a="$wall" -v b="$comp" 'BEGIN { printf "%.2f", a / b }')
-    echo "| $FRAMES x 512 x 480, $bits-bit PNG | $run | $wall | $comp | $ratio | $read | $wait | $bg | $cpu |"
+    echo "| $FRAMES x 512 x 480, $bits-bit PNG | $run | $wall | $comp | $ratio | $read | $wait | $bg | $cpu | ${wwait:--} |"
   done
 done

@@ -2,14 +2,14 @@
 
 #include <fmt/format.h>
 #include <algorithm>
-#include <cmath>
 #include <array>
+#include <cmath>
 #include <cstdint>
 #include <future>
 #include <limits>
-#include <utility>
 #include <numbers>
 #include <thread>
+#include <utility>
 
 #include <opencv2/core/utility.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -65,8 +65,8 @@ namespace {
 template <int D, bool Top>
 void best_clear_8(int n, const float* const* frame_row, const float* const* plus_row,
                   const float* const* minus_row, const float* tol, int c, float* kept_out, int* count_out) {
-  const __m128 fill = _mm_set1_ps(Top ? -std::numeric_limits<float>::infinity()
-                                      : std::numeric_limits<float>::infinity());
+  const __m128 fill =
+      _mm_set1_ps(Top ? -std::numeric_limits<float>::infinity() : std::numeric_limits<float>::infinity());
   __m128 k0[D + 1], k1[D + 1];
   for (int j = 0; j <= D; ++j) k0[j] = fill, k1[j] = fill;
   __m128i m0 = _mm_setzero_si128(), m1 = _mm_setzero_si128();
@@ -91,7 +91,8 @@ void best_clear_8(int n, const float* const* frame_row, const float* const* plus
       }
     }
   }
-  for (int j = 0; j <= D; ++j) _mm_storeu_ps(kept_out + 8 * j, k0[j]), _mm_storeu_ps(kept_out + 8 * j + 4, k1[j]);
+  for (int j = 0; j <= D; ++j)
+    _mm_storeu_ps(kept_out + 8 * j, k0[j]), _mm_storeu_ps(kept_out + 8 * j + 4, k1[j]);
   _mm_storeu_si128(reinterpret_cast<__m128i*>(count_out), m0);
   _mm_storeu_si128(reinterpret_cast<__m128i*>(count_out + 4), m1);
 }
@@ -174,7 +175,8 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   const std::int64_t frame_px = static_cast<std::int64_t>(rows) * cols;
   const std::int64_t step = std::max<std::int64_t>(1, frame_px * n / 400000);
   std::vector<std::vector<float>> kappa_sample(n);
-  // Frames are independent here: OpenCV's thread pool classifies several at once. refs[i]: frame i's reference.
+  // Frames are independent here: OpenCV's thread pool classifies several at once. refs[i]: frame i's
+  // reference.
   std::vector<cv::Mat> refs(n);
   cv::parallel_for_(cv::Range(0, n), [&](const cv::Range& range) {
     for (int i = range.start; i < range.end; ++i) {
@@ -278,8 +280,7 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
     for (int r = range.start; r < range.end; ++r) {
       float* out = background_.ptr<float>(r);
       float* cnt = count.ptr<float>(r);
-      for (int i = 0; i < n; ++i)
-        frame_row[i] = frames[i].ptr<float>(r), ref_row[i] = refs[i].ptr<float>(r);
+      for (int i = 0; i < n; ++i) frame_row[i] = frames[i].ptr<float>(r), ref_row[i] = refs[i].ptr<float>(r);
       // The excess is plus - minus: ref - frame (dark-on-bright), frame - ref (bright-on-dark).
       const float* const* plus = dark ? ref_row.data() : frame_row.data();
       const float* const* minus = dark ? frame_row.data() : ref_row.data();
@@ -351,15 +352,15 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   const double sigma = std::max(1.0, 0.5 * diameter_px_);
   blur_pair(bw, wb, w, ww, sigma);
   std::int64_t filled = 0, from_reference = 0;
-  std::vector<float> fractions;
-  fractions.reserve(static_cast<std::size_t>(rows) * cols);
+  // The pixels' clear fractions cnt / n by their count (0..n): the coverage's percentiles are read from it.
+  std::vector<std::int64_t> pixels_with(static_cast<std::size_t>(n) + 1, 0);
   for (int r = 0; r < rows; ++r) {
     float* out = background_.ptr<float>(r);
     const float* cnt = count.ptr<float>(r);
     const float* a = wb.ptr<float>(r);
     const float* b = ww.ptr<float>(r);
     for (int c = 0; c < cols; ++c) {
-      fractions.push_back(cnt[c] / n);
+      ++pixels_with[static_cast<std::size_t>(cnt[c])];
       if (cnt[c] >= static_cast<float>(min_clear)) continue;
       ++filled;
       if (b[c] > 1e-3f) {
@@ -380,10 +381,15 @@ void Background::prepare(const std::vector<cv::Mat>& frames) {
   coverage_.filled_fraction = static_cast<double>(filled) / (static_cast<double>(rows) * cols);
   coverage_.far_fraction = static_cast<double>(from_reference) / (static_cast<double>(rows) * cols);
   {
+    // The element at place p (size - 1) of the pixels' fractions in ascending order (cnt / n grows with cnt):
+    // the count whose pixels, in ascending order of counts, cover that place.
     auto q = [&](double p) {
-      auto it = fractions.begin() + static_cast<std::ptrdiff_t>(p * (fractions.size() - 1));
-      std::nth_element(fractions.begin(), it, fractions.end());
-      return static_cast<double>(*it);
+      const auto at = static_cast<std::int64_t>(p * (static_cast<double>(rows) * cols - 1));
+      std::int64_t below = 0;
+      int m = 0;
+      while (below + pixels_with[static_cast<std::size_t>(m)] <= at)
+        below += pixels_with[static_cast<std::size_t>(m++)];
+      return static_cast<double>(static_cast<float>(m) / n);
     };
     coverage_.median_clear_fraction = q(0.5);
     coverage_.p05_clear_fraction = q(0.05);

@@ -440,6 +440,17 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
   meta.configuration = config.describe();
   meta.inputs = {images};
   schema::TrajectoryWriter writer(output, meta);
+  // Each frame is written on its own thread while the next ones are processed (one write in flight, in frame
+  // order; the writer is used by one thread at a time: its HDF5 calls never overlap). Declared after the
+  // writer, so that a write still in flight when an error unwinds is waited for before the writer closes.
+  double seconds_writing = 0;  // the writes' own time, touched by one write at a time
+  std::future<void> writing;
+  auto wait_for_write = [&]() {
+    if (!writing.valid()) return;
+    const auto t = Clock::now();
+    writing.get();  // rethrows the write's error (a full disk, a bad value)
+    sum.seconds_write_wait += since(t);
+  };
 
   // Linking, writing and reporting of one frame's detections, in frame order.
   std::vector<double> snr, sig;
@@ -470,8 +481,13 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
       snr.push_back(det[i].quality);
       sig.push_back(0.5 * (det[i].sigma_row + det[i].sigma_col));
     }
-    writer.append_frame(fr);
-    sum.seconds_write += since(t);
+    sum.seconds_write += since(t);  // the frame's rows, made here
+    wait_for_write();
+    writing = std::async(std::launch::async, [&writer, &seconds_writing, fr = std::move(fr)] {
+      const auto tw = Clock::now();
+      writer.append_frame(fr);
+      seconds_writing += since(tw);
+    });
     auto median = [](std::vector<double>& v) {
       if (v.empty()) return 0.0;
       auto m = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
@@ -633,6 +649,8 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
                     to_string(config.polarity),
                     config.polarity == Polarity::DarkOnBright ? "darker" : "brighter", size_hint(config),
                     to_string(config.background.method)));
+  wait_for_write();
+  sum.seconds_write += seconds_writing;
   {
     const auto t = Clock::now();
     writer.finish();
