@@ -4,7 +4,9 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <condition_variable>
 #include <deque>
+#include <exception>
 #include <fstream>
 #include <future>
 #include <memory>
@@ -40,6 +42,88 @@ std::string size_hint(const TrackingConfig& c) {
     return fmt::format("calibration.px_per_d (the particle diameter in px, now {})", p.diameter_px);
   return fmt::format("particle.diameter_px (the particle image's diameter in px, now {})", p.diameter_px);
 }
+
+// The output's frames, written in order on one thread of their own while the pipeline goes on: at most
+// kQueued frames wait (a few kB each), so a writer thread that the scheduler holds back (a loaded machine)
+// does not stop the pipeline at every frame. The writer is used by that thread only, until finish(). A
+// write's error (a full disk, a value the file refuses) is rethrown by the next push() or by finish(); the
+// frames after it are dropped (the file is written atomically: nothing of it remains).
+class WriterThread {
+ public:
+  explicit WriterThread(schema::TrajectoryWriter& w) : writer_(w), thread_([this] { run(); }) {}
+  WriterThread(const WriterThread&) = delete;
+  WriterThread& operator=(const WriterThread&) = delete;
+  ~WriterThread() {  // an error unwinds: the waiting frames are dropped
+    {
+      std::lock_guard<std::mutex> lock(m_);
+      closing_ = true, dropping_ = true;
+    }
+    work_.notify_one();
+    if (thread_.joinable()) thread_.join();
+  }
+  void push(schema::Frame&& f) {
+    std::unique_lock<std::mutex> lock(m_);
+    if (!full_ok()) {
+      const auto t = Clock::now();
+      space_.wait(lock, [&] { return full_ok(); });
+      seconds_waited += since(t);
+    }
+    if (error_) std::rethrow_exception(error_);
+    queue_.push_back(std::move(f));
+    lock.unlock();
+    work_.notify_one();
+  }
+  // Waits for every frame to be written; rethrows a write's error.
+  void finish() {
+    const auto t = Clock::now();
+    {
+      std::lock_guard<std::mutex> lock(m_);
+      closing_ = true;
+    }
+    work_.notify_one();
+    thread_.join();
+    seconds_waited += since(t);
+    if (error_) std::rethrow_exception(error_);
+  }
+  double seconds_writing = 0;  // the writes' own time (read after finish())
+  double seconds_waited = 0;   // the pipeline's wait: a full queue, and the last frames at finish()
+
+ private:
+  static constexpr std::size_t kQueued = 64;
+  bool full_ok() const { return queue_.size() < kQueued || error_; }
+  void run() {
+    std::unique_lock<std::mutex> lock(m_);
+    for (;;) {
+      work_.wait(lock, [&] { return !queue_.empty() || closing_; });
+      if (queue_.empty() || dropping_ || error_) return;
+      schema::Frame f = std::move(queue_.front());
+      queue_.pop_front();
+      lock.unlock();
+      space_.notify_one();
+      const auto t = Clock::now();
+      std::exception_ptr error;
+      try {
+        writer_.append_frame(f);
+      } catch (...) {
+        error = std::current_exception();
+      }
+      seconds_writing += since(t);
+      lock.lock();
+      if (error) {
+        error_ = error;
+        space_.notify_all();
+        return;
+      }
+    }
+  }
+  schema::TrajectoryWriter& writer_;
+  std::mutex m_;
+  std::condition_variable work_, space_;
+  std::deque<schema::Frame> queue_;
+  bool closing_ = false, dropping_ = false;
+  std::exception_ptr error_;
+  std::thread thread_;  // last: starts once the rest is made
+};
 
 }  // namespace
 
@@ -440,17 +524,9 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
   meta.configuration = config.describe();
   meta.inputs = {images};
   schema::TrajectoryWriter writer(output, meta);
-  // Each frame is written on its own thread while the next ones are processed (one write in flight, in frame
-  // order; the writer is used by one thread at a time: its HDF5 calls never overlap). Declared after the
-  // writer, so that a write still in flight when an error unwinds is waited for before the writer closes.
-  double seconds_writing = 0;  // the writes' own time, touched by one write at a time
-  std::future<void> writing;
-  auto wait_for_write = [&]() {
-    if (!writing.valid()) return;
-    const auto t = Clock::now();
-    writing.get();  // rethrows the write's error (a full disk, a bad value)
-    sum.seconds_write_wait += since(t);
-  };
+  // The frames are written on a thread of their own while the next ones are processed (WriterThread, in
+  // frame order). Declared after the writer: when an error unwinds, it stops before the writer closes.
+  WriterThread writing(writer);
 
   // Linking, writing and reporting of one frame's detections, in frame order.
   std::vector<double> snr, sig;
@@ -481,13 +557,8 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
       snr.push_back(det[i].quality);
       sig.push_back(0.5 * (det[i].sigma_row + det[i].sigma_col));
     }
-    sum.seconds_write += since(t);  // the frame's rows, made here
-    wait_for_write();
-    writing = std::async(std::launch::async, [&writer, &seconds_writing, fr = std::move(fr)] {
-      const auto tw = Clock::now();
-      writer.append_frame(fr);
-      seconds_writing += since(tw);
-    });
+    writing.push(std::move(fr));
+    sum.seconds_write += since(t);  // the frame's rows, made and queued here
     auto median = [](std::vector<double>& v) {
       if (v.empty()) return 0.0;
       auto m = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
@@ -649,8 +720,9 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
                     to_string(config.polarity),
                     config.polarity == Polarity::DarkOnBright ? "darker" : "brighter", size_hint(config),
                     to_string(config.background.method)));
-  wait_for_write();
-  sum.seconds_write += seconds_writing;
+  writing.finish();
+  sum.seconds_write += writing.seconds_writing;
+  sum.seconds_write_wait = writing.seconds_waited;
   {
     const auto t = Clock::now();
     writer.finish();
