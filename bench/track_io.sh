@@ -9,7 +9,7 @@
 # pipeline waited for (decoding runs one frame ahead on its own thread), the temporal background's
 # one-off time, the whole command's CPU time (user + sys of all its threads, /usr/bin/time) per frame
 # (what a loaded machine's wall clock does not show), and how long per frame the pipeline waited for the
-# output's writing (each frame written on its own thread since branch bgspeed; "-" for a binary before it).
+# output's writing (written on its own thread since branch bgspeed; "-" for a binary before it).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 G=$(realpath "${1:-build/cli/granflow}")

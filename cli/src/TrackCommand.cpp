@@ -164,7 +164,7 @@ Runner add_track(CLI::App& app) {
         "time: {:.2f} s total ({:.2f} s of it the temporal background); per frame {:.3f} ms reading ({:.3f} "
         "ms of it waited for: decoding runs one frame ahead on its own thread), {:.3f} ms background, {:.3f} "
         "ms detection, {:.3f} ms refinement, {:.3f} ms linking, {:.3f} ms writing ({:.3f} ms of it waited "
-        "for: each frame is written on its own thread) ({:.0f} frames/s without I/O, {:.0f} frames/s by the "
+        "for: the output is written on its own thread) ({:.0f} frames/s without I/O, {:.0f} frames/s by the "
         "wall clock)",
         s.seconds_total, s.seconds_background, 1e3 * s.seconds_read / std::max<std::int64_t>(1, s.frames),
         1e3 * s.seconds_read_wait / std::max<std::int64_t>(1, s.frames),

@@ -131,8 +131,8 @@ struct TrackSummary {
   double seconds_background = 0;  // estimating the background before the first frame
   BackgroundCoverage background_coverage;  // temporal background: how clearly the frames show the fluid
   // Stage times, summed over the threads (CPU time of each stage).
-  // seconds_write: the output's writing (each frame on its own thread while the next ones are processed),
-  // seconds_write_wait the part of it the pipeline waited for.
+  // seconds_write: the output's writing (on a thread of its own while the next frames are processed,
+  // Tracker.cpp WriterThread), seconds_write_wait the part of it the pipeline waited for.
   double seconds_feature = 0, seconds_detect = 0, seconds_refine = 0, seconds_link = 0, seconds_write = 0;
   double seconds_write_wait = 0;
   std::string output;
