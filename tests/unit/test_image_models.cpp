@@ -590,9 +590,10 @@ TEST(ImageModels, TrackSequenceHonoursTheSpotShape) {
 // 0.8-1.25. Before the fit started from the window's least-squares brightness (SpotRefiner.cpp
 // initial_brightness) 8 of these 4164 fits at SNR 5 reported sigma above 1 px with errors below 1 px, the
 // largest 470.5 px (a peak pixel below the border median: a start at N ~ 0; measured on c3491d2).
-// Clean images (snr 0: PRNU and 8-bit quantisation only) are run and printed, their pull not asserted: the
-// goal is not met there (measured 1.84; tracking/README.md "Image models": the spatial background between
-// dense spots and the vignetting's gradient are errors no residual shows).
+// Clean images (snr 0: PRNU and 8-bit quantisation only) too: there the error is the model's (the spatial
+// background between dense spots, the vignetting's gradient, PRNU), spatially correlated, and the white-noise
+// covariance read pull RMS 1.84 (c3491d2 .. 6c4f33c); the covariance with the frame's residual
+// autocovariance (SpotRefiner.hpp "Uncertainty") reads 1.12.
 TEST(SpotModel, EveryFitOnIndependentSpotsReportsAnHonestUncertainty) {
   namespace bw = granflow::brownian;
   for (double snr : {5.0, 20.0, 0.0}) {
@@ -610,7 +611,7 @@ TEST(SpotModel, EveryFitOnIndependentSpotsReportsAnHonestUncertainty) {
     FrameTracker ft(bw::colloid_config(bw::Generator::Independent, c.diameter));
     ft.background().prepare(frames);
     ft.set_grey_step(1.0 / 255.0);
-    double pull2 = 0, worst_sigma = 0;
+    double pull2 = 0, worst_sigma = 0, err2 = 0, sig2 = 0;
     std::int64_t n = 0, dishonest = 0;
     for (std::size_t k = 0; k < frames.size(); ++k)
       for (const Detection& d : ft.process(frames[k])) {
@@ -620,16 +621,18 @@ TEST(SpotModel, EveryFitOnIndependentSpotsReportsAnHonestUncertainty) {
             best = std::hypot(t.row - d.row, t.col - d.col), er = d.row - t.row, ec = d.col - t.col;
         if (best > 3) continue;
         pull2 += er * er / (d.sigma_row * d.sigma_row) + ec * ec / (d.sigma_col * d.sigma_col), n += 2;
+        err2 += er * er + ec * ec, sig2 += d.sigma_row * d.sigma_row + d.sigma_col * d.sigma_col;
         worst_sigma = std::max({worst_sigma, d.sigma_row, d.sigma_col});
         if (std::max(d.sigma_row, d.sigma_col) > 1 && best < 1) ++dishonest;
       }
     const double pull = std::sqrt(pull2 / static_cast<double>(n));
-    std::cout << "[ measured ] independent spots, phi 0.3, " << (snr > 0 ? "SNR " + std::to_string(static_cast<int>(snr)) : "clean") << ": " << n / 2 << " fits, pull rms "
-              << pull << ", largest sigma " << worst_sigma << " px, " << dishonest
-              << " with sigma > 1 px and error < 1 px\n";
+    std::cout << "[ measured ] independent spots, phi 0.3, "
+              << (snr > 0 ? "SNR " + std::to_string(static_cast<int>(snr)) : "clean") << ": " << n / 2
+              << " fits, pull rms " << pull << ", largest sigma " << worst_sigma << " px, " << dishonest
+              << " with sigma > 1 px and error < 1 px; rms error " << std::sqrt(err2 / static_cast<double>(n))
+              << " px, rms sigma " << std::sqrt(sig2 / static_cast<double>(n)) << " px\n";
     EXPECT_EQ(dishonest, 0) << "SNR " << snr;
     EXPECT_LE(worst_sigma, 1.0) << "SNR " << snr;
-    if (snr == 0) continue;
     EXPECT_GE(pull, 0.8) << "SNR " << snr;
     EXPECT_LE(pull, 1.25) << "SNR " << snr;
   }

@@ -132,6 +132,34 @@ void accumulate(const Window& win, const double* p, Profile& py, Profile& px, No
   out.chi2 = sum[20];
 }
 
+// A window's pixel values laid out for lag products: nr + L rows of `stride` floats, pixel (r, c) at
+// r * stride + L + c, zeros around (L columns each side, L rows below, and the columns up to stride), so
+// that a product at any lag |dr|, |dc| <= L reads zeros outside the window and needs no bounds.
+struct LagImage {
+  int nr = 0, nc = 0, L = 0, ncl = 0, stride = 0;  // ncl: nc rounded up to kLanes
+  std::vector<float> v;
+  void reset(int rows, int cols, int lag) {
+    nr = rows, nc = cols, L = lag;
+    ncl = (nc + kLanes - 1) / kLanes * kLanes, stride = (ncl + 2 * L + kLanes - 1) / kLanes * kLanes;
+    v.assign(static_cast<std::size_t>(nr + L) * static_cast<std::size_t>(stride), 0.f);
+  }
+  float& at(int r, int c) { return v[static_cast<std::size_t>(r) * stride + static_cast<std::size_t>(L + c)]; }
+};
+
+// sum_p a(p) b(p + (dr, dc)) over the window (0 <= dr <= L, |dc| <= L), in lanes of 8 with per-lane sums.
+GRANFLOW_SPOT_LOOP double lag_product(const LagImage& a, const LagImage& b, int dr, int dc) {
+  alignas(32) float acc[kLanes] = {};
+  for (int r = 0; r < a.nr; ++r) {
+    const float* __restrict x = a.v.data() + static_cast<std::size_t>(r) * a.stride + a.L;
+    const float* __restrict y = b.v.data() + static_cast<std::size_t>(r + dr) * b.stride + b.L + dc;
+    for (int c0 = 0; c0 < a.ncl; c0 += kLanes)
+      for (int l = 0; l < kLanes; ++l) acc[l] += x[c0 + l] * y[c0 + l];
+  }
+  double sum = 0;
+  for (int l = 0; l < kLanes; ++l) sum += acc[l];
+  return sum;
+}
+
 double median_of(std::vector<double>& v) {
   if (v.empty()) return 0;
   auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
@@ -158,6 +186,7 @@ class SpotFit {
     s_hi_ = 2.0 * spot_sigma(std::max(dmax, o.diameter_px));
     h_ = std::max(2, static_cast<int>(std::ceil(3 * spot_sigma(std::max(dmax, o.diameter_px)))));
     a_ = std::max(noise * noise, 1e-12), b_ = 0;
+    L_ = std::min(h_, static_cast<int>(std::ceil(2 * s0_)));
   }
 
   Detections run(const std::vector<Peak>& peaks) {
@@ -180,7 +209,12 @@ class SpotFit {
     } else {
       for (int sweep = 0; sweep < o_.sweeps; ++sweep) {
         sums_ = {};
-        for (int i = 0; i < n; ++i) fit(i, o_.iterations, true);
+        // The last sweep's residuals, pooled over every spot, give the frame's residual autocovariance
+        // (SpotRefiner.hpp; pooled over a third of the spots the pull RMS on clean images varied 1.13-1.27).
+        const bool last = sweep == o_.sweeps - 1;
+        if (last) lag_.assign(static_cast<std::size_t>(2 * (L_ + 1) * (2 * L_ + 1)), 0.0);
+        for (int i = 0; i < n; ++i) fit(i, o_.iterations, true, last);
+        if (last) update_covariance();
         update_noise_model();
       }
       for (int i = 0; i < n; ++i) finish(i, peaks[i], det[static_cast<std::size_t>(i)]);
@@ -296,7 +330,7 @@ class SpotFit {
 
   // Levenberg–Marquardt on spot i (SpotRefiner.hpp), at most `iterations` steps, then (noise_sums) its
   // residuals into the noise model's sums.
-  void fit(int i, int iterations, bool noise_sums) {
+  void fit(int i, int iterations, bool noise_sums, bool lags = false) {
     Spot& s = spots_[static_cast<std::size_t>(i)];
     prepare(i, win_);
     const int m = win_.size();
@@ -341,13 +375,44 @@ class SpotFit {
     ey_.compute(win_.r0, win_.nr, win_.nr, p[0], p[2], false);
     ex_.compute(win_.c0, win_.nc, win_.ncp, p[1], p[2], false);
     const double dof = static_cast<double>(m) / (m - 5);
+    if (lags) z_.reset(win_.nr, win_.nc, L_);
     for (int r = 0; r < win_.nr; ++r)
       for (int c = 0; c < win_.nc; ++c) {
         const auto k = static_cast<std::size_t>(r) * win_.ncp + static_cast<std::size_t>(c);
         const double own = p[3] * ey_.e[static_cast<std::size_t>(r)] * ex_.e[static_cast<std::size_t>(c)];
         const double res = win_.y[k] - p[4] - own, S = std::max(0.0, own + win_.nb[k]), r2 = res * res * dof;
         sums_[0] += 1, sums_[1] += S, sums_[2] += S * S, sums_[3] += r2, sums_[4] += S * r2;
+        if (lags) z_.at(r, c) = static_cast<float>(res * std::sqrt(win_.w[k]));
       }
+    if (lags) accumulate_lags();
+  }
+
+  // The products of the standardised residuals z_ of the window just fitted at each lag (dr, dc) of the
+  // half plane (dr > 0, or dr = 0 and dc >= 0), |dr|, |dc| <= L: sums in lag_[0 .. nl), pairs in lag_[nl ..).
+  void accumulate_lags() {
+    const int w = 2 * L_ + 1, nl = (L_ + 1) * w;
+    for (int dr = 0; dr <= L_; ++dr)
+      for (int dc = dr == 0 ? 0 : -L_; dc <= L_; ++dc) {
+        const auto k = static_cast<std::size_t>(dr * w + dc + L_);
+        lag_[k] += lag_product(z_, z_, dr, dc);
+        lag_[static_cast<std::size_t>(nl) + k] += std::max(0, win_.nr - dr) * std::max(0, win_.nc - std::abs(dc));
+      }
+  }
+
+  // The frame's residual autocovariance C(dr, dc) = <z(p) z(p + (dr, dc))> (SpotRefiner.hpp): C(0) and the
+  // lags where it is positive.
+  void update_covariance() {
+    const int w = 2 * L_ + 1, nl = (L_ + 1) * w;
+    cov_.assign(static_cast<std::size_t>(nl), 0.0), lags_.clear(), c0_ = 1;
+    const auto at = [&](int k) {
+      const double n = lag_[static_cast<std::size_t>(nl + k)];
+      return n > 0 ? lag_[static_cast<std::size_t>(k)] / n : 0.0;
+    };
+    if (!(at(L_) > 0)) return;
+    c0_ = at(L_);
+    for (int k = L_ + 1; k < nl; ++k)
+      if (at(k) > 2 * c0_ / std::sqrt(std::max(1.0, lag_[static_cast<std::size_t>(nl + k)])))
+        cov_[static_cast<std::size_t>(k)] = at(k), lags_.push_back(k);
   }
 
   // var = a + b S by least squares of the squared residuals on S; b >= 0 (shot noise adds variance).
@@ -388,12 +453,46 @@ class SpotFit {
               std::max(1.0, at.chi2 / (m - 5));
       if (cov.allFinite() && cov(0, 0) > 0 && cov(1, 1) > 0) {
         d.row = s.p[0], d.col = s.p[1], d.radius = 2 * s.p[2];
-        d.sigma_row = std::sqrt(cov(0, 0)), d.sigma_col = std::sqrt(cov(1, 1));
+        // With the pixels' errors correlated as the frame's residuals are (SpotRefiner.hpp), never below the
+        // noise model's.
+        const double chi = std::max(1.0, at.chi2 / (m - 5));
+        double var[2] = {0, 0};
+        if (!lags_.empty() || c0_ > 1) correlated_variance(s, cov / chi, var);
+        d.sigma_row = std::sqrt(std::max(cov(0, 0), chi * var[0]));
+        d.sigma_col = std::sqrt(std::max(cov(1, 1), chi * var[1]));
         return;
       }
     }
     d.row = peak.row, d.col = peak.col, d.radius = 2 * s0_;
     d.sigma_row = d.sigma_col = 0.25 * o_.diameter_px;
+  }
+
+  // u^T C u, u = W^1/2 J h, for h the columns of H^-1 of the centre's row (var[0]) and column (var[1]) and
+  // C the frame's residual autocovariance (SpotRefiner.hpp); win_ and the profiles py_, px_ (with
+  // derivatives) are at s.p.
+  void correlated_variance(const Spot& s, const Eigen::Matrix<double, 5, 5>& Hinv, double (&var)[2]) {
+    const double N = s.p[3];
+    for (int a = 0; a < 2; ++a) {
+      const Eigen::Matrix<double, 5, 1> h = Hinv.col(a);
+      LagImage& u = a == 0 ? ur_ : uc_;
+      u.reset(win_.nr, win_.nc, L_);
+      double white = 0;
+      for (int r = 0; r < win_.nr; ++r) {
+        const auto i = static_cast<std::size_t>(r);
+        for (int c = 0; c < win_.nc; ++c) {
+          const auto j = static_cast<std::size_t>(c), k = i * static_cast<std::size_t>(win_.ncp) + j;
+          const double Ju = N * (h[0] * py_.dx[i] * px_.e[j] + h[1] * py_.e[i] * px_.dx[j] +
+                                 h[2] * (py_.ds[i] * px_.e[j] + py_.e[i] * px_.ds[j])) +
+                            h[3] * py_.e[i] * px_.e[j] + h[4];
+          const float x = static_cast<float>(Ju * std::sqrt(win_.w[k]));
+          u.at(r, c) = x, white += static_cast<double>(x) * x;
+        }
+      }
+      const int w = 2 * L_ + 1;
+      double corr = 0;
+      for (int k : lags_) corr += cov_[static_cast<std::size_t>(k)] * lag_product(u, u, k / w, k % w - L_);
+      var[a] = c0_ * white + 2 * corr;
+    }
   }
 
   // The Gaussian-weighted centroid of spot i (SpotRefiner.hpp).
@@ -439,6 +538,11 @@ class SpotFit {
   Window win_;
   Profile py_, px_, ey_, ex_, nby_, nbx_;
   std::array<double, 5> sums_{};
+  int L_ = 1;                      // largest lag of the residual autocovariance, px
+  LagImage z_, ur_, uc_;           // a window's standardised residuals; u = W^1/2 J h for row and column
+  std::vector<double> lag_, cov_;  // per lag: sums of z z' and pairs; C where positive (else 0)
+  std::vector<int> lags_;          // the lags (indices into cov_) where C > 0
+  double c0_ = 1;                  // C(0), the standardised residuals' variance
 };
 
 }  // namespace
