@@ -25,7 +25,12 @@ constexpr double kInvSqrt2 = 0.70710678118654752440, kInvSqrt2Pi = 0.39894228040
 #define GRANFLOW_SPOT_LOOP
 #endif
 
-constexpr int kLanes = 8;  // float lanes of the pixel loops; window rows are padded to a multiple of this
+constexpr int kLanes = 8;
+// The residual autocovariance is pooled over every other row of each window (~60000 pixel pairs per lag
+// on a 256 x 256 frame of 210 spots; its sampling error 2 C(0) / sqrt(pairs) ~ 0.008 C(0)). Every row: the
+// same pull RMS at SNR 5, 1.1388 against 1.1389 at SNR 20, 1.125 against 1.074 on the clean frames, for
+// twice the instructions of the pooling.
+constexpr int kLagRowStep = 2;  // float lanes of the pixel loops; window rows are padded to a multiple of this
 
 // The pixel integrals E(k) = Phi((k + 1/2 - x0) / s) - Phi((k - 1/2 - x0) / s) of a unit Gaussian of centre
 // x0 and sigma s over the pixels k = lo .. lo + n - 1, and their derivatives dE/dx0 = -(phi(u+) - phi(u-)) /
@@ -146,10 +151,11 @@ struct LagImage {
   float& at(int r, int c) { return v[static_cast<std::size_t>(r) * stride + static_cast<std::size_t>(L + c)]; }
 };
 
-// sum_p a(p) b(p + (dr, dc)) over the window (0 <= dr <= L, |dc| <= L), in lanes of 8 with per-lane sums.
-GRANFLOW_SPOT_LOOP double lag_product(const LagImage& a, const LagImage& b, int dr, int dc) {
+// sum_p a(p) b(p + (dr, dc)) over the window's pixels p in every row_step-th row (0 <= dr <= L, |dc| <= L),
+// in lanes of 8 with per-lane sums.
+GRANFLOW_SPOT_LOOP double lag_product(const LagImage& a, const LagImage& b, int dr, int dc, int row_step = 1) {
   alignas(32) float acc[kLanes] = {};
-  for (int r = 0; r < a.nr; ++r) {
+  for (int r = 0; r < a.nr; r += row_step) {
     const float* __restrict x = a.v.data() + static_cast<std::size_t>(r) * a.stride + a.L;
     const float* __restrict y = b.v.data() + static_cast<std::size_t>(r + dr) * b.stride + b.L + dc;
     for (int c0 = 0; c0 < a.ncl; c0 += kLanes)
@@ -394,8 +400,9 @@ class SpotFit {
     for (int dr = 0; dr <= L_; ++dr)
       for (int dc = dr == 0 ? 0 : -L_; dc <= L_; ++dc) {
         const auto k = static_cast<std::size_t>(dr * w + dc + L_);
-        lag_[k] += lag_product(z_, z_, dr, dc);
-        lag_[static_cast<std::size_t>(nl) + k] += std::max(0, win_.nr - dr) * std::max(0, win_.nc - std::abs(dc));
+        lag_[k] += lag_product(z_, z_, dr, dc, kLagRowStep);
+        lag_[static_cast<std::size_t>(nl) + k] +=
+            (std::max(0, win_.nr - dr) + kLagRowStep - 1) / kLagRowStep * std::max(0, win_.nc - std::abs(dc));
       }
   }
 
