@@ -28,31 +28,31 @@
 // 10^4 px. A fit whose last step of the last sweep was not below the tolerance (0.001 px) continues, with
 // the same neighbours, for up to 4 x `iterations` more steps before its uncertainty is taken.
 // Uncertainty. To first order the fit's error is theta^ - theta = H^-1 J^T W e (H = J^T W J, e the pixels'
-// errors), so Cov(theta^) = H^-1 J^T W Cov(e) W J H^-1; for white noise of the model's variance (Cov(e) =
-// W^-1) it is H^-1, the Cramér–Rao bound. On clean images the errors are not white: what the model does not
-// know (the spatial background's error between dense spots, the illumination's gradient across a spot, the
-// camera's fixed pattern) varies smoothly over a few pixels, and a white-noise H^-1 read pull RMS 1.84 on
-// the independent generator's clean spots (tracking/README.md "Image models"). So the covariance of the
-// pixels is measured on the frame: the standardised residuals z = sqrt(w) (f - m) of every spot's window
-// after the last sweep, pooled over all spots, give the autocovariance C(dr, dc) = <z(r, c) z(r + dr, c +
-// dc)> (dimensionless) for |dr|, |dc| <= L = min(h, ceil(2 sigma_0)) px (beyond ~2 sigma_0 it is ~0: on the
-// clean frames C / C(0) is 0.53-0.66 at 1 px, 0.06-0.16 at 5 px, ~0 at 6 px along a row; at SNR 5 it is
-// -0.02 to 0: white, the fit's own projection making it slightly negative). With Cov(z) = C (stationary),
-// the variance of a centre coordinate is
+// errors), so Cov(theta^) = H^-1 J^T W Cov(e) W J H^-1; for white noise of the model's variance (Cov(e) = W^-1)
+// it is H^-1, the Cramér–Rao bound. On clean images the errors are not white: what the model does not know (the
+// spatial background's error between dense spots, the illumination's gradient across a spot, the camera's fixed
+// pattern) varies smoothly over a few pixels, and a white-noise H^-1 read pull RMS 1.84 on the independent
+// generator's clean spots (tracking/README.md "Image models"). So the covariance of the pixels is measured on
+// the frame: the standardised residuals z = sqrt(w) (f - m) of every spot's window after the last sweep, pooled
+// over all spots, give the autocovariance C(dr, dc) = <z(r, c) z(r + dr, c + dc)> (dimensionless) for |dr|,
+// |dc| <= L = min(h, ceil(2 sigma_0)) px (beyond ~2 sigma_0 it is ~0: on the clean frames C / C(0) is 0.53-0.77
+// at 1 px, 0.06-0.16 at 5 px, -0.03 to 0.07 at 6 px along a row; at SNR 5 it is -0.02 to 0.005: white, the
+// fit's own projection making it slightly negative). With Cov(z) = C (stationary), the variance of a centre
+// coordinate is
 //   var = u^T C u = C(0) sum_p u(p)^2 + 2 sum_(dr, dc) C(dr, dc) sum_p u(p) u(p + (dr, dc))   [px^2],
-// u = W^1/2 J h (px per unit of z), h the coordinate's column of H^-1, the second sum over the half plane
-// of lags (dr > 0, or dr = 0 and dc > 0) where C exceeds twice its sampling error 2 C(0) / sqrt(pairs) (a
-// negative C is the fit's projection, O(5 / n), or noise, not a smooth model error). C(0) is kept as measured
-// (not 1): the noise model a + b S is a least-squares fit of squared residuals, and its standardised
-// residuals' variance was 0.24-0.38 on clean frames, 0.92-0.97 at SNR 5. The reported sigma is sqrt(max(var,
-// (H^-1)_kk) x max(1, chi^2 / (n - 5))): never below the noise model's bound, enlarged where the spot's
-// residuals say the model fits worse than the noise (an unexplained neighbour, a non-Gaussian spot). H^-1
-// is the inverse of the equilibrated matrix D^-1/2 H D^-1/2 (D = diag H: the curvatures of N and B differ
-// by ~10 decades) by Cholesky. (A "HAC" covariance, heteroscedasticity and autocorrelation consistent, with
-// the autocovariance pooled over the frame rather than over one spot's few hundred pixels, which at SNR 5
-// would read sigma several % high, as the disc fit's sector sandwich did.) A fit that fails (moves by more than 0.5 D, sigma outside 0.3 to 2 sigma_0, a non-positive
-// brightness, fewer than 12 pixels, an equilibrated H that is not positive definite) keeps an earlier
-// sweep's fit, or else the peak position with an uncertainty of 0.25 D.
+// u = W^1/2 J h (px per unit of z), h the coordinate's column of H^-1, the second sum over the half plane of
+// lags (dr > 0, or dr = 0 and dc > 0) where C exceeds twice its sampling error 2 C(0) / sqrt(pairs) (a negative
+// C is the fit's projection, O(5 / n), or noise, not a smooth model error). C(0) is kept as measured (not 1):
+// the noise model a + b S is a least-squares fit of squared residuals, and its standardised residuals' variance
+// was 0.24-0.38 on clean frames, 0.92-0.97 at SNR 5 and 20. The reported sigma is sqrt(max(var, (H^-1)_kk) x
+// max(1, chi^2 / (n - 5))): never below the noise model's bound, enlarged where the spot's residuals say the
+// model fits worse than the noise (an unexplained neighbour, a non-Gaussian spot). H^-1 is the inverse of the
+// equilibrated matrix D^-1/2 H D^-1/2 (D = diag H: the curvatures of N and B differ by ~10 decades) by
+// Cholesky. (A "HAC" covariance, heteroscedasticity and autocorrelation consistent, with the autocovariance
+// pooled over the frame rather than over one spot's few hundred pixels, which at SNR 5 would read sigma several
+// % high, as the disc fit's sector sandwich did.) A fit that fails (moves by more than 0.5 D, sigma outside 0.3
+// to 2 sigma_0, a non-positive brightness, fewer than 12 pixels, an equilibrated H that is not positive
+// definite) keeps an earlier sweep's fit, or else the peak position with an uncertainty of 0.25 D.
 //
 // Centroid (`refine: method: centroid`): the iterated Gaussian-weighted centroid, the fixed point of
 //   F(c) = sum_p w(p - c) (f(p) - B) (p - c) = 0,   w(u) = exp(-|u|^2 / (2 sigma_0^2)),
