@@ -25,12 +25,12 @@ constexpr double kInvSqrt2 = 0.70710678118654752440, kInvSqrt2Pi = 0.39894228040
 #define GRANFLOW_SPOT_LOOP
 #endif
 
-constexpr int kLanes = 8;
+constexpr int kLanes = 8;  // float lanes of the pixel loops; window rows are padded to a multiple of this
 // The residual autocovariance is pooled over every other row of each window (~60000 pixel pairs per lag
 // on a 256 x 256 frame of 210 spots; its sampling error 2 C(0) / sqrt(pairs) ~ 0.008 C(0)). Every row: the
 // same pull RMS at SNR 5, 1.1388 against 1.1389 at SNR 20, 1.125 against 1.074 on the clean frames, for
 // twice the instructions of the pooling.
-constexpr int kLagRowStep = 2;  // float lanes of the pixel loops; window rows are padded to a multiple of this
+constexpr int kLagRowStep = 2;
 
 // The pixel integrals E(k) = Phi((k + 1/2 - x0) / s) - Phi((k - 1/2 - x0) / s) of a unit Gaussian of centre
 // x0 and sigma s over the pixels k = lo .. lo + n - 1, and their derivatives dE/dx0 = -(phi(u+) - phi(u-)) /
@@ -407,7 +407,7 @@ class SpotFit {
   }
 
   // The frame's residual autocovariance C(dr, dc) = <z(p) z(p + (dr, dc))> (SpotRefiner.hpp): C(0) and the
-  // lags where it is positive.
+  // lags where it exceeds twice its sampling error, 2 C(0) / sqrt(pairs).
   void update_covariance() {
     const int w = 2 * L_ + 1, nl = (L_ + 1) * w;
     cov_.assign(static_cast<std::size_t>(nl), 0.0), lags_.clear(), c0_ = 1;
