@@ -8,6 +8,7 @@
 #include <deque>
 #include <exception>
 #include <fstream>
+#include <functional>
 #include <future>
 #include <memory>
 #include <mutex>
@@ -42,6 +43,86 @@ std::string size_hint(const TrackingConfig& c) {
     return fmt::format("calibration.px_per_d (the particle diameter in px, now {})", p.diameter_px);
   return fmt::format("particle.diameter_px (the particle image's diameter in px, now {})", p.diameter_px);
 }
+
+// One frame as the decoding thread hands it over: the image, or an InputError's message (the frame is a gap).
+struct DecodedFrame {
+  cv::Mat img;
+  std::string gap;
+  double seconds = 0;  // the decode's own time
+};
+
+// Frames 0..n-1 made by `decode(k)` in order on one thread of their own, handed over in order by next(). At
+// most kFrames wait, and beyond the first at most kBytes of images (a sequence of huge frames is then decoded
+// one ahead, as before). An exception from decode (anything but the InputError it turns into a gap) is
+// rethrown by the next() of its frame; the thread stops there. The destructor stops the thread after the
+// decode in progress (an error unwinding the pipeline).
+class DecodeAhead {
+ public:
+  DecodeAhead(std::size_t n, std::function<DecodedFrame(std::size_t)> decode)
+      : n_(n), decode_(std::move(decode)), thread_([this] { run(); }) {}
+  DecodeAhead(const DecodeAhead&) = delete;
+  DecodeAhead& operator=(const DecodeAhead&) = delete;
+  ~DecodeAhead() {
+    {
+      std::lock_guard<std::mutex> lock(m_);
+      stop_ = true;
+    }
+    space_.notify_one();
+    if (thread_.joinable()) thread_.join();
+  }
+  DecodedFrame next() {
+    std::unique_lock<std::mutex> lock(m_);
+    ready_.wait(lock, [&] { return !queue_.empty() || error_; });
+    if (queue_.empty()) std::rethrow_exception(error_);  // frames decoded before the error come first
+    DecodedFrame d = std::move(queue_.front());
+    queue_.pop_front();
+    bytes_ -= frame_bytes(d);
+    lock.unlock();
+    space_.notify_one();
+    return d;
+  }
+
+ private:
+  static constexpr std::size_t kFrames = 4;
+  static constexpr std::size_t kBytes = std::size_t{64} << 20;
+  static std::size_t frame_bytes(const DecodedFrame& d) { return d.img.total() * d.img.elemSize(); }
+  void run() {
+    for (std::size_t k = 0; k < n_; ++k) {
+      {
+        std::unique_lock<std::mutex> lock(m_);
+        space_.wait(lock, [&] { return stop_ || queue_.empty() || (queue_.size() < kFrames && bytes_ < kBytes); });
+        if (stop_) return;
+      }
+      DecodedFrame d;
+      std::exception_ptr error;
+      try {
+        d = decode_(k);
+      } catch (...) {
+        error = std::current_exception();
+      }
+      {
+        std::lock_guard<std::mutex> lock(m_);
+        if (error) {
+          error_ = error;
+        } else {
+          bytes_ += frame_bytes(d);
+          queue_.push_back(std::move(d));
+        }
+      }
+      ready_.notify_one();
+      if (error) return;
+    }
+  }
+  std::size_t n_;
+  std::function<DecodedFrame(std::size_t)> decode_;
+  std::mutex m_;
+  std::condition_variable ready_, space_;
+  std::deque<DecodedFrame> queue_;
+  std::size_t bytes_ = 0;
+  bool stop_ = false;
+  std::exception_ptr error_;
+  std::thread thread_;  // last: starts once the rest is made
+};
 
 // The output's frames, written in order on one thread of their own while the pipeline goes on: at most
 // kQueued frames wait (a few kB each), so a writer thread that the scheduler holds back (a loaded machine)
@@ -635,19 +716,17 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
                     })});
     pending_k.clear(), pending_img.clear();
   };
-  // Frames are decoded one ahead, on their own thread, while the previous one is processed: decoding a
-  // 512 x 480 PNG costs half of a frame's tracking, and overlapped it costs the wall clock nothing where a
-  // second core is free. (ImageSequence::read is thread-safe; reads stay in frame order, so a video is still
+  // Frames are decoded ahead, in order, on one thread of their own while earlier ones are processed: decoding
+  // a 512 x 480 PNG costs half of a frame's tracking, and overlapped it costs the wall clock nothing where a
+  // second core is free. Up to DecodeAhead::kFrames decoded frames (and at most kBytes of them beyond the
+  // first) wait, so a decode that the scheduler holds back for a moment (the output's writer shares that
+  // core) does not stop the pipeline (one frame ahead, it waited 0.12-0.26 ms a frame once the compute ran
+  // at ~470 frames/s: bench/README.md). (Reads stay in frame order on that one thread, so a video is still
   // read sequentially.) The background's sampled frames are not decoded again: they are taken, in order, from
   // `sampled` (the same ImageSequence::read of the same file), and released as they are used.
-  struct Decoded {
-    cv::Mat img;
-    std::string gap;  // an InputError's message: the frame is a gap
-    double seconds = 0;
-  };
-  std::size_t next_sampled = 0;  // touched by one decode at a time (each starts after the last is taken)
+  std::size_t next_sampled = 0;  // touched by the decoding thread only
   auto decode = [&seq, &sampled, &next_sampled](std::size_t k) {
-    Decoded d;
+    DecodedFrame d;
     const auto t = Clock::now();
     while (next_sampled < sampled.size() && sampled[next_sampled].first < k) ++next_sampled;
     if (next_sampled < sampled.size() && sampled[next_sampled].first == k) {
@@ -663,15 +742,13 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
     d.seconds = since(t);
     return d;
   };
-  std::future<Decoded> ahead;
-  if (seq.size() > 0) ahead = std::async(std::launch::async, decode, std::size_t{0});
+  DecodeAhead ahead(seq.size(), decode);
   bool first = true;
   for (std::size_t k = 0; k < seq.size(); ++k) {
     const auto t = Clock::now();
-    Decoded dec = ahead.get();  // rethrows anything but an InputError (memory, a decoder's own failure)
+    DecodedFrame dec = ahead.next();  // rethrows anything but an InputError (memory, a decoder's own failure)
     sum.seconds_read_wait += since(t);
     sum.seconds_read += dec.seconds;
-    if (k + 1 < seq.size()) ahead = std::async(std::launch::async, decode, k + 1);
     if (!dec.gap.empty()) {
       // One unusable frame is a gap, reported, not the end of the run (issue 17); the linker bridges it
       // like an absent frame number (link.memory). A sequence with no readable frame at all failed above,
