@@ -162,7 +162,7 @@ Runner add_track(CLI::App& app) {
       spdlog::info("edge width {:.3f} px (fitted on the first frame)", s.edge_width_px);
     spdlog::info(
         "time: {:.2f} s total ({:.2f} s of it the temporal background); per frame {:.3f} ms reading ({:.3f} "
-        "ms of it waited for: decoding runs one frame ahead on its own thread), {:.3f} ms background, {:.3f} "
+        "ms of it waited for: decoding runs up to 4 frames ahead on its own thread), {:.3f} ms background, {:.3f} "
         "ms detection, {:.3f} ms refinement, {:.3f} ms linking, {:.3f} ms writing ({:.3f} ms of it waited "
         "for: the output is written on its own thread) ({:.0f} frames/s without I/O, {:.0f} frames/s by the "
         "wall clock)",

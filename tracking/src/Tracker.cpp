@@ -720,8 +720,8 @@ TrackSummary track_sequence(const std::string& images, const TrackingConfig& con
   // a 512 x 480 PNG costs half of a frame's tracking, and overlapped it costs the wall clock nothing where a
   // second core is free. Up to DecodeAhead::kFrames decoded frames (and at most kBytes of them beyond the
   // first) wait, so a decode that the scheduler holds back for a moment (the output's writer shares that
-  // core) does not stop the pipeline (one frame ahead, it waited 0.12-0.26 ms a frame once the compute ran
-  // at ~470 frames/s: bench/README.md). (Reads stay in frame order on that one thread, so a video is still
+  // core) does not stop the pipeline (one frame ahead, it waited 0.053-0.258 ms a frame once the compute ran
+  // at 454-476 frames/s: bench/README.md, "Idle rerun on the merge, and frames decoded up to 4 ahead"). (Reads stay in frame order on that one thread, so a video is still
   // read sequentially.) The background's sampled frames are not decoded again: they are taken, in order, from
   // `sampled` (the same ImageSequence::read of the same file), and released as they are used.
   std::size_t next_sampled = 0;  // touched by the decoding thread only

@@ -126,7 +126,7 @@ struct TrackSummary {
   double edge_width_px = 0;
   double seconds_total = 0;       // wall clock
   int threads = 1;                // frames refined in parallel
-  double seconds_read = 0;        // decoding images (on the decoding thread, one frame ahead)
+  double seconds_read = 0;        // decoding images (on the decoding thread, up to 4 frames ahead)
   double seconds_read_wait = 0;   // of which the pipeline waited for (not overlapped with processing)
   double seconds_background = 0;  // estimating the background before the first frame
   BackgroundCoverage background_coverage;  // temporal background: how clearly the frames show the fluid
