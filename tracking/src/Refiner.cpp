@@ -1213,7 +1213,7 @@ std::size_t Refiner::split_pairs(const cv::Mat& f, Detections& det, std::vector<
 Detections Refiner::refine(const cv::Mat& f, const std::vector<Peak>& peaks, double noise) {
   CV_Assert(f.type() == CV_32F);
   if (options_.shape == ParticleShape::Spot)
-    return refine_spots(f, peaks, noise, options_);  // SpotRefiner.hpp
+    return refine_spots(f, peaks, noise, options_, light_);  // SpotRefiner.hpp
   const bool prof = profile_;
   Clock::time_point tp = prof ? Clock::now() : Clock::time_point{};
   if (prof) ++times_.frames;

@@ -31,6 +31,8 @@ constexpr int kLanes = 8;  // float lanes of the pixel loops; window rows are pa
 // same pull RMS at SNR 5, 1.1388 against 1.1389 at SNR 20, 1.125 against 1.074 on the clean frames, for
 // twice the instructions of the pooling.
 constexpr int kLagRowStep = 2;
+// The illumination surface is fitted to every kLightStep-th row and column of the background light.
+constexpr int kLightStep = 4;
 
 // The pixel integrals E(k) = Phi((k + 1/2 - x0) / s) - Phi((k - 1/2 - x0) / s) of a unit Gaussian of centre
 // x0 and sigma s over the pixels k = lo .. lo + n - 1, and their derivatives dE/dx0 = -(phi(u+) - phi(u-)) /
@@ -166,6 +168,26 @@ GRANFLOW_SPOT_LOOP double lag_product(const LagImage& a, const LagImage& b, int 
   return sum;
 }
 
+// sum_p a(p) b(p + (dr, dc)) and sum_p ma(p) mb(p + (dr, dc)) over the rows r0, r0 + row_step, ... <= r1 of
+// a window (a and ma zero outside the pixels pooled: the products and the pairs), in lanes of 8.
+GRANFLOW_SPOT_LOOP void lag_product_core(const LagImage& a, const LagImage& b, const LagImage& ma,
+                                         const LagImage& mb, int r0, int r1, int dr, int dc, int row_step,
+                                         double& sum, double& pairs) {
+  alignas(32) float acc[kLanes] = {}, cnt[kLanes] = {};
+  for (int r = r0; r <= r1; r += row_step) {
+    const std::size_t ra = static_cast<std::size_t>(r) * a.stride + a.L;
+    const std::size_t rb = static_cast<std::size_t>(r + dr) * b.stride + b.L + dc;
+    const float* __restrict x = a.v.data() + ra;
+    const float* __restrict y = b.v.data() + rb;
+    const float* __restrict mx = ma.v.data() + ra;
+    const float* __restrict my = mb.v.data() + rb;
+    for (int c0 = 0; c0 < a.ncl; c0 += kLanes)
+      for (int l = 0; l < kLanes; ++l) acc[l] += x[c0 + l] * y[c0 + l], cnt[l] += mx[c0 + l] * my[c0 + l];
+  }
+  sum = 0, pairs = 0;
+  for (int l = 0; l < kLanes; ++l) sum += acc[l], pairs += cnt[l];
+}
+
 double median_of(std::vector<double>& v) {
   if (v.empty()) return 0;
   auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
@@ -182,6 +204,81 @@ double border_median(const cv::Mat& f, int r0, int r1, int c0, int c1, std::vect
   return median_of(buf);
 }
 
+// The illumination surface (SpotRefiner.hpp "Illumination"): Q(r, c) = sum q_k phi_k over (1, x, y, x^2, x y,
+// y^2), y = (r - r_mid) / r_half, x = (c - c_mid) / c_half, fitted by least squares to the background light
+// frame - feature at every kLightStep-th row and column.
+struct Illumination {
+  double q[6]{}, r_mid = 0, r_half = 1, c_mid = 0, c_half = 1;
+  bool ok = false;
+
+  void fit(const cv::Mat& frame, const cv::Mat& feature) {
+    r_mid = 0.5 * (feature.rows - 1), r_half = std::max(1.0, r_mid);
+    c_mid = 0.5 * (feature.cols - 1), c_half = std::max(1.0, c_mid);
+    Eigen::Matrix<double, 6, 6> A = Eigen::Matrix<double, 6, 6>::Zero();
+    Eigen::Matrix<double, 6, 1> b = Eigen::Matrix<double, 6, 1>::Zero();
+    double sum = 0, n = 0;
+    for (int r = 0; r < feature.rows; r += kLightStep) {
+      const float* fr = frame.ptr<float>(r);
+      const float* fe = feature.ptr<float>(r);
+      for (int c = 0; c < feature.cols; c += kLightStep) {
+        double phi[6];
+        basis(r, c, phi);
+        const double B = static_cast<double>(fr[c]) - fe[c];
+        for (int u = 0; u < 6; ++u) {
+          b[u] += phi[u] * B;
+          for (int v = 0; v <= u; ++v) A(u, v) += phi[u] * phi[v];
+        }
+        sum += B, n += 1;
+      }
+    }
+    if (!(n >= 36 && sum > 0)) return;  // no light (background: none) or too few pixels
+    for (int u = 0; u < 6; ++u)
+      for (int v = u + 1; v < 6; ++v) A(u, v) = A(v, u);
+    const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(A);
+    if (ldlt.info() != Eigen::Success) return;
+    const Eigen::Matrix<double, 6, 1> x = ldlt.solve(b);
+    if (!x.allFinite()) return;
+    for (int u = 0; u < 6; ++u) q[u] = x[u];
+    ok = true;
+  }
+  void basis(double r, double c, double (&phi)[6]) const {
+    const double y = (r - r_mid) / r_half, x = (c - c_mid) / c_half;
+    phi[0] = 1, phi[1] = x, phi[2] = y, phi[3] = x * x, phi[4] = x * y, phi[5] = y * y;
+  }
+  double at(double r, double c) const {
+    double phi[6], v = 0;
+    basis(r, c, phi);
+    for (int u = 0; u < 6; ++u) v += q[u] * phi[u];
+    return v;
+  }
+  // The relative gradient of the light L = Q + offset at (r, c): d ln L / dr, d ln L / dc (px^-1); false
+  // where L is not positive.
+  bool gradient(double r, double c, double offset, double& gr, double& gc) const {
+    if (!ok) return false;
+    const double L = at(r, c) + offset;
+    if (!(L > 0)) return false;
+    const double y = (r - r_mid) / r_half, x = (c - c_mid) / c_half;
+    gc = (q[1] + 2 * q[3] * x + q[4] * y) / c_half / L;
+    gr = (q[2] + q[4] * x + 2 * q[5] * y) / r_half / L;
+    return std::isfinite(gr) && std::isfinite(gc);
+  }
+  // out = frame - Q (CV_32F): the frame over the illumination surface, for the spot fit.
+  void subtract_from(const cv::Mat& frame, cv::Mat& out) const {
+    out.create(frame.size(), CV_32F);
+    for (int r = 0; r < frame.rows; ++r) {
+      const double y = (r - r_mid) / r_half;
+      // Q along the row: a + b x + d x^2 with x = (c - c_mid) / c_half.
+      const double a = q[0] + q[2] * y + q[5] * y * y, b = q[1] + q[4] * y, d = q[3];
+      const float* in = frame.ptr<float>(r);
+      float* o = out.ptr<float>(r);
+      for (int c = 0; c < frame.cols; ++c) {
+        const double x = (c - c_mid) / c_half;
+        o[c] = static_cast<float>(in[c] - (a + x * (b + d * x)));
+      }
+    }
+  }
+};
+
 class SpotFit {
  public:
   SpotFit(const cv::Mat& f, const RefineOptions& o, double noise) : f_(f), o_(o), noise_(noise) {
@@ -194,6 +291,8 @@ class SpotFit {
     a_ = std::max(noise * noise, 1e-12), b_ = 0;
     L_ = std::min(h_, static_cast<int>(std::ceil(2 * s0_)));
   }
+
+  void set_illumination(const Illumination& q) { light_ = q; }
 
   Detections run(const std::vector<Peak>& peaks) {
     const int n = static_cast<int>(peaks.size());
@@ -223,6 +322,12 @@ class SpotFit {
         if (last) update_covariance();
         update_noise_model();
       }
+      // The opening's (or a background's) offset: the light under the spots is Q + the fits' median local
+      // background B (SpotRefiner.hpp "Illumination").
+      std::vector<double> bs;
+      for (const Spot& s : spots_)
+        if (s.ok) bs.push_back(s.p[4]);
+      q_offset_ = median_of(bs);
       for (int i = 0; i < n; ++i) finish(i, peaks[i], det[static_cast<std::size_t>(i)]);
     }
     // Spots cut by the border (Refiner.hpp: edge_margin radii inside the image).
@@ -381,28 +486,40 @@ class SpotFit {
     ey_.compute(win_.r0, win_.nr, win_.nr, p[0], p[2], false);
     ex_.compute(win_.c0, win_.nc, win_.ncp, p[1], p[2], false);
     const double dof = static_cast<double>(m) / (m - 5);
-    if (lags) z_.reset(win_.nr, win_.nc, L_);
+    if (lags) z_.reset(win_.nr, win_.nc, L_), zc_.reset(win_.nr, win_.nc, L_), mc_.reset(win_.nr, win_.nc, L_);
+    // The core: the pixels within 2 s of the centre (SpotRefiner.hpp "Uncertainty"), rows core_r0 .. core_r1.
+    const double core2 = 4 * p[2] * p[2];
+    int core_r0 = win_.nr, core_r1 = -1;
     for (int r = 0; r < win_.nr; ++r)
       for (int c = 0; c < win_.nc; ++c) {
         const auto k = static_cast<std::size_t>(r) * win_.ncp + static_cast<std::size_t>(c);
         const double own = p[3] * ey_.e[static_cast<std::size_t>(r)] * ex_.e[static_cast<std::size_t>(c)];
         const double res = win_.y[k] - p[4] - own, S = std::max(0.0, own + win_.nb[k]), r2 = res * res * dof;
         sums_[0] += 1, sums_[1] += S, sums_[2] += S * S, sums_[3] += r2, sums_[4] += S * r2;
-        if (lags) z_.at(r, c) = static_cast<float>(res * std::sqrt(win_.w[k]));
+        if (lags) {
+          const float z = static_cast<float>(res * std::sqrt(win_.w[k]));
+          z_.at(r, c) = z;
+          const double dy = win_.r0 + r - p[0], dx = win_.c0 + c - p[1];
+          if (dy * dy + dx * dx <= core2)
+            zc_.at(r, c) = z, mc_.at(r, c) = 1.f, core_r0 = std::min(core_r0, r), core_r1 = std::max(core_r1, r);
+        }
       }
-    if (lags) accumulate_lags();
+    if (lags && core_r1 >= core_r0) accumulate_lags(core_r0, core_r1);
   }
 
-  // The products of the standardised residuals z_ of the window just fitted at each lag (dr, dc) of the
-  // half plane (dr > 0, or dr = 0 and dc >= 0), |dr|, |dc| <= L: sums in lag_[0 .. nl), pairs in lag_[nl ..).
-  void accumulate_lags() {
+  // The products of the standardised residuals of the window just fitted, a core pixel's (zc_, rows r0 .. r1)
+  // with the pixel at lag (dr, dc) of the half plane (dr > 0, or dr = 0 and dc >= 0), |dr|, |dc| <= L: sums
+  // in lag_[0 .. nl), pairs (core pixels whose partner is in the window) in lag_[nl ..).
+  void accumulate_lags(int r0, int r1) {
     const int w = 2 * L_ + 1, nl = (L_ + 1) * w;
+    mw_.reset(win_.nr, win_.nc, L_);
+    for (int r = 0; r < win_.nr; ++r) std::fill_n(&mw_.at(r, 0), win_.nc, 1.f);
     for (int dr = 0; dr <= L_; ++dr)
       for (int dc = dr == 0 ? 0 : -L_; dc <= L_; ++dc) {
         const auto k = static_cast<std::size_t>(dr * w + dc + L_);
-        lag_[k] += lag_product(z_, z_, dr, dc, kLagRowStep);
-        lag_[static_cast<std::size_t>(nl) + k] +=
-            (std::max(0, win_.nr - dr) + kLagRowStep - 1) / kLagRowStep * std::max(0, win_.nc - std::abs(dc));
+        double sum, pairs;
+        lag_product_core(zc_, z_, mc_, mw_, r0, r1, dr, dc, kLagRowStep, sum, pairs);
+        lag_[k] += sum, lag_[static_cast<std::size_t>(nl) + k] += pairs;
       }
   }
 
@@ -467,6 +584,12 @@ class SpotFit {
         if (!lags_.empty() || c0_ > 1) correlated_variance(s, cov / chi, var);
         d.sigma_row = std::sqrt(std::max(cov(0, 0), chi * var[0]));
         d.sigma_col = std::sqrt(std::max(cov(1, 1), chi * var[1]));
+        // The illumination's gradient moves the spot's light by s^2 d ln L (SpotRefiner.hpp "Illumination").
+        double gr, gc;
+        if (light_.gradient(s.p[0], s.p[1], q_offset_, gr, gc)) {
+          const double s2 = s.p[2] * s.p[2];
+          d.row -= s2 * gr, d.col -= s2 * gc;
+        }
         return;
       }
     }
@@ -546,19 +669,31 @@ class SpotFit {
   Profile py_, px_, ey_, ex_, nby_, nbx_;
   std::array<double, 5> sums_{};
   int L_ = 1;                      // largest lag of the residual autocovariance, px
-  LagImage z_, ur_, uc_;           // a window's standardised residuals; u = W^1/2 J h for row and column
+  LagImage z_, ur_, uc_;
+  LagImage zc_, mc_, mw_;  // the core's residuals and mask, the window's mask (accumulate_lags)           // a window's standardised residuals; u = W^1/2 J h for row and column
   std::vector<double> lag_, cov_;  // per lag: sums of z z' and pairs; C where positive (else 0)
   std::vector<int> lags_;          // the lags (indices into cov_) where C > 0
   double c0_ = 1;                  // C(0), the standardised residuals' variance
+  Illumination light_;  // the illumination surface, when fitted (SpotRefiner.hpp "Illumination")
+  double q_offset_ = 0;  // the fits' median local background B, feature units (added to Q for the level)
 };
 
 }  // namespace
 
 Detections refine_spots(const cv::Mat& feature, const std::vector<Peak>& peaks, double pixel_noise,
-                        const RefineOptions& options) {
+                        const RefineOptions& options, const SpotLight& light) {
   CV_Assert(feature.type() == CV_32F);
   if (peaks.empty()) return {};
-  SpotFit fit(feature, options, pixel_noise);
+  // The illumination surface from the background light frame - feature, and for a per-frame spatial
+  // background the fit on frame - Q instead of the feature (SpotRefiner.hpp "Illumination").
+  Illumination q;
+  cv::Mat over_q;
+  if (light.frame && light.frame->type() == CV_32F && light.frame->size() == feature.size()) {
+    q.fit(*light.frame, feature);
+    if (q.ok && light.spatial) q.subtract_from(*light.frame, over_q);
+  }
+  SpotFit fit(over_q.empty() ? feature : over_q, options, pixel_noise);
+  fit.set_illumination(q);
   return fit.run(peaks);
 }
 

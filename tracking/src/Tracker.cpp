@@ -559,6 +559,7 @@ Detections FrameTracker::process(const cv::Mat& frame) {
   // The background's own error, propagated into each fit's variance (Refiner.hpp "Uncertainty", V_b).
   background_.feature_error(feature_, feature_error_);
   refiner_.set_background_error(&feature_error_);
+  refiner_.set_light(&frame, background_.options().method == BackgroundMethod::Spatial);
   Detections d = refiner_.refine(feature_, pk, peaks_.pixel_noise());
   auto t3 = Clock::now();
   seconds_feature += std::chrono::duration<double>(t1 - t0).count();

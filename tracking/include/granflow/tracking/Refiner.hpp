@@ -171,6 +171,14 @@ struct RefineTimes {
   std::size_t warm = 0, cold = 0;  // detections started from the previous frame's fits, and from centroids
 };
 
+// The frame a spot feature image came from (bright-on-dark: feature = frame - B, so frame - feature is the
+// background light B; SpotRefiner.hpp "Illumination"). frame: CV_32F, the feature's size, or nullptr (no correction).
+// spatial: B is the per-frame spatial background (Background.hpp), whose leakage term is then in the sigma.
+struct SpotLight {
+  const cv::Mat* frame = nullptr;
+  bool spatial = false;
+};
+
 class Refiner {
  public:
   struct Fit;  // Refiner.cpp
@@ -186,6 +194,10 @@ class Refiner {
   // Background::feature_error; the "Uncertainty" V_b). nullptr or an empty or other-sized map: none (the
   // variance as without it). The map must outlive the refine() calls that use it.
   void set_background_error(const cv::Mat* e) { bg_error_ = e; }
+  // Spots (ParticleShape::Spot): the frame the feature images to come are computed from and whether their
+  // background is the per-frame spatial one (SpotRefiner.hpp SpotLight, "Illumination"); nullptr: none. The
+  // frame must outlive the refine() calls that use it.
+  void set_light(const cv::Mat* frame, bool spatial) { light_ = {frame, spatial}; }
   // Stage timers (RefineTimes); off by default (they cost ~1 % of the least-squares time).
   void set_profiling(bool on) { profile_ = on; }
   const RefineTimes& times() const { return times_; }
@@ -230,6 +242,7 @@ class Refiner {
   // Whether each detection's last least-squares fit succeeded (least_squares; indices of its last call).
   mutable std::vector<char> fit_ok_;
   const cv::Mat* bg_error_ = nullptr;  // set_background_error
+  SpotLight light_;                    // set_light
   // Whether each detection's last fit stopped at the iteration limit before converging (refit_chain).
   mutable std::vector<char> fit_open_;
   // Whether each detection's fit in the last least_squares call computed the sector-robust variance, and the

@@ -86,6 +86,6 @@ inline double spot_sigma(double diameter_px) {
 // frame's robust pixel noise (PeakFinder::pixel_noise()). Uses options.method, diameter_px (and the range),
 // centroid_iterations, tolerance, sweeps, iterations and edge_margin.
 Detections refine_spots(const cv::Mat& feature, const std::vector<Peak>& peaks, double pixel_noise,
-                        const RefineOptions& options);
+                        const RefineOptions& options, const SpotLight& light = {});
 
 }  // namespace granflow::tracking
