@@ -584,21 +584,34 @@ TEST(ImageModels, TrackSequenceHonoursTheSpotShape) {
 // Every spot fit's uncertainty is honest on another generator's spots (issue 17: pull RMS 0.8-1.25 on
 // images of a generator other than the one the model was fitted to). Hard-core Brownian spots of 11 px +-
 // 10 % from the independent generator (tests/support/BrownianTracking.hpp: its Gaussian spots, vignetting,
-// PRNU, Poisson + read noise, 8 bit), area fraction 0.3, 256 x 256 px, 20 frames, through FrameTracker with
-// the colloid configuration only. Every detection within 3 px of a particle counts: no reported sigma above
-// 1 px (5 x the rms sigma at SNR 5) where the error is below 1 px, and the pull RMS over all of them within
-// 0.8-1.25. Before the fit started from the window's least-squares brightness (SpotRefiner.cpp
-// initial_brightness) 8 of these 4164 fits at SNR 5 reported sigma above 1 px with errors below 1 px, the
-// largest 470.5 px (a peak pixel below the border median: a start at N ~ 0; measured on c3491d2).
-// Clean images (snr 0: PRNU and 8-bit quantisation only) too: there the error is the model's (the spatial
-// background between dense spots, the vignetting's gradient, PRNU), spatially correlated, and the white-noise
-// covariance read pull RMS 1.84 (c3491d2 .. 6c4f33c); the covariance with the frame's residual
-// autocovariance (SpotRefiner.hpp "Uncertainty") reads 1.12.
+// PRNU, Poisson + read noise, 8 bit), area fractions 0.05, 0.15 and 0.3, 256 x 256 px, 20 frames, through
+// FrameTracker with the colloid configuration only (spatial background). Every detection within 3 px of a
+// particle counts: no reported sigma above 1 px (5 x the rms sigma at SNR 5) where the error is below 1 px,
+// and the pull RMS over all of them within 0.8-1.25. Before the fit started from the window's least-squares
+// brightness (SpotRefiner.cpp initial_brightness) 8 of the 4164 fits at area fraction 0.3, SNR 5 reported
+// sigma above 1 px with errors below 1 px, the largest 470.5 px (a peak pixel below the border median: a
+// start at N ~ 0; measured on c3491d2).
+// Clean images (snr 0: vignetting, PRNU and 8-bit quantisation only): there the error is the model's, not
+// the noise's. The white-noise covariance read pull RMS 1.84 at 0.3 (c3491d2 .. 6c4f33c); with the frame's
+// residual autocovariance 1.07 at 0.3 but 1.42 at 0.05 and 1.45 at 0.15 (cf05a7a .. c6bbe7f), where the
+// spatial background's leakage between neighbours (the opening keeps part of their tails) and the
+// vignetting's gradient across a spot moved the centres without a residual. Since the spot fit subtracts the
+// illumination surface instead of the spatial background and corrects the gradient's shift (SpotRefiner.hpp
+// "Illumination"): 0.95 / 0.93 / 0.93 at 0.05 / 0.15 / 0.3. The rms errors must be no larger than they were
+// on c6bbe7f, to 1 % (clean 0.00886 / 0.0105 / 0.0161 px; SNR 20 0.0674 / 0.0705 / 0.0731 px; SNR 5 0.2084 / 0.2124
+// / 0.2085 px at 0.05 / 0.15 / 0.3).
 TEST(SpotModel, EveryFitOnIndependentSpotsReportsAnHonestUncertainty) {
   namespace bw = granflow::brownian;
-  for (double snr : {5.0, 20.0, 0.0}) {
+  struct Before {
+    double phi, snr, rms_error;  // c6bbe7f's rms error, px
+  };
+  const Before cases[] = {{0.05, 5, 0.20836}, {0.05, 20, 0.06740}, {0.05, 0, 0.00886},
+                          {0.15, 5, 0.21244}, {0.15, 20, 0.07048}, {0.15, 0, 0.01049},
+                          {0.3, 5, 0.20847},  {0.3, 20, 0.07306},  {0.3, 0, 0.01610}};
+  for (const Before& cs : cases) {
+    const double snr = cs.snr;
     bw::Case c;
-    c.area_fraction = 0.3, c.rms_step = 0.5, c.snr = snr, c.frames = 20, c.rows = c.cols = 256;
+    c.area_fraction = cs.phi, c.rms_step = 0.5, c.snr = snr, c.frames = 20, c.rows = c.cols = 256;
     const independent::Optics optics = bw::spot_optics(c);
     independent::Population pop;
     pop.diameter = c.diameter, pop.spread = 0.1, pop.gap = 0.5;
@@ -626,14 +639,17 @@ TEST(SpotModel, EveryFitOnIndependentSpotsReportsAnHonestUncertainty) {
         if (std::max(d.sigma_row, d.sigma_col) > 1 && best < 1) ++dishonest;
       }
     const double pull = std::sqrt(pull2 / static_cast<double>(n));
-    std::cout << "[ measured ] independent spots, phi 0.3, "
-              << (snr > 0 ? "SNR " + std::to_string(static_cast<int>(snr)) : "clean") << ": " << n / 2
-              << " fits, pull rms " << pull << ", largest sigma " << worst_sigma << " px, " << dishonest
-              << " with sigma > 1 px and error < 1 px; rms error " << std::sqrt(err2 / static_cast<double>(n))
-              << " px, rms sigma " << std::sqrt(sig2 / static_cast<double>(n)) << " px\n";
-    EXPECT_EQ(dishonest, 0) << "SNR " << snr;
-    EXPECT_LE(worst_sigma, 1.0) << "SNR " << snr;
-    EXPECT_GE(pull, 0.8) << "SNR " << snr;
-    EXPECT_LE(pull, 1.25) << "SNR " << snr;
+    const double rms_error = std::sqrt(err2 / static_cast<double>(n));
+    const std::string name = "phi " + std::to_string(cs.phi).substr(0, 4) + ", " +
+                             (snr > 0 ? "SNR " + std::to_string(static_cast<int>(snr)) : std::string("clean"));
+    std::cout << "[ measured ] independent spots, " << name << ": " << n / 2 << " fits, pull rms " << pull
+              << ", largest sigma " << worst_sigma << " px, " << dishonest
+              << " with sigma > 1 px and error < 1 px; rms error " << rms_error << " px (c6bbe7f "
+              << cs.rms_error << "), rms sigma " << std::sqrt(sig2 / static_cast<double>(n)) << " px\n";
+    EXPECT_EQ(dishonest, 0) << name;
+    EXPECT_LE(worst_sigma, 1.0) << name;
+    EXPECT_GE(pull, 0.8) << name;
+    EXPECT_LE(pull, 1.25) << name;
+    EXPECT_LE(rms_error, 1.01 * cs.rms_error) << name;  // as good, to 1 %
   }
 }
