@@ -168,24 +168,20 @@ GRANFLOW_SPOT_LOOP double lag_product(const LagImage& a, const LagImage& b, int 
   return sum;
 }
 
-// sum_p a(p) b(p + (dr, dc)) and sum_p ma(p) mb(p + (dr, dc)) over the rows r0, r0 + row_step, ... <= r1 of
-// a window (a and ma zero outside the pixels pooled: the products and the pairs), in lanes of 8.
-GRANFLOW_SPOT_LOOP void lag_product_core(const LagImage& a, const LagImage& b, const LagImage& ma,
-                                         const LagImage& mb, int r0, int r1, int dr, int dc, int row_step,
-                                         double& sum, double& pairs) {
-  alignas(32) float acc[kLanes] = {}, cnt[kLanes] = {};
+// sum_p a(p) b(p + (dr, dc)) over the rows r0, r0 + row_step, ... <= r1 and the columns j0 <= c < j1 (j0, j1
+// multiples of kLanes) of a window, a zero outside the pixels pooled, in lanes of 8 with per-lane sums.
+GRANFLOW_SPOT_LOOP double lag_product_core(const LagImage& a, const LagImage& b, int r0, int r1, int j0, int j1,
+                                           int dr, int dc, int row_step) {
+  alignas(32) float acc[kLanes] = {};
   for (int r = r0; r <= r1; r += row_step) {
-    const std::size_t ra = static_cast<std::size_t>(r) * a.stride + a.L;
-    const std::size_t rb = static_cast<std::size_t>(r + dr) * b.stride + b.L + dc;
-    const float* __restrict x = a.v.data() + ra;
-    const float* __restrict y = b.v.data() + rb;
-    const float* __restrict mx = ma.v.data() + ra;
-    const float* __restrict my = mb.v.data() + rb;
-    for (int c0 = 0; c0 < a.ncl; c0 += kLanes)
-      for (int l = 0; l < kLanes; ++l) acc[l] += x[c0 + l] * y[c0 + l], cnt[l] += mx[c0 + l] * my[c0 + l];
+    const float* __restrict x = a.v.data() + static_cast<std::size_t>(r) * a.stride + a.L;
+    const float* __restrict y = b.v.data() + static_cast<std::size_t>(r + dr) * b.stride + b.L + dc;
+    for (int c0 = j0; c0 < j1; c0 += kLanes)
+      for (int l = 0; l < kLanes; ++l) acc[l] += x[c0 + l] * y[c0 + l];
   }
-  sum = 0, pairs = 0;
-  for (int l = 0; l < kLanes; ++l) sum += acc[l], pairs += cnt[l];
+  double sum = 0;
+  for (int l = 0; l < kLanes; ++l) sum += acc[l];
+  return sum;
 }
 
 double median_of(std::vector<double>& v) {
@@ -486,8 +482,12 @@ class SpotFit {
     ey_.compute(win_.r0, win_.nr, win_.nr, p[0], p[2], false);
     ex_.compute(win_.c0, win_.nc, win_.ncp, p[1], p[2], false);
     const double dof = static_cast<double>(m) / (m - 5);
-    if (lags) z_.reset(win_.nr, win_.nc, L_), zc_.reset(win_.nr, win_.nc, L_), mc_.reset(win_.nr, win_.nc, L_);
-    // The core: the pixels within 2 s of the centre (SpotRefiner.hpp "Uncertainty"), rows core_r0 .. core_r1.
+    if (lags) {
+      z_.reset(win_.nr, win_.nc, L_), zc_.reset(win_.nr, win_.nc, L_);
+      core_lo_.assign(static_cast<std::size_t>(win_.nr), win_.nc), core_hi_.assign(static_cast<std::size_t>(win_.nr), -1);
+    }
+    // The core: the pixels within 2 s of the centre (SpotRefiner.hpp "Uncertainty"), rows core_r0 .. core_r1,
+    // columns core_lo_[r] .. core_hi_[r] in row r.
     const double core2 = 4 * p[2] * p[2];
     int core_r0 = win_.nr, core_r1 = -1;
     for (int r = 0; r < win_.nr; ++r)
@@ -500,8 +500,11 @@ class SpotFit {
           const float z = static_cast<float>(res * std::sqrt(win_.w[k]));
           z_.at(r, c) = z;
           const double dy = win_.r0 + r - p[0], dx = win_.c0 + c - p[1];
-          if (dy * dy + dx * dx <= core2)
-            zc_.at(r, c) = z, mc_.at(r, c) = 1.f, core_r0 = std::min(core_r0, r), core_r1 = std::max(core_r1, r);
+          if (dy * dy + dx * dx <= core2) {
+            const auto i = static_cast<std::size_t>(r);
+            zc_.at(r, c) = z, core_r0 = std::min(core_r0, r), core_r1 = std::max(core_r1, r);
+            core_lo_[i] = std::min(core_lo_[i], c), core_hi_[i] = std::max(core_hi_[i], c);
+          }
         }
       }
     if (lags && core_r1 >= core_r0) accumulate_lags(core_r0, core_r1);
@@ -512,14 +515,23 @@ class SpotFit {
   // in lag_[0 .. nl), pairs (core pixels whose partner is in the window) in lag_[nl ..).
   void accumulate_lags(int r0, int r1) {
     const int w = 2 * L_ + 1, nl = (L_ + 1) * w;
-    mw_.reset(win_.nr, win_.nc, L_);
-    for (int r = 0; r < win_.nr; ++r) std::fill_n(&mw_.at(r, 0), win_.nc, 1.f);
+    int c_lo = win_.nc, c_hi = -1;
+    for (int r = r0; r <= r1; ++r)
+      c_lo = std::min(c_lo, core_lo_[static_cast<std::size_t>(r)]),
+      c_hi = std::max(c_hi, core_hi_[static_cast<std::size_t>(r)]);
+    const int j0 = c_lo / kLanes * kLanes, j1 = (c_hi / kLanes + 1) * kLanes;
     for (int dr = 0; dr <= L_; ++dr)
       for (int dc = dr == 0 ? 0 : -L_; dc <= L_; ++dc) {
         const auto k = static_cast<std::size_t>(dr * w + dc + L_);
-        double sum, pairs;
-        lag_product_core(zc_, z_, mc_, mw_, r0, r1, dr, dc, kLagRowStep, sum, pairs);
-        lag_[k] += sum, lag_[static_cast<std::size_t>(nl) + k] += pairs;
+        lag_[k] += lag_product_core(zc_, z_, r0, r1, j0, j1, dr, dc, kLagRowStep);
+        // Pairs: the core pixels of the rows pooled whose partner lies in the window.
+        double pairs = 0;
+        for (int r = r0; r <= r1 && r + dr < win_.nr; r += kLagRowStep) {
+          const auto i = static_cast<std::size_t>(r);
+          const int a = std::max(core_lo_[i], -dc), b = std::min(core_hi_[i], win_.nc - 1 - dc);
+          pairs += std::max(0, b - a + 1);
+        }
+        lag_[static_cast<std::size_t>(nl) + k] += pairs;
       }
   }
 
@@ -669,8 +681,9 @@ class SpotFit {
   Profile py_, px_, ey_, ex_, nby_, nbx_;
   std::array<double, 5> sums_{};
   int L_ = 1;                      // largest lag of the residual autocovariance, px
-  LagImage z_, ur_, uc_;
-  LagImage zc_, mc_, mw_;  // the core's residuals and mask, the window's mask (accumulate_lags)           // a window's standardised residuals; u = W^1/2 J h for row and column
+  LagImage z_, ur_, uc_;           // a window's standardised residuals; u = W^1/2 J h for row and column
+  LagImage zc_;                    // the core's standardised residuals (0 elsewhere)
+  std::vector<int> core_lo_, core_hi_;  // per window row: the core's first and last column (accumulate_lags)
   std::vector<double> lag_, cov_;  // per lag: sums of z z' and pairs; C where positive (else 0)
   std::vector<int> lags_;          // the lags (indices into cov_) where C > 0
   double c0_ = 1;                  // C(0), the standardised residuals' variance

@@ -172,7 +172,7 @@ struct RefineTimes {
 };
 
 // The frame a spot feature image came from (bright-on-dark: feature = frame - B, so frame - feature is the
-// background light B; SpotRefiner.hpp "Illumination"). frame: CV_32F, the feature's size, or nullptr (no correction).
+// background light B; SpotRefiner.hpp "Illumination"). frame: CV_32F, the feature's size, or nullptr (none).
 // spatial: B is the per-frame spatial background (Background.hpp), whose leakage term is then in the sigma.
 struct SpotLight {
   const cv::Mat* frame = nullptr;

@@ -33,11 +33,16 @@
 // spatial background's error between dense spots, the illumination's gradient across a spot, the camera's fixed
 // pattern) varies smoothly over a few pixels, and a white-noise H^-1 read pull RMS 1.84 on the independent
 // generator's clean spots (tracking/README.md "Image models"). So the covariance of the pixels is measured on
-// the frame: the standardised residuals z = sqrt(w) (f - m) of every spot's window after the last sweep, pooled
-// over all spots, give the autocovariance C(dr, dc) = <z(r, c) z(r + dr, c + dc)> (dimensionless) for |dr|,
-// |dc| <= L = min(h, ceil(2 sigma_0)) px (beyond ~2 sigma_0 it is ~0: on the clean frames C / C(0) is 0.53-0.77
-// at 1 px, 0.06-0.16 at 5 px, -0.03 to 0.07 at 6 px along a row; at SNR 5 it is -0.02 to 0.005: white, the
-// fit's own projection making it slightly negative). With Cov(z) = C (stationary), the variance of a centre
+// the frame: the standardised residuals z = sqrt(w) (f - m) of every spot's window after the last sweep, each
+// pixel p within 2 s of its spot's centre (the core) paired with the window's pixel p + (dr, dc), pooled over
+// all spots, give the autocovariance C(dr, dc) = <z(p) z(p + (dr, dc))> (dimensionless) for |dr|, |dc| <= L =
+// min(h, ceil(2 sigma_0)) px (beyond ~2 sigma_0 it is ~0: on the clean frames C / C(0) was 0.53-0.77 at 1 px,
+// 0.06-0.16 at 5 px, -0.03 to 0.07 at 6 px along a row, pooled over whole windows; at SNR 5 it is -0.02 to
+// 0.005: white, the fit's own projection making it slightly negative). The core holds 1 - 5 e^-4 = 91 % of a
+// centre's white-noise information (u below has u^2 ~ x^2 G(r)^2, G the spot's Gaussian), and the residuals of the
+// windows' periphery (the neighbours' overlaps, the window's edge) correlate otherwise: pooled over whole
+// windows, the clean pull RMS at area fraction 0.3 read 0.555 (sigma 0.0187 px against an error of 0.0123
+// px; "Illumination" below). With Cov(z) = C (stationary over the cores), the variance of a centre
 // coordinate is
 //   var = u^T C u = C(0) sum_p u(p)^2 + 2 sum_(dr, dc) C(dr, dc) sum_p u(p) u(p + (dr, dc))   [px^2],
 // u = W^1/2 J h (px per unit of z), h the coordinate's column of H^-1, the second sum over the half plane of
@@ -53,6 +58,35 @@
 // % high, as the disc fit's sector sandwich did.) A fit that fails (moves by more than 0.5 D, sigma outside 0.3
 // to 2 sigma_0, a non-positive brightness, fewer than 12 pixels, an equilibrated H that is not positive
 // definite) keeps an earlier sweep's fit, or else the peak position with an uncertainty of 0.25 D.
+//
+// Illumination. The fit is given the frame the feature came from (SpotLight, Refiner.hpp): bright-on-dark,
+// feature = frame - B, so the background light is B = frame - feature. Its large-scale shape is the
+// illumination surface
+//   Q(r, c) = q0 + q1 x + q2 y + q3 x^2 + q4 x y + q5 y^2,  x = (c - c_mid) / c_half, y = (r - r_mid) / r_half,
+// fitted by least squares to B at every 4th row and column (a radial fall-off about any centre to second
+// order: vignetting, (1 + rho^2 / f^2)^-2 or cos^4, and uneven excitation). Not fitted where B sums to <= 0
+// (`background: none`: B = 0).
+//   1. With a per-frame spatial background (`background: spatial`, the default without a laser sheet) the fit
+//      sees frame - Q instead of the feature, each window's own B taking the local level. The opening of 1.5 D
+//      keeps part of close neighbours' tails (a disc of its radius fits inside the union of two spots' tails,
+//      not inside one spot's), a bump that pushes each centre away from its neighbour and leaves no residual
+//      that looks like noise: on the independent generator's clean frames (area fraction 0.05, 20 frames;
+//      a scratch variant of SpotModel.EveryFitOnIndependentSpotsReportsAnHonestUncertainty, not in the
+//      repository) the rms error was 0.00743 px with the spatial background and 0.00503 px with none, both
+//      without vignetting. A temporal or file background is kept (it holds the camera's fixed pattern).
+//   2. The light falling on a spot is Q's too: a spot times L(p) = L(c) exp(g . (p - c)), g = grad ln L, is
+//      the same Gaussian centred s^2 g further (to first order in g for any smooth L), so the fitted centre is
+//      corrected by -s^2 g, s the fitted sigma, g = grad Q / (Q + B_med) at the fitted centre [px^-1], B_med
+//      the median of the fits' local backgrounds (the opening sits a few noise sigma below the light: at SNR 5
+//      Q is ~0 and B_med is the level). It assumes the background light shares the spots' illumination
+//      (vignetting is the optics'; fluorescence and its background both follow the excitation); a camera dark
+//      offset in B makes g smaller than the spots' (a partial correction, of the right sign). At 10 %
+//      vignetting and s = 2.75 px it is up to ~0.006 px at the corners. Not in the sigma: Q's own error
+//      (the quadratic against (1 + rho^2 / f^2)^-2: ~3 rho^2 / f^2 of the gradient, 16 % at these corners).
+//   Measured (that test, 256 x 256 px, 20 frames, pull RMS at area fraction 0.05 / 0.15 / 0.3): clean 1.42122 /
+//   1.45328 / 1.0737 before (c6bbe7f), 0.953639 / 0.925155 / 0.930275 after; rms errors 0.00886 / 0.0105 /
+//   0.0161 px before, 0.00526 / 0.00683 / 0.0123 px after; SNR 20 rms errors 0.0674 / 0.0705 / 0.0731 ->
+//   0.0638 / 0.0638 / 0.0656 px (the spatial background's own noise was in them); SNR 5 unchanged.
 //
 // Centroid (`refine: method: centroid`): the iterated Gaussian-weighted centroid, the fixed point of
 //   F(c) = sum_p w(p - c) (f(p) - B) (p - c) = 0,   w(u) = exp(-|u|^2 / (2 sigma_0^2)),
