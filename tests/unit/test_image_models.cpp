@@ -593,13 +593,13 @@ TEST(ImageModels, TrackSequenceHonoursTheSpotShape) {
 // start at N ~ 0; measured on c3491d2).
 // Clean images (snr 0: vignetting, PRNU and 8-bit quantisation only): there the error is the model's, not
 // the noise's. The white-noise covariance read pull RMS 1.84 at 0.3 (c3491d2 .. 6c4f33c); with the frame's
-// residual autocovariance 1.07 at 0.3 but 1.42 at 0.05 and 1.45 at 0.15 (cf05a7a .. c6bbe7f), where the
-// spatial background's leakage between neighbours (the opening keeps part of their tails) and the
-// vignetting's gradient across a spot moved the centres without a residual. Since the spot fit subtracts the
-// illumination surface instead of the spatial background and corrects the gradient's shift (SpotRefiner.hpp
-// "Illumination"): 0.95 / 0.93 / 0.93 at 0.05 / 0.15 / 0.3. The rms errors must be no larger than they were
-// on c6bbe7f, to 1 % (clean 0.00886 / 0.0105 / 0.0161 px; SNR 20 0.0674 / 0.0705 / 0.0731 px; SNR 5 0.2084 / 0.2124
-// / 0.2085 px at 0.05 / 0.15 / 0.3).
+// residual autocovariance 1.0737 at 0.3 but 1.4212 at 0.05 and 1.4533 at 0.15 (cf05a7a .. c6bbe7f), where
+// the spatial background's leakage between neighbours (the opening keeps part of their tails) and the
+// vignetting's gradient across a spot moved the centres without a residual. Since the spot fit subtracts
+// the illumination surface instead of the spatial background and corrects the gradient's shift
+// (SpotRefiner.hpp "Illumination"): 0.953639 / 0.925155 / 0.930275 at 0.05 / 0.15 / 0.3. The rms errors must
+// be no larger than they were on c6bbe7f, to 1 % (clean 0.00886 / 0.0105 / 0.0161 px; SNR 20 0.0674 /
+// 0.0705 / 0.0731 px; SNR 5 0.2084 / 0.2124 / 0.2085 px at 0.05 / 0.15 / 0.3).
 TEST(SpotModel, EveryFitOnIndependentSpotsReportsAnHonestUncertainty) {
   namespace bw = granflow::brownian;
   struct Before {

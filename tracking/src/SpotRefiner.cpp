@@ -484,7 +484,8 @@ class SpotFit {
     const double dof = static_cast<double>(m) / (m - 5);
     if (lags) {
       z_.reset(win_.nr, win_.nc, L_), zc_.reset(win_.nr, win_.nc, L_);
-      core_lo_.assign(static_cast<std::size_t>(win_.nr), win_.nc), core_hi_.assign(static_cast<std::size_t>(win_.nr), -1);
+      const auto nr = static_cast<std::size_t>(win_.nr);
+      core_lo_.assign(nr, win_.nc), core_hi_.assign(nr, -1);
     }
     // The core: the pixels within 2 s of the centre (SpotRefiner.hpp "Uncertainty"), rows core_r0 .. core_r1,
     // columns core_lo_[r] .. core_hi_[r] in row r.

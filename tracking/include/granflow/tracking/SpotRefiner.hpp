@@ -83,10 +83,10 @@
 //      offset in B makes g smaller than the spots' (a partial correction, of the right sign). At 10 %
 //      vignetting and s = 2.75 px it is up to ~0.006 px at the corners. Not in the sigma: Q's own error
 //      (the quadratic against (1 + rho^2 / f^2)^-2: ~3 rho^2 / f^2 of the gradient, 16 % at these corners).
-//   Measured (that test, 256 x 256 px, 20 frames, pull RMS at area fraction 0.05 / 0.15 / 0.3): clean 1.42122 /
-//   1.45328 / 1.0737 before (c6bbe7f), 0.953639 / 0.925155 / 0.930275 after; rms errors 0.00886 / 0.0105 /
+//   Measured (that test, 256 x 256 px, 20 frames, pull RMS at area fraction 0.05 / 0.15 / 0.3): clean 1.4212 /
+//   1.4533 / 1.0737 before (c6bbe7f), 0.953639 / 0.925155 / 0.930275 after; rms errors 0.00886 / 0.0105 /
 //   0.0161 px before, 0.00526 / 0.00683 / 0.0123 px after; SNR 20 rms errors 0.0674 / 0.0705 / 0.0731 ->
-//   0.0638 / 0.0638 / 0.0656 px (the spatial background's own noise was in them); SNR 5 unchanged.
+//   0.0638 / 0.0638 / 0.0656 px (the spatial background's own noise was in them); SNR 5 rms errors unchanged.
 //
 // Centroid (`refine: method: centroid`): the iterated Gaussian-weighted centroid, the fixed point of
 //   F(c) = sum_p w(p - c) (f(p) - B) (p - c) = 0,   w(u) = exp(-|u|^2 / (2 sigma_0^2)),
