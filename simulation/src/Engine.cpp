@@ -36,7 +36,6 @@ void Engine::Impl::rebuild_with(Histories h) {
     }
   }
   if (domain.parallel()) domain.exchange_ghosts(s, 2 * rmax + c.skin);
-  s.refresh_inverse_masses();
   list.build(s, h, c.skin, hw, c.neighbor_list == EngineConfig::NeighborListKind::Full, newton());
   bodies.build(s, c, h, c.skin, hw);
   list.set_reference(s, c.skin);
@@ -60,7 +59,8 @@ Engine::Engine(Particles particles, EngineConfig config) : impl_(std::make_uniqu
   engine::zero_frozen(particles);
   I.hw = contact_history_width(I.c);  // the contact table: mu > 0 and k_t > 0 for the paper's laws
   I.domain.setup(I.c.domain);
-  I.s.p = std::move(particles);
+  const bool unit = engine::unit_density_masses(particles);  // over every particle: the same on every rank
+  I.s.adopt(std::move(particles), unit);
   I.s.nlocal = I.s.p.size();
   for (double r : I.s.p.radius) I.rmax = std::max(I.rmax, r);  // every rank has every particle here
   if (I.domain.parallel()) {  // everyone has everything: cut at the quantiles, keep ours (in the given order)
@@ -69,7 +69,7 @@ Engine::Engine(Particles particles, EngineConfig config) : impl_(std::make_uniqu
     for (std::size_t i = 0; i < I.s.p.size(); ++i)
       if (I.domain.owner_of(I.s.p.x[i], I.s.p.y[i], I.s.p.z[i]) == I.domain.rank)
         mine.push_back(static_cast<std::uint32_t>(i));
-    I.s.p.permute(mine);
+    I.s.permute(mine);
     I.s.nlocal = mine.size();
   }
   I.rebuild_with(Histories::none(I.s.nlocal));  // so that energies() sees the initial contacts
@@ -80,13 +80,17 @@ Engine::~Engine() = default;
 Engine::Engine(Engine&&) noexcept = default;
 Engine& Engine::operator=(Engine&&) noexcept = default;
 
+// The engine keeps no masses and frozen flags (State.hpp): the view materialises them until the particles
+// next change (a run, adding, removing), for output and tests; a const engine's view is built in place.
 const Particles& Engine::particles() const {
-  return impl_->s.p;
+  return impl_->s.public_view();
 }
 Particles& Engine::mutable_particles() {
   if (impl_->domain.parallel())
     throw RuntimeFailure(
         "Engine::mutable_particles() is for serial set-up; on several ranks use add_particles");
+  impl_->s.public_view();
+  impl_->s.edited = true;  // masses and frozen flags are taken back at the next run, add or removal
   return impl_->s.p;
 }
 void Engine::invalidate() {
@@ -182,11 +186,10 @@ void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
   auto& I = *impl_;
   if (I.dirty &&
       !I.domain.parallel())  // mutable_particles() may have moved particles: the set-up rules again
-    engine::validate_particles(I.s.p, I.c, "particles (after mutable_particles)");
-  if (I.dirty) {  // masses, velocities or frozen flags may have been changed by hand
-    engine::zero_frozen(I.s.p);
-    I.s.refresh_inverse_masses();
-  }
+    engine::validate_particles(I.s.public_view(), I.c, "particles (after mutable_particles)");
+  const bool edited = I.s.edited;
+  I.s.take_edits();  // masses and frozen flags changed by hand (with or without invalidate()); the view dropped
+  if (I.dirty || edited) I.s.zero_frozen();  // velocities or frozen flags may have been changed by hand
   if (!I.set_up) {
     if (I.dirty) I.rebuild();
     I.compute_forces(false);
@@ -226,12 +229,13 @@ void Engine::run(std::int64_t n, const std::function<bool()>& stop) {
 
 Particles Engine::remove_below_x(double plane) {
   auto& I = *impl_;
+  I.s.take_edits();
   auto& p = I.s.p;
   Particles gone;
   std::vector<std::uint32_t> keep;
   for (std::size_t i = 0; i < I.s.nlocal; ++i) {
     if (p.x[i] < plane)
-      engine::append_particle(gone, p, i);
+      I.s.append_to(gone, i);
     else
       keep.push_back(static_cast<std::uint32_t>(i));
   }
@@ -253,18 +257,21 @@ void Engine::add_particles(const Particles& more) {
   if (more.size() == 0) return;
   engine::validate_particles(more, I.c, "added particles");
   for (double r : more.radius) I.rmax = std::max(I.rmax, r);  // every rank passes the same particles
+  I.s.take_edits();
+  // over all of `more`, which every rank passes: the same on every rank
+  I.s.unit_density = I.s.unit_density && engine::unit_density_masses(more);
   Histories h = I.collect_histories();
   I.s.strip_ghosts();
   auto& p = I.s.p;
   std::size_t added = 0;
   for (std::size_t k = 0; k < more.size(); ++k) {
     if (I.domain.parallel() && I.domain.owner_of(more.x[k], more.y[k], more.z[k]) != I.domain.rank) continue;
-    engine::append_particle(p, more, k);
+    I.s.append(more, k);
     const std::size_t i = p.size() - 1;
     p.fx[i] = p.fy[i] = p.fz[i] = p.tx[i] = p.ty[i] = p.tz[i] = 0;
     ++added;
   }
-  engine::zero_frozen(p, I.s.nlocal);
+  I.s.zero_frozen(I.s.nlocal);
   I.s.nlocal = p.size();
   h.add_empty(added);
   I.rebuild_with(std::move(h));

@@ -6,6 +6,7 @@
 #include <fmt/format.h>
 
 #include <algorithm>
+#include <cmath>
 #include <type_traits>
 #include <unordered_map>
 
@@ -29,7 +30,6 @@ using engine::kDynamicNames;
 void Engine::Impl::restore_build(const Histories& h, bool keep_reference) {
   s.strip_ghosts();
   if (domain.parallel()) domain.exchange_ghosts(s, 2 * rmax + 2 * c.skin);
-  s.refresh_inverse_masses();
   list.build(s, h, 2 * c.skin, hw, c.neighbor_list == EngineConfig::NeighborListKind::Full, newton());
   bodies.build(s, c, h, 2 * c.skin, hw);
   if (!keep_reference) list.set_reference(s, c.skin);
@@ -105,7 +105,10 @@ std::string fingerprint(const EngineConfig& c) {
   return s;
 }
 
-constexpr std::int64_t kEngineFormat = 2;  // per-particle histories, rank-count independent
+// 2: per-particle histories, rank-count independent (`mass`, `frozen`); 3: the inverse masses the engine keeps
+// (`inv_mass`, 0 for a frozen particle, and `unit_density`: State.hpp) instead of `mass` and `frozen`. Both are
+// read.
+constexpr std::int64_t kEngineFormat = 3;
 
 template <class T>
 MPI_Datatype mpi_type() {
@@ -136,7 +139,8 @@ void Engine::save(schema::CheckpointWriter& out) const {
 }
 
 void Engine::save(schema::CheckpointWriter* out) const {
-  const auto& I = *impl_;
+  auto& I = *impl_;
+  I.s.take_edits();  // masses and frozen flags changed by hand (mutable_particles) are saved as such
   const auto& p = I.s.p;
   const std::size_t n = I.s.nlocal;
   auto local = [&](const auto& v) {
@@ -155,8 +159,7 @@ void Engine::save(schema::CheckpointWriter* out) const {
 
   // Collective part first (every rank), then rank 0 writes.
   std::vector<std::int64_t> id = local(p.id);
-  std::vector<std::uint8_t> frozen = local(p.frozen);
-  std::vector<double> radius = local(p.radius), mass = local(p.mass);
+  std::vector<double> radius = local(p.radius), inv_mass = local(I.s.inv_mass);
   std::vector<std::vector<double>> dyn;
   for (const auto* v : dynamic_arrays(p)) dyn.push_back(local(*v));
   // The reference positions as the run uses them (floats widened exactly, or doubles: RebuildReference), so
@@ -207,9 +210,9 @@ void Engine::save(schema::CheckpointWriter* out) const {
   }
   out->put("rank_counts", counts);
   out->put("id", id);
-  out->put("frozen", frozen);
+  out->scalar("unit_density", std::int64_t{I.s.unit_density});
   out->put("radius", radius);
-  out->put("mass", mass);
+  out->put("inv_mass", inv_mass);
   for (int k = 0; k < 15; ++k) out->put(kDynamicNames[k], dyn[static_cast<std::size_t>(k)]);
   out->put("x0", x0), out->put("y0", y0), out->put("z0", z0);
   out->put("wall_shear", ws);
@@ -224,18 +227,37 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
   if (want != have)
     throw InputError(in.path(), "engine configuration", "the checkpoint was written with '" + have + "'",
                      "the same configuration as the resumed scene: '" + want + "'");
-  if (in.scalar_int("engine_format") != kEngineFormat)
-    throw InputError(in.path(), "engine_format", std::to_string(in.scalar_int("engine_format")),
-                     fmt::format("{} (written by this granflow version)", kEngineFormat));
+  const std::int64_t format = in.scalar_int("engine_format");
+  if (format != kEngineFormat && format != 2)
+    throw InputError(in.path(), "engine_format", std::to_string(format),
+                     fmt::format("2 or {} (written by this granflow version)", kEngineFormat));
   auto bad = [&](const std::string& field, const std::string& what, const std::string& allowed) {
     return InputError(in.path(), field, what, allowed);
   };
   // The whole state, as every rank sees it.
   Particles all;
   all.id = in.int64s("id");
-  all.frozen = in.uint8s("frozen");
   all.radius = in.doubles("radius");
-  all.mass = in.doubles("mass");
+  // Format 3: the inverse masses as the run kept them (bit for bit), the masses and frozen flags derived
+  // (State::mass) for the validation; format 2: masses and frozen flags.
+  std::vector<double> inv_mass;
+  bool unit = true;
+  if (format == 2) {
+    all.frozen = in.uint8s("frozen");
+    all.mass = in.doubles("mass");
+  } else {
+    inv_mass = in.doubles("inv_mass");
+    unit = in.scalar_int("unit_density") != 0;
+    if (inv_mass.size() != all.id.size())
+      throw bad("/arrays/inv_mass", "has the wrong length", std::to_string(all.id.size()));
+    for (std::size_t i = 0; i < inv_mass.size(); ++i) {
+      if (!(inv_mass[i] >= 0 && std::isfinite(inv_mass[i])))
+        throw bad("/arrays/inv_mass", fmt::format("{} at index {}", inv_mass[i], i),
+                  ">= 0 and finite (1/m; 0: frozen)");
+      all.frozen.push_back(inv_mass[i] == 0 ? 1 : 0);
+      all.mass.push_back(engine::state_mass(unit, all.radius[i], inv_mass[i]));
+    }
+  }
   auto dyn = dynamic_arrays(all);
   for (int k = 0; k < 15; ++k) *dyn[static_cast<std::size_t>(k)] = in.doubles(kDynamicNames[k]);
   const std::size_t N = all.id.size();
@@ -274,6 +296,9 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
   auto& I = *e.impl_;
   engine::validate_particles(all, config, in.path());
   engine::zero_frozen(all);
+  I.s.adopt(all, format == 2 ? engine::unit_density_masses(all) : unit);
+  if (format != 2) I.s.inv_mass = inv_mass;  // as the run kept them, bit for bit
+  I.s.nlocal = N;
   // Same rank count and grid: each rank takes back its own block in its order, with the cuts it had (bit for
   // bit). Otherwise: cut the stored state afresh and take what lies in our box.
   bool same =
@@ -298,17 +323,14 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
     }
     I.domain.cuts_changed();  // no partners known yet: the first migration goes to every rank
   } else {
-    I.s.p = all;
-    I.s.nlocal = N;
     I.domain.balance_cuts(I.s, true);
     for (std::size_t i = 0; i < N; ++i)
       if (!I.domain.parallel() || I.domain.owner_of(all.x[i], all.y[i], all.z[i]) == I.domain.rank)
         mine.push_back(static_cast<std::uint32_t>(i));
   }
-  I.s.p = all;
   I.rmax = 0;
   for (double r : all.radius) I.rmax = std::max(I.rmax, r);  // every rank has every particle here
-  I.s.p.permute(mine);
+  I.s.permute(mine);
   I.s.nlocal = mine.size();
   const std::size_t n = I.s.nlocal;
   // The reference positions: a checkpoint of this version holds the run's own (floats widened, or doubles),

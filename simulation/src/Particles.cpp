@@ -5,6 +5,7 @@ namespace granflow::simulation {
 namespace {
 template <class T>
 void apply(std::vector<T>& v, const std::vector<std::uint32_t>& order, std::vector<T>& tmp) {
+  if (v.empty() && !order.empty()) return;  // an array not kept (mass, frozen in the engine's state)
   tmp.resize(order.size());
   for (std::size_t k = 0; k < order.size(); ++k) tmp[k] = v[order[k]];
   v.swap(tmp);

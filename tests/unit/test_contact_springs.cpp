@@ -60,7 +60,7 @@ State block(int side, double a, unsigned seed) {
     s.p.wx[i] = u(rng), s.p.wy[i] = u(rng), s.p.wz[i] = u(rng);
   }
   s.nlocal = s.p.size();
-  s.refresh_inverse_masses();
+  s.adopt_own();
   return s;
 }
 
@@ -122,7 +122,7 @@ TEST(ContactSprings, PairThatTouchesSeparatesAndTouchesAgainRestartsAtZero) {
   s.p.add(2, 0.99, 0.0, 0.0, 1.0);  // overlapping by 0.01 d
   s.p.vy[1] = 0.3, s.p.wz[0] = 0.7;
   s.nlocal = 2;
-  s.refresh_inverse_masses();
+  s.adopt_own();
   NeighborList list;
   BodyList bodies;
   list.build(s, Histories::none(2), 0.5, 3);

@@ -280,7 +280,7 @@ TEST(WallKernel, AxisNormalGivesTheFullVectorLawBitForBit) {
         // >= 0.18 d in front of the wall)
         std::vector<double> a[17];
         for (auto& v : a) v.assign(n, 0.0);
-        auto& [x, y, z, vx, vy, vz, wx, wy, wz, r, m, fx, fy, fz, tx, ty, tz] = a;
+        auto& [x, y, z, vx, vy, vz, wx, wy, wz, r, im, fx, fy, fz, tx, ty, tz] = a;
         std::uint64_t seed = 12345 + 7 * axis + above;
         auto uniform = [&seed](double lo, double hi) {
           seed = seed * 6364136223846793005ULL + 1442695040888963407ULL;
@@ -293,7 +293,7 @@ TEST(WallKernel, AxisNormalGivesTheFullVectorLawBitForBit) {
           vx[i] = uniform(-2, 2), vy[i] = uniform(-2, 2), vz[i] = uniform(-2, 2);
           (axis == 0 ? vx[i] : axis == 1 ? vy[i] : vz[i]) *= 0.25;  // at most 0.12 d towards the wall
           wx[i] = uniform(-5, 5), wy[i] = uniform(-5, 5), wz[i] = uniform(-5, 5);
-          r[i] = uniform(0.45, 0.55), m[i] = r[i] * r[i] * r[i] * 8;
+          r[i] = uniform(0.45, 0.55), im[i] = 1.0 / (r[i] * r[i] * r[i] * 8);  // 1/m, m set by hand
         }
         std::vector<std::uint32_t> list(n);
         for (std::size_t i = 0; i < n; ++i) list[i] = static_cast<std::uint32_t>(i);
@@ -301,7 +301,8 @@ TEST(WallKernel, AxisNormalGivesTheFullVectorLawBitForBit) {
         E::ParticleView v{};
         v.nlocal = v.n = n;
         v.x = x.data(), v.y = y.data(), v.z = z.data(), v.vx = vx.data(), v.vy = vy.data(), v.vz = vz.data();
-        v.wx = wx.data(), v.wy = wy.data(), v.wz = wz.data(), v.radius = r.data(), v.mass = m.data();
+        v.wx = wx.data(), v.wy = wy.data(), v.wz = wz.data(), v.radius = r.data(), v.inv_mass = im.data();
+        v.unit_density = false;  // m = 1 / inv_mass (State::mass)
         v.fx = fx.data(), v.fy = fy.data(), v.fz = fz.data(), v.tx = tx.data(), v.ty = ty.data(),
         v.tz = tz.data();
         with_contact_model(c, [&](const auto& model) {
@@ -323,7 +324,7 @@ TEST(WallKernel, AxisNormalGivesTheFullVectorLawBitForBit) {
               }
               ContactInput in{};
               in.del[axis] = above ? dist : -dist;
-              in.rsq = dist * dist, in.radsum = r[i], in.meff = m[i];
+              in.rsq = dist * dist, in.radsum = r[i], in.meff = 1.0 / im[i];
               in.hertz_scale = Model::kScale ? hertz_scale_wall(r[i]) : 1.0;
               in.reff = Model::kReff ? r[i] : 0.0;
               in.vr[0] = vx[i], in.vr[1] = vy[i], in.vr[2] = vz[i];

@@ -1,9 +1,9 @@
 // Memory per particle (issue 18: <= 300 bytes): the engine's state and the rebuild reference hold what their
-// layouts say (State: id, the 15 dynamic doubles, radius, mass, inverse mass, frozen flag = 153 bytes; the
-// reference positions as floats = 12 bytes), and the float reference is conservative: a particle that moved
-// more than skin / 2 from the exact position the reference was taken at always asks for a rebuild, however
-// the float rounding falls, and a reference taken from its own stored positions (what a checkpoint holds)
-// is the same reference.
+// layouts say (State: id, the 15 dynamic doubles, radius, inverse mass = 144 bytes, no mass and no frozen flag;
+// the reference positions as floats = 12 bytes), the masses and frozen flags the state derives are those it
+// was given, and the float reference is conservative: a particle that moved more than skin / 2 from the exact
+// position the reference was taken at always asks for a rebuild, however the float rounding falls, and a
+// reference taken from its own stored positions (what a checkpoint holds) is the same reference.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -17,20 +17,67 @@ using namespace granflow::simulation;
 using namespace granflow::simulation::engine;
 
 TEST(MemoryLayout, StateAndReferenceHoldTheirLayoutsBytesPerParticle) {
-  State s;
+  Particles given;
   const std::size_t n = 1000;
-  resize_particles(s.p, n);  // sized once, as the engine's arrays are (no growth slack)
-  for (std::size_t i = 0; i < n; ++i)
-    s.p.id[i] = static_cast<std::int64_t>(i), s.p.x[i] = 1.1 * static_cast<double>(i), s.p.radius[i] = 0.5,
-    s.p.mass[i] = 0.5236;
+  for (std::size_t i = 0; i < n; ++i) given.add(static_cast<std::int64_t>(i), 1.1 * static_cast<double>(i), 0, 0, 1.0);
+  State s;
+  s.adopt(given, unit_density_masses(given));  // a copy: sized once, as the engine's arrays are (no slack)
   s.nlocal = n;
-  s.refresh_inverse_masses();
-  // id 8 + 15 dynamic doubles 120 + radius 8 + mass 8 + inverse mass 8 + frozen flag 1
-  EXPECT_EQ(s.bytes(), 153 * n);
+  // id 8 + 15 dynamic doubles 120 + radius 8 + inverse mass 8: no mass, no frozen flag
+  EXPECT_EQ(s.bytes(), 144 * n);
+  EXPECT_TRUE(s.p.mass.empty());
+  EXPECT_TRUE(s.p.frozen.empty());
   NeighborList list;
   list.set_reference(s, 0.2);
   EXPECT_FALSE(list.reference.wide());
   EXPECT_EQ(list.reference.bytes(), 12 * n);  // 3 floats
+  // The public view holds them (9 B more while it is out) and is dropped where particles change.
+  s.public_view();
+  EXPECT_EQ(s.bytes(), 153 * n);
+  s.strip_ghosts();
+  EXPECT_EQ(s.bytes(), 144 * n);
+}
+
+// Masses and frozen flags the state derives (State::mass, frozen; the public view) are those it was given:
+// unit-density spheres of any diameter exactly (from the radius), a frozen particle's flag, and masses set
+// by hand within an ulp (1 / inverse mass); a hand edit of one mass changes that one only, and the
+// others keep their inverse masses bit for bit.
+TEST(MemoryLayout, DerivedMassesAndFrozenFlagsAreThoseGiven) {
+  Particles given;
+  std::mt19937_64 rng(5);
+  std::uniform_real_distribution<double> d(0.8, 1.2);
+  for (std::int64_t i = 0; i < 2000; ++i) given.add(i, static_cast<double>(i), 0, 0, d(rng));
+  given.frozen[7] = given.frozen[11] = 1;
+  State s;
+  s.adopt(given, unit_density_masses(given));
+  s.nlocal = given.size();
+  ASSERT_TRUE(s.unit_density);
+  const Particles& v = s.public_view();
+  for (std::size_t i = 0; i < given.size(); ++i) {
+    ASSERT_EQ(v.mass[i], given.mass[i]) << i;  // the same double, not 1 / (1 / m)
+    ASSERT_EQ(v.frozen[i], given.frozen[i]) << i;
+    ASSERT_EQ(s.inv_mass[i], given.frozen[i] ? 0.0 : 1.0 / given.mass[i]) << i;
+  }
+  // Masses set by hand (density 2.5): within an ulp, and a second hand edit keeps the others' bits.
+  Particles heavy = given;
+  for (auto& m : heavy.mass) m *= 2.5;
+  State h;
+  h.adopt(heavy, unit_density_masses(heavy));
+  h.nlocal = heavy.size();
+  ASSERT_FALSE(h.unit_density);
+  const std::vector<double> before = h.inv_mass;
+  h.public_view();
+  for (std::size_t i = 0; i < heavy.size(); ++i) {
+    if (heavy.frozen[i]) continue;
+    const double ulp = std::nextafter(heavy.mass[i], 1e9) - heavy.mass[i];
+    ASSERT_LE(std::abs(h.p.mass[i] - heavy.mass[i]), ulp) << i;
+  }
+  h.edited = true;
+  h.p.mass[3] = 1.0, h.p.frozen[5] = 1;
+  h.take_edits();
+  EXPECT_TRUE(h.p.mass.empty());
+  for (std::size_t i = 0; i < heavy.size(); ++i)
+    ASSERT_EQ(h.inv_mass[i], i == 3 ? 1.0 : i == 5 ? 0.0 : before[i]) << i;
 }
 
 namespace {

@@ -81,7 +81,7 @@ State block(int side, double a, std::size_t ghosts, unsigned seed) {
   }
   zero_frozen(s.p);
   s.nlocal = s.p.size() - ghosts;
-  s.refresh_inverse_masses();
+  s.adopt_own();
   return s;
 }
 

@@ -11,7 +11,7 @@ void BodyList::build(const State& s, const EngineConfig& c, const Histories& h, 
   const std::size_t n = s.nlocal, nw = c.walls.size(), nb = c.blocks.size();
   offset.assign(1, 0);
   particle.clear();
-  const std::uint8_t* __restrict frozen = p.frozen.data();
+  const double* __restrict im = s.inv_mass.data();  // 0: frozen (held fixed, no wall or block contacts)
   const double* __restrict R = p.radius.data();
   // One pass per body over the local particles, the moving ones within reach (distance to the body <= r_i +
   // skin) in ascending index; the wall's axis and side chosen once per wall, not per particle.
@@ -21,14 +21,14 @@ void BodyList::build(const State& s, const EngineConfig& c, const Histories& h, 
     const double sign = w.particles_above ? 1.0 : -1.0, at = w.position;
     for (std::size_t i = 0; i < n;
          ++i)  // wall_distance as sign (q - at): the same double (fl(a-b) = -fl(b-a))
-      if (sign * (q[i] - at) <= R[i] + skin && !frozen[i]) particle.push_back(static_cast<std::uint32_t>(i));
+      if (sign * (q[i] - at) <= R[i] + skin && im[i] != 0.0) particle.push_back(static_cast<std::uint32_t>(i));
     offset.push_back(static_cast<std::uint32_t>(particle.size()));
   }
   for (std::size_t k = 0; k < nb; ++k) {
     const Block& b = c.blocks[k];
     for (std::size_t i = 0; i < n; ++i) {
       const double reach = R[i] + skin;
-      if (block_distance_squared(b, p.x[i], p.y[i], p.z[i]) <= reach * reach && !frozen[i])
+      if (block_distance_squared(b, p.x[i], p.y[i], p.z[i]) <= reach * reach && im[i] != 0.0)
         particle.push_back(static_cast<std::uint32_t>(i));
     }
     offset.push_back(static_cast<std::uint32_t>(particle.size()));

@@ -50,7 +50,7 @@ void ContactSlots::compact(std::uint32_t* slot, std::size_t count, std::size_t n
 }
 
 void keep_particles(State& s, Histories& h, const std::vector<std::uint32_t>& order, unsigned hw) {
-  s.p.permute(order);
+  s.permute(order);
   h = h.select(order, hw);
   s.nlocal = order.size();
 }

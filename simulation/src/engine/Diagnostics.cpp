@@ -15,9 +15,12 @@ Energies energies(const State& s, const NeighborList& list, const BodyList& bodi
   const unsigned hw = contact_history_width(c);
   Energies e;
   for (std::size_t i = 0; i < n; ++i) {
-    e.translational += 0.5 * p.mass[i] * (p.vx[i] * p.vx[i] + p.vy[i] * p.vy[i] + p.vz[i] * p.vz[i]);
-    e.rotational += 0.5 * p.inertia(i) * (p.wx[i] * p.wx[i] + p.wy[i] * p.wy[i] + p.wz[i] * p.wz[i]);
-    e.gravitational += p.mass[i] * c.gravity * p.x[i];
+    // m from the state (State::mass: a frozen particle's is the unit-density sphere's), I = 2/5 m r^2
+    // (Particles::inertia)
+    const double m = s.mass(i), inertia = 0.4 * m * p.radius[i] * p.radius[i];
+    e.translational += 0.5 * m * (p.vx[i] * p.vx[i] + p.vy[i] * p.vy[i] + p.vz[i] * p.vz[i]);
+    e.rotational += 0.5 * inertia * (p.wx[i] * p.wx[i] + p.wy[i] * p.wy[i] + p.wz[i] * p.wz[i]);
+    e.gravitational += m * c.gravity * p.x[i];
   }
   // Elastic energy of the normal and tangential springs, as the run's contact model defines it (for the
   // paper's laws: Hooke k d^2 / 2, Hertz (2/5) k sqrt(s) d^(5/2) with s = R_eff / R_ref, and k_t f |s|^2 /

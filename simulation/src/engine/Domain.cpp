@@ -123,10 +123,11 @@ void Domain::maybe_balance(const State& s, double threshold) {
   ++rebalances;
 }
 
-// Record: id, 15 dynamic doubles, radius, mass, frozen, body history count, then per body history the body
+// Record: id, 15 dynamic doubles, radius, inverse mass (0: frozen), body history count, then per body history the body
 // index and its hw history values, pair history count, then per pair history the partner id (and its hw
 // history values: contact_history_width, 0, 3 or 6).
 void Domain::migrate(State& s, Histories& h, unsigned hw) {
+  s.drop_view();
   Particles& p = s.p;
   const bool global = global_migration_;
   global_migration_ = false;
@@ -165,7 +166,7 @@ void Domain::migrate(State& s, Histories& h, unsigned hw) {
     auto& b = out[static_cast<std::size_t>(slot - dest.begin())];
     b.push_back(pack_id(p.id[i]));
     for (const auto* v : dyn) b.push_back((*v)[i]);
-    b.insert(b.end(), {p.radius[i], p.mass[i], static_cast<double>(p.frozen[i])});
+    b.insert(b.end(), {p.radius[i], s.inv_mass[i]});
     b.push_back(static_cast<double>(h.bodies_of(i)));
     for (std::uint32_t e = h.body_offset[i]; e < h.body_offset[i + 1]; ++e) {
       b.push_back(static_cast<double>(h.body[e]));
@@ -208,8 +209,7 @@ void Domain::migrate(State& s, Histories& h, unsigned hw) {
   while (pos < R) {
     p.id.push_back(unpack_id(rbuf[pos++]));
     for (auto* v : dst) v->push_back(rbuf[pos++]);
-    p.radius.push_back(rbuf[pos++]), p.mass.push_back(rbuf[pos++]);
-    p.frozen.push_back(static_cast<std::uint8_t>(rbuf[pos++]));
+    p.radius.push_back(rbuf[pos++]), s.inv_mass.push_back(rbuf[pos++]);
     const auto mb = static_cast<std::size_t>(rbuf[pos++]);
     for (std::size_t e = 0; e < mb; ++e) {
       h.body.push_back(static_cast<std::uint32_t>(rbuf[pos++]));
@@ -266,13 +266,13 @@ void Domain::exchange_ghosts(State& s, double cutoff) {
       if (d2 < cut2) send_idx_[k].push_back(static_cast<std::uint32_t>(i));
     }
   }
-  constexpr std::size_t kRecord = 13;
+  constexpr std::size_t kRecord = 12;
   std::vector<std::vector<double>> out(K);
   for (std::size_t k = 0; k < K; ++k)
     for (std::uint32_t i : send_idx_[k])
       out[k].insert(out[k].end(),
                     {pack_id(p.id[i]), p.x[i], p.y[i], p.z[i], p.vx[i], p.vy[i], p.vz[i], p.wx[i], p.wy[i],
-                     p.wz[i], p.radius[i], p.mass[i], static_cast<double>(p.frozen[i])});
+                     p.wz[i], p.radius[i], s.inv_mass[i]});
   const std::vector<std::vector<double>> in = exchange_with_partners(out, kTagGhosts);
   std::size_t ng = 0;
   recv_first_.assign(K, 0), recv_count_.assign(K, 0);
@@ -281,15 +281,14 @@ void Domain::exchange_ghosts(State& s, double cutoff) {
     recv_count_[k] = in[k].size() / kRecord;
     ng += recv_count_[k];
   }
-  resize_particles(p, nlocal + ng);
+  s.resize(nlocal + ng);
   for (std::size_t k = 0; k < K; ++k)
     for (std::size_t g = 0; g < recv_count_[k]; ++g) {
       const double* q = &in[k][kRecord * g];
       const std::size_t j = recv_first_[k] + g;
       p.id[j] = unpack_id(q[0]);
       p.x[j] = q[1], p.y[j] = q[2], p.z[j] = q[3], p.vx[j] = q[4], p.vy[j] = q[5], p.vz[j] = q[6];
-      p.wx[j] = q[7], p.wy[j] = q[8], p.wz[j] = q[9], p.radius[j] = q[10], p.mass[j] = q[11];
-      p.frozen[j] = static_cast<std::uint8_t>(q[12]);
+      p.wx[j] = q[7], p.wy[j] = q[8], p.wz[j] = q[9], p.radius[j] = q[10], s.inv_mass[j] = q[11];
       p.fx[j] = p.fy[j] = p.fz[j] = p.tx[j] = p.ty[j] = p.tz[j] = 0;
     }
 }

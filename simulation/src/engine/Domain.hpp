@@ -64,7 +64,7 @@ class Domain {
   // stripped.
   void migrate(State& s, Histories& h, unsigned hw);
   // Ghosts: every local particle within `cutoff` of another rank's box is sent there (id, position,
-  // velocity, spin, radius, mass, frozen) and appended after that rank's local particles, in rank order.
+  // velocity, spin, radius, inverse mass) and appended after that rank's local particles, in rank order.
   // Sets the partners (the ranks whose box is within `cutoff` of this one) and messages only them.
   void exchange_ghosts(State& s, double cutoff);
   // Every step between rebuilds: the same ghosts get their owners' new positions, velocities and spins.

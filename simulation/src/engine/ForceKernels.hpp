@@ -189,7 +189,8 @@ GRANFLOW_HOT_LOOP std::size_t wall_forces_along(const Model& model, const Partic
   const double* __restrict WY = v.wy;
   const double* __restrict WZ = v.wz;
   const double* __restrict R = v.radius;
-  const double* __restrict M = v.mass;
+  const double* __restrict IM = v.inv_mass;
+  const bool unit = v.unit_density;
   double* __restrict FX = v.fx;
   double* __restrict FY = v.fy;
   double* __restrict FZ = v.fz;
@@ -213,7 +214,7 @@ GRANFLOW_HOT_LOOP std::size_t wall_forces_along(const Model& model, const Partic
     touching2 += 2;
     in.rsq = dist * dist;
     in.radsum = ri;
-    in.meff = M[i];
+    in.meff = state_mass(unit, ri, IM[i]);  // m_eff = m_i against a body at rest (never frozen: BodyList)
     if constexpr (Model::kScale) in.hertz_scale = hertz_scale_wall(ri);
     if constexpr (Model::kReff) in.reff = ri;
     in.vr[0] = VX[i], in.vr[1] = VY[i], in.vr[2] = VZ[i];
@@ -286,7 +287,7 @@ GRANFLOW_HOT_LOOP std::size_t block_forces(const Model& model, const ParticleVie
     touching2 += 2;
     in.del[0] = d[0], in.del[1] = d[1], in.del[2] = d[2];
     in.rsq = rsq;
-    in.meff = v.mass[i];
+    in.meff = v.mass(i);  // m_eff = m_i against a body at rest (never frozen: BodyList)
     if constexpr (Model::kScale) in.hertz_scale = hertz_scale_wall(ri);
     if constexpr (Model::kReff) in.reff = ri;
     in.vr[0] = v.vx[i], in.vr[1] = v.vy[i], in.vr[2] = v.vz[i];
@@ -302,10 +303,14 @@ GRANFLOW_HOT_LOOP std::size_t block_forces(const Model& model, const ParticleVie
   return touching2;
 }
 
-// Gravity along -x on the local particles: F = -m g (g in units of g: 1 for the paper).
+// Gravity along -x on the local particles: F = -m g (g in units of g: 1 for the paper), m = State::mass (a
+// frozen particle's too: its force is not integrated, but reported).
 inline void gravity_forces(const ParticleView& v, double g) {
-  if (g != 0.0)
-    for (std::size_t i = 0; i < v.nlocal; ++i) v.fx[i] -= v.mass[i] * g;
+  if (g == 0.0) return;
+  if (v.unit_density)  // m = unit_sphere_mass(2 r): the loop vectorises, no division
+    for (std::size_t i = 0; i < v.nlocal; ++i) v.fx[i] -= unit_sphere_mass(2.0 * v.radius[i]) * g;
+  else
+    for (std::size_t i = 0; i < v.nlocal; ++i) v.fx[i] -= v.mass(i) * g;
 }
 
 }  // namespace granflow::simulation::engine

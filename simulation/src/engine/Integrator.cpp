@@ -47,7 +47,7 @@ GRANFLOW_HOT_LOOP void final_integrate(State& s, const EngineConfig& c) {
                         // 0))
     const auto& r = *c.restriction;
     for (std::size_t i = 0; i < nlocal; ++i)
-      if (!p.frozen[i] && p.x[i] > r[0][0] && p.x[i] < r[0][1] && p.y[i] > r[1][0] && p.y[i] < r[1][1] &&
+      if (im[i] != 0.0 && p.x[i] > r[0][0] && p.x[i] < r[0][1] && p.y[i] > r[1][0] && p.y[i] < r[1][1] &&
           p.z[i] > r[2][0] && p.z[i] < r[2][1])
         p.vx[i] = c.restriction_velocity[0], p.vy[i] = c.restriction_velocity[1],
         p.vz[i] = c.restriction_velocity[2];

@@ -76,7 +76,7 @@ void NeighborList::build(const State& s, const Histories& h, double skin, unsign
     lo[1] = std::min(lo[1], p.y[i]), hi[1] = std::max(hi[1], p.y[i]);
     lo[2] = std::min(lo[2], p.z[i]), hi[2] = std::max(hi[2], p.z[i]);
     rmax = std::max(rmax, p.radius[i]);
-    rmin_seen = std::min(rmin_seen, p.radius[i]), mmax_seen = std::max(mmax_seen, p.mass[i]);
+    rmin_seen = std::min(rmin_seen, p.radius[i]), mmax_seen = std::max(mmax_seen, s.mass(i));
   }
   // Cells at least as large as the largest cutoff (2 r_max + skin), and not more cells than ~2 per particle.
   double cell = 2 * rmax + skin;
@@ -119,7 +119,7 @@ void NeighborList::build(const State& s, const Histories& h, double skin, unsign
           for (std::uint32_t k = cell_start_[cc]; k < cell_start_[cc + 1]; ++k) {
             const std::uint32_t jj = cell_items_[k];
             // half: each local pair once (j > i); full: every partner but itself
-            if ((full ? jj == i : jj < nl && jj <= i) || (p.frozen[i] && p.frozen[jj])) continue;
+            if ((full ? jj == i : jj < nl && jj <= i) || (s.frozen(i) && s.frozen(jj))) continue;
             if (newton && jj >= nl && p.id[jj] < p.id[i]) continue;  // the ghost's owner computes it
             const double dx = p.x[i] - p.x[jj], dy = p.y[i] - p.y[jj], dz = p.z[i] - p.z[jj];
             const double cut = p.radius[i] + p.radius[jj] + skin;

@@ -211,7 +211,7 @@ OverlapReport scan_overlaps(const State& s, const NeighborList& list, const Engi
            2 * std::min(p.radius[i], p.radius[j]), i,
            [&] { return fmt::format("particle id {}", p.id[j]); });
     }
-    if (p.frozen[i] || !wanted(p.id[i])) continue;  // frozen particles do not touch walls and blocks
+    if (s.frozen(i) || !wanted(p.id[i])) continue;  // frozen particles do not touch walls and blocks
     for (const auto& w : c.walls)
       take(p.radius[i] - wall_distance(w, p.x[i], p.y[i], p.z[i]), 2 * p.radius[i], i,
            [&] { return wall_name(w); });
@@ -297,18 +297,18 @@ void impact_check(const State& s, const NeighborList& list, const EngineConfig& 
       const double r = std::sqrt(dx * dx + dy * dy + dz * dz);
       if (!(r > 0)) continue;
       const double u = -((p.vx[i] - p.vx[j]) * dx + (p.vy[i] - p.vy[j]) * dy + (p.vz[i] - p.vz[j]) * dz) / r;
-      const double mi = p.mass[i], mj = p.mass[j];
-      const double meff = p.frozen[i] ? mj : p.frozen[j] ? mi : mi * mj / (mi + mj);
+      const double mi = s.mass(i), mj = s.mass(j);
+      const double meff = s.frozen(i) ? mj : s.frozen(j) ? mi : mi * mj / (mi + mj);
       consider(u, p.radius[i] + p.radius[j] - r, meff, hertz_scale_pair(p.radius[i], p.radius[j]),
                std::min(p.radius[i], p.radius[j]), i, 0, p.id[j]);
     }
-    if (p.frozen[i]) continue;
+    if (s.frozen(i)) continue;
     const double v[3] = {p.vx[i], p.vy[i], p.vz[i]}, pos[3] = {p.x[i], p.y[i], p.z[i]};
     for (std::size_t k = 0; k < c.walls.size(); ++k) {
       const PlaneWall& w = c.walls[k];
       const double dist = wall_distance(w, pos[0], pos[1], pos[2]);
       const double u = w.particles_above ? -v[w.axis] : v[w.axis];
-      consider(u, p.radius[i] - dist, p.mass[i], hertz_scale_wall(p.radius[i]), p.radius[i], i, 1,
+      consider(u, p.radius[i] - dist, s.mass(i), hertz_scale_wall(p.radius[i]), p.radius[i], i, 1,
                static_cast<std::int64_t>(k));
     }
     for (std::size_t b = 0; b < c.blocks.size(); ++b) {
@@ -318,7 +318,7 @@ void impact_check(const State& s, const NeighborList& list, const EngineConfig& 
       const double dist = std::sqrt(r2);
       if (!(dist > 0)) continue;
       const double u = -(v[0] * d[0] + v[1] * d[1] + v[2] * d[2]) / dist;
-      consider(u, p.radius[i] - dist, p.mass[i], hertz_scale_wall(p.radius[i]), p.radius[i], i, 2,
+      consider(u, p.radius[i] - dist, s.mass(i), hertz_scale_wall(p.radius[i]), p.radius[i], i, 2,
                static_cast<std::int64_t>(b));
     }
   }

@@ -8,6 +8,13 @@
 
 namespace granflow::simulation {
 
+// Mass of a sphere of diameter d at unit density (rho = 1): m = rho pi d^3 / 6, in m (the mass of a unit
+// sphere d = 1 is pi / 6). The one expression Particles::add and the engine's masses (engine/State.hpp) use,
+// so that a mass derived from the radius is the same double as the one add() stored.
+inline double unit_sphere_mass(double diameter) {
+  return std::numbers::pi / 6.0 * diameter * diameter * diameter;
+}
+
 struct Particles {
   std::vector<std::int64_t> id;
   std::vector<double> x, y, z;       // position, d
@@ -27,14 +34,15 @@ struct Particles {
     x.push_back(px), y.push_back(py), z.push_back(pz);
     for (auto* v : {&vx, &vy, &vz, &wx, &wy, &wz, &fx, &fy, &fz, &tx, &ty, &tz}) v->push_back(0.0);
     radius.push_back(0.5 * diameter);
-    mass.push_back(std::numbers::pi / 6.0 * diameter * diameter * diameter);
+    mass.push_back(unit_sphere_mass(diameter));
     frozen.push_back(0);
   }
 
   // Moment of inertia of a solid sphere: 2/5 m r^2.
   double inertia(std::size_t i) const { return 0.4 * mass[i] * radius[i] * radius[i]; }
 
-  // Reorders (or, with fewer entries, selects): new index k holds old particle order[k].
+  // Reorders (or, with fewer entries, selects): new index k holds old particle order[k]. An empty `mass` or
+  // `frozen` (the engine's own state keeps neither: engine/State.hpp) stays empty.
   void permute(const std::vector<std::uint32_t>& order);
 };
 
