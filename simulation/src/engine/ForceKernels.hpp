@@ -214,7 +214,8 @@ GRANFLOW_HOT_LOOP std::size_t wall_forces_along(const Model& model, const Partic
     touching2 += 2;
     in.rsq = dist * dist;
     in.radsum = ri;
-    in.meff = state_mass(unit, ri, IM[i]);  // m_eff = m_i against a body at rest (never frozen: BodyList)
+    // m_eff = m_i against a body at rest: State::mass of a particle that is never frozen (BodyList)
+    in.meff = unit ? unit_sphere_mass(2.0 * ri) : 1.0 / IM[i];
     if constexpr (Model::kScale) in.hertz_scale = hertz_scale_wall(ri);
     if constexpr (Model::kReff) in.reff = ri;
     in.vr[0] = VX[i], in.vr[1] = VY[i], in.vr[2] = VZ[i];
@@ -287,7 +288,8 @@ GRANFLOW_HOT_LOOP std::size_t block_forces(const Model& model, const ParticleVie
     touching2 += 2;
     in.del[0] = d[0], in.del[1] = d[1], in.del[2] = d[2];
     in.rsq = rsq;
-    in.meff = v.mass(i);  // m_eff = m_i against a body at rest (never frozen: BodyList)
+    // m_eff = m_i against a body at rest: State::mass of a particle that is never frozen (BodyList)
+    in.meff = v.unit_density ? unit_sphere_mass(2.0 * ri) : 1.0 / v.inv_mass[i];
     if constexpr (Model::kScale) in.hertz_scale = hertz_scale_wall(ri);
     if constexpr (Model::kReff) in.reff = ri;
     in.vr[0] = v.vx[i], in.vr[1] = v.vy[i], in.vr[2] = v.vz[i];
@@ -303,14 +305,7 @@ GRANFLOW_HOT_LOOP std::size_t block_forces(const Model& model, const ParticleVie
   return touching2;
 }
 
-// Gravity along -x on the local particles: F = -m g (g in units of g: 1 for the paper), m = State::mass (a
-// frozen particle's too: its force is not integrated, but reported).
-inline void gravity_forces(const ParticleView& v, double g) {
-  if (g == 0.0) return;
-  if (v.unit_density)  // m = unit_sphere_mass(2 r): the loop vectorises, no division
-    for (std::size_t i = 0; i < v.nlocal; ++i) v.fx[i] -= unit_sphere_mass(2.0 * v.radius[i]) * g;
-  else
-    for (std::size_t i = 0; i < v.nlocal; ++i) v.fx[i] -= v.mass(i) * g;
-}
+// Gravity along -x on the local particles: F = -m g (Forces.cpp).
+void gravity_forces(const ParticleView& v, double g);
 
 }  // namespace granflow::simulation::engine

@@ -12,6 +12,18 @@
 
 namespace granflow::simulation::engine {
 
+// F = -m g along -x (g in units of g: 1 for the paper), m = State::mass, a frozen particle's too (its force is
+// not integrated, but reported). With unit-density masses m = unit_sphere_mass(2 r), the double the
+// particle was given, from the radius (no mass array: State.hpp); the AVX2 clone does the same operations
+// four at a time.
+GRANFLOW_HOT_LOOP void gravity_forces(const ParticleView& v, double g) {
+  if (g == 0.0) return;
+  if (v.unit_density)
+    for (std::size_t i = 0; i < v.nlocal; ++i) v.fx[i] -= unit_sphere_mass(2.0 * v.radius[i]) * g;
+  else
+    for (std::size_t i = 0; i < v.nlocal; ++i) v.fx[i] -= v.mass(i) * g;
+}
+
 namespace {
 
 template <class Model>

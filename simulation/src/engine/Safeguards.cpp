@@ -268,6 +268,15 @@ bool impact_due(const NeighborList& list, const EngineConfig& c, double vmax) {
   return std::max(pair, body) > kImpactWarnFraction * list.rmin_seen;
 }
 
+namespace {
+// The state's particles with their masses and frozen flags (State::append_to), for the advice of a message.
+Particles with_masses(const State& s) {
+  Particles out;
+  for (std::size_t i = 0; i < s.p.size(); ++i) s.append_to(out, i);
+  return out;
+}
+}  // namespace
+
 // Every pair of the neighbour list, wall and block contact that touches, or will within the next step, while
 // closing at normal speed u gets impact_overlap(u) (Stability.hpp, from first touch) against the smaller
 // radius.
@@ -337,7 +346,7 @@ void impact_check(const State& s, const NeighborList& list, const EngineConfig& 
         "each other). {}",
         step, p.id[worst.i], partner, worst.u, std::max(worst.delta, 0.0), worst.overlap, 100 * worst.ratio,
         worst.radius, worst.meff, equivalent_kn(c), 100 * kImpactWarnFraction, 100 * kImpactStopFraction,
-        impact_remedy(c, p, worst.meff, worst.u, worst.scale, worst.radius));
+        impact_remedy(c, with_masses(s), worst.meff, worst.u, worst.scale, worst.radius));
   }
   const auto [global, message] = domain.agree_worst(worst.ratio, what);
   if (global > kImpactStopFraction) throw RuntimeFailure(message);
