@@ -95,6 +95,36 @@ TEST(Checkpoint, ResumeWithRollingResistanceIsBitForBit) {
   expect_resume_bit_for_bit(p, rolling_config());
 }
 
+// Masses set by hand (the engine keeps only their inverses, State.hpp: 1 / inv_mass is not always the mass
+// given) and frozen particles: the checkpoint holds the inverse masses as the run kept them and that the
+// masses are not all unit-density spheres, so the resumed run is bit for bit (it is not when the restore
+// takes the masses from the radii), and reports the masses and frozen flags of the uninterrupted run.
+TEST(Checkpoint, ResumeWithMassesSetByHandIsBitForBit) {
+  auto p = test::lattice_block(6, 6, 6, 1.105, 0.9, 1.1, 1.5, 13);
+  int changed = 0;
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    if (i % 3 == 0) p.mass[i] *= 2.5;  // density 2.5
+    if (i % 3 == 0) changed += 1.0 / (1.0 / p.mass[i]) != p.mass[i];
+    if (i % 17 == 4) p.frozen[i] = 1;
+  }
+  ASSERT_GT(changed, 0);  // masses whose inverse does not give them back
+  expect_resume_bit_for_bit(p, config());
+  Engine a(p, config());
+  a.run(300);
+  test::ScratchDir dir;
+  save_to(a, dir.file("m.h5"));
+  Engine c = Engine::restore(schema::CheckpointReader(dir.file("m.h5")), config());
+  const Particles &pa = a.particles(), &pc = c.particles();
+  EXPECT_EQ(pa.mass, pc.mass);
+  EXPECT_EQ(pa.frozen, pc.frozen);
+  for (std::size_t i = 0; i < pa.size(); ++i) {
+    const auto k = static_cast<std::size_t>(pa.id[i] - p.id[0]);  // lattice ids are consecutive
+    ASSERT_EQ(pa.frozen[i], p.frozen[k]);
+    if (p.frozen[k]) continue;
+    ASSERT_LE(std::abs(pa.mass[i] - p.mass[k]), std::nextafter(p.mass[k], 1e9) - p.mass[k]);
+  }
+}
+
 TEST(Checkpoint, RefusesAnotherConfigurationOrADamagedFile) {
   test::ScratchDir dir;
   Engine e(test::lattice_block(3, 3, 3, 1.2, 1.0, 1.0, 0.5, 2), config());
