@@ -176,11 +176,17 @@ class Engine {
   static Engine restore(const schema::CheckpointReader& in, EngineConfig config);
 
   // This rank's particles: the first local_count() entries; on several ranks ghost copies of other ranks'
-  // particles follow them.
+  // particles follow them. The engine keeps inverse masses only (docs/architecture.md "Memory per
+  // particle"): `mass` and `frozen` are filled in on this call and emptied when the particles next change
+  // (run, add_particles, remove_below_x): read them through a fresh call. The masses are those given
+  // (unit-density spheres exactly, masses set by hand within an ulp; a frozen particle's: the unit-density
+  // sphere's).
   const Particles& particles() const;
   std::size_t local_count() const;
   std::size_t global_count() const;  // all ranks
-  Particles& mutable_particles();    // serial only, for tests and scene set-up; call invalidate() afterwards
+  // Serial only, for tests and scene set-up; call invalidate() afterwards. Masses and frozen flags changed
+  // here are taken at the next run, add_particles, remove_below_x or save.
+  Particles& mutable_particles();
   void invalidate();                 // forces a neighbour rebuild before the next step
   const EngineConfig& config() const;
   double time() const;
