@@ -189,7 +189,8 @@ GRANFLOW_HOT_LOOP std::size_t wall_forces_along(const Model& model, const Partic
   const double* __restrict WY = v.wy;
   const double* __restrict WZ = v.wz;
   const double* __restrict R = v.radius;
-  const double* __restrict M = v.mass;
+  const double* __restrict IM = v.inv_mass;
+  const bool unit = v.unit_density;
   double* __restrict FX = v.fx;
   double* __restrict FY = v.fy;
   double* __restrict FZ = v.fz;
@@ -213,7 +214,8 @@ GRANFLOW_HOT_LOOP std::size_t wall_forces_along(const Model& model, const Partic
     touching2 += 2;
     in.rsq = dist * dist;
     in.radsum = ri;
-    in.meff = M[i];
+    // m_eff = m_i against a body at rest: State::mass of a particle that is never frozen (BodyList)
+    in.meff = unit ? unit_sphere_mass(2.0 * ri) : 1.0 / IM[i];
     if constexpr (Model::kScale) in.hertz_scale = hertz_scale_wall(ri);
     if constexpr (Model::kReff) in.reff = ri;
     in.vr[0] = VX[i], in.vr[1] = VY[i], in.vr[2] = VZ[i];
@@ -286,7 +288,8 @@ GRANFLOW_HOT_LOOP std::size_t block_forces(const Model& model, const ParticleVie
     touching2 += 2;
     in.del[0] = d[0], in.del[1] = d[1], in.del[2] = d[2];
     in.rsq = rsq;
-    in.meff = v.mass[i];
+    // m_eff = m_i against a body at rest: State::mass of a particle that is never frozen (BodyList)
+    in.meff = v.unit_density ? unit_sphere_mass(2.0 * ri) : 1.0 / v.inv_mass[i];
     if constexpr (Model::kScale) in.hertz_scale = hertz_scale_wall(ri);
     if constexpr (Model::kReff) in.reff = ri;
     in.vr[0] = v.vx[i], in.vr[1] = v.vy[i], in.vr[2] = v.vz[i];
@@ -302,10 +305,7 @@ GRANFLOW_HOT_LOOP std::size_t block_forces(const Model& model, const ParticleVie
   return touching2;
 }
 
-// Gravity along -x on the local particles: F = -m g (g in units of g: 1 for the paper).
-inline void gravity_forces(const ParticleView& v, double g) {
-  if (g != 0.0)
-    for (std::size_t i = 0; i < v.nlocal; ++i) v.fx[i] -= v.mass[i] * g;
-}
+// Gravity along -x on the local particles: F = -m g (Forces.cpp).
+void gravity_forces(const ParticleView& v, double g);
 
 }  // namespace granflow::simulation::engine

@@ -211,7 +211,7 @@ OverlapReport scan_overlaps(const State& s, const NeighborList& list, const Engi
            2 * std::min(p.radius[i], p.radius[j]), i,
            [&] { return fmt::format("particle id {}", p.id[j]); });
     }
-    if (p.frozen[i] || !wanted(p.id[i])) continue;  // frozen particles do not touch walls and blocks
+    if (s.frozen(i) || !wanted(p.id[i])) continue;  // frozen particles do not touch walls and blocks
     for (const auto& w : c.walls)
       take(p.radius[i] - wall_distance(w, p.x[i], p.y[i], p.z[i]), 2 * p.radius[i], i,
            [&] { return wall_name(w); });
@@ -268,6 +268,15 @@ bool impact_due(const NeighborList& list, const EngineConfig& c, double vmax) {
   return std::max(pair, body) > kImpactWarnFraction * list.rmin_seen;
 }
 
+namespace {
+// The state's particles with their masses and frozen flags (State::append_to), for the advice of a message.
+Particles with_masses(const State& s) {
+  Particles out;
+  for (std::size_t i = 0; i < s.p.size(); ++i) s.append_to(out, i);
+  return out;
+}
+}  // namespace
+
 // Every pair of the neighbour list, wall and block contact that touches, or will within the next step, while
 // closing at normal speed u gets impact_overlap(u) (Stability.hpp, from first touch) against the smaller
 // radius.
@@ -297,18 +306,18 @@ void impact_check(const State& s, const NeighborList& list, const EngineConfig& 
       const double r = std::sqrt(dx * dx + dy * dy + dz * dz);
       if (!(r > 0)) continue;
       const double u = -((p.vx[i] - p.vx[j]) * dx + (p.vy[i] - p.vy[j]) * dy + (p.vz[i] - p.vz[j]) * dz) / r;
-      const double mi = p.mass[i], mj = p.mass[j];
-      const double meff = p.frozen[i] ? mj : p.frozen[j] ? mi : mi * mj / (mi + mj);
+      const double mi = s.mass(i), mj = s.mass(j);
+      const double meff = s.frozen(i) ? mj : s.frozen(j) ? mi : mi * mj / (mi + mj);
       consider(u, p.radius[i] + p.radius[j] - r, meff, hertz_scale_pair(p.radius[i], p.radius[j]),
                std::min(p.radius[i], p.radius[j]), i, 0, p.id[j]);
     }
-    if (p.frozen[i]) continue;
+    if (s.frozen(i)) continue;
     const double v[3] = {p.vx[i], p.vy[i], p.vz[i]}, pos[3] = {p.x[i], p.y[i], p.z[i]};
     for (std::size_t k = 0; k < c.walls.size(); ++k) {
       const PlaneWall& w = c.walls[k];
       const double dist = wall_distance(w, pos[0], pos[1], pos[2]);
       const double u = w.particles_above ? -v[w.axis] : v[w.axis];
-      consider(u, p.radius[i] - dist, p.mass[i], hertz_scale_wall(p.radius[i]), p.radius[i], i, 1,
+      consider(u, p.radius[i] - dist, s.mass(i), hertz_scale_wall(p.radius[i]), p.radius[i], i, 1,
                static_cast<std::int64_t>(k));
     }
     for (std::size_t b = 0; b < c.blocks.size(); ++b) {
@@ -318,7 +327,7 @@ void impact_check(const State& s, const NeighborList& list, const EngineConfig& 
       const double dist = std::sqrt(r2);
       if (!(dist > 0)) continue;
       const double u = -(v[0] * d[0] + v[1] * d[1] + v[2] * d[2]) / dist;
-      consider(u, p.radius[i] - dist, p.mass[i], hertz_scale_wall(p.radius[i]), p.radius[i], i, 2,
+      consider(u, p.radius[i] - dist, s.mass(i), hertz_scale_wall(p.radius[i]), p.radius[i], i, 2,
                static_cast<std::int64_t>(b));
     }
   }
@@ -337,7 +346,7 @@ void impact_check(const State& s, const NeighborList& list, const EngineConfig& 
         "each other). {}",
         step, p.id[worst.i], partner, worst.u, std::max(worst.delta, 0.0), worst.overlap, 100 * worst.ratio,
         worst.radius, worst.meff, equivalent_kn(c), 100 * kImpactWarnFraction, 100 * kImpactStopFraction,
-        impact_remedy(c, p, worst.meff, worst.u, worst.scale, worst.radius));
+        impact_remedy(c, with_masses(s), worst.meff, worst.u, worst.scale, worst.radius));
   }
   const auto [global, message] = domain.agree_worst(worst.ratio, what);
   if (global > kImpactStopFraction) throw RuntimeFailure(message);
