@@ -14,6 +14,7 @@ add_library(granflow_tracking
   src/Linker.cpp
   src/PeakFinder.cpp
   src/Refiner.cpp
+  src/RefinerSimd.cpp
   src/SpotRefiner.cpp
   src/TrackedCsv.cpp
   src/TrackedCsvWriter.cpp

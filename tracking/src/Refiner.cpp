@@ -11,6 +11,7 @@
 #include <Eigen/Dense>
 
 #include "DampedStep.hpp"
+#include "RefinerSimd.hpp"
 #include "granflow/schema/Error.hpp"
 #include "granflow/tracking/SpotRefiner.hpp"
 
@@ -246,29 +247,21 @@ struct Pixels {
   std::size_t size() const { return n; }
 };
 
-// Appends the pixels [from, to] of one image row (its pointer, its row relative to the window) at px's end, n
-// of them in use (room for them is the caller's); sb_row: the row of the background's standard error, or
-// nullptr. The runs are short (~3-8 px on the annulus' sides): a scalar loop, without the vectoriser's
-// peeling and remainder code, is cheaper (callgrind).
-#if defined(__GNUC__) && !defined(__clang__)
-__attribute__((optimize("no-tree-vectorize")))
-#endif
-void append_run(Pixels& px, std::size_t& n, const float* row, float fr, int from, int to,
+// Appends the pixels [from, to] of one image row (its pointer, its row relative to the window, the image's
+// width) at px's end, n of them in use (room for them and 7 more is the caller's); sb_row: the row of the
+// background's standard error, or nullptr. The runs are short (~3-8 px on the annulus' sides): written in
+// blocks of 8 (RefinerSimd.hpp append_run_blocks; the scalar loop cost ~8 instructions a pixel).
+void append_run(Pixels& px, std::size_t& n, const float* row, float fr, int from, int to, int cols,
                 const float* sb_row) {
   if (to < from) return;
-  const std::size_t len = static_cast<std::size_t>(to - from + 1);
+  const int len = to - from + 1;
   // The window origin's column is a whole number (floor of the centre): the columns relative to it are
   // whole numbers, exact in float.
   const int rel = from - static_cast<int>(px.c0);
-  float* __restrict r = px.r.data() + n;
-  float* __restrict c = px.c.data() + n;
-  float* __restrict y = px.y.data() + n;
-  float* __restrict w = px.w.data() + n;
-  const float* __restrict src = row + from;
-  for (std::size_t k = 0; k < len; ++k)
-    r[k] = fr, c[k] = static_cast<float>(rel + static_cast<int>(k)), y[k] = src[k], w[k] = 1.f;
-  if (sb_row) std::copy(sb_row + from, sb_row + from + len, px.sb.data() + n);
-  n += len;
+  const detail::RunOut out{px.r.data() + n, px.c.data() + n, px.y.data() + n, px.w.data() + n,
+                           sb_row ? px.sb.data() + n : nullptr};
+  detail::append_run_blocks(out, row, sb_row, fr, rel, from, len, cols);
+  n += static_cast<std::size_t>(len);
 }
 
 // J^T J, J^T r and the squared residual of the disc model at q.p over the pixels. Lanes of 8 pixels with
@@ -361,23 +354,24 @@ GRANFLOW_PIXEL_LOOP void accumulate(const Pixels& px, double inv_s, Refiner::Fit
 // parameters absorb part of each sector's score), so each variance is divided by (H^-1 C H^-1)_uu / (H^-1)_uu
 // to be unbiased for white noise (a factor ~1.2 at G ~ 20). Per axis u only z_k = (H^-1 J_k)_u is needed:
 // (H^-1 g_b)_u = sum_b z_k r_k and (H^-1 H_b H^-1 H_b H^-1)_uu = q_b^T H^-1 q_b with q_b = sum_b J_k z_k.
-// The per-pixel values are computed in lanes of 8 (vectorised, like `accumulate`); each pixel's 16 products
-// z_u (r, J_0 .. J_4, sb, 0), u = row, col, are then added to its sector's 16 float sums as two 8-wide vector
-// adds (sector_sums). Float sums: a sector has ~20-60 pixels, so they carry ~1e-6 relative error, far below
+// The per-pixel values are computed by a vectorised pass into arrays (sector_pixels); each pixel's 16
+// products z_u (r, J_0 .. J_4, sb, 0), u = row, col, are then added to its sector's 16 float sums as two
+// 8-wide vector adds, after an 8 x 8 transpose of 8 pixels' lanes into their records (sector_sums). Float sums: a sector has ~20-60 pixels, so they carry ~1e-6 relative error, far below
 // the variance's own sampling error (a few per cent at ~20 sectors).
 constexpr double kSectorArc = 3.0;  // px of rim per sector
-constexpr int kSectorSums = 16;     // per sector: z_row (r, J_0 .. J_4, sb, 0), then z_col (the same)
+using detail::kSectorSums;         // per sector: z_row (r, J_0 .. J_4, sb, 0), then z_col (the same)
 struct SectorWork {
-  std::vector<float> a;     // per pixel: r, J_0 .. J_4 (J_4 = 1), sb, 0
-  std::vector<float> z;     // per pixel: z_row, z_col (0 for the padding)
-  std::vector<int> sector;  // per pixel: its sector
-  std::vector<float> sums;  // per sector: kSectorSums
-  std::vector<float> zero;  // per pixel: 0 (sb where the background has no standard error)
+  std::vector<float> lanes;  // per pixel, 7 arrays of m: r, J_0 .. J_3, z_row, z_col (0 for the padding)
+  std::vector<int> sector;   // per pixel: its sector
+  std::vector<float> sums;   // per sector: kSectorSums
 };
+// The outputs are separate parameters, __restrict: with pointers into one vector GCC cannot tell that they do
+// not overlap, and stores each lane's values one float at a time.
 GRANFLOW_PIXEL_LOOP void sector_pixels(const Pixels& px, double inv_s, const Refiner::Fit& q,
-                                       const Eigen::Matrix<double, 5, 5>& Hi, int n_sect, bool with_bg,
-                                       SectorWork& work) {
-  constexpr int L = 8;
+                                       const Eigen::Matrix<double, 5, 5>& Hi, int n_sect,
+                                       float* __restrict ors, float* __restrict oj0, float* __restrict oj1,
+                                       float* __restrict oj2, float* __restrict oj3, float* __restrict oz0,
+                                       float* __restrict oz1, int* __restrict os) {
   const float cr = static_cast<float>(q.p[0] - px.r0), cc = static_cast<float>(q.p[1] - px.c0);
   const float R = static_cast<float>(q.p[2]), A = static_cast<float>(q.p[3]), B = static_cast<float>(q.p[4]);
   const float is = static_cast<float>(inv_s), per_rad = static_cast<float>(n_sect / (2 * std::numbers::pi));
@@ -389,22 +383,17 @@ GRANFLOW_PIXEL_LOOP void sector_pixels(const Pixels& px, double inv_s, const Ref
   const float* __restrict pc = px.c.data();
   const float* __restrict py = px.y.data();
   const float* __restrict pw = px.w.data();
-  if (!with_bg) work.zero.assign(px.size(), 0.f);
-  const float* __restrict psb = with_bg ? px.sb.data() : work.zero.data();
-  float* __restrict oa = work.a.data();
-  float* __restrict oz = work.z.data();
-  int* __restrict os = work.sector.data();
   const std::size_t m = px.size();
-  for (std::size_t k0 = 0; k0 < m; k0 += L) {
-    alignas(32) float J0[L], J1[L], J2[L], J3[L], rs[L], z0[L], z1[L], sb[L];
-    alignas(32) int sc[L];
+  // Lanes of 8 (m is a multiple of 8): a loop the compiler vectorises.
+  constexpr int L = 8;
+  for (std::size_t k0 = 0; k0 < m; k0 += L)
     for (int l = 0; l < L; ++l) {
       const std::size_t k = k0 + static_cast<std::size_t>(l);
       const float dr = pr[k] - cr, dc = pc[k] - cc, rho = std::sqrt(dr * dr + dc * dc);
       float e, de;
       edge((R - rho) * is, e, de);
       const float gs = A * de * is, ir = gs / std::max(rho, 1e-6f);
-      J0[l] = ir * dr, J1[l] = ir * dc, J2[l] = gs, J3[l] = e;
+      const float J0 = ir * dr, J1 = ir * dc, J2 = gs, J3 = e;
       // The pixel's angle atan2(dr, dc) in (-pi, pi] to ~1e-5 rad (a minimax polynomial of atan on [0, 1]
       // and the octants' symmetry), branch-free.
       const float ax = std::abs(dc), ay = std::abs(dr);
@@ -413,35 +402,21 @@ GRANFLOW_PIXEL_LOOP void sector_pixels(const Pixels& px, double inv_s, const Ref
       t = ay > ax ? 0.5f * pi - t : t;
       t = dc < 0 ? pi - t : t;
       t = dr < 0 ? -t : t;
+      ors[k] = py[k] - (B + A * e), oj0[k] = J0, oj1[k] = J1, oj2[k] = J2, oj3[k] = J3;
       // The padding (weight 0) adds nothing: its z are 0.
-      z0[l] = (h[0][0] * J0[l] + h[0][1] * J1[l] + h[0][2] * J2[l] + h[0][3] * J3[l] + h[0][4]) * pw[k];
-      z1[l] = (h[1][0] * J0[l] + h[1][1] * J1[l] + h[1][2] * J2[l] + h[1][3] * J3[l] + h[1][4]) * pw[k];
-      rs[l] = py[k] - (B + A * e);
-      sb[l] = psb[k];
-      sc[l] = static_cast<int>(std::min(top, std::max(0.f, (t + pi) * per_rad)));
+      oz0[k] = (h[0][0] * J0 + h[0][1] * J1 + h[0][2] * J2 + h[0][3] * J3 + h[0][4]) * pw[k];
+      oz1[k] = (h[1][0] * J0 + h[1][1] * J1 + h[1][2] * J2 + h[1][3] * J3 + h[1][4]) * pw[k];
+      os[k] = static_cast<int>(std::min(top, std::max(0.f, (t + pi) * per_rad)));
     }
-    for (int l = 0; l < L; ++l) {
-      const std::size_t k = k0 + static_cast<std::size_t>(l);
-      float* o = oa + 8 * k;
-      o[0] = rs[l], o[1] = J0[l], o[2] = J1[l], o[3] = J2[l], o[4] = J3[l], o[5] = 1.f, o[6] = sb[l], o[7] = 0.f;
-      oz[2 * k] = z0[l], oz[2 * k + 1] = z1[l], os[k] = sc[l];
-    }
-  }
 }
-// Each pixel's products z_u (r, J, sb, 0) added to its sector's sums: two 8-wide vector multiply-adds (GCC's
-// vector extension; two SSE operations each on the baseline).
-GRANFLOW_PIXEL_LOOP void sector_sums(std::size_t m, SectorWork& work) {
-  typedef float v8 __attribute__((vector_size(32), aligned(4), may_alias));
-  const float* a = work.a.data();
-  const float* z = work.z.data();
-  const int* sect = work.sector.data();
-  float* sums = work.sums.data();
-  for (std::size_t k = 0; k < m; ++k) {
-    v8* s = reinterpret_cast<v8*>(sums + kSectorSums * sect[k]);
-    const v8 ak = *reinterpret_cast<const v8*>(a + 8 * k);
-    s[0] += z[2 * k] * ak;
-    s[1] += z[2 * k + 1] * ak;
-  }
+// Each pixel's products z_u (r, J, sb, 0) added to its sector's sums (RefinerSimd.hpp sector_scatter: the
+// lanes of 8 pixels transposed into 8 records, then two 8-wide multiply-adds a pixel).
+void sector_sums(const Pixels& px, bool with_bg, SectorWork& work) {
+  const std::size_t m = px.size();
+  const float* l = work.lanes.data();
+  const detail::SectorLanes in{l, l + m, l + 2 * m, l + 3 * m, l + 4 * m, with_bg ? px.sb.data() : nullptr,
+                               l + 5 * m, l + 6 * m, work.sector.data()};
+  detail::sector_scatter(m, in, work.sums.data());
 }
 
 // Returns the robust variances of the row and the column, then the background's (below) of each.
@@ -458,11 +433,13 @@ std::array<double, 4> sector_robust_variance(const Pixels& px, double inv_s, con
                                              const Eigen::Matrix<double, 5, 5>& Hi, SectorWork& work) {
   const int n_sect = std::max(8, static_cast<int>(std::lround(2 * std::numbers::pi * q.p[2] / kSectorArc)));
   const std::size_t m = px.size();
-  if (work.sector.size() < m) work.a.resize(8 * m), work.z.resize(2 * m), work.sector.resize(m);
+  if (work.sector.size() < m) work.lanes.resize(7 * m), work.sector.resize(m);
   work.sums.assign(static_cast<std::size_t>(n_sect) * kSectorSums, 0.f);
   const bool with_bg = px.sb.size() >= m && !px.sb.empty();
-  sector_pixels(px, inv_s, q, Hi, n_sect, with_bg, work);
-  sector_sums(m, work);
+  float* l = work.lanes.data();
+  sector_pixels(px, inv_s, q, Hi, n_sect, l, l + m, l + 2 * m, l + 3 * m, l + 4 * m, l + 5 * m, l + 6 * m,
+                work.sector.data());
+  sector_sums(px, with_bg, work);
   std::array<double, 4> out{};
   for (int u = 0; u < 2; ++u) {
     double V = 0, absorbed = 0, Vb = 0;
@@ -673,7 +650,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
       const int r0 = std::max(0, static_cast<int>(std::floor(cur.p[0] - reach)));
       const int r1 = std::min(f.rows - 1, static_cast<int>(std::ceil(cur.p[0] + reach)));
       const double lo = std::max(0.0, cur.p[2] - band - 0.5), lo2 = lo * lo, hi2 = reach * reach;
-      // At most the bounding box (+ padding to a multiple of 8), written in place.
+      // At most the bounding box (+ padding to a multiple of 8, or the last run's block of 8), written in place.
       const std::size_t cap =
           static_cast<std::size_t>(r1 - r0 + 1) * static_cast<std::size_t>(2 * reach + 3) + 8;
       if (px.r.size() < cap) px.r.resize(cap), px.c.resize(cap), px.y.resize(cap), px.w.resize(cap);
@@ -712,10 +689,10 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
         int e = b;
         while (e >= a && !inside(e)) --e;
         if (a > e) {
-          append_run(px, n_px, row, fr, c0, c1, sb_row);  // no column inside
+          append_run(px, n_px, row, fr, c0, c1, f.cols, sb_row);  // no column inside
         } else {
-          append_run(px, n_px, row, fr, c0, a - 1, sb_row);
-          append_run(px, n_px, row, fr, e + 1, c1, sb_row);
+          append_run(px, n_px, row, fr, c0, a - 1, f.cols, sb_row);
+          append_run(px, n_px, row, fr, e + 1, c1, f.cols, sb_row);
         }
       }
       px.row_begin.push_back(n_px);
