@@ -240,6 +240,7 @@ struct Pixels {
   // the background has none (spatial, file, none).
   std::vector<float> sb;
   std::size_t n = 0;
+  std::size_t n_real = 0;  // the pixels of weight 1 (the first n_real; the rest is padding)
   // The image rows, in order: each one's row relative to the origin and the index of its first pixel (one
   // more entry: the end of the last row's pixels, before the padding).
   std::vector<float> row_at;
@@ -309,7 +310,7 @@ GRANFLOW_PIXEL_LOOP void accumulate(const Pixels& px, double inv_s, Refiner::Fit
   const float* __restrict pw = px.w.data();
   // Straight-line lane loops (no inner loops or calls), which the compiler vectorises.
   for (std::size_t k0 = 0; k0 < m; k0 += L) {
-    alignas(32) float J0[L], J1[L], J2[L], J3[L], J4[L], rs[L];
+    alignas(32) float J0[L], J1[L], J2[L], J3[L], rs[L];
     for (int l = 0; l < L; ++l) {
       const std::size_t k = k0 + static_cast<std::size_t>(l);
       const float dr = pr[k] - cr, dc = pc[k] - cc, rho = std::sqrt(dr * dr + dc * dc);
@@ -318,17 +319,18 @@ GRANFLOW_PIXEL_LOOP void accumulate(const Pixels& px, double inv_s, Refiner::Fit
                       (135135.f + y2 * (62370.f + y2 * (3150.f + 28.f * y2)));
       const float e = 0.5f * (1.f + t), de = 0.4255f * (1.f - t * t);
       const float gs = A * de * is * pw[k], ir = gs / std::max(rho, 1e-6f);
-      J0[l] = ir * dr, J1[l] = ir * dc, J2[l] = gs, J3[l] = e * pw[k], J4[l] = pw[k];
+      J0[l] = ir * dr, J1[l] = ir * dc, J2[l] = gs, J3[l] = e * pw[k];
       rs[l] = (py[k] - (B + A * e)) * pw[k];
     }
     for (int l = 0; l < L; ++l) {
-      const float j0 = J0[l], j1 = J1[l], j2 = J2[l], j3 = J3[l], j4 = J4[l], r = rs[l];
+      const float j0 = J0[l], j1 = J1[l], j2 = J2[l], j3 = J3[l], r = rs[l];
       acc[0][l] += j0 * j0, acc[1][l] += j1 * j0, acc[2][l] += j1 * j1, acc[3][l] += j2 * j0;
       acc[4][l] += j2 * j1, acc[5][l] += j2 * j2, acc[6][l] += j3 * j0, acc[7][l] += j3 * j1;
       // j4 is the weight, 1 or 0, and j0 .. j3 and r already carry it: j4 x j0 = j0, ..., j4 x j4 = j4,
-      // j4 x r = r exactly, so those products are not formed (the same sums, bit for bit).
+      // j4 x r = r exactly, so those products are not formed (the same sums, bit for bit); the sum of j4 is
+      // the number of weight-1 pixels, counted once below (float sums of 1 are exact below 2^24).
       acc[8][l] += j3 * j2, acc[9][l] += j3 * j3, acc[10][l] += j0, acc[11][l] += j1;
-      acc[12][l] += j2, acc[13][l] += j3, acc[14][l] += j4;
+      acc[12][l] += j2, acc[13][l] += j3;
       acc[15][l] += j0 * r, acc[16][l] += j1 * r, acc[17][l] += j2 * r, acc[18][l] += j3 * r;
       acc[19][l] += r, acc[20][l] += r * r;
     }
@@ -338,6 +340,7 @@ GRANFLOW_PIXEL_LOOP void accumulate(const Pixels& px, double inv_s, Refiner::Fit
     sum[a] = 0;
     for (int l = 0; l < L; ++l) sum[a] += acc[a][l];
   }
+  sum[14] = static_cast<double>(px.n_real);
   int n = 0;
   for (int u = 0; u < 5; ++u) {
     q.g[u] = sum[15 + u];
@@ -701,7 +704,7 @@ void Refiner::least_squares(const cv::Mat& f, Detections& det, std::vector<doubl
         if (sb_map) px.sb[n_px] = 0.f;
         px.r[n_px] = px.c[n_px] = px.y[n_px] = px.w[n_px] = 0.f, ++n_px;
       }
-      px.n = n_px;
+      px.n = n_px, px.n_real = static_cast<std::size_t>(m_real);
       lap(prof, tp, times_.ls_pixels);
       // Subtract each neighbour's disc (vectorised over the pixels).
       for (int j : nb)
