@@ -3,6 +3,8 @@
 // it, AVX2) and the annulus runs written in blocks of 8 (with the guard against reading past the row).
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstdint>
 #include <cstring>
 #include <random>
 #include <vector>
@@ -104,4 +106,41 @@ TEST(RefinerSimd, AppendRunBlocksMatchesScalar) {
       for (float x : b[4]) ASSERT_EQ(x, -99.f) << "the standard error was written without one";
     }
   }
+}
+
+TEST(RefinerSimd, RayEdgesMatchScalarBitForBit) {
+  if (!cpu_has_avx2()) GTEST_SKIP() << "no AVX2 on this CPU: its path is not compared";
+  std::mt19937 rng(11);
+  const int rows = 61, cols = 70;
+  // A smooth bright disc (and its neighbours' parts) on noise, so that the rays cross the half level at
+  // various distances; random centres, some near the border (clamped samples: inside false).
+  std::vector<float> img(static_cast<std::size_t>(rows) * cols);
+  std::uniform_real_distribution<double> ur(0.0, 1.0);
+  std::normal_distribution<float> g(0.f, 0.05f);
+  int compared = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    const double cr = ur(rng) * (rows - 1), cc = ur(rng) * (cols - 1), R = 3 + 10 * ur(rng);
+    for (int r = 0; r < rows; ++r)
+      for (int c = 0; c < cols; ++c) {
+        const double rho = std::hypot(r - cr, c - cc);
+        img[static_cast<std::size_t>(r) * cols + c] = static_cast<float>(1 / (1 + std::exp(1.7 * (rho - R)))) + g(rng);
+      }
+    const RayImage im{img.data(), static_cast<std::size_t>(cols), rows, cols};
+    const double row = cr + ur(rng) - 0.5, col = cc + ur(rng) - 0.5, rmax = 0.7 * 2 * R + 3 * ur(rng);
+    const bool inside = row - rmax >= 0 && row + rmax <= rows - 1.001 && col - rmax >= 0 && col + rmax <= cols - 1.001;
+    const float half = static_cast<float>(0.3 + 0.4 * ur(rng));
+    double a[8], b[8];
+    ray_edges_scalar(im, inside, row, col, rmax, half, a);
+    ray_edges_avx2(im, inside, row, col, rmax, half, b);
+    for (int k = 0; k < 8; ++k) {
+      std::uint64_t x, y;
+      std::memcpy(&x, &a[k], 8), std::memcpy(&y, &b[k], 8);
+      ASSERT_EQ(x, y) << "ray " << k << " from (" << row << ", " << col << "), rmax " << rmax << ", inside "
+                      << inside << ": " << a[k] << " vs " << b[k];
+    }
+    compared += inside ? 1 : 1000;
+  }
+  // Both kinds of rays were compared: whole rays inside the image and clamped ones.
+  EXPECT_GT(compared % 1000, 10);
+  EXPECT_GT(compared / 1000, 10);
 }

@@ -104,35 +104,12 @@ double Refiner::initial_radius(const cv::Mat& f, double row, double col) const {
   const float half = static_cast<float>(0.5 * level / 9);
   if (!(half > 0)) return 0.45 * D;
   // Samples every 1 px along each ray (the edge is ~0.65 px wide: the crossing is interpolated linearly
-  // between the last sample above and the first below); bilinear, with raw row pointers when the whole ray
-  // is inside the image.
-  const float* base = f.ptr<float>(0);
-  const std::size_t stride = f.step1();
+  // between the last sample above and the first below); bilinear, clamped into the image unless the whole
+  // ray is inside it (RefinerSimd.hpp ray_edges: the 8 rays as the lanes of AVX2 vectors where there are).
   const bool inside =
       row - rmax >= 0 && row + rmax <= f.rows - 1.001 && col - rmax >= 0 && col + rmax <= f.cols - 1.001;
-  auto sample = [&](double r, double c) -> float {
-    if (!inside) r = std::clamp(r, 0.0, f.rows - 1.001), c = std::clamp(c, 0.0, f.cols - 1.001);
-    const int i = static_cast<int>(r), j = static_cast<int>(c);
-    const float u = static_cast<float>(r - i), v = static_cast<float>(c - j);
-    const float* p = base + static_cast<std::size_t>(i) * stride + j;
-    return (1 - u) * ((1 - v) * p[0] + v * p[1]) + u * ((1 - v) * p[stride] + v * p[stride + 1]);
-  };
-  constexpr double kDir[8][2] = {{0, 1},  {0.70710678, 0.70710678},   {1, 0},  {0.70710678, -0.70710678},
-                                 {0, -1}, {-0.70710678, -0.70710678}, {-1, 0}, {-0.70710678, 0.70710678}};
   double d[8];
-  for (int k = 0; k < 8; ++k) {
-    const double dr = kDir[k][0], dc = kDir[k][1];
-    float prev = sample(row, col);
-    d[k] = rmax;
-    for (double x = 1; x <= rmax; x += 1) {
-      const float v = sample(row + x * dr, col + x * dc);
-      if (v < half) {
-        d[k] = x - 1 + (prev - half) / std::max(1e-12f, prev - v);
-        break;
-      }
-      prev = v;
-    }
-  }
+  detail::ray_edges({f.ptr<float>(0), f.step1(), f.rows, f.cols}, inside, row, col, rmax, half, d);
   std::nth_element(d, d + 4, d + 8);
   return std::clamp(d[4], r_start_lo_, r_hi_);
 }

@@ -54,4 +54,24 @@ void append_run_scalar(const RunOut& out, const float* src, const float* sb_src,
 void append_run_blocks(const RunOut& out, const float* src, const float* sb_src, float fr, int rel, int from,
                        int len, int row_end);
 
+// The first radius' rays (Refiner.cpp initial_radius): along each of the 8 directions kRayDir from (row,
+// col), samples of the image every 1 px (x = 1, 2, .. <= rmax; bilinear; with each position clamped to
+// [0, rows - 1.001] x [0, cols - 1.001] unless inside, the caller's promise that every ray stays within
+// it), and d[k] = x - 1 + (prev - half) / max(1e-12, prev - v) at the first sample v below half (prev: the
+// sample before it, the centre's at x = 1), or rmax where none is. The AVX2 path runs the 8 rays as 8
+// lanes (the positions in double, 4 lanes a register; the 4 neighbours gathered): the same operations as the
+// scalar one, lane by lane.
+struct RayImage {
+  const float* base;  // row 0 of a float image
+  std::size_t stride;  // floats per row
+  int rows, cols;
+};
+inline constexpr double kRayDir[8][2] = {{0, 1},  {0.70710678, 0.70710678},   {1, 0},  {0.70710678, -0.70710678},
+                                         {0, -1}, {-0.70710678, -0.70710678}, {-1, 0}, {-0.70710678, 0.70710678}};
+void ray_edges_scalar(const RayImage& im, bool inside, double row, double col, double rmax, float half,
+                      double d[8]);
+void ray_edges_avx2(const RayImage& im, bool inside, double row, double col, double rmax, float half,
+                    double d[8]);  // only where the CPU has AVX2
+void ray_edges(const RayImage& im, bool inside, double row, double col, double rmax, float half, double d[8]);
+
 }  // namespace granflow::tracking::detail
