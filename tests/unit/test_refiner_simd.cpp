@@ -19,17 +19,17 @@ struct SectorCase {
   std::size_t m;
   int n_sect;
   std::vector<float> rs, J0, J1, J2, J3, sb, z0, z1;
-  std::vector<int> sector;
+  std::vector<int> sector, at;
   SectorLanes lanes(bool with_sb) const {
     return {rs.data(), J0.data(), J1.data(), J2.data(), J3.data(), with_sb ? sb.data() : nullptr,
-            z0.data(), z1.data(), sector.data()};
+            z0.data(), z1.data(), at.data()};
   }
 };
 
 SectorCase random_case(std::mt19937& rng, std::size_t m, int n_sect) {
   std::normal_distribution<float> g(0.f, 1.f);
   std::uniform_int_distribution<int> s(0, n_sect - 1);
-  SectorCase c{m, n_sect, {}, {}, {}, {}, {}, {}, {}, {}, {}};
+  SectorCase c{m, n_sect, {}, {}, {}, {}, {}, {}, {}, {}, {}, {}};
   for (auto* v : {&c.rs, &c.J0, &c.J1, &c.J2, &c.J3, &c.sb, &c.z0, &c.z1}) {
     v->resize(m);
     for (float& x : *v) x = g(rng);
@@ -37,6 +37,7 @@ SectorCase random_case(std::mt19937& rng, std::size_t m, int n_sect) {
   c.sector.resize(m);
   // Runs of the same sector (as along the annulus) and jumps between them.
   for (std::size_t k = 0; k < m; ++k) c.sector[k] = (k > 0 && rng() % 3 != 0) ? c.sector[k - 1] : s(rng);
+  for (int x : c.sector) c.at.push_back(kSectorSums * x);
   return c;
 }
 

@@ -342,7 +342,7 @@ constexpr double kSectorArc = 3.0;  // px of rim per sector
 using detail::kSectorSums;         // per sector: z_row (r, J_0 .. J_4, sb, 0), then z_col (the same)
 struct SectorWork {
   std::vector<float> lanes;  // per pixel, 7 arrays of m: r, J_0 .. J_3, z_row, z_col (0 for the padding)
-  std::vector<int> sector;   // per pixel: its sector
+  std::vector<int> sector;   // per pixel: where its sector's sums start (kSectorSums x the sector)
   std::vector<float> sums;   // per sector: kSectorSums
 };
 // The outputs are separate parameters, __restrict: with pointers into one vector GCC cannot tell that they do
@@ -386,7 +386,7 @@ GRANFLOW_PIXEL_LOOP void sector_pixels(const Pixels& px, double inv_s, const Ref
       // The padding (weight 0) adds nothing: its z are 0.
       oz0[k] = (h[0][0] * J0 + h[0][1] * J1 + h[0][2] * J2 + h[0][3] * J3 + h[0][4]) * pw[k];
       oz1[k] = (h[1][0] * J0 + h[1][1] * J1 + h[1][2] * J2 + h[1][3] * J3 + h[1][4]) * pw[k];
-      os[k] = static_cast<int>(std::min(top, std::max(0.f, (t + pi) * per_rad)));
+      os[k] = kSectorSums * static_cast<int>(std::min(top, std::max(0.f, (t + pi) * per_rad)));
     }
 }
 // Each pixel's products z_u (r, J, sb, 0) added to its sector's sums (RefinerSimd.hpp sector_scatter: the

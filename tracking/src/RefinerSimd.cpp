@@ -13,7 +13,7 @@ namespace granflow::tracking::detail {
 void sector_scatter_scalar(std::size_t m, const SectorLanes& in, float* sums) {
   for (std::size_t k = 0; k < m; ++k) {
     const float a[8] = {in.rs[k], in.J0[k], in.J1[k], in.J2[k], in.J3[k], 1.f, in.sb ? in.sb[k] : 0.f, 0.f};
-    float* s = sums + kSectorSums * in.sector[k];
+    float* s = sums + in.at[k];
     for (int v = 0; v < 8; ++v) s[v] += in.z0[k] * a[v];
     for (int v = 0; v < 8; ++v) s[8 + v] += in.z1[k] * a[v];
   }
@@ -62,7 +62,7 @@ void sector_scatter_sse2(std::size_t m, const SectorLanes& lanes, float* __restr
     const __m128 lo[4] = {a0, a1, a2, a3}, hi[4] = {b0, b1, b2, b3};
     for (int l = 0; l < 4; ++l) {
       const std::size_t k = k0 + static_cast<std::size_t>(l);
-      float* s = sums + kSectorSums * in.sector[k];
+      float* s = sums + in.at[k];
       const __m128 z0 = _mm_set1_ps(in.z0[k]), z1 = _mm_set1_ps(in.z1[k]);
       _mm_storeu_ps(s, _mm_add_ps(_mm_loadu_ps(s), _mm_mul_ps(z0, lo[l])));
       _mm_storeu_ps(s + 4, _mm_add_ps(_mm_loadu_ps(s + 4), _mm_mul_ps(z0, hi[l])));
@@ -96,7 +96,7 @@ __attribute__((target("avx2"))) void sector_scatter_avx2(std::size_t m, const Se
                          _mm256_permute2f128_ps(u2, u6, 0x31), _mm256_permute2f128_ps(u3, u7, 0x31)};
     for (int l = 0; l < 8; ++l) {
       const std::size_t k = k0 + static_cast<std::size_t>(l);
-      float* s = sums + kSectorSums * in.sector[k];
+      float* s = sums + in.at[k];
       const __m256 z0 = _mm256_set1_ps(in.z0[k]), z1 = _mm256_set1_ps(in.z1[k]);
       _mm256_storeu_ps(s, _mm256_add_ps(_mm256_loadu_ps(s), _mm256_mul_ps(z0, c[l])));
       _mm256_storeu_ps(s + 8, _mm256_add_ps(_mm256_loadu_ps(s + 8), _mm256_mul_ps(z1, c[l])));

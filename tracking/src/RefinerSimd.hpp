@@ -12,7 +12,7 @@ namespace granflow::tracking::detail {
 // One fit's per-pixel values for the sector-robust variance (Refiner.cpp sector_robust_variance), structure
 // of arrays over m pixels (m a multiple of 8): the residual rs, the Jacobian J0 .. J3 (J4 = 1), the
 // background's standard error sb (nullptr: 0 at every pixel), z0 = (H^-1 J)_row and z1 = (H^-1 J)_col, and
-// the pixel's sector (0 <= sector < the number of sectors).
+// where the pixel's sector's sums start: kSectorSums x its sector (0 <= sector < the number of sectors).
 struct SectorLanes {
   const float* rs;
   const float* J0;
@@ -22,12 +22,12 @@ struct SectorLanes {
   const float* sb;
   const float* z0;
   const float* z1;
-  const int* sector;
+  const int* at;  // kSectorSums x the sector
 };
 inline constexpr int kSectorSums = 16;  // per sector: z_row (r, J_0 .. J_4, sb, 0), then z_col (the same)
 
 // For each pixel k in order, with a_k = (rs, J0, J1, J2, J3, 1, sb, 0)_k: adds z0_k a_k to
-// sums[16 s_k .. 16 s_k + 7] and z1_k a_k to sums[16 s_k + 8 .. 16 s_k + 15] (s_k its sector), each product
+// sums[at_k .. at_k + 7] and z1_k a_k to sums[at_k + 8 .. at_k + 15] (at_k = 16 x its sector), each product
 // and sum one float operation per element. The vector paths transpose each block of 8 pixels' lanes into 8
 // pixel records (8 x 8 float transpose) instead of storing them one float at a time.
 void sector_scatter_scalar(std::size_t m, const SectorLanes& in, float* sums);
