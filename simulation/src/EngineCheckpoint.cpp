@@ -159,11 +159,11 @@ void Engine::save(schema::CheckpointWriter* out) const {
   std::vector<double> radius = local(p.radius), mass = local(p.mass);
   std::vector<std::vector<double>> dyn;
   for (const auto* v : dynamic_arrays(p)) dyn.push_back(local(*v));
-  // The reference positions as the run uses them (floats widened exactly, or doubles: RebuildReference), so
+  // The reference positions as the run uses them (q r exactly, or doubles: RebuildReference::positions), so
   // that set() on them gives back the same reference.
   const auto& ref = I.list.reference;
   std::vector<double> rx(ref.size()), ry(ref.size()), rz(ref.size());
-  for (std::size_t i = 0; i < ref.size(); ++i) rx[i] = ref.x(i), ry[i] = ref.y(i), rz[i] = ref.z(i);
+  ref.positions(p.x.data(), p.y.data(), p.z.data(), ref.size(), rx.data(), ry.data(), rz.data());
   std::vector<double> x0 = local(rx), y0 = local(ry), z0 = local(rz);
   // Wall and block histories as dense arrays (hw = 3 or 6 per particle and body, zero where not touching;
   // bodies in order, each over every rank's particles): the format does not depend on how the engine stores
@@ -311,9 +311,9 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
   I.s.p.permute(mine);
   I.s.nlocal = mine.size();
   const std::size_t n = I.s.nlocal;
-  // The reference positions: a checkpoint of this version holds the run's own (floats widened, or doubles),
-  // an older one the exact positions they were rounded from; set() gives back the run's reference from
-  // either (RebuildReference). Without the same grid the reference is taken afresh (restore_build).
+  // The reference positions: a checkpoint of this version holds the run's own (q r, or doubles), from which
+  // set() gives back the run's reference (RebuildReference); an older one's (floats widened, or the exact
+  // positions) are rounded to the quantum as a fresh reference would be, with the same conservative bound. Without the same grid the reference is taken afresh (restore_build).
   {
     std::vector<double> rx(n), ry(n), rz(n);
     for (std::size_t k = 0; k < n; ++k) rx[k] = x0[mine[k]], ry[k] = y0[mine[k]], rz[k] = z0[mine[k]];

@@ -1,9 +1,10 @@
 // Memory per particle (issue 18: <= 300 bytes): the engine's state and the rebuild reference hold what their
 // layouts say (State: id, the 15 dynamic doubles, radius, mass, inverse mass, frozen flag = 153 bytes; the
-// reference positions as floats = 12 bytes), and the float reference is conservative: a particle that moved
-// more than skin / 2 from the exact position the reference was taken at always asks for a rebuild, however
-// the float rounding falls, and a reference taken from its own stored positions (what a checkpoint holds)
-// is the same reference.
+// reference positions as 16-bit fixed-point numbers = 6 bytes), and the 16-bit reference is conservative: a
+// particle that moved more than skin / 2 from the exact position the reference was taken at always asks for
+// a rebuild, on the step it crosses (at most one step early), however the rounding to the quantum falls and
+// wherever the coordinates wrap modulo 2^16 quanta, and a reference taken from its own stored positions
+// (what a checkpoint holds) is the same reference.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -30,7 +31,10 @@ TEST(MemoryLayout, StateAndReferenceHoldTheirLayoutsBytesPerParticle) {
   NeighborList list;
   list.set_reference(s, 0.2);
   EXPECT_FALSE(list.reference.wide());
-  EXPECT_EQ(list.reference.bytes(), 12 * n);  // 3 floats
+  EXPECT_EQ(list.reference.bytes(), 6 * n);  // 3 x 16 bits
+  // the quantum: the smallest power of two with skin / q <= 31744 (0.2 / 2^-17 = 26214.4, 0.2 / 2^-18 > 31744)
+  EXPECT_EQ(list.reference.quantum(), std::ldexp(1.0, -17));
+  EXPECT_EQ(list.reference.slack(), 0.5 * std::nextafter(std::sqrt(3.0), 2.0) * std::ldexp(1.0, -17));
 }
 
 namespace {
@@ -56,13 +60,13 @@ Moved moved(std::size_t n, double extent, double skin, double factor, unsigned s
 }
 }  // namespace
 
-// Coordinates up to 10^4 d round to floats by up to ~5e-4 d, 1 % of skin / 2: one particle moved by skin / 2
-// (1 + 1e-9) must trigger the rebuild wherever its rounding fell (an unguarded float test misses about half
-// of them); one moved by skin / 2 less twice the slack must not.
-TEST(MemoryLayout, FloatReferenceNeverRebuildsLate) {
+// One particle moved by skin / 2 (1 + 1e-9) from random positions up to 10^9 d must trigger the rebuild
+// wherever its rounding to the quantum fell (an unguarded 16-bit test misses about half of them); one moved
+// by skin / 2 less twice the slack must not.
+TEST(MemoryLayout, QuantisedReferenceNeverRebuildsLate) {
   const double skin = 0.2;
   const std::size_t n = 2000;
-  for (double extent : {1.0, 100.0, 1e4}) {
+  for (double extent : {1.0, 100.0, 1e4, 1e9}) {
     const Moved far = moved(n, extent, skin, 1 + 1e-9, 7);
     int late = 0;
     for (std::size_t i = 0; i < n; ++i) {
@@ -75,37 +79,107 @@ TEST(MemoryLayout, FloatReferenceNeverRebuildsLate) {
     RebuildReference all;
     all.set(far.x.data(), far.y.data(), far.z.data(), n, skin);
     const double slack = all.slack();
-    EXPECT_LE(slack, 3.001 * extent * std::ldexp(1.0, -24) + 1e-40);
-    const Moved near = moved(n, extent, skin, 1 - 4 * slack / skin - 1e-9, 7);  // by skin / 2 - 2 slack
+    EXPECT_LE(slack, 0.87 * all.quantum());
+    const Moved near = moved(n, extent, skin, 1 - 4.01 * slack / skin, 7);  // by skin / 2 - 2.005 slack
     RebuildReference r;
     r.set(near.x.data(), near.y.data(), near.z.data(), n, skin);
     EXPECT_FALSE(r.exceeded(near.mx.data(), near.my.data(), near.mz.data(), n)) << "extent " << extent;
   }
 }
 
-// What a checkpoint stores (the reference positions as the run holds them) gives back the same reference;
-// coordinates too large for the float bound keep doubles, the exact skin / 2 test.
+// A particle that starts where the rounding to the quantum is worst (half a quantum off the grid, either
+// side, on every axis; near 0, near 2^16 quanta where the stored 16 bits wrap, and far out) and moves at
+// skin / 200 a step, along an axis or a diagonal, either way: the first step it is beyond skin / 2 of where it
+// started must ask for the rebuild, and no step before the one before it (2 slack = sqrt(3) q is far less
+// than a step). Rounding the reference the wrong way, or a threshold without the quantisation bound, asks
+// one step late for some of them.
+TEST(MemoryLayout, HairCrossingRebuildsOnTheStep) {
+  const double skin = 0.2, q = std::ldexp(1.0, -17), step = skin / 200;
+  const double dirs[][3] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, 0, -1}, {1, 1, 1}, {-1, 1, -1}, {1, -2, 0.5}};
+  int checked = 0, late = 0, early = 0;
+  for (double base : {0.0, 65536.0, 65535.5 - 30000, 1e9, -3.0 * 65536})
+    for (double off : {0.5 - 1e-6, 0.5 + 1e-6, -0.5 + 1e-6, -0.5 - 1e-6, 0.25})
+      for (const auto& d : dirs) {
+        const double len = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+        // (the hair: the first step beyond skin / 2 is beyond it by at least a part in 10^4 of a step)
+        const double x0[3] = {(base + off) * q, (base - off + 7) * q, (base + off - 11) * q};
+        RebuildReference r;
+        r.set(&x0[0], &x0[1], &x0[2], 1, skin);
+        ASSERT_FALSE(r.wide());
+        int first_exact = -1, first = -1;
+        for (int k = 1; k <= 200 && (first_exact < 0 || first < 0); ++k) {
+          double x[3];
+          for (int a = 0; a < 3; ++a) x[a] = x0[a] + k * step * d[a] / len;
+          const double dx = x[0] - x0[0], dy = x[1] - x0[1], dz = x[2] - x0[2];
+          if (first_exact < 0 && dx * dx + dy * dy + dz * dz > 0.25 * skin * skin) first_exact = k;
+          if (first < 0 && r.exceeded(&x[0], &x[1], &x[2], 1)) first = k;
+        }
+        ++checked;
+        late += first < 0 || first > first_exact;
+        early += first >= 0 && first < first_exact - 1;
+      }
+  EXPECT_EQ(checked, 5 * 5 * 7);
+  EXPECT_EQ(late, 0);
+  EXPECT_EQ(early, 0);
+}
+
+// At the step limit (the last check passed, then a step of skin / 2: up to skin from the reference) the
+// 16-bit reference still reads back the right displacement, across the 2^16-quanta wrap, and positions()
+// gives back q round(x / q) of where the reference was taken.
+TEST(MemoryLayout, ReferenceReadsBackAcrossTheWrapAtTheStepLimit) {
+  const double skin = 0.2;
+  const double q = std::ldexp(1.0, -17);
+  for (double base : {-0.3, 65536 * q - 0.1, 5 * 65536 * q + 0.05, 1e6}) {
+    const Moved m = moved(500, 0.15, skin, 2.0, 11);  // moved by skin
+    std::vector<double> x(m.x), y(m.y), z(m.z);
+    for (auto* v : {&x, &y, &z})
+      for (double& c : *v) c += base;
+    std::vector<double> mx(m.mx), my(m.my), mz(m.mz);
+    for (auto* v : {&mx, &my, &mz})
+      for (double& c : *v) c += base;
+    RebuildReference r;
+    r.set(x.data(), y.data(), z.data(), x.size(), skin);
+    ASSERT_FALSE(r.wide());
+    std::vector<double> rx(x.size()), ry(x.size()), rz(x.size());
+    r.positions(mx.data(), my.data(), mz.data(), x.size(), rx.data(), ry.data(), rz.data());
+    for (std::size_t i = 0; i < x.size(); ++i) {
+      ASSERT_EQ(rx[i], std::nearbyint(x[i] / q) * q) << "base " << base;
+      ASSERT_EQ(ry[i], std::nearbyint(y[i] / q) * q);
+      ASSERT_EQ(rz[i], std::nearbyint(z[i] / q) * q);
+      RebuildReference one;
+      one.set(&x[i], &y[i], &z[i], 1, skin);
+      EXPECT_TRUE(one.exceeded(&mx[i], &my[i], &mz[i], 1)) << "base " << base << " particle " << i;
+    }
+  }
+}
+
+// What a checkpoint stores (the reference positions as the run holds them, read back from the current
+// positions) gives back the same reference; coordinates too large for the 16-bit bound keep doubles, the
+// exact skin / 2 test.
 TEST(MemoryLayout, ReferenceFromItsStoredPositionsIsTheSame) {
   const double skin = 0.2;
-  for (double extent : {50.0, 1e7}) {
+  for (double extent : {50.0, 1e12}) {
     const Moved m = moved(500, extent, skin, 1.0, 3);
     RebuildReference a, b;
     a.set(m.x.data(), m.y.data(), m.z.data(), m.x.size(), skin);
-    EXPECT_EQ(a.wide(), extent > 1e6);
-    std::vector<double> x, y, z;
-    for (std::size_t i = 0; i < a.size(); ++i) x.push_back(a.x(i)), y.push_back(a.y(i)), z.push_back(a.z(i));
+    EXPECT_EQ(a.wide(), extent > 1e10);
+    std::vector<double> x(a.size()), y(a.size()), z(a.size());
+    a.positions(m.mx.data(), m.my.data(), m.mz.data(), a.size(), x.data(), y.data(), z.data());
     b.set(x.data(), y.data(), z.data(), x.size(), skin);
     EXPECT_EQ(b.wide(), a.wide());
     EXPECT_EQ(b.slack(), a.slack());
+    EXPECT_EQ(b.quantum(), a.quantum());
     EXPECT_EQ(b.bytes(), a.bytes());
+    std::vector<double> x2(b.size()), y2(b.size()), z2(b.size());
+    b.positions(m.mx.data(), m.my.data(), m.mz.data(), b.size(), x2.data(), y2.data(), z2.data());
     for (std::size_t i = 0; i < a.size(); ++i) {
-      ASSERT_EQ(b.x(i), a.x(i));
-      ASSERT_EQ(b.y(i), a.y(i));
-      ASSERT_EQ(b.z(i), a.z(i));
+      ASSERT_EQ(x2[i], x[i]);
+      ASSERT_EQ(y2[i], y[i]);
+      ASSERT_EQ(z2[i], z[i]);
       EXPECT_EQ(b.exceeded(&m.mx[i], &m.my[i], &m.mz[i], 1), a.exceeded(&m.mx[i], &m.my[i], &m.mz[i], 1));
     }
     if (a.wide()) {
-      EXPECT_EQ(a.x(0), m.x[0]);  // kept exact
+      EXPECT_EQ(x[0], m.x[0]);  // kept exact
     }
   }
 }

@@ -175,38 +175,77 @@ void NeighborList::build(const State& s, const Histories& h, double skin, unsign
   springs.used = c;
 }
 
+namespace {
+constexpr double kRound = 0x1.8p52;  // (v + kRound) - kRound = v rounded to an integer, for |v| < 2^51
+constexpr double kLimitQuanta = 0x1p50;  // beyond this |x / q| the positions are kept as doubles
+// Wrap-safety (RebuildReference): at a check |x / q - r| <= (1/2 + kMaxStepOverSkin) skin / q + 1, with
+// skin / q <= kSpanQuanta, stays below 2^15 - 1 (the rounding of d adds < 2^-2 there).
+static_assert((0.5 + RebuildReference::kMaxStepOverSkin) * RebuildReference::kSpanQuanta + 1 < 32767,
+              "the 16-bit reference would wrap within one step's motion");
+
+// x / q - r for the stored r mod 2^16 (`stored`), with inv_q = 1 / q a power of two: d = x inv_q - stored is
+// rounded once (the product is exact), d - 2^16 round(d / 2^16) is exact (RebuildReference).
+inline double quanta_from(double x, double inv_q, std::uint16_t stored) {
+  const double d = x * inv_q - static_cast<double>(stored);
+  const double w = (d * 0x1p-16 + kRound) - kRound;
+  return d - 65536.0 * w;
+}
+}  // namespace
+
 void RebuildReference::set(const double* x, const double* y, const double* z, std::size_t n, double skin) {
   const double half = 0.5 * skin;
-  xf_.resize(n), yf_.resize(n), zf_.resize(n);
-  double worst = 0;  // max_i |fx_i| + |fy_i| + |fz_i| (inf where a coordinate overflows a float)
-  for (std::size_t i = 0; i < n; ++i) {
-    xf_[i] = static_cast<float>(x[i]), yf_[i] = static_cast<float>(y[i]), zf_[i] = static_cast<float>(z[i]);
-    worst = std::max(worst, std::abs(double{xf_[i]}) + std::abs(double{yf_[i]}) + std::abs(double{zf_[i]}));
-  }
-  // the bound (NeighborList.hpp: 3 components of <= 2^-150 each are < 2^-147); the double rounding of
-  // `worst` (< 2^-51 relative, so < 2^-51 slack <= 2^-54 skin / 2) is inside the 2^-40 skin / 2 margin
-  slack_ = std::ldexp(worst, -24) + std::ldexp(1.0, -147);
-  wide_ = !(slack_ <= half / 8);
+  // q: the smallest power of two with skin / q <= kSpanQuanta (so skin / q > kSpanQuanta / 2)
+  int e = 0;
+  std::frexp(skin / kSpanQuanta, &e);  // skin / kSpanQuanta in [2^(e-1), 2^e)
+  q_ = std::ldexp(1.0, e);
+  while (std::ldexp(skin, -(e - 1)) <= kSpanQuanta) q_ = std::ldexp(1.0, --e);
+  while (std::ldexp(skin, -e) > kSpanQuanta) q_ = std::ldexp(1.0, ++e);
+  inv_q_ = std::ldexp(1.0, -e);
+  xq_.resize(n), yq_.resize(n), zq_.resize(n);
+  double rmax = 0;  // max_i |r| over the coordinates (NaN or inf where a coordinate is not finite)
+  auto quantise = [&](double v, std::uint16_t& out) {
+    const double r = (v * inv_q_ + kRound) - kRound;  // round(v / q), exact for |v / q| < 2^51
+    rmax = std::abs(r) > rmax || std::isnan(r) ? std::abs(r) : rmax;
+    out = std::abs(r) <= kLimitQuanta ? static_cast<std::uint16_t>(static_cast<std::int64_t>(r)) : 0;
+  };
+  for (std::size_t i = 0; i < n; ++i) quantise(x[i], xq_[i]), quantise(y[i], yq_[i]), quantise(z[i], zq_[i]);
+  wide_ = !(skin > 0 && std::isfinite(skin) && rmax <= kLimitQuanta);
   if (wide_) {
-    std::vector<float>().swap(xf_), std::vector<float>().swap(yf_), std::vector<float>().swap(zf_);
+    std::vector<std::uint16_t>().swap(xq_), std::vector<std::uint16_t>().swap(yq_);
+    std::vector<std::uint16_t>().swap(zq_);
     xd_.assign(x, x + n), yd_.assign(y, y + n), zd_.assign(z, z + n);
     slack_ = 0, lim2_ = half * half;
     return;
   }
   std::vector<double>().swap(xd_), std::vector<double>().swap(yd_), std::vector<double>().swap(zd_);
-  const double lim = half * (1 - std::ldexp(1.0, -40)) - slack_;
+  // the bound (NeighborList.hpp): |x_ref / q - r| <= 1/2 per coordinate, the read-back error es
+  const double sqrt3 = std::nextafter(std::sqrt(3.0), 2.0);  // > sqrt(3)
+  const double es = std::ldexp(rmax + 0x1p17, -53) + std::ldexp(1.0, -1074);
+  slack_ = 0.5 * sqrt3 * q_;
+  const double lim = half * inv_q_ * (1 - std::ldexp(1.0, -40)) - sqrt3 * (0.5 + es);
   lim2_ = lim * lim;
 }
 
 namespace {
 // Whether some |(x, y, z)_i - ref_i|^2 > lim2: every particle tested, no early exit, so that the loop
-// vectorises (the float reference widened 4 at a time with AVX2); a NaN compares false, as ever.
-template <class T>
-GRANFLOW_HOT_LOOP bool any_beyond(const double* x, const double* y, const double* z, const T* rx, const T* ry,
-                                  const T* rz, std::size_t n, double lim2) {
+// vectorises (AVX2: 4 particles a register); a NaN compares false, as ever.
+GRANFLOW_HOT_LOOP bool any_beyond(const double* x, const double* y, const double* z, const double* rx,
+                                  const double* ry, const double* rz, std::size_t n, double lim2) {
   unsigned beyond = 0;
   for (std::size_t i = 0; i < n; ++i) {
-    const double dx = x[i] - double{rx[i]}, dy = y[i] - double{ry[i]}, dz = z[i] - double{rz[i]};
+    const double dx = x[i] - rx[i], dy = y[i] - ry[i], dz = z[i] - rz[i];
+    beyond |= static_cast<unsigned>(dx * dx + dy * dy + dz * dz > lim2);
+  }
+  return beyond != 0;
+}
+// The same in quanta from the 16-bit reference (quanta_from).
+GRANFLOW_HOT_LOOP bool any_beyond_quanta(const double* x, const double* y, const double* z,
+                                         const std::uint16_t* rx, const std::uint16_t* ry,
+                                         const std::uint16_t* rz, std::size_t n, double inv_q, double lim2) {
+  unsigned beyond = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    const double dx = quanta_from(x[i], inv_q, rx[i]), dy = quanta_from(y[i], inv_q, ry[i]),
+                 dz = quanta_from(z[i], inv_q, rz[i]);
     beyond |= static_cast<unsigned>(dx * dx + dy * dy + dz * dz > lim2);
   }
   return beyond != 0;
@@ -215,12 +254,28 @@ GRANFLOW_HOT_LOOP bool any_beyond(const double* x, const double* y, const double
 
 bool RebuildReference::exceeded(const double* x, const double* y, const double* z, std::size_t n) const {
   return wide_ ? any_beyond(x, y, z, xd_.data(), yd_.data(), zd_.data(), n, lim2_)
-               : any_beyond(x, y, z, xf_.data(), yf_.data(), zf_.data(), n, lim2_);
+               : any_beyond_quanta(x, y, z, xq_.data(), yq_.data(), zq_.data(), n, inv_q_, lim2_);
+}
+
+void RebuildReference::positions(const double* x, const double* y, const double* z, std::size_t n,
+                                 double* rx, double* ry, double* rz) const {
+  if (wide_) {
+    std::copy(xd_.begin(), xd_.begin() + n, rx), std::copy(yd_.begin(), yd_.begin() + n, ry);
+    std::copy(zd_.begin(), zd_.begin() + n, rz);
+    return;
+  }
+  // r = x / q - D, an integer: rounded to it (D is within es < 1/2 of x / q - r), then q r exactly
+  auto back = [&](double v, std::uint16_t stored) {
+    const double r = (v * inv_q_ - quanta_from(v, inv_q_, stored) + kRound) - kRound;
+    return r * q_;
+  };
+  for (std::size_t i = 0; i < n; ++i)
+    rx[i] = back(x[i], xq_[i]), ry[i] = back(y[i], yq_[i]), rz[i] = back(z[i], zq_[i]);
 }
 
 std::size_t RebuildReference::bytes() const {
   auto b = [](const auto& v) { return v.capacity() * sizeof(v[0]); };
-  return b(xf_) + b(yf_) + b(zf_) + b(xd_) + b(yd_) + b(zd_);
+  return b(xq_) + b(yq_) + b(zq_) + b(xd_) + b(yd_) + b(zd_);
 }
 
 std::size_t NeighborList::bytes() const {

@@ -19,42 +19,58 @@
 namespace granflow::simulation::engine {
 
 // The positions the rebuild criterion measures displacements from (those of the local particles at the last
-// build), stored as floats: they only feed the test "some particle moved more than skin / 2", which is made
-// conservative against their rounding, so a rebuild is never later than with the exact positions (12 bytes a
-// particle instead of 24). Rounding to nearest float: |x - fl(x)| <= 2^-24 |fl(x)| for a normal float and
-// <= 2^-150 for a subnormal or zero one, so the stored point is within
-//   slack = 2^-24 max_i (|fx_i| + |fy_i| + |fz_i|) + 2^-147
-// (1-norm >= 2-norm) of the exact one, and |x - x_ref| <= |x - fl(x_ref)| + slack: the test moves the
-// threshold from skin / 2 to skin / 2 - slack, less a further 2^-40 skin / 2 that covers the double rounding
-// of the test's own arithmetic (a few 2^-53 relative). Where coordinates are so large that slack would exceed
-// skin / 16 (|x| ~ 10^5 d for skin 0.2 d) or do not fit a float, the positions are kept as doubles instead
-// (and the threshold is skin / 2, as ever). Which of the two, and the floats, are a function of the positions
-// given to set(): a checkpoint stores position(i) (a float widened exactly, or the double) and set() on those
-// gives back the same floats, slack and threshold, so a resumed run rebuilds at the same steps.
+// build), stored as 16-bit fixed-point numbers: they only feed the test "some particle moved more than
+// skin / 2", which is made conservative against their rounding, so a rebuild is never later than with the
+// exact positions (6 bytes a particle instead of 24 as doubles or 12 as floats).
+//
+// The quantum q is the smallest power of two with skin / q <= kSpanQuanta = 31744 (so q < skin / 15872). A
+// coordinate x (d) is kept as r mod 2^16 with r = round(x / q) (x / q exact: q is a power of two), hence
+//   |x_ref - q r| <= q / 2 per coordinate, and the stored point is within slack = sqrt(3) q / 2 of x_ref.
+// The test reads a coordinate x back as D = d - 2^16 round(d / 2^16), d = x / q - (r mod 2^16), which is
+// x / q - r exactly up to the rounding of d (<= 2^-53 |d| <= es = 2^-53 (max_i |r_i| + 2^17) + 2^-1074),
+// provided |x / q - r| < 2^15 - 1 (wrap-safety). That holds at every check: the last check passed, so the
+// particle was within skin / 2 + slack of x_ref, and one step moves it at most kMaxStepOverSkin skin (the
+// per-step limit check_drift enforces: a larger step stops the run), so |x / q - r| <= (1/2 +
+// kMaxStepOverSkin) skin / q + 1 <= 31745 (static_assert in NeighborList.cpp). By the triangle inequality
+// |x - x_ref| <= q |D| + q sqrt(3) (1/2 + es), so the test "|D|^2 > lim^2" with
+//   lim = (skin / 2q) (1 - 2^-40) - sqrt(3) (1/2 + es)          (in quanta)
+// fires whenever a particle moved more than skin / 2 (the 2^-40 relative margin covers the double rounding
+// of |D|^2 and of lim^2, a few 2^-53). It may fire earlier than the exact test by at most 2 slack = sqrt(3) q
+// of motion (< 1.1e-4 skin). Where |x / q| would exceed 2^50 (beyond ~10^10 d for skin 0.2 d; also for a
+// non-finite coordinate) the positions are kept as doubles instead (the threshold is skin / 2, as ever).
+// Which of the two, r mod 2^16 and the threshold are functions of the positions given to set() through r
+// only: a checkpoint stores positions() (q r exactly, or the doubles) and set() on those gives back the same
+// reference and threshold, so a resumed run rebuilds at the same steps.
 class RebuildReference {
  public:
+  // The largest motion (in skins) of a particle in one step that check_drift lets a run go on with.
+  static constexpr double kMaxStepOverSkin = 0.5;
+  // skin / q is at most this many quanta (and more than half of it).
+  static constexpr double kSpanQuanta = 31744;
+
   void set(const double* x, const double* y, const double* z, std::size_t n, double skin);
-  // Some particle i < n moved more than skin / 2 (the skin given to set()) from its reference position.
+  // Some particle i < n moved more than skin / 2 (the skin given to set()) from its reference position;
+  // (x, y, z) within the step limit of the last check (above).
   bool exceeded(const double* x, const double* y, const double* z, std::size_t n) const;
-  std::size_t size() const { return wide_ ? xd_.size() : xf_.size(); }
-  // The stored reference position of particle i (d): what the test measures from.
-  double x(std::size_t i) const { return wide_ ? xd_[i] : double{xf_[i]}; }
-  double y(std::size_t i) const { return wide_ ? yd_[i] : double{yf_[i]}; }
-  double z(std::size_t i) const { return wide_ ? zd_[i] : double{zf_[i]}; }
-  // At most this far (d) from the exact positions given to set() (0 when kept as doubles).
+  std::size_t size() const { return wide_ ? xd_.size() : xq_.size(); }
+  // The stored reference positions (d) of particles 0..n-1: q r, exact, recovered from the 16 bits and the
+  // current positions (x, y, z), each within the step limit of the last check as for exceeded() (or the
+  // doubles kept).
+  void positions(const double* x, const double* y, const double* z, std::size_t n, double* rx, double* ry,
+                 double* rz) const;
+  // The stored reference point is at most this far (d) from the exact position given to set() (0 when kept
+  // as doubles).
   double slack() const { return slack_; }
+  // The quantum q (d); 0 when kept as doubles.
+  double quantum() const { return wide_ ? 0.0 : q_; }
   bool wide() const { return wide_; }
-  // f(x, y, z) on the stored arrays (const float* or, where floats would not do, const double*).
-  template <class F>
-  decltype(auto) visit(F&& f) const {
-    return wide_ ? f(xd_.data(), yd_.data(), zd_.data()) : f(xf_.data(), yf_.data(), zf_.data());
-  }
   std::size_t bytes() const;
 
  private:
-  std::vector<float> xf_, yf_, zf_;
-  std::vector<double> xd_, yd_, zd_;  // only where floats would not do
-  double slack_ = 0, lim2_ = 0;       // lim2_: the squared threshold
+  std::vector<std::uint16_t> xq_, yq_, zq_;  // r mod 2^16
+  std::vector<double> xd_, yd_, zd_;         // only where 16 bits would not do
+  double q_ = 1, inv_q_ = 1;                 // the quantum (d) and 1 / q, powers of two
+  double slack_ = 0, lim2_ = 0;              // lim2_: the squared threshold (quanta^2, or d^2 when wide)
   bool wide_ = false;
 };
 
@@ -83,7 +99,7 @@ class NeighborList {
   std::vector<std::uint32_t> offset, j;
   std::vector<std::uint32_t> slot;  // per entry: kNoSlot when not touching (ContactHistory.hpp)
   ContactSlots springs;             // the touching contacts' histories (hw per slot), only with history
-  RebuildReference reference;  // positions of local particles at the last build (rounded to float)
+  RebuildReference reference;  // positions of local particles at the last build (16-bit fixed point)
   // Over local and ghost particles at the last build: bounds for the impact trigger (Safeguards.hpp).
   double rmin_seen = 0.5, mmax_seen = 0;
 

@@ -114,24 +114,27 @@ bool bodies_clear(const State& s, const NeighborList& list, const EngineConfig& 
   const auto& ref = list.reference;
   const std::size_t n = s.nlocal;
   if (ref.size() != n) return false;
-  // A reference position is within ref.slack() of the exact one (RebuildReference): clear by that much more.
+  // The reference positions (q r, recovered from the 16-bit reference and the current positions,
+  // RebuildReference::positions), each within ref.slack() of the exact one: clear by that much more.
+  std::vector<double> rx(n), ry(n), rz(n);
+  ref.positions(s.p.x.data(), s.p.y.data(), s.p.z.data(), n, rx.data(), ry.data(), rz.data());
   const double reach = c.skin + ref.slack(), reach2 = reach * reach;
-  // One branch-free pass per wall and block over the reference positions (floats, or doubles where floats
-  // would not do), counting the centres within reach (a count in a double: the form GCC vectorises, as in
-  // check_drift).
-  return ref.visit([&](const auto* __restrict X, const auto* __restrict Y, const auto* __restrict Z) {
-    double near = 0;
-    for (const auto& w : c.walls) {
-      const auto* __restrict q = w.axis == 0 ? X : w.axis == 1 ? Y : Z;
-      const double sign = w.particles_above ? 1.0 : -1.0, at = w.position;
-      // wall_distance(w, ...) > reach, with the distance as the sign times q - at (the same double)
-      for (std::size_t i = 0; i < n; ++i) near += sign * (double{q[i]} - at) > reach ? 0.0 : 1.0;
-    }
-    for (const auto& b : c.blocks)
-      for (std::size_t i = 0; i < n; ++i)
-        near += block_distance_squared(b, double{X[i]}, double{Y[i]}, double{Z[i]}) > reach2 ? 0.0 : 1.0;
-    return near == 0;
-  });
+  // One branch-free pass per wall and block, counting the centres within reach (a count in a double: the
+  // form GCC vectorises, as in check_drift).
+  const double* __restrict X = rx.data();
+  const double* __restrict Y = ry.data();
+  const double* __restrict Z = rz.data();
+  double near = 0;
+  for (const auto& w : c.walls) {
+    const double* __restrict q = w.axis == 0 ? X : w.axis == 1 ? Y : Z;
+    const double sign = w.particles_above ? 1.0 : -1.0, at = w.position;
+    // wall_distance(w, ...) > reach, with the distance as the sign times q - at (the same double)
+    for (std::size_t i = 0; i < n; ++i) near += sign * (q[i] - at) > reach ? 0.0 : 1.0;
+  }
+  for (const auto& b : c.blocks)
+    for (std::size_t i = 0; i < n; ++i)
+      near += block_distance_squared(b, X[i], Y[i], Z[i]) > reach2 ? 0.0 : 1.0;
+  return near == 0;
 }
 
 std::string check_drift(const State& s, const EngineConfig& c, const Drift& drift, bool clear,
@@ -182,7 +185,9 @@ std::string check_drift(const State& s, const EngineConfig& c, const Drift& drif
         step, p.id[i], p.radius[i], body, p.x[i], p.y[i], p.z[i], p.vx[i], p.vy[i], p.vz[i]);
   }
   const double worst = drift.worst_s2;
-  if (worst <= 0.25 * c.skin * c.skin) return {};
+  // the per-step limit the 16-bit rebuild reference relies on (RebuildReference::kMaxStepOverSkin)
+  const double limit = RebuildReference::kMaxStepOverSkin * c.skin;
+  if (worst <= limit * limit) return {};
   const double sd = std::sqrt(worst);
   return fmt::format(
       "step {}: particle id {} moved {} d in one step (speed {} d/tau), more than half the neighbour skin "
