@@ -33,7 +33,12 @@ void BodyList::build(const State& s, const EngineConfig& c, const Histories& h, 
     }
     offset.push_back(static_cast<std::uint32_t>(particle.size()));
   }
+  // What the list holds between rebuilds is exactly its entries (bytes() counts capacity): the growth slack
+  // of push_back, and what a larger list of an earlier build left, given back.
+  particle.shrink_to_fit();
+  offset.shrink_to_fit();
   shear.assign(hw * particle.size(), 0.0);
+  shear.shrink_to_fit();
   if (!hw || !h.covers(n) || h.body.empty()) return;
   for (std::size_t k = 0; k < nw + nb; ++k)
     for (std::uint32_t e = offset[k]; e < offset[k + 1]; ++e) {

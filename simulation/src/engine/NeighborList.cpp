@@ -132,7 +132,7 @@ void NeighborList::build(const State& s, const Histories& h, double skin, unsign
   }
   // What the list holds between rebuilds is exactly its entries (bytes() counts capacity), and the cell
   // scratch is given back: it is rebuilt with the list.
-  j.shrink_to_fit();
+  j.shrink_to_fit(), offset.shrink_to_fit();
   std::vector<std::uint32_t>().swap(cell_start_), std::vector<std::uint32_t>().swap(cell_items_);
   std::vector<std::uint32_t>().swap(cell_of_);
   decltype(scratch_pairs_)().swap(scratch_pairs_);
