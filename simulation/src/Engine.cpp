@@ -166,7 +166,7 @@ int Engine::Impl::step_flags(const engine::Drift& drift, const std::function<boo
                              std::string& error) {
   const double vmax = std::sqrt(drift.worst_s2) / c.dt;
   error = engine::check_drift(s, c, drift, bodies_clear, steps + 1);
-  return (error.empty() ? 0 : 2) | ((dirty || list.needs_rebuild(s)) ? 1 : 0) |
+  return (error.empty() ? 0 : 2) | ((dirty || list.needs_rebuild(s, drift.worst_s2)) ? 1 : 0) |
          (stop && stop() ? 4 : 0) | (engine::impact_due(list, c, vmax) ? 8 : 0);
 }
 

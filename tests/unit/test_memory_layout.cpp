@@ -103,20 +103,27 @@ TEST(MemoryLayout, HairCrossingRebuildsOnTheStep) {
         const double len = std::sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
         // (the hair: the first step beyond skin / 2 is beyond it by at least a part in 10^4 of a step)
         const double x0[3] = {(base + off) * q, (base - off + 7) * q, (base + off - 11) * q};
-        RebuildReference r;
+        RebuildReference r, bounded;  // the test on every step, and behind the motion bound (exceeded_after)
         r.set(&x0[0], &x0[1], &x0[2], 1, skin);
+        bounded.set(&x0[0], &x0[1], &x0[2], 1, skin, true);
         ASSERT_FALSE(r.wide());
-        int first_exact = -1, first = -1;
-        for (int k = 1; k <= 200 && (first_exact < 0 || first < 0); ++k) {
+        int first_exact = -1, first = -1, first_bounded = -1;
+        double prev[3] = {x0[0], x0[1], x0[2]};
+        for (int k = 1; k <= 200 && (first_exact < 0 || first < 0 || first_bounded < 0); ++k) {
           double x[3];
           for (int a = 0; a < 3; ++a) x[a] = x0[a] + k * step * d[a] / len;
           const double dx = x[0] - x0[0], dy = x[1] - x0[1], dz = x[2] - x0[2];
+          const double sx = x[0] - prev[0], sy = x[1] - prev[1], sz = x[2] - prev[2];
+          for (int a = 0; a < 3; ++a) prev[a] = x[a];
           if (first_exact < 0 && dx * dx + dy * dy + dz * dz > 0.25 * skin * skin) first_exact = k;
           if (first < 0 && r.exceeded(&x[0], &x[1], &x[2], 1)) first = k;
+          if (first_bounded < 0 && bounded.exceeded_after(sx * sx + sy * sy + sz * sz, &x[0], &x[1], &x[2], 1))
+            first_bounded = k;
         }
         ++checked;
         late += first < 0 || first > first_exact;
         early += first >= 0 && first < first_exact - 1;
+        EXPECT_EQ(first_bounded, first) << "the motion bound skipped the step the test fires on";
       }
   EXPECT_EQ(checked, 5 * 5 * 7);
   EXPECT_EQ(late, 0);
@@ -181,5 +188,47 @@ TEST(MemoryLayout, ReferenceFromItsStoredPositionsIsTheSame) {
     if (a.wide()) {
       EXPECT_EQ(x[0], m.x[0]);  // kept exact
     }
+  }
+}
+
+// The motion bound skips the per-particle test only where it would say no: particles stepping at random
+// (each step's largest squared displacement handed over, as the drift does) get the same answer from
+// exceeded_after as from exceeded on every step, the first skipped steps included; a reference set from
+// stored positions (a checkpoint's, `here` false) tests every step.
+TEST(MemoryLayout, MotionBoundSkipsOnlyWhereTheTestSaysNo) {
+  const double skin = 0.2;
+  const std::size_t n = 300;
+  std::mt19937_64 rng(5);
+  std::normal_distribution<double> g;
+  for (double scale : {1e-4, 3e-3}) {  // d per step and axis: 250 skipped steps, then a few after each set
+    Moved m = moved(n, 40.0, skin, 0.0, 9);
+    std::vector<double> x(m.x), y(m.y), z(m.z);
+    RebuildReference r;
+    r.set(x.data(), y.data(), z.data(), n, skin, true);
+    int skipped = 0, tested = 0, fired = 0;
+    for (int k = 0; k < 400; ++k) {
+      double worst = 0;
+      for (std::size_t i = 0; i < n; ++i) {
+        const double sx = scale * g(rng), sy = scale * g(rng), sz = scale * g(rng);
+        x[i] += sx, y[i] += sy, z[i] += sz;
+        worst = std::max(worst, sx * sx + sy * sy + sz * sz);
+      }
+      const bool full = r.exceeded(x.data(), y.data(), z.data(), n);
+      ASSERT_EQ(r.exceeded_after(worst, x.data(), y.data(), z.data(), n), full) << "step " << k;
+      (r.moved_bound() <= r.skip_bound() ? skipped : tested) += 1;
+      if (full) {
+        ++fired;
+        r.set(x.data(), y.data(), z.data(), n, skin, true);
+      }
+    }
+    EXPECT_GT(skipped, 0) << scale;
+    EXPECT_GT(tested, 0) << scale;
+    if (scale > 1e-3) {
+      EXPECT_GT(fired, 1) << scale;  // rebuilds, and bounds restarted from them
+    }
+    RebuildReference stored;
+    stored.set(x.data(), y.data(), z.data(), n, skin);
+    stored.exceeded_after(0.0, x.data(), y.data(), z.data(), n);
+    EXPECT_FALSE(stored.moved_bound() <= stored.skip_bound()) << "an unknown start tests every particle";
   }
 }

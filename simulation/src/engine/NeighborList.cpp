@@ -192,7 +192,9 @@ inline double quanta_from(double x, double inv_q, std::uint16_t stored) {
 }
 }  // namespace
 
-void RebuildReference::set(const double* x, const double* y, const double* z, std::size_t n, double skin) {
+void RebuildReference::set(const double* x, const double* y, const double* z, std::size_t n, double skin,
+                           bool here) {
+  moved_ = here ? 0.0 : kInf;
   const double half = 0.5 * skin;
   // q: the smallest power of two with skin / q <= kSpanQuanta (so skin / q > kSpanQuanta / 2)
   int e = 0;
@@ -215,6 +217,7 @@ void RebuildReference::set(const double* x, const double* y, const double* z, st
     std::vector<std::uint16_t>().swap(zq_);
     xd_.assign(x, x + n), yd_.assign(y, y + n), zd_.assign(z, z + n);
     slack_ = 0, lim2_ = half * half;
+    skip_ = -1, step_err_ = 0;  // never skipped
     return;
   }
   std::vector<double>().swap(xd_), std::vector<double>().swap(yd_), std::vector<double>().swap(zd_);
@@ -224,6 +227,10 @@ void RebuildReference::set(const double* x, const double* y, const double* z, st
   slack_ = 0.5 * sqrt3 * q_;
   const double lim = half * inv_q_ * (1 - std::ldexp(1.0, -40)) - sqrt3 * (0.5 + es);
   lim2_ = lim * lim;
+  // the motion bound (NeighborList.hpp): skip = q (lim - sqrt(3) (1/2 + es)) (1 - 2^-40), and per step the
+  // rounding of x + s (<= 2^-53 |x| a coordinate, |x| <= (max |r| + 2^16) q between checks)
+  skip_ = q_ * (lim - sqrt3 * (0.5 + es)) * (1 - std::ldexp(1.0, -40));
+  step_err_ = sqrt3 * std::ldexp(rmax + 0x1p16, -53) * q_;
 }
 
 namespace {
@@ -255,6 +262,17 @@ GRANFLOW_HOT_LOOP bool any_beyond_quanta(const double* x, const double* y, const
 bool RebuildReference::exceeded(const double* x, const double* y, const double* z, std::size_t n) const {
   return wide_ ? any_beyond(x, y, z, xd_.data(), yd_.data(), zd_.data(), n, lim2_)
                : any_beyond_quanta(x, y, z, xq_.data(), yq_.data(), zq_.data(), n, inv_q_, lim2_);
+}
+
+bool RebuildReference::exceeded_after(double worst_s2, const double* x, const double* y, const double* z,
+                                      std::size_t n) {
+  // The largest step |s| <= sqrt(fl(|s|^2)) (1 + 2^-48) (the rounding of |s|^2 and of the root), plus the
+  // rounding of x + s; the sum rounded up by (1 + 2^-50) a step, so that it never falls below the exact sum
+  // (a NaN or inf step makes it NaN or inf: every particle tested).
+  const double step = std::sqrt(worst_s2) * (1 + std::ldexp(1.0, -48)) + step_err_;
+  moved_ = (moved_ + step) * (1 + std::ldexp(1.0, -50));
+  if (moved_ <= skip_) return false;
+  return exceeded(x, y, z, n);
 }
 
 void RebuildReference::positions(const double* x, const double* y, const double* z, std::size_t n,

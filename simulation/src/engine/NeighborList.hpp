@@ -41,6 +41,13 @@ namespace granflow::simulation::engine {
 // Which of the two, r mod 2^16 and the threshold are functions of the positions given to set() through r
 // only: a checkpoint stores positions() (q r exactly, or the doubles) and set() on those gives back the same
 // reference and threshold, so a resumed run rebuilds at the same steps.
+//
+// The per-particle test is skipped while a bound on every particle's motion since set() shows that it would
+// come out false (exceeded_after): the sum over the steps of the largest step of any particle (the drift's
+// worst_s2), each inflated by its rounding (below), against skip = q (lim - sqrt(3) (1/2 + es)) (1 - 2^-40):
+// a particle that moved T <= skip reads back |D| <= T / q + sqrt(3) (1/2 + es) <= lim (1 - 2^-40), which the
+// test cannot find beyond lim. A skipped test is one that would have said no: the rebuild steps are those
+// of the test on every step. The bound starts at 0 only where set() was given the current positions.
 class RebuildReference {
  public:
   // The largest motion (in skins) of a particle in one step that check_drift lets a run go on with.
@@ -48,10 +55,18 @@ class RebuildReference {
   // skin / q is at most this many quanta (and more than half of it).
   static constexpr double kSpanQuanta = 31744;
 
-  void set(const double* x, const double* y, const double* z, std::size_t n, double skin);
+  // With `here`, (x, y, z) are the particles' current positions: the motion bound starts at 0 (else it is
+  // unknown, and every check tests every particle until the next set()).
+  void set(const double* x, const double* y, const double* z, std::size_t n, double skin, bool here = false);
   // Some particle i < n moved more than skin / 2 (the skin given to set()) from its reference position;
   // (x, y, z) within the step limit of the last check (above).
   bool exceeded(const double* x, const double* y, const double* z, std::size_t n) const;
+  // exceeded() after a step whose largest squared displacement of a particle was `worst_s2` (d^2, the
+  // drift's), skipped while the motion bound shows it false (above).
+  bool exceeded_after(double worst_s2, const double* x, const double* y, const double* z, std::size_t n);
+  // The bound (d) on any particle's motion since set(), and the bound below which the test is skipped.
+  double moved_bound() const { return moved_; }
+  double skip_bound() const { return skip_; }
   std::size_t size() const { return wide_ ? xd_.size() : xq_.size(); }
   // The stored reference positions (d) of particles 0..n-1: q r, exact, recovered from the 16 bits and the
   // current positions (x, y, z), each within the step limit of the last check as for exceeded() (or the
@@ -71,6 +86,8 @@ class RebuildReference {
   std::vector<double> xd_, yd_, zd_;         // only where 16 bits would not do
   double q_ = 1, inv_q_ = 1;                 // the quantum (d) and 1 / q, powers of two
   double slack_ = 0, lim2_ = 0;              // lim2_: the squared threshold (quanta^2, or d^2 when wide)
+  double moved_ = 0, skip_ = -1;             // the motion bound and where it stops skipping (d)
+  double step_err_ = 0;  // a bound (d) on the rounding of x + s, per step, at the coordinates of this reference
   bool wide_ = false;
 };
 
@@ -118,11 +135,12 @@ class NeighborList {
   Histories collect(const State& s, unsigned hw) const;
   // Displacements are measured from the current local positions.
   void set_reference(const State& s, double skin) {
-    reference.set(s.p.x.data(), s.p.y.data(), s.p.z.data(), s.nlocal, skin);
+    reference.set(s.p.x.data(), s.p.y.data(), s.p.z.data(), s.nlocal, skin, true);
   }
-  // Some local particle moved more than skin / 2 (set_reference's skin) since the reference positions.
-  bool needs_rebuild(const State& s) const {
-    return reference.exceeded(s.p.x.data(), s.p.y.data(), s.p.z.data(), s.nlocal);
+  // Some local particle moved more than skin / 2 (set_reference's skin) since the reference positions, after
+  // a step whose largest squared displacement was `worst_s2` (Drift).
+  bool needs_rebuild(const State& s, double worst_s2) {
+    return reference.exceeded_after(worst_s2, s.p.x.data(), s.p.y.data(), s.p.z.data(), s.nlocal);
   }
   PairListView view() {
     return {offset.data(), j.data(), slot.data(), springs.shear.empty() ? nullptr : springs.shear.data(),
