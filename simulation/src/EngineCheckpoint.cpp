@@ -313,7 +313,8 @@ Engine Engine::restore(const schema::CheckpointReader& in, EngineConfig config) 
   const std::size_t n = I.s.nlocal;
   // The reference positions: a checkpoint of this version holds the run's own (q r, or doubles), from which
   // set() gives back the run's reference (RebuildReference); an older one's (floats widened, or the exact
-  // positions) are rounded to the quantum as a fresh reference would be, with the same conservative bound. Without the same grid the reference is taken afresh (restore_build).
+  // positions) are rounded to the quantum as a fresh reference would be, with the same conservative bound.
+  // Without the same grid the reference is taken afresh (restore_build).
   {
     std::vector<double> rx(n), ry(n), rz(n);
     for (std::size_t k = 0; k < n; ++k) rx[k] = x0[mine[k]], ry[k] = y0[mine[k]], rz[k] = z0[mine[k]];

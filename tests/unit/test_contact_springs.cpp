@@ -109,7 +109,8 @@ TEST(ContactSprings, PoolHoldsOnlyTouchingContactsAfterARebuild) {
     EXPECT_EQ(list.bytes(), (list.offset.capacity() + list.j.capacity() + list.slot.capacity()) * 4 +
                                 touching * 3 * sizeof(double) +
                                 list.reference.bytes());
-    EXPECT_EQ(list.reference.bytes(), 3 * sizeof(std::uint16_t) * s.nlocal) << "reference positions in 16 bits";
+    EXPECT_EQ(list.reference.bytes(), 3 * sizeof(std::uint16_t) * s.nlocal)
+        << "reference positions in 16 bits";
   }
 }
 

@@ -32,7 +32,7 @@ TEST(MemoryLayout, StateAndReferenceHoldTheirLayoutsBytesPerParticle) {
   list.set_reference(s, 0.2);
   EXPECT_FALSE(list.reference.wide());
   EXPECT_EQ(list.reference.bytes(), 6 * n);  // 3 x 16 bits
-  // the quantum: the smallest power of two with skin / q <= 31744 (0.2 / 2^-17 = 26214.4, 0.2 / 2^-18 > 31744)
+  // the quantum: the smallest power of two with skin / q <= 31744 (0.2 / 2^-17 = 26214.4; 2^-18: 52428.8)
   EXPECT_EQ(list.reference.quantum(), std::ldexp(1.0, -17));
   EXPECT_EQ(list.reference.slack(), 0.5 * std::nextafter(std::sqrt(3.0), 2.0) * std::ldexp(1.0, -17));
 }
@@ -89,13 +89,14 @@ TEST(MemoryLayout, QuantisedReferenceNeverRebuildsLate) {
 
 // A particle that starts where the rounding to the quantum is worst (half a quantum off the grid, either
 // side, on every axis; near 0, near 2^16 quanta where the stored 16 bits wrap, and far out) and moves at
-// skin / 200 a step, along an axis or a diagonal, either way: the first step it is beyond skin / 2 of where it
-// started must ask for the rebuild, and no step before the one before it (2 slack = sqrt(3) q is far less
+// skin / 200 a step, along an axis or a diagonal, either way: the first step it is beyond skin / 2 of where
+// it started must ask for the rebuild, and no step before the one before it (2 slack = sqrt(3) q is far less
 // than a step). Rounding the reference the wrong way, or a threshold without the quantisation bound, asks
 // one step late for some of them.
 TEST(MemoryLayout, HairCrossingRebuildsOnTheStep) {
   const double skin = 0.2, q = std::ldexp(1.0, -17), step = skin / 200;
-  const double dirs[][3] = {{1, 0, 0}, {-1, 0, 0}, {0, 1, 0}, {0, 0, -1}, {1, 1, 1}, {-1, 1, -1}, {1, -2, 0.5}};
+  const double dirs[][3] = {{1, 0, 0}, {-1, 0, 0},  {0, 1, 0},   {0, 0, -1},
+                            {1, 1, 1}, {-1, 1, -1}, {1, -2, 0.5}};
   int checked = 0, late = 0, early = 0;
   for (double base : {0.0, 65536.0, 65535.5 - 30000, 1e9, -3.0 * 65536})
     for (double off : {0.5 - 1e-6, 0.5 + 1e-6, -0.5 + 1e-6, -0.5 - 1e-6, 0.25})
@@ -117,7 +118,8 @@ TEST(MemoryLayout, HairCrossingRebuildsOnTheStep) {
           for (int a = 0; a < 3; ++a) prev[a] = x[a];
           if (first_exact < 0 && dx * dx + dy * dy + dz * dz > 0.25 * skin * skin) first_exact = k;
           if (first < 0 && r.exceeded(&x[0], &x[1], &x[2], 1)) first = k;
-          if (first_bounded < 0 && bounded.exceeded_after(sx * sx + sy * sy + sz * sz, &x[0], &x[1], &x[2], 1))
+          if (first_bounded < 0 &&
+              bounded.exceeded_after(sx * sx + sy * sy + sz * sz, &x[0], &x[1], &x[2], 1))
             first_bounded = k;
         }
         ++checked;

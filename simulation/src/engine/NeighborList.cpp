@@ -176,7 +176,7 @@ void NeighborList::build(const State& s, const Histories& h, double skin, unsign
 }
 
 namespace {
-constexpr double kRound = 0x1.8p52;  // (v + kRound) - kRound = v rounded to an integer, for |v| < 2^51
+constexpr double kRound = 0x1.8p52;      // (v + kRound) - kRound = v rounded to an integer, for |v| < 2^51
 constexpr double kLimitQuanta = 0x1p50;  // beyond this |x / q| the positions are kept as doubles
 // Wrap-safety (RebuildReference): at a check |x / q - r| <= (1/2 + kMaxStepOverSkin) skin / q + 1, with
 // skin / q <= kSpanQuanta, stays below 2^15 - 1 (the rounding of d adds < 2^-2 there).
@@ -275,8 +275,8 @@ bool RebuildReference::exceeded_after(double worst_s2, const double* x, const do
   return exceeded(x, y, z, n);
 }
 
-void RebuildReference::positions(const double* x, const double* y, const double* z, std::size_t n,
-                                 double* rx, double* ry, double* rz) const {
+void RebuildReference::positions(const double* x, const double* y, const double* z, std::size_t n, double* rx,
+                                 double* ry, double* rz) const {
   if (wide_) {
     std::copy(xd_.begin(), xd_.begin() + n, rx), std::copy(yd_.begin(), yd_.begin() + n, ry);
     std::copy(zd_.begin(), zd_.begin() + n, rz);

@@ -87,7 +87,7 @@ class RebuildReference {
   double q_ = 1, inv_q_ = 1;                 // the quantum (d) and 1 / q, powers of two
   double slack_ = 0, lim2_ = 0;              // lim2_: the squared threshold (quanta^2, or d^2 when wide)
   double moved_ = 0, skip_ = -1;             // the motion bound and where it stops skipping (d)
-  double step_err_ = 0;  // a bound (d) on the rounding of x + s, per step, at the coordinates of this reference
+  double step_err_ = 0;                      // bound (d) on the rounding of x + s a step, here
   bool wide_ = false;
 };
 
@@ -116,7 +116,7 @@ class NeighborList {
   std::vector<std::uint32_t> offset, j;
   std::vector<std::uint32_t> slot;  // per entry: kNoSlot when not touching (ContactHistory.hpp)
   ContactSlots springs;             // the touching contacts' histories (hw per slot), only with history
-  RebuildReference reference;  // positions of local particles at the last build (16-bit fixed point)
+  RebuildReference reference;       // positions of local particles at the last build (16-bit fixed point)
   // Over local and ghost particles at the last build: bounds for the impact trigger (Safeguards.hpp).
   double rmin_seen = 0.5, mmax_seen = 0;
 
