@@ -13,6 +13,7 @@
 
 #include "engine/NeighborList.hpp"
 #include "engine/State.hpp"
+#include "granflow/simulation/Engine.hpp"
 
 using namespace granflow::simulation;
 using namespace granflow::simulation::engine;
@@ -232,5 +233,42 @@ TEST(MemoryLayout, MotionBoundSkipsOnlyWhereTheTestSaysNo) {
     stored.set(x.data(), y.data(), z.data(), n, skin);
     stored.exceeded_after(0.0, x.data(), y.data(), z.data(), n);
     EXPECT_FALSE(stored.moved_bound() <= stored.skip_bound()) << "an unknown start tests every particle";
+  }
+}
+
+// The engine rebuilds on the step a particle crosses skin / 2 from where the list was built, by a hair (a
+// fifth of a quantum), or on the step before, wherever its start falls against the quantum: one particle at
+// half a quantum off the grid on every axis, either side (the stored reference ahead of it or behind it),
+// drifting along (1, 1, 1) past a second one far away (no gravity, no contact). A threshold that ignored
+// the rounding would rebuild a step late with the reference ahead.
+TEST(MemoryLayout, EngineRebuildsOnTheStepAParticleCrossesHalfTheSkin) {
+  const double q = std::ldexp(1.0, -17);
+  for (double off : {0.5 - 1e-6, 0.5 + 1e-6, 0.25}) {
+    Particles p;
+    resize_particles(p, 2);
+    for (std::size_t i = 0; i < 2; ++i)
+      p.id[i] = static_cast<std::int64_t>(i), p.radius[i] = 0.5, p.mass[i] = 0.5236;
+    p.x[0] = (1000 + off) * q, p.y[0] = (2000 + off) * q, p.z[0] = (3000 + off) * q;
+    p.x[1] = 20, p.y[1] = 20, p.z[1] = 20;
+    EngineConfig c;
+    c.gravity = 0, c.dt = 1e-3, c.skin = 0.2;
+    // beyond skin / 2 by q / 5 after 100 steps, along (1, 1, 1)
+    const double v = (0.5 * c.skin + 0.2 * q) / 100 / c.dt / std::sqrt(3.0);
+    p.vx[0] = v, p.vy[0] = v, p.vz[0] = v;
+    Engine e(p, c);
+    const std::size_t built = e.neighbor_rebuilds();
+    const double x0 = p.x[0], y0 = p.y[0], z0 = p.z[0];
+    int exact = -1, rebuilt = -1;
+    for (int k = 1; k <= 150 && (exact < 0 || rebuilt < 0); ++k) {
+      e.run(1);
+      const Particles& now = e.particles();
+      const std::size_t i = now.id[0] == 0 ? 0 : 1;
+      const double dx = now.x[i] - x0, dy = now.y[i] - y0, dz = now.z[i] - z0;
+      if (exact < 0 && dx * dx + dy * dy + dz * dz > 0.25 * c.skin * c.skin) exact = k;
+      if (rebuilt < 0 && e.neighbor_rebuilds() > built) rebuilt = k;
+    }
+    EXPECT_EQ(exact, 100) << "offset " << off;
+    EXPECT_TRUE(rebuilt == exact || rebuilt == exact - 1)
+        << "offset " << off << ": crossed on step " << exact << ", rebuilt on step " << rebuilt;
   }
 }
