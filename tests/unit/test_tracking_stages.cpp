@@ -8,6 +8,7 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
@@ -1519,4 +1520,125 @@ TEST(FrameTracking, TinyNoiseOnAnEightBitImageKeepsMinSnrAndTheDetections) {
   FrameTracker strict(c);
   strict.set_grey_step(1.0 / 255.0);
   EXPECT_EQ(strict.process(tiny).size(), 0u);
+}
+
+// Issue 17 (frame rate, fpsB): the dark-on-bright feature 1 - I / B and its error max(0, 1 - f) e are one
+// pass each over the frame (Background.cpp one_minus_product, error_of_feature, baseline and AVX2 clones).
+// They must give the values of the OpenCV calls and the plain loop they replace, bit for bit, on random
+// frames: widths that are no multiple of the vector width, a frame that is an ROI (rows not contiguous), and
+// the output being the input.
+TEST(BackgroundCorrection, FeatureAndItsErrorBitForBitAsTheStraightforwardLoops) {
+  std::mt19937_64 rng(23);
+  std::uniform_real_distribution<double> u(0, 1);
+  for (const auto& [rows, cols] : std::vector<std::array<int, 2>>{{40, 97}, {33, 64}, {17, 131}}) {
+    std::vector<cv::Mat> frames;
+    for (int k = 0; k < 6; ++k) {
+      std::vector<std::array<double, 2>> at;
+      for (int i = 0; i < 3; ++i) at.push_back({rows * u(rng), cols * u(rng)});
+      frames.push_back(lit_frame(rows, cols, at, 6, true));
+    }
+    Background bg({}, Polarity::DarkOnBright, 12);
+    bg.prepare(frames);
+    ASSERT_TRUE(bg.has_error());
+    const cv::Mat inv = 1.0 / bg.background();
+    cv::Mat big(rows + 4, cols + 7, CV_32F);
+    cv::randu(big, 0.0, 1.2);
+    for (const cv::Mat& frame : {frames[2], big(cv::Rect(3, 2, cols, rows))}) {
+      cv::Mat expect, got;
+      cv::multiply(frame, inv, expect);  // the calls feature() made before
+      cv::subtract(1.0, expect, expect);
+      bg.feature(frame, got);
+      ASSERT_EQ(got.size(), frame.size());
+      EXPECT_EQ(std::memcmp(got.data, expect.data, got.total() * sizeof(float)), 0) << rows << " x " << cols;
+      cv::Mat err, in_place = got.clone();
+      bg.feature_error(got, err);
+      bg.feature_error(in_place, in_place);
+      int differ = 0;
+      for (int r = 0; r < rows; ++r)
+        for (int c = 0; c < cols; ++c) {
+          const float e = std::max(0.0f, 1.0f - got.at<float>(r, c)) * bg.relative_error().at<float>(r, c);
+          differ += std::memcmp(&e, &err.at<float>(r, c), sizeof e) != 0;
+          differ += std::memcmp(&e, &in_place.at<float>(r, c), sizeof e) != 0;
+        }
+      EXPECT_EQ(differ, 0) << rows << " x " << cols;
+      cv::Mat same = frame.clone();
+      bg.feature(same, same);  // in place
+      EXPECT_EQ(std::memcmp(same.data, expect.data, same.total() * sizeof(float)), 0);
+    }
+  }
+}
+
+// Issue 17 (frame rate, fpsB): the bank of small templates computes its response only where a peak it finds
+// could be kept (PeakFinder.cpp bank_open_pixels, "the partial bank"), or not at all. On random packings of
+// full discs with small cross-sections among them, beside the border and in noise, every peak (position,
+// response, SNR, order) must be the one of the whole bank on the whole image (set_bank_skip(false)), and
+// the test must see the bank skipped, run in part and (a kernel OpenCV filters by DFT) run whole.
+TEST(PeakFinding, PartialBankFindsExactlyWhatTheWholeBankFinds) {
+  std::mt19937_64 rng(31);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::size_t skipped = 0, partial = 0, frames = 0, bank_peaks = 0;
+  struct Case {
+    double d, d_min, d_max;
+  };
+  // d 20: bank D 10 on the image halved (9 x 9 kernel); d 19.8: D 9.9 at full resolution (13 x 13: OpenCV
+  // filters it by DFT, so the whole image); a range [10, 40] px around 24: two templates.
+  for (const Case& cs : {Case{20, 0, 0}, Case{19.8, 0, 0}, Case{24, 10, 40}}) {
+    for (int trial = 0; trial < 12; ++trial) {
+      const int rows = 120 + static_cast<int>(40 * u(rng)), cols = 130 + static_cast<int>(40 * u(rng));
+      const double noise = trial % 3 == 0 ? 0.0 : 0.03 * (trial % 3);
+      cv::Mat f = noise > 0 ? gaussian_noise(rows, cols, noise, 100 + trial)
+                            : cv::Mat(rows, cols, CV_32F, cv::Scalar(0));
+      // A jittered lattice, shifted so that discs are cut by the border; some replaced by small discs
+      // (trials 0, 4, 8: apart, none cut and none small: every bright pixel lies on a nominal maximum's disc
+      // and the bank is skipped).
+      // Trials 1, 5, 9: apart too, each full disc with a small cross-section touching it (a bank peak just
+      // outside the disc a round nominal maximum covers).
+      const bool apart = trial % 4 == 0, pairs = trial % 4 == 1;
+      const double R = 0.5 * cs.d, pitch = 2 * R + (apart ? 8 : pairs ? 2 * R : 1);
+      const double small_share = apart || pairs ? 0.0 : 0.25;
+      const double r_off = -R * u(rng), c_off = -R * u(rng);
+      for (double r = r_off; r < rows + R; r += pitch)
+        for (double c = c_off; c < cols + R; c += pitch) {
+          const double rr = r + 0.6 * (u(rng) - 0.5), cc = c + 0.6 * (u(rng) - 0.5);
+          if (apart && (rr < R + 2 || cc < R + 2 || rr > rows - R - 3 || cc > cols - R - 3))
+            continue;  // nothing cut by the border either
+          if (u(rng) < small_share) {
+            // A small cross-section touching the lattice neighbour above-left, of radius 0.2-0.3 d.
+            const double rs = cs.d * (0.2 + 0.1 * u(rng)), a = 2 * std::numbers::pi * u(rng);
+            add_disc(f, rr + (R - rs) * std::sin(a), cc + (R - rs) * std::cos(a), rs, kContrast);
+          } else if (pairs) {
+            add_disc(f, rr, cc, R, kContrast);
+            const double rs = cs.d * (0.2 + 0.1 * u(rng)), a = 2 * std::numbers::pi * u(rng);
+            add_disc(f, rr + (R + rs) * std::sin(a), cc + (R + rs) * std::cos(a), rs, kContrast);
+          } else if (apart || u(rng) < 0.9) {
+            add_disc(f, rr, cc, R * (apart ? 1.0 : 0.9 + 0.2 * u(rng)), kContrast);
+          }
+        }
+      PeakOptions o;
+      o.diameter_px = cs.d, o.diameter_min_px = cs.d_min, o.diameter_max_px = cs.d_max;
+      PeakFinder fast(o), whole(o);
+      whole.set_bank_skip(false);
+      const auto a = fast.find(f), b = whole.find(f);
+      ++frames;
+      skipped += fast.bank_skipped(), partial += fast.bank_partial();
+      PeakOptions nominal = o;
+      nominal.small_templates = false;
+      const auto n = PeakFinder(nominal).find(f);
+      for (const Peak& p : b)  // the bank's peaks: those the nominal template alone does not give
+        bank_peaks += std::none_of(n.begin(), n.end(), [&](const Peak& q) { return q.row == p.row && q.col == p.col; });
+      ASSERT_EQ(a.size(), b.size()) << "d " << cs.d << " trial " << trial;
+      for (std::size_t i = 0; i < a.size(); ++i) {
+        EXPECT_EQ(a[i].row, b[i].row) << "d " << cs.d << " trial " << trial << " peak " << i;
+        EXPECT_EQ(a[i].col, b[i].col) << "d " << cs.d << " trial " << trial << " peak " << i;
+        EXPECT_EQ(a[i].response, b[i].response) << "d " << cs.d << " trial " << trial << " peak " << i;
+        EXPECT_EQ(a[i].snr, b[i].snr) << "d " << cs.d << " trial " << trial << " peak " << i;
+      }
+      EXPECT_EQ(whole.bank_skipped() + whole.bank_partial(), 0u);
+    }
+  }
+  std::cout << "[ measured ] " << frames << " frames: bank templates skipped " << skipped << ", run in part "
+            << partial << "; peaks from the bank " << bank_peaks << "\n";
+  EXPECT_GT(skipped, 0u);
+  EXPECT_GT(partial, 0u);
+  EXPECT_GT(bank_peaks, 0u);
 }

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 #include <future>
 #include <limits>
@@ -504,6 +505,44 @@ void Background::error_from_coverage(int n, int min_clear, const std::vector<dou
   }
 }
 
+namespace {
+
+// The per-frame pixel loops of feature() and feature_error() (issue 17, frame rate), each one pass over the
+// frame, compiled for the baseline and AVX2 (float multiplies, subtractions and max only, no FMA: the same
+// values either way, and the same as the OpenCV calls they replace, each operation rounded to float).
+// Dark-on-bright feature 1 - I (1 / B): was cv::multiply then cv::subtract(1.0, .), two passes.
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+void one_minus_product(const float* __restrict a, const float* __restrict b, float* __restrict o, std::size_t n) {
+  for (std::size_t c = 0; c < n; ++c) o[c] = 1.0f - a[c] * b[c];
+}
+
+// The feature's error from the background's relative error, dark-on-bright: max(0, 1 - f) e.
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+void error_of_feature(const float* __restrict f, const float* __restrict e, float* __restrict o, std::size_t n) {
+  for (std::size_t c = 0; c < n; ++c) o[c] = std::max(0.0f, 1.0f - f[c]) * e[c];
+}
+
+// Calls op(a, b, o, n) over the rows of CV_32F images a, b of one size into out (once over all pixels when
+// all are continuous). out may be a or b (then a new buffer: the loops take inputs that do not alias).
+template <class Op>
+void per_row(const cv::Mat& a, const cv::Mat& b, cv::Mat& out, Op op) {
+  CV_Assert(a.type() == CV_32F && b.type() == CV_32F && b.size() == a.size());
+  cv::Mat o = out.data == a.data || out.data == b.data ? cv::Mat() : out;
+  o.create(a.size(), CV_32F);
+  if (a.isContinuous() && b.isContinuous() && o.isContinuous())
+    op(a.ptr<float>(), b.ptr<float>(), o.ptr<float>(), a.total());
+  else
+    for (int r = 0; r < a.rows; ++r)
+      op(a.ptr<float>(r), b.ptr<float>(r), o.ptr<float>(r), static_cast<std::size_t>(a.cols));
+  out = o;
+}
+
+}  // namespace
+
 void Background::feature_error(const cv::Mat& feature, cv::Mat& out) const {
   if (relative_error_.empty() || feature.size() != relative_error_.size()) {
     out.release();
@@ -511,13 +550,7 @@ void Background::feature_error(const cv::Mat& feature, cv::Mat& out) const {
   }
   CV_Assert(feature.type() == CV_32F);
   if (polarity_ == Polarity::DarkOnBright) {
-    out.create(feature.size(), CV_32F);
-    for (int r = 0; r < feature.rows; ++r) {
-      const float* f = feature.ptr<float>(r);
-      const float* e = relative_error_.ptr<float>(r);
-      float* o = out.ptr<float>(r);
-      for (int c = 0; c < feature.cols; ++c) o[c] = std::max(0.0f, 1.0f - f[c]) * e[c];
-    }
+    per_row(feature, relative_error_, out, error_of_feature);
   } else {
     relative_error_.copyTo(out);
   }
@@ -640,8 +673,7 @@ void Background::feature(const cv::Mat& frame, cv::Mat& out) const {
         throw InputError("background", "frame size", fmt::format("{} x {}", frame.cols, frame.rows),
                          fmt::format("the background's size, {} x {}", background_.cols, background_.rows));
       if (dark) {
-        cv::multiply(frame, inverse_, out);
-        cv::subtract(1.0, out, out);
+        per_row(frame, inverse_, out, one_minus_product);
       } else
         cv::subtract(frame, background_, out);
       return;

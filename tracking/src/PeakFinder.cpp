@@ -4,8 +4,12 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
+#include <limits>
 #include <numbers>
 
+#include <opencv2/core/utility.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "granflow/schema/Error.hpp"
@@ -112,25 +116,28 @@ std::array<double, 2> subpixel(const cv::Mat& resp, int r, int c) {
 // dropped). Sums of s rows first (vectorised over the columns), then of s columns; ~0.1 of INTER_AREA's
 // instructions for s = 2, 3 (callgrind). Compiled for the baseline and AVX2 (as Refiner.cpp's pixel loops;
 // the same arithmetic either way).
+// block_mean_rect: only the output pixels in `roi` (out already of the reduced size); each the same sums in
+// the same order as the whole image's, so the same values.
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
 __attribute__((target_clones("avx2", "default")))
 #endif
-void block_mean(const cv::Mat& f, int s, cv::Mat& out) {
-  CV_Assert(f.type() == CV_32F && s >= 1);
-  const int rows = f.rows / s, cols = f.cols / s, width = cols * s;
-  out.create(rows, cols, CV_32F);
+void block_mean_rect(const cv::Mat& f, int s, cv::Mat& out, cv::Rect roi) {
+  CV_Assert(f.type() == CV_32F && s >= 1 && out.type() == CV_32F && out.rows == f.rows / s &&
+            out.cols == f.cols / s && (roi & cv::Rect(0, 0, out.cols, out.rows)) == roi);
+  const int c0 = roi.x * s, width = roi.width * s;
   thread_local std::vector<float> acc;
   acc.resize(static_cast<std::size_t>(width));
   const float inv = 1.f / static_cast<float>(s * s);
-  for (int r = 0; r < rows; ++r) {
+  for (int r = roi.y; r < roi.y + roi.height; ++r) {
     float* __restrict a = acc.data();
-    const float* p = f.ptr<float>(r * s);
+    const float* p = f.ptr<float>(r * s) + c0;
     for (int c = 0; c < width; ++c) a[c] = p[c];
     for (int i = 1; i < s; ++i) {
-      const float* __restrict q = f.ptr<float>(r * s + i);
+      const float* __restrict q = f.ptr<float>(r * s + i) + c0;
       for (int c = 0; c < width; ++c) a[c] += q[c];
     }
-    float* __restrict o = out.ptr<float>(r);
+    float* __restrict o = out.ptr<float>(r) + roi.x;
+    const int cols = roi.width;
     if (s == 2)
       for (int c = 0; c < cols; ++c) o[c] = (a[2 * c] + a[2 * c + 1]) * inv;
     else if (s == 3)
@@ -142,6 +149,24 @@ void block_mean(const cv::Mat& f, int s, cv::Mat& out) {
         o[c] = v * inv;
       }
   }
+}
+
+void block_mean(const cv::Mat& f, int s, cv::Mat& out) {
+  CV_Assert(f.type() == CV_32F && s >= 1);
+  out.create(f.rows / s, f.cols / s, CV_32F);
+  block_mean_rect(f, s, out, cv::Rect(0, 0, out.cols, out.rows));
+}
+
+// Whether some pixel p[c], c < n, has !(p[c] < lf) where m[c] is not `marked` (a pure comparison,
+// vectorised: the baseline and AVX2 clones give the same answer).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+bool row_has_unmarked(const float* __restrict p, const unsigned char* __restrict m, int n, float lf,
+                      unsigned char marked) {
+  int any = 0;
+  for (int c = 0; c < n; ++c) any |= static_cast<int>(!(p[c] < lf)) & static_cast<int>(m[c] != marked);
+  return any != 0;
 }
 
 }  // namespace
@@ -477,6 +502,69 @@ std::array<double, 16> PeakFinder::rim_rays(const cv::Mat& f, double row, double
   return r;
 }
 
+// Where a bank template could keep a peak this frame (the "partial bank", fpsB). A bank maximum at (pr, pc)
+// is kept only if the feature at the pixel nearest it, (lround pr, lround pc) clamped to the image, is at
+// least `level`, and only if the first `covered` test (margin, own = 0) finds no disc of a round nominal
+// maximum k within rk = max(radius_k + margin, min_separation) of it (nor a bank peak kept before, nor a
+// non-round one within 1 px: ignored here, which only keeps more candidates). Every position that rounds to
+// pixel (i, j) lies in the closed square [i - 1/2, i + 1/2] x [j - 1/2, j + 1/2]; when its farthest corner is
+// within rk of k (and rk <= cell, so that `covered`'s 3 x 3 cells reach k) the test finds k for any such
+// position. So: mark every pixel whose square lies inside some round nominal maximum's disc; the pixels with
+// feature >= level (or NaN: `feature < level` false) left unmarked are the only ones a kept peak of this
+// template can round to. Fills unc_ with them (row-major) and returns their number.
+std::size_t PeakFinder::bank_open_pixels(const cv::Mat& feature, double level, const std::vector<Peak>& cover,
+                                         const std::vector<double>& radius, const std::vector<char>& round,
+                                         std::size_t n_nominal, double margin, double cell) {
+  const int rows = feature.rows, cols = feature.cols;
+  // Marked: mask_ == stamp (a new stamp per call, so that the mask is cleared only every 255 calls).
+  const std::size_t n_px = static_cast<std::size_t>(rows) * cols;
+  if (mask_.size() != n_px || stamp_ == 255) mask_.assign(n_px, 0), stamp_ = 0;
+  const unsigned char stamp = ++stamp_;
+  std::uint64_t word;
+  std::memset(&word, stamp, sizeof word);
+  for (std::size_t k = 0; k < n_nominal; ++k) {
+    if (!round[k]) continue;
+    // Shrunk by a relative 1e-9 against the rounding of the corner test below (`covered` tests the exact
+    // position: strictly closer than rk).
+    const double rk = std::min(std::max(radius[k] + margin, options_.min_separation), cell) * (1 - 1e-9);
+    const double r0 = cover[k].row, c0 = cover[k].col, rk2 = rk * rk;
+    auto inside = [&](int i, int j) {
+      const double a = std::abs(i - r0) + 0.5, b = std::abs(j - c0) + 0.5;
+      return a * a + b * b < rk2;
+    };
+    const int i_lo = std::max(0, static_cast<int>(std::ceil(r0 - rk))),
+              i_hi = std::min(rows - 1, static_cast<int>(std::floor(r0 + rk)));
+    for (int i = i_lo; i <= i_hi; ++i) {
+      const double a = std::abs(i - r0) + 0.5, w2 = rk2 - a * a;
+      if (w2 <= 0) continue;
+      const double w = std::sqrt(w2) - 0.5;  // |j - c0| < w: inside (to rounding: both ends checked)
+      int lo = std::max(0, static_cast<int>(std::ceil(c0 - w)));
+      int hi = std::min(cols - 1, static_cast<int>(std::floor(c0 + w)));
+      while (lo <= hi && !inside(i, lo)) ++lo;
+      while (hi >= lo && !inside(i, hi)) --hi;
+      // The span [lo, hi] in 8-byte stores (the last one ending at hi), a byte at a time under 8.
+      unsigned char* q = mask_.data() + static_cast<std::size_t>(i) * cols;
+      if (hi - lo + 1 >= 8) {
+        for (int j = lo; j + 8 <= hi + 1; j += 8) std::memcpy(q + j, &word, 8);
+        std::memcpy(q + hi + 1 - 8, &word, 8);
+      } else
+        for (int j = lo; j <= hi; ++j) q[j] = stamp;
+    }
+  }
+  // A float x satisfies x < level (double) exactly when x < lf, lf the smallest float >= level.
+  float lf = static_cast<float>(level);
+  if (static_cast<double>(lf) < level) lf = std::nextafter(lf, std::numeric_limits<float>::infinity());
+  unc_.clear();
+  for (int i = 0; i < rows; ++i) {
+    const float* p = feature.ptr<float>(i);
+    const unsigned char* m = mask_.data() + static_cast<std::size_t>(i) * cols;
+    if (!row_has_unmarked(p, m, cols, lf, stamp)) continue;
+    for (int j = 0; j < cols; ++j)
+      if (!(p[j] < lf) && m[j] != stamp) unc_.push_back({i, j});
+  }
+  return unc_.size();
+}
+
 // Small cross-sections (PeakFinder.hpp): the maxima of each smaller template of the bank, largest first,
 // above its thresholds, on a disc (the feature at least half the particle level), on a small disc (the rim
 // rays' upper quartile below the next larger template's core radius), not on the border, and outside the
@@ -542,34 +630,114 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak> cover,
     // the next larger template's core is that template's.
     const double margin = 0.2 * b.diameter, largest = next_core;
     next_core = 0.4 * b.diameter;
-    const cv::Mat* img = &feature;
-    if (s > 1) {
-      block_mean(feature, s, b.small);
-      img = &b.small;
-    }
-    cv::filter2D(*img, b.response, CV_32F, b.kernel, cv::Point(-1, -1), 0, cv::BORDER_REFLECT);
     const double sigma = pixel_noise_ / s * b.norm;
     const double snr_threshold = options_.min_snr * sigma;
     const double fraction_threshold = options_.min_fraction * contrast_ * b.positive;
     const int m = std::max(1, static_cast<int>(std::floor(0.3 * b.diameter / s / 2)));
-    cv::dilate(b.response, b.dilated, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * m + 1, 2 * m + 1)));
     const double off = 0.5 * (s - 1);
+    const int rs = feature.rows / s, cs = feature.cols / s;  // the reduced image's size
     found.clear();
-    const cv::Mat& resp = b.response;
-    for (int r = 0; r < resp.rows; ++r) {
-      const float* p = resp.ptr<float>(r);
-      const float* d = b.dilated.ptr<float>(r);
-      for (int c = 0; c < resp.cols; ++c) {
-        if (p[c] < d[c] || p[c] <= std::max(snr_threshold, fraction_threshold)) continue;
-        const int hr = std::min({r, resp.rows - 1 - r, b.h}), hc = std::min({c, resp.cols - 1 - c, b.h});
-        const double nf = b.nf[static_cast<std::size_t>(hr * (b.h + 1) + hc)];
-        if (p[c] <= snr_threshold * nf) continue;
-        const auto [dr, dc] = subpixel(resp, r, c);
-        const double pr = (r + dr) * s + off, pc = (c + dc) * s + off;
-        const int ir = std::clamp(static_cast<int>(std::lround(pr)), 0, feature.rows - 1);
-        const int ic = std::clamp(static_cast<int>(std::lround(pc)), 0, feature.cols - 1);
-        if (feature.at<float>(ir, ic) < level) continue;
-        found.push_back({pr, pc, p[c], sigma > 0 ? p[c] / (sigma * nf) : 1e30});
+    // A local maximum (r, c) of the response, `resp`, that is no less than the 2 m + 1 square around it
+    // (clipped to the image: cv::dilate's default border), above the thresholds and on a disc: a candidate.
+    auto consider = [&](const cv::Mat& resp, int r, int c) {
+      const float v = resp.ptr<float>(r)[c];
+      if (v <= std::max(snr_threshold, fraction_threshold)) return;
+      const int hr = std::min({r, rs - 1 - r, b.h}), hc = std::min({c, cs - 1 - c, b.h});
+      const double nf = b.nf[static_cast<std::size_t>(hr * (b.h + 1) + hc)];
+      if (v <= snr_threshold * nf) return;
+      const auto [dr, dc] = subpixel(resp, r, c);
+      const double pr = (r + dr) * s + off, pc = (c + dc) * s + off;
+      const int ir = std::clamp(static_cast<int>(std::lround(pr)), 0, feature.rows - 1);
+      const int ic = std::clamp(static_cast<int>(std::lround(pc)), 0, feature.cols - 1);
+      if (feature.at<float>(ir, ic) < level) return;
+      found.push_back({pr, pc, v, sigma > 0 ? v / (sigma * nf) : 1e30});
+    };
+    // The partial bank (bank_open_pixels): the response only where a kept peak could be. A peak of reduced
+    // pixel (r, c) lies within half a reduced pixel of its centre ((r + 1/2) s + off +- s / 2 after
+    // `subpixel`), so it rounds to a full-resolution pixel within [(r - 1/2) s + off - 1/2, (r + 1/2) s + off
+    // + 1/2]: the candidates are the reduced pixels one more than that around each open pixel; their
+    // response, on bands of rows with the 2 m + 1 window and subpixel's neighbours, is cv::filter2D's on
+    // that part of the reduced image (of the same pixels: an ROI reads its parent's pixels beyond it and
+    // reflects only at the image's edge) and so the same values, as long as OpenCV filters the whole image
+    // directly too: it switches to a DFT, whose rounding differs, for a CV_32F kernel of 130 or more
+    // coefficients (50 without SSE3; OpenCV 4.6 filter.dispatch.cpp dftFilter2D, which never takes an ROI):
+    // then the whole image, as before.
+    bool partial = false;
+    if (bank_skip_) {
+      if (bank_open_pixels(feature, level, cover, radius, round, n_nominal, margin, cell) == 0) {
+        ++bank_skipped_;  // nothing this template finds can be kept: the same (empty) result
+        continue;
+      }
+      const int dft_from = cv::checkHardwareSupport(CV_CPU_SSE3) ? 130 : 50;
+      partial = static_cast<int>(b.kernel.total()) < dft_from;
+    }
+    if (partial) {
+      // Bands of kBand candidate rows: each filtered over its candidates' rows and columns +- (m + 1).
+      constexpr int kBand = 16;
+      const int n_bands = (rs + kBand - 1) / kBand;
+      bands_.assign(static_cast<std::size_t>(n_bands), {rs, -1, cs, -1});  // top, bottom, left, right
+      cand_.assign(static_cast<std::size_t>(rs) * cs, 0);
+      for (const auto& [i, j] : unc_) {
+        const int r_lo = std::max(0, static_cast<int>(std::floor((i - off - 0.5) / s - 0.5)) - 1);
+        const int r_hi = std::min(rs - 1, static_cast<int>(std::ceil((i - off + 0.5) / s + 0.5)) + 1);
+        const int c_lo = std::max(0, static_cast<int>(std::floor((j - off - 0.5) / s - 0.5)) - 1);
+        const int c_hi = std::min(cs - 1, static_cast<int>(std::ceil((j - off + 0.5) / s + 0.5)) + 1);
+        for (int r = r_lo; r <= r_hi; ++r) {
+          std::fill_n(cand_.data() + static_cast<std::size_t>(r) * cs + c_lo, c_hi - c_lo + 1, 1);
+          auto& e = bands_[static_cast<std::size_t>(r / kBand)];
+          e = {std::min(e[0], r), std::max(e[1], r), std::min(e[2], c_lo), std::max(e[3], c_hi)};
+        }
+      }
+      if (s > 1) b.small.create(rs, cs, CV_32F);
+      const cv::Mat& img = s > 1 ? b.small : feature;
+      b.response.create(rs, cs, CV_32F);
+      const int hk = (b.kernel.rows - 1) / 2;
+      std::size_t area = 0;
+      for (const auto& [top, bottom, left, right] : bands_) {
+        if (bottom < 0) continue;
+        const cv::Rect image(0, 0, cs, rs);
+        const cv::Rect band =
+            cv::Rect(left - m - 1, top - m - 1, right - left + 2 * m + 3, bottom - top + 2 * m + 3) & image;
+        if (s > 1)  // the reduced pixels the filter reads: the band and the kernel's half-width around it
+          block_mean_rect(feature, s, b.small,
+                          cv::Rect(band.x - hk, band.y - hk, band.width + 2 * hk, band.height + 2 * hk) & image);
+        cv::Mat out = b.response(band);
+        cv::filter2D(img(band), out, CV_32F, b.kernel, cv::Point(-1, -1), 0, cv::BORDER_REFLECT);
+        CV_Assert(out.data == b.response.ptr(band.y) + band.x * sizeof(float));  // written in place
+        area += band.area();
+        for (int r = top; r <= bottom; ++r) {
+          const unsigned char* q = cand_.data() + static_cast<std::size_t>(r) * cs;
+          for (int c = left; c <= right; ++c) {
+            if (!q[c]) continue;
+            const float v = b.response.ptr<float>(r)[c];
+            bool peak = true;
+            for (int a = std::max(0, r - m); a <= std::min(rs - 1, r + m) && peak; ++a) {
+              const float* pa = b.response.ptr<float>(a);
+              for (int e = std::max(0, c - m); e <= std::min(cs - 1, c + m); ++e)
+                if (v < pa[e]) {
+                  peak = false;
+                  break;
+                }
+            }
+            if (peak) consider(b.response, r, c);
+          }
+        }
+      }
+      bank_area_ += area;
+      ++bank_partial_;
+    } else {
+      const cv::Mat* img = &feature;
+      if (s > 1) {
+        block_mean(feature, s, b.small);
+        img = &b.small;
+      }
+      cv::filter2D(*img, b.response, CV_32F, b.kernel, cv::Point(-1, -1), 0, cv::BORDER_REFLECT);
+      cv::dilate(b.response, b.dilated, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * m + 1, 2 * m + 1)));
+      for (int r = 0; r < rs; ++r) {
+        const float* p = b.response.ptr<float>(r);
+        const float* d = b.dilated.ptr<float>(r);
+        for (int c = 0; c < cs; ++c)
+          if (!(p[c] < d[c])) consider(b.response, r, c);
       }
     }
     std::sort(found.begin(), found.end(), [](const Peak& x, const Peak& y) { return x.response > y.response; });

@@ -143,6 +143,14 @@ class PeakFinder {
   void set_grey_step(double step) { grey_step_ = step; }
   double grey_step() const { return grey_step_; }
   void set_profiling(bool on) { profile_ = on; }
+  // Discs' bank: each template's response only where a peak it finds could be kept (PeakFinder.cpp
+  // bank_open_pixels, "the partial bank"; the same peaks), none on a frame where nowhere. Off: every
+  // template on the whole image on every frame, the straightforward path (tests compare the two).
+  // bank_skipped(): templates skipped so far; bank_partial(): run in part, on bank_area() reduced px in all.
+  void set_bank_skip(bool on) { bank_skip_ = on; }
+  std::size_t bank_skipped() const { return bank_skipped_; }
+  std::size_t bank_partial() const { return bank_partial_; }
+  std::size_t bank_area() const { return bank_area_; }
   const DetectTimes& times() const { return times_; }
 
  private:
@@ -153,6 +161,9 @@ class PeakFinder {
   std::array<double, 16> rim_rays(const cv::Mat& f, double row, double col, double level, int reach,
                                   int give_up = 0, int first = 0) const;
   void small_sections(const cv::Mat& feature, std::vector<Peak> cover, std::vector<Peak>& kept);
+  std::size_t bank_open_pixels(const cv::Mat& feature, double level, const std::vector<Peak>& cover,
+                               const std::vector<double>& radius, const std::vector<char>& round,
+                               std::size_t n_nominal, double margin, double cell);
   // One smaller template of the bank (PeakFinder.cpp): its diameter (full-resolution px), reduction, kernel,
   // norm, min_fraction reference, matched-disc response (core sum), border fold and work images.
   struct Scale {
@@ -167,6 +178,14 @@ class PeakFinder {
   static constexpr int kBankPerOctave = 1;    // templates per octave of diameter
   static constexpr double kBankBelow = 0.7;  // a bank only when d_min < kBankBelow D
   std::vector<Scale> bank_;
+  bool bank_skip_ = true;
+  std::size_t bank_skipped_ = 0, bank_partial_ = 0, bank_area_ = 0;
+  // bank_open_pixels: pixels inside a round nominal maximum's disc; the open pixels; the candidate reduced
+  // pixels of the partial bank.
+  std::vector<unsigned char> mask_, cand_;
+  unsigned char stamp_ = 0;
+  std::vector<std::array<int, 2>> unc_;
+  std::vector<std::array<int, 4>> bands_;
   std::vector<std::array<int, 2>> ray_;  // the rim rays' pixel offsets, 16 x ray_reach_ (rim_rays)
   int ray_reach_ = 0;
   double matched_ = 0;  // the nominal template's core sum
