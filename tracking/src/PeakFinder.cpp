@@ -486,15 +486,27 @@ std::array<double, 16> PeakFinder::rim_rays(const cv::Mat& f, double row, double
   std::array<double, 16> r;
   r.fill(n + 0.5);
   int through = 0;
+  // Every step within the image (|offset| <= t <= n on both axes): no bounds tests, and the float pixel
+  // against lf, the smallest float >= level (x < level exactly when x < lf): the same stops.
+  const bool inside = r0 - n >= 0 && c0 - n >= 0 && r0 + n < f.rows && c0 + n < f.cols;
+  float lf = static_cast<float>(level);
+  if (static_cast<double>(lf) < level) lf = std::nextafter(lf, std::numeric_limits<float>::infinity());
+  const std::ptrdiff_t stride = static_cast<std::ptrdiff_t>(f.step1());
+  const float* centre = inside ? f.ptr<float>(r0) + c0 : nullptr;
   for (int i = 0; i < 16 && (give_up <= 0 || through < give_up); ++i) {
     // first, then alternately either side of it: first, first + 1, first - 1, first + 2, ...
     const int k = (first + (i % 2 ? (i + 1) / 2 : 16 - i / 2)) % 16;
     const std::array<int, 2>* off = ray_.data() + static_cast<std::size_t>(k) * ray_reach_;
     int t = 1;
-    for (; t <= n; ++t) {
-      const int ir = r0 + off[t - 1][0], ic = c0 + off[t - 1][1];
-      if (ir < 0 || ic < 0 || ir >= f.rows || ic >= f.cols || f.ptr<float>(ir)[ic] < level) break;
-    }
+    if (inside)
+      for (; t <= n; ++t) {
+        if (centre[off[t - 1][0] * stride + off[t - 1][1]] < lf) break;
+      }
+    else
+      for (; t <= n; ++t) {
+        const int ir = r0 + off[t - 1][0], ic = c0 + off[t - 1][1];
+        if (ir < 0 || ic < 0 || ir >= f.rows || ic >= f.cols || f.ptr<float>(ir)[ic] < level) break;
+      }
     r[static_cast<std::size_t>(k)] = t - 0.5;
     through += t > n;
   }
@@ -537,9 +549,11 @@ std::size_t PeakFinder::bank_open_pixels(const cv::Mat& feature, double level, c
     for (int i = i_lo; i <= i_hi; ++i) {
       const double a = std::abs(i - r0) + 0.5, w2 = rk2 - a * a;
       if (w2 <= 0) continue;
-      const double w = std::sqrt(w2) - 0.5;  // |j - c0| < w: inside (to rounding: both ends checked)
-      int lo = std::max(0, static_cast<int>(std::ceil(c0 - w)));
-      int hi = std::min(cols - 1, static_cast<int>(std::floor(c0 + w)));
+      // |j - c0| < w: inside, to rounding; the ends, truncated (at most one pixel too far out where
+      // positive), are checked and moved in until inside.
+      const double w = std::sqrt(w2) - 0.5;
+      int lo = c0 - w > 0 ? static_cast<int>(c0 - w) : 0;
+      int hi = std::min(cols - 1, static_cast<int>(c0 + w));
       while (lo <= hi && !inside(i, lo)) ++lo;
       while (hi >= lo && !inside(i, hi)) --hi;
       // The span [lo, hi] in 8-byte stores (the last one ending at hi), a byte at a time under 8.
@@ -559,8 +573,12 @@ std::size_t PeakFinder::bank_open_pixels(const cv::Mat& feature, double level, c
     const float* p = feature.ptr<float>(i);
     const unsigned char* m = mask_.data() + static_cast<std::size_t>(i) * cols;
     if (!row_has_unmarked(p, m, cols, lf, stamp)) continue;
-    for (int j = 0; j < cols; ++j)
-      if (!(p[j] < lf) && m[j] != stamp) unc_.push_back({i, j});
+    for (int j0 = 0; j0 < cols; j0 += 32) {  // the open pixels of the row, 32 columns at a time
+      const int n = std::min(32, cols - j0);
+      if (!row_has_unmarked(p + j0, m + j0, n, lf, stamp)) continue;
+      for (int j = j0; j < j0 + n; ++j)
+        if (!(p[j] < lf) && m[j] != stamp) unc_.push_back({i, j});
+    }
   }
   return unc_.size();
 }
