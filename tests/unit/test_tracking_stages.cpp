@@ -1571,7 +1571,7 @@ TEST(BackgroundCorrection, FeatureAndItsErrorBitForBitAsTheStraightforwardLoops)
 // Issue 17 (frame rate, fpsB): the bank of small templates computes its response only where a peak it finds
 // could be kept (PeakFinder.cpp bank_open_pixels, "the partial bank"), or not at all. On random packings of
 // full discs with small cross-sections among them, beside the border and in noise, every peak (position,
-// response, SNR, order) must be the one of the whole bank on the whole image (set_bank_skip(false)), and
+// response, SNR, order) must be the one of the whole bank on the whole image (set_fast_paths(false)), and
 // the test must see the bank skipped, run in part and (a kernel OpenCV filters by DFT) run whole.
 TEST(PeakFinding, PartialBankFindsExactlyWhatTheWholeBankFinds) {
   std::mt19937_64 rng(31);
@@ -1617,7 +1617,7 @@ TEST(PeakFinding, PartialBankFindsExactlyWhatTheWholeBankFinds) {
       PeakOptions o;
       o.diameter_px = cs.d, o.diameter_min_px = cs.d_min, o.diameter_max_px = cs.d_max;
       PeakFinder fast(o), whole(o);
-      whole.set_bank_skip(false);
+      whole.set_fast_paths(false);
       const auto a = fast.find(f), b = whole.find(f);
       ++frames;
       skipped += fast.bank_skipped(), partial += fast.bank_partial();
@@ -1641,4 +1641,55 @@ TEST(PeakFinding, PartialBankFindsExactlyWhatTheWholeBankFinds) {
   EXPECT_GT(skipped, 0u);
   EXPECT_GT(partial, 0u);
   EXPECT_GT(bank_peaks, 0u);
+}
+
+// Issue 17 (frame rate, fpsB): the local maxima are tested only where the response exceeds the lowest
+// threshold (max(min_snr noise nf_min, min_fraction reference), nf_min the smallest border noise factor), and
+// against their own 2 m + 1 square instead of cv::dilate of the whole response. On noise with discs or
+// spots of random contrast, and thresholds from none to the defaults (many maxima near them, at the border
+// too), the peaks must be those of the straightforward path (set_fast_paths(false)).
+TEST(PeakFinding, FastLocalMaximaAsTheDilatedResponse) {
+  std::mt19937_64 rng(41);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::size_t compared = 0;
+  for (const ParticleShape shape : {ParticleShape::Disc, ParticleShape::Spot}) {
+    for (int trial = 0; trial < 12; ++trial) {
+      const int rows = 90 + static_cast<int>(60 * u(rng)), cols = 95 + static_cast<int>(60 * u(rng));
+      cv::Mat f = gaussian_noise(rows, cols, 0.05, 200 + trial);
+      const double d = trial % 2 ? 20 : 12;
+      for (int k = 0; k < 12; ++k) {
+        const double r = rows * u(rng), c = cols * u(rng), a = kContrast * u(rng);
+        if (shape == ParticleShape::Disc)
+          add_disc(f, r, c, 0.5 * d * (0.5 + 0.5 * u(rng)), a);
+        else
+          for (int i = 0; i < rows; ++i)
+            for (int j = 0; j < cols; ++j) {
+              const double s = d / 4, q = ((i - r) * (i - r) + (j - c) * (j - c)) / (2 * s * s);
+              if (q < 30) f.at<float>(i, j) += static_cast<float>(a * std::exp(-q));
+            }
+      }
+      PeakOptions o;
+      o.diameter_px = d, o.shape = shape;
+      o.min_snr = std::array<double, 4>{0, 2, 3, 5}[trial % 4];
+      o.min_fraction = trial % 3 == 0 ? 0.0 : 0.2;
+      o.small_templates = trial % 4 < 2;
+      // And pure noise (maxima everywhere, the border's included, near a low SNR threshold).
+      const cv::Mat noise = gaussian_noise(rows, cols, 0.05, 300 + trial);
+      for (const cv::Mat& image : {f, noise}) {
+        PeakFinder fast(o), plain(o);
+        plain.set_fast_paths(false);
+        const auto a = fast.find(image), b = plain.find(image);
+        ASSERT_EQ(a.size(), b.size()) << "shape " << static_cast<int>(shape) << " trial " << trial;
+        for (std::size_t i = 0; i < a.size(); ++i) {
+          EXPECT_EQ(a[i].row, b[i].row) << "trial " << trial << " peak " << i;
+          EXPECT_EQ(a[i].col, b[i].col) << "trial " << trial << " peak " << i;
+          EXPECT_EQ(a[i].response, b[i].response) << "trial " << trial << " peak " << i;
+          EXPECT_EQ(a[i].snr, b[i].snr) << "trial " << trial << " peak " << i;
+        }
+        compared += a.size();
+      }
+    }
+  }
+  std::cout << "[ measured ] peaks compared: " << compared << "\n";
+  EXPECT_GT(compared, 100u);
 }

@@ -169,6 +169,28 @@ bool row_has_unmarked(const float* __restrict p, const unsigned char* __restrict
   return any != 0;
 }
 
+// Whether some p[c], c < n, has !(p[c] <= t) (vectorised; the baseline and AVX2 clones give the same answer).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+bool any_above(const float* __restrict p, int n, float t) {
+  int any = 0;
+  for (int c = 0; c < n; ++c) any |= static_cast<int>(!(p[c] <= t));
+  return any != 0;
+}
+
+// Whether no pixel of the 2 m + 1 square around (r, c), clipped to the image, exceeds resp(r, c): what
+// !(resp < cv::dilate(resp, a 2 m + 1 rectangle)) says there.
+bool local_max(const cv::Mat& resp, int r, int c, int m) {
+  const float v = resp.ptr<float>(r)[c];
+  for (int a = std::max(0, r - m); a <= std::min(resp.rows - 1, r + m); ++a) {
+    const float* q = resp.ptr<float>(a);
+    for (int e = std::max(0, c - m); e <= std::min(resp.cols - 1, c + m); ++e)
+      if (v < q[e]) return false;
+  }
+  return true;
+}
+
 }  // namespace
 
 double robust_pixel_noise(const cv::Mat& image, double step) {
@@ -333,10 +355,18 @@ void PeakFinder::spot_template() {
     auto& f = spot_fold_[static_cast<std::size_t>(dist)];
     for (std::size_t m = 0; m < a.size(); ++m) f[0] += a[m] * a[m], f[1] += a[m] * b[m], f[2] += b[m] * b[m];
   }
+  // The smallest noise factor spot_noise_factor gives (over the distances it tells apart).
+  min_nf_ = 1.0;
+  for (int dr = 0; dr <= h; ++dr)
+    for (int dc = 0; dc <= h; ++dc)
+      if (dr < h || dc < h) min_nf_ = std::min(min_nf_, spot_fold_factor(dr, dc));
 }
 
 // The nominal template folded at the border (fold_norms).
-void PeakFinder::disc_fold() { disc_h_ = fold_norms(kernel_, kernel_norm_, disc_nf_); }
+void PeakFinder::disc_fold() {
+  disc_h_ = fold_norms(kernel_, kernel_norm_, disc_nf_);
+  min_nf_ = *std::min_element(disc_nf_.begin(), disc_nf_.end());
+}
 
 double PeakFinder::disc_noise_factor(int r, int c) const {
   const int h = disc_h_;
@@ -349,6 +379,10 @@ double PeakFinder::spot_noise_factor(int r, int c) const {
   const int h = spot_h_;
   const int dr = std::min({r, response_.rows - 1 - r, h}), dc = std::min({c, response_.cols - 1 - c, h});
   if (dr == h && dc == h) return 1.0;
+  return spot_fold_factor(dr, dc);
+}
+
+double PeakFinder::spot_fold_factor(int dr, int dc) const {
   const auto& a = spot_fold_[static_cast<std::size_t>(dr)];
   const auto& b = spot_fold_[static_cast<std::size_t>(dc)];
   const double k = spot_box_;
@@ -397,16 +431,34 @@ std::vector<Peak> PeakFinder::find(const cv::Mat& feature) {
   const double snr_threshold = options_.min_snr * sigma;
   const double fraction_threshold = options_.min_fraction * contrast_ * kernel_positive_;
   const int m = std::max(1, static_cast<int>(std::floor(options_.min_separation / scale_ / 2)));
-  cv::dilate(response_, dilated_, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * m + 1, 2 * m + 1)));
+  // The local maxima above the thresholds: a pixel no pixel of the 2 m + 1 square around it (clipped to the
+  // image, cv::dilate's default border) exceeds, whose response exceeds max(snr_threshold nf,
+  // fraction_threshold) >= t_min = max(snr_threshold nf_min, fraction_threshold) (nf_min: the smallest noise
+  // factor). Rows are pre-tested 32 columns at a time against a float no larger than t_min, and the square is
+  // looked at only for the few pixels above it (fpsB; before, cv::dilate of the whole response and every
+  // pixel against it: the same maxima, as !(p <= t) lets NaN through to the tests below as before).
+  const double t_min = std::max(snr_threshold * min_nf_, fraction_threshold);
+  float tf = static_cast<float>(t_min);
+  if (static_cast<double>(tf) > t_min) tf = std::nextafter(tf, -std::numeric_limits<float>::infinity());
   std::vector<Peak> peaks;
   const double off = 0.5 * (scale_ - 1);  // centre of a reduced pixel in full-resolution coordinates
-  for (int r = 0; r < response_.rows; ++r) {
+  const int rows_r = response_.rows, cols_r = response_.cols;
+  if (!fast_)  // the straightforward path (set_fast_paths(false)): the dilated response at every pixel
+    cv::dilate(response_, dilated_, cv::getStructuringElement(cv::MORPH_RECT, cv::Size(2 * m + 1, 2 * m + 1)));
+  for (int r = 0; r < rows_r; ++r) {
     const float* p = response_.ptr<float>(r);
-    const float* d = dilated_.ptr<float>(r);
-    for (int c = 0; c < response_.cols; ++c) {
+    for (int c = 0; c < cols_r; ++c) {
+      if (!fast_) {
+        if (p[c] < dilated_.ptr<float>(r)[c]) continue;
+      } else {
+        if (c % 32 == 0 && !any_above(p + c, std::min(32, cols_r - c), tf)) {
+          c += 31;  // none of these 32 above t_min
+          continue;
+        }
+        if (p[c] <= tf || !local_max(response_, r, c, m)) continue;
+      }
       // Near the border the reflected image counts pixels twice: the response's noise is that of the
       // folded template (the interior's times nf).
-      if (p[c] < d[c]) continue;  // not a local maximum (most pixels): no noise factor needed
       const double nf = spots ? spot_noise_factor(r, c) : disc_noise_factor(r, c);
       if (p[c] <= std::max(snr_threshold * nf, fraction_threshold)) continue;
       // Quadratic interpolation of the peak within the reduced pixel.
@@ -681,7 +733,7 @@ void PeakFinder::small_sections(const cv::Mat& feature, std::vector<Peak> cover,
     // coefficients (50 without SSE3; OpenCV 4.6 filter.dispatch.cpp dftFilter2D, which never takes an ROI):
     // then the whole image, as before.
     bool partial = false;
-    if (bank_skip_) {
+    if (fast_) {
       if (bank_open_pixels(feature, level, cover, radius, round, n_nominal, margin, cell) == 0) {
         ++bank_skipped_;  // nothing this template finds can be kept: the same (empty) result
         continue;

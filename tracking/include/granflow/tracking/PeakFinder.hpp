@@ -143,11 +143,13 @@ class PeakFinder {
   void set_grey_step(double step) { grey_step_ = step; }
   double grey_step() const { return grey_step_; }
   void set_profiling(bool on) { profile_ = on; }
-  // Discs' bank: each template's response only where a peak it finds could be kept (PeakFinder.cpp
-  // bank_open_pixels, "the partial bank"; the same peaks), none on a frame where nowhere. Off: every
-  // template on the whole image on every frame, the straightforward path (tests compare the two).
-  // bank_skipped(): templates skipped so far; bank_partial(): run in part, on bank_area() reduced px in all.
-  void set_bank_skip(bool on) { bank_skip_ = on; }
+  // The fast paths (PeakFinder.cpp, fpsB; the same peaks): the local maxima tested only where the response
+  // exceeds the lowest threshold, and the discs' bank computing each template's response only where a peak
+  // it finds could be kept (bank_open_pixels, "the partial bank"), none on a frame where nowhere. Off: the
+  // straightforward paths (cv::dilate of the whole response; every template on the whole image on every
+  // frame), which tests compare them with. bank_skipped(): templates skipped so far; bank_partial(): run in
+  // part, on bank_area() reduced px in all.
+  void set_fast_paths(bool on) { fast_ = on; }
   std::size_t bank_skipped() const { return bank_skipped_; }
   std::size_t bank_partial() const { return bank_partial_; }
   std::size_t bank_area() const { return bank_area_; }
@@ -156,6 +158,7 @@ class PeakFinder {
  private:
   void spot_template();  // the spot's matched filter (above), PeakFinder.cpp
   double spot_noise_factor(int r, int c) const;
+  double spot_fold_factor(int dr, int dc) const;  // at distances dr, dc <= h from the edges, not both h
   void disc_fold();  // the disc template folded at the border (PeakFinder.cpp)
   double disc_noise_factor(int r, int c) const;
   std::array<double, 16> rim_rays(const cv::Mat& f, double row, double col, double level, int reach,
@@ -178,7 +181,7 @@ class PeakFinder {
   static constexpr int kBankPerOctave = 1;    // templates per octave of diameter
   static constexpr double kBankBelow = 0.7;  // a bank only when d_min < kBankBelow D
   std::vector<Scale> bank_;
-  bool bank_skip_ = true;
+  bool fast_ = true;
   std::size_t bank_skipped_ = 0, bank_partial_ = 0, bank_area_ = 0;
   // bank_open_pixels: pixels inside a round nominal maximum's disc; the open pixels; the candidate reduced
   // pixels of the partial bank.
@@ -201,6 +204,7 @@ class PeakFinder {
   std::vector<std::array<double, 3>> spot_fold_;  // the template folded at the border (PeakFinder.cpp)
   std::vector<double> disc_nf_;  // discs: the folded template's norm / the interior's, (h + 1)^2 distances
   int disc_h_ = 0;
+  double min_nf_ = 1;  // the smallest noise factor (disc_noise_factor or spot_noise_factor) anywhere
   double pixel_noise_ = 0, contrast_ = 0;
   double grey_step_ = 0;
   bool profile_ = false;
