@@ -131,10 +131,19 @@ void block_mean_rect(const cv::Mat& f, int s, cv::Mat& out, cv::Rect roi) {
   for (int r = roi.y; r < roi.y + roi.height; ++r) {
     float* __restrict a = acc.data();
     const float* p = f.ptr<float>(r * s) + c0;
-    for (int c = 0; c < width; ++c) a[c] = p[c];
-    for (int i = 1; i < s; ++i) {
-      const float* __restrict q = f.ptr<float>(r * s + i) + c0;
-      for (int c = 0; c < width; ++c) a[c] += q[c];
+    if (s == 2) {  // the rows' sums in one pass, in the same order ((p + q) + ...)
+      const float* q = f.ptr<float>(r * s + 1) + c0;
+      for (int c = 0; c < width; ++c) a[c] = p[c] + q[c];
+    } else if (s == 3) {
+      const float* q = f.ptr<float>(r * s + 1) + c0;
+      const float* g = f.ptr<float>(r * s + 2) + c0;
+      for (int c = 0; c < width; ++c) a[c] = (p[c] + q[c]) + g[c];
+    } else {
+      for (int c = 0; c < width; ++c) a[c] = p[c];
+      for (int i = 1; i < s; ++i) {
+        const float* __restrict q = f.ptr<float>(r * s + i) + c0;
+        for (int c = 0; c < width; ++c) a[c] += q[c];
+      }
     }
     float* __restrict o = out.ptr<float>(r) + roi.x;
     const int cols = roi.width;
@@ -183,6 +192,12 @@ bool any_above(const float* __restrict p, int n, float t) {
 // !(resp < cv::dilate(resp, a 2 m + 1 rectangle)) says there.
 bool local_max(const cv::Mat& resp, int r, int c, int m) {
   const float v = resp.ptr<float>(r)[c];
+  if (m == 1 && r > 0 && c > 0 && r + 1 < resp.rows && c + 1 < resp.cols) {  // the 3 x 3 square inside
+    const float* u = resp.ptr<float>(r - 1) + c;
+    const float* q = resp.ptr<float>(r) + c;
+    const float* w = resp.ptr<float>(r + 1) + c;
+    return !(v < q[-1] || v < q[1] || v < u[0] || v < w[0] || v < u[-1] || v < u[1] || v < w[-1] || v < w[1]);
+  }
   for (int a = std::max(0, r - m); a <= std::min(resp.rows - 1, r + m); ++a) {
     const float* q = resp.ptr<float>(a);
     for (int e = std::max(0, c - m); e <= std::min(resp.cols - 1, c + m); ++e)
