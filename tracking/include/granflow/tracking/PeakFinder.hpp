@@ -58,6 +58,11 @@
 // `Sections.DISABLED_ManySheetsBothGenerators`), every chord-radius bin >= 0.2 d at least 0.9957 on both
 // generators at SNR 20 and 5 (r 4-5 px 0.9902-0.9945 before the pair and edge rule); full discs (d 20 px
 // +- 10 %) the same detections. Cost: `Sections.SmallTemplatesCost`, `Sections.DISABLED_DetectionInstructions`.
+// Where its peaks could be kept (fpsB, "the partial bank", PeakFinder.cpp bank_open_pixels): only on a pixel
+// of at least half the particle level outside every round nominal maximum's covered disc; each template
+// filters, tests maxima and walks rays only around such pixels, and is skipped on a frame without any (on
+// bench/track_io.sh's full-disc frames the bank found ~517 maxima a frame and kept none: 3.20 -> 1.87 M
+// instructions a frame, bench/README.md "Detection and background (fpsB)"). The same peaks.
 //
 // Spots (shape Spot, image model bright_spot): the template is the matched filter of a Gaussian spot of
 // sigma_0 = D / 4 (D = diameter_px, the spot's 1/e^2 diameter; SpotRefiner.hpp), made zero-mean over its
