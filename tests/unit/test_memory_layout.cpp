@@ -293,11 +293,8 @@ TEST(MemoryLayout, EngineRebuildsOnTheStepAParticleCrossesHalfTheSkin) {
   const double q = std::ldexp(1.0, -17);
   for (double off : {0.5 - 1e-6, 0.5 + 1e-6, 0.25}) {
     Particles p;
-    resize_particles(p, 2);
-    for (std::size_t i = 0; i < 2; ++i)
-      p.id[i] = static_cast<std::int64_t>(i), p.radius[i] = 0.5, p.mass[i] = 0.5236;
-    p.x[0] = (1000 + off) * q, p.y[0] = (2000 + off) * q, p.z[0] = (3000 + off) * q;
-    p.x[1] = 20, p.y[1] = 20, p.z[1] = 20;
+    p.add(0, (1000 + off) * q, (2000 + off) * q, (3000 + off) * q, 1.0);
+    p.add(1, 20, 20, 20, 1.0);
     EngineConfig c;
     c.gravity = 0, c.dt = 1e-3, c.skin = 0.2;
     // beyond skin / 2 by q / 5 after 100 steps, along (1, 1, 1)

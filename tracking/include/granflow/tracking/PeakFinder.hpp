@@ -58,6 +58,11 @@
 // `Sections.DISABLED_ManySheetsBothGenerators`), every chord-radius bin >= 0.2 d at least 0.9957 on both
 // generators at SNR 20 and 5 (r 4-5 px 0.9902-0.9945 before the pair and edge rule); full discs (d 20 px
 // +- 10 %) the same detections. Cost: `Sections.SmallTemplatesCost`, `Sections.DISABLED_DetectionInstructions`.
+// Where its peaks could be kept (fpsB, "the partial bank", PeakFinder.cpp bank_open_pixels): only on a pixel
+// of at least half the particle level outside every round nominal maximum's covered disc; each template
+// filters, tests maxima and walks rays only around such pixels, and is skipped on a frame without any (on
+// bench/track_io.sh's full-disc frames the bank found ~517 maxima a frame and kept none: 3.20 -> 1.87 M
+// instructions a frame, bench/README.md "Detection and background (fpsB)"). The same peaks.
 //
 // Spots (shape Spot, image model bright_spot): the template is the matched filter of a Gaussian spot of
 // sigma_0 = D / 4 (D = diameter_px, the spot's 1/e^2 diameter; SpotRefiner.hpp), made zero-mean over its
@@ -143,16 +148,30 @@ class PeakFinder {
   void set_grey_step(double step) { grey_step_ = step; }
   double grey_step() const { return grey_step_; }
   void set_profiling(bool on) { profile_ = on; }
+  // The fast paths (PeakFinder.cpp, fpsB; the same peaks): the local maxima tested only where the response
+  // exceeds the lowest threshold, and the discs' bank computing each template's response only where a peak
+  // it finds could be kept (bank_open_pixels, "the partial bank"), none on a frame where nowhere. Off: the
+  // straightforward paths (cv::dilate of the whole response; every template on the whole image on every
+  // frame), which tests compare them with. bank_skipped(): templates skipped so far; bank_partial(): run in
+  // part, on bank_area() reduced px in all.
+  void set_fast_paths(bool on) { fast_ = on; }
+  std::size_t bank_skipped() const { return bank_skipped_; }
+  std::size_t bank_partial() const { return bank_partial_; }
+  std::size_t bank_area() const { return bank_area_; }
   const DetectTimes& times() const { return times_; }
 
  private:
   void spot_template();  // the spot's matched filter (above), PeakFinder.cpp
   double spot_noise_factor(int r, int c) const;
+  double spot_fold_factor(int dr, int dc) const;  // at distances dr, dc <= h from the edges, not both h
   void disc_fold();  // the disc template folded at the border (PeakFinder.cpp)
   double disc_noise_factor(int r, int c) const;
   std::array<double, 16> rim_rays(const cv::Mat& f, double row, double col, double level, int reach,
                                   int give_up = 0, int first = 0) const;
   void small_sections(const cv::Mat& feature, std::vector<Peak> cover, std::vector<Peak>& kept);
+  std::size_t bank_open_pixels(const cv::Mat& feature, double level, const std::vector<Peak>& cover,
+                               const std::vector<double>& radius, const std::vector<char>& round,
+                               std::size_t n_nominal, double margin, double cell);
   // One smaller template of the bank (PeakFinder.cpp): its diameter (full-resolution px), reduction, kernel,
   // norm, min_fraction reference, matched-disc response (core sum), border fold and work images.
   struct Scale {
@@ -167,6 +186,14 @@ class PeakFinder {
   static constexpr int kBankPerOctave = 1;    // templates per octave of diameter
   static constexpr double kBankBelow = 0.7;  // a bank only when d_min < kBankBelow D
   std::vector<Scale> bank_;
+  bool fast_ = true;
+  std::size_t bank_skipped_ = 0, bank_partial_ = 0, bank_area_ = 0;
+  // bank_open_pixels: pixels inside a round nominal maximum's disc; the open pixels; the candidate reduced
+  // pixels of the partial bank.
+  std::vector<unsigned char> mask_, cand_;
+  unsigned char stamp_ = 0;
+  std::vector<std::array<int, 2>> unc_;
+  std::vector<std::array<int, 4>> bands_;
   std::vector<std::array<int, 2>> ray_;  // the rim rays' pixel offsets, 16 x ray_reach_ (rim_rays)
   int ray_reach_ = 0;
   double matched_ = 0;  // the nominal template's core sum
@@ -182,6 +209,7 @@ class PeakFinder {
   std::vector<std::array<double, 3>> spot_fold_;  // the template folded at the border (PeakFinder.cpp)
   std::vector<double> disc_nf_;  // discs: the folded template's norm / the interior's, (h + 1)^2 distances
   int disc_h_ = 0;
+  double min_nf_ = 1;  // the smallest noise factor (disc_noise_factor or spot_noise_factor) anywhere
   double pixel_noise_ = 0, contrast_ = 0;
   double grey_step_ = 0;
   bool profile_ = false;
